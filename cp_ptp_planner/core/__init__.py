@@ -1,0 +1,1 @@
+"""Pure numerics (numpy + pinocchio). Never imports rclpy or any message package."""

@@ -1,0 +1,13 @@
+"""Test harness: DDS on loopback and a per-run ROS domain, set before any rclpy context."""
+
+import os
+
+# Must happen at import time, before any test module creates an rclpy Context.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+if 'CP_PTP_TEST_DOMAIN_ID' in os.environ:
+    os.environ['ROS_DOMAIN_ID'] = os.environ['CP_PTP_TEST_DOMAIN_ID']
+else:
+    # Domain ids 1..100 are valid on Linux with default ports; spread runs by pid.
+    os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+os.environ.setdefault('MPLBACKEND', 'Agg')
