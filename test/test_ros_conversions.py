@@ -1,0 +1,267 @@
+"""Message conversions on hand-built messages, without ``rclpy.init()``."""
+
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from hypothesis import given, settings, strategies as st
+from nav_msgs.msg import Path
+import numpy as np
+import pinocchio as pin
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker
+
+from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.ros import conversions as cv
+
+NAMES = ['a', 'b', 'c']
+
+
+def _pose(xyz=(0.1, 0.2, 0.3), xyzw=(0.0, 0.0, 0.0, 1.0)):
+    x, y, z = xyz
+    qx, qy, qz, qw = xyzw
+    return Pose(position=Point(x=x, y=y, z=z),
+                orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def _traj(names, points, times=None):
+    msg = JointTrajectory(joint_names=list(names))
+    for k, positions in enumerate(points):
+        point = JointTrajectoryPoint(positions=[float(v) for v in positions])
+        if times is not None:
+            point.time_from_start = cv.seconds_to_duration(times[k])
+        msg.points.append(point)
+    return msg
+
+
+# ---------------------------------------------------------------------------- time
+
+@pytest.mark.parametrize('seconds, sec, nanosec', [
+    (0.0, 0, 0), (1.5, 1, 500_000_000), (2.999999999_9, 3, 0), (-0.25, -1, 750_000_000)])
+def test_seconds_to_duration_splits_and_carries(seconds, sec, nanosec):
+    d = cv.seconds_to_duration(seconds)
+    assert (d.sec, d.nanosec) == (sec, nanosec)
+    assert cv.duration_to_seconds(d) == pytest.approx(seconds, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(min_value=0.0, max_value=1e6, allow_nan=False))
+def test_time_round_trip_within_a_nanosecond(seconds):
+    stamp = cv.seconds_to_time(seconds)
+    assert 0 <= stamp.nanosec < 1_000_000_000
+    assert abs(cv.time_to_seconds(stamp) - seconds) <= 1e-9 + 1e-15 * seconds
+
+
+def test_bad_times_rejected():
+    with pytest.raises(InvalidInputError, match='finite'):
+        cv.seconds_to_duration(float('nan'))
+    with pytest.raises(InvalidInputError, match='negative'):
+        cv.seconds_to_time(-1.0)
+    with pytest.raises(InvalidInputError, match='int32'):
+        cv.seconds_to_duration(3e9)
+    assert cv.time_to_seconds(Time(sec=3, nanosec=250_000_000)) == 3.25
+    assert cv.duration_to_seconds(Duration(sec=-2, nanosec=500_000_000)) == -1.5
+
+
+# ---------------------------------------------------------------------------- poses
+
+def test_pose_to_se3_round_trip():
+    rotation = pin.rpy.rpyToMatrix(0.3, -0.7, 2.1)
+    se3 = pin.SE3(rotation, np.array([0.4, -0.2, 0.9]))
+    pose = cv.se3_to_pose(se3)
+    back = cv.pose_to_se3(pose)
+    assert np.allclose(back.rotation, rotation, atol=1e-12)
+    assert np.allclose(back.translation, [0.4, -0.2, 0.9])
+    assert pose.orientation.w >= 0.0
+
+
+def test_pose_to_se3_quaternion_convention_is_xyzw():
+    half = np.sqrt(0.5)
+    se3 = cv.pose_to_se3(_pose(xyzw=(0.0, 0.0, half, half)))   # 90 deg about z
+    assert np.allclose(se3.rotation @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+
+
+def test_small_quaternion_deviation_is_normalised():
+    se3 = cv.pose_to_se3(_pose(xyzw=(0.0, 0.0, 0.0, 1.0005)))
+    assert np.allclose(se3.rotation, np.eye(3), atol=1e-12)
+    half = np.sqrt(0.5) * (1 - 4e-4)
+    se3 = cv.pose_to_se3(_pose(xyzw=(half, 0.0, 0.0, half)))
+    assert np.allclose(se3.rotation.T @ se3.rotation, np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize('pose, match', [
+    (_pose(xyzw=(0.0, 0.0, 0.0, 0.0)), 'zero quaternion'),
+    (_pose(xyzw=(0.0, 0.0, 0.0, 1.01)), 'normalise it'),
+    (_pose(xyzw=(0.5, 0.5, 0.5, 0.4)), 'norm 0.9'),
+    (_pose(xyz=(float('nan'), 0.0, 0.0)), 'goal position contains NaN'),
+    (_pose(xyzw=(0.0, float('inf'), 0.0, 1.0)), 'goal orientation contains NaN or Inf'),
+])
+def test_bad_poses_rejected(pose, match):
+    with pytest.raises(InvalidInputError, match=match):
+        cv.pose_to_se3(pose, 'goal')
+
+
+def test_check_frame():
+    cv.check_frame(Header(frame_id=''), 'base_link')
+    cv.check_frame(Header(frame_id='base_link'), 'base_link')
+    with pytest.raises(InvalidInputError, match="'tool0'.*'base_link'"):
+        cv.check_frame(Header(frame_id='tool0'), 'base_link', 'LIN goal')
+    stamped = PoseStamped(header=Header(frame_id='world'), pose=_pose())
+    with pytest.raises(InvalidInputError, match="'world'"):
+        cv.pose_stamped_to_se3(stamped, 'base_link')
+
+
+def test_path_to_poses_checks_every_frame_and_pose():
+    path = Path(header=Header(frame_id='base_link'))
+    for k in range(3):
+        path.poses.append(PoseStamped(pose=_pose(xyz=(k * 0.1, 0.0, 0.5))))
+    poses = cv.path_to_poses(path, 'base_link')
+    assert [p.translation[0] for p in poses] == pytest.approx([0.0, 0.1, 0.2])
+    path.poses[1].header.frame_id = 'camera'
+    with pytest.raises(InvalidInputError, match="path pose 1 is in frame 'camera'"):
+        cv.path_to_poses(path, 'base_link')
+    path.poses[1].header.frame_id = ''
+    path.poses[2].pose.orientation.w = 0.0
+    with pytest.raises(InvalidInputError, match='path pose 2 orientation is the zero'):
+        cv.path_to_poses(path, 'base_link')
+    with pytest.raises(InvalidInputError, match='no poses'):
+        cv.path_to_poses(Path(), 'base_link')
+
+
+def test_pose_array_to_circ():
+    goal = _pose(xyz=(0.3, 0.1, 0.2), xyzw=(1.0, 0.0, 0.0, 0.0))
+    via = Pose(position=Point(x=0.2, y=0.2, z=0.2),
+               orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=0.0))   # ignored
+    via_xyz, goal_se3 = cv.pose_array_to_circ(PoseArray(poses=[via, goal]), 'base')
+    assert via_xyz.tolist() == [0.2, 0.2, 0.2]
+    assert np.allclose(goal_se3.rotation, np.diag([1.0, -1.0, -1.0]))
+    with pytest.raises(InvalidInputError, match='has 1 poses; it needs exactly 2'):
+        cv.pose_array_to_circ(PoseArray(poses=[goal]), 'base')
+    with pytest.raises(InvalidInputError, match="frame 'map'"):
+        cv.pose_array_to_circ(PoseArray(header=Header(frame_id='map'), poses=[via, goal]),
+                              'base')
+
+
+# ---------------------------------------------------------------------------- joints
+
+def test_joint_trajectory_reordered_and_timed():
+    msg = _traj(['c', 'a', 'b'], [[3, 1, 2], [30, 10, 20]], times=[0.5, 1.25])
+    points, times = cv.joint_trajectory_to_waypoints(msg, NAMES)
+    assert points.tolist() == [[1, 2, 3], [10, 20, 30]]
+    assert times.tolist() == [0.5, 1.25]
+
+
+def test_joint_trajectory_all_zero_times_is_none():
+    points, times = cv.joint_trajectory_to_waypoints(_traj(NAMES, [[1, 2, 3]]), NAMES)
+    assert times is None and points.shape == (1, 3)
+
+
+@pytest.mark.parametrize('names, points, times, match', [
+    (['a', 'b', 'x'], [[1, 2, 3]], None, r"unknown joint\(s\) \['x'\]"),
+    (['a', 'b', 'b'], [[1, 2, 3]], None, r"\['b'\] more than once"),
+    (['a', 'b'], [[1, 2]], None, r"does not name joint\(s\) \['c'\]"),
+    (NAMES, [[1, 2, 3], [1, 2]], None, 'point 1 has 2 positions but 3 joint names'),
+    (NAMES, [], None, 'no points'),
+    (NAMES, [[1, float('nan'), 3]], None, "point 0 has a non-finite position for joint 'b'"),
+    (NAMES, [[1, 2, 3], [1, 2, float('inf')]], None, "joint 'c'"),
+    (NAMES, [[1, 2, 3], [4, 5, 6]], [1.0, 1.0], 'point 1 has 1 s after 1 s'),
+    (NAMES, [[1, 2, 3], [4, 5, 6]], [2.0, 1.0], 'strictly increasing'),
+    (NAMES, [[1, 2, 3], [4, 5, 6]], [-1.0, 1.0], 'negative'),
+])
+def test_bad_joint_trajectories_rejected(names, points, times, match):
+    with pytest.raises(InvalidInputError, match=match):
+        cv.joint_trajectory_to_waypoints(_traj(names, points, times), NAMES)
+
+
+def test_joint_state_to_positions_reorders_and_ignores_extra_joints():
+    msg = JointState(name=['finger', 'c', 'a', 'b'], position=[9.0, 3.0, 1.0, 2.0])
+    assert cv.joint_state_to_positions(msg, NAMES).tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(InvalidInputError, match=r"does not name joint\(s\) \['b'\]"):
+        cv.joint_state_to_positions(JointState(name=['a', 'c'], position=[1.0, 3.0]), NAMES)
+    with pytest.raises(InvalidInputError, match='2 positions but 3 names'):
+        cv.joint_state_to_positions(JointState(name=NAMES, position=[1.0, 3.0]), NAMES)
+    with pytest.raises(InvalidInputError, match="'c' is nan"):
+        cv.joint_state_to_positions(
+            JointState(name=NAMES, position=[1.0, 2.0, float('nan')]), NAMES)
+
+
+def test_setpoint_to_msg():
+    msg = cv.setpoint_to_msg(NAMES, 12.5, [1, 2, 3], [0.1, 0.2, 0.3], [0, 0, -1])
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)
+    assert list(msg.joint_names) == NAMES and len(msg.points) == 1
+    point = msg.points[0]
+    assert list(point.positions) == [1, 2, 3]
+    assert list(point.velocities) == [0.1, 0.2, 0.3]
+    assert list(point.accelerations) == [0, 0, -1]
+    assert (point.time_from_start.sec, point.time_from_start.nanosec) == (0, 0)
+    stamp = Time(sec=4, nanosec=7)
+    assert cv.setpoint_to_msg(NAMES, stamp, [0] * 3, [0] * 3, [0] * 3).header.stamp == stamp
+
+
+def test_trajectory_to_msg_round_trips_through_waypoints():
+    times = np.array([0.0, 0.004, 0.008])
+    q = np.arange(9.0).reshape(3, 3)
+    msg = cv.trajectory_to_msg(NAMES, times, q, q * 2, q * 3, stamp=1.0, frame_id='base')
+    assert msg.header.frame_id == 'base' and msg.header.stamp.sec == 1
+    assert [cv.duration_to_seconds(p.time_from_start) for p in msg.points] == \
+        pytest.approx(times.tolist())
+    assert list(msg.points[2].velocities) == (q[2] * 2).tolist()
+    points, _ = cv.joint_trajectory_to_waypoints(msg, ['b', 'c', 'a'])
+    assert points[:, 0].tolist() == q[:, 1].tolist()
+    bare = cv.trajectory_to_msg(NAMES, times, q)
+    assert list(bare.points[0].velocities) == [] and bare.header.stamp.sec == 0
+    with pytest.raises(InvalidInputError, match='3 position rows for 2 times'):
+        cv.trajectory_to_msg(NAMES, times[:2], q)
+
+
+def test_positions_to_joint_state():
+    msg = cv.positions_to_joint_state(NAMES, 2.0, [1, 2, 3], [0.5, 0, 0])
+    assert list(msg.name) == NAMES and list(msg.position) == [1, 2, 3]
+    assert list(msg.velocity) == [0.5, 0, 0] and list(msg.effort) == []
+    assert msg.header.stamp.sec == 2
+    assert cv.joint_state_to_positions(msg, NAMES).tolist() == [1, 2, 3]
+
+
+# ---------------------------------------------------------------------------- paths, RViz
+
+def test_poses_to_path_from_matrices_and_quaternions():
+    positions = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5]])
+    rotations = np.stack([np.eye(3), pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2)])
+    path = cv.poses_to_path(positions, rotations, 'base', stamps=[0.0, 0.5])
+    assert path.header.frame_id == 'base' and len(path.poses) == 2
+    assert path.poses[1].header.stamp.nanosec == 500_000_000
+    back = cv.path_to_poses(path, 'base')
+    assert np.allclose(back[1].rotation, rotations[1])
+    assert np.allclose(back[1].translation, positions[1])
+    quats = np.array([[0, 0, 0, 2.0], [0, 0, 1.0, 1.0]])            # normalised on the way
+    path = cv.poses_to_path(positions, quats, 'base')
+    assert path.poses[1].pose.orientation.z == pytest.approx(np.sqrt(0.5))
+    with pytest.raises(InvalidInputError, match='1 rotations for 2 positions'):
+        cv.poses_to_path(positions, rotations[:1], 'base')
+
+
+def test_path_markers():
+    positions = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0.1, 0]])
+    array = cv.path_markers(positions, positions[[0, 2]], [0.1, 0.1, 0.0], 'base', 'lin')
+    kinds = [(m.action, m.type) for m in array.markers]
+    assert kinds[0][0] == Marker.DELETEALL
+    assert [k[1] for k in kinds[1:]] == [Marker.LINE_STRIP, Marker.SPHERE_LIST, Marker.SPHERE]
+    assert len(array.markers[1].points) == 3 and len(array.markers[2].points) == 2
+    assert array.markers[3].pose.position.y == 0.1
+    assert all(m.header.frame_id == 'base' and m.ns == 'lin' for m in array.markers)
+    assert len({m.id for m in array.markers[1:]}) == 3
+    assert len(cv.path_markers(positions, None, None, 'base', 'lin').markers) == 2
+
+
+def test_status_msg():
+    msg = cv.status_msg('WARN', 'trajectory_server', 'slowed down',
+                        {'request_id': 7, 'factor': 0.123456789, 'q': np.array([1.0, 2.5])})
+    assert msg.level == DiagnosticStatus.WARN
+    assert cv.status_values(msg) == {'request_id': '7', 'factor': '0.123457',
+                                     'q': '[1, 2.5]'}
+    assert cv.status_msg(DiagnosticStatus.ERROR, 'n', 'm').level == DiagnosticStatus.ERROR
+    assert cv.status_msg('ok', 'n', 'm').level == DiagnosticStatus.OK
+    with pytest.raises(InvalidInputError, match="unknown diagnostic level 'FATAL'"):
+        cv.status_msg('FATAL', 'n', 'm')
