@@ -1,0 +1,324 @@
+"""One-dimensional motion profiles: trapezoid (square-wave acceleration) and sine-squared.
+
+Both profiles move a path parameter ``s`` from 0 to ``distance`` (signed) with zero velocity
+at both ends, in three phases (lecture notation):
+
+- ``0 <= t < t_a``: acceleration (``t_a = accel_time``);
+- ``t_a <= t <= t_v``: constant velocity (``t_v = decel_start``; empty in the time-optimal
+  triangular / pure-sine case where the maximum velocity is never reached);
+- ``t_v < t <= t_e``: deceleration (``t_e = duration``, ``decel_time = t_e - t_v``).
+
+Trapezoid: ``a = +-a_max`` in the ramps, ``t_a = v / a_max``. Sine-squared:
+``a(t) = a_max sin^2(pi t / t_a)``, ``t_a = 2 v / a_max`` and (ERRATA 1)
+``s(t) = a_max (t^2 / 4 + t_a^2 / (8 pi^2) (cos(2 pi t / t_a) - 1))``. In both, a ramp to
+velocity ``v`` covers ``v t_a / 2``, so the two profiles share one set of timing formulas
+with a shape factor ``k`` (1 for the trapezoid, 2 for the sine): ``t_a = k v / a_max``,
+``t_d = k v / d_max`` (``d_max`` the deceleration limit, ``a_max`` by default) and, with
+``c = k (1 / a_max + 1 / d_max) / 2``:
+
+- time-optimal: ``v = v_max`` if ``|s_e| >= c v_max^2``, else ``v = sqrt(|s_e| / c)``
+  (ERRATA 4: ``sqrt(a s_e)`` for the trapezoid, ``sqrt(a s_e / 2)`` for the sine);
+  ``t_e = |s_e| / v + (t_a + t_d) / 2``;
+- stretched to a duration ``T`` (synchronous PTP): the smaller root of
+  ``c v^2 - T v + |s_e| = 0``, i.e. ``v = 2 |s_e| / (T + sqrt(T^2 - 4 c |s_e|))``, which is the
+  slide's ``a t_e / 2 - sqrt(a^2 t_e^2 / 4 - s_e a)`` (trapezoid) and
+  ``a t_e / 4 - sqrt((a^2 t_e^2 - 8 s_e a) / 16)`` (sine) for symmetric limits. The ramps
+  keep the full acceleration; only the cruise velocity drops.
+
+Peak values (``peak_velocity``, ``peak_acceleration``, ``peak_deceleration``) are magnitudes
+(>= 0); ``direction`` is the sign of ``distance`` and ``sample`` returns signed values.
+Sampling is clamped: before 0 the axis rests at 0, from ``t_e`` on it rests at ``distance``
+(velocity and acceleration 0 there; inside, accelerations are right-continuous, so a
+trapezoid has ``a(0) = +a_max``).
+"""
+
+import math
+
+import numpy as np
+
+from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
+
+PROFILE_KINDS = ('trapezoid', 'sine')
+
+# Shape factor k: t_a = k * v / a_max.
+_SHAPE = {'trapezoid': 1.0, 'sine': 2.0}
+
+# Relative slack accepted when a requested duration is (numerically) the minimum.
+_DURATION_RTOL = 1e-9
+
+
+def shape_factor(kind):
+    """Return ``k`` with ``t_a = k v / a_max``: 1 for the trapezoid, 2 for the sine profile.
+
+    :param kind: ``'trapezoid'`` or ``'sine'``.
+    :returns: the shape factor as a float.
+    :raises InvalidInputError: for an unknown kind.
+    """
+    try:
+        return _SHAPE[kind]
+    except (KeyError, TypeError):
+        raise InvalidInputError(
+            f'unknown profile {kind!r}; use one of {", ".join(PROFILE_KINDS)}') from None
+
+
+def _check_positive(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number, got {value!r}') from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise InvalidInputError(f'{name} is {value}; it must be positive and finite')
+    return value
+
+
+def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity,
+                  acceleration, deceleration):
+    """Evaluate profiles given by their parameters, broadcasting ``t`` against them.
+
+    The low-level closed form behind :meth:`Profile.sample`; multi-axis trajectories call it
+    once with ``t`` of shape ``(N, 1)`` and per-axis parameter arrays of shape ``(n,)``.
+    ``distance``, ``velocity``, ``acceleration`` and ``deceleration`` are signed (all with
+    the sign of the motion); the times are non-negative with
+    ``accel_time <= decel_start <= duration``.
+
+    :param kind: ``'trapezoid'`` or ``'sine'``.
+    :param t: times in seconds (array).
+    :returns: ``(s, v, a)`` arrays of the broadcast shape.
+    """
+    sine = shape_factor(kind) == 2.0
+    t = np.asarray(t, dtype=float)
+    t_a = np.asarray(accel_time, dtype=float)
+    t_v = np.asarray(decel_start, dtype=float)
+    t_e = np.asarray(duration, dtype=float)
+    t_d = t_e - t_v
+    tc = np.minimum(np.maximum(t, 0.0), t_e)
+    u = t_e - tc
+    if sine:
+        w1 = (2.0 * math.pi) / np.where(t_a > 0.0, t_a, 1.0)
+        w2 = (2.0 * math.pi) / np.where(t_d > 0.0, t_d, 1.0)
+        c1, c2 = np.cos(w1 * tc), np.cos(w2 * u)
+        s1 = acceleration * (0.25 * tc * tc + (c1 - 1.0) / (2.0 * w1 * w1))
+        v1 = acceleration * (0.5 * tc - np.sin(w1 * tc) / (2.0 * w1))
+        a1 = acceleration * (0.5 - 0.5 * c1)
+        s3 = distance - deceleration * (0.25 * u * u + (c2 - 1.0) / (2.0 * w2 * w2))
+        v3 = deceleration * (0.5 * u - np.sin(w2 * u) / (2.0 * w2))
+        a3 = -deceleration * (0.5 - 0.5 * c2)
+    else:
+        s1 = 0.5 * acceleration * tc * tc
+        v1 = acceleration * tc
+        a1 = acceleration + 0.0 * tc
+        s3 = distance - 0.5 * deceleration * u * u
+        v3 = deceleration * u
+        a3 = -deceleration + 0.0 * u
+    s2 = velocity * (tc - 0.5 * t_a)
+    in1 = tc < t_a
+    in3 = tc > t_v
+    s = np.where(in1, s1, np.where(in3, s3, s2))
+    v = np.where(in1, v1, np.where(in3, v3, velocity + 0.0 * tc))
+    a = np.where(in1, a1, np.where(in3, a3, 0.0))
+    rest = (t < 0.0) | (t >= t_e)
+    if np.any(rest):
+        s = np.where(t >= t_e, distance + 0.0 * s, np.where(t < 0.0, 0.0, s))
+        v = np.where(rest, 0.0, v)
+        a = np.where(rest, 0.0, a)
+    return s, v, a
+
+
+class Profile:
+    """A closed-form 1-D profile from 0 to ``distance``; build it with :func:`make_profile`.
+
+    Attributes (read-only): ``kind``, ``distance`` (signed), ``direction`` (-1, 0 or 1),
+    ``duration`` (t_e), ``accel_time`` (t_a), ``decel_start`` (t_v), ``decel_time``
+    (t_e - t_v), ``peak_velocity``, ``peak_acceleration``, ``peak_deceleration``
+    (magnitudes actually reached), ``max_velocity``, ``max_acceleration``,
+    ``max_deceleration`` (the limits it was planned with, ``None`` when built from phase
+    times), ``minimum_duration`` (the time-optimal duration under those limits).
+    """
+
+    __slots__ = ('kind', 'distance', 'direction', 'duration', 'accel_time', 'decel_start',
+                 'decel_time', 'peak_velocity', 'peak_acceleration', 'peak_deceleration',
+                 'max_velocity', 'max_acceleration', 'max_deceleration', 'minimum_duration')
+
+    def __init__(self, kind, distance, accel_time, decel_start, duration, *,
+                 max_velocity=None, max_acceleration=None, max_deceleration=None,
+                 minimum_duration=None):
+        """Build from phase times; the peak values follow from the distance.
+
+        With ``t_d = duration - decel_start``: ``v = |distance| / (t_e - (t_a + t_d) / 2)``,
+        peak acceleration ``k v / t_a`` and peak deceleration ``k v / t_d``. Prefer
+        :func:`make_profile` (from limits) or :meth:`from_phase_times` (checked).
+        """
+        k = shape_factor(kind)
+        self.kind = kind
+        self.distance = float(distance)
+        self.direction = float(np.sign(self.distance))
+        self.duration = float(duration)
+        self.accel_time = float(accel_time)
+        self.decel_start = float(decel_start)
+        self.decel_time = self.duration - self.decel_start
+        mag = abs(self.distance)
+        if mag == 0.0:
+            v = a = d = 0.0
+        else:
+            v = mag / (self.duration - 0.5 * (self.accel_time + self.decel_time))
+            a = k * v / self.accel_time
+            d = k * v / self.decel_time
+        self.peak_velocity = v
+        self.peak_acceleration = a
+        self.peak_deceleration = d
+        self.max_velocity = max_velocity
+        self.max_acceleration = max_acceleration
+        self.max_deceleration = max_deceleration
+        self.minimum_duration = (self.duration if minimum_duration is None
+                                 else float(minimum_duration))
+
+    @classmethod
+    def from_phase_times(cls, kind, distance, accel_time, decel_start, duration):
+        """Build a profile with given phase times (fully synchronous PTP uses this).
+
+        :param kind: ``'trapezoid'`` or ``'sine'``.
+        :param distance: signed distance.
+        :param accel_time: t_a > 0 (any value >= 0 for a zero distance).
+        :param decel_start: t_v with ``t_a <= t_v < t_e``.
+        :param duration: t_e.
+        :returns: the :class:`Profile`; its peak values follow from the times.
+        :raises InvalidInputError: for NaN or inconsistent times.
+        """
+        shape_factor(kind)
+        vals = [float(x) for x in (distance, accel_time, decel_start, duration)]
+        if not all(math.isfinite(x) for x in vals):
+            raise InvalidInputError(f'phase times and distance must be finite, got {vals}')
+        distance, t_a, t_v, t_e = vals
+        if distance != 0.0 and not 0.0 < t_a <= t_v < t_e:
+            raise InvalidInputError(
+                f'phase times must satisfy 0 < t_a <= t_v < t_e, got t_a={t_a}, t_v={t_v}, '
+                f't_e={t_e}')
+        if distance == 0.0 and not 0.0 <= t_a <= t_v <= t_e:
+            raise InvalidInputError(
+                f'phase times must satisfy 0 <= t_a <= t_v <= t_e, got t_a={t_a}, t_v={t_v}, '
+                f't_e={t_e}')
+        return cls(kind, distance, t_a, t_v, t_e)
+
+    @property
+    def cruise_time(self):
+        """Duration of the constant-velocity phase, ``t_v - t_a`` (0 when triangular)."""
+        return self.decel_start - self.accel_time
+
+    def sample(self, t):
+        """Position, velocity and acceleration at ``t`` (float or array), clamped.
+
+        :param t: seconds from the start of the profile.
+        :returns: ``(s, v, a)``: floats for a float ``t``, arrays of ``t``'s shape otherwise.
+        """
+        sgn = self.direction
+        s, v, a = sample_arrays(self.kind, t, self.distance, self.accel_time,
+                                self.decel_start, self.duration, sgn * self.peak_velocity,
+                                sgn * self.peak_acceleration, sgn * self.peak_deceleration)
+        if np.ndim(t) == 0:
+            return float(s), float(v), float(a)
+        return s, v, a
+
+    def __repr__(self):
+        return (f'Profile({self.kind!r}, distance={self.distance:g}, t_a={self.accel_time:g},'
+                f' t_v={self.decel_start:g}, t_e={self.duration:g}, '
+                f'v={self.peak_velocity:g})')
+
+
+def time_optimal_timing(k, distance, max_velocity, max_acceleration, max_deceleration):
+    """Velocity and phase durations of the time-optimal profile (works on numpy arrays).
+
+    :param k: shape factor (see :func:`shape_factor`).
+    :param distance: distance magnitude(s) >= 0.
+    :returns: ``(v, t_a, t_d, t_e)``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    v = np.minimum(max_velocity, np.sqrt(distance / c))
+    safe_v = np.where(v > 0.0, v, 1.0)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    t_e = np.where(v > 0.0, distance / safe_v + 0.5 * (t_a + t_d), 0.0)
+    return v, t_a, t_d, t_e
+
+
+def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
+                     max_deceleration):
+    """Velocity and phases of the profile stretched to ``duration`` (numpy arrays too).
+
+    The caller guarantees ``duration`` >= the time-optimal duration (up to rounding).
+    Keeps the ramps at full acceleration and lowers the cruise velocity: the smaller root
+    of ``c v^2 - T v + s = 0`` (ERRATA 4: the discriminant is clamped at 0, so the root is
+    real at the time-optimal duration itself).
+
+    :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    disc = np.maximum(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + np.sqrt(disc)
+    v = np.where(distance > 0.0, 2.0 * distance / np.where(denom > 0.0, denom, 1.0), 0.0)
+    v = np.minimum(v, max_velocity)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    # Rounding: keep t_a + t_d <= duration.
+    excess = t_a + t_d - duration
+    scale = np.where(excess > 0.0, duration / np.where(t_a + t_d > 0.0, t_a + t_d, 1.0), 1.0)
+    return v, t_a * scale, t_d * scale
+
+
+def _decel_start(t_a, t_d, t_e):
+    # t_v = t_e - t_d, kept in [t_a, t_e] against rounding.
+    return min(max(t_e - t_d, t_a), t_e)
+
+
+def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,
+                 duration=None):
+    """Plan a 1-D profile over ``distance`` within the limits.
+
+    :param kind: ``'trapezoid'`` (square-wave acceleration) or ``'sine'`` (sine-squared).
+    :param distance: signed distance (m or rad); negative gives negative s, v, a.
+    :param max_velocity: velocity limit > 0.
+    :param max_acceleration: acceleration limit > 0 (used while speeding up).
+    :param max_deceleration: deceleration limit > 0 while slowing down; default
+        ``max_acceleration``.
+    :param duration: ``None`` for the time-optimal profile; a time ``T`` to stretch the
+        profile to exactly ``T`` (lower cruise velocity, same ramp accelerations).
+    :returns: a :class:`Profile`.
+    :raises InvalidInputError: for an unknown kind, NaN/Inf or non-positive limits.
+    :raises InfeasibleTimingError: if ``duration`` is shorter than the time-optimal
+        duration (``minimum_duration`` set on the error).
+    """
+    k = shape_factor(kind)
+    try:
+        dist = float(distance)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'distance must be a number, got {distance!r}') from None
+    if not math.isfinite(dist):
+        raise InvalidInputError(f'distance is {dist}; it must be finite')
+    v_max = _check_positive('max_velocity', max_velocity)
+    a_max = _check_positive('max_acceleration', max_acceleration)
+    d_max = a_max if max_deceleration is None else _check_positive(
+        'max_deceleration', max_deceleration)
+    mag = abs(dist)
+    v, t_a, t_d, t_opt = (float(x) for x in time_optimal_timing(k, mag, v_max, a_max, d_max))
+    limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,
+              'minimum_duration': t_opt}
+    if duration is None:
+        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
+    try:
+        T = float(duration)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'duration must be a number, got {duration!r}') from None
+    if not math.isfinite(T) or T < 0.0:
+        raise InvalidInputError(f'duration is {T}; it must be finite and >= 0')
+    if T < t_opt * (1.0 - _DURATION_RTOL):
+        raise InfeasibleTimingError(
+            f'a {kind} profile over {dist:g} cannot take only {T:g} s with max_velocity '
+            f'{v_max:g}, max_acceleration {a_max:g}, max_deceleration {d_max:g}: it needs at '
+            f'least {t_opt:.6g} s; ask for a duration >= {t_opt:.6g} s',
+            minimum_duration=t_opt)
+    if mag == 0.0:
+        return Profile(kind, dist, 0.0, T, T, **limits)
+    T = max(T, t_opt)
+    if T == t_opt:
+        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
+    v, t_a, t_d = (float(x) for x in stretched_timing(k, mag, T, v_max, a_max, d_max))
+    return Profile(kind, dist, t_a, _decel_start(t_a, t_d, T), T, **limits)
