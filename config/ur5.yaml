@@ -1,0 +1,45 @@
+# Parameters of the trajectory server and the simulated arm for a UR5 (example-robot-data).
+# Use: .venv/bin/trajectory_server --ros-args --params-file config/ur5.yaml
+#      .venv/bin/arm_sim --ros-args --params-file config/ur5.yaml
+# Doubles need a decimal point in YAML (1.0, not 1). The three list parameters default to
+# the robot model (config/robots.yaml); uncomment them to override.
+trajectory_server:
+  ros__parameters:
+    robot: ur5
+    urdf_path: ''
+    base_frame: ''              # empty: the model root frame
+    tip_frame: ''               # empty: the model's tool frame
+    # joint_names: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
+    #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
+    # home_position: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]            # rad
+    # joint_limits.max_acceleration: [8.0, 8.0, 8.0, 10.0, 10.0, 10.0]        # rad/s^2
+    sampling_rate: 250          # Hz, 1..1000
+    ptp:
+      profile: trapezoid        # trapezoid | sine
+      sync: sync                # async | sync | full
+      velocity_scaling: 1.0     # (0, 1]
+      acceleration_scaling: 1.0 # (0, 1]
+    cartesian:
+      max_velocity: 0.25              # m/s
+      max_acceleration: 1.0           # m/s^2
+      max_angular_velocity: 1.0       # rad/s
+      max_angular_acceleration: 2.0   # rad/s^2
+      profile: trapezoid              # trapezoid | sine
+      orientation: slerp              # slerp | euler
+    spline:
+      kind: hermite             # hermite | bezier
+      tau: 1.0                  # (0, 5]
+    ik:
+      max_iterations: 200
+      tolerance: 1.0e-06
+      damping: 1.0e-06
+      restarts: 8
+    on_new_request: queue       # queue | replace | reject
+    initial_state: wait         # wait (for joint_states) | home (plan from home_position)
+    replace_margin: 0.1         # s
+
+arm_sim:
+  ros__parameters:
+    robot: ur5
+    publish_rate: 250.0               # Hz
+    tracking_time_constant: 0.0       # s; 0: ideal tracking

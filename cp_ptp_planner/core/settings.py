@@ -1,0 +1,431 @@
+"""Planner settings: every parameter of the trajectory server, validated without ROS.
+
+The ROS layer (:mod:`cp_ptp_planner.ros.parameters`) declares one ROS parameter per entry of
+:data:`PARAMETERS` and builds a :class:`PlannerSettings` from their values, so the checks
+below are the ones a ``ros2 param set`` goes through, and they are testable without rclpy.
+
+Names are the ROS parameter names (``ptp.velocity_scaling``, ``cartesian.max_velocity``,
+...). An empty string or an empty list means "from the robot model" (``base_frame``,
+``tip_frame``, ``joint_names``, ``home_position``, ``joint_limits.max_acceleration``).
+
+Units are SI: m, rad, s, Hz.
+"""
+
+from dataclasses import dataclass, field, fields, replace
+import math
+
+import numpy as np
+
+from cp_ptp_planner.core.errors import InvalidInputError
+
+PTP_PROFILES = ('trapezoid', 'sine')
+PTP_SYNC_MODES = ('async', 'sync', 'full')
+CARTESIAN_PROFILES = ('trapezoid', 'sine')
+ORIENTATION_MODES = ('slerp', 'euler')
+SPLINE_KINDS = ('hermite', 'bezier')
+ON_NEW_REQUEST_MODES = ('queue', 'replace', 'reject')
+INITIAL_STATE_MODES = ('wait', 'home')
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One parameter: its name, type, default, allowed values and whether it changes live.
+
+    :param name: the ROS parameter name (dotted).
+    :param value_type: one of ``'string'``, ``'integer'``, ``'double'``, ``'string_array'``,
+        ``'double_array'``.
+    :param default: the default value (``()`` for arrays that default to the model).
+    :param description: one line for ``ros2 param describe``.
+    :param live: ``True`` when it may change while the node runs (``ros2 param set``);
+        ``False`` for structural parameters (read-only after start).
+    :param choices: the allowed strings, for string parameters with a fixed set.
+    :param minimum: smallest allowed value (numbers), inclusive unless ``open_minimum``.
+    :param maximum: largest allowed value (numbers), inclusive.
+    :param open_minimum: the minimum itself is not allowed (``(0, 1]``).
+    :param unit: SI unit, for the documentation.
+    """
+
+    name: str
+    value_type: str
+    default: object
+    description: str
+    live: bool
+    choices: tuple = ()
+    minimum: float = None
+    maximum: float = None
+    open_minimum: bool = False
+    unit: str = ''
+
+    def allowed(self):
+        """Describe the allowed values in words, e.g. ``'(0, 1]'`` or ``"'queue', 'reject'"``.
+
+        :returns: a short string.
+        """
+        if self.choices:
+            return ', '.join(repr(c) for c in self.choices)
+        if self.minimum is None and self.maximum is None:
+            return 'any'
+        low = '(' if self.open_minimum else '['
+        high = '' if self.maximum is None else f'{self.maximum:g}'
+        text = f'{low}{self.minimum:g}, {high}]' if high else f'{low}{self.minimum:g}, inf)'
+        return text + (f' {self.unit}' if self.unit else '')
+
+    def check(self, value):
+        """Validate one value of this parameter.
+
+        :param value: the value (string, number, or sequence for arrays).
+        :returns: the value normalised (float, int, str or tuple).
+        :raises InvalidInputError: with the parameter name, the value and what is allowed.
+        """
+        if self.value_type == 'string':
+            if not isinstance(value, str):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be a string, got {value!r}')
+            if self.choices and value not in self.choices:
+                raise InvalidInputError(
+                    f'parameter {self.name} = {value!r} is not allowed; use one of '
+                    f'{self.allowed()}')
+            return value
+        if self.value_type in ('integer', 'double'):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be a number, got {value!r}')
+            if self.value_type == 'integer':
+                if float(value) != int(value):
+                    raise InvalidInputError(
+                        f'parameter {self.name} must be an integer, got {value!r}')
+                value = int(value)
+            else:
+                value = float(value)
+            self._check_range(value, self.name)
+            return value
+        if self.value_type == 'string_array':
+            if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be a list of strings, got {value!r}')
+            names = tuple(value)
+            duplicates = sorted({n for n in names if names.count(n) > 1})
+            if duplicates:
+                raise InvalidInputError(
+                    f'parameter {self.name} names {", ".join(duplicates)} more than once')
+            if any(not n for n in names):
+                raise InvalidInputError(f'parameter {self.name} contains an empty name')
+            return names
+        if self.value_type == 'double_array':
+            try:
+                values = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be a list of numbers, got {value!r}') from None
+            for i, v in enumerate(values):
+                self._check_range(v, f'{self.name}[{i}]')
+            return values
+        raise InvalidInputError(f'parameter {self.name} has unknown type {self.value_type}')
+
+    def _check_range(self, value, label):
+        if not math.isfinite(value):
+            raise InvalidInputError(f'parameter {label} = {value} must be finite')
+        too_low = self.minimum is not None and (
+            value <= self.minimum if self.open_minimum else value < self.minimum)
+        too_high = self.maximum is not None and value > self.maximum
+        if too_low or too_high:
+            raise InvalidInputError(
+                f'parameter {label} = {value:g} is out of range; allowed: {self.allowed()}')
+
+
+def _spec(*args, **kwargs):
+    return ParameterSpec(*args, **kwargs)
+
+
+#: Every parameter, in declaration order. DESIGN.md section 5 plus three server ones
+#: (``initial_state``, ``replace_margin``, ``publish_markers``).
+PARAMETERS = (
+    _spec('robot', 'string', 'ur5',
+          'example-robot-data robot name (ur5, panda, ...); ignored when urdf_path is set',
+          live=False),
+    _spec('urdf_path', 'string', '',
+          'URDF file to load instead of robot; empty: use robot', live=False),
+    _spec('base_frame', 'string', '',
+          'frame of every pose (header.frame_id must be empty or this); empty: the model root',
+          live=False),
+    _spec('tip_frame', 'string', '',
+          'TCP frame planned for; empty: the model default tool frame', live=False),
+    _spec('joint_names', 'string_array', (),
+          'planned joints in message order; empty: every planned joint of the model',
+          live=False),
+    _spec('home_position', 'double_array', (),
+          'joint positions of go_home, one per planned joint; empty: the model home',
+          live=True, unit='rad'),
+    _spec('sampling_rate', 'integer', 250,
+          'setpoint rate of joint_trajectory and sample rate of planned_trajectory',
+          live=False, minimum=1, maximum=1000, unit='Hz'),
+    _spec('ptp.profile', 'string', 'trapezoid',
+          'PTP velocity profile', live=True, choices=PTP_PROFILES),
+    _spec('ptp.sync', 'string', 'sync',
+          'PTP axis synchronisation: async (each axis its fastest), sync (same end time), '
+          'full (same phase times)', live=True, choices=PTP_SYNC_MODES),
+    _spec('ptp.velocity_scaling', 'double', 1.0,
+          'fraction of each joint velocity limit used by PTP', live=True,
+          minimum=0.0, maximum=1.0, open_minimum=True),
+    _spec('ptp.acceleration_scaling', 'double', 1.0,
+          'fraction of each joint acceleration limit used by PTP', live=True,
+          minimum=0.0, maximum=1.0, open_minimum=True),
+    _spec('joint_limits.max_acceleration', 'double_array', (),
+          'acceleration limit per planned joint (URDF has none); empty: from config/robots.yaml',
+          live=False, minimum=0.0, open_minimum=True, unit='rad/s^2'),
+    _spec('cartesian.max_velocity', 'double', 0.25,
+          'TCP path speed limit of LIN, CIRC and splines', live=True,
+          minimum=0.0, maximum=10.0, open_minimum=True, unit='m/s'),
+    _spec('cartesian.max_acceleration', 'double', 1.0,
+          'TCP path acceleration limit', live=True,
+          minimum=0.0, maximum=100.0, open_minimum=True, unit='m/s^2'),
+    _spec('cartesian.max_angular_velocity', 'double', 1.0,
+          'TCP rotation speed limit', live=True,
+          minimum=0.0, maximum=20.0, open_minimum=True, unit='rad/s'),
+    _spec('cartesian.max_angular_acceleration', 'double', 2.0,
+          'TCP rotation acceleration limit', live=True,
+          minimum=0.0, maximum=200.0, open_minimum=True, unit='rad/s^2'),
+    _spec('cartesian.profile', 'string', 'trapezoid',
+          'profile of the path parameter of CP motions', live=True, choices=CARTESIAN_PROFILES),
+    _spec('cartesian.orientation', 'string', 'slerp',
+          'orientation interpolation: slerp (rotation about one axis, default) or euler '
+          "(the lecture's linear Euler angles)", live=True, choices=ORIENTATION_MODES),
+    _spec('spline.kind', 'string', 'hermite',
+          'spline of ~/spline: cubic hermite or chained cubic bezier', live=True,
+          choices=SPLINE_KINDS),
+    _spec('spline.tau', 'double', 1.0,
+          'tangent length factor of the spline supporting points', live=True,
+          minimum=0.0, maximum=5.0, open_minimum=True),
+    _spec('ik.max_iterations', 'integer', 200,
+          'damped least squares iterations per IK attempt', live=True,
+          minimum=1, maximum=10000),
+    _spec('ik.tolerance', 'double', 1e-6,
+          'IK residual (norm of the SE3 log error) counted as solved', live=True,
+          minimum=0.0, maximum=1e-2, open_minimum=True),
+    _spec('ik.damping', 'double', 1e-6,
+          'damping of the least squares step', live=True, minimum=0.0, maximum=1.0),
+    _spec('ik.restarts', 'integer', 8,
+          'random restarts when IK from the seed fails (ptp_pose, CP goal)', live=True,
+          minimum=0, maximum=1000),
+    _spec('on_new_request', 'string', 'queue',
+          'request while moving: queue (after the planned ones), replace (controlled stop, '
+          'then the new motion) or reject', live=True, choices=ON_NEW_REQUEST_MODES),
+    _spec('initial_state', 'string', 'wait',
+          'before the first joint_states: wait (reject requests) or home (plan from '
+          'home_position)', live=False, choices=INITIAL_STATE_MODES),
+    _spec('replace_margin', 'double', 0.1,
+          'replace: time between the request and the start of the stop ramp (grows when '
+          'planning takes longer)', live=True, minimum=0.0, maximum=5.0, open_minimum=True,
+          unit='s'),
+)
+
+SPECS = {spec.name: spec for spec in PARAMETERS}
+LIVE_PARAMETERS = tuple(spec.name for spec in PARAMETERS if spec.live)
+
+
+def _check_fields(obj, prefix):
+    for f in fields(obj):
+        spec = SPECS[prefix + f.name]
+        object.__setattr__(obj, f.name, spec.check(getattr(obj, f.name)))
+
+
+@dataclass(frozen=True)
+class PtpSettings:
+    """PTP settings (``ptp.*``)."""
+
+    profile: str = SPECS['ptp.profile'].default
+    sync: str = SPECS['ptp.sync'].default
+    velocity_scaling: float = SPECS['ptp.velocity_scaling'].default
+    acceleration_scaling: float = SPECS['ptp.acceleration_scaling'].default
+
+    def __post_init__(self):
+        _check_fields(self, 'ptp.')
+
+
+@dataclass(frozen=True)
+class CartesianSettings:
+    """CP settings (``cartesian.*``): TCP limits, profile and orientation mode."""
+
+    max_velocity: float = SPECS['cartesian.max_velocity'].default
+    max_acceleration: float = SPECS['cartesian.max_acceleration'].default
+    max_angular_velocity: float = SPECS['cartesian.max_angular_velocity'].default
+    max_angular_acceleration: float = SPECS['cartesian.max_angular_acceleration'].default
+    profile: str = SPECS['cartesian.profile'].default
+    orientation: str = SPECS['cartesian.orientation'].default
+
+    def __post_init__(self):
+        _check_fields(self, 'cartesian.')
+
+
+@dataclass(frozen=True)
+class SplineSettings:
+    """Spline settings (``spline.*``)."""
+
+    kind: str = SPECS['spline.kind'].default
+    tau: float = SPECS['spline.tau'].default
+
+    def __post_init__(self):
+        _check_fields(self, 'spline.')
+
+
+@dataclass(frozen=True)
+class IkSettings:
+    """Inverse kinematics settings (``ik.*``)."""
+
+    max_iterations: int = SPECS['ik.max_iterations'].default
+    tolerance: float = SPECS['ik.tolerance'].default
+    damping: float = SPECS['ik.damping'].default
+    restarts: int = SPECS['ik.restarts'].default
+
+    def __post_init__(self):
+        _check_fields(self, 'ik.')
+
+
+_GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
+           'ik': IkSettings}
+_TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
+        'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin'}
+_RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration'}
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Every parameter of the trajectory server, validated on construction.
+
+    Build one from ROS-style flat names with :meth:`from_flat`, change some with
+    :meth:`with_changes` (the live ``ros2 param set`` path), get them back with
+    :meth:`to_flat`. Checks that need the robot (lengths per joint, home inside the limits)
+    are in :meth:`check_against_model`.
+
+    :raises InvalidInputError: naming the parameter, the value and the allowed range/values.
+    """
+
+    robot: str = SPECS['robot'].default
+    urdf_path: str = SPECS['urdf_path'].default
+    base_frame: str = SPECS['base_frame'].default
+    tip_frame: str = SPECS['tip_frame'].default
+    joint_names: tuple = ()
+    home_position: tuple = ()
+    sampling_rate: int = SPECS['sampling_rate'].default
+    ptp: PtpSettings = field(default_factory=PtpSettings)
+    joint_max_acceleration: tuple = ()
+    cartesian: CartesianSettings = field(default_factory=CartesianSettings)
+    spline: SplineSettings = field(default_factory=SplineSettings)
+    ik: IkSettings = field(default_factory=IkSettings)
+    on_new_request: str = SPECS['on_new_request'].default
+    initial_state: str = SPECS['initial_state'].default
+    replace_margin: float = SPECS['replace_margin'].default
+
+    def __post_init__(self):
+        for name in _TOP:
+            object.__setattr__(self, name, SPECS[name].check(getattr(self, name)))
+        object.__setattr__(
+            self, 'joint_max_acceleration',
+            SPECS['joint_limits.max_acceleration'].check(self.joint_max_acceleration))
+        for group, cls in _GROUPS.items():
+            if not isinstance(getattr(self, group), cls):
+                raise InvalidInputError(f'{group} must be a {cls.__name__}')
+        if not self.robot and not self.urdf_path:
+            raise InvalidInputError('set parameter robot (e.g. ur5) or urdf_path')
+        if self.joint_names:
+            for name, values in (('home_position', self.home_position),
+                                 ('joint_limits.max_acceleration',
+                                  self.joint_max_acceleration)):
+                if values and len(values) != len(self.joint_names):
+                    raise InvalidInputError(
+                        f'parameter {name} has {len(values)} values but joint_names names '
+                        f'{len(self.joint_names)} joints; give one value per joint')
+
+    @property
+    def sampling_period(self):
+        """Seconds between two setpoints, ``1 / sampling_rate``."""
+        return 1.0 / self.sampling_rate
+
+    @classmethod
+    def from_flat(cls, values):
+        """Build settings from ROS parameter names, e.g. ``{'ptp.sync': 'full'}``.
+
+        Missing names keep their defaults; ``None`` counts as missing.
+
+        :param values: mapping of parameter name to value.
+        :returns: a new :class:`PlannerSettings`.
+        :raises InvalidInputError: on an unknown name or an invalid value.
+        """
+        return cls().with_changes(values)
+
+    def with_changes(self, values):
+        """Return a copy with some parameters changed (ROS names), validated.
+
+        :param values: mapping of parameter name to new value.
+        :returns: a new :class:`PlannerSettings`.
+        :raises InvalidInputError: on an unknown name or an invalid value.
+        """
+        top = {}
+        groups = {}
+        for name, value in values.items():
+            if value is None:
+                continue
+            if name not in SPECS:
+                raise InvalidInputError(
+                    f'unknown parameter {name!r}; known: {", ".join(sorted(SPECS))}')
+            value = SPECS[name].check(value)
+            if name in _RENAMED:
+                top[_RENAMED[name]] = value
+            elif '.' in name:
+                group, key = name.split('.', 1)
+                groups.setdefault(group, {})[key] = value
+            else:
+                top[name] = value
+        for group, changes in groups.items():
+            top[group] = replace(getattr(self, group), **changes)
+        return replace(self, **top)
+
+    def to_flat(self):
+        """Return every parameter by its ROS name.
+
+        :returns: dict of name to value (tuples for arrays).
+        """
+        out = {}
+        for spec in PARAMETERS:
+            if spec.name in _RENAMED:
+                out[spec.name] = getattr(self, _RENAMED[spec.name])
+            elif '.' in spec.name:
+                group, key = spec.name.split('.', 1)
+                out[spec.name] = getattr(getattr(self, group), key)
+            else:
+                out[spec.name] = getattr(self, spec.name)
+        return out
+
+    def check_against_model(self, joint_names, lower, upper):
+        """Check the per-joint parameters against the robot's planned joints.
+
+        :param joint_names: the robot's planned joint names.
+        :param lower: lower position limits, rad.
+        :param upper: upper position limits, rad.
+        :raises InvalidInputError: wrong length, unknown joint name, home outside the limits.
+        """
+        n = len(joint_names)
+        if self.joint_names:
+            unknown = [j for j in self.joint_names if j not in joint_names]
+            missing = [j for j in joint_names if j not in self.joint_names]
+            if unknown or missing:
+                raise InvalidInputError(
+                    'parameter joint_names must name every planned joint once: '
+                    + (f'unknown {", ".join(unknown)}; ' if unknown else '')
+                    + (f'missing {", ".join(missing)}; ' if missing else '')
+                    + f'the model has {", ".join(joint_names)}')
+        for name, values in (('home_position', self.home_position),
+                             ('joint_limits.max_acceleration', self.joint_max_acceleration)):
+            if values and len(values) != n:
+                raise InvalidInputError(
+                    f'parameter {name} has {len(values)} values but the robot has {n} planned '
+                    f'joints ({", ".join(joint_names)})')
+        if self.home_position:
+            home = np.asarray(self.home_position)
+            order = list(self.joint_names) if self.joint_names else list(joint_names)
+            for i, name in enumerate(order):
+                k = list(joint_names).index(name)
+                if not lower[k] <= home[i] <= upper[k]:
+                    raise InvalidInputError(
+                        f'parameter home_position[{i}] = {home[i]:g} rad for joint {name} is '
+                        f'outside its limits [{lower[k]:g}, {upper[k]:g}] rad')
