@@ -8,11 +8,11 @@ trajectory_server:
   ros__parameters:
     robot: panda
     urdf_path: ''
-    base_frame: ''              # empty: the model root frame
-    tip_frame: ''               # empty: the model's tool frame
+    base_frame: ''              # empty: from config/robots.yaml (panda_link0)
+    tip_frame: ''               # empty: from config/robots.yaml (panda_hand_tcp)
     # joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
     #               panda_joint5, panda_joint6, panda_joint7]
-    # home_position: [0.0, -0.7854, 0.0, -2.3562, 0.0, 1.5708, 0.7854]      # rad
+    # home_position: [0.0, -0.7853982, 0.0, -2.3561945, 0.0, 1.5707963, 0.7853982]
     # joint_limits.max_acceleration: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2
     sampling_rate: 250          # Hz, 1..1000
     ptp:
@@ -31,10 +31,13 @@ trajectory_server:
       kind: hermite             # hermite | bezier
       tau: 1.0                  # (0, 5]
     ik:
-      max_iterations: 200
-      tolerance: 1.0e-06
-      damping: 1.0e-06
-      restarts: 8
+      max_iterations: 50
+      tolerance: 1.0e-10
+      damping: 1.0e-08
+      max_restarts: 40
+      position_tolerance: 1.0e-06     # m
+      orientation_tolerance: 1.0e-06  # rad
+      max_step: 1.0                   # rad
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s

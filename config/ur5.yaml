@@ -7,12 +7,12 @@ trajectory_server:
   ros__parameters:
     robot: ur5
     urdf_path: ''
-    base_frame: ''              # empty: the model root frame
-    tip_frame: ''               # empty: the model's tool frame
+    base_frame: ''              # empty: from config/robots.yaml (base_link)
+    tip_frame: ''               # empty: from config/robots.yaml (tool0)
     # joint_names: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
     #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
-    # home_position: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]            # rad
-    # joint_limits.max_acceleration: [8.0, 8.0, 8.0, 10.0, 10.0, 10.0]        # rad/s^2
+    # home_position: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
+    # joint_limits.max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]            # rad/s^2
     sampling_rate: 250          # Hz, 1..1000
     ptp:
       profile: trapezoid        # trapezoid | sine
@@ -30,10 +30,13 @@ trajectory_server:
       kind: hermite             # hermite | bezier
       tau: 1.0                  # (0, 5]
     ik:
-      max_iterations: 200
-      tolerance: 1.0e-06
-      damping: 1.0e-06
-      restarts: 8
+      max_iterations: 50
+      tolerance: 1.0e-10
+      damping: 1.0e-08
+      max_restarts: 40
+      position_tolerance: 1.0e-06     # m
+      orientation_tolerance: 1.0e-06  # rad
+      max_step: 1.0                   # rad
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s

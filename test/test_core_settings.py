@@ -99,7 +99,7 @@ def test_from_flat_and_to_flat_round_trip():
     values = {'robot': 'panda', 'ptp.sync': 'full', 'ptp.velocity_scaling': 0.5,
               'cartesian.orientation': 'euler', 'spline.kind': 'bezier', 'spline.tau': 1.3,
               'home_position': [0.0, 0.1, 0.2], 'joint_limits.max_acceleration': [1, 2, 3],
-              'ik.restarts': 3, 'on_new_request': 'replace', 'sampling_rate': 500}
+              'ik.max_restarts': 3, 'on_new_request': 'replace', 'sampling_rate': 500}
     s = PlannerSettings.from_flat(values)
     assert s.ptp.sync == 'full' and s.ptp.velocity_scaling == 0.5
     assert s.spline == s.spline.__class__(kind='bezier', tau=1.3)

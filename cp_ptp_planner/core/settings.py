@@ -151,8 +151,8 @@ PARAMETERS = (
     _spec('tip_frame', 'string', '',
           'TCP frame planned for; empty: the model default tool frame', live=False),
     _spec('joint_names', 'string_array', (),
-          'planned joints in message order; empty: every planned joint of the model',
-          live=False),
+          'planned joints (the others are locked); empty: every joint from base to tip. '
+          'home_position and joint_limits.max_acceleration follow this order', live=False),
     _spec('home_position', 'double_array', (),
           'joint positions of go_home, one per planned joint; empty: the model home',
           live=True, unit='rad'),
@@ -196,17 +196,27 @@ PARAMETERS = (
     _spec('spline.tau', 'double', 1.0,
           'tangent length factor of the spline supporting points', live=True,
           minimum=0.0, maximum=5.0, open_minimum=True),
-    _spec('ik.max_iterations', 'integer', 200,
-          'damped least squares iterations per IK attempt', live=True,
+    _spec('ik.max_iterations', 'integer', 50,
+          'IK iterations per attempt (from the seed, then per restart)', live=True,
           minimum=1, maximum=10000),
-    _spec('ik.tolerance', 'double', 1e-6,
-          'IK residual (norm of the SE3 log error) counted as solved', live=True,
+    _spec('ik.tolerance', 'double', 1e-10,
+          'IK stops iterating when the norm of the SE3 log error is below this', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True),
-    _spec('ik.damping', 'double', 1e-6,
-          'damping of the least squares step', live=True, minimum=0.0, maximum=1.0),
-    _spec('ik.restarts', 'integer', 8,
-          'random restarts when IK from the seed fails (ptp_pose, CP goal)', live=True,
+    _spec('ik.damping', 'double', 1e-8,
+          'smallest damping of the least squares step (grows when a step fails)', live=True,
+          minimum=0.0, maximum=1.0),
+    _spec('ik.max_restarts', 'integer', 40,
+          'random restarts when an IK attempt stalls (ptp_pose and CP goals)', live=True,
           minimum=0, maximum=1000),
+    _spec('ik.position_tolerance', 'double', 1e-6,
+          'IK success: TCP position within this', live=True,
+          minimum=0.0, maximum=1e-2, open_minimum=True, unit='m'),
+    _spec('ik.orientation_tolerance', 'double', 1e-6,
+          'IK success: TCP orientation within this angle', live=True,
+          minimum=0.0, maximum=1e-2, open_minimum=True, unit='rad'),
+    _spec('ik.max_step', 'double', 1.0,
+          'largest joint change in one IK iteration', live=True,
+          minimum=0.0, maximum=10.0, open_minimum=True, unit='rad'),
     _spec('on_new_request', 'string', 'queue',
           'request while moving: queue (after the planned ones), replace (controlled stop, '
           'then the new motion) or reject', live=True, choices=ON_NEW_REQUEST_MODES),
@@ -270,12 +280,15 @@ class SplineSettings:
 
 @dataclass(frozen=True)
 class IkSettings:
-    """Inverse kinematics settings (``ik.*``)."""
+    """Inverse kinematics settings (``ik.*``), the fields of ``kinematics.IKOptions``."""
 
     max_iterations: int = SPECS['ik.max_iterations'].default
     tolerance: float = SPECS['ik.tolerance'].default
     damping: float = SPECS['ik.damping'].default
-    restarts: int = SPECS['ik.restarts'].default
+    max_restarts: int = SPECS['ik.max_restarts'].default
+    position_tolerance: float = SPECS['ik.position_tolerance'].default
+    orientation_tolerance: float = SPECS['ik.orientation_tolerance'].default
+    max_step: float = SPECS['ik.max_step'].default
 
     def __post_init__(self):
         _check_fields(self, 'ik.')
