@@ -1,0 +1,737 @@
+"""Robot model, forward kinematics and inverse kinematics with Pinocchio.
+
+A :class:`RobotModel` is a Pinocchio model reduced to the planned joints (the joints that
+move the tip frame; grippers and fingers are locked), with the joint limits the planner
+needs:
+
+- position and velocity limits from the URDF;
+- acceleration limits from ``config/robots.yaml`` (URDFs carry none);
+- a default home configuration from the same file.
+
+Poses are always *the tip frame expressed in the base frame*, as ``pinocchio.SE3``, SI
+units (m, rad).
+
+Inverse kinematics is closed-loop IK on SE(3) (Pinocchio's CLIK scheme): the error is
+``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a damped
+least-squares (Levenberg-Marquardt) solve of the 6x6 system ``J J^T + lambda I``, the
+update ``pinocchio.integrate`` followed by a clamp into the joint position limits. When
+an attempt stalls (a joint pinned at a limit, a singular configuration, a local minimum),
+the solver restarts from seeded random configurations. Revolute joints whose range spans
+more than one turn get the solution's branch nearest the seed (no 2*pi flips).
+
+A ``RobotModel`` owns its Pinocchio ``Data``: it is cheap to query from one thread; use
+one instance per thread.
+"""
+
+from dataclasses import dataclass
+import math
+import os
+import pathlib
+import sys
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from cp_ptp_planner.core.errors import (
+    InvalidInputError, JointLimitError, RobotModelError)
+
+__all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robot_config']
+
+TWO_PI = 2.0 * math.pi
+
+# example-robot-data files of the supported robots: (package directory, subdirectory,
+# URDF file). Looked up here rather than through ``example_robot_data.load``, which maps
+# 'ur3' to the UR5 loader (and so to ur5_robot.urdf) in example-robot-data 5.0.
+_ERD_URDFS = {
+    'ur3': ('ur_description', 'urdf', 'ur3_robot.urdf'),
+    'ur5': ('ur_description', 'urdf', 'ur5_robot.urdf'),
+    'ur10': ('ur_description', 'urdf', 'ur10_robot.urdf'),
+    'panda': ('panda_description', 'urdf', 'panda.urdf'),
+    'xarm7': ('xarm_description', 'urdf', 'xarm7.urdf'),
+    'z1': ('z1_description', 'urdf', 'z1.urdf'),
+}
+
+#: Names accepted by :meth:`RobotModel.load`.
+SUPPORTED_ROBOTS = tuple(sorted(_ERD_URDFS))
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """Settings of :meth:`RobotModel.ik`.
+
+    :param max_iterations: iterations per attempt (the first attempt from the seed, then
+        each restart).
+    :param tolerance: stop iterating when the norm of the SE(3) error ``log6`` is below
+        this (m and rad mixed, as a 6-vector).
+    :param damping: smallest damping ``lambda`` of the least-squares step; it grows
+        (Levenberg-Marquardt) when a step does not reduce the error.
+    :param max_restarts: restarts from seeded random configurations when an attempt
+        stalls; ``0`` only tries the seed.
+    :param seed_rng: seed of the random restarts (the same call gives the same answer).
+    :param position_tolerance: success needs the tip position within this (m).
+    :param orientation_tolerance: success needs the tip orientation within this angle
+        (rad).
+    :param max_step: largest change of any joint in one iteration (rad or m); larger steps
+        are scaled down.
+    """
+
+    max_iterations: int = 50
+    tolerance: float = 1e-10
+    damping: float = 1e-8
+    max_restarts: int = 40
+    seed_rng: int = 0
+    position_tolerance: float = 1e-6
+    orientation_tolerance: float = 1e-6
+    max_step: float = 1.0
+
+    def __post_init__(self):
+        for name in ('max_iterations', 'max_restarts', 'seed_rng'):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be an integer, got {value!r}')
+        if self.max_iterations < 1:
+            raise InvalidInputError(
+                f'IKOptions.max_iterations must be at least 1, got {self.max_iterations}')
+        if self.max_restarts < 0:
+            raise InvalidInputError(
+                f'IKOptions.max_restarts must be 0 or more, got {self.max_restarts}')
+        for name in ('tolerance', 'position_tolerance', 'orientation_tolerance',
+                     'max_step'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be a positive finite number, got {value!r}')
+        if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
+                and self.damping >= 0):
+            raise InvalidInputError(
+                f'IKOptions.damping must be a finite number >= 0, got {self.damping!r}')
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of :meth:`RobotModel.ik` (it never raises for an unreachable pose).
+
+    :ivar success: the tip reaches the pose within the position and orientation
+        tolerances with ``q`` inside the joint limits.
+    :ivar q: the solution (on failure: the best configuration found), ``(n,)``.
+    :ivar iterations: iterations used over all attempts.
+    :ivar residual: norm of the remaining SE(3) error ``log6`` at ``q``.
+    :ivar reason: ``'converged'`` or, on failure, why, in words.
+    :ivar position_error: distance of the tip from the target position (m).
+    :ivar orientation_error: rotation angle between tip and target orientation (rad).
+    :ivar restarts: random restarts used.
+    """
+
+    success: bool
+    q: np.ndarray
+    iterations: int
+    residual: float
+    reason: str
+    position_error: float = math.inf
+    orientation_error: float = math.inf
+    restarts: int = 0
+
+
+def _config_candidates():
+    here = pathlib.Path(__file__).resolve()
+    yield here.parents[2] / 'config' / 'robots.yaml'
+    yield pathlib.Path(sys.prefix) / 'share' / 'cp_ptp_planner' / 'config' / 'robots.yaml'
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        yield pathlib.Path(get_package_share_directory('cp_ptp_planner')) / 'config' / \
+            'robots.yaml'
+    except Exception:  # noqa: B902 - ament_index missing or package not registered
+        return
+
+
+def load_robot_config(path=None):
+    """Read ``robots.yaml``: per-robot frames, acceleration limits and home positions.
+
+    :param path: the file; default: ``<repo>/config/robots.yaml`` in a source checkout,
+        else ``<sys.prefix>/share/cp_ptp_planner/config/robots.yaml``, else the package
+        share directory found through ament_index.
+    :returns: the parsed dictionary (keys ``default_max_acceleration`` and ``robots``).
+    :raises RobotModelError: when no file is found or it cannot be parsed.
+    """
+    candidates = [pathlib.Path(path)] if path is not None else list(_config_candidates())
+    for candidate in candidates:
+        if candidate.is_file():
+            try:
+                with open(candidate, encoding='utf-8') as stream:
+                    data = yaml.safe_load(stream)
+            except (OSError, yaml.YAMLError) as exc:
+                raise RobotModelError(f'cannot read robot config {candidate}: {exc}') from exc
+            if not isinstance(data, dict) or 'robots' not in data:
+                raise RobotModelError(
+                    f'robot config {candidate} has no top-level "robots" mapping')
+            return data
+    raise RobotModelError(
+        'robot config robots.yaml not found; looked in: '
+        + ', '.join(str(c) for c in candidates))
+
+
+def _erd_urdf_path(name):
+    import example_robot_data
+    package, subdir, filename = _ERD_URDFS[name]
+    relative = os.path.join(package, subdir, filename)
+    try:
+        root = example_robot_data.getModelPath(relative)
+    except OSError as exc:
+        raise RobotModelError(
+            f'example-robot-data has no file {relative} for robot {name!r}: {exc}') from exc
+    return os.path.normpath(os.path.join(root, relative))
+
+
+def _find_frame(model, name, role):
+    """Return the id of frame ``name``, preferring a BODY (link) frame."""
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+        raise RobotModelError(
+            f'{role} frame {name!r} is not in the model; links are: ' + ', '.join(links))
+    for i in matches:
+        if model.frames[i].type == pin.FrameType.BODY:
+            return i
+    return matches[0]
+
+
+def _support(model, joint_id):
+    """Joint ids from the root to ``joint_id`` (without the universe)."""
+    chain = []
+    while joint_id > 0:
+        chain.append(joint_id)
+        joint_id = model.parents[joint_id]
+    return chain[::-1]
+
+
+def _default_tip(model):
+    """Deepest link: the BODY frame with the longest joint chain, last one on a tie."""
+    best, best_depth = None, -1
+    for i, frame in enumerate(model.frames):
+        if frame.type != pin.FrameType.BODY:
+            continue
+        depth = len(_support(model, frame.parentJoint))
+        if depth >= best_depth:
+            best, best_depth = i, depth
+    return model.frames[best].name
+
+
+def _default_base(model):
+    """First link fixed to the universe below the URDF's root (e.g. not ``world``)."""
+    bodies = [f for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == 0]
+    if not bodies:
+        return 'universe'
+    names = [f.name for f in bodies]
+    if len(names) > 1 and names[0] == 'world':
+        return names[1]
+    return names[0]
+
+
+class RobotModel:
+    """A serial arm: planned joints, limits, forward and inverse kinematics.
+
+    Build it with :meth:`load` (an example-robot-data name) or :meth:`from_urdf`.
+
+    :ivar name: robot name (``'ur5'``, or the URDF file stem).
+    :ivar urdf_path: absolute path of the URDF file.
+    :ivar base_frame: frame poses are expressed in.
+    :ivar tip_frame: frame whose pose :meth:`fk` returns and :meth:`ik` solves for.
+    :ivar joint_names: planned joints, in kinematic-chain order.
+    :ivar lower: position lower limits, ``(n,)``, rad or m.
+    :ivar upper: position upper limits, ``(n,)``.
+    :ivar max_velocity: ``(n,)``, rad/s or m/s, from the URDF.
+    :ivar max_acceleration: ``(n,)``, rad/s^2 or m/s^2, from ``robots.yaml``.
+    :ivar home: default home configuration, ``(n,)``.
+    :ivar locked_joints: joints of the URDF that are not planned, with the position they
+        are locked at.
+    """
+
+    def __init__(self, *, name, urdf_path, full_model, tip_frame, base_frame, joint_names,
+                 max_acceleration, home, locked_positions=None):
+        # Not meant to be called directly: use RobotModel.load or RobotModel.from_urdf.
+        self.name = name
+        self.urdf_path = urdf_path
+        tip_id_full = _find_frame(full_model, tip_frame, 'tip')
+        base_id_full = _find_frame(full_model, base_frame, 'base')
+        chain = _support(full_model, full_model.frames[tip_id_full].parentJoint)
+        chain_names = [full_model.names[j] for j in chain]
+        if not chain:
+            raise RobotModelError(
+                f'tip frame {tip_frame!r} is fixed to the world: no joint moves it')
+        if full_model.frames[base_id_full].parentJoint != 0:
+            raise RobotModelError(
+                f'base frame {base_frame!r} moves with joint '
+                f'{full_model.names[full_model.frames[base_id_full].parentJoint]!r}; '
+                'choose a link fixed to the world, e.g. ' + _default_base(full_model))
+        if joint_names is None:
+            planned = chain_names
+        else:
+            joint_names = [str(j) for j in joint_names]
+            unknown = [j for j in joint_names if j not in chain_names]
+            if unknown:
+                raise RobotModelError(
+                    f'joint(s) {unknown} do not move tip frame {tip_frame!r}; the joints '
+                    f'from base to tip are: {chain_names}')
+            if len(set(joint_names)) != len(joint_names):
+                raise RobotModelError(f'joint_names has duplicates: {joint_names}')
+            planned = [j for j in chain_names if j in joint_names]
+        for j in planned:
+            jm = full_model.joints[full_model.getJointId(j)]
+            if jm.nq != 1 or jm.nv != 1:
+                raise RobotModelError(
+                    f'joint {j!r} ({jm.shortname()}) has {jm.nq} position coordinates; '
+                    'only 1-DoF revolute and prismatic joints can be planned '
+                    '(a continuous joint needs finite limits: make it revolute)')
+        # Lock every other joint at its reference position (neutral, clamped into limits).
+        reference = pin.neutral(full_model)
+        reference = np.clip(reference, full_model.lowerPositionLimit,
+                            full_model.upperPositionLimit)
+        locked_positions = dict(locked_positions or {})
+        lock_ids = []
+        self.locked_joints = {}
+        for jid in range(1, full_model.njoints):
+            jname = full_model.names[jid]
+            if jname in planned:
+                continue
+            jm = full_model.joints[jid]
+            if jname in locked_positions and jm.nq == 1:
+                reference[jm.idx_q] = float(locked_positions[jname])
+            lock_ids.append(jid)
+            self.locked_joints[jname] = reference[jm.idx_q:jm.idx_q + jm.nq].copy()
+        if lock_ids:
+            model = pin.buildReducedModel(full_model, lock_ids, reference)
+        else:
+            model = full_model
+        self.model = model
+        self.data = model.createData()
+        self.joint_names = [model.names[j] for j in range(1, model.njoints)]
+        if self.joint_names != planned:
+            raise RobotModelError(
+                f'reduced model joints {self.joint_names} differ from planned {planned}')
+        self.n_joints = model.nq
+        self.tip_frame = tip_frame
+        self.base_frame = base_frame
+        self._tip_id = _find_frame(model, tip_frame, 'tip')
+        self._base_id = _find_frame(model, base_frame, 'base')
+        self.lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(model.upperPositionLimit, dtype=float)
+        self.max_velocity = np.array(model.velocityLimit, dtype=float)
+        for i, jn in enumerate(self.joint_names):
+            if not (np.isfinite(self.lower[i]) and np.isfinite(self.upper[i])
+                    and self.lower[i] < self.upper[i]):
+                raise RobotModelError(
+                    f'joint {jn!r} has no usable position limits in the URDF '
+                    f'([{self.lower[i]}, {self.upper[i]}]); give it <limit lower upper>')
+            if not (np.isfinite(self.max_velocity[i]) and self.max_velocity[i] > 0):
+                raise RobotModelError(
+                    f'joint {jn!r} has no positive velocity limit in the URDF '
+                    f'({self.max_velocity[i]}); give it <limit velocity=...>')
+        self.max_acceleration = self._per_joint(max_acceleration, 'max_acceleration')
+        if np.any(~np.isfinite(self.max_acceleration)) or np.any(self.max_acceleration <= 0):
+            raise RobotModelError(
+                f'max_acceleration must be positive and finite, got {self.max_acceleration}')
+        if home is None:
+            home = 0.5 * (self.lower + self.upper)
+        self.home = self._per_joint(home, 'home')
+        self.check_limits(self.home)
+        # Joint kinds: revolute joints can be shifted by 2*pi without moving the tip.
+        self._revolute = np.array(
+            [model.joints[j].shortname().startswith('JointModelR')
+             for j in range(1, model.njoints)])
+        # Base frame: fixed to the universe, so a constant transform.
+        data = self.data
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        self._oMb = pin.SE3(data.oMf[self._base_id])
+        self._bMo = self._oMb.inverse()
+        self._base_is_world = self._oMb.isIdentity(1e-12)
+        self._bRo = self._bMo.rotation.copy()
+        # Reach bound for a fast 'out of reach' answer (revolute chains only): distance
+        # from the first joint's origin to the tip is at most the sum of the link offsets.
+        if np.all(self._revolute):
+            self._reach_origin = data.oMi[1].translation.copy()
+            self._reach = float(
+                sum(np.linalg.norm(model.jointPlacements[j].translation)
+                    for j in range(2, model.njoints))
+                + np.linalg.norm(model.frames[self._tip_id].placement.translation))
+        else:
+            self._reach_origin, self._reach = None, math.inf
+        self._eye6 = np.eye(6)
+
+    def _per_joint(self, value, what):
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(self.n_joints, float(arr))
+        if arr.shape != (self.n_joints,):
+            raise RobotModelError(
+                f'{what} needs one value per planned joint {self.joint_names} '
+                f'({self.n_joints}), got {arr.shape[0] if arr.ndim == 1 else arr.shape}')
+        return arr.copy()
+
+    # ----------------------------------------------------------------- construction
+
+    @classmethod
+    def load(cls, name, *, tip_frame=None, base_frame=None, joint_names=None,
+             config_path=None):
+        """Load a robot of example-robot-data with the limits of ``robots.yaml``.
+
+        :param name: one of :data:`SUPPORTED_ROBOTS` (``ur3``, ``ur5``, ``ur10``,
+            ``panda``, ``xarm7``, ``z1``).
+        :param tip_frame: default from ``robots.yaml`` (``tool0``, ``panda_hand_tcp``, ...).
+        :param base_frame: default from ``robots.yaml`` (``base_link``, ``panda_link0``,
+            ...).
+        :param joint_names: planned joints; default: every joint from base to tip.
+        :param config_path: another ``robots.yaml``.
+        :returns: the model.
+        :raises RobotModelError: unknown name (the message lists the valid ones), missing
+            files, unknown frames or joints.
+        """
+        key = str(name).strip().lower()
+        config = load_robot_config(config_path)
+        entry = (config.get('robots') or {}).get(key)
+        if key not in _ERD_URDFS or entry is None:
+            raise RobotModelError(
+                f'unknown robot {name!r}; valid names are: {", ".join(SUPPORTED_ROBOTS)} '
+                '(or use RobotModel.from_urdf(path) for another URDF)')
+        path = _erd_urdf_path(key)
+        full_model = cls._parse_urdf(path)
+        tip = tip_frame or entry['tip_frame']
+        base = base_frame or entry['base_frame']
+        yaml_joints = list(entry['joints'])
+        accel = dict(zip(yaml_joints, entry['max_acceleration']))
+        home = dict(zip(yaml_joints, entry['home']))
+        robot = cls(name=key, urdf_path=path, full_model=full_model, tip_frame=tip,
+                    base_frame=base, joint_names=joint_names,
+                    max_acceleration=float(config.get('default_max_acceleration', 5.0)),
+                    home=None, locked_positions=entry.get('locked_positions'))
+        default_accel = float(config.get('default_max_acceleration', 5.0))
+        robot.max_acceleration = np.array(
+            [float(accel.get(j, default_accel)) for j in robot.joint_names])
+        mid = 0.5 * (robot.lower + robot.upper)
+        robot.home = np.array(
+            [float(home.get(j, mid[i])) for i, j in enumerate(robot.joint_names)])
+        robot.check_limits(robot.home)
+        return robot
+
+    @classmethod
+    def from_urdf(cls, path, *, tip_frame=None, base_frame=None, joint_names=None,
+                  max_acceleration=None, home=None, config_path=None):
+        """Load a robot from a URDF file.
+
+        :param path: the URDF file.
+        :param tip_frame: default: the deepest link of the kinematic tree.
+        :param base_frame: default: the first link fixed to the world (``world`` skipped).
+        :param joint_names: planned joints; default: every joint from base to tip.
+        :param max_acceleration: scalar or ``(n,)`` (rad/s^2); default
+            ``default_max_acceleration`` of ``robots.yaml`` (5 rad/s^2) for every joint.
+        :param home: ``(n,)``; default: the middle of each joint's range.
+        :param config_path: another ``robots.yaml`` (for the default acceleration).
+        :returns: the model.
+        :raises RobotModelError: missing or malformed file, unknown frames or joints.
+        """
+        path = os.path.abspath(os.fspath(path))
+        full_model = cls._parse_urdf(path)
+        if max_acceleration is None:
+            try:
+                max_acceleration = float(
+                    load_robot_config(config_path).get('default_max_acceleration', 5.0))
+            except RobotModelError:
+                max_acceleration = 5.0
+        return cls(name=pathlib.Path(path).stem, urdf_path=path, full_model=full_model,
+                   tip_frame=tip_frame or _default_tip(full_model),
+                   base_frame=base_frame or _default_base(full_model),
+                   joint_names=joint_names, max_acceleration=max_acceleration, home=home)
+
+    @staticmethod
+    def _parse_urdf(path):
+        if not os.path.isfile(path):
+            raise RobotModelError(f'URDF file {path!r} does not exist or is not a file')
+        try:
+            return pin.buildModelFromUrdf(path)
+        except (RuntimeError, ValueError) as exc:
+            raise RobotModelError(f'cannot parse URDF {path!r}: {exc}') from exc
+
+    def __repr__(self):
+        return (f'RobotModel({self.name!r}, base={self.base_frame!r}, '
+                f'tip={self.tip_frame!r}, joints={self.joint_names})')
+
+    # ----------------------------------------------------------------- checks
+
+    def _as_q(self, q, what='q'):
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.n_joints,):
+            raise InvalidInputError(
+                f'{what} must have {self.n_joints} values (joints {self.joint_names}), '
+                f'got shape {arr.shape}')
+        if not np.all(np.isfinite(arr)):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(arr))]
+            raise InvalidInputError(f'{what} is not finite for joint(s) {bad}: {arr}')
+        return arr
+
+    def within_limits(self, q, tol=0.0):
+        """Tell whether ``q`` is inside the position limits (widened by ``tol``).
+
+        :param q: ``(n,)`` configuration.
+        :param tol: allowed excess (rad or m).
+        :returns: ``True`` when every joint is within ``[lower - tol, upper + tol]``.
+        """
+        arr = self._as_q(q)
+        return bool(np.all(arr >= self.lower - tol) and np.all(arr <= self.upper + tol))
+
+    def check_limits(self, q, tol=0.0):
+        """Raise when ``q`` leaves the joint position limits.
+
+        :param q: ``(n,)`` configuration.
+        :param tol: allowed excess (rad or m).
+        :raises JointLimitError: naming the first offending joint and its limit.
+        :raises InvalidInputError: wrong length or not finite.
+        """
+        arr = self._as_q(q)
+        for i, value in enumerate(arr):
+            if value < self.lower[i] - tol or value > self.upper[i] + tol:
+                side, limit = (('lower', self.lower[i]) if value < self.lower[i] - tol
+                               else ('upper', self.upper[i]))
+                raise JointLimitError(
+                    f'joint {self.joint_names[i]!r} (index {i}) at {value:.6g} is beyond '
+                    f'its {side} limit {limit:.6g}; allowed range is '
+                    f'[{self.lower[i]:.6g}, {self.upper[i]:.6g}]')
+
+    # ----------------------------------------------------------------- kinematics
+
+    def fk(self, q):
+        """Pose of the tip frame in the base frame.
+
+        :param q: ``(n,)`` configuration.
+        :returns: a ``pinocchio.SE3`` (a copy, safe to keep).
+        """
+        q = self._as_q(q)
+        pin.forwardKinematics(self.model, self.data, q)
+        oMf = pin.updateFramePlacement(self.model, self.data, self._tip_id)
+        if self._base_is_world:
+            return pin.SE3(oMf)
+        return self._bMo * oMf
+
+    def fk_batch(self, Q):
+        """Tip poses of many configurations.
+
+        :param Q: ``(N, n)`` configurations.
+        :returns: ``(positions (N, 3), rotations (N, 3, 3))`` in the base frame.
+        """
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.n_joints:
+            raise InvalidInputError(
+                f'Q must be (N, {self.n_joints}) (joints {self.joint_names}), '
+                f'got shape {Q.shape}')
+        if not np.all(np.isfinite(Q)):
+            raise InvalidInputError('Q contains NaN or Inf')
+        positions = np.empty((len(Q), 3))
+        rotations = np.empty((len(Q), 3, 3))
+        model, data, fid = self.model, self.data, self._tip_id
+        for k, q in enumerate(Q):
+            pin.forwardKinematics(model, data, q)
+            oMf = pin.updateFramePlacement(model, data, fid)
+            positions[k] = oMf.translation
+            rotations[k] = oMf.rotation
+        if not self._base_is_world:
+            R, p = self._bMo.rotation, self._bMo.translation
+            positions = positions @ R.T + p
+            rotations = np.einsum('ij,njk->nik', R, rotations)
+        return positions, rotations
+
+    def jacobian(self, q):
+        """Geometric Jacobian of the tip.
+
+        Frame: ``LOCAL_WORLD_ALIGNED`` at the tip, with axes of the base frame: rows 0-2
+        map joint rates to the linear velocity of the tip origin, rows 3-5 to the angular
+        velocity, both expressed in the base frame.
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``(6, n)`` array.
+        """
+        q = self._as_q(q)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self._tip_id)
+        J = pin.getFrameJacobian(self.model, self.data, self._tip_id,
+                                 pin.LOCAL_WORLD_ALIGNED)
+        if not self._base_is_world:
+            J = np.vstack((self._bRo @ J[:3], self._bRo @ J[3:]))
+        return np.array(J)
+
+    def manipulability(self, q):
+        """Yoshikawa's manipulability ``sqrt(det(J J^T))`` (0 at a singularity).
+
+        :param q: ``(n,)`` configuration.
+        :returns: a float >= 0 (for fewer than 6 joints: ``sqrt(det(J^T J))``).
+        """
+        J = self.jacobian(q)
+        M = J @ J.T if self.n_joints >= 6 else J.T @ J
+        return float(math.sqrt(max(np.linalg.det(M), 0.0)))
+
+    # ----------------------------------------------------------------- inverse kinematics
+
+    def _target_in_world(self, pose):
+        if isinstance(pose, pin.SE3):
+            R, p = pose.rotation, pose.translation
+        else:
+            arr = np.asarray(pose, dtype=float)
+            if arr.shape != (4, 4):
+                raise InvalidInputError(
+                    f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
+            R, p = arr[:3, :3], arr[:3, 3]
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+            raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
+        if np.abs(R.T @ R - self._eye6[:3, :3]).max() > 1e-6 or np.linalg.det(R) < 0:
+            raise InvalidInputError(
+                'pose rotation is not a rotation matrix (not orthonormal with det +1); '
+                'normalise the quaternion or re-orthonormalise the matrix')
+        target = pin.SE3(R, p)
+        if not self._base_is_world:
+            target = self._oMb * target
+        return target
+
+    def _solve(self, oMdes, q, opts, budget):
+        """One damped Newton attempt from ``q``; returns (q, err_norm, iterations)."""
+        model, data, fid = self.model, self.data, self._tip_id
+        lower, upper = self.lower, self.upper
+        eye = self._eye6
+        tol2 = opts.tolerance ** 2
+        lam_min = opts.damping
+        max_step = opts.max_step
+        lam = lam_min
+        log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
+        solve = np.linalg.solve
+        pin.computeJointJacobians(model, data, q)
+        dM = actInv(pin.updateFramePlacement(model, data, fid))
+        err = log6(dM).vector
+        e2 = err.dot(err)
+        best_q, best_e2 = q, e2
+        it = 0
+        stall = 0
+        while it < budget and e2 > tol2:
+            it += 1
+            J = Jlog6(dM) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+            while True:
+                dq = J.T @ solve(J @ J.T + lam * eye, err)
+                big = np.abs(dq).max()
+                if big > max_step:
+                    dq *= max_step / big
+                q_new = pin.integrate(model, q, -dq)
+                np.clip(q_new, lower, upper, out=q_new)
+                pin.computeJointJacobians(model, data, q_new)
+                dM_new = actInv(pin.updateFramePlacement(model, data, fid))
+                err_new = log6(dM_new).vector
+                e2_new = err_new.dot(err_new)
+                if e2_new < e2 or lam > 1e2:
+                    break
+                # The step made it worse: damp more and retry from the same point.
+                lam = max(10.0 * lam, 1e-6)
+                it += 1
+                if it >= budget:
+                    break
+            if e2_new >= e2:
+                # Even a heavily damped step does not help: stalled (limits, local minimum).
+                if e2 < best_e2:
+                    best_q, best_e2 = q, e2
+                return best_q, math.sqrt(best_e2), it
+            if e2_new > 0.25 * e2:
+                stall += 1
+                if stall > 8 and e2_new > 0.95 * e2:
+                    q, e2 = q_new, e2_new
+                    break
+            else:
+                stall = 0
+            q, dM, err, e2 = q_new, dM_new, err_new, e2_new
+            lam = max(lam * 0.1, lam_min)
+        if e2 < best_e2:
+            best_q, best_e2 = q, e2
+        return best_q, math.sqrt(best_e2), it
+
+    def _errors(self, oMdes, q):
+        pin.forwardKinematics(self.model, self.data, q)
+        oMf = pin.updateFramePlacement(self.model, self.data, self._tip_id)
+        dp = float(np.linalg.norm(oMf.translation - oMdes.translation))
+        dr = float(np.linalg.norm(pin.log3(oMdes.rotation.T @ oMf.rotation)))
+        return dp, dr
+
+    def _nearest_branch(self, q, seed):
+        """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
+        k = np.round((seed - q) / TWO_PI)
+        k[~self._revolute] = 0.0
+        if not np.any(k):
+            return q
+        shifted = q + TWO_PI * k
+        # If the nearest copy is outside the limits, step one turn back towards q.
+        out = (shifted < self.lower) | (shifted > self.upper)
+        shifted[out] -= TWO_PI * np.sign(k[out])
+        still_out = (shifted < self.lower) | (shifted > self.upper)
+        shifted[still_out] = q[still_out]
+        return shifted
+
+    def ik(self, pose, seed, options=None):
+        """Solve for a configuration that puts the tip at ``pose``.
+
+        The first attempt starts at ``seed`` (clamped into the limits), so a close seed
+        converges in a few iterations to the nearby solution. When an attempt stalls, the
+        solver restarts from random configurations (seeded by ``options.seed_rng``: the
+        same call gives the same answer). Revolute joints are then moved by whole turns to
+        the copy nearest the seed that is inside the limits.
+
+        :param pose: target ``pinocchio.SE3`` (or a 4x4 matrix) of the tip in the base
+            frame.
+        :param seed: ``(n,)`` start configuration (e.g. the current one).
+        :param options: an :class:`IKOptions`; default ``IKOptions()``.
+        :returns: an :class:`IKResult`; ``success=False`` with a ``reason`` when the pose
+            is out of reach or no solution within the limits was found.
+        :raises InvalidInputError: malformed pose or seed (NaN, wrong length, not a
+            rotation).
+        """
+        opts = options if options is not None else _DEFAULT_IK
+        if not isinstance(opts, IKOptions):
+            raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
+        seed = self._as_q(seed, 'seed')
+        oMdes = self._target_in_world(pose)
+        n = self.n_joints
+        if self._reach_origin is not None:
+            distance = float(np.linalg.norm(oMdes.translation - self._reach_origin))
+            if distance > self._reach * (1.0 + 1e-9) + opts.position_tolerance:
+                q0 = np.clip(seed, self.lower, self.upper)
+                dp, dr = self._errors(oMdes, q0)
+                return IKResult(
+                    False, q0, 0, math.inf,
+                    f'pose out of reach: the target is {distance:.4f} m from the first '
+                    f'joint, the arm reaches at most {self._reach:.4f} m',
+                    dp, dr, 0)
+        q = np.clip(seed, self.lower, self.upper)
+        total = 0
+        best_q, best_err = q, math.inf
+        rng = None
+        restarts = 0
+        for attempt in range(opts.max_restarts + 1):
+            if attempt > 0:
+                if rng is None:
+                    rng = np.random.default_rng(opts.seed_rng)
+                q = self.lower + rng.random(n) * (self.upper - self.lower)
+                restarts = attempt
+            q, err, it = self._solve(oMdes, q, opts, opts.max_iterations)
+            total += it
+            if err < best_err:
+                best_q, best_err = q, err
+            small = 0.1 * min(opts.position_tolerance, opts.orientation_tolerance)
+            if err <= opts.tolerance or err <= small:
+                dp, dr = self._errors(oMdes, q)
+                if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
+                    q = self._nearest_branch(q, seed)
+                    return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
+        # No attempt converged: report the best one.
+        dp, dr = self._errors(oMdes, best_q)
+        if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
+            q = self._nearest_branch(best_q, seed)
+            return IKResult(True, q, total, best_err, 'converged', dp, dr, restarts)
+        reason = (f'no solution within the joint limits after {restarts} restart(s) and '
+                  f'{total} iterations; closest: position error {dp:.3g} m, orientation '
+                  f'error {dr:.3g} rad (the pose may be unreachable with this orientation)')
+        return IKResult(False, best_q, total, best_err, reason, dp, dr, restarts)
+
+
+_DEFAULT_IK = IKOptions()

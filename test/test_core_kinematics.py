@@ -1,0 +1,392 @@
+"""Tests of core.kinematics: robot loading, limits, FK, Jacobian, IK."""
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.errors import (
+    InvalidInputError, JointLimitError, RobotModelError)
+from cp_ptp_planner.core.kinematics import (
+    IKOptions, IKResult, load_robot_config, RobotModel, SUPPORTED_ROBOTS)
+
+pytestmark = pytest.mark.timeout(120)
+
+EXPECTED = {
+    # name: (planned joints, base frame, tip frame, URDF file name)
+    'ur3': (6, 'base_link', 'tool0', 'ur3_robot.urdf'),
+    'ur5': (6, 'base_link', 'tool0', 'ur5_robot.urdf'),
+    'ur10': (6, 'base_link', 'tool0', 'ur10_robot.urdf'),
+    'panda': (7, 'panda_link0', 'panda_hand_tcp', 'panda.urdf'),
+    'xarm7': (7, 'link_base', 'link_eef', 'xarm7.urdf'),
+    'z1': (6, 'link00', 'gripperStator', 'z1.urdf'),
+}
+
+_CACHE = {}
+
+
+def robot(name, **kwargs):
+    key = (name, tuple(sorted(kwargs.items())))
+    if key not in _CACHE:
+        _CACHE[key] = RobotModel.load(name, **kwargs)
+    return _CACHE[key]
+
+
+def random_configurations(model, count, seed):
+    rng = np.random.default_rng(seed)
+    return model.lower + rng.random((count, model.n_joints)) * (model.upper - model.lower)
+
+
+def pose_errors(a, b):
+    return (float(np.linalg.norm(a.translation - b.translation)),
+            float(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))))
+
+
+# ----------------------------------------------------------------------------- loading
+
+@pytest.mark.parametrize('name', sorted(EXPECTED))
+def test_load_supported_robot(name):
+    n, base, tip, filename = EXPECTED[name]
+    model = robot(name)
+    assert model.name == name
+    assert model.urdf_path.endswith(filename)
+    assert (model.n_joints, model.base_frame, model.tip_frame) == (n, base, tip)
+    assert len(model.joint_names) == n
+    for arr in (model.lower, model.upper, model.max_velocity, model.max_acceleration,
+                model.home):
+        assert arr.shape == (n,)
+    assert np.all(model.lower < model.upper)
+    assert np.all(model.max_velocity > 0) and np.all(model.max_acceleration > 0)
+    # Home: inside the limits, away from singularities, elbow bent.
+    assert model.within_limits(model.home)
+    assert model.manipulability(model.home) > 1e-3
+
+
+def test_supported_robot_list():
+    assert set(SUPPORTED_ROBOTS) == set(EXPECTED)
+
+
+def test_panda_fingers_and_z1_gripper_are_locked():
+    panda = robot('panda')
+    assert panda.joint_names == [f'panda_joint{i}' for i in range(1, 8)]
+    assert set(panda.locked_joints) == {'panda_finger_joint1', 'panda_finger_joint2'}
+    assert panda.model.nq == 7
+    z1 = robot('z1')
+    assert 'jointGripper' not in z1.joint_names
+    assert set(z1.locked_joints) == {'jointGripper'}
+
+
+def test_limits_come_from_urdf_and_yaml():
+    ur5 = robot('ur5')
+    np.testing.assert_allclose(ur5.lower, [-2 * math.pi] * 2 + [-math.pi] + [-2 * math.pi] * 3,
+                               atol=1e-9)
+    np.testing.assert_allclose(ur5.max_velocity, [3.15, 3.15, 3.15, 3.2, 3.2, 3.2])
+    panda = robot('panda')
+    np.testing.assert_allclose(panda.upper[3], -0.0698)
+    np.testing.assert_allclose(panda.max_acceleration, [15, 7.5, 10, 12.5, 15, 20, 20])
+    config = load_robot_config()
+    for name in EXPECTED:
+        entry = config['robots'][name]
+        model = robot(name)
+        assert entry['joints'] == model.joint_names
+        np.testing.assert_allclose(model.max_acceleration, entry['max_acceleration'])
+        np.testing.assert_allclose(model.home, entry['home'])
+
+
+def test_ur3_is_not_the_ur5():
+    # example_robot_data.load('ur3') returns the UR5 model; ours must be the UR3.
+    ur3, ur5 = robot('ur3'), robot('ur5')
+    assert 'ur3' in ur3.urdf_path and 'ur5' not in ur3.urdf_path
+    zero = np.zeros(6)
+    # UR3 DH: a2 = -0.24365, a3 = -0.21325 (UR5: -0.425, -0.39225).
+    assert ur3.fk(zero).translation[0] == pytest.approx(0.24365 + 0.21325, abs=1e-9)
+    assert ur5.fk(zero).translation[0] == pytest.approx(0.425 + 0.39225, abs=1e-9)
+
+
+def test_unknown_robot_lists_valid_names():
+    with pytest.raises(RobotModelError) as info:
+        RobotModel.load('ur42')
+    for name in EXPECTED:
+        assert name in str(info.value)
+
+
+def test_bad_urdf_path(tmp_path):
+    with pytest.raises(RobotModelError, match='does not exist'):
+        RobotModel.from_urdf(tmp_path / 'missing.urdf')
+    broken = tmp_path / 'broken.urdf'
+    broken.write_text('<robot name="x"><link name="a"></robot')
+    with pytest.raises(RobotModelError, match='cannot parse URDF'):
+        RobotModel.from_urdf(broken)
+
+
+def test_unknown_frames_and_joints():
+    with pytest.raises(RobotModelError, match="tip frame 'nope'.*tool0"):
+        RobotModel.load('ur5', tip_frame='nope')
+    with pytest.raises(RobotModelError, match="base frame 'nope'"):
+        RobotModel.load('ur5', base_frame='nope')
+    with pytest.raises(RobotModelError, match='moves with joint'):
+        RobotModel.load('ur5', base_frame='forearm_link')
+    with pytest.raises(RobotModelError, match='do not move tip frame'):
+        RobotModel.load('panda', joint_names=['panda_joint1', 'panda_finger_joint1'])
+
+
+def test_from_urdf_defaults():
+    ur5 = robot('ur5')
+    model = RobotModel.from_urdf(ur5.urdf_path)
+    assert (model.base_frame, model.tip_frame) == ('base_link', 'tool0')
+    assert model.joint_names == ur5.joint_names
+    config = load_robot_config()
+    np.testing.assert_allclose(model.max_acceleration, config['default_max_acceleration'])
+    np.testing.assert_allclose(model.home, 0.5 * (model.lower + model.upper))
+    model = RobotModel.from_urdf(ur5.urdf_path, max_acceleration=[1, 2, 3, 4, 5, 6])
+    np.testing.assert_allclose(model.max_acceleration, [1, 2, 3, 4, 5, 6])
+    with pytest.raises(RobotModelError, match='one value per planned joint'):
+        RobotModel.from_urdf(ur5.urdf_path, max_acceleration=[1, 2])
+    panda = RobotModel.from_urdf(robot('panda').urdf_path, tip_frame='panda_link8')
+    assert panda.joint_names == robot('panda').joint_names
+
+
+# ----------------------------------------------------------------------------- limits
+
+def test_check_limits_names_the_joint():
+    ur5 = robot('ur5')
+    q = ur5.home.copy()
+    q[2] = 3.3
+    assert not ur5.within_limits(q)
+    assert ur5.within_limits(q, tol=0.2)
+    with pytest.raises(JointLimitError, match="'elbow_joint' \\(index 2\\).*upper limit"):
+        ur5.check_limits(q)
+    with pytest.raises(InvalidInputError, match='must have 6 values'):
+        ur5.check_limits(q[:5])
+    q[0] = math.nan
+    with pytest.raises(InvalidInputError, match='shoulder_pan_joint'):
+        ur5.fk(q)
+
+
+# ----------------------------------------------------------------------------- FK
+
+def test_ur5_zero_configuration_fk():
+    # Hand-derived from the UR5 DH parameters (d1 = 0.089159, a2 = -0.425, a3 = -0.39225,
+    # d4 = 0.10915, d5 = 0.09465, d6 = 0.0823) and base_link, which is the DH base frame
+    # turned by pi about z: x = -(a2 + a3), y = d4 + d6, z = d1 - d5. tool0 at q = 0:
+    # its x axis along -x of base_link, y along +z, z (the tool axis) along +y.
+    pose = robot('ur5').fk(np.zeros(6))
+    np.testing.assert_allclose(pose.translation, [0.81725, 0.19145, 0.089159 - 0.09465],
+                               atol=1e-9)
+    np.testing.assert_allclose(pose.rotation, [[-1, 0, 0], [0, 0, 1], [0, 1, 0]], atol=1e-9)
+
+
+def test_ur5_elbow_up_fk():
+    # shoulder_lift = -pi/2 points the upper arm up: z = d1 + |a2| + |a3|... the forearm
+    # too (elbow 0): the tool flange sits straight above the shoulder.
+    q = np.array([0.0, -math.pi / 2, 0.0, 0.0, 0.0, 0.0])
+    pose = robot('ur5').fk(q)
+    np.testing.assert_allclose(pose.translation,
+                               [0.09465, 0.19145, 0.089159 + 0.425 + 0.39225], atol=1e-9)
+
+
+def test_panda_zero_configuration_fk():
+    # Panda at q = 0: flange at z = 0.333 + 0.316 + 0.384 - 0.107 - 0.1034 (pointing down),
+    # x = 0.088 (link 7 offset) .
+    pose = robot('panda').fk(np.zeros(7))
+    np.testing.assert_allclose(pose.translation,
+                               [0.088, 0.0, 0.333 + 0.316 + 0.384 - 0.107 - 0.1034],
+                               atol=1e-9)
+    np.testing.assert_allclose(pose.rotation[:, 2], [0, 0, -1], atol=1e-9)
+
+
+def test_base_frame_changes_the_pose():
+    # UR 'base' is base_link turned by pi about z (the real robot's base frame).
+    q = robot('ur5').home
+    a = robot('ur5').fk(q)
+    b = robot('ur5', base_frame='base').fk(q)
+    turn = pin.SE3(pin.utils.rotate('z', math.pi), np.zeros(3))
+    err = pose_errors(turn * a, b)
+    assert max(err) < 1e-9
+
+
+def test_fk_batch_matches_fk():
+    for name in ('ur5', 'panda'):
+        for kwargs in ({}, {'base_frame': 'base'} if name == 'ur5' else {}):
+            model = robot(name, **kwargs)
+            Q = random_configurations(model, 5, 3)
+            positions, rotations = model.fk_batch(Q)
+            for k, q in enumerate(Q):
+                pose = model.fk(q)
+                np.testing.assert_allclose(positions[k], pose.translation, atol=1e-12)
+                np.testing.assert_allclose(rotations[k], pose.rotation, atol=1e-12)
+    with pytest.raises(InvalidInputError, match='Q must be'):
+        robot('ur5').fk_batch(np.zeros((3, 5)))
+
+
+def test_fk_returns_a_copy():
+    model = robot('ur5')
+    a = model.fk(model.home)
+    model.fk(np.zeros(6))
+    assert np.linalg.norm(a.translation - model.fk(model.home).translation) == 0.0
+
+
+# ----------------------------------------------------------------------------- Jacobian
+
+@pytest.mark.parametrize('name,kwargs', [('ur5', {}), ('ur5', {'base_frame': 'base'}),
+                                         ('panda', {}), ('z1', {})])
+def test_jacobian_matches_finite_differences(name, kwargs):
+    model = robot(name, **kwargs)
+    h = 1e-6
+    for q in random_configurations(model, 3, 7):
+        J = model.jacobian(q)
+        assert J.shape == (6, model.n_joints)
+        pose = model.fk(q)
+        for i in range(model.n_joints):
+            dq = np.zeros(model.n_joints)
+            dq[i] = h
+            plus, minus = model.fk(q + dq), model.fk(q - dq)
+            linear = (plus.translation - minus.translation) / (2 * h)
+            angular = (pin.log3(plus.rotation @ pose.rotation.T)
+                       - pin.log3(minus.rotation @ pose.rotation.T)) / (2 * h)
+            np.testing.assert_allclose(J[:3, i], linear, atol=1e-6)
+            np.testing.assert_allclose(J[3:, i], angular, atol=1e-6)
+
+
+def test_manipulability():
+    ur5 = robot('ur5')
+    # Elbow stretched (q3 = 0) is the UR's elbow singularity.
+    assert ur5.manipulability(np.zeros(6)) < 1e-9
+    J = ur5.jacobian(ur5.home)
+    assert ur5.manipulability(ur5.home) == pytest.approx(abs(np.linalg.det(J)), rel=1e-9)
+    assert ur5.manipulability(ur5.home) > 0.05
+
+
+# ----------------------------------------------------------------------------- IK
+
+@pytest.mark.parametrize('name', sorted(EXPECTED))
+def test_ik_round_trip_from_home(name):
+    model = robot(name)
+    for q in random_configurations(model, 25, 11):
+        target = model.fk(q)
+        res = model.ik(target, model.home)
+        assert isinstance(res, IKResult)
+        assert res.success, (q, res.reason)
+        assert res.reason == 'converged'
+        assert model.within_limits(res.q)
+        dp, dr = pose_errors(model.fk(res.q), target)
+        assert dp <= 1e-6 and dr <= 1e-6
+        assert res.residual <= 1e-6
+
+
+def test_ik_in_a_turned_base_frame():
+    model = robot('ur5', base_frame='base')
+    for q in random_configurations(model, 5, 5):
+        target = model.fk(q)
+        res = model.ik(target, model.home)
+        assert res.success
+        assert max(pose_errors(model.fk(res.q), target)) <= 1e-6
+
+
+def test_ik_warm_start_is_fast_and_stays_on_branch():
+    model = robot('ur5')
+    for q in random_configurations(model, 20, 13):
+        if model.manipulability(q) < 1e-3:
+            continue
+        target = model.fk(q)
+        seed = np.clip(q + 1e-3, model.lower, model.upper)
+        res = model.ik(target, seed)
+        assert res.success
+        assert res.iterations <= 3
+        assert res.restarts == 0
+        np.testing.assert_allclose(res.q, q, atol=1e-6)
+
+
+def test_ik_nearest_seed_for_full_turn_wrist():
+    model = robot('ur5')
+    q = model.home.copy()
+    q[5] = -0.1
+    target = model.fk(q)
+    seed = q.copy()
+    seed[5] = 2 * math.pi - 0.1 - 0.05
+    res = model.ik(target, seed)
+    assert res.success
+    assert res.q[5] == pytest.approx(2 * math.pi - 0.1, abs=1e-6)
+    seed[5] = -0.05
+    res = model.ik(target, seed)
+    assert res.q[5] == pytest.approx(-0.1, abs=1e-6)
+    # The shifted copy must stay inside the limits: wrist at 2*pi - 0.1 and seed beyond.
+    q[5] = 2 * math.pi - 0.1
+    seed = q.copy()
+    seed[5] = 2 * math.pi + 1.0  # outside; clamped, nearest copy is q[5] itself
+    res = model.ik(model.fk(q), seed)
+    assert res.success and model.within_limits(res.q)
+    assert res.q[5] == pytest.approx(2 * math.pi - 0.1, abs=1e-6)
+
+
+def test_ik_out_of_reach():
+    model = robot('ur5')
+    target = pin.SE3(np.eye(3), np.array([2.0, 0.0, 0.5]))
+    res = model.ik(target, model.home)
+    assert not res.success
+    assert 'out of reach' in res.reason
+    assert res.position_error > 0.5
+    assert model.within_limits(res.q)
+
+
+def test_ik_unreachable_inside_the_workspace():
+    # With only the base and the last wrist planned, the tip can only turn on a circle:
+    # a pose 0.1 m above a reachable one is inside the reach sphere but unreachable.
+    model = robot('ur5', joint_names=('shoulder_pan_joint', 'wrist_3_joint'))
+    target = model.fk(np.array([0.3, 0.2]))
+    target.translation = target.translation + np.array([0.0, 0.0, 0.1])
+    res = model.ik(target, np.zeros(2), IKOptions(max_restarts=3))
+    assert not res.success
+    assert 'no solution' in res.reason
+    assert res.position_error == pytest.approx(0.1, abs=1e-3)
+    assert res.restarts == 3
+
+
+def test_ik_respects_joint_limits():
+    # z1: joint 2 in [0, 2.97], joint 3 in [-2.88, 0]; a target from a configuration
+    # outside them must be solved inside them or reported as failed.
+    model = robot('z1')
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = model.lower + rng.random(6) * (model.upper - model.lower)
+        q[1] = -0.3
+        res = model.ik(model.fk(q), model.home, IKOptions(max_restarts=5))
+        assert model.within_limits(res.q)
+        if res.success:
+            assert max(pose_errors(model.fk(res.q), model.fk(q))) <= 1e-6
+
+
+def test_ik_is_deterministic():
+    model = robot('panda')
+    target = model.fk(random_configurations(model, 1, 99)[0])
+    a = model.ik(target, model.home)
+    b = model.ik(target, model.home)
+    assert a.success and np.array_equal(a.q, b.q) and a.iterations == b.iterations
+
+
+def test_ik_bad_input():
+    model = robot('ur5')
+    with pytest.raises(InvalidInputError, match='seed must have 6 values'):
+        model.ik(model.fk(model.home), np.zeros(5))
+    with pytest.raises(InvalidInputError, match='not a rotation'):
+        model.ik(pin.SE3(2 * np.eye(3), np.zeros(3)), model.home)
+    bad = np.eye(4)
+    bad[0, 3] = math.nan
+    with pytest.raises(InvalidInputError, match='NaN'):
+        model.ik(bad, model.home)
+    with pytest.raises(InvalidInputError, match='options must be an IKOptions'):
+        model.ik(model.fk(model.home), model.home, options={'max_iterations': 3})
+    # A 4x4 matrix works like the SE3.
+    res = model.ik(model.fk(model.home).homogeneous, model.home)
+    assert res.success and res.iterations == 0
+
+
+@pytest.mark.parametrize('kwargs,match', [
+    ({'max_iterations': 0}, 'max_iterations'), ({'max_restarts': -1}, 'max_restarts'),
+    ({'tolerance': 0.0}, 'tolerance'), ({'damping': -1.0}, 'damping'),
+    ({'position_tolerance': math.nan}, 'position_tolerance'),
+    ({'max_iterations': 2.5}, 'integer')])
+def test_ik_options_validation(kwargs, match):
+    with pytest.raises(InvalidInputError, match=match):
+        IKOptions(**kwargs)
