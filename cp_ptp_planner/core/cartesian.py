@@ -1,0 +1,465 @@
+"""Cartesian (CP) motion: the TCP follows a path with a velocity profile along it.
+
+The path parameter ``s`` (metres along the path, :mod:`cp_ptp_planner.core.paths`) follows a
+profile of :mod:`cp_ptp_planner.core.profiles` (trapezoid or sine) under the Cartesian
+velocity and acceleration limits. The orientation moves from start to goal:
+
+- ``orientation='slerp'`` (default): about one fixed axis, ``R(t) = R_0 exp(phi(t) k)``
+  with ``log3(R_0^T R_goal) = theta k``; ``phi`` follows its own profile over the rotation
+  angle ``theta`` under the angular limits (ERRATA 5: the angle is the distance);
+- ``orientation='euler'``: the lecture's method, kept as a selectable mode: the
+  roll-pitch-yaw angles (``R = Rz(yaw) Ry(pitch) Rx(roll)``, Pinocchio's ``rpy``) are
+  interpolated linearly and the "distance" is the Euclidean norm of their differences.
+  This is not a rotation distance and does not rotate about a fixed axis; the angular
+  limits then bound the rate of that Euler-angle vector, not the true angular velocity.
+
+Translation and rotation are synchronised as in the lecture: ``t_e = max(t_ep, t_ew)``, the
+faster one is stretched to ``t_e`` with ``make_profile(..., duration=t_e)``. Splines
+interpolate the orientations of their points instead: slerp per segment, driven by the arc
+length (the fraction of the segment's length covered), and the profile's velocity and
+acceleration are lowered so that no segment rotates faster than the angular limits.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.paths import (BezierSplinePath, CirclePath, HermiteSplinePath,
+                                       LinePath)
+from cp_ptp_planner.core.profiles import make_profile, shape_factor
+
+ORIENTATION_MODES = ('slerp', 'euler')
+SPLINE_KINDS = ('hermite', 'bezier')
+
+
+@dataclass(frozen=True)
+class CartesianLimits:
+    """Cartesian velocity and acceleration limits of the TCP.
+
+    :param max_velocity: linear, m/s, > 0.
+    :param max_acceleration: linear, m/s^2, > 0.
+    :param max_angular_velocity: rad/s, > 0.
+    :param max_angular_acceleration: rad/s^2, > 0.
+    :raises InvalidInputError: a value that is not a positive finite number.
+    """
+
+    max_velocity: float
+    max_acceleration: float
+    max_angular_velocity: float
+    max_angular_acceleration: float
+
+    def __post_init__(self):
+        units = {'max_velocity': 'm/s', 'max_acceleration': 'm/s^2',
+                 'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s^2'}
+        for name, unit in units.items():
+            value = getattr(self, name)
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                raise InvalidInputError(
+                    f'CartesianLimits.{name} must be a number ({unit}), got {value!r}') \
+                    from None
+            if not math.isfinite(number) or number <= 0.0:
+                raise InvalidInputError(
+                    f'CartesianLimits.{name} is {value!r}; it must be a positive finite '
+                    f'number ({unit})')
+            object.__setattr__(self, name, number)
+
+    def scaled(self, velocity_scale, acceleration_scale):
+        """Limits with the velocities times ``velocity_scale``, accelerations likewise."""
+        return CartesianLimits(self.max_velocity * velocity_scale,
+                               self.max_acceleration * acceleration_scale,
+                               self.max_angular_velocity * velocity_scale,
+                               self.max_angular_acceleration * acceleration_scale)
+
+
+def _check_pose(pose, what):
+    if not isinstance(pose, pin.SE3):
+        raise InvalidInputError(f'{what} must be a pinocchio.SE3, got {type(pose).__name__}')
+    R, p = pose.rotation, pose.translation
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+        raise InvalidInputError(f'{what} contains NaN or Inf')
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+        raise InvalidInputError(
+            f'{what} has a rotation that is not orthonormal with det +1; normalise the '
+            'quaternion it came from')
+    return pin.SE3(R.copy(), p.copy())
+
+
+def _check_choice(value, choices, what):
+    if value not in choices:
+        raise InvalidInputError(f'unknown {what} {value!r}; use one of {", ".join(choices)}')
+
+
+def rotation_vector(R):
+    """Rotation vector ``theta k`` of ``R`` (``theta`` in ``[0, pi]``), precise near 0.
+
+    Computed from the unit quaternion (``theta = 2 atan2(|v|, w)``), which keeps full
+    relative precision for tiny rotations where an ``acos`` of the trace would not.
+    """
+    quat = pin.Quaternion(np.asarray(R, dtype=float))
+    quat.normalize()
+    w, vec = quat.w, np.array([quat.x, quat.y, quat.z])
+    if w < 0.0:
+        w, vec = -w, -vec
+    norm = float(np.linalg.norm(vec))
+    if norm == 0.0:
+        return np.zeros(3)
+    return 2.0 * math.atan2(norm, w) * vec / norm
+
+
+def _exp3_batch(omega):
+    """Rodrigues' formula for ``(N, 3)`` rotation vectors, returns ``(N, 3, 3)``."""
+    theta = np.linalg.norm(omega, axis=1)
+    small = theta < 1e-12
+    safe = np.where(small, 1.0, theta)
+    k = omega / safe[:, None]
+    K = np.zeros((omega.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2] = -k[:, 2], k[:, 1]
+    K[:, 1, 0], K[:, 1, 2] = k[:, 2], -k[:, 0]
+    K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
+    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
+    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3) + s * K + c * (K @ K)
+
+
+def rpy_to_matrix_batch(rpy):
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` for ``(N, 3)`` roll-pitch-yaw rows."""
+    r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    R = np.empty((rpy.shape[0], 3, 3))
+    R[:, 0, 0] = cy * cp
+    R[:, 0, 1] = cy * sp * sr - sy * cr
+    R[:, 0, 2] = cy * sp * cr + sy * sr
+    R[:, 1, 0] = sy * cp
+    R[:, 1, 1] = sy * sp * sr + cy * cr
+    R[:, 1, 2] = sy * sp * cr - cy * sr
+    R[:, 2, 0] = -sp
+    R[:, 2, 1] = cp * sr
+    R[:, 2, 2] = cp * cr
+    return R
+
+
+def _rpy_rates_to_omega(rpy, rates):
+    """World-frame angular velocity of ``Rz(y) Ry(p) Rx(r)`` for roll-pitch-yaw rates."""
+    p, y = rpy[:, 1], rpy[:, 2]
+    z = np.array([0.0, 0.0, 1.0])
+    y_axis = np.stack([-np.sin(y), np.cos(y), np.zeros_like(y)], axis=1)
+    x_axis = np.stack([np.cos(y) * np.cos(p), np.sin(y) * np.cos(p), -np.sin(p)], axis=1)
+    return rates[:, 2:3] * z + rates[:, 1:2] * y_axis + rates[:, 0:1] * x_axis
+
+
+class _Timed:
+    """A profile under uniform time scaling: ``s_k(t) = s(t / k)``."""
+
+    def __init__(self, profile, factor=1.0):
+        self.profile = profile
+        self.factor = float(factor)
+
+    @property
+    def duration(self):
+        return self.profile.duration * self.factor
+
+    def sample(self, t):
+        k = self.factor
+        s, v, a = self.profile.sample(np.asarray(t, dtype=float) / k)
+        return np.atleast_1d(s), np.atleast_1d(v) / k, np.atleast_1d(a) / (k * k)
+
+
+class CartesianTrajectory:
+    """A timed TCP motion along a path with its orientation; build it with ``plan_*``.
+
+    :ivar kind: ``'lin'``, ``'circ'``, ``'spline-hermite'`` or ``'spline-bezier'``.
+    :ivar path: the :class:`~cp_ptp_planner.core.paths.Path` (``s`` in metres).
+    :ivar limits: the :class:`CartesianLimits` the profiles were planned with.
+    :ivar profile_kind: ``'trapezoid'`` or ``'sine'``.
+    :ivar orientation: ``'slerp'``, ``'euler'`` or ``'segments'`` (splines).
+    :ivar waypoints: ``(M, 3)`` the given points (start, via or spline points, goal).
+    :ivar circle_center: ``(3,)`` for a CIRC, else ``None``.
+    :ivar start_pose, goal_pose: the end poses (``pinocchio.SE3``).
+    :ivar time_scale: uniform time-scaling factor applied (1.0: as planned).
+    :ivar translation_profile, rotation_profile: the profiles before time scaling
+        (``rotation_profile`` is ``None`` for splines, whose orientation follows ``s``).
+    """
+
+    def __init__(self, kind, path, rotations, limits, profile_kind, orientation,
+                 time_scale=1.0):
+        self.kind = kind
+        self.path = path
+        self.limits = limits
+        self.profile_kind = profile_kind
+        self.orientation = orientation
+        self.time_scale = float(time_scale)
+        self._rotations = [np.array(R) for R in rotations]
+        self.waypoints = np.array(path.waypoints)
+        self.circle_center = (np.array(path.center) if isinstance(path, CirclePath)
+                              else None)
+        self.start_pose = pin.SE3(self._rotations[0], path.positions(0.0))
+        self.goal_pose = pin.SE3(self._rotations[-1], path.positions(path.length))
+        if orientation == 'segments':
+            self._plan_segments()
+        else:
+            self._plan_synchronised()
+        self._translation = _Timed(self.translation_profile, self.time_scale)
+        self._rotation = (_Timed(self.rotation_profile, self.time_scale)
+                          if self.rotation_profile is not None else None)
+
+    # ----------------------------------------------------------------- planning
+
+    def _plan_synchronised(self):
+        lim = self.limits
+        R0, R1 = self._rotations[0], self._rotations[-1]
+        if self.orientation == 'slerp':
+            rotvec = rotation_vector(R0.T @ R1)
+            self.rotation_distance = float(np.linalg.norm(rotvec))
+            self._axis_body = (rotvec / self.rotation_distance
+                               if self.rotation_distance > 0.0 else np.zeros(3))
+            self._axis_world = R0 @ self._axis_body
+        else:
+            self._rpy0 = np.array(pin.rpy.matrixToRpy(R0))
+            self._rpy1 = np.array(pin.rpy.matrixToRpy(R1))
+            delta = self._rpy1 - self._rpy0
+            self.rotation_distance = float(np.linalg.norm(delta))
+            self._rpy_dir = (delta / self.rotation_distance if self.rotation_distance > 0.0
+                             else np.zeros(3))
+        kind = self.profile_kind
+        trans = make_profile(kind, self.path.length, lim.max_velocity, lim.max_acceleration)
+        rot = make_profile(kind, self.rotation_distance, lim.max_angular_velocity,
+                           lim.max_angular_acceleration)
+        t_e = max(trans.duration, rot.duration)
+        if trans.duration < t_e:
+            trans = make_profile(kind, self.path.length, lim.max_velocity,
+                                 lim.max_acceleration, duration=t_e)
+        if rot.duration < t_e:
+            rot = make_profile(kind, self.rotation_distance, lim.max_angular_velocity,
+                               lim.max_angular_acceleration, duration=t_e)
+        self.translation_profile = trans
+        self.rotation_profile = rot
+
+    def _plan_segments(self):
+        lim = self.limits
+        path = self.path
+        lengths = np.diff(path.knots)
+        self._seg_axes = []
+        self._seg_angles = np.zeros(lengths.size)
+        for k in range(lengths.size):
+            rotvec = rotation_vector(self._rotations[k].T @ self._rotations[k + 1])
+            angle = float(np.linalg.norm(rotvec))
+            self._seg_angles[k] = angle
+            self._seg_axes.append(self._rotations[k] @ (rotvec / angle) if angle > 0.0
+                                  else np.zeros(3))
+        self._seg_axes = np.array(self._seg_axes)
+        # Angular rate on segment k is (angle_k / length_k) * s_dot: lower the path limits
+        # so that it stays within the angular limits on every segment.
+        rate = np.max(self._seg_angles / lengths)
+        v_max, a_max = lim.max_velocity, lim.max_acceleration
+        if rate > 0.0:
+            v_max = min(v_max, lim.max_angular_velocity / rate)
+            a_max = min(a_max, lim.max_angular_acceleration / rate)
+        self.path_velocity_limit = v_max
+        self.path_acceleration_limit = a_max
+        self.rotation_distance = float(np.sum(self._seg_angles))
+        self.translation_profile = make_profile(self.profile_kind, path.length, v_max, a_max)
+        self.rotation_profile = None
+
+    # ----------------------------------------------------------------- timing
+
+    @property
+    def duration(self):
+        """Motion time in seconds (0 for a zero motion)."""
+        return self._translation.duration
+
+    def time_scaled(self, factor):
+        """Return the same motion under uniform time scaling (``factor >= 1``: slower).
+
+        Velocities scale by ``1 / factor``, accelerations by ``1 / factor^2`` exactly.
+
+        :param factor: a finite number > 0.
+        :returns: a new :class:`CartesianTrajectory`.
+        """
+        factor = float(factor)
+        if not math.isfinite(factor) or factor <= 0.0:
+            raise InvalidInputError(f'time scaling factor must be > 0, got {factor}')
+        return CartesianTrajectory(self.kind, self.path, self._rotations, self.limits,
+                                   self.profile_kind, self.orientation,
+                                   self.time_scale * factor)
+
+    def retimed(self, max_velocity_scale, max_acceleration_scale):
+        """Re-plan the profiles with the limits scaled (velocities and accelerations apart).
+
+        :param max_velocity_scale: factor on both velocity limits, in ``(0, 1]`` to slow.
+        :param max_acceleration_scale: factor on both acceleration limits.
+        :returns: a new :class:`CartesianTrajectory` (time scale kept).
+        """
+        for name, value in (('max_velocity_scale', max_velocity_scale),
+                            ('max_acceleration_scale', max_acceleration_scale)):
+            if not math.isfinite(float(value)) or float(value) <= 0.0:
+                raise InvalidInputError(f'{name} must be > 0, got {value}')
+        return CartesianTrajectory(self.kind, self.path, self._rotations,
+                                   self.limits.scaled(max_velocity_scale,
+                                                      max_acceleration_scale),
+                                   self.profile_kind, self.orientation, self.time_scale)
+
+    # ----------------------------------------------------------------- sampling
+
+    def path_parameter(self, t):
+        """Arc length, path speed and path acceleration ``(s, s_dot, s_ddot)`` at ``t``."""
+        return self._translation.sample(np.atleast_1d(np.asarray(t, dtype=float)))
+
+    def sample_state(self, t):
+        """Full Cartesian state at times ``t`` (vectorised).
+
+        :param t: float or ``(N,)`` seconds, clamped to ``[0, duration]``.
+        :returns: ``(P, R, v, w, a, alpha)``: positions ``(N, 3)``, rotations
+            ``(N, 3, 3)``, linear velocity, angular velocity (base frame), linear and
+            angular acceleration, each ``(N, 3)``.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        s, sd, sdd = self._translation.sample(t)
+        P, T, K = self.path.derivatives(s)
+        v = T * sd[:, None]
+        a = T * sdd[:, None] + K * (sd * sd)[:, None]
+        if self.orientation == 'segments':
+            R, w, alpha = self._segment_orientation(s, sd, sdd)
+        elif self.orientation == 'slerp':
+            phi, phid, phidd = self._rotation.sample(t)
+            R0 = self._rotations[0]
+            R = R0 @ _exp3_batch(phi[:, None] * self._axis_body)
+            w = phid[:, None] * self._axis_world
+            alpha = phidd[:, None] * self._axis_world
+        else:
+            R, w, alpha = self._euler_orientation(t)
+        return P, R, v, w, a, alpha
+
+    def _segment_orientation(self, s, sd, sdd):
+        k, frac = self.path.segment_at(s)
+        lengths = np.diff(self.path.knots)
+        angle = self._seg_angles[k]
+        axis = self._seg_axes[k]
+        rotations = np.array(self._rotations)
+        # R_k exp(frac * angle * k_body) == exp(frac * angle * k_world) R_k
+        R = _exp3_batch((frac * angle)[:, None] * axis) @ rotations[k]
+        rate = np.where(lengths[k] > 0.0, angle / np.where(lengths[k] > 0.0, lengths[k], 1.0),
+                        0.0)
+        w = (rate * sd)[:, None] * axis
+        alpha = (rate * sdd)[:, None] * axis
+        return R, w, alpha
+
+    def _euler_orientation(self, t):
+        def rpy_at(tt):
+            phi, phid, phidd = self._rotation.sample(tt)
+            return (self._rpy0 + phi[:, None] * self._rpy_dir, phid[:, None] * self._rpy_dir,
+                    phidd[:, None] * self._rpy_dir)
+
+        rpy, rates, accs = rpy_at(t)
+        R = rpy_to_matrix_batch(rpy)
+        w = _rpy_rates_to_omega(rpy, rates)
+        # Angular acceleration: d/dt of E(rpy) rates = E(rpy) accs + (dE/dt) rates, the
+        # second term by a central difference of E along the motion (smooth in rpy).
+        h = 1e-6
+        dE_rates = (_rpy_rates_to_omega(rpy + h * rates, rates)
+                    - _rpy_rates_to_omega(rpy - h * rates, rates)) / (2.0 * h)
+        alpha = _rpy_rates_to_omega(rpy, accs) + dE_rates
+        return R, w, alpha
+
+    def sample_arrays(self, t):
+        """Positions ``(N, 3)`` and rotations ``(N, 3, 3)`` at times ``t`` (vectorised)."""
+        P, R = self.sample_state(t)[:2]
+        return P, R
+
+    def sample(self, t):
+        """Poses at ``t``: a list of ``pinocchio.SE3`` for an array, one SE3 for a float."""
+        P, R = self.sample_arrays(t)
+        poses = [pin.SE3(R[i], P[i]) for i in range(P.shape[0])]
+        return poses[0] if np.ndim(t) == 0 else poses
+
+    def __repr__(self):
+        return (f'CartesianTrajectory({self.kind!r}, length={self.path.length:.4g} m, '
+                f'rotation={self.rotation_distance:.4g} rad, duration={self.duration:.4g} s, '
+                f'profile={self.profile_kind!r}, orientation={self.orientation!r})')
+
+
+def _prepare(limits, profile, orientation):
+    if not isinstance(limits, CartesianLimits):
+        raise InvalidInputError(f'limits must be a CartesianLimits, got {limits!r}')
+    shape_factor(profile)
+    _check_choice(orientation, ORIENTATION_MODES, 'orientation mode')
+
+
+def plan_lin(start, goal, limits, profile='trapezoid', orientation='slerp'):
+    """Plan a straight-line TCP motion (LIN) from ``start`` to ``goal``.
+
+    Zero translation (pure rotation) and zero motion (duration 0) are allowed.
+
+    :param start: start pose (``pinocchio.SE3``, tip in the base frame).
+    :param goal: goal pose.
+    :param limits: :class:`CartesianLimits`.
+    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param orientation: ``'slerp'`` (default) or ``'euler'`` (the lecture's method).
+    :returns: a :class:`CartesianTrajectory` of kind ``'lin'``.
+    :raises InvalidInputError: malformed poses, limits or options.
+    """
+    _prepare(limits, profile, orientation)
+    start = _check_pose(start, 'LIN start pose')
+    goal = _check_pose(goal, 'LIN goal pose')
+    path = LinePath(start.translation, goal.translation)
+    return CartesianTrajectory('lin', path, [start.rotation, goal.rotation], limits, profile,
+                               orientation)
+
+
+def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp'):
+    """Plan a circular TCP motion (CIRC) from ``start`` through ``via`` to ``goal``.
+
+    :param start: start pose (``pinocchio.SE3``).
+    :param via: ``(3,)`` position the arc passes through (its orientation is not used).
+    :param goal: goal pose.
+    :param limits: :class:`CartesianLimits`.
+    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param orientation: ``'slerp'`` or ``'euler'``, start to goal as for LIN.
+    :returns: a :class:`CartesianTrajectory` of kind ``'circ'``.
+    :raises DegenerateGeometryError: coincident or collinear points.
+    :raises InvalidInputError: malformed input.
+    """
+    _prepare(limits, profile, orientation)
+    start = _check_pose(start, 'CIRC start pose')
+    goal = _check_pose(goal, 'CIRC goal pose')
+    if isinstance(via, pin.SE3):
+        via = via.translation
+    path = CirclePath(start.translation, np.asarray(via, dtype=float), goal.translation)
+    return CartesianTrajectory('circ', path, [start.rotation, goal.rotation], limits,
+                               profile, orientation)
+
+
+def plan_spline(poses, limits, kind='hermite', tau=1.0, profile='trapezoid', tangents=None):
+    """Plan a spline TCP motion through ``poses`` (positions and orientations).
+
+    :param poses: list of ``pinocchio.SE3`` (at least 2; consecutive positions distinct).
+    :param limits: :class:`CartesianLimits`.
+    :param kind: ``'hermite'`` (piecewise cubic, ``tangents`` or estimated) or ``'bezier'``
+        (tangent-continuous Bezier chain with ``tau``).
+    :param tau: Bezier tangent scale (> 0); ignored for Hermite.
+    :param profile: ``'trapezoid'`` or ``'sine'`` along the total arc length.
+    :param tangents: optional ``(n, 3)`` Hermite tangents ``dp/du`` per point.
+    :returns: a :class:`CartesianTrajectory` of kind ``'spline-hermite'`` or
+        ``'spline-bezier'``; the orientation is slerped per segment, driven by the arc
+        length.
+    :raises DegenerateGeometryError: duplicate consecutive points, zero tangents, cusps.
+    :raises InvalidInputError: malformed input.
+    """
+    _prepare(limits, profile, 'slerp')
+    _check_choice(kind, SPLINE_KINDS, 'spline kind')
+    if isinstance(poses, pin.SE3) or len(poses) < 2:
+        raise InvalidInputError('a spline needs a list of at least 2 poses')
+    checked = [_check_pose(p, f'spline pose {i}') for i, p in enumerate(poses)]
+    points = np.array([p.translation for p in checked])
+    if kind == 'hermite':
+        if tangents is not None and not np.all(np.isfinite(np.asarray(tangents, float))):
+            raise InvalidInputError('spline tangents contain NaN or Inf')
+        path = HermiteSplinePath(points, tangents)
+    else:
+        path = BezierSplinePath(points, tau)
+    return CartesianTrajectory('spline-' + kind, path, [p.rotation for p in checked], limits,
+                               profile, 'segments')

@@ -1,0 +1,288 @@
+"""Cartesian motion along paths: profiles, orientation synchronisation, re-timing."""
+
+from hypothesis import given, settings
+import hypothesis.strategies as st
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ, plan_lin, plan_spline,
+                                           rotation_vector)
+from cp_ptp_planner.core.errors import DegenerateGeometryError, InvalidInputError
+from cp_ptp_planner.core.profiles import make_profile
+
+LIMITS = CartesianLimits(0.5, 2.0, 1.0, 4.0)
+TOL = 1e-9
+
+
+def _pose(rpy, xyz):
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy), np.array(xyz, dtype=float))
+
+
+A = _pose((0.1, 0.2, 0.3), (0.4, 0.1, 0.3))
+B = _pose((0.5, -0.2, 1.3), (0.2, 0.4, 0.5))
+
+
+def _angle(R1, R2):
+    return float(np.linalg.norm(rotation_vector(R1.T @ R2)))
+
+
+def test_limits_validated():
+    with pytest.raises(InvalidInputError, match='max_angular_velocity'):
+        CartesianLimits(0.5, 1.0, 0.0, 1.0)
+    with pytest.raises(InvalidInputError, match='max_velocity'):
+        CartesianLimits(float('nan'), 1.0, 1.0, 1.0)
+    with pytest.raises(InvalidInputError, match='max_acceleration'):
+        CartesianLimits(1.0, 'fast', 1.0, 1.0)
+    with pytest.raises(Exception):
+        LIMITS.max_velocity = 3.0   # frozen
+
+
+def test_lin_geometry_orientation_and_duration():
+    ct = plan_lin(A, B, LIMITS)
+    assert ct.kind == 'lin' and ct.circle_center is None
+    np.testing.assert_allclose(ct.waypoints, [A.translation, B.translation])
+    length = np.linalg.norm(B.translation - A.translation)
+    angle = _angle(A.rotation, B.rotation)
+    t_ep = make_profile('trapezoid', length, 0.5, 2.0).duration
+    t_ew = make_profile('trapezoid', angle, 1.0, 4.0).duration
+    # Trapezoid formula: t_e = s_e / v + v / a when the cruise velocity is reached.
+    assert t_ep == pytest.approx(length / 0.5 + 0.5 / 2.0)
+    assert ct.duration == pytest.approx(max(t_ep, t_ew), abs=1e-12)
+    t = np.linspace(0.0, ct.duration, 501)
+    P, R, v, w, a, alpha = ct.sample_state(t)
+    u = (B.translation - A.translation) / length
+    off_line = (P - A.translation) - np.outer((P - A.translation) @ u, u)
+    assert np.abs(off_line).max() < 1e-12
+    np.testing.assert_allclose(P[0], A.translation, atol=1e-15)
+    np.testing.assert_allclose(P[-1], B.translation, atol=1e-12)
+    np.testing.assert_allclose(R[-1], B.rotation, atol=1e-12)
+    # slerp: a rotation about one fixed axis by a monotone angle.
+    axis = rotation_vector(A.rotation.T @ B.rotation) / angle
+    phis = []
+    for Ri in R[1:]:
+        rv = rotation_vector(A.rotation.T @ Ri)
+        phi = np.linalg.norm(rv)
+        np.testing.assert_allclose(rv, phi * axis, atol=1e-12)
+        phis.append(phi)
+    assert np.all(np.diff(phis) >= -1e-12)
+    # Both finish together and stay within every limit.
+    assert np.linalg.norm(v, axis=1).max() <= 0.5 * (1 + TOL)
+    assert np.linalg.norm(a, axis=1).max() <= 2.0 * (1 + TOL)
+    assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
+    assert np.linalg.norm(alpha, axis=1).max() <= 4.0 * (1 + TOL)
+    assert np.abs(v[-1]).max() == 0.0 and np.abs(w[-1]).max() == 0.0
+
+
+def test_rotation_dominated_lin_stretches_translation():
+    goal = pin.SE3(pin.exp3(np.array([0.0, 0.0, 3.0])) @ A.rotation,
+                   A.translation + [0.01, 0.0, 0.0])
+    ct = plan_lin(A, goal, LIMITS, profile='sine')
+    t_ew = make_profile('sine', 3.0, 1.0, 4.0).duration
+    assert ct.duration == pytest.approx(t_ew, rel=1e-12)
+    assert ct.translation_profile.duration == pytest.approx(t_ew, rel=1e-12)
+    assert ct.translation_profile.peak_velocity < 0.5
+
+
+def test_pure_rotation_and_zero_motion():
+    spin = pin.SE3(pin.exp3(np.array([0.0, 1.0, 0.0])) @ A.rotation, A.translation)
+    ct = plan_lin(A, spin, LIMITS)
+    assert ct.path.length == 0.0
+    assert ct.duration == pytest.approx(make_profile('trapezoid', 1.0, 1.0, 4.0).duration)
+    P, R = ct.sample_arrays(np.linspace(0.0, ct.duration, 50))
+    np.testing.assert_allclose(P, np.tile(A.translation, (50, 1)), atol=0.0)
+    assert _angle(R[-1], spin.rotation) < 1e-12
+    still = plan_lin(A, A, LIMITS)
+    assert still.duration == 0.0
+    pose = still.sample(0.0)
+    assert pose.isApprox(A, 1e-15)
+    assert plan_lin(A, A, LIMITS, orientation='euler').duration == 0.0
+
+
+def test_euler_mode_is_the_slides_method_errata_5():
+    # 90 degrees about an oblique axis: the Euler-angle "distance" is not the angle.
+    R1 = pin.exp3(np.pi / 2 * np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0))
+    goal = pin.SE3(R1, np.zeros(3))
+    start = pin.SE3.Identity()
+    slerp = plan_lin(start, goal, LIMITS)
+    euler = plan_lin(start, goal, LIMITS, orientation='euler')
+    rpy1 = pin.rpy.matrixToRpy(R1)
+    assert slerp.rotation_distance == pytest.approx(np.pi / 2, abs=1e-12)
+    assert euler.rotation_distance == pytest.approx(np.linalg.norm(rpy1), abs=1e-12)
+    assert abs(euler.rotation_distance - np.pi / 2) > 0.1
+    t = np.linspace(0.0, euler.duration, 101)
+    _, Re, _, we, _, _ = euler.sample_state(t)
+    _, Rs = slerp.sample_arrays(np.linspace(0.0, slerp.duration, 101))
+    # Euler mode: rpy linear in the profile; it does not keep one rotation axis.
+    phi = euler.rotation_profile.sample(t)[0] / euler.rotation_distance
+    for f, Ri in zip(phi, Re):
+        np.testing.assert_allclose(pin.rpy.matrixToRpy(Ri), f * rpy1, atol=1e-9)
+    axes = [rotation_vector(Ri) for Ri in Re[10:-10]]
+    axes = np.array([x / np.linalg.norm(x) for x in axes])
+    assert np.abs(axes - axes[0]).max() > 1e-2
+    slerp_axes = np.array([rotation_vector(Ri) / np.linalg.norm(rotation_vector(Ri))
+                           for Ri in Rs[1:]])
+    assert np.abs(slerp_axes - slerp_axes[0]).max() < 1e-12
+    assert np.all(np.isfinite(we))
+
+
+@pytest.mark.parametrize('plan', [
+    lambda: plan_lin(A, B, LIMITS, profile='sine'),
+    lambda: plan_lin(A, B, LIMITS, profile='sine', orientation='euler'),
+    lambda: plan_circ(A, [0.5, 0.5, 0.4], B, LIMITS, profile='sine'),
+    lambda: plan_spline([A, _pose((0, 0, 0.5), (0.5, 0.3, 0.3)), B], LIMITS, 'bezier',
+                        tau=1.3, profile='sine'),
+])
+def test_derivatives_match_finite_differences(plan):
+    ct = plan()
+    t = np.linspace(0.0, ct.duration, 4001)
+    dt = t[1] - t[0]
+    P, R, v, w, a, alpha = ct.sample_state(t)
+    np.testing.assert_allclose(np.gradient(P, dt, axis=0)[2:-2], v[2:-2], atol=1e-4)
+    w_fd = np.array([rotation_vector(R[i + 1] @ R[i - 1].T) / (2 * dt)
+                     for i in range(1, t.size - 1)])
+    err_w = np.abs(w_fd - w[1:-1]).max(axis=1)
+    err_a = np.abs(np.gradient(v, dt, axis=0) - a)[2:-2].max(axis=1)
+    err_alpha = np.abs(np.gradient(w, dt, axis=0) - alpha)[2:-2].max(axis=1)
+    if ct.kind.startswith('spline'):
+        # Per-segment slerp: the angular velocity changes its axis at the points.
+        near = np.zeros(t.size, dtype=bool)
+        for tk in _knot_times(ct):
+            near |= np.abs(t - tk) < 3 * dt
+        err_w = err_w[~near[1:-1]]
+        err_a = err_a[~near[2:-2]]
+        err_alpha = err_alpha[~near[2:-2]]
+    assert err_w.max() < 1e-4
+    assert err_a.max() < 1e-2
+    assert err_alpha.max() < 1e-2
+
+
+def _knot_times(ct):
+    t = np.linspace(0.0, ct.duration, 20001)
+    s = ct.path_parameter(t)[0]
+    return np.interp(ct.path.knots, s, t)
+
+
+def test_circ_passes_via_and_stays_on_circle():
+    via = np.array([0.5, 0.5, 0.4])
+    ct = plan_circ(A, via, B, LIMITS)
+    assert ct.kind == 'circ'
+    np.testing.assert_allclose(ct.circle_center, ct.path.center)
+    np.testing.assert_allclose(ct.waypoints[1], via)
+    assert ct.duration == pytest.approx(
+        max(make_profile('trapezoid', ct.path.length, 0.5, 2.0).duration,
+            make_profile('trapezoid', _angle(A.rotation, B.rotation), 1.0, 4.0).duration))
+    t = np.linspace(0.0, ct.duration, 2001)
+    P, R = ct.sample_arrays(t)
+    np.testing.assert_allclose(np.linalg.norm(P - ct.circle_center, axis=1), ct.path.radius,
+                               rtol=1e-12)
+    assert np.min(np.linalg.norm(P - via, axis=1)) < 1e-3
+    t_via = np.interp(ct.path.radius * ct.path.via_angle, ct.path_parameter(t)[0], t)
+    assert np.linalg.norm(ct.sample_arrays(t_via)[0][0] - via) < 1e-9
+    np.testing.assert_allclose(P[-1], B.translation, atol=1e-12)
+    assert _angle(R[-1], B.rotation) < 1e-12
+    with pytest.raises(DegenerateGeometryError, match='collinear'):
+        plan_circ(A, 0.5 * (A.translation + B.translation), B, LIMITS)
+    # The via orientation is ignored: an SE3 via works like its position.
+    same = plan_circ(A, pin.SE3(np.eye(3), via), B, LIMITS)
+    assert same.duration == ct.duration
+
+
+def test_spline_passes_every_pose_within_limits():
+    poses = [A, _pose((0.0, 0.0, 0.5), (0.5, 0.3, 0.3)), _pose((0.3, 0.1, 0.9),
+                                                               (0.4, 0.5, 0.4)), B]
+    for kind in ('hermite', 'bezier'):
+        ct = plan_spline(poses, LIMITS, kind=kind, tau=1.2)
+        assert ct.kind == 'spline-' + kind
+        tk = _knot_times(ct)
+        P, R = ct.sample_arrays(tk)
+        for i, pose in enumerate(poses):
+            assert np.linalg.norm(P[i] - pose.translation) < 1e-6
+            assert _angle(R[i], pose.rotation) < 1e-6
+        t = np.linspace(0.0, ct.duration, 2001)
+        _, _, v, w, _, alpha = ct.sample_state(t)
+        assert np.linalg.norm(v, axis=1).max() <= 0.5 * (1 + TOL)
+        assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
+        assert np.linalg.norm(alpha, axis=1).max() <= 4.0 * (1 + TOL)
+        assert ct.duration == pytest.approx(make_profile(
+            'trapezoid', ct.path.length, ct.path_velocity_limit,
+            ct.path_acceleration_limit).duration)
+
+
+def test_spline_rejects_duplicates_and_bad_kind():
+    with pytest.raises(DegenerateGeometryError, match='coincide'):
+        plan_spline([A, A, B], LIMITS)
+    with pytest.raises(InvalidInputError, match='spline kind'):
+        plan_spline([A, B], LIMITS, kind='nurbs')
+    with pytest.raises(InvalidInputError, match='at least 2 poses'):
+        plan_spline([A], LIMITS)
+
+
+def test_time_scaled_and_retimed():
+    ct = plan_lin(A, B, LIMITS, profile='sine')
+    slow = ct.time_scaled(2.0)
+    assert slow.duration == pytest.approx(2.0 * ct.duration)
+    t = np.linspace(0.0, ct.duration, 301)
+    P, R, v, w, a, alpha = ct.sample_state(t)
+    P2, R2, v2, w2, a2, alpha2 = slow.sample_state(2.0 * t)
+    np.testing.assert_allclose(P2, P, atol=1e-12)
+    np.testing.assert_allclose(R2, R, atol=1e-12)
+    np.testing.assert_allclose(v2, v / 2, atol=1e-12)
+    np.testing.assert_allclose(a2, a / 4, atol=1e-12)
+    np.testing.assert_allclose(alpha2, alpha / 4, atol=1e-12)
+    re = ct.retimed(0.5, 0.25)
+    assert re.duration > ct.duration
+    _, _, v3, w3, a3, _ = re.sample_state(np.linspace(0.0, re.duration, 1001))
+    assert np.linalg.norm(v3, axis=1).max() <= 0.25 * (1 + TOL)
+    assert np.linalg.norm(a3, axis=1).max() <= 0.5 * (1 + TOL)
+    assert np.linalg.norm(w3, axis=1).max() <= 0.5 * (1 + TOL)
+    with pytest.raises(InvalidInputError):
+        ct.time_scaled(0.0)
+
+
+def test_bad_inputs():
+    with pytest.raises(InvalidInputError, match='pinocchio.SE3'):
+        plan_lin(np.eye(4), B, LIMITS)
+    bad = pin.SE3(np.diag([1.0, 1.0, 2.0]), np.zeros(3))
+    with pytest.raises(InvalidInputError, match='orthonormal'):
+        plan_lin(A, bad, LIMITS)
+    with pytest.raises(InvalidInputError, match='NaN'):
+        plan_lin(A, pin.SE3(np.eye(3), np.array([np.nan, 0.0, 0.0])), LIMITS)
+    with pytest.raises(InvalidInputError, match='profile'):
+        plan_lin(A, B, LIMITS, profile='cubic')
+    with pytest.raises(InvalidInputError, match='orientation'):
+        plan_lin(A, B, LIMITS, orientation='quat')
+    with pytest.raises(InvalidInputError, match='CartesianLimits'):
+        plan_lin(A, B, (1, 1, 1, 1))
+
+
+def test_sample_types():
+    ct = plan_lin(A, B, LIMITS)
+    one = ct.sample(0.3)
+    many = ct.sample(np.array([0.0, 0.3]))
+    assert isinstance(one, pin.SE3) and len(many) == 2
+    assert many[1].isApprox(one, 1e-15)
+    # Clamped outside [0, duration].
+    assert ct.sample(-1.0).isApprox(A, 1e-12) and ct.sample(99.0).isApprox(B, 1e-12)
+
+
+_xyz = st.tuples(*[st.floats(-1.0, 1.0)] * 3)
+_rpy = st.tuples(*[st.floats(-3.0, 3.0)] * 3)
+
+
+@settings(max_examples=25, deadline=None)
+@given(_xyz, _rpy, _xyz, _rpy, st.sampled_from(['trapezoid', 'sine']),
+       st.sampled_from(['slerp', 'euler']))
+def test_lin_property_endpoints_and_limits(p0, r0, p1, r1, profile, orientation):
+    start, goal = _pose(r0, p0), _pose(r1, p1)
+    ct = plan_lin(start, goal, LIMITS, profile=profile, orientation=orientation)
+    P, R, v, w, a, alpha = ct.sample_state(np.linspace(0.0, ct.duration, 201))
+    np.testing.assert_allclose(P[0], start.translation, atol=1e-12)
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-12)
+    assert _angle(R[0], start.rotation) < 1e-9 and _angle(R[-1], goal.rotation) < 1e-9
+    assert np.linalg.norm(v, axis=1).max() <= 0.5 * (1 + TOL)
+    assert np.linalg.norm(a, axis=1).max() <= 2.0 * (1 + TOL)
+    if orientation == 'slerp':
+        assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
+    s = ct.path_parameter(np.linspace(0.0, ct.duration, 201))[0]
+    assert np.all(np.diff(s) >= -1e-15)
