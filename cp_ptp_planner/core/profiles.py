@@ -94,14 +94,17 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
     tc = np.minimum(np.maximum(t, 0.0), t_e)
     u = t_e - tc
     if sine:
-        w1 = (2.0 * math.pi) / np.where(t_a > 0.0, t_a, 1.0)
-        w2 = (2.0 * math.pi) / np.where(t_d > 0.0, t_d, 1.0)
-        c1, c2 = np.cos(w1 * tc), np.cos(w2 * u)
-        s1 = acceleration * (0.25 * tc * tc + (c1 - 1.0) / (2.0 * w1 * w1))
-        v1 = acceleration * (0.5 * tc - np.sin(w1 * tc) / (2.0 * w1))
+        # r = t_a / (2 pi) = 1 / omega, written so that tiny ramps cannot overflow.
+        r1 = t_a / (2.0 * math.pi)
+        r2 = t_d / (2.0 * math.pi)
+        x1 = tc / np.where(r1 > 0.0, r1, 1.0)
+        x2 = u / np.where(r2 > 0.0, r2, 1.0)
+        c1, c2 = np.cos(x1), np.cos(x2)
+        s1 = acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1)
+        v1 = acceleration * (0.5 * tc - 0.5 * np.sin(x1) * r1)
         a1 = acceleration * (0.5 - 0.5 * c1)
-        s3 = distance - deceleration * (0.25 * u * u + (c2 - 1.0) / (2.0 * w2 * w2))
-        v3 = deceleration * (0.5 * u - np.sin(w2 * u) / (2.0 * w2))
+        s3 = distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2)
+        v3 = deceleration * (0.5 * u - 0.5 * np.sin(x2) * r2)
         a3 = -deceleration * (0.5 - 0.5 * c2)
     else:
         s1 = 0.5 * acceleration * tc * tc
@@ -157,7 +160,8 @@ class Profile:
         self.decel_start = float(decel_start)
         self.decel_time = self.duration - self.decel_start
         mag = abs(self.distance)
-        if mag == 0.0:
+        if mag == 0.0 or self.accel_time <= 0.0 or self.decel_time <= 0.0:
+            # (A distance so small that its ramps underflow to 0 s counts as still.)
             v = a = d = 0.0
         else:
             v = mag / (self.duration - 0.5 * (self.accel_time + self.decel_time))

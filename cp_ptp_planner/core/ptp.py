@@ -1,0 +1,532 @@
+"""Multi-axis point-to-point (PTP) motion in joint space.
+
+Every axis ``i`` moves its distance ``s_i = goal_i - start_i`` on a 1-D profile of
+:mod:`cp_ptp_planner.core.profiles` (trapezoid or sine-squared), within its own limits
+(``max_velocity[i]``, ``max_acceleration[i]``, optionally ``max_deceleration[i]``, each
+multiplied by the scaling factors). Three synchronisation modes (``sync``):
+
+- ``'async'``: every axis on its own time-optimal profile; the motion ends with the slowest.
+- ``'sync'``: the leading (slowest) axis sets ``t_e``; every other axis is stretched to end
+  with it (same ramp accelerations, lower cruise velocity: the smaller root of the slides'
+  quadratic).
+- ``'full'``: all axes share ``t_a``, ``t_v`` and ``t_e``, so ``q(t) = start + lambda(t) (goal -
+  start)`` is a straight line in joint space. ERRATA 3: the slide copies the leading axis's
+  ``t_a`` and ``t_v``, which can push an axis with a low acceleration limit past it. Here the
+  shared times are the time-optimal 1-D profile of ``lambda`` from 0 to 1 with the limits
+  ``v_lambda = min_i vmax_i / |s_i|``, ``a_lambda = min_i amax_i / |s_i|`` (and the same for the
+  deceleration), i.e. ``t_v >= max_i |s_i| / vmax_i`` and ``t_a t_v >= k max_i |s_i| / amax_i``
+  (``k = 2`` for the sine, whose peak acceleration is ``2 v / t_a``) with the smallest
+  ``t_e = t_a + t_v``: ``t_v = max(max_i |s_i| / vmax_i, sqrt(P))``, ``t_a = P / t_v`` with
+  ``P = k max_i |s_i| / amax_i`` (symmetric limits). Every axis stays within both of its
+  limits and the motion is the fastest straight line.
+
+A requested exact ``duration`` (or a ``min_duration``) stretches the axes: in ``sync`` and
+``full`` the common ``t_e``; in ``async`` every axis whose own time-optimal duration is
+shorter is stretched to it (so ``duration`` makes all axes end together). A ``duration``
+shorter than the limits allow raises :class:`InfeasibleTimingError` with
+``minimum_duration``.
+
+Axes with zero distance stay still (their ``t_a`` is 0 and ``t_v = t_e``, or the shared times
+in ``full``).
+"""
+
+from enum import Enum
+import math
+
+import numpy as np
+
+from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
+                                        JointLimitError)
+from cp_ptp_planner.core.profiles import (Profile, sample_arrays, shape_factor,
+                                          stretched_timing, time_optimal_timing)
+
+_DURATION_RTOL = 1e-9
+
+
+class SyncMode(str, Enum):
+    """Synchronisation of the axes of a PTP motion (the values are the accepted strings)."""
+
+    ASYNC = 'async'
+    SYNC = 'sync'
+    FULL = 'full'
+
+
+def _sync_mode(sync):
+    try:
+        return SyncMode(sync.value if isinstance(sync, SyncMode) else sync)
+    except (ValueError, TypeError):
+        raise InvalidInputError(
+            f'unknown sync mode {sync!r}; use one of: async, sync, full') from None
+
+
+def axis_label(i, joint_names=None):
+    """Name axis ``i`` for a message: ``"joint 'elbow' (axis 2)"`` or ``'axis 2'``."""
+    if joint_names is not None:
+        return f"joint '{joint_names[i]}' (axis {i})"
+    return f'axis {i}'
+
+
+def _positions(name, values, n, joint_names):
+    try:
+        q = np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a list of numbers, got {values!r}') from None
+    if q.ndim != 1:
+        raise InvalidInputError(f'{name} must be a 1-D list of joint positions, got shape '
+                                f'{q.shape}')
+    if n is not None and q.size != n:
+        raise InvalidInputError(f'{name} has {q.size} values but there are {n} joints')
+    for i in np.flatnonzero(~np.isfinite(q)):
+        raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {q[i]}; '
+                                f'positions must be finite')
+    return q
+
+
+def _per_axis(name, value, n, joint_names, allow_none=False):
+    """Broadcast a scalar or per-axis limit to ``(n,)`` and check it is positive, finite."""
+    if value is None and allow_none:
+        return None
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number or one number per joint, got '
+                                f'{value!r}') from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    elif arr.shape != (n,):
+        raise InvalidInputError(f'{name} has {arr.size} values but there are {n} joints '
+                                f'(give one per joint or a single number)')
+    for i in np.flatnonzero(~(np.isfinite(arr) & (arr > 0.0))):
+        raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {arr[i]}; it '
+                                f'must be positive and finite')
+    return arr
+
+
+def _scaling(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number in (0, 1], got {value!r}') from None
+    if not (0.0 < value <= 1.0):
+        raise InvalidInputError(f'{name} is {value}; it must be in (0, 1]')
+    return value
+
+
+def _time(name, value):
+    if value is None:
+        return None
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number of seconds, got {value!r}') from None
+    if not math.isfinite(value) or value < 0.0:
+        raise InvalidInputError(f'{name} is {value}; it must be finite and >= 0 s')
+    return value
+
+
+def _joint_names(joint_names, n):
+    if joint_names is None:
+        return None
+    names = [str(x) for x in joint_names]
+    if len(names) != n:
+        raise InvalidInputError(f'joint_names has {len(names)} names but there are {n} '
+                                f'joints')
+    return names
+
+
+def check_position_limits(q, lower, upper, joint_names=None, what='goal'):
+    """Raise :class:`JointLimitError` if ``q`` leaves ``[lower, upper]`` on any axis.
+
+    :param q: ``(n,)`` positions.
+    :param lower: ``(n,)`` lower limits or ``None``.
+    :param upper: ``(n,)`` upper limits or ``None``.
+    :param joint_names: names for the message.
+    :param what: what ``q`` is, for the message (``'start'``, ``'goal'``, ``'point 3'``).
+    :raises JointLimitError: naming the joint, the value and the limit.
+    """
+    if lower is not None:
+        for i in np.flatnonzero(q < lower):
+            raise JointLimitError(
+                f'{what} of {axis_label(i, joint_names)} is {q[i]:.6g}, below its lower limit '
+                f'{lower[i]:.6g}; choose a position in [{lower[i]:.6g}, {upper[i]:.6g}]'
+                if upper is not None else
+                f'{what} of {axis_label(i, joint_names)} is {q[i]:.6g}, below its lower limit '
+                f'{lower[i]:.6g}')
+    if upper is not None:
+        for i in np.flatnonzero(q > upper):
+            raise JointLimitError(
+                f'{what} of {axis_label(i, joint_names)} is {q[i]:.6g}, above its upper limit '
+                f'{upper[i]:.6g}; choose a position in [{lower[i]:.6g}, {upper[i]:.6g}]'
+                if lower is not None else
+                f'{what} of {axis_label(i, joint_names)} is {q[i]:.6g}, above its upper limit '
+                f'{upper[i]:.6g}')
+
+
+def _limit_arrays(lower, upper, n, joint_names):
+    lo = None if lower is None else np.array(lower, dtype=float)
+    up = None if upper is None else np.array(upper, dtype=float)
+    for name, arr in (('lower', lo), ('upper', up)):
+        if arr is not None and arr.shape != (n,):
+            raise InvalidInputError(f'{name} has {arr.size} values but there are {n} joints')
+        if arr is not None:
+            for i in np.flatnonzero(np.isnan(arr)):
+                raise InvalidInputError(f'{name} limit of {axis_label(i, joint_names)} is NaN')
+    if lo is not None and up is not None:
+        for i in np.flatnonzero(lo > up):
+            raise InvalidInputError(f'{axis_label(i, joint_names)} has lower limit {lo[i]} '
+                                    f'above its upper limit {up[i]}')
+    return lo, up
+
+
+def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
+                          max_deceleration=None, duration=None):
+    """Shared ``(t_a, t_v, t_e)`` of a fully synchronous motion (ERRATA 3).
+
+    The fastest straight line in joint space: the time-optimal (or, with ``duration``,
+    stretched) 1-D profile of ``lambda`` in [0, 1] under
+    ``min_i limit_i / |s_i|`` over the moving axes. Every axis then has peak velocity
+    ``|s_i| v_lambda <= vmax_i`` and peak acceleration ``|s_i| a_lambda <= amax_i``.
+
+    :param kind: ``'trapezoid'`` or ``'sine'``.
+    :param distances: ``(n,)`` signed distances.
+    :param max_velocity: ``(n,)`` limits (already scaled).
+    :param max_acceleration: ``(n,)`` limits.
+    :param max_deceleration: ``(n,)`` limits or ``None`` (= ``max_acceleration``).
+    :param duration: ``None`` (time-optimal) or a ``t_e`` >= the time-optimal one.
+    :returns: ``(t_a, t_v, t_e, t_e_min)`` as floats; all 0 (``duration`` for ``t_v``,
+        ``t_e``) if no axis moves.
+    """
+    k = shape_factor(kind)
+    mag = np.abs(np.asarray(distances, dtype=float))
+    moving = mag > 0.0
+    if not np.any(moving):
+        t = 0.0 if duration is None else float(duration)
+        return 0.0, t, t, 0.0
+    dec = max_acceleration if max_deceleration is None else max_deceleration
+    m = mag[moving]
+    v_l = float(np.min(np.asarray(max_velocity)[moving] / m))
+    a_l = float(np.min(np.asarray(max_acceleration)[moving] / m))
+    d_l = float(np.min(np.asarray(dec)[moving] / m))
+    _, t_a, t_d, t_min = (float(x) for x in time_optimal_timing(k, 1.0, v_l, a_l, d_l))
+    t_e = t_min
+    if duration is not None and duration > t_min:
+        t_e = float(duration)
+        _, t_a, t_d = (float(x) for x in stretched_timing(k, 1.0, t_e, v_l, a_l, d_l))
+    t_v = min(max(t_e - t_d, t_a), t_e)
+    return t_a, t_v, t_e, t_min
+
+
+class PTPTrajectory:
+    """A planned multi-axis PTP motion; follows the joint-trajectory protocol.
+
+    Attributes: ``start``, ``goal`` (``(n,)``), ``joint_names`` (list or ``None``),
+    ``profile`` (kind), ``sync`` (:class:`SyncMode`), ``duration`` (s), ``minimum_duration``
+    (the time-optimal duration of this mode without ``duration``/``min_duration``),
+    ``phase_times`` (``(n, 3)``: ``t_a``, ``t_v``, ``t_e`` per axis), ``max_velocity``,
+    ``max_acceleration``, ``max_deceleration`` (the scaled per-axis limits it respects),
+    ``peak_velocity``, ``peak_acceleration`` (``(n,)`` magnitudes actually reached),
+    ``profiles`` (list of per-axis :class:`~cp_ptp_planner.core.profiles.Profile`).
+    """
+
+    def __init__(self, start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
+                 max_deceleration, joint_names=None, minimum_duration=None):
+        self.start = start
+        self.goal = goal
+        self.profile = kind
+        self.sync = sync
+        self.joint_names = joint_names
+        self.max_velocity = max_velocity
+        self.max_acceleration = max_acceleration
+        self.max_deceleration = max_deceleration
+        self.phase_times = phase_times
+        self.distance = goal - start
+        t_a, t_v, t_e = phase_times.T
+        self.duration = float(np.max(t_e)) if t_e.size else 0.0
+        self.minimum_duration = (self.duration if minimum_duration is None
+                                 else float(minimum_duration))
+        k = shape_factor(kind)
+        mag = np.abs(self.distance)
+        t_d = t_e - t_v
+        # (A distance so small that its ramps underflow to 0 s counts as standing still.)
+        moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
+        eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
+        vel = np.where(moving, mag / eff, 0.0)
+        self.peak_velocity = vel
+        self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0), 0.0)
+        self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0), 0.0)
+        sgn = np.sign(self.distance)
+        self._signed = (sgn * vel, sgn * self.peak_acceleration, sgn * self.peak_deceleration)
+        self._profiles = None
+
+    @property
+    def n_joints(self):
+        """Number of axes."""
+        return self.start.size
+
+    @property
+    def profiles(self):
+        """Per-axis :class:`~cp_ptp_planner.core.profiles.Profile` objects (built lazily)."""
+        if self._profiles is None:
+            self._profiles = [Profile(self.profile, d, *pt)
+                              for d, pt in zip(self.distance, self.phase_times)]
+        return self._profiles
+
+    def sample(self, t):
+        """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
+
+        :param t: a float, or an ``(N,)`` array of seconds from the start.
+        :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
+        """
+        scalar = np.ndim(t) == 0
+        tt = np.asarray(t, dtype=float).reshape(-1, 1)
+        t_a, t_v, t_e = self.phase_times.T
+        vel, acc, dec = self._signed
+        s, v, a = sample_arrays(self.profile, tt, self.distance, t_a, t_v, t_e, vel, acc, dec)
+        q = np.where(tt >= t_e, self.goal, self.start + s)
+        if scalar:
+            return q[0], v[0], a[0]
+        return q, v, a
+
+    def __repr__(self):
+        return (f'PTPTrajectory({self.profile!r}, {self.sync.value!r}, '
+                f'n_joints={self.n_joints}, duration={self.duration:.6g})')
+
+
+def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', sync='async',
+             *, velocity_scaling=1.0, acceleration_scaling=1.0, duration=None,
+             min_duration=None, lower=None, upper=None, joint_names=None,
+             max_deceleration=None):
+    """Plan a PTP motion from ``start`` to ``goal`` (zero velocity at both ends).
+
+    :param start: ``(n,)`` joint positions (rad or m).
+    :param goal: ``(n,)`` joint positions.
+    :param max_velocity: a number or ``(n,)`` per-axis velocity limits (> 0).
+    :param max_acceleration: a number or ``(n,)`` per-axis acceleration limits (> 0).
+    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param sync: ``'async'``, ``'sync'``, ``'full'`` (or a :class:`SyncMode`).
+    :param velocity_scaling: factor in (0, 1] applied to ``max_velocity``.
+    :param acceleration_scaling: factor in (0, 1] applied to the acceleration and
+        deceleration limits.
+    :param duration: exact total duration (s): the motion is stretched to it;
+        :class:`InfeasibleTimingError` (with ``minimum_duration``) if it is too short.
+    :param min_duration: the motion takes at least this long (stretched if faster).
+    :param lower: ``(n,)`` lower position limits; start and goal must be inside.
+    :param upper: ``(n,)`` upper position limits.
+    :param joint_names: names used in error messages.
+    :param max_deceleration: a number or ``(n,)`` deceleration limits; default
+        ``max_acceleration``.
+    :returns: a :class:`PTPTrajectory`.
+    :raises InvalidInputError: NaN/Inf, length mismatch, non-positive limit, bad scaling,
+        unknown profile or sync mode (naming the axis).
+    :raises JointLimitError: start or goal outside ``[lower, upper]``.
+    :raises InfeasibleTimingError: ``duration`` shorter than the limits allow.
+    """
+    kind = profile
+    k = shape_factor(kind)
+    mode = _sync_mode(sync)
+    try:
+        n = int(np.size(start)) if np.ndim(start) == 1 else None
+    except (TypeError, ValueError):
+        n = None
+    names = _joint_names(joint_names, n) if n else None
+    start = _positions('start', start, None, names)
+    n = start.size
+    if n == 0:
+        raise InvalidInputError('start is empty; give one position per joint')
+    goal = _positions('goal', goal, n, names)
+    vs = _scaling('velocity_scaling', velocity_scaling)
+    acs = _scaling('acceleration_scaling', acceleration_scaling)
+    vm = _per_axis('max_velocity', max_velocity, n, names) * vs
+    am = _per_axis('max_acceleration', max_acceleration, n, names) * acs
+    dm = _per_axis('max_deceleration', max_deceleration, n, names, allow_none=True)
+    dm = am if dm is None else dm * acs
+    T = _time('duration', duration)
+    T_min = _time('min_duration', min_duration)
+    if lower is not None or upper is not None:
+        lo, up = _limit_arrays(lower, upper, n, names)
+        check_position_limits(start, lo, up, names, 'start')
+        check_position_limits(goal, lo, up, names, 'goal')
+
+    dist = goal - start
+    mag = np.abs(dist)
+    if mode is SyncMode.FULL:
+        t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
+        target = _target(T, T_min, t_opt, lambda: _full_culprit(dist, vm, am, dm, k), names)
+        if target is not None and target > t_e:
+            t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm, duration=target)
+        phases = np.tile([t_a, t_v, t_e], (n, 1))
+        return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
+
+    v, t_a, t_d, t_e = time_optimal_timing(k, mag, vm, am, dm)
+    t_opt = float(np.max(t_e))
+    lead = int(np.argmax(t_e))
+    target = _target(T, T_min, t_opt, lambda: (lead, float(mag[lead])), names)
+    if mode is SyncMode.SYNC:
+        goal_t = np.full(n, t_opt if target is None else max(target, t_opt))
+    elif T is not None:
+        goal_t = np.full(n, target)
+    elif T_min is not None:
+        goal_t = np.maximum(t_e, T_min)
+    else:
+        goal_t = t_e
+    stretch = goal_t > t_e
+    if np.any(stretch):
+        _, ts_a, ts_d = stretched_timing(k, mag, goal_t, vm, am, dm)
+        t_a = np.where(stretch, ts_a, t_a)
+        t_d = np.where(stretch, ts_d, t_d)
+        t_e = np.where(stretch, goal_t, t_e)
+    t_v = np.minimum(np.maximum(t_e - t_d, t_a), t_e)
+    phases = np.column_stack([t_a, t_v, t_e])
+    return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
+
+
+def _full_culprit(dist, vm, am, dm, k):
+    """Index and distance of the axis whose own motion is the slowest."""
+    mag = np.abs(dist)
+    _, _, _, t_e = time_optimal_timing(k, mag, vm, am, dm)
+    i = int(np.argmax(t_e))
+    return i, float(mag[i])
+
+
+def _target(T, T_min, t_opt, culprit, names):
+    """Return the duration to stretch to (``None``: time-optimal); check a requested ``T``."""
+    if T is not None:
+        if T_min is not None and T < T_min:
+            raise InvalidInputError(f'duration {T:.6g} s is shorter than min_duration '
+                                    f'{T_min:.6g} s; give one of them or make them agree')
+        if T < t_opt * (1.0 - _DURATION_RTOL):
+            i, s = culprit()
+            raise InfeasibleTimingError(
+                f'a duration of {T:.6g} s is too short: the motion needs at least {t_opt:.6g} s '
+                f'within the velocity and acceleration limits ({axis_label(i, names)} moves '
+                f'{s:.6g}); ask for a duration >= {t_opt:.6g} s or raise the limits or '
+                f'scalings', minimum_duration=t_opt)
+        return max(T, t_opt)
+    if T_min is not None and T_min > t_opt:
+        return T_min
+    return None
+
+
+class PTPSequence:
+    """PTP through several points, stopping at each; follows the joint-trajectory protocol.
+
+    Attributes: ``points`` (``(M, n)``), ``segments`` (list of :class:`PTPTrajectory`,
+    ``M - 1`` of them), ``segment_start_times`` (``(M - 1,)``), ``duration``, ``start``,
+    ``goal``, ``joint_names``.
+    """
+
+    def __init__(self, points, segments, joint_names=None):
+        self.points = points
+        self.segments = segments
+        self.joint_names = joint_names
+        durations = np.array([seg.duration for seg in segments], dtype=float)
+        self.segment_start_times = np.concatenate([[0.0], np.cumsum(durations)[:-1]]) \
+            if segments else np.zeros(0)
+        self.duration = float(np.sum(durations)) if segments else 0.0
+
+    @property
+    def start(self):
+        """First point, ``(n,)``."""
+        return self.points[0]
+
+    @property
+    def goal(self):
+        """Last point, ``(n,)``."""
+        return self.points[-1]
+
+    @property
+    def n_joints(self):
+        """Number of axes."""
+        return self.points.shape[1]
+
+    def sample(self, t):
+        """Positions, velocities, accelerations at ``t`` (float or ``(N,)``), clamped.
+
+        :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
+        """
+        scalar = np.ndim(t) == 0
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        n = self.n_joints
+        if not self.segments:
+            q = np.tile(self.points[0], (tt.size, 1))
+            z = np.zeros((tt.size, n))
+            return (q[0], z[0], z[0].copy()) if scalar else (q, z, z.copy())
+        idx = np.clip(np.searchsorted(self.segment_start_times, tt, side='right') - 1,
+                      0, len(self.segments) - 1)
+        q = np.empty((tt.size, n))
+        qd = np.empty((tt.size, n))
+        qdd = np.empty((tt.size, n))
+        for j in np.unique(idx):
+            mask = idx == j
+            seg = self.segments[j]
+            q[mask], qd[mask], qdd[mask] = seg.sample(tt[mask] - self.segment_start_times[j])
+        if scalar:
+            return q[0], qd[0], qdd[0]
+        return q, qd, qdd
+
+    def __repr__(self):
+        return (f'PTPSequence(points={len(self.points)}, n_joints={self.n_joints}, '
+                f'duration={self.duration:.6g})')
+
+
+def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid',
+                      sync='async', *, durations=None, velocity_scaling=1.0,
+                      acceleration_scaling=1.0, min_duration=None, lower=None, upper=None,
+                      joint_names=None, max_deceleration=None):
+    """Plan PTP motions through ``points`` in turn, stopping at each.
+
+    :param points: ``(M, n)`` joint positions, the first row the start (``M >= 1``).
+    :param max_velocity: as in :func:`plan_ptp` (also the other limit/scaling arguments).
+    :param durations: ``None``, or ``M - 1`` segment durations (s), each a number (exact,
+        stretched; too short raises with the segment and its minimum) or ``None``
+        (time-optimal).
+    :param min_duration: minimum duration of every segment.
+    :returns: a :class:`PTPSequence`.
+    :raises InvalidInputError: bad shapes or values (naming the point and axis).
+    :raises JointLimitError: a point outside the position limits (naming point and joint).
+    :raises InfeasibleTimingError: a segment duration too short (``minimum_duration`` is
+        that segment's minimum).
+    """
+    try:
+        pts = np.array(points, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError('points must be an (M, n) array of joint positions') from None
+    if pts.ndim != 2 or pts.shape[0] < 1 or pts.shape[1] < 1:
+        raise InvalidInputError(f'points must be an (M, n) array with M >= 1 points of n >= 1 '
+                                f'joints, got shape {pts.shape}')
+    m, n = pts.shape
+    names = _joint_names(joint_names, n)
+    for r, c in zip(*np.nonzero(~np.isfinite(pts))):
+        raise InvalidInputError(f'point {r} of {axis_label(c, names)} is {pts[r, c]}; '
+                                f'positions must be finite')
+    if durations is not None:
+        durations = list(durations)
+        if len(durations) != m - 1:
+            raise InvalidInputError(f'durations has {len(durations)} entries but {m} points '
+                                    f'make {m - 1} segments')
+    else:
+        durations = [None] * (m - 1)
+    if lower is not None or upper is not None:
+        lo, up = _limit_arrays(lower, upper, n, names)
+        for r in range(m):
+            check_position_limits(pts[r], lo, up, names, f'point {r}')
+    # Validate shared arguments once, with axis names.
+    _sync_mode(sync)
+    shape_factor(profile)
+    _per_axis('max_velocity', max_velocity, n, names)
+    segments = []
+    for j in range(m - 1):
+        try:
+            seg = plan_ptp(pts[j], pts[j + 1], max_velocity, max_acceleration, profile, sync,
+                           velocity_scaling=velocity_scaling,
+                           acceleration_scaling=acceleration_scaling,
+                           duration=durations[j], min_duration=min_duration,
+                           joint_names=names, max_deceleration=max_deceleration)
+        except InfeasibleTimingError as err:
+            raise InfeasibleTimingError(f'segment {j} (point {j} -> point {j + 1}): {err}',
+                                        minimum_duration=err.minimum_duration) from None
+        except InvalidInputError as err:
+            raise InvalidInputError(f'segment {j} (point {j} -> point {j + 1}): {err}') \
+                from None
+        segments.append(seg)
+    return PTPSequence(pts, segments, names)

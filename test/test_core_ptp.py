@@ -1,0 +1,377 @@
+"""Multi-axis PTP: slide numbers, ERRATA 3 (full sync), properties, bad input, sequences."""
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+
+from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
+                                        JointLimitError)
+from cp_ptp_planner.core.profiles import make_profile
+from cp_ptp_planner.core.ptp import (full_sync_phase_times, plan_ptp, plan_ptp_sequence,
+                                     SyncMode)
+
+RTOL = 1e-9
+KINDS = ['trapezoid', 'sine']
+SYNCS = ['async', 'sync', 'full']
+
+
+def _dense(traj, n=3001):
+    t = np.linspace(0.0, traj.duration, n)
+    return (t,) + traj.sample(t)
+
+
+# --------------------------------------------------------------------------- hand-computed
+
+
+def test_async_and_sync_slide_numbers():
+    # Axis 0: s = 1, v = 1, a = 1: triangular, v_lim = 1, t_e = 2.
+    # Axis 1: s = -4, v = 1, a = 1: t_a = 1, t_e = 4 / 1 + 1 = 5 (leading axis).
+    start, goal = [0.0, 1.0], [1.0, -3.0]
+    a = plan_ptp(start, goal, 1.0, 1.0, 'trapezoid', 'async')
+    np.testing.assert_allclose(a.phase_times, [[1.0, 1.0, 2.0], [1.0, 4.0, 5.0]])
+    assert a.duration == 5.0
+    s = plan_ptp(start, goal, 1.0, 1.0, 'trapezoid', 'sync')
+    # Slide: v = a t_e / 2 - sqrt(a^2 t_e^2 / 4 - s a) = 2.5 - sqrt(5.25).
+    v0 = 2.5 - math.sqrt(5.25)
+    assert s.peak_velocity[0] == pytest.approx(v0, rel=1e-12)
+    np.testing.assert_allclose(s.phase_times[0], [v0, 5.0 - v0, 5.0])
+    np.testing.assert_allclose(s.phase_times[1], [1.0, 4.0, 5.0])
+    # Sine: v = a t_e / 4 - sqrt((a^2 t_e^2 - 8 s a) / 16); leading t_e = 4 + 2 = 6.
+    ss = plan_ptp(start, goal, 1.0, 1.0, 'sine', 'sync')
+    assert ss.duration == pytest.approx(6.0)
+    assert ss.peak_velocity[0] == pytest.approx(1.5 - math.sqrt((36 - 8) / 16), rel=1e-12)
+
+
+def slide_full_sync(distances, max_velocity, max_acceleration, kind):
+    """The slide's fully synchronous method: copy the leading axis's t_a, t_v."""
+    ps = [make_profile(kind, d, v, a)
+          for d, v, a in zip(distances, max_velocity, max_acceleration)]
+    lead = max(ps, key=lambda p: p.duration)
+    return lead.accel_time, lead.decel_start
+
+
+def within_limits(t_a, t_v, distances, max_velocity, max_acceleration, kind):
+    """Whether shared (t_a, t_v) keep every axis within both limits (symmetric ramps)."""
+    k = 2.0 if kind == 'sine' else 1.0
+    v = np.abs(distances) / t_v
+    return bool(np.all(v <= np.asarray(max_velocity) * (1 + RTOL))
+                and np.all(k * v / t_a <= np.asarray(max_acceleration) * (1 + RTOL)))
+
+
+def test_full_sync_errata_3_slide_breaks_a_limit():
+    # Axis 1 leads: s = 4, v = 1, a = 1 -> t_a = 1, t_v = 4, t_e = 5.
+    # Axis 0: s = 0.5, a_max = 0.1; slide: v = 0.5 / 4, a = v / t_a = 0.125 > 0.1.
+    dist, vm, am = [0.5, 4.0], [1.0, 1.0], [0.1, 1.0]
+    t_a, t_v = slide_full_sync(dist, vm, am, 'trapezoid')
+    assert (t_a, t_v) == pytest.approx((1.0, 4.0))
+    assert not within_limits(t_a, t_v, dist, vm, am, 'trapezoid')
+    # Ours, by hand: t_v >= max(0.5 / 1, 4 / 1) = 4, t_a t_v >= max(0.5 / 0.1, 4 / 1) = 5,
+    # sqrt(5) < 4 -> t_v = 4, t_a = 5 / 4 = 1.25, t_e = 5.25.
+    traj = plan_ptp([0.0, 0.0], dist, vm, am, 'trapezoid', 'full')
+    np.testing.assert_allclose(traj.phase_times, [[1.25, 4.0, 5.25]] * 2)
+    assert within_limits(1.25, 4.0, dist, vm, am, 'trapezoid')
+    t, q, qd, qdd = _dense(traj)
+    assert np.all(np.abs(qdd) <= np.array(am) * (1 + RTOL))
+    assert np.max(np.abs(qdd[:, 0])) == pytest.approx(0.1)
+
+
+def test_full_sync_sine_peak_acceleration_is_2v_over_ta():
+    # Sine: the slide's a_i = v_i / t_a underestimates the peak by a factor 2.
+    dist, vm, am = [1.0, 2.0], [1.0, 1.0], [1.0, 1.0]
+    traj = plan_ptp([0.0, 0.0], dist, vm, am, 'sine', 'full')
+    t_a, t_v, t_e = traj.phase_times[0]
+    _, q, qd, qdd = _dense(traj, 20001)
+    v_i = np.abs(dist) / t_v
+    np.testing.assert_allclose(np.max(np.abs(qdd), axis=0), 2 * v_i / t_a, rtol=1e-6)
+    assert np.max(np.abs(qdd[:, 1])) == pytest.approx(1.0, rel=1e-6)
+    # With the slide's a = v / t_a the axis would be driven at twice its limit.
+    assert not within_limits(t_a / 2, t_v, dist, vm, am, 'sine')
+
+
+def _grid_min_te(dist, vm, am, dm, kind, n=400):
+    """Brute force: smallest t_e over a grid of shared (t_a, t_d, t_cruise)."""
+    k = 2.0 if kind == 'sine' else 1.0
+    mag = np.abs(dist)
+    own = max(make_profile(kind, d, v, a, max_deceleration=e).duration
+              for d, v, a, e in zip(dist, vm, am, dm))
+    hi = 4.0 * own
+    g = np.linspace(hi / n, hi, n)
+    if np.allclose(am, dm):
+        t_a = g[:, None]
+        t_c = np.concatenate([[0.0], g])[None, :]
+        t_d = t_a
+    else:
+        m = 60
+        g = np.linspace(hi / m, hi, m)
+        t_a = g[:, None, None]
+        t_d = g[None, :, None]
+        t_c = np.concatenate([[0.0], g])[None, None, :]
+    eff = t_c + 0.5 * (t_a + t_d)
+    ok = np.ones(np.broadcast(t_a, t_d, t_c).shape, dtype=bool)
+    for s, v, a, e in zip(mag, vm, am, dm):
+        vel = s / eff
+        ok &= (vel <= v) & (k * vel / t_a <= a) & (k * vel / t_d <= e)
+    t_e = np.broadcast_to(t_a + t_c + t_d, ok.shape)
+    return float(np.min(t_e[ok])), hi / n
+
+
+@pytest.mark.parametrize('kind', KINDS)
+@pytest.mark.parametrize('seed', range(6))
+def test_full_sync_is_optimal_against_grid_search(kind, seed):
+    rng = np.random.default_rng(seed)
+    n = 3
+    dist = rng.uniform(-2.0, 2.0, n)
+    vm = rng.uniform(0.2, 3.0, n)
+    am = rng.uniform(0.2, 5.0, n)
+    dm = am if seed % 2 == 0 else rng.uniform(0.2, 5.0, n)
+    t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm)
+    k = 2.0 if kind == 'sine' else 1.0
+    t_d = t_e - t_v
+    vel = np.abs(dist) / (t_e - 0.5 * (t_a + t_d))
+    assert np.all(vel <= vm * (1 + RTOL))
+    assert np.all(k * vel / t_a <= am * (1 + RTOL))
+    assert np.all(k * vel / t_d <= dm * (1 + RTOL))
+    best, step = _grid_min_te(dist, vm, am, dm, kind)
+    assert t_e <= best * (1 + 1e-9)
+    # The grid gets within a few steps of the optimum: ours is not far below by accident.
+    assert t_e >= best - 6 * step * (3 if seed % 2 else 1)
+
+
+# --------------------------------------------------------------------------- properties
+
+
+def _moves(draw_n=st.integers(1, 6)):
+    @st.composite
+    def strategy(draw):
+        n = draw(draw_n)
+        pos = st.floats(-3.0, 3.0)
+        start = draw(st.lists(pos, min_size=n, max_size=n))
+        goal = draw(st.lists(pos, min_size=n, max_size=n))
+        # Some axes do not move.
+        still = draw(st.lists(st.booleans(), min_size=n, max_size=n))
+        goal = [s if z else g for s, g, z in zip(start, goal, still)]
+        vm = draw(st.lists(st.floats(0.1, 5.0), min_size=n, max_size=n))
+        am = draw(st.lists(st.floats(0.1, 10.0), min_size=n, max_size=n))
+        dm = draw(st.one_of(st.none(), st.lists(st.floats(0.1, 10.0), min_size=n,
+                                                max_size=n)))
+        vs = draw(st.sampled_from([1.0, 0.5, 0.13]))
+        acs = draw(st.sampled_from([1.0, 0.7, 0.2]))
+        return start, goal, vm, am, dm, vs, acs
+    return strategy()
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@pytest.mark.parametrize('kind', KINDS)
+@settings(max_examples=40, deadline=None)
+@given(move=_moves())
+def test_ptp_properties(kind, sync, move):
+    start, goal, vm, am, dm, vs, acs = move
+    traj = plan_ptp(start, goal, vm, am, kind, sync, velocity_scaling=vs,
+                    acceleration_scaling=acs, max_deceleration=dm)
+    start, goal = np.array(start), np.array(goal)
+    vmax = np.array(vm) * vs
+    amax = np.maximum(np.array(am), np.array(am if dm is None else dm)) * acs
+    # Exact endpoints, zero end velocities.
+    q0, qd0, _ = traj.sample(0.0)
+    q1, qd1, qdd1 = traj.sample(traj.duration)
+    assert np.array_equal(q0, start) and np.array_equal(q1, goal)
+    assert not np.any(qd0) and not np.any(qd1)
+    assert np.array_equal(traj.sample(traj.duration + 1.0)[0], goal)
+    # Per-axis time-optimal durations.
+    own = np.array([make_profile(kind, g - s, v, a * acs,
+                                 max_deceleration=None if dm is None else dm[i] * acs).duration
+                    for i, (s, g, v, a) in enumerate(zip(start, goal, vmax, am))])
+    t_a, t_v, t_e = traj.phase_times.T
+    assert np.all(t_a <= t_v) and np.all(t_v <= t_e)
+    if sync == 'async':
+        np.testing.assert_allclose(t_e, own, rtol=1e-12, atol=0)
+    else:
+        # Start and stop together.
+        assert np.all(t_e == traj.duration)
+    if sync == 'sync':
+        assert traj.duration == pytest.approx(np.max(own), rel=1e-12)
+    if sync == 'full':
+        assert np.all(traj.phase_times == traj.phase_times[0])
+        assert traj.duration >= np.max(own) * (1 - 1e-12)
+    if traj.duration == 0.0:
+        assert np.array_equal(start, goal)
+        return
+    t, q, qd, qdd = _dense(traj)
+    dt = t[1] - t[0]
+    assert np.all(np.abs(qd) <= vmax * (1 + RTOL))
+    assert np.all(np.abs(qdd) <= amax * (1 + RTOL))
+    assert np.all(traj.peak_velocity <= vmax * (1 + RTOL))
+    # Continuity of position and velocity.
+    assert np.all(np.abs(np.diff(q, axis=0)) <= vmax * dt * (1 + 1e-6) + 1e-12)
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= amax * dt * (1 + 1e-6) + 1e-12)
+    # Axes that do not move stay exactly still.
+    still = start == goal
+    assert np.all(q[:, still] == start[still]) and not np.any(qd[:, still])
+    if sync == 'full':
+        # Straight line in joint space: q - start = lambda(t) (goal - start).
+        d = goal - start
+        i = int(np.argmax(np.abs(d)))
+        lam = (q[:, i] - start[i]) / d[i]
+        np.testing.assert_allclose(q, start + lam[:, None] * d, atol=1e-9)
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=25, deadline=None)
+@given(move=_moves(st.integers(1, 4)), extra=st.floats(1.0, 3.0),
+       kind=st.sampled_from(KINDS))
+def test_duration_and_min_duration_properties(sync, move, extra, kind):
+    start, goal, vm, am, dm, vs, acs = move
+    kw = {'velocity_scaling': vs, 'acceleration_scaling': acs, 'max_deceleration': dm}
+    opt = plan_ptp(start, goal, vm, am, kind, sync, **kw)
+    T = opt.duration * extra + 0.01
+    traj = plan_ptp(start, goal, vm, am, kind, sync, duration=T, **kw)
+    assert traj.duration == pytest.approx(T, rel=1e-12)
+    assert np.all(traj.phase_times[:, 2] == pytest.approx(T, rel=1e-12))
+    assert traj.minimum_duration == pytest.approx(opt.duration)
+    assert np.array_equal(traj.sample(T)[0], np.array(goal, dtype=float))
+    _, q, qd, qdd = _dense(traj, 1001)
+    vmax = np.array(vm) * vs
+    amax = np.maximum(np.array(am), np.array(am if dm is None else dm)) * acs
+    assert np.all(np.abs(qd) <= vmax * (1 + RTOL))
+    assert np.all(np.abs(qdd) <= amax * (1 + RTOL))
+    m = plan_ptp(start, goal, vm, am, kind, sync, min_duration=T, **kw)
+    assert m.duration == pytest.approx(T, rel=1e-12)
+    assert np.all(m.phase_times[:, 2] >= T * (1 - 1e-12))
+    if opt.duration > 0.0:
+        with pytest.raises(InfeasibleTimingError) as info:
+            plan_ptp(start, goal, vm, am, kind, sync, duration=opt.duration * 0.9, **kw)
+        assert info.value.minimum_duration == pytest.approx(opt.duration)
+
+
+# --------------------------------------------------------------------------- options
+
+
+def test_velocity_and_acceleration_scaling():
+    # s = 4, v = 2, a = 1: t_e = 4 / 2 + 2 = 4. Half velocity: 4 / 1 + 1 = 5.
+    assert plan_ptp([0.0], [4.0], 2.0, 1.0).duration == pytest.approx(4.0)
+    half_v = plan_ptp([0.0], [4.0], 2.0, 1.0, velocity_scaling=0.5)
+    assert half_v.duration == pytest.approx(5.0)
+    assert half_v.peak_velocity[0] == pytest.approx(1.0)
+    # Quarter acceleration: t_a = 2 / 0.25 = 8 > s / v ... triangular v = sqrt(0.25 * 4) = 1,
+    # t_e = 2 * 1 / 0.25 = 8.
+    q_a = plan_ptp([0.0], [4.0], 2.0, 1.0, acceleration_scaling=0.25)
+    assert q_a.duration == pytest.approx(8.0)
+    assert q_a.peak_acceleration[0] == pytest.approx(0.25)
+    np.testing.assert_allclose(q_a.max_acceleration, [0.25])
+
+
+def test_min_duration_async_and_zero_motion():
+    tr = plan_ptp([0.0, 0.0], [4.0, 1.0], 2.0, 1.0, 'trapezoid', 'async', min_duration=3.0)
+    # Axis 0 takes 4 s (unchanged), axis 1 (2 s) is stretched to 3 s.
+    np.testing.assert_allclose(tr.phase_times[:, 2], [4.0, 3.0])
+    assert tr.duration == 4.0
+    z = plan_ptp([1.0, 2.0], [1.0, 2.0], 1.0, 1.0, 'sine', 'full')
+    assert z.duration == 0.0
+    q, qd, qdd = z.sample(np.array([0.0, 1.0]))
+    np.testing.assert_array_equal(q, [[1.0, 2.0]] * 2)
+    assert not np.any(qd) and not np.any(qdd)
+    zm = plan_ptp([1.0, 2.0], [1.0, 2.0], 1.0, 1.0, 'sine', 'sync', min_duration=2.0)
+    assert zm.duration == 2.0
+
+
+def test_sample_shapes_profiles_and_enum():
+    tr = plan_ptp([0.0, 0.0, 0.0], [1.0, 2.0, -1.0], [1.0, 2.0, 3.0], 2.0, 'sine',
+                  SyncMode.SYNC, joint_names=['a', 'b', 'c'])
+    assert tr.sync is SyncMode.SYNC
+    q, qd, qdd = tr.sample(0.3)
+    assert q.shape == qd.shape == qdd.shape == (3,)
+    q, qd, qdd = tr.sample(np.linspace(0.0, tr.duration, 7))
+    assert q.shape == (7, 3)
+    for i, p in enumerate(tr.profiles):
+        s, v, a = p.sample(np.linspace(0.0, tr.duration, 7))
+        np.testing.assert_allclose(q[:, i], s, atol=1e-15)
+        np.testing.assert_allclose(qd[:, i], v)
+        assert p.duration == pytest.approx(tr.duration)
+
+
+def test_per_axis_limits_not_the_strictest_common_one():
+    # Axis 1 is ten times faster; with a common (strictest) limit async would take 10 s.
+    tr = plan_ptp([0.0, 0.0], [1.0, 10.0], [1.0, 10.0], [1.0, 10.0], 'trapezoid', 'async')
+    np.testing.assert_allclose(tr.phase_times[:, 2], [2.0, 2.0])
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize('kwargs, exc, match', [
+    ({'start': [0.0, float('nan')]}, InvalidInputError, r"start of joint 'j2' \(axis 1\) is nan"),
+    ({'goal': [0.0, float('inf')]}, InvalidInputError, r"goal of joint 'j2' \(axis 1\) is inf"),
+    ({'goal': [0.0, 1.0, 2.0]}, InvalidInputError, 'goal has 3 values but there are 2 joints'),
+    ({'max_velocity': [1.0, 0.0]}, InvalidInputError,
+     r"max_velocity of joint 'j2' \(axis 1\) is 0.0"),
+    ({'max_acceleration': [-1.0, 1.0]}, InvalidInputError,
+     r"max_acceleration of joint 'j1' \(axis 0\) is -1.0"),
+    ({'max_acceleration': [1.0, 1.0, 1.0]}, InvalidInputError,
+     'max_acceleration has 3 values but there are 2 joints'),
+    ({'velocity_scaling': 0.0}, InvalidInputError, r'velocity_scaling is 0.0; .* \(0, 1\]'),
+    ({'acceleration_scaling': 1.5}, InvalidInputError, 'acceleration_scaling is 1.5'),
+    ({'sync': 'fully'}, InvalidInputError, "unknown sync mode 'fully'"),
+    ({'profile': 'cubic'}, InvalidInputError, "unknown profile 'cubic'"),
+    ({'duration': -1.0}, InvalidInputError, 'duration is -1.0'),
+    ({'joint_names': ['x']}, InvalidInputError, 'joint_names has 1 names but there are 2'),
+    ({'upper': [3.0, 1.5]}, JointLimitError,
+     r"goal of joint 'j2' \(axis 1\) is 2, above its upper limit 1.5"),
+    ({'lower': [0.5, -1.0]}, JointLimitError,
+     r"start of joint 'j1' \(axis 0\) is 0, below its lower limit 0.5"),
+    ({'duration': 1.0}, InfeasibleTimingError, r'needs at least 3 s'),
+])
+def test_bad_input_names_the_axis(kwargs, exc, match):
+    args = {'start': [0.0, 0.0], 'goal': [1.0, 2.0], 'max_velocity': 1.0,
+            'max_acceleration': 1.0, 'joint_names': ['j1', 'j2']}
+    args.update(kwargs)
+    with pytest.raises(exc, match=match):
+        plan_ptp(**args)
+
+
+def test_bad_input_without_names_uses_axis_index():
+    with pytest.raises(InvalidInputError, match=r'max_velocity of axis 2 is nan'):
+        plan_ptp([0, 0, 0], [1, 1, 1], [1, 1, float('nan')], 1)
+
+
+# --------------------------------------------------------------------------- sequences
+
+
+def test_sequence_stops_at_each_point():
+    pts = [[0.0, 0.0], [1.0, 2.0], [1.0, 2.0], [-1.0, 0.5]]
+    seq = plan_ptp_sequence(pts, [1.0, 2.0], 1.0, 'sine', 'full', durations=[None, 0.5, 6.0],
+                            joint_names=['a', 'b'])
+    assert len(seq.segments) == 3
+    d0 = seq.segments[0].duration
+    np.testing.assert_allclose(seq.segment_start_times, [0.0, d0, d0 + 0.5])
+    assert seq.duration == pytest.approx(d0 + 0.5 + 6.0)
+    for j, t0 in enumerate(seq.segment_start_times):
+        q, qd, _ = seq.sample(t0)
+        np.testing.assert_array_equal(q, pts[j])
+        assert not np.any(qd)
+    q, qd, _ = seq.sample(seq.duration)
+    np.testing.assert_array_equal(q, pts[-1])
+    t = np.linspace(0.0, seq.duration, 2001)
+    q, qd, qdd = seq.sample(t)
+    assert q.shape == (2001, 2)
+    assert np.all(np.abs(qd) <= np.array([1.0, 2.0]) * (1 + RTOL))
+    assert np.all(np.abs(np.diff(q, axis=0)) <= 2.0 * (t[1] - t[0]) * (1 + 1e-6))
+    # Matches the segments sampled on their own.
+    np.testing.assert_allclose(seq.sample(d0 + 0.5 + 2.0)[0], seq.segments[2].sample(2.0)[0])
+
+
+def test_sequence_errors_name_point_and_segment():
+    pts = [[0.0, 0.0], [1.0, 1.0], [3.0, 1.0]]
+    with pytest.raises(JointLimitError, match=r"point 2 of joint 'b' \(axis 0\) is 3"):
+        plan_ptp_sequence(pts, 1.0, 1.0, upper=[2.0, 2.0], joint_names=['b', 'c'])
+    with pytest.raises(InfeasibleTimingError, match=r'segment 1 \(point 1 -> point 2\)') as e:
+        plan_ptp_sequence(pts, 1.0, 1.0, durations=[None, 1.0])
+    assert e.value.minimum_duration == pytest.approx(3.0)
+    with pytest.raises(InvalidInputError, match='durations has 1 entries but 3 points'):
+        plan_ptp_sequence(pts, 1.0, 1.0, durations=[1.0])
+    with pytest.raises(InvalidInputError, match=r'point 1 of axis 1 is nan'):
+        plan_ptp_sequence([[0, 0], [0, float('nan')]], 1.0, 1.0)
+    single = plan_ptp_sequence([[0.5, 0.25]], 1.0, 1.0)
+    assert single.duration == 0.0
+    np.testing.assert_array_equal(single.sample(np.array([0.0, 1.0]))[0], [[0.5, 0.25]] * 2)
