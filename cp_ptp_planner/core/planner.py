@@ -1,0 +1,643 @@
+"""The planning facade: one call plans a request completely and checks it.
+
+Used by the trajectory server, the CLI and the demo::
+
+    robot = load_robot(settings)               # RobotModel with the settings' overrides
+    planner = Planner(robot, settings)
+    plan = planner.plan_lin(q0, goal_se3)      # or plan_ptp_joints / plan_ptp_pose /
+    plan.duration, plan.sample(t)              #    plan_circ / plan_spline / plan_home
+
+Every ``plan_*`` either returns a :class:`Plan` that was checked sample by sample at the
+sampling rate (positions inside the joint limits, velocities and accelerations within the
+joint limits, no NaN, no jump between samples, for CP motions IK solved everywhere with the
+TCP on the planned path), or raises a :class:`~cp_ptp_planner.core.errors.PlanningError`
+whose message says what is wrong. A motion of zero length gives a valid plan of duration 0.
+
+Joint vectors are in the order of ``robot.joint_names``.
+"""
+
+from dataclasses import dataclass, field
+import math
+import threading
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin, plan_spline
+from cp_ptp_planner.core.errors import (
+    InfeasibleTimingError, InvalidInputError, JointLimitError,
+    PlanningError, UnreachableError)
+from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
+from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
+from cp_ptp_planner.core.settings import PlannerSettings
+from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+
+#: Relative slack of the velocity/acceleration checks (floating point of the samplers).
+LIMIT_RTOL = 1e-6
+#: Absolute slack of the position-limit check, rad.
+POSITION_TOL = 1e-9
+#: Largest allowed distance between the TCP (FK of the joint samples) and the CP path, m.
+PATH_TOLERANCE = 1e-4
+#: Largest allowed rotation between the TCP and the CP path orientation, rad.
+ORIENTATION_TOLERANCE = 1e-3
+#: Poses closer than this (m, rad) count as the same pose (zero-length motion).
+SAME_POSE_TOL = 1e-9
+#: Largest joint speed at the end of a plan, rad/s (every motion ends at rest).
+END_VELOCITY_TOL = 1e-6
+#: Joint positions closer than this (rad) count as the same configuration.
+SAME_Q_TOL = 1e-12
+
+MOTION_TYPES = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline')
+
+
+def load_robot(settings):
+    """Load the robot model the settings name, with their per-joint overrides.
+
+    ``urdf_path`` wins over ``robot``; ``base_frame``, ``tip_frame`` and ``joint_names``
+    are passed on when set; ``joint_limits.max_acceleration`` and ``home_position`` (in the
+    order of ``joint_names`` when given) replace the model's values.
+
+    :param settings: a :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
+    :returns: a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+    :raises RobotModelError: unknown robot, unreadable URDF, unknown frame or joint.
+    :raises InvalidInputError: per-joint values of the wrong length or outside the limits.
+    """
+    kwargs = {'tip_frame': settings.tip_frame or None,
+              'base_frame': settings.base_frame or None,
+              'joint_names': list(settings.joint_names) or None}
+    if settings.urdf_path:
+        robot = RobotModel.from_urdf(settings.urdf_path, **kwargs)
+    else:
+        robot = RobotModel.load(settings.robot, **kwargs)
+    settings.check_against_model(robot.joint_names, robot.lower, robot.upper)
+    if settings.joint_max_acceleration:
+        robot.max_acceleration = _model_order(robot, settings,
+                                              settings.joint_max_acceleration)
+    if settings.home_position:
+        robot.home = _model_order(robot, settings, settings.home_position)
+    return robot
+
+
+def _model_order(robot, settings, values):
+    """Reorder per-joint ``values`` given in ``settings.joint_names`` order to the model's."""
+    values = np.asarray(values, dtype=float)
+    if not settings.joint_names:
+        return values.copy()
+    index = {name: i for i, name in enumerate(settings.joint_names)}
+    return np.array([values[index[name]] for name in robot.joint_names])
+
+
+def ik_options(settings):
+    """Build the kinematics ``IKOptions`` from the ``ik.*`` settings.
+
+    :param settings: a :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
+    :returns: an :class:`~cp_ptp_planner.core.kinematics.IKOptions`.
+    """
+    ik = settings.ik
+    return IKOptions(max_iterations=ik.max_iterations, tolerance=ik.tolerance,
+                     damping=ik.damping, max_restarts=ik.max_restarts,
+                     position_tolerance=ik.position_tolerance,
+                     orientation_tolerance=ik.orientation_tolerance, max_step=ik.max_step)
+
+
+def cartesian_limits(settings):
+    """Build the :class:`~cp_ptp_planner.core.cartesian.CartesianLimits` of the settings.
+
+    :param settings: a :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
+    :returns: the limits.
+    """
+    c = settings.cartesian
+    return CartesianLimits(c.max_velocity, c.max_acceleration, c.max_angular_velocity,
+                           c.max_angular_acceleration)
+
+
+def sample_times(duration, rate):
+    """Times ``0, 1/rate, 2/rate, ...`` up to ``duration``, with ``duration`` itself last.
+
+    :param duration: seconds, >= 0.
+    :param rate: Hz, > 0.
+    :returns: ``(N,)`` strictly increasing array; ``[0.0]`` for a zero duration.
+    """
+    dt = 1.0 / rate
+    n = int(math.floor(duration / dt + 1e-9))
+    times = np.arange(n + 1) * dt
+    if duration - times[-1] > 1e-9:
+        times = np.append(times, duration)
+    else:
+        times[-1] = duration
+    return times
+
+
+def _still(q):
+    """A zero-duration trajectory resting at ``q``."""
+    q = np.asarray(q, dtype=float)
+    z = np.zeros((1, q.size))
+    return SampledJointTrajectory(np.zeros(1), q[None, :].copy(), z, z.copy())
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned, checked motion: a joint trajectory plus what the server reports.
+
+    :ivar kind: motion type, one of :data:`MOTION_TYPES`.
+    :ivar trajectory: the joint trajectory (``duration`` and ``sample(t)``).
+    :ivar joint_names: joint order of every array.
+    :ivar times: ``(N,)`` sample times at the sampling rate, ``0 .. duration``.
+    :ivar positions: ``(N, n)`` joint positions at ``times``; the last is the goal.
+    :ivar velocities: ``(N, n)``.
+    :ivar accelerations: ``(N, n)``.
+    :ivar tcp_positions: ``(N, 3)`` TCP positions (FK of ``positions``), base frame.
+    :ivar tcp_rotations: ``(N, 3, 3)`` TCP orientations.
+    :ivar waypoints: ``(K, 3)`` the given points (start, via/spline points, goal).
+    :ivar circle_center: ``(3,)`` for a CIRC, else ``None``.
+    :ivar slowdown_factor: how much the CP timing was stretched for the joint limits
+        (1.0: as planned in Cartesian space; PTP: 1.0).
+    :ivar peak_velocity_fraction: largest ``|qd| / max_velocity`` over joints and samples.
+    :ivar peak_acceleration_fraction: largest ``|qdd| / max_acceleration``.
+    :ivar info: values for ``~/status`` (motion type, duration, ...), strings or numbers.
+    """
+
+    kind: str
+    trajectory: object
+    joint_names: tuple
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    tcp_positions: np.ndarray
+    tcp_rotations: np.ndarray
+    waypoints: np.ndarray
+    circle_center: object = None
+    slowdown_factor: float = 1.0
+    peak_velocity_fraction: float = 0.0
+    peak_acceleration_fraction: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def duration(self):
+        """Seconds from the first to the last setpoint (0 for a zero-length motion)."""
+        return float(self.trajectory.duration)
+
+    @property
+    def start(self):
+        """Joint positions at ``t = 0``."""
+        return self.positions[0]
+
+    @property
+    def goal(self):
+        """Joint positions at the end (exact goal)."""
+        return self.positions[-1]
+
+    def sample(self, t):
+        """Sample the joint trajectory; see the joint-trajectory protocol.
+
+        :param t: seconds (float or ``(N,)``), clamped to ``[0, duration]``.
+        :returns: ``(q, qd, qdd)``.
+        """
+        return self.trajectory.sample(t)
+
+
+class Planner:
+    """Plan and check every motion type for one robot with (live-changeable) settings.
+
+    Thread-safe: each call reads the settings once; the robot's FK/IK buffers are guarded
+    by a lock (one plan at a time per planner).
+
+    :param robot: a :class:`~cp_ptp_planner.core.kinematics.RobotModel` (e.g. from
+        :func:`load_robot`).
+    :param settings: :class:`~cp_ptp_planner.core.settings.PlannerSettings`; default
+        settings when ``None``.
+    :raises InvalidInputError: settings that do not fit the robot.
+    """
+
+    def __init__(self, robot, settings=None):
+        self.robot = robot
+        self._lock = threading.Lock()
+        self._settings = None
+        self.settings = settings if settings is not None else PlannerSettings()
+
+    @property
+    def settings(self):
+        """The current :class:`~cp_ptp_planner.core.settings.PlannerSettings`."""
+        return self._settings
+
+    @settings.setter
+    def settings(self, settings):
+        if not isinstance(settings, PlannerSettings):
+            raise InvalidInputError(f'settings must be a PlannerSettings, got {settings!r}')
+        settings.check_against_model(self.robot.joint_names, self.robot.lower,
+                                     self.robot.upper)
+        self._settings = settings
+
+    @property
+    def joint_names(self):
+        """Planned joints, the order of every joint vector."""
+        return tuple(self.robot.joint_names)
+
+    def home(self, settings=None):
+        """Home configuration: ``home_position`` if set, else the model's home.
+
+        :returns: ``(n,)`` array.
+        """
+        s = settings or self._settings
+        if s.home_position:
+            return _model_order(self.robot, s, s.home_position)
+        return np.array(self.robot.home, dtype=float)
+
+    # ----------------------------------------------------------------- inputs
+
+    def _q(self, q, what):
+        q = np.asarray(q, dtype=float).reshape(-1)
+        n = len(self.joint_names)
+        if q.size != n:
+            raise InvalidInputError(
+                f'{what} has {q.size} values but the robot has {n} joints '
+                f'({", ".join(self.joint_names)})')
+        bad = np.flatnonzero(~np.isfinite(q))
+        if bad.size:
+            raise InvalidInputError(
+                f'{what} is not finite for joint {self.joint_names[bad[0]]}: {q[bad[0]]}')
+        return q
+
+    def _start(self, q0):
+        q0 = self._q(q0, 'the start configuration')
+        lo, up = self.robot.lower, self.robot.upper
+        for i, name in enumerate(self.joint_names):
+            if not lo[i] - 1e-6 <= q0[i] <= up[i] + 1e-6:
+                raise JointLimitError(
+                    f'the start configuration has joint {name} at {q0[i]:.6g} rad, outside '
+                    f'its limits [{lo[i]:.6g}, {up[i]:.6g}]; move it back inside first')
+        return np.clip(q0, lo, up)
+
+    @staticmethod
+    def _pose(pose, what):
+        if not isinstance(pose, pin.SE3):
+            raise InvalidInputError(f'{what} must be a pinocchio.SE3, got {type(pose).__name__}')
+        if not (np.all(np.isfinite(pose.translation)) and np.all(np.isfinite(pose.rotation))):
+            raise InvalidInputError(f'{what} contains NaN or Inf')
+        return pose
+
+    # ----------------------------------------------------------------- PTP
+
+    def plan_ptp_joints(self, q0, points, times=None, kind='ptp'):
+        """PTP from ``q0`` through each point in turn, stopping at each.
+
+        :param q0: ``(n,)`` start configuration.
+        :param points: ``(M, n)`` joint positions (``M >= 1``), robot joint order.
+        :param times: ``None`` or ``M`` arrival times (s from the start of the request);
+            ``0`` (or ``None``) for a point means as fast as the limits allow; a positive
+            time asks for that arrival: the segment is stretched when feasible.
+        :param kind: motion type reported (``'ptp'``, ``'ptp_pose'``, ``'home'``).
+        :returns: a checked :class:`Plan`.
+        :raises InvalidInputError: wrong shape, NaN, negative times (naming the point).
+        :raises JointLimitError: a point outside the position limits (naming point, joint).
+        :raises InfeasibleTimingError: an arrival time earlier than feasible; its
+            ``minimum_duration`` is the earliest feasible arrival time of that point.
+        """
+        started = time.perf_counter()
+        s = self._settings
+        q0 = self._start(q0)
+        pts = self._points(points)
+        arrivals = self._arrivals(times, len(pts))
+        lo, up = self.robot.lower, self.robot.upper
+        names = list(self.joint_names)
+        for i, p in enumerate(pts):
+            for j in range(len(names)):
+                if not lo[j] <= p[j] <= up[j]:
+                    raise JointLimitError(
+                        f'point {i}: joint {names[j]} target {p[j]:.6g} rad is outside its '
+                        f'limits [{lo[j]:.6g}, {up[j]:.6g}]')
+        vmax, amax = self.robot.max_velocity, self.robot.max_acceleration
+        common = {'velocity_scaling': s.ptp.velocity_scaling,
+                  'acceleration_scaling': s.ptp.acceleration_scaling, 'joint_names': names}
+        segments = []
+        previous, clock = q0, 0.0
+        for i, p in enumerate(pts):
+            if np.max(np.abs(p - previous)) <= SAME_Q_TOL and not arrivals[i]:
+                previous = p
+                continue
+            fastest = plan_ptp(previous, p, vmax, amax, s.ptp.profile, s.ptp.sync, **common)
+            seg = fastest
+            if arrivals[i]:
+                wanted = arrivals[i] - clock
+                earliest = clock + fastest.duration
+                if wanted < fastest.duration * (1.0 - 1e-9):
+                    raise InfeasibleTimingError(
+                        f'point {i}: arrival at {arrivals[i]:.6g} s is too early; within the '
+                        f'joint limits (velocity scaling {s.ptp.velocity_scaling:g}, '
+                        f'acceleration scaling {s.ptp.acceleration_scaling:g}) it can arrive '
+                        f'at {earliest:.6g} s at the earliest; ask for time_from_start >= '
+                        f'{earliest:.6g} s or 0 for as fast as possible',
+                        minimum_duration=earliest)
+                if wanted > fastest.duration:
+                    seg = plan_ptp(previous, p, vmax, amax, s.ptp.profile, s.ptp.sync,
+                                   duration=wanted, **common)
+            if seg.duration > 0.0:
+                segments.append(seg)
+                clock += seg.duration
+            previous = p
+        if segments:
+            trajectory = PTPSequence(np.vstack([q0, pts]), segments, names)
+        else:
+            trajectory = _still(q0)
+        waypoints = self.robot.fk_batch(np.vstack([q0, pts]))[0]
+        info = {'profile': s.ptp.profile, 'sync': s.ptp.sync, 'points': len(pts),
+                'velocity_scaling': s.ptp.velocity_scaling,
+                'acceleration_scaling': s.ptp.acceleration_scaling}
+        return self._finish(kind, trajectory, waypoints, None, 1.0, info, started, s,
+                            goal=pts[-1])
+
+    def plan_ptp_pose(self, q0, pose):
+        """PTP to the IK solution of ``pose`` nearest ``q0``.
+
+        :param q0: ``(n,)`` start configuration.
+        :param pose: ``pinocchio.SE3`` of the TCP in the base frame.
+        :returns: a checked :class:`Plan` of kind ``'ptp_pose'``.
+        :raises UnreachableError: IK found no solution within the limits (with its reason).
+        """
+        q0 = self._start(q0)
+        q_goal = self._ik(self._pose(pose, 'the goal pose'), q0, 'the goal pose')
+        plan = self.plan_ptp_joints(q0, q_goal[None, :], kind='ptp_pose')
+        return plan
+
+    def plan_home(self, q0):
+        """PTP to the home configuration (``home_position``, else the model's home).
+
+        :param q0: ``(n,)`` start configuration.
+        :returns: a checked :class:`Plan` of kind ``'home'``.
+        """
+        return self.plan_ptp_joints(q0, self.home()[None, :], kind='home')
+
+    # ----------------------------------------------------------------- CP
+
+    def plan_lin(self, q0, goal, start_pose=None):
+        """Straight-line TCP motion from the TCP pose of ``q0`` (or ``start_pose``) to ``goal``.
+
+        :param q0: ``(n,)`` current configuration (the IK seed).
+        :param goal: ``pinocchio.SE3`` goal pose.
+        :param start_pose: optional start pose (plan-only requests); the joint start is
+            then its IK solution nearest ``q0``.
+        :returns: a checked :class:`Plan` of kind ``'lin'``.
+        :raises PlanningError: unreachable pose, position limit, singularity, branch flip.
+        """
+        s = self._settings
+        q0, start = self._cp_start(q0, start_pose)
+        goal = self._pose(goal, 'the goal pose')
+        ct = plan_lin(start, goal, cartesian_limits(s), profile=s.cartesian.profile,
+                      orientation=s.cartesian.orientation)
+        return self._plan_cp('lin', ct, q0, s, {'orientation': s.cartesian.orientation})
+
+    def plan_circ(self, q0, via, goal, start_pose=None):
+        """Circular TCP motion from the TCP pose of ``q0`` through ``via`` to ``goal``.
+
+        :param q0: ``(n,)`` current configuration.
+        :param via: ``(3,)`` position on the arc (base frame).
+        :param goal: ``pinocchio.SE3`` goal pose.
+        :param start_pose: optional start pose instead of the TCP pose of ``q0``.
+        :returns: a checked :class:`Plan` of kind ``'circ'``.
+        :raises DegenerateGeometryError: coincident or collinear points.
+        """
+        s = self._settings
+        q0, start = self._cp_start(q0, start_pose)
+        goal = self._pose(goal, 'the goal pose')
+        via = np.asarray(via, dtype=float).reshape(-1)
+        if via.size != 3 or not np.all(np.isfinite(via)):
+            raise InvalidInputError(f'the via point must be 3 finite numbers, got {via}')
+        ct = plan_circ(start, via, goal, cartesian_limits(s), profile=s.cartesian.profile,
+                       orientation=s.cartesian.orientation)
+        return self._plan_cp('circ', ct, q0, s, {'orientation': s.cartesian.orientation})
+
+    def plan_spline(self, q0, poses, start_pose=None):
+        """Spline TCP motion from the TCP pose of ``q0`` through ``poses``.
+
+        A first pose equal to the start pose (same position and orientation) is dropped,
+        so a path that repeats the current pose is accepted.
+
+        :param q0: ``(n,)`` current configuration.
+        :param poses: list of ``pinocchio.SE3`` (at least one after the start).
+        :param start_pose: optional start pose instead of the TCP pose of ``q0``.
+        :returns: a checked :class:`Plan` of kind ``'spline'``.
+        :raises DegenerateGeometryError: duplicate consecutive points.
+        """
+        s = self._settings
+        q0, start = self._cp_start(q0, start_pose)
+        poses = [self._pose(p, f'spline pose {i}') for i, p in enumerate(poses)]
+        if poses and _same_pose(poses[0], start):
+            poses = poses[1:]
+        if not poses:
+            return self._plan_zero('spline', q0, s, {'kind': s.spline.kind})
+        ct = plan_spline([start] + poses, cartesian_limits(s), kind=s.spline.kind,
+                         tau=s.spline.tau, profile=s.cartesian.profile)
+        return self._plan_cp('spline', ct, q0, s, {'kind': s.spline.kind,
+                                                   'tau': s.spline.tau})
+
+    def _cp_start(self, q0, start_pose):
+        q0 = self._start(q0)
+        if start_pose is None:
+            with self._lock:
+                return q0, self.robot.fk(q0)
+        start_pose = self._pose(start_pose, 'the start pose')
+        return self._ik(start_pose, q0, 'the start pose'), start_pose
+
+    def _plan_zero(self, kind, q0, s, info):
+        waypoints = self.robot.fk_batch(q0[None, :])[0]
+        return self._finish(kind, _still(q0), waypoints, None, 1.0, info, time.perf_counter(),
+                            s, goal=q0)
+
+    def _plan_cp(self, kind, ct, q0, s, info):
+        started = time.perf_counter()
+        info = dict(info, profile=s.cartesian.profile, path_length=float(ct.path.length),
+                    rotation_angle=float(getattr(ct, 'rotation_distance', 0.0)))
+        if ct.duration <= 0.0:
+            return self._finish(kind, _still(q0), ct.waypoints, ct.circle_center, 1.0, info,
+                                started, s, goal=q0)
+        from cp_ptp_planner.core.joint_path import to_joint_trajectory
+        with self._lock:
+            jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
+                                     ik_options=ik_options(s))
+        slowdown = float(getattr(jt, 'slowdown_factor', 1.0))
+        deviation = getattr(jt, 'max_path_deviation', None)
+        if deviation is not None:
+            info['max_path_deviation'] = float(deviation)
+        plan = self._finish(kind, jt, ct.waypoints, ct.circle_center, slowdown, info, started,
+                            s, goal=None, cartesian=getattr(jt, 'cartesian', ct))
+        return plan
+
+    def _ik(self, pose, seed, what):
+        with self._lock:
+            result = self.robot.ik(pose, seed, ik_options(self._settings))
+        if not result.success:
+            p = pose.translation
+            raise UnreachableError(
+                f'{what} at ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m cannot be reached: '
+                f'{result.reason}')
+        return np.asarray(result.q, dtype=float)
+
+    # ----------------------------------------------------------------- checks
+
+    def check_trajectory(self, kind, trajectory, waypoints=None, info=None):
+        """Sample any joint trajectory at the rate, check it, and wrap it in a :class:`Plan`.
+
+        :param kind: motion type to report.
+        :param trajectory: an object with ``duration`` and ``sample(t)``.
+        :param waypoints: ``(K, 3)`` points to show; default: TCP at start and end.
+        :param info: extra status values.
+        :returns: a checked :class:`Plan`.
+        :raises PlanningError: a sample outside the limits, NaN, a jump, not at rest at the
+            end (naming the joint and the time).
+        """
+        s = self._settings
+        if waypoints is None:
+            q_ends = np.vstack([trajectory.sample(0.0)[0],
+                                trajectory.sample(float(trajectory.duration))[0]])
+            with self._lock:
+                waypoints = self.robot.fk_batch(q_ends)[0]
+        return self._finish(kind, trajectory, waypoints, None, 1.0, dict(info or {}),
+                            time.perf_counter(), s, goal=None)
+
+    def _points(self, points):
+        try:
+            pts = np.array(points, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInputError('points must be an (M, n) array of joint positions') \
+                from None
+        n = len(self.joint_names)
+        if pts.ndim == 1 and pts.size == n:
+            pts = pts[None, :]
+        if pts.ndim != 2 or pts.shape[0] < 1 or pts.shape[1] != n:
+            raise InvalidInputError(
+                f'points must be an (M, {n}) array (M >= 1 points of the joints '
+                f'{", ".join(self.joint_names)}), got shape {pts.shape}')
+        for r, c in zip(*np.nonzero(~np.isfinite(pts))):
+            raise InvalidInputError(
+                f'point {r}: joint {self.joint_names[c]} is {pts[r, c]}; positions must be '
+                'finite')
+        return pts
+
+    @staticmethod
+    def _arrivals(times, m):
+        if times is None:
+            return [0.0] * m
+        times = [0.0 if t is None else t for t in list(times)]
+        if len(times) != m:
+            raise InvalidInputError(f'{len(times)} times given for {m} points; give one per '
+                                    'point (0 for as fast as possible)')
+        out = []
+        for i, t in enumerate(times):
+            t = float(t)
+            if not math.isfinite(t) or t < 0.0:
+                raise InvalidInputError(
+                    f'point {i}: time_from_start {t} s must be finite and >= 0 '
+                    '(0: as fast as possible)')
+            out.append(t)
+        return out
+
+    def _finish(self, kind, trajectory, waypoints, center, slowdown, info, started, s, *,
+                goal, cartesian=None):
+        rate = s.sampling_rate
+        times = sample_times(float(trajectory.duration), rate)
+        q, qd, qdd = trajectory.sample(times)
+        q, qd, qdd = (np.array(a, dtype=float).reshape(times.size, -1) for a in (q, qd, qdd))
+        if goal is not None and np.max(np.abs(q[-1] - goal)) > 1e-9:
+            raise PlanningError(f'{kind}: the last sample misses the goal by '
+                                f'{np.max(np.abs(q[-1] - goal)):.3g} rad (internal error)')
+        self._check_samples(kind, times, q, qd, qdd)
+        if np.max(np.abs(qd[-1])) > END_VELOCITY_TOL:
+            raise PlanningError(f'{kind}: the motion does not end at rest (joint velocity '
+                                f'{np.max(np.abs(qd[-1])):.3g} rad/s; internal error)')
+        with self._lock:
+            P, R = self.robot.fk_batch(q)
+        if cartesian is not None:
+            self._check_on_path(kind, cartesian, trajectory, times, P, R)
+        vfrac = float(np.max(np.abs(qd) / self.robot.max_velocity))
+        afrac = float(np.max(np.abs(qdd) / self.robot.max_acceleration))
+        info = dict(info)
+        info.update({'motion_type': kind, 'duration': float(trajectory.duration),
+                     'slowdown_factor': float(slowdown), 'peak_velocity_fraction': vfrac,
+                     'peak_acceleration_fraction': afrac, 'samples': int(times.size),
+                     'planning_time': time.perf_counter() - started})
+        return Plan(kind=kind, trajectory=trajectory, joint_names=self.joint_names,
+                    times=times, positions=q, velocities=qd, accelerations=qdd,
+                    tcp_positions=P, tcp_rotations=R,
+                    waypoints=np.atleast_2d(np.asarray(waypoints, dtype=float)),
+                    circle_center=None if center is None else np.asarray(center, float),
+                    slowdown_factor=float(slowdown), peak_velocity_fraction=vfrac,
+                    peak_acceleration_fraction=afrac, info=info)
+
+    def _check_samples(self, kind, times, q, qd, qdd):
+        names = self.joint_names
+        robot = self.robot
+        for what, arr in (('position', q), ('velocity', qd), ('acceleration', qdd)):
+            bad = np.argwhere(~np.isfinite(arr))
+            if bad.size:
+                k, j = bad[0]
+                raise PlanningError(
+                    f'{kind}: the planned {what} of joint {names[j]} is not finite at '
+                    f't = {times[k]:.4g} s (internal error; nothing was executed)')
+        _first_violation(kind, 'position', times, q, robot.lower - POSITION_TOL,
+                         robot.upper + POSITION_TOL, names, 'rad', JointLimitError,
+                         (robot.lower, robot.upper))
+        vmax = robot.max_velocity * (1.0 + LIMIT_RTOL) + 1e-12
+        _first_violation(kind, 'velocity', times, qd, -vmax, vmax, names, 'rad/s',
+                         PlanningError, (-robot.max_velocity, robot.max_velocity))
+        amax = robot.max_acceleration * (1.0 + LIMIT_RTOL) + 1e-12
+        _first_violation(kind, 'acceleration', times, qdd, -amax, amax, names, 'rad/s^2',
+                         PlanningError, (-robot.max_acceleration, robot.max_acceleration))
+        if times.size > 1:
+            step = np.abs(np.diff(q, axis=0))
+            allowed = (np.diff(times)[:, None] * robot.max_velocity * (1.0 + LIMIT_RTOL)
+                       + 1e-9)
+            bad = np.argwhere(step > allowed)
+            if bad.size:
+                k, j = bad[0]
+                raise PlanningError(
+                    f'{kind}: joint {names[j]} jumps by {step[k, j]:.4g} rad between '
+                    f't = {times[k]:.4g} s and {times[k + 1]:.4g} s, more than its velocity '
+                    f'limit allows in that time (nothing was executed)')
+
+    def _check_on_path(self, kind, cartesian, trajectory, times, P, R):
+        """FK of the joint samples must lie on the planned TCP path (IK solved everywhere)."""
+        if not math.isclose(float(cartesian.duration), float(trajectory.duration),
+                            rel_tol=1e-6, abs_tol=1e-9):
+            # The joint trajectory was re-timed: compare against a uniform time scaling.
+            cartesian = cartesian.time_scaled(float(trajectory.duration)
+                                              / float(cartesian.duration)) \
+                if cartesian.duration > 0 else cartesian
+        Pc, Rc = cartesian.sample_arrays(times)
+        dp = np.linalg.norm(P - Pc, axis=1)
+        k = int(np.argmax(dp))
+        if dp[k] > PATH_TOLERANCE:
+            raise UnreachableError(
+                f'{kind}: the TCP leaves the planned path by {dp[k] * 1000:.3g} mm at '
+                f't = {times[k]:.4g} s (inverse kinematics did not follow the path there)')
+        dR = np.einsum('nji,njk->nik', R, Rc)
+        cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+        angle = np.arccos(cos)
+        k = int(np.argmax(angle))
+        if angle[k] > ORIENTATION_TOLERANCE:
+            raise UnreachableError(
+                f'{kind}: the TCP orientation leaves the planned one by {angle[k]:.3g} rad at '
+                f't = {times[k]:.4g} s (inverse kinematics did not follow the path there)')
+
+
+def _first_violation(kind, what, times, values, low, high, names, unit, error, nominal):
+    bad = np.argwhere((values < low) | (values > high))
+    if not bad.size:
+        return
+    k, j = bad[0]
+    if what == 'position':
+        side, limit = ('upper', nominal[1][j]) if values[k, j] > high[j] else \
+            ('lower', nominal[0][j])
+        text = f'is beyond its {side} limit {limit:.6g} {unit}'
+    else:
+        text = f'exceeds its limit {nominal[1][j]:.6g} {unit} in magnitude'
+    raise error(
+        f'{kind}: joint {names[j]} {what} {values[k, j]:.6g} {unit} at t = {times[k]:.4g} s '
+        f'{text} (nothing was executed)')
+
+
+def _same_pose(a, b):
+    dp = np.linalg.norm(a.translation - b.translation)
+    angle = np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
+    return dp <= SAME_POSE_TOL and angle <= SAME_POSE_TOL

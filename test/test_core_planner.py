@@ -1,0 +1,442 @@
+"""The planning facade: every motion type planned, checked and reported; bad input refused."""
+
+from hypothesis import given, settings as hsettings, strategies as st
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.errors import (
+    DegenerateGeometryError, InfeasibleTimingError, InvalidInputError, JointLimitError,
+    PlanningError, UnreachableError)
+from cp_ptp_planner.core.kinematics import IKOptions
+from cp_ptp_planner.core.planner import (
+    cartesian_limits, ik_options, load_robot, Planner, sample_times)
+from cp_ptp_planner.core.ptp import plan_ptp
+from cp_ptp_planner.core.settings import IkSettings, PlannerSettings
+from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+
+RTOL = 1 + 1e-6
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return load_robot(PlannerSettings())
+
+
+@pytest.fixture
+def planner(ur5):
+    return Planner(ur5, PlannerSettings())
+
+
+def with_settings(planner, **flat):
+    planner.settings = planner.settings.with_changes(flat)
+    return planner
+
+
+def assert_within_limits(plan, robot):
+    assert np.all(np.isfinite(plan.positions))
+    assert np.all(plan.positions >= robot.lower - 1e-9)
+    assert np.all(plan.positions <= robot.upper + 1e-9)
+    assert np.all(np.abs(plan.velocities) <= robot.max_velocity * RTOL)
+    assert np.all(np.abs(plan.accelerations) <= robot.max_acceleration * RTOL)
+    dt = np.diff(plan.times)
+    if dt.size:
+        assert np.all(np.abs(np.diff(plan.positions, axis=0))
+                      <= dt[:, None] * robot.max_velocity * RTOL + 1e-12)
+
+
+def assert_sampled_at_rate(plan, rate):
+    t = plan.times
+    assert t[0] == 0.0 and t[-1] == pytest.approx(plan.duration, abs=1e-12)
+    if t.size > 2:
+        np.testing.assert_allclose(np.diff(t)[:-1], 1.0 / rate, rtol=1e-9)
+        assert 0 < t[-1] - t[-2] <= 1.0 / rate + 1e-12
+    q, qd, qdd = plan.sample(t)
+    np.testing.assert_allclose(q, plan.positions, atol=1e-12)
+
+
+# ----------------------------------------------------------------- helpers
+
+
+def test_sample_times_cover_the_duration_at_the_rate():
+    np.testing.assert_allclose(sample_times(0.01, 250), [0, 0.004, 0.008, 0.01])
+    np.testing.assert_allclose(sample_times(0.008, 250), [0, 0.004, 0.008])
+    assert sample_times(0.0, 250).tolist() == [0.0]
+    assert sample_times(1.0, 500).size == 501
+
+
+def test_ik_options_and_cartesian_limits_carry_every_setting():
+    s = PlannerSettings().with_changes({'ik.max_iterations': 7, 'ik.max_restarts': 2,
+                                        'ik.max_step': 0.5, 'cartesian.max_velocity': 0.1})
+    opts = ik_options(s)
+    assert isinstance(opts, IKOptions)
+    assert (opts.max_iterations, opts.max_restarts, opts.max_step) == (7, 2, 0.5)
+    # Every ik.* setting is an IKOptions field with the same default.
+    default = IKOptions()
+    for name in IkSettings.__dataclass_fields__:
+        assert getattr(ik_options(PlannerSettings()), name) == getattr(default, name), name
+    assert cartesian_limits(s).max_velocity == 0.1
+
+
+def test_load_robot_applies_the_overrides():
+    robot = load_robot(PlannerSettings())
+    assert robot.joint_names[0] == 'shoulder_pan_joint' and len(robot.joint_names) == 6
+    home = (0.1, -1.0, 1.0, -1.0, -1.0, 0.2)
+    robot = load_robot(PlannerSettings(home_position=home,
+                                       joint_max_acceleration=(1, 2, 3, 4, 5, 6)))
+    np.testing.assert_allclose(robot.home, home)
+    np.testing.assert_allclose(robot.max_acceleration, [1, 2, 3, 4, 5, 6])
+    # Per-joint lists follow joint_names when it is given (here reversed).
+    names = tuple(reversed(robot.joint_names))
+    robot2 = load_robot(PlannerSettings(joint_names=names, home_position=tuple(reversed(home))))
+    np.testing.assert_allclose(robot2.home, home)
+    panda = load_robot(PlannerSettings(robot='panda'))
+    assert len(panda.joint_names) == 7
+
+
+def test_load_robot_refuses_values_that_do_not_fit():
+    with pytest.raises(InvalidInputError, match='home_position has 3 values but the robot '
+                                                'has 6'):
+        load_robot(PlannerSettings(home_position=(0.0, 0.0, 0.0)))
+    with pytest.raises(InvalidInputError, match=r'elbow_joint is outside its limits'):
+        load_robot(PlannerSettings(home_position=(0.0, 0.0, 4.0, 0.0, 0.0, 0.0)))
+
+
+def test_planner_refuses_settings_that_do_not_fit_the_robot(planner):
+    with pytest.raises(InvalidInputError, match='home_position has 2 values'):
+        planner.settings = PlannerSettings(home_position=(0.0, 0.0))
+    assert planner.settings == PlannerSettings()
+
+
+# ----------------------------------------------------------------- PTP
+
+
+def test_ptp_through_points_stops_at_each_and_ends_exactly(planner, ur5):
+    q0 = ur5.home
+    pts = np.array([q0 + 0.3, q0 - 0.2, q0 + [0.5, 0, 0, 0, 0, -0.4]])
+    plan = planner.plan_ptp_joints(q0, pts)
+    assert plan.kind == 'ptp'
+    assert_within_limits(plan, ur5)
+    assert_sampled_at_rate(plan, 250)
+    np.testing.assert_array_equal(plan.positions[-1], pts[-1])
+    np.testing.assert_array_equal(plan.positions[0], q0)
+    # Each segment is the time-optimal synchronised PTP; the robot is at rest at each point.
+    t, previous = 0.0, q0
+    for p in pts:
+        seg = plan_ptp(previous, p, ur5.max_velocity, ur5.max_acceleration, 'trapezoid',
+                       'sync')
+        t += seg.duration
+        q, qd, _ = plan.sample(t)
+        np.testing.assert_allclose(q, p, atol=1e-12)
+        np.testing.assert_allclose(qd, 0.0, atol=1e-12)
+        previous = p
+    assert plan.duration == pytest.approx(t)
+    assert plan.info['motion_type'] == 'ptp' and plan.info['points'] == 3
+    assert plan.info['duration'] == pytest.approx(plan.duration)
+    assert plan.peak_acceleration_fraction == pytest.approx(1.0)
+    assert 0 < plan.peak_velocity_fraction <= 1.0
+    assert plan.slowdown_factor == 1.0
+    assert plan.waypoints.shape == (4, 3)
+    np.testing.assert_allclose(plan.waypoints[-1], ur5.fk(pts[-1]).translation)
+    np.testing.assert_allclose(plan.tcp_positions[-1], ur5.fk(pts[-1]).translation)
+
+
+def test_arrival_times_are_met_when_feasible(planner, ur5):
+    q0 = ur5.home
+    pts = np.array([q0 + 0.3, q0 - 0.2, q0])
+    plan = planner.plan_ptp_joints(q0, pts, times=[2.0, 0.0, 7.5])
+    fastest_second = plan_ptp(pts[0], pts[1], ur5.max_velocity, ur5.max_acceleration,
+                              'trapezoid', 'sync').duration
+    # Point 0 at 2.0 s, point 1 as fast as possible after it, point 2 at 7.5 s.
+    np.testing.assert_allclose(plan.sample(2.0)[0], pts[0], atol=1e-12)
+    assert np.max(np.abs(plan.sample(2.0 - 0.05)[1])) > 0  # still moving just before
+    np.testing.assert_allclose(plan.sample(2.0 + fastest_second)[0], pts[1], atol=1e-12)
+    assert plan.duration == pytest.approx(7.5)
+    assert_within_limits(plan, ur5)
+
+
+def test_too_early_arrival_names_the_earliest_feasible_time(planner, ur5):
+    q0 = ur5.home
+    pts = np.array([q0 + 0.3, q0 - 0.5])
+    first = plan_ptp(q0, pts[0], ur5.max_velocity, ur5.max_acceleration, 'trapezoid',
+                     'sync').duration
+    second = plan_ptp(pts[0], pts[1], ur5.max_velocity, ur5.max_acceleration, 'trapezoid',
+                      'sync').duration
+    with pytest.raises(InfeasibleTimingError, match=r'point 1: arrival at 0\.5 s is too '
+                                                    r'early') as err:
+        planner.plan_ptp_joints(q0, pts, times=[0.0, 0.5])
+    assert err.value.minimum_duration == pytest.approx(first + second)
+    assert f'{first + second:.6g} s at the earliest' in str(err.value)
+    # Exactly the minimum is feasible.
+    plan = planner.plan_ptp_joints(q0, pts, times=[0.0, first + second])
+    assert plan.duration == pytest.approx(first + second)
+
+
+def test_scalings_profile_and_sync_change_the_plan(planner, ur5):
+    q0 = ur5.home
+    goal = q0 + np.array([0.8, 0.1, -0.3, 0, 0, 0.2])
+    base = planner.plan_ptp_joints(q0, goal[None])
+    with_settings(planner, **{'ptp.velocity_scaling': 0.25,
+                              'ptp.acceleration_scaling': 0.25})
+    slow = planner.plan_ptp_joints(q0, goal[None])
+    assert slow.duration > base.duration * 1.9
+    assert slow.peak_velocity_fraction <= 0.25 * RTOL
+    assert slow.peak_acceleration_fraction <= 0.25 * RTOL
+    assert slow.info['velocity_scaling'] == 0.25
+    with_settings(planner, **{'ptp.velocity_scaling': 1.0, 'ptp.acceleration_scaling': 1.0,
+                              'ptp.sync': 'async'})
+    asynchronous = planner.plan_ptp_joints(q0, goal[None])
+    # Async: the small axes finish early; the duration is that of the longest axis.
+    assert asynchronous.duration == pytest.approx(base.duration)
+    q_mid = asynchronous.sample(0.5 * asynchronous.duration)[0]
+    assert q_mid[3] == pytest.approx(goal[3])
+    with_settings(planner, **{'ptp.sync': 'sync', 'ptp.profile': 'sine'})
+    sine = planner.plan_ptp_joints(q0, goal[None])
+    assert sine.duration > base.duration and sine.info['profile'] == 'sine'
+    assert_within_limits(sine, ur5)
+
+
+def test_zero_length_ptp_is_a_valid_plan_of_zero_duration(planner, ur5):
+    q0 = ur5.home
+    plan = planner.plan_ptp_joints(q0, q0[None])
+    assert plan.duration == 0.0 and plan.times.tolist() == [0.0]
+    np.testing.assert_array_equal(plan.goal, q0)
+    np.testing.assert_array_equal(plan.velocities, 0.0)
+    q, qd, qdd = plan.sample(0.3)
+    np.testing.assert_array_equal(q, q0)
+
+
+@pytest.mark.parametrize('points, words', [
+    (np.zeros((1, 5)), r'points must be an \(M, 6\) array'),
+    (np.zeros((0, 6)), r'points must be an \(M, 6\) array'),
+    (np.array([[0, 0, 0, 0, np.nan, 0.0]]), r'point 0: joint wrist_2_joint is nan'),
+    (np.array([[0, 0, 3.5, 0, 0, 0.0]]),
+     r'point 0: joint elbow_joint target 3\.5 rad is outside its limits'),
+    ('abc', r'points must be an \(M, n\) array'),
+])
+def test_bad_ptp_points_are_refused_with_the_reason(planner, ur5, points, words):
+    with pytest.raises((InvalidInputError, JointLimitError), match=words):
+        planner.plan_ptp_joints(ur5.home, points)
+
+
+@pytest.mark.parametrize('times, words', [
+    ([1.0, 2.0], r'2 times given for 1 points'),
+    ([-1.0], r'point 0: time_from_start -1\.0 s must be finite and >= 0'),
+    ([np.inf], r'must be finite'),
+])
+def test_bad_times_are_refused(planner, ur5, times, words):
+    with pytest.raises(InvalidInputError, match=words):
+        planner.plan_ptp_joints(ur5.home, (ur5.home + 0.1)[None], times=times)
+
+
+def test_bad_start_is_refused(planner, ur5):
+    with pytest.raises(InvalidInputError, match='start configuration has 5 values'):
+        planner.plan_ptp_joints(np.zeros(5), ur5.home[None])
+    bad = ur5.home.copy()
+    bad[2] = 3.5
+    with pytest.raises(JointLimitError, match='start configuration has joint elbow_joint at '
+                                              '3.5 rad, outside its limits'):
+        planner.plan_home(bad)
+
+
+def test_ptp_pose_goes_to_the_ik_solution_nearest_the_start(planner, ur5):
+    q0 = ur5.home
+    q_target = q0 + np.array([0.2, -0.1, 0.15, 0.1, -0.2, 0.3])
+    pose = ur5.fk(q_target)
+    plan = planner.plan_ptp_pose(q0, pose)
+    assert plan.kind == 'ptp_pose'
+    np.testing.assert_allclose(plan.goal, q_target, atol=1e-5)
+    assert ur5.fk(plan.goal).isApprox(pose, 1e-6)
+    assert_within_limits(plan, ur5)
+
+
+def test_unreachable_pose_is_refused_with_the_ik_reason(planner, ur5):
+    pose = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
+    with pytest.raises(UnreachableError, match=r'goal pose at \(3, 0, 0\.5\) m cannot be '
+                                               r'reached: pose out of reach'):
+        planner.plan_ptp_pose(ur5.home, pose)
+
+
+def test_home_uses_home_position_else_the_model(planner, ur5):
+    start = ur5.home + 0.2
+    np.testing.assert_allclose(planner.plan_home(start).goal, ur5.home)
+    home = (0.5, -1.2, 1.0, -1.0, -1.5, 0.1)
+    with_settings(planner, home_position=home)
+    plan = planner.plan_home(start)
+    np.testing.assert_allclose(plan.goal, home)
+    assert plan.kind == 'home'
+
+
+def test_check_trajectory_catches_limit_violations_and_jumps(planner, ur5):
+    n = 6
+    t = np.array([0.0, 1.0])
+    q = np.vstack([ur5.home, ur5.home])
+    fast = np.zeros((2, n))
+    fast[0, 1] = 2 * ur5.max_velocity[1]
+    with pytest.raises(PlanningError, match=r'joint shoulder_lift_joint velocity 6\.3 rad/s at '
+                                            r't = 0 s exceeds its limit 3\.15 rad/s'):
+        planner.check_trajectory('test', SampledJointTrajectory(t, q, fast, np.zeros((2, n))))
+    jump = q.copy()
+    jump[1, 0] += 5.0
+    with pytest.raises(PlanningError, match=r'shoulder_pan_joint (velocity|jumps)'):
+        planner.check_trajectory('test', SampledJointTrajectory(t, jump, np.zeros((2, n)),
+                                                                np.zeros((2, n))))
+    out = q.copy()
+    out[:, 2] = 3.3
+    with pytest.raises(JointLimitError, match=r'elbow_joint position 3\.3 rad at t = 0 s is '
+                                              r'beyond its upper limit 3\.14159 rad'):
+        planner.check_trajectory('test', SampledJointTrajectory(t, out, np.zeros((2, n)),
+                                                                np.zeros((2, n))))
+    acc = np.zeros((2, n))
+    acc[1, 4] = -100.0
+    with pytest.raises(PlanningError, match=r'wrist_2_joint acceleration -5\.2 rad/s\^2 at '
+                                            r't = 0\.052 s exceeds its limit 5 rad/s\^2'):
+        planner.check_trajectory('test', SampledJointTrajectory(t, q, np.zeros((2, n)), acc))
+    ok = planner.check_trajectory('test', SampledJointTrajectory(t, q, np.zeros((2, n)),
+                                                                 np.zeros((2, n))))
+    assert ok.duration == 1.0 and ok.times.size == 251
+
+
+@hsettings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
+       st.sampled_from(['trapezoid', 'sine']), st.sampled_from(['async', 'sync', 'full']))
+def test_random_ptp_plans_respect_every_limit(ur5, offset, profile, sync):
+    planner = Planner(ur5, PlannerSettings().with_changes({'ptp.profile': profile,
+                                                           'ptp.sync': sync}))
+    goal = np.clip(ur5.home + np.array(offset), ur5.lower, ur5.upper)
+    plan = planner.plan_ptp_joints(ur5.home, goal[None])
+    assert_within_limits(plan, ur5)
+    np.testing.assert_allclose(plan.goal, goal, atol=1e-12)
+    np.testing.assert_allclose(plan.velocities[-1], 0.0, atol=1e-9)
+
+
+# ----------------------------------------------------------------- CP
+
+
+@pytest.fixture(autouse=True)
+def _needs_joint_path(request):
+    # Until core.joint_path lands, the CP tests cannot run.
+    if any(w in request.node.name for w in ('lin', 'circ', 'spline', 'cp_')):
+        pytest.importorskip('cp_ptp_planner.core.joint_path')
+
+
+def _line_distance(points, a, b):
+    d = (b - a) / np.linalg.norm(b - a)
+    rel = points - a
+    return np.linalg.norm(rel - np.outer(rel @ d, d), axis=1)
+
+
+def test_lin_follows_the_line_and_reaches_the_pose(planner, ur5):
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.1, -0.05, 0.08]))
+    plan = planner.plan_lin(q0, goal)
+    assert plan.kind == 'lin' and plan.duration > 0
+    assert_within_limits(plan, ur5)
+    assert_sampled_at_rate(plan, 250)
+    np.testing.assert_allclose(plan.positions[0], q0, atol=1e-6)
+    assert ur5.fk(plan.goal).isApprox(goal, 1e-5)
+    assert np.max(_line_distance(plan.tcp_positions, start.translation,
+                                 goal.translation)) < 1e-4
+    speed = np.linalg.norm(np.diff(plan.tcp_positions, axis=0), axis=1) / np.diff(plan.times)
+    assert np.max(speed) <= 0.25 * 1.01
+    assert plan.info['path_length'] == pytest.approx(np.linalg.norm([0.1, -0.05, 0.08]))
+    assert plan.info['orientation'] == 'slerp'
+    assert plan.slowdown_factor >= 1.0
+
+
+def test_lin_too_fast_for_the_joints_is_slowed_down_not_refused(planner, ur5):
+    with_settings(planner, **{'cartesian.max_velocity': 10.0,
+                              'cartesian.max_acceleration': 100.0})
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.2, -0.1]))
+    plan = planner.plan_lin(q0, goal)
+    assert plan.slowdown_factor > 1.0
+    assert plan.info['slowdown_factor'] == plan.slowdown_factor
+    assert_within_limits(plan, ur5)
+    assert max(plan.peak_velocity_fraction, plan.peak_acceleration_fraction) > 0.5
+
+
+def test_zero_length_lin_finishes_at_once(planner, ur5):
+    q0 = ur5.home
+    plan = planner.plan_lin(q0, ur5.fk(q0))
+    assert plan.duration == 0.0
+    np.testing.assert_allclose(plan.goal, q0)
+
+
+def test_lin_with_a_start_pose_plans_from_its_ik_solution(planner, ur5):
+    q0 = ur5.home
+    q1 = q0 + np.array([0.1, -0.1, 0.1, 0, 0, 0])
+    start = ur5.fk(q1)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.0, 0.05]))
+    plan = planner.plan_lin(q0, goal, start_pose=start)
+    np.testing.assert_allclose(plan.positions[0], q1, atol=1e-5)
+    np.testing.assert_allclose(plan.tcp_positions[0], start.translation, atol=1e-6)
+
+
+def test_lin_to_an_unreachable_pose_is_refused(planner, ur5):
+    start = ur5.fk(ur5.home)
+    goal = pin.SE3(start.rotation, np.array([2.0, 0.0, 0.3]))
+    with pytest.raises(PlanningError):
+        planner.plan_lin(ur5.home, goal)
+
+
+def test_circ_stays_on_the_circle(planner, ur5):
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    p0 = start.translation
+    via = p0 + np.array([0.05, 0.05, 0.0])
+    goal = pin.SE3(start.rotation, p0 + np.array([0.1, 0.0, 0.0]))
+    plan = planner.plan_circ(q0, via, goal)
+    assert plan.kind == 'circ'
+    assert_within_limits(plan, ur5)
+    center = plan.circle_center
+    np.testing.assert_allclose(center, p0 + [0.05, 0.0, 0.0], atol=1e-9)
+    radius = np.linalg.norm(plan.tcp_positions - center, axis=1)
+    assert np.max(np.abs(radius - 0.05)) < 1e-4
+    assert ur5.fk(plan.goal).isApprox(goal, 1e-5)
+    assert plan.waypoints.shape[0] == 3
+
+
+def test_collinear_circ_is_refused(planner, ur5):
+    start = ur5.fk(ur5.home)
+    p0 = start.translation
+    goal = pin.SE3(start.rotation, p0 + [0.1, 0, 0])
+    with pytest.raises(DegenerateGeometryError):
+        planner.plan_circ(ur5.home, p0 + [0.05, 0, 0], goal)
+
+
+def test_spline_passes_through_its_points(planner, ur5):
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    p0 = start.translation
+    offsets = [np.array([0.05, 0.03, 0.0]), np.array([0.1, 0.0, 0.02]),
+               np.array([0.15, -0.03, 0.0])]
+    poses = [pin.SE3(start.rotation, p0 + o) for o in offsets]
+    for kind in ('hermite', 'bezier'):
+        with_settings(planner, **{'spline.kind': kind})
+        plan = planner.plan_spline(q0, poses)
+        assert plan.kind == 'spline' and plan.info['kind'] == kind
+        assert_within_limits(plan, ur5)
+        for o in offsets:
+            assert np.min(np.linalg.norm(plan.tcp_positions - (p0 + o), axis=1)) < 0.003
+        assert ur5.fk(plan.goal).isApprox(poses[-1], 1e-5)
+    # A path that repeats the current pose first is accepted.
+    plan = planner.plan_spline(q0, [start] + poses)
+    assert ur5.fk(plan.goal).isApprox(poses[-1], 1e-5)
+    assert planner.plan_spline(q0, [start]).duration == 0.0
+
+
+def test_spline_with_duplicate_points_is_refused(planner, ur5):
+    start = ur5.fk(ur5.home)
+    p = pin.SE3(start.rotation, start.translation + [0.05, 0, 0])
+    with pytest.raises(DegenerateGeometryError):
+        planner.plan_spline(ur5.home, [p, p])
+
+
+def test_cp_pose_must_be_finite(planner, ur5):
+    with pytest.raises(InvalidInputError, match='goal pose must be a pinocchio.SE3'):
+        planner.plan_lin(ur5.home, np.eye(4))
+    with pytest.raises(InvalidInputError, match='via point must be 3 finite numbers'):
+        planner.plan_circ(ur5.home, [0.1, np.nan, 0.2], ur5.fk(ur5.home))
