@@ -23,14 +23,13 @@ rad/s^2). Bad arguments and infeasible motions exit with status 2 and a message.
 
 import argparse
 import csv
-from dataclasses import dataclass
 import math
 import sys
 
 import numpy as np
 import pinocchio as pin
 
-from cp_ptp_planner.core.errors import PlanningError
+from cp_ptp_planner.core.errors import InfeasibleTimingError, PlanningError
 from cp_ptp_planner.core.settings import SPECS
 
 PROG = 'cp-ptp-plan'
@@ -38,30 +37,6 @@ PROG = 'cp-ptp-plan'
 
 class CliError(Exception):
     """A bad argument found after parsing (wrong count, not a unit quaternion, ...)."""
-
-
-@dataclass
-class PlannedMotion:
-    """One planned motion with what the report and the plot need.
-
-    :param kind: description, e.g. ``'PTP (sine, full)'``.
-    :param joint: the joint trajectory (``duration`` + ``sample``, or sampled arrays).
-    :param start: ``(n,)`` start configuration.
-    :param cartesian: the Cartesian plan of a CP motion, ``None`` for PTP.
-    :param points: ``(k, 3)`` programmed TCP points (start, via, goal, spline points).
-    :param center: ``(3,)`` circle centre of a CIRC.
-    :param slowdown: slow-down factor of a CP motion (1: not slowed), ``None`` for PTP.
-    :param deviation: largest TCP deviation from the Cartesian path, m (CP only).
-    """
-
-    kind: str
-    joint: object
-    start: np.ndarray
-    cartesian: object = None
-    points: np.ndarray = None
-    center: np.ndarray = None
-    slowdown: float = None
-    deviation: float = None
 
 
 def _floats(text_values, what):
@@ -174,18 +149,6 @@ def read_points_file(path):
     return poses
 
 
-def sampled_joint_arrays(trajectory, rate):
-    """Sample a joint trajectory at ``rate``; arrays are used as they are.
-
-    :param trajectory: ``duration`` + ``sample(t)``, or ``times``/``positions``/... arrays.
-    :param rate: Hz.
-    :returns: ``(times, q, qd, qdd)``.
-    """
-    from cp_ptp_planner.plotting import joint_samples
-    js = joint_samples(trajectory, rate)
-    return js.times, js.positions, js.velocities, js.accelerations
-
-
 def write_csv(path, joint_names, times, q, qd, qdd):
     """Write the sampled joint trajectory as CSV.
 
@@ -229,8 +192,8 @@ def _add_common(p):
                    help='example-robot-data robot name (ur5, panda, ...); default ur5')
     p.add_argument('--start', nargs='+', metavar='Q',
                    help='start configuration, one value per joint (rad); default: home')
-    p.add_argument('--rate', type=float, default=float(SPECS['sampling_rate'].default),
-                   help='sampling rate of the CSV and of the CP re-timing, Hz '
+    p.add_argument('--rate', type=int, default=SPECS['sampling_rate'].default,
+                   help='sampling rate of the CSV and of the checks, Hz, 1..1000 '
                         f'(default {SPECS["sampling_rate"].default})')
     p.add_argument('--csv', metavar='FILE', help='write the sampled joint trajectory')
     p.add_argument('--plot', metavar='FILE.png', help='write a PNG of the motion')
@@ -324,101 +287,123 @@ def build_parser():
 # ----------------------------------------------------------------------------- planning
 
 
-def _cartesian_limits(args):
-    from cp_ptp_planner.core.cartesian import CartesianLimits
-    return CartesianLimits(args.max_velocity, args.max_acceleration,
-                           args.max_angular_velocity, args.max_angular_acceleration)
+def _check_options(args):
+    """Range checks worded with the option names (the settings repeat them)."""
+    if not 1 <= args.rate <= 1000:
+        raise CliError(f'--rate must be between 1 and 1000 Hz, got {args.rate}')
+    for option in ('velocity_scaling', 'acceleration_scaling'):
+        value = getattr(args, option, 1.0)
+        if not (0.0 < value <= 1.0):
+            raise CliError(f'--{option.replace("_", "-")} must be in (0, 1], got {value:g}')
+    for option in ('max_velocity', 'max_acceleration', 'max_angular_velocity',
+                   'max_angular_acceleration', 'tau'):
+        value = getattr(args, option, 1.0)
+        if not (math.isfinite(value) and value > 0.0):
+            raise CliError(f'--{option.replace("_", "-")} must be a positive number, '
+                           f'got {value:g}')
 
 
-def _check_rate(rate):
-    if not (math.isfinite(rate) and rate > 0.0):
-        raise CliError(f'--rate must be a positive number of Hz, got {rate:g}')
+def settings_from_args(args):
+    """Planner settings (the trajectory server's parameters) for the parsed arguments.
+
+    :param args: parsed arguments.
+    :returns: a :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
+    :raises InvalidInputError: a value the settings refuse.
+    """
+    from cp_ptp_planner.core.settings import PlannerSettings
+    values = {'robot': args.robot, 'sampling_rate': args.rate}
+    if args.command == 'ptp':
+        values.update({'ptp.profile': args.profile, 'ptp.sync': args.sync,
+                       'ptp.velocity_scaling': args.velocity_scaling,
+                       'ptp.acceleration_scaling': args.acceleration_scaling})
+    else:
+        values.update({f'cartesian.{name}': getattr(args, name) for name in (
+            'max_velocity', 'max_acceleration', 'max_angular_velocity',
+            'max_angular_acceleration', 'profile')})
+        if args.command in ('lin', 'circ'):
+            values['cartesian.orientation'] = args.orientation
+        if args.command == 'spline':
+            values.update({'spline.kind': args.kind, 'spline.tau': args.tau})
+    return PlannerSettings.from_flat(values)
 
 
-def plan_from_args(args, robot):
-    """Plan the motion that ``args`` describe.
+def describe(args):
+    """Short description of the requested motion, e.g. ``'PTP (sine, full)'``.
+
+    :param args: parsed arguments.
+    :returns: a string.
+    """
+    if args.command == 'ptp':
+        return f'PTP ({args.profile}, {args.sync})'
+    if args.command == 'spline':
+        return f'{args.kind} spline (tau {args.tau:g}, {args.profile})'
+    return f'{args.command.upper()} ({args.profile}, {args.orientation})'
+
+
+def plan_from_args(args, planner):
+    """Plan the motion that ``args`` describe with the planning facade.
 
     :param args: parsed arguments (``ptp``, ``lin``, ``circ`` or ``spline``).
-    :param robot: the robot model.
-    :returns: a :class:`PlannedMotion`.
+    :param planner: a :class:`~cp_ptp_planner.core.planner.Planner`.
+    :returns: a checked :class:`~cp_ptp_planner.core.planner.Plan`.
     :raises CliError: malformed values.
     :raises PlanningError: the planner refused the motion.
     """
-    _check_rate(args.rate)
-    start = (robot.home.copy() if args.start is None
+    robot = planner.robot
+    start = (planner.home() if args.start is None
              else joint_vector(_floats(args.start, '--start'), robot, '--start'))
-    robot.check_limits(start)
     if args.command == 'ptp':
-        from cp_ptp_planner.core.ptp import plan_ptp
         goal = joint_vector(_floats(args.goal, '--goal'), robot, '--goal')
-        for name, value in (('--velocity-scaling', args.velocity_scaling),
-                            ('--acceleration-scaling', args.acceleration_scaling)):
-            if not (0.0 < value <= 1.0):
-                raise CliError(f'{name} must be in (0, 1], got {value:g}')
-        kwargs = {}
+        times = None
         if args.duration is not None:
-            kwargs['duration'] = args.duration
-        traj = plan_ptp(start, goal, robot.max_velocity, robot.max_acceleration,
-                        profile=args.profile, sync=args.sync,
-                        velocity_scaling=args.velocity_scaling,
-                        acceleration_scaling=args.acceleration_scaling,
-                        lower=robot.lower, upper=robot.upper,
-                        joint_names=list(robot.joint_names), **kwargs)
-        return PlannedMotion(f'PTP ({args.profile}, {args.sync})', traj, start)
-    from cp_ptp_planner.core.cartesian import plan_circ, plan_lin, plan_spline
-    limits = _cartesian_limits(args)
-    start_pose = robot.fk(start)
+            if not (math.isfinite(args.duration) and args.duration > 0.0):
+                raise CliError(f'--duration must be a positive number of seconds, got '
+                               f'{args.duration:g}')
+            times = [args.duration]
+        try:
+            return planner.plan_ptp_joints(start, goal[None, :], times=times)
+        except InfeasibleTimingError as e:
+            if args.duration is None or e.minimum_duration is None:
+                raise
+            raise CliError(
+                f'--duration {args.duration:g} s is too short: within the joint limits '
+                f'(velocity scaling {args.velocity_scaling:g}, acceleration scaling '
+                f'{args.acceleration_scaling:g}) this motion takes at least '
+                f'{e.minimum_duration:.6g} s; ask for --duration {e.minimum_duration:.6g} '
+                'or more, or leave it out for the fastest motion') from None
     if args.command == 'lin':
         goal = pose_from_values(_floats(args.goal, '--goal'), '--goal')
-        ct = plan_lin(start_pose, goal, limits, profile=args.profile,
-                      orientation=args.orientation)
-        kind = f'LIN ({args.profile})'
-    elif args.command == 'circ':
+        return planner.plan_lin(start, goal)
+    if args.command == 'circ':
         via = _floats(args.via, '--via')
         goal = pose_from_values(_floats(args.goal, '--goal'), '--goal')
-        ct = plan_circ(start_pose, via, goal, limits, profile=args.profile,
-                       orientation=args.orientation)
-        kind = f'CIRC ({args.profile})'
+        return planner.plan_circ(start, via, goal)
+    if args.points_file is not None:
+        poses = read_points_file(args.points_file)
     else:
-        if args.points_file is not None:
-            poses = read_points_file(args.points_file)
-        else:
-            poses = poses_from_values(_floats(args.points, '--points'), '--points')
-        if not (math.isfinite(args.tau) and args.tau > 0.0):
-            raise CliError(f'--tau must be a positive number, got {args.tau:g}')
-        if np.linalg.norm(poses[0].translation - start_pose.translation) > 1e-6:
-            poses = [start_pose] + poses
-        ct = plan_spline(poses, limits, kind=args.kind, tau=args.tau, profile=args.profile)
-        kind = f'{args.kind} spline (tau {args.tau:g}, {args.profile})'
-    points = np.asarray(ct.waypoints, dtype=float)
-    center = ct.circle_center
-    from cp_ptp_planner.core.joint_path import to_joint_trajectory
-    jt = to_joint_trajectory(ct, robot, start, args.rate)
-    deviation = getattr(jt, 'max_path_deviation', None)
-    return PlannedMotion(kind, jt, start, ct, points, center,
-                         float(getattr(jt, 'slowdown_factor', 1.0)),
-                         None if deviation is None else float(deviation))
+        poses = poses_from_values(_floats(args.points, '--points'), '--points')
+    return planner.plan_spline(start, poses)
 
 
-def report_lines(plan, robot, times, q, qd, qdd):
+def report_lines(plan, robot, title):
     """Lines of the printed report: duration, per-joint peaks against limits, slow-down.
 
-    :param plan: a :class:`PlannedMotion`.
+    :param plan: a checked :class:`~cp_ptp_planner.core.planner.Plan`.
     :param robot: the robot model.
-    :param times: ``(N,)`` sample times.
-    :param q: ``(N, n)``.
-    :param qd: ``(N, n)``.
-    :param qdd: ``(N, n)``.
+    :param title: description of the motion (see :func:`describe`).
     :returns: list of strings.
     """
-    vel = np.max(np.abs(qd), axis=0) if len(times) else np.zeros(len(robot.joint_names))
-    acc = np.max(np.abs(qdd), axis=0) if len(times) else np.zeros(len(robot.joint_names))
+    times, q, qd, qdd = plan.times, plan.positions, plan.velocities, plan.accelerations
+    vel = np.max(np.abs(qd), axis=0)
+    acc = np.max(np.abs(qdd), axis=0)
     rate = 1.0 / float(np.median(np.diff(times))) if len(times) > 1 else 0.0
-    lines = [f'{plan.kind} on {robot.name}: duration {times[-1]:.4f} s, '
+    lines = [f'{title} on {robot.name}: duration {plan.duration:.4f} s, '
              f'{len(times)} samples at {rate:.0f} Hz']
     width = max(len(j) for j in robot.joint_names)
-    lines.append(f'  {"joint":<{width}}  {"start":>8}  {"end":>8}  '
-                 f'{"peak vel":>9} {"limit":>6} {"%":>5}  {"peak acc":>9} {"limit":>6} {"%":>5}')
+    lines.append(f'  {"joint":<{width}}  {"start":>8}  {"end":>8}  {"|vel| max":>9} '
+                 f'{"limit":>6} {"%":>5}  {"|acc| max":>9} {"limit":>6} {"%":>5}')
+    lines.append(f'  {"":<{width}}  {"rad":>8}  {"rad":>8}  {"rad/s":>9} {"rad/s":>6} '
+                 f'{"":>5}  {"rad/s^2":>9} {"rad/s^2":>6}')
     for i, name in enumerate(robot.joint_names):
         lines.append(
             f'  {name:<{width}}  {q[0, i]:8.4f}  {q[-1, i]:8.4f}  '
@@ -428,53 +413,58 @@ def report_lines(plan, robot, times, q, qd, qdd):
             f'{100.0 * acc[i] / robot.max_acceleration[i]:5.1f}')
     vf = vel / robot.max_velocity
     af = acc / robot.max_acceleration
-    lines.append(f'  peak velocity {100.0 * vf.max():.1f} % of the limit '
+    lines.append(f'  peak velocity {100.0 * plan.peak_velocity_fraction:.1f} % of the limit '
                  f'({robot.joint_names[int(vf.argmax())]}), peak acceleration '
-                 f'{100.0 * af.max():.1f} % ({robot.joint_names[int(af.argmax())]}) '
-                 '[units: rad, rad/s, rad/s^2]')
-    if plan.slowdown is not None:
-        text = f'  slow-down factor {plan.slowdown:.3f}'
-        text += (' (slowed to respect the joint limits)' if plan.slowdown > 1.0 + 1e-9
+                 f'{100.0 * plan.peak_acceleration_fraction:.1f} % '
+                 f'({robot.joint_names[int(af.argmax())]})')
+    if plan.kind in ('lin', 'circ', 'spline'):
+        slowdown = plan.slowdown_factor
+        text = f'  slow-down factor {slowdown:.3f}'
+        text += (' (slowed to respect the joint limits)' if slowdown > 1.0 + 1e-9
                  else ' (the Cartesian limits alone set the timing)')
-        if plan.deviation is not None:
-            text += f'; max TCP path deviation {1000.0 * plan.deviation:.3f} mm'
+        deviation = plan.info.get('max_path_deviation')
+        if deviation is not None:
+            text += f'; max TCP path deviation {1000.0 * deviation:.3g} mm'
         lines.append(text)
     return lines
 
 
-def _plot(plan, robot, path):
+def _plot(plan, robot, path, title):
     from cp_ptp_planner.plotting import plot_joint_trajectory, TcpPath
-    positions = sampled_joint_arrays(plan.joint, 100.0)[1]
-    tcp, _ = robot.fk_batch(positions)
-    points = plan.points if plan.points is not None else tcp[[0, -1]]
     return plot_joint_trajectory(
-        plan.joint, path, joint_names=robot.joint_names,
+        plan, path, joint_names=robot.joint_names,
         max_velocity=robot.max_velocity, max_acceleration=robot.max_acceleration,
-        tcp=TcpPath(plan.kind, tcp, points, plan.center),
-        title=f'{plan.kind} on {robot.name}')
+        tcp=TcpPath(title, plan.tcp_positions, plan.waypoints, plan.circle_center),
+        title=f'{title} on {robot.name}')
 
 
 def _run(args, out):
     from cp_ptp_planner.core.kinematics import RobotModel
-    robot = RobotModel.load(args.robot)
     if args.command == 'fk':
+        robot = RobotModel.load(args.robot)
         q = (robot.home.copy() if args.q is None
              else joint_vector(_floats(args.q, '--q'), robot, '--q'))
+        robot.check_limits(q)
         pose = robot.fk(q)
         print(f'{robot.name}: joints {" ".join(robot.joint_names)}', file=out)
         print(f'q:    {" ".join(f"{x:.6g}" for x in q)}', file=out)
         print(f'pose: {" ".join(f"{x:.6f}" for x in pose_values(pose))}  '
               f'(x y z qx qy qz qw of {robot.tip_frame} in {robot.base_frame})', file=out)
         return 0
-    plan = plan_from_args(args, robot)
-    times, q, qd, qdd = sampled_joint_arrays(plan.joint, args.rate)
-    for line in report_lines(plan, robot, times, q, qd, qdd):
+    from cp_ptp_planner.core.planner import load_robot, Planner
+    _check_options(args)
+    settings = settings_from_args(args)
+    robot = load_robot(settings)
+    plan = plan_from_args(args, Planner(robot, settings))
+    title = describe(args)
+    for line in report_lines(plan, robot, title):
         print(line, file=out)
     if args.csv:
-        write_csv(args.csv, robot.joint_names, times, q, qd, qdd)
-        print(f'CSV: {args.csv} ({len(times)} rows)', file=out)
+        write_csv(args.csv, robot.joint_names, plan.times, plan.positions, plan.velocities,
+                  plan.accelerations)
+        print(f'CSV: {args.csv} ({len(plan.times)} rows)', file=out)
     if args.plot:
-        print(f'plot: {_plot(plan, robot, args.plot)}', file=out)
+        print(f'plot: {_plot(plan, robot, args.plot, title)}', file=out)
     return 0
 
 

@@ -146,7 +146,7 @@ def _set_equal_3d(ax, arrays):
     ax.set_xlim(center[0] - half, center[0] + half)
     ax.set_ylim(center[1] - half, center[1] + half)
     ax.set_zlim(center[2] - half, center[2] + half)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
+    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.88)
 
 
 def _label_3d(ax):
@@ -375,7 +375,6 @@ def plot_tcp_paths(paths, path, *, title=None):
         ax = fig.add_subplot(1, len(paths), c + 1, projection='3d')
         _draw_tcp(ax, tcp, _color(c))
         _set_equal_3d(ax, [tcp.positions, tcp.points, tcp.center])
-        ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.88)
         _label_3d(ax)
         ax.set_title(f'{tcp.label}: TCP path (o start, ■ end)' if title is None
                      else f'{title}: {tcp.label}')

@@ -91,7 +91,9 @@ def test_fk_prints_the_home_pose(capsys, ur5):
      "--start: 'x' is not a number"),
     (['ptp', '--goal', *_values(GOAL), '--velocity-scaling', '1.5'],
      '--velocity-scaling must be in (0, 1], got 1.5'),
-    (['ptp', '--goal', *_values(GOAL), '--duration', '0.01'], 'at least'),
+    (['ptp', '--goal', *_values(GOAL), '--duration', '0.01'],
+     '--duration 0.01 s is too short: within the joint limits (velocity scaling 1, '
+     'acceleration scaling 1) this motion takes at least 0.'),
     (['ptp', '--goal', '9', '-1.2', '1.3', '-1.9', '-1.3', '0.4'], 'shoulder_pan_joint'),
     (['ptp', '--robot', 'nosuchbot', '--goal', '0'], "unknown robot 'nosuchbot'"),
     (['lin', '--goal', '0.4', '0.1', '0.4', '0', '0', '0', '2'],
@@ -100,7 +102,11 @@ def test_fk_prints_the_home_pose(capsys, ur5):
      '--points needs 7 numbers per pose (x y z qx qy qz qw), got 8 numbers'),
     (['spline', '--points-file', '/nonexistent/points.txt'],
      '--points-file: cannot read /nonexistent/points.txt'),
-    (['ptp', '--goal', *_values(GOAL), '--rate', '0'], '--rate must be a positive number'),
+    (['ptp', '--goal', *_values(GOAL), '--rate', '0'], '--rate must be between 1 and 1000 Hz'),
+    (['ptp', '--goal', *_values(GOAL), '--start', '0', '-1.57', '1.57', '-1.57', '-1.57',
+      '7'], 'wrist_3_joint at 7 rad, outside its limits'),
+    (['circ', '--via', '0.45', '0.10915', '0.431859', '--goal', '0.4', '0.10915', '0.431859',
+      '-0.7071068', '0.7071068', '0', '0'], 'collinear'),
 ])
 def test_bad_values_exit_2_with_a_message(capsys, argv, message):
     code, out, err = _run(capsys, *argv)
@@ -142,3 +148,84 @@ def test_points_file_format(tmp_path):
     path.write_text('0.4 0.1 0.4 0 0 1\n', encoding='utf-8')
     with pytest.raises(cli.CliError, match='line 1 needs 7 numbers'):
         cli.read_points_file(path)
+
+
+DOWN = ['-0.7071068', '0.7071068', '0', '0']   # tool0 orientation of the UR5 at home
+
+
+def _tcp(ur5, q):
+    return ur5.fk_batch(q)[0]
+
+
+def test_lin_csv_follows_the_line_and_ends_at_the_goal(tmp_path, capsys, ur5):
+    start = ur5.fk(ur5.home).translation
+    goal = np.array([0.40, 0.25, 0.35])
+    code, out, err = _run(capsys, 'lin', '--goal', *goal, *DOWN, '--csv', tmp_path / 'l.csv')
+    assert code == 0, err
+    _, times, q, qd, qdd = cli.read_csv(tmp_path / 'l.csv')
+    np.testing.assert_allclose(q[0], ur5.home, atol=1e-9)
+    P = _tcp(ur5, q)
+    u = (goal - start) / np.linalg.norm(goal - start)
+    off_line = np.linalg.norm(np.cross(P - start, u), axis=1)
+    assert np.max(off_line) < 1e-4
+    np.testing.assert_allclose(P[-1], goal, atol=1e-5)
+    assert np.all(np.diff((P - start) @ u) >= -1e-7)   # monotonic along the line
+    assert 'LIN (trapezoid, slerp) on ur5' in out
+    assert 'slow-down factor 1.000 (the Cartesian limits alone set the timing)' in out
+    assert np.all(np.abs(qd) <= ur5.max_velocity * (1 + 1e-6))
+
+
+def test_fast_lin_is_slowed_down_and_reported(tmp_path, capsys, ur5):
+    code, out, err = _run(capsys, 'lin', '--goal', 0.3869, 0.25, 0.35, 0, 1, 0, 0,
+                          '--max-velocity', 2, '--max-acceleration', 20,
+                          '--max-angular-velocity', 10, '--max-angular-acceleration', 100,
+                          '--csv', tmp_path / 'f.csv')
+    assert code == 0, err
+    line = [s for s in out.splitlines() if 'slow-down factor' in s][0]
+    factor = float(line.split('slow-down factor')[1].split()[0])
+    assert factor > 1.5 and '(slowed to respect the joint limits)' in line
+    _, times, q, qd, qdd = cli.read_csv(tmp_path / 'f.csv')
+    assert np.all(np.abs(qd) <= ur5.max_velocity * (1 + 1e-6))
+    assert np.all(np.abs(qdd) <= ur5.max_acceleration * (1 + 1e-6))
+    # Slowed, the limits are reached: without the slow-down they would be exceeded.
+    assert np.max(np.abs(qdd) / ur5.max_acceleration) > 0.9
+
+
+def test_circ_csv_stays_on_the_circle(tmp_path, capsys, ur5):
+    start = ur5.fk(ur5.home).translation
+    via, goal = np.array([0.42, 0.2, 0.45]), np.array([0.34, 0.12, 0.42])
+    code, out, err = _run(capsys, 'circ', '--via', *via, '--goal', *goal, *DOWN,
+                          '--csv', tmp_path / 'c.csv')
+    assert code == 0, err
+    _, _, q, _, _ = cli.read_csv(tmp_path / 'c.csv')
+    P = _tcp(ur5, q)
+    # Circumcentre of start, via, goal, computed independently of the planner.
+    a, b = via - start, goal - start
+    n = np.cross(a, b)
+    center = start + (np.dot(a, a) * np.cross(b, n) + np.dot(b, b) * np.cross(n, a)) / (
+        2 * np.dot(n, n))
+    radius = np.linalg.norm(start - center)
+    assert np.max(np.abs(np.linalg.norm(P - center, axis=1) - radius)) < 1e-4
+    assert np.max(np.abs((P - center) @ (n / np.linalg.norm(n)))) < 1e-4
+    assert np.min(np.linalg.norm(P - via, axis=1)) < 2e-3   # passes the via point
+    np.testing.assert_allclose(P[-1], goal, atol=1e-5)
+
+
+def test_spline_from_points_file_passes_every_point(tmp_path, capsys, ur5):
+    points = np.array([[0.42, 0.2, 0.40], [0.36, 0.10, 0.38], [0.32, 0.22, 0.44]])
+    path = tmp_path / 'pts.txt'
+    path.write_text(''.join(' '.join(str(x) for x in p) + ' ' + ' '.join(DOWN) + '\n'
+                            for p in points), encoding='utf-8')
+    png = tmp_path / 'spline.png'
+    code, out, err = _run(capsys, 'spline', '--points-file', path, '--kind', 'bezier',
+                          '--tau', 1.3, '--rate', 200, '--csv', tmp_path / 's.csv',
+                          '--plot', png)
+    assert code == 0, err
+    assert 'bezier spline (tau 1.3, trapezoid) on ur5' in out
+    _, times, q, _, _ = cli.read_csv(tmp_path / 's.csv')
+    assert np.max(np.diff(times)) <= 1 / 200 + 1e-12
+    P = _tcp(ur5, q)
+    for p in points:
+        assert np.min(np.linalg.norm(P - p, axis=1)) < 2e-3
+    np.testing.assert_allclose(P[-1], points[-1], atol=1e-5)
+    assert matplotlib.image.imread(png).shape[1] >= 1000
