@@ -33,6 +33,11 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
+try:  # LAPACK's Cholesky solve: ~5x less call overhead than numpy.linalg.solve on 6x6.
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy is optional
+    _dposv = None
+
 from cp_ptp_planner.core.errors import (
     InvalidInputError, JointLimitError, RobotModelError)
 
@@ -64,29 +69,35 @@ class IKOptions:
         each restart).
     :param tolerance: stop iterating when the norm of the SE(3) error ``log6`` is below
         this (m and rad mixed, as a 6-vector).
-    :param damping: smallest damping ``lambda`` of the least-squares step; it grows
-        (Levenberg-Marquardt) when a step does not reduce the error.
+    :param damping: constant part of the damping ``lambda`` of the least-squares step.
+    :param error_damping: error-dependent part: ``lambda = damping + error_damping *
+        |e|^2`` (Sugihara-style Levenberg-Marquardt): cautious far from the target,
+        plain Newton near it.
     :param max_restarts: restarts from seeded random configurations when an attempt
         stalls; ``0`` only tries the seed.
     :param seed_rng: seed of the random restarts (the same call gives the same answer).
     :param position_tolerance: success needs the tip position within this (m).
     :param orientation_tolerance: success needs the tip orientation within this angle
         (rad).
-    :param max_step: largest change of any joint in one iteration (rad or m); larger steps
-        are scaled down.
+    :param max_step: largest norm of the joint step of one iteration (rad or m); larger
+        steps are scaled down.
+    :param stall_iterations: an attempt is abandoned (and the solver restarts) after this
+        many successive iterations that each reduce the squared error by less than half.
     """
 
-    max_iterations: int = 50
+    max_iterations: int = 40
     tolerance: float = 1e-10
-    damping: float = 1e-8
+    damping: float = 1e-10
     max_restarts: int = 40
     seed_rng: int = 0
     position_tolerance: float = 1e-6
     orientation_tolerance: float = 1e-6
     max_step: float = 1.0
+    stall_iterations: int = 6
+    error_damping: float = 0.01
 
     def __post_init__(self):
-        for name in ('max_iterations', 'max_restarts', 'seed_rng'):
+        for name in ('max_iterations', 'max_restarts', 'seed_rng', 'stall_iterations'):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
                 raise InvalidInputError(
@@ -94,6 +105,9 @@ class IKOptions:
         if self.max_iterations < 1:
             raise InvalidInputError(
                 f'IKOptions.max_iterations must be at least 1, got {self.max_iterations}')
+        if self.stall_iterations < 1:
+            raise InvalidInputError(
+                f'IKOptions.stall_iterations must be at least 1, got {self.stall_iterations}')
         if self.max_restarts < 0:
             raise InvalidInputError(
                 f'IKOptions.max_restarts must be 0 or more, got {self.max_restarts}')
@@ -103,10 +117,11 @@ class IKOptions:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidInputError(
                     f'IKOptions.{name} must be a positive finite number, got {value!r}')
-        if not (isinstance(self.damping, (int, float)) and math.isfinite(self.damping)
-                and self.damping >= 0):
-            raise InvalidInputError(
-                f'IKOptions.damping must be a finite number >= 0, got {self.damping!r}')
+        for name in ('damping', 'error_damping'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be a finite number >= 0, got {value!r}')
 
 
 @dataclass(frozen=True)
@@ -132,6 +147,15 @@ class IKResult:
     position_error: float = math.inf
     orientation_error: float = math.inf
     restarts: int = 0
+
+
+def _spd_solve(A, b):
+    """Solve ``A x = b`` for a small symmetric positive definite ``A``."""
+    if _dposv is not None:
+        _, x, info = _dposv(A, b)
+        if info == 0:
+            return x
+    return np.linalg.solve(A, b)
 
 
 def _config_candidates():
@@ -590,61 +614,83 @@ class RobotModel:
             target = self._oMb * target
         return target
 
-    def _solve(self, oMdes, q, opts, budget):
-        """One damped Newton attempt from ``q``; returns (q, err_norm, iterations)."""
-        model, data, fid = self.model, self.data, self._tip_id
+    def _step(self, J, err, q, lam, max_step2):
+        """Damped least-squares step, with joints that would leave their limits held.
+
+        Joints whose step would cross a limit are moved exactly to it and taken out of the
+        least-squares problem; the others then correct the remaining error (an active-set
+        Newton step). Returns the new configuration, inside the limits.
+        """
         lower, upper = self.lower, self.upper
-        eye = self._eye6
+        A = J.dot(J.T)
+        A.flat[::7] += lam
+        dq = J.T.dot(_spd_solve(A, err))
+        n2 = dq.dot(dq)
+        if n2 > max_step2:
+            dq *= math.sqrt(max_step2 / n2)
+        q_new = pin.integrate(self.model, q, -dq)
+        clamped = np.minimum(np.maximum(q_new, lower), upper)
+        gap = clamped - q_new
+        if gap.dot(gap) == 0.0:
+            return q_new
+        held = gap != 0.0
+        for _ in range(3):
+            dq_held = np.where(held, q - clamped, 0.0)
+            Jf = J * ~held
+            A = Jf.dot(Jf.T)
+            A.flat[::7] += lam
+            dq = Jf.T.dot(_spd_solve(A, err - J.dot(dq_held)))
+            n2 = dq.dot(dq)
+            if n2 > max_step2:
+                dq *= math.sqrt(max_step2 / n2)
+            q_new = pin.integrate(self.model, q, -dq - dq_held)
+            clamped = np.minimum(np.maximum(q_new, lower), upper)
+            gap = clamped - q_new
+            if gap.dot(gap) == 0.0:
+                break
+            held = held | (gap != 0.0)
+        return clamped
+
+    def _solve(self, oMdes, q, opts, budget):
+        """One damped Newton attempt from ``q``; returns (q, err_norm, iterations).
+
+        The damping grows with the squared error (``damping + error_damping * |e|^2``,
+        after Sugihara's Levenberg-Marquardt IK): long, cautious steps far from the
+        target, undamped Newton (quadratic convergence) near it.
+        """
+        model, data, fid = self.model, self.data, self._tip_id
         tol2 = opts.tolerance ** 2
-        lam_min = opts.damping
-        max_step = opts.max_step
-        lam = lam_min
+        lam_min, k_err = opts.damping, opts.error_damping
+        max_step2 = opts.max_step ** 2
+        stall_limit = opts.stall_iterations
         log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
-        solve = np.linalg.solve
-        pin.computeJointJacobians(model, data, q)
-        dM = actInv(pin.updateFramePlacement(model, data, fid))
+        jacobians, placement, frame_jacobian = (
+            pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
+        step, local = self._step, pin.LOCAL
+        jacobians(model, data, q)
+        dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
         e2 = err.dot(err)
         best_q, best_e2 = q, e2
         it = 0
-        stall = 0
+        slow = 0
         while it < budget and e2 > tol2:
             it += 1
-            J = Jlog6(dM) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
-            while True:
-                dq = J.T @ solve(J @ J.T + lam * eye, err)
-                big = np.abs(dq).max()
-                if big > max_step:
-                    dq *= max_step / big
-                q_new = pin.integrate(model, q, -dq)
-                np.clip(q_new, lower, upper, out=q_new)
-                pin.computeJointJacobians(model, data, q_new)
-                dM_new = actInv(pin.updateFramePlacement(model, data, fid))
-                err_new = log6(dM_new).vector
-                e2_new = err_new.dot(err_new)
-                if e2_new < e2 or lam > 1e2:
-                    break
-                # The step made it worse: damp more and retry from the same point.
-                lam = max(10.0 * lam, 1e-6)
-                it += 1
-                if it >= budget:
-                    break
-            if e2_new >= e2:
-                # Even a heavily damped step does not help: stalled (limits, local minimum).
-                if e2 < best_e2:
-                    best_q, best_e2 = q, e2
-                return best_q, math.sqrt(best_e2), it
-            if e2_new > 0.25 * e2:
-                stall += 1
-                if stall > 8 and e2_new > 0.95 * e2:
-                    q, e2 = q_new, e2_new
-                    break
-            else:
-                stall = 0
-            q, dM, err, e2 = q_new, dM_new, err_new, e2_new
-            lam = max(lam * 0.1, lam_min)
-        if e2 < best_e2:
-            best_q, best_e2 = q, e2
+            J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
+            q_new = step(J, err, q, lam_min + k_err * e2, max_step2)
+            jacobians(model, data, q_new)
+            dM = actInv(placement(model, data, fid))
+            err = log6(dM).vector
+            e2_new = err.dot(err)
+            # Slow progress or none (a local minimum, a joint limit): give up early and
+            # restart. Near the solution slow progress is normal at singular
+            # configurations, where Newton converges only linearly: keep going there.
+            slow = slow + 1 if e2_new > 0.5 * e2 and e2_new > 1e-6 else 0
+            q, e2 = q_new, e2_new
+            if e2 < best_e2:
+                best_q, best_e2 = q, e2
+            if slow >= stall_limit:
+                break
         return best_q, math.sqrt(best_e2), it
 
     def _errors(self, oMdes, q):
