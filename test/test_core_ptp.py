@@ -245,6 +245,24 @@ def test_duration_and_min_duration_properties(sync, move, extra, kind):
         assert info.value.minimum_duration == pytest.approx(opt.duration)
 
 
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=20, deadline=None)
+@given(move=_moves(), kind=st.sampled_from(KINDS), seed=st.integers(0, 2 ** 16))
+def test_sorted_fast_path_equals_general_sampling(sync, move, kind, seed):
+    # Sorted times take the per-phase fast path, shuffled ones the all-phases formula.
+    start, goal, vm, am, dm, vs, acs = move
+    traj = plan_ptp(start, goal, vm, am, kind, sync, velocity_scaling=vs, max_deceleration=dm)
+    t = np.concatenate([np.linspace(-0.5, traj.duration + 0.5, 400),
+                        traj.phase_times.ravel(), [0.0, 0.0, traj.duration]])
+    t.sort()
+    perm = np.random.default_rng(seed).permutation(t.size)
+    fast = traj.sample(t)
+    slow = traj.sample(t[perm])
+    for f, g in zip(fast, slow):
+        assert f.shape == (t.size, len(start))
+        np.testing.assert_allclose(f[perm], g, rtol=0, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- options
 
 

@@ -127,6 +127,90 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
     return s, v, a
 
 
+def sample_sorted(kind, t, offset, distance, accel_time, decel_start, duration, velocity,
+                  acceleration, deceleration, end=None):
+    """Fast path of :func:`sample_arrays` for many axes on one sorted time vector.
+
+    Same values as ``offset + sample_arrays(kind, t[:, None], ...)``, but each sample is
+    evaluated only with the formula of its phase (found per axis with ``searchsorted``), so
+    the work is a few operations per value instead of all three phases.
+
+    :param kind: ``'trapezoid'`` or ``'sine'``.
+    :param t: ``(N,)`` non-decreasing times.
+    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
+    :param distance: ``(n,)`` signed distances; ``velocity``, ``acceleration``,
+        ``deceleration`` ``(n,)`` signed peaks; the phase times ``(n,)``.
+    :param end: ``(n,)`` positions returned from ``duration`` on (default
+        ``offset + distance``; pass the goal to make the end exact).
+    :returns: ``(q, v, a)``, each ``(N, n)``.
+    """
+    sine = shape_factor(kind) == 2.0
+    t = np.asarray(t, dtype=float)
+    n = len(distance)
+    N = t.size
+    end = offset + distance if end is None else end
+    q = np.empty((n, N))
+    v = np.empty((n, N))
+    a = np.empty((n, N))
+    left = np.searchsorted(t, np.concatenate([[0.0], accel_time, duration])).tolist()
+    right = np.searchsorted(t, decel_start, side='right').tolist()
+    i0 = left[0]
+    two_pi = 2.0 * math.pi
+    trig = {}  # ramp key -> (cos x, sin x): axes sharing a ramp (full sync) share it
+
+    def ramp(key, t_r, tau):
+        if key not in trig:
+            x = tau / (t_r / two_pi)
+            trig[key] = (np.cos(x), np.sin(x))
+        return trig[key]
+    for i in range(n):
+        i1, i3 = left[1 + i], left[1 + n + i]
+        i2 = min(right[i], i3)
+        qi, vi, ai = q[i], v[i], a[i]
+        q0, dist, t_a, t_v, t_e = (float(offset[i]), float(distance[i]),
+                                   float(accel_time[i]), float(decel_start[i]),
+                                   float(duration[i]))
+        vel, acc, dec = float(velocity[i]), float(acceleration[i]), float(deceleration[i])
+        if i0:
+            qi[:i0] = q0
+            vi[:i0] = 0.0
+            ai[:i0] = 0.0
+        if i1 > i0:
+            tau = t[i0:i1]
+            if sine:
+                r = t_a / two_pi
+                c, sn = ramp((i0, i1, t_a), t_a, tau)
+                qi[i0:i1] = q0 + acc * (0.25 * tau * tau + (0.5 * r * r) * (c - 1.0))
+                vi[i0:i1] = acc * (0.5 * tau - (0.5 * r) * sn)
+                ai[i0:i1] = (0.5 * acc) * (1.0 - c)
+            else:
+                qi[i0:i1] = q0 + (0.5 * acc) * (tau * tau)
+                vi[i0:i1] = acc * tau
+                ai[i0:i1] = acc
+        if i2 > i1:
+            qi[i1:i2] = (q0 - 0.5 * vel * t_a) + vel * t[i1:i2]
+            vi[i1:i2] = vel
+            ai[i1:i2] = 0.0
+        if i3 > i2:
+            u = t_e - t[i2:i3]
+            q1 = q0 + dist
+            if sine:
+                r = (t_e - t_v) / two_pi
+                c, sn = ramp((i2, i3, t_e, t_v), t_e - t_v, u)
+                qi[i2:i3] = q1 - dec * (0.25 * u * u + (0.5 * r * r) * (c - 1.0))
+                vi[i2:i3] = dec * (0.5 * u - (0.5 * r) * sn)
+                ai[i2:i3] = (-0.5 * dec) * (1.0 - c)
+            else:
+                qi[i2:i3] = q1 - (0.5 * dec) * (u * u)
+                vi[i2:i3] = dec * u
+                ai[i2:i3] = -dec
+        if i3 < N:
+            qi[i3:] = end[i]
+            vi[i3:] = 0.0
+            ai[i3:] = 0.0
+    return q.T, v.T, a.T
+
+
 class Profile:
     """A closed-form 1-D profile from 0 to ``distance``; build it with :func:`make_profile`.
 
@@ -262,9 +346,10 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
     v = np.minimum(v, max_velocity)
     t_a = k * v / max_acceleration
     t_d = k * v / max_deceleration
-    # Rounding: keep t_a + t_d <= duration.
-    excess = t_a + t_d - duration
-    scale = np.where(excess > 0.0, duration / np.where(t_a + t_d > 0.0, t_a + t_d, 1.0), 1.0)
+    # Rounding: keep t_a + t_d <= duration (the unused branch may divide by ~0).
+    total = t_a + t_d
+    with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
+        scale = np.where(total > duration, duration / total, 1.0)
     return v, t_a * scale, t_d * scale
 
 

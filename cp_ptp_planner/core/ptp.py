@@ -37,10 +37,12 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (Profile, sample_arrays, shape_factor,
+from cp_ptp_planner.core.profiles import (Profile, sample_arrays, sample_sorted, shape_factor,
                                           stretched_timing, time_optimal_timing)
 
 _DURATION_RTOL = 1e-9
+# From this many sorted samples on, sample() takes the per-phase fast path.
+_SORTED_MIN = 16
 
 
 class SyncMode(str, Enum):
@@ -182,10 +184,15 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
                           max_deceleration=None, duration=None):
     """Shared ``(t_a, t_v, t_e)`` of a fully synchronous motion (ERRATA 3).
 
-    The fastest straight line in joint space: the time-optimal (or, with ``duration``,
-    stretched) 1-D profile of ``lambda`` in [0, 1] under
-    ``min_i limit_i / |s_i|`` over the moving axes. Every axis then has peak velocity
-    ``|s_i| v_lambda <= vmax_i`` and peak acceleration ``|s_i| a_lambda <= amax_i``.
+    With shared ramp times ``t_a``, ``t_d`` and the effective time
+    ``D = t_e - (t_a + t_d) / 2`` (``= t_v`` for symmetric limits), axis ``i`` moves with
+    ``v_i = |s_i| / D``, peak acceleration ``k v_i / t_a`` and deceleration ``k v_i / t_d``.
+    Within all limits iff ``D >= T_v = max_i |s_i| / vmax_i``, ``t_a D >= P_a =
+    k max_i |s_i| / amax_i`` and ``t_d D >= P_d = k max_i |s_i| / dmax_i``. For a given ``D``
+    the ramps are shortest at equality, so ``t_e(D) = D + (P_a + P_d) / (2 D)``, which
+    grows for ``D >= sqrt((P_a + P_d) / 2)`` (below that ``t_v < t_a``). Hence the optimum
+    ``D = max(T_v, sqrt((P_a + P_d) / 2))``. A longer ``duration`` ``T`` takes the larger
+    root of ``D^2 - T D + (P_a + P_d) / 2 = 0`` (full ramp accelerations, lower velocity).
 
     :param kind: ``'trapezoid'`` or ``'sine'``.
     :param distances: ``(n,)`` signed distances.
@@ -193,25 +200,26 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
     :param max_acceleration: ``(n,)`` limits.
     :param max_deceleration: ``(n,)`` limits or ``None`` (= ``max_acceleration``).
     :param duration: ``None`` (time-optimal) or a ``t_e`` >= the time-optimal one.
-    :returns: ``(t_a, t_v, t_e, t_e_min)`` as floats; all 0 (``duration`` for ``t_v``,
-        ``t_e``) if no axis moves.
+    :returns: ``(t_a, t_v, t_e, t_e_min)`` as floats; if no axis moves, ``t_a = 0``,
+        ``t_v = t_e = duration`` (or 0) and ``t_e_min = 0``.
     """
     k = shape_factor(kind)
     mag = np.abs(np.asarray(distances, dtype=float))
-    moving = mag > 0.0
-    if not np.any(moving):
+    if not np.any(mag > 0.0):
         t = 0.0 if duration is None else float(duration)
         return 0.0, t, t, 0.0
     dec = max_acceleration if max_deceleration is None else max_deceleration
-    m = mag[moving]
-    v_l = float(np.min(np.asarray(max_velocity)[moving] / m))
-    a_l = float(np.min(np.asarray(max_acceleration)[moving] / m))
-    d_l = float(np.min(np.asarray(dec)[moving] / m))
-    _, t_a, t_d, t_min = (float(x) for x in time_optimal_timing(k, 1.0, v_l, a_l, d_l))
+    t_vel = float(np.max(mag / max_velocity))
+    p_a = k * float(np.max(mag / max_acceleration))
+    p_d = k * float(np.max(mag / dec))
+    q = 0.5 * (p_a + p_d)
+    d_eff = max(t_vel, math.sqrt(q))
+    t_min = d_eff + q / d_eff
     t_e = t_min
     if duration is not None and duration > t_min:
         t_e = float(duration)
-        _, t_a, t_d = (float(x) for x in stretched_timing(k, 1.0, t_e, v_l, a_l, d_l))
+        d_eff = max(0.5 * (t_e + math.sqrt(max(t_e * t_e - 4.0 * q, 0.0))), t_vel)
+    t_a, t_d = p_a / d_eff, p_d / d_eff
     t_v = min(max(t_e - t_d, t_a), t_e)
     return t_a, t_v, t_e, t_min
 
@@ -278,9 +286,13 @@ class PTPTrajectory:
         :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
         """
         scalar = np.ndim(t) == 0
-        tt = np.asarray(t, dtype=float).reshape(-1, 1)
         t_a, t_v, t_e = self.phase_times.T
         vel, acc, dec = self._signed
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
+            return sample_sorted(self.profile, tt, self.start, self.distance, t_a, t_v, t_e,
+                                 vel, acc, dec, end=self.goal)
+        tt = tt.reshape(-1, 1)
         s, v, a = sample_arrays(self.profile, tt, self.distance, t_a, t_v, t_e, vel, acc, dec)
         q = np.where(tt >= t_e, self.goal, self.start + s)
         if scalar:

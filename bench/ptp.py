@@ -1,0 +1,186 @@
+"""PTP against Ruckig: durations and plan + 1 kHz sampling time on the same random moves.
+
+Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J]``.
+
+Ruckig (PyPI ``ruckig``) is run with a very high jerk limit (default 1e6, ``--jerk inf`` for
+its acceleration-limited mode), so its profiles are effectively trapezoids; its
+Synchronization ``No`` / ``Time`` / ``Phase`` is compared with our ``async`` / ``sync`` /
+``full``. The same seeded 6-axis rest-to-rest moves (per-axis limits) go to both in the same
+run. Printed per mode: the duration ratio ours / Ruckig (the trapezoid is time-optimal, so
+``async`` and ``sync`` must match within 1e-3; checked, exit code 1 otherwise) and the time
+ratio for planning plus sampling at 1 kHz: ours (``plan_ptp`` + one vectorised ``sample``)
+against Ruckig (``calculate`` + an ``at_time`` loop). The sine profile has no Ruckig
+counterpart: its rows compare its durations and times with Ruckig's trapezoid.
+"""
+
+import argparse
+import math
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+from cp_ptp_planner.core.ptp import plan_ptp  # noqa: E402
+
+RATE = 1000.0
+N_AXES = 6
+
+
+def random_moves(n, seed):
+    """Seeded random 6-axis moves: start, goal in [-pi, pi], per-axis limits."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-math.pi, math.pi, (n, N_AXES))
+    goal = rng.uniform(-math.pi, math.pi, (n, N_AXES))
+    vmax = rng.uniform(0.5, 3.0, (n, N_AXES))
+    amax = rng.uniform(1.0, 10.0, (n, N_AXES))
+    return start, goal, vmax, amax
+
+
+def timed_pair(moves, profile, sync, jerk, rounds):
+    """Per move, time ours and Ruckig back to back, ``rounds`` times; keep each best.
+
+    Interleaving move by move puts both under the same load on a noisy shared machine.
+
+    :returns: ``(our durations, Ruckig durations, our seconds, Ruckig seconds)`` (sums of
+        the per-move best times).
+    """
+    from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+    mode = {'async': Synchronization.No, 'sync': Synchronization.Time,
+            'full': Synchronization.Phase}[sync]
+    start, goal, vmax, amax = moves
+    otg = Ruckig(N_AXES)
+    inp = InputParameter(N_AXES)
+    traj = Trajectory(N_AXES)
+    jerk_list = [jerk] * N_AXES
+    dt = 1.0 / RATE
+    n = len(start)
+    o_dur, r_dur = np.empty(n), np.empty(n)
+    o_best, r_best = np.full(n, math.inf), np.full(n, math.inf)
+    clock = time.perf_counter
+    for i in range(n):
+        s_i, g_i, v_i, a_i = start[i], goal[i], vmax[i], amax[i]
+        s_l, g_l, v_l, a_l = s_i.tolist(), g_i.tolist(), v_i.tolist(), a_i.tolist()
+        for _ in range(rounds):
+            t0 = clock()
+            ours = plan_ptp(s_i, g_i, v_i, a_i, profile, sync)
+            ours.sample(np.arange(0.0, ours.duration, dt))
+            t1 = clock()
+            inp.current_position = s_l
+            inp.target_position = g_l
+            inp.max_velocity = v_l
+            inp.max_acceleration = a_l
+            inp.max_jerk = jerk_list
+            inp.synchronization = mode
+            result = otg.calculate(inp, traj)
+            at = traj.at_time
+            for k in range(int(math.ceil(traj.duration * RATE))):
+                at(k * dt)
+            t2 = clock()
+            o_best[i] = min(o_best[i], t1 - t0)
+            r_best[i] = min(r_best[i], t2 - t1)
+        if result != Result.Working:
+            raise RuntimeError(f'Ruckig failed on move {i}: {result}')
+        o_dur[i], r_dur[i] = ours.duration, traj.duration
+    return o_dur, r_dur, float(np.sum(o_best)), float(np.sum(r_best))
+
+
+def ruckig_straight(moves, jerk, samples=11, tol=1e-6):
+    """Which moves Ruckig's Phase synchronisation makes a straight line in joint space.
+
+    Ruckig scales the leading axis's profile to the others (the slide's fully synchronous
+    method) and falls back to Time synchronisation (not a straight line) when that would
+    break another axis's limit.
+    """
+    from ruckig import InputParameter, Ruckig, Synchronization, Trajectory
+    start, goal, vmax, amax = moves
+    otg = Ruckig(N_AXES)
+    inp = InputParameter(N_AXES)
+    traj = Trajectory(N_AXES)
+    out = np.zeros(len(start), dtype=bool)
+    for i in range(len(start)):
+        inp.current_position = start[i].tolist()
+        inp.target_position = goal[i].tolist()
+        inp.max_velocity = vmax[i].tolist()
+        inp.max_acceleration = amax[i].tolist()
+        inp.max_jerk = [jerk] * N_AXES
+        inp.synchronization = Synchronization.Phase
+        otg.calculate(inp, traj)
+        d = goal[i] - start[i]
+        dev = 0.0
+        for t in np.linspace(0.0, traj.duration, samples):
+            p = np.array(traj.at_time(t)[0]) - start[i]
+            dev = max(dev, float(np.max(np.abs(p - (p @ d) / (d @ d) * d))))
+        out[i] = dev <= tol * max(1.0, float(np.max(np.abs(d))))
+    return out
+
+
+def main(argv=None):
+    """Run the benchmark, print the table; return 1 if a time-optimality check fails."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='100 moves instead of 1000')
+    parser.add_argument('--moves', type=int, default=None, help='number of random moves')
+    parser.add_argument('--seed', type=int, default=7, help='random seed of the moves')
+    parser.add_argument('--rounds', type=int, default=3,
+                        help='timing rounds per move (ours and Ruckig back to back; best kept)')
+    parser.add_argument('--jerk', type=float, default=1e6,
+                        help='Ruckig jerk limit (rad/s^3), very high: effectively a trapezoid')
+    args = parser.parse_args(argv)
+    n = args.moves or (100 if args.quick else 1000)
+    moves = random_moves(n, args.seed)
+    print(f'{n} seeded random {N_AXES}-axis moves (seed {args.seed}), per-axis limits; '
+          f'sampling at {RATE:g} Hz; Ruckig {ruckig_version()} with jerk limit {args.jerk:g}; '
+          f'per move best of {args.rounds} back-to-back runs')
+    rows = []
+    ok = True
+    straight = ruckig_straight(moves, args.jerk)
+    for profile in ('trapezoid', 'sine'):
+        for sync in ('async', 'sync', 'full'):
+            o_dur, r_dur, best_o, best_r = timed_pair(moves, profile, sync, args.jerk,
+                                                      args.rounds)
+            ratio = o_dur / r_dur
+            rel = float(np.max(np.abs(ratio - 1.0)))
+            if profile == 'trapezoid' and sync in ('async', 'sync'):
+                check = 'ok' if rel <= 1e-3 else 'FAIL'
+                ok &= rel <= 1e-3
+            elif profile == 'trapezoid' and sync == 'full' and np.any(straight):
+                # Where Ruckig's Phase result is a straight line, ours must match it.
+                rel_line = float(np.max(np.abs(ratio[straight] - 1.0)))
+                check = (f'{"ok" if rel_line <= 1e-3 else "FAIL"} on the {int(straight.sum())} '
+                         f'Ruckig straight lines')
+                ok &= rel_line <= 1e-3
+            else:
+                check = '-'
+            rows.append((profile, sync, float(np.min(ratio)), float(np.median(ratio)),
+                         float(np.max(ratio)), check, best_o / n * 1e3, best_r / n * 1e3,
+                         best_o / best_r))
+    head = ('profile', 'sync', 'duration ratio min', 'median', 'max', 'within 1e-3',
+            'ours ms/move', 'Ruckig ms/move', 'time ours/Ruckig')
+    print('| ' + ' | '.join(head) + ' |')
+    print('|' + '|'.join('---' for _ in head) + '|')
+    for p, s, lo, med, hi, check, om, rm, tr in rows:
+        print(f'| {p} | {s} | {lo:.6f} | {med:.6f} | {hi:.6f} | {check} | {om:.3f} | '
+              f'{rm:.3f} | {tr:.3f}x |')
+    print(f'duration ratio = ours / Ruckig (trapezoid-like Ruckig, No/Time/Phase sync); Ruckig '
+          f'Phase gave a straight line on {int(straight.sum())} of {n} moves and fell back to '
+          f'Time sync (not straight) on the rest, where our straight line is longer. '
+          f'time = plan + sample at 1 kHz per move (ours: plan_ptp + sample; Ruckig: '
+          f'calculate + at_time loop).')
+    return 0 if ok else 1
+
+
+def ruckig_version():
+    """Installed Ruckig version (for the table header)."""
+    try:
+        from importlib.metadata import version
+        return version('ruckig')
+    except Exception:  # pragma: no cover - informational only
+        return '?'
+
+
+if __name__ == '__main__':
+    sys.exit(main())
