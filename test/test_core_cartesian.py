@@ -145,11 +145,10 @@ def test_derivatives_match_finite_differences(plan):
     err_a = np.abs(np.gradient(v, dt, axis=0) - a)[2:-2].max(axis=1)
     err_alpha = np.abs(np.gradient(w, dt, axis=0) - alpha)[2:-2].max(axis=1)
     if ct.kind.startswith('spline'):
-        # Per-segment slerp: the angular velocity changes its axis at the points.
+        # The accelerations jump at the points (curvature of a C1 spline), not the rates.
         near = np.zeros(t.size, dtype=bool)
         for tk in _knot_times(ct):
             near |= np.abs(t - tk) < 3 * dt
-        err_w = err_w[~near[1:-1]]
         err_a = err_a[~near[2:-2]]
         err_alpha = err_alpha[~near[2:-2]]
     assert err_w.max() < 1e-4
@@ -207,6 +206,26 @@ def test_spline_passes_every_pose_within_limits():
         assert ct.duration == pytest.approx(make_profile(
             'trapezoid', ct.path.length, ct.path_velocity_limit,
             ct.path_acceleration_limit).duration)
+
+
+def test_spline_orientation_continuous_and_slerp_when_coaxial():
+    poses = [A, _pose((0.0, 0.0, 0.5), (0.5, 0.3, 0.3)), _pose((0.3, 0.1, 0.9),
+                                                               (0.4, 0.5, 0.4)), B]
+    ct = plan_spline(poses, LIMITS, kind='bezier')
+    for tk in _knot_times(ct)[1:-1]:
+        _, _, v, w, _, _ = ct.sample_state(np.array([tk - 1e-7, tk + 1e-7]))
+        assert np.linalg.norm(w[1] - w[0]) < 1e-5 * max(1.0, np.linalg.norm(w[0]))
+        assert np.linalg.norm(w[0]) > 1e-3      # turning through the point, not stopping
+    # Keys turning about one axis at a constant rate per metre: exactly the slerp.
+    axis = np.array([0.0, 0.0, 1.0])
+    keys = [pin.SE3(pin.exp3(0.2 * i * axis), np.array([0.1 * i, 0.0, 0.0]))
+            for i in range(4)]
+    line = plan_spline(keys, LIMITS)
+    t = np.linspace(0.0, line.duration, 77)
+    s = line.path_parameter(t)[0]
+    _, R = line.sample_arrays(t)
+    for Ri, si in zip(R, s):
+        assert _angle(Ri, pin.exp3(2.0 * si * axis)) < 1e-12
 
 
 def test_spline_rejects_duplicates_and_bad_kind():

@@ -16,8 +16,16 @@ velocity and acceleration limits. The orientation moves from start to goal:
 Translation and rotation are synchronised as in the lecture: ``t_e = max(t_ep, t_ew)``, the
 faster one is stretched to ``t_e`` with ``make_profile(..., duration=t_e)``. Splines
 interpolate the orientations of their points instead: slerp per segment, driven by the arc
-length (the fraction of the segment's length covered), and the profile's velocity and
-acceleration are lowered so that no segment rotates faster than the angular limits.
+length: on segment ``k``, ``R = R_k exp(r_k(sigma))`` with ``sigma`` the fraction of the
+segment's arc length covered and ``r_k`` a cubic Hermite in the tangent space of ``R_k``
+from 0 to ``log(R_k^T R_{k+1})`` (so it ends exactly on the next key pose). Its end
+tangents are the mean of the neighbouring chords per metre (mapped through the inverse
+right Jacobian of SO(3)), so the angular velocity is continuous across the points (a plain
+slerp per segment makes it jump there, which no timing can bring within joint
+acceleration limits); when all keys turn about one axis at a constant rate per metre it
+is exactly the slerp. The profile's velocity and acceleration are lowered so that the
+angular velocity and acceleration stay within the angular limits (peaks over a dense grid
+of 65 points per segment).
 """
 
 from dataclasses import dataclass
@@ -33,6 +41,8 @@ from cp_ptp_planner.core.profiles import make_profile, shape_factor
 
 ORIENTATION_MODES = ('slerp', 'euler')
 SPLINE_KINDS = ('hermite', 'bezier')
+#: A rotation smaller than this (rounding noise) counts as none, rad.
+ZERO_ANGLE = 1e-12
 
 
 @dataclass(frozen=True)
@@ -126,6 +136,30 @@ def _exp3_batch(omega):
     return np.eye(3) + s * K + c * (K @ K)
 
 
+def _skew_batch(v):
+    K = np.zeros((v.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2] = -v[:, 2], v[:, 1]
+    K[:, 1, 0], K[:, 1, 2] = v[:, 2], -v[:, 0]
+    K[:, 2, 0], K[:, 2, 1] = -v[:, 1], v[:, 0]
+    return K
+
+
+def _right_jacobian_batch(r):
+    """Right Jacobian of SO(3): ``d exp(r) = exp(r) [Jr(r) dr]_x``, for ``(N, 3)`` rows."""
+    theta = np.linalg.norm(r, axis=1)
+    small = theta < 1e-6
+    th = np.where(small, 1.0, theta)
+    c1 = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(th)) / th ** 2)
+    c2 = np.where(small, 1.0 / 6.0 - theta ** 2 / 120.0, (th - np.sin(th)) / th ** 3)
+    K = _skew_batch(r)
+    return np.eye(3) - c1[:, None, None] * K + c2[:, None, None] * (K @ K)
+
+
+def _right_jacobian_inverse(r):
+    """Inverse of the right Jacobian of SO(3) at ``r`` (``(3,)``, ``|r| < 2 pi``)."""
+    return np.linalg.inv(_right_jacobian_batch(np.asarray(r, dtype=float)[None])[0])
+
+
 def rpy_to_matrix_batch(rpy):
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` for ``(N, 3)`` roll-pitch-yaw rows."""
     r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
@@ -215,6 +249,8 @@ class CartesianTrajectory:
         if self.orientation == 'slerp':
             rotvec = rotation_vector(R0.T @ R1)
             self.rotation_distance = float(np.linalg.norm(rotvec))
+            if self.rotation_distance < ZERO_ANGLE:
+                self.rotation_distance = 0.0
             self._axis_body = (rotvec / self.rotation_distance
                                if self.rotation_distance > 0.0 else np.zeros(3))
             self._axis_world = R0 @ self._axis_body
@@ -223,6 +259,8 @@ class CartesianTrajectory:
             self._rpy1 = np.array(pin.rpy.matrixToRpy(R1))
             delta = self._rpy1 - self._rpy0
             self.rotation_distance = float(np.linalg.norm(delta))
+            if self.rotation_distance < ZERO_ANGLE:
+                self.rotation_distance = 0.0
             self._rpy_dir = (delta / self.rotation_distance if self.rotation_distance > 0.0
                              else np.zeros(3))
         kind = self.profile_kind
@@ -243,27 +281,73 @@ class CartesianTrajectory:
         lim = self.limits
         path = self.path
         lengths = np.diff(path.knots)
-        self._seg_axes = []
-        self._seg_angles = np.zeros(lengths.size)
+        keys = self._rotations
+        chords = np.array([rotation_vector(keys[k].T @ keys[k + 1])
+                           for k in range(lengths.size)])
+        chords[np.linalg.norm(chords, axis=1) < ZERO_ANGLE] = 0.0
+        self._seg_angles = np.linalg.norm(chords, axis=1)
+        # Tangents (body frame, rad per metre of path) at the key poses: the mean of the
+        # neighbouring chords per length; the first and last use their only chord.
+        rates = chords / lengths[:, None]
+        tangents = np.empty((lengths.size + 1, 3))
+        tangents[0], tangents[-1] = rates[0], rates[-1]
+        tangents[1:-1] = 0.5 * (rates[:-1] + rates[1:])
+        # Cubic Hermite r_k(sigma) in the tangent space of key k: r(0) = 0, r(1) = chord,
+        # r'(0) = L_k w_k, r'(1) = L_k Jr(chord)^-1 w_{k+1} (so that the angular velocity
+        # is continuous across key k+1).
+        coeffs = []
         for k in range(lengths.size):
-            rotvec = rotation_vector(self._rotations[k].T @ self._rotations[k + 1])
-            angle = float(np.linalg.norm(rotvec))
-            self._seg_angles[k] = angle
-            self._seg_axes.append(self._rotations[k] @ (rotvec / angle) if angle > 0.0
-                                  else np.zeros(3))
-        self._seg_axes = np.array(self._seg_axes)
-        # Angular rate on segment k is (angle_k / length_k) * s_dot: lower the path limits
-        # so that it stays within the angular limits on every segment.
-        rate = np.max(self._seg_angles / lengths)
+            m0 = lengths[k] * tangents[k]
+            m1 = lengths[k] * (_right_jacobian_inverse(chords[k]) @ tangents[k + 1])
+            coeffs.append(np.stack([np.zeros(3), m0, 3.0 * chords[k] - 2.0 * m0 - m1,
+                                    -2.0 * chords[k] + m0 + m1]))
+        self._rot_coeffs = np.array(coeffs)                           # (K, 4, 3)
+        # Path limits so that the angular velocity and acceleration stay within the
+        # angular limits: omega = w_s s_dot, alpha = w_s' s_dot^2 + w_s s_ddot, with the
+        # peaks of |w_s| and |w_s'| taken over a dense grid (65 per segment); half of the
+        # angular acceleration budget for each term.
+        grid = np.linspace(0.0, 1.0, 65)
+        k_idx = np.repeat(np.arange(lengths.size), grid.size)
+        sig = np.tile(grid, lengths.size)
+        w_s, dw_s = self._rotation_rates(k_idx, sig)
+        peak_w = float(np.linalg.norm(w_s, axis=1).max())
+        peak_dw = float(np.linalg.norm(dw_s, axis=1).max())
         v_max, a_max = lim.max_velocity, lim.max_acceleration
-        if rate > 0.0:
-            v_max = min(v_max, lim.max_angular_velocity / rate)
-            a_max = min(a_max, lim.max_angular_acceleration / rate)
+        if peak_w > 0.0:
+            v_max = min(v_max, lim.max_angular_velocity / peak_w)
+            a_max = min(a_max, 0.5 * lim.max_angular_acceleration / peak_w)
+        if peak_dw > 0.0:
+            v_max = min(v_max, math.sqrt(0.5 * lim.max_angular_acceleration / peak_dw))
         self.path_velocity_limit = v_max
         self.path_acceleration_limit = a_max
         self.rotation_distance = float(np.sum(self._seg_angles))
         self.translation_profile = make_profile(self.profile_kind, path.length, v_max, a_max)
         self.rotation_profile = None
+
+    def _rotation_at(self, k, sigma):
+        """Tangent-space vector ``r``, ``dr/dsigma`` and rotation ``R`` on segment ``k``."""
+        c = self._rot_coeffs[k]
+        u = sigma[:, None]
+        r = u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
+        dr = c[:, 1] + u * (2.0 * c[:, 2] + 3.0 * u * c[:, 3])
+        keys = np.array(self._rotations)
+        R = keys[k] @ _exp3_batch(r)
+        return r, dr, R
+
+    def _rotation_rates(self, k, sigma):
+        """Angular velocity per unit arc length (base frame) and its derivative in ``s``."""
+        lengths = np.diff(self.path.knots)[k]
+
+        def w_of(sg):
+            r, dr, R = self._rotation_at(k, sg)
+            body = np.einsum('nij,nj->ni', _right_jacobian_batch(r), dr) / lengths[:, None]
+            return np.einsum('nij,nj->ni', R, body)
+
+        h = 1e-5
+        lo = np.clip(sigma - h, 0.0, 1.0)
+        hi = np.clip(sigma + h, 0.0, 1.0)
+        dw = (w_of(hi) - w_of(lo)) / ((hi - lo) * lengths)[:, None]
+        return w_of(sigma), dw
 
     # ----------------------------------------------------------------- timing
 
@@ -336,16 +420,10 @@ class CartesianTrajectory:
 
     def _segment_orientation(self, s, sd, sdd):
         k, frac = self.path.segment_at(s)
-        lengths = np.diff(self.path.knots)
-        angle = self._seg_angles[k]
-        axis = self._seg_axes[k]
-        rotations = np.array(self._rotations)
-        # R_k exp(frac * angle * k_body) == exp(frac * angle * k_world) R_k
-        R = _exp3_batch((frac * angle)[:, None] * axis) @ rotations[k]
-        rate = np.where(lengths[k] > 0.0, angle / np.where(lengths[k] > 0.0, lengths[k], 1.0),
-                        0.0)
-        w = (rate * sd)[:, None] * axis
-        alpha = (rate * sdd)[:, None] * axis
+        R = self._rotation_at(k, frac)[2]
+        w_s, dw_s = self._rotation_rates(k, frac)
+        w = w_s * sd[:, None]
+        alpha = dw_s * (sd * sd)[:, None] + w_s * sdd[:, None]
         return R, w, alpha
 
     def _euler_orientation(self, t):

@@ -25,6 +25,8 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import DegenerateGeometryError, InvalidInputError
 
+#: A line shorter than this (rounding noise) has length 0, metres.
+ZERO_LENGTH = 1e-12
 #: Distance under which two points count as coincident, metres.
 COINCIDENT_TOLERANCE = 1e-9
 #: ``|sin|`` of the angle at the start under which three CIRC points count as collinear.
@@ -139,7 +141,8 @@ class Path:
 class LinePath(Path):
     """Straight segment from ``start`` to ``goal``: ``p(s) = p_start + s u``.
 
-    A zero-length line (start == goal) is allowed: it is the zero or pure-rotation motion.
+    A zero-length line (start == goal, or closer than ``ZERO_LENGTH``) is allowed: it is
+    the zero or pure-rotation motion.
 
     :param start: ``(3,)`` start position, metres.
     :param goal: ``(3,)`` goal position, metres.
@@ -152,6 +155,8 @@ class LinePath(Path):
         self.goal = _as_point(goal, 'line goal')
         delta = self.goal - self.start
         self.length = float(np.linalg.norm(delta))
+        if self.length < ZERO_LENGTH:
+            self.length = 0.0
         self.direction = delta / self.length if self.length > 0.0 else np.zeros(3)
         self.waypoints = np.stack([self.start, self.goal])
         self.knots = np.array([0.0, self.length])

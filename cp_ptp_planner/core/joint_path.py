@@ -1,0 +1,410 @@
+"""Map a Cartesian trajectory into joint space, within every joint limit (ERRATA 7).
+
+:func:`to_joint_trajectory` samples the :class:`~cp_ptp_planner.core.cartesian.
+CartesianTrajectory` at the rate and solves the inverse kinematics of every sample:
+
+- **IK per sample, one branch.** Each sample is solved by Newton's method on SE(3)
+  (position error and ``log3`` orientation error in the base frame, geometric Jacobian)
+  started from a second-order prediction ``q + qd dt + qdd dt^2 / 2`` of the previous
+  sample, without joint clamping and without random restarts, so the solution follows one
+  branch continuously (no jumps, no 2*pi flips). Steps that do not converge are
+  subdivided. The first sample starts from ``seed_q`` (when its FK is the path start, the
+  first sample is ``seed_q`` up to the IK tolerance).
+- **Exact joint velocities and accelerations**, not finite differences:
+  ``qd = J^-1 [v; w]`` and ``qdd = J^-1 ([a; alpha] - Jdot qd)`` with the Cartesian
+  velocity and acceleration of the trajectory at the sample; ``Jdot qd`` is the
+  directional derivative of ``J`` along ``qd`` (central difference, error ~1e-10).
+  ``J^-1`` is the SVD pseudo-inverse (minimum-norm rates for redundant arms).
+- **Failures before any motion, with time and cause:** a sample outside a joint's
+  position limits (:class:`JointLimitError`), a Jacobian whose smallest singular value is
+  below ``min_singular_value`` (:class:`SingularityError`), a pose IK cannot reach
+  (:class:`UnreachableError`), a step between samples that the joint velocities do not
+  explain (:class:`BranchFlipError`).
+- **Slow down, not reject**, when joint velocities or accelerations exceed their limits.
+  ``retiming='limits'`` (default) re-plans the path profile with the Cartesian velocity
+  limits divided by the velocity excess and the acceleration limits by the acceleration
+  excess (velocity-only excess only lowers the cruise speed), repeated until within
+  limits; it falls back to uniform time scaling (exact: velocities ``/k``, accelerations
+  ``/k^2``) when that does not converge. ``retiming='uniform'`` scales time uniformly
+  from the start. Every round re-samples at the rate and solves the IK again at the new
+  times, so every sample is an exact pose; the result is verified: every sample within
+  ``max * (1 + 1e-9)`` for position, velocity and acceleration. The time-optimal
+  reference for the same path is TOPP-RA (see ``bench/cartesian.py``).
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
+                                        InvalidInputError, JointLimitError,
+                                        SingularityError, UnreachableError)
+from cp_ptp_planner.core.kinematics import IKOptions
+from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+
+#: Relative slack of the limit checks.
+LIMIT_RTOL = 1e-9
+#: Default smallest singular value of the Jacobian (m/rad and rad/rad mixed) accepted.
+MIN_SINGULAR_VALUE = 1e-3
+#: Newton stops when both errors are below these (m, rad).
+_POSITION_TOL = 1e-10
+_ORIENTATION_TOL = 1e-10
+#: Largest Newton step of any joint, rad (keeps the solution on its branch).
+_MAX_NEWTON_STEP = 0.2
+#: A step of a joint between samples more than this beyond what its velocities explain
+#: (trapezoid rule) is a branch flip, rad.
+_FLIP_TOLERANCE = 0.05
+_MAX_SUBDIVISION = 5
+_RETIME_ROUNDS = 8
+_UNIFORM_ROUNDS = 6
+
+
+@dataclass(frozen=True)
+class JointPathResult(SampledJointTrajectory):
+    """A CP motion mapped to joint space: samples at the rate, within every joint limit.
+
+    The arrays of :class:`SampledJointTrajectory` (``times``, ``positions``,
+    ``velocities``, ``accelerations``) plus:
+
+    :ivar slowdown_factor: duration of the result over the duration of the Cartesian
+        trajectory as planned (1.0 when not slowed).
+    :ivar cartesian: the (re-timed) :class:`CartesianTrajectory` actually used.
+    :ivar max_path_deviation: largest FK position deviation of the samples from the ideal
+        path, m.
+    :ivar max_orientation_deviation: the same for the orientation, rad.
+    :ivar min_singular_value: smallest Jacobian singular value over the samples.
+    :ivar velocity_ratio: largest ``|qd| / max_velocity`` over samples and joints (<= 1).
+    :ivar acceleration_ratio: largest ``|qdd| / max_acceleration`` (<= 1).
+    :ivar rounds: IK passes over the whole path (1 when no re-timing was needed).
+    :ivar retiming: ``'none'``, ``'limits'``, ``'uniform'`` or ``'limits+uniform'``: what
+        the slow-down used.
+    """
+
+    slowdown_factor: float = 1.0
+    cartesian: object = None
+    max_path_deviation: float = 0.0
+    max_orientation_deviation: float = 0.0
+    min_singular_value: float = math.inf
+    velocity_ratio: float = 0.0
+    acceleration_ratio: float = 0.0
+    rounds: int = 1
+    retiming: str = 'none'
+    joint_names: list = field(default_factory=list)
+
+
+def _sample_times(duration, rate):
+    dt = 1.0 / rate
+    if duration <= 0.0:
+        return np.zeros(1)
+    n = int(math.floor(duration / dt + 1e-9))
+    times = np.arange(n + 1) * dt
+    if duration - times[-1] > 1e-9 * dt:
+        times = np.append(times, duration)
+    else:
+        times[-1] = duration
+    return times
+
+
+class _Tracker:
+    """Warm-started Newton IK along sampled poses, with exact rates."""
+
+    def __init__(self, robot, min_singular_value, ik_options):
+        self.robot = robot
+        self.min_sv = min_singular_value
+        self.opts = ik_options
+        self.n = robot.n_joints
+
+    def _error(self, q, P, R):
+        pose = self.robot.fk(q)
+        ep = P - pose.translation
+        er = pin.log3(R @ pose.rotation.T)
+        return np.concatenate([ep, er]), float(np.linalg.norm(ep)), float(np.linalg.norm(er))
+
+    def solve(self, q, P, R, max_iterations):
+        """Newton from ``q``; returns ``(q, converged, sv_min, position err, rot err)``."""
+        sv_min = math.inf
+        for _ in range(max_iterations + 1):
+            e, dp, dr = self._error(q, P, R)
+            if dp <= _POSITION_TOL and dr <= _ORIENTATION_TOL:
+                return q, True, sv_min, dp, dr
+            J = self.robot.jacobian(q)
+            U, S, Vt = np.linalg.svd(J, full_matrices=False)
+            sv_min = float(S[-1])
+            if sv_min < self.min_sv * 1e-3:
+                break
+            dq = Vt.T @ ((U.T @ e) / S)
+            big = np.abs(dq).max()
+            if big > _MAX_NEWTON_STEP:
+                dq *= _MAX_NEWTON_STEP / big
+            q = q + dq
+        ok = dp <= self.opts.position_tolerance and dr <= self.opts.orientation_tolerance
+        return q, ok, sv_min, dp, dr
+
+    def rates(self, q, twist, accel):
+        """Exact ``qd``, ``qdd`` and the smallest singular value at ``q``."""
+        J = self.robot.jacobian(q)
+        U, S, Vt = np.linalg.svd(J, full_matrices=False)
+        sv_min = float(S[-1])
+        S_inv = np.where(S > 1e-12, 1.0 / np.where(S > 1e-12, S, 1.0), 0.0)
+        pinv = (Vt.T * S_inv) @ U.T
+        qd = pinv @ twist
+        speed = float(np.abs(qd).max())
+        if speed > 0.0:
+            h = 1e-5 / speed
+            Jdot = (self.robot.jacobian(q + h * qd) - self.robot.jacobian(q - h * qd)) / (2 * h)
+            qdd = pinv @ (accel - Jdot @ qd)
+        else:
+            qdd = pinv @ accel
+        return qd, qdd, sv_min
+
+
+def _describe_pose(P):
+    return f'TCP position ({P[0]:.4f}, {P[1]:.4f}, {P[2]:.4f}) m'
+
+
+def _track(ct, tracker, times, q0):
+    """IK at every sample of ``ct`` at ``times``; returns ``(Q, QD, QDD, SV)``."""
+    robot = tracker.robot
+    P, R, v, w, a, alpha = ct.sample_state(times)
+    twist = np.hstack([v, w])
+    accel = np.hstack([a, alpha])
+    N, n = times.size, tracker.n
+    Q = np.empty((N, n))
+    QD = np.empty((N, n))
+    QDD = np.empty((N, n))
+    SV = np.empty(N)
+    max_it = max(tracker.opts.max_iterations, 10)
+    q, ok, _, dp, dr = tracker.solve(np.array(q0, dtype=float), P[0], R[0], max_it)
+    if not ok:
+        raise UnreachableError(
+            f'the path start cannot be reached from the seed configuration '
+            f'(remaining error {dp:.3g} m, {dr:.3g} rad at t=0 s, {_describe_pose(P[0])})')
+    for k in range(N):
+        if k > 0:
+            dt = times[k] - times[k - 1]
+            guess = Q[k - 1] + QD[k - 1] * dt + 0.5 * QDD[k - 1] * dt * dt
+            q, ok, sv, dp, dr = tracker.solve(guess, P[k], R[k], max_it)
+            if not ok:
+                q, ok, sv, dp, dr = _subdivide(ct, tracker, times[k - 1], times[k], Q[k - 1],
+                                               max_it)
+            if not ok:
+                _raise_tracking_failure(ct, robot, tracker, times[k], P[k], R[k], Q[k - 1],
+                                        sv, dp, dr)
+        qd, qdd, sv = tracker.rates(q, twist[k], accel[k])
+        if sv < tracker.min_sv:
+            raise SingularityError(
+                f'the path passes too close to a singularity at t={times[k]:.3f} s '
+                f'({_describe_pose(P[k])}): the smallest singular value of the Jacobian is '
+                f'{sv:.2e} (< {tracker.min_sv:.1e}); move the path away from it '
+                '(e.g. keep the wrist off the aligned-axes pose) or use PTP')
+        _check_position_limits(robot, q, times[k], P[k])
+        if k > 0:
+            check_continuity(Q[k - 1], q, QD[k - 1], qd, times[k] - times[k - 1], times[k],
+                             robot.joint_names)
+        Q[k], QD[k], QDD[k], SV[k] = q, qd, qdd, sv
+    return Q, QD, QDD, SV
+
+
+def check_continuity(q_prev, q, qd_prev, qd, dt, t, joint_names,
+                     tolerance=_FLIP_TOLERANCE):
+    """Raise when a step between two samples is not explained by the joint velocities.
+
+    The step of every joint must match the trapezoid rule ``(qd_prev + qd) dt / 2`` within
+    ``tolerance`` (rad); an IK branch change (elbow flip, a 2*pi turn of a joint) does not.
+
+    :raises BranchFlipError: naming the joint, the time and both amounts.
+    """
+    expected = 0.5 * (np.asarray(qd) + np.asarray(qd_prev)) * dt
+    step = np.asarray(q) - np.asarray(q_prev)
+    jump = np.abs(step - expected)
+    j = int(np.argmax(jump))
+    if jump[j] > tolerance:
+        raise BranchFlipError(
+            f'the IK solution jumps at t={t:.3f} s: joint {joint_names[j]!r} moves '
+            f'{step[j]:+.3f} rad in one sample where its velocity explains '
+            f'{expected[j]:+.3f} rad (a change of IK branch); plan the motion as PTP or '
+            'change the start configuration')
+
+
+def _subdivide(ct, tracker, t0, t1, q_prev, max_it):
+    """Reach the pose at ``t1`` from ``q_prev`` (pose at ``t0``) in smaller steps."""
+    result = (q_prev, False, math.inf, math.inf, math.inf)
+    for depth in range(1, _MAX_SUBDIVISION + 1):
+        steps = 2 ** depth
+        ts = np.linspace(t0, t1, steps + 1)[1:]
+        P, R = ct.sample_arrays(ts)
+        q = q_prev
+        for i in range(steps):
+            result = tracker.solve(q, P[i], R[i], max_it)
+            if not result[1]:
+                break
+            q = result[0]
+        else:
+            return result
+    return result
+
+
+def _check_position_limits(robot, q, t, P):
+    lo, hi = robot.lower, robot.upper
+    span = hi - lo
+    below = q < lo - LIMIT_RTOL * span
+    above = q > hi + LIMIT_RTOL * span
+    if np.any(below | above):
+        j = int(np.flatnonzero(below | above)[0])
+        side, limit = ('lower', lo[j]) if below[j] else ('upper', hi[j])
+        raise JointLimitError(
+            f'joint {robot.joint_names[j]!r} (index {j}) would reach {q[j]:.4f} rad at '
+            f't={t:.3f} s ({_describe_pose(P)}), beyond its {side} limit {limit:.4f}; '
+            'no timing can fix this: change the path or the start configuration')
+
+
+def _raise_tracking_failure(ct, robot, tracker, t, P, R, q_prev, sv, dp, dr):
+    res = robot.ik(pin.SE3(R, P), q_prev, tracker.opts)
+    if not res.success:
+        raise UnreachableError(
+            f'the path leaves the reachable workspace at t={t:.3f} s ({_describe_pose(P)}): '
+            f'{res.reason}')
+    if sv < tracker.min_sv:
+        raise SingularityError(
+            f'the path runs into a singularity at t={t:.3f} s ({_describe_pose(P)}): the '
+            f'smallest singular value of the Jacobian is {sv:.2e}; move the path away from it '
+            'or use PTP')
+    raise BranchFlipError(
+        f'the IK solution cannot follow the path continuously at t={t:.3f} s '
+        f'({_describe_pose(P)}): the pose is reachable only on another IK branch (remaining '
+        f'error {dp:.2e} m, {dr:.2e} rad); plan it as PTP or change the start configuration')
+
+
+def _ratios(QD, QDD, v_max, a_max):
+    rv = np.abs(QD) / v_max
+    ra = np.abs(QDD) / a_max
+    return float(rv.max()), float(ra.max()), rv, ra
+
+
+def _positive_vector(value, default, n, what):
+    arr = np.asarray(default if value is None else value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+        raise InvalidInputError(f'{what} must be {n} positive finite values (or one), '
+                                f'got {value!r}')
+    return arr
+
+
+def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdown=20.0,
+                        max_velocity=None, max_acceleration=None,
+                        min_singular_value=MIN_SINGULAR_VALUE, retiming='limits'):
+    """Solve the IK of a Cartesian trajectory at every sample, slowed to the joint limits.
+
+    :param ct: a :class:`~cp_ptp_planner.core.cartesian.CartesianTrajectory`.
+    :param robot: a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+    :param seed_q: ``(n,)`` current configuration; the IK of the start pose begins here.
+    :param rate: sampling rate in Hz (> 0).
+    :param ik_options: :class:`~cp_ptp_planner.core.kinematics.IKOptions`: success
+        tolerances, iterations (``max_iterations``), and the options of the reachability
+        diagnosis.
+    :param max_slowdown: largest accepted slow-down factor (duration ratio).
+    :param max_velocity: ``(n,)`` or scalar joint velocity limits; default the robot's.
+    :param max_acceleration: ``(n,)`` or scalar; default the robot's.
+    :param min_singular_value: smallest accepted singular value of the Jacobian.
+    :param retiming: ``'limits'`` (re-plan the profile with scaled Cartesian limits,
+        uniform scaling as fallback) or ``'uniform'`` (uniform time scaling only).
+    :returns: a :class:`JointPathResult` (single sample for a zero motion).
+    :raises JointLimitError: a sample outside a joint's position limits.
+    :raises SingularityError: the path passes too close to a singularity.
+    :raises UnreachableError: a pose of the path cannot be reached.
+    :raises BranchFlipError: the IK solution cannot follow the path on one branch.
+    :raises InfeasibleTimingError: more than ``max_slowdown`` would be needed.
+    :raises InvalidInputError: malformed arguments.
+    """
+    n = robot.n_joints
+    q0 = np.asarray(seed_q, dtype=float)
+    if q0.shape != (n,) or not np.all(np.isfinite(q0)):
+        raise InvalidInputError(f'seed_q must be {n} finite values (joints '
+                                f'{robot.joint_names}), got {seed_q!r}')
+    try:
+        rate = float(rate)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'rate must be a number in Hz, got {rate!r}') from None
+    if not math.isfinite(rate) or rate <= 0.0:
+        raise InvalidInputError(f'rate must be a positive number in Hz, got {rate}')
+    if not (math.isfinite(float(max_slowdown)) and max_slowdown >= 1.0):
+        raise InvalidInputError(f'max_slowdown must be >= 1, got {max_slowdown}')
+    if retiming not in ('limits', 'uniform'):
+        raise InvalidInputError(f"retiming must be 'limits' or 'uniform', got {retiming!r}")
+    v_max = _positive_vector(max_velocity, robot.max_velocity, n, 'max_velocity')
+    a_max = _positive_vector(max_acceleration, robot.max_acceleration, n, 'max_acceleration')
+    opts = ik_options if ik_options is not None else IKOptions()
+    if not isinstance(opts, IKOptions):
+        raise InvalidInputError(f'ik_options must be an IKOptions, got {opts!r}')
+    tracker = _Tracker(robot, float(min_singular_value), opts)
+    base_duration = ct.duration
+    bound = 1.0 + LIMIT_RTOL
+
+    current = ct
+    v_scale = a_scale = 1.0
+    used = 'none'
+    rounds = 0
+    mode = retiming
+    limit_rounds = 0
+    while True:
+        rounds += 1
+        times = _sample_times(current.duration, rate)
+        Q, QD, QDD, SV = _track(current, tracker, times, q0)
+        rv, ra, rv_all, ra_all = _ratios(QD, QDD, v_max, a_max)
+        if rv <= bound and ra <= bound:
+            break
+        needed = max(rv, math.sqrt(ra))
+        slowdown = current.duration / base_duration if base_duration > 0 else 1.0
+        if needed * slowdown > max_slowdown or rounds > _RETIME_ROUNDS + _UNIFORM_ROUNDS:
+            _raise_too_slow(robot, times, base_duration, rv_all, ra_all, SV, v_max, a_max,
+                            needed * slowdown, max_slowdown, tracker.min_sv)
+        if mode == 'limits' and limit_rounds < _RETIME_ROUNDS:
+            limit_rounds += 1
+            used = 'limits'
+            margin = 1.0 + 1e-6
+            # Velocity excess: lower the velocity limits only. Acceleration excess: the
+            # accelerations hold terms in s_ddot (scale with the acceleration limits) and
+            # in s_dot^2 (with the velocity limits squared): lower the acceleration limits
+            # by the excess and the velocity limits by its square root.
+            v_scale /= max(rv, math.sqrt(ra), 1.0) * margin
+            if ra > bound:
+                a_scale /= ra * margin
+            current = ct.retimed(v_scale, a_scale)
+        else:
+            mode = 'uniform'
+            used = 'uniform' if used in ('none', 'uniform') else 'limits+uniform'
+            current = current.time_scaled(needed * (1.0 + 1e-6))
+    positions, rotations = robot.fk_batch(Q)
+    P_ideal, R_ideal = current.sample_arrays(times)
+    dev_p = float(np.linalg.norm(positions - P_ideal, axis=1).max())
+    dev_r = max(float(np.linalg.norm(pin.log3(Ri.T @ Rj)))
+                for Ri, Rj in zip(R_ideal, rotations))
+    slowdown = current.duration / base_duration if base_duration > 0 else 1.0
+    return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
+                           slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
+                           max_path_deviation=dev_p, max_orientation_deviation=dev_r,
+                           min_singular_value=float(SV.min()), velocity_ratio=rv,
+                           acceleration_ratio=ra, rounds=rounds, retiming=used,
+                           joint_names=list(robot.joint_names))
+
+
+def _raise_too_slow(robot, times, base_duration, rv_all, ra_all, SV, v_max, a_max, needed, allowed,
+                    min_sv):
+    k, j = np.unravel_index(np.argmax(np.maximum(rv_all, np.sqrt(ra_all))), rv_all.shape)
+    what = ('velocity', rv_all[k, j] * v_max[j], v_max[j], 'rad/s') \
+        if rv_all[k, j] >= math.sqrt(ra_all[k, j]) else \
+        ('acceleration', ra_all[k, j] * a_max[j], a_max[j], 'rad/s^2')
+    where = (f'joint {robot.joint_names[j]!r} needs {what[1]:.3g} {what[3]} at '
+             f't={times[k]:.3f} s (limit {what[2]:.3g} {what[3]})')
+    if SV[k] < 20.0 * min_sv:
+        raise SingularityError(
+            f'the path passes near a singularity (smallest singular value {SV[k]:.2e} at '
+            f't={times[k]:.3f} s): {where}; it would need a slow-down of {needed:.1f}x '
+            f'(allowed {allowed:g}x); move the path away from the singularity or use PTP')
+    raise InfeasibleTimingError(
+        f'{where}; slowing down by {needed:.1f}x would be needed, more than the allowed '
+        f'{allowed:g}x; lower the Cartesian limits or raise max_slowdown',
+        minimum_duration=base_duration * needed)

@@ -1,0 +1,251 @@
+"""CP motions mapped to joint space on a UR5: on the path, within limits, or rejected."""
+
+from hypothesis import given, settings
+import hypothesis.strategies as st
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ, plan_lin, plan_spline,
+                                           rotation_vector)
+from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
+                                        InvalidInputError, JointLimitError, SingularityError,
+                                        UnreachableError)
+from cp_ptp_planner.core.joint_path import check_continuity, to_joint_trajectory
+from cp_ptp_planner.core.kinematics import RobotModel
+
+RATE = 250.0
+SLOW = CartesianLimits(0.25, 1.0, 0.5, 2.0)
+FAST = CartesianLimits(2.0, 10.0, 5.0, 20.0)
+BOUND = 1.0 + 1e-9
+
+
+@pytest.fixture(scope='module')
+def robot():
+    return RobotModel.load('ur5')
+
+
+def _moved(pose, dp, rotvec=(0.0, 0.0, 0.0)):
+    return pin.SE3(pin.exp3(np.array(rotvec, dtype=float)) @ pose.rotation,
+                   pose.translation + np.array(dp, dtype=float))
+
+
+def _check_limits(jt, robot, v_max=None, a_max=None):
+    v_max = robot.max_velocity if v_max is None else v_max
+    a_max = robot.max_acceleration if a_max is None else a_max
+    assert np.all(jt.positions >= robot.lower) and np.all(jt.positions <= robot.upper)
+    assert np.all(np.abs(jt.velocities) <= v_max * BOUND)
+    assert np.all(np.abs(jt.accelerations) <= a_max * BOUND)
+
+
+def _check_velocities_integrate(jt, tol):
+    """The reported velocities explain the position steps (trapezoid rule)."""
+    dt = np.diff(jt.times)[:, None]
+    step = np.diff(jt.positions, axis=0)
+    mean = 0.5 * (jt.velocities[1:] + jt.velocities[:-1]) * dt
+    assert np.abs(step - mean).max() < tol
+
+
+def test_lin_on_line_and_slerp(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    goal = _moved(start, (-0.1, 0.2, -0.15), (0.3, 0.2, 0.1))
+    ct = plan_lin(start, goal, SLOW)
+    jt = to_joint_trajectory(ct, robot, q0, RATE)
+    assert jt.slowdown_factor == 1.0 and jt.duration == pytest.approx(ct.duration)
+    np.testing.assert_allclose(np.diff(jt.times)[:-1], 1.0 / RATE, rtol=1e-9)
+    np.testing.assert_allclose(jt.positions[0], q0, atol=1e-9)
+    P, R = robot.fk_batch(jt.positions)
+    u = (goal.translation - start.translation)
+    u /= np.linalg.norm(u)
+    rel = P - start.translation
+    assert np.abs(rel - np.outer(rel @ u, u)).max() < 1e-5
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    rv_goal = rotation_vector(start.rotation.T @ goal.rotation)
+    axis = rv_goal / np.linalg.norm(rv_goal)
+    phi = ct.rotation_profile.sample(jt.times)[0]
+    for Ri, ph in zip(R, phi):
+        ideal = start.rotation @ pin.exp3(ph * axis)
+        assert np.linalg.norm(rotation_vector(ideal.T @ Ri)) < 1e-5
+    assert np.linalg.norm(rotation_vector(goal.rotation.T @ R[-1])) < 1e-9
+    assert jt.max_path_deviation < 1e-5 and jt.max_orientation_deviation < 1e-5
+    _check_limits(jt, robot)
+    _check_velocities_integrate(jt, 1e-5)
+    assert np.abs(jt.velocities[[0, -1]]).max() < 1e-9
+    # The executor's view: sample() at a knot gives the knot.
+    q, qd, qdd = jt.sample(jt.times[10])
+    np.testing.assert_allclose(q, jt.positions[10], atol=1e-12)
+    assert jt.joint_names == robot.joint_names
+
+
+def test_circ_and_splines_on_their_paths(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    goal = _moved(start, (-0.2, 0.1, 0.0), (0.0, 0.0, 0.4))
+    via = start.translation + np.array([-0.1, 0.1, 0.08])
+    ct = plan_circ(start, via, goal, SLOW, profile='sine')
+    jt = to_joint_trajectory(ct, robot, q0, RATE)
+    P, R = robot.fk_batch(jt.positions)
+    path = ct.path
+    assert np.abs(np.linalg.norm(P - path.center, axis=1) - path.radius).max() < 1e-5
+    assert np.abs((P - path.center) @ path.normal).max() < 1e-5
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    _check_limits(jt, robot)
+    poses = [start, _moved(start, (0.05, 0.1, 0.05), (0.2, 0, 0)),
+             _moved(start, (-0.05, 0.2, 0.0), (0.2, 0.2, 0)), _moved(start, (-0.1, 0.1, -0.1))]
+    for kind in ('hermite', 'bezier'):
+        ct = plan_spline(poses, SLOW, kind=kind, tau=1.2)
+        jt = to_joint_trajectory(ct, robot, q0, RATE)
+        P, R = robot.fk_batch(jt.positions)
+        used = jt.cartesian                # re-timed when the joints needed it
+        s = used.path_parameter(jt.times)[0]
+        ideal_p = ct.path.positions(s)
+        _, ideal_r = used.sample_arrays(jt.times)
+        assert np.linalg.norm(P - ideal_p, axis=1).max() < 1e-5
+        assert max(np.linalg.norm(rotation_vector(a.T @ b))
+                   for a, b in zip(ideal_r, R)) < 1e-5
+        np.testing.assert_allclose(P[-1], poses[-1].translation, atol=1e-9)
+        _check_limits(jt, robot)
+
+
+def test_too_fast_lin_is_slowed_within_every_joint_limit(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    goal = _moved(start, (-0.1, 0.3, -0.15), (0.3, 0.2, 0.1))
+    ct = plan_lin(start, goal, FAST, profile='sine')
+    before = to_joint_trajectory(ct, robot, q0, RATE, max_velocity=1e3,
+                                 max_acceleration=1e4)
+    assert before.slowdown_factor == 1.0
+    assert np.abs(before.accelerations).max() > robot.max_acceleration.max()
+    jt = to_joint_trajectory(ct, robot, q0, RATE)
+    assert jt.slowdown_factor > 1.2
+    assert jt.duration == pytest.approx(ct.duration * jt.slowdown_factor)
+    _check_limits(jt, robot)
+    assert max(jt.velocity_ratio, jt.acceleration_ratio) > 0.95   # not slowed needlessly
+    _check_velocities_integrate(jt, 1e-5)
+    dt = np.diff(jt.times)[:, None]
+    mean_acc = 0.5 * (jt.accelerations[1:] + jt.accelerations[:-1])
+    assert np.abs(np.diff(jt.velocities, axis=0) / dt - mean_acc).max() < 1e-2
+    P, _ = robot.fk_batch(jt.positions)
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    assert jt.max_path_deviation < 1e-5
+    uniform = to_joint_trajectory(ct, robot, q0, RATE, retiming='uniform')
+    _check_limits(uniform, robot)
+    assert uniform.retiming == 'uniform' and jt.retiming.startswith('limits')
+    assert jt.duration <= uniform.duration * (1 + 1e-3)
+
+
+def test_velocity_limited_lin_lowers_only_the_cruise_speed(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    goal = _moved(start, (0.0, 0.35, 0.0))
+    ct = plan_lin(start, goal, SLOW)
+    v_max = np.full(6, 0.3)
+    jt = to_joint_trajectory(ct, robot, q0, RATE, max_velocity=v_max)
+    uniform = to_joint_trajectory(ct, robot, q0, RATE, max_velocity=v_max,
+                                  retiming='uniform')
+    for result in (jt, uniform):
+        _check_limits(result, robot, v_max=v_max)
+        assert result.slowdown_factor > 1.0
+    assert jt.velocity_ratio > 0.99
+    assert jt.duration < uniform.duration
+
+
+def test_zero_and_pure_rotation_motion(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    jt = to_joint_trajectory(plan_lin(start, start, SLOW), robot, q0, RATE)
+    assert jt.duration == 0.0 and jt.times.shape == (1,)
+    np.testing.assert_allclose(jt.positions[0], q0, atol=1e-9)
+    assert np.all(jt.velocities == 0.0)
+    spin = _moved(start, (0, 0, 0), (0.0, 0.0, 0.8))
+    jt = to_joint_trajectory(plan_lin(start, spin, SLOW), robot, q0, RATE)
+    P, R = robot.fk_batch(jt.positions)
+    assert np.linalg.norm(P - start.translation, axis=1).max() < 1e-5
+    assert np.linalg.norm(rotation_vector(spin.rotation.T @ R[-1])) < 1e-9
+    _check_limits(jt, robot)
+
+
+def test_seed_away_from_start_solves_the_start(robot):
+    start = robot.fk(robot.home)
+    goal = _moved(start, (0.0, 0.1, 0.0))
+    seed = robot.home + 0.05
+    jt = to_joint_trajectory(plan_lin(start, goal, SLOW), robot, seed, RATE)
+    P, _ = robot.fk_batch(jt.positions[:1])
+    np.testing.assert_allclose(P[0], start.translation, atol=1e-9)
+
+
+def test_unreachable_goal_is_rejected(robot):
+    start = robot.fk(robot.home)
+    far = pin.SE3(start.rotation, np.array([1.2, 0.1, 0.4]))
+    with pytest.raises(UnreachableError, match=r'reachable workspace at t=\d'):
+        to_joint_trajectory(plan_lin(start, far, SLOW), robot, robot.home, RATE)
+
+
+def test_path_through_wrist_singularity_is_rejected(robot):
+    q_sing = robot.home.copy()
+    q_sing[4] = 0.0            # wrist_2 at 0: wrist_1 and wrist_3 axes aligned
+    qa, qb = q_sing.copy(), q_sing.copy()
+    qa[4], qb[4] = 0.1, -0.1
+    ct = plan_lin(robot.fk(qa), robot.fk(qb), SLOW)
+    with pytest.raises(SingularityError, match=r'singular.*t=\d'):
+        to_joint_trajectory(ct, robot, qa, RATE)
+
+
+def test_position_limit_is_rejected_naming_the_joint():
+    narrow = RobotModel.load('ur5')
+    narrow.lower = narrow.lower.copy()
+    narrow.upper = narrow.upper.copy()
+    narrow.lower[0], narrow.upper[0] = -0.2, 0.2
+    start = narrow.fk(narrow.home)
+    goal = _moved(start, (-0.3, 0.3, 0.0))
+    with pytest.raises(JointLimitError, match=r'shoulder_pan_joint.*t=\d.*limit'):
+        to_joint_trajectory(plan_lin(start, goal, SLOW), narrow, narrow.home, RATE)
+
+
+def test_branch_flip_detected():
+    names = ['a', 'b']
+    q = np.array([0.1, 0.2])
+    qd = np.array([1.0, 0.0])
+    check_continuity(q, q + 0.004, qd, qd, 0.004, 1.0, names)   # explained by qd
+    with pytest.raises(BranchFlipError, match=r"t=1.000 s: joint 'b' moves \+6.283"):
+        check_continuity(q, q + [0.004, 2 * np.pi], qd, qd, 0.004, 1.0, names)
+
+
+def test_slowdown_beyond_the_maximum_is_rejected(robot):
+    start = robot.fk(robot.home)
+    goal = _moved(start, (0.0, 0.3, 0.0))
+    ct = plan_lin(start, goal, CartesianLimits(20.0, 200.0, 20.0, 200.0))
+    with pytest.raises(InfeasibleTimingError, match='allowed 2x') as info:
+        to_joint_trajectory(ct, robot, robot.home, RATE, max_slowdown=2.0)
+    assert info.value.minimum_duration > 2.0 * ct.duration
+
+
+def test_invalid_arguments(robot):
+    ct = plan_lin(robot.fk(robot.home), robot.fk(robot.home + 0.05), SLOW)
+    with pytest.raises(InvalidInputError, match='rate'):
+        to_joint_trajectory(ct, robot, robot.home, 0.0)
+    with pytest.raises(InvalidInputError, match='seed_q'):
+        to_joint_trajectory(ct, robot, robot.home[:5], RATE)
+    with pytest.raises(InvalidInputError, match='max_velocity'):
+        to_joint_trajectory(ct, robot, robot.home, RATE, max_velocity=[1.0, -1.0])
+    with pytest.raises(InvalidInputError, match='retiming'):
+        to_joint_trajectory(ct, robot, robot.home, RATE, retiming='topp')
+
+
+_d = st.floats(-0.12, 0.12)
+_r = st.floats(-0.4, 0.4)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.tuples(_d, _d, _d), st.tuples(_r, _r, _r), st.sampled_from(['trapezoid', 'sine']))
+def test_lin_property_endpoints_path_and_limits(robot, dp, rv, profile):
+    start = robot.fk(robot.home)
+    goal = _moved(start, dp, rv)
+    ct = plan_lin(start, goal, FAST, profile=profile)
+    jt = to_joint_trajectory(ct, robot, robot.home, RATE)
+    P, R = robot.fk_batch(jt.positions)
+    np.testing.assert_allclose(jt.positions[0], robot.home, atol=1e-9)
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    assert jt.max_path_deviation < 1e-5 and jt.max_orientation_deviation < 1e-5
+    _check_limits(jt, robot)
