@@ -313,13 +313,6 @@ def test_random_ptp_plans_respect_every_limit(ur5, offset, profile, sync):
 # ----------------------------------------------------------------- CP
 
 
-@pytest.fixture(autouse=True)
-def _needs_joint_path(request):
-    # Until core.joint_path lands, the CP tests cannot run.
-    if any(w in request.node.name for w in ('lin', 'circ', 'spline', 'cp_')):
-        pytest.importorskip('cp_ptp_planner.core.joint_path')
-
-
 def _line_distance(points, a, b):
     d = (b - a) / np.linalg.norm(b - a)
     rel = points - a
@@ -378,7 +371,7 @@ def test_lin_with_a_start_pose_plans_from_its_ik_solution(planner, ur5):
 def test_lin_to_an_unreachable_pose_is_refused(planner, ur5):
     start = ur5.fk(ur5.home)
     goal = pin.SE3(start.rotation, np.array([2.0, 0.0, 0.3]))
-    with pytest.raises(PlanningError):
+    with pytest.raises(UnreachableError, match='reach'):
         planner.plan_lin(ur5.home, goal)
 
 

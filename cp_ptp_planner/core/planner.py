@@ -28,6 +28,7 @@ from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin, 
 from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
     PlanningError, UnreachableError)
+from cp_ptp_planner.core.joint_path import to_joint_trajectory
 from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.settings import PlannerSettings
@@ -113,7 +114,7 @@ def cartesian_limits(settings):
 
 
 def sample_times(duration, rate):
-    """Times ``0, 1/rate, 2/rate, ...`` up to ``duration``, with ``duration`` itself last.
+    """Return the times ``0, 1/rate, 2/rate, ...`` up to ``duration``, ``duration`` last.
 
     :param duration: seconds, >= 0.
     :param rate: Hz, > 0.
@@ -130,7 +131,7 @@ def sample_times(duration, rate):
 
 
 def _still(q):
-    """A zero-duration trajectory resting at ``q``."""
+    """Return a zero-duration trajectory resting at ``q``."""
     q = np.asarray(q, dtype=float)
     z = np.zeros((1, q.size))
     return SampledJointTrajectory(np.zeros(1), q[None, :].copy(), z, z.copy())
@@ -244,6 +245,16 @@ class Planner:
         if s.home_position:
             return _model_order(self.robot, s, s.home_position)
         return np.array(self.robot.home, dtype=float)
+
+    def tcp_pose(self, q):
+        """TCP pose of ``q`` (forward kinematics, guarded like the planning calls).
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``pinocchio.SE3`` in the base frame.
+        """
+        q = self._q(q, 'the configuration')
+        with self._lock:
+            return self.robot.fk(q)
 
     # ----------------------------------------------------------------- inputs
 
@@ -452,7 +463,6 @@ class Planner:
         if ct.duration <= 0.0:
             return self._finish(kind, _still(q0), ct.waypoints, ct.circle_center, 1.0, info,
                                 started, s, goal=q0)
-        from cp_ptp_planner.core.joint_path import to_joint_trajectory
         with self._lock:
             jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
                                      ik_options=ik_options(s))
