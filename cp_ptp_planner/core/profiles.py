@@ -127,6 +127,36 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
     return s, v, a
 
 
+def _ramp_into(sine, tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key):
+    """Write one ramp: ``q = q_base + sign s_r(tau)``, ``v = v_r(tau)``, ``a = sign a_r(tau)``.
+
+    ``s_r``, ``v_r``, ``a_r`` are the acceleration-phase formulas with peak ``acc`` and ramp
+    time ``t_r``; the deceleration phase is the same ramp in ``tau = t_e - t`` with
+    ``sign = -1``. In-place numpy operations keep it to a few passes over the slice.
+    """
+    if not sine:
+        np.multiply(tau, tau, out=q_out)
+        q_out *= sign * 0.5 * acc
+        q_out += q_base
+        np.multiply(tau, acc, out=v_out)
+        a_out[:] = sign * acc
+        return
+    if key not in trig:
+        x = tau * (2.0 * math.pi / t_r)
+        trig[key] = (np.cos(x), np.sin(x))
+    c, sn = trig[key]
+    r = t_r / (2.0 * math.pi)
+    k2 = sign * 0.5 * acc * r * r
+    np.multiply(tau, tau, out=q_out)
+    q_out *= sign * 0.25 * acc
+    q_out += q_base - k2
+    q_out += c * k2
+    np.multiply(tau, 0.5 * acc, out=v_out)
+    v_out -= sn * (0.5 * acc * r)
+    np.multiply(c, -sign * 0.5 * acc, out=a_out)
+    a_out += sign * 0.5 * acc
+
+
 def sample_sorted(kind, t, offset, distance, accel_time, decel_start, duration, velocity,
                   acceleration, deceleration, end=None):
     """Fast path of :func:`sample_arrays` for many axes on one sorted time vector.
@@ -155,55 +185,30 @@ def sample_sorted(kind, t, offset, distance, accel_time, decel_start, duration, 
     left = np.searchsorted(t, np.concatenate([[0.0], accel_time, duration])).tolist()
     right = np.searchsorted(t, decel_start, side='right').tolist()
     i0 = left[0]
-    two_pi = 2.0 * math.pi
     trig = {}  # ramp key -> (cos x, sin x): axes sharing a ramp (full sync) share it
-
-    def ramp(key, t_r, tau):
-        if key not in trig:
-            x = tau / (t_r / two_pi)
-            trig[key] = (np.cos(x), np.sin(x))
-        return trig[key]
     for i in range(n):
         i1, i3 = left[1 + i], left[1 + n + i]
         i2 = min(right[i], i3)
         qi, vi, ai = q[i], v[i], a[i]
-        q0, dist, t_a, t_v, t_e = (float(offset[i]), float(distance[i]),
-                                   float(accel_time[i]), float(decel_start[i]),
-                                   float(duration[i]))
-        vel, acc, dec = float(velocity[i]), float(acceleration[i]), float(deceleration[i])
+        q0, t_a, t_v, t_e = (float(offset[i]), float(accel_time[i]), float(decel_start[i]),
+                             float(duration[i]))
         if i0:
             qi[:i0] = q0
             vi[:i0] = 0.0
             ai[:i0] = 0.0
         if i1 > i0:
-            tau = t[i0:i1]
-            if sine:
-                r = t_a / two_pi
-                c, sn = ramp((i0, i1, t_a), t_a, tau)
-                qi[i0:i1] = q0 + acc * (0.25 * tau * tau + (0.5 * r * r) * (c - 1.0))
-                vi[i0:i1] = acc * (0.5 * tau - (0.5 * r) * sn)
-                ai[i0:i1] = (0.5 * acc) * (1.0 - c)
-            else:
-                qi[i0:i1] = q0 + (0.5 * acc) * (tau * tau)
-                vi[i0:i1] = acc * tau
-                ai[i0:i1] = acc
+            _ramp_into(sine, t[i0:i1], qi[i0:i1], vi[i0:i1], ai[i0:i1], q0, 1.0,
+                       float(acceleration[i]), t_a, trig, (i0, i1, t_a))
         if i2 > i1:
-            qi[i1:i2] = (q0 - 0.5 * vel * t_a) + vel * t[i1:i2]
+            vel = float(velocity[i])
+            np.multiply(t[i1:i2], vel, out=qi[i1:i2])
+            qi[i1:i2] += q0 - 0.5 * vel * t_a
             vi[i1:i2] = vel
             ai[i1:i2] = 0.0
         if i3 > i2:
             u = t_e - t[i2:i3]
-            q1 = q0 + dist
-            if sine:
-                r = (t_e - t_v) / two_pi
-                c, sn = ramp((i2, i3, t_e, t_v), t_e - t_v, u)
-                qi[i2:i3] = q1 - dec * (0.25 * u * u + (0.5 * r * r) * (c - 1.0))
-                vi[i2:i3] = dec * (0.5 * u - (0.5 * r) * sn)
-                ai[i2:i3] = (-0.5 * dec) * (1.0 - c)
-            else:
-                qi[i2:i3] = q1 - (0.5 * dec) * (u * u)
-                vi[i2:i3] = dec * u
-                ai[i2:i3] = -dec
+            _ramp_into(sine, u, qi[i2:i3], vi[i2:i3], ai[i2:i3], q0 + float(distance[i]), -1.0,
+                       float(deceleration[i]), t_e - t_v, trig, (i2, i3, t_e, t_v))
         if i3 < N:
             qi[i3:] = end[i]
             vi[i3:] = 0.0
