@@ -158,6 +158,18 @@ def _spd_solve(A, b):
     return np.linalg.solve(A, b)
 
 
+def _pose_errors(dM):
+    """Position (m) and orientation (rad) error of ``dM = oMdes^-1 * oMtip``."""
+    t = dM.translation
+    w = pin.log3(dM.rotation)
+    return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+
+
+def _cross(a, b):
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]))
+
+
 def _config_candidates():
     here = pathlib.Path(__file__).resolve()
     yield here.parents[2] / 'config' / 'robots.yaml'
@@ -364,6 +376,14 @@ class RobotModel:
         self._revolute = np.array(
             [model.joints[j].shortname().startswith('JointModelR')
              for j in range(1, model.njoints)])
+        # Random restarts: a joint that turns more than once only needs one turn (every
+        # angle is there, the nearest-branch shift moves it near the seed afterwards);
+        # sampling one turn around the middle of its range converges far more often.
+        span = self.upper - self.lower
+        one_turn = self._revolute & (span > TWO_PI)
+        middle = 0.5 * (self.lower + self.upper)
+        self._restart_low = np.where(one_turn, middle - math.pi, self.lower)
+        self._restart_span = np.where(one_turn, TWO_PI, span)
         # Base frame: fixed to the universe, so a constant transform.
         data = self.data
         pin.framesForwardKinematics(model, data, pin.neutral(model))
@@ -381,7 +401,7 @@ class RobotModel:
                 + np.linalg.norm(model.frames[self._tip_id].placement.translation))
         else:
             self._reach_origin, self._reach = None, math.inf
-        self._eye6 = np.eye(6)
+        self._eye3 = np.eye(3)
 
     def _per_joint(self, value, what):
         arr = np.asarray(value, dtype=float)
@@ -596,6 +616,7 @@ class RobotModel:
 
     def _target_in_world(self, pose):
         if isinstance(pose, pin.SE3):
+            target = pose
             R, p = pose.rotation, pose.translation
         else:
             arr = np.asarray(pose, dtype=float)
@@ -603,13 +624,17 @@ class RobotModel:
                 raise InvalidInputError(
                     f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
             R, p = arr[:3, :3], arr[:3, 3]
-        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(p))):
+            target = None
+        # One dot product each: NaN/Inf make them fail too.
+        d = (R.T.dot(R) - self._eye3).ravel()
+        if not math.isfinite(p.dot(p)) or not math.isfinite(d.dot(d)):
             raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
-        if np.abs(R.T @ R - self._eye6[:3, :3]).max() > 1e-6 or np.linalg.det(R) < 0:
+        if d.dot(d) > 1e-12 or R[:, 0].dot(_cross(R[:, 1], R[:, 2])) < 0.0:
             raise InvalidInputError(
                 'pose rotation is not a rotation matrix (not orthonormal with det +1); '
                 'normalise the quaternion or re-orthonormalise the matrix')
-        target = pin.SE3(R, p)
+        if target is None:
+            target = pin.SE3(R.copy(), p.copy())
         if not self._base_is_world:
             target = self._oMb * target
         return target
@@ -652,7 +677,10 @@ class RobotModel:
         return clamped
 
     def _solve(self, oMdes, q, opts, budget):
-        """One damped Newton attempt from ``q``; returns (q, err_norm, iterations).
+        """One damped Newton attempt from ``q``.
+
+        Returns the best configuration of the attempt, its error norm, the iterations
+        used and its ``oMdes^-1 * oMtip``.
 
         The damping grows with the squared error (``damping + error_damping * |e|^2``,
         after Sugihara's Levenberg-Marquardt IK): long, cautious steps far from the
@@ -671,7 +699,7 @@ class RobotModel:
         dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
         e2 = err.dot(err)
-        best_q, best_e2 = q, e2
+        best_q, best_e2, best_dM = q, e2, dM
         it = 0
         slow = 0
         while it < budget and e2 > tol2:
@@ -688,23 +716,21 @@ class RobotModel:
             slow = slow + 1 if e2_new > 0.5 * e2 and e2_new > 1e-6 else 0
             q, e2 = q_new, e2_new
             if e2 < best_e2:
-                best_q, best_e2 = q, e2
+                best_q, best_e2, best_dM = q, e2, dM
             if slow >= stall_limit:
                 break
-        return best_q, math.sqrt(best_e2), it
+        return best_q, math.sqrt(best_e2), it, best_dM
 
     def _errors(self, oMdes, q):
         pin.forwardKinematics(self.model, self.data, q)
-        oMf = pin.updateFramePlacement(self.model, self.data, self._tip_id)
-        dp = float(np.linalg.norm(oMf.translation - oMdes.translation))
-        dr = float(np.linalg.norm(pin.log3(oMdes.rotation.T @ oMf.rotation)))
-        return dp, dr
+        return _pose_errors(oMdes.actInv(
+            pin.updateFramePlacement(self.model, self.data, self._tip_id)))
 
     def _nearest_branch(self, q, seed):
         """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
         k = np.round((seed - q) / TWO_PI)
         k[~self._revolute] = 0.0
-        if not np.any(k):
+        if k.dot(k) == 0.0:
             return q
         shifted = q + TWO_PI * k
         # If the nearest copy is outside the limits, step one turn back towards q.
@@ -739,7 +765,8 @@ class RobotModel:
         oMdes = self._target_in_world(pose)
         n = self.n_joints
         if self._reach_origin is not None:
-            distance = float(np.linalg.norm(oMdes.translation - self._reach_origin))
+            offset = oMdes.translation - self._reach_origin
+            distance = math.sqrt(offset.dot(offset))
             if distance > self._reach * (1.0 + 1e-9) + opts.position_tolerance:
                 q0 = np.clip(seed, self.lower, self.upper)
                 dp, dr = self._errors(oMdes, q0)
@@ -753,19 +780,20 @@ class RobotModel:
         best_q, best_err = q, math.inf
         rng = None
         restarts = 0
+        small = max(opts.tolerance,
+                    0.1 * min(opts.position_tolerance, opts.orientation_tolerance))
         for attempt in range(opts.max_restarts + 1):
             if attempt > 0:
                 if rng is None:
                     rng = np.random.default_rng(opts.seed_rng)
-                q = self.lower + rng.random(n) * (self.upper - self.lower)
+                q = self._restart_low + rng.random(n) * self._restart_span
                 restarts = attempt
-            q, err, it = self._solve(oMdes, q, opts, opts.max_iterations)
+            q, err, it, dM = self._solve(oMdes, q, opts, opts.max_iterations)
             total += it
             if err < best_err:
                 best_q, best_err = q, err
-            small = 0.1 * min(opts.position_tolerance, opts.orientation_tolerance)
-            if err <= opts.tolerance or err <= small:
-                dp, dr = self._errors(oMdes, q)
+            if err <= small:
+                dp, dr = _pose_errors(dM)
                 if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
                     q = self._nearest_branch(q, seed)
                     return IKResult(True, q, total, err, 'converged', dp, dr, restarts)

@@ -1,0 +1,165 @@
+"""Inverse kinematics benchmark: core.kinematics against Robotics Toolbox's ``ik_LM``.
+
+For each robot (default ``ur5`` and ``panda``): seeded random configurations inside the
+joint limits, their tip poses by forward kinematics, then IK of every pose from the home
+configuration with both solvers, alternating pose by pose so both see the same machine
+load. Both load the same URDF (Robotics Toolbox from a copy without meshes, which it would
+otherwise try to resolve through ament_index) and solve for the same tip frame in the same
+base frame. Every answer is checked the same way, with Pinocchio's forward kinematics:
+inside the joint limits and within 1e-6 m and 1e-6 rad of the target ("verified").
+
+A second table solves each pose from a seed near its solution (every joint off by up to
+0.01 rad), the situation of IK along a Cartesian path.
+
+Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]``.
+Exit status 1 when our verified success rate is below 99.5 % on any robot.
+"""
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import warnings
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+
+from cp_ptp_planner.core.kinematics import RobotModel
+
+TOLERANCE = 1e-6  # m and rad, for the verified success of both solvers
+REQUIRED_SUCCESS = 0.995
+
+
+def _urdf_without_meshes(path, directory):
+    tree = ET.parse(path)
+    for link in tree.getroot().iter('link'):
+        for tag in ('visual', 'collision'):
+            for element in link.findall(tag):
+                link.remove(element)
+    out = os.path.join(directory, os.path.basename(path))
+    tree.write(out)
+    return out
+
+
+def _rtb_chain(model, directory):
+    """Robotics Toolbox ETS from the model's base frame to its tip frame, or None."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            import roboticstoolbox as rtb
+            from roboticstoolbox.models.URDF.URDFRobot import URDF_file
+    except ImportError as exc:
+        print(f'roboticstoolbox-python not installed ({exc}); peer skipped '
+              '(pip install -r requirements-bench.txt)')
+        return None
+    elinks, name, _ = URDF_file(_urdf_without_meshes(model.urdf_path, directory))
+    robot = rtb.Robot(elinks, name=name)
+    ets = robot.ets(start=model.base_frame, end=model.tip_frame)
+    if ets.n != model.n_joints:
+        raise RuntimeError(f'Robotics Toolbox chain of {model.name} has {ets.n} joints, '
+                           f'ours {model.n_joints}')
+    # Same kinematics: compare forward kinematics at the home configuration.
+    diff = np.abs(ets.fkine(model.home).A - model.fk(model.home).homogeneous).max()
+    if diff > 1e-9:
+        raise RuntimeError(f'Robotics Toolbox FK of {model.name} differs by {diff:.3g}')
+    return ets
+
+
+def _verified(model, q, target):
+    if q is None or not np.all(np.isfinite(q)) or not model.within_limits(q):
+        return False
+    pose = model.fk(q)
+    dp = np.linalg.norm(pose.translation - target.translation)
+    dr = np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation))
+    return bool(dp <= TOLERANCE and dr <= TOLERANCE)
+
+
+class _Stats:
+    def __init__(self):
+        self.times, self.success, self.verified, self.iterations = [], [], [], []
+
+    def add(self, seconds, success, verified, iterations):
+        self.times.append(seconds)
+        self.success.append(bool(success))
+        self.verified.append(bool(verified))
+        self.iterations.append(iterations)
+
+    def row(self, robot, solver, reference=None):
+        t = np.array(self.times) * 1e3
+        ratio = '' if reference is None else f'{np.mean(t) / np.mean(reference.times) / 1e3:.2f}'
+        return (f'{robot:7s} {solver:24s} {len(t):6d} {100 * np.mean(self.success):8.2f} '
+                f'{100 * np.mean(self.verified):9.2f} {np.mean(t):8.3f} '
+                f'{np.percentile(t, 99):8.3f} {np.mean(self.iterations):7.1f} {ratio:>7s}')
+
+
+HEADER = (f'{"robot":7s} {"solver":24s} {"poses":>6s} {"success%":>8s} {"verified%":>9s} '
+          f'{"mean ms":>8s} {"p99 ms":>8s} {"iters":>7s} {"ratio":>7s}')
+
+
+def run(robot_name, poses, seed, directory):
+    """Benchmark one robot; return (rows, our verified success rate)."""
+    model = RobotModel.load(robot_name)
+    ets = _rtb_chain(model, directory)
+    rng = np.random.default_rng(seed)
+    Q = model.lower + rng.random((poses, model.n_joints)) * (model.upper - model.lower)
+    targets = [model.fk(q) for q in Q]
+    # rtb's tol bounds E = 0.5 e^T e; 1e-13 makes |e| <= 4.5e-7, inside TOLERANCE.
+    rtb_tol = 1e-13
+    cold = {'ours': _Stats(), 'rtb': _Stats()}
+    warm = {'ours': _Stats(), 'rtb': _Stats()}
+    for q_true, target in zip(Q, targets):
+        for stats, seed_q in ((cold, model.home),
+                              (warm, np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints),
+                                             model.lower, model.upper))):
+            t0 = time.perf_counter()
+            res = model.ik(target, seed_q)
+            t1 = time.perf_counter()
+            stats['ours'].add(t1 - t0, res.success, _verified(model, res.q, target),
+                              res.iterations)
+            if ets is not None:
+                T = target.homogeneous
+                t0 = time.perf_counter()
+                sol = ets.ik_LM(T, q0=seed_q, tol=rtb_tol)
+                t1 = time.perf_counter()
+                stats['rtb'].add(t1 - t0, sol.success,
+                                 sol.success and _verified(model, np.asarray(sol.q), target),
+                                 sol.iterations)
+    rows = []
+    for label, stats in (('from home', cold), ('warm start', warm)):
+        ref = stats['rtb'] if ets is not None else None
+        rows.append(stats['ours'].row(robot_name, f'ours, {label}', ref))
+        if ets is not None:
+            rows.append(stats['rtb'].row(robot_name, f'rtb ik_LM, {label}'))
+    return rows, float(np.mean(cold['ours'].verified)), float(np.mean(warm['ours'].verified))
+
+
+def main(argv=None):
+    """Run the benchmark and print the table; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='100 poses instead of 1000')
+    parser.add_argument('--poses', type=int, default=None, help='poses per robot')
+    parser.add_argument('--robots', default='ur5,panda', help='comma-separated names')
+    parser.add_argument('--seed', type=int, default=2024, help='seed of the random poses')
+    args = parser.parse_args(argv)
+    poses = args.poses or (100 if args.quick else 1000)
+    status = 0
+    print(f'IK of {poses} seeded random reachable poses per robot; verified = inside the '
+          f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; ratio = our mean time '
+          '/ rtb mean time')
+    print(HEADER)
+    with tempfile.TemporaryDirectory() as directory:
+        for name in [n.strip() for n in args.robots.split(',') if n.strip()]:
+            rows, cold_rate, warm_rate = run(name, poses, args.seed, directory)
+            for row in rows:
+                print(row, flush=True)
+            if cold_rate < REQUIRED_SUCCESS or warm_rate < REQUIRED_SUCCESS:
+                print(f'{name}: verified success {100 * cold_rate:.2f} % from home, '
+                      f'{100 * warm_rate:.2f} % warm, below {100 * REQUIRED_SUCCESS:.1f} %')
+                status = 1
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
