@@ -30,14 +30,14 @@ trajectory_server:
     spline:
       kind: hermite             # hermite | bezier
       tau: 1.0                  # (0, 5]
-    ik:
-      max_iterations: 50
-      tolerance: 1.0e-10
-      damping: 1.0e-08
-      max_restarts: 40
-      position_tolerance: 1.0e-06     # m
-      orientation_tolerance: 1.0e-06  # rad
-      max_step: 1.0                   # rad
+    # IK tuning; the defaults are those of cp_ptp_planner.core.kinematics.IKOptions:
+    # ik.max_iterations: 40          # per attempt
+    # ik.tolerance: 1.0e-10          # SE3 log error norm
+    # ik.damping: 1.0e-10
+    # ik.max_restarts: 40
+    # ik.position_tolerance: 1.0e-06     # m
+    # ik.orientation_tolerance: 1.0e-06  # rad
+    # ik.max_step: 1.0                   # rad
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s

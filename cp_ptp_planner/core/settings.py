@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.kinematics import IKOptions
 
 PTP_PROFILES = ('trapezoid', 'sine')
 PTP_SYNC_MODES = ('async', 'sync', 'full')
@@ -25,6 +26,9 @@ ORIENTATION_MODES = ('slerp', 'euler')
 SPLINE_KINDS = ('hermite', 'bezier')
 ON_NEW_REQUEST_MODES = ('queue', 'replace', 'reject')
 INITIAL_STATE_MODES = ('wait', 'home')
+
+#: ``ik.*`` defaults are those of the kinematics module.
+_IK = IKOptions()
 
 
 @dataclass(frozen=True)
@@ -196,25 +200,25 @@ PARAMETERS = (
     _spec('spline.tau', 'double', 1.0,
           'tangent length factor of the spline supporting points', live=True,
           minimum=0.0, maximum=5.0, open_minimum=True),
-    _spec('ik.max_iterations', 'integer', 50,
+    _spec('ik.max_iterations', 'integer', _IK.max_iterations,
           'IK iterations per attempt (from the seed, then per restart)', live=True,
           minimum=1, maximum=10000),
-    _spec('ik.tolerance', 'double', 1e-10,
+    _spec('ik.tolerance', 'double', _IK.tolerance,
           'IK stops iterating when the norm of the SE3 log error is below this', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True),
-    _spec('ik.damping', 'double', 1e-8,
+    _spec('ik.damping', 'double', _IK.damping,
           'smallest damping of the least squares step (grows when a step fails)', live=True,
           minimum=0.0, maximum=1.0),
-    _spec('ik.max_restarts', 'integer', 40,
+    _spec('ik.max_restarts', 'integer', _IK.max_restarts,
           'random restarts when an IK attempt stalls (ptp_pose and CP goals)', live=True,
           minimum=0, maximum=1000),
-    _spec('ik.position_tolerance', 'double', 1e-6,
+    _spec('ik.position_tolerance', 'double', _IK.position_tolerance,
           'IK success: TCP position within this', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True, unit='m'),
-    _spec('ik.orientation_tolerance', 'double', 1e-6,
+    _spec('ik.orientation_tolerance', 'double', _IK.orientation_tolerance,
           'IK success: TCP orientation within this angle', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True, unit='rad'),
-    _spec('ik.max_step', 'double', 1.0,
+    _spec('ik.max_step', 'double', _IK.max_step,
           'largest joint change in one IK iteration', live=True,
           minimum=0.0, maximum=10.0, open_minimum=True, unit='rad'),
     _spec('on_new_request', 'string', 'queue',
