@@ -19,7 +19,7 @@ import argparse
 import os
 import sys
 import tempfile
-import time
+from time import perf_counter, thread_time
 import warnings
 import xml.etree.ElementTree as ET
 
@@ -78,24 +78,32 @@ def _verified(model, q, target):
 
 class _Stats:
     def __init__(self):
-        self.times, self.success, self.verified, self.iterations = [], [], [], []
+        self.times, self.cpu, self.success, self.verified, self.iterations = [], [], [], [], []
 
-    def add(self, seconds, success, verified, iterations):
+    def add(self, seconds, cpu_seconds, success, verified, iterations):
         self.times.append(seconds)
+        self.cpu.append(cpu_seconds)
         self.success.append(bool(success))
         self.verified.append(bool(verified))
         self.iterations.append(iterations)
 
     def row(self, robot, solver, reference=None):
         t = np.array(self.times) * 1e3
-        ratio = '' if reference is None else f'{np.mean(t) / np.mean(reference.times) / 1e3:.2f}'
-        return (f'{robot:7s} {solver:24s} {len(t):6d} {100 * np.mean(self.success):8.2f} '
+        c = np.array(self.cpu) * 1e3
+        if reference is None:
+            ratio = cpu_ratio = ''
+        else:
+            ratio = f'{np.mean(self.times) / np.mean(reference.times):.2f}'
+            cpu_ratio = f'{np.mean(self.cpu) / np.mean(reference.cpu):.2f}'
+        return (f'{robot:6s} {solver:22s} {len(t):5d} {100 * np.mean(self.success):8.2f} '
                 f'{100 * np.mean(self.verified):9.2f} {np.mean(t):8.3f} '
-                f'{np.percentile(t, 99):8.3f} {np.mean(self.iterations):7.1f} {ratio:>7s}')
+                f'{np.percentile(t, 99):7.3f} {np.mean(c):8.3f} {np.mean(self.iterations):6.1f} '
+                f'{ratio:>6s} {cpu_ratio:>6s}')
 
 
-HEADER = (f'{"robot":7s} {"solver":24s} {"poses":>6s} {"success%":>8s} {"verified%":>9s} '
-          f'{"mean ms":>8s} {"p99 ms":>8s} {"iters":>7s} {"ratio":>7s}')
+HEADER = (f'{"robot":6s} {"solver":22s} {"poses":>5s} {"success%":>8s} {"verified%":>9s} '
+          f'{"mean ms":>8s} {"p99 ms":>7s} {"cpu ms":>8s} {"iters":>6s} {"ratio":>6s} '
+          f'{"cpu r.":>6s}')
 
 
 def run(robot_name, poses, seed, directory):
@@ -113,17 +121,17 @@ def run(robot_name, poses, seed, directory):
         for stats, seed_q in ((cold, model.home),
                               (warm, np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints),
                                              model.lower, model.upper))):
-            t0 = time.perf_counter()
+            c0, t0 = thread_time(), perf_counter()
             res = model.ik(target, seed_q)
-            t1 = time.perf_counter()
-            stats['ours'].add(t1 - t0, res.success, _verified(model, res.q, target),
+            t1, c1 = perf_counter(), thread_time()
+            stats['ours'].add(t1 - t0, c1 - c0, res.success, _verified(model, res.q, target),
                               res.iterations)
             if ets is not None:
                 T = target.homogeneous
-                t0 = time.perf_counter()
+                c0, t0 = thread_time(), perf_counter()
                 sol = ets.ik_LM(T, q0=seed_q, tol=rtb_tol)
-                t1 = time.perf_counter()
-                stats['rtb'].add(t1 - t0, sol.success,
+                t1, c1 = perf_counter(), thread_time()
+                stats['rtb'].add(t1 - t0, c1 - c0, sol.success,
                                  sol.success and _verified(model, np.asarray(sol.q), target),
                                  sol.iterations)
     rows = []
@@ -146,8 +154,9 @@ def main(argv=None):
     poses = args.poses or (100 if args.quick else 1000)
     status = 0
     print(f'IK of {poses} seeded random reachable poses per robot; verified = inside the '
-          f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; ratio = our mean time '
-          '/ rtb mean time')
+          f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; mean/p99 ms = wall '
+          'clock per solve, cpu ms = CPU time of the solving thread (not counting time '
+          'lost to other processes); ratio / cpu r. = ours / rtb')
     print(HEADER)
     with tempfile.TemporaryDirectory() as directory:
         for name in [n.strip() for n in args.robots.split(',') if n.strip()]:

@@ -2,6 +2,8 @@
 
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -382,11 +384,44 @@ def test_ik_bad_input():
     assert res.success and res.iterations == 0
 
 
+def test_ik_solutions_option_picks_the_nearest():
+    model = robot('ur5')
+    nearer = 0
+    for q in random_configurations(model, 40, 21):
+        target = model.fk(q)
+        first = model.ik(target, model.home)
+        best = model.ik(target, model.home, IKOptions(solutions=4))
+        assert first.success and best.success
+        assert max(pose_errors(model.fk(best.q), target)) <= 1e-6
+        d_first = np.linalg.norm(first.q - model.home)
+        d_best = np.linalg.norm(best.q - model.home)
+        if first.restarts == 0:
+            np.testing.assert_array_equal(first.q, best.q)
+        else:
+            assert d_best <= d_first + 1e-12
+            nearer += d_best < d_first - 1e-6
+    assert nearer >= 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7))
+def test_ik_round_trip_property_panda(fractions):
+    model = robot('panda')
+    q = 0.5 * (model.lower + model.upper) + 0.5 * np.array(fractions) * (
+        model.upper - model.lower)
+    target = model.fk(q)
+    res = model.ik(target, model.home)
+    assert res.success
+    assert model.within_limits(res.q)
+    assert max(pose_errors(model.fk(res.q), target)) <= 1e-6
+
+
 @pytest.mark.parametrize('kwargs,match', [
     ({'max_iterations': 0}, 'max_iterations'), ({'max_restarts': -1}, 'max_restarts'),
     ({'tolerance': 0.0}, 'tolerance'), ({'damping': -1.0}, 'damping'),
     ({'position_tolerance': math.nan}, 'position_tolerance'),
-    ({'max_iterations': 2.5}, 'integer')])
+    ({'max_iterations': 2.5}, 'integer'), ({'solutions': 0}, 'solutions'),
+    ({'stall_iterations': 0}, 'stall_iterations'), ({'error_damping': math.inf}, 'error')])
 def test_ik_options_validation(kwargs, match):
     with pytest.raises(InvalidInputError, match=match):
         IKOptions(**kwargs)

@@ -81,6 +81,10 @@ class IKOptions:
         (rad).
     :param max_step: largest norm of the joint step of one iteration (rad or m); larger
         steps are scaled down.
+    :param solutions: when the attempt from the seed fails, collect this many solutions
+        from random restarts (within ``max_restarts``) and return the one nearest the
+        seed; ``1`` returns the first (fastest). Use e.g. 4 for a PTP to a pose, where the
+        branch matters more than the time.
     :param stall_iterations: an attempt is abandoned (and the solver restarts) after this
         many successive iterations that each reduce the squared error by less than half.
     """
@@ -95,9 +99,11 @@ class IKOptions:
     max_step: float = 1.0
     stall_iterations: int = 6
     error_damping: float = 0.01
+    solutions: int = 1
 
     def __post_init__(self):
-        for name in ('max_iterations', 'max_restarts', 'seed_rng', 'stall_iterations'):
+        for name in ('max_iterations', 'max_restarts', 'seed_rng', 'stall_iterations',
+                     'solutions'):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
                 raise InvalidInputError(
@@ -108,6 +114,9 @@ class IKOptions:
         if self.stall_iterations < 1:
             raise InvalidInputError(
                 f'IKOptions.stall_iterations must be at least 1, got {self.stall_iterations}')
+        if self.solutions < 1:
+            raise InvalidInputError(
+                f'IKOptions.solutions must be at least 1, got {self.solutions}')
         if self.max_restarts < 0:
             raise InvalidInputError(
                 f'IKOptions.max_restarts must be 0 or more, got {self.max_restarts}')
@@ -402,6 +411,7 @@ class RobotModel:
         else:
             self._reach_origin, self._reach = None, math.inf
         self._eye3 = np.eye(3)
+        self._eye6 = np.eye(6)
 
     def _per_joint(self, value, what):
         arr = np.asarray(value, dtype=float)
@@ -639,32 +649,19 @@ class RobotModel:
             target = self._oMb * target
         return target
 
-    def _step(self, J, err, q, lam, max_step2):
-        """Damped least-squares step, with joints that would leave their limits held.
+    def _held_step(self, J, err, q, lam, max_step2, clamped, gap):
+        """Redo a step that crossed a joint limit, holding the offending joints at it.
 
         Joints whose step would cross a limit are moved exactly to it and taken out of the
         least-squares problem; the others then correct the remaining error (an active-set
         Newton step). Returns the new configuration, inside the limits.
         """
-        lower, upper = self.lower, self.upper
-        A = J.dot(J.T)
-        A.flat[::7] += lam
-        dq = J.T.dot(_spd_solve(A, err))
-        n2 = dq.dot(dq)
-        if n2 > max_step2:
-            dq *= math.sqrt(max_step2 / n2)
-        q_new = pin.integrate(self.model, q, -dq)
-        clamped = np.minimum(np.maximum(q_new, lower), upper)
-        gap = clamped - q_new
-        if gap.dot(gap) == 0.0:
-            return q_new
+        lower, upper, eye = self.lower, self.upper, self._eye6
         held = gap != 0.0
         for _ in range(3):
             dq_held = np.where(held, q - clamped, 0.0)
             Jf = J * ~held
-            A = Jf.dot(Jf.T)
-            A.flat[::7] += lam
-            dq = Jf.T.dot(_spd_solve(A, err - J.dot(dq_held)))
+            dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
@@ -694,7 +691,9 @@ class RobotModel:
         log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
         jacobians, placement, frame_jacobian = (
             pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
-        step, local = self._step, pin.LOCAL
+        local, integrate, held_step = pin.LOCAL, pin.integrate, self._held_step
+        lower, upper, eye = self.lower, self.upper, self._eye6
+        minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
         jacobians(model, data, q)
         dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
@@ -705,7 +704,17 @@ class RobotModel:
         while it < budget and e2 > tol2:
             it += 1
             J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
-            q_new = step(J, err, q, lam_min + k_err * e2, max_step2)
+            # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
+            lam = lam_min + k_err * e2
+            dq = J.T.dot(solve(J.dot(J.T) + lam * eye, err))
+            n2 = dq.dot(dq)
+            if n2 > max_step2:
+                dq *= math.sqrt(max_step2 / n2)
+            q_new = integrate(model, q, -dq)
+            clamped = minimum(maximum(q_new, lower), upper)
+            gap = clamped - q_new
+            if gap.dot(gap) != 0.0:
+                q_new = held_step(J, err, q, lam, max_step2, clamped, gap)
             jacobians(model, data, q_new)
             dM = actInv(placement(model, data, fid))
             err = log6(dM).vector
@@ -746,8 +755,10 @@ class RobotModel:
         The first attempt starts at ``seed`` (clamped into the limits), so a close seed
         converges in a few iterations to the nearby solution. When an attempt stalls, the
         solver restarts from random configurations (seeded by ``options.seed_rng``: the
-        same call gives the same answer). Revolute joints are then moved by whole turns to
-        the copy nearest the seed that is inside the limits.
+        same call gives the same answer); a solution found that way can lie on another
+        branch (elbow, wrist) than the seed: ``options.solutions > 1`` collects several and
+        returns the nearest. Revolute joints are finally moved by whole turns to the copy
+        nearest the seed that is inside the limits (no 2*pi flips).
 
         :param pose: target ``pinocchio.SE3`` (or a 4x4 matrix) of the tip in the base
             frame.
@@ -780,6 +791,7 @@ class RobotModel:
         best_q, best_err = q, math.inf
         rng = None
         restarts = 0
+        found = []
         small = max(opts.tolerance,
                     0.1 * min(opts.position_tolerance, opts.orientation_tolerance))
         for attempt in range(opts.max_restarts + 1):
@@ -796,7 +808,17 @@ class RobotModel:
                 dp, dr = _pose_errors(dM)
                 if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
                     q = self._nearest_branch(q, seed)
-                    return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
+                    if attempt == 0 or opts.solutions <= 1:
+                        return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
+                    # Found from a random restart: maybe on another branch than the
+                    # seed's; collect a few and keep the nearest.
+                    diff = q - seed
+                    found.append((diff.dot(diff), q, err, dp, dr))
+                    if len(found) >= opts.solutions:
+                        break
+        if found:
+            _, q, err, dp, dr = min(found, key=lambda item: item[0])
+            return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
         # No attempt converged: report the best one.
         dp, dr = self._errors(oMdes, best_q)
         if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
