@@ -1,0 +1,724 @@
+"""The pure motion executor: a queue of motions, stop / hold / resume, a setpoint per tick.
+
+The ROS node only feeds it clock ticks and requests; everything about *which setpoint at
+time t* lives here, without rclpy::
+
+    ex = MotionExecutor(robot.home, robot.max_velocity, robot.max_acceleration,
+                        lower=robot.lower, upper=robot.upper)
+    ex.submit(Motion(plan_ptp(ex.planned_end(), goal, vmax, amax), request_id='1'), t)
+    while True:
+        sp = ex.tick(now())          # Setpoint(time, q, qd, qdd, active, request_id)
+        if sp.active:
+            publish(sp)
+        for event in ex.pop_events():
+            report(event)             # 'started', 'finished', 'stopped', 'dropped', ...
+
+Time warp
+---------
+A motion is a joint trajectory ``q(tau)`` (anything with ``duration`` and
+``sample(tau) -> (q, q', q'')``). The executor plays it in its own time ``tau`` that
+advances at the rate ``r = dtau/dt``: 1 normally, so the setpoint is the trajectory itself.
+A stop or hold changes only ``r`` (from its current value to 0, a resume from 0 to 1), so
+the setpoint stays **on the motion's joint path**, and a CP motion on its Cartesian path:
+
+- ``q = q(tau)``, ``qd = q'(tau) r``, ``qdd = q''(tau) r^2 + q'(tau) r'``.
+
+With ``x = r^2`` as a function of ``tau``, a constant ``r'`` over a step makes ``x`` linear
+in ``tau`` (``dx/dtau = 2 r'``), so the acceleration ``q'' x + q' r'`` is linear in ``r'``
+at both ends of a ``tau`` step. The warp is integrated on a fixed ``tau`` grid
+(``warp_step``): at each step ``|r'|`` is the largest value that keeps every joint within
+``margin * max_acceleration`` at both ends of the step (``0.9999 *`` the limit when the
+margin cannot be met, e.g. while the motion itself accelerates or brakes near its limit;
+if that fails too, ``r' = 0`` for the step, and the motion's own deceleration stops it).
+Velocities stay within the limits because ``0 <= r <= 1``; positions stay on the planned
+(checked) path. The warp is computed once, when the stop or resume begins, so
+:meth:`MotionExecutor.preview_stop` and the actual stop agree exactly.
+
+A limitation of any path-preserving stop: while some joint brakes at its own limit (an
+asynchronous PTP whose fast axes are already decelerating), ``r`` cannot drop faster than
+that joint allows, so the other joints keep moving until it is done.
+
+Hold keeps the motion's ``tau`` at standstill; resume continues it, so it reaches the
+original goal on the original path. A stop ends the motion where it comes to rest and drops
+the queue.
+"""
+
+from collections import deque
+import copy
+from dataclasses import dataclass, field, replace as dc_replace
+import math
+
+import numpy as np
+
+from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
+
+#: Event kinds reported by :meth:`MotionExecutor.pop_events`.
+EVENT_KINDS = ('started', 'finished', 'stopped', 'dropped', 'held', 'resumed')
+
+_D_CAP = 1e6   # 1/s^2: "infinite" |r'| when no joint moves along the path
+
+
+@dataclass
+class Motion:
+    """A motion to execute: a joint trajectory and the request it belongs to.
+
+    :param trajectory: an object with ``duration`` (s) and ``sample(t) -> (q, qd, qdd)``
+        (float ``t`` gives ``(n,)`` arrays, an ``(N,)`` array gives ``(N, n)``); it must
+        start at rest where the previous motion ends and end at rest.
+    :param request_id: the request's id, carried by setpoints and events.
+    :param kind: motion type for reports (``'ptp'``, ``'lin'``, ``'circ'``, ...).
+    :param info: free key/values copied into this motion's events.
+    """
+
+    trajectory: object
+    request_id: str = ''
+    kind: str = ''
+    info: dict = field(default_factory=dict)
+
+    @property
+    def duration(self):
+        """Duration of the trajectory, seconds."""
+        return float(self.trajectory.duration)
+
+    @property
+    def start(self):
+        """First position, ``(n,)``."""
+        return np.asarray(self.trajectory.sample(0.0)[0], dtype=float)
+
+    @property
+    def goal(self):
+        """Final position, ``(n,)``."""
+        return np.asarray(self.trajectory.sample(self.duration)[0], dtype=float)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """The commanded state at one tick.
+
+    :param time: the tick's time, seconds.
+    :param q: ``(n,)`` positions.
+    :param qd: ``(n,)`` velocities.
+    :param qdd: ``(n,)`` accelerations.
+    :param active: ``True`` while a motion (or a stop / hold ramp) runs and at the first
+        tick after it came to rest (that setpoint is the exact final position with zero
+        velocity); ``False`` when idle or standing still in a hold: nothing to publish.
+    :param request_id: id of the motion this setpoint belongs to, ``None`` when idle.
+    """
+
+    time: float
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    active: bool
+    request_id: object = None
+
+
+@dataclass(frozen=True)
+class ExecutorEvent:
+    """Something that happened to a motion or to the executor.
+
+    :param kind: one of :data:`EVENT_KINDS`.
+    :param request_id: the motion's request id (for ``'held'`` / ``'resumed'``: the
+        current motion's, ``None`` when idle).
+    :param time: when it happened, seconds (a motion's start or end time, not the time of
+        the tick that noticed it).
+    :param info: details: ``kind`` (motion type), ``duration``, ``position``,
+        ``progress`` (fraction of the motion's own time done), ``reason``, ...
+    """
+
+    kind: str
+    request_id: object
+    time: float
+    info: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Warp:
+    """A precomputed time warp on a motion: ``tau(t)`` and ``r(t)``, ``t`` from the start.
+
+    Between knots ``r' = rdot[k]`` is constant: ``r = r_k + r' s``,
+    ``tau = tau_k + r_k s + r' s^2 / 2``.
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    r: np.ndarray
+    rdot: np.ndarray
+    reached_end: bool     # the motion's own end was reached before r hit its target
+
+    @property
+    def length(self):
+        return float(self.t[-1])
+
+    def at(self, s):
+        """``(tau, r, rdot)`` at ``s`` seconds after the warp began (clamped)."""
+        if s >= self.t[-1]:
+            return float(self.tau[-1]), float(self.r[-1]), 0.0
+        k = max(int(np.searchsorted(self.t, s, side='right')) - 1, 0)
+        ds = s - self.t[k]
+        rd = self.rdot[k]
+        return (float(self.tau[k] + self.r[k] * ds + 0.5 * rd * ds * ds),
+                float(self.r[k] + rd * ds), float(rd))
+
+
+@dataclass(frozen=True)
+class _Play:
+    """How the current motion is being played (immutable: replaced on every change).
+
+    ``mode``: ``'run'`` (``tau = tau0 + t - t0``), ``'warp'`` (``warp`` from ``t0``; then
+    ``after``: ``'run'`` resumed, ``'still'`` held, ``'end'`` stopped) or ``'still'``
+    (held at ``tau0``).
+    """
+
+    motion: Motion
+    mode: str
+    t0: float
+    tau0: float = 0.0
+    warp: _Warp = None
+    after: str = ''
+    stop_requested: float = math.nan
+
+    def end_time(self):
+        """Time of this play's next transition (``inf`` when standing still)."""
+        if self.mode == 'run':
+            return self.t0 + self.motion.duration - self.tau0
+        if self.mode == 'warp':
+            return self.t0 + self.warp.length
+        return math.inf
+
+    def state(self, t):
+        """``(tau, r, rdot)`` at time ``t``."""
+        if self.mode == 'run':
+            return min(self.tau0 + max(t - self.t0, 0.0), self.motion.duration), 1.0, 0.0
+        if self.mode == 'warp':
+            return self.warp.at(max(t - self.t0, 0.0))
+        return self.tau0, 0.0, 0.0
+
+    @property
+    def decelerating(self):
+        return self.mode == 'warp' and self.after in ('still', 'end')
+
+
+def _interval(c, e, limit):
+    """Bounds on ``d`` from ``|c + e d| <= limit`` for every joint (``d`` a scalar)."""
+    lower, upper = -math.inf, math.inf
+    pos, neg, zero = e > 0.0, e < 0.0, e == 0.0
+    if np.any(np.abs(c[zero]) > limit[zero]):
+        return math.inf, -math.inf
+    if pos.any():
+        lower = max(lower, float(np.max((-limit[pos] - c[pos]) / e[pos])))
+        upper = min(upper, float(np.min((limit[pos] - c[pos]) / e[pos])))
+    if neg.any():
+        lower = max(lower, float(np.max((limit[neg] - c[neg]) / e[neg])))
+        upper = min(upper, float(np.min((-limit[neg] - c[neg]) / e[neg])))
+    return lower, upper
+
+
+def _largest_rate(constraints, limits):
+    """Largest ``d >= 0`` meeting every ``|c + e d| <= limit``; try each limit in turn."""
+    for limit in limits:
+        lower, upper = -math.inf, math.inf
+        for c, e in constraints:
+            lo, up = _interval(c, e, limit)
+            lower, upper = max(lower, lo), min(upper, up)
+        if upper >= max(lower, 0.0):
+            return min(upper, _D_CAP)
+    return 0.0
+
+
+def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, margin=0.98,
+                 warp_step=5e-4):
+    """Integrate a stop (``r -> 0``) or resume (``r -> 1``) warp on a trajectory.
+
+    :param trajectory: the motion (``duration``, ``sample``).
+    :param tau_begin: the motion's own time where the warp begins, seconds.
+    :param r_begin: the rate there, in ``[0, 1]``.
+    :param accelerate: ``True`` for a resume (``r`` to 1), ``False`` for a stop (to 0).
+    :param max_acceleration: ``(n,)`` joint acceleration limits, rad/s^2.
+    :param margin: fraction of the limit aimed at (for the discretisation).
+    :param warp_step: step of the ``tau`` grid, seconds.
+    :returns: a ``_Warp`` with times from 0.
+    """
+    duration = float(trajectory.duration)
+    amax = np.asarray(max_acceleration, dtype=float)
+    # The margin first; then just below the limit (the ends of a step at the limit could
+    # let a curved q''(tau) exceed it in between); else r' = 0 (the motion's own values).
+    limits = (margin * amax, max(margin, 1.0 - 1e-4) * amax)
+    sigma = 1.0 if accelerate else -1.0
+    target = 1.0 if accelerate else 0.0
+    tau, r = float(tau_begin), float(np.clip(r_begin, 0.0, 1.0))
+    x = r * r
+    ts, taus, rs, rdots = [0.0], [tau], [r], []
+    t = 0.0
+    reached_end = False
+    chunk_taus = np.empty(0)
+    chunk_qd = chunk_qdd = None
+    k_chunk = 0
+
+    def derivatives(index):
+        nonlocal chunk_taus, chunk_qd, chunk_qdd, k_chunk
+        if index >= k_chunk + chunk_taus.size - 1 or index < k_chunk:
+            k_chunk = index
+            chunk_taus = np.minimum(tau_begin + warp_step * np.arange(index, index + 257),
+                                    duration)
+            _, chunk_qd, chunk_qdd = trajectory.sample(chunk_taus)
+            chunk_qd = np.atleast_2d(chunk_qd)
+            chunk_qdd = np.atleast_2d(chunk_qdd)
+        j = index - k_chunk
+        return chunk_qd[j], chunk_qdd[j], chunk_qd[j + 1], chunk_qdd[j + 1], chunk_taus[j + 1]
+
+    index = 0
+    while abs(x - target) > 0.0:
+        if tau >= duration:
+            reached_end = True
+            break
+        qd_a, qdd_a, qd_b, qdd_b, tau_b = derivatives(index)
+        h = tau_b - tau
+        if h <= 0.0:
+            reached_end = True
+            break
+        constraints = [(qdd_a * x, sigma * qd_a),
+                       (qdd_b * x, sigma * (2.0 * qdd_b * h + qd_b))]
+        d = _largest_rate(constraints, limits)
+        x_next = x + 2.0 * sigma * d * h
+        if (x_next <= 0.0) if not accelerate else (x_next >= 1.0):
+            # r reaches its target inside this step: check the end of the ramp (x = target).
+            end = [(qdd_a * x, sigma * qd_a),
+                   (qdd_b * target, sigma * qd_b), (qdd_a * target, sigma * qd_a)]
+            d = min(d, _largest_rate(end, limits))
+            x_next = x + 2.0 * sigma * d * h
+        if d > 0.0 and ((x_next <= 0.0) if not accelerate else (x_next >= 1.0)):
+            h_part = (target - x) / (2.0 * sigma * d)
+            dt = 2.0 * h_part / (r + target) if r + target > 0.0 else 0.0
+            t += dt
+            ts.append(t)
+            taus.append(tau + h_part)
+            rs.append(target)
+            rdots.append(sigma * d)
+            x = target
+            break
+        r_next = math.sqrt(max(x_next, 0.0))
+        if r + r_next <= 0.0:
+            # At rest with no admissible ramp: cannot happen with a feasible trajectory.
+            raise InvalidInputError(
+                f'cannot resume the motion at t={tau:.6g} s of its own time: no rate '
+                'ramp keeps the joints within their acceleration limits')
+        dt = 2.0 * h / (r + r_next)
+        t += dt
+        tau, r, x = tau_b, r_next, x_next
+        ts.append(t)
+        taus.append(tau)
+        rs.append(r)
+        rdots.append(sigma * d)
+        index += 1
+    if not rdots:
+        rdots.append(0.0)
+    return _Warp(np.array(ts), np.array(taus), np.array(rs), np.array(rdots), reached_end)
+
+
+class MotionExecutor:
+    """Queue of motions played one after the other, with stop, hold and resume.
+
+    :param initial_q: ``(n,)`` position at standstill.
+    :param max_velocity: ``(n,)`` rad/s (for checking submitted motions).
+    :param max_acceleration: ``(n,)`` rad/s^2 (for checks and the stop / resume ramps).
+    :param lower: ``(n,)`` lower position limits or ``None``.
+    :param upper: ``(n,)`` upper position limits or ``None``.
+    :param joint_names: names used in error messages (default ``joint 0`` ...).
+    :param start_tolerance: largest accepted gap (rad) between a motion's start and the end
+        of what is planned, and largest start / end velocity (rad/s).
+    :param margin: fraction of the acceleration limit the stop / resume ramps aim at.
+    :param warp_step: step of the ramps' integration grid in the motion's own time, s.
+    :raises InvalidInputError: bad shapes, NaN, non-positive limits.
+    :raises JointLimitError: ``initial_q`` outside the position limits.
+    """
+
+    def __init__(self, initial_q, max_velocity, max_acceleration, *, lower=None, upper=None,
+                 joint_names=None, start_tolerance=1e-6, margin=0.98, warp_step=5e-4):
+        q = np.asarray(initial_q, dtype=float).reshape(-1)
+        n = q.size
+        self._names = list(joint_names) if joint_names is not None else \
+            [f'joint {i}' for i in range(n)]
+
+        def vector(name, value, positive):
+            v = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() \
+                if np.ndim(value) == 0 else np.asarray(value, dtype=float).reshape(-1)
+            if v.size != n:
+                raise InvalidInputError(f'{name} has {v.size} values for {n} joints')
+            if not np.all(np.isfinite(v)):
+                raise InvalidInputError(f'{name} contains NaN or Inf: {v.tolist()}')
+            if positive and np.any(v <= 0.0):
+                i = int(np.flatnonzero(v <= 0.0)[0])
+                raise InvalidInputError(f'{name} of {self._names[i]} is {v[i]}; it must '
+                                        'be positive')
+            return v
+
+        if len(self._names) != n:
+            raise InvalidInputError(f'{len(self._names)} joint names for {n} joints')
+        self.initial_q = vector('initial_q', q, False)
+        self.max_velocity = vector('max_velocity', max_velocity, True)
+        self.max_acceleration = vector('max_acceleration', max_acceleration, True)
+        self.lower = None if lower is None else vector('lower', lower, False)
+        self.upper = None if upper is None else vector('upper', upper, False)
+        self.start_tolerance = float(start_tolerance)
+        self.margin = float(margin)
+        self.warp_step = float(warp_step)
+        if not 0.0 < self.margin <= 1.0:
+            raise InvalidInputError(f'margin is {margin}; it must be in (0, 1]')
+        if not self.warp_step > 0.0:
+            raise InvalidInputError(f'warp_step is {warp_step}; it must be positive')
+        self._check_positions(self.initial_q[None, :], np.zeros(1), 'initial position')
+        self._q = self.initial_q.copy()     # where the arm rests when idle
+        self._time = -math.inf              # latest time the state was advanced to
+        self._play = None
+        self._queue = deque()
+        self._held = False
+        self._final = None                  # (q, request_id) of the last motion's end
+        self._events = []
+        self._warp_cache = {}
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def n_joints(self):
+        """Number of joints."""
+        return self._q.size
+
+    @property
+    def is_held(self):
+        """``True`` between :meth:`hold` and :meth:`resume`."""
+        return self._held
+
+    @property
+    def is_idle(self):
+        """``True`` when no motion runs or waits (a held, unfinished motion is not idle)."""
+        return self._play is None and not self._queue
+
+    @property
+    def current_request_id(self):
+        """Request id of the motion being played (also while held), or ``None``."""
+        return self._play.motion.request_id if self._play is not None else None
+
+    @property
+    def queue_length(self):
+        """Number of motions waiting behind the current one."""
+        return len(self._queue)
+
+    @property
+    def time(self):
+        """Latest time the executor was advanced to (by a tick or a request), seconds."""
+        return self._time
+
+    # ------------------------------------------------------------------ checks
+
+    def _check_positions(self, q, times, what):
+        for bound, name, bad in ((self.lower, 'lower', lambda a, b: a < b - 1e-6),
+                                 (self.upper, 'upper', lambda a, b: a > b + 1e-6)):
+            if bound is None:
+                continue
+            mask = bad(q, bound[None, :])
+            if mask.any():
+                k, i = (int(v[0]) for v in np.nonzero(mask))
+                extreme = np.min(q[:, i]) if name == 'lower' else np.max(q[:, i])
+                raise JointLimitError(
+                    f'{what}: {self._names[i]} would reach {extreme:.6g} rad, beyond its '
+                    f'{name} limit {bound[i]:.6g} rad (from t={times[k]:.4g} s on)')
+
+    def _check_motion(self, motion, start_q):
+        duration = motion.duration
+        if not math.isfinite(duration) or duration < 0.0:
+            raise InvalidInputError(f'motion {motion.request_id!r} has duration {duration}; '
+                                    'it must be finite and >= 0')
+        q0, qd0, _ = (np.asarray(a, dtype=float) for a in motion.trajectory.sample(0.0))
+        if q0.shape != (self.n_joints,):
+            raise InvalidInputError(f'motion {motion.request_id!r} has {q0.size} joints, the '
+                                    f'executor {self.n_joints}')
+        gap = q0 - start_q
+        tol = self.start_tolerance
+        if not np.all(np.abs(gap) <= tol):
+            i = int(np.argmax(np.abs(gap)))
+            raise InvalidInputError(
+                f'motion {motion.request_id!r} starts {abs(gap[i]):.3g} rad away from where '
+                f'the previous one ends ({self._names[i]}: {q0[i]:.6g} instead of '
+                f'{start_q[i]:.6g} rad); plan it from planned_end() / preview_stop()')
+        times = getattr(motion.trajectory, 'times', None)
+        if times is not None and np.size(times) >= 1:
+            times = np.asarray(times, dtype=float) - float(np.asarray(times)[0])
+        else:
+            times = np.linspace(0.0, duration, max(int(duration / 2e-3), 1) + 1)
+        q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float))
+                      for a in motion.trajectory.sample(times))
+        for name, values in (('position', q), ('velocity', qd), ('acceleration', qdd)):
+            if not np.all(np.isfinite(values)):
+                k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
+                raise InvalidInputError(f'motion {motion.request_id!r} has a non-finite '
+                                        f'{name} at t={times[k]:.4g} s')
+        for v, limit, name, unit in ((qd, self.max_velocity, 'velocity', 'rad/s'),
+                                     (qdd, self.max_acceleration, 'acceleration', 'rad/s^2')):
+            mask = np.abs(v) > limit * (1.0 + 1e-3) + 1e-9
+            if mask.any():
+                k, i = (int(a[0]) for a in np.nonzero(mask))
+                peak = v[np.argmax(np.abs(v[:, i])), i]
+                raise JointLimitError(
+                    f'motion {motion.request_id!r}: {self._names[i]} {name} reaches '
+                    f'{peak:.6g} {unit}, beyond its limit {limit[i]:.6g} {unit} (from '
+                    f't={times[k]:.4g} s on); plan it within the limits')
+        self._check_positions(q, times, f'motion {motion.request_id!r}')
+        for at, vel in (('start', qd0), ('end', qd[-1])):
+            if np.any(np.abs(vel) > tol):
+                i = int(np.argmax(np.abs(vel)))
+                raise InvalidInputError(
+                    f'motion {motion.request_id!r} does not {at} at rest: {self._names[i]} '
+                    f'moves at {vel[i]:.3g} rad/s there')
+
+    # ------------------------------------------------------------------ internals
+
+    def _emit(self, kind, motion, time, **info):
+        details = {}
+        if motion is not None:
+            details.update(motion.info)
+            details['kind'] = motion.kind
+        details.update(info)
+        self._events.append(ExecutorEvent(kind, motion.request_id if motion is not None
+                                          else None, float(time), details))
+
+    def _start(self, motion, t):
+        self._play = _Play(motion, 'run', t, 0.0)
+        self._final = None
+        self._emit('started', motion, t, duration=motion.duration)
+
+    def _end(self, motion, t, tau, kind, **info):
+        q = np.asarray(motion.trajectory.sample(tau)[0], dtype=float)
+        self._play = None
+        self._q = q
+        self._final = (q, motion.request_id)
+        progress = tau / motion.duration if motion.duration > 0.0 else 1.0
+        self._emit(kind, motion, t, position=q, progress=min(progress, 1.0), **info)
+
+    def _advance(self, t):
+        """Move the state to time ``t``, handling every transition on the way."""
+        t = max(t, self._time)
+        self._time = t
+        while True:
+            play = self._play
+            if play is None:
+                if self._queue and not self._held:
+                    self._start(self._queue.popleft(), t)
+                    continue
+                return
+            end = play.end_time()
+            if end > t:
+                return
+            motion = play.motion
+            if play.mode == 'run':
+                self._end(motion, end, motion.duration, 'finished')
+            elif play.warp.reached_end:
+                self._end(motion, end, motion.duration, 'finished')
+            elif play.after == 'run':
+                self._play = _Play(motion, 'run', end, float(play.warp.tau[-1]))
+            elif play.after == 'still':
+                self._play = _Play(motion, 'still', end, float(play.warp.tau[-1]))
+                self._final = (np.asarray(motion.trajectory.sample(self._play.tau0)[0]),
+                               motion.request_id)
+            else:
+                self._end(motion, end, float(play.warp.tau[-1]), 'stopped',
+                          requested_time=play.stop_requested)
+            if self._play is None:
+                # A motion ended at `end`: the next one starts exactly there.
+                if self._queue and not self._held:
+                    self._start(self._queue.popleft(), end)
+                    continue
+                return
+
+    def _warp(self, motion, tau, r, accelerate):
+        # preview_stop() and replace() at the same time compute the same ramp: reuse it.
+        # The cache holds the trajectory itself, so its id cannot be reused meanwhile.
+        key = (id(motion.trajectory), tau, r, accelerate)
+        cached = self._warp_cache.get(key)
+        if cached is not None and cached[0] is motion.trajectory:
+            return cached[1]
+        warp = compute_warp(motion.trajectory, tau, r, accelerate, self.max_acceleration,
+                            self.margin, self.warp_step)
+        if len(self._warp_cache) >= 8:
+            self._warp_cache.clear()
+        self._warp_cache[key] = (motion.trajectory, warp)
+        return warp
+
+    def _begin_ramp(self, t, accelerate, after, stop_requested=math.nan):
+        play = self._play
+        tau, r, _ = play.state(t)
+        warp = self._warp(play.motion, tau, r, accelerate)
+        self._play = _Play(play.motion, 'warp', t, tau, warp, after, stop_requested)
+        self._advance(t)   # a zero-length ramp ends at once
+
+    def _drop_queue(self, t, reason):
+        while self._queue:
+            self._emit('dropped', self._queue.popleft(), t, reason=reason)
+
+    def _stop(self, t, reason):
+        self._drop_queue(t, reason)
+        play = self._play
+        if play is None:
+            return
+        if play.mode == 'still':
+            self._end(play.motion, t, play.tau0, 'stopped', requested_time=t)
+        elif play.decelerating:
+            if play.after != 'end':
+                self._play = dc_replace(play, after='end', stop_requested=t)
+        else:
+            self._begin_ramp(t, False, 'end', stop_requested=t)
+
+    def _clone(self):
+        clone = copy.copy(self)
+        clone._queue = deque(self._queue)
+        clone._events = list(self._events)
+        return clone
+
+    def _adopt(self, other):
+        self.__dict__.update(other.__dict__)
+
+    # ------------------------------------------------------------------ public API
+
+    def planned_end(self):
+        """Where the next submitted motion must start: the end of what is planned.
+
+        :returns: ``(n,)`` positions (the last queued motion's goal, the current motion's
+            goal, the position a stop in progress ends at, or the resting position).
+        """
+        if self._queue:
+            return self._queue[-1].goal
+        play = self._play
+        if play is None:
+            return self._q.copy()
+        if play.mode == 'warp' and play.after == 'end':
+            return np.asarray(play.motion.trajectory.sample(float(play.warp.tau[-1]))[0],
+                              dtype=float)
+        return play.motion.goal
+
+    def submit(self, motion, t_now):
+        """Queue a motion; it starts at ``t_now`` when idle, else after the queue.
+
+        :param motion: a :class:`Motion` starting at rest at :meth:`planned_end`.
+        :param t_now: current time, seconds.
+        :raises InvalidInputError: the motion does not start at rest at
+            :meth:`planned_end` (the message gives the gap), has NaN, or wrong size.
+        :raises JointLimitError: a sample outside the position, velocity or acceleration
+            limits.
+        """
+        self._advance(t_now)
+        self._check_motion(motion, self.planned_end())
+        self._queue.append(motion)
+        self._advance(self._time)
+
+    def preview_stop(self, t_begin):
+        """Where a controlled stop begun at ``t_begin`` would come to rest.
+
+        :param t_begin: time the stop would begin, seconds (clamped to :attr:`time`).
+        :returns: ``(n,)`` positions; exactly where :meth:`replace` / :meth:`stop` at the
+            same time ends.
+        """
+        clone = self._clone()
+        clone._advance(t_begin)
+        clone._stop(clone._time, 'replace')
+        return clone.planned_end()
+
+    def replace(self, motion, t_begin):
+        """Stop under control from ``t_begin``, drop the queue, then run ``motion``.
+
+        :param motion: a :class:`Motion` starting at rest at ``preview_stop(t_begin)``.
+        :param t_begin: time the stop begins, seconds, not before the last tick.
+        :raises InvalidInputError: ``t_begin`` before the last tick, or ``motion`` does
+            not start at the stop position; nothing changes then.
+        :raises JointLimitError: ``motion`` outside the limits; nothing changes then.
+        """
+        if t_begin < self._time:
+            raise InvalidInputError(
+                f'replace at t={t_begin:.6f} s is before the last tick at '
+                f't={self._time:.6f} s; give the current time')
+        clone = self._clone()
+        clone._advance(t_begin)
+        clone._stop(t_begin, 'replace')
+        clone._check_motion(motion, clone.planned_end())
+        clone._queue.append(motion)
+        clone._advance(t_begin)
+        self._adopt(clone)
+
+    def stop(self, t_now):
+        """Stop under control along the current path; drop the queued motions.
+
+        The current motion is reported ``'stopped'`` when it is at rest (``'finished'``
+        if it reaches its goal while braking). The hold state is not changed.
+
+        :param t_now: current time, seconds.
+        """
+        self._advance(t_now)
+        self._stop(self._time, 'stop')
+
+    def hold(self, t_now):
+        """Decelerate along the current path and wait there; queued motions wait too.
+
+        :param t_now: current time, seconds.
+        """
+        self._advance(t_now)
+        if self._held:
+            return
+        self._held = True
+        play = self._play
+        motion = play.motion if play is not None else None
+        self._emit('held', motion, self._time)
+        if play is not None and play.mode in ('run', 'warp') and not play.decelerating:
+            self._begin_ramp(self._time, False, 'still')
+
+    def resume(self, t_now):
+        """Continue after :meth:`hold`: ramp the held motion back to full speed.
+
+        A stop in progress is not undone. Does nothing when not held.
+
+        :param t_now: current time, seconds.
+        """
+        self._advance(t_now)
+        if not self._held:
+            return
+        self._held = False
+        play = self._play
+        motion = play.motion if play is not None else None
+        self._emit('resumed', motion, self._time)
+        if play is None:
+            self._advance(self._time)
+        elif play.mode == 'still' or (play.mode == 'warp' and play.after == 'still'):
+            self._begin_ramp(self._time, True, 'run')
+
+    def tick(self, t_now):
+        """Advance to ``t_now`` and return the setpoint there.
+
+        :param t_now: current time, seconds (earlier than the last call: treated as the
+            last call's time).
+        :returns: a :class:`Setpoint`.
+        """
+        self._advance(t_now)
+        t = self._time
+        play = self._play
+        if play is None or play.mode == 'still':
+            if self._final is not None:
+                q, rid = self._final
+                self._final = None
+                return Setpoint(t, q.copy(), np.zeros(self.n_joints),
+                                np.zeros(self.n_joints), True, rid)
+            if play is None:
+                return Setpoint(t, self._q.copy(), np.zeros(self.n_joints),
+                                np.zeros(self.n_joints), False, None)
+        tau, r, rdot = play.state(t)
+        q, qd, qdd = (np.asarray(a, dtype=float) for a in play.motion.trajectory.sample(tau))
+        if play.mode == 'still':
+            return Setpoint(t, q, np.zeros(self.n_joints), np.zeros(self.n_joints), False,
+                            play.motion.request_id)
+        return Setpoint(t, q, qd * r, qdd * (r * r) + qd * rdot, True,
+                        play.motion.request_id)
+
+    def pop_events(self):
+        """Return the events since the last call (oldest first) and forget them.
+
+        :returns: ``list[ExecutorEvent]``.
+        """
+        events, self._events = self._events, []
+        return events

@@ -1,0 +1,452 @@
+"""The pure motion executor: queue, stop / hold / resume along the path, setpoints."""
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+
+from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
+from cp_ptp_planner.core.executor import compute_warp, Motion, MotionExecutor
+from cp_ptp_planner.core.ptp import plan_ptp
+from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+
+VMAX = np.array([3.15, 3.15, 3.15, 3.2, 3.2, 3.2])
+AMAX = np.array([8.0, 8.0, 8.0, 12.0, 12.0, 12.0])
+LOWER = np.full(6, -2 * np.pi)
+UPPER = np.full(6, 2 * np.pi)
+RATE = 500.0
+
+
+def _executor(q0, **kwargs):
+    return MotionExecutor(q0, VMAX, AMAX, lower=LOWER, upper=UPPER, **kwargs)
+
+
+def _run(ex, t0, t_end, rate=RATE, actions=()):
+    """Tick from t0 to t_end; ``actions`` = [(time, callable(t))] run before that tick."""
+    actions = sorted(actions, key=lambda a: a[0])
+    setpoints = []
+    for t in t0 + np.arange(int(round((t_end - t0) * rate)) + 1) / rate:
+        while actions and actions[0][0] <= t:
+            actions.pop(0)[1](t)
+        setpoints.append(ex.tick(t))
+    return setpoints
+
+
+def _stack(setpoints, active_only=True):
+    sps = [s for s in setpoints if s.active or not active_only]
+    return (np.array([s.time for s in sps]), np.array([s.q for s in sps]),
+            np.array([s.qd for s in sps]), np.array([s.qdd for s in sps]))
+
+
+def _assert_within_limits(setpoints):
+    _, q, qd, qdd = _stack(setpoints, active_only=False)
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+    assert np.all(q >= LOWER) and np.all(q <= UPPER)
+    assert np.all(np.abs(qd) <= VMAX * (1 + 1e-9)), np.max(np.abs(qd) / VMAX)
+    assert np.all(np.abs(qdd) <= AMAX * (1 + 1e-9)), np.max(np.abs(qdd) / AMAX)
+
+
+# A curved joint path q = f(s) (CP-like: the motion must stay on it), f_0(s) = s.
+def _f(s):
+    s = np.asarray(s, dtype=float)
+    return np.stack([s, 0.5 * np.sin(2 * s), 0.3 * s ** 2, 0.2 * np.cos(3 * s) - 0.2,
+                     -0.4 * s, 0.1 * s ** 3], axis=-1)
+
+
+def _df(s):
+    return np.stack([np.ones_like(s), np.cos(2 * s), 0.6 * s, -0.6 * np.sin(3 * s),
+                     np.full_like(s, -0.4), 0.3 * s ** 2], axis=-1)
+
+
+def _ddf(s):
+    return np.stack([np.zeros_like(s), -2 * np.sin(2 * s), np.full_like(s, 0.6),
+                     -1.8 * np.cos(3 * s), np.zeros_like(s), 0.6 * s], axis=-1)
+
+
+def _cp_like(s_end=1.2, duration=2.0, step=0.004, q_offset=None):
+    """A sampled CP-like motion along f with a minimum-jerk timing, within the limits."""
+    t = np.linspace(0.0, duration, int(round(duration / step)) + 1)
+    u = t / duration
+    s = s_end * (10 * u ** 3 - 15 * u ** 4 + 6 * u ** 5)
+    sd = s_end * (30 * u ** 2 - 60 * u ** 3 + 30 * u ** 4) / duration
+    sdd = s_end * (60 * u - 180 * u ** 2 + 120 * u ** 3) / duration ** 2
+    q = _f(s) + (0.0 if q_offset is None else q_offset)
+    qd = _df(s) * sd[:, None]
+    qdd = _ddf(s) * sd[:, None] ** 2 + _df(s) * sdd[:, None]
+    return SampledJointTrajectory(t, q, qd, qdd)
+
+
+def _distance_from_f(q):
+    """Largest deviation of positions ``q`` (N, 6) from the path f (f_0(s) = s)."""
+    return float(np.max(np.abs(q - _f(q[:, 0]))))
+
+
+def _kinds(events):
+    return [e.kind for e in events]
+
+
+# ---------------------------------------------------------------------------- playback
+
+def test_plays_a_ptp_exactly_and_ends_with_the_exact_goal():
+    q0, q1 = np.zeros(6), np.array([1.0, -0.5, 0.3, 2.0, 0.0, -1.0])
+    traj = plan_ptp(q0, q1, VMAX, AMAX, profile='sine', sync='sync')
+    ex = _executor(q0)
+    ex.submit(Motion(traj, '7', 'ptp', {'sync': 'sync'}), 10.0)
+    assert ex.current_request_id == '7' and not ex.is_idle
+    sps = _run(ex, 10.0, 10.0 + traj.duration + 0.1)
+    t, q, qd, qdd = _stack(sps)
+    inside = t < 10.0 + traj.duration
+    ref = traj.sample(t[inside] - 10.0)
+    assert np.allclose(q[inside], ref[0], atol=1e-12)
+    assert np.allclose(qd[inside], ref[1], atol=1e-12)
+    assert np.allclose(qdd[inside], ref[2], atol=1e-12)
+    final = [s for s in sps if s.active][-1]
+    assert np.array_equal(final.q, traj.sample(traj.duration)[0])
+    assert np.array_equal(final.q, q1) or np.allclose(final.q, q1, atol=1e-12)
+    assert not final.qd.any() and not final.qdd.any() and final.request_id == '7'
+    assert not sps[-1].active and sps[-1].request_id is None
+    events = ex.pop_events()
+    assert _kinds(events) == ['started', 'finished']
+    assert events[0].time == 10.0 and events[0].info['sync'] == 'sync'
+    assert events[1].time == pytest.approx(10.0 + traj.duration, abs=1e-12)
+    assert events[0].info['kind'] == 'ptp'
+    assert ex.is_idle and ex.pop_events() == []
+    assert np.allclose(ex.planned_end(), q1, atol=1e-12)
+
+
+def test_queue_starts_each_motion_exactly_where_and_when_the_previous_ends():
+    q0 = np.zeros(6)
+    a = plan_ptp(q0, np.full(6, 0.5), VMAX, AMAX)
+    ex = _executor(q0)
+    ex.submit(Motion(a, 'a'), 0.0)
+    b = plan_ptp(ex.planned_end(), np.full(6, -0.5), VMAX, AMAX, sync='full')
+    ex.submit(Motion(b, 'b'), 0.1)
+    assert ex.queue_length == 1
+    assert np.allclose(ex.planned_end(), -0.5)
+    sps = _run(ex, 0.0, a.duration + b.duration + 0.05)
+    events = ex.pop_events()
+    assert [(e.kind, e.request_id) for e in events] == [
+        ('started', 'a'), ('finished', 'a'), ('started', 'b'), ('finished', 'b')]
+    assert events[1].time == events[2].time == pytest.approx(a.duration)
+    assert events[3].time == pytest.approx(a.duration + b.duration)
+    t, q, _, _ = _stack(sps)
+    in_b = (t > a.duration) & (t < a.duration + b.duration)
+    assert np.allclose(q[in_b], b.sample(t[in_b] - a.duration)[0], atol=1e-12)
+    assert {s.request_id for s in sps if s.active} == {'a', 'b'}
+    _assert_within_limits(sps)
+
+
+def test_submit_rejects_a_motion_that_does_not_start_at_the_planned_end():
+    ex = _executor(np.zeros(6))
+    wrong = plan_ptp(np.array([0, 0, 0.01, 0, 0, 0]), np.ones(6), VMAX, AMAX)
+    with pytest.raises(InvalidInputError, match=r'starts 0.01 rad away.*joint 2'):
+        ex.submit(Motion(wrong, 'x'), 0.0)
+    assert ex.is_idle and ex.pop_events() == []
+    moving = SampledJointTrajectory([0.0, 1.0], np.zeros((2, 6)), np.full((2, 6), 0.1),
+                                    np.zeros((2, 6)))
+    with pytest.raises(InvalidInputError, match='does not start at rest: joint 0 moves'):
+        ex.submit(Motion(moving, 'y'), 0.0)
+
+
+def test_submit_rejects_motions_beyond_the_limits():
+    names = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+    ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=UPPER, joint_names=names)
+    far = plan_ptp(np.zeros(6), np.array([0, 0, 0, 0, 7.0, 0]), VMAX, AMAX)
+    with pytest.raises(JointLimitError, match=r'j5 would reach 7 rad, beyond its upper limit 6.2'):
+        ex.submit(Motion(far, 'far'), 0.0)
+    fast = plan_ptp(np.zeros(6), np.array([5.0, 0, 0, 0, 0, 0]), VMAX * 2, AMAX)
+    with pytest.raises(JointLimitError, match='j1 velocity reaches 6.3 rad/s, beyond its limit 3'):
+        ex.submit(Motion(fast, 'fast'), 0.0)
+    with pytest.raises(JointLimitError, match='initial position: j2'):
+        MotionExecutor([0, -7, 0, 0, 0, 0], VMAX, AMAX, lower=LOWER, upper=UPPER,
+                       joint_names=names)
+    with pytest.raises(InvalidInputError, match='max_acceleration of j3 is 0'):
+        MotionExecutor(np.zeros(6), VMAX, [1, 1, 0, 1, 1, 1], joint_names=names)
+    assert ex.is_idle
+
+
+def test_zero_duration_motion_finishes_at_once():
+    q0 = np.full(6, 0.2)
+    ex = _executor(q0)
+    ex.tick(3.0)
+    ex.submit(Motion(plan_ptp(q0, q0, VMAX, AMAX), 'z', 'ptp'), 3.5)
+    events = ex.pop_events()
+    assert [(e.kind, e.time) for e in events] == [('started', 3.5), ('finished', 3.5)]
+    assert ex.is_idle
+    sp = ex.tick(3.504)
+    assert sp.active and np.allclose(sp.q, q0) and sp.request_id == 'z'
+    assert not ex.tick(3.508).active
+
+
+def test_idle_setpoints_are_inactive_and_at_rest():
+    q0 = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    ex = _executor(q0)
+    sp = ex.tick(1.0)
+    assert not sp.active and np.array_equal(sp.q, q0) and not sp.qd.any()
+    ex.stop(1.1)
+    ex.resume(1.2)
+    assert ex.pop_events() == [] and ex.is_idle
+
+
+# ---------------------------------------------------------------------------- stop
+
+@settings(max_examples=25, deadline=None)
+@given(start=st.lists(st.floats(-2.0, 2.0), min_size=6, max_size=6),
+       goal=st.lists(st.floats(-2.0, 2.0), min_size=6, max_size=6),
+       profile=st.sampled_from(['trapezoid', 'sine']),
+       sync=st.sampled_from(['async', 'sync', 'full']),
+       when=st.floats(0.0, 1.0))
+def test_stop_of_a_ptp_stays_within_limits_and_ends_where_previewed(start, goal, profile,
+                                                                    sync, when):
+    start, goal = np.array(start), np.array(goal)
+    traj = plan_ptp(start, goal, VMAX, AMAX, profile=profile, sync=sync)
+    ex = _executor(start)
+    ex.submit(Motion(traj, 'p', 'ptp'), 0.0)
+    t_stop = round(when * traj.duration * RATE) / RATE
+    previews = []
+    sps = _run(ex, 0.0, traj.duration + 0.1, actions=[
+        (t_stop, lambda t: previews.append(ex.preview_stop(t))),
+        (t_stop, lambda t: ex.stop(t))])
+    _assert_within_limits(sps)
+    final = [s for s in sps if s.active][-1]
+    assert np.array_equal(final.q, previews[0])
+    assert not final.qd.any()
+    events = ex.pop_events()
+    assert _kinds(events)[0] == 'started' and _kinds(events)[1] in ('stopped', 'finished')
+    assert np.array_equal(events[1].info['position'], final.q)
+    assert events[1].time <= traj.duration + 1e-9
+    if sync == 'full':
+        # Fully synchronous PTP moves on the straight joint-space line: the stop stays on it.
+        _, q, _, _ = _stack(sps)
+        d = goal - start
+        if np.linalg.norm(d) > 1e-9:
+            u = (q - start) @ d / (d @ d)
+            assert np.max(np.abs(q - start - np.outer(u, d))) < 1e-9
+            assert np.all(np.diff(u) >= -1e-12) and np.all(u <= 1 + 1e-12)
+    assert ex.is_idle and np.array_equal(ex.planned_end(), final.q)
+
+
+def test_stop_brakes_with_the_largest_admissible_deceleration():
+    """At cruise (q'' = 0) the ramp is r' = -0.98 min_j(amax_j / |q'_j|): stop time 1/d."""
+    start, goal = np.zeros(6), np.array([6.0, 3.0, -1.5, 0.5, 0.0, 2.0])
+    traj = plan_ptp(start, goal, VMAX, AMAX, sync='full')
+    t_stop = 0.8
+    _, qd, qdd = traj.sample(t_stop)
+    assert not qdd.any()   # cruising
+    d = 0.98 * np.min(AMAX[qd != 0] / np.abs(qd[qd != 0]))
+    ex = _executor(start)
+    ex.submit(Motion(traj, 's'), 0.0)
+    ex.tick(t_stop)
+    ex.stop(t_stop)
+    sps = _run(ex, t_stop, t_stop + 2.0 / d, rate=2000.0)
+    events = ex.pop_events()
+    assert _kinds(events) == ['started', 'stopped']
+    assert events[1].time - t_stop == pytest.approx(1.0 / d, rel=1e-3)
+    assert events[1].info['requested_time'] == t_stop
+    _, _, _, qdd_sp = _stack(sps)
+    assert np.max(np.abs(qdd_sp) / AMAX) == pytest.approx(0.98, abs=1e-3)
+    _assert_within_limits(sps)
+
+
+@settings(max_examples=20, deadline=None)
+@given(when=st.floats(0.0, 1.0), rate=st.sampled_from([250.0, 1000.0]))
+def test_stop_of_a_cp_motion_stays_on_its_path(when, rate):
+    traj = _cp_like()
+    ex = _executor(_f(0.0))
+    ex.submit(Motion(traj, 'cp', 'lin'), 0.0)
+    t_stop = when * traj.duration
+    sps = _run(ex, 0.0, traj.duration + 0.1, rate=rate, actions=[(t_stop, ex.stop)])
+    _assert_within_limits(sps)
+    _, q, _, _ = _stack(sps)
+    assert _distance_from_f(q) < 1e-7
+    assert np.all(np.diff(q[:, 0]) >= -1e-12)          # never goes back along the path
+    assert _kinds(ex.pop_events())[1] in ('stopped', 'finished')
+
+
+def test_stop_drops_the_queue_and_later_motions_start_from_the_stop():
+    q0 = np.zeros(6)
+    a = plan_ptp(q0, np.ones(6), VMAX, AMAX, sync='sync')
+    ex = _executor(q0)
+    ex.submit(Motion(a, 'a'), 0.0)
+    ex.submit(Motion(plan_ptp(np.ones(6), q0, VMAX, AMAX), 'b'), 0.0)
+    ex.tick(0.3)
+    ex.stop(0.3)
+    assert ex.queue_length == 0
+    rest = ex.planned_end()
+    assert np.all(rest > 0.0) and np.all(rest < 1.0)
+    events = ex.pop_events()
+    assert [(e.kind, e.request_id, e.time) for e in events] == [
+        ('started', 'a', 0.0), ('dropped', 'b', 0.3)]
+    c = plan_ptp(rest, q0, VMAX, AMAX)
+    ex.submit(Motion(c, 'c'), 0.31)
+    sps = _run(ex, 0.31, 3.0)
+    events = ex.pop_events()
+    assert [(e.kind, e.request_id) for e in events] == [
+        ('stopped', 'a'), ('started', 'c'), ('finished', 'c')]
+    assert events[1].time == pytest.approx(events[0].time)
+    assert np.allclose([s for s in sps if s.active][-1].q, q0, atol=1e-12)
+    _assert_within_limits(sps)
+
+
+# ---------------------------------------------------------------------------- hold
+
+@settings(max_examples=15, deadline=None)
+@given(when=st.floats(0.0, 1.0), pause=st.floats(0.0, 0.5), early=st.booleans())
+def test_hold_then_resume_reaches_the_goal_on_the_path(when, pause, early):
+    traj = _cp_like()
+    ex = _executor(_f(0.0))
+    ex.submit(Motion(traj, 'cp', 'circ'), 0.0)
+    t_hold = when * traj.duration
+    # early: resume while still braking (mid-ramp); else after standing still a while.
+    t_resume = t_hold + (0.05 if early else 0.6 + pause)
+    sps = _run(ex, 0.0, traj.duration + 2.5,
+               actions=[(t_hold, ex.hold), (t_resume, ex.resume)])
+    _assert_within_limits(sps)
+    t, q, _, _ = _stack(sps)
+    assert _distance_from_f(q) < 1e-7
+    assert np.all(np.diff(q[:, 0]) >= -1e-12)
+    final = [s for s in sps if s.active][-1]
+    assert np.allclose(final.q, traj.sample(traj.duration)[0], atol=1e-12)
+    kinds = _kinds(ex.pop_events())
+    assert kinds[0] == 'started' and kinds[-1] == 'finished'
+    assert kinds.count('held') == kinds.count('resumed') == 1
+    assert not ex.is_held and ex.is_idle
+
+
+def test_hold_stands_still_inactive_and_queued_motions_wait():
+    q0 = np.zeros(6)
+    a = plan_ptp(q0, np.ones(6), VMAX, AMAX)
+    ex = _executor(q0)
+    ex.submit(Motion(a, 'a'), 0.0)
+    ex.tick(0.2)
+    ex.hold(0.2)
+    assert ex.is_held
+    sps = _run(ex, 0.2, 2.0)
+    still = [s for s in sps if not s.active]
+    assert len(still) > 500
+    assert all(np.array_equal(s.q, still[0].q) and s.request_id == 'a' for s in still)
+    assert np.all(still[0].q < 1.0)
+    assert not ex.is_idle and ex.current_request_id == 'a'
+    b = plan_ptp(np.ones(6), q0, VMAX, AMAX)
+    ex.submit(Motion(b, 'b'), 2.0)     # queued behind the held motion
+    assert ex.queue_length == 1
+    ex.resume(2.5)
+    sps += _run(ex, 2.5, 2.5 + a.duration + b.duration + 1.0)
+    events = ex.pop_events()
+    assert [(e.kind, e.request_id) for e in events] == [
+        ('started', 'a'), ('held', 'a'), ('resumed', 'a'), ('finished', 'a'),
+        ('started', 'b'), ('finished', 'b')]
+    assert events[1].time == 0.2 and events[2].time == 2.5
+    assert np.allclose([s for s in sps if s.active][-1].q, q0, atol=1e-12)
+    _assert_within_limits(sps)
+
+
+def test_hold_while_idle_delays_a_new_motion_until_resume():
+    q0 = np.zeros(6)
+    ex = _executor(q0)
+    ex.hold(1.0)
+    a = plan_ptp(q0, np.full(6, 0.3), VMAX, AMAX)
+    ex.submit(Motion(a, 'a'), 1.5)
+    assert not ex.tick(2.0).active and ex.current_request_id is None
+    ex.resume(3.0)
+    events = ex.pop_events()
+    assert [(e.kind, e.time) for e in events] == [('held', 1.0), ('resumed', 3.0),
+                                                  ('started', 3.0)]
+
+
+def test_stop_while_held_ends_the_motion_where_it_stands():
+    q0 = np.zeros(6)
+    ex = _executor(q0)
+    ex.submit(Motion(plan_ptp(q0, np.ones(6), VMAX, AMAX), 'a'), 0.0)
+    ex.hold(0.3)
+    _run(ex, 0.3, 1.5)
+    standing = ex.tick(1.5).q
+    ex.stop(1.6)
+    events = ex.pop_events()
+    assert [(e.kind, e.time) for e in events][-1] == ('stopped', 1.6)
+    assert np.array_equal(ex.planned_end(), standing)
+    assert ex.is_idle and ex.is_held     # stop does not change the hold state
+
+
+# ---------------------------------------------------------------------------- replace
+
+def test_replace_stops_then_runs_the_new_motion_from_the_preview():
+    q0 = np.zeros(6)
+    a = plan_ptp(q0, np.full(6, 1.5), VMAX, AMAX, sync='sync')
+    ex = _executor(q0)
+    ex.submit(Motion(a, 'a', 'ptp'), 0.0)
+    ex.submit(Motion(plan_ptp(np.full(6, 1.5), q0, VMAX, AMAX), 'queued'), 0.0)
+    sps = _run(ex, 0.0, 0.4)
+    t_begin = 0.402
+    rest = ex.preview_stop(t_begin)
+    assert np.all(rest > sps[-1].q) and np.all(rest < 1.5)
+    goal = np.array([0.2, -0.3, 0.4, 0.0, 0.1, 0.0])
+    b = plan_ptp(rest, goal, VMAX, AMAX)
+    bad = plan_ptp(rest + 0.01, goal, VMAX, AMAX)
+    with pytest.raises(InvalidInputError, match='starts 0.01 rad away'):
+        ex.replace(Motion(bad, 'bad'), t_begin)
+    assert ex.queue_length == 1 and ex.current_request_id == 'a'   # nothing changed
+    with pytest.raises(InvalidInputError, match='before the last tick'):
+        ex.replace(Motion(b, 'b'), 0.3)
+    ex.replace(Motion(b, 'b', 'ptp'), t_begin)
+    sps += _run(ex, t_begin, 5.0)
+    events = ex.pop_events()
+    assert [(e.kind, e.request_id) for e in events] == [
+        ('started', 'a'), ('dropped', 'queued'), ('stopped', 'a'), ('started', 'b'),
+        ('finished', 'b')]
+    assert events[1].time == t_begin and events[1].info['reason'] == 'replace'
+    assert np.array_equal(events[2].info['position'], rest)
+    assert events[3].time == events[2].time
+    assert np.allclose([s for s in sps if s.active][-1].q, goal, atol=1e-12)
+    _assert_within_limits(sps)
+
+
+def test_replace_when_idle_starts_at_once():
+    q0 = np.full(6, 0.1)
+    ex = _executor(q0)
+    ex.tick(1.0)
+    assert np.array_equal(ex.preview_stop(1.0), q0)
+    ex.replace(Motion(plan_ptp(q0, np.zeros(6), VMAX, AMAX), 'r'), 1.0)
+    assert [(e.kind, e.time) for e in ex.pop_events()] == [('started', 1.0)]
+
+
+def test_preview_stop_does_not_change_the_executor():
+    traj = _cp_like()
+    ex = _executor(_f(0.0))
+    ex.submit(Motion(traj, 'cp'), 0.0)
+    ex.tick(0.5)
+    ex.pop_events()
+    first = ex.preview_stop(0.6)
+    assert np.array_equal(first, ex.preview_stop(0.6))
+    assert ex.pop_events() == [] and ex.time == 0.5
+    sp = ex.tick(0.7)
+    assert np.allclose(sp.q, traj.sample(0.7)[0], atol=1e-12)
+    assert not np.allclose(first, ex.preview_stop(0.9))
+
+
+# ---------------------------------------------------------------------------- the ramp
+
+def test_compute_warp_resume_reaches_full_speed_within_the_limits():
+    traj = _cp_like()
+    warp = compute_warp(traj, 0.8, 0.0, True, AMAX)
+    assert warp.r[0] == 0.0 and warp.r[-1] == 1.0 and not warp.reached_end
+    assert np.all(np.diff(warp.r) >= 0.0) and np.all(np.diff(warp.tau) > 0.0)
+    s = np.linspace(0.0, warp.length, 400)
+    acc = []
+    for si in s:
+        tau, r, rdot = warp.at(si)
+        _, qd, qdd = traj.sample(tau)
+        acc.append(np.abs(qdd * r * r + qd * rdot) / AMAX)
+    assert np.max(acc) <= 1.0 and np.max(acc) > 0.9
+    # Near its end the motion is slow: a stop there is nearly instantaneous.
+    stop = compute_warp(traj, 1.99, 1.0, False, AMAX)
+    assert not stop.reached_end and stop.length < 1e-3 and stop.r[-1] == 0.0
+
+
+def test_a_motion_braking_at_its_limit_is_not_braked_harder():
+    """Synchronised trapezoid: every joint brakes at its limit, so r stays 1 to the end."""
+    traj = plan_ptp(np.zeros(6), np.full(6, 2.0), VMAX, AMAX, sync='full')
+    t_brake = traj.duration - 0.1
+    assert np.allclose(np.abs(traj.sample(t_brake)[2]), AMAX[0])
+    stop = compute_warp(traj, t_brake, 1.0, False, AMAX)
+    assert stop.reached_end and stop.tau[-1] == traj.duration
+    assert np.allclose(stop.r, 1.0) and stop.length == pytest.approx(0.1)
