@@ -77,6 +77,34 @@ def test_full_sync_errata_3_slide_breaks_a_limit():
     assert np.max(np.abs(qdd[:, 0])) == pytest.approx(0.1)
 
 
+@pytest.mark.parametrize('kind', KINDS)
+def test_full_sync_equals_slide_method_when_that_is_feasible(kind):
+    # Lead: s = 4, v = 1, a = 1. Axis 0: s = 1, same limits: the slide's v = s / t_v and
+    # a = k v / t_a stay within them, and no shared timing can beat the leading axis's t_e.
+    dist, vm, am = [1.0, -4.0], [1.0, 1.0], [1.0, 1.0]
+    t_a, t_v = slide_full_sync(dist, vm, am, kind)
+    assert within_limits(t_a, t_v, dist, vm, am, kind)
+    traj = plan_ptp([0.0, 0.0], dist, vm, am, kind, 'full')
+    np.testing.assert_allclose(traj.phase_times, [[t_a, t_v, t_a + t_v]] * 2)
+    k = 2.0 if kind == 'sine' else 1.0
+    np.testing.assert_allclose(traj.peak_velocity, np.abs(dist) / t_v)
+    np.testing.assert_allclose(traj.peak_acceleration, k * np.abs(dist) / t_v / t_a)
+    assert traj.duration == pytest.approx({'trapezoid': 5.0, 'sine': 6.0}[kind])
+
+
+@pytest.mark.filterwarnings('error')
+@pytest.mark.parametrize('sync', SYNCS)
+@pytest.mark.parametrize('kind', KINDS)
+def test_still_axis_is_no_division_by_zero_errata_4(kind, sync):
+    traj = plan_ptp([0.5, 1.0, 0.0], [0.5, -1.0, 1e-300], 1.0, 1.0, kind, sync,
+                    min_duration=0.5)
+    q, qd, qdd = traj.sample(np.linspace(0.0, traj.duration, 50))
+    assert np.all(q[:, 0] == 0.5) and not np.any(qd[:, 0]) and not np.any(qdd[:, 0])
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+    assert traj.peak_velocity[0] == 0.0
+    assert np.array_equal(traj.sample(traj.duration)[0], [0.5, -1.0, 1e-300])
+
+
 def test_full_sync_sine_peak_acceleration_is_2v_over_ta():
     # Sine: the slide's a_i = v_i / t_a underestimates the peak by a factor 2.
     dist, vm, am = [1.0, 2.0], [1.0, 1.0], [1.0, 1.0]
