@@ -108,55 +108,81 @@ def _sample_times(duration, rate):
 
 
 class _Tracker:
-    """Warm-started Newton IK along sampled poses, with exact rates."""
+    """Warm-started Newton IK along sampled poses, with exact rates.
+
+    Calls Pinocchio directly on the robot's reduced model (its own ``Data``): one
+    ``computeJointJacobians`` gives the tip pose and its Jacobian per iteration, and
+    ``computeJointJacobiansTimeVariation`` gives ``Jdot`` exactly. Poses and Jacobians are
+    expressed in the robot's base frame (a constant transform from the model's world).
+    """
 
     def __init__(self, robot, min_singular_value, ik_options):
         self.robot = robot
         self.min_sv = min_singular_value
         self.opts = ik_options
         self.n = robot.n_joints
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.fid = robot.model.getFrameId(robot.tip_frame)
+        q = np.asarray(robot.home, dtype=float)
+        oMf, _ = self.pose_jacobian(q, world=True)
+        self.bMo = robot.fk(q) * oMf.inverse()
+        self.base_is_world = self.bMo.isIdentity(1e-12)
+        self.bRo = self.bMo.rotation.copy()
 
-    def _error(self, q, P, R):
-        pose = self.robot.fk(q)
-        ep = P - pose.translation
-        er = pin.log3(R @ pose.rotation.T)
-        return np.concatenate([ep, er]), float(np.linalg.norm(ep)), float(np.linalg.norm(er))
+    def pose_jacobian(self, q, world=False):
+        """Tip pose (SE3) and ``LOCAL_WORLD_ALIGNED`` Jacobian in the base frame."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        M = pin.updateFramePlacement(model, data, self.fid)
+        J = pin.getFrameJacobian(model, data, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        if world or self.base_is_world:
+            return M, J
+        return self.bMo * M, np.vstack((self.bRo @ J[:3], self.bRo @ J[3:]))
+
+    def _step(self, J, e):
+        if J.shape[1] == 6:
+            try:
+                return np.linalg.solve(J, e)
+            except np.linalg.LinAlgError:
+                pass
+        return np.linalg.lstsq(J, e, rcond=None)[0]
 
     def solve(self, q, P, R, max_iterations):
-        """Newton from ``q``; returns ``(q, converged, sv_min, position err, rot err)``."""
+        """Newton from ``q``: ``(q, converged, sv_min, position err, rot err, J)``."""
         sv_min = math.inf
-        for _ in range(max_iterations + 1):
-            e, dp, dr = self._error(q, P, R)
+        J = None
+        dp = dr = math.inf
+        for it in range(max_iterations + 1):
+            M, J = self.pose_jacobian(q)
+            ep = P - M.translation
+            er = pin.log3(R @ M.rotation.T)
+            dp, dr = math.sqrt(ep.dot(ep)), math.sqrt(er.dot(er))
             if dp <= _POSITION_TOL and dr <= _ORIENTATION_TOL:
-                return q, True, sv_min, dp, dr
-            J = self.robot.jacobian(q)
-            U, S, Vt = np.linalg.svd(J, full_matrices=False)
-            sv_min = float(S[-1])
+                return q, True, sv_min, dp, dr, J
+            if it == max_iterations:
+                break
+            sv_min = float(np.linalg.svd(J, compute_uv=False)[-1])
             if sv_min < self.min_sv * 1e-3:
                 break
-            dq = Vt.T @ ((U.T @ e) / S)
+            dq = self._step(J, np.concatenate([ep, er]))
             big = np.abs(dq).max()
             if big > _MAX_NEWTON_STEP:
                 dq *= _MAX_NEWTON_STEP / big
             q = q + dq
         ok = dp <= self.opts.position_tolerance and dr <= self.opts.orientation_tolerance
-        return q, ok, sv_min, dp, dr
+        return q, ok, sv_min, dp, dr, J
 
-    def rates(self, q, twist, accel):
-        """Exact ``qd``, ``qdd`` and the smallest singular value at ``q``."""
-        J = self.robot.jacobian(q)
-        U, S, Vt = np.linalg.svd(J, full_matrices=False)
-        sv_min = float(S[-1])
-        S_inv = np.where(S > 1e-12, 1.0 / np.where(S > 1e-12, S, 1.0), 0.0)
-        pinv = (Vt.T * S_inv) @ U.T
-        qd = pinv @ twist
-        speed = float(np.abs(qd).max())
-        if speed > 0.0:
-            h = 1e-5 / speed
-            Jdot = (self.robot.jacobian(q + h * qd) - self.robot.jacobian(q - h * qd)) / (2 * h)
-            qdd = pinv @ (accel - Jdot @ qd)
-        else:
-            qdd = pinv @ accel
+    def rates(self, q, J, twist, accel):
+        """Exact ``qd``, ``qdd`` and the smallest singular value at ``q`` (``J`` at ``q``)."""
+        sv_min = float(np.linalg.svd(J, compute_uv=False)[-1])
+        qd = self._step(J, twist)
+        pin.computeJointJacobiansTimeVariation(self.model, self.data, q, qd)
+        Jdot = pin.getFrameJacobianTimeVariation(self.model, self.data, self.fid,
+                                                 pin.LOCAL_WORLD_ALIGNED)
+        if not self.base_is_world:
+            Jdot = np.vstack((self.bRo @ Jdot[:3], self.bRo @ Jdot[3:]))
+        qdd = self._step(J, accel - Jdot @ qd)
         return qd, qdd, sv_min
 
 
@@ -176,35 +202,57 @@ def _track(ct, tracker, times, q0):
     QDD = np.empty((N, n))
     SV = np.empty(N)
     max_it = max(tracker.opts.max_iterations, 10)
-    q, ok, _, dp, dr = tracker.solve(np.array(q0, dtype=float), P[0], R[0], max_it)
+    q, ok, _, dp, dr, J = tracker.solve(np.array(q0, dtype=float), P[0], R[0], max_it)
     if not ok:
         raise UnreachableError(
             f'the path start cannot be reached from the seed configuration '
             f'(remaining error {dp:.3g} m, {dr:.3g} rad at t=0 s, {_describe_pose(P[0])})')
+    min_sv = tracker.min_sv
     for k in range(N):
         if k > 0:
             dt = times[k] - times[k - 1]
             guess = Q[k - 1] + QD[k - 1] * dt + 0.5 * QDD[k - 1] * dt * dt
-            q, ok, sv, dp, dr = tracker.solve(guess, P[k], R[k], max_it)
+            q, ok, sv, dp, dr, J = tracker.solve(guess, P[k], R[k], max_it)
             if not ok:
-                q, ok, sv, dp, dr = _subdivide(ct, tracker, times[k - 1], times[k], Q[k - 1],
-                                               max_it)
+                q, ok, sv, dp, dr, J = _subdivide(ct, tracker, times[k - 1], times[k],
+                                                  Q[k - 1], max_it)
             if not ok:
+                _sample_checks(robot, Q[:k], QD[:k], times[:k], P[:k])
                 _raise_tracking_failure(ct, robot, tracker, times[k], P[k], R[k], Q[k - 1],
                                         sv, dp, dr)
-        qd, qdd, sv = tracker.rates(q, twist[k], accel[k])
-        if sv < tracker.min_sv:
+        qd, qdd, sv = tracker.rates(q, J, twist[k], accel[k])
+        Q[k], QD[k], QDD[k], SV[k] = q, qd, qdd, sv
+        if sv < min_sv:
+            _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
             raise SingularityError(
                 f'the path passes too close to a singularity at t={times[k]:.3f} s '
                 f'({_describe_pose(P[k])}): the smallest singular value of the Jacobian is '
-                f'{sv:.2e} (< {tracker.min_sv:.1e}); move the path away from it '
+                f'{sv:.2e} (< {min_sv:.1e}); move the path away from it '
                 '(e.g. keep the wrist off the aligned-axes pose) or use PTP')
-        _check_position_limits(robot, q, times[k], P[k])
-        if k > 0:
-            check_continuity(Q[k - 1], q, QD[k - 1], qd, times[k] - times[k - 1], times[k],
-                             robot.joint_names)
-        Q[k], QD[k], QDD[k], SV[k] = q, qd, qdd, sv
+    _sample_checks(robot, Q, QD, times, P)
     return Q, QD, QDD, SV
+
+
+def _sample_checks(robot, Q, QD, times, P):
+    """Position limits and continuity of all samples, first offending sample first."""
+    if Q.shape[0] == 0:
+        return
+    span = robot.upper - robot.lower
+    out = (Q < robot.lower - LIMIT_RTOL * span) | (Q > robot.upper + LIMIT_RTOL * span)
+    bad_limit = np.flatnonzero(out.any(axis=1))
+    bad_limit = int(bad_limit[0]) if bad_limit.size else Q.shape[0]
+    bad_jump = Q.shape[0]
+    if Q.shape[0] > 1:
+        dt = np.diff(times)[:, None]
+        jump = np.abs(np.diff(Q, axis=0) - 0.5 * (QD[1:] + QD[:-1]) * dt)
+        rows = np.flatnonzero((jump > _FLIP_TOLERANCE).any(axis=1))
+        bad_jump = int(rows[0]) + 1 if rows.size else Q.shape[0]
+    if bad_limit < Q.shape[0] and bad_limit <= bad_jump:
+        _check_position_limits(robot, Q[bad_limit], times[bad_limit], P[bad_limit])
+    if bad_jump < Q.shape[0]:
+        k = bad_jump
+        check_continuity(Q[k - 1], Q[k], QD[k - 1], QD[k], times[k] - times[k - 1],
+                         times[k], robot.joint_names)
 
 
 def check_continuity(q_prev, q, qd_prev, qd, dt, t, joint_names,
@@ -230,7 +278,7 @@ def check_continuity(q_prev, q, qd_prev, qd, dt, t, joint_names,
 
 def _subdivide(ct, tracker, t0, t1, q_prev, max_it):
     """Reach the pose at ``t1`` from ``q_prev`` (pose at ``t0``) in smaller steps."""
-    result = (q_prev, False, math.inf, math.inf, math.inf)
+    result = (q_prev, False, math.inf, math.inf, math.inf, None)
     for depth in range(1, _MAX_SUBDIVISION + 1):
         steps = 2 ** depth
         ts = np.linspace(t0, t1, steps + 1)[1:]
@@ -364,7 +412,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         if mode == 'limits' and limit_rounds < _RETIME_ROUNDS:
             limit_rounds += 1
             used = 'limits'
-            margin = 1.0 + 1e-6
+            margin = 1.0 + 1e-3     # the peaks move between samples after re-timing
             # Velocity excess: lower the velocity limits only. Acceleration excess: the
             # accelerations hold terms in s_ddot (scale with the acceleration limits) and
             # in s_dot^2 (with the velocity limits squared): lower the acceleration limits
@@ -376,7 +424,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         else:
             mode = 'uniform'
             used = 'uniform' if used in ('none', 'uniform') else 'limits+uniform'
-            current = current.time_scaled(needed * (1.0 + 1e-6))
+            current = current.time_scaled(needed * (1.0 + 1e-3))
     positions, rotations = robot.fk_batch(Q)
     P_ideal, R_ideal = current.sample_arrays(times)
     dev_p = float(np.linalg.norm(positions - P_ideal, axis=1).max())
