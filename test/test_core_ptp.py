@@ -286,6 +286,9 @@ def test_sorted_fast_path_equals_general_sampling(sync, move, kind, seed):
     perm = np.random.default_rng(seed).permutation(t.size)
     fast = traj.sample(t)
     slow = traj.sample(t[perm])
+    # Exact ends on the fast path too.
+    assert np.array_equal(fast[0][np.searchsorted(t, 0.0)], np.array(start, dtype=float))
+    assert np.array_equal(fast[0][-1], np.array(goal, dtype=float))
     for f, g in zip(fast, slow):
         assert f.shape == (t.size, len(start))
         np.testing.assert_allclose(f[perm], g, rtol=0, atol=1e-12)

@@ -146,11 +146,12 @@ def _ramp_into(sine, tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key
         trig[key] = (np.cos(x), np.sin(x))
     c, sn = trig[key]
     r = t_r / (2.0 * math.pi)
-    k2 = sign * 0.5 * acc * r * r
+    cm1 = c - 1.0  # exactly 0 at tau = 0, so q starts exactly at q_base
+    cm1 *= sign * 0.5 * acc * r * r
     np.multiply(tau, tau, out=q_out)
     q_out *= sign * 0.25 * acc
-    q_out += q_base - k2
-    q_out += c * k2
+    q_out += cm1
+    q_out += q_base
     np.multiply(tau, 0.5 * acc, out=v_out)
     v_out -= sn * (0.5 * acc * r)
     np.multiply(c, -sign * 0.5 * acc, out=a_out)
