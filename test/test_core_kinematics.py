@@ -149,6 +149,67 @@ def test_from_urdf_defaults():
     assert panda.joint_names == robot('panda').joint_names
 
 
+TINY_URDF = '''<robot name="tiny">
+  <link name="world"/>
+  <link name="base"/>
+  <joint name="fix" type="fixed"><parent link="world"/><child link="base"/>
+    <origin xyz="0 0 0.5" rpy="0 0 1.5707963267948966"/></joint>
+  <link name="l1"/>
+  <joint name="turn" type="{kind}"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" velocity="1.5" effort="10"/></joint>
+  <link name="l2"/>
+  <joint name="slide" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.2 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="0" upper="0.3" velocity="0.5" effort="10"/></joint>
+  <link name="tool"/>
+  <joint name="flange" type="fixed"><parent link="l2"/><child link="tool"/>
+    <origin xyz="0.05 0 0"/></joint>
+</robot>
+'''
+
+
+def test_from_urdf_generic_arm_with_prismatic_joint(tmp_path):
+    path = tmp_path / 'tiny.urdf'
+    path.write_text(TINY_URDF.format(kind='revolute'))
+    model = RobotModel.from_urdf(path, max_acceleration=[2.0, 1.0])
+    assert (model.name, model.base_frame, model.tip_frame) == ('tiny', 'base', 'tool')
+    assert model.joint_names == ['turn', 'slide']
+    np.testing.assert_allclose(model.max_velocity, [1.5, 0.5])
+    np.testing.assert_allclose(model.home, [0.0, 0.15])
+    # In the base frame (turned and lifted in the world): x = 0.2 + slide + 0.05 at turn 0.
+    pose = model.fk(np.array([0.0, 0.1]))
+    np.testing.assert_allclose(pose.translation, [0.35, 0.0, 0.1], atol=1e-12)
+    pose = model.fk(np.array([math.pi / 2, 0.0]))
+    np.testing.assert_allclose(pose.translation, [0.0, 0.25, 0.1], atol=1e-12)
+    for q in random_configurations(model, 10, 4):
+        target = model.fk(q)
+        res = model.ik(target, model.home)
+        assert res.success and model.within_limits(res.q)
+        np.testing.assert_allclose(res.q, q, atol=1e-6)
+    # The slide cannot reach 0.6 m: no solution, the slide stays inside its limit.
+    res = model.ik(pin.SE3(np.eye(3), np.array([0.6, 0.0, 0.1])), model.home,
+                   IKOptions(max_restarts=2))
+    assert not res.success and 'no solution' in res.reason
+    assert model.within_limits(res.q)
+    assert res.q[1] == pytest.approx(0.3, abs=1e-9)
+
+
+def test_from_urdf_refuses_continuous_joints(tmp_path):
+    path = tmp_path / 'tiny.urdf'
+    path.write_text(TINY_URDF.format(kind='continuous'))
+    with pytest.raises(RobotModelError, match="joint 'turn'.*continuous"):
+        RobotModel.from_urdf(path)
+
+
+def test_joints_left_out_are_locked_at_home():
+    full = robot('ur5')
+    five = robot('ur5', joint_names=tuple(full.joint_names[:5]))
+    assert five.joint_names == full.joint_names[:5]
+    np.testing.assert_allclose(five.locked_joints['wrist_3_joint'], [full.home[5]])
+    assert max(pose_errors(five.fk(full.home[:5]), full.fk(full.home))) < 1e-12
+
+
 # ----------------------------------------------------------------------------- limits
 
 def test_check_limits_names_the_joint():

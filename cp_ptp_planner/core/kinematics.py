@@ -455,10 +455,13 @@ class RobotModel:
         yaml_joints = list(entry['joints'])
         accel = dict(zip(yaml_joints, entry['max_acceleration']))
         home = dict(zip(yaml_joints, entry['home']))
+        # Arm joints left out of joint_names are locked at their home position.
+        locked = dict(home)
+        locked.update(entry.get('locked_positions') or {})
         robot = cls(name=key, urdf_path=path, full_model=full_model, tip_frame=tip,
                     base_frame=base, joint_names=joint_names,
                     max_acceleration=float(config.get('default_max_acceleration', 5.0)),
-                    home=None, locked_positions=entry.get('locked_positions'))
+                    home=None, locked_positions=locked)
         default_accel = float(config.get('default_max_acceleration', 5.0))
         robot.max_acceleration = np.array(
             [float(accel.get(j, default_accel)) for j in robot.joint_names])
