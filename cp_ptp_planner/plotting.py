@@ -330,7 +330,8 @@ def plot_ptp_vs_cp(ptp, cp, path, *, ptp_tcp, cp_tcp, joint_names=None,
     ax_t.set_title(f'joint space over time: {labels[0]} {a.duration:.2f} s, '
                    f'{labels[1]} {b.duration:.2f} s')
     ax_t.grid(True, alpha=0.3)
-    ax_t.legend(fontsize=8, ncol=2, loc='best')
+    ax_t.legend(fontsize=8, ncol=4, loc='upper center', bbox_to_anchor=(0.5, -0.12),
+                frameon=False)
 
     i, k = _largest_two(a.positions)
     ax_j = fig.add_subplot(grid[0, 1])
@@ -352,6 +353,7 @@ def plot_ptp_vs_cp(ptp, cp, path, *, ptp_tcp, cp_tcp, joint_names=None,
     _draw_tcp(ax_c, TcpPath(labels[0], ptp_tcp), 'tab:blue')
     _draw_tcp(ax_c, TcpPath(labels[1], cp_tcp), 'tab:red', linestyle='--')
     _set_equal_3d(ax_c, [ptp_tcp, cp_tcp])
+    ax_c.view_init(elev=50, azim=-70)
     _label_3d(ax_c)
     ax_c.set_title('Cartesian space: TCP paths')
     ax_c.legend(fontsize=8, loc='upper left')

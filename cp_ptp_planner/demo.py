@@ -1,0 +1,787 @@
+"""The showcase behind ``make demo``: both nodes in one process, driven through ROS.
+
+``trajectory_server`` and ``arm_sim`` run in one ``MultiThreadedExecutor``; a third node
+(``demo_client``) uses them the way a user would: it publishes requests on
+``trajectory_server/ptp``, ``.../ptp_pose``, ``.../lin``, ``.../circ`` and
+``.../spline``, calls ``.../go_home``, ``.../move_lin`` and the parameter service
+(``ros2 param set``), and listens to ``.../status``, ``.../planned_trajectory``,
+``.../planned_path``, ``joint_trajectory`` and ``joint_states``.
+
+The program (every pose is derived from the robot's home pose, so it works for the UR5 and
+the Panda): PTP in the three sync modes with both profiles, PTP to a pose, PTP against
+LIN between the same poses, a CIRC over 240 degrees, a Hermite spline, a Bezier spline with
+``tau`` 1 and 1.3, and a fast LIN with a large reorientation that the server slows down
+for the joint limits. One progress line per motion, then a summary table; the plots go to
+``--out``. The exit status is 1 if any motion failed, 0 otherwise.
+
+Usage::
+
+    python -m cp_ptp_planner.demo [--robot ur5|panda] [--out out] [--short]
+                                  [--summary-json FILE]
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import math
+import os
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+import numpy as np
+import pinocchio as pin
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.logging import LoggingSeverity
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cp_ptp_planner import plotting
+from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.core.paths import CirclePath
+from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
+
+#: Seconds to wait for a request to be accepted and for interfaces to appear.
+ACCEPT_TIMEOUT = 30.0
+#: Extra seconds (beyond the planned duration) to wait for a motion to finish.
+FINISH_MARGIN = 30.0
+#: A peak above ``1 + LIMIT_TOLERANCE`` times a limit counts as a failure.
+LIMIT_TOLERANCE = 1e-6
+
+SERVER = 'trajectory_server'
+
+
+# ----------------------------------------------------------------------------- program
+
+
+@dataclass
+class Step:
+    """One motion of the showcase program.
+
+    :param label: name in the progress line and the summary table.
+    :param kind: ``'ptp'`` (joint goal), ``'ptp_pose'``, ``'lin'``, ``'circ'``,
+        ``'spline'`` (topics) or ``'go_home'``, ``'move_lin'`` (services).
+    :param target: joint goal ``(n,)``, a ``pin.SE3``, ``(via (3,), pin.SE3)`` for CIRC or
+        a list of ``pin.SE3`` for a spline.
+    :param params: parameters to set on the server before the motion.
+    :param tag: key under which the result is kept for the plots.
+    :param expect_slowdown: the motion is meant to be slowed down for the joint limits.
+    """
+
+    label: str
+    kind: str
+    target: object = None
+    params: dict = field(default_factory=dict)
+    tag: str = None
+    expect_slowdown: bool = False
+
+
+def _rz(angle):
+    return pin.exp3(np.array([0.0, 0.0, angle]))
+
+
+def _offset(pose, dx, dy, dz, rotation=None):
+    """Pose translated in the base frame (and optionally rotated about the base z axis)."""
+    rot = pose.rotation if rotation is None else rotation @ pose.rotation
+    return pin.SE3(rot.copy(), pose.translation + np.array([dx, dy, dz]))
+
+
+def _about_base_z(pose, angle, dz=0.0):
+    """Pose turned about the base z axis by ``angle`` (rad), then raised by ``dz`` (m)."""
+    rot = _rz(angle)
+    return pin.SE3(rot @ pose.rotation, rot @ pose.translation + np.array([0.0, 0.0, dz]))
+
+
+def joint_goal(robot):
+    """Pick a joint goal away from home with a different distance for every joint.
+
+    :param robot: the robot model.
+    :returns: ``(n,)`` configuration inside the limits.
+    """
+    steps = np.array([0.9, 0.35, -0.5, 0.45, 0.7, -0.6, 0.8, -0.4])
+    n = len(robot.joint_names)
+    d = np.resize(steps, n)
+    goal = robot.home + d
+    margin = 0.05
+    return np.clip(goal, robot.lower + margin, robot.upper - margin)
+
+
+def circle_points(start, radius=0.08, arc_degrees=240.0):
+    """Via and goal of a horizontal CIRC from ``start`` over ``arc_degrees``.
+
+    :param start: start pose; the circle lies in the horizontal plane through it, its
+        centre ``radius`` in +x from the start.
+    :param radius: m.
+    :param arc_degrees: the arc from start to goal, > 180 to show a long arc.
+    :returns: ``(via (3,), goal pin.SE3, centre (3,))``.
+    """
+    center = start.translation + np.array([radius, 0.0, 0.0])
+    phi0 = math.pi
+    phi_via = phi0 + math.radians(arc_degrees) / 2.0
+    phi_goal = phi0 + math.radians(arc_degrees)
+
+    def point(phi):
+        return center + radius * np.array([math.cos(phi), math.sin(phi), 0.0])
+
+    goal = pin.SE3(start.rotation.copy(), point(phi_goal))
+    return point(phi_via), goal, center
+
+
+def build_program(robot, short=False):
+    """Build the showcase program for ``robot``, every pose derived from its home pose.
+
+    :param robot: the robot model (``home``, ``fk``).
+    :param short: the reduced program of the test suite (one PTP profile, fewer returns).
+    :returns: list of :class:`Step`.
+    """
+    home_pose = robot.fk(robot.home)
+    goal_q = joint_goal(robot)
+    steps = [Step('go_home (service)', 'go_home', params={
+        'ptp.profile': 'trapezoid', 'ptp.sync': 'sync'})]
+    profiles = ('trapezoid',) if short else ('trapezoid', 'sine')
+    for profile in profiles:
+        for sync in ('async', 'sync', 'full'):
+            steps.append(Step(f'PTP {sync} {profile}', 'ptp', goal_q,
+                              params={'ptp.profile': profile, 'ptp.sync': sync},
+                              tag=f'sync:{profile}:{sync}'))
+            steps.append(Step('go_home (service)', 'go_home',
+                              params={'ptp.profile': 'trapezoid', 'ptp.sync': 'sync'}))
+    # P1 and P2: the home pose turned about the base z axis by -/+0.5 rad (what the first
+    # joint does), 8 cm apart in height: a PTP between them swings around the base, a LIN
+    # cuts straight across.
+    p1 = _about_base_z(home_pose, -0.5, -0.04)
+    p2 = _about_base_z(home_pose, 0.5, 0.04)
+    steps += [
+        Step('PTP to pose P1', 'ptp_pose', p1, tag='p1'),
+        Step('PTP full P1 -> P2 (pose)', 'ptp_pose', p2, params={'ptp.sync': 'full'},
+             tag='ptp_p1_p2'),
+        Step('LIN back to P1 (service)', 'move_lin', p1, params={'ptp.sync': 'sync'}),
+        Step('LIN P1 -> P2', 'lin', p2, tag='lin_p1_p2'),
+    ]
+    via, circ_goal, _ = circle_points(p2)
+    steps.append(Step('CIRC 240 deg', 'circ', (via, circ_goal), tag='circ'))
+    s0 = circ_goal
+    # A horizontal zigzag (as in the lecture's tau figure).
+    spline_points = [_offset(s0, 0.06, -0.06, 0.0), _offset(s0, 0.0, -0.12, 0.0),
+                     _offset(s0, 0.06, -0.18, 0.0), _offset(s0, 0.0, -0.24, 0.0)]
+    steps.append(Step('Hermite spline', 'spline', spline_points,
+                      params={'spline.kind': 'hermite'}, tag='hermite'))
+    for tau in (1.0, 1.3):
+        steps.append(Step('LIN to spline start (service)', 'move_lin', s0))
+        steps.append(Step(f'Bezier spline tau {tau:g}', 'spline', spline_points,
+                          params={'spline.kind': 'bezier', 'spline.tau': tau},
+                          tag=f'bezier:{tau:g}'))
+    last = spline_points[-1]
+    fast = _offset(last, -0.06, 0.08, 0.0, _rz(math.pi / 2))
+    steps.append(Step('fast LIN, 90 deg turn', 'lin', fast, params={
+        'cartesian.max_velocity': 2.0, 'cartesian.max_acceleration': 20.0,
+        'cartesian.max_angular_velocity': 10.0, 'cartesian.max_angular_acceleration': 100.0},
+        tag='slowed', expect_slowdown=True))
+    steps.append(Step('go_home (service)', 'go_home', params={
+        'cartesian.max_velocity': 0.25, 'cartesian.max_acceleration': 1.0,
+        'cartesian.max_angular_velocity': 1.0, 'cartesian.max_angular_acceleration': 2.0}))
+    return steps
+
+
+# ----------------------------------------------------------------------------- measures
+
+
+def polyline_distance(points, polyline):
+    """Distance of every point to a polyline (the nearest of its segments).
+
+    :param points: ``(M, 3)``.
+    :param polyline: ``(K, 3)``, ``K >= 1``.
+    :returns: ``(M,)`` distances, m.
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    line = np.atleast_2d(np.asarray(polyline, dtype=float))
+    if len(line) == 1:
+        return np.linalg.norm(points - line[0], axis=1)
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    length2 = np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300)
+    best = np.full(len(points), np.inf)
+    chunk = max(1, 200000 // len(a))
+    for i in range(0, len(points), chunk):
+        p = points[i:i + chunk, None, :]
+        u = np.clip(np.einsum('mkj,kj->mk', p - a[None], ab) / length2, 0.0, 1.0)
+        nearest = a[None] + u[..., None] * ab[None]
+        best[i:i + chunk] = np.min(np.linalg.norm(p - nearest, axis=2), axis=1)
+    return best
+
+
+@dataclass
+class MotionResult:
+    """What the demo measured for one motion.
+
+    :param label: the step's label.
+    :param kind: the step's kind.
+    :param ok: the motion was accepted and finished, within the limits.
+    :param message: the failure reason, or the server's final status message.
+    :param duration: planned duration from the status values, s.
+    :param measured_duration: time between the first and last setpoint received, s.
+    :param peak_velocity: largest ``|qd| / max_velocity`` of the streamed setpoints.
+    :param peak_acceleration: largest ``|qdd| / max_acceleration`` of the setpoints.
+    :param path_deviation: largest distance of the arm's TCP (FK of ``joint_states``)
+        from the planned TCP path, m.
+    :param slowdown: slow-down factor from the status values (1: not slowed).
+    :param values: the status values of the ``finished`` event.
+    """
+
+    label: str
+    kind: str
+    ok: bool = False
+    message: str = ''
+    duration: float = math.nan
+    measured_duration: float = math.nan
+    peak_velocity: float = math.nan
+    peak_acceleration: float = math.nan
+    path_deviation: float = math.nan
+    slowdown: float = math.nan
+    values: dict = field(default_factory=dict)
+    planned: object = None
+    planned_tcp: object = None
+    actual_tcp: object = None
+
+    def summary(self):
+        """Return the JSON-friendly part (no arrays).
+
+        :returns: dict.
+        """
+        return {'label': self.label, 'kind': self.kind, 'ok': self.ok,
+                'message': self.message, 'duration': self.duration,
+                'measured_duration': self.measured_duration,
+                'peak_velocity_fraction': self.peak_velocity,
+                'peak_acceleration_fraction': self.peak_acceleration,
+                'path_deviation': self.path_deviation, 'slowdown_factor': self.slowdown}
+
+
+def _fmt(value, spec):
+    return '-' if value is None or not math.isfinite(value) else format(value, spec)
+
+
+def summary_table(results):
+    """Format the summary table.
+
+    :param results: list of :class:`MotionResult`.
+    :returns: list of lines.
+    """
+    width = max([len('motion')] + [len(r.label) for r in results])
+    head = (f'{"#":>2}  {"motion":<{width}}  {"result":<6}  {"duration":>8}  '
+            f'{"peak vel":>8}  {"peak acc":>8}  {"path dev":>8}  {"slow-down":>9}')
+    units = (f'{"":>2}  {"":<{width}}  {"":<6}  {"s":>8}  {"of limit":>8}  {"of limit":>8}  '
+             f'{"mm":>8}  {"factor":>9}')
+    lines = [head, units, '-' * len(head)]
+    for i, r in enumerate(results, start=1):
+        lines.append(
+            f'{i:>2}  {r.label:<{width}}  {"ok" if r.ok else "FAILED":<6}  '
+            f'{_fmt(r.duration, "8.3f")}  {_fmt(100 * r.peak_velocity, "7.1f")}%  '
+            f'{_fmt(100 * r.peak_acceleration, "7.1f")}%  '
+            f'{_fmt(1000 * r.path_deviation, "8.4f")}  {_fmt(r.slowdown, "9.3f")}')
+    return lines
+
+
+def trajectory_samples(msg):
+    """Turn a multi-point ``JointTrajectory`` into plotting samples.
+
+    :param msg: ``trajectory_msgs/JointTrajectory`` with ``time_from_start`` increasing.
+    :returns: a :class:`~cp_ptp_planner.plotting.JointSamples`.
+    """
+    n = len(msg.joint_names)
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                      for p in msg.points])
+
+    def column(name):
+        rows = [getattr(p, name) for p in msg.points]
+        if all(len(r) == n for r in rows):
+            return np.array(rows, dtype=float).reshape(len(rows), n)
+        return np.zeros((len(rows), n))
+    return plotting.JointSamples(times, column('positions'), column('velocities'),
+                                 column('accelerations'))
+
+
+# ----------------------------------------------------------------------------- ROS client
+
+
+class _Inbox:
+    """Thread-safe list of received messages with their arrival index."""
+
+    def __init__(self):
+        self.lock = threading.Condition()
+        self.items = []
+
+    def add(self, msg):
+        with self.lock:
+            self.items.append((time.monotonic(), msg))
+            self.lock.notify_all()
+
+    def count(self):
+        with self.lock:
+            return len(self.items)
+
+    def since(self, index):
+        with self.lock:
+            return [m for _, m in self.items[index:]]
+
+    def wait(self, predicate, start, timeout):
+        """Wait for a message after ``start`` with ``predicate(msg)``; return it or None."""
+        deadline = time.monotonic() + timeout
+        with self.lock:
+            while True:
+                for _, msg in self.items[start:]:
+                    if predicate(msg):
+                        return msg
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return None
+                self.lock.wait(min(remaining, 0.1))
+
+
+def make_client_node(context, robot_joint_names):
+    """Create the demo's client node (publishers, subscriptions, service clients).
+
+    :param context: the rclpy context.
+    :param robot_joint_names: the planned joints.
+    :returns: the node, with attributes ``pubs``, ``inbox`` (dict of :class:`_Inbox`),
+        ``clients_``.
+    """
+    node = Node('demo_client', context=context, use_global_arguments=False,
+                start_parameter_services=False)
+    node.joint_names = list(robot_joint_names)
+    node.pubs = {
+        'ptp': node.create_publisher(JointTrajectory, f'{SERVER}/ptp', 10),
+        'ptp_pose': node.create_publisher(PoseStamped, f'{SERVER}/ptp_pose', 10),
+        'lin': node.create_publisher(PoseStamped, f'{SERVER}/lin', 10),
+        'circ': node.create_publisher(PoseArray, f'{SERVER}/circ', 10),
+        'spline': node.create_publisher(Path, f'{SERVER}/spline', 10),
+    }
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.inbox = {name: _Inbox() for name in (
+        'status', 'planned_trajectory', 'planned_path', 'setpoints', 'joint_states')}
+    node.create_subscription(DiagnosticStatus, f'{SERVER}/status',
+                             node.inbox['status'].add, 100)
+    node.create_subscription(JointTrajectory, f'{SERVER}/planned_trajectory',
+                             node.inbox['planned_trajectory'].add, latched)
+    node.create_subscription(Path, f'{SERVER}/planned_path',
+                             node.inbox['planned_path'].add, latched)
+    node.create_subscription(JointTrajectory, 'joint_trajectory',
+                             node.inbox['setpoints'].add, 1000)
+    node.create_subscription(JointState, 'joint_states', node.inbox['joint_states'].add,
+                             1000)
+    node.clients_ = {
+        'go_home': node.create_client(Trigger, f'{SERVER}/go_home'),
+        'move_lin': node.create_client(GetPlan, f'{SERVER}/move_lin'),
+        'set_parameters': node.create_client(SetParameters, f'{SERVER}/set_parameters'),
+    }
+    return node
+
+
+def _call(client, request, timeout):
+    """Call a service from a thread that is not spinning; return the response."""
+    if not client.wait_for_service(timeout_sec=timeout):
+        raise TimeoutError(f'service {client.srv_name} did not appear within {timeout:g} s')
+    future = client.call_async(request)
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        client.remove_pending_request(future)
+        raise TimeoutError(f'service {client.srv_name} did not answer within {timeout:g} s')
+    return future.result()
+
+
+def set_parameters(node, params):
+    """Set server parameters through its parameter service (like ``ros2 param set``).
+
+    :param node: the client node.
+    :param params: ``{name: value}``.
+    :raises RuntimeError: a parameter was refused (with the server's reason).
+    """
+    if not params:
+        return
+    request = SetParameters.Request(parameters=[
+        Parameter(name, value=float(v) if isinstance(v, (int, float)) and not isinstance(
+            v, bool) else v).to_parameter_msg() for name, v in params.items()])
+    response = _call(node.clients_['set_parameters'], request, ACCEPT_TIMEOUT)
+    for (name, value), result in zip(params.items(), response.results):
+        if not result.successful:
+            raise RuntimeError(f'parameter {name} = {value!r} was refused: {result.reason}')
+
+
+def _pose_stamped(pose):
+    return PoseStamped(pose=se3_to_pose(pose))
+
+
+def send_request(node, step):
+    """Send one step's request (topic or service).
+
+    :param node: the client node.
+    :param step: the :class:`Step`.
+    :raises RuntimeError: a service answered with failure.
+    """
+    if step.kind == 'ptp':
+        point = JointTrajectoryPoint(positions=[float(x) for x in step.target])
+        node.pubs['ptp'].publish(JointTrajectory(joint_names=node.joint_names,
+                                                 points=[point]))
+    elif step.kind in ('ptp_pose', 'lin'):
+        node.pubs[step.kind].publish(_pose_stamped(step.target))
+    elif step.kind == 'circ':
+        via, goal = step.target
+        via_pose = pin.SE3(goal.rotation, np.asarray(via, dtype=float))
+        node.pubs['circ'].publish(PoseArray(poses=[se3_to_pose(via_pose),
+                                                   se3_to_pose(goal)]))
+    elif step.kind == 'spline':
+        node.pubs['spline'].publish(Path(poses=[_pose_stamped(p) for p in step.target]))
+    elif step.kind == 'go_home':
+        response = _call(node.clients_['go_home'], Trigger.Request(), ACCEPT_TIMEOUT)
+        if not response.success:
+            raise RuntimeError(f'go_home refused: {response.message}')
+    elif step.kind == 'move_lin':
+        request = GetPlan.Request(goal=_pose_stamped(step.target))
+        response = _call(node.clients_['move_lin'], request, ACCEPT_TIMEOUT)
+        if not response.plan.poses:
+            raise RuntimeError('move_lin returned an empty plan (infeasible; see the status)')
+    else:
+        raise ValueError(f'unknown step kind {step.kind!r}')
+
+
+def _values(msg):
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def _event(msg):
+    """Return the event of a status message: accepted, rejected, started, finished, ..."""
+    values = _values(msg)
+    for key in ('event', 'state'):
+        if key in values:
+            return values[key].strip().lower()
+    text = msg.message.strip().lower()
+    for word in ('accepted', 'rejected', 'started', 'finished', 'stopped'):
+        if text.startswith(word):
+            return word
+    return ''
+
+
+def _request_id(msg):
+    values = _values(msg)
+    for key in ('request_id', 'request', 'id'):
+        if key in values:
+            return values[key]
+    return None
+
+
+def _float(values, *keys):
+    for key in keys:
+        if key in values:
+            try:
+                return float(values[key])
+            except ValueError:
+                pass
+    return math.nan
+
+
+def run_step(node, robot, step, log):
+    """Execute one step through ROS and measure it.
+
+    :param node: the client node.
+    :param robot: the robot model (limits, FK).
+    :param step: the :class:`Step`.
+    :param log: callable taking a progress string.
+    :returns: a :class:`MotionResult`.
+    """
+    result = MotionResult(step.label, step.kind)
+    inbox = node.inbox
+    try:
+        set_parameters(node, step.params)
+        marks = {name: box.count() for name, box in inbox.items()}
+        send_request(node, step)
+        accepted = inbox['status'].wait(
+            lambda m: _event(m) in ('accepted', 'rejected'), marks['status'], ACCEPT_TIMEOUT)
+        if accepted is None:
+            raise TimeoutError(f'no accepted/rejected status within {ACCEPT_TIMEOUT:g} s')
+        if _event(accepted) == 'rejected':
+            raise RuntimeError(f'rejected: {accepted.message}')
+        rid = _request_id(accepted)
+        planned = _float(_values(accepted), 'duration')
+        timeout = (planned if math.isfinite(planned) else 10.0) * 3.0 + FINISH_MARGIN
+        done = inbox['status'].wait(
+            lambda m: _event(m) in ('finished', 'stopped', 'rejected') and (
+                rid is None or _request_id(m) == rid), marks['status'], timeout)
+        if done is None:
+            raise TimeoutError(f'the motion did not finish within {timeout:.0f} s')
+        if _event(done) != 'finished':
+            raise RuntimeError(f'{_event(done)}: {done.message}')
+        values = {**_values(accepted), **_values(done)}
+        result.values = values
+        result.message = done.message
+        result.duration = _float(values, 'duration')
+        result.slowdown = _float(values, 'slowdown_factor', 'slowdown')
+        # Let the last joint_states of the motion arrive.
+        time.sleep(0.1)
+        _measure(node, robot, result, marks)
+        bad = []
+        if result.peak_velocity > 1.0 + LIMIT_TOLERANCE:
+            bad.append(f'peak velocity {100 * result.peak_velocity:.2f} % of the limit')
+        if result.peak_acceleration > 1.0 + LIMIT_TOLERANCE:
+            bad.append(f'peak acceleration {100 * result.peak_acceleration:.2f} % of the limit')
+        if step.expect_slowdown and not result.slowdown > 1.0:
+            bad.append(f'expected a slow-down, got factor {result.slowdown:g}')
+        result.ok = not bad
+        if bad:
+            result.message = '; '.join(bad)
+    except Exception as e:  # noqa: B902  every failure becomes a FAILED row
+        result.ok = False
+        result.message = f'{type(e).__name__}: {e}'
+    log(result)
+    return result
+
+
+def _measure(node, robot, result, marks):
+    """Fill the measured values of ``result`` from what arrived since ``marks``."""
+    setpoints = node.inbox['setpoints'].since(marks['setpoints'])
+    names = list(robot.joint_names)
+    if setpoints:
+        order = [setpoints[0].joint_names.index(j) for j in names]
+        qd = np.array([[sp.points[0].velocities[i] for i in order] for sp in setpoints
+                       if sp.points and len(sp.points[0].velocities) == len(order)])
+        qdd = np.array([[sp.points[0].accelerations[i] for i in order] for sp in setpoints
+                        if sp.points and len(sp.points[0].accelerations) == len(order)])
+        if qd.size:
+            result.peak_velocity = float(np.max(np.abs(qd) / robot.max_velocity))
+        if qdd.size:
+            result.peak_acceleration = float(np.max(np.abs(qdd) / robot.max_acceleration))
+        stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
+        result.measured_duration = float(stamps[-1] - stamps[0])
+    else:
+        result.peak_velocity = result.peak_acceleration = 0.0
+        result.measured_duration = 0.0
+    trajectories = node.inbox['planned_trajectory'].since(marks['planned_trajectory'])
+    if trajectories:
+        result.planned = trajectory_samples(trajectories[-1])
+    paths = node.inbox['planned_path'].since(marks['planned_path'])
+    if paths:
+        result.planned_tcp = np.array([[p.pose.position.x, p.pose.position.y,
+                                        p.pose.position.z] for p in paths[-1].poses])
+    states = node.inbox['joint_states'].since(marks['joint_states'])
+    if states:
+        q = np.array([joint_state_to_positions(s, names) for s in states])
+        result.actual_tcp = robot.fk_batch(q)[0]
+        if result.planned_tcp is not None and len(result.planned_tcp):
+            result.path_deviation = float(np.max(polyline_distance(result.actual_tcp,
+                                                                   result.planned_tcp)))
+
+
+def progress_line(index, total, result):
+    """One progress line for a finished (or failed) motion.
+
+    :returns: a string.
+    """
+    head = f'[{index:>2}/{total}] {result.label:<30}'
+    if not result.ok:
+        return f'{head} FAILED: {result.message}'
+    text = (f'{head} ok  {result.duration:6.3f} s, peak joint velocity '
+            f'{100 * result.peak_velocity:5.1f} % of the limit')
+    if math.isfinite(result.slowdown) and result.slowdown > 1.0 + 1e-9:
+        text += f', slowed down x{result.slowdown:.2f} for the joint limits'
+    return text
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def write_plots(robot, results, out_dir, steps):
+    """Write the demo's figures from the recorded planned trajectories.
+
+    :param robot: the robot model.
+    :param results: ``{tag: MotionResult}`` of the tagged steps that finished.
+    :param out_dir: output directory.
+    :param steps: ``{tag: Step}``.
+    :returns: list of written PNG paths.
+    """
+    written = []
+    names = list(robot.joint_names)
+    for profile in ('trapezoid', 'sine'):
+        modes = {sync: results.get(f'sync:{profile}:{sync}') for sync in
+                 ('async', 'sync', 'full')}
+        if all(r is not None and r.planned is not None for r in modes.values()):
+            written.append(plotting.plot_sync_modes(
+                {f'{sync}': r.planned for sync, r in modes.items()},
+                os.path.join(out_dir, f'sync_modes_{profile}.png'), joint_names=names,
+                title=f'PTP types of synchronisation ({profile} profile, {robot.name})'))
+    ptp, lin = results.get('ptp_p1_p2'), results.get('lin_p1_p2')
+    if ptp is not None and lin is not None and ptp.planned is not None \
+            and lin.planned is not None:
+        written.append(plotting.plot_ptp_vs_cp(
+            ptp.planned, lin.planned, os.path.join(out_dir, 'ptp_vs_lin.png'),
+            ptp_tcp=robot.fk_batch(ptp.planned.positions)[0],
+            cp_tcp=robot.fk_batch(lin.planned.positions)[0], joint_names=names,
+            title=f'PTP and LIN between the same poses P1 -> P2 ({robot.name})'))
+    paths = []
+    for tag, label in (('circ', 'CIRC (240 deg)'), ('hermite', 'Hermite spline'),
+                       ('bezier:1', 'Bezier spline, tau 1')):
+        r = results.get(tag)
+        if r is None or r.planned is None:
+            continue
+        tcp = robot.fk_batch(r.planned.positions)[0]
+        points, center = _programmed_points(steps[tag], tcp[0])
+        paths.append(plotting.TcpPath(label, tcp, points, center))
+    if paths:
+        written.append(plotting.plot_tcp_paths(paths, os.path.join(out_dir, 'cp_paths.png')))
+    b1, b13 = results.get('bezier:1'), results.get('bezier:1.3')
+    if b1 is not None and b13 is not None and b1.planned is not None \
+            and b13.planned is not None:
+        tcp1 = robot.fk_batch(b1.planned.positions)[0]
+        points, _ = _programmed_points(steps['bezier:1'], tcp1[0])
+        written.append(plotting.plot_bezier_tau(
+            {1.0: tcp1, 1.3: robot.fk_batch(b13.planned.positions)[0]}, points,
+            os.path.join(out_dir, 'bezier_tau.png'),
+            title=f'Bezier spline through the same points: tau 1 and 1.3 ({robot.name})'))
+    return written
+
+
+def _programmed_points(step, start):
+    if step.kind == 'circ':
+        via, goal = step.target
+        points = np.array([start, via, goal.translation])
+        return points, CirclePath(start, via, goal.translation).center
+    return np.vstack([start] + [p.translation for p in step.target]), None
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def build_parser():
+    """Build the argument parser of the demo.
+
+    :returns: an ``argparse.ArgumentParser``.
+    """
+    parser = argparse.ArgumentParser(
+        prog='cp-ptp-demo', description='Run trajectory_server and arm_sim in one process '
+        'and drive them through ROS with a showcase program; print a summary, write plots.')
+    parser.add_argument('--robot', default='ur5', help='robot name (default ur5; or panda)')
+    parser.add_argument('--out', default='out', help='directory for the plots (default out)')
+    parser.add_argument('--short', action='store_true',
+                        help='reduced program (one PTP profile), as in the test suite')
+    parser.add_argument('--summary-json', metavar='FILE',
+                        help='also write the summary as JSON')
+    parser.add_argument('--no-plots', action='store_true', help='skip the plots')
+    parser.add_argument('--verbose', action='store_true',
+                        help="show the nodes' info and warning log lines")
+    return parser
+
+
+def _start_nodes(context, robot_name):
+    from cp_ptp_planner.ros.arm_sim import ArmSim
+    from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+    server = TrajectoryServer(node_name=SERVER, context=context, use_global_arguments=False,
+                              parameter_overrides=[Parameter('robot', value=robot_name)])
+    sim = ArmSim(node_name='arm_sim', context=context, use_global_arguments=False,
+                 parameter_overrides=[Parameter('robot', value=robot_name)])
+    return server, sim
+
+
+def run(args, out=sys.stdout):
+    """Run the demo.
+
+    :param args: parsed arguments.
+    :param out: stream for the progress lines and the table.
+    :returns: exit status (0: every motion finished within the limits).
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+    robot = RobotModel.load(args.robot)
+    steps = build_program(robot, short=args.short)
+    context = Context()
+    rclpy.init(args=[], context=context)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    nodes = []
+    thread = None
+    results = []
+    started = time.monotonic()
+    try:
+        nodes.extend(_start_nodes(context, args.robot))
+        if not args.verbose:
+            for node in nodes:
+                node.get_logger().set_level(LoggingSeverity.ERROR)
+        client = make_client_node(context, robot.joint_names)
+        nodes.append(client)
+        for node in nodes:
+            executor.add_node(node)
+        thread = threading.Thread(target=executor.spin, name='demo-executor', daemon=True)
+        thread.start()
+        _wait_ready(client)
+        print(f'cp_ptp_planner demo on {robot.name} ({len(robot.joint_names)} joints), '
+              f'{len(steps)} motions{" (short program)" if args.short else ""}', file=out)
+        for i, step in enumerate(steps, start=1):
+            r = run_step(client, robot, step,
+                         lambda res, i=i: print(progress_line(i, len(steps), res), file=out,
+                                                flush=True))
+            results.append(r)
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        if thread is not None:
+            thread.join(timeout=5.0)
+        for node in nodes:
+            try:
+                executor.remove_node(node)
+            except Exception:  # noqa: B902  never added, or the executor is gone
+                pass
+            node.destroy_node()
+        context.try_shutdown()
+    elapsed = time.monotonic() - started
+    print('', file=out)
+    for line in summary_table(results):
+        print(line, file=out)
+    failed = [r for r in results if not r.ok]
+    print(f'{len(results) - len(failed)}/{len(results)} motions finished within the limits '
+          f'in {elapsed:.1f} s', file=out)
+    written = []
+    if not args.no_plots:
+        tagged = {s.tag: r for s, r in zip(steps, results) if s.tag and r.ok}
+        written = write_plots(robot, tagged, args.out, {s.tag: s for s in steps if s.tag})
+        for path in written:
+            print(f'plot: {path}', file=out)
+    if args.summary_json:
+        with open(args.summary_json, 'w', encoding='utf-8') as f:
+            json.dump({'robot': robot.name, 'motions': [r.summary() for r in results],
+                       'plots': written, 'elapsed': elapsed}, f, indent=1)
+    return 1 if failed or not results else 0
+
+
+def _wait_ready(client):
+    """Wait until the server subscribes to every request topic and the arm publishes."""
+    deadline = time.monotonic() + ACCEPT_TIMEOUT
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() >= 1 for p in client.pubs.values()) \
+                and client.inbox['joint_states'].count() > 0:
+            return
+        time.sleep(0.05)
+    raise TimeoutError('trajectory_server or arm_sim did not come up within '
+                       f'{ACCEPT_TIMEOUT:g} s')
+
+
+def main(argv=None):
+    """Entry point of ``cp-ptp-demo`` / ``python -m cp_ptp_planner.demo``.
+
+    :param argv: arguments without the program name.
+    :returns: exit status.
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())
