@@ -11,7 +11,9 @@ inside the joint limits and within 1e-6 m and 1e-6 rad of the target ("verified"
 A second table solves each pose from a seed near its solution (every joint off by up to
 0.01 rad), the situation of IK along a Cartesian path.
 
-Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]``.
+Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]
+[--repeat R]``. Each pose is solved R times (default 3) by each solver and the fastest
+time is kept, which filters out time lost to other processes on a shared machine.
 Exit status 1 when our verified success rate is below 99.5 % on any robot.
 """
 
@@ -106,8 +108,20 @@ HEADER = (f'{"robot":6s} {"solver":22s} {"poses":>5s} {"success%":>8s} {"verifie
           f'{"cpu r.":>6s}')
 
 
-def run(robot_name, poses, seed, directory):
-    """Benchmark one robot; return (rows, our verified success rate)."""
+def _timed(solve, repeat):
+    """Run ``solve()`` ``repeat`` times; return (first result, min wall s, min CPU s)."""
+    result, wall, cpu = None, float('inf'), float('inf')
+    for _ in range(repeat):
+        c0, t0 = thread_time(), perf_counter()
+        out = solve()
+        t1, c1 = perf_counter(), thread_time()
+        result = out if result is None else result
+        wall, cpu = min(wall, t1 - t0), min(cpu, c1 - c0)
+    return result, wall, cpu
+
+
+def run(robot_name, poses, seed, directory, repeat=1):
+    """Benchmark one robot; return (rows, our verified success rates cold and warm)."""
     model = RobotModel.load(robot_name)
     ets = _rtb_chain(model, directory)
     rng = np.random.default_rng(seed)
@@ -121,17 +135,13 @@ def run(robot_name, poses, seed, directory):
         for stats, seed_q in ((cold, model.home),
                               (warm, np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints),
                                              model.lower, model.upper))):
-            c0, t0 = thread_time(), perf_counter()
-            res = model.ik(target, seed_q)
-            t1, c1 = perf_counter(), thread_time()
-            stats['ours'].add(t1 - t0, c1 - c0, res.success, _verified(model, res.q, target),
+            res, wall, cpu = _timed(lambda: model.ik(target, seed_q), repeat)
+            stats['ours'].add(wall, cpu, res.success, _verified(model, res.q, target),
                               res.iterations)
             if ets is not None:
                 T = target.homogeneous
-                c0, t0 = thread_time(), perf_counter()
-                sol = ets.ik_LM(T, q0=seed_q, tol=rtb_tol)
-                t1, c1 = perf_counter(), thread_time()
-                stats['rtb'].add(t1 - t0, c1 - c0, sol.success,
+                sol, wall, cpu = _timed(lambda: ets.ik_LM(T, q0=seed_q, tol=rtb_tol), repeat)
+                stats['rtb'].add(wall, cpu, sol.success,
                                  sol.success and _verified(model, np.asarray(sol.q), target),
                                  sol.iterations)
     rows = []
@@ -150,17 +160,21 @@ def main(argv=None):
     parser.add_argument('--poses', type=int, default=None, help='poses per robot')
     parser.add_argument('--robots', default='ur5,panda', help='comma-separated names')
     parser.add_argument('--seed', type=int, default=2024, help='seed of the random poses')
+    parser.add_argument('--repeat', type=int, default=3,
+                        help='solve each pose this many times, keep the fastest (filters '
+                             'out time lost to other processes); success from the first')
     args = parser.parse_args(argv)
     poses = args.poses or (100 if args.quick else 1000)
     status = 0
     print(f'IK of {poses} seeded random reachable poses per robot; verified = inside the '
           f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; mean/p99 ms = wall '
-          'clock per solve, cpu ms = CPU time of the solving thread (not counting time '
-          'lost to other processes); ratio / cpu r. = ours / rtb')
+          f'clock per solve (fastest of {max(1, args.repeat)}), cpu ms = CPU time of the '
+          'solving thread; ratio / cpu r. = ours / rtb')
     print(HEADER)
     with tempfile.TemporaryDirectory() as directory:
         for name in [n.strip() for n in args.robots.split(',') if n.strip()]:
-            rows, cold_rate, warm_rate = run(name, poses, args.seed, directory)
+            rows, cold_rate, warm_rate = run(name, poses, args.seed, directory,
+                                             max(1, args.repeat))
             for row in rows:
                 print(row, flush=True)
             if cold_rate < REQUIRED_SUCCESS or warm_rate < REQUIRED_SUCCESS:

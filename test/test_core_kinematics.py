@@ -106,6 +106,32 @@ def test_ur3_is_not_the_ur5():
     assert ur5.fk(zero).translation[0] == pytest.approx(0.425 + 0.39225, abs=1e-9)
 
 
+def test_robot_config_file_errors_and_override(tmp_path):
+    with pytest.raises(RobotModelError, match='not found'):
+        load_robot_config(tmp_path / 'none.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('robots: [unclosed')
+    with pytest.raises(RobotModelError, match='cannot read robot config'):
+        load_robot_config(bad)
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('default_max_acceleration: 2.0\n')
+    with pytest.raises(RobotModelError, match='no top-level "robots"'):
+        load_robot_config(empty)
+    # A custom file: other accelerations and home for the UR5.
+    custom = tmp_path / 'robots.yaml'
+    custom.write_text(
+        'default_max_acceleration: 2.0\nrobots:\n  ur5:\n    base_frame: base_link\n'
+        '    tip_frame: wrist_3_link\n    joints: [shoulder_pan_joint, shoulder_lift_joint,'
+        ' elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint]\n'
+        '    max_acceleration: [1, 2, 3, 4, 5, 6]\n    home: [0, -1, 1, -1, -1, 0]\n')
+    model = RobotModel.load('ur5', config_path=custom)
+    assert model.tip_frame == 'wrist_3_link'
+    np.testing.assert_allclose(model.max_acceleration, [1, 2, 3, 4, 5, 6])
+    np.testing.assert_allclose(model.home, [0, -1, 1, -1, -1, 0])
+    with pytest.raises(RobotModelError, match='unknown robot'):
+        RobotModel.load('panda', config_path=custom)
+
+
 def test_unknown_robot_lists_valid_names():
     with pytest.raises(RobotModelError) as info:
         RobotModel.load('ur42')

@@ -187,8 +187,8 @@ def _config_candidates():
         from ament_index_python.packages import get_package_share_directory
         yield pathlib.Path(get_package_share_directory('cp_ptp_planner')) / 'config' / \
             'robots.yaml'
-    except Exception:  # noqa: B902 - ament_index missing or package not registered
-        return
+    except (ImportError, LookupError, OSError, ValueError):
+        return  # ament_index missing, AMENT_PREFIX_PATH unset or package not registered
 
 
 def load_robot_config(path=None):
@@ -662,18 +662,19 @@ class RobotModel:
         lower, upper, eye = self.lower, self.upper, self._eye6
         held = gap != 0.0
         for _ in range(3):
-            dq_held = np.where(held, q - clamped, 0.0)
-            Jf = J * ~held
+            free = ~held
+            dq_held = (q - clamped) * held
+            Jf = J * free
             dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
-            q_new = pin.integrate(self.model, q, -dq - dq_held)
+            q_new = pin.integrate(self.model, q, -(dq + dq_held))
             clamped = np.minimum(np.maximum(q_new, lower), upper)
             gap = clamped - q_new
             if gap.dot(gap) == 0.0:
                 break
-            held = held | (gap != 0.0)
+            held |= gap != 0.0
         return clamped
 
     def _solve(self, oMdes, q, opts, budget):
