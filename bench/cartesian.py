@@ -11,11 +11,14 @@ Usage: ``python bench/cartesian.py [--quick] [--repeats N]``.
    previous solution; RTB computes no joint velocities, accelerations or limit checks.
    Both are timed back to back per repeat; the best of the repeats is kept. Printed: the
    time ratio ours / RTB, and the largest FK deviation of each result from its poses.
-2. Re-timing. LIN, CIRC and a spline planned with Cartesian limits too fast for the
-   joints: ours slows them down (``slowdown``); TOPP-RA (``toppra``) re-times the same
-   joint path (a cubic spline through our samples) time-optimally under the same joint
-   velocity and acceleration limits. Printed: durations and the ratio ours / TOPP-RA
-   (>= 1: TOPP-RA is the time-optimal reference).
+2. Re-timing. LIN, CIRC and both splines planned with Cartesian limits too fast for the
+   joints (``cart s``: their Cartesian duration): ours slows them down with each
+   ``retiming`` mode (``uniform``, ``limits`` (the default), ``optimal``); TOPP-RA
+   (``toppra``, 1001 grid points) re-times the same joint path (a cubic spline through
+   our samples) time-optimally under the same joint velocity and acceleration limits.
+   Printed: durations in seconds and the ratios ours / TOPP-RA (>= 1: TOPP-RA is the
+   time-optimal reference; ``optimal`` follows a slightly different geometric path, so
+   TOPP-RA is run on that one too), and the planning times.
 """
 
 import argparse
@@ -171,7 +174,7 @@ def retiming_table(robot, repeats):
     """Section 2: our re-timed durations vs TOPP-RA on the same joint paths."""
     fast = motions(robot, FAST)
     rows = []
-    for kind in ('LIN', 'CIRC', 'spline-bezier'):
+    for kind in ('LIN', 'CIRC', 'spline-hermite', 'spline-bezier'):
         ct = fast[kind]
         best = np.inf
         for _ in range(repeats):
@@ -179,19 +182,25 @@ def retiming_table(robot, repeats):
             jt = to_joint_trajectory(ct, robot, robot.home, RATE)
             best = min(best, time.perf_counter() - t0)
         uniform = to_joint_trajectory(ct, robot, robot.home, RATE, retiming='uniform')
+        best_opt = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            opt = to_joint_trajectory(ct, robot, robot.home, RATE, retiming='optimal')
+            best_opt = min(best_opt, time.perf_counter() - t0)
         t0 = time.perf_counter()
         d_topp = toppra_duration(jt, robot.max_velocity, robot.max_acceleration)
         t_topp = time.perf_counter() - t0
-        rows.append((kind, ct.duration, jt.duration, jt.slowdown_factor, jt.retiming,
-                     uniform.duration, d_topp, jt.duration / d_topp, best, t_topp))
+        d_topp_opt = toppra_duration(opt, robot.max_velocity, robot.max_acceleration)
+        rows.append((kind, ct.duration, uniform.duration, jt.duration, d_topp, opt.duration,
+                     d_topp_opt, best, best_opt, t_topp))
     print()
     print('Re-timing to the joint limits, UR5 (velocity 3.15-3.2 rad/s, acceleration '
-          '5 rad/s^2), same joint path')
-    print(f'{"motion":<15}{"cart s":>8}{"ours s":>8}{"slowdown":>9}{"uniform s":>10}'
-          f'{"TOPP-RA s":>10}{"ours/TOPP":>10}{"ours ms":>9}{"TOPP ms":>9}')
-    for kind, d_c, d_o, f, _, d_u, d_t, ratio, t_o, t_t in rows:
-        print(f'{kind:<15}{d_c:>8.3f}{d_o:>8.3f}{f:>9.2f}{d_u:>10.3f}{d_t:>10.3f}'
-              f'{ratio:>10.2f}{1e3 * t_o:>9.1f}{1e3 * t_t:>9.1f}')
+          '5 rad/s^2); TOPP-RA on the same joint path')
+    print(f'{"motion":<15}{"cart s":>7}{"uniform":>8}{"limits":>8}{"/TOPP":>7}'
+          f'{"optimal":>8}{"/TOPP":>7}{"limits ms":>10}{"optimal ms":>11}{"TOPP ms":>8}')
+    for kind, d_c, d_u, d_l, d_t, d_o, d_to, t_l, t_o, t_t in rows:
+        print(f'{kind:<15}{d_c:>7.3f}{d_u:>8.3f}{d_l:>8.3f}{d_l / d_t:>7.3f}{d_o:>8.3f}'
+              f'{d_o / d_to:>7.3f}{1e3 * t_l:>10.1f}{1e3 * t_o:>11.1f}{1e3 * t_t:>8.1f}')
     return rows
 
 

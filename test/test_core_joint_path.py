@@ -7,12 +7,14 @@ import pinocchio as pin
 import pytest
 
 from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ, plan_lin, plan_spline,
-                                           rotation_vector)
+                                           rotation_vector, TabulatedTiming)
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError, SingularityError,
                                         UnreachableError)
-from cp_ptp_planner.core.joint_path import check_continuity, to_joint_trajectory
+from cp_ptp_planner.core.joint_path import (check_continuity, time_optimal_progress,
+                                            to_joint_trajectory)
 from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.core.profiles import make_profile
 
 RATE = 250.0
 SLOW = CartesianLimits(0.25, 1.0, 0.5, 2.0)
@@ -133,6 +135,64 @@ def test_too_fast_lin_is_slowed_within_every_joint_limit(robot):
     _check_limits(uniform, robot)
     assert uniform.retiming == 'uniform' and jt.retiming.startswith('limits')
     assert jt.duration <= uniform.duration * (1 + 1e-3)
+
+
+def test_tabulated_timing_constant_acceleration():
+    grid = np.linspace(0.0, 1.0, 101)
+    a = 2.0                                   # accelerate to the middle, then brake
+    x = 2.0 * a * np.minimum(grid, 1.0 - grid)
+    timing = TabulatedTiming(grid, x)
+    t_half = np.sqrt(2 * 0.5 / a)
+    assert timing.duration == pytest.approx(2 * t_half, rel=1e-12)
+    lam, lamd, lamdd = timing.sample(np.array([0.0, 0.3 * t_half, t_half + 0.2, 9.0]))
+    assert lam[1] == pytest.approx(0.5 * a * (0.3 * t_half) ** 2, rel=1e-9)
+    assert lamd[2] == pytest.approx(a * (t_half - 0.2), rel=1e-9)
+    np.testing.assert_allclose(lamdd[:3], [a, a, -a])
+    assert lam[3] == 1.0 and lamd[3] == 0.0
+    with pytest.raises(InvalidInputError):
+        TabulatedTiming(grid, np.zeros_like(grid))
+
+
+def test_time_optimal_progress_is_the_trapezoid_on_a_straight_joint_path():
+    grid = np.linspace(0.0, 1.0, 801)
+    D = np.array([2.0, -1.0])                 # q(lambda) = lambda * D
+    dq = np.tile(D, (grid.size, 1))
+    v_max, a_max = np.array([1.0, 3.0]), np.array([4.0, 1.0])
+    x = time_optimal_progress(grid, dq, np.zeros_like(dq), v_max, a_max)
+    timing = TabulatedTiming(grid, x)
+    # Joint 0 limits velocity (1 / 2 per unit progress), joint 1 acceleration (1 / 1).
+    best = make_profile('trapezoid', 1.0, 0.5, 1.0).duration
+    assert timing.duration == pytest.approx(best, rel=5e-3)
+    assert np.sqrt(x).max() <= 0.5 * BOUND
+    # With a Cartesian bound on the progress rate, that one wins.
+    x2 = time_optimal_progress(grid, dq, np.zeros_like(dq), v_max, a_max, rate_max=0.25)
+    assert TabulatedTiming(grid, x2).duration == pytest.approx(
+        make_profile('trapezoid', 1.0, 0.25, 1.0).duration, rel=5e-3)
+
+
+def test_optimal_retiming_is_faster_and_within_limits(robot):
+    q0 = robot.home
+    start = robot.fk(q0)
+    goal = _moved(start, (-0.1, 0.3, -0.15), (0.3, 0.2, 0.1))
+    ct = plan_lin(start, goal, FAST)
+    limits = to_joint_trajectory(ct, robot, q0, RATE)
+    optimal = to_joint_trajectory(ct, robot, q0, RATE, retiming='optimal')
+    assert optimal.retiming.startswith('optimal')
+    assert optimal.duration < 0.9 * limits.duration
+    _check_limits(optimal, robot)
+    _check_velocities_integrate(optimal, 1e-5)
+    P, R = robot.fk_batch(optimal.positions)
+    delta = goal.translation - start.translation
+    u = delta / np.linalg.norm(delta)
+    rel = P - start.translation
+    assert np.abs(rel - np.outer(rel @ u, u)).max() < 1e-5
+    assert optimal.max_orientation_deviation < 1e-5
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    # Orientation on the slerp geodesic, proportional to the distance travelled.
+    rv_goal = rotation_vector(start.rotation.T @ goal.rotation)
+    frac = (rel @ u) / np.linalg.norm(delta)
+    for f, Ri in zip(frac, R):
+        assert np.linalg.norm(rotation_vector(start.rotation.T @ Ri) - f * rv_goal) < 1e-5
 
 
 def test_velocity_limited_lin_lowers_only_the_cruise_speed(robot):

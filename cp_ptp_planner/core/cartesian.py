@@ -203,6 +203,52 @@ class _Timed:
         return np.atleast_1d(s), np.atleast_1d(v) / k, np.atleast_1d(a) / (k * k)
 
 
+class TabulatedTiming:
+    """A progress ``lambda(t)`` from 0 to 1 given by ``lambda_dot^2`` on a grid.
+
+    Between grid points ``lambda_i`` the progress acceleration is constant,
+    ``(x_{i+1} - x_i) / (2 (lambda_{i+1} - lambda_i))`` with ``x = lambda_dot^2`` (the
+    discretisation of time-optimal path parametrisation, e.g. TOPP-RA), so the interval
+    takes ``2 dlambda / (lambda_dot_i + lambda_dot_{i+1})``.
+
+    :param grid: ``(N + 1,)`` increasing, from 0 to 1.
+    :param x: ``(N + 1,)`` squared progress rates, >= 0, zero at both ends.
+    """
+
+    def __init__(self, grid, x):
+        grid = np.asarray(grid, dtype=float)
+        x = np.maximum(np.asarray(x, dtype=float), 0.0)
+        if grid.ndim != 1 or grid.shape != x.shape or grid.size < 2:
+            raise InvalidInputError('grid and x must be 1-D arrays of the same length >= 2')
+        if np.any(np.diff(grid) <= 0.0) or not np.all(np.isfinite(x)):
+            raise InvalidInputError('grid must increase strictly and x must be finite')
+        rate = np.sqrt(x)
+        dlam = np.diff(grid)
+        denom = rate[:-1] + rate[1:]
+        if np.any(denom <= 0.0):
+            raise InvalidInputError('the progress rate vanishes on a whole interval')
+        self.grid = grid
+        self.rate = rate
+        self.accel = np.diff(x) / (2.0 * dlam)
+        self.knot_times = np.concatenate([[0.0], np.cumsum(2.0 * dlam / denom)])
+        self.duration = float(self.knot_times[-1])
+
+    def sample(self, t):
+        """Progress, rate and acceleration at ``t`` (clamped; at rest outside)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        tc = np.clip(t, 0.0, self.duration)
+        i = np.clip(np.searchsorted(self.knot_times, tc, side='right') - 1, 0,
+                    self.grid.size - 2)
+        tau = tc - self.knot_times[i]
+        u = self.accel[i]
+        lam = np.minimum(self.grid[i] + self.rate[i] * tau + 0.5 * u * tau * tau,
+                         self.grid[i + 1])
+        lamd = np.maximum(self.rate[i] + u * tau, 0.0)
+        rest = (t < 0.0) | (t >= self.duration)
+        lam = np.where(t >= self.duration, 1.0, np.where(t <= 0.0, 0.0, lam))
+        return lam, np.where(rest, 0.0, lamd), np.where(rest, 0.0, u)
+
+
 class CartesianTrajectory:
     """A timed TCP motion along a path with its orientation; build it with ``plan_*``.
 
@@ -220,7 +266,7 @@ class CartesianTrajectory:
     """
 
     def __init__(self, kind, path, rotations, limits, profile_kind, orientation,
-                 time_scale=1.0):
+                 time_scale=1.0, timing=None):
         self.kind = kind
         self.path = path
         self.limits = limits
@@ -240,6 +286,9 @@ class CartesianTrajectory:
         self._translation = _Timed(self.translation_profile, self.time_scale)
         self._rotation = (_Timed(self.rotation_profile, self.time_scale)
                           if self.rotation_profile is not None else None)
+        #: A :class:`TabulatedTiming` of the progress (replaces both profiles), or None.
+        self.timing = timing
+        self._progress = _Timed(timing, self.time_scale) if timing is not None else None
 
     # ----------------------------------------------------------------- planning
 
@@ -354,6 +403,8 @@ class CartesianTrajectory:
     @property
     def duration(self):
         """Motion time in seconds (0 for a zero motion)."""
+        if self._progress is not None:
+            return self._progress.duration
         return self._translation.duration
 
     def time_scaled(self, factor):
@@ -369,7 +420,41 @@ class CartesianTrajectory:
             raise InvalidInputError(f'time scaling factor must be > 0, got {factor}')
         return CartesianTrajectory(self.kind, self.path, self._rotations, self.limits,
                                    self.profile_kind, self.orientation,
-                                   self.time_scale * factor)
+                                   self.time_scale * factor, self.timing)
+
+    def progress_limits(self):
+        """Largest progress rate and acceleration the Cartesian limits allow.
+
+        The progress ``lambda`` in ``[0, 1]`` moves the translation by ``lambda * length``
+        and the rotation by ``lambda * rotation_distance`` (splines: the arc length
+        ``lambda * length``, orientation following it).
+
+        :returns: ``(lambda_dot_max, lambda_ddot_max)`` (``inf`` for a zero motion).
+        """
+        L = self.path.length
+        if self.orientation == 'segments':
+            return self.path_velocity_limit / L, self.path_acceleration_limit / L
+        lim = self.limits
+        rates, accs = [math.inf], [math.inf]
+        if L > 0.0:
+            rates.append(lim.max_velocity / L)
+            accs.append(lim.max_acceleration / L)
+        if self.rotation_distance > 0.0:
+            rates.append(lim.max_angular_velocity / self.rotation_distance)
+            accs.append(lim.max_angular_acceleration / self.rotation_distance)
+        return min(rates), min(accs)
+
+    def with_timing(self, timing):
+        """Return the same path moved by a tabulated progress ``lambda(t)``.
+
+        Translation and rotation then advance proportionally (``s = lambda * length``,
+        rotation angle ``lambda * rotation_distance``) instead of by their own profiles.
+
+        :param timing: a :class:`TabulatedTiming`.
+        :returns: a new :class:`CartesianTrajectory` (time scale 1).
+        """
+        return CartesianTrajectory(self.kind, self.path, self._rotations, self.limits,
+                                   self.profile_kind, self.orientation, 1.0, timing)
 
     def retimed(self, max_velocity_scale, max_acceleration_scale):
         """Re-plan the profiles with the limits scaled (velocities and accelerations apart).
@@ -391,7 +476,12 @@ class CartesianTrajectory:
 
     def path_parameter(self, t):
         """Arc length, path speed and path acceleration ``(s, s_dot, s_ddot)`` at ``t``."""
-        return self._translation.sample(np.atleast_1d(np.asarray(t, dtype=float)))
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self._progress is not None:
+            lam, lamd, lamdd = self._progress.sample(t)
+            L = self.path.length
+            return lam * L, lamd * L, lamdd * L
+        return self._translation.sample(t)
 
     def sample_state(self, t):
         """Full Cartesian state at times ``t`` (vectorised).
@@ -402,20 +492,42 @@ class CartesianTrajectory:
             angular acceleration, each ``(N, 3)``.
         """
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self._progress is not None:
+            return self.geometry_state(*self._progress.sample(t))
         s, sd, sdd = self._translation.sample(t)
+        if self._rotation is not None:
+            phi, phid, phidd = self._rotation.sample(t)
+        else:
+            phi = phid = phidd = None
+        return self._state(s, sd, sdd, phi, phid, phidd)
+
+    def geometry_state(self, lam, lamd=None, lamdd=None):
+        """State at progress ``lam`` in ``[0, 1]`` moving at ``lamd``, ``lamdd``.
+
+        With the defaults (``lamd = 1``, ``lamdd = 0``) the velocities are the path
+        derivatives ``dX / dlambda`` and the accelerations ``d2X / dlambda2``.
+
+        :returns: ``(P, R, v, w, a, alpha)`` as :meth:`sample_state`.
+        """
+        lam = np.clip(np.atleast_1d(np.asarray(lam, dtype=float)), 0.0, 1.0)
+        lamd = np.ones_like(lam) if lamd is None else np.atleast_1d(lamd)
+        lamdd = np.zeros_like(lam) if lamdd is None else np.atleast_1d(lamdd)
+        L, th = self.path.length, self.rotation_distance
+        return self._state(lam * L, lamd * L, lamdd * L, lam * th, lamd * th, lamdd * th)
+
+    def _state(self, s, sd, sdd, phi, phid, phidd):
         P, T, K = self.path.derivatives(s)
         v = T * sd[:, None]
         a = T * sdd[:, None] + K * (sd * sd)[:, None]
         if self.orientation == 'segments':
             R, w, alpha = self._segment_orientation(s, sd, sdd)
         elif self.orientation == 'slerp':
-            phi, phid, phidd = self._rotation.sample(t)
             R0 = self._rotations[0]
             R = R0 @ _exp3_batch(phi[:, None] * self._axis_body)
             w = phid[:, None] * self._axis_world
             alpha = phidd[:, None] * self._axis_world
         else:
-            R, w, alpha = self._euler_orientation(t)
+            R, w, alpha = self._euler_orientation(phi, phid, phidd)
         return P, R, v, w, a, alpha
 
     def _segment_orientation(self, s, sd, sdd):
@@ -426,13 +538,10 @@ class CartesianTrajectory:
         alpha = dw_s * (sd * sd)[:, None] + w_s * sdd[:, None]
         return R, w, alpha
 
-    def _euler_orientation(self, t):
-        def rpy_at(tt):
-            phi, phid, phidd = self._rotation.sample(tt)
-            return (self._rpy0 + phi[:, None] * self._rpy_dir, phid[:, None] * self._rpy_dir,
-                    phidd[:, None] * self._rpy_dir)
-
-        rpy, rates, accs = rpy_at(t)
+    def _euler_orientation(self, phi, phid, phidd):
+        rpy = self._rpy0 + phi[:, None] * self._rpy_dir
+        rates = phid[:, None] * self._rpy_dir
+        accs = phidd[:, None] * self._rpy_dir
         R = rpy_to_matrix_batch(rpy)
         w = _rpy_rates_to_omega(rpy, rates)
         # Angular acceleration: d/dt of E(rpy) rates = E(rpy) accs + (dE/dt) rates, the

@@ -28,8 +28,15 @@ CartesianTrajectory` at the rate and solves the inverse kinematics of every samp
   ``/k^2``) when that does not converge. ``retiming='uniform'`` scales time uniformly
   from the start. Every round re-samples at the rate and solves the IK again at the new
   times, so every sample is an exact pose; the result is verified: every sample within
-  ``max * (1 + 1e-9)`` for position, velocity and acceleration. The time-optimal
-  reference for the same path is TOPP-RA (see ``bench/cartesian.py``).
+  ``max * (1 + 1e-9)`` for position, velocity and acceleration.
+- ``retiming='optimal'``: time-optimal path parametrisation of our own
+  (:func:`time_optimal_progress`, the reachability analysis of TOPP-RA on a grid of up to
+  1000 points, joint velocity and acceleration limits plus the Cartesian ones) along the
+  geometric path with translation and rotation advancing proportionally; the planned
+  trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
+  re-sampled, IK solved and verified like the others, with a final uniform scaling for
+  the discretisation (a few per cent at most). ``bench/cartesian.py`` compares all with
+  TOPP-RA itself.
 """
 
 from dataclasses import dataclass, field
@@ -38,12 +45,15 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from cp_ptp_planner.core.cartesian import TabulatedTiming
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
 from cp_ptp_planner.core.kinematics import IKOptions
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 
+#: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
+RETIMING_MODES = ('limits', 'uniform', 'optimal')
 #: Relative slack of the limit checks.
 LIMIT_RTOL = 1e-9
 #: Default smallest singular value of the Jacobian (m/rad and rad/rad mixed) accepted.
@@ -78,8 +88,9 @@ class JointPathResult(SampledJointTrajectory):
     :ivar velocity_ratio: largest ``|qd| / max_velocity`` over samples and joints (<= 1).
     :ivar acceleration_ratio: largest ``|qdd| / max_acceleration`` (<= 1).
     :ivar rounds: IK passes over the whole path (1 when no re-timing was needed).
-    :ivar retiming: ``'none'``, ``'limits'``, ``'uniform'`` or ``'limits+uniform'``: what
-        the slow-down used.
+    :ivar retiming: what the slow-down used: ``'none'``, ``'limits'``, ``'uniform'``,
+        ``'optimal'``, or ``'limits+uniform'`` / ``'optimal+uniform'`` with a final uniform
+        scaling.
     """
 
     slowdown_factor: float = 1.0
@@ -190,10 +201,17 @@ def _describe_pose(P):
     return f'TCP position ({P[0]:.4f}, {P[1]:.4f}, {P[2]:.4f}) m'
 
 
-def _track(ct, tracker, times, q0):
-    """IK at every sample of ``ct`` at ``times``; returns ``(Q, QD, QDD, SV)``."""
+def _track(ct, tracker, times, q0, geometric=False):
+    """IK at every sample of ``ct`` at ``times``; returns ``(Q, QD, QDD, SV)``.
+
+    With ``geometric=True``, ``times`` are progress values ``lambda`` in ``[0, 1]`` and the
+    rates are the path derivatives ``dq / dlambda`` and ``d2q / dlambda2``.
+    """
     robot = tracker.robot
-    P, R, v, w, a, alpha = ct.sample_state(times)
+    if geometric:
+        P, R, v, w, a, alpha = ct.geometry_state(times)
+    else:
+        P, R, v, w, a, alpha = ct.sample_state(times)
     twist = np.hstack([v, w])
     accel = np.hstack([a, alpha])
     N, n = times.size, tracker.n
@@ -215,7 +233,7 @@ def _track(ct, tracker, times, q0):
             q, ok, sv, dp, dr, J = tracker.solve(guess, P[k], R[k], max_it)
             if not ok:
                 q, ok, sv, dp, dr, J = _subdivide(ct, tracker, times[k - 1], times[k],
-                                                  Q[k - 1], max_it)
+                                                  Q[k - 1], max_it, geometric)
             if not ok:
                 _sample_checks(robot, Q[:k], QD[:k], times[:k], P[:k])
                 _raise_tracking_failure(ct, robot, tracker, times[k], P[k], R[k], Q[k - 1],
@@ -276,13 +294,13 @@ def check_continuity(q_prev, q, qd_prev, qd, dt, t, joint_names,
             'change the start configuration')
 
 
-def _subdivide(ct, tracker, t0, t1, q_prev, max_it):
+def _subdivide(ct, tracker, t0, t1, q_prev, max_it, geometric=False):
     """Reach the pose at ``t1`` from ``q_prev`` (pose at ``t0``) in smaller steps."""
     result = (q_prev, False, math.inf, math.inf, math.inf, None)
     for depth in range(1, _MAX_SUBDIVISION + 1):
         steps = 2 ** depth
         ts = np.linspace(t0, t1, steps + 1)[1:]
-        P, R = ct.sample_arrays(ts)
+        P, R = (ct.geometry_state(ts) if geometric else ct.sample_state(ts))[:2]
         q = q_prev
         for i in range(steps):
             result = tracker.solve(q, P[i], R[i], max_it)
@@ -325,6 +343,81 @@ def _raise_tracking_failure(ct, robot, tracker, t, P, R, q_prev, sv, dp, dr):
         f'error {dp:.2e} m, {dr:.2e} rad); plan it as PTP or change the start configuration')
 
 
+_BIG = 1e12
+
+
+def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
+                          accel_max=math.inf):
+    """Time-optimal ``x = lambda_dot^2`` on a grid: reachability analysis (TOPP-RA).
+
+    The joint path ``q(lambda)`` is given by its derivatives at the grid points. With
+    ``u = lambda_ddot`` constant per interval, ``x_{i+1} = x_i + 2 dlambda u_i``, and at
+    every grid point (collocation):
+    ``|dq_j| sqrt(x) <= v_max_j``, ``|dq_j u + ddq_j x| <= a_max_j``, ``sqrt(x) <= rate_max``,
+    ``|u| <= accel_max``. A backward pass computes the largest controllable ``x_i`` (a
+    two-variable linear programme per point, solved exactly by its vertices), a forward
+    pass takes the largest admissible ``u_i`` from rest to rest.
+
+    :param grid: ``(N,)`` increasing progress values from 0 to 1.
+    :param dq: ``(N, n)`` ``dq / dlambda``.
+    :param ddq: ``(N, n)`` ``d2q / dlambda2``.
+    :param v_max: ``(n,)`` joint velocity limits.
+    :param a_max: ``(n,)`` joint acceleration limits.
+    :param rate_max: largest ``lambda_dot`` (Cartesian velocity limits).
+    :param accel_max: largest ``|lambda_ddot|`` (Cartesian acceleration limits).
+    :returns: ``(N,)`` array ``x`` (0 at both ends).
+    :raises InfeasibleTimingError: when no parametrisation exists (numerically).
+    """
+    dq = np.asarray(dq, dtype=float)
+    ddq = np.asarray(ddq, dtype=float)
+    n_pts, n = dq.shape
+    dlam = np.diff(grid)
+    absdq = np.abs(dq)
+    with np.errstate(divide='ignore'):
+        xv = np.min(np.where(absdq > 1e-12, (v_max / np.maximum(absdq, 1e-300)) ** 2, _BIG),
+                    axis=1)
+    xv = np.minimum(xv, min(rate_max, math.sqrt(_BIG)) ** 2)
+    u_lim = min(accel_max, _BIG)
+    ones = np.ones((n_pts, 1))
+    A = np.hstack([dq, -dq, ones, -ones])
+    B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
+    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
+                   u_lim * ones, u_lim * ones])
+    m = A.shape[1] + 4
+    iu, ju = np.triu_indices(m, 1)
+    hi = np.zeros(n_pts)
+    for i in range(n_pts - 2, -1, -1):
+        d2 = 2.0 * dlam[i]
+        a = np.concatenate([A[i], [0.0, 0.0, d2, -d2]])
+        b = np.concatenate([B[i], [1.0, -1.0, 1.0, -1.0]])
+        c = np.concatenate([C[i], [xv[i], 0.0, hi[i + 1], 0.0]])
+        det = a[iu] * b[ju] - a[ju] * b[iu]
+        ok = np.abs(det) > 1e-14
+        det = np.where(ok, det, 1.0)
+        u = (c[iu] * b[ju] - c[ju] * b[iu]) / det
+        x = (a[iu] * c[ju] - a[ju] * c[iu]) / det
+        slack = c[:, None] + 1e-9 * (1.0 + np.abs(c[:, None])) \
+            - (a[:, None] * u[None, :] + b[:, None] * x[None, :])
+        feasible = ok & np.all(slack >= 0.0, axis=0)
+        hi[i] = max(float(np.max(x[feasible])), 0.0) if np.any(feasible) else 0.0
+    x = np.zeros(n_pts)
+    for i in range(n_pts - 1):
+        d2 = 2.0 * dlam[i]
+        a = np.concatenate([A[i], [d2]])
+        c = np.concatenate([C[i] - B[i] * x[i], [hi[i + 1] - x[i]]])
+        pos, neg = a > 1e-14, a < -1e-14
+        u_hi = float(np.min(c[pos] / a[pos])) if np.any(pos) else u_lim
+        u_lo = float(np.max(c[neg] / a[neg])) if np.any(neg) else -u_lim
+        u_lo = max(u_lo, -x[i] / d2)
+        u_i = max(min(u_hi, u_lim), u_lo)
+        x[i + 1] = min(max(x[i] + d2 * u_i, 0.0), hi[i + 1])
+    x[-1] = 0.0
+    if n_pts > 2 and np.any(np.sqrt(x[:-1]) + np.sqrt(x[1:]) <= 0.0):
+        raise InfeasibleTimingError('time-optimal re-timing found no motion along the path '
+                                    '(a point where no joint can move within its limits)')
+    return x
+
+
 def _ratios(QD, QDD, v_max, a_max):
     rv = np.abs(QD) / v_max
     ra = np.abs(QDD) / a_max
@@ -357,8 +450,9 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
     :param max_velocity: ``(n,)`` or scalar joint velocity limits; default the robot's.
     :param max_acceleration: ``(n,)`` or scalar; default the robot's.
     :param min_singular_value: smallest accepted singular value of the Jacobian.
-    :param retiming: ``'limits'`` (re-plan the profile with scaled Cartesian limits,
-        uniform scaling as fallback) or ``'uniform'`` (uniform time scaling only).
+    :param retiming: ``'limits'`` (default: re-plan the profile with scaled Cartesian
+        limits, uniform scaling as fallback), ``'uniform'`` (uniform time scaling only) or
+        ``'optimal'`` (time-optimal progress under joint and Cartesian limits).
     :returns: a :class:`JointPathResult` (single sample for a zero motion).
     :raises JointLimitError: a sample outside a joint's position limits.
     :raises SingularityError: the path passes too close to a singularity.
@@ -380,8 +474,9 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         raise InvalidInputError(f'rate must be a positive number in Hz, got {rate}')
     if not (math.isfinite(float(max_slowdown)) and max_slowdown >= 1.0):
         raise InvalidInputError(f'max_slowdown must be >= 1, got {max_slowdown}')
-    if retiming not in ('limits', 'uniform'):
-        raise InvalidInputError(f"retiming must be 'limits' or 'uniform', got {retiming!r}")
+    if retiming not in RETIMING_MODES:
+        raise InvalidInputError(
+            f'retiming must be one of {", ".join(RETIMING_MODES)}, got {retiming!r}')
     v_max = _positive_vector(max_velocity, robot.max_velocity, n, 'max_velocity')
     a_max = _positive_vector(max_acceleration, robot.max_acceleration, n, 'max_acceleration')
     opts = ik_options if ik_options is not None else IKOptions()
@@ -409,6 +504,11 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         if needed * slowdown > max_slowdown or rounds > _RETIME_ROUNDS + _UNIFORM_ROUNDS:
             _raise_too_slow(robot, times, base_duration, rv_all, ra_all, SV, v_max, a_max,
                             needed * slowdown, max_slowdown, tracker.min_sv)
+        if mode == 'optimal':
+            current = _optimal(ct, tracker, q0, times.size, v_max, a_max)
+            used = 'optimal'
+            mode = 'uniform'
+            continue
         if mode == 'limits' and limit_rounds < _RETIME_ROUNDS:
             limit_rounds += 1
             used = 'limits'
@@ -423,7 +523,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
             current = ct.retimed(v_scale, a_scale)
         else:
             mode = 'uniform'
-            used = 'uniform' if used in ('none', 'uniform') else 'limits+uniform'
+            used = 'uniform' if used in ('none', 'uniform') else used.split('+')[0] + '+uniform'
             current = current.time_scaled(needed * (1.0 + 1e-3))
     positions, rotations = robot.fk_batch(Q)
     P_ideal, R_ideal = current.sample_arrays(times)
@@ -437,6 +537,20 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
                            min_singular_value=float(SV.min()), velocity_ratio=rv,
                            acceleration_ratio=ra, rounds=rounds, retiming=used,
                            joint_names=list(robot.joint_names))
+
+
+def _optimal(ct, tracker, q0, samples, v_max, a_max):
+    """Re-time ``ct`` time-optimally under the joint and the Cartesian limits.
+
+    The geometric path is the one of :meth:`CartesianTrajectory.geometry_state`
+    (translation and rotation proportional); its joint derivatives come from the IK on a
+    grid of ``2 * samples`` points (200 to 1000).
+    """
+    grid = np.linspace(0.0, 1.0, int(min(max(2 * samples, 200), 1000)) + 1)
+    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True)
+    rate_max, accel_max = ct.progress_limits()
+    x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
+    return ct.with_timing(TabulatedTiming(grid, x))
 
 
 def _raise_too_slow(robot, times, base_duration, rv_all, ra_all, SV, v_max, a_max, needed, allowed,
