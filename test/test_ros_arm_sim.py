@@ -1,18 +1,80 @@
 """arm_sim node, in-process; also demonstrates the fixtures of ``ros_helpers``."""
 
+import itertools
+import math
+import os
+import signal
+import subprocess
+import sys
+
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
 import pytest
 from rclpy.node import Node
 from ros_helpers import RosHarness
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.arm_sim import ArmSim, InterpolatedTrajectory
 
 pytestmark = pytest.mark.ros
+
+_COUNTER = itertools.count()
 
 
 @pytest.fixture
 def ros():
     with RosHarness() as harness:
         yield harness
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return RobotModel.load('ur5')
+
+
+class Arm:
+    """An arm_sim node in its own namespace with recorders and a setpoint publisher."""
+
+    def __init__(self, ros, params=None):
+        self.ros = ros
+        self.ns = f'/arm_test_{next(_COUNTER)}'
+        self.node = ros.make_node(ArmSim, 'arm_sim', params or {}, namespace=self.ns)
+        self.names = list(self.node.joint_names)
+        self.states = ros.record(JointState, f'{self.ns}/joint_states')
+        self.status = ros.record(DiagnosticStatus, f'{self.ns}/arm_sim/status')
+        self.pub = ros.publisher(JointTrajectory, f'{self.ns}/joint_trajectory')
+        assert ros.wait_for_subscribers(self.pub, timeout=10.0)
+        assert self.states.wait_for_count(2, timeout=10.0)
+
+    def now(self):
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def position(self):
+        return np.array(self.states.last.position)
+
+    def send(self, q, stamp, qd=None, names=None):
+        names = names or self.names
+        msg = JointTrajectory(joint_names=list(names))
+        msg.header.stamp = conversions.seconds_to_time(stamp)
+        point = JointTrajectoryPoint(positions=[float(v) for v in q])
+        if qd is not None:
+            point.velocities = [float(v) for v in qd]
+        msg.points.append(point)
+        self.pub.publish(msg)
+
+    def wait_position(self, q, timeout=10.0, atol=1e-9):
+        return self.states.wait_for_message(
+            lambda m: np.allclose(m.position, q, atol=atol, rtol=0.0), timeout)
+
+    def reset(self):
+        return self.ros.call_service(None, Trigger, f'{self.ns}/arm_sim/reset',
+                                     Trigger.Request())
 
 
 class _Echo(Node):
@@ -59,3 +121,216 @@ def test_harness_nodes_topics_services_and_teardown():
         assert context.ok()
     assert not context.ok()
     assert ros.nodes == []
+
+
+# ---------------------------------------------------------------------------- interpolation
+
+def test_interpolated_trajectory_linear_and_cubic():
+    times = np.array([0.0, 1.0, 3.0])
+    q = np.array([[0.0, 1.0], [1.0, 1.0], [0.0, 3.0]])
+    linear = InterpolatedTrajectory(times, q)
+    assert linear.sample(0.5)[0].tolist() == [0.5, 1.0]
+    assert linear.sample(2.0)[0].tolist() == [0.5, 2.0]
+    assert linear.sample(2.0)[1].tolist() == [-0.5, 1.0]
+    assert linear.sample(-1.0)[0].tolist() == [0.0, 1.0]
+    assert linear.sample(9.0)[0].tolist() == [0.0, 3.0] and not linear.sample(9.0)[1].any()
+    v = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.0]])
+    cubic = InterpolatedTrajectory(times, q, v)
+    for t in (0.0, 1.0, 3.0):
+        k = list(times).index(t)
+        assert np.allclose(cubic.sample(t)[0], q[k]) and np.allclose(cubic.sample(t)[1], v[k])
+    # Hermite on [0, 1]: p(u) = -2u^3 + 3u^2 + 0.5 (u^3 - u^2)
+    assert cubic.sample(0.5)[0][0] == pytest.approx(-0.25 + 0.75 + 0.5 * (0.125 - 0.25))
+
+
+# ---------------------------------------------------------------------------- the node
+
+@pytest.mark.timeout(90)
+def test_follows_setpoints_in_any_joint_order(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 200.0})
+    home = np.asarray(ur5.home)
+    assert arm.names == list(ur5.joint_names)
+    assert np.allclose(arm.position(), home) and list(arm.states.last.name) == arm.names
+    t0 = arm.now()
+    order = [5, 3, 1, 0, 2, 4]
+    names = [arm.names[i] for i in order]
+    for k in range(1, 11):
+        q = home + 0.002 * k * np.arange(1, 7)
+        qd = np.full(6, 0.3)
+        arm.send(q[order], t0 + 0.01 * k, qd=qd[order], names=names)
+    goal = home + 0.02 * np.arange(1, 7)
+    msg = arm.wait_position(goal)
+    assert msg is not None, arm.position() - goal
+    assert np.allclose(msg.velocity, 0.3)
+    assert arm.node.fault is None and len(arm.status) == 0
+
+
+@pytest.mark.timeout(90)
+def test_interpolates_a_multi_point_trajectory_from_its_stamp(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 100.0})
+    home = np.asarray(ur5.home)
+    start = arm.now() + 0.3
+    a, b = home + 0.2, home - 0.1
+    msg = JointTrajectory(joint_names=arm.names[::-1])
+    msg.header.stamp = conversions.seconds_to_time(start)
+    for q, t in ((a, 0.5), (b, 1.0)):
+        msg.points.append(JointTrajectoryPoint(positions=q[::-1].tolist(),
+                                               time_from_start=Duration(
+                                                   sec=int(t), nanosec=int(t % 1 * 1e9))))
+    arm.pub.publish(msg)
+    assert arm.wait_position(b, timeout=10.0) is not None
+    expected = InterpolatedTrajectory([0.0, 0.5, 1.0], np.vstack([home, a, b]))
+    checked = 0
+    for m in arm.states.messages:
+        t = conversions.time_to_seconds(m.header.stamp) - start
+        if -0.5 < t < 1.5:
+            # float seconds since the epoch resolve ~0.2 us: 1e-6 rad at these speeds
+            assert np.allclose(m.position, expected.sample(t)[0], atol=1e-6), t
+            checked += 1
+    assert checked > 50     # before, during and after the motion
+    before = [m for m in arm.states.messages
+              if conversions.time_to_seconds(m.header.stamp) < start]
+    assert before and all(np.allclose(m.position, home) for m in before)
+
+
+@pytest.mark.timeout(90)
+def test_first_order_lag(ros, ur5):
+    tc = 0.1
+    arm = Arm(ros, {'publish_rate': 100.0, 'tracking_time_constant': tc})
+    home = np.asarray(ur5.home)
+    target = home.copy()
+    target[2] += 0.01
+    arm.send(target, arm.now())
+    assert arm.wait_position(target, timeout=10.0, atol=1e-4) is not None
+    msgs = [m for m in arm.states.messages if abs(m.position[2] - home[2]) > 1e-12]
+    assert len(msgs) > 10
+    err = np.array([target[2] - m.position[2] for m in msgs])
+    first = msgs[0].header.stamp
+    stamps = np.array([(m.header.stamp.sec - first.sec)
+                       + (m.header.stamp.nanosec - first.nanosec) * 1e-9 for m in msgs])
+    assert 0.01 * math.exp(-0.05 / tc) < err[0] < 0.01          # lags, does not jump
+    # exact first-order discretisation: e_k+1 = e_k exp(-dt / T), velocity = e / T
+    assert np.allclose(err[1:], err[:-1] * np.exp(-np.diff(stamps) / tc), rtol=1e-6,
+                       atol=1e-12)
+    assert np.allclose([m.velocity[2] for m in msgs], err / tc, rtol=1e-9)
+
+
+@pytest.mark.timeout(90)
+def test_fault_on_a_position_limit_holds_until_reset(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 100.0})
+    home = np.asarray(ur5.home)
+    bad = home.copy()
+    bad[2] = ur5.upper[2] + 0.001          # elbow_joint, limit pi
+    step = home.copy()
+    step[0] += 0.001
+    response = arm.reset()
+    assert response.success and 'not in fault' in response.message
+    arm.send(bad, arm.now())
+    status = arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.ERROR, 10.0)
+    assert status is not None
+    values = conversions.status_values(status)
+    assert values['joint'] == 'elbow_joint' and values['limit'] == '3.14159'
+    assert float(values['value']) == pytest.approx(bad[2], abs=1e-5)
+    assert 'elbow_joint' in status.message and 'upper position limit' in status.message
+    assert arm.node.fault is not None
+    arm.send(step, arm.now() + 0.004)                         # ignored while in fault
+    assert ros.wait_for(lambda: arm.node.ignored_messages >= 1, 10.0)
+    arm.states.clear()
+    assert arm.states.wait_for_count(5, 10.0)
+    assert all(np.allclose(m.position, home) for m in arm.states.messages)
+    response = arm.reset()
+    assert response.success and 'fault cleared' in response.message
+    assert arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.OK, 10.0)
+    arm.send(step, arm.now())
+    assert arm.wait_position(step) is not None
+
+
+@pytest.mark.timeout(90)
+def test_fault_on_a_step_faster_than_the_velocity_limit(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 100.0})
+    home = np.asarray(ur5.home)
+    t0 = arm.now()
+    ok = home.copy()
+    ok[4] += 3.0 * 0.01                  # 3 rad/s over 10 ms: below 3.2 rad/s
+    arm.send(ok, t0)
+    assert arm.wait_position(ok) is not None
+    fast = ok.copy()
+    fast[4] += 3.4 * 0.01               # 3.4 rad/s over the 10 ms between the stamps
+    arm.send(fast, t0 + 0.01)
+    status = arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.ERROR, 10.0)
+    assert status is not None
+    values = conversions.status_values(status)
+    assert values['joint'] == 'wrist_2_joint' and values['violation'] == 'velocity limit'
+    assert float(values['value']) == pytest.approx(3.4, rel=1e-4)
+    assert float(values['limit']) == pytest.approx(3.2)
+    arm.states.clear()
+    assert arm.states.wait_for_count(3, 10.0)
+    assert np.allclose(arm.position(), ok)
+
+
+@pytest.mark.timeout(90)
+def test_fault_on_a_too_fast_trajectory_segment_and_bad_messages_are_only_warned(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 100.0})
+    home = np.asarray(ur5.home)
+    unknown = JointTrajectory(joint_names=arm.names[:5] + ['gripper'])
+    unknown.points.append(JointTrajectoryPoint(positions=home.tolist()))
+    arm.pub.publish(unknown)
+    warn = arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.WARN, 10.0)
+    assert warn is not None and 'gripper' in warn.message
+    assert arm.node.fault is None
+    msg = JointTrajectory(joint_names=arm.names)
+    far = home.copy()
+    far[0] += 1.0
+    msg.points.append(JointTrajectoryPoint(positions=far.tolist(),
+                                           time_from_start=Duration(sec=0, nanosec=200_000_000)))
+    arm.pub.publish(msg)                 # 1 rad in 0.2 s = 5 rad/s > 3.15 rad/s
+    error = arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.ERROR, 10.0)
+    assert error is not None and 'segment 0-1' in error.message
+    assert conversions.status_values(error)['joint'] == 'shoulder_pan_joint'
+
+
+@pytest.mark.timeout(120)
+def test_panda_works(ros):
+    panda = RobotModel.load('panda')
+    arm = Arm(ros, {'robot': 'panda', 'publish_rate': 100.0})
+    assert arm.names == list(panda.joint_names) and len(arm.names) == 7
+    assert np.allclose(arm.position(), panda.home)
+    q = np.asarray(panda.home) + 0.01
+    arm.send(q, arm.now())
+    assert arm.wait_position(q) is not None
+    below = q.copy()
+    below[5] = panda.lower[5] - 0.01
+    arm.send(below, arm.now())
+    error = arm.status.wait_for_message(lambda m: m.level == DiagnosticStatus.ERROR, 10.0)
+    assert error is not None and 'panda_joint6' in error.message and 'lower' in error.message
+
+
+@pytest.mark.timeout(90)
+def test_initial_positions_and_bad_parameters(ros, ur5):
+    q0 = [0.1, -1.0, 1.0, -1.0, -1.5, 0.2]
+    arm = Arm(ros, {'initial_positions': q0, 'publish_rate': 50.0})
+    assert np.allclose(arm.position(), q0)
+    stamps = [conversions.time_to_seconds(m.header.stamp) for m in arm.states.messages]
+    assert arm.node.publish_rate == 50.0 and len(stamps) >= 2
+    with pytest.raises(ValueError, match='initial_positions has 2 values'):
+        ros.make_node(ArmSim, 'bad_arm', {'initial_positions': [0.0, 0.0]},
+                      namespace='/bad_arm')
+
+
+@pytest.mark.timeout(120)
+def test_main_runs_as_a_process_and_exits_cleanly_on_sigint(ros):
+    ns = f'/arm_proc_{os.getpid()}'
+    states = ros.record(JointState, f'{ns}/joint_states')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'cp_ptp_planner.ros.arm_sim', '--ros-args',
+         '-r', f'__ns:={ns}', '-p', 'robot:=panda', '-p', 'publish_rate:=50.0'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert states.wait_for_count(3, timeout=60.0)
+        assert len(states.last.name) == 7 and states.last.name[0] == 'panda_joint1'
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30.0)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out

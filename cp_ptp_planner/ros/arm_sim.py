@@ -1,0 +1,424 @@
+"""Node ``arm_sim``: a simulated arm that follows ``joint_trajectory`` and guards its limits.
+
+Interface (all names relative, so namespaces and remapping work):
+
+- sub ``joint_trajectory`` (trajectory_msgs/JointTrajectory, ``joint_names`` in any order,
+  every joint of the arm named once):
+
+  - one point with ``time_from_start`` 0: a **setpoint**, followed at once (the setpoint
+    stream of ``trajectory_server``);
+  - otherwise a **trajectory**, interpolated over ``time_from_start`` from its
+    ``header.stamp`` (zero or in the past: from now) the way ros2_control's
+    joint_trajectory_controller does: cubic Hermite when every point has velocities, else
+    linear; when the first point has ``time_from_start > 0`` the motion starts from the
+    current command. A new message replaces the trajectory being followed.
+- pub ``joint_states`` (sensor_msgs/JointState: ``name``, ``position``, ``velocity``) at
+  ``publish_rate``;
+- pub ``~/status`` (diagnostic_msgs/DiagnosticStatus): ERROR on a fault (which joint,
+  value, limit), OK on a reset, WARN for a malformed message (ignored, no fault);
+- srv ``~/reset`` (std_srvs/Trigger): clear a fault.
+
+Tracking: ideal (``tracking_time_constant`` 0: the arm is where it is commanded), or a
+first-order lag ``dq/dt = (q_cmd - q) / T``, integrated exactly between publications.
+
+Guard: a setpoint (or a trajectory point) beyond a position limit, or a step implying more
+than the velocity limit, puts the arm in a **fault**: it holds its position, reports on
+``~/status`` and ignores every ``joint_trajectory`` message until ``~/reset``. The implied
+velocity of a setpoint is ``|q - q_prev| / (stamp - stamp_prev)`` against the previous
+accepted setpoint (a zero stamp counts as the receive time; when there is no previous
+setpoint, or the stamps do not increase, the step must fit into one publication period
+``1 / publish_rate``); a trajectory's is ``|q_k+1 - q_k| / (t_k+1 - t_k)`` per segment, and
+given velocities are checked too. The tolerance is ``velocity_tolerance`` (relative, default
+2 %, for stamp rounding and timer jitter) plus 1e-6 rad/s.
+"""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.ros import conversions
+
+#: Absolute slack of the velocity guard, rad/s.
+VELOCITY_ABS_TOLERANCE = 1e-6
+#: Slack of the position guard, rad.
+POSITION_TOLERANCE = 1e-9
+
+
+class InterpolatedTrajectory:
+    """A joint trajectory given at knots, interpolated like joint_trajectory_controller.
+
+    :param times: ``(M,)`` strictly increasing, seconds from the trajectory's start.
+    :param positions: ``(M, n)``.
+    :param velocities: ``(M, n)`` (cubic Hermite) or ``None`` (linear).
+    """
+
+    def __init__(self, times, positions, velocities=None):
+        self.times = np.asarray(times, dtype=float)
+        self.positions = np.asarray(positions, dtype=float)
+        self.velocities = None if velocities is None else np.asarray(velocities, dtype=float)
+
+    @property
+    def duration(self):
+        """Time of the last knot, seconds."""
+        return float(self.times[-1])
+
+    def sample(self, t):
+        """Position and velocity at ``t`` seconds (clamped to the knots).
+
+        :returns: ``(q (n,), qd (n,))``.
+        """
+        times, p = self.times, self.positions
+        if t <= times[0] or times.size == 1:
+            return p[0].copy(), np.zeros(p.shape[1])
+        if t >= times[-1]:
+            return p[-1].copy(), np.zeros(p.shape[1])
+        k = int(np.searchsorted(times, t, side='right')) - 1
+        h = times[k + 1] - times[k]
+        u = (t - times[k]) / h
+        p0, p1 = p[k], p[k + 1]
+        if self.velocities is None:
+            return p0 + (p1 - p0) * u, (p1 - p0) / h
+        m0, m1 = self.velocities[k] * h, self.velocities[k + 1] * h
+        u2, u3 = u * u, u * u * u
+        q = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0
+             + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1)
+        qd = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0
+              + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / h
+        return q, qd
+
+
+class _Fault(Exception):
+    """A limit violation: the arm goes into a fault."""
+
+    def __init__(self, message, values):
+        super().__init__(message)
+        self.values = values
+
+
+class ArmSim(Node):
+    """Simulated arm: follows ``joint_trajectory``, publishes ``joint_states``, guards limits.
+
+    :param node_name: node name.
+    :param kwargs: forwarded to ``rclpy.node.Node`` (``context``, ``namespace``,
+        ``parameter_overrides``, ...).
+    :raises PlanningError: unknown robot, bad ``joint_names`` or ``initial_positions``.
+    """
+
+    def __init__(self, *, node_name='arm_sim', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._declare_parameters()
+        get = self.get_parameter
+        robot_name = get('robot').value
+        urdf_path = get('urdf_path').value
+        names = self._optional('joint_names') or None
+        if urdf_path:
+            self.robot = RobotModel.from_urdf(urdf_path, joint_names=names)
+        else:
+            self.robot = RobotModel.load(robot_name, joint_names=names)
+        self.joint_names = list(self.robot.joint_names)
+        self.lower = np.asarray(self.robot.lower, dtype=float)
+        self.upper = np.asarray(self.robot.upper, dtype=float)
+        self.max_velocity = np.asarray(self.robot.max_velocity, dtype=float)
+        n = len(self.joint_names)
+        initial = self._optional('initial_positions')
+        if initial is None or len(initial) == 0:
+            initial = np.asarray(self.robot.home, dtype=float)
+        initial = np.asarray(initial, dtype=float)
+        if initial.shape != (n,):
+            raise InvalidInputError(
+                f'initial_positions has {initial.size} values for the {n} joints '
+                f'{self.joint_names}')
+        outside = np.flatnonzero((initial < self.lower) | (initial > self.upper))
+        if outside.size:
+            i = int(outside[0])
+            raise InvalidInputError(
+                f'initial_positions: {self.joint_names[i]} = {initial[i]:.6g} rad is outside '
+                f'[{self.lower[i]:.6g}, {self.upper[i]:.6g}] rad')
+        self.publish_rate = float(get('publish_rate').value)
+        self.tracking_time_constant = float(get('tracking_time_constant').value)
+        self.velocity_tolerance = float(get('velocity_tolerance').value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.position = initial.copy()          # the arm's state
+        self.velocity = np.zeros(n)
+        self._command = initial.copy()          # commanded position (setpoint / sample)
+        self._command_velocity = None           # None: not given, use finite differences
+        self._last_setpoint = None              # (q, stamp seconds) of the last command
+        self._trajectory = None                 # (start time, InterpolatedTrajectory)
+        self._t_state = None
+        self.fault = None                       # message of the active fault, or None
+        self.ignored_messages = 0
+
+        self.joint_state_pub = self.create_publisher(JointState, 'joint_states', 10)
+        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
+        self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 100)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
+        self.get_logger().info(
+            f'{getattr(self.robot, "name", robot_name)} with {n} joints, joint_states at '
+            f'{self.publish_rate:g} Hz, tracking '
+            + ('ideal' if self.tracking_time_constant == 0.0
+               else f'with a {self.tracking_time_constant:g} s lag'))
+
+    # ------------------------------------------------------------------ parameters
+
+    def _declare_parameters(self):
+        def descriptor(description, read_only=True, low=None, high=None):
+            d = ParameterDescriptor(description=description, read_only=read_only)
+            if low is not None:
+                d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
+                                                             step=0.0)]
+            return d
+
+        self.declare_parameter('robot', 'ur5', descriptor(
+            'example-robot-data name of the arm (ur5, ur3, ur10, panda, ...)'))
+        self.declare_parameter('urdf_path', '', descriptor(
+            'URDF file of the arm; overrides robot when set'))
+        self.declare_parameter('joint_names', Parameter.Type.STRING_ARRAY, descriptor(
+            'joints of the arm, in the order of joint_states; default: the planned joints '
+            'of the model'))
+        self.declare_parameter('initial_positions', Parameter.Type.DOUBLE_ARRAY, descriptor(
+            'start position [rad], in the order of joint_names; default: the robot home'))
+        self.declare_parameter('publish_rate', 250.0, descriptor(
+            'rate of joint_states [Hz]', low=1.0, high=10000.0))
+        self.declare_parameter('tracking_time_constant', 0.0, descriptor(
+            'first-order lag of the arm behind its command [s]; 0 = ideal tracking',
+            read_only=False, low=0.0, high=10.0))
+        self.declare_parameter('velocity_tolerance', 0.02, descriptor(
+            'relative slack of the velocity guard on setpoint steps (0.02 = 2 %)',
+            read_only=False, low=0.0, high=1.0))
+
+    def _optional(self, name):
+        """Value of a typed parameter declared without default, ``None`` when unset."""
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:
+            return None
+
+    def _on_set_parameters(self, parameters):
+        for p in parameters:
+            if p.name in ('tracking_time_constant', 'velocity_tolerance'):
+                if p.type_ not in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER) or \
+                        not math.isfinite(float(p.value)) or float(p.value) < 0.0:
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f'{p.name} must be a number >= 0, got {p.value!r}')
+        for p in parameters:
+            if p.name == 'tracking_time_constant':
+                self.tracking_time_constant = float(p.value)
+            elif p.name == 'velocity_tolerance':
+                self.velocity_tolerance = float(p.value)
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _now(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _report(self, level, message, values=None):
+        self.status_pub.publish(conversions.status_msg(level, self.get_name(), message,
+                                                       values or {}))
+        # rclpy's logger wants one severity per call site: one line per level.
+        if level == 'ERROR':
+            self.get_logger().error(message)
+        elif level == 'WARN':
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().info(message)
+
+    def _check_positions(self, positions, what):
+        for k, q in enumerate(np.atleast_2d(positions)):
+            for bound, name, bad in ((self.lower, 'lower', q < self.lower - POSITION_TOLERANCE),
+                                     (self.upper, 'upper', q > self.upper + POSITION_TOLERANCE)):
+                if bad.any():
+                    i = int(np.flatnonzero(bad)[0])
+                    where = what if np.ndim(positions) == 1 else f'{what} point {k}'
+                    raise _Fault(
+                        f'{where}: {self.joint_names[i]} = {q[i]:.6g} rad is beyond its {name} '
+                        f'position limit {bound[i]:.6g} rad',
+                        {'joint': self.joint_names[i], 'value': q[i], 'limit': bound[i],
+                         'violation': f'{name} position limit'})
+
+    def _check_velocity(self, velocity, what, dt=None):
+        limit = self.max_velocity * (1.0 + self.velocity_tolerance) + VELOCITY_ABS_TOLERANCE
+        bad = np.abs(velocity) > limit
+        if bad.any():
+            i = int(np.argmax(np.abs(velocity) / self.max_velocity))
+            over = f' over {dt:.6g} s' if dt is not None else ''
+            raise _Fault(
+                f'{what}: {self.joint_names[i]} would move at {abs(velocity[i]):.6g} rad/s'
+                f'{over}, beyond its velocity limit {self.max_velocity[i]:.6g} rad/s',
+                {'joint': self.joint_names[i], 'value': abs(velocity[i]),
+                 'limit': self.max_velocity[i], 'violation': 'velocity limit'})
+
+    def _velocities(self, msg):
+        """Velocities of every point in the arm's joint order, or ``None`` if any lacks them."""
+        order = [list(msg.joint_names).index(n) for n in self.joint_names]
+        rows = []
+        for k, point in enumerate(msg.points):
+            if len(point.velocities) == 0:
+                return None
+            if len(point.velocities) != len(msg.joint_names):
+                raise InvalidInputError(
+                    f'joint trajectory point {k} has {len(point.velocities)} velocities for '
+                    f'{len(msg.joint_names)} joint names')
+            v = np.asarray(point.velocities, dtype=float)[order]
+            if not np.all(np.isfinite(v)):
+                raise InvalidInputError(f'joint trajectory point {k} has a non-finite velocity')
+            rows.append(v)
+        return np.array(rows)
+
+    def _enter_fault(self, fault):
+        self.fault = str(fault)
+        self._trajectory = None
+        self._command = self.position.copy()
+        self._command_velocity = None
+        values = dict(fault.values)
+        values['position'] = self.position
+        self._report('ERROR', f'fault, holding position: {fault}; call ~/reset to clear',
+                     values)
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _on_trajectory(self, msg):
+        now = self._now()
+        if self.fault is not None:
+            self.ignored_messages += 1
+            self.get_logger().warning(f'in fault, ignoring joint_trajectory: {self.fault}',
+                                      throttle_duration_sec=2.0)
+            return
+        try:
+            points, times = conversions.joint_trajectory_to_waypoints(msg, self.joint_names)
+            velocities = self._velocities(msg)
+        except InvalidInputError as e:
+            self.ignored_messages += 1
+            self._report('WARN', f'ignored joint_trajectory: {e}')
+            return
+        stamp = conversions.time_to_seconds(msg.header.stamp)
+        try:
+            if points.shape[0] == 1 and times is None:
+                self._accept_setpoint(points[0], None if velocities is None else velocities[0],
+                                      stamp if stamp > 0.0 else now)
+            elif times is None:
+                self.ignored_messages += 1
+                self._report('WARN', 'ignored joint_trajectory: a trajectory of '
+                             f'{points.shape[0]} points needs increasing time_from_start')
+            else:
+                self._accept_trajectory(points, velocities, times,
+                                        stamp if stamp > now else now)
+        except _Fault as fault:
+            self._enter_fault(fault)
+
+    def _accept_setpoint(self, q, qd, stamp):
+        self._check_positions(q, 'setpoint')
+        if qd is not None:
+            self._check_velocity(qd, 'setpoint velocity')
+        reference = self._last_setpoint
+        if reference is not None and stamp > reference[1]:
+            ref_q, dt = reference[0], stamp - reference[1]
+        else:
+            ref_q = reference[0] if reference is not None else self._command
+            dt = 1.0 / self.publish_rate
+        self._check_velocity((q - ref_q) / dt, 'setpoint step', dt)
+        self._trajectory = None
+        self._command = np.array(q, dtype=float)
+        self._command_velocity = None if qd is None else np.array(qd, dtype=float)
+        self._last_setpoint = (self._command.copy(), stamp)
+
+    def _accept_trajectory(self, points, velocities, times, start):
+        self._check_positions(points, 'trajectory')
+        if velocities is not None:
+            for k, v in enumerate(velocities):
+                self._check_velocity(v, f'trajectory point {k} velocity')
+        if times[0] > 0.0:
+            # Like joint_trajectory_controller: start from the current command at rest.
+            times = np.concatenate([[0.0], times])
+            points = np.vstack([self._command, points])
+            if velocities is not None:
+                velocities = np.vstack([np.zeros(len(self.joint_names)), velocities])
+        else:
+            self._check_velocity((points[0] - self._command) * self.publish_rate,
+                                 'trajectory point 0 (a jump from the current command)',
+                                 1.0 / self.publish_rate)
+        for k in range(1, times.size):
+            dt = times[k] - times[k - 1]
+            self._check_velocity((points[k] - points[k - 1]) / dt,
+                                 f'trajectory segment {k - 1}-{k}', dt)
+        self._trajectory = (start, InterpolatedTrajectory(times, points, velocities))
+
+    def _on_reset(self, request, response):
+        if self.fault is None:
+            response.success = True
+            response.message = 'not in fault; nothing to reset'
+            return response
+        cleared = self.fault
+        self.fault = None
+        self._last_setpoint = None
+        self._command = self.position.copy()
+        self._command_velocity = None
+        self._report('OK', f'fault cleared by ~/reset (was: {cleared}); following '
+                     'joint_trajectory again', {'ignored_messages': self.ignored_messages})
+        self.ignored_messages = 0
+        response.success = True
+        response.message = f'fault cleared: {cleared}'
+        return response
+
+    def _on_timer(self):
+        stamp = self.get_clock().now()
+        now = stamp.nanoseconds * 1e-9
+        # Integer nanoseconds: float seconds since the epoch only resolve ~0.2 us.
+        dt = 1.0 / self.publish_rate if self._t_state is None else \
+            max(stamp.nanoseconds - self._t_state, 0) * 1e-9
+        self._t_state = stamp.nanoseconds
+        if self._trajectory is not None:
+            start, trajectory = self._trajectory
+            q, qd = trajectory.sample(now - start)
+            self._command, self._command_velocity = q, qd
+            self._last_setpoint = (q.copy(), now)
+            if now - start >= trajectory.duration:
+                self._trajectory = None
+        previous = self.position
+        tc = self.tracking_time_constant
+        if tc <= 0.0:
+            self.position = self._command.copy()
+            if self._command_velocity is not None:
+                self.velocity = self._command_velocity.copy()
+            elif dt > 0.0:
+                self.velocity = (self.position - previous) / dt
+        else:
+            alpha = 1.0 - math.exp(-dt / tc)
+            self.position = previous + (self._command - previous) * alpha
+            self.velocity = (self._command - self.position) / tc
+        self.joint_state_pub.publish(conversions.positions_to_joint_state(
+            self.joint_names, stamp.to_msg(), self.position, self.velocity))
+
+
+def main(args=None):
+    """Run the ``arm_sim`` node until Ctrl-C or shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ArmSim()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
