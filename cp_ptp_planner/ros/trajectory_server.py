@@ -1,0 +1,713 @@
+"""Node ``trajectory_server``: plans PTP and CP requests and streams their setpoints.
+
+Thin by design: messages are converted by :mod:`cp_ptp_planner.ros.conversions`, requests
+are planned and checked by :class:`cp_ptp_planner.core.planner.Planner`, and the motion
+queue with stop / hold / replace is :class:`cp_ptp_planner.core.executor.MotionExecutor`;
+the node feeds it clock ticks and publishes what comes out.
+
+Threads and timing:
+
+- The setpoint stream is a timer at ``sampling_rate`` in its own callback group. Setpoint
+  times lie on a fixed grid ``t0 + k / sampling_rate`` of the node clock, so consecutive
+  stamps are exactly one period apart; a late callback publishes the sample for its own
+  grid time (never a jump) and the skipped periods are counted (``missed_periods`` in the
+  status values).
+- Requests (topics and the planning services) are planned in another callback group, with
+  no lock held, so planning never blocks the stream (spin with a
+  ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
+  held only to read the start state and to hand a checked plan over.
+- ``on_new_request``: ``queue`` plans from ``executor.planned_end()``; ``replace`` plans
+  from ``executor.preview_stop(t_begin)`` with ``t_begin = now + replace_margin`` and the
+  stream timer applies ``executor.replace`` at ``t_begin`` (when planning took longer than
+  the margin, the request is re-planned with a larger margin); ``reject`` refuses requests
+  while moving.
+- The start of a motion: the end of what is planned; when idle, the latest
+  ``joint_states`` (if it differs from the last setpoint by more than
+  :data:`RESYNC_TOLERANCE`, the executor restarts from ``joint_states``). Before the first
+  ``joint_states`` the node rejects requests with a reason (``initial_state: wait``, the
+  default) or plans from ``home_position`` (``initial_state: home``).
+"""
+
+import sys
+import threading
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+import numpy as np
+import pinocchio as pin
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from cp_ptp_planner.core.errors import PlanningError
+from cp_ptp_planner.core.executor import Motion, MotionExecutor
+from cp_ptp_planner.core.planner import load_robot, Planner
+from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
+
+#: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
+#: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
+RESYNC_TOLERANCE = 1e-3
+#: A given ``start`` of ``~/move_lin`` / ``~/move_ptp_pose`` must match the real start pose
+#: within this distance (m) and angle (rad).
+START_POSITION_TOLERANCE = 1e-3
+START_ORIENTATION_TOLERANCE = 1e-2
+#: Replace: attempts with a growing planning margin before giving up.
+REPLACE_ATTEMPTS = 4
+
+
+class _PendingReplace:
+    """A checked motion waiting for the stream timer to call ``executor.replace``."""
+
+    def __init__(self, motion, t_begin, on_accept):
+        self.motion = motion
+        self.t_begin = t_begin
+        self.on_accept = on_accept
+        self.done = threading.Event()
+        self.error = None
+
+
+class _Rejected(Exception):
+    """A request refused before planning (busy, no state, bad start); carries the reason."""
+
+
+class TrajectoryServer(Node):
+    """The ``trajectory_server`` node (see the module docstring and README).
+
+    :param node_name: node name (default ``trajectory_server``).
+    :param kwargs: forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``,
+        ``namespace``, ``cli_args``, ...).
+    :raises PlanningError: invalid parameters or robot model (the reason is logged first).
+    """
+
+    def __init__(self, *, node_name='trajectory_server', **kwargs):
+        super().__init__(node_name, **kwargs)
+        # The stream timer must get the GIL back quickly while another thread plans.
+        if sys.getswitchinterval() > 5e-4:
+            sys.setswitchinterval(5e-4)
+        try:
+            settings = declare_parameters(self)
+            self.robot = load_robot(settings)
+            self._fk_robot = load_robot(settings)   # own buffers for ~/tcp_pose
+        except PlanningError as err:
+            self.get_logger().fatal(f'cannot start: {err}')
+            raise
+        self.planner = Planner(self.robot, settings)
+        self.parameters = LiveParameters(self, settings, validate=self._validate_settings,
+                                         on_change=self._on_settings)
+        self.joint_names = list(self.robot.joint_names)
+        self.base_frame = self.robot.base_frame
+        self.period_ns = int(round(1e9 / settings.sampling_rate))
+        self.period = self.period_ns * 1e-9
+
+        self._lock = threading.Lock()
+        self._executor = None
+        self._pending = None
+        self._next_id = 1
+        self._joint_state = None
+        self._last_k = None
+        self._last_published_k = None
+        self._streak_k = None
+        self._last_tick_t = 0.0
+        self._missed = {}
+        self._why = {}
+        self.missed_periods = 0
+        self.published_setpoints = 0
+
+        stream_group = MutuallyExclusiveCallbackGroup()
+        plan_group = MutuallyExclusiveCallbackGroup()
+        state_group = MutuallyExclusiveCallbackGroup()
+        control_group = MutuallyExclusiveCallbackGroup()
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+
+        self.setpoint_pub = self.create_publisher(JointTrajectory, 'joint_trajectory', 50)
+        self.planned_trajectory_pub = self.create_publisher(
+            JointTrajectory, '~/planned_trajectory', latched)
+        self.planned_path_pub = self.create_publisher(Path, '~/planned_path', latched)
+        self.markers_pub = self.create_publisher(MarkerArray, '~/markers', 10)
+        self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 100)
+        self.tcp_pose_pub = self.create_publisher(PoseStamped, '~/tcp_pose', 10)
+
+        self.create_subscription(JointTrajectory, '~/ptp', self._on_ptp, 10,
+                                 callback_group=plan_group)
+        self.create_subscription(PoseStamped, '~/ptp_pose', self._on_ptp_pose, 10,
+                                 callback_group=plan_group)
+        self.create_subscription(PoseStamped, '~/lin', self._on_lin, 10,
+                                 callback_group=plan_group)
+        self.create_subscription(PoseArray, '~/circ', self._on_circ, 10,
+                                 callback_group=plan_group)
+        self.create_subscription(Path, '~/spline', self._on_spline, 10,
+                                 callback_group=plan_group)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10,
+                                 callback_group=state_group)
+
+        self.create_service(Trigger, '~/stop', self._srv_stop, callback_group=control_group)
+        self.create_service(SetBool, '~/hold', self._srv_hold, callback_group=control_group)
+        self.create_service(GetPlan, '~/plan_lin', self._srv_plan_lin,
+                            callback_group=plan_group)
+        self.create_service(GetPlan, '~/move_lin', self._srv_move_lin,
+                            callback_group=plan_group)
+        self.create_service(GetPlan, '~/move_ptp_pose', self._srv_move_ptp_pose,
+                            callback_group=plan_group)
+        self.create_service(Trigger, '~/go_home', self._srv_go_home,
+                            callback_group=plan_group)
+
+        # Grid anchor half a period before the timer's phase: callbacks land mid-interval.
+        self._t0_ns = self.get_clock().now().nanoseconds - self.period_ns // 2
+        if settings.initial_state == 'home':
+            self._executor = self._new_executor(self.planner.home())
+        self.timer = self.create_timer(self.period, self._on_timer,
+                                       callback_group=stream_group)
+        self.get_logger().info(
+            f'ready: {self.robot.name} ({len(self.joint_names)} joints '
+            f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
+            f'{self.robot.tip_frame}, {settings.sampling_rate} Hz, on_new_request '
+            f'{settings.on_new_request}, '
+            + ('waiting for joint_states' if self._executor is None
+               else 'starting at home_position'))
+
+    # ----------------------------------------------------------------- settings
+
+    @property
+    def settings(self):
+        """The current :class:`~cp_ptp_planner.core.settings.PlannerSettings`."""
+        return self.parameters.settings
+
+    def _validate_settings(self, settings):
+        settings.check_against_model(self.robot.joint_names, self.robot.lower,
+                                     self.robot.upper)
+
+    def _on_settings(self, settings, names):
+        self.planner.settings = settings
+
+    # ----------------------------------------------------------------- time
+
+    def _now(self):
+        """Node clock in executor seconds (since the grid anchor)."""
+        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
+
+    def _grid_after(self, t):
+        """First grid time at or after executor time ``t`` (setpoints live on the grid)."""
+        k = int(np.ceil(t / self.period - 1e-9))
+        return max(k, (self._last_k or 0)) * self.period
+
+    def _request_time(self):
+        """Grid time for a request handled now: not before the executor's time."""
+        return self._grid_after(max(self._now(), self._executor.time))
+
+    @staticmethod
+    def _stamp_ns(ns):
+        """``builtin_interfaces/Time`` of a node-clock time in nanoseconds."""
+        msg = conversions.seconds_to_time(0.0)
+        msg.sec, msg.nanosec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+        return msg
+
+    # ----------------------------------------------------------------- state
+
+    def _new_executor(self, q):
+        robot = self.robot
+        return MotionExecutor(np.asarray(q, dtype=float), robot.max_velocity,
+                              robot.max_acceleration, lower=robot.lower, upper=robot.upper,
+                              joint_names=self.joint_names)
+
+    def _on_joint_states(self, msg):
+        try:
+            q = conversions.joint_state_to_positions(msg, self.joint_names)
+        except PlanningError as err:
+            self.get_logger().warning(f'ignoring joint_states: {err}',
+                                      throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._joint_state = q
+            if self._executor is None:
+                self._executor = self._new_executor(np.clip(q, self.robot.lower,
+                                                            self.robot.upper))
+                self.get_logger().info('first joint_states received: ready for requests')
+        pose = self._fk_robot.fk(q)
+        out = PoseStamped(header=Header(stamp=msg.header.stamp, frame_id=self.base_frame),
+                          pose=conversions.se3_to_pose(pose))
+        self.tcp_pose_pub.publish(out)
+
+    def _start_state(self):
+        """Where the next request starts, under the lock; ``(q, busy)``.
+
+        :raises _Rejected: no state yet.
+        """
+        ex = self._executor
+        if ex is None:
+            raise _Rejected('no joint_states received yet on '
+                            f'{self.resolve_topic_name("joint_states")}; start arm_sim (or '
+                            'the robot driver) first, or set initial_state: home')
+        if ex.is_idle and self._pending is None:
+            js = self._joint_state
+            rest = ex.planned_end()
+            if js is not None and np.max(np.abs(js - rest)) > RESYNC_TOLERANCE:
+                held = ex.is_held
+                self.get_logger().warning(
+                    'joint_states differ from the last setpoint by '
+                    f'{np.max(np.abs(js - rest)):.3g} rad: starting from joint_states')
+                self._executor = ex = self._new_executor(
+                    np.clip(js, self.robot.lower, self.robot.upper))
+                if held:
+                    ex.hold(self._grid_after(self._now()))
+            return ex.planned_end(), False
+        return ex.planned_end(), True
+
+    # ----------------------------------------------------------------- status
+
+    def _status(self, level, event, message, values=None):
+        values = dict(values or {})
+        values = {'event': event, **values}
+        msg = conversions.status_msg(level, self.get_name(), message, values,
+                                     hardware_id=self.robot.name)
+        self.status_pub.publish(msg)
+        # rclpy wants one severity per logging call site.
+        if msg.level == DiagnosticStatus.OK:
+            self.get_logger().info(f'{event}: {message}')
+        elif msg.level == DiagnosticStatus.WARN:
+            self.get_logger().warning(f'{event}: {message}')
+        else:
+            self.get_logger().error(f'{event}: {message}')
+
+    def _plan_values(self, rid, kind, source, plan=None):
+        values = {'request_id': rid, 'motion_type': kind, 'source': source}
+        if plan is not None:
+            for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
+                        'peak_acceleration_fraction', 'path_length', 'rotation_angle',
+                        'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
+                        'points', 'planning_time'):
+                if key in plan.info:
+                    values[key] = plan.info[key]
+        return values
+
+    # ----------------------------------------------------------------- requests
+
+    def _new_id(self):
+        with self._lock:
+            rid = str(self._next_id)
+            self._next_id += 1
+        return rid
+
+    def _reject(self, rid, kind, source, reason):
+        self._status('ERROR', 'rejected', f'request {rid} ({kind} from {source}) rejected: '
+                     f'{reason}', {'request_id': rid, 'motion_type': kind,
+                                   'source': source, 'reason': reason})
+
+    def _request(self, kind, source, plan_fn, start_check=None):
+        """Plan a request completely, check it and hand it to the executor.
+
+        :param kind: motion type.
+        :param source: topic or service it came from (for the status).
+        :param plan_fn: ``plan_fn(start_q) -> Plan``.
+        :param start_check: optional ``start_check(start_q)`` raising ``_Rejected``.
+        :returns: ``(plan, request_id, None)`` when accepted, ``(None, request_id, reason)``
+            when rejected (the rejection is already on ``~/status`` and in the log).
+        """
+        rid = self._new_id()
+        try:
+            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+        except (_Rejected, PlanningError) as err:
+            self._reject(rid, kind, source, str(err))
+            return None, rid, str(err)
+        self._publish_plan(plan)
+        return plan, rid, None
+
+    def _accepted(self, plan, rid, kind, source, how):
+        """Publish the ``accepted`` status; called with the lock held, right at hand-over."""
+        values = self._plan_values(rid, kind, source, plan)
+        values['on_new_request'] = how
+        values['queue_length'] = self._executor.queue_length
+        level = 'OK'
+        message = (f'request {rid} ({kind} from {source}) accepted: {plan.duration:.3f} s'
+                   + {'start': '', 'queue': ', queued after the current motion',
+                      'replace': ', replacing the current motion after a controlled stop'
+                      }[how])
+        if plan.slowdown_factor > 1.0 + 1e-9:
+            level = 'WARN'
+            message += (f'; slowed down by a factor {plan.slowdown_factor:.3g} to keep the '
+                        'joints within their velocity and acceleration limits')
+        self._status(level, 'accepted', message, values)
+
+    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check):
+        mode = self.settings.on_new_request
+        with self._lock:
+            start, busy = self._start_state()
+            current = self._executor.current_request_id
+        if busy and mode == 'reject':
+            raise _Rejected(f'the robot is busy with request {current} and on_new_request '
+                            "is 'reject'; wait for it to finish, call ~/stop, or set "
+                            'on_new_request to queue or replace')
+        if busy and mode == 'replace':
+            return self._replace(kind, source, rid, plan_fn, start_check)
+        for _ in range(3):
+            if start_check is not None:
+                start_check(start)
+            plan = plan_fn(start)
+            motion = Motion(plan.trajectory, rid, kind, dict(plan.info))
+            with self._lock:
+                now_start, busy = self._start_state()
+                if np.max(np.abs(now_start - start)) > 1e-9:
+                    start = now_start    # stopped or resynced meanwhile: plan again
+                    continue
+                ex = self._executor
+                ex.submit(motion, self._request_time())
+                self._accepted(plan, rid, kind, source, 'queue' if busy else 'start')
+            return plan
+        raise _Rejected('the start state kept changing while planning (stop or replace '
+                        'in progress); send the request again')
+
+    def _replace(self, kind, source, rid, plan_fn, start_check):
+        margin = self.settings.replace_margin
+        for attempt in range(REPLACE_ATTEMPTS):
+            t_request = self._now()
+            t_begin = self._grid_after(t_request + margin)
+            with self._lock:
+                ex = self._executor
+                if ex.is_idle and self._pending is None:
+                    start = None
+                else:
+                    start = ex.preview_stop(t_begin)
+            if start is None:
+                # The motion ended meanwhile: an ordinary start.
+                return self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+            if start_check is not None:
+                start_check(start)
+            plan = plan_fn(start)
+            motion = Motion(plan.trajectory, rid, kind, dict(plan.info))
+            t_done = self._now()
+            with self._lock:
+                late = (t_done + self.period >= t_begin or self._last_tick_t >= t_begin
+                        or self._pending is not None)
+                if not late:
+                    pending = _PendingReplace(
+                        motion, t_begin,
+                        lambda: self._accepted(plan, rid, kind, source, 'replace'))
+                    self._pending = pending
+            if late:
+                margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
+                self.get_logger().info(
+                    f'request {rid}: planning took {t_done - t_request:.3f} s, longer than '
+                    f'the replace margin; planning again with a margin of {margin:.3f} s')
+                continue
+            wait = max(t_begin - self._now(), 0.0) + 2.0
+            if not pending.done.wait(wait):
+                with self._lock:
+                    if self._pending is pending:
+                        self._pending = None
+                raise _Rejected('the setpoint stream did not pick up the replacement in '
+                                'time (is the node spinning?)')
+            if pending.error is not None:
+                raise _Rejected(pending.error)
+            return plan
+        raise _Rejected(f'planning took longer than the replace margin {attempt + 1} times; '
+                        'raise replace_margin')
+
+    def _publish_plan(self, plan):
+        self.planned_trajectory_pub.publish(conversions.trajectory_to_msg(
+            self.joint_names, plan.times, plan.positions, plan.velocities,
+            plan.accelerations))
+        self.planned_path_pub.publish(self._path_msg(plan))
+        self.markers_pub.publish(conversions.path_markers(
+            plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame))
+
+    def _path_msg(self, plan):
+        return conversions.poses_to_path(plan.tcp_positions, plan.tcp_rotations,
+                                         self.base_frame, stamps=plan.times)
+
+    # ----------------------------------------------------------------- topic callbacks
+
+    def _on_ptp(self, msg):
+        source = self.resolve_topic_name('~/ptp')
+        try:
+            points, times = conversions.joint_trajectory_to_waypoints(msg, self.joint_names)
+        except PlanningError as err:
+            self._reject(self._new_id(), 'ptp', source, str(err))
+            return
+        self._request('ptp', source,
+                      lambda q0: self.planner.plan_ptp_joints(q0, points, times))
+
+    def _pose_request(self, msg, kind, topic, fn):
+        source = self.resolve_topic_name(topic)
+        try:
+            pose = conversions.pose_stamped_to_se3(msg, self.base_frame, f'{kind} goal pose')
+        except PlanningError as err:
+            self._reject(self._new_id(), kind, source, str(err))
+            return
+        self._request(kind, source, lambda q0: fn(q0, pose))
+
+    def _on_ptp_pose(self, msg):
+        self._pose_request(msg, 'ptp_pose', '~/ptp_pose', self.planner.plan_ptp_pose)
+
+    def _on_lin(self, msg):
+        self._pose_request(msg, 'lin', '~/lin', self.planner.plan_lin)
+
+    def _on_circ(self, msg):
+        source = self.resolve_topic_name('~/circ')
+        try:
+            via, goal = conversions.pose_array_to_circ(msg, self.base_frame)
+        except PlanningError as err:
+            self._reject(self._new_id(), 'circ', source, str(err))
+            return
+        self._request('circ', source, lambda q0: self.planner.plan_circ(q0, via, goal))
+
+    def _on_spline(self, msg):
+        source = self.resolve_topic_name('~/spline')
+        try:
+            poses = conversions.path_to_poses(msg, self.base_frame)
+        except PlanningError as err:
+            self._reject(self._new_id(), 'spline', source, str(err))
+            return
+        self._request('spline', source, lambda q0: self.planner.plan_spline(q0, poses))
+
+    # ----------------------------------------------------------------- services
+
+    def _srv_stop(self, request, response):
+        with self._lock:
+            ex = self._executor
+            if ex is None:
+                response.success = False
+                response.message = 'no joint_states received yet: nothing to stop'
+                return response
+            current, queued = ex.current_request_id, ex.queue_length
+            pending = self._pending
+            self._pending = None
+            if current is not None:
+                self._why[current] = 'by ~/stop'
+            ex.stop(self._request_time())
+        if pending is not None:
+            pending.error = 'stopped by ~/stop before it started'
+            pending.done.set()
+        response.success = True
+        if current is None:
+            response.message = 'not moving'
+        else:
+            response.message = (f'stopping request {current} along its path'
+                                + (f'; dropped {queued} queued request(s)' if queued else ''))
+        return response
+
+    def _srv_hold(self, request, response):
+        with self._lock:
+            ex = self._executor
+            if ex is None:
+                response.success = False
+                response.message = 'no joint_states received yet: nothing to hold'
+                return response
+            t = self._request_time()
+            current = ex.current_request_id
+            if request.data:
+                ex.hold(t)
+            else:
+                ex.resume(t)
+        response.success = True
+        what = f'request {current}' if current is not None else 'the queue (idle)'
+        response.message = ('holding ' if request.data else 'resuming ') + what
+        return response
+
+    def _srv_go_home(self, request, response):
+        plan, rid, reason = self._request('home', self.resolve_service_name('~/go_home'),
+                                          self.planner.plan_home)
+        response.success = plan is not None
+        response.message = (f'request {rid}: going home in {plan.duration:.3f} s'
+                            if plan is not None else f'request {rid} rejected: {reason}')
+        return response
+
+    def _start_pose(self, request, kind):
+        """Start pose of a GetPlan request; ``None`` for the current state."""
+        if not request.start.header.frame_id:
+            return None
+        return conversions.pose_stamped_to_se3(request.start, self.base_frame,
+                                               f'{kind} start pose')
+
+    def _matching_start(self, start_pose, kind):
+        if start_pose is None:
+            return None
+
+        def check(q0):
+            actual = self.planner.tcp_pose(q0)
+            dp = float(np.linalg.norm(actual.translation - start_pose.translation))
+            angle = float(np.linalg.norm(pin.log3(actual.rotation.T @ start_pose.rotation)))
+            if dp > START_POSITION_TOLERANCE or angle > START_ORIENTATION_TOLERANCE:
+                raise _Rejected(
+                    f'the {kind} start pose is {dp * 1000:.3g} mm and {angle:.3g} rad away '
+                    'from where the motion would start (the current TCP pose, or the end of '
+                    'the queued motions); leave start.header.frame_id empty to start there')
+        return check
+
+    def _get_plan(self, request, response, kind, service, plan_only):
+        source = self.resolve_service_name(service)
+        try:
+            start_pose = self._start_pose(request, kind)
+            goal = conversions.pose_stamped_to_se3(request.goal, self.base_frame,
+                                                   f'{kind} goal pose')
+        except PlanningError as err:
+            self._reject(self._new_id(), kind, source, str(err))
+            response.plan = Path(header=Header(frame_id=self.base_frame))
+            return response
+        if plan_only:
+            rid = self._new_id()
+            try:
+                with self._lock:
+                    start, _ = self._start_state()
+                plan = self.planner.plan_lin(start, goal, start_pose=start_pose)
+            except (PlanningError, _Rejected) as err:
+                self._reject(rid, kind, source, str(err))
+                response.plan = Path(header=Header(frame_id=self.base_frame))
+                return response
+            self._status('OK', 'planned', f'request {rid} (lin from {source}) planned, not '
+                         f'executed: {plan.duration:.3f} s',
+                         self._plan_values(rid, 'lin', source, plan))
+            response.plan = self._path_msg(plan)
+            return response
+        fn = self.planner.plan_lin if kind == 'lin' else self.planner.plan_ptp_pose
+        plan, rid, reason = self._request(kind, source, lambda q0: fn(q0, goal),
+                                          self._matching_start(start_pose, kind))
+        if plan is None:
+            response.plan = Path(header=Header(frame_id=self.base_frame))
+        else:
+            response.plan = self._path_msg(plan)
+        return response
+
+    def _srv_plan_lin(self, request, response):
+        return self._get_plan(request, response, 'lin', '~/plan_lin', True)
+
+    def _srv_move_lin(self, request, response):
+        return self._get_plan(request, response, 'lin', '~/move_lin', False)
+
+    def _srv_move_ptp_pose(self, request, response):
+        return self._get_plan(request, response, 'ptp_pose', '~/move_ptp_pose', False)
+
+    # ----------------------------------------------------------------- stream
+
+    def _on_timer(self):
+        now_ns = self.get_clock().now().nanoseconds
+        k = (now_ns - self._t0_ns) // self.period_ns
+        if self._last_k is not None and k <= self._last_k:
+            return
+        t = k * self.period
+        pending_done = None
+        with self._lock:
+            ex = self._executor
+            if ex is None:
+                self._last_k = k
+                return
+            self._last_k = k
+            pending = self._pending
+            if pending is not None and pending.t_begin <= t:
+                self._pending = None
+                current = ex.current_request_id
+                try:
+                    ex.replace(pending.motion, pending.t_begin)
+                    if current is not None:
+                        self._why[current] = f'replaced by request {pending.motion.request_id}'
+                    pending.on_accept()
+                except PlanningError as err:
+                    pending.error = (f'the robot state changed while planning (stop or hold): '
+                                     f'{err}')
+                pending_done = pending
+            sp = ex.tick(t)
+            self._last_tick_t = t
+            events = ex.pop_events()
+        if pending_done is not None:
+            pending_done.done.set()
+        if sp.active:
+            self._publish_setpoint(sp)
+        else:
+            self._streak_k = None
+        for event in events:
+            self._report(event)
+
+    def _publish_setpoint(self, sp):
+        k = int(round(sp.time / self.period))
+        if self._last_published_k is not None and k <= self._last_published_k:
+            return
+        robot = self.robot
+        ok = (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.qd))
+              and np.all(np.isfinite(sp.qdd))
+              and np.all(sp.q >= robot.lower - 1e-9) and np.all(sp.q <= robot.upper + 1e-9)
+              and np.all(np.abs(sp.qd) <= robot.max_velocity * (1 + 1e-6)))
+        if not ok:
+            self.get_logger().error(
+                f'refusing to publish a setpoint outside the limits or with NaN at '
+                f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}; stopping',
+                throttle_duration_sec=1.0)
+            return
+        self._last_published_k = k
+        if self._streak_k is not None and k > self._streak_k + 1:
+            # Periods without a setpoint while moving: the timer callback came late.
+            skipped = int(k - self._streak_k - 1)
+            with self._lock:
+                self.missed_periods += skipped
+                self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
+        self._streak_k = k
+        stamp = self._stamp_ns(self._t0_ns + k * self.period_ns)
+        self.setpoint_pub.publish(conversions.setpoint_to_msg(
+            self.joint_names, stamp, sp.q, sp.qd, sp.qdd))
+        self.published_setpoints += 1
+
+    def _report(self, event):
+        info = dict(event.info)
+        rid = event.request_id
+        values = {'request_id': rid if rid is not None else '',
+                  'motion_type': info.get('kind', '')}
+        for key in ('duration', 'slowdown_factor', 'progress', 'reason'):
+            if key in info:
+                values[key] = info[key]
+        if event.kind in ('finished', 'stopped', 'dropped'):
+            with self._lock:
+                values['missed_periods'] = self._missed.pop(rid, 0)
+        values['time'] = event.time
+        kind = info.get('kind', '')
+        if event.kind == 'started':
+            level, message = 'OK', f'request {rid} ({kind}) started'
+        elif event.kind == 'finished':
+            level, message = 'OK', f'request {rid} ({kind}) finished at its goal'
+        elif event.kind == 'stopped':
+            with self._lock:
+                why = self._why.pop(rid, '')
+            level = 'WARN'
+            message = (f'request {rid} ({kind}) stopped at '
+                       f'{100 * float(info.get("progress", 0.0)):.0f} % of its motion'
+                       + (f' ({why})' if why else ''))
+        elif event.kind == 'dropped':
+            level = 'WARN'
+            message = (f'request {rid} ({kind}) dropped from the queue before it started'
+                       f' ({info.get("reason", "stop")})')
+        elif event.kind == 'held':
+            level = 'OK'
+            message = ('holding' + (f' request {rid} ({kind})' if rid is not None else '')
+                       + ': decelerating along the path and waiting for ~/hold false')
+        elif event.kind == 'resumed':
+            level = 'OK'
+            message = 'resumed' + (f' request {rid} ({kind})' if rid is not None else '')
+        else:
+            level, message = 'OK', f'{event.kind} {rid}'
+        self._status(level, event.kind, message, values)
+
+
+def main(args=None):
+    """Run the ``trajectory_server`` node with a multi-threaded executor."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrajectoryServer()
+        rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=4))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
