@@ -173,15 +173,16 @@ class _Tracker:
                 return q, True, sv_min, dp, dr, J
             if it == max_iterations:
                 break
-            sv_min = float(np.linalg.svd(J, compute_uv=False)[-1])
-            if sv_min < self.min_sv * 1e-3:
-                break
             dq = self._step(J, np.concatenate([ep, er]))
             big = np.abs(dq).max()
+            if not math.isfinite(big):
+                break
             if big > _MAX_NEWTON_STEP:
                 dq *= _MAX_NEWTON_STEP / big
             q = q + dq
         ok = dp <= self.opts.position_tolerance and dr <= self.opts.orientation_tolerance
+        if not ok:      # for the diagnosis: how singular is it where it got stuck?
+            sv_min = float(np.linalg.svd(J, compute_uv=False)[-1])
         return q, ok, sv_min, dp, dr, J
 
     def rates(self, q, J, twist, accel):
