@@ -44,6 +44,11 @@ from cp_ptp_planner.core.errors import (
 __all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robot_config']
 
 TWO_PI = 2.0 * math.pi
+# An IK attempt with a restart left is abandoned when its SE(3) error is still above
+# sqrt(_FAR2) (0.03) after _PATIENCE iterations: converging attempts are almost always
+# much closer by then (measured on 1000 random poses of each supported robot).
+_PATIENCE = 12
+_FAR2 = 1e-3
 
 # example-robot-data files of the supported robots: (package directory, subdirectory,
 # URDF file). Looked up here rather than through ``example_robot_data.load``, which maps
@@ -677,11 +682,13 @@ class RobotModel:
             held |= gap != 0.0
         return clamped
 
-    def _solve(self, oMdes, q, opts, budget):
+    def _solve(self, oMdes, q, opts, budget, patience=None):
         """One damped Newton attempt from ``q``.
 
         Returns the best configuration of the attempt, its error norm, the iterations
-        used and its ``oMdes^-1 * oMtip``.
+        used and its ``oMdes^-1 * oMtip``. With ``patience``, an attempt still far from
+        the target (``|e| > sqrt(_FAR2)``) after that many iterations is abandoned (when a
+        restart remains: successful attempts are almost always close by then).
 
         The damping grows with the squared error (``damping + error_damping * |e|^2``,
         after Sugihara's Levenberg-Marquardt IK): long, cautious steps far from the
@@ -692,6 +699,7 @@ class RobotModel:
         lam_min, k_err = opts.damping, opts.error_damping
         max_step2 = opts.max_step ** 2
         stall_limit = opts.stall_iterations
+        patience = budget if patience is None else patience
         log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
         jacobians, placement, frame_jacobian = (
             pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
@@ -730,7 +738,7 @@ class RobotModel:
             q, e2 = q_new, e2_new
             if e2 < best_e2:
                 best_q, best_e2, best_dM = q, e2, dM
-            if slow >= stall_limit:
+            if slow >= stall_limit or (it >= patience and e2 > _FAR2):
                 break
         return best_q, math.sqrt(best_e2), it, best_dM
 
@@ -804,7 +812,9 @@ class RobotModel:
                     rng = np.random.default_rng(opts.seed_rng)
                 q = self._restart_low + rng.random(n) * self._restart_span
                 restarts = attempt
-            q, err, it, dM = self._solve(oMdes, q, opts, opts.max_iterations)
+            q, err, it, dM = self._solve(
+                oMdes, q, opts, opts.max_iterations,
+                _PATIENCE if attempt < opts.max_restarts else None)
             total += it
             if err < best_err:
                 best_q, best_err = q, err
