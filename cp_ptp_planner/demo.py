@@ -56,6 +56,9 @@ from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
 ACCEPT_TIMEOUT = 30.0
 #: Extra seconds (beyond the planned duration) to wait for a motion to finish.
 FINISH_MARGIN = 30.0
+#: After ``finished``: the setpoint stream counts as ended after this long without one, s.
+QUIET_TIME = 0.15
+QUIET_TIMEOUT = 3.0
 #: A peak above ``1 + LIMIT_TOLERANCE`` times a limit counts as a failure.
 LIMIT_TOLERANCE = 1e-6
 
@@ -236,6 +239,11 @@ class MotionResult:
     :param path_deviation: largest distance of the arm's TCP (FK of ``joint_states``)
         from the planned TCP path, m.
     :param slowdown: slow-down factor from the status values (1: not slowed).
+    :param setpoints: number of ``joint_trajectory`` setpoints received.
+    :param missed_periods: sampling periods the server's stream skipped (a late timer).
+    :param stream_peak_velocity: peak of the streamed setpoints alone (the table shows the
+        larger of it and the peak of ``planned_trajectory``).
+    :param stream_peak_acceleration: likewise for the accelerations.
     :param values: the status values of the ``finished`` event.
     """
 
@@ -249,6 +257,10 @@ class MotionResult:
     peak_acceleration: float = math.nan
     path_deviation: float = math.nan
     slowdown: float = math.nan
+    setpoints: int = 0
+    missed_periods: int = 0
+    stream_peak_velocity: float = math.nan
+    stream_peak_acceleration: float = math.nan
     values: dict = field(default_factory=dict)
     planned: object = None
     planned_tcp: object = None
@@ -264,7 +276,10 @@ class MotionResult:
                 'measured_duration': self.measured_duration,
                 'peak_velocity_fraction': self.peak_velocity,
                 'peak_acceleration_fraction': self.peak_acceleration,
-                'path_deviation': self.path_deviation, 'slowdown_factor': self.slowdown}
+                'path_deviation': self.path_deviation, 'slowdown_factor': self.slowdown,
+                'setpoints': self.setpoints, 'missed_periods': self.missed_periods,
+                'stream_peak_velocity_fraction': self.stream_peak_velocity,
+                'stream_peak_acceleration_fraction': self.stream_peak_acceleration}
 
 
 def _fmt(value, spec):
@@ -526,8 +541,9 @@ def run_step(node, robot, step, log):
         result.message = done.message
         result.duration = _float(values, 'duration')
         result.slowdown = _float(values, 'slowdown_factor', 'slowdown')
-        # Let the last joint_states of the motion arrive.
-        time.sleep(0.1)
+        missed = _float(values, 'missed_periods')
+        result.missed_periods = int(missed) if math.isfinite(missed) else 0
+        _wait_quiet(node.inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
         _measure(node, robot, result, marks)
         bad = []
         if result.peak_velocity > 1.0 + LIMIT_TOLERANCE:
@@ -546,6 +562,20 @@ def run_step(node, robot, step, log):
     return result
 
 
+def _wait_quiet(inbox, quiet, timeout):
+    """Wait until ``inbox`` received nothing for ``quiet`` seconds (the stream ended)."""
+    deadline = time.monotonic() + timeout
+    count = inbox.count()
+    last_change = time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.02)
+        now_count = inbox.count()
+        if now_count != count:
+            count, last_change = now_count, time.monotonic()
+        elif time.monotonic() - last_change >= quiet:
+            return
+
+
 def _measure(node, robot, result, marks):
     """Fill the measured values of ``result`` from what arrived since ``marks``."""
     setpoints = node.inbox['setpoints'].since(marks['setpoints'])
@@ -557,17 +587,27 @@ def _measure(node, robot, result, marks):
         qdd = np.array([[sp.points[0].accelerations[i] for i in order] for sp in setpoints
                         if sp.points and len(sp.points[0].accelerations) == len(order)])
         if qd.size:
-            result.peak_velocity = float(np.max(np.abs(qd) / robot.max_velocity))
+            result.stream_peak_velocity = float(np.max(np.abs(qd) / robot.max_velocity))
         if qdd.size:
-            result.peak_acceleration = float(np.max(np.abs(qdd) / robot.max_acceleration))
+            result.stream_peak_acceleration = float(
+                np.max(np.abs(qdd) / robot.max_acceleration))
         stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
         result.measured_duration = float(stamps[-1] - stamps[0])
+        result.setpoints = len(setpoints)
     else:
-        result.peak_velocity = result.peak_acceleration = 0.0
+        result.stream_peak_velocity = result.stream_peak_acceleration = 0.0
         result.measured_duration = 0.0
     trajectories = node.inbox['planned_trajectory'].since(marks['planned_trajectory'])
+    peaks_v, peaks_a = [result.stream_peak_velocity], [result.stream_peak_acceleration]
     if trajectories:
         result.planned = trajectory_samples(trajectories[-1])
+        order = [trajectories[-1].joint_names.index(j) for j in names]
+        peaks_v.append(float(np.max(np.abs(result.planned.velocities[:, order])
+                                    / robot.max_velocity)))
+        peaks_a.append(float(np.max(np.abs(result.planned.accelerations[:, order])
+                                    / robot.max_acceleration)))
+    result.peak_velocity = max(peaks_v)
+    result.peak_acceleration = max(peaks_a)
     paths = node.inbox['planned_path'].since(marks['planned_path'])
     if paths:
         result.planned_tcp = np.array([[p.pose.position.x, p.pose.position.y,
@@ -593,6 +633,8 @@ def progress_line(index, total, result):
             f'{100 * result.peak_velocity:5.1f} % of the limit')
     if math.isfinite(result.slowdown) and result.slowdown > 1.0 + 1e-9:
         text += f', slowed down x{result.slowdown:.2f} for the joint limits'
+    if result.missed_periods:
+        text += f' ({result.missed_periods} stream periods late)'
     return text
 
 
@@ -675,18 +717,24 @@ def build_parser():
     parser.add_argument('--summary-json', metavar='FILE',
                         help='also write the summary as JSON')
     parser.add_argument('--no-plots', action='store_true', help='skip the plots')
+    parser.add_argument('--tracking-time-constant', type=float, default=0.005,
+                        metavar='SECONDS',
+                        help='first-order lag of the simulated arm (0: ideal tracking); '
+                             'default 0.005 s')
     parser.add_argument('--verbose', action='store_true',
                         help="show the nodes' info and warning log lines")
     return parser
 
 
-def _start_nodes(context, robot_name):
+def _start_nodes(context, robot_name, tracking_time_constant):
     from cp_ptp_planner.ros.arm_sim import ArmSim
     from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
     server = TrajectoryServer(node_name=SERVER, context=context, use_global_arguments=False,
                               parameter_overrides=[Parameter('robot', value=robot_name)])
     sim = ArmSim(node_name='arm_sim', context=context, use_global_arguments=False,
-                 parameter_overrides=[Parameter('robot', value=robot_name)])
+                 parameter_overrides=[
+                     Parameter('robot', value=robot_name),
+                     Parameter('tracking_time_constant', value=float(tracking_time_constant))])
     return server, sim
 
 
@@ -709,7 +757,7 @@ def run(args, out=sys.stdout):
     results = []
     started = time.monotonic()
     try:
-        nodes.extend(_start_nodes(context, args.robot))
+        nodes.extend(_start_nodes(context, args.robot, args.tracking_time_constant))
         if not args.verbose:
             for node in nodes:
                 node.get_logger().set_level(LoggingSeverity.ERROR)
