@@ -142,10 +142,10 @@ def planning_table(robot, rtb_model, repeats):
                      best_rtb, best_ours / best_rtb, jt.max_path_deviation, dev_rtb, fail))
     print(f'Planning time, UR5, {DURATION:g} s motions at {RATE:g} Hz, IK at every sample '
           f'(best of {repeats})')
-    print(f'{"motion":<16}{"samples":>8}{"ours ms":>9}{"RTB ms":>9}{"ratio":>7}'
-          f'{"ours dev m":>12}{"RTB dev m":>11}{"RTB fails":>10}')
-    for kind, n, _, _, t_o, t_r, ratio, dev_o, dev_r, fail in rows:
-        print(f'{kind:<16}{n:>8}{1e3 * t_o:>9.1f}{1e3 * t_r:>9.1f}{ratio:>7.2f}'
+    print(f'{"motion":<16}{"samples":>8}{"slowdown":>9}{"ours ms":>9}{"RTB ms":>9}'
+          f'{"ratio":>7}{"ours dev m":>12}{"RTB dev m":>11}{"RTB fails":>10}')
+    for kind, n, _, slow, t_o, t_r, ratio, dev_o, dev_r, fail in rows:
+        print(f'{kind:<16}{n:>8}{slow:>9.3f}{1e3 * t_o:>9.1f}{1e3 * t_r:>9.1f}{ratio:>7.2f}'
               f'{dev_o:>12.1e}{dev_r:>11.1e}{fail:>10}')
     return rows
 

@@ -312,8 +312,11 @@ class _CubicSplinePath(Path):
         s_hi = rows[np.arange(s.size), j + 1]
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
         u = lo + (hi - lo) * np.clip((local - s_lo) / span, 0.0, 1.0)
+        tol = 1e-14 * max(self.length, 1e-300)
         for _ in range(_NEWTON_ITERATIONS):
             f = self._arc_within(seg, u) - local
+            if np.abs(f).max() <= tol:
+                break
             lo = np.where(f < 0.0, u, lo)
             hi = np.where(f > 0.0, u, hi)
             speed = self._speed(seg, u)
