@@ -13,11 +13,13 @@ units (m, rad).
 
 Inverse kinematics is closed-loop IK on SE(3) (Pinocchio's CLIK scheme): the error is
 ``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a damped
-least-squares (Levenberg-Marquardt) solve of the 6x6 system ``J J^T + lambda I``, the
-update ``pinocchio.integrate`` followed by a clamp into the joint position limits. When
-an attempt stalls (a joint pinned at a limit, a singular configuration, a local minimum),
-the solver restarts from seeded random configurations. Revolute joints whose range spans
-more than one turn get the solution's branch nearest the seed (no 2*pi flips).
+least-squares solve of the 6x6 system ``J J^T + lambda I`` with an error-dependent
+``lambda`` (Levenberg-Marquardt after Sugihara), the update ``pinocchio.integrate``. Joint
+limits hold at every step: a joint whose step would cross its limit is held at the limit
+and the other joints correct the rest (an active-set step). When an attempt stalls (a
+joint pinned at a limit, a singular configuration, a local minimum), the solver restarts
+from seeded random configurations. Revolute joints whose range spans more than one turn
+get the solution's copy nearest the seed (no 2*pi flips).
 
 A ``RobotModel`` owns its Pinocchio ``Data``: it is cheap to query from one thread; use
 one instance per thread.
@@ -46,7 +48,7 @@ __all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robo
 TWO_PI = 2.0 * math.pi
 # An IK attempt with a restart left is abandoned when its SE(3) error is still above
 # sqrt(_FAR2) (0.03) after _PATIENCE iterations: converging attempts are almost always
-# much closer by then (measured on 1000 random poses of each supported robot).
+# much closer by then (measured on 600 random poses of each supported robot).
 _PATIENCE = 12
 _FAR2 = 1e-3
 
