@@ -1,0 +1,326 @@
+"""Setpoint stream: period jitter, missed periods and request latency of trajectory_server.
+
+Usage: ``python bench/stream.py [--quick] [--rates 250 500 1000] [--motions N]``.
+
+Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate processes
+(``.venv/bin/trajectory_server``, ``.venv/bin/arm_sim``; DDS on loopback, a ROS domain and
+namespace of this run). This process sends ``N`` PTP requests (``~/ptp``, between home and
+a configuration 0.5 rad away on every joint) and ``N`` LIN requests (``~/lin``, 0.1 m back
+and forth from the home TCP), one after the other, and records the ``joint_trajectory``
+stream with its receive times (``time.monotonic``):
+
+- jitter: ``|period - 1 / rate|`` of consecutive received setpoints of one motion
+  (p50, p99, max), in ms;
+- missed: grid periods with no setpoint (gaps in the setpoint stamps, which the server puts
+  on a ``1 / rate`` grid), against the number of periods of the motions;
+- latency: request published -> first setpoint received (median, max), in ms; it includes
+  planning (IK at every sample for LIN).
+
+Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
+6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
+jitter that rclpy and DDS alone give on this machine. Timings are noisy on a shared 2-core
+machine; read the server rows against the baseline row of the same rate.
+"""
+
+import argparse
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+import pinocchio as pin
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from trajectory_msgs.msg import JointTrajectory
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+# Read by rclpy.init() in this process and inherited by the nodes' processes.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))   # not the tests' 1..100
+
+from cp_ptp_planner.core.kinematics import RobotModel  # noqa: E402
+from cp_ptp_planner.ros import conversions  # noqa: E402
+
+BIN = pathlib.Path(sys.executable).parent
+ROBOT = 'ur5'
+
+
+def _executable(name):
+    path = BIN / name
+    if path.exists():
+        return [str(path)]
+    return [sys.executable, '-m', f'cp_ptp_planner.ros.{name}']
+
+
+def _stop_process(proc, timeout=15.0):
+    """End a process this script started: SIGINT, then SIGKILL after ``timeout``."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class Probe(Node):
+    """Records the setpoint stream and the server's status; publishes requests."""
+
+    def __init__(self, ns, context):
+        super().__init__('stream_bench', context=context, use_global_arguments=False,
+                         start_parameter_services=False)
+        self.lock = threading.Lock()
+        self.setpoints = []     # (receive monotonic s, stamp ns)
+        self.status = []        # (receive monotonic s, DiagnosticStatus)
+        self.create_subscription(JointTrajectory, f'{ns}/joint_trajectory', self._on_sp, 1000)
+        self.create_subscription(DiagnosticStatus, f'{ns}/trajectory_server/status',
+                                 self._on_status, 100)
+        self.ptp_pub = self.create_publisher(JointTrajectory, f'{ns}/trajectory_server/ptp',
+                                             10)
+        self.lin_pub = self.create_publisher(PoseStamped, f'{ns}/trajectory_server/lin', 10)
+
+    def _on_sp(self, msg):
+        now = time.monotonic()
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self.lock:
+            self.setpoints.append((now, stamp))
+
+    def _on_status(self, msg):
+        with self.lock:
+            self.status.append((time.monotonic(), msg))
+
+    def statuses_since(self, t):
+        with self.lock:
+            return [m for (tr, m) in self.status if tr >= t]
+
+    def setpoints_between(self, t0, t1):
+        with self.lock:
+            return [(tr, st) for (tr, st) in self.setpoints if t0 <= tr <= t1]
+
+
+def _wait(predicate, timeout, interval=0.01):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    return None
+
+
+def _request(probe, kind, target, names, timeout=60.0):
+    """Publish one request; wait for its end. Returns ``(t_request, t_end, status)``."""
+    t_req = time.monotonic()
+    if kind == 'ptp':
+        msg = conversions.trajectory_to_msg(names, [0.0], [target])
+        probe.ptp_pub.publish(msg)
+    else:
+        probe.lin_pub.publish(PoseStamped(pose=conversions.se3_to_pose(target)))
+
+    def outcome():
+        for m in probe.statuses_since(t_req):
+            values = conversions.status_values(m)
+            event = values.get('event')
+            if event == 'rejected':
+                return m
+            if event in ('finished', 'stopped'):
+                return m
+        return None
+    status = _wait(outcome, timeout)
+    return t_req, time.monotonic(), status
+
+
+def _motion_stats(probe, t_req, t_end, rate):
+    sps = probe.setpoints_between(t_req, t_end + 0.5)
+    if len(sps) < 2:
+        return None
+    recv = np.array([s[0] for s in sps])
+    stamps = np.array([s[1] for s in sps], dtype=np.int64)
+    period = 1.0 / rate
+    jitter = np.abs(np.diff(recv) - period)
+    steps = np.round(np.diff(stamps) * 1e-9 / period).astype(int)
+    missed = int(np.sum(np.maximum(steps - 1, 0)))
+    return {'jitter': jitter, 'missed': missed, 'periods': int(np.sum(steps)),
+            'latency': recv[0] - t_req}
+
+
+def run_server(rate, motions, ns):
+    """Start both nodes at ``rate``; run the PTP and LIN requests; return their stats."""
+    robot = RobotModel.load(ROBOT)
+    names = list(robot.joint_names)
+    home = np.asarray(robot.home, dtype=float)
+    away = home + 0.5
+    tcp = robot.fk(home)
+    shifted = pin.SE3(tcp.rotation, tcp.translation + np.array([0.0, 0.1, 0.0]))
+    env = dict(os.environ)
+    ros_ns = ['--ros-args', '-r', f'__ns:={ns}']
+    arm = subprocess.Popen(_executable('arm_sim') + ros_ns + ['-p', f'robot:={ROBOT}'],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    server = subprocess.Popen(
+        _executable('trajectory_server') + ros_ns + ['-p', f'robot:={ROBOT}',
+                                                     '-p', f'sampling_rate:={rate}'],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    context = Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    probe = Probe(ns, context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    results = {'ptp': [], 'lin': []}
+    rejected = []
+    try:
+        if not _wait(lambda: probe.ptp_pub.get_subscription_count() > 0
+                     and probe.lin_pub.get_subscription_count() > 0, 60.0):
+            raise RuntimeError('trajectory_server did not come up within 60 s')
+        # The server waits for the first joint_states: retry the first request until taken.
+        for _ in range(40):
+            t_req, t_end, status = _request(probe, 'ptp', home, names)
+            if status is not None and conversions.status_values(status).get('event') != \
+                    'rejected':
+                break
+            time.sleep(0.5)
+        plan = [('ptp', away), ('ptp', home)] * ((motions + 1) // 2)
+        plan = plan[:motions] + [('ptp', home)] * (motions % 2)
+        plan += [('lin', shifted), ('lin', tcp)] * ((motions + 1) // 2)
+        for kind, target in plan:
+            t_req, t_end, status = _request(probe, kind, target, names)
+            values = conversions.status_values(status) if status is not None else {}
+            if values.get('event') != 'finished':
+                rejected.append((kind, status.message if status is not None else 'timeout'))
+                continue
+            stats = _motion_stats(probe, t_req, t_end, rate)
+            if stats is not None:
+                results[kind].append(stats)
+            time.sleep(0.2)
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        probe.destroy_node()
+        context.try_shutdown()
+        _stop_process(server)
+        _stop_process(arm)
+    return results, rejected
+
+
+def run_baseline(rate, seconds, ns):
+    """Receive a bare rclpy timer stream (another process) at ``rate`` for ``seconds``."""
+    env = dict(os.environ)
+    pub = subprocess.Popen([sys.executable, __file__, '--baseline', str(rate), str(seconds),
+                            ns], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.STDOUT)
+    context = Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    probe = Probe(ns, context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        first = _wait(lambda: probe.setpoints_between(0.0, 1e18), 60.0)
+        if not first:
+            raise RuntimeError('the baseline publisher did not come up within 60 s')
+        t0 = time.monotonic()
+        pub.wait(timeout=seconds + 60.0)
+        stats = _motion_stats(probe, t0, time.monotonic(), rate)
+        if stats is not None:
+            stats['latency'] = float('nan')
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        probe.destroy_node()
+        context.try_shutdown()
+        _stop_process(pub)
+    return stats
+
+
+def baseline_publisher(rate, seconds, ns):
+    """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer)."""
+    rclpy.init(args=[])
+    node = Node('stream_baseline')
+    pub = node.create_publisher(JointTrajectory, f'{ns}/joint_trajectory', 50)
+    names = [f'j{i}' for i in range(6)]
+    period_ns = int(round(1e9 / rate))
+    t0 = node.get_clock().now().nanoseconds
+    q = np.zeros(6)
+    count = [0]
+
+    def tick():
+        now = node.get_clock().now().nanoseconds
+        k = (now - t0) // period_ns
+        pub.publish(conversions.setpoint_to_msg(
+            names, conversions.seconds_to_time((t0 + k * period_ns) * 1e-9), q, q, q))
+        count[0] += 1
+    node.create_timer(1.0 / rate, tick)
+    # Wait for the subscriber, then publish for `seconds`.
+    deadline = time.monotonic() + 30.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _row(label, stats_list):
+    if not stats_list:
+        return f'| {label} | - | - | - | - | - |'
+    jitter = np.concatenate([s['jitter'] for s in stats_list]) * 1e3
+    missed = sum(s['missed'] for s in stats_list)
+    periods = sum(s['periods'] for s in stats_list)
+    latency = np.array([s['latency'] for s in stats_list]) * 1e3
+    lat = '-' if np.all(np.isnan(latency)) else \
+        f'{np.median(latency):.1f} / {np.max(latency):.1f}'
+    return (f'| {label} | {np.percentile(jitter, 50):.3f} | {np.percentile(jitter, 99):.3f} '
+            f'| {np.max(jitter):.2f} | {missed} / {periods} | {lat} |')
+
+
+def main(argv=None):
+    """Run the benchmark and print the table; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='2 motions per type and rate')
+    parser.add_argument('--rates', type=int, nargs='+', default=[250, 500, 1000])
+    parser.add_argument('--motions', type=int, default=4, help='requests per motion type')
+    parser.add_argument('--baseline', nargs=3, metavar=('RATE', 'SECONDS', 'NS'),
+                        help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.baseline:
+        baseline_publisher(float(args.baseline[0]), float(args.baseline[1]), args.baseline[2])
+        return 0
+    motions = 2 if args.quick else args.motions
+    print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
+          f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
+          'setpoints', flush=True)
+    lines = ['| rate | stream | jitter p50 [ms] | p99 [ms] | max [ms] | missed / periods '
+             '| request -> first setpoint, median / max [ms] |',
+             '|---|---|---|---|---|---|---|']
+    status = 0
+    for rate in args.rates:
+        ns = f'/stream_bench_{os.getpid()}_{rate}'
+        results, rejected = run_server(rate, motions, ns)
+        for kind, message in rejected:
+            print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
+            status = 1
+        baseline = run_baseline(rate, 3.0 if args.quick else 6.0, ns + '_baseline')
+        for label, stats in ((f'{rate} Hz | server PTP', results['ptp']),
+                             (f'{rate} Hz | server LIN', results['lin']),
+                             (f'{rate} Hz | rclpy timer (peer)',
+                              [baseline] if baseline else [])):
+            lines.append(_row(label, stats))
+        print('\n'.join(lines[-3:]), flush=True)
+    print()
+    print('\n'.join(lines))
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
