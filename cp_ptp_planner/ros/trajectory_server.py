@@ -360,7 +360,11 @@ class TrajectoryServer(Node):
                     start = now_start    # stopped or resynced meanwhile: plan again
                     continue
                 ex = self._executor
-                ex.submit(motion, self._request_time())
+                t_start = self._request_time()
+                if ex.is_idle and not ex.is_held:
+                    # The first setpoint is due at t_start: a late first tick counts as missed.
+                    self._streak_k = int(round(t_start / self.period)) - 1
+                ex.submit(motion, t_start)
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start')
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
@@ -507,6 +511,8 @@ class TrajectoryServer(Node):
             if request.data:
                 ex.hold(t)
             else:
+                if ex.is_held and not ex.is_idle:
+                    self._streak_k = int(round(t / self.period)) - 1
                 ex.resume(t)
         response.success = True
         what = f'request {current}' if current is not None else 'the queue (idle)'
@@ -617,19 +623,23 @@ class TrajectoryServer(Node):
             sp = ex.tick(t)
             self._last_tick_t = t
             events = ex.pop_events()
+            publish = self._setpoint_to_publish(sp)
         if pending_done is not None:
             pending_done.done.set()
-        if sp.active:
-            self._publish_setpoint(sp)
-        else:
-            self._streak_k = None
+        if publish is not None:
+            self.setpoint_pub.publish(publish)
+            self.published_setpoints += 1
         for event in events:
             self._report(event)
 
-    def _publish_setpoint(self, sp):
+    def _setpoint_to_publish(self, sp):
+        """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
+        if not sp.active:
+            self._streak_k = None
+            return None
         k = int(round(sp.time / self.period))
         if self._last_published_k is not None and k <= self._last_published_k:
-            return
+            return None
         robot = self.robot
         ok = (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.qd))
               and np.all(np.isfinite(sp.qdd))
@@ -638,21 +648,17 @@ class TrajectoryServer(Node):
         if not ok:
             self.get_logger().error(
                 f'refusing to publish a setpoint outside the limits or with NaN at '
-                f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}; stopping',
-                throttle_duration_sec=1.0)
-            return
-        self._last_published_k = k
+                f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}', throttle_duration_sec=1.0)
+            return None
         if self._streak_k is not None and k > self._streak_k + 1:
-            # Periods without a setpoint while moving: the timer callback came late.
+            # Grid periods without a setpoint while moving: the timer callback came late.
             skipped = int(k - self._streak_k - 1)
-            with self._lock:
-                self.missed_periods += skipped
-                self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
+            self.missed_periods += skipped
+            self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
         self._streak_k = k
+        self._last_published_k = k
         stamp = self._stamp_ns(self._t0_ns + k * self.period_ns)
-        self.setpoint_pub.publish(conversions.setpoint_to_msg(
-            self.joint_names, stamp, sp.q, sp.qd, sp.qdd))
-        self.published_setpoints += 1
+        return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
 
     def _report(self, event):
         info = dict(event.info)
@@ -665,7 +671,8 @@ class TrajectoryServer(Node):
         if event.kind in ('finished', 'stopped', 'dropped'):
             with self._lock:
                 values['missed_periods'] = self._missed.pop(rid, 0)
-        values['time'] = event.time
+        # Node clock (s) of the event, so it can be matched with the setpoint stamps.
+        values['stamp'] = f'{(self._t0_ns + round(event.time * 1e9)) * 1e-9:.6f}'
         kind = info.get('kind', '')
         if event.kind == 'started':
             level, message = 'OK', f'request {rid} ({kind}) started'
