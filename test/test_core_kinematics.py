@@ -503,6 +503,25 @@ def test_ik_round_trip_property_panda(fractions):
     assert max(pose_errors(model.fk(res.q), target)) <= 1e-6
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3),
+       st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
+           lambda v: np.linalg.norm(v) > 0.1))
+def test_ik_any_pose_answers_without_raising(position, quaternion):
+    # Random poses, many unreachable: either a verified solution or a reason, never an
+    # exception, always inside the limits.
+    model = robot('ur5')
+    quat = pin.Quaternion(*quaternion).normalized()
+    target = pin.SE3(quat.matrix(), np.array(position))
+    res = model.ik(target, model.home, IKOptions(max_restarts=5))
+    assert model.within_limits(res.q)
+    if res.success:
+        assert max(pose_errors(model.fk(res.q), target)) <= 1e-6
+    else:
+        assert res.reason and res.reason != 'converged'
+        assert res.position_error > 1e-6 or res.orientation_error > 1e-6
+
+
 @pytest.mark.parametrize('kwargs,match', [
     ({'max_iterations': 0}, 'max_iterations'), ({'max_restarts': -1}, 'max_restarts'),
     ({'tolerance': 0.0}, 'tolerance'), ({'damping': -1.0}, 'damping'),
