@@ -134,7 +134,12 @@ class _Tracker:
         self.n = robot.n_joints
         self.model = robot.model
         self.data = robot.model.createData()
-        self.fid = robot.model.getFrameId(robot.tip_frame)
+        # The tip frame's id in the reduced model (a name can match several frame types,
+        # e.g. a BODY and a FIXED_JOINT frame: take the one the robot model uses).
+        fid = getattr(robot, 'tip_frame_id', None)
+        if fid is None:
+            fid = getattr(robot, '_tip_id', None)
+        self.fid = int(fid) if fid is not None else robot.model.getFrameId(robot.tip_frame)
         q = np.asarray(robot.home, dtype=float)
         oMf, _ = self.pose_jacobian(q, world=True)
         self.bMo = robot.fk(q) * oMf.inverse()
@@ -374,9 +379,9 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     n_pts, n = dq.shape
     dlam = np.diff(grid)
     absdq = np.abs(dq)
-    with np.errstate(divide='ignore'):
-        xv = np.min(np.where(absdq > 1e-12, (v_max / np.maximum(absdq, 1e-300)) ** 2, _BIG),
-                    axis=1)
+    moving = absdq > 1e-12
+    ratio = v_max / np.where(moving, absdq, 1.0)
+    xv = np.min(np.where(moving, np.minimum(ratio, math.sqrt(_BIG)) ** 2, _BIG), axis=1)
     xv = np.minimum(xv, min(rate_max, math.sqrt(_BIG)) ** 2)
     u_lim = min(accel_max, _BIG)
     ones = np.ones((n_pts, 1))
