@@ -309,3 +309,22 @@ def test_lin_property_endpoints_path_and_limits(robot, dp, rv, profile):
     np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
     assert jt.max_path_deviation < 1e-5 and jt.max_orientation_deviation < 1e-5
     _check_limits(jt, robot)
+
+
+def test_redundant_panda_lin_on_line_within_limits():
+    panda = RobotModel.load('panda')
+    q0 = panda.home
+    start = panda.fk(q0)
+    goal = _moved(start, (0.05, 0.1, -0.05), (0.0, 0.0, 0.4))
+    jt = to_joint_trajectory(plan_lin(start, goal, FAST), panda, q0, RATE)
+    assert jt.positions.shape[1] == 7 and jt.slowdown_factor > 1.0
+    np.testing.assert_allclose(jt.positions[0], q0, atol=1e-9)
+    P, _ = panda.fk_batch(jt.positions)
+    u = (goal.translation - start.translation)
+    u /= np.linalg.norm(u)
+    rel = P - start.translation
+    assert np.abs(rel - np.outer(rel @ u, u)).max() < 1e-5
+    np.testing.assert_allclose(P[-1], goal.translation, atol=1e-9)
+    assert jt.max_orientation_deviation < 1e-5
+    _check_limits(jt, panda)
+    _check_velocities_integrate(jt, 1e-4)
