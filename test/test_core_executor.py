@@ -2,10 +2,14 @@
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
+import pinocchio as pin
 import pytest
 
+from cp_ptp_planner.core.cartesian import CartesianLimits, plan_lin
 from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
 from cp_ptp_planner.core.executor import compute_warp, Motion, MotionExecutor
+from cp_ptp_planner.core.joint_path import to_joint_trajectory
+from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 
@@ -260,6 +264,36 @@ def test_stop_of_a_cp_motion_stays_on_its_path(when, rate):
     assert _distance_from_f(q) < 1e-7
     assert np.all(np.diff(q[:, 0]) >= -1e-12)          # never goes back along the path
     assert _kinds(ex.pop_events())[1] in ('stopped', 'finished')
+
+
+def test_stop_and_hold_of_a_ur5_lin_keep_the_tcp_on_the_line():
+    robot = RobotModel.load('ur5')
+    start = robot.fk(robot.home)
+    goal = pin.SE3(start.rotation, start.translation + np.array([-0.1, 0.2, -0.1]))
+    jt = to_joint_trajectory(plan_lin(start, goal, CartesianLimits(0.5, 2.0, 1.0, 2.0)),
+                             robot, robot.home, 250.0)
+    d = goal.translation - start.translation
+    for action in ('stop', 'hold'):
+        ex = MotionExecutor(robot.home, robot.max_velocity, robot.max_acceleration,
+                            lower=robot.lower, upper=robot.upper)
+        ex.submit(Motion(jt, action, 'lin'), 0.0)
+        actions = [(0.4 * jt.duration, getattr(ex, action))]
+        if action == 'hold':
+            actions.append((jt.duration, ex.resume))
+        sps = _run(ex, 0.0, 2.0 * jt.duration + 1.0, rate=1000.0, actions=actions)
+        _, q, qd, qdd = _stack(sps)
+        assert np.all(np.abs(qd) <= robot.max_velocity * (1 + 1e-9))
+        assert np.all(np.abs(qdd) <= robot.max_acceleration * (1 + 1e-9))
+        p = np.array([robot.fk(qi).translation for qi in q])
+        u = (p - start.translation) @ d / (d @ d)
+        assert np.max(np.linalg.norm(p - start.translation - np.outer(u, d), axis=1)) < 1e-7
+        assert np.all(np.diff(u) >= -1e-9)
+        kinds = _kinds(ex.pop_events())
+        if action == 'stop':
+            assert kinds == ['started', 'stopped'] and 0.4 < u[-1] < 0.9
+        else:
+            assert kinds == ['started', 'held', 'resumed', 'finished']
+            assert u[-1] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_stop_drops_the_queue_and_later_motions_start_from_the_stop():

@@ -199,30 +199,38 @@ class _Play:
         return self.mode == 'warp' and self.after in ('still', 'end')
 
 
-def _interval(c, e, limit):
-    """Bounds on ``d`` from ``|c + e d| <= limit`` for every joint (``d`` a scalar)."""
-    lower, upper = -math.inf, math.inf
-    pos, neg, zero = e > 0.0, e < 0.0, e == 0.0
-    if np.any(np.abs(c[zero]) > limit[zero]):
-        return math.inf, -math.inf
-    if pos.any():
-        lower = max(lower, float(np.max((-limit[pos] - c[pos]) / e[pos])))
-        upper = min(upper, float(np.min((limit[pos] - c[pos]) / e[pos])))
-    if neg.any():
-        lower = max(lower, float(np.max((limit[neg] - c[neg]) / e[neg])))
-        upper = min(upper, float(np.min((-limit[neg] - c[neg]) / e[neg])))
-    return lower, upper
-
-
 def _largest_rate(constraints, limits):
-    """Largest ``d >= 0`` meeting every ``|c + e d| <= limit``; try each limit in turn."""
+    """Largest ``d >= 0`` meeting every ``|c_j + e_j d| <= limit_j``; try each limit in turn.
+
+    Plain Python on short lists: this runs once per step of a ramp, for a handful of
+    joints, where numpy's per-call overhead would dominate.
+
+    :param constraints: ``[(c, e), ...]``, each a list over the joints.
+    :param limits: ``[limit, ...]``, each a list over the joints, tried in order.
+    :returns: ``d`` (``_D_CAP`` when nothing bounds it), 0 when no limit can be met.
+    """
     for limit in limits:
-        lower, upper = -math.inf, math.inf
+        lower, upper = 0.0, _D_CAP
+        feasible = True
         for c, e in constraints:
-            lo, up = _interval(c, e, limit)
-            lower, upper = max(lower, lo), min(upper, up)
-        if upper >= max(lower, 0.0):
-            return min(upper, _D_CAP)
+            for cj, ej, aj in zip(c, e, limit):
+                if ej > 0.0:
+                    lo, up = (-aj - cj) / ej, (aj - cj) / ej
+                elif ej < 0.0:
+                    lo, up = (aj - cj) / ej, (-aj - cj) / ej
+                else:
+                    if abs(cj) > aj:
+                        feasible = False
+                        break
+                    continue
+                if lo > lower:
+                    lower = lo
+                if up < upper:
+                    upper = up
+            if not feasible:
+                break
+        if feasible and upper >= lower:
+            return upper
     return 0.0
 
 
@@ -243,7 +251,7 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
     amax = np.asarray(max_acceleration, dtype=float)
     # The margin first; then just below the limit (the ends of a step at the limit could
     # let a curved q''(tau) exceed it in between); else r' = 0 (the motion's own values).
-    limits = (margin * amax, max(margin, 1.0 - 1e-4) * amax)
+    limits = ((margin * amax).tolist(), (max(margin, 1.0 - 1e-4) * amax).tolist())
     sigma = 1.0 if accelerate else -1.0
     target = 1.0 if accelerate else 0.0
     tau, r = float(tau_begin), float(np.clip(r_begin, 0.0, 1.0))
@@ -262,10 +270,11 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
             chunk_taus = np.minimum(tau_begin + warp_step * np.arange(index, index + 257),
                                     duration)
             _, chunk_qd, chunk_qdd = trajectory.sample(chunk_taus)
-            chunk_qd = np.atleast_2d(chunk_qd)
-            chunk_qdd = np.atleast_2d(chunk_qdd)
+            chunk_qd = np.atleast_2d(chunk_qd).tolist()
+            chunk_qdd = np.atleast_2d(chunk_qdd).tolist()
         j = index - k_chunk
-        return chunk_qd[j], chunk_qdd[j], chunk_qd[j + 1], chunk_qdd[j + 1], chunk_taus[j + 1]
+        return (chunk_qd[j], chunk_qdd[j], chunk_qd[j + 1], chunk_qdd[j + 1],
+                float(chunk_taus[j + 1]))
 
     index = 0
     while abs(x - target) > 0.0:
@@ -277,14 +286,16 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
         if h <= 0.0:
             reached_end = True
             break
-        constraints = [(qdd_a * x, sigma * qd_a),
-                       (qdd_b * x, sigma * (2.0 * qdd_b * h + qd_b))]
+        e_a = [sigma * v for v in qd_a]
+        constraints = [([a * x for a in qdd_a], e_a),
+                       ([a * x for a in qdd_b],
+                        [sigma * (2.0 * a * h + v) for a, v in zip(qdd_b, qd_b)])]
         d = _largest_rate(constraints, limits)
         x_next = x + 2.0 * sigma * d * h
         if (x_next <= 0.0) if not accelerate else (x_next >= 1.0):
             # r reaches its target inside this step: check the end of the ramp (x = target).
-            end = [(qdd_a * x, sigma * qd_a),
-                   (qdd_b * target, sigma * qd_b), (qdd_a * target, sigma * qd_a)]
+            end = [constraints[0], ([a * target for a in qdd_b], [sigma * v for v in qd_b]),
+                   ([a * target for a in qdd_a], e_a)]
             d = min(d, _largest_rate(end, limits))
             x_next = x + 2.0 * sigma * d * h
         if d > 0.0 and ((x_next <= 0.0) if not accelerate else (x_next >= 1.0)):
