@@ -235,6 +235,19 @@ def test_seed_away_from_start_solves_the_start(robot):
     np.testing.assert_allclose(P[0], start.translation, atol=1e-9)
 
 
+def test_seed_far_from_start_uses_the_nearest_solution(robot):
+    start = robot.fk(robot.home)
+    goal = _moved(start, (0.0, 0.1, 0.0))
+    seed = robot.home + np.array([0.6, -0.5, 0.5, 0.6, -0.6, 0.7])
+    jt = to_joint_trajectory(plan_lin(start, goal, SLOW), robot, seed, RATE)
+    P, _ = robot.fk_batch(jt.positions[[0, -1]])
+    np.testing.assert_allclose(P[0], start.translation, atol=1e-9)
+    np.testing.assert_allclose(P[1], goal.translation, atol=1e-9)
+    far = pin.SE3(start.rotation, np.array([1.5, 0.0, 0.4]))
+    with pytest.raises(UnreachableError, match='path start'):
+        to_joint_trajectory(plan_lin(far, start, SLOW), robot, robot.home, RATE)
+
+
 def test_unreachable_goal_is_rejected(robot):
     start = robot.fk(robot.home)
     far = pin.SE3(start.rotation, np.array([1.2, 0.1, 0.4]))

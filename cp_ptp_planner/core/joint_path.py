@@ -228,9 +228,15 @@ def _track(ct, tracker, times, q0, geometric=False):
     max_it = max(tracker.opts.max_iterations, 10)
     q, ok, _, dp, dr, J = tracker.solve(np.array(q0, dtype=float), P[0], R[0], max_it)
     if not ok:
-        raise UnreachableError(
-            f'the path start cannot be reached from the seed configuration '
-            f'(remaining error {dp:.3g} m, {dr:.3g} rad at t=0 s, {_describe_pose(P[0])})')
+        # The seed is far from the start pose: the robot's IK (with restarts) picks the
+        # solution nearest the seed, then Newton polishes it.
+        res = robot.ik(pin.SE3(R[0], P[0]), q0, tracker.opts)
+        if res.success:
+            q, ok, _, dp, dr, J = tracker.solve(np.array(res.q, dtype=float), P[0], R[0],
+                                                max_it)
+        if not ok:
+            raise UnreachableError(
+                f'the path start ({_describe_pose(P[0])}) cannot be reached: {res.reason}')
     min_sv = tracker.min_sv
     for k in range(N):
         if k > 0:
