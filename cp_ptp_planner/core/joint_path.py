@@ -31,7 +31,7 @@ CartesianTrajectory` at the rate and solves the inverse kinematics of every samp
   ``max * (1 + 1e-9)`` for position, velocity and acceleration.
 - ``retiming='optimal'``: time-optimal path parametrisation of our own
   (:func:`time_optimal_progress`, the reachability analysis of TOPP-RA on a grid of up to
-  1000 points, joint velocity and acceleration limits plus the Cartesian ones) along the
+  500 points, joint velocity and acceleration limits plus the Cartesian ones) along the
   geometric path with translation and rotation advancing proportionally; the planned
   trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
   re-sampled, IK solved and verified like the others, with a final uniform scaling for
@@ -363,12 +363,12 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     """Time-optimal ``x = lambda_dot^2`` on a grid: reachability analysis (TOPP-RA).
 
     The joint path ``q(lambda)`` is given by its derivatives at the grid points. With
-    ``u = lambda_ddot`` constant per interval, ``x_{i+1} = x_i + 2 dlambda u_i``, and at
-    every grid point (collocation):
+    ``u = lambda_ddot`` constant per interval, ``x_{i+1} = x_i + 2 dlambda u_i``, and
     ``|dq_j| sqrt(x) <= v_max_j``, ``|dq_j u + ddq_j x| <= a_max_j``, ``sqrt(x) <= rate_max``,
-    ``|u| <= accel_max``. A backward pass computes the largest controllable ``x_i`` (a
-    two-variable linear programme per point, solved exactly by its vertices), a forward
-    pass takes the largest admissible ``u_i`` from rest to rest.
+    ``|u| <= accel_max`` at both ends of every interval (TOPP-RA's interpolation scheme).
+    A backward pass computes the largest controllable ``x_i`` (a two-variable linear
+    programme per interval, solved exactly by its vertices), a forward pass takes the
+    largest admissible ``u_i`` from rest to rest.
 
     :param grid: ``(N,)`` increasing progress values from 0 to 1.
     :param dq: ``(N, n)`` ``dq / dlambda``.
@@ -395,14 +395,20 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
     C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
                    u_lim * ones, u_lim * ones])
-    m = A.shape[1] + 4
+    # Interpolation scheme (as TOPP-RA's default): the constraints of interval i hold at
+    # both of its ends, at (u_i, x_i) and at (u_i, x_i + 2 dlambda u_i).
+    d2_all = 2.0 * dlam[:, None]
+    A_int = np.hstack([A[:-1], A[1:] + d2_all * B[1:]])
+    B_int = np.hstack([B[:-1], B[1:]])
+    C_int = np.hstack([C[:-1], C[1:]])
+    m = A_int.shape[1] + 4
     iu, ju = np.triu_indices(m, 1)
     hi = np.zeros(n_pts)
     for i in range(n_pts - 2, -1, -1):
         d2 = 2.0 * dlam[i]
-        a = np.concatenate([A[i], [0.0, 0.0, d2, -d2]])
-        b = np.concatenate([B[i], [1.0, -1.0, 1.0, -1.0]])
-        c = np.concatenate([C[i], [xv[i], 0.0, hi[i + 1], 0.0]])
+        a = np.concatenate([A_int[i], [0.0, 0.0, d2, -d2]])
+        b = np.concatenate([B_int[i], [1.0, -1.0, 1.0, -1.0]])
+        c = np.concatenate([C_int[i], [xv[i], 0.0, hi[i + 1], 0.0]])
         det = a[iu] * b[ju] - a[ju] * b[iu]
         ok = np.abs(det) > 1e-14
         det = np.where(ok, det, 1.0)
@@ -415,8 +421,8 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     x = np.zeros(n_pts)
     for i in range(n_pts - 1):
         d2 = 2.0 * dlam[i]
-        a = np.concatenate([A[i], [d2]])
-        c = np.concatenate([C[i] - B[i] * x[i], [hi[i + 1] - x[i]]])
+        a = np.concatenate([A_int[i], [d2]])
+        c = np.concatenate([C_int[i] - B_int[i] * x[i], [hi[i + 1] - x[i]]])
         pos, neg = a > 1e-14, a < -1e-14
         u_hi = float(np.min(c[pos] / a[pos])) if np.any(pos) else u_lim
         u_lo = float(np.max(c[neg] / a[neg])) if np.any(neg) else -u_lim
@@ -556,9 +562,9 @@ def _optimal(ct, tracker, q0, samples, v_max, a_max):
 
     The geometric path is the one of :meth:`CartesianTrajectory.geometry_state`
     (translation and rotation proportional); its joint derivatives come from the IK on a
-    grid of ``2 * samples`` points (200 to 1000).
+    grid of one point per sample (100 to 500).
     """
-    grid = np.linspace(0.0, 1.0, int(min(max(2 * samples, 200), 1000)) + 1)
+    grid = np.linspace(0.0, 1.0, int(min(max(samples, 100), 500)) + 1)
     Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True)
     rate_max, accel_max = ct.progress_limits()
     x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
