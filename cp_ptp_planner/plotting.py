@@ -149,6 +149,25 @@ def _set_equal_3d(ax, arrays):
     ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.88)
 
 
+def _view_3d(ax, arrays, default_azim=-60.0):
+    """Look at a (nearly) planar path from above its plane, not edge-on.
+
+    The elevation is the angle of the best-fit plane's normal above the x-y plane, kept
+    between 25 and 70 degrees so the figure stays three-dimensional.
+    """
+    points = np.vstack([np.atleast_2d(a) for a in arrays if a is not None and np.size(a)])
+    centered = points - points.mean(axis=0)
+    if len(points) < 3 or not np.any(centered):
+        return
+    _, sv, vt = np.linalg.svd(centered, full_matrices=False)
+    normal = vt[-1] if vt[-1][2] >= 0 else -vt[-1]
+    elev = math.degrees(math.asin(min(1.0, abs(normal[2]))))
+    horizontal = math.hypot(normal[0], normal[1])
+    azim = default_azim if horizontal < 0.2 else math.degrees(math.atan2(normal[1],
+                                                                         normal[0]))
+    ax.view_init(elev=float(np.clip(elev, 25.0, 70.0)), azim=azim)
+
+
 def _label_3d(ax):
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
@@ -353,7 +372,7 @@ def plot_ptp_vs_cp(ptp, cp, path, *, ptp_tcp, cp_tcp, joint_names=None,
     _draw_tcp(ax_c, TcpPath(labels[0], ptp_tcp), 'tab:blue')
     _draw_tcp(ax_c, TcpPath(labels[1], cp_tcp), 'tab:red', linestyle='--')
     _set_equal_3d(ax_c, [ptp_tcp, cp_tcp])
-    ax_c.view_init(elev=50, azim=-70)
+    _view_3d(ax_c, [ptp_tcp, cp_tcp], default_azim=-70.0)
     _label_3d(ax_c)
     ax_c.set_title('Cartesian space: TCP paths')
     ax_c.legend(fontsize=8, loc='upper left')
@@ -377,6 +396,7 @@ def plot_tcp_paths(paths, path, *, title=None):
         ax = fig.add_subplot(1, len(paths), c + 1, projection='3d')
         _draw_tcp(ax, tcp, _color(c))
         _set_equal_3d(ax, [tcp.positions, tcp.points, tcp.center])
+        _view_3d(ax, [tcp.positions])
         _label_3d(ax)
         ax.set_title(f'{tcp.label}: TCP path (o start, ■ end)' if title is None
                      else f'{title}: {tcp.label}')
