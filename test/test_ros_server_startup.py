@@ -1,11 +1,18 @@
 """trajectory_server start-up: other robots, no joint_states yet, bad parameters."""
 
+import importlib
+import pathlib
+import shlex
+
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from ros_helpers import RosHarness
 from std_srvs.srv import Trigger
 from test_ros_server_helpers import Rig, values_of
+import yaml
 
 from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
 
@@ -53,3 +60,105 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
                           {'ptp.velocity_scaling': 0.0})
         with pytest.raises(Exception, match='unknown robot'):
             ros.make_node(TrajectoryServer, 'trajectory_server', {'robot': 'r2d2'})
+
+
+# ----------------------------------------------------------------- README commands
+
+README = pathlib.Path(__file__).resolve().parents[1] / 'README.md'
+
+
+def _readme_commands():
+    text = README.read_text()
+    section = text[text.index('### trajectory_server'):text.index('### arm_sim')]
+    lines = [line.strip() for line in section.splitlines()]
+    return [line for line in lines if line.startswith(('ros2 topic pub', 'ros2 service call',
+                                                       'ros2 param set'))]
+
+
+def _interface(name):
+    package, kind, cls = name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), cls)
+
+
+def _fill(msg, values):
+    """Set message fields from YAML values the way ``ros2 topic pub`` does."""
+    for name, value in (values or {}).items():
+        if name not in msg.get_fields_and_field_types():
+            raise AttributeError(f'{type(msg).__name__} has no field {name!r}')
+        field_type = msg.get_fields_and_field_types()[name]
+        if isinstance(value, dict):
+            _fill(getattr(msg, name), value)
+        elif isinstance(value, list) and field_type.startswith('sequence<') and '/' in field_type:
+            cls = _interface(field_type[len('sequence<'):-1].replace('/', '/msg/'))
+            setattr(msg, name, [_fill(cls(), v) for v in value])
+        elif isinstance(value, list) and 'double' in field_type:
+            setattr(msg, name, [float(v) for v in value])
+        elif field_type == 'double' and isinstance(value, int):
+            setattr(msg, name, float(value))
+        else:
+            setattr(msg, name, value)
+    return msg
+
+
+def _parameter_value(text):
+    value = yaml.safe_load(text)
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
+
+
+@pytest.mark.timeout(120)
+def test_readme_commands_work_in_order():
+    commands = _readme_commands()
+    assert len(commands) >= 15
+    with RosHarness() as ros:
+        rig = Rig(ros)
+        seen = set()
+        for line in commands:
+            refused = 'refused' in line
+            args = shlex.split(line, comments=True)
+            count = len(rig.status.messages)
+            if args[1] == 'topic':
+                topic, type_name, text = args[4], args[5], args[6]
+                msg = _fill(_interface(type_name)(), yaml.safe_load(text))
+                pub = ros.publisher(type(msg), topic)
+                assert ros.wait_for_subscribers(pub, timeout=10.0), topic
+                pub.publish(msg)
+                seen.add(topic.rsplit('/', 1)[-1])
+            elif args[1] == 'service':
+                name, type_name = args[3], args[4]
+                cls = _interface(type_name)
+                request = _fill(cls.Request(), yaml.safe_load(args[5]) if len(args) > 5
+                                else None)
+                response = ros.call_service(None, cls, name, request, timeout=30.0)
+                if hasattr(response, 'success'):
+                    assert response.success, (line, response.message)
+                else:
+                    assert len(response.plan.poses) > 2, line
+                seen.add(name.rsplit('/', 1)[-1])
+            else:
+                node, name, value = args[3], args[4], args[5]
+                request = SetParameters.Request(parameters=[
+                    ParameterMsg(name=name, value=_parameter_value(value))])
+                result = ros.call_service(None, SetParameters, f'{node}/set_parameters',
+                                          request).results[0]
+                assert result.successful != refused, (line, result.reason)
+                if refused:
+                    assert line.split('refused: ')[1].strip('"') == result.reason
+                continue
+            if args[1] == 'service' and args[3].rsplit('/', 1)[-1] in ('plan_lin', 'hold',
+                                                                       'stop'):
+                continue   # nothing is executed
+            # Motion requests: accepted, then finished at the goal before the next line.
+            accepted = ros.wait_for(lambda: next(
+                (m for m in rig.status.messages[count:]
+                 if values_of(m).get('event') in ('accepted', 'rejected')), None), 30.0)
+            assert accepted is not None, line
+            assert values_of(accepted)['event'] == 'accepted', (line, accepted.message)
+            rig.wait_event('finished', values_of(accepted)['request_id'], timeout=30.0)
+        assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
+                'move_lin', 'move_ptp_pose', 'hold', 'stop'} <= seen
