@@ -42,8 +42,14 @@ def _stack(setpoints, active_only=True):
 
 
 def _assert_within_limits(setpoints):
-    _, q, qd, qdd = _stack(setpoints, active_only=False)
+    t, q, qd, qdd = _stack(setpoints, active_only=False)
     assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+    # no jump: consecutive setpoints at most the velocity limit apart
+    dt = np.diff(t)
+    same = dt <= 0.0
+    assert np.all(np.diff(q, axis=0)[same] == 0.0)
+    step = np.abs(np.diff(q, axis=0)[~same]) / dt[~same][:, None]
+    assert np.all(step <= VMAX * (1 + 1e-6)), np.max(step / VMAX)
     assert np.all(q >= LOWER) and np.all(q <= UPPER)
     assert np.all(np.abs(qd) <= VMAX * (1 + 1e-9)), np.max(np.abs(qd) / VMAX)
     assert np.all(np.abs(qdd) <= AMAX * (1 + 1e-9)), np.max(np.abs(qdd) / AMAX)
@@ -217,7 +223,8 @@ def test_stop_of_a_ptp_stays_within_limits_and_ends_where_previewed(start, goal,
     events = ex.pop_events()
     assert _kinds(events)[0] == 'started' and _kinds(events)[1] in ('stopped', 'finished')
     assert np.array_equal(events[1].info['position'], final.q)
-    assert events[1].time <= traj.duration + 1e-9
+    assert 0.0 <= events[1].info['progress'] <= 1.0
+    assert events[1].time >= min(t_stop, traj.duration)
     if sync == 'full':
         # Fully synchronous PTP moves on the straight joint-space line: the stop stays on it.
         _, q, _, _ = _stack(sps)
@@ -329,7 +336,7 @@ def test_hold_then_resume_reaches_the_goal_on_the_path(when, pause, early):
     traj = _cp_like()
     ex = _executor(_f(0.0))
     ex.submit(Motion(traj, 'cp', 'circ'), 0.0)
-    t_hold = when * traj.duration
+    t_hold = round(when * traj.duration * RATE) / RATE      # on the tick grid
     # early: resume while still braking (mid-ramp); else after standing still a while.
     t_resume = t_hold + (0.05 if early else 0.6 + pause)
     sps = _run(ex, 0.0, traj.duration + 2.5,
@@ -341,8 +348,11 @@ def test_hold_then_resume_reaches_the_goal_on_the_path(when, pause, early):
     final = [s for s in sps if s.active][-1]
     assert np.allclose(final.q, traj.sample(traj.duration)[0], atol=1e-12)
     kinds = _kinds(ex.pop_events())
-    assert kinds[0] == 'started' and kinds[-1] == 'finished'
+    assert kinds[0] == 'started' and kinds.count('finished') == 1
     assert kinds.count('held') == kinds.count('resumed') == 1
+    assert kinds.index('held') < kinds.index('resumed')
+    if t_hold < traj.duration:
+        assert kinds[-1] == 'finished'      # a hold before the end delays the finish
     assert not ex.is_held and ex.is_idle
 
 
