@@ -241,6 +241,7 @@ class MotionResult:
     :param slowdown: slow-down factor from the status values (1: not slowed).
     :param setpoints: number of ``joint_trajectory`` setpoints received.
     :param missed_periods: sampling periods the server's stream skipped (a late timer).
+    :param longest_gap: longest time between two consecutive setpoint stamps, s.
     :param stream_peak_velocity: peak of the streamed setpoints alone (the table shows the
         larger of it and the peak of ``planned_trajectory``).
     :param stream_peak_acceleration: likewise for the accelerations.
@@ -259,6 +260,7 @@ class MotionResult:
     slowdown: float = math.nan
     setpoints: int = 0
     missed_periods: int = 0
+    longest_gap: float = 0.0
     stream_peak_velocity: float = math.nan
     stream_peak_acceleration: float = math.nan
     values: dict = field(default_factory=dict)
@@ -278,6 +280,7 @@ class MotionResult:
                 'peak_acceleration_fraction': self.peak_acceleration,
                 'path_deviation': self.path_deviation, 'slowdown_factor': self.slowdown,
                 'setpoints': self.setpoints, 'missed_periods': self.missed_periods,
+                'longest_gap': self.longest_gap,
                 'stream_peak_velocity_fraction': self.stream_peak_velocity,
                 'stream_peak_acceleration_fraction': self.stream_peak_acceleration}
 
@@ -594,6 +597,7 @@ def _measure(node, robot, result, marks):
         stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
         result.measured_duration = float(stamps[-1] - stamps[0])
         result.setpoints = len(setpoints)
+        result.longest_gap = float(np.max(np.diff(stamps))) if len(stamps) > 1 else 0.0
     else:
         result.stream_peak_velocity = result.stream_peak_acceleration = 0.0
         result.measured_duration = 0.0
@@ -634,7 +638,8 @@ def progress_line(index, total, result):
     if math.isfinite(result.slowdown) and result.slowdown > 1.0 + 1e-9:
         text += f', slowed down x{result.slowdown:.2f} for the joint limits'
     if result.missed_periods:
-        text += f' ({result.missed_periods} stream periods late)'
+        text += (f' (stream: {result.missed_periods} periods skipped, longest gap '
+                 f'{1000 * result.longest_gap:.0f} ms)')
     return text
 
 
