@@ -299,7 +299,8 @@ def main(argv=None):
     motions = 2 if args.quick else args.motions
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
           f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
-          'setpoints', flush=True)
+          f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs',
+          flush=True)
     lines = ['| rate | stream | jitter p50 [ms] | p99 [ms] | max [ms] | missed / periods '
              '| request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
@@ -319,6 +320,7 @@ def main(argv=None):
         print('\n'.join(lines[-3:]), flush=True)
     print()
     print('\n'.join(lines))
+    print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
     return status
 
 
