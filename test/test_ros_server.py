@@ -36,7 +36,8 @@ def clean(rig):
     rig.call(Trigger, 'stop', Trigger.Request())
     assert rig.ros.wait_for(lambda: rig.server._executor.is_idle, 20.0)
     results = rig.set_params(on_new_request='queue', ptp__velocity_scaling=0.5,
-                             ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25)
+                             ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
+                             replace_margin=0.1)
     assert all(r.successful for r in results)
     if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
         assert rig.call(Trigger, 'go_home', Trigger.Request()).success
@@ -295,8 +296,9 @@ def test_queue_replace_and_reject(clean):
     assert f'busy with request {rc}' in result.message and "'reject'" in result.message
     rig.wait_event('finished', rc, timeout=30.0)
     rig.wait_at(q0)
-    # replace: controlled stop of the current motion, then the new one.
-    assert rig.set_params(on_new_request='replace')[0].successful
+    # replace: controlled stop of the current motion, then the new one. The margin is far
+    # too short for planning: the server re-plans with a larger one.
+    assert rig.set_params(on_new_request='replace', replace_margin=1e-4)[0].successful
     rd = values_of(rig.ptp(a))['request_id']
     rig.wait_event('started', rd)
     rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q0)) > 0.05, 10.0)
@@ -304,12 +306,15 @@ def test_queue_replace_and_reject(clean):
     result = rig.ptp(b)
     re_ = values_of(result)['request_id']
     assert values_of(result)['on_new_request'] == 'replace', result.message
+    # Without the retry the stop would begin at the next grid point, within one period.
+    assert float(values_of(result)['replace_margin']) > rig.server.period + 1e-4
     stopped = rig.wait_event('stopped', rd)
     assert f'replaced by request {re_}' in stopped.message
     assert float(values_of(stopped)['progress']) < 1.0
     rig.wait_event('finished', re_, timeout=30.0)
     rig.wait_at(b)
     check_stream(rig, b)
+    assert rig.set_params(replace_margin=0.1)[0].successful
 
 
 # ----------------------------------------------------------------- stop and hold

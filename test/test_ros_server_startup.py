@@ -10,10 +10,13 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from ros_helpers import RosHarness
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from test_ros_server_helpers import Rig, values_of
+from test_ros_server_helpers import LATCHED, Rig, values_of
+from trajectory_msgs.msg import JointTrajectory
 import yaml
 
+from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
 
 pytestmark = [pytest.mark.ros]
@@ -60,6 +63,42 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
                           {'ptp.velocity_scaling': 0.0})
         with pytest.raises(Exception, match='unknown robot'):
             ros.make_node(TrajectoryServer, 'trajectory_server', {'robot': 'r2d2'})
+
+
+@pytest.mark.timeout(60)
+def test_idle_start_follows_joint_states_when_the_arm_was_moved():
+    with RosHarness() as ros:
+        rig = Rig(ros, arm=False)
+        planned = ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
+                             qos=LATCHED)
+        states = ros.publisher(JointState, 'joint_states')
+        q_state = {'q': rig.robot.home + 0.05}
+
+        def publish():
+            states.publish(conversions.positions_to_joint_state(
+                rig.names, ros.probe.get_clock().now(), q_state['q']))
+        timer = ros.probe.create_timer(0.01, publish)
+        assert ros.wait_for(lambda: rig.server._executor is not None, 10.0)
+
+        def start_of_motion_to(goal):
+            result = rig.ptp(goal)
+            rig.wait_event('finished', values_of(result)['request_id'])
+            msg = planned.wait_for_message(
+                lambda m: np.allclose(m.points[-1].positions, goal, rtol=0, atol=1e-12), 10.0)
+            return np.array(msg.points[0].positions)
+
+        q1 = q_state['q']
+        goal = q1 + 0.1
+        np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
+        # The arm is moved by hand (2 mrad): the next motion starts where it is now.
+        q_state['q'] = goal + 0.002
+        assert ros.wait_for(lambda: np.allclose(rig.q(), goal + 0.002), 10.0)
+        np.testing.assert_allclose(start_of_motion_to(q1), goal + 0.002, atol=1e-12)
+        # Within 1e-3 rad of the last setpoint: planned from the last setpoint.
+        q_state['q'] = q1 + 0.0005
+        assert ros.wait_for(lambda: np.allclose(rig.q(), q1 + 0.0005), 10.0)
+        np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
+        ros.probe.destroy_timer(timer)
 
 
 # ----------------------------------------------------------------- README commands

@@ -322,10 +322,11 @@ class TrajectoryServer(Node):
         self._publish_plan(plan)
         return plan, rid, None
 
-    def _accepted(self, plan, rid, kind, source, how):
+    def _accepted(self, plan, rid, kind, source, how, **extra):
         """Publish the ``accepted`` status; called with the lock held, right at hand-over."""
         values = self._plan_values(rid, kind, source, plan)
         values['on_new_request'] = how
+        values.update(extra)
         values['queue_length'] = self._executor.queue_length
         level = 'OK'
         message = (f'request {rid} ({kind} from {source}) accepted: {plan.duration:.3f} s'
@@ -395,7 +396,8 @@ class TrajectoryServer(Node):
                 if not late:
                     pending = _PendingReplace(
                         motion, t_begin,
-                        lambda: self._accepted(plan, rid, kind, source, 'replace'))
+                        lambda plan=plan, used=t_begin - t_request: self._accepted(
+                            plan, rid, kind, source, 'replace', replace_margin=used))
                     self._pending = pending
             if late:
                 margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
