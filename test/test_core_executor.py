@@ -494,3 +494,24 @@ def test_a_motion_braking_at_its_limit_is_not_braked_harder():
     stop = compute_warp(traj, t_brake, 1.0, False, AMAX)
     assert stop.reached_end and stop.tau[-1] == traj.duration
     assert np.allclose(stop.r, 1.0) and stop.length == pytest.approx(0.1)
+
+
+def test_replace_while_held_stops_at_once_and_the_new_motion_waits_for_resume():
+    q0 = np.zeros(6)
+    ex = _executor(q0)
+    ex.submit(Motion(plan_ptp(q0, np.ones(6), VMAX, AMAX), 'a'), 0.0)
+    ex.hold(0.2)
+    _run(ex, 0.2, 1.5)
+    standing = ex.preview_stop(1.5)
+    assert np.array_equal(standing, ex.tick(1.5).q)
+    b = plan_ptp(standing, q0, VMAX, AMAX)
+    ex.replace(Motion(b, 'b'), 1.5)
+    final = ex.tick(1.6)            # the stopped motion's final setpoint, once
+    assert final.active and final.request_id == 'a' and np.array_equal(final.q, standing)
+    assert not ex.tick(1.7).active and ex.current_request_id is None
+    ex.resume(2.0)
+    sps = _run(ex, 2.0, 2.0 + b.duration + 0.1)
+    events = [(e.kind, e.request_id, e.time) for e in ex.pop_events()]
+    assert events[-5:] == [('stopped', 'a', 1.5), ('resumed', None, 2.0),
+                           ('started', 'b', 2.0), ('finished', 'b', 2.0 + b.duration)]
+    assert np.allclose([s for s in sps if s.active][-1].q, q0, atol=1e-12)

@@ -636,6 +636,9 @@ class MotionExecutor:
     def replace(self, motion, t_begin):
         """Stop under control from ``t_begin``, drop the queue, then run ``motion``.
 
+        While held, the stop is immediate (the arm stands still) and ``motion`` waits for
+        :meth:`resume`.
+
         :param motion: a :class:`Motion` starting at rest at ``preview_stop(t_begin)``.
         :param t_begin: time the stop begins, seconds, not before the last tick.
         :raises InvalidInputError: ``t_begin`` before the last tick, or ``motion`` does

@@ -228,8 +228,9 @@ class ArmSim(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _report(self, level, message, values=None):
-        self.status_pub.publish(conversions.status_msg(level, self.get_name(), message,
-                                                       values or {}))
+        self.status_pub.publish(conversions.status_msg(
+            level, self.get_name(), message, values or {},
+            hardware_id=str(getattr(self.robot, 'name', ''))))
         # rclpy's logger wants one severity per call site: one line per level.
         if level == 'ERROR':
             self.get_logger().error(message)
