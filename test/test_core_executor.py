@@ -512,6 +512,6 @@ def test_replace_while_held_stops_at_once_and_the_new_motion_waits_for_resume():
     ex.resume(2.0)
     sps = _run(ex, 2.0, 2.0 + b.duration + 0.1)
     events = [(e.kind, e.request_id, e.time) for e in ex.pop_events()]
-    assert events[-5:] == [('stopped', 'a', 1.5), ('resumed', None, 2.0),
+    assert events[-4:] == [('stopped', 'a', 1.5), ('resumed', None, 2.0),
                            ('started', 'b', 2.0), ('finished', 'b', 2.0 + b.duration)]
     assert np.allclose([s for s in sps if s.active][-1].q, q0, atol=1e-12)
