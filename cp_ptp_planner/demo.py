@@ -49,7 +49,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner import plotting
 from cp_ptp_planner.core.kinematics import RobotModel
-from cp_ptp_planner.core.paths import CirclePath
+from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
 from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
 
 #: Seconds to wait for a request to be accepted and for interfaces to appear.
@@ -59,6 +59,11 @@ FINISH_MARGIN = 30.0
 #: After ``finished``: the setpoint stream counts as ended after this long without one, s.
 QUIET_TIME = 0.15
 QUIET_TIMEOUT = 3.0
+#: The arm counts as arrived when every joint is this close to the goal, rad.
+ARRIVAL_TOLERANCE = 1e-4
+ARRIVAL_TIMEOUT = 5.0
+#: Samples of the reference path of CIRC and splines (chord error below 0.1 um).
+REFERENCE_SAMPLES = 4000
 #: A peak above ``1 + LIMIT_TOLERANCE`` times a limit counts as a failure.
 LIMIT_TOLERANCE = 1e-6
 
@@ -236,8 +241,10 @@ class MotionResult:
     :param measured_duration: time between the first and last setpoint received, s.
     :param peak_velocity: largest ``|qd| / max_velocity`` of the streamed setpoints.
     :param peak_acceleration: largest ``|qdd| / max_acceleration`` of the setpoints.
-    :param path_deviation: largest distance of the arm's TCP (FK of ``joint_states``)
-        from the planned TCP path, m.
+    :param path_deviation: largest distance of the commanded TCP (FK of the streamed
+        setpoints) from the motion's ideal path (:func:`reference_path`), m.
+    :param goal_error: largest joint distance of the arm (``joint_states``) from the goal
+        after the motion, rad.
     :param slowdown: slow-down factor from the status values (1: not slowed).
     :param setpoints: number of ``joint_trajectory`` setpoints received.
     :param missed_periods: sampling periods the server's stream skipped (a late timer).
@@ -257,6 +264,7 @@ class MotionResult:
     peak_velocity: float = math.nan
     peak_acceleration: float = math.nan
     path_deviation: float = math.nan
+    goal_error: float = math.nan
     slowdown: float = math.nan
     setpoints: int = 0
     missed_periods: int = 0
@@ -266,7 +274,6 @@ class MotionResult:
     values: dict = field(default_factory=dict)
     planned: object = None
     planned_tcp: object = None
-    actual_tcp: object = None
 
     def summary(self):
         """Return the JSON-friendly part (no arrays).
@@ -278,7 +285,8 @@ class MotionResult:
                 'measured_duration': self.measured_duration,
                 'peak_velocity_fraction': self.peak_velocity,
                 'peak_acceleration_fraction': self.peak_acceleration,
-                'path_deviation': self.path_deviation, 'slowdown_factor': self.slowdown,
+                'path_deviation': self.path_deviation, 'goal_error': self.goal_error,
+                'slowdown_factor': self.slowdown,
                 'setpoints': self.setpoints, 'missed_periods': self.missed_periods,
                 'longest_gap': self.longest_gap,
                 'stream_peak_velocity_fraction': self.stream_peak_velocity,
@@ -307,24 +315,34 @@ def summary_table(results):
             f'{_fmt(r.duration, "8.3f")}  {_fmt(100 * r.peak_velocity, "7.1f")}%  '
             f'{_fmt(100 * r.peak_acceleration, "7.1f")}%  '
             f'{_fmt(1000 * r.path_deviation, "8.4f")}  {_fmt(r.slowdown, "9.3f")}')
+    lines += ['-' * len(head),
+              'peak vel/acc: largest |qd|, |qdd| over the joints as a fraction of their limit '
+              '(planned_trajectory and the setpoint stream)',
+              'path dev: largest distance of the commanded TCP from the ideal path: the line, '
+              'circle or spline for CP; for PTP the straight line between its end poses',
+              'slow-down: factor by which a CP motion was stretched to keep the joints within '
+              'their limits (status values)']
     return lines
 
 
-def trajectory_samples(msg):
+def trajectory_samples(msg, joint_names=None):
     """Turn a multi-point ``JointTrajectory`` into plotting samples.
 
     :param msg: ``trajectory_msgs/JointTrajectory`` with ``time_from_start`` increasing.
+    :param joint_names: column order of the result (default: the message's).
     :returns: a :class:`~cp_ptp_planner.plotting.JointSamples`.
     """
     n = len(msg.joint_names)
+    order = (list(range(n)) if joint_names is None
+             else [list(msg.joint_names).index(j) for j in joint_names])
     times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
                       for p in msg.points])
 
     def column(name):
         rows = [getattr(p, name) for p in msg.points]
         if all(len(r) == n for r in rows):
-            return np.array(rows, dtype=float).reshape(len(rows), n)
-        return np.zeros((len(rows), n))
+            return np.array(rows, dtype=float).reshape(len(rows), n)[:, order]
+        return np.zeros((len(rows), len(order)))
     return plotting.JointSamples(times, column('positions'), column('velocities'),
                                  column('accelerations'))
 
@@ -547,12 +565,15 @@ def run_step(node, robot, step, log):
         missed = _float(values, 'missed_periods')
         result.missed_periods = int(missed) if math.isfinite(missed) else 0
         _wait_quiet(node.inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
-        _measure(node, robot, result, marks)
+        _measure(node, robot, step, result, marks)
         bad = []
         if result.peak_velocity > 1.0 + LIMIT_TOLERANCE:
             bad.append(f'peak velocity {100 * result.peak_velocity:.2f} % of the limit')
         if result.peak_acceleration > 1.0 + LIMIT_TOLERANCE:
             bad.append(f'peak acceleration {100 * result.peak_acceleration:.2f} % of the limit')
+        if not result.goal_error <= ARRIVAL_TOLERANCE:
+            bad.append(f'the arm did not arrive at the goal (joint_states off by '
+                       f'{result.goal_error:.3g} rad)')
         if step.expect_slowdown and not result.slowdown > 1.0:
             bad.append(f'expected a slow-down, got factor {result.slowdown:g}')
         result.ok = not bad
@@ -579,50 +600,94 @@ def _wait_quiet(inbox, quiet, timeout):
             return
 
 
-def _measure(node, robot, result, marks):
+def reference_path(step, start, goal):
+    """Sample the ideal TCP path of a step densely, to measure deviations against.
+
+    PTP motions (``ptp``, ``ptp_pose``, ``go_home``) have no Cartesian path: their
+    reference is the straight line between the end poses, so the deviation says how far
+    the PTP's TCP strays from it (the lecture's "Comparison CP & PTP").
+
+    :param step: the :class:`Step`.
+    :param start: ``(3,)`` TCP position at the start of the motion.
+    :param goal: ``(3,)`` TCP position at its end.
+    :returns: ``(K, 3)`` polyline, m.
+    """
+    start = np.asarray(start, dtype=float)
+    if step.kind == 'circ':
+        via, goal_pose = step.target
+        path = CirclePath(start, np.asarray(via, dtype=float), goal_pose.translation)
+    elif step.kind == 'spline':
+        points = [start] + [p.translation for p in step.target]
+        if step.params.get('spline.kind') == 'bezier':
+            path = BezierSplinePath(points, tau=float(step.params.get('spline.tau', 1.0)))
+        else:
+            path = HermiteSplinePath(points)
+    else:
+        return np.array([start, np.asarray(goal, dtype=float)])
+    return path.positions(np.linspace(0.0, path.length, REFERENCE_SAMPLES))
+
+
+def _robot_order(msg_names, names):
+    return [list(msg_names).index(j) for j in names]
+
+
+def _measure(node, robot, step, result, marks):
     """Fill the measured values of ``result`` from what arrived since ``marks``."""
-    setpoints = node.inbox['setpoints'].since(marks['setpoints'])
     names = list(robot.joint_names)
+    setpoints = [sp for sp in node.inbox['setpoints'].since(marks['setpoints']) if sp.points]
+    q_cmd = np.zeros((0, len(names)))
+    result.stream_peak_velocity = result.stream_peak_acceleration = 0.0
+    result.measured_duration = 0.0
     if setpoints:
-        order = [setpoints[0].joint_names.index(j) for j in names]
-        qd = np.array([[sp.points[0].velocities[i] for i in order] for sp in setpoints
-                       if sp.points and len(sp.points[0].velocities) == len(order)])
-        qdd = np.array([[sp.points[0].accelerations[i] for i in order] for sp in setpoints
-                        if sp.points and len(sp.points[0].accelerations) == len(order)])
-        if qd.size:
-            result.stream_peak_velocity = float(np.max(np.abs(qd) / robot.max_velocity))
-        if qdd.size:
-            result.stream_peak_acceleration = float(
-                np.max(np.abs(qdd) / robot.max_acceleration))
+        order = _robot_order(setpoints[0].joint_names, names)
+        q_cmd = np.array([[sp.points[0].positions[i] for i in order] for sp in setpoints])
+        qd = np.array([[sp.points[0].velocities[i] for i in order] for sp in setpoints])
+        qdd = np.array([[sp.points[0].accelerations[i] for i in order] for sp in setpoints])
+        result.stream_peak_velocity = float(np.max(np.abs(qd) / robot.max_velocity))
+        result.stream_peak_acceleration = float(np.max(np.abs(qdd) / robot.max_acceleration))
         stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
         result.measured_duration = float(stamps[-1] - stamps[0])
         result.setpoints = len(setpoints)
         result.longest_gap = float(np.max(np.diff(stamps))) if len(stamps) > 1 else 0.0
-    else:
-        result.stream_peak_velocity = result.stream_peak_acceleration = 0.0
-        result.measured_duration = 0.0
-    trajectories = node.inbox['planned_trajectory'].since(marks['planned_trajectory'])
     peaks_v, peaks_a = [result.stream_peak_velocity], [result.stream_peak_acceleration]
+    node.inbox['planned_trajectory'].wait(lambda m: True, marks['planned_trajectory'],
+                                          ARRIVAL_TIMEOUT)
+    trajectories = node.inbox['planned_trajectory'].since(marks['planned_trajectory'])
     if trajectories:
-        result.planned = trajectory_samples(trajectories[-1])
-        order = [trajectories[-1].joint_names.index(j) for j in names]
-        peaks_v.append(float(np.max(np.abs(result.planned.velocities[:, order])
-                                    / robot.max_velocity)))
-        peaks_a.append(float(np.max(np.abs(result.planned.accelerations[:, order])
+        result.planned = trajectory_samples(trajectories[-1], names)
+        peaks_v.append(float(np.max(np.abs(result.planned.velocities) / robot.max_velocity)))
+        peaks_a.append(float(np.max(np.abs(result.planned.accelerations)
                                     / robot.max_acceleration)))
     result.peak_velocity = max(peaks_v)
     result.peak_acceleration = max(peaks_a)
-    paths = node.inbox['planned_path'].since(marks['planned_path'])
-    if paths:
-        result.planned_tcp = np.array([[p.pose.position.x, p.pose.position.y,
-                                        p.pose.position.z] for p in paths[-1].poses])
-    states = node.inbox['joint_states'].since(marks['joint_states'])
-    if states:
-        q = np.array([joint_state_to_positions(s, names) for s in states])
-        result.actual_tcp = robot.fk_batch(q)[0]
-        if result.planned_tcp is not None and len(result.planned_tcp):
-            result.path_deviation = float(np.max(polyline_distance(result.actual_tcp,
-                                                                   result.planned_tcp)))
+    if result.planned is not None and len(result.planned.times):
+        result.planned_tcp = robot.fk_batch(result.planned.positions)[0]
+        ends = result.planned_tcp[[0, -1]]
+        if len(q_cmd):
+            commanded = robot.fk_batch(q_cmd)[0]
+            reference = reference_path(step, ends[0], ends[1])
+            result.path_deviation = float(np.max(polyline_distance(commanded, reference)))
+        else:
+            result.path_deviation = 0.0
+        goal = result.planned.positions[-1]
+        state = _wait_arrival(node, names, goal, marks['joint_states'])
+        if state is not None:
+            result.goal_error = float(np.max(np.abs(state - goal)))
+
+
+def _wait_arrival(node, names, goal, mark, timeout=ARRIVAL_TIMEOUT):
+    """Wait for a ``joint_states`` at ``goal`` (within ``ARRIVAL_TOLERANCE``); return the last."""
+    deadline = time.monotonic() + timeout
+    q = None
+    while True:
+        states = node.inbox['joint_states'].since(mark)
+        if states:
+            q = joint_state_to_positions(states[-1], names)
+            if np.max(np.abs(q - goal)) <= ARRIVAL_TOLERANCE:
+                return q
+        if time.monotonic() >= deadline:
+            return q
+        time.sleep(0.02)
 
 
 def progress_line(index, total, result):
@@ -670,8 +735,7 @@ def write_plots(robot, results, out_dir, steps):
             and lin.planned is not None:
         written.append(plotting.plot_ptp_vs_cp(
             ptp.planned, lin.planned, os.path.join(out_dir, 'ptp_vs_lin.png'),
-            ptp_tcp=robot.fk_batch(ptp.planned.positions)[0],
-            cp_tcp=robot.fk_batch(lin.planned.positions)[0], joint_names=names,
+            ptp_tcp=ptp.planned_tcp, cp_tcp=lin.planned_tcp, joint_names=names,
             title=f'PTP and LIN between the same poses P1 -> P2 ({robot.name})'))
     paths = []
     for tag, label in (('circ', 'CIRC (240 deg)'), ('hermite', 'Hermite spline'),
@@ -679,7 +743,7 @@ def write_plots(robot, results, out_dir, steps):
         r = results.get(tag)
         if r is None or r.planned is None:
             continue
-        tcp = robot.fk_batch(r.planned.positions)[0]
+        tcp = r.planned_tcp
         points, center = _programmed_points(steps[tag], tcp[0])
         paths.append(plotting.TcpPath(label, tcp, points, center))
     if paths:
@@ -687,10 +751,10 @@ def write_plots(robot, results, out_dir, steps):
     b1, b13 = results.get('bezier:1'), results.get('bezier:1.3')
     if b1 is not None and b13 is not None and b1.planned is not None \
             and b13.planned is not None:
-        tcp1 = robot.fk_batch(b1.planned.positions)[0]
+        tcp1 = b1.planned_tcp
         points, _ = _programmed_points(steps['bezier:1'], tcp1[0])
         written.append(plotting.plot_bezier_tau(
-            {1.0: tcp1, 1.3: robot.fk_batch(b13.planned.positions)[0]}, points,
+            {1.0: tcp1, 1.3: b13.planned_tcp}, points,
             os.path.join(out_dir, 'bezier_tau.png'),
             title=f'Bezier spline through the same points: tau 1 and 1.3 ({robot.name})'))
     return written

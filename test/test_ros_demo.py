@@ -95,8 +95,7 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.run(
         [sys.executable, '-m', 'cp_ptp_planner.demo', '--short', '--robot', 'ur5',
-         '--out', str(out_dir), '--summary-json', str(summary),
-         '--tracking-time-constant', '0'],
+         '--out', str(out_dir), '--summary-json', str(summary)],
         capture_output=True, text=True, timeout=220, env=env)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     data = json.loads(summary.read_text(encoding='utf-8'))
@@ -109,13 +108,21 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
         assert m['peak_acceleration_fraction'] <= 1.0 + 1e-6, m
     moving = [m for m in motions if m['duration'] > 0]
     assert len(moving) >= len(motions) - 2
-    for m in moving:
-        # Setpoints were streamed, within the limits, and the (ideal) arm's TCP stayed on
-        # the planned path that the server published.
+    for m, s in zip(motions, program):
+        assert m['goal_error'] <= 1e-4, m   # the arm (joint_states) arrived at the goal
+        if m['duration'] <= 0:
+            continue
+        # Setpoints were streamed, within the limits.
         assert m['setpoints'] >= 2 and m['measured_duration'] > 0.0, m
         assert m['stream_peak_velocity_fraction'] <= m['peak_velocity_fraction'] + 1e-9, m
         assert m['peak_velocity_fraction'] > 0.01, m
-        assert m['path_deviation'] < 1e-6, m
+        if s.kind in ('lin', 'move_lin', 'circ', 'spline'):
+            # The commanded TCP is on the ideal line / circle / spline.
+            assert m['path_deviation'] < 1e-4, m
+    by_tag = {s.tag: m for m, s in zip(motions, program) if s.tag}
+    # Between the same poses, the PTP's TCP leaves the straight line, the LIN's does not.
+    assert by_tag['ptp_p1_p2']['path_deviation'] > 0.01
+    assert by_tag['lin_p1_p2']['path_deviation'] < 1e-4
     slowed = [m for m, s in zip(motions, program) if s.expect_slowdown]
     assert slowed and all(m['slowdown_factor'] > 1.2 for m in slowed)
     # Progress lines and the table on stdout.
