@@ -270,6 +270,27 @@ def test_bad_requests_rejected_with_reason_robot_and_queue_untouched(clean):
     rig.wait_at(q0)
 
 
+def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeypatch):
+    rig = clean
+    q0 = rig.q()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('planner exploded')
+    monkeypatch.setattr(rig.server.planner, 'plan_ptp_joints', broken)
+    result = rig.ptp(q0 + 0.1)
+    assert result.level == DiagnosticStatus.ERROR
+    assert 'internal error (RuntimeError: planner exploded)' in result.message
+    monkeypatch.setattr(rig.server.planner, 'plan_lin', broken)
+    response = rig.call(GetPlan, 'move_lin', GetPlan.Request(goal=rig.pose_msg(rig.tcp(q0))))
+    assert len(response.plan.poses) == 0
+    assert 'planner exploded' in rig.wait_event('rejected').message
+    monkeypatch.undo()
+    result = rig.ptp(q0 + 0.1)
+    assert result.level == DiagnosticStatus.OK, result.message
+    rig.wait_event('finished', values_of(result)['request_id'])
+    rig.wait_at(q0 + 0.1)
+
+
 # ----------------------------------------------------------------- request modes
 
 

@@ -30,6 +30,7 @@ Threads and timing:
 
 import sys
 import threading
+import traceback
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped
@@ -138,29 +139,27 @@ class TrajectoryServer(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 100)
         self.tcp_pose_pub = self.create_publisher(PoseStamped, '~/tcp_pose', 10)
 
-        self.create_subscription(JointTrajectory, '~/ptp', self._on_ptp, 10,
-                                 callback_group=plan_group)
-        self.create_subscription(PoseStamped, '~/ptp_pose', self._on_ptp_pose, 10,
-                                 callback_group=plan_group)
-        self.create_subscription(PoseStamped, '~/lin', self._on_lin, 10,
-                                 callback_group=plan_group)
-        self.create_subscription(PoseArray, '~/circ', self._on_circ, 10,
-                                 callback_group=plan_group)
-        self.create_subscription(Path, '~/spline', self._on_spline, 10,
-                                 callback_group=plan_group)
+        for msg_type, topic, callback, kind in (
+                (JointTrajectory, '~/ptp', self._on_ptp, 'ptp'),
+                (PoseStamped, '~/ptp_pose', self._on_ptp_pose, 'ptp_pose'),
+                (PoseStamped, '~/lin', self._on_lin, 'lin'),
+                (PoseArray, '~/circ', self._on_circ, 'circ'),
+                (Path, '~/spline', self._on_spline, 'spline')):
+            self.create_subscription(
+                msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)), 10,
+                callback_group=plan_group)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10,
                                  callback_group=state_group)
-
-        self.create_service(Trigger, '~/stop', self._srv_stop, callback_group=control_group)
-        self.create_service(SetBool, '~/hold', self._srv_hold, callback_group=control_group)
-        self.create_service(GetPlan, '~/plan_lin', self._srv_plan_lin,
-                            callback_group=plan_group)
-        self.create_service(GetPlan, '~/move_lin', self._srv_move_lin,
-                            callback_group=plan_group)
-        self.create_service(GetPlan, '~/move_ptp_pose', self._srv_move_ptp_pose,
-                            callback_group=plan_group)
-        self.create_service(Trigger, '~/go_home', self._srv_go_home,
-                            callback_group=plan_group)
+        for srv_type, name, callback, kind, group in (
+                (Trigger, '~/stop', self._srv_stop, 'stop', control_group),
+                (SetBool, '~/hold', self._srv_hold, 'hold', control_group),
+                (GetPlan, '~/plan_lin', self._srv_plan_lin, 'lin', plan_group),
+                (GetPlan, '~/move_lin', self._srv_move_lin, 'lin', plan_group),
+                (GetPlan, '~/move_ptp_pose', self._srv_move_ptp_pose, 'ptp_pose', plan_group),
+                (Trigger, '~/go_home', self._srv_go_home, 'home', plan_group)):
+            self.create_service(
+                srv_type, name, self._safe(callback, kind, self.resolve_service_name(name)),
+                callback_group=group)
 
         # Grid anchor half a period before the timer's phase: callbacks land mid-interval.
         self._t0_ns = self.get_clock().now().nanoseconds - self.period_ns // 2
@@ -432,6 +431,23 @@ class TrajectoryServer(Node):
 
     # ----------------------------------------------------------------- topic callbacks
 
+    def _safe(self, callback, kind, name):
+        """Wrap a request callback: an unexpected error is reported, the node keeps running."""
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as err:  # noqa: B902  nothing may take the node down
+                self.get_logger().error(
+                    f'internal error while handling a {kind} request:\n'
+                    + traceback.format_exc())
+                self._reject(self._new_id(), kind, name,
+                             f'internal error ({type(err).__name__}: {err}); nothing was '
+                             'executed, the node keeps running')
+                if len(args) == 2:        # a service: answer with the (empty) response
+                    return args[1]
+                return None
+        return guarded
+
     def _on_ptp(self, msg):
         source = self.resolve_topic_name('~/ptp')
         try:
@@ -597,6 +613,13 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- stream
 
     def _on_timer(self):
+        try:
+            self._stream_tick()
+        except Exception:  # noqa: B902  the stream must survive; nothing moves on an error
+            self.get_logger().error('setpoint stream error (no setpoint published):\n'
+                                    + traceback.format_exc(), throttle_duration_sec=1.0)
+
+    def _stream_tick(self):
         now_ns = self.get_clock().now().nanoseconds
         k = (now_ns - self._t0_ns) // self.period_ns
         if self._last_k is not None and k <= self._last_k:
