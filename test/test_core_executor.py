@@ -515,3 +515,21 @@ def test_replace_while_held_stops_at_once_and_the_new_motion_waits_for_resume():
     assert events[-4:] == [('stopped', 'a', 1.5), ('resumed', None, 2.0),
                            ('started', 'b', 2.0), ('finished', 'b', 2.0 + b.duration)]
     assert np.allclose([s for s in sps if s.active][-1].q, q0, atol=1e-12)
+
+
+def test_rounding_beyond_a_position_limit_is_clamped_a_real_violation_rejected():
+    upper = UPPER.copy()
+    upper[1] = 1.0
+    ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=upper)
+    goal = np.zeros(6)
+    goal[1] = 1.0 + 5e-7                         # planner rounding: accepted, clamped
+    traj = plan_ptp(np.zeros(6), goal, VMAX, AMAX)
+    ex.submit(Motion(traj, 'edge'), 0.0)
+    sps = _run(ex, 0.0, traj.duration + 0.05)
+    q = _stack(sps, active_only=False)[1]
+    assert np.max(q[:, 1]) == 1.0 and sps[-1].q[1] == 1.0
+    assert np.array_equal(ex.planned_end(), sps[-1].q)
+    beyond = plan_ptp(ex.planned_end(), np.full(6, 0.0) + [0, 1.0 + 1e-5, 0, 0, 0, 0],
+                      VMAX, AMAX)
+    with pytest.raises(JointLimitError, match='joint 1 would reach 1.00001 rad'):
+        ex.submit(Motion(beyond, 'beyond'), 1.0)

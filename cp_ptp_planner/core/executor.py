@@ -498,8 +498,21 @@ class MotionExecutor:
         self._final = None
         self._emit('started', motion, t, duration=motion.duration)
 
+    def _clip(self, q):
+        """Clamp positions to the limits.
+
+        The submit check lets samples exceed them by up to 1e-6 rad (rounding in a
+        planner); the setpoints never do.
+        """
+        q = np.asarray(q, dtype=float)
+        if self.lower is not None:
+            q = np.maximum(q, self.lower)
+        if self.upper is not None:
+            q = np.minimum(q, self.upper)
+        return q
+
     def _end(self, motion, t, tau, kind, **info):
-        q = np.asarray(motion.trajectory.sample(tau)[0], dtype=float)
+        q = self._clip(motion.trajectory.sample(tau)[0])
         self._play = None
         self._q = q
         self._final = (q, motion.request_id)
@@ -529,7 +542,7 @@ class MotionExecutor:
                 self._play = _Play(motion, 'run', end, float(play.warp.tau[-1]))
             elif play.after == 'still':
                 self._play = _Play(motion, 'still', end, float(play.warp.tau[-1]))
-                self._final = (np.asarray(motion.trajectory.sample(self._play.tau0)[0]),
+                self._final = (self._clip(motion.trajectory.sample(self._play.tau0)[0]),
                                motion.request_id)
             else:
                 self._end(motion, end, float(play.warp.tau[-1]), 'stopped',
@@ -597,14 +610,13 @@ class MotionExecutor:
             goal, the position a stop in progress ends at, or the resting position).
         """
         if self._queue:
-            return self._queue[-1].goal
+            return self._clip(self._queue[-1].goal)
         play = self._play
         if play is None:
             return self._q.copy()
         if play.mode == 'warp' and play.after == 'end':
-            return np.asarray(play.motion.trajectory.sample(float(play.warp.tau[-1]))[0],
-                              dtype=float)
-        return play.motion.goal
+            return self._clip(play.motion.trajectory.sample(float(play.warp.tau[-1]))[0])
+        return self._clip(play.motion.goal)
 
     def submit(self, motion, t_now):
         """Queue a motion; it starts at ``t_now`` when idle, else after the queue.
@@ -723,6 +735,7 @@ class MotionExecutor:
                                 np.zeros(self.n_joints), False, None)
         tau, r, rdot = play.state(t)
         q, qd, qdd = (np.asarray(a, dtype=float) for a in play.motion.trajectory.sample(tau))
+        q = self._clip(q)
         if play.mode == 'still':
             return Setpoint(t, q, np.zeros(self.n_joints), np.zeros(self.n_joints), False,
                             play.motion.request_id)
