@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.arm_sim import ArmSim, InterpolatedTrajectory
 
@@ -334,3 +335,26 @@ def test_main_runs_as_a_process_and_exits_cleanly_on_sigint(ros):
         out, _ = proc.communicate(timeout=30.0)
     assert proc.returncode == 0, out
     assert 'Traceback' not in out
+
+
+@pytest.mark.timeout(90)
+def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
+    arm = Arm(ros, {'publish_rate': 100.0})
+    home = np.asarray(ur5.home)
+    traj = plan_ptp(home, home + 0.3, ur5.max_velocity, ur5.max_acceleration)
+    t = np.linspace(0.0, traj.duration, int(traj.duration * 100) + 1)
+    q, qd, qdd = traj.sample(t)
+    start = arm.now() + 0.2
+    arm.pub.publish(conversions.trajectory_to_msg(arm.names, t, q, qd, qdd, stamp=start))
+    assert arm.wait_position(home + 0.3, timeout=10.0) is not None
+    checked = 0
+    for m in arm.states.messages:
+        tm = conversions.time_to_seconds(m.header.stamp) - start
+        if 0.0 <= tm <= traj.duration:
+            ref_q, ref_qd, _ = traj.sample(tm)
+            # cubic Hermite through 10 ms knots of a trapezoid: within a h^2/8 of it
+            assert np.allclose(m.position, ref_q, atol=1e-4), tm
+            assert np.allclose(m.velocity, ref_qd, atol=0.05), tm
+            checked += 1
+    assert checked >= 10      # (how many depends on the load: the timer may run late)
+    assert arm.node.fault is None
