@@ -34,7 +34,7 @@ def clean(rig):
     """Start each test at rest, not held, default modes, fresh recorders."""
     rig.call(SetBool, 'hold', SetBool.Request(data=False))
     rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.ros.wait_for(lambda: rig.server._executor.is_idle, 20.0)
+    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
     results = rig.set_params(on_new_request='queue', ptp__velocity_scaling=0.5,
                              ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
                              replace_margin=0.1)
@@ -130,7 +130,7 @@ def test_too_early_arrival_time_is_rejected_with_the_minimum(clean):
     result = rig.ptp(q0 + [1.0, 0, 0, 0, 0, 0], times=[0.05])
     assert result.level == DiagnosticStatus.ERROR
     assert 'too early' in result.message and 'at the earliest' in result.message
-    assert rig.server._executor.is_idle
+    assert rig.server.is_idle
     np.testing.assert_array_equal(rig.q(), q0)
 
 
@@ -255,14 +255,14 @@ def test_bad_requests_rejected_with_reason_robot_and_queue_untouched(clean):
     goal1 = q0 + [0.6, 0.0, 0.0, 0.0, 0.0, 0.0]
     first = values_of(rig.ptp(goal1))['request_id']
     second = values_of(rig.ptp(q0))['request_id']
-    assert rig.server._executor.queue_length == 1
+    assert rig.server.motion_executor.queue_length == 1
     for msg_type, topic, msg, words in _bad_requests(rig, q0):
         result = rig.send(msg_type, topic, msg)
         v = values_of(result)
         assert result.level == DiagnosticStatus.ERROR, (topic, words, result.message)
         assert v['event'] == 'rejected' and words in result.message, (words, result.message)
         assert v['reason'] and 'rejected' in result.message
-        assert rig.server._executor.queue_length in (0, 1)
+        assert rig.server.motion_executor.queue_length in (0, 1)
     # Nothing was lost: both motions run to their goals.
     assert not rig.events(first, 'stopped') and not rig.events(second, 'dropped')
     rig.wait_event('finished', first, timeout=30.0)
@@ -359,7 +359,7 @@ def test_stop_mid_ptp_and_mid_lin(clean):
     stopped = rig.wait_event('stopped', rid)
     assert stopped.level == DiagnosticStatus.WARN and 'by ~/stop' in stopped.message
     assert rig.events(queued, 'dropped')
-    rig.ros.wait_for(lambda: rig.server._executor.is_idle, 5.0)
+    rig.ros.wait_for(lambda: rig.server.is_idle, 5.0)
     q_stop = at_rest(rig)
     # Stopped on the PTP path: only the first joint moved, short of the goal.
     np.testing.assert_allclose(q_stop[1:], q0[1:], atol=1e-9)
@@ -374,7 +374,7 @@ def test_stop_mid_ptp_and_mid_lin(clean):
         lambda: np.linalg.norm(rig.tcp(rig.q()).translation - start.translation) > 0.03, 10.0)
     assert rig.call(Trigger, 'stop', Trigger.Request()).success
     rig.wait_event('stopped', rid)
-    rig.ros.wait_for(lambda: rig.server._executor.is_idle, 5.0)
+    rig.ros.wait_for(lambda: rig.server.is_idle, 5.0)
     p = rig.tcp(at_rest(rig)).translation
     rel = p - start.translation
     assert 0.03 < rel[1] < 0.25
@@ -460,7 +460,7 @@ def test_plan_lin_plans_without_moving(clean):
     first, last = poses[0].pose.position, poses[-1].pose.position
     np.testing.assert_allclose([first.x, first.y, first.z], start.translation, atol=1e-6)
     np.testing.assert_allclose([last.x, last.y, last.z], goal.translation, atol=1e-6)
-    assert rig.server._executor.is_idle
+    assert rig.server.is_idle
     at_rest(rig, 0.2)
     assert not rig.events(event='started')
     # From a given start pose.

@@ -40,7 +40,7 @@ class Rig:
         self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': robot}) if arm else None
         self.pubs = {}
         if arm:
-            assert ros.wait_for(lambda: self.server._executor is not None, 20.0)
+            assert ros.wait_for(lambda: self.server.motion_executor is not None, 20.0)
             assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=20.0)
 
     def pub(self, msg_type, topic):

@@ -78,9 +78,10 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
             states.publish(conversions.positions_to_joint_state(
                 rig.names, ros.probe.get_clock().now(), q_state['q']))
         timer = ros.probe.create_timer(0.01, publish)
-        assert ros.wait_for(lambda: rig.server._executor is not None, 10.0)
+        assert ros.wait_for(lambda: rig.server.motion_executor is not None, 10.0)
 
         def start_of_motion_to(goal):
+            planned.clear()
             result = rig.ptp(goal)
             rig.wait_event('finished', values_of(result)['request_id'])
             msg = planned.wait_for_message(
@@ -90,14 +91,19 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         q1 = q_state['q']
         goal = q1 + 0.1
         np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
-        # The arm is moved by hand (2 mrad): the next motion starts where it is now.
+        # Right after a motion, joint_states away from the last setpoint are taken as lag:
+        # the next motion starts at the last setpoint (no jump in the stream).
         q_state['q'] = goal + 0.002
         assert ros.wait_for(lambda: np.allclose(rig.q(), goal + 0.002), 10.0)
-        np.testing.assert_allclose(start_of_motion_to(q1), goal + 0.002, atol=1e-12)
+        np.testing.assert_allclose(start_of_motion_to(q1), goal, atol=1e-12)
+        # Moved by hand (2 mrad) and settled: the next motion starts where the arm is.
+        q_state['q'] = q1 + 0.002
+        ros.wait_for(lambda: False, 0.7)
+        np.testing.assert_allclose(start_of_motion_to(goal), q1 + 0.002, atol=1e-12)
         # Within 1e-3 rad of the last setpoint: planned from the last setpoint.
-        q_state['q'] = q1 + 0.0005
-        assert ros.wait_for(lambda: np.allclose(rig.q(), q1 + 0.0005), 10.0)
-        np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
+        q_state['q'] = goal + 0.0005
+        ros.wait_for(lambda: False, 0.7)
+        np.testing.assert_allclose(start_of_motion_to(q1), goal, atol=1e-12)
         ros.probe.destroy_timer(timer)
 
 

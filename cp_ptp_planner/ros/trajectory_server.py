@@ -21,9 +21,10 @@ Threads and timing:
   stream timer applies ``executor.replace`` at ``t_begin`` (when planning took longer than
   the margin, the request is re-planned with a larger margin); ``reject`` refuses requests
   while moving.
-- The start of a motion: the end of what is planned; when idle, the latest
-  ``joint_states`` (if it differs from the last setpoint by more than
-  :data:`RESYNC_TOLERANCE`, the executor restarts from ``joint_states``). Before the first
+- The start of a motion: the end of what is planned; when idle, the last setpoint, unless
+  ``joint_states`` received :data:`RESYNC_SETTLE_TIME` after it differ from it by more than
+  :data:`RESYNC_TOLERANCE` (the arm was moved or faulted): then the executor restarts from
+  ``joint_states``. Before the first
   ``joint_states`` the node rejects requests with a reason (``initial_state: wait``, the
   default) or plans from ``home_position`` (``initial_state: home``).
 """
@@ -58,6 +59,9 @@ from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
 RESYNC_TOLERANCE = 1e-3
+#: ... but only with ``joint_states`` received this long (s) after the last setpoint, so an
+#: arm that lags behind its setpoints (or a delayed message) is not mistaken for a move.
+RESYNC_SETTLE_TIME = 0.5
 #: A given ``start`` of ``~/move_lin`` / ``~/move_ptp_pose`` must match the real start pose
 #: within this distance (m) and angle (rad).
 START_POSITION_TOLERANCE = 1e-3
@@ -115,6 +119,8 @@ class TrajectoryServer(Node):
         self._pending = None
         self._next_id = 1
         self._joint_state = None
+        self._joint_state_time = -1.0
+        self._last_setpoint_time = -1.0
         self._last_k = None
         self._last_published_k = None
         self._streak_k = None
@@ -175,6 +181,35 @@ class TrajectoryServer(Node):
             + ('waiting for joint_states' if self._executor is None
                else 'starting at home_position'))
 
+    # ----------------------------------------------------------------- state for tests
+
+    @property
+    def motion_executor(self):
+        """Return the motion executor; ``None`` before the first ``joint_states``.
+
+        A :class:`~cp_ptp_planner.core.executor.MotionExecutor`, replaced by a fresh one
+        when the node resyncs to ``joint_states`` while idle. Take :attr:`lock` to use it
+        from another thread.
+        """
+        return self._executor
+
+    @property
+    def lock(self):
+        """The lock that guards the executor."""
+        return self._lock
+
+    @property
+    def joint_state(self):
+        """Latest ``joint_states`` positions in :attr:`joint_names` order, or ``None``."""
+        return self._joint_state
+
+    @property
+    def is_idle(self):
+        """``True`` when nothing moves, waits in the queue or waits to replace."""
+        with self._lock:
+            return (self._executor is None or self._executor.is_idle) and \
+                self._pending is None
+
     # ----------------------------------------------------------------- settings
 
     @property
@@ -228,6 +263,7 @@ class TrajectoryServer(Node):
             return
         with self._lock:
             self._joint_state = q
+            self._joint_state_time = self._now()
             if self._executor is None:
                 self._executor = self._new_executor(np.clip(q, self.robot.lower,
                                                             self.robot.upper))
@@ -250,7 +286,8 @@ class TrajectoryServer(Node):
         if ex.is_idle and self._pending is None:
             js = self._joint_state
             rest = ex.planned_end()
-            if js is not None and np.max(np.abs(js - rest)) > RESYNC_TOLERANCE:
+            settled = self._joint_state_time > self._last_setpoint_time + RESYNC_SETTLE_TIME
+            if js is not None and settled and np.max(np.abs(js - rest)) > RESYNC_TOLERANCE:
                 held = ex.is_held
                 self.get_logger().warning(
                     'joint_states differ from the last setpoint by '
@@ -682,6 +719,7 @@ class TrajectoryServer(Node):
             self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
         self._streak_k = k
         self._last_published_k = k
+        self._last_setpoint_time = self._now()
         stamp = self._stamp_ns(self._t0_ns + k * self.period_ns)
         return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
 
