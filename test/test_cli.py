@@ -130,6 +130,13 @@ def test_argparse_errors_exit_2(capsys, argv, message):
     assert 'usage: cp-ptp-plan' in err and message in err
 
 
+def test_package_main_runs_the_cli():
+    proc = subprocess.run([sys.executable, '-m', 'cp_ptp_planner', 'fk', '--robot', 'panda'],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith('panda: joints panda_joint1 ')
+
+
 def test_console_entry_exits_2_as_a_process():
     proc = subprocess.run([sys.executable, '-m', 'cp_ptp_planner.cli', 'ptp', '--goal', '1'],
                           capture_output=True, text=True, timeout=120)

@@ -7,8 +7,10 @@ import pinocchio as pin
 import pytest
 
 from cp_ptp_planner import plotting
-from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin, plan_spline
+from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_spline
+from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.ptp import plan_ptp
+from cp_ptp_planner.core.settings import PlannerSettings
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 START = np.array([0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0])
@@ -93,17 +95,25 @@ def test_joint_trajectory_figure_with_limits_and_tcp(tmp_path, ptp_modes):
     _check_png(path, 1000, 600)
 
 
-def test_ptp_against_lin_figure(tmp_path, ptp_modes):
-    start, goal = _pose(0.45, 0.1, 0.45), _pose(0.3, 0.3, 0.3)
-    lin = plan_lin(start, goal, LIMITS)
-    times = plotting.sample_times(lin.duration, 100.0)
-    cp_tcp = lin.sample_arrays(times)[0]
-    ptp_tcp = np.column_stack([np.linspace(0.45, 0.3, 80), 0.1 + 0.2 * np.sin(
-        np.linspace(0, np.pi / 2, 80)), np.linspace(0.45, 0.3, 80)])
-    path = plotting.plot_ptp_vs_cp(ptp_modes['full'], ptp_modes['async'],
-                                   tmp_path / 'cmp.png', ptp_tcp=ptp_tcp, cp_tcp=cp_tcp)
+def test_ptp_against_lin_figure(tmp_path):
+    settings = PlannerSettings.from_flat({'robot': 'ur5', 'ptp.sync': 'full'})
+    planner = Planner(load_robot(settings), settings)
+    q0 = planner.home()
+    goal = _pose(0.3, 0.3, 0.35)
+    lin = planner.plan_lin(q0, goal)
+    ptp = planner.plan_ptp_pose(q0, goal)
+    path = plotting.plot_ptp_vs_cp(ptp, lin, tmp_path / 'cmp.png', ptp_tcp=ptp.tcp_positions,
+                                   cp_tcp=lin.tcp_positions,
+                                   joint_names=planner.joint_names)
     rgb = _check_png(path, 1200, 400)
     assert _has_color(rgb, 'tab:red')   # the CP curves in configuration and TCP space
+    # What the figure shows: the LIN's TCP is on the line, the PTP's is not.
+    u = goal.translation - lin.tcp_positions[0]
+    u /= np.linalg.norm(u)
+
+    def off_line(p):
+        return np.max(np.linalg.norm(np.cross(p - lin.tcp_positions[0], u), axis=1))
+    assert off_line(lin.tcp_positions) < 1e-4 < 1e-2 < off_line(ptp.tcp_positions)
 
 
 def test_tcp_paths_and_bezier_tau_figures(tmp_path):
