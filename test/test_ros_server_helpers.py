@@ -27,7 +27,7 @@ def values_of(msg):
 class Rig:
     """Both nodes, recorders and request helpers."""
 
-    def __init__(self, ros, server_params=None, robot='ur5', arm=True):
+    def __init__(self, ros, server_params=None, robot='ur5', arm=True, arm_params=None):
         self.ros = ros
         params = {'robot': robot}
         params.update(server_params or {})
@@ -37,7 +37,8 @@ class Rig:
         self.server = ros.make_node(TrajectoryServer, 'trajectory_server', params)
         self.robot = self.server.robot
         self.names = list(self.server.joint_names)
-        self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': robot}) if arm else None
+        self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': robot, **(arm_params or {})}) \
+            if arm else None
         self.pubs = {}
         if arm:
             assert ros.wait_for(lambda: self.server.motion_executor is not None, 20.0)

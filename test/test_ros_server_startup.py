@@ -107,6 +107,28 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         ros.probe.destroy_timer(timer)
 
 
+@pytest.mark.timeout(60)
+def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
+    with RosHarness() as ros:
+        rig = Rig(ros, arm_params={'tracking_time_constant': 0.3})
+        home = rig.robot.home
+        a, b = home + [0.3, 0.0, 0.0, 0.0, 0.0, 0.0], home + [0.0, 0.2, 0.0, 0.0, 0.0, 0.0]
+        ra = values_of(rig.ptp(a))['request_id']
+        rig.wait_event('finished', ra)
+        planned = ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
+                             qos=LATCHED)
+        # Sent while the arm still lags behind a: planned from the last setpoint (a itself),
+        # not from the lagging joint_states.
+        assert np.max(np.abs(rig.q() - a)) > 1e-3
+        rb = values_of(rig.ptp(b))['request_id']
+        msg = planned.wait_for_message(
+            lambda m: np.allclose(m.points[-1].positions, b, rtol=0, atol=1e-12), 10.0)
+        np.testing.assert_allclose(msg.points[0].positions, a, atol=1e-12)
+        rig.wait_event('finished', rb)
+        rig.wait_at(b, timeout=10.0, tol=1e-6)
+        assert all(m.level == DiagnosticStatus.OK for m in rig.status.messages)
+
+
 # ----------------------------------------------------------------- README commands
 
 README = pathlib.Path(__file__).resolve().parents[1] / 'README.md'
