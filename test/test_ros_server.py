@@ -233,6 +233,10 @@ def _bad_requests(rig, q0):
             JointTrajectoryPoint(positions=list(q0))]), 'unknown joint'),
         (JointTrajectory, 'ptp', JointTrajectory(joint_names=names, points=[
             JointTrajectoryPoint(positions=list(q0[:-1]))]), 'positions but'),
+        (JointTrajectory, 'ptp', JointTrajectory(joint_names=names[:-1], points=[
+            JointTrajectoryPoint(positions=list(q0[:-1]))]), 'does not name'),
+        (JointTrajectory, 'ptp', JointTrajectory(joint_names=names[:1] + names, points=[
+            JointTrajectoryPoint(positions=[0.0] + list(q0))]), 'more than once'),
         (JointTrajectory, 'ptp', JointTrajectory(joint_names=names, points=[]), 'no points'),
         (JointTrajectory, 'ptp', JointTrajectory(joint_names=names, points=[
             JointTrajectoryPoint(positions=list(q0[:2]) + [4.0] + list(q0[3:]))]),
@@ -244,7 +248,7 @@ def _bad_requests(rig, q0):
         (PoseStamped, 'ptp_pose', PoseStamped(pose=far), 'reach'),
         (PoseArray, 'circ', line, 'collinear'),
         (PoseArray, 'circ', PoseArray(poses=[line.poses[0]]), 'exactly 2'),
-        (Path, 'spline', Path(poses=[same, same]), ''),
+        (Path, 'spline', Path(poses=[same, same]), 'coincide'),
         (Path, 'spline', Path(), 'no poses'),
     ]
 
@@ -252,7 +256,9 @@ def _bad_requests(rig, q0):
 def test_bad_requests_rejected_with_reason_robot_and_queue_untouched(clean):
     rig = clean
     q0 = rig.q()
-    goal1 = q0 + [0.6, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # A slow first motion (about 4.4 s) so that every rejection happens while it runs.
+    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
+    goal1 = q0 + [1.2, 0.0, 0.0, 0.0, 0.0, 0.0]
     first = values_of(rig.ptp(goal1))['request_id']
     second = values_of(rig.ptp(q0))['request_id']
     assert rig.server.motion_executor.queue_length == 1
@@ -262,12 +268,15 @@ def test_bad_requests_rejected_with_reason_robot_and_queue_untouched(clean):
         assert result.level == DiagnosticStatus.ERROR, (topic, words, result.message)
         assert v['event'] == 'rejected' and words in result.message, (words, result.message)
         assert v['reason'] and 'rejected' in result.message
-        assert rig.server.motion_executor.queue_length in (0, 1)
-    # Nothing was lost: both motions run to their goals.
+        with rig.server.lock:
+            ex = rig.server.motion_executor
+            assert (ex.current_request_id, ex.queue_length) == (first, 1), result.message
+    # Nothing was lost: both motions run to their goals, the stream never jumped.
     assert not rig.events(first, 'stopped') and not rig.events(second, 'dropped')
     rig.wait_event('finished', first, timeout=30.0)
     rig.wait_event('finished', second, timeout=30.0)
     rig.wait_at(q0)
+    check_stream(rig, q0)
 
 
 def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeypatch):
