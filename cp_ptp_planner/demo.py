@@ -872,7 +872,16 @@ def run(args, out=sys.stdout):
         with open(args.summary_json, 'w', encoding='utf-8') as f:
             json.dump({'robot': robot.name, 'motions': [r.summary() for r in results],
                        'plots': written, 'elapsed': elapsed}, f, indent=1)
-    return 1 if failed or not results else 0
+    return exit_status(results)
+
+
+def exit_status(results):
+    """Exit status of the demo: 0 when every motion finished within the limits, else 1.
+
+    :param results: list of :class:`MotionResult` (empty: nothing ran, a failure).
+    :returns: 0 or 1.
+    """
+    return 0 if results and all(r.ok for r in results) else 1
 
 
 def _wait_ready(client):

@@ -85,6 +85,10 @@ def test_summary_table_marks_failures():
     assert lines[3].split()[:5] == ['1', 'PTP', 'sync', 'ok', '1.250']
     assert '50.0%' in lines[3] and '100.0%' in lines[3] and '0.0010' in lines[3]
     assert 'FAILED' in lines[4] and lines[4].rstrip().endswith('-')
+    assert demo.exit_status([good]) == 0
+    assert demo.exit_status([good, bad]) == 1
+    assert demo.exit_status([]) == 1
+    assert 'FAILED: rejected: unreachable' in demo.progress_line(2, 2, bad)
 
 
 @pytest.mark.ros
