@@ -48,6 +48,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner import plotting
+from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
 from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
@@ -907,6 +908,9 @@ def main(argv=None):
         return run(args)
     except KeyboardInterrupt:
         return 130
+    except (PlanningError, TimeoutError, OSError) as e:
+        print(f'cp-ptp-demo: error: {e}', file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':

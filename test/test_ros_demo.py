@@ -145,3 +145,10 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
         image = matplotlib.image.imread(path)
         assert image.shape[0] >= 400 and image.shape[1] >= 700
         assert np.any(image[..., :3] < 0.9, axis=2).mean() > 0.01
+
+
+def test_unknown_robot_exits_1_with_a_message():
+    proc = subprocess.run([sys.executable, '-m', 'cp_ptp_planner.demo', '--robot', 'nosuch',
+                           '--short'], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert "cp-ptp-demo: error: unknown robot 'nosuch'; valid names are:" in proc.stderr
