@@ -12,6 +12,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -313,6 +314,12 @@ def test_initial_positions_and_bad_parameters(ros, ur5):
     assert np.allclose(arm.position(), q0)
     stamps = [conversions.time_to_seconds(m.header.stamp) for m in arm.states.messages]
     assert arm.node.publish_rate == 50.0 and len(stamps) >= 2
+    refused = arm.node.set_parameters([Parameter('tracking_time_constant', value=-1.0)])
+    assert not refused[0].successful and arm.node.tracking_time_constant == 0.0
+    taken = arm.node.set_parameters([Parameter('tracking_time_constant', value=0.2)])
+    assert taken[0].successful and arm.node.tracking_time_constant == 0.2
+    read_only = arm.node.set_parameters([Parameter('publish_rate', value=10.0)])
+    assert not read_only[0].successful and arm.node.publish_rate == 50.0
     with pytest.raises(ValueError, match='initial_positions has 2 values'):
         ros.make_node(ArmSim, 'bad_arm', {'initial_positions': [0.0, 0.0]},
                       namespace='/bad_arm')
