@@ -167,12 +167,21 @@ class TrajectoryServer(Node):
                 srv_type, name, self._safe(callback, kind, self.resolve_service_name(name)),
                 callback_group=group)
 
-        # Grid anchor half a period before the timer's phase: callbacks land mid-interval.
-        self._t0_ns = self.get_clock().now().nanoseconds - self.period_ns // 2
+        # The grid of setpoint times: t0 + k * period. The timer runs only while something
+        # moves (an idle rclpy timer at 250 Hz costs a quarter of a core); each (re)start
+        # records its phase so that every callback maps to the grid point just before it.
+        now_ns = self.get_clock().now().nanoseconds
+        self._t0_ns = now_ns - self.period_ns // 2
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
         self.timer = self.create_timer(self.period, self._on_timer,
                                        callback_group=stream_group)
+        self._timer_start_ns = now_ns
+        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
+        self._stream_on = True
+        # Triggered after a restart, so that the executor waits on the timer's new deadline.
+        self._wake_gc = self.create_guard_condition(lambda: None,
+                                                    callback_group=stream_group)
         self.get_logger().info(
             f'ready: {self.robot.name} ({len(self.joint_names)} joints '
             f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -253,6 +262,17 @@ class TrajectoryServer(Node):
         return MotionExecutor(np.asarray(q, dtype=float), robot.max_velocity,
                               robot.max_acceleration, lower=robot.lower, upper=robot.upper,
                               joint_names=self.joint_names)
+
+    def _wake_stream(self):
+        """Restart the stream timer if it sleeps (call with the lock held)."""
+        if self._stream_on:
+            return
+        self.timer.reset()
+        now_ns = self.get_clock().now().nanoseconds
+        self._timer_start_ns = now_ns
+        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
+        self._stream_on = True
+        self._wake_gc.trigger()
 
     def _on_joint_states(self, msg):
         try:
@@ -397,6 +417,7 @@ class TrajectoryServer(Node):
                     start = now_start    # stopped or resynced meanwhile: plan again
                     continue
                 ex = self._executor
+                self._wake_stream()
                 t_start = self._request_time()
                 if ex.is_idle and not ex.is_held:
                     # The first setpoint is due at t_start: a late first tick counts as missed.
@@ -430,6 +451,7 @@ class TrajectoryServer(Node):
                 late = (t_done + self.period >= t_begin or self._last_tick_t >= t_begin
                         or self._pending is not None)
                 if not late:
+                    self._wake_stream()
                     pending = _PendingReplace(
                         motion, t_begin,
                         lambda plan=plan, used=t_begin - t_request: self._accepted(
@@ -542,6 +564,7 @@ class TrajectoryServer(Node):
             self._pending = None
             if current is not None:
                 self._why[current] = 'by ~/stop'
+            self._wake_stream()
             ex.stop(self._request_time())
         if pending is not None:
             pending.error = 'stopped by ~/stop before it started'
@@ -561,6 +584,7 @@ class TrajectoryServer(Node):
                 response.success = False
                 response.message = 'no joint_states received yet: nothing to hold'
                 return response
+            self._wake_stream()
             t = self._request_time()
             current = ex.current_request_id
             if request.data:
@@ -658,7 +682,10 @@ class TrajectoryServer(Node):
 
     def _stream_tick(self):
         now_ns = self.get_clock().now().nanoseconds
-        k = (now_ns - self._t0_ns) // self.period_ns
+        # Callback j of the timer is due at start + j * period; late by up to 3/4 of a
+        # period it still counts as callback j (later: the periods in between are missed).
+        j = int(np.floor((now_ns - self._timer_start_ns) / self.period_ns + 0.25))
+        k = self._timer_k0 + max(j, 0)
         if self._last_k is not None and k <= self._last_k:
             return
         t = k * self.period
@@ -667,6 +694,7 @@ class TrajectoryServer(Node):
             ex = self._executor
             if ex is None:
                 self._last_k = k
+                self._sleep_stream()
                 return
             self._last_k = k
             pending = self._pending
@@ -686,6 +714,8 @@ class TrajectoryServer(Node):
             self._last_tick_t = t
             events = ex.pop_events()
             publish = self._setpoint_to_publish(sp)
+            if not sp.active and ex.is_idle and self._pending is None:
+                self._sleep_stream()
         if pending_done is not None:
             pending_done.done.set()
         if publish is not None:
@@ -693,6 +723,12 @@ class TrajectoryServer(Node):
             self.published_setpoints += 1
         for event in events:
             self._report(event)
+
+    def _sleep_stream(self):
+        """Stop the stream timer while nothing moves (lock held)."""
+        if self._stream_on:
+            self.timer.cancel()
+            self._stream_on = False
 
     def _setpoint_to_publish(self, sp):
         """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
