@@ -11,7 +11,7 @@ Threads and timing:
   times lie on a fixed grid ``t0 + k / sampling_rate`` of the node clock, so consecutive
   stamps are exactly one period apart; a late callback publishes the sample for its own
   grid time (never a jump) and the skipped periods are counted (``missed_periods`` in the
-  status values).
+  status values). The timer sleeps while nothing moves and restarts with a request.
 - Requests (topics and the planning services) are planned in another callback group, with
   no lock held, so planning never blocks the stream (spin with a
   ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
