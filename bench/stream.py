@@ -205,6 +205,7 @@ def run_server(rate, motions, ns):
             time.sleep(0.2)
     finally:
         executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
         probe.destroy_node()
         context.try_shutdown()
         _stop_process(server)
@@ -236,6 +237,7 @@ def run_baseline(rate, seconds, ns):
             stats['latency'] = float('nan')
     finally:
         executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
         probe.destroy_node()
         context.try_shutdown()
         _stop_process(pub)
