@@ -424,3 +424,18 @@ def test_sequence_errors_name_point_and_segment():
     single = plan_ptp_sequence([[0.5, 0.25]], 1.0, 1.0)
     assert single.duration == 0.0
     np.testing.assert_array_equal(single.sample(np.array([0.0, 1.0]))[0], [[0.5, 0.25]] * 2)
+
+
+@pytest.mark.parametrize('profile', ['trapezoid', 'sine'])
+@pytest.mark.parametrize('sync', ['async', 'sync', 'full'])
+def test_subnormal_distance_never_samples_nan(profile, sync):
+    # A stretched ramp over a subnormal distance has a subnormal ramp time: 2 pi / t_a
+    # overflows to inf and 0 * inf made NaN at t = 0 (found by the executor's tests).
+    traj = plan_ptp([2.2e-309, 0.0], [0.0, 1.0], 1.0, 1.0, profile=profile, sync=sync)
+    t = np.linspace(0.0, traj.duration, 501)
+    with np.errstate(over='raise', invalid='raise', divide='raise', under='ignore'):
+        for times in (t, t[::-1]):
+            q, qd, qdd = traj.sample(times)
+            assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+            assert np.all(np.isfinite(qdd))
+    np.testing.assert_array_equal(traj.sample(traj.duration)[0], [0.0, 1.0])

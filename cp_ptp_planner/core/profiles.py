@@ -97,8 +97,10 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
         # r = t_a / (2 pi) = 1 / omega, written so that tiny ramps cannot overflow.
         r1 = t_a / (2.0 * math.pi)
         r2 = t_d / (2.0 * math.pi)
-        x1 = tc / np.where(r1 > 0.0, r1, 1.0)
-        x2 = u / np.where(r2 > 0.0, r2, 1.0)
+        # Only the samples inside a ramp use its phase angle; the others get 0, so a
+        # subnormal ramp time cannot overflow (and 0 * inf cannot make NaN).
+        x1 = np.where(tc < t_a, tc, 0.0) * (2.0 * math.pi) / np.where(t_a > 0.0, t_a, 1.0)
+        x2 = np.where(u < t_d, u, 0.0) * (2.0 * math.pi) / np.where(t_d > 0.0, t_d, 1.0)
         c1, c2 = np.cos(x1), np.cos(x2)
         s1 = acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1)
         v1 = acceleration * (0.5 * tc - 0.5 * np.sin(x1) * r1)
@@ -142,7 +144,9 @@ def _ramp_into(sine, tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key
         a_out[:] = sign * acc
         return
     if key not in trig:
-        x = tau * (2.0 * math.pi / t_r)
+        # (tau 2 pi) / t_r, not tau (2 pi / t_r): a subnormal ramp time must not
+        # overflow to inf (0 * inf is NaN); tau < t_r keeps x below 2 pi.
+        x = (tau * (2.0 * math.pi)) / t_r
         trig[key] = (np.cos(x), np.sin(x))
     c, sn = trig[key]
     r = t_r / (2.0 * math.pi)
