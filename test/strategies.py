@@ -1,0 +1,894 @@
+"""Hypothesis strategies for hostile messages, and the in-process rig they are fired at.
+
+Every strategy draws a :class:`Case`: which input it goes to (a topic or a service of
+``trajectory_server``), which defect it carries, and a ``build(ctx)`` that makes the message
+for the current state ``ctx`` (a :class:`Context`: the planned end configuration and its
+TCP pose, so a collinear CIRC or a too-early arrival is relative to where the motion would
+really start). Each case carries exactly one defect, so the reason the server must give is
+known: ``build`` returns ``(message, keywords)`` where every keyword group (a tuple of
+alternatives) must appear in the rejection text, e.g. ``('point 3',)`` and the joint name.
+
+The :class:`Rig` runs ``trajectory_server`` and ``arm_sim`` in one :class:`RosHarness`,
+records ``~/status``, the setpoint stream and the arm's ``~/status``, and checks the
+aggregated invariants (:func:`stream_violations`, :func:`reason_problems`).
+"""
+
+from dataclasses import dataclass
+import math
+import re
+import string
+import time
+
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from hypothesis import strategies as st
+from nav_msgs.msg import Path
+from nav_msgs.srv import GetPlan
+import numpy as np
+import pinocchio as pin
+from ros_helpers import RosHarness
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from cp_ptp_planner.ros import conversions
+
+NS = '/trajectory_server'
+#: Inputs of the server that take requests (topics and GetPlan services).
+REQUEST_KINDS = ('ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'plan_lin', 'move_lin',
+                 'move_ptp_pose')
+NON_FINITE = (math.nan, math.inf, -math.inf)
+#: Names and frames: printable, no quotes or backslashes (they appear verbatim in reasons).
+_NAME_ALPHABET = string.ascii_letters + string.digits + '_/-. '
+
+
+@dataclass(frozen=True)
+class Context:
+    """Where the next request would start: robot description plus the planned end.
+
+    :ivar names: planned joint names, planner order.
+    :ivar lower: ``(n,)`` lower position limits.
+    :ivar upper: ``(n,)`` upper position limits.
+    :ivar base_frame: the server's base frame.
+    :ivar q_start: ``(n,)`` configuration the next motion starts from.
+    :ivar start_pose: ``pin.SE3`` TCP pose at ``q_start``.
+    """
+
+    names: tuple
+    lower: np.ndarray
+    upper: np.ndarray
+    base_frame: str
+    q_start: np.ndarray
+    start_pose: object
+
+
+@dataclass(frozen=True)
+class Case:
+    """One hostile input.
+
+    :ivar kind: the input: one of :data:`REQUEST_KINDS` or ``'joint_states'``.
+    :ivar defect: short label of the defect (for the figures).
+    :ivar build: ``build(ctx) -> (message, keywords)``; ``keywords`` is a list of tuples,
+        one alternative of each must appear in the rejection reason.
+    :ivar expect: ``'rejected'`` (one rejected status) or ``'ignored'`` (no status, the
+        node's state unchanged; used for ``joint_states``).
+    """
+
+    kind: str
+    defect: str
+    build: object
+    expect: str = 'rejected'
+
+
+# ----------------------------------------------------------------------------- pieces
+
+def names_text():
+    """Joint or frame names that are not the robot's (never empty)."""
+    return st.text(_NAME_ALPHABET, min_size=1, max_size=24).filter(lambda s: s.strip() != '')
+
+
+def unit_quaternions():
+    """Random unit quaternions as ``(x, y, z, w)`` arrays."""
+    comp = st.floats(-1.0, 1.0, allow_nan=False)
+    return st.tuples(comp, comp, comp, comp).map(_normalised)
+
+
+def _normalised(xyzw):
+    v = np.array(xyzw, dtype=float)
+    n = np.linalg.norm(v)
+    return np.array([0.0, 0.0, 0.0, 1.0]) if n < 0.1 else v / n
+
+
+def offsets(low, high):
+    """3-vectors with a norm in ``[low, high]`` (random direction)."""
+    comp = st.floats(-1.0, 1.0, allow_nan=False)
+    return st.tuples(st.tuples(comp, comp, comp), st.floats(low, high)).map(_scaled)
+
+
+def _scaled(args):
+    d, length = args
+    d = np.array(d, dtype=float)
+    n = np.linalg.norm(d)
+    d = np.array([1.0, 0.0, 0.0]) if n < 0.1 else d / n
+    return d * length
+
+
+def pose_msg(position, xyzw):
+    """``geometry_msgs/Pose`` from a position and an ``(x, y, z, w)`` quaternion."""
+    x, y, z = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in xyzw)
+    return Pose(position=Point(x=x, y=y, z=z),
+                orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def se3_xyzw(se3):
+    """``(position, (x, y, z, w))`` of a ``pin.SE3``."""
+    q = pin.Quaternion(se3.rotation)
+    return np.array(se3.translation), np.array(q.coeffs())
+
+
+@dataclass(frozen=True)
+class PoseDefect:
+    """A defect of one pose: ``apply(position, xyzw, what)`` -> ``(pos, xyzw, keywords)``."""
+
+    label: str
+    field: str
+    index: int
+    value: float
+
+    def apply(self, position, xyzw, what):
+        position, xyzw = np.array(position, float), np.array(xyzw, float)
+        if self.label == 'nan_position':
+            position[self.index] = self.value
+            return position, xyzw, [(f'{what} position',), ('NaN or Inf',)]
+        if self.label == 'nan_orientation':
+            xyzw[self.index] = self.value
+            return position, xyzw, [(f'{what} orientation',), ('NaN or Inf',)]
+        if self.label == 'zero_quaternion':
+            return position, np.zeros(4), [(f'{what} orientation',), ('zero quaternion',)]
+        # unnormalised: scaled by value, far enough from 1 to be refused
+        return position, xyzw * self.value, [(f'{what} orientation',), ('norm',)]
+
+
+def pose_defects():
+    """Draw a defect of a pose's numbers: NaN/Inf anywhere, zero or unnormalised quaternion."""
+    return st.one_of(
+        st.builds(PoseDefect, st.just('nan_position'), st.just('position'),
+                  st.integers(0, 2), st.sampled_from(NON_FINITE)),
+        st.builds(PoseDefect, st.just('nan_orientation'), st.just('orientation'),
+                  st.integers(0, 3), st.sampled_from(NON_FINITE)),
+        st.builds(PoseDefect, st.just('zero_quaternion'), st.just('orientation'),
+                  st.just(0), st.just(0.0)),
+        st.builds(PoseDefect, st.just('unnormalised'), st.just('orientation'), st.just(0),
+                  st.one_of(st.floats(1e-3, 0.99), st.floats(1.01, 1e6))))
+
+
+def _stamped(pose, frame):
+    return PoseStamped(header=Header(frame_id=frame), pose=pose)
+
+
+# ----------------------------------------------------------------------------- ~/ptp
+
+def _ptp_message(ctx, positions, names=None, times=None):
+    names = list(ctx.names) if names is None else list(names)
+    msg = JointTrajectory(joint_names=names)
+    for k, p in enumerate(positions):
+        point = JointTrajectoryPoint(positions=[float(v) for v in p])
+        if times is not None:
+            point.time_from_start = conversions.seconds_to_duration(times[k]) \
+                if times[k] >= 0 else _negative_duration(times[k])
+        msg.points.append(point)
+    return msg
+
+
+def _negative_duration(seconds):
+    sec = math.floor(seconds)
+    return Duration(sec=int(sec), nanosec=min(int(round((seconds - sec) * 1e9)), 999999999))
+
+
+def _targets(ctx, rng, count):
+    """``count`` valid targets near the start, inside the limits."""
+    lo, up = np.asarray(ctx.lower), np.asarray(ctx.upper)
+    q = ctx.q_start + rng.uniform(-0.5, 0.5, size=(count, len(ctx.names)))
+    return np.clip(q, lo + 0.01, up - 0.01)
+
+
+@st.composite
+def hostile_ptp(draw):
+    """Draw a ``~/ptp`` JointTrajectory with one defect."""
+    defect = draw(st.sampled_from([
+        'non_finite', 'unknown_name', 'duplicate_name', 'missing_name', 'length_mismatch',
+        'no_points', 'no_names', 'out_of_limit', 'negative_time', 'non_increasing_time',
+        'too_early', 'huge_non_finite_last', 'huge_out_of_limit_last', 'many_unknown']))
+    seed = draw(st.integers(0, 2**32 - 1))
+    count = draw(st.integers(1, 5))
+    k = draw(st.integers(0, count - 1))
+    j = draw(st.integers(0, 5))
+    value = draw(st.sampled_from(NON_FINITE))
+    name = draw(names_text())
+    margin = draw(st.one_of(st.floats(1e-6, 1e3), st.just(1e300)))
+    side = draw(st.sampled_from((-1.0, 1.0)))
+    shuffle = draw(st.booleans())
+    huge = draw(st.integers(1000, 20000))
+
+    def build(ctx):
+        rng = np.random.default_rng(seed)
+        n = len(ctx.names)
+        jj = j % n
+        names = list(ctx.names)
+        order = rng.permutation(n) if shuffle else np.arange(n)
+        pts = _targets(ctx, rng, count)
+        msg_names = [names[i] for i in order]
+        rows = [list(p[order]) for p in pts]
+        if defect == 'non_finite':
+            rows[k][jj] = value
+            return _ptp_message(ctx, rows, msg_names), [(f'point {k}',),
+                                                        (f"'{msg_names[jj]}'",)]
+        if defect == 'unknown_name':
+            if name in names:
+                return None
+            msg_names[jj] = name
+            return _ptp_message(ctx, rows, msg_names), [('unknown',), (name,)]
+        if defect == 'duplicate_name':
+            msg_names.append(msg_names[jj])
+            rows = [r + [r[jj]] for r in rows]
+            return _ptp_message(ctx, rows, msg_names), [('more than once',),
+                                                        (msg_names[jj],)]
+        if defect == 'missing_name':
+            gone = msg_names.pop(jj)
+            rows = [r[:jj] + r[jj + 1:] for r in rows]
+            return _ptp_message(ctx, rows, msg_names), [('does not name',), (gone,)]
+        if defect == 'length_mismatch':
+            rows[k] = rows[k] + [0.0] if shuffle else rows[k][:-1]
+            return _ptp_message(ctx, rows, msg_names), [(f'point {k}',), ('positions',)]
+        if defect == 'no_points':
+            return _ptp_message(ctx, [], msg_names), [('no points',)]
+        if defect == 'no_names':
+            return _ptp_message(ctx, rows, []), [('does not name',), (names[0],)]
+        if defect == 'out_of_limit':
+            limit = ctx.upper[jj] if side > 0 else ctx.lower[jj]
+            pts[k, jj] = limit + side * margin
+            rows = [list(p[order]) for p in pts]
+            return _ptp_message(ctx, rows, msg_names), [
+                (f'point {k}',), (names[jj],), ('limits',)]
+        if defect == 'negative_time':
+            times = [-margin if margin < 1e9 else -1e9] + [1.0 + i for i in range(1, count)]
+            return _ptp_message(ctx, rows, msg_names, times), [('point 0',), ('negative',)]
+        if defect == 'non_increasing_time':
+            if count < 2:
+                return None
+            kk = max(k, 1)
+            times = [1.0 + i for i in range(count)]
+            times[kk] = times[kk - 1] - (0.0 if shuffle else min(margin, 0.5))
+            return _ptp_message(ctx, rows, msg_names, times), [
+                (f'point {kk}',), ('strictly increasing',)]
+        if defect == 'too_early':
+            # every point at least 0.2 rad from the previous one, arriving within 1 ms each
+            pts = np.array([ctx.q_start] * count)
+            sign = 1.0 if ctx.q_start[jj] < 0 else -1.0
+            for i in range(count):
+                pts[i, jj] = ctx.q_start[jj] + (0.2 + 0.1 * i) * sign
+            rows = [list(p[order]) for p in pts]
+            times = [1e-3 * (i + 1) for i in range(count)]
+            return _ptp_message(ctx, rows, msg_names, times), [('too early',),
+                                                               ('at the earliest',)]
+        if defect in ('huge_non_finite_last', 'huge_out_of_limit_last'):
+            pts = _targets(ctx, rng, huge)
+            if defect == 'huge_non_finite_last':
+                pts[-1, jj] = value
+                keys = [(f'point {huge - 1}',), (f"'{names[jj]}'",)]
+            else:
+                pts[-1, jj] = ctx.upper[jj] + 1.0
+                keys = [(f'point {huge - 1}',), (names[jj],), ('limits',)]
+            return _ptp_message(ctx, pts), keys
+        # many_unknown: thousands of names, one position each
+        extra = [f'{name}_{i}' for i in range(huge)]
+        rows = [list(p) + [0.0] * huge for p in pts]
+        return _ptp_message(ctx, rows, names + extra), [('unknown',), (extra[0],)]
+
+    return Case('ptp', defect, build)
+
+
+# ----------------------------------------------------------------------------- poses
+
+@st.composite
+def hostile_pose_request(draw, kind):
+    """Draw a ``~/ptp_pose`` / ``~/lin`` PoseStamped with one defect."""
+    # an unreachable LIN goal costs a full path sampling: keep it a small share
+    defect = draw(st.sampled_from(['numbers'] * 4 + ['frame'] * 2 + ['unreachable']
+                                  * (2 if kind == 'ptp_pose' else 1)))
+    pd = draw(pose_defects())
+    frame = draw(names_text())
+    offset = draw(offsets(0.02, 0.1))
+    far = draw(offsets(1.6, 3.0))   # from the base: beyond the UR5's 1.24 m reach
+    xyzw = draw(unit_quaternions())
+    what = f'{kind} goal pose'
+
+    def build(ctx):
+        position = ctx.start_pose.translation + offset
+        if defect == 'numbers':
+            p, q, keys = pd.apply(position, xyzw, what)
+            return _stamped(pose_msg(p, q), ''), keys
+        if defect == 'frame':
+            if frame == ctx.base_frame:
+                return None
+            return _stamped(pose_msg(position, xyzw), frame), [(f"'{frame}'",), ('frame',)]
+        return (_stamped(pose_msg(far, xyzw), ctx.base_frame),
+                [('reach', 'jumps', 'singular', 'workspace')])
+
+    label = pd.label if defect == 'numbers' else defect
+    return Case(kind, label, build)
+
+
+@st.composite
+def hostile_circ(draw):
+    """Draw a ``~/circ`` PoseArray with one defect."""
+    defect = draw(st.sampled_from(['count', 'via_non_finite', 'goal_numbers', 'frame',
+                                   'collinear', 'coincident']))
+    count = draw(st.sampled_from([0, 1, 3, 4, 7]))
+    pd = draw(pose_defects())
+    frame = draw(names_text())
+    d = draw(offsets(0.03, 0.1))
+    side = draw(offsets(0.02, 0.05))
+    lam = draw(st.floats(0.1, 0.9))
+    which = draw(st.integers(0, 2))
+    value = draw(st.sampled_from(NON_FINITE))
+    c = draw(st.integers(0, 2))
+
+    def build(ctx):
+        p0, xyzw = se3_xyzw(ctx.start_pose)
+        goal = p0 + d
+        via = p0 + 0.5 * d + np.cross(d, side) / max(np.linalg.norm(d), 1e-9)
+        msg = PoseArray(header=Header(frame_id=''))
+        if defect == 'count':
+            msg.poses = [pose_msg(p0 + d * (i + 1) / (count + 1), xyzw) for i in range(count)]
+            return msg, [('exactly 2',), (f'has {count} poses',)]
+        if defect == 'via_non_finite':
+            via[c] = value
+            msg.poses = [pose_msg(via, xyzw), pose_msg(goal, xyzw)]
+            return msg, [('CIRC via point',), ('NaN or Inf',)]
+        if defect == 'goal_numbers':
+            p, q, keys = pd.apply(goal, xyzw, 'CIRC goal pose')
+            msg.poses = [pose_msg(via, xyzw), pose_msg(p, q)]
+            return msg, keys
+        if defect == 'frame':
+            if frame == ctx.base_frame:
+                return None
+            msg.header.frame_id = frame
+            msg.poses = [pose_msg(via, xyzw), pose_msg(goal, xyzw)]
+            return msg, [(f"'{frame}'",), ('frame',)]
+        if defect == 'collinear':
+            via = p0 + lam * d
+            msg.poses = [pose_msg(via, xyzw), pose_msg(goal, xyzw)]
+            return msg, [('collinear',)]
+        if which == 0:       # via on the start
+            msg.poses = [pose_msg(p0, xyzw), pose_msg(goal, xyzw)]
+        elif which == 1:     # via on the goal
+            msg.poses = [pose_msg(goal, xyzw), pose_msg(goal, xyzw)]
+        else:                # goal on the start
+            msg.poses = [pose_msg(via, xyzw), pose_msg(p0, xyzw)]
+        return msg, [('coincide',)]
+
+    label = pd.label if defect == 'goal_numbers' else defect
+    return Case('circ', label, build)
+
+
+@st.composite
+def hostile_spline(draw):
+    """Draw a ``~/spline`` nav_msgs/Path with one defect."""
+    defect = draw(st.sampled_from(['empty', 'path_frame', 'pose_frame', 'pose_numbers',
+                                   'duplicate', 'huge_non_finite_last']))
+    count = draw(st.integers(2, 6))
+    k = draw(st.integers(0, count - 1))
+    pd = draw(pose_defects())
+    frame = draw(names_text())
+    steps = draw(st.lists(offsets(0.02, 0.05), min_size=6, max_size=6))
+    huge = draw(st.integers(1000, 5000))
+    xyzw = draw(unit_quaternions())
+
+    def build(ctx):
+        p0, _ = se3_xyzw(ctx.start_pose)
+        positions = list(p0 + np.cumsum(steps[:count], axis=0))
+        path = Path(header=Header(frame_id=ctx.base_frame))
+        if defect == 'empty':
+            return path, [('no poses',)]
+        if defect == 'huge_non_finite_last':
+            rng = np.random.default_rng(huge)
+            pts = p0 + np.cumsum(rng.uniform(-0.01, 0.01, (huge, 3)), axis=0)
+            path.poses = [_stamped(pose_msg(p, xyzw), '') for p in pts]
+            path.poses[-1].pose.position.z = math.nan
+            return path, [(f'path pose {huge - 1}',), ('NaN or Inf',)]
+        poses = [_stamped(pose_msg(p, xyzw), '') for p in positions]
+        path.poses = poses
+        if defect == 'path_frame' or defect == 'pose_frame':
+            if frame == ctx.base_frame:
+                return None
+            if defect == 'path_frame':
+                path.header.frame_id = frame
+                return path, [(f"'{frame}'",), ('frame',)]
+            poses[k].header.frame_id = frame
+            return path, [(f'path pose {k}',), (f"'{frame}'",)]
+        if defect == 'pose_numbers':
+            p, q, keys = pd.apply(positions[k], xyzw, f'path pose {k}')
+            poses[k] = _stamped(pose_msg(p, q), '')
+            path.poses = poses
+            return path, keys
+        kk = min(k, count - 2)
+        poses[kk + 1] = _stamped(pose_msg(positions[kk], xyzw), '')
+        path.poses = poses
+        return path, [('coincide',)]
+
+    label = pd.label if defect == 'pose_numbers' else defect
+    return Case('spline', label, build)
+
+
+# ----------------------------------------------------------------------------- services
+
+@st.composite
+def hostile_get_plan(draw, kind):
+    """Draw a ``~/plan_lin``, ``~/move_lin`` or ``~/move_ptp_pose`` request, one defect."""
+    choices = ['goal_numbers'] * 3 + ['goal_frame', 'start_frame', 'unreachable']
+    choices += ['start_numbers'] * 2
+    if kind != 'plan_lin':
+        choices += ['start_mismatch'] * 2
+    defect = draw(st.sampled_from(choices))
+    pd = draw(pose_defects())
+    frame = draw(names_text())
+    offset = draw(offsets(0.02, 0.08))
+    away = draw(offsets(0.01, 0.3))
+    far = draw(offsets(1.6, 3.0))   # from the base: beyond the UR5's 1.24 m reach
+    motion = 'ptp_pose' if kind == 'move_ptp_pose' else 'lin'
+
+    def build(ctx):
+        p0, xyzw = se3_xyzw(ctx.start_pose)
+        req = GetPlan.Request()
+        req.goal = _stamped(pose_msg(p0 + offset, xyzw), '')
+        if defect == 'goal_numbers':
+            p, q, keys = pd.apply(p0 + offset, xyzw, f'{motion} goal pose')
+            req.goal = _stamped(pose_msg(p, q), ctx.base_frame)
+            return req, keys
+        if defect in ('goal_frame', 'start_frame'):
+            if frame == ctx.base_frame:
+                return None
+            target = req.goal if defect == 'goal_frame' else req.start
+            if defect == 'start_frame':
+                req.start = _stamped(pose_msg(p0, xyzw), frame)
+            else:
+                target.header.frame_id = frame
+            return req, [(f"'{frame}'",), ('frame',),
+                         (f'{motion} {defect.split("_")[0]} pose',)]
+        if defect == 'start_numbers':
+            p, q, keys = pd.apply(p0, xyzw, f'{motion} start pose')
+            req.start = _stamped(pose_msg(p, q), ctx.base_frame)
+            return req, keys
+        if defect == 'start_mismatch':
+            req.start = _stamped(pose_msg(p0 + away, xyzw), ctx.base_frame)
+            return req, [('start pose',), ('away',)]
+        req.goal = _stamped(pose_msg(far, xyzw), '')
+        return req, [('reach', 'jumps', 'singular', 'workspace')]
+
+    label = pd.label if defect.endswith('numbers') else defect
+    return Case(kind, label, build)
+
+
+# ----------------------------------------------------------------------------- joint_states
+
+@st.composite
+def hostile_joint_states(draw):
+    """Draw a ``joint_states`` message the server must ignore (keeping its state)."""
+    defect = draw(st.sampled_from(['non_finite', 'length_mismatch', 'missing_name',
+                                   'duplicate_name']))
+    j = draw(st.integers(0, 5))
+    value = draw(st.sampled_from(NON_FINITE))
+
+    def build(ctx):
+        names = list(ctx.names)
+        jj = j % len(names)
+        positions = [MARKER] * len(names)
+        if defect == 'non_finite':
+            positions[jj] = value
+        elif defect == 'length_mismatch':
+            positions.pop(jj)
+        elif defect == 'missing_name':
+            names.pop(jj)
+            positions.pop(jj)
+        else:
+            names.append(names[jj])
+            positions.append(MARKER)
+        return JointState(name=names, position=positions), []
+
+    return Case('joint_states', defect, build, expect='ignored')
+
+
+#: Position value of hostile joint_states; a state containing it was wrongly accepted.
+MARKER = 0.123456789
+
+
+def hostile_cases():
+    """Every hostile input of the server, one strategy."""
+    return st.one_of(
+        hostile_ptp(), hostile_pose_request('ptp_pose'), hostile_pose_request('lin'),
+        hostile_circ(), hostile_spline(), hostile_get_plan('plan_lin'),
+        hostile_get_plan('move_lin'), hostile_get_plan('move_ptp_pose'),
+        hostile_joint_states())
+
+
+# ----------------------------------------------------------------------------- checks
+
+_TRACEBACK = re.compile(r'Traceback|File "|<class |^\s*\w*(Error|Exception)\s*(\(|$)')
+
+
+def has_keyword(text, keyword):
+    """``keyword`` in ``text``; a keyword ending in a digit must not continue with one."""
+    pattern = re.escape(keyword) + (r'(?!\d)' if keyword[-1:].isdigit() else '')
+    return re.search(pattern, text) is not None
+
+
+def reason_problems(message, reason, keywords):
+    """Why a rejection text is not one a person can act on (empty list: it is).
+
+    :param message: the status ``message``.
+    :param reason: the status value ``reason``.
+    :param keywords: list of alternatives tuples that must each appear.
+    :returns: list of problems in words.
+    """
+    problems = []
+    if not reason or len(reason.strip()) < 15:
+        problems.append(f'reason too short: {reason!r}')
+    if reason and reason not in message:
+        problems.append('the status message does not contain the reason')
+    if _TRACEBACK.search(reason or ''):
+        problems.append(f'reason looks like a traceback or an exception repr: {reason!r}')
+    for group in keywords:
+        if not any(has_keyword(reason or '', kw) for kw in group):
+            problems.append(f'reason does not name any of {group}: {reason!r}')
+    return problems
+
+
+def stream_violations(msgs, robot, names, tol=1e-6):
+    """Setpoints that carry NaN, leave the limits or jump; empty list when all are fine.
+
+    :param msgs: ``JointTrajectory`` setpoint messages in arrival order.
+    :param robot: the server's ``RobotModel``.
+    :param names: expected joint names.
+    :returns: list of problems in words (at most 10).
+    """
+    problems = []
+    if not msgs:
+        return problems
+    if any(list(m.joint_names) != list(names) or len(m.points) != 1 for m in msgs):
+        problems.append('a setpoint with other joint names or not exactly one point')
+    q = np.array([m.points[0].positions for m in msgs], dtype=float)
+    qd = np.array([m.points[0].velocities for m in msgs], dtype=float)
+    qdd = np.array([m.points[0].accelerations for m in msgs], dtype=float)
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs],
+                      dtype=np.int64)
+    for what, arr in (('position', q), ('velocity', qd), ('acceleration', qdd)):
+        if not np.all(np.isfinite(arr)):
+            problems.append(f'non-finite {what} in {int(np.sum(~np.isfinite(arr)))} values')
+    bad = np.argwhere((q < robot.lower - 1e-9) | (q > robot.upper + 1e-9))
+    if bad.size:
+        problems.append(f'position outside the limits at setpoint {bad[0].tolist()}')
+    bad = np.argwhere(np.abs(qd) > robot.max_velocity * (1 + tol))
+    if bad.size:
+        problems.append(f'velocity beyond the limit at setpoint {bad[0].tolist()}: '
+                        f'{qd[tuple(bad[0])]}')
+    bad = np.argwhere(np.abs(qdd) > robot.max_acceleration * (1 + tol))
+    if bad.size:
+        problems.append(f'acceleration beyond the limit at setpoint {bad[0].tolist()}: '
+                        f'{qdd[tuple(bad[0])]}')
+    if q.shape[0] > 1:
+        dt = np.diff(stamps) * 1e-9
+        if np.any(dt <= 0):
+            problems.append('setpoint stamps not strictly increasing')
+        else:
+            step = np.abs(np.diff(q, axis=0))
+            bad = np.argwhere(step > dt[:, None] * robot.max_velocity * (1 + 1e-4) + 1e-9)
+            if bad.size:
+                problems.append(f'a jump between setpoints {bad[0].tolist()}: '
+                                f'{step[tuple(bad[0])]:.4g} rad')
+    return problems
+
+
+def skip_unless_selected(request):
+    """Skip a ``slow`` test unless the run selected slow tests (``-m slow``)."""
+    import pytest
+    if 'slow' not in (request.config.getoption('markexpr') or ''):
+        pytest.skip('long version: run it with make fuzz / make soak (-m slow)')
+
+
+def rss_kib():
+    """Resident set size of this process, KiB (``/proc/self/status``)."""
+    with open('/proc/self/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    return 0
+
+
+# ----------------------------------------------------------------------------- the rig
+
+class Rig:
+    """``trajectory_server`` + ``arm_sim`` in one harness, with recorders and helpers.
+
+    :param ros: a :class:`RosHarness`.
+    :param server_params: parameter overrides of the server.
+    :param record_stream: keep every setpoint in ``self.setpoints`` (off for long runs:
+        use a :class:`StreamChecker`).
+    """
+
+    def __init__(self, ros, server_params=None, record_stream=True):
+        from cp_ptp_planner.ros.arm_sim import ArmSim
+        from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+        self.ros = ros
+        params = {'robot': 'ur5'}
+        params.update(server_params or {})
+        self.status = ros.record(DiagnosticStatus, f'{NS}/status', qos=100000)
+        self.setpoints = ros.record(JointTrajectory, 'joint_trajectory', qos=100000) \
+            if record_stream else None
+        self.arm_status = ros.record(DiagnosticStatus, '/arm_sim/status')
+        self.states = ros.record(JointState, 'joint_states', qos=10)
+        self.server = ros.make_node(TrajectoryServer, 'trajectory_server', params)
+        self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': 'ur5'})
+        self.robot = self.server.robot
+        self.names = tuple(self.server.joint_names)
+        self.pubs = {}
+        self._callbacks = None
+        assert ros.wait_for(lambda: self.executor is not None, 30.0)
+        assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=30.0)
+
+    # --------------------------------------------------------------- state
+
+    @property
+    def executor(self):
+        """Return the server's MotionExecutor (its public accessor when there is one)."""
+        s = self.server
+        return s.motion_executor if hasattr(s, 'motion_executor') else s._executor
+
+    @property
+    def lock(self):
+        """Return the lock guarding the server's executor."""
+        s = self.server
+        return s.lock if hasattr(s, 'lock') else s._lock
+
+    @property
+    def joint_state(self):
+        """Return the server's latest ``joint_states`` positions."""
+        s = self.server
+        return s.joint_state if hasattr(s, 'joint_state') else s._joint_state
+
+    def context(self):
+        """Return the :class:`Context` of the next request (planned end, its TCP pose)."""
+        with self.lock:
+            q = np.array(self.executor.planned_end(), dtype=float)
+        return Context(self.names, np.array(self.robot.lower), np.array(self.robot.upper),
+                       self.server.base_frame, q, self.robot.fk(q))
+
+    def q(self):
+        """Latest ``joint_states`` positions (planner order)."""
+        return conversions.joint_state_to_positions(self.states.last, list(self.names))
+
+    def alive(self):
+        """Tell whether the executor thread still spins (an escaped exception ends it)."""
+        return self.ros._thread.is_alive()
+
+    def arm_faults(self):
+        """ERROR statuses of ``arm_sim`` plus its current fault (``None`` when fine)."""
+        errors = [m.message for m in self.arm_status.messages
+                  if m.level == DiagnosticStatus.ERROR]
+        if self.arm.fault is not None:
+            errors.append(self.arm.fault)
+        return errors
+
+    def requests(self, start=0):
+        """``(event, values, message)`` of the accepted/rejected statuses from ``start``."""
+        out = []
+        for msg in self.status.messages[start:]:
+            v = conversions.status_values(msg)
+            if v.get('event') in ('accepted', 'rejected'):
+                out.append((v['event'], v, msg.message))
+        return out
+
+    def events(self, rid, event=None):
+        """Status values of request ``rid`` (optionally one event kind)."""
+        out = []
+        for msg in self.status.messages:
+            v = conversions.status_values(msg)
+            if v.get('request_id') == str(rid) and (event is None or v.get('event') == event):
+                out.append(v)
+        return out
+
+    def wait_event(self, rid, event, timeout=30.0):
+        """Wait for an event of request ``rid``; the values, or ``None`` on timeout."""
+        found = self.ros.wait_for(lambda: self.events(rid, event), timeout, interval=0.02)
+        return found[0] if found else None
+
+    def wait_idle(self, timeout=60.0):
+        """Wait until the server has nothing to do (no motion, queue or replacement)."""
+        s = self.server
+        if hasattr(type(s), 'is_idle'):
+            return self.ros.wait_for(lambda: s.is_idle, timeout, interval=0.02)
+        return self.ros.wait_for(lambda: s._executor.is_idle and s._pending is None,
+                                 timeout, interval=0.02)
+
+    # --------------------------------------------------------------- requests
+
+    def pub(self, msg_type, topic):
+        """Return a (cached) probe publisher on ``NS/topic``, matched to the server."""
+        if topic not in self.pubs:
+            p = self.ros.publisher(msg_type, f'{NS}/{topic}', qos=100)
+            assert self.ros.wait_for_subscribers(p, timeout=10.0)
+            self.pubs[topic] = p
+        return self.pubs[topic]
+
+    def send(self, msg_type, topic, msg, timeout=60.0):
+        """Publish a request on a real topic; its accepted/rejected status values."""
+        count = len(self.status)
+        self.pub(msg_type, topic).publish(msg)
+        found = self.ros.wait_for(lambda: self.requests(count), timeout, interval=0.005)
+        assert found, f'no status for the request on {topic}'
+        event, values, message = found[0]
+        return dict(values, status_message=message)
+
+    def ptp(self, *points, times=None):
+        """Send a valid ``~/ptp`` through the topic; its status values."""
+        ctx = self.context()
+        return self.send(JointTrajectory, 'ptp', _ptp_message(ctx, points, times=times))
+
+    def pose_goal(self, topic, pose):
+        """Send a PoseStamped goal through the topic; its status values."""
+        return self.send(PoseStamped, topic, _stamped(conversions.se3_to_pose(pose), ''))
+
+    def circ(self, via, goal):
+        """Send a CIRC through the topic; its status values."""
+        x, y, z = (float(v) for v in via)
+        msg = PoseArray(poses=[Pose(position=Point(x=x, y=y, z=z)),
+                               conversions.se3_to_pose(goal)])
+        msg.poses[0].orientation.w = 1.0
+        return self.send(PoseArray, 'circ', msg)
+
+    def spline(self, poses):
+        """Send a spline through the topic; its status values."""
+        path = Path(poses=[_stamped(conversions.se3_to_pose(p), '') for p in poses])
+        return self.send(Path, 'spline', path)
+
+    def call(self, srv_type, name, request, timeout=30.0):
+        """Call a server service through ROS."""
+        return self.ros.call_service(None, srv_type, f'{NS}/{name}', request, timeout)
+
+    def stop(self):
+        """``~/stop`` through ROS."""
+        return self.call(Trigger, 'stop', Trigger.Request())
+
+    def hold(self, data):
+        """``~/hold`` through ROS."""
+        return self.call(SetBool, 'hold', SetBool.Request(data=bool(data)))
+
+    def reset(self):
+        """Back to a quiet, idle, not held state with default modes."""
+        self.hold(False)
+        self.stop()
+        assert self.wait_idle()
+        self.set_mode('queue')
+
+    def set_mode(self, mode):
+        """Set ``on_new_request`` through ROS."""
+        from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType
+        from rcl_interfaces.msg import ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=mode)
+        res = self.call(SetParameters, 'set_parameters', SetParameters.Request(
+            parameters=[ParameterMsg(name='on_new_request', value=value)]))
+        assert all(r.successful for r in res.results), res
+
+    def deliver(self, case_kind, msg):
+        """Hand a message to the callback the executor would call for it.
+
+        The callbacks are taken from the server's own subscriptions and services (with
+        whatever wrapping the node registered), so this is what a subscriber or a service
+        call delivers, minus the transport.
+
+        :returns: the service response, or ``None`` for a topic.
+        """
+        if self._callbacks is None:
+            s = self.server
+            self._callbacks = {sub.topic_name: sub.callback for sub in s.subscriptions}
+            self._callbacks.update({srv.service_name: srv.callback for srv in s.services})
+        name = 'joint_states' if case_kind == 'joint_states' else f'{NS}/{case_kind}'
+        if not name.startswith('/'):
+            name = '/' + name
+        callback = self._callbacks[name]
+        if case_kind in ('plan_lin', 'move_lin', 'move_ptp_pose'):
+            return callback(msg, GetPlan.Response())
+        callback(msg)
+        return None
+
+
+def make_rig(server_params=None, record_stream=True):
+    """Return a context manager giving a :class:`Rig`; the harness closes at the end."""
+    class _Managed:
+        def __enter__(self):
+            self.ros = RosHarness()
+            try:
+                self.rig = Rig(self.ros, server_params, record_stream)
+            except BaseException:
+                self.ros.close()
+                raise
+            return self.rig
+
+        def __exit__(self, *exc):
+            self.ros.close()
+            return False
+    return _Managed()
+
+
+def wait_quiet(rig, quiet=0.2, timeout=10.0):
+    """Wait until no setpoint arrived for ``quiet`` seconds."""
+    def still():
+        times = rig.setpoints.receive_times
+        return times.size == 0 or time.monotonic() - times[-1] > quiet
+    return rig.ros.wait_for(still, timeout, interval=0.02)
+
+
+class StreamChecker:
+    """Checks every setpoint as it arrives, keeping only counts and the rest setpoints.
+
+    For long runs: memory stays flat. ``problems`` lists the first violations (NaN, limits,
+    jumps), ``rest`` the ``(q, max |qd|)`` of the slow setpoints (``max |qd| <= slow``,
+    the few around each start and end of a motion) in order.
+
+    :param rig: the :class:`Rig` (its robot and joint names).
+    :param slow: rad/s.
+    """
+
+    def __init__(self, rig, slow=0.05):
+        self.slow = slow
+        self.robot = rig.robot
+        self.names = list(rig.names)
+        self.count = 0
+        self.problems = []
+        self.rest = []
+        self._previous = None
+        self.subscription = rig.ros.probe.create_subscription(
+            JointTrajectory, 'joint_trajectory', self._on_setpoint, 1000)
+
+    def _on_setpoint(self, msg):
+        self.count += 1
+        try:
+            point = msg.points[0]
+            q = np.array(point.positions, dtype=float)
+            qd = np.array(point.velocities, dtype=float)
+            qdd = np.array(point.accelerations, dtype=float)
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        except (IndexError, ValueError) as err:
+            self._problem(f'malformed setpoint: {err}')
+            return
+        robot = self.robot
+        if list(msg.joint_names) != self.names or len(msg.points) != 1:
+            self._problem('a setpoint with other joint names or not exactly one point')
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+                and np.all(np.isfinite(qdd))):
+            self._problem(f'non-finite setpoint at {stamp:.4f}')
+            return
+        if np.any(q < robot.lower - 1e-9) or np.any(q > robot.upper + 1e-9):
+            self._problem(f'position outside the limits at {stamp:.4f}: {q}')
+        if np.any(np.abs(qd) > robot.max_velocity * (1 + 1e-6)):
+            self._problem(f'velocity beyond the limit at {stamp:.4f}: {qd}')
+        if np.any(np.abs(qdd) > robot.max_acceleration * (1 + 1e-6)):
+            self._problem(f'acceleration beyond the limit at {stamp:.4f}: {qdd}')
+        if self._previous is not None:
+            q0, t0 = self._previous
+            dt = stamp - t0
+            if dt <= 0:
+                self._problem(f'stamps not increasing at {stamp:.4f}')
+            elif np.any(np.abs(q - q0) > dt * robot.max_velocity * (1 + 1e-4) + 1e-9):
+                self._problem(f'a jump at {stamp:.4f}: {np.abs(q - q0).max():.4g} rad')
+        self._previous = (q, stamp)
+        if np.max(np.abs(qd)) <= self.slow:
+            self.rest.append((q, float(np.max(np.abs(qd)))))
+
+    def _problem(self, text):
+        if len(self.problems) < 10:
+            self.problems.append(text)
