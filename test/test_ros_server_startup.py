@@ -12,7 +12,7 @@ from rcl_interfaces.srv import SetParameters
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from test_ros_server_helpers import LATCHED, Rig, values_of
+from test_ros_server_helpers import check_stream, LATCHED, Rig, values_of
 from trajectory_msgs.msg import JointTrajectory
 import yaml
 
@@ -33,6 +33,20 @@ def test_panda_starts_and_moves():
         assert result.level == DiagnosticStatus.OK, result.message
         rig.wait_event('finished', values_of(result)['request_id'])
         rig.wait_at(goal)
+
+
+@pytest.mark.timeout(60)
+def test_500_hz_stream_is_on_its_2_ms_grid():
+    with RosHarness() as ros:
+        rig = Rig(ros, {'sampling_rate': 500})
+        assert rig.server.period_ns == 2_000_000
+        goal = rig.q() + [0.2, 0.0, -0.2, 0.0, 0.0, 0.3]
+        result = rig.ptp(goal)
+        rig.wait_event('finished', values_of(result)['request_id'])
+        rig.wait_at(goal)
+        skipped = check_stream(rig, goal)
+        periods = float(values_of(result)['duration']) * 500
+        assert len(rig.setpoints.messages) + skipped >= periods
 
 
 @pytest.mark.timeout(60)
