@@ -531,6 +531,14 @@ def test_hold_and_stop_report_when_idle(clean):
     rid = values_of(rig.ptp(goal))['request_id']
     at_rest(rig, 0.3)
     assert not rig.events(rid, 'started')
+    # A stop drops the waiting request; the hold stays.
+    response = rig.call(Trigger, 'stop', Trigger.Request())
+    assert response.message == ('not moving; dropped 1 queued request(s); still held: new '
+                                'requests wait for ~/hold false')
+    rig.wait_event('dropped', rid)
+    rid = values_of(rig.ptp(goal))['request_id']
+    at_rest(rig, 0.3)
+    assert not rig.events(rid, 'started')
     assert rig.call(SetBool, 'hold', SetBool.Request(data=False)).success
     rig.wait_event('finished', rid)
     rig.wait_at(goal)

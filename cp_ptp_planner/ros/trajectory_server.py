@@ -559,7 +559,7 @@ class TrajectoryServer(Node):
                 response.success = False
                 response.message = 'no joint_states received yet: nothing to stop'
                 return response
-            current, queued = ex.current_request_id, ex.queue_length
+            current, queued, held = ex.current_request_id, ex.queue_length, ex.is_held
             pending = self._pending
             self._pending = None
             if current is not None:
@@ -570,11 +570,13 @@ class TrajectoryServer(Node):
             pending.error = 'stopped by ~/stop before it started'
             pending.done.set()
         response.success = True
-        if current is None:
-            response.message = 'not moving'
-        else:
-            response.message = (f'stopping request {current} along its path'
-                                + (f'; dropped {queued} queued request(s)' if queued else ''))
+        parts = [f'stopping request {current} along its path' if current is not None
+                 else 'not moving']
+        if queued:
+            parts.append(f'dropped {queued} queued request(s)')
+        if held:
+            parts.append('still held: new requests wait for ~/hold false')
+        response.message = '; '.join(parts)
         return response
 
     def _srv_hold(self, request, response):
