@@ -155,6 +155,18 @@ def test_arrival_times_are_met_when_feasible(planner, ur5):
     assert_within_limits(plan, ur5)
 
 
+def test_a_repeated_point_with_a_time_is_a_dwell(planner, ur5):
+    q0 = ur5.home
+    goal = q0 + 0.1
+    plan = planner.plan_ptp_joints(q0, [q0, goal], times=[1.0, 2.0])
+    assert plan.duration == pytest.approx(2.0)
+    q, qd, _ = plan.sample(np.array([0.0, 0.5, 1.0]))
+    np.testing.assert_array_equal(q, np.tile(q0, (3, 1)))
+    np.testing.assert_array_equal(qd, 0.0)
+    np.testing.assert_allclose(plan.goal, goal, atol=1e-12)
+    assert np.max(np.abs(plan.sample(1.5)[1])) > 0
+
+
 def test_too_early_arrival_names_the_earliest_feasible_time(planner, ur5):
     q0 = ur5.home
     pts = np.array([q0 + 0.3, q0 - 0.5])
