@@ -38,6 +38,9 @@ trajectory_server:
     # ik.position_tolerance: 1.0e-06     # m
     # ik.orientation_tolerance: 1.0e-06  # rad
     # ik.max_step: 1.0                   # rad
+    # ik.error_damping: 0.01
+    # ik.stall_iterations: 6
+    # ik.solutions: 4                   # IK solutions compared for the nearest
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s

@@ -71,10 +71,16 @@ def test_ik_options_and_cartesian_limits_carry_every_setting():
     opts = ik_options(s)
     assert isinstance(opts, IKOptions)
     assert (opts.max_iterations, opts.max_restarts, opts.max_step) == (7, 2, 0.5)
-    # Every ik.* setting is an IKOptions field with the same default.
+    # Every ik.* setting is an IKOptions field with the same default, except `solutions`:
+    # the node compares 4 IK solutions so that a PTP to a pose stays on the nearest branch.
     default = IKOptions()
     for name in IkSettings.__dataclass_fields__:
-        assert getattr(ik_options(PlannerSettings()), name) == getattr(default, name), name
+        expected = 4 if name == 'solutions' else getattr(default, name)
+        assert getattr(ik_options(PlannerSettings()), name) == expected, name
+    changed = PlannerSettings().with_changes({'ik.error_damping': 0.5,
+                                              'ik.stall_iterations': 9, 'ik.solutions': 2})
+    opts = ik_options(changed)
+    assert (opts.error_damping, opts.stall_iterations, opts.solutions) == (0.5, 9, 2)
     assert cartesian_limits(s).max_velocity == 0.1
 
 

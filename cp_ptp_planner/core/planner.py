@@ -99,7 +99,9 @@ def ik_options(settings):
     return IKOptions(max_iterations=ik.max_iterations, tolerance=ik.tolerance,
                      damping=ik.damping, max_restarts=ik.max_restarts,
                      position_tolerance=ik.position_tolerance,
-                     orientation_tolerance=ik.orientation_tolerance, max_step=ik.max_step)
+                     orientation_tolerance=ik.orientation_tolerance, max_step=ik.max_step,
+                     error_damping=ik.error_damping, stall_iterations=ik.stall_iterations,
+                     solutions=ik.solutions)
 
 
 def cartesian_limits(settings):

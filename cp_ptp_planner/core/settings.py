@@ -207,8 +207,18 @@ PARAMETERS = (
           'IK stops iterating when the norm of the SE3 log error is below this', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True),
     _spec('ik.damping', 'double', _IK.damping,
-          'smallest damping of the least squares step (grows when a step fails)', live=True,
-          minimum=0.0, maximum=1.0),
+          'constant part of the least-squares damping: lambda = damping + error_damping '
+          '* |e|^2', live=True, minimum=0.0, maximum=1.0),
+    _spec('ik.error_damping', 'double', _IK.error_damping,
+          'error-dependent part of the least-squares damping (cautious far from the '
+          'target, plain Newton near it)', live=True, minimum=0.0, maximum=10.0),
+    _spec('ik.stall_iterations', 'integer', _IK.stall_iterations,
+          'an IK attempt restarts after this many iterations that each reduce the squared '
+          'error by less than half', live=True, minimum=1, maximum=1000),
+    _spec('ik.solutions', 'integer', 4,
+          'when the attempt from the current configuration fails, collect this many IK '
+          'solutions and take the nearest (ptp_pose and CP starts); 1 = first found',
+          live=True, minimum=1, maximum=100),
     _spec('ik.max_restarts', 'integer', _IK.max_restarts,
           'random restarts when an IK attempt stalls (ptp_pose and CP goals)', live=True,
           minimum=0, maximum=1000),
@@ -219,7 +229,7 @@ PARAMETERS = (
           'IK success: TCP orientation within this angle', live=True,
           minimum=0.0, maximum=1e-2, open_minimum=True, unit='rad'),
     _spec('ik.max_step', 'double', _IK.max_step,
-          'largest joint change in one IK iteration', live=True,
+          'largest norm of the joint step of one IK iteration', live=True,
           minimum=0.0, maximum=10.0, open_minimum=True, unit='rad'),
     _spec('on_new_request', 'string', 'queue',
           'request while moving: queue (after the planned ones), replace (controlled stop, '
@@ -293,6 +303,9 @@ class IkSettings:
     position_tolerance: float = SPECS['ik.position_tolerance'].default
     orientation_tolerance: float = SPECS['ik.orientation_tolerance'].default
     max_step: float = SPECS['ik.max_step'].default
+    error_damping: float = SPECS['ik.error_damping'].default
+    stall_iterations: int = SPECS['ik.stall_iterations'].default
+    solutions: int = SPECS['ik.solutions'].default
 
     def __post_init__(self):
         _check_fields(self, 'ik.')
