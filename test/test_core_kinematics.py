@@ -531,3 +531,16 @@ def test_ik_any_pose_answers_without_raising(position, quaternion):
 def test_ik_options_validation(kwargs, match):
     with pytest.raises(InvalidInputError, match=match):
         IKOptions(**kwargs)
+
+
+def test_tip_frame_id_is_the_frame_fk_uses():
+    # z1 has two frames named after its tip (a joint and a body frame): the public id
+    # must be the one whose placement fk reports.
+    robot = RobotModel.load('z1')
+    assert robot.model.frames[robot.tip_frame_id].name == robot.tip_frame
+    q = robot.home
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    base = data.oMf[robot.model.getFrameId(robot.base_frame)]
+    expected = base.actInv(data.oMf[robot.tip_frame_id])
+    assert np.allclose(robot.fk(q).homogeneous, expected.homogeneous, atol=1e-12)

@@ -136,10 +136,7 @@ class _Tracker:
         self.data = robot.model.createData()
         # The tip frame's id in the reduced model (a name can match several frame types,
         # e.g. a BODY and a FIXED_JOINT frame: take the one the robot model uses).
-        fid = getattr(robot, 'tip_frame_id', None)
-        if fid is None:
-            fid = getattr(robot, '_tip_id', None)
-        self.fid = int(fid) if fid is not None else robot.model.getFrameId(robot.tip_frame)
+        self.fid = int(robot.tip_frame_id)
         q = np.asarray(robot.home, dtype=float)
         oMf, _ = self.pose_jacobian(q, world=True)
         self.bMo = robot.fk(q) * oMf.inverse()

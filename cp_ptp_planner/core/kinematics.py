@@ -367,6 +367,9 @@ class RobotModel:
         self.base_frame = base_frame
         self._tip_id = _find_frame(model, tip_frame, 'tip')
         self._base_id = _find_frame(model, base_frame, 'base')
+        #: Pinocchio frame id of the tip in :attr:`model` (a name can match several frames,
+        #: e.g. a BODY and a FIXED_JOINT frame; this is the one fk and ik use).
+        self.tip_frame_id = int(self._tip_id)
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
         self.upper = np.array(model.upperPositionLimit, dtype=float)
         self.max_velocity = np.array(model.velocityLimit, dtype=float)
