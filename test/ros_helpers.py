@@ -160,6 +160,7 @@ class RosHarness:
         self.nodes = []
         self._probe = None
         self._clients = {}
+        self._closing = threading.Event()
         self._thread = threading.Thread(target=self._spin, name='ros-harness', daemon=True)
         self._thread.start()
 
@@ -167,7 +168,9 @@ class RosHarness:
         try:
             self.executor.spin()
         except Exception:  # noqa: B902  context shut down while waiting: end quietly
-            if self.context.ok():
+            # Once close() has begun, entities are destroyed under the spinning executor
+            # ("cannot use Destroyable because destruction was requested"): not a failure.
+            if self.context.ok() and not self._closing.is_set():
                 raise
 
     def __enter__(self):
@@ -280,6 +283,7 @@ class RosHarness:
 
     def close(self):
         """Stop the executor, destroy every node and shut the context down."""
+        self._closing.set()
         self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
         for node in list(self.nodes):
