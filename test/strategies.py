@@ -629,7 +629,7 @@ class Rig:
         self.setpoints = ros.record(JointTrajectory, 'joint_trajectory', qos=100000) \
             if record_stream else None
         self.arm_status = ros.record(DiagnosticStatus, '/arm_sim/status')
-        self.states = ros.record(JointState, 'joint_states', qos=10)
+        self.states = Latest(ros.probe, JointState, 'joint_states')
         self.server = ros.make_node(TrajectoryServer, 'trajectory_server', params)
         self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': 'ur5'})
         self.robot = self.server.robot
@@ -638,6 +638,16 @@ class Rig:
         self._callbacks = None
         assert ros.wait_for(lambda: self.executor is not None, 30.0)
         assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=30.0)
+        self.check_alone()
+
+    def check_alone(self):
+        """Fail loudly when another process shares the ROS domain (foreign arm states)."""
+        self.ros.wait_for(lambda: self.server.count_publishers('/joint_states') >= 1, 10.0)
+        names = self.server.get_node_names()
+        publishers = self.server.count_publishers('/joint_states')
+        assert publishers == 1 and names.count('arm_sim') == 1, (
+            f'ROS domain {self.ros.context.get_domain_id()} is shared with another '
+            f'process: {publishers} joint_states publishers, nodes {names}')
 
     # --------------------------------------------------------------- state
 
@@ -806,11 +816,59 @@ class Rig:
         return None
 
 
+class Latest:
+    """Keeps only the newest message of a topic (for high-rate topics in long runs)."""
+
+    def __init__(self, node, msg_type, topic):
+        self.last = None
+        self.count = 0
+        self.subscription = node.create_subscription(msg_type, topic, self._callback, 10)
+
+    def _callback(self, msg):
+        self.last = msg
+        self.count += 1
+
+
+#: ROS domains for the rigs: valid on Linux and apart from conftest's ``1 + pid % 100``,
+#: so parallel runs of the suite on this machine do not hear each other's arm.
+RIG_DOMAINS = tuple(range(215, 233))
+
+
+def free_domain(candidates=RIG_DOMAINS, settle=1.0):
+    """Return a ROS domain among ``candidates`` where no other node is seen.
+
+    :param candidates: domain ids to try, starting at one picked by the process id.
+    :param settle: seconds of discovery per candidate.
+    :returns: a domain id (the last candidate when all are busy).
+    """
+    import os
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+    start = os.getpid() % len(candidates)
+    ordered = candidates[start:] + candidates[:start]
+    for domain in ordered:
+        context = Context()
+        rclpy.init(args=[], context=context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = Node('cp_ptp_domain_probe', context=context, start_parameter_services=False)
+            time.sleep(settle)
+            others = [n for n in node.get_node_names() if n != 'cp_ptp_domain_probe']
+            node.destroy_node()
+        finally:
+            context.try_shutdown()
+        if not others:
+            return domain
+    return ordered[-1]
+
+
 def make_rig(server_params=None, record_stream=True):
     """Return a context manager giving a :class:`Rig`; the harness closes at the end."""
     class _Managed:
         def __enter__(self):
-            self.ros = RosHarness()
+            self.ros = RosHarness(domain_id=free_domain())
             try:
                 self.rig = Rig(self.ros, server_params, record_stream)
             except BaseException:

@@ -183,7 +183,7 @@ def after_status(rig, rid, event, timeout=30.0):
 # ----------------------------------------------------------------------------- stop
 
 @pytest.mark.timeout(300)
-def test_stop_at_random_moments_of_every_motion_type(rig):
+def test_stop_at_random_moments_of_every_motion_type(rig, capsys):
     deviations = {}
 
     @settings(max_examples=2 * EXAMPLES, deadline=None, database=None,
@@ -223,6 +223,10 @@ def test_stop_at_random_moments_of_every_motion_type(rig):
 
     one()
     assert deviations, 'no CP motion was stopped'
+    with capsys.disabled():
+        print('\nstop: largest TCP deviation from the path while stopping, m: '
+              + ', '.join(f'{k} {max(v):.2e} ({len(v)} stops)'
+                          for k, v in sorted(deviations.items())))
 
 
 # ----------------------------------------------------------------------------- hold

@@ -159,6 +159,7 @@ class Fuzzer:
         assert not violations, violations
         faults = rig.arm_faults()
         assert not faults, faults
+        rig.check_alone()
         return {'inputs tried': sum(self.tried.values()),
                 'rejected with a checked reason': sum(self.rejected.values()),
                 'ignored (joint_states)': sum(self.ignored.values()),
@@ -268,6 +269,26 @@ def test_bursts_through_real_topics_are_each_answered(fresh, kind, strategy):
     assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goal)) <= 1e-6, 10.0)
     assert not stream_violations(rig.setpoints.messages, rig.robot, rig.names)
     assert not rig.arm_faults()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.xfail(strict=True, reason='trajectory_server subscribes its request topics with '
+                   'a KEEP_LAST depth of 10: a burst of 50 requests published at once gets '
+                   'about 10 answers, the rest are dropped without any status')
+def test_a_burst_beyond_the_queue_depth_is_answered_completely(fresh):
+    rig = fresh
+    pub = rig.pub(PoseStamped, 'ptp_pose')
+    count = len(rig.status)
+    for i in range(50):
+        msg = PoseStamped()
+        msg.header.frame_id = f'burst_frame_{i}'
+        msg.pose.orientation.w = 1.0
+        pub.publish(msg)
+    rig.ros.wait_for(lambda: len(rig.requests(count)) >= 50, 15.0)
+    time.sleep(0.5)
+    answers = rig.requests(count)
+    assert len(answers) == 50, f'{len(answers)} of 50 requests answered'
+    assert all(f"'burst_frame_{i}'" in text for i, (_, _, text) in enumerate(answers))
 
 
 @pytest.mark.timeout(240)

@@ -201,6 +201,7 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
     assert not checker.problems, checker.problems
     faults = rig.arm_faults()
     assert not faults, faults
+    rig.check_alone()
     dropped = [rid for rid, *_ in run.sent if rig.events(rid, 'dropped') or
                rig.events(rid, 'stopped')]
     assert not dropped
