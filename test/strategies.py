@@ -541,6 +541,8 @@ def reason_problems(message, reason, keywords):
         problems.append('the status message does not contain the reason')
     if _TRACEBACK.search(reason or ''):
         problems.append(f'reason looks like a traceback or an exception repr: {reason!r}')
+    if 'internal error' in (reason or ''):
+        problems.append(f'an internal error, not a reason about the input: {reason!r}')
     for group in keywords:
         if not any(has_keyword(reason or '', kw) for kw in group):
             problems.append(f'reason does not name any of {group}: {reason!r}')
@@ -640,9 +642,14 @@ class Rig:
         assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=30.0)
         self.check_alone()
 
-    def check_alone(self):
-        """Fail loudly when another process shares the ROS domain (foreign arm states)."""
+    def check_alone(self, settle=2.0):
+        """Fail loudly when another process shares the ROS domain (foreign arm states).
+
+        conftest picks ``ROS_DOMAIN_ID = 1 + pid % 100``: two runs at once on one machine
+        can meet; their arms and servers would then talk to each other.
+        """
         self.ros.wait_for(lambda: self.server.count_publishers('/joint_states') >= 1, 10.0)
+        self.ros.wait_for(lambda: self.server.count_publishers('/joint_states') > 1, settle)
         names = self.server.get_node_names()
         publishers = self.server.count_publishers('/joint_states')
         assert publishers == 1 and names.count('arm_sim') == 1, (
@@ -829,46 +836,11 @@ class Latest:
         self.count += 1
 
 
-#: ROS domains for the rigs: valid on Linux and apart from conftest's ``1 + pid % 100``,
-#: so parallel runs of the suite on this machine do not hear each other's arm.
-RIG_DOMAINS = tuple(range(215, 233))
-
-
-def free_domain(candidates=RIG_DOMAINS, settle=1.0):
-    """Return a ROS domain among ``candidates`` where no other node is seen.
-
-    :param candidates: domain ids to try, starting at one picked by the process id.
-    :param settle: seconds of discovery per candidate.
-    :returns: a domain id (the last candidate when all are busy).
-    """
-    import os
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-    start = os.getpid() % len(candidates)
-    ordered = candidates[start:] + candidates[:start]
-    for domain in ordered:
-        context = Context()
-        rclpy.init(args=[], context=context, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = Node('cp_ptp_domain_probe', context=context, start_parameter_services=False)
-            time.sleep(settle)
-            others = [n for n in node.get_node_names() if n != 'cp_ptp_domain_probe']
-            node.destroy_node()
-        finally:
-            context.try_shutdown()
-        if not others:
-            return domain
-    return ordered[-1]
-
-
 def make_rig(server_params=None, record_stream=True):
     """Return a context manager giving a :class:`Rig`; the harness closes at the end."""
     class _Managed:
         def __enter__(self):
-            self.ros = RosHarness(domain_id=free_domain())
+            self.ros = RosHarness()
             try:
                 self.rig = Rig(self.ros, server_params, record_stream)
             except BaseException:

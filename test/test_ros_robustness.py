@@ -73,6 +73,7 @@ class Fuzzer:
         self.ignored = Counter()
         self.skipped = 0
         self.keeper = []            # (request id, goal)
+        self.keeper_rejected = []   # status texts of valid requests that were refused
         self.targets = [rig.robot.home + np.array([0.6, -0.3, 0.4, -0.5, 0.5, 0.7]),
                         rig.robot.home.copy()]
         self.examples = 0
@@ -103,7 +104,11 @@ class Fuzzer:
         from strategies import _ptp_message
         self.rig.pub(JointTrajectory, 'ptp').publish(_ptp_message(ctx, [goal]))
         v, text = self.next_request_status()
-        assert v is not None and v['event'] == 'accepted', (v, text)
+        assert v is not None, 'no status for a valid request'
+        if v['event'] != 'accepted':
+            # a valid request refused: reported with the figures, then the test fails
+            self.keeper_rejected.append(text)
+            return
         self.keeper.append((v['request_id'], goal))
 
     def run(self, case):
@@ -139,37 +144,49 @@ class Fuzzer:
         assert rig.alive(), 'the executor thread stopped'
 
     def finish(self):
-        """Aggregated invariants after the batch; returns the figures."""
+        """Aggregated invariants after the batch: ``(figures, problems)``."""
         rig = self.rig
-        assert rig.alive()
+        problems = []
+        if not rig.alive():
+            problems.append('the executor thread stopped')
         for rid, _ in self.keeper:
-            assert rig.wait_event(rid, 'finished', timeout=60.0) is not None, rid
+            if rig.wait_event(rid, 'finished', timeout=60.0) is None:
+                problems.append(f'valid request {rid} never finished')
         time.sleep(0.3)
         # exactly one status per request: nothing after the last one we consumed
         v, text = self.next_request_status(timeout=0.0)
-        assert v is None, f'an extra accepted/rejected status: {text}'
+        if v is not None:
+            problems.append(f'an extra accepted/rejected status: {text}')
         lost = [rid for rid, _ in self.keeper
                 if rig.events(rid, 'dropped') or rig.events(rid, 'stopped')]
-        assert not lost, f'queued valid motions lost: {lost}'
-        assert rig.wait_idle(60.0)
-        goal = self.keeper[-1][1]
-        assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goal)) <= 1e-6, 10.0), \
-            (rig.q(), goal)
+        if lost:
+            problems.append(f'queued valid motions lost: {lost}')
+        if not rig.wait_idle(60.0):
+            problems.append('the server never became idle')
+        if self.keeper:
+            goal = self.keeper[-1][1]
+            if not rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goal)) <= 1e-6, 10.0):
+                problems.append(f'the arm is not at the last goal: {rig.q()} vs {goal}')
         violations = stream_violations(rig.setpoints.messages, rig.robot, rig.names)
-        assert not violations, violations
+        problems += violations
         faults = rig.arm_faults()
-        assert not faults, faults
+        problems += [f'arm_sim fault: {f}' for f in faults]
+        problems += [f'valid request refused: {t}' for t in self.keeper_rejected[:5]]
         rig.check_alone()
-        return {'inputs tried': sum(self.tried.values()),
-                'rejected with a checked reason': sum(self.rejected.values()),
-                'ignored (joint_states)': sum(self.ignored.values()),
-                'skipped (drew a valid name)': self.skipped,
-                'valid motions queued meanwhile': len(self.keeper),
-                'setpoints checked': len(rig.setpoints),
-                'crashes': 0, 'limit violations in the stream': len(violations),
-                'arm_sim faults': len(faults),
-                'RSS growth (MiB)': round((rss_kib() - self.start_rss) / 1024.0, 1),
-                'defect kinds': len(self.tried)}
+        figures = {'inputs tried': sum(self.tried.values()),
+                   'rejected with a checked reason': sum(self.rejected.values()),
+                   'ignored (joint_states)': sum(self.ignored.values()),
+                   'skipped (drew a valid name)': self.skipped,
+                   'valid motions queued meanwhile': len(self.keeper),
+                   'valid motions refused': len(self.keeper_rejected),
+                   'setpoints checked': len(rig.setpoints),
+                   'crashes': 0 if rig.alive() else 1,
+                   'limit violations in the stream': len(violations),
+                   'arm_sim faults': len(faults),
+                   'test process RSS growth (MiB, incl. recorders)':
+                       round((rss_kib() - self.start_rss) / 1024.0, 1),
+                   'defect kinds': len(self.tried)}
+        return figures, problems
 
 
 def fuzz(rig, examples, capsys=None, title='fuzz'):
@@ -183,18 +200,19 @@ def fuzz(rig, examples, capsys=None, title='fuzz'):
         fuzzer.run(case)
 
     one()
-    figures = fuzzer.finish()
+    figures, problems = fuzzer.finish()
     figures['seconds'] = round(time.monotonic() - started, 1)
-    assert figures['inputs tried'] >= 0.8 * examples, figures
-    # every defect family came up
-    families = {label.split('/')[0] for label in fuzzer.tried}
-    assert families >= {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'plan_lin', 'move_lin',
-                        'move_ptp_pose', 'joint_states'}, families
     if capsys is not None:
         with capsys.disabled():
             print(f'\n{title}: ' + ', '.join(f'{k}: {v}' for k, v in figures.items()))
             for label, count in sorted(fuzzer.tried.items()):
                 print(f'  {label:40s} {count:6d}')
+    assert not problems, problems
+    assert figures['inputs tried'] >= 0.8 * examples, figures
+    # every defect family came up
+    families = {label.split('/')[0] for label in fuzzer.tried}
+    assert families >= {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'plan_lin', 'move_lin',
+                        'move_ptp_pose', 'joint_states'}, families
     return figures, fuzzer
 
 

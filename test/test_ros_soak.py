@@ -47,6 +47,7 @@ class Soak:
         self.planner = Planner(load_robot(settings), settings)
         self.robot = self.planner.robot
         self.infeasible_draws = 0
+        self.rejected_valid = []    # feasible requests the server refused (a bug)
         self.sent = []          # (request id, kind, goal, latency)
 
     def _offset(self, low, high):
@@ -126,7 +127,13 @@ class Soak:
             t0 = time.monotonic()
             v = rig.send(mtype, topic, msg)
             latency = time.monotonic() - t0
-            assert v['event'] == 'accepted', (kind, v)
+            if v['event'] != 'accepted':
+                # counted and reported with the figures, then the test fails
+                self.rejected_valid.append(f"{kind}: {v.get('reason')}")
+                assert rig.wait_idle(60.0)
+                q_next = np.array(rig.executor.planned_end())
+                burst = 0
+                continue
             assert np.max(np.abs(np.array(rig.executor.planned_end()) - plan.goal)) <= 1e-9, \
                 (i, kind, v)
             if burst == 0:
@@ -196,15 +203,10 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
             break
         k += 1
     exact = sum(1 for _, last in goals if last)
-    assert not errors, errors
-    assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goals[-1][0])) <= 1e-6, 10.0)
-    assert not checker.problems, checker.problems
+    at_goal = rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goals[-1][0])) <= 1e-6, 10.0)
     faults = rig.arm_faults()
-    assert not faults, faults
-    rig.check_alone()
     dropped = [rid for rid, *_ in run.sent if rig.events(rid, 'dropped') or
                rig.events(rid, 'stopped')]
-    assert not dropped
     kinds_of = [x[1] for x in run.sent]
     latency = _per_kind_normalised(kinds_of, [x[3] for x in run.sent])
     planning = _per_kind_normalised(kinds_of, [x[4] for x in run.sent])
@@ -218,7 +220,8 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
     for _, kind, *_ in run.sent:
         kinds[kind] = kinds.get(kind, 0) + 1
     figures = {
-        'motions': len(run.sent), 'by type': kinds, 'seed': seed,
+        'motions': len(run.sent),
+        'feasible requests rejected': len(run.rejected_valid), 'by type': kinds, 'seed': seed,
         'seconds': round(elapsed, 1), 'setpoints checked': checker.count,
         'limit violations': len(checker.problems), 'arm_sim faults': len(faults),
         'goals reached (finished)': len(goals),
@@ -234,6 +237,15 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
     if capsys is not None:
         with capsys.disabled():
             print(f'\n{title}: ' + ', '.join(f'{k}: {v}' for k, v in figures.items()))
+            for reason in run.rejected_valid[:5]:
+                print(f'  rejected although feasible: {reason}')
+    assert not run.rejected_valid, run.rejected_valid[:5]
+    assert not errors, errors
+    assert at_goal, (rig.q(), goals[-1][0])
+    assert not checker.problems, checker.problems
+    assert not faults, faults
+    assert not dropped, dropped
+    rig.check_alone()
     assert ratio < LATENCY_RATIO, figures
     assert planning_ratio < LATENCY_RATIO, figures
     # memory: bounded, far below what keeping every setpoint would take
