@@ -7,7 +7,8 @@ Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate pro
 namespace of this run). This process sends ``N`` PTP requests (``~/ptp``, between home and
 a configuration 0.5 rad away on every joint) and ``N`` LIN requests (``~/lin``, 0.1 m back
 and forth from the home TCP), one after the other, and records the ``joint_trajectory``
-stream with its receive times (``time.monotonic``):
+stream with its receive times (``time.monotonic`` first thing in the callback of a raw
+subscription: no deserialisation, the stamp is read from the CDR bytes):
 
 - jitter: ``|period - 1 / rate|`` of consecutive received setpoints of one motion
   (p50, p99, max), in ms;
@@ -26,6 +27,7 @@ import argparse
 import os
 import pathlib
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -82,18 +84,20 @@ class Probe(Node):
         self.lock = threading.Lock()
         self.setpoints = []     # (receive monotonic s, stamp ns)
         self.status = []        # (receive monotonic s, DiagnosticStatus)
-        self.create_subscription(JointTrajectory, f'{ns}/joint_trajectory', self._on_sp, 1000)
+        self.create_subscription(JointTrajectory, f'{ns}/joint_trajectory', self._on_sp, 1000,
+                                 raw=True)
         self.create_subscription(DiagnosticStatus, f'{ns}/trajectory_server/status',
                                  self._on_status, 100)
         self.ptp_pub = self.create_publisher(JointTrajectory, f'{ns}/trajectory_server/ptp',
                                              10)
         self.lin_pub = self.create_publisher(PoseStamped, f'{ns}/trajectory_server/lin', 10)
 
-    def _on_sp(self, msg):
+    def _on_sp(self, raw):
         now = time.monotonic()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # CDR: 4 bytes of encapsulation header, then header.stamp (int32 sec, uint32 nanosec).
+        sec, nanosec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
         with self.lock:
-            self.setpoints.append((now, stamp))
+            self.setpoints.append((now, sec * 1_000_000_000 + nanosec))
 
     def _on_status(self, msg):
         with self.lock:

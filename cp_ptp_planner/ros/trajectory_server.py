@@ -83,6 +83,9 @@ REPLACE_ATTEMPTS = 4
 #: GIL switch interval (s) of the server process (Python's default is 5 ms): a thread that
 #: plans gives the GIL to the stream thread within about this long.
 SWITCH_INTERVAL = 5e-4
+#: A motion from rest starts this many periods after it was accepted, at the earliest: time
+#: for the stream thread to wake up and take the GIL.
+START_LEAD = 2
 #: Niceness asked for the stream thread (lower: more CPU priority); when the process may
 #: not lower it (no CAP_SYS_NICE), the thread keeps the process's niceness.
 STREAM_NICENESS = -10
@@ -383,10 +386,12 @@ class TrajectoryServer(Node):
         """
         rid = self._new_id()
         try:
-            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+            plan, t_start = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err))
             return None, rid, str(err)
+        if t_start is not None:
+            self._wait_for_tick(t_start)
         self._publish_plan(plan)
         return plan, rid, None
 
@@ -430,17 +435,18 @@ class TrajectoryServer(Node):
                     continue
                 ex = self._executor
                 self._wake_stream()
-                if ex.is_idle and not ex.is_held:
-                    # One period of lead, so that the waking stream thread is there in time.
-                    t_start = self._grid_after(max(self._now() + self.period, ex.time))
-                else:
-                    t_start = self._request_time()
-                if ex.is_idle and not ex.is_held:
+                from_rest = ex.is_idle and not ex.is_held
+                if from_rest:
+                    # A lead, so that the waking stream thread is there in time.
+                    t_start = self._grid_after(max(self._now() + START_LEAD * self.period,
+                                                   ex.time))
                     # The first setpoint is due at t_start: a late first tick counts as missed.
                     self._streak_k = int(round(t_start / self.period)) - 1
+                else:
+                    t_start = self._request_time()
                 ex.submit(motion, t_start)
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start')
-            return plan
+            return plan, (t_start if from_rest else None)
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
 
@@ -488,9 +494,19 @@ class TrajectoryServer(Node):
                                 'time (is the node spinning?)')
             if pending.error is not None:
                 raise _Rejected(pending.error)
-            return plan
+            return plan, None
         raise _Rejected(f'planning took longer than the replace margin {attempt + 1} times; '
                         'raise replace_margin')
+
+    def _wait_for_tick(self, t):
+        """Wait (a few periods at most) until the stream ticked executor time ``t``.
+
+        Building and publishing the planned trajectory, path and markers holds the GIL in
+        long C calls; done while the first setpoint of a motion is due, it makes it late.
+        """
+        deadline = time.monotonic() + max(t - self._now(), 0.0) + 4 * self.period
+        while self._last_tick_t < t - 1e-9 and time.monotonic() < deadline:
+            time.sleep(self.period / 4)
 
     def _publish_plan(self, plan):
         self.planned_trajectory_pub.publish(conversions.trajectory_to_msg(
