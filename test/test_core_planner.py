@@ -10,7 +10,7 @@ from cp_ptp_planner.core.errors import (
     PlanningError, UnreachableError)
 from cp_ptp_planner.core.kinematics import IKOptions
 from cp_ptp_planner.core.planner import (
-    cartesian_limits, ik_options, load_robot, Planner, sample_times)
+    cartesian_limits, ik_options, load_robot, MAX_DURATION, Planner, sample_times)
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.settings import IkSettings, PlannerSettings
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
@@ -239,7 +239,7 @@ def test_bad_ptp_points_are_refused_with_the_reason(planner, ur5, points, words)
 
 @pytest.mark.parametrize('times, words', [
     ([1.0, 2.0], r'2 times given for 1 points'),
-    ([-1.0], r'point 0: time_from_start -1\.0 s must be finite and >= 0'),
+    ([-1.0], r'point 0: time_from_start -1 s must be finite and between 0 and 600 s'),
     ([np.inf], r'must be finite'),
 ])
 def test_bad_times_are_refused(planner, ur5, times, words):
@@ -451,3 +451,28 @@ def test_cp_pose_must_be_finite(planner, ur5):
         planner.plan_lin(ur5.home, np.eye(4))
     with pytest.raises(InvalidInputError, match='via point must be 3 finite numbers'):
         planner.plan_circ(ur5.home, [0.1, np.nan, 0.2], ur5.fk(ur5.home))
+
+
+def test_absurd_arrival_time_is_rejected_before_sampling(planner):
+    goal = planner.robot.home + 0.3
+    with pytest.raises(InvalidInputError, match=r'point 0: time_from_start 1e\+09 s must be '
+                                                r'finite and between 0 and 600 s'):
+        planner.plan_ptp_joints(planner.robot.home, goal[None, :], times=[1e9])
+    # The longest accepted arrival still plans (and is sampled at the rate).
+    plan = planner.plan_ptp_joints(planner.robot.home, goal[None, :], times=[MAX_DURATION])
+    assert plan.duration == pytest.approx(MAX_DURATION)
+
+
+def test_far_cp_goals_are_unreachable_before_any_sampling(planner):
+    start = planner.robot.fk(planner.robot.home)
+    for distance in (10.0, 1e8):
+        goal = pin.SE3(start.rotation, start.translation + np.array([distance, 0.0, 0.0]))
+        with pytest.raises(UnreachableError, match=r'lin: point 1 at .* m beyond the reach'):
+            planner.plan_lin(planner.robot.home, goal)
+        with pytest.raises(UnreachableError, match=r'circ: point 2 .* beyond the reach'):
+            planner.plan_circ(planner.robot.home, start.translation + [0.05, 0.05, 0.0], goal)
+    # Within reach but too long for the speed limit: a clear duration error.
+    slow = with_settings(planner, **{'cartesian.max_velocity': 1e-4})
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.1, 0.0, 0.0]))
+    with pytest.raises(InfeasibleTimingError, match=r'longer than the 600 s'):
+        slow.plan_lin(slow.robot.home, goal)

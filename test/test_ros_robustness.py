@@ -290,9 +290,6 @@ def test_bursts_through_real_topics_are_each_answered(fresh, kind, strategy):
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason='trajectory_server subscribes its request topics with '
-                   'a KEEP_LAST depth of 10: a burst of 50 requests published at once gets '
-                   'about 10 answers, the rest are dropped without any status')
 def test_a_burst_beyond_the_queue_depth_is_answered_completely(fresh):
     rig = fresh
     pub = rig.pub(PoseStamped, 'ptp_pose')
@@ -395,10 +392,6 @@ def test_thousands_of_points_are_rejected_quickly_and_named(fresh):
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason='core/planner.py Planner._finish samples any stretched '
-                   'PTP at the rate before any size check: time_from_start 1e9 s ends in '
-                   '"internal error (MemoryError: Unable to allocate 1.82 TiB ...)" instead of '
-                   'a reason naming time_from_start (and 1e5..1e7 s would really allocate GBs)')
 def test_absurd_time_from_start_is_rejected_with_a_reason(fresh):
     rig = fresh
     target = rig.robot.home + 0.3
@@ -410,10 +403,6 @@ def test_absurd_time_from_start_is_rejected_with_a_reason(fresh):
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.xfail(strict=True, reason='core/planner.py Planner.plan_lin samples the whole '
-                   'line before checking that the goal is reachable: a goal 1e8 m away ends in '
-                   '"internal error (MemoryError: Unable to allocate 745 GiB ...)"; 1 km takes '
-                   '9 s of planning, 100 km allocates GBs')
 def test_absurdly_far_lin_goal_is_rejected_with_a_reason(fresh):
     rig = fresh
     start = rig.robot.fk(rig.robot.home)

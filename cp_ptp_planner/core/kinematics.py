@@ -536,6 +536,20 @@ class RobotModel:
             raise InvalidInputError(f'{what} is not finite for joint(s) {bad}: {arr}')
         return arr
 
+    def distance_beyond_reach(self, position):
+        """How far a tip position (base frame) lies outside the arm's reach bound.
+
+        The bound is the sum of the link offsets from the first joint to the tip (revolute
+        chains; ``-inf`` for others): a cheap test before any IK.
+
+        :param position: ``(3,)`` position in the base frame, m.
+        :returns: metres beyond the bound (``<= 0`` inside it).
+        """
+        if self._reach_origin is None:
+            return -math.inf
+        p = self._oMb.act(np.asarray(position, dtype=float).reshape(3))
+        return float(np.linalg.norm(p - self._reach_origin) - self._reach)
+
     def within_limits(self, q, tol=0.0):
         """Tell whether ``q`` is inside the position limits (widened by ``tol``).
 

@@ -115,6 +115,18 @@ def cartesian_limits(settings):
                            c.max_angular_acceleration)
 
 
+#: The longest motion the planner accepts, seconds. Longer ones (an absurd
+#: ``time_from_start``, a path of kilometres) are rejected before anything is sampled.
+MAX_DURATION = 600.0
+
+
+def _check_duration(kind, duration, hint):
+    if not duration <= MAX_DURATION:
+        raise InfeasibleTimingError(
+            f'{kind}: the motion would take {duration:.6g} s, longer than the '
+            f'{MAX_DURATION:g} s this planner accepts; {hint}')
+
+
 def sample_times(duration, rate):
     """Return the times ``0, 1/rate, 2/rate, ...`` up to ``duration``, ``duration`` last.
 
@@ -465,6 +477,18 @@ class Planner:
         if ct.duration <= 0.0:
             return self._finish(kind, _still(q0), ct.waypoints, ct.circle_center, 1.0, info,
                                 started, s, goal=q0)
+        # Cheap checks before sampling the path: every given point within the arm's reach,
+        # and a duration that can be sampled (a goal kilometres away is not a plan).
+        for i, p in enumerate(np.atleast_2d(ct.waypoints)[1:], start=1):
+            beyond = self.robot.distance_beyond_reach(p)
+            if beyond > 0.0:
+                raise UnreachableError(
+                    f'{kind}: point {i} at ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is '
+                    f'{beyond:.4g} m beyond the reach of the arm; choose a point closer to '
+                    'the base')
+        _check_duration(kind, float(ct.duration),
+                        'the path is too long for the cartesian speed limits; split it or '
+                        'raise cartesian.max_velocity')
         with self._lock:
             jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
                                      ik_options=ik_options(s))
@@ -538,16 +562,18 @@ class Planner:
         out = []
         for i, t in enumerate(times):
             t = float(t)
-            if not math.isfinite(t) or t < 0.0:
+            if not math.isfinite(t) or t < 0.0 or t > MAX_DURATION:
                 raise InvalidInputError(
-                    f'point {i}: time_from_start {t} s must be finite and >= 0 '
-                    '(0: as fast as possible)')
+                    f'point {i}: time_from_start {t:g} s must be finite and between 0 and '
+                    f'{MAX_DURATION:g} s (0: as fast as possible)')
             out.append(t)
         return out
 
     def _finish(self, kind, trajectory, waypoints, center, slowdown, info, started, s, *,
                 goal, cartesian=None):
         rate = s.sampling_rate
+        _check_duration(kind, float(trajectory.duration),
+                        'split it into shorter motions or raise the speed limits')
         times = sample_times(float(trajectory.duration), rate)
         q, qd, qdd = trajectory.sample(times)
         q, qd, qdd = (np.array(a, dtype=float).reshape(times.size, -1) for a in (q, qd, qdd))

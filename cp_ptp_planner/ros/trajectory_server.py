@@ -106,6 +106,11 @@ class _Rejected(Exception):
     """A request refused before planning (busy, no state, bad start); carries the reason."""
 
 
+#: Depth of the request topics' queues: a burst of requests published at once is
+#: answered request by request (each gets its status) instead of being dropped by DDS.
+REQUEST_QUEUE_DEPTH = 1000
+
+
 class TrajectoryServer(Node):
     """The ``trajectory_server`` node (see the module docstring and README).
 
@@ -172,8 +177,8 @@ class TrajectoryServer(Node):
                 (PoseArray, '~/circ', self._on_circ, 'circ'),
                 (Path, '~/spline', self._on_spline, 'spline')):
             self.create_subscription(
-                msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)), 10,
-                callback_group=plan_group)
+                msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
+                REQUEST_QUEUE_DEPTH, callback_group=plan_group)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10,
                                  callback_group=state_group)
         for srv_type, name, callback, kind, group in (
