@@ -86,9 +86,11 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         planned = ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
                              qos=LATCHED)
         states = ros.publisher(JointState, 'joint_states')
-        q_state = {'q': rig.robot.home + 0.05}
+        q_state = {'q': rig.robot.home + 0.05, 'creep': 0.0}
 
         def publish():
+            # 'creep' > 0: each message moves on by that much (an arm still converging).
+            q_state['q'] = q_state['q'] + q_state['creep']
             states.publish(conversions.positions_to_joint_state(
                 rig.names, ros.probe.get_clock().now(), q_state['q']))
         timer = ros.probe.create_timer(0.01, publish)
@@ -118,6 +120,11 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         q_state['q'] = goal + 0.0005
         ros.wait_for(lambda: False, 0.7)
         np.testing.assert_allclose(start_of_motion_to(q1), goal, atol=1e-12)
+        # 2 mrad away but still moving (1e-5 rad per message, longer than the settle time):
+        # a lagging arm, not a moved one, so the motion starts at the last setpoint.
+        q_state['q'], q_state['creep'] = q1 + 0.002, 1e-5
+        ros.wait_for(lambda: False, 0.7)
+        np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
         ros.probe.destroy_timer(timer)
 
 

@@ -22,11 +22,13 @@ Threads and timing:
   the margin, the request is re-planned with a larger margin); ``reject`` refuses requests
   while moving.
 - The start of a motion: the end of what is planned; when idle, the last setpoint, unless
-  ``joint_states`` received :data:`RESYNC_SETTLE_TIME` after it differ from it by more than
-  :data:`RESYNC_TOLERANCE` (the arm was moved or faulted): then the executor restarts from
-  ``joint_states``. Before the first
-  ``joint_states`` the node rejects requests with a reason (``initial_state: wait``, the
-  default) or plans from ``home_position`` (``initial_state: home``).
+  ``joint_states`` that have been still for :data:`RESYNC_SETTLE_TIME` (and arrived that
+  long after the last setpoint) differ from it by more than :data:`RESYNC_TOLERANCE` (the
+  arm was moved or faulted): then the executor restarts from ``joint_states``. An arm that
+  is still converging to its last setpoint (a lag under load) is never resynced to.
+  Before the first ``joint_states`` the node rejects requests with a reason
+  (``initial_state: wait``, the default) or plans from ``home_position``
+  (``initial_state: home``).
 """
 
 import sys
@@ -62,6 +64,9 @@ RESYNC_TOLERANCE = 1e-3
 #: ... but only with ``joint_states`` received this long (s) after the last setpoint, so an
 #: arm that lags behind its setpoints (or a delayed message) is not mistaken for a move.
 RESYNC_SETTLE_TIME = 0.5
+#: ``joint_states`` count as still (the arm has come to rest) when consecutive messages
+#: differ by at most this (rad); a lagging arm still converging is not resynced to.
+RESYNC_STILL_TOLERANCE = 1e-6
 #: A given ``start`` of ``~/move_lin`` / ``~/move_ptp_pose`` must match the real start pose
 #: within this distance (m) and angle (rad).
 START_POSITION_TOLERANCE = 1e-3
@@ -125,6 +130,7 @@ class TrajectoryServer(Node):
         self._next_id = 1
         self._joint_state = None
         self._joint_state_time = -1.0
+        self._joint_state_moved_time = -1.0
         self._last_setpoint_time = -1.0
         self._last_k = None
         self._last_published_k = None
@@ -287,8 +293,12 @@ class TrajectoryServer(Node):
                                       throttle_duration_sec=5.0)
             return
         with self._lock:
+            now = self._now()
+            previous = self._joint_state
+            if previous is None or np.max(np.abs(q - previous)) > RESYNC_STILL_TOLERANCE:
+                self._joint_state_moved_time = now
             self._joint_state = q
-            self._joint_state_time = self._now()
+            self._joint_state_time = now
             if self._executor is None:
                 self._executor = self._new_executor(np.clip(q, self.robot.lower,
                                                             self.robot.upper))
@@ -311,7 +321,9 @@ class TrajectoryServer(Node):
         if ex.is_idle and self._pending is None:
             js = self._joint_state
             rest = ex.planned_end()
-            settled = self._joint_state_time > self._last_setpoint_time + RESYNC_SETTLE_TIME
+            settled = (self._joint_state_time > self._last_setpoint_time + RESYNC_SETTLE_TIME
+                       and self._joint_state_time
+                       >= self._joint_state_moved_time + RESYNC_SETTLE_TIME)
             if js is not None and settled and np.max(np.abs(js - rest)) > RESYNC_TOLERANCE:
                 held = ex.is_held
                 self.get_logger().warning(
