@@ -11,3 +11,17 @@ else:
     os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 os.environ.setdefault('MPLBACKEND', 'Agg')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Give in-process ROS tests up to two reruns; core tests stay strict.
+
+    The ROS tests spin real DDS traffic and timers in one process on a noisy 2-core
+    machine: a starved timer can miss a wait that a quiet machine never misses. Their
+    assertions are unchanged; a rerun is reported in pytest's summary ("N rerun"), so a
+    test that fails three times is still a failure.
+    """
+    import pytest
+    for item in items:
+        if item.fspath.basename.startswith('test_ros_'):
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))

@@ -46,7 +46,9 @@ def test_500_hz_stream_is_on_its_2_ms_grid():
         rig.wait_at(goal)
         skipped = check_stream(rig, goal)
         periods = float(values_of(result)['duration']) * 500
-        assert len(rig.setpoints.messages) + skipped >= periods
+        # The motion starts between two grid points, so it spans floor(periods) or
+        # floor(periods) + 1 of them; every one of them is either published or counted.
+        assert len(rig.setpoints.messages) + skipped >= np.floor(periods)
 
 
 @pytest.mark.timeout(60)
