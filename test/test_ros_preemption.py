@@ -343,6 +343,9 @@ def test_request_right_after_finished_starts_from_the_goal(rig):
                          reliability=ReliabilityPolicy.RELIABLE)
     plans = rig.ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
                            qos=latched)
+    # The topic is latched: the plan of an earlier test arrives first (at once or a little
+    # later under load); let it in before counting, so it is never taken for a new plan.
+    plans.wait_for_count(1, 2.0)
     home = rig.robot.home
     goals = [home + np.array([1.0, -0.5, 0.6, 0.8, -0.7, 1.2]), home]
     previous = rig.q()
@@ -352,7 +355,9 @@ def test_request_right_after_finished_starts_from_the_goal(rig):
         v = rig.ptp(goals[i % 2])
         assert v['event'] == 'accepted', v
         assert plans.wait_for_count(count + 1, 10.0)
-        start = np.array(plans.messages[-1].points[0].positions)
+        msg = plans.messages[-1]
+        assert np.allclose(msg.points[-1].positions, goals[i % 2], rtol=0, atol=1e-9)
+        start = np.array(msg.points[0].positions)
         gaps.append(float(np.max(np.abs(start - previous))))
         after_status(rig, v['request_id'], 'finished', 30.0)
         previous = goals[i % 2]
