@@ -43,6 +43,8 @@ class Rig:
         if arm:
             assert ros.wait_for(lambda: self.server.motion_executor is not None, 20.0)
             assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=20.0)
+            # The server got joint_states; the test's own recorder may get them later.
+            assert ros.wait_for(lambda: self.states.last is not None, 20.0)
 
     def pub(self, msg_type, topic):
         if topic not in self.pubs:
