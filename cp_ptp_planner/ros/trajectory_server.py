@@ -7,24 +7,15 @@ the node feeds it clock ticks and publishes what comes out.
 
 Threads and timing:
 
-- The setpoint stream is a thread of its own, not an rclpy timer (a timer callback costs
-  0.4-0.7 ms of CPU in rclpy's executor and misses many periods under load). Setpoint
-  times lie on a fixed grid ``t0 + k / sampling_rate`` (``time.monotonic``; stamps are the
-  node clock at start-up plus the monotonic time since), so consecutive stamps are exactly
-  one period apart. The thread sleeps until each grid time, ticks the executor there under
-  the lock and publishes the setpoint itself (rclpy publishers are thread-safe). Woken
-  late, it publishes the sample of the latest grid time passed (never a jump) and counts
-  the skipped periods (``missed_periods`` in the status values). While nothing moves (idle,
-  or standing still in a hold) it blocks on an event, using no CPU, until a request, a
-  ``~/stop`` or a ``~/hold`` wakes it. The status events of the ticks (started, finished,
-  stopped, ...) are published from the stream thread too. :meth:`destroy_node` ends and
-  joins it.
+- The setpoint stream is a timer at ``sampling_rate`` in its own callback group. Setpoint
+  times lie on a fixed grid ``t0 + k / sampling_rate`` of the node clock, so consecutive
+  stamps are exactly one period apart; a late callback publishes the sample for its own
+  grid time (never a jump) and the skipped periods are counted (``missed_periods`` in the
+  status values). The timer sleeps while nothing moves and restarts with a request.
 - Requests (topics and the planning services) are planned in another callback group, with
   no lock held, so planning never blocks the stream (spin with a
   ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
-  held only to read the start state, to hand a checked plan over and for a tick. A short
-  ``sys.setswitchinterval`` (:data:`SWITCH_INTERVAL`) keeps a planning thread from holding
-  the GIL for the default 5 ms while the stream is due.
+  held only to read the start state and to hand a checked plan over.
 - ``on_new_request``: ``queue`` plans from ``executor.planned_end()``; ``replace`` plans
   from ``executor.preview_stop(t_begin)`` with ``t_begin = now + replace_margin`` and the
   stream timer applies ``executor.replace`` at ``t_begin`` (when planning took longer than
@@ -40,10 +31,8 @@ Threads and timing:
   (``initial_state: home``).
 """
 
-import array
 import sys
 import threading
-import time
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -60,7 +49,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from cp_ptp_planner.core.errors import PlanningError
@@ -84,12 +73,6 @@ START_POSITION_TOLERANCE = 1e-3
 START_ORIENTATION_TOLERANCE = 1e-2
 #: Replace: attempts with a growing planning margin before giving up.
 REPLACE_ATTEMPTS = 4
-#: GIL switch interval (s) of the server process (Python's default is 5 ms): a thread that
-#: plans gives the GIL to the stream thread within about this long.
-SWITCH_INTERVAL = 5e-4
-#: A motion from rest starts this many periods after it was accepted, at the earliest: time
-#: for the stream thread to wake up and take the GIL.
-START_LEAD = 2
 
 
 class _PendingReplace:
@@ -123,9 +106,9 @@ class TrajectoryServer(Node):
 
     def __init__(self, *, node_name='trajectory_server', **kwargs):
         super().__init__(node_name, **kwargs)
-        # The stream thread must get the GIL back quickly while another thread plans.
-        if sys.getswitchinterval() > SWITCH_INTERVAL:
-            sys.setswitchinterval(SWITCH_INTERVAL)
+        # The stream timer must get the GIL back quickly while another thread plans.
+        if sys.getswitchinterval() > 5e-4:
+            sys.setswitchinterval(5e-4)
         try:
             settings = declare_parameters(self)
             self.robot = load_robot(settings)
@@ -158,6 +141,7 @@ class TrajectoryServer(Node):
         self.missed_periods = 0
         self.published_setpoints = 0
 
+        stream_group = MutuallyExclusiveCallbackGroup()
         plan_group = MutuallyExclusiveCallbackGroup()
         state_group = MutuallyExclusiveCallbackGroup()
         control_group = MutuallyExclusiveCallbackGroup()
@@ -194,26 +178,21 @@ class TrajectoryServer(Node):
                 srv_type, name, self._safe(callback, kind, self.resolve_service_name(name)),
                 callback_group=group)
 
-        # The grid of setpoint times: executor time k * period is monotonic time
-        # _mono_t0_ns + k * period_ns and node-clock stamp _t0_ns + k * period_ns.
-        mono_ns, now_ns = time.monotonic_ns(), self.get_clock().now().nanoseconds
+        # The grid of setpoint times: t0 + k * period. The timer runs only while something
+        # moves (an idle rclpy timer at 250 Hz costs a quarter of a core); each (re)start
+        # records its phase so that every callback maps to the grid point just before it.
+        now_ns = self.get_clock().now().nanoseconds
         self._t0_ns = now_ns - self.period_ns // 2
-        self._mono_t0_ns = mono_ns - self.period_ns // 2
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
-        # The one setpoint message, reused (only the stream thread publishes it).
-        self._setpoint_msg = JointTrajectory(joint_names=list(self.joint_names),
-                                             points=[JointTrajectoryPoint()])
-        self._stream_lower = self.robot.lower - 1e-9
-        self._stream_upper = self.robot.upper + 1e-9
-        self._stream_max_velocity = self.robot.max_velocity * (1 + 1e-6)
-        # The stream thread runs while _stream_on; else it waits for _stream_wake.
-        self._stream_on = False
-        self._stream_wake = threading.Event()
-        self._stream_closing = False
-        self._stream_thread = threading.Thread(
-            target=self._stream_loop, name=f'{self.get_name()}_stream', daemon=True)
-        self._stream_thread.start()
+        self.timer = self.create_timer(self.period, self._on_timer,
+                                       callback_group=stream_group)
+        self._timer_start_ns = now_ns
+        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
+        self._stream_on = True
+        # Triggered after a restart, so that the executor waits on the timer's new deadline.
+        self._wake_gc = self.create_guard_condition(lambda: None,
+                                                    callback_group=stream_group)
         self.get_logger().info(
             f'ready: {self.robot.name} ({len(self.joint_names)} joints '
             f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -268,8 +247,8 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- time
 
     def _now(self):
-        """Monotonic clock in executor seconds (since the grid anchor)."""
-        return (time.monotonic_ns() - self._mono_t0_ns) * 1e-9
+        """Node clock in executor seconds (since the grid anchor)."""
+        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
 
     def _grid_after(self, t):
         """First grid time at or after executor time ``t`` (setpoints live on the grid)."""
@@ -280,6 +259,13 @@ class TrajectoryServer(Node):
         """Grid time for a request handled now: not before the executor's time."""
         return self._grid_after(max(self._now(), self._executor.time))
 
+    @staticmethod
+    def _stamp_ns(ns):
+        """``builtin_interfaces/Time`` of a node-clock time in nanoseconds."""
+        msg = conversions.seconds_to_time(0.0)
+        msg.sec, msg.nanosec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+        return msg
+
     # ----------------------------------------------------------------- state
 
     def _new_executor(self, q):
@@ -289,10 +275,15 @@ class TrajectoryServer(Node):
                               joint_names=self.joint_names)
 
     def _wake_stream(self):
-        """Wake the stream thread if it waits (call with the lock held)."""
-        if not self._stream_on:
-            self._stream_on = True
-            self._stream_wake.set()
+        """Restart the stream timer if it sleeps (call with the lock held)."""
+        if self._stream_on:
+            return
+        self.timer.reset()
+        now_ns = self.get_clock().now().nanoseconds
+        self._timer_start_ns = now_ns
+        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
+        self._stream_on = True
+        self._wake_gc.trigger()
 
     def _on_joint_states(self, msg):
         try:
@@ -312,8 +303,6 @@ class TrajectoryServer(Node):
                 self._executor = self._new_executor(np.clip(q, self.robot.lower,
                                                             self.robot.upper))
                 self.get_logger().info('first joint_states received: ready for requests')
-        if self.tcp_pose_pub.get_subscription_count() == 0:
-            return     # the forward kinematics for nobody: spare the GIL for the stream
         pose = self._fk_robot.fk(q)
         out = PoseStamped(header=Header(stamp=msg.header.stamp, frame_id=self.base_frame),
                           pose=conversions.se3_to_pose(pose))
@@ -399,12 +388,10 @@ class TrajectoryServer(Node):
         """
         rid = self._new_id()
         try:
-            plan, t_start = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err))
             return None, rid, str(err)
-        if t_start is not None:
-            self._wait_for_tick(t_start)
         self._publish_plan(plan)
         return plan, rid, None
 
@@ -448,18 +435,13 @@ class TrajectoryServer(Node):
                     continue
                 ex = self._executor
                 self._wake_stream()
-                from_rest = ex.is_idle and not ex.is_held
-                if from_rest:
-                    # A lead, so that the waking stream thread is there in time.
-                    t_start = self._grid_after(max(self._now() + START_LEAD * self.period,
-                                                   ex.time))
+                t_start = self._request_time()
+                if ex.is_idle and not ex.is_held:
                     # The first setpoint is due at t_start: a late first tick counts as missed.
                     self._streak_k = int(round(t_start / self.period)) - 1
-                else:
-                    t_start = self._request_time()
                 ex.submit(motion, t_start)
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start')
-            return plan, (t_start if from_rest else None)
+            return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
 
@@ -507,19 +489,9 @@ class TrajectoryServer(Node):
                                 'time (is the node spinning?)')
             if pending.error is not None:
                 raise _Rejected(pending.error)
-            return plan, None
+            return plan
         raise _Rejected(f'planning took longer than the replace margin {attempt + 1} times; '
                         'raise replace_margin')
-
-    def _wait_for_tick(self, t):
-        """Wait (a few periods at most) until the stream ticked executor time ``t``.
-
-        Building and publishing the planned trajectory, path and markers holds the GIL in
-        long C calls; done while the first setpoint of a motion is due, it makes it late.
-        """
-        deadline = time.monotonic() + max(t - self._now(), 0.0) + 4 * self.period
-        while self._last_tick_t < t - 1e-9 and time.monotonic() < deadline:
-            time.sleep(self.period / 4)
 
     def _publish_plan(self, plan):
         self.planned_trajectory_pub.publish(conversions.trajectory_to_msg(
@@ -720,64 +692,30 @@ class TrajectoryServer(Node):
 
     # ----------------------------------------------------------------- stream
 
-    def destroy_node(self):
-        """End and join the stream thread, then destroy the node."""
-        self._stream_closing = True
-        self._stream_wake.set()
-        thread = self._stream_thread
-        if thread.is_alive() and thread is not threading.current_thread():
-            thread.join(timeout=5.0)
-        return super().destroy_node()
+    def _on_timer(self):
+        try:
+            self._stream_tick()
+        except Exception:  # noqa: B902  the stream must survive; nothing moves on an error
+            self.get_logger().error('setpoint stream error (no setpoint published):\n'
+                                    + traceback.format_exc(), throttle_duration_sec=1.0)
 
-    def _stream_loop(self):
-        """Body of the stream thread: tick each grid time on time; wait while nothing moves."""
-        period_ns, mono_t0_ns = self.period_ns, self._mono_t0_ns
-        # No raised priority (niceness): at -10 the stream thread starved the executor
-        # threads of the same process (the subscribers' queues fell seconds behind).
-        while not self._stream_closing:
-            if not self._stream_on:
-                self._stream_wake.wait()
-                continue
-            try:
-                k = self._next_slot()
-                deadline = mono_t0_ns + k * period_ns
-                remaining = deadline - time.monotonic_ns()
-                while remaining > 0:
-                    time.sleep(remaining * 1e-9)
-                    remaining = deadline - time.monotonic_ns()
-                if self._stream_closing:
-                    break
-                # Woken late: the latest grid time passed (the periods between are missed).
-                self._stream_tick(max(k, (deadline - remaining - mono_t0_ns) // period_ns))
-            except Exception:  # noqa: B902  the stream must survive; nothing moves on an error
-                if not self.context.ok():
-                    break
-                self.get_logger().error('setpoint stream error (no setpoint published):\n'
-                                        + traceback.format_exc(), throttle_duration_sec=1.0)
-                time.sleep(self.period)
-
-    def _next_slot(self):
-        """Return the next grid index to tick: after the last, not before the executor's time."""
-        with self._lock:
-            k = 0 if self._last_k is None else self._last_k + 1
-            ex = self._executor
-            if ex is not None and ex.time > -np.inf:
-                # A request starts on the grid point after it arrived (_request_time).
-                k = max(k, int(np.ceil(ex.time / self.period - 1e-6)))
-        return k
-
-    def _stream_tick(self, k):
-        """Tick the executor at grid index ``k``; publish the setpoint and the events."""
+    def _stream_tick(self):
+        now_ns = self.get_clock().now().nanoseconds
+        # Callback j of the timer is due at start + j * period; late by up to 3/4 of a
+        # period it still counts as callback j (later: the periods in between are missed).
+        j = int(np.floor((now_ns - self._timer_start_ns) / self.period_ns + 0.25))
+        k = self._timer_k0 + max(j, 0)
+        if self._last_k is not None and k <= self._last_k:
+            return
         t = k * self.period
         pending_done = None
         with self._lock:
-            if self._last_k is not None and k <= self._last_k:
-                return
-            self._last_k = k
             ex = self._executor
             if ex is None:
+                self._last_k = k
                 self._sleep_stream()
                 return
+            self._last_k = k
             pending = self._pending
             if pending is not None and pending.t_begin <= t:
                 self._pending = None
@@ -794,60 +732,51 @@ class TrajectoryServer(Node):
             sp = ex.tick(t)
             self._last_tick_t = t
             events = ex.pop_events()
-            setpoint = self._setpoint_to_publish(sp)
-            # Nothing moves until a request, ~/stop or ~/hold wakes the stream again.
-            if not sp.active and self._pending is None and (ex.is_idle or ex.is_held):
+            publish = self._setpoint_to_publish(sp)
+            if not sp.active and ex.is_idle and self._pending is None:
                 self._sleep_stream()
         if pending_done is not None:
             pending_done.done.set()
-        if setpoint is not None:
-            self._publish_setpoint(*setpoint)
+        if publish is not None:
+            self.setpoint_pub.publish(publish)
+            self.published_setpoints += 1
         for event in events:
             self._report(event)
 
     def _sleep_stream(self):
-        """Let the stream thread wait for :meth:`_wake_stream` (lock held)."""
-        self._stream_on = False
-        self._stream_wake.clear()
+        """Stop the stream timer while nothing moves (lock held)."""
+        if self._stream_on:
+            self.timer.cancel()
+            self._stream_on = False
 
     def _setpoint_to_publish(self, sp):
-        """Bookkeeping of the stream under the lock; ``(k, q, qd, qdd)`` to publish or ``None``."""
+        """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
         if not sp.active:
             self._streak_k = None
             return None
         k = int(round(sp.time / self.period))
         if self._last_published_k is not None and k <= self._last_published_k:
             return None
-        q, qd, qdd = sp.q, sp.qd, sp.qdd
-        # NaN fails every comparison; Inf in q or qd fails the limits.
-        if not ((q >= self._stream_lower).all() and (q <= self._stream_upper).all()
-                and (np.abs(qd) <= self._stream_max_velocity).all()
-                and np.isfinite(qdd).all()):
+        robot = self.robot
+        ok = (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.qd))
+              and np.all(np.isfinite(sp.qdd))
+              and np.all(sp.q >= robot.lower - 1e-9) and np.all(sp.q <= robot.upper + 1e-9)
+              and np.all(np.abs(sp.qd) <= robot.max_velocity * (1 + 1e-6)))
+        if not ok:
             self.get_logger().error(
                 f'refusing to publish a setpoint outside the limits or with NaN at '
                 f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}', throttle_duration_sec=1.0)
             return None
         if self._streak_k is not None and k > self._streak_k + 1:
-            # Grid periods without a setpoint while moving: the stream thread woke late.
+            # Grid periods without a setpoint while moving: the timer callback came late.
             skipped = int(k - self._streak_k - 1)
             self.missed_periods += skipped
             self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
         self._streak_k = k
         self._last_published_k = k
         self._last_setpoint_time = self._now()
-        return k, q, qd, qdd
-
-    def _publish_setpoint(self, k, q, qd, qdd):
-        """Publish the setpoint of grid index ``k`` (the stream thread only: one message)."""
-        msg = self._setpoint_msg
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(self._t0_ns + k * self.period_ns, 1_000_000_000)
-        point = msg.points[0]
-        point.positions = array.array('d', q.tolist())
-        point.velocities = array.array('d', qd.tolist())
-        point.accelerations = array.array('d', qdd.tolist())
-        self.setpoint_pub.publish(msg)
-        self.published_setpoints += 1
+        stamp = self._stamp_ns(self._t0_ns + k * self.period_ns)
+        return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
 
     def _report(self, event):
         info = dict(event.info)
@@ -892,7 +821,6 @@ class TrajectoryServer(Node):
 
 def main(args=None):
     """Run the ``trajectory_server`` node with a multi-threaded executor."""
-    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args)
     node = None
     try:
