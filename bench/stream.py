@@ -7,8 +7,9 @@ Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate pro
 namespace of this run). This process sends ``N`` PTP requests (``~/ptp``, between home and
 a configuration 0.5 rad away on every joint) and ``N`` LIN requests (``~/lin``, 0.1 m back
 and forth from the home TCP), one after the other, and records the ``joint_trajectory``
-stream with its receive times (``time.monotonic`` first thing in the callback of a raw
-subscription: no deserialisation, the stamp is read from the CDR bytes):
+stream with its receive times (the middleware's ``received_timestamp`` of each message,
+taken by DDS on arrival, so this process's own executor delays do not count; raw
+subscription, the stamp is read from the CDR bytes):
 
 - jitter: ``|period - 1 / rate|`` of consecutive received setpoints of one motion
   (p50, p99, max), in ms;
@@ -19,17 +20,23 @@ subscription: no deserialisation, the stamp is read from the CDR bytes):
 
 Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
-jitter that rclpy and DDS alone give on this machine. Timings are noisy on a shared 2-core
-machine; read the server rows against the baseline row of the same rate.
+jitter that rclpy and DDS alone give on this machine. And the machine's floor, no ROS at
+all: a Python loop sleeping to each grid time, and (when a C compiler is found)
+``bench/wakeup_floor.c``, the same loop in C with ``clock_nanosleep`` at ``SCHED_FIFO``
+priority; their jitter is that of consecutive wake-ups, their missed periods the grid
+times slept through. Timings are noisy on a shared 2-core machine; read the server rows
+against the peer and floor rows of the same rate.
 """
 
 import argparse
 import os
 import pathlib
+import shutil
 import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -82,7 +89,7 @@ class Probe(Node):
         super().__init__('stream_bench', context=context, use_global_arguments=False,
                          start_parameter_services=False)
         self.lock = threading.Lock()
-        self.setpoints = []     # (receive monotonic s, stamp ns)
+        self.setpoints = []     # (receive monotonic s, DDS receive time s, stamp ns)
         self.status = []        # (receive monotonic s, DiagnosticStatus)
         self.create_subscription(JointTrajectory, f'{ns}/joint_trajectory', self._on_sp, 1000,
                                  raw=True)
@@ -92,12 +99,13 @@ class Probe(Node):
                                              10)
         self.lin_pub = self.create_publisher(PoseStamped, f'{ns}/trajectory_server/lin', 10)
 
-    def _on_sp(self, raw):
+    def _on_sp(self, raw, info):
         now = time.monotonic()
         # CDR: 4 bytes of encapsulation header, then header.stamp (int32 sec, uint32 nanosec).
         sec, nanosec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
         with self.lock:
-            self.setpoints.append((now, sec * 1_000_000_000 + nanosec))
+            self.setpoints.append((now, info['received_timestamp'] * 1e-9,
+                                   sec * 1_000_000_000 + nanosec))
 
     def _on_status(self, msg):
         with self.lock:
@@ -109,7 +117,7 @@ class Probe(Node):
 
     def setpoints_between(self, t0, t1):
         with self.lock:
-            return [(tr, st) for (tr, st) in self.setpoints if t0 <= tr <= t1]
+            return [(tr, dds, st) for (tr, dds, st) in self.setpoints if t0 <= tr <= t1]
 
 
 def _wait(predicate, timeout, interval=0.01):
@@ -148,14 +156,54 @@ def _motion_stats(probe, t_req, t_end, rate):
     sps = probe.setpoints_between(t_req, t_end + 0.5)
     if len(sps) < 2:
         return None
-    recv = np.array([s[0] for s in sps])
-    stamps = np.array([s[1] for s in sps], dtype=np.int64)
+    recv = np.array([s[1] for s in sps])
+    stamps = np.array([s[2] for s in sps], dtype=np.int64)
     period = 1.0 / rate
     jitter = np.abs(np.diff(recv) - period)
     steps = np.round(np.diff(stamps) * 1e-9 / period).astype(int)
     missed = int(np.sum(np.maximum(steps - 1, 0)))
     return {'jitter': jitter, 'missed': missed, 'periods': int(np.sum(steps)),
-            'latency': recv[0] - t_req}
+            'latency': sps[0][0] - t_req}
+
+
+def _wakeup_stats(wake_s, rate):
+    """Stats of wake-up times on a ``1 / rate`` grid (the floor rows)."""
+    period = 1.0 / rate
+    gaps = np.diff(np.asarray(wake_s, dtype=float))
+    steps = np.maximum(np.round(gaps / period).astype(int), 1)
+    return {'jitter': np.abs(gaps - period), 'missed': int(np.sum(steps - 1)),
+            'periods': int(np.sum(steps)), 'latency': float('nan')}
+
+
+def run_python_floor(rate, seconds):
+    """Wake-ups of a plain Python loop sleeping to each grid time (no ROS)."""
+    period_ns = int(round(1e9 / rate))
+    base = time.monotonic_ns()
+    k, wake = 0, []
+    for _ in range(int(seconds * rate)):
+        k += 1
+        remaining = base + k * period_ns - time.monotonic_ns()
+        while remaining > 0:
+            time.sleep(remaining * 1e-9)
+            remaining = base + k * period_ns - time.monotonic_ns()
+        now = time.monotonic_ns()
+        wake.append(now * 1e-9)
+        k = max(k, (now - base) // period_ns)   # slept through grid times: missed
+    return _wakeup_stats(wake, rate)
+
+
+def run_c_floor(rate, seconds):
+    """Wake-ups of ``bench/wakeup_floor.c`` (SCHED_FIFO if allowed); ``None`` without cc."""
+    cc = shutil.which('cc') or shutil.which('gcc')
+    if cc is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, 'wakeup_floor')
+        subprocess.run([cc, '-O2', '-o', exe, str(ROOT / 'bench' / 'wakeup_floor.c')],
+                       check=True)
+        out = subprocess.run([exe, str(rate), str(seconds), 'fifo'], check=True,
+                             capture_output=True, text=True)
+    return _wakeup_stats([int(line) * 1e-9 for line in out.stdout.split()], rate)
 
 
 def run_server(rate, motions, ns):
@@ -317,13 +365,19 @@ def main(argv=None):
         for kind, message in rejected:
             print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
             status = 1
-        baseline = run_baseline(rate, 3.0 if args.quick else 6.0, ns + '_baseline')
-        for label, stats in ((f'{rate} Hz | server PTP', results['ptp']),
-                             (f'{rate} Hz | server LIN', results['lin']),
-                             (f'{rate} Hz | rclpy timer (peer)',
-                              [baseline] if baseline else [])):
+        seconds = 3.0 if args.quick else 6.0
+        baseline = run_baseline(rate, seconds, ns + '_baseline')
+        python_floor = run_python_floor(rate, seconds)
+        c_floor = run_c_floor(rate, seconds)
+        rows = ((f'{rate} Hz | server PTP', results['ptp']),
+                (f'{rate} Hz | server LIN', results['lin']),
+                (f'{rate} Hz | rclpy timer (peer)', [baseline] if baseline else []),
+                (f'{rate} Hz | Python sleep loop, no ROS (floor)', [python_floor]),
+                (f'{rate} Hz | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
+                 [c_floor] if c_floor else []))
+        for label, stats in rows:
             lines.append(_row(label, stats))
-        print('\n'.join(lines[-3:]), flush=True)
+        print('\n'.join(lines[-len(rows):]), flush=True)
     print()
     print('\n'.join(lines))
     print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')

@@ -42,6 +42,11 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 
+def stamp_ns(msg):
+    """``header.stamp`` of a message in integer nanoseconds."""
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def wait_for(predicate, timeout, interval=0.01):
     """Poll ``predicate()`` until it returns a truthy value or ``timeout`` seconds pass.
 
@@ -122,6 +127,17 @@ class Recorder:
         with self._lock:
             self._messages.clear()
             self._times.clear()
+
+    def wait_for_stamp(self, stamp, timeout):
+        """Wait until the newest message carries ``header.stamp`` ``stamp`` ns (or later).
+
+        A subscriber in a loaded process can lag well behind its publisher; this waits for
+        it to catch up with a message the publisher is known to have sent.
+        """
+        def caught_up():
+            last = self.last
+            return last is not None and stamp_ns(last) >= stamp
+        return wait_for(caught_up, timeout)
 
     def wait_for_count(self, count, timeout):
         """Wait until at least ``count`` messages arrived.

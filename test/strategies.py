@@ -811,7 +811,8 @@ class Rig:
         """
         if self._callbacks is None:
             s = self.server
-            self._callbacks = {sub.topic_name: sub.callback for sub in s.subscriptions}
+            subs = list(s.subscriptions) + list(s.stream_node.subscriptions)
+            self._callbacks = {sub.topic_name: sub.callback for sub in subs}
             self._callbacks.update({srv.service_name: srv.callback for srv in s.services})
         name = 'joint_states' if case_kind == 'joint_states' else f'{NS}/{case_kind}'
         if not name.startswith('/'):
@@ -855,11 +856,19 @@ def make_rig(server_params=None, record_stream=True):
 
 
 def wait_quiet(rig, quiet=0.2, timeout=10.0):
-    """Wait until no setpoint arrived for ``quiet`` seconds."""
+    """Wait until no setpoint arrived for ``quiet`` s and the newest published one is in.
+
+    A subscriber in a loaded process lags behind the stream: quiet alone is not enough.
+    """
     def still():
         times = rig.setpoints.receive_times
         return times.size == 0 or time.monotonic() - times[-1] > quiet
-    return rig.ros.wait_for(still, timeout, interval=0.02)
+    if not rig.ros.wait_for(still, timeout, interval=0.02):
+        return False
+    stamp = rig.server.last_setpoint_stamp_ns
+    if stamp is not None and rig.setpoints is not None:
+        return rig.setpoints.wait_for_stamp(stamp, timeout)
+    return True
 
 
 class StreamChecker:

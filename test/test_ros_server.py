@@ -306,6 +306,9 @@ def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeyp
 def test_queue_replace_and_reject(clean):
     rig = clean
     q0 = rig.q()
+    # Slow motions (a takes about 2.7 s): each later request must find one still running,
+    # even when this loaded process answers a request a second late.
+    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
     a = q0 + [0.8, 0.0, 0.0, 0.0, 0.0, 0.0]
     b = q0 + [0.0, 0.0, 0.0, 0.0, 0.0, 0.5]
     # queue: b starts where a ends.
@@ -352,12 +355,15 @@ def test_queue_replace_and_reject(clean):
 
 def _mid_motion(rig, rid, q_from, fraction=0.2):
     rig.wait_event('started', rid)
+    # The motion of 1 rad at velocity_scaling 0.1 (set by the caller) takes about 3.3 s:
+    # the stop or hold still finds it moving when the service call is a second late.
     assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q_from)) > fraction, 10.0)
 
 
 def test_stop_mid_ptp_and_mid_lin(clean):
     rig = clean
     q0 = rig.q()
+    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
     goal = q0 + [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     rid = values_of(rig.ptp(goal))['request_id']
     queued = values_of(rig.ptp(q0))['request_id']
@@ -394,6 +400,7 @@ def test_stop_mid_ptp_and_mid_lin(clean):
 def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     rig = clean
     q0 = rig.q()
+    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
     goal = q0 + [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
     rid = values_of(rig.ptp(goal))['request_id']
     _mid_motion(rig, rid, q0)
@@ -408,7 +415,8 @@ def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     rig.wait_event('resumed')
     rig.wait_event('finished', rid, timeout=30.0)
     rig.wait_at(goal)
-    # LIN held on its line, then completed.
+    # LIN held on its line, then completed (slow: about 3 s).
+    assert rig.set_params(cartesian__max_velocity=0.05)[0].successful
     start = rig.tcp(goal)
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.0, 0.15])
     rig.setpoints.clear()

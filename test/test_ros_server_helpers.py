@@ -166,11 +166,19 @@ def at_rest(rig, seconds=0.3):
     return q1
 
 
+def wait_delivered(rig, timeout=20.0):
+    """Wait until the setpoint recorder has the newest setpoint the server published."""
+    stamp = rig.server.last_setpoint_stamp_ns
+    assert stamp is None or rig.setpoints.wait_for_stamp(stamp, timeout), \
+        'the recorder never got the newest setpoint'
+
+
 def check_stream(rig, goal):
     """The setpoints since the last clear: grid stamps, continuous, within limits, exact end.
 
     :returns: the number of skipped periods seen.
     """
+    wait_delivered(rig)
     msgs = rig.setpoints.messages
     assert len(msgs) >= 3
     period_ns = rig.server.period_ns

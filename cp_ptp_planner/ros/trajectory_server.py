@@ -7,7 +7,15 @@ the node feeds it clock ticks and publishes what comes out.
 
 Threads and timing:
 
-- The setpoint stream is a timer at ``sampling_rate`` in its own callback group. Setpoint
+- The real-time part lives in a small node of its own, ``<name>_stream`` (same namespace,
+  no parameters), spun by a ``SingleThreadedExecutor`` in a thread that the server starts
+  and joins itself: the ``joint_trajectory`` publisher, the ``joint_states`` subscription
+  and the stream timer. Its executor has three entities to wait on, where the main node
+  has about twenty (requests, services, parameter services), and the main node's
+  executor no longer wakes for every ``joint_states`` message, so the stream competes
+  with far less executor work for the GIL. ``joint_trajectory`` and ``joint_states`` are
+  resolved by the main node (its remaps apply) and handed to the stream node.
+- The setpoint stream is a timer at ``sampling_rate`` on the stream node. Setpoint
   times lie on a fixed grid ``t0 + k / sampling_rate`` of the node clock, so consecutive
   stamps are exactly one period apart; a late callback publishes the sample for its own
   grid time (never a jump) and the skipped periods are counted (``missed_periods`` in the
@@ -43,7 +51,8 @@ import numpy as np
 import pinocchio as pin
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -140,15 +149,24 @@ class TrajectoryServer(Node):
         self._why = {}
         self.missed_periods = 0
         self.published_setpoints = 0
+        #: ``header.stamp`` (node clock, ns) of the newest setpoint published, or ``None``.
+        self.last_setpoint_stamp_ns = None
 
-        stream_group = MutuallyExclusiveCallbackGroup()
         plan_group = MutuallyExclusiveCallbackGroup()
-        state_group = MutuallyExclusiveCallbackGroup()
         control_group = MutuallyExclusiveCallbackGroup()
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
 
-        self.setpoint_pub = self.create_publisher(JointTrajectory, 'joint_trajectory', 50)
+        # The stream node: the names resolved here, so the main node's remaps apply.
+        self._stream_node = Node(
+            f'{self.get_name()}_stream', namespace=self.get_namespace(),
+            context=self.context, use_global_arguments=False,
+            start_parameter_services=False, enable_rosout=False,
+            cli_args=['--ros-args',
+                      '-r', f'joint_trajectory:={self.resolve_topic_name("joint_trajectory")}',
+                      '-r', f'joint_states:={self.resolve_topic_name("joint_states")}'])
+        self.setpoint_pub = self._stream_node.create_publisher(
+            JointTrajectory, 'joint_trajectory', 50)
         self.planned_trajectory_pub = self.create_publisher(
             JointTrajectory, '~/planned_trajectory', latched)
         self.planned_path_pub = self.create_publisher(Path, '~/planned_path', latched)
@@ -165,8 +183,8 @@ class TrajectoryServer(Node):
             self.create_subscription(
                 msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
                 REQUEST_QUEUE_DEPTH, callback_group=plan_group)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10,
-                                 callback_group=state_group)
+        self._stream_node.create_subscription(JointState, 'joint_states',
+                                              self._on_joint_states, 10)
         for srv_type, name, callback, kind, group in (
                 (Trigger, '~/stop', self._srv_stop, 'stop', control_group),
                 (SetBool, '~/hold', self._srv_hold, 'hold', control_group),
@@ -185,14 +203,17 @@ class TrajectoryServer(Node):
         self._t0_ns = now_ns - self.period_ns // 2
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
-        self.timer = self.create_timer(self.period, self._on_timer,
-                                       callback_group=stream_group)
+        self.timer = self._stream_node.create_timer(self.period, self._on_timer)
         self._timer_start_ns = now_ns
         self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
         self._stream_on = True
         # Triggered after a restart, so that the executor waits on the timer's new deadline.
-        self._wake_gc = self.create_guard_condition(lambda: None,
-                                                    callback_group=stream_group)
+        self._wake_gc = self._stream_node.create_guard_condition(lambda: None)
+        self._stream_executor = SingleThreadedExecutor(context=self.context)
+        self._stream_executor.add_node(self._stream_node)
+        self._stream_thread = threading.Thread(
+            target=self._spin_stream, name=f'{self.get_name()}_stream', daemon=True)
+        self._stream_thread.start()
         self.get_logger().info(
             f'ready: {self.robot.name} ({len(self.joint_names)} joints '
             f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -212,6 +233,11 @@ class TrajectoryServer(Node):
         from another thread.
         """
         return self._executor
+
+    @property
+    def stream_node(self):
+        """The node of the stream thread: ``joint_trajectory`` and ``joint_states``."""
+        return self._stream_node
 
     @property
     def lock(self):
@@ -303,6 +329,8 @@ class TrajectoryServer(Node):
                 self._executor = self._new_executor(np.clip(q, self.robot.lower,
                                                             self.robot.upper))
                 self.get_logger().info('first joint_states received: ready for requests')
+        if self.tcp_pose_pub.get_subscription_count() == 0:
+            return      # forward kinematics for nobody: spare the GIL for the stream
         pose = self._fk_robot.fk(q)
         out = PoseStamped(header=Header(stamp=msg.header.stamp, frame_id=self.base_frame),
                           pose=conversions.se3_to_pose(pose))
@@ -692,6 +720,24 @@ class TrajectoryServer(Node):
 
     # ----------------------------------------------------------------- stream
 
+    def _spin_stream(self):
+        """Body of the stream thread: spin the stream node until shutdown."""
+        try:
+            self._stream_executor.spin()
+        except (ExternalShutdownException, KeyboardInterrupt):
+            pass
+        except Exception:  # noqa: B902  report, do not die silently
+            if self.context.ok():
+                self.get_logger().fatal('stream thread ended:\n' + traceback.format_exc())
+
+    def destroy_node(self):
+        """Stop and join the stream thread, destroy the stream node, then this node."""
+        self._stream_executor.shutdown(timeout_sec=5.0)
+        if self._stream_thread is not threading.current_thread():
+            self._stream_thread.join(timeout=5.0)
+        self._stream_node.destroy_node()
+        return super().destroy_node()
+
     def _on_timer(self):
         try:
             self._stream_tick()
@@ -775,7 +821,8 @@ class TrajectoryServer(Node):
         self._streak_k = k
         self._last_published_k = k
         self._last_setpoint_time = self._now()
-        stamp = self._stamp_ns(self._t0_ns + k * self.period_ns)
+        self.last_setpoint_stamp_ns = self._t0_ns + k * self.period_ns
+        stamp = self._stamp_ns(self.last_setpoint_stamp_ns)
         return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
 
     def _report(self, event):
