@@ -42,7 +42,8 @@ bench: $(BENCH_STAMP)
 	$(PY) bench/run_all.py
 
 fuzz: $(STAMP)
-	CP_PTP_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -p no:cacheprovider -m slow test/test_ros_robustness.py
+	CP_PTP_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -p no:cacheprovider -m slow \
+		test/test_ros_robustness.py test/test_ros_arm_sim_fuzz.py
 
 soak: $(STAMP)
 	CP_PTP_SOAK_MOTIONS=500 $(PY) -m pytest -q -s -p no:cacheprovider -m slow test/test_ros_soak.py

@@ -12,6 +12,11 @@ Interface (all names relative, so namespaces and remapping work):
     joint_trajectory_controller does: cubic Hermite when every point has velocities, else
     linear; when the first point has ``time_from_start > 0`` the motion starts from the
     current command. A new message replaces the trajectory being followed.
+  - ignored with a WARN (no fault, nothing changes): unknown, duplicated or missing joint
+    names, no points, a length mismatch, NaN/Inf in any position or given velocity, a
+    ``time_from_start`` that is negative, not strictly increasing (or all zero with more
+    than one point), above :data:`MAX_TIME_FROM_START` or with ``nanosec`` outside
+    ``[0, 1e9)``.
 - pub ``joint_states`` (sensor_msgs/JointState: ``name``, ``position``, ``velocity``) at
   ``publish_rate``;
 - pub ``~/status`` (diagnostic_msgs/DiagnosticStatus): ERROR on a fault (which joint,
@@ -21,8 +26,9 @@ Interface (all names relative, so namespaces and remapping work):
 Tracking: ideal (``tracking_time_constant`` 0: the arm is where it is commanded), or a
 first-order lag ``dq/dt = (q_cmd - q) / T``, integrated exactly between publications.
 
-Guard: a setpoint (or a trajectory point) beyond a position limit, or a step implying more
-than the velocity limit, puts the arm in a **fault**: it holds its position, reports on
+Guard: a setpoint (or a trajectory point, or the cubic between two trajectory points with
+velocities) beyond a position limit, or a step implying more than the velocity limit, puts
+the arm in a **fault**: it holds its position, reports on
 ``~/status`` and ignores every ``joint_trajectory`` message until ``~/reset``. The implied
 velocity of a setpoint is ``|q - q_prev| / (stamp - stamp_prev)`` against the previous
 accepted setpoint (a zero stamp counts as the receive time; when there is no previous
@@ -48,12 +54,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.core.planner import MAX_DURATION
 from cp_ptp_planner.ros import conversions
 
 #: Absolute slack of the velocity guard, rad/s.
 VELOCITY_ABS_TOLERANCE = 1e-6
 #: Slack of the position guard, rad.
 POSITION_TOLERANCE = 1e-9
+#: Longest ``time_from_start`` of a trajectory point, seconds (the planner's longest plan).
+MAX_TIME_FROM_START = MAX_DURATION
 
 
 class InterpolatedTrajectory:
@@ -265,21 +274,44 @@ class ArmSim(Node):
                  'limit': self.max_velocity[i], 'violation': 'velocity limit'})
 
     def _velocities(self, msg):
-        """Velocities of every point in the arm's joint order, or ``None`` if any lacks them."""
-        order = [list(msg.joint_names).index(n) for n in self.joint_names]
+        """Velocities of every point in the arm's joint order, or ``None`` if any lacks them.
+
+        Every point that gives velocities is checked (count and NaN/Inf), also when another
+        point gives none and the trajectory is interpolated linearly.
+        """
+        names = list(msg.joint_names)
+        order = [names.index(n) for n in self.joint_names]
         rows = []
         for k, point in enumerate(msg.points):
             if len(point.velocities) == 0:
-                return None
-            if len(point.velocities) != len(msg.joint_names):
+                continue
+            if len(point.velocities) != len(names):
                 raise InvalidInputError(
                     f'joint trajectory point {k} has {len(point.velocities)} velocities for '
-                    f'{len(msg.joint_names)} joint names')
-            v = np.asarray(point.velocities, dtype=float)[order]
-            if not np.all(np.isfinite(v)):
-                raise InvalidInputError(f'joint trajectory point {k} has a non-finite velocity')
-            rows.append(v)
-        return np.array(rows)
+                    f'{len(names)} joint names')
+            v = np.asarray(point.velocities, dtype=float)
+            bad = np.flatnonzero(~np.isfinite(v))
+            if bad.size:
+                raise InvalidInputError(
+                    f'joint trajectory point {k} has a non-finite velocity for joint '
+                    f"'{names[bad[0]]}' ({v[bad[0]]})")
+            rows.append(v[order])
+        return np.array(rows) if len(rows) == len(msg.points) else None
+
+    @staticmethod
+    def _check_times(msg):
+        """Refuse ``time_from_start`` values no trajectory has (``InvalidInputError``)."""
+        for k, point in enumerate(msg.points):
+            d = point.time_from_start
+            if d.nanosec >= 1_000_000_000:
+                raise InvalidInputError(
+                    f'joint trajectory point {k} has time_from_start.nanosec {d.nanosec}, '
+                    'outside [0, 1e9)')
+            if d.sec + d.nanosec * 1e-9 > MAX_TIME_FROM_START:
+                raise InvalidInputError(
+                    f'joint trajectory point {k} has time_from_start '
+                    f'{d.sec + d.nanosec * 1e-9:.6g} s, more than the '
+                    f'{MAX_TIME_FROM_START:g} s arm_sim follows')
 
     def _enter_fault(self, fault):
         self.fault = str(fault)
@@ -303,6 +335,7 @@ class ArmSim(Node):
         try:
             points, times = conversions.joint_trajectory_to_waypoints(msg, self.joint_names)
             velocities = self._velocities(msg)
+            self._check_times(msg)
         except InvalidInputError as e:
             self.ignored_messages += 1
             self._report('WARN', f'ignored joint_trajectory: {e}')
@@ -357,7 +390,47 @@ class ArmSim(Node):
             dt = times[k] - times[k - 1]
             self._check_velocity((points[k] - points[k - 1]) / dt,
                                  f'trajectory segment {k - 1}-{k}', dt)
+        if velocities is not None:
+            self._check_cubic(times, points, velocities)
         self._trajectory = (start, InterpolatedTrajectory(times, points, velocities))
+
+    def _check_cubic(self, times, points, velocities):
+        """Fault when a cubic Hermite segment leaves the position limits between its points.
+
+        Velocities at the points let the cubic overshoot them (e.g. two points at the same
+        position with velocities of opposite sign): the extrema of each segment, where
+        ``dq/du = 0`` for ``u`` in ``(0, 1)``, are checked like the points.
+        """
+        h = np.diff(times)[:, None]
+        p0, p1 = points[:-1], points[1:]
+        m0, m1 = velocities[:-1] * h, velocities[1:] * h
+        # q(u) = a u^3 + b u^2 + m0 u + p0, u in [0, 1]
+        a = 2.0 * p0 + m0 - 2.0 * p1 + m1
+        b = -3.0 * p0 - 2.0 * m0 + 3.0 * p1 - m1
+        low, high = np.minimum(p0, p1), np.maximum(p0, p1)
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            disc = 4.0 * b * b - 12.0 * a * m0
+            sq = np.sqrt(np.maximum(disc, 0.0))
+            quadratic = a != 0.0
+            roots = (np.where(quadratic, (-2.0 * b + sq) / (6.0 * a), -m0 / (2.0 * b)),
+                     np.where(quadratic, (-2.0 * b - sq) / (6.0 * a), -m0 / (2.0 * b)))
+            for u in roots:
+                inside = np.isfinite(u) & (u > 0.0) & (u < 1.0) & (~quadratic | (disc >= 0.0))
+                u = np.where(inside, u, 0.0)
+                q = ((a * u + b) * u + m0) * u + p0
+                low = np.where(inside, np.minimum(low, q), low)
+                high = np.where(inside, np.maximum(high, q), high)
+        for extreme, bound, name, bad in (
+                (high, self.upper, 'upper', high > self.upper + POSITION_TOLERANCE),
+                (low, self.lower, 'lower', low < self.lower - POSITION_TOLERANCE)):
+            if bad.any():
+                k, i = (int(v) for v in np.argwhere(bad)[0])
+                raise _Fault(
+                    f'trajectory segment {k}-{k + 1}: {self.joint_names[i]} would reach '
+                    f'{extreme[k, i]:.6g} rad between the points (the cubic through their '
+                    f'velocities), beyond its {name} position limit {bound[i]:.6g} rad',
+                    {'joint': self.joint_names[i], 'value': extreme[k, i], 'limit': bound[i],
+                     'violation': f'{name} position limit'})
 
     def _on_reset(self, request, response):
         if self.fault is None:
