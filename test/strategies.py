@@ -22,12 +22,12 @@ import time
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
-from hypothesis import strategies as st
+from hypothesis import given, HealthCheck, settings, strategies as st
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
-from ros_helpers import RosHarness
+from ros_helpers import RosHarness, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
@@ -520,6 +520,20 @@ def hostile_cases():
 _TRACEBACK = re.compile(r'Traceback|File "|<class |^\s*\w*(Error|Exception)\s*(\(|$)')
 
 
+def draw_examples(strategy, count):
+    """``count`` examples of a strategy, reproducibly (outside of ``@given``)."""
+    out = []
+
+    @settings(max_examples=count * 3, database=None, deadline=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(strategy)
+    def collect(case):
+        if len(out) < count:
+            out.append(case)
+    collect()
+    return out
+
+
 def has_keyword(text, keyword):
     """``keyword`` in ``text``; a keyword ending in a digit must not continue with one."""
     pattern = re.escape(keyword) + (r'(?!\d)' if keyword[-1:].isdigit() else '')
@@ -890,6 +904,8 @@ class StreamChecker:
         self.problems = []
         self.rest = []
         self._previous = None
+        #: ``header.stamp`` (ns) of the newest setpoint checked, or ``None``.
+        self.last_stamp_ns = None
         self.subscription = rig.ros.probe.create_subscription(
             JointTrajectory, 'joint_trajectory', self._on_setpoint, 1000)
 
@@ -901,6 +917,8 @@ class StreamChecker:
             qd = np.array(point.velocities, dtype=float)
             qdd = np.array(point.accelerations, dtype=float)
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.last_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + \
+                msg.header.stamp.nanosec
         except (IndexError, ValueError) as err:
             self._problem(f'malformed setpoint: {err}')
             return
@@ -927,6 +945,17 @@ class StreamChecker:
         self._previous = (q, stamp)
         if np.max(np.abs(qd)) <= self.slow:
             self.rest.append((q, float(np.max(np.abs(qd)))))
+
+    def wait_caught_up(self, server, timeout=30.0):
+        """Wait until this checker has the newest setpoint ``server`` published.
+
+        The checker's subscription lags behind the stream in a loaded process; a new
+        motion started meanwhile would push the unread end of the last one out of the
+        publisher's history (KEEP_LAST) before it is read.
+        """
+        stamp = server.last_setpoint_stamp_ns
+        return stamp is None or wait_for(
+            lambda: self.last_stamp_ns is not None and self.last_stamp_ns >= stamp, timeout)
 
     def _problem(self, text):
         if len(self.problems) < 10:

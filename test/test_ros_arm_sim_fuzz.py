@@ -52,7 +52,8 @@ import pytest
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from strategies import names_text, NON_FINITE, reason_problems, skip_unless_selected
+from strategies import (draw_examples, names_text, NON_FINITE, reason_problems,
+                        skip_unless_selected)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.ros import conversions
@@ -552,11 +553,15 @@ def _huge_unknown_names(ctx, c, rng, d):
 
 # ----------------------------------------------------------------------------- faults
 
-def _fault(defect):
+def _registered(outcome, defect):
+    """Decorator: register ``fn`` as the builder of ``defect`` with expected ``outcome``."""
     def wrap(fn):
-        BUILDERS[defect] = ('fault', fn)
+        BUILDERS[defect] = (outcome, fn)
         return fn
     return wrap
+
+
+_fault = functools.partial(_registered, 'fault')
 
 
 @_fault('setpoint_beyond_limit')
@@ -787,11 +792,7 @@ def _huge_beyond_limit_last(ctx, c):
 
 # ----------------------------------------------------------------------------- accepted
 
-def _accepted(defect):
-    def wrap(fn):
-        BUILDERS[defect] = ('accepted', fn)
-        return fn
-    return wrap
+_accepted = functools.partial(_registered, 'accepted')
 
 
 @_accepted('setpoint')
@@ -1385,20 +1386,6 @@ def test_hostile_trajectories_full(request, direct, capsys):
          FUZZ_HUGE)
 
 
-def _draw(strategy, count):
-    """``count`` examples of a strategy, reproducibly (outside of ``@given``)."""
-    out = []
-
-    @settings(max_examples=count * 3, database=None, deadline=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
-    @given(strategy)
-    def collect(case):
-        if len(out) < count:
-            out.append(case)
-    collect()
-    return out
-
-
 @pytest.mark.timeout(240)
 def test_hostile_trajectories_through_the_topic(arm, ros, capsys):
     """Tens of cases through the real ``joint_trajectory`` topic, the node spinning."""
@@ -1416,7 +1403,7 @@ def test_hostile_trajectories_through_the_topic(arm, ros, capsys):
     started = time.monotonic()
     cases = []
     for defect in sorted(BUILDERS):     # every kind, huge ones once, the others twice
-        cases += _draw(arm_cases(defects=(defect,)), 1 if defect in HUGE else 2)
+        cases += draw_examples(arm_cases(defects=(defect,)), 1 if defect in HUGE else 2)
     for case in cases:
         fuzzer.run(case)
     figures = fuzzer.figures(started)
@@ -1454,7 +1441,7 @@ def test_found_by_the_fuzzer(direct):
         "point 1 has a non-finite velocity for joint 'shoulder_pan_joint'")
     ignored(JointTrajectory(joint_names=names, points=[
         _point(home + 0.01, 1.0), _point(home + 0.02, 2.0, [0.0] * 5)]),
-        'point 1 has 5 velocities for 6 joint names')
+        'point 1 has 5 velocities but 6 joint names')
     # a trajectory of 30 years was followed; so was a nanosec outside [0, 1e9)
     ignored(JointTrajectory(joint_names=names, points=[_point(home + 0.01, 1e9)]),
             'point 0 has time_from_start 1e+09 s')

@@ -153,6 +153,16 @@ def test_joint_trajectory_reordered_and_timed():
     assert times.tolist() == [0.5, 1.25]
 
 
+def test_thousands_of_unknown_names_are_counted_not_listed():
+    extra = [f'x{i}' for i in range(5000)]
+    msg = _traj(NAMES + extra, [[0.0] * (3 + len(extra))])
+    with pytest.raises(InvalidInputError) as err:
+        cv.joint_trajectory_to_waypoints(msg, NAMES)
+    text = str(err.value)
+    assert "'x0'" in text and "'x9'" in text and "'x10'" not in text
+    assert 'and 4990 more' in text and len(text) < 400
+
+
 def test_joint_trajectory_all_zero_times_is_none():
     points, times = cv.joint_trajectory_to_waypoints(_traj(NAMES, [[1, 2, 3]]), NAMES)
     assert times is None and points.shape == (1, 3)

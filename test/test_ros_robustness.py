@@ -28,9 +28,9 @@ import pinocchio as pin
 import pytest
 from sensor_msgs.msg import JointState
 from strategies import (
-    hostile_cases, hostile_circ, hostile_get_plan, hostile_pose_request, hostile_ptp,
-    hostile_spline, make_rig, MARKER, NS, reason_problems, rss_kib, skip_unless_selected,
-    stream_violations)
+    draw_examples, hostile_cases, hostile_circ, hostile_get_plan, hostile_pose_request,
+    hostile_ptp, hostile_spline, make_rig, MARKER, NS, reason_problems, rss_kib,
+    skip_unless_selected, stream_violations)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.ros import conversions
@@ -234,20 +234,6 @@ def test_hostile_inputs_full(request, fresh, capsys):
 
 # ----------------------------------------------------------------------------- real topics
 
-def _draw(strategy, count):
-    """``count`` examples of a strategy, reproducibly (outside of ``@given``)."""
-    out = []
-
-    @settings(max_examples=count * 3, database=None, deadline=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
-    @given(strategy)
-    def collect(case):
-        if len(out) < count:
-            out.append(case)
-    collect()
-    return out
-
-
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize('kind, strategy', [
     ('ptp', hostile_ptp()), ('ptp_pose', hostile_pose_request('ptp_pose')),
@@ -259,7 +245,7 @@ def test_bursts_through_real_topics_are_each_answered(fresh, kind, strategy):
     goal = rig.robot.home + np.array([0.8, -0.4, 0.5, 0.6, -0.6, 0.9])
     first = rig.ptp(goal)
     assert first['event'] == 'accepted'
-    cases = _draw(strategy, 30)
+    cases = draw_examples(strategy, 30)
     pub = rig.pub(TOPIC_TYPES[kind], kind)
     answered = 0
     for start in range(0, len(cases), 10):
@@ -312,7 +298,7 @@ def test_service_bursts_through_real_services(fresh):
     rig = fresh
     cases = []
     for kind in ('plan_lin', 'move_lin', 'move_ptp_pose'):
-        cases += [(kind, c) for c in _draw(hostile_get_plan(kind), 8)]
+        cases += [(kind, c) for c in draw_examples(hostile_get_plan(kind), 8)]
     ctx = rig.context()
     clients = {}
     futures = []

@@ -40,8 +40,9 @@ LATENCY_RATIO = 3.0
 class Soak:
     """Draws feasible random motions and runs them back to back through the topics."""
 
-    def __init__(self, rig, seed):
+    def __init__(self, rig, seed, checker=None):
         self.rig = rig
+        self.checker = checker
         self.rng = np.random.default_rng(seed)
         settings = rig.server.settings
         self.planner = Planner(load_robot(settings), settings)
@@ -146,6 +147,9 @@ class Soak:
             if last:
                 assert rig.wait_event(v['request_id'], 'finished', 120.0) is not None
                 assert rig.wait_idle(60.0)
+                if self.checker is not None:
+                    # The burst's end at rest must be checked before the next burst.
+                    assert self.checker.wait_caught_up(rig.server), 'the checker lags'
 
             if i == motions // 10:
                 rss.append(rss_kib())
@@ -175,7 +179,7 @@ def _point(q):
 def soak(rig, motions, seed, capsys=None, title='soak'):
     checker = StreamChecker(rig)
     assert rig.ros.wait_for(lambda: checker.subscription.get_publisher_count() >= 1, 10.0)
-    run = Soak(rig, seed)
+    run = Soak(rig, seed, checker)
     rss_start = rss_kib()
     started = time.monotonic()
     rss = run.run(motions)

@@ -285,17 +285,8 @@ class ArmSim(Node):
         for k, point in enumerate(msg.points):
             if len(point.velocities) == 0:
                 continue
-            if len(point.velocities) != len(names):
-                raise InvalidInputError(
-                    f'joint trajectory point {k} has {len(point.velocities)} velocities for '
-                    f'{len(names)} joint names')
-            v = np.asarray(point.velocities, dtype=float)
-            bad = np.flatnonzero(~np.isfinite(v))
-            if bad.size:
-                raise InvalidInputError(
-                    f'joint trajectory point {k} has a non-finite velocity for joint '
-                    f"'{names[bad[0]]}' ({v[bad[0]]})")
-            rows.append(v[order])
+            rows.append(conversions.point_values(point.velocities, k, names,
+                                                 'velocity')[order])
         return np.array(rows) if len(rows) == len(msg.points) else None
 
     @staticmethod

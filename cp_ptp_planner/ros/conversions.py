@@ -263,6 +263,35 @@ def _name_order(names, joint_names, what):
     return np.array([index[n] for n in joint_names], dtype=int)
 
 
+#: Unknown joint names listed in a rejection at most (the rest are counted).
+MAX_LISTED_NAMES = 10
+
+
+def point_values(values, k, names, field):
+    """One field of point ``k`` of a JointTrajectory: one finite value per joint name.
+
+    :param values: the point's ``positions`` / ``velocities`` / ... sequence.
+    :param k: the point's index (for the message).
+    :param names: the message's ``joint_names``.
+    :param field: ``'position'``, ``'velocity'``, ... (singular, for the message).
+    :returns: ``(len(names),)`` float array in the message's joint order.
+    :raises InvalidInputError: wrong count or a NaN / Inf, naming the point and joint.
+    """
+    plural = {'velocity': 'velocities', 'acceleration': 'accelerations'}.get(
+        field, f'{field}s')
+    if len(values) != len(names):
+        raise InvalidInputError(
+            f'joint trajectory point {k} has {len(values)} {plural} but {len(names)} joint '
+            f'names; give one {field} per named joint')
+    v = np.asarray(values, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(v))
+    if bad.size:
+        raise InvalidInputError(
+            f'joint trajectory point {k} has a non-finite {field} for joint '
+            f"'{names[bad[0]]}' ({v[bad[0]]}); send finite numbers")
+    return v
+
+
 def joint_trajectory_to_waypoints(msg, joint_names):
     """Convert a ``trajectory_msgs/JointTrajectory`` to waypoints in the planner's order.
 
@@ -278,9 +307,12 @@ def joint_trajectory_to_waypoints(msg, joint_names):
     """
     joint_names = list(joint_names)
     names = list(msg.joint_names)
-    unknown = [n for n in names if n not in joint_names]
+    known = set(joint_names)
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise InvalidInputError(f'joint trajectory names unknown joint(s) {unknown}; the '
+        listed = unknown if len(unknown) <= MAX_LISTED_NAMES else (
+            f'{unknown[:MAX_LISTED_NAMES]} and {len(unknown) - MAX_LISTED_NAMES} more')
+        raise InvalidInputError(f'joint trajectory names unknown joint(s) {listed}; the '
                                 f'planned joints are {joint_names}')
     order = _name_order(names, joint_names, 'joint trajectory')
     if not msg.points:
@@ -288,17 +320,7 @@ def joint_trajectory_to_waypoints(msg, joint_names):
     points = np.empty((len(msg.points), len(joint_names)))
     times = np.empty(len(msg.points))
     for k, point in enumerate(msg.points):
-        if len(point.positions) != len(names):
-            raise InvalidInputError(
-                f'joint trajectory point {k} has {len(point.positions)} positions but '
-                f'{len(names)} joint names; give one position per named joint')
-        values = np.asarray(point.positions, dtype=float)
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            raise InvalidInputError(
-                f'joint trajectory point {k} has a non-finite position for joint '
-                f"'{names[bad[0]]}' ({values[bad[0]]}); send finite numbers")
-        points[k] = values[order]
+        points[k] = point_values(point.positions, k, names, 'position')[order]
         times[k] = duration_to_seconds(point.time_from_start)
     if np.all(times == 0.0):
         return points, None
