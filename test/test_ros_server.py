@@ -300,6 +300,26 @@ def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeyp
     rig.wait_at(q0 + 0.1)
 
 
+def test_a_raising_joint_states_callback_does_not_stop_the_stream(clean, monkeypatch):
+    rig = clean
+    q0 = rig.q()
+
+    class Broken:
+        def fk(self, q):
+            raise RuntimeError('fk exploded')
+    # ~/tcp_pose runs the FK only with a subscriber: record it, then break the FK.
+    rig.ros.record(PoseStamped, f'{NS}/tcp_pose')
+    assert rig.ros.wait_for(lambda: rig.server.tcp_pose_pub.get_subscription_count() > 0,
+                            10.0)
+    monkeypatch.setattr(rig.server, '_fk_robot', Broken())
+    result = rig.ptp(q0 + 0.1)
+    assert result.level == DiagnosticStatus.OK, result.message
+    rig.wait_event('finished', values_of(result)['request_id'])
+    rig.wait_at(q0 + 0.1)
+    check_stream(rig, q0 + 0.1)
+    assert rig.server._stream_thread.is_alive()
+
+
 # ----------------------------------------------------------------- request modes
 
 

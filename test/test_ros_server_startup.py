@@ -1,8 +1,11 @@
 """trajectory_server start-up: other robots, no joint_states yet, bad parameters."""
 
 import importlib
+import os
 import pathlib
 import shlex
+import subprocess
+import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -82,6 +85,25 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('module, params, reason', [
+    ('trajectory_server', ['robot:=r2d2'], "unknown robot 'r2d2'"),
+    ('trajectory_server', ['ptp.velocity_scaling:=0.0'],
+     'ptp.velocity_scaling = 0 is out of range; allowed: (0, 1]'),
+    ('arm_sim', ['robot:=r2d2'], "unknown robot 'r2d2'"),
+])
+def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params, reason):
+    args = [a for p in params for a in ('-p', p)]
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([sys.executable, '-m', f'cp_ptp_planner.ros.{module}',
+                           '--ros-args', *args], env=env, capture_output=True, text=True,
+                          timeout=100)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out
+    assert '[FATAL]' in out and f'[{module}]: cannot start: ' in out and reason in out, out
+    assert 'Traceback' not in out, out
+
+
 def test_idle_start_follows_joint_states_when_the_arm_was_moved():
     with RosHarness() as ros:
         rig = Rig(ros, arm=False)

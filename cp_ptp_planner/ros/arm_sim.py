@@ -39,13 +39,12 @@ given velocities are checked too. The tolerance is ``velocity_tolerance`` (relat
 """
 
 import math
+import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-import rclpy
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -55,7 +54,9 @@ from trajectory_msgs.msg import JointTrajectory
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import MAX_DURATION
+from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.node_main import run_node
 
 #: Absolute slack of the velocity guard, rad/s.
 VELOCITY_ABS_TOLERANCE = 1e-6
@@ -77,6 +78,9 @@ class InterpolatedTrajectory:
         self.times = np.asarray(times, dtype=float)
         self.positions = np.asarray(positions, dtype=float)
         self.velocities = None if velocities is None else np.asarray(velocities, dtype=float)
+        # The cubic Hermite is the core's (accelerations unused here).
+        self._hermite = None if velocities is None else SampledJointTrajectory(
+            self.times, self.positions, self.velocities, np.zeros_like(self.positions))
 
     @property
     def duration(self):
@@ -84,7 +88,7 @@ class InterpolatedTrajectory:
         return float(self.times[-1])
 
     def sample(self, t):
-        """Position and velocity at ``t`` seconds (clamped to the knots).
+        """Position and velocity at ``t`` seconds (clamped to the knots, at rest outside).
 
         :returns: ``(q (n,), qd (n,))``.
         """
@@ -93,19 +97,13 @@ class InterpolatedTrajectory:
             return p[0].copy(), np.zeros(p.shape[1])
         if t >= times[-1]:
             return p[-1].copy(), np.zeros(p.shape[1])
+        if self._hermite is not None:
+            q, qd, _ = self._hermite.sample(t - times[0])
+            return q, qd
         k = int(np.searchsorted(times, t, side='right')) - 1
         h = times[k + 1] - times[k]
         u = (t - times[k]) / h
-        p0, p1 = p[k], p[k + 1]
-        if self.velocities is None:
-            return p0 + (p1 - p0) * u, (p1 - p0) / h
-        m0, m1 = self.velocities[k] * h, self.velocities[k + 1] * h
-        u2, u3 = u * u, u * u * u
-        q = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0
-             + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1)
-        qd = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0
-              + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / h
-        return q, qd
+        return p[k] + (p[k + 1] - p[k]) * u, (p[k + 1] - p[k]) / h
 
 
 class _Fault(Exception):
@@ -471,19 +469,9 @@ class ArmSim(Node):
 
 
 def main(args=None):
-    """Run the ``arm_sim`` node until Ctrl-C or shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ArmSim()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the ``arm_sim`` node until Ctrl-C or shutdown; exit status."""
+    return run_node(ArmSim, 'arm_sim', args)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -49,10 +49,9 @@ from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
-                             SingleThreadedExecutor)
+                             ShutdownException, SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -65,6 +64,7 @@ from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.node_main import run_node
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
@@ -110,7 +110,7 @@ class TrajectoryServer(Node):
     :param node_name: node name (default ``trajectory_server``).
     :param kwargs: forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``,
         ``namespace``, ``cli_args``, ...).
-    :raises PlanningError: invalid parameters or robot model (the reason is logged first).
+    :raises PlanningError: invalid parameters or robot model (:func:`main` logs it).
     """
 
     def __init__(self, *, node_name='trajectory_server', **kwargs):
@@ -118,13 +118,11 @@ class TrajectoryServer(Node):
         # The stream timer must get the GIL back quickly while another thread plans.
         if sys.getswitchinterval() > 5e-4:
             sys.setswitchinterval(5e-4)
-        try:
-            settings = declare_parameters(self)
-            self.robot = load_robot(settings)
-            self._fk_robot = load_robot(settings)   # own buffers for ~/tcp_pose
-        except PlanningError as err:
-            self.get_logger().fatal(f'cannot start: {err}')
-            raise
+        # A PlanningError here (bad parameter, unknown robot) leaves the constructor with
+        # its reason; main() logs it and exits with status 1.
+        settings = declare_parameters(self)
+        self.robot = load_robot(settings)
+        self._fk_robot = load_robot(settings)   # own buffers for ~/tcp_pose
         self.planner = Planner(self.robot, settings)
         self.parameters = LiveParameters(self, settings, validate=self._validate_settings,
                                          on_change=self._on_settings)
@@ -209,6 +207,7 @@ class TrajectoryServer(Node):
         self._stream_on = True
         # Triggered after a restart, so that the executor waits on the timer's new deadline.
         self._wake_gc = self._stream_node.create_guard_condition(lambda: None)
+        self._stream_closing = False
         self._stream_executor = SingleThreadedExecutor(context=self.context)
         self._stream_executor.add_node(self._stream_node)
         self._stream_thread = threading.Thread(
@@ -721,17 +720,27 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- stream
 
     def _spin_stream(self):
-        """Body of the stream thread: spin the stream node until shutdown."""
-        try:
-            self._stream_executor.spin()
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception:  # noqa: B902  report, do not die silently
-            if self.context.ok():
-                self.get_logger().fatal('stream thread ended:\n' + traceback.format_exc())
+        """Body of the stream thread: spin the stream node until shutdown.
+
+        A callback that raises is logged and the stream goes on (the timer's own errors
+        are caught in :meth:`_on_timer`; this guards ``joint_states``).
+        """
+        executor = self._stream_executor
+        while self.context.ok() and not self._stream_closing:
+            try:
+                executor.spin_once(timeout_sec=0.2)
+            except (ShutdownException, ExternalShutdownException, KeyboardInterrupt):
+                break
+            except Exception:  # noqa: B902  the stream thread must survive a bad callback
+                if self._stream_closing or not self.context.ok():
+                    break
+                self.get_logger().error('stream thread: a callback raised (the stream goes '
+                                        'on):\n' + traceback.format_exc(),
+                                        throttle_duration_sec=1.0)
 
     def destroy_node(self):
         """Stop and join the stream thread, destroy the stream node, then this node."""
+        self._stream_closing = True
         self._stream_executor.shutdown(timeout_sec=5.0)
         if self._stream_thread is not threading.current_thread():
             self._stream_thread.join(timeout=5.0)
@@ -867,19 +876,10 @@ class TrajectoryServer(Node):
 
 
 def main(args=None):
-    """Run the ``trajectory_server`` node with a multi-threaded executor."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrajectoryServer()
-        rclpy.spin(node, executor=MultiThreadedExecutor(num_threads=4))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the ``trajectory_server`` node with a multi-threaded executor; exit status."""
+    return run_node(TrajectoryServer, 'trajectory_server', args,
+                    lambda: MultiThreadedExecutor(num_threads=4))
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
