@@ -1,8 +1,9 @@
 """1-D profiles against the lecture's closed forms, the errata, and random properties."""
 
 import math
+import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -265,6 +266,12 @@ def test_bad_input_raises(args, kwargs, match):
        v_max=st.floats(0.05, 10.0), a_max=st.floats(0.05, 20.0),
        d_ratio=st.one_of(st.none(), st.floats(0.1, 10.0)),
        stretch=st.one_of(st.none(), st.floats(1.0, 5.0)))
+# Found by CI: subnormal distances (ramps of 1e-162 s, accelerations 1.7x the limit).
+@example(kind='trapezoid', distance=5e-324, v_max=1.0, a_max=1.0, d_ratio=None, stretch=1.625)
+@example(kind='trapezoid', distance=5e-324, v_max=1.0, a_max=0.5, d_ratio=None, stretch=None)
+@example(kind='trapezoid', distance=-5e-324, v_max=1.0, a_max=1.5, d_ratio=None,
+         stretch=None)
+@example(kind='sine', distance=2e-308, v_max=1.0, a_max=1.0, d_ratio=2.0, stretch=None)
 def test_profile_properties(kind, distance, v_max, a_max, d_ratio, stretch):
     d_max = None if d_ratio is None else a_max * d_ratio
     opt = make_profile(kind, distance, v_max, a_max, max_deceleration=d_max)
@@ -275,14 +282,16 @@ def test_profile_properties(kind, distance, v_max, a_max, d_ratio, stretch):
     assert 0.0 <= p.accel_time <= p.decel_start <= p.duration
     s, v, a = p.sample(0.0)
     assert s == 0.0 and v == 0.0
+    # The planned distance: the given one, or 0 for a subnormal one (no motion).
+    assert p.distance == (0.0 if abs(distance) < sys.float_info.min else distance)
     s, v, a = p.sample(p.duration)
-    assert s == distance and v == 0.0
+    assert s == p.distance and v == 0.0
     d_lim = a_max if d_max is None else d_max
     assert p.peak_velocity <= v_max * (1 + RTOL)
     assert p.peak_acceleration <= a_max * (1 + RTOL)
     assert p.peak_deceleration <= d_lim * (1 + RTOL)
     if p.duration == 0.0:
-        assert distance == 0.0
+        assert p.distance == 0.0
         return
     n = 4001
     t = np.linspace(0.0, p.duration, n)

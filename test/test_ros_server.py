@@ -375,15 +375,16 @@ def test_queue_replace_and_reject(clean):
 
 def _mid_motion(rig, rid, q_from, fraction=0.2):
     rig.wait_event('started', rid)
-    # The motion of 1 rad at velocity_scaling 0.1 (set by the caller) takes about 3.3 s:
-    # the stop or hold still finds it moving when the service call is a second late.
+    # The motion of 1 rad at velocity_scaling 0.04 (set by the caller) takes about 8 s:
+    # the stop or hold still finds it moving when joint_states and the service call reach
+    # this loaded test process seconds late (seen in CI: about 2 s).
     assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q_from)) > fraction, 10.0)
 
 
 def test_stop_mid_ptp_and_mid_lin(clean):
     rig = clean
     q0 = rig.q()
-    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
+    assert rig.set_params(ptp__velocity_scaling=0.04)[0].successful
     goal = q0 + [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     rid = values_of(rig.ptp(goal))['request_id']
     queued = values_of(rig.ptp(q0))['request_id']
@@ -402,7 +403,7 @@ def test_stop_mid_ptp_and_mid_lin(clean):
     # LIN: the stop stays on the line.
     start = rig.tcp(q_stop)
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.25, 0.0])
-    assert rig.set_params(cartesian__max_velocity=0.1)[0].successful
+    assert rig.set_params(cartesian__max_velocity=0.05)[0].successful
     rid = values_of(rig.lin(target))['request_id']
     rig.wait_event('started', rid)
     assert rig.ros.wait_for(
@@ -420,7 +421,7 @@ def test_stop_mid_ptp_and_mid_lin(clean):
 def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     rig = clean
     q0 = rig.q()
-    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
+    assert rig.set_params(ptp__velocity_scaling=0.04)[0].successful
     goal = q0 + [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
     rid = values_of(rig.ptp(goal))['request_id']
     _mid_motion(rig, rid, q0)
@@ -435,8 +436,8 @@ def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     rig.wait_event('resumed')
     rig.wait_event('finished', rid, timeout=30.0)
     rig.wait_at(goal)
-    # LIN held on its line, then completed (slow: about 3 s).
-    assert rig.set_params(cartesian__max_velocity=0.05)[0].successful
+    # LIN held on its line, then completed (slow: about 5 s).
+    assert rig.set_params(cartesian__max_velocity=0.03)[0].successful
     start = rig.tcp(goal)
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.0, 0.15])
     rig.setpoints.clear()

@@ -33,6 +33,7 @@ trapezoid has ``a(0) = +a_max``).
 """
 
 import math
+import sys
 
 import numpy as np
 
@@ -396,6 +397,10 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     a_max = _check_positive('max_acceleration', max_acceleration)
     d_max = a_max if max_deceleration is None else _check_positive(
         'max_deceleration', max_deceleration)
+    if abs(dist) < sys.float_info.min:
+        # A subnormal distance (below 2.2e-308) is no motion: its ramp times and
+        # accelerations would be computed from subnormals with no significant digits left.
+        dist = math.copysign(0.0, dist)
     mag = abs(dist)
     v, t_a, t_d, t_opt = (float(x) for x in time_optimal_timing(k, mag, v_max, a_max, d_max))
     limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,
