@@ -8,6 +8,7 @@ import numpy as np
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import stamp_ns
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -154,15 +155,31 @@ def wait_still(rig, quiet=0.2, timeout=10.0):
             return False
         return now - state['since'] >= quiet
     assert rig.ros.wait_for(still, timeout, interval=0.02)
+    if len(rig.setpoints):     # recorded since the last clear: wait for the newest too
+        wait_delivered(rig)
+
+
+def fresh_q(rig, age=0.25, timeout=20.0):
+    """Joint states as the arm publishes them now, not a backlog of older ones.
+
+    The recorder in this loaded test process can lag seconds behind the arm: wait until its
+    newest message was stamped less than ``age`` seconds ago.
+    """
+    def fresh():
+        last = rig.states.last
+        return last is not None and \
+            rig.server.get_clock().now().nanoseconds - stamp_ns(last) < age * 1e9
+    assert rig.ros.wait_for(fresh, timeout), 'joint_states lag behind the arm'
+    return rig.q().copy()
 
 
 def at_rest(rig, seconds=0.3):
     """Wait for the stream to go quiet, then joint states stay put for ``seconds``."""
     wait_still(rig)
     rig.ros.wait_for(lambda: False, 0.05)   # the arm applies the last setpoint
-    q1 = rig.q().copy()
+    q1 = fresh_q(rig)
     rig.ros.wait_for(lambda: False, seconds)
-    np.testing.assert_allclose(rig.q(), q1, atol=1e-12)
+    np.testing.assert_allclose(fresh_q(rig), q1, atol=1e-12)
     return q1
 
 
