@@ -435,13 +435,18 @@ def _no_names(ctx, c, rng, d):
     return [('does not name',), (ctx.names[0],)]
 
 
+def _wrong_length(c, rows, k):
+    """One value too many (``c.shuffle``) or too few in ``rows[k]``."""
+    if c.shuffle:
+        rows[k].append(0.0)
+    else:
+        rows[k].pop()
+
+
 @_ignored('positions_length')
 def _positions_length(ctx, c, rng, d):
     k = c.k % len(d.positions)
-    if c.shuffle:
-        d.positions[k].append(0.0)
-    else:
-        d.positions[k].pop()
+    _wrong_length(c, d.positions, k)
     return [(f'point {k}',), ('positions',)]
 
 
@@ -450,10 +455,7 @@ def _velocities_length(ctx, c, rng, d):
     k = c.k % len(d.positions)
     if not d.velocities[k]:
         d.velocities[k] = [0.0] * len(d.names)
-    if c.shuffle:
-        d.velocities[k].append(0.0)
-    else:
-        d.velocities[k].pop()
+    _wrong_length(c, d.velocities, k)
     return [(f'point {k}',), ('velocities',)]
 
 

@@ -326,9 +326,10 @@ def test_a_raising_joint_states_callback_does_not_stop_the_stream(clean, monkeyp
 def test_queue_replace_and_reject(clean):
     rig = clean
     q0 = rig.q()
-    # Slow motions (a takes about 2.7 s): each later request must find one still running,
-    # even when this loaded process answers a request a second late.
-    assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
+    # Slow motions (a takes about 6.7 s): each later request must find one still running,
+    # even when this loaded process sees joint_states and answers requests seconds late
+    # (seen in CI: the replace request found a 2.7 s motion already finished).
+    assert rig.set_params(ptp__velocity_scaling=0.04)[0].successful
     a = q0 + [0.8, 0.0, 0.0, 0.0, 0.0, 0.0]
     b = q0 + [0.0, 0.0, 0.0, 0.0, 0.0, 0.5]
     # queue: b starts where a ends.
