@@ -880,9 +880,7 @@ def wait_quiet(rig, quiet=0.2, timeout=10.0):
     if not rig.ros.wait_for(still, timeout, interval=0.02):
         return False
     stamp = rig.server.last_setpoint_stamp_ns
-    if stamp is not None and rig.setpoints is not None:
-        return rig.setpoints.wait_for_stamp(stamp, timeout)
-    return True
+    return stamp is None or rig.setpoints.wait_for_stamp(stamp, timeout)
 
 
 class StreamChecker:

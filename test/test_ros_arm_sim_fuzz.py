@@ -278,6 +278,14 @@ def _trajectory_stamp(ctx, c, rng):
     return ctx.now_ns + int(rng.integers(3 * NS // 10, 3 * NS))
 
 
+def _setpoint_start(ctx, c):
+    """The common start of a one-point setpoint case: ``(rng, prior, ref, stamp, dt)``."""
+    rng = np.random.default_rng(c.seed)
+    prior, ref, prior_stamp = _prior(ctx, c, rng)
+    stamp, dt, _ = _setpoint_timing(ctx, c, rng, prior_stamp)
+    return rng, prior, ref, stamp, dt
+
+
 def _setpoint_timing(ctx, c, rng, prior_stamp):
     """``(stamp ns, dt_min, dt_max)``: the setpoint's stamp and its reference interval."""
     period = ctx.period
@@ -568,9 +576,7 @@ _fault = functools.partial(_registered, 'fault')
 
 @_fault('setpoint_beyond_limit')
 def _setpoint_beyond_limit(ctx, c):
-    rng = np.random.default_rng(c.seed)
-    prior, ref, prior_stamp = _prior(ctx, c, rng)
-    stamp, dt, _ = _setpoint_timing(ctx, c, rng, prior_stamp)
+    rng, prior, ref, stamp, dt = _setpoint_start(ctx, c)
     n = len(ctx.names)
     j = c.j % n
     q = np.clip(ref + rng.uniform(-0.5, 0.5, n) * ctx.max_velocity * min(dt, 1.0),
@@ -613,9 +619,7 @@ def _setpoint_step_too_fast(ctx, c):
 
 @_fault('setpoint_velocity_too_fast')
 def _setpoint_velocity_too_fast(ctx, c):
-    rng = np.random.default_rng(c.seed)
-    prior, ref, prior_stamp = _prior(ctx, c, rng)
-    stamp, dt, _ = _setpoint_timing(ctx, c, rng, prior_stamp)
+    rng, prior, ref, stamp, dt = _setpoint_start(ctx, c)
     n = len(ctx.names)
     j = c.j % n
     q = np.clip(ref + rng.uniform(-0.5, 0.5, n) * ctx.max_velocity * min(dt, 1.0),
@@ -799,9 +803,7 @@ _accepted = functools.partial(_registered, 'accepted')
 
 @_accepted('setpoint')
 def _setpoint(ctx, c):
-    rng = np.random.default_rng(c.seed)
-    prior, ref, prior_stamp = _prior(ctx, c, rng)
-    stamp, dt, _ = _setpoint_timing(ctx, c, rng, prior_stamp)
+    rng, prior, ref, stamp, dt = _setpoint_start(ctx, c)
     n = len(ctx.names)
     q = np.clip(ref + rng.uniform(-0.9, 0.9, n) * ctx.max_velocity * dt, ctx.lower, ctx.upper)
     qd = None
