@@ -12,7 +12,7 @@ BENCH_STAMP := $(VENV)/.installed-bench
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test demo bench bench-deps lint fuzz soak clean
+.PHONY: venv test demo bench bench-deps lint fuzz explore soak clean
 
 venv: $(STAMP)
 
@@ -44,6 +44,10 @@ bench: $(BENCH_STAMP)
 fuzz: $(STAMP)
 	CP_PTP_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -p no:cacheprovider -m slow \
 		test/test_ros_robustness.py test/test_ros_arm_sim_fuzz.py
+
+# The core's property tests on fresh random draws (`make test` draws the same ones each run).
+explore: $(STAMP)
+	CP_PTP_HYPOTHESIS_PROFILE=explore $(PY) -m pytest -q -p no:cacheprovider test/test_core_*.py
 
 soak: $(STAMP)
 	CP_PTP_SOAK_MOTIONS=500 $(PY) -m pytest -q -s -p no:cacheprovider -m slow test/test_ros_soak.py

@@ -2,6 +2,7 @@
 
 import os
 
+from hypothesis import settings
 import pytest
 
 # Must happen at import time, before any test module creates an rclpy Context.
@@ -14,6 +15,14 @@ else:
 _BASE_DOMAIN = int(os.environ['ROS_DOMAIN_ID'])
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 os.environ.setdefault('MPLBACKEND', 'Agg')
+
+# Hypothesis: `make test` (and CI) draws the same examples every run ('ci', derandomized),
+# so a red run is reproducible and a fresh clone does not fail on a new draw; `make
+# explore` runs the property tests on fresh random draws ('explore') to look for new cases.
+# Tests that pass their own `derandomize=False` with a seed (the fuzz suites) keep it.
+settings.register_profile('ci', derandomize=True)
+settings.register_profile('explore', derandomize=False)
+settings.load_profile(os.environ.get('CP_PTP_HYPOTHESIS_PROFILE', 'ci'))
 
 _module_domains = {}
 

@@ -199,9 +199,8 @@ def test_idle_setpoints_are_inactive_and_at_rest():
 
 # ---------------------------------------------------------------------------- stop
 
-# Subnormal joint values are left out: core.ptp's vectorised sine sampling returns NaN at
-# t=0 for a subnormal distance (which submit() then rejects, as it must).
-_JOINT = st.floats(-1.5, 1.5, allow_subnormal=False)
+# Subnormal joint values included: a subnormal distance is planned as no motion.
+_JOINT = st.floats(-1.5, 1.5)
 
 
 @settings(max_examples=25, deadline=None)

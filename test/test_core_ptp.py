@@ -2,13 +2,13 @@
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pytest
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import make_profile
+from cp_ptp_planner.core.profiles import MIN_DISTANCE, make_profile
 from cp_ptp_planner.core.ptp import (full_sync_phase_times, plan_ptp, plan_ptp_sequence,
                                      SyncMode)
 
@@ -190,10 +190,20 @@ def _moves(draw_n=st.integers(1, 6)):
     return strategy()
 
 
+def _at_start(q, start, goal):
+    """``q`` is exactly ``start``; an axis of subnormal distance (< 2.2e-308), planned as
+    no motion with ``t_e = 0``, may be at its goal already."""
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    return bool(np.all((q == start) | ((np.abs(goal - start) < MIN_DISTANCE) & (q == goal))))
+
+
 @pytest.mark.parametrize('sync', SYNCS)
 @pytest.mark.parametrize('kind', KINDS)
 @settings(max_examples=40, deadline=None)
 @given(move=_moves())
+# Found by CI: a subnormal distance is planned as no motion (t_e = 0), as make_profile does.
+@example(move=([0.0], [7.226689056967867e-309], [1.0], [1.0], None, 1.0, 1.0))
+@example(move=([0.0, 0.0], [-5e-324, 1.0], [1.0, 2.0], [1.0, 1.0], None, 0.5, 1.0))
 def test_ptp_properties(kind, sync, move):
     start, goal, vm, am, dm, vs, acs = move
     traj = plan_ptp(start, goal, vm, am, kind, sync, velocity_scaling=vs,
@@ -204,7 +214,7 @@ def test_ptp_properties(kind, sync, move):
     # Exact endpoints, zero end velocities.
     q0, qd0, _ = traj.sample(0.0)
     q1, qd1, qdd1 = traj.sample(traj.duration)
-    assert np.array_equal(q0, start) and np.array_equal(q1, goal)
+    assert _at_start(q0, start, goal) and np.array_equal(q1, goal)
     assert not np.any(qd0) and not np.any(qd1)
     assert np.array_equal(traj.sample(traj.duration + 1.0)[0], goal)
     # Per-axis time-optimal durations.
@@ -224,7 +234,7 @@ def test_ptp_properties(kind, sync, move):
         assert np.all(traj.phase_times == traj.phase_times[0])
         assert traj.duration >= np.max(own) * (1 - 1e-12)
     if traj.duration == 0.0:
-        assert np.array_equal(start, goal)
+        assert np.all(np.abs(goal - start) < MIN_DISTANCE)
         return
     t, q, qd, qdd = _dense(traj)
     dt = t[1] - t[0]
@@ -276,6 +286,8 @@ def test_duration_and_min_duration_properties(sync, move, extra, kind):
 @pytest.mark.parametrize('sync', SYNCS)
 @settings(max_examples=20, deadline=None)
 @given(move=_moves(), kind=st.sampled_from(KINDS), seed=st.integers(0, 2 ** 16))
+@example(move=([0.0], [1.1125369292536007e-308], [1.0], [1.0], None, 1.0, 1.0),
+         kind='trapezoid', seed=0)
 def test_sorted_fast_path_equals_general_sampling(sync, move, kind, seed):
     # Sorted times take the per-phase fast path, shuffled ones the all-phases formula.
     start, goal, vm, am, dm, vs, acs = move
@@ -287,7 +299,7 @@ def test_sorted_fast_path_equals_general_sampling(sync, move, kind, seed):
     fast = traj.sample(t)
     slow = traj.sample(t[perm])
     # Exact ends on the fast path too.
-    assert np.array_equal(fast[0][np.searchsorted(t, 0.0)], np.array(start, dtype=float))
+    assert _at_start(fast[0][np.searchsorted(t, 0.0)], start, goal)
     assert np.array_equal(fast[0][-1], np.array(goal, dtype=float))
     for f, g in zip(fast, slow):
         assert f.shape == (t.size, len(start))

@@ -47,6 +47,16 @@ _SHAPE = {'trapezoid': 1.0, 'sine': 2.0}
 # Relative slack accepted when a requested duration is (numerically) the minimum.
 _DURATION_RTOL = 1e-9
 
+# Distances below the smallest normal float (2.2e-308) are planned as no motion: their ramp
+# times and accelerations would be computed from subnormals with no significant digits left.
+MIN_DISTANCE = sys.float_info.min
+
+
+def planned_distance(distance):
+    """``distance`` (float or array) with subnormal entries replaced by a signed zero."""
+    d = np.asarray(distance, dtype=float)
+    return np.where(np.abs(d) < MIN_DISTANCE, np.copysign(0.0, d), d)
+
 
 def shape_factor(kind):
     """Return ``k`` with ``t_a = k v / a_max``: 1 for the trapezoid, 2 for the sine profile.
@@ -397,10 +407,7 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     a_max = _check_positive('max_acceleration', max_acceleration)
     d_max = a_max if max_deceleration is None else _check_positive(
         'max_deceleration', max_deceleration)
-    if abs(dist) < sys.float_info.min:
-        # A subnormal distance (below 2.2e-308) is no motion: its ramp times and
-        # accelerations would be computed from subnormals with no significant digits left.
-        dist = math.copysign(0.0, dist)
+    dist = float(planned_distance(dist))
     mag = abs(dist)
     v, t_a, t_d, t_opt = (float(x) for x in time_optimal_timing(k, mag, v_max, a_max, d_max))
     limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,

@@ -27,7 +27,8 @@ shorter than the limits allow raises :class:`InfeasibleTimingError` with
 ``minimum_duration``.
 
 Axes with zero distance stay still (their ``t_a`` is 0 and ``t_v = t_e``, or the shared times
-in ``full``).
+in ``full``). A subnormal distance (below 2.2e-308) is planned as zero: such an axis is at its
+goal from its ``t_e`` on (``t_e = 0`` when asynchronous).
 """
 
 from enum import Enum
@@ -37,8 +38,9 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (Profile, sample_arrays, sample_sorted, shape_factor,
-                                          stretched_timing, time_optimal_timing)
+from cp_ptp_planner.core.profiles import (Profile, planned_distance, sample_arrays,
+                                          sample_sorted, shape_factor, stretched_timing,
+                                          time_optimal_timing)
 
 _DURATION_RTOL = 1e-9
 # From this many sorted samples on, sample() takes the per-phase fast path.
@@ -204,7 +206,7 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
         ``t_v = t_e = duration`` (or 0) and ``t_e_min = 0``.
     """
     k = shape_factor(kind)
-    mag = np.abs(np.asarray(distances, dtype=float))
+    mag = np.abs(planned_distance(distances))
     if not np.any(mag > 0.0):
         t = 0.0 if duration is None else float(duration)
         return 0.0, t, t, 0.0
@@ -253,9 +255,10 @@ class PTPTrajectory:
         self.minimum_duration = (self.duration if minimum_duration is None
                                  else float(minimum_duration))
         k = shape_factor(kind)
-        mag = np.abs(self.distance)
+        mag = np.abs(planned_distance(self.distance))
         t_d = t_e - t_v
-        # (A distance so small that its ramps underflow to 0 s counts as standing still.)
+        # (A subnormal distance, or one so small that its ramps underflow to 0 s, counts as
+        # standing still.)
         moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
         eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
         vel = np.where(moving, mag / eff, 0.0)
@@ -359,7 +362,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         check_position_limits(start, lo, up, names, 'start')
         check_position_limits(goal, lo, up, names, 'goal')
 
-    dist = goal - start
+    dist = planned_distance(goal - start)
     mag = np.abs(dist)
     if mode is SyncMode.FULL:
         t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
