@@ -8,7 +8,7 @@ import pytest
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import MIN_DISTANCE, make_profile
+from cp_ptp_planner.core.profiles import make_profile, MIN_DISTANCE
 from cp_ptp_planner.core.ptp import (full_sync_phase_times, plan_ptp, plan_ptp_sequence,
                                      SyncMode)
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (Profile, planned_distance, sample_arrays,
+from cp_ptp_planner.core.profiles import (planned_distance, Profile, sample_arrays,
                                           sample_sorted, shape_factor, stretched_timing,
                                           time_optimal_timing)
 
