@@ -26,6 +26,7 @@ trajectory_server:
       max_angular_acceleration: 2.0   # rad/s^2
       profile: trapezoid              # trapezoid | sine
       orientation: slerp              # slerp | euler
+      retiming: limits                # limits | uniform | optimal
     spline:
       kind: hermite             # hermite | bezier
       tau: 1.0                  # (0, 5]

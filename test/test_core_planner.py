@@ -367,6 +367,31 @@ def test_lin_too_fast_for_the_joints_is_slowed_down_not_refused(planner, ur5):
     assert plan.info['slowdown_factor'] == plan.slowdown_factor
     assert_within_limits(plan, ur5)
     assert max(plan.peak_velocity_fraction, plan.peak_acceleration_fraction) > 0.5
+    assert plan.info['retiming'] == 'limits'
+
+
+def test_cartesian_retiming_parameter_chooses_the_slow_down(planner, ur5):
+    # The same too-fast LIN as above, slowed by each re-timing the parameter offers: all
+    # stay on the line and in the limits with a joint at its limit; 'optimal' is the
+    # shortest.
+    with_settings(planner, **{'cartesian.max_velocity': 10.0,
+                              'cartesian.max_acceleration': 100.0})
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.2, -0.1]))
+    plans = {}
+    for retiming in ('limits', 'uniform', 'optimal'):
+        plan = with_settings(planner, **{'cartesian.retiming': retiming}).plan_lin(q0, goal)
+        assert plan.info['retiming'].split('+')[0] == retiming
+        assert plan.slowdown_factor > 1.0
+        assert_within_limits(plan, ur5)
+        assert max(plan.peak_velocity_fraction, plan.peak_acceleration_fraction) > 0.9
+        assert np.max(_line_distance(plan.tcp_positions, start.translation,
+                                     goal.translation)) < 1e-5
+        assert ur5.fk(plan.positions[-1]).isApprox(goal, 1e-6)
+        plans[retiming] = plan
+    assert plans['optimal'].duration <= min(plans['limits'].duration,
+                                            plans['uniform'].duration) * (1 + 1e-6)
 
 
 def test_zero_length_lin_finishes_at_once(planner, ur5):

@@ -208,7 +208,10 @@ def test_stop_at_random_moments_of_every_motion_type(rig, capsys):
         assert not dynamics_problems(rig)
         q, qd, _ = stream_arrays(rig)
         assert np.max(np.abs(qd[-1])) == 0.0           # standstill
-        assert np.max(np.abs(rig.q() - q[-1])) <= 1e-9  # the arm stands where the stream ended
+        # The arm stands where the stream ended (its joint_states may reach this loaded
+        # process late: CI once read one 11 mrad short).
+        assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q[-1])) <= 1e-9, 10.0), \
+            (rig.q(), q[-1])
         if req.cartesian:
             dev = req.tcp_deviation(q)
             deviations.setdefault(kind, []).append(dev)

@@ -491,8 +491,9 @@ class Planner:
                         'raise cartesian.max_velocity')
         with self._lock:
             jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
-                                     ik_options=ik_options(s))
+                                     ik_options=ik_options(s), retiming=s.cartesian.retiming)
         slowdown = float(getattr(jt, 'slowdown_factor', 1.0))
+        info['retiming'] = str(getattr(jt, 'retiming', 'none'))
         deviation = getattr(jt, 'max_path_deviation', None)
         if deviation is not None:
             info['max_path_deviation'] = float(deviation)

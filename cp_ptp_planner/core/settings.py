@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.joint_path import RETIMING_MODES
 from cp_ptp_planner.core.kinematics import IKOptions
 
 PTP_PROFILES = ('trapezoid', 'sine')
@@ -194,6 +195,11 @@ PARAMETERS = (
     _spec('cartesian.orientation', 'string', 'slerp',
           'orientation interpolation: slerp (rotation about one axis, default) or euler '
           "(the lecture's linear Euler angles)", live=True, choices=ORIENTATION_MODES),
+    _spec('cartesian.retiming', 'string', 'limits',
+          'how a CP motion too fast for the joints is slowed: limits (re-plan the path '
+          'profile with lower cartesian limits, shape kept), uniform (stretch time) or '
+          'optimal (time-optimal progress under joint and cartesian limits, shape not kept)',
+          live=True, choices=RETIMING_MODES),
     _spec('spline.kind', 'string', 'hermite',
           'spline of ~/spline: cubic hermite or chained cubic bezier', live=True,
           choices=SPLINE_KINDS),
@@ -268,7 +274,7 @@ class PtpSettings:
 
 @dataclass(frozen=True)
 class CartesianSettings:
-    """CP settings (``cartesian.*``): TCP limits, profile and orientation mode."""
+    """CP settings (``cartesian.*``): TCP limits, profile, orientation and re-timing mode."""
 
     max_velocity: float = SPECS['cartesian.max_velocity'].default
     max_acceleration: float = SPECS['cartesian.max_acceleration'].default
@@ -276,6 +282,7 @@ class CartesianSettings:
     max_angular_acceleration: float = SPECS['cartesian.max_angular_acceleration'].default
     profile: str = SPECS['cartesian.profile'].default
     orientation: str = SPECS['cartesian.orientation'].default
+    retiming: str = SPECS['cartesian.retiming'].default
 
     def __post_init__(self):
         _check_fields(self, 'cartesian.')

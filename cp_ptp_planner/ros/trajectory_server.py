@@ -385,7 +385,7 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'planning_time'):
+                        'points', 'retiming', 'planning_time'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
@@ -437,6 +437,8 @@ class TrajectoryServer(Node):
             level = 'WARN'
             message += (f'; slowed down by a factor {plan.slowdown_factor:.3g} to keep the '
                         'joints within their velocity and acceleration limits')
+            if 'retiming' in plan.info:
+                message += f' (retiming: {plan.info["retiming"]})'
         self._status(level, 'accepted', message, values)
 
     def _plan_and_submit(self, kind, source, rid, plan_fn, start_check):
