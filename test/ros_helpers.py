@@ -182,7 +182,8 @@ class RosHarness:
 
     def _spin(self):
         try:
-            self.executor.spin()
+            while self.context.ok() and not self._closing.is_set():
+                self.executor.spin_once(timeout_sec=0.1)
         except Exception:  # noqa: B902  context shut down while waiting: end quietly
             # Once close() has begun, entities are destroyed under the spinning executor
             # ("cannot use Destroyable because destruction was requested"): not a failure.
@@ -300,8 +301,15 @@ class RosHarness:
     def close(self):
         """Stop the executor, destroy every node and shut the context down."""
         self._closing.set()
-        self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
+        # rclpy's Executor.shutdown() destroys its guard condition without waiting for the
+        # callbacks still running on the thread pool (Jazzy skips the wait once it has set
+        # _is_shutdown); they then fail on it, "The following exception was never
+        # retrieved: cannot use Destroyable" at exit. The spin loop has ended, so let the
+        # handlers it handed out finish first.
+        pending = list(getattr(self.executor, '_futures', ()))
+        wait_for(lambda: all(f.done() for f in pending), 5.0)
+        self.executor.shutdown(timeout_sec=5.0)
         for node in list(self.nodes):
             try:
                 self.executor.remove_node(node)

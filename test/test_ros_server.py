@@ -37,6 +37,7 @@ def clean(rig):
     assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
     results = rig.set_params(on_new_request='queue', ptp__velocity_scaling=0.5,
                              ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
+                             cartesian__max_acceleration=1.0, cartesian__retiming='limits',
                              replace_margin=0.1)
     assert all(r.successful for r in results)
     if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
@@ -483,6 +484,32 @@ def test_live_parameter_changes_and_a_refused_one(clean):
             type=ParameterType.PARAMETER_STRING, string_value='panda'))]))
     assert not response.results[0].successful
     assert rig.server.robot.name == 'ur5'
+
+
+def test_cartesian_retiming_is_a_live_parameter(clean):
+    # A LIN too fast for the joints, planned (not moved) under each re-timing: the planned
+    # status names the one used; 'optimal' is the shortest; a bad mode is refused.
+    rig = clean
+    start = rig.tcp(rig.q())
+    goal = pin.SE3(start.rotation, start.translation + [0.0, 0.2, -0.1])
+    results = rig.set_params(cartesian__max_velocity=10.0, cartesian__max_acceleration=100.0)
+    assert all(r.successful for r in results)
+    durations = {}
+    for retiming in ('limits', 'uniform', 'optimal'):
+        assert rig.set_params(cartesian__retiming=retiming)[0].successful
+        assert rig.server.settings.cartesian.retiming == retiming
+        rig.status.clear()
+        poses = rig.call(GetPlan, 'plan_lin', GetPlan.Request(goal=rig.pose_msg(goal))).plan.poses
+        assert len(poses) > 10
+        v = values_of(rig.wait_event('planned'))
+        assert v['retiming'].split('+')[0] == retiming and float(v['slowdown_factor']) > 1.0
+        durations[retiming] = float(v['duration'])
+    assert durations['optimal'] < min(durations['limits'], durations['uniform'])
+    results = rig.set_params(cartesian__retiming='fastest')
+    assert not results[0].successful
+    assert "'limits', 'uniform', 'optimal'" in results[0].reason
+    assert rig.server.settings.cartesian.retiming == 'optimal'
+    assert not rig.events(event='started')
 
 
 def test_plan_lin_plans_without_moving(clean):

@@ -743,9 +743,11 @@ class TrajectoryServer(Node):
     def destroy_node(self):
         """Stop and join the stream thread, destroy the stream node, then this node."""
         self._stream_closing = True
-        self._stream_executor.shutdown(timeout_sec=5.0)
+        # Join first (the loop ends within one 0.2 s spin_once), then shut the executor
+        # down: rclpy's shutdown() does not wait for a callback still running.
         if self._stream_thread is not threading.current_thread():
             self._stream_thread.join(timeout=5.0)
+        self._stream_executor.shutdown(timeout_sec=5.0)
         self._stream_node.destroy_node()
         return super().destroy_node()
 
