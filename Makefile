@@ -30,7 +30,7 @@ $(BENCH_STAMP): $(STAMP) requirements-bench.txt
 bench-deps: $(BENCH_STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider test
+	$(PY) -m pytest -q -rfER -p no:cacheprovider test
 
 lint: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider test/test_flake8.py test/test_pep257.py

@@ -356,12 +356,17 @@ def test_lin_follows_the_line_and_reaches_the_pose(planner, ur5):
     assert plan.slowdown_factor >= 1.0
 
 
-def test_lin_too_fast_for_the_joints_is_slowed_down_not_refused(planner, ur5):
+def _too_fast_lin(planner, robot):
+    """Allow 10 m/s and 100 m/s^2; a 0.22 m LIN from home: ``(q0, start, goal)``."""
     with_settings(planner, **{'cartesian.max_velocity': 10.0,
                               'cartesian.max_acceleration': 100.0})
-    q0 = ur5.home
-    start = ur5.fk(q0)
-    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.2, -0.1]))
+    q0 = robot.home
+    start = robot.fk(q0)
+    return q0, start, pin.SE3(start.rotation, start.translation + np.array([0.0, 0.2, -0.1]))
+
+
+def test_lin_too_fast_for_the_joints_is_slowed_down_not_refused(planner, ur5):
+    q0, _, goal = _too_fast_lin(planner, ur5)
     plan = planner.plan_lin(q0, goal)
     assert plan.slowdown_factor > 1.0
     assert plan.info['slowdown_factor'] == plan.slowdown_factor
@@ -374,11 +379,7 @@ def test_cartesian_retiming_parameter_chooses_the_slow_down(planner, ur5):
     # The same too-fast LIN as above, slowed by each re-timing the parameter offers: all
     # stay on the line and in the limits with a joint at its limit; 'optimal' is the
     # shortest.
-    with_settings(planner, **{'cartesian.max_velocity': 10.0,
-                              'cartesian.max_acceleration': 100.0})
-    q0 = ur5.home
-    start = ur5.fk(q0)
-    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.2, -0.1]))
+    q0, start, goal = _too_fast_lin(planner, ur5)
     plans = {}
     for retiming in ('limits', 'uniform', 'optimal'):
         plan = with_settings(planner, **{'cartesian.retiming': retiming}).plan_lin(q0, goal)
