@@ -1,7 +1,10 @@
 """PlannerSettings: defaults, validation with reasons, flat (ROS-name) round trips."""
 
 import dataclasses
+import itertools
 import math
+import pathlib
+import re
 
 from hypothesis import given, settings as hsettings, strategies as st
 import numpy as np
@@ -179,3 +182,22 @@ def test_scaling_accepted_exactly_in_the_half_open_unit_interval(x):
 def test_every_default_passes_its_own_check(spec):
     assert spec.check(spec.default) == spec.default
     assert spec.description and spec.allowed()
+
+
+def _readme_parameter_rows():
+    """``{name: live}`` from the README's trajectory_server parameter table."""
+    text = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    lines = text[text.index('| parameter | type | default | live |'):].splitlines()[2:]
+    rows = {}
+    for line in itertools.takewhile(lambda ln: ln.startswith('|'), lines):
+        cells = [c.strip() for c in line.strip('|').split('|')]
+        for name in re.findall(r'`([^`]+)`', cells[0]):
+            rows[name] = cells[3] == 'yes'
+    return rows
+
+
+def test_readme_parameter_table_lists_every_parameter_with_its_live_flag():
+    rows = _readme_parameter_rows()
+    assert set(rows) == set(SPECS), (set(SPECS) - set(rows), set(rows) - set(SPECS))
+    for name, live in rows.items():
+        assert live == SPECS[name].live, name
