@@ -27,8 +27,8 @@ shorter than the limits allow raises :class:`InfeasibleTimingError` with
 ``minimum_duration``.
 
 Axes with zero distance stay still (their ``t_a`` is 0 and ``t_v = t_e``, or the shared times
-in ``full``). A subnormal distance (below 2.2e-308) is planned as zero: such an axis is at its
-goal from its ``t_e`` on (``t_e = 0`` when asynchronous).
+in ``full``). A subnormal distance (below 2.2e-308) is planned as zero: the axis does not
+move, and reads its goal from its ``t_e`` on at the latest (``t_e = 0`` when asynchronous).
 """
 
 from enum import Enum
