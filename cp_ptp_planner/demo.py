@@ -52,6 +52,7 @@ from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
 from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
+from cp_ptp_planner.ros.node_main import SpinThread
 
 #: Seconds to wait for a request to be accepted and for interfaces to appear.
 ACCEPT_TIMEOUT = 30.0
@@ -823,7 +824,7 @@ def run(args, out=sys.stdout):
     rclpy.init(args=[], context=context)
     executor = MultiThreadedExecutor(num_threads=4, context=context)
     nodes = []
-    thread = None
+    spinner = None
     results = []
     started = time.monotonic()
     try:
@@ -835,8 +836,7 @@ def run(args, out=sys.stdout):
         nodes.append(client)
         for node in nodes:
             executor.add_node(node)
-        thread = threading.Thread(target=executor.spin, name='demo-executor', daemon=True)
-        thread.start()
+        spinner = SpinThread(executor, context, name='demo-executor').start()
         _wait_ready(client)
         print(f'cp_ptp_planner demo on {robot.name} ({len(robot.joint_names)} joints), '
               f'{len(steps)} motions{" (short program)" if args.short else ""}', file=out)
@@ -846,9 +846,10 @@ def run(args, out=sys.stdout):
                                                 flush=True))
             results.append(r)
     finally:
-        executor.shutdown(timeout_sec=5.0)
-        if thread is not None:
-            thread.join(timeout=5.0)
+        if spinner is not None:
+            spinner.stop()
+        else:
+            executor.shutdown(timeout_sec=5.0)
         for node in nodes:
             try:
                 executor.remove_node(node)

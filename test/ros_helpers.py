@@ -41,6 +41,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
+from cp_ptp_planner.ros.node_main import SpinThread
+
 
 def stamp_ns(msg):
     """``header.stamp`` of a message in integer nanoseconds."""
@@ -176,19 +178,7 @@ class RosHarness:
         self.nodes = []
         self._probe = None
         self._clients = {}
-        self._closing = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name='ros-harness', daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            while self.context.ok() and not self._closing.is_set():
-                self.executor.spin_once(timeout_sec=0.1)
-        except Exception:  # noqa: B902  context shut down while waiting: end quietly
-            # Once close() has begun, entities are destroyed under the spinning executor
-            # ("cannot use Destroyable because destruction was requested"): not a failure.
-            if self.context.ok() and not self._closing.is_set():
-                raise
+        self._thread = SpinThread(self.executor, self.context, name='ros-harness').start()
 
     def __enter__(self):
         return self
@@ -300,16 +290,9 @@ class RosHarness:
 
     def close(self):
         """Stop the executor, destroy every node and shut the context down."""
-        self._closing.set()
-        self._thread.join(timeout=5.0)
-        # rclpy's Executor.shutdown() destroys its guard condition without waiting for the
-        # callbacks still running on the thread pool (Jazzy skips the wait once it has set
-        # _is_shutdown); they then fail on it, "The following exception was never
-        # retrieved: cannot use Destroyable" at exit. The spin loop has ended, so let the
-        # handlers it handed out finish first.
-        pending = list(getattr(self.executor, '_futures', ()))
-        wait_for(lambda: all(f.done() for f in pending), 5.0)
-        self.executor.shutdown(timeout_sec=5.0)
+        # Ends the spin loop, lets running callbacks finish, then shuts the executor down
+        # (see cp_ptp_planner.ros.node_main).
+        self._thread.stop(timeout=5.0)
         for node in list(self.nodes):
             try:
                 self.executor.remove_node(node)

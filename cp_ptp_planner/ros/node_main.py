@@ -1,4 +1,14 @@
-"""The ``main()`` of the package's nodes: init, spin, clean up, exit status."""
+"""Running nodes: the ``main()`` of the package's nodes, and spinning in a thread.
+
+rclpy (Jazzy) ``Executor.shutdown()`` does not wait for the callbacks still running (its
+wait is skipped once it has set ``_is_shutdown``) and destroys its guard condition under
+them; they then fail with "cannot use Destroyable", printed at exit as "The following
+exception was never retrieved". :func:`settle_executor` ends an executor in the right
+order; :class:`SpinThread` and :func:`run_node` use it.
+"""
+
+import threading
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -21,10 +31,11 @@ def run_node(node_class, name, args=None, executor_factory=None):
     :returns: 0 after a clean shutdown, 1 when the node could not start.
     """
     rclpy.init(args=args)
-    node = None
+    node = executor = None
     try:
         node = node_class()
-        rclpy.spin(node, executor=executor_factory() if executor_factory else None)
+        executor = executor_factory() if executor_factory else None
+        rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except PlanningError as err:
@@ -33,7 +44,63 @@ def run_node(node_class, name, args=None, executor_factory=None):
         rclpy.logging.get_logger(name).fatal(f'cannot start: {err}')
         return 1
     finally:
+        if executor is not None:
+            settle_executor(executor)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def settle_executor(executor, timeout=5.0):
+    """Let the callbacks ``executor`` handed out finish, then shut it down.
+
+    Call it once nothing spins the executor any more, before destroying its nodes.
+
+    :param executor: an rclpy executor.
+    :param timeout: seconds to wait for the running callbacks, then for the shutdown.
+    """
+    pending = list(getattr(executor, '_futures', ()))  # MultiThreadedExecutor's handlers
+    deadline = time.monotonic() + timeout
+    while any(not f.done() for f in pending) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    executor.shutdown(timeout_sec=timeout)
+
+
+class SpinThread:
+    """Spin an executor in a daemon thread until :meth:`stop`.
+
+    An exception escaping a callback ends the thread (:meth:`is_alive` tells), unless the
+    thread is being stopped or the context is shut down (then entities may be destroyed
+    under the executor: not a failure).
+    """
+
+    def __init__(self, executor, context, name='spin'):
+        self.executor = executor
+        self._context = context
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start spinning; returns ``self``."""
+        self._thread.start()
+        return self
+
+    def _run(self):
+        try:
+            while self._context.ok() and not self._stopping.is_set():
+                self.executor.spin_once(timeout_sec=0.1)
+        except Exception:  # noqa: B902  re-raised unless we are stopping
+            if self._context.ok() and not self._stopping.is_set():
+                raise
+
+    def is_alive(self):
+        """Tell whether the thread still spins."""
+        return self._thread.is_alive()
+
+    def stop(self, timeout=5.0):
+        """End the spin loop, join the thread, then :func:`settle_executor`."""
+        self._stopping.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout)
+        settle_executor(self.executor, timeout)
