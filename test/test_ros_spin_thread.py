@@ -1,0 +1,57 @@
+"""node_main.SpinThread / settle_executor: stopping waits for a running callback."""
+
+import os
+import threading
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from cp_ptp_planner.ros.node_main import SpinThread
+
+pytestmark = [pytest.mark.ros]
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    yield ctx
+    ctx.try_shutdown()
+
+
+@pytest.mark.parametrize('executor_class', [MultiThreadedExecutor, SingleThreadedExecutor])
+def test_stop_lets_a_running_callback_finish_before_the_shutdown(context, executor_class):
+    # rclpy's own shutdown() returns at once and destroys its guard condition under a
+    # running callback; stop() must return only after the callback has finished, and
+    # the callback must not fail on the destroyed guard.
+    node = Node('spin_thread_probe', context=context, start_parameter_services=False)
+    inside, finished = threading.Event(), threading.Event()
+
+    def slow():
+        if inside.is_set():
+            return
+        inside.set()  # the callback is now running on the executor
+        threading.Event().wait(0.5)
+        finished.set()
+
+    node.create_timer(0.01, slow)
+    executor = executor_class(context=context)
+    executor.add_node(node)
+    spinner = SpinThread(executor, context, name='probe').start()
+    try:
+        assert inside.wait(10.0)
+        spinner.stop(timeout=5.0)
+        assert finished.is_set()
+        assert not spinner.is_alive()
+        # Every handler the executor handed out ended without an error.
+        errors = [task.exception() for task in getattr(executor, '_futures', ())
+                  if task.done() and task.exception() is not None]
+        assert not errors, errors
+    finally:
+        spinner.stop(timeout=5.0)
+        node.destroy_node()
