@@ -210,7 +210,9 @@ def test_first_order_lag(ros, ur5):
     first = msgs[0].header.stamp
     stamps = np.array([(m.header.stamp.sec - first.sec)
                        + (m.header.stamp.nanosec - first.nanosec) * 1e-9 for m in msgs])
-    assert 0.01 * math.exp(-0.05 / tc) < err[0] < 0.01          # lags, does not jump
+    # Lags, does not jump: the first step covers exp(-dt/T) of the way for the dt since the
+    # command, and a timer of this loaded process may tick up to 0.3 s late (CI: once > 50 ms).
+    assert 0.01 * math.exp(-0.3 / tc) < err[0] < 0.01
     # exact first-order discretisation: e_k+1 = e_k exp(-dt / T), velocity = e / T
     assert np.allclose(err[1:], err[:-1] * np.exp(-np.diff(stamps) / tc), rtol=1e-6,
                        atol=1e-12)
