@@ -18,8 +18,8 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Hypothesis: `make test` (and CI) draws the same examples every run ('ci', derandomized),
 # so a red run is reproducible and a fresh clone does not fail on a new draw; `make
-# explore` runs the property tests on fresh random draws ('explore') to look for new cases.
-# Tests that pass their own `derandomize=False` with a seed (the fuzz suites) keep it.
+# explore` draws fresh random examples ('explore') to look for new cases. The fuzz suites
+# pass derandomize=False: fresh draws cover more defect kinds per run than a fixed one.
 settings.register_profile('ci', derandomize=True)
 settings.register_profile('explore', derandomize=False)
 settings.load_profile(os.environ.get('CP_PTP_HYPOTHESIS_PROFILE', 'ci'))
