@@ -502,3 +502,27 @@ def test_far_cp_goals_are_unreachable_before_any_sampling(planner):
     goal = pin.SE3(start.rotation, start.translation + np.array([0.1, 0.0, 0.0]))
     with pytest.raises(InfeasibleTimingError, match=r'longer than the 600 s'):
         slow.plan_lin(slow.robot.home, goal)
+
+
+@pytest.mark.parametrize('radius', [0.05, 0.1])
+def test_cp_plans_report_the_peak_tcp_acceleration_with_the_centripetal_part(planner, ur5,
+                                                                             radius):
+    # cartesian.max_acceleration bounds the path (tangential) acceleration; on a circle
+    # the TCP also accelerates by v^2 / r towards the centre. The plan reports the total,
+    # checked here against finite differences of the FK of its joint samples.
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    via = start.translation + np.array([radius, radius, 0.0])
+    goal = pin.SE3(start.rotation, start.translation + np.array([2.0 * radius, 0.0, 0.0]))
+    plan = planner.plan_circ(q0, via, goal)
+    v_max = planner.settings.cartesian.max_velocity
+    peak = plan.info['peak_tcp_acceleration']
+    dt = plan.times[1] - plan.times[0]
+    fd = np.diff(plan.tcp_positions, 2, axis=0) / dt ** 2
+    assert peak == pytest.approx(np.max(np.linalg.norm(fd, axis=1)), rel=0.02)
+    assert peak >= v_max ** 2 / radius * (1 - 1e-6)
+    if v_max ** 2 / radius > planner.settings.cartesian.max_acceleration:
+        assert peak > planner.settings.cartesian.max_acceleration
+    lin = planner.plan_lin(q0, pin.SE3(start.rotation, start.translation + [0.0, 0.1, 0.0]))
+    assert lin.info['peak_tcp_acceleration'] == pytest.approx(
+        planner.settings.cartesian.max_acceleration, rel=1e-6)

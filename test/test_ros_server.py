@@ -503,6 +503,7 @@ def test_cartesian_retiming_is_a_live_parameter(clean):
         assert len(poses) > 10
         v = values_of(rig.wait_event('planned'))
         assert v['retiming'].split('+')[0] == retiming and float(v['slowdown_factor']) > 1.0
+        assert float(v['peak_tcp_acceleration']) > 0.0
         durations[retiming] = float(v['duration'])
     assert durations['optimal'] < min(durations['limits'], durations['uniform'])
     results = rig.set_params(cartesian__retiming='fastest')

@@ -587,11 +587,17 @@ class Planner:
                                 f'{np.max(np.abs(qd[-1])):.3g} rad/s; internal error)')
         with self._lock:
             P, R = self.robot.fk_batch(q)
+        info = dict(info)
         if cartesian is not None:
-            self._check_on_path(kind, cartesian, trajectory, times, P, R)
+            if cartesian.duration > 0 and not math.isclose(
+                    float(cartesian.duration), float(trajectory.duration), rel_tol=1e-6,
+                    abs_tol=1e-9):
+                # The joint trajectory was re-timed: compare against a uniform time scaling.
+                cartesian = cartesian.time_scaled(float(trajectory.duration)
+                                                  / float(cartesian.duration))
+            info['peak_tcp_acceleration'] = self._check_on_path(kind, cartesian, times, P, R)
         vfrac = float(np.max(np.abs(qd) / self.robot.max_velocity))
         afrac = float(np.max(np.abs(qdd) / self.robot.max_acceleration))
-        info = dict(info)
         info.update({'motion_type': kind, 'duration': float(trajectory.duration),
                      'slowdown_factor': float(slowdown), 'peak_velocity_fraction': vfrac,
                      'peak_acceleration_fraction': afrac, 'samples': int(times.size),
@@ -635,15 +641,13 @@ class Planner:
                     f't = {times[k]:.4g} s and {times[k + 1]:.4g} s, more than its velocity '
                     f'limit allows in that time (nothing was executed)')
 
-    def _check_on_path(self, kind, cartesian, trajectory, times, P, R):
-        """FK of the joint samples must lie on the planned TCP path (IK solved everywhere)."""
-        if not math.isclose(float(cartesian.duration), float(trajectory.duration),
-                            rel_tol=1e-6, abs_tol=1e-9):
-            # The joint trajectory was re-timed: compare against a uniform time scaling.
-            cartesian = cartesian.time_scaled(float(trajectory.duration)
-                                              / float(cartesian.duration)) \
-                if cartesian.duration > 0 else cartesian
-        Pc, Rc = cartesian.sample_arrays(times)
+    def _check_on_path(self, kind, cartesian, times, P, R):
+        """FK of the joint samples must lie on the planned TCP path (IK solved everywhere).
+
+        :returns: the largest TCP acceleration along the path (m/s^2, tangential and
+            centripetal together).
+        """
+        Pc, Rc, _, _, a, _ = cartesian.sample_state(times)
         dp = np.linalg.norm(P - Pc, axis=1)
         k = int(np.argmax(dp))
         if dp[k] > PATH_TOLERANCE:
@@ -658,6 +662,7 @@ class Planner:
             raise UnreachableError(
                 f'{kind}: the TCP orientation leaves the planned one by {angle[k]:.3g} rad at '
                 f't = {times[k]:.4g} s (inverse kinematics did not follow the path there)')
+        return float(np.max(np.linalg.norm(a, axis=1))) if times.size else 0.0
 
 
 def _first_violation(kind, what, times, values, low, high, names, unit, error, nominal):

@@ -385,7 +385,7 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'retiming', 'planning_time'):
+                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
