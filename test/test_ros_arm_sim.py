@@ -353,8 +353,8 @@ def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
     traj = plan_ptp(home, home + 0.3, ur5.max_velocity, ur5.max_acceleration)
     t = np.linspace(0.0, traj.duration, int(traj.duration * 100) + 1)
     q, qd, qdd = traj.sample(t)
-    # Starts 1 s ahead: the message may reach arm_sim late in the loaded test process (a
-    # start already past would begin with a jump, which arm_sim faults on).
+    # Starts 1 s ahead: the message may reach arm_sim late in the loaded test process, and
+    # a stamp already past is followed from its arrival, no longer from the stamp checked.
     start = arm.now() + 1.0
     arm.pub.publish(conversions.trajectory_to_msg(arm.names, t, q, qd, qdd, stamp=start))
     assert arm.wait_position(home + 0.3, timeout=10.0) is not None
