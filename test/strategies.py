@@ -27,7 +27,7 @@ from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
-from ros_helpers import RosHarness, wait_for
+from ros_helpers import RosHarness, stamp_ns, wait_for
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
@@ -915,8 +915,7 @@ class StreamChecker:
             qd = np.array(point.velocities, dtype=float)
             qdd = np.array(point.accelerations, dtype=float)
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            self.last_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + \
-                msg.header.stamp.nanosec
+            self.last_stamp_ns = stamp_ns(msg)
         except (IndexError, ValueError) as err:
             self._problem(f'malformed setpoint: {err}')
             return

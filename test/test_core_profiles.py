@@ -1,14 +1,13 @@
 """1-D profiles against the lecture's closed forms, the errata, and random properties."""
 
 import math
-import sys
 
 from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
-from cp_ptp_planner.core.profiles import make_profile, Profile, shape_factor
+from cp_ptp_planner.core.profiles import make_profile, MIN_DISTANCE, Profile, shape_factor
 
 RTOL = 1e-9
 
@@ -283,7 +282,7 @@ def test_profile_properties(kind, distance, v_max, a_max, d_ratio, stretch):
     s, v, a = p.sample(0.0)
     assert s == 0.0 and v == 0.0
     # The planned distance: the given one, or 0 for a subnormal one (no motion).
-    assert p.distance == (0.0 if abs(distance) < sys.float_info.min else distance)
+    assert p.distance == (0.0 if abs(distance) < MIN_DISTANCE else distance)
     s, v, a = p.sample(p.duration)
     assert s == p.distance and v == 0.0
     d_lim = a_max if d_max is None else d_max

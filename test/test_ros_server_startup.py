@@ -84,7 +84,6 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
             ros.make_node(TrajectoryServer, 'trajectory_server', {'robot': 'r2d2'})
 
 
-@pytest.mark.timeout(60)
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('module, params, reason', [
     ('trajectory_server', ['robot:=r2d2'], "unknown robot 'r2d2'"),
@@ -104,6 +103,7 @@ def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params,
     assert 'Traceback' not in out, out
 
 
+@pytest.mark.timeout(60)
 def test_idle_start_follows_joint_states_when_the_arm_was_moved():
     with RosHarness() as ros:
         rig = Rig(ros, arm=False)

@@ -11,7 +11,7 @@ import threading
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, ShutdownException
 
 from cp_ptp_planner.core.errors import PlanningError
 
@@ -70,14 +70,21 @@ def settle_executor(executor, timeout=5.0):
 class SpinThread:
     """Spin an executor in a daemon thread until :meth:`stop`.
 
-    An exception escaping a callback ends the thread (:meth:`is_alive` tells), unless the
-    thread is being stopped or the context is shut down (then entities may be destroyed
-    under the executor: not a failure).
+    An exception escaping a callback ends the thread (:meth:`is_alive` tells), or, with
+    ``on_error``, is handed to it (called inside ``except``) and spinning goes on. While
+    stopping or after the context has shut down, entities may be destroyed under the
+    executor: the thread then ends quietly.
+
+    :param executor: the executor (its nodes added).
+    :param context: the rclpy context it runs in.
+    :param name: the thread's name.
+    :param on_error: ``None``, or a callable without arguments for a callback that raised.
     """
 
-    def __init__(self, executor, context, name='spin'):
+    def __init__(self, executor, context, name='spin', on_error=None):
         self.executor = executor
         self._context = context
+        self._on_error = on_error
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
@@ -87,12 +94,17 @@ class SpinThread:
         return self
 
     def _run(self):
-        try:
-            while self._context.ok() and not self._stopping.is_set():
+        while self._context.ok() and not self._stopping.is_set():
+            try:
                 self.executor.spin_once(timeout_sec=0.1)
-        except Exception:  # noqa: B902  re-raised unless we are stopping
-            if self._context.ok() and not self._stopping.is_set():
-                raise
+            except (ShutdownException, ExternalShutdownException, KeyboardInterrupt):
+                return
+            except Exception:  # noqa: B902  handed on, or re-raised unless stopping
+                if self._stopping.is_set() or not self._context.ok():
+                    return
+                if self._on_error is None:
+                    raise
+                self._on_error()
 
     def is_alive(self):
         """Tell whether the thread still spins."""

@@ -50,8 +50,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
-                             ShutdownException, SingleThreadedExecutor)
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -64,7 +63,7 @@ from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.ros.node_main import run_node
+from cp_ptp_planner.ros.node_main import run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
@@ -207,12 +206,11 @@ class TrajectoryServer(Node):
         self._stream_on = True
         # Triggered after a restart, so that the executor waits on the timer's new deadline.
         self._wake_gc = self._stream_node.create_guard_condition(lambda: None)
-        self._stream_closing = False
         self._stream_executor = SingleThreadedExecutor(context=self.context)
         self._stream_executor.add_node(self._stream_node)
-        self._stream_thread = threading.Thread(
-            target=self._spin_stream, name=f'{self.get_name()}_stream', daemon=True)
-        self._stream_thread.start()
+        self._stream_thread = SpinThread(self._stream_executor, self.context,
+                                         name=f'{self.get_name()}_stream',
+                                         on_error=self._stream_callback_raised).start()
         self.get_logger().info(
             f'ready: {self.robot.name} ({len(self.joint_names)} joints '
             f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -721,33 +719,18 @@ class TrajectoryServer(Node):
 
     # ----------------------------------------------------------------- stream
 
-    def _spin_stream(self):
-        """Body of the stream thread: spin the stream node until shutdown.
+    def _stream_callback_raised(self):
+        """Log a stream-node callback that raised; the stream goes on.
 
-        A callback that raises is logged and the stream goes on (the timer's own errors
-        are caught in :meth:`_on_timer`; this guards ``joint_states``).
+        The timer's own errors are caught in :meth:`_on_timer`; this guards
+        ``joint_states``.
         """
-        executor = self._stream_executor
-        while self.context.ok() and not self._stream_closing:
-            try:
-                executor.spin_once(timeout_sec=0.2)
-            except (ShutdownException, ExternalShutdownException, KeyboardInterrupt):
-                break
-            except Exception:  # noqa: B902  the stream thread must survive a bad callback
-                if self._stream_closing or not self.context.ok():
-                    break
-                self.get_logger().error('stream thread: a callback raised (the stream goes '
-                                        'on):\n' + traceback.format_exc(),
-                                        throttle_duration_sec=1.0)
+        self.get_logger().error('stream thread: a callback raised (the stream goes on):\n'
+                                + traceback.format_exc(), throttle_duration_sec=1.0)
 
     def destroy_node(self):
-        """Stop and join the stream thread, destroy the stream node, then this node."""
-        self._stream_closing = True
-        # Join first (the loop ends within one 0.2 s spin_once), then shut the executor
-        # down: rclpy's shutdown() does not wait for a callback still running.
-        if self._stream_thread is not threading.current_thread():
-            self._stream_thread.join(timeout=5.0)
-        self._stream_executor.shutdown(timeout_sec=5.0)
+        """Stop the stream thread, destroy the stream node, then this node."""
+        self._stream_thread.stop(timeout=5.0)
         self._stream_node.destroy_node()
         return super().destroy_node()
 
