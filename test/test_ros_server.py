@@ -1,4 +1,8 @@
-"""trajectory_server with arm_sim in one process: every request type, the stream, errors."""
+"""trajectory_server and arm_sim as processes: every request type, the stream, errors.
+
+The tests that need the node object itself (a broken planner, a raising callback) are in
+``test_ros_server_node.py``.
+"""
 
 import math
 
@@ -11,10 +15,8 @@ import pinocchio as pin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import RosHarness
+from rig import at_rest, check_stream, LATCHED, NS, process_rig, values_of, wait_still
 from std_srvs.srv import SetBool, Trigger
-from test_ros_server_helpers import (
-    at_rest, check_stream, LATCHED, NS, Rig, values_of, wait_still)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
@@ -25,8 +27,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 @pytest.fixture(scope='module')
 def rig():
-    with RosHarness() as ros:
-        yield Rig(ros, {'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5})
+    with process_rig({'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5}) as rig:
+        yield rig
 
 
 @pytest.fixture
@@ -34,7 +36,7 @@ def clean(rig):
     """Start each test at rest, not held, default modes, fresh recorders."""
     rig.call(SetBool, 'hold', SetBool.Request(data=False))
     rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
+    assert rig.wait_idle(20.0)
     results = rig.set_params(on_new_request='queue', ptp__velocity_scaling=0.5,
                              ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
                              cartesian__max_acceleration=1.0, cartesian__retiming='limits',
@@ -55,14 +57,14 @@ def clean(rig):
 def test_ptp_through_points_end_to_end_with_a_clean_stream(clean):
     rig = clean
     q0 = rig.q()
-    planned = rig.ros.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
+    planned = rig.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
     pts = [q0 + [0.3, -0.2, 0.2, 0.0, 0.1, 0.0], q0 + [0.1, 0.0, -0.1, 0.2, 0.0, 0.3]]
     result = rig.ptp(*pts)
     v = values_of(result)
     assert result.level == DiagnosticStatus.OK, result.message
     assert v['event'] == 'accepted' and v['motion_type'] == 'ptp'
     rid = v['request_id']
-    finished = rig.wait_event('finished', rid)
+    finished = rig.wait_event(rid, 'finished')
     rig.wait_at(pts[-1])
     check_stream(rig, pts[-1])
     # accepted, started, finished: one message each, in that order.
@@ -74,7 +76,7 @@ def test_ptp_through_points_end_to_end_with_a_clean_stream(clean):
                       - duration) < 1e-6, 10.0)
     assert traj is not None
     # Every setpoint is the planned sample for its stamp, counted from the start stamp.
-    period = rig.server.period
+    period = rig.period
     start = float(values_of(rig.events(rid, 'started')[0])['stamp'])
     stamps = np.array([conversions.time_to_seconds(m.header.stamp)
                        for m in rig.setpoints.messages])
@@ -95,10 +97,10 @@ def test_ptp_through_points_end_to_end_with_a_clean_stream(clean):
 def test_ptp_with_arrival_times_and_planned_topics(clean):
     rig = clean
     q0 = rig.q()
-    planned = rig.ros.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
-    path = rig.ros.record(Path, f'{NS}/planned_path', qos=LATCHED)
-    markers = rig.ros.record(MarkerArray, f'{NS}/markers')
-    assert rig.ros.wait_for(lambda: markers.subscription.get_publisher_count() >= 1, 10.0)
+    planned = rig.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
+    path = rig.record(Path, f'{NS}/planned_path', qos=LATCHED)
+    markers = rig.record(MarkerArray, f'{NS}/markers')
+    assert rig.wait_for(lambda: markers.subscription.get_publisher_count() >= 1, 10.0)
     goal = q0 + [0.2, 0.0, 0.0, 0.0, 0.0, -0.2]
     result = rig.ptp(goal, times=[1.5])
     v = values_of(result)
@@ -111,7 +113,7 @@ def test_ptp_with_arrival_times_and_planned_topics(clean):
     assert traj is not None
     t = np.array([conversions.duration_to_seconds(p.time_from_start) for p in traj.points])
     assert np.all(np.diff(t) > 0) and t[-1] == pytest.approx(1.5, abs=1e-6)
-    np.testing.assert_allclose(np.diff(t)[:-1], rig.server.period, atol=1e-9)
+    np.testing.assert_allclose(np.diff(t)[:-1], rig.period, atol=1e-9)
     np.testing.assert_allclose(traj.points[-1].positions, goal, atol=1e-12)
     assert list(traj.joint_names) == rig.names
     p = path.wait_for_message(lambda m: len(m.poses) == len(traj.points), 10.0)
@@ -121,7 +123,7 @@ def test_ptp_with_arrival_times_and_planned_topics(clean):
     np.testing.assert_allclose([last.x, last.y, last.z], end, atol=1e-9)
     m = markers.wait_for_message(lambda m: len(m.markers) >= 2, 10.0)
     assert m is not None
-    rig.wait_event('finished', rid)
+    rig.wait_event(rid, 'finished')
     rig.wait_at(goal)
 
 
@@ -131,7 +133,7 @@ def test_too_early_arrival_time_is_rejected_with_the_minimum(clean):
     result = rig.ptp(q0 + [1.0, 0, 0, 0, 0, 0], times=[0.05])
     assert result.level == DiagnosticStatus.ERROR
     assert 'too early' in result.message and 'at the earliest' in result.message
-    assert rig.server.is_idle
+    assert rig.is_idle()
     np.testing.assert_array_equal(rig.q(), q0)
 
 
@@ -143,14 +145,14 @@ def test_ptp_pose_lin_circ_spline_end_to_end(clean):
     target = rig.tcp(q0 + [0.2, -0.1, 0.1, 0.1, 0.0, 0.2])
     result = rig.send(PoseStamped, 'ptp_pose', rig.pose_msg(target, rig.robot.base_frame))
     assert result.level == DiagnosticStatus.OK, result.message
-    rig.wait_event('finished', values_of(result)['request_id'])
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-6), 10.0)
+    rig.wait_event(values_of(result)['request_id'], 'finished')
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-6), 10.0)
     # LIN back to the start pose.
     result = rig.lin(start)
     assert values_of(result)['motion_type'] == 'lin', result.message
     rig.status.clear()
-    rig.wait_event('finished', values_of(result)['request_id'])
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(start, 1e-5), 10.0)
+    rig.wait_event(values_of(result)['request_id'], 'finished')
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(start, 1e-5), 10.0)
     # CIRC through a via point.
     p0 = rig.tcp(rig.q()).translation
     via = p0 + [0.05, 0.05, 0.0]
@@ -160,8 +162,8 @@ def test_ptp_pose_lin_circ_spline_end_to_end(clean):
     result = rig.send(PoseArray, 'circ', msg)
     assert result.level == DiagnosticStatus.OK, result.message
     rig.setpoints.clear()
-    rig.wait_event('finished', values_of(result)['request_id'])
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
+    rig.wait_event(values_of(result)['request_id'], 'finished')
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
     center = p0 + [0.05, 0.0, 0.0]
     tcp = rig.robot.fk_batch(np.array([m.points[0].positions
                                        for m in rig.setpoints.messages]))[0]
@@ -180,14 +182,14 @@ def test_ptp_pose_lin_circ_spline_end_to_end(clean):
         assert result.level == DiagnosticStatus.WARN and 'slowed down' in result.message
     else:
         assert result.level == DiagnosticStatus.OK
-    rig.wait_event('finished', values_of(result)['request_id'])
+    rig.wait_event(values_of(result)['request_id'], 'finished')
     end = pin.SE3(start.rotation, p1 + [-0.1, -0.02, 0.0])
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(end, 1e-5), 10.0)
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(end, 1e-5), 10.0)
 
 
 def test_tcp_pose_follows_joint_states(clean):
     rig = clean
-    tcp = rig.ros.record(PoseStamped, f'{NS}/tcp_pose')
+    tcp = rig.record(PoseStamped, f'{NS}/tcp_pose')
     msg = tcp.wait_for_message(lambda m: True, 10.0)
     assert msg is not None and msg.header.frame_id == rig.robot.base_frame
     pose = conversions.pose_to_se3(tcp.last.pose)
@@ -200,10 +202,10 @@ def test_zero_length_motion_finishes_at_once(clean):
     result = rig.ptp(q0)
     v = values_of(result)
     assert result.level == DiagnosticStatus.OK and float(v['duration']) == 0.0
-    rig.wait_event('finished', v['request_id'], timeout=5.0)
+    rig.wait_event(v['request_id'], 'finished', timeout=5.0)
     result = rig.lin(rig.tcp(q0))
     assert float(values_of(result)['duration']) == 0.0
-    rig.wait_event('finished', values_of(result)['request_id'], timeout=5.0)
+    rig.wait_event(values_of(result)['request_id'], 'finished', timeout=5.0)
     np.testing.assert_allclose(rig.q(), q0, atol=1e-9)
 
 
@@ -261,64 +263,25 @@ def test_bad_requests_rejected_with_reason_robot_and_queue_untouched(clean):
     assert rig.set_params(ptp__velocity_scaling=0.1)[0].successful
     goal1 = q0 + [1.2, 0.0, 0.0, 0.0, 0.0, 0.0]
     first = values_of(rig.ptp(goal1))['request_id']
-    second = values_of(rig.ptp(q0))['request_id']
-    assert rig.server.motion_executor.queue_length == 1
+    queued = rig.ptp(q0)
+    second = values_of(queued)['request_id']
+    assert values_of(queued)['queue_length'] == '1'
+    assert rig.events(first, 'accepted') and not rig.events(first, 'finished')
     for msg_type, topic, msg, words in _bad_requests(rig, q0):
         result = rig.send(msg_type, topic, msg)
         v = values_of(result)
         assert result.level == DiagnosticStatus.ERROR, (topic, words, result.message)
         assert v['event'] == 'rejected' and words in result.message, (words, result.message)
         assert v['reason'] and 'rejected' in result.message
-        with rig.server.lock:
-            ex = rig.server.motion_executor
-            assert (ex.current_request_id, ex.queue_length) == (first, 1), result.message
+        # Nothing already planned is touched: no stop, no drop.
+        assert not rig.events(first, 'stopped') and not rig.events(second, 'dropped'), \
+            result.message
     # Nothing was lost: both motions run to their goals, the stream never jumped.
     assert not rig.events(first, 'stopped') and not rig.events(second, 'dropped')
-    rig.wait_event('finished', first, timeout=30.0)
-    rig.wait_event('finished', second, timeout=30.0)
+    rig.wait_event(first, 'finished', timeout=30.0)
+    rig.wait_event(second, 'finished', timeout=30.0)
     rig.wait_at(q0)
     check_stream(rig, q0)
-
-
-def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeypatch):
-    rig = clean
-    q0 = rig.q()
-
-    def broken(*args, **kwargs):
-        raise RuntimeError('planner exploded')
-    monkeypatch.setattr(rig.server.planner, 'plan_ptp_joints', broken)
-    result = rig.ptp(q0 + 0.1)
-    assert result.level == DiagnosticStatus.ERROR
-    assert 'internal error (RuntimeError: planner exploded)' in result.message
-    monkeypatch.setattr(rig.server.planner, 'plan_lin', broken)
-    response = rig.call(GetPlan, 'move_lin', GetPlan.Request(goal=rig.pose_msg(rig.tcp(q0))))
-    assert len(response.plan.poses) == 0
-    assert 'planner exploded' in rig.wait_event('rejected').message
-    monkeypatch.undo()
-    result = rig.ptp(q0 + 0.1)
-    assert result.level == DiagnosticStatus.OK, result.message
-    rig.wait_event('finished', values_of(result)['request_id'])
-    rig.wait_at(q0 + 0.1)
-
-
-def test_a_raising_joint_states_callback_does_not_stop_the_stream(clean, monkeypatch):
-    rig = clean
-    q0 = rig.q()
-
-    class Broken:
-        def fk(self, q):
-            raise RuntimeError('fk exploded')
-    # ~/tcp_pose runs the FK only with a subscriber: record it, then break the FK.
-    rig.ros.record(PoseStamped, f'{NS}/tcp_pose')
-    assert rig.ros.wait_for(lambda: rig.server.tcp_pose_pub.get_subscription_count() > 0,
-                            10.0)
-    monkeypatch.setattr(rig.server, '_fk_robot', Broken())
-    result = rig.ptp(q0 + 0.1)
-    assert result.level == DiagnosticStatus.OK, result.message
-    rig.wait_event('finished', values_of(result)['request_id'])
-    rig.wait_at(q0 + 0.1)
-    check_stream(rig, q0 + 0.1)
-    assert rig.server._stream_thread.is_alive()
 
 
 # ----------------------------------------------------------------- request modes
@@ -338,7 +301,7 @@ def test_queue_replace_and_reject(clean):
     result = rig.ptp(b)
     rb = values_of(result)['request_id']
     assert values_of(result)['on_new_request'] == 'queue'
-    rig.wait_event('finished', rb, timeout=30.0)
+    rig.wait_event(rb, 'finished', timeout=30.0)
     rig.wait_at(b)
     started_b = float(values_of(rig.events(rb, 'started')[0])['stamp'])
     finished_a = float(values_of(rig.events(ra, 'finished')[0])['stamp'])
@@ -349,24 +312,24 @@ def test_queue_replace_and_reject(clean):
     result = rig.ptp(a)
     assert result.level == DiagnosticStatus.ERROR
     assert f'busy with request {rc}' in result.message and "'reject'" in result.message
-    rig.wait_event('finished', rc, timeout=30.0)
+    rig.wait_event(rc, 'finished', timeout=30.0)
     rig.wait_at(q0)
     # replace: controlled stop of the current motion, then the new one. The margin is far
     # too short for planning: the server re-plans with a larger one.
     assert rig.set_params(on_new_request='replace', replace_margin=1e-4)[0].successful
     rd = values_of(rig.ptp(a))['request_id']
-    rig.wait_event('started', rd)
-    rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q0)) > 0.05, 10.0)
+    rig.wait_event(rd, 'started')
+    rig.wait_for(lambda: np.max(np.abs(rig.q() - q0)) > 0.05, 10.0)
     rig.setpoints.clear()
     result = rig.ptp(b)
     re_ = values_of(result)['request_id']
     assert values_of(result)['on_new_request'] == 'replace', result.message
     # Without the retry the stop would begin at the next grid point, within one period.
-    assert float(values_of(result)['replace_margin']) > rig.server.period + 1e-4
-    stopped = rig.wait_event('stopped', rd)
+    assert float(values_of(result)['replace_margin']) > rig.period + 1e-4
+    stopped = rig.wait_event(rd, 'stopped')
     assert f'replaced by request {re_}' in stopped.message
     assert float(values_of(stopped)['progress']) < 1.0
-    rig.wait_event('finished', re_, timeout=30.0)
+    rig.wait_event(re_, 'finished', timeout=30.0)
     rig.wait_at(b)
     check_stream(rig, b)
     assert rig.set_params(replace_margin=0.1)[0].successful
@@ -376,11 +339,11 @@ def test_queue_replace_and_reject(clean):
 
 
 def _mid_motion(rig, rid, q_from, fraction=0.2):
-    rig.wait_event('started', rid)
+    rig.wait_event(rid, 'started')
     # The motion of 1 rad at velocity_scaling 0.04 (set by the caller) takes about 8 s:
     # the stop or hold still finds it moving when joint_states and the service call reach
     # this loaded test process seconds late (seen in CI: about 2 s).
-    assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q_from)) > fraction, 10.0)
+    assert rig.wait_for(lambda: np.max(np.abs(rig.q() - q_from)) > fraction, 10.0)
 
 
 def test_stop_mid_ptp_and_mid_lin(clean):
@@ -394,10 +357,10 @@ def test_stop_mid_ptp_and_mid_lin(clean):
     response = rig.call(Trigger, 'stop', Trigger.Request())
     assert response.success and f'stopping request {rid}' in response.message
     assert 'dropped 1 queued' in response.message
-    stopped = rig.wait_event('stopped', rid)
+    stopped = rig.wait_event(rid, 'stopped')
     assert stopped.level == DiagnosticStatus.WARN and 'by ~/stop' in stopped.message
     assert rig.events(queued, 'dropped')
-    rig.ros.wait_for(lambda: rig.server.is_idle, 5.0)
+    assert rig.wait_idle(5.0)
     q_stop = at_rest(rig)
     # Stopped on the PTP path: only the first joint moved, short of the goal.
     np.testing.assert_allclose(q_stop[1:], q0[1:], atol=1e-9)
@@ -407,12 +370,12 @@ def test_stop_mid_ptp_and_mid_lin(clean):
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.25, 0.0])
     assert rig.set_params(cartesian__max_velocity=0.05)[0].successful
     rid = values_of(rig.lin(target))['request_id']
-    rig.wait_event('started', rid)
-    assert rig.ros.wait_for(
+    rig.wait_event(rid, 'started')
+    assert rig.wait_for(
         lambda: np.linalg.norm(rig.tcp(rig.q()).translation - start.translation) > 0.03, 10.0)
     assert rig.call(Trigger, 'stop', Trigger.Request()).success
-    rig.wait_event('stopped', rid)
-    rig.ros.wait_for(lambda: rig.server.is_idle, 5.0)
+    rig.wait_event(rid, 'stopped')
+    assert rig.wait_idle(5.0)
     p = rig.tcp(at_rest(rig)).translation
     rel = p - start.translation
     assert 0.03 < rel[1] < 0.25
@@ -429,14 +392,14 @@ def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     _mid_motion(rig, rid, q0)
     response = rig.call(SetBool, 'hold', SetBool.Request(data=True))
     assert response.success and f'holding request {rid}' in response.message
-    rig.wait_event('held')
+    rig.wait_event(None, 'held')
     wait_still(rig)
     q_held = at_rest(rig)
     assert q0[5] < q_held[5] < goal[5]
     response = rig.call(SetBool, 'hold', SetBool.Request(data=False))
     assert response.success and 'resuming' in response.message
-    rig.wait_event('resumed')
-    rig.wait_event('finished', rid, timeout=30.0)
+    rig.wait_event(None, 'resumed')
+    rig.wait_event(rid, 'finished', timeout=30.0)
     rig.wait_at(goal)
     # LIN held on its line, then completed (slow: about 5 s).
     assert rig.set_params(cartesian__max_velocity=0.03)[0].successful
@@ -444,16 +407,16 @@ def test_hold_and_resume_mid_ptp_and_mid_lin(clean):
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.0, 0.15])
     rig.setpoints.clear()
     rid = values_of(rig.lin(target))['request_id']
-    rig.wait_event('started', rid)
-    assert rig.ros.wait_for(
+    rig.wait_event(rid, 'started')
+    assert rig.wait_for(
         lambda: np.linalg.norm(rig.tcp(rig.q()).translation - start.translation) > 0.02, 10.0)
     assert rig.call(SetBool, 'hold', SetBool.Request(data=True)).success
     wait_still(rig)
     rel = rig.tcp(at_rest(rig)).translation - start.translation
     assert np.linalg.norm(rel[:2]) < 1e-4 and 0.02 < rel[2] < 0.15
     assert rig.call(SetBool, 'hold', SetBool.Request(data=False)).success
-    rig.wait_event('finished', rid, timeout=30.0)
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-5), 10.0)
+    rig.wait_event(rid, 'finished', timeout=30.0)
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-5), 10.0)
     tcp = rig.robot.fk_batch(np.array([m.points[0].positions
                                        for m in rig.setpoints.messages]))[0]
     assert np.max(np.linalg.norm((tcp - start.translation)[:, :2], axis=1)) < 1e-4
@@ -476,14 +439,14 @@ def test_live_parameter_changes_and_a_refused_one(clean):
     rig.wait_at(q0)
     results = rig.set_params(ptp__velocity_scaling=0.0)
     assert not results[0].successful and '(0, 1]' in results[0].reason
-    assert rig.server.settings.ptp.velocity_scaling == 1.0
+    assert rig.param('ptp.velocity_scaling') == 1.0
     results = rig.set_params(ptp__sync='sideways')
     assert not results[0].successful and "'async', 'sync', 'full'" in results[0].reason
     response = rig.call(SetParameters, 'set_parameters', SetParameters.Request(parameters=[
         ParameterMsg(name='robot', value=ParameterValue(
             type=ParameterType.PARAMETER_STRING, string_value='panda'))]))
     assert not response.results[0].successful
-    assert rig.server.robot.name == 'ur5'
+    assert rig.param('robot') == 'ur5'
 
 
 def test_cartesian_retiming_is_a_live_parameter(clean):
@@ -497,11 +460,11 @@ def test_cartesian_retiming_is_a_live_parameter(clean):
     durations = {}
     for retiming in ('limits', 'uniform', 'optimal'):
         assert rig.set_params(cartesian__retiming=retiming)[0].successful
-        assert rig.server.settings.cartesian.retiming == retiming
+        assert rig.param('cartesian.retiming') == retiming
         rig.status.clear()
         poses = rig.call(GetPlan, 'plan_lin', GetPlan.Request(goal=rig.pose_msg(goal))).plan.poses
         assert len(poses) > 10
-        v = values_of(rig.wait_event('planned'))
+        v = values_of(rig.wait_event(None, 'planned'))
         assert v['retiming'].split('+')[0] == retiming and float(v['slowdown_factor']) > 1.0
         assert float(v['peak_tcp_acceleration']) > 0.0
         durations[retiming] = float(v['duration'])
@@ -509,7 +472,7 @@ def test_cartesian_retiming_is_a_live_parameter(clean):
     results = rig.set_params(cartesian__retiming='fastest')
     assert not results[0].successful
     assert "'limits', 'uniform', 'optimal'" in results[0].reason
-    assert rig.server.settings.cartesian.retiming == 'optimal'
+    assert rig.param('cartesian.retiming') == 'optimal'
     assert not rig.events(event='started')
 
 
@@ -527,7 +490,7 @@ def test_plan_lin_plans_without_moving(clean):
     first, last = poses[0].pose.position, poses[-1].pose.position
     np.testing.assert_allclose([first.x, first.y, first.z], start.translation, atol=1e-6)
     np.testing.assert_allclose([last.x, last.y, last.z], goal.translation, atol=1e-6)
-    assert rig.server.is_idle
+    assert rig.is_idle()
     at_rest(rig, 0.2)
     assert not rig.events(event='started')
     # From a given start pose.
@@ -541,7 +504,7 @@ def test_plan_lin_plans_without_moving(clean):
     far = pin.SE3(start.rotation, np.array([2.5, 0.0, 0.3]))
     response = rig.call(GetPlan, 'plan_lin', GetPlan.Request(goal=rig.pose_msg(far)))
     assert len(response.plan.poses) == 0
-    rejected = rig.wait_event('rejected')
+    rejected = rig.wait_event(None, 'rejected')
     assert rejected.level == DiagnosticStatus.ERROR and 'reach' in rejected.message
 
 
@@ -555,20 +518,20 @@ def test_move_lin_move_ptp_pose_and_go_home_services(clean):
     last = response.plan.poses[-1].pose.position
     np.testing.assert_allclose([last.x, last.y, last.z], goal.translation, atol=1e-6)
     rid = values_of(rig.events(event='accepted')[-1])['request_id']
-    rig.wait_event('finished', rid)
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
+    rig.wait_event(rid, 'finished')
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
     # A start that is not where the robot is: refused with the distance.
     wrong = pin.SE3(start.rotation, start.translation + [0.1, 0.0, 0.0])
     response = rig.call(GetPlan, 'move_lin', GetPlan.Request(
         start=rig.pose_msg(wrong, rig.robot.base_frame), goal=rig.pose_msg(start)))
     assert len(response.plan.poses) == 0
-    assert 'mm' in rig.wait_event('rejected').message
+    assert 'mm' in rig.wait_event(None, 'rejected').message
     target = rig.tcp(q0 + [0.1, 0.1, -0.1, 0.0, 0.1, 0.0])
     response = rig.call(GetPlan, 'move_ptp_pose', GetPlan.Request(goal=rig.pose_msg(target)))
     assert len(response.plan.poses) > 2
     rid = values_of(rig.events(event='accepted')[-1])['request_id']
-    rig.wait_event('finished', rid)
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-6), 10.0)
+    rig.wait_event(rid, 'finished')
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(target, 1e-6), 10.0)
     response = rig.call(Trigger, 'go_home', Trigger.Request())
     assert response.success and 'going home' in response.message
     rig.wait_at(rig.robot.home)
@@ -593,10 +556,10 @@ def test_hold_and_stop_report_when_idle(clean):
     response = rig.call(Trigger, 'stop', Trigger.Request())
     assert response.message == ('not moving; dropped 1 queued request(s); still held: new '
                                 'requests wait for ~/hold false')
-    rig.wait_event('dropped', rid)
+    rig.wait_event(rid, 'dropped')
     rid = values_of(rig.ptp(goal))['request_id']
     at_rest(rig, 0.3)
     assert not rig.events(rid, 'started')
     assert rig.call(SetBool, 'hold', SetBool.Request(data=False)).success
-    rig.wait_event('finished', rid)
+    rig.wait_event(rid, 'finished')
     rig.wait_at(goal)

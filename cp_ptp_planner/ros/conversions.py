@@ -38,6 +38,32 @@ _LEVELS = {
 
 # ---------------------------------------------------------------------------- time
 
+def stamp_text(stamp):
+    """Write a ``builtin_interfaces/Time`` exactly, as ``'<sec>.<nanosec, 9 digits>'``.
+
+    The trajectory server echoes each request's ``header.stamp`` in this form in every
+    status of that request (values key ``request_stamp``), so a script can match the
+    statuses to the requests it stamped; :func:`stamp_from_text` reads it back.
+
+    :param stamp: ``builtin_interfaces.msg.Time``.
+    :returns: e.g. ``'1734512345.000000042'``.
+    """
+    return f'{int(stamp.sec)}.{int(stamp.nanosec):09d}'
+
+
+def stamp_from_text(text):
+    """Read a :func:`stamp_text` string back into ``(sec, nanosec)``.
+
+    :param text: e.g. ``'1734512345.000000042'``.
+    :returns: ``(sec, nanosec)`` integers.
+    :raises InvalidInputError: not of that form.
+    """
+    sec, dot, nanosec = str(text).partition('.')
+    if not (dot and sec.lstrip('-').isdigit() and nanosec.isdigit() and len(nanosec) == 9):
+        raise InvalidInputError(f"'{text}' is not a stamp written as '<sec>.<9-digit nanosec>'")
+    return int(sec), int(nanosec)
+
+
 def time_to_seconds(stamp):
     """Convert a ``builtin_interfaces/Time`` to seconds.
 

@@ -94,6 +94,14 @@ class _PendingReplace:
         self.error = None
 
 
+def _request_stamp(msg):
+    """``request_stamp`` of a request: its ``header.stamp`` (a GetPlan's goal's), as text."""
+    header = getattr(msg, 'header', None)
+    if header is None:
+        header = getattr(getattr(msg, 'goal', None), 'header', None)
+    return conversions.stamp_text(header.stamp) if header is not None else ''
+
+
 class _Rejected(Exception):
     """A request refused before planning (busy, no state, bad start); carries the reason."""
 
@@ -377,8 +385,9 @@ class TrajectoryServer(Node):
         else:
             self.get_logger().error(f'{event}: {message}')
 
-    def _plan_values(self, rid, kind, source, plan=None):
-        values = {'request_id': rid, 'motion_type': kind, 'source': source}
+    def _plan_values(self, rid, kind, source, plan=None, stamp=''):
+        values = {'request_id': rid, 'request_stamp': stamp, 'motion_type': kind,
+                  'source': source}
         if plan is not None:
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
@@ -396,33 +405,35 @@ class TrajectoryServer(Node):
             self._next_id += 1
         return rid
 
-    def _reject(self, rid, kind, source, reason):
+    def _reject(self, rid, kind, source, reason, stamp=''):
         self._status('ERROR', 'rejected', f'request {rid} ({kind} from {source}) rejected: '
-                     f'{reason}', {'request_id': rid, 'motion_type': kind,
-                                   'source': source, 'reason': reason})
+                     f'{reason}', {'request_id': rid, 'request_stamp': stamp,
+                                   'motion_type': kind, 'source': source, 'reason': reason})
 
-    def _request(self, kind, source, plan_fn, start_check=None):
+    def _request(self, kind, source, plan_fn, start_check=None, stamp=''):
         """Plan a request completely, check it and hand it to the executor.
 
         :param kind: motion type.
         :param source: topic or service it came from (for the status).
         :param plan_fn: ``plan_fn(start_q) -> Plan``.
         :param start_check: optional ``start_check(start_q)`` raising ``_Rejected``.
+        :param stamp: the request's ``header.stamp`` as text (:func:`conversions.stamp_text`),
+            echoed in every status of the request (values key ``request_stamp``).
         :returns: ``(plan, request_id, None)`` when accepted, ``(None, request_id, reason)``
             when rejected (the rejection is already on ``~/status`` and in the log).
         """
         rid = self._new_id()
         try:
-            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp)
         except (_Rejected, PlanningError) as err:
-            self._reject(rid, kind, source, str(err))
+            self._reject(rid, kind, source, str(err), stamp)
             return None, rid, str(err)
         self._publish_plan(plan)
         return plan, rid, None
 
-    def _accepted(self, plan, rid, kind, source, how, **extra):
+    def _accepted(self, plan, rid, kind, source, how, stamp='', **extra):
         """Publish the ``accepted`` status; called with the lock held, right at hand-over."""
-        values = self._plan_values(rid, kind, source, plan)
+        values = self._plan_values(rid, kind, source, plan, stamp)
         values['on_new_request'] = how
         values.update(extra)
         values['queue_length'] = self._executor.queue_length
@@ -439,7 +450,7 @@ class TrajectoryServer(Node):
                 message += f' (retiming: {plan.info["retiming"]})'
         self._status(level, 'accepted', message, values)
 
-    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check):
+    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp=''):
         mode = self.settings.on_new_request
         with self._lock:
             start, busy = self._start_state()
@@ -449,12 +460,12 @@ class TrajectoryServer(Node):
                             "is 'reject'; wait for it to finish, call ~/stop, or set "
                             'on_new_request to queue or replace')
         if busy and mode == 'replace':
-            return self._replace(kind, source, rid, plan_fn, start_check)
+            return self._replace(kind, source, rid, plan_fn, start_check, stamp)
         for _ in range(3):
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
-            motion = Motion(plan.trajectory, rid, kind, dict(plan.info))
+            motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
             with self._lock:
                 now_start, busy = self._start_state()
                 if np.max(np.abs(now_start - start)) > 1e-9:
@@ -467,12 +478,12 @@ class TrajectoryServer(Node):
                     # The first setpoint is due at t_start: a late first tick counts as missed.
                     self._streak_k = int(round(t_start / self.period)) - 1
                 ex.submit(motion, t_start)
-                self._accepted(plan, rid, kind, source, 'queue' if busy else 'start')
+                self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp)
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
 
-    def _replace(self, kind, source, rid, plan_fn, start_check):
+    def _replace(self, kind, source, rid, plan_fn, start_check, stamp=''):
         margin = self.settings.replace_margin
         for attempt in range(REPLACE_ATTEMPTS):
             t_request = self._now()
@@ -485,11 +496,11 @@ class TrajectoryServer(Node):
                     start = ex.preview_stop(t_begin)
             if start is None:
                 # The motion ended meanwhile: an ordinary start.
-                return self._plan_and_submit(kind, source, rid, plan_fn, start_check)
+                return self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp)
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
-            motion = Motion(plan.trajectory, rid, kind, dict(plan.info))
+            motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
             t_done = self._now()
             with self._lock:
                 late = (t_done + self.period >= t_begin or self._last_tick_t >= t_begin
@@ -499,7 +510,7 @@ class TrajectoryServer(Node):
                     pending = _PendingReplace(
                         motion, t_begin,
                         lambda plan=plan, used=t_begin - t_request: self._accepted(
-                            plan, rid, kind, source, 'replace', replace_margin=used))
+                            plan, rid, kind, source, 'replace', stamp, replace_margin=used))
                     self._pending = pending
             if late:
                 margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
@@ -545,7 +556,8 @@ class TrajectoryServer(Node):
                     + traceback.format_exc())
                 self._reject(self._new_id(), kind, name,
                              f'internal error ({type(err).__name__}: {err}); nothing was '
-                             'executed, the node keeps running')
+                             'executed, the node keeps running',
+                             _request_stamp(args[0]) if args else '')
                 if len(args) == 2:        # a service: answer with the (empty) response
                     return args[1]
                 return None
@@ -553,22 +565,24 @@ class TrajectoryServer(Node):
 
     def _on_ptp(self, msg):
         source = self.resolve_topic_name('~/ptp')
+        stamp = _request_stamp(msg)
         try:
             points, times = conversions.joint_trajectory_to_waypoints(msg, self.joint_names)
         except PlanningError as err:
-            self._reject(self._new_id(), 'ptp', source, str(err))
+            self._reject(self._new_id(), 'ptp', source, str(err), stamp)
             return
         self._request('ptp', source,
-                      lambda q0: self.planner.plan_ptp_joints(q0, points, times))
+                      lambda q0: self.planner.plan_ptp_joints(q0, points, times), stamp=stamp)
 
     def _pose_request(self, msg, kind, topic, fn):
         source = self.resolve_topic_name(topic)
+        stamp = _request_stamp(msg)
         try:
             pose = conversions.pose_stamped_to_se3(msg, self.base_frame, f'{kind} goal pose')
         except PlanningError as err:
-            self._reject(self._new_id(), kind, source, str(err))
+            self._reject(self._new_id(), kind, source, str(err), stamp)
             return
-        self._request(kind, source, lambda q0: fn(q0, pose))
+        self._request(kind, source, lambda q0: fn(q0, pose), stamp=stamp)
 
     def _on_ptp_pose(self, msg):
         self._pose_request(msg, 'ptp_pose', '~/ptp_pose', self.planner.plan_ptp_pose)
@@ -578,21 +592,25 @@ class TrajectoryServer(Node):
 
     def _on_circ(self, msg):
         source = self.resolve_topic_name('~/circ')
+        stamp = _request_stamp(msg)
         try:
             via, goal = conversions.pose_array_to_circ(msg, self.base_frame)
         except PlanningError as err:
-            self._reject(self._new_id(), 'circ', source, str(err))
+            self._reject(self._new_id(), 'circ', source, str(err), stamp)
             return
-        self._request('circ', source, lambda q0: self.planner.plan_circ(q0, via, goal))
+        self._request('circ', source, lambda q0: self.planner.plan_circ(q0, via, goal),
+                      stamp=stamp)
 
     def _on_spline(self, msg):
         source = self.resolve_topic_name('~/spline')
+        stamp = _request_stamp(msg)
         try:
             poses = conversions.path_to_poses(msg, self.base_frame)
         except PlanningError as err:
-            self._reject(self._new_id(), 'spline', source, str(err))
+            self._reject(self._new_id(), 'spline', source, str(err), stamp)
             return
-        self._request('spline', source, lambda q0: self.planner.plan_spline(q0, poses))
+        self._request('spline', source, lambda q0: self.planner.plan_spline(q0, poses),
+                      stamp=stamp)
 
     # ----------------------------------------------------------------- services
 
@@ -676,12 +694,13 @@ class TrajectoryServer(Node):
 
     def _get_plan(self, request, response, kind, service, plan_only):
         source = self.resolve_service_name(service)
+        stamp = _request_stamp(request)
         try:
             start_pose = self._start_pose(request, kind)
             goal = conversions.pose_stamped_to_se3(request.goal, self.base_frame,
                                                    f'{kind} goal pose')
         except PlanningError as err:
-            self._reject(self._new_id(), kind, source, str(err))
+            self._reject(self._new_id(), kind, source, str(err), stamp)
             response.plan = Path(header=Header(frame_id=self.base_frame))
             return response
         if plan_only:
@@ -691,17 +710,17 @@ class TrajectoryServer(Node):
                     start, _ = self._start_state()
                 plan = self.planner.plan_lin(start, goal, start_pose=start_pose)
             except (PlanningError, _Rejected) as err:
-                self._reject(rid, kind, source, str(err))
+                self._reject(rid, kind, source, str(err), stamp)
                 response.plan = Path(header=Header(frame_id=self.base_frame))
                 return response
             self._status('OK', 'planned', f'request {rid} (lin from {source}) planned, not '
                          f'executed: {plan.duration:.3f} s',
-                         self._plan_values(rid, 'lin', source, plan))
+                         self._plan_values(rid, 'lin', source, plan, stamp))
             response.plan = self._path_msg(plan)
             return response
         fn = self.planner.plan_lin if kind == 'lin' else self.planner.plan_ptp_pose
         plan, rid, reason = self._request(kind, source, lambda q0: fn(q0, goal),
-                                          self._matching_start(start_pose, kind))
+                                          self._matching_start(start_pose, kind), stamp)
         if plan is None:
             response.plan = Path(header=Header(frame_id=self.base_frame))
         else:
@@ -825,6 +844,7 @@ class TrajectoryServer(Node):
         info = dict(event.info)
         rid = event.request_id
         values = {'request_id': rid if rid is not None else '',
+                  'request_stamp': info.get('request_stamp', ''),
                   'motion_type': info.get('kind', '')}
         for key in ('duration', 'slowdown_factor', 'progress', 'reason'):
             if key in info:
