@@ -373,7 +373,7 @@ class MotionClient:
 
     def _call(self, srv_type, service, request, timeout=None):
         timeout = self.timeout if timeout is None else timeout
-        name = f'{self.server_name}/{service}'
+        name = service if service.startswith('/') else f'{self.server_name}/{service}'
         client = self._services.get(name)
         if client is None:
             client = self._services[name] = self.node.create_client(srv_type, name)

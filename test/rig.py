@@ -105,9 +105,10 @@ class Rig:
     :param client: the :class:`MotionClient` (its node owns the recorders).
     :param server_params: the server's parameters (``robot`` included).
     :param record_stream: keep every setpoint in :attr:`setpoints` (off for long runs).
+    :param arm: an arm publishes ``joint_states`` (wait for them).
     """
 
-    def __init__(self, client, server_params, record_stream=True):
+    def __init__(self, client, server_params, record_stream=True, arm=True):
         self.client = client
         self.node = client.node
         self.server_params = dict(server_params)
@@ -129,7 +130,8 @@ class Rig:
         self._last_end_stamp = None
         self.node.create_subscription(DiagnosticStatus, f'{NS}/status', self._track, reliable)
         self.pubs = {}
-        assert wait_for(lambda: self.states.last is not None, 30.0), 'no joint_states'
+        if arm:
+            assert wait_for(lambda: self.states.last is not None, 30.0), 'no joint_states'
         assert wait_for(lambda: self.status.subscription.get_publisher_count() > 0, 30.0)
 
     # --------------------------------------------------------------- bookkeeping
@@ -397,12 +399,18 @@ def check_stream(rig, goal):
 
 
 @contextlib.contextmanager
-def process_rig(server_params=None, robot='ur5', arm_params=None, record_stream=True):
-    """Both nodes as processes and a :class:`Rig` driving them (a context manager)."""
+def process_rig(server_params=None, robot='ur5', arm_params=None, record_stream=True,
+                arm=True):
+    """Both nodes as processes and a :class:`Rig` driving them (a context manager).
+
+    ``rig.graph`` is the :class:`~cp_ptp_planner.testing.NodeGraph` (the processes and
+    their output); ``arm=False`` starts the server alone.
+    """
     params = {'robot': robot, **(server_params or {})}
-    with running_nodes(robot=robot, parameters=params, arm_parameters=arm_params) as graph:
+    with running_nodes(robot=robot, parameters=params, arm=arm,
+                       arm_parameters=arm_params) as graph:
         with MotionClient(timeout=30.0) as client:
-            rig = Rig(client, params, record_stream)
+            rig = Rig(client, params, record_stream, arm)
             rig.graph = graph
             yield rig
             graph.check_alive()

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rig import check_stream, LATCHED, process_rig, values_of
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from test_ros_server_helpers import check_stream, LATCHED, Rig, values_of
 from trajectory_msgs.msg import JointTrajectory
 import yaml
 
@@ -27,28 +27,28 @@ pytestmark = [pytest.mark.ros]
 
 @pytest.mark.timeout(90)
 def test_panda_starts_and_moves():
-    with RosHarness() as ros:
-        rig = Rig(ros, robot='panda')
+    with process_rig(robot='panda') as rig:
         assert len(rig.names) == 7 and rig.robot.tip_frame == 'panda_hand_tcp'
         q0 = rig.q()
         goal = q0 + [0.2, -0.1, 0.0, 0.1, 0.0, 0.1, 0.2]
         result = rig.ptp(goal)
         assert result.level == DiagnosticStatus.OK, result.message
-        rig.wait_event('finished', values_of(result)['request_id'])
+        rig.wait_event(values_of(result)['request_id'], 'finished')
         rig.wait_at(goal)
 
 
 @pytest.mark.timeout(60)
-def test_500_hz_stream_is_on_its_2_ms_grid():
-    with RosHarness() as ros:
-        rig = Rig(ros, {'sampling_rate': 500})
-        assert rig.server.period_ns == 2_000_000
+@pytest.mark.parametrize('rate', [500, 1000])
+def test_500_and_1000_hz_streams_are_on_their_grid(rate):
+    with process_rig({'sampling_rate': rate}) as rig:
+        assert rig.param('sampling_rate') == rate and rig.period_ns == 10**9 // rate
         goal = rig.q() + [0.2, 0.0, -0.2, 0.0, 0.0, 0.3]
         result = rig.ptp(goal)
-        rig.wait_event('finished', values_of(result)['request_id'])
+        rig.wait_event(values_of(result)['request_id'], 'finished')
         rig.wait_at(goal)
+        # check_stream: every step between stamps is a whole number of periods.
         skipped = check_stream(rig, goal)
-        periods = float(values_of(result)['duration']) * 500
+        periods = float(values_of(result)['duration']) * rate
         # The motion starts between two grid points, so it spans floor(periods) or
         # floor(periods) + 1 of them; every one of them is either published or counted.
         assert len(rig.setpoints.messages) + skipped >= np.floor(periods)
@@ -56,19 +56,17 @@ def test_500_hz_stream_is_on_its_2_ms_grid():
 
 @pytest.mark.timeout(60)
 def test_requests_before_joint_states_are_rejected_then_home_mode():
-    with RosHarness() as ros:
-        rig = Rig(ros, arm=False)
+    with process_rig(arm=False) as rig:
         result = rig.ptp(rig.robot.home)
         assert result.level == DiagnosticStatus.ERROR
         assert 'no joint_states received yet' in result.message
         response = rig.call(Trigger, 'go_home', Trigger.Request())
         assert not response.success and 'joint_states' in response.message
-    with RosHarness() as ros:
-        rig = Rig(ros, {'initial_state': 'home'}, arm=False)
+    with process_rig({'initial_state': 'home'}, arm=False) as rig:
         goal = rig.robot.home + 0.1
         result = rig.ptp(goal)
         assert result.level == DiagnosticStatus.OK, result.message
-        rig.wait_event('finished', values_of(result)['request_id'])
+        rig.wait_event(values_of(result)['request_id'], 'finished')
         last = rig.setpoints.wait_for_message(
             lambda m: np.allclose(m.points[0].positions, goal, rtol=0, atol=1e-12), 10.0)
         assert last is not None and not any(last.points[0].velocities)
@@ -105,25 +103,24 @@ def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params,
 
 @pytest.mark.timeout(60)
 def test_idle_start_follows_joint_states_when_the_arm_was_moved():
-    with RosHarness() as ros:
-        rig = Rig(ros, arm=False)
-        planned = ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
+    with process_rig(arm=False) as rig:
+        planned = rig.record(JointTrajectory, '/trajectory_server/planned_trajectory',
                              qos=LATCHED)
-        states = ros.publisher(JointState, 'joint_states')
+        states = rig.node.create_publisher(JointState, 'joint_states', 10)
         q_state = {'q': rig.robot.home + 0.05, 'creep': 0.0}
 
         def publish():
             # 'creep' > 0: each message moves on by that much (an arm still converging).
             q_state['q'] = q_state['q'] + q_state['creep']
             states.publish(conversions.positions_to_joint_state(
-                rig.names, ros.probe.get_clock().now(), q_state['q']))
-        timer = ros.probe.create_timer(0.01, publish)
-        assert ros.wait_for(lambda: rig.server.motion_executor is not None, 10.0)
+                rig.names, rig.node.get_clock().now(), q_state['q']))
+        timer = rig.node.create_timer(0.01, publish)
+        rig.graph.server.wait_for_line('first joint_states received', timeout=10.0)
 
         def start_of_motion_to(goal):
             planned.clear()
             result = rig.ptp(goal)
-            rig.wait_event('finished', values_of(result)['request_id'])
+            rig.wait_event(values_of(result)['request_id'], 'finished')
             msg = planned.wait_for_message(
                 lambda m: np.allclose(m.points[-1].positions, goal, rtol=0, atol=1e-12), 10.0)
             return np.array(msg.points[0].positions)
@@ -134,33 +131,33 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         # Right after a motion, joint_states away from the last setpoint are taken as lag:
         # the next motion starts at the last setpoint (no jump in the stream).
         q_state['q'] = goal + 0.002
-        assert ros.wait_for(lambda: np.allclose(rig.q(), goal + 0.002), 10.0)
+        assert rig.wait_for(lambda: rig.states.last is not None
+                            and np.allclose(rig.q(), goal + 0.002), 10.0)
         np.testing.assert_allclose(start_of_motion_to(q1), goal, atol=1e-12)
         # Moved by hand (2 mrad) and settled: the next motion starts where the arm is.
         q_state['q'] = q1 + 0.002
-        ros.wait_for(lambda: False, 0.7)
+        rig.wait_for(lambda: False, 0.7)
         np.testing.assert_allclose(start_of_motion_to(goal), q1 + 0.002, atol=1e-12)
         # Within 1e-3 rad of the last setpoint: planned from the last setpoint.
         q_state['q'] = goal + 0.0005
-        ros.wait_for(lambda: False, 0.7)
+        rig.wait_for(lambda: False, 0.7)
         np.testing.assert_allclose(start_of_motion_to(q1), goal, atol=1e-12)
         # 2 mrad away but still moving (1e-5 rad per message, longer than the settle time):
         # a lagging arm, not a moved one, so the motion starts at the last setpoint.
         q_state['q'], q_state['creep'] = q1 + 0.002, 1e-5
-        ros.wait_for(lambda: False, 0.7)
+        rig.wait_for(lambda: False, 0.7)
         np.testing.assert_allclose(start_of_motion_to(goal), q1, atol=1e-12)
-        ros.probe.destroy_timer(timer)
+        rig.node.destroy_timer(timer)
 
 
 @pytest.mark.timeout(60)
 def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
-    with RosHarness() as ros:
-        rig = Rig(ros, arm_params={'tracking_time_constant': 0.3})
+    with process_rig(arm_params={'tracking_time_constant': 0.3}) as rig:
         home = rig.robot.home
         a, b = home + [0.3, 0.0, 0.0, 0.0, 0.0, 0.0], home + [0.0, 0.2, 0.0, 0.0, 0.0, 0.0]
         ra = values_of(rig.ptp(a))['request_id']
-        rig.wait_event('finished', ra)
-        planned = ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
+        rig.wait_event(ra, 'finished')
+        planned = rig.record(JointTrajectory, '/trajectory_server/planned_trajectory',
                              qos=LATCHED)
         # Sent while the arm still lags behind a: planned from the last setpoint (a itself),
         # not from the lagging joint_states.
@@ -169,7 +166,7 @@ def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
         msg = planned.wait_for_message(
             lambda m: np.allclose(m.points[-1].positions, b, rtol=0, atol=1e-12), 10.0)
         np.testing.assert_allclose(msg.points[0].positions, a, atol=1e-12)
-        rig.wait_event('finished', rb)
+        rig.wait_event(rb, 'finished')
         rig.wait_at(b, timeout=10.0, tol=1e-6)
         assert all(m.level == DiagnosticStatus.OK for m in rig.status.messages)
 
@@ -227,8 +224,7 @@ def _parameter_value(text):
 def test_readme_commands_work_in_order():
     commands = _readme_commands()
     assert len(commands) >= 15
-    with RosHarness() as ros:
-        rig = Rig(ros)
+    with process_rig() as rig:
         seen = set()
         for line in commands:
             refused = 'refused' in line
@@ -237,8 +233,8 @@ def test_readme_commands_work_in_order():
             if args[1] == 'topic':
                 topic, type_name, text = args[4], args[5], args[6]
                 msg = _fill(_interface(type_name)(), yaml.safe_load(text))
-                pub = ros.publisher(type(msg), topic)
-                assert ros.wait_for_subscribers(pub, timeout=10.0), topic
+                pub = rig.node.create_publisher(type(msg), topic, 10)
+                assert rig.wait_for(lambda: pub.get_subscription_count() > 0, 10.0), topic
                 pub.publish(msg)
                 seen.add(topic.rsplit('/', 1)[-1])
             elif args[1] == 'service':
@@ -246,7 +242,7 @@ def test_readme_commands_work_in_order():
                 cls = _interface(type_name)
                 request = _fill(cls.Request(), yaml.safe_load(args[5]) if len(args) > 5
                                 else None)
-                response = ros.call_service(None, cls, name, request, timeout=30.0)
+                response = rig.call(cls, name, request, timeout=30.0)
                 if hasattr(response, 'success'):
                     assert response.success, (line, response.message)
                 else:
@@ -256,8 +252,8 @@ def test_readme_commands_work_in_order():
                 node, name, value = args[3], args[4], args[5]
                 request = SetParameters.Request(parameters=[
                     ParameterMsg(name=name, value=_parameter_value(value))])
-                result = ros.call_service(None, SetParameters, f'{node}/set_parameters',
-                                          request).results[0]
+                result = rig.call(SetParameters, f'{node}/set_parameters',
+                                  request).results[0]
                 assert result.successful != refused, (line, result.reason)
                 if refused:
                     assert line.split('refused: ')[1].strip('"') == result.reason
@@ -266,11 +262,11 @@ def test_readme_commands_work_in_order():
                                                                        'stop'):
                 continue   # nothing is executed
             # Motion requests: accepted, then finished at the goal before the next line.
-            accepted = ros.wait_for(lambda: next(
+            accepted = rig.wait_for(lambda: next(
                 (m for m in rig.status.messages[count:]
                  if values_of(m).get('event') in ('accepted', 'rejected')), None), 30.0)
             assert accepted is not None, line
             assert values_of(accepted)['event'] == 'accepted', (line, accepted.message)
-            rig.wait_event('finished', values_of(accepted)['request_id'], timeout=30.0)
+            rig.wait_event(values_of(accepted)['request_id'], 'finished', timeout=30.0)
         assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
                 'move_lin', 'move_ptp_pose', 'hold', 'stop'} <= seen
