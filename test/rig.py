@@ -29,10 +29,10 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.client import MotionClient
-from cp_ptp_planner.core.planner import load_robot
+from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.settings import PlannerSettings
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.testing import running_nodes
+from cp_ptp_planner.testing import NodeFailed, running_nodes
 
 NS = '/trajectory_server'
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -153,6 +153,11 @@ class Rig:
         with self._lock:
             self._last_end_stamp = None
 
+    def open_requests(self):
+        """How many accepted requests have not ended yet (running or queued)."""
+        with self._lock:
+            return len(self._open)
+
     def is_idle(self):
         """Tell whether every accepted request has ended (finished, stopped or dropped)."""
         with self._lock:
@@ -172,6 +177,45 @@ class Rig:
     def wait_for(predicate, timeout, interval=0.01):
         """Poll ``predicate()``; see :func:`ros_helpers.wait_for`."""
         return wait_for(predicate, timeout, interval)
+
+    @property
+    def settings(self):
+        """The server's start settings (``PlannerSettings``; live changes not included)."""
+        return PlannerSettings.from_flat(self.server_params)
+
+    @property
+    def planner(self):
+        """A core ``Planner`` with the server's start settings, in this process."""
+        if getattr(self, '_planner', None) is None:
+            self._planner = Planner(self.robot, self.settings)
+        return self._planner
+
+    def alive(self):
+        """Tell whether both nodes still run."""
+        try:
+            self.graph.check_alive()
+        except NodeFailed:
+            return False
+        return True
+
+    def server_rss_kib(self):
+        """Resident set size of the server process, KiB."""
+        return rss_kib(self.graph.server.process.pid)
+
+    def check_alone(self, settle=2.0):
+        """Fail loudly when another process shares the ROS domain (foreign arm states).
+
+        conftest picks ``ROS_DOMAIN_ID = 1 + pid % 100``: two runs at once on one machine
+        can meet; their arms and servers would then talk to each other.
+        """
+        node = self.node
+        wait_for(lambda: node.count_publishers('/joint_states') >= 1, 10.0)
+        wait_for(lambda: node.count_publishers('/joint_states') > 1, settle)
+        names = node.get_node_names()
+        publishers = node.count_publishers('/joint_states')
+        assert publishers == 1 and names.count('arm_sim') == 1, (
+            f'ROS domain {self.client.context.get_domain_id()} is shared with another '
+            f'process: {publishers} joint_states publishers, nodes {names}')
 
     # --------------------------------------------------------------- statuses
 
@@ -327,6 +371,11 @@ class Rig:
                       and np.max(np.abs(self.q() - q_goal)) <= tol, timeout)
         assert ok, (self.q(), q_goal)
 
+    def last_end_stamp_ns(self):
+        """Stamp (ns) of the newest ``finished`` / ``stopped`` status, or ``None``."""
+        with self._lock:
+            return self._last_end_stamp
+
     def wait_delivered(self, timeout=20.0):
         """Wait until the setpoint recorder has the last setpoint of the newest ended motion.
 
@@ -341,6 +390,152 @@ class Rig:
         # The status stamp is written to the microsecond.
         assert self.setpoints.wait_for_stamp(stamp - 1000, timeout), \
             'the recorder never got the last setpoint'
+
+
+def rss_kib(pid='self'):
+    """Resident set size of a process, KiB (``/proc/<pid>/status``)."""
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    return 0
+
+
+def wait_quiet(rig, quiet=0.2, timeout=10.0):
+    """Wait until no setpoint arrived for ``quiet`` s and the last one of a motion is in.
+
+    :returns: ``True`` on success.
+    """
+    def still():
+        times = rig.setpoints.receive_times
+        return times.size == 0 or time.monotonic() - times[-1] > quiet
+    if not wait_for(still, timeout, interval=0.02):
+        return False
+    stamp = rig.last_end_stamp_ns()
+    return stamp is None or bool(rig.setpoints.wait_for_stamp(stamp - 1000, timeout))
+
+
+def stream_violations(msgs, robot, names, tol=1e-6):
+    """Setpoints that carry NaN, leave the limits or jump; empty list when all are fine.
+
+    :param msgs: ``JointTrajectory`` setpoint messages in arrival order.
+    :param robot: the server's ``RobotModel``.
+    :param names: expected joint names.
+    :returns: list of problems in words (at most 10).
+    """
+    problems = []
+    if not msgs:
+        return problems
+    if any(list(m.joint_names) != list(names) or len(m.points) != 1 for m in msgs):
+        problems.append('a setpoint with other joint names or not exactly one point')
+    q = np.array([m.points[0].positions for m in msgs], dtype=float)
+    qd = np.array([m.points[0].velocities for m in msgs], dtype=float)
+    qdd = np.array([m.points[0].accelerations for m in msgs], dtype=float)
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs],
+                      dtype=np.int64)
+    for what, arr in (('position', q), ('velocity', qd), ('acceleration', qdd)):
+        if not np.all(np.isfinite(arr)):
+            problems.append(f'non-finite {what} in {int(np.sum(~np.isfinite(arr)))} values')
+    bad = np.argwhere((q < robot.lower - 1e-9) | (q > robot.upper + 1e-9))
+    if bad.size:
+        problems.append(f'position outside the limits at setpoint {bad[0].tolist()}')
+    bad = np.argwhere(np.abs(qd) > robot.max_velocity * (1 + tol))
+    if bad.size:
+        problems.append(f'velocity beyond the limit at setpoint {bad[0].tolist()}: '
+                        f'{qd[tuple(bad[0])]}')
+    bad = np.argwhere(np.abs(qdd) > robot.max_acceleration * (1 + tol))
+    if bad.size:
+        problems.append(f'acceleration beyond the limit at setpoint {bad[0].tolist()}: '
+                        f'{qdd[tuple(bad[0])]}')
+    if q.shape[0] > 1:
+        dt = np.diff(stamps) * 1e-9
+        if np.any(dt <= 0):
+            problems.append('setpoint stamps not strictly increasing')
+        else:
+            step = np.abs(np.diff(q, axis=0))
+            bad = np.argwhere(step > dt[:, None] * robot.max_velocity * (1 + 1e-4) + 1e-9)
+            if bad.size:
+                problems.append(f'a jump between setpoints {bad[0].tolist()}: '
+                                f'{step[tuple(bad[0])]:.4g} rad')
+    return problems
+
+
+class StreamChecker:
+    """Checks every setpoint as it arrives, keeping only counts and the rest setpoints.
+
+    For long runs: memory stays flat. ``problems`` lists the first violations (NaN, limits,
+    jumps), ``rest`` the ``(q, max |qd|)`` of the slow setpoints (``max |qd| <= slow``,
+    the few around each start and end of a motion) in order.
+
+    :param rig: the :class:`Rig` (its robot, joint names and node).
+    :param slow: rad/s.
+    """
+
+    def __init__(self, rig, slow=0.05):
+        self.slow = slow
+        self.rig = rig
+        self.robot = rig.robot
+        self.names = list(rig.names)
+        self.count = 0
+        self.problems = []
+        self.rest = []
+        self._previous = None
+        #: ``header.stamp`` (ns) of the newest setpoint checked, or ``None``.
+        self.last_stamp_ns = None
+        self.subscription = rig.node.create_subscription(
+            JointTrajectory, 'joint_trajectory', self._on_setpoint,
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _on_setpoint(self, msg):
+        self.count += 1
+        try:
+            point = msg.points[0]
+            q = np.array(point.positions, dtype=float)
+            qd = np.array(point.velocities, dtype=float)
+            qdd = np.array(point.accelerations, dtype=float)
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.last_stamp_ns = stamp_ns(msg)
+        except (IndexError, ValueError) as err:
+            self._problem(f'malformed setpoint: {err}')
+            return
+        robot = self.robot
+        if list(msg.joint_names) != self.names or len(msg.points) != 1:
+            self._problem('a setpoint with other joint names or not exactly one point')
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+                and np.all(np.isfinite(qdd))):
+            self._problem(f'non-finite setpoint at {stamp:.4f}')
+            return
+        if np.any(q < robot.lower - 1e-9) or np.any(q > robot.upper + 1e-9):
+            self._problem(f'position outside the limits at {stamp:.4f}: {q}')
+        if np.any(np.abs(qd) > robot.max_velocity * (1 + 1e-6)):
+            self._problem(f'velocity beyond the limit at {stamp:.4f}: {qd}')
+        if np.any(np.abs(qdd) > robot.max_acceleration * (1 + 1e-6)):
+            self._problem(f'acceleration beyond the limit at {stamp:.4f}: {qdd}')
+        if self._previous is not None:
+            q0, t0 = self._previous
+            dt = stamp - t0
+            if dt <= 0:
+                self._problem(f'stamps not increasing at {stamp:.4f}')
+            elif np.any(np.abs(q - q0) > dt * robot.max_velocity * (1 + 1e-4) + 1e-9):
+                self._problem(f'a jump at {stamp:.4f}: {np.abs(q - q0).max():.4g} rad')
+        self._previous = (q, stamp)
+        if np.max(np.abs(qd)) <= self.slow:
+            self.rest.append((q, float(np.max(np.abs(qd)))))
+
+    def wait_caught_up(self, timeout=30.0):
+        """Wait until this checker has the last setpoint of the newest ended motion.
+
+        A new motion started meanwhile would push the unread end of the last one out of
+        the publisher's history (KEEP_LAST) before it is read.
+        """
+        stamp = self.rig.last_end_stamp_ns()
+        return stamp is None or wait_for(
+            lambda: self.last_stamp_ns is not None and self.last_stamp_ns >= stamp - 1000,
+            timeout)
+
+    def _problem(self, text):
+        if len(self.problems) < 10:
+            self.problems.append(text)
 
 
 def wait_still(rig, quiet=0.3, timeout=10.0):
@@ -438,6 +633,19 @@ class InProcessRig(Rig):
         except BaseException:
             client.close()
             raise
+
+    def alive(self):
+        """Tell whether the harness's executor thread still spins."""
+        return self.ros._thread.is_alive()
+
+    def server_rss_kib(self):
+        """Resident set size of this process (the server runs in it), KiB."""
+        return rss_kib()
+
+    @property
+    def settings(self):
+        """The server's current settings."""
+        return self.server.settings
 
     def arm_faults(self):
         """ERROR statuses of ``arm_sim`` plus its current fault."""

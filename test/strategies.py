@@ -13,24 +13,23 @@ records ``~/status``, the setpoint stream and the arm's ``~/status``, and checks
 aggregated invariants (:func:`stream_violations`, :func:`reason_problems`).
 """
 
+import contextlib
 from dataclasses import dataclass
 import math
 import re
 import string
-import time
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from hypothesis import given, HealthCheck, settings, strategies as st
 from nav_msgs.msg import Path
 from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
-from ros_helpers import RosHarness, stamp_ns, wait_for
+from rig import InProcessRig
+from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
-from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.ros import conversions
@@ -563,51 +562,6 @@ def reason_problems(message, reason, keywords):
     return problems
 
 
-def stream_violations(msgs, robot, names, tol=1e-6):
-    """Setpoints that carry NaN, leave the limits or jump; empty list when all are fine.
-
-    :param msgs: ``JointTrajectory`` setpoint messages in arrival order.
-    :param robot: the server's ``RobotModel``.
-    :param names: expected joint names.
-    :returns: list of problems in words (at most 10).
-    """
-    problems = []
-    if not msgs:
-        return problems
-    if any(list(m.joint_names) != list(names) or len(m.points) != 1 for m in msgs):
-        problems.append('a setpoint with other joint names or not exactly one point')
-    q = np.array([m.points[0].positions for m in msgs], dtype=float)
-    qd = np.array([m.points[0].velocities for m in msgs], dtype=float)
-    qdd = np.array([m.points[0].accelerations for m in msgs], dtype=float)
-    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs],
-                      dtype=np.int64)
-    for what, arr in (('position', q), ('velocity', qd), ('acceleration', qdd)):
-        if not np.all(np.isfinite(arr)):
-            problems.append(f'non-finite {what} in {int(np.sum(~np.isfinite(arr)))} values')
-    bad = np.argwhere((q < robot.lower - 1e-9) | (q > robot.upper + 1e-9))
-    if bad.size:
-        problems.append(f'position outside the limits at setpoint {bad[0].tolist()}')
-    bad = np.argwhere(np.abs(qd) > robot.max_velocity * (1 + tol))
-    if bad.size:
-        problems.append(f'velocity beyond the limit at setpoint {bad[0].tolist()}: '
-                        f'{qd[tuple(bad[0])]}')
-    bad = np.argwhere(np.abs(qdd) > robot.max_acceleration * (1 + tol))
-    if bad.size:
-        problems.append(f'acceleration beyond the limit at setpoint {bad[0].tolist()}: '
-                        f'{qdd[tuple(bad[0])]}')
-    if q.shape[0] > 1:
-        dt = np.diff(stamps) * 1e-9
-        if np.any(dt <= 0):
-            problems.append('setpoint stamps not strictly increasing')
-        else:
-            step = np.abs(np.diff(q, axis=0))
-            bad = np.argwhere(step > dt[:, None] * robot.max_velocity * (1 + 1e-4) + 1e-9)
-            if bad.size:
-                problems.append(f'a jump between setpoints {bad[0].tolist()}: '
-                                f'{step[tuple(bad[0])]:.4g} rad')
-    return problems
-
-
 def skip_unless_selected(request):
     """Skip a ``slow`` test unless the run selected slow tests (``-m slow``)."""
     import pytest
@@ -615,204 +569,44 @@ def skip_unless_selected(request):
         pytest.skip('long version: run it with make fuzz / make soak (-m slow)')
 
 
-def rss_kib():
-    """Resident set size of this process, KiB (``/proc/self/status``)."""
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1])
-    return 0
-
-
 # ----------------------------------------------------------------------------- the rig
 
-class Rig:
-    """``trajectory_server`` + ``arm_sim`` in one harness, with recorders and helpers.
+class Rig(InProcessRig):
+    """The in-process rig (:class:`rig.InProcessRig`) with direct access to the server.
 
-    :param ros: a :class:`RosHarness`.
-    :param server_params: parameter overrides of the server.
-    :param record_stream: keep every setpoint in ``self.setpoints`` (off for long runs:
-        use a :class:`StreamChecker`).
+    The fuzz suite hands most messages straight to the server's callbacks
+    (:meth:`deliver`) and plans each case from the server's own planned end
+    (:meth:`context`): both need the node object.
     """
 
     def __init__(self, ros, server_params=None, record_stream=True):
-        from cp_ptp_planner.ros.arm_sim import ArmSim
-        from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
-        self.ros = ros
-        params = {'robot': 'ur5'}
-        params.update(server_params or {})
-        self.status = ros.record(DiagnosticStatus, f'{NS}/status', qos=100000)
-        self.setpoints = ros.record(JointTrajectory, 'joint_trajectory', qos=100000) \
-            if record_stream else None
-        self.arm_status = ros.record(DiagnosticStatus, '/arm_sim/status')
-        self.states = Latest(ros.probe, JointState, 'joint_states')
-        self.server = ros.make_node(TrajectoryServer, 'trajectory_server', params)
-        self.arm = ros.make_node(ArmSim, 'arm_sim', {'robot': 'ur5'})
-        self.robot = self.server.robot
-        self.names = tuple(self.server.joint_names)
-        self.pubs = {}
+        params = {'robot': 'ur5', **(server_params or {})}
+        super().__init__(ros, params, record_stream)
         self._callbacks = None
-        assert ros.wait_for(lambda: self.executor is not None, 30.0)
-        assert ros.wait_for_subscribers(self.server.setpoint_pub, timeout=30.0)
         self.check_alone()
-
-    def check_alone(self, settle=2.0):
-        """Fail loudly when another process shares the ROS domain (foreign arm states).
-
-        conftest picks ``ROS_DOMAIN_ID = 1 + pid % 100``: two runs at once on one machine
-        can meet; their arms and servers would then talk to each other.
-        """
-        self.ros.wait_for(lambda: self.server.count_publishers('/joint_states') >= 1, 10.0)
-        self.ros.wait_for(lambda: self.server.count_publishers('/joint_states') > 1, settle)
-        names = self.server.get_node_names()
-        publishers = self.server.count_publishers('/joint_states')
-        assert publishers == 1 and names.count('arm_sim') == 1, (
-            f'ROS domain {self.ros.context.get_domain_id()} is shared with another '
-            f'process: {publishers} joint_states publishers, nodes {names}')
-
-    # --------------------------------------------------------------- state
 
     @property
     def executor(self):
-        """Return the server's MotionExecutor (its public accessor when there is one)."""
-        s = self.server
-        return s.motion_executor if hasattr(s, 'motion_executor') else s._executor
+        """Return the server's MotionExecutor."""
+        return self.server.motion_executor
 
     @property
     def lock(self):
         """Return the lock guarding the server's executor."""
-        s = self.server
-        return s.lock if hasattr(s, 'lock') else s._lock
+        return self.server.lock
 
     @property
     def joint_state(self):
         """Return the server's latest ``joint_states`` positions."""
-        s = self.server
-        return s.joint_state if hasattr(s, 'joint_state') else s._joint_state
+        return self.server.joint_state
 
     def context(self):
         """Return the :class:`Context` of the next request (planned end, its TCP pose)."""
         with self.lock:
             q = np.array(self.executor.planned_end(), dtype=float)
-        return Context(self.names, np.array(self.robot.lower), np.array(self.robot.upper),
-                       self.server.base_frame, q, self.robot.fk(q))
-
-    def q(self):
-        """Latest ``joint_states`` positions (planner order)."""
-        return conversions.joint_state_to_positions(self.states.last, list(self.names))
-
-    def alive(self):
-        """Tell whether the executor thread still spins (an escaped exception ends it)."""
-        return self.ros._thread.is_alive()
-
-    def arm_faults(self):
-        """ERROR statuses of ``arm_sim`` plus its current fault (``None`` when fine)."""
-        errors = [m.message for m in self.arm_status.messages
-                  if m.level == DiagnosticStatus.ERROR]
-        if self.arm.fault is not None:
-            errors.append(self.arm.fault)
-        return errors
-
-    def requests(self, start=0):
-        """``(event, values, message)`` of the accepted/rejected statuses from ``start``."""
-        out = []
-        for msg in self.status.messages[start:]:
-            v = conversions.status_values(msg)
-            if v.get('event') in ('accepted', 'rejected'):
-                out.append((v['event'], v, msg.message))
-        return out
-
-    def events(self, rid, event=None):
-        """Status values of request ``rid`` (optionally one event kind)."""
-        out = []
-        for msg in self.status.messages:
-            v = conversions.status_values(msg)
-            if v.get('request_id') == str(rid) and (event is None or v.get('event') == event):
-                out.append(v)
-        return out
-
-    def wait_event(self, rid, event, timeout=30.0):
-        """Wait for an event of request ``rid``; the values, or ``None`` on timeout."""
-        found = self.ros.wait_for(lambda: self.events(rid, event), timeout, interval=0.02)
-        return found[0] if found else None
-
-    def wait_idle(self, timeout=60.0):
-        """Wait until the server has nothing to do (no motion, queue or replacement)."""
-        s = self.server
-        if hasattr(type(s), 'is_idle'):
-            return self.ros.wait_for(lambda: s.is_idle, timeout, interval=0.02)
-        return self.ros.wait_for(lambda: s._executor.is_idle and s._pending is None,
-                                 timeout, interval=0.02)
-
-    # --------------------------------------------------------------- requests
-
-    def pub(self, msg_type, topic):
-        """Return a (cached) probe publisher on ``NS/topic``, matched to the server."""
-        if topic not in self.pubs:
-            p = self.ros.publisher(msg_type, f'{NS}/{topic}', qos=100)
-            assert self.ros.wait_for_subscribers(p, timeout=10.0)
-            self.pubs[topic] = p
-        return self.pubs[topic]
-
-    def send(self, msg_type, topic, msg, timeout=60.0):
-        """Publish a request on a real topic; its accepted/rejected status values."""
-        count = len(self.status)
-        self.pub(msg_type, topic).publish(msg)
-        found = self.ros.wait_for(lambda: self.requests(count), timeout, interval=0.005)
-        assert found, f'no status for the request on {topic}'
-        event, values, message = found[0]
-        return dict(values, status_message=message)
-
-    def ptp(self, *points, times=None):
-        """Send a valid ``~/ptp`` through the topic; its status values."""
-        ctx = self.context()
-        return self.send(JointTrajectory, 'ptp', _ptp_message(ctx, points, times=times))
-
-    def pose_goal(self, topic, pose):
-        """Send a PoseStamped goal through the topic; its status values."""
-        return self.send(PoseStamped, topic, _stamped(conversions.se3_to_pose(pose), ''))
-
-    def circ(self, via, goal):
-        """Send a CIRC through the topic; its status values."""
-        x, y, z = (float(v) for v in via)
-        msg = PoseArray(poses=[Pose(position=Point(x=x, y=y, z=z)),
-                               conversions.se3_to_pose(goal)])
-        msg.poses[0].orientation.w = 1.0
-        return self.send(PoseArray, 'circ', msg)
-
-    def spline(self, poses):
-        """Send a spline through the topic; its status values."""
-        path = Path(poses=[_stamped(conversions.se3_to_pose(p), '') for p in poses])
-        return self.send(Path, 'spline', path)
-
-    def call(self, srv_type, name, request, timeout=30.0):
-        """Call a server service through ROS."""
-        return self.ros.call_service(None, srv_type, f'{NS}/{name}', request, timeout)
-
-    def stop(self):
-        """``~/stop`` through ROS."""
-        return self.call(Trigger, 'stop', Trigger.Request())
-
-    def hold(self, data):
-        """``~/hold`` through ROS."""
-        return self.call(SetBool, 'hold', SetBool.Request(data=bool(data)))
-
-    def reset(self):
-        """Back to a quiet, idle, not held state with default modes."""
-        self.hold(False)
-        self.stop()
-        assert self.wait_idle()
-        self.set_mode('queue')
-
-    def set_mode(self, mode):
-        """Set ``on_new_request`` through ROS."""
-        from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType
-        from rcl_interfaces.msg import ParameterValue
-        from rcl_interfaces.srv import SetParameters
-        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=mode)
-        res = self.call(SetParameters, 'set_parameters', SetParameters.Request(
-            parameters=[ParameterMsg(name='on_new_request', value=value)]))
-        assert all(r.successful for r in res.results), res
+        return Context(tuple(self.names), np.array(self.robot.lower),
+                       np.array(self.robot.upper), self.server.base_frame, q,
+                       self.robot.fk(q))
 
     def deliver(self, case_kind, msg):
         """Hand a message to the callback the executor would call for it.
@@ -838,122 +632,14 @@ class Rig:
         return None
 
 
-class Latest:
-    """Keeps only the newest message of a topic (for high-rate topics in long runs)."""
-
-    def __init__(self, node, msg_type, topic):
-        self.last = None
-        self.count = 0
-        self.subscription = node.create_subscription(msg_type, topic, self._callback, 10)
-
-    def _callback(self, msg):
-        self.last = msg
-        self.count += 1
-
-
 def make_rig(server_params=None, record_stream=True):
-    """Return a context manager giving a :class:`Rig`; the harness closes at the end."""
-    class _Managed:
-        def __enter__(self):
-            self.ros = RosHarness()
+    """Return a context manager giving a :class:`Rig`; everything closes at the end."""
+    @contextlib.contextmanager
+    def managed():
+        with RosHarness() as ros:
+            rig = Rig(ros, server_params, record_stream)
             try:
-                self.rig = Rig(self.ros, server_params, record_stream)
-            except BaseException:
-                self.ros.close()
-                raise
-            return self.rig
-
-        def __exit__(self, *exc):
-            self.ros.close()
-            return False
-    return _Managed()
-
-
-def wait_quiet(rig, quiet=0.2, timeout=10.0):
-    """Wait until no setpoint arrived for ``quiet`` s and the newest published one is in.
-
-    A subscriber in a loaded process lags behind the stream: quiet alone is not enough.
-    """
-    def still():
-        times = rig.setpoints.receive_times
-        return times.size == 0 or time.monotonic() - times[-1] > quiet
-    if not rig.ros.wait_for(still, timeout, interval=0.02):
-        return False
-    stamp = rig.server.last_setpoint_stamp_ns
-    return stamp is None or rig.setpoints.wait_for_stamp(stamp, timeout)
-
-
-class StreamChecker:
-    """Checks every setpoint as it arrives, keeping only counts and the rest setpoints.
-
-    For long runs: memory stays flat. ``problems`` lists the first violations (NaN, limits,
-    jumps), ``rest`` the ``(q, max |qd|)`` of the slow setpoints (``max |qd| <= slow``,
-    the few around each start and end of a motion) in order.
-
-    :param rig: the :class:`Rig` (its robot and joint names).
-    :param slow: rad/s.
-    """
-
-    def __init__(self, rig, slow=0.05):
-        self.slow = slow
-        self.robot = rig.robot
-        self.names = list(rig.names)
-        self.count = 0
-        self.problems = []
-        self.rest = []
-        self._previous = None
-        #: ``header.stamp`` (ns) of the newest setpoint checked, or ``None``.
-        self.last_stamp_ns = None
-        self.subscription = rig.ros.probe.create_subscription(
-            JointTrajectory, 'joint_trajectory', self._on_setpoint, 1000)
-
-    def _on_setpoint(self, msg):
-        self.count += 1
-        try:
-            point = msg.points[0]
-            q = np.array(point.positions, dtype=float)
-            qd = np.array(point.velocities, dtype=float)
-            qdd = np.array(point.accelerations, dtype=float)
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            self.last_stamp_ns = stamp_ns(msg)
-        except (IndexError, ValueError) as err:
-            self._problem(f'malformed setpoint: {err}')
-            return
-        robot = self.robot
-        if list(msg.joint_names) != self.names or len(msg.points) != 1:
-            self._problem('a setpoint with other joint names or not exactly one point')
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-                and np.all(np.isfinite(qdd))):
-            self._problem(f'non-finite setpoint at {stamp:.4f}')
-            return
-        if np.any(q < robot.lower - 1e-9) or np.any(q > robot.upper + 1e-9):
-            self._problem(f'position outside the limits at {stamp:.4f}: {q}')
-        if np.any(np.abs(qd) > robot.max_velocity * (1 + 1e-6)):
-            self._problem(f'velocity beyond the limit at {stamp:.4f}: {qd}')
-        if np.any(np.abs(qdd) > robot.max_acceleration * (1 + 1e-6)):
-            self._problem(f'acceleration beyond the limit at {stamp:.4f}: {qdd}')
-        if self._previous is not None:
-            q0, t0 = self._previous
-            dt = stamp - t0
-            if dt <= 0:
-                self._problem(f'stamps not increasing at {stamp:.4f}')
-            elif np.any(np.abs(q - q0) > dt * robot.max_velocity * (1 + 1e-4) + 1e-9):
-                self._problem(f'a jump at {stamp:.4f}: {np.abs(q - q0).max():.4g} rad')
-        self._previous = (q, stamp)
-        if np.max(np.abs(qd)) <= self.slow:
-            self.rest.append((q, float(np.max(np.abs(qd)))))
-
-    def wait_caught_up(self, server, timeout=30.0):
-        """Wait until this checker has the newest setpoint ``server`` published.
-
-        The checker's subscription lags behind the stream in a loaded process; a new
-        motion started meanwhile would push the unread end of the last one out of the
-        publisher's history (KEEP_LAST) before it is read.
-        """
-        stamp = server.last_setpoint_stamp_ns
-        return stamp is None or wait_for(
-            lambda: self.last_stamp_ns is not None and self.last_stamp_ns >= stamp, timeout)
-
-    def _problem(self, text):
-        if len(self.problems) < 10:
-            self.problems.append(text)
+                yield rig
+            finally:
+                rig.client.close()
+    return managed()

@@ -17,7 +17,7 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pinocchio as pin
 import pytest
-from strategies import make_rig, stream_violations, wait_quiet
+from rig import process_rig, stream_violations, wait_quiet
 
 pytestmark = [pytest.mark.ros]
 
@@ -31,7 +31,7 @@ EXAMPLES = 6
 
 @pytest.fixture(scope='module')
 def rig():
-    with make_rig() as r:
+    with process_rig() as r:
         yield r
 
 
@@ -43,7 +43,7 @@ def go_home(rig):
         v = rig.ptp(home)
         assert v['event'] == 'accepted', v
         assert rig.wait_event(v['request_id'], 'finished') is not None
-        assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - home)) <= 1e-9, 10.0)
+        assert rig.wait_for(lambda: np.max(np.abs(rig.q() - home)) <= 1e-9, 10.0)
     assert wait_quiet(rig)
     rig.setpoints.clear()
     rig.arm_status.clear()
@@ -82,7 +82,7 @@ class Request:
         self.goal = self.plan.goal
 
     def _plan(self):
-        planner = self.rig.server.planner
+        planner = self.rig.planner
         q0 = self.start_q
         if self.kind in ('ptp', 'home'):
             return planner.plan_ptp_joints(q0, self.goal_q[None, :])
@@ -201,8 +201,8 @@ def test_stop_at_random_moments_of_every_motion_type(rig, capsys):
         res = rig.stop()
         assert res.success and res.message
         assert rig.wait_idle(30.0)
-        end = rig.ros.wait_for(lambda: rig.events(rid, 'stopped') or
-                               rig.events(rid, 'finished'), 10.0)
+        end = rig.wait_for(lambda: rig.events(rid, 'stopped') or
+                           rig.events(rid, 'finished'), 10.0)
         assert end, rig.events(rid)
         assert wait_quiet(rig)
         assert not dynamics_problems(rig)
@@ -210,7 +210,7 @@ def test_stop_at_random_moments_of_every_motion_type(rig, capsys):
         assert np.max(np.abs(qd[-1])) == 0.0           # standstill
         # The arm stands where the stream ended (its joint_states may reach this loaded
         # process late: CI once read one 11 mrad short).
-        assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - q[-1])) <= 1e-9, 10.0), \
+        assert rig.wait_for(lambda: np.max(np.abs(rig.q() - q[-1])) <= 1e-9, 10.0), \
             (rig.q(), q[-1])
         if req.cartesian:
             dev = req.tcp_deviation(q)
@@ -255,7 +255,7 @@ def test_hold_and_resume_reach_the_original_goal_on_the_original_path(rig):
             assert rig.hold(False).success
         after_status(rig, rid, 'finished', 60.0)
         assert not rig.events(rid, 'stopped')
-        assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - req.goal)) <= 1e-6, 10.0), \
+        assert rig.wait_for(lambda: np.max(np.abs(rig.q() - req.goal)) <= 1e-6, 10.0), \
             (rig.q(), req.goal)
         assert wait_quiet(rig)
         assert not dynamics_problems(rig)
@@ -290,7 +290,7 @@ def test_queue_replace_reject_under_random_request_timing(rig):
         ra = va['request_id']
         after_status(rig, ra, 'started')
         time.sleep(fraction * a.plan.duration)
-        busy = not rig.executor.is_idle
+        busy = not rig.is_idle()
         b_goal = rig.robot.home + np.array([-0.4, 0.3, -0.3, 0.4, 0.5, -0.6])
         vb = rig.ptp(b_goal)
         rb = vb['request_id']
@@ -299,11 +299,11 @@ def test_queue_replace_reject_under_random_request_timing(rig):
             seen.add('reject')
             assert 'busy' in vb['reason'] and ra in vb['reason'], vb
             after_status(rig, ra, 'finished', 60.0)
-            assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - a.goal)) <= 1e-6, 10.0)
+            assert rig.wait_for(lambda: np.max(np.abs(rig.q() - a.goal)) <= 1e-6, 10.0)
         else:
             assert vb['event'] == 'accepted', (mode, vb)
             after_status(rig, rb, 'finished', 60.0)
-            assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - b_goal)) <= 1e-6, 10.0)
+            assert rig.wait_for(lambda: np.max(np.abs(rig.q() - b_goal)) <= 1e-6, 10.0)
             if mode == 'queue' or not moving_when_answered:
                 after_status(rig, ra, 'finished', 5.0)
                 assert not rig.events(ra, 'stopped')
@@ -344,8 +344,8 @@ def test_request_right_after_finished_starts_from_the_goal(rig):
     go_home(rig)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
-    plans = rig.ros.record(JointTrajectory, '/trajectory_server/planned_trajectory',
-                           qos=latched)
+    plans = rig.record(JointTrajectory, '/trajectory_server/planned_trajectory',
+                       qos=latched)
     # The topic is latched: the plan of an earlier test arrives first (at once or a little
     # later under load); let it in before counting, so it is never taken for a new plan.
     plans.wait_for_count(1, 2.0)

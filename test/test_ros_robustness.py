@@ -26,11 +26,11 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
 import pytest
+from rig import rss_kib, stream_violations
 from sensor_msgs.msg import JointState
 from strategies import (
     draw_examples, hostile_cases, hostile_circ, hostile_get_plan, hostile_pose_request,
-    hostile_ptp, hostile_spline, make_rig, MARKER, NS, reason_problems, rss_kib,
-    skip_unless_selected, stream_violations)
+    hostile_ptp, hostile_spline, make_rig, MARKER, NS, reason_problems, skip_unless_selected)
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.ros import conversions
@@ -150,7 +150,7 @@ class Fuzzer:
         if not rig.alive():
             problems.append('the executor thread stopped')
         for rid, _ in self.keeper:
-            if rig.wait_event(rid, 'finished', timeout=60.0) is None:
+            if not rig.wait_for(lambda rid=rid: rig.events(rid, 'finished'), 60.0):
                 problems.append(f'valid request {rid} never finished')
         time.sleep(0.3)
         # exactly one status per request: nothing after the last one we consumed
@@ -263,13 +263,14 @@ def test_bursts_through_real_topics_are_each_answered(fresh, kind, strategy):
         assert got, (len(rig.requests(count)), len(expected))
         time.sleep(0.2)
         answers = rig.requests(count)
-        assert len(answers) == len(expected), [a[2] for a in answers]
-        for (case, keywords), (event, v, text) in zip(expected, answers):
+        assert len(answers) == len(expected), [a.message for a in answers]
+        for (case, keywords), v in zip(expected, answers):
+            event, text = v['event'], v.message
             assert event == 'rejected', (case.defect, text)
             assert not reason_problems(text, v['reason'], keywords), (case.defect, text)
         answered += len(answers)
     assert answered >= 20
-    assert rig.wait_event(first['request_id'], 'finished', 60.0) is not None
+    rig.wait_event(first['request_id'], 'finished', 60.0)
     assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goal)) <= 1e-6, 10.0)
     assert not stream_violations(rig.setpoints.messages, rig.robot, rig.names)
     assert not rig.arm_faults()
@@ -289,7 +290,7 @@ def test_a_burst_beyond_the_queue_depth_is_answered_completely(fresh):
     time.sleep(0.5)
     answers = rig.requests(count)
     assert len(answers) == 50, f'{len(answers)} of 50 requests answered'
-    assert all(f"'burst_frame_{i}'" in text for i, (_, _, text) in enumerate(answers))
+    assert all(f"'burst_frame_{i}'" in a.message for i, a in enumerate(answers))
 
 
 @pytest.mark.timeout(240)
@@ -317,13 +318,13 @@ def test_service_bursts_through_real_services(fresh):
         assert len(f.result().plan.poses) == 0, case
     time.sleep(0.2)
     answers = rig.requests(count)
-    assert len(answers) == len(futures), [a[2] for a in answers]
-    assert all(a[0] == 'rejected' for a in answers), [a[2] for a in answers]
+    assert len(answers) == len(futures), [a.message for a in answers]
+    assert all(a['event'] == 'rejected' for a in answers), [a.message for a in answers]
     # calls of one callback group run one at a time, in order of arrival: match by text
-    for event, v, text in answers:
-        assert not reason_problems(text, v['reason'], []), text
+    for v in answers:
+        assert not reason_problems(v.message, v['reason'], []), v.message
     for case, keywords, f in futures:
-        assert any(not reason_problems(t, v['reason'], keywords) for _, v, t in answers), \
+        assert any(not reason_problems(v.message, v['reason'], keywords) for v in answers), \
             (case.defect, keywords)
 
     # stop / hold / resume bursts while moving: every call answers, the stream stays sane
@@ -359,7 +360,7 @@ def _reject_directly(rig, kind, msg):
     rig.deliver(kind, msg)
     found = rig.ros.wait_for(lambda: rig.requests(count), 10.0)
     assert found and len(found) == 1
-    return found[0]
+    return found[0]['event'], found[0], found[0].message
 
 
 @pytest.mark.timeout(60)
@@ -410,10 +411,10 @@ def test_nan_in_ignored_velocity_fields_never_reaches_the_stream(fresh):
     v = rig.send(JointTrajectory, 'ptp', msg)
     assert v['event'] in ('accepted', 'rejected')
     if v['event'] == 'accepted':
-        assert rig.wait_event(v['request_id'], 'finished') is not None
+        rig.wait_event(v['request_id'], 'finished')
         assert rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goal)) <= 1e-6, 10.0)
     else:
-        assert not reason_problems(v['status_message'], v['reason'],
+        assert not reason_problems(v.message, v['reason'],
                                    [('velocit', 'acceleration')])
     assert not stream_violations(rig.setpoints.messages, rig.robot, rig.names)
     assert len(rig.setpoints) > 0 or v['event'] == 'rejected'

@@ -63,8 +63,7 @@ def test_a_raising_joint_states_callback_does_not_stop_the_stream(clean, monkeyp
             raise RuntimeError('fk exploded')
     # ~/tcp_pose runs the FK only with a subscriber: record it, then break the FK.
     rig.record(PoseStamped, f'{NS}/tcp_pose')
-    assert rig.wait_for(lambda: rig.server.tcp_pose_pub.get_subscription_count() > 0,
-                            10.0)
+    assert rig.wait_for(lambda: rig.server.tcp_pose_pub.get_subscription_count() > 0, 10.0)
     monkeypatch.setattr(rig.server, '_fk_robot', Broken())
     result = rig.ptp(q0 + 0.1)
     assert result.level == DiagnosticStatus.OK, result.message

@@ -6,8 +6,9 @@ server plans from the same configuration, so it must accept them). The next requ
 published while the current motion runs (one queued ahead), so the motions run back to
 back. Checked: arm_sim never faults, every goal is reached within 1e-6 rad (the setpoint
 at rest between two motions, and the arm at the end), the stream never leaves the limits,
-memory growth is bounded (RSS from ``/proc/self/status``), and the request->accepted time
-does not grow (median of the last quartile against the first, a generous ratio).
+memory growth of the server is bounded (its RSS from ``/proc/<pid>/status``), and the
+request->accepted time does not grow (median of the last quartile against the first, a
+generous ratio).
 
 CI runs :data:`CI_MOTIONS`; ``make soak`` (``CP_PTP_SOAK_MOTIONS=500``, ``-m slow``, ``-s``)
 the long version, which prints its figures.
@@ -21,7 +22,8 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from strategies import make_rig, rss_kib, skip_unless_selected, StreamChecker
+from rig import LATCHED, NS, process_rig, StreamChecker
+from strategies import skip_unless_selected
 from trajectory_msgs.msg import JointTrajectory
 
 from cp_ptp_planner.core.errors import PlanningError
@@ -44,7 +46,7 @@ class Soak:
         self.rig = rig
         self.checker = checker
         self.rng = np.random.default_rng(seed)
-        settings = rig.server.settings
+        settings = rig.settings
         self.planner = Planner(load_robot(settings), settings)
         self.robot = self.planner.robot
         self.infeasible_draws = 0
@@ -117,14 +119,17 @@ class Soak:
     def run(self, motions):
         """Send ``motions`` requests in bursts of 1-3 queued back to back, then idle."""
         rig = self.rig
-        q_next = np.array(rig.executor.planned_end())
+        q_next = rig.fresh_q()
+        # The whole trajectory of each accepted request: where the server planned it from.
+        planned = rig.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
+        planned.wait_for_count(1, 2.0)   # an earlier plan (latched) may come in first
         rss = []
         burst = 0
         for i in range(motions):
             kind, msg, topic, mtype, plan = self.draw(q_next)
             # one queued ahead: send when the queue is empty (the current motion runs)
-            assert rig.ros.wait_for(lambda: rig.executor.queue_length < 1, 120.0,
-                                    interval=0.005)
+            assert rig.wait_for(lambda: rig.open_requests() <= 1, 120.0, interval=0.005)
+            plans = len(planned)
             t0 = time.monotonic()
             v = rig.send(mtype, topic, msg)
             latency = time.monotonic() - t0
@@ -132,10 +137,14 @@ class Soak:
                 # counted and reported with the figures, then the test fails
                 self.rejected_valid.append(f"{kind}: {v.get('reason')}")
                 assert rig.wait_idle(60.0)
-                q_next = np.array(rig.executor.planned_end())
+                q_next = rig.fresh_q()
                 burst = 0
                 continue
-            assert np.max(np.abs(np.array(rig.executor.planned_end()) - plan.goal)) <= 1e-9, \
+            # Planned from exactly where this test expected (the previous goal) to the goal.
+            assert planned.wait_for_count(plans + 1, 10.0), (i, kind, v)
+            points = planned.last.points
+            assert np.max(np.abs(np.array(points[0].positions) - q_next)) <= 1e-9, (i, kind, v)
+            assert np.max(np.abs(np.array(points[-1].positions) - plan.goal)) <= 1e-9, \
                 (i, kind, v)
             if burst == 0:
                 burst = int(self.rng.integers(1, 4))
@@ -145,19 +154,19 @@ class Soak:
                               float(v.get('planning_time', 'nan')), last))
             q_next = plan.goal
             if last:
-                assert rig.wait_event(v['request_id'], 'finished', 120.0) is not None
+                rig.wait_event(v['request_id'], 'finished', 120.0)
                 assert rig.wait_idle(60.0)
                 if self.checker is not None:
                     # The burst's end at rest must be checked before the next burst.
-                    assert self.checker.wait_caught_up(rig.server), 'the checker lags'
+                    assert self.checker.wait_caught_up(), 'the checker lags'
 
             if i == motions // 10:
-                rss.append(rss_kib())
+                rss.append(rig.server_rss_kib())
             assert rig.alive()
             assert not rig.arm_faults(), rig.arm_faults()
         for rid, *_ in self.sent:
-            assert rig.wait_event(rid, 'finished', 120.0) is not None, rid
-        rss.append(rss_kib())
+            rig.wait_event(rid, 'finished', 120.0)
+        rss.append(rig.server_rss_kib())
         return rss
 
 
@@ -178,17 +187,17 @@ def _point(q):
 
 def soak(rig, motions, seed, capsys=None, title='soak'):
     checker = StreamChecker(rig)
-    assert rig.ros.wait_for(lambda: checker.subscription.get_publisher_count() >= 1, 10.0)
+    assert rig.wait_for(lambda: checker.subscription.get_publisher_count() >= 1, 10.0)
     run = Soak(rig, seed, checker)
-    rss_start = rss_kib()
+    rss_start = rig.server_rss_kib()
     started = time.monotonic()
     rss = run.run(motions)
     assert rig.wait_idle(60.0)
     elapsed = time.monotonic() - started
     goals = [(g, last) for _, _, g, _, _, last in run.sent]
     # the final setpoint (at rest on the last goal) may still be on its way
-    rig.ros.wait_for(lambda: checker.rest and
-                     np.max(np.abs(checker.rest[-1][0] - goals[-1][0])) <= 1e-6, 10.0)
+    rig.wait_for(lambda: checker.rest and
+                 np.max(np.abs(checker.rest[-1][0] - goals[-1][0])) <= 1e-6, 10.0)
     # every goal, in order. Nothing queued behind it: a setpoint at rest exactly on it
     # (1e-6 rad). The next motion following at once: that motion was planned from exactly
     # this goal (checked at acceptance, 1e-9 rad), this one 'finished' (not stopped), and
@@ -207,7 +216,7 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
             break
         k += 1
     exact = sum(1 for _, last in goals if last)
-    at_goal = rig.ros.wait_for(lambda: np.max(np.abs(rig.q() - goals[-1][0])) <= 1e-6, 10.0)
+    at_goal = rig.wait_for(lambda: np.max(np.abs(rig.q() - goals[-1][0])) <= 1e-6, 10.0)
     faults = rig.arm_faults()
     dropped = [rid for rid, *_ in run.sent if rig.events(rid, 'dropped') or
                rig.events(rid, 'stopped')]
@@ -223,6 +232,7 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
     kinds = {}
     for _, kind, *_ in run.sent:
         kinds[kind] = kinds.get(kind, 0) + 1
+    missed = sum(int(s.get('missed_periods', 0)) for s in rig.events(event='finished'))
     figures = {
         'motions': len(run.sent),
         'feasible requests rejected': len(run.rejected_valid), 'by type': kinds, 'seed': seed,
@@ -236,7 +246,7 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
         'request->accepted median ms (first, last quartile)': (
             round(1e3 * float(np.median(raw[:quarter])), 1),
             round(1e3 * float(np.median(raw[-quarter:])), 1)),
-        'stream periods missed (late timer)': getattr(rig.server, 'missed_periods', None),
+        'stream periods missed (late timer)': missed,
         'latency ratio': round(ratio, 2), 'planning time ratio': round(planning_ratio, 2)}
     if capsys is not None:
         with capsys.disabled():
@@ -259,7 +269,7 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
 
 @pytest.fixture(scope='module')
 def rig():
-    with make_rig(record_stream=False) as r:
+    with process_rig(record_stream=False) as r:
         yield r
 
 
