@@ -523,6 +523,36 @@ class MotionClient:
             self._changed.notify_all()
         return handle
 
+    def _get_plan(self, service, kind, goal, start):
+        request = GetPlan.Request(goal=self._pose_stamped(goal, f'{service} goal'))
+        if start is not None:
+            request.start = self._pose_stamped(start, f'{service} start')
+            if not request.start.header.frame_id:
+                request.start.header.frame_id = self.base_frame
+        stamp = self._new_stamp()
+        request.goal.header.stamp = stamp
+        handle = MotionHandle(self, kind, conversions.stamp_text(stamp))
+        with self._changed:
+            self._by_stamp[handle.request_stamp] = handle
+        return handle, self._call(GetPlan, service, request)
+
+    def move_lin(self, goal, start=None):
+        """Plan and execute a LIN through the ``~/move_lin`` service.
+
+        :param goal: goal pose.
+        :param start: start pose (``None``: where the motion would start anyway).
+        :returns: ``(handle, path)``: a :class:`MotionHandle` and the planned TCP path
+            (``nav_msgs/Path``, empty when refused: the handle then raises
+            :class:`MotionRejected`).
+        """
+        handle, response = self._get_plan('move_lin', 'lin', goal, start)
+        return handle, response.plan
+
+    def move_ptp_pose(self, goal, start=None):
+        """Plan and execute a PTP to a pose through ``~/move_ptp_pose``; see :meth:`move_lin`."""
+        handle, response = self._get_plan('move_ptp_pose', 'ptp_pose', goal, start)
+        return handle, response.plan
+
     def plan_lin(self, goal, start=None):
         """Plan a LIN without moving (``~/plan_lin``).
 
@@ -533,17 +563,7 @@ class MotionClient:
             and the ``planned`` status values.
         :raises MotionRejected: the plan is infeasible (``str()`` is the reason).
         """
-        request = GetPlan.Request(goal=self._pose_stamped(goal, 'plan_lin goal'))
-        if start is not None:
-            request.start = self._pose_stamped(start, 'plan_lin start')
-            if not request.start.header.frame_id:
-                request.start.header.frame_id = self.base_frame
-        stamp = self._new_stamp()
-        request.goal.header.stamp = stamp
-        handle = MotionHandle(self, 'lin', conversions.stamp_text(stamp))
-        with self._changed:
-            self._by_stamp[handle.request_stamp] = handle
-        response = self._call(GetPlan, 'plan_lin', request)
+        handle, response = self._get_plan('plan_lin', 'lin', goal, start)
         return response.plan, handle.accepted(self.timeout)
 
     def stop(self):

@@ -1,11 +1,12 @@
 """The showcase behind ``make demo``: both nodes in one process, driven through ROS.
 
-``trajectory_server`` and ``arm_sim`` run in one ``MultiThreadedExecutor``; a third node
-(``demo_client``) uses them the way a user would: it publishes requests on
-``trajectory_server/ptp``, ``.../ptp_pose``, ``.../lin``, ``.../circ`` and
-``.../spline``, calls ``.../go_home``, ``.../move_lin`` and the parameter service
-(``ros2 param set``), and listens to ``.../status``, ``.../planned_trajectory``,
-``.../planned_path``, ``joint_trajectory`` and ``joint_states``.
+``trajectory_server`` and ``arm_sim`` run in one ``MultiThreadedExecutor``; a
+:class:`~cp_ptp_planner.client.MotionClient` (in a context of its own) uses them the way a
+script would: it sends each request on ``trajectory_server/ptp``, ``.../ptp_pose``,
+``.../lin``, ``.../circ``, ``.../spline``, ``.../go_home`` or ``.../move_lin``, changes
+parameters through the parameter service (``ros2 param set``), and waits for each motion's
+statuses; the demo also records ``.../planned_trajectory``, ``joint_trajectory`` and
+``joint_states`` on the client's node to measure every motion.
 
 The program (every pose is derived from the robot's home pose, so it works for the UR5 and
 the Panda): PTP in the three sync modes with both profiles, PTP to a pose, PTP against
@@ -29,29 +30,23 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseArray, PoseStamped
-from nav_msgs.msg import Path
-from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
-from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from cp_ptp_planner import plotting
+from cp_ptp_planner.client import MotionClient
 from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
-from cp_ptp_planner.ros.conversions import joint_state_to_positions, se3_to_pose
+from cp_ptp_planner.ros.conversions import joint_state_to_positions
 from cp_ptp_planner.ros.node_main import SpinThread
 
 #: Seconds to wait for a request to be accepted and for interfaces to appear.
@@ -386,136 +381,47 @@ class _Inbox:
                 self.lock.wait(min(remaining, 0.1))
 
 
-def make_client_node(context, robot_joint_names):
-    """Create the demo's client node (publishers, subscriptions, service clients).
+def record_topics(client):
+    """Record what the demo measures, on the client's node.
 
-    :param context: the rclpy context.
-    :param robot_joint_names: the planned joints.
-    :returns: the node, with attributes ``pubs``, ``inbox`` (dict of :class:`_Inbox`),
-        ``clients_``.
+    :param client: the :class:`~cp_ptp_planner.client.MotionClient`.
+    :returns: ``{name: _Inbox}`` for ``planned_trajectory``, ``setpoints`` and
+        ``joint_states``.
     """
-    node = Node('demo_client', context=context, use_global_arguments=False,
-                start_parameter_services=False)
-    node.joint_names = list(robot_joint_names)
-    node.pubs = {
-        'ptp': node.create_publisher(JointTrajectory, f'{SERVER}/ptp', 10),
-        'ptp_pose': node.create_publisher(PoseStamped, f'{SERVER}/ptp_pose', 10),
-        'lin': node.create_publisher(PoseStamped, f'{SERVER}/lin', 10),
-        'circ': node.create_publisher(PoseArray, f'{SERVER}/circ', 10),
-        'spline': node.create_publisher(Path, f'{SERVER}/spline', 10),
-    }
+    node = client.node
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.inbox = {name: _Inbox() for name in (
-        'status', 'planned_trajectory', 'planned_path', 'setpoints', 'joint_states')}
-    node.create_subscription(DiagnosticStatus, f'{SERVER}/status',
-                             node.inbox['status'].add, 100)
+    inbox = {name: _Inbox() for name in ('planned_trajectory', 'setpoints', 'joint_states')}
     node.create_subscription(JointTrajectory, f'{SERVER}/planned_trajectory',
-                             node.inbox['planned_trajectory'].add, latched)
-    node.create_subscription(Path, f'{SERVER}/planned_path',
-                             node.inbox['planned_path'].add, latched)
-    node.create_subscription(JointTrajectory, 'joint_trajectory',
-                             node.inbox['setpoints'].add, 1000)
-    node.create_subscription(JointState, 'joint_states', node.inbox['joint_states'].add,
+                             inbox['planned_trajectory'].add, latched)
+    node.create_subscription(JointTrajectory, 'joint_trajectory', inbox['setpoints'].add,
                              1000)
-    node.clients_ = {
-        'go_home': node.create_client(Trigger, f'{SERVER}/go_home'),
-        'move_lin': node.create_client(GetPlan, f'{SERVER}/move_lin'),
-        'set_parameters': node.create_client(SetParameters, f'{SERVER}/set_parameters'),
-    }
-    return node
+    node.create_subscription(JointState, 'joint_states', inbox['joint_states'].add, 1000)
+    return inbox
 
 
-def _call(client, request, timeout):
-    """Call a service from a thread that is not spinning; return the response."""
-    if not client.wait_for_service(timeout_sec=timeout):
-        raise TimeoutError(f'service {client.srv_name} did not appear within {timeout:g} s')
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        client.remove_pending_request(future)
-        raise TimeoutError(f'service {client.srv_name} did not answer within {timeout:g} s')
-    return future.result()
+def send_request(client, step):
+    """Send one step's request (topic or service) through the client.
 
-
-def set_parameters(node, params):
-    """Set server parameters through its parameter service (like ``ros2 param set``).
-
-    :param node: the client node.
-    :param params: ``{name: value}``.
-    :raises RuntimeError: a parameter was refused (with the server's reason).
-    """
-    if not params:
-        return
-    request = SetParameters.Request(parameters=[
-        Parameter(name, value=float(v) if isinstance(v, (int, float)) and not isinstance(
-            v, bool) else v).to_parameter_msg() for name, v in params.items()])
-    response = _call(node.clients_['set_parameters'], request, ACCEPT_TIMEOUT)
-    for (name, value), result in zip(params.items(), response.results):
-        if not result.successful:
-            raise RuntimeError(f'parameter {name} = {value!r} was refused: {result.reason}')
-
-
-def _pose_stamped(pose):
-    return PoseStamped(pose=se3_to_pose(pose))
-
-
-def send_request(node, step):
-    """Send one step's request (topic or service).
-
-    :param node: the client node.
+    :param client: the :class:`~cp_ptp_planner.client.MotionClient`.
     :param step: the :class:`Step`.
-    :raises RuntimeError: a service answered with failure.
+    :returns: its :class:`~cp_ptp_planner.client.MotionHandle`.
     """
     if step.kind == 'ptp':
-        point = JointTrajectoryPoint(positions=[float(x) for x in step.target])
-        node.pubs['ptp'].publish(JointTrajectory(joint_names=node.joint_names,
-                                                 points=[point]))
-    elif step.kind in ('ptp_pose', 'lin'):
-        node.pubs[step.kind].publish(_pose_stamped(step.target))
-    elif step.kind == 'circ':
+        return client.ptp(step.target)
+    if step.kind == 'ptp_pose':
+        return client.ptp_pose(step.target)
+    if step.kind == 'lin':
+        return client.lin(step.target)
+    if step.kind == 'circ':
         via, goal = step.target
-        via_pose = pin.SE3(goal.rotation, np.asarray(via, dtype=float))
-        node.pubs['circ'].publish(PoseArray(poses=[se3_to_pose(via_pose),
-                                                   se3_to_pose(goal)]))
-    elif step.kind == 'spline':
-        node.pubs['spline'].publish(Path(poses=[_pose_stamped(p) for p in step.target]))
-    elif step.kind == 'go_home':
-        response = _call(node.clients_['go_home'], Trigger.Request(), ACCEPT_TIMEOUT)
-        if not response.success:
-            raise RuntimeError(f'go_home refused: {response.message}')
-    elif step.kind == 'move_lin':
-        request = GetPlan.Request(goal=_pose_stamped(step.target))
-        response = _call(node.clients_['move_lin'], request, ACCEPT_TIMEOUT)
-        if not response.plan.poses:
-            raise RuntimeError('move_lin returned an empty plan (infeasible; see the status)')
-    else:
-        raise ValueError(f'unknown step kind {step.kind!r}')
-
-
-def _values(msg):
-    return {kv.key: kv.value for kv in msg.values}
-
-
-def _event(msg):
-    """Return the event of a status message: accepted, rejected, started, finished, ..."""
-    values = _values(msg)
-    for key in ('event', 'state'):
-        if key in values:
-            return values[key].strip().lower()
-    text = msg.message.strip().lower()
-    for word in ('accepted', 'rejected', 'started', 'finished', 'stopped'):
-        if text.startswith(word):
-            return word
-    return ''
-
-
-def _request_id(msg):
-    values = _values(msg)
-    for key in ('request_id', 'request', 'id'):
-        if key in values:
-            return values[key]
-    return None
+        return client.circ(via, goal)
+    if step.kind == 'spline':
+        return client.spline(step.target)
+    if step.kind == 'go_home':
+        return client.home()
+    if step.kind == 'move_lin':
+        return client.move_lin(step.target)[0]
+    raise ValueError(f'unknown step kind {step.kind!r}')
 
 
 def _float(values, *keys):
@@ -528,46 +434,35 @@ def _float(values, *keys):
     return math.nan
 
 
-def run_step(node, robot, step, log):
+def run_step(client, inbox, robot, step, log):
     """Execute one step through ROS and measure it.
 
-    :param node: the client node.
+    :param client: the :class:`~cp_ptp_planner.client.MotionClient`.
+    :param inbox: the recorders of :func:`record_topics`.
     :param robot: the robot model (limits, FK).
     :param step: the :class:`Step`.
     :param log: callable taking a progress string.
     :returns: a :class:`MotionResult`.
     """
     result = MotionResult(step.label, step.kind)
-    inbox = node.inbox
     try:
-        set_parameters(node, step.params)
+        if step.params:
+            client.set_parameters(step.params)
         marks = {name: box.count() for name, box in inbox.items()}
-        send_request(node, step)
-        accepted = inbox['status'].wait(
-            lambda m: _event(m) in ('accepted', 'rejected'), marks['status'], ACCEPT_TIMEOUT)
-        if accepted is None:
-            raise TimeoutError(f'no accepted/rejected status within {ACCEPT_TIMEOUT:g} s')
-        if _event(accepted) == 'rejected':
-            raise RuntimeError(f'rejected: {accepted.message}')
-        rid = _request_id(accepted)
-        planned = _float(_values(accepted), 'duration')
+        motion = send_request(client, step)
+        accepted = motion.accepted(ACCEPT_TIMEOUT)
+        planned = _float(accepted, 'duration')
         timeout = (planned if math.isfinite(planned) else 10.0) * 3.0 + FINISH_MARGIN
-        done = inbox['status'].wait(
-            lambda m: _event(m) in ('finished', 'stopped', 'rejected') and (
-                rid is None or _request_id(m) == rid), marks['status'], timeout)
-        if done is None:
-            raise TimeoutError(f'the motion did not finish within {timeout:.0f} s')
-        if _event(done) != 'finished':
-            raise RuntimeError(f'{_event(done)}: {done.message}')
-        values = {**_values(accepted), **_values(done)}
+        done = motion.wait(timeout)
+        values = done.values
         result.values = values
         result.message = done.message
         result.duration = _float(values, 'duration')
         result.slowdown = _float(values, 'slowdown_factor', 'slowdown')
         missed = _float(values, 'missed_periods')
         result.missed_periods = int(missed) if math.isfinite(missed) else 0
-        _wait_quiet(node.inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
-        _measure(node, robot, step, result, marks)
+        _wait_quiet(inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
+        _measure(inbox, robot, step, result, marks)
         bad = []
         if result.peak_velocity > 1.0 + LIMIT_TOLERANCE:
             bad.append(f'peak velocity {100 * result.peak_velocity:.2f} % of the limit')
@@ -633,10 +528,10 @@ def _robot_order(msg_names, names):
     return [list(msg_names).index(j) for j in names]
 
 
-def _measure(node, robot, step, result, marks):
+def _measure(inbox, robot, step, result, marks):
     """Fill the measured values of ``result`` from what arrived since ``marks``."""
     names = list(robot.joint_names)
-    setpoints = [sp for sp in node.inbox['setpoints'].since(marks['setpoints']) if sp.points]
+    setpoints = [sp for sp in inbox['setpoints'].since(marks['setpoints']) if sp.points]
     q_cmd = np.zeros((0, len(names)))
     result.stream_peak_velocity = result.stream_peak_acceleration = 0.0
     result.measured_duration = 0.0
@@ -652,9 +547,9 @@ def _measure(node, robot, step, result, marks):
         result.setpoints = len(setpoints)
         result.longest_gap = float(np.max(np.diff(stamps))) if len(stamps) > 1 else 0.0
     peaks_v, peaks_a = [result.stream_peak_velocity], [result.stream_peak_acceleration]
-    node.inbox['planned_trajectory'].wait(lambda m: True, marks['planned_trajectory'],
-                                          ARRIVAL_TIMEOUT)
-    trajectories = node.inbox['planned_trajectory'].since(marks['planned_trajectory'])
+    inbox['planned_trajectory'].wait(lambda m: True, marks['planned_trajectory'],
+                                     ARRIVAL_TIMEOUT)
+    trajectories = inbox['planned_trajectory'].since(marks['planned_trajectory'])
     if trajectories:
         result.planned = trajectory_samples(trajectories[-1], names)
         peaks_v.append(float(np.max(np.abs(result.planned.velocities) / robot.max_velocity)))
@@ -672,17 +567,17 @@ def _measure(node, robot, step, result, marks):
         else:
             result.path_deviation = 0.0
         goal = result.planned.positions[-1]
-        state = _wait_arrival(node, names, goal, marks['joint_states'])
+        state = _wait_arrival(inbox, names, goal, marks['joint_states'])
         if state is not None:
             result.goal_error = float(np.max(np.abs(state - goal)))
 
 
-def _wait_arrival(node, names, goal, mark, timeout=ARRIVAL_TIMEOUT):
+def _wait_arrival(inbox, names, goal, mark, timeout=ARRIVAL_TIMEOUT):
     """Wait for a ``joint_states`` at ``goal`` (within ``ARRIVAL_TOLERANCE``); return the last."""
     deadline = time.monotonic() + timeout
     q = None
     while True:
-        states = node.inbox['joint_states'].since(mark)
+        states = inbox['joint_states'].since(mark)
         if states:
             q = joint_state_to_positions(states[-1], names)
             if np.max(np.abs(q - goal)) <= ARRIVAL_TOLERANCE:
@@ -824,7 +719,7 @@ def run(args, out=sys.stdout):
     rclpy.init(args=[], context=context)
     executor = MultiThreadedExecutor(num_threads=4, context=context)
     nodes = []
-    spinner = None
+    spinner = client = None
     results = []
     started = time.monotonic()
     try:
@@ -832,20 +727,22 @@ def run(args, out=sys.stdout):
         if not args.verbose:
             for node in nodes:
                 node.get_logger().set_level(LoggingSeverity.ERROR)
-        client = make_client_node(context, robot.joint_names)
-        nodes.append(client)
         for node in nodes:
             executor.add_node(node)
         spinner = SpinThread(executor, context, name='demo-executor').start()
-        _wait_ready(client)
+        client = MotionClient(node_name='demo_client', timeout=ACCEPT_TIMEOUT)
+        inbox = record_topics(client)
+        client.joint_state()        # the arm publishes
         print(f'cp_ptp_planner demo on {robot.name} ({len(robot.joint_names)} joints), '
               f'{len(steps)} motions{" (short program)" if args.short else ""}', file=out)
         for i, step in enumerate(steps, start=1):
-            r = run_step(client, robot, step,
+            r = run_step(client, inbox, robot, step,
                          lambda res, i=i: print(progress_line(i, len(steps), res), file=out,
                                                 flush=True))
             results.append(r)
     finally:
+        if client is not None:
+            client.close()
         if spinner is not None:
             spinner.stop()
         else:
@@ -884,18 +781,6 @@ def exit_status(results):
     :returns: 0 or 1.
     """
     return 0 if results and all(r.ok for r in results) else 1
-
-
-def _wait_ready(client):
-    """Wait until the server subscribes to every request topic and the arm publishes."""
-    deadline = time.monotonic() + ACCEPT_TIMEOUT
-    while time.monotonic() < deadline:
-        if all(p.get_subscription_count() >= 1 for p in client.pubs.values()) \
-                and client.inbox['joint_states'].count() > 0:
-            return
-        time.sleep(0.05)
-    raise TimeoutError('trajectory_server or arm_sim did not come up within '
-                       f'{ACCEPT_TIMEOUT:g} s')
 
 
 def main(argv=None):

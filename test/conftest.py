@@ -41,16 +41,3 @@ def ros_domain_per_module(request):
     os.environ['ROS_DOMAIN_ID'] = str(_module_domains[name])
     yield
     os.environ['ROS_DOMAIN_ID'] = previous
-
-
-def pytest_collection_modifyitems(config, items):
-    """Give in-process ROS tests up to two reruns; core tests stay strict.
-
-    The ROS tests spin real DDS traffic and timers in one process on a noisy 2-core
-    machine: a starved timer can miss a wait that a quiet machine never misses. Their
-    assertions are unchanged; a rerun is reported in pytest's summary ("N rerun"), so a
-    test that fails three times is still a failure.
-    """
-    for item in items:
-        if item.fspath.basename.startswith('test_ros_'):
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
