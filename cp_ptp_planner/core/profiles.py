@@ -23,7 +23,9 @@ with a shape factor ``k`` (1 for the trapezoid, 2 for the sine): ``t_a = k v / a
   ``c v^2 - T v + |s_e| = 0``, i.e. ``v = 2 |s_e| / (T + sqrt(T^2 - 4 c |s_e|))``, which is the
   slide's ``a t_e / 2 - sqrt(a^2 t_e^2 / 4 - s_e a)`` (trapezoid) and
   ``a t_e / 4 - sqrt((a^2 t_e^2 - 8 s_e a) / 16)`` (sine) for symmetric limits. The ramps
-  keep the full acceleration; only the cruise velocity drops.
+  keep the full acceleration; only the cruise velocity drops. With ``min_ramp_time`` (the
+  planners pass their sampling period) a stretched ramp that would be shorter than that
+  gets a lower acceleration instead and lasts ``min_ramp_time`` (:func:`min_ramp_timing`).
 
 Peak values (``peak_velocity``, ``peak_acceleration``, ``peak_deceleration``) are magnitudes
 (>= 0); ``direction`` is the sign of ``distance`` and ``sample`` returns signed values.
@@ -374,13 +376,98 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
     return v, t_a * scale, t_d * scale
 
 
+def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
+                    max_deceleration, min_ramp_time):
+    """Stretched timing whose ramps last at least ``min_ramp_time`` (numpy arrays too).
+
+    The lecture's stretch (:func:`stretched_timing`) keeps the full ramp accelerations and
+    lowers the velocity, so a short distance stretched to a long duration ramps for
+    microseconds: a controller that holds each setpoint for a sampling period would apply
+    that full acceleration for the whole period. Here a ramp lasts
+    ``t_x(v) = max(k v / x_max, floor_x)`` (``x`` the acceleration or the deceleration):
+    the full acceleration while that ramp lasts at least ``floor_x``, else the lower
+    acceleration ``k v / floor_x`` (``v / floor_x`` for the trapezoid, ``2 v / floor_x``
+    for the sine, whose peak is ``2 v / t_a``). The velocity is the smallest root of
+    ``v (T - (t_a(v) + t_d(v)) / 2) = s``; with both ramps at their floor that is
+    ``v = s / (T - (floor_a + floor_d) / 2)``, with one at its floor a quadratic like the
+    lecture's, with neither the lecture's own root. So the duration is ``T`` exactly and
+    the velocity and both accelerations stay within their limits.
+
+    ``floor_x = min(min_ramp_time, sigma_x W)``: ``W = min(T, 2 (T - s / v_max))`` is the
+    longest total ramp time the duration leaves, ``sigma_a = d_max / (a_max + d_max)`` and
+    ``sigma_d = a_max / (a_max + d_max)`` share it like the time-optimal profile does, so
+    a motion shorter than two ramps still gets ramps as long as it can hold (and never
+    shorter than the time-optimal ones).
+
+    :param k: shape factor (see :func:`shape_factor`).
+    :param distance: distance magnitude(s) >= 0.
+    :param duration: ``T`` >= the time-optimal duration (up to rounding).
+    :param min_ramp_time: the shortest wanted ramp, s (> 0; e.g. the sampling period).
+    :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
+    """
+    s = np.asarray(distance, dtype=float)
+    T = np.asarray(duration, dtype=float)
+    a = np.asarray(max_acceleration, dtype=float)
+    d = np.asarray(max_deceleration, dtype=float)
+    v_max = np.asarray(max_velocity, dtype=float)
+    W = np.maximum(np.minimum(T, 2.0 * (T - s / v_max)), 0.0)
+    floor_a = np.minimum(min_ramp_time, W * d / (a + d))
+    floor_d = np.minimum(min_ramp_time, W * a / (a + d))
+    # The ramp time t_x(v) leaves its floor at v = x_max floor_x / k (breakpoints).
+    brk_a, brk_d = a * floor_a / k, d * floor_d / k
+    low, high = np.minimum(brk_a, brk_d), np.maximum(brk_a, brk_d)
+
+    def smaller_root(quad, lin, real=False):
+        # Smaller root of quad v^2 - lin v + s = 0, cancellation free (quad = 0 gives
+        # s / lin); inf when there is none, unless real: the discriminant is then clamped
+        # at 0 (the lecture's root at the time-optimal duration itself).
+        disc = lin * lin - 4.0 * quad * s
+        with np.errstate(divide='ignore', invalid='ignore'):
+            root = 2.0 * s / (lin + np.sqrt(np.maximum(disc, 0.0)))
+        return np.where(((disc >= 0.0) | real) & (lin > 0.0), root, np.inf)
+
+    # Both ramps at their floor: linear in v.
+    v1 = smaller_root(0.0, T - 0.5 * (floor_a + floor_d))
+    # The ramp with the lower breakpoint at full acceleration, the other at its floor.
+    a_first = brk_a <= brk_d
+    v2 = smaller_root(0.5 * k / np.where(a_first, a, d),
+                      T - 0.5 * np.where(a_first, floor_d, floor_a))
+    # Both at full acceleration: the lecture's quadratic.
+    v3 = smaller_root(0.5 * k * (1.0 / a + 1.0 / d), T, real=True)
+    v = np.where(v1 <= low, v1, np.where(v2 <= high, v2, v3))
+    v = np.where(s > 0.0, np.minimum(v, v_max), 0.0)
+    t_a = np.where(s > 0.0, np.maximum(k * v / a, floor_a), 0.0)
+    t_d = np.where(s > 0.0, np.maximum(k * v / d, floor_d), 0.0)
+    # Rounding: keep t_a + t_d <= duration.
+    total = t_a + t_d
+    with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
+        scale = np.where(total > T, T / total, 1.0)
+    return v, t_a * scale, t_d * scale
+
+
+def check_min_ramp_time(value):
+    """Return ``value`` as a float after checking it is a finite number >= 0 (seconds).
+
+    :raises InvalidInputError: NaN, Inf, negative or not a number.
+    """
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f'min_ramp_time must be a number of seconds, got {value!r}') from None
+    if not math.isfinite(value) or value < 0.0:
+        raise InvalidInputError(f'min_ramp_time is {value}; it must be finite and >= 0 s '
+                                '(e.g. the sampling period, or 0 for no minimum)')
+    return value
+
+
 def _decel_start(t_a, t_d, t_e):
     # t_v = t_e - t_d, kept in [t_a, t_e] against rounding.
     return min(max(t_e - t_d, t_a), t_e)
 
 
 def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,
-                 duration=None):
+                 duration=None, min_ramp_time=0.0):
     """Plan a 1-D profile over ``distance`` within the limits.
 
     :param kind: ``'trapezoid'`` (square-wave acceleration) or ``'sine'`` (sine-squared).
@@ -391,6 +478,10 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         ``max_acceleration``.
     :param duration: ``None`` for the time-optimal profile; a time ``T`` to stretch the
         profile to exactly ``T`` (lower cruise velocity, same ramp accelerations).
+    :param min_ramp_time: shortest ramp of a stretched profile, s (>= 0; planners pass
+        their sampling period). A stretched ramp that would be shorter gets a lower
+        acceleration and lasts this long (see :func:`min_ramp_timing`); 0 keeps the full
+        accelerations however short the ramps. The time-optimal profile is never changed.
     :returns: a :class:`Profile`.
     :raises InvalidInputError: for an unknown kind, NaN/Inf or non-positive limits.
     :raises InfeasibleTimingError: if ``duration`` is shorter than the time-optimal
@@ -403,6 +494,7 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         raise InvalidInputError(f'distance must be a number, got {distance!r}') from None
     if not math.isfinite(dist):
         raise InvalidInputError(f'distance is {dist}; it must be finite')
+    tau = check_min_ramp_time(min_ramp_time)
     v_max = _check_positive('max_velocity', max_velocity)
     a_max = _check_positive('max_acceleration', max_acceleration)
     d_max = a_max if max_deceleration is None else _check_positive(
@@ -431,5 +523,7 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     T = max(T, t_opt)
     if T == t_opt:
         return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
-    v, t_a, t_d = (float(x) for x in stretched_timing(k, mag, T, v_max, a_max, d_max))
+    timing = (min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau) if tau > 0.0 else
+              stretched_timing(k, mag, T, v_max, a_max, d_max))
+    v, t_a, t_d = (float(x) for x in timing)
     return Profile(kind, dist, t_a, _decel_start(t_a, t_d, T), T, **limits)

@@ -24,7 +24,10 @@ A requested exact ``duration`` (or a ``min_duration``) stretches the axes: in ``
 ``full`` the common ``t_e``; in ``async`` every axis whose own time-optimal duration is
 shorter is stretched to it (so ``duration`` makes all axes end together). A ``duration``
 shorter than the limits allow raises :class:`InfeasibleTimingError` with
-``minimum_duration``.
+``minimum_duration``. A stretched axis keeps its full ramp acceleration only while its ramps
+last at least ``min_ramp_time`` (the planner passes its sampling period); a shorter ramp
+(an axis that hardly moves in a long motion) lasts ``min_ramp_time`` with a lower
+acceleration, so no setpoint carries an acceleration that lasts microseconds.
 
 Axes with zero distance stay still (their ``t_a`` is 0 and ``t_v = t_e``, or the shared times
 in ``full``). A subnormal distance (below 2.2e-308) is planned as zero: the axis does not
@@ -38,7 +41,8 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (planned_distance, Profile, sample_arrays,
+from cp_ptp_planner.core.profiles import (check_min_ramp_time, min_ramp_timing,
+                                          planned_distance, Profile, sample_arrays,
                                           sample_sorted, shape_factor, stretched_timing,
                                           time_optimal_timing)
 
@@ -183,7 +187,7 @@ def _limit_arrays(lower, upper, n, joint_names):
 
 
 def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
-                          max_deceleration=None, duration=None):
+                          max_deceleration=None, duration=None, min_ramp_time=0.0):
     """Shared ``(t_a, t_v, t_e)`` of a fully synchronous motion (ERRATA 3).
 
     With shared ramp times ``t_a``, ``t_d`` and the effective time
@@ -195,6 +199,9 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
     grows for ``D >= sqrt((P_a + P_d) / 2)`` (below that ``t_v < t_a``). Hence the optimum
     ``D = max(T_v, sqrt((P_a + P_d) / 2))``. A longer ``duration`` ``T`` takes the larger
     root of ``D^2 - T D + (P_a + P_d) / 2 = 0`` (full ramp accelerations, lower velocity).
+    This is the 1-D stretch of the common progress ``lambda`` from 0 to 1 with the limits
+    ``1 / T_v``, ``k / P_a`` and ``k / P_d``; with ``min_ramp_time`` > 0 its ramps last at
+    least that long (:func:`~cp_ptp_planner.core.profiles.min_ramp_timing`).
 
     :param kind: ``'trapezoid'`` or ``'sine'``.
     :param distances: ``(n,)`` signed distances.
@@ -202,6 +209,7 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
     :param max_acceleration: ``(n,)`` limits.
     :param max_deceleration: ``(n,)`` limits or ``None`` (= ``max_acceleration``).
     :param duration: ``None`` (time-optimal) or a ``t_e`` >= the time-optimal one.
+    :param min_ramp_time: shortest shared ramp when stretched to ``duration``, s.
     :returns: ``(t_a, t_v, t_e, t_e_min)`` as floats; if no axis moves, ``t_a = 0``,
         ``t_v = t_e = duration`` (or 0) and ``t_e_min = 0``.
     """
@@ -218,6 +226,12 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
     d_eff = max(t_vel, math.sqrt(q))
     t_min = d_eff + q / d_eff
     t_e = t_min
+    if duration is not None and duration > t_min and min_ramp_time > 0.0:
+        t_e = float(duration)
+        _, t_a, t_d = (float(x) for x in min_ramp_timing(k, 1.0, t_e, 1.0 / t_vel, k / p_a,
+                                                         k / p_d, min_ramp_time))
+        t_v = min(max(t_e - t_d, t_a), t_e)
+        return t_a, t_v, t_e, t_min
     if duration is not None and duration > t_min:
         t_e = float(duration)
         d_eff = max(0.5 * (t_e + math.sqrt(max(t_e * t_e - 4.0 * q, 0.0))), t_vel)
@@ -310,7 +324,7 @@ class PTPTrajectory:
 def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', sync='async',
              *, velocity_scaling=1.0, acceleration_scaling=1.0, duration=None,
              min_duration=None, lower=None, upper=None, joint_names=None,
-             max_deceleration=None):
+             max_deceleration=None, min_ramp_time=0.0):
     """Plan a PTP motion from ``start`` to ``goal`` (zero velocity at both ends).
 
     :param start: ``(n,)`` joint positions (rad or m).
@@ -330,6 +344,11 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     :param joint_names: names used in error messages.
     :param max_deceleration: a number or ``(n,)`` deceleration limits; default
         ``max_acceleration``.
+    :param min_ramp_time: shortest ramp of a stretched axis, s (the planner passes its
+        sampling period): an axis stretched to a longer duration (``sync``, ``duration``,
+        ``min_duration``) whose full-acceleration ramps would be shorter ramps this long
+        with a lower acceleration instead; 0 keeps the full accelerations. Time-optimal
+        axes are not changed.
     :returns: a :class:`PTPTrajectory`.
     :raises InvalidInputError: NaN/Inf, length mismatch, non-positive limit, bad scaling,
         unknown profile or sync mode (naming the axis).
@@ -357,6 +376,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     dm = am if dm is None else dm * acs
     T = _time('duration', duration)
     T_min = _time('min_duration', min_duration)
+    tau = check_min_ramp_time(min_ramp_time)
     if lower is not None or upper is not None:
         lo, up = _limit_arrays(lower, upper, n, names)
         check_position_limits(start, lo, up, names, 'start')
@@ -368,7 +388,8 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
         target = _target(T, T_min, t_opt, lambda: _full_culprit(dist, vm, am, dm, k), names)
         if target is not None and target > t_e:
-            t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm, duration=target)
+            t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm, duration=target,
+                                                     min_ramp_time=tau)
         phases = np.tile([t_a, t_v, t_e], (n, 1))
         return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
 
@@ -386,7 +407,8 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         goal_t = t_e
     stretch = goal_t > t_e
     if np.any(stretch):
-        _, ts_a, ts_d = stretched_timing(k, mag, goal_t, vm, am, dm)
+        _, ts_a, ts_d = (min_ramp_timing(k, mag, goal_t, vm, am, dm, tau) if tau > 0.0 else
+                         stretched_timing(k, mag, goal_t, vm, am, dm))
         t_a = np.where(stretch, ts_a, t_a)
         t_d = np.where(stretch, ts_d, t_d)
         t_e = np.where(stretch, goal_t, t_e)
@@ -487,7 +509,7 @@ class PTPSequence:
 def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid',
                       sync='async', *, durations=None, velocity_scaling=1.0,
                       acceleration_scaling=1.0, min_duration=None, lower=None, upper=None,
-                      joint_names=None, max_deceleration=None):
+                      joint_names=None, max_deceleration=None, min_ramp_time=0.0):
     """Plan PTP motions through ``points`` in turn, stopping at each.
 
     :param points: ``(M, n)`` joint positions, the first row the start (``M >= 1``).
@@ -496,6 +518,7 @@ def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid
         stretched; too short raises with the segment and its minimum) or ``None``
         (time-optimal).
     :param min_duration: minimum duration of every segment.
+    :param min_ramp_time: shortest ramp of a stretched axis (see :func:`plan_ptp`).
     :returns: a :class:`PTPSequence`.
     :raises InvalidInputError: bad shapes or values (naming the point and axis).
     :raises JointLimitError: a point outside the position limits (naming point and joint).
@@ -536,7 +559,8 @@ def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid
                            velocity_scaling=velocity_scaling,
                            acceleration_scaling=acceleration_scaling,
                            duration=durations[j], min_duration=min_duration,
-                           joint_names=names, max_deceleration=max_deceleration)
+                           joint_names=names, max_deceleration=max_deceleration,
+                           min_ramp_time=min_ramp_time)
         except InfeasibleTimingError as err:
             raise InfeasibleTimingError(f'segment {j} (point {j} -> point {j + 1}): {err}',
                                         minimum_duration=err.minimum_duration) from None
