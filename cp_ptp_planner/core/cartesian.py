@@ -14,7 +14,12 @@ velocity and acceleration limits. The orientation moves from start to goal:
   limits then bound the rate of that Euler-angle vector, not the true angular velocity.
 
 Translation and rotation are synchronised as in the lecture: ``t_e = max(t_ep, t_ew)``, the
-faster one is stretched to ``t_e`` with ``make_profile(..., duration=t_e)``. Splines
+faster one is stretched to ``t_e`` with ``make_profile(..., duration=t_e, min_ramp_time=...)``
+(same acceleration, lower velocity, while its ramps last at least ``min_ramp_time``; the
+planner passes its sampling period). A rotation below ``rotation_tolerance`` (and for LIN a
+translation below ``translation_tolerance``) is not planned at all: the planner passes its
+IK tolerances, so a goal typed to 7 digits does not add a rotation of 1e-8 rad whose
+stretched profile would ramp for microseconds. Splines
 interpolate the orientations of their points instead: slerp per segment, driven by the arc
 length: on segment ``k``, ``R = R_k exp(r_k(sigma))`` with ``sigma`` the fraction of the
 segment's arc length covered and ``r_k`` a cubic Hermite in the tangent space of ``R_k``
@@ -36,8 +41,8 @@ import pinocchio as pin
 
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.paths import (BezierSplinePath, CirclePath, HermiteSplinePath,
-                                       LinePath)
-from cp_ptp_planner.core.profiles import make_profile, shape_factor
+                                       LinePath, ZERO_LENGTH)
+from cp_ptp_planner.core.profiles import check_min_ramp_time, make_profile, shape_factor
 
 ORIENTATION_MODES = ('slerp', 'euler')
 SPLINE_KINDS = ('hermite', 'bezier')
@@ -97,6 +102,17 @@ def _check_pose(pose, what):
             f'{what} has a rotation that is not orthonormal with det +1; normalise the '
             'quaternion it came from')
     return pin.SE3(R.copy(), p.copy())
+
+
+def _tolerance(name, value, unit):
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number ({unit}), got {value!r}') from None
+    if not math.isfinite(number) or number < 0.0:
+        raise InvalidInputError(f'{name} is {value!r}; it must be finite and >= 0 {unit} '
+                                '(e.g. the IK tolerance)')
+    return number
 
 
 def _check_choice(value, choices, what):
@@ -263,11 +279,17 @@ class CartesianTrajectory:
     :ivar time_scale: uniform time-scaling factor applied (1.0: as planned).
     :ivar translation_profile, rotation_profile: the profiles before time scaling
         (``rotation_profile`` is ``None`` for splines, whose orientation follows ``s``).
+    :ivar min_ramp_time: shortest ramp of a stretched profile, s.
+    :ivar rotation_tolerance: a start-to-goal rotation below this is not planned, rad (the
+        orientation then stays the start's; ``goal_pose`` is still the requested goal).
     """
 
     def __init__(self, kind, path, rotations, limits, profile_kind, orientation,
-                 time_scale=1.0, timing=None):
+                 time_scale=1.0, timing=None, *, min_ramp_time=0.0,
+                 rotation_tolerance=ZERO_ANGLE):
         self.kind = kind
+        self.min_ramp_time = check_min_ramp_time(min_ramp_time)
+        self.rotation_tolerance = _tolerance('rotation_tolerance', rotation_tolerance, 'rad')
         self.path = path
         self.limits = limits
         self.profile_kind = profile_kind
@@ -298,7 +320,7 @@ class CartesianTrajectory:
         if self.orientation == 'slerp':
             rotvec = rotation_vector(R0.T @ R1)
             self.rotation_distance = float(np.linalg.norm(rotvec))
-            if self.rotation_distance < ZERO_ANGLE:
+            if self.rotation_distance < self.rotation_tolerance:
                 self.rotation_distance = 0.0
             self._axis_body = (rotvec / self.rotation_distance
                                if self.rotation_distance > 0.0 else np.zeros(3))
@@ -308,7 +330,7 @@ class CartesianTrajectory:
             self._rpy1 = np.array(pin.rpy.matrixToRpy(R1))
             delta = self._rpy1 - self._rpy0
             self.rotation_distance = float(np.linalg.norm(delta))
-            if self.rotation_distance < ZERO_ANGLE:
+            if self.rotation_distance < self.rotation_tolerance:
                 self.rotation_distance = 0.0
             self._rpy_dir = (delta / self.rotation_distance if self.rotation_distance > 0.0
                              else np.zeros(3))
@@ -319,10 +341,12 @@ class CartesianTrajectory:
         t_e = max(trans.duration, rot.duration)
         if trans.duration < t_e:
             trans = make_profile(kind, self.path.length, lim.max_velocity,
-                                 lim.max_acceleration, duration=t_e)
+                                 lim.max_acceleration, duration=t_e,
+                                 min_ramp_time=self.min_ramp_time)
         if rot.duration < t_e:
             rot = make_profile(kind, self.rotation_distance, lim.max_angular_velocity,
-                               lim.max_angular_acceleration, duration=t_e)
+                               lim.max_angular_acceleration, duration=t_e,
+                               min_ramp_time=self.min_ramp_time)
         self.translation_profile = trans
         self.rotation_profile = rot
 
@@ -420,7 +444,12 @@ class CartesianTrajectory:
             raise InvalidInputError(f'time scaling factor must be > 0, got {factor}')
         return CartesianTrajectory(self.kind, self.path, self._rotations, self.limits,
                                    self.profile_kind, self.orientation,
-                                   self.time_scale * factor, self.timing)
+                                   self.time_scale * factor, self.timing, **self._options())
+
+    def _options(self):
+        """Keyword arguments that a re-planned copy keeps."""
+        return {'min_ramp_time': self.min_ramp_time,
+                'rotation_tolerance': self.rotation_tolerance}
 
     def progress_limits(self):
         """Largest progress rate and acceleration the Cartesian limits allow.
@@ -454,7 +483,8 @@ class CartesianTrajectory:
         :returns: a new :class:`CartesianTrajectory` (time scale 1).
         """
         return CartesianTrajectory(self.kind, self.path, self._rotations, self.limits,
-                                   self.profile_kind, self.orientation, 1.0, timing)
+                                   self.profile_kind, self.orientation, 1.0, timing,
+                                   **self._options())
 
     def retimed(self, max_velocity_scale, max_acceleration_scale):
         """Re-plan the profiles with the limits scaled (velocities and accelerations apart).
@@ -470,7 +500,8 @@ class CartesianTrajectory:
         return CartesianTrajectory(self.kind, self.path, self._rotations,
                                    self.limits.scaled(max_velocity_scale,
                                                       max_acceleration_scale),
-                                   self.profile_kind, self.orientation, self.time_scale)
+                                   self.profile_kind, self.orientation, self.time_scale,
+                                   **self._options())
 
     # ----------------------------------------------------------------- sampling
 
@@ -576,7 +607,9 @@ def _prepare(limits, profile, orientation):
     _check_choice(orientation, ORIENTATION_MODES, 'orientation mode')
 
 
-def plan_lin(start, goal, limits, profile='trapezoid', orientation='slerp'):
+def plan_lin(start, goal, limits, profile='trapezoid', orientation='slerp', *,
+             min_ramp_time=0.0, rotation_tolerance=ZERO_ANGLE,
+             translation_tolerance=ZERO_LENGTH):
     """Plan a straight-line TCP motion (LIN) from ``start`` to ``goal``.
 
     Zero translation (pure rotation) and zero motion (duration 0) are allowed.
@@ -586,18 +619,28 @@ def plan_lin(start, goal, limits, profile='trapezoid', orientation='slerp'):
     :param limits: :class:`CartesianLimits`.
     :param profile: ``'trapezoid'`` or ``'sine'``.
     :param orientation: ``'slerp'`` (default) or ``'euler'`` (the lecture's method).
+    :param min_ramp_time: shortest ramp of the stretched (translation or rotation) profile,
+        s; 0 keeps the full accelerations however short the ramps.
+    :param rotation_tolerance: a rotation below this (rad) is not planned: the orientation
+        stays the start's.
+    :param translation_tolerance: a translation below this (m) is not planned: the
+        position stays the start's.
     :returns: a :class:`CartesianTrajectory` of kind ``'lin'``.
     :raises InvalidInputError: malformed poses, limits or options.
     """
     _prepare(limits, profile, orientation)
     start = _check_pose(start, 'LIN start pose')
     goal = _check_pose(goal, 'LIN goal pose')
-    path = LinePath(start.translation, goal.translation)
+    path = LinePath(start.translation, goal.translation,
+                    zero_length=max(_tolerance('translation_tolerance',
+                                               translation_tolerance, 'm'), ZERO_LENGTH))
     return CartesianTrajectory('lin', path, [start.rotation, goal.rotation], limits, profile,
-                               orientation)
+                               orientation, min_ramp_time=min_ramp_time,
+                               rotation_tolerance=rotation_tolerance)
 
 
-def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp'):
+def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp', *,
+              min_ramp_time=0.0, rotation_tolerance=ZERO_ANGLE):
     """Plan a circular TCP motion (CIRC) from ``start`` through ``via`` to ``goal``.
 
     :param start: start pose (``pinocchio.SE3``).
@@ -606,6 +649,8 @@ def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp'
     :param limits: :class:`CartesianLimits`.
     :param profile: ``'trapezoid'`` or ``'sine'``.
     :param orientation: ``'slerp'`` or ``'euler'``, start to goal as for LIN.
+    :param min_ramp_time: shortest ramp of the stretched profile, s (as for LIN).
+    :param rotation_tolerance: a rotation below this (rad) is not planned (as for LIN).
     :returns: a :class:`CartesianTrajectory` of kind ``'circ'``.
     :raises DegenerateGeometryError: coincident or collinear points.
     :raises InvalidInputError: malformed input.
@@ -617,7 +662,8 @@ def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp'
         via = via.translation
     path = CirclePath(start.translation, np.asarray(via, dtype=float), goal.translation)
     return CartesianTrajectory('circ', path, [start.rotation, goal.rotation], limits,
-                               profile, orientation)
+                               profile, orientation, min_ramp_time=min_ramp_time,
+                               rotation_tolerance=rotation_tolerance)
 
 
 def plan_spline(poses, limits, kind='hermite', tau=1.0, profile='trapezoid', tangents=None):

@@ -141,21 +141,23 @@ class Path:
 class LinePath(Path):
     """Straight segment from ``start`` to ``goal``: ``p(s) = p_start + s u``.
 
-    A zero-length line (start == goal, or closer than ``ZERO_LENGTH``) is allowed: it is
-    the zero or pure-rotation motion.
+    A zero-length line (start == goal, or closer than ``zero_length``) is allowed: it is
+    the zero or pure-rotation motion, and stays at ``start``.
 
     :param start: ``(3,)`` start position, metres.
     :param goal: ``(3,)`` goal position, metres.
+    :param zero_length: a line shorter than this has length 0 (m; default ``ZERO_LENGTH``,
+        rounding noise; the planner passes its IK position tolerance).
     """
 
     kind = 'line'
 
-    def __init__(self, start, goal):
+    def __init__(self, start, goal, zero_length=ZERO_LENGTH):
         self.start = _as_point(start, 'line start')
         self.goal = _as_point(goal, 'line goal')
         delta = self.goal - self.start
         self.length = float(np.linalg.norm(delta))
-        if self.length < ZERO_LENGTH:
+        if self.length < zero_length:
             self.length = 0.0
         self.direction = delta / self.length if self.length > 0.0 else np.zeros(3)
         self.waypoints = np.stack([self.start, self.goal])

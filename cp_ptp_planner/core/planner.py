@@ -115,6 +115,17 @@ def cartesian_limits(settings):
                            c.max_angular_acceleration)
 
 
+def _cp_options(settings):
+    """Ramp and zero-rotation options of the CP planning for the settings.
+
+    A stretched profile ramps for at least one sampling period (a setpoint then never
+    carries an acceleration that lasts microseconds), and a rotation the IK would not even
+    notice (below its orientation tolerance) is not planned.
+    """
+    return {'min_ramp_time': settings.sampling_period,
+            'rotation_tolerance': settings.ik.orientation_tolerance}
+
+
 #: The longest motion the planner accepts, seconds. Longer ones (an absurd
 #: ``time_from_start``, a path of kilometres) are rejected before anything is sampled.
 MAX_DURATION = 600.0
@@ -335,7 +346,8 @@ class Planner:
                         f'limits [{lo[j]:.6g}, {up[j]:.6g}]')
         vmax, amax = self.robot.max_velocity, self.robot.max_acceleration
         common = {'velocity_scaling': s.ptp.velocity_scaling,
-                  'acceleration_scaling': s.ptp.acceleration_scaling, 'joint_names': names}
+                  'acceleration_scaling': s.ptp.acceleration_scaling, 'joint_names': names,
+                  'min_ramp_time': s.sampling_period}
         segments = []
         previous, clock = q0, 0.0
         for i, p in enumerate(pts):
@@ -410,7 +422,8 @@ class Planner:
         q0, start = self._cp_start(q0, start_pose)
         goal = self._pose(goal, 'the goal pose')
         ct = plan_lin(start, goal, cartesian_limits(s), profile=s.cartesian.profile,
-                      orientation=s.cartesian.orientation)
+                      orientation=s.cartesian.orientation, **_cp_options(s),
+                      translation_tolerance=s.ik.position_tolerance)
         return self._plan_cp('lin', ct, q0, s, {'orientation': s.cartesian.orientation})
 
     def plan_circ(self, q0, via, goal, start_pose=None):
@@ -430,7 +443,7 @@ class Planner:
         if via.size != 3 or not np.all(np.isfinite(via)):
             raise InvalidInputError(f'the via point must be 3 finite numbers, got {via}')
         ct = plan_circ(start, via, goal, cartesian_limits(s), profile=s.cartesian.profile,
-                       orientation=s.cartesian.orientation)
+                       orientation=s.cartesian.orientation, **_cp_options(s))
         return self._plan_cp('circ', ct, q0, s, {'orientation': s.cartesian.orientation})
 
     def plan_spline(self, q0, poses, start_pose=None):
