@@ -312,3 +312,166 @@ def test_profile_properties(kind, distance, v_max, a_max, d_ratio, stretch):
                 or p.peak_acceleration == pytest.approx(a_max))
         assert p.peak_acceleration == pytest.approx(a_max)
         assert p.peak_deceleration == pytest.approx(d_lim)
+
+
+# --------------------------------------------------------------------------- short ramps
+
+TAU = 0.004  # one period at 250 Hz
+
+
+@pytest.mark.parametrize('kind', ['trapezoid', 'sine'])
+def test_short_stretched_ramps_last_min_ramp_time_with_lower_acceleration(kind):
+    # s = 1e-4 stretched to 2.5 s: the full-acceleration ramps would last k v / a = 8 us
+    # (trapezoid). Both ramps at 4 ms: s = v (T - tau), so v = 1e-4 / 2.496, and the ramp
+    # acceleration is k v / tau (v / tau for the trapezoid, 2 v / tau for the sine).
+    k = shape_factor(kind)
+    lecture = make_profile(kind, 1e-4, 3.0, 5.0, duration=2.5)
+    assert lecture.accel_time == pytest.approx(k * 4.00001e-5 / 5.0, rel=1e-5)
+    p = make_profile(kind, 1e-4, 3.0, 5.0, duration=2.5, min_ramp_time=TAU)
+    v = 1e-4 / (2.5 - TAU)
+    assert p.duration == 2.5
+    assert (p.accel_time, p.decel_time) == pytest.approx((TAU, TAU), rel=1e-12)
+    assert p.peak_velocity == pytest.approx(v, rel=1e-12)
+    assert p.peak_acceleration == pytest.approx(k * v / TAU, rel=1e-12)
+    assert p.peak_deceleration == pytest.approx(k * v / TAU, rel=1e-12)
+    t = np.linspace(0.0, 2.5, 20001)
+    s, vel, a = p.sample(t)
+    assert np.max(np.abs(a)) == pytest.approx(k * v / TAU, rel=1e-6)
+    assert np.max(vel) == pytest.approx(v, rel=1e-12)
+    assert p.sample(2.5)[0] == 1e-4 and p.sample(TAU)[0] == pytest.approx(v * TAU / 2)
+
+
+def test_one_short_ramp_at_its_floor_the_other_at_full_deceleration():
+    # a = 5, d = 0.5, s = 0.025 in T = 2.5: the lecture's ramps would be v / a = 2 ms and
+    # v / d = 20 ms. The acceleration ramp lasts tau, the deceleration keeps d:
+    # s = v (T - tau / 2) - v^2 / (2 d), the smaller root.
+    s_e, T, a, d = 0.025, 2.5, 5.0, 0.5
+    lecture = make_profile('trapezoid', s_e, 3.0, a, max_deceleration=d, duration=T)
+    assert lecture.accel_time < TAU < lecture.decel_time
+    p = make_profile('trapezoid', s_e, 3.0, a, max_deceleration=d, duration=T,
+                     min_ramp_time=TAU)
+    b, c = T - TAU / 2, 1.0 / (2.0 * d)
+    v = (b - math.sqrt(b * b - 4.0 * c * s_e)) / (2.0 * c)
+    assert p.peak_velocity == pytest.approx(v, rel=1e-9)
+    assert p.accel_time == pytest.approx(TAU, rel=1e-12)
+    assert p.decel_time == pytest.approx(v / d, rel=1e-9)
+    assert p.peak_acceleration == pytest.approx(v / TAU, rel=1e-9) and v / TAU < a
+    assert p.peak_deceleration == pytest.approx(d, rel=1e-9)
+    assert p.duration == T and p.sample(T)[0] == s_e
+
+
+@pytest.mark.parametrize('kind', ['trapezoid', 'sine'])
+def test_long_enough_ramps_keep_the_lecture_rule(kind):
+    # The slide's case (ramps of seconds): min_ramp_time changes nothing.
+    lecture = make_profile(kind, 10.0, 5.0, 1.0, duration=12.0)
+    p = make_profile(kind, 10.0, 5.0, 1.0, duration=12.0, min_ramp_time=TAU)
+    assert p.peak_velocity == pytest.approx(lecture.peak_velocity, rel=1e-12)
+    assert p.accel_time == pytest.approx(lecture.accel_time, rel=1e-12)
+    assert p.peak_acceleration == pytest.approx(1.0, rel=1e-12)
+
+
+def test_default_keeps_full_accelerations_and_time_optimal_is_unchanged():
+    # The library default (0) is the lecture's rule however short the ramps.
+    p = make_profile('trapezoid', 1e-4, 3.0, 5.0, duration=2.5)
+    assert p.peak_acceleration == pytest.approx(5.0) and p.accel_time < 1e-5
+    # A time-optimal profile (no duration, or the minimum itself) is never changed.
+    opt = make_profile('sine', 1e-6, 3.0, 5.0)
+    for duration in (None, opt.duration):
+        q = make_profile('sine', 1e-6, 3.0, 5.0, duration=duration, min_ramp_time=TAU)
+        assert (q.accel_time, q.peak_acceleration) == (opt.accel_time, opt.peak_acceleration)
+
+
+@pytest.mark.parametrize('kind', ['trapezoid', 'sine'])
+def test_motion_shorter_than_two_ramps_ramps_as_long_as_it_can(kind):
+    # s = 1e-6 (time-optimal: two ramps of sqrt(k s / a) < 1 ms) stretched to 5 ms < 2 tau:
+    # no room for two 4 ms ramps; both last T / 2 (triangular), v = 2 s / T, a = 4 k s / T^2.
+    k = shape_factor(kind)
+    opt = make_profile(kind, 1e-6, 3.0, 5.0)
+    assert 2 * opt.accel_time < 0.005 < 2 * TAU
+    p = make_profile(kind, 1e-6, 3.0, 5.0, duration=0.005, min_ramp_time=TAU)
+    assert (p.accel_time, p.decel_time) == pytest.approx((0.0025, 0.0025), rel=1e-12)
+    assert p.peak_velocity == pytest.approx(2e-6 / 0.005, rel=1e-12)
+    assert p.peak_acceleration == pytest.approx(4 * k * 1e-6 / 0.005 ** 2, rel=1e-12)
+    assert p.accel_time > opt.accel_time
+
+
+@pytest.mark.parametrize('value, match', [
+    (-1e-3, 'min_ramp_time is -0.001'), (float('nan'), 'min_ramp_time is nan'),
+    ('x', 'min_ramp_time must be a number')])
+def test_bad_min_ramp_time_raises(value, match):
+    with pytest.raises(InvalidInputError, match=match):
+        make_profile('trapezoid', 1.0, 1.0, 1.0, duration=5.0, min_ramp_time=value)
+
+
+def _distance_covered(k, v, T, a, d, floor_a, floor_d):
+    """``v (T - (t_a + t_d) / 2)`` with the ramp rule ``t_x = max(k v / x, floor_x)``."""
+    return v * (T - 0.5 * (np.maximum(k * v / a, floor_a) + np.maximum(k * v / d, floor_d)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(kind=st.sampled_from(['trapezoid', 'sine']),
+       distance=st.one_of(st.floats(-2.0, 2.0), st.floats(-1e-3, 1e-3)),
+       v_max=st.floats(0.01, 10.0), a_max=st.floats(0.05, 20.0),
+       d_ratio=st.one_of(st.none(), st.floats(0.1, 10.0)),
+       stretch=st.floats(1.0, 1000.0), tau=st.floats(1e-4, 0.05))
+# Found while writing: t_v = T - t_d rounded at T = 4800 s made the deceleration 1 + 2e-9.
+@example(kind='trapezoid', distance=1.0, v_max=0.03125, a_max=1.0, d_ratio=None,
+         stretch=150.0, tau=1e-4)
+@example(kind='trapezoid', distance=1e-4, v_max=3.0, a_max=5.0, d_ratio=None,
+         stretch=1000.0, tau=0.004)
+@example(kind='sine', distance=-0.025, v_max=3.0, a_max=5.0, d_ratio=0.1, stretch=20.0,
+         tau=0.004)
+def test_stretched_profile_ramp_properties(kind, distance, v_max, a_max, d_ratio, stretch,
+                                           tau):
+    k = shape_factor(kind)
+    d_max = a_max if d_ratio is None else a_max * d_ratio
+    opt = make_profile(kind, distance, v_max, a_max, max_deceleration=d_max)
+    T = opt.duration * stretch
+    # A ramp is stored as t_e - t_v: an absolute rounding of a few eps * T.
+    ramp_tol = 1e-9 + 4 * np.finfo(float).eps * T / min(tau, max(opt.accel_time, 1e-300))
+    lecture = make_profile(kind, distance, v_max, a_max, max_deceleration=d_max, duration=T)
+    p = make_profile(kind, distance, v_max, a_max, max_deceleration=d_max, duration=T,
+                     min_ramp_time=tau)
+    # The end time is unchanged, the ends are exact, every limit holds.
+    assert p.duration == pytest.approx(T, rel=1e-12)
+    assert p.sample(0.0)[:2] == (0.0, 0.0)
+    assert p.sample(p.duration)[:2] == (p.distance, 0.0)
+    assert p.peak_velocity <= v_max * (1 + RTOL)
+    assert p.peak_acceleration <= a_max * (1 + RTOL)
+    assert p.peak_deceleration <= d_max * (1 + RTOL)
+    if p.distance == 0.0:
+        return
+    assert 0.0 < p.accel_time <= p.decel_start < p.duration
+    # Every ramp lasts at least min_ramp_time, or is at least as long as the time-optimal
+    # one (a motion too short to hold two such ramps).
+    for ramp, opt_ramp in ((p.accel_time, opt.accel_time), (p.decel_time, opt.decel_time)):
+        assert ramp >= tau * (1 - RTOL) or ramp >= opt_ramp * (1 - ramp_tol)
+    # The exact floors: min(tau, the share of the ramp time the duration leaves).
+    room = min(T, 2.0 * (T - abs(distance) / v_max))
+    floor_a = min(tau, room * d_max / (a_max + d_max))
+    floor_d = min(tau, room * a_max / (a_max + d_max))
+    assert p.accel_time >= floor_a * (1 - ramp_tol) and p.decel_time >= floor_d * (1 - ramp_tol)
+    # A ramp is either at its full acceleration or exactly at its floor.
+    assert (p.peak_acceleration == pytest.approx(a_max, rel=ramp_tol)
+            or p.accel_time == pytest.approx(floor_a, rel=ramp_tol))
+    assert (p.peak_deceleration == pytest.approx(d_max, rel=ramp_tol)
+            or p.decel_time == pytest.approx(floor_d, rel=ramp_tol))
+    # The lecture's rule is kept while its own ramps are long enough.
+    if lecture.accel_time >= tau and lecture.decel_time >= tau:
+        assert p.peak_velocity == pytest.approx(lecture.peak_velocity, rel=ramp_tol)
+        assert p.accel_time == pytest.approx(lecture.accel_time, rel=ramp_tol)
+    # Lower velocity: it is the smallest velocity that covers the distance in T.
+    s_abs = abs(p.distance)
+    lower = np.linspace(0.0, p.peak_velocity, 201)[:-1] * (1 - 1e-6)
+    covered = _distance_covered(k, lower, T, a_max, d_max, floor_a, floor_d)
+    assert np.all(covered < s_abs)
+    assert _distance_covered(k, p.peak_velocity, T, a_max, d_max, floor_a, floor_d) \
+        == pytest.approx(s_abs, rel=1e-9)
+    # Dense samples: within the limits, s and v continuous.
+    t = np.linspace(0.0, p.duration, 4001)
+    dt = t[1] - t[0]
+    s, v, a = p.sample(t)
+    assert np.all(np.abs(v) <= v_max * (1 + RTOL))
+    assert np.all(np.abs(a) <= max(a_max, d_max) * (1 + RTOL))
+    assert np.all(np.abs(np.diff(s)) <= v_max * dt * (1 + 1e-6) + 1e-15)
+    assert np.all(np.abs(np.diff(v)) <= max(a_max, d_max) * dt * (1 + 1e-6) + 1e-15)

@@ -462,8 +462,12 @@ def check_min_ramp_time(value):
 
 
 def _decel_start(t_a, t_d, t_e):
-    # t_v = t_e - t_d, kept in [t_a, t_e] against rounding.
-    return min(max(t_e - t_d, t_a), t_e)
+    # t_v = t_e - t_d, kept in [t_a, t_e] against rounding, and one ulp earlier when the
+    # rounding of a long t_e would shorten the ramp below t_d (raising its deceleration).
+    t_v = min(max(t_e - t_d, t_a), t_e)
+    if t_e - t_v < t_d and t_v > t_a:
+        t_v = max(math.nextafter(t_v, -math.inf), t_a)
+    return t_v
 
 
 def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,

@@ -413,6 +413,9 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         t_d = np.where(stretch, ts_d, t_d)
         t_e = np.where(stretch, goal_t, t_e)
     t_v = np.minimum(np.maximum(t_e - t_d, t_a), t_e)
+    # One ulp earlier where the rounding of t_e - t_d shortened the deceleration ramp.
+    t_v = np.where((t_e - t_v < t_d) & (t_v > t_a),
+                   np.maximum(np.nextafter(t_v, -np.inf), t_a), t_v)
     phases = np.column_stack([t_a, t_v, t_e])
     return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
 
