@@ -451,3 +451,113 @@ def test_subnormal_distance_never_samples_nan(profile, sync):
             assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
             assert np.all(np.isfinite(qdd))
     np.testing.assert_array_equal(traj.sample(traj.duration)[0], [0.0, 1.0])
+
+
+# --------------------------------------------------------------------------- short ramps
+
+TAU = 0.004  # one period at 250 Hz
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_sync_axis_that_hardly_moves_ramps_for_min_ramp_time(kind):
+    # Axis 0 leads (1 rad: triangular, t_e = 2 sqrt(k / 5)); axis 1 moves 1e-4 rad. The
+    # lecture's stretch ramps axis 1 at 5 rad/s^2 for microseconds; with min_ramp_time both
+    # of its ramps last tau: v = 1e-4 / (t_e - tau), acceleration k v / tau.
+    k = 2.0 if kind == 'sine' else 1.0
+    lecture = plan_ptp([0.0, 0.0], [1.0, 1e-4], 3.0, 5.0, kind, 'sync')
+    assert lecture.phase_times[1, 0] < 1e-4
+    assert lecture.peak_acceleration[1] == pytest.approx(5.0)
+    traj = plan_ptp([0.0, 0.0], [1.0, 1e-4], 3.0, 5.0, kind, 'sync', min_ramp_time=TAU)
+    t_e = 2.0 * math.sqrt(k / 5.0)
+    assert traj.duration == pytest.approx(t_e, rel=1e-12)
+    np.testing.assert_allclose(traj.phase_times[0], lecture.phase_times[0], rtol=0, atol=0)
+    np.testing.assert_allclose(traj.phase_times[1], [TAU, t_e - TAU, t_e], rtol=1e-12)
+    v = 1e-4 / (t_e - TAU)
+    assert traj.peak_acceleration[1] == pytest.approx(k * v / TAU, rel=1e-12)
+    assert traj.peak_deceleration[1] == pytest.approx(k * v / TAU, rel=1e-12)
+    q = traj.sample(np.array([t_e]))[0]
+    assert np.array_equal(q[0], [1.0, 1e-4])
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_full_sync_stretched_to_a_duration_shares_ramps_of_min_ramp_time(kind):
+    # A 1e-4 rad straight line stretched to 2.5 s: the shared progress ramps last tau.
+    k = 2.0 if kind == 'sine' else 1.0
+    traj = plan_ptp([0.0, 0.0], [1e-4, -5e-5], 3.0, [5.0, 1.0], kind, 'full', duration=2.5,
+                    min_ramp_time=TAU)
+    np.testing.assert_allclose(traj.phase_times, [[TAU, 2.5 - TAU, 2.5]] * 2, rtol=1e-12)
+    v = np.array([1e-4, 5e-5]) / (2.5 - TAU)
+    np.testing.assert_allclose(traj.peak_acceleration, k * v / TAU, rtol=1e-9)
+    t_a, t_v, t_e, _ = full_sync_phase_times(kind, [1e-4, -5e-5], 3.0, [5.0, 1.0],
+                                             duration=2.5)
+    assert t_a < 1e-4 and t_e == 2.5     # the default: the lecture's microsecond ramps
+
+
+def test_bad_min_ramp_time_is_refused():
+    with pytest.raises(InvalidInputError, match='min_ramp_time is -1'):
+        plan_ptp([0.0], [1.0], 1.0, 1.0, min_ramp_time=-1.0)
+
+
+@st.composite
+def _moves_with_tiny_axes(draw):
+    start, goal, vm, am, dm, vs, acs = draw(_moves(st.integers(1, 4)))
+    # Some axes hardly move (1e-7 .. 1e-3): their stretched ramps are the short ones.
+    tiny = draw(st.lists(st.one_of(st.none(), st.floats(-7.0, -3.0)), min_size=len(start),
+                         max_size=len(start)))
+    goal = [s + 10.0 ** e if e is not None else g for s, g, e in zip(start, goal, tiny)]
+    return start, goal, vm, am, dm, vs, acs
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=40, deadline=None)
+@given(move=_moves_with_tiny_axes(), extra=st.one_of(st.none(), st.floats(1.0, 20.0)),
+       kind=st.sampled_from(KINDS), tau=st.floats(1e-3, 0.02))
+@example(move=([0.0, 0.0], [1.0, 1e-4], [3.0, 3.0], [5.0, 5.0], None, 1.0, 1.0),
+         extra=None, kind='trapezoid', tau=TAU)
+def test_stretched_axes_ramp_for_min_ramp_time_properties(sync, move, extra, kind, tau):
+    start, goal, vm, am, dm, vs, acs = move
+    kw = {'velocity_scaling': vs, 'acceleration_scaling': acs, 'max_deceleration': dm}
+    opt = plan_ptp(start, goal, vm, am, kind, sync, **kw)
+    T = None if extra is None else opt.duration * extra + 0.01
+    traj = plan_ptp(start, goal, vm, am, kind, sync, duration=T, min_ramp_time=tau, **kw)
+    # The end time is unchanged and the ends are exact.
+    assert traj.duration == pytest.approx(opt.duration if T is None else T, rel=1e-12)
+    assert np.array_equal(traj.sample(traj.duration)[0], np.array(goal, dtype=float))
+    vmax = np.array(vm) * vs
+    amax = np.array(am) * acs
+    dmax = amax if dm is None else np.array(dm) * acs
+    assert np.all(traj.peak_velocity <= vmax * (1 + RTOL))
+    assert np.all(traj.peak_acceleration <= amax * (1 + RTOL))
+    assert np.all(traj.peak_deceleration <= dmax * (1 + RTOL))
+    _, q, qd, qdd = _dense(traj, 1001)
+    assert np.all(np.abs(qd) <= vmax * (1 + RTOL))
+    assert np.all(np.abs(qdd) <= np.maximum(amax, dmax) * (1 + RTOL))
+    # Every ramp of a moving axis lasts at least tau or is at least as long as the
+    # time-optimal one (of the axis; in full sync, of the shared progress).
+    t_a, t_v, t_e = traj.phase_times.T
+    if sync == 'full':
+        opt_a, opt_d = opt.phase_times[:, 0], opt.phase_times[:, 2] - opt.phase_times[:, 1]
+    else:
+        own = [make_profile(kind, g - s, v, a, max_deceleration=d)
+               for s, g, v, a, d in zip(start, goal, vmax, amax, dmax)]
+        opt_a = np.array([p.accel_time for p in own])
+        opt_d = np.array([p.decel_time for p in own])
+    moving = traj.peak_velocity > 0.0
+    slack = 1e-9 + 4 * np.finfo(float).eps * np.max(t_e) / tau
+    for ramp, opt_ramp in ((t_a, opt_a), (t_e - t_v, opt_d)):
+        ok = (ramp >= tau * (1 - slack)) | (ramp >= opt_ramp * (1 - slack))
+        assert np.all(ok | ~moving)
+
+
+def test_full_sync_short_ramp_with_its_own_deceleration_limit_is_the_1d_rule():
+    # Two proportional axes: the shared progress has the limits of axis 0, so the full-sync
+    # phase times are those of axis 0's own 1-D profile (acceleration ramp at tau, the
+    # deceleration ramp at the full 0.5 rad/s^2).
+    traj = plan_ptp([0.0, 0.0], [0.025, 0.0125], 3.0, [5.0, 5.0], 'trapezoid', 'full',
+                    duration=2.5, max_deceleration=[0.5, 0.25], min_ramp_time=TAU)
+    p = make_profile('trapezoid', 0.025, 3.0, 5.0, max_deceleration=0.5, duration=2.5,
+                     min_ramp_time=TAU)
+    assert p.accel_time == pytest.approx(TAU) and p.peak_deceleration == pytest.approx(0.5)
+    np.testing.assert_allclose(traj.phase_times[0], [p.accel_time, p.decel_start, 2.5],
+                               rtol=1e-9)
+    np.testing.assert_allclose(traj.peak_deceleration, [0.5, 0.25], rtol=1e-9)
