@@ -236,3 +236,35 @@ def test_spline_from_points_file_passes_every_point(tmp_path, capsys, ur5):
         assert np.min(np.linalg.norm(P - p, axis=1)) < 2e-3
     np.testing.assert_allclose(P[-1], points[-1], atol=1e-5)
     assert matplotlib.image.imread(png).shape[1] >= 1000
+
+
+def _peaks(out):
+    """Per-joint ``|vel| max`` and ``|acc| max`` columns and the two peak percentages."""
+    rows = [line.split() for line in out.splitlines() if line.strip().endswith(
+        tuple('0123456789')) and line.split()[0].endswith('_joint')]
+    vel = np.array([float(r[3]) for r in rows])
+    acc = np.array([float(r[6]) for r in rows])
+    line = [s for s in out.splitlines() if 'peak velocity' in s][0]
+    percent = [float(w) for w in line.replace('%', ' ').split() if w[0].isdigit()]
+    return vel, acc, percent
+
+
+def test_lin_with_the_home_orientation_typed_to_7_digits_reports_the_exact_peaks(
+        tmp_path, capsys, ur5):
+    # The README's LIN: the home orientation typed to 7 digits is 4e-8 rad off the exact
+    # one, below the IK tolerance; it must not add a rotation whose microsecond ramps put
+    # 2 rad/s^2 into the first setpoint (wrist_1 was reported at 76 % instead of 46 %).
+    home = cli.pose_values(ur5.fk(ur5.home))[3:]
+    reports = {}
+    for name, quat in (('typed', DOWN), ('exact', [repr(float(x)) for x in home])):
+        code, out, err = _run(capsys, 'lin', '--goal', 0.45, 0.2, 0.3, *quat,
+                              '--csv', tmp_path / f'{name}.csv')
+        assert code == 0, err
+        reports[name] = _peaks(out) + (cli.read_csv(tmp_path / f'{name}.csv'),)
+    (v1, a1, p1, csv1), (v2, a2, p2, csv2) = reports['typed'], reports['exact']
+    assert len(a1) == 6
+    np.testing.assert_allclose(v1, v2, atol=1e-3)
+    np.testing.assert_allclose(a1, a2, atol=1e-3)
+    assert p1 == pytest.approx(p2, abs=0.1) and p1[1] < 50.0   # percent, 1 decimal
+    np.testing.assert_allclose(np.max(np.abs(csv1[4]), axis=0),
+                               np.max(np.abs(csv2[4]), axis=0), atol=1e-3)

@@ -305,3 +305,72 @@ def test_lin_property_endpoints_and_limits(p0, r0, p1, r1, profile, orientation)
         assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
     s = ct.path_parameter(np.linspace(0.0, ct.duration, 201))[0]
     assert np.all(np.diff(s) >= -1e-15)
+
+
+# --------------------------------------------------------------------------- short ramps
+
+TAU = 0.004
+
+
+@pytest.mark.parametrize('profile', ['trapezoid', 'sine'])
+def test_tiny_translation_of_a_rotation_ramps_for_min_ramp_time(profile):
+    # 3 rad of rotation lead; 1e-5 m of translation is stretched to their duration: its
+    # ramps last tau with the lower acceleration k v / tau, not 2 m/s^2 for microseconds.
+    goal = pin.SE3(pin.exp3(np.array([0.0, 0.0, 3.0])) @ A.rotation,
+                   A.translation + [1e-5, 0.0, 0.0])
+    lecture = plan_lin(A, goal, LIMITS, profile=profile)
+    assert lecture.translation_profile.accel_time < 1e-4
+    ct = plan_lin(A, goal, LIMITS, profile=profile, min_ramp_time=TAU)
+    tp = ct.translation_profile
+    assert ct.duration == lecture.duration
+    assert (tp.accel_time, tp.decel_time) == pytest.approx((TAU, TAU), rel=1e-9)
+    k = 2.0 if profile == 'sine' else 1.0
+    v = 1e-5 / (ct.duration - TAU)
+    assert tp.peak_acceleration == pytest.approx(k * v / TAU, rel=1e-9)
+    # The rotation (the leading profile) is time-optimal and unchanged.
+    assert ct.rotation_profile.accel_time == lecture.rotation_profile.accel_time
+    # Re-planned copies keep the minimum ramp.
+    for copy in (ct.time_scaled(1.5), ct.retimed(0.5, 0.5)):
+        assert copy.min_ramp_time == TAU
+        assert copy.translation_profile.accel_time >= TAU * (1 - 1e-9)
+
+
+@pytest.mark.parametrize('orientation', ['slerp', 'euler'])
+def test_rotation_below_the_tolerance_is_not_planned(orientation):
+    # 5e-7 rad of rotation (a quaternion typed to 7 digits) on a 0.3 m line.
+    goal = pin.SE3(pin.exp3(np.array([5e-7, 0.0, 0.0])) @ A.rotation,
+                   A.translation + [0.3, 0.0, 0.0])
+    planned = plan_lin(A, goal, LIMITS, orientation=orientation)
+    # (euler: the norm of the roll-pitch-yaw differences, near the angle here)
+    assert planned.rotation_distance == pytest.approx(5e-7, rel=0.1)
+    ct = plan_lin(A, goal, LIMITS, orientation=orientation, rotation_tolerance=1e-6)
+    assert ct.rotation_distance == 0.0 and ct.rotation_profile.peak_velocity == 0.0
+    t = np.linspace(0.0, ct.duration, 101)
+    _, R, _, w, _, alpha = ct.sample_state(t)
+    assert not np.any(w) and not np.any(alpha)
+    np.testing.assert_allclose(R, np.broadcast_to(A.rotation, R.shape), atol=1e-15)
+    # A CIRC likewise.
+    circ = plan_circ(A, A.translation + [0.1, 0.1, 0.0], goal, LIMITS,
+                     orientation=orientation, rotation_tolerance=1e-6)
+    assert circ.rotation_distance == 0.0
+
+
+def test_translation_below_the_tolerance_is_not_planned():
+    # A pure rotation whose goal position is 5e-7 m off: a rotation about a fixed point.
+    goal = pin.SE3(pin.exp3(np.array([0.0, 1.0, 0.0])) @ A.rotation,
+                   A.translation + [5e-7, 0.0, 0.0])
+    assert plan_lin(A, goal, LIMITS).path.length == pytest.approx(5e-7)
+    ct = plan_lin(A, goal, LIMITS, translation_tolerance=1e-6)
+    assert ct.path.length == 0.0
+    P = ct.sample_arrays(np.linspace(0.0, ct.duration, 50))[0]
+    np.testing.assert_array_equal(P, np.tile(A.translation, (50, 1)))
+    assert ct.duration == pytest.approx(make_profile('trapezoid', 1.0, 1.0, 4.0).duration)
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'rotation_tolerance': -1.0}, 'rotation_tolerance is -1.0'),
+    ({'translation_tolerance': float('nan')}, 'translation_tolerance is nan'),
+    ({'min_ramp_time': -0.1}, 'min_ramp_time is -0.1')])
+def test_bad_ramp_and_tolerance_options(kwargs, match):
+    with pytest.raises(InvalidInputError, match=match):
+        plan_lin(A, B, LIMITS, **kwargs)

@@ -526,3 +526,78 @@ def test_cp_plans_report_the_peak_tcp_acceleration_with_the_centripetal_part(pla
     lin = planner.plan_lin(q0, pin.SE3(start.rotation, start.translation + [0.0, 0.1, 0.0]))
     assert lin.info['peak_tcp_acceleration'] == pytest.approx(
         planner.settings.cartesian.max_acceleration, rel=1e-6)
+
+
+# ----------------------------------------------------------------- short ramps
+
+
+def test_lin_to_a_goal_typed_to_7_digits_reports_the_exact_goals_peaks(planner, ur5):
+    # The home orientation typed as (-0.7071068, 0.7071068, 0, 0) is 4e-8 rad away from the
+    # real one: far below the IK orientation tolerance, so it is not planned as a rotation
+    # (stretched to the translation's 0.9 s it would ramp at 2 rad/s^2 for 20 ns, and the
+    # first setpoint would carry it: 76 % of wrist_1's limit instead of 46 %).
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    typed = pin.SE3(pin.Quaternion(np.array([-0.7071068, 0.7071068, 0.0, 0.0])).normalized()
+                    .matrix(), np.array([0.45, 0.2, 0.3]))
+    exact = pin.SE3(start.rotation, np.array([0.45, 0.2, 0.3]))
+    assert 0.0 < np.linalg.norm(pin.log3(start.rotation.T @ typed.rotation)) < 1e-7
+    a, b = planner.plan_lin(q0, typed), planner.plan_lin(q0, exact)
+    assert a.info['rotation_angle'] == 0.0
+    assert a.duration == pytest.approx(b.duration, rel=1e-12)
+    for key in ('peak_acceleration_fraction', 'peak_velocity_fraction',
+                'peak_tcp_acceleration'):
+        assert a.info[key] == pytest.approx(b.info[key], abs=1e-3)
+    np.testing.assert_allclose(np.max(np.abs(a.accelerations), axis=0),
+                               np.max(np.abs(b.accelerations), axis=0), atol=1e-3)
+    assert a.peak_acceleration_fraction < 0.5
+
+
+def _ptp_with_a_still_axis(ur5, arrival, profile):
+    """``(goal, times)``: a 2.5 s PTP from home in which wrist_3 moves only 1e-4 rad."""
+    goal = ur5.home.copy()
+    goal[-1] += 1e-4
+    if arrival:                 # a 1 rad move asked to arrive at 2.5 s (time_from_start)
+        goal[0] += 1.0
+        return goal, [2.5]
+    # shoulder_pan leads. Trapezoid: s / v + v / a = 2.5 s at v = 3.15 rad/s, a = 5 rad/s^2.
+    # The sine does not reach v there: s = a t_e^2 / 8 (pure sine, 2.5 s).
+    v, a = ur5.max_velocity[0], ur5.max_acceleration[0]
+    goal[0] += (2.5 - v / a) * v if profile == 'trapezoid' else a * 2.5 ** 2 / 8.0
+    return goal, None
+
+
+@pytest.mark.parametrize('profile', ['trapezoid', 'sine'])
+@pytest.mark.parametrize('arrival', [False, True])
+def test_sync_ptp_axis_that_hardly_moves_ramps_for_a_period(planner, ur5, profile, arrival):
+    with_settings(planner, **{'ptp.profile': profile, 'ptp.sync': 'sync'})
+    goal, times = _ptp_with_a_still_axis(ur5, arrival, profile)
+    plan = planner.plan_ptp_joints(ur5.home, goal[None, :], times=times)
+    period = 1.0 / planner.settings.sampling_rate
+    assert plan.duration == pytest.approx(2.5, rel=1e-9)
+    (seg,) = plan.trajectory.segments
+    t_a, t_v, t_e = seg.phase_times[-1]
+    assert t_a >= period * (1 - 1e-9) and t_e - t_v >= period * (1 - 1e-9)
+    amax = ur5.max_acceleration[-1]
+    assert np.max(np.abs(plan.accelerations[:, -1])) < 0.01 * amax
+    # The lecture's stretch (no minimum ramp) puts the full limit into the first setpoint.
+    lecture = plan_ptp(ur5.home, goal, ur5.max_velocity, ur5.max_acceleration, profile,
+                       'sync', duration=2.5)
+    assert lecture.phase_times[-1, 0] < 1e-4
+    assert lecture.peak_acceleration[-1] == pytest.approx(amax)
+    assert_within_limits(plan, ur5)
+
+
+def test_rotation_below_the_ik_tolerance_follows_the_setting(planner, ur5):
+    # 5e-6 rad of rotation on a LIN: planned with the default IK tolerance (1e-6 rad), not
+    # planned once the tolerance is 1e-5 rad; either way the ramps last a period.
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    goal = pin.SE3(start.rotation @ pin.exp3(np.array([0.0, 0.0, 5e-6])),
+                   start.translation + np.array([0.0, 0.1, 0.0]))
+    planned = planner.plan_lin(q0, goal)
+    assert planned.info['rotation_angle'] == pytest.approx(5e-6, rel=1e-6)
+    rot = planned.trajectory.cartesian.rotation_profile
+    assert rot.accel_time >= 1.0 / 250 * (1 - 1e-9)
+    with_settings(planner, **{'ik.orientation_tolerance': 1e-5})
+    assert planner.plan_lin(q0, goal).info['rotation_angle'] == 0.0
