@@ -422,8 +422,8 @@ def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
         # s / lin); inf when there is none, unless real: the discriminant is then clamped
         # at 0 (the lecture's root at the time-optimal duration itself).
         disc = lin * lin - 4.0 * quad * s
-        with np.errstate(divide='ignore', invalid='ignore'):
-            root = 2.0 * s / (lin + np.sqrt(np.maximum(disc, 0.0)))
+        denom = lin + np.sqrt(np.maximum(disc, 0.0))
+        root = 2.0 * s / np.where(denom > 0.0, denom, 1.0)
         return np.where(((disc >= 0.0) | real) & (lin > 0.0), root, np.inf)
 
     # Both ramps at their floor: linear in v.
@@ -440,8 +440,7 @@ def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
     t_d = np.where(s > 0.0, np.maximum(k * v / d, floor_d), 0.0)
     # Rounding: keep t_a + t_d <= duration.
     total = t_a + t_d
-    with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
-        scale = np.where(total > T, T / total, 1.0)
+    scale = np.where(total > T, T / np.where(total > 0.0, total, 1.0), 1.0)
     return v, t_a * scale, t_d * scale
 
 
