@@ -75,7 +75,8 @@ class MotionStopped(RuntimeError):
 
     :ivar request_id: the server's id of the request.
     :ivar event: ``'stopped'`` or ``'dropped'``.
-    :ivar values: the status values (``progress``: the fraction of the motion done).
+    :ivar values: the status values (``progress``: the fraction of the motion done;
+        ``position``: where it stopped).
     """
 
     def __init__(self, message, request_id='', event='stopped', values=None):
@@ -83,6 +84,11 @@ class MotionStopped(RuntimeError):
         self.request_id = request_id
         self.event = event
         self.values = dict(values or {})
+
+    @property
+    def position(self):
+        """Joint positions where the motion stopped (``(n,)``), or ``None`` if dropped."""
+        return _vector(self.values.get('position'))
 
 
 class ParameterRefused(ValueError):
@@ -105,6 +111,22 @@ class MotionResult:
     duration: float
     values: dict = field(default_factory=dict)
     message: str = ''
+
+    @property
+    def position(self):
+        """Joint positions at the end of the motion (``(n,)``), or ``None`` (plan only)."""
+        return _vector(self.values.get('position'))
+
+
+def _vector(text):
+    """A ``'[a, b, ...]'`` status value as an array (``None`` when absent)."""
+    if not text:
+        return None
+    return np.array([float(v) for v in str(text).strip('[]').split(',') if v.strip()])
+
+
+def _stamp_ns(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _float(text, default=float('nan')):
@@ -442,22 +464,55 @@ class MotionClient:
         names = self._joint_names or list(msg.name)
         return conversions.joint_state_to_positions(msg, names)
 
+    def wait_at(self, q, tolerance=1e-6, timeout=None):
+        """Wait until ``joint_states`` are within ``tolerance`` (rad) of ``q``.
+
+        A motion's ``finished`` status comes with its last setpoint; the arm's
+        ``joint_states`` follow a moment later.
+
+        :returns: the joint positions, ``(n,)``.
+        :raises TimeoutError: the arm did not get there within ``timeout`` s.
+        """
+        q = np.asarray(q, dtype=float)
+        timeout = self.timeout if timeout is None else timeout
+        names = self.joint_names
+
+        found = []
+
+        def there():
+            msg = self._joint_state
+            if msg is not None:
+                now = conversions.joint_state_to_positions(msg, names)
+                if np.max(np.abs(now - q)) <= tolerance:
+                    found.append(now)
+            return bool(found)
+        try:
+            self._wait_for(there, timeout, f'the arm to reach {np.round(q, 6).tolist()}')
+        except TimeoutError as err:
+            where = np.round(self.joint_positions(), 6).tolist()
+            raise TimeoutError(f'{err}; it is at {where}') from None
+        return found[0]
+
     def tcp_pose(self, timeout=None):
         """The TCP pose of the newest ``joint_states`` (the server's ``~/tcp_pose``).
+
+        The server computes it for each ``joint_states`` message (stamped alike); this
+        waits for the one of the newest ``joint_states`` this client has seen, or a later.
 
         :returns: ``pinocchio.SE3`` in the base frame.
         """
         timeout = self.timeout if timeout is None else timeout
         with self._changed:
-            first = self._tcp_sub is None
-            if first:
+            if self._tcp_sub is None:
                 self._tcp_sub = self.node.create_subscription(
                     PoseStamped, f'{self.server_name}/tcp_pose', self._on_tcp_pose, 10)
-            newest = None if first else self._tcp_pose
-        # A fresh message: the server publishes one per joint_states while subscribed.
-        msg = self._wait_for(lambda: self._tcp_pose is not None and self._tcp_pose is not newest
-                             and self._tcp_pose, timeout,
-                             f'{self.server_name}/tcp_pose')
+            state = self._joint_state
+        since = _stamp_ns(state.header.stamp) if state is not None else 0
+
+        def fresh():
+            msg = self._tcp_pose
+            return msg if msg is not None and _stamp_ns(msg.header.stamp) >= since else None
+        msg = self._wait_for(fresh, timeout, f'{self.server_name}/tcp_pose')
         return conversions.pose_to_se3(msg.pose)
 
     # ------------------------------------------------------------------ motions

@@ -557,6 +557,15 @@ def _format_value(value):
     return str(value)
 
 
+def exact_vector_text(values):
+    """Write numbers as ``'[a, b, ...]'`` with every digit (``float(text)`` round trips).
+
+    :param values: a sequence of numbers.
+    :returns: the text.
+    """
+    return '[' + ', '.join(repr(float(v)) for v in np.ravel(values)) + ']'
+
+
 def status_msg(level, name, message, values=None, hardware_id=''):
     """Build a ``diagnostic_msgs/DiagnosticStatus``.
 

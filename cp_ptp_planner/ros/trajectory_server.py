@@ -849,6 +849,9 @@ class TrajectoryServer(Node):
         for key in ('duration', 'slowdown_factor', 'progress', 'reason'):
             if key in info:
                 values[key] = info[key]
+        if 'position' in info:
+            # Exactly (not to 6 digits): a script waits for joint_states to get there.
+            values['position'] = conversions.exact_vector_text(info['position'])
         if event.kind in ('finished', 'stopped', 'dropped'):
             with self._lock:
                 values['missed_periods'] = self._missed.pop(rid, 0)

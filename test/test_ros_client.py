@@ -1,0 +1,101 @@
+"""MotionClient and running_nodes: scripts drive the nodes as processes, as users do."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.client import MotionClient, MotionRejected, ParameterRefused
+from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.testing import NodeFailed, running_nodes
+
+pytestmark = [pytest.mark.ros]
+
+EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / 'examples' / 'robot_program.py'
+
+
+@pytest.mark.timeout(180)
+def test_the_robot_program_example_runs_as_a_plain_script():
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.run([sys.executable, str(EXAMPLE)], capture_output=True, text=True,
+                          timeout=170, env=env)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert 'PTP: ' in out and 'stopped at ' in out and 'refused: ' in out, out
+    assert 'beyond the reach' in out, out
+
+
+@pytest.mark.timeout(120)
+def test_two_clients_on_one_server_each_get_their_own_statuses():
+    with running_nodes(parameters={'cartesian.max_velocity': 0.5}):
+        with MotionClient(node_name='client_a') as a, MotionClient(node_name='client_b') as b:
+            start = a.tcp_pose()
+            goals = [pin.SE3(start.rotation, start.translation + d)
+                     for d in ([0.0, 0.05, 0.0], [0.0, 0.05, 0.05], [0.0, 0.0, 0.05], [0, 0, 0])]
+            # Interleaved, without waiting: the server queues all four.
+            handles = [(a if k % 2 == 0 else b).lin(g) for k, g in enumerate(goals)]
+            results = [h.wait(timeout=60) for h in handles]
+            ids = [r.request_id for r in results]
+            assert len(set(ids)) == 4 and all(r.status == 'finished' for r in results)
+            for handle, result in zip(handles, results):
+                assert result.values['request_stamp'] == handle.request_stamp
+                assert all(v['request_stamp'] == handle.request_stamp
+                           for _, v, _ in handle.events)
+                assert [e for e, _, _ in handle.events] == ['accepted', 'started', 'finished']
+            # The stamps are unique across both clients.
+            assert len({h.request_stamp for h in handles}) == 4
+            a.wait_at(results[-1].position)
+            assert np.linalg.norm(a.tcp_pose().translation - start.translation) < 1e-6
+
+
+@pytest.mark.timeout(120)
+def test_rejections_timeouts_and_refused_parameters_say_why():
+    with running_nodes():
+        with MotionClient() as robot:
+            start = robot.tcp_pose()
+            with pytest.raises(MotionRejected, match='beyond the reach') as rejected:
+                robot.lin(pin.SE3(start.rotation, np.array([3.0, 0.0, 0.3]))).wait()
+            assert rejected.value.request_id and rejected.value.values['event'] == 'rejected'
+            # The same request through the accepted() wait.
+            with pytest.raises(MotionRejected, match='collinear'):
+                p = start.translation
+                robot.circ(p + [0.05, 0, 0], pin.SE3(start.rotation, p + [0.1, 0, 0])).accepted()
+            with pytest.raises(ParameterRefused, match=r'ptp\.velocity_scaling.*\(0, 1\]'):
+                robot.set_parameters({'ptp.velocity_scaling': 0})
+            robot.set_parameters({'ptp.velocity_scaling': 1})      # an int for a double
+            assert robot.get_parameters(['ptp.velocity_scaling']) == {
+                'ptp.velocity_scaling': 1.0}
+            q = robot.joint_positions() + 0.05
+            motion = robot.ptp(q)
+            with pytest.raises(TimeoutError, match='finished/stopped status'):
+                motion.wait(timeout=0.0)
+            assert motion.wait(timeout=30).status == 'finished'
+    with pytest.raises(TimeoutError, match='trajectory_server'):
+        MotionClient(timeout=0.5)
+
+
+@pytest.mark.timeout(60)
+def test_running_nodes_raises_with_the_output_of_a_node_that_cannot_start():
+    with pytest.raises(NodeFailed) as failed:
+        with running_nodes(parameters={'ptp.velocity_scaling': 0.0}):
+            pass
+    text = str(failed.value)
+    assert 'trajectory_server exited with status 1' in text
+    assert 'ptp.velocity_scaling = 0 is out of range' in text
+
+
+def test_request_stamps_round_trip_exactly():
+    from builtin_interfaces.msg import Time
+    for sec, nanosec in ((0, 0), (1797593860, 290171545), (5, 7)):
+        text = conversions.stamp_text(Time(sec=sec, nanosec=nanosec))
+        assert conversions.stamp_from_text(text) == (sec, nanosec)
+    assert conversions.stamp_text(Time(sec=5, nanosec=7)) == '5.000000007'
+    with pytest.raises(Exception, match='9-digit'):
+        conversions.stamp_from_text('5.7')
+    values = [0.1, -1.2345678901234567, 3.0]
+    text = conversions.exact_vector_text(values)
+    assert [float(v) for v in text.strip('[]').split(',')] == values
