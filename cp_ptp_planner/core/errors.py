@@ -15,6 +15,7 @@ Hierarchy::
     +-- UnreachableError: inverse kinematics found no solution
     +-- SingularityError: the path passes through or too near a singularity
     +-- BranchFlipError: the IK solution jumps between branches along the path
+    +-- CollisionError: the robot would touch itself or an obstacle somewhere on the motion
 """
 
 
@@ -59,3 +60,20 @@ class SingularityError(PlanningError):
 
 class BranchFlipError(PlanningError):
     """The joint solution jumps between IK branches along a Cartesian path."""
+
+
+class CollisionError(PlanningError):
+    """The motion would bring the robot into contact with itself or an obstacle.
+
+    :ivar pair: ``(name_a, name_b)``: a link and another link or an obstacle.
+    :ivar time: seconds from the start of the motion of the first contact found.
+    :ivar penetration: how deep the shapes overlap there, m (padding included).
+    :ivar q: the colliding configuration, ``(n,)`` (for a marker of the robot there).
+    """
+
+    def __init__(self, message, pair=None, time=None, penetration=None, q=None):
+        super().__init__(message)
+        self.pair = pair
+        self.time = time
+        self.penetration = penetration
+        self.q = q

@@ -64,6 +64,18 @@ _ERD_URDFS = {
     'z1': ('z1_description', 'urdf', 'z1.urdf'),
 }
 
+# SRDFs with the disabled collision pairs: (package directory, subdirectory, file). The
+# UR3 and UR10 have none of their own; their links carry the UR5's names and the same
+# neighbours, so the UR5's pairs fit them.
+_ERD_SRDFS = {
+    'ur3': ('ur_description', 'srdf', 'ur5.srdf'),
+    'ur5': ('ur_description', 'srdf', 'ur5.srdf'),
+    'ur10': ('ur_description', 'srdf', 'ur5.srdf'),
+    'panda': ('panda_description', 'srdf', 'panda.srdf'),
+    'xarm7': ('xarm_description', 'srdf', 'xarm7.srdf'),
+    'z1': ('z1_description', 'srdf', 'z1.srdf'),
+}
+
 #: Names accepted by :meth:`RobotModel.load`.
 SUPPORTED_ROBOTS = tuple(sorted(_ERD_URDFS))
 
@@ -236,6 +248,16 @@ def _erd_urdf_path(name):
     return os.path.normpath(os.path.join(root, relative))
 
 
+def _erd_file_path(entry):
+    import example_robot_data
+    relative = os.path.join(*entry)
+    try:
+        root = example_robot_data.getModelPath(relative)
+    except OSError:
+        return None     # no SRDF: every pair is checked
+    return os.path.normpath(os.path.join(root, relative))
+
+
 def _find_frame(model, name, role):
     """Return the id of frame ``name``, preferring a BODY (link) frame."""
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
@@ -299,6 +321,11 @@ class RobotModel:
     :ivar locked_joints: joints of the URDF that are not planned, with the position they
         are locked at.
     """
+
+    #: SRDF whose disabled collision pairs are not checked (``None``: check every pair).
+    srdf_path = None
+    _geometry = None
+    _self_scene = None
 
     def __init__(self, *, name, urdf_path, full_model, tip_frame, base_frame, joint_names,
                  max_acceleration, home, locked_positions=None):
@@ -479,11 +506,12 @@ class RobotModel:
         robot.home = np.array(
             [float(home.get(j, mid[i])) for i, j in enumerate(robot.joint_names)])
         robot.check_limits(robot.home)
+        robot.srdf_path = _erd_file_path(_ERD_SRDFS[key])
         return robot
 
     @classmethod
     def from_urdf(cls, path, *, tip_frame=None, base_frame=None, joint_names=None,
-                  max_acceleration=None, home=None, config_path=None):
+                  max_acceleration=None, home=None, config_path=None, srdf_path=None):
         """Load a robot from a URDF file.
 
         :param path: the URDF file.
@@ -494,10 +522,14 @@ class RobotModel:
             ``default_max_acceleration`` of ``robots.yaml`` (5 rad/s^2) for every joint.
         :param home: ``(n,)``; default: the middle of each joint's range.
         :param config_path: another ``robots.yaml`` (for the default acceleration).
+        :param srdf_path: optional SRDF whose ``disable_collisions`` pairs are not checked
+            for self-collision (without one every pair of links on different joints is).
         :returns: the model.
         :raises RobotModelError: missing or malformed file, unknown frames or joints.
         """
         path = os.path.abspath(os.fspath(path))
+        if srdf_path is not None and not os.path.isfile(srdf_path):
+            raise RobotModelError(f'SRDF file {srdf_path!r} does not exist or is not a file')
         full_model = cls._parse_urdf(path)
         if max_acceleration is None:
             try:
@@ -505,10 +537,12 @@ class RobotModel:
                     load_robot_config(config_path).get('default_max_acceleration', 5.0))
             except RobotModelError:
                 max_acceleration = 5.0
-        return cls(name=pathlib.Path(path).stem, urdf_path=path, full_model=full_model,
-                   tip_frame=tip_frame or _default_tip(full_model),
-                   base_frame=base_frame or _default_base(full_model),
-                   joint_names=joint_names, max_acceleration=max_acceleration, home=home)
+        robot = cls(name=pathlib.Path(path).stem, urdf_path=path, full_model=full_model,
+                    tip_frame=tip_frame or _default_tip(full_model),
+                    base_frame=base_frame or _default_base(full_model),
+                    joint_names=joint_names, max_acceleration=max_acceleration, home=home)
+        robot.srdf_path = None if srdf_path is None else os.path.abspath(srdf_path)
+        return robot
 
     @staticmethod
     def _parse_urdf(path):
@@ -861,6 +895,80 @@ class RobotModel:
                   f'{total} iterations; closest: position error {dp:.3g} m, orientation '
                   f'error {dr:.3g} rad (the pose may be unreachable with this orientation)')
         return IKResult(False, best_q, total, best_err, reason, dp, dr, restarts)
+
+
+    # ----------------------------------------------------------------- collisions
+    # The geometry and the checks live in core.collision; these are thin accessors.
+
+    @property
+    def base_placement(self):
+        """Placement of the base frame in Pinocchio's world frame (a ``pinocchio.SE3``)."""
+        return pin.SE3(self._oMb)
+
+    @property
+    def collision_geometry(self):
+        """The collision geometry, loaded from the URDF (and SRDF) on first use.
+
+        :returns: a :class:`~cp_ptp_planner.core.collision.RobotGeometry`; its ``model`` is
+            ``None`` (and its ``note`` says why) for a robot without collision geometry.
+        """
+        if self._geometry is None:
+            from cp_ptp_planner.core.collision import load_robot_geometry
+            self._geometry = load_robot_geometry(self.model, self.urdf_path, self.srdf_path)
+        return self._geometry
+
+    @property
+    def has_collision_geometry(self):
+        """``True`` when self-collisions and obstacles can be checked for this robot."""
+        return self.collision_geometry.model is not None
+
+    def collision_scene(self, obstacles=(), padding=0.0):
+        """A new :class:`~cp_ptp_planner.core.collision.CollisionScene` of this robot.
+
+        :param obstacles: :class:`~cp_ptp_planner.core.collision.Obstacle` list.
+        :param padding: m by which the obstacles are grown.
+        :returns: the scene (own buffers: one per thread).
+        :raises InvalidInputError: the robot has no collision geometry, bad obstacles.
+        """
+        from cp_ptp_planner.core.collision import CollisionScene
+        return CollisionScene(self, obstacles, padding)
+
+    def _scene(self, obstacles, padding):
+        if obstacles or padding:
+            return self.collision_scene(obstacles, padding)
+        if self._self_scene is None:
+            self._self_scene = self.collision_scene()
+        return self._self_scene
+
+    def collisions(self, q, obstacles=(), padding=0.0):
+        """Pairs in contact at ``q``: ``[(name_a, name_b), ...]``, empty when free.
+
+        Self-collisions (link names; pairs the SRDF disables are not checked) and, when
+        given, contacts with obstacles (link name, obstacle name).
+
+        :param q: ``(n,)`` configuration.
+        :param obstacles: optional obstacles in the base frame.
+        :param padding: m by which the obstacles are grown.
+        :returns: a list of name tuples, deepest contact first; empty (nothing can be
+            checked) for a robot without collision geometry.
+        """
+        q = self._as_q(q)
+        if not self.has_collision_geometry:
+            return []
+        return self._scene(obstacles, padding).collisions(q)
+
+    def distance(self, q, obstacles=(), padding=0.0):
+        """Smallest distance between the checked pairs at ``q``, m (negative: overlap).
+
+        :param q: ``(n,)`` configuration.
+        :param obstacles: optional obstacles in the base frame.
+        :param padding: m by which the obstacles are grown.
+        :returns: a float; ``inf`` for a robot without collision geometry.
+        """
+        q = self._as_q(q)
+        if not self.has_collision_geometry:
+            return math.inf
+        return self._scene(obstacles, padding).distance(q)
 
 
 _DEFAULT_IK = IKOptions()

@@ -17,6 +17,7 @@ Joint vectors are in the order of ``robot.joint_names``.
 """
 
 from dataclasses import dataclass, field
+import logging
 import math
 import threading
 import time
@@ -25,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin, plan_spline
+from cp_ptp_planner.core.collision import find_objects_file, load_obstacles, Obstacle
 from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
     PlanningError, UnreachableError)
@@ -50,6 +52,8 @@ END_VELOCITY_TOL = 1e-6
 SAME_Q_TOL = 1e-12
 
 MOTION_TYPES = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline')
+
+_log = logging.getLogger(__name__)
 
 
 def load_robot(settings):
@@ -231,6 +235,14 @@ class Planner:
         self._lock = threading.Lock()
         self._settings = None
         self.settings = settings if settings is not None else PlannerSettings()
+        self._obstacles = ()
+        self._scene = None
+        self._scene_key = None
+        #: Said once (logged, and kept here) when the robot has no collision geometry.
+        self.collision_note = ''
+        objects_file = self._settings.collision.objects_file
+        if objects_file:
+            self.set_obstacles(load_obstacles(find_objects_file(objects_file)))
 
     @property
     def settings(self):
@@ -269,6 +281,111 @@ class Planner:
         q = self._q(q, 'the configuration')
         with self._lock:
             return self.robot.fk(q)
+
+    # ----------------------------------------------------------------- collisions
+
+    @property
+    def obstacles(self):
+        """The obstacles every plan is checked against (a tuple of ``Obstacle``)."""
+        return self._obstacles
+
+    def set_obstacles(self, obstacles):
+        """Replace the obstacles (base frame) every following plan is checked against.
+
+        :param obstacles: list of :class:`~cp_ptp_planner.core.collision.Obstacle` (unique
+            names); empty for none.
+        :raises InvalidInputError: not obstacles, or a name used twice.
+        """
+        obstacles = tuple(obstacles)
+        for o in obstacles:
+            if not isinstance(o, Obstacle):
+                raise InvalidInputError(f'set_obstacles takes Obstacle objects, got {o!r}')
+        names = [o.name for o in obstacles]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise InvalidInputError(f'obstacle name(s) used more than once: {duplicates}')
+        with self._lock:
+            self._obstacles = obstacles
+
+    def _collision_scene(self, s):
+        """The scene for the current obstacles and padding (lock held); ``None`` without
+        collision geometry."""
+        if not self.robot.has_collision_geometry:
+            if not self.collision_note:
+                self.collision_note = (
+                    f'robot {self.robot.name} has no collision geometry '
+                    f'({self.robot.collision_geometry.note}): plans are not checked for '
+                    'collisions')
+                _log.warning(self.collision_note)
+            return None
+        key = (self._obstacles, s.collision.padding)
+        if self._scene is None or self._scene_key != key:
+            self._scene = self.robot.collision_scene(self._obstacles, s.collision.padding)
+            self._scene_key = key
+        return self._scene
+
+    def prepare_collisions(self):
+        """Load the collision geometry now (else the first plan does: up to a second).
+
+        :returns: ``True`` when plans are checked for collisions, ``False`` when the robot
+            has no collision geometry (:attr:`collision_note` says why).
+        """
+        with self._lock:
+            return self._collision_scene(self._settings) is not None
+
+    def collisions(self, q):
+        """Pairs in contact at ``q`` (self and the planner's obstacles, with padding).
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``[(name_a, name_b), ...]``, empty when free or nothing can be checked.
+        """
+        q = self._q(q, 'the configuration')
+        with self._lock:
+            scene = self._collision_scene(self._settings)
+            return [] if scene is None else scene.collisions(q)
+
+    def distance(self, q):
+        """Smallest distance at ``q`` over the checked pairs (padding included), m.
+
+        :param q: ``(n,)`` configuration.
+        :returns: a float (negative: overlap; ``inf`` when nothing can be checked).
+        """
+        q = self._q(q, 'the configuration')
+        with self._lock:
+            scene = self._collision_scene(self._settings)
+            return math.inf if scene is None else scene.distance(q)
+
+    def link_points(self, q):
+        """Origins of the joints and the TCP at ``q`` in the base frame (a stick figure).
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``(n + 2, 3)``: base, each joint, TCP.
+        """
+        q = self._q(q, 'the configuration')
+        robot = self.robot
+        with self._lock:
+            data = robot.model.createData()
+            pin.forwardKinematics(robot.model, data, q)
+            tip = pin.updateFramePlacement(robot.model, data, robot.tip_frame_id)
+            bMo = robot.base_placement.inverse()
+            points = [bMo.act(data.oMi[j].translation) for j in range(1, robot.model.njoints)]
+            return np.vstack([bMo.act(np.zeros(3))] + points + [bMo.act(tip.translation)])
+
+    def _check_collisions(self, kind, trajectory, times, q, qd, s, info):
+        if not s.collision.enabled:
+            info['collision_check'] = 'disabled'
+            return
+        started = time.perf_counter()
+        with self._lock:
+            scene = self._collision_scene(s)
+            if scene is None:
+                info['collision_check'] = 'no collision geometry'
+                return
+            checked = scene.check_motion(kind, trajectory, times, q, qd,
+                                         self.robot.max_acceleration, s.collision.max_step)
+        info['collision_check'] = f'{len(self._obstacles)} obstacle(s)'
+        info['collision_checks'] = checked
+        info['collision_time'] = time.perf_counter() - started
 
     # ----------------------------------------------------------------- inputs
 
@@ -585,9 +702,10 @@ class Planner:
         if np.max(np.abs(qd[-1])) > END_VELOCITY_TOL:
             raise PlanningError(f'{kind}: the motion does not end at rest (joint velocity '
                                 f'{np.max(np.abs(qd[-1])):.3g} rad/s; internal error)')
+        info = dict(info)
+        self._check_collisions(kind, trajectory, times, q, qd, s, info)
         with self._lock:
             P, R = self.robot.fk_batch(q)
-        info = dict(info)
         if cartesian is not None:
             if cartesian.duration > 0 and not math.isclose(
                     float(cartesian.duration), float(trajectory.duration), rel_tol=1e-6,

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from cp_ptp_planner.core.collision import DEFAULT_MAX_STEP
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.joint_path import RETIMING_MODES
 from cp_ptp_planner.core.kinematics import IKOptions
@@ -37,8 +38,8 @@ class ParameterSpec:
     """One parameter: its name, type, default, allowed values and whether it changes live.
 
     :param name: the ROS parameter name (dotted).
-    :param value_type: one of ``'string'``, ``'integer'``, ``'double'``, ``'string_array'``,
-        ``'double_array'``.
+    :param value_type: one of ``'string'``, ``'bool'``, ``'integer'``, ``'double'``,
+        ``'string_array'``, ``'double_array'``.
     :param default: the default value (``()`` for arrays that default to the model).
     :param description: one line for ``ros2 param describe``.
     :param live: ``True`` when it may change while the node runs (``ros2 param set``);
@@ -68,6 +69,8 @@ class ParameterSpec:
         """
         if self.choices:
             return ', '.join(repr(c) for c in self.choices)
+        if self.value_type == 'bool':
+            return 'true, false'
         if self.minimum is None and self.maximum is None:
             return 'any'
         low = '(' if self.open_minimum else '['
@@ -91,6 +94,11 @@ class ParameterSpec:
                     f'parameter {self.name} = {value!r} is not allowed; use one of '
                     f'{self.allowed()}')
             return value
+        if self.value_type == 'bool':
+            if not isinstance(value, (bool, np.bool_)):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be true or false, got {value!r}')
+            return bool(value)
         if self.value_type in ('integer', 'double'):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
                 raise InvalidInputError(
@@ -237,6 +245,19 @@ PARAMETERS = (
     _spec('ik.max_step', 'double', _IK.max_step,
           'largest norm of the joint step of one IK iteration', live=True,
           minimum=0.0, maximum=10.0, open_minimum=True, unit='rad'),
+    _spec('collision.enabled', 'bool', True,
+          'check every plan for self-collisions and obstacles before it is accepted',
+          live=True),
+    _spec('collision.padding', 'double', 0.01,
+          'obstacles are grown by this on every side before checking (the links are not)',
+          live=True, minimum=0.0, maximum=1.0, unit='m'),
+    _spec('collision.max_step', 'double', DEFAULT_MAX_STEP,
+          'largest motion of any robot point between two checked configurations (extra '
+          'checks between the samples when they are farther apart)', live=True,
+          minimum=0.0, maximum=1.0, open_minimum=True, unit='m'),
+    _spec('collision.objects_file', 'string', '',
+          'YAML file of obstacles loaded at start (box, sphere, cylinder in the base frame); '
+          'empty: none', live=False),
     _spec('on_new_request', 'string', 'queue',
           'request while moving: queue (after the planned ones), replace (controlled stop, '
           'then the new motion) or reject', live=True, choices=ON_NEW_REQUEST_MODES),
@@ -318,8 +339,21 @@ class IkSettings:
         _check_fields(self, 'ik.')
 
 
+@dataclass(frozen=True)
+class CollisionSettings:
+    """Collision checking settings (``collision.*``)."""
+
+    enabled: bool = SPECS['collision.enabled'].default
+    padding: float = SPECS['collision.padding'].default
+    max_step: float = SPECS['collision.max_step'].default
+    objects_file: str = SPECS['collision.objects_file'].default
+
+    def __post_init__(self):
+        _check_fields(self, 'collision.')
+
+
 _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
-           'ik': IkSettings}
+           'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
         'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration'}
@@ -349,6 +383,7 @@ class PlannerSettings:
     cartesian: CartesianSettings = field(default_factory=CartesianSettings)
     spline: SplineSettings = field(default_factory=SplineSettings)
     ik: IkSettings = field(default_factory=IkSettings)
+    collision: CollisionSettings = field(default_factory=CollisionSettings)
     on_new_request: str = SPECS['on_new_request'].default
     initial_state: str = SPECS['initial_state'].default
     replace_margin: float = SPECS['replace_margin'].default

@@ -27,6 +27,7 @@ Config = PlannerSettings
 
 _TYPES = {
     'string': Parameter.Type.STRING,
+    'bool': Parameter.Type.BOOL,
     'integer': Parameter.Type.INTEGER,
     'double': Parameter.Type.DOUBLE,
     'string_array': Parameter.Type.STRING_ARRAY,
