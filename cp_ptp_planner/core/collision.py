@@ -108,7 +108,7 @@ class Obstacle:
         object.__setattr__(self, 'pose', pin.SE3(R.copy(), p.copy()))
 
     def geometry(self, padding=0.0):
-        """The coal shape, grown by ``padding`` on every side.
+        """Build the coal shape, grown by ``padding`` on every side.
 
         :param padding: m, >= 0 (a box gets ``2 * padding`` longer edges, a sphere and a
             cylinder ``padding`` more radius, a cylinder ``2 * padding`` more length).
@@ -213,9 +213,11 @@ def _config_dirs():
 
 
 def find_objects_file(path):
-    """Resolve an objects file name: as given (absolute, or relative to the current
-    directory), else in the package's ``config`` directory (source checkout, venv
-    ``share``, or the colcon install), so ``ur5_obstacles.yaml`` works from anywhere.
+    """Resolve an objects file name.
+
+    As given (absolute, or relative to the current directory), else in the package's
+    ``config`` directory (source checkout, venv ``share``, or the colcon install), so
+    ``ur5_obstacles.yaml`` works from anywhere.
 
     :param path: file name or path.
     :returns: a ``pathlib.Path`` of an existing file.
@@ -402,8 +404,10 @@ class CollisionScene:
     # ----------------------------------------------------------------- set-up
 
     def _lever_arms(self):
-        """``(n_joints, n_robot_geometries)``: how far a point of each geometry can be from
-        each joint's origin (m; 1 for a prismatic joint, 0 for joints that do not move it).
+        """Bound how far a point of each geometry can be from each joint's origin.
+
+        :returns: ``(n_joints, n_robot_geometries)``, m; 1 for a prismatic joint, 0 for
+            joints that do not move the geometry.
         """
         model, geom = self.model, self.geometry_model
         n = model.nq
@@ -488,8 +492,10 @@ class CollisionScene:
     # ----------------------------------------------------------------- motions
 
     def check_times(self, times, q, qd, max_acceleration, max_step):
-        """Times to check between the samples so that no robot point moves more than
-        ``max_step`` from one checked configuration to the next.
+        """Pick the times to check between the samples.
+
+        Enough that no robot point moves more than ``max_step`` from one checked
+        configuration to the next.
 
         :param times: ``(N,)`` sample times.
         :param q: ``(N, n)`` positions (unused but for the shape).
@@ -543,8 +549,11 @@ class CollisionScene:
         return int(all_t.size)
 
     def _raise(self, kind, times, qs, k):
-        """Report the first contact at ``k`` with the deepest overlap of that pair while
-        the contact lasts (at most :data:`_DEPTH_SCAN` configurations on)."""
+        """Raise for the first contact, at ``k``.
+
+        The penetration reported is the deepest of that pair while the contact lasts (at
+        most :data:`_DEPTH_SCAN` configurations on).
+        """
         found = self.contacts(qs[k])
         if not found:  # pragma: no cover - the broad phase and the pairs agree
             found = [('?', '?', 0.0, False)]

@@ -896,10 +896,8 @@ class RobotModel:
                   f'error {dr:.3g} rad (the pose may be unreachable with this orientation)')
         return IKResult(False, best_q, total, best_err, reason, dp, dr, restarts)
 
-
     # ----------------------------------------------------------------- collisions
     # The geometry and the checks live in core.collision; these are thin accessors.
-
     @property
     def base_placement(self):
         """Placement of the base frame in Pinocchio's world frame (a ``pinocchio.SE3``)."""
@@ -923,7 +921,7 @@ class RobotModel:
         return self.collision_geometry.model is not None
 
     def collision_scene(self, obstacles=(), padding=0.0):
-        """A new :class:`~cp_ptp_planner.core.collision.CollisionScene` of this robot.
+        """Build a new :class:`~cp_ptp_planner.core.collision.CollisionScene` of this robot.
 
         :param obstacles: :class:`~cp_ptp_planner.core.collision.Obstacle` list.
         :param padding: m by which the obstacles are grown.

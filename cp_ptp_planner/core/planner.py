@@ -308,8 +308,10 @@ class Planner:
             self._obstacles = obstacles
 
     def _collision_scene(self, s):
-        """The scene for the current obstacles and padding (lock held); ``None`` without
-        collision geometry."""
+        """Return the scene of the current obstacles and padding (lock held).
+
+        ``None`` for a robot without collision geometry.
+        """
         if not self.robot.has_collision_geometry:
             if not self.collision_note:
                 self.collision_note = (

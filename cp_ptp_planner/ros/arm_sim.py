@@ -27,7 +27,8 @@ Tracking: ideal (``tracking_time_constant`` 0: the arm is where it is commanded)
 first-order lag ``dq/dt = (q_cmd - q) / T``, integrated exactly between publications.
 
 Guard: a setpoint (or a trajectory point, or the cubic between two trajectory points with
-velocities) beyond a position limit, or a step implying more than the velocity limit, puts
+velocities) beyond a position limit, a step implying more than the velocity limit, or (with
+``check_collisions``, the default) a setpoint or trajectory point in self-collision puts
 the arm in a **fault**: it holds its position, reports on
 ``~/status`` and ignores every ``joint_trajectory`` message until ``~/reset``. The implied
 velocity of a setpoint is ``|q - q_prev| / (stamp - stamp_prev)`` against the previous
@@ -156,6 +157,16 @@ class ArmSim(Node):
         self.publish_rate = float(get('publish_rate').value)
         self.tracking_time_constant = float(get('tracking_time_constant').value)
         self.velocity_tolerance = float(get('velocity_tolerance').value)
+        self.check_collisions = bool(get('check_collisions').value)
+        self._collision_scene = None
+        if self.check_collisions:
+            if self.robot.has_collision_geometry:
+                self._collision_scene = self.robot.collision_scene()
+            else:
+                self.get_logger().warning(
+                    f'check_collisions: {self.robot.name} has no collision geometry '
+                    f'({self.robot.collision_geometry.note}); self-collisions are not '
+                    'guarded')
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.position = initial.copy()          # the arm's state
@@ -206,6 +217,9 @@ class ArmSim(Node):
         self.declare_parameter('velocity_tolerance', 0.02, descriptor(
             'relative slack of the velocity guard on setpoint steps (0.02 = 2 %)',
             read_only=False, low=0.0, high=1.0))
+        self.declare_parameter('check_collisions', True, descriptor(
+            'fault on a setpoint (or trajectory point) in self-collision, like a limit '
+            'violation'))
 
     def _optional(self, name):
         """Value of a typed parameter declared without default, ``None`` when unset."""
@@ -258,6 +272,18 @@ class ArmSim(Node):
                         f'position limit {bound[i]:.6g} rad',
                         {'joint': self.joint_names[i], 'value': q[i], 'limit': bound[i],
                          'violation': f'{name} position limit'})
+
+    def _check_self_collision(self, positions, what):
+        if self._collision_scene is None:
+            return
+        for k, q in enumerate(np.atleast_2d(positions)):
+            if self._collision_scene.in_collision(q):
+                pairs = self._collision_scene.collisions(q)
+                a, b = pairs[0] if pairs else ('?', '?')
+                where = what if np.ndim(positions) == 1 else f'{what} point {k}'
+                raise _Fault(
+                    f"{where}: links '{a}' and '{b}' would collide (self-collision)",
+                    {'pair': f'{a}, {b}', 'violation': 'self-collision'})
 
     def _check_velocity(self, velocity, what, dt=None):
         limit = self.max_velocity * (1.0 + self.velocity_tolerance) + VELOCITY_ABS_TOLERANCE
@@ -346,6 +372,7 @@ class ArmSim(Node):
 
     def _accept_setpoint(self, q, qd, stamp):
         self._check_positions(q, 'setpoint')
+        self._check_self_collision(q, 'setpoint')
         if qd is not None:
             self._check_velocity(qd, 'setpoint velocity')
         reference = self._last_setpoint
@@ -362,6 +389,7 @@ class ArmSim(Node):
 
     def _accept_trajectory(self, points, velocities, times, start):
         self._check_positions(points, 'trajectory')
+        self._check_self_collision(points, 'trajectory')
         if velocities is not None:
             for k, v in enumerate(velocities):
                 self._check_velocity(v, f'trajectory point {k} velocity')

@@ -59,10 +59,11 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from cp_ptp_planner.core.errors import PlanningError
+from cp_ptp_planner.core.errors import CollisionError, PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 
@@ -180,6 +181,10 @@ class TrajectoryServer(Node):
             self.create_subscription(
                 msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
                 REQUEST_QUEUE_DEPTH, callback_group=plan_group)
+        self.collision_objects = CollisionObjects(self, self.planner, self.base_frame,
+                                                  self._status, self.markers_pub, plan_group)
+        if not self.planner.prepare_collisions():
+            self.get_logger().warning(self.planner.collision_note)
         self._stream_node.create_subscription(JointState, 'joint_states',
                                               self._on_joint_states, 10)
         for srv_type, name, callback, kind, group in (
@@ -416,6 +421,8 @@ class TrajectoryServer(Node):
             plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err))
+            if isinstance(err, CollisionError):
+                self.collision_objects.show_collision(err)
             return None, rid, str(err)
         self._publish_plan(plan)
         return plan, rid, None
@@ -525,8 +532,10 @@ class TrajectoryServer(Node):
             self.joint_names, plan.times, plan.positions, plan.velocities,
             plan.accelerations))
         self.planned_path_pub.publish(self._path_msg(plan))
-        self.markers_pub.publish(conversions.path_markers(
-            plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame))
+        markers = conversions.path_markers(
+            plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame)
+        markers.markers += self.collision_objects.markers()   # DELETEALL cleared them
+        self.markers_pub.publish(markers)
 
     def _path_msg(self, plan):
         return conversions.poses_to_path(plan.tcp_positions, plan.tcp_rotations,
