@@ -477,17 +477,25 @@ class CollisionScene:
                 out.append((a, b))
         return out
 
-    def distance(self, q):
-        """Smallest distance between any checked pair at ``q``, m (negative: penetration).
+    def distance(self, q, which='all'):
+        """Smallest distance between checked pairs at ``q``, m (negative: penetration).
 
         :param q: ``(n,)`` configuration.
-        :returns: a float; ``inf`` when nothing is checked.
+        :param which: ``'all'``, ``'self'`` (link pairs) or ``'obstacles'`` (link against
+            obstacle, padding included).
+        :returns: a float; ``inf`` when no such pair is checked.
+        :raises InvalidInputError: unknown ``which``.
         """
+        if which not in ('all', 'self', 'obstacles'):
+            raise InvalidInputError(f"which must be 'all', 'self' or 'obstacles', got {which!r}")
         geom, gdata = self.geometry_model, self.geometry_data
-        if len(geom.collisionPairs) == 0:
-            return math.inf
         pin.computeDistances(self.model, self.data, geom, gdata, np.asarray(q, dtype=float))
-        return float(min(r.min_distance for r in gdata.distanceResults))
+        best = math.inf
+        for k, result in enumerate(gdata.distanceResults):
+            obstacle = self.is_obstacle_pair(k)
+            if which == 'all' or (which == 'obstacles') == obstacle:
+                best = min(best, float(result.min_distance))
+        return best
 
     # ----------------------------------------------------------------- motions
 
