@@ -42,6 +42,11 @@ trajectory_server:
     # ik.error_damping: 0.01
     # ik.stall_iterations: 6
     # ik.solutions: 4                   # IK solutions compared for the nearest
+    collision:                  # checked before a plan is accepted (doc/collisions.md)
+      enabled: true             # live
+      padding: 0.01             # m, obstacles grown by this (live)
+      max_step: 0.005           # m, largest robot motion between two checks (live)
+      objects_file: ''                   # e.g. my_cell.yaml (format: config/ur5_obstacles.yaml)
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s
@@ -51,3 +56,4 @@ arm_sim:
     robot: panda
     publish_rate: 250.0               # Hz
     tracking_time_constant: 0.0       # s; 0: ideal tracking
+    check_collisions: true            # fault on a setpoint in self-collision

@@ -1,0 +1,134 @@
+"""Obstacles through ~/collision_objects, the markers of a rejection, arm_sim's guard."""
+
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
+import pinocchio as pin
+import pytest
+from ros_helpers import RosHarness
+from std_srvs.srv import SetBool, Trigger
+from test_ros_server_helpers import LATCHED, NS, Rig, values_of, wait_still
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cp_ptp_planner.ros import conversions
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+
+# Elbow folded back with the arm upright: the wrist lies on the upper arm.
+UR5_FOLDED = [0.0, -1.5708, 2.9, 0.0, 0.0, 0.0]
+
+
+@pytest.fixture(scope='module')
+def rig():
+    with RosHarness() as ros:
+        rig = Rig(ros, {'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5})
+        rig.objects = ros.publisher(MarkerArray, f'{NS}/collision_objects', qos=LATCHED)
+        assert ros.wait_for_subscribers(rig.objects, timeout=10.0)
+        rig.markers = ros.record(MarkerArray, f'{NS}/markers')
+        rig.arm_status = ros.record(DiagnosticStatus, '/arm_sim/status')
+        yield rig
+
+
+@pytest.fixture
+def clean(rig):
+    rig.call(SetBool, 'hold', SetBool.Request(data=False))
+    rig.call(Trigger, 'stop', Trigger.Request())
+    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
+    scene_update(rig, [Marker(action=Marker.DELETEALL)])
+    if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
+        assert rig.call(Trigger, 'go_home', Trigger.Request()).success
+        rig.wait_at(rig.robot.home, tol=1e-9)
+        wait_still(rig)
+    rig.status.clear()
+    rig.markers.clear()
+    return rig
+
+
+def scene_update(rig, markers):
+    """Publish a MarkerArray on ~/collision_objects; return the server's status about it."""
+    count = len(rig.status.messages)
+    rig.objects.publish(MarkerArray(markers=markers))
+
+    def answer():
+        for msg in rig.status.messages[count:]:
+            if values_of(msg).get('event') == 'collision_objects':
+                return msg
+        return None
+    msg = rig.ros.wait_for(answer, 20.0)
+    assert msg is not None, [m.message for m in rig.status.messages]
+    return msg
+
+
+def cube(ns, position, size=(0.1, 0.1, 0.1), frame=''):
+    marker = Marker(ns=ns, id=0, type=Marker.CUBE, action=Marker.ADD)
+    marker.header.frame_id = frame
+    marker.pose = conversions.se3_to_pose(pin.SE3(np.eye(3), np.asarray(position, float)))
+    marker.scale.x, marker.scale.y, marker.scale.z = size
+    return marker
+
+
+def test_a_published_box_rejects_a_lin_through_it_and_delete_accepts_it(clean):
+    rig = clean
+    start = rig.tcp(rig.robot.home)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, -0.3, 0.0]))
+    box = cube('crate', start.translation + [0.0, -0.15, 0.0])
+    status = scene_update(rig, [box])
+    assert status.level == DiagnosticStatus.OK and 'obstacle(s)' in status.message
+    assert values_of(status)['names'] == 'crate'
+    result = rig.lin(goal)
+    assert result.level == DiagnosticStatus.ERROR, result.message
+    assert values_of(result)['event'] == 'rejected'
+    assert "would touch obstacle 'crate'" in result.message and 'lin: at t = ' in result.message
+    # ~/markers: the colliding configuration (ns collision) and the box (ns obstacles).
+    shown = rig.markers.wait_for_message(
+        lambda m: any(x.ns == 'collision' for x in m.markers), 10.0)
+    assert shown is not None
+    obstacles = [x for x in shown.markers if x.ns == 'obstacles']
+    assert [x.text for x in obstacles] == ['crate'] and obstacles[0].type == Marker.CUBE
+    # The padding is drawn as checked: 0.1 m + 2 x 0.01 m.
+    assert obstacles[0].scale.x == pytest.approx(0.12)
+    label = [x for x in shown.markers if x.ns == 'collision' and x.type == Marker.TEXT_VIEW_FACING]
+    assert label and 'crate' in label[0].text
+    status = scene_update(rig, [Marker(ns='crate', id=0, action=Marker.DELETE)])
+    assert status.level == DiagnosticStatus.OK and values_of(status)['obstacles'] == '0'
+    result = rig.lin(goal)
+    assert result.level == DiagnosticStatus.OK, result.message
+    rig.wait_event('finished', values_of(result)['request_id'])
+
+
+@pytest.mark.parametrize('make, words', [
+    (lambda m: setattr(m, 'type', Marker.ARROW), 'only CUBE (1), SPHERE (2) and CYLINDER'),
+    (lambda m: setattr(m.scale, 'y', float('nan')), 'must be positive finite'),
+    (lambda m: setattr(m.scale, 'z', 0.0), 'must be positive finite'),
+    (lambda m: setattr(m.header, 'frame_id', 'world'), "frame 'world'"),
+])
+def test_a_bad_marker_is_refused_with_a_warning_and_the_scene_unchanged(clean, make, words):
+    rig = clean
+    kept = scene_update(rig, [cube('post', [-0.5, -0.5, 0.3])])
+    assert kept.level == DiagnosticStatus.OK
+    bad = cube('bad', [-0.5, 0.5, 0.3])
+    make(bad)
+    status = scene_update(rig, [cube('other', [0.5, -0.6, 0.3]), bad])
+    assert status.level == DiagnosticStatus.WARN
+    assert "marker ns 'bad' id 0" in status.message and words in status.message
+    assert sorted(rig.server.collision_objects.scene) == ['post']
+    assert [o.name for o in rig.server.planner.obstacles] == ['post']
+
+
+def test_arm_sim_faults_on_a_setpoint_in_self_collision(clean):
+    rig = clean
+    pub = rig.ros.publisher(JointTrajectory, 'joint_trajectory')
+    assert rig.ros.wait_for_subscribers(pub, timeout=10.0)
+    rig.arm_status.clear()
+    # Positions within the limits but folded into itself (far away: also a velocity
+    # violation, which the self-collision check precedes).
+    pub.publish(JointTrajectory(joint_names=rig.names, points=[
+        JointTrajectoryPoint(positions=[float(v) for v in UR5_FOLDED])]))
+    fault = rig.arm_status.wait_for_message(lambda m: m.level == DiagnosticStatus.ERROR, 10.0)
+    assert fault is not None
+    assert 'self-collision' in fault.message and "'upper_arm_link'" in fault.message
+    assert values_of(fault)['violation'] == 'self-collision'
+    assert rig.arm.fault is not None
+    np.testing.assert_allclose(rig.arm.position, rig.robot.home, atol=1e-9)
+    response = rig.ros.call_service(None, Trigger, '/arm_sim/reset', Trigger.Request())
+    assert response.success and rig.arm.fault is None
