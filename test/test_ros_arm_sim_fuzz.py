@@ -939,7 +939,11 @@ class Arm:
 
     def __init__(self, ros):
         self.ros = ros
-        self.node = ros.make_node(ArmSim, 'arm_sim', {'publish_rate': PUBLISH_RATE},
+        # The oracle models the limit guards. Near the elbow's +-pi limits the UR5 folds
+        # into itself, which the self-collision guard would fault on; that guard has its
+        # own tests (test_ros_collision).
+        self.node = ros.make_node(ArmSim, 'arm_sim', {'publish_rate': PUBLISH_RATE,
+                                                      'check_collisions': False},
                                   namespace=NAMESPACE)
         self.status = []
         self._publisher = self.node.status_pub
