@@ -10,9 +10,13 @@ from test_ros_server_helpers import LATCHED, NS, Rig, values_of, wait_still
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from cp_ptp_planner.core.collision import Obstacle
+from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.collision_objects import (
+    apply_marker_array, marker_name, marker_to_obstacle, obstacle_to_marker)
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.timeout(120)]
 
 # Elbow folded back with the arm upright: the wrist lies on the upper arm.
 UR5_FOLDED = [0.0, -1.5708, 2.9, 0.0, 0.0, 0.0]
@@ -67,6 +71,7 @@ def cube(ns, position, size=(0.1, 0.1, 0.1), frame=''):
     return marker
 
 
+@pytest.mark.ros
 def test_a_published_box_rejects_a_lin_through_it_and_delete_accepts_it(clean):
     rig = clean
     start = rig.tcp(rig.robot.home)
@@ -96,6 +101,7 @@ def test_a_published_box_rejects_a_lin_through_it_and_delete_accepts_it(clean):
     rig.wait_event('finished', values_of(result)['request_id'])
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('make, words', [
     (lambda m: setattr(m, 'type', Marker.ARROW), 'only CUBE (1), SPHERE (2) and CYLINDER'),
     (lambda m: setattr(m.scale, 'y', float('nan')), 'must be positive finite'),
@@ -115,6 +121,7 @@ def test_a_bad_marker_is_refused_with_a_warning_and_the_scene_unchanged(clean, m
     assert [o.name for o in rig.server.planner.obstacles] == ['post']
 
 
+@pytest.mark.ros
 def test_arm_sim_faults_on_a_setpoint_in_self_collision(clean):
     rig = clean
     pub = rig.ros.publisher(JointTrajectory, 'joint_trajectory')
@@ -132,3 +139,69 @@ def test_arm_sim_faults_on_a_setpoint_in_self_collision(clean):
     np.testing.assert_allclose(rig.arm.position, rig.robot.home, atol=1e-9)
     response = rig.ros.call_service(None, Trigger, '/arm_sim/reset', Trigger.Request())
     assert response.success and rig.arm.fault is None
+
+
+# ----------------------------------------------------------------- conversion, no rclpy.init
+
+
+def _marker(kind, scale, ns='n', marker_id=0, frame='base_link'):
+    marker = Marker(ns=ns, id=marker_id, type=kind, action=Marker.ADD)
+    marker.header.frame_id = frame
+    marker.pose = conversions.se3_to_pose(
+        pin.SE3(pin.exp3(np.array([0.1, -0.2, 0.3])), np.array([0.4, -0.1, 0.2])))
+    marker.scale.x, marker.scale.y, marker.scale.z = scale
+    return marker
+
+
+def test_markers_become_obstacles_with_sizes_from_their_scale():
+    box = marker_to_obstacle(_marker(Marker.CUBE, (0.1, 0.2, 0.3)), 'base_link')
+    assert (box.name, box.shape, box.size) == ('n', 'box', (0.1, 0.2, 0.3))
+    assert box.pose.translation.tolist() == pytest.approx([0.4, -0.1, 0.2])
+    ball = marker_to_obstacle(_marker(Marker.SPHERE, (0.2, 0.2, 0.2), 'b', 3), 'base_link')
+    assert (ball.name, ball.shape, ball.size) == ('b/3', 'sphere', (0.1,))
+    can = marker_to_obstacle(_marker(Marker.CYLINDER, (0.2, 0.2, 0.5), '', 0, ''), 'x')
+    assert (can.name, can.shape, can.size) == ('obstacle', 'cylinder', (0.1, 0.5))
+    assert marker_name('', 4) == 'obstacle/4' and marker_name('t', 0) == 't'
+    for marker, words in ((_marker(Marker.SPHERE, (0.2, 0.2, 0.3)), 'equal scale x, y, z'),
+                          (_marker(Marker.CYLINDER, (0.2, 0.3, 0.3)), 'equal scale x and y'),
+                          (_marker(Marker.CUBE, (0.2, -0.1, 0.3)), 'positive finite'),
+                          (_marker(Marker.LINE_STRIP, (0.2, 0.2, 0.2)), 'only CUBE'),
+                          (_marker(Marker.CUBE, (0.1, 0.1, 0.1), frame='tool0'),
+                           "frame 'tool0'")):
+        with pytest.raises(InvalidInputError, match=words):
+            marker_to_obstacle(marker, 'base_link')
+
+
+@pytest.mark.parametrize('obstacle', [
+    Obstacle('box', 'box', (0.1, 0.2, 0.3), pin.SE3(pin.exp3(np.array([0.3, 0.0, 0.1])),
+                                                    np.array([0.1, 0.2, 0.3]))),
+    Obstacle('ball', 'sphere', 0.07), Obstacle('can', 'cylinder', (0.05, 0.4))])
+def test_obstacle_markers_convert_back_to_the_same_obstacle(obstacle):
+    marker = obstacle_to_marker(obstacle, 'base_link', 0, ns=obstacle.name)
+    back = marker_to_obstacle(marker, 'base_link')
+    assert back.shape == obstacle.shape and back.name == obstacle.name
+    np.testing.assert_allclose(back.size, obstacle.size, rtol=1e-12)
+    assert back.pose.isApprox(obstacle.pose, 1e-9)
+    grown = obstacle_to_marker(obstacle, 'base_link', 0, padding=0.01)
+    assert grown.scale.z == pytest.approx(marker.scale.z + 0.02)
+
+
+def test_add_replaces_delete_removes_deleteall_clears_and_a_bad_one_changes_nothing():
+    scene = apply_marker_array({}, MarkerArray(markers=[
+        _marker(Marker.CUBE, (0.1, 0.1, 0.1), 'a'), _marker(Marker.CUBE, (0.1, 0.1, 0.1), 'b')]),
+        'base_link')
+    assert sorted(scene) == ['a', 'b']
+    bigger = apply_marker_array(scene, MarkerArray(markers=[
+        _marker(Marker.CUBE, (0.5, 0.5, 0.5), 'a')]), 'base_link')
+    assert bigger['a'].size == (0.5, 0.5, 0.5) and scene['a'].size == (0.1, 0.1, 0.1)
+    fewer = apply_marker_array(bigger, MarkerArray(markers=[
+        Marker(ns='a', id=0, action=Marker.DELETE)]), 'base_link')
+    assert sorted(fewer) == ['b']
+    assert apply_marker_array(fewer, MarkerArray(markers=[
+        Marker(action=Marker.DELETEALL), _marker(Marker.SPHERE, (0.1, 0.1, 0.1), 'c')]),
+        'base_link').keys() == {'c'}
+    with pytest.raises(InvalidInputError, match="marker ns 'd' id 0"):
+        apply_marker_array(fewer, MarkerArray(markers=[
+            Marker(action=Marker.DELETEALL), _marker(Marker.ARROW, (0.1, 0.1, 0.1), 'd')]),
+            'base_link')
+    assert sorted(fewer) == ['b']
