@@ -10,8 +10,11 @@ Used by the trajectory server, the CLI and the demo::
 Every ``plan_*`` either returns a :class:`Plan` that was checked sample by sample at the
 sampling rate (positions inside the joint limits, velocities and accelerations within the
 joint limits, no NaN, no jump between samples, for CP motions IK solved everywhere with the
-TCP on the planned path), or raises a :class:`~cp_ptp_planner.core.errors.PlanningError`
-whose message says what is wrong. A motion of zero length gives a valid plan of duration 0.
+TCP on the planned path; free of self-collisions and of the obstacles of
+:meth:`Planner.set_obstacles` at every sample and in between, see
+:mod:`cp_ptp_planner.core.collision`), or raises a
+:class:`~cp_ptp_planner.core.errors.PlanningError` whose message says what is wrong. A
+motion of zero length gives a valid plan of duration 0.
 
 Joint vectors are in the order of ``robot.joint_names``.
 """

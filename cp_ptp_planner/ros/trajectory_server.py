@@ -388,7 +388,8 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time'):
+                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time',
+                        'collision_check', 'collision_checks'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
