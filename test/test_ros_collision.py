@@ -1,9 +1,12 @@
 """Obstacles through ~/collision_objects, the markers of a rejection, arm_sim's guard."""
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
 import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from ros_helpers import RosHarness
 from std_srvs.srv import SetBool, Trigger
 from test_ros_server_helpers import LATCHED, NS, Rig, values_of, wait_still
@@ -99,6 +102,35 @@ def test_a_published_box_rejects_a_lin_through_it_and_delete_accepts_it(clean):
     result = rig.lin(goal)
     assert result.level == DiagnosticStatus.OK, result.message
     rig.wait_event('finished', values_of(result)['request_id'])
+
+
+def set_enabled(rig, value):
+    request = SetParameters.Request(parameters=[ParameterMsg(
+        name='collision.enabled',
+        value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value))])
+    return rig.call(SetParameters, 'set_parameters', request).results[0]
+
+
+@pytest.mark.ros
+def test_collision_enabled_is_a_live_bool_parameter(clean):
+    rig = clean
+    start = rig.tcp(rig.robot.home)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, -0.3, 0.0]))
+    scene_update(rig, [cube('crate', start.translation + [0.0, -0.15, 0.0])])
+    request = GetPlan.Request(goal=rig.pose_msg(goal))
+    try:
+        assert rig.call(GetPlan, 'plan_lin', request).plan.poses == []
+        assert set_enabled(rig, False).successful
+        assert rig.server.settings.collision.enabled is False
+        planned = rig.call(GetPlan, 'plan_lin', request)
+        assert len(planned.plan.poses) > 100
+        refused = rig.call(SetParameters, 'set_parameters', SetParameters.Request(
+            parameters=[ParameterMsg(name='collision.enabled', value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value='yes'))])).results[0]
+        assert not refused.successful
+    finally:
+        assert set_enabled(rig, True).successful
+    assert rig.call(GetPlan, 'plan_lin', request).plan.poses == []
 
 
 @pytest.mark.ros
