@@ -702,6 +702,8 @@ class TrajectoryServer(Node):
                 plan = self.planner.plan_lin(start, goal, start_pose=start_pose)
             except (PlanningError, _Rejected) as err:
                 self._reject(rid, kind, source, str(err))
+                if isinstance(err, CollisionError):
+                    self.collision_objects.show_collision(err)
                 response.plan = Path(header=Header(frame_id=self.base_frame))
                 return response
             self._status('OK', 'planned', f'request {rid} (lin from {source}) planned, not '
