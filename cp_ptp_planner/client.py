@@ -119,7 +119,7 @@ class MotionResult:
 
 
 def _vector(text):
-    """A ``'[a, b, ...]'`` status value as an array (``None`` when absent)."""
+    """Read a ``'[a, b, ...]'`` status value as an array (``None`` when absent)."""
     if not text:
         return None
     return np.array([float(v) for v in str(text).strip('[]').split(',') if v.strip()])
@@ -364,7 +364,7 @@ class MotionClient:
                 self._changed.wait(min(remaining, 0.05))
 
     def _new_stamp(self):
-        """A ``builtin_interfaces/Time`` that no other request of this client carries."""
+        """Make a ``builtin_interfaces/Time`` that no other request of this client carries."""
         with self._changed:
             now_us = time.time_ns() // 1000
             micros = max(now_us, self._last_stamp_ns // 1000 + 1)
@@ -453,13 +453,13 @@ class MotionClient:
             return self._tcp_pose.header.frame_id
 
     def joint_state(self, timeout=None):
-        """The newest ``joint_states`` message (waits for the first one)."""
+        """Return the newest ``joint_states`` message (waits for the first one)."""
         timeout = self.timeout if timeout is None else timeout
         return self._wait_for(lambda: self._joint_state, timeout,
                               f'joint_states on {self.namespace}/joint_states')
 
     def joint_positions(self, timeout=None):
-        """The newest joint positions, ``(n,)`` in :attr:`joint_names` order."""
+        """Return the newest joint positions, ``(n,)`` in :attr:`joint_names` order."""
         msg = self.joint_state(timeout)
         names = self._joint_names or list(msg.name)
         return conversions.joint_state_to_positions(msg, names)
@@ -494,7 +494,7 @@ class MotionClient:
         return found[0]
 
     def tcp_pose(self, timeout=None):
-        """The TCP pose of the newest ``joint_states`` (the server's ``~/tcp_pose``).
+        """Return the TCP pose of the newest ``joint_states`` (the server's ``~/tcp_pose``).
 
         The server computes it for each ``joint_states`` message (stamped alike); this
         waits for the one of the newest ``joint_states`` this client has seen, or a later.

@@ -180,7 +180,7 @@ class Rig:
 
     @property
     def settings(self):
-        """The server's start settings (``PlannerSettings``; live changes not included)."""
+        """Return the server's start ``PlannerSettings`` (live changes not included)."""
         return PlannerSettings.from_flat(self.server_params)
 
     @property
@@ -252,7 +252,7 @@ class Rig:
     # --------------------------------------------------------------- requests
 
     def pub(self, msg_type, topic):
-        """A (cached) publisher on ``NS/topic``, matched to the server."""
+        """Return a (cached) publisher on ``NS/topic``, matched to the server."""
         if topic not in self.pubs:
             p = self.node.create_publisher(msg_type, f'{NS}/{topic}', QoSProfile(
                 depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -280,7 +280,7 @@ class Rig:
         return found
 
     def ptp(self, *points, times=None, names=None):
-        """A ``~/ptp`` through ``points``; its :class:`Status`."""
+        """Send a ``~/ptp`` through ``points``; its :class:`Status`."""
         msg = JointTrajectory(joint_names=list(names or self.names))
         for k, p in enumerate(points):
             point = JointTrajectoryPoint(positions=[float(v) for v in p])
@@ -300,11 +300,11 @@ class Rig:
         return self.send(PoseStamped, topic, self.pose_msg(pose))
 
     def lin(self, pose, frame=''):
-        """A ``~/lin`` to ``pose``; its :class:`Status`."""
+        """Send a ``~/lin`` to ``pose``; its :class:`Status`."""
         return self.send(PoseStamped, 'lin', self.pose_msg(pose, frame))
 
     def circ(self, via, goal):
-        """A ``~/circ`` through ``via`` to ``goal``; its :class:`Status`."""
+        """Send a ``~/circ`` through ``via`` to ``goal``; its :class:`Status`."""
         x, y, z = (float(v) for v in via)
         msg = PoseArray(poses=[Pose(position=Point(x=x, y=y, z=z)),
                                conversions.se3_to_pose(goal)])
@@ -312,7 +312,7 @@ class Rig:
         return self.send(PoseArray, 'circ', msg)
 
     def spline(self, poses):
-        """A ``~/spline`` through ``poses``; its :class:`Status`."""
+        """Send a ``~/spline`` through ``poses``; its :class:`Status`."""
         return self.send(Path, 'spline', Path(poses=[self.pose_msg(p) for p in poses]))
 
     def call(self, srv_type, name, request, timeout=30.0):
@@ -333,7 +333,7 @@ class Rig:
             {k.replace('__', '.'): v for k, v in values.items()}, check=False)
 
     def param(self, name):
-        """The server's current value of parameter ``name``."""
+        """Return the server's current value of parameter ``name``."""
         return self.client.get_parameters([name])[name]
 
     def set_mode(self, mode):
@@ -564,7 +564,7 @@ def at_rest(rig, seconds=0.3):
 
 
 def check_stream(rig, goal):
-    """The setpoints since the last clear: grid stamps, continuous, within limits, exact end.
+    """Check the setpoints since the last clear: grid stamps, continuity, limits, exact end.
 
     :returns: the number of skipped periods seen.
     """

@@ -59,10 +59,11 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from cp_ptp_planner.core.errors import PlanningError
+from cp_ptp_planner.core.errors import CollisionError, PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 
@@ -188,6 +189,10 @@ class TrajectoryServer(Node):
             self.create_subscription(
                 msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
                 REQUEST_QUEUE_DEPTH, callback_group=plan_group)
+        self.collision_objects = CollisionObjects(self, self.planner, self.base_frame,
+                                                  self._status, self.markers_pub, plan_group)
+        if not self.planner.prepare_collisions():
+            self.get_logger().warning(self.planner.collision_note)
         self._stream_node.create_subscription(JointState, 'joint_states',
                                               self._on_joint_states, 10)
         for srv_type, name, callback, kind, group in (
@@ -392,7 +397,8 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time'):
+                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time',
+                        'collision_check', 'collision_checks'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
@@ -427,6 +433,8 @@ class TrajectoryServer(Node):
             plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err), stamp)
+            if isinstance(err, CollisionError):
+                self.collision_objects.show_collision(err)
             return None, rid, str(err)
         self._publish_plan(plan)
         return plan, rid, None
@@ -536,8 +544,10 @@ class TrajectoryServer(Node):
             self.joint_names, plan.times, plan.positions, plan.velocities,
             plan.accelerations))
         self.planned_path_pub.publish(self._path_msg(plan))
-        self.markers_pub.publish(conversions.path_markers(
-            plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame))
+        markers = conversions.path_markers(
+            plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame)
+        markers.markers += self.collision_objects.markers()   # DELETEALL cleared them
+        self.markers_pub.publish(markers)
 
     def _path_msg(self, plan):
         return conversions.poses_to_path(plan.tcp_positions, plan.tcp_rotations,
@@ -711,6 +721,8 @@ class TrajectoryServer(Node):
                 plan = self.planner.plan_lin(start, goal, start_pose=start_pose)
             except (PlanningError, _Rejected) as err:
                 self._reject(rid, kind, source, str(err), stamp)
+                if isinstance(err, CollisionError):
+                    self.collision_objects.show_collision(err)
                 response.plan = Path(header=Header(frame_id=self.base_frame))
                 return response
             self._status('OK', 'planned', f'request {rid} (lin from {source}) planned, not '
