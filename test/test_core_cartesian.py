@@ -99,7 +99,7 @@ def test_pure_rotation_and_zero_motion():
     assert plan_lin(A, A, LIMITS, orientation='euler').duration == 0.0
 
 
-def test_euler_mode_is_the_slides_method_errata_5():
+def test_euler_mode_is_the_slides_method():
     # 90 degrees about an oblique axis: the Euler-angle "distance" is not the angle.
     R1 = pin.exp3(np.pi / 2 * np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0))
     goal = pin.SE3(R1, np.zeros(3))

@@ -182,13 +182,13 @@ def test_spline_degenerate_inputs():
         HermiteSplinePath([[0, 0, 0], [1, 0, 0], [0, 0, 0]])
 
 
-def _slide_basis_10_14(i, t):
-    """The slide's (10.14): ``C(3, i) t (1 - t)^(3 - i)`` (wrong: ``t`` for ``t^i``)."""
+def _slide_basis(i, t):
+    """The slide's basis: ``C(3, i) t (1 - t)^(3 - i)`` (wrong: ``t`` for ``t^i``)."""
     return [1, 3, 3, 1][i] * t * (1 - t) ** (3 - i)
 
 
-def _slide_bezier_10_15(p, t):
-    """The slide's (10.15): the factor 3 of the P2 term is missing."""
+def _slide_bezier(p, t):
+    """The slide's curve: the factor 3 of the P2 term is missing."""
     return p[0] * (1 - t) ** 3 + 3 * p[1] * (1 - t) ** 2 * t + p[2] * (1 - t) * t ** 2 \
         + p[3] * t ** 3
 
@@ -204,19 +204,19 @@ def _linear_precision_error(curve):
     return np.abs(curve(np.array([0.0, 1 / 3, 2 / 3, 1.0]), t) - t).max()
 
 
-def test_bernstein_sums_to_one_errata_2():
+def test_bernstein_sums_to_one():
     assert _partition_error(lambda i, t: bernstein(i, 3, t)) < 1e-15
-    # The same check fails on the slide's (10.14):
-    assert _partition_error(_slide_basis_10_14) > 0.5
+    # The same check fails on the slide's basis:
+    assert _partition_error(_slide_basis) > 0.5
     assert bernstein(2, 3, 0.5) == pytest.approx(3 / 8)
     assert bernstein(0, 3, 0.0) == 1.0 and bernstein(3, 3, 1.0) == 1.0
 
 
-def test_bezier_formula_errata_2():
+def test_bezier_formula():
     ours = (lambda p, t: bezier_point(p[:, None], t)[:, 0])
     assert _linear_precision_error(ours) < 1e-15
-    # The same check fails on the slide's (10.15):
-    assert _linear_precision_error(_slide_bezier_10_15) > 0.1
+    # The same check fails on the slide's curve:
+    assert _linear_precision_error(_slide_bezier) > 0.1
 
 
 @settings(max_examples=30, deadline=None)
@@ -229,7 +229,7 @@ def test_bernstein_partition_of_unity_property(t, n):
 
 
 @pytest.mark.parametrize('tau', [1.0, 1.3, 0.5])
-def test_bezier_chain_rule_errata_6(tau):
+def test_bezier_chain_rule(tau):
     spline = BezierSplinePath(SLIDE_POINTS, tau=tau)
     ctrl = spline.control_points
     np.testing.assert_allclose(spline.positions(spline.knots), SLIDE_POINTS, atol=1e-9)
@@ -259,7 +259,7 @@ def test_bezier_tau_one_equals_catmull_rom_hermite():
 
 
 def test_slide_supporting_points_are_not_tangent_continuous():
-    """The slide's P1/P2 rule (ERRATA 6) breaks tangent continuity; ours does not."""
+    """The slide's P1/P2 rule breaks tangent continuity; ours does not."""
     p = SLIDE_POINTS[:, :2]
     tau = 1.0
 

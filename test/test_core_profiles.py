@@ -1,4 +1,4 @@
-"""1-D profiles against the lecture's closed forms, the errata, and random properties."""
+"""1-D profiles against the lecture's closed forms, the corrections of doc/errata.md, and random properties."""
 
 import math
 
@@ -47,7 +47,7 @@ def test_trapezoid_slide_parameters_and_table():
     assert p.sample(t_e)[0] == pytest.approx(v_max * t_a + v_max * (t_e - 2 * t_a))
 
 
-def test_trapezoid_triangular_case_errata_4():
+def test_trapezoid_triangular_case():
     # s_e = 1 < v^2 / a = 4: v_lim = sqrt(a s_e) = 1, t_a = 1, t_e = 2.
     p = make_profile('trapezoid', 1.0, 2.0, 1.0)
     assert p.peak_velocity == pytest.approx(math.sqrt(1.0 * 1.0))
@@ -96,13 +96,13 @@ def test_sample_types_and_clamping():
 # --------------------------------------------------------------------------- sine
 
 
-def slide_sine_s_10_4(t, a_max, t_a):
-    """Eq. (10.4) as printed on the slide (8 pi instead of 8 pi^2)."""
+def slide_sine_s(t, a_max, t_a):
+    """The sine ramp position as printed on the slide (8 pi instead of 8 pi^2)."""
     return a_max * (0.25 * t ** 2 + t_a ** 2 / (8 * math.pi) * (np.cos(2 * math.pi * t / t_a) - 1))
 
 
 def corrected_sine_s(t, a_max, t_a):
-    """ERRATA 1: eq. (10.4) with 8 pi^2."""
+    """The sine ramp position with 8 pi^2 (doc/errata.md, "Sine profile position")."""
     return a_max * (0.25 * t ** 2 + t_a ** 2 / (8 * math.pi ** 2)
                     * (np.cos(2 * math.pi * t / t_a) - 1))
 
@@ -115,11 +115,11 @@ def _integrates_sine_acceleration(s_func, a_max=1.5, t_a=2.0):
     return np.allclose(s_func(t, a_max, t_a), s_num, atol=1e-6, rtol=0)
 
 
-def test_sine_position_errata_1_against_double_integral():
+def test_sine_position_against_double_integral():
     assert _integrates_sine_acceleration(corrected_sine_s)
     # The check discriminates: the slide's version fails it and goes negative early.
-    assert not _integrates_sine_acceleration(slide_sine_s_10_4)
-    assert slide_sine_s_10_4(0.3, 1.5, 2.0) < 0.0
+    assert not _integrates_sine_acceleration(slide_sine_s)
+    assert slide_sine_s(0.3, 1.5, 2.0) < 0.0
     # The product samples the corrected formula.
     p = make_profile('sine', 10.0, 1.5, 1.5)  # t_a = 2 v / a = 2
     assert p.accel_time == pytest.approx(2.0)
@@ -131,11 +131,11 @@ def test_sine_position_errata_1_against_double_integral():
     assert np.all(s >= 0.0)
 
 
-def test_sine_slide_equations_10_1_to_10_7():
+def test_sine_profile_slide_equations():
     a_max, v_max, s_e = 1.0, 2.0, 10.0
     p = make_profile('sine', s_e, v_max, a_max)
-    t_a = 2 * v_max / a_max                      # (10.3): 4
-    t_e = s_e / v_max + t_a                      # (10.5): 9
+    t_a = 2 * v_max / a_max                      # ramp time: 4
+    t_e = s_e / v_max + t_a                      # duration: 9
     t_v = t_e - t_a
     assert (p.accel_time, p.decel_start, p.duration) == pytest.approx((t_a, t_v, t_e))
     assert (t_a, t_v, t_e) == (4.0, 5.0, 9.0)
@@ -145,7 +145,7 @@ def test_sine_slide_equations_10_1_to_10_7():
     np.testing.assert_allclose(
         v, a_max * (0.5 * t - t_a / (4 * math.pi) * np.sin(2 * math.pi * t / t_a)),
         atol=1e-15)                                                                  # 10.2
-    # (10.5): s(t_a) = a t_a^2 / 4 = v^2 / a = 4.
+    # ramp distance: s(t_a) = a t_a^2 / 4 = v^2 / a = 4.
     assert p.sample(t_a)[0] == pytest.approx(0.25 * a_max * t_a ** 2) == v_max ** 2 / a_max
     t = np.array([4.0, 4.5, 5.0])
     np.testing.assert_allclose(p.sample(t)[0], v_max * (t - 0.5 * t_a))             # 10.6
@@ -159,7 +159,7 @@ def test_sine_slide_equations_10_1_to_10_7():
     np.testing.assert_allclose(s, s107, atol=1e-12)                                  # 10.7
 
 
-def test_sine_pure_sine_case_errata_4():
+def test_sine_pure_sine_case():
     # s_e = 2 < 2 v^2 / a = 8: v_lim = sqrt(a s_e / 2) = 1, t_a = 2 v / a = 2, t_e = 4.
     p = make_profile('sine', 2.0, 2.0, 1.0)
     assert p.peak_velocity == pytest.approx(math.sqrt(1.0 * 2.0 / 2))
@@ -197,7 +197,7 @@ def test_stretch_matches_slide_sync_quadratic(kind):
 
 
 @pytest.mark.parametrize('kind', ['trapezoid', 'sine'])
-def test_stretch_at_the_minimum_stays_real_errata_4(kind):
+def test_stretch_at_the_minimum_stays_real(kind):
     # Triangular case: at T = t_opt the discriminant is 0 (or -eps by rounding).
     p0 = make_profile(kind, 0.3, 10.0, 3.0)
     for T in (p0.duration, p0.duration * (1 + 1e-13), p0.duration * (1 - 1e-13)):

@@ -1,4 +1,4 @@
-"""Multi-axis PTP: slide numbers, ERRATA 3 (full sync), properties, bad input, sequences."""
+"""Multi-axis PTP: slide numbers, full sync within every axis's limits,, bad input, sequences."""
 
 import math
 
@@ -60,7 +60,7 @@ def within_limits(t_a, t_v, distances, max_velocity, max_acceleration, kind):
                 and np.all(k * v / t_a <= np.asarray(max_acceleration) * (1 + RTOL)))
 
 
-def test_full_sync_errata_3_slide_breaks_a_limit():
+def test_full_sync_slide_method_breaks_a_limit():
     # Axis 1 leads: s = 4, v = 1, a = 1 -> t_a = 1, t_v = 4, t_e = 5.
     # Axis 0: s = 0.5, a_max = 0.1; slide: v = 0.5 / 4, a = v / t_a = 0.125 > 0.1.
     dist, vm, am = [0.5, 4.0], [1.0, 1.0], [0.1, 1.0]
@@ -95,7 +95,7 @@ def test_full_sync_equals_slide_method_when_that_is_feasible(kind):
 @pytest.mark.filterwarnings('error')
 @pytest.mark.parametrize('sync', SYNCS)
 @pytest.mark.parametrize('kind', KINDS)
-def test_still_axis_is_no_division_by_zero_errata_4(kind, sync):
+def test_still_axis_is_no_division_by_zero(kind, sync):
     traj = plan_ptp([0.5, 1.0, 0.0], [0.5, -1.0, 1e-300], 1.0, 1.0, kind, sync,
                     min_duration=0.5)
     q, qd, qdd = traj.sample(np.linspace(0.0, traj.duration, 50))

@@ -21,7 +21,7 @@ DESIGN_PARAMETERS = [
     'cartesian.max_acceleration', 'cartesian.max_angular_velocity',
     'cartesian.max_angular_acceleration', 'cartesian.profile', 'cartesian.orientation',
     'spline.kind', 'spline.tau', 'on_new_request']
-# Beyond DESIGN.md's list: ik.*, initial_state, replace_margin, cartesian.retiming.
+# The server-specific ones: ik.*, initial_state, replace_margin, cartesian.retiming.
 
 
 def test_every_design_parameter_exists_once_with_documented_default():

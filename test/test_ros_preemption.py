@@ -1,4 +1,4 @@
-"""Preemption, stop and hold under random timing, against the running nodes (issue 7, 2-3).
+"""Preemption, stop and hold under random timing, against the running nodes.
 
 - ``on_new_request`` ``queue`` / ``replace`` / ``reject`` with the second request at a
   random moment of the first: queue runs both to their goals, replace goes through a

@@ -1,4 +1,4 @@
-"""Bad input against the running nodes in-process (DESIGN.md section 6, issue 7 item 1).
+"""Bad input against the running nodes in-process (doc/guarantees.md).
 
 Hostile messages from :mod:`strategies` (NaN/Inf anywhere, zero or unnormalised
 quaternions, unknown/duplicated/missing joint names, length mismatches, empty lists,

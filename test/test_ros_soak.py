@@ -1,4 +1,4 @@
-"""Long run: random valid motions back to back through ROS (issue 7, item 4).
+"""Long run: random valid motions back to back through ROS.
 
 Every motion type (PTP through points, PTP to a pose, home, LIN, CIRC, spline) with random
 targets, checked feasible first with a separate :class:`Planner` from the planned end (the

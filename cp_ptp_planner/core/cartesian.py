@@ -6,7 +6,7 @@ velocity and acceleration limits. The orientation moves from start to goal:
 
 - ``orientation='slerp'`` (default): about one fixed axis, ``R(t) = R_0 exp(phi(t) k)``
   with ``log3(R_0^T R_goal) = theta k``; ``phi`` follows its own profile over the rotation
-  angle ``theta`` under the angular limits (ERRATA 5: the angle is the distance);
+  angle ``theta`` under the angular limits (the angle is the distance; doc/errata.md);
 - ``orientation='euler'``: the lecture's method, kept as a selectable mode: the
   roll-pitch-yaw angles (``R = Rz(yaw) Ry(pitch) Rx(roll)``, Pinocchio's ``rpy``) are
   interpolated linearly and the "distance" is the Euclidean norm of their differences.

@@ -1,4 +1,7 @@
-"""Map a Cartesian trajectory into joint space, within every joint limit (ERRATA 7).
+"""Map a Cartesian trajectory into joint space, within every joint limit.
+
+The lecture stops at "joint constraints cannot be taken into account" in Cartesian space;
+here they are (doc/errata.md, "Joint limits of Cartesian motion").
 
 :func:`to_joint_trajectory` samples the :class:`~cp_ptp_planner.core.cartesian.
 CartesianTrajectory` at the rate and solves the inverse kinematics of every sample:

@@ -10,7 +10,8 @@ offers its first and second derivatives with respect to ``s``, vectorised over `
 - :class:`HermiteSplinePath`: piecewise cubic Hermite through the points with given or
   estimated tangents (lecture's "piecewise interpolation");
 - :class:`BezierSplinePath`: a chain of cubic Bezier segments through the points, tangent
-  continuous, evaluated with the Bernstein basis (ERRATA points 2 and 6).
+  continuous, evaluated with the Bernstein basis (both differ from the lecture, see
+  doc/errata.md, "Bernstein basis" and "Supporting points of Bezier splines").
 
 Splines are polynomials in a segment parameter ``u`` in ``[0, 1]`` per segment; their
 arc length is computed by Gauss-Legendre quadrature (8 nodes on each of 32 sub-intervals
@@ -60,7 +61,7 @@ def _as_point(p, name):
 def bernstein(i, n, t):
     """Bernstein basis polynomial ``B_i^n(t) = C(n, i) t^i (1 - t)^(n - i)`` (eq. 10.9).
 
-    The lecture's cubic version (10.14) drops ``t^i``; this is the correct one (ERRATA 2).
+    The lecture's cubic version drops ``t^i``; this is the correct one (doc/errata.md).
 
     :param i: index, ``0 <= i <= n``.
     :param n: degree.
@@ -75,7 +76,7 @@ def bezier_point(control, t):
     """Evaluate a Bezier curve with the Bernstein basis, ``sum_i B_i^n(t) P_i`` (eq. 10.8).
 
     For a cubic this is ``P0 (1-t)^3 + 3 P1 (1-t)^2 t + 3 P2 (1-t) t^2 + P3 t^3``, the
-    correct form of the lecture's (10.15) (ERRATA 2).
+    correct form of the lecture's, which misses the factor 3 of ``P2`` (doc/errata.md).
 
     :param control: ``(n + 1, d)`` control points.
     :param t: ``(N,)`` parameters in ``[0, 1]`` (or a float).
@@ -441,7 +442,10 @@ class HermiteSplinePath(_CubicSplinePath):
 
 
 def bezier_control_points(points, tau=1.0):
-    """Control points of a tangent-continuous chain of cubic Bezier segments (ERRATA 6).
+    """Control points of a tangent-continuous chain of cubic Bezier segments.
+
+    The lecture's rule differs between x and y; this one does not (doc/errata.md,
+    "Supporting points of Bezier splines").
 
     The rule (one for every coordinate): the tangent at each point is
     ``d_i = (P_{i+1} - P_{i-1}) / 2`` (the mean of the chords to both neighbours), the

@@ -9,7 +9,7 @@ at both ends, in three phases (lecture notation):
 - ``t_v < t <= t_e``: deceleration (``t_e = duration``, ``decel_time = t_e - t_v``).
 
 Trapezoid: ``a = +-a_max`` in the ramps, ``t_a = v / a_max``. Sine-squared:
-``a(t) = a_max sin^2(pi t / t_a)``, ``t_a = 2 v / a_max`` and (ERRATA 1)
+``a(t) = a_max sin^2(pi t / t_a)``, ``t_a = 2 v / a_max`` and (``8 pi^2``, not the lecture's ``8 pi``)
 ``s(t) = a_max (t^2 / 4 + t_a^2 / (8 pi^2) (cos(2 pi t / t_a) - 1))``. In both, a ramp to
 velocity ``v`` covers ``v t_a / 2``, so the two profiles share one set of timing formulas
 with a shape factor ``k`` (1 for the trapezoid, 2 for the sine): ``t_a = k v / a_max``,
@@ -17,7 +17,7 @@ with a shape factor ``k`` (1 for the trapezoid, 2 for the sine): ``t_a = k v / a
 ``c = k (1 / a_max + 1 / d_max) / 2``:
 
 - time-optimal: ``v = v_max`` if ``|s_e| >= c v_max^2``, else ``v = sqrt(|s_e| / c)``
-  (ERRATA 4: ``sqrt(a s_e)`` for the trapezoid, ``sqrt(a s_e / 2)`` for the sine);
+  (``sqrt(a s_e)`` for the trapezoid, ``sqrt(a s_e / 2)`` for the sine);
   ``t_e = |s_e| / v + (t_a + t_d) / 2``;
 - stretched to a duration ``T`` (synchronous PTP): the smaller root of
   ``c v^2 - T v + |s_e| = 0``, i.e. ``v = 2 |s_e| / (T + sqrt(T^2 - 4 c |s_e|))``, which is the
@@ -355,7 +355,7 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
 
     The caller guarantees ``duration`` >= the time-optimal duration (up to rounding).
     Keeps the ramps at full acceleration and lowers the cruise velocity: the smaller root
-    of ``c v^2 - T v + s = 0`` (ERRATA 4: the discriminant is clamped at 0, so the root is
+    of ``c v^2 - T v + s = 0`` (the discriminant is clamped at 0, so the root is
     real at the time-optimal duration itself).
 
     :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.

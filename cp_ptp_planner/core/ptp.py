@@ -10,7 +10,7 @@ multiplied by the scaling factors). Three synchronisation modes (``sync``):
   with it (same ramp accelerations, lower cruise velocity: the smaller root of the slides'
   quadratic).
 - ``'full'``: all axes share ``t_a``, ``t_v`` and ``t_e``, so ``q(t) = start + lambda(t) (goal -
-  start)`` is a straight line in joint space. ERRATA 3: the slide copies the leading axis's
+  start)`` is a straight line in joint space. The slide copies the leading axis's
   ``t_a`` and ``t_v``, which can push an axis with a low acceleration limit past it. Here the
   shared times are the time-optimal 1-D profile of ``lambda`` from 0 to 1 with the limits
   ``v_lambda = min_i vmax_i / |s_i|``, ``a_lambda = min_i amax_i / |s_i|`` (and the same for the
@@ -184,7 +184,10 @@ def _limit_arrays(lower, upper, n, joint_names):
 
 def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
                           max_deceleration=None, duration=None):
-    """Shared ``(t_a, t_v, t_e)`` of a fully synchronous motion (ERRATA 3).
+    """Shared ``(t_a, t_v, t_e)`` of a fully synchronous motion.
+
+    The shortest shared times within every axis's limits (the lecture's recipe can break
+    them; doc/errata.md, "Fully synchronous PTP").
 
     With shared ramp times ``t_a``, ``t_d`` and the effective time
     ``D = t_e - (t_a + t_d) / 2`` (``= t_v`` for symmetric limits), axis ``i`` moves with

@@ -142,8 +142,8 @@ def _spec(*args, **kwargs):
     return ParameterSpec(*args, **kwargs)
 
 
-#: Every parameter, in declaration order. DESIGN.md section 5 plus three server ones
-#: (``initial_state``, ``replace_margin``, ``publish_markers``).
+#: Every parameter of the trajectory server, in declaration order (doc/parameters.md is
+#: generated from it).
 PARAMETERS = (
     _spec('robot', 'string', 'ur5',
           'example-robot-data robot name (ur5, panda, ...); ignored when urdf_path is set',
