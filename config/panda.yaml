@@ -2,8 +2,9 @@
 # example-robot-data (7 planned joints; the fingers stay fixed).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/panda.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/panda.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The three list parameters default to
-# the robot model (config/robots.yaml); uncomment them to override.
+# Types as in doc/parameters.md: write doubles with a decimal point (1.0; 1 is taken as 1.0
+# too). The list parameters default to the robot model (config/robots.yaml); uncomment
+# them to override.
 trajectory_server:
   ros__parameters:
     robot: panda
@@ -49,5 +50,11 @@ trajectory_server:
 arm_sim:
   ros__parameters:
     robot: panda
-    publish_rate: 250.0               # Hz
+    urdf_path: ''
+    # joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
+    #               panda_joint5, panda_joint6, panda_joint7]
+    # initial_positions: [0.0, -0.7853982, 0.0, -2.3561945, 0.0, 1.5707963, 0.7853982]  # rad
+    publish_rate: 250                 # Hz, 1..10000
     tracking_time_constant: 0.0       # s; 0: ideal tracking
+    velocity_tolerance: 0.02          # relative slack of the velocity guard
+    check_collisions: true            # fault on a colliding setpoint

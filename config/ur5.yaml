@@ -1,8 +1,9 @@
 # Parameters of the trajectory server and the simulated arm for a UR5 (example-robot-data).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/ur5.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/ur5.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The three list parameters default to
-# the robot model (config/robots.yaml); uncomment them to override.
+# Types as in doc/parameters.md: write doubles with a decimal point (1.0; 1 is taken as 1.0
+# too). The list parameters default to the robot model (config/robots.yaml); uncomment
+# them to override.
 trajectory_server:
   ros__parameters:
     robot: ur5
@@ -48,5 +49,11 @@ trajectory_server:
 arm_sim:
   ros__parameters:
     robot: ur5
-    publish_rate: 250.0               # Hz
+    urdf_path: ''
+    # joint_names: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
+    #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
+    # initial_positions: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
+    publish_rate: 250                 # Hz, 1..10000
     tracking_time_constant: 0.0       # s; 0: ideal tracking
+    velocity_tolerance: 0.02          # relative slack of the velocity guard
+    check_collisions: true            # fault on a colliding setpoint

@@ -1,4 +1,4 @@
-"""1-D profiles against the lecture's closed forms, the corrections of doc/errata.md, and random properties."""
+"""1-D profiles against the lecture's closed forms, doc/errata.md, and random properties."""
 
 import math
 

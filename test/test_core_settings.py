@@ -9,10 +9,12 @@ import re
 from hypothesis import given, settings as hsettings, strategies as st
 import numpy as np
 import pytest
+import yaml
 
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.settings import (
-    CartesianSettings, LIVE_PARAMETERS, PARAMETERS, PlannerSettings, PtpSettings, SPECS)
+    ARM_SIM_PARAMETERS, ArmSimSettings, CartesianSettings, LIVE_PARAMETERS, NODE_PARAMETERS,
+    PARAMETERS, parameters_markdown, PlannerSettings, PtpSettings, SPECS)
 
 DESIGN_PARAMETERS = [
     'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
@@ -184,20 +186,97 @@ def test_every_default_passes_its_own_check(spec):
     assert spec.description and spec.allowed()
 
 
-def _readme_parameter_rows():
-    """``{name: live}`` from the README's trajectory_server parameter table."""
-    text = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
-    lines = text[text.index('| parameter | type | default | live |'):].splitlines()[2:]
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+REGENERATE = '.venv/bin/python -m cp_ptp_planner.core.settings > doc/parameters.md'
+
+
+def test_parameters_page_is_generated_from_the_tables():
+    page = ROOT / 'doc' / 'parameters.md'
+    assert page.read_text() == parameters_markdown(), (
+        f'doc/parameters.md is stale; regenerate it with: {REGENERATE}')
+
+
+def _table_rows(text, heading):
+    """``{name: cells}`` of the parameter table under ``## heading`` of a Markdown page."""
+    lines = text[text.index(f'## {heading}\n'):].splitlines()[4:]
     rows = {}
     for line in itertools.takewhile(lambda ln: ln.startswith('|'), lines):
         cells = [c.strip() for c in line.strip('|').split('|')]
-        for name in re.findall(r'`([^`]+)`', cells[0]):
-            rows[name] = cells[3] == 'yes'
+        rows[cells[0].strip('`')] = cells
     return rows
 
 
-def test_readme_parameter_table_lists_every_parameter_with_its_live_flag():
-    rows = _readme_parameter_rows()
-    assert set(rows) == set(SPECS), (set(SPECS) - set(rows), set(rows) - set(SPECS))
-    for name, live in rows.items():
-        assert live == SPECS[name].live, name
+@pytest.mark.parametrize('node, table', NODE_PARAMETERS, ids=[n for n, _ in NODE_PARAMETERS])
+def test_parameters_page_lists_every_parameter_with_type_default_and_live_flag(node, table):
+    rows = _table_rows(parameters_markdown(), node)
+    assert list(rows) == [spec.name for spec in table]
+    for spec in table:
+        cells = rows[spec.name]
+        assert cells[1] == spec.value_type.replace('_', ' ')
+        assert cells[3] == spec.unit and cells[4] == ('yes' if spec.live else 'no')
+        if spec.value_type in ('integer', 'double'):
+            assert cells[2] == f'`{spec.default!r}`'
+    # Against hand-written expectations (a mistyped renderer fails these).
+    server = _table_rows(parameters_markdown(), 'trajectory_server')
+    assert server['sampling_rate'][1:6] == ['integer', '`250`', 'Hz', 'no', '[1, 1000]']
+    assert server['ptp.velocity_scaling'][5] == '(0, 1]'
+    assert server['ptp.sync'][5] == '`async`, `sync`, `full`'
+    assert server['joint_limits.max_acceleration'][5] == 'each (0, inf)'
+    arm = _table_rows(parameters_markdown(), 'arm_sim')
+    assert arm['check_collisions'][1:6] == ['bool', 'true', '', 'no', 'true, false']
+    assert arm['publish_rate'][1:6] == ['integer', '`250`', 'Hz', 'no', '[1, 10000]']
+
+
+def test_arm_sim_settings_validate_and_round_trip():
+    s = ArmSimSettings.from_flat({'publish_rate': 100.0, 'tracking_time_constant': 1})
+    assert s.publish_rate == 100 and isinstance(s.publish_rate, int)
+    assert s.tracking_time_constant == 1.0 and s.check_collisions is True
+    assert ArmSimSettings.from_flat(s.to_flat()) == s
+    assert set(s.to_flat()) == {spec.name for spec in ARM_SIM_PARAMETERS}
+    for values, words in (({'publish_rate': 0}, r'publish_rate = 0 is out of range'),
+                          ({'publish_rate': 99.5}, r'publish_rate must be an integer'),
+                          ({'tracking_time_constant': -1.0}, r'out of range; allowed: \[0, 10\]'),
+                          ({'check_collisions': 1}, r'check_collisions must be true or false'),
+                          ({'robot': '', 'urdf_path': ''}, r'set parameter robot'),
+                          ({'sampling_rate': 250}, r"unknown parameter 'sampling_rate'")):
+        with pytest.raises(InvalidInputError, match=words):
+            ArmSimSettings.from_flat(values)
+
+
+def _flatten(d, prefix=''):
+    for key, value in d.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, prefix + key + '.')
+        else:
+            yield prefix + key, value
+
+
+_YAML_TYPES = {'bool': bool, 'string': str, 'integer': int, 'double': float,
+               'string_array': list, 'double_array': list}
+
+
+@pytest.mark.parametrize('path', sorted((ROOT / 'config').glob('*.yaml')),
+                         ids=lambda p: p.name)
+def test_config_files_mirror_the_tables(path):
+    if path.name == 'robots.yaml':
+        pytest.skip('robot limits, not node parameters')
+    data = yaml.safe_load(path.read_text())
+    text = path.read_text()
+    assert set(data) == {node for node, _ in NODE_PARAMETERS}
+    for node, table in NODE_PARAMETERS:
+        values = dict(_flatten(data[node]['ros__parameters']))
+        block = text[text.index(f'\n{node}:'):]
+        specs = {spec.name: spec for spec in table}
+        assert set(values) <= set(specs), set(values) - set(specs)
+        for spec in table:
+            if spec.name not in values:
+                # Not set: shown commented out (the model-derived lists, the IK tuning).
+                assert re.search(r'#\s*' + re.escape(spec.name) + ':', block), spec.name
+                continue
+            value = values[spec.name]
+            # The file's YAML type is the parameter's type (a double needs its decimal
+            # point: ROS reads 1 as an integer).
+            assert type(value) is _YAML_TYPES[spec.value_type], (node, spec.name, value)
+            assert spec.check(value) == (tuple(value) if isinstance(value, list) else value)
+            expected = path.stem if spec.name == 'robot' else spec.default
+            assert value == expected, (node, spec.name, value, expected)

@@ -9,7 +9,6 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, Paramet
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -17,8 +16,10 @@ from ros_helpers import RosHarness, to_parameters
 import yaml
 
 from cp_ptp_planner.core.errors import InvalidInputError
-from cp_ptp_planner.core.settings import PARAMETERS, PlannerSettings
-from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
+from cp_ptp_planner.core.settings import (
+    ARM_SIM_PARAMETERS, ArmSimSettings, PARAMETERS, PlannerSettings)
+from cp_ptp_planner.ros.parameters import (
+    declare_arm_sim_parameters, declare_parameters, LiveParameters)
 
 CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config'
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
@@ -89,9 +90,72 @@ def test_invalid_start_values_stop_the_declaration_with_the_reason(context, para
         declare_parameters(context(params))
 
 
-def test_descriptor_range_refuses_out_of_range_start_value(context):
-    with pytest.raises(InvalidParameterValueException, match='sampling_rate'):
+def test_out_of_range_start_value_is_refused_with_the_allowed_range(context):
+    with pytest.raises(InvalidInputError,
+                       match=r'sampling_rate = 5000 is out of range; allowed: \[1, 1000\] Hz'):
         declare_parameters(context({'sampling_rate': 5000}))
+
+
+@pytest.mark.parametrize('cli, words', [
+    (['sampling_rate:=250.5'], r'sampling_rate must be an integer \(a whole number, in Hz\), '
+                               r'got 250\.5'),
+    (['sampling_rate:=fast'], r"sampling_rate must be a number, got 'fast'"),
+    (['ptp.velocity_scaling:=slow'], r"ptp\.velocity_scaling must be a number, got 'slow'"),
+    (['robot:=5'], r'robot must be a string, got 5'),
+    (['joint_names:=[1, 2]'], r'joint_names must be a list of strings'),
+    (['home_position:=[a, b]'], r'home_position must be a list of numbers'),
+])
+def test_start_value_of_the_wrong_type_is_refused_with_the_reason(context, cli, words):
+    # Through the command line, as a user types it (rclpy would raise its own
+    # InvalidParameterTypeException with a traceback).
+    args = ['--ros-args'] + [a for c in cli for a in ('-p', c)]
+    with pytest.raises(InvalidInputError, match=words):
+        declare_parameters(context(cli_args=args))
+
+
+def test_whole_number_double_is_taken_for_an_integer_at_start_and_live(context):
+    node = context(cli_args=['--ros-args', '-p', 'sampling_rate:=500.0',
+                             '-p', 'ik.max_iterations:=30.0', '-p', 'spline.tau:=2'])
+    config = declare_parameters(node)
+    assert config.sampling_rate == 500 and isinstance(config.sampling_rate, int)
+    assert node.get_parameter('sampling_rate').type_ == Parameter.Type.INTEGER
+    assert config.ik.max_iterations == 30 and config.spline.tau == 2.0
+    assert node.get_parameter('spline.tau').type_ == Parameter.Type.DOUBLE
+    live = LiveParameters(node, config)
+    assert node.set_parameters([Parameter('ik.max_iterations', value=12.0)])[0].successful
+    assert live.settings.ik.max_iterations == 12
+    assert node.get_parameter('ik.max_iterations').type_ == Parameter.Type.INTEGER
+    refused = node.set_parameters([Parameter('ik.max_iterations', value=12.5)])[0]
+    assert not refused.successful and live.settings.ik.max_iterations == 12
+
+
+def test_start_values_do_not_leave_probe_parameters_behind(context):
+    node = context({'ptp.sync': 'full'})
+    declare_parameters(node)
+    names = set(node.list_parameters([], 0).names)
+    # rclpy's own two, and ours: nothing else (no probe left declared).
+    assert names - {spec.name for spec in PARAMETERS} == {
+        'use_sim_time', 'start_type_description_service'}
+    for spec in PARAMETERS:
+        assert node.describe_parameter(spec.name).dynamic_typing is False, spec.name
+
+
+def test_arm_sim_table_declared_with_descriptors(context):
+    node = context({'publish_rate': 100.0, 'tracking_time_constant': 1}, name='arm_sim')
+    config = declare_arm_sim_parameters(node)
+    assert config == ArmSimSettings(publish_rate=100, tracking_time_constant=1.0)
+    for spec in ARM_SIM_PARAMETERS:
+        d = node.describe_parameter(spec.name)
+        assert d.description == spec.description + (f' [{spec.unit}]' if spec.unit else '')
+        assert d.read_only == (not spec.live), spec.name
+    assert node.get_parameter('publish_rate').type_ == Parameter.Type.INTEGER
+    assert node.get_parameter('check_collisions').value is True
+    r = node.describe_parameter('tracking_time_constant').floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 10.0)
+    with pytest.raises(InvalidInputError, match=r'publish_rate = 0 is out of range'):
+        declare_arm_sim_parameters(context({'publish_rate': 0}, name='arm_sim'))
+    with pytest.raises(InvalidInputError, match=r'check_collisions must be true or false'):
+        declare_arm_sim_parameters(context({'check_collisions': 'yes'}, name='arm_sim'))
 
 
 def test_live_changes_validated_and_applied(context):
@@ -193,6 +257,12 @@ def test_params_file_mirrors_every_parameter_and_loads(context, robot):
     flat = config.to_flat()
     for name, value in values.items():
         assert flat[name] == value, name
+    # arm_sim reads the same file (its own block).
+    arm = declare_arm_sim_parameters(
+        context(cli_args=['--ros-args', '--params-file', str(path)], name='arm_sim'))
+    assert arm.robot == robot and arm.to_flat() == {
+        **ArmSimSettings(robot=robot).to_flat(),
+        **data['arm_sim']['ros__parameters']} == ArmSimSettings(robot=robot).to_flat()
 
 
 @pytest.mark.timeout(60)

@@ -4,6 +4,7 @@ import importlib
 import os
 import pathlib
 import shlex
+import signal
 import subprocess
 import sys
 
@@ -90,6 +91,14 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
     ('trajectory_server', ['ptp.velocity_scaling:=0.0'],
      'ptp.velocity_scaling = 0 is out of range; allowed: (0, 1]'),
     ('arm_sim', ['robot:=r2d2'], "unknown robot 'r2d2'"),
+    # Wrong types: a fraction for an integer, a word for a number.
+    ('trajectory_server', ['sampling_rate:=250.5'],
+     'parameter sampling_rate must be an integer (a whole number, in Hz), got 250.5'),
+    ('trajectory_server', ['ptp.velocity_scaling:=fast'],
+     "parameter ptp.velocity_scaling must be a number, got 'fast'"),
+    ('arm_sim', ['publish_rate:=fast'], "parameter publish_rate must be a number, got 'fast'"),
+    ('arm_sim', ['check_collisions:=maybe'],
+     "parameter check_collisions must be true or false, got 'maybe'"),
 ])
 def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params, reason):
     args = [a for p in params for a in ('-p', p)]
@@ -101,6 +110,33 @@ def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params,
     assert proc.returncode == 1, out
     assert '[FATAL]' in out and f'[{module}]: cannot start: ' in out and reason in out, out
     assert 'Traceback' not in out, out
+    fatal = [line for line in out.splitlines() if '[FATAL]' in line]
+    assert len(fatal) == 1, out
+
+
+@pytest.mark.timeout(120)
+def test_the_server_takes_a_whole_number_double_for_its_integer_sampling_rate():
+    # A new user's first try: `-p sampling_rate:=500.0` is 500 Hz (a fraction is refused,
+    # above). The node reports it in its ready line; Ctrl-C then ends it with status 0.
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'cp_ptp_planner.ros.trajectory_server', '--ros-args',
+         '-r', '__ns:=/whole_number_probe', '-p', 'sampling_rate:=500.0'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if 'ready:' in line or '[FATAL]' in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = ''.join(lines) + rest
+    assert 'ready:' in out and ', 500 Hz,' in out, out
+    assert proc.returncode == 0, out
 
 
 @pytest.mark.timeout(60)

@@ -10,7 +10,7 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from cp_ptp_planner.ros.node_main import SpinThread
+from cp_ptp_planner.ros.node_main import handed_out_callbacks, SpinThread
 
 pytestmark = [pytest.mark.ros]
 
@@ -49,9 +49,34 @@ def test_stop_lets_a_running_callback_finish_before_the_shutdown(context, execut
         assert finished.is_set()
         assert not spinner.is_alive()
         # Every handler the executor handed out ended without an error.
-        errors = [task.exception() for task in getattr(executor, '_futures', ())
+        errors = [task.exception() for task in handed_out_callbacks(executor)
                   if task.done() and task.exception() is not None]
         assert not errors, errors
     finally:
         spinner.stop(timeout=5.0)
         node.destroy_node()
+
+
+def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
+    # The one private rclpy attribute the package reads: if rclpy renames it, this fails.
+    node = Node('handed_out_probe', context=context, start_parameter_services=False)
+    inside, release = threading.Event(), threading.Event()
+
+    def blocking():
+        if not inside.is_set():
+            inside.set()
+            release.wait(10.0)
+
+    node.create_timer(0.01, blocking)
+    executor = MultiThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = SpinThread(executor, context, name='probe').start()
+    try:
+        assert inside.wait(10.0)
+        assert any(not f.done() for f in handed_out_callbacks(executor))
+        release.set()
+    finally:
+        release.set()
+        spinner.stop(timeout=5.0)
+        node.destroy_node()
+    assert all(f.done() for f in handed_out_callbacks(executor))

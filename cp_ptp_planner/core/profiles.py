@@ -9,8 +9,9 @@ at both ends, in three phases (lecture notation):
 - ``t_v < t <= t_e``: deceleration (``t_e = duration``, ``decel_time = t_e - t_v``).
 
 Trapezoid: ``a = +-a_max`` in the ramps, ``t_a = v / a_max``. Sine-squared:
-``a(t) = a_max sin^2(pi t / t_a)``, ``t_a = 2 v / a_max`` and (``8 pi^2``, not the lecture's ``8 pi``)
-``s(t) = a_max (t^2 / 4 + t_a^2 / (8 pi^2) (cos(2 pi t / t_a) - 1))``. In both, a ramp to
+``a(t) = a_max sin^2(pi t / t_a)``, ``t_a = 2 v / a_max`` and
+``s(t) = a_max (t^2 / 4 + t_a^2 / (8 pi^2) (cos(2 pi t / t_a) - 1))`` (``8 pi^2``, not the
+lecture's ``8 pi``: doc/errata.md, "Sine profile position"). In both, a ramp to
 velocity ``v`` covers ``v t_a / 2``, so the two profiles share one set of timing formulas
 with a shape factor ``k`` (1 for the trapezoid, 2 for the sine): ``t_a = k v / a_max``,
 ``t_d = k v / d_max`` (``d_max`` the deceleration limit, ``a_max`` by default) and, with

@@ -8,6 +8,16 @@ Names are the ROS parameter names (``ptp.velocity_scaling``, ``cartesian.max_vel
 ...). An empty string or an empty list means "from the robot model" (``base_frame``,
 ``tip_frame``, ``joint_names``, ``home_position``, ``joint_limits.max_acceleration``).
 
+The simulated arm's parameters are a second table, :data:`ARM_SIM_PARAMETERS`, with
+:class:`ArmSimSettings`. Both tables generate ``doc/parameters.md``
+(:func:`parameters_markdown`; regenerate it with
+``python -m cp_ptp_planner.core.settings > doc/parameters.md``).
+
+Types: an integer given for a double parameter is taken as that double (``1`` is
+``1.0``), and a whole-number double given for an integer parameter is taken as that
+integer (``250.0`` is ``250``); ``250.5`` for an integer is refused. Everything else must
+have the declared type.
+
 Units are SI: m, rad, s, Hz.
 """
 
@@ -28,6 +38,9 @@ SPLINE_KINDS = ('hermite', 'bezier')
 ON_NEW_REQUEST_MODES = ('queue', 'replace', 'reject')
 INITIAL_STATE_MODES = ('wait', 'home')
 
+#: The parameter types of the tables (the ROS parameter types of the same names).
+VALUE_TYPES = ('bool', 'string', 'integer', 'double', 'string_array', 'double_array')
+
 #: ``ik.*`` defaults are those of the kinematics module.
 _IK = IKOptions()
 
@@ -37,8 +50,7 @@ class ParameterSpec:
     """One parameter: its name, type, default, allowed values and whether it changes live.
 
     :param name: the ROS parameter name (dotted).
-    :param value_type: one of ``'string'``, ``'integer'``, ``'double'``, ``'string_array'``,
-        ``'double_array'``.
+    :param value_type: one of :data:`VALUE_TYPES`.
     :param default: the default value (``()`` for arrays that default to the model).
     :param description: one line for ``ros2 param describe``.
     :param live: ``True`` when it may change while the node runs (``ros2 param set``);
@@ -68,6 +80,8 @@ class ParameterSpec:
         """
         if self.choices:
             return ', '.join(repr(c) for c in self.choices)
+        if self.value_type == 'bool':
+            return 'true, false'
         if self.minimum is None and self.maximum is None:
             return 'any'
         low = '(' if self.open_minimum else '['
@@ -91,14 +105,21 @@ class ParameterSpec:
                     f'parameter {self.name} = {value!r} is not allowed; use one of '
                     f'{self.allowed()}')
             return value
+        if self.value_type == 'bool':
+            if not isinstance(value, (bool, np.bool_)):
+                raise InvalidInputError(
+                    f'parameter {self.name} must be true or false, got {value!r}')
+            return bool(value)
         if self.value_type in ('integer', 'double'):
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(
+                    value, (int, float, np.number)):
                 raise InvalidInputError(
                     f'parameter {self.name} must be a number, got {value!r}')
             if self.value_type == 'integer':
-                if float(value) != int(value):
+                if not math.isfinite(value) or float(value) != int(value):
                     raise InvalidInputError(
-                        f'parameter {self.name} must be an integer, got {value!r}')
+                        f'parameter {self.name} must be an integer (a whole number'
+                        + (f', in {self.unit}' if self.unit else '') + f'), got {value!r}')
                 value = int(value)
             else:
                 value = float(value)
@@ -466,3 +487,156 @@ class PlannerSettings:
                     raise InvalidInputError(
                         f'parameter home_position[{i}] = {home[i]:g} rad for joint {name} is '
                         f'outside its limits [{lower[k]:g}, {upper[k]:g}] rad')
+
+
+# ----------------------------------------------------------------------------- arm_sim
+
+#: Every parameter of the simulated arm ``arm_sim``, in declaration order.
+ARM_SIM_PARAMETERS = (
+    _spec('robot', 'string', 'ur5',
+          'example-robot-data name of the arm (ur5, ur3, ur10, panda, ...); ignored when '
+          'urdf_path is set', live=False),
+    _spec('urdf_path', 'string', '',
+          'URDF file of the arm; empty: use robot', live=False),
+    _spec('joint_names', 'string_array', (),
+          'joints of the arm, in the order of joint_states; empty: the planned joints of '
+          'the model', live=False),
+    _spec('initial_positions', 'double_array', (),
+          'start position, in the order of joint_names; empty: the robot home', live=False,
+          unit='rad'),
+    _spec('publish_rate', 'integer', 250,
+          'rate of joint_states', live=False, minimum=1, maximum=10000, unit='Hz'),
+    _spec('tracking_time_constant', 'double', 0.0,
+          'first-order lag of the arm behind its command; 0 = ideal tracking', live=True,
+          minimum=0.0, maximum=10.0, unit='s'),
+    _spec('velocity_tolerance', 'double', 0.02,
+          'relative slack of the velocity guard on setpoint steps (0.02 = 2 %)', live=True,
+          minimum=0.0, maximum=1.0),
+    _spec('check_collisions', 'bool', True,
+          'fault when a commanded configuration collides (the robot with itself or with '
+          'the collision objects)', live=False),
+)
+
+ARM_SIM_SPECS = {spec.name: spec for spec in ARM_SIM_PARAMETERS}
+
+
+@dataclass(frozen=True)
+class ArmSimSettings:
+    """Every parameter of ``arm_sim``, validated on construction (the same flat API as
+    :class:`PlannerSettings`: :meth:`from_flat`, :meth:`with_changes`, :meth:`to_flat`).
+
+    :raises InvalidInputError: naming the parameter, the value and what is allowed.
+    """
+
+    robot: str = ARM_SIM_SPECS['robot'].default
+    urdf_path: str = ARM_SIM_SPECS['urdf_path'].default
+    joint_names: tuple = ()
+    initial_positions: tuple = ()
+    publish_rate: int = ARM_SIM_SPECS['publish_rate'].default
+    tracking_time_constant: float = ARM_SIM_SPECS['tracking_time_constant'].default
+    velocity_tolerance: float = ARM_SIM_SPECS['velocity_tolerance'].default
+    check_collisions: bool = ARM_SIM_SPECS['check_collisions'].default
+
+    def __post_init__(self):
+        for spec in ARM_SIM_PARAMETERS:
+            object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        if not self.robot and not self.urdf_path:
+            raise InvalidInputError('set parameter robot (e.g. ur5) or urdf_path')
+
+    @classmethod
+    def from_flat(cls, values):
+        """Build settings from parameter names; missing names and ``None`` keep defaults.
+
+        :param values: mapping of parameter name to value.
+        :returns: a new :class:`ArmSimSettings`.
+        :raises InvalidInputError: on an unknown name or an invalid value.
+        """
+        return cls().with_changes(values)
+
+    def with_changes(self, values):
+        """Return a copy with some parameters changed, validated.
+
+        :param values: mapping of parameter name to new value.
+        :returns: a new :class:`ArmSimSettings`.
+        :raises InvalidInputError: on an unknown name or an invalid value.
+        """
+        changes = {}
+        for name, value in values.items():
+            if value is None:
+                continue
+            if name not in ARM_SIM_SPECS:
+                raise InvalidInputError(
+                    f'unknown parameter {name!r}; known: {", ".join(sorted(ARM_SIM_SPECS))}')
+            changes[name] = ARM_SIM_SPECS[name].check(value)
+        return replace(self, **changes)
+
+    def to_flat(self):
+        """Return every parameter by its name.
+
+        :returns: dict of name to value (tuples for arrays).
+        """
+        return {spec.name: getattr(self, spec.name) for spec in ARM_SIM_PARAMETERS}
+
+
+# ----------------------------------------------------------------------------- docs
+
+#: The nodes and their tables, in the order of ``doc/parameters.md``.
+NODE_PARAMETERS = (('trajectory_server', PARAMETERS), ('arm_sim', ARM_SIM_PARAMETERS))
+
+_DOC_HEADER = '''\
+# Parameters
+
+<!-- Generated from cp_ptp_planner/core/settings.py; do not edit. Regenerate with
+     .venv/bin/python -m cp_ptp_planner.core.settings > doc/parameters.md -->
+
+Every parameter is declared once, from the tables in `cp_ptp_planner/core/settings.py`,
+with its description and range (`ros2 param describe` shows them). *Live* parameters
+change while the node runs (`ros2 param set`); a bad value is refused with the reason and
+nothing changes. The others are read-only after start: set them with `-p name:=value` or
+`--params-file`. A bad start value ends the node with one FATAL line naming the parameter
+and what is allowed, and exit status 1.
+
+Types: an integer given for a double parameter is taken as that double (`-p
+cartesian.max_velocity:=1` is 1.0), and a whole-number double given for an integer
+parameter is taken as that integer (`-p sampling_rate:=500.0` is 500); `500.5` for an
+integer parameter is refused. A list parameter that is empty (the default) means "from
+the robot model". `config/ur5.yaml` and `config/panda.yaml` list every parameter of both
+nodes (the model-derived lists commented out).
+'''
+
+
+def _doc_value(spec):
+    if spec.value_type == 'bool':
+        return 'true' if spec.default else 'false'
+    if spec.value_type.endswith('_array'):
+        return '`[]`' if not spec.default else f'`{list(spec.default)}`'
+    if spec.value_type == 'string':
+        return f"`'{spec.default}'`"
+    return f'`{spec.default!r}`'
+
+
+def parameters_markdown():
+    """Render both parameter tables as the Markdown page ``doc/parameters.md``.
+
+    :returns: the page's text.
+    """
+    out = [_DOC_HEADER]
+    for node, table in NODE_PARAMETERS:
+        out.append(f'\n## {node}\n\n'
+                   '| parameter | type | default | unit | live | allowed | meaning |\n'
+                   '|---|---|---|---|---|---|---|\n')
+        for spec in table:
+            allowed = spec.allowed()
+            if spec.unit and allowed.endswith(' ' + spec.unit):
+                allowed = allowed[:-len(spec.unit) - 1]
+            allowed = '' if allowed == 'any' else allowed.replace("'", '`')
+            if spec.value_type == 'double_array' and allowed:
+                allowed = 'each ' + allowed
+            out.append(f'| `{spec.name}` | {spec.value_type.replace("_", " ")} | '
+                       f'{_doc_value(spec)} | {spec.unit} | {"yes" if spec.live else "no"} | '
+                       f'{allowed} | {spec.description.replace("|", "/")} |\n')
+    return ''.join(out)
+
+
+if __name__ == '__main__':
+    print(parameters_markdown(), end='')

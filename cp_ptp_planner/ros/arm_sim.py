@@ -43,10 +43,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -54,9 +51,11 @@ from trajectory_msgs.msg import JointTrajectory
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import MAX_DURATION
+from cp_ptp_planner.core.settings import ARM_SIM_SPECS
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.node_main import run_node
+from cp_ptp_planner.ros.parameters import declare_arm_sim_parameters, LiveParameters
 
 #: Absolute slack of the velocity guard, rad/s.
 VELOCITY_ABS_TOLERANCE = 1e-6
@@ -125,24 +124,18 @@ class ArmSim(Node):
 
     def __init__(self, *, node_name='arm_sim', **kwargs):
         super().__init__(node_name, **kwargs)
-        self._declare_parameters()
-        get = self.get_parameter
-        robot_name = get('robot').value
-        urdf_path = get('urdf_path').value
-        names = self._optional('joint_names') or None
-        if urdf_path:
-            self.robot = RobotModel.from_urdf(urdf_path, joint_names=names)
+        settings = declare_arm_sim_parameters(self)
+        names = list(settings.joint_names) or None
+        if settings.urdf_path:
+            self.robot = RobotModel.from_urdf(settings.urdf_path, joint_names=names)
         else:
-            self.robot = RobotModel.load(robot_name, joint_names=names)
+            self.robot = RobotModel.load(settings.robot, joint_names=names)
         self.joint_names = list(self.robot.joint_names)
         self.lower = np.asarray(self.robot.lower, dtype=float)
         self.upper = np.asarray(self.robot.upper, dtype=float)
         self.max_velocity = np.asarray(self.robot.max_velocity, dtype=float)
         n = len(self.joint_names)
-        initial = self._optional('initial_positions')
-        if initial is None or len(initial) == 0:
-            initial = np.asarray(self.robot.home, dtype=float)
-        initial = np.asarray(initial, dtype=float)
+        initial = np.asarray(settings.initial_positions or self.robot.home, dtype=float)
         if initial.shape != (n,):
             raise InvalidInputError(
                 f'initial_positions has {initial.size} values for the {n} joints '
@@ -153,10 +146,11 @@ class ArmSim(Node):
             raise InvalidInputError(
                 f'initial_positions: {self.joint_names[i]} = {initial[i]:.6g} rad is outside '
                 f'[{self.lower[i]:.6g}, {self.upper[i]:.6g}] rad')
-        self.publish_rate = float(get('publish_rate').value)
-        self.tracking_time_constant = float(get('tracking_time_constant').value)
-        self.velocity_tolerance = float(get('velocity_tolerance').value)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.publish_rate = float(settings.publish_rate)
+        self.tracking_time_constant = settings.tracking_time_constant
+        self.velocity_tolerance = settings.velocity_tolerance
+        self.parameters = LiveParameters(self, settings, on_change=self._on_parameters,
+                                         specs=ARM_SIM_SPECS)
 
         self.position = initial.copy()          # the arm's state
         self.velocity = np.zeros(n)
@@ -174,60 +168,16 @@ class ArmSim(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
         self.get_logger().info(
-            f'{getattr(self.robot, "name", robot_name)} with {n} joints, joint_states at '
+            f'{getattr(self.robot, "name", settings.robot)} with {n} joints, joint_states at '
             f'{self.publish_rate:g} Hz, tracking '
             + ('ideal' if self.tracking_time_constant == 0.0
                else f'with a {self.tracking_time_constant:g} s lag'))
 
     # ------------------------------------------------------------------ parameters
 
-    def _declare_parameters(self):
-        def descriptor(description, read_only=True, low=None, high=None):
-            d = ParameterDescriptor(description=description, read_only=read_only)
-            if low is not None:
-                d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
-                                                             step=0.0)]
-            return d
-
-        self.declare_parameter('robot', 'ur5', descriptor(
-            'example-robot-data name of the arm (ur5, ur3, ur10, panda, ...)'))
-        self.declare_parameter('urdf_path', '', descriptor(
-            'URDF file of the arm; overrides robot when set'))
-        self.declare_parameter('joint_names', Parameter.Type.STRING_ARRAY, descriptor(
-            'joints of the arm, in the order of joint_states; default: the planned joints '
-            'of the model'))
-        self.declare_parameter('initial_positions', Parameter.Type.DOUBLE_ARRAY, descriptor(
-            'start position [rad], in the order of joint_names; default: the robot home'))
-        self.declare_parameter('publish_rate', 250.0, descriptor(
-            'rate of joint_states [Hz]', low=1.0, high=10000.0))
-        self.declare_parameter('tracking_time_constant', 0.0, descriptor(
-            'first-order lag of the arm behind its command [s]; 0 = ideal tracking',
-            read_only=False, low=0.0, high=10.0))
-        self.declare_parameter('velocity_tolerance', 0.02, descriptor(
-            'relative slack of the velocity guard on setpoint steps (0.02 = 2 %)',
-            read_only=False, low=0.0, high=1.0))
-
-    def _optional(self, name):
-        """Value of a typed parameter declared without default, ``None`` when unset."""
-        try:
-            return self.get_parameter(name).value
-        except ParameterUninitializedException:
-            return None
-
-    def _on_set_parameters(self, parameters):
-        for p in parameters:
-            if p.name in ('tracking_time_constant', 'velocity_tolerance'):
-                if p.type_ not in (Parameter.Type.DOUBLE, Parameter.Type.INTEGER) or \
-                        not math.isfinite(float(p.value)) or float(p.value) < 0.0:
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f'{p.name} must be a number >= 0, got {p.value!r}')
-        for p in parameters:
-            if p.name == 'tracking_time_constant':
-                self.tracking_time_constant = float(p.value)
-            elif p.name == 'velocity_tolerance':
-                self.velocity_tolerance = float(p.value)
-        return SetParametersResult(successful=True)
+    def _on_parameters(self, settings, names):
+        self.tracking_time_constant = settings.tracking_time_constant
+        self.velocity_tolerance = settings.velocity_tolerance
 
     # ------------------------------------------------------------------ helpers
 

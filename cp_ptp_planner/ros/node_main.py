@@ -52,6 +52,22 @@ def run_node(node_class, name, args=None, executor_factory=None):
     return 0
 
 
+def handed_out_callbacks(executor):
+    """The futures of the callbacks ``executor`` handed to its worker threads.
+
+    The one place that reads a private rclpy attribute: a ``MultiThreadedExecutor`` keeps
+    the futures of the callbacks it runs in its thread pool in ``_futures``, and rclpy
+    (Jazzy) has no public way to ask whether any of them still runs; ``shutdown()`` does not
+    wait for them. A ``SingleThreadedExecutor`` runs its callbacks in the spinning thread,
+    so once that has stopped there is nothing to wait for (an empty list).
+    ``test_ros_spin_thread.py`` checks that a running callback is seen here.
+
+    :param executor: an rclpy executor.
+    :returns: a list of futures (``done()`` tells whether the callback has returned).
+    """
+    return list(getattr(executor, '_futures', ()))
+
+
 def settle_executor(executor, timeout=5.0):
     """Let the callbacks ``executor`` handed out finish, then shut it down.
 
@@ -60,7 +76,7 @@ def settle_executor(executor, timeout=5.0):
     :param executor: an rclpy executor.
     :param timeout: seconds to wait for the running callbacks, then for the shutdown.
     """
-    pending = list(getattr(executor, '_futures', ()))  # MultiThreadedExecutor's handlers
+    pending = handed_out_callbacks(executor)
     deadline = time.monotonic() + timeout
     while any(not f.done() for f in pending) and time.monotonic() < deadline:
         time.sleep(0.01)
