@@ -210,17 +210,21 @@ def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
         assert all(m.level == DiagnosticStatus.OK for m in rig.status.messages)
 
 
-# ----------------------------------------------------------------- README commands
+# ------------------------------------------------- README and doc/ros_interface.md commands
 
-README = pathlib.Path(__file__).resolve().parents[1] / 'README.md'
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+COMMAND_PREFIXES = ('ros2 topic pub', 'ros2 service call', 'ros2 param set')
+
+
+def _commands(path):
+    """Every ``ros2`` request line of a Markdown page, in order."""
+    lines = [line.strip() for line in path.read_text().splitlines()]
+    return [line for line in lines if line.startswith(COMMAND_PREFIXES)]
 
 
 def _readme_commands():
-    text = README.read_text()
-    section = text[text.index('### trajectory_server'):text.index('### arm_sim')]
-    lines = [line.strip() for line in section.splitlines()]
-    return [line for line in lines if line.startswith(('ros2 topic pub', 'ros2 service call',
-                                                       'ros2 param set'))]
+    """The README's tour, then every line of doc/ros_interface.md (server, then arm_sim)."""
+    return _commands(ROOT / 'README.md') + _commands(ROOT / 'doc' / 'ros_interface.md')
 
 
 def _interface(name):
@@ -261,8 +265,9 @@ def _parameter_value(text):
 
 @pytest.mark.timeout(120)
 def test_readme_commands_work_in_order():
+    assert len(_commands(ROOT / 'README.md')) == 4   # and `ros2 topic echo`: five lines
     commands = _readme_commands()
-    assert len(commands) >= 15
+    assert len(commands) >= 20
     with RosHarness() as ros:
         rig = Rig(ros)
         seen = set()
@@ -277,6 +282,10 @@ def test_readme_commands_work_in_order():
                 assert ros.wait_for_subscribers(pub, timeout=10.0), topic
                 pub.publish(msg)
                 seen.add(topic.rsplit('/', 1)[-1])
+                if topic == '/joint_trajectory':
+                    # Straight to the arm (not a server request): it gets there.
+                    rig.wait_at(np.array(msg.points[-1].positions), timeout=30.0)
+                    continue
             elif args[1] == 'service':
                 name, type_name = args[3], args[4]
                 cls = _interface(type_name)
@@ -299,7 +308,7 @@ def test_readme_commands_work_in_order():
                     assert line.split('refused: ')[1].strip('"') == result.reason
                 continue
             if args[1] == 'service' and args[3].rsplit('/', 1)[-1] in ('plan_lin', 'hold',
-                                                                       'stop'):
+                                                                       'stop', 'reset'):
                 continue   # nothing is executed
             # Motion requests: accepted, then finished at the goal before the next line.
             accepted = ros.wait_for(lambda: next(
@@ -309,4 +318,5 @@ def test_readme_commands_work_in_order():
             assert values_of(accepted)['event'] == 'accepted', (line, accepted.message)
             rig.wait_event('finished', values_of(accepted)['request_id'], timeout=30.0)
         assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
-                'move_lin', 'move_ptp_pose', 'hold', 'stop'} <= seen
+                'move_lin', 'move_ptp_pose', 'hold', 'stop', 'joint_trajectory',
+                'reset'} <= seen

@@ -104,7 +104,7 @@ REQUEST_QUEUE_DEPTH = 1000
 
 
 class TrajectoryServer(Node):
-    """The ``trajectory_server`` node (see the module docstring and README).
+    """The ``trajectory_server`` node (see the module docstring and doc/ros_interface.md).
 
     :param node_name: node name (default ``trajectory_server``).
     :param kwargs: forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``,
