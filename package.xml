@@ -28,7 +28,6 @@
   <depend>example-robot-data</depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
