@@ -11,7 +11,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 @pytest.mark.timeout(300)
 def test_flake8():
-    targets = [str(ROOT / p) for p in ('cp_ptp_planner', 'test', 'bench', 'setup.py')
+    targets = [str(ROOT / p) for p in ('cp_ptp_planner', 'test', 'bench', 'examples',
+                                       'setup.py')
                if (ROOT / p).exists()]
     proc = subprocess.run([sys.executable, '-m', 'flake8', '--config', str(ROOT / 'setup.cfg'),
                            *targets], capture_output=True, text=True, cwd=ROOT)

@@ -12,7 +12,8 @@ IGNORE = 'D100,D101,D102,D103,D104,D105,D106,D107,D203,D212,D404'
 
 @pytest.mark.timeout(300)
 def test_pep257():
-    targets = [str(ROOT / p) for p in ('cp_ptp_planner', 'test', 'bench') if (ROOT / p).exists()]
+    targets = [str(ROOT / p) for p in ('cp_ptp_planner', 'test', 'bench', 'examples')
+               if (ROOT / p).exists()]
     proc = subprocess.run([sys.executable, '-m', 'pydocstyle', '--convention=pep257',
                            '--add-ignore=' + IGNORE, *targets],
                           capture_output=True, text=True, cwd=ROOT)

@@ -522,8 +522,10 @@ ARM_SIM_SPECS = {spec.name: spec for spec in ARM_SIM_PARAMETERS}
 
 @dataclass(frozen=True)
 class ArmSimSettings:
-    """Every parameter of ``arm_sim``, validated on construction (the same flat API as
-    :class:`PlannerSettings`: :meth:`from_flat`, :meth:`with_changes`, :meth:`to_flat`).
+    """Every parameter of ``arm_sim``, validated on construction.
+
+    The same flat API as :class:`PlannerSettings`: :meth:`from_flat`,
+    :meth:`with_changes`, :meth:`to_flat`.
 
     :raises InvalidInputError: naming the parameter, the value and what is allowed.
     """

@@ -53,7 +53,7 @@ def run_node(node_class, name, args=None, executor_factory=None):
 
 
 def handed_out_callbacks(executor):
-    """The futures of the callbacks ``executor`` handed to its worker threads.
+    """Return the futures of the callbacks ``executor`` handed to its worker threads.
 
     The one place that reads a private rclpy attribute: a ``MultiThreadedExecutor`` keeps
     the futures of the callbacks it runs in its thread pool in ``_futures``, and rclpy

@@ -118,7 +118,7 @@ def _value(parameter):
 
 
 def start_value(node, name):
-    """The value given for parameter ``name`` at start, or ``None`` when none was given.
+    """Return the value given for parameter ``name`` at start (``None``: none given).
 
     rclpy has no public getter for the start values (``-p``, ``--params-file``,
     ``parameter_overrides``), and declaring a typed parameter with an override of another
