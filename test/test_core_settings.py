@@ -243,10 +243,11 @@ def test_arm_sim_settings_validate_and_round_trip():
             ArmSimSettings.from_flat(values)
 
 
-def _flatten(d, prefix=''):
+def flatten_yaml(d, prefix=''):
+    """Yield ``(dotted name, value)`` of a nested ``ros__parameters`` mapping."""
     for key, value in d.items():
         if isinstance(value, dict):
-            yield from _flatten(value, prefix + key + '.')
+            yield from flatten_yaml(value, prefix + key + '.')
         else:
             yield prefix + key, value
 
@@ -264,7 +265,7 @@ def test_config_files_mirror_the_tables(path):
     text = path.read_text()
     assert set(data) == {node for node, _ in NODE_PARAMETERS}
     for node, table in NODE_PARAMETERS:
-        values = dict(_flatten(data[node]['ros__parameters']))
+        values = dict(flatten_yaml(data[node]['ros__parameters']))
         block = text[text.index(f'\n{node}:'):]
         specs = {spec.name: spec for spec in table}
         assert set(values) <= set(specs), set(values) - set(specs)

@@ -13,6 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from ros_helpers import RosHarness, to_parameters
+from test_core_settings import flatten_yaml
 import yaml
 
 from cp_ptp_planner.core.errors import InvalidInputError
@@ -229,15 +230,7 @@ def test_validate_hook_refuses_with_its_reason(context):
 
 def _yaml_names(path):
     data = yaml.safe_load(path.read_text())
-    params = data['trajectory_server']['ros__parameters']
-
-    def flatten(d, prefix=''):
-        for key, value in d.items():
-            if isinstance(value, dict):
-                yield from flatten(value, prefix + key + '.')
-            else:
-                yield prefix + key, value
-    return dict(flatten(params)), data
+    return dict(flatten_yaml(data['trajectory_server']['ros__parameters'])), data
 
 
 @pytest.mark.parametrize('robot', ['ur5', 'panda'])

@@ -24,6 +24,14 @@ def context():
     ctx.try_shutdown()
 
 
+def _spin(context, node, callback, executor_class):
+    """Spin ``node`` with a 10 ms timer calling ``callback``; return (executor, SpinThread)."""
+    node.create_timer(0.01, callback)
+    executor = executor_class(context=context)
+    executor.add_node(node)
+    return executor, SpinThread(executor, context, name='probe').start()
+
+
 @pytest.mark.parametrize('executor_class', [MultiThreadedExecutor, SingleThreadedExecutor])
 def test_stop_lets_a_running_callback_finish_before_the_shutdown(context, executor_class):
     # rclpy's own shutdown() returns at once and destroys its guard condition under a
@@ -39,10 +47,7 @@ def test_stop_lets_a_running_callback_finish_before_the_shutdown(context, execut
         threading.Event().wait(0.5)
         finished.set()
 
-    node.create_timer(0.01, slow)
-    executor = executor_class(context=context)
-    executor.add_node(node)
-    spinner = SpinThread(executor, context, name='probe').start()
+    executor, spinner = _spin(context, node, slow, executor_class)
     try:
         assert inside.wait(10.0)
         spinner.stop(timeout=5.0)
@@ -67,10 +72,7 @@ def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
             inside.set()
             release.wait(10.0)
 
-    node.create_timer(0.01, blocking)
-    executor = MultiThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = SpinThread(executor, context, name='probe').start()
+    executor, spinner = _spin(context, node, blocking, MultiThreadedExecutor)
     try:
         assert inside.wait(10.0)
         assert any(not f.done() for f in handed_out_callbacks(executor))

@@ -163,14 +163,18 @@ def _spec(*args, **kwargs):
     return ParameterSpec(*args, **kwargs)
 
 
+#: The robot, the same for both nodes.
+_ROBOT = _spec('robot', 'string', 'ur5',
+               'example-robot-data robot name (ur5, ur3, ur10, panda, xarm7, z1); ignored '
+               'when urdf_path is set', live=False)
+_URDF_PATH = _spec('urdf_path', 'string', '',
+                   'URDF file to load instead of robot; empty: use robot', live=False)
+
 #: Every parameter of the trajectory server, in declaration order (doc/parameters.md is
 #: generated from it).
 PARAMETERS = (
-    _spec('robot', 'string', 'ur5',
-          'example-robot-data robot name (ur5, panda, ...); ignored when urdf_path is set',
-          live=False),
-    _spec('urdf_path', 'string', '',
-          'URDF file to load instead of robot; empty: use robot', live=False),
+    _ROBOT,
+    _URDF_PATH,
     _spec('base_frame', 'string', '',
           'frame of every pose (header.frame_id must be empty or this); empty: the model root',
           live=False),
@@ -346,8 +350,43 @@ _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_po
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration'}
 
 
+def checked_values(specs, values):
+    """Validate parameter values by name against a table.
+
+    :param specs: ``{name: ParameterSpec}``.
+    :param values: mapping of parameter name to value; ``None`` values are skipped.
+    :returns: ``{name: normalised value}``.
+    :raises InvalidInputError: on an unknown name or an invalid value.
+    """
+    out = {}
+    for name, value in values.items():
+        if value is None:
+            continue
+        if name not in specs:
+            raise InvalidInputError(
+                f'unknown parameter {name!r}; known: {", ".join(sorted(specs))}')
+        out[name] = specs[name].check(value)
+    return out
+
+
+class _FlatSettings:
+    """``from_flat`` for settings classes with a ``with_changes``."""
+
+    @classmethod
+    def from_flat(cls, values):
+        """Build settings from ROS parameter names, e.g. ``{'ptp.sync': 'full'}``.
+
+        Missing names keep their defaults; ``None`` counts as missing.
+
+        :param values: mapping of parameter name to value.
+        :returns: a new settings object.
+        :raises InvalidInputError: on an unknown name or an invalid value.
+        """
+        return cls().with_changes(values)
+
+
 @dataclass(frozen=True)
-class PlannerSettings:
+class PlannerSettings(_FlatSettings):
     """Every parameter of the trajectory server, validated on construction.
 
     Build one from ROS-style flat names with :meth:`from_flat`, change some with
@@ -399,18 +438,6 @@ class PlannerSettings:
         """Seconds between two setpoints, ``1 / sampling_rate``."""
         return 1.0 / self.sampling_rate
 
-    @classmethod
-    def from_flat(cls, values):
-        """Build settings from ROS parameter names, e.g. ``{'ptp.sync': 'full'}``.
-
-        Missing names keep their defaults; ``None`` counts as missing.
-
-        :param values: mapping of parameter name to value.
-        :returns: a new :class:`PlannerSettings`.
-        :raises InvalidInputError: on an unknown name or an invalid value.
-        """
-        return cls().with_changes(values)
-
     def with_changes(self, values):
         """Return a copy with some parameters changed (ROS names), validated.
 
@@ -420,13 +447,7 @@ class PlannerSettings:
         """
         top = {}
         groups = {}
-        for name, value in values.items():
-            if value is None:
-                continue
-            if name not in SPECS:
-                raise InvalidInputError(
-                    f'unknown parameter {name!r}; known: {", ".join(sorted(SPECS))}')
-            value = SPECS[name].check(value)
+        for name, value in checked_values(SPECS, values).items():
             if name in _RENAMED:
                 top[_RENAMED[name]] = value
             elif '.' in name:
@@ -493,11 +514,8 @@ class PlannerSettings:
 
 #: Every parameter of the simulated arm ``arm_sim``, in declaration order.
 ARM_SIM_PARAMETERS = (
-    _spec('robot', 'string', 'ur5',
-          'example-robot-data name of the arm (ur5, ur3, ur10, panda, ...); ignored when '
-          'urdf_path is set', live=False),
-    _spec('urdf_path', 'string', '',
-          'URDF file of the arm; empty: use robot', live=False),
+    _ROBOT,
+    _URDF_PATH,
     _spec('joint_names', 'string_array', (),
           'joints of the arm, in the order of joint_states; empty: the planned joints of '
           'the model', live=False),
@@ -521,11 +539,11 @@ ARM_SIM_SPECS = {spec.name: spec for spec in ARM_SIM_PARAMETERS}
 
 
 @dataclass(frozen=True)
-class ArmSimSettings:
+class ArmSimSettings(_FlatSettings):
     """Every parameter of ``arm_sim``, validated on construction.
 
-    The same flat API as :class:`PlannerSettings`: :meth:`from_flat`,
-    :meth:`with_changes`, :meth:`to_flat`.
+    The same flat API as :class:`PlannerSettings`: ``from_flat``, :meth:`with_changes`,
+    :meth:`to_flat`.
 
     :raises InvalidInputError: naming the parameter, the value and what is allowed.
     """
@@ -545,16 +563,6 @@ class ArmSimSettings:
         if not self.robot and not self.urdf_path:
             raise InvalidInputError('set parameter robot (e.g. ur5) or urdf_path')
 
-    @classmethod
-    def from_flat(cls, values):
-        """Build settings from parameter names; missing names and ``None`` keep defaults.
-
-        :param values: mapping of parameter name to value.
-        :returns: a new :class:`ArmSimSettings`.
-        :raises InvalidInputError: on an unknown name or an invalid value.
-        """
-        return cls().with_changes(values)
-
     def with_changes(self, values):
         """Return a copy with some parameters changed, validated.
 
@@ -562,15 +570,7 @@ class ArmSimSettings:
         :returns: a new :class:`ArmSimSettings`.
         :raises InvalidInputError: on an unknown name or an invalid value.
         """
-        changes = {}
-        for name, value in values.items():
-            if value is None:
-                continue
-            if name not in ARM_SIM_SPECS:
-                raise InvalidInputError(
-                    f'unknown parameter {name!r}; known: {", ".join(sorted(ARM_SIM_SPECS))}')
-            changes[name] = ARM_SIM_SPECS[name].check(value)
-        return replace(self, **changes)
+        return replace(self, **checked_values(ARM_SIM_SPECS, values))
 
     def to_flat(self):
         """Return every parameter by its name.
