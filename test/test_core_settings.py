@@ -256,11 +256,16 @@ _YAML_TYPES = {'bool': bool, 'string': str, 'integer': int, 'double': float,
                'string_array': list, 'double_array': list}
 
 
-@pytest.mark.parametrize('path', sorted((ROOT / 'config').glob('*.yaml')),
-                         ids=lambda p: p.name)
+#: The parameter files (robots.yaml holds robot limits, not node parameters).
+PARAMETER_FILES = sorted(p for p in (ROOT / 'config').glob('*.yaml') if p.name != 'robots.yaml')
+
+
+def test_there_are_parameter_files_for_ur5_and_panda():
+    assert [p.name for p in PARAMETER_FILES] == ['panda.yaml', 'ur5.yaml']
+
+
+@pytest.mark.parametrize('path', PARAMETER_FILES, ids=lambda p: p.name)
 def test_config_files_mirror_the_tables(path):
-    if path.name == 'robots.yaml':
-        pytest.skip('robot limits, not node parameters')
     data = yaml.safe_load(path.read_text())
     text = path.read_text()
     assert set(data) == {node for node, _ in NODE_PARAMETERS}

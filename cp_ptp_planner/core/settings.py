@@ -603,7 +603,7 @@ cartesian.max_velocity:=1` is 1.0), and a whole-number double given for an integ
 parameter is taken as that integer (`-p sampling_rate:=500.0` is 500); `500.5` for an
 integer parameter is refused. A list parameter that is empty (the default) means "from
 the robot model". `config/ur5.yaml` and `config/panda.yaml` list every parameter of both
-nodes (the model-derived lists commented out).
+nodes (the model-derived lists and the IK tuning commented out, with their values).
 '''
 
 
