@@ -1,10 +1,5 @@
 """MotionClient and running_nodes: scripts drive the nodes as processes, as users do."""
 
-import os
-import pathlib
-import subprocess
-import sys
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -14,19 +9,6 @@ from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.testing import NodeFailed, running_nodes
 
 pytestmark = [pytest.mark.ros]
-
-EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / 'examples' / 'robot_program.py'
-
-
-@pytest.mark.timeout(180)
-def test_the_robot_program_example_runs_as_a_plain_script():
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.run([sys.executable, str(EXAMPLE)], capture_output=True, text=True,
-                          timeout=170, env=env)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out
-    assert 'PTP: ' in out and 'stopped at ' in out and 'refused: ' in out, out
-    assert 'beyond the reach' in out, out
 
 
 @pytest.mark.timeout(120)

@@ -4,6 +4,7 @@ import importlib
 import os
 import pathlib
 import shlex
+import signal
 import subprocess
 import sys
 
@@ -88,6 +89,14 @@ def test_invalid_start_parameters_stop_the_node_with_the_reason():
     ('trajectory_server', ['ptp.velocity_scaling:=0.0'],
      'ptp.velocity_scaling = 0 is out of range; allowed: (0, 1]'),
     ('arm_sim', ['robot:=r2d2'], "unknown robot 'r2d2'"),
+    # Wrong types: a fraction for an integer, a word for a number.
+    ('trajectory_server', ['sampling_rate:=250.5'],
+     'parameter sampling_rate must be an integer (a whole number, in Hz), got 250.5'),
+    ('trajectory_server', ['ptp.velocity_scaling:=fast'],
+     "parameter ptp.velocity_scaling must be a number, got 'fast'"),
+    ('arm_sim', ['publish_rate:=fast'], "parameter publish_rate must be a number, got 'fast'"),
+    ('arm_sim', ['check_collisions:=maybe'],
+     "parameter check_collisions must be true or false, got 'maybe'"),
 ])
 def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params, reason):
     args = [a for p in params for a in ('-p', p)]
@@ -99,6 +108,33 @@ def test_the_executables_refuse_bad_start_parameters_in_one_line(module, params,
     assert proc.returncode == 1, out
     assert '[FATAL]' in out and f'[{module}]: cannot start: ' in out and reason in out, out
     assert 'Traceback' not in out, out
+    fatal = [line for line in out.splitlines() if '[FATAL]' in line]
+    assert len(fatal) == 1, out
+
+
+@pytest.mark.timeout(120)
+def test_the_server_takes_a_whole_number_double_for_its_integer_sampling_rate():
+    # A new user's first try: `-p sampling_rate:=500.0` is 500 Hz (a fraction is refused,
+    # above). The node reports it in its ready line; Ctrl-C then ends it with status 0.
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'cp_ptp_planner.ros.trajectory_server', '--ros-args',
+         '-r', '__ns:=/whole_number_probe', '-p', 'sampling_rate:=500.0'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if 'ready:' in line or '[FATAL]' in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = ''.join(lines) + rest
+    assert 'ready:' in out and ', 500 Hz,' in out, out
+    assert proc.returncode == 0, out
 
 
 @pytest.mark.timeout(60)
@@ -171,17 +207,21 @@ def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
         assert all(m.level == DiagnosticStatus.OK for m in rig.status.messages)
 
 
-# ----------------------------------------------------------------- README commands
+# ------------------------------------------------- README and doc/ros_interface.md commands
 
-README = pathlib.Path(__file__).resolve().parents[1] / 'README.md'
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+COMMAND_PREFIXES = ('ros2 topic pub', 'ros2 service call', 'ros2 param set')
+
+
+def _commands(path):
+    """Every ``ros2`` request line of a Markdown page, in order."""
+    lines = [line.strip() for line in path.read_text().splitlines()]
+    return [line for line in lines if line.startswith(COMMAND_PREFIXES)]
 
 
 def _readme_commands():
-    text = README.read_text()
-    section = text[text.index('### trajectory_server'):text.index('### arm_sim')]
-    lines = [line.strip() for line in section.splitlines()]
-    return [line for line in lines if line.startswith(('ros2 topic pub', 'ros2 service call',
-                                                       'ros2 param set'))]
+    """The README's tour, then every line of doc/ros_interface.md (server, then arm_sim)."""
+    return _commands(ROOT / 'README.md') + _commands(ROOT / 'doc' / 'ros_interface.md')
 
 
 def _interface(name):
@@ -222,8 +262,9 @@ def _parameter_value(text):
 
 @pytest.mark.timeout(120)
 def test_readme_commands_work_in_order():
+    assert len(_commands(ROOT / 'README.md')) == 4   # and `ros2 topic echo`: five lines
     commands = _readme_commands()
-    assert len(commands) >= 15
+    assert len(commands) >= 20
     with process_rig() as rig:
         seen = set()
         for line in commands:
@@ -237,6 +278,10 @@ def test_readme_commands_work_in_order():
                 assert rig.wait_for(lambda: pub.get_subscription_count() > 0, 10.0), topic
                 pub.publish(msg)
                 seen.add(topic.rsplit('/', 1)[-1])
+                if topic == '/joint_trajectory':
+                    # Straight to the arm (not a server request): it gets there.
+                    rig.wait_at(np.array(msg.points[-1].positions), timeout=30.0)
+                    continue
             elif args[1] == 'service':
                 name, type_name = args[3], args[4]
                 cls = _interface(type_name)
@@ -259,7 +304,7 @@ def test_readme_commands_work_in_order():
                     assert line.split('refused: ')[1].strip('"') == result.reason
                 continue
             if args[1] == 'service' and args[3].rsplit('/', 1)[-1] in ('plan_lin', 'hold',
-                                                                       'stop'):
+                                                                       'stop', 'reset'):
                 continue   # nothing is executed
             # Motion requests: accepted, then finished at the goal before the next line.
             accepted = rig.wait_for(lambda: next(
@@ -269,4 +314,5 @@ def test_readme_commands_work_in_order():
             assert values_of(accepted)['event'] == 'accepted', (line, accepted.message)
             rig.wait_event(values_of(accepted)['request_id'], 'finished', timeout=30.0)
         assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
-                'move_lin', 'move_ptp_pose', 'hold', 'stop'} <= seen
+                'move_lin', 'move_ptp_pose', 'hold', 'stop', 'joint_trajectory',
+                'reset'} <= seen

@@ -2,7 +2,7 @@
 
 No launch file: ``running_nodes`` starts arm_sim and trajectory_server as processes and
 stops them at the end; ``MotionClient`` sends one request per line and waits for its
-statuses. Run it with ``python examples/robot_program.py``.
+statuses. Run it with ``python examples/07_robot_program.py``.
 """
 
 import os
