@@ -7,9 +7,8 @@ import pinocchio as pin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import RosHarness
+from rig import inprocess_rig, LATCHED, NS, values_of, wait_still
 from std_srvs.srv import SetBool, Trigger
-from test_ros_server_helpers import LATCHED, NS, Rig, values_of, wait_still
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -27,12 +26,12 @@ UR5_FOLDED = [0.0, -1.5708, 2.9, 0.0, 0.0, 0.0]
 
 @pytest.fixture(scope='module')
 def rig():
-    with RosHarness() as ros:
-        rig = Rig(ros, {'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5})
+    # In this process: the tests look at the server's scene and the arm's fault directly.
+    with inprocess_rig({'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5}) as rig:
+        ros = rig.ros
         rig.objects = ros.publisher(MarkerArray, f'{NS}/collision_objects', qos=LATCHED)
         assert ros.wait_for_subscribers(rig.objects, timeout=10.0)
         rig.markers = ros.record(MarkerArray, f'{NS}/markers')
-        rig.arm_status = ros.record(DiagnosticStatus, '/arm_sim/status')
         yield rig
 
 
@@ -101,7 +100,7 @@ def test_a_published_box_rejects_a_lin_through_it_and_delete_accepts_it(clean):
     assert status.level == DiagnosticStatus.OK and values_of(status)['obstacles'] == '0'
     result = rig.lin(goal)
     assert result.level == DiagnosticStatus.OK, result.message
-    rig.wait_event('finished', values_of(result)['request_id'])
+    rig.wait_event(values_of(result)['request_id'], 'finished')
 
 
 def set_enabled(rig, value):
