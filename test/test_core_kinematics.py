@@ -472,16 +472,22 @@ def test_ik_bad_input():
 
 
 def test_ik_solutions_option_picks_the_nearest():
+    # The numeric solver's option; the closed form (UR5 default) always returns the
+    # nearest of all its branches, so it is at least as near as the best of four.
     model = robot('ur5')
     nearer = 0
     for q in random_configurations(model, 40, 21):
         target = model.fk(q)
-        first = model.ik(target, model.home)
-        best = model.ik(target, model.home, IKOptions(solutions=4))
-        assert first.success and best.success
+        first = model.ik(target, model.home, IKOptions(analytic=False))
+        best = model.ik(target, model.home, IKOptions(solutions=4, analytic=False))
+        closed = model.ik(target, model.home)
+        assert first.success and best.success and closed.success
+        assert (first.solver, best.solver, closed.solver) == ('numeric', 'numeric',
+                                                              'analytic')
         assert max(pose_errors(model.fk(best.q), target)) <= 1e-6
         d_first = np.linalg.norm(first.q - model.home)
         d_best = np.linalg.norm(best.q - model.home)
+        assert np.linalg.norm(closed.q - model.home) <= d_best + 1e-9
         if first.restarts == 0:
             np.testing.assert_array_equal(first.q, best.q)
         else:

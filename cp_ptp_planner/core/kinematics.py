@@ -1,4 +1,4 @@
-"""Robot model, forward kinematics and inverse kinematics with Pinocchio.
+"""Robot model and forward kinematics with Pinocchio.
 
 A :class:`RobotModel` is a Pinocchio model reduced to the planned joints (the joints that
 move the tip frame; grippers and fingers are locked), with the joint limits the planner
@@ -11,21 +11,15 @@ needs:
 Poses are always *the tip frame expressed in the base frame*, as ``pinocchio.SE3``, SI
 units (m, rad).
 
-Inverse kinematics is closed-loop IK on SE(3) (Pinocchio's CLIK scheme): the error is
-``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a damped
-least-squares solve of the 6x6 system ``J J^T + lambda I`` with an error-dependent
-``lambda`` (Levenberg-Marquardt after Sugihara), the update ``pinocchio.integrate``. Joint
-limits hold at every step: a joint whose step would cross its limit is held at the limit
-and the other joints correct the rest (an active-set step). When an attempt stalls (a
-joint pinned at a limit, a singular configuration, a local minimum), the solver restarts
-from seeded random configurations. Revolute joints whose range spans more than one turn
-get the solution's copy nearest the seed (no 2*pi flips).
+Inverse kinematics (:meth:`RobotModel.ik`) lives in :mod:`cp_ptp_planner.core.ik`: closed
+form for arms of the UR shape, a damped Newton solver with joint limits and restarts for
+every arm and as the fallback. ``IKOptions`` and ``IKResult`` are importable from here
+too.
 
 A ``RobotModel`` owns its Pinocchio ``Data``: it is cheap to query from one thread; use
 one instance per thread.
 """
 
-from dataclasses import dataclass
 import math
 import os
 import pathlib
@@ -35,22 +29,11 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
-try:  # LAPACK's Cholesky solve: ~5x less call overhead than numpy.linalg.solve on 6x6.
-    from scipy.linalg.lapack import dposv as _dposv
-except ImportError:  # pragma: no cover - scipy is optional
-    _dposv = None
-
 from cp_ptp_planner.core.errors import (
     InvalidInputError, JointLimitError, RobotModelError)
+from cp_ptp_planner.core.ik import AnalyticIK, IKOptions, IKResult, NumericIK, solve_ik
 
 __all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robot_config']
-
-TWO_PI = 2.0 * math.pi
-# An IK attempt with a restart left is abandoned when its SE(3) error is still above
-# sqrt(_FAR2) (0.03) after _PATIENCE iterations: converging attempts are almost always
-# much closer by then (measured on 600 random poses of each supported robot).
-_PATIENCE = 12
-_FAR2 = 1e-3
 
 # example-robot-data files of the supported robots: (package directory, subdirectory,
 # URDF file). Looked up here rather than through ``example_robot_data.load``, which maps
@@ -66,124 +49,6 @@ _ERD_URDFS = {
 
 #: Names accepted by :meth:`RobotModel.load`.
 SUPPORTED_ROBOTS = tuple(sorted(_ERD_URDFS))
-
-
-@dataclass(frozen=True)
-class IKOptions:
-    """Settings of :meth:`RobotModel.ik`.
-
-    :param max_iterations: iterations per attempt (the first attempt from the seed, then
-        each restart).
-    :param tolerance: stop iterating when the norm of the SE(3) error ``log6`` is below
-        this (m and rad mixed, as a 6-vector).
-    :param damping: constant part of the damping ``lambda`` of the least-squares step.
-    :param error_damping: error-dependent part: ``lambda = damping + error_damping *
-        |e|^2`` (Sugihara-style Levenberg-Marquardt): cautious far from the target,
-        plain Newton near it.
-    :param max_restarts: restarts from seeded random configurations when an attempt
-        stalls; ``0`` only tries the seed.
-    :param seed_rng: seed of the random restarts (the same call gives the same answer).
-    :param position_tolerance: success needs the tip position within this (m).
-    :param orientation_tolerance: success needs the tip orientation within this angle
-        (rad).
-    :param max_step: largest norm of the joint step of one iteration (rad or m); larger
-        steps are scaled down.
-    :param solutions: when the attempt from the seed fails, collect this many solutions
-        from random restarts (within ``max_restarts``) and return the one nearest the
-        seed; ``1`` returns the first (fastest). Use e.g. 4 for a PTP to a pose, where the
-        branch matters more than the time.
-    :param stall_iterations: an attempt is abandoned (and the solver restarts) after this
-        many successive iterations that each reduce the squared error by less than half.
-    """
-
-    max_iterations: int = 40
-    tolerance: float = 1e-10
-    damping: float = 1e-10
-    max_restarts: int = 40
-    seed_rng: int = 0
-    position_tolerance: float = 1e-6
-    orientation_tolerance: float = 1e-6
-    max_step: float = 1.0
-    stall_iterations: int = 6
-    error_damping: float = 0.01
-    solutions: int = 1
-
-    def __post_init__(self):
-        for name in ('max_iterations', 'max_restarts', 'seed_rng', 'stall_iterations',
-                     'solutions'):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
-                raise InvalidInputError(
-                    f'IKOptions.{name} must be an integer, got {value!r}')
-        if self.max_iterations < 1:
-            raise InvalidInputError(
-                f'IKOptions.max_iterations must be at least 1, got {self.max_iterations}')
-        if self.stall_iterations < 1:
-            raise InvalidInputError(
-                f'IKOptions.stall_iterations must be at least 1, got {self.stall_iterations}')
-        if self.solutions < 1:
-            raise InvalidInputError(
-                f'IKOptions.solutions must be at least 1, got {self.solutions}')
-        if self.max_restarts < 0:
-            raise InvalidInputError(
-                f'IKOptions.max_restarts must be 0 or more, got {self.max_restarts}')
-        for name in ('tolerance', 'position_tolerance', 'orientation_tolerance',
-                     'max_step'):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InvalidInputError(
-                    f'IKOptions.{name} must be a positive finite number, got {value!r}')
-        for name in ('damping', 'error_damping'):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise InvalidInputError(
-                    f'IKOptions.{name} must be a finite number >= 0, got {value!r}')
-
-
-@dataclass(frozen=True)
-class IKResult:
-    """Outcome of :meth:`RobotModel.ik` (it never raises for an unreachable pose).
-
-    :ivar success: the tip reaches the pose within the position and orientation
-        tolerances with ``q`` inside the joint limits.
-    :ivar q: the solution (on failure: the best configuration found), ``(n,)``.
-    :ivar iterations: iterations used over all attempts.
-    :ivar residual: norm of the remaining SE(3) error ``log6`` at ``q``.
-    :ivar reason: ``'converged'`` or, on failure, why, in words.
-    :ivar position_error: distance of the tip from the target position (m).
-    :ivar orientation_error: rotation angle between tip and target orientation (rad).
-    :ivar restarts: random restarts used.
-    """
-
-    success: bool
-    q: np.ndarray
-    iterations: int
-    residual: float
-    reason: str
-    position_error: float = math.inf
-    orientation_error: float = math.inf
-    restarts: int = 0
-
-
-def _spd_solve(A, b):
-    """Solve ``A x = b`` for a small symmetric positive definite ``A``."""
-    if _dposv is not None:
-        _, x, info = _dposv(A, b)
-        if info == 0:
-            return x
-    return np.linalg.solve(A, b)
-
-
-def _pose_errors(dM):
-    """Position (m) and orientation (rad) error of ``dM = oMdes^-1 * oMtip``."""
-    t = dM.translation
-    w = pin.log3(dM.rotation)
-    return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
-
-
-def _cross(a, b):
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]))
 
 
 def _config_candidates():
@@ -395,14 +260,6 @@ class RobotModel:
         self._revolute = np.array(
             [model.joints[j].shortname().startswith('JointModelR')
              for j in range(1, model.njoints)])
-        # Random restarts: a joint that turns more than once only needs one turn (every
-        # angle is there, the nearest-branch shift moves it near the seed afterwards);
-        # sampling one turn around the middle of its range converges far more often.
-        span = self.upper - self.lower
-        one_turn = self._revolute & (span > TWO_PI)
-        middle = 0.5 * (self.lower + self.upper)
-        self._restart_low = np.where(one_turn, middle - math.pi, self.lower)
-        self._restart_span = np.where(one_turn, TWO_PI, span)
         # Base frame: fixed to the universe, so a constant transform.
         data = self.data
         pin.framesForwardKinematics(model, data, pin.neutral(model))
@@ -420,8 +277,11 @@ class RobotModel:
                 + np.linalg.norm(model.frames[self._tip_id].placement.translation))
         else:
             self._reach_origin, self._reach = None, math.inf
-        self._eye3 = np.eye(3)
-        self._eye6 = np.eye(6)
+        # Inverse kinematics (core.ik): the numeric solver for every arm, the closed-form
+        # one when the arm has the UR shape (None otherwise).
+        self._numeric_ik = NumericIK(self)
+        #: :class:`~cp_ptp_planner.core.ik.AnalyticIK` of this arm, or ``None``.
+        self.analytic_ik = AnalyticIK.for_robot(self)
 
     def _per_joint(self, value, what):
         arr = np.asarray(value, dtype=float)
@@ -651,145 +511,22 @@ class RobotModel:
 
     # ----------------------------------------------------------------- inverse kinematics
 
-    def _target_in_world(self, pose):
-        if isinstance(pose, pin.SE3):
-            target = pose
-            R, p = pose.rotation, pose.translation
-        else:
-            arr = np.asarray(pose, dtype=float)
-            if arr.shape != (4, 4):
-                raise InvalidInputError(
-                    f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
-            R, p = arr[:3, :3], arr[:3, 3]
-            target = None
-        # One dot product each: NaN/Inf make them fail too.
-        d = (R.T.dot(R) - self._eye3).ravel()
-        if not math.isfinite(p.dot(p)) or not math.isfinite(d.dot(d)):
-            raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
-        if d.dot(d) > 1e-12 or R[:, 0].dot(_cross(R[:, 1], R[:, 2])) < 0.0:
-            raise InvalidInputError(
-                'pose rotation is not a rotation matrix (not orthonormal with det +1); '
-                'normalise the quaternion or re-orthonormalise the matrix')
-        if target is None:
-            target = pin.SE3(R.copy(), p.copy())
-        if not self._base_is_world:
-            target = self._oMb * target
-        return target
-
-    def _held_step(self, J, err, q, lam, max_step2, clamped, gap):
-        """Redo a step that crossed a joint limit, holding the offending joints at it.
-
-        Joints whose step would cross a limit are moved exactly to it and taken out of the
-        least-squares problem; the others then correct the remaining error (an active-set
-        Newton step). Returns the new configuration, inside the limits.
-        """
-        lower, upper, eye = self.lower, self.upper, self._eye6
-        held = gap != 0.0
-        for _ in range(3):
-            free = ~held
-            dq_held = (q - clamped) * held
-            Jf = J * free
-            dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
-            n2 = dq.dot(dq)
-            if n2 > max_step2:
-                dq *= math.sqrt(max_step2 / n2)
-            q_new = pin.integrate(self.model, q, -(dq + dq_held))
-            clamped = np.minimum(np.maximum(q_new, lower), upper)
-            gap = clamped - q_new
-            if gap.dot(gap) == 0.0:
-                break
-            held |= gap != 0.0
-        return clamped
-
-    def _solve(self, oMdes, q, opts, budget, patience=None):
-        """One damped Newton attempt from ``q``.
-
-        Returns the best configuration of the attempt, its error norm, the iterations
-        used and its ``oMdes^-1 * oMtip``. With ``patience``, an attempt still far from
-        the target (``|e| > sqrt(_FAR2)``) after that many iterations is abandoned (when a
-        restart remains: successful attempts are almost always close by then).
-
-        The damping grows with the squared error (``damping + error_damping * |e|^2``,
-        after Sugihara's Levenberg-Marquardt IK): long, cautious steps far from the
-        target, undamped Newton (quadratic convergence) near it.
-        """
-        model, data, fid = self.model, self.data, self._tip_id
-        tol2 = opts.tolerance ** 2
-        lam_min, k_err = opts.damping, opts.error_damping
-        max_step2 = opts.max_step ** 2
-        stall_limit = opts.stall_iterations
-        patience = budget if patience is None else patience
-        log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
-        jacobians, placement, frame_jacobian = (
-            pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
-        local, integrate, held_step = pin.LOCAL, pin.integrate, self._held_step
-        lower, upper, eye = self.lower, self.upper, self._eye6
-        minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
-        jacobians(model, data, q)
-        dM = actInv(placement(model, data, fid))
-        err = log6(dM).vector
-        e2 = err.dot(err)
-        best_q, best_e2, best_dM = q, e2, dM
-        it = 0
-        slow = 0
-        while it < budget and e2 > tol2:
-            it += 1
-            J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
-            # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
-            lam = lam_min + k_err * e2
-            dq = J.T.dot(solve(J.dot(J.T) + lam * eye, err))
-            n2 = dq.dot(dq)
-            if n2 > max_step2:
-                dq *= math.sqrt(max_step2 / n2)
-            q_new = integrate(model, q, -dq)
-            clamped = minimum(maximum(q_new, lower), upper)
-            gap = clamped - q_new
-            if gap.dot(gap) != 0.0:
-                q_new = held_step(J, err, q, lam, max_step2, clamped, gap)
-            jacobians(model, data, q_new)
-            dM = actInv(placement(model, data, fid))
-            err = log6(dM).vector
-            e2_new = err.dot(err)
-            # Slow progress or none (a local minimum, a joint limit): give up early and
-            # restart. Near the solution slow progress is normal at singular
-            # configurations, where Newton converges only linearly: keep going there.
-            slow = slow + 1 if e2_new > 0.5 * e2 and e2_new > 1e-6 else 0
-            q, e2 = q_new, e2_new
-            if e2 < best_e2:
-                best_q, best_e2, best_dM = q, e2, dM
-            if slow >= stall_limit or (it >= patience and e2 > _FAR2):
-                break
-        return best_q, math.sqrt(best_e2), it, best_dM
-
-    def _errors(self, oMdes, q):
-        pin.forwardKinematics(self.model, self.data, q)
-        return _pose_errors(oMdes.actInv(
-            pin.updateFramePlacement(self.model, self.data, self._tip_id)))
-
-    def _nearest_branch(self, q, seed):
-        """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
-        k = np.round((seed - q) / TWO_PI)
-        k[~self._revolute] = 0.0
-        if k.dot(k) == 0.0:
-            return q
-        shifted = q + TWO_PI * k
-        # If the nearest copy is outside the limits, step one turn back towards q.
-        out = (shifted < self.lower) | (shifted > self.upper)
-        shifted[out] -= TWO_PI * np.sign(k[out])
-        still_out = (shifted < self.lower) | (shifted > self.upper)
-        shifted[still_out] = q[still_out]
-        return shifted
-
     def ik(self, pose, seed, options=None):
         """Solve for a configuration that puts the tip at ``pose``.
 
-        The first attempt starts at ``seed`` (clamped into the limits), so a close seed
-        converges in a few iterations to the nearby solution. When an attempt stalls, the
-        solver restarts from random configurations (seeded by ``options.seed_rng``: the
-        same call gives the same answer); a solution found that way can lie on another
-        branch (elbow, wrist) than the seed: ``options.solutions > 1`` collects several and
-        returns the nearest. Revolute joints are finally moved by whole turns to the copy
-        nearest the seed that is inside the limits (no 2*pi flips).
+        Arms of the UR shape (six joints, joints 2-4 parallel, axes 5 and 6 crossing) are
+        solved in closed form: every branch is computed, and the one nearest ``seed``
+        that is inside the limits and verified by forward kinematics is returned
+        (:class:`~cp_ptp_planner.core.ik.AnalyticIK`). Other arms, and poses where no
+        closed-form branch passes, use the numeric solver
+        (:class:`~cp_ptp_planner.core.ik.NumericIK`): its first attempt starts at
+        ``seed`` (clamped into the limits), so a close seed converges in a few iterations
+        to the nearby solution. When an attempt stalls, the solver restarts from random
+        configurations (seeded by ``options.seed_rng``: the same call gives the same
+        answer); a solution found that way can lie on another branch (elbow, wrist) than
+        the seed: ``options.solutions > 1`` collects several and returns the nearest.
+        Revolute joints are finally moved by whole turns to the copy nearest the seed
+        that is inside the limits (no 2*pi flips).
 
         :param pose: target ``pinocchio.SE3`` (or a 4x4 matrix) of the tip in the base
             frame.
@@ -800,67 +537,4 @@ class RobotModel:
         :raises InvalidInputError: malformed pose or seed (NaN, wrong length, not a
             rotation).
         """
-        opts = options if options is not None else _DEFAULT_IK
-        if not isinstance(opts, IKOptions):
-            raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
-        seed = self._as_q(seed, 'seed')
-        oMdes = self._target_in_world(pose)
-        n = self.n_joints
-        if self._reach_origin is not None:
-            offset = oMdes.translation - self._reach_origin
-            distance = math.sqrt(offset.dot(offset))
-            if distance > self._reach * (1.0 + 1e-9) + opts.position_tolerance:
-                q0 = np.clip(seed, self.lower, self.upper)
-                dp, dr = self._errors(oMdes, q0)
-                return IKResult(
-                    False, q0, 0, math.inf,
-                    f'pose out of reach: the target is {distance:.4f} m from the first '
-                    f'joint, the arm reaches at most {self._reach:.4f} m',
-                    dp, dr, 0)
-        q = np.clip(seed, self.lower, self.upper)
-        total = 0
-        best_q, best_err = q, math.inf
-        rng = None
-        restarts = 0
-        found = []
-        small = max(opts.tolerance,
-                    0.1 * min(opts.position_tolerance, opts.orientation_tolerance))
-        for attempt in range(opts.max_restarts + 1):
-            if attempt > 0:
-                if rng is None:
-                    rng = np.random.default_rng(opts.seed_rng)
-                q = self._restart_low + rng.random(n) * self._restart_span
-                restarts = attempt
-            q, err, it, dM = self._solve(
-                oMdes, q, opts, opts.max_iterations,
-                _PATIENCE if attempt < opts.max_restarts else None)
-            total += it
-            if err < best_err:
-                best_q, best_err = q, err
-            if err <= small:
-                dp, dr = _pose_errors(dM)
-                if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
-                    q = self._nearest_branch(q, seed)
-                    if attempt == 0 or opts.solutions <= 1:
-                        return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
-                    # Found from a random restart: maybe on another branch than the
-                    # seed's; collect a few and keep the nearest.
-                    diff = q - seed
-                    found.append((diff.dot(diff), q, err, dp, dr))
-                    if len(found) >= opts.solutions:
-                        break
-        if found:
-            _, q, err, dp, dr = min(found, key=lambda item: item[0])
-            return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
-        # No attempt converged: report the best one.
-        dp, dr = self._errors(oMdes, best_q)
-        if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
-            q = self._nearest_branch(best_q, seed)
-            return IKResult(True, q, total, best_err, 'converged', dp, dr, restarts)
-        reason = (f'no solution within the joint limits after {restarts} restart(s) and '
-                  f'{total} iterations; closest: position error {dp:.3g} m, orientation '
-                  f'error {dr:.3g} rad (the pose may be unreachable with this orientation)')
-        return IKResult(False, best_q, total, best_err, reason, dp, dr, restarts)
-
-
-_DEFAULT_IK = IKOptions()
+        return solve_ik(self, pose, seed, options)

@@ -1,0 +1,879 @@
+"""Inverse kinematics of a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+
+Two solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik`):
+
+- :class:`AnalyticIK`, closed form, for six-joint arms built like the UR family: joints
+  2, 3 and 4 turn about parallel axes, and the axes of joints 5 and 6 cross. All
+  solutions of a pose (up to eight: shoulder left/right, wrist up/down, elbow up/down)
+  come out of a few trigonometric equations, for many poses at once (numpy arrays). The
+  geometry is read from the loaded Pinocchio model (joint screw axes and the tip
+  placement in the zero configuration, in the robot's base frame: a product of
+  exponentials), so any base and tip frame and any arm of that shape works; no
+  Denavit-Hartenberg table is typed in. :meth:`AnalyticIK.for_robot` returns ``None``
+  for arms of another shape.
+- :class:`NumericIK`, for every arm: closed-loop IK on SE(3) (Pinocchio's CLIK scheme):
+  the error is ``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a
+  damped least-squares solve of the 6x6 system ``J J^T + lambda I`` with an
+  error-dependent ``lambda`` (Levenberg-Marquardt after Sugihara), the update
+  ``pinocchio.integrate``. Joint limits hold at every step: a joint whose step would
+  cross its limit is held at the limit and the other joints correct the rest (an
+  active-set step). When an attempt stalls (a joint pinned at a limit, a singular
+  configuration, a local minimum), it restarts from seeded random configurations.
+
+Every closed-form answer is checked before it is returned: Pinocchio's forward kinematics
+of the solution must be within the position and orientation tolerances of the target
+(1e-6 m and 1e-6 rad by default) and the solution inside the joint limits; when no branch
+passes, the numeric solver answers instead. Revolute joints whose range spans more than
+one turn get the solution's copy nearest the seed that is inside the limits (no 2*pi
+flips).
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+import pinocchio as pin
+
+try:  # LAPACK's Cholesky solve: ~5x less call overhead than numpy.linalg.solve on 6x6.
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy is optional
+    _dposv = None
+
+from cp_ptp_planner.core.errors import InvalidInputError
+
+__all__ = ['AnalyticIK', 'IKOptions', 'IKResult', 'NumericIK', 'solve_ik']
+
+TWO_PI = 2.0 * math.pi
+# An IK attempt with a restart left is abandoned when its SE(3) error is still above
+# sqrt(_FAR2) (0.03) after _PATIENCE iterations: converging attempts are almost always
+# much closer by then (measured on 600 random poses of each supported robot).
+_PATIENCE = 12
+_FAR2 = 1e-3
+# Closed form: geometry tolerance of the shape test (parallel axes, crossing axes), m/rad.
+# URDFs round pi/2 to 11 digits; the Newton polish removes what that leaves.
+_SHAPE_TOL = 1e-6
+# Closed form: Newton polish of the branches until both errors are below this (m, rad).
+_POLISH_TOL = 1e-12
+_POLISH_STEPS = 3
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """Settings of :meth:`RobotModel.ik`.
+
+    :param max_iterations: iterations per attempt (the first attempt from the seed, then
+        each restart).
+    :param tolerance: stop iterating when the norm of the SE(3) error ``log6`` is below
+        this (m and rad mixed, as a 6-vector).
+    :param damping: constant part of the damping ``lambda`` of the least-squares step.
+    :param error_damping: error-dependent part: ``lambda = damping + error_damping *
+        |e|^2`` (Sugihara-style Levenberg-Marquardt): cautious far from the target,
+        plain Newton near it.
+    :param max_restarts: restarts from seeded random configurations when an attempt
+        stalls; ``0`` only tries the seed.
+    :param seed_rng: seed of the random restarts (the same call gives the same answer).
+    :param position_tolerance: success needs the tip position within this (m).
+    :param orientation_tolerance: success needs the tip orientation within this angle
+        (rad).
+    :param max_step: largest norm of the joint step of one iteration (rad or m); larger
+        steps are scaled down.
+    :param solutions: when the attempt from the seed fails, collect this many solutions
+        from random restarts (within ``max_restarts``) and return the one nearest the
+        seed; ``1`` returns the first (fastest). Use e.g. 4 for a PTP to a pose, where the
+        branch matters more than the time.
+    :param stall_iterations: an attempt is abandoned (and the solver restarts) after this
+        many successive iterations that each reduce the squared error by less than half.
+    :param analytic: use the closed-form solver where the arm has the UR shape (it
+        returns the verified solution nearest the seed among all branches, and the
+        numeric solver answers when none passes); ``False``: numeric only.
+    """
+
+    max_iterations: int = 40
+    tolerance: float = 1e-10
+    damping: float = 1e-10
+    max_restarts: int = 40
+    seed_rng: int = 0
+    position_tolerance: float = 1e-6
+    orientation_tolerance: float = 1e-6
+    max_step: float = 1.0
+    stall_iterations: int = 6
+    error_damping: float = 0.01
+    solutions: int = 1
+    analytic: bool = True
+
+    def __post_init__(self):
+        for name in ('max_iterations', 'max_restarts', 'seed_rng', 'stall_iterations',
+                     'solutions'):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be an integer, got {value!r}')
+        if self.max_iterations < 1:
+            raise InvalidInputError(
+                f'IKOptions.max_iterations must be at least 1, got {self.max_iterations}')
+        if self.stall_iterations < 1:
+            raise InvalidInputError(
+                f'IKOptions.stall_iterations must be at least 1, got {self.stall_iterations}')
+        if self.solutions < 1:
+            raise InvalidInputError(
+                f'IKOptions.solutions must be at least 1, got {self.solutions}')
+        if self.max_restarts < 0:
+            raise InvalidInputError(
+                f'IKOptions.max_restarts must be 0 or more, got {self.max_restarts}')
+        for name in ('tolerance', 'position_tolerance', 'orientation_tolerance',
+                     'max_step'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be a positive finite number, got {value!r}')
+        for name in ('damping', 'error_damping'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise InvalidInputError(
+                    f'IKOptions.{name} must be a finite number >= 0, got {value!r}')
+        if not isinstance(self.analytic, (bool, np.bool_)):
+            raise InvalidInputError(
+                f'IKOptions.analytic must be True or False, got {self.analytic!r}')
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of :meth:`RobotModel.ik` (it never raises for an unreachable pose).
+
+    :ivar success: the tip reaches the pose within the position and orientation
+        tolerances with ``q`` inside the joint limits.
+    :ivar q: the solution (on failure: the best configuration found), ``(n,)``.
+    :ivar iterations: iterations used over all attempts (for a closed-form answer: the
+        Newton polish steps, 0 to 3).
+    :ivar residual: norm of the remaining SE(3) error ``log6`` at ``q``.
+    :ivar reason: ``'converged'`` or, on failure, why, in words.
+    :ivar position_error: distance of the tip from the target position (m).
+    :ivar orientation_error: rotation angle between tip and target orientation (rad).
+    :ivar restarts: random restarts used.
+    :ivar solver: ``'analytic'`` or ``'numeric'``: which solver answered.
+    """
+
+    success: bool
+    q: np.ndarray
+    iterations: int
+    residual: float
+    reason: str
+    position_error: float = math.inf
+    orientation_error: float = math.inf
+    restarts: int = 0
+    solver: str = 'numeric'
+
+
+def _spd_solve(A, b):
+    """Solve ``A x = b`` for a small symmetric positive definite ``A``."""
+    if _dposv is not None:
+        _, x, info = _dposv(A, b)
+        if info == 0:
+            return x
+    return np.linalg.solve(A, b)
+
+
+def _pose_errors(dM):
+    """Position (m) and orientation (rad) error of ``dM = oMdes^-1 * oMtip``."""
+    t = dM.translation
+    w = pin.log3(dM.rotation)
+    return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+
+
+def _cross(a, b):
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]))
+
+
+_EYE3 = np.eye(3)
+
+
+def parse_target(robot, pose):
+    """Check a target pose; return it in the base frame and in the model's world frame.
+
+    :param robot: the :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+    :param pose: ``pinocchio.SE3`` or a 4x4 homogeneous matrix, base frame.
+    :returns: ``(bMdes, oMdes)``, two ``pinocchio.SE3``.
+    :raises InvalidInputError: NaN/Inf, not 4x4, or a matrix that is not a rotation.
+    """
+    if isinstance(pose, pin.SE3):
+        target = pose
+        R, p = pose.rotation, pose.translation
+    else:
+        arr = np.asarray(pose, dtype=float)
+        if arr.shape != (4, 4):
+            raise InvalidInputError(
+                f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
+        R, p = arr[:3, :3], arr[:3, 3]
+        target = None
+    # One dot product each: NaN/Inf make them fail too.
+    d = (R.T.dot(R) - _EYE3).ravel()
+    if not math.isfinite(p.dot(p)) or not math.isfinite(d.dot(d)):
+        raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
+    if d.dot(d) > 1e-12 or R[:, 0].dot(_cross(R[:, 1], R[:, 2])) < 0.0:
+        raise InvalidInputError(
+            'pose rotation is not a rotation matrix (not orthonormal with det +1); '
+            'normalise the quaternion or re-orthonormalise the matrix')
+    if target is None:
+        target = pin.SE3(R.copy(), p.copy())
+    if robot._base_is_world:
+        return target, target
+    return target, robot._oMb * target
+
+
+def nearest_turns(q, seed, lower, upper, revolute):
+    """Move revolute joints by whole turns to the copy nearest ``seed`` within the limits.
+
+    Works on any leading shape (``q`` ``(..., n)``, ``seed`` broadcastable to it). A
+    joint with no copy inside its limits keeps its value (and so stays outside).
+
+    :param q: configurations, rad or m.
+    :param seed: the configuration to be near.
+    :param lower: ``(n,)`` lower limits.
+    :param upper: ``(n,)`` upper limits.
+    :param revolute: ``(n,)`` bools: which joints turn.
+    :returns: the shifted configurations (a new array).
+    """
+    k = np.round((seed - q) / TWO_PI) * revolute
+    turns = np.array([0.0, -1.0, 1.0]) * np.asarray(revolute, dtype=float)[:, None]
+    options = q[..., None] + TWO_PI * (k[..., None] + turns)
+    inside = (options >= lower[:, None]) & (options <= upper[:, None])
+    cost = np.where(inside, np.abs(options - np.asarray(seed)[..., None]), np.inf)
+    pick = np.argmin(cost, axis=-1)
+    shifted = np.take_along_axis(options, pick[..., None], axis=-1)[..., 0]
+    return np.where(np.isfinite(np.min(cost, axis=-1)), shifted, q)
+
+
+# ------------------------------------------------------------------ closed form (UR)
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _unit_cross(a, b):
+    """Cross products of ``(..., 3)`` arrays."""
+    return np.cross(a, b)
+
+
+def _dot(a, b):
+    return np.einsum('...i,...i->...', a, b)
+
+
+def _angle_about(axis, a, b):
+    """Signed angle turning ``a`` into ``b`` about the unit ``axis`` (``(..., 3)``)."""
+    return np.arctan2(_dot(np.cross(a, b), axis), _dot(a, b) - _dot(a, axis) * _dot(b, axis))
+
+
+def _acos_branches(base, value, radius):
+    """Solutions ``base +- acos(value / radius)``; NaN where ``|value| > radius``."""
+    with np.errstate(invalid='ignore', divide='ignore'):
+        c = value / radius
+    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.clip(c, -1.0, 1.0), np.nan)
+    half = np.arccos(c)
+    return base + half, base - half
+
+
+def _wrap(angle):
+    """Angles into ``[-pi, pi)``."""
+    return (angle + math.pi) % TWO_PI - math.pi
+
+
+def batched_log3(R):
+    """Rotation vectors of ``(..., 3, 3)`` rotation matrices (accurate near identity).
+
+    Meant for small rotations (errors); exact to rounding for angles up to about 3 rad.
+
+    :param R: rotation matrices.
+    :returns: ``(..., 3)`` rotation vectors.
+    """
+    s = 0.5 * np.stack((R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                        R[..., 1, 0] - R[..., 0, 1]), axis=-1)
+    sin = np.sqrt(_dot(s, s))
+    cos = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+    angle = np.arctan2(sin, cos)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        factor = np.where(sin > 1e-300, angle / sin, 1.0)
+    return s * factor[..., None]
+
+
+class AnalyticIK:
+    """Closed-form IK of a six-joint arm of the UR shape, vectorised over poses.
+
+    The forward kinematics as a product of exponentials in the base frame,
+    ``T(q) = exp([S1] q1) ... exp([S6] q6) M``, with unit joint axes ``w_i`` through
+    points ``c_i`` and the tip pose ``M`` at ``q = 0``, all read from the Pinocchio model.
+    With joints 2, 3, 4 parallel and axes 5, 6 crossing at a point ``c56``, a pose
+    ``(R, p)`` gives, in turn:
+
+    1. the crossing point ``p5 = R c56_tip + p`` (``c56`` in tip coordinates is fixed);
+    2. ``q1``: the offset of ``p5`` along the parallel axes, measured from axis 1, is
+       the constant ``w2 . (c56 - c1)`` (two solutions, shoulder left/right);
+    3. ``q5``: the angle between the parallel axes and axis 6 depends on ``q5`` only
+       (two solutions, wrist up/down);
+    4. ``q6``: turns ``R5^T w2`` into the tip's view of the parallel axes about axis 6
+       (undefined at the wrist singularity, where axis 6 is parallel to them: the seed's
+       ``q6`` is kept there);
+    5. ``q2, q3, q4``: a planar three-joint arm about the parallel axes, two solutions
+       for the elbow by the law of cosines.
+
+    :ivar axes: ``(6, 3)`` unit joint axes at ``q = 0``, base frame.
+    :ivar points: ``(6, 3)`` a point on each axis, base frame, m.
+    :ivar home_pose: ``(R (3, 3), p (3,))`` of the tip at ``q = 0``.
+    """
+
+    BRANCHES = 8
+
+    def __init__(self, axes, points, home_rotation, home_translation):
+        # Use AnalyticIK.for_robot; this takes the product-of-exponentials geometry.
+        self.axes = np.array(axes, dtype=float)
+        self.points = np.array(points, dtype=float)
+        self.home_pose = (np.array(home_rotation, dtype=float),
+                          np.array(home_translation, dtype=float))
+        w, c = self.axes, self.points
+        self._K = np.array([_skew(wi) for wi in w])
+        self._K2 = np.einsum('nij,njk->nik', self._K, self._K)
+        RM, pM = self.home_pose
+        w2 = w[1]
+        # Crossing point of axes 5 and 6, in the base and in tip coordinates.
+        c56 = _closest_point(c[5], w[5], c[4], w[4])
+        self._c56_tip = RM.T @ (c56 - pM)
+        self._w6_tip = RM.T @ w[5]
+        self._d4 = float(w2 @ (c56 - c[0]))
+        self._w1_dot_w2 = float(w[0] @ w2)
+        self._w1_cross_w2 = np.cross(w[0], w2)
+        # Step 3: w2 . R5 w6 = a5 cos q5 + b5 sin q5 + k5.
+        w5, w6 = w[4], w[5]
+        self._a5 = float(w2 @ w6 - (w5 @ w6) * (w2 @ w5))
+        self._b5 = float(w2 @ np.cross(w5, w6))
+        self._k5 = float((w5 @ w6) * (w2 @ w5))
+        # Parallel joints turn about +w2 by sign * q.
+        self._signs = np.array([1.0, 1.0, float(np.sign(w[2] @ w2)),
+                                float(np.sign(w[3] @ w2))])
+        # Step 5: the plane normal to w2 through c2, basis (e1, e2).
+        e1 = np.cross(w2, w[0])
+        e1 /= np.linalg.norm(e1)
+        self._e1, self._e2 = e1, np.cross(w2, e1)
+        l2 = self._plane(c[2]) - self._plane(c[1])
+        l3 = self._plane(c[3]) - self._plane(c[2])
+        self._l2, self._l3 = l2, l3
+        self._n2, self._n3 = float(np.hypot(*l2)), float(np.hypot(*l3))
+        self._phi23 = float(math.atan2(l2[0] * l3[1] - l2[1] * l3[0], l2 @ l3))
+
+    def _plane(self, x):
+        d = np.asarray(x) - self.points[1]
+        return np.stack((_dot(d, self._e1), _dot(d, self._e2)), axis=-1)
+
+    # ---------------------------------------------------------------- construction
+
+    @classmethod
+    def for_robot(cls, robot):
+        """Closed-form solver for ``robot``, or ``None`` when it does not have the shape.
+
+        The shape: six revolute joints, axes 2, 3, 4 parallel, axes 5 and 6 crossing (not
+        parallel), axis 1 not parallel to axis 2, axis 5 not parallel to axis 2. The
+        solver's forward kinematics is compared with Pinocchio's on random
+        configurations before it is used.
+
+        :param robot: a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+        :returns: an :class:`AnalyticIK` or ``None``.
+        """
+        if robot.n_joints != 6 or not np.all(robot._revolute):
+            return None
+        model = robot.model
+        data = model.createData()
+        q0 = np.zeros(6)
+        # WORLD Jacobian columns at q = 0 are the joint screws (v, w), v = c x w.
+        J = np.array(pin.computeFrameJacobian(model, data, q0, robot.tip_frame_id,
+                                              pin.WORLD))
+        oMf = pin.updateFramePlacement(model, data, robot.tip_frame_id)
+        bMo = robot.fk(q0) * oMf.inverse()
+        R, p = bMo.rotation, bMo.translation
+        w = (R @ J[3:]).T
+        v = (R @ J[:3]).T + np.cross(p, w)
+        if np.abs(np.linalg.norm(w, axis=1) - 1.0).max() > 1e-9:
+            return None
+        c = np.cross(w, v)
+        w2 = w[1]
+        tol = _SHAPE_TOL
+        if (np.linalg.norm(np.cross(w2, w[2])) > tol
+                or np.linalg.norm(np.cross(w2, w[3])) > tol
+                or np.linalg.norm(np.cross(w[4], w[5])) < 0.1
+                or np.linalg.norm(np.cross(w[0], w2)) < 0.1
+                or np.linalg.norm(np.cross(w[4], w2)) < 0.1):
+            return None
+        if _line_distance(c[4], w[4], c[5], w[5]) > tol:
+            return None
+        home = robot.fk(q0)
+        solver = cls(w, c, home.rotation, home.translation)
+        if min(solver._n2, solver._n3) < 1e-6 or math.hypot(solver._a5, solver._b5) < 0.1:
+            return None
+        # The solver's own forward kinematics must be the model's.
+        rng = np.random.default_rng(0)
+        Q = rng.uniform(-math.pi, math.pi, (8, 6))
+        P, Rt = solver.fk(Q)
+        P_ref, R_ref = robot.fk_batch(Q)
+        if np.abs(P - P_ref).max() > 1e-9 or np.abs(Rt - R_ref).max() > 1e-9:
+            return None
+        return solver
+
+    # ---------------------------------------------------------------- kinematics
+
+    def _rotations(self, i, angle):
+        """Rotations about axis ``i`` by ``angle`` (any shape) -> ``(..., 3, 3)``."""
+        angle = np.asarray(angle, dtype=float)
+        s = np.sin(angle)[..., None, None]
+        c = np.cos(angle)[..., None, None]
+        return _EYE3 + s * self._K[i] + (1.0 - c) * self._K2[i]
+
+    def _motion(self, i, angle):
+        """Rigid motion about joint axis ``i``: ``(R, t)`` with ``x -> R x + t``."""
+        R = self._rotations(i, angle)
+        return R, self.points[i] - R @ self.points[i]
+
+    def chain(self, Q):
+        """Tip pose and the current joint axes for configurations ``Q``.
+
+        :param Q: ``(..., 6)`` configurations.
+        :returns: ``(p (..., 3), R (..., 3, 3), axes (..., 6, 3), points (..., 6, 3))``,
+            base frame.
+        """
+        Q = np.asarray(Q, dtype=float)
+        shape = Q.shape[:-1]
+        R = np.broadcast_to(_EYE3, shape + (3, 3))
+        t = np.zeros(shape + (3,))
+        axes = np.empty(shape + (6, 3))
+        points = np.empty(shape + (6, 3))
+        for i in range(6):
+            axes[..., i, :] = R @ self.axes[i]
+            points[..., i, :] = np.einsum('...ij,j->...i', R, self.points[i]) + t
+            Ri, ti = self._motion(i, Q[..., i])
+            t = np.einsum('...ij,...j->...i', R, ti) + t
+            R = R @ Ri
+        RM, pM = self.home_pose
+        return (np.einsum('...ij,j->...i', R, pM) + t, R @ RM, axes, points)
+
+    def fk(self, Q):
+        """Tip poses of configurations ``Q`` (``(..., 6)``): ``(p (..., 3), R (..., 3, 3))``.
+
+        :param Q: configurations, rad.
+        :returns: positions and rotations in the base frame.
+        """
+        p, R, _, _ = self.chain(Q)
+        return p, R
+
+    @staticmethod
+    def jacobian_from_chain(p, axes, points):
+        """``LOCAL_WORLD_ALIGNED`` Jacobians (base axes) from :meth:`chain`'s output.
+
+        :returns: ``(..., 6, 6)``: rows 0-2 linear velocity of the tip, 3-5 angular.
+        """
+        lin = np.cross(axes, p[..., None, :] - points)
+        return np.concatenate((np.swapaxes(lin, -1, -2), np.swapaxes(axes, -1, -2)),
+                              axis=-2)
+
+    def jacobian(self, Q):
+        """Tip Jacobians (``LOCAL_WORLD_ALIGNED``, base axes) of ``Q`` (``(..., 6)``).
+
+        :param Q: configurations, rad.
+        :returns: ``(..., 6, 6)``.
+        """
+        p, _, axes, points = self.chain(Q)
+        return self.jacobian_from_chain(p, axes, points)
+
+    @staticmethod
+    def jacobian_rate_times(p, axes, points, qd):
+        """``Jdot qd``: the velocity-product part of the tip's (classical) acceleration.
+
+        :param p: ``(..., 3)`` tip positions (from :meth:`chain`).
+        :param axes: ``(..., 6, 3)`` current joint axes.
+        :param points: ``(..., 6, 3)`` points on them.
+        :param qd: ``(..., 6)`` joint velocities.
+        :returns: ``(..., 6)`` ``[dJ/dt qd]``, linear then angular.
+        """
+        wq = axes * qd[..., None]                     # w_i qd_i
+        omega = np.cumsum(wq, axis=-2) - wq            # angular velocity of link i-1
+        # Velocity of the tip and of the points on the axes (moving with link i-1).
+        p_dot = np.sum(np.cross(wq, p[..., None, :] - points), axis=-2)
+        c_dot = np.empty_like(points)
+        for i in range(6):
+            c_dot[..., i, :] = np.sum(
+                np.cross(wq[..., :i, :], points[..., i:i + 1, :] - points[..., :i, :]),
+                axis=-2)
+        w_dot = np.cross(omega, axes)
+        lin = np.cross(w_dot, p[..., None, :] - points) \
+            + np.cross(axes, p_dot[..., None, :] - c_dot)
+        lin = np.sum(lin * qd[..., None], axis=-2)
+        ang = np.sum(w_dot * qd[..., None], axis=-2)
+        return np.concatenate((lin, ang), axis=-1)
+
+    # ---------------------------------------------------------------- inverse
+
+    def solve(self, P, R, q6_singular=0.0):
+        """Every closed-form solution of the poses ``(P, R)``, unpolished.
+
+        :param P: ``(N, 3)`` tip positions, base frame.
+        :param R: ``(N, 3, 3)`` tip rotations.
+        :param q6_singular: ``q6`` where it is undefined (wrist singularity), scalar or
+            ``(N,)``.
+        :returns: ``(N, 8, 6)`` angles in ``[-pi, pi)``; a branch the pose does not have
+            is NaN. Branch ``b``: bit 2 the shoulder, bit 1 the wrist, bit 0 the elbow.
+        """
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+        N = P.shape[0]
+        w, c = self.axes, self.points
+        w2 = w[1]
+        # 1. crossing point of axes 5 and 6.
+        p5 = R @ self._c56_tip + P
+        x = p5 - c[0]
+        # 2. q1: n(q1) . x = d4 with n(q1) = Rot(w1, q1) w2.
+        ux = x @ w[0]
+        A = x @ w2 - self._w1_dot_w2 * ux
+        B = x @ self._w1_cross_w2
+        q1 = np.stack(_acos_branches(np.arctan2(B, A), self._d4 - self._w1_dot_w2 * ux,
+                                     np.hypot(A, B)), axis=1)           # (N, 2)
+        R1 = self._rotations(0, q1)                                     # (N, 2, 3, 3)
+        n = R1 @ w2                                                     # (N, 2, 3)
+        # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
+        z = R @ self._w6_tip                                            # (N, 3)
+        nz = np.einsum('nbi,ni->nb', n, z)
+        q5 = np.stack(_acos_branches(math.atan2(self._b5, self._a5), nz - self._k5,
+                                     math.hypot(self._a5, self._b5)), axis=2)  # (N, 2, 2)
+        # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
+        RM, pM = self.home_pose
+        v = np.einsum('ij,nkj,nbk->nbi', RM, R, n)                      # (N, 2, 3)
+        m = self._rotations(4, -q5) @ w2                                # (N, 2, 2, 3)
+        v = np.broadcast_to(v[:, :, None, :], m.shape)
+        w6 = w[5]
+        vp = v - (v @ w6)[..., None] * w6
+        mp = m - (m @ w6)[..., None] * w6
+        q6 = _angle_about(w6, v, m)
+        singular = np.sqrt(_dot(vp, vp) * _dot(mp, mp)) < 1e-12
+        q6 = np.where(singular, np.broadcast_to(
+            np.asarray(q6_singular, dtype=float).reshape(-1, 1, 1), q6.shape), q6)
+        # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4.
+        R1i, t1i = self._motion(0, -q1)                                 # (N, 2, ...)
+        R5i, t5i = self._motion(4, -q5)                                 # (N, 2, 2, ...)
+        R6i, t6i = self._motion(5, -q6)
+        # T M^-1: rotation R RM^T, translation P - R RM^T pM.
+        RT = R @ RM.T                                                   # (N, 3, 3)
+        tT = P - np.einsum('nij,j->ni', RT, pM)
+        # A = T1^-1 T M^-1 (N, 2); G = A T6^-1 T5^-1 (N, 2, 2).
+        RA = R1i @ RT[:, None]
+        tA = np.einsum('nbij,nj->nbi', R1i, tT) + t1i
+        R6_5 = R6i @ R5i
+        t6_5 = np.einsum('nbkij,nbkj->nbki', R6i, t5i) + t6i
+        RG = RA[:, :, None] @ R6_5
+        tG = np.einsum('nbij,nbkj->nbki', RA, t6_5) + tA[:, :, None]
+        q234 = _angle_about(w2, self._e1, RG @ self._e1)
+        p4 = RG @ c[3] + tG                                             # (N, 2, 2, 3)
+        D = self._plane(p4)                                             # (N, 2, 2, 2)
+        D2 = _dot(D, D)
+        th3 = np.stack(_acos_branches(-self._phi23, D2 - self._n2 ** 2 - self._n3 ** 2,
+                                      2.0 * self._n2 * self._n3), axis=3)   # (N, 2, 2, 2)
+        l3 = self._l3
+        cos3, sin3 = np.cos(th3), np.sin(th3)
+        u0 = self._l2[0] + cos3 * l3[0] - sin3 * l3[1]
+        u1 = self._l2[1] + sin3 * l3[0] + cos3 * l3[1]
+        D = D[:, :, :, None, :]
+        th2 = np.arctan2(u0 * D[..., 1] - u1 * D[..., 0], u0 * D[..., 0] + u1 * D[..., 1])
+        th4 = q234[..., None] - th2 - th3
+        out = np.empty((N, 2, 2, 2, 6))
+        out[..., 0] = q1[:, :, None, None]
+        out[..., 1] = th2
+        out[..., 2] = self._signs[2] * th3
+        out[..., 3] = self._signs[3] * th4
+        out[..., 4] = q5[..., None]
+        out[..., 5] = q6[..., None]
+        return _wrap(out.reshape(N, 8, 6))
+
+    def polish(self, Q, P, R, steps=_POLISH_STEPS):
+        """Newton steps on ``Q`` (``(..., 6)``) towards the poses ``(P, R)`` (broadcast).
+
+        Removes what rounding and slightly imperfect URDF geometry leave (~1e-9).
+
+        :returns: ``(Q, steps taken, position errors, orientation errors)``; NaN rows stay
+            NaN.
+        """
+        Q = np.array(Q, dtype=float)
+        taken = 0
+        for taken in range(steps + 1):
+            p, Rc, axes, points = self.chain(Q)
+            ep = P - p
+            er = batched_log3(R @ np.swapaxes(Rc, -1, -2))
+            dp = np.sqrt(_dot(ep, ep))
+            dr = np.sqrt(_dot(er, er))
+            todo = (dp > _POLISH_TOL) | (dr > _POLISH_TOL)
+            if taken == steps or not np.any(todo):
+                break
+            J = self.jacobian_from_chain(p, axes, points)
+            e = np.concatenate((ep, er), axis=-1)
+            finite = np.isfinite(dp)
+            safe = np.where(finite[..., None, None], J, np.eye(6))
+            ok = finite & (np.abs(np.linalg.det(safe)) > 1e-12)
+            safe = np.where(ok[..., None, None], safe, np.eye(6))
+            dq = np.linalg.solve(safe, np.where(ok[..., None], e, 0.0)[..., None])[..., 0]
+            Q = Q + np.where((todo & ok)[..., None], dq, 0.0)
+        return Q, taken, dp, dr
+
+
+def _closest_point(c_a, w_a, c_b, w_b):
+    """Point of line a (through ``c_a`` along unit ``w_a``) closest to line b."""
+    d = c_b - c_a
+    k = w_a @ w_b
+    den = 1.0 - k * k
+    s = (d @ w_a - k * (d @ w_b)) / den
+    return c_a + s * w_a
+
+
+def _line_distance(c_a, w_a, c_b, w_b):
+    n = np.cross(w_a, w_b)
+    norm = np.linalg.norm(n)
+    if norm < 1e-12:
+        return float(np.linalg.norm(np.cross(c_b - c_a, w_a)))
+    return float(abs((c_b - c_a) @ n) / norm)
+
+
+# ------------------------------------------------------------------ numeric
+
+class NumericIK:
+    """Damped Newton IK with joint limits and random restarts, for any arm.
+
+    :param robot: the :class:`~cp_ptp_planner.core.kinematics.RobotModel` (limits are
+        read from it at every call).
+    """
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.tip_id = int(robot.tip_frame_id)
+        # Random restarts: a joint that turns more than once only needs one turn (every
+        # angle is there, the nearest-branch shift moves it near the seed afterwards);
+        # sampling one turn around the middle of its range converges far more often.
+        lower, upper = robot.lower, robot.upper
+        span = upper - lower
+        one_turn = robot._revolute & (span > TWO_PI)
+        middle = 0.5 * (lower + upper)
+        self.restart_low = np.where(one_turn, middle - math.pi, lower)
+        self.restart_span = np.where(one_turn, TWO_PI, span)
+        self._eye6 = np.eye(6)
+
+    def _held_step(self, J, err, q, lam, max_step2, clamped, gap):
+        """Redo a step that crossed a joint limit, holding the offending joints at it.
+
+        Joints whose step would cross a limit are moved exactly to it and taken out of the
+        least-squares problem; the others then correct the remaining error (an active-set
+        Newton step). Returns the new configuration, inside the limits.
+        """
+        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        held = gap != 0.0
+        for _ in range(3):
+            free = ~held
+            dq_held = (q - clamped) * held
+            Jf = J * free
+            dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
+            n2 = dq.dot(dq)
+            if n2 > max_step2:
+                dq *= math.sqrt(max_step2 / n2)
+            q_new = pin.integrate(self.model, q, -(dq + dq_held))
+            clamped = np.minimum(np.maximum(q_new, lower), upper)
+            gap = clamped - q_new
+            if gap.dot(gap) == 0.0:
+                break
+            held |= gap != 0.0
+        return clamped
+
+    def _solve(self, oMdes, q, opts, budget, patience=None):
+        """One damped Newton attempt from ``q``.
+
+        Returns the best configuration of the attempt, its error norm, the iterations
+        used and its ``oMdes^-1 * oMtip``. With ``patience``, an attempt still far from
+        the target (``|e| > sqrt(_FAR2)``) after that many iterations is abandoned (when a
+        restart remains: successful attempts are almost always close by then).
+
+        The damping grows with the squared error (``damping + error_damping * |e|^2``,
+        after Sugihara's Levenberg-Marquardt IK): long, cautious steps far from the
+        target, undamped Newton (quadratic convergence) near it.
+        """
+        model, data, fid = self.model, self.data, self.tip_id
+        tol2 = opts.tolerance ** 2
+        lam_min, k_err = opts.damping, opts.error_damping
+        max_step2 = opts.max_step ** 2
+        stall_limit = opts.stall_iterations
+        patience = budget if patience is None else patience
+        log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
+        jacobians, placement, frame_jacobian = (
+            pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
+        local, integrate, held_step = pin.LOCAL, pin.integrate, self._held_step
+        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
+        jacobians(model, data, q)
+        dM = actInv(placement(model, data, fid))
+        err = log6(dM).vector
+        e2 = err.dot(err)
+        best_q, best_e2, best_dM = q, e2, dM
+        it = 0
+        slow = 0
+        while it < budget and e2 > tol2:
+            it += 1
+            J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
+            # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
+            lam = lam_min + k_err * e2
+            dq = J.T.dot(solve(J.dot(J.T) + lam * eye, err))
+            n2 = dq.dot(dq)
+            if n2 > max_step2:
+                dq *= math.sqrt(max_step2 / n2)
+            q_new = integrate(model, q, -dq)
+            clamped = minimum(maximum(q_new, lower), upper)
+            gap = clamped - q_new
+            if gap.dot(gap) != 0.0:
+                q_new = held_step(J, err, q, lam, max_step2, clamped, gap)
+            jacobians(model, data, q_new)
+            dM = actInv(placement(model, data, fid))
+            err = log6(dM).vector
+            e2_new = err.dot(err)
+            # Slow progress or none (a local minimum, a joint limit): give up early and
+            # restart. Near the solution slow progress is normal at singular
+            # configurations, where Newton converges only linearly: keep going there.
+            slow = slow + 1 if e2_new > 0.5 * e2 and e2_new > 1e-6 else 0
+            q, e2 = q_new, e2_new
+            if e2 < best_e2:
+                best_q, best_e2, best_dM = q, e2, dM
+            if slow >= stall_limit or (it >= patience and e2 > _FAR2):
+                break
+        return best_q, math.sqrt(best_e2), it, best_dM
+
+    def errors(self, oMdes, q):
+        """Position and orientation error of the tip at ``q`` from ``oMdes`` (world)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return _pose_errors(oMdes.actInv(
+            pin.updateFramePlacement(self.model, self.data, self.tip_id)))
+
+    def nearest_branch(self, q, seed):
+        """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
+        robot = self.robot
+        k = np.round((seed - q) / TWO_PI)
+        k[~robot._revolute] = 0.0
+        if k.dot(k) == 0.0:
+            return q
+        shifted = q + TWO_PI * k
+        # If the nearest copy is outside the limits, step one turn back towards q.
+        out = (shifted < robot.lower) | (shifted > robot.upper)
+        shifted[out] -= TWO_PI * np.sign(k[out])
+        still_out = (shifted < robot.lower) | (shifted > robot.upper)
+        shifted[still_out] = q[still_out]
+        return shifted
+
+    def solve(self, oMdes, seed, opts):
+        """Solve for ``oMdes`` (model world frame) from ``seed``; see :func:`solve_ik`."""
+        robot = self.robot
+        n = robot.n_joints
+        q = np.clip(seed, robot.lower, robot.upper)
+        total = 0
+        best_q, best_err = q, math.inf
+        rng = None
+        restarts = 0
+        found = []
+        small = max(opts.tolerance,
+                    0.1 * min(opts.position_tolerance, opts.orientation_tolerance))
+        for attempt in range(opts.max_restarts + 1):
+            if attempt > 0:
+                if rng is None:
+                    rng = np.random.default_rng(opts.seed_rng)
+                q = self.restart_low + rng.random(n) * self.restart_span
+                restarts = attempt
+            q, err, it, dM = self._solve(
+                oMdes, q, opts, opts.max_iterations,
+                _PATIENCE if attempt < opts.max_restarts else None)
+            total += it
+            if err < best_err:
+                best_q, best_err = q, err
+            if err <= small:
+                dp, dr = _pose_errors(dM)
+                if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
+                    q = self.nearest_branch(q, seed)
+                    if attempt == 0 or opts.solutions <= 1:
+                        return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
+                    # Found from a random restart: maybe on another branch than the
+                    # seed's; collect a few and keep the nearest.
+                    diff = q - seed
+                    found.append((diff.dot(diff), q, err, dp, dr))
+                    if len(found) >= opts.solutions:
+                        break
+        if found:
+            _, q, err, dp, dr = min(found, key=lambda item: item[0])
+            return IKResult(True, q, total, err, 'converged', dp, dr, restarts)
+        # No attempt converged: report the best one.
+        dp, dr = self.errors(oMdes, best_q)
+        if dp <= opts.position_tolerance and dr <= opts.orientation_tolerance:
+            q = self.nearest_branch(best_q, seed)
+            return IKResult(True, q, total, best_err, 'converged', dp, dr, restarts)
+        reason = (f'no solution within the joint limits after {restarts} restart(s) and '
+                  f'{total} iterations; closest: position error {dp:.3g} m, orientation '
+                  f'error {dr:.3g} rad (the pose may be unreachable with this orientation)')
+        return IKResult(False, best_q, total, best_err, reason, dp, dr, restarts)
+
+
+# ------------------------------------------------------------------ entry point
+
+_DEFAULT_IK = IKOptions()
+
+
+def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
+    """The verified closed-form solution nearest ``seed``, or ``None``."""
+    R, P = bMdes.rotation, bMdes.translation
+    Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
+    Q, steps, dp, dr = solver.polish(Q, P, R)
+    Q = nearest_turns(Q, seed, robot.lower, robot.upper, robot._revolute)
+    inside = np.all((Q >= robot.lower) & (Q <= robot.upper), axis=1)
+    ok = inside & (dp <= opts.position_tolerance) & (dr <= opts.orientation_tolerance)
+    if not np.any(ok):
+        return None
+    d = np.where(ok, np.sum((Q - seed) ** 2, axis=1), np.inf)
+    numeric = robot._numeric_ik
+    for b in np.argsort(d)[:int(np.count_nonzero(ok))]:
+        q = Q[b]
+        # Independent check with Pinocchio's forward kinematics.
+        pin.forwardKinematics(numeric.model, numeric.data, q)
+        dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data,
+                                                   numeric.tip_id))
+        e_p, e_r = _pose_errors(dM)
+        if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
+            err = pin.log6(dM).vector
+            return IKResult(True, q.copy(), int(steps), math.sqrt(err.dot(err)), 'converged',
+                            e_p, e_r, 0, 'analytic')
+    return None
+
+
+def solve_ik(robot, pose, seed, options=None):
+    """Solve for a configuration that puts the tip at ``pose`` (see :meth:`RobotModel.ik`).
+
+    :param robot: the :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+    :param pose: target ``pinocchio.SE3`` (or a 4x4 matrix) of the tip in the base frame.
+    :param seed: ``(n,)`` start configuration (e.g. the current one).
+    :param options: an :class:`IKOptions`; default ``IKOptions()``.
+    :returns: an :class:`IKResult`.
+    :raises InvalidInputError: malformed pose, seed or options.
+    """
+    opts = options if options is not None else _DEFAULT_IK
+    if not isinstance(opts, IKOptions):
+        raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
+    seed = robot._as_q(seed, 'seed')
+    bMdes, oMdes = parse_target(robot, pose)
+    if robot._reach_origin is not None:
+        offset = oMdes.translation - robot._reach_origin
+        distance = math.sqrt(offset.dot(offset))
+        if distance > robot._reach * (1.0 + 1e-9) + opts.position_tolerance:
+            q0 = np.clip(seed, robot.lower, robot.upper)
+            dp, dr = robot._numeric_ik.errors(oMdes, q0)
+            return IKResult(
+                False, q0, 0, math.inf,
+                f'pose out of reach: the target is {distance:.4f} m from the first '
+                f'joint, the arm reaches at most {robot._reach:.4f} m',
+                dp, dr, 0)
+    if opts.analytic and robot.analytic_ik is not None:
+        res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts)
+        if res is not None:
+            return res
+    return robot._numeric_ik.solve(oMdes, seed, opts)
