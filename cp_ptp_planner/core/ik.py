@@ -587,18 +587,21 @@ class AnalyticIK:
         out[..., 5] = q6[..., None]
         return _wrap(out.reshape(N, 8, 6))
 
-    def polish(self, Q, P, R, steps=_POLISH_STEPS):
+    def polish(self, Q, P, R, steps=_POLISH_STEPS, chain=None):
         """Newton steps on ``Q`` (``(..., 6)``) towards the poses ``(P, R)`` (broadcast).
 
         Removes what rounding and slightly imperfect URDF geometry leave (~1e-9).
 
-        :returns: ``(Q, steps taken, position errors, orientation errors)``; NaN rows stay
-            NaN.
+        :param chain: ``(p, R, axes, points)`` of ``Q`` from :meth:`chain` when known.
+        :returns: ``(Q, steps taken, position errors, orientation errors, chain of Q)``;
+            NaN rows stay NaN.
         """
         Q = np.array(Q, dtype=float)
         taken = 0
         for taken in range(steps + 1):
-            p, Rc, axes, points = self.chain(Q)
+            if chain is None:
+                chain = self.chain(Q)
+            p, Rc, axes, points = chain
             ep = P - p
             er = batched_log3(R @ np.swapaxes(Rc, -1, -2))
             dp = np.sqrt(_dot(ep, ep))
@@ -614,7 +617,8 @@ class AnalyticIK:
             safe = np.where(ok[..., None, None], safe, np.eye(6))
             dq = np.linalg.solve(safe, np.where(ok[..., None], e, 0.0)[..., None])[..., 0]
             Q = Q + np.where((todo & ok)[..., None], dq, 0.0)
-        return Q, taken, dp, dr
+            chain = None
+        return Q, taken, dp, dr, chain
 
 
 def _closest_point(c_a, w_a, c_b, w_b):
@@ -824,7 +828,7 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
     """The verified closed-form solution nearest ``seed``, or ``None``."""
     R, P = bMdes.rotation, bMdes.translation
     Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
-    Q, steps, dp, dr = solver.polish(Q, P, R)
+    Q, steps, dp, dr, _ = solver.polish(Q, P, R)
     Q = nearest_turns(Q, seed, robot.lower, robot.upper, robot._revolute)
     inside = np.all((Q >= robot.lower) & (Q <= robot.upper), axis=1)
     ok = inside & (dp <= opts.position_tolerance) & (dr <= opts.orientation_tolerance)

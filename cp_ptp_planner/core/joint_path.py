@@ -49,7 +49,7 @@ from cp_ptp_planner.core.cartesian import TabulatedTiming
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
-from cp_ptp_planner.core.kinematics import IKOptions
+from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
@@ -142,6 +142,10 @@ class _Tracker:
         self.bMo = robot.fk(q) * oMf.inverse()
         self.base_is_world = self.bMo.isIdentity(1e-12)
         self.bRo = self.bMo.rotation.copy()
+        # Closed-form IK of all samples at once where the arm has the UR shape.
+        self.analytic = robot.analytic_ik if ik_options.analytic else None
+        #: ``(Q, positions, rotations)``: Pinocchio FK of the last closed-form pass.
+        self.last_fk = None
 
     def pose_jacobian(self, q, world=False):
         """Tip pose (SE3) and ``LOCAL_WORLD_ALIGNED`` Jacobian in the base frame."""
@@ -217,6 +221,11 @@ def _track(ct, tracker, times, q0, geometric=False):
         P, R, v, w, a, alpha = ct.sample_state(times)
     twist = np.hstack([v, w])
     accel = np.hstack([a, alpha])
+    tracker.last_fk = None
+    if tracker.analytic is not None:
+        closed = _track_closed_form(tracker, times, q0, P, R, twist, accel)
+        if closed is not None:
+            return closed
     N, n = times.size, tracker.n
     Q = np.empty((N, n))
     QD = np.empty((N, n))
@@ -251,13 +260,86 @@ def _track(ct, tracker, times, q0, geometric=False):
         Q[k], QD[k], QDD[k], SV[k] = q, qd, qdd, sv
         if sv < min_sv:
             _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
-            raise SingularityError(
-                f'the path passes too close to a singularity at t={times[k]:.3f} s '
-                f'({_describe_pose(P[k])}): the smallest singular value of the Jacobian is '
-                f'{sv:.2e} (< {min_sv:.1e}); move the path away from it '
-                '(e.g. keep the wrist off the aligned-axes pose) or use PTP')
+            raise _singularity(times[k], P[k], sv, min_sv)
     _sample_checks(robot, Q, QD, times, P)
     return Q, QD, QDD, SV
+
+
+def _track_closed_form(tracker, times, q0, P, R, twist, accel):
+    """The samples' IK in closed form, all at once; ``None`` to let Newton do it instead.
+
+    Every branch of every sample is solved (:class:`~cp_ptp_planner.core.ik.AnalyticIK`);
+    the path follows the branch nearest ``q0`` at the first sample, with each joint
+    unwrapped to the copy nearest its previous sample (no 2*pi jumps). The result must be
+    what the sample-by-sample Newton tracking would have found: at every sample the
+    followed branch is the candidate nearest the linear prediction from the two samples
+    before (no other branch is nearer), every sample is verified by Pinocchio's forward
+    kinematics (``ik_options`` tolerances), and the Jacobians are regular enough to solve
+    for the rates. Otherwise (a branch ends inside the path: unreachable or a branch
+    change; a branch switch; a failed check) this returns ``None`` and the Newton tracker
+    runs, which reports such paths. Singularities, position limits and jumps are checked
+    exactly as after Newton tracking.
+    """
+    robot, ik, opts = tracker.robot, tracker.analytic, tracker.opts
+    p_tol, r_tol = opts.position_tolerance, opts.orientation_tolerance
+    C = ik.solve(P, R, q0[5])                                     # (N, 8, 6)
+    start, _, dp, dr, _ = ik.polish(C[0], P[0], R[0])
+    first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
+    inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
+    usable = inside & (dp <= p_tol) & (dr <= r_tol)
+    if not np.any(usable):
+        return None
+    b = int(np.argmin(np.where(usable, np.sum((first - q0) ** 2, axis=1), np.inf)))
+    Qb = C[:, b]
+    if not np.all(np.isfinite(Qb)):
+        return None
+    # Unwrap: every joint to the copy nearest its previous sample.
+    steps = _wrap_angle(np.diff(Qb, axis=0))
+    Q = first[b] + np.concatenate((np.zeros((1, Qb.shape[1])), np.cumsum(steps, axis=0)))
+    if Q.shape[0] > 1:
+        # Nearest-candidate rule: no other branch closer to the prediction than ours.
+        pred = np.vstack((Q[:1], 2.0 * Q[1:-1] - Q[:-2])) if Q.shape[0] > 2 else Q[:1]
+        ours = np.sum((Q[1:] - pred) ** 2, axis=1)
+        others = np.sum(_wrap_angle(C[1:] - pred[:, None]) ** 2, axis=2)
+        others[:, b] = np.inf
+        if np.any(np.nan_to_num(others, nan=np.inf) < ours[:, None]):
+            return None
+    Q, _, dp, dr, (p, _, axes, points) = ik.polish(Q, P, R)
+    if dp.max() > p_tol or dr.max() > r_tol:
+        return None
+    J = ik.jacobian_from_chain(p, axes, points)
+    SV = np.linalg.svd(J, compute_uv=False)[:, -1]
+    if not np.all(SV > 1e-12):
+        return None
+    QD = np.linalg.solve(J, twist[..., None])[..., 0]
+    QDD = np.linalg.solve(J, (accel - ik.jacobian_rate_times(p, axes, points, QD))[..., None])
+    QDD = QDD[..., 0]
+    # Independent verification with Pinocchio's forward kinematics (kept for reuse).
+    positions, rotations = robot.fk_batch(Q)
+    e_p = np.linalg.norm(positions - P, axis=1)
+    e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', R, rotations)), axis=1)
+    if e_p.max() > p_tol or e_r.max() > r_tol:
+        return None
+    tracker.last_fk = (Q, positions, rotations)
+    bad = np.flatnonzero(SV < tracker.min_sv)
+    if bad.size:
+        k = int(bad[0])
+        _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
+        raise _singularity(times[k], P[k], SV[k], tracker.min_sv)
+    _sample_checks(robot, Q, QD, times, P)
+    return Q, QD, QDD, SV
+
+
+def _wrap_angle(x):
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _singularity(t, P, sv, min_sv):
+    return SingularityError(
+        f'the path passes too close to a singularity at t={t:.3f} s '
+        f'({_describe_pose(P)}): the smallest singular value of the Jacobian is '
+        f'{sv:.2e} (< {min_sv:.1e}); move the path away from it '
+        '(e.g. keep the wrist off the aligned-axes pose) or use PTP')
 
 
 def _sample_checks(robot, Q, QD, times, P):
@@ -540,11 +622,14 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
             mode = 'uniform'
             used = 'uniform' if used in ('none', 'uniform') else used.split('+')[0] + '+uniform'
             current = current.time_scaled(needed * (1.0 + 1e-3))
-    positions, rotations = robot.fk_batch(Q)
+    if tracker.last_fk is not None and tracker.last_fk[0] is Q:
+        positions, rotations = tracker.last_fk[1:]
+    else:
+        positions, rotations = robot.fk_batch(Q)
     P_ideal, R_ideal = current.sample_arrays(times)
     dev_p = float(np.linalg.norm(positions - P_ideal, axis=1).max())
-    dev_r = max(float(np.linalg.norm(pin.log3(Ri.T @ Rj)))
-                for Ri, Rj in zip(R_ideal, rotations))
+    dev_r = float(np.linalg.norm(
+        batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1).max())
     slowdown = current.duration / base_duration if base_duration > 0 else 1.0
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
                            slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
