@@ -825,7 +825,7 @@ _DEFAULT_IK = IKOptions()
 
 
 def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
-    """The verified closed-form solution nearest ``seed``, or ``None``."""
+    """Return the verified closed-form solution nearest ``seed``, or ``None``."""
     R, P = bMdes.rotation, bMdes.translation
     Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
     Q, steps, dp, dr, _ = solver.polish(Q, P, R)

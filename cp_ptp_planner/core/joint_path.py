@@ -266,7 +266,7 @@ def _track(ct, tracker, times, q0, geometric=False):
 
 
 def _track_closed_form(tracker, times, q0, P, R, twist, accel):
-    """The samples' IK in closed form, all at once; ``None`` to let Newton do it instead.
+    """Solve the samples' IK in closed form, all at once; ``None``: let Newton do it.
 
     Every branch of every sample is solved (:class:`~cp_ptp_planner.core.ik.AnalyticIK`);
     the path follows the branch nearest ``q0`` at the first sample, with each joint

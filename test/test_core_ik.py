@@ -1,0 +1,354 @@
+"""Tests of core.ik: the closed-form UR solver against Pinocchio and the numeric solver."""
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin
+from cp_ptp_planner.core.errors import InvalidInputError, SingularityError
+from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
+from cp_ptp_planner.core.joint_path import to_joint_trajectory
+from cp_ptp_planner.core.kinematics import RobotModel
+
+pytestmark = pytest.mark.timeout(300)
+
+TOL = 1e-6  # m and rad: what a verified solution must meet
+SLOW = CartesianLimits(0.25, 1.0, 0.5, 2.0)
+_CACHE = {}
+
+
+def robot(name, **kwargs):
+    key = (name, tuple(sorted(kwargs.items())))
+    if key not in _CACHE:
+        _CACHE[key] = RobotModel.load(name, **kwargs)
+    return _CACHE[key]
+
+
+def random_q(model, count, seed):
+    rng = np.random.default_rng(seed)
+    return model.lower + rng.random((count, model.n_joints)) * (model.upper - model.lower)
+
+
+def angle_distance(a, b):
+    """Largest joint difference modulo whole turns."""
+    return np.abs((np.asarray(a) - np.asarray(b) + math.pi) % (2 * math.pi) - math.pi).max(-1)
+
+
+def pinocchio_errors(model, Q, P, R):
+    """FK errors of configurations ``Q`` (``(N, 6)``) from poses ``(P, R)``, Pinocchio."""
+    Pq, Rq = model.fk_batch(Q)
+    e_p = np.linalg.norm(Pq - P, axis=1)
+    e_r = np.array([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(R, Rq)])
+    return e_p, e_r
+
+
+# ------------------------------------------------------------------------- shape
+
+@pytest.mark.parametrize('name,expected', [('ur3', True), ('ur5', True), ('ur10', True),
+                                           ('z1', True), ('panda', False),
+                                           ('xarm7', False)])
+def test_closed_form_exists_for_the_ur_shape_only(name, expected):
+    assert (robot(name).analytic_ik is not None) == expected
+
+
+def test_closed_form_needs_all_six_joints():
+    model = robot('ur5', joint_names=('shoulder_pan_joint', 'wrist_3_joint'))
+    assert model.analytic_ik is None
+    assert model.ik(model.fk([0.3, 0.2]), np.zeros(2)).solver == 'numeric'
+
+
+def test_geometry_is_read_from_the_model():
+    # UR5 numbers (m) appear in the axes and points; nothing of them is typed in the code.
+    ik = robot('ur5').analytic_ik
+    np.testing.assert_allclose(ik.axes[0], [0, 0, 1], atol=1e-9)
+    for i in (1, 2, 3):
+        assert abs(abs(ik.axes[i] @ ik.axes[1]) - 1.0) < 1e-12
+    # Shoulder height d1 = 0.089159, upper arm 0.425, forearm 0.39225.
+    assert ik.points[1][2] == pytest.approx(0.089159, abs=1e-9)
+    assert ik._n2 == pytest.approx(0.425, abs=1e-9)
+    assert ik._n3 == pytest.approx(0.39225, abs=1e-9)
+    # The UR10 has other lengths: the same code reads them.
+    ur10 = robot('ur10').analytic_ik
+    assert ur10._n2 == pytest.approx(0.612, abs=1e-9)
+    assert ur10._n3 == pytest.approx(0.5723, abs=1e-9)
+
+
+@pytest.mark.parametrize('name,kwargs', [('ur5', {}), ('ur5', {'base_frame': 'base'}),
+                                         ('ur3', {}), ('z1', {})])
+def test_product_of_exponentials_matches_pinocchio(name, kwargs):
+    model = robot(name, **kwargs)
+    ik = model.analytic_ik
+    Q = random_q(model, 50, 3)
+    rng = np.random.default_rng(4)
+    QD = rng.uniform(-2.0, 2.0, Q.shape)
+    P, R = ik.fk(Q)
+    P_ref, R_ref = model.fk_batch(Q)
+    np.testing.assert_allclose(P, P_ref, atol=1e-12)
+    np.testing.assert_allclose(R, R_ref, atol=1e-12)
+    p, _, axes, points = ik.chain(Q)
+    J = ik.jacobian_from_chain(p, axes, points)
+    Jdq = ik.jacobian_rate_times(p, axes, points, QD)
+    data = model.model.createData()
+    bR = model._bRo   # Pinocchio's world axes -> base axes
+    for k in range(len(Q)):
+        np.testing.assert_allclose(J[k], model.jacobian(Q[k]), atol=1e-12)
+        pin.computeJointJacobiansTimeVariation(model.model, data, Q[k], QD[k])
+        dJ = pin.getFrameJacobianTimeVariation(model.model, data, model.tip_frame_id,
+                                               pin.LOCAL_WORLD_ALIGNED)
+        expected = np.concatenate((bR @ (dJ[:3] @ QD[k]), bR @ (dJ[3:] @ QD[k])))
+        np.testing.assert_allclose(Jdq[k], expected, atol=1e-11)
+
+
+# ------------------------------------------------------------------------- branches
+
+def test_ten_thousand_ur5_poses_every_branch_verified_and_the_true_one_found():
+    model = robot('ur5')
+    ik = model.analytic_ik
+    Q = random_q(model, 10_000, 2024)
+    P, R = model.fk_batch(Q)
+    C = ik.solve(P, R)                                   # raw, no Newton polish
+    assert C.shape == (10_000, 8, 6)
+    finite = np.all(np.isfinite(C), axis=2)
+    assert finite.sum(axis=1).min() >= 2                 # a reachable pose has branches
+    # The configuration the pose came from is one of the branches (modulo whole turns).
+    dist = np.where(finite, angle_distance(C, Q[:, None]), np.inf)
+    assert dist.min(axis=1).max() < 1e-8
+    # Every branch is a solution: Pinocchio's FK of it is the pose.
+    rows, branches = np.nonzero(finite)
+    e_p, e_r = pinocchio_errors(model, C[rows, branches], P[rows], R[rows])
+    assert e_p.max() < 1e-9 and e_r.max() < 1e-9
+    # The branches are distinct solutions (no branch counted twice away from singular
+    # poses).
+    for k in range(0, 10_000, 97):
+        sols = C[k][finite[k]]
+        if model.manipulability(Q[k]) > 1e-2:
+            gaps = [angle_distance(a, b) for i, a in enumerate(sols) for b in sols[i + 1:]]
+            assert min(gaps) > 1e-6
+
+
+def test_numeric_solutions_from_random_seeds_are_analytic_branches():
+    # The same set of solutions: whatever the numeric solver converges to from random
+    # seeds is one of the closed-form branches, on 10,000 random poses.
+    model = robot('ur5')
+    ik = model.analytic_ik
+    Q = random_q(model, 10_000, 77)
+    seeds = random_q(model, 10_000, 78)
+    P, R = model.fk_batch(Q)
+    C = ik.solve(P, R)
+    numeric = IKOptions(analytic=False, max_restarts=0)
+    matched = solved = 0
+    branches_hit = set()
+    for k in range(10_000):
+        res = model.ik(pin.SE3(R[k], P[k]), seeds[k], numeric)
+        if not res.success:
+            continue
+        solved += 1
+        assert res.solver == 'numeric'
+        d = np.where(np.all(np.isfinite(C[k]), axis=1), angle_distance(C[k], res.q), np.inf)
+        b = int(np.argmin(d))
+        matched += d[b] < 1e-5
+        branches_hit.add(b)
+    assert solved > 4_000       # about half of the single attempts converge
+    assert matched == solved
+    assert branches_hit == set(range(8))
+
+
+# ------------------------------------------------------------------------- RobotModel.ik
+
+@pytest.mark.parametrize('name', ['ur3', 'ur5', 'ur10'])
+def test_ik_is_closed_form_verified_and_inside_the_limits(name):
+    model = robot(name)
+    for q in random_q(model, 200, 5):
+        target = model.fk(q)
+        res = model.ik(target, model.home)
+        assert res.success and res.solver == 'analytic' and res.restarts == 0
+        assert model.within_limits(res.q)
+        pose = model.fk(res.q)
+        assert np.linalg.norm(pose.translation - target.translation) <= TOL
+        assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+        # Nearest the seed: the configuration the pose came from is no nearer.
+        true = nearest_turns(q, model.home, model.lower, model.upper, model._revolute)
+        assert np.linalg.norm(res.q - model.home) <= np.linalg.norm(true - model.home) + 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
+       st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6))
+def test_ik_round_trip_property_ur5(fractions, offset):
+    # Round trip from a seed near the solution: the closed form returns that solution.
+    model = robot('ur5')
+    q = 0.5 * np.array(fractions) * (model.upper - model.lower) * 0.9
+    seed = np.clip(q + np.array(offset) * 0.01, model.lower, model.upper)
+    res = model.ik(model.fk(q), seed)
+    assert res.success and res.solver == 'analytic'
+    assert model.within_limits(res.q)
+    if model.manipulability(q) > 1e-3:
+        np.testing.assert_allclose(res.q, q, atol=1e-6)
+    pose = model.fk(res.q)
+    target = model.fk(q)
+    assert np.linalg.norm(pose.translation - target.translation) <= TOL
+    assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+
+
+def test_ik_at_the_wrist_singularity_keeps_the_seed_wrist():
+    # wrist_2 at 0: wrist_3 turns about an axis parallel to the three middle joints, so
+    # its angle is not fixed by the pose; the closed form keeps the seed's and solves
+    # the others for it.
+    model = robot('ur5')
+    q = model.home.copy()
+    q[4] = 0.0
+    seed = q.copy()
+    seed[5] += 0.3
+    res = model.ik(model.fk(q), seed)
+    assert res.success and res.solver == 'analytic'
+    assert res.q[5] == pytest.approx(seed[5], abs=1e-9)
+    assert res.q[4] == pytest.approx(0.0, abs=1e-9)
+    assert max(res.position_error, res.orientation_error) <= 1e-12
+
+
+def test_ik_wrap_choice_stays_inside_narrowed_limits():
+    model = RobotModel.load('ur5')
+    model.lower = model.lower.copy()
+    model.upper = model.upper.copy()
+    model.lower[0], model.upper[0] = 0.5, 2.0 * math.pi
+    q = model.home.copy()
+    q[0] = 1.0
+    # Seed near -pi (outside): the copy inside the limits (1.0, not 1 - 2 pi) is chosen.
+    seed = q.copy()
+    seed[0] = 1.0 - 2 * math.pi + 0.1
+    res = model.ik(model.fk(q), seed)
+    assert res.success and res.solver == 'analytic'
+    assert res.q[0] == pytest.approx(1.0, abs=1e-9)
+    # Seed near 1 + 2 pi: that copy is beyond the upper limit; the nearest solution
+    # inside the limits is no farther than 1.0 (here another shoulder branch).
+    seed[0] = 1.0 + 2 * math.pi - 0.2
+    res = model.ik(model.fk(q), seed)
+    assert res.solver == 'analytic' and model.within_limits(res.q)
+    assert np.linalg.norm(res.q - seed) <= np.linalg.norm(q - seed) + 1e-9
+    assert max(res.position_error, res.orientation_error) <= TOL
+
+
+def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
+    model = RobotModel.load('ur5')
+    target = model.fk(random_q(model, 1, 8)[0])
+    good = model.ik(target, model.home)
+    assert good.solver == 'analytic'
+    # A closed form that is off by 1e-3 rad in every joint fails the FK check.
+    solve = model.analytic_ik.solve
+    monkeypatch.setattr(model.analytic_ik, 'solve', lambda P, R, q6=0.0: solve(P, R, q6) + 1e-3)
+    monkeypatch.setattr(model.analytic_ik, 'polish',
+                        lambda Q, P, R, steps=3, chain=None: (
+                            Q, 0, np.full(Q.shape[:-1], 1e-3), np.full(Q.shape[:-1], 1e-3),
+                            None))
+    res = model.ik(target, model.home)
+    assert res.success and res.solver == 'numeric'
+    pose = model.fk(res.q)
+    assert np.linalg.norm(pose.translation - target.translation) <= TOL
+
+
+def test_ik_options_analytic_flag():
+    model = robot('ur5')
+    target = model.fk(random_q(model, 1, 9)[0])
+    assert model.ik(target, model.home, IKOptions(analytic=False)).solver == 'numeric'
+    with pytest.raises(InvalidInputError, match='analytic must be True or False'):
+        IKOptions(analytic='yes')
+
+
+# ------------------------------------------------------------------------- helpers
+
+def test_nearest_turns_formula():
+    lower = np.array([-2 * math.pi, -1.0, -2 * math.pi])
+    upper = np.array([2 * math.pi, 1.0, 0.0])
+    revolute = np.array([True, True, False])
+    q = np.array([-0.5, 0.2, -5.0])
+    seed = np.array([6.0, 6.0, 3.0])
+    out = nearest_turns(q, seed, lower, upper, revolute)
+    # Joint 0: -0.5 + 2 pi is nearest 6.0 and inside; joint 1: 0.2 + 2 pi is outside
+    # [-1, 1], so 0.2 stays; joint 2 is prismatic: never shifted.
+    np.testing.assert_allclose(out, [2 * math.pi - 0.5, 0.2, -5.0])
+    # The nearest copy beyond the limit: one turn back (0.4 + 2 pi > 2 pi).
+    assert nearest_turns(np.array([0.4, 0.0, 0.0]), seed, lower, upper,
+                         revolute)[0] == pytest.approx(0.4)
+    # Batched: the same per row.
+    np.testing.assert_allclose(nearest_turns(np.stack([q, q]), seed, lower, upper,
+                                             revolute)[1], out)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(
+    lambda v: np.linalg.norm(v) > 1e-3), st.floats(0.0, 3.0))
+def test_batched_log3_matches_pinocchio(axis, angle):
+    w = np.array(axis) / np.linalg.norm(axis) * angle
+    R = pin.exp3(w)
+    np.testing.assert_allclose(batched_log3(R[None])[0], pin.log3(R), atol=1e-12)
+
+
+# ------------------------------------------------------------------------- along paths
+
+@pytest.mark.parametrize('kind', ['lin', 'circ'])
+def test_closed_form_tracking_equals_newton_tracking(kind):
+    model = robot('ur5')
+    start = model.fk(model.home)
+    goal = pin.SE3(pin.exp3(np.array([0.2, 0.1, 0.0])) @ start.rotation,
+                   start.translation + np.array([-0.1, 0.2, -0.05]))
+    if kind == 'lin':
+        ct = plan_lin(start, goal, SLOW)
+    else:
+        ct = plan_circ(start, start.translation + np.array([-0.02, 0.12, 0.04]), goal,
+                       SLOW)
+    closed = to_joint_trajectory(ct, model, model.home, 250.0)
+    newton = to_joint_trajectory(ct, model, model.home, 250.0,
+                                 ik_options=IKOptions(analytic=False))
+    np.testing.assert_allclose(closed.times, newton.times)
+    np.testing.assert_allclose(closed.positions, newton.positions, atol=1e-8)
+    np.testing.assert_allclose(closed.velocities, newton.velocities, atol=1e-8)
+    np.testing.assert_allclose(closed.accelerations, newton.accelerations, atol=1e-6)
+    assert closed.max_path_deviation < 1e-9
+    np.testing.assert_allclose(closed.positions[0], model.home, atol=1e-9)
+
+
+def test_closed_form_tracking_is_used_and_falls_back(monkeypatch):
+    model = RobotModel.load('ur5')
+    start = model.fk(model.home)
+    ct = plan_lin(start, pin.SE3(start.rotation, start.translation + [0.0, 0.1, 0.0]), SLOW)
+    calls = []
+    solve = model.analytic_ik.solve
+
+    def counting(P, R, q6=0.0):
+        calls.append(len(P))
+        return solve(P, R, q6)
+    monkeypatch.setattr(model.analytic_ik, 'solve', counting)
+    jt = to_joint_trajectory(ct, model, model.home, 250.0)
+    assert calls == [jt.times.size]           # one call for all samples
+
+    # A closed form whose branches end half way (NaN): Newton tracking takes over and
+    # gives the same trajectory.
+    def broken(P, R, q6=0.0):
+        C = solve(P, R, q6)
+        C[len(P) // 2:] = np.nan
+        return C
+    monkeypatch.setattr(model.analytic_ik, 'solve', broken)
+    again = to_joint_trajectory(ct, model, model.home, 250.0)
+    newton = to_joint_trajectory(ct, model, model.home, 250.0,
+                                 ik_options=IKOptions(analytic=False))
+    np.testing.assert_allclose(again.positions, jt.positions, atol=1e-8)
+    np.testing.assert_array_equal(again.positions, newton.positions)
+
+
+def test_branch_flip_of_the_closed_form_hands_over_to_newton():
+    # Through the wrist singularity the followed branch turns back (wrist_2 mirrors) and
+    # another branch becomes nearest: Newton tracking takes over and reports the
+    # singularity with its time, as it always did.
+    model = robot('ur5')
+    qa, qb = model.home.copy(), model.home.copy()
+    qa[4], qb[4] = 0.1, -0.1
+    ct = plan_lin(model.fk(qa), model.fk(qb), SLOW)
+    with pytest.raises(SingularityError, match=r'singular.*t=\d') as closed:
+        to_joint_trajectory(ct, model, qa, 250.0)
+    with pytest.raises(SingularityError) as newton:
+        to_joint_trajectory(ct, model, qa, 250.0, ik_options=IKOptions(analytic=False))
+    assert str(closed.value) == str(newton.value)
