@@ -237,7 +237,10 @@ def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
     target = model.fk(random_q(model, 1, 8)[0])
     good = model.ik(target, model.home)
     assert good.solver == 'analytic'
-    # A closed form that is off by 1e-3 rad in every joint fails the FK check.
+    # A closed form that is off by 1e-3 rad in every joint fails the FK check (both the
+    # one-pose evaluation and the arrays).
+    monkeypatch.setattr(model.analytic_ik._one, 'nearest',
+                        lambda P, R, seed, lower, upper: list(good.q + 1e-3))
     solve = model.analytic_ik.solve
     monkeypatch.setattr(model.analytic_ik, 'solve', lambda P, R, q6=0.0: solve(P, R, q6) + 1e-3)
     monkeypatch.setattr(model.analytic_ik, 'polish',

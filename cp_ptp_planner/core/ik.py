@@ -273,6 +273,17 @@ def _acos_branches(base, value, radius):
     return base + half, base - half
 
 
+def _turn(w, c, angle, x):
+    """Rotate ``x`` by ``angle`` about the unit axis ``w`` (through point ``c``; a vector
+    when ``c`` is None), broadcasting over ``angle`` (``(...)``) and ``x`` (``(..., 3)``)."""
+    if c is not None:
+        x = x - c
+    angle = np.asarray(angle)[..., None]
+    cos = np.cos(angle)
+    y = x * cos + np.cross(w, x) * np.sin(angle) + w * ((x @ w)[..., None] * (1.0 - cos))
+    return y + c if c is not None else y
+
+
 def _wrap(angle):
     """Angles into ``[-pi, pi)``."""
     return (angle + math.pi) % TWO_PI - math.pi
@@ -358,6 +369,7 @@ class AnalyticIK:
         self._l2, self._l3 = l2, l3
         self._n2, self._n3 = float(np.hypot(*l2)), float(np.hypot(*l3))
         self._phi23 = float(math.atan2(l2[0] * l3[1] - l2[1] * l3[0], l2 @ l3))
+        self._one = _OnePose(self)
 
     def _plane(self, x):
         d = np.asarray(x) - self.points[1]
@@ -532,8 +544,7 @@ class AnalyticIK:
         B = x @ self._w1_cross_w2
         q1 = np.stack(_acos_branches(np.arctan2(B, A), self._d4 - self._w1_dot_w2 * ux,
                                      np.hypot(A, B)), axis=1)           # (N, 2)
-        R1 = self._rotations(0, q1)                                     # (N, 2, 3, 3)
-        n = R1 @ w2                                                     # (N, 2, 3)
+        n = _turn(w[0], None, q1, w2)                                   # (N, 2, 3)
         # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
         z = R @ self._w6_tip                                            # (N, 3)
         nz = np.einsum('nbi,ni->nb', n, z)
@@ -542,7 +553,7 @@ class AnalyticIK:
         # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
         RM, pM = self.home_pose
         v = np.einsum('ij,nkj,nbk->nbi', RM, R, n)                      # (N, 2, 3)
-        m = self._rotations(4, -q5) @ w2                                # (N, 2, 2, 3)
+        m = _turn(w[4], None, -q5, w2)                                  # (N, 2, 2, 3)
         v = np.broadcast_to(v[:, :, None, :], m.shape)
         w6 = w[5]
         vp = v - (v @ w6)[..., None] * w6
@@ -551,22 +562,16 @@ class AnalyticIK:
         singular = np.sqrt(_dot(vp, vp) * _dot(mp, mp)) < 1e-12
         q6 = np.where(singular, np.broadcast_to(
             np.asarray(q6_singular, dtype=float).reshape(-1, 1, 1), q6.shape), q6)
-        # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4.
-        R1i, t1i = self._motion(0, -q1)                                 # (N, 2, ...)
-        R5i, t5i = self._motion(4, -q5)                                 # (N, 2, 2, ...)
-        R6i, t6i = self._motion(5, -q6)
-        # T M^-1: rotation R RM^T, translation P - R RM^T pM.
+        # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4, applied to e1 and to c4 only.
+        g = _turn(w[5], None, -q6, _turn(w[4], None, -q5, self._e1))
+        p4 = _turn(w[5], c[5], -q6, _turn(w[4], c[4], -q5, c[3]))     # (N, 2, 2, 3)
         RT = R @ RM.T                                                   # (N, 3, 3)
-        tT = P - np.einsum('nij,j->ni', RT, pM)
-        # A = T1^-1 T M^-1 (N, 2); G = A T6^-1 T5^-1 (N, 2, 2).
-        RA = R1i @ RT[:, None]
-        tA = np.einsum('nbij,nj->nbi', R1i, tT) + t1i
-        R6_5 = R6i @ R5i
-        t6_5 = np.einsum('nbkij,nbkj->nbki', R6i, t5i) + t6i
-        RG = RA[:, :, None] @ R6_5
-        tG = np.einsum('nbij,nbkj->nbki', RA, t6_5) + tA[:, :, None]
-        q234 = _angle_about(w2, self._e1, RG @ self._e1)
-        p4 = RG @ c[3] + tG                                             # (N, 2, 2, 3)
+        tT = P - RT @ pM
+        g = np.einsum('nij,nbkj->nbki', RT, g)
+        p4 = np.einsum('nij,nbkj->nbki', RT, p4) + tT[:, None, None]
+        g = _turn(w[0], None, -q1[..., None], g)
+        p4 = _turn(w[0], c[0], -q1[..., None], p4)
+        q234 = np.arctan2(g @ self._e2, g @ self._e1)
         D = self._plane(p4)                                             # (N, 2, 2, 2)
         D2 = _dot(D, D)
         th3 = np.stack(_acos_branches(-self._phi23, D2 - self._n2 ** 2 - self._n3 ** 2,
@@ -619,6 +624,217 @@ class AnalyticIK:
             Q = Q + np.where((todo & ok)[..., None], dq, 0.0)
             chain = None
         return Q, taken, dp, dr, chain
+
+
+class _OnePose:
+    """The closed form of :class:`AnalyticIK` for one pose, in plain Python floats.
+
+    Numpy's per-call overhead dominates for a single pose; this evaluates the same
+    equations branch by branch and only the branches needed: the one whose joints are
+    each nearest the seed first, then the others only when one of them could be nearer
+    (a lower bound on their distance is below the first's).
+    """
+
+    def __init__(self, ik):
+        f = [float(v) for v in np.concatenate([ik._c56_tip, ik._w6_tip])]
+        self.c56, self.w6t = f[:3], f[3:]
+        w, c = ik.axes.tolist(), ik.points.tolist()
+        self.w1, self.w2, self.w5, self.w6 = w[0], w[1], w[4], w[5]
+        self.c1, self.c2, self.c4, self.c5, self.c6 = c[0], c[1], c[3], c[4], c[5]
+        k = ik._w1_dot_w2
+        self.k12 = k
+        self.w1xw2 = ik._w1_cross_w2.tolist()
+        self.n0p = [self.w2[i] - k * self.w1[i] for i in range(3)]
+        self.kw1 = [k * self.w1[i] for i in range(3)]
+        self.d4 = ik._d4
+        self.phi5 = math.atan2(ik._b5, ik._a5)
+        self.r5 = math.hypot(ik._a5, ik._b5)
+        self.k5 = ik._k5
+        k25 = float(ik.axes[4] @ ik.axes[1])
+        self.w5xw2 = np.cross(ik.axes[4], ik.axes[1]).tolist()
+        self.k25w5 = [k25 * v for v in self.w5]
+        RM, pM = ik.home_pose
+        self.RM, self.RMT = RM.tolist(), RM.T.tolist()
+        self.pM = pM.tolist()
+        self.e1, self.e2 = ik._e1.tolist(), ik._e2.tolist()
+        self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
+        self.l2, self.l3 = ik._l2.tolist(), ik._l3.tolist()
+        self.s3, self.s4 = float(ik._signs[2]), float(ik._signs[3])
+
+    @staticmethod
+    def _turn(w, c, q, x, point):
+        """Rotate ``x`` by ``q`` about the axis (``w`` through ``c``; vector if not point)."""
+        if point:
+            x = (x[0] - c[0], x[1] - c[1], x[2] - c[2])
+        co, si = math.cos(q), math.sin(q)
+        d = (w[0] * x[0] + w[1] * x[1] + w[2] * x[2]) * (1.0 - co)
+        y = (x[0] * co + (w[1] * x[2] - w[2] * x[1]) * si + w[0] * d,
+             x[1] * co + (w[2] * x[0] - w[0] * x[2]) * si + w[1] * d,
+             x[2] * co + (w[0] * x[1] - w[1] * x[0]) * si + w[2] * d)
+        if point:
+            return (y[0] + c[0], y[1] + c[1], y[2] + c[2])
+        return y
+
+    def _shoulder(self, P, R):
+        """``(atan2 base, acos half-angle)`` of q1, or None when unreachable."""
+        c = self.c56
+        x = [R[i][0] * c[0] + R[i][1] * c[1] + R[i][2] * c[2] + P[i] - self.c1[i]
+             for i in range(3)]
+        w1, w2, k = self.w1, self.w2, self.k12
+        ux = w1[0] * x[0] + w1[1] * x[1] + w1[2] * x[2]
+        A = w2[0] * x[0] + w2[1] * x[1] + w2[2] * x[2] - k * ux
+        B = self.w1xw2[0] * x[0] + self.w1xw2[1] * x[1] + self.w1xw2[2] * x[2]
+        r = math.hypot(A, B)
+        if r == 0.0:
+            return None
+        cos = (self.d4 - k * ux) / r
+        if abs(cos) > 1.0 + 1e-9:
+            return None
+        return math.atan2(B, A), math.acos(max(-1.0, min(1.0, cos)))
+
+    def _wrist(self, R, q1):
+        """``(n, base, half)`` of q5 for shoulder angle ``q1``, or None."""
+        co, si = math.cos(q1), math.sin(q1)
+        n = [co * self.n0p[i] + si * self.w1xw2[i] + self.kw1[i] for i in range(3)]
+        w = self.w6t
+        z = [R[i][0] * w[0] + R[i][1] * w[1] + R[i][2] * w[2] for i in range(3)]
+        cos = (n[0] * z[0] + n[1] * z[1] + n[2] * z[2] - self.k5) / self.r5
+        if abs(cos) > 1.0 + 1e-9:
+            return None
+        return n, self.phi5, math.acos(max(-1.0, min(1.0, cos)))
+
+    def _arm(self, P, R, q1, n, q5, q6_hint):
+        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None."""
+        # v = RM R^T n, m = Rot(w5, -q5) w2.
+        rt = [R[0][j] * n[0] + R[1][j] * n[1] + R[2][j] * n[2] for j in range(3)]
+        RM = self.RM
+        v = [RM[i][0] * rt[0] + RM[i][1] * rt[1] + RM[i][2] * rt[2] for i in range(3)]
+        c5, s5 = math.cos(q5), math.sin(q5)
+        m = [c5 * self.w2[i] - s5 * self.w5xw2[i] + (1.0 - c5) * self.k25w5[i]
+             for i in range(3)]
+        w6 = self.w6
+        vw = v[0] * w6[0] + v[1] * w6[1] + v[2] * w6[2]
+        mw = m[0] * w6[0] + m[1] * w6[1] + m[2] * w6[2]
+        cx = (v[1] * m[2] - v[2] * m[1], v[2] * m[0] - v[0] * m[2], v[0] * m[1] - v[1] * m[0])
+        vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] - vw * vw
+        mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2] - mw * mw
+        if math.sqrt(max(vv, 0.0) * max(mm, 0.0)) < 1e-12:
+            q6 = q6_hint
+        else:
+            q6 = math.atan2(cx[0] * w6[0] + cx[1] * w6[1] + cx[2] * w6[2],
+                            v[0] * m[0] + v[1] * m[1] + v[2] * m[2] - vw * mw)
+        # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4.
+        turn = self._turn
+        g = turn(self.w5, self.c5, -q5, self.e1, False)
+        g = turn(w6, self.c6, -q6, g, False)
+        p = turn(self.w5, self.c5, -q5, self.c4, True)
+        p = turn(w6, self.c6, -q6, p, True)
+        RMT, pM = self.RMT, self.pM
+        g = [RMT[i][0] * g[0] + RMT[i][1] * g[1] + RMT[i][2] * g[2] for i in range(3)]
+        d = (p[0] - pM[0], p[1] - pM[1], p[2] - pM[2])
+        p = [RMT[i][0] * d[0] + RMT[i][1] * d[1] + RMT[i][2] * d[2] for i in range(3)]
+        g = [R[i][0] * g[0] + R[i][1] * g[1] + R[i][2] * g[2] for i in range(3)]
+        p = [R[i][0] * p[0] + R[i][1] * p[1] + R[i][2] * p[2] + P[i] for i in range(3)]
+        g = turn(self.w1, self.c1, -q1, g, False)
+        p = turn(self.w1, self.c1, -q1, p, True)
+        e1, e2 = self.e1, self.e2
+        q234 = math.atan2(e2[0] * g[0] + e2[1] * g[1] + e2[2] * g[2],
+                          e1[0] * g[0] + e1[1] * g[1] + e1[2] * g[2])
+        c2 = self.c2
+        d = (p[0] - c2[0], p[1] - c2[1], p[2] - c2[2])
+        D = (e1[0] * d[0] + e1[1] * d[1] + e1[2] * d[2],
+             e2[0] * d[0] + e2[1] * d[1] + e2[2] * d[2])
+        cos = (D[0] * D[0] + D[1] * D[1] - self.n2 ** 2 - self.n3 ** 2) / (
+            2.0 * self.n2 * self.n3)
+        if abs(cos) > 1.0 + 1e-9:
+            return None
+        return q6, q234, D, -self.phi23, math.acos(max(-1.0, min(1.0, cos)))
+
+    def _finish(self, q1, q5, arm, th3):
+        q6, q234, D, _, _ = arm
+        l2, l3 = self.l2, self.l3
+        c3, s3 = math.cos(th3), math.sin(th3)
+        u0 = l2[0] + c3 * l3[0] - s3 * l3[1]
+        u1 = l2[1] + s3 * l3[0] + c3 * l3[1]
+        th2 = math.atan2(u0 * D[1] - u1 * D[0], u0 * D[0] + u1 * D[1])
+        return [q1, th2, self.s3 * th3, self.s4 * (q234 - th2 - th3), q5, q6]
+
+    @staticmethod
+    def _near(angle, s, lo, hi):
+        """Copy of ``angle`` nearest ``s`` inside ``[lo, hi]``, or None."""
+        x = angle + TWO_PI * round((s - angle) / TWO_PI)
+        best = None
+        for y in (x, x - TWO_PI, x + TWO_PI):
+            if lo <= y <= hi and (best is None or abs(y - s) < abs(best - s)):
+                best = y
+        return best
+
+    def _placed(self, q, seed, lower, upper):
+        out = []
+        for a, s, lo, hi in zip(q, seed, lower, upper):
+            y = self._near(a, s, lo, hi)
+            if y is None:
+                return None
+            out.append(y)
+        return out
+
+    @staticmethod
+    def _gap(a, s):
+        return abs((a - s + math.pi) % TWO_PI - math.pi)
+
+    def nearest(self, P, R, seed, lower, upper):
+        """Branch nearest ``seed`` inside the limits, as a list, or None (see class).
+
+        :param P: position, 3 floats (base frame).
+        :param R: rotation, 3x3 nested lists.
+        :param seed: 6 floats.
+        :param lower: 6 floats.
+        :param upper: 6 floats.
+        """
+        shoulder = self._shoulder(P, R)
+        if shoulder is None:
+            return None
+        gap = self._gap
+        s1, s5, s3 = seed[0], seed[4], self.s3 * seed[2]
+        b1, h1 = shoulder
+        q1s = sorted((b1 + h1, b1 - h1), key=lambda q: gap(q, s1))
+        # Greedy: each joint's branch nearest the seed.
+        first = None
+        bound = math.inf
+        q1 = q1s[0]
+        wrist = self._wrist(R, q1)
+        if wrist is not None:
+            n, b5, h5 = wrist
+            q5s = sorted((b5 + h5, b5 - h5), key=lambda q: gap(q, s5))
+            arm = self._arm(P, R, q1, n, q5s[0], seed[5])
+            if arm is not None:
+                th3s = sorted((arm[3] + arm[4], arm[3] - arm[4]), key=lambda t: gap(t, s3))
+                first = self._placed(self._finish(q1, q5s[0], arm, th3s[0]), seed, lower,
+                                     upper)
+                bound = min(gap(q1s[1], s1), gap(q5s[1], s5), gap(th3s[1], s3))
+        if first is not None:
+            d = math.sqrt(sum((a - s) ** 2 for a, s in zip(first, seed)))
+            if d <= bound:
+                return first
+        # Otherwise every branch, nearest wins.
+        best, best_d = None, math.inf
+        for q1 in q1s:
+            wrist = self._wrist(R, q1)
+            if wrist is None:
+                continue
+            n, b5, h5 = wrist
+            for q5 in (b5 + h5, b5 - h5):
+                arm = self._arm(P, R, q1, n, q5, seed[5])
+                if arm is None:
+                    continue
+                for th3 in (arm[3] + arm[4], arm[3] - arm[4]):
+                    q = self._placed(self._finish(q1, q5, arm, th3), seed, lower, upper)
+                    if q is None:
+                        continue
+                    d = sum((a - s) ** 2 for a, s in zip(q, seed))
+                    if d < best_d:
+                        best, best_d = q, d
+        return best
 
 
 def _closest_point(c_a, w_a, c_b, w_b):
@@ -824,9 +1040,29 @@ class NumericIK:
 _DEFAULT_IK = IKOptions()
 
 
+def _verified(robot, q, oMdes, opts, steps):
+    """Return an :class:`IKResult` when Pinocchio's FK of ``q`` meets ``oMdes``, else None."""
+    numeric = robot._numeric_ik
+    pin.forwardKinematics(numeric.model, numeric.data, q)
+    dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id))
+    e_p, e_r = _pose_errors(dM)
+    if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
+        err = pin.log6(dM).vector
+        return IKResult(True, q, steps, math.sqrt(err.dot(err)), 'converged', e_p, e_r, 0,
+                        'analytic')
+    return None
+
+
 def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
     """Return the verified closed-form solution nearest ``seed``, or ``None``."""
     R, P = bMdes.rotation, bMdes.translation
+    # Plain floats first (one pose: far less overhead), the arrays when that fails.
+    q = solver._one.nearest(P.tolist(), R.tolist(), seed.tolist(), robot.lower.tolist(),
+                            robot.upper.tolist())
+    if q is not None:
+        res = _verified(robot, np.array(q), oMdes, opts, 0)
+        if res is not None:
+            return res
     Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
     Q, steps, dp, dr, _ = solver.polish(Q, P, R)
     Q = nearest_turns(Q, seed, robot.lower, robot.upper, robot._revolute)
@@ -835,18 +1071,11 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
     if not np.any(ok):
         return None
     d = np.where(ok, np.sum((Q - seed) ** 2, axis=1), np.inf)
-    numeric = robot._numeric_ik
     for b in np.argsort(d)[:int(np.count_nonzero(ok))]:
-        q = Q[b]
         # Independent check with Pinocchio's forward kinematics.
-        pin.forwardKinematics(numeric.model, numeric.data, q)
-        dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data,
-                                                   numeric.tip_id))
-        e_p, e_r = _pose_errors(dM)
-        if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
-            err = pin.log6(dM).vector
-            return IKResult(True, q.copy(), int(steps), math.sqrt(err.dot(err)), 'converged',
-                            e_p, e_r, 0, 'analytic')
+        res = _verified(robot, Q[b].copy(), oMdes, opts, int(steps))
+        if res is not None:
+            return res
     return None
 
 
