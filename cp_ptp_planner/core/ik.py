@@ -504,13 +504,12 @@ class AnalyticIK:
         """
         wq = axes * qd[..., None]                     # w_i qd_i
         omega = np.cumsum(wq, axis=-2) - wq            # angular velocity of link i-1
-        # Velocity of the tip and of the points on the axes (moving with link i-1).
-        p_dot = np.sum(np.cross(wq, p[..., None, :] - points), axis=-2)
-        c_dot = np.empty_like(points)
-        for i in range(6):
-            c_dot[..., i, :] = np.sum(
-                np.cross(wq[..., :i, :], points[..., i:i + 1, :] - points[..., :i, :]),
-                axis=-2)
+        # Velocity of the tip and of the points on the axes (moving with link i-1):
+        # sum_j<i w_j qd_j x (c_i - c_j) = omega_i x c_i - sum_j<i (w_j qd_j x c_j).
+        moment = np.cross(wq, points)
+        before = np.cumsum(moment, axis=-2) - moment
+        c_dot = np.cross(omega, points) - before
+        p_dot = np.cross(np.sum(wq, axis=-2), p) - np.sum(moment, axis=-2)
         w_dot = np.cross(omega, axes)
         lin = np.cross(w_dot, p[..., None, :] - points) \
             + np.cross(axes, p_dot[..., None, :] - c_dot)
