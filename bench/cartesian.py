@@ -11,6 +11,9 @@ Usage: ``python bench/cartesian.py [--quick] [--repeats N]``.
    previous solution; RTB computes no joint velocities, accelerations or limit checks.
    Both are timed back to back per repeat; the best of the repeats is kept. Printed: the
    time ratio ours / RTB, and the largest FK deviation of each result from its poses.
+   Ours solves the UR5 in closed form (``core.ik.AnalyticIK``, all samples at once);
+   the ``numeric`` column times the sample-by-sample Newton tracking
+   (``IKOptions(analytic=False)``) that other arms use.
 2. Re-timing. LIN, CIRC and both splines planned with Cartesian limits too fast for the
    joints (``cart s``: their Cartesian duration): ours slows them down with each
    ``retiming`` mode (``uniform``, ``limits`` (the default), ``optimal``); TOPP-RA
@@ -39,7 +42,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ, plan_lin,  # noqa: E402
                                            plan_spline)
 from cp_ptp_planner.core.joint_path import to_joint_trajectory  # noqa: E402
-from cp_ptp_planner.core.kinematics import RobotModel  # noqa: E402
+from cp_ptp_planner.core.kinematics import IKOptions, RobotModel  # noqa: E402
 
 RATE = 250.0
 DURATION = 2.0
@@ -48,6 +51,7 @@ FAST = CartesianLimits(2.0, 20.0, 6.0, 60.0)
 # ik_LM stops when 0.5 e^T e < tol: 1e-14 is an error norm of ~1.4e-7 (its default 1e-6
 # leaves ~1e-3 m); ours converges to 1e-10 m / rad.
 RTB_TOL = 1e-14
+NUMERIC = IKOptions(analytic=False)
 
 
 def _moved(pose, dp, rotvec=(0.0, 0.0, 0.0)):
@@ -115,11 +119,11 @@ def rtb_plan(rtb_model, robot, kind, ct, n):
     return elapsed, deviation, failures
 
 
-def ours_plan(robot, kind, ct_builder):
+def ours_plan(robot, kind, ct_builder, ik_options=None):
     """Ours: plan + IK at every sample + checks; returns (seconds, result)."""
     t0 = time.perf_counter()
     ct = ct_builder()
-    jt = to_joint_trajectory(ct, robot, robot.home, RATE)
+    jt = to_joint_trajectory(ct, robot, robot.home, RATE, ik_options=ik_options)
     return time.perf_counter() - t0, jt
 
 
@@ -133,20 +137,25 @@ def planning_table(robot, rtb_model, repeats):
         def build(ct0=ct0, factor=factor):
             return ct0.time_scaled(factor)
         n = int(round(DURATION * RATE)) + 1
-        best_ours = best_rtb = np.inf
+        best_ours = best_rtb = best_num = np.inf
         for _ in range(repeats):
             t_ours, jt = ours_plan(robot, kind, build)
             t_rtb, dev_rtb, fail = rtb_plan(rtb_model, robot, kind, build(), n)
+            t_num, _ = ours_plan(robot, kind, build, NUMERIC)
             best_ours, best_rtb = min(best_ours, t_ours), min(best_rtb, t_rtb)
+            best_num = min(best_num, t_num)
         rows.append((kind, jt.times.size, jt.duration, jt.slowdown_factor, best_ours,
-                     best_rtb, best_ours / best_rtb, jt.max_path_deviation, dev_rtb, fail))
+                     best_rtb, best_ours / best_rtb, jt.max_path_deviation, dev_rtb, fail,
+                     best_num))
     print(f'Planning time, UR5, {DURATION:g} s motions at {RATE:g} Hz, IK at every sample '
-          f'(best of {repeats})')
+          f'(best of {repeats}); ours = closed-form IK (the default), numeric = '
+          'IKOptions(analytic=False)')
     print(f'{"motion":<16}{"samples":>8}{"slowdown":>9}{"ours ms":>9}{"RTB ms":>9}'
-          f'{"ratio":>7}{"ours dev m":>12}{"RTB dev m":>11}{"RTB fails":>10}')
-    for kind, n, _, slow, t_o, t_r, ratio, dev_o, dev_r, fail in rows:
+          f'{"ratio":>7}{"numeric ms":>11}{"n/RTB":>7}{"ours dev m":>12}{"RTB dev m":>11}'
+          f'{"RTB fails":>10}')
+    for kind, n, _, slow, t_o, t_r, ratio, dev_o, dev_r, fail, t_n in rows:
         print(f'{kind:<16}{n:>8}{slow:>9.3f}{1e3 * t_o:>9.1f}{1e3 * t_r:>9.1f}{ratio:>7.2f}'
-              f'{dev_o:>12.1e}{dev_r:>11.1e}{fail:>10}')
+              f'{1e3 * t_n:>11.1f}{t_n / t_r:>7.2f}{dev_o:>12.1e}{dev_r:>11.1e}{fail:>10}')
     return rows
 
 
@@ -212,6 +221,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)
     warnings.filterwarnings('ignore')
+    print('load average (1, 5, 15 min) at the start: '
+          + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
     robot = RobotModel.load('ur5')
     rtb_model = rtb_robot(robot)
     planning_table(robot, rtb_model, repeats)

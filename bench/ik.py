@@ -11,6 +11,10 @@ inside the joint limits and within 1e-6 m and 1e-6 rad of the target ("verified"
 A second table solves each pose from a seed near its solution (every joint off by up to
 0.01 rad), the situation of IK along a Cartesian path.
 
+On arms of the UR shape ``ours`` is the closed-form solver (``core.ik.AnalyticIK``, the
+default of ``RobotModel.ik``); the rows ``ours numeric`` time the numeric solver on the
+same poses (``IKOptions(analytic=False)``), the only one for the other arms.
+
 Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]
 [--repeat R]``. Each pose is solved R times (default 3) by each solver and the fastest
 time is kept, which filters out time lost to other processes on a shared machine.
@@ -28,7 +32,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 
-from cp_ptp_planner.core.kinematics import RobotModel
+from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 
 TOLERANCE = 1e-6  # m and rad, for the verified success of both solvers
 REQUIRED_SUCCESS = 0.995
@@ -97,13 +101,13 @@ class _Stats:
         else:
             ratio = f'{np.mean(self.times) / np.mean(reference.times):.2f}'
             cpu_ratio = f'{np.mean(self.cpu) / np.mean(reference.cpu):.2f}'
-        return (f'{robot:6s} {solver:22s} {len(t):5d} {100 * np.mean(self.success):8.2f} '
+        return (f'{robot:6s} {solver:26s} {len(t):5d} {100 * np.mean(self.success):8.2f} '
                 f'{100 * np.mean(self.verified):9.2f} {np.mean(t):8.3f} '
                 f'{np.percentile(t, 99):7.3f} {np.mean(c):8.3f} {np.mean(self.iterations):6.1f} '
                 f'{ratio:>6s} {cpu_ratio:>6s}')
 
 
-HEADER = (f'{"robot":6s} {"solver":22s} {"poses":>5s} {"success%":>8s} {"verified%":>9s} '
+HEADER = (f'{"robot":6s} {"solver":26s} {"poses":>5s} {"success%":>8s} {"verified%":>9s} '
           f'{"mean ms":>8s} {"p99 ms":>7s} {"cpu ms":>8s} {"iters":>6s} {"ratio":>6s} '
           f'{"cpu r.":>6s}')
 
@@ -129,8 +133,10 @@ def run(robot_name, poses, seed, directory, repeat=1):
     targets = [model.fk(q) for q in Q]
     # rtb's tol bounds E = 0.5 e^T e; 1e-13 makes |e| <= 4.5e-7, inside TOLERANCE.
     rtb_tol = 1e-13
-    cold = {'ours': _Stats(), 'rtb': _Stats()}
-    warm = {'ours': _Stats(), 'rtb': _Stats()}
+    cold = {'ours': _Stats(), 'numeric': _Stats(), 'rtb': _Stats()}
+    warm = {'ours': _Stats(), 'numeric': _Stats(), 'rtb': _Stats()}
+    closed_form = model.analytic_ik is not None
+    numeric = IKOptions(analytic=False)
     for q_true, target in zip(Q, targets):
         for stats, seed_q in ((cold, model.home),
                               (warm, np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints),
@@ -138,6 +144,10 @@ def run(robot_name, poses, seed, directory, repeat=1):
             res, wall, cpu = _timed(lambda: model.ik(target, seed_q), repeat)
             stats['ours'].add(wall, cpu, res.success, _verified(model, res.q, target),
                               res.iterations)
+            if closed_form:
+                res, wall, cpu = _timed(lambda: model.ik(target, seed_q, numeric), repeat)
+                stats['numeric'].add(wall, cpu, res.success,
+                                     _verified(model, res.q, target), res.iterations)
             if ets is not None:
                 T = target.homogeneous
                 sol, wall, cpu = _timed(lambda: ets.ik_LM(T, q0=seed_q, tol=rtb_tol), repeat)
@@ -147,7 +157,10 @@ def run(robot_name, poses, seed, directory, repeat=1):
     rows = []
     for label, stats in (('from home', cold), ('warm start', warm)):
         ref = stats['rtb'] if ets is not None else None
-        rows.append(stats['ours'].row(robot_name, f'ours, {label}', ref))
+        rows.append(stats['ours'].row(
+            robot_name, f'ours{" closed" if closed_form else ""}, {label}', ref))
+        if closed_form:
+            rows.append(stats['numeric'].row(robot_name, f'ours numeric, {label}', ref))
         if ets is not None:
             rows.append(stats['rtb'].row(robot_name, f'rtb ik_LM, {label}'))
     return rows, float(np.mean(cold['ours'].verified)), float(np.mean(warm['ours'].verified))
@@ -166,6 +179,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     poses = args.poses or (100 if args.quick else 1000)
     status = 0
+    print('load average (1, 5, 15 min) at the start: '
+          + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
     print(f'IK of {poses} seeded random reachable poses per robot; verified = inside the '
           f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; mean/p99 ms = wall '
           f'clock per solve (fastest of {max(1, args.repeat)}), cpu ms = CPU time of the '

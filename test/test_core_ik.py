@@ -319,27 +319,49 @@ def test_closed_form_tracking_is_used_and_falls_back(monkeypatch):
     start = model.fk(model.home)
     ct = plan_lin(start, pin.SE3(start.rotation, start.translation + [0.0, 0.1, 0.0]), SLOW)
     calls = []
-    solve = model.analytic_ik.solve
+    solve, branch = model.analytic_ik.solve, model.analytic_ik.solve_branch
 
-    def counting(P, R, q6=0.0):
-        calls.append(len(P))
+    def counting_solve(P, R, q6=0.0):
+        calls.append(('all', len(P)))
         return solve(P, R, q6)
-    monkeypatch.setattr(model.analytic_ik, 'solve', counting)
-    jt = to_joint_trajectory(ct, model, model.home, 250.0)
-    assert calls == [jt.times.size]           # one call for all samples
 
-    # A closed form whose branches end half way (NaN): Newton tracking takes over and
+    def counting_branch(P, R, b, q6=0.0):
+        calls.append(('branch', len(P)))
+        return branch(P, R, b, q6)
+    monkeypatch.setattr(model.analytic_ik, 'solve', counting_solve)
+    monkeypatch.setattr(model.analytic_ik, 'solve_branch', counting_branch)
+    jt = to_joint_trajectory(ct, model, model.home, 250.0)
+    # All branches of the first sample, then the followed branch of all samples at once.
+    assert calls == [('all', 1), ('branch', jt.times.size)]
+
+    # A closed form whose branch ends half way (NaN): Newton tracking takes over and
     # gives the same trajectory.
-    def broken(P, R, q6=0.0):
-        C = solve(P, R, q6)
-        C[len(P) // 2:] = np.nan
-        return C
-    monkeypatch.setattr(model.analytic_ik, 'solve', broken)
+    def broken(P, R, b, q6=0.0):
+        Q, alt = branch(P, R, b, q6)
+        Q[len(P) // 2:] = np.nan
+        return Q, alt
+    monkeypatch.setattr(model.analytic_ik, 'solve_branch', broken)
     again = to_joint_trajectory(ct, model, model.home, 250.0)
     newton = to_joint_trajectory(ct, model, model.home, 250.0,
                                  ik_options=IKOptions(analytic=False))
     np.testing.assert_allclose(again.positions, jt.positions, atol=1e-8)
     np.testing.assert_array_equal(again.positions, newton.positions)
+
+
+def test_solve_branch_is_the_branch_of_solve_and_bounds_the_others():
+    model = robot('ur5')
+    ik = model.analytic_ik
+    Q = random_q(model, 300, 12)
+    P, R = model.fk_batch(Q)
+    C = ik.solve(P, R)
+    for b in range(8):
+        Qb, alt = ik.solve_branch(P, R, b)
+        np.testing.assert_array_equal(Qb, C[:, b])
+        # The alternatives are the first joint where each other branch differs.
+        for col, (flip, joint) in enumerate(((4, 0), (2, 4), (1, 2))):
+            other = C[:, b ^ flip, joint]
+            ok = np.isfinite(other)
+            assert angle_distance(alt[ok, col, None], other[ok, None]).max() < 1e-12
 
 
 def test_branch_flip_of_the_closed_form_hands_over_to_newton():

@@ -264,13 +264,15 @@ def _angle_about(axis, a, b):
     return np.arctan2(_dot(np.cross(a, b), axis), _dot(a, b) - _dot(a, axis) * _dot(b, axis))
 
 
-def _acos_branches(base, value, radius):
-    """Solutions ``base +- acos(value / radius)``; NaN where ``|value| > radius``."""
+_SIGNS = np.array([1.0, -1.0])
+
+
+def _acos_parts(base, value, radius):
+    """``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
     with np.errstate(invalid='ignore', divide='ignore'):
         c = value / radius
     c = np.where(np.abs(c) <= 1.0 + 1e-9, np.clip(c, -1.0, 1.0), np.nan)
-    half = np.arccos(c)
-    return base + half, base - half
+    return np.broadcast_to(base, c.shape), np.arccos(c)
 
 
 def _turn(w, c, angle, x):
@@ -527,13 +529,40 @@ class AnalyticIK:
         :param q6_singular: ``q6`` where it is undefined (wrist singularity), scalar or
             ``(N,)``.
         :returns: ``(N, 8, 6)`` angles in ``[-pi, pi)``; a branch the pose does not have
-            is NaN. Branch ``b``: bit 2 the shoulder, bit 1 the wrist, bit 0 the elbow.
+            is NaN. Branch ``b``: bit 2 the shoulder, bit 1 the wrist, bit 0 the elbow
+            (bit set: the ``-acos`` solution).
         """
         P = np.asarray(P, dtype=float).reshape(-1, 3)
-        R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+        Q, _ = self._solve_signs(P, np.asarray(R, dtype=float).reshape(-1, 3, 3),
+                                 _SIGNS[:, None, None], _SIGNS[None, :, None],
+                                 _SIGNS[None, None, :], q6_singular)
+        return Q.reshape(P.shape[0], 8, 6)
+
+    def solve_branch(self, P, R, branch, q6_singular=0.0):
+        """One branch of the poses ``(P, R)`` and the other branches' first differences.
+
+        Each other branch differs from ``branch`` first in ``q1`` (shoulder), or with the
+        same ``q1`` in ``q5`` (wrist), or with both the same in joint 3 (elbow); the
+        returned alternatives are those joint values, so ``|q_j - alt_j|`` bounds the
+        distance of every other branch from a configuration ``q`` from below.
+
+        :param branch: ``0..7`` as in :meth:`solve`.
+        :returns: ``(Q (N, 6), alternatives (N, 3))``: the branch's angles (NaN where the
+            pose lacks it) and the alternative ``q1``, ``q5``, ``q3`` (NaN: none).
+        """
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        signs = [1.0 - 2.0 * ((branch >> bit) & 1) for bit in (2, 1, 0)]
+        Q, alt = self._solve_signs(P, np.asarray(R, dtype=float).reshape(-1, 3, 3),
+                                   np.array(signs[0]), np.array(signs[1]),
+                                   np.array(signs[2]), q6_singular)
+        return Q, alt
+
+    def _solve_signs(self, P, R, s1, s5, s3, q6_singular):
+        """Solve with the given ``+-acos`` choices (arrays broadcast to a branch shape)."""
         N = P.shape[0]
         w, c = self.axes, self.points
         w2 = w[1]
+        lead = (N,) + (1,) * np.ndim(s1)
         # 1. crossing point of axes 5 and 6.
         p5 = R @ self._c56_tip + P
         x = p5 - c[0]
@@ -541,55 +570,63 @@ class AnalyticIK:
         ux = x @ w[0]
         A = x @ w2 - self._w1_dot_w2 * ux
         B = x @ self._w1_cross_w2
-        q1 = np.stack(_acos_branches(np.arctan2(B, A), self._d4 - self._w1_dot_w2 * ux,
-                                     np.hypot(A, B)), axis=1)           # (N, 2)
-        n = _turn(w[0], None, q1, w2)                                   # (N, 2, 3)
+        base1, half1 = _acos_parts(np.arctan2(B, A), self._d4 - self._w1_dot_w2 * ux,
+                                   np.hypot(A, B))
+        base1, half1 = base1.reshape(lead), half1.reshape(lead)
+        q1 = base1 + s1 * half1
+        q1_alt = base1 - s1 * half1
+        n = _turn(w[0], None, q1, w2)
         # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
-        z = R @ self._w6_tip                                            # (N, 3)
-        nz = np.einsum('nbi,ni->nb', n, z)
-        q5 = np.stack(_acos_branches(math.atan2(self._b5, self._a5), nz - self._k5,
-                                     math.hypot(self._a5, self._b5)), axis=2)  # (N, 2, 2)
+        z = (R @ self._w6_tip).reshape(lead + (3,))
+        base5, half5 = _acos_parts(math.atan2(self._b5, self._a5), _dot(n, z) - self._k5,
+                                   math.hypot(self._a5, self._b5))
+        q5 = base5 + s5 * half5
+        q5_alt = base5 - s5 * half5
         # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
         RM, pM = self.home_pose
-        v = np.einsum('ij,nkj,nbk->nbi', RM, R, n)                      # (N, 2, 3)
-        m = _turn(w[4], None, -q5, w2)                                  # (N, 2, 2, 3)
-        v = np.broadcast_to(v[:, :, None, :], m.shape)
+        Rl = R.reshape(lead + (3, 3))
+        v = np.einsum('ij,...kj,...k->...i', RM, Rl, n)
+        m = _turn(w[4], None, -q5, w2)
+        v, m = np.broadcast_arrays(v, m)
         w6 = w[5]
         vp = v - (v @ w6)[..., None] * w6
         mp = m - (m @ w6)[..., None] * w6
         q6 = _angle_about(w6, v, m)
         singular = np.sqrt(_dot(vp, vp) * _dot(mp, mp)) < 1e-12
-        q6 = np.where(singular, np.broadcast_to(
-            np.asarray(q6_singular, dtype=float).reshape(-1, 1, 1), q6.shape), q6)
+        hint = np.asarray(q6_singular, dtype=float).reshape((-1,) + (1,) * np.ndim(s1))
+        q6 = np.where(singular, np.broadcast_to(hint, q6.shape), q6)
         # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4, applied to e1 and to c4 only.
         g = _turn(w[5], None, -q6, _turn(w[4], None, -q5, self._e1))
-        p4 = _turn(w[5], c[5], -q6, _turn(w[4], c[4], -q5, c[3]))     # (N, 2, 2, 3)
-        RT = R @ RM.T                                                   # (N, 3, 3)
-        tT = P - RT @ pM
-        g = np.einsum('nij,nbkj->nbki', RT, g)
-        p4 = np.einsum('nij,nbkj->nbki', RT, p4) + tT[:, None, None]
-        g = _turn(w[0], None, -q1[..., None], g)
-        p4 = _turn(w[0], c[0], -q1[..., None], p4)
+        p4 = _turn(w[5], c[5], -q6, _turn(w[4], c[4], -q5, c[3]))
+        RT = (R @ RM.T).reshape(lead + (3, 3))
+        tT = (P - (R @ RM.T) @ pM).reshape(lead + (3,))
+        g = np.einsum('...ij,...j->...i', RT, g)
+        p4 = np.einsum('...ij,...j->...i', RT, p4) + tT
+        g = _turn(w[0], None, -q1, g)
+        p4 = _turn(w[0], c[0], -q1, p4)
         q234 = np.arctan2(g @ self._e2, g @ self._e1)
-        D = self._plane(p4)                                             # (N, 2, 2, 2)
-        D2 = _dot(D, D)
-        th3 = np.stack(_acos_branches(-self._phi23, D2 - self._n2 ** 2 - self._n3 ** 2,
-                                      2.0 * self._n2 * self._n3), axis=3)   # (N, 2, 2, 2)
+        D = self._plane(p4)
+        base3, half3 = _acos_parts(-self._phi23, _dot(D, D) - self._n2 ** 2 - self._n3 ** 2,
+                                   2.0 * self._n2 * self._n3)
+        th3 = base3 + s3 * half3
+        th3_alt = base3 - s3 * half3
         l3 = self._l3
         cos3, sin3 = np.cos(th3), np.sin(th3)
         u0 = self._l2[0] + cos3 * l3[0] - sin3 * l3[1]
         u1 = self._l2[1] + sin3 * l3[0] + cos3 * l3[1]
-        D = D[:, :, :, None, :]
         th2 = np.arctan2(u0 * D[..., 1] - u1 * D[..., 0], u0 * D[..., 0] + u1 * D[..., 1])
-        th4 = q234[..., None] - th2 - th3
-        out = np.empty((N, 2, 2, 2, 6))
-        out[..., 0] = q1[:, :, None, None]
+        th4 = q234 - th2 - th3
+        shape = np.broadcast_shapes(q1.shape, q5.shape, th3.shape)
+        out = np.empty(shape + (6,))
+        out[..., 0] = q1
         out[..., 1] = th2
         out[..., 2] = self._signs[2] * th3
         out[..., 3] = self._signs[3] * th4
-        out[..., 4] = q5[..., None]
-        out[..., 5] = q6[..., None]
-        return _wrap(out.reshape(N, 8, 6))
+        out[..., 4] = q5
+        out[..., 5] = q6
+        alt = np.stack(np.broadcast_arrays(q1_alt, q5_alt, self._signs[2] * th3_alt),
+                       axis=-1)
+        return _wrap(out), _wrap(alt)
 
     def polish(self, Q, P, R, steps=_POLISH_STEPS, chain=None):
         """Newton steps on ``Q`` (``(..., 6)``) towards the poses ``(P, R)`` (broadcast).

@@ -10,6 +10,16 @@ CartesianTrajectory` at the rate and solves the inverse kinematics of every samp
   branch continuously (no jumps, no 2*pi flips). Steps that do not converge are
   subdivided. The first sample starts from ``seed_q`` (when its FK is the path start, the
   first sample is ``seed_q`` up to the IK tolerance).
+- **Closed form for UR-shaped arms.** When the robot has a
+  :class:`~cp_ptp_planner.core.ik.AnalyticIK` (and ``ik_options.analytic`` is true),
+  every branch of every sample is solved at once with numpy; the path takes the branch
+  nearest ``seed_q`` at the first sample and follows it, each joint unwrapped to the copy
+  nearest its previous sample. It is used only when it is what the Newton tracking would
+  find: the followed branch is at every sample the candidate nearest the prediction from
+  the samples before, and every sample passes Pinocchio's forward kinematics within the
+  IK tolerances; otherwise (a branch that ends or switches inside the path) the Newton
+  tracking runs and reports the path as it always did. Rates, limits, singularity and
+  continuity checks are the same for both.
 - **Exact joint velocities and accelerations**, not finite differences:
   ``qd = J^-1 [v; w]`` and ``qdd = J^-1 ([a; alpha] - Jdot qd)`` with the Cartesian
   velocity and acceleration of the trajectory at the sample; ``Jdot qd`` is the
@@ -285,15 +295,15 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
     """
     robot, ik, opts = tracker.robot, tracker.analytic, tracker.opts
     p_tol, r_tol = opts.position_tolerance, opts.orientation_tolerance
-    C = ik.solve(P, R, q0[5])                                     # (N, 8, 6)
-    start, _, dp, dr, _ = ik.polish(C[0], P[0], R[0])
+    start = ik.solve(P[:1], R[:1], q0[5])[0]                      # (8, 6)
+    start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
     first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
     inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
     usable = inside & (dp <= p_tol) & (dr <= r_tol)
     if not np.any(usable):
         return None
     b = int(np.argmin(np.where(usable, np.sum((first - q0) ** 2, axis=1), np.inf)))
-    Qb = C[:, b]
+    Qb, alt = ik.solve_branch(P, R, b, q0[5])
     if not np.all(np.isfinite(Qb)):
         return None
     # Unwrap: every joint to the copy nearest its previous sample.
@@ -301,12 +311,19 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
     Q = first[b] + np.concatenate((np.zeros((1, Qb.shape[1])), np.cumsum(steps, axis=0)))
     if Q.shape[0] > 1:
         # Nearest-candidate rule: no other branch closer to the prediction than ours.
+        # Every other branch differs in q1, q5 or q3 by at least the alternative's
+        # distance (a lower bound); only where that does not settle it, all branches.
         pred = np.vstack((Q[:1], 2.0 * Q[1:-1] - Q[:-2])) if Q.shape[0] > 2 else Q[:1]
         ours = np.sum((Q[1:] - pred) ** 2, axis=1)
-        others = np.sum(_wrap_angle(C[1:] - pred[:, None]) ** 2, axis=2)
-        others[:, b] = np.inf
-        if np.any(np.nan_to_num(others, nan=np.inf) < ours[:, None]):
-            return None
+        bound = np.abs(_wrap_angle(alt[1:] - pred[:, [0, 4, 2]]))
+        bound = np.nan_to_num(bound, nan=np.inf).min(axis=1) ** 2
+        unsure = np.flatnonzero(bound < ours)
+        if unsure.size:
+            C = ik.solve(P[unsure + 1], R[unsure + 1], q0[5])
+            others = np.sum(_wrap_angle(C - pred[unsure, None]) ** 2, axis=2)
+            others[:, b] = np.inf
+            if np.any(np.nan_to_num(others, nan=np.inf) < ours[unsure, None]):
+                return None
     Q, _, dp, dr, (p, _, axes, points) = ik.polish(Q, P, R)
     if dp.max() > p_tol or dr.max() > r_tol:
         return None
