@@ -268,7 +268,7 @@ _SIGNS = np.array([1.0, -1.0])
 
 
 def _acos_parts(base, value, radius):
-    """``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
+    """Return ``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
     with np.errstate(invalid='ignore', divide='ignore'):
         c = value / radius
     c = np.where(np.abs(c) <= 1.0 + 1e-9, np.clip(c, -1.0, 1.0), np.nan)
@@ -276,8 +276,11 @@ def _acos_parts(base, value, radius):
 
 
 def _turn(w, c, angle, x):
-    """Rotate ``x`` by ``angle`` about the unit axis ``w`` (through point ``c``; a vector
-    when ``c`` is None), broadcasting over ``angle`` (``(...)``) and ``x`` (``(..., 3)``)."""
+    """Rotate ``x`` by ``angle`` about the unit axis ``w`` through point ``c``.
+
+    ``c`` None: ``x`` is a vector. Broadcasts over ``angle`` (``(...)``) and ``x``
+    (``(..., 3)``).
+    """
     if c is not None:
         x = x - c
     angle = np.asarray(angle)[..., None]
