@@ -331,8 +331,9 @@ def test_closed_form_tracking_is_used_and_falls_back(monkeypatch):
     monkeypatch.setattr(model.analytic_ik, 'solve', counting_solve)
     monkeypatch.setattr(model.analytic_ik, 'solve_branch', counting_branch)
     jt = to_joint_trajectory(ct, model, model.home, 250.0)
-    # All branches of the first sample, then the followed branch of all samples at once.
-    assert calls == [('all', 1), ('branch', jt.times.size)]
+    # The followed branch of all samples at once (the first sample's branches are
+    # computed in plain floats).
+    assert calls == [('branch', jt.times.size)]
 
     # A closed form whose branch ends half way (NaN): Newton tracking takes over and
     # gives the same trajectory.
@@ -346,6 +347,19 @@ def test_closed_form_tracking_is_used_and_falls_back(monkeypatch):
                                  ik_options=IKOptions(analytic=False))
     np.testing.assert_allclose(again.positions, jt.positions, atol=1e-8)
     np.testing.assert_array_equal(again.positions, newton.positions)
+
+
+def test_one_pose_branches_are_the_array_branches():
+    model = robot('ur10')
+    ik = model.analytic_ik
+    Q = random_q(model, 200, 13)
+    P, R = model.fk_batch(Q)
+    C = ik.solve(P, R)
+    for k in range(200):
+        one = ik._one.branches(P[k].tolist(), R[k].tolist(), 0.0)
+        ok = np.all(np.isfinite(C[k]), axis=1)
+        np.testing.assert_array_equal(np.all(np.isfinite(one), axis=1), ok)
+        assert angle_distance(one[ok], C[k][ok]).max() < 1e-12
 
 
 def test_solve_branch_is_the_branch_of_solve_and_bounds_the_others():

@@ -821,6 +821,32 @@ class _OnePose:
     def _gap(a, s):
         return abs((a - s + math.pi) % TWO_PI - math.pi)
 
+    def branches(self, P, R, q6_hint):
+        """All eight branches, unwrapped, in :meth:`AnalyticIK.solve`'s order (NaN: none).
+
+        :param P: position, 3 floats (base frame).
+        :param R: rotation, 3x3 nested lists.
+        :param q6_hint: ``q6`` at the wrist singularity.
+        :returns: ``(8, 6)`` array.
+        """
+        out = np.full((8, 6), np.nan)
+        shoulder = self._shoulder(P, R)
+        if shoulder is None:
+            return out
+        b1, h1 = shoulder
+        for i1, q1 in enumerate((b1 + h1, b1 - h1)):
+            wrist = self._wrist(R, q1)
+            if wrist is None:
+                continue
+            n, b5, h5 = wrist
+            for i5, q5 in enumerate((b5 + h5, b5 - h5)):
+                arm = self._arm(P, R, q1, n, q5, q6_hint)
+                if arm is None:
+                    continue
+                for i3, th3 in enumerate((arm[3] + arm[4], arm[3] - arm[4])):
+                    out[4 * i1 + 2 * i5 + i3] = self._finish(q1, q5, arm, th3)
+        return out
+
     def nearest(self, P, R, seed, lower, upper):
         """Branch nearest ``seed`` inside the limits, as a list, or None (see class).
 
@@ -1084,9 +1110,11 @@ def _verified(robot, q, oMdes, opts, steps):
     numeric = robot._numeric_ik
     pin.forwardKinematics(numeric.model, numeric.data, q)
     dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id))
-    e_p, e_r = _pose_errors(dM)
+    t = dM.translation
+    err = pin.log6(dM).vector          # its angular part is log3 of the rotation error
+    w = err[3:]
+    e_p, e_r = math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
     if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
-        err = pin.log6(dM).vector
         return IKResult(True, q, steps, math.sqrt(err.dot(err)), 'converged', e_p, e_r, 0,
                         'analytic')
     return None

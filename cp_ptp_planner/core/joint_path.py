@@ -295,7 +295,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
     """
     robot, ik, opts = tracker.robot, tracker.analytic, tracker.opts
     p_tol, r_tol = opts.position_tolerance, opts.orientation_tolerance
-    start = ik.solve(P[:1], R[:1], q0[5])[0]                      # (8, 6)
+    start = ik._one.branches(P[0].tolist(), R[0].tolist(), float(q0[5]))   # (8, 6)
     start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
     first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
     inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
