@@ -362,6 +362,27 @@ def test_one_pose_branches_are_the_array_branches():
         assert angle_distance(one[ok], C[k][ok]).max() < 1e-12
 
 
+@pytest.mark.parametrize('name', ['ur3', 'ur5'])
+def test_one_pose_nearest_is_the_nearest_of_all_branches(name):
+    # The pruned branch-by-branch search returns what an exhaustive search of the array
+    # solutions (each joint at its nearest copy inside the limits) returns.
+    model = robot(name)
+    ik = model.analytic_ik
+    rng = np.random.default_rng(14)
+    lower, upper = model.lower, model.upper
+    for q in random_q(model, 150, 15):
+        target = model.fk(q)
+        for seed in (model.home, np.clip(q + rng.uniform(-0.01, 0.01, 6), lower, upper),
+                     random_q(model, 1, int(rng.integers(1000)))[0]):
+            got = ik._one.nearest(target.translation.tolist(), target.rotation.tolist(),
+                                  seed.tolist(), lower.tolist(), upper.tolist())
+            C = nearest_turns(ik.solve(target.translation[None], target.rotation[None],
+                                       seed[5])[0], seed, lower, upper, model._revolute)
+            inside = np.all((C >= lower) & (C <= upper), axis=1)
+            d = np.where(inside, np.sum((C - seed) ** 2, axis=1), np.inf)
+            np.testing.assert_allclose(got, C[np.argmin(d)], atol=1e-9)
+
+
 def test_solve_branch_is_the_branch_of_solve_and_bounds_the_others():
     model = robot('ur5')
     ik = model.analytic_ik

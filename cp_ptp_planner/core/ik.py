@@ -699,6 +699,21 @@ class _OnePose:
         self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
         self.l2, self.l3 = ik._l2.tolist(), ik._l3.tolist()
         self.s3, self.s4 = float(ik._signs[2]), float(ik._signs[3])
+        # Step 5 folded: Rot(w5, -q5) x = x0 + cos q5 x1 - sin q5 x2 for the constant
+        # e1 and c4 - c5, and M^-1 Rot(w6, -q6) y = Rot(RM^T w6, -q6) RM^T y: the vector
+        # and point in tip coordinates before the q6 turn are F0 + c5 F1 - s5 F2 and
+        # B0 + c5 B1 - s5 B2, the point then offset by H.
+        w5, c = ik.axes[4], ik.points
+
+        def parts(x):
+            x0 = w5 * (w5 @ x)
+            return x0, x - x0, np.cross(w5, x)
+        E0, E1, E2 = parts(ik._e1)
+        A0, A1, A2 = parts(c[3] - c[4])
+        self.F = [(RM.T @ v).tolist() for v in (E0, E1, E2)]
+        self.B = [(RM.T @ v).tolist() for v in (c[4] - c[5] + A0, A1, A2)]
+        self.H = (RM.T @ (c[5] - pM)).tolist()
+        self.w6t = (RM.T @ ik.axes[5]).tolist()
 
     @staticmethod
     def _turn(w, c, q, x, point):
@@ -764,16 +779,18 @@ class _OnePose:
                             v[0] * m[0] + v[1] * m[1] + v[2] * m[2] - vw * mw)
         # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4.
         turn = self._turn
-        g = turn(self.w5, self.c5, -q5, self.e1, False)
-        g = turn(w6, self.c6, -q6, g, False)
-        p = turn(self.w5, self.c5, -q5, self.c4, True)
-        p = turn(w6, self.c6, -q6, p, True)
-        RMT, pM = self.RMT, self.pM
-        g = [RMT[i][0] * g[0] + RMT[i][1] * g[1] + RMT[i][2] * g[2] for i in range(3)]
-        d = (p[0] - pM[0], p[1] - pM[1], p[2] - pM[2])
-        p = [RMT[i][0] * d[0] + RMT[i][1] * d[1] + RMT[i][2] * d[2] for i in range(3)]
+        F0, F1, F2 = self.F
+        B0, B1, B2 = self.B
+        g = (F0[0] + c5 * F1[0] - s5 * F2[0], F0[1] + c5 * F1[1] - s5 * F2[1],
+             F0[2] + c5 * F1[2] - s5 * F2[2])
+        p = (B0[0] + c5 * B1[0] - s5 * B2[0], B0[1] + c5 * B1[1] - s5 * B2[1],
+             B0[2] + c5 * B1[2] - s5 * B2[2])
+        g = turn(self.w6t, None, -q6, g, False)
+        p = turn(self.w6t, None, -q6, p, False)
+        H = self.H
         g = [R[i][0] * g[0] + R[i][1] * g[1] + R[i][2] * g[2] for i in range(3)]
-        p = [R[i][0] * p[0] + R[i][1] * p[1] + R[i][2] * p[2] + P[i] for i in range(3)]
+        p = [R[i][0] * (p[0] + H[0]) + R[i][1] * (p[1] + H[1]) + R[i][2] * (p[2] + H[2])
+             + P[i] for i in range(3)]
         g = turn(self.w1, self.c1, -q1, g, False)
         p = turn(self.w1, self.c1, -q1, p, True)
         e1, e2 = self.e1, self.e2
@@ -881,22 +898,32 @@ class _OnePose:
             d = math.sqrt(sum((a - s) ** 2 for a, s in zip(first, seed)))
             if d <= bound:
                 return first
-        # Otherwise every branch, nearest wins.
+        # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
+        # known so far (each at its nearest copy: a lower bound) are already farther.
         best, best_d = None, math.inf
         for q1 in q1s:
+            d1 = gap(q1, s1) ** 2
+            if d1 >= best_d:
+                continue
             wrist = self._wrist(R, q1)
             if wrist is None:
                 continue
             n, b5, h5 = wrist
             for q5 in (b5 + h5, b5 - h5):
+                d5 = d1 + gap(q5, s5) ** 2
+                if d5 >= best_d:
+                    continue
                 arm = self._arm(P, R, q1, n, q5, seed[5])
                 if arm is None:
                     continue
                 for th3 in (arm[3] + arm[4], arm[3] - arm[4]):
-                    q = self._placed(self._finish(q1, q5, arm, th3), seed, lower, upper)
+                    raw = self._finish(q1, q5, arm, th3)
+                    if sum(gap(a, b) ** 2 for a, b in zip(raw, seed)) >= best_d:
+                        continue
+                    q = self._placed(raw, seed, lower, upper)
                     if q is None:
                         continue
-                    d = sum((a - s) ** 2 for a, s in zip(q, seed))
+                    d = sum((a - b) ** 2 for a, b in zip(q, seed))
                     if d < best_d:
                         best, best_d = q, d
         return best
