@@ -828,9 +828,11 @@ class _OnePose:
     def _placed(self, q, seed, lower, upper):
         out = []
         for a, s, lo, hi in zip(q, seed, lower, upper):
-            y = self._near(a, s, lo, hi)
-            if y is None:
-                return None
+            y = a + TWO_PI * round((s - a) / TWO_PI)
+            if not lo <= y <= hi:       # the nearest copy is outside: the next one in
+                y = self._near(a, s, lo, hi)
+                if y is None:
+                    return None
             out.append(y)
         return out
 
@@ -879,7 +881,7 @@ class _OnePose:
         gap = self._gap
         s1, s5, s3 = seed[0], seed[4], self.s3 * seed[2]
         b1, h1 = shoulder
-        q1s = sorted((b1 + h1, b1 - h1), key=lambda q: gap(q, s1))
+        q1s = _nearer_first(b1 + h1, b1 - h1, s1)
         # Greedy: each joint's branch nearest the seed.
         first = None
         bound = math.inf
@@ -887,10 +889,10 @@ class _OnePose:
         wrist = self._wrist(R, q1)
         if wrist is not None:
             n, b5, h5 = wrist
-            q5s = sorted((b5 + h5, b5 - h5), key=lambda q: gap(q, s5))
+            q5s = _nearer_first(b5 + h5, b5 - h5, s5)
             arm = self._arm(P, R, q1, n, q5s[0], seed[5])
             if arm is not None:
-                th3s = sorted((arm[3] + arm[4], arm[3] - arm[4]), key=lambda t: gap(t, s3))
+                th3s = _nearer_first(arm[3] + arm[4], arm[3] - arm[4], s3)
                 first = self._placed(self._finish(q1, q5s[0], arm, th3s[0]), seed, lower,
                                      upper)
                 bound = min(gap(q1s[1], s1), gap(q5s[1], s5), gap(th3s[1], s3))
@@ -927,6 +929,13 @@ class _OnePose:
                     if d < best_d:
                         best, best_d = q, d
         return best
+
+
+def _nearer_first(a, b, s):
+    """``(a, b)`` or ``(b, a)``: the angle nearer ``s`` (modulo whole turns) first."""
+    if abs((a - s + math.pi) % TWO_PI - math.pi) <= abs((b - s + math.pi) % TWO_PI - math.pi):
+        return a, b
+    return b, a
 
 
 def _closest_point(c_a, w_a, c_b, w_b):

@@ -391,7 +391,8 @@ class RobotModel:
             raise InvalidInputError(
                 f'{what} must have {self.n_joints} values (joints {self.joint_names}), '
                 f'got shape {arr.shape}')
-        if not np.all(np.isfinite(arr)):
+        # One dot product first (cheap; finite means every value is); exact check after.
+        if not math.isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
             bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(arr))]
             raise InvalidInputError(f'{what} is not finite for joint(s) {bad}: {arr}')
         return arr
