@@ -679,7 +679,7 @@ class _OnePose:
         self.c56, self.w6t = f[:3], f[3:]
         w, c = ik.axes.tolist(), ik.points.tolist()
         self.w1, self.w2, self.w5, self.w6 = w[0], w[1], w[4], w[5]
-        self.c1, self.c2, self.c4, self.c5, self.c6 = c[0], c[1], c[3], c[4], c[5]
+        self.c1, self.c2 = c[0], c[1]
         k = ik._w1_dot_w2
         self.k12 = k
         self.w1xw2 = ik._w1_cross_w2.tolist()
@@ -693,8 +693,7 @@ class _OnePose:
         self.w5xw2 = np.cross(ik.axes[4], ik.axes[1]).tolist()
         self.k25w5 = [k25 * v for v in self.w5]
         RM, pM = ik.home_pose
-        self.RM, self.RMT = RM.tolist(), RM.T.tolist()
-        self.pM = pM.tolist()
+        self.RM = RM.tolist()
         self.e1, self.e2 = ik._e1.tolist(), ik._e2.tolist()
         self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
         self.l2, self.l3 = ik._l2.tolist(), ik._l3.tolist()
@@ -713,7 +712,6 @@ class _OnePose:
         self.F = [(RM.T @ v).tolist() for v in (E0, E1, E2)]
         self.B = [(RM.T @ v).tolist() for v in (c[4] - c[5] + A0, A1, A2)]
         self.H = (RM.T @ (c[5] - pM)).tolist()
-        self.w6t = (RM.T @ ik.axes[5]).tolist()
 
     @staticmethod
     def _turn(w, c, q, x, point):
