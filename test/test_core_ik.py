@@ -314,6 +314,26 @@ def test_closed_form_tracking_equals_newton_tracking(kind):
     np.testing.assert_allclose(closed.positions[0], model.home, atol=1e-9)
 
 
+@pytest.mark.parametrize('name,kwargs', [('ur3', {}), ('ur10', {}), ('z1', {}),
+                                         ('ur5', {'base_frame': 'base'})])
+def test_closed_form_tracking_on_other_arms_and_frames(name, kwargs, monkeypatch):
+    model = RobotModel.load(name, **kwargs)
+    start = model.fk(model.home)
+    goal = pin.SE3(pin.exp3(np.array([0.1, 0.05, 0.0])) @ start.rotation,
+                   start.translation + np.array([-0.03, 0.05, -0.02]))
+    ct = plan_lin(start, goal, SLOW)
+    used = []
+    branch = model.analytic_ik.solve_branch
+    monkeypatch.setattr(model.analytic_ik, 'solve_branch',
+                        lambda *args: used.append(1) or branch(*args))
+    closed = to_joint_trajectory(ct, model, model.home, 250.0)
+    newton = to_joint_trajectory(ct, model, model.home, 250.0,
+                                 ik_options=IKOptions(analytic=False))
+    assert used == [1] * closed.rounds       # every IK pass in closed form
+    np.testing.assert_allclose(closed.positions, newton.positions, atol=1e-8)
+    np.testing.assert_allclose(closed.accelerations, newton.accelerations, atol=1e-6)
+
+
 def test_closed_form_tracking_is_used_and_falls_back(monkeypatch):
     model = RobotModel.load('ur5')
     start = model.fk(model.home)
