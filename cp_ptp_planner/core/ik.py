@@ -930,7 +930,7 @@ class _OnePose:
 
 
 def _nearer_first(a, b, s):
-    """``(a, b)`` or ``(b, a)``: the angle nearer ``s`` (modulo whole turns) first."""
+    """Order ``a, b`` with the angle nearer ``s`` (modulo whole turns) first."""
     if abs((a - s + math.pi) % TWO_PI - math.pi) <= abs((b - s + math.pi) % TWO_PI - math.pi):
         return a, b
     return b, a
