@@ -46,7 +46,7 @@ trajectory_server:
       enabled: true             # live
       padding: 0.01             # m, obstacles grown by this (live)
       max_step: 0.005           # m, largest robot motion between two checks (live)
-      objects_file: ur5_obstacles.yaml   # a table and a wall; '' for none
+      objects_file: ''                   # ur5_obstacles.yaml: a table and a wall behind the arm
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s
