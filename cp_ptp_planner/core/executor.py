@@ -17,21 +17,23 @@ Time warp
 ---------
 A motion is a joint trajectory ``q(tau)`` (anything with ``duration`` and
 ``sample(tau) -> (q, q', q'')``). The executor plays it in its own time ``tau`` that
-advances at the rate ``r = dtau/dt``: 1 normally, so the setpoint is the trajectory itself.
-A stop or hold changes only ``r`` (from its current value to 0, a resume from 0 to 1), so
-the setpoint stays **on the motion's joint path**, and a CP motion on its Cartesian path:
+advances at the rate ``r = dtau/dt``. While a motion runs undisturbed, ``r`` is the speed
+override (1 by default, so the setpoint is the trajectory itself). A speed override change,
+a stop or a hold changes only ``r`` (to the new override, to 0 for a stop or hold, back to
+the override on a resume), so the setpoint stays **on the motion's joint path**, and a CP
+motion on its Cartesian path:
 
 - ``q = q(tau)``, ``qd = q'(tau) r``, ``qdd = q''(tau) r^2 + q'(tau) r'``.
 
 With ``x = r^2`` as a function of ``tau``, a constant ``r'`` over a step makes ``x`` linear
 in ``tau`` (``dx/dtau = 2 r'``), so the acceleration ``q'' x + q' r'`` is linear in ``r'``
-at both ends of a ``tau`` step. The warp is integrated on a fixed ``tau`` grid
-(``warp_step``): at each step ``|r'|`` is the largest value that keeps every joint within
-``margin * max_acceleration`` at both ends of the step (``0.9999 *`` the limit when the
-margin cannot be met, e.g. while the motion itself accelerates or brakes near its limit;
-if that fails too, ``r' = 0`` for the step, and the motion's own deceleration stops it).
-Velocities stay within the limits because ``0 <= r <= 1``; positions stay on the planned
-(checked) path. The warp is computed once, when the stop or resume begins, so
+at both ends of a ``tau`` step. A ramp from one rate to another is integrated on a fixed
+``tau`` grid (``warp_step``): at each step ``|r'|`` is the largest value that keeps every
+joint within ``margin * max_acceleration`` at both ends of the step (``0.9999 *`` the limit
+when the margin cannot be met, e.g. while the motion itself accelerates or brakes near its
+limit; if that fails too, ``r' = 0`` for the step, and the motion's own deceleration stops
+it). Velocities stay within the limits because ``0 <= r <= 1``; positions stay on the
+planned (checked) path. A ramp is computed once, when it begins, so
 :meth:`MotionExecutor.preview_stop` and the actual stop agree exactly.
 
 A limitation of any path-preserving stop: while some joint brakes at its own limit (an
@@ -41,12 +43,22 @@ that joint allows, so the other joints keep moving until it is done.
 Hold keeps the motion's ``tau`` at standstill; resume continues it, so it reaches the
 original goal on the original path. A stop ends the motion where it comes to rest and drops
 the queue.
+
+Speed override
+--------------
+:meth:`MotionExecutor.set_override` sets the fraction of the planned speed, in ``[0, 1]``,
+at which the current motion and everything queued play; it holds across motions (a motion
+that starts later starts at it, which needs no ramp: every motion starts at rest). An
+override of 0 brings the motion to a standstill on its path, and queued motions wait, until
+a later override above 0 continues it. Hold, resume and stop work at any override; a resume
+ramps back to the override, not to full speed.
 """
 
 from collections import deque
 import copy
 from dataclasses import dataclass, field, replace as dc_replace
 import math
+import numbers
 
 import numpy as np
 
@@ -56,6 +68,28 @@ from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
 EVENT_KINDS = ('started', 'finished', 'stopped', 'dropped', 'held', 'resumed')
 
 _D_CAP = 1e6   # 1/s^2: "infinite" |r'| when no joint moves along the path
+
+
+def check_override(value, current=None):
+    """Check a speed override: a number from 0 to 1, the fraction of the planned speed.
+
+    :param value: the override asked for.
+    :param current: the override in force, named in the message (``None``: not named).
+    :returns: the override as a ``float`` (``-0.0`` as ``0.0``).
+    :raises InvalidInputError: not a real number, NaN, infinite, negative or above 1; the
+        message names the value.
+    """
+    keep = '' if current is None else f'; the override stays at {current:g}'
+    if not isinstance(value, numbers.Real):
+        raise InvalidInputError(
+            f'speed override {value!r} is not a number; give a fraction of the planned '
+            f'speed from 0 to 1 (0 stands still on the path, 1 is the planned speed){keep}')
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+        raise InvalidInputError(
+            f'speed override {v!r} is outside [0, 1]; give a fraction of the planned speed '
+            f'from 0 to 1 (0 stands still on the path, 1 is the planned speed){keep}')
+    return v + 0.0
 
 
 @dataclass
@@ -145,6 +179,7 @@ class _Warp:
     r: np.ndarray
     rdot: np.ndarray
     reached_end: bool     # the motion's own end was reached before r hit its target
+    target: float = 0.0   # the rate the ramp heads for
 
     @property
     def length(self):
@@ -165,9 +200,9 @@ class _Warp:
 class _Play:
     """How the current motion is being played (immutable: replaced on every change).
 
-    ``mode``: ``'run'`` (``tau = tau0 + t - t0``), ``'warp'`` (``warp`` from ``t0``; then
-    ``after``: ``'run'`` resumed, ``'still'`` held, ``'end'`` stopped) or ``'still'``
-    (held at ``tau0``).
+    ``mode``: ``'run'`` (``tau = tau0 + rate (t - t0)``, ``rate > 0``), ``'warp'`` (``warp``
+    from ``t0``; then ``after``: ``'run'`` at the ramp's target rate, ``'still'`` held or at
+    override 0, ``'end'`` stopped) or ``'still'`` (standing at ``tau0``).
     """
 
     motion: Motion
@@ -177,11 +212,12 @@ class _Play:
     warp: _Warp = None
     after: str = ''
     stop_requested: float = math.nan
+    rate: float = 1.0
 
     def end_time(self):
         """Time of this play's next transition (``inf`` when standing still)."""
         if self.mode == 'run':
-            return self.t0 + self.motion.duration - self.tau0
+            return self.t0 + (self.motion.duration - self.tau0) / self.rate
         if self.mode == 'warp':
             return self.t0 + self.warp.length
         return math.inf
@@ -189,14 +225,25 @@ class _Play:
     def state(self, t):
         """``(tau, r, rdot)`` at time ``t``."""
         if self.mode == 'run':
-            return min(self.tau0 + max(t - self.t0, 0.0), self.motion.duration), 1.0, 0.0
+            return (min(self.tau0 + self.rate * max(t - self.t0, 0.0), self.motion.duration),
+                    self.rate, 0.0)
         if self.mode == 'warp':
             return self.warp.at(max(t - self.t0, 0.0))
         return self.tau0, 0.0, 0.0
 
     @property
     def decelerating(self):
+        """``True`` while ramping to a standstill (a stop, a hold or override 0)."""
         return self.mode == 'warp' and self.after in ('still', 'end')
+
+    @property
+    def heading_for(self):
+        """The rate this play runs at, or ramps to."""
+        if self.mode == 'run':
+            return self.rate
+        if self.mode == 'warp':
+            return self.warp.target
+        return 0.0
 
 
 def _largest_rate(constraints, limits):
@@ -234,28 +281,33 @@ def _largest_rate(constraints, limits):
     return 0.0
 
 
-def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, margin=0.98,
+def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margin=0.98,
                  warp_step=5e-4):
-    """Integrate a stop (``r -> 0``) or resume (``r -> 1``) warp on a trajectory.
+    """Integrate a ramp of the rate ``r`` from ``r_begin`` to ``target`` on a trajectory.
+
+    A stop ramps to 0, a resume to the speed override, an override change to the new value.
 
     :param trajectory: the motion (``duration``, ``sample``).
     :param tau_begin: the motion's own time where the warp begins, seconds.
     :param r_begin: the rate there, in ``[0, 1]``.
-    :param accelerate: ``True`` for a resume (``r`` to 1), ``False`` for a stop (to 0).
+    :param target: the rate to reach, in ``[0, 1]`` (``True`` / ``False`` read as 1 / 0).
     :param max_acceleration: ``(n,)`` joint acceleration limits, rad/s^2.
     :param margin: fraction of the limit aimed at (for the discretisation).
     :param warp_step: step of the ``tau`` grid, seconds.
-    :returns: a ``_Warp`` with times from 0.
+    :returns: a ``_Warp`` with times from 0; it ends early (``reached_end``) when the
+        motion reaches its own end first.
     """
     duration = float(trajectory.duration)
     amax = np.asarray(max_acceleration, dtype=float)
     # The margin first; then just below the limit (the ends of a step at the limit could
     # let a curved q''(tau) exceed it in between); else r' = 0 (the motion's own values).
     limits = ((margin * amax).tolist(), (max(margin, 1.0 - 1e-4) * amax).tolist())
-    sigma = 1.0 if accelerate else -1.0
-    target = 1.0 if accelerate else 0.0
+    target = float(np.clip(float(target), 0.0, 1.0))
     tau, r = float(tau_begin), float(np.clip(r_begin, 0.0, 1.0))
+    accelerate = target > r
+    sigma = 1.0 if accelerate else -1.0
     x = r * r
+    x_target = target * target
     ts, taus, rs, rdots = [0.0], [tau], [r], []
     t = 0.0
     reached_end = False
@@ -276,8 +328,11 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
         return (chunk_qd[j], chunk_qdd[j], chunk_qd[j + 1], chunk_qdd[j + 1],
                 float(chunk_taus[j + 1]))
 
+    def crossed(x_next):
+        return x_next >= x_target if accelerate else x_next <= x_target
+
     index = 0
-    while abs(x - target) > 0.0:
+    while r != target:
         if tau >= duration:
             reached_end = True
             break
@@ -292,21 +347,21 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
                         [sigma * (2.0 * a * h + v) for a, v in zip(qdd_b, qd_b)])]
         d = _largest_rate(constraints, limits)
         x_next = x + 2.0 * sigma * d * h
-        if (x_next <= 0.0) if not accelerate else (x_next >= 1.0):
+        if crossed(x_next):
             # r reaches its target inside this step: check the end of the ramp (x = target).
-            end = [constraints[0], ([a * target for a in qdd_b], [sigma * v for v in qd_b]),
-                   ([a * target for a in qdd_a], e_a)]
+            end = [constraints[0], ([a * x_target for a in qdd_b], [sigma * v for v in qd_b]),
+                   ([a * x_target for a in qdd_a], e_a)]
             d = min(d, _largest_rate(end, limits))
             x_next = x + 2.0 * sigma * d * h
-        if d > 0.0 and ((x_next <= 0.0) if not accelerate else (x_next >= 1.0)):
-            h_part = (target - x) / (2.0 * sigma * d)
+        if d > 0.0 and crossed(x_next):
+            h_part = (x_target - x) / (2.0 * sigma * d)
             dt = 2.0 * h_part / (r + target) if r + target > 0.0 else 0.0
             t += dt
             ts.append(t)
             taus.append(tau + h_part)
             rs.append(target)
             rdots.append(sigma * d)
-            x = target
+            x, r = x_target, target
             break
         r_next = math.sqrt(max(x_next, 0.0))
         if r + r_next <= 0.0:
@@ -324,7 +379,8 @@ def compute_warp(trajectory, tau_begin, r_begin, accelerate, max_acceleration, m
         index += 1
     if not rdots:
         rdots.append(0.0)
-    return _Warp(np.array(ts), np.array(taus), np.array(rs), np.array(rdots), reached_end)
+    return _Warp(np.array(ts), np.array(taus), np.array(rs), np.array(rdots), reached_end,
+                 target)
 
 
 class MotionExecutor:
@@ -340,12 +396,14 @@ class MotionExecutor:
         of what is planned, and largest start / end velocity (rad/s).
     :param margin: fraction of the acceleration limit the stop / resume ramps aim at.
     :param warp_step: step of the ramps' integration grid in the motion's own time, s.
-    :raises InvalidInputError: bad shapes, NaN, non-positive limits.
+    :param override: the initial speed override, in ``[0, 1]`` (see :meth:`set_override`).
+    :raises InvalidInputError: bad shapes, NaN, non-positive limits, a bad override.
     :raises JointLimitError: ``initial_q`` outside the position limits.
     """
 
     def __init__(self, initial_q, max_velocity, max_acceleration, *, lower=None, upper=None,
-                 joint_names=None, start_tolerance=1e-6, margin=0.98, warp_step=5e-4):
+                 joint_names=None, start_tolerance=1e-6, margin=0.98, warp_step=5e-4,
+                 override=1.0):
         q = np.asarray(initial_q, dtype=float).reshape(-1)
         n = q.size
         self._names = list(joint_names) if joint_names is not None else \
@@ -387,6 +445,7 @@ class MotionExecutor:
         self._final = None                  # (q, request_id) of the last motion's end
         self._events = []
         self._warp_cache = {}
+        self._override = check_override(override)
 
     # ------------------------------------------------------------------ properties
 
@@ -409,6 +468,11 @@ class MotionExecutor:
     def current_request_id(self):
         """Request id of the motion being played (also while held), or ``None``."""
         return self._play.motion.request_id if self._play is not None else None
+
+    @property
+    def override(self):
+        """The speed override, in ``[0, 1]``: the fraction of the planned speed played."""
+        return self._override
 
     @property
     def queue_length(self):
@@ -493,8 +557,13 @@ class MotionExecutor:
         self._events.append(ExecutorEvent(kind, motion.request_id if motion is not None
                                           else None, float(time), details))
 
+    def _may_start(self):
+        """A queued motion may start: something waits, no hold, an override above 0."""
+        return bool(self._queue) and not self._held and self._override > 0.0
+
     def _start(self, motion, t):
-        self._play = _Play(motion, 'run', t, 0.0)
+        # A motion starts at rest, so it can start at any rate.
+        self._play = _Play(motion, 'run', t, 0.0, rate=self._override)
         self._final = None
         self._emit('started', motion, t, duration=motion.duration)
 
@@ -526,7 +595,7 @@ class MotionExecutor:
         while True:
             play = self._play
             if play is None:
-                if self._queue and not self._held:
+                if self._may_start():
                     self._start(self._queue.popleft(), t)
                     continue
                 return
@@ -539,7 +608,8 @@ class MotionExecutor:
             elif play.warp.reached_end:
                 self._end(motion, end, motion.duration, 'finished')
             elif play.after == 'run':
-                self._play = _Play(motion, 'run', end, float(play.warp.tau[-1]))
+                self._play = _Play(motion, 'run', end, float(play.warp.tau[-1]),
+                                   rate=float(play.warp.r[-1]))
             elif play.after == 'still':
                 self._play = _Play(motion, 'still', end, float(play.warp.tau[-1]))
                 self._final = (self._clip(motion.trajectory.sample(self._play.tau0)[0]),
@@ -549,31 +619,41 @@ class MotionExecutor:
                           requested_time=play.stop_requested)
             if self._play is None:
                 # A motion ended at `end`: the next one starts exactly there.
-                if self._queue and not self._held:
+                if self._may_start():
                     self._start(self._queue.popleft(), end)
                     continue
                 return
 
-    def _warp(self, motion, tau, r, accelerate):
+    def _warp(self, motion, tau, r, target):
         # preview_stop() and replace() at the same time compute the same ramp: reuse it.
         # The cache holds the trajectory itself, so its id cannot be reused meanwhile.
-        key = (id(motion.trajectory), tau, r, accelerate)
+        key = (id(motion.trajectory), tau, r, target)
         cached = self._warp_cache.get(key)
         if cached is not None and cached[0] is motion.trajectory:
             return cached[1]
-        warp = compute_warp(motion.trajectory, tau, r, accelerate, self.max_acceleration,
+        warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
                             self.margin, self.warp_step)
         if len(self._warp_cache) >= 8:
             self._warp_cache.clear()
         self._warp_cache[key] = (motion.trajectory, warp)
         return warp
 
-    def _begin_ramp(self, t, accelerate, after, stop_requested=math.nan):
+    def _begin_ramp(self, t, target, after, stop_requested=math.nan):
         play = self._play
         tau, r, _ = play.state(t)
-        warp = self._warp(play.motion, tau, r, accelerate)
+        warp = self._warp(play.motion, tau, r, target)
         self._play = _Play(play.motion, 'warp', t, tau, warp, after, stop_requested)
         self._advance(t)   # a zero-length ramp ends at once
+
+    def _ramp_to_override(self, t):
+        """Ramp the current motion (not held, not stopping) to the speed override."""
+        play = self._play
+        if play is None or play.heading_for == self._override:
+            return
+        if self._override > 0.0:
+            self._begin_ramp(t, self._override, 'run')
+        else:
+            self._begin_ramp(t, 0.0, 'still')
 
     def _drop_queue(self, t, reason):
         while self._queue:
@@ -590,7 +670,7 @@ class MotionExecutor:
             if play.after != 'end':
                 self._play = dc_replace(play, after='end', stop_requested=t)
         else:
-            self._begin_ramp(t, False, 'end', stop_requested=t)
+            self._begin_ramp(t, 0.0, 'end', stop_requested=t)
 
     def _clone(self):
         clone = copy.copy(self)
@@ -693,10 +773,10 @@ class MotionExecutor:
         motion = play.motion if play is not None else None
         self._emit('held', motion, self._time)
         if play is not None and play.mode in ('run', 'warp') and not play.decelerating:
-            self._begin_ramp(self._time, False, 'still')
+            self._begin_ramp(self._time, 0.0, 'still')
 
     def resume(self, t_now):
-        """Continue after :meth:`hold`: ramp the held motion back to full speed.
+        """Continue after :meth:`hold`: ramp the held motion back to the speed override.
 
         A stop in progress is not undone. Does nothing when not held.
 
@@ -712,7 +792,32 @@ class MotionExecutor:
         if play is None:
             self._advance(self._time)
         elif play.mode == 'still' or (play.mode == 'warp' and play.after == 'still'):
-            self._begin_ramp(self._time, True, 'run')
+            self._ramp_to_override(self._time)
+
+    def set_override(self, value, t_now):
+        """Play the current motion and everything queued at ``value`` times planned speed.
+
+        The rate ramps from its current value to ``value`` as fast as the joint
+        acceleration limits allow, along the planned path. The override holds across
+        motions. While held, or during a stop, it is only recorded: a resume ramps to it,
+        and motions started later start at it. 0 stands still on the path (queued motions
+        wait); a later value above 0 continues from there.
+
+        :param value: fraction of the planned speed, from 0 to 1.
+        :param t_now: current time, seconds.
+        :raises InvalidInputError: ``value`` is not a number, NaN, infinite, negative or
+            above 1; the override is unchanged then.
+        """
+        value = check_override(value, self._override)
+        self._advance(t_now)
+        self._override = value
+        if self._held:
+            return
+        play = self._play
+        if play is None:
+            self._advance(self._time)     # queued motions waiting for override > 0 start
+        elif not (play.mode == 'warp' and play.after == 'end'):
+            self._ramp_to_override(self._time)
 
     def tick(self, t_now):
         """Advance to ``t_now`` and return the setpoint there.
