@@ -558,7 +558,7 @@ class MotionExecutor:
                                           else None, float(time), details))
 
     def _may_start(self):
-        """A queued motion may start: something waits, no hold, an override above 0."""
+        """Tell whether a queued motion may start: no hold, an override above 0."""
         return bool(self._queue) and not self._held and self._override > 0.0
 
     def _start(self, motion, t):
