@@ -37,6 +37,9 @@ Threads and timing:
   Before the first ``joint_states`` the node rejects requests with a reason
   (``initial_state: wait``, the default) or plans from ``home_position``
   (``initial_state: home``).
+- ``~/speed_override`` (std_msgs/Float64, ``[0, 1]``) goes to
+  ``executor.set_override`` at the next grid time; it holds across motions and executor
+  restarts, and every ``~/status`` carries it (values key ``speed_override``).
 """
 
 import sys
@@ -54,13 +57,13 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Float64, Header
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from cp_ptp_planner.core.errors import PlanningError
-from cp_ptp_planner.core.executor import Motion, MotionExecutor
+from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.node_main import run_node, SpinThread
@@ -134,6 +137,7 @@ class TrajectoryServer(Node):
         self._executor = None
         self._pending = None
         self._next_id = 1
+        self._speed_override = 1.0
         self._joint_state = None
         self._joint_state_time = -1.0
         self._joint_state_moved_time = -1.0
@@ -182,6 +186,11 @@ class TrajectoryServer(Node):
                 REQUEST_QUEUE_DEPTH, callback_group=plan_group)
         self._stream_node.create_subscription(JointState, 'joint_states',
                                               self._on_joint_states, 10)
+        self.create_subscription(
+            Float64, '~/speed_override',
+            self._safe(self._on_speed_override, 'speed_override',
+                       self.resolve_topic_name('~/speed_override')),
+            10, callback_group=control_group)
         for srv_type, name, callback, kind, group in (
                 (Trigger, '~/stop', self._srv_stop, 'stop', control_group),
                 (SetBool, '~/hold', self._srv_hold, 'hold', control_group),
@@ -295,7 +304,7 @@ class TrajectoryServer(Node):
         robot = self.robot
         return MotionExecutor(np.asarray(q, dtype=float), robot.max_velocity,
                               robot.max_acceleration, lower=robot.lower, upper=robot.upper,
-                              joint_names=self.joint_names)
+                              joint_names=self.joint_names, override=self._speed_override)
 
     def _wake_stream(self):
         """Restart the stream timer if it sleeps (call with the lock held)."""
@@ -365,7 +374,7 @@ class TrajectoryServer(Node):
 
     def _status(self, level, event, message, values=None):
         values = dict(values or {})
-        values = {'event': event, **values}
+        values = {'event': event, **values, 'speed_override': self._speed_override}
         msg = conversions.status_msg(level, self.get_name(), message, values,
                                      hardware_id=self.robot.name)
         self.status_pub.publish(msg)
@@ -643,6 +652,35 @@ class TrajectoryServer(Node):
         what = f'request {current}' if current is not None else 'the queue (idle)'
         response.message = ('holding ' if request.data else 'resuming ') + what
         return response
+
+    def _on_speed_override(self, msg):
+        """Apply ``~/speed_override``; a value outside [0, 1] is refused with a WARN status."""
+        try:
+            value = check_override(msg.data, self._speed_override)
+        except PlanningError as err:
+            self._status('WARN', 'speed_override_refused', f'speed override refused: {err}',
+                         {'requested': msg.data})
+            return
+        values = {}
+        with self._lock:
+            previous, self._speed_override = self._speed_override, value
+            values['previous'] = previous
+            ex = self._executor
+            current = ex.current_request_id if ex is not None else None
+            held = ex is not None and ex.is_held
+            if ex is not None:
+                self._wake_stream()
+                t = self._request_time()
+                if previous == 0.0 < value and not ex.is_held and not ex.is_idle:
+                    self._streak_k = int(round(t / self.period)) - 1
+                ex.set_override(value, t)
+                # Node clock (s) where the ramp begins, comparable with setpoint stamps.
+                values['stamp'] = f'{(self._t0_ns + round(t * 1e9)) * 1e-9:.6f}'
+        what = ('; held: ~/hold false ramps to it' if held
+                else f'; request {current} ramps to it along its path' if current is not None
+                else '; the next motion starts at it')
+        self._status('OK', 'speed_override', f'speed override {value:g} (was {previous:g})'
+                     + what, values)
 
     def _srv_go_home(self, request, response):
         plan, rid, reason = self._request('home', self.resolve_service_name('~/go_home'),
