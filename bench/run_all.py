@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 HERE = pathlib.Path(__file__).resolve().parent
-ORDER = ('ik.py', 'ptp.py', 'cartesian.py', 'stream.py')
+ORDER = ('ik.py', 'ptp.py', 'cartesian.py', 'override.py', 'stream.py')
 
 
 def main(argv=None):
