@@ -454,3 +454,62 @@ def plot_bezier_tau(curves, points, path, *, title=None):
     ax.set_title(title or 'Bezier spline through the same points: tau = '
                  + ' and '.join(f'{t:g}' for t in taus))
     return _save(fig, path)
+
+
+def plot_speed_override(times, velocities, changes, path, *, initial=1.0, planned=None,
+                        joint_names=None, max_velocity=None, title=None):
+    """Joint velocities over time under a changing speed override, and the override.
+
+    :param times: ``(N,)`` seconds (e.g. setpoint stamps from the start of the motion).
+    :param velocities: ``(N, n)`` rad/s, as commanded (the override applied).
+    :param changes: ``[(time, override), ...]``: when each override took effect, s.
+    :param path: PNG file to write.
+    :param initial: the override before the first change.
+    :param planned: the same motion at the planned speed (a joint trajectory, see
+        :func:`joint_samples`), drawn dashed for comparison, or ``None``.
+    :param joint_names: legend names.
+    :param max_velocity: ``(n,)`` rad/s; drawn as dashed +-limit lines.
+    :param title: figure title.
+    :returns: ``path``.
+    :raises ValueError: ``times`` and ``velocities`` do not match, or no samples.
+    """
+    t = np.asarray(times, dtype=float).reshape(-1)
+    qd = np.atleast_2d(np.asarray(velocities, dtype=float))
+    if t.size == 0 or qd.shape[0] != t.size:
+        raise ValueError(f'{t.size} times for {qd.shape[0]} velocity rows; give one row per '
+                         'time (and at least one)')
+    n = qd.shape[1]
+    labels = _joint_labels(joint_names, n)
+    fig = Figure(figsize=(10.0, 6.4), layout='constrained')
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3.0, 1.0))
+    if planned is not None:
+        js = joint_samples(planned)
+        for j in range(n):
+            top.plot(js.times + t[0], js.velocities[:, j], color=_color(j), linewidth=0.9,
+                     linestyle=':', alpha=0.8)
+    for j in range(n):
+        top.plot(t, qd[:, j], color=_color(j), label=labels[j])
+    if max_velocity is not None:
+        _draw_limits(top, np.asarray(max_velocity, dtype=float), 'rad/s')
+    steps_t, steps_v = [t[0]], [float(initial)]
+    for when, value in changes:
+        for ax in (top, bottom):
+            ax.axvline(when, color='0.35', linewidth=0.8, linestyle='-.')
+        top.annotate(f'override {value:g}', (when, 0.0), xycoords=('data', 'axes fraction'),
+                     xytext=(3, 4), textcoords='offset points', fontsize=8, color='0.2')
+        steps_t.append(when)
+        steps_v.append(value)
+    steps_t.append(max(t[-1], steps_t[-1]))
+    steps_v.append(steps_v[-1])
+    bottom.step(steps_t, steps_v, where='post', color='black')
+    bottom.set_ylim(-0.05, 1.1)
+    bottom.set_ylabel('override sent')
+    bottom.set_xlabel('time [s]')
+    top.set_ylabel('velocity [rad/s]')
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+    if planned is not None:
+        top.plot([], [], color='0.4', linestyle=':', label='planned speed')
+    top.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
+    top.set_title(title or 'Joint velocity under a live speed override')
+    return _save(fig, path)

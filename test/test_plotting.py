@@ -8,6 +8,7 @@ import pytest
 
 from cp_ptp_planner import plotting
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_spline
+from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.settings import PlannerSettings
@@ -145,3 +146,27 @@ def test_plane_coordinates_keep_distances_of_planar_points():
     d3 = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     d2 = np.linalg.norm(flat[:, None] - flat[None], axis=2)
     np.testing.assert_allclose(d2, d3, atol=1e-12)
+
+
+def test_speed_override_figure(tmp_path):
+    """A PTP played by the executor with override changes: velocities and the override."""
+    traj = plan_ptp(START, GOAL, VMAX, AMAX, sync='full')
+    ex = MotionExecutor(START, VMAX, AMAX)
+    ex.submit(Motion(traj, 'a'), 0.0)
+    changes = [(0.3, 0.5), (0.9, 0.0), (1.6, 1.0)]
+    t = np.arange(0.0, 4.0, 4e-3)
+    qd = []
+    for ti in t:
+        for when, value in changes:
+            if when == round(ti, 6):
+                ex.set_override(value, ti)
+        qd.append(ex.tick(ti).qd)
+    qd = np.array(qd)
+    assert np.max(np.abs(qd[(t > 1.2) & (t < 1.6)])) == 0.0     # standing still at 0
+    path = plotting.plot_speed_override(t, qd, changes, tmp_path / 'override.png',
+                                        planned=traj, max_velocity=VMAX,
+                                        joint_names=[f'j{i}' for i in range(6)])
+    rgb = _check_png(path, 900, 550)
+    assert _has_color(rgb, 'tab:blue') and _has_color(rgb, 'tab:brown')
+    with pytest.raises(ValueError, match='3 times for 2 velocity rows'):
+        plotting.plot_speed_override(t[:3], qd[:2], changes, tmp_path / 'bad.png')
