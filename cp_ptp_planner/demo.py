@@ -8,7 +8,8 @@
 ``.../planned_path``, ``joint_trajectory`` and ``joint_states``.
 
 The program (every pose is derived from the robot's home pose, so it works for the UR5 and
-the Panda): PTP in the three sync modes with both profiles, PTP to a pose, PTP against
+the Panda): PTP in the three sync modes with both profiles, a PTP whose speed override
+(``.../speed_override``) goes to 0.5, 0 and back to 1 while it moves, PTP to a pose, PTP against
 LIN between the same poses, a CIRC over 240 degrees, a Hermite spline, a Bezier spline with
 ``tau`` 1 and 1.3, and a fast LIN with a large reorientation that the server slows down
 for the joint limits. One progress line per motion, then a summary table; the plots go to
@@ -44,6 +45,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -68,6 +70,8 @@ ARRIVAL_TIMEOUT = 5.0
 REFERENCE_SAMPLES = 4000
 #: A peak above ``1 + LIMIT_TOLERANCE`` times a limit counts as a failure.
 LIMIT_TOLERANCE = 1e-6
+#: How long the override step stands still at override 0 before it continues, s.
+OVERRIDE_PAUSE = 0.6
 
 SERVER = 'trajectory_server'
 
@@ -87,6 +91,10 @@ class Step:
     :param params: parameters to set on the server before the motion.
     :param tag: key under which the result is kept for the plots.
     :param expect_slowdown: the motion is meant to be slowed down for the joint limits.
+    :param overrides: ``((progress, override), ...)`` for a ``'ptp'`` step: each speed
+        override is sent when the motion has covered ``progress`` of its joint-space line
+        (after an override 0, once it stood still for :data:`OVERRIDE_PAUSE`); the
+        override is back at 1 when the step ends.
     """
 
     label: str
@@ -95,6 +103,7 @@ class Step:
     params: dict = field(default_factory=dict)
     tag: str = None
     expect_slowdown: bool = False
+    overrides: tuple = ()
 
 
 def _rz(angle):
@@ -167,6 +176,11 @@ def build_program(robot, short=False):
                               tag=f'sync:{profile}:{sync}'))
             steps.append(Step('go_home (service)', 'go_home',
                               params={'ptp.profile': 'trapezoid', 'ptp.sync': 'sync'}))
+    steps += [Step('PTP, override 0.5 / 0 / 1', 'ptp', goal_q,
+                   params={'ptp.sync': 'full', 'ptp.velocity_scaling': 0.2}, tag='override',
+                   overrides=((0.15, 0.5), (0.45, 0.0), (0.0, 1.0))),
+              Step('go_home (service)', 'go_home',
+                   params={'ptp.sync': 'sync', 'ptp.velocity_scaling': 1.0})]
     # P1 and P2: the home pose turned about the base z axis by -/+0.5 rad (what the first
     # joint does), 8 cm apart in height: a PTP between them swings around the base, a LIN
     # cuts straight across.
@@ -255,6 +269,10 @@ class MotionResult:
         larger of it and the peak of ``planned_trajectory``).
     :param stream_peak_acceleration: likewise for the accelerations.
     :param values: the status values of the ``finished`` event.
+    :param stream_times: ``(N,)`` stamps of the setpoints received, s (node clock).
+    :param stream_velocities: ``(N, n)`` their velocities, in the robot's joint order.
+    :param override_changes: ``[(stamp, override), ...]`` of the speed overrides the server
+        accepted during the step (the stamp where its ramp began, s).
     """
 
     label: str
@@ -276,6 +294,9 @@ class MotionResult:
     values: dict = field(default_factory=dict)
     planned: object = None
     planned_tcp: object = None
+    stream_times: object = None
+    stream_velocities: object = None
+    override_changes: list = field(default_factory=list)
 
     def summary(self):
         """Return the JSON-friendly part (no arrays).
@@ -403,6 +424,7 @@ def make_client_node(context, robot_joint_names):
         'lin': node.create_publisher(PoseStamped, f'{SERVER}/lin', 10),
         'circ': node.create_publisher(PoseArray, f'{SERVER}/circ', 10),
         'spline': node.create_publisher(Path, f'{SERVER}/spline', 10),
+        'speed_override': node.create_publisher(Float64, f'{SERVER}/speed_override', 10),
     }
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.inbox = {name: _Inbox() for name in (
@@ -552,6 +574,8 @@ def run_step(node, robot, step, log):
         rid = _request_id(accepted)
         planned = _float(_values(accepted), 'duration')
         timeout = (planned if math.isfinite(planned) else 10.0) * 3.0 + FINISH_MARGIN
+        if step.overrides:
+            drive_overrides(node, robot, step, marks, rid, timeout)
         done = inbox['status'].wait(
             lambda m: _event(m) in ('finished', 'stopped', 'rejected') and (
                 rid is None or _request_id(m) == rid), marks['status'], timeout)
@@ -566,6 +590,10 @@ def run_step(node, robot, step, log):
         result.slowdown = _float(values, 'slowdown_factor', 'slowdown')
         missed = _float(values, 'missed_periods')
         result.missed_periods = int(missed) if math.isfinite(missed) else 0
+        result.override_changes = [
+            (float(_values(m)['stamp']), float(_values(m)['speed_override']))
+            for m in inbox['status'].since(marks['status'])
+            if _event(m) == 'speed_override' and 'stamp' in _values(m)]
         _wait_quiet(node.inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
         _measure(node, robot, step, result, marks)
         bad = []
@@ -586,6 +614,57 @@ def run_step(node, robot, step, log):
         result.message = f'{type(e).__name__}: {e}'
     log(result)
     return result
+
+
+def drive_overrides(node, robot, step, marks, rid, timeout):
+    """Send a step's speed overrides on ``.../speed_override`` as its motion progresses.
+
+    Progress is the newest setpoint's share of the way from the first setpoint to the joint
+    goal (the step is a fully synchronised PTP: a straight line in joint space). After an
+    override 0 it waits until the stream went quiet (standing still), then
+    :data:`OVERRIDE_PAUSE`. Whatever happens, the override is 1 again at the end.
+
+    :param node: the client node.
+    :param robot: the robot model (joint order).
+    :param step: the :class:`Step` (``target``: the joint goal; ``overrides``).
+    :param marks: message counts of the inboxes when the request was sent.
+    :param rid: the request id (its ``finished`` ends the program early).
+    :param timeout: seconds for the whole program.
+    """
+    names = list(robot.joint_names)
+    goal = np.asarray(step.target, dtype=float)
+    inbox = node.inbox
+    deadline = time.monotonic() + timeout
+
+    def ended():
+        return any(_event(m) in ('finished', 'stopped') and _request_id(m) == rid
+                   for m in inbox['status'].since(marks['status']))
+
+    def progress():
+        setpoints = [sp for sp in inbox['setpoints'].since(marks['setpoints']) if sp.points]
+        if not setpoints:
+            return 0.0
+        order = _robot_order(setpoints[0].joint_names, names)
+        q0 = np.array(setpoints[0].points[0].positions)[order]
+        q = np.array(setpoints[-1].points[0].positions)[order]
+        d = goal - q0
+        return float((q - q0) @ d / (d @ d)) if d @ d > 0.0 else 1.0
+
+    last = 1.0
+    try:
+        for fraction, value in step.overrides:
+            while progress() < fraction and not ended() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if ended() or time.monotonic() >= deadline:
+                return
+            node.pubs['speed_override'].publish(Float64(data=float(value)))
+            last = value
+            if value == 0.0:
+                _wait_quiet(inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
+                time.sleep(OVERRIDE_PAUSE)
+    finally:
+        if last != 1.0:
+            node.pubs['speed_override'].publish(Float64(data=1.0))
 
 
 def _wait_quiet(inbox, quiet, timeout):
@@ -649,6 +728,7 @@ def _measure(node, robot, step, result, marks):
         result.stream_peak_acceleration = float(np.max(np.abs(qdd) / robot.max_acceleration))
         stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
         result.measured_duration = float(stamps[-1] - stamps[0])
+        result.stream_times, result.stream_velocities = np.array(stamps), qd
         result.setpoints = len(setpoints)
         result.longest_gap = float(np.max(np.diff(stamps))) if len(stamps) > 1 else 0.0
     peaks_v, peaks_a = [result.stream_peak_velocity], [result.stream_peak_acceleration]
@@ -750,6 +830,15 @@ def write_plots(robot, results, out_dir, steps):
         paths.append(plotting.TcpPath(label, tcp, points, center))
     if paths:
         written.append(plotting.plot_tcp_paths(paths, os.path.join(out_dir, 'cp_paths.png')))
+    over = results.get('override')
+    if over is not None and over.stream_times is not None and len(over.stream_times) > 1:
+        t0 = over.stream_times[0]
+        written.append(plotting.plot_speed_override(
+            over.stream_times - t0, over.stream_velocities,
+            [(stamp - t0, value) for stamp, value in over.override_changes],
+            os.path.join(out_dir, 'speed_override.png'), planned=over.planned,
+            joint_names=names,
+            title=f'PTP with a live speed override: joint velocity over time ({robot.name})'))
     b1, b13 = results.get('bezier:1'), results.get('bezier:1.3')
     if b1 is not None and b13 is not None and b1.planned is not None \
             and b13.planned is not None:

@@ -136,7 +136,7 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
     assert f'{len(program)}/{len(program)} motions finished within the limits' in proc.stdout
     # The plots: listed, valid PNGs with content.
     expected = {'sync_modes_trapezoid.png', 'ptp_vs_lin.png', 'cp_paths.png',
-                'bezier_tau.png'}
+                'bezier_tau.png', 'speed_override.png'}
     assert {os.path.basename(p) for p in data['plots']} == expected
     for path in data['plots']:
         assert f'plot: {path}' in proc.stdout
