@@ -42,7 +42,7 @@ TICK = 1e-3
 
 
 def motions():
-    """The UR5 LIN and PTP of the table, planned with the default settings."""
+    """Plan the UR5 LIN and PTP of the table with the default settings."""
     settings = PlannerSettings().with_changes({'ptp.sync': 'full',
                                                'ptp.velocity_scaling': 0.5})
     robot = load_robot(settings)
@@ -56,7 +56,7 @@ def motions():
 
 
 def executor_at(robot, plan, t_mid, before):
-    """A fresh executor playing ``plan``, at override ``before``, advanced to ``t_mid``."""
+    """Return a fresh executor playing ``plan`` at override ``before``, at ``t_mid``."""
     ex = MotionExecutor(robot.home, robot.max_velocity, robot.max_acceleration,
                         lower=robot.lower, upper=robot.upper)
     ex.submit(Motion(plan.trajectory, 'm'), 0.0)
@@ -78,7 +78,7 @@ def median_call(make, call, repeats):
 
 
 def executor_before(robot, plan, before):
-    """An executor halfway through ``plan`` at override ``before``, and the time there."""
+    """Return an executor halfway through ``plan`` at override ``before``, and the time."""
     if before == 0.0:
         # At 0 from the start the motion never starts: let it run halfway, then brake.
         ex = executor_at(robot, plan, 0.5 * plan.duration, 1.0)
