@@ -480,6 +480,13 @@ def plot_speed_override(times, velocities, changes, path, *, initial=1.0, planne
                          'time (and at least one)')
     n = qd.shape[1]
     labels = _joint_labels(joint_names, n)
+    if t.size > 2:
+        # No setpoints while standing still: hold the last value (at rest) until just
+        # before the next one, instead of a line slanting across the gap.
+        step = float(np.median(np.diff(t)))
+        gaps = np.flatnonzero(np.diff(t) > 3.0 * step)
+        t = np.insert(t, gaps + 1, t[gaps + 1] - step)
+        qd = np.insert(qd, gaps + 1, qd[gaps], axis=0)
     fig = Figure(figsize=(10.0, 6.4), layout='constrained')
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3.0, 1.0))
     if planned is not None:
@@ -492,11 +499,12 @@ def plot_speed_override(times, velocities, changes, path, *, initial=1.0, planne
     if max_velocity is not None:
         _draw_limits(top, np.asarray(max_velocity, dtype=float), 'rad/s')
     steps_t, steps_v = [t[0]], [float(initial)]
-    for when, value in changes:
+    for i, (when, value) in enumerate(changes):
         for ax in (top, bottom):
             ax.axvline(when, color='0.35', linewidth=0.8, linestyle='-.')
         top.annotate(f'override {value:g}', (when, 0.0), xycoords=('data', 'axes fraction'),
-                     xytext=(3, 4), textcoords='offset points', fontsize=8, color='0.2')
+                     xytext=(3, 4 + 12 * (i % 2)), textcoords='offset points', fontsize=8,
+                     color='0.2')
         steps_t.append(when)
         steps_v.append(value)
     steps_t.append(max(t[-1], steps_t[-1]))
