@@ -481,10 +481,11 @@ def plot_speed_override(times, velocities, changes, path, *, initial=1.0, planne
     n = qd.shape[1]
     labels = _joint_labels(joint_names, n)
     if t.size > 2:
-        # No setpoints while standing still: hold the last value (at rest) until just
-        # before the next one, instead of a line slanting across the gap.
+        # No setpoints while standing still: hold the rest (zero velocity) until just
+        # before the next setpoint, instead of a line slanting across the gap. (Other
+        # gaps, skipped periods of a late stream, stay straight lines.)
         step = float(np.median(np.diff(t)))
-        gaps = np.flatnonzero(np.diff(t) > 3.0 * step)
+        gaps = np.flatnonzero((np.diff(t) > 3.0 * step) & ~np.any(qd[:-1] != 0.0, axis=1))
         t = np.insert(t, gaps + 1, t[gaps + 1] - step)
         qd = np.insert(qd, gaps + 1, qd[gaps], axis=0)
     fig = Figure(figsize=(10.0, 6.4), layout='constrained')
