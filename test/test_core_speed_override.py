@@ -86,11 +86,12 @@ def test_published_velocity_and_acceleration_are_the_derivatives_of_the_setpoint
     traj = plan_ptp(Q0, Q1, VMAX, AMAX, profile='sine', sync='sync')
     ex = _executor(Q0)
     ex.submit(Motion(traj, 'a'), 0.0)
-    rate = 20000.0
+    rate = 10000.0
     # Ramps while the motion itself accelerates (0.2), cruises (0.5) and brakes (1.1).
-    sps = _run(ex, 0.0, 4.0, rate=rate, actions=[
+    sps = _run(ex, 0.0, 2.9, rate=rate, actions=[
         (0.2, lambda t: ex.set_override(0.3, t)), (0.5, lambda t: ex.set_override(0.9, t)),
         (1.1, lambda t: ex.set_override(0.5, t))])
+    assert _kinds(ex.pop_events()) == ['started', 'finished']
     t, q, qd, qdd = _stack(sps)
     t, q, qd, qdd = t[:-1], q[:-1], qd[:-1], qdd[:-1]   # the last is the final rest point
     h = 1.0 / rate
