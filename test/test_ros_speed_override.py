@@ -58,6 +58,12 @@ def _stamp_ns(text):
     return int(sec) * 1_000_000_000 + int(frac.ljust(9, '0'))
 
 
+def _rest(rig):
+    """Where the server's next motion starts (the arm's recorded state may lag)."""
+    with rig.server.lock:
+        return np.array(rig.server.motion_executor.planned_end())
+
+
 def _stream(rig, origin):
     """Setpoint stamps (s after ``origin``), positions and velocities."""
     msgs = rig.setpoints.messages
@@ -133,7 +139,7 @@ def _speed_ratios(t, s, cruise, window):
 
 def test_override_during_a_lin_keeps_the_tcp_on_the_line(clean):
     rig = clean
-    q0 = rig.q()
+    q0 = _rest(rig)
     start = rig.tcp(q0)
     target = pin.SE3(start.rotation, start.translation + [0.0, 0.08, -0.04])
     accepted = rig.lin(target)
@@ -167,7 +173,7 @@ def test_override_during_a_lin_keeps_the_tcp_on_the_line(clean):
 
 def test_override_during_a_ptp_stays_on_the_joint_line(clean):
     rig = clean
-    q0 = rig.q()
+    q0 = _rest(rig)
     goal = q0 + np.array([0.6, -0.3, 0.3, 0.0, 0.2, 0.0])
     accepted = rig.ptp(goal)
     rid = values_of(accepted)['request_id']
@@ -210,7 +216,7 @@ def test_a_bad_override_is_refused_with_a_warn_and_the_override_kept(clean):
         assert 'the override stays at 0.4' in status.message and v['speed_override'] == '0.4'
     assert rig.server.motion_executor.override == 0.4
     # The override holds for the next motion: it starts at 0.4 of the planned speed.
-    q0 = rig.q()
+    q0 = _rest(rig)
     goal = q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.05])
     rid = values_of(rig.ptp(goal))['request_id']
     started = rig.wait_event('started', rid)
