@@ -313,7 +313,9 @@ def test_random_override_sequences_keep_the_limits_the_path_and_the_goal(changes
     assert _distance_from_f(q) < 1e-7
     assert np.all(np.diff(q[:, 0]) >= -1e-12)          # never goes back along the path
     assert np.array_equal(_final(sps).q, traj.sample(traj.duration)[0])
-    assert _kinds(ex.pop_events())[-1] == 'finished' and ex.is_idle
+    kinds = _kinds(ex.pop_events())
+    assert kinds[0] == 'started' and kinds.count('finished') == 1 and 'stopped' not in kinds
+    assert kinds.count('held') == kinds.count('resumed') and ex.is_idle
 
 
 @pytest.fixture(scope='module')
