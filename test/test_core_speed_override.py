@@ -352,3 +352,43 @@ def test_a_ur5_lin_under_random_overrides_keeps_the_tcp_on_the_line(ur5_lin, cha
     assert np.array_equal(_final(sps).q, plan.goal)
     assert robot.fk(_final(sps).q).isApprox(goal, 1e-9)
     assert _kinds(ex.pop_events()) == ['started', 'finished']
+
+
+_OPS = st.lists(st.tuples(
+    st.sampled_from(['submit', 'stop', 'hold', 'resume', 'replace', 'override', 'override']),
+    st.floats(0.0, 0.6), st.lists(st.floats(-1.5, 1.5), min_size=6, max_size=6),
+    st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0]))), min_size=1, max_size=8)
+
+
+@settings(max_examples=20, deadline=None)
+@given(ops=_OPS, sync=st.sampled_from(['async', 'full']))
+def test_random_requests_with_overrides_keep_every_invariant(ops, sync):
+    """Any mix of requests and overrides on PTPs: limits, no jump, every motion ends."""
+    ex = _executor(Q0)
+    t, sps, ids = 0.0, [], iter(range(100))
+    for op, wait, goal, value in ops:
+        sps += _run(ex, t, t + wait)
+        t = round((t + wait) * RATE) / RATE + 1.0 / RATE
+        if op == 'submit':
+            ex.submit(Motion(plan_ptp(ex.planned_end(), np.array(goal), VMAX, AMAX,
+                                      sync=sync), str(next(ids))), t)
+        elif op == 'replace':
+            rest = ex.preview_stop(t)
+            ex.replace(Motion(plan_ptp(rest, np.array(goal), VMAX, AMAX, sync=sync),
+                              str(next(ids))), t)
+        elif op == 'override':
+            ex.set_override(value, t)
+            assert ex.override == value
+        else:
+            getattr(ex, op)(t)
+    ex.resume(t)
+    ex.set_override(1.0, t)
+    sps += _run(ex, t, t + 8.0)
+    _assert_within_limits(sps)
+    assert ex.is_idle and not sps[-1].active
+    assert np.array_equal(sps[-1].q, ex.planned_end())
+    events = ex.pop_events()
+    assert [e.time for e in events] == sorted(e.time for e in events)
+    started = [e.request_id for e in events if e.kind == 'started']
+    ended = [e.request_id for e in events if e.kind in ('finished', 'stopped')]
+    assert started == ended
