@@ -45,6 +45,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -632,6 +633,36 @@ class MotionClient:
     def resume(self):
         """Resume after :meth:`hold`."""
         return self.hold(False)
+
+    def set_speed_override(self, value, timeout=None):
+        """Play the motion and the queue at ``value`` of their speed (``~/speed_override``).
+
+        Waits for the server's answer (the next ``speed_override`` or
+        ``speed_override_refused`` status; the topic carries no id, so two clients changing
+        the override at the same moment may read each other's answer).
+
+        :param value: a fraction in [0, 1]; 0 stands still on the path.
+        :returns: the override now in force.
+        :raises ValueError: the server refused the value (the reason in words).
+        """
+        timeout = self.timeout if timeout is None else timeout
+        with self._changed:
+            start = len(self._statuses)
+        pub = self._publisher(Float64, 'speed_override')
+        pub.publish(Float64(data=float(value)))
+
+        def answer():
+            for msg in self._statuses[start:]:
+                event = conversions.status_values(msg).get('event')
+                if event in ('speed_override', 'speed_override_refused'):
+                    return msg
+            return None
+        msg = self._wait_for(answer, timeout, f'the answer of {self.server_name} to a speed '
+                             'override')
+        values = conversions.status_values(msg)
+        if values.get('event') == 'speed_override_refused':
+            raise ValueError(msg.message)
+        return float(values['speed_override'])
 
     # ------------------------------------------------------------------ parameters
 
