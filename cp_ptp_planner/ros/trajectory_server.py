@@ -7,19 +7,18 @@ the node feeds it clock ticks and publishes what comes out.
 
 Threads and timing:
 
-- The real-time part lives in a small node of its own, ``<name>_stream`` (same namespace,
-  no parameters), spun by a ``SingleThreadedExecutor`` in a thread that the server starts
-  and joins itself: the ``joint_trajectory`` publisher, the ``joint_states`` subscription
-  and the stream timer. Its executor has three entities to wait on, where the main node
-  has about twenty (requests, services, parameter services), and the main node's
-  executor no longer wakes for every ``joint_states`` message, so the stream competes
-  with far less executor work for the GIL. ``joint_trajectory`` and ``joint_states`` are
-  resolved by the main node (its remaps apply) and handed to the stream node.
-- The setpoint stream is a timer at ``sampling_rate`` on the stream node. Setpoint
-  times lie on a fixed grid ``t0 + k / sampling_rate`` of the node clock, so consecutive
-  stamps are exactly one period apart; a late callback publishes the sample for its own
-  grid time (never a jump) and the skipped periods are counted (``missed_periods`` in the
-  status values). The timer sleeps while nothing moves and restarts with a request.
+- The setpoint stream is a plain thread of its own
+  (:class:`~cp_ptp_planner.ros.setpoint_stream.StreamThread`): it sleeps to the absolute
+  deadline of each grid point ``t0 + k / sampling_rate`` of the node clock, ticks the
+  executor and publishes the setpoint, so consecutive stamps are exactly one period apart;
+  a late wake-up publishes the sample for its own grid time (never a jump) and the skipped
+  periods are counted (``missed_periods`` in the status values). It sleeps on an event
+  while nothing moves and is woken by a request. The statuses of its events are published
+  by a status thread (:mod:`cp_ptp_planner.ros.status_report`), never from the stream.
+- ``joint_states`` arrive on a small node of its own, ``<name>_stream`` (same namespace, no
+  parameters), spun by a ``SingleThreadedExecutor`` in a thread of its own, which also owns
+  the ``joint_trajectory`` publisher; both names are resolved by the main node (its remaps
+  apply). The main node's executor never wakes for ``joint_states``.
 - Requests (topics and the planning services) are planned in another callback group, with
   no lock held, so planning never blocks the stream (spin with a
   ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
@@ -69,6 +68,9 @@ from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
+from cp_ptp_planner.ros.setpoint_stream import (
+    MissedPeriods, SetpointGrid, StreamThread, within_limits)
+from cp_ptp_planner.ros.status_report import event_status, StatusQueue
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
@@ -153,11 +155,9 @@ class TrajectoryServer(Node):
         self._last_setpoint_time = -1.0
         self._last_k = None
         self._last_published_k = None
-        self._streak_k = None
+        self._missed = MissedPeriods()
         self._last_tick_t = 0.0
-        self._missed = {}
         self._why = {}
-        self.missed_periods = 0
         self.published_setpoints = 0
         #: ``header.stamp`` (node clock, ns) of the newest setpoint published, or ``None``.
         self.last_setpoint_stamp_ns = None
@@ -215,31 +215,39 @@ class TrajectoryServer(Node):
                 srv_type, name, self._safe(callback, kind, self.resolve_service_name(name)),
                 callback_group=group)
 
-        # The grid of setpoint times: t0 + k * period. The timer runs only while something
-        # moves (an idle rclpy timer at 250 Hz costs a quarter of a core); each (re)start
-        # records its phase so that every callback maps to the grid point just before it.
+        # The grid of setpoint times: t0 + k * period of the node clock. The stream thread
+        # runs only while something moves and sleeps to each grid point's deadline.
         now_ns = self.get_clock().now().nanoseconds
         self._t0_ns = now_ns - self.period_ns // 2
+        self.grid = SetpointGrid(self._t0_ns, self.period_ns)
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
-        self.timer = self._stream_node.create_timer(self.period, self._on_timer)
-        self._timer_start_ns = now_ns
-        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
-        self._stream_on = True
-        # Triggered after a restart, so that the executor waits on the timer's new deadline.
-        self._wake_gc = self._stream_node.create_guard_condition(lambda: None)
+        self._stream_on = False
         self._stream_executor = SingleThreadedExecutor(context=self.context)
         self._stream_executor.add_node(self._stream_node)
-        self._stream_thread = SpinThread(self._stream_executor, self.context,
-                                         name=f'{self.get_name()}_stream',
-                                         on_error=self._stream_callback_raised).start()
-        self.get_logger().info(
-            f'ready: {self.robot.name} ({len(self.joint_names)} joints '
-            f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
-            f'{self.robot.tip_frame}, {settings.sampling_rate} Hz, on_new_request '
-            f'{settings.on_new_request}, '
-            + ('waiting for joint_states' if self._executor is None
-               else 'starting at home_position'))
+        self._status_queue = self._stream = self._stream_thread = None
+        try:
+            self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
+                                             on_error=self._status_failed)
+            self._stream = StreamThread(
+                self.grid, self._stream_step,
+                clock_ns=lambda: self.get_clock().now().nanoseconds,
+                name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised).start()
+            self._stream_thread = SpinThread(self._stream_executor, self.context,
+                                             name=f'{self.get_name()}_stream',
+                                             on_error=self._stream_callback_raised).start()
+            self.get_logger().info(
+                f'ready: {self.robot.name} ({len(self.joint_names)} joints '
+                f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
+                f'{self.robot.tip_frame}, {settings.sampling_rate} Hz'
+                + ('' if self._stream.realtime else ' (no real-time priority)')
+                + f', on_new_request {settings.on_new_request}, '
+                + ('waiting for joint_states' if self._executor is None
+                   else 'starting at home_position'))
+        except BaseException:
+            # Ctrl-C while starting: the threads must not outlive the node.
+            self._stop_threads()
+            raise
 
     # ----------------------------------------------------------------- state for tests
 
@@ -320,15 +328,10 @@ class TrajectoryServer(Node):
                               joint_names=self.joint_names, override=self._speed_override)
 
     def _wake_stream(self):
-        """Restart the stream timer if it sleeps (call with the lock held)."""
-        if self._stream_on:
-            return
-        self.timer.reset()
-        now_ns = self.get_clock().now().nanoseconds
-        self._timer_start_ns = now_ns
-        self._timer_k0 = (now_ns - self._t0_ns) // self.period_ns
-        self._stream_on = True
-        self._wake_gc.trigger()
+        """Wake the stream thread if it sleeps (call with the lock held)."""
+        if not self._stream_on:
+            self._stream_on = True
+            self._stream.wake()
 
     def _on_joint_states(self, msg):
         try:
@@ -493,7 +496,7 @@ class TrajectoryServer(Node):
                 t_start = self._request_time()
                 if ex.is_idle and not ex.is_held:
                     # The first setpoint is due at t_start: a late first tick counts as missed.
-                    self._streak_k = int(round(t_start / self.period)) - 1
+                    self._missed.expect(self.grid.index_of(t_start))
                 ex.submit(motion, t_start)
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp)
             return plan
@@ -674,7 +677,7 @@ class TrajectoryServer(Node):
                 ex.hold(t)
             else:
                 if ex.is_held and not ex.is_idle:
-                    self._streak_k = int(round(t / self.period)) - 1
+                    self._missed.expect(self.grid.index_of(t))
                 ex.resume(t)
         response.success = True
         what = f'request {current}' if current is not None else 'the queue (idle)'
@@ -700,7 +703,7 @@ class TrajectoryServer(Node):
                 self._wake_stream()
                 t = self._request_time()
                 if previous == 0.0 < value and not ex.is_held and not ex.is_idle:
-                    self._streak_k = int(round(t / self.period)) - 1
+                    self._missed.expect(self.grid.index_of(t))
                 ex.set_override(value, t)
                 # Node clock (s) where the ramp begins, comparable with setpoint stamps.
                 values['stamp'] = f'{(self._t0_ns + round(t * 1e9)) * 1e-9:.6f}'
@@ -789,44 +792,49 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- stream
 
     def _stream_callback_raised(self):
-        """Log a stream-node callback that raised; the stream goes on.
-
-        The timer's own errors are caught in :meth:`_on_timer`; this guards
-        ``joint_states``.
-        """
-        self.get_logger().error('stream thread: a callback raised (the stream goes on):\n'
+        """Log a ``joint_states`` callback that raised; the stream goes on."""
+        self.get_logger().error('stream node: a callback raised (the stream goes on):\n'
                                 + traceback.format_exc(), throttle_duration_sec=1.0)
 
+    def _stream_step_raised(self):
+        """Log a stream step that raised; nothing was published for it, the stream goes on."""
+        self.get_logger().error('setpoint stream error (no setpoint published):\n'
+                                + traceback.format_exc(), throttle_duration_sec=1.0)
+
+    def _status_failed(self, text):
+        self.get_logger().error(f'publishing a status failed:\n{text}',
+                                throttle_duration_sec=1.0)
+
+    def _stop_threads(self):
+        """End the stream, the status queue and the stream node's spin thread."""
+        for thread in (self._stream, self._status_queue, self._stream_thread):
+            if thread is not None:
+                thread.stop(timeout=5.0)
+
     def destroy_node(self):
-        """Stop the stream thread, destroy the stream node, then this node."""
-        self._stream_thread.stop(timeout=5.0)
+        """Stop the stream and its threads, destroy the stream node, then this node."""
+        self._stop_threads()
         self._stream_node.destroy_node()
         return super().destroy_node()
 
-    def _on_timer(self):
-        try:
-            self._stream_tick()
-        except Exception:  # noqa: B902  the stream must survive; nothing moves on an error
-            self.get_logger().error('setpoint stream error (no setpoint published):\n'
-                                    + traceback.format_exc(), throttle_duration_sec=1.0)
+    def _accept_replacement(self, pending):
+        with self._lock:
+            pending.on_accept()
 
-    def _stream_tick(self):
-        now_ns = self.get_clock().now().nanoseconds
-        # Callback j of the timer is due at start + j * period; late by up to 3/4 of a
-        # period it still counts as callback j (later: the periods in between are missed).
-        j = int(np.floor((now_ns - self._timer_start_ns) / self.period_ns + 0.25))
-        k = self._timer_k0 + max(j, 0)
-        if self._last_k is not None and k <= self._last_k:
-            return
-        t = k * self.period
+    def _stream_step(self, k):
+        """Tick the executor at grid point ``k`` and publish its setpoint (stream thread).
+
+        The statuses of the events go to the status queue: publishing and logging them
+        never delays a setpoint.
+        """
+        t = self.grid.time(k)
         pending_done = None
         with self._lock:
             ex = self._executor
+            self._last_k = k
             if ex is None:
-                self._last_k = k
                 self._sleep_stream()
                 return
-            self._last_k = k
             pending = self._pending
             if pending is not None and pending.t_begin <= t:
                 self._pending = None
@@ -835,7 +843,7 @@ class TrajectoryServer(Node):
                     ex.replace(pending.motion, pending.t_begin)
                     if current is not None:
                         self._why[current] = f'replaced by request {pending.motion.request_id}'
-                    pending.on_accept()
+                    self._status_queue.put(lambda p=pending: self._accept_replacement(p))
                 except PlanningError as err:
                     pending.error = (f'the robot state changed while planning (stop or hold): '
                                      f'{err}')
@@ -846,92 +854,61 @@ class TrajectoryServer(Node):
             publish = self._setpoint_to_publish(sp)
             if not sp.active and ex.is_idle and self._pending is None:
                 self._sleep_stream()
-        if pending_done is not None:
-            pending_done.done.set()
         if publish is not None:
             self.setpoint_pub.publish(publish)
             self.published_setpoints += 1
+        if pending_done is not None:
+            pending_done.done.set()
         for event in events:
-            self._report(event)
+            self._status_queue.put(lambda e=event: self._report(e))
 
     def _sleep_stream(self):
-        """Stop the stream timer while nothing moves (lock held)."""
+        """Let the stream thread sleep while nothing moves (lock held)."""
         if self._stream_on:
-            self.timer.cancel()
+            self._stream.sleep()
             self._stream_on = False
+
+    @property
+    def missed_periods(self):
+        """Grid periods the stream skipped while moving (late wake-ups), in total."""
+        return self._missed.total
 
     def _setpoint_to_publish(self, sp):
         """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
         if not sp.active:
-            self._streak_k = None
+            self._missed.pause()
             return None
-        k = int(round(sp.time / self.period))
+        k = self.grid.index_of(sp.time)
         if self._last_published_k is not None and k <= self._last_published_k:
             return None
         robot = self.robot
-        ok = (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.qd))
-              and np.all(np.isfinite(sp.qdd))
-              and np.all(sp.q >= robot.lower - 1e-9) and np.all(sp.q <= robot.upper + 1e-9)
-              and np.all(np.abs(sp.qd) <= robot.max_velocity * (1 + 1e-6)))
-        if not ok:
+        if not within_limits(sp.q, sp.qd, sp.qdd, robot.lower, robot.upper,
+                             robot.max_velocity):
             self.get_logger().error(
                 f'refusing to publish a setpoint outside the limits or with NaN at '
                 f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}', throttle_duration_sec=1.0)
             return None
-        if self._streak_k is not None and k > self._streak_k + 1:
-            # Grid periods without a setpoint while moving: the timer callback came late.
-            skipped = int(k - self._streak_k - 1)
-            self.missed_periods += skipped
-            self._missed[sp.request_id] = self._missed.get(sp.request_id, 0) + skipped
-        self._streak_k = k
+        self._missed.published(k, sp.request_id)
         self._last_published_k = k
         self._last_setpoint_time = self._now()
-        self.last_setpoint_stamp_ns = self._t0_ns + k * self.period_ns
+        self.last_setpoint_stamp_ns = self.grid.stamp_ns(k)
         stamp = self._stamp_ns(self.last_setpoint_stamp_ns)
         return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
 
     def _report(self, event):
-        info = dict(event.info)
+        """Publish the status of one executor event (status queue thread)."""
         rid = event.request_id
-        values = {'request_id': rid if rid is not None else '',
-                  'request_stamp': info.get('request_stamp', ''),
-                  'motion_type': info.get('kind', '')}
-        for key in ('duration', 'slowdown_factor', 'progress', 'reason'):
-            if key in info:
-                values[key] = info[key]
-        if 'position' in info:
-            # Exactly (not to 6 digits): a script waits for joint_states to get there.
-            values['position'] = conversions.exact_vector_text(info['position'])
-        if event.kind in ('finished', 'stopped', 'dropped'):
-            with self._lock:
-                values['missed_periods'] = self._missed.pop(rid, 0)
-        # Node clock (s) of the event, so it can be matched with the setpoint stamps.
-        values['stamp'] = f'{(self._t0_ns + round(event.time * 1e9)) * 1e-9:.6f}'
-        kind = info.get('kind', '')
-        if event.kind == 'started':
-            level, message = 'OK', f'request {rid} ({kind}) started'
-        elif event.kind == 'finished':
-            level, message = 'OK', f'request {rid} ({kind}) finished at its goal'
-        elif event.kind == 'stopped':
-            with self._lock:
+        why = ''
+        with self._lock:
+            missed = self._missed.pop(rid) if event.kind in (
+                'finished', 'stopped', 'dropped') else None
+            if event.kind == 'stopped':
                 why = self._why.pop(rid, '')
-            level = 'WARN'
-            message = (f'request {rid} ({kind}) stopped at '
-                       f'{100 * float(info.get("progress", 0.0)):.0f} % of its motion'
-                       + (f' ({why})' if why else ''))
-        elif event.kind == 'dropped':
-            level = 'WARN'
-            message = (f'request {rid} ({kind}) dropped from the queue before it started'
-                       f' ({info.get("reason", "stop")})')
-        elif event.kind == 'held':
-            level = 'OK'
-            message = ('holding' + (f' request {rid} ({kind})' if rid is not None else '')
-                       + ': decelerating along the path and waiting for ~/hold false')
-        elif event.kind == 'resumed':
-            level = 'OK'
-            message = 'resumed' + (f' request {rid} ({kind})' if rid is not None else '')
-        else:
-            level, message = 'OK', f'{event.kind} {rid}'
+        level, message, values = event_status(
+            event, (self._t0_ns + round(event.time * 1e9)) * 1e-9, why,
+            conversions.exact_vector_text)
+        if missed is not None:
+            values['missed_periods'] = missed
         self._status(level, event.kind, message, values)
 
 

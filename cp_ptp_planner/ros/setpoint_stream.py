@@ -1,0 +1,235 @@
+"""The setpoint stream's clock: a fixed grid of setpoint times and a thread that keeps it.
+
+No rclpy here: the trajectory server hands :class:`StreamThread` a ``step(k)`` callable
+(which ticks the motion executor at grid time ``k`` and publishes the setpoint) and wakes
+it when a motion is submitted.
+
+- :class:`SetpointGrid`: setpoint times ``t0 + k * period`` of the node clock. Consecutive
+  stamps are exactly one period apart, whatever the thread's wake-up jitter.
+- :class:`MissedPeriods`: grid points a moving stream skipped (a late wake-up), per request.
+- :class:`StreamThread`: a plain thread that sleeps to the absolute deadline of each grid
+  point and calls ``step(k)``. A wake-up later than 3/4 of a period goes on with the grid
+  point that is due (the ones in between are missed, never published late); while nothing
+  moves it waits on an event and costs nothing. It asks for a 1 ns timer slack (the kernel's
+  default of 50 us is a twentieth of a 1 kHz period) and, where the process may, a real-time
+  scheduling priority, like ros2_control's control loop.
+"""
+
+import ctypes
+import math
+import os
+import threading
+import time
+
+import numpy as np
+
+#: ``prctl`` option: timer slack of the calling thread, in ns.
+_PR_SET_TIMERSLACK = 29
+#: Real-time priority of the stream thread (SCHED_FIFO) where the process may set it.
+STREAM_PRIORITY = 50
+#: A wake-up later than this fraction of a period goes on with the grid point then due.
+LATE_FRACTION = 0.75
+
+
+class SetpointGrid:
+    """Setpoint times on the grid ``t0 + k * period`` of the node clock.
+
+    Executor time (seconds) is counted from ``t0``: grid point ``k`` is at ``k * period``.
+
+    :param t0_ns: the grid's anchor on the node clock, ns.
+    :param period_ns: the sampling period, ns.
+    """
+
+    def __init__(self, t0_ns, period_ns):
+        self.t0_ns = int(t0_ns)
+        self.period_ns = int(period_ns)
+        self.period = self.period_ns * 1e-9
+
+    def time(self, k):
+        """Executor time (s) of grid point ``k``."""
+        return k * self.period
+
+    def stamp_ns(self, k):
+        """Node-clock time (ns) of grid point ``k``: the setpoint's ``header.stamp``."""
+        return self.t0_ns + int(k) * self.period_ns
+
+    def seconds(self, now_ns):
+        """Executor time (s) of a node-clock time in ns."""
+        return (now_ns - self.t0_ns) * 1e-9
+
+    def index_after(self, t):
+        """The first grid point at or after executor time ``t``."""
+        return int(math.ceil(t / self.period - 1e-9))
+
+    def index_of(self, t):
+        """The grid point nearest executor time ``t`` (``t`` on the grid)."""
+        return int(round(t / self.period))
+
+    def next_index(self, now_ns):
+        """The first grid point at or after the node-clock time ``now_ns``."""
+        return -((self.t0_ns - now_ns) // self.period_ns)
+
+    def due_index(self, now_ns):
+        """The grid point whose wake-up is due at ``now_ns`` (late by up to 3/4 period)."""
+        return int((now_ns - self.t0_ns + (1.0 - LATE_FRACTION) * self.period_ns)
+                   // self.period_ns)
+
+
+class MissedPeriods:
+    """Counts the grid points a moving stream skipped, in total and per request."""
+
+    def __init__(self):
+        self.total = 0
+        self._streak = None
+        self._per_request = {}
+
+    def expect(self, k):
+        """The next setpoint is due at grid point ``k`` (a start, a resume)."""
+        self._streak = int(k) - 1
+
+    def pause(self):
+        """Nothing is published for a while (at rest): gaps do not count."""
+        self._streak = None
+
+    def published(self, k, request_id):
+        """Record the setpoint of grid point ``k``; returns the periods skipped before it."""
+        skipped = 0
+        if self._streak is not None and k > self._streak + 1:
+            skipped = int(k - self._streak - 1)
+            self.total += skipped
+            self._per_request[request_id] = self._per_request.get(request_id, 0) + skipped
+        self._streak = int(k)
+        return skipped
+
+    def pop(self, request_id):
+        """The periods request ``request_id`` missed (forgotten afterwards)."""
+        return self._per_request.pop(request_id, 0)
+
+
+def within_limits(q, qd, qdd, lower, upper, max_velocity):
+    """Tell whether a setpoint may be published: finite, inside the position limits.
+
+    The publish guard of the stream (the planner checked every sample already; this is the
+    last line of defence): no NaN or Inf, positions inside ``[lower, upper]`` (1e-9 rad
+    slack), velocities within ``max_velocity`` (relative 1e-6).
+    """
+    return bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+                and np.all(q >= lower - 1e-9) and np.all(q <= upper + 1e-9)
+                and np.all(np.abs(qd) <= max_velocity * (1 + 1e-6)))
+
+
+def _prepare_thread(priority):
+    """Timer slack of 1 ns and (if allowed) SCHED_FIFO for the calling thread.
+
+    :returns: ``True`` when the real-time priority was granted.
+    """
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if not priority or not hasattr(os, 'sched_setscheduler'):
+        return False
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
+                              os.sched_param(priority))
+    except (OSError, PermissionError, AttributeError):
+        return False
+    return True
+
+
+class StreamThread:
+    """Call ``step(k)`` at the deadline of each grid point while the stream is awake.
+
+    ``step`` runs in this thread; it returns nothing and puts the stream to sleep itself
+    (:meth:`sleep`, under the caller's lock) when nothing moves any more. :meth:`wake`
+    (under the same lock) starts it again at the next grid point.
+
+    :param grid: the :class:`SetpointGrid`.
+    :param step: ``step(k)``: tick and publish grid point ``k``.
+    :param clock_ns: the node clock, ns (default: the system clock, as rclpy's ROS time).
+    :param name: the thread's name.
+    :param on_error: called (inside ``except``) when ``step`` raised; the stream goes on.
+    :param priority: SCHED_FIFO priority to ask for (0: none).
+    """
+
+    def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
+                 on_error=None, priority=STREAM_PRIORITY):
+        self.grid = grid
+        self._step = step
+        self._clock_ns = clock_ns
+        self._on_error = on_error
+        self._priority = priority
+        self._awake = threading.Event()
+        self._stopping = threading.Event()
+        self._last_k = None
+        #: ``True`` once the thread runs with a real-time priority.
+        self.realtime = False
+        self._started = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start the thread (asleep until :meth:`wake`); returns ``self``."""
+        self._thread.start()
+        self._started.wait(5.0)
+        return self
+
+    @property
+    def last_index(self):
+        """The newest grid point stepped, or ``None``."""
+        return self._last_k
+
+    def wake(self):
+        """Run from the next grid point on (call with the server's lock held)."""
+        self._awake.set()
+
+    def sleep(self):
+        """Stop after the current step (call with the server's lock held, from ``step``)."""
+        self._awake.clear()
+
+    def is_alive(self):
+        """Tell whether the thread runs."""
+        return self._thread.is_alive()
+
+    def stop(self, timeout=5.0):
+        """End the thread and join it."""
+        self._stopping.set()
+        self._awake.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _sleep_until(self, deadline_ns):
+        while not self._stopping.is_set():
+            remaining = deadline_ns - self._clock_ns()
+            if remaining <= 0:
+                return
+            time.sleep(remaining * 1e-9)
+
+    def _run(self):
+        self.realtime = _prepare_thread(self._priority)
+        self._started.set()
+        grid = self.grid
+        running = False
+        while not self._stopping.is_set():
+            if not self._awake.is_set():
+                running = False
+                self._awake.wait(0.5)
+                continue
+            if running:
+                k = self._last_k + 1
+            else:
+                k = grid.next_index(self._clock_ns())
+                if self._last_k is not None:
+                    k = max(k, self._last_k + 1)
+                running = True
+            self._sleep_until(grid.stamp_ns(k))
+            if self._stopping.is_set():
+                return
+            # Late by more than 3/4 period: go on with the grid point due now.
+            k = max(k, grid.due_index(self._clock_ns()))
+            self._last_k = k
+            try:
+                self._step(k)
+            except Exception:  # noqa: B902  the stream must survive; reported by on_error
+                if self._on_error is None:
+                    raise
+                self._on_error()
