@@ -16,7 +16,16 @@ subscription, the stamp is read from the CDR bytes):
 - missed: grid periods with no setpoint (gaps in the setpoint stamps, which the server puts
   on a ``1 / rate`` grid), against the number of periods of the motions;
 - latency: request published -> first setpoint received (median, max), in ms; it includes
-  planning (IK at every sample for LIN).
+  planning (IK at every sample for LIN);
+- busy: a long PTP streams while a LIN is requested (queued behind it, so planned while the
+  PTP's setpoints go out): the PTP's jitter and missed periods while the server plans;
+- idle CPU: CPU time of each node's process over a few seconds while nothing moves and
+  ``arm_sim`` publishes ``joint_states`` at 250 Hz, as a share of one core.
+
+Each rate runs ``--repeats`` times (default 3), the server and every peer and floor row in
+each repeat; the table shows the repeat with the lowest load average (``os.getloadavg``, 1
+minute, taken when it started), with that load, since timings taken on a loaded machine
+hide the stream's own behaviour.
 
 Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
@@ -152,6 +161,13 @@ def _request(probe, kind, target, names, timeout=60.0):
     return t_req, time.monotonic(), status
 
 
+def _ends(probe, t, count):
+    """The first ``count`` finished / stopped / rejected statuses since ``t``, or ``None``."""
+    ends = [m for m in probe.statuses_since(t) if conversions.status_values(m).get('event')
+            in ('finished', 'rejected', 'stopped')]
+    return ends[:count] if len(ends) >= count else None
+
+
 def _motion_stats(probe, t_req, t_end, rate):
     sps = probe.setpoints_between(t_req, t_end + 0.5)
     if len(sps) < 2:
@@ -255,6 +271,30 @@ def run_server(rate, motions, ns):
             if stats is not None:
                 results[kind].append(stats)
             time.sleep(0.2)
+        results['busy'] = []
+        far = home + np.array([1.0, -0.5, 0.5, 0.8, 0.6, 1.0])
+        for _ in range(motions):
+            # A 2-3 s PTP; 0.3 s into it a LIN request, planned while the PTP streams.
+            t_req = time.monotonic()
+            probe.ptp_pub.publish(conversions.trajectory_to_msg(names, [0.0], [far]))
+            time.sleep(0.3)
+            probe.lin_pub.publish(PoseStamped(pose=conversions.se3_to_pose(robot.fk(far))))
+            ends = _wait(lambda: _ends(probe, t_req, 2), 60.0)
+            if not ends or any(conversions.status_values(m).get('event') != 'finished'
+                               for m in ends):
+                rejected.append(('busy', 'the PTP or the LIN queued behind it did not finish'))
+                continue
+            # The PTP's own stream: from the request to its finished status.
+            t_ptp_end = next(t for t, m in probe.status if m is ends[0])
+            stats = _motion_stats(probe, t_req, t_ptp_end - 0.5, rate)
+            if stats is not None:
+                stats['latency'] = float('nan')
+                results['busy'].append(stats)
+            _request(probe, 'ptp', home, names)
+            time.sleep(0.2)
+        time.sleep(1.0)
+        results['idle_cpu'] = {'trajectory_server': _cpu_share(server.pid, 5.0),
+                               'arm_sim': _cpu_share(arm.pid, 5.0)}
     finally:
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
@@ -263,6 +303,20 @@ def run_server(rate, motions, ns):
         _stop_process(server)
         _stop_process(arm)
     return results, rejected
+
+
+def _cpu_seconds(pid):
+    """User + system CPU time of a process so far, s (``/proc/<pid>/stat``)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _cpu_share(pid, seconds):
+    """Share of one core a process used over the next ``seconds``."""
+    start, t0 = _cpu_seconds(pid), time.monotonic()
+    time.sleep(seconds)
+    return (_cpu_seconds(pid) - start) / (time.monotonic() - t0)
 
 
 def run_baseline(rate, seconds, ns):
@@ -344,6 +398,8 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true', help='2 motions per type and rate')
     parser.add_argument('--rates', type=int, nargs='+', default=[250, 500, 1000])
     parser.add_argument('--motions', type=int, default=4, help='requests per motion type')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='runs per rate; the table shows the least loaded one')
     parser.add_argument('--baseline', nargs=3, metavar=('RATE', 'SECONDS', 'NS'),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -355,31 +411,45 @@ def main(argv=None):
           f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
           f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs',
           flush=True)
-    lines = ['| rate | stream | jitter p50 [ms] | p99 [ms] | max [ms] | missed / periods '
+    lines = ['| rate (load) | stream | jitter p50 [ms] | p99 [ms] | max [ms] | missed / periods '
              '| request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
+    idle = []
     status = 0
     for rate in args.rates:
-        ns = f'/stream_bench_{os.getpid()}_{rate}'
-        results, rejected = run_server(rate, motions, ns)
-        for kind, message in rejected:
-            print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
-            status = 1
-        seconds = 3.0 if args.quick else 6.0
-        baseline = run_baseline(rate, seconds, ns + '_baseline')
-        python_floor = run_python_floor(rate, seconds)
-        c_floor = run_c_floor(rate, seconds)
-        rows = ((f'{rate} Hz | server PTP', results['ptp']),
-                (f'{rate} Hz | server LIN', results['lin']),
-                (f'{rate} Hz | rclpy timer (peer)', [baseline] if baseline else []),
-                (f'{rate} Hz | Python sleep loop, no ROS (floor)', [python_floor]),
-                (f'{rate} Hz | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
-                 [c_floor] if c_floor else []))
-        for label, stats in rows:
-            lines.append(_row(label, stats))
-        print('\n'.join(lines[-len(rows):]), flush=True)
+        runs = []
+        for repeat in range(args.repeats):
+            load = os.getloadavg()[0]
+            ns = f'/stream_bench_{os.getpid()}_{rate}_{repeat}'
+            results, rejected = run_server(rate, motions, ns)
+            for kind, message in rejected:
+                print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
+                status = 1
+            seconds = 3.0 if args.quick else 6.0
+            baseline = run_baseline(rate, seconds, ns + '_baseline')
+            python_floor = run_python_floor(rate, seconds)
+            c_floor = run_c_floor(rate, seconds)
+            label = f'{rate} Hz ({load:.2f})'
+            rows = ((f'{label} | server PTP', results['ptp']),
+                    (f'{label} | server LIN', results['lin']),
+                    (f'{label} | server PTP while a LIN is planned', results['busy']),
+                    (f'{label} | rclpy timer (peer)', [baseline] if baseline else []),
+                    (f'{label} | Python sleep loop, no ROS (floor)', [python_floor]),
+                    (f'{label} | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
+                     [c_floor] if c_floor else []))
+            rows = [_row(name, stats) for name, stats in rows]
+            print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats}:\n' + '\n'.join(rows),
+                  flush=True)
+            runs.append((load, rows, results['idle_cpu']))
+        load, rows, cpu = min(runs, key=lambda run: run[0])
+        lines += rows
+        idle.append(f'{rate} Hz ({load:.2f}): trajectory_server '
+                    f'{100 * cpu["trajectory_server"]:.1f} %, arm_sim '
+                    f'{100 * cpu["arm_sim"]:.1f} % of a core')
     print()
     print('\n'.join(lines))
+    print('\nidle CPU, nothing moving, joint_states at 250 Hz (least loaded repeat):')
+    print('\n'.join(idle))
     print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
     return status
 

@@ -16,7 +16,7 @@ Threads and timing:
   while nothing moves and is woken by a request. The statuses of its events are published
   by a status thread (:mod:`cp_ptp_planner.ros.status_report`), never from the stream.
 - ``joint_states`` arrive on a small node of its own, ``<name>_stream`` (same namespace, no
-  parameters), spun by a ``SingleThreadedExecutor`` in a thread of its own, which also owns
+  parameters), spun by rclpy's C++ ``EventsExecutor`` in a thread of its own, which also owns
   the ``joint_trajectory`` publisher; both names are resolved by the main node (its remaps
   apply). The main node's executor never wakes for ``joint_states``.
 - Requests (topics and the planning services) are planned in another callback group, with
@@ -52,7 +52,7 @@ from nav_msgs.srv import GetPlan
 import numpy as np
 import pinocchio as pin
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -66,7 +66,7 @@ from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
-from cp_ptp_planner.ros.node_main import run_node, SpinThread
+from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, SetpointGrid, StreamThread, within_limits)
@@ -223,7 +223,7 @@ class TrajectoryServer(Node):
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
         self._stream_on = False
-        self._stream_executor = SingleThreadedExecutor(context=self.context)
+        self._stream_executor = events_executor(self.context)
         self._stream_executor.add_node(self._stream_node)
         self._status_queue = self._stream = self._stream_thread = None
         try:
