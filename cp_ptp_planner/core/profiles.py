@@ -380,10 +380,11 @@ def _decel_start(t_a, t_d, t_e):
 
 
 def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,
-                 duration=None):
+                 duration=None, max_jerk=None):
     """Plan a 1-D profile over ``distance`` within the limits.
 
-    :param kind: ``'trapezoid'`` (square-wave acceleration) or ``'sine'`` (sine-squared).
+    :param kind: ``'trapezoid'`` (square-wave acceleration), ``'sine'`` (sine-squared) or
+        ``'jerk'`` (the jerk-limited double-S of :mod:`cp_ptp_planner.core.double_s`).
     :param distance: signed distance (m or rad); negative gives negative s, v, a.
     :param max_velocity: velocity limit > 0.
     :param max_acceleration: acceleration limit > 0 (used while speeding up).
@@ -391,11 +392,18 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         ``max_acceleration``.
     :param duration: ``None`` for the time-optimal profile; a time ``T`` to stretch the
         profile to exactly ``T`` (lower cruise velocity, same ramp accelerations).
-    :returns: a :class:`Profile`.
+    :param max_jerk: jerk limit > 0, needed by (and only used by) ``'jerk'``.
+    :returns: a :class:`Profile` (a ``JerkProfile`` for ``'jerk'``).
     :raises InvalidInputError: for an unknown kind, NaN/Inf or non-positive limits.
     :raises InfeasibleTimingError: if ``duration`` is shorter than the time-optimal
         duration (``minimum_duration`` set on the error).
     """
+    if kind == 'jerk':
+        from cp_ptp_planner.core.double_s import make_jerk_profile
+        if max_deceleration is not None and max_deceleration != max_acceleration:
+            raise InvalidInputError("the 'jerk' profile is symmetric: leave max_deceleration "
+                                    'out or make it equal to max_acceleration')
+        return make_jerk_profile(distance, max_velocity, max_acceleration, max_jerk, duration)
     k = shape_factor(kind)
     try:
         dist = float(distance)

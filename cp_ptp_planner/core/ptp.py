@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 
+from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
 from cp_ptp_planner.core.profiles import (planned_distance, Profile, sample_arrays,
@@ -310,14 +311,15 @@ class PTPTrajectory:
 def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', sync='async',
              *, velocity_scaling=1.0, acceleration_scaling=1.0, duration=None,
              min_duration=None, lower=None, upper=None, joint_names=None,
-             max_deceleration=None):
+             max_deceleration=None, max_jerk=None):
     """Plan a PTP motion from ``start`` to ``goal`` (zero velocity at both ends).
 
     :param start: ``(n,)`` joint positions (rad or m).
     :param goal: ``(n,)`` joint positions.
     :param max_velocity: a number or ``(n,)`` per-axis velocity limits (> 0).
     :param max_acceleration: a number or ``(n,)`` per-axis acceleration limits (> 0).
-    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param profile: ``'trapezoid'``, ``'sine'`` or ``'jerk'`` (the jerk-limited double-S of
+        :mod:`cp_ptp_planner.core.ptp_jerk`; needs ``max_jerk``).
     :param sync: ``'async'``, ``'sync'``, ``'full'`` (or a :class:`SyncMode`).
     :param velocity_scaling: factor in (0, 1] applied to ``max_velocity``.
     :param acceleration_scaling: factor in (0, 1] applied to the acceleration and
@@ -330,14 +332,16 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     :param joint_names: names used in error messages.
     :param max_deceleration: a number or ``(n,)`` deceleration limits; default
         ``max_acceleration``.
-    :returns: a :class:`PTPTrajectory`.
+    :param max_jerk: a number or ``(n,)`` jerk limits (profile ``'jerk'`` only), scaled by
+        ``acceleration_scaling``.
+    :returns: a :class:`PTPTrajectory` (a ``JerkPTPTrajectory`` for profile ``'jerk'``).
     :raises InvalidInputError: NaN/Inf, length mismatch, non-positive limit, bad scaling,
         unknown profile or sync mode (naming the axis).
     :raises JointLimitError: start or goal outside ``[lower, upper]``.
     :raises InfeasibleTimingError: ``duration`` shorter than the limits allow.
     """
     kind = profile
-    k = shape_factor(kind)
+    k = 1.0 if kind == JERK_PROFILE else shape_factor(kind)
     mode = _sync_mode(sync)
     try:
         n = int(np.size(start)) if np.ndim(start) == 1 else None
@@ -361,6 +365,11 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         lo, up = _limit_arrays(lower, upper, n, names)
         check_position_limits(start, lo, up, names, 'start')
         check_position_limits(goal, lo, up, names, 'goal')
+    if kind == JERK_PROFILE:
+        from cp_ptp_planner.core.ptp_jerk import plan_jerk_axes
+        return plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acs,
+                              lambda t_opt, culprit: _target(T, T_min, t_opt, culprit, names),
+                              names, _per_axis)
 
     dist = planned_distance(goal - start)
     mag = np.abs(dist)
@@ -487,7 +496,7 @@ class PTPSequence:
 def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid',
                       sync='async', *, durations=None, velocity_scaling=1.0,
                       acceleration_scaling=1.0, min_duration=None, lower=None, upper=None,
-                      joint_names=None, max_deceleration=None):
+                      joint_names=None, max_deceleration=None, max_jerk=None):
     """Plan PTP motions through ``points`` in turn, stopping at each.
 
     :param points: ``(M, n)`` joint positions, the first row the start (``M >= 1``).
@@ -527,7 +536,8 @@ def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid
             check_position_limits(pts[r], lo, up, names, f'point {r}')
     # Validate shared arguments once, with axis names.
     _sync_mode(sync)
-    shape_factor(profile)
+    if profile != JERK_PROFILE:
+        shape_factor(profile)
     _per_axis('max_velocity', max_velocity, n, names)
     segments = []
     for j in range(m - 1):
@@ -536,7 +546,8 @@ def plan_ptp_sequence(points, max_velocity, max_acceleration, profile='trapezoid
                            velocity_scaling=velocity_scaling,
                            acceleration_scaling=acceleration_scaling,
                            duration=durations[j], min_duration=min_duration,
-                           joint_names=names, max_deceleration=max_deceleration)
+                           joint_names=names, max_deceleration=max_deceleration,
+                           max_jerk=max_jerk)
         except InfeasibleTimingError as err:
             raise InfeasibleTimingError(f'segment {j} (point {j} -> point {j + 1}): {err}',
                                         minimum_duration=err.minimum_duration) from None
