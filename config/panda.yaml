@@ -2,8 +2,8 @@
 # example-robot-data (7 planned joints; the fingers stay fixed).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/panda.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/panda.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The three list parameters default to
-# the robot model (config/robots.yaml); uncomment them to override.
+# Doubles need a decimal point in YAML (1.0, not 1). The list parameters default to the
+# robot model (config/robots.yaml); uncomment them to override.
 trajectory_server:
   ros__parameters:
     robot: panda
@@ -14,9 +14,10 @@ trajectory_server:
     #               panda_joint5, panda_joint6, panda_joint7]
     # home_position: [0.0, -0.7853982, 0.0, -2.3561945, 0.0, 1.5707963, 0.7853982]
     # joint_limits.max_acceleration: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2
+    # joint_limits.max_jerk: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
     ptp:
-      profile: trapezoid        # trapezoid | sine
+      profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
       sync: sync                # async | sync | full
       velocity_scaling: 1.0     # (0, 1]
       acceleration_scaling: 1.0 # (0, 1]
@@ -25,7 +26,9 @@ trajectory_server:
       max_acceleration: 1.0           # m/s^2
       max_angular_velocity: 1.0       # rad/s
       max_angular_acceleration: 2.0   # rad/s^2
-      profile: trapezoid              # trapezoid | sine
+      max_jerk: 10.0                  # m/s^3 (profile jerk)
+      max_angular_jerk: 20.0          # rad/s^3 (profile jerk)
+      profile: trapezoid              # trapezoid | sine | jerk
       orientation: slerp              # slerp | euler
       retiming: limits                # limits | uniform | optimal
     spline:

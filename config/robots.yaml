@@ -5,6 +5,11 @@
 #   joints:           the planned joints, in chain order (other joints are locked).
 #   max_acceleration: rad/s^2 per joint. URDFs only give position, velocity and effort
 #                     limits; the values below are realistic, documented choices.
+#   max_jerk:         rad/s^3 per joint, for the jerk-limited PTP profile (ptp.profile
+#                     jerk). URDFs carry no jerk either; each robot names its source.
+#                     Where the maker publishes none, the value gives a 0.1 s ramp from
+#                     0 to the acceleration limit (max_jerk = max_acceleration / 0.1 s):
+#                     jerk then shapes the ramps visibly without slowing a move much.
 #   home:             rad per joint: a default home configuration, inside the limits,
 #                     elbow bent, away from singularities (test_core_kinematics checks
 #                     its manipulability).
@@ -16,6 +21,8 @@
 # given: 5 rad/s^2, the value ur_moveit_config uses for all UR joints, a safe middle for
 # medium-size arms.
 default_max_acceleration: 5.0
+# ... and no max_jerk: 50 rad/s^3, a 0.1 s ramp to that acceleration.
+default_max_jerk: 50.0
 
 robots:
   ur5:
@@ -28,16 +35,22 @@ robots:
     joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
              wrist_1_joint, wrist_2_joint, wrist_3_joint]
     max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]
+    # No joint jerk limit is published by Universal Robots or set in ur_moveit_config
+    # (MoveIt's Ruckig smoothing falls back to 20 rad/s^3 when none is given). 50 rad/s^3:
+    # a 0.1 s ramp to the 5 rad/s^2 acceleration.
+    max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]
     # Upright "L" pose with the wrist bent: the usual UR home.
     home: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]
   ur3:
     # UR3: same source as the UR5 (ur_moveit_config: 5.0 rad/s^2 on every joint); the
-    # UR3 is the lightest UR, so the same value is conservative.
+    # UR3 is the lightest UR, so the same value is conservative. Jerk as the UR5 (none
+    # published; a 0.1 s ramp to the acceleration).
     base_frame: base_link
     tip_frame: tool0
     joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
              wrist_1_joint, wrist_2_joint, wrist_3_joint]
     max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]
+    max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]
     home: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]
   ur10:
     # UR10: ur_moveit_config uses 5.0 rad/s^2; the UR10's base, shoulder and elbow carry
@@ -48,6 +61,8 @@ robots:
     joints: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
              wrist_1_joint, wrist_2_joint, wrist_3_joint]
     max_acceleration: [3.0, 3.0, 3.0, 5.0, 5.0, 5.0]
+    # No published jerk limit: a 0.1 s ramp to each joint's acceleration.
+    max_jerk: [30.0, 30.0, 30.0, 50.0, 50.0, 50.0]
     home: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]
   panda:
     # Franka Emika Panda: joint acceleration limits of Franka's "Robot and interface
@@ -59,6 +74,10 @@ robots:
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
              panda_joint5, panda_joint6, panda_joint7]
     max_acceleration: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]
+    # Jerk: the same Franka specification lists 7500, 3750, 5000, 6250, 7500, 10000,
+    # 10000 rad/s^3 (a command beyond them aborts the motion). At these values a ramp to
+    # full acceleration takes 2 ms, so the double-S is almost a trapezoid.
+    max_jerk: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
     # Franka's "ready" pose.
     home: [0.0, -0.7853982, 0.0, -2.3561945, 0.0, 1.5707963, 0.7853982]
   xarm7:
@@ -70,6 +89,9 @@ robots:
     tip_frame: link_eef
     joints: [joint1, joint2, joint3, joint4, joint5, joint6, joint7]
     max_acceleration: [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+    # The xArm SDK has a settable joint jerk (set_joint_jerk) but no maximum was found in
+    # UFACTORY's documents: 100 rad/s^3, a 0.1 s ramp to the 10 rad/s^2 acceleration.
+    max_jerk: [100.0, 100.0, 100.0, 100.0, 100.0, 100.0, 100.0]
     home: [0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0]
   z1:
     # Unitree Z1: Unitree publishes joint speeds (pi rad/s, as in the URDF) but no joint
@@ -80,4 +102,6 @@ robots:
     tip_frame: gripperStator
     joints: [joint1, joint2, joint3, joint4, joint5, joint6]
     max_acceleration: [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+    # No published jerk limit: 100 rad/s^3, a 0.1 s ramp to the 10 rad/s^2 acceleration.
+    max_jerk: [100.0, 100.0, 100.0, 100.0, 100.0, 100.0]
     home: [0.0, 1.0, -1.2, 0.2, 0.0, 0.0]

@@ -1,8 +1,8 @@
 # Parameters of the trajectory server and the simulated arm for a UR5 (example-robot-data).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/ur5.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/ur5.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The three list parameters default to
-# the robot model (config/robots.yaml); uncomment them to override.
+# Doubles need a decimal point in YAML (1.0, not 1). The list parameters default to the
+# robot model (config/robots.yaml); uncomment them to override.
 trajectory_server:
   ros__parameters:
     robot: ur5
@@ -13,9 +13,10 @@ trajectory_server:
     #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
     # home_position: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
     # joint_limits.max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]            # rad/s^2
+    # joint_limits.max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]  # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
     ptp:
-      profile: trapezoid        # trapezoid | sine
+      profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
       sync: sync                # async | sync | full
       velocity_scaling: 1.0     # (0, 1]
       acceleration_scaling: 1.0 # (0, 1]
@@ -24,7 +25,9 @@ trajectory_server:
       max_acceleration: 1.0           # m/s^2
       max_angular_velocity: 1.0       # rad/s
       max_angular_acceleration: 2.0   # rad/s^2
-      profile: trapezoid              # trapezoid | sine
+      max_jerk: 10.0                  # m/s^3 (profile jerk)
+      max_angular_jerk: 20.0          # rad/s^3 (profile jerk)
+      profile: trapezoid              # trapezoid | sine | jerk
       orientation: slerp              # slerp | euler
       retiming: limits                # limits | uniform | optimal
     spline:

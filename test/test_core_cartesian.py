@@ -305,3 +305,72 @@ def test_lin_property_endpoints_and_limits(p0, r0, p1, r1, profile, orientation)
         assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
     s = ct.path_parameter(np.linspace(0.0, ct.duration, 201))[0]
     assert np.all(np.diff(s) >= -1e-15)
+
+
+JERK_LIMITS = CartesianLimits(0.5, 2.0, 1.0, 4.0, max_jerk=10.0, max_angular_jerk=30.0)
+
+
+def _linear_jerk(ct, t):
+    """Norm of the TCP linear jerk by central differences of the sampled acceleration."""
+    h = 1e-6
+    a_p = ct.sample_state(t + h)[4]
+    a_m = ct.sample_state(t - h)[4]
+    return np.linalg.norm(a_p - a_m, axis=1) / (2 * h)
+
+
+def test_lin_with_the_jerk_profile():
+    ct = plan_lin(A, B, JERK_LIMITS, profile='jerk')
+    length = np.linalg.norm(B.translation - A.translation)
+    angle = _angle(A.rotation, B.rotation)
+    t_ep = make_profile('jerk', length, 0.5, 2.0, max_jerk=10.0).duration
+    t_ew = make_profile('jerk', angle, 1.0, 4.0, max_jerk=30.0).duration
+    assert ct.duration == pytest.approx(max(t_ep, t_ew), abs=1e-12)
+    assert ct.translation_profile.kind == 'jerk' and ct.rotation_profile.kind == 'jerk'
+    assert ct.translation_profile.max_jerk == 10.0
+    assert ct.rotation_profile.max_jerk == 30.0
+    t = np.linspace(0.0, ct.duration, 2001)
+    P, R, v, w, a, alpha = ct.sample_state(t)
+    np.testing.assert_allclose(P[-1], B.translation, atol=1e-12)
+    assert _angle(R[-1], B.rotation) < 1e-12
+    assert np.linalg.norm(v, axis=1).max() <= 0.5 * (1 + TOL)
+    assert np.linalg.norm(a, axis=1).max() <= 2.0 * (1 + TOL)
+    assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
+    assert np.linalg.norm(alpha, axis=1).max() <= 4.0 * (1 + TOL)
+    # The acceleration starts and ends at 0 and changes no faster than the jerk limit.
+    assert np.abs(a[[0, -1]]).max() == 0.0 and np.abs(alpha[[0, -1]]).max() == 0.0
+    inner = t[1:-1]
+    assert _linear_jerk(ct, inner).max() <= 10.0 * (1 + 1e-4)
+    # The translation's own jerk reaches its limit (it is the longer of the two here,
+    # or stretched: either way its ramps run at the full jerk).
+    assert ct.translation_profile.peak_jerk == 10.0
+
+
+def test_jerk_profile_needs_the_jerk_limits_and_they_scale():
+    with pytest.raises(InvalidInputError, match="profile 'jerk' needs jerk limits"):
+        plan_lin(A, B, LIMITS, profile='jerk')
+    with pytest.raises(InvalidInputError, match='max_jerk'):
+        CartesianLimits(0.5, 2.0, 1.0, 4.0, max_jerk=-1.0)
+    assert LIMITS.max_jerk is None and LIMITS.scaled(0.5, 0.5).max_jerk is None
+    s = JERK_LIMITS.scaled(0.5, 0.25)
+    # A uniform slow-down by k: v / k, a / k^2, j / k^3 (here k = 2).
+    assert (s.max_jerk, s.max_angular_jerk) == pytest.approx((10.0 / 8, 30.0 / 8))
+    re = plan_lin(A, B, JERK_LIMITS, profile='jerk').retimed(0.5, 0.25)
+    assert re.translation_profile.max_jerk == pytest.approx(10.0 / 8)
+
+
+def test_circ_and_spline_with_the_jerk_profile():
+    via = np.array([0.35, 0.3, 0.35])
+    ct = plan_circ(A, via, B, JERK_LIMITS, profile='jerk')
+    t = np.linspace(0.0, ct.duration, 1001)
+    s, sd, sdd = ct.path_parameter(t)
+    assert s[-1] == pytest.approx(ct.path.length, abs=1e-12)
+    assert np.abs(sd).max() <= 0.5 * (1 + TOL) and np.abs(sdd).max() <= 2.0 * (1 + TOL)
+    assert sdd[0] == 0.0 and sdd[-1] == 0.0
+    poses = [A, _pose((0.0, 0.0, 0.5), (0.5, 0.3, 0.3)), B]
+    sp = plan_spline(poses, JERK_LIMITS, profile='jerk')
+    assert sp.translation_profile.kind == 'jerk'
+    assert sp.translation_profile.max_jerk <= 10.0
+    _, _, v, w, _, alpha = sp.sample_state(np.linspace(0.0, sp.duration, 1001))
+    assert np.linalg.norm(v, axis=1).max() <= 0.5 * (1 + TOL)
+    assert np.linalg.norm(w, axis=1).max() <= 1.0 * (1 + TOL)
+    assert np.linalg.norm(alpha, axis=1).max() <= 4.0 * (1 + TOL)

@@ -93,7 +93,11 @@ def test_limits_come_from_urdf_and_yaml():
         model = robot(name)
         assert entry['joints'] == model.joint_names
         np.testing.assert_allclose(model.max_acceleration, entry['max_acceleration'])
+        np.testing.assert_allclose(model.max_jerk, entry['max_jerk'])
         np.testing.assert_allclose(model.home, entry['home'])
+    # Franka's specification (rad/s^3); the others a 0.1 s ramp to their acceleration.
+    np.testing.assert_allclose(panda.max_jerk, [7500, 3750, 5000, 6250, 7500, 10000, 10000])
+    np.testing.assert_allclose(ur5.max_jerk, ur5.max_acceleration / 0.1)
 
 
 def test_ur3_is_not_the_ur5():
@@ -128,6 +132,8 @@ def test_robot_config_file_errors_and_override(tmp_path):
     assert model.tip_frame == 'wrist_3_link'
     np.testing.assert_allclose(model.max_acceleration, [1, 2, 3, 4, 5, 6])
     np.testing.assert_allclose(model.home, [0, -1, 1, -1, -1, 0])
+    # No max_jerk in that file and no default_max_jerk: the built-in default.
+    np.testing.assert_allclose(model.max_jerk, 50.0)
     with pytest.raises(RobotModelError, match='unknown robot'):
         RobotModel.load('panda', config_path=custom)
 
@@ -167,8 +173,13 @@ def test_from_urdf_defaults():
     config = load_robot_config()
     np.testing.assert_allclose(model.max_acceleration, config['default_max_acceleration'])
     np.testing.assert_allclose(model.home, 0.5 * (model.lower + model.upper))
-    model = RobotModel.from_urdf(ur5.urdf_path, max_acceleration=[1, 2, 3, 4, 5, 6])
+    np.testing.assert_allclose(model.max_jerk, config['default_max_jerk'])
+    model = RobotModel.from_urdf(ur5.urdf_path, max_acceleration=[1, 2, 3, 4, 5, 6],
+                                 max_jerk=[10, 20, 30, 40, 50, 60])
     np.testing.assert_allclose(model.max_acceleration, [1, 2, 3, 4, 5, 6])
+    np.testing.assert_allclose(model.max_jerk, [10, 20, 30, 40, 50, 60])
+    with pytest.raises(RobotModelError, match='max_jerk must be positive'):
+        RobotModel.from_urdf(ur5.urdf_path, max_jerk=0.0)
     with pytest.raises(RobotModelError, match='one value per planned joint'):
         RobotModel.from_urdf(ur5.urdf_path, max_acceleration=[1, 2])
     panda = RobotModel.from_urdf(robot('panda').urdf_path, tip_frame='panda_link8')

@@ -214,6 +214,48 @@ def test_scalings_profile_and_sync_change_the_plan(planner, ur5):
     assert_within_limits(sine, ur5)
 
 
+def test_jerk_profile_uses_the_robots_jerk_limits(planner, ur5):
+    q0 = ur5.home
+    goal = q0 + np.array([0.8, 0.1, -0.3, 0, 0, 0.2])
+    np.testing.assert_allclose(ur5.max_jerk, 50.0)     # config/robots.yaml
+    for sync in ('async', 'sync', 'full'):
+        with_settings(planner, **{'ptp.profile': 'jerk', 'ptp.sync': sync})
+        plan = planner.plan_ptp_joints(q0, goal[None])
+        assert plan.info['profile'] == 'jerk'
+        direct = plan_ptp(q0, goal, ur5.max_velocity, ur5.max_acceleration, 'jerk', sync,
+                          max_jerk=ur5.max_jerk)
+        assert plan.duration == pytest.approx(direct.duration, rel=1e-12)
+        assert_within_limits(plan, ur5)
+        # Setpoint accelerations change by at most max_jerk per sampling period.
+        dqdd = np.abs(np.diff(plan.accelerations, axis=0)) / np.diff(plan.times)[:, None]
+        assert np.all(dqdd <= ur5.max_jerk * RTOL)
+        np.testing.assert_array_equal(plan.accelerations[[0, -1]], 0.0)
+    trapezoid = with_settings(planner, **{'ptp.profile': 'trapezoid'}).plan_ptp_joints(
+        q0, goal[None])
+    assert trapezoid.duration < plan.duration
+
+
+def test_jerk_limits_come_from_the_settings():
+    robot = load_robot(PlannerSettings(joint_max_jerk=(10, 20, 30, 40, 50, 60)))
+    np.testing.assert_allclose(robot.max_jerk, [10, 20, 30, 40, 50, 60])
+    s = PlannerSettings().with_changes({'cartesian.max_jerk': 3.0,
+                                        'cartesian.max_angular_jerk': 7.0})
+    assert (cartesian_limits(s).max_jerk, cartesian_limits(s).max_angular_jerk) == (3.0, 7.0)
+
+
+def test_lin_with_the_jerk_profile(planner, ur5):
+    q0 = ur5.home
+    start = ur5.fk(q0)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.1, -0.05, 0.08]))
+    trapezoid = planner.plan_lin(q0, goal)
+    plan = with_settings(planner, **{'cartesian.profile': 'jerk'}).plan_lin(q0, goal)
+    assert plan.info['profile'] == 'jerk' and plan.duration > trapezoid.duration
+    assert_within_limits(plan, ur5)
+    assert ur5.fk(plan.goal).isApprox(goal, 1e-5)
+    assert np.max(_line_distance(plan.tcp_positions, start.translation,
+                                 goal.translation)) < 1e-4
+
+
 def test_zero_length_ptp_is_a_valid_plan_of_zero_duration(planner, ur5):
     q0 = ur5.home
     plan = planner.plan_ptp_joints(q0, q0[None])

@@ -74,6 +74,10 @@ def test_sampling_rate_allows_500_hz():
     ('ik.max_iterations', 0, r'ik\.max_iterations'),
     ('joint_limits.max_acceleration', [1.0, 0.0], r'max_acceleration\[1\] = 0 is out of range'),
     ('joint_limits.max_acceleration', ['a'], r'list of numbers'),
+    ('joint_limits.max_jerk', [5.0, -1.0], r'max_jerk\[1\] = -1 is out of range'),
+    ('cartesian.max_jerk', 0.0, r'cartesian\.max_jerk = 0 is out of range.*m/s\^3'),
+    ('cartesian.max_angular_jerk', math.nan, r'cartesian\.max_angular_jerk = nan'),
+    ('cartesian.profile', 'snap', r"'trapezoid', 'sine', 'jerk'"),
     ('joint_names', ['a', 'b', 'a'], r'names a more than once'),
     ('joint_names', 'abc', r'list of strings'),
     ('robot', 3, r'must be a string'),
@@ -115,6 +119,24 @@ def test_from_flat_and_to_flat_round_trip():
     assert PlannerSettings.from_flat(flat) == s
     # None means "not given": the default stays.
     assert PlannerSettings.from_flat({'ptp.sync': None}).ptp.sync == 'sync'
+
+
+def test_jerk_parameters():
+    s = PlannerSettings()
+    assert s.joint_max_jerk == () and s.to_flat()['joint_limits.max_jerk'] == ()
+    assert (s.cartesian.max_jerk, s.cartesian.max_angular_jerk) == (10.0, 20.0)
+    assert 'jerk' in SPECS['ptp.profile'].choices and 'ptp.profile' in LIVE_PARAMETERS
+    assert 'cartesian.max_jerk' in LIVE_PARAMETERS
+    assert 'joint_limits.max_jerk' not in LIVE_PARAMETERS
+    t = s.with_changes({'ptp.profile': 'jerk', 'cartesian.profile': 'jerk',
+                        'joint_limits.max_jerk': [10, 20, 30], 'cartesian.max_jerk': 4})
+    assert t.ptp.profile == 'jerk' and t.cartesian.profile == 'jerk'
+    assert t.joint_max_jerk == (10.0, 20.0, 30.0) and t.cartesian.max_jerk == 4.0
+    assert PlannerSettings.from_flat(t.to_flat()) == t
+    with pytest.raises(InvalidInputError, match='max_jerk has 2 values but joint_names'):
+        PlannerSettings(joint_names=('a', 'b', 'c'), joint_max_jerk=(1.0, 2.0))
+    with pytest.raises(InvalidInputError, match='max_jerk has 4 values but the robot has 3'):
+        PlannerSettings(joint_max_jerk=(1.0,) * 4).check_against_model(NAMES, LOWER, UPPER)
 
 
 def test_with_changes_returns_a_new_object_and_keeps_the_old():
@@ -185,14 +207,25 @@ def test_every_default_passes_its_own_check(spec):
 
 
 def _readme_parameter_rows():
-    """``{name: live}`` from the README's trajectory_server parameter table."""
-    text = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
-    lines = text[text.index('| parameter | type | default | live |'):].splitlines()[2:]
+    """``{name: live}`` from the trajectory_server parameter tables of the docs.
+
+    The README's table, and tables with the same header on the reference pages in
+    ``doc/`` (a feature's page documents its own parameters).
+    """
+    root = pathlib.Path(__file__).resolve().parents[1]
+    header = '| parameter | type | default | live |'
     rows = {}
-    for line in itertools.takewhile(lambda ln: ln.startswith('|'), lines):
-        cells = [c.strip() for c in line.strip('|').split('|')]
-        for name in re.findall(r'`([^`]+)`', cells[0]):
-            rows[name] = cells[3] == 'yes'
+    for page in [root / 'README.md'] + sorted((root / 'doc').glob('*.md')):
+        text = page.read_text()
+        start = text.find(header)
+        while start >= 0:
+            lines = text[start:].splitlines()[2:]
+            for line in itertools.takewhile(lambda ln: ln.startswith('|'), lines):
+                cells = [c.strip() for c in line.strip('|').split('|')]
+                for name in re.findall(r'`([^`]+)`', cells[0]):
+                    assert name not in rows, f'{name} is documented twice ({page.name})'
+                    rows[name] = cells[3] == 'yes'
+            start = text.find(header, start + 1)
     return rows
 
 

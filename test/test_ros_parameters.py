@@ -89,6 +89,27 @@ def test_invalid_start_values_stop_the_declaration_with_the_reason(context, para
         declare_parameters(context(params))
 
 
+def test_jerk_parameters_declared_and_live(context):
+    node = context()
+    live = LiveParameters(node, declare_parameters(node))
+    d = node.describe_parameter('joint_limits.max_jerk')
+    assert d.read_only and d.type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    assert node.get_parameter_or('joint_limits.max_jerk').type_ == Parameter.Type.NOT_SET
+    result = node.set_parameters_atomically([
+        Parameter('ptp.profile', value='jerk'), Parameter('cartesian.profile', value='jerk'),
+        Parameter('cartesian.max_jerk', value=3.0),
+        Parameter('cartesian.max_angular_jerk', value=6.0)])
+    assert result.successful, result.reason
+    s = live.settings
+    assert (s.ptp.profile, s.cartesian.profile) == ('jerk', 'jerk')
+    assert (s.cartesian.max_jerk, s.cartesian.max_angular_jerk) == (3.0, 6.0)
+    bad = node.set_parameters([Parameter('cartesian.max_jerk', value=-1.0)])[0]
+    assert not bad.successful and 'cartesian.max_jerk' in bad.reason
+    assert live.settings.cartesian.max_jerk == 3.0
+    ro = node.set_parameters([Parameter('joint_limits.max_jerk', value=[1.0] * 6)])[0]
+    assert not ro.successful and 'read-only' in ro.reason
+
+
 def test_descriptor_range_refuses_out_of_range_start_value(context):
     with pytest.raises(InvalidParameterValueException, match='sampling_rate'):
         declare_parameters(context({'sampling_rate': 5000}))

@@ -1,7 +1,8 @@
 """Cartesian (CP) motion: the TCP follows a path with a velocity profile along it.
 
 The path parameter ``s`` (metres along the path, :mod:`cp_ptp_planner.core.paths`) follows a
-profile of :mod:`cp_ptp_planner.core.profiles` (trapezoid or sine) under the Cartesian
+profile of :mod:`cp_ptp_planner.core.profiles` (trapezoid, sine, or the jerk-limited double-S
+``'jerk'``, which also needs the jerk limits of :class:`CartesianLimits`) under the Cartesian
 velocity and acceleration limits. The orientation moves from start to goal:
 
 - ``orientation='slerp'`` (default): about one fixed axis, ``R(t) = R_0 exp(phi(t) k)``
@@ -47,12 +48,14 @@ ZERO_ANGLE = 1e-12
 
 @dataclass(frozen=True)
 class CartesianLimits:
-    """Cartesian velocity and acceleration limits of the TCP.
+    """Cartesian velocity, acceleration (and optional jerk) limits of the TCP.
 
     :param max_velocity: linear, m/s, > 0.
     :param max_acceleration: linear, m/s^2, > 0.
     :param max_angular_velocity: rad/s, > 0.
     :param max_angular_acceleration: rad/s^2, > 0.
+    :param max_jerk: linear, m/s^3, > 0; needed by profile ``'jerk'`` only.
+    :param max_angular_jerk: rad/s^3, > 0; needed by profile ``'jerk'`` only.
     :raises InvalidInputError: a value that is not a positive finite number.
     """
 
@@ -60,12 +63,17 @@ class CartesianLimits:
     max_acceleration: float
     max_angular_velocity: float
     max_angular_acceleration: float
+    max_jerk: float = None
+    max_angular_jerk: float = None
 
     def __post_init__(self):
         units = {'max_velocity': 'm/s', 'max_acceleration': 'm/s^2',
-                 'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s^2'}
+                 'max_angular_velocity': 'rad/s', 'max_angular_acceleration': 'rad/s^2',
+                 'max_jerk': 'm/s^3', 'max_angular_jerk': 'rad/s^3'}
         for name, unit in units.items():
             value = getattr(self, name)
+            if value is None and name in ('max_jerk', 'max_angular_jerk'):
+                continue
             try:
                 number = float(value)
             except (TypeError, ValueError):
@@ -79,11 +87,19 @@ class CartesianLimits:
             object.__setattr__(self, name, number)
 
     def scaled(self, velocity_scale, acceleration_scale):
-        """Limits with the velocities times ``velocity_scale``, accelerations likewise."""
+        """Limits with the velocities times ``velocity_scale``, accelerations likewise.
+
+        The jerks are scaled by ``acceleration_scale ** 1.5``: a uniform slow-down by ``k``
+        scales velocities by ``1 / k``, accelerations by ``1 / k^2`` and jerks by ``1 / k^3``.
+        """
+        jerk_scale = acceleration_scale * math.sqrt(acceleration_scale)
         return CartesianLimits(self.max_velocity * velocity_scale,
                                self.max_acceleration * acceleration_scale,
                                self.max_angular_velocity * velocity_scale,
-                               self.max_angular_acceleration * acceleration_scale)
+                               self.max_angular_acceleration * acceleration_scale,
+                               None if self.max_jerk is None else self.max_jerk * jerk_scale,
+                               None if self.max_angular_jerk is None
+                               else self.max_angular_jerk * jerk_scale)
 
 
 def _check_pose(pose, what):
@@ -255,7 +271,7 @@ class CartesianTrajectory:
     :ivar kind: ``'lin'``, ``'circ'``, ``'spline-hermite'`` or ``'spline-bezier'``.
     :ivar path: the :class:`~cp_ptp_planner.core.paths.Path` (``s`` in metres).
     :ivar limits: the :class:`CartesianLimits` the profiles were planned with.
-    :ivar profile_kind: ``'trapezoid'`` or ``'sine'``.
+    :ivar profile_kind: ``'trapezoid'``, ``'sine'`` or ``'jerk'``.
     :ivar orientation: ``'slerp'``, ``'euler'`` or ``'segments'`` (splines).
     :ivar waypoints: ``(M, 3)`` the given points (start, via or spline points, goal).
     :ivar circle_center: ``(3,)`` for a CIRC, else ``None``.
@@ -313,16 +329,18 @@ class CartesianTrajectory:
             self._rpy_dir = (delta / self.rotation_distance if self.rotation_distance > 0.0
                              else np.zeros(3))
         kind = self.profile_kind
-        trans = make_profile(kind, self.path.length, lim.max_velocity, lim.max_acceleration)
+        trans = make_profile(kind, self.path.length, lim.max_velocity, lim.max_acceleration,
+                             max_jerk=lim.max_jerk)
         rot = make_profile(kind, self.rotation_distance, lim.max_angular_velocity,
-                           lim.max_angular_acceleration)
+                           lim.max_angular_acceleration, max_jerk=lim.max_angular_jerk)
         t_e = max(trans.duration, rot.duration)
         if trans.duration < t_e:
             trans = make_profile(kind, self.path.length, lim.max_velocity,
-                                 lim.max_acceleration, duration=t_e)
+                                 lim.max_acceleration, duration=t_e, max_jerk=lim.max_jerk)
         if rot.duration < t_e:
             rot = make_profile(kind, self.rotation_distance, lim.max_angular_velocity,
-                               lim.max_angular_acceleration, duration=t_e)
+                               lim.max_angular_acceleration, duration=t_e,
+                               max_jerk=lim.max_angular_jerk)
         self.translation_profile = trans
         self.rotation_profile = rot
 
@@ -367,10 +385,16 @@ class CartesianTrajectory:
             a_max = min(a_max, 0.5 * lim.max_angular_acceleration / peak_w)
         if peak_dw > 0.0:
             v_max = min(v_max, math.sqrt(0.5 * lim.max_angular_acceleration / peak_dw))
+        # The jerk of s: the path's own limit and, as the leading term of the angular jerk
+        # (w_s s'''), the angular jerk limit over the peak rotation rate per metre.
+        j_max = lim.max_jerk
+        if j_max is not None and lim.max_angular_jerk is not None and peak_w > 0.0:
+            j_max = min(j_max, lim.max_angular_jerk / peak_w)
         self.path_velocity_limit = v_max
         self.path_acceleration_limit = a_max
         self.rotation_distance = float(np.sum(self._seg_angles))
-        self.translation_profile = make_profile(self.profile_kind, path.length, v_max, a_max)
+        self.translation_profile = make_profile(self.profile_kind, path.length, v_max, a_max,
+                                                max_jerk=j_max)
         self.rotation_profile = None
 
     def _rotation_at(self, k, sigma):
@@ -572,7 +596,13 @@ class CartesianTrajectory:
 def _prepare(limits, profile, orientation):
     if not isinstance(limits, CartesianLimits):
         raise InvalidInputError(f'limits must be a CartesianLimits, got {limits!r}')
-    shape_factor(profile)
+    if profile == 'jerk':
+        if limits.max_jerk is None or limits.max_angular_jerk is None:
+            raise InvalidInputError(
+                "profile 'jerk' needs jerk limits: CartesianLimits(..., max_jerk=<m/s^3>, "
+                'max_angular_jerk=<rad/s^3>)')
+    else:
+        shape_factor(profile)
     _check_choice(orientation, ORIENTATION_MODES, 'orientation mode')
 
 
@@ -584,7 +614,7 @@ def plan_lin(start, goal, limits, profile='trapezoid', orientation='slerp'):
     :param start: start pose (``pinocchio.SE3``, tip in the base frame).
     :param goal: goal pose.
     :param limits: :class:`CartesianLimits`.
-    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param profile: ``'trapezoid'``, ``'sine'`` or ``'jerk'`` (needs the jerk limits).
     :param orientation: ``'slerp'`` (default) or ``'euler'`` (the lecture's method).
     :returns: a :class:`CartesianTrajectory` of kind ``'lin'``.
     :raises InvalidInputError: malformed poses, limits or options.
@@ -604,7 +634,7 @@ def plan_circ(start, via, goal, limits, profile='trapezoid', orientation='slerp'
     :param via: ``(3,)`` position the arc passes through (its orientation is not used).
     :param goal: goal pose.
     :param limits: :class:`CartesianLimits`.
-    :param profile: ``'trapezoid'`` or ``'sine'``.
+    :param profile: ``'trapezoid'``, ``'sine'`` or ``'jerk'`` (needs the jerk limits).
     :param orientation: ``'slerp'`` or ``'euler'``, start to goal as for LIN.
     :returns: a :class:`CartesianTrajectory` of kind ``'circ'``.
     :raises DegenerateGeometryError: coincident or collinear points.
@@ -628,7 +658,7 @@ def plan_spline(poses, limits, kind='hermite', tau=1.0, profile='trapezoid', tan
     :param kind: ``'hermite'`` (piecewise cubic, ``tangents`` or estimated) or ``'bezier'``
         (tangent-continuous Bezier chain with ``tau``).
     :param tau: Bezier tangent scale (> 0); ignored for Hermite.
-    :param profile: ``'trapezoid'`` or ``'sine'`` along the total arc length.
+    :param profile: ``'trapezoid'``, ``'sine'`` or ``'jerk'`` along the total arc length.
     :param tangents: optional ``(n, 3)`` Hermite tangents ``dp/du`` per point.
     :returns: a :class:`CartesianTrajectory` of kind ``'spline-hermite'`` or
         ``'spline-bezier'``; the orientation is slerped per segment, driven by the arc

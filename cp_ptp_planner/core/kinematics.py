@@ -46,6 +46,8 @@ from cp_ptp_planner.core.errors import (
 __all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robot_config']
 
 TWO_PI = 2.0 * math.pi
+#: Joint jerk limit (rad/s^3) of a model with none given: a 0.1 s ramp to 5 rad/s^2.
+DEFAULT_MAX_JERK = 50.0
 # An IK attempt with a restart left is abandoned when its SE(3) error is still above
 # sqrt(_FAR2) (0.03) after _PATIENCE iterations: converging attempts are almost always
 # much closer by then (measured on 600 random poses of each supported robot).
@@ -295,13 +297,15 @@ class RobotModel:
     :ivar upper: position upper limits, ``(n,)``.
     :ivar max_velocity: ``(n,)``, rad/s or m/s, from the URDF.
     :ivar max_acceleration: ``(n,)``, rad/s^2 or m/s^2, from ``robots.yaml``.
+    :ivar max_jerk: ``(n,)``, rad/s^3 or m/s^3, from ``robots.yaml`` (the jerk-limited
+        PTP profile uses it).
     :ivar home: default home configuration, ``(n,)``.
     :ivar locked_joints: joints of the URDF that are not planned, with the position they
         are locked at.
     """
 
     def __init__(self, *, name, urdf_path, full_model, tip_frame, base_frame, joint_names,
-                 max_acceleration, home, locked_positions=None):
+                 max_acceleration, home, locked_positions=None, max_jerk=DEFAULT_MAX_JERK):
         # Not meant to be called directly: use RobotModel.load or RobotModel.from_urdf.
         self.name = name
         self.urdf_path = urdf_path
@@ -387,6 +391,9 @@ class RobotModel:
         if np.any(~np.isfinite(self.max_acceleration)) or np.any(self.max_acceleration <= 0):
             raise RobotModelError(
                 f'max_acceleration must be positive and finite, got {self.max_acceleration}')
+        self.max_jerk = self._per_joint(max_jerk, 'max_jerk')
+        if np.any(~np.isfinite(self.max_jerk)) or np.any(self.max_jerk <= 0):
+            raise RobotModelError(f'max_jerk must be positive and finite, got {self.max_jerk}')
         if home is None:
             home = 0.5 * (self.lower + self.upper)
         self.home = self._per_joint(home, 'home')
@@ -475,6 +482,9 @@ class RobotModel:
         default_accel = float(config.get('default_max_acceleration', 5.0))
         robot.max_acceleration = np.array(
             [float(accel.get(j, default_accel)) for j in robot.joint_names])
+        jerk = dict(zip(yaml_joints, entry.get('max_jerk') or []))
+        default_jerk = float(config.get('default_max_jerk', DEFAULT_MAX_JERK))
+        robot.max_jerk = np.array([float(jerk.get(j, default_jerk)) for j in robot.joint_names])
         mid = 0.5 * (robot.lower + robot.upper)
         robot.home = np.array(
             [float(home.get(j, mid[i])) for i, j in enumerate(robot.joint_names)])
@@ -483,7 +493,7 @@ class RobotModel:
 
     @classmethod
     def from_urdf(cls, path, *, tip_frame=None, base_frame=None, joint_names=None,
-                  max_acceleration=None, home=None, config_path=None):
+                  max_acceleration=None, home=None, config_path=None, max_jerk=None):
         """Load a robot from a URDF file.
 
         :param path: the URDF file.
@@ -494,21 +504,27 @@ class RobotModel:
             ``default_max_acceleration`` of ``robots.yaml`` (5 rad/s^2) for every joint.
         :param home: ``(n,)``; default: the middle of each joint's range.
         :param config_path: another ``robots.yaml`` (for the default acceleration).
+        :param max_jerk: scalar or ``(n,)`` (rad/s^3); default ``default_max_jerk`` of
+            ``robots.yaml`` (50 rad/s^3) for every joint.
         :returns: the model.
         :raises RobotModelError: missing or malformed file, unknown frames or joints.
         """
         path = os.path.abspath(os.fspath(path))
         full_model = cls._parse_urdf(path)
-        if max_acceleration is None:
+        if max_acceleration is None or max_jerk is None:
             try:
-                max_acceleration = float(
-                    load_robot_config(config_path).get('default_max_acceleration', 5.0))
+                config = load_robot_config(config_path)
             except RobotModelError:
-                max_acceleration = 5.0
+                config = {}
+            if max_acceleration is None:
+                max_acceleration = float(config.get('default_max_acceleration', 5.0))
+            if max_jerk is None:
+                max_jerk = float(config.get('default_max_jerk', DEFAULT_MAX_JERK))
         return cls(name=pathlib.Path(path).stem, urdf_path=path, full_model=full_model,
                    tip_frame=tip_frame or _default_tip(full_model),
                    base_frame=base_frame or _default_base(full_model),
-                   joint_names=joint_names, max_acceleration=max_acceleration, home=home)
+                   joint_names=joint_names, max_acceleration=max_acceleration, home=home,
+                   max_jerk=max_jerk)
 
     @staticmethod
     def _parse_urdf(path):

@@ -56,8 +56,9 @@ def load_robot(settings):
     """Load the robot model the settings name, with their per-joint overrides.
 
     ``urdf_path`` wins over ``robot``; ``base_frame``, ``tip_frame`` and ``joint_names``
-    are passed on when set; ``joint_limits.max_acceleration`` and ``home_position`` (in the
-    order of ``joint_names`` when given) replace the model's values.
+    are passed on when set; ``joint_limits.max_acceleration``, ``joint_limits.max_jerk``
+    and ``home_position`` (in the order of ``joint_names`` when given) replace the model's
+    values.
 
     :param settings: a :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
     :returns: a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
@@ -75,6 +76,8 @@ def load_robot(settings):
     if settings.joint_max_acceleration:
         robot.max_acceleration = _model_order(robot, settings,
                                               settings.joint_max_acceleration)
+    if settings.joint_max_jerk:
+        robot.max_jerk = _model_order(robot, settings, settings.joint_max_jerk)
     if settings.home_position:
         robot.home = _model_order(robot, settings, settings.home_position)
     return robot
@@ -112,7 +115,8 @@ def cartesian_limits(settings):
     """
     c = settings.cartesian
     return CartesianLimits(c.max_velocity, c.max_acceleration, c.max_angular_velocity,
-                           c.max_angular_acceleration)
+                           c.max_angular_acceleration, max_jerk=c.max_jerk,
+                           max_angular_jerk=c.max_angular_jerk)
 
 
 #: The longest motion the planner accepts, seconds. Longer ones (an absurd
@@ -335,7 +339,8 @@ class Planner:
                         f'limits [{lo[j]:.6g}, {up[j]:.6g}]')
         vmax, amax = self.robot.max_velocity, self.robot.max_acceleration
         common = {'velocity_scaling': s.ptp.velocity_scaling,
-                  'acceleration_scaling': s.ptp.acceleration_scaling, 'joint_names': names}
+                  'acceleration_scaling': s.ptp.acceleration_scaling, 'joint_names': names,
+                  'max_jerk': self.robot.max_jerk}
         segments = []
         previous, clock = q0, 0.0
         for i, p in enumerate(pts):

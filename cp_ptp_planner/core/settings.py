@@ -6,7 +6,8 @@ below are the ones a ``ros2 param set`` goes through, and they are testable with
 
 Names are the ROS parameter names (``ptp.velocity_scaling``, ``cartesian.max_velocity``,
 ...). An empty string or an empty list means "from the robot model" (``base_frame``,
-``tip_frame``, ``joint_names``, ``home_position``, ``joint_limits.max_acceleration``).
+``tip_frame``, ``joint_names``, ``home_position``, ``joint_limits.max_acceleration``,
+``joint_limits.max_jerk``).
 
 Units are SI: m, rad, s, Hz.
 """
@@ -20,9 +21,9 @@ from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.joint_path import RETIMING_MODES
 from cp_ptp_planner.core.kinematics import IKOptions
 
-PTP_PROFILES = ('trapezoid', 'sine')
+PTP_PROFILES = ('trapezoid', 'sine', 'jerk')
 PTP_SYNC_MODES = ('async', 'sync', 'full')
-CARTESIAN_PROFILES = ('trapezoid', 'sine')
+CARTESIAN_PROFILES = ('trapezoid', 'sine', 'jerk')
 ORIENTATION_MODES = ('slerp', 'euler')
 SPLINE_KINDS = ('hermite', 'bezier')
 ON_NEW_REQUEST_MODES = ('queue', 'replace', 'reject')
@@ -165,7 +166,9 @@ PARAMETERS = (
           'setpoint rate of joint_trajectory and sample rate of planned_trajectory',
           live=False, minimum=1, maximum=1000, unit='Hz'),
     _spec('ptp.profile', 'string', 'trapezoid',
-          'PTP velocity profile', live=True, choices=PTP_PROFILES),
+          'PTP velocity profile: trapezoid, sine (sine-squared acceleration) or jerk '
+          '(jerk-limited double-S under joint_limits.max_jerk)', live=True,
+          choices=PTP_PROFILES),
     _spec('ptp.sync', 'string', 'sync',
           'PTP axis synchronisation: async (each axis its fastest), sync (same end time), '
           'full (same phase times)', live=True, choices=PTP_SYNC_MODES),
@@ -178,6 +181,10 @@ PARAMETERS = (
     _spec('joint_limits.max_acceleration', 'double_array', (),
           'acceleration limit per planned joint (URDF has none); empty: from config/robots.yaml',
           live=False, minimum=0.0, open_minimum=True, unit='rad/s^2'),
+    _spec('joint_limits.max_jerk', 'double_array', (),
+          'jerk limit per planned joint, used by ptp.profile jerk (URDF has none); empty: '
+          'from config/robots.yaml', live=False, minimum=0.0, open_minimum=True,
+          unit='rad/s^3'),
     _spec('cartesian.max_velocity', 'double', 0.25,
           'TCP path speed limit of LIN, CIRC and splines', live=True,
           minimum=0.0, maximum=10.0, open_minimum=True, unit='m/s'),
@@ -190,8 +197,16 @@ PARAMETERS = (
     _spec('cartesian.max_angular_acceleration', 'double', 2.0,
           'TCP rotation acceleration limit', live=True,
           minimum=0.0, maximum=200.0, open_minimum=True, unit='rad/s^2'),
+    _spec('cartesian.max_jerk', 'double', 10.0,
+          'TCP path jerk limit (cartesian.profile jerk)', live=True,
+          minimum=0.0, maximum=10000.0, open_minimum=True, unit='m/s^3'),
+    _spec('cartesian.max_angular_jerk', 'double', 20.0,
+          'TCP rotation jerk limit (cartesian.profile jerk)', live=True,
+          minimum=0.0, maximum=20000.0, open_minimum=True, unit='rad/s^3'),
     _spec('cartesian.profile', 'string', 'trapezoid',
-          'profile of the path parameter of CP motions', live=True, choices=CARTESIAN_PROFILES),
+          'profile of the path parameter of CP motions: trapezoid, sine or jerk '
+          '(double-S under cartesian.max_jerk and cartesian.max_angular_jerk)', live=True,
+          choices=CARTESIAN_PROFILES),
     _spec('cartesian.orientation', 'string', 'slerp',
           'orientation interpolation: slerp (rotation about one axis, default) or euler '
           "(the lecture's linear Euler angles)", live=True, choices=ORIENTATION_MODES),
@@ -280,6 +295,8 @@ class CartesianSettings:
     max_acceleration: float = SPECS['cartesian.max_acceleration'].default
     max_angular_velocity: float = SPECS['cartesian.max_angular_velocity'].default
     max_angular_acceleration: float = SPECS['cartesian.max_angular_acceleration'].default
+    max_jerk: float = SPECS['cartesian.max_jerk'].default
+    max_angular_jerk: float = SPECS['cartesian.max_angular_jerk'].default
     profile: str = SPECS['cartesian.profile'].default
     orientation: str = SPECS['cartesian.orientation'].default
     retiming: str = SPECS['cartesian.retiming'].default
@@ -322,7 +339,8 @@ _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineS
            'ik': IkSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
         'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin'}
-_RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration'}
+_RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
+            'joint_limits.max_jerk': 'joint_max_jerk'}
 
 
 @dataclass(frozen=True)
@@ -346,6 +364,7 @@ class PlannerSettings:
     sampling_rate: int = SPECS['sampling_rate'].default
     ptp: PtpSettings = field(default_factory=PtpSettings)
     joint_max_acceleration: tuple = ()
+    joint_max_jerk: tuple = ()
     cartesian: CartesianSettings = field(default_factory=CartesianSettings)
     spline: SplineSettings = field(default_factory=SplineSettings)
     ik: IkSettings = field(default_factory=IkSettings)
@@ -356,9 +375,8 @@ class PlannerSettings:
     def __post_init__(self):
         for name in _TOP:
             object.__setattr__(self, name, SPECS[name].check(getattr(self, name)))
-        object.__setattr__(
-            self, 'joint_max_acceleration',
-            SPECS['joint_limits.max_acceleration'].check(self.joint_max_acceleration))
+        for name, attr in _RENAMED.items():
+            object.__setattr__(self, attr, SPECS[name].check(getattr(self, attr)))
         for group, cls in _GROUPS.items():
             if not isinstance(getattr(self, group), cls):
                 raise InvalidInputError(f'{group} must be a {cls.__name__}')
@@ -367,7 +385,8 @@ class PlannerSettings:
         if self.joint_names:
             for name, values in (('home_position', self.home_position),
                                  ('joint_limits.max_acceleration',
-                                  self.joint_max_acceleration)):
+                                  self.joint_max_acceleration),
+                                 ('joint_limits.max_jerk', self.joint_max_jerk)):
                 if values and len(values) != len(self.joint_names):
                     raise InvalidInputError(
                         f'parameter {name} has {len(values)} values but joint_names names '
@@ -452,7 +471,8 @@ class PlannerSettings:
                     + (f'missing {", ".join(missing)}; ' if missing else '')
                     + f'the model has {", ".join(joint_names)}')
         for name, values in (('home_position', self.home_position),
-                             ('joint_limits.max_acceleration', self.joint_max_acceleration)):
+                             ('joint_limits.max_acceleration', self.joint_max_acceleration),
+                             ('joint_limits.max_jerk', self.joint_max_jerk)):
             if values and len(values) != n:
                 raise InvalidInputError(
                     f'parameter {name} has {len(values)} values but the robot has {n} planned '
