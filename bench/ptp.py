@@ -1,6 +1,6 @@
 """PTP against Ruckig: durations and plan + 1 kHz sampling time on the same random moves.
 
-Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J]``.
+Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J] [--profiles P ...]``.
 
 Ruckig (PyPI ``ruckig``) is run with a very high jerk limit (default 1e6, ``--jerk inf`` for
 its acceleration-limited mode), so its profiles are effectively trapezoids; its
@@ -11,6 +11,12 @@ run. Printed per mode: the duration ratio ours / Ruckig (the trapezoid is time-o
 ratio for planning plus sampling at 1 kHz: ours (``plan_ptp`` + one vectorised ``sample``)
 against Ruckig (``calculate`` + an ``at_time`` loop). The sine profile has no Ruckig
 counterpart: its rows compare its durations and times with Ruckig's trapezoid.
+
+The jerk rows run our double-S (``profile='jerk'``) and Ruckig with the same per-axis jerk
+limits (5..200 rad/s^3, drawn from their own seeded generator, so the moves of the other rows
+stay the same): both are time-optimal, so ``async`` and ``sync`` must match within 1e-6
+relative, and ``full`` must match Ruckig's Phase synchronisation wherever that is a straight
+line (checked, exit code 1 otherwise).
 """
 
 import argparse
@@ -29,6 +35,8 @@ from cp_ptp_planner.core.ptp import plan_ptp  # noqa: E402
 
 RATE = 1000.0
 N_AXES = 6
+#: Relative duration tolerance of the jerk rows against Ruckig.
+JERK_RTOL = 1e-6
 
 
 def random_moves(n, seed):
@@ -41,11 +49,18 @@ def random_moves(n, seed):
     return start, goal, vmax, amax
 
 
-def timed_pair(moves, profile, sync, jerk, rounds):
+def random_jerks(n, seed):
+    """Seeded per-axis jerk limits (rad/s^3) for the jerk rows, from their own generator."""
+    return np.random.default_rng([seed, 3]).uniform(5.0, 200.0, (n, N_AXES))
+
+
+def timed_pair(moves, profile, sync, jerk, rounds, jerks=None):
     """Per move, time ours and Ruckig back to back, ``rounds`` times; keep each best.
 
     Interleaving move by move puts both under the same load on a noisy shared machine.
 
+    :param jerk: Ruckig's jerk limit for the trapezoid and sine rows.
+    :param jerks: ``(n, 6)`` jerk limits of the jerk rows (ours and Ruckig's), else None.
     :returns: ``(our durations, Ruckig durations, our seconds, Ruckig seconds)`` (sums of
         the per-move best times).
     """
@@ -62,12 +77,16 @@ def timed_pair(moves, profile, sync, jerk, rounds):
     o_dur, r_dur = np.empty(n), np.empty(n)
     o_best, r_best = np.full(n, math.inf), np.full(n, math.inf)
     clock = time.perf_counter
+    extra = {}
     for i in range(n):
         s_i, g_i, v_i, a_i = start[i], goal[i], vmax[i], amax[i]
         s_l, g_l, v_l, a_l = s_i.tolist(), g_i.tolist(), v_i.tolist(), a_i.tolist()
+        if jerks is not None:
+            extra = {'max_jerk': jerks[i]}
+            jerk_list = jerks[i].tolist()
         for _ in range(rounds):
             t0 = clock()
-            ours = plan_ptp(s_i, g_i, v_i, a_i, profile, sync)
+            ours = plan_ptp(s_i, g_i, v_i, a_i, profile, sync, **extra)
             ours.sample(np.arange(0.0, ours.duration, dt))
             t1 = clock()
             inp.current_position = s_l
@@ -89,12 +108,14 @@ def timed_pair(moves, profile, sync, jerk, rounds):
     return o_dur, r_dur, float(np.sum(o_best)), float(np.sum(r_best))
 
 
-def ruckig_straight(moves, jerk, samples=11, tol=1e-6):
+def ruckig_straight(moves, jerk, samples=11, tol=1e-6, jerks=None):
     """Which moves Ruckig's Phase synchronisation makes a straight line in joint space.
 
     Ruckig scales the leading axis's profile to the others (the slide's fully synchronous
     method) and falls back to Time synchronisation (not a straight line) when that would
     break another axis's limit.
+
+    :param jerks: per-move jerk limits ``(n, 6)`` instead of the scalar ``jerk``.
     """
     from ruckig import InputParameter, Ruckig, Synchronization, Trajectory
     start, goal, vmax, amax = moves
@@ -107,7 +128,7 @@ def ruckig_straight(moves, jerk, samples=11, tol=1e-6):
         inp.target_position = goal[i].tolist()
         inp.max_velocity = vmax[i].tolist()
         inp.max_acceleration = amax[i].tolist()
-        inp.max_jerk = [jerk] * N_AXES
+        inp.max_jerk = [jerk] * N_AXES if jerks is None else jerks[i].tolist()
         inp.synchronization = Synchronization.Phase
         otg.calculate(inp, traj)
         d = goal[i] - start[i]
@@ -129,6 +150,8 @@ def main(argv=None):
                         help='timing rounds per move (ours and Ruckig back to back; best kept)')
     parser.add_argument('--jerk', type=float, default=1e6,
                         help='Ruckig jerk limit (rad/s^3), very high: effectively a trapezoid')
+    parser.add_argument('--profiles', nargs='+', default=['trapezoid', 'sine', 'jerk'],
+                        choices=['trapezoid', 'sine', 'jerk'], help='rows to run')
     args = parser.parse_args(argv)
     n = args.moves or (100 if args.quick else 1000)
     moves = random_moves(n, args.seed)
@@ -138,13 +161,24 @@ def main(argv=None):
     rows = []
     ok = True
     straight = ruckig_straight(moves, args.jerk)
-    for profile in ('trapezoid', 'sine'):
+    jerks = random_jerks(n, args.seed)
+    straight_jerk = ruckig_straight(moves, None, jerks=jerks)
+    for profile in args.profiles:
         for sync in ('async', 'sync', 'full'):
-            o_dur, r_dur, best_o, best_r = timed_pair(moves, profile, sync, args.jerk,
-                                                      args.rounds)
+            o_dur, r_dur, best_o, best_r = timed_pair(
+                moves, profile, sync, args.jerk, args.rounds,
+                jerks if profile == 'jerk' else None)
             ratio = o_dur / r_dur
             rel = float(np.max(np.abs(ratio - 1.0)))
-            if profile == 'trapezoid' and sync in ('async', 'sync'):
+            if profile == 'jerk' and sync in ('async', 'sync'):
+                check = f'{"ok" if rel <= JERK_RTOL else "FAIL"} (1e-6: {rel:.1e})'
+                ok &= rel <= JERK_RTOL
+            elif profile == 'jerk' and np.any(straight_jerk):
+                rel_line = float(np.max(np.abs(ratio[straight_jerk] - 1.0)))
+                check = (f'{"ok" if rel_line <= JERK_RTOL else "FAIL"} (1e-6: {rel_line:.1e}) '
+                         f'on the {int(straight_jerk.sum())} Ruckig straight lines')
+                ok &= rel_line <= JERK_RTOL
+            elif profile == 'trapezoid' and sync in ('async', 'sync'):
                 check = 'ok' if rel <= 1e-3 else 'FAIL'
                 ok &= rel <= 1e-3
             elif profile == 'trapezoid' and sync == 'full' and np.any(straight):
@@ -158,7 +192,7 @@ def main(argv=None):
             rows.append((profile, sync, float(np.min(ratio)), float(np.median(ratio)),
                          float(np.max(ratio)), check, best_o / n * 1e3, best_r / n * 1e3,
                          best_o / best_r))
-    head = ('profile', 'sync', 'duration ratio min', 'median', 'max', 'within 1e-3',
+    head = ('profile', 'sync', 'duration ratio min', 'median', 'max', 'check',
             'ours ms/move', 'Ruckig ms/move', 'time ours/Ruckig')
     print('| ' + ' | '.join(head) + ' |')
     print('|' + '|'.join('---' for _ in head) + '|')
@@ -169,7 +203,10 @@ def main(argv=None):
           f'Phase gave a straight line on {int(straight.sum())} of {n} moves and fell back to '
           f'Time sync (not straight) on the rest, where our straight line is longer. '
           f'time = plan + sample at 1 kHz per move (ours: plan_ptp + sample; Ruckig: '
-          f'calculate + at_time loop).')
+          f'calculate + at_time loop). Check: trapezoid within 1e-3 (Ruckig with jerk '
+          f'{args.jerk:g} is nearly a trapezoid); jerk within 1e-6 with the same jerk limits '
+          f'(5..200 rad/s^3 per axis), where Ruckig Phase gave a straight line on '
+          f'{int(straight_jerk.sum())} of {n} moves.')
     return 0 if ok else 1
 
 

@@ -217,11 +217,106 @@ def sample_double_s(t, distance, jerk, jerk_time, accel_time, duration, derivati
     a = np.where(rest, 0.0, a)
     if derivatives == 3:
         return s, v, a
-    # The jerk: +J, 0, -J in the ramp up; the mirrored ramp down has the same jerk at the
-    # same distance from the end (d/dt of -a(t_e - t) is +a'(t_e - t)).
-    jk = np.where(seg1, J, np.where(seg3, -J, 0.0))
+    # The jerk, right-continuous: +J, 0, -J up to the cruise, -J, 0, +J down from it.
+    d = t_e - t_a
+    jk = np.where(tc < t_j, J, np.where(tc < t_a - t_j, 0.0, np.where(tc < t_a, -J, np.where(
+        tc < d, 0.0, np.where(tc < d + t_j, -J, np.where(tc < t_e - t_j, 0.0, J))))))
     jk = np.where(rest, 0.0, jk)
     return s, v, a, jk
+
+
+def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, duration,
+                           end=None, with_jerk=False):
+    """Fast path of :func:`sample_double_s` for many axes on one sorted time vector.
+
+    Each axis has nine pieces (rest, the seven segments, rest); on each the motion is the
+    cubic ``s_k + v_k u + a_k u^2 / 2 + j_k u^3 / 6`` in the time ``u`` since the piece's
+    start, with the start state from the closed form. ``searchsorted`` gives the samples of
+    every piece; per axis its coefficients are written over those samples of two reused work
+    rows, and a few in-place operations evaluate all pieces at once (no temporary beside the
+    outputs: fresh memory costs more than the arithmetic here).
+
+    :param t: ``(N,)`` non-decreasing times.
+    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
+    :param distance: ``(n,)`` signed distances; ``jerk`` ``(n,)`` signed; the phase times
+        ``(n,)``.
+    :param end: ``(n,)`` positions from ``duration`` on (default ``offset + distance``).
+    :param with_jerk: also return the jerk.
+    :returns: ``(q, v, a)`` (and ``j``), each ``(N, n)``.
+    """
+    t = np.asarray(t, dtype=float)
+    offset = np.asarray(offset, dtype=float)
+    h = np.asarray(distance, dtype=float)
+    J = np.asarray(jerk, dtype=float)
+    t_j = np.asarray(jerk_time, dtype=float)
+    t_a = np.asarray(accel_time, dtype=float)
+    t_e = np.asarray(duration, dtype=float)
+    n, N = h.size, t.size
+    end = offset + h if end is None else np.asarray(end, dtype=float)
+    # Piece starts (n, 8): 0, t_j, t_a - t_j, t_a, t_e - t_a, t_e - t_a + t_j, t_e - t_j, t_e.
+    d = t_e - t_a
+    starts = np.stack([np.zeros(n), t_j, t_a - t_j, t_a, d, d + t_j, t_e - t_j, t_e], axis=1)
+    starts = np.maximum.accumulate(starts, axis=1)        # rounding cannot reorder them
+    s_b, v_b, a_b = sample_double_s(starts[:, :7], h[:, None], J[:, None], t_j[:, None],
+                                    t_a[:, None], t_e[:, None])
+    zero = np.zeros((n, 1))
+    c0 = np.concatenate([offset[:, None], offset[:, None] + s_b, end[:, None]], axis=1)
+    c1 = np.concatenate([zero, v_b, zero], axis=1)
+    c2 = np.concatenate([zero, a_b, zero], axis=1)
+    c3 = np.concatenate([zero, J[:, None] * np.array([1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0]),
+                         zero], axis=1)
+    t0 = np.concatenate([zero, starts[:, :7], zero], axis=1)
+    idx = np.searchsorted(t, starts.ravel()).reshape(n, 8)
+    bounds = np.concatenate([np.zeros((n, 1), dtype=idx.dtype), idx,
+                             np.full((n, 1), N, dtype=idx.dtype)], axis=1).tolist()
+    coeffs = np.stack([t0, c0, c1, c2, c3], axis=1).tolist()      # (n, 5, 9) floats
+    q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
+    jk = np.empty((n, N)) if with_jerk else None
+    u, k = np.empty(N), np.empty(N)          # work rows, reused for every axis
+    # Only the seven segments are evaluated as cubics; the rest before and after is filled.
+    ranges = [[(b[p] - b[1], b[p + 1] - b[1], p) for p in range(1, 8) if b[p + 1] > b[p]]
+              for b in bounds]
+
+    def fill(row, values, pieces):
+        for lo, hi, p in pieces:
+            row[lo:hi] = values[p]
+        return row
+
+    for i in range(n):
+        lo, hi = bounds[i][1], bounds[i][8]
+        k0, k1, k2, k3, kt = coeffs[i][1], coeffs[i][2], coeffs[i][3], coeffs[i][4], \
+            coeffs[i][0]
+        q[i, :lo], q[i, hi:] = k0[0], k0[8]
+        v[i, :lo], v[i, hi:], a[i, :lo], a[i, hi:] = 0.0, 0.0, 0.0, 0.0
+        if with_jerk:
+            jk[i, :lo], jk[i, hi:] = 0.0, 0.0
+        if hi == lo:
+            continue
+        pieces = ranges[i]
+        ti, ui, ki = t[lo:hi], u[:hi - lo], k[:hi - lo]
+        qi, vi, ai = q[i, lo:hi], v[i, lo:hi], a[i, lo:hi]
+        # u = t - t0; a = k2 + k3 u; v = k1 + u (k2 + a) / 2;
+        # s = k0 + u (k1 + u (k2 / 2 + k3 u / 6))
+        np.subtract(ti, fill(ui, kt, pieces), out=ui)
+        np.multiply(fill(ai, k3, pieces), ui, out=ai)
+        ai += fill(ki, k2, pieces)
+        np.add(ai, ki, out=vi)
+        vi *= ui
+        vi *= 0.5
+        np.multiply(ki, 0.5, out=qi)
+        vi += fill(ki, k1, pieces)
+        fill(ki, k3, pieces)
+        if with_jerk:
+            jk[i, lo:hi] = ki
+        ki *= ui
+        ki *= 1.0 / 6.0
+        qi += ki
+        qi *= ui
+        qi += fill(ki, k1, pieces)
+        qi *= ui
+        qi += fill(ki, k0, pieces)
+    out = (q.T, v.T, a.T)
+    return out + (jk.T,) if with_jerk else out
 
 
 class JerkProfile:
@@ -287,7 +382,8 @@ class JerkProfile:
     def sample_jerk(self, t):
         """Position, velocity, acceleration and jerk at ``t`` (float or array), clamped.
 
-        The jerk is piecewise constant (``+-peak_jerk`` or 0), right-continuous.
+        The jerk is piecewise constant (``+-peak_jerk`` or 0), right-continuous (at a switch
+        it is the jerk of the segment that starts there).
 
         :param t: seconds from the start of the profile.
         :returns: ``(s, v, a, j)``.

@@ -24,9 +24,13 @@ acceleration limit is refused.
 import numpy as np
 
 from cp_ptp_planner.core.double_s import (JERK_PROFILE, JerkProfile, sample_double_s,
-                                          stretched_timing, time_optimal_timing)
+                                          sample_sorted_double_s, stretched_timing,
+                                          time_optimal_timing)
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.profiles import planned_distance
+
+# From this many sorted samples on, sample() takes the per-piece fast path.
+_SORTED_MIN = 16
 
 
 class JerkPTPTrajectory:
@@ -86,8 +90,13 @@ class JerkPTPTrajectory:
 
     def _sample(self, t, derivatives):
         scalar = np.ndim(t) == 0
-        tt = np.asarray(t, dtype=float).reshape(-1, 1)
         t_a, _, t_e = self.phase_times.T
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
+            return sample_sorted_double_s(tt, self.start, self._dist, self._signed_jerk,
+                                          self.jerk_times, t_a, t_e, end=self.goal,
+                                          with_jerk=derivatives == 4)
+        tt = tt.reshape(-1, 1)
         out = sample_double_s(tt, self._dist, self._signed_jerk, self.jerk_times, t_a, t_e,
                               derivatives)
         q = np.where(tt >= t_e, self.goal, self.start + out[0])
