@@ -202,7 +202,8 @@ def _add_common(p):
 def _add_cartesian(p):
     for name, unit in (('max_velocity', 'm/s'), ('max_acceleration', 'm/s^2'),
                        ('max_angular_velocity', 'rad/s'),
-                       ('max_angular_acceleration', 'rad/s^2')):
+                       ('max_angular_acceleration', 'rad/s^2'), ('max_jerk', 'm/s^3'),
+                       ('max_angular_jerk', 'rad/s^3')):
         default = SPECS[f'cartesian.{name}'].default
         p.add_argument('--' + name.replace('_', '-'), type=float, default=default,
                        help=f'TCP limit, {unit} (default {default:g})')
@@ -296,7 +297,7 @@ def _check_options(args):
         if not (0.0 < value <= 1.0):
             raise CliError(f'--{option.replace("_", "-")} must be in (0, 1], got {value:g}')
     for option in ('max_velocity', 'max_acceleration', 'max_angular_velocity',
-                   'max_angular_acceleration', 'tau'):
+                   'max_angular_acceleration', 'max_jerk', 'max_angular_jerk', 'tau'):
         value = getattr(args, option, 1.0)
         if not (math.isfinite(value) and value > 0.0):
             raise CliError(f'--{option.replace("_", "-")} must be a positive number, '
@@ -319,7 +320,7 @@ def settings_from_args(args):
     else:
         values.update({f'cartesian.{name}': getattr(args, name) for name in (
             'max_velocity', 'max_acceleration', 'max_angular_velocity',
-            'max_angular_acceleration', 'profile')})
+            'max_angular_acceleration', 'max_jerk', 'max_angular_jerk', 'profile')})
         if args.command in ('lin', 'circ'):
             values['cartesian.orientation'] = args.orientation
         if args.command == 'spline':

@@ -59,6 +59,25 @@ def test_ptp_csv_round_trip_matches_plan_ptp(tmp_path, capsys, ur5, profile, syn
     assert f'peak velocity {100 * peak:.1f} % of the limit' in out
 
 
+def test_jerk_profile_from_the_command_line(tmp_path, capsys, ur5):
+    code, out, err = _run(capsys, 'ptp', '--goal', *GOAL, '--profile', 'jerk', '--rate', 100,
+                          '--csv', tmp_path / 'j.csv')
+    assert code == 0, err
+    _, times, q, qd, qdd = cli.read_csv(tmp_path / 'j.csv')
+    traj = plan_ptp(ur5.home, GOAL, ur5.max_velocity, ur5.max_acceleration, profile='jerk',
+                    sync='sync', max_jerk=ur5.max_jerk)
+    assert times[-1] == pytest.approx(traj.duration, abs=1e-12)
+    np.testing.assert_allclose(qdd, traj.sample(times)[2], atol=1e-12)
+    assert 'PTP (jerk, sync)' in out
+    code, out, err = _run(capsys, 'lin', '--goal', 0.40, 0.25, 0.35, *DOWN, '--profile',
+                          'jerk', '--max-jerk', 2.0, '--csv', tmp_path / 'l.csv')
+    assert code == 0, err
+    assert 'LIN (jerk, slerp)' in out
+    code, out, err = _run(capsys, 'lin', '--goal', 0.40, 0.25, 0.35, *DOWN, '--profile',
+                          'jerk', '--max-jerk', 0)
+    assert code == 2 and '--max-jerk must be a positive number' in err
+
+
 def test_ptp_start_scaling_and_plot(tmp_path, capsys, ur5):
     start = ur5.home + 0.1
     png = tmp_path / 'ptp.png'
