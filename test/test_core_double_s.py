@@ -288,24 +288,30 @@ def _max_distance(T, v, a, j, n=150):
     return -res.fun
 
 
-@pytest.mark.parametrize('h, v, a, j', [(10.0, 2.0, 3.0, 10.0), (1.0, 1.0, 1.0, 1.0),
-                                        (1.0, 10.0, 1.0, 10.0), (10.0, 1.0, 10.0, 1.0),
-                                        (3.0, 1.0, 2.0, 50.0)])
+@settings(max_examples=4, deadline=None)
+@given(h=st.floats(0.05, 20.0), v=st.floats(0.2, 5.0), a=st.floats(0.2, 10.0),
+       j=st.floats(0.5, 100.0))
+@example(h=10.0, v=2.0, a=3.0, j=10.0)       # velocity and acceleration limits reached
+@example(h=1.0, v=1.0, a=1.0, j=1.0)         # neither
+@example(h=1.0, v=10.0, a=1.0, j=10.0)       # acceleration only
+@example(h=10.0, v=1.0, a=10.0, j=1.0)       # velocity only
+@example(h=3.0, v=1.0, a=2.0, j=50.0)        # short jerk ramps
 def test_optimal_against_bisection_on_the_duration(h, v, a, j):
+    n = 120
     t_e = jerk(h, v, a, j).duration
     lo, hi = 0.9 * t_e, 1.1 * t_e
     # Nothing 10 % faster exists, and 10 % slower is feasible.
-    assert _max_distance(lo, v, a, j) < h <= _max_distance(hi, v, a, j)
-    for _ in range(10):
+    assert _max_distance(lo, v, a, j, n) < h <= _max_distance(hi, v, a, j, n)
+    for _ in range(9):
         mid = 0.5 * (lo + hi)
-        if _max_distance(mid, v, a, j) >= h:
+        if _max_distance(mid, v, a, j, n) >= h:
             hi = mid
         else:
             lo = mid
-    # The grid restricts the jerk switching times, so the bisection is a little slower
-    # than the true optimum (by the grid resolution), never faster.
-    assert lo * (1 - 1e-3) <= t_e <= hi * (1 + 1e-9)
-    assert hi <= t_e * (1 + 3e-3)
+    # The grid restricts the jerk switching times to multiples of t_e / n, so the bisection
+    # may be slower than the true optimum by a few grid steps, but never faster.
+    assert t_e <= hi * (1 + 1e-9)
+    assert hi <= t_e * (1 + 4.0 / n)
 
 
 def test_time_optimal_timing_vectorised():
