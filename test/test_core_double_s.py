@@ -99,7 +99,7 @@ def test_derivatives_are_consistent_in_every_segment():
         assert np.count_nonzero(same) > 990
 
 
-def test_ruckig_issue_millimetre_inputs():
+def test_millimetre_scale_inputs():
     # h = 900, v = 2000, a = 18000, j = 190000 gave a negative duration in another library.
     p = jerk(900.0, 2000.0, 18000.0, 190000.0)
     t_j = 18000.0 / 190000.0

@@ -127,7 +127,7 @@ def test_goal_equal_to_start_up_to_rounding(sync):
     assert not np.any(qd) and not np.any(qdd)
 
 
-def test_ruckig_issue_millimetre_inputs_per_axis():
+def test_millimetre_scale_inputs_per_axis():
     start, goal = np.zeros(2), np.array([900.0, -450.0])
     traj = plan_ptp(start, goal, 2000.0, 18000.0, 'jerk', 'sync', max_jerk=190000.0)
     assert traj.duration == pytest.approx(
