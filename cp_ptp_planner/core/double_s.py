@@ -232,9 +232,9 @@ def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, dur
     Each axis has nine pieces (rest, the seven segments, rest); on each the motion is the
     cubic ``s_k + v_k u + a_k u^2 / 2 + j_k u^3 / 6`` in the time ``u`` since the piece's
     start, with the start state from the closed form. ``searchsorted`` gives the samples of
-    every piece; per axis its coefficients are written over those samples of two reused work
-    rows, and a few in-place operations evaluate all pieces at once (no temporary beside the
-    outputs: fresh memory costs more than the arithmetic here).
+    every piece, and each piece is evaluated in place with only the terms it has (a cubic in
+    the jerk segments, a parabola at constant acceleration, a line in the cruise), over one
+    reused work row: the number of passes over the samples is what costs here.
 
     :param t: ``(N,)`` non-decreasing times.
     :param offset: ``(n,)`` positions at ``s = 0`` (the start).
@@ -271,50 +271,47 @@ def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, dur
                              np.full((n, 1), N, dtype=idx.dtype)], axis=1).tolist()
     coeffs = np.stack([t0, c0, c1, c2, c3], axis=1).tolist()      # (n, 5, 9) floats
     q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
-    jk = np.empty((n, N)) if with_jerk else None
-    u, k = np.empty(N), np.empty(N)          # work rows, reused for every axis
-    # Only the seven segments are evaluated as cubics; the rest before and after is filled.
-    ranges = [[(b[p] - b[1], b[p + 1] - b[1], p) for p in range(1, 8) if b[p + 1] > b[p]]
-              for b in bounds]
-
-    def fill(row, values, pieces):
-        for lo, hi, p in pieces:
-            row[lo:hi] = values[p]
-        return row
-
+    jk = np.zeros((n, N)) if with_jerk else None
+    work = np.empty(N)                       # u = t - t0 of the piece, reused
     for i in range(n):
-        lo, hi = bounds[i][1], bounds[i][8]
-        k0, k1, k2, k3, kt = coeffs[i][1], coeffs[i][2], coeffs[i][3], coeffs[i][4], \
-            coeffs[i][0]
-        q[i, :lo], q[i, hi:] = k0[0], k0[8]
-        v[i, :lo], v[i, hi:], a[i, :lo], a[i, hi:] = 0.0, 0.0, 0.0, 0.0
-        if with_jerk:
-            jk[i, :lo], jk[i, hi:] = 0.0, 0.0
-        if hi == lo:
-            continue
-        pieces = ranges[i]
-        ti, ui, ki = t[lo:hi], u[:hi - lo], k[:hi - lo]
-        qi, vi, ai = q[i, lo:hi], v[i, lo:hi], a[i, lo:hi]
-        # u = t - t0; a = k2 + k3 u; v = k1 + u (k2 + a) / 2;
-        # s = k0 + u (k1 + u (k2 / 2 + k3 u / 6))
-        np.subtract(ti, fill(ui, kt, pieces), out=ui)
-        np.multiply(fill(ai, k3, pieces), ui, out=ai)
-        ai += fill(ki, k2, pieces)
-        np.add(ai, ki, out=vi)
-        vi *= ui
-        vi *= 0.5
-        np.multiply(ki, 0.5, out=qi)
-        vi += fill(ki, k1, pieces)
-        fill(ki, k3, pieces)
-        if with_jerk:
-            jk[i, lo:hi] = ki
-        ki *= ui
-        ki *= 1.0 / 6.0
-        qi += ki
-        qi *= ui
-        qi += fill(ki, k1, pieces)
-        qi *= ui
-        qi += fill(ki, k0, pieces)
+        b = bounds[i]
+        kt, k0, k1, k2, k3 = coeffs[i]
+        q[i, :b[1]], q[i, b[8]:] = k0[0], k0[8]
+        v[i, :b[1]], v[i, b[8]:], a[i, :b[1]], a[i, b[8]:] = 0.0, 0.0, 0.0, 0.0
+        for p in range(1, 8):
+            lo, hi = b[p], b[p + 1]
+            if hi <= lo:
+                continue
+            u = work[:hi - lo]
+            np.subtract(t[lo:hi], kt[p], out=u)
+            qp, vp, ap = q[i, lo:hi], v[i, lo:hi], a[i, lo:hi]
+            s0, v0, a0, j0 = k0[p], k1[p], k2[p], k3[p]
+            # Only the terms the piece has: a jerk segment is a cubic, the constant
+            # acceleration a parabola, the cruise a line.
+            if j0 != 0.0:
+                np.multiply(u, j0, out=ap)
+                ap += a0
+                np.multiply(u, 0.5 * j0, out=vp)
+                vp += a0
+                vp *= u
+                vp += v0
+                np.multiply(u, j0 / 6.0, out=qp)
+                qp += 0.5 * a0
+                qp *= u
+                if with_jerk:
+                    jk[i, lo:hi] = j0
+            elif a0 != 0.0:
+                ap[:] = a0
+                np.multiply(u, a0, out=vp)
+                vp += v0
+                np.multiply(u, 0.5 * a0, out=qp)
+            else:
+                ap[:] = 0.0
+                vp[:] = v0
+                qp[:] = 0.0
+            qp += v0
+            qp *= u
+            qp += s0
     out = (q.T, v.T, a.T)
     return out + (jk.T,) if with_jerk else out
 

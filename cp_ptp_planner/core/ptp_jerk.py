@@ -45,7 +45,8 @@ class JerkPTPTrajectory:
     """
 
     def __init__(self, start, goal, sync, jerk_times, phase_times, jerk, max_velocity,
-                 max_acceleration, max_jerk, joint_names=None, minimum_duration=None):
+                 max_acceleration, max_jerk, joint_names=None, minimum_duration=None,
+                 progress_jerk=None):
         self.start = start
         self.goal = goal
         self.profile = JERK_PROFILE
@@ -69,6 +70,9 @@ class JerkPTPTrajectory:
         self.peak_deceleration = self.peak_acceleration
         self.peak_velocity = self.peak_acceleration * (t_a - jerk_times)
         self._signed_jerk = np.sign(self._dist) * self.peak_jerk
+        # Fully synchronous: every axis is start + lambda(t) (goal - start), so one profile
+        # lambda from 0 to 1 (jerk progress_jerk) is sampled for all of them.
+        self._progress_jerk = progress_jerk
         self._profiles = None
 
     @property
@@ -93,6 +97,8 @@ class JerkPTPTrajectory:
         t_a, _, t_e = self.phase_times.T
         tt = np.asarray(t, dtype=float).reshape(-1)
         if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
+            if self._progress_jerk is not None:
+                return self._sample_line(tt, derivatives == 4)
             return sample_sorted_double_s(tt, self.start, self._dist, self._signed_jerk,
                                           self.jerk_times, t_a, t_e, end=self.goal,
                                           with_jerk=derivatives == 4)
@@ -104,6 +110,15 @@ class JerkPTPTrajectory:
         if scalar:
             return tuple(x[0] for x in out)
         return out
+
+    def _sample_line(self, t, with_jerk):
+        """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
+        t_a, _, t_e = self.phase_times[0]
+        lam = sample_sorted_double_s(t, np.zeros(1), np.ones(1), [self._progress_jerk],
+                                     self.jerk_times[:1], [t_a], [t_e], with_jerk=with_jerk)
+        q = self.start + lam[0] * self._dist
+        q[np.searchsorted(t, t_e):] = self.goal      # the goal exactly, not start + 1 * s
+        return (q,) + tuple(x * self._dist for x in lam[1:])
 
     def sample(self, t):
         """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
@@ -197,7 +212,7 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
         t_j_all = np.full(n, t_j)
         phases = np.tile([t_a, t_e - t_a, t_e], (n, 1))
         return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, mag * lam_jerk, vm, am,
-                                 jm, names, t_opt)
+                                 jm, names, t_opt, lam_jerk if lim is not None else None)
 
     _, t_j, t_a, _, t_e = time_optimal_timing(mag, vm, am, jm)
     t_opt = float(np.max(t_e))
