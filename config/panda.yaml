@@ -2,8 +2,9 @@
 # example-robot-data (7 planned joints; the fingers stay fixed).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/panda.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/panda.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The list parameters default to the
-# robot model (config/robots.yaml); uncomment them to override.
+# Types as in doc/parameters.md: write doubles with a decimal point (1.0; 1 is taken as 1.0
+# too). The list parameters default to the robot model (config/robots.yaml); uncomment
+# them to override.
 trajectory_server:
   ros__parameters:
     robot: panda
@@ -45,6 +46,11 @@ trajectory_server:
     # ik.error_damping: 0.01
     # ik.stall_iterations: 6
     # ik.solutions: 4                   # IK solutions compared for the nearest
+    collision:                  # checked before a plan is accepted (doc/collisions.md)
+      enabled: true             # live
+      padding: 0.01             # m, obstacles grown by this (live)
+      max_step: 0.005           # m, largest robot motion between two checks (live)
+      objects_file: ''                   # e.g. my_cell.yaml (format: config/ur5_obstacles.yaml)
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s
@@ -52,5 +58,11 @@ trajectory_server:
 arm_sim:
   ros__parameters:
     robot: panda
-    publish_rate: 250.0               # Hz
+    urdf_path: ''
+    # joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
+    #               panda_joint5, panda_joint6, panda_joint7]
+    # initial_positions: [0.0, -0.7853982, 0.0, -2.3561945, 0.0, 1.5707963, 0.7853982]  # rad
+    publish_rate: 250                 # Hz, 1..10000
     tracking_time_constant: 0.0       # s; 0: ideal tracking
+    velocity_tolerance: 0.02          # relative slack of the velocity guard
+    check_collisions: true            # fault on a colliding setpoint

@@ -1,8 +1,9 @@
 # Parameters of the trajectory server and the simulated arm for a UR5 (example-robot-data).
 # Use: .venv/bin/trajectory_server --ros-args --params-file config/ur5.yaml
 #      .venv/bin/arm_sim --ros-args --params-file config/ur5.yaml
-# Doubles need a decimal point in YAML (1.0, not 1). The list parameters default to the
-# robot model (config/robots.yaml); uncomment them to override.
+# Types as in doc/parameters.md: write doubles with a decimal point (1.0; 1 is taken as 1.0
+# too). The list parameters default to the robot model (config/robots.yaml); uncomment
+# them to override.
 trajectory_server:
   ros__parameters:
     robot: ur5
@@ -13,7 +14,7 @@ trajectory_server:
     #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
     # home_position: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
     # joint_limits.max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]            # rad/s^2
-    # joint_limits.max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]  # rad/s^3
+    # joint_limits.max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]                # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
     ptp:
       profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
@@ -44,6 +45,11 @@ trajectory_server:
     # ik.error_damping: 0.01
     # ik.stall_iterations: 6
     # ik.solutions: 4                   # IK solutions compared for the nearest
+    collision:                  # checked before a plan is accepted (doc/collisions.md)
+      enabled: true             # live
+      padding: 0.01             # m, obstacles grown by this (live)
+      max_step: 0.005           # m, largest robot motion between two checks (live)
+      objects_file: ''                   # ur5_obstacles.yaml: a table and a wall behind the arm
     on_new_request: queue       # queue | replace | reject
     initial_state: wait         # wait (for joint_states) | home (plan from home_position)
     replace_margin: 0.1         # s
@@ -51,5 +57,11 @@ trajectory_server:
 arm_sim:
   ros__parameters:
     robot: ur5
-    publish_rate: 250.0               # Hz
+    urdf_path: ''
+    # joint_names: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint,
+    #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
+    # initial_positions: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
+    publish_rate: 250                 # Hz, 1..10000
     tracking_time_constant: 0.0       # s; 0: ideal tracking
+    velocity_tolerance: 0.02          # relative slack of the velocity guard
+    check_collisions: true            # fault on a colliding setpoint

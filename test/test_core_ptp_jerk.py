@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
+from cp_ptp_planner.core.planner import sample_times
 from cp_ptp_planner.core.profiles import make_profile
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
 
@@ -184,3 +185,40 @@ def test_random_moves_keep_every_limit(data, n, sync, stretch):
         q = traj.sample(np.linspace(0.0, traj.duration, 101))[0]
         dev = (q - start)[:, None, :] * d[None, :, None] - (q - start)[:, :, None] * d
         assert np.max(np.abs(dev)) <= 1e-12 * max(1.0, float(np.max(np.abs(d)))) ** 2
+
+
+@pytest.mark.parametrize('sync', ['async', 'sync', 'full'])
+def test_min_ramp_time_is_checked_and_ignored(sync):
+    # The double-S starts and ends every ramp at zero acceleration, so min_ramp_time (the
+    # planner's sampling period) changes nothing; a bad value is still refused.
+    kw = {'max_jerk': JMAX, 'duration': 4.0}
+    plain = plan_ptp(START, GOAL, VMAX, AMAX, 'jerk', sync, **kw)
+    floored = plan_ptp(START, GOAL, VMAX, AMAX, 'jerk', sync, min_ramp_time=0.004, **kw)
+    t = np.linspace(0.0, 4.0, 1001)
+    for x, y in zip(plain.sample_jerk(t), floored.sample_jerk(t)):
+        np.testing.assert_array_equal(x, y)
+    p = make_profile('jerk', 1e-4, 3.0, 5.0, max_jerk=50.0, duration=2.5)
+    q = make_profile('jerk', 1e-4, 3.0, 5.0, max_jerk=50.0, duration=2.5, min_ramp_time=0.004)
+    assert (q.jerk_time, q.accel_time, q.duration) == (p.jerk_time, p.accel_time, p.duration)
+    with pytest.raises(InvalidInputError, match='min_ramp_time is -1'):
+        plan_ptp(START, GOAL, VMAX, AMAX, 'jerk', sync, max_jerk=JMAX, min_ramp_time=-1.0)
+    with pytest.raises(InvalidInputError, match='min_ramp_time is -1'):
+        make_profile('jerk', 1.0, 1.0, 1.0, max_jerk=1.0, min_ramp_time=-1.0)
+
+
+@pytest.mark.parametrize('jerk', [50.0, 7500.0])
+def test_stretched_axis_that_hardly_moves_carries_no_step_in_the_setpoints(jerk):
+    # The case min_ramp_time exists for: axis 1 moves 1e-4 rad in a synchronised PTP. The
+    # trapezoid's first setpoint carries the full 5 rad/s^2 (a ramp of microseconds); the
+    # double-S's first and last carry 0, and a ramp shorter than the period reaches at
+    # most max_jerk * period / 2, as every ramp of length t_a reaches at most j t_a / 2.
+    tau = 0.004
+    trapezoid = plan_ptp([0.0, 0.0], [1.0, 1e-4], 3.0, 5.0, 'trapezoid', 'sync')
+    assert trapezoid.sample(0.0)[2][1] == pytest.approx(5.0)
+    traj = plan_ptp([0.0, 0.0], [1.0, 1e-4], 3.0, 5.0, 'jerk', 'sync', max_jerk=jerk,
+                    min_ramp_time=tau)
+    t = sample_times(traj.duration, 1.0 / tau)
+    qdd = traj.sample(t)[2][:, 1]
+    assert qdd[0] == 0.0 and qdd[-1] == 0.0
+    assert np.abs(qdd).max() <= jerk * tau / 2
+    assert traj.jerk_times[1] * 2 < tau       # the ramp is indeed shorter than a period

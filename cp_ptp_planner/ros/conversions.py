@@ -38,6 +38,32 @@ _LEVELS = {
 
 # ---------------------------------------------------------------------------- time
 
+def stamp_text(stamp):
+    """Write a ``builtin_interfaces/Time`` exactly, as ``'<sec>.<nanosec, 9 digits>'``.
+
+    The trajectory server echoes each request's ``header.stamp`` in this form in every
+    status of that request (values key ``request_stamp``), so a script can match the
+    statuses to the requests it stamped; :func:`stamp_from_text` reads it back.
+
+    :param stamp: ``builtin_interfaces.msg.Time``.
+    :returns: e.g. ``'1734512345.000000042'``.
+    """
+    return f'{int(stamp.sec)}.{int(stamp.nanosec):09d}'
+
+
+def stamp_from_text(text):
+    """Read a :func:`stamp_text` string back into ``(sec, nanosec)``.
+
+    :param text: e.g. ``'1734512345.000000042'``.
+    :returns: ``(sec, nanosec)`` integers.
+    :raises InvalidInputError: not of that form.
+    """
+    sec, dot, nanosec = str(text).partition('.')
+    if not (dot and sec.lstrip('-').isdigit() and nanosec.isdigit() and len(nanosec) == 9):
+        raise InvalidInputError(f"'{text}' is not a stamp written as '<sec>.<9-digit nanosec>'")
+    return int(sec), int(nanosec)
+
+
 def time_to_seconds(stamp):
     """Convert a ``builtin_interfaces/Time`` to seconds.
 
@@ -529,6 +555,15 @@ def _format_value(value):
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(_format_value(v) for v in value) + ']'
     return str(value)
+
+
+def exact_vector_text(values):
+    """Write numbers as ``'[a, b, ...]'`` with every digit (``float(text)`` round trips).
+
+    :param values: a sequence of numbers.
+    :returns: the text.
+    """
+    return '[' + ', '.join(repr(float(v)) for v in np.ravel(values)) + ']'
 
 
 def status_msg(level, name, message, values=None, hardware_id=''):
