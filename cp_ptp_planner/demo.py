@@ -9,7 +9,8 @@ statuses; the demo also records ``.../planned_trajectory``, ``joint_trajectory``
 ``joint_states`` on the client's node to measure every motion.
 
 The program (every pose is derived from the robot's home pose, so it works for the UR5 and
-the Panda): PTP in the three sync modes with both profiles, PTP to a pose, PTP against
+the Panda): PTP in the three sync modes with both profiles, a PTP whose speed override
+(``.../speed_override``) goes to 0.5, 0 and back to 1 while it moves, PTP to a pose, PTP against
 LIN between the same poses, a CIRC over 240 degrees, a Hermite spline, a Bezier spline with
 ``tau`` 1 and 1.3, and a fast LIN with a large reorientation that the server slows down
 for the joint limits. One progress line per motion, then a summary table; the plots go to
@@ -46,7 +47,7 @@ from cp_ptp_planner.client import MotionClient
 from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
-from cp_ptp_planner.ros.conversions import joint_state_to_positions
+from cp_ptp_planner.ros.conversions import joint_state_to_positions, status_values
 from cp_ptp_planner.ros.node_main import SpinThread
 
 #: Seconds to wait for a request to be accepted and for interfaces to appear.
@@ -63,6 +64,8 @@ ARRIVAL_TIMEOUT = 5.0
 REFERENCE_SAMPLES = 4000
 #: A peak above ``1 + LIMIT_TOLERANCE`` times a limit counts as a failure.
 LIMIT_TOLERANCE = 1e-6
+#: How long the override step stands still at override 0 before it continues, s.
+OVERRIDE_PAUSE = 0.6
 
 SERVER = 'trajectory_server'
 
@@ -82,6 +85,10 @@ class Step:
     :param params: parameters to set on the server before the motion.
     :param tag: key under which the result is kept for the plots.
     :param expect_slowdown: the motion is meant to be slowed down for the joint limits.
+    :param overrides: ``((progress, override), ...)`` for a ``'ptp'`` step: each speed
+        override is sent when the motion has covered ``progress`` of its joint-space line
+        (after an override 0, once it stood still for :data:`OVERRIDE_PAUSE`); the
+        override is back at 1 when the step ends.
     """
 
     label: str
@@ -90,6 +97,7 @@ class Step:
     params: dict = field(default_factory=dict)
     tag: str = None
     expect_slowdown: bool = False
+    overrides: tuple = ()
 
 
 def _rz(angle):
@@ -162,6 +170,11 @@ def build_program(robot, short=False):
                               tag=f'sync:{profile}:{sync}'))
             steps.append(Step('go_home (service)', 'go_home',
                               params={'ptp.profile': 'trapezoid', 'ptp.sync': 'sync'}))
+    steps += [Step('PTP, override 0.5 / 0 / 1', 'ptp', goal_q,
+                   params={'ptp.sync': 'full', 'ptp.velocity_scaling': 0.2}, tag='override',
+                   overrides=((0.15, 0.5), (0.45, 0.0), (0.0, 1.0))),
+              Step('go_home (service)', 'go_home',
+                   params={'ptp.sync': 'sync', 'ptp.velocity_scaling': 1.0})]
     # P1 and P2: the home pose turned about the base z axis by -/+0.5 rad (what the first
     # joint does), 8 cm apart in height: a PTP between them swings around the base, a LIN
     # cuts straight across.
@@ -250,6 +263,10 @@ class MotionResult:
         larger of it and the peak of ``planned_trajectory``).
     :param stream_peak_acceleration: likewise for the accelerations.
     :param values: the status values of the ``finished`` event.
+    :param stream_times: ``(N,)`` stamps of the setpoints received, s (node clock).
+    :param stream_velocities: ``(N, n)`` their velocities, in the robot's joint order.
+    :param override_changes: ``[(stamp, override), ...]`` of the speed overrides the server
+        accepted during the step (the stamp where its ramp began, s).
     """
 
     label: str
@@ -271,6 +288,9 @@ class MotionResult:
     values: dict = field(default_factory=dict)
     planned: object = None
     planned_tcp: object = None
+    stream_times: object = None
+    stream_velocities: object = None
+    override_changes: list = field(default_factory=list)
 
     def summary(self):
         """Return the JSON-friendly part (no arrays).
@@ -449,10 +469,13 @@ def run_step(client, inbox, robot, step, log):
         if step.params:
             client.set_parameters(step.params)
         marks = {name: box.count() for name, box in inbox.items()}
+        status_mark = len(client.statuses)
         motion = send_request(client, step)
         accepted = motion.accepted(ACCEPT_TIMEOUT)
         planned = _float(accepted, 'duration')
         timeout = (planned if math.isfinite(planned) else 10.0) * 3.0 + FINISH_MARGIN
+        if step.overrides:
+            drive_overrides(client, inbox, robot, step, marks, motion, timeout)
         done = motion.wait(timeout)
         values = done.values
         result.values = values
@@ -461,6 +484,10 @@ def run_step(client, inbox, robot, step, log):
         result.slowdown = _float(values, 'slowdown_factor', 'slowdown')
         missed = _float(values, 'missed_periods')
         result.missed_periods = int(missed) if math.isfinite(missed) else 0
+        result.override_changes = [
+            (float(v['stamp']), float(v['speed_override']))
+            for v in (status_values(m) for m in client.statuses[status_mark:])
+            if v.get('event') == 'speed_override' and 'stamp' in v]
         _wait_quiet(inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
         _measure(inbox, robot, step, result, marks)
         bad = []
@@ -481,6 +508,54 @@ def run_step(client, inbox, robot, step, log):
         result.message = f'{type(e).__name__}: {e}'
     log(result)
     return result
+
+
+def drive_overrides(client, inbox, robot, step, marks, motion, timeout):
+    """Send a step's speed overrides on ``.../speed_override`` as its motion progresses.
+
+    Progress is the newest setpoint's share of the way from the first setpoint to the joint
+    goal (the step is a fully synchronised PTP: a straight line in joint space). After an
+    override 0 it waits until the stream went quiet (standing still), then
+    :data:`OVERRIDE_PAUSE`. Whatever happens, the override is 1 again at the end.
+
+    :param client: the :class:`~cp_ptp_planner.client.MotionClient`.
+    :param inbox: the recorders of :func:`record_topics`.
+    :param robot: the robot model (joint order).
+    :param step: the :class:`Step` (``target``: the joint goal; ``overrides``).
+    :param marks: message counts of the inboxes when the request was sent.
+    :param motion: the request's handle (its end ends the program early).
+    :param timeout: seconds for the whole program.
+    """
+    names = list(robot.joint_names)
+    goal = np.asarray(step.target, dtype=float)
+    deadline = time.monotonic() + timeout
+    ended = motion.done
+
+    def progress():
+        setpoints = [sp for sp in inbox['setpoints'].since(marks['setpoints']) if sp.points]
+        if not setpoints:
+            return 0.0
+        order = _robot_order(setpoints[0].joint_names, names)
+        q0 = np.array(setpoints[0].points[0].positions)[order]
+        q = np.array(setpoints[-1].points[0].positions)[order]
+        d = goal - q0
+        return float((q - q0) @ d / (d @ d)) if d @ d > 0.0 else 1.0
+
+    last = 1.0
+    try:
+        for fraction, value in step.overrides:
+            while progress() < fraction and not ended() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if ended() or time.monotonic() >= deadline:
+                return
+            client.set_speed_override(value)
+            last = value
+            if value == 0.0:
+                _wait_quiet(inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
+                time.sleep(OVERRIDE_PAUSE)
+    finally:
+        if last != 1.0:
+            client.set_speed_override(1.0)
 
 
 def _wait_quiet(inbox, quiet, timeout):
@@ -544,6 +619,7 @@ def _measure(inbox, robot, step, result, marks):
         result.stream_peak_acceleration = float(np.max(np.abs(qdd) / robot.max_acceleration))
         stamps = [sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec for sp in setpoints]
         result.measured_duration = float(stamps[-1] - stamps[0])
+        result.stream_times, result.stream_velocities = np.array(stamps), qd
         result.setpoints = len(setpoints)
         result.longest_gap = float(np.max(np.diff(stamps))) if len(stamps) > 1 else 0.0
     peaks_v, peaks_a = [result.stream_peak_velocity], [result.stream_peak_acceleration]
@@ -645,6 +721,15 @@ def write_plots(robot, results, out_dir, steps):
         paths.append(plotting.TcpPath(label, tcp, points, center))
     if paths:
         written.append(plotting.plot_tcp_paths(paths, os.path.join(out_dir, 'cp_paths.png')))
+    over = results.get('override')
+    if over is not None and over.stream_times is not None and len(over.stream_times) > 1:
+        t0 = over.stream_times[0]
+        written.append(plotting.plot_speed_override(
+            over.stream_times - t0, over.stream_velocities,
+            [(stamp - t0, value) for stamp, value in over.override_changes],
+            os.path.join(out_dir, 'speed_override.png'), planned=over.planned,
+            joint_names=names,
+            title=f'PTP with a live speed override: joint velocity over time ({robot.name})'))
     b1, b13 = results.get('bezier:1'), results.get('bezier:1.3')
     if b1 is not None and b13 is not None and b1.planned is not None \
             and b13.planned is not None:
