@@ -46,7 +46,7 @@ class SetpointGrid:
         self.period = self.period_ns * 1e-9
 
     def time(self, k):
-        """Executor time (s) of grid point ``k``."""
+        """Return the executor time of grid point ``k``, in seconds."""
         return k * self.period
 
     def stamp_ns(self, k):
@@ -58,19 +58,19 @@ class SetpointGrid:
         return (now_ns - self.t0_ns) * 1e-9
 
     def index_after(self, t):
-        """The first grid point at or after executor time ``t``."""
+        """Return the first grid point at or after executor time ``t``."""
         return int(math.ceil(t / self.period - 1e-9))
 
     def index_of(self, t):
-        """The grid point nearest executor time ``t`` (``t`` on the grid)."""
+        """Return the grid point nearest executor time ``t`` (``t`` on the grid)."""
         return int(round(t / self.period))
 
     def next_index(self, now_ns):
-        """The first grid point at or after the node-clock time ``now_ns``."""
+        """Return the first grid point at or after the node-clock time ``now_ns``."""
         return -((self.t0_ns - now_ns) // self.period_ns)
 
     def due_index(self, now_ns):
-        """The grid point whose wake-up is due at ``now_ns`` (late by up to 3/4 period)."""
+        """Return the grid point whose wake-up is due at ``now_ns`` (up to 3/4 period late)."""
         return int((now_ns - self.t0_ns + (1.0 - LATE_FRACTION) * self.period_ns)
                    // self.period_ns)
 
@@ -84,7 +84,7 @@ class MissedPeriods:
         self._per_request = {}
 
     def expect(self, k):
-        """The next setpoint is due at grid point ``k`` (a start, a resume)."""
+        """Expect the next setpoint at grid point ``k`` (a start, a resume)."""
         self._streak = int(k) - 1
 
     def pause(self):
@@ -102,7 +102,7 @@ class MissedPeriods:
         return skipped
 
     def pop(self, request_id):
-        """The periods request ``request_id`` missed (forgotten afterwards)."""
+        """Return the periods request ``request_id`` missed (forgotten afterwards)."""
         return self._per_request.pop(request_id, 0)
 
 
