@@ -14,9 +14,10 @@ trajectory_server:
     #               wrist_1_joint, wrist_2_joint, wrist_3_joint]
     # home_position: [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0]  # rad
     # joint_limits.max_acceleration: [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]            # rad/s^2
+    # joint_limits.max_jerk: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]                # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
     ptp:
-      profile: trapezoid        # trapezoid | sine
+      profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
       sync: sync                # async | sync | full
       velocity_scaling: 1.0     # (0, 1]
       acceleration_scaling: 1.0 # (0, 1]
@@ -25,7 +26,9 @@ trajectory_server:
       max_acceleration: 1.0           # m/s^2
       max_angular_velocity: 1.0       # rad/s
       max_angular_acceleration: 2.0   # rad/s^2
-      profile: trapezoid              # trapezoid | sine
+      max_jerk: 10.0                  # m/s^3 (profile jerk)
+      max_angular_jerk: 20.0          # rad/s^3 (profile jerk)
+      profile: trapezoid              # trapezoid | sine | jerk
       orientation: slerp              # slerp | euler
       retiming: limits                # limits | uniform | optimal
     spline:

@@ -471,10 +471,11 @@ def _decel_start(t_a, t_d, t_e):
 
 
 def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,
-                 duration=None, min_ramp_time=0.0):
+                 duration=None, min_ramp_time=0.0, max_jerk=None):
     """Plan a 1-D profile over ``distance`` within the limits.
 
-    :param kind: ``'trapezoid'`` (square-wave acceleration) or ``'sine'`` (sine-squared).
+    :param kind: ``'trapezoid'`` (square-wave acceleration), ``'sine'`` (sine-squared) or
+        ``'jerk'`` (the jerk-limited double-S of :mod:`cp_ptp_planner.core.double_s`).
     :param distance: signed distance (m or rad); negative gives negative s, v, a.
     :param max_velocity: velocity limit > 0.
     :param max_acceleration: acceleration limit > 0 (used while speeding up).
@@ -486,11 +487,21 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         their sampling period). A stretched ramp that would be shorter gets a lower
         acceleration and lasts this long (see :func:`min_ramp_timing`); 0 keeps the full
         accelerations however short the ramps. The time-optimal profile is never changed.
-    :returns: a :class:`Profile`.
+        ``'jerk'`` checks it and ignores it: its ramps start and end at zero acceleration
+        (see doc/jerk_profile.md).
+    :param max_jerk: jerk limit > 0, needed by (and only used by) ``'jerk'``.
+    :returns: a :class:`Profile` (a ``JerkProfile`` for ``'jerk'``).
     :raises InvalidInputError: for an unknown kind, NaN/Inf or non-positive limits.
     :raises InfeasibleTimingError: if ``duration`` is shorter than the time-optimal
         duration (``minimum_duration`` set on the error).
     """
+    if kind == 'jerk':
+        from cp_ptp_planner.core.double_s import make_jerk_profile
+        check_min_ramp_time(min_ramp_time)
+        if max_deceleration is not None and max_deceleration != max_acceleration:
+            raise InvalidInputError("the 'jerk' profile is symmetric: leave max_deceleration "
+                                    'out or make it equal to max_acceleration')
+        return make_jerk_profile(distance, max_velocity, max_acceleration, max_jerk, duration)
     k = shape_factor(kind)
     try:
         dist = float(distance)
