@@ -27,6 +27,7 @@ trajectory_server:
       profile: trapezoid              # trapezoid | sine
       orientation: slerp              # slerp | euler
       retiming: limits                # limits | uniform | optimal
+    blend_radius: 0.0           # m, [0, 1]; fly-by radius at junctions, 0: exact stop
     spline:
       kind: hermite             # hermite | bezier
       tau: 1.0                  # (0, 5]

@@ -24,6 +24,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from cp_ptp_planner.core.blending import SequenceItem  # noqa: F401 (public name)
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin, plan_spline
 from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
@@ -31,6 +32,7 @@ from cp_ptp_planner.core.errors import (
 from cp_ptp_planner.core.joint_path import to_joint_trajectory
 from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
+from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
 from cp_ptp_planner.core.settings import PlannerSettings
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 
@@ -49,7 +51,7 @@ END_VELOCITY_TOL = 1e-6
 #: Joint positions closer than this (rad) count as the same configuration.
 SAME_Q_TOL = 1e-12
 
-MOTION_TYPES = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline')
+MOTION_TYPES = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline', 'sequence')
 
 
 def load_robot(settings):
@@ -456,6 +458,34 @@ class Planner:
                          tau=s.spline.tau, profile=s.cartesian.profile)
         return self._plan_cp('spline', ct, q0, s, {'kind': s.spline.kind,
                                                    'tau': s.spline.tau})
+
+    # ----------------------------------------------------------------- sequences
+
+    def plan_sequence(self, q0, items):
+        """Plan consecutive motions as one, flying by the junctions within blend spheres.
+
+        Around each junction (the TCP where a motion ends) lies a sphere of the radius of
+        that item (``SequenceItem.blend_radius``, ``None``: the ``blend_radius`` setting).
+        Outside the spheres the TCP follows each motion's own path (a LIN its line, a CIRC
+        its circle, a PTP the straight joint-space line from its start to its goal);
+        inside, a smooth transition joins them without stopping, inside the sphere when a
+        LIN or CIRC takes part. The whole run is timed jointly within every joint limit
+        (and the Cartesian limits on the LIN/CIRC parts). A radius is reduced to half of
+        each adjacent TCP path; a reversal, a transition that does not fit, or a blend that
+        would not save time gives an exact stop. ``plan.info['blends']`` has one dict per
+        junction: ``requested``, ``radius`` (used; 0 = exact stop), ``reason`` (why it was
+        reduced or not blended; '' otherwise), ``center`` (the junction point) and
+        ``window`` (start and end time of the transition, s). The last item ends at rest at
+        its goal.
+
+        :param q0: ``(n,)`` start configuration.
+        :param items: list of :class:`SequenceItem`.
+        :returns: a checked :class:`Plan` of kind ``'sequence'``.
+        :raises InvalidInputError: an empty list or an item that is not a SequenceItem.
+        :raises PlanningError: an item that is infeasible on its own (the message names
+            the item and why).
+        """
+        return _plan_sequence(self, q0, items, ik_options(self._settings))
 
     def _cp_start(self, q0, start_pose):
         q0 = self._start(q0)

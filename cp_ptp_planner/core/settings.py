@@ -200,6 +200,10 @@ PARAMETERS = (
           'profile with lower cartesian limits, shape kept), uniform (stretch time) or '
           'optimal (time-optimal progress under joint and cartesian limits, shape not kept)',
           live=True, choices=RETIMING_MODES),
+    _spec('blend_radius', 'double', 0.0,
+          'fly-by radius around each junction of consecutive motions (a sequence, a '
+          'multi-point ptp, lin_path); reduced to half of each adjacent path, 0: exact stop',
+          live=True, minimum=0.0, maximum=1.0, unit='m'),
     _spec('spline.kind', 'string', 'hermite',
           'spline of ~/spline: cubic hermite or chained cubic bezier', live=True,
           choices=SPLINE_KINDS),
@@ -321,7 +325,7 @@ class IkSettings:
 _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
            'ik': IkSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
-        'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin'}
+        'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration'}
 
 
@@ -352,6 +356,7 @@ class PlannerSettings:
     on_new_request: str = SPECS['on_new_request'].default
     initial_state: str = SPECS['initial_state'].default
     replace_margin: float = SPECS['replace_margin'].default
+    blend_radius: float = SPECS['blend_radius'].default
 
     def __post_init__(self):
         for name in _TOP:

@@ -1,0 +1,446 @@
+"""Plan a sequence of motions with fly-by blending at the junctions (``Planner.plan_sequence``).
+
+The steps:
+
+1. Every item is planned on its own from where the previous one ends (an exact-stop plan);
+   an item that is infeasible on its own raises, naming the item.
+2. Each junction gets its radius: the item's ``blend_radius`` (or the settings' one),
+   reduced to half of the TCP path length of each adjacent motion (so consecutive spheres
+   never overlap); 0 (exact stop) when a motion does not move its TCP or the direction
+   reverses at the junction.
+3. Maximal runs of motions joined by a radius > 0 are built into pieces and timed as one
+   motion (:mod:`cp_ptp_planner.core.blending`). A transition that leaves its sphere or a
+   joint limit halves its radius (three times at most, then exact stop); a run that cannot
+   be timed within the limits, or that would not be faster than stopping, falls back to
+   exact stops. Every reduction and fall-back is kept with its reason.
+4. The runs and the single motions are joined in time into one checked plan.
+"""
+
+import math
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from cp_ptp_planner.core.blending import (CartesianMotionPiece, CartesianTransitionPiece,
+                                          JointLinePiece, JointTransitionPiece,
+                                          make_tracker, REVERSAL_ANGLE, SequenceItem,
+                                          time_group, track_cartesian)
+from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
+from cp_ptp_planner.core.paths import CirclePath, LinePath
+
+#: A motion whose TCP moves less than this (m) is not blended.
+MIN_BLEND_LENGTH = 1e-4
+#: Halvings of a radius whose transition leaves the sphere or a joint limit.
+MAX_HALVINGS = 3
+#: Transitions are checked at this many points (sphere, joint limits).
+_CHECK_POINTS = 101
+
+
+class _TransitionError(Exception):
+    def __init__(self, junction, reason):
+        super().__init__(reason)
+        self.junction = junction
+        self.reason = reason
+
+
+class _Motion:
+    """One item planned on its own, with the geometry a blend needs."""
+
+    def __init__(self, index, item, plan, q_start):
+        self.index = index
+        self.item = item
+        self.plan = plan
+        self.q_start = np.asarray(q_start, dtype=float)
+        self.q_end = np.asarray(plan.goal, dtype=float)
+        self.joint = item.kind in ('ptp', 'ptp_pose')
+        P = plan.tcp_positions
+        self.tcp_length = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+        self.start_point = P[0].copy()
+        self.end_point = P[-1].copy()
+        self.moves = plan.duration > 0.0
+
+    @property
+    def param_length(self):
+        return self.line_length if self.joint else self.path.length
+
+
+def _check_items(items, n):
+    items = list(items)
+    if not items:
+        raise InvalidInputError('a sequence needs at least one item')
+    for i, it in enumerate(items):
+        if not isinstance(it, SequenceItem):
+            raise InvalidInputError(f'sequence item {i} must be a SequenceItem, got '
+                                    f'{type(it).__name__}')
+    return items
+
+
+def _plan_item(planner, i, item, q):
+    """Plan one item from ``q`` on its own; errors name the item."""
+    try:
+        if item.kind == 'ptp':
+            plan = planner.plan_ptp_joints(q, np.asarray(item.target, dtype=float)[None, :])
+        elif item.kind == 'ptp_pose':
+            plan = planner.plan_ptp_pose(q, item.target)
+        elif item.kind == 'lin':
+            plan = planner.plan_lin(q, item.target)
+        else:
+            try:
+                via, goal = item.target
+            except (TypeError, ValueError):
+                raise InvalidInputError('a circ target is (via (3,), goal pinocchio.SE3)') \
+                    from None
+            plan = planner.plan_circ(q, via, goal)
+    except PlanningError as err:
+        raise _renamed(err, f'sequence item {i} ({item.kind}): {err}') from err
+    m = _Motion(i, item, plan, q)
+    if m.joint:
+        m.qa, m.qb = m.q_start, m.q_end
+        m.line_length = float(np.linalg.norm(m.qb - m.qa))
+    else:
+        start = planner.tcp_pose(q)
+        goal = item.target if item.kind == 'lin' else item.target[1]
+        if item.kind == 'lin':
+            m.path = LinePath(start.translation, goal.translation)
+        else:
+            m.path = CirclePath(start.translation, np.asarray(item.target[0], float).reshape(3)
+                                if not isinstance(item.target[0], pin.SE3)
+                                else item.target[0].translation, goal.translation)
+        m.R0, m.R1 = start.rotation.copy(), goal.rotation.copy()
+        m.goal_pose = goal
+        if m.path.length <= MIN_BLEND_LENGTH:
+            m.moves = m.moves and False
+    return m
+
+
+def _renamed(err, message):
+    try:
+        new = type(err)(message)
+    except TypeError:
+        new = PlanningError(message)
+    if hasattr(err, 'minimum_duration'):
+        new.minimum_duration = err.minimum_duration
+    return new
+
+
+def _direction(planner, m, at_end):
+    """Unit TCP direction of motion ``m`` at its end (``at_end``) or start."""
+    if not m.joint:
+        s = m.path.length if at_end else 0.0
+        return m.path.derivatives(np.array([s]))[1][0]
+    q = m.qb if at_end else m.qa
+    with planner._lock:
+        J = planner.robot.jacobian(q)
+    d = J[:3] @ ((m.qb - m.qa) / m.line_length)
+    norm = np.linalg.norm(d)
+    return d / norm if norm > 0.0 else d
+
+
+def _radii(planner, motions, s):
+    """Requested and used radius per junction, with the reasons of every reduction."""
+    blends = []
+    for j in range(len(motions) - 1):
+        a, b = motions[j], motions[j + 1]
+        requested = a.item.blend_radius
+        requested = float(s.blend_radius if requested is None else requested)
+        entry = {'requested': requested, 'radius': 0.0, 'reason': '',
+                 'center': a.end_point.tolist(), 'window': [0.0, 0.0]}
+        blends.append(entry)
+        if requested <= 0.0:
+            continue
+        for m in (a, b):
+            if not m.moves or m.tcp_length <= MIN_BLEND_LENGTH:
+                entry['reason'] = (f'exact stop: item {m.index} ({m.item.kind}) does not move '
+                                   'the TCP, so there is no path to blend')
+                break
+        if entry['reason']:
+            continue
+        r = min(requested, 0.5 * a.tcp_length, 0.5 * b.tcp_length)
+        if r < requested:
+            short = a if 0.5 * a.tcp_length <= 0.5 * b.tcp_length else b
+            entry['reason'] = (f'reduced from {requested:.4g} m to {r:.4g} m: at most half of '
+                               f'the {short.tcp_length:.4g} m path of item {short.index}')
+        t_in, t_out = _direction(planner, a, True), _direction(planner, b, False)
+        turn = math.acos(float(np.clip(np.dot(t_in, t_out), -1.0, 1.0)))
+        if a.joint and b.joint:
+            e_in = (a.qb - a.qa) / a.line_length
+            e_out = (b.qb - b.qa) / b.line_length
+            turn = max(turn, math.acos(float(np.clip(np.dot(e_in, e_out), -1.0, 1.0))))
+        if turn > REVERSAL_ANGLE:
+            entry['reason'] = (f'exact stop: item {b.index} turns back along item {a.index} '
+                               f'({math.degrees(turn):.1f} deg), a reversal cannot be blended')
+            continue
+        entry['radius'] = r
+    return blends
+
+
+def _circle_arc_for_chord(path, r, junction):
+    if r >= 2.0 * path.radius * (1.0 - 1e-9):
+        raise _TransitionError(junction, f'the sphere is wider than the {path.radius:.4g} m '
+                                         'circle')
+    return 2.0 * path.radius * math.asin(r / (2.0 * path.radius))
+
+
+def _joint_cut(planner, m, r, at_end, junction):
+    """Line parameter where the TCP of a PTP is at distance ``r`` from its end or start."""
+    corner = m.end_point if at_end else m.start_point
+    L = m.line_length
+    e = (m.qb - m.qa) / L
+    sig = np.linspace(L, 0.0, 201) if at_end else np.linspace(0.0, L, 201)
+    P = planner.robot.fk_batch(m.qa + sig[:, None] * e)[0]
+    dist = np.linalg.norm(P - corner, axis=1)
+    out = np.flatnonzero(dist >= r)
+    if not out.size:
+        raise _TransitionError(junction, f'the TCP of item {m.index} stays inside the sphere')
+    k = int(out[0])
+    lo, hi = sig[k - 1], sig[k]         # inside at lo, outside at hi
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        d = np.linalg.norm(planner.robot.fk_batch((m.qa + mid * e)[None])[0][0] - corner)
+        if d >= r:
+            hi = mid
+        else:
+            lo = mid
+    return float(hi)
+
+
+def _cuts(planner, group, radii, first):
+    """Start and end parameter of each motion of a group (cut at the spheres)."""
+    s_in = [0.0] * len(group)
+    s_out = [m.param_length for m in group]
+    for k, r in enumerate(radii):
+        a, b = group[k], group[k + 1]
+        j = first + k
+        if a.joint:
+            s_out[k] = _joint_cut(planner, a, r, True, j)
+        elif isinstance(a.path, CirclePath):
+            s_out[k] = a.path.length - _circle_arc_for_chord(a.path, r, j)
+        else:
+            s_out[k] = a.path.length - r
+        if b.joint:
+            s_in[k + 1] = _joint_cut(planner, b, r, False, j)
+        elif isinstance(b.path, CirclePath):
+            s_in[k + 1] = _circle_arc_for_chord(b.path, r, j)
+        else:
+            s_in[k + 1] = r
+    for k, m in enumerate(group):
+        if s_in[k] > s_out[k] + 1e-12:
+            raise _TransitionError(first + max(k - 1, 0),
+                                   f'the spheres at both ends of item {m.index} overlap')
+    return s_in, s_out
+
+
+def _cartesian_piece(m, s0, s1):
+    return CartesianMotionPiece(m.path, m.R0, m.R1, s0, s1, m.index)
+
+
+def _build_pieces(planner, group, radii, first, q_start, tracker):
+    """Motion pieces between their cuts and the transitions; ``(pieces, transition ids)``."""
+    robot = planner.robot
+    s_in, s_out = _cuts(planner, group, radii, first)
+    pieces, transitions = [], []
+    q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
+    dq_here = None
+    for k, m in enumerate(group):
+        if m.joint:
+            qa = q_here if k == 0 else m.qa
+            motion = JointLinePiece(qa, m.qb, s_in[k], s_out[k], m.index)
+            start_q, start_dq = motion.joint(np.array([0.0]))[:2]
+        else:
+            motion = _cartesian_piece(m, s_in[k], s_out[k])
+            if k > 0 and group[k - 1].joint:
+                # Joint position and rate where this CP motion enters the sphere, tracked
+                # from its start configuration.
+                head = _cartesian_piece(m, 0.0, s_in[k])
+                sig = np.linspace(0.0, s_in[k], 21)
+                Q, dQ = track_cartesian(tracker, head, sig, m.q_start)[:2]
+                start_q, start_dq = Q[-1:], dQ[-1:]
+            else:
+                start_q = start_dq = None
+        if k > 0:
+            a, r = group[k - 1], radii[k - 1]
+            j = first + k - 1
+            corner = a.end_point
+            prev = pieces[-1]
+            if prev.cartesian and motion.cartesian:
+                Pa, Ra, ta, wa = prev.state(np.array([prev.span]))[:4]
+                Pb, Rb, tb, wb = motion.state(np.array([0.0]))[:4]
+                D = max(float(np.linalg.norm(Pb[0] - Pa[0])), r)
+                trans = CartesianTransitionPiece((Pa[0], Ra[0], ta[0], wa[0]),
+                                                 (Pb[0], Rb[0], tb[0], wb[0]), D, j)
+                if np.max(np.linalg.norm(trans.ctrl - corner, axis=1)) > r * (1.0 + 1e-9):
+                    raise _TransitionError(j, 'the transition would leave the sphere')
+            else:
+                if prev.cartesian:
+                    qa_, dqa_ = q_here, dq_here
+                else:
+                    qa_, dqa_ = prev.joint(np.array([prev.span]))[:2]
+                    qa_, dqa_ = qa_[0], dqa_[0]
+                trans = JointTransitionPiece(qa_, dqa_, start_q[0], start_dq[0], j)
+                qs = trans.joint(np.linspace(0.0, trans.span, _CHECK_POINTS))[0]
+                if np.any(qs < robot.lower) or np.any(qs > robot.upper):
+                    raise _TransitionError(j, 'the joint-space transition would cross a joint '
+                                              'limit')
+                if prev.cartesian or motion.cartesian:
+                    P = robot.fk_batch(qs)[0]
+                    if np.max(np.linalg.norm(P - corner, axis=1)) > r * (1.0 + 1e-9):
+                        raise _TransitionError(j, 'the joint-space transition would leave '
+                                                  'the sphere')
+            transitions.append(len(pieces))
+            pieces.append(trans)
+        if motion.span > 1e-9:
+            pieces.append(motion)
+        if motion.cartesian:
+            # Where this piece ends (needed by a following joint-space transition).
+            if k < len(group) - 1 and group[k + 1].joint:
+                sig = np.linspace(0.0, motion.span, max(int(motion.span / 0.002), 20) + 1)
+                seed = q_here if k == 0 or not group[k - 1].joint else start_q[0]
+                Q, dQ = track_cartesian(tracker, motion, sig, seed)[:2]
+                q_here, dq_here = Q[-1], dQ[-1]
+        else:
+            q_here = motion.joint(np.array([motion.span]))[0][0]
+    return pieces, transitions
+
+
+def _limits(planner, s):
+    c = s.cartesian
+    return {'v': planner.robot.max_velocity, 'a': planner.robot.max_acceleration,
+            'v_scale': s.ptp.velocity_scaling, 'a_scale': s.ptp.acceleration_scaling,
+            'v_cart': c.max_velocity, 'a_cart': c.max_acceleration,
+            'w_cart': c.max_angular_velocity, 'alpha_cart': c.max_angular_acceleration}
+
+
+class ChainedTrajectory:
+    """Joint trajectories one after the other (each from rest to rest).
+
+    :param parts: trajectories with ``duration`` and ``sample(t)``.
+    """
+
+    def __init__(self, parts):
+        self.parts = list(parts)
+        durations = np.array([float(p.duration) for p in self.parts])
+        self.offsets = np.concatenate([[0.0], np.cumsum(durations)])
+        self.duration = float(self.offsets[-1])
+
+    def sample(self, t):
+        """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
+        scalar = np.ndim(t) == 0
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        k = np.clip(np.searchsorted(self.offsets, tt, side='right') - 1, 0,
+                    len(self.parts) - 1)
+        out = None
+        for i, part in enumerate(self.parts):
+            rows = np.flatnonzero(k == i)
+            if not rows.size:
+                continue
+            q, qd, qdd = (np.atleast_2d(a) for a in part.sample(tt[rows] - self.offsets[i]))
+            if out is None:
+                out = [np.empty((tt.size, q.shape[1])) for _ in range(3)]
+            out[0][rows], out[1][rows], out[2][rows] = q, qd, qdd
+        if scalar:
+            return out[0][0], out[1][0], out[2][0]
+        return tuple(out)
+
+
+def plan_sequence(planner, q0, items, ik_options):
+    """Plan ``items`` from ``q0`` as one motion, blended at the junctions.
+
+    See :meth:`cp_ptp_planner.core.planner.Planner.plan_sequence`.
+
+    :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
+    :param q0: ``(n,)`` start configuration.
+    :param items: list of :class:`~cp_ptp_planner.core.blending.SequenceItem`.
+    :param ik_options: the :class:`~cp_ptp_planner.core.kinematics.IKOptions` to use.
+    :returns: a checked plan of kind ``'sequence'``.
+    """
+    started = time.perf_counter()
+    s = planner.settings
+    q0 = planner._start(q0)
+    items = _check_items(items, len(planner.joint_names))
+    motions = []
+    q = q0
+    for i, item in enumerate(items):
+        m = _plan_item(planner, i, item, q)
+        motions.append(m)
+        q = m.q_end
+    blends = _radii(planner, motions, s)
+    halvings = [0] * len(blends)
+    parts, q_cur, i = [], q0, 0
+    n_items = len(motions)
+    while i < n_items:
+        j = i
+        while j < n_items - 1 and blends[j]['radius'] > 0.0:
+            j += 1
+        if j == i:
+            m = motions[i]
+            if np.max(np.abs(m.q_start - q_cur)) > 1e-9:
+                m = motions[i] = _plan_item(planner, i, m.item, q_cur)
+            parts.append((m.plan.trajectory, None, i))
+            q_cur = m.q_end
+            i += 1
+            continue
+        group = motions[i:j + 1]
+        radii = [blends[k]['radius'] for k in range(i, j)]
+        try:
+            with planner._lock:
+                tracker = make_tracker(planner.robot, ik_options)
+                pieces, transitions = _build_pieces(planner, group, radii, i, q_cur, tracker)
+                timed = time_group(pieces, planner.robot, q_cur, _limits(planner, s),
+                                   s.sampling_rate, ik_options)
+        except _TransitionError as err:
+            e = blends[err.junction]
+            if halvings[err.junction] < MAX_HALVINGS:
+                halvings[err.junction] += 1
+                old = e['radius']
+                e['radius'] = old / 2.0
+                e['reason'] = (f'reduced from {e["requested"]:.4g} m to {e["radius"]:.4g} m: '
+                               f'at {old:.4g} m {err.reason}')
+            else:
+                tried = e['radius']
+                e['radius'] = 0.0
+                e['reason'] = f'exact stop: {err.reason} (tried down to {tried:.4g} m)'
+            continue
+        except PlanningError as err:
+            for k in range(i, j):
+                blends[k]['radius'] = 0.0
+                blends[k]['reason'] = f'exact stop: no feasible transition ({err})'
+            continue
+        stopping = sum(m.plan.duration for m in group)
+        if timed.trajectory.duration >= stopping:
+            for k in range(i, j):
+                blends[k]['radius'] = 0.0
+                blends[k]['reason'] = (
+                    f'exact stop: the blended motion ({timed.trajectory.duration:.3f} s) would '
+                    f'not be faster than stopping ({stopping:.3f} s)')
+            continue
+        parts.append((timed.trajectory, (timed, transitions), i))
+        q_cur = timed.trajectory.positions[-1]
+        i = j + 1
+    # Join in time; the windows of the transitions in sequence time.
+    offset = 0.0
+    for traj, extra, first in parts:
+        if extra is not None:
+            timed, transitions = extra
+            for k, idx in enumerate(transitions):
+                blends[first + k]['window'] = [offset + float(timed.piece_times[idx]),
+                                               offset + float(timed.piece_times[idx + 1])]
+        offset += float(traj.duration)
+    trajectory = ChainedTrajectory([p[0] for p in parts if p[0].duration > 0.0]) \
+        if any(p[0].duration > 0.0 for p in parts) else motions[-1].plan.trajectory
+    last = motions[-1]
+    waypoints = [motions[0].start_point] + [m.end_point for m in motions]
+    info = {'items': n_items, 'blends': blends,
+            'blend_radii': ', '.join(f'{b["radius"]:.4g}' for b in blends),
+            'exact_stop_duration': float(sum(m.plan.duration for m in motions)),
+            'blend_radius': float(s.blend_radius)}
+    goal = last.q_end if last.joint else None
+    plan = planner._finish('sequence', trajectory, np.array(waypoints), None, 1.0, info,
+                           started, s, goal=goal)
+    if not last.joint:
+        end = pin.SE3(plan.tcp_rotations[-1], plan.tcp_positions[-1])
+        err = pin.log6(end.actInv(last.goal_pose)).vector
+        if np.linalg.norm(err) > 1e-6:
+            raise PlanningError(f'sequence: the motion ends {np.linalg.norm(err):.3g} away '
+                                'from the goal pose of the last item (internal error)')
+    return plan
