@@ -1,0 +1,314 @@
+"""Fly-by blending of sequences: geometry of the transitions, limits, paths, fall-backs."""
+
+import math
+
+from hypothesis import assume, given, settings as hsettings, strategies as st
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cp_ptp_planner.core.blending import (bezier_derivatives, CartesianTransitionPiece,
+                                          JointTransitionPiece, transition_control_points)
+from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
+from cp_ptp_planner.core.paths import CirclePath
+from cp_ptp_planner.core.planner import load_robot, Planner, SequenceItem
+from cp_ptp_planner.core.sequence import ChainedTrajectory
+from cp_ptp_planner.core.settings import PlannerSettings
+
+RTOL = 1.0 + 1e-9
+#: Largest distance of the TCP from the original path outside the spheres, m.
+PATH_TOL = 1e-6
+
+UR5_HOME = np.array([0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0])
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return load_robot(PlannerSettings())
+
+
+@pytest.fixture(scope='module')
+def panda():
+    return load_robot(PlannerSettings.from_flat({'robot': 'panda'}))
+
+
+def planner_for(robot, **flat):
+    base = {'robot': robot.name} if robot.name != 'ur5' else {}
+    return Planner(robot, PlannerSettings.from_flat(dict(base, **flat)))
+
+
+def start_of(robot):
+    return UR5_HOME.copy() if robot.n_joints == 6 else np.array(robot.home, dtype=float)
+
+
+def moved(pose, offset, rotation=None):
+    R = pose.rotation if rotation is None else pose.rotation @ rotation
+    return pin.SE3(R, pose.translation + np.asarray(offset, dtype=float))
+
+
+# ----------------------------------------------------------------- checks
+
+
+def _segment_distance(p, a, b):
+    ab = b - a
+    t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _arc_distance(p, path):
+    local = path.frame.T @ (p - path.center)
+    phi = math.atan2(local[1], local[0]) % (2.0 * math.pi)
+    if phi <= path.angle + 1e-12:
+        radial = math.hypot(local[0], local[1]) - path.radius
+        return math.hypot(radial, local[2])
+    return min(np.linalg.norm(p - path.start), np.linalg.norm(p - path.goal))
+
+
+def reference_geometry(planner, q0, items):
+    """Each item's own path: ('cart', distance function) or ('joint', qa, qb)."""
+    out, q = [], np.asarray(q0, dtype=float)
+    for it in items:
+        if it.kind in ('ptp', 'ptp_pose'):
+            plan = (planner.plan_ptp_joints(q, np.asarray(it.target)[None])
+                    if it.kind == 'ptp' else planner.plan_ptp_pose(q, it.target))
+            out.append(('joint', q.copy(), plan.goal.copy()))
+        else:
+            start = planner.tcp_pose(q).translation
+            if it.kind == 'lin':
+                goal = it.target.translation
+                plan = planner.plan_lin(q, it.target)
+                out.append(('cart', lambda p, a=start, b=goal: _segment_distance(p, a, b)))
+            else:
+                via, goal = it.target
+                plan = planner.plan_circ(q, via, goal)
+                path = CirclePath(start, via, goal.translation)
+                out.append(('cart', lambda p, c=path: _arc_distance(p, c)))
+        q = plan.goal.copy()
+    return out
+
+
+def check_sequence(planner, q0, items, plan):
+    """Every property of a blended sequence; returns the exact-stop duration."""
+    robot = planner.robot
+    vmax, amax = robot.max_velocity, robot.max_acceleration
+    assert plan.kind == 'sequence'
+    assert np.all(np.diff(plan.times) > 0.0)
+    # Limits at every sample and on a 1 kHz resampling; q and qd continuous there.
+    t = np.append(np.arange(0.0, plan.duration, 1e-3), plan.duration)
+    for q, qd, qdd in (plan.sample(t), (plan.positions, plan.velocities,
+                                        plan.accelerations)):
+        assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+        assert np.all(np.abs(qd) <= vmax * RTOL)
+        assert np.all(np.abs(qdd) <= amax * RTOL)
+    q, qd, qdd = plan.sample(t)
+    dt = np.diff(t)[:, None]
+    assert np.all(np.abs(np.diff(q, axis=0)) <= vmax * dt * RTOL + 1e-12)
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= amax * dt * RTOL + 1e-12)
+    # Rest at both ends, the exact goal.
+    np.testing.assert_allclose(plan.positions[0], q0, atol=1e-9)
+    assert np.max(np.abs(plan.velocities[[0, -1]])) <= 1e-9
+    last = items[-1]
+    if last.kind == 'ptp':
+        np.testing.assert_allclose(plan.positions[-1], last.target, atol=1e-9)
+    elif last.kind != 'ptp_pose':
+        goal = last.target if last.kind == 'lin' else last.target[1]
+        end = planner.tcp_pose(plan.positions[-1])
+        assert np.linalg.norm(pin.log6(end.actInv(goal)).vector) <= 1e-6
+    # Inside each sphere during its transition, never stopping; on a path outside.
+    P = plan.tcp_positions
+    blends = plan.info['blends']
+    assert len(blends) == len(items) - 1
+    outside = np.ones(plan.times.size, dtype=bool)
+    for k, b in enumerate(blends):
+        assert 0.0 <= b['radius'] <= b['requested']
+        assert (b['radius'] < b['requested']) == bool(b['reason']) or b['reason']
+        if b['radius'] == 0.0:
+            continue
+        t0, t1 = b['window']
+        assert 0.0 < t0 < t1 < plan.duration
+        inside = (plan.times >= t0) & (plan.times <= t1)
+        outside &= ~inside
+        dist = np.linalg.norm(P[inside] - np.array(b['center']), axis=1)
+        if 'ptp' in items[k].kind and 'ptp' in items[k + 1].kind:
+            assert dist.min() <= b['radius'] * RTOL
+        else:
+            assert dist.max() <= b['radius'] * RTOL + 1e-9
+        speed = np.linalg.norm(plan.velocities[inside], axis=1)
+        assert speed.min() > 1e-6
+    geometry = reference_geometry(planner, q0, items)
+    for i in np.flatnonzero(outside):
+        best = math.inf
+        for g in geometry:
+            if g[0] == 'cart':
+                best = min(best, g[1](P[i]))
+            else:
+                best = min(best, _segment_distance(plan.positions[i], g[1], g[2]))
+        assert best <= PATH_TOL, (i, plan.times[i], best)
+    return plan.info['exact_stop_duration']
+
+
+def plan_and_check(planner, q0, items):
+    plan = planner.plan_sequence(q0, items)
+    stopping = check_sequence(planner, q0, items, plan)
+    exact = planner.plan_sequence(q0, [SequenceItem(i.kind, i.target, 0.0) for i in items])
+    assert exact.duration == pytest.approx(stopping, rel=1e-6)
+    if any(b['radius'] > 0.0 for b in plan.info['blends']):
+        assert plan.duration < exact.duration
+    else:
+        assert plan.duration == pytest.approx(exact.duration, rel=1e-9)
+    return plan
+
+
+# ----------------------------------------------------------------- formulas
+
+
+def test_transition_control_points_meet_both_tangents_with_zero_curvature():
+    p0, t0 = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    p5, t5 = np.array([0.1, 0.1, 0.0]), np.array([0.0, 1.0, 0.0])
+    D = 0.14
+    ctrl = transition_control_points(p0, t0, p5, t5, D)
+    np.testing.assert_allclose(ctrl[1], [D / 5, 0, 0])
+    np.testing.assert_allclose(ctrl[2], [2 * D / 5, 0, 0])
+    np.testing.assert_allclose(ctrl[3], [0.1, 0.1 - 2 * D / 5, 0])
+    P, dP, ddP = bezier_derivatives(ctrl, np.array([0.0, 1.0]))
+    np.testing.assert_allclose(P, [p0, p5], atol=1e-15)
+    np.testing.assert_allclose(dP / D, [t0, t5], atol=1e-12)
+    np.testing.assert_allclose(ddP, 0.0, atol=1e-12)
+
+
+def test_bezier_derivatives_match_finite_differences():
+    rng = np.random.default_rng(3)
+    ctrl = rng.normal(size=(6, 3))
+    u = np.linspace(0.05, 0.95, 7)
+    h = 1e-4
+    P, dP, ddP = bezier_derivatives(ctrl, u)
+    Pp, Pm = bezier_derivatives(ctrl, u + h)[0], bezier_derivatives(ctrl, u - h)[0]
+    np.testing.assert_allclose(dP, (Pp - Pm) / (2 * h), atol=1e-6)
+    np.testing.assert_allclose(ddP, (Pp - 2 * P + Pm) / h ** 2, atol=1e-5)
+    # Bernstein basis with its binomial factors: a quintic through its end points.
+    np.testing.assert_allclose(bezier_derivatives(ctrl, np.array([0.5]))[0][0],
+                               (ctrl[0] + 5 * ctrl[1] + 10 * ctrl[2] + 10 * ctrl[3]
+                                + 5 * ctrl[4] + ctrl[5]) / 32)
+
+
+def test_cartesian_transition_meets_the_orientation_rates_at_both_ends():
+    Ra = pin.utils.rpyToMatrix(0.1, 0.2, 0.3)
+    Rb = pin.utils.rpyToMatrix(0.3, -0.1, 0.6)
+    wa, wb = np.array([0.5, 0.0, 0.2]), np.array([-0.1, 0.4, 0.3])
+    piece = CartesianTransitionPiece(
+        (np.zeros(3), Ra, np.array([1.0, 0, 0]), wa),
+        (np.array([0.05, 0.05, 0.0]), Rb, np.array([0, 1.0, 0]), wb), 0.07, 0)
+    P, R, dP, w, ddP, dw = piece.state(np.array([0.0, piece.span]))
+    np.testing.assert_allclose(R[0], Ra, atol=1e-12)
+    np.testing.assert_allclose(R[1], Rb, atol=1e-12)
+    np.testing.assert_allclose(w, [wa, wb], atol=1e-9)
+    # w is the derivative of R along sigma: R' = [w]x R.
+    s, h = 0.03, 1e-6
+    Rs = piece.state(np.array([s - h, s, s + h]))[1]
+    W = (Rs[2] - Rs[0]) / (2 * h) @ Rs[1].T
+    np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], piece.state(np.array([s]))[3][0],
+                               atol=1e-6)
+
+
+def test_joint_transition_meets_both_joint_rates():
+    qa, qb = np.zeros(3), np.array([0.2, 0.1, -0.1])
+    dqa, dqb = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.6, -0.8])
+    piece = JointTransitionPiece(qa, dqa, qb, dqb, 0)
+    q, dq, ddq = piece.joint(np.array([0.0, piece.span]))
+    np.testing.assert_allclose(q, [qa, qb], atol=1e-15)
+    np.testing.assert_allclose(dq, [dqa, dqb], atol=1e-12)
+
+
+def test_chained_trajectory_joins_parts_in_time(ur5):
+    planner = planner_for(ur5)
+    a = planner.plan_ptp_joints(UR5_HOME, (UR5_HOME + 0.1)[None])
+    b = planner.plan_ptp_joints(a.goal, UR5_HOME[None])
+    chain = ChainedTrajectory([a.trajectory, b.trajectory])
+    assert chain.duration == pytest.approx(a.duration + b.duration)
+    q, _, _ = chain.sample(np.array([0.0, a.duration, a.duration + b.duration]))
+    np.testing.assert_allclose(q, [UR5_HOME, UR5_HOME + 0.1, UR5_HOME], atol=1e-12)
+    np.testing.assert_allclose(chain.sample(a.duration + 0.5 * b.duration)[0],
+                               b.sample(0.5 * b.duration)[0])
+
+
+# ----------------------------------------------------------------- API and reports
+
+
+def test_items_and_radii_are_validated():
+    with pytest.raises(InvalidInputError, match='kind'):
+        SequenceItem('spline', None)
+    with pytest.raises(InvalidInputError, match=r'outside \[0, 1\]'):
+        SequenceItem('lin', pin.SE3.Identity(), blend_radius=-0.1)
+    with pytest.raises(InvalidInputError, match='number'):
+        SequenceItem('lin', pin.SE3.Identity(), blend_radius='big')
+    assert SequenceItem('lin', None, 0.05).blend_radius == 0.05
+    assert PlannerSettings.from_flat({'blend_radius': 0.05}).blend_radius == 0.05
+    with pytest.raises(InvalidInputError, match='blend_radius'):
+        PlannerSettings.from_flat({'blend_radius': 1.5})
+
+
+def test_an_item_infeasible_on_its_own_raises_naming_it(ur5):
+    planner = planner_for(ur5, blend_radius=0.05)
+    p0 = planner.tcp_pose(UR5_HOME)
+    items = [SequenceItem('lin', moved(p0, [0.1, 0, 0])),
+             SequenceItem('lin', moved(p0, [3.0, 0, 0]))]
+    with pytest.raises(PlanningError, match=r'sequence item 1 \(lin\)'):
+        planner.plan_sequence(UR5_HOME, items)
+    with pytest.raises(InvalidInputError, match='at least one'):
+        planner.plan_sequence(UR5_HOME, [])
+
+
+def test_lin_rectangle_blended_faster_than_stopping_and_default_radius_used(ur5):
+    planner = planner_for(ur5, blend_radius=0.03)
+    p0 = planner.tcp_pose(UR5_HOME)
+    items = [SequenceItem('lin', moved(p0, [0.15, 0, 0])),
+             SequenceItem('lin', moved(p0, [0.15, 0.15, 0])),
+             SequenceItem('lin', moved(p0, [0.0, 0.15, 0]), blend_radius=0.01),
+             SequenceItem('lin', p0)]
+    plan = plan_and_check(planner, UR5_HOME, items)
+    assert [b['radius'] for b in plan.info['blends']] == [0.03, 0.03, 0.01]
+    assert all(b['reason'] == '' for b in plan.info['blends'])
+
+
+def test_radius_is_reduced_to_half_of_the_shorter_path_with_a_reason(ur5):
+    planner = planner_for(ur5)
+    p0 = planner.tcp_pose(UR5_HOME)
+    items = [SequenceItem('lin', moved(p0, [0.2, 0, 0]), blend_radius=0.5),
+             SequenceItem('lin', moved(p0, [0.2, 0.06, 0]))]
+    plan = plan_and_check(planner, UR5_HOME, items)
+    b = plan.info['blends'][0]
+    assert b['radius'] == pytest.approx(0.03)
+    assert 'reduced' in b['reason'] and 'half' in b['reason'] and 'item 1' in b['reason']
+
+
+def test_reversal_is_an_exact_stop_with_the_reason(ur5):
+    planner = planner_for(ur5, blend_radius=0.05)
+    p0 = planner.tcp_pose(UR5_HOME)
+    items = [SequenceItem('lin', moved(p0, [0.2, 0, 0])), SequenceItem('lin', p0)]
+    plan = plan_and_check(planner, UR5_HOME, items)
+    b = plan.info['blends'][0]
+    assert b['radius'] == 0.0 and 'turns back' in b['reason']
+
+
+@pytest.mark.parametrize('kinds', ['lin-circ', 'circ-lin', 'circ-circ', 'ptp-ptp',
+                                   'ptp-lin', 'lin-ptp'])
+def test_every_combination_blends_within_the_limits(ur5, kinds):
+    planner = planner_for(ur5, blend_radius=0.04)
+    q = UR5_HOME
+    p0 = planner.tcp_pose(q)
+    first, second = kinds.split('-')
+    corner = moved(p0, [0.15, 0.0, 0.0])
+    end = moved(p0, [0.15, 0.15, 0.05])
+
+    def item(kind, start, goal, bend):
+        if kind == 'lin':
+            return SequenceItem('lin', goal)
+        if kind == 'circ':
+            mid = 0.5 * (start.translation + goal.translation) + bend
+            return SequenceItem('circ', (mid, goal))
+        return SequenceItem('ptp', planner.plan_ptp_pose(q, goal).goal)
+
+    items = [item(first, p0, corner, np.array([0.0, -0.03, 0.0])),
+             item(second, corner, end, np.array([0.03, 0.0, 0.0]))]
+    plan = plan_and_check(planner, q, items)
+    assert plan.info['blends'][0]['radius'] == pytest.approx(0.04), plan.info['blends']
