@@ -33,7 +33,10 @@ def panda():
 
 
 def planner_for(robot, **flat):
+    # Fully synchronised PTPs move on the straight joint-space line (so do blended ones):
+    # the exact stops follow the same path, which the path checks compare against.
     base = {'robot': robot.name} if robot.name != 'ur5' else {}
+    base['ptp.sync'] = 'full'
     return Planner(robot, PlannerSettings.from_flat(dict(base, **flat)))
 
 
@@ -312,3 +315,132 @@ def test_every_combination_blends_within_the_limits(ur5, kinds):
              item(second, corner, end, np.array([0.03, 0.0, 0.0]))]
     plan = plan_and_check(planner, q, items)
     assert plan.info['blends'][0]['radius'] == pytest.approx(0.04), plan.info['blends']
+
+
+# ----------------------------------------------------------------- random chains
+
+
+def _offsets(draw, low, high):
+    v = np.array([draw(st.floats(low, high)) for _ in range(3)])
+    assume(np.linalg.norm(v) >= 0.04)
+    return v
+
+
+def _random_chain(draw, planner, q0):
+    """2-4 items of random kinds round the start pose, each with a random radius."""
+    home = planner.tcp_pose(q0)
+    pose = home
+    items = []
+    for _ in range(draw(st.integers(2, 4))):
+        kind = draw(st.sampled_from(['lin', 'lin', 'circ', 'ptp', 'ptp_pose']))
+        target = home.translation + _offsets(draw, -0.12, 0.12)
+        turn = pin.utils.rpyToMatrix(0.0, 0.0, draw(st.floats(-0.6, 0.6)))
+        goal = pin.SE3(home.rotation @ turn, target)
+        radius = draw(st.one_of(st.just(0.0), st.floats(0.005, 0.1)))
+        if kind == 'circ':
+            chord = goal.translation - pose.translation
+            assume(np.linalg.norm(chord) > 0.04)
+            side = np.cross(chord, [0.0, 0.0, 1.0])
+            assume(np.linalg.norm(side) > 1e-3)
+            bend = draw(st.sampled_from([-0.3, 0.3])) * np.linalg.norm(chord)
+            via = 0.5 * (pose.translation + goal.translation) + bend * side / np.linalg.norm(side)
+            items.append(SequenceItem('circ', (via, goal), radius))
+        else:   # a 'ptp' holds its pose until _resolve_ptp turns it into joints
+            items.append(SequenceItem(kind, goal, radius))
+        pose = goal
+    return items
+
+
+def _resolve_ptp(planner, q0, items):
+    """Turn 'ptp' items that hold a pose into joint targets (IK from the previous goal)."""
+    out, q = [], q0
+    for it in items:
+        if it.kind == 'ptp' and isinstance(it.target, pin.SE3):
+            it = SequenceItem('ptp', planner.plan_ptp_pose(q, it.target).goal,
+                              it.blend_radius)
+        plan = {'ptp': lambda: planner.plan_ptp_joints(q, np.asarray(it.target)[None]),
+                'ptp_pose': lambda: planner.plan_ptp_pose(q, it.target),
+                'lin': lambda: planner.plan_lin(q, it.target),
+                'circ': lambda: planner.plan_circ(q, *it.target)}[it.kind]()
+        out.append(it)
+        q = plan.goal
+    return out
+
+
+def _random_chain_case(planner, data):
+    q0 = start_of(planner.robot)
+    items = _random_chain(data.draw, planner, q0)
+    try:
+        items = _resolve_ptp(planner, q0, items)
+    except PlanningError:
+        assume(False)
+    plan_and_check(planner, q0, items)
+
+
+@hsettings(max_examples=12, deadline=None)
+@given(st.data())
+def test_random_chains_on_the_ur5_blend_within_every_limit(ur5, data):
+    _random_chain_case(planner_for(ur5), data)
+
+
+@hsettings(max_examples=8, deadline=None)
+@given(st.data())
+def test_random_chains_on_the_panda_blend_within_every_limit(panda, data):
+    _random_chain_case(planner_for(panda), data)
+
+
+# ----------------------------------------------------------------- known failures of others
+# Three cases that made MoveIt's Pilz sequence planner fail (translated into the arms'
+# workspaces): each is blended within the limits or falls back with a reason.
+
+
+def _hairpin(planner, robot, radius):
+    """LIN along +y for 0.5 m, then back and up 0.1 m (a 169 degree turn)."""
+    q0 = start_of(robot)
+    R = planner.tcp_pose(q0).rotation
+    base = np.array([0.4, -0.25, 0.35]) if robot.n_joints == 6 else np.array([0.45, -0.25, 0.4])
+    a = pin.SE3(R, base)
+    b = pin.SE3(R, base + [0.0, 0.5, 0.0])
+    c = pin.SE3(R, base + [0.0, 0.0, 0.1])
+    return q0, [SequenceItem('ptp_pose', a, 0.0), SequenceItem('lin', b, radius),
+                SequenceItem('lin', c)]
+
+
+@pytest.mark.parametrize('name, radius', [('ur5', 0.02), ('ur5', 0.045), ('ur5', 0.07),
+                                          ('panda', 0.045)])
+def test_hairpin_at_a_tenth_of_the_speed_blends_within_the_limits(ur5, panda, name, radius):
+    robot = {'ur5': ur5, 'panda': panda}[name]
+    planner = planner_for(robot, **{'cartesian.max_velocity': 0.025,
+                                    'cartesian.max_acceleration': 0.1,
+                                    'ptp.velocity_scaling': 0.1,
+                                    'ptp.acceleration_scaling': 0.1})
+    q0, items = _hairpin(planner, robot, radius)
+    plan = plan_and_check(planner, q0, items)
+    b = plan.info['blends'][1]
+    assert b['radius'] == pytest.approx(radius) or b['reason']
+
+
+def test_ptp_goals_two_decimetres_apart_with_a_radius_just_below_half(ur5):
+    planner = planner_for(ur5, blend_radius=0.099)
+    q0 = UR5_HOME
+    p0 = planner.tcp_pose(q0)
+    corners = [[0.2, 0.0, 0.0], [0.2, 0.2, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.0]]
+    items = [SequenceItem('ptp_pose', moved(p0, c)) for c in corners]
+    plan = plan_and_check(planner, q0, items)
+    assert np.all(np.diff(plan.times) > 0.0)
+    assert len(np.unique(plan.times)) == plan.times.size
+    assert any(b['radius'] > 0.0 for b in plan.info['blends'])
+
+
+@pytest.mark.parametrize('name', ['ur5', 'panda'])
+def test_orientation_change_inside_the_sphere_keeps_the_joint_limits(ur5, panda, name):
+    robot = {'ur5': ur5, 'panda': panda}[name]
+    planner = planner_for(robot, blend_radius=0.05)
+    q0 = start_of(robot)
+    p0 = planner.tcp_pose(q0)
+    turn = pin.utils.rpyToMatrix(0.0, 0.0, 1.5)
+    items = [SequenceItem('lin', moved(p0, [0.1, 0.0, 0.0])),
+             SequenceItem('lin', moved(p0, [0.1, 0.1, 0.0], turn))]
+    plan = plan_and_check(planner, q0, items)
+    assert plan.info['blends'][0]['radius'] == pytest.approx(0.05)
+    assert plan.peak_velocity_fraction <= RTOL

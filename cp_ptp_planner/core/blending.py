@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from cp_ptp_planner.core.cartesian import (_exp3_batch, _right_jacobian_batch,
                                            _right_jacobian_inverse, rotation_vector,
@@ -54,11 +55,16 @@ KNOT_RATE = 1000.0
 #: Grid spacing of the timing along Cartesian pieces (m) and joint pieces (rad).
 CARTESIAN_GRID_STEP = 0.002
 JOINT_GRID_STEP = 0.01
+#: Fraction of the limits the time-optimal timing plans for (the rest absorbs the
+#: discretisation between its grid points).
+TIMING_MARGIN = 0.998
 #: Most grid points of one piece and of a whole group.
 MAX_PIECE_POINTS = 400
 MAX_GROUP_POINTS = 4000
 _LIMIT_BOUND = 1.0 + 1e-9
 _SCALE_ROUNDS = 8
+#: Limit of a constraint column that does not constrain (velocity-only or acceleration-only).
+_UNLIMITED = 1e9
 
 
 @dataclass(frozen=True)
@@ -298,8 +304,8 @@ def track_cartesian(tracker, piece, sig, q_guess, dq_guess=None, ddq_guess=None,
                 f'the transition pose at ({P[k][0]:.4f}, {P[k][1]:.4f}, {P[k][2]:.4f}) m '
                 f'cannot be followed by the inverse kinematics (remaining error {dp:.2e} m, '
                 f'{dr:.2e} rad)')
-        dqk, ddqk, sv = tracker.rates(qk, J, np.concatenate([dP[k], w[k]]),
-                                      np.concatenate([ddP[k], dw[k]]))
+        dqk, ddqk, sv = _rates(tracker, qk, J, np.concatenate([dP[k], w[k]]),
+                               np.concatenate([ddP[k], dw[k]]), guesses is None)
         if sv < tracker.min_sv:
             raise SingularityError(
                 f'the transition passes too close to a singularity at ({P[k][0]:.4f}, '
@@ -309,8 +315,25 @@ def track_cartesian(tracker, piece, sig, q_guess, dq_guess=None, ddq_guess=None,
     return Q, dQ, ddQ, SV
 
 
+def _rates(tracker, q, J, twist, accel, singular_values):
+    """Joint rates of a twist and acceleration at ``q`` (``J`` at ``q``).
+
+    As the tracker's own, with the singular values only when asked (the grid checks them;
+    the samples between grid points lie on the same branch, close to a checked point).
+    """
+    if singular_values:
+        return tracker.rates(q, J, twist, accel)
+    qd = tracker._step(J, twist)
+    pin.computeJointJacobiansTimeVariation(tracker.model, tracker.data, q, qd)
+    Jdot = pin.getFrameJacobianTimeVariation(tracker.model, tracker.data, tracker.fid,
+                                             pin.LOCAL_WORLD_ALIGNED)
+    if not tracker.base_is_world:
+        Jdot = np.vstack((tracker.bRo @ Jdot[:3], tracker.bRo @ Jdot[3:]))
+    return qd, tracker._step(J, accel - Jdot @ qd), math.inf
+
+
 def make_tracker(robot, ik_options, min_singular_value=1e-3):
-    """A warm-started Newton IK tracker on the robot's model (its own data buffers)."""
+    """Return a warm-started Newton IK tracker on the robot's model (own data buffers)."""
     return _Tracker(robot, float(min_singular_value), ik_options)
 
 
@@ -369,14 +392,16 @@ class _GroupPath:
         n = tracker.n
         N = self.grid.size
         self.Q, self.dQ, self.ddQ = np.empty((N, n)), np.empty((N, n)), np.empty((N, n))
-        self.cart = np.zeros((N, 4))    # |dP|, d|dP|, |w|, d|w| per sigma (0 on joint pieces)
+        # Per sigma: |dP|, d|dP|, |w|, 0, then w and dw (0 on joint pieces).
+        self.cart_v = np.zeros((N, 5))
+        self.cart_a = np.zeros((N, 5))
         q, dq, ddq = np.asarray(q_start, dtype=float), None, None
         for k, p in enumerate(pieces):
             rows = np.flatnonzero(self.owner == k)
             local = self.grid[rows] - self.offsets[k]
             if p.cartesian:
                 Q, dQ, ddQ, _ = track_cartesian(tracker, p, local, q, dq, ddq)
-                self.cart[rows] = _cartesian_rates(p, local)
+                self.cart_v[rows], self.cart_a[rows] = _cartesian_rates(p, local)
             else:
                 Q, dQ, ddQ = p.joint(local)
             self.Q[rows], self.dQ[rows], self.ddQ[rows] = Q, dQ, ddQ
@@ -384,6 +409,16 @@ class _GroupPath:
             if k < len(pieces) - 1:     # continue to the end of the piece (next start)
                 h = p.span - local[-1]
                 q, dq = q + dq * h + 0.5 * ddq * h * h, dq + ddq * h
+        # The angular acceleration is bounded per axis of a frame aligned with the main
+        # rotation axes of the path (its norm within the limit: the per-axis shares have
+        # squares summing to 1, the larger share on the axis that turns most).
+        W = self.cart_v[:, 2:5]
+        frame = np.linalg.svd(W, full_matrices=True)[2].T if np.any(W) else np.eye(3)
+        peak = np.max(np.abs(W @ frame), axis=0) if np.any(W) else np.ones(3)
+        share = peak ** 2 + 0.05 * float(np.sum(peak ** 2)) + 1e-300
+        self.alpha_share = np.sqrt(share / np.sum(share))
+        self.cart_v[:, 2:5] = W @ frame
+        self.cart_a[:, 2:5] = self.cart_a[:, 2:5] @ frame
 
     def limit_rows(self, owner):
         """Per-point joint velocity and acceleration limits and Cartesian ones."""
@@ -392,8 +427,12 @@ class _GroupPath:
         n = self.tracker.n
         vmax = np.where(cart[:, None], lim['v'], lim['v'] * lim['v_scale'])
         amax = np.where(cart[:, None], lim['a'], lim['a'] * lim['a_scale'])
-        vc = np.broadcast_to([lim['v_cart'], lim['w_cart']], (owner.size, 2))
-        ac = np.broadcast_to([lim['a_cart'], lim['alpha_cart']], (owner.size, 2))
+        # Cartesian columns: path speed and acceleration; angular speed (its norm, exact);
+        # angular acceleration per axis of the path's rotation frame (see __init__).
+        big = _UNLIMITED
+        alpha = lim['alpha_cart'] * self.alpha_share
+        vc = np.broadcast_to([lim['v_cart'], lim['w_cart'], big, big, big], (owner.size, 5))
+        ac = np.broadcast_to([lim['a_cart'], big, *alpha], (owner.size, 5))
         assert vmax.shape[1] == n
         return np.hstack([vmax, vc]), np.hstack([amax, ac])
 
@@ -443,12 +482,14 @@ class _GroupPath:
 
 
 def _cartesian_rates(piece, local):
+    """Columns ``(dc, ddc)`` of the Cartesian constraints, as joint-like rates."""
     P, R, dP, w, ddP, dw = piece.state(local)
     speed = np.linalg.norm(dP, axis=1)
-    rate = np.linalg.norm(w, axis=1)
     dspeed = np.einsum('ij,ij->i', dP, ddP) / np.where(speed > 0.0, speed, 1.0)
-    drate = np.einsum('ij,ij->i', w, dw) / np.where(rate > 0.0, rate, 1.0)
-    return np.stack([speed, dspeed, rate, drate], axis=1)
+    rate = np.linalg.norm(w, axis=1)
+    zero = np.zeros_like(speed)
+    return (np.column_stack([speed, rate, w]),
+            np.column_stack([dspeed, zero, dw]))
 
 
 def _knot_times(duration, rate):
@@ -484,10 +525,14 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
     lam_grid = path.grid / L
     lam_grid[-1] = 1.0
     vrow, arow = path.limit_rows(path.owner)
-    dq = np.hstack([path.dQ, path.cart[:, [0, 2]]]) * L
-    ddq = np.hstack([path.ddQ, path.cart[:, [1, 3]]]) * L * L
-    x = time_optimal_progress(lam_grid, dq, ddq, vrow, arow)
+    dq = np.hstack([path.dQ, path.cart_v]) * L
+    ddq = np.hstack([path.ddQ, path.cart_a]) * L * L
+    # A small margin below the limits: the constraints hold exactly on the grid only, so
+    # the samples between grid points may pass them by a few 1e-4 (then a second round).
+    x = time_optimal_progress(lam_grid, dq, ddq, vrow * TIMING_MARGIN,
+                              arow * TIMING_MARGIN ** 2)
     knot_rate = max(float(rate), KNOT_RATE)
+    n = robot.n_joints
     scale = 1.0
     for _ in range(_SCALE_ROUNDS):
         timing = TabulatedTiming(lam_grid, x / (scale * scale))
@@ -495,8 +540,9 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
         lam, lamd, lamdd = timing.sample(times)
         q, qd, qdd, owner, tang, ang = path.sample(lam, lamd, lamdd)
         vr, ar = path.limit_rows(owner)
-        ratios = np.hstack([np.abs(qd), tang[:, :1], ang[:, :1]]) / vr
-        aratios = np.hstack([np.abs(qdd), np.abs(tang[:, 1:]), ang[:, 1:]]) / ar
+        ratios = np.hstack([np.abs(qd), tang[:, :1], ang[:, :1]]) / vr[:, :n + 2]
+        aratios = np.hstack([np.abs(qdd) / ar[:, :n], np.abs(tang[:, 1:]) / ar[:, n:n + 1],
+                             ang[:, 1:] / limits['alpha_cart']])
         need = max(float(ratios.max()), math.sqrt(float(aratios.max())))
         if need <= _LIMIT_BOUND:
             break

@@ -125,7 +125,7 @@ def _renamed(err, message):
 
 
 def _direction(planner, m, at_end):
-    """Unit TCP direction of motion ``m`` at its end (``at_end``) or start."""
+    """Return the unit TCP direction of motion ``m`` at its end (``at_end``) or start."""
     if not m.joint:
         s = m.path.length if at_end else 0.0
         return m.path.derivatives(np.array([s]))[1][0]
@@ -138,7 +138,7 @@ def _direction(planner, m, at_end):
 
 
 def _radii(planner, motions, s):
-    """Requested and used radius per junction, with the reasons of every reduction."""
+    """Return the requested and used radius per junction, with every reduction's reason."""
     blends = []
     for j in range(len(motions) - 1):
         a, b = motions[j], motions[j + 1]
@@ -432,6 +432,8 @@ def plan_sequence(planner, q0, items, ik_options):
     waypoints = [motions[0].start_point] + [m.end_point for m in motions]
     info = {'items': n_items, 'blends': blends,
             'blend_radii': ', '.join(f'{b["radius"]:.4g}' for b in blends),
+            'blend_reasons': '; '.join(f'junction {k + 1}: {b["reason"]}'
+                                       for k, b in enumerate(blends) if b['reason']),
             'exact_stop_duration': float(sum(m.plan.duration for m in motions)),
             'blend_radius': float(s.blend_radius)}
     goal = last.q_end if last.joint else None
@@ -444,3 +446,51 @@ def plan_sequence(planner, q0, items, ik_options):
             raise PlanningError(f'sequence: the motion ends {np.linalg.norm(err):.3g} away '
                                 'from the goal pose of the last item (internal error)')
     return plan
+
+
+def plan_ptp_points(planner, q0, points, times=None):
+    """PTP through joint points, blended at the intermediate ones when ``blend_radius > 0``.
+
+    With ``blend_radius`` 0, a single point, or any point with an arrival time, this is
+    ``planner.plan_ptp_joints`` (an exact stop at every point; with times, the status value
+    ``blend_reasons`` says why it was not blended).
+
+    :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
+    :param q0: ``(n,)`` start configuration.
+    :param points: ``(M, n)`` joint positions.
+    :param times: ``None`` or ``M`` arrival times (0: as fast as possible).
+    :returns: a checked plan (kind ``'ptp'`` or ``'sequence'``).
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    timed = times is not None and any(t for t in times)
+    if planner.settings.blend_radius <= 0.0 or points.shape[0] < 2 or timed:
+        plan = planner.plan_ptp_joints(q0, points, times)
+        if timed and planner.settings.blend_radius > 0.0 and points.shape[0] > 1:
+            plan.info['blend_reasons'] = ('not blended: points with a time_from_start are '
+                                          'exact stops at their arrival times')
+        return plan
+    return planner.plan_sequence(q0, [SequenceItem('ptp', p) for p in points])
+
+
+def plan_lin_path(planner, q0, poses):
+    """LIN through each pose in turn, blended at the corners by ``blend_radius``.
+
+    A first pose equal to the start pose (position and orientation) is dropped.
+
+    :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
+    :param q0: ``(n,)`` start configuration.
+    :param poses: list of ``pinocchio.SE3``.
+    :returns: a checked plan of kind ``'sequence'``.
+    :raises InvalidInputError: no pose to move to.
+    """
+    poses = list(poses)
+    if poses:
+        start = planner.tcp_pose(q0)
+        first = poses[0]
+        if (np.linalg.norm(first.translation - start.translation) <= 1e-9
+                and np.linalg.norm(pin.log3(start.rotation.T @ first.rotation)) <= 1e-9):
+            poses = poses[1:]
+    if not poses:
+        raise InvalidInputError('lin_path has no pose to move to; send at least one pose '
+                                'other than the current one')
+    return planner.plan_sequence(q0, [SequenceItem('lin', p) for p in poses])

@@ -62,6 +62,7 @@ from visualization_msgs.msg import MarkerArray
 from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
+from cp_ptp_planner.core.sequence import plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.node_main import run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
@@ -176,7 +177,8 @@ class TrajectoryServer(Node):
                 (PoseStamped, '~/ptp_pose', self._on_ptp_pose, 'ptp_pose'),
                 (PoseStamped, '~/lin', self._on_lin, 'lin'),
                 (PoseArray, '~/circ', self._on_circ, 'circ'),
-                (Path, '~/spline', self._on_spline, 'spline')):
+                (Path, '~/spline', self._on_spline, 'spline'),
+                (Path, '~/lin_path', self._on_lin_path, 'lin_path')):
             self.create_subscription(
                 msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
                 REQUEST_QUEUE_DEPTH, callback_group=plan_group)
@@ -383,7 +385,8 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time'):
+                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time',
+                        'blend_radii', 'blend_reasons'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
@@ -431,6 +434,9 @@ class TrajectoryServer(Node):
                    + {'start': '', 'queue': ', queued after the current motion',
                       'replace': ', replacing the current motion after a controlled stop'
                       }[how])
+        if plan.info.get('blend_radii') or plan.info.get('blend_reasons'):
+            message += (f'; blend radii [{plan.info.get("blend_radii", "")}] m '
+                        f'{plan.info.get("blend_reasons", "")}').rstrip()
         if plan.slowdown_factor > 1.0 + 1e-9:
             level = 'WARN'
             message += (f'; slowed down by a factor {plan.slowdown_factor:.3g} to keep the '
@@ -559,7 +565,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), 'ptp', source, str(err))
             return
         self._request('ptp', source,
-                      lambda q0: self.planner.plan_ptp_joints(q0, points, times))
+                      lambda q0: plan_ptp_points(self.planner, q0, points, times))
 
     def _pose_request(self, msg, kind, topic, fn):
         source = self.resolve_topic_name(topic)
@@ -593,6 +599,15 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), 'spline', source, str(err))
             return
         self._request('spline', source, lambda q0: self.planner.plan_spline(q0, poses))
+
+    def _on_lin_path(self, msg):
+        source = self.resolve_topic_name('~/lin_path')
+        try:
+            poses = conversions.path_to_poses(msg, self.base_frame)
+        except PlanningError as err:
+            self._reject(self._new_id(), 'lin_path', source, str(err))
+            return
+        self._request('lin_path', source, lambda q0: plan_lin_path(self.planner, q0, poses))
 
     # ----------------------------------------------------------------- services
 
