@@ -454,3 +454,65 @@ def plot_bezier_tau(curves, points, path, *, title=None):
     ax.set_title(title or 'Bezier spline through the same points: tau = '
                  + ' and '.join(f'{t:g}' for t in taus))
     return _save(fig, path)
+
+
+def plot_blended_path(blended, exact, path, *, title=None):
+    """TCP path of a blended sequence against the exact-stop one, with the blend spheres.
+
+    Two panels: the paths in 3-D, and in the best-fit plane of the corners with each
+    sphere's cross-section through its junction point (a circle of the radius used); below,
+    the TCP speed over time of both, so the corners where the exact-stop run halts show.
+
+    :param blended: a plan of kind ``'sequence'`` (``tcp_positions``, ``times``,
+        ``info['blends']``).
+    :param exact: the same sequence planned with radius 0.
+    :param path: PNG file to write.
+    :param title: figure title (default: the cycle times of both).
+    :returns: ``path``.
+    """
+    blends = [b for b in blended.info.get('blends', []) if b['radius'] > 0.0]
+    fig = Figure(figsize=(13.0, 9.0), layout='constrained')
+    grid = fig.add_gridspec(2, 2, height_ratios=(3.0, 2.0))
+    ax3 = fig.add_subplot(grid[0, 0], projection='3d')
+    P, E = blended.tcp_positions, exact.tcp_positions
+    ax3.plot(*E.T, color=_color(1), linestyle='--', linewidth=1.5, label='exact stop')
+    ax3.plot(*P.T, color=_color(0), linewidth=2.0, label='blended')
+    corners = np.array([b['center'] for b in blends]) if blends else np.zeros((0, 3))
+    if corners.size:
+        ax3.scatter(*corners.T, color='black', marker='x', s=40, label='blended junctions')
+    _set_equal_3d(ax3, [P, E])
+    _view_3d(ax3, [E])
+    _label_3d(ax3)
+    ax3.legend(fontsize=8, loc='upper left')
+    ax3.set_title('TCP path')
+    ax2 = fig.add_subplot(grid[0, 1])
+    _, flat_e, flat_p, flat_c = plane_coordinates(np.vstack([E, P]), E, P,
+                                                  corners if corners.size else E[:1])
+    ax2.plot(flat_e[:, 0], flat_e[:, 1], color=_color(1), linestyle='--', linewidth=1.5,
+             label='exact stop')
+    ax2.plot(flat_p[:, 0], flat_p[:, 1], color=_color(0), linewidth=2.0, label='blended')
+    angles = np.linspace(0.0, 2.0 * math.pi, 121)
+    for k, b in enumerate(blends):
+        c = flat_c[k]
+        ax2.plot(c[0] + b['radius'] * np.cos(angles), c[1] + b['radius'] * np.sin(angles),
+                 color='0.4', linewidth=0.8, label='blend spheres' if k == 0 else None)
+    ax2.set_aspect('equal', adjustable='datalim')
+    ax2.set_xlabel('in-plane u [m]')
+    ax2.set_ylabel('in-plane v [m]')
+    ax2.legend(fontsize=8, loc='best')
+    ax2.set_title('in the plane of the path, spheres cut through their centres')
+    ax = fig.add_subplot(grid[1, :])
+    for plan, label, style, color in ((exact, 'exact stop', '--', _color(1)),
+                                      (blended, 'blended', '-', _color(0))):
+        tcp = plan.tcp_positions
+        speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / np.diff(plan.times)
+        ax.plot(plan.times[1:], speed, linestyle=style, color=color,
+                label=f'{label} ({plan.duration:.2f} s)')
+    for k, b in enumerate(blends):
+        ax.axvspan(*b['window'], color='0.85', label='transitions' if k == 0 else None)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('TCP speed [m/s]')
+    ax.legend(fontsize=8, loc='upper right')
+    fig.suptitle(title or f'fly-by blending: {blended.duration:.2f} s against '
+                 f'{exact.duration:.2f} s with exact stops')
+    return _save(fig, path)

@@ -8,7 +8,7 @@ import pytest
 
 from cp_ptp_planner import plotting
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_spline
-from cp_ptp_planner.core.planner import load_robot, Planner
+from cp_ptp_planner.core.planner import load_robot, Planner, SequenceItem
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.settings import PlannerSettings
 
@@ -145,3 +145,16 @@ def test_plane_coordinates_keep_distances_of_planar_points():
     d3 = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     d2 = np.linalg.norm(flat[:, None] - flat[None], axis=2)
     np.testing.assert_allclose(d2, d3, atol=1e-12)
+
+
+def test_blended_path_figure_against_the_exact_stop(tmp_path):
+    settings = PlannerSettings.from_flat({'blend_radius': 0.04})
+    planner = Planner(load_robot(settings), settings)
+    p0 = planner.tcp_pose(START)
+    corners = [[0.15, 0.0, 0.0], [0.15, 0.15, 0.0], [0.0, 0.15, 0.0]]
+    items = [SequenceItem('lin', pin.SE3(p0.rotation, p0.translation + c)) for c in corners]
+    blended = planner.plan_sequence(START, items)
+    exact = planner.plan_sequence(START, [SequenceItem('lin', i.target, 0.0) for i in items])
+    assert [b['radius'] for b in blended.info['blends']] == [0.04, 0.04]
+    out = plotting.plot_blended_path(blended, exact, tmp_path / 'blend.png')
+    _check_png(out, 1200, 800)
