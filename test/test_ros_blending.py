@@ -87,7 +87,7 @@ def test_multi_point_ptp_is_blended_and_a_timed_point_stops(clean):
     assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
     # With a time_from_start the points are exact stops, and the status says so.
     rig.setpoints.clear()
-    result = rig.ptp(q0 + [0.1, 0.0, 0.0, 0.0, 0.0, 0.0], q0, times=[3.0, 0.0])
+    result = rig.ptp(q0 + [0.1, 0.0, 0.0, 0.0, 0.0, 0.0], q0, times=[2.0, 4.0])
     v = values_of(result)
     assert 'exact stops' in v['blend_reasons'] and 'exact stops' in result.message
     rig.wait_event('finished', v['request_id'])

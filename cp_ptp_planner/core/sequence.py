@@ -110,7 +110,7 @@ def _plan_item(planner, i, item, q):
         m.R0, m.R1 = start.rotation.copy(), goal.rotation.copy()
         m.goal_pose = goal
         if m.path.length <= MIN_BLEND_LENGTH:
-            m.moves = m.moves and False
+            m.moves = False     # a pure rotation: no TCP path to blend
     return m
 
 
