@@ -35,7 +35,7 @@ def start_of(robot):
 def palletising(planner, q0):
     p0 = planner.tcp_pose(q0)
     R = p0.rotation
-    above = p0.translation + [0.0, -0.1, 0.05]
+    above = p0.translation + [-0.15, -0.1, 0.05]
     items = []
     for dx, dy in ((0.0, 0.0), (0.3, 0.0), (0.3, 0.2), (0.0, 0.2)):
         top = pin.SE3(R, above + [dx, dy, 0.0])
@@ -48,11 +48,11 @@ def palletising(planner, q0):
 def weld_seam(planner, q0):
     p0 = planner.tcp_pose(q0)
     R = p0.rotation
-    a = p0.translation + [0.15, 0.0, 0.0]
-    b = a + [0.1, 0.1, 0.0]
-    via = a + [0.1 * (1 - np.cos(np.pi / 4)), 0.1 * np.sin(np.pi / 4), 0.0] + [0.02, 0.0, 0.0]
+    a = p0.translation + [0.08, 0.0, 0.0]
+    b = a + [0.06, 0.06, 0.0]
+    via = a + [0.06 * np.sin(np.pi / 4), 0.06 * (1 - np.cos(np.pi / 4)), 0.0] + [0.01, 0, 0]
     return [SequenceItem('lin', pin.SE3(R, a)), SequenceItem('circ', (via, pin.SE3(R, b))),
-            SequenceItem('lin', pin.SE3(R, b + [0.0, 0.15, 0.0]))]
+            SequenceItem('lin', pin.SE3(R, b + [0.0, 0.1, 0.0]))]
 
 
 def corner_figures(plan):

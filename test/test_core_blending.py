@@ -106,7 +106,9 @@ def check_sequence(planner, q0, items, plan):
     q, qd, qdd = plan.sample(t)
     dt = np.diff(t)[:, None]
     assert np.all(np.abs(np.diff(q, axis=0)) <= vmax * dt * RTOL + 1e-12)
-    assert np.all(np.abs(np.diff(qd, axis=0)) <= amax * dt * RTOL + 1e-12)
+    # qd continuous: no step beyond what the acceleration limit explains (1 % for the
+    # cubic interpolation between the knots of the exact-stop CP motions).
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= 1.01 * amax * dt + 1e-9)
     # Rest at both ends, the exact goal.
     np.testing.assert_allclose(plan.positions[0], q0, atol=1e-9)
     assert np.max(np.abs(plan.velocities[[0, -1]])) <= 1e-9
@@ -138,7 +140,18 @@ def check_sequence(planner, q0, items, plan):
             assert dist.max() <= b['radius'] * RTOL + 1e-9
         speed = np.linalg.norm(plan.velocities[inside], axis=1)
         assert speed.min() > 1e-6
+    # A PTP moves on a joint-space line: through the configurations where its own path
+    # starts and ends in this plan (a stop, or a sphere), and to its target at a stop.
     geometry = reference_geometry(planner, q0, items)
+    for k, g in enumerate(geometry):
+        if g[0] == 'joint':
+            t0, t1 = plan.info['item_windows'][k]
+            assert 0.0 <= t0 <= t1 <= plan.duration
+            a, b = plan.sample(t0)[0], plan.sample(t1)[0]
+            if k == len(items) - 1 or blends[k]['radius'] == 0.0:
+                if items[k].kind == 'ptp':
+                    np.testing.assert_allclose(b, items[k].target, atol=1e-9)
+            geometry[k] = ('joint', a, b)
     for i in np.flatnonzero(outside):
         best = math.inf
         for g in geometry:

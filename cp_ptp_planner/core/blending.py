@@ -24,16 +24,17 @@ The pieces (the motions between their cut points and the transitions) form one j
 time-optimal path parametrisation of :func:`~cp_ptp_planner.core.joint_path.
 time_optimal_progress` under the joint velocity and acceleration limits (scaled by the PTP
 scalings on the joint-space pieces) and, on the Cartesian pieces, the path speed and
-acceleration limits and the angular speed and acceleration limits. The result is sampled
-at 1 kHz (or the sampling rate, when higher): on the Cartesian pieces every sample is an
+acceleration limits and the angular speed and acceleration limits. The result is evaluated
+exactly at any time (:class:`BlendedTrajectory`): on the Cartesian pieces every sample is an
 exact inverse kinematics solution of the path pose (Newton from the prediction of the
-nearest grid point), on the joint-space pieces the path is analytic. Every sample is then
-checked against every limit; a discretisation excess is removed by a uniform time scaling
+nearest grid point), on the joint-space pieces the path is analytic. It is checked at
+1 kHz (or the sampling rate, when higher) against every limit; a discretisation excess is removed by a uniform time scaling
 of the whole group (exact: velocities ``/ k``, accelerations ``/ k^2``).
 """
 
 from dataclasses import dataclass, field
 import math
+import threading
 
 import numpy as np
 import pinocchio as pin
@@ -44,7 +45,6 @@ from cp_ptp_planner.core.cartesian import (_exp3_batch, _right_jacobian_batch,
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError, SingularityError, UnreachableError)
 from cp_ptp_planner.core.joint_path import _Tracker, time_optimal_progress
-from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 
 #: Item kinds of a sequence.
 SEQUENCE_KINDS = ('ptp', 'ptp_pose', 'lin', 'circ')
@@ -343,13 +343,13 @@ def make_tracker(robot, ik_options, min_singular_value=1e-3):
 class TimedGroup:
     """A blended group of pieces, timed and sampled.
 
-    :ivar trajectory: the :class:`SampledJointTrajectory` (knots at :data:`KNOT_RATE`).
+    :ivar trajectory: the :class:`BlendedTrajectory` (checked at :data:`KNOT_RATE`).
     :ivar piece_times: ``(K + 1,)`` time at which each piece starts (and the end).
     :ivar scale: the uniform time scaling applied after the time-optimal timing (>= 1).
     :ivar tcp_speed: ``(N,)`` TCP speed at the knots (Cartesian pieces; NaN on joint ones).
     """
 
-    trajectory: SampledJointTrajectory
+    trajectory: object
     piece_times: np.ndarray
     scale: float = 1.0
     piece_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
@@ -551,12 +551,40 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
         raise InfeasibleTimingError(
             f'the blended motion stays {need:.3g}x beyond the limits after re-timing')
     _check_positions(robot, q, 'the blended motion')
-    qd[-1] = 0.0
-    qdd[-1] = 0.0
-    traj = SampledJointTrajectory(times, q, qd, qdd)
+    traj = BlendedTrajectory(path, timing)
     starts = np.interp(path.offsets / L, lam, times)
     starts[0], starts[-1] = 0.0, times[-1]
     return TimedGroup(traj, starts, scale, owner)
+
+
+class BlendedTrajectory:
+    """A timed blended path; follows the joint-trajectory protocol, exact at every ``t``.
+
+    ``sample(t)`` evaluates the timing and the path at ``t`` itself (inverse kinematics on
+    the Cartesian pieces, from the prediction of the nearest grid point), so a resampling
+    at any rate gives exact poses and the exact joint rates. Thread-safe (one IK buffer,
+    guarded).
+    """
+
+    def __init__(self, path, timing):
+        self._path = path
+        self._timing = timing
+        self._lock = threading.Lock()
+        self.duration = float(timing.duration)
+
+    def sample(self, t):
+        """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
+        scalar = np.ndim(t) == 0
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        lam, lamd, lamdd = self._timing.sample(tt)
+        with self._lock:
+            q, qd, qdd = self._path.sample(lam, lamd, lamdd)[:3]
+        end = tt >= self.duration
+        qd[end] = 0.0
+        qdd[end] = 0.0
+        if scalar:
+            return q[0], qd[0], qdd[0]
+        return q, qd, qdd
 
 
 def _check_positions(robot, Q, what):

@@ -475,8 +475,9 @@ class Planner:
         would not save time gives an exact stop. ``plan.info['blends']`` has one dict per
         junction: ``requested``, ``radius`` (used; 0 = exact stop), ``reason`` (why it was
         reduced or not blended; '' otherwise), ``center`` (the junction point) and
-        ``window`` (start and end time of the transition, s). The last item ends at rest at
-        its goal.
+        ``window`` (start and end time of the transition, s); ``plan.info['item_windows']``
+        has the start and end time of each item's own path between the spheres. The last
+        item ends at rest at its goal.
 
         :param q0: ``(n,)`` start configuration.
         :param items: list of :class:`SequenceItem`.

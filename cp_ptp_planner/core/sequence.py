@@ -236,10 +236,13 @@ def _cartesian_piece(m, s0, s1):
 
 
 def _build_pieces(planner, group, radii, first, q_start, tracker):
-    """Motion pieces between their cuts and the transitions; ``(pieces, transition ids)``."""
+    """Motion pieces between their cuts and the transitions.
+
+    :returns: ``(pieces, (transition indices, own piece index of each motion or None))``.
+    """
     robot = planner.robot
     s_in, s_out = _cuts(planner, group, radii, first)
-    pieces, transitions = [], []
+    pieces, transitions, own = [], [], []
     q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
     dq_here = None
     for k, m in enumerate(group):
@@ -289,6 +292,7 @@ def _build_pieces(planner, group, radii, first, q_start, tracker):
                                                   'the sphere')
             transitions.append(len(pieces))
             pieces.append(trans)
+        own.append(len(pieces) if motion.span > 1e-9 else None)
         if motion.span > 1e-9:
             pieces.append(motion)
         if motion.cartesian:
@@ -300,7 +304,7 @@ def _build_pieces(planner, group, radii, first, q_start, tracker):
                 q_here, dq_here = Q[-1], dQ[-1]
         else:
             q_here = motion.joint(np.array([motion.span]))[0][0]
-    return pieces, transitions
+    return pieces, (transitions, own)
 
 
 def _limits(planner, s):
@@ -365,6 +369,7 @@ def plan_sequence(planner, q0, items, ik_options):
         motions.append(m)
         q = m.q_end
     blends = _radii(planner, motions, s)
+    stop_duration = float(sum(m.plan.duration for m in motions))
     halvings = [0] * len(blends)
     parts, q_cur, i = [], q0, 0
     n_items = len(motions)
@@ -415,26 +420,34 @@ def plan_sequence(planner, q0, items, ik_options):
                     f'not be faster than stopping ({stopping:.3f} s)')
             continue
         parts.append((timed.trajectory, (timed, transitions), i))
-        q_cur = timed.trajectory.positions[-1]
+        q_cur = timed.trajectory.sample(timed.trajectory.duration)[0]
         i = j + 1
     # Join in time; the windows of the transitions in sequence time.
     offset = 0.0
+    item_windows = [[0.0, 0.0] for _ in motions]
     for traj, extra, first in parts:
         if extra is not None:
-            timed, transitions = extra
+            timed, (transitions, own) = extra
+            times = timed.piece_times
             for k, idx in enumerate(transitions):
-                blends[first + k]['window'] = [offset + float(timed.piece_times[idx]),
-                                               offset + float(timed.piece_times[idx + 1])]
+                blends[first + k]['window'] = [offset + float(times[idx]),
+                                               offset + float(times[idx + 1])]
+            for k, idx in enumerate(own):
+                if idx is not None:
+                    item_windows[first + k] = [offset + float(times[idx]),
+                                               offset + float(times[idx + 1])]
+        else:
+            item_windows[first] = [offset, offset + float(traj.duration)]
         offset += float(traj.duration)
     trajectory = ChainedTrajectory([p[0] for p in parts if p[0].duration > 0.0]) \
         if any(p[0].duration > 0.0 for p in parts) else motions[-1].plan.trajectory
     last = motions[-1]
     waypoints = [motions[0].start_point] + [m.end_point for m in motions]
-    info = {'items': n_items, 'blends': blends,
+    info = {'items': n_items, 'blends': blends, 'item_windows': item_windows,
             'blend_radii': ', '.join(f'{b["radius"]:.4g}' for b in blends),
             'blend_reasons': '; '.join(f'junction {k + 1}: {b["reason"]}'
                                        for k, b in enumerate(blends) if b['reason']),
-            'exact_stop_duration': float(sum(m.plan.duration for m in motions)),
+            'exact_stop_duration': stop_duration,
             'blend_radius': float(s.blend_radius)}
     goal = last.q_end if last.joint else None
     plan = planner._finish('sequence', trajectory, np.array(waypoints), None, 1.0, info,
