@@ -6,9 +6,10 @@ Run: ``.venv/bin/python bench/blend.py [--robot ur5|panda]``. Prints two tables:
    each station, LIN down 0.1 m, LIN up; eight LINs with PTPs between) and a weld seam
    (LIN, CIRC, LIN) at radii 0, 0.01, 0.03 and 0.1 m: cycle time (and its ratio to the
    exact-stop run, radius 0, of the same run), peak joint velocity and acceleration as
-   fractions of the limits, the lowest TCP speed through the corners (0 at an exact stop),
-   the largest distance by which the TCP misses a corner point, how many junctions were
-   blended and the planning time;
+   fractions of the limits, the lowest TCP speed through each blended corner (the smallest
+   and the largest of them; the TCP stops at the other junctions), the largest distance by
+   which the TCP misses a corner point, how many junctions were blended (the palletising
+   program's four bottom points reverse the direction: exact stops) and the planning time;
 2. the cases that made MoveIt's Pilz sequence planner fail, each with its result.
 
 Planning times depend on the machine and its load; the other columns do not.
@@ -56,13 +57,12 @@ def weld_seam(planner, q0):
 
 
 def corner_figures(plan):
-    """Lowest TCP speed in each transition (0 at a stop) and the closest approach."""
+    """Lowest TCP speed in each transition and how far it passes from the corner."""
     P = plan.tcp_positions
     speed = np.linalg.norm(np.diff(P, axis=0), axis=1) / np.diff(plan.times)
     lows, misses, blended = [], [], 0
     for b in plan.info['blends']:
         if b['radius'] <= 0.0:
-            lows.append(0.0)
             continue
         blended += 1
         t0, t1 = b['window']
@@ -91,7 +91,7 @@ def program_table(planner, q0):
                          max(misses) if misses else 0.0, blended, len(plan.info['blends']),
                          elapsed))
     print('| program | radius m | cycle s | vs stop | peak v/limit | peak a/limit | '
-          'corner speed min..max m/s | max corner miss mm | blended | planning s |')
+          'blended corner speed min..max m/s | max corner miss mm | blended | planning s |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for (name, r, dur, ratio, pv, pa, lo, hi, miss, blended, total, elapsed) in rows:
         print(f'| {name} | {r:g} | {dur:.3f} | {ratio:.3f} | {pv:.3f} | {pa:.3f} | '

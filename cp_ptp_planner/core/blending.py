@@ -28,8 +28,10 @@ acceleration limits and the angular speed and acceleration limits. The result is
 exactly at any time (:class:`BlendedTrajectory`): on the Cartesian pieces every sample is an
 exact inverse kinematics solution of the path pose (Newton from the prediction of the
 nearest grid point), on the joint-space pieces the path is analytic. It is checked at
-1 kHz (or the sampling rate, when higher) against every limit; a discretisation excess is removed by a uniform time scaling
-of the whole group (exact: velocities ``/ k``, accelerations ``/ k^2``).
+1 kHz (or the sampling rate, when higher) against every limit; a discretisation excess is
+removed by a uniform time scaling of the whole group (exact: velocities ``/ k``,
+accelerations ``/ k^2``). The timing plans for :data:`TIMING_MARGIN` of the limits, so that
+one pass normally suffices.
 """
 
 from dataclasses import dataclass, field
