@@ -553,7 +553,9 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
         raise InfeasibleTimingError(
             f'the blended motion stays {need:.3g}x beyond the limits after re-timing')
     _check_positions(robot, q, 'the blended motion')
-    traj = BlendedTrajectory(path, timing)
+    qd[-1] = 0.0
+    qdd[-1] = 0.0
+    traj = BlendedTrajectory(path, timing, times, q, qd, qdd)
     starts = np.interp(path.offsets / L, lam, times)
     starts[0], starts[-1] = 0.0, times[-1]
     return TimedGroup(traj, starts, scale, owner)
@@ -564,23 +566,38 @@ class BlendedTrajectory:
 
     ``sample(t)`` evaluates the timing and the path at ``t`` itself (inverse kinematics on
     the Cartesian pieces, from the prediction of the nearest grid point), so a resampling
-    at any rate gives exact poses and the exact joint rates. Thread-safe (one IK buffer,
-    guarded).
+    at any rate gives exact poses and the exact joint rates. The checked samples (``times``,
+    ``positions``, ``velocities``, ``accelerations`` at :data:`KNOT_RATE`) are kept and
+    returned as they are when asked for at their times (a stream at a divisor of the knot
+    rate costs no inverse kinematics). Thread-safe (one IK buffer, guarded).
     """
 
-    def __init__(self, path, timing):
+    def __init__(self, path, timing, times, positions, velocities, accelerations):
         self._path = path
         self._timing = timing
         self._lock = threading.Lock()
         self.duration = float(timing.duration)
+        self.times = np.asarray(times, dtype=float)
+        self.positions = np.asarray(positions, dtype=float)
+        self.velocities = np.asarray(velocities, dtype=float)
+        self.accelerations = np.asarray(accelerations, dtype=float)
 
     def sample(self, t):
         """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
         scalar = np.ndim(t) == 0
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
-        lam, lamd, lamdd = self._timing.sample(tt)
-        with self._lock:
-            q, qd, qdd = self._path.sample(lam, lamd, lamdd)[:3]
+        k = np.clip(np.searchsorted(self.times, tt), 0, self.times.size - 1)
+        k = np.where((k > 0) & (np.abs(self.times[k - 1] - tt) < np.abs(self.times[k] - tt)),
+                     k - 1, k)
+        known = np.abs(self.times[k] - tt) <= 1e-9 * max(self.duration, 1.0)
+        q = self.positions[k].copy()
+        qd = self.velocities[k].copy()
+        qdd = self.accelerations[k].copy()
+        rest = np.flatnonzero(~known)
+        if rest.size:
+            lam, lamd, lamdd = self._timing.sample(tt[rest])
+            with self._lock:
+                q[rest], qd[rest], qdd[rest] = self._path.sample(lam, lamd, lamdd)[:3]
         end = tt >= self.duration
         qd[end] = 0.0
         qdd[end] = 0.0

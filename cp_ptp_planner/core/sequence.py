@@ -326,6 +326,16 @@ class ChainedTrajectory:
         durations = np.array([float(p.duration) for p in self.parts])
         self.offsets = np.concatenate([[0.0], np.cumsum(durations)])
         self.duration = float(self.offsets[-1])
+        # The times the parts are given at (500 Hz for a part that has none), so that a
+        # check of the whole samples each part where it is cheapest.
+        times = []
+        for offset, part in zip(self.offsets, self.parts):
+            own = getattr(part, 'times', None)
+            if own is None:
+                own = np.linspace(0.0, part.duration, max(int(part.duration / 2e-3), 1) + 1)
+            own = np.asarray(own, dtype=float)
+            times.append(offset + (own[1:] if times else own))
+        self.times = np.concatenate(times)
 
     def sample(self, t):
         """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
