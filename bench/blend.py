@@ -94,8 +94,9 @@ def program_table(planner, q0):
           'blended corner speed min..max m/s | max corner miss mm | blended | planning s |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for (name, r, dur, ratio, pv, pa, lo, hi, miss, blended, total, elapsed) in rows:
+        corners = f'{lo:.3f}..{hi:.3f} | {miss * 1000:.1f}' if blended else '- | -'
         print(f'| {name} | {r:g} | {dur:.3f} | {ratio:.3f} | {pv:.3f} | {pa:.3f} | '
-              f'{lo:.3f}..{hi:.3f} | {miss * 1000:.1f} | {blended}/{total} | {elapsed:.2f} |')
+              f'{corners} | {blended}/{total} | {elapsed:.2f} |')
 
 
 def pilz_cases(planner, robot, q0):
