@@ -157,7 +157,7 @@ def _radii(planner, motions, s):
         if entry['reason']:
             continue
         r = min(requested, 0.5 * a.tcp_length, 0.5 * b.tcp_length)
-        if r < requested:
+        if r < requested * (1.0 - 1e-6):     # not for the rounding of a path length
             short = a if 0.5 * a.tcp_length <= 0.5 * b.tcp_length else b
             entry['reason'] = (f'reduced from {requested:.4g} m to {r:.4g} m: at most half of '
                                f'the {short.tcp_length:.4g} m path of item {short.index}')
