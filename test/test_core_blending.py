@@ -10,6 +10,7 @@ import pytest
 from cp_ptp_planner.core.blending import (bezier_derivatives, CartesianTransitionPiece,
                                           JointTransitionPiece, transition_control_points)
 from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
+from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.paths import CirclePath
 from cp_ptp_planner.core.planner import load_robot, Planner, SequenceItem
 from cp_ptp_planner.core.sequence import ChainedTrajectory
@@ -457,3 +458,35 @@ def test_orientation_change_inside_the_sphere_keeps_the_joint_limits(ur5, panda,
     plan = plan_and_check(planner, q0, items)
     assert plan.info['blends'][0]['radius'] == pytest.approx(0.05)
     assert plan.peak_velocity_fraction <= RTOL
+
+
+def test_a_stop_inside_a_transition_brakes_along_the_blended_path(ur5):
+    planner = planner_for(ur5, blend_radius=0.03)
+    q0 = UR5_HOME
+    p0 = planner.tcp_pose(q0)
+    items = [SequenceItem('lin', moved(p0, c)) for c in ([0.12, 0, 0], [0.12, 0.12, 0])]
+    plan = planner.plan_sequence(q0, items)
+    t0, t1 = plan.info['blends'][0]['window']
+    ex = MotionExecutor(q0, ur5.max_velocity, ur5.max_acceleration, lower=ur5.lower,
+                        upper=ur5.upper, joint_names=ur5.joint_names)
+    ex.submit(Motion(plan.trajectory, '1', 'sequence', {}), 0.0)
+    q, qd, t = [], [], 0.0
+    while t < 0.5 * (t0 + t1):
+        t += 0.004
+        sp = ex.tick(t)
+    ex.stop(t)
+    while not ex.is_idle:
+        t += 0.004
+        sp = ex.tick(t)
+        q.append(sp.q)
+        qd.append(sp.qd)
+    assert [e.kind for e in ex.pop_events()] == ['started', 'stopped']
+    q, qd = np.array(q), np.array(qd)
+    assert np.all(np.abs(qd) <= ur5.max_velocity * RTOL) and np.max(np.abs(qd[-1])) == 0.0
+    # Every setpoint of the stop lies on the blended path (densely sampled): the stop did
+    # not leave the path or cut the corner; it ends short of the goal.
+    dense = planner.robot.fk_batch(plan.sample(np.arange(0.0, plan.duration, 2e-4))[0])[0]
+    tcp = planner.robot.fk_batch(q)[0]
+    gap = np.min(np.linalg.norm(tcp[:, None, :] - dense[None, :, :], axis=2), axis=1)
+    assert gap.max() <= 1e-4
+    assert np.linalg.norm(tcp[-1] - dense[-1]) > 0.01
