@@ -127,7 +127,8 @@ def check_sequence(planner, q0, items, plan):
     outside = np.ones(plan.times.size, dtype=bool)
     for k, b in enumerate(blends):
         assert 0.0 <= b['radius'] <= b['requested']
-        assert (b['radius'] < b['requested']) == bool(b['reason']) or b['reason']
+        if b['radius'] < b['requested'] * (1.0 - 1e-6):
+            assert b['reason'], b       # every real reduction is explained
         if b['radius'] == 0.0:
             continue
         t0, t1 = b['window']
