@@ -9,7 +9,7 @@ import pytest
 from cp_ptp_planner import plotting
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_spline
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
-from cp_ptp_planner.core.planner import load_robot, Planner
+from cp_ptp_planner.core.planner import load_robot, Planner, SequenceItem
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.settings import PlannerSettings
 
@@ -170,3 +170,16 @@ def test_speed_override_figure(tmp_path):
     assert _has_color(rgb, 'tab:blue') and _has_color(rgb, 'tab:brown')
     with pytest.raises(ValueError, match='3 times for 2 velocity rows'):
         plotting.plot_speed_override(t[:3], qd[:2], changes, tmp_path / 'bad.png')
+
+
+def test_blended_path_figure_against_the_exact_stop(tmp_path):
+    settings = PlannerSettings.from_flat({'blend_radius': 0.04})
+    planner = Planner(load_robot(settings), settings)
+    p0 = planner.tcp_pose(START)
+    corners = [[0.15, 0.0, 0.0], [0.15, 0.15, 0.0], [0.0, 0.15, 0.0]]
+    items = [SequenceItem('lin', pin.SE3(p0.rotation, p0.translation + c)) for c in corners]
+    blended = planner.plan_sequence(START, items)
+    exact = planner.plan_sequence(START, [SequenceItem('lin', i.target, 0.0) for i in items])
+    assert [b['radius'] for b in blended.info['blends']] == [0.04, 0.04]
+    out = plotting.plot_blended_path(blended, exact, tmp_path / 'blend.png')
+    _check_png(out, 1200, 800)
