@@ -162,7 +162,7 @@ def _request(probe, kind, target, names, timeout=60.0):
 
 
 def _ends(probe, t, count):
-    """The first ``count`` finished / stopped / rejected statuses since ``t``, or ``None``."""
+    """Return the first ``count`` finished / stopped / rejected statuses since ``t`` (or None)."""
     ends = [m for m in probe.statuses_since(t) if conversions.status_values(m).get('event')
             in ('finished', 'rejected', 'stopped')]
     return ends[:count] if len(ends) >= count else None

@@ -521,6 +521,7 @@ def plot_speed_override(times, velocities, changes, path, *, initial=1.0, planne
         top.plot([], [], color='0.4', linestyle=':', label='planned speed')
     top.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
     top.set_title(title or 'Joint velocity under a live speed override')
+    return _save(fig, path)
 
 
 def plot_blended_path(blended, exact, path, *, title=None):

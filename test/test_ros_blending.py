@@ -6,9 +6,8 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from ros_helpers import RosHarness
+from rig import check_stream, process_rig, values_of, wait_still
 from std_srvs.srv import SetBool, Trigger
-from test_ros_server_helpers import check_stream, Rig, values_of, wait_still
 
 from cp_ptp_planner.ros import conversions
 
@@ -17,15 +16,15 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 @pytest.fixture(scope='module')
 def rig():
-    with RosHarness() as ros:
-        yield Rig(ros, {'blend_radius': 0.03})
+    with process_rig({'blend_radius': 0.03}) as rig:
+        yield rig
 
 
 @pytest.fixture
 def clean(rig):
     rig.call(SetBool, 'hold', SetBool.Request(data=False))
     rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
+    assert rig.wait_idle(20.0)
     assert all(r.successful for r in rig.set_params(blend_radius=0.03))
     if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
         assert rig.call(Trigger, 'go_home', Trigger.Request()).success
@@ -37,7 +36,7 @@ def clean(rig):
 
 
 def _no_fault(rig):
-    assert rig.arm.fault is None, rig.arm.fault
+    assert not rig.arm_faults(), rig.arm_faults()
 
 
 def test_lin_path_blends_the_corners_with_a_continuous_stream(clean):
@@ -54,9 +53,9 @@ def test_lin_path_blends_the_corners_with_a_continuous_stream(clean):
     assert v['event'] == 'accepted' and v['motion_type'] == 'lin_path'
     assert v['blend_radii'] == '0.03, 0.03'
     assert 'blend radii [0.03, 0.03] m' in result.message
-    rig.wait_event('finished', v['request_id'])
+    rig.wait_event(v['request_id'], 'finished')
     goal = pin.SE3(start.rotation, start.translation + corners[-1])
-    assert rig.ros.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
+    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
     check_stream(rig, rig.q())
     _no_fault(rig)
     # Fly-by: the TCP never reaches the two corners, it passes within the 3 cm spheres.
@@ -78,7 +77,7 @@ def test_multi_point_ptp_is_blended_and_a_timed_point_stops(clean):
     assert v['motion_type'] == 'ptp'
     radii = [float(r) for r in v['blend_radii'].split(',')]
     assert len(radii) == 2 and all(0.0 < r <= 0.03 for r in radii), v
-    rig.wait_event('finished', v['request_id'])
+    rig.wait_event(v['request_id'], 'finished')
     rig.wait_at(pts[-1])
     check_stream(rig, pts[-1])
     _no_fault(rig)
@@ -90,7 +89,7 @@ def test_multi_point_ptp_is_blended_and_a_timed_point_stops(clean):
     result = rig.ptp(q0 + [0.1, 0.0, 0.0, 0.0, 0.0, 0.0], q0, times=[2.0, 4.0])
     v = values_of(result)
     assert 'exact stops' in v['blend_reasons'] and 'exact stops' in result.message
-    rig.wait_event('finished', v['request_id'])
+    rig.wait_event(v['request_id'], 'finished')
     rig.wait_at(q0)
     check_stream(rig, q0)
     _no_fault(rig)

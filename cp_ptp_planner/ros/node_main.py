@@ -70,7 +70,7 @@ def handed_out_callbacks(executor):
 
 
 def events_executor(context=None):
-    """A single-threaded executor with little Python work per callback.
+    """Make a single-threaded executor with little Python work per callback.
 
     rclpy's C++ ``EventsExecutor`` (``rclpy.experimental``) where this rclpy has it: per
     message or timer tick it costs a fraction of the Python ``SingleThreadedExecutor``'s
