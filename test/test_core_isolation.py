@@ -38,3 +38,14 @@ def test_blocker_really_blocks():
     code = BLOCKER.replace('import cp_ptp_planner.core as core', 'import rclpy')
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert proc.returncode != 0 and 'core must not import rclpy' in proc.stderr
+
+
+def test_the_core_package_exports_its_public_api():
+    import cp_ptp_planner.core as core
+    from cp_ptp_planner.core.planner import Planner
+    from cp_ptp_planner.core.ptp import plan_ptp
+    assert core.Planner is Planner and core.plan_ptp is plan_ptp
+    for name in core.__all__:
+        assert getattr(core, name) is not None, name
+    assert {'plan_ptp', 'RobotModel', 'Planner', 'make_profile', 'plan_lin',
+            'MotionExecutor', 'PlanningError'} <= set(core.__all__)

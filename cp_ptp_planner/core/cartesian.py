@@ -45,7 +45,9 @@ from cp_ptp_planner.core.paths import (BezierSplinePath, CirclePath, HermiteSpli
                                        LinePath, ZERO_LENGTH)
 from cp_ptp_planner.core.profiles import check_min_ramp_time, make_profile, shape_factor
 
+#: Orientation interpolation of CP motion (parameter ``cartesian.orientation``).
 ORIENTATION_MODES = ('slerp', 'euler')
+#: Spline kinds of ``plan_spline`` (parameter ``spline.kind``).
 SPLINE_KINDS = ('hermite', 'bezier')
 #: A rotation smaller than this (rounding noise) counts as none, rad.
 ZERO_ANGLE = 1e-12

@@ -63,12 +63,10 @@ from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
 from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
-from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+from cp_ptp_planner.core.trajectory import ENFORCE_RTOL, SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
 RETIMING_MODES = ('limits', 'uniform', 'optimal')
-#: Relative slack of the limit checks.
-LIMIT_RTOL = 1e-9
 #: Default smallest singular value of the Jacobian (m/rad and rad/rad mixed) accepted.
 MIN_SINGULAR_VALUE = 1e-3
 #: Newton stops when both errors are below these (m, rad).
@@ -372,7 +370,7 @@ def _sample_checks(robot, Q, QD, times, P):
     if Q.shape[0] == 0:
         return
     span = robot.upper - robot.lower
-    out = (Q < robot.lower - LIMIT_RTOL * span) | (Q > robot.upper + LIMIT_RTOL * span)
+    out = (Q < robot.lower - ENFORCE_RTOL * span) | (Q > robot.upper + ENFORCE_RTOL * span)
     bad_limit = np.flatnonzero(out.any(axis=1))
     bad_limit = int(bad_limit[0]) if bad_limit.size else Q.shape[0]
     bad_jump = Q.shape[0]
@@ -431,8 +429,8 @@ def _subdivide(ct, tracker, t0, t1, q_prev, max_it, geometric=False):
 def _check_position_limits(robot, q, t, P):
     lo, hi = robot.lower, robot.upper
     span = hi - lo
-    below = q < lo - LIMIT_RTOL * span
-    above = q > hi + LIMIT_RTOL * span
+    below = q < lo - ENFORCE_RTOL * span
+    above = q > hi + ENFORCE_RTOL * span
     if np.any(below | above):
         j = int(np.flatnonzero(below | above)[0])
         side, limit = ('lower', lo[j]) if below[j] else ('upper', hi[j])
@@ -606,7 +604,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         raise InvalidInputError(f'ik_options must be an IKOptions, got {opts!r}')
     tracker = _Tracker(robot, float(min_singular_value), opts)
     base_duration = ct.duration
-    bound = 1.0 + LIMIT_RTOL
+    bound = 1.0 + ENFORCE_RTOL
 
     current = ct
     v_scale = a_scale = 1.0

@@ -39,10 +39,8 @@ from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
 from cp_ptp_planner.core.settings import PlannerSettings
-from cp_ptp_planner.core.trajectory import SampledJointTrajectory
+from cp_ptp_planner.core.trajectory import CHECK_RTOL, SampledJointTrajectory
 
-#: Relative slack of the velocity/acceleration checks (floating point of the samplers).
-LIMIT_RTOL = 1e-6
 #: Absolute slack of the position-limit check, rad.
 POSITION_TOL = 1e-9
 #: Largest allowed distance between the TCP (FK of the joint samples) and the CP path, m.
@@ -794,15 +792,15 @@ class Planner:
         _first_violation(kind, 'position', times, q, robot.lower - POSITION_TOL,
                          robot.upper + POSITION_TOL, names, 'rad', JointLimitError,
                          (robot.lower, robot.upper))
-        vmax = robot.max_velocity * (1.0 + LIMIT_RTOL) + 1e-12
+        vmax = robot.max_velocity * (1.0 + CHECK_RTOL) + 1e-12
         _first_violation(kind, 'velocity', times, qd, -vmax, vmax, names, 'rad/s',
                          PlanningError, (-robot.max_velocity, robot.max_velocity))
-        amax = robot.max_acceleration * (1.0 + LIMIT_RTOL) + 1e-12
+        amax = robot.max_acceleration * (1.0 + CHECK_RTOL) + 1e-12
         _first_violation(kind, 'acceleration', times, qdd, -amax, amax, names, 'rad/s^2',
                          PlanningError, (-robot.max_acceleration, robot.max_acceleration))
         if times.size > 1:
             step = np.abs(np.diff(q, axis=0))
-            allowed = (np.diff(times)[:, None] * robot.max_velocity * (1.0 + LIMIT_RTOL)
+            allowed = (np.diff(times)[:, None] * robot.max_velocity * (1.0 + CHECK_RTOL)
                        + 1e-9)
             bad = np.argwhere(step > allowed)
             if bad.size:

@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from cp_ptp_planner.core.cartesian import ORIENTATION_MODES, SPLINE_KINDS
 from cp_ptp_planner.core.collision import DEFAULT_MAX_STEP
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.joint_path import RETIMING_MODES
@@ -35,8 +36,6 @@ from cp_ptp_planner.core.kinematics import IKOptions
 PTP_PROFILES = ('trapezoid', 'sine', 'jerk')
 PTP_SYNC_MODES = ('async', 'sync', 'full')
 CARTESIAN_PROFILES = ('trapezoid', 'sine', 'jerk')
-ORIENTATION_MODES = ('slerp', 'euler')
-SPLINE_KINDS = ('hermite', 'bezier')
 ON_NEW_REQUEST_MODES = ('queue', 'replace', 'reject')
 INITIAL_STATE_MODES = ('wait', 'home')
 

@@ -14,6 +14,13 @@ import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
 
+#: Relative slack with which planning enforces the joint limits (re-timing, position
+#: limits as a share of the joint's range): floating point of the profile formulas.
+ENFORCE_RTOL = 1e-9
+#: Relative slack of the planner's independent re-check of a finished plan (and of what
+#: may be streamed): looser than :data:`ENFORCE_RTOL`, since the check re-samples.
+CHECK_RTOL = 1e-6
+
 
 @dataclass(frozen=True)
 class SampledJointTrajectory:
