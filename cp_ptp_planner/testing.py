@@ -182,7 +182,7 @@ class NodeProcess:
 class NodeGraph:
     """The running nodes of :func:`running_nodes`.
 
-    :ivar server: the ``trajectory_server`` :class:`NodeProcess`.
+    :ivar server: the ``trajectory_server`` :class:`NodeProcess`, or ``None``.
     :ivar arm: the ``arm_sim`` :class:`NodeProcess`, or ``None``.
     :ivar namespace: the nodes' namespace (``''``: the root).
     :ivar parameters: the server's parameters as given.
@@ -217,7 +217,8 @@ class NodeGraph:
 
 @contextlib.contextmanager
 def running_nodes(robot='ur5', parameters=None, *, arm=True, arm_parameters=None,
-                  namespace='', ready_timeout=60.0, stop_timeout=10.0, ros_args=()):
+                  namespace='', ready_timeout=60.0, stop_timeout=10.0, ros_args=(),
+                  server=True):
     """Run ``arm_sim`` and ``trajectory_server`` as processes for the ``with`` block.
 
     :param robot: example-robot-data name for both nodes (parameter ``robot``).
@@ -229,6 +230,7 @@ def running_nodes(robot='ur5', parameters=None, *, arm=True, arm_parameters=None
     :param ready_timeout: seconds for the nodes to get ready.
     :param stop_timeout: seconds between SIGINT and SIGKILL at the end.
     :param ros_args: further ``--ros-args`` arguments for both nodes (e.g. remaps).
+    :param server: start ``trajectory_server`` (``False``: ``arm_sim`` alone).
     :returns: a context manager giving a :class:`NodeGraph`.
     :raises NodeFailed: a node exited or did not get ready (its output is in the message).
     """
@@ -252,14 +254,16 @@ def running_nodes(robot='ur5', parameters=None, *, arm=True, arm_parameters=None
             return process
 
         try:
-            server = start('trajectory_server', server_params)
+            server_process = start('trajectory_server', server_params) if server else None
             arm_process = start('arm_sim', arm_params) if arm else None
-            graph = NodeGraph(server, arm_process, namespace, server_params, arm_params)
+            graph = NodeGraph(server_process, arm_process, namespace, server_params,
+                              arm_params)
             if arm_process is not None:
                 arm_process.wait_for_line('joint_states at', timeout=ready_timeout)
-            line = server.wait_for_line('ready:', timeout=ready_timeout)
-            if arm_process is not None and 'waiting for joint_states' in line:
-                server.wait_for_line('ready for requests', timeout=ready_timeout)
+            if server_process is not None:
+                line = server_process.wait_for_line('ready:', timeout=ready_timeout)
+                if arm_process is not None and 'waiting for joint_states' in line:
+                    server_process.wait_for_line('ready for requests', timeout=ready_timeout)
             yield graph
         finally:
             for process in reversed(started):

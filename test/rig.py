@@ -347,6 +347,30 @@ class Rig:
         assert self.wait_idle()
         self.set_mode('queue')
 
+    def clean(self, home=True, before_home=None, **params):
+        """Start a test: resumed, stopped, idle, ``params`` set, at home, fresh recorders.
+
+        :param home: go home (``~/go_home``) when not there.
+        :param before_home: optional callable run once idle, before going home.
+        :param params: parameters to set (``a__b`` for ``a.b``).
+        :returns: the rig.
+        """
+        self.hold(False)
+        self.stop()
+        assert self.wait_idle(20.0)
+        if params:
+            results = self.set_params(**params)
+            assert all(r.successful for r in results), [r.reason for r in results]
+        if before_home is not None:
+            before_home()
+        if home and np.max(np.abs(self.q() - self.robot.home)) > 1e-9:
+            assert self.call(Trigger, 'go_home', Trigger.Request()).success
+            self.wait_at(self.robot.home, tol=1e-9)
+        wait_still(self)
+        self.status.clear()
+        self.setpoints.clear()
+        return self
+
     # --------------------------------------------------------------- state
 
     def q(self):

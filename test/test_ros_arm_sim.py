@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -23,6 +24,7 @@ from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.arm_sim import ArmSim, InterpolatedTrajectory
+from cp_ptp_planner.testing import running_nodes
 
 pytestmark = pytest.mark.ros
 
@@ -348,18 +350,27 @@ def test_main_runs_as_a_process_and_exits_cleanly_on_sigint(ros):
 
 @pytest.mark.timeout(90)
 def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
-    arm = Arm(ros, {'publish_rate': 100.0})
-    home = np.asarray(ur5.home)
-    traj = plan_ptp(home, home + 0.3, ur5.max_velocity, ur5.max_acceleration)
-    t = np.linspace(0.0, traj.duration, int(traj.duration * 100) + 1)
-    q, qd, qdd = traj.sample(t)
-    # Starts 1 s ahead: the message may reach arm_sim late in the loaded test process, and
-    # a stamp already past is followed from its arrival, no longer from the stamp checked.
-    start = arm.now() + 1.0
-    arm.pub.publish(conversions.trajectory_to_msg(arm.names, t, q, qd, qdd, stamp=start))
-    assert arm.wait_position(home + 0.3, timeout=10.0) is not None
+    # arm_sim in a process of its own: its 100 Hz timer does not wait for this process.
+    ns = f'/arm_test_{next(_COUNTER)}'
+    with running_nodes(arm_parameters={'publish_rate': 100}, server=False, namespace=ns):
+        states = ros.record(JointState, f'{ns}/joint_states')
+        status = ros.record(DiagnosticStatus, f'{ns}/arm_sim/status')
+        pub = ros.publisher(JointTrajectory, f'{ns}/joint_trajectory')
+        assert ros.wait_for_subscribers(pub, timeout=10.0)
+        assert states.wait_for_count(2, timeout=10.0)
+        home = np.asarray(ur5.home)
+        traj = plan_ptp(home, home + 0.3, ur5.max_velocity, ur5.max_acceleration)
+        t = np.linspace(0.0, traj.duration, int(traj.duration * 100) + 1)
+        q, qd, qdd = traj.sample(t)
+        # Starts 1 s ahead: a stamp already past would be followed from its arrival.
+        start = time.time() + 1.0
+        pub.publish(conversions.trajectory_to_msg(list(ur5.joint_names), t, q, qd, qdd,
+                                                  stamp=start))
+        assert states.wait_for_message(lambda m: np.allclose(
+            m.position, home + 0.3, atol=1e-9, rtol=0.0), 10.0) is not None
+        faults = [m.message for m in status.messages if m.level == DiagnosticStatus.ERROR]
     checked = 0
-    for m in arm.states.messages:
+    for m in states.messages:
         tm = conversions.time_to_seconds(m.header.stamp) - start
         if 0.0 <= tm <= traj.duration:
             ref_q, ref_qd, _ = traj.sample(tm)
@@ -368,4 +379,4 @@ def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
             assert np.allclose(m.velocity, ref_qd, atol=0.05), tm
             checked += 1
     assert checked >= 10      # (how many depends on the load: the timer may run late)
-    assert arm.node.fault is None
+    assert not faults, faults

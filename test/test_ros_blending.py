@@ -6,8 +6,7 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from rig import check_stream, process_rig, values_of, wait_still
-from std_srvs.srv import SetBool, Trigger
+from rig import check_stream, process_rig, values_of
 
 from cp_ptp_planner.ros import conversions
 
@@ -22,17 +21,7 @@ def rig():
 
 @pytest.fixture
 def clean(rig):
-    rig.call(SetBool, 'hold', SetBool.Request(data=False))
-    rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.wait_idle(20.0)
-    assert all(r.successful for r in rig.set_params(blend_radius=0.03))
-    if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
-        assert rig.call(Trigger, 'go_home', Trigger.Request()).success
-        rig.wait_at(rig.robot.home, tol=1e-9)
-        wait_still(rig)
-    rig.status.clear()
-    rig.setpoints.clear()
-    return rig
+    return rig.clean(blend_radius=0.03)
 
 
 def _no_fault(rig):
@@ -53,10 +42,12 @@ def test_lin_path_blends_the_corners_with_a_continuous_stream(clean):
     assert v['event'] == 'accepted' and v['motion_type'] == 'lin_path'
     assert v['blend_radii'] == '0.03, 0.03'
     assert 'blend radii [0.03, 0.03] m' in result.message
-    rig.wait_event(v['request_id'], 'finished')
+    finished = rig.wait_event(v['request_id'], 'finished')
+    q_goal = np.array([float(x) for x in finished['position'].strip('[]').split(',')])
+    rig.wait_at(q_goal)
     goal = pin.SE3(start.rotation, start.translation + corners[-1])
-    assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
-    check_stream(rig, rig.q())
+    assert rig.tcp(q_goal).isApprox(goal, 1e-5)
+    check_stream(rig, q_goal)
     _no_fault(rig)
     # Fly-by: the TCP never reaches the two corners, it passes within the 3 cm spheres.
     q = np.array([m.points[0].positions for m in rig.setpoints.messages])

@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rig import inprocess_rig, LATCHED, NS, values_of, wait_still
-from std_srvs.srv import SetBool, Trigger
+from rig import inprocess_rig, LATCHED, NS, values_of
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -37,15 +37,7 @@ def rig():
 
 @pytest.fixture
 def clean(rig):
-    rig.call(SetBool, 'hold', SetBool.Request(data=False))
-    rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
-    scene_update(rig, [Marker(action=Marker.DELETEALL)])
-    if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
-        assert rig.call(Trigger, 'go_home', Trigger.Request()).success
-        rig.wait_at(rig.robot.home, tol=1e-9)
-        wait_still(rig)
-    rig.status.clear()
+    rig.clean(before_home=lambda: scene_update(rig, [Marker(action=Marker.DELETEALL)]))
     rig.markers.clear()
     return rig
 

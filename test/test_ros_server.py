@@ -34,21 +34,10 @@ def rig():
 @pytest.fixture
 def clean(rig):
     """Start each test at rest, not held, default modes, fresh recorders."""
-    rig.call(SetBool, 'hold', SetBool.Request(data=False))
-    rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.wait_idle(20.0)
-    results = rig.set_params(on_new_request='queue', ptp__velocity_scaling=0.5,
-                             ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
-                             cartesian__max_acceleration=1.0, cartesian__retiming='limits',
-                             replace_margin=0.1)
-    assert all(r.successful for r in results)
-    if np.max(np.abs(rig.q() - rig.robot.home)) > 1e-9:
-        assert rig.call(Trigger, 'go_home', Trigger.Request()).success
-        rig.wait_at(rig.robot.home, tol=1e-9)
-        wait_still(rig)
-    rig.status.clear()
-    rig.setpoints.clear()
-    return rig
+    return rig.clean(on_new_request='queue', ptp__velocity_scaling=0.5,
+                     ptp__acceleration_scaling=0.5, cartesian__max_velocity=0.25,
+                     cartesian__max_acceleration=1.0, cartesian__retiming='limits',
+                     replace_margin=0.1)
 
 
 # ----------------------------------------------------------------- motion types

@@ -9,8 +9,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 import pytest
-from rig import check_stream, inprocess_rig, NS, values_of, wait_still
-from std_srvs.srv import SetBool, Trigger
+from rig import check_stream, inprocess_rig, NS, values_of
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
@@ -24,13 +23,7 @@ def rig():
 @pytest.fixture
 def clean(rig):
     """Start each test at rest, not held, with fresh recorders."""
-    rig.call(SetBool, 'hold', SetBool.Request(data=False))
-    rig.call(Trigger, 'stop', Trigger.Request())
-    assert rig.wait_idle(20.0)
-    wait_still(rig)
-    rig.status.clear()
-    rig.setpoints.clear()
-    return rig
+    return rig.clean(home=False)
 
 
 def test_an_internal_error_is_reported_and_the_node_keeps_running(clean, monkeypatch):

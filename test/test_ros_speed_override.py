@@ -9,10 +9,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pinocchio as pin
 import pytest
-from rig import check_stream, inprocess_rig, values_of, wait_still
+from rig import check_stream, inprocess_rig, values_of
 from ros_helpers import stamp_ns
 from std_msgs.msg import Float64
-from std_srvs.srv import SetBool, Trigger
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
@@ -28,14 +27,10 @@ def rig():
 @pytest.fixture
 def clean(rig):
     """At rest, not held, override 1, fresh recorders."""
-    rig.call(SetBool, 'hold', SetBool.Request(data=False))
-    rig.call(Trigger, 'stop', Trigger.Request())
+    rig.hold(False)
+    rig.stop()
     _override(rig, 1.0)
-    assert rig.ros.wait_for(lambda: rig.server.is_idle, 20.0)
-    wait_still(rig)
-    rig.status.clear()
-    rig.setpoints.clear()
-    return rig
+    return rig.clean(home=False)
 
 
 def _override(rig, value):

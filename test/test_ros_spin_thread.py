@@ -2,6 +2,7 @@
 
 import os
 import threading
+import time
 
 import pytest
 import rclpy
@@ -75,6 +76,11 @@ def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
     executor, spinner = _spin(context, node, blocking, MultiThreadedExecutor)
     try:
         assert inside.wait(10.0)
+        # The executor files the future just after handing the callback to its pool.
+        deadline = time.monotonic() + 5.0
+        while not any(not f.done() for f in handed_out_callbacks(executor)) and \
+                time.monotonic() < deadline:
+            time.sleep(0.001)
         assert any(not f.done() for f in handed_out_callbacks(executor))
         release.set()
     finally:
