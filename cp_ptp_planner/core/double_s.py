@@ -40,14 +40,12 @@ import math
 
 import numpy as np
 
-from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
-from cp_ptp_planner.core.profiles import planned_distance
+from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.profiles import checked_duration, planned_distance
 
 #: The name of this profile in ``make_profile`` and ``plan_ptp``.
 JERK_PROFILE = 'jerk'
 
-# Relative slack accepted when a requested duration is (numerically) the minimum.
-_DURATION_RTOL = 1e-9
 _SQRT3 = math.sqrt(3.0)
 
 
@@ -426,17 +424,9 @@ def make_jerk_profile(distance, max_velocity, max_acceleration, max_jerk, durati
               'minimum_duration': t_opt}
     if duration is None:
         return JerkProfile(dist, t_j, t_a, t_opt, j_max, **limits)
-    try:
-        T = float(duration)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'duration must be a number, got {duration!r}') from None
-    if not math.isfinite(T) or T < 0.0:
-        raise InvalidInputError(f'duration is {T}; it must be finite and >= 0')
-    if T < t_opt * (1.0 - _DURATION_RTOL):
-        raise InfeasibleTimingError(
-            f'a jerk-limited profile over {dist:g} cannot take only {T:g} s with max_velocity '
-            f'{v_max:g}, max_acceleration {a_max:g}, max_jerk {j_max:g}: it needs at least '
-            f'{t_opt:.6g} s; ask for a duration >= {t_opt:.6g} s', minimum_duration=t_opt)
+    T = checked_duration(duration, t_opt, f'a jerk-limited profile over {dist:g}',
+                         f'max_velocity {v_max:g}, max_acceleration {a_max:g}, '
+                         f'max_jerk {j_max:g}')
     if mag == 0.0:
         return JerkProfile(dist, 0.0, 0.0, T, 0.0, **limits)
     if T <= t_opt:

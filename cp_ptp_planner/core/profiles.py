@@ -50,6 +50,31 @@ _SHAPE = {'trapezoid': 1.0, 'sine': 2.0}
 # Relative slack accepted when a requested duration is (numerically) the minimum.
 _DURATION_RTOL = 1e-9
 
+
+def checked_duration(duration, t_opt, what, limits):
+    """Validate a requested profile duration against the time-optimal one.
+
+    :param duration: the requested duration (anything ``float()`` takes).
+    :param t_opt: the time-optimal duration, s.
+    :param what: the profile in words for the error, e.g. ``'a sine profile over 0.5'``.
+    :param limits: its limits in words, e.g. ``'max_velocity 1, max_acceleration 2'``.
+    :returns: the duration, s (at least ``t_opt`` up to rounding).
+    :raises InvalidInputError: not a finite number >= 0.
+    :raises InfeasibleTimingError: shorter than ``t_opt`` (``minimum_duration`` set).
+    """
+    try:
+        T = float(duration)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'duration must be a number, got {duration!r}') from None
+    if not math.isfinite(T) or T < 0.0:
+        raise InvalidInputError(f'duration is {T}; it must be finite and >= 0')
+    if T < t_opt * (1.0 - _DURATION_RTOL):
+        raise InfeasibleTimingError(
+            f'{what} cannot take only {T:g} s with {limits}: it needs at least {t_opt:.6g} s; '
+            f'ask for a duration >= {t_opt:.6g} s', minimum_duration=t_opt)
+    return T
+
+
 # Distances below the smallest normal float (2.2e-308) are planned as no motion: their ramp
 # times and accelerations would be computed from subnormals with no significant digits left.
 MIN_DISTANCE = sys.float_info.min
@@ -521,18 +546,9 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
               'minimum_duration': t_opt}
     if duration is None:
         return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
-    try:
-        T = float(duration)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'duration must be a number, got {duration!r}') from None
-    if not math.isfinite(T) or T < 0.0:
-        raise InvalidInputError(f'duration is {T}; it must be finite and >= 0')
-    if T < t_opt * (1.0 - _DURATION_RTOL):
-        raise InfeasibleTimingError(
-            f'a {kind} profile over {dist:g} cannot take only {T:g} s with max_velocity '
-            f'{v_max:g}, max_acceleration {a_max:g}, max_deceleration {d_max:g}: it needs at '
-            f'least {t_opt:.6g} s; ask for a duration >= {t_opt:.6g} s',
-            minimum_duration=t_opt)
+    T = checked_duration(duration, t_opt, f'a {kind} profile over {dist:g}',
+                         f'max_velocity {v_max:g}, max_acceleration {a_max:g}, '
+                         f'max_deceleration {d_max:g}')
     if mag == 0.0:
         return Profile(kind, dist, 0.0, T, T, **limits)
     T = max(T, t_opt)
