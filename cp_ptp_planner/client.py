@@ -364,8 +364,11 @@ class MotionClient:
                     raise TimeoutError(f'waited {timeout:g} s for {what}')
                 self._changed.wait(min(remaining, 0.05))
 
-    def _new_stamp(self):
-        """Make a ``builtin_interfaces/Time`` that no other request of this client carries."""
+    def new_stamp(self):
+        """Make a ``builtin_interfaces/Time`` that no other request of this client carries.
+
+        For scripts that publish requests themselves and match ``request_stamp``.
+        """
         with self._changed:
             now_us = time.time_ns() // 1000
             micros = max(now_us, self._last_stamp_ns // 1000 + 1)
@@ -385,7 +388,7 @@ class MotionClient:
         return pub
 
     def _send(self, kind, msg_type, topic, msg):
-        stamp = self._new_stamp()
+        stamp = self.new_stamp()
         msg.header.stamp = stamp
         handle = MotionHandle(self, kind, conversions.stamp_text(stamp))
         pub = self._publisher(msg_type, topic)
@@ -394,7 +397,16 @@ class MotionClient:
         pub.publish(msg)
         return handle
 
-    def _call(self, srv_type, service, request, timeout=None):
+    def call_service(self, srv_type, service, request, timeout=None):
+        """Call a service of the server (``service`` relative to it) or any (absolute name).
+
+        :param srv_type: the service type, e.g. ``std_srvs.srv.Trigger``.
+        :param service: ``'stop'`` (the server's ``~/stop``) or ``'/arm_sim/reset'``.
+        :param request: the request message.
+        :param timeout: seconds for the service to appear and to answer.
+        :returns: the response.
+        :raises TimeoutError: no such service, or no answer.
+        """
         timeout = self.timeout if timeout is None else timeout
         name = service if service.startswith('/') else f'{self.server_name}/{service}'
         client = self._services.get(name)
@@ -570,7 +582,7 @@ class MotionClient:
     def home(self):
         """PTP to ``home_position`` (``~/go_home``); returns a :class:`MotionHandle`."""
         handle = MotionHandle(self, 'home', '')
-        response = self._call(Trigger, 'go_home', Trigger.Request())
+        response = self.call_service(Trigger, 'go_home', Trigger.Request())
         found = re.match(r'request (\d+)', response.message)
         if found is None:
             raise RuntimeError(f'unexpected ~/go_home answer: {response.message!r}')
@@ -585,12 +597,12 @@ class MotionClient:
             request.start = self._pose_stamped(start, f'{service} start')
             if not request.start.header.frame_id:
                 request.start.header.frame_id = self.base_frame
-        stamp = self._new_stamp()
+        stamp = self.new_stamp()
         request.goal.header.stamp = stamp
         handle = MotionHandle(self, kind, conversions.stamp_text(stamp))
         with self._changed:
             self._by_stamp[handle.request_stamp] = handle
-        return handle, self._call(GetPlan, service, request)
+        return handle, self.call_service(GetPlan, service, request)
 
     def move_lin(self, goal, start=None):
         """Plan and execute a LIN through the ``~/move_lin`` service.
@@ -624,11 +636,11 @@ class MotionClient:
 
     def stop(self):
         """Stop along the path and drop the queue (``~/stop``); the server's answer."""
-        return self._call(Trigger, 'stop', Trigger.Request()).message
+        return self.call_service(Trigger, 'stop', Trigger.Request()).message
 
     def hold(self, hold=True):
         """Hold (``True``) or resume (``False``) along the path (``~/hold``)."""
-        return self._call(SetBool, 'hold', SetBool.Request(data=bool(hold))).message
+        return self.call_service(SetBool, 'hold', SetBool.Request(data=bool(hold))).message
 
     def resume(self):
         """Resume after :meth:`hold`."""
@@ -668,8 +680,8 @@ class MotionClient:
 
     def get_parameters(self, names):
         """Read server parameters; ``{name: value}`` (``None`` for an unset one)."""
-        response = self._call(GetParameters, 'get_parameters',
-                              GetParameters.Request(names=list(names)))
+        response = self.call_service(GetParameters, 'get_parameters',
+                                     GetParameters.Request(names=list(names)))
         return {name: Parameter.from_parameter_msg(ParameterMsg(name=name, value=value)).value
                 for name, value in zip(names, response.values)}
 
@@ -685,8 +697,8 @@ class MotionClient:
             reasons in words); refused changes are not applied.
         """
         names = list(values)
-        described = self._call(DescribeParameters, 'describe_parameters',
-                               DescribeParameters.Request(names=names)).descriptors
+        described = self.call_service(DescribeParameters, 'describe_parameters',
+                                      DescribeParameters.Request(names=names)).descriptors
         types = {d.name: d.type for d in described}
         params = []
         for name in names:
@@ -699,8 +711,8 @@ class MotionClient:
             if types.get(name) == ParameterType.PARAMETER_DOUBLE_ARRAY:
                 value = [float(v) for v in value]
             params.append(Parameter(name, value=value).to_parameter_msg())
-        results = self._call(SetParameters, 'set_parameters',
-                             SetParameters.Request(parameters=params)).results
+        results = self.call_service(SetParameters, 'set_parameters',
+                                    SetParameters.Request(parameters=params)).results
         refused = [f'{name}: {result.reason}' for name, result in zip(names, results)
                    if not result.successful]
         if refused and check:

@@ -265,7 +265,7 @@ class Rig:
 
         The request is stamped uniquely and matched by its ``request_stamp``.
         """
-        stamp = self.client._new_stamp()
+        stamp = self.client.new_stamp()
         msg.header.stamp = stamp
         text = conversions.stamp_text(stamp)
         self.pub(msg_type, topic).publish(msg)
@@ -317,7 +317,7 @@ class Rig:
 
     def call(self, srv_type, name, request, timeout=30.0):
         """Call a server service through ROS; the response."""
-        return self.client._call(srv_type, name, request, timeout)
+        return self.client.call_service(srv_type, name, request, timeout)
 
     def stop(self):
         """``~/stop`` through ROS."""
