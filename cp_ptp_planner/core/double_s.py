@@ -41,22 +41,12 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
-from cp_ptp_planner.core.profiles import checked_duration, planned_distance
+from cp_ptp_planner.core.profiles import check_positive, checked_duration, planned_distance
 
 #: The name of this profile in ``make_profile`` and ``plan_ptp``.
 JERK_PROFILE = 'jerk'
 
 _SQRT3 = math.sqrt(3.0)
-
-
-def _positive(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise InvalidInputError(f'{name} is {value}; it must be positive and finite')
-    return value
 
 
 def ramp_times(velocity, max_acceleration, max_jerk):
@@ -414,9 +404,9 @@ def make_jerk_profile(distance, max_velocity, max_acceleration, max_jerk, durati
     if max_jerk is None:
         raise InvalidInputError("the 'jerk' profile needs max_jerk (a jerk limit > 0, "
                                 'e.g. max_jerk=50.0 in rad/s^3 or m/s^3)')
-    v_max = _positive('max_velocity', max_velocity)
-    a_max = _positive('max_acceleration', max_acceleration)
-    j_max = _positive('max_jerk', max_jerk)
+    v_max = check_positive('max_velocity', max_velocity)
+    a_max = check_positive('max_acceleration', max_acceleration)
+    j_max = check_positive('max_jerk', max_jerk)
     dist = float(planned_distance(dist))
     mag = abs(dist)
     _, t_j, t_a, _, t_opt = (float(x) for x in time_optimal_timing(mag, v_max, a_max, j_max))

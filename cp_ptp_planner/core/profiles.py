@@ -100,7 +100,11 @@ def shape_factor(kind):
             f'unknown profile {kind!r}; use one of {", ".join(PROFILE_KINDS)}') from None
 
 
-def _check_positive(name, value):
+def check_positive(name, value):
+    """Return ``value`` as a float, or raise naming ``name`` unless it is finite and > 0.
+
+    :raises InvalidInputError: not a number, not finite, or not positive.
+    """
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -535,9 +539,9 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     if not math.isfinite(dist):
         raise InvalidInputError(f'distance is {dist}; it must be finite')
     tau = check_min_ramp_time(min_ramp_time)
-    v_max = _check_positive('max_velocity', max_velocity)
-    a_max = _check_positive('max_acceleration', max_acceleration)
-    d_max = a_max if max_deceleration is None else _check_positive(
+    v_max = check_positive('max_velocity', max_velocity)
+    a_max = check_positive('max_acceleration', max_acceleration)
+    d_max = a_max if max_deceleration is None else check_positive(
         'max_deceleration', max_deceleration)
     dist = float(planned_distance(dist))
     mag = abs(dist)
