@@ -47,6 +47,7 @@ from cp_ptp_planner.core.cartesian import (_exp3_batch, _right_jacobian_batch,
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError, SingularityError, UnreachableError)
 from cp_ptp_planner.core.joint_path import _Tracker, time_optimal_progress
+from cp_ptp_planner.core.trajectory import sample_times
 
 #: Item kinds of a sequence.
 SEQUENCE_KINDS = ('ptp', 'ptp_pose', 'lin', 'circ')
@@ -494,17 +495,6 @@ def _cartesian_rates(piece, local):
             np.column_stack([dspeed, zero, dw]))
 
 
-def _knot_times(duration, rate):
-    dt = 1.0 / rate
-    n = int(math.floor(duration / dt + 1e-9))
-    times = np.arange(n + 1) * dt
-    if duration - times[-1] > 1e-9:
-        times = np.append(times, duration)
-    else:
-        times[-1] = duration
-    return times
-
-
 def time_group(pieces, robot, q_start, limits, rate, ik_options):
     """Time a chain of pieces as one motion from rest to rest, within every limit.
 
@@ -538,7 +528,7 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
     scale = 1.0
     for _ in range(_SCALE_ROUNDS):
         timing = TabulatedTiming(lam_grid, x / (scale * scale))
-        times = _knot_times(timing.duration, knot_rate)
+        times = sample_times(timing.duration, knot_rate)
         lam, lamd, lamdd = timing.sample(times)
         q, qd, qdd, owner, tang, ang = path.sample(lam, lamd, lamdd)
         vr, ar = path.limit_rows(owner)

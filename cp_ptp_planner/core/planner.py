@@ -39,7 +39,7 @@ from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
 from cp_ptp_planner.core.settings import PlannerSettings
-from cp_ptp_planner.core.trajectory import CHECK_RTOL, SampledJointTrajectory
+from cp_ptp_planner.core.trajectory import CHECK_RTOL, sample_times, SampledJointTrajectory
 
 #: Absolute slack of the position-limit check, rad.
 POSITION_TOL = 1e-9
@@ -147,23 +147,6 @@ def _check_duration(kind, duration, hint):
         raise InfeasibleTimingError(
             f'{kind}: the motion would take {duration:.6g} s, longer than the '
             f'{MAX_DURATION:g} s this planner accepts; {hint}')
-
-
-def sample_times(duration, rate):
-    """Return the times ``0, 1/rate, 2/rate, ...`` up to ``duration``, ``duration`` last.
-
-    :param duration: seconds, >= 0.
-    :param rate: Hz, > 0.
-    :returns: ``(N,)`` strictly increasing array; ``[0.0]`` for a zero duration.
-    """
-    dt = 1.0 / rate
-    n = int(math.floor(duration / dt + 1e-9))
-    times = np.arange(n + 1) * dt
-    if duration - times[-1] > 1e-9:
-        times = np.append(times, duration)
-    else:
-        times[-1] = duration
-    return times
 
 
 def _still(q):

@@ -9,6 +9,7 @@ resume ramp) offers the same two members, so the executor treats them alike:
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -102,3 +103,20 @@ class SampledJointTrajectory:
         if scalar:
             return q[0], qd[0], qdd[0]
         return q, qd, qdd
+
+
+def sample_times(duration, rate):
+    """Return the times ``0, 1/rate, 2/rate, ...`` up to ``duration``, ``duration`` last.
+
+    :param duration: seconds, >= 0.
+    :param rate: Hz, > 0.
+    :returns: ``(N,)`` strictly increasing array; ``[0.0]`` for a zero duration.
+    """
+    dt = 1.0 / rate
+    n = int(math.floor(duration / dt + 1e-9))
+    times = np.arange(n + 1) * dt
+    if duration - times[-1] > 1e-9:
+        times = np.append(times, duration)
+    else:
+        times[-1] = duration
+    return times
