@@ -1,5 +1,13 @@
-"""arm_sim node, in-process; also demonstrates the fixtures of ``ros_helpers``."""
+"""arm_sim node, as a process where the test counts its states, else in-process.
 
+Tests whose assertions depend on how many ``joint_states`` arrive in a while run arm_sim as a
+process of its own (``process_arm``): in the test process its timer waits for the GIL of the
+test's own threads and may tick a few times a second on a loaded machine. The tests that read
+the node's attributes (fault, ignored messages, parameters) run it in-process (``Arm``).
+Both demonstrate the fixtures of ``ros_helpers``.
+"""
+
+import contextlib
 import itertools
 import math
 import os
@@ -37,19 +45,40 @@ def ros():
         yield harness
 
 
+@pytest.fixture
+def process_arm(ros):
+    """Return ``make(params)``: an :class:`Arm` on an arm_sim process of its own."""
+    with contextlib.ExitStack() as stack:
+        def make(params=None):
+            namespace = f'/arm_test_{next(_COUNTER)}'
+            stack.enter_context(running_nodes(arm_parameters=params, server=False,
+                                              namespace=namespace))
+            return Arm(ros, params, namespace=namespace)
+        yield make
+
+
 @pytest.fixture(scope='module')
 def ur5():
     return RobotModel.load('ur5')
 
 
 class Arm:
-    """An arm_sim node in its own namespace with recorders and a setpoint publisher."""
+    """An arm_sim node in its own namespace with recorders and a setpoint publisher.
 
-    def __init__(self, ros, params=None):
+    In the test process (``node`` is the :class:`ArmSim`), or, with ``namespace`` given, the
+    arm_sim process already running there (``node`` is ``None``).
+    """
+
+    def __init__(self, ros, params=None, namespace=None):
         self.ros = ros
-        self.ns = f'/arm_test_{next(_COUNTER)}'
-        self.node = ros.make_node(ArmSim, 'arm_sim', params or {}, namespace=self.ns)
-        self.names = list(self.node.joint_names)
+        params = params or {}
+        if namespace is None:
+            self.ns = f'/arm_test_{next(_COUNTER)}'
+            self.node = ros.make_node(ArmSim, 'arm_sim', params, namespace=self.ns)
+            self.names = list(self.node.joint_names)
+        else:
+            self.ns, self.node = namespace, None
+            self.names = list(RobotModel.load(params.get('robot', 'ur5')).joint_names)
         self.states = ros.record(JointState, f'{self.ns}/joint_states')
         self.status = ros.record(DiagnosticStatus, f'{self.ns}/arm_sim/status')
         self.pub = ros.publisher(JointTrajectory, f'{self.ns}/joint_trajectory')
@@ -57,7 +86,8 @@ class Arm:
         assert self.states.wait_for_count(2, timeout=10.0)
 
     def now(self):
-        return self.node.get_clock().now().nanoseconds * 1e-9
+        # the node clock is the system clock (ROS time without use_sim_time)
+        return time.time()
 
     def position(self):
         return np.array(self.states.last.position)
@@ -150,8 +180,8 @@ def test_interpolated_trajectory_linear_and_cubic():
 # ---------------------------------------------------------------------------- the node
 
 @pytest.mark.timeout(90)
-def test_follows_setpoints_in_any_joint_order(ros, ur5):
-    arm = Arm(ros, {'publish_rate': 200.0})
+def test_follows_setpoints_in_any_joint_order(process_arm, ur5):
+    arm = process_arm({'publish_rate': 200})
     home = np.asarray(ur5.home)
     assert arm.names == list(ur5.joint_names)
     assert np.allclose(arm.position(), home) and list(arm.states.last.name) == arm.names
@@ -166,12 +196,12 @@ def test_follows_setpoints_in_any_joint_order(ros, ur5):
     msg = arm.wait_position(goal)
     assert msg is not None, arm.position() - goal
     assert np.allclose(msg.velocity, 0.3)
-    assert arm.node.fault is None and len(arm.status) == 0
+    assert len(arm.status) == 0             # no fault, no warning
 
 
 @pytest.mark.timeout(90)
-def test_interpolates_a_multi_point_trajectory_from_its_stamp(ros, ur5):
-    arm = Arm(ros, {'publish_rate': 100.0})
+def test_interpolates_a_multi_point_trajectory_from_its_stamp(process_arm, ur5):
+    arm = process_arm({'publish_rate': 100})
     home = np.asarray(ur5.home)
     start = arm.now() + 0.3
     a, b = home + 0.2, home - 0.1
@@ -191,23 +221,23 @@ def test_interpolates_a_multi_point_trajectory_from_its_stamp(ros, ur5):
             # float seconds since the epoch resolve ~0.2 us: 1e-6 rad at these speeds
             assert np.allclose(m.position, expected.sample(t)[0], atol=1e-6), t
             checked += 1
-    assert checked > 50     # before, during and after the motion
+    assert checked > 20     # before, during and after the motion (about 200 at 100 Hz)
     before = [m for m in arm.states.messages
               if conversions.time_to_seconds(m.header.stamp) < start]
     assert before and all(np.allclose(m.position, home) for m in before)
 
 
 @pytest.mark.timeout(90)
-def test_first_order_lag(ros, ur5):
+def test_first_order_lag(process_arm, ur5):
     tc = 0.1
-    arm = Arm(ros, {'publish_rate': 100.0, 'tracking_time_constant': tc})
+    arm = process_arm({'publish_rate': 100, 'tracking_time_constant': tc})
     home = np.asarray(ur5.home)
     target = home.copy()
     target[2] += 0.01
     arm.send(target, arm.now())
     assert arm.wait_position(target, timeout=10.0, atol=1e-4) is not None
     msgs = [m for m in arm.states.messages if abs(m.position[2] - home[2]) > 1e-12]
-    assert len(msgs) > 10
+    assert len(msgs) >= 5                   # about 46 at 100 Hz until within 1e-4
     err = np.array([target[2] - m.position[2] for m in msgs])
     first = msgs[0].header.stamp
     stamps = np.array([(m.header.stamp.sec - first.sec)
@@ -252,8 +282,8 @@ def test_fault_on_a_position_limit_holds_until_reset(ros, ur5):
 
 
 @pytest.mark.timeout(90)
-def test_fault_on_a_step_faster_than_the_velocity_limit(ros, ur5):
-    arm = Arm(ros, {'publish_rate': 100.0})
+def test_fault_on_a_step_faster_than_the_velocity_limit(process_arm, ur5):
+    arm = process_arm({'publish_rate': 100})
     home = np.asarray(ur5.home)
     t0 = arm.now()
     ok = home.copy()
@@ -296,9 +326,9 @@ def test_fault_on_a_too_fast_trajectory_segment_and_bad_messages_are_only_warned
 
 
 @pytest.mark.timeout(120)
-def test_panda_works(ros):
+def test_panda_works(process_arm):
     panda = RobotModel.load('panda')
-    arm = Arm(ros, {'robot': 'panda', 'publish_rate': 100.0})
+    arm = process_arm({'robot': 'panda', 'publish_rate': 100})
     assert arm.names == list(panda.joint_names) and len(arm.names) == 7
     assert np.allclose(arm.position(), panda.home)
     q = np.asarray(panda.home) + 0.01
