@@ -21,6 +21,7 @@ no ROS installation beyond rclpy; it never touches ``rclpy.init()``'s global con
 script or test may also run nodes of its own.
 """
 
+import collections
 from dataclasses import dataclass, field
 import os
 import random
@@ -56,6 +57,9 @@ from cp_ptp_planner.ros.node_main import SpinThread
 ANSWER_EVENTS = ('accepted', 'rejected', 'planned')
 #: Events after which a request is over.
 END_EVENTS = ('finished', 'stopped', 'dropped', 'rejected', 'planned')
+#: Requests of other clients (statuses whose stamp is not one of ours) remembered by id, so
+#: that a status arriving before its request's first one can still be matched.
+UNCLAIMED_KEEP = 1000
 
 
 class MotionRejected(RuntimeError):
@@ -242,11 +246,13 @@ class MotionClient:
     :param node_name: this client's node name.
     :param domain_id: ROS domain (``None``: ``ROS_DOMAIN_ID`` of the environment).
     :param timeout: seconds to wait for the server at start and for topics to connect.
+    :param keep_statuses: how many of the newest ``~/status`` messages :attr:`statuses`
+        keeps (each :class:`MotionHandle` keeps its own request's statuses regardless).
     :raises TimeoutError: no server publishes its status within ``timeout``.
     """
 
     def __init__(self, namespace='', *, server='trajectory_server', node_name='motion_client',
-                 domain_id=None, timeout=30.0):
+                 domain_id=None, timeout=30.0, keep_statuses=10000):
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
         self.namespace = namespace
@@ -258,10 +264,14 @@ class MotionClient:
         rclpy.init(args=[], context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self._changed = threading.Condition()
-        self._statuses = []
+        self._statuses = collections.deque(maxlen=int(keep_statuses))
+        self._status_count = 0
+        # Requests still running, by stamp and by the server's id; a request is forgotten
+        # here at its end (its handle keeps its statuses), so a client that runs for days
+        # holds only what is in flight, the newest statuses and UNCLAIMED_KEEP others.
         self._by_stamp = {}
         self._by_id = {}
-        self._unclaimed = {}
+        self._unclaimed = collections.OrderedDict()
         self._joint_state = None
         self._tcp_pose = None
         self._tcp_sub = None
@@ -322,6 +332,7 @@ class MotionClient:
         stamp = values.get('request_stamp', '')
         with self._changed:
             self._statuses.append(msg)
+            self._status_count += 1
             handle = self._by_id.get(rid) if rid else None
             if handle is None and stamp in self._by_stamp:
                 handle = self._by_stamp[stamp]
@@ -329,8 +340,13 @@ class MotionClient:
                     self._claim(handle, rid)
             if handle is not None:
                 handle._add(event, values, msg.message)
+                if event in END_EVENTS:
+                    self._forget(handle)
             elif rid:
                 self._unclaimed.setdefault(rid, []).append((event, values, msg.message))
+                self._unclaimed.move_to_end(rid)
+                while len(self._unclaimed) > UNCLAIMED_KEEP:
+                    self._unclaimed.popitem(last=False)
             self._changed.notify_all()
 
     def _claim(self, handle, rid):
@@ -339,6 +355,12 @@ class MotionClient:
         self._by_id[rid] = handle
         for event in self._unclaimed.pop(rid, ()):
             handle._add(*event)
+
+    def _forget(self, handle):
+        """Drop an ended request from the lookup tables (lock held); its handle keeps all."""
+        self._by_stamp.pop(handle.request_stamp, None)
+        if handle.request_id is not None:
+            self._by_id.pop(handle.request_id, None)
 
     def _on_joint_states(self, msg):
         with self._changed:
@@ -440,9 +462,29 @@ class MotionClient:
 
     @property
     def statuses(self):
-        """Every ``~/status`` message received since the client started, oldest first."""
+        """The newest ``~/status`` messages (up to ``keep_statuses``), oldest first."""
         with self._changed:
             return list(self._statuses)
+
+    @property
+    def status_count(self):
+        """How many ``~/status`` messages arrived since the client started.
+
+        A mark for :meth:`statuses_since`: ``mark = client.status_count``, act, then
+        ``client.statuses_since(mark)``.
+        """
+        with self._changed:
+            return self._status_count
+
+    def statuses_since(self, count):
+        """Return the statuses after the ``count``-th one (those still kept), oldest first."""
+        with self._changed:
+            return self._statuses_after(count)
+
+    def _statuses_after(self, count):
+        kept = len(self._statuses)
+        first = self._status_count - kept             # number of the oldest kept, minus 1
+        return list(self._statuses)[max(0, count - first):]
 
     @property
     def joint_names(self):
@@ -659,12 +701,12 @@ class MotionClient:
         """
         timeout = self.timeout if timeout is None else timeout
         with self._changed:
-            start = len(self._statuses)
+            start = self._status_count
         pub = self._publisher(Float64, 'speed_override')
         pub.publish(Float64(data=float(value)))
 
         def answer():
-            for msg in self._statuses[start:]:
+            for msg in self._statuses_after(start):
                 event = conversions.status_values(msg).get('event')
                 if event in ('speed_override', 'speed_override_refused'):
                     return msg

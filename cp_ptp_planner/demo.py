@@ -469,7 +469,7 @@ def run_step(client, inbox, robot, step, log):
         if step.params:
             client.set_parameters(step.params)
         marks = {name: box.count() for name, box in inbox.items()}
-        status_mark = len(client.statuses)
+        status_mark = client.status_count
         motion = send_request(client, step)
         accepted = motion.accepted(ACCEPT_TIMEOUT)
         planned = _float(accepted, 'duration')
@@ -486,7 +486,7 @@ def run_step(client, inbox, robot, step, log):
         result.missed_periods = int(missed) if math.isfinite(missed) else 0
         result.override_changes = [
             (float(v['stamp']), float(v['speed_override']))
-            for v in (status_values(m) for m in client.statuses[status_mark:])
+            for v in (status_values(m) for m in client.statuses_since(status_mark))
             if v.get('event') == 'speed_override' and 'stamp' in v]
         _wait_quiet(inbox['setpoints'], QUIET_TIME, QUIET_TIMEOUT)
         _measure(inbox, robot, step, result, marks)

@@ -14,7 +14,8 @@ pytestmark = [pytest.mark.ros]
 @pytest.mark.timeout(120)
 def test_two_clients_on_one_server_each_get_their_own_statuses():
     with running_nodes(parameters={'cartesian.max_velocity': 0.5}):
-        with MotionClient(node_name='client_a') as a, MotionClient(node_name='client_b') as b:
+        with MotionClient(node_name='client_a', keep_statuses=4) as a, \
+                MotionClient(node_name='client_b') as b:
             start = a.tcp_pose()
             goals = [pin.SE3(start.rotation, start.translation + d)
                      for d in ([0.0, 0.05, 0.0], [0.0, 0.05, 0.05], [0.0, 0.0, 0.05], [0, 0, 0])]
@@ -30,6 +31,12 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
                 assert [e for e, _, _ in handle.events] == ['accepted', 'started', 'finished']
             # The stamps are unique across both clients.
             assert len({h.request_stamp for h in handles}) == 4
+            # Bounded memory: the newest statuses only, ended requests forgotten by the
+            # client (their handles keep their statuses, above).
+            assert a.status_count >= 12 and len(a.statuses) == 4
+            assert a.statuses_since(a.status_count - 2) == a.statuses[-2:]
+            assert a.statuses_since(0) == a.statuses
+            assert not a._by_stamp and not a._by_id and not b._by_stamp and not b._by_id
             a.wait_at(results[-1].position)
             assert np.linalg.norm(a.tcp_pose().translation - start.translation) < 1e-6
 
