@@ -222,3 +222,42 @@ def test_stretched_axis_that_hardly_moves_carries_no_step_in_the_setpoints(jerk)
     assert qdd[0] == 0.0 and qdd[-1] == 0.0
     assert np.abs(qdd).max() <= jerk * tau / 2
     assert traj.jerk_times[1] * 2 < tau       # the ramp is indeed shorter than a period
+
+
+@settings(max_examples=80, deadline=None)
+@given(data=st.data(), n=_axes, sync=st.sampled_from(['async', 'sync', 'full']),
+       stretch=st.one_of(st.none(), st.floats(1.0, 5.0)))
+def test_sorted_fast_path_equals_the_closed_form(data, n, sync, stretch):
+    # The per-piece cubics (double_s_pieces / sample_pieces, cached on the trajectory)
+    # against the segment-by-segment closed form of sample_double_s, at random sorted times
+    # that include every switch time, before the start and after the end.
+    vec = st.lists(st.floats(-3.0, 3.0), min_size=n, max_size=n).map(np.array)
+    lim = st.lists(st.floats(0.1, 100.0), min_size=n, max_size=n).map(np.array)
+    start, goal = data.draw(vec), data.draw(vec)
+    vmax, amax, jmax = data.draw(lim), data.draw(lim), data.draw(lim) * 10.0
+    traj = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax)
+    if stretch is not None:
+        traj = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax,
+                        duration=max(traj.duration, 1e-3) * stretch)
+    t_a, _, t_e = traj.phase_times.T
+    t_j = traj.jerk_times
+    switches = np.concatenate([t_j, t_a - t_j, t_a, t_e - t_a, t_e - t_a + t_j, t_e - t_j, t_e])
+    rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 32 - 1)))
+    t = np.sort(np.concatenate([switches, rng.uniform(-0.1, traj.duration + 0.1, 200)]))
+    fast = traj.sample_jerk(t)
+    for _ in range(2):                     # the second call uses the cached pieces
+        again = traj.sample_jerk(t)
+        for x, y in zip(fast, again):
+            assert np.array_equal(x, y)
+    slow = np.array([np.concatenate(traj.sample_jerk(float(x))) for x in t])
+    scale = 1.0 + np.max(np.abs(np.concatenate([start, goal])))
+    for k, (x, limits) in enumerate(zip(fast, (None, vmax, amax, jmax))):
+        y = slow[:, k * n:(k + 1) * n]
+        # Rounding of u = t - t_k times the jerk grows with the duration.
+        tol = (1e-12 * (scale if limits is None else 1.0 + np.max(limits))
+               * (1.0 + traj.duration) ** 2)
+        if k == 3:                         # the jerk: equal away from the switch times
+            away = np.min(np.abs(t[:, None] - switches[None, :]), axis=1) > 1e-9
+            assert np.array_equal(x[away], y[away])
+        else:
+            assert np.max(np.abs(x - y)) <= tol

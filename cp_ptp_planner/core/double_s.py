@@ -47,6 +47,8 @@ from cp_ptp_planner.core.profiles import check_positive, checked_duration, plann
 JERK_PROFILE = 'jerk'
 
 _SQRT3 = math.sqrt(3.0)
+#: Jerk sign of the seven segments of a positive double-S.
+_PIECE_JERK_SIGN = np.array([1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0])
 
 
 def ramp_times(velocity, max_acceleration, max_jerk):
@@ -103,7 +105,8 @@ def time_optimal_timing(distance, max_velocity, max_acceleration, max_jerk):
     return v, t_j, t_a, t_v, t_e
 
 
-def stretched_velocity(distance, duration, max_velocity, max_acceleration, max_jerk):
+def stretched_velocity(distance, duration, max_velocity, max_acceleration, max_jerk,
+                       optimal_velocity=None):
     """Cruise velocity of the double-S that takes exactly ``duration`` (arrays too).
 
     The caller guarantees ``duration`` >= the time-optimal duration (up to rounding); the
@@ -111,12 +114,15 @@ def stretched_velocity(distance, duration, max_velocity, max_acceleration, max_j
 
     :param distance: distance magnitude(s) >= 0.
     :param duration: the duration(s) ``T`` > 0.
+    :param optimal_velocity: :func:`peak_velocity` of the same arguments when the caller
+        has it (else computed here).
     :returns: the velocity (0 for a zero distance).
     """
     h = np.asarray(distance, dtype=float)
     T = np.asarray(duration, dtype=float)
     a, j = max_acceleration, max_jerk
-    v_opt = peak_velocity(h, max_velocity, a, j)
+    v_opt = (peak_velocity(h, max_velocity, a, j) if optimal_velocity is None
+             else optimal_velocity)
     r = a / j
     v_c = a * r                                    # acceleration limit first reached here
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
@@ -141,14 +147,18 @@ def stretched_velocity(distance, duration, max_velocity, max_acceleration, max_j
     return np.where(np.isfinite(v), v, 0.0)
 
 
-def stretched_timing(distance, duration, max_velocity, max_acceleration, max_jerk):
+def stretched_timing(distance, duration, max_velocity, max_acceleration, max_jerk,
+                     optimal_velocity=None):
     """Phase times of the double-S stretched to ``duration`` (numpy arrays too).
+
+    ``optimal_velocity``: as for :func:`stretched_velocity`.
 
     :returns: ``(v, t_j, t_a, t_v)`` with ``2 t_a + t_v = duration`` (``t_a`` capped at
         half the duration against rounding).
     """
     T = np.asarray(duration, dtype=float)
-    v = stretched_velocity(distance, T, max_velocity, max_acceleration, max_jerk)
+    v = stretched_velocity(distance, T, max_velocity, max_acceleration, max_jerk,
+                           optimal_velocity)
     t_j, t_a = ramp_times(v, max_acceleration, max_jerk)
     t_a_cap = np.minimum(t_a, 0.5 * T)
     t_j = np.minimum(t_j, 0.5 * t_a_cap)
@@ -213,16 +223,118 @@ def sample_double_s(t, distance, jerk, jerk_time, accel_time, duration, derivati
     return s, v, a, jk
 
 
+def double_s_pieces(offset, distance, jerk, jerk_time, accel_time, duration, end=None):
+    """Per-piece cubic coefficients of many double-S axes, for :func:`sample_pieces`.
+
+    Each axis has nine pieces (rest, the seven segments, rest); on piece ``k`` the motion is
+    the cubic ``s_k + v_k u + a_k u^2 / 2 + j_k u^3 / 6`` in the time ``u = t - t_k`` since
+    the piece's start. The start states are closed forms (with ``A = J t_j`` and
+    ``V = A (t_a - t_j)``): ``(J t_j^3 / 6, A t_j / 2, A)`` after the first jerk segment,
+    ``(A (3 tau^2 - 3 t_j tau + t_j^2) / 6, A (tau - t_j / 2), A)`` at ``tau = t_a - t_j``,
+    ``(V t_a / 2, V, 0)`` at ``t_a``, and the deceleration phase mirrored, ``s -> h - s``
+    and ``a -> -a`` (so the end is exactly ``h``). Computed once per trajectory (a
+    trajectory caches it).
+
+    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
+    :param distance: ``(n,)`` signed distances; ``jerk`` ``(n,)`` signed; the phase times
+        ``(n,)``.
+    :param end: ``(n,)`` positions from ``duration`` on (default ``offset + distance``).
+    :returns: ``(starts, table)``: ``starts`` ``(n, 8)`` the non-decreasing switch times
+        (the starts of pieces 1 to 8), ``table`` ``(5, n, 9)`` the rows ``t_k``, ``s_k``,
+        ``v_k``, ``a_k``, ``j_k`` of axis ``i``'s piece ``k``.
+    """
+    offset = np.asarray(offset, dtype=float).reshape(-1)
+    h = np.asarray(distance, dtype=float).reshape(-1)
+    J = np.asarray(jerk, dtype=float).reshape(-1)
+    t_j = np.asarray(jerk_time, dtype=float).reshape(-1)
+    t_a = np.asarray(accel_time, dtype=float).reshape(-1)
+    t_e = np.asarray(duration, dtype=float).reshape(-1)
+    n = h.size
+    end = offset + h if end is None else np.asarray(end, dtype=float).reshape(-1)
+    d = t_e - t_a
+    table = np.zeros((5, n, 9))
+    starts = np.stack([np.zeros(n), t_j, t_a - t_j, t_a, d, d + t_j, t_e - t_j, t_e], axis=1)
+    np.maximum.accumulate(starts, axis=1, out=starts)     # rounding cannot reorder them
+    A = J * t_j
+    V = A * (t_a - t_j)
+    tau = t_a - t_j
+    s1 = A * t_j * t_j / 6.0
+    s2 = A * ((3.0 * tau - 3.0 * t_j) * tau + t_j * t_j) / 6.0
+    s3 = 0.5 * V * t_a
+    v1 = 0.5 * A * t_j
+    v2 = A * (tau - 0.5 * t_j)
+    table[0, :, 1:8] = starts[:, :7]
+    ts, tv, ta = table[1], table[2], table[3]
+    ts[:, 0] = ts[:, 1] = offset
+    ts[:, 2], ts[:, 3], ts[:, 4] = s1, s2, s3
+    ts[:, 5], ts[:, 6], ts[:, 7] = h - s3, h - s2, h - s1
+    ts[:, 2:8] += offset[:, None]
+    ts[:, 8] = end
+    tv[:, 2], tv[:, 3], tv[:, 4], tv[:, 5], tv[:, 6], tv[:, 7] = v1, v2, V, V, v2, v1
+    ta[:, 2], ta[:, 3], ta[:, 6], ta[:, 7] = A, A, -A, -A
+    table[4, :, 1:8] = J[:, None] * _PIECE_JERK_SIGN
+    return starts, table
+
+
+def sample_pieces(pieces, t, with_jerk=False):
+    """Evaluate :func:`double_s_pieces` on one sorted time vector.
+
+    ``searchsorted`` gives the samples of every piece; per axis, ``np.repeat`` spreads the
+    pieces' coefficients over their samples and the cubic is evaluated on all of the axis's
+    samples at once by Horner's rule (a fixed number of numpy calls per axis, on arrays
+    small enough to stay in the cache).
+
+    :param pieces: ``(starts, table)`` from :func:`double_s_pieces`.
+    :param t: ``(N,)`` non-decreasing times.
+    :param with_jerk: also return the jerk.
+    :returns: ``(q, v, a)`` (and ``j``), each ``(N, n)``.
+    """
+    starts, table = pieces
+    t = np.asarray(t, dtype=float)
+    n, N = starts.shape[0], t.size
+    t0, s0, v0, a0, j0 = table
+    bounds = np.empty((n, 10), dtype=np.intp)
+    bounds[:, 0], bounds[:, 9] = 0, N
+    bounds[:, 1:9] = np.searchsorted(t, starts.ravel()).reshape(n, 8)
+    counts = np.diff(bounds, axis=1)
+    q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
+    jk = np.empty((n, N)) if with_jerk else None
+    repeat = np.repeat
+    for i in range(n):
+        c = counts[i]
+        qi, vi, ai = q[i], v[i], a[i]
+        u = repeat(t0[i], c)
+        np.subtract(t, u, out=u)
+        j = repeat(j0[i], c)
+        tmp = repeat(a0[i], c)
+        np.multiply(j, u, out=ai)
+        ai += tmp
+        np.multiply(j, 0.5, out=vi)
+        vi *= u
+        vi += tmp
+        vi *= u
+        np.multiply(j, 1.0 / 6.0, out=qi)
+        qi *= u
+        tmp *= 0.5
+        qi += tmp
+        qi *= u
+        tmp = repeat(v0[i], c)
+        vi += tmp
+        qi += tmp
+        qi *= u
+        qi += repeat(s0[i], c)
+        if with_jerk:
+            jk[i] = j
+    out = (q.T, v.T, a.T)
+    return out + (jk.T,) if with_jerk else out
+
+
 def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, duration,
                            end=None, with_jerk=False):
     """Fast path of :func:`sample_double_s` for many axes on one sorted time vector.
 
-    Each axis has nine pieces (rest, the seven segments, rest); on each the motion is the
-    cubic ``s_k + v_k u + a_k u^2 / 2 + j_k u^3 / 6`` in the time ``u`` since the piece's
-    start, with the start state from the closed form. ``searchsorted`` gives the samples of
-    every piece, and each piece is evaluated in place with only the terms it has (a cubic in
-    the jerk segments, a parabola at constant acceleration, a line in the cruise), over one
-    reused work row: the number of passes over the samples is what costs here.
+    :func:`double_s_pieces` then :func:`sample_pieces` (cache the pieces to sample one
+    trajectory more than once).
 
     :param t: ``(N,)`` non-decreasing times.
     :param offset: ``(n,)`` positions at ``s = 0`` (the start).
@@ -232,76 +344,8 @@ def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, dur
     :param with_jerk: also return the jerk.
     :returns: ``(q, v, a)`` (and ``j``), each ``(N, n)``.
     """
-    t = np.asarray(t, dtype=float)
-    offset = np.asarray(offset, dtype=float)
-    h = np.asarray(distance, dtype=float)
-    J = np.asarray(jerk, dtype=float)
-    t_j = np.asarray(jerk_time, dtype=float)
-    t_a = np.asarray(accel_time, dtype=float)
-    t_e = np.asarray(duration, dtype=float)
-    n, N = h.size, t.size
-    end = offset + h if end is None else np.asarray(end, dtype=float)
-    # Piece starts (n, 8): 0, t_j, t_a - t_j, t_a, t_e - t_a, t_e - t_a + t_j, t_e - t_j, t_e.
-    d = t_e - t_a
-    starts = np.stack([np.zeros(n), t_j, t_a - t_j, t_a, d, d + t_j, t_e - t_j, t_e], axis=1)
-    starts = np.maximum.accumulate(starts, axis=1)        # rounding cannot reorder them
-    s_b, v_b, a_b = sample_double_s(starts[:, :7], h[:, None], J[:, None], t_j[:, None],
-                                    t_a[:, None], t_e[:, None])
-    zero = np.zeros((n, 1))
-    c0 = np.concatenate([offset[:, None], offset[:, None] + s_b, end[:, None]], axis=1)
-    c1 = np.concatenate([zero, v_b, zero], axis=1)
-    c2 = np.concatenate([zero, a_b, zero], axis=1)
-    c3 = np.concatenate([zero, J[:, None] * np.array([1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0]),
-                         zero], axis=1)
-    t0 = np.concatenate([zero, starts[:, :7], zero], axis=1)
-    idx = np.searchsorted(t, starts.ravel()).reshape(n, 8)
-    bounds = np.concatenate([np.zeros((n, 1), dtype=idx.dtype), idx,
-                             np.full((n, 1), N, dtype=idx.dtype)], axis=1).tolist()
-    coeffs = np.stack([t0, c0, c1, c2, c3], axis=1).tolist()      # (n, 5, 9) floats
-    q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
-    jk = np.zeros((n, N)) if with_jerk else None
-    work = np.empty(N)                       # u = t - t0 of the piece, reused
-    for i in range(n):
-        b = bounds[i]
-        kt, k0, k1, k2, k3 = coeffs[i]
-        q[i, :b[1]], q[i, b[8]:] = k0[0], k0[8]
-        v[i, :b[1]], v[i, b[8]:], a[i, :b[1]], a[i, b[8]:] = 0.0, 0.0, 0.0, 0.0
-        for p in range(1, 8):
-            lo, hi = b[p], b[p + 1]
-            if hi <= lo:
-                continue
-            u = work[:hi - lo]
-            np.subtract(t[lo:hi], kt[p], out=u)
-            qp, vp, ap = q[i, lo:hi], v[i, lo:hi], a[i, lo:hi]
-            s0, v0, a0, j0 = k0[p], k1[p], k2[p], k3[p]
-            # Only the terms the piece has: a jerk segment is a cubic, the constant
-            # acceleration a parabola, the cruise a line.
-            if j0 != 0.0:
-                np.multiply(u, j0, out=ap)
-                ap += a0
-                np.multiply(u, 0.5 * j0, out=vp)
-                vp += a0
-                vp *= u
-                vp += v0
-                np.multiply(u, j0 / 6.0, out=qp)
-                qp += 0.5 * a0
-                qp *= u
-                if with_jerk:
-                    jk[i, lo:hi] = j0
-            elif a0 != 0.0:
-                ap[:] = a0
-                np.multiply(u, a0, out=vp)
-                vp += v0
-                np.multiply(u, 0.5 * a0, out=qp)
-            else:
-                ap[:] = 0.0
-                vp[:] = v0
-                qp[:] = 0.0
-            qp += v0
-            qp *= u
-            qp += s0
-    out = (q.T, v.T, a.T)
-    return out + (jk.T,) if with_jerk else out
+    return sample_pieces(double_s_pieces(offset, distance, jerk, jerk_time, accel_time,
+                                         duration, end), t, with_jerk)
 
 
 class JerkProfile:

@@ -23,8 +23,8 @@ acceleration limit is refused.
 
 import numpy as np
 
-from cp_ptp_planner.core.double_s import (JERK_PROFILE, JerkProfile, sample_double_s,
-                                          sample_sorted_double_s, stretched_timing,
+from cp_ptp_planner.core.double_s import (double_s_pieces, JERK_PROFILE, JerkProfile,
+                                          sample_double_s, sample_pieces, stretched_timing,
                                           time_optimal_timing)
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.profiles import planned_distance
@@ -74,6 +74,7 @@ class JerkPTPTrajectory:
         # lambda from 0 to 1 (jerk progress_jerk) is sampled for all of them.
         self._progress_jerk = progress_jerk
         self._profiles = None
+        self._pieces = None       # per-piece coefficients, built by the first sorted sample
 
     @property
     def n_joints(self):
@@ -99,9 +100,10 @@ class JerkPTPTrajectory:
         if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
             if self._progress_jerk is not None:
                 return self._sample_line(tt, derivatives == 4)
-            return sample_sorted_double_s(tt, self.start, self._dist, self._signed_jerk,
-                                          self.jerk_times, t_a, t_e, end=self.goal,
-                                          with_jerk=derivatives == 4)
+            if self._pieces is None:
+                self._pieces = double_s_pieces(self.start, self._dist, self._signed_jerk,
+                                               self.jerk_times, t_a, t_e, end=self.goal)
+            return sample_pieces(self._pieces, tt, with_jerk=derivatives == 4)
         tt = tt.reshape(-1, 1)
         out = sample_double_s(tt, self._dist, self._signed_jerk, self.jerk_times, t_a, t_e,
                               derivatives)
@@ -114,11 +116,18 @@ class JerkPTPTrajectory:
     def _sample_line(self, t, with_jerk):
         """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
         t_a, _, t_e = self.phase_times[0]
-        lam = sample_sorted_double_s(t, np.zeros(1), np.ones(1), [self._progress_jerk],
-                                     self.jerk_times[:1], [t_a], [t_e], with_jerk=with_jerk)
-        q = self.start + lam[0] * self._dist
-        q[np.searchsorted(t, t_e):] = self.goal      # the goal exactly, not start + 1 * s
-        return (q,) + tuple(x * self._dist for x in lam[1:])
+        if self._pieces is None:
+            self._pieces = double_s_pieces(0.0, 1.0, self._progress_jerk, self.jerk_times[0],
+                                           t_a, t_e)
+        lam = sample_pieces(self._pieces, t, with_jerk=with_jerk)
+        out = []
+        for x in lam:                    # (N, 1) times (n,), straight into the result
+            y = np.empty((t.size, self._dist.size))
+            np.multiply(x, self._dist, out=y)
+            out.append(y)
+        out[0] += self.start
+        out[0][np.searchsorted(t, t_e):] = self.goal    # the goal exactly, not start + 1 * s
+        return tuple(out)
 
     def sample(self, t):
         """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
@@ -214,7 +223,7 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
         return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, mag * lam_jerk, vm, am,
                                  jm, names, t_opt, lam_jerk if lim is not None else None)
 
-    _, t_j, t_a, _, t_e = time_optimal_timing(mag, vm, am, jm)
+    v_opt, t_j, t_a, _, t_e = time_optimal_timing(mag, vm, am, jm)
     t_opt = float(np.max(t_e))
     lead = int(np.argmax(t_e))
     target = target_of(t_opt, lambda: (lead, float(mag[lead])))
@@ -226,7 +235,8 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
         goal_t = t_e
     stretch = goal_t > t_e
     if np.any(stretch):
-        _, ts_j, ts_a, _ = stretched_timing(mag, np.where(stretch, goal_t, 1.0), vm, am, jm)
+        _, ts_j, ts_a, _ = stretched_timing(mag, np.where(stretch, goal_t, 1.0), vm, am, jm,
+                                            v_opt)
         t_j = np.where(stretch, ts_j, t_j)
         t_a = np.where(stretch, ts_a, t_a)
         t_e = np.where(stretch, goal_t, t_e)
