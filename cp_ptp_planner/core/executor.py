@@ -383,6 +383,214 @@ def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margi
                  target)
 
 
+# ------------------------------------------------------------- jerk-limited ramps
+
+#: Step of the grid (in the executor's time) on which a jerk-limited ramp is checked, s.
+JERK_CHECK_STEP = 2.5e-4
+_JERK_ATTEMPTS = 40
+
+
+def is_jerk_limited(trajectory):
+    """Tell whether a motion was planned with the jerk profile (its acceleration is continuous).
+
+    A PTP of profile ``'jerk'``, or a CP motion whose Cartesian profile is ``'jerk'``.
+    """
+    if getattr(trajectory, 'profile', None) == 'jerk':
+        return True
+    return getattr(getattr(trajectory, 'cartesian', None), 'profile_kind', None) == 'jerk'
+
+
+@dataclass(frozen=True)
+class _JerkWarp:
+    """A jerk-limited time warp: ``r'' = rddot[k]`` constant between knots.
+
+    ``r = r_k + r'_k s + r''_k s^2 / 2``, ``tau = tau_k + r_k s + r'_k s^2 / 2 +
+    r''_k s^3 / 6``; same members as :class:`_Warp` (``rdot`` is ``r'`` at the knots).
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    r: np.ndarray
+    rdot: np.ndarray
+    rddot: np.ndarray
+    reached_end: bool
+    target: float = 0.0
+
+    @property
+    def length(self):
+        return float(self.t[-1])
+
+    def at(self, s):
+        """``(tau, r, rdot)`` at ``s`` seconds after the warp began (clamped)."""
+        if s >= self.t[-1]:
+            return float(self.tau[-1]), float(self.r[-1]), float(self.rdot[-1])
+        k = max(int(np.searchsorted(self.t, s, side='right')) - 1, 0)
+        ds = s - self.t[k]
+        r, rd, rdd = self.r[k], self.rdot[k], self.rddot[k]
+        return (float(self.tau[k] + ds * (r + ds * (0.5 * rd + ds * rdd / 6.0))),
+                float(r + ds * (rd + 0.5 * rdd * ds)), float(rd + rdd * ds))
+
+    def grid(self, s):
+        """``(tau, r, rdot)`` arrays at the sorted times ``s`` (within the warp)."""
+        k = np.clip(np.searchsorted(self.t, s, side='right') - 1, 0, self.t.size - 1)
+        ds = s - self.t[k]
+        r, rd = self.r[k], self.rdot[k]
+        rdd = np.append(self.rddot, 0.0)[k]
+        return (self.tau[k] + ds * (r + ds * (0.5 * rd + ds * rdd / 6.0)),
+                r + ds * (rd + 0.5 * rdd * ds), rd + rdd * ds)
+
+
+def _s_curve(r0, rd0, target, delta, rho, delay):
+    """Return the segments ``[(length, r''), ...]`` of an S-curve of ``r`` to ``target``.
+
+    From ``(r0, rd0)`` to rest at ``target``: a wait of ``delay`` (only from ``rd0 = 0``), a
+    brake of ``r'`` to 0 if ``rd0 != 0`` (at ``rho``, faster if ``r`` would otherwise leave
+    ``[0, 1]``), then ``r'' = +-rho`` up to ``|r'| = delta``, a cruise, and ``r'' = -+rho``
+    to rest. Also returns ``r`` after the brake.
+    """
+    segments = []
+    r = r0
+    if rd0 != 0.0:
+        room = (1.0 - r0) if rd0 > 0.0 else r0
+        rho_b = max(rho, rd0 * rd0 / (2.0 * room)) if room > 0.0 else math.inf
+        if math.isinf(rho_b):
+            rho_b = 1e12
+        t_b = abs(rd0) / rho_b
+        segments.append((t_b, -math.copysign(rho_b, rd0)))
+        r = min(max(r0 + 0.5 * rd0 * t_b, 0.0), 1.0)
+    elif delay > 0.0:
+        segments.append((delay, 0.0))
+    span = target - r
+    if span != 0.0:
+        sign = math.copysign(1.0, span)
+        if abs(span) >= delta * delta / rho:
+            t1, tc = delta / rho, (abs(span) - delta * delta / rho) / delta
+        else:
+            t1, tc = math.sqrt(abs(span) / rho), 0.0
+        segments += [(t1, sign * rho), (tc, 0.0), (t1, -sign * rho)]
+    return [(length, rdd) for length, rdd in segments if length > 0.0], r
+
+
+def _integrate_s_curve(segments, tau0, r0, rd0, target, duration):
+    """Knots of the S-curve; cut where ``tau`` reaches ``duration``."""
+    ts, taus, rs, rds, rdds = [0.0], [tau0], [r0], [rd0], []
+    t, tau, r, rd = 0.0, tau0, r0, rd0
+    reached_end = tau0 >= duration
+    for k, (length, rdd) in enumerate(segments):
+        if reached_end:
+            break
+
+        def tau_at(s):
+            return tau + s * (r + s * (0.5 * rd + s * rdd / 6.0))
+
+        s_end = length
+        if tau_at(length) >= duration:
+            lo, hi = 0.0, length         # tau grows with s (r >= 0): bisect the crossing
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if tau_at(mid) < duration else (lo, mid)
+            s_end, reached_end = hi, True
+        tau_n = min(tau_at(s_end), duration)
+        r_n = min(max(r + s_end * (rd + 0.5 * rdd * s_end), 0.0), 1.0)
+        rd_n = rd + rdd * s_end
+        if k == len(segments) - 1 and not reached_end:
+            r_n, rd_n = target, 0.0      # exactly at rest at the target
+        t += s_end
+        ts.append(t)
+        taus.append(tau_n)
+        rs.append(r_n)
+        rds.append(rd_n)
+        rdds.append(rdd)
+        tau, r, rd = tau_n, r_n, rd_n
+    if not rdds:
+        rdds.append(0.0)
+    return _JerkWarp(np.array(ts), np.array(taus), np.array(rs), np.array(rds),
+                     np.array(rdds), reached_end, target)
+
+
+def _first_violation(warp, trajectory, max_acceleration, jerk_limit, step):
+    """First time of ``warp`` where the published acceleration or jerk leaves its limit.
+
+    The published ``qdd = q'' r^2 + q' r'`` on a grid of ``step`` (and the warp's end) is
+    compared with ``max_acceleration``, its finite differences with ``jerk_limit``.
+
+    :returns: the time in the warp, or ``None`` when within the limits everywhere.
+    """
+    length = warp.length
+    if length <= 0.0:
+        return None
+    s = np.arange(0.0, length, step)
+    s = np.append(s[s < length - 1e-3 * step], length)
+    tau, r, rd = warp.grid(s)
+    _, qd, qdd = trajectory.sample(np.minimum(tau, float(trajectory.duration)))
+    qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
+    acc = qdd * (r * r)[:, None] + qd * rd[:, None]
+    bad = np.any(np.abs(acc) > max_acceleration * (1.0 + 1e-9) + 1e-12, axis=1)
+    jerk = np.diff(acc, axis=0) / np.diff(s)[:, None]
+    bad[1:] |= np.any(np.abs(jerk) > jerk_limit, axis=1)
+    if not bad.any():
+        return None
+    return float(s[int(np.argmax(bad))])
+
+
+def compute_jerk_warp(trajectory, tau_begin, r_begin, rdot_begin, target, max_acceleration,
+                      max_jerk, margin=0.98, step=JERK_CHECK_STEP):
+    """Ramp the rate ``r`` with bounded ``r'`` and ``r''``: an S-curve in time.
+
+    With ``d = r'`` and ``e = r''``, the published jerk is ``q''' r^3 + 3 q'' r d + q' e``.
+    The S-curve starts at the current ``(r, r')`` (``r'`` continuous, so the published
+    acceleration is continuous), first brakes ``r'`` to 0 when it is not, then runs
+    ``e = +-rho``, ``|d| <= delta``, ``e = -+rho`` to rest at ``target``. The first bounds
+    are half of what the path's largest ``|q'|`` allows alone (``delta = min a_max /
+    |q'|``, ``rho = min j_max / |q'|`` over the rest of the motion); every candidate is
+    checked on a grid of ``step`` seconds: published acceleration within
+    ``max_acceleration``, its finite-difference jerk within ``margin * max_jerk`` (or within
+    the motion's own largest jerk there, if that is higher, e.g. a CP motion). A candidate
+    that fails while ``r'`` is still ramping up from the wait begins later (the motion's own
+    jerk or acceleration was at the limit there: wait at the current rate); one that fails
+    later has ``delta`` halved and ``rho`` quartered. If no candidate passes in
+    ``_JERK_ATTEMPTS`` tries, the motion continues at its rate to its own end (from rest in
+    ``r'``), or the last candidate is used (braking ``r'``).
+
+    :returns: a :class:`_JerkWarp` with times from 0.
+    """
+    duration = float(trajectory.duration)
+    amax = np.asarray(max_acceleration, dtype=float)
+    jmax = np.asarray(max_jerk, dtype=float)
+    target = float(np.clip(float(target), 0.0, 1.0))
+    r0 = float(np.clip(r_begin, 0.0, 1.0))
+    rd0 = float(rdot_begin)
+    tau0 = float(tau_begin)
+    if tau0 >= duration or (r0 == target and rd0 == 0.0):
+        return _integrate_s_curve([], tau0, r0, 0.0 if tau0 >= duration else rd0, target,
+                                  duration)
+    taus = np.append(np.arange(tau0, duration, 2e-3), duration)
+    _, qd, qdd = trajectory.sample(taus)
+    qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
+    speed = np.max(np.abs(qd), axis=0)
+    own_jerk = np.max(np.abs(np.diff(qdd, axis=0)) / np.diff(taus)[:, None], axis=0) \
+        if taus.size > 1 else np.zeros_like(jmax)
+    jerk_limit = np.maximum(margin * jmax, own_jerk * (1.0 + 1e-6))
+    moving = speed > 1e-12
+    delta = 0.5 * float(np.min(amax[moving] / speed[moving])) if moving.any() else _D_CAP
+    rho = 0.5 * float(np.min(jmax[moving] / speed[moving])) if moving.any() else _D_CAP
+    delay, warp = 0.0, None
+    for _ in range(_JERK_ATTEMPTS):
+        segments, _ = _s_curve(r0, rd0, target, delta, rho, delay)
+        warp = _integrate_s_curve(segments, tau0, r0, rd0, target, duration)
+        fail = _first_violation(warp, trajectory, amax, jerk_limit, step)
+        if fail is None:
+            return warp
+        if rd0 == 0.0 and fail <= delay + delta / rho:
+            delay = fail + max(2e-3, 0.25 * delta / rho)   # wait at the current rate
+        else:
+            delta, rho = 0.5 * delta, 0.25 * rho
+    if rd0 == 0.0 and r0 > 0.0:
+        rest = (duration - tau0) / r0 * (1.0 + 1e-9) + 1e-9
+        return _integrate_s_curve([(rest, 0.0)], tau0, r0, 0.0, target, duration)
+    return warp
+
+
 class MotionExecutor:
     """Queue of motions played one after the other, with stop, hold and resume.
 
@@ -397,13 +605,17 @@ class MotionExecutor:
     :param margin: fraction of the acceleration limit the stop / resume ramps aim at.
     :param warp_step: step of the ramps' integration grid in the motion's own time, s.
     :param override: the initial speed override, in ``[0, 1]`` (see :meth:`set_override`).
+    :param max_jerk: ``(n,)`` rad/s^3, or ``None``: with it, the stop / hold / resume /
+        override ramps of a motion planned with the jerk profile (:func:`is_jerk_limited`)
+        are jerk-limited S-curves (:func:`compute_jerk_warp`); other motions, and every
+        motion without it, ramp as before.
     :raises InvalidInputError: bad shapes, NaN, non-positive limits, a bad override.
     :raises JointLimitError: ``initial_q`` outside the position limits.
     """
 
     def __init__(self, initial_q, max_velocity, max_acceleration, *, lower=None, upper=None,
                  joint_names=None, start_tolerance=1e-6, margin=0.98, warp_step=5e-4,
-                 override=1.0):
+                 override=1.0, max_jerk=None):
         q = np.asarray(initial_q, dtype=float).reshape(-1)
         n = q.size
         self._names = list(joint_names) if joint_names is not None else \
@@ -427,6 +639,7 @@ class MotionExecutor:
         self.initial_q = vector('initial_q', q, False)
         self.max_velocity = vector('max_velocity', max_velocity, True)
         self.max_acceleration = vector('max_acceleration', max_acceleration, True)
+        self.max_jerk = None if max_jerk is None else vector('max_jerk', max_jerk, True)
         self.lower = None if lower is None else vector('lower', lower, False)
         self.upper = None if upper is None else vector('upper', upper, False)
         self.start_tolerance = float(start_tolerance)
@@ -624,15 +837,19 @@ class MotionExecutor:
                     continue
                 return
 
-    def _warp(self, motion, tau, r, target):
+    def _warp(self, motion, tau, r, rdot, target):
         # preview_stop() and replace() at the same time compute the same ramp: reuse it.
         # The cache holds the trajectory itself, so its id cannot be reused meanwhile.
-        key = (id(motion.trajectory), tau, r, target)
+        key = (id(motion.trajectory), tau, r, rdot, target)
         cached = self._warp_cache.get(key)
         if cached is not None and cached[0] is motion.trajectory:
             return cached[1]
-        warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
-                            self.margin, self.warp_step)
+        if self.max_jerk is not None and is_jerk_limited(motion.trajectory):
+            warp = compute_jerk_warp(motion.trajectory, tau, r, rdot, target,
+                                     self.max_acceleration, self.max_jerk, self.margin)
+        else:
+            warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
+                                self.margin, self.warp_step)
         if len(self._warp_cache) >= 8:
             self._warp_cache.clear()
         self._warp_cache[key] = (motion.trajectory, warp)
@@ -640,8 +857,8 @@ class MotionExecutor:
 
     def _begin_ramp(self, t, target, after, stop_requested=math.nan):
         play = self._play
-        tau, r, _ = play.state(t)
-        warp = self._warp(play.motion, tau, r, target)
+        tau, r, rdot = play.state(t)
+        warp = self._warp(play.motion, tau, r, rdot, target)
         self._play = _Play(play.motion, 'warp', t, tau, warp, after, stop_requested)
         self._advance(t)   # a zero-length ramp ends at once
 
