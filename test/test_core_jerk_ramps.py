@@ -13,6 +13,8 @@ from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.core.settings import PlannerSettings
 
 JMAX = AMAX / 0.1
+#: The motions leave the ramps room: planned at half the acceleration and jerk limits.
+SCALE = 0.5
 Q0 = np.zeros(6)
 Q1 = np.array([3.0, -1.5, 0.75, 2.0, 0.0, -1.0])
 RATE = 1000.0
@@ -73,7 +75,8 @@ def _finish(ex, sps, t):
 @settings(max_examples=25, deadline=None)
 @given(drawn=_ACTIONS, sync=st.sampled_from(['async', 'sync', 'full']))
 def test_jerk_ptp_ramps_keep_velocity_acceleration_and_jerk(drawn, sync):
-    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', sync, max_jerk=JMAX)
+    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', sync, max_jerk=JMAX,
+                    acceleration_scaling=SCALE)
     ex = MotionExecutor(Q0, VMAX, AMAX, max_jerk=JMAX)
     ex.submit(Motion(traj, 'a', 'ptp'), 0.0)
     horizon = 1.5 * traj.duration
@@ -89,8 +92,9 @@ def test_jerk_ptp_ramps_keep_velocity_acceleration_and_jerk(drawn, sync):
     assert kinds[0] == 'started' and kinds.count('finished') + kinds.count('stopped') == 1
 
 
-def test_a_stop_at_full_speed_comes_to_rest_within_the_jerk_limit():
-    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'full', max_jerk=JMAX)
+@pytest.mark.parametrize('sync', ['async', 'sync', 'full'])
+def test_a_stop_at_full_speed_comes_to_rest_within_the_jerk_limit(sync):
+    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', sync, max_jerk=JMAX, acceleration_scaling=SCALE)
     for t_stop in np.round(np.linspace(0.05, 0.95, 10) * traj.duration * RATE) / RATE:
         ex = MotionExecutor(Q0, VMAX, AMAX, max_jerk=JMAX)
         ex.submit(Motion(traj, 'a', 'ptp'), 0.0)
@@ -98,9 +102,26 @@ def test_a_stop_at_full_speed_comes_to_rest_within_the_jerk_limit():
         sps = _play(ex, traj.duration + 1.0, [(t_stop, lambda e, t: e.stop(t))])
         assert _check(sps, VMAX, AMAX, JMAX) <= 1.0 + 1e-6
         events = ex.pop_events()
-        assert events[-1].kind in ('stopped', 'finished')
+        assert events[-1].kind == 'stopped'
         assert np.array_equal(events[-1].info['position'], end)
         assert np.all(sps[-1].qd == 0.0)
+
+
+def test_a_stop_that_no_jerk_limited_ramp_allows_ramps_as_without_one():
+    # Planned at the full limits, an asynchronous PTP always has some joint at its jerk or
+    # acceleration limit: no ramp can begin without adding to it. A stop still stops (with
+    # the acceleration-limited ramp, so the jerk is then not bounded).
+    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'async', max_jerk=JMAX)
+    t_stop = round(0.3 * traj.duration * RATE) / RATE
+    assert compute_jerk_warp(traj, t_stop, 1.0, 0.0, 0.0, AMAX, JMAX) is None
+    out = []
+    for jerk in (JMAX, None):
+        ex = MotionExecutor(Q0, VMAX, AMAX, max_jerk=jerk)
+        ex.submit(Motion(traj, 'a', 'ptp'), 0.0)
+        out.append(_play(ex, traj.duration + 1.0, [(t_stop, lambda e, t: e.stop(t))]))
+        assert ex.pop_events()[-1].kind == 'stopped'
+    for a, b in zip(*out):
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.qdd, b.qdd)
 
 
 def test_without_a_jerk_limit_the_same_ramp_steps_the_acceleration():
@@ -132,7 +153,8 @@ def test_other_motions_ramp_exactly_as_without_a_jerk_limit(sync):
 
 def test_the_warp_formulas_are_consistent():
     # tau' = r and r' = rdot along a warp (finite differences), at its knots and between.
-    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'sync', max_jerk=JMAX)
+    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'sync', max_jerk=JMAX,
+                    acceleration_scaling=SCALE)
     warp = compute_jerk_warp(traj, 0.4, 1.0, 0.0, 0.3, AMAX, JMAX)
     assert isinstance(warp, _JerkWarp) and warp.r[-1] == 0.3 and warp.rdot[-1] == 0.0
     s = np.linspace(0.0, warp.length, 2001)
@@ -154,7 +176,8 @@ def test_the_warp_formulas_are_consistent():
 
 def test_a_new_ramp_starts_from_the_current_rate_of_change():
     # An override change in the middle of a ramp: r' continuous (no step in qdd).
-    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'full', max_jerk=JMAX)
+    traj = plan_ptp(Q0, Q1, VMAX, AMAX, 'jerk', 'full', max_jerk=JMAX,
+                    acceleration_scaling=SCALE)
     ex = MotionExecutor(Q0, VMAX, AMAX, max_jerk=JMAX)
     ex.submit(Motion(traj, 'a', 'ptp'), 0.0)
     ex.set_override(0.2, 0.3)

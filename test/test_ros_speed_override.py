@@ -222,3 +222,32 @@ def test_a_bad_override_is_refused_with_a_warn_and_the_override_kept(clean):
     _, _, qd = _stream(rig, 0)
     assert np.max(np.abs(qd[:, 5])) == pytest.approx(0.4 * 0.05 * rig.robot.max_velocity[5],
                                                      rel=1e-9)
+
+
+def test_override_during_a_jerk_ptp_keeps_the_jerk_limit(clean):
+    # With ptp.profile jerk the ramps are S-curves: the published acceleration is
+    # continuous, its finite differences between setpoints within joint_limits.max_jerk.
+    rig = clean
+    assert rig.set_params(ptp__profile='jerk')[0].successful
+    try:
+        q0 = _rest(rig)
+        goal = q0 + np.array([0.6, -0.3, 0.3, 0.0, 0.2, 0.0])
+        accepted = rig.ptp(goal)
+        assert values_of(accepted)['profile'] == 'jerk'
+        rid = values_of(accepted)['request_id']
+        d = goal - q0
+
+        def coordinate(q):
+            return float((q - q0) @ d / (d @ d))
+
+        origin, _, _ = _run_with_overrides(rig, rid, coordinate, goal)
+    finally:
+        assert rig.set_params(ptp__profile='trapezoid')[0].successful
+    t, q, _ = _stream(rig, origin)
+    qdd = np.array([m.points[0].accelerations for m in rig.setpoints.messages])
+    jerk = np.diff(qdd, axis=0) / np.diff(t)[:, None]
+    bad = np.flatnonzero(np.any(np.abs(jerk) > rig.robot.max_jerk * (1 + 1e-6), axis=1))
+    assert bad.size == 0, (bad, t[bad], np.diff(t)[bad], qdd[bad], qdd[bad + 1], len(t))
+    u = (q - q0) @ d / (d @ d)
+    assert np.max(np.abs(q - q0 - np.outer(u, d))) < 1e-9
+    assert np.all(np.diff(u) >= -1e-12)

@@ -387,16 +387,24 @@ def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margi
 
 #: Step of the grid (in the executor's time) on which a jerk-limited ramp is checked, s.
 JERK_CHECK_STEP = 2.5e-4
-_JERK_ATTEMPTS = 40
+_JERK_ATTEMPTS = 120
+#: Shares of the largest |r'| and |r''| the path allows that a ramp tries, in turn.
+_JERK_SHARES = ((0.5, 0.5), (1.0, 1.0), (0.5, 1.0), (0.5, 0.25), (0.5, 0.12), (0.25, 0.06),
+                (0.1, 0.03))
 
 
 def is_jerk_limited(trajectory):
     """Tell whether a motion was planned with the jerk profile (its acceleration is continuous).
 
-    A PTP of profile ``'jerk'``, or a CP motion whose Cartesian profile is ``'jerk'``.
+    A PTP of profile ``'jerk'``, a CP motion whose Cartesian profile is ``'jerk'``, or a
+    sequence of such motions from rest to rest.
     """
     if getattr(trajectory, 'profile', None) == 'jerk':
         return True
+    for name in ('segments', 'parts'):       # PTPSequence, ChainedTrajectory: rest to rest
+        pieces = getattr(trajectory, name, None)
+        if isinstance(pieces, (list, tuple)) and pieces:
+            return all(is_jerk_limited(piece) for piece in pieces)
     return getattr(getattr(trajectory, 'cartesian', None), 'profile_kind', None) == 'jerk'
 
 
@@ -540,19 +548,20 @@ def compute_jerk_warp(trajectory, tau_begin, r_begin, rdot_begin, target, max_ac
     With ``d = r'`` and ``e = r''``, the published jerk is ``q''' r^3 + 3 q'' r d + q' e``.
     The S-curve starts at the current ``(r, r')`` (``r'`` continuous, so the published
     acceleration is continuous), first brakes ``r'`` to 0 when it is not, then runs
-    ``e = +-rho``, ``|d| <= delta``, ``e = -+rho`` to rest at ``target``. The first bounds
-    are half of what the path's largest ``|q'|`` allows alone (``delta = min a_max /
-    |q'|``, ``rho = min j_max / |q'|`` over the rest of the motion); every candidate is
-    checked on a grid of ``step`` seconds: published acceleration within
-    ``max_acceleration``, its finite-difference jerk within ``margin * max_jerk`` (or within
-    the motion's own largest jerk there, if that is higher, e.g. a CP motion). A candidate
-    that fails while ``r'`` is still ramping up from the wait begins later (the motion's own
-    jerk or acceleration was at the limit there: wait at the current rate); one that fails
-    later has ``delta`` halved and ``rho`` quartered. If no candidate passes in
-    ``_JERK_ATTEMPTS`` tries, the motion continues at its rate to its own end (from rest in
-    ``r'``), or the last candidate is used (braking ``r'``).
+    ``e = +-rho``, ``|d| <= delta``, ``e = -+rho`` to rest at ``target``, after an optional
+    wait at the current rate. The bounds are shares (``_JERK_SHARES``) of what the path's
+    largest ``|q'|`` allows each term alone: ``delta = min a_max / |q'|``, ``rho = min
+    j_max / |q'|`` over the rest of the motion. Every candidate is checked on a grid of
+    ``step`` seconds: published acceleration within ``max_acceleration``, its
+    finite-difference jerk within ``margin * max_jerk`` (or within the motion's own largest
+    jerk, if that is higher, e.g. a CP motion whose joint jerk follows from its Cartesian
+    one). The beginnings tried are now, then (from ``r' = 0``) the start of every stretch
+    where no joint's own jerk or acceleration is near its limit (while it is, no ramp can
+    begin without adding to it). A ramp to 0 (a stop or hold) must come to rest before the
+    motion's own end.
 
-    :returns: a :class:`_JerkWarp` with times from 0.
+    :returns: a :class:`_JerkWarp` with times from 0, or ``None`` when no candidate passes
+        in ``_JERK_ATTEMPTS`` tries (the caller then uses :func:`compute_warp`).
     """
     duration = float(trajectory.duration)
     amax = np.asarray(max_acceleration, dtype=float)
@@ -572,23 +581,36 @@ def compute_jerk_warp(trajectory, tau_begin, r_begin, rdot_begin, target, max_ac
         if taus.size > 1 else np.zeros_like(jmax)
     jerk_limit = np.maximum(margin * jmax, own_jerk * (1.0 + 1e-6))
     moving = speed > 1e-12
-    delta = 0.5 * float(np.min(amax[moving] / speed[moving])) if moving.any() else _D_CAP
-    rho = 0.5 * float(np.min(jmax[moving] / speed[moving])) if moving.any() else _D_CAP
-    delay, warp = 0.0, None
-    for _ in range(_JERK_ATTEMPTS):
-        segments, _ = _s_curve(r0, rd0, target, delta, rho, delay)
-        warp = _integrate_s_curve(segments, tau0, r0, rd0, target, duration)
-        fail = _first_violation(warp, trajectory, amax, jerk_limit, step)
-        if fail is None:
-            return warp
-        if rd0 == 0.0 and fail <= delay + delta / rho:
-            delay = fail + max(2e-3, 0.25 * delta / rho)   # wait at the current rate
-        else:
-            delta, rho = 0.5 * delta, 0.25 * rho
-    if rd0 == 0.0 and r0 > 0.0:
-        rest = (duration - tau0) / r0 * (1.0 + 1e-9) + 1e-9
-        return _integrate_s_curve([(rest, 0.0)], tau0, r0, 0.0, target, duration)
-    return warp
+    delta = float(np.min(amax[moving] / speed[moving])) if moving.any() else _D_CAP
+    rho = float(np.min(jmax[moving] / speed[moving])) if moving.any() else _D_CAP
+    # Where to begin: now, else (from r' = 0) at the start of each stretch where every
+    # joint's own jerk at the current rate (the motion's jerk times r^3) leaves half of its
+    # limit free: while a joint's own jerk (or acceleration) is at its limit, no ramp can
+    # begin without adding to it.
+    delays = [0.0]
+    if rd0 == 0.0 and r0 > 0.0 and taus.size > 2:
+        own = np.abs(np.diff(qdd, axis=0)) / np.diff(taus)[:, None] * r0 ** 3
+        # ... and no joint near its acceleration limit in the direction the ramp adds to.
+        sigma = 1.0 if target > r0 else -1.0
+        pushed = (sigma * qd * qdd > 0.0) & (np.abs(qdd) * r0 * r0 > 0.9 * amax)
+        calm = np.all(own <= 0.9 * jmax, axis=1) & ~np.any(pushed[:-1] | pushed[1:], axis=1)
+        begins = np.flatnonzero(calm & ~np.concatenate([[True], calm[:-1]]))
+        delays += [float(taus[i] - tau0) / r0 for i in begins]
+    warp = None
+    checks = 0
+    for delay in delays:
+        for d_share, r_share in _JERK_SHARES:
+            segments, _ = _s_curve(r0, rd0, target, d_share * delta, r_share * rho, delay)
+            warp = _integrate_s_curve(segments, tau0, r0, rd0, target, duration)
+            if ((target > 0.0 or not warp.reached_end)
+                    and _first_violation(warp, trajectory, amax, jerk_limit, step) is None):
+                return warp
+            checks += 1
+            if checks >= _JERK_ATTEMPTS:
+                break
+        if checks >= _JERK_ATTEMPTS:
+            break
+    return None
 
 
 class MotionExecutor:
@@ -844,10 +866,11 @@ class MotionExecutor:
         cached = self._warp_cache.get(key)
         if cached is not None and cached[0] is motion.trajectory:
             return cached[1]
+        warp = None
         if self.max_jerk is not None and is_jerk_limited(motion.trajectory):
             warp = compute_jerk_warp(motion.trajectory, tau, r, rdot, target,
                                      self.max_acceleration, self.max_jerk, self.margin)
-        else:
+        if warp is None:
             warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
                                 self.margin, self.warp_step)
         if len(self._warp_cache) >= 8:

@@ -327,7 +327,8 @@ class TrajectoryServer(Node):
         robot = self.robot
         return MotionExecutor(np.asarray(q, dtype=float), robot.max_velocity,
                               robot.max_acceleration, lower=robot.lower, upper=robot.upper,
-                              joint_names=self.joint_names, override=self._speed_override)
+                              joint_names=self.joint_names, override=self._speed_override,
+                              max_jerk=robot.max_jerk)
 
     def _wake_stream(self):
         """Wake the stream thread if it sleeps (call with the lock held)."""
