@@ -36,6 +36,12 @@ it). Velocities stay within the limits because ``0 <= r <= 1``; positions stay o
 planned (checked) path. A ramp is computed once, when it begins, so
 :meth:`MotionExecutor.preview_stop` and the actual stop agree exactly.
 
+Motions of the jerk profile (:func:`is_jerk_limited`) ramp with bounded ``r''`` too when
+the executor has jerk limits: an S-curve in ``r`` that starts from the current ``r'``, so
+``qdd`` is continuous and its jerk ``q''' r^3 + 3 q'' r r' + q' r''`` stays within the
+limits (:func:`compute_jerk_warp`; a stop that no such ramp can bring to rest before the
+motion's end falls back to the ramp above).
+
 A limitation of any path-preserving stop: while some joint brakes at its own limit (an
 asynchronous PTP whose fast axes are already decelerating), ``r`` cannot drop faster than
 that joint allows, so the other joints keep moving until it is done.
