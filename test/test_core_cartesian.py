@@ -443,3 +443,23 @@ def test_translation_below_the_tolerance_is_not_planned():
 def test_bad_ramp_and_tolerance_options(kwargs, match):
     with pytest.raises(InvalidInputError, match=match):
         plan_lin(A, B, LIMITS, **kwargs)
+
+
+def test_spline_rotation_rates_per_metre_match_central_differences():
+    # w_s = R Jr(r) r' / L and dw_s/ds = R (dJr[r'] r' + Jr r'') / L^2 on each segment,
+    # against central differences of R and of w_s in sigma (away from the ends).
+    ct = plan_spline([A, _pose((0, 0, 0.5), (0.5, 0.3, 0.3)), _pose((0.4, -0.3, 0.9),
+                                                                     (0.3, 0.5, 0.2)), B],
+                     LIMITS, 'hermite')
+    lengths = np.diff(ct.path.knots)
+    h = 1e-6
+    for k in range(lengths.size):
+        sigma = np.linspace(0.01, 0.99, 41)
+        seg = np.full(sigma.size, k)
+        R, w_s, dw_s = ct._rotation_state(seg, sigma)
+        R_hi, w_hi, _ = ct._rotation_state(seg, sigma + h)
+        R_lo, w_lo, _ = ct._rotation_state(seg, sigma - h)
+        w_fd = np.array([rotation_vector(R_hi[i] @ R_lo[i].T) for i in range(sigma.size)])
+        np.testing.assert_allclose(w_fd / (2 * h * lengths[k]), w_s, atol=1e-7)
+        np.testing.assert_allclose((w_hi - w_lo) / (2 * h * lengths[k]), dw_s, atol=1e-5)
+        assert np.abs(dw_s).max() > 1e-2     # a non-trivial case

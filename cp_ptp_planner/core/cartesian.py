@@ -304,8 +304,11 @@ class CartesianTrajectory:
 
     def __init__(self, kind, path, rotations, limits, profile_kind, orientation,
                  time_scale=1.0, timing=None, *, min_ramp_time=0.0,
-                 rotation_tolerance=ZERO_ANGLE):
+                 rotation_tolerance=ZERO_ANGLE, _geometry=None):
         self.kind = kind
+        # Limit-independent data of the orientation along a spline (segment chords,
+        # rotation coefficients, peak rotation rates), shared by re-timed copies.
+        self._geometry = _geometry
         self.min_ramp_time = check_min_ramp_time(min_ramp_time)
         self.rotation_tolerance = _tolerance('rotation_tolerance', rotation_tolerance, 'rad')
         self.path = path
@@ -314,6 +317,7 @@ class CartesianTrajectory:
         self.orientation = orientation
         self.time_scale = float(time_scale)
         self._rotations = [np.array(R) for R in rotations]
+        self._keys = np.array(self._rotations)
         self.waypoints = np.array(path.waypoints)
         self.circle_center = (np.array(path.center) if isinstance(path, CirclePath)
                               else None)
@@ -370,8 +374,8 @@ class CartesianTrajectory:
         self.translation_profile = trans
         self.rotation_profile = rot
 
-    def _plan_segments(self):
-        lim = self.limits
+    def _segment_geometry(self):
+        """Chords, rotation coefficients and peak rotation rates of the spline's keys."""
         path = self.path
         lengths = np.diff(path.knots)
         keys = self._rotations
@@ -405,6 +409,13 @@ class CartesianTrajectory:
         w_s, dw_s = self._rotation_rates(k_idx, sig)
         peak_w = float(np.linalg.norm(w_s, axis=1).max())
         peak_dw = float(np.linalg.norm(dw_s, axis=1).max())
+        return self._seg_angles, self._rot_coeffs, peak_w, peak_dw
+
+    def _plan_segments(self):
+        lim = self.limits
+        if self._geometry is None:
+            self._geometry = self._segment_geometry()
+        self._seg_angles, self._rot_coeffs, peak_w, peak_dw = self._geometry
         v_max, a_max = lim.max_velocity, lim.max_acceleration
         if peak_w > 0.0:
             v_max = min(v_max, lim.max_angular_velocity / peak_w)
@@ -419,34 +430,39 @@ class CartesianTrajectory:
         self.path_velocity_limit = v_max
         self.path_acceleration_limit = a_max
         self.rotation_distance = float(np.sum(self._seg_angles))
-        self.translation_profile = make_profile(self.profile_kind, path.length, v_max, a_max,
+        self.translation_profile = make_profile(self.profile_kind, self.path.length, v_max, a_max,
                                                 max_jerk=j_max)
         self.rotation_profile = None
 
-    def _rotation_at(self, k, sigma):
-        """Tangent-space vector ``r``, ``dr/dsigma`` and rotation ``R`` on segment ``k``."""
+    def _rotation_rates(self, k, sigma):
+        """Angular velocity per unit arc length (base frame) and its derivative in ``s``."""
+        return self._rotation_state(k, sigma)[1:]
+
+    def _rotation_state(self, k, sigma):
+        """Rotation ``R``, angular velocity per metre ``w_s`` and ``dw_s / ds`` on segment ``k``.
+
+        With ``R = K_k exp(r(sigma))``, ``dR / dsigma = R [Jr(r) r']_x``, so
+        ``w_s = R Jr(r) r' / L_k`` and ``dw_s / ds = R (dJr(r)[r'] r' + Jr(r) r'') / L_k^2``
+        (the term ``R [b]_x b`` of the rotating frame is zero); ``dJr[r']``, the directional
+        derivative of the right Jacobian, by a central difference (error ~1e-10).
+        """
         c = self._rot_coeffs[k]
         u = sigma[:, None]
         r = u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
         dr = c[:, 1] + u * (2.0 * c[:, 2] + 3.0 * u * c[:, 3])
-        keys = np.array(self._rotations)
-        R = keys[k] @ _exp3_batch(r)
-        return r, dr, R
-
-    def _rotation_rates(self, k, sigma):
-        """Angular velocity per unit arc length (base frame) and its derivative in ``s``."""
-        lengths = np.diff(self.path.knots)[k]
-
-        def w_of(sg):
-            r, dr, R = self._rotation_at(k, sg)
-            body = np.einsum('nij,nj->ni', _right_jacobian_batch(r), dr) / lengths[:, None]
-            return np.einsum('nij,nj->ni', R, body)
-
+        ddr = 2.0 * c[:, 2] + 6.0 * u * c[:, 3]
+        R = self._keys[k] @ _exp3_batch(r)
+        lengths = np.diff(self.path.knots)[k][:, None]
         h = 1e-5
-        lo = np.clip(sigma - h, 0.0, 1.0)
-        hi = np.clip(sigma + h, 0.0, 1.0)
-        dw = (w_of(hi) - w_of(lo)) / ((hi - lo) * lengths)[:, None]
-        return w_of(sigma), dw
+        n = r.shape[0]
+        Jr_all = _right_jacobian_batch(np.concatenate((r, r + h * dr, r - h * dr)))
+        Jr = Jr_all[:n]
+        dJr = (Jr_all[n:2 * n] - Jr_all[2 * n:]) / (2.0 * h)
+        body = np.einsum('nij,nj->ni', Jr, dr)
+        dbody = np.einsum('nij,nj->ni', dJr, dr) + np.einsum('nij,nj->ni', Jr, ddr)
+        w_s = np.einsum('nij,nj->ni', R, body) / lengths
+        dw_s = np.einsum('nij,nj->ni', R, dbody) / (lengths * lengths)
+        return R, w_s, dw_s
 
     # ----------------------------------------------------------------- timing
 
@@ -473,9 +489,9 @@ class CartesianTrajectory:
                                    self.time_scale * factor, self.timing, **self._options())
 
     def _options(self):
-        """Keyword arguments that a re-planned copy keeps."""
+        """Keyword arguments that a re-planned copy keeps (the same path and keys)."""
         return {'min_ramp_time': self.min_ramp_time,
-                'rotation_tolerance': self.rotation_tolerance}
+                'rotation_tolerance': self.rotation_tolerance, '_geometry': self._geometry}
 
     def progress_limits(self):
         """Largest progress rate and acceleration the Cartesian limits allow.
@@ -589,8 +605,7 @@ class CartesianTrajectory:
 
     def _segment_orientation(self, s, sd, sdd):
         k, frac = self.path.segment_at(s)
-        R = self._rotation_at(k, frac)[2]
-        w_s, dw_s = self._rotation_rates(k, frac)
+        R, w_s, dw_s = self._rotation_state(k, frac)
         w = w_s * sd[:, None]
         alpha = dw_s * (sd * sd)[:, None] + w_s * sdd[:, None]
         return R, w, alpha

@@ -284,14 +284,21 @@ class _CubicSplinePath(Path):
     def _point(self, seg, u):
         return self._poly(seg, u, 0)
 
-    def _arc_within(self, seg, u):
-        """Arc length from the start of segment ``seg`` to parameter ``u``."""
+    def _arc_within(self, seg, u, c=None):
+        """Arc length from the start of segment ``seg`` to parameter ``u``.
+
+        ``c``: the segments' coefficients ``self._coeffs[seg]`` when already gathered.
+        """
+        if c is None:
+            c = self._coeffs[seg]
         j = np.clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
         u0 = self._u_table[j]
         half = 0.5 * (u - u0)
-        nodes = (u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :]
-        speed = self._speed(np.repeat(seg, _GL_NODES.size), nodes.ravel())
-        part = (speed.reshape(-1, _GL_NODES.size) * _GL_WEIGHTS).sum(axis=1) * half
+        nodes = ((u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :])[..., None]
+        # p'(u) at the 8 nodes of every sample: (N, 8, 3), coefficients gathered once.
+        d1 = c[:, None, 1] + nodes * (2.0 * c[:, None, 2] + 3.0 * nodes * c[:, None, 3])
+        speed = np.sqrt(np.einsum('nki,nki->nk', d1, d1))
+        part = (speed @ _GL_WEIGHTS) * half
         return self._s_table[seg, j] + part
 
     def parameter_at(self, s):
@@ -316,13 +323,15 @@ class _CubicSplinePath(Path):
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
         u = lo + (hi - lo) * np.clip((local - s_lo) / span, 0.0, 1.0)
         tol = 1e-14 * max(self.length, 1e-300)
+        c = self._coeffs[seg]
         for _ in range(_NEWTON_ITERATIONS):
-            f = self._arc_within(seg, u) - local
+            f = self._arc_within(seg, u, c) - local
             if np.abs(f).max() <= tol:
                 break
             lo = np.where(f < 0.0, u, lo)
             hi = np.where(f > 0.0, u, hi)
-            speed = self._speed(seg, u)
+            d1 = c[:, 1] + u[:, None] * (2.0 * c[:, 2] + 3.0 * u[:, None] * c[:, 3])
+            speed = np.sqrt(np.einsum('ni,ni->n', d1, d1))
             step = np.where(speed > 0.0, f / np.where(speed > 0.0, speed, 1.0), 0.0)
             new = u - step
             bad = (new < lo) | (new > hi)
