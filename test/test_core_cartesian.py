@@ -448,9 +448,9 @@ def test_bad_ramp_and_tolerance_options(kwargs, match):
 def test_spline_rotation_rates_per_metre_match_central_differences():
     # w_s = R Jr(r) r' / L and dw_s/ds = R (dJr[r'] r' + Jr r'') / L^2 on each segment,
     # against central differences of R and of w_s in sigma (away from the ends).
-    ct = plan_spline([A, _pose((0, 0, 0.5), (0.5, 0.3, 0.3)), _pose((0.4, -0.3, 0.9),
-                                                                     (0.3, 0.5, 0.2)), B],
-                     LIMITS, 'hermite')
+    keys = [A, _pose((0, 0, 0.5), (0.5, 0.3, 0.3)), _pose((0.4, -0.3, 0.9), (0.3, 0.5, 0.2)),
+            B]
+    ct = plan_spline(keys, LIMITS, 'hermite')
     lengths = np.diff(ct.path.knots)
     h = 1e-6
     for k in range(lengths.size):

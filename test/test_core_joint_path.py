@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cp_ptp_planner.core import joint_path as jp
 from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ, plan_lin, plan_spline,
                                            rotation_vector, TabulatedTiming)
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
@@ -341,3 +342,38 @@ def test_redundant_panda_lin_on_line_within_limits():
     assert jt.max_orientation_deviation < 1e-5
     _check_limits(jt, panda)
     _check_velocities_integrate(jt, 1e-4)
+
+
+def test_smallest_singular_values_exact_below_threshold_and_bounds_above():
+    rng = np.random.default_rng(7)
+    J = rng.normal(size=(300, 6, 6))
+    J[:20] *= np.linspace(1e-4, 1e-2, 6)        # some nearly singular ones
+    J_inv = np.linalg.inv(J)
+    exact = np.linalg.svd(J, compute_uv=False)[:, -1]
+    np.testing.assert_allclose(jp._smallest_singular_values(J, J_inv), exact, rtol=1e-9)
+    threshold = float(np.quantile(exact, 0.3))
+    SV = jp._smallest_singular_values(J, J_inv, threshold)
+    assert np.all(SV <= exact * (1 + 1e-9))      # a lower bound everywhere
+    below = exact < threshold
+    np.testing.assert_allclose(SV[below], exact[below], rtol=1e-9)
+    assert np.array_equal(SV < threshold, below)  # comparisons up to it are exact
+    assert np.any(SV[~below] < exact[~below] * (1 - 1e-3))   # really only a bound there
+
+
+def test_discarded_retiming_passes_give_the_same_result_as_full_ones(robot, monkeypatch):
+    # The rounds the re-timing discards skip the Pinocchio verification and the exact
+    # singular values far from singularities; the kept pass is the same as before.
+    start = robot.fk(robot.home)
+    points = [start, _moved(start, (0.05, 0.1, 0.05), (0.2, 0.0, 0.0)),
+              _moved(start, (-0.05, 0.2, 0.0), (0.2, 0.2, 0.0)),
+              _moved(start, (-0.1, 0.1, -0.1))]
+    ct = plan_spline(points, FAST, kind='hermite')
+    light = to_joint_trajectory(ct, robot, robot.home, RATE)
+    assert light.rounds >= 2 and light.slowdown_factor > 1.0
+    monkeypatch.setattr(jp, '_within', lambda v_max, a_max, bound: None)
+    full = to_joint_trajectory(ct, robot, robot.home, RATE)
+    assert full.rounds == light.rounds
+    for name in ('times', 'positions', 'velocities', 'accelerations'):
+        assert np.array_equal(getattr(light, name), getattr(full, name))
+    assert light.min_singular_value == full.min_singular_value
+    _check_limits(light, robot)

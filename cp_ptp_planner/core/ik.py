@@ -185,6 +185,17 @@ def _cross(a, b):
                      a[0] * b[1] - a[1] * b[0]))
 
 
+def _cross_last(a, b):
+    """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 _EYE3 = np.eye(3)
 
 
@@ -252,7 +263,7 @@ def _skew(w):
 
 def _unit_cross(a, b):
     """Cross products of ``(..., 3)`` arrays."""
-    return np.cross(a, b)
+    return _cross_last(a, b)
 
 
 def _dot(a, b):
@@ -261,7 +272,7 @@ def _dot(a, b):
 
 def _angle_about(axis, a, b):
     """Signed angle turning ``a`` into ``b`` about the unit ``axis`` (``(..., 3)``)."""
-    return np.arctan2(_dot(np.cross(a, b), axis), _dot(a, b) - _dot(a, axis) * _dot(b, axis))
+    return np.arctan2(_dot(_cross_last(a, b), axis), _dot(a, b) - _dot(a, axis) * _dot(b, axis))
 
 
 _SIGNS = np.array([1.0, -1.0])
@@ -285,7 +296,7 @@ def _turn(w, c, angle, x):
         x = x - c
     angle = np.asarray(angle)[..., None]
     cos = np.cos(angle)
-    y = x * cos + np.cross(w, x) * np.sin(angle) + w * ((x @ w)[..., None] * (1.0 - cos))
+    y = x * cos + _cross_last(w, x) * np.sin(angle) + w * ((x @ w)[..., None] * (1.0 - cos))
     return y + c if c is not None else y
 
 
@@ -484,7 +495,7 @@ class AnalyticIK:
 
         :returns: ``(..., 6, 6)``: rows 0-2 linear velocity of the tip, 3-5 angular.
         """
-        lin = np.cross(axes, p[..., None, :] - points)
+        lin = _cross_last(axes, p[..., None, :] - points)
         return np.concatenate((np.swapaxes(lin, -1, -2), np.swapaxes(axes, -1, -2)),
                               axis=-2)
 
@@ -511,13 +522,13 @@ class AnalyticIK:
         omega = np.cumsum(wq, axis=-2) - wq            # angular velocity of link i-1
         # Velocity of the tip and of the points on the axes (moving with link i-1):
         # sum_j<i w_j qd_j x (c_i - c_j) = omega_i x c_i - sum_j<i (w_j qd_j x c_j).
-        moment = np.cross(wq, points)
+        moment = _cross_last(wq, points)
         before = np.cumsum(moment, axis=-2) - moment
-        c_dot = np.cross(omega, points) - before
-        p_dot = np.cross(np.sum(wq, axis=-2), p) - np.sum(moment, axis=-2)
-        w_dot = np.cross(omega, axes)
-        lin = np.cross(w_dot, p[..., None, :] - points) \
-            + np.cross(axes, p_dot[..., None, :] - c_dot)
+        c_dot = _cross_last(omega, points) - before
+        p_dot = _cross_last(np.sum(wq, axis=-2), p) - np.sum(moment, axis=-2)
+        w_dot = _cross_last(omega, axes)
+        lin = _cross_last(w_dot, p[..., None, :] - points) \
+            + _cross_last(axes, p_dot[..., None, :] - c_dot)
         lin = np.sum(lin * qd[..., None], axis=-2)
         ang = np.sum(w_dot * qd[..., None], axis=-2)
         return np.concatenate((lin, ang), axis=-1)

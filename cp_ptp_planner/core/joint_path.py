@@ -79,6 +79,9 @@ _MAX_NEWTON_STEP = 0.2
 _FLIP_TOLERANCE = 0.05
 _MAX_SUBDIVISION = 5
 _RETIME_ROUNDS = 8
+#: A joint-rate excess at a sample whose smallest singular value is below this many times
+#: ``min_singular_value`` is reported as caused by the singularity.
+_NEAR_SINGULAR = 20.0
 _UNIFORM_ROUNDS = 6
 
 
@@ -159,6 +162,9 @@ class _Tracker:
         self.last_fk = None
         #: ``(trajectory, times, P, R)``: the poses the last pass solved for.
         self.last_poses = None
+        #: ``(key, start configuration, branch)``: the closed form's choice at the first
+        #: sample of the last pass (re-timing rounds start at the same pose and seed).
+        self.start_branch = None
 
     def pose_jacobian(self, q, world=False):
         """Tip pose (SE3) and ``LOCAL_WORLD_ALIGNED`` Jacobian in the base frame."""
@@ -221,11 +227,17 @@ def _describe_pose(P):
     return f'TCP position ({P[0]:.4f}, {P[1]:.4f}, {P[2]:.4f}) m'
 
 
-def _track(ct, tracker, times, q0, geometric=False):
+def _track(ct, tracker, times, q0, geometric=False, accept=None):
     """IK at every sample of ``ct`` at ``times``; returns ``(Q, QD, QDD, SV)``.
 
     With ``geometric=True``, ``times`` are progress values ``lambda`` in ``[0, 1]`` and the
     rates are the path derivatives ``dq / dlambda`` and ``d2q / dlambda2``.
+
+    ``accept(QD, QDD)``: whether the caller keeps this pass (``None``: it does). A pass it
+    discards (a re-timing round) only serves its rates; the closed form then skips the
+    independent Pinocchio verification and the exact singular values of samples far from
+    a singularity (``SV`` holds a lower bound there, see :func:`_smallest_singular_values`).
+    Every pass the caller keeps is checked in full.
     """
     robot = tracker.robot
     if geometric:
@@ -237,7 +249,7 @@ def _track(ct, tracker, times, q0, geometric=False):
     tracker.last_fk = None
     tracker.last_poses = (ct, times, P, R)
     if tracker.analytic is not None:
-        closed = _track_closed_form(tracker, times, q0, P, R, twist, accel)
+        closed = _track_closed_form(tracker, times, q0, P, R, twist, accel, accept)
         if closed is not None:
             return closed
     N, n = times.size, tracker.n
@@ -279,7 +291,7 @@ def _track(ct, tracker, times, q0, geometric=False):
     return Q, QD, QDD, SV
 
 
-def _track_closed_form(tracker, times, q0, P, R, twist, accel):
+def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     """Solve the samples' IK in closed form, all at once; ``None``: let Newton do it.
 
     Every branch of every sample is solved (:class:`~cp_ptp_planner.core.ik.AnalyticIK`);
@@ -296,14 +308,19 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
     """
     robot, ik, opts = tracker.robot, tracker.analytic, tracker.opts
     p_tol, r_tol = opts.position_tolerance, opts.orientation_tolerance
-    start = ik._one.branches(P[0].tolist(), R[0].tolist(), float(q0[5]))   # (8, 6)
-    start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
-    first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
-    inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
-    usable = inside & (dp <= p_tol) & (dr <= r_tol)
-    if not np.any(usable):
-        return None
-    b = int(np.argmin(np.where(usable, np.sum((first - q0) ** 2, axis=1), np.inf)))
+    key = (P[0].tobytes(), R[0].tobytes(), np.asarray(q0, dtype=float).tobytes())
+    if tracker.start_branch is not None and tracker.start_branch[0] == key:
+        first, b = tracker.start_branch[1:]
+    else:
+        start = ik._one.branches(P[0].tolist(), R[0].tolist(), float(q0[5]))   # (8, 6)
+        start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
+        first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
+        inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
+        usable = inside & (dp <= p_tol) & (dr <= r_tol)
+        if not np.any(usable):
+            return None
+        b = int(np.argmin(np.where(usable, np.sum((first - q0) ** 2, axis=1), np.inf)))
+        tracker.start_branch = (key, first, b)
     Qb, alt = ik.solve_branch(P, R, b, q0[5])
     if not np.all(np.isfinite(Qb)):
         return None
@@ -329,14 +346,27 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
     if dp.max() > p_tol or dr.max() > r_tol:
         return None
     J = ik.jacobian_from_chain(p, axes, points)
-    # Smallest singular values from the eigenvalues of J^T J (half the time of an SVD;
-    # exact to ~1e-12 absolute, far below the thresholds it is compared with).
-    SV = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(J, 1, 2) @ J)[:, 0], 0.0))
+    try:
+        J_inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:       # exactly singular: the Newton tracking reports it
+        return None
+    QD = np.einsum('nij,nj->ni', J_inv, twist)
+    QDD = np.einsum('nij,nj->ni', J_inv, accel - ik.jacobian_rate_times(p, axes, points, QD))
+    kept = accept is None or accept(QD, QDD)
+    # Smallest singular values: exact for a kept pass; in a discarded one exact only near
+    # a singularity (what the checks and the slow-down diagnosis compare).
+    SV = _smallest_singular_values(J, J_inv, None if kept else
+                                   max(_NEAR_SINGULAR * tracker.min_sv, 1e-12))
     if not np.all(SV > 1e-12):
         return None
-    QD = np.linalg.solve(J, twist[..., None])[..., 0]
-    QDD = np.linalg.solve(J, (accel - ik.jacobian_rate_times(p, axes, points, QD))[..., None])
-    QDD = QDD[..., 0]
+    if not kept:
+        bad = np.flatnonzero(SV < tracker.min_sv)
+        if bad.size:
+            k = int(bad[0])
+            _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
+            raise _singularity(times[k], P[k], SV[k], tracker.min_sv)
+        _sample_checks(robot, Q, QD, times, P)
+        return Q, QD, QDD, SV
     # Independent verification with Pinocchio's forward kinematics (kept for reuse).
     positions, rotations = robot.fk_batch(Q)
     e_p = np.linalg.norm(positions - P, axis=1)
@@ -351,6 +381,34 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel):
         raise _singularity(times[k], P[k], SV[k], tracker.min_sv)
     _sample_checks(robot, Q, QD, times, P)
     return Q, QD, QDD, SV
+
+
+def _smallest_singular_values(J, J_inv, threshold=None):
+    """Smallest singular value of every square Jacobian in ``J``.
+
+    Exact (eigenvalues of ``J^T J``: half the time of an SVD, exact to ~1e-12 absolute)
+    for all samples when ``threshold`` is ``None``. Otherwise only where the lower bound
+    ``1 / |J^-1|_F <= sigma_min`` (``|J^-1|_2 <= |J^-1|_F``) is below ``threshold``; the
+    other samples get that bound, so every comparison ``SV < x`` with ``x <= threshold``
+    gives the exact answer.
+
+    :param J: ``(N, n, n)`` Jacobians.
+    :param J_inv: ``(N, n, n)`` their inverses.
+    :param threshold: see above, or ``None``.
+    :returns: ``(N,)``.
+    """
+    if threshold is None:
+        exact = slice(None)
+        SV = np.empty(J.shape[0])
+    else:
+        with np.errstate(divide='ignore', invalid='ignore'):
+            SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
+        exact = np.flatnonzero(~(SV >= threshold))
+        if exact.size == 0:
+            return SV
+    Je = J[exact]
+    SV[exact] = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(Je, 1, 2) @ Je)[:, 0], 0.0))
+    return SV
 
 
 def _wrap_angle(x):
@@ -538,6 +596,14 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     return x
 
 
+def _within(v_max, a_max, bound):
+    """``accept(QD, QDD)`` for :func:`_track`: all rates within ``bound`` times the limits."""
+    def accept(QD, QDD):
+        rv, ra = _ratios(QD, QDD, v_max, a_max)[:2]
+        return rv <= bound and ra <= bound
+    return accept
+
+
 def _ratios(QD, QDD, v_max, a_max):
     rv = np.abs(QD) / v_max
     ra = np.abs(QDD) / a_max
@@ -615,7 +681,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
     while True:
         rounds += 1
         times = _sample_times(current.duration, rate)
-        Q, QD, QDD, SV = _track(current, tracker, times, q0)
+        Q, QD, QDD, SV = _track(current, tracker, times, q0, accept=_within(v_max, a_max, bound))
         rv, ra, rv_all, ra_all = _ratios(QD, QDD, v_max, a_max)
         if rv <= bound and ra <= bound:
             break
@@ -688,7 +754,7 @@ def _raise_too_slow(robot, times, base_duration, rv_all, ra_all, SV, v_max, a_ma
         ('acceleration', ra_all[k, j] * a_max[j], a_max[j], 'rad/s^2')
     where = (f'joint {robot.joint_names[j]!r} needs {what[1]:.3g} {what[3]} at '
              f't={times[k]:.3f} s (limit {what[2]:.3g} {what[3]})')
-    if SV[k] < 20.0 * min_sv:
+    if SV[k] < _NEAR_SINGULAR * min_sv:
         raise SingularityError(
             f'the path passes near a singularity (smallest singular value {SV[k]:.2e} at '
             f't={times[k]:.3f} s): {where}; it would need a slow-down of {needed:.1f}x '
