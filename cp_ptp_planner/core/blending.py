@@ -495,8 +495,8 @@ def _cartesian_rates(piece, local):
             np.column_stack([dspeed, zero, dw]))
 
 
-def time_group(pieces, robot, q_start, limits, rate, ik_options):
-    """Time a chain of pieces as one motion from rest to rest, within every limit.
+def time_group(pieces, robot, q_start, limits, rate, ik_options, start_speed=0.0):
+    """Time a chain of pieces as one motion to rest, within every limit.
 
     :param pieces: the motion and transition pieces, ``dq/dsigma`` continuous between them.
     :param robot: the :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
@@ -506,6 +506,11 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
         ``alpha_cart`` (Cartesian limits, on Cartesian pieces).
     :param rate: the sampling rate (Hz); the knots are at ``max(rate, KNOT_RATE)``.
     :param ik_options: :class:`~cp_ptp_planner.core.kinematics.IKOptions`.
+    :param start_speed: ``d sigma / dt`` at the start (the speed along the first piece of
+        a path entered in motion: m/s on a Cartesian piece); 0 starts from rest. With a
+        start speed the excess of a round is removed by planning the next round for a
+        smaller fraction of the limits (a uniform time scaling would change the start
+        speed), the start speed kept.
     :returns: a :class:`TimedGroup`.
     :raises PlanningError: unreachable, singular, outside the position limits, or no
         timing within the limits.
@@ -521,13 +526,20 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options):
     ddq = np.hstack([path.ddQ, path.cart_a]) * L * L
     # A small margin below the limits: the constraints hold exactly on the grid only, so
     # the samples between grid points may pass them by a few 1e-4 (then a second round).
+    x_start = (float(start_speed) / L) ** 2
     x = time_optimal_progress(lam_grid, dq, ddq, vrow * TIMING_MARGIN,
-                              arow * TIMING_MARGIN ** 2)
+                              arow * TIMING_MARGIN ** 2, x_start=x_start)
     knot_rate = max(float(rate), KNOT_RATE)
     n = robot.n_joints
     scale = 1.0
     for _ in range(_SCALE_ROUNDS):
-        timing = TabulatedTiming(lam_grid, x / (scale * scale))
+        if x_start > 0.0:
+            margin = TIMING_MARGIN / scale
+            x = time_optimal_progress(lam_grid, dq, ddq, vrow * margin, arow * margin ** 2,
+                                      x_start=x_start)
+            timing = TabulatedTiming(lam_grid, x)
+        else:
+            timing = TabulatedTiming(lam_grid, x / (scale * scale))
         times = sample_times(timing.duration, knot_rate)
         lam, lamd, lamdd = timing.sample(times)
         q, qd, qdd, owner, tang, ang = path.sample(lam, lamd, lamdd)

@@ -461,7 +461,7 @@ _BIG = 1e12
 
 
 def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
-                          accel_max=math.inf):
+                          accel_max=math.inf, x_start=0.0):
     """Time-optimal ``x = lambda_dot^2`` on a grid: reachability analysis (TOPP-RA).
 
     The joint path ``q(lambda)`` is given by its derivatives at the grid points. With
@@ -479,7 +479,10 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     :param a_max: ``(n,)`` joint acceleration limits.
     :param rate_max: largest ``lambda_dot`` (Cartesian velocity limits).
     :param accel_max: largest ``|lambda_ddot|`` (Cartesian acceleration limits).
-    :returns: ``(N,)`` array ``x`` (0 at both ends).
+    :param x_start: ``x`` at the first grid point (a path entered in motion; 0: from rest).
+        The forward pass starts there; when it lies above what the constraints allow, the
+        first interval brakes down to the largest controllable value.
+    :returns: ``(N,)`` array ``x`` (``x_start`` first, 0 last).
     :raises InfeasibleTimingError: when no parametrisation exists (numerically).
     """
     dq = np.asarray(dq, dtype=float)
@@ -521,6 +524,7 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
         feasible = ok & np.all(slack >= 0.0, axis=0)
         hi[i] = max(float(np.max(x[feasible])), 0.0) if np.any(feasible) else 0.0
     x = np.zeros(n_pts)
+    x[0] = max(float(x_start), 0.0)
     for i in range(n_pts - 1):
         d2 = 2.0 * dlam[i]
         a = np.concatenate([A_int[i], [d2]])

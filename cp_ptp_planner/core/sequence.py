@@ -94,6 +94,18 @@ def _plan_item(planner, i, item, q):
             plan = planner.plan_circ(q, via, goal)
     except PlanningError as err:
         raise _renamed(err, f'sequence item {i} ({item.kind}): {err}') from err
+    return motion_from_plan(planner, i, item, plan, q)
+
+
+def motion_from_plan(planner, i, item, plan, q):
+    """Return the geometry a blend needs of ``item`` planned on its own from ``q``.
+
+    :param planner: the planner.
+    :param i: the item's index (named in the reasons).
+    :param item: the :class:`~cp_ptp_planner.core.blending.SequenceItem`.
+    :param plan: its exact-stop plan from ``q``.
+    :param q: ``(n,)`` its start configuration.
+    """
     m = _Motion(i, item, plan, q)
     if m.joint:
         m.qa, m.qb = m.q_start, m.q_end
@@ -205,9 +217,13 @@ def _joint_cut(planner, m, r, at_end, junction):
     return float(hi)
 
 
-def _cuts(planner, group, radii, first):
-    """Start and end parameter of each motion of a group (cut at the spheres)."""
-    s_in = [0.0] * len(group)
+def _cuts(planner, group, radii, first, s_first=0.0):
+    """Start and end parameter of each motion of a group (cut at the spheres).
+
+    ``s_first``: where the first motion is entered (a motion continued from a point on
+    its path; 0: its start).
+    """
+    s_in = [float(s_first)] + [0.0] * (len(group) - 1)
     s_out = [m.param_length for m in group]
     for k, r in enumerate(radii):
         a, b = group[k], group[k + 1]
@@ -235,13 +251,13 @@ def _cartesian_piece(m, s0, s1):
     return CartesianMotionPiece(m.path, m.R0, m.R1, s0, s1, m.index)
 
 
-def _build_pieces(planner, group, radii, first, q_start, tracker):
-    """Motion pieces between their cuts and the transitions.
+def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0):
+    """Motion pieces between their cuts and the transitions (the first from ``s_first``).
 
     :returns: ``(pieces, (transition indices, own piece index of each motion or None))``.
     """
     robot = planner.robot
-    s_in, s_out = _cuts(planner, group, radii, first)
+    s_in, s_out = _cuts(planner, group, radii, first, s_first)
     pieces, transitions, own = [], [], []
     q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
     dq_here = None
