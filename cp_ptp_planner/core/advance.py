@@ -103,7 +103,7 @@ class RunningTail:
 
     @property
     def kind(self):
-        """The item kind (``'lin'``, ``'circ'``, ...)."""
+        """Return the item's kind, e.g. ``'lin'`` or ``'circ'``."""
         return self.motion.item.kind
 
 
@@ -264,7 +264,7 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
         return result
     if tau_splice < tail.tau_begin - 1e-12:
         raise InvalidInputError(f'splice time {tau_splice:.6g} s lies before the running '
-                                f'motion\'s own part (from {tail.tau_begin:.6g} s)')
+                                f"motion's own part (from {tail.tau_begin:.6g} s)")
     q_s, qd_s = (np.asarray(v, dtype=float) for v in trajectory.sample(float(tau_splice))[:2])
     robot = planner.robot
     with planner._lock:

@@ -68,6 +68,9 @@ from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
 EVENT_KINDS = ('started', 'finished', 'stopped', 'dropped', 'held', 'resumed')
 
 _D_CAP = 1e6   # 1/s^2: "infinite" |r'| when no joint moves along the path
+#: Largest velocity difference at a splice, relative to the largest joint speed there
+#: (at least 1 rad/s).
+SPLICE_VELOCITY_TOLERANCE = 1e-4
 
 
 def check_override(value, current=None):
@@ -102,12 +105,18 @@ class Motion:
     :param request_id: the request's id, carried by setpoints and events.
     :param kind: motion type for reports (``'ptp'``, ``'lin'``, ``'circ'``, ...).
     :param info: free key/values copied into this motion's events.
+    :param handovers: see :meth:`MotionExecutor.splice` (empty for a motion of its own).
     """
 
     trajectory: object
     request_id: str = ''
     kind: str = ''
     info: dict = field(default_factory=dict)
+    #: ``((tau, Motion), ...)``: where later requests blended into this trajectory take
+    #: over (set by :meth:`MotionExecutor.splice`; their ``trajectory`` is not played).
+    handovers: tuple = ()
+    #: The trajectory's own time where this request's part begins (after a handover).
+    begins_at: float = 0.0
 
     @property
     def duration(self):
@@ -230,6 +239,26 @@ class _Play:
         if self.mode == 'warp':
             return self.warp.at(max(t - self.t0, 0.0))
         return self.tau0, 0.0, 0.0
+
+    def time_at(self, tau):
+        """Time at which this play reaches the motion's own time ``tau`` (``inf``: not)."""
+        if self.mode == 'run':
+            return self.t0 + max(tau - self.tau0, 0.0) / self.rate
+        if self.mode == 'warp':
+            w = self.warp
+            if tau <= w.tau[0]:
+                return self.t0
+            if tau > w.tau[-1]:
+                return math.inf
+            k = min(max(int(np.searchsorted(w.tau, tau, side='right')) - 1, 0), w.t.size - 2)
+            r, rd, d = float(w.r[k]), float(w.rdot[k]), tau - float(w.tau[k])
+            if abs(rd) > 1e-12:
+                disc = max(r * r + 2.0 * rd * d, 0.0)
+                s = (math.sqrt(disc) - r) / rd
+            else:
+                s = d / r if r > 0.0 else 0.0
+            return self.t0 + float(w.t[k]) + min(max(s, 0.0), float(w.t[k + 1] - w.t[k]))
+        return self.t0 if tau <= self.tau0 else math.inf
 
     @property
     def decelerating(self):
@@ -516,6 +545,17 @@ class MotionExecutor:
                 f'motion {motion.request_id!r} starts {abs(gap[i]):.3g} rad away from where '
                 f'the previous one ends ({self._names[i]}: {q0[i]:.6g} instead of '
                 f'{start_q[i]:.6g} rad); plan it from planned_end() / preview_stop()')
+        times, q, qd, qdd = self._samples(motion)
+        self._check_samples(motion, times, q, qd, qdd)
+        if np.any(np.abs(qd0) > tol):
+            i = int(np.argmax(np.abs(qd0)))
+            raise InvalidInputError(
+                f'motion {motion.request_id!r} does not start at rest: {self._names[i]} '
+                f'moves at {qd0[i]:.3g} rad/s there')
+        self._check_end(motion, qd)
+
+    def _samples(self, motion):
+        duration = motion.duration
         times = getattr(motion.trajectory, 'times', None)
         if times is not None and np.size(times) >= 1:
             times = np.asarray(times, dtype=float) - float(np.asarray(times)[0])
@@ -523,6 +563,9 @@ class MotionExecutor:
             times = np.linspace(0.0, duration, max(int(duration / 2e-3), 1) + 1)
         q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float))
                       for a in motion.trajectory.sample(times))
+        return times, q, qd, qdd
+
+    def _check_samples(self, motion, times, q, qd, qdd):
         for name, values in (('position', q), ('velocity', qd), ('acceleration', qdd)):
             if not np.all(np.isfinite(values)):
                 k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
@@ -539,12 +582,13 @@ class MotionExecutor:
                     f'{peak:.6g} {unit}, beyond its limit {limit[i]:.6g} {unit} (from '
                     f't={times[k]:.4g} s on); plan it within the limits')
         self._check_positions(q, times, f'motion {motion.request_id!r}')
-        for at, vel in (('start', qd0), ('end', qd[-1])):
-            if np.any(np.abs(vel) > tol):
-                i = int(np.argmax(np.abs(vel)))
-                raise InvalidInputError(
-                    f'motion {motion.request_id!r} does not {at} at rest: {self._names[i]} '
-                    f'moves at {vel[i]:.3g} rad/s there')
+
+    def _check_end(self, motion, qd):
+        if np.any(np.abs(qd[-1]) > self.start_tolerance):
+            i = int(np.argmax(np.abs(qd[-1])))
+            raise InvalidInputError(
+                f'motion {motion.request_id!r} does not end at rest: {self._names[i]} '
+                f'moves at {qd[-1][i]:.3g} rad/s there')
 
     # ------------------------------------------------------------------ internals
 
@@ -585,8 +629,12 @@ class MotionExecutor:
         self._play = None
         self._q = q
         self._final = (q, motion.request_id)
-        progress = tau / motion.duration if motion.duration > 0.0 else 1.0
-        self._emit(kind, motion, t, position=q, progress=min(progress, 1.0), **info)
+        start = motion.begins_at
+        own = motion.duration - start
+        progress = (tau - start) / own if own > 0.0 else 1.0
+        self._emit(kind, motion, t, position=q, progress=min(max(progress, 0.0), 1.0), **info)
+        for _, later in motion.handovers:
+            self._emit('dropped', later, t, reason='stop')
 
     def _advance(self, t):
         """Move the state to time ``t``, handling every transition on the way."""
@@ -600,9 +648,15 @@ class MotionExecutor:
                     continue
                 return
             end = play.end_time()
+            motion = play.motion
+            if motion.handovers:
+                tau_h, later = motion.handovers[0]
+                t_h = play.time_at(tau_h)
+                if t_h <= min(t, end):
+                    self._hand_over(play, t_h, tau_h, later)
+                    continue
             if end > t:
                 return
-            motion = play.motion
             if play.mode == 'run':
                 self._end(motion, end, motion.duration, 'finished')
             elif play.warp.reached_end:
@@ -623,6 +677,18 @@ class MotionExecutor:
                     self._start(self._queue.popleft(), end)
                     continue
                 return
+
+    def _hand_over(self, play, t_h, tau_h, later):
+        """Hand the current motion over to the request blended into it, at its time ``tau_h``."""
+        motion = play.motion
+        q = self._clip(motion.trajectory.sample(tau_h)[0])
+        self._emit('finished', motion, t_h, position=q, blended=True, progress=1.0,
+                   duration=tau_h - motion.begins_at)
+        successor = Motion(motion.trajectory, later.request_id, later.kind, later.info,
+                           motion.handovers[1:], tau_h)
+        self._play = dc_replace(play, motion=successor)
+        self._emit('started', successor, t_h, duration=motion.duration - tau_h,
+                   blended=True)
 
     def _warp(self, motion, tau, r, target):
         # preview_stop() and replace() at the same time compute the same ramp: reuse it.
@@ -711,6 +777,73 @@ class MotionExecutor:
         self._advance(t_now)
         self._check_motion(motion, self.planned_end())
         self._queue.append(motion)
+        self._advance(self._time)
+
+    def splice(self, motion, tau_splice, handover, t_now):
+        """Continue the current motion from its own time ``tau_splice`` with ``motion``.
+
+        The advance run of a blend (:mod:`cp_ptp_planner.core.advance`): ``motion``'s
+        trajectory is the re-planned rest of the current motion blended into the next
+        request; it replaces the current trajectory from ``tau_splice`` on (what was
+        played before is unchanged). The current request is reported ``'finished'`` and
+        ``motion``'s request ``'started'`` where ``motion``'s own time reaches
+        ``handover`` (the middle of the transition); stop, hold, replace and the speed
+        override act on the spliced trajectory (a stop drops the request not yet started).
+
+        :param motion: a :class:`Motion` whose trajectory starts in the state the current
+            trajectory has at ``tau_splice`` (``q`` and ``qd``) and ends at rest.
+        :param tau_splice: the current motion's own time where ``motion`` takes over; it
+            must lie ahead of the stream (after the motion's time at ``t_now``).
+        :param handover: ``motion``'s time where its request takes over, seconds.
+        :param t_now: current time, seconds.
+        :raises InvalidInputError: nothing runs, the motion is held, stopping or ramping,
+            motions are queued, ``tau_splice`` is not ahead of the stream, or the state of
+            ``motion`` at its start differs from the current trajectory's there; nothing
+            changes then.
+        :raises JointLimitError: ``motion`` outside the limits; nothing changes then.
+        """
+        self._advance(t_now)
+        play = self._play
+        if play is None or play.mode != 'run' or self._held or self._queue:
+            state = ('nothing runs' if play is None else 'motions are queued' if self._queue
+                     else 'the motion is held' if self._held
+                     else 'the motion is stopping or changing speed')
+            raise InvalidInputError(f'cannot splice motion {motion.request_id!r}: {state}; '
+                                    'queue it with submit()')
+        current = play.motion
+        tau_now = play.state(self._time)[0]
+        if not tau_now < tau_splice < current.duration:
+            raise InvalidInputError(
+                f'cannot splice motion {motion.request_id!r} at t={tau_splice:.6g} s of the '
+                f'current motion: it must lie ahead of the stream (now at {tau_now:.6g} s) '
+                f'and before its end ({current.duration:.6g} s)')
+        head = current.trajectory
+        q_h, qd_h, _ = (np.asarray(a, dtype=float) for a in head.sample(float(tau_splice)))
+        q_t, qd_t, _ = (np.asarray(a, dtype=float) for a in motion.trajectory.sample(0.0))
+        if q_t.shape != (self.n_joints,):
+            raise InvalidInputError(f'motion {motion.request_id!r} has {q_t.size} joints, the '
+                                    f'executor {self.n_joints}')
+        for what, gap, tol, unit in (
+                ('position', q_t - q_h, self.start_tolerance, 'rad'),
+                ('velocity', qd_t - qd_h,
+                 SPLICE_VELOCITY_TOLERANCE * max(1.0, float(np.max(np.abs(qd_h)))), 'rad/s')):
+            if not np.all(np.abs(gap) <= tol):
+                i = int(np.argmax(np.abs(gap)))
+                raise InvalidInputError(
+                    f'motion {motion.request_id!r} does not continue the current motion at '
+                    f't={tau_splice:.6g} s: {self._names[i]} {what} differs by '
+                    f'{abs(gap[i]):.3g} {unit}; plan it from that state')
+        samples = self._samples(motion)
+        self._check_samples(motion, *samples)
+        self._check_end(motion, samples[2])
+        # Imported here: advance imports the planner, the executor stays free of it.
+        from cp_ptp_planner.core.advance import SplicedTrajectory
+        spliced = SplicedTrajectory(head, tau_splice, motion.trajectory)
+        later = dc_replace(motion, handovers=())
+        kept = tuple(h for h in current.handovers if h[0] < tau_splice)
+        new = dc_replace(current, trajectory=spliced,
+                         handovers=kept + ((float(tau_splice) + float(handover), later),))
+        self._play = dc_replace(play, motion=new)
         self._advance(self._time)
 
     def preview_stop(self, t_begin):
