@@ -306,3 +306,14 @@ def test_a_continued_motion_can_be_continued_again(program, planner):
     end = planner.tcp_pose(q[-1])
     assert np.linalg.norm(pin.log6(end.actInv(goal3)).vector) <= 1e-6
     assert math.isclose(again.duration, tau + cont3.plan.duration)
+
+
+def test_the_splice_is_chosen_before_the_sphere(program):
+    traj = program.plan1.trajectory
+    entry = program.entry
+    early = advance.choose_splice(traj, 0.0, entry)
+    assert early == pytest.approx(max(entry - advance.SPLICE_BEFORE_SPHERE, 0.0), abs=2e-3)
+    assert early in traj.times
+    late = advance.choose_splice(traj, entry - 0.05, entry)
+    assert entry - 0.05 <= late < entry
+    assert advance.choose_splice(traj, entry, entry) is None

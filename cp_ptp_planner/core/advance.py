@@ -42,6 +42,10 @@ from cp_ptp_planner.core.sequence import (_build_pieces, _circle_arc_for_chord, 
 ADVANCE_KINDS = ('lin', 'circ')
 #: The splice point lies at least this far (m) before the sphere along the path.
 _SPHERE_GAP = 1e-4
+#: The splice point lies this long (s of the running motion's own time) before it enters
+#: the sphere, or later when the stream is nearer: room to brake for the transition, and
+#: a short remainder to re-plan.
+SPLICE_BEFORE_SPHERE = 1.0
 
 
 class SplicedTrajectory:
@@ -186,14 +190,28 @@ def splice_time(trajectory, tau_earliest, tau_latest):
 
     :param trajectory: the trajectory being played.
     :param tau_earliest: the earliest admissible splice time (ahead of the stream).
-    :param tau_latest: the latest one (before the sphere); ``None`` when the first knot at
-        or after ``tau_earliest`` lies beyond it.
+    :param tau_latest: the sphere entry (:func:`sphere_entry`): the splice lies before it;
+        ``None`` when the first knot at or after ``tau_earliest`` does not.
     """
     times = _knots(trajectory)
     k = int(np.searchsorted(times, tau_earliest - 1e-12))
-    if k >= times.size or times[k] > tau_latest:
+    if k >= times.size or times[k] >= tau_latest:
         return None
     return float(times[k])
+
+
+def choose_splice(trajectory, tau_earliest, tau_entry):
+    """Return the splice time for a blend: :data:`SPLICE_BEFORE_SPHERE` before the sphere.
+
+    :param trajectory: the trajectory being played.
+    :param tau_earliest: the earliest admissible time (ahead of the stream, in the running
+        motion's own part).
+    :param tau_entry: the time it enters the sphere (:func:`sphere_entry`).
+    :returns: a knot time in ``[tau_earliest, tau_entry)``, the later of ``tau_earliest``
+        and ``tau_entry - SPLICE_BEFORE_SPHERE``; ``None`` when there is none (too late).
+    """
+    return splice_time(trajectory, max(tau_earliest, tau_entry - SPLICE_BEFORE_SPHERE),
+                       tau_entry)
 
 
 @dataclass

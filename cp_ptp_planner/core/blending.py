@@ -533,10 +533,12 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options, start_speed=0.0
     n = robot.n_joints
     scale = 1.0
     for _ in range(_SCALE_ROUNDS):
-        if x_start > 0.0:
+        if x_start > 0.0 and scale > 1.0:
             margin = TIMING_MARGIN / scale
             x = time_optimal_progress(lam_grid, dq, ddq, vrow * margin, arow * margin ** 2,
                                       x_start=x_start)
+            timing = TabulatedTiming(lam_grid, x)
+        elif x_start > 0.0:
             timing = TabulatedTiming(lam_grid, x)
         else:
             timing = TabulatedTiming(lam_grid, x / (scale * scale))

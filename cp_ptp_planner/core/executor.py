@@ -243,7 +243,7 @@ class _Play:
     def time_at(self, tau):
         """Time at which this play reaches the motion's own time ``tau`` (``inf``: not)."""
         if self.mode == 'run':
-            return self.t0 + max(tau - self.tau0, 0.0) / self.rate
+            return self.t0 + (tau - self.tau0) / self.rate
         if self.mode == 'warp':
             w = self.warp
             if tau <= w.tau[0]:
@@ -499,6 +499,36 @@ class MotionExecutor:
         return self._play.motion.request_id if self._play is not None else None
 
     @property
+    def current_motion(self):
+        """The :class:`Motion` being played (also while held), or ``None``."""
+        return self._play.motion if self._play is not None else None
+
+    @property
+    def is_running(self):
+        """``True`` while a motion plays at a steady rate: not held, stopping or ramping."""
+        return self._play is not None and self._play.mode == 'run' and not self._held
+
+    def motion_time(self, t):
+        """Return the current motion's own time at ``t`` as it plays now (``None``: idle).
+
+        :param t: a time, seconds (not before :attr:`time`: a prediction, the state is not
+            advanced; events up to then are not taken into account).
+        """
+        if self._play is None:
+            return None
+        return float(self._play.state(max(t, self._time))[0])
+
+    def time_of(self, tau):
+        """When the current motion reaches its own time ``tau`` as it plays now.
+
+        :returns: seconds (in the past for a ``tau`` already played; ``inf`` when it is
+            not reached without a resume or a higher override; ``None`` when idle).
+        """
+        if self._play is None:
+            return None
+        return float(self._play.time_at(float(tau)))
+
+    @property
     def override(self):
         """The speed override, in ``[0, 1]``: the fraction of the planned speed played."""
         return self._override
@@ -651,7 +681,7 @@ class MotionExecutor:
             motion = play.motion
             if motion.handovers:
                 tau_h, later = motion.handovers[0]
-                t_h = play.time_at(tau_h)
+                t_h = max(play.time_at(tau_h), play.t0)
                 if t_h <= min(t, end):
                     self._hand_over(play, t_h, tau_h, later)
                     continue
@@ -779,7 +809,7 @@ class MotionExecutor:
         self._queue.append(motion)
         self._advance(self._time)
 
-    def splice(self, motion, tau_splice, handover, t_now):
+    def splice(self, motion, tau_splice, handover, t_now, info=None):
         """Continue the current motion from its own time ``tau_splice`` with ``motion``.
 
         The advance run of a blend (:mod:`cp_ptp_planner.core.advance`): ``motion``'s
@@ -796,6 +826,8 @@ class MotionExecutor:
             must lie ahead of the stream (after the motion's time at ``t_now``).
         :param handover: ``motion``'s time where its request takes over, seconds.
         :param t_now: current time, seconds.
+        :param info: key/values added to the events of the request ``motion`` follows (the
+            current one, or the last one blended into it), e.g. the radius at its end.
         :raises InvalidInputError: nothing runs, the motion is held, stopping or ramping,
             motions are queued, ``tau_splice`` is not ahead of the stream, or the state of
             ``motion`` at its start differs from the current trajectory's there; nothing
@@ -841,7 +873,15 @@ class MotionExecutor:
         spliced = SplicedTrajectory(head, tau_splice, motion.trajectory)
         later = dc_replace(motion, handovers=())
         kept = tuple(h for h in current.handovers if h[0] < tau_splice)
-        new = dc_replace(current, trajectory=spliced,
+        if kept:
+            # The request that ends where the new one is blended in: the last handed over.
+            tau_last, last = kept[-1]
+            kept = kept[:-1] + ((tau_last, dc_replace(last, info={**last.info,
+                                                                  **(info or {})})),)
+            current_info = current.info
+        else:
+            current_info = {**current.info, **(info or {})}
+        new = dc_replace(current, trajectory=spliced, info=current_info,
                          handovers=kept + ((float(tau_splice) + float(handover), later),))
         self._play = dc_replace(play, motion=new)
         self._advance(self._time)

@@ -11,7 +11,8 @@ import threading
 import traceback
 
 #: Executor event details copied into the status values as they are.
-EVENT_VALUES = ('duration', 'slowdown_factor', 'progress', 'reason')
+EVENT_VALUES = ('duration', 'slowdown_factor', 'progress', 'reason', 'blended',
+                'blend_radius_start', 'blend_radius_end', 'blended_from', 'blended_into')
 
 
 def event_status(event, stamp_s, why='', exact_vector=repr):
@@ -38,6 +39,11 @@ def event_status(event, stamp_s, why='', exact_vector=repr):
     values['stamp'] = f'{stamp_s:.6f}'
     if event.kind == 'started':
         return 'OK', f'request {rid} ({kind}) started', values
+    if event.kind == 'finished' and info.get('blended'):
+        return 'OK', (f'request {rid} ({kind}) finished: blended into request '
+                      f'{info.get("blended_into", "")} at '
+                      f'{float(info.get("blend_radius_end", 0.0)):.4g} m (position: the '
+                      'middle of the transition, passed without stopping)'), values
     if event.kind == 'finished':
         return 'OK', f'request {rid} ({kind}) finished at its goal', values
     if event.kind == 'stopped':

@@ -61,6 +61,8 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from cp_ptp_planner.core import advance
+from cp_ptp_planner.core.blending import SequenceItem
 from cp_ptp_planner.core.errors import CollisionError, PlanningError
 from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
@@ -88,6 +90,9 @@ START_POSITION_TOLERANCE = 1e-3
 START_ORIENTATION_TOLERANCE = 1e-2
 #: Replace: attempts with a growing planning margin before giving up.
 REPLACE_ATTEMPTS = 4
+#: Advance run: the splice point lies at least this long (s) ahead of the stream, or
+#: twice the last blend's planning time when that is longer.
+ADVANCE_LEAD = 0.3
 
 
 class _PendingReplace:
@@ -99,6 +104,7 @@ class _PendingReplace:
         self.on_accept = on_accept
         self.done = threading.Event()
         self.error = None
+        self.tail = None     # advance.RunningTail of the replacement (LIN and CIRC)
 
 
 def _request_stamp(msg):
@@ -159,6 +165,8 @@ class TrajectoryServer(Node):
         self._missed = MissedPeriods()
         self._last_tick_t = 0.0
         self._why = {}
+        self._tail = None            # advance.RunningTail of the last motion handed over
+        self._advance_lead = ADVANCE_LEAD
         self.published_setpoints = 0
         #: ``header.stamp`` (node clock, ns) of the newest setpoint published, or ``None``.
         self.last_setpoint_stamp_ns = None
@@ -430,7 +438,7 @@ class TrajectoryServer(Node):
                      f'{reason}', {'request_id': rid, 'request_stamp': stamp,
                                    'motion_type': kind, 'source': source, 'reason': reason})
 
-    def _request(self, kind, source, plan_fn, start_check=None, stamp=''):
+    def _request(self, kind, source, plan_fn, start_check=None, stamp='', item=None):
         """Plan a request completely, check it and hand it to the executor.
 
         :param kind: motion type.
@@ -439,12 +447,16 @@ class TrajectoryServer(Node):
         :param start_check: optional ``start_check(start_q)`` raising ``_Rejected``.
         :param stamp: the request's ``header.stamp`` as text (:func:`conversions.stamp_text`),
             echoed in every status of the request (values key ``request_stamp``).
+        :param item: the request as a :class:`~cp_ptp_planner.core.blending.SequenceItem`
+            (LIN and CIRC): queued behind a running LIN or CIRC with ``blend_radius`` > 0,
+            it is blended into it when that can be planned in time (the advance run).
         :returns: ``(plan, request_id, None)`` when accepted, ``(None, request_id, reason)``
             when rejected (the rejection is already on ``~/status`` and in the log).
         """
         rid = self._new_id()
         try:
-            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp)
+            plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp,
+                                         item)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err), stamp)
             if isinstance(err, CollisionError):
@@ -462,8 +474,14 @@ class TrajectoryServer(Node):
         level = 'OK'
         message = (f'request {rid} ({kind} from {source}) accepted: {plan.duration:.3f} s'
                    + {'start': '', 'queue': ', queued after the current motion',
-                      'replace': ', replacing the current motion after a controlled stop'
+                      'replace': ', replacing the current motion after a controlled stop',
+                      'blend': f', blended into request {extra.get("blended_from")}'
                       }[how])
+        if 'blend_radius_start' in values:
+            message += (f'; blend radius {values["blend_radius_start"]:.4g} m at its start, '
+                        f'{values["blend_radius_end"]:.4g} m at its end')
+        if values.get('not_blended'):
+            message += f' ({values["not_blended"]})'
         if plan.info.get('blend_radii') or plan.info.get('blend_reasons'):
             message += (f'; blend radii [{plan.info.get("blend_radii", "")}] m '
                         f'{plan.info.get("blend_reasons", "")}').rstrip()
@@ -475,7 +493,7 @@ class TrajectoryServer(Node):
                 message += f' (retiming: {plan.info["retiming"]})'
         self._status(level, 'accepted', message, values)
 
-    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp=''):
+    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp='', item=None):
         mode = self.settings.on_new_request
         with self._lock:
             start, busy = self._start_state()
@@ -485,11 +503,17 @@ class TrajectoryServer(Node):
                             "is 'reject'; wait for it to finish, call ~/stop, or set "
                             'on_new_request to queue or replace')
         if busy and mode == 'replace':
-            return self._replace(kind, source, rid, plan_fn, start_check, stamp)
+            return self._replace(kind, source, rid, plan_fn, start_check, stamp, item)
         for _ in range(3):
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
+            not_blended = ''
+            if busy and item is not None and self.settings.blend_radius > 0.0:
+                blended, not_blended = self._advance_run(rid, kind, source, item, plan, stamp,
+                                                         start)
+                if blended:
+                    return blended
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
             with self._lock:
                 now_start, busy = self._start_state()
@@ -503,12 +527,109 @@ class TrajectoryServer(Node):
                     # The first setpoint is due at t_start: a late first tick counts as missed.
                     self._missed.expect(self.grid.index_of(t_start))
                 ex.submit(motion, t_start)
-                self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp)
+                extra = {'blend_radius_start': 0.0, 'blend_radius_end': 0.0}
+                if busy and not_blended:
+                    extra['not_blended'] = not_blended
+                    self._why_not_blended(not_blended)
+                self._tail = (None if item is None else
+                              advance.running_tail(self.planner, item, plan, start,
+                                                   request_id=rid))
+                self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp,
+                               **extra)
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
 
-    def _replace(self, kind, source, rid, plan_fn, start_check, stamp=''):
+    def _why_not_blended(self, reason):
+        """Log why a queued request was not blended into the running motion (lock held)."""
+        self.get_logger().info(f'advance run: {reason}')
+
+    def _advance_run(self, rid, kind, source, item, plan, stamp, start):
+        """Blend a queued LIN/CIRC into the running motion (see :mod:`core.advance`).
+
+        :param plan: the request planned on its own from ``start`` (the running goal).
+        :returns: ``(plan, '')`` when blended (the ``accepted`` status is out), else
+            ``(None, reason)``: the request is queued as usual, the running motion stops
+            exactly at its goal.
+        """
+        planner = self.planner
+        for attempt in range(2):
+            with self._lock:
+                ex = self._executor
+                tail = self._tail
+                current = ex.current_motion
+                if current is None or ex.queue_length or self._pending is not None:
+                    return None, ('not blended: the running motion is not the last one '
+                                  'planned' if current is not None else
+                                  'not blended: the running motion finished meanwhile')
+                last = current.handovers[-1][1] if current.handovers else current
+                if tail is None or tail.request_id != last.request_id:
+                    return None, (f'not blended: the running request {last.request_id} '
+                                  f'is a {last.kind}; only LIN and CIRC motions are '
+                                  'blended with queued requests')
+                if not ex.is_running:
+                    return None, ('not blended: the running motion is held, stopping or '
+                                  'changing speed')
+                if np.max(np.abs(ex.planned_end() - start)) > 1e-9:
+                    return None, 'not blended: the running motion changed while planning'
+                traj = current.trajectory
+                t_now = self._now()
+                lead = self._advance_lead
+                tau_earliest = max(ex.motion_time(t_now + lead), tail.tau_begin)
+            try:
+                requested, radius, reason, _ = advance.blend_radius_for(planner, tail, item,
+                                                                        plan)
+            except PlanningError as err:
+                return None, f'not blended: {err}'
+            if radius <= 0.0:
+                return None, f'not blended: {reason}' if reason else 'not blended'
+            tau_entry = advance.sphere_entry(planner, traj, tail, radius)
+            tau_s = advance.choose_splice(traj, tau_earliest, tau_entry)
+            if tau_s is None:
+                with self._lock:
+                    t_entry = ex.time_of(tau_entry) if ex is self._executor else t_now
+                late = t_now + lead - (t_entry if t_entry is not None else t_now)
+                return None, (f'not blended: request arrived {max(late, 0.0):.2f} s too late '
+                              f'(a blend is planned at least {lead:.2f} s before the running '
+                              f'motion reaches its {radius:.4g} m sphere)')
+            started = self._now()
+            cont = advance.plan_continuation(planner, traj, tail, tau_s, item, plan)
+            took = self._now() - started
+            self._advance_lead = max(ADVANCE_LEAD, 2.0 * took)
+            if cont.plan is None:
+                return None, cont.reason
+            info = {**cont.plan.info, 'request_stamp': stamp,
+                    'blend_radius_start': cont.radius, 'blend_radius_end': 0.0,
+                    'blended_from': tail.request_id}
+            motion = Motion(cont.plan.trajectory, rid, kind, info)
+            with self._lock:
+                if ex is not self._executor or ex.current_motion is None \
+                        or ex.current_motion.trajectory is not traj:
+                    return None, 'not blended: the running motion changed while planning'
+                t_tick = max(self._last_tick_t, ex.time)
+                reached = ex.motion_time(t_tick)
+                if ex.is_running and reached < tau_s:
+                    try:
+                        ex.splice(motion, tau_s, cont.handover, t_tick,
+                                  info={'blend_radius_end': cont.radius,
+                                        'blended_into': rid})
+                    except PlanningError as err:
+                        return None, f'not blended: {err}'
+                    self._wake_stream()
+                    self._tail = advance.RunningTail(cont.tail.motion, cont.tail.tau_begin,
+                                                     rid)
+                    self._accepted(cont.plan, rid, kind, source, 'blend', stamp,
+                                   blend_radius_start=cont.radius, blend_radius_end=0.0,
+                                   blended_from=tail.request_id)
+                    return cont.plan, ''
+            if attempt == 0:
+                self.get_logger().info(
+                    f'request {rid}: planning the blend took {took:.3f} s, the stream passed '
+                    'the splice point; planning again with a longer lead')
+        return None, (f'not blended: planning the blend took {took:.2f} s, the running '
+                      'motion reached its sphere first')
+
+    def _replace(self, kind, source, rid, plan_fn, start_check, stamp='', item=None):
         margin = self.settings.replace_margin
         for attempt in range(REPLACE_ATTEMPTS):
             t_request = self._now()
@@ -521,7 +642,8 @@ class TrajectoryServer(Node):
                     start = ex.preview_stop(t_begin)
             if start is None:
                 # The motion ended meanwhile: an ordinary start.
-                return self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp)
+                return self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp,
+                                             item)
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
@@ -535,7 +657,11 @@ class TrajectoryServer(Node):
                     pending = _PendingReplace(
                         motion, t_begin,
                         lambda plan=plan, used=t_begin - t_request: self._accepted(
-                            plan, rid, kind, source, 'replace', stamp, replace_margin=used))
+                            plan, rid, kind, source, 'replace', stamp, replace_margin=used,
+                            blend_radius_start=0.0, blend_radius_end=0.0))
+                    if item is not None:
+                        pending.tail = advance.running_tail(self.planner, item, plan, start,
+                                                            request_id=rid)
                     self._pending = pending
             if late:
                 margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
@@ -609,7 +735,8 @@ class TrajectoryServer(Node):
         except PlanningError as err:
             self._reject(self._new_id(), kind, source, str(err), stamp)
             return
-        self._request(kind, source, lambda q0: fn(q0, pose), stamp=stamp)
+        self._request(kind, source, lambda q0: fn(q0, pose), stamp=stamp,
+                      item=SequenceItem('lin', pose) if kind == 'lin' else None)
 
     def _on_ptp_pose(self, msg):
         self._pose_request(msg, 'ptp_pose', '~/ptp_pose', self.planner.plan_ptp_pose)
@@ -626,7 +753,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), 'circ', source, str(err), stamp)
             return
         self._request('circ', source, lambda q0: self.planner.plan_circ(q0, via, goal),
-                      stamp=stamp)
+                      stamp=stamp, item=SequenceItem('circ', (via, goal)))
 
     def _on_spline(self, msg):
         source = self.resolve_topic_name('~/spline')
@@ -857,6 +984,7 @@ class TrajectoryServer(Node):
                 current = ex.current_request_id
                 try:
                     ex.replace(pending.motion, pending.t_begin)
+                    self._tail = pending.tail
                     if current is not None:
                         self._why[current] = f'replaced by request {pending.motion.request_id}'
                     self._status_queue.put(lambda p=pending: self._accept_replacement(p))

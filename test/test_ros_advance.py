@@ -1,0 +1,112 @@
+"""Advance run through the real topics: queued LINs blended into the running motion."""
+
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
+import pinocchio as pin
+import pytest
+from rig import check_stream, process_rig, values_of, wait_for
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+
+RADIUS = 0.04
+
+
+@pytest.fixture(scope='module')
+def rig():
+    with process_rig({'blend_radius': RADIUS}) as rig:
+        yield rig
+
+
+def _vector(text):
+    return np.array([float(x) for x in text.strip('[]').split(',')])
+
+
+def _stream(rig):
+    msgs = rig.setpoints.messages
+    q = np.array([m.points[0].positions for m in msgs])
+    qd = np.array([m.points[0].velocities for m in msgs])
+    return q, qd
+
+
+def _qd_continuous(rig):
+    """No velocity step beyond what the acceleration limit allows in one period."""
+    q, qd = _stream(rig)
+    step = np.abs(np.diff(qd, axis=0))
+    assert np.all(step <= 1.01 * rig.robot.max_acceleration * rig.period_ns * 1e-9 + 1e-9)
+
+
+def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
+    # Slow LINs: the queued requests are planned while the first one is early.
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.04)
+    start = rig.tcp(rig.q())
+    offsets = [[0.0, -0.25, 0.0], [0.0, -0.25, -0.12], [0.0, -0.1, -0.12]]
+    goals = [pin.SE3(start.rotation, start.translation + o) for o in offsets]
+    statuses = [rig.lin(g) for g in goals]
+    values = [values_of(s) for s in statuses]
+    assert all(s.level == DiagnosticStatus.OK for s in statuses), \
+        [s.message for s in statuses]
+    rids = [v['request_id'] for v in values]
+    assert values[0]['on_new_request'] == 'start'
+    assert float(values[0]['blend_radius_start']) == 0.0
+    for k in (1, 2):
+        v = values[k]
+        assert v['on_new_request'] == 'blend', statuses[k].message
+        assert v['blended_from'] == rids[k - 1]
+        assert float(v['blend_radius_start']) == RADIUS
+        assert float(v['blend_radius_end']) == 0.0
+        assert f'blended into request {rids[k - 1]}' in statuses[k].message
+        assert f'blend radius {RADIUS:.4g} m at its start' in statuses[k].message
+    last = rig.wait_event(rids[2], 'finished', timeout=60.0)
+    q_goal = _vector(last['position'])
+    rig.wait_at(q_goal)
+    assert rig.tcp(q_goal).isApprox(goals[2], 1e-5)
+    # The first two requests end blended, with the radius at their end.
+    for k in (0, 1):
+        fin = rig.wait_event(rids[k], 'finished')
+        assert fin['blended'] == 'True' and float(fin['blend_radius_end']) == RADIUS
+        assert fin['blended_into'] == rids[k + 1]
+    assert not rig.events(None, 'stopped') and not rig.events(None, 'dropped')
+    check_stream(rig, q_goal)
+    _qd_continuous(rig)
+    assert not rig.arm_faults(), rig.arm_faults()
+    # Fly-by: never stopping, passing within the spheres but not through the corners.
+    q, qd = _stream(rig)
+    assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
+    tcp = rig.robot.fk_batch(q)[0]
+    for g in goals[:2]:
+        d = np.linalg.norm(tcp - g.translation, axis=1)
+        assert 0.005 < d.min() <= RADIUS + 1e-6
+
+
+def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.02)
+    start = rig.tcp(rig.q())
+    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.15, 0.0])
+    g2 = pin.SE3(start.rotation, start.translation + [0.0, -0.15, -0.1])
+    first = values_of(rig.lin(g1))
+    # Wait (on joint_states) until the TCP is inside the first LIN's sphere.
+    assert wait_for(lambda: np.linalg.norm(rig.tcp(rig.q()).translation - g1.translation)
+                    < 0.75 * RADIUS, 60.0)
+    status = rig.lin(g2)
+    v = values_of(status)
+    assert status.level == DiagnosticStatus.OK, status.message
+    assert v['on_new_request'] == 'queue', status.message
+    assert 'not blended: request arrived' in v['not_blended'] and 's too late' in \
+        v['not_blended'], v['not_blended']
+    assert 'not blended: request arrived' in status.message
+    late = float(v['not_blended'].split('arrived ')[1].split(' s')[0])
+    assert late > 0.0
+    # The first LIN stops exactly at its goal; then the second one runs.
+    fin = rig.wait_event(first['request_id'], 'finished', timeout=60.0)
+    assert 'blended' not in fin
+    q1 = _vector(fin['position'])
+    assert rig.tcp(q1).isApprox(g1, 1e-5)
+    end = rig.wait_event(v['request_id'], 'finished', timeout=60.0)
+    q2 = _vector(end['position'])
+    rig.wait_at(q2)
+    check_stream(rig, q2)
+    _qd_continuous(rig)
+    q, qd = _stream(rig)
+    k = int(np.argmin(np.max(np.abs(q - q1), axis=1)))
+    assert np.max(np.abs(q[k] - q1)) <= 1e-9 and np.max(np.abs(qd[k])) <= 1e-9
+    assert not rig.arm_faults(), rig.arm_faults()
