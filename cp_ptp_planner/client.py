@@ -579,6 +579,12 @@ class MotionClient:
                           for k, p in enumerate(poses)])
         return self._send('spline', Path, 'spline', msg)
 
+    def lin_path(self, poses):
+        """LIN through ``poses`` in turn (``~/lin_path``; blended by ``blend_radius``)."""
+        msg = Path(poses=[self._pose_stamped(p, f'lin_path pose {k}')
+                          for k, p in enumerate(poses)])
+        return self._send('lin_path', Path, 'lin_path', msg)
+
     def home(self):
         """PTP to ``home_position`` (``~/go_home``); returns a :class:`MotionHandle`."""
         handle = MotionHandle(self, 'home', '')

@@ -12,8 +12,10 @@ The program (every pose is derived from the robot's home pose, so it works for t
 the Panda): PTP in the three sync modes with both profiles, a PTP whose speed override
 (``.../speed_override``) goes to 0.5, 0 and back to 1 while it moves, PTP to a pose, PTP against
 LIN between the same poses, a CIRC over 240 degrees, a Hermite spline, a Bezier spline with
-``tau`` 1 and 1.3, and a fast LIN with a large reorientation that the server slows down
-for the joint limits. One progress line per motion, then a summary table; the plots go to
+``tau`` 1 and 1.3, a fast LIN with a large reorientation that the server slows down
+for the joint limits, and a blended program (``~/lin_path`` round a rectangle with
+``blend_radius`` 3 cm; plotted against the same program with exact stops, the blend
+spheres drawn). One progress line per motion, then a summary table; the plots go to
 ``--out``. The exit status is 1 if any motion failed, 0 otherwise.
 
 Usage::
@@ -66,6 +68,8 @@ REFERENCE_SAMPLES = 4000
 LIMIT_TOLERANCE = 1e-6
 #: How long the override step stands still at override 0 before it continues, s.
 OVERRIDE_PAUSE = 0.6
+#: Radius of the fly-by spheres of the blended program, m.
+BLEND_RADIUS = 0.03
 
 SERVER = 'trajectory_server'
 
@@ -209,7 +213,23 @@ def build_program(robot, short=False):
     steps.append(Step('go_home (service)', 'go_home', params={
         'cartesian.max_velocity': 0.25, 'cartesian.max_acceleration': 1.0,
         'cartesian.max_angular_velocity': 1.0, 'cartesian.max_angular_acceleration': 2.0}))
+    # A blended program: LIN round a rectangle in the plane of the home pose, flying by
+    # the corners (spheres of BLEND_RADIUS), back to the start corner.
+    steps.append(Step(f'LIN path, blended {100 * BLEND_RADIUS:g} cm', 'lin_path',
+                      blended_program(home_pose), params={'blend_radius': BLEND_RADIUS},
+                      tag='blended'))
+    steps.append(Step('go_home (service)', 'go_home', params={'blend_radius': 0.0}))
     return steps
+
+
+def blended_program(home_pose):
+    """Return the corners of the demo's blended LIN program (a rectangle from home).
+
+    :param home_pose: the robot's home TCP pose.
+    :returns: list of ``pin.SE3`` (the last one back at the start).
+    """
+    corners = ((0.0, -0.16, 0.0), (0.0, -0.16, -0.1), (0.0, 0.0, -0.1), (0.0, 0.0, 0.0))
+    return [_offset(home_pose, *c) for c in corners]
 
 
 # ----------------------------------------------------------------------------- measures
@@ -437,6 +457,8 @@ def send_request(client, step):
         return client.circ(via, goal)
     if step.kind == 'spline':
         return client.spline(step.target)
+    if step.kind == 'lin_path':
+        return client.lin_path(step.target)
     if step.kind == 'go_home':
         return client.home()
     if step.kind == 'move_lin':
@@ -588,6 +610,8 @@ def reference_path(step, start, goal):
     if step.kind == 'circ':
         via, goal_pose = step.target
         path = CirclePath(start, np.asarray(via, dtype=float), goal_pose.translation)
+    elif step.kind == 'lin_path':
+        return np.array([start] + [p.translation for p in step.target])
     elif step.kind == 'spline':
         points = [start] + [p.translation for p in step.target]
         if step.params.get('spline.kind') == 'bezier':
@@ -730,6 +754,10 @@ def write_plots(robot, results, out_dir, steps):
             os.path.join(out_dir, 'speed_override.png'), planned=over.planned,
             joint_names=names,
             title=f'PTP with a live speed override: joint velocity over time ({robot.name})'))
+    blended = results.get('blended')
+    if blended is not None and blended.planned is not None:
+        written.append(plot_blended_program(robot, blended, steps['blended'],
+                                            os.path.join(out_dir, 'blended_path.png')))
     b1, b13 = results.get('bezier:1'), results.get('bezier:1.3')
     if b1 is not None and b13 is not None and b1.planned is not None \
             and b13.planned is not None:
@@ -740,6 +768,39 @@ def write_plots(robot, results, out_dir, steps):
             os.path.join(out_dir, 'bezier_tau.png'),
             title=f'Bezier spline through the same points: tau 1 and 1.3 ({robot.name})'))
     return written
+
+
+def plot_blended_program(robot, result, step, path):
+    """Plot the blended program's TCP path (as planned by the server) against exact stops.
+
+    The blend spheres and the exact-stop run come from the same program planned in this
+    process (``blend_radius`` of the step, and 0) from where the server's plan starts.
+
+    :param robot: the robot model.
+    :param result: the step's :class:`MotionResult` (``planned``, ``planned_tcp``).
+    :param step: the :class:`Step` (``target``: the poses, ``params``: the radius).
+    :param path: PNG file to write.
+    :returns: ``path``.
+    """
+    from types import SimpleNamespace
+
+    from cp_ptp_planner.core.planner import Planner
+    from cp_ptp_planner.core.sequence import plan_lin_path
+    from cp_ptp_planner.core.settings import PlannerSettings
+
+    q0 = np.asarray(result.planned.positions[0], dtype=float)
+    plans = {}
+    for radius in (float(step.params['blend_radius']), 0.0):
+        settings = PlannerSettings.from_flat({'robot': robot.name, 'blend_radius': radius})
+        plans[radius] = plan_lin_path(Planner(robot, settings), q0, step.target)
+    blends = plans[float(step.params['blend_radius'])].info['blends']
+    times = np.asarray(result.planned.times, dtype=float)
+    ran = SimpleNamespace(tcp_positions=result.planned_tcp, times=times,
+                          duration=float(times[-1]), info={'blends': blends})
+    return plotting.plot_blended_path(
+        ran, plans[0.0], path,
+        title=f'blended LIN program ({robot.name}, r = {step.params["blend_radius"]:g} m): '
+              f'{ran.duration:.2f} s against {plans[0.0].duration:.2f} s with exact stops')
 
 
 def _programmed_points(step, start):
