@@ -11,6 +11,7 @@ import pytest
 
 from cp_ptp_planner import demo
 from cp_ptp_planner.core.planner import load_robot, Planner
+from cp_ptp_planner.core.sequence import plan_lin_path
 from cp_ptp_planner.core.settings import PlannerSettings
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
@@ -37,6 +38,8 @@ def _dry_run(robot_name, short):
             plan = planner.plan_lin(q, step.target)
         elif step.kind == 'circ':
             plan = planner.plan_circ(q, *step.target)
+        elif step.kind == 'lin_path':
+            plan = plan_lin_path(planner, q, step.target)
         else:
             plan = planner.plan_spline(q, step.target)
         plans.append((step, plan))
@@ -49,7 +52,8 @@ def _dry_run(robot_name, short):
 def test_program_is_feasible_for_both_robots(robot_name):
     robot, plans = _dry_run(robot_name, short=False)
     kinds = {step.kind for step, _ in plans}
-    assert kinds == {'go_home', 'ptp', 'ptp_pose', 'lin', 'move_lin', 'circ', 'spline'}
+    assert kinds == {'go_home', 'ptp', 'ptp_pose', 'lin', 'move_lin', 'circ', 'spline',
+                     'lin_path'}
     tags = {step.tag: plan for step, plan in plans if step.tag}
     for profile in ('trapezoid', 'sine'):
         for sync in ('async', 'sync', 'full'):
@@ -64,6 +68,10 @@ def test_program_is_feasible_for_both_robots(robot_name):
     np.testing.assert_allclose(np.linalg.norm(radial, axis=1), 0.08, atol=1e-4)
     angles = np.unwrap(np.arctan2(radial[:, 1], radial[:, 0]))
     assert abs(angles[-1] - angles[0]) > np.pi * 1.2
+    # The blended program flies by its three corners at the demo's radius, faster.
+    blended = tags['blended']
+    assert [b['radius'] for b in blended.info['blends']] == [demo.BLEND_RADIUS] * 3
+    assert blended.duration < blended.info['exact_stop_duration']
     # The program ends at home.
     np.testing.assert_allclose(plans[-1][1].positions[-1], robot.home, atol=1e-9)
 
@@ -136,7 +144,7 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
     assert f'{len(program)}/{len(program)} motions finished within the limits' in proc.stdout
     # The plots: listed, valid PNGs with content.
     expected = {'sync_modes_trapezoid.png', 'ptp_vs_lin.png', 'cp_paths.png',
-                'bezier_tau.png', 'speed_override.png'}
+                'bezier_tau.png', 'speed_override.png', 'blended_path.png'}
     assert {os.path.basename(p) for p in data['plots']} == expected
     for path in data['plots']:
         assert f'plot: {path}' in proc.stdout
