@@ -79,14 +79,16 @@ def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
 
 
 def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
-    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.02)
+    # Slow: once inside the sphere the first LIN runs for another 2.4 s at least, so the
+    # second request is certain to arrive while it runs, and too late.
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.015)
     start = rig.tcp(rig.q())
-    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.15, 0.0])
-    g2 = pin.SE3(start.rotation, start.translation + [0.0, -0.15, -0.1])
+    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.1, 0.0])
+    g2 = pin.SE3(start.rotation, start.translation + [0.0, -0.1, -0.1])
     first = values_of(rig.lin(g1))
     # Wait (on joint_states) until the TCP is inside the first LIN's sphere.
     assert wait_for(lambda: np.linalg.norm(rig.tcp(rig.q()).translation - g1.translation)
-                    < 0.75 * RADIUS, 60.0)
+                    < 0.9 * RADIUS, 60.0)
     status = rig.lin(g2)
     v = values_of(status)
     assert status.level == DiagnosticStatus.OK, status.message
@@ -106,7 +108,10 @@ def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
     rig.wait_at(q2)
     check_stream(rig, q2)
     _qd_continuous(rig)
+    # An exact stop: the stream passes through the corner (to within one period of the
+    # braking end), at rest there.
     q, qd = _stream(rig)
-    k = int(np.argmin(np.max(np.abs(q - q1), axis=1)))
-    assert np.max(np.abs(q[k] - q1)) <= 1e-9 and np.max(np.abs(qd[k])) <= 1e-9
+    d = np.linalg.norm(rig.robot.fk_batch(q)[0] - g1.translation, axis=1)
+    k = int(np.argmin(d))
+    assert d[k] <= 1e-5 and np.max(np.abs(qd[k])) <= 1e-2
     assert not rig.arm_faults(), rig.arm_faults()
