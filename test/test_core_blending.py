@@ -288,6 +288,34 @@ def test_lin_rectangle_blended_faster_than_stopping_and_default_radius_used(ur5)
     assert all(b['reason'] == '' for b in plan.info['blends'])
 
 
+def test_a_junction_that_cannot_be_timed_stops_alone(ur5, monkeypatch):
+    # The timing of any run that contains the transition of junction 1 fails (as a
+    # transition too fast for the joints would): only that junction stops.
+    from cp_ptp_planner.core import sequence
+    from cp_ptp_planner.core.blending import CartesianTransitionPiece
+    from cp_ptp_planner.core.errors import InfeasibleTimingError
+    real = sequence.time_group
+
+    def failing_at_junction_1(pieces, *args, **kwargs):
+        if any(isinstance(p, CartesianTransitionPiece) and p.index == 1 for p in pieces):
+            raise InfeasibleTimingError('no timing through junction 1 (test)')
+        return real(pieces, *args, **kwargs)
+
+    monkeypatch.setattr(sequence, 'time_group', failing_at_junction_1)
+    planner = planner_for(ur5, blend_radius=0.03)
+    p0 = planner.tcp_pose(UR5_HOME)
+    items = [SequenceItem('lin', moved(p0, [0.15, 0, 0])),
+             SequenceItem('lin', moved(p0, [0.15, 0.15, 0])),
+             SequenceItem('lin', moved(p0, [0.0, 0.15, 0])),
+             SequenceItem('lin', p0)]
+    plan = plan_and_check(planner, UR5_HOME, items)
+    blends = plan.info['blends']
+    assert [b['radius'] for b in blends] == [0.03, 0.0, 0.03]
+    assert 'exact stop: no feasible transition' in blends[1]['reason']
+    assert 'junction 1 (test)' in blends[1]['reason']
+    assert blends[0]['reason'] == '' and blends[2]['reason'] == ''
+
+
 def test_radius_is_reduced_to_half_of_the_shorter_path_with_a_reason(ur5):
     planner = planner_for(ur5)
     p0 = planner.tcp_pose(UR5_HOME)

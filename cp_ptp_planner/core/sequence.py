@@ -11,8 +11,9 @@ The steps:
 3. Maximal runs of motions joined by a radius > 0 are built into pieces and timed as one
    motion (:mod:`cp_ptp_planner.core.blending`). A transition that leaves its sphere or a
    joint limit halves its radius (three times at most, then exact stop); a run that cannot
-   be timed within the limits, or that would not be faster than stopping, falls back to
-   exact stops. Every reduction and fall-back is kept with its reason.
+   be timed within the limits stops at the junctions that cannot be timed on their own
+   (each timed as a pair; all of the run's when every pair can), a run that would not be
+   faster than stopping falls back to exact stops. Every reduction and fall-back is kept with its reason.
 4. The runs and the single motions are joined in time into one checked plan.
 """
 
@@ -373,6 +374,29 @@ class ChainedTrajectory:
         return tuple(out)
 
 
+def _failing_junctions(planner, motions, blends, i, j, ik_options, s):
+    """Time each junction ``i .. j - 1`` of a run that failed as a pair of its own.
+
+    :returns: ``{junction: reason}`` of the pairs that cannot be timed (empty: each pair
+        can, so the failure lies in the run as a whole).
+    """
+    failing = {}
+    for k in range(i, j):
+        a, b = motions[k], motions[k + 1]
+        try:
+            with planner._lock:
+                tracker = make_tracker(planner.robot, ik_options)
+                pieces, _ = _build_pieces(planner, [a, b], [blends[k]['radius']], k,
+                                          a.q_start, tracker)
+                time_group(pieces, planner.robot, a.q_start, _limits(planner, s),
+                           s.sampling_rate, ik_options)
+        except _TransitionError as err:
+            failing[k] = err.reason
+        except PlanningError as err:
+            failing[k] = str(err)
+    return failing
+
+
 def plan_sequence(planner, q0, items, ik_options):
     """Plan ``items`` from ``q0`` as one motion, blended at the junctions.
 
@@ -433,9 +457,14 @@ def plan_sequence(planner, q0, items, ik_options):
                 e['reason'] = f'exact stop: {err.reason} (tried down to {tried:.4g} m)'
             continue
         except PlanningError as err:
-            for k in range(i, j):
+            # Find the junctions that fail on their own: only they stop.
+            failing = _failing_junctions(planner, motions, blends, i, j, ik_options, s) \
+                if j - i > 1 else {i: str(err)}
+            if not failing:
+                failing = {k: str(err) for k in range(i, j)}
+            for k, why in failing.items():
                 blends[k]['radius'] = 0.0
-                blends[k]['reason'] = f'exact stop: no feasible transition ({err})'
+                blends[k]['reason'] = f'exact stop: no feasible transition ({why})'
             continue
         stopping = sum(m.plan.duration for m in group)
         if timed.trajectory.duration >= stopping:
