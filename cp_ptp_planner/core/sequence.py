@@ -13,7 +13,8 @@ The steps:
    joint limit halves its radius (three times at most, then exact stop); a run that cannot
    be timed within the limits stops at the junctions that cannot be timed on their own
    (each timed as a pair; all of the run's when every pair can), a run that would not be
-   faster than stopping falls back to exact stops. Every reduction and fall-back is kept with its reason.
+   faster than stopping falls back to exact stops. Every reduction and fall-back is kept
+   with its reason.
 4. The runs and the single motions are joined in time into one checked plan.
 """
 
