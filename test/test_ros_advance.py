@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from rig import check_stream, process_rig, values_of, wait_for
+from ros_helpers import stamp_ns
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
@@ -29,10 +30,11 @@ def _stream(rig):
 
 
 def _qd_continuous(rig):
-    """No velocity step beyond what the acceleration limit allows in one period."""
+    """No velocity step beyond what the acceleration limit allows between two stamps."""
     q, qd = _stream(rig)
+    dt = np.diff([stamp_ns(m) for m in rig.setpoints.messages]) * 1e-9
     step = np.abs(np.diff(qd, axis=0))
-    assert np.all(step <= 1.01 * rig.robot.max_acceleration * rig.period_ns * 1e-9 + 1e-9)
+    assert np.all(step <= 1.01 * rig.robot.max_acceleration * dt[:, None] + 1e-9)
 
 
 def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):

@@ -515,6 +515,7 @@ class TrajectoryServer(Node):
                 if blended:
                     return blended
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
+            tail = self._running_tail(item, plan, start, rid)
             with self._lock:
                 now_start, busy = self._start_state()
                 if np.max(np.abs(now_start - start)) > 1e-9:
@@ -531,14 +532,22 @@ class TrajectoryServer(Node):
                 if busy and not_blended:
                     extra['not_blended'] = not_blended
                     self._why_not_blended(not_blended)
-                self._tail = (None if item is None else
-                              advance.running_tail(self.planner, item, plan, start,
-                                                   request_id=rid))
+                self._tail = tail
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp,
                                **extra)
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
+
+    def _running_tail(self, item, plan, start, rid):
+        """Return what an advance run needs of a LIN/CIRC request, or ``None``."""
+        if item is None:
+            return None
+        try:
+            return advance.running_tail(self.planner, item, plan, start, request_id=rid)
+        except PlanningError as err:     # a degenerate path: not continued, still executed
+            self.get_logger().info(f'request {rid} cannot be continued by a blend: {err}')
+            return None
 
     def _why_not_blended(self, reason):
         """Log why a queued request was not blended into the running motion (lock held)."""
@@ -659,9 +668,7 @@ class TrajectoryServer(Node):
                         lambda plan=plan, used=t_begin - t_request: self._accepted(
                             plan, rid, kind, source, 'replace', stamp, replace_margin=used,
                             blend_radius_start=0.0, blend_radius_end=0.0))
-                    if item is not None:
-                        pending.tail = advance.running_tail(self.planner, item, plan, start,
-                                                            request_id=rid)
+                    pending.tail = self._running_tail(item, plan, start, rid)
                     self._pending = pending
             if late:
                 margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
