@@ -306,6 +306,21 @@ def test_a_continued_motion_can_be_continued_again(program, planner):
     end = planner.tcp_pose(q[-1])
     assert np.linalg.norm(pin.log6(end.actInv(goal3)).vector) <= 1e-6
     assert math.isclose(again.duration, tau + cont3.plan.duration)
+    # In the executor: LIN 1 plays, LIN 2 is spliced in, then LIN 3 after LIN 2's handover
+    # (not before it: that would skip request 2).
+    ex = executor_for(planner)
+    ex.submit(Motion(program.plan1.trajectory, '1', 'lin'), 0.0)
+    ex.splice(Motion(cont.plan.trajectory, '2', 'lin'), cont.tau_splice, cont.handover, 0.0)
+    early = cont.tau_splice + 0.5 * cont.handover
+    with pytest.raises(InvalidInputError, match="request '2' takes over only"):
+        ex.splice(Motion(cont3.plan.trajectory, '3', 'lin'), early, 0.1, 0.0)
+    ex.splice(Motion(cont3.plan.trajectory, '3', 'lin'), tau, cont3.handover, 0.0)
+    sps, t = stream(ex, 0.0, again.duration + 4 * DT)
+    q = check_stream(sps, robot)
+    assert np.linalg.norm(pin.log6(planner.tcp_pose(q[-1]).actInv(goal3)).vector) <= 1e-6
+    events = ex.pop_events()
+    assert kinds(events) == [('started', '1'), ('finished', '1'), ('started', '2'),
+                             ('finished', '2'), ('started', '3'), ('finished', '3')]
 
 
 def test_the_splice_is_chosen_before_the_sphere(program):

@@ -849,6 +849,11 @@ class MotionExecutor:
                 f'cannot splice motion {motion.request_id!r} at t={tau_splice:.6g} s of the '
                 f'current motion: it must lie ahead of the stream (now at {tau_now:.6g} s) '
                 f'and before its end ({current.duration:.6g} s)')
+        if current.handovers and current.handovers[-1][0] >= tau_splice:
+            raise InvalidInputError(
+                f'cannot splice motion {motion.request_id!r} at t={tau_splice:.6g} s: request '
+                f'{current.handovers[-1][1].request_id!r} takes over only at '
+                f't={current.handovers[-1][0]:.6g} s; splice after it')
         head = current.trajectory
         q_h, qd_h, _ = (np.asarray(a, dtype=float) for a in head.sample(float(tau_splice)))
         q_t, qd_t, _ = (np.asarray(a, dtype=float) for a in motion.trajectory.sample(0.0))
@@ -872,7 +877,7 @@ class MotionExecutor:
         from cp_ptp_planner.core.advance import SplicedTrajectory
         spliced = SplicedTrajectory(head, tau_splice, motion.trajectory)
         later = dc_replace(motion, handovers=())
-        kept = tuple(h for h in current.handovers if h[0] < tau_splice)
+        kept = current.handovers
         if kept:
             # The request that ends where the new one is blended in: the last handed over.
             tau_last, last = kept[-1]

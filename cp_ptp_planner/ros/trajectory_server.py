@@ -594,6 +594,10 @@ class TrajectoryServer(Node):
                 return None, f'not blended: {reason}' if reason else 'not blended'
             tau_entry = advance.sphere_entry(planner, traj, tail, radius)
             tau_s = advance.choose_splice(traj, tau_earliest, tau_entry)
+            if tau_s is None and tau_entry <= tail.tau_begin + 1e-9:
+                return None, (f'not blended: request {tail.request_id} enters its '
+                              f'{radius:.4g} m sphere where the transition into it ends (its '
+                              'path is too short to be continued)')
             if tau_s is None:
                 with self._lock:
                     t_entry = ex.time_of(tau_entry) if ex is self._executor else t_now
