@@ -14,6 +14,7 @@ from cp_ptp_planner.core.collision import (
 from cp_ptp_planner.core.errors import CollisionError, InvalidInputError, RobotModelError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import Planner
+from cp_ptp_planner.core.sequence import plan_lin_path
 from cp_ptp_planner.core.settings import PlannerSettings
 
 # The UR5 with its elbow folded back (2.9 rad) and the arm upright: the wrist lies on the
@@ -372,7 +373,8 @@ def test_the_ur5_cell_file_does_not_stop_the_demo_program(ur5):
                 'lin': lambda: planner.plan_lin(q, target),
                 'move_lin': lambda: planner.plan_lin(q, target),
                 'circ': lambda: planner.plan_circ(q, *target),
-                'spline': lambda: planner.plan_spline(q, target)}[step.kind]()
+                'spline': lambda: planner.plan_spline(q, target),
+                'lin_path': lambda: plan_lin_path(planner, q, target)}[step.kind]()
         assert plan.info['collision_check'] == '2 obstacle(s)', step.label
         q = plan.goal
     # The cell is close enough to matter: a LIN down through the table is refused.
