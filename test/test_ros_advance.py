@@ -38,10 +38,10 @@ def _qd_continuous(rig):
 
 
 def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
-    # A slow first LIN (6 s): the queued requests arrive while it is early. They are
+    # A slow first LIN (12 s): the queued requests arrive while it is early. They are
     # planned at the default speed, so their blends (which re-plan the last second of the
     # first LIN and all of the new one) are quick to plan.
-    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.04)
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.02)
     start = rig.tcp(rig.q())
     offsets = [[0.0, -0.25, 0.0], [0.0, -0.25, -0.12], [0.0, -0.1, -0.12]]
     goals = [pin.SE3(start.rotation, start.translation + o) for o in offsets]
