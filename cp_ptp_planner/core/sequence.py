@@ -11,8 +11,10 @@ The steps:
 3. Maximal runs of motions joined by a radius > 0 are built into pieces and timed as one
    motion (:mod:`cp_ptp_planner.core.blending`). A transition that leaves its sphere or a
    joint limit halves its radius (three times at most, then exact stop); a run that cannot
-   be timed within the limits, or that would not be faster than stopping, falls back to
-   exact stops. Every reduction and fall-back is kept with its reason.
+   be timed within the limits stops at the junctions that cannot be timed on their own
+   (each timed as a pair; all of the run's when every pair can), a run that would not be
+   faster than stopping falls back to exact stops. Every reduction and fall-back is kept
+   with its reason.
 4. The runs and the single motions are joined in time into one checked plan.
 """
 
@@ -94,6 +96,18 @@ def _plan_item(planner, i, item, q):
             plan = planner.plan_circ(q, via, goal)
     except PlanningError as err:
         raise _renamed(err, f'sequence item {i} ({item.kind}): {err}') from err
+    return motion_from_plan(planner, i, item, plan, q)
+
+
+def motion_from_plan(planner, i, item, plan, q):
+    """Return the geometry a blend needs of ``item`` planned on its own from ``q``.
+
+    :param planner: the planner.
+    :param i: the item's index (named in the reasons).
+    :param item: the :class:`~cp_ptp_planner.core.blending.SequenceItem`.
+    :param plan: its exact-stop plan from ``q``.
+    :param q: ``(n,)`` its start configuration.
+    """
     m = _Motion(i, item, plan, q)
     if m.joint:
         m.qa, m.qb = m.q_start, m.q_end
@@ -205,9 +219,13 @@ def _joint_cut(planner, m, r, at_end, junction):
     return float(hi)
 
 
-def _cuts(planner, group, radii, first):
-    """Start and end parameter of each motion of a group (cut at the spheres)."""
-    s_in = [0.0] * len(group)
+def _cuts(planner, group, radii, first, s_first=0.0):
+    """Start and end parameter of each motion of a group (cut at the spheres).
+
+    ``s_first``: where the first motion is entered (a motion continued from a point on
+    its path; 0: its start).
+    """
+    s_in = [float(s_first)] + [0.0] * (len(group) - 1)
     s_out = [m.param_length for m in group]
     for k, r in enumerate(radii):
         a, b = group[k], group[k + 1]
@@ -235,13 +253,13 @@ def _cartesian_piece(m, s0, s1):
     return CartesianMotionPiece(m.path, m.R0, m.R1, s0, s1, m.index)
 
 
-def _build_pieces(planner, group, radii, first, q_start, tracker):
-    """Motion pieces between their cuts and the transitions.
+def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0):
+    """Motion pieces between their cuts and the transitions (the first from ``s_first``).
 
     :returns: ``(pieces, (transition indices, own piece index of each motion or None))``.
     """
     robot = planner.robot
-    s_in, s_out = _cuts(planner, group, radii, first)
+    s_in, s_out = _cuts(planner, group, radii, first, s_first)
     pieces, transitions, own = [], [], []
     q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
     dq_here = None
@@ -357,6 +375,29 @@ class ChainedTrajectory:
         return tuple(out)
 
 
+def _failing_junctions(planner, motions, blends, i, j, ik_options, s):
+    """Time each junction ``i .. j - 1`` of a run that failed as a pair of its own.
+
+    :returns: ``{junction: reason}`` of the pairs that cannot be timed (empty: each pair
+        can, so the failure lies in the run as a whole).
+    """
+    failing = {}
+    for k in range(i, j):
+        a, b = motions[k], motions[k + 1]
+        try:
+            with planner._lock:
+                tracker = make_tracker(planner.robot, ik_options)
+                pieces, _ = _build_pieces(planner, [a, b], [blends[k]['radius']], k,
+                                          a.q_start, tracker)
+                time_group(pieces, planner.robot, a.q_start, _limits(planner, s),
+                           s.sampling_rate, ik_options)
+        except _TransitionError as err:
+            failing[k] = err.reason
+        except PlanningError as err:
+            failing[k] = str(err)
+    return failing
+
+
 def plan_sequence(planner, q0, items, ik_options):
     """Plan ``items`` from ``q0`` as one motion, blended at the junctions.
 
@@ -417,9 +458,14 @@ def plan_sequence(planner, q0, items, ik_options):
                 e['reason'] = f'exact stop: {err.reason} (tried down to {tried:.4g} m)'
             continue
         except PlanningError as err:
-            for k in range(i, j):
+            # Find the junctions that fail on their own: only they stop.
+            failing = _failing_junctions(planner, motions, blends, i, j, ik_options, s) \
+                if j - i > 1 else {i: str(err)}
+            if not failing:
+                failing = {k: str(err) for k in range(i, j)}
+            for k, why in failing.items():
                 blends[k]['radius'] = 0.0
-                blends[k]['reason'] = f'exact stop: no feasible transition ({err})'
+                blends[k]['reason'] = f'exact stop: no feasible transition ({why})'
             continue
         stopping = sum(m.plan.duration for m in group)
         if timed.trajectory.duration >= stopping:
