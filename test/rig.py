@@ -147,7 +147,8 @@ class Rig:
                 self._open.discard(rid)
                 self._ends[rid] = v
                 if event in ('finished', 'stopped') and 'stamp' in v:
-                    self._last_end_stamp = round(float(v['stamp']) * 1e9)
+                    sec, nanosec = conversions.stamp_from_text(v['stamp'])
+                    self._last_end_stamp = sec * 1_000_000_000 + nanosec
 
     def _forget_ends(self):
         with self._lock:

@@ -83,6 +83,10 @@ def test_request_stamps_round_trip_exactly():
         text = conversions.stamp_text(Time(sec=sec, nanosec=nanosec))
         assert conversions.stamp_from_text(text) == (sec, nanosec)
     assert conversions.stamp_text(Time(sec=5, nanosec=7)) == '5.000000007'
+    # The statuses' ``stamp`` (node clock in ns) in the same exact form.
+    from cp_ptp_planner.ros.status_report import stamp_text_ns
+    assert stamp_text_ns(1797593860_290171545) == '1797593860.290171545'
+    assert stamp_text_ns(2_000_000_000) == '2.000000000'
     with pytest.raises(Exception, match='9-digit'):
         conversions.stamp_from_text('5.7')
     values = [0.1, -1.2345678901234567, 3.0]

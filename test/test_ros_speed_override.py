@@ -13,6 +13,8 @@ from rig import check_stream, inprocess_rig, values_of
 from ros_helpers import stamp_ns
 from std_msgs.msg import Float64
 
+from cp_ptp_planner.ros import conversions
+
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 
@@ -49,9 +51,13 @@ def _override(rig, value):
 
 
 def _stamp_ns(text):
-    """A ``stamp`` status value (seconds with 6 decimals) in integer nanoseconds."""
-    sec, frac = text.split('.')
-    return int(sec) * 1_000_000_000 + int(frac.ljust(9, '0'))
+    """A ``stamp`` status value (exact ``<sec>.<9-digit ns>``) in integer nanoseconds.
+
+    Exact, because the first setpoint of the ramp to 1 carries the very stamp of the
+    override's status: six decimals put it before that stamp in one run of about three.
+    """
+    sec, nanosec = conversions.stamp_from_text(text)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _rest(rig):

@@ -24,6 +24,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.ros.status_report import stamp_text_ns
 
 #: Largest accepted ``| |q| - 1 |`` of a quaternion; smaller deviations are normalised.
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -48,7 +49,7 @@ def stamp_text(stamp):
     :param stamp: ``builtin_interfaces.msg.Time``.
     :returns: e.g. ``'1734512345.000000042'``.
     """
-    return f'{int(stamp.sec)}.{int(stamp.nanosec):09d}'
+    return stamp_text_ns(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
 
 
 def stamp_from_text(text):

@@ -15,11 +15,22 @@ EVENT_VALUES = ('duration', 'slowdown_factor', 'progress', 'reason', 'blended',
                 'blend_radius_start', 'blend_radius_end', 'blended_from', 'blended_into')
 
 
-def event_status(event, stamp_s, why='', exact_vector=repr):
+def stamp_text_ns(ns):
+    """Write a node-clock time in integer nanoseconds exactly: ``'<sec>.<9 digits>'``.
+
+    The ``stamp`` value of the statuses: equal to the ``header.stamp`` of the setpoint at
+    that grid time to the nanosecond (a float of seconds since the epoch resolves only
+    about 0.2 us, and six decimals put a grid stamp on the wrong side of a comparison).
+    """
+    ns = int(ns)
+    return f'{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}'
+
+
+def event_status(event, stamp_ns, why='', exact_vector=repr):
     """Level, message and values of the ``~/status`` message of one executor event.
 
     :param event: an :class:`~cp_ptp_planner.core.executor.ExecutorEvent`.
-    :param stamp_s: the node-clock time (s) of the event, comparable with setpoint stamps.
+    :param stamp_ns: the node-clock time (ns) of the event, on the setpoint grid.
     :param why: what caused a ``stopped`` event (``'by ~/stop'``, ``'replaced by ...'``).
     :param exact_vector: writes a vector with every digit (the end ``position``).
     :returns: ``(level, message, values)``; ``missed_periods`` is the caller's to add.
@@ -36,7 +47,7 @@ def event_status(event, stamp_s, why='', exact_vector=repr):
     if 'position' in info:
         # Exactly (not to 6 digits): a script waits for joint_states to get there.
         values['position'] = exact_vector(info['position'])
-    values['stamp'] = f'{stamp_s:.6f}'
+    values['stamp'] = stamp_text_ns(stamp_ns)
     if event.kind == 'started':
         return 'OK', f'request {rid} ({kind}) started', values
     if event.kind == 'finished' and info.get('blended'):

@@ -73,7 +73,7 @@ from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, SetpointGrid, StreamThread, within_limits)
-from cp_ptp_planner.ros.status_report import event_status, StatusQueue
+from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
@@ -861,7 +861,7 @@ class TrajectoryServer(Node):
                     self._missed.expect(self.grid.index_of(t))
                 ex.set_override(value, t)
                 # Node clock (s) where the ramp begins, comparable with setpoint stamps.
-                values['stamp'] = f'{(self._t0_ns + round(t * 1e9)) * 1e-9:.6f}'
+                values['stamp'] = stamp_text_ns(self._t0_ns + round(t * 1e9))
         what = ('; held: ~/hold false ramps to it' if held
                 else f'; request {current} ramps to it along its path' if current is not None
                 else '; the next motion starts at it')
@@ -1061,7 +1061,7 @@ class TrajectoryServer(Node):
             if event.kind == 'stopped':
                 why = self._why.pop(rid, '')
         level, message, values = event_status(
-            event, (self._t0_ns + round(event.time * 1e9)) * 1e-9, why,
+            event, self._t0_ns + round(event.time * 1e9), why,
             conversions.exact_vector_text)
         if missed is not None:
             values['missed_periods'] = missed
