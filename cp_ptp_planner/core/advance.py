@@ -36,7 +36,7 @@ from cp_ptp_planner.core.paths import CirclePath
 from cp_ptp_planner.core.planner import ik_options as _ik_options
 from cp_ptp_planner.core.sequence import (_build_pieces, _circle_arc_for_chord, _limits,
                                           _radii, _TransitionError, MAX_HALVINGS,
-                                          motion_from_plan)
+                                          motion_from_plan, sample_parts)
 
 #: Item kinds that can be continued by an advance run and blended into one.
 ADVANCE_KINDS = ('lin', 'circ')
@@ -75,19 +75,11 @@ class SplicedTrajectory:
         """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``): ``head`` before the splice."""
         scalar = np.ndim(t) == 0
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
-        before = tt < self.tau_splice
-        out = None
-        for rows, part, shift in ((np.flatnonzero(before), self.head, 0.0),
-                                  (np.flatnonzero(~before), self.tail, self.tau_splice)):
-            if not rows.size:
-                continue
-            q, qd, qdd = (np.atleast_2d(a) for a in part.sample(tt[rows] - shift))
-            if out is None:
-                out = [np.empty((tt.size, q.shape[1])) for _ in range(3)]
-            out[0][rows], out[1][rows], out[2][rows] = q, qd, qdd
+        out = sample_parts(tt, (tt >= self.tau_splice).astype(int), (self.head, self.tail),
+                           (0.0, self.tau_splice))
         if scalar:
             return out[0][0], out[1][0], out[2][0]
-        return tuple(out)
+        return out
 
 
 @dataclass

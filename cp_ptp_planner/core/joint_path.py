@@ -360,12 +360,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     if not np.all(SV > 1e-12):
         return None
     if not kept:
-        bad = np.flatnonzero(SV < tracker.min_sv)
-        if bad.size:
-            k = int(bad[0])
-            _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
-            raise _singularity(times[k], P[k], SV[k], tracker.min_sv)
-        _sample_checks(robot, Q, QD, times, P)
+        _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV)
         return Q, QD, QDD, SV
     # Independent verification with Pinocchio's forward kinematics (kept for reuse).
     positions, rotations = robot.fk_batch(Q)
@@ -374,13 +369,22 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     if e_p.max() > p_tol or e_r.max() > r_tol:
         return None
     tracker.last_fk = (Q, positions, rotations)
+    _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV)
+    return Q, QD, QDD, SV
+
+
+def _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV):
+    """Raise at the first sample nearer a singularity than allowed, else check all samples.
+
+    The samples before a singular one are checked first, so a limit that is hit earlier is
+    the error reported.
+    """
     bad = np.flatnonzero(SV < tracker.min_sv)
     if bad.size:
         k = int(bad[0])
         _sample_checks(robot, Q[:k + 1], QD[:k + 1], times[:k + 1], P[:k + 1])
         raise _singularity(times[k], P[k], SV[k], tracker.min_sv)
     _sample_checks(robot, Q, QD, times, P)
-    return Q, QD, QDD, SV
 
 
 def _smallest_singular_values(J, J_inv, threshold=None):

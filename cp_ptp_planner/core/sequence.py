@@ -361,18 +361,31 @@ class ChainedTrajectory:
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         k = np.clip(np.searchsorted(self.offsets, tt, side='right') - 1, 0,
                     len(self.parts) - 1)
-        out = None
-        for i, part in enumerate(self.parts):
-            rows = np.flatnonzero(k == i)
-            if not rows.size:
-                continue
-            q, qd, qdd = (np.atleast_2d(a) for a in part.sample(tt[rows] - self.offsets[i]))
-            if out is None:
-                out = [np.empty((tt.size, q.shape[1])) for _ in range(3)]
-            out[0][rows], out[1][rows], out[2][rows] = q, qd, qdd
+        out = sample_parts(tt, k, self.parts, self.offsets)
         if scalar:
             return out[0][0], out[1][0], out[2][0]
-        return tuple(out)
+        return out
+
+
+def sample_parts(tt, which, parts, offsets):
+    """Sample a trajectory made of parts: row ``j`` from ``parts[which[j]]``.
+
+    :param tt: ``(N,)`` times of the whole trajectory.
+    :param which: ``(N,)`` index of the part each time falls in.
+    :param parts: trajectories with ``sample(t)``; part ``i`` starts at ``offsets[i]``.
+    :param offsets: the whole trajectory's time at each part's time 0.
+    :returns: ``(q, qd, qdd)``, each ``(N, n)``.
+    """
+    out = None
+    for i, part in enumerate(parts):
+        rows = np.flatnonzero(which == i)
+        if not rows.size:
+            continue
+        q, qd, qdd = (np.atleast_2d(a) for a in part.sample(tt[rows] - offsets[i]))
+        if out is None:
+            out = [np.empty((tt.size, q.shape[1])) for _ in range(3)]
+        out[0][rows], out[1][rows], out[2][rows] = q, qd, qdd
+    return tuple(out)
 
 
 def _failing_junctions(planner, motions, blends, i, j, ik_options, s):
