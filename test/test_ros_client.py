@@ -1,5 +1,7 @@
 """MotionClient and running_nodes: scripts drive the nodes as processes, as users do."""
 
+import time
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -32,7 +34,11 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
             # The stamps are unique across both clients.
             assert len({h.request_stamp for h in handles}) == 4
             # Bounded memory: the newest statuses only, ended requests forgotten by the
-            # client (their handles keep their statuses, above).
+            # client (their handles keep their statuses, above). The last finished status
+            # (of b's request) may reach a after b: wait for all 12.
+            deadline = time.monotonic() + 30.0
+            while a.status_count < 12 and time.monotonic() < deadline:
+                time.sleep(0.01)
             assert a.status_count >= 12 and len(a.statuses) == 4
             assert a.statuses_since(a.status_count - 2) == a.statuses[-2:]
             assert a.statuses_since(0) == a.statuses

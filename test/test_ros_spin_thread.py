@@ -1,4 +1,4 @@
-"""node_main: SpinThread / settle_executor wait for a running callback; spin_until_shutdown."""
+"""node_main.SpinThread / settle_executor: stopping waits for a running callback."""
 
 import os
 import threading
@@ -11,8 +11,7 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from cp_ptp_planner.ros.node_main import (events_executor, handed_out_callbacks,
-                                          spin_until_shutdown, SpinThread)
+from cp_ptp_planner.ros.node_main import handed_out_callbacks, SpinThread
 
 pytestmark = [pytest.mark.ros]
 
@@ -89,31 +88,3 @@ def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
         spinner.stop(timeout=5.0)
         node.destroy_node()
     assert all(f.done() for f in handed_out_callbacks(executor))
-
-
-@pytest.mark.timeout(60)
-@pytest.mark.parametrize('factory', [events_executor, SingleThreadedExecutor])
-def test_spin_until_shutdown_keeps_running_timers_and_returns_on_shutdown(context, factory):
-    # rclpy.spin() with the C++ EventsExecutor runs a timer once and then never again;
-    # spin_until_shutdown must keep it firing (counted, not timed) and end at shutdown.
-    node = Node('spin_until_probe', context=context, start_parameter_services=False)
-    ticks, enough = [0], threading.Event()
-
-    def tick():
-        ticks[0] += 1
-        if ticks[0] >= 5:
-            enough.set()
-    node.create_timer(0.01, tick)
-    executor = factory(context=context)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(node, executor), daemon=True)
-    spinner.start()
-    try:
-        assert enough.wait(30.0), f'the timer fired {ticks[0]} time(s)'
-        context.try_shutdown()
-        spinner.join(timeout=10.0)
-        assert not spinner.is_alive()
-    finally:
-        context.try_shutdown()
-        spinner.join(timeout=10.0)
-        executor.shutdown(timeout_sec=5.0)
-        node.destroy_node()

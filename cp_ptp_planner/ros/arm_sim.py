@@ -55,7 +55,7 @@ from cp_ptp_planner.core.planner import MAX_DURATION
 from cp_ptp_planner.core.settings import ARM_SIM_SPECS
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.ros.node_main import events_executor, run_node
+from cp_ptp_planner.ros.node_main import run_node
 from cp_ptp_planner.ros.parameters import declare_arm_sim_parameters, LiveParameters
 
 #: Absolute slack of the velocity guard, rad/s.
@@ -174,9 +174,6 @@ class ArmSim(Node):
         self.ignored_messages = 0
 
         self.joint_state_pub = self.create_publisher(JointState, 'joint_states', 10)
-        # One message, refilled every tick (publish() serialises it at once).
-        self._joint_state = conversions.positions_to_joint_state(
-            self.joint_names, 0.0, self.position, self.velocity)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
         self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 100)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -442,16 +439,13 @@ class ArmSim(Node):
             alpha = 1.0 - math.exp(-dt / tc)
             self.position = previous + (self._command - previous) * alpha
             self.velocity = (self._command - self.position) / tc
-        msg = self._joint_state
-        msg.header.stamp = stamp.to_msg()
-        msg.position = self.position.tolist()
-        msg.velocity = self.velocity.tolist()
-        self.joint_state_pub.publish(msg)
+        self.joint_state_pub.publish(conversions.positions_to_joint_state(
+            self.joint_names, stamp.to_msg(), self.position, self.velocity))
 
 
 def main(args=None):
     """Run the ``arm_sim`` node until Ctrl-C or shutdown; exit status."""
-    return run_node(ArmSim, 'arm_sim', args, events_executor)
+    return run_node(ArmSim, 'arm_sim', args)
 
 
 if __name__ == '__main__':

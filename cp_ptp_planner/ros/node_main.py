@@ -36,10 +36,7 @@ def run_node(node_class, name, args=None, executor_factory=None):
     try:
         node = node_class()
         executor = executor_factory() if executor_factory else None
-        if executor is None:
-            rclpy.spin(node)
-        else:
-            spin_until_shutdown(node, executor)
+        rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except PlanningError as err:
@@ -54,38 +51,6 @@ def run_node(node_class, name, args=None, executor_factory=None):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
-
-
-#: Longest wait of one ``spin_once`` in :func:`spin_until_shutdown`, s.
-SPIN_PERIOD = 0.1
-
-
-def spin_until_shutdown(node, executor, period=SPIN_PERIOD):
-    """Spin ``node`` on ``executor`` until its context shuts down (``rclpy.spin``'s job).
-
-    ``rclpy.spin`` calls ``spin_once()`` without a timeout; rclpy's C++ ``EventsExecutor``
-    (rclpy 7.1) then runs a timer once and never again while keeping half a core busy.
-    ``spin_once(timeout_sec=period)`` in a loop works with every executor.
-
-    :param node: the node (added here, removed at the end).
-    :param executor: an rclpy executor.
-    :param period: longest wait of one ``spin_once``, s.
-    :raises Exception: what a callback raised while the context was still up.
-    """
-    executor.add_node(node)
-    context = executor.context
-    try:
-        while context.ok():
-            try:
-                executor.spin_once(timeout_sec=period)
-            except (ShutdownException, ExternalShutdownException):
-                return
-            except Exception:  # noqa: B902  a callback cut off by the shutdown (Ctrl-C)
-                if context.ok():
-                    raise
-                return
-    finally:
-        executor.remove_node(node)
 
 
 def handed_out_callbacks(executor):
