@@ -2,15 +2,13 @@
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
-import pinocchio as pin
 import pytest
 from test_core_executor import AMAX, VMAX
+from test_core_speed_override import plan_ur5_lin
 
 from cp_ptp_planner.core.executor import (_JerkWarp, compute_jerk_warp, is_jerk_limited,
                                           Motion, MotionExecutor)
-from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.ptp import plan_ptp
-from cp_ptp_planner.core.settings import PlannerSettings
 
 JMAX = AMAX / 0.1
 #: The motions leave the ramps room: planned at half the acceleration and jerk limits.
@@ -189,12 +187,7 @@ def test_a_new_ramp_starts_from_the_current_rate_of_change():
 
 @pytest.fixture(scope='module')
 def jerk_lin():
-    settings_ = PlannerSettings().with_changes({'cartesian.profile': 'jerk'})
-    robot = load_robot(settings_)
-    planner = Planner(robot, settings_)
-    start = robot.fk(robot.home)
-    goal = pin.SE3(start.rotation, start.translation + np.array([-0.1, 0.2, -0.1]))
-    return robot, planner.plan_lin(robot.home, goal), start, goal
+    return plan_ur5_lin({'cartesian.profile': 'jerk'})
 
 
 @settings(max_examples=10, deadline=None)

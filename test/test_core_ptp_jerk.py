@@ -161,14 +161,19 @@ def test_sequence_with_the_jerk_profile():
 _axes = st.integers(1, 7)
 
 
+def _draw_move(data, n):
+    """Draw a random ``n``-axis move: start, goal, velocity, acceleration and jerk limits."""
+    vec = st.lists(st.floats(-3.0, 3.0), min_size=n, max_size=n).map(np.array)
+    lim = st.lists(st.floats(0.1, 100.0), min_size=n, max_size=n).map(np.array)
+    start, goal = data.draw(vec), data.draw(vec)
+    return start, goal, data.draw(lim), data.draw(lim), data.draw(lim) * 10.0
+
+
 @settings(max_examples=120, deadline=None)
 @given(data=st.data(), n=_axes, sync=st.sampled_from(['async', 'sync', 'full']),
        stretch=st.one_of(st.none(), st.floats(1.0, 5.0)))
 def test_random_moves_keep_every_limit(data, n, sync, stretch):
-    vec = st.lists(st.floats(-3.0, 3.0), min_size=n, max_size=n).map(np.array)
-    lim = st.lists(st.floats(0.1, 100.0), min_size=n, max_size=n).map(np.array)
-    start, goal = data.draw(vec), data.draw(vec)
-    vmax, amax, jmax = data.draw(lim), data.draw(lim), data.draw(lim) * 10.0
+    start, goal, vmax, amax, jmax = _draw_move(data, n)
     fastest = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax)
     if sync == 'sync':
         assert fastest.duration == plan_ptp(start, goal, vmax, amax, 'jerk', 'async',
@@ -231,10 +236,7 @@ def test_sorted_fast_path_equals_the_closed_form(data, n, sync, stretch):
     # The per-piece cubics (double_s_pieces / sample_pieces, cached on the trajectory)
     # against the segment-by-segment closed form of sample_double_s, at random sorted times
     # that include every switch time, before the start and after the end.
-    vec = st.lists(st.floats(-3.0, 3.0), min_size=n, max_size=n).map(np.array)
-    lim = st.lists(st.floats(0.1, 100.0), min_size=n, max_size=n).map(np.array)
-    start, goal = data.draw(vec), data.draw(vec)
-    vmax, amax, jmax = data.draw(lim), data.draw(lim), data.draw(lim) * 10.0
+    start, goal, vmax, amax, jmax = _draw_move(data, n)
     traj = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax)
     if stretch is not None:
         traj = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax,

@@ -318,14 +318,19 @@ def test_random_override_sequences_keep_the_limits_the_path_and_the_goal(changes
     assert kinds.count('held') == kinds.count('resumed') and ex.is_idle
 
 
-@pytest.fixture(scope='module')
-def ur5_lin():
-    settings_ = PlannerSettings()
+def plan_ur5_lin(changes=None):
+    """A UR5 LIN of 0.24 m from home: ``(robot, plan, start pose, goal pose)``."""
+    settings_ = PlannerSettings().with_changes(changes or {})
     robot = load_robot(settings_)
     planner = Planner(robot, settings_)
     start = robot.fk(robot.home)
     goal = pin.SE3(start.rotation, start.translation + np.array([-0.1, 0.2, -0.1]))
     return robot, planner.plan_lin(robot.home, goal), start, goal
+
+
+@pytest.fixture(scope='module')
+def ur5_lin():
+    return plan_ur5_lin()
 
 
 @settings(max_examples=10, deadline=None)

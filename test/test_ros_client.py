@@ -24,8 +24,11 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
             # Interleaved, without waiting: the server queues all four.
             handles = [(a if k % 2 == 0 else b).lin(g) for k, g in enumerate(goals)]
             results = [h.wait(timeout=60) for h in handles]
-            ids = [r.request_id for r in results]
+            ids = [int(r.request_id) for r in results]
             assert len(set(ids)) == 4 and all(r.status == 'finished' for r in results)
+            # One client's requests keep their order (one publisher, reliable); between two
+            # clients the server takes them as they arrive, which DDS does not order.
+            assert ids[0] < ids[2] and ids[1] < ids[3]
             for handle, result in zip(handles, results):
                 assert result.values['request_stamp'] == handle.request_stamp
                 assert all(v['request_stamp'] == handle.request_stamp
@@ -43,8 +46,10 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
             assert a.statuses_since(a.status_count - 2) == a.statuses[-2:]
             assert a.statuses_since(0) == a.statuses
             assert not a._by_stamp and not a._by_id and not b._by_stamp and not b._by_id
-            a.wait_at(results[-1].position)
-            assert np.linalg.norm(a.tcp_pose().translation - start.translation) < 1e-6
+            # The arm ends at the goal of the request the server took last.
+            last = max(range(4), key=lambda k: ids[k])
+            a.wait_at(results[last].position)
+            assert np.linalg.norm(a.tcp_pose().translation - goals[last].translation) < 1e-6
 
 
 @pytest.mark.timeout(120)
