@@ -28,7 +28,7 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
             assert len(set(ids)) == 4 and all(r.status == 'finished' for r in results)
             # One client's requests keep their order (one publisher, reliable); between two
             # clients the server takes them as they arrive, which DDS does not order.
-            assert ids[0] < ids[2] and ids[1] < ids[3]
+            assert ids[0] < ids[2] and ids[1] < ids[3], f'request ids {ids}'
             for handle, result in zip(handles, results):
                 assert result.values['request_stamp'] == handle.request_stamp
                 assert all(v['request_stamp'] == handle.request_stamp
@@ -48,7 +48,10 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
             assert not a._by_stamp and not a._by_id and not b._by_stamp and not b._by_id
             # The arm ends at the goal of the request the server took last.
             last = max(range(4), key=lambda k: ids[k])
-            a.wait_at(results[last].position)
+            try:
+                a.wait_at(results[last].position)
+            except TimeoutError as err:
+                pytest.fail(f'{err}; request ids {ids}, statuses of a: {a.statuses}')
             assert np.linalg.norm(a.tcp_pose().translation - goals[last].translation) < 1e-6
 
 
