@@ -186,15 +186,17 @@ def test_idle_start_follows_joint_states_when_the_arm_was_moved():
         rig.node.destroy_timer(timer)
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)
 def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
-    with process_rig(arm_params={'tracking_time_constant': 0.3}) as rig:
+    # A time constant of 1 s: the arm still lags by more than 1e-3 rad about 5 s after a
+    # ends, time enough for a loaded test process to send b.
+    with process_rig(arm_params={'tracking_time_constant': 1.0}) as rig:
         home = rig.robot.home
         a, b = home + [0.3, 0.0, 0.0, 0.0, 0.0, 0.0], home + [0.0, 0.2, 0.0, 0.0, 0.0, 0.0]
-        ra = values_of(rig.ptp(a))['request_id']
-        rig.wait_event(ra, 'finished')
         planned = rig.record(JointTrajectory, '/trajectory_server/planned_trajectory',
                              qos=LATCHED)
+        ra = values_of(rig.ptp(a))['request_id']
+        rig.wait_event(ra, 'finished')
         # Sent while the arm still lags behind a: planned from the last setpoint (a itself),
         # not from the lagging joint_states.
         assert np.max(np.abs(rig.q() - a)) > 1e-3
@@ -203,7 +205,7 @@ def test_lagging_arm_reaches_the_goals_of_back_to_back_requests():
             lambda m: np.allclose(m.points[-1].positions, b, rtol=0, atol=1e-12), 10.0)
         np.testing.assert_allclose(msg.points[0].positions, a, atol=1e-12)
         rig.wait_event(rb, 'finished')
-        rig.wait_at(b, timeout=10.0, tol=1e-6)
+        rig.wait_at(b, timeout=60.0, tol=1e-6)
         assert all(m.level == DiagnosticStatus.OK for m in rig.status.messages)
 
 
