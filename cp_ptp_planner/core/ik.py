@@ -14,8 +14,9 @@ Two solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik
 - :class:`NumericIK`, for every arm: closed-loop IK on SE(3) (Pinocchio's CLIK scheme):
   the error is ``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a
   damped least-squares solve of the 6x6 system ``J J^T + lambda I`` with an
-  error-dependent ``lambda`` (Levenberg-Marquardt after Sugihara), the update
-  ``pinocchio.integrate``. Joint limits hold at every step: a joint whose step would
+  error-dependent ``lambda`` (Levenberg-Marquardt after Sugihara), the update ``q - dq``
+  (every planned joint is a one-coordinate revolute or prismatic joint, where
+  ``pinocchio.integrate`` is that sum). Joint limits hold at every step: a joint whose step would
   cross its limit is held at the limit and the other joints correct the rest (an
   active-set step). When an attempt stalls (a joint pinned at a limit, a singular
   configuration, a local minimum), it restarts from seeded random configurations.
@@ -987,7 +988,9 @@ class NumericIK:
         middle = 0.5 * (lower + upper)
         self.restart_low = np.where(one_turn, middle - math.pi, lower)
         self.restart_span = np.where(one_turn, TWO_PI, span)
-        self._eye6 = np.eye(6)
+        self._A = np.empty((6, 6))                 # J J^T + lambda I, filled in place
+        self._diagonal = self._A.reshape(-1)[::7]  # a view of its diagonal
+        self._revolute = np.asarray(robot._revolute, dtype=float)
 
     def _held_step(self, J, err, q, lam, max_step2, clamped, gap):
         """Redo a step that crossed a joint limit, holding the offending joints at it.
@@ -996,17 +999,18 @@ class NumericIK:
         least-squares problem; the others then correct the remaining error (an active-set
         Newton step). Returns the new configuration, inside the limits.
         """
-        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        lower, upper, A, diagonal = self.robot.lower, self.robot.upper, self._A, self._diagonal
         held = gap != 0.0
         for _ in range(3):
-            free = ~held
             dq_held = (q - clamped) * held
-            Jf = J * free
-            dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
+            Jf = J * ~held
+            Jf.dot(Jf.T, out=A)
+            diagonal += lam
+            dq = Jf.T.dot(_spd_solve(A, err - J.dot(dq_held)))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
-            q_new = pin.integrate(self.model, q, -(dq + dq_held))
+            q_new = q - (dq + dq_held)
             clamped = np.minimum(np.maximum(q_new, lower), upper)
             gap = clamped - q_new
             if gap.dot(gap) == 0.0:
@@ -1032,12 +1036,15 @@ class NumericIK:
         max_step2 = opts.max_step ** 2
         stall_limit = opts.stall_iterations
         patience = budget if patience is None else patience
+        # Per iteration: one forward kinematics with the joint Jacobians, the tip frame's
+        # placement and Jacobian read from it, log6 and Jlog6, one 6x6 Cholesky solve.
         log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
         jacobians, placement, frame_jacobian = (
             pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
-        local, integrate, held_step = pin.LOCAL, pin.integrate, self._held_step
-        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        local, held_step = pin.LOCAL, self._held_step
+        lower, upper = self.robot.lower, self.robot.upper
         minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
+        A, diagonal = self._A, self._diagonal
         jacobians(model, data, q)
         dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
@@ -1050,11 +1057,13 @@ class NumericIK:
             J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
             # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
             lam = lam_min + k_err * e2
-            dq = J.T.dot(solve(J.dot(J.T) + lam * eye, err))
+            J.dot(J.T, out=A)
+            diagonal += lam
+            dq = J.T.dot(solve(A, err))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
-            q_new = integrate(model, q, -dq)
+            q_new = q - dq
             clamped = minimum(maximum(q_new, lower), upper)
             gap = clamped - q_new
             if gap.dot(gap) != 0.0:
@@ -1083,9 +1092,9 @@ class NumericIK:
     def nearest_branch(self, q, seed):
         """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
         robot = self.robot
-        k = np.round((seed - q) / TWO_PI)
-        k[~robot._revolute] = 0.0
-        if k.dot(k) == 0.0:
+        k = np.round((seed - q) * (1.0 / TWO_PI))
+        k *= self._revolute
+        if not k.any():
             return q
         shifted = q + TWO_PI * k
         # If the nearest copy is outside the limits, step one turn back towards q.
@@ -1099,7 +1108,7 @@ class NumericIK:
         """Solve for ``oMdes`` (model world frame) from ``seed``; see :func:`solve_ik`."""
         robot = self.robot
         n = robot.n_joints
-        q = np.clip(seed, robot.lower, robot.upper)
+        q = np.minimum(np.maximum(seed, robot.lower), robot.upper)
         total = 0
         best_q, best_err = q, math.inf
         rng = None
