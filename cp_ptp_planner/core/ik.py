@@ -181,11 +181,6 @@ def _pose_errors(dM):
     return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
 
 
-def _cross(a, b):
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]))
-
-
 def _cross_last(a, b):
     """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
@@ -218,11 +213,22 @@ def parse_target(robot, pose):
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
         R, p = arr[:3, :3], arr[:3, 3]
         target = None
-    # One dot product each: NaN/Inf make them fail too.
-    d = (R.T.dot(R) - _EYE3).ravel()
-    if not math.isfinite(p.dot(p)) or not math.isfinite(d.dot(d)):
+    # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
+    # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R.tolist()
+    x, y, z = p.tolist()
+    g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
+    g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
+    g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
+    g01 = a0 * a1 + b0 * b1 + c0 * c1
+    g02 = a0 * a2 + b0 * b2 + c0 * c2
+    g12 = a1 * a2 + b1 * b2 + c1 * c2
+    d2 = g00 * g00 + g11 * g11 + g22 * g22 + 2.0 * (g01 * g01 + g02 * g02 + g12 * g12)
+    if not math.isfinite(x * x + y * y + z * z) or not math.isfinite(d2):
         raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
-    if d.dot(d) > 1e-12 or R[:, 0].dot(_cross(R[:, 1], R[:, 2])) < 0.0:
+    det = (a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0)
+           + a2 * (b0 * c1 - b1 * c0))
+    if d2 > 1e-12 or det < 0.0:
         raise InvalidInputError(
             'pose rotation is not a rotation matrix (not orthonormal with det +1); '
             'normalise the quaternion or re-orthonormalise the matrix')
@@ -767,8 +773,12 @@ class _OnePose:
             return None
         return n, self.phi5, math.acos(max(-1.0, min(1.0, cos)))
 
-    def _arm(self, P, R, q1, n, q5, q6_hint):
-        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None."""
+    def _arm(self, P, R, q1, n, q5, q6_hint, s6=0.0, budget=math.inf):
+        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None.
+
+        None too when ``q6`` is at least ``sqrt(budget)`` from ``s6`` (modulo whole turns):
+        the search below skips such a branch before its elbow is computed.
+        """
         # v = RM R^T n, m = Rot(w5, -q5) w2.
         rt = [R[0][j] * n[0] + R[1][j] * n[1] + R[2][j] * n[2] for j in range(3)]
         RM = self.RM
@@ -787,6 +797,8 @@ class _OnePose:
         else:
             q6 = math.atan2(cx[0] * w6[0] + cx[1] * w6[1] + cx[2] * w6[2],
                             v[0] * m[0] + v[1] * m[1] + v[2] * m[2] - vw * mw)
+        if budget < math.inf and ((q6 - s6 + math.pi) % TWO_PI - math.pi) ** 2 >= budget:
+            return None
         # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4.
         turn = self._turn
         F0, F1, F2 = self.F
@@ -795,8 +807,17 @@ class _OnePose:
              F0[2] + c5 * F1[2] - s5 * F2[2])
         p = (B0[0] + c5 * B1[0] - s5 * B2[0], B0[1] + c5 * B1[1] - s5 * B2[1],
              B0[2] + c5 * B1[2] - s5 * B2[2])
-        g = turn(self.w6t, None, -q6, g, False)
-        p = turn(self.w6t, None, -q6, p, False)
+        # Both turned by -q6 about w6 (tip coordinates).
+        w = self.w6t
+        co, si = math.cos(q6), -math.sin(q6)
+        dg = (w[0] * g[0] + w[1] * g[1] + w[2] * g[2]) * (1.0 - co)
+        dp = (w[0] * p[0] + w[1] * p[1] + w[2] * p[2]) * (1.0 - co)
+        g = (g[0] * co + (w[1] * g[2] - w[2] * g[1]) * si + w[0] * dg,
+             g[1] * co + (w[2] * g[0] - w[0] * g[2]) * si + w[1] * dg,
+             g[2] * co + (w[0] * g[1] - w[1] * g[0]) * si + w[2] * dg)
+        p = (p[0] * co + (w[1] * p[2] - w[2] * p[1]) * si + w[0] * dp,
+             p[1] * co + (w[2] * p[0] - w[0] * p[2]) * si + w[1] * dp,
+             p[2] * co + (w[0] * p[1] - w[1] * p[0]) * si + w[2] * dp)
         H = self.H
         g = [R[i][0] * g[0] + R[i][1] * g[1] + R[i][2] * g[2] for i in range(3)]
         p = [R[i][0] * (p[0] + H[0]) + R[i][1] * (p[1] + H[1]) + R[i][2] * (p[2] + H[2])
@@ -892,45 +913,49 @@ class _OnePose:
         s1, s5, s3 = seed[0], seed[4], self.s3 * seed[2]
         b1, h1 = shoulder
         q1s = _nearer_first(b1 + h1, b1 - h1, s1)
-        # Greedy: each joint's branch nearest the seed.
-        first = None
-        bound = math.inf
-        q1 = q1s[0]
-        wrist = self._wrist(R, q1)
-        if wrist is not None:
-            n, b5, h5 = wrist
-            q5s = _nearer_first(b5 + h5, b5 - h5, s5)
-            arm = self._arm(P, R, q1, n, q5s[0], seed[5])
-            if arm is not None:
-                th3s = _nearer_first(arm[3] + arm[4], arm[3] - arm[4], s3)
-                first = self._placed(self._finish(q1, q5s[0], arm, th3s[0]), seed, lower,
-                                     upper)
-                bound = min(gap(q1s[1], s1), gap(q5s[1], s5), gap(th3s[1], s3))
-        if first is not None:
-            d = math.sqrt(sum((a - s) ** 2 for a, s in zip(first, seed)))
-            if d <= bound:
-                return first
+        # Greedy: each joint's branch nearest the seed. Its wrist and arm are kept for
+        # the search below, which starts from its distance.
+        best, best_d = None, math.inf
+        wrist0 = self._wrist(R, q1s[0])
+        arm0 = q5s0 = None
+        if wrist0 is not None:
+            n, b5, h5 = wrist0
+            q5s0 = _nearer_first(b5 + h5, b5 - h5, s5)
+            arm0 = self._arm(P, R, q1s[0], n, q5s0[0], seed[5])
+            if arm0 is not None:
+                th3s = _nearer_first(arm0[3] + arm0[4], arm0[3] - arm0[4], s3)
+                first = self._placed(self._finish(q1s[0], q5s0[0], arm0, th3s[0]), seed,
+                                     lower, upper)
+                if first is not None:
+                    best = first
+                    best_d = sum((a - s) ** 2 for a, s in zip(first, seed))
+                    bound = min(gap(q1s[1], s1), gap(q5s0[1], s5), gap(th3s[1], s3))
+                    if best_d <= bound * bound:
+                        return first
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
-        best, best_d = None, math.inf
-        for q1 in q1s:
+        for i1, q1 in enumerate(q1s):
             d1 = gap(q1, s1) ** 2
             if d1 >= best_d:
                 continue
-            wrist = self._wrist(R, q1)
+            wrist = wrist0 if i1 == 0 else self._wrist(R, q1)
             if wrist is None:
                 continue
             n, b5, h5 = wrist
-            for q5 in (b5 + h5, b5 - h5):
+            q5s = q5s0 if i1 == 0 else _nearer_first(b5 + h5, b5 - h5, s5)
+            for i5, q5 in enumerate(q5s):
                 d5 = d1 + gap(q5, s5) ** 2
                 if d5 >= best_d:
                     continue
-                arm = self._arm(P, R, q1, n, q5, seed[5])
+                arm = (arm0 if i1 == 0 and i5 == 0 else
+                       self._arm(P, R, q1, n, q5, seed[5], seed[5], best_d - d5))
                 if arm is None:
                     continue
+                d6 = d5 + gap(arm[0], seed[5]) ** 2
                 for th3 in (arm[3] + arm[4], arm[3] - arm[4]):
                     raw = self._finish(q1, q5, arm, th3)
-                    if sum(gap(a, b) ** 2 for a, b in zip(raw, seed)) >= best_d:
+                    if (d6 + gap(raw[1], seed[1]) ** 2 + gap(raw[2], seed[2]) ** 2
+                            + gap(raw[3], seed[3]) ** 2) >= best_d:
                         continue
                     q = self._placed(raw, seed, lower, upper)
                     if q is None:
@@ -1164,13 +1189,14 @@ def _verified(robot, q, oMdes, opts, steps):
     numeric = robot._numeric_ik
     pin.forwardKinematics(numeric.model, numeric.data, q)
     dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id))
-    t = dM.translation
-    err = pin.log6(dM).vector          # its angular part is log3 of the rotation error
-    w = err[3:]
-    e_p, e_r = math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+    x, y, z = dM.translation.tolist()
+    e = pin.log6(dM).vector.tolist()   # its angular part is log3 of the rotation error
+    e_p = math.sqrt(x * x + y * y + z * z)
+    r2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+    e_r = math.sqrt(r2)
     if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
-        return IKResult(True, q, steps, math.sqrt(err.dot(err)), 'converged', e_p, e_r, 0,
-                        'analytic')
+        residual = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + r2)
+        return IKResult(True, q, steps, residual, 'converged', e_p, e_r, 0, 'analytic')
     return None
 
 
