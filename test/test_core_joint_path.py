@@ -360,6 +360,22 @@ def test_smallest_singular_values_exact_below_threshold_and_bounds_above():
     assert np.any(SV[~below] < exact[~below] * (1 - 1e-3))   # really only a bound there
 
 
+def test_smallest_singular_values_exact_minimum():
+    rng = np.random.default_rng(11)
+    J = rng.normal(size=(400, 6, 6))
+    J_inv = np.linalg.inv(J)
+    exact = np.linalg.svd(J, compute_uv=False)[:, -1]
+    threshold = float(exact.min()) * 0.5           # no sample below it
+    SV = jp._smallest_singular_values(J, J_inv, threshold, exact_minimum=True)
+    assert np.all(SV <= exact * (1 + 1e-9))
+    k = int(np.argmin(exact))
+    np.testing.assert_allclose(SV[k], exact[k], rtol=1e-9)
+    np.testing.assert_allclose(SV.min(), exact.min(), rtol=1e-9)
+    # Without it the minimum is only a bound, and most samples stay bounds either way.
+    assert jp._smallest_singular_values(J, J_inv, threshold).min() < exact.min() * (1 - 1e-9)
+    assert np.count_nonzero(SV < exact * (1 - 1e-9)) > 100
+
+
 def test_discarded_retiming_passes_give_the_same_result_as_full_ones(robot, monkeypatch):
     # The rounds the re-timing discards skip the Pinocchio verification and the exact
     # singular values far from singularities; the kept pass is the same as before.

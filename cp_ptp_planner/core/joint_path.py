@@ -353,10 +353,10 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     QD = np.einsum('nij,nj->ni', J_inv, twist)
     QDD = np.einsum('nij,nj->ni', J_inv, accel - ik.jacobian_rate_times(p, axes, points, QD))
     kept = accept is None or accept(QD, QDD)
-    # Smallest singular values: exact for a kept pass; in a discarded one exact only near
-    # a singularity (what the checks and the slow-down diagnosis compare).
-    SV = _smallest_singular_values(J, J_inv, None if kept else
-                                   max(_NEAR_SINGULAR * tracker.min_sv, 1e-12))
+    # Smallest singular values, exact near a singularity (what the checks and the
+    # slow-down diagnosis compare); a kept pass also gets the exact minimum (reported).
+    SV = _smallest_singular_values(J, J_inv, max(_NEAR_SINGULAR * tracker.min_sv, 1e-12),
+                                   exact_minimum=kept)
     if not np.all(SV > 1e-12):
         return None
     if not kept:
@@ -387,18 +387,21 @@ def _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV):
     _sample_checks(robot, Q, QD, times, P)
 
 
-def _smallest_singular_values(J, J_inv, threshold=None):
+def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     """Smallest singular value of every square Jacobian in ``J``.
 
     Exact (eigenvalues of ``J^T J``: half the time of an SVD, exact to ~1e-12 absolute)
     for all samples when ``threshold`` is ``None``. Otherwise only where the lower bound
-    ``1 / |J^-1|_F <= sigma_min`` (``|J^-1|_2 <= |J^-1|_F``) is below ``threshold``; the
+    ``b = 1 / |J^-1|_F <= sigma_min`` (``|J^-1|_2 <= |J^-1|_F``) is below ``threshold``; the
     other samples get that bound, so every comparison ``SV < x`` with ``x <= threshold``
-    gives the exact answer.
+    gives the exact answer. With ``exact_minimum`` also where ``b <= sqrt(n) min(b)``:
+    ``sigma_min <= sqrt(n) b`` (``|J^-1|_F <= sqrt(n) |J^-1|_2``), so the sample with the
+    smallest singular value is among them and ``SV.min()`` is exact.
 
     :param J: ``(N, n, n)`` Jacobians.
     :param J_inv: ``(N, n, n)`` their inverses.
     :param threshold: see above, or ``None``.
+    :param exact_minimum: see above.
     :returns: ``(N,)``.
     """
     if threshold is None:
@@ -407,6 +410,8 @@ def _smallest_singular_values(J, J_inv, threshold=None):
     else:
         with np.errstate(divide='ignore', invalid='ignore'):
             SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
+        if exact_minimum and SV.size:
+            threshold = max(threshold, math.sqrt(J.shape[-1]) * SV.min() * (1.0 + 1e-9))
         exact = np.flatnonzero(~(SV >= threshold))
         if exact.size == 0:
             return SV
