@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
-from cp_ptp_planner.core.profiles import make_profile, MIN_DISTANCE, Profile, shape_factor
+from cp_ptp_planner.core.profiles import (checked_seconds, make_profile, MIN_DISTANCE, Profile,
+                                          shape_factor)
 
 RTOL = 1e-9
 
@@ -475,3 +476,19 @@ def test_stretched_profile_ramp_properties(kind, distance, v_max, a_max, d_ratio
     assert np.all(np.abs(a) <= max(a_max, d_max) * (1 + RTOL))
     assert np.all(np.abs(np.diff(s)) <= v_max * dt * (1 + 1e-6) + 1e-15)
     assert np.all(np.abs(np.diff(v)) <= max(a_max, d_max) * dt * (1 + 1e-6) + 1e-15)
+
+
+@pytest.mark.parametrize('value, match', [
+    ('x', "limit must be a number of seconds, got 'x'"),
+    (None, 'limit must be a number of seconds, got None'),
+    (-0.5, r'limit is -0.5; it must be finite and >= 0 s, or 0$'),
+    (float('nan'), r'limit is nan; it must be finite and >= 0 s, or 0$'),
+])
+def test_checked_seconds_rejects_with_one_message(value, match):
+    with pytest.raises(InvalidInputError, match=match):
+        checked_seconds(value, 'limit', ', or 0')
+
+
+def test_checked_seconds_returns_float():
+    assert checked_seconds('0.25', 'limit') == 0.25
+    assert checked_seconds(0, 'limit') == 0.0

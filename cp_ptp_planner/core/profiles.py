@@ -51,6 +51,22 @@ _SHAPE = {'trapezoid': 1.0, 'sine': 2.0}
 _DURATION_RTOL = 1e-9
 
 
+def checked_seconds(value, name, hint=''):
+    """Return ``value`` (anything ``float()`` takes) as seconds: finite and >= 0.
+
+    :param name: the argument's name for the error.
+    :param hint: appended to the error of a NaN, Inf or negative value, e.g. what 0 means.
+    :raises InvalidInputError: not a number, NaN, Inf or negative.
+    """
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f'{name} must be a number of seconds, got {value!r}') from None
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise InvalidInputError(f'{name} is {seconds}; it must be finite and >= 0 s{hint}')
+    return seconds
+
+
 def checked_duration(duration, t_opt, what, limits):
     """Validate a requested profile duration against the time-optimal one.
 
@@ -62,12 +78,7 @@ def checked_duration(duration, t_opt, what, limits):
     :raises InvalidInputError: not a finite number >= 0.
     :raises InfeasibleTimingError: shorter than ``t_opt`` (``minimum_duration`` set).
     """
-    try:
-        T = float(duration)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'duration must be a number, got {duration!r}') from None
-    if not math.isfinite(T) or T < 0.0:
-        raise InvalidInputError(f'duration is {T}; it must be finite and >= 0')
+    T = checked_seconds(duration, 'duration')
     if T < t_opt * (1.0 - _DURATION_RTOL):
         raise InfeasibleTimingError(
             f'{what} cannot take only {T:g} s with {limits}: it needs at least {t_opt:.6g} s; '
@@ -479,15 +490,8 @@ def check_min_ramp_time(value):
 
     :raises InvalidInputError: NaN, Inf, negative or not a number.
     """
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(
-            f'min_ramp_time must be a number of seconds, got {value!r}') from None
-    if not math.isfinite(value) or value < 0.0:
-        raise InvalidInputError(f'min_ramp_time is {value}; it must be finite and >= 0 s '
-                                '(e.g. the sampling period, or 0 for no minimum)')
-    return value
+    return checked_seconds(value, 'min_ramp_time',
+                           ' (e.g. the sampling period, or 0 for no minimum)')
 
 
 def _decel_start(t_a, t_d, t_e):

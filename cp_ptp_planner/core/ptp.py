@@ -42,7 +42,7 @@ import numpy as np
 from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (check_min_ramp_time, min_ramp_timing,
+from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, min_ramp_timing,
                                           planned_distance, Profile, sample_arrays,
                                           sample_sorted, shape_factor, stretched_timing,
                                           time_optimal_timing)
@@ -122,15 +122,7 @@ def _scaling(name, value):
 
 
 def _time(name, value):
-    if value is None:
-        return None
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'{name} must be a number of seconds, got {value!r}') from None
-    if not math.isfinite(value) or value < 0.0:
-        raise InvalidInputError(f'{name} is {value}; it must be finite and >= 0 s')
-    return value
+    return None if value is None else checked_seconds(value, name)
 
 
 def _joint_names(joint_names, n):
