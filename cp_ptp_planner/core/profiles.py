@@ -183,20 +183,13 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
     return s, v, a
 
 
-def _ramp_into(sine, tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key):
-    """Write one ramp: ``q = q_base + sign s_r(tau)``, ``v = v_r(tau)``, ``a = sign a_r(tau)``.
+def _sine_ramp_into(tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key):
+    """Write one sine ramp: ``q = q_base + sign s_r``, ``v = v_r``, ``a = sign a_r`` at tau.
 
     ``s_r``, ``v_r``, ``a_r`` are the acceleration-phase formulas with peak ``acc`` and ramp
     time ``t_r``; the deceleration phase is the same ramp in ``tau = t_e - t`` with
     ``sign = -1``. In-place numpy operations keep it to a few passes over the slice.
     """
-    if not sine:
-        np.multiply(tau, tau, out=q_out)
-        q_out *= sign * 0.5 * acc
-        q_out += q_base
-        np.multiply(tau, acc, out=v_out)
-        a_out[:] = sign * acc
-        return
     if key not in trig:
         # (tau 2 pi) / t_r, not tau (2 pi / t_r): a subnormal ramp time must not
         # overflow to inf (0 * inf is NaN); tau < t_r keeps x below 2 pi.
@@ -239,39 +232,60 @@ def sample_sorted(kind, t, offset, distance, accel_time, decel_start, duration, 
     N = t.size
     end = offset + distance if end is None else end
     q = np.empty((n, N))
-    v = np.empty((n, N))
-    a = np.empty((n, N))
+    v = np.zeros((n, N))    # zero at rest (before the start, after the end)
+    a = np.zeros((n, N))    # and in the cruise phase
     left = np.searchsorted(t, np.concatenate([[0.0], accel_time, duration])).tolist()
     right = np.searchsorted(t, decel_start, side='right').tolist()
+    # Per-axis values as Python floats, converted once.
+    offs, dists, tas, tvs, tes, vels, accs, decs, ends = (
+        np.asarray(x, dtype=float).reshape(n).tolist()
+        for x in (offset, distance, accel_time, decel_start, duration, velocity,
+                  acceleration, deceleration, end))
     i0 = left[0]
+    t2 = None if sine else t * t    # the acceleration ramp's tau^2, shared by the axes
+    multiply = np.multiply
     trig = {}  # ramp key -> (cos x, sin x): axes sharing a ramp (full sync) share it
     for i in range(n):
         i1, i3 = left[1 + i], left[1 + n + i]
         i2 = min(right[i], i3)
         qi, vi, ai = q[i], v[i], a[i]
-        q0, t_a, t_v, t_e = (float(offset[i]), float(accel_time[i]), float(decel_start[i]),
-                             float(duration[i]))
+        q0, t_a, t_v, t_e = offs[i], tas[i], tvs[i], tes[i]
         if i0:
             qi[:i0] = q0
-            vi[:i0] = 0.0
-            ai[:i0] = 0.0
         if i1 > i0:
-            _ramp_into(sine, t[i0:i1], qi[i0:i1], vi[i0:i1], ai[i0:i1], q0, 1.0,
-                       float(acceleration[i]), t_a, trig, (i0, i1, t_a))
+            acc = accs[i]
+            if sine:
+                _sine_ramp_into(t[i0:i1], qi[i0:i1], vi[i0:i1], ai[i0:i1], q0, 1.0, acc,
+                                t_a, trig, (i0, i1, t_a))
+            else:
+                # q = q0 + acc t^2 / 2, v = acc t, a = acc.
+                qs = qi[i0:i1]
+                multiply(t2[i0:i1], 0.5 * acc, out=qs)
+                qs += q0
+                multiply(t[i0:i1], acc, out=vi[i0:i1])
+                ai[i0:i1] = acc
         if i2 > i1:
-            vel = float(velocity[i])
-            np.multiply(t[i1:i2], vel, out=qi[i1:i2])
-            qi[i1:i2] += q0 - 0.5 * vel * t_a
+            vel = vels[i]
+            qs = qi[i1:i2]
+            multiply(t[i1:i2], vel, out=qs)
+            qs += q0 - 0.5 * vel * t_a
             vi[i1:i2] = vel
-            ai[i1:i2] = 0.0
         if i3 > i2:
             u = t_e - t[i2:i3]
-            _ramp_into(sine, u, qi[i2:i3], vi[i2:i3], ai[i2:i3], q0 + float(distance[i]), -1.0,
-                       float(deceleration[i]), t_e - t_v, trig, (i2, i3, t_e, t_v))
+            dec, q_end = decs[i], q0 + dists[i]
+            if sine:
+                _sine_ramp_into(u, qi[i2:i3], vi[i2:i3], ai[i2:i3], q_end, -1.0, dec,
+                                t_e - t_v, trig, (i2, i3, t_e, t_v))
+            else:
+                # u = t_e - t: q = q_end - dec u^2 / 2, v = dec u, a = -dec.
+                vs, qs = vi[i2:i3], qi[i2:i3]
+                multiply(u, dec, out=vs)
+                multiply(u, vs, out=qs)
+                qs *= -0.5
+                qs += q_end
+                ai[i2:i3] = -dec
         if i3 < N:
-            qi[i3:] = end[i]
-            vi[i3:] = 0.0
-            ai[i3:] = 0.0
+            qi[i3:] = ends[i]
     return q.T, v.T, a.T
 
 
