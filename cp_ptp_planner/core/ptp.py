@@ -85,6 +85,8 @@ def _positions(name, values, n, joint_names):
                                 f'{q.shape}')
     if n is not None and q.size != n:
         raise InvalidInputError(f'{name} has {q.size} values but there are {n} joints')
+    if math.isfinite(q.dot(q)):     # one call: finite means every value is
+        return q
     for i in np.flatnonzero(~np.isfinite(q)):
         raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {q[i]}; '
                                 f'positions must be finite')
@@ -105,6 +107,8 @@ def _per_axis(name, value, n, joint_names, allow_none=False):
     elif arr.shape != (n,):
         raise InvalidInputError(f'{name} has {arr.size} values but there are {n} joints '
                                 f'(give one per joint or a single number)')
+    if arr.size and math.isfinite(arr.dot(arr)) and arr.min() > 0.0:   # the usual case
+        return arr
     for i in np.flatnonzero(~(np.isfinite(arr) & (arr > 0.0))):
         raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {arr[i]}; it '
                                 f'must be positive and finite')
