@@ -274,11 +274,18 @@ class PTPTrajectory:
         # (A subnormal distance, or one so small that its ramps underflow to 0 s, counts as
         # standing still.)
         moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
-        eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
-        vel = np.where(moving, mag / eff, 0.0)
+        if moving.all():                # every axis moves: no guards needed
+            vel = mag / (t_e - 0.5 * (t_a + t_d))
+            self.peak_acceleration = k * vel / t_a
+            self.peak_deceleration = k * vel / t_d
+        else:
+            eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
+            vel = np.where(moving, mag / eff, 0.0)
+            self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0),
+                                              0.0)
+            self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0),
+                                              0.0)
         self.peak_velocity = vel
-        self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0), 0.0)
-        self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0), 0.0)
         sgn = np.sign(self.distance)
         self._signed = (sgn * vel, sgn * self.peak_acceleration, sgn * self.peak_deceleration)
         self._profiles = None
