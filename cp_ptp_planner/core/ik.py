@@ -14,8 +14,9 @@ Two solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik
 - :class:`NumericIK`, for every arm: closed-loop IK on SE(3) (Pinocchio's CLIK scheme):
   the error is ``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a
   damped least-squares solve of the 6x6 system ``J J^T + lambda I`` with an
-  error-dependent ``lambda`` (Levenberg-Marquardt after Sugihara), the update
-  ``pinocchio.integrate``. Joint limits hold at every step: a joint whose step would
+  error-dependent ``lambda`` (Levenberg-Marquardt after Sugihara), the update ``q - dq``
+  (every planned joint is a one-coordinate revolute or prismatic joint, where
+  ``pinocchio.integrate`` is that sum). Joint limits hold at every step: a joint whose step would
   cross its limit is held at the limit and the other joints correct the rest (an
   active-set step). When an attempt stalls (a joint pinned at a limit, a singular
   configuration, a local minimum), it restarts from seeded random configurations.
@@ -180,11 +181,6 @@ def _pose_errors(dM):
     return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
 
 
-def _cross(a, b):
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]))
-
-
 def _cross_last(a, b):
     """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
@@ -217,11 +213,22 @@ def parse_target(robot, pose):
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
         R, p = arr[:3, :3], arr[:3, 3]
         target = None
-    # One dot product each: NaN/Inf make them fail too.
-    d = (R.T.dot(R) - _EYE3).ravel()
-    if not math.isfinite(p.dot(p)) or not math.isfinite(d.dot(d)):
+    # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
+    # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R.tolist()
+    x, y, z = p.tolist()
+    g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
+    g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
+    g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
+    g01 = a0 * a1 + b0 * b1 + c0 * c1
+    g02 = a0 * a2 + b0 * b2 + c0 * c2
+    g12 = a1 * a2 + b1 * b2 + c1 * c2
+    d2 = g00 * g00 + g11 * g11 + g22 * g22 + 2.0 * (g01 * g01 + g02 * g02 + g12 * g12)
+    if not math.isfinite(x * x + y * y + z * z) or not math.isfinite(d2):
         raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
-    if d.dot(d) > 1e-12 or R[:, 0].dot(_cross(R[:, 1], R[:, 2])) < 0.0:
+    det = (a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0)
+           + a2 * (b0 * c1 - b1 * c0))
+    if d2 > 1e-12 or det < 0.0:
         raise InvalidInputError(
             'pose rotation is not a rotation matrix (not orthonormal with det +1); '
             'normalise the quaternion or re-orthonormalise the matrix')
@@ -766,8 +773,12 @@ class _OnePose:
             return None
         return n, self.phi5, math.acos(max(-1.0, min(1.0, cos)))
 
-    def _arm(self, P, R, q1, n, q5, q6_hint):
-        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None."""
+    def _arm(self, P, R, q1, n, q5, q6_hint, s6=0.0, budget=math.inf):
+        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None.
+
+        None too when ``q6`` is at least ``sqrt(budget)`` from ``s6`` (modulo whole turns):
+        the search below skips such a branch before its elbow is computed.
+        """
         # v = RM R^T n, m = Rot(w5, -q5) w2.
         rt = [R[0][j] * n[0] + R[1][j] * n[1] + R[2][j] * n[2] for j in range(3)]
         RM = self.RM
@@ -786,6 +797,8 @@ class _OnePose:
         else:
             q6 = math.atan2(cx[0] * w6[0] + cx[1] * w6[1] + cx[2] * w6[2],
                             v[0] * m[0] + v[1] * m[1] + v[2] * m[2] - vw * mw)
+        if budget < math.inf and ((q6 - s6 + math.pi) % TWO_PI - math.pi) ** 2 >= budget:
+            return None
         # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4.
         turn = self._turn
         F0, F1, F2 = self.F
@@ -794,8 +807,17 @@ class _OnePose:
              F0[2] + c5 * F1[2] - s5 * F2[2])
         p = (B0[0] + c5 * B1[0] - s5 * B2[0], B0[1] + c5 * B1[1] - s5 * B2[1],
              B0[2] + c5 * B1[2] - s5 * B2[2])
-        g = turn(self.w6t, None, -q6, g, False)
-        p = turn(self.w6t, None, -q6, p, False)
+        # Both turned by -q6 about w6 (tip coordinates).
+        w = self.w6t
+        co, si = math.cos(q6), -math.sin(q6)
+        dg = (w[0] * g[0] + w[1] * g[1] + w[2] * g[2]) * (1.0 - co)
+        dp = (w[0] * p[0] + w[1] * p[1] + w[2] * p[2]) * (1.0 - co)
+        g = (g[0] * co + (w[1] * g[2] - w[2] * g[1]) * si + w[0] * dg,
+             g[1] * co + (w[2] * g[0] - w[0] * g[2]) * si + w[1] * dg,
+             g[2] * co + (w[0] * g[1] - w[1] * g[0]) * si + w[2] * dg)
+        p = (p[0] * co + (w[1] * p[2] - w[2] * p[1]) * si + w[0] * dp,
+             p[1] * co + (w[2] * p[0] - w[0] * p[2]) * si + w[1] * dp,
+             p[2] * co + (w[0] * p[1] - w[1] * p[0]) * si + w[2] * dp)
         H = self.H
         g = [R[i][0] * g[0] + R[i][1] * g[1] + R[i][2] * g[2] for i in range(3)]
         p = [R[i][0] * (p[0] + H[0]) + R[i][1] * (p[1] + H[1]) + R[i][2] * (p[2] + H[2])
@@ -891,45 +913,49 @@ class _OnePose:
         s1, s5, s3 = seed[0], seed[4], self.s3 * seed[2]
         b1, h1 = shoulder
         q1s = _nearer_first(b1 + h1, b1 - h1, s1)
-        # Greedy: each joint's branch nearest the seed.
-        first = None
-        bound = math.inf
-        q1 = q1s[0]
-        wrist = self._wrist(R, q1)
-        if wrist is not None:
-            n, b5, h5 = wrist
-            q5s = _nearer_first(b5 + h5, b5 - h5, s5)
-            arm = self._arm(P, R, q1, n, q5s[0], seed[5])
-            if arm is not None:
-                th3s = _nearer_first(arm[3] + arm[4], arm[3] - arm[4], s3)
-                first = self._placed(self._finish(q1, q5s[0], arm, th3s[0]), seed, lower,
-                                     upper)
-                bound = min(gap(q1s[1], s1), gap(q5s[1], s5), gap(th3s[1], s3))
-        if first is not None:
-            d = math.sqrt(sum((a - s) ** 2 for a, s in zip(first, seed)))
-            if d <= bound:
-                return first
+        # Greedy: each joint's branch nearest the seed. Its wrist and arm are kept for
+        # the search below, which starts from its distance.
+        best, best_d = None, math.inf
+        wrist0 = self._wrist(R, q1s[0])
+        arm0 = q5s0 = None
+        if wrist0 is not None:
+            n, b5, h5 = wrist0
+            q5s0 = _nearer_first(b5 + h5, b5 - h5, s5)
+            arm0 = self._arm(P, R, q1s[0], n, q5s0[0], seed[5])
+            if arm0 is not None:
+                th3s = _nearer_first(arm0[3] + arm0[4], arm0[3] - arm0[4], s3)
+                first = self._placed(self._finish(q1s[0], q5s0[0], arm0, th3s[0]), seed,
+                                     lower, upper)
+                if first is not None:
+                    best = first
+                    best_d = sum((a - s) ** 2 for a, s in zip(first, seed))
+                    bound = min(gap(q1s[1], s1), gap(q5s0[1], s5), gap(th3s[1], s3))
+                    if best_d <= bound * bound:
+                        return first
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
-        best, best_d = None, math.inf
-        for q1 in q1s:
+        for i1, q1 in enumerate(q1s):
             d1 = gap(q1, s1) ** 2
             if d1 >= best_d:
                 continue
-            wrist = self._wrist(R, q1)
+            wrist = wrist0 if i1 == 0 else self._wrist(R, q1)
             if wrist is None:
                 continue
             n, b5, h5 = wrist
-            for q5 in (b5 + h5, b5 - h5):
+            q5s = q5s0 if i1 == 0 else _nearer_first(b5 + h5, b5 - h5, s5)
+            for i5, q5 in enumerate(q5s):
                 d5 = d1 + gap(q5, s5) ** 2
                 if d5 >= best_d:
                     continue
-                arm = self._arm(P, R, q1, n, q5, seed[5])
+                arm = (arm0 if i1 == 0 and i5 == 0 else
+                       self._arm(P, R, q1, n, q5, seed[5], seed[5], best_d - d5))
                 if arm is None:
                     continue
+                d6 = d5 + gap(arm[0], seed[5]) ** 2
                 for th3 in (arm[3] + arm[4], arm[3] - arm[4]):
                     raw = self._finish(q1, q5, arm, th3)
-                    if sum(gap(a, b) ** 2 for a, b in zip(raw, seed)) >= best_d:
+                    if (d6 + gap(raw[1], seed[1]) ** 2 + gap(raw[2], seed[2]) ** 2
+                            + gap(raw[3], seed[3]) ** 2) >= best_d:
                         continue
                     q = self._placed(raw, seed, lower, upper)
                     if q is None:
@@ -987,7 +1013,9 @@ class NumericIK:
         middle = 0.5 * (lower + upper)
         self.restart_low = np.where(one_turn, middle - math.pi, lower)
         self.restart_span = np.where(one_turn, TWO_PI, span)
-        self._eye6 = np.eye(6)
+        self._A = np.empty((6, 6))                 # J J^T + lambda I, filled in place
+        self._diagonal = self._A.reshape(-1)[::7]  # a view of its diagonal
+        self._revolute = np.asarray(robot._revolute, dtype=float)
 
     def _held_step(self, J, err, q, lam, max_step2, clamped, gap):
         """Redo a step that crossed a joint limit, holding the offending joints at it.
@@ -996,17 +1024,18 @@ class NumericIK:
         least-squares problem; the others then correct the remaining error (an active-set
         Newton step). Returns the new configuration, inside the limits.
         """
-        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        lower, upper, A, diagonal = self.robot.lower, self.robot.upper, self._A, self._diagonal
         held = gap != 0.0
         for _ in range(3):
-            free = ~held
             dq_held = (q - clamped) * held
-            Jf = J * free
-            dq = Jf.T.dot(_spd_solve(Jf.dot(Jf.T) + lam * eye, err - J.dot(dq_held)))
+            Jf = J * ~held
+            Jf.dot(Jf.T, out=A)
+            diagonal += lam
+            dq = Jf.T.dot(_spd_solve(A, err - J.dot(dq_held)))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
-            q_new = pin.integrate(self.model, q, -(dq + dq_held))
+            q_new = q - (dq + dq_held)
             clamped = np.minimum(np.maximum(q_new, lower), upper)
             gap = clamped - q_new
             if gap.dot(gap) == 0.0:
@@ -1032,12 +1061,15 @@ class NumericIK:
         max_step2 = opts.max_step ** 2
         stall_limit = opts.stall_iterations
         patience = budget if patience is None else patience
+        # Per iteration: one forward kinematics with the joint Jacobians, the tip frame's
+        # placement and Jacobian read from it, log6 and Jlog6, one 6x6 Cholesky solve.
         log6, Jlog6, actInv = pin.log6, pin.Jlog6, oMdes.actInv
         jacobians, placement, frame_jacobian = (
             pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
-        local, integrate, held_step = pin.LOCAL, pin.integrate, self._held_step
-        lower, upper, eye = self.robot.lower, self.robot.upper, self._eye6
+        local, held_step = pin.LOCAL, self._held_step
+        lower, upper = self.robot.lower, self.robot.upper
         minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
+        A, diagonal = self._A, self._diagonal
         jacobians(model, data, q)
         dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
@@ -1050,11 +1082,13 @@ class NumericIK:
             J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
             # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
             lam = lam_min + k_err * e2
-            dq = J.T.dot(solve(J.dot(J.T) + lam * eye, err))
+            J.dot(J.T, out=A)
+            diagonal += lam
+            dq = J.T.dot(solve(A, err))
             n2 = dq.dot(dq)
             if n2 > max_step2:
                 dq *= math.sqrt(max_step2 / n2)
-            q_new = integrate(model, q, -dq)
+            q_new = q - dq
             clamped = minimum(maximum(q_new, lower), upper)
             gap = clamped - q_new
             if gap.dot(gap) != 0.0:
@@ -1083,9 +1117,9 @@ class NumericIK:
     def nearest_branch(self, q, seed):
         """Shift revolute joints by multiples of 2*pi to be nearest the seed, in limits."""
         robot = self.robot
-        k = np.round((seed - q) / TWO_PI)
-        k[~robot._revolute] = 0.0
-        if k.dot(k) == 0.0:
+        k = np.round((seed - q) * (1.0 / TWO_PI))
+        k *= self._revolute
+        if not k.any():
             return q
         shifted = q + TWO_PI * k
         # If the nearest copy is outside the limits, step one turn back towards q.
@@ -1099,7 +1133,7 @@ class NumericIK:
         """Solve for ``oMdes`` (model world frame) from ``seed``; see :func:`solve_ik`."""
         robot = self.robot
         n = robot.n_joints
-        q = np.clip(seed, robot.lower, robot.upper)
+        q = np.minimum(np.maximum(seed, robot.lower), robot.upper)
         total = 0
         best_q, best_err = q, math.inf
         rng = None
@@ -1155,13 +1189,14 @@ def _verified(robot, q, oMdes, opts, steps):
     numeric = robot._numeric_ik
     pin.forwardKinematics(numeric.model, numeric.data, q)
     dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id))
-    t = dM.translation
-    err = pin.log6(dM).vector          # its angular part is log3 of the rotation error
-    w = err[3:]
-    e_p, e_r = math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
+    x, y, z = dM.translation.tolist()
+    e = pin.log6(dM).vector.tolist()   # its angular part is log3 of the rotation error
+    e_p = math.sqrt(x * x + y * y + z * z)
+    r2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+    e_r = math.sqrt(r2)
     if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
-        return IKResult(True, q, steps, math.sqrt(err.dot(err)), 'converged', e_p, e_r, 0,
-                        'analytic')
+        residual = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + r2)
+        return IKResult(True, q, steps, residual, 'converged', e_p, e_r, 0, 'analytic')
     return None
 
 

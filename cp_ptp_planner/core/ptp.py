@@ -42,7 +42,7 @@ import numpy as np
 from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (check_min_ramp_time, min_ramp_timing,
+from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, min_ramp_timing,
                                           planned_distance, Profile, sample_arrays,
                                           sample_sorted, shape_factor, stretched_timing,
                                           time_optimal_timing)
@@ -85,6 +85,8 @@ def _positions(name, values, n, joint_names):
                                 f'{q.shape}')
     if n is not None and q.size != n:
         raise InvalidInputError(f'{name} has {q.size} values but there are {n} joints')
+    if math.isfinite(q.dot(q)):     # one call: finite means every value is
+        return q
     for i in np.flatnonzero(~np.isfinite(q)):
         raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {q[i]}; '
                                 f'positions must be finite')
@@ -105,6 +107,8 @@ def _per_axis(name, value, n, joint_names, allow_none=False):
     elif arr.shape != (n,):
         raise InvalidInputError(f'{name} has {arr.size} values but there are {n} joints '
                                 f'(give one per joint or a single number)')
+    if arr.size and math.isfinite(arr.dot(arr)) and arr.min() > 0.0:   # the usual case
+        return arr
     for i in np.flatnonzero(~(np.isfinite(arr) & (arr > 0.0))):
         raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {arr[i]}; it '
                                 f'must be positive and finite')
@@ -122,15 +126,7 @@ def _scaling(name, value):
 
 
 def _time(name, value):
-    if value is None:
-        return None
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f'{name} must be a number of seconds, got {value!r}') from None
-    if not math.isfinite(value) or value < 0.0:
-        raise InvalidInputError(f'{name} is {value}; it must be finite and >= 0 s')
-    return value
+    return None if value is None else checked_seconds(value, name)
 
 
 def _joint_names(joint_names, n):
@@ -278,11 +274,18 @@ class PTPTrajectory:
         # (A subnormal distance, or one so small that its ramps underflow to 0 s, counts as
         # standing still.)
         moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
-        eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
-        vel = np.where(moving, mag / eff, 0.0)
+        if moving.all():                # every axis moves: no guards needed
+            vel = mag / (t_e - 0.5 * (t_a + t_d))
+            self.peak_acceleration = k * vel / t_a
+            self.peak_deceleration = k * vel / t_d
+        else:
+            eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
+            vel = np.where(moving, mag / eff, 0.0)
+            self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0),
+                                              0.0)
+            self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0),
+                                              0.0)
         self.peak_velocity = vel
-        self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0), 0.0)
-        self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0), 0.0)
         sgn = np.sign(self.distance)
         self._signed = (sgn * vel, sgn * self.peak_acceleration, sgn * self.peak_deceleration)
         self._profiles = None
