@@ -19,9 +19,19 @@ streamed must not change. So the blend re-plans only the remainder:
    (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.splice`), which checks that ``q``
    and ``qd`` match there; the trajectory it plays is a :class:`SplicedTrajectory`.
 
-The running motion must be a LIN or a CIRC, or the end of a blend whose last motion is one
-(a motion continued this way can be continued again); the queued motion a LIN or a CIRC.
-Everything else stops exactly, with the reason.
+A running **PTP** (or the end of a blend whose last motion is one) is continued the same
+way, except that its rest up to the sphere is not re-built from its geometry: the running
+trajectory itself is the first piece (:class:`RunningJointPiece`, path parameter = its own
+time, so it starts at speed 1 exactly in the running state), cut where its TCP enters the
+sphere (:func:`sphere_entry`, found on the running trajectory: a PTP whose axes are only
+synchronised in time is no straight line in joint space). A queued PTP (joint or pose
+goal) is a straight joint-space line from the running goal, as in a sequence. The
+transitions are those of a sequence: joint space when a PTP takes part (the TCP checked to
+stay inside the sphere when a LIN or CIRC does), Cartesian between LIN and CIRC.
+
+The running and the queued motion may each be a PTP, a LIN or a CIRC (:data:`ADVANCE_KINDS`;
+a motion continued this way can be continued again). Everything else stops exactly, with
+the reason.
 """
 
 from dataclasses import dataclass, field
@@ -39,7 +49,13 @@ from cp_ptp_planner.core.sequence import (_build_pieces, _circle_arc_for_chord, 
                                           motion_from_plan, sample_parts)
 
 #: Item kinds that can be continued by an advance run and blended into one.
-ADVANCE_KINDS = ('lin', 'circ')
+ADVANCE_KINDS = ('ptp', 'ptp_pose', 'lin', 'circ')
+#: Joint-space kinds among them.
+_JOINT_KINDS = ('ptp', 'ptp_pose')
+#: Grid of the timing along the rest of a running PTP: at least one point per this many
+#: seconds of its own time (its ramps) and per this joint distance (rad).
+_RUNNING_GRID_TIME = 0.01
+_RUNNING_GRID_STEP = 0.01
 #: The splice point lies at least this far (m) before the sphere along the path.
 _SPHERE_GAP = 1e-4
 #: The splice point lies this long (s of the running motion's own time) before it enters
@@ -82,6 +98,46 @@ class SplicedTrajectory:
         return out
 
 
+class RunningJointPiece:
+    """The rest of a running joint-space trajectory as a piece of a blend.
+
+    The path parameter is the trajectory's own time from ``tau0``, scaled by the joint
+    speed ``c = |qd_traj(tau1)|`` at the end: ``q(sigma) = q_traj(tau0 + sigma / c)``,
+    ``dq/dsigma = qd_traj / c`` (a unit vector at the end, as on the straight line of a
+    PTP in a sequence, so the transition that follows is shaped the same way),
+    ``d2q/dsigma2 = qdd_traj / c^2``. Played at ``d sigma / dt = c``
+    (:attr:`start_speed`) it is exactly the running motion; the timing of the blend may
+    play it at another speed along the same joint path.
+
+    :param trajectory: the running trajectory (``sample(t)``).
+    :param tau0: its time where the piece starts (the splice point).
+    :param tau1: its time where the piece ends (the sphere entry), ``> tau0``.
+    :param index: the item index (named in the reasons).
+    """
+
+    cartesian = False
+
+    def __init__(self, trajectory, tau0, tau1, index=0):
+        self.trajectory = trajectory
+        self.tau0 = float(tau0)
+        self.index = index
+        speed = float(np.linalg.norm(trajectory.sample(float(tau1))[1]))
+        self.start_speed = speed if speed > 1e-9 else 1.0
+        self.span = float(tau1 - tau0) * self.start_speed
+        t = np.linspace(self.tau0, float(tau1), 51)
+        q = np.atleast_2d(trajectory.sample(t)[0])
+        distance = float(np.sum(np.linalg.norm(np.diff(q, axis=0), axis=1)))
+        self.grid_size = int(math.ceil(max((tau1 - tau0) / _RUNNING_GRID_TIME,
+                                           distance / _RUNNING_GRID_STEP)))
+
+    def joint(self, sig):
+        """``(q, dq, ddq)`` at ``sig`` (derivatives per unit of ``sigma``)."""
+        c = self.start_speed
+        sig = np.clip(np.atleast_1d(np.asarray(sig, dtype=float)), 0.0, self.span)
+        q, qd, qdd = (np.atleast_2d(a) for a in self.trajectory.sample(self.tau0 + sig / c))
+        return q.copy(), qd / c, qdd / (c * c)
+
+
 @dataclass
 class RunningTail:
     """The last motion of what is being played, as far as an advance run needs it.
@@ -101,6 +157,11 @@ class RunningTail:
     def kind(self):
         """Return the item's kind, e.g. ``'lin'`` or ``'circ'``."""
         return self.motion.item.kind
+
+    @property
+    def joint(self):
+        """Return whether the motion is a PTP (joint-space path)."""
+        return self.kind in _JOINT_KINDS
 
 
 def running_tail(planner, item, plan, q_start, tau_begin=0.0, request_id=''):
@@ -161,6 +222,40 @@ def _tail_knots(planner, trajectory, tail):
     return times, path_parameter(tail.motion.path, P)
 
 
+def _joint_sphere_entry(planner, trajectory, tail, radius):
+    """Time of a running PTP where its TCP is last at ``radius`` from its goal's TCP.
+
+    Scanned backwards from the end over the knots of the tail's own part, then bisected to 1e-9 s; the tail's start when the TCP never leaves the sphere.
+    """
+    times = _knots(trajectory)
+    times = times[times >= tail.tau_begin - 1e-12]
+    if times.size < 2:
+        times = np.array([tail.tau_begin, trajectory.duration], dtype=float)
+    corner = tail.motion.end_point
+
+    def dist(t):
+        q = np.atleast_2d(trajectory.sample(np.atleast_1d(t))[0])
+        with planner._lock:
+            P = planner.robot.fk_batch(q)[0]
+        return np.linalg.norm(P - corner, axis=1)
+
+    d = dist(times)
+    out = np.flatnonzero(d >= radius)
+    if not out.size:
+        return float(times[0])
+    k = int(out[-1])
+    if k == times.size - 1:
+        return float(times[-1])
+    lo, hi = float(times[k]), float(times[k + 1])      # outside at lo, inside at hi
+    while hi - lo > 1e-9:
+        mid = 0.5 * (lo + hi)
+        if dist(mid)[0] >= radius:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def sphere_entry(planner, trajectory, tail, radius):
     """Return the time of ``trajectory`` at which the TCP enters the blend sphere.
 
@@ -168,9 +263,13 @@ def sphere_entry(planner, trajectory, tail, radius):
     :param trajectory: the trajectory being played.
     :param tail: the :class:`RunningTail` that ends it.
     :param radius: the sphere's radius, m.
-    :returns: the first knot time at which the tail's path parameter reaches the sphere
-        (the last knot when it never does).
+    :returns: a LIN or CIRC: the first knot time at which the tail's path parameter
+        reaches the sphere (the last knot when it never does); a PTP: the time (to 1e-9 s,
+        just inside) after which its TCP stays inside the sphere (the tail's start when it
+        never leaves the sphere).
     """
+    if tail.joint:
+        return _joint_sphere_entry(planner, trajectory, tail, radius)
     times, s = _tail_knots(planner, trajectory, tail)
     cut = _cut_parameter(tail.motion, radius) - _SPHERE_GAP
     inside = np.flatnonzero(s >= cut)
@@ -248,9 +347,10 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
 
     :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
     :param trajectory: the trajectory being played (not changed).
-    :param tail: its :class:`RunningTail` (a LIN or a CIRC).
+    :param tail: its :class:`RunningTail` (a PTP, LIN or CIRC).
     :param tau_splice: a knot of ``trajectory`` in the tail's own part, before its sphere.
-    :param item: the new :class:`~cp_ptp_planner.core.blending.SequenceItem` (LIN or CIRC).
+    :param item: the new :class:`~cp_ptp_planner.core.blending.SequenceItem` (PTP with a
+        joint or a pose goal, LIN or CIRC).
     :param new_plan: ``item`` planned on its own from the tail's goal (its exact-stop plan).
     :param ik_options: IK options (default the planner's).
     :returns: a :class:`Continuation`; ``plan`` is ``None`` (with the reason) when the
@@ -261,8 +361,8 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
     started = time.perf_counter()
     for what, kind in (('running', tail.kind), ('queued', item.kind)):
         if kind not in ADVANCE_KINDS:
-            raise InvalidInputError(f'the {what} motion is a {kind}; only LIN and CIRC motions '
-                                    'are blended by the advance run')
+            raise InvalidInputError(f'the {what} motion is a {kind}; only PTP, LIN and CIRC '
+                                    'motions are blended by the advance run')
     if not isinstance(item, SequenceItem):
         raise InvalidInputError('item must be a SequenceItem')
     s = planner.settings
@@ -281,12 +381,24 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
         P = robot.fk_batch(q_s[None])[0][0]
         J = robot.jacobian(q_s)
     a = tail.motion
-    s_s = float(path_parameter(a.path, P[None])[0])
-    tangent = a.path.derivatives(np.array([s_s]))[1][0]
-    speed = float(np.dot(tangent, J[:3] @ qd_s))
+    if tail.joint:
+        s_s, speed = 0.0, 1.0      # the running trajectory itself (RunningJointPiece)
+    else:
+        s_s = float(path_parameter(a.path, P[None])[0])
+        tangent = a.path.derivatives(np.array([s_s]))[1][0]
+        speed = float(np.dot(tangent, J[:3] @ qd_s))
     halvings = 0
     while True:
-        if s_s >= _cut_parameter(a, radius) - _SPHERE_GAP:
+        head = None
+        if tail.joint:
+            tau_cut = sphere_entry(planner, trajectory, tail, radius)
+            inside = tau_cut <= float(tau_splice) + 1e-6
+            if not inside:
+                head = RunningJointPiece(trajectory, tau_splice, tau_cut, a.index)
+                speed = head.start_speed
+        else:
+            inside = s_s >= _cut_parameter(a, radius) - _SPHERE_GAP
+        if inside:
             result.reason = (f'not blended: the splice point lies inside the {radius:.4g} m '
                              'sphere')
             return result
@@ -294,7 +406,7 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
             with planner._lock:
                 tracker = make_tracker(robot, ik_options)
                 pieces, (transitions, own) = _build_pieces(planner, [a, b], [radius], 0, q_s,
-                                                           tracker, s_first=s_s)
+                                                           tracker, s_first=s_s, head=head)
                 timed = time_group(pieces, robot, q_s, _limits(planner, s), s.sampling_rate,
                                    ik_options, start_speed=max(speed, 0.0))
         except _TransitionError as err:
@@ -324,7 +436,8 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
             'splice_speed': speed, 'blend_radius': float(s.blend_radius)}
     try:
         plan = planner._finish('sequence', traj, np.array([P, a.end_point, b.end_point]),
-                               None, 1.0, info, started, s, goal=None)
+                               None, 1.0, info, started, s,
+                               goal=b.q_end if b.joint else None)
     except PlanningError as err:
         result.reason = f'not blended: the blended rest fails its check ({err})'
         return result

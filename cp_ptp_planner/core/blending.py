@@ -359,6 +359,8 @@ class TimedGroup:
 
 
 def _grid_size(piece):
+    if getattr(piece, 'grid_size', None):
+        return int(min(max(piece.grid_size, 12), MAX_PIECE_POINTS))
     if piece.cartesian:
         P, R, dP, w = piece.state(np.array([0.0, piece.span]))[:4]
         angle = float(np.linalg.norm(w[0])) * piece.span

@@ -219,18 +219,23 @@ def _joint_cut(planner, m, r, at_end, junction):
     return float(hi)
 
 
-def _cuts(planner, group, radii, first, s_first=0.0):
+def _cuts(planner, group, radii, first, s_first=0.0, head=None):
     """Start and end parameter of each motion of a group (cut at the spheres).
 
     ``s_first``: where the first motion is entered (a motion continued from a point on
-    its path; 0: its start).
+    its path; 0: its start). ``head``: a piece that replaces the first motion up to its
+    cut (its end parameter is then not computed here).
     """
     s_in = [float(s_first)] + [0.0] * (len(group) - 1)
     s_out = [m.param_length for m in group]
+    if head is not None:
+        s_out[0] = math.inf
     for k, r in enumerate(radii):
         a, b = group[k], group[k + 1]
         j = first + k
-        if a.joint:
+        if k == 0 and head is not None:
+            pass
+        elif a.joint:
             s_out[k] = _joint_cut(planner, a, r, True, j)
         elif isinstance(a.path, CirclePath):
             s_out[k] = a.path.length - _circle_arc_for_chord(a.path, r, j)
@@ -253,18 +258,24 @@ def _cartesian_piece(m, s0, s1):
     return CartesianMotionPiece(m.path, m.R0, m.R1, s0, s1, m.index)
 
 
-def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0):
+def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0, head=None):
     """Motion pieces between their cuts and the transitions (the first from ``s_first``).
+
+    ``head``: a joint-space piece (``cartesian`` False, ``joint(sigma)``) played instead
+    of the first motion up to where it enters the first sphere (the rest of a running
+    joint-space motion, see :mod:`cp_ptp_planner.core.advance`).
 
     :returns: ``(pieces, (transition indices, own piece index of each motion or None))``.
     """
     robot = planner.robot
-    s_in, s_out = _cuts(planner, group, radii, first, s_first)
+    s_in, s_out = _cuts(planner, group, radii, first, s_first, head)
     pieces, transitions, own = [], [], []
     q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
     dq_here = None
     for k, m in enumerate(group):
-        if m.joint:
+        if k == 0 and head is not None:
+            motion = head
+        elif m.joint:
             qa = q_here if k == 0 else m.qa
             motion = JointLinePiece(qa, m.qb, s_in[k], s_out[k], m.index)
             start_q, start_dq = motion.joint(np.array([0.0]))[:2]
@@ -273,9 +284,9 @@ def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0):
             if k > 0 and group[k - 1].joint:
                 # Joint position and rate where this CP motion enters the sphere, tracked
                 # from its start configuration.
-                head = _cartesian_piece(m, 0.0, s_in[k])
+                lead_in = _cartesian_piece(m, 0.0, s_in[k])
                 sig = np.linspace(0.0, s_in[k], 21)
-                Q, dQ = track_cartesian(tracker, head, sig, m.q_start)[:2]
+                Q, dQ = track_cartesian(tracker, lead_in, sig, m.q_start)[:2]
                 start_q, start_dq = Q[-1:], dQ[-1:]
             else:
                 start_q = start_dq = None
