@@ -223,9 +223,10 @@ def _tail_knots(planner, trajectory, tail):
 
 
 def _joint_sphere_entry(planner, trajectory, tail, radius):
-    """Time of a running PTP where its TCP is last at ``radius`` from its goal's TCP.
+    """Return the time of a running PTP where its TCP is last at ``radius`` from its goal.
 
-    Scanned backwards from the end over the knots of the tail's own part, then bisected to 1e-9 s; the tail's start when the TCP never leaves the sphere.
+    Scanned backwards from the end over the knots of the tail's own part, then bisected
+    to 1e-9 s; the tail's start when the TCP never leaves the sphere.
     """
     times = _knots(trajectory)
     times = times[times >= tail.tau_begin - 1e-12]
