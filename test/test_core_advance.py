@@ -1,4 +1,4 @@
-"""Advance run: a queued LIN/CIRC blended into the running motion, without ROS."""
+"""Advance run: a queued PTP/LIN/CIRC blended into the running motion, without ROS."""
 
 import math
 
@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from cp_ptp_planner.core import advance
-from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
 from cp_ptp_planner.core.executor import Motion, MotionExecutor
 from cp_ptp_planner.core.joint_path import time_optimal_progress
 from cp_ptp_planner.core.paths import CirclePath, LinePath
@@ -130,9 +130,9 @@ def test_too_late_and_unsupported_kinds(program, planner):
     q_entry = traj.sample(program.entry)[0]
     d = np.linalg.norm(planner.robot.fk_batch(q_entry[None])[0][0] - program.g1.translation)
     assert d <= RADIUS + 1e-4 and d >= RADIUS - 0.01
-    with pytest.raises(InvalidInputError, match='only LIN and CIRC'):
+    with pytest.raises(InvalidInputError, match='must be a SequenceItem'):
         advance.plan_continuation(planner, traj, program.tail, program.tau_splice,
-                                  SequenceItem('ptp', program.plan2.goal), program.plan2)
+                                  ('ptp', program.plan2.goal), program.plan2)
 
 
 def test_a_reversal_is_not_blended(planner):
@@ -332,3 +332,207 @@ def test_the_splice_is_chosen_before_the_sphere(program):
     late = advance.choose_splice(traj, entry - 0.05, entry)
     assert entry - 0.05 <= late < entry
     assert advance.choose_splice(traj, entry, entry) is None
+
+
+# ----------------------------------------------------------------- PTP in the advance run
+
+UR5_PTP_GOAL = UR5_HOME + np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2])
+
+
+def plan_item(planner, item, q):
+    """Plan ``item`` on its own from ``q`` (as the server does for a request)."""
+    if item.kind == 'ptp':
+        return planner.plan_ptp_joints(q, np.asarray(item.target)[None])
+    if item.kind == 'ptp_pose':
+        return planner.plan_ptp_pose(q, item.target)
+    return planner.plan_lin(q, item.target)
+
+
+def continue_with(planner, q0, item1, item2, fraction, radius=RADIUS):
+    """Item 1 running from ``q0``, item 2 queued: the continuation from ``fraction``."""
+    plan1 = plan_item(planner, item1, q0)
+    plan2 = plan_item(planner, item2, plan1.goal)
+    tail = advance.running_tail(planner, item1, plan1, q0)
+    traj = plan1.trajectory
+    entry = advance.sphere_entry(planner, traj, tail, radius)
+    tau = advance.choose_splice(traj, fraction * entry, entry)
+    if tau is None:
+        return plan1, plan2, tail, tau, None
+    cont = advance.plan_continuation(planner, traj, tail, tau, item2, plan2)
+    return plan1, plan2, tail, tau, cont
+
+
+def check_continuation(planner, q0, item1, item2, plan1, plan2, tau, cont, radius=RADIUS):
+    """The spliced motion: unchanged before, continuous, within limits, blended, at goal."""
+    robot = planner.robot
+    traj1 = plan1.trajectory
+    spliced = advance.SplicedTrajectory(traj1, tau, cont.plan.trajectory)
+    before = np.linspace(0.0, tau, 50, endpoint=False)
+    np.testing.assert_array_equal(spliced.sample(before)[0], traj1.sample(before)[0])
+    for a, b in zip(traj1.sample(tau)[:2], cont.plan.trajectory.sample(0.0)[:2]):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    t = np.append(np.arange(0.0, spliced.duration, 1e-3), spliced.duration)
+    assert np.all(np.diff(t) > 0.0)
+    q, qd, qdd = spliced.sample(t)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+    assert np.all(np.abs(qd) <= robot.max_velocity * RTOL)
+    assert np.all(np.abs(qdd) <= robot.max_acceleration * RTOL)
+    # No jump in qd on the 1 kHz resampling (q and qd continuous).
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= 1.01 * robot.max_acceleration * 1e-3 + 1e-9)
+    assert np.all(np.abs(np.diff(q, axis=0)) <= robot.max_velocity * 1e-3 * RTOL)
+    P = robot.fk_batch(q)[0]
+    corner = plan1.tcp_positions[-1]
+    w0, w1 = (tau + v for v in cont.info['blend_window'])
+    inside = (t >= w0) & (t <= w1)
+    assert np.count_nonzero(inside) > 2
+    # Never at rest in the blend.
+    assert np.linalg.norm(qd[inside], axis=1).min() > 1e-3
+    dist = np.linalg.norm(P[inside] - corner, axis=1)
+    if 'lin' in (item1.kind, item2.kind):
+        assert dist.max() <= cont.radius * RTOL
+    else:       # PTP-PTP: a joint-space transition passing within r of the corner
+        assert dist.min() <= cont.radius * RTOL
+    # A LIN stays on its line outside the sphere.
+    for item, plan, part in ((item1, plan1, t < w0), (item2, plan2, t > w1)):
+        if item.kind == 'lin':
+            a, b = plan.tcp_positions[0], plan.tcp_positions[-1]
+            off = np.linalg.norm(np.cross(P[part] - a, b - a), axis=1) / np.linalg.norm(b - a)
+            assert off.max() <= 1e-6
+    # The goal at rest, exactly; faster than stopping at the corner.
+    if item2.kind == 'lin':
+        end = planner.tcp_pose(q[-1])
+        assert np.linalg.norm(pin.log6(end.actInv(item2.target)).vector) <= 1e-6
+    else:
+        np.testing.assert_allclose(q[-1], plan2.goal, atol=1e-9)
+    assert np.max(np.abs(qd[-1])) == 0.0
+    assert spliced.duration < plan1.duration + plan2.duration
+    return spliced
+
+
+def ptp_programs(planner, kinds_, offset, joint_step, radius=None):
+    """Items 1 and 2 of ``kinds_`` from UR5 home: goals moved by ``offset`` / ``joint_step``."""
+    start = planner.tcp_pose(UR5_HOME)
+    q1 = UR5_HOME + joint_step
+    if kinds_[0] == 'ptp':
+        item1 = SequenceItem('ptp', q1, radius)
+        corner = planner.tcp_pose(q1)
+    else:
+        corner = moved(start, offset)
+        item1 = SequenceItem('lin', corner, radius)
+    if kinds_[1] == 'ptp':
+        base = q1 if kinds_[0] == 'ptp' else UR5_HOME
+        item2 = SequenceItem('ptp', base + np.roll(joint_step, 2))
+    elif kinds_[1] == 'ptp_pose':
+        item2 = SequenceItem('ptp_pose', moved(corner, np.roll(offset, 1)))
+    else:
+        item2 = SequenceItem('lin', moved(corner, np.roll(offset, 1)))
+    return item1, item2
+
+
+@pytest.mark.parametrize('kinds_', [('ptp', 'ptp'), ('ptp', 'lin'), ('lin', 'ptp'),
+                                    ('lin', 'ptp_pose'), ('ptp', 'ptp_pose')])
+def test_a_ptp_is_blended_by_the_advance_run(planner, kinds_):
+    item1, item2 = ptp_programs(planner, kinds_, np.array([0.15, 0.0, 0.05]),
+                                np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2]))
+    plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2, 0.2)
+    assert cont.plan is not None, cont.reason
+    assert cont.radius == RADIUS and cont.reason == ''
+    spliced = check_continuation(planner, UR5_HOME, item1, item2, plan1, plan2, tau, cont)
+    assert cont.tail.kind == item2.kind
+    assert w_handover_inside(cont)
+    if kinds_[0] == 'ptp':
+        # The sphere entry of a running PTP: its TCP at r from the goal's, inside after it.
+        q_entry = plan1.trajectory.sample(advance.sphere_entry(planner, plan1.trajectory,
+                                                               tail, RADIUS))[0]
+        d = np.linalg.norm(planner.robot.fk_batch(q_entry[None])[0][0]
+                           - plan1.tcp_positions[-1])
+        assert RADIUS - 1e-6 <= d <= RADIUS
+    assert spliced.duration == pytest.approx(tau + cont.plan.duration)
+
+
+def w_handover_inside(cont):
+    w0, w1 = cont.info['blend_window']
+    return w0 < cont.handover < w1
+
+
+@given(kinds_=st.sampled_from([('ptp', 'ptp'), ('ptp', 'lin'), ('lin', 'ptp')]),
+       offset=st.lists(st.floats(-0.15, 0.15), min_size=3, max_size=3),
+       step=st.lists(st.floats(-0.5, 0.5), min_size=6, max_size=6),
+       radius=st.floats(0.005, 0.1), fraction=st.floats(0.0, 0.9))
+@hsettings(max_examples=12, deadline=None)
+def test_random_ptp_junctions_in_the_advance_run(planner, kinds_, offset, step, radius,
+                                                 fraction):
+    offset, step = np.array(offset), np.array(step)
+    if np.linalg.norm(offset) < 0.05 or np.linalg.norm(step) < 0.2:
+        return
+    item1, item2 = ptp_programs(planner, kinds_, offset, step, radius)
+    try:
+        plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2,
+                                                      fraction, radius)
+    except PlanningError:
+        return      # a goal out of reach on its own: nothing to blend
+    if tau is None:
+        return      # no knot before the sphere (a very short first motion)
+    if cont.plan is None:
+        assert cont.reason.startswith(('not blended', 'exact stop')), cont.reason
+        assert cont.radius == 0.0
+        return
+    assert 0.0 < cont.radius <= radius and cont.requested == radius
+    check_continuation(planner, UR5_HOME, item1, item2, plan1, plan2, tau, cont)
+
+
+def test_a_ptp_continuation_in_the_executor_and_continued_again(planner):
+    # LIN 1 running, PTP 2 spliced in, then LIN 3 spliced into the rest of PTP 2 (the
+    # running trajectory itself is the first piece of that second blend).
+    item1, item2 = ptp_programs(planner, ('lin', 'ptp'), np.array([0.15, 0.0, 0.05]),
+                                np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2]))
+    plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2, 0.2)
+    assert cont.plan is not None, cont.reason
+    spliced = advance.SplicedTrajectory(plan1.trajectory, tau, cont.plan.trajectory)
+    tail2 = cont.tail
+    assert tail2.joint and tail2.tau_begin > tau
+    goal3 = moved(planner.tcp_pose(plan2.goal), (0.0, 0.0, 0.12))
+    item3 = SequenceItem('lin', goal3)
+    plan3 = planner.plan_lin(plan2.goal, goal3)
+    entry = advance.sphere_entry(planner, spliced, tail2, RADIUS)
+    tau3 = advance.choose_splice(spliced, tail2.tau_begin + 0.02, entry)
+    cont3 = advance.plan_continuation(planner, spliced, tail2, tau3, item3, plan3)
+    assert cont3.plan is not None and cont3.radius == RADIUS, cont3.reason
+    robot = planner.robot
+    ex = executor_for(planner)
+    ex.submit(Motion(plan1.trajectory, '1', 'lin'), 0.0)
+    ex.splice(Motion(cont.plan.trajectory, '2', 'ptp'), tau, cont.handover, 0.0)
+    ex.splice(Motion(cont3.plan.trajectory, '3', 'lin'), tau3, cont3.handover, 0.0)
+    whole = tau3 + cont3.plan.duration
+    sps, _ = stream(ex, 0.0, whole + 4 * DT)
+    q = check_stream(sps, robot)
+    assert np.linalg.norm(pin.log6(planner.tcp_pose(q[-1]).actInv(goal3)).vector) <= 1e-6
+    assert kinds(ex.pop_events()) == [('started', '1'), ('finished', '1'), ('started', '2'),
+                                      ('finished', '2'), ('started', '3'), ('finished', '3')]
+    assert whole < plan1.duration + plan2.duration + plan3.duration
+
+
+def test_a_running_ptp_with_the_splice_inside_its_sphere_is_not_blended(planner):
+    item1, item2 = ptp_programs(planner, ('ptp', 'ptp'), np.zeros(3),
+                                np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2]))
+    plan1 = plan_item(planner, item1, UR5_HOME)
+    plan2 = plan_item(planner, item2, plan1.goal)
+    tail = advance.running_tail(planner, item1, plan1, UR5_HOME)
+    traj = plan1.trajectory
+    entry = advance.sphere_entry(planner, traj, tail, RADIUS)
+    cont = advance.plan_continuation(planner, traj, tail, entry + 0.01, item2, plan2)
+    assert cont.plan is None and 'inside the 0.05 m sphere' in cont.reason
+
+
+def test_a_ptp_taken_over_while_braking_too_hard_is_not_blended(planner):
+    # Late in the first PTP it brakes at the limit of joint 1; the transition would need
+    # more: not blended (at once, not after re-timings that get ever slower).
+    item1, item2 = ptp_programs(planner, ('ptp', 'ptp'), np.zeros(3),
+                                np.array([0.463, 0.04, 0.274, 0.029, 0.112, -0.466]))
+    plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2, 0.8)
+    assert cont.plan is None and cont.radius == 0.0
+    assert 'too fast where it is taken over' in cont.reason, cont.reason
+    # Taken over earlier (while it accelerates) the same junction is blended.
+    plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2, 0.1)
+    assert cont.plan is not None, cont.reason
+    check_continuation(planner, UR5_HOME, item1, item2, plan1, plan2, tau, cont)

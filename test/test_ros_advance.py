@@ -1,4 +1,4 @@
-"""Advance run through the real topics: queued LINs blended into the running motion."""
+"""Advance run through the real topics: queued LINs and PTPs blended into the running motion."""
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -121,3 +121,62 @@ def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
     k = int(np.argmin(d))
     assert d[k] <= 1e-5 and np.max(np.abs(qd[k])) <= 1e-2
     assert not rig.arm_faults(), rig.arm_faults()
+
+
+PTP_STEP = np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2])
+
+
+def _check_blended_pair(rig, statuses, corner):
+    """Request 2 blended into request 1 at ``corner``; both done; the stream continuous."""
+    values = [values_of(s) for s in statuses]
+    assert all(s.level == DiagnosticStatus.OK for s in statuses), \
+        [s.message for s in statuses]
+    rids = [v['request_id'] for v in values]
+    v = values[1]
+    assert v['on_new_request'] == 'blend', statuses[1].message
+    assert v['blended_from'] == rids[0]
+    assert float(v['blend_radius_start']) == RADIUS
+    assert float(v['blend_radius_end']) == 0.0
+    assert f'blend radius {RADIUS:.4g} m at its start' in statuses[1].message
+    last = rig.wait_event(rids[1], 'finished', timeout=60.0)
+    q_goal = _vector(last['position'])
+    rig.wait_at(q_goal)
+    fin = rig.wait_event(rids[0], 'finished')
+    assert fin['blended'] == 'True' and float(fin['blend_radius_end']) == RADIUS
+    assert fin['blended_into'] == rids[1]
+    assert not rig.events(None, 'stopped') and not rig.events(None, 'dropped')
+    check_stream(rig, q_goal)
+    _qd_continuous(rig)
+    assert not rig.arm_faults(), rig.arm_faults()
+    q, qd = _stream(rig)
+    assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
+    d = np.linalg.norm(rig.robot.fk_batch(q)[0] - corner, axis=1)
+    assert 0.005 < d.min() <= RADIUS + 1e-6
+    return q_goal
+
+
+def test_a_ptp_queued_behind_a_lin_is_blended(rig):
+    # A slow first LIN (10 s); the PTP is planned at the default speeds.
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.01)
+    start = rig.tcp(rig.q())
+    g1 = pin.SE3(start.rotation, start.translation + [0.1, 0.0, 0.0])
+    statuses = [rig.lin(g1)]
+    assert all(r.successful for r in rig.set_params(cartesian__max_velocity=0.25))
+    q_ptp = rig.robot.home + PTP_STEP
+    statuses.append(rig.ptp(q_ptp))
+    q_goal = _check_blended_pair(rig, statuses, g1.translation)
+    np.testing.assert_allclose(q_goal, q_ptp, atol=1e-9)
+
+
+def test_a_lin_queued_behind_a_ptp_is_blended(rig):
+    # A slow first PTP (about 9 s at 1.5 % of the joint speeds); the LIN at full speed.
+    rig.clean(blend_radius=RADIUS)
+    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=0.015))
+    q_ptp = rig.robot.home + PTP_STEP
+    statuses = [rig.ptp(q_ptp)]
+    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=1.0))
+    corner = rig.tcp(q_ptp)
+    g2 = pin.SE3(corner.rotation, corner.translation + [0.0, 0.0, -0.12])
+    statuses.append(rig.lin(g2))
+    q_goal = _check_blended_pair(rig, statuses, corner.translation)
+    assert rig.tcp(q_goal).isApprox(g2, 1e-5)

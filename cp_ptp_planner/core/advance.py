@@ -356,16 +356,13 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
     :param ik_options: IK options (default the planner's).
     :returns: a :class:`Continuation`; ``plan`` is ``None`` (with the reason) when the
         junction is not blended.
-    :raises InvalidInputError: a kind that cannot be continued, a splice time outside the
+    :raises InvalidInputError: ``item`` not a ``SequenceItem``, a splice time outside the
         tail's own part.
     """
     started = time.perf_counter()
-    for what, kind in (('running', tail.kind), ('queued', item.kind)):
-        if kind not in ADVANCE_KINDS:
-            raise InvalidInputError(f'the {what} motion is a {kind}; only PTP, LIN and CIRC '
-                                    'motions are blended by the advance run')
     if not isinstance(item, SequenceItem):
-        raise InvalidInputError('item must be a SequenceItem')
+        raise InvalidInputError(f'item must be a SequenceItem (a PTP, LIN or CIRC), got '
+                                f'{type(item).__name__}')
     s = planner.settings
     ik_options = _ik_options(s) if ik_options is None else ik_options
     requested, radius, reason, b = blend_radius_for(planner, tail, item, new_plan)
@@ -424,6 +421,12 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
             return result
         break
     traj = timed.trajectory
+    stopping = float(trajectory.duration) + float(new_plan.duration)
+    blended = float(tau_splice) + traj.duration
+    if blended >= stopping:
+        result.reason = (f'not blended: the blended motion ({blended:.3f} s) would not be '
+                         f'faster than stopping ({stopping:.3f} s)')
+        return result
     q0, qd0 = traj.sample(0.0)[:2]
     gap, dgap = float(np.max(np.abs(q0 - q_s))), float(np.max(np.abs(qd0 - qd_s)))
     if gap > 1e-7 or dgap > 1e-4 * max(1.0, float(np.max(np.abs(qd_s)))):

@@ -551,9 +551,17 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options, start_speed=0.0
         ratios = np.hstack([np.abs(qd), tang[:, :1], ang[:, :1]]) / vr[:, :n + 2]
         aratios = np.hstack([np.abs(qdd) / ar[:, :n], np.abs(tang[:, 1:]) / ar[:, n:n + 1],
                              ang[:, 1:] / limits['alpha_cart']])
-        need = max(float(ratios.max()), math.sqrt(float(aratios.max())))
+        row_need = np.maximum(ratios.max(axis=1), np.sqrt(aratios.max(axis=1)))
+        worst = int(np.argmax(row_need))
+        need = float(row_need[worst])
         if need <= _LIMIT_BOUND:
             break
+        if x_start > 0.0 and lam[worst] <= lam_grid[1]:
+            # The excess lies where the start speed is kept: planning for smaller
+            # fractions of the limits would only brake harder there.
+            raise InfeasibleTimingError(
+                f'the motion is too fast where it is taken over to brake for what follows '
+                f'(that needs {need:.3g}x the limits); a splice point earlier on it would do')
         scale *= need * (1.0 + 1e-3)
     else:
         raise InfeasibleTimingError(

@@ -104,7 +104,7 @@ class _PendingReplace:
         self.on_accept = on_accept
         self.done = threading.Event()
         self.error = None
-        self.tail = None     # advance.RunningTail of the replacement (LIN and CIRC)
+        self.tail = None     # advance.RunningTail of the replacement (PTP, LIN and CIRC)
 
 
 def _request_stamp(msg):
@@ -449,8 +449,9 @@ class TrajectoryServer(Node):
         :param stamp: the request's ``header.stamp`` as text (:func:`conversions.stamp_text`),
             echoed in every status of the request (values key ``request_stamp``).
         :param item: the request as a :class:`~cp_ptp_planner.core.blending.SequenceItem`
-            (LIN and CIRC): queued behind a running LIN or CIRC with ``blend_radius`` > 0,
-            it is blended into it when that can be planned in time (the advance run).
+            (a single-point PTP without a time, PTP to a pose, LIN and CIRC): queued
+            behind a running one of these with ``blend_radius`` > 0, it is blended into it
+            when that can be planned in time (the advance run).
         :returns: ``(plan, request_id, None)`` when accepted, ``(None, request_id, reason)``
             when rejected (the rejection is already on ``~/status`` and in the log).
         """
@@ -541,7 +542,7 @@ class TrajectoryServer(Node):
                         'in progress); send the request again')
 
     def _running_tail(self, item, plan, start, rid):
-        """Return what an advance run needs of a LIN/CIRC request, or ``None``."""
+        """Return what an advance run needs of a PTP/LIN/CIRC request, or ``None``."""
         if item is None:
             return None
         try:
@@ -555,7 +556,7 @@ class TrajectoryServer(Node):
         self.get_logger().info(f'advance run: {reason}')
 
     def _advance_run(self, rid, kind, source, item, plan, stamp, start):
-        """Blend a queued LIN/CIRC into the running motion (see :mod:`core.advance`).
+        """Blend a queued PTP/LIN/CIRC into the running motion (see :mod:`core.advance`).
 
         :param plan: the request planned on its own from ``start`` (the running goal).
         :returns: ``(plan, '')`` when blended (the ``accepted`` status is out), else
@@ -575,8 +576,8 @@ class TrajectoryServer(Node):
                 last = current.handovers[-1][1] if current.handovers else current
                 if tail is None or tail.request_id != last.request_id:
                     return None, (f'not blended: the running request {last.request_id} '
-                                  f'is a {last.kind}; only LIN and CIRC motions are '
-                                  'blended with queued requests')
+                                  f'is a {last.kind}; only single-point PTP, LIN and '
+                                  'CIRC motions are blended with queued requests')
                 if not ex.is_running:
                     return None, ('not blended: the running motion is held, stopping or '
                                   'changing speed')
@@ -736,8 +737,10 @@ class TrajectoryServer(Node):
         except PlanningError as err:
             self._reject(self._new_id(), 'ptp', source, str(err), stamp)
             return
+        single = points.shape[0] == 1 and not (times is not None and any(t for t in times))
         self._request('ptp', source,
-                      lambda q0: plan_ptp_points(self.planner, q0, points, times), stamp=stamp)
+                      lambda q0: plan_ptp_points(self.planner, q0, points, times), stamp=stamp,
+                      item=SequenceItem('ptp', points[0]) if single else None)
 
     def _pose_request(self, msg, kind, topic, fn):
         source = self.resolve_topic_name(topic)
@@ -748,7 +751,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), kind, source, str(err), stamp)
             return
         self._request(kind, source, lambda q0: fn(q0, pose), stamp=stamp,
-                      item=SequenceItem('lin', pose) if kind == 'lin' else None)
+                      item=SequenceItem(kind, pose) if kind in ('lin', 'ptp_pose') else None)
 
     def _on_ptp_pose(self, msg):
         self._pose_request(msg, 'ptp_pose', '~/ptp_pose', self.planner.plan_ptp_pose)
