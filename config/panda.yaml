@@ -17,6 +17,8 @@ trajectory_server:
     # joint_limits.max_acceleration: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]  # rad/s^2
     # joint_limits.max_jerk: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
+    stream_process: true        # false: stream from a thread of the server
+    stream_horizon: 0.01        # s, (0, 0.1]; setpoints produced this far ahead
     ptp:
       profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
       sync: sync                # async | sync | full

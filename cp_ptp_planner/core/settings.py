@@ -191,6 +191,14 @@ PARAMETERS = (
     _spec('sampling_rate', 'integer', 250,
           'setpoint rate of joint_trajectory and sample rate of planned_trajectory',
           live=False, minimum=1, maximum=1000, unit='Hz'),
+    _spec('stream_process', 'bool', True,
+          'publish joint_trajectory from a streaming process of its own, fed through shared '
+          'memory (false: from a thread of the server; the server also falls back to it, '
+          'with a WARN, when the process cannot start)', live=False),
+    _spec('stream_horizon', 'double', 0.01,
+          'streaming process: how far ahead of its deadline a setpoint is produced; stop, '
+          'hold, replace and speed_override act on the stream after about this long',
+          live=False, minimum=0.0, maximum=0.1, open_minimum=True, unit='s'),
     _spec('ptp.profile', 'string', 'trapezoid',
           'PTP velocity profile: trapezoid, sine (sine-squared acceleration) or jerk '
           '(jerk-limited double-S under joint_limits.max_jerk)', live=True,
@@ -394,7 +402,7 @@ class CollisionSettings:
 _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
-        'sampling_rate', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
+        'sampling_rate', 'stream_process', 'stream_horizon', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
 
@@ -453,6 +461,8 @@ class PlannerSettings(_FlatSettings):
     joint_names: tuple = ()
     home_position: tuple = ()
     sampling_rate: int = SPECS['sampling_rate'].default
+    stream_process: bool = SPECS['stream_process'].default
+    stream_horizon: float = SPECS['stream_horizon'].default
     ptp: PtpSettings = field(default_factory=PtpSettings)
     joint_max_acceleration: tuple = ()
     joint_max_jerk: tuple = ()

@@ -101,6 +101,11 @@ class MissedPeriods:
         self._streak = int(k)
         return skipped
 
+    def add(self, request_id, count):
+        """Count ``count`` periods missed downstream (by the streaming process)."""
+        self.total += int(count)
+        self._per_request[request_id] = self._per_request.get(request_id, 0) + int(count)
+
     def pop(self, request_id):
         """Return the periods request ``request_id`` missed (forgotten afterwards)."""
         return self._per_request.pop(request_id, 0)
@@ -150,11 +155,15 @@ class StreamThread:
     :param name: the thread's name.
     :param on_error: called (inside ``except``) when ``step`` raised; the stream goes on.
     :param priority: SCHED_FIFO priority to ask for (0: none).
+    :param catch_up_ns: 0: a wake-up later than 3/4 period goes on with the grid point due;
+        otherwise grid points are stepped late, one after the other, and only those more
+        than this late are skipped (a producer ahead of a streaming process).
     """
 
     def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
-                 on_error=None, priority=STREAM_PRIORITY):
+                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0):
         self.grid = grid
+        self._catch_up_ns = int(catch_up_ns)
         self._step = step
         self._clock_ns = clock_ns
         self._on_error = on_error
@@ -224,8 +233,12 @@ class StreamThread:
             self._sleep_until(grid.stamp_ns(k))
             if self._stopping.is_set():
                 return
-            # Late by more than 3/4 period: go on with the grid point due now.
-            k = max(k, grid.due_index(self._clock_ns()))
+            if self._catch_up_ns:
+                # Later than the catch-up: go on with the first grid point not yet too late.
+                k = max(k, grid.next_index(self._clock_ns() - self._catch_up_ns))
+            else:
+                # Late by more than 3/4 period: go on with the grid point due now.
+                k = max(k, grid.due_index(self._clock_ns()))
             self._last_k = k
             try:
                 self._step(k)

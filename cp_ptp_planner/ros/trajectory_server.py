@@ -41,6 +41,7 @@ Threads and timing:
   restarts, and every ``~/status`` carries it (values key ``speed_override``).
 """
 
+import os
 import sys
 import threading
 import traceback
@@ -71,6 +72,8 @@ from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, SetpointGrid, StreamThread, within_limits)
+from cp_ptp_planner.ros.setpoint_ring import MISSED
+from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError
 from cp_ptp_planner.ros.status_report import event_status, StatusQueue
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
@@ -88,6 +91,11 @@ START_POSITION_TOLERANCE = 1e-3
 START_ORIENTATION_TOLERANCE = 1e-2
 #: Replace: attempts with a growing planning margin before giving up.
 REPLACE_ATTEMPTS = 4
+#: Set to ``1`` in the environment: stream from a thread of the server whatever
+#: ``stream_process`` says (tests of the fallback, diagnosis).
+STREAM_THREAD_ENV = 'CP_PTP_PLANNER_STREAM_THREAD'
+#: Depth of the ``joint_trajectory`` publisher's queue.
+SETPOINT_QUEUE_DEPTH = 50
 
 
 class _PendingReplace:
@@ -177,7 +185,7 @@ class TrajectoryServer(Node):
                       '-r', f'joint_trajectory:={self.resolve_topic_name("joint_trajectory")}',
                       '-r', f'joint_states:={self.resolve_topic_name("joint_states")}'])
         self.setpoint_pub = self._stream_node.create_publisher(
-            JointTrajectory, 'joint_trajectory', 50)
+            JointTrajectory, 'joint_trajectory', SETPOINT_QUEUE_DEPTH)
         self.planned_trajectory_pub = self.create_publisher(
             JointTrajectory, '~/planned_trajectory', latched)
         self.planned_path_pub = self.create_publisher(Path, '~/planned_path', latched)
@@ -228,13 +236,21 @@ class TrajectoryServer(Node):
         self._stream_executor = events_executor(self.context)
         self._stream_executor.add_node(self._stream_node)
         self._status_queue = self._stream = self._stream_thread = None
+        #: The streaming process (``None``: the stream thread publishes itself).
+        self.stream_process = None
+        self._lead_ns = 0
+        self._collected_k = None
+        self._request_codes = {}
+        self._request_ids = {}
         try:
+            self._start_stream_process(settings)
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
                                              on_error=self._status_failed)
             self._stream = StreamThread(
                 self.grid, self._stream_step,
-                clock_ns=lambda: self.get_clock().now().nanoseconds,
-                name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised).start()
+                clock_ns=lambda: self.get_clock().now().nanoseconds + self._lead_ns,
+                name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
+                catch_up_ns=max(self._lead_ns - self.period_ns, 0)).start()
             self._stream_thread = SpinThread(self._stream_executor, self.context,
                                              name=f'{self.get_name()}_stream',
                                              on_error=self._stream_callback_raised).start()
@@ -243,6 +259,9 @@ class TrajectoryServer(Node):
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
                 f'{self.robot.tip_frame}, {settings.sampling_rate} Hz'
                 + ('' if self._stream.realtime else ' (no real-time priority)')
+                + (f', streaming process {self.stream_process.pid} '
+                   f'{self._lead_ns * 1e-6:g} ms ahead' if self.stream_process is not None
+                   else ', streaming from a thread')
                 + f', on_new_request {settings.on_new_request}, '
                 + ('waiting for joint_states' if self._executor is None
                    else 'starting at home_position'))
@@ -302,8 +321,11 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- time
 
     def _now(self):
-        """Node clock in executor seconds (since the grid anchor)."""
-        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
+        """Executor seconds (since the grid anchor) of the setpoint being produced now.
+
+        The node clock, plus the horizon when a streaming process publishes the setpoints.
+        """
+        return (self.get_clock().now().nanoseconds + self._lead_ns - self._t0_ns) * 1e-9
 
     def _grid_after(self, t):
         """First grid time at or after executor time ``t`` (setpoints live on the grid)."""
@@ -333,6 +355,8 @@ class TrajectoryServer(Node):
         """Wake the stream thread if it sleeps (call with the lock held)."""
         if not self._stream_on:
             self._stream_on = True
+            if self.stream_process is not None:
+                self.stream_process.wake()
             self._stream.wake()
 
     def _on_joint_states(self, msg):
@@ -822,10 +846,65 @@ class TrajectoryServer(Node):
                                 throttle_duration_sec=1.0)
 
     def _stop_threads(self):
-        """End the stream, the status queue and the stream node's spin thread."""
-        for thread in (self._stream, self._status_queue, self._stream_thread):
+        """End the stream, the status queue, the stream node's spin thread and process."""
+        for thread in (self._stream, self._status_queue, self._stream_thread,
+                       self.stream_process):
             if thread is not None:
                 thread.stop(timeout=5.0)
+
+    def _start_stream_process(self, settings):
+        """Start the streaming process if asked to; on failure, WARN and stream from a thread."""
+        if not settings.stream_process:
+            return
+        if os.environ.get(STREAM_THREAD_ENV, '') == '1':
+            self.get_logger().info(f'{STREAM_THREAD_ENV}=1: streaming from a thread')
+            return
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warning(
+                'stream_process needs the system clock and use_sim_time is true: streaming '
+                'from a thread of the server')
+            return
+        lead_periods = max(1, int(round(settings.stream_horizon / self.period)))
+        process = StreamProcess(
+            self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
+            SETPOINT_QUEUE_DEPTH, f'{self.get_name()}_setpoints', self.get_namespace(),
+            slots=max(256, 8 * lead_periods))
+        try:
+            process.start()
+        except StreamProcessError as err:
+            self.get_logger().warning(f'{err}: streaming from a thread of the server instead '
+                                      '(set stream_process false to skip the attempt)')
+            return
+        self.stream_process = process
+        self._lead_ns = lead_periods * self.period_ns
+
+    def _request_code(self, rid):
+        """Integer code of a request id in the ring (lock held)."""
+        code = self._request_codes.get(rid)
+        if code is None:
+            code = len(self._request_codes)
+            self._request_codes[rid] = code
+            self._request_ids[code] = rid
+        return code
+
+    def _collect_missed(self, upto):
+        """Count the setpoints the streaming process was too late for, up to ``upto``.
+
+        Lock held. They go to ``missed_periods`` of their request.
+        """
+        ring = self.stream_process.ring
+        handled = ring.handled
+        if handled is None:
+            return
+        upto = min(upto, handled)
+        first = self._collected_k + 1 if self._collected_k is not None else upto
+        first = max(first, upto - ring.slots + 1)
+        for k in range(first, upto + 1):
+            verdict = ring.verdict(k)
+            if verdict is not None and verdict[0] == MISSED:
+                self._missed.add(self._request_ids.get(verdict[1]), 1)
+        if self._collected_k is None or upto > self._collected_k:
+            self._collected_k = upto
 
     def destroy_node(self):
         """Stop the stream and its threads, destroy the stream node, then this node."""
@@ -868,10 +947,19 @@ class TrajectoryServer(Node):
             self._last_tick_t = t
             events = ex.pop_events()
             publish = self._setpoint_to_publish(sp)
+            process = self.stream_process
+            if process is not None:
+                self._collect_missed(k)
+                if publish is not None:
+                    process.ring.write(publish, sp.q, sp.qd, sp.qdd,
+                                       self._request_code(sp.request_id))
             if not sp.active and ex.is_idle and self._pending is None:
                 self._sleep_stream()
         if publish is not None:
-            self.setpoint_pub.publish(publish)
+            if process is None:
+                self.setpoint_pub.publish(conversions.setpoint_to_msg(
+                    self.joint_names, self._stamp_ns(self.grid.stamp_ns(publish)),
+                    sp.q, sp.qd, sp.qdd))
             self.published_setpoints += 1
         if pending_done is not None:
             pending_done.done.set()
@@ -882,6 +970,8 @@ class TrajectoryServer(Node):
         """Let the stream thread sleep while nothing moves (lock held)."""
         if self._stream_on:
             self._stream.sleep()
+            if self.stream_process is not None:
+                self.stream_process.sleep()
             self._stream_on = False
 
     @property
@@ -890,7 +980,7 @@ class TrajectoryServer(Node):
         return self._missed.total
 
     def _setpoint_to_publish(self, sp):
-        """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
+        """Bookkeeping of the stream under the lock; the grid point to publish or ``None``."""
         if not sp.active:
             self._missed.pause()
             return None
@@ -908,14 +998,20 @@ class TrajectoryServer(Node):
         self._last_published_k = k
         self._last_setpoint_time = self._now()
         self.last_setpoint_stamp_ns = self.grid.stamp_ns(k)
-        stamp = self._stamp_ns(self.last_setpoint_stamp_ns)
-        return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
+        return k
 
     def _report(self, event):
         """Publish the status of one executor event (status queue thread)."""
         rid = event.request_id
         why = ''
+        process = self.stream_process
+        k_event = self.grid.index_of(event.time)
+        if process is not None:
+            # Not before the streaming process has published the event's setpoint.
+            process.wait_handled(k_event, timeout=self._lead_ns * 1e-9 + 2.0)
         with self._lock:
+            if process is not None:
+                self._collect_missed(k_event)
             missed = self._missed.pop(rid) if event.kind in (
                 'finished', 'stopped', 'dropped') else None
             if event.kind == 'stopped':

@@ -1,0 +1,225 @@
+"""A shared-memory ring of setpoints between the server and its streaming process.
+
+No rclpy here. The trajectory server's stream thread produces the setpoint of grid point
+``k`` a short horizon before its deadline and writes it into slot ``k % slots``
+(:meth:`SetpointRing.write`); the streaming process (:mod:`cp_ptp_planner.ros.stream_process`)
+reads slot ``k`` at the deadline of ``k`` (:class:`SlotConsumer`), publishes it and writes
+back what it did with it.
+
+Per slot: the grid index ``k``, ``q``, ``qd``, ``qdd``, a request code (an integer the
+producer maps to its request id), the consumer's verdict (published or missed) and a
+sequence word written last: ``-1`` while the producer writes, ``k`` once the slot is
+complete. A reader copies the slot and checks the sequence word before and after the copy,
+so it never uses a torn slot (a seqlock with one writer).
+
+The control words: the newest grid index produced, the newest handled by the consumer
+(published or counted as missed), whether the stream is awake, and a consumer-ready flag.
+"""
+
+import time
+
+import numpy as np
+
+#: Consumer verdicts of a slot.
+PENDING, PUBLISHED, MISSED = 0, 1, 2
+#: Control words.
+_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT = range(6)
+_CONTROL_WORDS = 8
+#: Integer words per slot: k, request code, verdict, sequence.
+_K, _CODE, _VERDICT, _SEQ = range(4)
+_INT_WORDS = 4
+#: Sequence word of a slot being written.
+WRITING = -1
+#: Nothing produced or handled yet.
+NONE = np.iinfo(np.int64).min
+
+
+def ring_bytes(n_joints, slots):
+    """Size in bytes of a ring of ``slots`` slots for ``n_joints`` joints."""
+    return 8 * (_CONTROL_WORDS + slots * (_INT_WORDS + 3 * n_joints))
+
+
+class SetpointRing:
+    """Numpy views of a ring in a buffer (a ``multiprocessing.shared_memory`` block's).
+
+    :param buffer: a writable buffer of at least :func:`ring_bytes` bytes.
+    :param n_joints: joints per setpoint.
+    :param slots: slots in the ring (more than the horizon in periods, plus slack).
+    :param init: fill the ring as empty (the creating side).
+    """
+
+    def __init__(self, buffer, n_joints, slots, init=False):
+        self.n_joints = int(n_joints)
+        self.slots = int(slots)
+        ints = np.ndarray((_CONTROL_WORDS + self.slots * _INT_WORDS,), np.int64, buffer)
+        self.control = ints[:_CONTROL_WORDS]
+        self.ints = ints[_CONTROL_WORDS:].reshape(self.slots, _INT_WORDS)
+        offset = ints.nbytes
+        self.values = np.ndarray((self.slots, 3, self.n_joints), np.float64, buffer, offset)
+        if init:
+            self.ints[:] = 0
+            self.ints[:, _SEQ] = WRITING
+            self.values[:] = 0.0
+            self.control[:] = 0
+            self.control[_PRODUCED] = NONE
+            self.control[_HANDLED] = NONE
+
+    # ------------------------------------------------------------------ producer side
+
+    def write(self, k, q, qd, qdd, code):
+        """Write the setpoint of grid point ``k`` (the sequence word last)."""
+        row = self.ints[k % self.slots]
+        row[_SEQ] = WRITING
+        values = self.values[k % self.slots]
+        values[0] = q
+        values[1] = qd
+        values[2] = qdd
+        row[_K] = k
+        row[_CODE] = code
+        row[_VERDICT] = PENDING
+        row[_SEQ] = k
+        if self.control[_PRODUCED] == NONE or k > self.control[_PRODUCED]:
+            self.control[_PRODUCED] = k
+
+    def verdict(self, k):
+        """``(verdict, request code)`` of grid point ``k``; ``None`` when the slot holds another."""
+        row = self.ints[k % self.slots]
+        if row[_SEQ] != k:
+            return None
+        return int(row[_VERDICT]), int(row[_CODE])
+
+    @property
+    def produced(self):
+        """The newest grid index produced, or ``None``."""
+        value = int(self.control[_PRODUCED])
+        return None if value == NONE else value
+
+    @property
+    def handled(self):
+        """The newest grid index the consumer handled (published or missed), or ``None``."""
+        value = int(self.control[_HANDLED])
+        return None if value == NONE else value
+
+    @property
+    def published_count(self):
+        """Setpoints the consumer published, in total."""
+        return int(self.control[_PUBLISHED_COUNT])
+
+    @property
+    def missed_count(self):
+        """Produced setpoints the consumer was too late for, in total."""
+        return int(self.control[_MISSED_COUNT])
+
+    @property
+    def awake(self):
+        """Tell whether the producer runs (the consumer may sleep when it does not)."""
+        return bool(self.control[_AWAKE])
+
+    @awake.setter
+    def awake(self, value):
+        self.control[_AWAKE] = 1 if value else 0
+
+    @property
+    def ready(self):
+        """Tell whether the consumer is up (its publisher exists)."""
+        return bool(self.control[_READY])
+
+    @ready.setter
+    def ready(self, value):
+        self.control[_READY] = 1 if value else 0
+
+    # ------------------------------------------------------------------ consumer side
+
+    def read(self, k):
+        """Copy of slot ``k``: ``(q, qd, qdd, code)``, or ``None`` (not produced, or torn)."""
+        row = self.ints[k % self.slots]
+        if row[_SEQ] != k:
+            return None
+        values = self.values[k % self.slots].copy()
+        code = int(row[_CODE])
+        if row[_SEQ] != k or row[_K] != k:
+            return None     # overwritten while copying
+        return values[0], values[1], values[2], code
+
+    def mark(self, k, verdict):
+        """Record the consumer's verdict on grid point ``k`` (if the slot still holds it)."""
+        row = self.ints[k % self.slots]
+        if row[_SEQ] == k:
+            row[_VERDICT] = verdict
+        if verdict == PUBLISHED:
+            self.control[_PUBLISHED_COUNT] += 1
+        elif verdict == MISSED:
+            self.control[_MISSED_COUNT] += 1
+
+    def set_handled(self, k):
+        """Record that the consumer is done with every grid point up to ``k``."""
+        self.control[_HANDLED] = k
+
+
+class SlotConsumer:
+    """The streaming process's loop: publish slot ``k`` at the deadline of grid point ``k``.
+
+    A wake-up later than 3/4 of a period goes on with the grid point then due; the produced
+    slots in between are marked :data:`MISSED` (never published late). While the producer
+    sleeps and every produced slot is handled, :meth:`run` waits in ``idle_wait``.
+
+    :param ring: the :class:`SetpointRing`.
+    :param grid: a :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid`.
+    :param publish: ``publish(k, q, qd, qdd)``.
+    :param clock_ns: the node clock, ns.
+    :param sleep: ``sleep(seconds)``.
+    :param idle_wait: ``idle_wait()``: block until woken (or a while); ``False`` ends
+        :meth:`run` (the parent is gone).
+    """
+
+    def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
+                 idle_wait=None):
+        self.ring = ring
+        self.grid = grid
+        self._publish = publish
+        self._clock_ns = clock_ns
+        self._sleep = sleep
+        self._idle_wait = idle_wait
+        self._next = None
+
+    def _idle(self):
+        produced = self.ring.produced
+        return not self.ring.awake and (produced is None or
+                                        (self._next is not None and self._next > produced))
+
+    def step(self):
+        """Sleep to the next grid point's deadline and handle it; returns its index."""
+        grid = self.grid
+        if self._next is None:
+            self._next = grid.next_index(self._clock_ns())
+        k = self._next
+        while True:
+            remaining = grid.stamp_ns(k) - self._clock_ns()
+            if remaining <= 0:
+                break
+            self._sleep(remaining * 1e-9)
+        due = max(k, grid.due_index(self._clock_ns()))
+        for late in range(k, due):
+            if self.ring.read(late) is not None:
+                self.ring.mark(late, MISSED)
+        slot = self.ring.read(due)
+        if slot is not None:
+            self._publish(due, *slot[:3])
+            self.ring.mark(due, PUBLISHED)
+        self.ring.set_handled(due)
+        self._next = due + 1
+        return due
+
+    def run(self, stopping=lambda: False):
+        """Handle grid points while awake, wait while idle, until ``stopping()``."""
+        while not stopping():
+            if self._idle():
+                if self._idle_wait is not None and not self._idle_wait():
+                    return
+                if self._idle():
+                    continue
+                self._next = None       # awake again: from the grid point now due
+                handled = self.ring.handled
+                self._next = max(self.grid.next_index(self._clock_ns()),
+                                 handled + 1 if handled is not None else NONE)
+            self.step()

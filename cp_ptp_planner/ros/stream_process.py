@@ -1,0 +1,221 @@
+"""The streaming process: publishes ``joint_trajectory`` setpoints that the server produced.
+
+The trajectory server plans, runs the motion executor and produces every setpoint a short
+horizon (``stream_horizon``) ahead of its deadline into a
+:class:`~cp_ptp_planner.ros.setpoint_ring.SetpointRing` in shared memory (an anonymous
+``memfd``, gone with the last process that maps it). This process owns its own rclpy
+context, one node (``<server>_setpoints``) and the ``joint_trajectory`` publisher (the
+topic name comes resolved from the server, so its remaps and namespace apply; the domain
+comes from the environment). It sleeps to the absolute deadline of each grid point with a
+1 ns timer slack and, where allowed, SCHED_FIFO, and publishes the slot of that grid point
+with its grid stamp: no planning, and no GIL shared with the server. While nothing moves it
+blocks on a pipe and costs nothing; it dies with the server (``PR_SET_PDEATHSIG``, and the
+pipe's end of file).
+
+:class:`StreamProcess` is the server's handle; :func:`main` is the process
+(``python -m cp_ptp_planner.ros.stream_process``).
+"""
+
+import ctypes
+import json
+import mmap
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+
+from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
+from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, SetpointGrid, STREAM_PRIORITY
+
+#: ``prctl`` option: signal to this process when its parent dies.
+_PR_SET_PDEATHSIG = 1
+#: How long an idle streaming process blocks before it checks that the server lives (s).
+IDLE_CHECK = 0.5
+
+
+class StreamProcessError(RuntimeError):
+    """The streaming process could not start (the server falls back to its thread)."""
+
+
+class StreamProcess:
+    """Start and feed the streaming process (the server's side).
+
+    :param grid: the server's :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid`.
+    :param joint_names: joint names of the setpoints.
+    :param topic: the fully resolved ``joint_trajectory`` topic.
+    :param depth: the publisher's queue depth (reliable, volatile).
+    :param node_name: the process's node name.
+    :param namespace: its namespace.
+    :param slots: slots of the ring (more than the horizon in periods).
+    :param ready_timeout: how long (s) :meth:`start` waits for the publisher.
+    """
+
+    def __init__(self, grid, joint_names, topic, depth, node_name, namespace='/',
+                 slots=4096, ready_timeout=20.0):
+        self.grid = grid
+        self._config = {'joint_names': list(joint_names), 'topic': topic, 'depth': int(depth),
+                        'node_name': node_name, 'namespace': namespace or '/',
+                        't0_ns': grid.t0_ns, 'period_ns': grid.period_ns,
+                        'slots': int(slots), 'parent': os.getpid()}
+        self._ready_timeout = ready_timeout
+        self.ring = None
+        self.process = None
+        self._memfd = self._map = self._wake_fd = None
+
+    def start(self):
+        """Start the process and wait for its publisher; returns ``self``.
+
+        :raises StreamProcessError: it exited or did not get ready in time (why, in words).
+        """
+        n, slots = len(self._config['joint_names']), self._config['slots']
+        size = ring_bytes(n, slots)
+        read_fd = None
+        try:
+            self._memfd = os.memfd_create('cp_ptp_planner_setpoints', 0)
+            os.ftruncate(self._memfd, size)
+            self._map = mmap.mmap(self._memfd, size)
+            self.ring = SetpointRing(self._map, n, slots, init=True)
+            read_fd, self._wake_fd = os.pipe()
+            os.set_blocking(self._wake_fd, False)
+            config = dict(self._config, ring_fd=self._memfd, wake_fd=read_fd)
+            self.process = subprocess.Popen(
+                [sys.executable, '-m', 'cp_ptp_planner.ros.stream_process', json.dumps(config)],
+                pass_fds=(self._memfd, read_fd), stdin=subprocess.DEVNULL, env=os.environ)
+        except OSError as err:
+            self.stop()
+            raise StreamProcessError(f'cannot start the streaming process: {err}') from err
+        finally:
+            if read_fd is not None:
+                os.close(read_fd)
+        deadline = time.monotonic() + self._ready_timeout
+        while not self.ring.ready:
+            code = self.process.poll()
+            if code is not None:
+                self.stop()
+                raise StreamProcessError(
+                    f'the streaming process exited with status {code} before its publisher '
+                    'was up (its error is in the output above)')
+            if time.monotonic() > deadline:
+                self.stop()
+                raise StreamProcessError(
+                    f'the streaming process was not up after {self._ready_timeout:g} s')
+            time.sleep(0.01)
+        return self
+
+    @property
+    def pid(self):
+        """Process id of the streaming process, or ``None``."""
+        return self.process.pid if self.process is not None else None
+
+    def is_alive(self):
+        """Tell whether the process runs."""
+        return self.process is not None and self.process.poll() is None
+
+    def wake(self):
+        """Tell the process that setpoints are coming (it may be blocked on the pipe)."""
+        self.ring.awake = True
+        try:
+            os.write(self._wake_fd, b'w')
+        except (BlockingIOError, BrokenPipeError, OSError):
+            pass    # a byte is pending already, or the process is gone
+
+    def sleep(self):
+        """Tell the process that nothing more is produced (after the last slot)."""
+        self.ring.awake = False
+
+    def wait_handled(self, k, timeout):
+        """Wait until the process handled grid point ``k`` (published or missed it).
+
+        Only produced grid points are waited for. Returns ``True`` when it did.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            produced, handled = self.ring.produced, self.ring.handled
+            if produced is None or (handled is not None and handled >= min(k, produced)):
+                return True
+            if time.monotonic() > deadline or not self.is_alive():
+                return False
+            time.sleep(self.grid.period)
+
+    def stop(self, timeout=5.0):
+        """End the process: it publishes what is produced, sees the pipe close and exits."""
+        if self.ring is not None:
+            self.ring.awake = False
+        if self._wake_fd is not None:
+            os.close(self._wake_fd)
+            self._wake_fd = None
+        if self.process is not None:
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout)
+        if self._memfd is not None:
+            os.close(self._memfd)
+            self._memfd = None
+
+
+def _die_with_parent(parent):
+    """SIGKILL when the server dies; ``False`` when it is gone already."""
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    return os.getppid() == parent
+
+
+def _idle_wait(fd, parent):
+    """Block on the wake pipe; ``False`` when the server is gone (end of file, new parent)."""
+    readable, _, _ = select.select([fd], [], [], IDLE_CHECK)
+    if readable and not os.read(fd, 4096):
+        return False
+    return os.getppid() == parent
+
+
+def main(argv=None):
+    """Run the streaming process (configuration as JSON in the first argument)."""
+    argv = sys.argv if argv is None else argv
+    config = json.loads(argv[1])
+    parent = config['parent']
+    if not _die_with_parent(parent):
+        return 1
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the server ends it (Ctrl-C goes there)
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    names = config['joint_names']
+    size = ring_bytes(len(names), config['slots'])
+    ring = SetpointRing(mmap.mmap(config['ring_fd'], size), len(names), config['slots'])
+    grid = SetpointGrid(config['t0_ns'], config['period_ns'])
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(config['node_name'], namespace=config['namespace'],
+                             context=context, start_parameter_services=False,
+                             enable_rosout=False, use_global_arguments=False)
+    publisher = node.create_publisher(JointTrajectory, config['topic'], config['depth'])
+
+    def publish(k, q, qd, qdd):
+        msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
+            positions=q.tolist(), velocities=qd.tolist(), accelerations=qdd.tolist())])
+        ns = grid.stamp_ns(k)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        publisher.publish(msg)
+
+    _prepare_thread(STREAM_PRIORITY)
+    consumer = SlotConsumer(ring, grid, publish,
+                            idle_wait=lambda: _idle_wait(config['wake_fd'], parent))
+    ring.ready = True
+    try:
+        consumer.run(stopping=lambda: os.getppid() != parent)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
