@@ -18,7 +18,7 @@ trajectory_server:
     # joint_limits.max_jerk: [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]  # rad/s^3
     sampling_rate: 250          # Hz, 1..1000
     stream_process: true        # false: stream from a thread of the server
-    stream_horizon: 0.01        # s, (0, 0.1]; setpoints produced this far ahead
+    stream_horizon: 0.02        # s, (0, 0.1]; setpoints produced this far ahead
     ptp:
       profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)
       sync: sync                # async | sync | full

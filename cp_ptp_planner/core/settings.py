@@ -195,7 +195,7 @@ PARAMETERS = (
           'publish joint_trajectory from a streaming process of its own, fed through shared '
           'memory (false: from a thread of the server; the server also falls back to it, '
           'with a WARN, when the process cannot start)', live=False),
-    _spec('stream_horizon', 'double', 0.01,
+    _spec('stream_horizon', 'double', 0.02,
           'streaming process: how far ahead of its deadline a setpoint is produced; stop, '
           'hold, replace and speed_override act on the stream after about this long',
           live=False, minimum=0.0, maximum=0.1, open_minimum=True, unit='s'),

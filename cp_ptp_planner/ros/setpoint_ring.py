@@ -13,7 +13,9 @@ complete. A reader copies the slot and checks the sequence word before and after
 so it never uses a torn slot (a seqlock with one writer).
 
 The control words: the newest grid index produced, the newest handled by the consumer
-(published or counted as missed), whether the stream is awake, and a consumer-ready flag.
+(published or counted as missed), whether the stream is awake, a consumer-ready flag, the
+counts of published and missed setpoints and the subscriptions matched by the consumer's
+publisher.
 """
 
 import time
@@ -23,7 +25,7 @@ import numpy as np
 #: Consumer verdicts of a slot.
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
-_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT = range(6)
+_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED = range(7)
 _CONTROL_WORDS = 8
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
@@ -67,7 +69,11 @@ class SetpointRing:
     # ------------------------------------------------------------------ producer side
 
     def write(self, k, q, qd, qdd, code):
-        """Write the setpoint of grid point ``k`` (the sequence word last)."""
+        """Write the setpoint of grid point ``k`` (the sequence word last).
+
+        :returns: ``False`` when the consumer had passed ``k`` already without seeing it
+            (too late: it is never published), else ``True``.
+        """
         row = self.ints[k % self.slots]
         row[_SEQ] = WRITING
         values = self.values[k % self.slots]
@@ -80,6 +86,10 @@ class SetpointRing:
         row[_SEQ] = k
         if self.control[_PRODUCED] == NONE or k > self.control[_PRODUCED]:
             self.control[_PRODUCED] = k
+        # The consumer marks a slot before it records it handled: a slot still pending
+        # behind the handled mark was read (as absent) before it was complete.
+        handled = self.control[_HANDLED]
+        return bool(handled == NONE or handled < k or row[_VERDICT] != PENDING)
 
     def verdict(self, k):
         """``(verdict, request code)`` of grid point ``k``; ``None`` when the slot holds another."""
@@ -127,6 +137,15 @@ class SetpointRing:
     @ready.setter
     def ready(self, value):
         self.control[_READY] = 1 if value else 0
+
+    @property
+    def matched(self):
+        """Subscriptions the consumer's publisher is matched with."""
+        return int(self.control[_MATCHED])
+
+    @matched.setter
+    def matched(self, value):
+        self.control[_MATCHED] = int(value)
 
     # ------------------------------------------------------------------ consumer side
 

@@ -226,7 +226,9 @@ class StreamThread:
             if running:
                 k = self._last_k + 1
             else:
-                k = grid.next_index(self._clock_ns())
+                # A producer ahead of a streaming process starts with the first grid point
+                # not yet too late: the motion's first setpoint if it was submitted for it.
+                k = grid.next_index(self._clock_ns() - self._catch_up_ns)
                 if self._last_k is not None:
                     k = max(k, self._last_k + 1)
                 running = True

@@ -24,6 +24,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
@@ -125,6 +126,20 @@ class StreamProcess:
         """Tell the process that nothing more is produced (after the last slot)."""
         self.ring.awake = False
 
+    def wait_matched(self, count, timeout):
+        """Wait until the process's publisher is matched with ``count`` subscriptions.
+
+        The server's graph sees a new subscriber of ``joint_trajectory`` before or after
+        this process does (two DDS participants): a motion waits for both, so that its first
+        setpoints are not lost to a subscriber still being matched. ``True`` when matched.
+        """
+        deadline = time.monotonic() + timeout
+        while self.ring.matched < count:
+            if time.monotonic() > deadline or not self.is_alive():
+                return False
+            time.sleep(0.005)
+        return True
+
     def wait_handled(self, k, timeout):
         """Wait until the process handled grid point ``k`` (published or missed it).
 
@@ -174,6 +189,14 @@ def _idle_wait(fd, parent):
     return os.getppid() == parent
 
 
+def _spin(executor, context):
+    try:
+        while context.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except Exception:  # noqa: B902  shutting down: the context went away under the spin
+        pass
+
+
 def main(argv=None):
     """Run the streaming process (configuration as JSON in the first argument)."""
     argv = sys.argv if argv is None else argv
@@ -184,6 +207,8 @@ def main(argv=None):
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # the server ends it (Ctrl-C goes there)
 
     import rclpy
+    from rclpy.event_handler import PublisherEventCallbacks
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -196,7 +221,17 @@ def main(argv=None):
     node = rclpy.create_node(config['node_name'], namespace=config['namespace'],
                              context=context, start_parameter_services=False,
                              enable_rosout=False, use_global_arguments=False)
-    publisher = node.create_publisher(JointTrajectory, config['topic'], config['depth'])
+    publisher = node.create_publisher(
+        JointTrajectory, config['topic'], config['depth'],
+        event_callbacks=PublisherEventCallbacks(matched=lambda info: refresh_matched()))
+
+    def refresh_matched():
+        ring.matched = publisher.get_subscription_count()
+
+    # Spun only for the publisher's matched events (discovery): rare, off the stream's path.
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    threading.Thread(target=_spin, args=(executor, context), daemon=True).start()
 
     def publish(k, q, qd, qdd):
         msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
@@ -205,15 +240,20 @@ def main(argv=None):
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         publisher.publish(msg)
 
+    refresh_matched()
     _prepare_thread(STREAM_PRIORITY)
-    consumer = SlotConsumer(ring, grid, publish,
-                            idle_wait=lambda: _idle_wait(config['wake_fd'], parent))
+    def idle_wait():
+        refresh_matched()
+        return _idle_wait(config['wake_fd'], parent)
+
+    consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait)
     ring.ready = True
     try:
         consumer.run(stopping=lambda: os.getppid() != parent)
     finally:
-        node.destroy_node()
         context.try_shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
     return 0
 
 

@@ -96,6 +96,8 @@ REPLACE_ATTEMPTS = 4
 STREAM_THREAD_ENV = 'CP_PTP_PLANNER_STREAM_THREAD'
 #: Depth of the ``joint_trajectory`` publisher's queue.
 SETPOINT_QUEUE_DEPTH = 50
+#: Longest wait (s) of a request for the streaming process to match a new subscriber.
+MATCH_TIMEOUT = 2.0
 
 
 class _PendingReplace:
@@ -515,6 +517,7 @@ class TrajectoryServer(Node):
                 start_check(start)
             plan = plan_fn(start)
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
+            self._await_stream_subscribers()
             with self._lock:
                 now_start, busy = self._start_state()
                 if np.max(np.abs(now_start - start)) > 1e-9:
@@ -877,6 +880,22 @@ class TrajectoryServer(Node):
             return
         self.stream_process = process
         self._lead_ns = lead_periods * self.period_ns
+        # The process publishes; the stream node keeps only joint_states.
+        self._stream_node.destroy_publisher(self.setpoint_pub)
+        self.setpoint_pub = None
+
+    def _await_stream_subscribers(self):
+        """Before a motion starts: the streaming process matched the subscribers we see.
+
+        Two DDS participants discover a new ``joint_trajectory`` subscriber one after the
+        other; without this wait its first setpoints could be lost (an arm would see a jump).
+        Bounded by :data:`MATCH_TIMEOUT`.
+        """
+        process = self.stream_process
+        if process is not None:
+            process.wait_matched(
+                self.count_subscribers(self.resolve_topic_name('joint_trajectory')),
+                MATCH_TIMEOUT)
 
     def _request_code(self, rid):
         """Integer code of a request id in the ring (lock held)."""
@@ -951,8 +970,10 @@ class TrajectoryServer(Node):
             if process is not None:
                 self._collect_missed(k)
                 if publish is not None:
-                    process.ring.write(publish, sp.q, sp.qd, sp.qdd,
-                                       self._request_code(sp.request_id))
+                    if not process.ring.write(publish, sp.q, sp.qd, sp.qdd,
+                                              self._request_code(sp.request_id)):
+                        # Written after the process passed its deadline (a stall here).
+                        self._missed.add(sp.request_id, 1)
             if not sp.active and ex.is_idle and self._pending is None:
                 self._sleep_stream()
         if publish is not None:
