@@ -7,6 +7,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -22,6 +23,7 @@ import yaml
 
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+from cp_ptp_planner.testing import running_nodes
 
 pytestmark = [pytest.mark.ros]
 
@@ -316,3 +318,45 @@ def test_readme_commands_work_in_order():
         assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
                 'move_lin', 'move_ptp_pose', 'hold', 'stop', 'joint_trajectory',
                 'reset'} <= seen
+
+
+def _process_state(pid):
+    """``State`` letter of a process from /proc, or ``None`` when it is gone."""
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+            fields = dict(line.split(':\t', 1) for line in stream if ':\t' in line)
+    except FileNotFoundError:
+        return None
+    return fields['State'].strip()[0], int(fields['PPid'])
+
+
+@pytest.mark.timeout(90)
+def test_the_streaming_process_dies_with_the_server():
+    with running_nodes(arm=False) as graph:
+        line = graph.server.wait_for_line('ready:', timeout=60)
+        assert 'streaming process ' in line, line
+        pid = int(line.split('streaming process ', 1)[1].split()[0])
+        server = graph.server.process
+        assert _process_state(pid) is not None and _process_state(pid)[1] == server.pid
+        server.send_signal(signal.SIGKILL)
+        server.wait(timeout=30)
+        gone = False
+        for _ in range(300):
+            state = _process_state(pid)
+            gone = state is None or state[0] in 'ZX'   # a zombie has ended already
+            if gone:
+                break
+            time.sleep(0.1)
+        assert gone, f'the streaming process {pid} outlived the server: {state}'
+
+
+@pytest.mark.timeout(60)
+def test_stream_process_false_streams_from_a_thread():
+    with process_rig({'stream_process': False, 'sampling_rate': 500}) as rig:
+        line = rig.graph.server.wait_for_line('ready:', timeout=10)
+        assert 'streaming from a thread' in line, line
+        goal = rig.q() + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+        result = rig.ptp(goal)
+        rig.wait_event(values_of(result)['request_id'], 'finished')
+        rig.wait_at(goal)
+        check_stream(rig, goal)

@@ -402,7 +402,8 @@ class CollisionSettings:
 _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
-        'sampling_rate', 'stream_process', 'stream_horizon', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
+        'sampling_rate', 'stream_process', 'stream_horizon',
+        'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
 

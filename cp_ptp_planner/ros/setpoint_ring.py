@@ -92,7 +92,7 @@ class SetpointRing:
         return bool(handled == NONE or handled < k or row[_VERDICT] != PENDING)
 
     def verdict(self, k):
-        """``(verdict, request code)`` of grid point ``k``; ``None`` when the slot holds another."""
+        """Return ``(verdict, request code)`` of grid point ``k`` (``None``: not in the ring)."""
         row = self.ints[k % self.slots]
         if row[_SEQ] != k:
             return None
@@ -106,7 +106,7 @@ class SetpointRing:
 
     @property
     def handled(self):
-        """The newest grid index the consumer handled (published or missed), or ``None``."""
+        """Return the newest grid index the consumer is done with, or ``None``."""
         value = int(self.control[_HANDLED])
         return None if value == NONE else value
 

@@ -242,6 +242,7 @@ def main(argv=None):
 
     refresh_matched()
     _prepare_thread(STREAM_PRIORITY)
+
     def idle_wait():
         refresh_matched()
         return _idle_wait(config['wake_fd'], parent)

@@ -70,11 +70,11 @@ from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
+from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, SetpointGrid, StreamThread, within_limits)
-from cp_ptp_planner.ros.setpoint_ring import MISSED
-from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError
 from cp_ptp_planner.ros.status_report import event_status, StatusQueue
+from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).

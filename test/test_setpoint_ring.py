@@ -1,0 +1,205 @@
+"""The shared-memory setpoint ring and the streaming process's loop, without ROS."""
+
+import numpy as np
+import pytest
+
+from cp_ptp_planner.ros.setpoint_ring import (
+    MISSED, PENDING, PUBLISHED, ring_bytes, SetpointRing, SlotConsumer)
+from cp_ptp_planner.ros.setpoint_stream import SetpointGrid
+
+N = 3
+PERIOD = 1_000_000
+
+
+def _ring(slots=16):
+    return SetpointRing(bytearray(ring_bytes(N, slots)), N, slots, init=True)
+
+
+def _q(k):
+    return np.array([k, -k, 0.5 * k], dtype=float)
+
+
+class FakeClock:
+    """A clock that only moves when the consumer sleeps (or a test says so)."""
+
+    def __init__(self, ns):
+        self.ns = ns
+        self.overshoot = 0      # ns the next sleep oversleeps (a late wake-up)
+
+    def __call__(self):
+        return self.ns
+
+    def sleep(self, seconds):
+        self.ns += int(round(seconds * 1e9)) + self.overshoot
+        self.overshoot = 0
+
+
+def _consumer(ring, clock, grid):
+    published = []
+
+    def publish(k, q, qd, qdd):
+        published.append((k, q.copy(), qd.copy(), qdd.copy()))
+    return SlotConsumer(ring, grid, publish, clock_ns=clock, sleep=clock.sleep), published
+
+
+def test_ring_size_counts_control_words_and_slots():
+    assert ring_bytes(6, 10) == 8 * (8 + 10 * (4 + 18))
+    ring = SetpointRing(bytearray(ring_bytes(6, 10)), 6, 10, init=True)
+    assert ring.values.shape == (10, 3, 6) and ring.ints.shape == (10, 4)
+    assert ring.produced is None and ring.handled is None
+
+
+def test_a_written_slot_reads_back_with_its_index_and_code():
+    ring = _ring()
+    assert ring.write(5, _q(5), 2 * _q(5), 3 * _q(5), code=7)
+    q, qd, qdd, code = ring.read(5)
+    np.testing.assert_array_equal(q, _q(5))
+    np.testing.assert_array_equal(qd, 2 * _q(5))
+    np.testing.assert_array_equal(qdd, 3 * _q(5))
+    assert code == 7 and ring.produced == 5 and ring.verdict(5) == (PENDING, 7)
+    # Slot 5 + 16 is the same memory: it does not hold grid point 21 (nor 4).
+    assert ring.read(21) is None and ring.read(4) is None
+
+
+def test_a_torn_slot_is_never_read():
+    ring = _ring()
+    ring.write(3, _q(3), _q(3), _q(3), 0)
+    ring.ints[3, 3] = -1            # the producer is in the middle of writing slot 3
+    ring.values[3, 0] = _q(19)
+    assert ring.read(3) is None
+    ring.write(19, _q(19), _q(19), _q(19), 0)     # complete: grid point 19 in slot 3
+    assert ring.read(19)[0][0] == 19 and ring.read(3) is None
+
+
+def test_overwritten_while_copying_is_rejected(monkeypatch):
+    ring = _ring()
+    ring.write(2, _q(2), _q(2), _q(2), 0)
+    values = ring.values
+    original = values.__class__.copy
+
+    class Racing(np.ndarray):
+        def copy(self, *args):
+            out = original(self, *args)
+            ring.ints[2, 3] = 18    # the producer completed grid point 18 meanwhile
+            return out
+    ring.values = values.view(Racing)
+    assert ring.read(2) is None
+
+
+def test_consumer_publishes_each_slot_at_its_deadline_with_its_index():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    for k in range(11, 15):
+        ring.write(k, _q(k), _q(k), _q(k), 1)
+    consumer, published = _consumer(ring, clock, grid)
+    for _ in range(4):
+        consumer.step()
+    assert [p[0] for p in published] == [11, 12, 13, 14]
+    for k, q, _, _ in published:
+        np.testing.assert_array_equal(q, _q(k))
+        assert ring.verdict(k) == (PUBLISHED, 1)
+    assert clock.ns == 14 * PERIOD and ring.handled == 14 and ring.published_count == 4
+
+
+def test_a_late_consumer_skips_and_counts_the_slots_it_was_late_for():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    for k in range(11, 16):
+        ring.write(k, _q(k), _q(k), _q(k), 1)
+    consumer, published = _consumer(ring, clock, grid)
+    consumer.step()                     # 11 on time
+    clock.ns = 14 * PERIOD + PERIOD // 2     # woke up 2.5 periods late for 12
+    assert consumer.step() == 14        # 14 is due (half a period late): no late publishing
+    assert [p[0] for p in published] == [11, 14]
+    assert ring.verdict(12) == (MISSED, 1) and ring.verdict(13) == (MISSED, 1)
+    assert ring.missed_count == 2 and ring.handled == 14
+    consumer.step()
+    assert [p[0] for p in published] == [11, 14, 15]
+
+
+def test_three_quarters_of_a_period_late_is_still_published():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    ring.write(11, _q(11), _q(11), _q(11), 0)
+    ring.write(12, _q(12), _q(12), _q(12), 0)
+    consumer, published = _consumer(ring, clock, grid)
+    clock.overshoot = 3 * PERIOD // 4 - 1000
+    assert consumer.step() == 11
+    clock.ns = 11 * PERIOD + 1
+    clock.overshoot = 3 * PERIOD // 4 + 1000
+    assert consumer.step() == 13 and ring.verdict(12) == (MISSED, 0)
+    assert [p[0] for p in published] == [11]
+
+
+def test_a_slot_overwritten_before_its_deadline_is_published_as_overwritten():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    ring.write(11, _q(11), _q(11), _q(11), 1)
+    ring.write(12, _q(12), _q(12), _q(12), 1)
+    ring.write(12, 2 * _q(12), _q(12), _q(12), 2)      # changed ahead of the consumer
+    consumer, published = _consumer(ring, clock, grid)
+    consumer.step()
+    consumer.step()
+    np.testing.assert_array_equal(published[1][1], 2 * _q(12))
+    assert ring.verdict(12) == (PUBLISHED, 2)
+
+
+def test_a_slot_written_after_the_consumer_passed_it_reports_too_late():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    ring.write(11, _q(11), _q(11), _q(11), 1)
+    consumer, published = _consumer(ring, clock, grid)
+    consumer.step()
+    consumer.step()                     # 12 not produced yet: nothing published
+    assert [p[0] for p in published] == [11] and ring.handled == 12
+    assert not ring.write(12, _q(12), _q(12), _q(12), 1)    # never published: missed
+    assert ring.write(13, _q(13), _q(13), _q(13), 1)
+
+
+def test_consumer_sleeps_while_the_producer_sleeps_and_everything_is_handled():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    waits = []
+
+    def idle_wait():
+        waits.append(clock.ns)
+        if len(waits) == 1:         # woken: the producer produced two setpoints
+            ring.awake = True
+            ring.write(12, _q(12), _q(12), _q(12), 0)
+            ring.write(13, _q(13), _q(13), _q(13), 0)
+            ring.awake = False      # ... and sleeps again right away
+            return True
+        return False                # the parent is gone: end
+
+    published = []
+    consumer = SlotConsumer(ring, grid, lambda k, *a: published.append(k), clock_ns=clock,
+                            sleep=clock.sleep, idle_wait=idle_wait)
+    consumer.run()
+    # Idle first (nothing produced), then the two produced slots, then idle and the end.
+    assert published == [12, 13] and len(waits) == 2 and ring.handled == 13
+
+
+@pytest.mark.parametrize('late_by', [0, 1, 5])
+def test_every_produced_slot_is_published_or_counted(late_by):
+    ring = _ring(slots=8)
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(PERIOD + 1)
+    consumer, published = _consumer(ring, clock, grid)
+    for k in range(2, 8):                   # a horizon of six periods
+        ring.write(k, _q(k), _q(k), _q(k), 0)
+    for k in range(2, 40):
+        if k == 20 and late_by:
+            clock.ns = grid.stamp_ns(20) + late_by * PERIOD    # one stall of the consumer
+        handled = consumer.step()
+        for j in range(ring.produced + 1, handled + 7):
+            assert ring.write(j, _q(j), _q(j), _q(j), 0)
+    indices = [p[0] for p in published]
+    assert ring.missed_count == late_by and ring.handled == 39 + late_by
+    assert len(published) + ring.missed_count == ring.handled - 1
+    assert all(b > a for a, b in zip(indices, indices[1:]))
