@@ -305,15 +305,27 @@ def run_server(rate, motions, ns):
     return results, rejected
 
 
+def _children(pid):
+    """Process ids of the running children of ``pid`` (the streaming process)."""
+    out = []
+    for task in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{task}/children') as f:
+            out += [int(child) for child in f.read().split()]
+    return out
+
+
 def _cpu_seconds(pid):
-    """User + system CPU time of a process so far, s (``/proc/<pid>/stat``)."""
-    with open(f'/proc/{pid}/stat') as f:
-        fields = f.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    """User + system CPU time of a process and its children so far, s (``/proc``)."""
+    total = 0
+    for one in [pid] + _children(pid):
+        with open(f'/proc/{one}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        total += int(fields[11]) + int(fields[12])
+    return total / os.sysconf('SC_CLK_TCK')
 
 
 def _cpu_share(pid, seconds):
-    """Share of one core a process used over the next ``seconds``."""
+    """Share of one core a process (with its children) used over the next ``seconds``."""
     start, t0 = _cpu_seconds(pid), time.monotonic()
     time.sleep(seconds)
     return (_cpu_seconds(pid) - start) / (time.monotonic() - t0)
