@@ -126,6 +126,10 @@ class StreamProcess:
         """Tell the process that nothing more is produced (after the last slot)."""
         self.ring.awake = False
 
+    def get_subscription_count(self):
+        """Subscriptions the process's ``joint_trajectory`` publisher is matched with."""
+        return self.ring.matched if self.ring is not None else 0
+
     def wait_matched(self, count, timeout):
         """Wait until the process's publisher is matched with ``count`` subscriptions.
 

@@ -880,9 +880,10 @@ class TrajectoryServer(Node):
             return
         self.stream_process = process
         self._lead_ns = lead_periods * self.period_ns
-        # The process publishes; the stream node keeps only joint_states.
+        # The process publishes; the stream node keeps only joint_states. setpoint_pub
+        # stands for the process's publisher (get_subscription_count).
         self._stream_node.destroy_publisher(self.setpoint_pub)
-        self.setpoint_pub = None
+        self.setpoint_pub = process
 
     def _await_stream_subscribers(self):
         """Before a motion starts: the streaming process matched the subscribers we see.
