@@ -1,5 +1,7 @@
 """MotionClient and running_nodes: scripts drive the nodes as processes, as users do."""
 
+import time
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -14,7 +16,8 @@ pytestmark = [pytest.mark.ros]
 @pytest.mark.timeout(120)
 def test_two_clients_on_one_server_each_get_their_own_statuses():
     with running_nodes(parameters={'cartesian.max_velocity': 0.5}):
-        with MotionClient(node_name='client_a') as a, MotionClient(node_name='client_b') as b:
+        with MotionClient(node_name='client_a', keep_statuses=4) as a, \
+                MotionClient(node_name='client_b') as b:
             start = a.tcp_pose()
             goals = [pin.SE3(start.rotation, start.translation + d)
                      for d in ([0.0, 0.05, 0.0], [0.0, 0.05, 0.05], [0.0, 0.0, 0.05], [0, 0, 0])]
@@ -30,6 +33,16 @@ def test_two_clients_on_one_server_each_get_their_own_statuses():
                 assert [e for e, _, _ in handle.events] == ['accepted', 'started', 'finished']
             # The stamps are unique across both clients.
             assert len({h.request_stamp for h in handles}) == 4
+            # Bounded memory: the newest statuses only, ended requests forgotten by the
+            # client (their handles keep their statuses, above). The last finished status
+            # (of b's request) may reach a after b: wait for all 12.
+            deadline = time.monotonic() + 30.0
+            while a.status_count < 12 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert a.status_count >= 12 and len(a.statuses) == 4
+            assert a.statuses_since(a.status_count - 2) == a.statuses[-2:]
+            assert a.statuses_since(0) == a.statuses
+            assert not a._by_stamp and not a._by_id and not b._by_stamp and not b._by_id
             a.wait_at(results[-1].position)
             assert np.linalg.norm(a.tcp_pose().translation - start.translation) < 1e-6
 
@@ -76,6 +89,10 @@ def test_request_stamps_round_trip_exactly():
         text = conversions.stamp_text(Time(sec=sec, nanosec=nanosec))
         assert conversions.stamp_from_text(text) == (sec, nanosec)
     assert conversions.stamp_text(Time(sec=5, nanosec=7)) == '5.000000007'
+    # The statuses' ``stamp`` (node clock in ns) in the same exact form.
+    from cp_ptp_planner.ros.status_report import stamp_text_ns
+    assert stamp_text_ns(1797593860_290171545) == '1797593860.290171545'
+    assert stamp_text_ns(2_000_000_000) == '2.000000000'
     with pytest.raises(Exception, match='9-digit'):
         conversions.stamp_from_text('5.7')
     values = [0.1, -1.2345678901234567, 3.0]

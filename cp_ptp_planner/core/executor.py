@@ -36,6 +36,12 @@ it). Velocities stay within the limits because ``0 <= r <= 1``; positions stay o
 planned (checked) path. A ramp is computed once, when it begins, so
 :meth:`MotionExecutor.preview_stop` and the actual stop agree exactly.
 
+Motions of the jerk profile (:func:`is_jerk_limited`) ramp with bounded ``r''`` too when
+the executor has jerk limits: an S-curve in ``r`` that starts from the current ``r'``, so
+``qdd`` is continuous and its jerk ``q''' r^3 + 3 q'' r r' + q' r''`` stays within the
+limits (:func:`compute_jerk_warp`; a stop that no such ramp can bring to rest before the
+motion's end falls back to the ramp above).
+
 A limitation of any path-preserving stop: while some joint brakes at its own limit (an
 asynchronous PTP whose fast axes are already decelerating), ``r`` cannot drop faster than
 that joint allows, so the other joints keep moving until it is done.
@@ -68,6 +74,9 @@ from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
 EVENT_KINDS = ('started', 'finished', 'stopped', 'dropped', 'held', 'resumed')
 
 _D_CAP = 1e6   # 1/s^2: "infinite" |r'| when no joint moves along the path
+#: Largest velocity difference at a splice, relative to the largest joint speed there
+#: (at least 1 rad/s).
+SPLICE_VELOCITY_TOLERANCE = 1e-4
 
 
 def check_override(value, current=None):
@@ -102,12 +111,18 @@ class Motion:
     :param request_id: the request's id, carried by setpoints and events.
     :param kind: motion type for reports (``'ptp'``, ``'lin'``, ``'circ'``, ...).
     :param info: free key/values copied into this motion's events.
+    :param handovers: see :meth:`MotionExecutor.splice` (empty for a motion of its own).
     """
 
     trajectory: object
     request_id: str = ''
     kind: str = ''
     info: dict = field(default_factory=dict)
+    #: ``((tau, Motion), ...)``: where later requests blended into this trajectory take
+    #: over (set by :meth:`MotionExecutor.splice`; their ``trajectory`` is not played).
+    handovers: tuple = ()
+    #: The trajectory's own time where this request's part begins (after a handover).
+    begins_at: float = 0.0
 
     @property
     def duration(self):
@@ -230,6 +245,26 @@ class _Play:
         if self.mode == 'warp':
             return self.warp.at(max(t - self.t0, 0.0))
         return self.tau0, 0.0, 0.0
+
+    def time_at(self, tau):
+        """Time at which this play reaches the motion's own time ``tau`` (``inf``: not)."""
+        if self.mode == 'run':
+            return self.t0 + (tau - self.tau0) / self.rate
+        if self.mode == 'warp':
+            w = self.warp
+            if tau <= w.tau[0]:
+                return self.t0
+            if tau > w.tau[-1]:
+                return math.inf
+            k = min(max(int(np.searchsorted(w.tau, tau, side='right')) - 1, 0), w.t.size - 2)
+            r, rd, d = float(w.r[k]), float(w.rdot[k]), tau - float(w.tau[k])
+            if abs(rd) > 1e-12:
+                disc = max(r * r + 2.0 * rd * d, 0.0)
+                s = (math.sqrt(disc) - r) / rd
+            else:
+                s = d / r if r > 0.0 else 0.0
+            return self.t0 + float(w.t[k]) + min(max(s, 0.0), float(w.t[k + 1] - w.t[k]))
+        return self.t0 if tau <= self.tau0 else math.inf
 
     @property
     def decelerating(self):
@@ -383,6 +418,236 @@ def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margi
                  target)
 
 
+# ------------------------------------------------------------- jerk-limited ramps
+
+#: Step of the grid (in the executor's time) on which a jerk-limited ramp is checked, s.
+JERK_CHECK_STEP = 2.5e-4
+_JERK_ATTEMPTS = 120
+#: Shares of the largest |r'| and |r''| the path allows that a ramp tries, in turn.
+_JERK_SHARES = ((0.5, 0.5), (1.0, 1.0), (0.5, 1.0), (0.5, 0.25), (0.5, 0.12), (0.25, 0.06),
+                (0.1, 0.03))
+
+
+def is_jerk_limited(trajectory):
+    """Tell whether a motion was planned with the jerk profile (its acceleration is continuous).
+
+    A PTP of profile ``'jerk'``, a CP motion whose Cartesian profile is ``'jerk'``, or a
+    sequence of such motions from rest to rest.
+    """
+    if getattr(trajectory, 'profile', None) == 'jerk':
+        return True
+    for name in ('segments', 'parts'):       # PTPSequence, ChainedTrajectory: rest to rest
+        pieces = getattr(trajectory, name, None)
+        if isinstance(pieces, (list, tuple)) and pieces:
+            return all(is_jerk_limited(piece) for piece in pieces)
+    return getattr(getattr(trajectory, 'cartesian', None), 'profile_kind', None) == 'jerk'
+
+
+@dataclass(frozen=True)
+class _JerkWarp:
+    """A jerk-limited time warp: ``r'' = rddot[k]`` constant between knots.
+
+    ``r = r_k + r'_k s + r''_k s^2 / 2``, ``tau = tau_k + r_k s + r'_k s^2 / 2 +
+    r''_k s^3 / 6``; same members as :class:`_Warp` (``rdot`` is ``r'`` at the knots).
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    r: np.ndarray
+    rdot: np.ndarray
+    rddot: np.ndarray
+    reached_end: bool
+    target: float = 0.0
+
+    @property
+    def length(self):
+        return float(self.t[-1])
+
+    def at(self, s):
+        """``(tau, r, rdot)`` at ``s`` seconds after the warp began (clamped)."""
+        if s >= self.t[-1]:
+            return float(self.tau[-1]), float(self.r[-1]), float(self.rdot[-1])
+        k = max(int(np.searchsorted(self.t, s, side='right')) - 1, 0)
+        ds = s - self.t[k]
+        r, rd, rdd = self.r[k], self.rdot[k], self.rddot[k]
+        return (float(self.tau[k] + ds * (r + ds * (0.5 * rd + ds * rdd / 6.0))),
+                float(r + ds * (rd + 0.5 * rdd * ds)), float(rd + rdd * ds))
+
+    def grid(self, s):
+        """``(tau, r, rdot)`` arrays at the sorted times ``s`` (within the warp)."""
+        k = np.clip(np.searchsorted(self.t, s, side='right') - 1, 0, self.t.size - 1)
+        ds = s - self.t[k]
+        r, rd = self.r[k], self.rdot[k]
+        rdd = np.append(self.rddot, 0.0)[k]
+        return (self.tau[k] + ds * (r + ds * (0.5 * rd + ds * rdd / 6.0)),
+                r + ds * (rd + 0.5 * rdd * ds), rd + rdd * ds)
+
+
+def _s_curve(r0, rd0, target, delta, rho, delay):
+    """Return the segments ``[(length, r''), ...]`` of an S-curve of ``r`` to ``target``.
+
+    From ``(r0, rd0)`` to rest at ``target``: a wait of ``delay`` (only from ``rd0 = 0``), a
+    brake of ``r'`` to 0 if ``rd0 != 0`` (at ``rho``, faster if ``r`` would otherwise leave
+    ``[0, 1]``), then ``r'' = +-rho`` up to ``|r'| = delta``, a cruise, and ``r'' = -+rho``
+    to rest. Also returns ``r`` after the brake.
+    """
+    segments = []
+    r = r0
+    if rd0 != 0.0:
+        room = (1.0 - r0) if rd0 > 0.0 else r0
+        rho_b = max(rho, rd0 * rd0 / (2.0 * room)) if room > 0.0 else math.inf
+        if math.isinf(rho_b):
+            rho_b = 1e12
+        t_b = abs(rd0) / rho_b
+        segments.append((t_b, -math.copysign(rho_b, rd0)))
+        r = min(max(r0 + 0.5 * rd0 * t_b, 0.0), 1.0)
+    elif delay > 0.0:
+        segments.append((delay, 0.0))
+    span = target - r
+    if span != 0.0:
+        sign = math.copysign(1.0, span)
+        if abs(span) >= delta * delta / rho:
+            t1, tc = delta / rho, (abs(span) - delta * delta / rho) / delta
+        else:
+            t1, tc = math.sqrt(abs(span) / rho), 0.0
+        segments += [(t1, sign * rho), (tc, 0.0), (t1, -sign * rho)]
+    return [(length, rdd) for length, rdd in segments if length > 0.0], r
+
+
+def _integrate_s_curve(segments, tau0, r0, rd0, target, duration):
+    """Knots of the S-curve; cut where ``tau`` reaches ``duration``."""
+    ts, taus, rs, rds, rdds = [0.0], [tau0], [r0], [rd0], []
+    t, tau, r, rd = 0.0, tau0, r0, rd0
+    reached_end = tau0 >= duration
+    for k, (length, rdd) in enumerate(segments):
+        if reached_end:
+            break
+
+        def tau_at(s):
+            return tau + s * (r + s * (0.5 * rd + s * rdd / 6.0))
+
+        s_end = length
+        if tau_at(length) >= duration:
+            lo, hi = 0.0, length         # tau grows with s (r >= 0): bisect the crossing
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if tau_at(mid) < duration else (lo, mid)
+            s_end, reached_end = hi, True
+        tau_n = min(tau_at(s_end), duration)
+        r_n = min(max(r + s_end * (rd + 0.5 * rdd * s_end), 0.0), 1.0)
+        rd_n = rd + rdd * s_end
+        if k == len(segments) - 1 and not reached_end:
+            r_n, rd_n = target, 0.0      # exactly at rest at the target
+        t += s_end
+        ts.append(t)
+        taus.append(tau_n)
+        rs.append(r_n)
+        rds.append(rd_n)
+        rdds.append(rdd)
+        tau, r, rd = tau_n, r_n, rd_n
+    if not rdds:
+        rdds.append(0.0)
+    return _JerkWarp(np.array(ts), np.array(taus), np.array(rs), np.array(rds),
+                     np.array(rdds), reached_end, target)
+
+
+def _first_violation(warp, trajectory, max_acceleration, jerk_limit, step):
+    """First time of ``warp`` where the published acceleration or jerk leaves its limit.
+
+    The published ``qdd = q'' r^2 + q' r'`` on a grid of ``step`` (and the warp's end) is
+    compared with ``max_acceleration``, its finite differences with ``jerk_limit``.
+
+    :returns: the time in the warp, or ``None`` when within the limits everywhere.
+    """
+    length = warp.length
+    if length <= 0.0:
+        return None
+    s = np.arange(0.0, length, step)
+    s = np.append(s[s < length - 1e-3 * step], length)
+    tau, r, rd = warp.grid(s)
+    _, qd, qdd = trajectory.sample(np.minimum(tau, float(trajectory.duration)))
+    qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
+    acc = qdd * (r * r)[:, None] + qd * rd[:, None]
+    bad = np.any(np.abs(acc) > max_acceleration * (1.0 + 1e-9) + 1e-12, axis=1)
+    jerk = np.diff(acc, axis=0) / np.diff(s)[:, None]
+    bad[1:] |= np.any(np.abs(jerk) > jerk_limit, axis=1)
+    if not bad.any():
+        return None
+    return float(s[int(np.argmax(bad))])
+
+
+def compute_jerk_warp(trajectory, tau_begin, r_begin, rdot_begin, target, max_acceleration,
+                      max_jerk, margin=0.98, step=JERK_CHECK_STEP):
+    """Ramp the rate ``r`` with bounded ``r'`` and ``r''``: an S-curve in time.
+
+    With ``d = r'`` and ``e = r''``, the published jerk is ``q''' r^3 + 3 q'' r d + q' e``.
+    The S-curve starts at the current ``(r, r')`` (``r'`` continuous, so the published
+    acceleration is continuous), first brakes ``r'`` to 0 when it is not, then runs
+    ``e = +-rho``, ``|d| <= delta``, ``e = -+rho`` to rest at ``target``, after an optional
+    wait at the current rate. The bounds are shares (``_JERK_SHARES``) of what the path's
+    largest ``|q'|`` allows each term alone: ``delta = min a_max / |q'|``, ``rho = min
+    j_max / |q'|`` over the rest of the motion. Every candidate is checked on a grid of
+    ``step`` seconds: published acceleration within ``max_acceleration``, its
+    finite-difference jerk within ``margin * max_jerk`` (or within the motion's own largest
+    jerk, if that is higher, e.g. a CP motion whose joint jerk follows from its Cartesian
+    one). The beginnings tried are now, then (from ``r' = 0``) the start of every stretch
+    where no joint's own jerk or acceleration is near its limit (while it is, no ramp can
+    begin without adding to it). A ramp to 0 (a stop or hold) must come to rest before the
+    motion's own end.
+
+    :returns: a :class:`_JerkWarp` with times from 0, or ``None`` when no candidate passes
+        in ``_JERK_ATTEMPTS`` tries (the caller then uses :func:`compute_warp`).
+    """
+    duration = float(trajectory.duration)
+    amax = np.asarray(max_acceleration, dtype=float)
+    jmax = np.asarray(max_jerk, dtype=float)
+    target = float(np.clip(float(target), 0.0, 1.0))
+    r0 = float(np.clip(r_begin, 0.0, 1.0))
+    rd0 = float(rdot_begin)
+    tau0 = float(tau_begin)
+    if tau0 >= duration or (r0 == target and rd0 == 0.0):
+        return _integrate_s_curve([], tau0, r0, 0.0 if tau0 >= duration else rd0, target,
+                                  duration)
+    taus = np.append(np.arange(tau0, duration, 2e-3), duration)
+    _, qd, qdd = trajectory.sample(taus)
+    qd, qdd = np.atleast_2d(qd), np.atleast_2d(qdd)
+    speed = np.max(np.abs(qd), axis=0)
+    own_jerk = np.max(np.abs(np.diff(qdd, axis=0)) / np.diff(taus)[:, None], axis=0) \
+        if taus.size > 1 else np.zeros_like(jmax)
+    jerk_limit = np.maximum(margin * jmax, own_jerk * (1.0 + 1e-6))
+    moving = speed > 1e-12
+    delta = float(np.min(amax[moving] / speed[moving])) if moving.any() else _D_CAP
+    rho = float(np.min(jmax[moving] / speed[moving])) if moving.any() else _D_CAP
+    # Where to begin: now, else (from r' = 0) at the start of each stretch where every
+    # joint's own jerk at the current rate (the motion's jerk times r^3) leaves half of its
+    # limit free: while a joint's own jerk (or acceleration) is at its limit, no ramp can
+    # begin without adding to it.
+    delays = [0.0]
+    if rd0 == 0.0 and r0 > 0.0 and taus.size > 2:
+        own = np.abs(np.diff(qdd, axis=0)) / np.diff(taus)[:, None] * r0 ** 3
+        # ... and no joint near its acceleration limit in the direction the ramp adds to.
+        sigma = 1.0 if target > r0 else -1.0
+        pushed = (sigma * qd * qdd > 0.0) & (np.abs(qdd) * r0 * r0 > 0.9 * amax)
+        calm = np.all(own <= 0.9 * jmax, axis=1) & ~np.any(pushed[:-1] | pushed[1:], axis=1)
+        begins = np.flatnonzero(calm & ~np.concatenate([[True], calm[:-1]]))
+        delays += [float(taus[i] - tau0) / r0 for i in begins]
+    warp = None
+    checks = 0
+    for delay in delays:
+        for d_share, r_share in _JERK_SHARES:
+            segments, _ = _s_curve(r0, rd0, target, d_share * delta, r_share * rho, delay)
+            warp = _integrate_s_curve(segments, tau0, r0, rd0, target, duration)
+            if ((target > 0.0 or not warp.reached_end)
+                    and _first_violation(warp, trajectory, amax, jerk_limit, step) is None):
+                return warp
+            checks += 1
+            if checks >= _JERK_ATTEMPTS:
+                break
+        if checks >= _JERK_ATTEMPTS:
+            break
+    return None
+
+
 class MotionExecutor:
     """Queue of motions played one after the other, with stop, hold and resume.
 
@@ -397,13 +662,17 @@ class MotionExecutor:
     :param margin: fraction of the acceleration limit the stop / resume ramps aim at.
     :param warp_step: step of the ramps' integration grid in the motion's own time, s.
     :param override: the initial speed override, in ``[0, 1]`` (see :meth:`set_override`).
+    :param max_jerk: ``(n,)`` rad/s^3, or ``None``: with it, the stop / hold / resume /
+        override ramps of a motion planned with the jerk profile (:func:`is_jerk_limited`)
+        are jerk-limited S-curves (:func:`compute_jerk_warp`); other motions, and every
+        motion without it, ramp as before.
     :raises InvalidInputError: bad shapes, NaN, non-positive limits, a bad override.
     :raises JointLimitError: ``initial_q`` outside the position limits.
     """
 
     def __init__(self, initial_q, max_velocity, max_acceleration, *, lower=None, upper=None,
                  joint_names=None, start_tolerance=1e-6, margin=0.98, warp_step=5e-4,
-                 override=1.0):
+                 override=1.0, max_jerk=None):
         q = np.asarray(initial_q, dtype=float).reshape(-1)
         n = q.size
         self._names = list(joint_names) if joint_names is not None else \
@@ -427,6 +696,7 @@ class MotionExecutor:
         self.initial_q = vector('initial_q', q, False)
         self.max_velocity = vector('max_velocity', max_velocity, True)
         self.max_acceleration = vector('max_acceleration', max_acceleration, True)
+        self.max_jerk = None if max_jerk is None else vector('max_jerk', max_jerk, True)
         self.lower = None if lower is None else vector('lower', lower, False)
         self.upper = None if upper is None else vector('upper', upper, False)
         self.start_tolerance = float(start_tolerance)
@@ -468,6 +738,36 @@ class MotionExecutor:
     def current_request_id(self):
         """Request id of the motion being played (also while held), or ``None``."""
         return self._play.motion.request_id if self._play is not None else None
+
+    @property
+    def current_motion(self):
+        """The :class:`Motion` being played (also while held), or ``None``."""
+        return self._play.motion if self._play is not None else None
+
+    @property
+    def is_running(self):
+        """``True`` while a motion plays at a steady rate: not held, stopping or ramping."""
+        return self._play is not None and self._play.mode == 'run' and not self._held
+
+    def motion_time(self, t):
+        """Return the current motion's own time at ``t`` as it plays now (``None``: idle).
+
+        :param t: a time, seconds (not before :attr:`time`: a prediction, the state is not
+            advanced; events up to then are not taken into account).
+        """
+        if self._play is None:
+            return None
+        return float(self._play.state(max(t, self._time))[0])
+
+    def time_of(self, tau):
+        """When the current motion reaches its own time ``tau`` as it plays now.
+
+        :returns: seconds (in the past for a ``tau`` already played; ``inf`` when it is
+            not reached without a resume or a higher override; ``None`` when idle).
+        """
+        if self._play is None:
+            return None
+        return float(self._play.time_at(float(tau)))
 
     @property
     def override(self):
@@ -516,6 +816,17 @@ class MotionExecutor:
                 f'motion {motion.request_id!r} starts {abs(gap[i]):.3g} rad away from where '
                 f'the previous one ends ({self._names[i]}: {q0[i]:.6g} instead of '
                 f'{start_q[i]:.6g} rad); plan it from planned_end() / preview_stop()')
+        times, q, qd, qdd = self._samples(motion)
+        self._check_samples(motion, times, q, qd, qdd)
+        if np.any(np.abs(qd0) > tol):
+            i = int(np.argmax(np.abs(qd0)))
+            raise InvalidInputError(
+                f'motion {motion.request_id!r} does not start at rest: {self._names[i]} '
+                f'moves at {qd0[i]:.3g} rad/s there')
+        self._check_end(motion, qd)
+
+    def _samples(self, motion):
+        duration = motion.duration
         times = getattr(motion.trajectory, 'times', None)
         if times is not None and np.size(times) >= 1:
             times = np.asarray(times, dtype=float) - float(np.asarray(times)[0])
@@ -523,6 +834,9 @@ class MotionExecutor:
             times = np.linspace(0.0, duration, max(int(duration / 2e-3), 1) + 1)
         q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float))
                       for a in motion.trajectory.sample(times))
+        return times, q, qd, qdd
+
+    def _check_samples(self, motion, times, q, qd, qdd):
         for name, values in (('position', q), ('velocity', qd), ('acceleration', qdd)):
             if not np.all(np.isfinite(values)):
                 k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
@@ -539,12 +853,13 @@ class MotionExecutor:
                     f'{peak:.6g} {unit}, beyond its limit {limit[i]:.6g} {unit} (from '
                     f't={times[k]:.4g} s on); plan it within the limits')
         self._check_positions(q, times, f'motion {motion.request_id!r}')
-        for at, vel in (('start', qd0), ('end', qd[-1])):
-            if np.any(np.abs(vel) > tol):
-                i = int(np.argmax(np.abs(vel)))
-                raise InvalidInputError(
-                    f'motion {motion.request_id!r} does not {at} at rest: {self._names[i]} '
-                    f'moves at {vel[i]:.3g} rad/s there')
+
+    def _check_end(self, motion, qd):
+        if np.any(np.abs(qd[-1]) > self.start_tolerance):
+            i = int(np.argmax(np.abs(qd[-1])))
+            raise InvalidInputError(
+                f'motion {motion.request_id!r} does not end at rest: {self._names[i]} '
+                f'moves at {qd[-1][i]:.3g} rad/s there')
 
     # ------------------------------------------------------------------ internals
 
@@ -585,8 +900,12 @@ class MotionExecutor:
         self._play = None
         self._q = q
         self._final = (q, motion.request_id)
-        progress = tau / motion.duration if motion.duration > 0.0 else 1.0
-        self._emit(kind, motion, t, position=q, progress=min(progress, 1.0), **info)
+        start = motion.begins_at
+        own = motion.duration - start
+        progress = (tau - start) / own if own > 0.0 else 1.0
+        self._emit(kind, motion, t, position=q, progress=min(max(progress, 0.0), 1.0), **info)
+        for _, later in motion.handovers:
+            self._emit('dropped', later, t, reason='stop')
 
     def _advance(self, t):
         """Move the state to time ``t``, handling every transition on the way."""
@@ -600,9 +919,15 @@ class MotionExecutor:
                     continue
                 return
             end = play.end_time()
+            motion = play.motion
+            if motion.handovers:
+                tau_h, later = motion.handovers[0]
+                t_h = max(play.time_at(tau_h), play.t0)
+                if t_h <= min(t, end):
+                    self._hand_over(play, t_h, tau_h, later)
+                    continue
             if end > t:
                 return
-            motion = play.motion
             if play.mode == 'run':
                 self._end(motion, end, motion.duration, 'finished')
             elif play.warp.reached_end:
@@ -624,15 +949,32 @@ class MotionExecutor:
                     continue
                 return
 
-    def _warp(self, motion, tau, r, target):
+    def _hand_over(self, play, t_h, tau_h, later):
+        """Hand the current motion over to the request blended into it, at its time ``tau_h``."""
+        motion = play.motion
+        q = self._clip(motion.trajectory.sample(tau_h)[0])
+        self._emit('finished', motion, t_h, position=q, blended=True, progress=1.0,
+                   duration=tau_h - motion.begins_at)
+        successor = Motion(motion.trajectory, later.request_id, later.kind, later.info,
+                           motion.handovers[1:], tau_h)
+        self._play = dc_replace(play, motion=successor)
+        self._emit('started', successor, t_h, duration=motion.duration - tau_h,
+                   blended=True)
+
+    def _warp(self, motion, tau, r, rdot, target):
         # preview_stop() and replace() at the same time compute the same ramp: reuse it.
         # The cache holds the trajectory itself, so its id cannot be reused meanwhile.
-        key = (id(motion.trajectory), tau, r, target)
+        key = (id(motion.trajectory), tau, r, rdot, target)
         cached = self._warp_cache.get(key)
         if cached is not None and cached[0] is motion.trajectory:
             return cached[1]
-        warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
-                            self.margin, self.warp_step)
+        warp = None
+        if self.max_jerk is not None and is_jerk_limited(motion.trajectory):
+            warp = compute_jerk_warp(motion.trajectory, tau, r, rdot, target,
+                                     self.max_acceleration, self.max_jerk, self.margin)
+        if warp is None:
+            warp = compute_warp(motion.trajectory, tau, r, target, self.max_acceleration,
+                                self.margin, self.warp_step)
         if len(self._warp_cache) >= 8:
             self._warp_cache.clear()
         self._warp_cache[key] = (motion.trajectory, warp)
@@ -640,8 +982,8 @@ class MotionExecutor:
 
     def _begin_ramp(self, t, target, after, stop_requested=math.nan):
         play = self._play
-        tau, r, _ = play.state(t)
-        warp = self._warp(play.motion, tau, r, target)
+        tau, r, rdot = play.state(t)
+        warp = self._warp(play.motion, tau, r, rdot, target)
         self._play = _Play(play.motion, 'warp', t, tau, warp, after, stop_requested)
         self._advance(t)   # a zero-length ramp ends at once
 
@@ -711,6 +1053,88 @@ class MotionExecutor:
         self._advance(t_now)
         self._check_motion(motion, self.planned_end())
         self._queue.append(motion)
+        self._advance(self._time)
+
+    def splice(self, motion, tau_splice, handover, t_now, info=None):
+        """Continue the current motion from its own time ``tau_splice`` with ``motion``.
+
+        The advance run of a blend (:mod:`cp_ptp_planner.core.advance`): ``motion``'s
+        trajectory is the re-planned rest of the current motion blended into the next
+        request; it replaces the current trajectory from ``tau_splice`` on (what was
+        played before is unchanged). The current request is reported ``'finished'`` and
+        ``motion``'s request ``'started'`` where ``motion``'s own time reaches
+        ``handover`` (the middle of the transition); stop, hold, replace and the speed
+        override act on the spliced trajectory (a stop drops the request not yet started).
+
+        :param motion: a :class:`Motion` whose trajectory starts in the state the current
+            trajectory has at ``tau_splice`` (``q`` and ``qd``) and ends at rest.
+        :param tau_splice: the current motion's own time where ``motion`` takes over; it
+            must lie ahead of the stream (after the motion's time at ``t_now``).
+        :param handover: ``motion``'s time where its request takes over, seconds.
+        :param t_now: current time, seconds.
+        :param info: key/values added to the events of the request ``motion`` follows (the
+            current one, or the last one blended into it), e.g. the radius at its end.
+        :raises InvalidInputError: nothing runs, the motion is held, stopping or ramping,
+            motions are queued, ``tau_splice`` is not ahead of the stream, or the state of
+            ``motion`` at its start differs from the current trajectory's there; nothing
+            changes then.
+        :raises JointLimitError: ``motion`` outside the limits; nothing changes then.
+        """
+        self._advance(t_now)
+        play = self._play
+        if play is None or play.mode != 'run' or self._held or self._queue:
+            state = ('nothing runs' if play is None else 'motions are queued' if self._queue
+                     else 'the motion is held' if self._held
+                     else 'the motion is stopping or changing speed')
+            raise InvalidInputError(f'cannot splice motion {motion.request_id!r}: {state}; '
+                                    'queue it with submit()')
+        current = play.motion
+        tau_now = play.state(self._time)[0]
+        if not tau_now < tau_splice < current.duration:
+            raise InvalidInputError(
+                f'cannot splice motion {motion.request_id!r} at t={tau_splice:.6g} s of the '
+                f'current motion: it must lie ahead of the stream (now at {tau_now:.6g} s) '
+                f'and before its end ({current.duration:.6g} s)')
+        if current.handovers and current.handovers[-1][0] >= tau_splice:
+            raise InvalidInputError(
+                f'cannot splice motion {motion.request_id!r} at t={tau_splice:.6g} s: request '
+                f'{current.handovers[-1][1].request_id!r} takes over only at '
+                f't={current.handovers[-1][0]:.6g} s; splice after it')
+        head = current.trajectory
+        q_h, qd_h, _ = (np.asarray(a, dtype=float) for a in head.sample(float(tau_splice)))
+        q_t, qd_t, _ = (np.asarray(a, dtype=float) for a in motion.trajectory.sample(0.0))
+        if q_t.shape != (self.n_joints,):
+            raise InvalidInputError(f'motion {motion.request_id!r} has {q_t.size} joints, the '
+                                    f'executor {self.n_joints}')
+        for what, gap, tol, unit in (
+                ('position', q_t - q_h, self.start_tolerance, 'rad'),
+                ('velocity', qd_t - qd_h,
+                 SPLICE_VELOCITY_TOLERANCE * max(1.0, float(np.max(np.abs(qd_h)))), 'rad/s')):
+            if not np.all(np.abs(gap) <= tol):
+                i = int(np.argmax(np.abs(gap)))
+                raise InvalidInputError(
+                    f'motion {motion.request_id!r} does not continue the current motion at '
+                    f't={tau_splice:.6g} s: {self._names[i]} {what} differs by '
+                    f'{abs(gap[i]):.3g} {unit}; plan it from that state')
+        samples = self._samples(motion)
+        self._check_samples(motion, *samples)
+        self._check_end(motion, samples[2])
+        # Imported here: advance imports the planner, the executor stays free of it.
+        from cp_ptp_planner.core.advance import SplicedTrajectory
+        spliced = SplicedTrajectory(head, tau_splice, motion.trajectory)
+        later = dc_replace(motion, handovers=())
+        kept = current.handovers
+        if kept:
+            # The request that ends where the new one is blended in: the last handed over.
+            tau_last, last = kept[-1]
+            kept = kept[:-1] + ((tau_last, dc_replace(last, info={**last.info,
+                                                                  **(info or {})})),)
+            current_info = current.info
+        else:
+            current_info = {**current.info, **(info or {})}
+        new = dc_replace(current, trajectory=spliced, info=current_info,
+                         handovers=kept + ((float(tau_splice) + float(handover), later),))
+        self._play = dc_replace(play, motion=new)
         self._advance(self._time)
 
     def preview_stop(self, t_begin):
