@@ -15,7 +15,7 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rig import check_stream, LATCHED, process_rig, values_of
-from ros_helpers import RosHarness
+from ros_helpers import RosHarness, stamp_ns
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -360,3 +360,37 @@ def test_stream_process_false_streams_from_a_thread():
         rig.wait_event(values_of(result)['request_id'], 'finished')
         rig.wait_at(goal)
         check_stream(rig, goal)
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize('stream_process', [True, False])
+def test_a_motion_sent_right_after_start_up_loses_no_setpoint(stream_process):
+    # The recorder subscribes while the nodes start; the PTP goes out as soon as the
+    # server's request topic is matched. Every grid point from the start stamp to the end
+    # stamp reaches the recorder or is counted in missed_periods: none is lost to a
+    # publisher that had not matched the recorder yet.
+    with process_rig({'sampling_rate': 1000, 'stream_process': stream_process}) as rig:
+        q0 = rig.q()
+        goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+        result = rig.ptp(goal)
+        assert result.level == DiagnosticStatus.OK, result.message
+        rid = values_of(result)['request_id']
+        first = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
+        finished = rig.wait_event(rid, 'finished')
+        rig.wait_at(goal)
+        check_stream(rig, goal)
+        stamps = np.array([stamp_ns(m) for m in rig.setpoints.messages], dtype=np.int64)
+        assert stamps[0] >= first and np.all((stamps - first) % rig.period_ns == 0)
+        # The goal comes with the first grid point at or after the end (later if late).
+        assert stamps[-1] >= _stamp_ns(finished['stamp'])
+        grid_points = (stamps[-1] - first) // rig.period_ns + 1
+        assert len(stamps) + int(finished['missed_periods']) == grid_points, (
+            f'{grid_points} grid points, {len(stamps)} setpoints received, '
+            f'{finished["missed_periods"]} counted missed; first received '
+            f'{(stamps[0] - first) // rig.period_ns} periods after the start')
+
+
+def _stamp_ns(text):
+    """Nanoseconds of a status ``stamp`` value."""
+    sec, nanosec = conversions.stamp_from_text(text)
+    return sec * 1_000_000_000 + nanosec

@@ -14,8 +14,8 @@ so it never uses a torn slot (a seqlock with one writer).
 
 The control words: the newest grid index produced, the newest handled by the consumer
 (published or counted as missed), whether the stream is awake, a consumer-ready flag, the
-counts of published and missed setpoints and the subscriptions matched by the consumer's
-publisher.
+counts of published and missed setpoints, the subscriptions matched by the consumer's
+publisher and when that number last changed.
 """
 
 import time
@@ -25,7 +25,8 @@ import numpy as np
 #: Consumer verdicts of a slot.
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
-_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED = range(7)
+(_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED,
+ _MATCHED_NS) = range(8)
 _CONTROL_WORDS = 8
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
@@ -145,7 +146,15 @@ class SetpointRing:
 
     @matched.setter
     def matched(self, value):
-        self.control[_MATCHED] = int(value)
+        value = int(value)
+        if value != self.control[_MATCHED]:
+            self.control[_MATCHED_NS] = time.monotonic_ns()
+        self.control[_MATCHED] = value
+
+    @property
+    def matched_since_ns(self):
+        """``time.monotonic_ns()`` (one clock for every process) of the last match change."""
+        return int(self.control[_MATCHED_NS])
 
     # ------------------------------------------------------------------ consumer side
 
@@ -180,7 +189,9 @@ class SlotConsumer:
 
     A wake-up later than 3/4 of a period goes on with the grid point then due; the produced
     slots in between are marked :data:`MISSED` (never published late). While the producer
-    sleeps and every produced slot is handled, :meth:`run` waits in ``idle_wait``.
+    sleeps and every produced slot is handled, :meth:`run` waits in ``idle_wait``; woken, it
+    goes on after the last grid point handled, so slots produced before a late wake-up are
+    marked missed too (not left unseen).
 
     :param ring: the :class:`SetpointRing`.
     :param grid: a :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid`.
@@ -237,8 +248,13 @@ class SlotConsumer:
                     return
                 if self._idle():
                     continue
-                self._next = None       # awake again: from the grid point now due
-                handled = self.ring.handled
-                self._next = max(self.grid.next_index(self._clock_ns()),
-                                 handled + 1 if handled is not None else NONE)
+                # Awake again: from the grid point now due, or the first one after the last
+                # handled (within the ring) when slots were produced since.
+                now_k = self.grid.next_index(self._clock_ns())
+                handled, produced = self.ring.handled, self.ring.produced
+                self._next = now_k
+                if produced is not None and (handled is None or produced > handled):
+                    oldest = now_k - self.ring.slots + 1
+                    self._next = min(now_k, max(oldest, handled + 1 if handled is not None
+                                                else oldest))
             self.step()

@@ -130,19 +130,25 @@ class StreamProcess:
         """Subscriptions the process's ``joint_trajectory`` publisher is matched with."""
         return self.ring.matched if self.ring is not None else 0
 
-    def wait_matched(self, count, timeout):
+    def wait_matched(self, count, timeout, settle=0.0):
         """Wait until the process's publisher is matched with ``count`` subscriptions.
 
         The server's graph sees a new subscriber of ``joint_trajectory`` before or after
-        this process does (two DDS participants): a motion waits for both, so that its first
-        setpoints are not lost to a subscriber still being matched. ``True`` when matched.
+        this process does (two DDS participants), and the subscriber's side matches the
+        publisher later again: a motion waits until the publisher matched ``count`` and that
+        number has not changed for ``settle`` seconds, so that its first setpoints are not
+        lost to a subscriber still being matched. ``True`` when matched and settled.
         """
         deadline = time.monotonic() + timeout
-        while self.ring.matched < count:
+        while True:
+            ring = self.ring
+            if ring.matched >= count:
+                settled_ns = ring.matched_since_ns + int(settle * 1e9)
+                if time.monotonic_ns() >= settled_ns:
+                    return True
             if time.monotonic() > deadline or not self.is_alive():
                 return False
             time.sleep(0.005)
-        return True
 
     def wait_handled(self, k, timeout):
         """Wait until the process handled grid point ``k`` (published or missed it).

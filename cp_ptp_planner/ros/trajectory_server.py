@@ -96,10 +96,19 @@ REPLACE_ATTEMPTS = 4
 #: Set to ``1`` in the environment: stream from a thread of the server whatever
 #: ``stream_process`` says (tests of the fallback, diagnosis).
 STREAM_THREAD_ENV = 'CP_PTP_PLANNER_STREAM_THREAD'
-#: Depth of the ``joint_trajectory`` publisher's queue.
+#: Least depth of the ``joint_trajectory`` publisher's queue (history).
 SETPOINT_QUEUE_DEPTH = 50
-#: Longest wait (s) of a request for the streaming process to match a new subscriber.
-MATCH_TIMEOUT = 2.0
+#: The ``joint_trajectory`` publisher keeps the setpoints of this long (s), at least
+#: :data:`SETPOINT_QUEUE_DEPTH`: a subscriber whose side matches the publisher later than
+#: the publisher's side matched it still gets every setpoint (reliable), if late.
+SETPOINT_HISTORY = 1.0
+#: Longest wait (s) of a motion for the streaming process to match the subscribers this
+#: node sees: two of Fast DDS's participant announcement periods (3 s), as a lost first
+#: announcement between two processes delays their discovery to the next one.
+MATCH_TIMEOUT = 6.0
+#: A motion starts this long (s) after the streaming process's publisher last matched a
+#: new subscriber at the earliest: the subscriber's side of the match comes later.
+MATCH_SETTLE = 0.2
 #: Advance run: the splice point lies at least this long (s) ahead of the stream, or
 #: twice the last blend's planning time when that is longer.
 ADVANCE_LEAD = 0.3
@@ -194,8 +203,10 @@ class TrajectoryServer(Node):
             cli_args=['--ros-args',
                       '-r', f'joint_trajectory:={self.resolve_topic_name("joint_trajectory")}',
                       '-r', f'joint_states:={self.resolve_topic_name("joint_states")}'])
+        self._setpoint_depth = max(SETPOINT_QUEUE_DEPTH,
+                                   int(np.ceil(SETPOINT_HISTORY * settings.sampling_rate)))
         self.setpoint_pub = self._stream_node.create_publisher(
-            JointTrajectory, 'joint_trajectory', SETPOINT_QUEUE_DEPTH)
+            JointTrajectory, 'joint_trajectory', self._setpoint_depth)
         self.planned_trajectory_pub = self.create_publisher(
             JointTrajectory, '~/planned_trajectory', latched)
         self.planned_path_pub = self.create_publisher(Path, '~/planned_path', latched)
@@ -1009,7 +1020,7 @@ class TrajectoryServer(Node):
         lead_periods = max(1, int(round(settings.stream_horizon / self.period)))
         process = StreamProcess(
             self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
-            SETPOINT_QUEUE_DEPTH, f'{self.get_name()}_setpoints', self.get_namespace(),
+            self._setpoint_depth, f'{self.get_name()}_setpoints', self.get_namespace(),
             slots=max(256, 8 * lead_periods))
         try:
             process.start()
@@ -1028,14 +1039,24 @@ class TrajectoryServer(Node):
         """Before a motion starts: the streaming process matched the subscribers we see.
 
         Two DDS participants discover a new ``joint_trajectory`` subscriber one after the
-        other; without this wait its first setpoints could be lost (an arm would see a jump).
-        Bounded by :data:`MATCH_TIMEOUT`.
+        other, and the subscriber's side matches the process's publisher after the
+        publisher's side: without this wait its first setpoints could come late or, beyond
+        the publisher's history, be lost (an arm would see a jump). The motion waits until
+        the process's publisher has matched every subscription this node's graph shows and
+        :data:`MATCH_SETTLE` has passed since the last new match, at most
+        :data:`MATCH_TIMEOUT` (then a WARN, and the motion starts).
         """
         process = self.stream_process
-        if process is not None:
-            process.wait_matched(
-                self.count_subscribers(self.resolve_topic_name('joint_trajectory')),
-                MATCH_TIMEOUT)
+        if process is None:
+            return
+        topic = self.resolve_topic_name('joint_trajectory')
+        seen = self.count_subscribers(topic)
+        if not process.wait_matched(seen, MATCH_TIMEOUT, settle=MATCH_SETTLE):
+            self.get_logger().warning(
+                f'the streaming process matched {process.get_subscription_count()} of the '
+                f'{seen} subscriptions of {topic} within {MATCH_TIMEOUT:g} s: the motion '
+                'starts anyway, its first setpoints may not reach the others (check that '
+                'they can reach this machine: domain, discovery range, QoS)')
 
     def _request_code(self, rid):
         """Integer code of a request id in the ring (lock held)."""
