@@ -203,3 +203,48 @@ def test_every_produced_slot_is_published_or_counted(late_by):
     assert ring.missed_count == late_by and ring.handled == 39 + late_by
     assert len(published) + ring.missed_count == ring.handled - 1
     assert all(b > a for a, b in zip(indices, indices[1:]))
+
+
+@pytest.mark.parametrize('handled_before', [None, 5])
+def test_woken_late_the_consumer_counts_the_slots_produced_before_it_woke(handled_before):
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    if handled_before is not None:
+        ring.set_handled(handled_before)
+    waits = []
+
+    def idle_wait():
+        waits.append(clock.ns)
+        if len(waits) == 1:
+            # The producer writes 11..14 and wakes the consumer, which gets the CPU only
+            # when 13 is due: 11 and 12 passed unseen.
+            ring.awake = True
+            for k in range(11, 15):
+                ring.write(k, _q(k), _q(k), _q(k), 3)
+            ring.awake = False
+            clock.ns = 13 * PERIOD + 1
+            return True
+        return False
+
+    published = []
+    consumer = SlotConsumer(ring, grid, lambda k, *a: published.append(k), clock_ns=clock,
+                            sleep=clock.sleep, idle_wait=idle_wait)
+    consumer.run()
+    assert published == [13, 14]
+    assert ring.verdict(11) == (MISSED, 3) and ring.verdict(12) == (MISSED, 3)
+    assert ring.missed_count == 2 and ring.handled == 14
+
+
+def test_the_matched_count_remembers_when_it_last_changed(monkeypatch):
+    import cp_ptp_planner.ros.setpoint_ring as module
+    ring = _ring()
+    assert ring.matched == 0 and ring.matched_since_ns == 0
+    monkeypatch.setattr(module.time, 'monotonic_ns', lambda: 1234)
+    ring.matched = 2
+    assert ring.matched == 2 and ring.matched_since_ns == 1234
+    monkeypatch.setattr(module.time, 'monotonic_ns', lambda: 5678)
+    ring.matched = 2                    # the same count again: no change
+    assert ring.matched_since_ns == 1234
+    ring.matched = 1
+    assert ring.matched_since_ns == 5678
