@@ -197,7 +197,8 @@ PARAMETERS = (
           'with a WARN, when the process cannot start)', live=False),
     _spec('stream_horizon', 'double', 0.02,
           'streaming process: how far ahead of its deadline a setpoint is produced; stop, '
-          'hold, replace and speed_override act on the stream after about this long',
+          'hold, replace and speed_override reach the stream this long plus up to a period '
+          'after they are handled',
           live=False, minimum=0.0, maximum=0.1, open_minimum=True, unit='s'),
     _spec('ptp.profile', 'string', 'trapezoid',
           'PTP velocity profile: trapezoid, sine (sine-squared acceleration) or jerk '
