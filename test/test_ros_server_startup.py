@@ -7,6 +7,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rig import check_stream, LATCHED, process_rig, values_of
-from ros_helpers import RosHarness
+from ros_helpers import RosHarness, stamp_ns
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -22,6 +23,7 @@ import yaml
 
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+from cp_ptp_planner.testing import running_nodes
 
 pytestmark = [pytest.mark.ros]
 
@@ -318,3 +320,79 @@ def test_readme_commands_work_in_order():
         assert {'ptp', 'ptp_pose', 'lin', 'circ', 'spline', 'go_home', 'plan_lin',
                 'move_lin', 'move_ptp_pose', 'hold', 'stop', 'joint_trajectory',
                 'reset'} <= seen
+
+
+def _process_state(pid):
+    """``State`` letter of a process from /proc, or ``None`` when it is gone."""
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+            fields = dict(line.split(':\t', 1) for line in stream if ':\t' in line)
+    except FileNotFoundError:
+        return None
+    return fields['State'].strip()[0], int(fields['PPid'])
+
+
+@pytest.mark.timeout(90)
+def test_the_streaming_process_dies_with_the_server():
+    with running_nodes(arm=False) as graph:
+        line = graph.server.wait_for_line('ready:', timeout=60)
+        assert 'streaming process ' in line, line
+        pid = int(line.split('streaming process ', 1)[1].split()[0])
+        server = graph.server.process
+        assert _process_state(pid) is not None and _process_state(pid)[1] == server.pid
+        server.send_signal(signal.SIGKILL)
+        server.wait(timeout=30)
+        gone = False
+        for _ in range(300):
+            state = _process_state(pid)
+            gone = state is None or state[0] in 'ZX'   # a zombie has ended already
+            if gone:
+                break
+            time.sleep(0.1)
+        assert gone, f'the streaming process {pid} outlived the server: {state}'
+
+
+@pytest.mark.timeout(60)
+def test_stream_process_false_streams_from_a_thread():
+    with process_rig({'stream_process': False, 'sampling_rate': 500}) as rig:
+        line = rig.graph.server.wait_for_line('ready:', timeout=10)
+        assert 'streaming from a thread' in line, line
+        goal = rig.q() + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+        result = rig.ptp(goal)
+        rig.wait_event(values_of(result)['request_id'], 'finished')
+        rig.wait_at(goal)
+        check_stream(rig, goal)
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize('stream_process', [True, False])
+def test_a_motion_sent_right_after_start_up_loses_no_setpoint(stream_process):
+    # The recorder subscribes while the nodes start; the PTP goes out as soon as the
+    # server's request topic is matched. Every grid point from the start stamp to the end
+    # stamp reaches the recorder or is counted in missed_periods: none is lost to a
+    # publisher that had not matched the recorder yet.
+    with process_rig({'sampling_rate': 1000, 'stream_process': stream_process}) as rig:
+        q0 = rig.q()
+        goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+        result = rig.ptp(goal)
+        assert result.level == DiagnosticStatus.OK, result.message
+        rid = values_of(result)['request_id']
+        first = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
+        finished = rig.wait_event(rid, 'finished')
+        rig.wait_at(goal)
+        check_stream(rig, goal)
+        stamps = np.array([stamp_ns(m) for m in rig.setpoints.messages], dtype=np.int64)
+        assert stamps[0] >= first and np.all((stamps - first) % rig.period_ns == 0)
+        # The goal comes with the first grid point at or after the end (later if late).
+        assert stamps[-1] >= _stamp_ns(finished['stamp'])
+        grid_points = (stamps[-1] - first) // rig.period_ns + 1
+        assert len(stamps) + int(finished['missed_periods']) == grid_points, (
+            f'{grid_points} grid points, {len(stamps)} setpoints received, '
+            f'{finished["missed_periods"]} counted missed; first received '
+            f'{(stamps[0] - first) // rig.period_ns} periods after the start')
+
+
+def _stamp_ns(text):
+    """Nanoseconds of a status ``stamp`` value."""
+    sec, nanosec = conversions.stamp_from_text(text)
+    return sec * 1_000_000_000 + nanosec

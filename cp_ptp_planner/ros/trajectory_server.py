@@ -41,6 +41,7 @@ Threads and timing:
   restarts, and every ``~/status`` carries it (values key ``speed_override``).
 """
 
+import os
 import sys
 import threading
 import traceback
@@ -71,9 +72,11 @@ from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
+from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, SetpointGrid, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
+from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
@@ -90,6 +93,22 @@ START_POSITION_TOLERANCE = 1e-3
 START_ORIENTATION_TOLERANCE = 1e-2
 #: Replace: attempts with a growing planning margin before giving up.
 REPLACE_ATTEMPTS = 4
+#: Set to ``1`` in the environment: stream from a thread of the server whatever
+#: ``stream_process`` says (tests of the fallback, diagnosis).
+STREAM_THREAD_ENV = 'CP_PTP_PLANNER_STREAM_THREAD'
+#: Least depth of the ``joint_trajectory`` publisher's queue (history).
+SETPOINT_QUEUE_DEPTH = 50
+#: The ``joint_trajectory`` publisher keeps the setpoints of this long (s), at least
+#: :data:`SETPOINT_QUEUE_DEPTH`: a subscriber whose side matches the publisher later than
+#: the publisher's side matched it still gets every setpoint (reliable), if late.
+SETPOINT_HISTORY = 1.0
+#: Longest wait (s) of a motion for the streaming process to match the subscribers this
+#: node sees: two of Fast DDS's participant announcement periods (3 s), as a lost first
+#: announcement between two processes delays their discovery to the next one.
+MATCH_TIMEOUT = 6.0
+#: A motion starts this long (s) after the streaming process's publisher last matched a
+#: new subscriber at the earliest: the subscriber's side of the match comes later.
+MATCH_SETTLE = 0.2
 #: Advance run: the splice point lies at least this long (s) ahead of the stream, or
 #: twice the last blend's planning time when that is longer.
 ADVANCE_LEAD = 0.3
@@ -184,8 +203,10 @@ class TrajectoryServer(Node):
             cli_args=['--ros-args',
                       '-r', f'joint_trajectory:={self.resolve_topic_name("joint_trajectory")}',
                       '-r', f'joint_states:={self.resolve_topic_name("joint_states")}'])
+        self._setpoint_depth = max(SETPOINT_QUEUE_DEPTH,
+                                   int(np.ceil(SETPOINT_HISTORY * settings.sampling_rate)))
         self.setpoint_pub = self._stream_node.create_publisher(
-            JointTrajectory, 'joint_trajectory', 50)
+            JointTrajectory, 'joint_trajectory', self._setpoint_depth)
         self.planned_trajectory_pub = self.create_publisher(
             JointTrajectory, '~/planned_trajectory', latched)
         self.planned_path_pub = self.create_publisher(Path, '~/planned_path', latched)
@@ -236,13 +257,21 @@ class TrajectoryServer(Node):
         self._stream_executor = events_executor(self.context)
         self._stream_executor.add_node(self._stream_node)
         self._status_queue = self._stream = self._stream_thread = None
+        #: The streaming process (``None``: the stream thread publishes itself).
+        self.stream_process = None
+        self._lead_ns = 0
+        self._collected_k = None
+        self._request_codes = {}
+        self._request_ids = {}
         try:
+            self._start_stream_process(settings)
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
                                              on_error=self._status_failed)
             self._stream = StreamThread(
                 self.grid, self._stream_step,
-                clock_ns=lambda: self.get_clock().now().nanoseconds,
-                name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised).start()
+                clock_ns=lambda: self.get_clock().now().nanoseconds + self._lead_ns,
+                name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
+                catch_up_ns=max(self._lead_ns - self.period_ns, 0)).start()
             self._stream_thread = SpinThread(self._stream_executor, self.context,
                                              name=f'{self.get_name()}_stream',
                                              on_error=self._stream_callback_raised).start()
@@ -251,6 +280,9 @@ class TrajectoryServer(Node):
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
                 f'{self.robot.tip_frame}, {settings.sampling_rate} Hz'
                 + ('' if self._stream.realtime else ' (no real-time priority)')
+                + (f', streaming process {self.stream_process.pid} '
+                   f'{self._lead_ns * 1e-6:g} ms ahead' if self.stream_process is not None
+                   else ', streaming from a thread')
                 + f', on_new_request {settings.on_new_request}, '
                 + ('waiting for joint_states' if self._executor is None
                    else 'starting at home_position'))
@@ -310,8 +342,11 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- time
 
     def _now(self):
-        """Node clock in executor seconds (since the grid anchor)."""
-        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
+        """Executor seconds (since the grid anchor) of the setpoint being produced now.
+
+        The node clock, plus the horizon when a streaming process publishes the setpoints.
+        """
+        return (self.get_clock().now().nanoseconds + self._lead_ns - self._t0_ns) * 1e-9
 
     def _grid_after(self, t):
         """First grid time at or after executor time ``t`` (setpoints live on the grid)."""
@@ -342,6 +377,8 @@ class TrajectoryServer(Node):
         """Wake the stream thread if it sleeps (call with the lock held)."""
         if not self._stream_on:
             self._stream_on = True
+            if self.stream_process is not None:
+                self.stream_process.wake()
             self._stream.wake()
 
     def _on_joint_states(self, msg):
@@ -517,6 +554,7 @@ class TrajectoryServer(Node):
                 if blended:
                     return blended
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
+            self._await_stream_subscribers()
             tail = self._running_tail(item, plan, start, rid)
             with self._lock:
                 now_start, busy = self._start_state()
@@ -964,10 +1002,92 @@ class TrajectoryServer(Node):
                                 throttle_duration_sec=1.0)
 
     def _stop_threads(self):
-        """End the stream, the status queue and the stream node's spin thread."""
-        for thread in (self._stream, self._status_queue, self._stream_thread):
+        """End the stream, the status queue, the stream node's spin thread and process."""
+        for thread in (self._stream, self._status_queue, self._stream_thread,
+                       self.stream_process):
             if thread is not None:
                 thread.stop(timeout=5.0)
+
+    def _start_stream_process(self, settings):
+        """Start the streaming process if asked to; on failure, WARN and stream from a thread."""
+        if not settings.stream_process:
+            return
+        if os.environ.get(STREAM_THREAD_ENV, '') == '1':
+            self.get_logger().info(f'{STREAM_THREAD_ENV}=1: streaming from a thread')
+            return
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warning(
+                'stream_process needs the system clock and use_sim_time is true: streaming '
+                'from a thread of the server')
+            return
+        lead_periods = max(1, int(round(settings.stream_horizon / self.period)))
+        process = StreamProcess(
+            self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
+            self._setpoint_depth, f'{self.get_name()}_setpoints', self.get_namespace(),
+            slots=max(256, 8 * lead_periods))
+        try:
+            process.start()
+        except StreamProcessError as err:
+            self.get_logger().warning(f'{err}: streaming from a thread of the server instead '
+                                      '(set stream_process false to skip the attempt)')
+            return
+        self.stream_process = process
+        self._lead_ns = lead_periods * self.period_ns
+        # The process publishes; the stream node keeps only joint_states. setpoint_pub
+        # stands for the process's publisher (get_subscription_count).
+        self._stream_node.destroy_publisher(self.setpoint_pub)
+        self.setpoint_pub = process
+
+    def _await_stream_subscribers(self):
+        """Before a motion starts: the streaming process matched the subscribers we see.
+
+        Two DDS participants discover a new ``joint_trajectory`` subscriber one after the
+        other, and the subscriber's side matches the process's publisher after the
+        publisher's side: without this wait its first setpoints could come late or, beyond
+        the publisher's history, be lost (an arm would see a jump). The motion waits until
+        the process's publisher has matched every subscription this node's graph shows and
+        :data:`MATCH_SETTLE` has passed since the last new match, at most
+        :data:`MATCH_TIMEOUT` (then a WARN, and the motion starts).
+        """
+        process = self.stream_process
+        if process is None:
+            return
+        topic = self.resolve_topic_name('joint_trajectory')
+        seen = self.count_subscribers(topic)
+        if not process.wait_matched(seen, MATCH_TIMEOUT, settle=MATCH_SETTLE):
+            self.get_logger().warning(
+                f'the streaming process matched {process.get_subscription_count()} of the '
+                f'{seen} subscriptions of {topic} within {MATCH_TIMEOUT:g} s: the motion '
+                'starts anyway, its first setpoints may not reach the others (check that '
+                'they can reach this machine: domain, discovery range, QoS)')
+
+    def _request_code(self, rid):
+        """Integer code of a request id in the ring (lock held)."""
+        code = self._request_codes.get(rid)
+        if code is None:
+            code = len(self._request_codes)
+            self._request_codes[rid] = code
+            self._request_ids[code] = rid
+        return code
+
+    def _collect_missed(self, upto):
+        """Count the setpoints the streaming process was too late for, up to ``upto``.
+
+        Lock held. They go to ``missed_periods`` of their request.
+        """
+        ring = self.stream_process.ring
+        handled = ring.handled
+        if handled is None:
+            return
+        upto = min(upto, handled)
+        first = self._collected_k + 1 if self._collected_k is not None else upto
+        first = max(first, upto - ring.slots + 1)
+        for k in range(first, upto + 1):
+            verdict = ring.verdict(k)
+            if verdict is not None and verdict[0] == MISSED:
+                self._missed.add(self._request_ids.get(verdict[1]), 1)
+        if self._collected_k is None or upto > self._collected_k:
+            self._collected_k = upto
 
     def destroy_node(self):
         """Stop the stream and its threads, destroy the stream node, then this node."""
@@ -1011,10 +1131,21 @@ class TrajectoryServer(Node):
             self._last_tick_t = t
             events = ex.pop_events()
             publish = self._setpoint_to_publish(sp)
+            process = self.stream_process
+            if process is not None:
+                self._collect_missed(k)
+                if publish is not None:
+                    if not process.ring.write(publish, sp.q, sp.qd, sp.qdd,
+                                              self._request_code(sp.request_id)):
+                        # Written after the process passed its deadline (a stall here).
+                        self._missed.add(sp.request_id, 1)
             if not sp.active and ex.is_idle and self._pending is None:
                 self._sleep_stream()
         if publish is not None:
-            self.setpoint_pub.publish(publish)
+            if process is None:
+                self.setpoint_pub.publish(conversions.setpoint_to_msg(
+                    self.joint_names, self._stamp_ns(self.grid.stamp_ns(publish)),
+                    sp.q, sp.qd, sp.qdd))
             self.published_setpoints += 1
         if pending_done is not None:
             pending_done.done.set()
@@ -1025,6 +1156,8 @@ class TrajectoryServer(Node):
         """Let the stream thread sleep while nothing moves (lock held)."""
         if self._stream_on:
             self._stream.sleep()
+            if self.stream_process is not None:
+                self.stream_process.sleep()
             self._stream_on = False
 
     @property
@@ -1033,7 +1166,7 @@ class TrajectoryServer(Node):
         return self._missed.total
 
     def _setpoint_to_publish(self, sp):
-        """Bookkeeping of the stream under the lock; the message to publish or ``None``."""
+        """Bookkeeping of the stream under the lock; the grid point to publish or ``None``."""
         if not sp.active:
             self._missed.pause()
             return None
@@ -1051,14 +1184,20 @@ class TrajectoryServer(Node):
         self._last_published_k = k
         self._last_setpoint_time = self._now()
         self.last_setpoint_stamp_ns = self.grid.stamp_ns(k)
-        stamp = self._stamp_ns(self.last_setpoint_stamp_ns)
-        return conversions.setpoint_to_msg(self.joint_names, stamp, sp.q, sp.qd, sp.qdd)
+        return k
 
     def _report(self, event):
         """Publish the status of one executor event (status queue thread)."""
         rid = event.request_id
         why = ''
+        process = self.stream_process
+        k_event = self.grid.index_of(event.time)
+        if process is not None:
+            # Not before the streaming process has published the event's setpoint.
+            process.wait_handled(k_event, timeout=self._lead_ns * 1e-9 + 2.0)
         with self._lock:
+            if process is not None:
+                self._collect_missed(k_event)
             missed = self._missed.pop(rid) if event.kind in (
                 'finished', 'stopped', 'dropped') else None
             if event.kind == 'stopped':
