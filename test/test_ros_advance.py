@@ -180,3 +180,29 @@ def test_a_lin_queued_behind_a_ptp_is_blended(rig):
     statuses.append(rig.lin(g2))
     q_goal = _check_blended_pair(rig, statuses, corner.translation)
     assert rig.tcp(q_goal).isApprox(g2, 1e-5)
+
+
+def test_a_queued_request_the_advance_run_does_not_take_says_why(rig):
+    # A spline queued behind a running LIN with blend_radius > 0: not blended, and the
+    # accepted status says so; the LIN stops exactly at its goal, then the spline runs.
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.02)
+    start = rig.tcp(rig.q())
+    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.1, 0.0])
+    first = values_of(rig.lin(g1))
+    assert all(r.successful for r in rig.set_params(cartesian__max_velocity=0.25))
+    poses = [pin.SE3(start.rotation, g1.translation + o)
+             for o in ([0.0, -0.03, -0.02], [0.0, -0.06, -0.05])]
+    status = rig.spline(poses)
+    v = values_of(status)
+    assert status.level == DiagnosticStatus.OK, status.message
+    assert v['on_new_request'] == 'queue', status.message
+    assert v['not_blended'].startswith('not blended: a spline from /trajectory_server/spline '
+                                       'starts after an exact stop'), v['not_blended']
+    assert float(v['blend_radius_start']) == 0.0
+    fin = rig.wait_event(first['request_id'], 'finished', timeout=60.0)
+    assert 'blended' not in fin
+    end = rig.wait_event(v['request_id'], 'finished', timeout=60.0)
+    q2 = _vector(end['position'])
+    rig.wait_at(q2)
+    check_stream(rig, q2)
+    assert not rig.arm_faults(), rig.arm_faults()

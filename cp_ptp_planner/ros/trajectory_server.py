@@ -126,6 +126,12 @@ class _PendingReplace:
         self.tail = None     # advance.RunningTail of the replacement (PTP, LIN and CIRC)
 
 
+def _describe_kind(kind):
+    """Name a request kind the advance run does not blend, for a status text."""
+    return {'ptp': 'multi-point or timed PTP', 'lin_path': 'LIN path', 'spline': 'spline',
+            'lin': 'LIN', 'ptp_pose': 'PTP to a pose', 'home': 'go-home PTP'}.get(kind, kind)
+
+
 def _request_stamp(msg):
     """``request_stamp`` of a request: its ``header.stamp`` (a GetPlan's goal's), as text."""
     header = getattr(msg, 'header', None)
@@ -548,11 +554,17 @@ class TrajectoryServer(Node):
                 start_check(start)
             plan = plan_fn(start)
             not_blended = ''
-            if busy and item is not None and self.settings.blend_radius > 0.0:
-                blended, not_blended = self._advance_run(rid, kind, source, item, plan, stamp,
-                                                         start)
-                if blended:
-                    return blended
+            if busy and self.settings.blend_radius > 0.0:
+                if item is None:
+                    not_blended = (f'not blended: a {_describe_kind(kind)} from {source} '
+                                   'starts after an exact stop (the advance run blends '
+                                   'single-point PTP without a time, PTP to a pose, LIN '
+                                   'and CIRC requests from their topics)')
+                else:
+                    blended, not_blended = self._advance_run(rid, kind, source, item, plan,
+                                                             stamp, start)
+                    if blended:
+                        return blended
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
             self._await_stream_subscribers()
             tail = self._running_tail(item, plan, start, rid)
