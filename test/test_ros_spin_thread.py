@@ -88,3 +88,29 @@ def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
         spinner.stop(timeout=5.0)
         node.destroy_node()
     assert all(f.done() for f in handed_out_callbacks(executor))
+
+
+_STARTING = '''
+import rclpy
+from rclpy.node import Node
+from cp_ptp_planner.ros.node_main import run_node
+
+class Starting(Node):
+    def __init__(self):
+        super().__init__('starting')
+        rclpy.shutdown()    # what rclpy's SIGINT handler does on a Ctrl-C right now
+        self.create_timer(0.1, lambda: None)
+
+raise SystemExit(run_node(Starting, 'starting', args=[]))
+'''
+
+
+def test_a_ctrl_c_while_a_node_starts_exits_cleanly():
+    # A Ctrl-C between a node's first log line and the end of its constructor shuts the
+    # context down under it (its next rclpy call raises): status 0, no traceback.
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', _STARTING], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'Traceback' not in done.stderr, done.stderr

@@ -29,7 +29,8 @@ def run_node(node_class, name, args=None, executor_factory=None):
     :param args: command-line arguments for ``rclpy.init`` (``None``: ``sys.argv``).
     :param executor_factory: makes the executor to spin with, after ``rclpy.init``
         (``None``: rclpy's default executor).
-    :returns: 0 after a clean shutdown, 1 when the node could not start.
+    :returns: 0 after a clean shutdown (a Ctrl-C while the node starts included), 1 when
+        the node could not start.
     """
     rclpy.init(args=args)
     node = executor = None
@@ -44,6 +45,12 @@ def run_node(node_class, name, args=None, executor_factory=None):
             raise
         rclpy.logging.get_logger(name).fatal(f'cannot start: {err}')
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C (or SIGTERM) while the node was still starting: rclpy's signal handler
+        # shut the context down under the constructor, whose next rclpy call failed. A
+        # clean exit, as after a Ctrl-C while spinning.
     finally:
         if executor is not None:
             settle_executor(executor)
