@@ -6,7 +6,7 @@ import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
 from cp_ptp_planner.core.planner import sample_times
-from cp_ptp_planner.core.profiles import make_profile
+from cp_ptp_planner.core.profiles import make_profile, planned_distance
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
 
 RTOL = 1e-9
@@ -20,8 +20,12 @@ JMAX = np.array([50.0, 10.0, 80.0, 20.0, 5.0, 100.0])
 def _check_limits(traj, vmax, amax, jmax, n=5001):
     t = np.linspace(0.0, traj.duration, n)
     q, qd, qdd, qddd = traj.sample_jerk(t)
-    np.testing.assert_array_equal(q[0], traj.start)
+    # A move too small to take any time (e.g. 5e-324 rad, which every profile plans as
+    # standing still) has no start sample of its own: its one point is the goal.
+    np.testing.assert_array_equal(q[0], traj.start if traj.duration > 0 else traj.goal)
     np.testing.assert_array_equal(q[-1], traj.goal)
+    if traj.duration == 0:
+        assert np.all(planned_distance(traj.goal - traj.start) == 0.0)
     np.testing.assert_array_equal(qd[[0, -1]], 0.0)
     np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
     assert np.all(np.abs(qd) <= vmax * (1 + RTOL))
