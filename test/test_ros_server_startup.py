@@ -137,6 +137,8 @@ def test_the_server_takes_a_whole_number_double_for_its_integer_sampling_rate():
     out = ''.join(lines) + rest
     assert 'ready:' in out and ', 500 Hz,' in out, out
     assert proc.returncode == 0, out
+    # Nor does its streaming process abort on the way out.
+    assert 'terminate called' not in out and 'Traceback' not in out, out
 
 
 @pytest.mark.timeout(60)

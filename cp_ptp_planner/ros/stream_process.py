@@ -241,7 +241,8 @@ def main(argv=None):
     # Spun only for the publisher's matched events (discovery): rare, off the stream's path.
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    threading.Thread(target=_spin, args=(executor, context), daemon=True).start()
+    spinner = threading.Thread(target=_spin, args=(executor, context), daemon=True)
+    spinner.start()
 
     def publish(k, q, qd, qdd):
         msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
@@ -263,6 +264,9 @@ def main(argv=None):
         consumer.run(stopping=lambda: os.getppid() != parent)
     finally:
         context.try_shutdown()
+        # The spin thread leaves its wait at the shutdown; a thread still inside rclpy's
+        # C++ code when the interpreter exits aborts the process ("terminate called").
+        spinner.join(timeout=2.0)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
     return 0
