@@ -37,6 +37,28 @@ def _qd_continuous(rig):
     assert np.all(step <= 1.01 * rig.robot.max_acceleration * dt[:, None] + 1e-9)
 
 
+def _check_flown_by(rig, rids, q_goal, corners):
+    """Each request but the last ended blended into the next, flying by its corner.
+
+    The stream is continuous and within the limits, the arm without a fault, no stop and
+    no drop; the TCP passes within the sphere of each corner but not through it.
+    """
+    for k in range(len(rids) - 1):
+        fin = rig.wait_event(rids[k], 'finished')
+        assert fin['blended'] == 'True' and float(fin['blend_radius_end']) == RADIUS
+        assert fin['blended_into'] == rids[k + 1]
+    assert not rig.events(None, 'stopped') and not rig.events(None, 'dropped')
+    check_stream(rig, q_goal)
+    _qd_continuous(rig)
+    assert not rig.arm_faults(), rig.arm_faults()
+    q, qd = _stream(rig)
+    assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
+    tcp = rig.robot.fk_batch(q)[0]
+    for corner in corners:
+        d = np.linalg.norm(tcp - corner, axis=1)
+        assert 0.005 < d.min() <= RADIUS + 1e-6
+
+
 def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
     # A slow first LIN (12 s): the queued requests arrive while it is early. They are
     # planned at the default speed, so their blends (which re-plan the last second of the
@@ -66,22 +88,7 @@ def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
     q_goal = _vector(last['position'])
     rig.wait_at(q_goal)
     assert rig.tcp(q_goal).isApprox(goals[2], 1e-5)
-    # The first two requests end blended, with the radius at their end.
-    for k in (0, 1):
-        fin = rig.wait_event(rids[k], 'finished')
-        assert fin['blended'] == 'True' and float(fin['blend_radius_end']) == RADIUS
-        assert fin['blended_into'] == rids[k + 1]
-    assert not rig.events(None, 'stopped') and not rig.events(None, 'dropped')
-    check_stream(rig, q_goal)
-    _qd_continuous(rig)
-    assert not rig.arm_faults(), rig.arm_faults()
-    # Fly-by: never stopping, passing within the spheres but not through the corners.
-    q, qd = _stream(rig)
-    assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
-    tcp = rig.robot.fk_batch(q)[0]
-    for g in goals[:2]:
-        d = np.linalg.norm(tcp - g.translation, axis=1)
-        assert 0.005 < d.min() <= RADIUS + 1e-6
+    _check_flown_by(rig, rids, q_goal, [g.translation for g in goals[:2]])
 
 
 def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
@@ -141,17 +148,7 @@ def _check_blended_pair(rig, statuses, corner):
     last = rig.wait_event(rids[1], 'finished', timeout=60.0)
     q_goal = _vector(last['position'])
     rig.wait_at(q_goal)
-    fin = rig.wait_event(rids[0], 'finished')
-    assert fin['blended'] == 'True' and float(fin['blend_radius_end']) == RADIUS
-    assert fin['blended_into'] == rids[1]
-    assert not rig.events(None, 'stopped') and not rig.events(None, 'dropped')
-    check_stream(rig, q_goal)
-    _qd_continuous(rig)
-    assert not rig.arm_faults(), rig.arm_faults()
-    q, qd = _stream(rig)
-    assert np.linalg.norm(qd[1:-1], axis=1).min() > 1e-6
-    d = np.linalg.norm(rig.robot.fk_batch(q)[0] - corner, axis=1)
-    assert 0.005 < d.min() <= RADIUS + 1e-6
+    _check_flown_by(rig, rids, q_goal, [corner])
     return q_goal
 
 
