@@ -639,12 +639,18 @@ def process_rig(server_params=None, robot='ur5', arm_params=None, record_stream=
 class InProcessRig(Rig):
     """Both nodes in this process (:class:`RosHarness`), for tests that need the nodes.
 
+    The server streams from a thread of its own (``stream_process: false``) unless
+    ``server_params`` say otherwise: here one GIL serves the test, the arm and the server,
+    and the streaming process (the default) is covered by the :func:`process_rig` tests,
+    where every node has a process of its own as in use.
+
     :ivar ros: the harness; :ivar server: the ``TrajectoryServer``; :ivar arm: the ``ArmSim``.
     """
 
     def __init__(self, ros, server_params, record_stream=True, arm_params=None):
         from cp_ptp_planner.ros.arm_sim import ArmSim
         from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+        server_params = {'stream_process': False, **server_params}
         self.ros = ros
         self.server = ros.make_node(TrajectoryServer, 'trajectory_server', server_params)
         self.arm = ros.make_node(ArmSim, 'arm_sim',

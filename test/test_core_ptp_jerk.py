@@ -20,12 +20,16 @@ JMAX = np.array([50.0, 10.0, 80.0, 20.0, 5.0, 100.0])
 def _check_limits(traj, vmax, amax, jmax, n=5001):
     t = np.linspace(0.0, traj.duration, n)
     q, qd, qdd, qddd = traj.sample_jerk(t)
-    # A move too small to take any time (e.g. 5e-324 rad, which every profile plans as
-    # standing still) has no start sample of its own: its one point is the goal.
-    np.testing.assert_array_equal(q[0], traj.start if traj.duration > 0 else traj.goal)
+    # An axis whose move is below the smallest distance the profiles plan (e.g. 5e-324
+    # rad) stands still, and its start and goal differ by less than the smallest normal
+    # double: it may sit at either from t = 0 (in async mode its own profile takes no time;
+    # a move of only such axes takes no time at all and is its goal).
+    standing = planned_distance(traj.goal - traj.start) == 0.0
+    np.testing.assert_array_equal(q[0][~standing], traj.start[~standing])
+    assert np.all((q[0] == traj.start) | (q[0] == traj.goal)), (q[0], traj.start)
     np.testing.assert_array_equal(q[-1], traj.goal)
     if traj.duration == 0:
-        assert np.all(planned_distance(traj.goal - traj.start) == 0.0)
+        assert np.all(standing)
     np.testing.assert_array_equal(qd[[0, -1]], 0.0)
     np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
     assert np.all(np.abs(qd) <= vmax * (1 + RTOL))
