@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -32,6 +33,7 @@ from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.arm_sim import ArmSim, InterpolatedTrajectory
+from cp_ptp_planner.ros.node_main import ThreadTimer
 from cp_ptp_planner.testing import running_nodes
 
 pytestmark = pytest.mark.ros
@@ -357,6 +359,24 @@ def test_initial_positions_and_bad_parameters(ros, ur5):
     with pytest.raises(ValueError, match='initial_positions has 2 values'):
         ros.make_node(ArmSim, 'bad_arm', {'initial_positions': [0.0, 0.0]},
                       namespace='/bad_arm')
+
+
+def test_joint_states_from_a_thread_timer_and_an_rclpy_timer_with_sim_time(ros):
+    # The system clock: a thread sleeping to deadlines publishes (an idle node's executor
+    # never wakes for it); each message keeps its own stamp and values although the node
+    # refills one JointState. With use_sim_time, an rclpy timer on the node's ROS clock.
+    arm = Arm(ros, {'publish_rate': 100.0})
+    assert isinstance(arm.node.timer, ThreadTimer) and arm.node.timer.is_alive()
+    assert arm.states.wait_for_count(3, timeout=30.0)
+    stamps = [conversions.time_to_seconds(m.header.stamp) for m in arm.states.messages]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    thread_timer = arm.node.timer
+    ros.destroy_node(arm.node)
+    assert not thread_timer.is_alive()
+    sim = ros.make_node(ArmSim, 'sim_arm', {'use_sim_time': True, 'publish_rate': 100.0},
+                        namespace='/sim_arm')
+    assert isinstance(sim.timer, Timer)
+    assert sim.timer.timer_period_ns == 10_000_000
 
 
 @pytest.mark.timeout(120)

@@ -932,9 +932,10 @@ class Arm:
 
     ``status`` lists every DiagnosticStatus the node published (a wrapper around its
     status publisher, which still publishes on the topic); ``in_node(fn)`` runs ``fn`` as
-    a callback of the node's own (mutually exclusive) callback group, so the test never
-    races the node's timer and subscription; :meth:`pause` stops the timer's publication
-    step (the test then calls ``_on_timer`` itself).
+    a callback of the node's executor with the node's ``state_lock`` held (the lock every
+    callback and the publication step take; the step runs on its own thread), so the test
+    never races the node's publication step and subscription; :meth:`pause` stops the
+    publication step (the test then calls ``_on_timer`` itself).
     """
 
     def __init__(self, ros):
@@ -961,21 +962,24 @@ class Arm:
         original = sub.callback
 
         def counted(msg):
-            # the state right before and after the callback, and when it ran
-            before, t0 = self.snapshot(), self.now()
-            try:
-                original(msg)
-            except Exception:  # noqa: B902  recorded, then re-raised to the executor
-                self.escaped.append(traceback.format_exc())
-                raise
-            finally:
-                self.last = (before, self.snapshot(), (t0, self.now()))
-                self.delivered += 1
+            # the state right before and after the callback, and when it ran: with the
+            # node's lock held throughout, so no publication step runs in between
+            with self.node.state_lock:
+                before, t0 = self.snapshot(), self.now()
+                try:
+                    original(msg)
+                except Exception:  # noqa: B902  recorded, then re-raised to the executor
+                    self.escaped.append(traceback.format_exc())
+                    raise
+                finally:
+                    self.last = (before, self.snapshot(), (t0, self.now()))
+                    self.delivered += 1
         sub.callback = counted
         self.last = None
-        # Pausing the publication step: a no-op callback and a period of an hour
-        # (cancelling the timer under a spinning executor races: rclpy raises "timer is
-        # canceled" from the executor when it had found the timer ready just before).
+        # Pausing the publication step: a no-op callback and a period of an hour. The
+        # same for the node's thread timer and for an rclpy timer (use_sim_time), where
+        # cancelling under a spinning executor races: rclpy raises "timer is canceled"
+        # from the executor when it had found the timer ready just before.
         self.paused = False
         self._period_ns = self.node.timer.timer_period_ns
         step = self.node.timer.callback
@@ -996,7 +1000,8 @@ class Arm:
             jobs, self._jobs = self._jobs, []
         for fn, done, result in jobs:
             try:
-                result.append((fn(), None))
+                with self.node.state_lock:
+                    result.append((fn(), None))
             except BaseException as e:  # noqa: B902  handed to the caller
                 result.append((None, e))
             finally:

@@ -11,7 +11,8 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from cp_ptp_planner.ros.node_main import handed_out_callbacks, SpinThread
+from cp_ptp_planner.ros.node_main import (handed_out_callbacks, next_deadline, SpinThread,
+                                          ThreadTimer)
 
 pytestmark = [pytest.mark.ros]
 
@@ -114,3 +115,103 @@ def test_a_ctrl_c_while_a_node_starts_exits_cleanly():
                           timeout=60, env=dict(os.environ))
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'Traceback' not in done.stderr, done.stderr
+
+
+# ----------------------------------------------------------------------------- ThreadTimer
+
+def test_next_deadline_stays_on_the_grid_and_skips_missed_ticks():
+    # on time, just late, a whole period late, many periods late
+    assert next_deadline(1000, 1000, 100) == 1100
+    assert next_deadline(1000, 1001, 100) == 1100
+    assert next_deadline(1000, 1099, 100) == 1100
+    assert next_deadline(1000, 1100, 100) == 1200
+    assert next_deadline(1000, 1350, 100) == 1400
+    for now in range(1000, 2000, 7):
+        due = next_deadline(1000, now, 30)
+        assert now < due <= now + 30 and (due - 1000) % 30 == 0
+
+
+def _wait_for(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return predicate()
+
+
+def test_thread_timer_ticks_holds_the_lock_cancels_resets_and_ends(context):
+    calls, lock = [], threading.Lock()
+
+    def tick():
+        assert lock.locked()    # called with the lock held
+        calls.append(time.monotonic_ns())
+
+    timer = ThreadTimer(0.002, tick, context, lock=lock, name='probe_timer')
+    try:
+        assert timer.timer_period_ns == 2_000_000
+        assert _wait_for(lambda: len(calls) >= 5)
+        # no call runs while someone else holds the lock
+        with lock:
+            held = len(calls)
+            threading.Event().wait(0.05)
+            assert len(calls) == held
+        assert _wait_for(lambda: len(calls) > held)
+        # the callback attribute is read at every tick (the arm_sim tests swap it)
+        swapped = []
+        timer.callback = lambda: swapped.append(1)
+        assert _wait_for(lambda: len(swapped) >= 3)
+        timer.callback = tick
+        timer.cancel()
+        assert timer.is_canceled()
+        threading.Event().wait(0.02)    # a call under way when cancelled may finish
+        stopped = len(calls)
+        threading.Event().wait(0.05)
+        assert len(calls) == stopped
+        timer.reset()
+        assert not timer.is_canceled()
+        assert _wait_for(lambda: len(calls) >= stopped + 3)
+        # a long period after a reset: the next call a period from now, so none soon
+        timer.timer_period_ns = 3600 * 1_000_000_000
+        timer.reset()
+        threading.Event().wait(0.02)
+        paused = len(calls)
+        threading.Event().wait(0.05)
+        assert len(calls) == paused
+    finally:
+        timer.destroy()
+    assert not timer.is_alive()
+
+
+def test_thread_timer_logs_a_failing_callback_and_goes_on(context):
+    logged, calls = [], []
+
+    class _Logger:
+        def error(self, message, **kwargs):
+            logged.append(message)
+
+    def failing():
+        calls.append(1)
+        raise RuntimeError('broken tick')
+
+    timer = ThreadTimer(0.002, failing, context, logger=_Logger())
+    try:
+        assert _wait_for(lambda: len(calls) >= 3)
+        assert timer.is_alive()
+        assert logged and 'timer callback failed' in logged[0] and 'broken tick' in logged[0]
+    finally:
+        timer.destroy()
+    assert not timer.is_alive()
+
+
+def test_thread_timer_ends_when_the_context_shuts_down(context):
+    calls = []
+    timer = ThreadTimer(0.002, lambda: calls.append(1), context)
+    assert _wait_for(lambda: len(calls) >= 2)
+    context.try_shutdown()
+    assert _wait_for(lambda: not timer.is_alive())
+    timer.destroy()
+
+
+def test_thread_timer_refuses_a_period_that_is_not_positive(context):
+    for period in (0.0, -1.0, float('nan')):
+        with pytest.raises(ValueError, match='period must be > 0'):
+            ThreadTimer(period, lambda: None, context)

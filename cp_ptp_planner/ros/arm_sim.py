@@ -39,8 +39,10 @@ given velocities are checked too. The tolerance is ``velocity_tolerance`` (relat
 2 %, for stamp rounding and timer jitter) plus 1e-6 rad/s.
 """
 
+import functools
 import math
 import sys
+import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -55,7 +57,7 @@ from cp_ptp_planner.core.planner import MAX_DURATION
 from cp_ptp_planner.core.settings import ARM_SIM_SPECS
 from cp_ptp_planner.core.trajectory import SampledJointTrajectory
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.ros.node_main import run_node
+from cp_ptp_planner.ros.node_main import run_node, ThreadTimer
 from cp_ptp_planner.ros.parameters import declare_arm_sim_parameters, LiveParameters
 
 #: Absolute slack of the velocity guard, rad/s.
@@ -64,6 +66,15 @@ VELOCITY_ABS_TOLERANCE = 1e-6
 POSITION_TOLERANCE = 1e-9
 #: Longest ``time_from_start`` of a trajectory point, seconds (the planner's longest plan).
 MAX_TIME_FROM_START = MAX_DURATION
+
+
+def _locked(method):
+    """Run ``method`` with the node's ``state_lock`` held (callbacks and the timer thread)."""
+    @functools.wraps(method)
+    def run(self, *args, **kwargs):
+        with self.state_lock:
+            return method(self, *args, **kwargs)
+    return run
 
 
 class InterpolatedTrajectory:
@@ -148,6 +159,8 @@ class ArmSim(Node):
                 f'initial_positions: {self.joint_names[i]} = {initial[i]:.6g} rad is outside '
                 f'[{self.lower[i]:.6g}, {self.upper[i]:.6g}] rad')
         self.publish_rate = float(settings.publish_rate)
+        # Held by every callback and the publication step: the step runs on its own thread.
+        self.state_lock = threading.RLock()
         self.tracking_time_constant = settings.tracking_time_constant
         self.velocity_tolerance = settings.velocity_tolerance
         self.parameters = LiveParameters(self, settings, on_change=self._on_parameters,
@@ -174,10 +187,20 @@ class ArmSim(Node):
         self.ignored_messages = 0
 
         self.joint_state_pub = self.create_publisher(JointState, 'joint_states', 10)
+        self._joint_state = conversions.positions_to_joint_state(
+            self.joint_names, 0.0, self.position, self.velocity)
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
         self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 100)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
+        if self.get_parameter('use_sim_time').value:
+            # ROS time may stand still or jump: an rclpy timer on the node's clock.
+            self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
+        else:
+            # The system clock: a thread sleeping to absolute deadlines costs a fraction
+            # of an rclpy timer's executor wake-ups.
+            self.timer = ThreadTimer(1.0 / self.publish_rate, self._on_timer, self.context,
+                                     logger=self.get_logger(),
+                                     name=f'{self.get_name()}_joint_states')
         self.get_logger().info(
             f'{getattr(self.robot, "name", settings.robot)} with {n} joints, joint_states at '
             f'{self.publish_rate:g} Hz, tracking '
@@ -186,6 +209,7 @@ class ArmSim(Node):
 
     # ------------------------------------------------------------------ parameters
 
+    @_locked
     def _on_parameters(self, settings, names):
         self.tracking_time_constant = settings.tracking_time_constant
         self.velocity_tolerance = settings.velocity_tolerance
@@ -287,6 +311,7 @@ class ArmSim(Node):
 
     # ------------------------------------------------------------------ callbacks
 
+    @_locked
     def _on_trajectory(self, msg):
         now = self._now()
         if self.fault is not None:
@@ -396,6 +421,7 @@ class ArmSim(Node):
                     {'joint': self.joint_names[i], 'value': extreme[k, i], 'limit': bound[i],
                      'violation': f'{name} position limit'})
 
+    @_locked
     def _on_reset(self, request, response):
         if self.fault is None:
             response.success = True
@@ -413,6 +439,7 @@ class ArmSim(Node):
         response.message = f'fault cleared: {cleared}'
         return response
 
+    @_locked
     def _on_timer(self):
         stamp = self.get_clock().now()
         now = stamp.nanoseconds * 1e-9
@@ -439,8 +466,20 @@ class ArmSim(Node):
             alpha = 1.0 - math.exp(-dt / tc)
             self.position = previous + (self._command - previous) * alpha
             self.velocity = (self._command - self.position) / tc
-        self.joint_state_pub.publish(conversions.positions_to_joint_state(
-            self.joint_names, stamp.to_msg(), self.position, self.velocity))
+        # One message, refilled: publish() serialises it, so later changes do not reach
+        # a message already sent (a new JointState per tick costs half the tick).
+        msg = self._joint_state
+        sec, nanosec = divmod(stamp.nanoseconds, 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.position = self.position.tolist()
+        msg.velocity = self.velocity.tolist()
+        self.joint_state_pub.publish(msg)
+
+    def destroy_node(self):
+        """Stop the publication thread (if any), then destroy the node."""
+        if isinstance(self.timer, ThreadTimer):
+            self.timer.destroy()
+        return super().destroy_node()
 
 
 def main(args=None):

@@ -10,6 +10,7 @@ order; :class:`SpinThread` and :func:`run_node` use it.
 import os
 import threading
 import time
+import traceback
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
@@ -161,3 +162,128 @@ class SpinThread:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=timeout)
         settle_executor(self.executor, timeout)
+
+
+def next_deadline(due, now, period):
+    """Return the first time of the grid ``due + k * period`` (``k >= 1``) after ``now``.
+
+    Ticks slept through are skipped, not made up in a burst; the grid does not shift.
+
+    :param due: the deadline just reached, ns (``due <= now``).
+    :param now: the time now, ns.
+    :param period: ns, > 0.
+    :returns: ns, in ``(now, now + period]``.
+    """
+    return due + period * ((now - due) // period + 1)
+
+
+class ThreadTimer:
+    """A periodic callback on its own thread, sleeping to absolute deadlines.
+
+    rclpy's Python executor wakes, rebuilds its wait set and dispatches for every timer
+    tick: at 250 Hz that is most of an idle node's CPU time. This thread sleeps on
+    ``time.monotonic`` to the next multiple of the period after its start (a late tick
+    does not shift the later ones; ticks slept through are skipped, like an rclpy timer's)
+    and calls ``callback()`` with ``lock`` held, so the node's other callbacks, which take
+    the same lock, never run halfway through a tick.
+
+    The attributes and methods the package uses of an rclpy ``Timer`` are the same here:
+    ``callback``, ``timer_period_ns``, :meth:`reset`, :meth:`cancel`, :meth:`is_canceled`.
+
+    An exception from ``callback`` after the context has shut down ends the thread
+    quietly; before, it is logged (ERROR, with the traceback, at most once a second) and
+    the ticks go on.
+
+    :param period: seconds, > 0.
+    :param callback: called without arguments every period.
+    :param context: the rclpy context of the node (its ``ok()`` ends the thread).
+    :param lock: held during each call (``None``: none).
+    :param logger: an rclpy logger for the errors of ``callback``.
+    :param name: the thread's name.
+    """
+
+    def __init__(self, period, callback, context, lock=None, logger=None, name='timer'):
+        if not period > 0.0:
+            raise ValueError(f'ThreadTimer: the period must be > 0 s, got {period!r}')
+        self.callback = callback
+        self.timer_period_ns = max(int(round(period * 1e9)), 1)
+        self._context = context
+        self._lock = lock
+        self._logger = logger
+        self._wake = threading.Condition()
+        self._reset = False
+        self._canceled = False
+        self._stopped = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def reset(self):
+        """Restart the period from now (and un-cancel): the next call one period from now."""
+        with self._wake:
+            self._reset = True
+            self._canceled = False
+            self._wake.notify()
+
+    def cancel(self):
+        """Stop calling ``callback`` until :meth:`reset`."""
+        with self._wake:
+            self._canceled = True
+            self._wake.notify()
+
+    def is_canceled(self):
+        """Tell whether the timer is canceled."""
+        return self._canceled
+
+    def destroy(self, timeout=5.0):
+        """End the thread and join it (a call in progress finishes first)."""
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout)
+
+    def is_alive(self):
+        """Tell whether the thread still runs."""
+        return self._thread.is_alive()
+
+    def _run(self):
+        clock = time.monotonic_ns
+        with self._wake:
+            due = clock() + self.timer_period_ns
+            while not self._stopped:
+                now = clock()
+                period = self.timer_period_ns
+                if self._reset:
+                    self._reset = False
+                    due = now + period
+                if self._canceled:
+                    self._wake.wait()
+                    continue
+                if now < due:
+                    self._wake.wait((due - now) * 1e-9)
+                    continue
+                due = next_deadline(due, now, period)
+                self._wake.release()
+                try:
+                    if not self._call():
+                        return
+                finally:
+                    self._wake.acquire()
+
+    def _call(self):
+        """Run the callback once; ``False`` when the thread must end."""
+        if not self._context.ok():
+            return False
+        try:
+            if self._lock is None:
+                self.callback()
+            else:
+                with self._lock:
+                    self.callback()
+        except Exception:  # noqa: B902  logged; the node keeps running
+            if not self._context.ok() or self._stopped:
+                return False
+            if self._logger is not None:
+                self._logger.error(f'timer callback failed:\n{traceback.format_exc()}',
+                                   throttle_duration_sec=1.0)
+        return True
