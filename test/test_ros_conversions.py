@@ -197,6 +197,64 @@ def test_joint_state_to_positions_reorders_and_ignores_extra_joints():
             JointState(name=NAMES, position=[1.0, 2.0, float('nan')]), NAMES)
 
 
+def _expect_same(reader, msg):
+    """The reader gives what joint_state_to_positions gives: the values or the error."""
+    try:
+        expected = cv.joint_state_to_positions(msg, NAMES)
+    except InvalidInputError as err:
+        with pytest.raises(InvalidInputError) as got:
+            reader.positions(msg)
+        assert str(got.value) == str(err)
+        return None
+    q = reader.positions(msg)
+    assert q.tolist() == expected.tolist()
+    return q
+
+
+def test_joint_state_reader_reuses_the_order_and_checks_every_message():
+    reader = cv.JointStateReader(NAMES)
+    first = JointState(name=['finger', 'c', 'a', 'b'], position=[9.0, 3.0, 1.0, 2.0])
+    assert _expect_same(reader, first).tolist() == [1.0, 2.0, 3.0]
+    # the same names: the cached order, new values (not the first message's)
+    again = JointState(name=['finger', 'c', 'a', 'b'], position=[0.5, -3.0, -1.0, 7.0])
+    assert _expect_same(reader, again).tolist() == [-1.0, 7.0, -3.0]
+    # every message is checked, also with the names of a good one before
+    bad_value = float('nan')
+    for position in ([0.0, 3.0, bad_value, 2.0], [0.0, float('inf'), 1.0, 2.0],
+                     [0.0, 3.0, 1.0], [0.0, 3.0, 1.0, 2.0, 5.0]):
+        _expect_same(reader, JointState(name=['finger', 'c', 'a', 'b'], position=position))
+    # a NaN in the ignored extra joint is no error (as before)
+    assert _expect_same(reader, JointState(name=['finger', 'c', 'a', 'b'],
+                                           position=[bad_value, 3.0, 1.0, 2.0])) is not None
+    # other names: worked out again (and checked again)
+    assert _expect_same(reader, JointState(name=['b', 'a', 'c'],
+                                           position=[2.0, 1.0, 3.0])).tolist() == [1.0, 2.0, 3.0]
+    _expect_same(reader, JointState(name=['a', 'c'], position=[1.0, 3.0]))
+    _expect_same(reader, JointState(name=['a', 'a', 'b', 'c'], position=[1.0, 1.0, 2.0, 3.0]))
+    # finite values whose sum overflows: still accepted
+    huge = JointState(name=['b', 'a', 'c'], position=[1e308, 1e308, 1e308])
+    assert _expect_same(reader, huge).tolist() == [1e308] * 3
+    # the values of a message that went through the middleware (array('d') positions)
+    from rclpy.serialization import deserialize_message, serialize_message
+    sent = deserialize_message(serialize_message(JointState(
+        name=['b', 'a', 'c'], position=[0.25, -0.5, 4.0])), JointState)
+    assert _expect_same(reader, sent).tolist() == [-0.5, 0.25, 4.0]
+
+
+@settings(max_examples=60)
+@given(st.lists(st.sampled_from(['a', 'b', 'c', 'd']), min_size=0, max_size=5),
+       st.lists(st.sampled_from([0.0, 1.5, -2.0, float('nan'), float('inf'), 1e308]),
+                min_size=0, max_size=5),
+       st.integers(1, 3))
+def test_joint_state_reader_matches_joint_state_to_positions(names, values, repeats):
+    reader = cv.JointStateReader(NAMES)
+    good = JointState(name=['c', 'b', 'a'], position=[3.0, 2.0, 1.0])
+    _expect_same(reader, good)
+    for _ in range(repeats):
+        _expect_same(reader, JointState(name=names, position=values))
+        _expect_same(reader, good)
+
+
 def test_setpoint_to_msg():
     msg = cv.setpoint_to_msg(NAMES, 12.5, [1, 2, 3], [0.1, 0.2, 0.3], [0, 0, -1])
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)

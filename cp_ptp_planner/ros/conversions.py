@@ -386,6 +386,40 @@ def joint_state_to_positions(msg, joint_names):
     return positions
 
 
+class JointStateReader:
+    """:func:`joint_state_to_positions` for a stream of messages that name the joints alike.
+
+    A ``joint_states`` publisher names the same joints in the same order in every message:
+    the column order is worked out (and checked) once and reused while ``msg.name`` stays
+    the same list. Every message is still checked: one position per name and every planned
+    position finite; a message that fails, or names the joints otherwise, goes through
+    :func:`joint_state_to_positions` (the same result, the same errors).
+
+    :param joint_names: the planned joints, in the planner's order.
+    """
+
+    def __init__(self, joint_names):
+        self.joint_names = list(joint_names)
+        self._names = None
+        self._order = None
+
+    def positions(self, msg):
+        """Return the planned joints' positions of ``msg``, ``(n,)``, in planner order.
+
+        :raises InvalidInputError: as :func:`joint_state_to_positions`.
+        """
+        names, position = msg.name, msg.position
+        if self._order is not None and len(position) == len(names) and names == self._names:
+            q = np.asarray(position, dtype=float)[self._order]
+            # sum: finite unless a value is NaN/Inf (or the sum overflows: checked below)
+            if math.isfinite(sum(q.tolist())):
+                return q
+        q = joint_state_to_positions(msg, self.joint_names)
+        self._names = list(names)
+        self._order = _name_order(self._names, self.joint_names, 'joint state')
+        return q
+
+
 def _point(positions, velocities, accelerations, seconds):
     return JointTrajectoryPoint(
         positions=np.asarray(positions, dtype=float).tolist(),

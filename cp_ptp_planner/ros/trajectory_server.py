@@ -182,6 +182,7 @@ class TrajectoryServer(Node):
         self._next_id = 1
         self._speed_override = 1.0
         self._joint_state = None
+        self._joint_state_reader = conversions.JointStateReader(self.joint_names)
         self._joint_state_time = -1.0
         self._joint_state_moved_time = -1.0
         self._last_setpoint_time = -1.0
@@ -388,8 +389,10 @@ class TrajectoryServer(Node):
             self._stream.wake()
 
     def _on_joint_states(self, msg):
+        # 250 times a second while idle: the column order is reused (JointStateReader) and
+        # the still test runs on six floats, not numpy calls (the same comparison).
         try:
-            q = conversions.joint_state_to_positions(msg, self.joint_names)
+            q = self._joint_state_reader.positions(msg)
         except PlanningError as err:
             self.get_logger().warning(f'ignoring joint_states: {err}',
                                       throttle_duration_sec=5.0)
@@ -397,7 +400,8 @@ class TrajectoryServer(Node):
         with self._lock:
             now = self._now()
             previous = self._joint_state
-            if previous is None or np.max(np.abs(q - previous)) > RESYNC_STILL_TOLERANCE:
+            if previous is None or max(abs(a - b) for a, b in zip(
+                    q.tolist(), previous.tolist())) > RESYNC_STILL_TOLERANCE:
                 self._joint_state_moved_time = now
             self._joint_state = q
             self._joint_state_time = now
