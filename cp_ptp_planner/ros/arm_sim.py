@@ -18,7 +18,10 @@ Interface (all names relative, so namespaces and remapping work):
     than one point), above :data:`MAX_TIME_FROM_START` or with ``nanosec`` outside
     ``[0, 1e9)``.
 - pub ``joint_states`` (sensor_msgs/JointState: ``name``, ``position``, ``velocity``) at
-  ``publish_rate``;
+  ``publish_rate``, from a thread sleeping to absolute deadlines
+  (:class:`~cp_ptp_planner.ros.node_main.ThreadTimer`; with ``use_sim_time``, an rclpy
+  timer on the node's ROS clock). Every callback and the publication step hold
+  ``state_lock``;
 - pub ``~/status`` (diagnostic_msgs/DiagnosticStatus): ERROR on a fault (which joint,
   value, limit), OK on a reset, WARN for a malformed message (ignored, no fault);
 - srv ``~/reset`` (std_srvs/Trigger): clear a fault.
