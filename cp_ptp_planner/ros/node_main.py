@@ -202,6 +202,10 @@ class ThreadTimer:
     :param name: the thread's name.
     """
 
+    #: Longest single sleep, ns: how soon :meth:`destroy` (or a reset to a shorter period)
+    #: is seen while the next deadline is far.
+    MAX_SLEEP_NS = 50_000_000
+
     def __init__(self, period, callback, context, lock=None, logger=None, name='timer'):
         if not period > 0.0:
             raise ValueError(f'ThreadTimer: the period must be > 0 s, got {period!r}')
@@ -210,25 +214,26 @@ class ThreadTimer:
         self._context = context
         self._lock = lock
         self._logger = logger
-        self._wake = threading.Condition()
-        self._reset = False
+        self._state = threading.Lock()     # guards the three fields below
+        self._reset_at = None               # monotonic ns of the last reset() not yet seen
         self._canceled = False
         self._stopped = False
+        self._resumed = threading.Event()   # set by reset() and destroy(): a cancel's end
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def reset(self):
         """Restart the period from now (and un-cancel): the next call one period from now."""
-        with self._wake:
-            self._reset = True
+        with self._state:
+            self._reset_at = time.monotonic_ns()
             self._canceled = False
-            self._wake.notify()
+            self._resumed.set()
 
     def cancel(self):
         """Stop calling ``callback`` until :meth:`reset`."""
-        with self._wake:
+        with self._state:
             self._canceled = True
-            self._wake.notify()
+            self._resumed.clear()
 
     def is_canceled(self):
         """Tell whether the timer is canceled."""
@@ -236,9 +241,9 @@ class ThreadTimer:
 
     def destroy(self, timeout=5.0):
         """End the thread and join it (a call in progress finishes first)."""
-        with self._wake:
+        with self._state:
             self._stopped = True
-            self._wake.notify()
+            self._resumed.set()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=timeout)
 
@@ -247,28 +252,29 @@ class ThreadTimer:
         return self._thread.is_alive()
 
     def _run(self):
+        # A plain sleep (cheaper per wake-up than a condition variable with a timeout), at
+        # most MAX_SLEEP at a time so that destroy() and a reset() to a shorter period are
+        # seen soon; a reset() counts from the moment it was called.
         clock = time.monotonic_ns
-        with self._wake:
-            due = clock() + self.timer_period_ns
-            while not self._stopped:
-                now = clock()
+        due = clock() + self.timer_period_ns
+        while True:
+            with self._state:
+                if self._stopped:
+                    return
                 period = self.timer_period_ns
-                if self._reset:
-                    self._reset = False
-                    due = now + period
-                if self._canceled:
-                    self._wake.wait()
-                    continue
-                if now < due:
-                    self._wake.wait((due - now) * 1e-9)
-                    continue
-                due = next_deadline(due, now, period)
-                self._wake.release()
-                try:
-                    if not self._call():
-                        return
-                finally:
-                    self._wake.acquire()
+                if self._reset_at is not None:
+                    due, self._reset_at = self._reset_at + period, None
+                canceled = self._canceled
+            if canceled:
+                self._resumed.wait()
+                continue
+            now = clock()
+            if now < due:
+                time.sleep(min(due - now, self.MAX_SLEEP_NS) * 1e-9)
+                continue
+            due = next_deadline(due, now, period)
+            if not self._call():
+                return
 
     def _call(self):
         """Run the callback once; ``False`` when the thread must end."""
