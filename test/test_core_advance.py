@@ -2,7 +2,7 @@
 
 import math
 
-from hypothesis import given, settings as hsettings, strategies as st
+from hypothesis import event, given, settings as hsettings, strategies as st
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -536,3 +536,268 @@ def test_a_ptp_taken_over_while_braking_too_hard_is_not_blended(planner):
     plan1, plan2, tail, tau, cont = continue_with(planner, UR5_HOME, item1, item2, 0.1)
     assert cont.plan is not None, cont.reason
     check_continuation(planner, UR5_HOME, item1, item2, plan1, plan2, tau, cont)
+
+
+# ----------------------------------------------------------- multi-item requests
+
+def _segment_distance(P, a, b):
+    """Distance of points ``P`` from the line through ``a`` and ``b``."""
+    d = (b - a) / np.linalg.norm(b - a)
+    rel = P - a
+    return np.linalg.norm(rel - np.outer(rel @ d, d), axis=1)
+
+
+def plan_items(planner, items, q):
+    """A request of several items planned on its own (as the server does)."""
+    return planner.plan_sequence(q, items)
+
+
+def check_multi(planner, traj1, tail, tau, cont, items, plan2, radius):
+    """A continuation through several queued items: every guarantee of a blend.
+
+    ``traj1``: the running trajectory; ``tail``: its last item; ``items``/``plan2``: the
+    queued request and its own plan.
+    """
+    robot = planner.robot
+    plan = cont.plan
+    assert np.all(np.diff(plan.times) > 0.0)
+    spliced = advance.SplicedTrajectory(traj1, tau, plan.trajectory)
+    if spliced.times is not None:       # (a running PTP has no knots of its own)
+        assert np.all(np.diff(spliced.times) > 0.0)
+    before = np.linspace(0.0, tau, 50, endpoint=False)
+    np.testing.assert_array_equal(spliced.sample(before)[0], traj1.sample(before)[0])
+    for x, y in zip(traj1.sample(tau)[:2], plan.trajectory.sample(0.0)[:2]):
+        np.testing.assert_allclose(x, y, atol=1e-9)
+    t = np.append(np.arange(0.0, spliced.duration, 1e-3), spliced.duration)
+    q, qd, qdd = spliced.sample(t)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+    assert np.all(np.abs(qd) <= robot.max_velocity * RTOL)
+    assert np.all(np.abs(qdd) <= robot.max_acceleration * RTOL)
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= 1.01 * robot.max_acceleration * 1e-3 + 1e-9)
+    assert np.all(np.abs(np.diff(q, axis=0)) <= robot.max_velocity * 1e-3 * RTOL)
+    P = robot.fk_batch(q)[0]
+    blends = cont.info['blends']
+    windows = cont.info['item_windows']
+    kinds_ = [tail.kind] + [it.kind for it in items]
+    assert len(blends) == len(items) and len(windows) == len(items) + 1
+    assert cont.info['blend_radii'] == ', '.join(f'{b["radius"]:.4g}' for b in blends)
+    assert blends[0]['radius'] == cont.radius > 0.0
+    assert all(b['radius'] <= radius * RTOL for b in blends)
+    ends = [np.asarray(b['center']) for b in blends] + [plan.tcp_positions[-1]]
+    starts = [tail.motion.start_point] + ends[:-1]
+    for k, b in enumerate(blends):
+        w0, w1 = (tau + v for v in b['window'])
+        inside = (t >= w0) & (t <= w1)
+        if b['radius'] == 0.0:
+            assert b['reason'].startswith('exact stop'), b
+            continue
+        assert np.count_nonzero(inside) > 2
+        # Never at rest in a blend.
+        assert np.linalg.norm(qd[inside], axis=1).min() > 1e-3
+        dist = np.linalg.norm(P[inside] - b['center'], axis=1)
+        if 'lin' in kinds_[k:k + 2]:
+            assert dist.max() <= b['radius'] * RTOL
+        else:
+            assert dist.min() <= b['radius'] * RTOL
+    # Each LIN on its line outside the spheres (the running one after the splice).
+    for k, kind in enumerate(kinds_):
+        if kind != 'lin':
+            continue
+        w0, w1 = (tau + v for v in windows[k])
+        part = (t >= w0) & (t <= w1)
+        if np.any(part):
+            assert _segment_distance(P[part], starts[k], ends[k]).max() <= 1e-6
+    last = items[-1]
+    if last.kind == 'lin':
+        end = planner.tcp_pose(q[-1])
+        assert np.linalg.norm(pin.log6(end.actInv(last.target)).vector) <= 1e-6
+    else:
+        np.testing.assert_allclose(q[-1], last.target, atol=1e-9)
+    assert np.max(np.abs(qd[-1])) == 0.0
+    assert spliced.duration < traj1.duration + plan2.duration
+    # The request's last item continues it (its own part after its last blend).
+    assert cont.tail.kind == last.kind
+    assert cont.tail.tau_begin == pytest.approx(tau + windows[-1][0], abs=1e-9)
+    return spliced
+
+
+def lin_corners(planner, q, offsets):
+    start = planner.tcp_pose(q)
+    return [SequenceItem('lin', moved(start, o)) for o in offsets]
+
+
+def test_a_lin_path_queued_behind_a_lin_blends_at_its_first_junction(program, planner):
+    # LIN 1 running; a LIN path of three corners queued: one continuation through them,
+    # blended at the running goal and at the path's own corners, then a LIN continues it
+    # at its last junction.
+    items = lin_corners(planner, program.plan1.goal, [(0.0, 0.15, 0.0), (0.0, 0.15, -0.1),
+                                                      (-0.2, 0.15, -0.1)])
+    plan2 = plan_items(planner, items, program.plan1.goal)
+    assert plan2.info['blend_radii'] == '0.05, 0.05'
+    traj = program.plan1.trajectory
+    cont = advance.plan_continuation(planner, traj, program.tail, program.tau_splice, items,
+                                     plan2)
+    assert cont.plan is not None, cont.reason
+    assert cont.info['blend_radii'] == '0.05, 0.05, 0.05' and cont.reason == ''
+    spliced = check_multi(planner, traj, program.tail, program.tau_splice, cont, items,
+                          plan2, RADIUS)
+    goal4 = moved(items[-1].target, (0.0, 0.0, 0.1))
+    item4 = SequenceItem('lin', goal4)
+    plan4 = planner.plan_lin(cont.plan.goal, goal4)
+    entry = advance.sphere_entry(planner, spliced, cont.tail, RADIUS)
+    tau4 = advance.choose_splice(spliced, cont.tail.tau_begin, entry)
+    assert tau4 is not None and tau4 >= cont.tail.tau_begin
+    cont4 = advance.plan_continuation(planner, spliced, cont.tail, tau4, item4, plan4)
+    assert cont4.plan is not None and cont4.radius == RADIUS, cont4.reason
+    check_multi(planner, spliced, cont.tail, tau4, cont4, [item4], plan4, RADIUS)
+
+
+def test_a_lin_queued_behind_a_running_lin_path_blends_at_its_last_goal(planner):
+    items = lin_corners(planner, UR5_HOME, [(0.15, 0.0, 0.0), (0.15, 0.15, 0.0),
+                                            (0.15, 0.15, -0.2)])
+    plan1 = plan_items(planner, items, UR5_HOME)
+    tail = advance.running_tail(planner, items, plan1, UR5_HOME, request_id='1')
+    assert tail.kind == 'lin' and tail.request_id == '1'
+    assert tail.tau_begin == plan1.info['item_windows'][-1][0] > 0.0
+    np.testing.assert_allclose(tail.motion.end_point, items[-1].target.translation, atol=1e-9)
+    # The running path's last item only: not its first (the splice lies in the last).
+    traj = plan1.trajectory
+    entry = advance.sphere_entry(planner, traj, tail, RADIUS)
+    assert advance.sphere_entry(planner, traj, tail, RADIUS) > tail.tau_begin
+    tau = advance.choose_splice(traj, tail.tau_begin, entry)
+    assert tail.tau_begin <= tau < entry
+    with pytest.raises(InvalidInputError, match="before the running motion's own part"):
+        advance.plan_continuation(planner, traj, tail, 0.5 * tail.tau_begin,
+                                  SequenceItem('lin', moved(items[-1].target, (0.1, 0, 0))),
+                                  planner.plan_lin(plan1.goal,
+                                                   moved(items[-1].target, (0.1, 0, 0))))
+    queued = lin_corners(planner, plan1.goal, [(-0.1, 0.0, 0.0), (-0.1, -0.1, 0.0)])
+    plan2 = plan_items(planner, queued, plan1.goal)
+    cont = advance.plan_continuation(planner, traj, tail, tau, queued, plan2)
+    assert cont.plan is not None, cont.reason
+    check_multi(planner, traj, tail, tau, cont, queued, plan2, RADIUS)
+    # A running multi-item plan without its items' geometry cannot be continued.
+    with pytest.raises(InvalidInputError, match='need their plan from plan_sequence'):
+        advance.running_tail(planner, items, planner.plan_lin(UR5_HOME, items[0].target),
+                             UR5_HOME)
+
+
+def test_a_multi_point_ptp_queued_behind_a_ptp(planner):
+    item1 = SequenceItem('ptp', UR5_PTP_GOAL)
+    plan1 = plan_item(planner, item1, UR5_HOME)
+    tail = advance.running_tail(planner, item1, plan1, UR5_HOME)
+    steps = [np.array([-0.3, 0.2, 0.2, -0.1, 0.3, 0.0]),
+             np.array([-0.2, -0.3, 0.1, 0.2, -0.1, 0.3])]
+    points = [UR5_PTP_GOAL + steps[0], UR5_PTP_GOAL + steps[0] + steps[1]]
+    items = [SequenceItem('ptp', p) for p in points]
+    plan2 = plan_items(planner, items, plan1.goal)
+    traj = plan1.trajectory
+    entry = advance.sphere_entry(planner, traj, tail, RADIUS)
+    tau = advance.choose_splice(traj, 0.2 * entry, entry)
+    cont = advance.plan_continuation(planner, traj, tail, tau, items, plan2)
+    assert cont.plan is not None, cont.reason
+    assert [b['radius'] for b in cont.info['blends']] == [RADIUS, RADIUS]
+    check_multi(planner, traj, tail, tau, cont, items, plan2, RADIUS)
+    assert cont.tail.joint
+
+
+def test_an_exact_stop_inside_the_queued_path_is_kept(program, planner):
+    # The queued path turns back at its first corner: that junction stops (as in its own
+    # plan), the rest after the stop is its own plan, and the status says which junction.
+    items = lin_corners(planner, program.plan1.goal, [(0.0, 0.15, 0.0), (0.0, 0.0, 0.0),
+                                                      (0.0, 0.0, -0.1)])
+    plan2 = plan_items(planner, items, program.plan1.goal)
+    assert plan2.info['blend_radii'] == '0, 0.05'
+    traj = program.plan1.trajectory
+    cont = advance.plan_continuation(planner, traj, program.tail, program.tau_splice, items,
+                                     plan2)
+    assert cont.plan is not None, cont.reason
+    assert cont.info['blend_radii'] == '0.05, 0, 0.05'
+    assert cont.info['blend_reasons'].startswith('junction 2 (junction 1 of the request): '
+                                                 'exact stop: item 1 turns back')
+    spliced = check_multi(planner, traj, program.tail, program.tau_splice, cont, items,
+                          plan2, RADIUS)
+    # At rest at the stop, exactly at the corner.
+    t_stop = program.tau_splice + cont.info['blends'][1]['window'][0]
+    q, qd = spliced.sample(t_stop)[:2]
+    assert np.max(np.abs(qd)) <= 1e-9
+    np.testing.assert_allclose(planner.tcp_pose(q).translation,
+                               items[0].target.translation, atol=1e-6)
+    # The part after the stop is the request's own plan from its stop on.
+    t_own = plan2.info['item_windows'][0][1]
+    tt = np.linspace(0.0, plan2.duration - t_own, 20)
+    np.testing.assert_allclose(spliced.sample(t_stop + tt)[0],
+                               plan2.trajectory.sample(t_own + tt)[0], atol=1e-9)
+
+
+def test_a_blended_motion_names_the_profile_it_does_not_use(program):
+    robot = program.planner.robot
+    jerk = Planner(robot, PlannerSettings.from_flat({'blend_radius': RADIUS,
+                                                     'cartesian.profile': 'sine'}))
+    cont = advance.plan_continuation(jerk, program.plan1.trajectory, program.tail,
+                                     program.tau_splice, program.item2, program.plan2)
+    assert cont.plan is not None, cont.reason
+    note = cont.plan.info['blend_timing']
+    assert 'not with cartesian.profile sine' in note and 'ptp.profile' not in note
+    seq = jerk.plan_sequence(UR5_HOME, [program.item1, program.item2])
+    assert 'cartesian.profile sine' in seq.info['blend_timing']
+    # The configured trapezoid is the shape the timing has: nothing to say.
+    assert 'blend_timing' not in program.cont.plan.info
+    stop = Planner(robot, PlannerSettings.from_flat({'blend_radius': 0.0,
+                                                     'cartesian.profile': 'sine'}))
+    assert 'blend_timing' not in stop.plan_sequence(UR5_HOME, [program.item1,
+                                                               program.item2]).info
+
+
+@given(run_kinds=st.lists(st.sampled_from(['ptp', 'lin']), min_size=1, max_size=2),
+       queued_kinds=st.lists(st.sampled_from(['ptp', 'lin']), min_size=2, max_size=3),
+       data=st.data(), radius=st.floats(0.01, 0.08), fraction=st.floats(0.0, 0.9))
+@hsettings(max_examples=20, deadline=None)
+def test_random_multi_item_chains_in_the_advance_run(planner, run_kinds, queued_kinds, data,
+                                                     radius, fraction):
+    step = st.lists(st.floats(-0.4, 0.4), min_size=6, max_size=6)
+    off = st.lists(st.floats(-0.12, 0.12), min_size=3, max_size=3)
+
+    def chain(q, kinds_):
+        items = []
+        for kind in kinds_:
+            if kind == 'ptp':
+                s = np.array(data.draw(step))
+                if np.linalg.norm(s) < 0.2:
+                    s = s + 0.2
+                items.append(SequenceItem('ptp', q + s, radius))
+            else:
+                o = np.array(data.draw(off))
+                if np.linalg.norm(o) < 0.05:
+                    o = o + 0.05
+                items.append(SequenceItem('lin', moved(planner.tcp_pose(q), o), radius))
+            q = planner.plan_sequence(q, items[-1:]).goal
+        return items
+
+    s = PlannerSettings.from_flat({'blend_radius': radius})
+    local = Planner(planner.robot, s)
+    try:
+        run = chain(UR5_HOME, run_kinds)
+        plan1 = local.plan_sequence(UR5_HOME, run)
+        queued = chain(plan1.goal, queued_kinds)
+        plan2 = local.plan_sequence(plan1.goal, queued)
+    except PlanningError:
+        event('an item out of reach')
+        return      # an item out of reach on its own: nothing to blend
+    run_item = run if len(run) > 1 else run[0]
+    tail = advance.running_tail(local, run_item, plan1 if len(run) > 1 else
+                                plan1.motions[0].plan, UR5_HOME)
+    traj = plan1.trajectory if len(run) > 1 else plan1.motions[0].plan.trajectory
+    entry = advance.sphere_entry(local, traj, tail, radius)
+    tau = advance.choose_splice(traj, tail.tau_begin + fraction * (entry - tail.tau_begin),
+                                entry)
+    if tau is None:
+        event('no splice point')
+        return
+    cont = advance.plan_continuation(local, traj, tail, tau, queued, plan2)
+    event('blended' if cont.plan is not None else 'not blended')
+    if cont.plan is None:
+        assert cont.reason.startswith(('not blended', 'exact stop')), cont.reason
+        assert cont.radius == 0.0
+        return
+    check_multi(local, traj, tail, tau, cont, queued, plan2, radius)

@@ -34,22 +34,35 @@ a motion continued this way can be continued again). Everything else stops exact
 the reason.
 """
 
+import copy
 from dataclasses import dataclass, field
 import math
 import time
 
 import numpy as np
+import pinocchio as pin
 
 from cp_ptp_planner.core.blending import make_tracker, SequenceItem, time_group
 from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
 from cp_ptp_planner.core.paths import CirclePath
 from cp_ptp_planner.core.planner import ik_options as _ik_options
 from cp_ptp_planner.core.sequence import (_build_pieces, _circle_arc_for_chord, _limits,
-                                          _radii, _TransitionError, MAX_HALVINGS,
-                                          motion_from_plan, sample_parts)
+                                          _radii, _TransitionError, ChainedTrajectory,
+                                          MAX_HALVINGS, motion_from_plan, sample_parts,
+                                          timing_note)
 
 #: Item kinds that can be continued by an advance run and blended into one.
 ADVANCE_KINDS = ('ptp', 'ptp_pose', 'lin', 'circ')
+#: The requests (by motion type) the advance run blends into the running motion and
+#: continues with the next one, when they come from their topics: how a status names
+#: them. Every text on what the advance run takes is made from this table.
+ADVANCE_REQUESTS = {'ptp': 'PTP without a time_from_start (one or several points)',
+                    'ptp_pose': 'PTP to a pose', 'lin': 'LIN', 'circ': 'CIRC',
+                    'lin_path': 'LIN path'}
+#: How a status names a request the advance run does not take (by motion type; a LIN or
+#: a PTP to a pose from a service is named as from its topic).
+OTHER_REQUESTS = {'ptp': 'PTP with a time_from_start', 'spline': 'spline',
+                  'home': 'go-home PTP', 'lin': 'LIN', 'ptp_pose': 'PTP to a pose'}
 #: Joint-space kinds among them.
 _JOINT_KINDS = ('ptp', 'ptp_pose')
 #: Grid of the timing along the rest of a running PTP: at least one point per this many
@@ -62,6 +75,45 @@ _SPHERE_GAP = 1e-4
 #: the sphere, or later when the stream is nearer: room to brake for the transition, and
 #: a short remainder to re-plan.
 SPLICE_BEFORE_SPHERE = 1.0
+
+
+def advance_requests_text():
+    """Return the requests the advance run takes, as a status text names them."""
+    names = list(ADVANCE_REQUESTS.values())
+    return f'{", ".join(names[:-1])} and {names[-1]} requests from their topics'
+
+
+def describe_request(kind):
+    """Name a request the advance run does not take, for a status text.
+
+    :param kind: its motion type (``'spline'``, ``'ptp'``, ``'home'``, ...).
+    """
+    return OTHER_REQUESTS.get(kind, ADVANCE_REQUESTS.get(kind, kind))
+
+
+class TimeShifted:
+    """The part of a trajectory from ``t0`` on, with its time starting at 0.
+
+    :param trajectory: ``duration``, ``sample(t)``, optional ``times``.
+    :param t0: where the part starts, seconds.
+    """
+
+    def __init__(self, trajectory, t0):
+        self.trajectory = trajectory
+        self.t0 = float(t0)
+        self.duration = max(float(trajectory.duration) - self.t0, 0.0)
+        times = getattr(trajectory, 'times', None)
+        if times is not None:
+            times = np.asarray(times, dtype=float)
+            times = times[times > self.t0 + 1e-12] - self.t0
+            self.times = np.concatenate([[0.0], times])
+        else:
+            self.times = None
+
+    def sample(self, t):
+        """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
+        tt = self.t0 + np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return self.trajectory.sample(float(tt) if np.ndim(t) == 0 else tt)
 
 
 class SplicedTrajectory:
@@ -165,17 +217,28 @@ class RunningTail:
 
 
 def running_tail(planner, item, plan, q_start, tau_begin=0.0, request_id=''):
-    """Return the :class:`RunningTail` of ``item``, planned on its own as ``plan``.
+    """Return the :class:`RunningTail` of a request: its last item, as the plan plays it.
 
     :param planner: the planner.
-    :param item: a :class:`~cp_ptp_planner.core.blending.SequenceItem`.
-    :param plan: the item's exact-stop plan from ``q_start``.
+    :param item: a :class:`~cp_ptp_planner.core.blending.SequenceItem`, or a list of them
+        (a LIN path, a multi-point PTP).
+    :param plan: the item's exact-stop plan from ``q_start``; for several items their
+        plan from ``Planner.plan_sequence`` (with its ``motions``).
     :param q_start: ``(n,)`` where that plan starts.
-    :param tau_begin: see :class:`RunningTail`.
+    :param tau_begin: see :class:`RunningTail` (one item; for several it is where the
+        plan's last item begins after its last blend, ``info['item_windows']``).
     :param request_id: see :class:`RunningTail`.
+    :raises InvalidInputError: several items and a plan that is not their sequence.
     """
-    return RunningTail(motion_from_plan(planner, 0, item, plan, q_start), float(tau_begin),
-                       request_id)
+    items = [item] if isinstance(item, SequenceItem) else list(item)
+    if len(items) == 1:
+        return RunningTail(motion_from_plan(planner, 0, items[0], plan, q_start),
+                           float(tau_begin), request_id)
+    motions = getattr(plan, 'motions', ())
+    if len(motions) != len(items) or 'item_windows' not in plan.info:
+        raise InvalidInputError(f'{len(items)} items need their plan from plan_sequence '
+                                f'(planned with exact stops: {plan.kind})')
+    return RunningTail(motions[-1], float(plan.info['item_windows'][-1][0]), request_id)
 
 
 def path_parameter(path, points):
@@ -332,40 +395,83 @@ class Continuation:
     info: dict = field(default_factory=dict)
 
 
+def _queued_motions(planner, tail, items, new_plan):
+    """Return the geometry of the queued items from the running goal (indices 1, 2, ...)."""
+    if len(items) == 1:
+        return [motion_from_plan(planner, 1, items[0], new_plan, tail.motion.q_end)]
+    motions = getattr(new_plan, 'motions', ())
+    if len(motions) != len(items) or 'blends' not in new_plan.info:
+        raise InvalidInputError(f'{len(items)} queued items need their plan from '
+                                f'plan_sequence (got a {new_plan.kind} plan)')
+    out = []
+    for k, m in enumerate(motions):
+        m = copy.copy(m)
+        m.index = k + 1
+        out.append(m)
+    return out
+
+
+def _items(items):
+    items = [items] if isinstance(items, SequenceItem) else list(items)
+    if not items:
+        raise InvalidInputError('a continuation needs at least one queued item')
+    for it in items:
+        if not isinstance(it, SequenceItem) or it.kind not in ADVANCE_KINDS:
+            raise InvalidInputError(
+                f'each queued item must be a SequenceItem of kind {", ".join(ADVANCE_KINDS)} '
+                f'(a PTP, LIN or CIRC), got {getattr(it, "kind", type(it).__name__)!r}')
+    return items
+
+
 def blend_radius_for(planner, tail, item, new_plan):
     """Return ``(requested, radius, reason, new motion)`` for the junction tail -> item.
 
     The radius is reduced by the rules of a sequence (half of each path; 0 for a reversal
     or a motion that does not move the TCP).
+
+    :param item: the queued :class:`~cp_ptp_planner.core.blending.SequenceItem`, or a
+        list of them (the junction is the one into the first; the new motion returned is
+        the first's).
+    :param new_plan: the queued request planned on its own from the tail's goal (several
+        items: by ``Planner.plan_sequence``).
     """
-    b = motion_from_plan(planner, 1, item, new_plan, tail.motion.q_end)
-    entry = _radii(planner, [tail.motion, b], planner.settings)[0]
-    return entry['requested'], entry['radius'], entry['reason'], b
+    b = _queued_motions(planner, tail, _items(item), new_plan)
+    entry = _radii(planner, [tail.motion, b[0]], planner.settings)[0]
+    return entry['requested'], entry['radius'], entry['reason'], b[0]
 
 
-def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_options=None):
-    """Plan the rest of a running motion from ``tau_splice``, blended into ``item``.
+def plan_continuation(planner, trajectory, tail, tau_splice, items, new_plan,
+                      ik_options=None):
+    """Plan the rest of a running motion from ``tau_splice``, blended into ``items``.
+
+    One continuation through every item: the rest of the running motion, the transition
+    into the first queued item, then the queued items with the blends of their own plan
+    (``new_plan.info['blends']``; a junction that stops there stops here too), ending at
+    rest at the last goal.
 
     :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
     :param trajectory: the trajectory being played (not changed).
     :param tail: its :class:`RunningTail` (a PTP, LIN or CIRC).
     :param tau_splice: a knot of ``trajectory`` in the tail's own part, before its sphere.
-    :param item: the new :class:`~cp_ptp_planner.core.blending.SequenceItem` (PTP with a
-        joint or a pose goal, LIN or CIRC).
-    :param new_plan: ``item`` planned on its own from the tail's goal (its exact-stop plan).
+    :param items: the queued :class:`~cp_ptp_planner.core.blending.SequenceItem` (PTP
+        with a joint or a pose goal, LIN or CIRC), or a list of them (a LIN path, a
+        multi-point PTP).
+    :param new_plan: the queued request planned on its own from the tail's goal: one
+        item's exact-stop plan, or the items' plan from ``Planner.plan_sequence``.
     :param ik_options: IK options (default the planner's).
     :returns: a :class:`Continuation`; ``plan`` is ``None`` (with the reason) when the
         junction is not blended.
-    :raises InvalidInputError: ``item`` not a ``SequenceItem``, a splice time outside the
-        tail's own part.
+    :raises InvalidInputError: an item not a ``SequenceItem`` of :data:`ADVANCE_KINDS`,
+        several items without their sequence plan, a splice time outside the tail's own
+        part.
     """
     started = time.perf_counter()
-    if not isinstance(item, SequenceItem):
-        raise InvalidInputError(f'item must be a SequenceItem (a PTP, LIN or CIRC), got '
-                                f'{type(item).__name__}')
+    items = _items(items)
     s = planner.settings
     ik_options = _ik_options(s) if ik_options is None else ik_options
-    requested, radius, reason, b = blend_radius_for(planner, tail, item, new_plan)
+    queued = _queued_motions(planner, tail, items, new_plan)
+    entry = _radii(planner, [tail.motion, queued[0]], s)[0]
+    requested, radius, reason = entry['requested'], entry['radius'], entry['reason']
     result = Continuation(tau_splice=float(tau_splice), requested=requested, reason=reason)
     if radius <= 0.0:
         result.reason = reason or 'exact stop: blend_radius is 0'
@@ -373,6 +479,10 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
     if tau_splice < tail.tau_begin - 1e-12:
         raise InvalidInputError(f'splice time {tau_splice:.6g} s lies before the running '
                                 f"motion's own part (from {tail.tau_begin:.6g} s)")
+    # The queued request's own junctions: the run goes on through those it blends.
+    own_blends = [dict(b) for b in new_plan.info.get('blends', [])] if len(items) > 1 else []
+    inner = [b['radius'] for b in own_blends]
+    n_group = next((k for k, r in enumerate(inner) if r <= 0.0), len(inner)) + 1
     q_s, qd_s = (np.asarray(v, dtype=float) for v in trajectory.sample(float(tau_splice))[:2])
     robot = planner.robot
     with planner._lock:
@@ -385,7 +495,9 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
         s_s = float(path_parameter(a.path, P[None])[0])
         tangent = a.path.derivatives(np.array([s_s]))[1][0]
         speed = float(np.dot(tangent, J[:3] @ qd_s))
-    halvings = 0
+    group = [a] + queued[:n_group]
+    halvings = [0] * n_group
+    inner_reasons = {}
     while True:
         head = None
         if tail.joint:
@@ -400,55 +512,142 @@ def plan_continuation(planner, trajectory, tail, tau_splice, item, new_plan, ik_
             result.reason = (f'not blended: the splice point lies inside the {radius:.4g} m '
                              'sphere')
             return result
+        radii = [radius] + inner[:n_group - 1]
         try:
             with planner._lock:
                 tracker = make_tracker(robot, ik_options)
-                pieces, (transitions, own) = _build_pieces(planner, [a, b], [radius], 0, q_s,
+                pieces, (transitions, own) = _build_pieces(planner, group, radii, 0, q_s,
                                                            tracker, s_first=s_s, head=head)
                 timed = time_group(pieces, robot, q_s, _limits(planner, s), s.sampling_rate,
                                    ik_options, start_speed=max(speed, 0.0))
         except _TransitionError as err:
-            if halvings >= MAX_HALVINGS:
-                result.reason = f'not blended: {err.reason} (tried down to {radius:.4g} m)'
+            j = err.junction
+            if halvings[j] >= MAX_HALVINGS:
+                if j == 0:
+                    result.reason = f'not blended: {err.reason} (tried down to {radius:.4g} m)'
+                else:
+                    result.reason = (f'not blended: at junction {j + 1} of the continuation '
+                                     f'{err.reason} (tried down to {inner[j - 1]:.4g} m)')
                 return result
-            halvings += 1
-            result.reason = (f'reduced from {requested:.4g} m to {radius / 2.0:.4g} m: at '
-                             f'{radius:.4g} m {err.reason}')
-            radius /= 2.0
+            halvings[j] += 1
+            if j == 0:
+                result.reason = (f'reduced from {requested:.4g} m to {radius / 2.0:.4g} m: at '
+                                 f'{radius:.4g} m {err.reason}')
+                radius /= 2.0
+            else:
+                old = inner[j - 1]
+                inner[j - 1] = old / 2.0
+                inner_reasons[j - 1] = (f'reduced from {own_blends[j - 1]["requested"]:.4g} m '
+                                        f'to {old / 2.0:.4g} m: at {old:.4g} m {err.reason}')
             continue
         except PlanningError as err:
             result.reason = f'not blended: no feasible transition ({err})'
             return result
         break
     traj = timed.trajectory
+    times = timed.piece_times
+    last = queued[-1]
+    if n_group < len(queued):
+        # The queued request stops exactly after item n_group - 1: the rest is its own plan
+        # from that stop on (planned again from the continuation's end when that differs).
+        q_end = traj.sample(traj.duration)[0]
+        t_stop = float(new_plan.info['item_windows'][n_group - 1][1])
+        q_stop, qd_stop = new_plan.trajectory.sample(t_stop)[:2]
+        if np.max(np.abs(q_stop - q_end)) <= 1e-9 and np.max(np.abs(qd_stop)) <= 1e-12:
+            rest, first_rest, shift = TimeShifted(new_plan.trajectory, t_stop), 0, -t_stop
+            rest_info = new_plan.info
+        else:
+            try:
+                rest_plan = planner.plan_sequence(q_end, items[n_group:])
+            except PlanningError as err:
+                result.reason = f'not blended: the rest after its first stop fails ({err})'
+                return result
+            rest, first_rest, shift = rest_plan.trajectory, n_group, 0.0
+            rest_info = rest_plan.info
+            last = copy.copy(rest_plan.motions[-1])
+            own_blends[n_group:] = [dict(b) for b in rest_info['blends']]
+        whole = ChainedTrajectory([traj, rest])
+        shift += traj.duration
+        # Windows of the rest in the continuation's time (its junction k is the queued
+        # request's junction k - 1).
+        rest_items = [[w[0] + shift, w[1] + shift]
+                      for w in rest_info['item_windows'][n_group - first_rest:]]
+        rest_windows = [[w[0] + shift, w[1] + shift] if b['radius'] > 0.0 else
+                        [rest_items[k][1]] * 2
+                        for k, (w, b) in enumerate(zip(
+                            [b['window'] for b in rest_info['blends']][n_group - first_rest:],
+                            rest_info['blends'][n_group - first_rest:]))]
+    else:
+        whole = traj
+        rest_items, rest_windows = [], []
+    item_windows = []
+    for k, idx in enumerate(own):
+        if idx is not None:
+            item_windows.append([float(times[idx]), float(times[idx + 1])])
+        else:
+            at = float(times[transitions[k - 1] + 1]) if k > 0 else 0.0
+            item_windows.append([at, at])
+    item_windows += rest_items
+    last_begin = item_windows[-1][0]
     stopping = float(trajectory.duration) + float(new_plan.duration)
-    blended = float(tau_splice) + traj.duration
+    blended = float(tau_splice) + whole.duration
     if blended >= stopping:
         result.reason = (f'not blended: the blended motion ({blended:.3f} s) would not be '
                          f'faster than stopping ({stopping:.3f} s)')
         return result
-    q0, qd0 = traj.sample(0.0)[:2]
+    q0, qd0 = whole.sample(0.0)[:2]
     gap, dgap = float(np.max(np.abs(q0 - q_s))), float(np.max(np.abs(qd0 - qd_s)))
     if gap > 1e-7 or dgap > 1e-4 * max(1.0, float(np.max(np.abs(qd_s)))):
         result.reason = (f'not blended: the re-planned rest does not continue the running '
                          f'motion (gap {gap:.3g} rad, {dgap:.3g} rad/s)')
         return result
-    times = timed.piece_times
     window = [float(times[transitions[0]]), float(times[transitions[0] + 1])]
-    info = {'items': 2, 'blend_radii': f'{radius:.4g}', 'blend_reasons': result.reason,
-            'blend_window': window, 'splice_time': float(tau_splice),
-            'splice_speed': speed, 'blend_radius': float(s.blend_radius)}
+    used = [radius] + inner[:n_group - 1] + [b['radius'] for b in own_blends[n_group - 1:]]
+    windows = [[float(times[i]), float(times[i + 1])] for i in transitions]
+    if n_group < len(queued):
+        windows.append([item_windows[n_group][1]] * 2)       # the first stop
+        windows += rest_windows
+    centers = [a.end_point] + [m.end_point for m in queued[:-1]]
+    if len(items) == 1:
+        reasons = result.reason
+    else:
+        # The queued request's own junctions keep its own numbering of items in the text.
+        texts = [result.reason] + [inner_reasons.get(k, b['reason'])
+                                   for k, b in enumerate(own_blends)]
+        reasons = '; '.join(f'junction {k + 1}' + (f' (junction {k} of the request)' if k
+                                                   else '') + f': {t}'
+                            for k, t in enumerate(texts) if t)
+    blends = [{'requested': requested if k == 0 else own_blends[k - 1]['requested'],
+               'radius': used[k], 'reason': texts_k, 'center': np.asarray(c).tolist(),
+               'window': w}
+              for k, (c, w, texts_k) in enumerate(zip(
+                  centers, windows, [result.reason] + [inner_reasons.get(k, b['reason'])
+                                                       for k, b in enumerate(own_blends)]))]
+    info = {'items': len(items) + 1, 'blend_radii': ', '.join(f'{r:.4g}' for r in used),
+            'blend_reasons': reasons, 'blend_window': window, 'blends': blends,
+            'item_windows': item_windows,
+            'splice_time': float(tau_splice), 'splice_speed': speed,
+            'blend_radius': float(s.blend_radius)}
+    note = timing_note(s, group)
+    if note:
+        info['blend_timing'] = note
+    waypoints = np.array([P, a.end_point] + [m.end_point for m in queued])
     try:
-        plan = planner._finish('sequence', traj, np.array([P, a.end_point, b.end_point]),
-                               None, 1.0, info, started, s,
-                               goal=b.q_end if b.joint else None)
+        plan = planner._finish('sequence', whole, waypoints, None, 1.0, info, started, s,
+                               goal=last.q_end if last.joint else None)
     except PlanningError as err:
         result.reason = f'not blended: the blended rest fails its check ({err})'
         return result
+    if not last.joint:
+        end = planner.tcp_pose(plan.goal)
+        err = float(np.linalg.norm(pin.log6(end.actInv(last.goal_pose)).vector))
+        if err > 1e-6:
+            result.reason = (f'not blended: the blended rest ends {err:.3g} away from the '
+                             'goal pose (internal error)')
+            return result
     result.plan = plan
     result.radius = radius
     result.handover = 0.5 * (window[0] + window[1])
-    own_start = float(times[own[1]]) if own[1] is not None else window[1]
-    result.tail = RunningTail(b, float(tau_splice) + own_start)
+    result.tail = RunningTail(last, float(tau_splice) + last_begin)
     result.info = info
     return result

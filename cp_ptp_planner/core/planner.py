@@ -176,6 +176,9 @@ class Plan:
     :ivar peak_velocity_fraction: largest ``|qd| / max_velocity`` over joints and samples.
     :ivar peak_acceleration_fraction: largest ``|qdd| / max_acceleration``.
     :ivar info: values for ``~/status`` (motion type, duration, ...), strings or numbers.
+    :ivar motions: kind ``'sequence'``: the geometry of each item as planned on its own
+        (what the advance run of :mod:`cp_ptp_planner.core.advance` needs to blend into
+        its first item or continue its last); empty otherwise.
     """
 
     kind: str
@@ -193,6 +196,7 @@ class Plan:
     peak_velocity_fraction: float = 0.0
     peak_acceleration_fraction: float = 0.0
     info: dict = field(default_factory=dict)
+    motions: tuple = ()
 
     @property
     def duration(self):

@@ -18,6 +18,7 @@ The steps:
 4. The runs and the single motions are joined in time into one checked plan.
 """
 
+import dataclasses
 import math
 import time
 
@@ -37,6 +38,9 @@ MIN_BLEND_LENGTH = 1e-4
 MAX_HALVINGS = 3
 #: Transitions are checked at this many points (sphere, joint limits).
 _CHECK_POINTS = 101
+#: The profile whose shape the time-optimal timing of a blended run has along its path
+#: (the largest acceleration or deceleration the limits allow, the speed capped by them).
+BLENDED_PROFILE = 'trapezoid'
 
 
 class _TransitionError(Exception):
@@ -65,6 +69,28 @@ class _Motion:
     @property
     def param_length(self):
         return self.line_length if self.joint else self.path.length
+
+
+def timing_note(settings, motions):
+    """Return what a status says about the timing of a blended run, or ``''``.
+
+    A blended run is timed time-optimally along its path (:data:`BLENDED_PROFILE` shape),
+    not with ``ptp.profile`` / ``cartesian.profile``: when the configured profile of a
+    kind taking part is another one, the text names it.
+
+    :param settings: the :class:`~cp_ptp_planner.core.settings.PlannerSettings`.
+    :param motions: the motions of the run (``joint`` True for a PTP).
+    """
+    names = []
+    if any(m.joint for m in motions) and settings.ptp.profile != BLENDED_PROFILE:
+        names.append(f'ptp.profile {settings.ptp.profile}')
+    if any(not m.joint for m in motions) and settings.cartesian.profile != BLENDED_PROFILE:
+        names.append(f'cartesian.profile {settings.cartesian.profile}')
+    if not names:
+        return ''
+    return (f'the blended motion is timed time-optimally along its path (a {BLENDED_PROFILE} '
+            f'shape under the joint and Cartesian limits), not with {" and ".join(names)}; '
+            'that profile applies to motions that stop exactly (blend_radius 0)')
 
 
 def _check_items(items, n):
@@ -251,6 +277,12 @@ def _cuts(planner, group, radii, first, s_first=0.0, head=None):
         if s_in[k] > s_out[k] + 1e-12:
             raise _TransitionError(first + max(k - 1, 0),
                                    f'the spheres at both ends of item {m.index} overlap')
+        if (0 < k < len(group) - 1 and not m.joint and group[k - 1].joint
+                and not group[k + 1].joint and s_in[k] > s_out[k] - 1e-9):
+            # A CP motion entered from joint space needs a part of its own for the
+            # Cartesian transition that follows to start from.
+            raise _TransitionError(first + k - 1, f'the spheres at both ends of item '
+                                                  f'{m.index} leave no path between them')
     return s_in, s_out
 
 
@@ -529,9 +561,16 @@ def plan_sequence(planner, q0, items, ik_options):
                                        for k, b in enumerate(blends) if b['reason']),
             'exact_stop_duration': stop_duration,
             'blend_radius': float(s.blend_radius)}
+    blended = [m for k, m in enumerate(motions)
+               if (k < len(blends) and blends[k]['radius'] > 0.0)
+               or (k > 0 and blends[k - 1]['radius'] > 0.0)]
+    note = timing_note(s, blended) if blended else ''
+    if note:
+        info['blend_timing'] = note
     goal = last.q_end if last.joint else None
     plan = planner._finish('sequence', trajectory, np.array(waypoints), None, 1.0, info,
                            started, s, goal=goal)
+    plan = dataclasses.replace(plan, motions=tuple(motions))
     if not last.joint:
         end = pin.SE3(plan.tcp_rotations[-1], plan.tcp_positions[-1])
         err = pin.log6(end.actInv(last.goal_pose)).vector
@@ -576,6 +615,19 @@ def plan_lin_path(planner, q0, poses):
     :returns: a checked plan of kind ``'sequence'``.
     :raises InvalidInputError: no pose to move to.
     """
+    return planner.plan_sequence(q0, lin_path_items(planner, q0, poses))
+
+
+def lin_path_items(planner, q0, poses):
+    """Return the LIN items of a LIN path from ``q0`` (see :func:`plan_lin_path`).
+
+    :param planner: the :class:`~cp_ptp_planner.core.planner.Planner`.
+    :param q0: ``(n,)`` start configuration.
+    :param poses: list of ``pinocchio.SE3``; a first pose equal to the start pose is
+        dropped.
+    :returns: a list of :class:`~cp_ptp_planner.core.blending.SequenceItem`.
+    :raises InvalidInputError: no pose to move to.
+    """
     poses = list(poses)
     if poses:
         start = planner.tcp_pose(q0)
@@ -586,4 +638,4 @@ def plan_lin_path(planner, q0, poses):
     if not poses:
         raise InvalidInputError('lin_path has no pose to move to; send at least one pose '
                                 'other than the current one')
-    return planner.plan_sequence(q0, [SequenceItem('lin', p) for p in poses])
+    return [SequenceItem('lin', p) for p in poses]

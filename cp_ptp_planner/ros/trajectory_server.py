@@ -67,7 +67,7 @@ from cp_ptp_planner.core.blending import SequenceItem
 from cp_ptp_planner.core.errors import CollisionError, PlanningError
 from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor
 from cp_ptp_planner.core.planner import load_robot, Planner
-from cp_ptp_planner.core.sequence import plan_lin_path, plan_ptp_points
+from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
@@ -124,12 +124,6 @@ class _PendingReplace:
         self.done = threading.Event()
         self.error = None
         self.tail = None     # advance.RunningTail of the replacement (PTP, LIN and CIRC)
-
-
-def _describe_kind(kind):
-    """Name a request kind the advance run does not blend, for a status text."""
-    return {'ptp': 'multi-point or timed PTP', 'lin_path': 'LIN path', 'spline': 'spline',
-            'lin': 'LIN', 'ptp_pose': 'PTP to a pose', 'home': 'go-home PTP'}.get(kind, kind)
 
 
 def _request_stamp(msg):
@@ -464,7 +458,8 @@ class TrajectoryServer(Node):
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
                         'points', 'retiming', 'peak_tcp_acceleration', 'planning_time',
-                        'collision_check', 'collision_checks', 'blend_radii', 'blend_reasons'):
+                        'collision_check', 'collision_checks', 'blend_radii', 'blend_reasons',
+                        'blend_timing'):
                 if key in plan.info:
                     values[key] = plan.info[key]
         return values
@@ -482,7 +477,7 @@ class TrajectoryServer(Node):
                      f'{reason}', {'request_id': rid, 'request_stamp': stamp,
                                    'motion_type': kind, 'source': source, 'reason': reason})
 
-    def _request(self, kind, source, plan_fn, start_check=None, stamp='', item=None):
+    def _request(self, kind, source, plan_fn, start_check=None, stamp='', items=None):
         """Plan a request completely, check it and hand it to the executor.
 
         :param kind: motion type.
@@ -491,8 +486,10 @@ class TrajectoryServer(Node):
         :param start_check: optional ``start_check(start_q)`` raising ``_Rejected``.
         :param stamp: the request's ``header.stamp`` as text (:func:`conversions.stamp_text`),
             echoed in every status of the request (values key ``request_stamp``).
-        :param item: the request as a :class:`~cp_ptp_planner.core.blending.SequenceItem`
-            (a single-point PTP without a time, PTP to a pose, LIN and CIRC): queued
+        :param items: the request as a list of
+            :class:`~cp_ptp_planner.core.blending.SequenceItem` (the requests of
+            :data:`~cp_ptp_planner.core.advance.ADVANCE_REQUESTS`), or
+            ``items(start_q) -> list`` when they depend on the start (a LIN path): queued
             behind a running one of these with ``blend_radius`` > 0, it is blended into it
             when that can be planned in time (the advance run).
         :returns: ``(plan, request_id, None)`` when accepted, ``(None, request_id, reason)``
@@ -501,7 +498,7 @@ class TrajectoryServer(Node):
         rid = self._new_id()
         try:
             plan = self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp,
-                                         item)
+                                         items)
         except (_Rejected, PlanningError) as err:
             self._reject(rid, kind, source, str(err), stamp)
             if isinstance(err, CollisionError):
@@ -522,6 +519,8 @@ class TrajectoryServer(Node):
                       'replace': ', replacing the current motion after a controlled stop',
                       'blend': f', blended into request {extra.get("blended_from")}'
                       }[how])
+        if values.get('blend_timing'):
+            message += f'; {values["blend_timing"]}'
         if 'blend_radius_start' in values:
             message += (f'; blend radius {values["blend_radius_start"]:.4g} m at its start, '
                         f'{values["blend_radius_end"]:.4g} m at its end')
@@ -538,7 +537,7 @@ class TrajectoryServer(Node):
                 message += f' (retiming: {plan.info["retiming"]})'
         self._status(level, 'accepted', message, values)
 
-    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp='', item=None):
+    def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp='', items=None):
         mode = self.settings.on_new_request
         with self._lock:
             start, busy = self._start_state()
@@ -548,26 +547,26 @@ class TrajectoryServer(Node):
                             "is 'reject'; wait for it to finish, call ~/stop, or set "
                             'on_new_request to queue or replace')
         if busy and mode == 'replace':
-            return self._replace(kind, source, rid, plan_fn, start_check, stamp, item)
+            return self._replace(kind, source, rid, plan_fn, start_check, stamp, items)
         for _ in range(3):
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
+            now_items = items(start) if callable(items) else items
             not_blended = ''
             if busy and self.settings.blend_radius > 0.0:
-                if item is None:
-                    not_blended = (f'not blended: a {_describe_kind(kind)} from {source} '
-                                   'starts after an exact stop (the advance run blends '
-                                   'single-point PTP without a time, PTP to a pose, LIN '
-                                   'and CIRC requests from their topics)')
+                if now_items is None:
+                    not_blended = (f'not blended: a {advance.describe_request(kind)} from '
+                                   f'{source} starts after an exact stop (the advance run '
+                                   f'blends {advance.advance_requests_text()})')
                 else:
-                    blended, not_blended = self._advance_run(rid, kind, source, item, plan,
-                                                             stamp, start)
+                    blended, not_blended = self._advance_run(rid, kind, source, now_items,
+                                                             plan, stamp, start)
                     if blended:
                         return blended
             motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
             self._await_stream_subscribers()
-            tail = self._running_tail(item, plan, start, rid)
+            tail = self._running_tail(now_items, plan, start, rid)
             with self._lock:
                 now_start, busy = self._start_state()
                 if np.max(np.abs(now_start - start)) > 1e-9:
@@ -591,13 +590,15 @@ class TrajectoryServer(Node):
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
 
-    def _running_tail(self, item, plan, start, rid):
-        """Return what an advance run needs of a PTP/LIN/CIRC request, or ``None``."""
-        if item is None:
+    def _running_tail(self, items, plan, start, rid):
+        """Return what an advance run needs of a request (its last item), or ``None``."""
+        if items is None:
             return None
         try:
-            return advance.running_tail(self.planner, item, plan, start, request_id=rid)
-        except PlanningError as err:     # a degenerate path: not continued, still executed
+            return advance.running_tail(self.planner, items, plan, start, request_id=rid)
+        except PlanningError as err:
+            # A degenerate path, or several points planned with exact stops (blend_radius
+            # was 0): not continued, still executed.
             self.get_logger().info(f'request {rid} cannot be continued by a blend: {err}')
             return None
 
@@ -605,9 +606,10 @@ class TrajectoryServer(Node):
         """Log why a queued request was not blended into the running motion (lock held)."""
         self.get_logger().info(f'advance run: {reason}')
 
-    def _advance_run(self, rid, kind, source, item, plan, stamp, start):
-        """Blend a queued PTP/LIN/CIRC into the running motion (see :mod:`core.advance`).
+    def _advance_run(self, rid, kind, source, items, plan, stamp, start):
+        """Blend a queued request into the running motion (see :mod:`core.advance`).
 
+        :param items: the request's :class:`~cp_ptp_planner.core.blending.SequenceItem` s.
         :param plan: the request planned on its own from ``start`` (the running goal).
         :returns: ``(plan, '')`` when blended (the ``accepted`` status is out), else
             ``(None, reason)``: the request is queued as usual, the running motion stops
@@ -626,8 +628,8 @@ class TrajectoryServer(Node):
                 last = current.handovers[-1][1] if current.handovers else current
                 if tail is None or tail.request_id != last.request_id:
                     return None, (f'not blended: the running request {last.request_id} '
-                                  f'is a {last.kind}; only single-point PTP, LIN and '
-                                  'CIRC motions are blended with queued requests')
+                                  f'({last.kind}) is not one the advance run continues (it '
+                                  f'continues {advance.advance_requests_text()})')
                 if not ex.is_running:
                     return None, ('not blended: the running motion is held, stopping or '
                                   'changing speed')
@@ -638,7 +640,7 @@ class TrajectoryServer(Node):
                 lead = self._advance_lead
                 tau_earliest = max(ex.motion_time(t_now + lead), tail.tau_begin)
             try:
-                requested, radius, reason, _ = advance.blend_radius_for(planner, tail, item,
+                requested, radius, reason, _ = advance.blend_radius_for(planner, tail, items,
                                                                         plan)
             except PlanningError as err:
                 return None, f'not blended: {err}'
@@ -658,7 +660,10 @@ class TrajectoryServer(Node):
                               f'(a blend is planned at least {lead:.2f} s before the running '
                               f'motion reaches its {radius:.4g} m sphere)')
             started = self._now()
-            cont = advance.plan_continuation(planner, traj, tail, tau_s, item, plan)
+            try:
+                cont = advance.plan_continuation(planner, traj, tail, tau_s, items, plan)
+            except PlanningError as err:
+                return None, f'not blended: {err}'
             took = self._now() - started
             self._advance_lead = max(ADVANCE_LEAD, 2.0 * took)
             if cont.plan is None:
@@ -694,7 +699,7 @@ class TrajectoryServer(Node):
         return None, (f'not blended: planning the blend took {took:.2f} s, the running '
                       'motion reached its sphere first')
 
-    def _replace(self, kind, source, rid, plan_fn, start_check, stamp='', item=None):
+    def _replace(self, kind, source, rid, plan_fn, start_check, stamp='', items=None):
         margin = self.settings.replace_margin
         for attempt in range(REPLACE_ATTEMPTS):
             t_request = self._now()
@@ -708,7 +713,7 @@ class TrajectoryServer(Node):
             if start is None:
                 # The motion ended meanwhile: an ordinary start.
                 return self._plan_and_submit(kind, source, rid, plan_fn, start_check, stamp,
-                                             item)
+                                             items)
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
@@ -724,7 +729,8 @@ class TrajectoryServer(Node):
                         lambda plan=plan, used=t_begin - t_request: self._accepted(
                             plan, rid, kind, source, 'replace', stamp, replace_margin=used,
                             blend_radius_start=0.0, blend_radius_end=0.0))
-                    pending.tail = self._running_tail(item, plan, start, rid)
+                    pending.tail = self._running_tail(
+                        items(start) if callable(items) else items, plan, start, rid)
                     self._pending = pending
             if late:
                 margin = max(2.0 * margin, 2.0 * (t_done - t_request) + 2.0 * self.period)
@@ -787,10 +793,10 @@ class TrajectoryServer(Node):
         except PlanningError as err:
             self._reject(self._new_id(), 'ptp', source, str(err), stamp)
             return
-        single = points.shape[0] == 1 and not (times is not None and any(t for t in times))
+        timed = times is not None and any(t for t in times)
         self._request('ptp', source,
                       lambda q0: plan_ptp_points(self.planner, q0, points, times), stamp=stamp,
-                      item=SequenceItem('ptp', points[0]) if single else None)
+                      items=None if timed else [SequenceItem('ptp', p) for p in points])
 
     def _pose_request(self, msg, kind, topic, fn):
         source = self.resolve_topic_name(topic)
@@ -801,7 +807,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), kind, source, str(err), stamp)
             return
         self._request(kind, source, lambda q0: fn(q0, pose), stamp=stamp,
-                      item=SequenceItem(kind, pose) if kind in ('lin', 'ptp_pose') else None)
+                      items=[SequenceItem(kind, pose)] if kind in ('lin', 'ptp_pose') else None)
 
     def _on_ptp_pose(self, msg):
         self._pose_request(msg, 'ptp_pose', '~/ptp_pose', self.planner.plan_ptp_pose)
@@ -818,7 +824,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), 'circ', source, str(err), stamp)
             return
         self._request('circ', source, lambda q0: self.planner.plan_circ(q0, via, goal),
-                      stamp=stamp, item=SequenceItem('circ', (via, goal)))
+                      stamp=stamp, items=[SequenceItem('circ', (via, goal))])
 
     def _on_spline(self, msg):
         source = self.resolve_topic_name('~/spline')
@@ -840,7 +846,7 @@ class TrajectoryServer(Node):
             self._reject(self._new_id(), 'lin_path', source, str(err), stamp)
             return
         self._request('lin_path', source, lambda q0: plan_lin_path(self.planner, q0, poses),
-                      stamp=stamp)
+                      stamp=stamp, items=lambda q0: lin_path_items(self.planner, q0, poses))
 
     # ----------------------------------------------------------------- services
 
