@@ -1,6 +1,7 @@
 """Advance run through the real topics: queued LINs and PTPs blended into the running motion."""
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -37,11 +38,12 @@ def _qd_continuous(rig):
     assert np.all(step <= 1.01 * rig.robot.max_acceleration * dt[:, None] + 1e-9)
 
 
-def _check_flown_by(rig, rids, q_goal, corners):
+def _check_flown_by(rig, rids, q_goal, corners, near=0.005):
     """Each request but the last ended blended into the next, flying by its corner.
 
     The stream is continuous and within the limits, the arm without a fault, no stop and
-    no drop; the TCP passes within the sphere of each corner but not through it.
+    no drop; the TCP passes within the sphere of each corner but not through it (not
+    nearer than ``near``, m).
     """
     for k in range(len(rids) - 1):
         fin = rig.wait_event(rids[k], 'finished')
@@ -56,7 +58,7 @@ def _check_flown_by(rig, rids, q_goal, corners):
     tcp = rig.robot.fk_batch(q)[0]
     for corner in corners:
         d = np.linalg.norm(tcp - corner, axis=1)
-        assert 0.005 < d.min() <= RADIUS + 1e-6
+        assert near < d.min() <= RADIUS + 1e-6
 
 
 def test_three_queued_lins_are_blended_into_one_continuous_motion(rig):
@@ -133,8 +135,12 @@ def test_a_request_after_the_sphere_is_entered_is_not_blended(rig):
 PTP_STEP = np.array([0.4, 0.3, -0.3, 0.2, 0.1, 0.2])
 
 
-def _check_blended_pair(rig, statuses, corner):
-    """Request 2 blended into request 1 at ``corner``; both done; the stream continuous."""
+def _check_blended_pair(rig, statuses, corner, more=(), radii=None, near=0.005):
+    """Request 2 blended into request 1 at ``corner``; both done; the stream continuous.
+
+    ``more``: corners of request 2 itself (flown by too); ``radii``: the ``blend_radii``
+    of request 2's accepted status (the junction into it first).
+    """
     values = [values_of(s) for s in statuses]
     assert all(s.level == DiagnosticStatus.OK for s in statuses), \
         [s.message for s in statuses]
@@ -145,10 +151,13 @@ def _check_blended_pair(rig, statuses, corner):
     assert float(v['blend_radius_start']) == RADIUS
     assert float(v['blend_radius_end']) == 0.0
     assert f'blend radius {RADIUS:.4g} m at its start' in statuses[1].message
+    if radii is not None:
+        assert v['blend_radii'] == radii, statuses[1].message
+        assert f'blend radii [{radii}] m' in statuses[1].message
     last = rig.wait_event(rids[1], 'finished', timeout=60.0)
     q_goal = _vector(last['position'])
     rig.wait_at(q_goal)
-    _check_flown_by(rig, rids, q_goal, [corner])
+    _check_flown_by(rig, rids, q_goal, [corner, *more], near)
     return q_goal
 
 
@@ -203,3 +212,61 @@ def test_a_queued_request_the_advance_run_does_not_take_says_why(rig):
     rig.wait_at(q2)
     check_stream(rig, q2)
     assert not rig.arm_faults(), rig.arm_faults()
+
+
+def _lin_path(rig, poses):
+    return rig.send(Path, 'lin_path', Path(poses=[rig.pose_msg(p) for p in poses]))
+
+
+def test_a_lin_path_queued_behind_a_lin_is_blended_at_every_corner(rig):
+    # A slow first LIN (17 s: room for the planning of the three LINs under load); the
+    # LIN path (three corners) at the default speed blends into it at its goal and keeps
+    # its own blended corners.
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.006)
+    start = rig.tcp(rig.q())
+    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.1, 0.0])
+    statuses = [rig.lin(g1)]
+    assert all(r.successful for r in rig.set_params(cartesian__max_velocity=0.25))
+    poses = [pin.SE3(start.rotation, g1.translation + o)
+             for o in ([0.0, -0.12, 0.0], [0.0, -0.12, -0.1], [0.0, -0.02, -0.1])]
+    statuses.append(_lin_path(rig, poses))
+    q_goal = _check_blended_pair(rig, statuses, g1.translation,
+                                 [p.translation for p in poses[:2]],
+                                 radii=f'{RADIUS:.4g}, {RADIUS:.4g}, {RADIUS:.4g}')
+    assert values_of(statuses[1])['motion_type'] == 'lin_path'
+    assert rig.tcp(q_goal).isApprox(poses[-1], 1e-5)
+
+
+def test_a_lin_queued_behind_a_running_lin_path_is_blended_at_its_last_goal(rig):
+    # A slow LIN path (two LINs, about 13 s); the LIN queued behind it blends at the
+    # path's last goal (the path's own corner stays blended too).
+    rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.015)
+    start = rig.tcp(rig.q())
+    poses = [pin.SE3(start.rotation, start.translation + o)
+             for o in ([0.0, -0.1, 0.0], [0.0, -0.1, -0.1])]
+    statuses = [_lin_path(rig, poses)]
+    assert values_of(statuses[0])['blend_radii'] == f'{RADIUS:.4g}'
+    assert all(r.successful for r in rig.set_params(cartesian__max_velocity=0.25))
+    g3 = pin.SE3(start.rotation, poses[-1].translation + [0.0, 0.1, 0.0])
+    statuses.append(rig.lin(g3))
+    q_goal = _check_blended_pair(rig, statuses, poses[-1].translation,
+                                 [poses[0].translation])
+    assert rig.tcp(q_goal).isApprox(g3, 1e-5)
+
+
+def test_a_multi_point_ptp_queued_behind_a_ptp_is_blended(rig):
+    # A slow first PTP (about 13 s); two PTP points queued at full speed, blended at the
+    # first PTP's goal and at their own middle point (PTP-PTP: the transitions pass
+    # within the spheres, in joint space).
+    rig.clean(blend_radius=RADIUS)
+    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=0.01))
+    q1 = rig.robot.home + PTP_STEP
+    statuses = [rig.ptp(q1)]
+    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=1.0))
+    q2 = q1 + np.array([-0.3, 0.2, 0.2, -0.1, 0.3, 0.0])
+    q3 = q2 + np.array([-0.2, -0.3, 0.1, 0.2, -0.1, 0.3])
+    statuses.append(rig.ptp(q2, q3))
+    q_goal = _check_blended_pair(rig, statuses, rig.tcp(q1).translation,
+                                 [rig.tcp(q2).translation],
+                                 radii=f'{RADIUS:.4g}, {RADIUS:.4g}', near=0.0)
+    np.testing.assert_allclose(q_goal, q3, atol=1e-9)

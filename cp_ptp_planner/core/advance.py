@@ -30,8 +30,13 @@ transitions are those of a sequence: joint space when a PTP takes part (the TCP 
 stay inside the sphere when a LIN or CIRC does), Cartesian between LIN and CIRC.
 
 The running and the queued motion may each be a PTP, a LIN or a CIRC (:data:`ADVANCE_KINDS`;
-a motion continued this way can be continued again). Everything else stops exactly, with
-the reason.
+a motion continued this way can be continued again), or several of them (a LIN path, a
+multi-point PTP: :data:`ADVANCE_REQUESTS`). A queued request of several motions is blended
+at its first junction: :func:`plan_continuation` builds one continuation through every
+item, with the blends of the request's own plan (``Planner.plan_sequence``) at its own
+junctions. A running one is continued at its last goal: its :class:`RunningTail` is its
+last item, from where the trajectory is on it after its last blend
+(:func:`running_tail`). Everything else stops exactly, with the reason.
 """
 
 import copy

@@ -110,7 +110,9 @@ MATCH_TIMEOUT = 6.0
 #: new subscriber at the earliest: the subscriber's side of the match comes later.
 MATCH_SETTLE = 0.2
 #: Advance run: the splice point lies at least this long (s) ahead of the stream, or
-#: twice the last blend's planning time when that is longer.
+#: twice the planning time expected for the blend when that is longer: the last blend's
+#: planning time per second of the motion it re-planned (the rest of the running motion
+#: from its splice point and the queued request), times that of this one.
 ADVANCE_LEAD = 0.3
 
 
@@ -185,7 +187,7 @@ class TrajectoryServer(Node):
         self._last_tick_t = 0.0
         self._why = {}
         self._tail = None            # advance.RunningTail of the last motion handed over
-        self._advance_lead = ADVANCE_LEAD
+        self._advance_rate = 0.0    # planning time of the last blend per second re-planned
         self.published_setpoints = 0
         #: ``header.stamp`` (node clock, ns) of the newest setpoint published, or ``None``.
         self.last_setpoint_stamp_ns = None
@@ -637,7 +639,8 @@ class TrajectoryServer(Node):
                     return None, 'not blended: the running motion changed while planning'
                 traj = current.trajectory
                 t_now = self._now()
-                lead = self._advance_lead
+                work = advance.SPLICE_BEFORE_SPHERE + plan.duration
+                lead = max(ADVANCE_LEAD, 2.0 * self._advance_rate * work)
                 tau_earliest = max(ex.motion_time(t_now + lead), tail.tau_begin)
             try:
                 requested, radius, reason, _ = advance.blend_radius_for(planner, tail, items,
@@ -665,7 +668,7 @@ class TrajectoryServer(Node):
             except PlanningError as err:
                 return None, f'not blended: {err}'
             took = self._now() - started
-            self._advance_lead = max(ADVANCE_LEAD, 2.0 * took)
+            self._advance_rate = took / work
             if cont.plan is None:
                 return None, cont.reason
             info = {**cont.plan.info, 'request_stamp': stamp,
