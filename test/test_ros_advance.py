@@ -219,16 +219,16 @@ def _lin_path(rig, poses):
 
 
 def test_a_lin_path_queued_behind_a_lin_is_blended_at_every_corner(rig):
-    # A slow first LIN (17 s: room for the planning of the three LINs under load); the
-    # LIN path (three corners) at the default speed blends into it at its goal and keeps
-    # its own blended corners.
+    # A slow first LIN (25 s: room for the planning of the three LINs under load, with a
+    # lead from the blends of the tests before); the LIN path (three corners) at the
+    # default speed blends into it at its goal and keeps its own blended corners.
     rig.clean(blend_radius=RADIUS, cartesian__max_velocity=0.006)
     start = rig.tcp(rig.q())
-    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.1, 0.0])
+    g1 = pin.SE3(start.rotation, start.translation + [0.0, -0.15, 0.0])
     statuses = [rig.lin(g1)]
     assert all(r.successful for r in rig.set_params(cartesian__max_velocity=0.25))
     poses = [pin.SE3(start.rotation, g1.translation + o)
-             for o in ([0.0, -0.12, 0.0], [0.0, -0.12, -0.1], [0.0, -0.02, -0.1])]
+             for o in ([0.0, 0.0, -0.1], [0.0, 0.1, -0.1], [0.1, 0.1, -0.1])]
     statuses.append(_lin_path(rig, poses))
     q_goal = _check_blended_pair(rig, statuses, g1.translation,
                                  [p.translation for p in poses[:2]],
@@ -258,15 +258,26 @@ def test_a_multi_point_ptp_queued_behind_a_ptp_is_blended(rig):
     # A slow first PTP (about 13 s); two PTP points queued at full speed, blended at the
     # first PTP's goal and at their own middle point (PTP-PTP: the transitions pass
     # within the spheres, in joint space).
+    # With ptp.profile sine (the first PTP's, an exact stop) the blended one says that it
+    # is timed time-optimally instead.
     rig.clean(blend_radius=RADIUS)
-    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=0.01))
-    q1 = rig.robot.home + PTP_STEP
-    statuses = [rig.ptp(q1)]
-    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=1.0))
-    q2 = q1 + np.array([-0.3, 0.2, 0.2, -0.1, 0.3, 0.0])
-    q3 = q2 + np.array([-0.2, -0.3, 0.1, 0.2, -0.1, 0.3])
-    statuses.append(rig.ptp(q2, q3))
-    q_goal = _check_blended_pair(rig, statuses, rig.tcp(q1).translation,
-                                 [rig.tcp(q2).translation],
-                                 radii=f'{RADIUS:.4g}, {RADIUS:.4g}', near=0.0)
-    np.testing.assert_allclose(q_goal, q3, atol=1e-9)
+    assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=0.01,
+                                                    ptp__profile='sine'))
+    try:
+        q1 = rig.robot.home + PTP_STEP
+        statuses = [rig.ptp(q1)]
+        assert values_of(statuses[0])['profile'] == 'sine'
+        assert 'blend_timing' not in values_of(statuses[0])
+        assert all(r.successful for r in rig.set_params(ptp__velocity_scaling=1.0))
+        q2 = q1 + np.array([-0.3, 0.2, 0.2, -0.1, 0.3, 0.0])
+        q3 = q2 + np.array([-0.2, -0.3, 0.1, 0.2, -0.1, 0.3])
+        statuses.append(rig.ptp(q2, q3))
+        v = values_of(statuses[1])
+        assert 'not with ptp.profile sine' in v.get('blend_timing', ''), statuses[1].message
+        assert 'not with ptp.profile sine' in statuses[1].message
+        q_goal = _check_blended_pair(rig, statuses, rig.tcp(q1).translation,
+                                     [rig.tcp(q2).translation],
+                                     radii=f'{RADIUS:.4g}, {RADIUS:.4g}', near=0.0)
+        np.testing.assert_allclose(q_goal, q3, atol=1e-9)
+    finally:
+        rig.set_params(ptp__velocity_scaling=1.0, ptp__profile='trapezoid')
