@@ -116,8 +116,14 @@ class TimeShifted:
             self.times = None
 
     def sample(self, t):
-        """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
-        tt = self.t0 + np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``.
+
+        The end (to 1e-12 s: the rounding of a chain's offsets) is the trajectory's end
+        exactly, its goal at rest.
+        """
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        tt = np.where(tt >= self.duration - 1e-12, float(self.trajectory.duration),
+                      self.t0 + tt)
         return self.trajectory.sample(float(tt) if np.ndim(t) == 0 else tt)
 
 
