@@ -400,3 +400,31 @@ def _stamp_ns(text):
     """Nanoseconds of a status ``stamp`` value."""
     sec, nanosec = conversions.stamp_from_text(text)
     return sec * 1_000_000_000 + nanosec
+
+
+@pytest.mark.timeout(120)
+def test_a_subscriber_that_can_never_match_is_named_once_and_not_waited_for():
+    # A transient_local subscription never matches the volatile setpoint publisher: the
+    # server names it once and does not make every motion wait for it (formerly each one
+    # waited the whole match timeout and then logged that the process matched 1 of 2).
+    with process_rig({'sampling_rate': 250}) as rig:
+        rig.node.create_subscription(JointTrajectory, 'joint_trajectory', lambda m: None,
+                                     LATCHED)
+        q0 = rig.q()
+        goals = [q0 + [0.05, 0.0, -0.05, 0.0, 0.0, 0.05], q0]
+        for i in range(8):
+            result = rig.ptp(goals[i % 2])
+            rig.wait_event(values_of(result)['request_id'], 'finished')
+            if 'ask for transient_local' in rig.graph.server.output:
+                break
+        else:
+            pytest.fail('the server never named the transient_local subscription:\n'
+                        + rig.graph.server.output)
+        for i in range(3):
+            result = rig.ptp(goals[(i + 1) % 2])
+            rig.wait_event(values_of(result)['request_id'], 'finished')
+        rig.wait_at(goals[1])
+        output = rig.graph.server.output
+        named = [line for line in output.splitlines() if 'ask for transient_local' in line]
+        assert len(named) == 1 and 'motion_client' in named[0], output
+        assert 'subscriptions of' not in output, output

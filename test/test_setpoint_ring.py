@@ -5,7 +5,7 @@ import pytest
 
 from cp_ptp_planner.ros.setpoint_ring import (
     MISSED, PENDING, PUBLISHED, ring_bytes, SetpointRing, SlotConsumer)
-from cp_ptp_planner.ros.setpoint_stream import SetpointGrid
+from cp_ptp_planner.ros.setpoint_stream import SetpointGrid, start_lead_ns
 
 N = 3
 PERIOD = 1_000_000
@@ -43,7 +43,7 @@ def _consumer(ring, clock, grid):
 
 
 def test_ring_size_counts_control_words_and_slots():
-    assert ring_bytes(6, 10) == 8 * (8 + 10 * (4 + 18))
+    assert ring_bytes(6, 10) == 8 * (9 + 10 * (4 + 18))
     ring = SetpointRing(bytearray(ring_bytes(6, 10)), 6, 10, init=True)
     assert ring.values.shape == (10, 3, 6) and ring.ints.shape == (10, 4)
     assert ring.produced is None and ring.handled is None
@@ -248,3 +248,66 @@ def test_the_matched_count_remembers_when_it_last_changed(monkeypatch):
     assert ring.matched_since_ns == 1234
     ring.matched = 1
     assert ring.matched_since_ns == 5678
+
+
+@pytest.mark.parametrize('lead_ms, period_us, expected_us', [
+    (20, 1000, 5000),       # 1 kHz: the 5 ms margin (more than two periods)
+    (20, 2000, 5000),       # 500 Hz: still the margin
+    (20, 4000, 8000),       # 250 Hz: two periods are longer than the margin
+    (4, 1000, 4000),        # a horizon shorter than the margin: never beyond the horizon
+    (10, 8000, 10000),      # 125 Hz: two periods, capped by the horizon
+])
+def test_a_motion_from_rest_starts_a_margin_and_two_periods_ahead_within_the_horizon(
+        lead_ms, period_us, expected_us):
+    assert start_lead_ns(lead_ms * 1_000_000, period_us * 1000) == expected_us * 1000
+
+
+def test_the_start_lead_takes_its_margin_and_periods():
+    assert start_lead_ns(50_000_000, 1_000_000, margin=0.012, periods=3) == 12_000_000
+    assert start_lead_ns(50_000_000, 1_000_000, margin=0.001, periods=3) == 3_000_000
+
+
+def test_a_warm_consumer_steps_its_grid_until_the_warm_time_passes():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    ring.warm_until_ns = 20 * PERIOD        # a request is being planned
+    waits = []
+
+    def idle_wait():
+        waits.append(clock.ns)
+        return False
+
+    published = []
+    consumer = SlotConsumer(ring, grid, lambda k, *a: published.append(k), clock_ns=clock,
+                            sleep=clock.sleep, idle_wait=idle_wait)
+    for k in range(11, 15):
+        assert consumer.step() == k         # on the grid although nothing is produced
+        if k == 12:
+            ring.write(14, _q(14), _q(14), _q(14), 0)    # the hand-over: 14 is due first
+    assert published == [14] and ring.missed_count == 0
+    consumer.run()
+    # Awake, it stays on its grid until the warm time passed, then waits (and ends).
+    assert waits == [20 * PERIOD] and ring.handled == 20
+
+
+def test_housekeeping_polls_the_match_and_collects_in_the_slack_and_all_when_idle():
+    import gc
+    from cp_ptp_planner.ros.stream_process import Housekeeping
+    calls = []
+    work = Housekeeping(0.001, lambda: calls.append('match'), collect=calls.append)
+    for k in range(1000):
+        work.step(k)
+    # 1 kHz: the match every 5 steps, the young generations every 500.
+    assert calls.count('match') == 200 and calls.count(1) == 2 and len(calls) == 202
+    assert calls.index(1) == 100        # at step 500, after its poll of the match
+    calls.clear()
+    work.idle()
+    assert calls == ['match', 2]
+    calls.clear()
+    try:
+        work.start()
+        assert not gc.isenabled() and calls == [2] and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+        gc.enable()

@@ -15,7 +15,8 @@ so it never uses a torn slot (a seqlock with one writer).
 The control words: the newest grid index produced, the newest handled by the consumer
 (published or counted as missed), whether the stream is awake, a consumer-ready flag, the
 counts of published and missed setpoints, the subscriptions matched by the consumer's
-publisher and when that number last changed.
+publisher and when that number last changed, and until when the consumer keeps its grid
+although nothing is produced (warm: a request is being planned).
 """
 
 import time
@@ -26,8 +27,8 @@ import numpy as np
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
 (_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED,
- _MATCHED_NS) = range(8)
-_CONTROL_WORDS = 8
+ _MATCHED_NS, _WARM_NS) = range(9)
+_CONTROL_WORDS = 9
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
 _INT_WORDS = 4
@@ -131,6 +132,15 @@ class SetpointRing:
         self.control[_AWAKE] = 1 if value else 0
 
     @property
+    def warm_until_ns(self):
+        """Node-clock time (ns) until which the consumer keeps stepping its grid idle."""
+        return int(self.control[_WARM_NS])
+
+    @warm_until_ns.setter
+    def warm_until_ns(self, value):
+        self.control[_WARM_NS] = int(value)
+
+    @property
     def ready(self):
         """Tell whether the consumer is up (its publisher exists)."""
         return bool(self.control[_READY])
@@ -189,9 +199,12 @@ class SlotConsumer:
 
     A wake-up later than 3/4 of a period goes on with the grid point then due; the produced
     slots in between are marked :data:`MISSED` (never published late). While the producer
-    sleeps and every produced slot is handled, :meth:`run` waits in ``idle_wait``; woken, it
-    goes on after the last grid point handled, so slots produced before a late wake-up are
-    marked missed too (not left unseen).
+    sleeps, the ring is not warm (:attr:`SetpointRing.warm_until_ns` passed) and every
+    produced slot is handled, :meth:`run` waits in ``idle_wait``; woken, it goes on after
+    the last grid point handled, so slots produced before a late wake-up are marked missed
+    too (not left unseen). Warm, it steps its grid with nothing to publish: a motion from
+    rest, whose first setpoint is due a few periods after its hand-over, then does not wait
+    for the process to be scheduled after a wake-up.
 
     :param ring: the :class:`SetpointRing`.
     :param grid: a :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid`.
@@ -200,22 +213,27 @@ class SlotConsumer:
     :param sleep: ``sleep(seconds)``.
     :param idle_wait: ``idle_wait()``: block until woken (or a while); ``False`` ends
         :meth:`run` (the parent is gone).
+    :param after_step: ``after_step(k)``, called when grid point ``k`` is handled (the
+        slack of the period: housekeeping).
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
-                 idle_wait=None):
+                 idle_wait=None, after_step=None):
         self.ring = ring
         self.grid = grid
         self._publish = publish
         self._clock_ns = clock_ns
         self._sleep = sleep
         self._idle_wait = idle_wait
+        self._after_step = after_step
         self._next = None
 
     def _idle(self):
-        produced = self.ring.produced
-        return not self.ring.awake and (produced is None or
-                                        (self._next is not None and self._next > produced))
+        ring = self.ring
+        if ring.awake or self._clock_ns() < ring.warm_until_ns:
+            return False
+        produced = ring.produced
+        return produced is None or (self._next is not None and self._next > produced)
 
     def step(self):
         """Sleep to the next grid point's deadline and handle it; returns its index."""
@@ -238,6 +256,8 @@ class SlotConsumer:
             self.ring.mark(due, PUBLISHED)
         self.ring.set_handled(due)
         self._next = due + 1
+        if self._after_step is not None:
+            self._after_step(due)
         return due
 
     def run(self, stopping=lambda: False):

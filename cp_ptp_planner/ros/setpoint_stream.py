@@ -29,6 +29,10 @@ _PR_SET_TIMERSLACK = 29
 STREAM_PRIORITY = 50
 #: A wake-up later than this fraction of a period goes on with the grid point then due.
 LATE_FRACTION = 0.75
+#: Streaming process: a motion from rest starts at least this long (s) after the node clock,
+#: and at least :data:`START_PERIODS` periods (see :func:`start_lead_ns`).
+START_MARGIN = 0.005
+START_PERIODS = 2
 
 
 class SetpointGrid:
@@ -109,6 +113,23 @@ class MissedPeriods:
     def pop(self, request_id):
         """Return the periods request ``request_id`` missed (forgotten afterwards)."""
         return self._per_request.pop(request_id, 0)
+
+
+def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN, periods=START_PERIODS):
+    """How far ahead of the node clock (ns) a motion from rest starts (streaming process).
+
+    The producer runs ``lead_ns`` (the horizon) ahead of the node clock; a motion handed over
+    at rest need not wait for it: it starts at the first grid time at least ``margin``
+    seconds and ``periods`` periods after the node clock (time for the producer to write its
+    first slot and the process to wake up), never later than the horizon, while the
+    producer fills the slots behind it.
+
+    :param lead_ns: the horizon, ns (whole periods).
+    :param period_ns: the sampling period, ns.
+    :param margin: the least lead in seconds.
+    :param periods: the least lead in periods.
+    """
+    return min(int(lead_ns), max(int(round(margin * 1e9)), int(periods) * int(period_ns)))
 
 
 def within_limits(q, qd, qdd, lower, upper, max_velocity):

@@ -17,6 +17,7 @@ pipe's end of file).
 """
 
 import ctypes
+import gc
 import json
 import mmap
 import os
@@ -24,7 +25,6 @@ import select
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
@@ -34,6 +34,12 @@ from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, SetpointGrid, ST
 _PR_SET_PDEATHSIG = 1
 #: How long an idle streaming process blocks before it checks that the server lives (s).
 IDLE_CHECK = 0.5
+#: How long (s) a request arriving at rest keeps the process on its grid (:meth:`warm`).
+WARM_TIME = 0.5
+#: The streaming process polls its publisher's matched count this often while stepping (s).
+MATCH_POLL = 0.005
+#: ... and collects the young generations of Python's garbage this often (s).
+COLLECT_PERIOD = 0.5
 
 
 class StreamProcessError(RuntimeError):
@@ -117,9 +123,22 @@ class StreamProcess:
     def wake(self):
         """Tell the process that setpoints are coming (it may be blocked on the pipe)."""
         self.ring.awake = True
+        self._poke()
+
+    def warm(self, seconds):
+        """Keep the process on its grid for ``seconds`` although nothing is produced yet.
+
+        Called when a request arrives at rest: the process, blocked on its pipe, is woken
+        while the request is planned, so it is stepping its grid when the motion's first
+        setpoint (a few periods after the hand-over) is due, not still being scheduled.
+        """
+        self.ring.warm_until_ns = time.time_ns() + int(seconds * 1e9)
+        self._poke()
+
+    def _poke(self):
         try:
             os.write(self._wake_fd, b'w')
-        except (BlockingIOError, BrokenPipeError, OSError):
+        except (BlockingIOError, BrokenPipeError, OSError, TypeError):
             pass    # a byte is pending already, or the process is gone
 
     def sleep(self):
@@ -142,6 +161,8 @@ class StreamProcess:
         deadline = time.monotonic() + timeout
         while True:
             ring = self.ring
+            if ring.warm_until_ns < time.time_ns() + 100_000_000:
+                self.warm(WARM_TIME)    # stepping, the process polls its matched count
             if ring.matched >= count:
                 settled_ns = ring.matched_since_ns + int(settle * 1e9)
                 if time.monotonic_ns() >= settled_ns:
@@ -199,14 +220,6 @@ def _idle_wait(fd, parent):
     return os.getppid() == parent
 
 
-def _spin(executor, context):
-    try:
-        while context.ok():
-            executor.spin_once(timeout_sec=0.5)
-    except Exception:  # noqa: B902  shutting down: the context went away under the spin
-        pass
-
-
 def main(argv=None):
     """Run the streaming process (configuration as JSON in the first argument)."""
     argv = sys.argv if argv is None else argv
@@ -217,8 +230,6 @@ def main(argv=None):
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # the server ends it (Ctrl-C goes there)
 
     import rclpy
-    from rclpy.event_handler import PublisherEventCallbacks
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -231,45 +242,86 @@ def main(argv=None):
     node = rclpy.create_node(config['node_name'], namespace=config['namespace'],
                              context=context, start_parameter_services=False,
                              enable_rosout=False, use_global_arguments=False)
-    publisher = node.create_publisher(
-        JointTrajectory, config['topic'], config['depth'],
-        event_callbacks=PublisherEventCallbacks(matched=lambda info: refresh_matched()))
+    # Never spun: the matched count is polled (refresh_matched), so no executor thread
+    # takes the GIL from the loop.
+    publisher = node.create_publisher(JointTrajectory, config['topic'], config['depth'])
+    # One message, refilled per setpoint: rclpy converts it to C inside publish().
+    msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint()])
+    point, stamp = msg.points[0], msg.header.stamp
 
     def refresh_matched():
         ring.matched = publisher.get_subscription_count()
 
-    # Spun only for the publisher's matched events (discovery): rare, off the stream's path.
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=_spin, args=(executor, context), daemon=True)
-    spinner.start()
-
     def publish(k, q, qd, qdd):
-        msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
-            positions=q.tolist(), velocities=qd.tolist(), accelerations=qdd.tolist())])
+        point.positions, point.velocities, point.accelerations = (
+            q.tolist(), qd.tolist(), qdd.tolist())
         ns = grid.stamp_ns(k)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         publisher.publish(msg)
 
+    housekeeping = Housekeeping(grid.period, refresh_matched)
     refresh_matched()
     _prepare_thread(STREAM_PRIORITY)
 
     def idle_wait():
-        refresh_matched()
+        housekeeping.idle()
         return _idle_wait(config['wake_fd'], parent)
 
-    consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait)
+    consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait,
+                            after_step=housekeeping.step)
+    housekeeping.start()
     ring.ready = True
     try:
         consumer.run(stopping=lambda: os.getppid() != parent)
     finally:
+        gc.enable()
         context.try_shutdown()
-        # The spin thread leaves its wait at the shutdown; a thread still inside rclpy's
-        # C++ code when the interpreter exits aborts the process ("terminate called").
-        spinner.join(timeout=2.0)
-        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
     return 0
+
+
+class Housekeeping:
+    """What the streaming process does besides publishing, in the slack after a setpoint.
+
+    Python's cyclic garbage collector runs when allocations pass a threshold, in whatever
+    code allocates: a full collection in the loop delays a setpoint by milliseconds. Here
+    it is off while the loop runs (:meth:`start`: the objects of the start-up frozen, out
+    of every later collection); the young generations are collected every
+    :data:`COLLECT_PERIOD` right after a setpoint went out, everything while idle. The
+    publisher's matched count is polled every :data:`MATCH_POLL` (the server reads it
+    from the ring before a motion starts; a warm process polls it while a request is
+    planned), and at every idle wake-up.
+
+    :param period: the sampling period, s.
+    :param refresh_matched: ``refresh_matched()``: write the matched count into the ring.
+    :param collect: ``collect(generation)`` (default :func:`gc.collect`).
+    """
+
+    def __init__(self, period, refresh_matched, collect=gc.collect):
+        self._refresh = refresh_matched
+        self._collect = collect
+        self._poll_every = max(1, int(round(MATCH_POLL / period)))
+        self._collect_every = max(1, int(round(COLLECT_PERIOD / period)))
+        self._steps = 0
+
+    def start(self):
+        """Collect once, freeze what start-up made and switch the automatic collector off."""
+        self._collect(2)
+        gc.freeze()
+        gc.disable()
+
+    def step(self, k):
+        """After grid point ``k`` was handled."""
+        self._steps += 1
+        if self._steps % self._poll_every == 0:
+            self._refresh()
+        if self._steps % self._collect_every == 0:
+            self._collect(1)
+
+    def idle(self):
+        """Before the process blocks on its pipe."""
+        self._refresh()
+        self._collect(2)
 
 
 if __name__ == '__main__':

@@ -74,9 +74,9 @@ from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, SetpointGrid, StreamThread, within_limits)
+    MissedPeriods, SetpointGrid, start_lead_ns, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
-from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError
+from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
 #: Largest gap (rad) between ``joint_states`` and the last setpoint accepted when idle;
 #: beyond it the next motion starts from ``joint_states`` (the arm was moved or faulted).
@@ -266,6 +266,9 @@ class TrajectoryServer(Node):
         #: The streaming process (``None``: the stream thread publishes itself).
         self.stream_process = None
         self._lead_ns = 0
+        self._start_lead_ns = 0
+        self._setpoint_topic = self.resolve_topic_name('joint_trajectory')
+        self._match_known = None     # ((seen, matched), expected, given up) of the last wait
         self._collected_k = None
         self._request_codes = {}
         self._request_ids = {}
@@ -359,9 +362,45 @@ class TrajectoryServer(Node):
         k = int(np.ceil(t / self.period - 1e-9))
         return max(k, (self._last_k or 0)) * self.period
 
-    def _request_time(self):
-        """Grid time for a request handled now: not before the executor's time."""
-        return self._grid_after(max(self._now(), self._executor.time))
+    def _request_time(self, from_rest=False):
+        """Grid time for a request handled now: not before the executor's time (lock held).
+
+        With a streaming process that is the first grid point not produced yet, one horizon
+        ahead of the node clock; a motion from rest (``from_rest``) starts sooner, at the
+        first grid time :func:`start_lead_ns` after the node clock that the producer has
+        not passed. Every grid point before the returned time that the producer has not
+        produced yet is produced first (:meth:`_produce_before`): what the executor does
+        at that time never changes a setpoint behind it, and none is skipped.
+        """
+        ex = self._executor
+        if from_rest and self.stream_process is not None:
+            now_ns = self.get_clock().now().nanoseconds + self._start_lead_ns
+            t = (now_ns - self._t0_ns) * 1e-9
+            k = int(np.ceil(max(t, ex.time) / self.period - 1e-9))
+            if self._last_k is not None:
+                k = max(k, self._last_k + 1)
+            t = k * self.period
+        else:
+            t = self._grid_after(max(self._now(), ex.time))
+        self._produce_before(t)
+        return t
+
+    def _produce_before(self, t):
+        """Produce the grid points before ``t`` the producer has not produced (lock held).
+
+        Streaming process only, while the stream runs: after a wake-up or a GIL stall the
+        producer may be behind the node clock plus the horizon; an executor advanced to
+        ``t`` by a stop, hold, override or submit would otherwise hand it the state at
+        ``t`` for every grid point before (a jump). Grid points already less than a period
+        before their deadline are left to the producer, which skips them (counted).
+        """
+        if self.stream_process is None or not self._stream_on or self._last_k is None:
+            return
+        first = max(self._last_k + 1, self.grid.next_index(
+            self.get_clock().now().nanoseconds + self.period_ns))
+        for k in range(first, self.grid.index_of(t)):
+            _, _, events, pending_done = self._produce(k)
+            self._after_produce(events, pending_done)
 
     @staticmethod
     def _stamp_ns(ns):
@@ -549,6 +588,8 @@ class TrajectoryServer(Node):
                             'on_new_request to queue or replace')
         if busy and mode == 'replace':
             return self._replace(kind, source, rid, plan_fn, start_check, stamp, item)
+        if not busy and self.stream_process is not None:
+            self.stream_process.warm(WARM_TIME)     # on its grid by the hand-over
         for _ in range(3):
             if start_check is not None:
                 start_check(start)
@@ -574,12 +615,16 @@ class TrajectoryServer(Node):
                     start = now_start    # stopped or resynced meanwhile: plan again
                     continue
                 ex = self._executor
+                t_start = self._request_time(from_rest=not busy)
                 self._wake_stream()
-                t_start = self._request_time()
                 if ex.is_idle and not ex.is_held:
                     # The first setpoint is due at t_start: a late first tick counts as missed.
                     self._missed.expect(self.grid.index_of(t_start))
                 ex.submit(motion, t_start)
+                if not busy:
+                    # The horizon's slots now, not when the stream thread gets the lock
+                    # and the GIL: the first ones are due a few periods from now.
+                    self._produce_before(self._grid_after(self._now()))
                 extra = {'blend_radius_start': 0.0, 'blend_radius_end': 0.0}
                 if busy and not_blended:
                     extra['not_blended'] = not_blended
@@ -856,8 +901,9 @@ class TrajectoryServer(Node):
             self._pending = None
             if current is not None:
                 self._why[current] = 'by ~/stop'
+            t = self._request_time()
             self._wake_stream()
-            ex.stop(self._request_time())
+            ex.stop(t)
         if pending is not None:
             pending.error = 'stopped by ~/stop before it started'
             pending.done.set()
@@ -878,8 +924,8 @@ class TrajectoryServer(Node):
                 response.success = False
                 response.message = 'no joint_states received yet: nothing to hold'
                 return response
-            self._wake_stream()
             t = self._request_time()
+            self._wake_stream()
             current = ex.current_request_id
             if request.data:
                 ex.hold(t)
@@ -908,8 +954,8 @@ class TrajectoryServer(Node):
             current = ex.current_request_id if ex is not None else None
             held = ex is not None and ex.is_held
             if ex is not None:
-                self._wake_stream()
                 t = self._request_time()
+                self._wake_stream()
                 if previous == 0.0 < value and not ex.is_held and not ex.is_idle:
                     self._missed.expect(self.grid.index_of(t))
                 ex.set_override(value, t)
@@ -1045,6 +1091,7 @@ class TrajectoryServer(Node):
             return
         self.stream_process = process
         self._lead_ns = lead_periods * self.period_ns
+        self._start_lead_ns = start_lead_ns(self._lead_ns, self.period_ns)
         # The process publishes; the stream node keeps only joint_states. setpoint_pub
         # stands for the process's publisher (get_subscription_count).
         self._stream_node.destroy_publisher(self.setpoint_pub)
@@ -1057,21 +1104,59 @@ class TrajectoryServer(Node):
         other, and the subscriber's side matches the process's publisher after the
         publisher's side: without this wait its first setpoints could come late or, beyond
         the publisher's history, be lost (an arm would see a jump). The motion waits until
-        the process's publisher has matched every subscription this node's graph shows and
-        :data:`MATCH_SETTLE` has passed since the last new match, at most
+        the process's publisher has matched every subscription this node's graph shows that
+        can match it and :data:`MATCH_SETTLE` has passed since the last new match, at most
         :data:`MATCH_TIMEOUT` (then a WARN, and the motion starts).
+
+        Cheap when nothing changed (a graph count and a word of the ring). A subscription
+        asking for ``transient_local`` durability never matches the volatile publisher: it
+        is not waited for (a WARN names it, once per set of subscriptions); nor is a set of
+        subscriptions that already made one motion wait the whole :data:`MATCH_TIMEOUT`.
         """
         process = self.stream_process
         if process is None:
             return
-        topic = self.resolve_topic_name('joint_trajectory')
+        topic = self._setpoint_topic
         seen = self.count_subscribers(topic)
-        if not process.wait_matched(seen, MATCH_TIMEOUT, settle=MATCH_SETTLE):
+        key = (seen, process.get_subscription_count())
+        expected = seen
+        if seen > key[1]:
+            known = self._match_known
+            if known is not None and known[0] == key:
+                expected, given_up = known[1], known[2]
+                if given_up:
+                    return
+            else:
+                expected = seen - self._unmatchable_subscriptions(topic)
+                self._match_known = (key, expected, False)
+        if process.wait_matched(expected, MATCH_TIMEOUT, settle=MATCH_SETTLE):
+            return
+        matched = process.get_subscription_count()
+        self._match_known = ((self.count_subscribers(topic), matched), expected, True)
+        self.get_logger().warning(
+            f'the streaming process matched {matched} of the {expected} subscriptions of '
+            f'{topic} within {MATCH_TIMEOUT:g} s: the motion starts anyway, its first '
+            'setpoints may not reach the others (check that they can reach this machine: '
+            'domain, discovery range, QoS); later motions do not wait for them until the '
+            'subscriptions change')
+
+    def _unmatchable_subscriptions(self, topic):
+        """Subscriptions of ``topic`` that can never match the setpoint publisher (WARN).
+
+        The publisher is reliable and volatile: a subscription asking for
+        ``transient_local`` durability is incompatible (DDS never matches them).
+        """
+        bad = [info for info in self.get_subscriptions_info_by_topic(topic)
+               if info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL]
+        if bad:
+            names = ', '.join(sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                                      for i in bad}))
             self.get_logger().warning(
-                f'the streaming process matched {process.get_subscription_count()} of the '
-                f'{seen} subscriptions of {topic} within {MATCH_TIMEOUT:g} s: the motion '
-                'starts anyway, its first setpoints may not reach the others (check that '
-                'they can reach this machine: domain, discovery range, QoS)')
+                f'{len(bad)} subscription(s) of {topic} ({names}) ask for transient_local '
+                'durability; the setpoints are published reliable and volatile, so they '
+                'never reach them and no motion waits for them (subscribe with durability '
+                'volatile)')
+        return len(bad)
 
     def _request_code(self, rid):
         """Integer code of a request id in the ring (lock held)."""
@@ -1117,52 +1202,66 @@ class TrajectoryServer(Node):
         The statuses of the events go to the status queue: publishing and logging them
         never delays a setpoint.
         """
-        t = self.grid.time(k)
-        pending_done = None
         with self._lock:
-            ex = self._executor
-            self._last_k = k
-            if ex is None:
-                self._sleep_stream()
-                return
-            pending = self._pending
-            if pending is not None and pending.t_begin <= t:
-                self._pending = None
-                current = ex.current_request_id
-                try:
-                    ex.replace(pending.motion, pending.t_begin)
-                    self._tail = pending.tail
-                    if current is not None:
-                        self._why[current] = f'replaced by request {pending.motion.request_id}'
-                    self._status_queue.put(lambda p=pending: self._accept_replacement(p))
-                except PlanningError as err:
-                    pending.error = (f'the robot state changed while planning (stop or hold): '
-                                     f'{err}')
-                pending_done = pending
-            sp = ex.tick(t)
-            self._last_tick_t = t
-            events = ex.pop_events()
-            publish = self._setpoint_to_publish(sp)
-            process = self.stream_process
-            if process is not None:
-                self._collect_missed(k)
-                if publish is not None:
-                    if not process.ring.write(publish, sp.q, sp.qd, sp.qdd,
-                                              self._request_code(sp.request_id)):
-                        # Written after the process passed its deadline (a stall here).
-                        self._missed.add(sp.request_id, 1)
-            if not sp.active and ex.is_idle and self._pending is None:
-                self._sleep_stream()
-        if publish is not None:
-            if process is None:
-                self.setpoint_pub.publish(conversions.setpoint_to_msg(
-                    self.joint_names, self._stamp_ns(self.grid.stamp_ns(publish)),
-                    sp.q, sp.qd, sp.qdd))
-            self.published_setpoints += 1
+            if self.stream_process is not None and self._last_k is not None \
+                    and k <= self._last_k:
+                return      # produced already, under the lock of a request
+            publish, sp, events, pending_done = self._produce(k)
+        if publish is not None and self.stream_process is None:
+            self.setpoint_pub.publish(conversions.setpoint_to_msg(
+                self.joint_names, self._stamp_ns(self.grid.stamp_ns(publish)),
+                sp.q, sp.qd, sp.qdd))
+        self._after_produce(events, pending_done)
+
+    def _after_produce(self, events, pending_done):
         if pending_done is not None:
             pending_done.done.set()
         for event in events:
             self._status_queue.put(lambda e=event: self._report(e))
+
+    def _produce(self, k):
+        """Tick the executor at grid point ``k`` (lock held); into the ring with a process.
+
+        :returns: ``(grid point to publish or None, setpoint, events, finished replace)``.
+        """
+        t = self.grid.time(k)
+        pending_done = None
+        ex = self._executor
+        self._last_k = k
+        if ex is None:
+            self._sleep_stream()
+            return None, None, [], None
+        pending = self._pending
+        if pending is not None and pending.t_begin <= t:
+            self._pending = None
+            current = ex.current_request_id
+            try:
+                ex.replace(pending.motion, pending.t_begin)
+                self._tail = pending.tail
+                if current is not None:
+                    self._why[current] = f'replaced by request {pending.motion.request_id}'
+                self._status_queue.put(lambda p=pending: self._accept_replacement(p))
+            except PlanningError as err:
+                pending.error = (f'the robot state changed while planning (stop or hold): '
+                                 f'{err}')
+            pending_done = pending
+        sp = ex.tick(t)
+        self._last_tick_t = t
+        events = ex.pop_events()
+        publish = self._setpoint_to_publish(sp)
+        process = self.stream_process
+        if process is not None:
+            self._collect_missed(k)
+            if publish is not None:
+                if not process.ring.write(publish, sp.q, sp.qd, sp.qdd,
+                                          self._request_code(sp.request_id)):
+                    # Written after the process passed its deadline (a stall here).
+                    self._missed.add(sp.request_id, 1)
+        if not sp.active and ex.is_idle and self._pending is None:
+            self._sleep_stream()
+        if publish is not None:
+            self.published_setpoints += 1
+        return publish, sp, events, pending_done
 
     def _sleep_stream(self):
         """Let the stream thread sleep while nothing moves (lock held)."""
