@@ -157,6 +157,46 @@ def test_submit_rejects_a_motion_that_does_not_start_at_the_planned_end():
         ex.submit(Motion(moving, 'y'), 0.0)
 
 
+def test_restore_undoes_a_submit_and_a_later_start_plays_the_same_motion_later():
+    ex = _executor(np.zeros(6))
+    a = plan_ptp(np.zeros(6), np.full(6, 0.5), VMAX, AMAX)
+    _run(ex, 0.0, 0.1)
+    before = ex.snapshot()
+    ex.submit(Motion(a, 'a'), 0.2)
+    assert not ex.is_idle and ex.time == 0.2
+    ex.restore(before)
+    assert ex.is_idle and ex.time == pytest.approx(0.1) and ex.pop_events() == []
+    ex.submit(Motion(a, 'a'), 0.3)       # submitted again, for a later start
+    sps = _run(ex, 0.3, 0.3 + a.duration)
+    events = ex.pop_events()
+    assert [e.kind for e in events] == ['started', 'finished']
+    assert events[0].time == pytest.approx(0.3)
+    t, q, _, _ = _stack(sps)
+    np.testing.assert_allclose(q, a.sample(t - 0.3)[0], atol=1e-12)
+    _assert_within_limits(sps)
+    # The snapshot is the state then, whatever happened to the executor since.
+    ex.restore(before)
+    assert ex.is_idle and ex.time == pytest.approx(0.1) and ex.queue_length == 0
+    q_rest = ex.tick(0.2).q
+    np.testing.assert_array_equal(q_rest, np.zeros(6))
+    with pytest.raises(InvalidInputError, match='takes a snapshot'):
+        ex.restore({'time': 0.0})
+
+
+def test_a_snapshot_keeps_the_queue_and_the_hold():
+    ex = _executor(np.zeros(6))
+    a = plan_ptp(np.zeros(6), np.full(6, 0.3), VMAX, AMAX)
+    b = plan_ptp(np.full(6, 0.3), np.zeros(6), VMAX, AMAX)
+    ex.submit(Motion(a, 'a'), 0.0)
+    ex.submit(Motion(b, 'b'), 0.0)
+    ex.hold(0.05)
+    before = ex.snapshot()
+    ex.stop(0.06)                       # drops the queue
+    ex.tick(2.0)
+    ex.restore(before)
+    assert ex.queue_length == 1 and ex.is_held and ex.current_request_id == 'a'
+
+
 def test_submit_rejects_motions_beyond_the_limits():
     names = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
     ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=UPPER, joint_names=names)

@@ -1137,6 +1137,25 @@ class MotionExecutor:
         self._play = dc_replace(play, motion=new)
         self._advance(self._time)
 
+    def snapshot(self):
+        """Return the executor's state, for :meth:`restore` (cheap: nothing is copied deep).
+
+        A caller that submitted a motion and found it cannot use the start time it chose
+        (the stream passed it meanwhile) restores the state from before the submit and
+        submits again at a later time.
+        """
+        return self._clone()
+
+    def restore(self, snapshot):
+        """Return to a state from :meth:`snapshot` (time, motion, queue, hold, events).
+
+        :raises InvalidInputError: ``snapshot`` is not a snapshot of an executor.
+        """
+        if not isinstance(snapshot, MotionExecutor):
+            raise InvalidInputError(f'restore() takes a snapshot() of an executor, not '
+                                    f'{type(snapshot).__name__}')
+        self._adopt(snapshot._clone())
+
     def preview_stop(self, t_begin):
         """Where a controlled stop begun at ``t_begin`` would come to rest.
 

@@ -109,6 +109,9 @@ MATCH_TIMEOUT = 6.0
 #: A motion starts this long (s) after the streaming process's publisher last matched a
 #: new subscriber at the earliest: the subscriber's side of the match comes later.
 MATCH_SETTLE = 0.2
+#: A motion from rest is submitted this many times at most for a start a few periods away
+#: (each time the submit took too long), then one horizon ahead.
+START_ATTEMPTS = 3
 #: Advance run: the splice point lies at least this long (s) ahead of the stream, or
 #: twice the last blend's planning time when that is longer.
 ADVANCE_LEAD = 0.3
@@ -394,10 +397,11 @@ class TrajectoryServer(Node):
         ``t`` for every grid point before (a jump). Grid points already less than a period
         before their deadline are left to the producer, which skips them (counted).
         """
-        if self.stream_process is None or not self._stream_on or self._last_k is None:
+        if self.stream_process is None or not self._stream_on:
             return
-        first = max(self._last_k + 1, self.grid.next_index(
-            self.get_clock().now().nanoseconds + self.period_ns))
+        first = self.grid.next_index(self.get_clock().now().nanoseconds + self.period_ns)
+        if self._last_k is not None:
+            first = max(first, self._last_k + 1)
         for k in range(first, self.grid.index_of(t)):
             _, _, events, pending_done = self._produce(k)
             self._after_produce(events, pending_done)
@@ -615,12 +619,7 @@ class TrajectoryServer(Node):
                     start = now_start    # stopped or resynced meanwhile: plan again
                     continue
                 ex = self._executor
-                t_start = self._request_time(from_rest=not busy)
-                self._wake_stream()
-                if ex.is_idle and not ex.is_held:
-                    # The first setpoint is due at t_start: a late first tick counts as missed.
-                    self._missed.expect(self.grid.index_of(t_start))
-                ex.submit(motion, t_start)
+                self._submit(ex, motion, busy)
                 if not busy:
                     # The horizon's slots now, not when the stream thread gets the lock
                     # and the GIL: the first ones are due a few periods from now.
@@ -635,6 +634,35 @@ class TrajectoryServer(Node):
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
+
+    def _submit(self, ex, motion, busy):
+        """Hand ``motion`` to the executor (lock held); returns its start time.
+
+        From rest with a streaming process it starts :func:`start_lead_ns` after the node
+        clock; when the submit itself took so long that less than a period is left before
+        that start (a thread preempted on a loaded machine), the executor goes back to its
+        state before and the motion is submitted at a later start: its first setpoints are
+        never lost (the arm, at rest, would see a jump to a point inside the motion). After
+        :data:`START_ATTEMPTS` tries it starts one horizon ahead, as while moving.
+        """
+        from_rest = not busy
+        starts = ex.is_idle and not ex.is_held
+        for _ in range(START_ATTEMPTS if from_rest and self.stream_process is not None else 1):
+            t_start = self._request_time(from_rest=from_rest)
+            snapshot = ex.snapshot()
+            ex.submit(motion, t_start)
+            left_ns = self._t0_ns + round(t_start * 1e9) - self.get_clock().now().nanoseconds
+            if left_ns >= self.period_ns or self.stream_process is None or busy:
+                break
+            ex.restore(snapshot)
+        else:
+            t_start = self._request_time()
+            ex.submit(motion, t_start)
+        self._wake_stream()
+        if starts:
+            # The first setpoint is due at t_start: a late first tick counts as missed.
+            self._missed.expect(self.grid.index_of(t_start))
+        return t_start
 
     def _running_tail(self, item, plan, start, rid):
         """Return what an advance run needs of a PTP/LIN/CIRC request, or ``None``."""
