@@ -7,6 +7,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rig import check_stream, LATCHED, process_rig, values_of
+from rig import check_stream, inprocess_rig, LATCHED, process_rig, values_of
 from ros_helpers import RosHarness, stamp_ns
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -428,3 +429,45 @@ def test_a_subscriber_that_can_never_match_is_named_once_and_not_waited_for():
         named = [line for line in output.splitlines() if 'ask for transient_local' in line]
         assert len(named) == 1 and 'motion_client' in named[0], output
         assert 'subscriptions of' not in output, output
+
+
+@pytest.mark.timeout(90)
+def test_a_stop_while_the_producer_lags_never_hands_it_a_later_state():
+    # Streaming process, its producer (the server's stream thread) stalled for a while: the
+    # stop acts one horizon ahead of the node clock, beyond what the producer produced. The
+    # grid points before it are produced first (by the stop), so every setpoint written
+    # while moving is the state of its own grid point (formerly the stalled producer got
+    # the state at the stop's time for each of them: the stream skipped to it).
+    with inprocess_rig({'stream_process': True, 'sampling_rate': 250,
+                        'ptp.velocity_scaling': 0.1}) as rig:
+        server = rig.server
+        assert server.stream_process is not None
+        produced = []
+        produce = server._produce
+
+        def recording(k):
+            out = produce(k)
+            produced.append((k, out[0]))
+            return out
+        server._produce = recording
+        goal = rig.q() + [0.8, 0.0, -0.8, 0.0, 0.0, 0.8]
+        result = rig.ptp(goal)
+        rid = values_of(result)['request_id']
+        rig.wait_event(rid, 'started')
+        rig.wait_for(lambda: np.max(np.abs(rig.q() - goal)) < 0.75, 10.0)
+        gate = threading.Event()
+        step = server._stream._step
+
+        def stalled(k):
+            gate.wait(10.0)
+            step(k)
+        server._stream._step = stalled
+        time.sleep(0.2)                     # the producer falls behind the node clock
+        assert rig.stop().success
+        gate.set()
+        rig.wait_event(rid, 'stopped')
+        first = next(i for i, (_, k_out) in enumerate(produced) if k_out is not None)
+        moving = [(k, k_out) for k, k_out in produced[first + 1:] if k_out is not None]
+        assert moving and all(k == k_out for k, k_out in moving), \
+            [(k, k_out) for k, k_out in moving if k != k_out]
+        rig.wait_for(lambda: server.is_idle, 10.0)
