@@ -272,6 +272,7 @@ class TrajectoryServer(Node):
         self._start_lead_ns = 0
         self._setpoint_topic = self.resolve_topic_name('joint_trajectory')
         self._match_known = None     # ((seen, matched), expected, given up) of the last wait
+        self._unmatchable_named = None
         self._collected_k = None
         self._request_codes = {}
         self._request_ids = {}
@@ -388,7 +389,7 @@ class TrajectoryServer(Node):
         self._produce_before(t)
         return t
 
-    def _produce_before(self, t):
+    def _produce_before(self, t, force=False):
         """Produce the grid points before ``t`` the producer has not produced (lock held).
 
         Streaming process only, while the stream runs: after a wake-up or a GIL stall the
@@ -396,8 +397,9 @@ class TrajectoryServer(Node):
         ``t`` by a stop, hold, override or submit would otherwise hand it the state at
         ``t`` for every grid point before (a jump). Grid points already less than a period
         before their deadline are left to the producer, which skips them (counted).
+        ``force``: also while the stream sleeps (a motion handed over at rest).
         """
-        if self.stream_process is None or not self._stream_on:
+        if self.stream_process is None or not (self._stream_on or force):
             return
         first = self.grid.next_index(self.get_clock().now().nanoseconds + self.period_ns)
         if self._last_k is not None:
@@ -622,8 +624,10 @@ class TrajectoryServer(Node):
                 self._submit(ex, motion, busy)
                 if not busy:
                     # The horizon's slots now, not when the stream thread gets the lock
-                    # and the GIL: the first ones are due a few periods from now.
-                    self._produce_before(self._grid_after(self._now()))
+                    # and the GIL: the first ones are due a few periods from now. The
+                    # thread is woken after them (it would only take the GIL meanwhile).
+                    self._produce_before(self._grid_after(self._now()), force=True)
+                self._wake_stream()
                 extra = {'blend_radius_start': 0.0, 'blend_radius_end': 0.0}
                 if busy and not_blended:
                     extra['not_blended'] = not_blended
@@ -658,7 +662,6 @@ class TrajectoryServer(Node):
         else:
             t_start = self._request_time()
             ex.submit(motion, t_start)
-        self._wake_stream()
         if starts:
             # The first setpoint is due at t_start: a late first tick counts as missed.
             self._missed.expect(self.grid.index_of(t_start))
@@ -1176,9 +1179,10 @@ class TrajectoryServer(Node):
         """
         bad = [info for info in self.get_subscriptions_info_by_topic(topic)
                if info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL]
-        if bad:
-            names = ', '.join(sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}'
-                                      for i in bad}))
+        names = ', '.join(sorted({f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                                  for i in bad}))
+        if bad and (len(bad), names) != self._unmatchable_named:
+            self._unmatchable_named = (len(bad), names)     # named once while they stay
             self.get_logger().warning(
                 f'{len(bad)} subscription(s) of {topic} ({names}) ask for transient_local '
                 'durability; the setpoints are published reliable and volatile, so they '
