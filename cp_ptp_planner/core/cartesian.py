@@ -321,8 +321,11 @@ class CartesianTrajectory:
         self.waypoints = np.array(path.waypoints)
         self.circle_center = (np.array(path.center) if isinstance(path, CirclePath)
                               else None)
-        self.start_pose = pin.SE3(self._rotations[0], path.positions(0.0))
-        self.goal_pose = pin.SE3(self._rotations[-1], path.positions(path.length))
+        # The end positions come from the path's cache: a spline's cost an arc-length
+        # inversion each, and every re-timed copy shares the path.
+        start_position, goal_position = path.end_positions()
+        self.start_pose = pin.SE3(self._rotations[0], start_position.copy())
+        self.goal_pose = pin.SE3(self._rotations[-1], goal_position.copy())
         if orientation == 'segments':
             self._plan_segments()
         else:

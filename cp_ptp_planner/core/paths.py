@@ -122,6 +122,19 @@ class Path:
         """
         raise NotImplementedError
 
+    def end_positions(self):
+        """Positions at the start and the end of the path, worked out once per path.
+
+        :returns: ``(start (3,), end (3,))`` (read-only copies shared by all callers).
+        """
+        ends = self.__dict__.get('_ends')
+        if ends is None:
+            ends = (np.array(self.positions(0.0)), np.array(self.positions(self.length)))
+            for p in ends:
+                p.flags.writeable = False
+            self._ends = ends
+        return ends
+
     def segment_at(self, s):
         """Segment index and arc-length fraction within it, for orientation interpolation.
 
@@ -268,6 +281,7 @@ class _CubicSplinePath(Path):
         self.segment_lengths = table[:, -1].copy()
         self.knots = np.concatenate([[0.0], np.cumsum(self.segment_lengths)])
         self.length = float(self.knots[-1])
+        self._speed_sq = _speed_squared_coefficients(self._coeffs)       # (K, 5)
 
     def _poly(self, seg, u, order):
         c = self._coeffs[seg]                                            # (N, 4, 3)
@@ -284,20 +298,22 @@ class _CubicSplinePath(Path):
     def _point(self, seg, u):
         return self._poly(seg, u, 0)
 
-    def _arc_within(self, seg, u, c=None):
+    def _arc_within(self, seg, u, e=None):
         """Arc length from the start of segment ``seg`` to parameter ``u``.
 
-        ``c``: the segments' coefficients ``self._coeffs[seg]`` when already gathered.
+        Gauss-Legendre (8 nodes) from the table's sub-interval start to ``u``, the speed
+        ``|p'|`` from the quartic ``|p'(u)|^2`` of each segment (no ``(N, 8, 3)`` vectors).
+
+        ``e``: the samples' quartic coefficients ``self._speed_sq[seg]`` when already
+        gathered.
         """
-        if c is None:
-            c = self._coeffs[seg]
+        if e is None:
+            e = self._speed_sq[seg]
         j = np.clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
         u0 = self._u_table[j]
         half = 0.5 * (u - u0)
-        nodes = ((u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :])[..., None]
-        # p'(u) at the 8 nodes of every sample: (N, 8, 3), coefficients gathered once.
-        d1 = c[:, None, 1] + nodes * (2.0 * c[:, None, 2] + 3.0 * nodes * c[:, None, 3])
-        speed = np.sqrt(np.einsum('nki,nki->nk', d1, d1))
+        nodes = (u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :]  # (N, 8)
+        speed = np.sqrt(np.maximum(_quartic(e, nodes), 0.0))
         part = (speed @ _GL_WEIGHTS) * half
         return self._s_table[seg, j] + part
 
@@ -323,15 +339,14 @@ class _CubicSplinePath(Path):
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
         u = lo + (hi - lo) * np.clip((local - s_lo) / span, 0.0, 1.0)
         tol = 1e-14 * max(self.length, 1e-300)
-        c = self._coeffs[seg]
+        e = self._speed_sq[seg]
         for _ in range(_NEWTON_ITERATIONS):
-            f = self._arc_within(seg, u, c) - local
+            f = self._arc_within(seg, u, e) - local
             if np.abs(f).max() <= tol:
                 break
             lo = np.where(f < 0.0, u, lo)
             hi = np.where(f > 0.0, u, hi)
-            d1 = c[:, 1] + u[:, None] * (2.0 * c[:, 2] + 3.0 * u[:, None] * c[:, 3])
-            speed = np.sqrt(np.einsum('ni,ni->n', d1, d1))
+            speed = np.sqrt(np.maximum(_quartic(e, u[:, None])[:, 0], 0.0))
             step = np.where(speed > 0.0, f / np.where(speed > 0.0, speed, 1.0), 0.0)
             new = u - step
             bad = (new < lo) | (new > hi)
@@ -353,6 +368,28 @@ class _CubicSplinePath(Path):
         """Return ``d^order p / du^order`` of segment ``seg`` at ``u`` (order 0..2)."""
         return self._poly(np.atleast_1d(seg), np.atleast_1d(np.asarray(u, dtype=float)),
                           order)
+
+
+def _speed_squared_coefficients(c):
+    """Coefficients ``e_0..e_4`` of ``|p'(u)|^2 = sum_i e_i u^i`` of cubic segments.
+
+    :param c: ``(K, 4, 3)`` power-basis coefficients (``p' = c1 + 2 c2 u + 3 c3 u^2``).
+    :returns: ``(K, 5)`` array.
+    """
+    b1, b2, b3 = c[:, 1], 2.0 * c[:, 2], 3.0 * c[:, 3]
+
+    def dot(x, y):
+        return np.sum(x * y, axis=1)
+    return np.stack([dot(b1, b1), 2.0 * dot(b1, b2), dot(b2, b2) + 2.0 * dot(b1, b3),
+                     2.0 * dot(b2, b3), dot(b3, b3)], axis=1)
+
+
+def _quartic(e, x):
+    """``sum_i e[:, i] x^i`` (Horner) for ``(N, 5)`` coefficients and ``(N, M)`` values."""
+    y = e[:, 4, None] * x + e[:, 3, None]
+    y = y * x + e[:, 2, None]
+    y = y * x + e[:, 1, None]
+    return y * x + e[:, 0, None]
 
 
 def _row_searchsorted(rows, values):
