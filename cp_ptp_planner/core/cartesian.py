@@ -156,18 +156,36 @@ def rotation_vector(R):
 
 
 def _exp3_batch(omega):
-    """Rodrigues' formula for ``(N, 3)`` rotation vectors, returns ``(N, 3, 3)``."""
+    """Rodrigues' formula for ``(N, 3)`` rotation vectors, returns ``(N, 3, 3)``.
+
+    ``R = I + s K + c K^2`` with ``K^2 = k k^T - I`` for the unit axis ``k``: nine
+    entries from vectors, no batched matrix product.
+    """
     theta = np.linalg.norm(omega, axis=1)
     small = theta < 1e-12
     safe = np.where(small, 1.0, theta)
     k = omega / safe[:, None]
-    K = np.zeros((omega.shape[0], 3, 3))
-    K[:, 0, 1], K[:, 0, 2] = -k[:, 2], k[:, 1]
-    K[:, 1, 0], K[:, 1, 2] = k[:, 2], -k[:, 0]
-    K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
-    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
-    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
-    return np.eye(3) + s * K + c * (K @ K)
+    s = np.where(small, 0.0, np.sin(theta))
+    c = np.where(small, 0.0, 1.0 - np.cos(theta))
+    return _identity_skew_outer(1.0 - c, -s, c, k)
+
+
+def _identity_skew_outer(a, b, c, v):
+    """Return ``a I - b [v]_x + c v v^T`` for ``(N,)`` factors and ``(N, 3)`` vectors."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    cx, cy, cz = c * x, c * y, c * z
+    bx, by, bz = b * x, b * y, b * z
+    out = np.empty((v.shape[0], 3, 3))
+    out[:, 0, 0] = a + cx * x
+    out[:, 1, 1] = a + cy * y
+    out[:, 2, 2] = a + cz * z
+    out[:, 0, 1] = cx * y + bz
+    out[:, 1, 0] = cx * y - bz
+    out[:, 0, 2] = cx * z - by
+    out[:, 2, 0] = cx * z + by
+    out[:, 1, 2] = cy * z + bx
+    out[:, 2, 1] = cy * z - bx
+    return out
 
 
 def _skew_batch(v):
@@ -179,14 +197,18 @@ def _skew_batch(v):
 
 
 def _right_jacobian_batch(r):
-    """Right Jacobian of SO(3): ``d exp(r) = exp(r) [Jr(r) dr]_x``, for ``(N, 3)`` rows."""
-    theta = np.linalg.norm(r, axis=1)
+    """Right Jacobian of SO(3): ``d exp(r) = exp(r) [Jr(r) dr]_x``, for ``(N, 3)`` rows.
+
+    ``Jr = I - c1 K + c2 K^2`` with ``K = [r]_x`` and ``K^2 = r r^T - |r|^2 I``: nine
+    entries from vectors, no batched matrix product.
+    """
+    theta2 = np.einsum('ni,ni->n', r, r)
+    theta = np.sqrt(theta2)
     small = theta < 1e-6
     th = np.where(small, 1.0, theta)
-    c1 = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(th)) / th ** 2)
-    c2 = np.where(small, 1.0 / 6.0 - theta ** 2 / 120.0, (th - np.sin(th)) / th ** 3)
-    K = _skew_batch(r)
-    return np.eye(3) - c1[:, None, None] * K + c2[:, None, None] * (K @ K)
+    c1 = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(th)) / th ** 2)
+    c2 = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (th - np.sin(th)) / th ** 3)
+    return _identity_skew_outer(1.0 - c2 * theta2, c1, c2, r)
 
 
 def _right_jacobian_inverse(r):
