@@ -463,3 +463,16 @@ def test_spline_rotation_rates_per_metre_match_central_differences():
         np.testing.assert_allclose(w_fd / (2 * h * lengths[k]), w_s, atol=1e-7)
         np.testing.assert_allclose((w_hi - w_lo) / (2 * h * lengths[k]), dw_s, atol=1e-5)
         assert np.abs(dw_s).max() > 1e-2     # a non-trivial case
+
+
+def test_batched_exp3_and_right_jacobian_match_pinocchio():
+    from cp_ptp_planner.core.cartesian import _exp3_batch, _right_jacobian_batch
+    rng = np.random.default_rng(7)
+    r = np.vstack([rng.normal(size=(40, 3)) * 1.5, rng.normal(size=(5, 3)) * 1e-8,
+                   np.zeros((1, 3))])
+    R = _exp3_batch(r)
+    Jr = _right_jacobian_batch(r)
+    for k in range(r.shape[0]):
+        np.testing.assert_allclose(R[k], pin.exp3(r[k]), atol=1e-14)
+        # Pinocchio's Jexp3 is the right Jacobian: exp(r + dr) ~ exp(r) exp(Jr dr).
+        np.testing.assert_allclose(Jr[k], pin.Jexp3(r[k]), atol=1e-12)

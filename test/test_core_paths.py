@@ -333,3 +333,30 @@ def test_spline_property_passes_points_continuously(points, kind, tau):
     if pts.shape[0] > 2:
         assert _tangent_jumps(spline)[:, 0].max() < 1e-9
     assert spline.length >= np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() - 1e-9
+
+
+@pytest.mark.parametrize('make', [lambda: HermiteSplinePath(SLIDE_POINTS),
+                                  lambda: BezierSplinePath(SLIDE_POINTS, tau=1.3)])
+def test_arc_within_matches_the_speed_integrated_from_the_derivative_vectors(make):
+    spline = make()
+    # The inversion's speed comes from the quartic |p'(u)|^2; integrate |p'(u)| of the
+    # derivative vectors instead (dense trapezoid rule) and compare at many parameters.
+    k_count = spline.segment_lengths.size
+    u = np.linspace(0.0, 1.0, 40001)
+    for k in range(k_count):
+        speed = np.linalg.norm(spline.parameter_derivative(np.full(u.size, k), u), axis=1)
+        dense = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(u))])
+        pick = np.append(np.arange(0, u.size - 1, 997), u.size - 1)
+        ours = spline._arc_within(np.full(pick.size, k), u[pick])
+        np.testing.assert_allclose(ours, dense[pick], atol=1e-9 * spline.length)
+        assert ours[-1] == pytest.approx(spline.segment_lengths[k], rel=1e-13)
+
+
+def test_end_positions_are_the_path_ends_and_shared():
+    spline = HermiteSplinePath(SLIDE_POINTS)
+    start, end = spline.end_positions()
+    np.testing.assert_allclose(start, SLIDE_POINTS[0], atol=1e-15)
+    np.testing.assert_allclose(end, spline.positions(spline.length), atol=0.0)
+    assert spline.end_positions()[0] is start
+    with pytest.raises(ValueError):
+        start[0] = 1.0
