@@ -6,6 +6,7 @@ from hypothesis import event, given, settings as hsettings, strategies as st
 import numpy as np
 import pinocchio as pin
 import pytest
+from test_core_blending import _resolve_ptp, planner_for, start_of
 
 from cp_ptp_planner.core import advance
 from cp_ptp_planner.core.errors import InvalidInputError, PlanningError
@@ -738,11 +739,20 @@ def test_an_exact_stop_inside_the_queued_path_is_kept(program, planner):
     assert np.max(np.abs(qd)) <= 1e-9
     np.testing.assert_allclose(planner.tcp_pose(q).translation,
                                items[0].target.translation, atol=1e-6)
-    # The part after the stop is the request's own plan from its stop on.
+    # At rest there until the next sampling period; from there on the request's own plan
+    # from its stop on.
+    t_begin = program.tau_splice + cont.info['item_windows'][2][0]
+    rate = planner.settings.sampling_rate
+    assert 0.0 <= t_begin - t_stop < 1.0 / rate
+    assert (t_begin - program.tau_splice) * rate == pytest.approx(
+        round((t_begin - program.tau_splice) * rate), abs=1e-6)
+    held = spliced.sample(np.linspace(t_stop, t_begin, 5))
+    np.testing.assert_allclose(held[0], np.repeat(q[None], 5, axis=0), atol=1e-12)
+    assert np.max(np.abs(held[1])) <= 1e-9
     t_own = plan2.info['item_windows'][0][1]
     tt = np.linspace(0.0, plan2.duration - t_own, 20)
-    np.testing.assert_allclose(spliced.sample(t_stop + tt)[0],
-                               plan2.trajectory.sample(t_own + tt)[0], atol=1e-9)
+    for mine, theirs in zip(spliced.sample(t_begin + tt), plan2.trajectory.sample(t_own + tt)):
+        np.testing.assert_allclose(mine, theirs, atol=1e-9)
 
 
 def test_a_blended_motion_names_the_profile_it_does_not_use(program):
@@ -816,3 +826,81 @@ def test_random_multi_item_chains_in_the_advance_run(planner, run_kinds, queued_
         assert cont.radius == 0.0
         return
     check_multi(local, traj, tail, tau, cont, queued, plan2, radius)
+
+
+def _chain(home, pose, spec):
+    """Items as the blending tests' random chains make them, from their draws.
+
+    :param spec: ``(kind, offset from home, yaw, radius, bend of a CIRC)`` per item.
+    """
+    items = []
+    for kind, offset, yaw, radius, bend in spec:
+        goal = pin.SE3(home.rotation @ pin.utils.rpyToMatrix(0.0, 0.0, yaw),
+                       home.translation + np.asarray(offset))
+        if kind == 'circ':
+            chord = goal.translation - pose.translation
+            side = np.cross(chord, [0.0, 0.0, 1.0])
+            via = (0.5 * (pose.translation + goal.translation)
+                   + bend * np.linalg.norm(chord) * side / np.linalg.norm(side))
+            items.append(SequenceItem('circ', (via, goal), radius))
+        else:
+            items.append(SequenceItem(kind, goal, radius))
+        pose = goal
+    return items
+
+
+def test_the_rest_after_an_exact_stop_is_played_at_its_own_checked_samples(planner):
+    # A case the random chains found (UR5): a LIN and a PTP to a pose running, a CIRC, an
+    # exact stop and a CIRC queued. After the stop the continuation plays the queued
+    # request's own plan, whose LIN/CIRC parts are given at its sampling rate (cubic
+    # between those samples, which may exceed a saturated acceleration limit by a few
+    # percent): the rest starts on the continuation's grid, so that every sample of the
+    # continuation there is one of the rest's own checked samples.
+    local = planner_for(planner.robot)
+    q0 = start_of(local.robot)
+    home = local.tcp_pose(q0)
+    run = _resolve_ptp(local, q0, _chain(home, home, [
+        ('lin', [-0.044193040360228114, 0.10873816543381956, 0.06285531359547528], -0.4,
+         0.0, None),
+        ('ptp_pose', [0.11750241399936912, 0.08264119803651385, 1e-09], 0.0, 0.05, None)]))
+    plan1 = local.plan_sequence(q0, run)
+    pose = local.tcp_pose(plan1.goal)
+    queued = _resolve_ptp(local, plan1.goal, _chain(pose, pose, [
+        ('circ', [-0.10783281406732288, -0.05781274783781694, 0.0], -0.056177052363150404,
+         0.0, -0.3),
+        ('circ', [0.0, 0.1086814645535431, 0.1157017904098307], 0.16485500372734618,
+         0.05193221627014502, 0.3)]))
+    assert [it.kind for it in queued] == ['circ', 'circ'] and queued[0].blend_radius == 0.0
+    plan2 = local.plan_sequence(plan1.goal, queued)
+    tail, traj = advance.running_tail(local, run, plan1, q0), plan1.trajectory
+    entry = advance.sphere_entry(local, traj, tail, 0.05)
+    tau = advance.choose_splice(traj, tail.tau_begin + 0.6 * (entry - tail.tau_begin), entry)
+    cont = advance.plan_continuation(local, traj, tail, tau, queued, plan2)
+    assert cont.plan is not None, cont.reason
+    plan = cont.plan
+    rate = local.settings.sampling_rate
+    stop, begin = cont.info['item_windows'][1][1], cont.info['item_windows'][2][0]
+    assert begin == pytest.approx(math.ceil(stop * rate - 1e-6) / rate, abs=1e-12)
+    assert begin - stop < 1.0 / rate
+    # At rest from the stop until the rest begins.
+    held = (plan.times >= stop) & (plan.times <= begin)
+    assert np.max(np.abs(plan.velocities[held])) <= 1e-12
+    # Every sample after the stop is one of the queued plan's own samples of its last item.
+    own = plan2.trajectory.parts[-1]
+    after = plan.times >= begin
+    k = np.round((plan.times[after] - begin) * rate).astype(int)
+    np.testing.assert_allclose((plan.times[after] - begin), own.times[k], atol=1e-9)
+    for mine, theirs in zip((plan.positions, plan.velocities, plan.accelerations),
+                            (own.positions, own.velocities, own.accelerations)):
+        np.testing.assert_allclose(mine[after], theirs[k], atol=1e-9)
+    # The whole continuation, at its samples and 1 kHz over its blended part (exact at any
+    # time), within the limits; the splice continues the running motion.
+    robot = local.robot
+    for x, y in zip(traj.sample(tau)[:2], plan.trajectory.sample(0.0)[:2]):
+        np.testing.assert_allclose(x, y, atol=1e-9)
+    assert np.all(np.abs(plan.velocities) <= robot.max_velocity * RTOL)
+    assert np.all(np.abs(plan.accelerations) <= robot.max_acceleration * RTOL)
+    t = np.arange(0.0, stop, 1e-3)
+    qd = plan.trajectory.sample(t)[1]
+    assert np.all(np.abs(np.diff(qd, axis=0)) <= 1.01 * robot.max_acceleration * 1e-3 + 1e-9)
+    np.testing.assert_allclose(plan.positions[-1], plan2.positions[-1], atol=1e-9)

@@ -201,6 +201,23 @@ class RunningJointPiece:
         return q.copy(), qd / c, qdd / (c * c)
 
 
+class _Hold:
+    """At rest at ``q`` for ``duration`` seconds (knots at both ends)."""
+
+    def __init__(self, q, duration):
+        self.q = np.asarray(q, dtype=float)
+        self.duration = float(duration)
+        self.times = np.array([0.0, self.duration])
+
+    def sample(self, t):
+        """``(q, 0, 0)`` at ``t`` (float or ``(N,)``)."""
+        if np.ndim(t) == 0:
+            return self.q.copy(), np.zeros_like(self.q), np.zeros_like(self.q)
+        n = np.asarray(t).size
+        q = np.repeat(self.q[None], n, axis=0)
+        return q, np.zeros_like(q), np.zeros_like(q)
+
+
 @dataclass
 class RunningTail:
     """The last motion of what is being played, as far as an advance run needs it.
@@ -451,6 +468,49 @@ def blend_radius_for(planner, tail, item, new_plan):
     return entry['requested'], entry['radius'], entry['reason'], b[0]
 
 
+def _rest_on_grid(head, q_stop, rest, t_from, rate):
+    """Return ``head`` followed by ``rest`` from its stop at ``t_from``, on the grid.
+
+    Each motion of ``rest`` that starts at rest (the parts of a sequence with exact
+    stops) starts at a multiple of ``1 / rate`` of the whole, after less than one period
+    at rest: its own checked samples (every period from its start) are samples of the
+    whole, at its sampling rate. Between them a LIN or CIRC is an interpolation of them
+    (cubic in position), not its exact timing.
+
+    :param head: the continuation up to the stop (ends at rest at ``q_stop``).
+    :param rest: the plan of the rest (a ``ChainedTrajectory`` of parts from rest to
+        rest, or one trajectory), played from its time ``t_from`` (a part's start).
+    :returns: ``(whole, shifted)``: the ``ChainedTrajectory``, and a function that maps a
+        window ``[t0, t1]`` of ``rest`` (in one of its parts) to the whole's time.
+    """
+    if isinstance(rest, ChainedTrajectory):
+        own = [(float(o), p) for o, p in zip(rest.offsets[:-1], rest.parts)
+               if o >= t_from - 1e-9]
+    else:
+        own = []
+    if not own or abs(own[0][0] - t_from) > 1e-9:
+        own = [(t_from, TimeShifted(rest, t_from))]      # (no parts to start on the grid)
+    parts, end = [head], float(head.duration)
+    for k, (_, part) in enumerate(own):
+        begin = math.ceil(end * rate - 1e-6) / rate
+        if begin - end > 1e-9:
+            parts.append(_Hold(q_stop if k == 0 else part.sample(0.0)[0], begin - end))
+            end = begin
+        parts.append(part)
+        end += float(part.duration)
+    whole = ChainedTrajectory(parts)
+    # Where each part of the rest starts in the whole.
+    starts = [float(whole.offsets[i]) for i, p in enumerate(whole.parts)
+              if i > 0 and not isinstance(p, _Hold)]
+    own_times = np.array([o for o, _ in own])
+
+    def shifted(window):
+        k = max(int(np.searchsorted(own_times, float(window[0]) + 1e-9, side='right')) - 1, 0)
+        return [float(w) - own_times[k] + starts[k] for w in window]
+
+    return whole, shifted
+
+
 def plan_continuation(planner, trajectory, tail, tau_splice, items, new_plan,
                       ik_options=None):
     """Plan the rest of a running motion from ``tau_splice``, blended into ``items``.
@@ -565,7 +625,7 @@ def plan_continuation(planner, trajectory, tail, tau_splice, items, new_plan,
         t_stop = float(new_plan.info['item_windows'][n_group - 1][1])
         q_stop, qd_stop = new_plan.trajectory.sample(t_stop)[:2]
         if np.max(np.abs(q_stop - q_end)) <= 1e-9 and np.max(np.abs(qd_stop)) <= 1e-12:
-            rest, first_rest, shift = TimeShifted(new_plan.trajectory, t_stop), 0, -t_stop
+            rest, first_rest, t_from = new_plan.trajectory, 0, t_stop
             rest_info = new_plan.info
         else:
             try:
@@ -573,18 +633,15 @@ def plan_continuation(planner, trajectory, tail, tau_splice, items, new_plan,
             except PlanningError as err:
                 result.reason = f'not blended: the rest after its first stop fails ({err})'
                 return result
-            rest, first_rest, shift = rest_plan.trajectory, n_group, 0.0
+            rest, first_rest, t_from = rest_plan.trajectory, n_group, 0.0
             rest_info = rest_plan.info
             last = copy.copy(rest_plan.motions[-1])
             own_blends[n_group:] = [dict(b) for b in rest_info['blends']]
-        whole = ChainedTrajectory([traj, rest])
-        shift += traj.duration
+        whole, shifted = _rest_on_grid(traj, q_end, rest, t_from, s.sampling_rate)
         # Windows of the rest in the continuation's time (its junction k is the queued
         # request's junction k - 1).
-        rest_items = [[w[0] + shift, w[1] + shift]
-                      for w in rest_info['item_windows'][n_group - first_rest:]]
-        rest_windows = [[w[0] + shift, w[1] + shift] if b['radius'] > 0.0 else
-                        [rest_items[k][1]] * 2
+        rest_items = [shifted(w) for w in rest_info['item_windows'][n_group - first_rest:]]
+        rest_windows = [shifted(w) if b['radius'] > 0.0 else [rest_items[k][1]] * 2
                         for k, (w, b) in enumerate(zip(
                             [b['window'] for b in rest_info['blends']][n_group - first_rest:],
                             rest_info['blends'][n_group - first_rest:]))]
