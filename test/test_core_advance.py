@@ -642,18 +642,29 @@ def lin_corners(planner, q, offsets):
     return [SequenceItem('lin', moved(start, o)) for o in offsets]
 
 
+def continue_program(planner, program, offsets, radii):
+    """Queue a LIN path through ``offsets`` behind the program's LIN 1 and continue it.
+
+    :param radii: the ``blend_radii`` the path's own plan must report.
+    :returns: ``(items, plan2, cont)``: the items, their own plan and the continuation.
+    """
+    items = lin_corners(planner, program.plan1.goal, offsets)
+    plan2 = plan_items(planner, items, program.plan1.goal)
+    assert plan2.info['blend_radii'] == radii
+    cont = advance.plan_continuation(planner, program.plan1.trajectory, program.tail,
+                                     program.tau_splice, items, plan2)
+    assert cont.plan is not None, cont.reason
+    return items, plan2, cont
+
+
 def test_a_lin_path_queued_behind_a_lin_blends_at_its_first_junction(program, planner):
     # LIN 1 running; a LIN path of three corners queued: one continuation through them,
     # blended at the running goal and at the path's own corners, then a LIN continues it
     # at its last junction.
-    items = lin_corners(planner, program.plan1.goal, [(0.0, 0.15, 0.0), (0.0, 0.15, -0.1),
-                                                      (-0.2, 0.15, -0.1)])
-    plan2 = plan_items(planner, items, program.plan1.goal)
-    assert plan2.info['blend_radii'] == '0.05, 0.05'
+    items, plan2, cont = continue_program(
+        planner, program, [(0.0, 0.15, 0.0), (0.0, 0.15, -0.1), (-0.2, 0.15, -0.1)],
+        '0.05, 0.05')
     traj = program.plan1.trajectory
-    cont = advance.plan_continuation(planner, traj, program.tail, program.tau_splice, items,
-                                     plan2)
-    assert cont.plan is not None, cont.reason
     assert cont.info['blend_radii'] == '0.05, 0.05, 0.05' and cont.reason == ''
     spliced = check_multi(planner, traj, program.tail, program.tau_splice, cont, items,
                           plan2, RADIUS)
@@ -720,14 +731,9 @@ def test_a_multi_point_ptp_queued_behind_a_ptp(planner):
 def test_an_exact_stop_inside_the_queued_path_is_kept(program, planner):
     # The queued path turns back at its first corner: that junction stops (as in its own
     # plan), the rest after the stop is its own plan, and the status says which junction.
-    items = lin_corners(planner, program.plan1.goal, [(0.0, 0.15, 0.0), (0.0, 0.0, 0.0),
-                                                      (0.0, 0.0, -0.1)])
-    plan2 = plan_items(planner, items, program.plan1.goal)
-    assert plan2.info['blend_radii'] == '0, 0.05'
+    items, plan2, cont = continue_program(
+        planner, program, [(0.0, 0.15, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, -0.1)], '0, 0.05')
     traj = program.plan1.trajectory
-    cont = advance.plan_continuation(planner, traj, program.tail, program.tau_splice, items,
-                                     plan2)
-    assert cont.plan is not None, cont.reason
     assert cont.info['blend_radii'] == '0.05, 0, 0.05'
     assert cont.info['blend_reasons'].startswith('junction 2 (junction 1 of the request): '
                                                  'exact stop: item 1 turns back')
