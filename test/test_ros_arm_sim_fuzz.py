@@ -1286,10 +1286,16 @@ class Fuzzer:
             samples = [((ta + tb) / 2.0, tb - ta, node._command.copy())]
         else:
             first = self.states.count
-            self._ticks(5)
-            samples = [(conversions.time_to_seconds(m.header.stamp), 0.0,
+
+            def stamped_after():
+                # States published before the delivery may still be on their way (a
+                # backlog); wait for five stamped after it.
+                got = [(conversions.time_to_seconds(m.header.stamp), 0.0,
                         np.array(m.position)) for m in self.states.since(first)]
-            samples = [s for s in samples if s[0] >= t1]
+                return [g for g in got if g[0] >= t1]
+
+            self.arm.ros.wait_for(lambda: len(stamped_after()) >= 5, 30.0)
+            samples = stamped_after()
             assert samples, (label, 'no joint_states after the message')
         for t, width, q in samples:
             # float seconds since the epoch resolve ~0.2 us: 1e-5 rad at these speeds
