@@ -164,6 +164,18 @@ class IKResult:
     restarts: int = 0
     solver: str = 'numeric'
 
+    @classmethod
+    def _fast(cls, success, q, iterations, residual, reason, position_error,
+              orientation_error, restarts, solver):
+        # The frozen dataclass's __init__ sets each field through object.__setattr__
+        # (about 1.5 us of a 20 us solve); this fills the same fields, all of them.
+        result = object.__new__(cls)
+        result.__dict__.update(
+            success=success, q=q, iterations=iterations, residual=residual, reason=reason,
+            position_error=position_error, orientation_error=orientation_error,
+            restarts=restarts, solver=solver)
+        return result
+
 
 def _spd_solve(A, b):
     """Solve ``A x = b`` for a small symmetric positive definite ``A``."""
@@ -203,6 +215,11 @@ def parse_target(robot, pose):
     :returns: ``(bMdes, oMdes)``, two ``pinocchio.SE3``.
     :raises InvalidInputError: NaN/Inf, not 4x4, or a matrix that is not a rotation.
     """
+    return _parse_target(robot, pose)[:2]
+
+
+def _parse_target(robot, pose):
+    """:func:`parse_target`, plus the base-frame rotation and position as lists."""
     if isinstance(pose, pin.SE3):
         target = pose
         R, p = pose.rotation, pose.translation
@@ -215,8 +232,9 @@ def parse_target(robot, pose):
         target = None
     # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
     # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = R.tolist()
-    x, y, z = p.tolist()
+    rows, position = R.tolist(), p.tolist()
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
+    x, y, z = position
     g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
     g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
     g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
@@ -235,8 +253,8 @@ def parse_target(robot, pose):
     if target is None:
         target = pin.SE3(R.copy(), p.copy())
     if robot._base_is_world:
-        return target, target
-    return target, robot._oMb * target
+        return target, target, rows, position
+    return target, robot._oMb * target, rows, position
 
 
 def nearest_turns(q, seed, lower, upper, revolute):
@@ -714,6 +732,8 @@ class _OnePose:
         self.RM = RM.tolist()
         self.e1, self.e2 = ik._e1.tolist(), ik._e2.tolist()
         self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
+        self.n2n3sq = ik._n2 ** 2 + ik._n3 ** 2
+        self.inv2n2n3 = 1.0 / (2.0 * ik._n2 * ik._n3)
         self.l2, self.l3 = ik._l2.tolist(), ik._l3.tolist()
         self.s3, self.s4 = float(ik._signs[2]), float(ik._signs[3])
         # Step 5 folded: Rot(w5, -q5) x = x0 + cos q5 x1 - sin q5 x2 for the constant
@@ -745,33 +765,62 @@ class _OnePose:
             return (y[0] + c[0], y[1] + c[1], y[2] + c[2])
         return y
 
+    # The hot functions below unpack every vector into local floats: one pose at a time,
+    # a Python list comprehension or an indexed ``R[i][j]`` costs more than the
+    # arithmetic. The equations are those of AnalyticIK._solve_signs (the tests compare
+    # both on thousands of poses).
+
     def _shoulder(self, P, R):
         """``(atan2 base, acos half-angle)`` of q1, or None when unreachable."""
-        c = self.c56
-        x = [R[i][0] * c[0] + R[i][1] * c[1] + R[i][2] * c[2] + P[i] - self.c1[i]
-             for i in range(3)]
-        w1, w2, k = self.w1, self.w2, self.k12
-        ux = w1[0] * x[0] + w1[1] * x[1] + w1[2] * x[2]
-        A = w2[0] * x[0] + w2[1] * x[1] + w2[2] * x[2] - k * ux
-        B = self.w1xw2[0] * x[0] + self.w1xw2[1] * x[1] + self.w1xw2[2] * x[2]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+        c0, c1, c2 = self.c56
+        o0, o1, o2 = self.c1
+        x0 = r00 * c0 + r01 * c1 + r02 * c2 + P[0] - o0
+        x1 = r10 * c0 + r11 * c1 + r12 * c2 + P[1] - o1
+        x2 = r20 * c0 + r21 * c1 + r22 * c2 + P[2] - o2
+        a0, a1, a2 = self.w1
+        b0, b1, b2 = self.w2
+        k0, k1, k2 = self.w1xw2
+        k = self.k12
+        ux = a0 * x0 + a1 * x1 + a2 * x2
+        A = b0 * x0 + b1 * x1 + b2 * x2 - k * ux
+        B = k0 * x0 + k1 * x1 + k2 * x2
         r = math.hypot(A, B)
         if r == 0.0:
             return None
         cos = (self.d4 - k * ux) / r
-        if abs(cos) > 1.0 + 1e-9:
-            return None
-        return math.atan2(B, A), math.acos(max(-1.0, min(1.0, cos)))
+        if cos > 1.0:
+            if cos > 1.0 + 1e-9:
+                return None
+            cos = 1.0
+        elif cos < -1.0:
+            if cos < -1.0 - 1e-9:
+                return None
+            cos = -1.0
+        return math.atan2(B, A), math.acos(cos)
 
     def _wrist(self, R, q1):
         """``(n, base, half)`` of q5 for shoulder angle ``q1``, or None."""
         co, si = math.cos(q1), math.sin(q1)
-        n = [co * self.n0p[i] + si * self.w1xw2[i] + self.kw1[i] for i in range(3)]
-        w = self.w6t
-        z = [R[i][0] * w[0] + R[i][1] * w[1] + R[i][2] * w[2] for i in range(3)]
-        cos = (n[0] * z[0] + n[1] * z[1] + n[2] * z[2] - self.k5) / self.r5
-        if abs(cos) > 1.0 + 1e-9:
-            return None
-        return n, self.phi5, math.acos(max(-1.0, min(1.0, cos)))
+        p0, p1, p2 = self.n0p
+        k0, k1, k2 = self.w1xw2
+        w0, w1, w2 = self.kw1
+        n0 = co * p0 + si * k0 + w0
+        n1 = co * p1 + si * k1 + w1
+        n2 = co * p2 + si * k2 + w2
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+        t0, t1, t2 = self.w6t
+        cos = (n0 * (r00 * t0 + r01 * t1 + r02 * t2) + n1 * (r10 * t0 + r11 * t1 + r12 * t2)
+               + n2 * (r20 * t0 + r21 * t1 + r22 * t2) - self.k5) / self.r5
+        if cos > 1.0:
+            if cos > 1.0 + 1e-9:
+                return None
+            cos = 1.0
+        elif cos < -1.0:
+            if cos < -1.0 - 1e-9:
+                return None
+            cos = -1.0
+        return (n0, n1, n2), self.phi5, math.acos(cos)
 
     def _arm(self, P, R, q1, n, q5, q6_hint, s6=0.0, budget=math.inf):
         """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None.
@@ -779,71 +828,110 @@ class _OnePose:
         None too when ``q6`` is at least ``sqrt(budget)`` from ``s6`` (modulo whole turns):
         the search below skips such a branch before its elbow is computed.
         """
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+        n0, n1, n2 = n
         # v = RM R^T n, m = Rot(w5, -q5) w2.
-        rt = [R[0][j] * n[0] + R[1][j] * n[1] + R[2][j] * n[2] for j in range(3)]
-        RM = self.RM
-        v = [RM[i][0] * rt[0] + RM[i][1] * rt[1] + RM[i][2] * rt[2] for i in range(3)]
+        t0 = r00 * n0 + r10 * n1 + r20 * n2
+        t1 = r01 * n0 + r11 * n1 + r21 * n2
+        t2 = r02 * n0 + r12 * n1 + r22 * n2
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.RM
+        v0 = m00 * t0 + m01 * t1 + m02 * t2
+        v1 = m10 * t0 + m11 * t1 + m12 * t2
+        v2 = m20 * t0 + m21 * t1 + m22 * t2
         c5, s5 = math.cos(q5), math.sin(q5)
-        m = [c5 * self.w2[i] - s5 * self.w5xw2[i] + (1.0 - c5) * self.k25w5[i]
-             for i in range(3)]
-        w6 = self.w6
-        vw = v[0] * w6[0] + v[1] * w6[1] + v[2] * w6[2]
-        mw = m[0] * w6[0] + m[1] * w6[1] + m[2] * w6[2]
-        cx = (v[1] * m[2] - v[2] * m[1], v[2] * m[0] - v[0] * m[2], v[0] * m[1] - v[1] * m[0])
-        vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] - vw * vw
-        mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2] - mw * mw
-        if math.sqrt(max(vv, 0.0) * max(mm, 0.0)) < 1e-12:
+        e5 = 1.0 - c5
+        b0, b1, b2 = self.w2
+        x0, x1, x2 = self.w5xw2
+        k0, k1, k2 = self.k25w5
+        u0 = c5 * b0 - s5 * x0 + e5 * k0
+        u1 = c5 * b1 - s5 * x1 + e5 * k1
+        u2 = c5 * b2 - s5 * x2 + e5 * k2
+        a0, a1, a2 = self.w6
+        vw = v0 * a0 + v1 * a1 + v2 * a2
+        mw = u0 * a0 + u1 * a1 + u2 * a2
+        vv = v0 * v0 + v1 * v1 + v2 * v2 - vw * vw
+        mm = u0 * u0 + u1 * u1 + u2 * u2 - mw * mw
+        if vv * mm < 1e-24 or vv < 0.0:    # sqrt(vv mm) < 1e-12 (vv, mm >= 0 but rounding)
             q6 = q6_hint
         else:
-            q6 = math.atan2(cx[0] * w6[0] + cx[1] * w6[1] + cx[2] * w6[2],
-                            v[0] * m[0] + v[1] * m[1] + v[2] * m[2] - vw * mw)
+            q6 = math.atan2((v1 * u2 - v2 * u1) * a0 + (v2 * u0 - v0 * u2) * a1
+                            + (v0 * u1 - v1 * u0) * a2,
+                            v0 * u0 + v1 * u1 + v2 * u2 - vw * mw)
         if budget < math.inf and ((q6 - s6 + math.pi) % TWO_PI - math.pi) ** 2 >= budget:
             return None
-        # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4.
-        turn = self._turn
-        F0, F1, F2 = self.F
-        B0, B1, B2 = self.B
-        g = (F0[0] + c5 * F1[0] - s5 * F2[0], F0[1] + c5 * F1[1] - s5 * F2[1],
-             F0[2] + c5 * F1[2] - s5 * F2[2])
-        p = (B0[0] + c5 * B1[0] - s5 * B2[0], B0[1] + c5 * B1[1] - s5 * B2[1],
-             B0[2] + c5 * B1[2] - s5 * B2[2])
+        # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4: in tip
+        # coordinates before the q6 turn F0 + c5 F1 - s5 F2 and B0 + c5 B1 - s5 B2.
+        (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = self.F
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self.B
+        g0 = f00 + c5 * f10 - s5 * f20
+        g1 = f01 + c5 * f11 - s5 * f21
+        g2 = f02 + c5 * f12 - s5 * f22
+        p0 = h00 + c5 * h10 - s5 * h20
+        p1 = h01 + c5 * h11 - s5 * h21
+        p2 = h02 + c5 * h12 - s5 * h22
         # Both turned by -q6 about w6 (tip coordinates).
-        w = self.w6t
+        w0, w1, w2 = self.w6t
         co, si = math.cos(q6), -math.sin(q6)
-        dg = (w[0] * g[0] + w[1] * g[1] + w[2] * g[2]) * (1.0 - co)
-        dp = (w[0] * p[0] + w[1] * p[1] + w[2] * p[2]) * (1.0 - co)
-        g = (g[0] * co + (w[1] * g[2] - w[2] * g[1]) * si + w[0] * dg,
-             g[1] * co + (w[2] * g[0] - w[0] * g[2]) * si + w[1] * dg,
-             g[2] * co + (w[0] * g[1] - w[1] * g[0]) * si + w[2] * dg)
-        p = (p[0] * co + (w[1] * p[2] - w[2] * p[1]) * si + w[0] * dp,
-             p[1] * co + (w[2] * p[0] - w[0] * p[2]) * si + w[1] * dp,
-             p[2] * co + (w[0] * p[1] - w[1] * p[0]) * si + w[2] * dp)
-        H = self.H
-        g = [R[i][0] * g[0] + R[i][1] * g[1] + R[i][2] * g[2] for i in range(3)]
-        p = [R[i][0] * (p[0] + H[0]) + R[i][1] * (p[1] + H[1]) + R[i][2] * (p[2] + H[2])
-             + P[i] for i in range(3)]
-        g = turn(self.w1, self.c1, -q1, g, False)
-        p = turn(self.w1, self.c1, -q1, p, True)
-        e1, e2 = self.e1, self.e2
-        q234 = math.atan2(e2[0] * g[0] + e2[1] * g[1] + e2[2] * g[2],
-                          e1[0] * g[0] + e1[1] * g[1] + e1[2] * g[2])
-        c2 = self.c2
-        d = (p[0] - c2[0], p[1] - c2[1], p[2] - c2[2])
-        D = (e1[0] * d[0] + e1[1] * d[1] + e1[2] * d[2],
-             e2[0] * d[0] + e2[1] * d[1] + e2[2] * d[2])
-        cos = (D[0] * D[0] + D[1] * D[1] - self.n2 ** 2 - self.n3 ** 2) / (
-            2.0 * self.n2 * self.n3)
-        if abs(cos) > 1.0 + 1e-9:
-            return None
-        return q6, q234, D, -self.phi23, math.acos(max(-1.0, min(1.0, cos)))
+        ec = 1.0 - co
+        dg = (w0 * g0 + w1 * g1 + w2 * g2) * ec
+        dp = (w0 * p0 + w1 * p1 + w2 * p2) * ec
+        g0, g1, g2 = (g0 * co + (w1 * g2 - w2 * g1) * si + w0 * dg,
+                      g1 * co + (w2 * g0 - w0 * g2) * si + w1 * dg,
+                      g2 * co + (w0 * g1 - w1 * g0) * si + w2 * dg)
+        p0, p1, p2 = (p0 * co + (w1 * p2 - w2 * p1) * si + w0 * dp,
+                      p1 * co + (w2 * p0 - w0 * p2) * si + w1 * dp,
+                      p2 * co + (w0 * p1 - w1 * p0) * si + w2 * dp)
+        H0, H1, H2 = self.H
+        p0 += H0
+        p1 += H1
+        p2 += H2
+        # Into the base frame (R, then + P, minus c1 for the turn about axis 1).
+        o0, o1, o2 = self.c1
+        g0, g1, g2 = (r00 * g0 + r01 * g1 + r02 * g2, r10 * g0 + r11 * g1 + r12 * g2,
+                      r20 * g0 + r21 * g1 + r22 * g2)
+        p0, p1, p2 = (r00 * p0 + r01 * p1 + r02 * p2 + P[0] - o0,
+                      r10 * p0 + r11 * p1 + r12 * p2 + P[1] - o1,
+                      r20 * p0 + r21 * p1 + r22 * p2 + P[2] - o2)
+        # Turned by -q1 about axis 1 (through c1).
+        a0, a1, a2 = self.w1
+        co, si = math.cos(q1), -math.sin(q1)
+        ec = 1.0 - co
+        dg = (a0 * g0 + a1 * g1 + a2 * g2) * ec
+        dp = (a0 * p0 + a1 * p1 + a2 * p2) * ec
+        g0, g1, g2 = (g0 * co + (a1 * g2 - a2 * g1) * si + a0 * dg,
+                      g1 * co + (a2 * g0 - a0 * g2) * si + a1 * dg,
+                      g2 * co + (a0 * g1 - a1 * g0) * si + a2 * dg)
+        p0, p1, p2 = (p0 * co + (a1 * p2 - a2 * p1) * si + a0 * dp + o0,
+                      p1 * co + (a2 * p0 - a0 * p2) * si + a1 * dp + o1,
+                      p2 * co + (a0 * p1 - a1 * p0) * si + a2 * dp + o2)
+        e10, e11, e12 = self.e1
+        e20, e21, e22 = self.e2
+        q234 = math.atan2(e20 * g0 + e21 * g1 + e22 * g2, e10 * g0 + e11 * g1 + e12 * g2)
+        o0, o1, o2 = self.c2
+        p0 -= o0
+        p1 -= o1
+        p2 -= o2
+        D0 = e10 * p0 + e11 * p1 + e12 * p2
+        D1 = e20 * p0 + e21 * p1 + e22 * p2
+        cos = (D0 * D0 + D1 * D1 - self.n2n3sq) * self.inv2n2n3
+        if cos > 1.0:
+            if cos > 1.0 + 1e-9:
+                return None
+            cos = 1.0
+        elif cos < -1.0:
+            if cos < -1.0 - 1e-9:
+                return None
+            cos = -1.0
+        return q6, q234, (D0, D1), -self.phi23, math.acos(cos)
 
     def _finish(self, q1, q5, arm, th3):
-        q6, q234, D, _, _ = arm
-        l2, l3 = self.l2, self.l3
+        q6, q234, (D0, D1), _, _ = arm
+        l20, l21 = self.l2
+        l30, l31 = self.l3
         c3, s3 = math.cos(th3), math.sin(th3)
-        u0 = l2[0] + c3 * l3[0] - s3 * l3[1]
-        u1 = l2[1] + s3 * l3[0] + c3 * l3[1]
-        th2 = math.atan2(u0 * D[1] - u1 * D[0], u0 * D[0] + u1 * D[1])
+        u0 = l20 + c3 * l30 - s3 * l31
+        u1 = l21 + s3 * l30 + c3 * l31
+        th2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
         return [q1, th2, self.s3 * th3, self.s4 * (q234 - th2 - th3), q5, q6]
 
     @staticmethod
@@ -859,7 +947,9 @@ class _OnePose:
     def _placed(self, q, seed, lower, upper):
         out = []
         for a, s, lo, hi in zip(q, seed, lower, upper):
-            y = a + TWO_PI * round((s - a) / TWO_PI)
+            d = s - a
+            # The copy nearest s: a itself when within half a turn (no round() call).
+            y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
             if not lo <= y <= hi:       # the nearest copy is outside: the next one in
                 y = self._near(a, s, lo, hi)
                 if y is None:
@@ -928,9 +1018,14 @@ class _OnePose:
                                      lower, upper)
                 if first is not None:
                     best = first
-                    best_d = sum((a - s) ** 2 for a, s in zip(first, seed))
-                    bound = min(gap(q1s[1], s1), gap(q5s0[1], s5), gap(th3s[1], s3))
-                    if best_d <= bound * bound:
+                    a0, a1, a2, a3, a4, a5 = first
+                    t0, t1, t2, t3, t4, t5 = seed
+                    best_d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2
+                              + (a3 - t3) ** 2 + (a4 - t4) ** 2 + (a5 - t5) ** 2)
+                    # Every other branch differs in q1, q5 or the elbow angle: at least
+                    # the smallest of those gaps away.
+                    if (best_d <= gap(q1s[1], s1) ** 2 and best_d <= gap(q5s0[1], s5) ** 2
+                            and best_d <= gap(th3s[1], s3) ** 2):
                         return first
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
@@ -1196,15 +1291,20 @@ def _verified(robot, q, oMdes, opts, steps):
     e_r = math.sqrt(r2)
     if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
         residual = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + r2)
-        return IKResult(True, q, steps, residual, 'converged', e_p, e_r, 0, 'analytic')
+        return IKResult._fast(True, q, steps, residual, 'converged', e_p, e_r, 0, 'analytic')
     return None
 
 
-def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts):
-    """Return the verified closed-form solution nearest ``seed``, or ``None``."""
+def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None):
+    """Return the verified closed-form solution nearest ``seed``, or ``None``.
+
+    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known.
+    """
     R, P = bMdes.rotation, bMdes.translation
+    if rows is None:
+        rows, position = R.tolist(), P.tolist()
     # Plain floats first (one pose: far less overhead), the arrays when that fails.
-    q = solver._one.nearest(P.tolist(), R.tolist(), seed.tolist(), robot.lower.tolist(),
+    q = solver._one.nearest(position, rows, seed.tolist(), robot.lower.tolist(),
                             robot.upper.tolist())
     if q is not None:
         res = _verified(robot, np.array(q), oMdes, opts, 0)
@@ -1240,7 +1340,14 @@ def solve_ik(robot, pose, seed, options=None):
     if not isinstance(opts, IKOptions):
         raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
     seed = robot._as_q(seed, 'seed')
-    bMdes, oMdes = parse_target(robot, pose)
+    bMdes, oMdes, rows, position = _parse_target(robot, pose)
+    # A verified closed-form answer proves the pose reachable (within the position
+    # tolerance, which the reach test allows for): it goes first, the reach test after.
+    if opts.analytic and robot.analytic_ik is not None:
+        res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts, rows,
+                               position)
+        if res is not None:
+            return res
     if robot._reach_origin is not None:
         offset = oMdes.translation - robot._reach_origin
         distance = math.sqrt(offset.dot(offset))
@@ -1252,8 +1359,4 @@ def solve_ik(robot, pose, seed, options=None):
                 f'pose out of reach: the target is {distance:.4f} m from the first '
                 f'joint, the arm reaches at most {robot._reach:.4f} m',
                 dp, dr, 0)
-    if opts.analytic and robot.analytic_ik is not None:
-        res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts)
-        if res is not None:
-            return res
     return robot._numeric_ik.solve(oMdes, seed, opts)
