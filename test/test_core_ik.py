@@ -432,3 +432,174 @@ def test_branch_flip_of_the_closed_form_hands_over_to_newton():
     with pytest.raises(SingularityError) as newton:
         to_joint_trajectory(ct, model, qa, 250.0, ik_options=IKOptions(analytic=False))
     assert str(closed.value) == str(newton.value)
+
+
+# ------------------------------------------------------------------ seven joints (Panda)
+
+@pytest.mark.parametrize('name,kwargs,expected', [
+    ('panda', {}, True), ('xarm7', {}, False), ('ur5', {}, False), ('z1', {}, False),
+    ('panda', {'joint_names': tuple(f'panda_joint{i}' for i in range(1, 7))}, False)])
+def test_spherical_shoulder_closed_form_exists_for_the_panda_shape_only(name, kwargs,
+                                                                        expected):
+    model = robot(name, **kwargs)
+    assert (model.spherical_shoulder_ik is not None) is expected
+
+
+def test_spherical_shoulder_geometry_is_read_from_the_model():
+    ik = robot('panda').spherical_shoulder_ik
+    # Franka's kinematics: the shoulder point at d1 = 0.333 m above the base, the wrist
+    # point (axes 5, 6) at q = 0 at x = a4 - a5 = 0.088 m, z = d1 + d3 + d5 = 1.033 m.
+    np.testing.assert_allclose(ik.shoulder, [0.0, 0.0, 0.333], atol=1e-9)
+    np.testing.assert_allclose(ik.wrist, [0.0, 0.0, 1.033], atol=1e-9)
+    np.testing.assert_allclose(np.abs(ik.axes[:, 2]), [1, 0, 1, 0, 1, 0, 1], atol=1e-9)
+
+
+def test_ten_thousand_panda_poses_every_branch_verified_and_the_true_one_found():
+    model = robot('panda')
+    ik = model.spherical_shoulder_ik
+    Q = random_q(model, 10_000, 2025)
+    P, R = model.fk_batch(Q)
+    rows, C, counts = [], [], []
+    for k in range(len(Q)):
+        found = ik.branches(P[k].tolist(), R[k].tolist(), Q[k, 6])
+        counts.append(len(found))
+        assert len({b for b, _ in found}) == len(found)
+        rows += [k] * len(found)
+        C += [q for _, q in found]
+    rows, C = np.array(rows), np.array(C)
+    assert min(counts) >= 4                  # both wrist and both shoulder solutions
+    assert np.all(C[:, 6] == Q[rows, 6])     # the last joint is held
+    # The configuration the pose came from is one of the branches.
+    dist = angle_distance(C, Q[rows])
+    best = np.full(len(Q), np.inf)
+    np.minimum.at(best, rows, dist)
+    assert best.max() < 1e-8
+    # Every branch is a solution: Pinocchio's FK of it is the pose.
+    e_p, e_r = pinocchio_errors(model, C, P[rows], R[rows])
+    assert e_p.max() < 1e-9 and e_r.max() < 1e-9
+
+
+def test_numeric_panda_solutions_are_closed_form_branches():
+    # The same solution set: whatever the numeric solver converges to from random seeds,
+    # with its q7, is one of the closed-form branches at that q7, on 10,000 random poses.
+    model = robot('panda')
+    ik = model.spherical_shoulder_ik
+    Q = random_q(model, 10_000, 91)
+    seeds = random_q(model, 10_000, 92)
+    P, R = model.fk_batch(Q)
+    numeric = IKOptions(analytic=False, max_restarts=0)
+    matched = solved = 0
+    hit = set()
+    for k in range(10_000):
+        res = model.ik(pin.SE3(R[k], P[k]), seeds[k], numeric)
+        if not res.success:
+            continue
+        solved += 1
+        assert res.solver == 'numeric'
+        found = ik.branches(P[k].tolist(), R[k].tolist(), float(res.q[6]), res.q.tolist())
+        d = [angle_distance(q, res.q) for _, q in found]
+        b = int(np.argmin(d))
+        matched += d[b] < 1e-5
+        hit.add(found[b][0])
+    assert solved > 3_000
+    assert matched == solved
+    assert hit == set(range(8))
+
+
+def _brute_nearest(model, target, seed, q7):
+    """Nearest branch at q7 inside the limits, from every branch (None: none)."""
+    ik = model.spherical_shoulder_ik
+    best, best_d = None, math.inf
+    for _, q in ik.branches(target.translation.tolist(), target.rotation.tolist(), q7,
+                            seed.tolist()):
+        q = nearest_turns(np.array(q), seed, model.lower, model.upper, model._revolute)
+        if model.within_limits(q) and np.sum((q - seed) ** 2) < best_d:
+            best, best_d = q, np.sum((q - seed) ** 2)
+    return best
+
+
+@pytest.mark.parametrize('warm', [False, True])
+def test_panda_ik_is_closed_form_verified_and_nearest(warm):
+    model = robot('panda')
+    rng = np.random.default_rng(13)
+    analytic = 0
+    for q in random_q(model, 300, 14):
+        seed = (np.clip(q + rng.uniform(-0.01, 0.01, 7), model.lower, model.upper) if warm
+                else model.home)
+        target = model.fk(q)
+        res = model.ik(target, seed)
+        assert res.success and model.within_limits(res.q)
+        pose = model.fk(res.q)
+        assert np.linalg.norm(pose.translation - target.translation) <= TOL
+        assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+        if warm:
+            # The solution near the seed (the numeric attempt from the seed answers when
+            # holding q7 would move the others far).
+            np.testing.assert_allclose(res.q, q, atol=0.15)
+        if res.solver != 'analytic':
+            continue
+        analytic += 1
+        assert res.iterations == 0 and res.restarts == 0
+        # The last joint is held at the seed's angle when a branch there is inside the
+        # limits; the answer is then the nearest such branch.
+        expected = _brute_nearest(model, target, seed, seed[6])
+        if expected is not None:
+            assert res.q[6] == seed[6]
+            np.testing.assert_allclose(res.q, expected, atol=1e-9)
+        else:
+            ik = model.spherical_shoulder_ik
+            tried = list(ik.q7_candidates(seed[6], model.lower[6], model.upper[6]))
+            assert res.q[6] in tried[1:]
+    assert analytic > 250
+
+
+def test_q7_candidates_step_away_from_the_seed_inside_the_limits():
+    ik = robot('panda').spherical_shoulder_ik
+    got = list(ik.q7_candidates(0.1, -1.0, 1.0))
+    step = ik.Q7_STEP
+    assert step == 0.25 and ik.Q7_TRIES == 25
+    # 0.1 + 4 steps is beyond the upper limit: the lower side goes on alone.
+    assert got == pytest.approx([0.1, 0.35, -0.15, 0.6, -0.4, 0.85, -0.65, -0.9])
+    got = list(ik.q7_candidates(0.0, -5.0, 5.0))
+    assert got[:9] == pytest.approx([0.0, 0.25, -0.25, 0.5, -0.5, 0.75, -0.75, 1.0, -1.0])
+    assert len(got) == 25 and got[-2:] == pytest.approx([3.0, -3.0])
+    # Clamped into the limits, then only the side that has room.
+    got = list(ik.q7_candidates(5.0, -1.0, 1.0))
+    assert got[0] == 1.0 and got[1:3] == pytest.approx([1.0 - step, 1.0 - 2 * step])
+    assert list(ik.q7_candidates(0.0, -0.1, 0.1)) == [0.0]
+
+
+def test_panda_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
+    model = RobotModel.load('panda')
+    target = model.fk(random_q(model, 1, 8)[0])
+    good = model.ik(target, model.home)
+    assert good.solver == 'analytic'
+    ik = model.spherical_shoulder_ik
+    monkeypatch.setattr(ik, 'nearest', lambda P, R, seed, lower, upper, q7: list(
+        np.clip(good.q + 1e-3, model.lower, model.upper)))
+    res = model.ik(target, model.home)
+    assert res.success and res.solver == 'numeric'
+    pose = model.fk(res.q)
+    assert np.linalg.norm(pose.translation - target.translation) <= TOL
+    assert model.ik(target, model.home, IKOptions(analytic=False)).solver == 'numeric'
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.02, 0.98), min_size=7, max_size=7),
+       st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7))
+def test_panda_ik_round_trip_property(fractions, offset):
+    # From a seed near the solution the closed form returns that solution (q7 = the
+    # seed's), verified.
+    model = robot('panda')
+    q = model.lower + np.array(fractions) * (model.upper - model.lower)
+    seed = q + np.array(offset) * 0.01
+    target = model.fk(q)
+    res = model.ik(target, seed)
+    assert res.success and model.within_limits(res.q)
+    if res.solver == 'analytic':
+        assert res.q[6] == seed[6] or not np.all((q > model.lower) & (q < model.upper))
+    if model.manipulability(q) > 1e-3:
+        np.testing.assert_allclose(res.q, q, atol=0.1)
+    pose = model.fk(res.q)
+    assert np.linalg.norm(pose.translation - target.translation) <= TOL
+    assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL

@@ -29,7 +29,7 @@ one turn get the solution's copy nearest the seed that is inside the limits (no 
 flips).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
 import numpy as np
@@ -42,7 +42,8 @@ except ImportError:  # pragma: no cover - scipy is optional
 
 from cp_ptp_planner.core.errors import InvalidInputError
 
-__all__ = ['AnalyticIK', 'IKOptions', 'IKResult', 'NumericIK', 'solve_ik']
+__all__ = ['AnalyticIK', 'IKOptions', 'IKResult', 'NumericIK', 'solve_ik',
+           'SphericalShoulderIK']
 
 TWO_PI = 2.0 * math.pi
 # An IK attempt with a restart left is abandoned when its SE(3) error is still above
@@ -56,6 +57,11 @@ _SHAPE_TOL = 1e-6
 # Closed form: Newton polish of the branches until both errors are below this (m, rad).
 _POLISH_TOL = 1e-12
 _POLISH_STEPS = 3
+# Seven-joint closed form: an answer with a joint farther than _NEAR_JOINT (rad) from a
+# seed whose pose is within _NEAR_POSE (m + rad) of the target is compared with the
+# numeric solver's attempt from the seed.
+_NEAR_JOINT = 0.1
+_NEAR_POSE = 0.05
 
 
 @dataclass(frozen=True)
@@ -1085,6 +1091,459 @@ def _line_distance(c_a, w_a, c_b, w_b):
     return float(abs((c_b - c_a) @ n) / norm)
 
 
+# ------------------------------------------------------------------ closed form (7 axes)
+
+def _joint_screws(robot):
+    """Read the joint screws of ``robot`` at ``q = 0`` from the Pinocchio model.
+
+    :returns: ``(w, c, home)``: unit joint axes ``(n, 3)``, a point on each ``(n, 3)`` and
+        the tip pose at ``q = 0``, base frame; ``None`` when an axis is not a unit rotation
+        axis (a prismatic joint).
+    """
+    model = robot.model
+    data = model.createData()
+    q0 = np.zeros(robot.n_joints)
+    # WORLD Jacobian columns at q = 0 are the joint screws (v, w), v = c x w.
+    J = np.array(pin.computeFrameJacobian(model, data, q0, robot.tip_frame_id, pin.WORLD))
+    oMf = pin.updateFramePlacement(model, data, robot.tip_frame_id)
+    home = robot.fk(q0)
+    bMo = home * oMf.inverse()
+    R, p = bMo.rotation, bMo.translation
+    w = (R @ J[3:]).T
+    v = (R @ J[:3]).T + np.cross(p, w)
+    if np.abs(np.linalg.norm(w, axis=1) - 1.0).max() > 1e-9:
+        return None
+    return w, np.cross(w, v), home
+
+
+def _poe_fk(axes, points, RM, pM, Q):
+    """Product-of-exponentials FK ``exp([S1] q1) ... exp([Sn] qn) M`` of ``Q`` ``(N, n)``.
+
+    :returns: ``(P (N, 3), R (N, 3, 3))``.
+    """
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    R = np.broadcast_to(_EYE3, Q.shape[:1] + (3, 3)).copy()
+    t = np.zeros(Q.shape[:1] + (3,))
+    for i, (w, c) in enumerate(zip(axes, points)):
+        K = _skew(w)
+        s, co = np.sin(Q[:, i])[:, None, None], np.cos(Q[:, i])[:, None, None]
+        Ri = _EYE3 + s * K + (1.0 - co) * (K @ K)
+        t = t + np.einsum('nij,nj->ni', R, c - Ri @ c)     # t += R (c - Ri c)
+        R = R @ Ri
+    return np.einsum('nij,j->ni', R, pM) + t, R @ RM
+
+
+def _rotate(w, co, si, x0, x1, x2):
+    """Rodrigues: ``x`` turned about the unit ``w`` by the angle of ``(cos, sin)``."""
+    a0, a1, a2 = w
+    d = (a0 * x0 + a1 * x1 + a2 * x2) * (1.0 - co)
+    return (x0 * co + (a1 * x2 - a2 * x1) * si + a0 * d,
+            x1 * co + (a2 * x0 - a0 * x2) * si + a1 * d,
+            x2 * co + (a0 * x1 - a1 * x0) * si + a2 * d)
+
+
+def _angle(w, a0, a1, a2, b0, b1, b2, hint):
+    """Angle turning ``a`` into ``b`` about the unit ``w`` (Paden-Kahan subproblem 1).
+
+    ``hint`` where it is undefined (``a`` or ``b`` along ``w``).
+    """
+    w0, w1, w2 = w
+    wa = w0 * a0 + w1 * a1 + w2 * a2
+    wb = w0 * b0 + w1 * b1 + w2 * b2
+    aa = a0 * a0 + a1 * a1 + a2 * a2 - wa * wa
+    bb = b0 * b0 + b1 * b1 + b2 * b2 - wb * wb
+    if aa * bb < 1e-24 or aa < 0.0:
+        return hint
+    return math.atan2(w0 * (a1 * b2 - a2 * b1) + w1 * (a2 * b0 - a0 * b2)
+                      + w2 * (a0 * b1 - a1 * b0),
+                      a0 * b0 + a1 * b1 + a2 * b2 - wa * wb)
+
+
+class _TwoAxes:
+    """Paden-Kahan subproblem 2: ``Rot(wa, ta) Rot(wb, tb) x = y``, axes through one point.
+
+    The intermediate vector ``z = Rot(wb, tb) x = Rot(wa, -ta) y`` keeps ``x``'s component
+    along ``wb`` and ``y``'s along ``wa``: ``z = alpha wa + beta wb +- gamma (wa x wb)``.
+    """
+
+    def __init__(self, wa, wb):
+        wa, wb = np.asarray(wa, dtype=float), np.asarray(wb, dtype=float)
+        k = float(wa @ wb)
+        self.wa, self.wb, self.k = wa.tolist(), wb.tolist(), k
+        self.inv = 1.0 / (1.0 - k * k)
+        cross = np.cross(wa, wb)
+        self.cross = cross.tolist()
+        self.inv_cc = 1.0 / float(cross @ cross)
+
+    def solve(self, x, y, hint_a, hint_b):
+        """``((ta, tb), (ta, tb))`` (``+gamma`` first), or None when there is none."""
+        x0, x1, x2 = x
+        y0, y1, y2 = y
+        a0, a1, a2 = self.wa
+        b0, b1, b2 = self.wb
+        k = self.k
+        ya = y0 * a0 + y1 * a1 + y2 * a2
+        xb = x0 * b0 + x1 * b1 + x2 * b2
+        alpha = (ya - k * xb) * self.inv
+        beta = (xb - k * ya) * self.inv
+        g2 = (x0 * x0 + x1 * x1 + x2 * x2 - alpha * alpha - beta * beta
+              - 2.0 * alpha * beta * k) * self.inv_cc
+        if g2 < 0.0:
+            # |x| = |y| by construction: a tiny negative value is rounding (or a
+            # singular pose where both solutions meet).
+            if g2 < -1e-9 * (x0 * x0 + x1 * x1 + x2 * x2 + 1e-300):
+                return None
+            g2 = 0.0
+        gamma = math.sqrt(g2)
+        c0, c1, c2 = self.cross
+        m0 = alpha * a0 + beta * b0
+        m1 = alpha * a1 + beta * b1
+        m2 = alpha * a2 + beta * b2
+        out = []
+        for g in (gamma, -gamma):
+            z0, z1, z2 = m0 + g * c0, m1 + g * c1, m2 + g * c2
+            tb = _angle(self.wb, x0, x1, x2, z0, z1, z2, hint_b)
+            ta = _angle(self.wa, z0, z1, z2, y0, y1, y2, hint_a)
+            out.append((ta, tb))
+        return out
+
+
+class SphericalShoulderIK:
+    """Closed-form IK of a seven-joint arm with the Panda's shape, the last joint held.
+
+    The shape: seven revolute joints; axes 1, 2 and 3 meet at one point ``s`` (a spherical
+    shoulder); axes 5 and 6 cross at a point ``t``; axis 4 passes through neither. With
+    ``q7`` given, the product of exponentials ``exp([S1] q1) ... exp([S7] q7) M = T``
+    leaves ``G = exp([S1] q1) ... exp([S6] q6) = T M^-1 exp(-[S7] q7)``, known. In turn:
+
+    1. ``q4``: joints 1-3 turn about ``s`` and joints 5, 6 do not move ``t``, so
+       ``|G t - s| = |exp([S4] q4) t - s|``: a distance that depends on ``q4`` alone
+       (Paden-Kahan subproblem 3, two solutions, elbow);
+    2. ``q5, q6``: joints 1-3 do not move ``s``, so the shoulder point seen from the
+       wrist obeys ``exp([S5] q5) exp([S6] q6) G^-1 s = exp(-[S4] q4) s``: two turns
+       about axes crossing at ``t`` (subproblem 2, two solutions);
+    3. ``q1, q2, q3``: the rotation ``G exp(-[S6] q6) exp(-[S5] q5) exp(-[S4] q4)`` of
+       the shoulder, first its image of ``w3`` (subproblem 2 on axes 1, 2, two
+       solutions), then ``q3`` about ``w3`` (subproblem 1).
+
+    Up to eight branches for each ``q7``. The geometry is read from the loaded model; the
+    solver's forward kinematics is compared with Pinocchio's when it is built.
+
+    :ivar axes: ``(7, 3)`` unit joint axes at ``q = 0``, base frame.
+    :ivar points: ``(7, 3)`` a point on each axis, base frame, m.
+    :ivar home_pose: ``(R (3, 3), p (3,))`` of the tip at ``q = 0``.
+    """
+
+    BRANCHES = 8
+    #: ``q7`` steps (rad) tried when no branch at the seed's ``q7`` is inside the limits.
+    Q7_STEP = 0.25
+    #: Most ``q7`` values tried per solve (the seed's first, then alternating away).
+    Q7_TRIES = 25
+
+    def __init__(self, axes, points, home_rotation, home_translation):
+        # Use SphericalShoulderIK.for_robot; this takes the product-of-exponentials
+        # geometry.
+        self.axes = np.array(axes, dtype=float)
+        self.points = np.array(points, dtype=float)
+        self.home_pose = (np.array(home_rotation, dtype=float),
+                          np.array(home_translation, dtype=float))
+        w, c = self.axes, self.points
+        RM, pM = self.home_pose
+        s = _closest_point(c[0], w[0], c[1], w[1])
+        t = _closest_point(c[4], w[4], c[5], w[5])
+        self.shoulder, self.wrist = s, t
+        self.w = [wi.tolist() for wi in w]
+        self.c4 = c[3].tolist()
+        self.s, self.t = s.tolist(), t.tolist()
+        # Step 0: T M^-1 exp(-[S7] q7) x = R (K x + h) + p with K = RM^T Rot(w7, -q7)
+        # = A - sin q7 B + (1 - cos q7) C and h = RM^T (c7 - pM) - K c7.
+        K7 = _skew(w[6])
+        self.A = RM.T.tolist()
+        self.B = (RM.T @ K7).tolist()
+        self.C = (RM.T @ K7 @ K7).tolist()
+        self.h = (RM.T @ (c[6] - pM)).tolist()
+        self.c7 = c[6].tolist()
+        # Step 1: |Rot(w4, q4) u' - v'|^2 + (w4 . (u - v))^2 = d^2 with u = t - c4,
+        # v = s - c4 and ' their parts normal to w4; q4 = theta0 -+ acos(...).
+        w4 = w[3]
+        u, v = t - c[3], s - c[3]
+        up, vp = u - w4 * (w4 @ u), v - w4 * (w4 @ v)
+        self.du2 = float((w4 @ (u - v)) ** 2)
+        self.uv2 = float(up @ up + vp @ vp)
+        self.inv_2uv = 1.0 / (2.0 * math.sqrt(float(up @ up) * float(vp @ vp)))
+        self.theta0 = _angle(w4.tolist(), *up.tolist(), *vp.tolist(), 0.0)
+        self.sc4 = (s - c[3]).tolist()
+        self.c4t = (c[3] - t).tolist()
+        self.wrist_axes = _TwoAxes(w[4], w[5])
+        self.shoulder_axes = _TwoAxes(w[0], w[1])
+        # A unit vector normal to w3 (its image gives q3).
+        e = np.cross(w[2], w[1])
+        self.e3 = (e / np.linalg.norm(e)).tolist()
+
+    @classmethod
+    def for_robot(cls, robot):
+        """Closed-form solver for ``robot``, or ``None`` when it does not have the shape.
+
+        :param robot: a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
+        :returns: a :class:`SphericalShoulderIK` or ``None``.
+        """
+        if robot.n_joints != 7 or not np.all(robot._revolute):
+            return None
+        screws = _joint_screws(robot)
+        if screws is None:
+            return None
+        w, c, home = screws
+        tol = _SHAPE_TOL
+
+        def crossing(i, j):
+            return (np.linalg.norm(np.cross(w[i], w[j])) > 0.1
+                    and _line_distance(c[i], w[i], c[j], w[j]) <= tol)
+        if not (crossing(0, 1) and crossing(1, 2) and crossing(4, 5)):
+            return None
+        s = _closest_point(c[0], w[0], c[1], w[1])
+        t = _closest_point(c[4], w[4], c[5], w[5])
+        if np.linalg.norm(np.cross(s - c[2], w[2])) > tol:
+            return None                   # axis 3 misses the point where 1 and 2 meet
+        # Axis 4 must miss both points by a margin (else q4 does not move t relative to s).
+        if min(np.linalg.norm(np.cross(x - c[3], w[3])) for x in (s, t)) < 1e-3:
+            return None
+        solver = cls(w, c, home.rotation, home.translation)
+        rng = np.random.default_rng(0)
+        Q = rng.uniform(-math.pi, math.pi, (8, 7))
+        P, Rt = solver.fk(Q)
+        P_ref, R_ref = robot.fk_batch(Q)
+        if np.abs(P - P_ref).max() > 1e-9 or np.abs(Rt - R_ref).max() > 1e-9:
+            return None
+        return solver
+
+    def fk(self, Q):
+        """Tip poses of ``Q`` ``(N, 7)`` by the product of exponentials.
+
+        :returns: ``(P (N, 3), R (N, 3, 3))``, base frame.
+        """
+        return _poe_fk(self.axes, self.points, *self.home_pose, Q)
+
+    # ---------------------------------------------------------------- inverse
+
+    def _frame(self, P, R, q7):
+        """``G = T M^-1 exp(-[S7] q7)`` as ``(RG rows, gG)``: ``G x = RG x + gG``."""
+        co, si = math.cos(q7), math.sin(q7)
+        e = 1.0 - co
+        (A00, A01, A02), (A10, A11, A12), (A20, A21, A22) = self.A
+        (B00, B01, B02), (B10, B11, B12), (B20, B21, B22) = self.B
+        (C00, C01, C02), (C10, C11, C12), (C20, C21, C22) = self.C
+        k00, k01, k02 = (A00 - si * B00 + e * C00, A01 - si * B01 + e * C01,
+                         A02 - si * B02 + e * C02)
+        k10, k11, k12 = (A10 - si * B10 + e * C10, A11 - si * B11 + e * C11,
+                         A12 - si * B12 + e * C12)
+        k20, k21, k22 = (A20 - si * B20 + e * C20, A21 - si * B21 + e * C21,
+                         A22 - si * B22 + e * C22)
+        c0, c1, c2 = self.c7
+        h0, h1, h2 = self.h
+        h0 -= k00 * c0 + k01 * c1 + k02 * c2
+        h1 -= k10 * c0 + k11 * c1 + k12 * c2
+        h2 -= k20 * c0 + k21 * c1 + k22 * c2
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+        G = ((r00 * k00 + r01 * k10 + r02 * k20, r00 * k01 + r01 * k11 + r02 * k21,
+              r00 * k02 + r01 * k12 + r02 * k22),
+             (r10 * k00 + r11 * k10 + r12 * k20, r10 * k01 + r11 * k11 + r12 * k21,
+              r10 * k02 + r11 * k12 + r12 * k22),
+             (r20 * k00 + r21 * k10 + r22 * k20, r20 * k01 + r21 * k11 + r22 * k21,
+              r20 * k02 + r21 * k12 + r22 * k22))
+        return G, (r00 * h0 + r01 * h1 + r02 * h2 + P[0], r10 * h0 + r11 * h1 + r12 * h2 + P[1],
+                   r20 * h0 + r21 * h1 + r22 * h2 + P[2])
+
+    def _elbow(self, P, R, q7):
+        """``(G, gG, G^-1 s - t, (q4, q4'))`` for the last joint at ``q7``, or None."""
+        G, gG = self._frame(P, R, q7)
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
+        t0, t1, t2 = self.t
+        s0, s1, s2 = self.s
+        g0, g1, g2 = gG
+        # 1. q4 from the distance of the wrist point from the shoulder.
+        x0 = a00 * t0 + a01 * t1 + a02 * t2 + g0 - s0
+        x1 = a10 * t0 + a11 * t1 + a12 * t2 + g1 - s1
+        x2 = a20 * t0 + a21 * t1 + a22 * t2 + g2 - s2
+        cos = (self.uv2 - (x0 * x0 + x1 * x1 + x2 * x2 - self.du2)) * self.inv_2uv
+        if cos > 1.0:
+            if cos > 1.0 + 1e-9:
+                return None
+            cos = 1.0
+        elif cos < -1.0:
+            if cos < -1.0 - 1e-9:
+                return None
+            cos = -1.0
+        half = math.acos(cos)
+        # G^-1 s - t: the shoulder point in the wrist's view, relative to t.
+        d0, d1, d2 = s0 - g0, s1 - g1, s2 - g2
+        x = (a00 * d0 + a10 * d1 + a20 * d2 - t0, a01 * d0 + a11 * d1 + a21 * d2 - t1,
+             a02 * d0 + a12 * d1 + a22 * d2 - t2)
+        return G, x, (self.theta0 - half, self.theta0 + half)
+
+    def _wrists(self, x, q4, hint5, hint6):
+        """2. ``q5, q6``: Rot5 Rot6 (G^-1 s - t) = exp(-[S4] q4) s - t; two or None."""
+        c4, s4 = math.cos(q4), -math.sin(q4)
+        y0, y1, y2 = _rotate(self.w[3], c4, s4, *self.sc4)
+        ct = self.c4t
+        return self.wrist_axes.solve(x, (y0 + ct[0], y1 + ct[1], y2 + ct[2]), hint5, hint6)
+
+    def _shoulders(self, G, q4, q5, q6, hint):
+        """Step 3: ``(((q1, q2), (q1, q2)), f)`` or None.
+
+        The shoulder's rotation of ``w3`` gives ``q1, q2``; its image ``f`` of ``e3``
+        gives ``q3`` (:meth:`_q3`).
+        """
+        w = self.w
+        w3, e3 = w[2], self.e3
+        c4, s4 = math.cos(q4), -math.sin(q4)
+        c5, s5 = math.cos(q5), -math.sin(q5)
+        c6, s6 = math.cos(q6), -math.sin(q6)
+        va = _rotate(w[5], c6, s6, *_rotate(w[4], c5, s5, *_rotate(w[3], c4, s4, *w3)))
+        vb = _rotate(w[5], c6, s6, *_rotate(w[4], c5, s5, *_rotate(w[3], c4, s4, *e3)))
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
+        v = (a00 * va[0] + a01 * va[1] + a02 * va[2],
+             a10 * va[0] + a11 * va[1] + a12 * va[2],
+             a20 * va[0] + a21 * va[1] + a22 * va[2])
+        f0 = a00 * vb[0] + a01 * vb[1] + a02 * vb[2]
+        f1 = a10 * vb[0] + a11 * vb[1] + a12 * vb[2]
+        f2 = a20 * vb[0] + a21 * vb[1] + a22 * vb[2]
+        shoulders = self.shoulder_axes.solve(w3, v, hint[0], hint[1])
+        if shoulders is None:
+            return None
+        return shoulders, (f0, f1, f2)
+
+    def _q3(self, f, q1, q2, hint3):
+        """``q3``: ``Rot3 e3 = Rot2(-q2) Rot1(-q1) f``."""
+        w = self.w
+        b = _rotate(w[0], math.cos(q1), -math.sin(q1), *f)
+        b = _rotate(w[1], math.cos(q2), -math.sin(q2), *b)
+        return _angle(w[2], *self.e3, *b, hint3)
+
+    def branches(self, P, R, q7, hint=None):
+        """Every branch of the pose ``(P, R)`` with the last joint at ``q7``.
+
+        :param P: position, 3 floats (base frame).
+        :param R: rotation, 3x3 nested lists.
+        :param q7: the last joint's angle.
+        :param hint: 7 floats: the angle of a joint that the pose leaves undefined (a
+            singular configuration) is taken from here; default zeros.
+        :returns: list of ``(branch index, [q1, ..., q7])``; branch ``b``: bit 2 the elbow
+            (``q4``), bit 1 the wrist (``q5, q6``), bit 0 the shoulder (``q1, q2``), bit
+            set: the second solution.
+        """
+        hint = hint or (0.0,) * 7
+        out = []
+        elbow = self._elbow(P, R, q7)
+        if elbow is None:
+            return out
+        G, x, q4s = elbow
+        for i4, q4 in enumerate(q4s):
+            wrists = self._wrists(x, q4, hint[4], hint[5])
+            for i56, (q5, q6) in enumerate(wrists or ()):
+                shoulders = self._shoulders(G, q4, q5, q6, hint)
+                if shoulders is None:
+                    continue
+                for i12, (q1, q2) in enumerate(shoulders[0]):
+                    q3 = self._q3(shoulders[1], q1, q2, hint[2])
+                    out.append((4 * i4 + 2 * i56 + i12, [q1, q2, q3, q4, q5, q6, q7]))
+        return out
+
+    def nearest(self, P, R, seed, lower, upper, q7):
+        """Branch with the last joint at ``q7`` nearest ``seed`` inside the limits, or None.
+
+        The branch whose elbow, wrist and shoulder solutions are each nearest the seed is
+        computed first; the others only when one of them could be nearer (the gap of its
+        first differing joints alone, a lower bound, is below the first's distance).
+
+        :param P: position, 3 floats (base frame).
+        :param R: rotation, 3x3 nested lists.
+        :param seed: 7 floats.
+        :param lower: 7 floats.
+        :param upper: 7 floats.
+        :param q7: the last joint's angle (inside its limits).
+        :returns: 7 floats (each joint moved by whole turns to its copy nearest the seed
+            inside the limits), or None.
+        """
+        elbow = self._elbow(P, R, q7)
+        if elbow is None:
+            return None
+        G, x, (q4a, q4b) = elbow
+        t0, t1, t2, t3, t4, t5, _ = seed
+        g4a, g4b = _gap2(q4a, t3), _gap2(q4b, t3)
+        if g4b < g4a:
+            q4a, q4b, g4a, g4b = q4b, q4a, g4b, g4a
+        wrists = self._wrists(x, q4a, t4, t5)
+        if wrists is not None:
+            (q5a, q6a), (q5b, q6b) = wrists
+            d56a, d56b = _gap2(q5a, t4) + _gap2(q6a, t5), _gap2(q5b, t4) + _gap2(q6b, t5)
+            if d56b < d56a:
+                q5a, q6a, q5b, q6b, d56a, d56b = q5b, q6b, q5a, q6a, d56b, d56a
+            shoulders = self._shoulders(G, q4a, q5a, q6a, seed)
+            if shoulders is not None:
+                ((q1a, q2a), (q1b, q2b)), f = shoulders
+                d12a, d12b = _gap2(q1a, t0) + _gap2(q2a, t1), _gap2(q1b, t0) + _gap2(q2b, t1)
+                if d12b < d12a:
+                    q1a, q2a, d12b = q1b, q2b, d12a
+                q3a = self._q3(f, q1a, q2a, t2)
+                q = _place([q1a, q2a, q3a, q4a, q5a, q6a, q7], seed, lower, upper)
+                if q is not None:
+                    a0, a1, a2, a3, a4, a5, _ = q
+                    d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2 + (a3 - t3) ** 2
+                         + (a4 - t4) ** 2 + (a5 - t5) ** 2)
+                    # Every other branch differs in q4, in (q5, q6) or in (q1, q2).
+                    if d <= g4b and d <= d56b and d <= d12b:
+                        return q
+        best, best_d = None, math.inf
+        for _, q in self.branches(P, R, q7, seed):
+            q = _place(q, seed, lower, upper)
+            if q is None:
+                continue
+            a0, a1, a2, a3, a4, a5, _ = q
+            d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2 + (a3 - t3) ** 2
+                 + (a4 - t4) ** 2 + (a5 - t5) ** 2)
+            if d < best_d:
+                best, best_d = q, d
+        return best
+
+    def q7_candidates(self, seed7, lower7, upper7):
+        """Yield the values of the last joint to try.
+
+        The seed's (clamped into the limits) first, then ``Q7_STEP`` apart alternating up
+        and down, inside the limits, at most ``Q7_TRIES``.
+        """
+        q7 = min(max(seed7, lower7), upper7)
+        yield q7
+        tried, k, step = 1, 1, self.Q7_STEP
+        while tried < self.Q7_TRIES and (q7 + k * step <= upper7 or q7 - k * step >= lower7):
+            for x in (q7 + k * step, q7 - k * step):
+                if lower7 <= x <= upper7 and tried < self.Q7_TRIES:
+                    tried += 1
+                    yield x
+            k += 1
+
+
+def _gap2(a, s):
+    """Squared distance of angle ``a`` from ``s`` modulo whole turns."""
+    return ((a - s + math.pi) % TWO_PI - math.pi) ** 2
+
+
+def _place(q, seed, lower, upper):
+    """Each angle moved by whole turns to its copy nearest the seed inside the limits.
+
+    :returns: a new list, or None when a joint has no copy inside its limits.
+    """
+    out = []
+    for a, s, lo, hi in zip(q, seed, lower, upper):
+        d = s - a
+        y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
+        if not lo <= y <= hi:       # the nearest copy is outside: the next one in
+            y = _OnePose._near(a, s, lo, hi)
+            if y is None:
+                return None
+        out.append(y)
+    return out
+
+
 # ------------------------------------------------------------------ numeric
 
 class NumericIK:
@@ -1326,6 +1785,37 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
     return None
 
 
+def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
+    """Return the verified closed-form solution of a seven-joint arm, or None.
+
+    The last joint is held at the seed's angle (clamped into its limits); when no branch
+    there is inside the limits (or verified), at angles stepping away from it. An answer
+    more than ``_NEAR_JOINT`` from a seed whose own pose is within ``_NEAR_POSE`` of the
+    target is compared with the numeric solver's attempt from the seed, and the nearer
+    one is returned: holding the last joint moves the others far near a singularity or a
+    limit, where the numeric solver moves the last joint a little instead.
+    """
+    seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
+    res = None
+    for q7 in solver.q7_candidates(seed_list[6], lower[6], upper[6]):
+        q = solver.nearest(position, rows, seed_list, lower, upper, q7)
+        if q is not None:
+            res = _verified(robot, np.array(q), oMdes, opts, 0)
+            if res is not None:
+                break
+    if res is None:
+        return None
+    if max(abs(a - b) for a, b in zip(q, seed_list)) > _NEAR_JOINT:
+        numeric = robot._numeric_ik
+        dp, dr = numeric.errors(oMdes, np.minimum(np.maximum(seed, robot.lower), robot.upper))
+        if dp + dr < _NEAR_POSE:
+            alt = numeric.solve(oMdes, seed, replace(opts, max_restarts=0))
+            gap = res.q - seed
+            if alt.success and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
+                return alt
+    return res
+
+
 def solve_ik(robot, pose, seed, options=None):
     """Solve for a configuration that puts the tip at ``pose`` (see :meth:`RobotModel.ik`).
 
@@ -1345,6 +1835,11 @@ def solve_ik(robot, pose, seed, options=None):
     # tolerance, which the reach test allows for): it goes first, the reach test after.
     if opts.analytic and robot.analytic_ik is not None:
         res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts, rows,
+                               position)
+        if res is not None:
+            return res
+    if opts.analytic and robot.spherical_shoulder_ik is not None:
+        res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
                                position)
         if res is not None:
             return res

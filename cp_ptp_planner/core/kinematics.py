@@ -31,7 +31,8 @@ import yaml
 
 from cp_ptp_planner.core.errors import (
     InvalidInputError, JointLimitError, RobotModelError)
-from cp_ptp_planner.core.ik import AnalyticIK, IKOptions, IKResult, NumericIK, solve_ik
+from cp_ptp_planner.core.ik import (
+    AnalyticIK, IKOptions, IKResult, NumericIK, solve_ik, SphericalShoulderIK)
 
 __all__ = ['IKOptions', 'IKResult', 'RobotModel', 'SUPPORTED_ROBOTS', 'load_robot_config']
 
@@ -317,6 +318,10 @@ class RobotModel:
         self._numeric_ik = NumericIK(self)
         #: :class:`~cp_ptp_planner.core.ik.AnalyticIK` of this arm, or ``None``.
         self.analytic_ik = AnalyticIK.for_robot(self)
+        #: :class:`~cp_ptp_planner.core.ik.SphericalShoulderIK` of this arm (seven joints
+        #: of the Panda's shape: the last joint held, the other six in closed form), or
+        #: ``None``.
+        self.spherical_shoulder_ik = SphericalShoulderIK.for_robot(self)
 
     def _per_joint(self, value, what):
         arr = np.asarray(value, dtype=float)
