@@ -11,9 +11,11 @@ inside the joint limits and within 1e-6 m and 1e-6 rad of the target ("verified"
 A second table solves each pose from a seed near its solution (every joint off by up to
 0.01 rad), the situation of IK along a Cartesian path.
 
-On arms of the UR shape ``ours`` is the closed-form solver (``core.ik.AnalyticIK``, the
-default of ``RobotModel.ik``); the rows ``ours numeric`` time the numeric solver on the
-same poses (``IKOptions(analytic=False)``), the only one for the other arms.
+On arms of the UR shape ``ours`` is the closed-form solver (``core.ik.AnalyticIK``), on
+seven-joint arms of the Panda's shape the closed form with the last joint held at the
+seed's angle (``core.ik.SphericalShoulderIK``), both the default of ``RobotModel.ik``; the
+rows ``ours numeric`` time the numeric solver on the same poses
+(``IKOptions(analytic=False)``), the only one for the other arms.
 
 Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]
 [--repeat R]``. Each pose is solved R times (default 3) by each solver and the fastest
@@ -135,7 +137,8 @@ def run(robot_name, poses, seed, directory, repeat=1):
     rtb_tol = 1e-13
     cold = {'ours': _Stats(), 'numeric': _Stats(), 'rtb': _Stats()}
     warm = {'ours': _Stats(), 'numeric': _Stats(), 'rtb': _Stats()}
-    closed_form = model.analytic_ik is not None
+    closed_form = (model.analytic_ik is not None
+                   or model.spherical_shoulder_ik is not None)
     numeric = IKOptions(analytic=False)
     for q_true, target in zip(Q, targets):
         for stats, seed_q in ((cold, model.home),

@@ -1,6 +1,6 @@
 """Inverse kinematics of a :class:`~cp_ptp_planner.core.kinematics.RobotModel`.
 
-Two solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik`):
+Three solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik`):
 
 - :class:`AnalyticIK`, closed form, for six-joint arms built like the UR family: joints
   2, 3 and 4 turn about parallel axes, and the axes of joints 5 and 6 cross. All
@@ -11,6 +11,10 @@ Two solvers, one entry point (:meth:`RobotModel.ik`, which calls :func:`solve_ik
   exponentials), so any base and tip frame and any arm of that shape works; no
   Denavit-Hartenberg table is typed in. :meth:`AnalyticIK.for_robot` returns ``None``
   for arms of another shape.
+- :class:`SphericalShoulderIK`, closed form for one pose of a seven-joint arm built like
+  the Franka Emika Panda (axes 1-3 meet at a point, axes 5 and 6 cross), with the last
+  joint held at the seed's angle (stepping away from it when no branch there is inside
+  the limits): up to eight branches from Paden-Kahan subproblems.
 - :class:`NumericIK`, for every arm: closed-loop IK on SE(3) (Pinocchio's CLIK scheme):
   the error is ``log6(oMdes^-1 * oMtip)``, its Jacobian ``Jlog6 * J_local``, the step a
   damped least-squares solve of the 6x6 system ``J J^T + lambda I`` with an
@@ -1451,9 +1455,11 @@ class SphericalShoulderIK:
     def nearest(self, P, R, seed, lower, upper, q7):
         """Branch with the last joint at ``q7`` nearest ``seed`` inside the limits, or None.
 
-        The branch whose elbow, wrist and shoulder solutions are each nearest the seed is
-        computed first; the others only when one of them could be nearer (the gap of its
-        first differing joints alone, a lower bound, is below the first's distance).
+        A branch-and-bound search over the solution tree (elbow, then wrist, then
+        shoulder), nearer solutions first: each joint is placed at its copy nearest the
+        seed inside its limits as soon as it is known, and a subtree is skipped when a
+        joint has no copy inside its limits or the joints placed so far are already
+        farther from the seed than the best branch found.
 
         :param P: position, 3 floats (base frame).
         :param R: rotation, 3x3 nested lists.
@@ -1467,42 +1473,48 @@ class SphericalShoulderIK:
         elbow = self._elbow(P, R, q7)
         if elbow is None:
             return None
-        G, x, (q4a, q4b) = elbow
+        G, x, q4s = elbow
         t0, t1, t2, t3, t4, t5, _ = seed
-        g4a, g4b = _gap2(q4a, t3), _gap2(q4b, t3)
-        if g4b < g4a:
-            q4a, q4b, g4a, g4b = q4b, q4a, g4b, g4a
-        wrists = self._wrists(x, q4a, t4, t5)
-        if wrists is not None:
-            (q5a, q6a), (q5b, q6b) = wrists
-            d56a, d56b = _gap2(q5a, t4) + _gap2(q6a, t5), _gap2(q5b, t4) + _gap2(q6b, t5)
-            if d56b < d56a:
-                q5a, q6a, q5b, q6b, d56a, d56b = q5b, q6b, q5a, q6a, d56b, d56a
-            shoulders = self._shoulders(G, q4a, q5a, q6a, seed)
-            if shoulders is not None:
-                ((q1a, q2a), (q1b, q2b)), f = shoulders
-                d12a, d12b = _gap2(q1a, t0) + _gap2(q2a, t1), _gap2(q1b, t0) + _gap2(q2b, t1)
-                if d12b < d12a:
-                    q1a, q2a, d12b = q1b, q2b, d12a
-                q3a = self._q3(f, q1a, q2a, t2)
-                q = _place([q1a, q2a, q3a, q4a, q5a, q6a, q7], seed, lower, upper)
-                if q is not None:
-                    a0, a1, a2, a3, a4, a5, _ = q
-                    d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2 + (a3 - t3) ** 2
-                         + (a4 - t4) ** 2 + (a5 - t5) ** 2)
-                    # Every other branch differs in q4, in (q5, q6) or in (q1, q2).
-                    if d <= g4b and d <= d56b and d <= d12b:
-                        return q
+        l0, l1, l2, l3, l4, l5, _ = lower
+        u0, u1, u2, u3, u4, u5, _ = upper
         best, best_d = None, math.inf
-        for _, q in self.branches(P, R, q7, seed):
-            q = _place(q, seed, lower, upper)
-            if q is None:
+        elbows = []
+        for q4 in q4s:
+            q4 = _place1(q4, t3, l3, u3)
+            if q4 is not None:
+                elbows.append(((q4 - t3) ** 2, q4))
+        for d4, q4 in sorted(elbows):
+            if d4 >= best_d:
+                break
+            wrists = self._wrists(x, q4, t4, t5)
+            if wrists is None:
                 continue
-            a0, a1, a2, a3, a4, a5, _ = q
-            d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2 + (a3 - t3) ** 2
-                 + (a4 - t4) ** 2 + (a5 - t5) ** 2)
-            if d < best_d:
-                best, best_d = q, d
+            found = []
+            for q5, q6 in wrists:
+                q5, q6 = _place1(q5, t4, l4, u4), _place1(q6, t5, l5, u5)
+                if q5 is not None and q6 is not None:
+                    found.append((d4 + (q5 - t4) ** 2 + (q6 - t5) ** 2, q5, q6))
+            for d6, q5, q6 in sorted(found):
+                if d6 >= best_d:
+                    break
+                shoulders = self._shoulders(G, q4, q5, q6, seed)
+                if shoulders is None:
+                    continue
+                pairs, f = shoulders
+                found12 = []
+                for q1, q2 in pairs:
+                    q1, q2 = _place1(q1, t0, l0, u0), _place1(q2, t1, l1, u1)
+                    if q1 is not None and q2 is not None:
+                        found12.append((d6 + (q1 - t0) ** 2 + (q2 - t1) ** 2, q1, q2))
+                for d2, q1, q2 in sorted(found12):
+                    if d2 >= best_d:
+                        break
+                    q3 = _place1(self._q3(f, q1, q2, t2), t2, l2, u2)
+                    if q3 is None:
+                        continue
+                    d = d2 + (q3 - t2) ** 2
+                    if d < best_d:
+                        best, best_d = [q1, q2, q3, q4, q5, q6, q7], d
         return best
 
     def q7_candidates(self, seed7, lower7, upper7):
@@ -1525,6 +1537,15 @@ class SphericalShoulderIK:
 def _gap2(a, s):
     """Squared distance of angle ``a`` from ``s`` modulo whole turns."""
     return ((a - s + math.pi) % TWO_PI - math.pi) ** 2
+
+
+def _place1(a, s, lo, hi):
+    """Copy of angle ``a`` nearest ``s`` inside ``[lo, hi]`` (whole turns), or None."""
+    d = s - a
+    y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
+    if lo <= y <= hi:
+        return y
+    return _OnePose._near(a, s, lo, hi)     # the nearest copy is outside: the next one in
 
 
 def _place(q, seed, lower, upper):

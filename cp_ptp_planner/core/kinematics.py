@@ -12,8 +12,9 @@ Poses are always *the tip frame expressed in the base frame*, as ``pinocchio.SE3
 units (m, rad).
 
 Inverse kinematics (:meth:`RobotModel.ik`) lives in :mod:`cp_ptp_planner.core.ik`: closed
-form for arms of the UR shape, a damped Newton solver with joint limits and restarts for
-every arm and as the fallback. ``IKOptions`` and ``IKResult`` are importable from here
+form for arms of the UR shape and (the last joint held) for seven-joint arms of the
+Panda's shape, a damped Newton solver with joint limits and restarts for every arm and as
+the fallback. ``IKOptions`` and ``IKResult`` are importable from here
 too.
 
 A ``RobotModel`` owns its Pinocchio ``Data``: it is cheap to query from one thread; use
@@ -314,7 +315,7 @@ class RobotModel:
         else:
             self._reach_origin, self._reach = None, math.inf
         # Inverse kinematics (core.ik): the numeric solver for every arm, the closed-form
-        # one when the arm has the UR shape (None otherwise).
+        # ones when the arm has the UR or the Panda shape (None otherwise).
         self._numeric_ik = NumericIK(self)
         #: :class:`~cp_ptp_planner.core.ik.AnalyticIK` of this arm, or ``None``.
         self.analytic_ik = AnalyticIK.for_robot(self)
@@ -575,7 +576,10 @@ class RobotModel:
         Arms of the UR shape (six joints, joints 2-4 parallel, axes 5 and 6 crossing) are
         solved in closed form: every branch is computed, and the one nearest ``seed``
         that is inside the limits and verified by forward kinematics is returned
-        (:class:`~cp_ptp_planner.core.ik.AnalyticIK`). Other arms, and poses where no
+        (:class:`~cp_ptp_planner.core.ik.AnalyticIK`). Seven-joint arms of the Panda's
+        shape are solved in closed form with the last joint at the seed's angle
+        (:class:`~cp_ptp_planner.core.ik.SphericalShoulderIK`; other angles when no
+        branch there is inside the limits), the same way. Other arms, and poses where no
         closed-form branch passes, use the numeric solver
         (:class:`~cp_ptp_planner.core.ik.NumericIK`): its first attempt starts at
         ``seed`` (clamped into the limits), so a close seed converges in a few iterations
