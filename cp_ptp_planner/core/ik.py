@@ -1203,11 +1203,25 @@ class _TwoAxes:
         m0 = alpha * a0 + beta * b0
         m1 = alpha * a1 + beta * b1
         m2 = alpha * a2 + beta * b2
+        # Subproblem 1 twice, inline: z . wb = x . wb and z . wa = y . wa, |z| = |x|, so
+        # tb = atan2(wb . (x X z), x . z - xb^2), ta = atan2(wa . (z X y), z . y - ya^2)
+        # with the triple products as z . (wb X x) and z . (y X wa).
+        xx = x0 * x0 + x1 * x1 + x2 * x2
+        nx = xx - xb * xb                   # |x| and |z| normal to wb, squared
+        nz = xx - ya * ya                   # |z| normal to wa
+        ny = y0 * y0 + y1 * y1 + y2 * y2 - ya * ya
+        free_b = nx * nx < 1e-24 or nx < 0.0
+        free_a = nz * ny < 1e-24 or nz < 0.0
+        p0, p1, p2 = b1 * x2 - b2 * x1, b2 * x0 - b0 * x2, b0 * x1 - b1 * x0
+        r0, r1, r2 = y1 * a2 - y2 * a1, y2 * a0 - y0 * a2, y0 * a1 - y1 * a0
+        xb2, ya2 = xb * xb, ya * ya
         out = []
         for g in (gamma, -gamma):
             z0, z1, z2 = m0 + g * c0, m1 + g * c1, m2 + g * c2
-            tb = _angle(self.wb, x0, x1, x2, z0, z1, z2, hint_b)
-            ta = _angle(self.wa, z0, z1, z2, y0, y1, y2, hint_a)
+            tb = hint_b if free_b else math.atan2(z0 * p0 + z1 * p1 + z2 * p2,
+                                                  x0 * z0 + x1 * z1 + x2 * z2 - xb2)
+            ta = hint_a if free_a else math.atan2(z0 * r0 + z1 * r1 + z2 * r2,
+                                                  z0 * y0 + z1 * y1 + z2 * y2 - ya2)
             out.append((ta, tb))
         return out
 
@@ -1477,13 +1491,18 @@ class SphericalShoulderIK:
         t0, t1, t2, t3, t4, t5, _ = seed
         l0, l1, l2, l3, l4, l5, _ = lower
         u0, u1, u2, u3, u4, u5, _ = upper
+        pi = math.pi
         best, best_d = None, math.inf
+        # Each angle placed inline when it is itself the copy (no call), else _place1.
         elbows = []
         for q4 in q4s:
-            q4 = _place1(q4, t3, l3, u3)
+            if not (-pi < t3 - q4 < pi and l3 <= q4 <= u3):
+                q4 = _place1(q4, t3, l3, u3)
             if q4 is not None:
                 elbows.append(((q4 - t3) ** 2, q4))
-        for d4, q4 in sorted(elbows):
+        if len(elbows) == 2 and elbows[1][0] < elbows[0][0]:
+            elbows.reverse()
+        for d4, q4 in elbows:
             if d4 >= best_d:
                 break
             wrists = self._wrists(x, q4, t4, t5)
@@ -1491,10 +1510,15 @@ class SphericalShoulderIK:
                 continue
             found = []
             for q5, q6 in wrists:
-                q5, q6 = _place1(q5, t4, l4, u4), _place1(q6, t5, l5, u5)
+                if not (-pi < t4 - q5 < pi and l4 <= q5 <= u4):
+                    q5 = _place1(q5, t4, l4, u4)
+                if not (-pi < t5 - q6 < pi and l5 <= q6 <= u5):
+                    q6 = _place1(q6, t5, l5, u5)
                 if q5 is not None and q6 is not None:
                     found.append((d4 + (q5 - t4) ** 2 + (q6 - t5) ** 2, q5, q6))
-            for d6, q5, q6 in sorted(found):
+            if len(found) == 2 and found[1][0] < found[0][0]:
+                found.reverse()
+            for d6, q5, q6 in found:
                 if d6 >= best_d:
                     break
                 shoulders = self._shoulders(G, q4, q5, q6, seed)
@@ -1503,15 +1527,22 @@ class SphericalShoulderIK:
                 pairs, f = shoulders
                 found12 = []
                 for q1, q2 in pairs:
-                    q1, q2 = _place1(q1, t0, l0, u0), _place1(q2, t1, l1, u1)
+                    if not (-pi < t0 - q1 < pi and l0 <= q1 <= u0):
+                        q1 = _place1(q1, t0, l0, u0)
+                    if not (-pi < t1 - q2 < pi and l1 <= q2 <= u1):
+                        q2 = _place1(q2, t1, l1, u1)
                     if q1 is not None and q2 is not None:
                         found12.append((d6 + (q1 - t0) ** 2 + (q2 - t1) ** 2, q1, q2))
-                for d2, q1, q2 in sorted(found12):
+                if len(found12) == 2 and found12[1][0] < found12[0][0]:
+                    found12.reverse()
+                for d2, q1, q2 in found12:
                     if d2 >= best_d:
                         break
-                    q3 = _place1(self._q3(f, q1, q2, t2), t2, l2, u2)
-                    if q3 is None:
-                        continue
+                    q3 = self._q3(f, q1, q2, t2)
+                    if not (-pi < t2 - q3 < pi and l2 <= q3 <= u2):
+                        q3 = _place1(q3, t2, l2, u2)
+                        if q3 is None:
+                            continue
                     d = d2 + (q3 - t2) ** 2
                     if d < best_d:
                         best, best_d = [q1, q2, q3, q4, q5, q6, q7], d
@@ -1780,9 +1811,8 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
 
     ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known.
     """
-    R, P = bMdes.rotation, bMdes.translation
     if rows is None:
-        rows, position = R.tolist(), P.tolist()
+        rows, position = bMdes.rotation.tolist(), bMdes.translation.tolist()
     # Plain floats first (one pose: far less overhead), the arrays when that fails.
     q = solver._one.nearest(position, rows, seed.tolist(), robot.lower.tolist(),
                             robot.upper.tolist())
@@ -1790,6 +1820,7 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
         res = _verified(robot, np.array(q), oMdes, opts, 0)
         if res is not None:
             return res
+    R, P = bMdes.rotation, bMdes.translation
     Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
     Q, steps, dp, dr, _ = solver.polish(Q, P, R)
     Q = nearest_turns(Q, seed, robot.lower, robot.upper, robot._revolute)
@@ -1818,15 +1849,26 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     """
     seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
     res = None
-    for q7 in solver.q7_candidates(seed_list[6], lower[6], upper[6]):
-        q = solver.nearest(position, rows, seed_list, lower, upper, q7)
-        if q is not None:
-            res = _verified(robot, np.array(q), oMdes, opts, 0)
-            if res is not None:
-                break
+    # The seed's q7 first (no generator for the common case), then the others.
+    q7 = min(max(seed_list[6], lower[6]), upper[6])
+    q = solver.nearest(position, rows, seed_list, lower, upper, q7)
+    if q is not None:
+        res = _verified(robot, np.array(q), oMdes, opts, 0)
     if res is None:
-        return None
-    if max(abs(a - b) for a, b in zip(q, seed_list)) > _NEAR_JOINT:
+        candidates = solver.q7_candidates(seed_list[6], lower[6], upper[6])
+        next(candidates)                                  # the seed's, done above
+        for q7 in candidates:
+            q = solver.nearest(position, rows, seed_list, lower, upper, q7)
+            if q is not None:
+                res = _verified(robot, np.array(q), oMdes, opts, 0)
+                if res is not None:
+                    break
+        if res is None:
+            return None
+    a0, a1, a2, a3, a4, a5, a6 = q
+    s0, s1, s2, s3, s4, s5, s6 = seed_list
+    if max(abs(a0 - s0), abs(a1 - s1), abs(a2 - s2), abs(a3 - s3), abs(a4 - s4),
+           abs(a5 - s5), abs(a6 - s6)) > _NEAR_JOINT:
         numeric = robot._numeric_ik
         dp, dr = numeric.errors(oMdes, np.minimum(np.maximum(seed, robot.lower), robot.upper))
         if dp + dr < _NEAR_POSE:
