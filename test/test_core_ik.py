@@ -522,7 +522,7 @@ def _brute_nearest(model, target, seed, q7):
 def test_panda_ik_is_closed_form_verified_and_nearest(warm):
     model = robot('panda')
     rng = np.random.default_rng(13)
-    analytic = 0
+    analytic = stepped = 0
     for q in random_q(model, 300, 14):
         seed = (np.clip(q + rng.uniform(-0.01, 0.01, 7), model.lower, model.upper) if warm
                 else model.home)
@@ -550,7 +550,10 @@ def test_panda_ik_is_closed_form_verified_and_nearest(warm):
             ik = model.spherical_shoulder_ik
             tried = list(ik.q7_candidates(seed[6], model.lower[6], model.upper[6]))
             assert res.q[6] in tried[1:]
+            stepped += 1
     assert analytic > 250
+    if not warm:
+        assert stepped > 0                        # from home q7 often has to move
 
 
 def test_q7_candidates_step_away_from_the_seed_inside_the_limits():
@@ -603,3 +606,10 @@ def test_panda_ik_round_trip_property(fractions, offset):
     pose = model.fk(res.q)
     assert np.linalg.norm(pose.translation - target.translation) <= TOL
     assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+
+
+def test_panda_pose_out_of_reach_is_reported_without_the_closed_form():
+    model = robot('panda')
+    res = model.ik(pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5])), model.home)
+    assert not res.success and res.solver == 'numeric'
+    assert 'out of reach' in res.reason

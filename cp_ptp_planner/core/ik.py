@@ -1901,11 +1901,6 @@ def solve_ik(robot, pose, seed, options=None):
                                position)
         if res is not None:
             return res
-    if opts.analytic and robot.spherical_shoulder_ik is not None:
-        res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
-                               position)
-        if res is not None:
-            return res
     if robot._reach_origin is not None:
         offset = oMdes.translation - robot._reach_origin
         distance = math.sqrt(offset.dot(offset))
@@ -1917,4 +1912,10 @@ def solve_ik(robot, pose, seed, options=None):
                 f'pose out of reach: the target is {distance:.4f} m from the first '
                 f'joint, the arm reaches at most {robot._reach:.4f} m',
                 dp, dr, 0)
+    # After the reach test: an unreachable pose would try every q7 value first.
+    if opts.analytic and robot.spherical_shoulder_ik is not None:
+        res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
+                               position)
+        if res is not None:
+            return res
     return robot._numeric_ik.solve(oMdes, seed, opts)
