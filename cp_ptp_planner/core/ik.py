@@ -1290,13 +1290,20 @@ class SphericalShoulderIK:
         self.uv2 = float(up @ up + vp @ vp)
         self.inv_2uv = 1.0 / (2.0 * math.sqrt(float(up @ up) * float(vp @ vp)))
         self.theta0 = _angle(w4.tolist(), *up.tolist(), *vp.tolist(), 0.0)
-        self.sc4 = (s - c[3]).tolist()
         self.c4t = (c[3] - t).tolist()
         self.wrist_axes = _TwoAxes(w[4], w[5])
         self.shoulder_axes = _TwoAxes(w[0], w[1])
         # A unit vector normal to w3 (its image gives q3).
         e = np.cross(w[2], w[1])
-        self.e3 = (e / np.linalg.norm(e)).tolist()
+        e = e / np.linalg.norm(e)
+        self.e3 = e.tolist()
+
+        # Turns about axis 4 of the constant vectors w3, e3 and s - c4:
+        # Rot(w4, a) x = x0 + cos a x1 + sin a x2 (x0 along w4, x1 the rest, x2 = w4 X x).
+        def parts(x):
+            x0 = w4 * (w4 @ x)
+            return tuple(x0.tolist()), tuple((x - x0).tolist()), tuple(np.cross(w4, x).tolist())
+        self.turn4 = [parts(v) for v in (w[2], e, s - c[3])]
 
     @classmethod
     def for_robot(cls, robot):
@@ -1401,9 +1408,11 @@ class SphericalShoulderIK:
     def _wrists(self, x, q4, hint5, hint6):
         """2. ``q5, q6``: Rot5 Rot6 (G^-1 s - t) = exp(-[S4] q4) s - t; two or None."""
         c4, s4 = math.cos(q4), -math.sin(q4)
-        y0, y1, y2 = _rotate(self.w[3], c4, s4, *self.sc4)
-        ct = self.c4t
-        return self.wrist_axes.solve(x, (y0 + ct[0], y1 + ct[1], y2 + ct[2]), hint5, hint6)
+        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[2]
+        ct0, ct1, ct2 = self.c4t
+        y = (a0 + c4 * b0 + s4 * d0 + ct0, a1 + c4 * b1 + s4 * d1 + ct1,
+             a2 + c4 * b2 + s4 * d2 + ct2)
+        return self.wrist_axes.solve(x, y, hint5, hint6)
 
     def _shoulders(self, G, q4, q5, q6, hint):
         """Step 3: ``(((q1, q2), (q1, q2)), f)`` or None.
@@ -1412,12 +1421,18 @@ class SphericalShoulderIK:
         gives ``q3`` (:meth:`_q3`).
         """
         w = self.w
-        w3, e3 = w[2], self.e3
+        w3 = w[2]
         c4, s4 = math.cos(q4), -math.sin(q4)
         c5, s5 = math.cos(q5), -math.sin(q5)
         c6, s6 = math.cos(q6), -math.sin(q6)
-        va = _rotate(w[5], c6, s6, *_rotate(w[4], c5, s5, *_rotate(w[3], c4, s4, *w3)))
-        vb = _rotate(w[5], c6, s6, *_rotate(w[4], c5, s5, *_rotate(w[3], c4, s4, *e3)))
+        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[0]
+        va = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
+                     a2 + c4 * b2 + s4 * d2)
+        va = _rotate(w[5], c6, s6, *va)
+        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[1]
+        vb = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
+                     a2 + c4 * b2 + s4 * d2)
+        vb = _rotate(w[5], c6, s6, *vb)
         (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
         v = (a00 * va[0] + a01 * va[1] + a02 * va[2],
              a10 * va[0] + a11 * va[1] + a12 * va[2],
