@@ -1580,11 +1580,6 @@ class SphericalShoulderIK:
             k += 1
 
 
-def _gap2(a, s):
-    """Squared distance of angle ``a`` from ``s`` modulo whole turns."""
-    return ((a - s + math.pi) % TWO_PI - math.pi) ** 2
-
-
 def _place1(a, s, lo, hi):
     """Copy of angle ``a`` nearest ``s`` inside ``[lo, hi]`` (whole turns), or None."""
     d = s - a
@@ -1592,23 +1587,6 @@ def _place1(a, s, lo, hi):
     if lo <= y <= hi:
         return y
     return _OnePose._near(a, s, lo, hi)     # the nearest copy is outside: the next one in
-
-
-def _place(q, seed, lower, upper):
-    """Each angle moved by whole turns to its copy nearest the seed inside the limits.
-
-    :returns: a new list, or None when a joint has no copy inside its limits.
-    """
-    out = []
-    for a, s, lo, hi in zip(q, seed, lower, upper):
-        d = s - a
-        y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
-        if not lo <= y <= hi:       # the nearest copy is outside: the next one in
-            y = _OnePose._near(a, s, lo, hi)
-            if y is None:
-                return None
-        out.append(y)
-    return out
 
 
 # ------------------------------------------------------------------ numeric
