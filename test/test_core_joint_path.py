@@ -171,6 +171,96 @@ def test_time_optimal_progress_is_the_trapezoid_on_a_straight_joint_path():
         make_profile('trapezoid', 1.0, 0.25, 1.0).duration, rel=5e-3)
 
 
+def _reference_progress(grid, dq, ddq, v_max, a_max, rate_max=np.inf, accel_max=np.inf,
+                        x_start=0.0):
+    """Reachability analysis by vertex enumeration: every interval's linear programme
+    solved by intersecting each pair of its constraint lines (the planner's former code)."""
+    big = 1e12
+    n_pts, n = dq.shape
+    dlam = np.diff(grid)
+    absdq = np.abs(dq)
+    moving = absdq > 1e-12
+    ratio = v_max / np.where(moving, absdq, 1.0)
+    xv = np.min(np.where(moving, np.minimum(ratio, np.sqrt(big)) ** 2, big), axis=1)
+    xv = np.minimum(xv, min(rate_max, np.sqrt(big)) ** 2)
+    u_lim = min(accel_max, big)
+    ones = np.ones((n_pts, 1))
+    A = np.hstack([dq, -dq, ones, -ones])
+    B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
+    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
+                   u_lim * ones, u_lim * ones])
+    d2_all = 2.0 * dlam[:, None]
+    A_int = np.hstack([A[:-1], A[1:] + d2_all * B[1:]])
+    B_int = np.hstack([B[:-1], B[1:]])
+    C_int = np.hstack([C[:-1], C[1:]])
+    m = A_int.shape[1] + 4
+    iu, ju = np.triu_indices(m, 1)
+    hi = np.zeros(n_pts)
+    for i in range(n_pts - 2, -1, -1):
+        d2 = 2.0 * dlam[i]
+        a = np.concatenate([A_int[i], [0.0, 0.0, d2, -d2]])
+        b = np.concatenate([B_int[i], [1.0, -1.0, 1.0, -1.0]])
+        c = np.concatenate([C_int[i], [xv[i], 0.0, hi[i + 1], 0.0]])
+        det = a[iu] * b[ju] - a[ju] * b[iu]
+        ok = np.abs(det) > 1e-14
+        det = np.where(ok, det, 1.0)
+        u = (c[iu] * b[ju] - c[ju] * b[iu]) / det
+        x = (a[iu] * c[ju] - a[ju] * c[iu]) / det
+        slack = c[:, None] + 1e-9 * (1.0 + np.abs(c[:, None])) \
+            - (a[:, None] * u[None, :] + b[:, None] * x[None, :])
+        feasible = ok & np.all(slack >= 0.0, axis=0)
+        hi[i] = max(float(np.max(x[feasible])), 0.0) if np.any(feasible) else 0.0
+    x = np.zeros(n_pts)
+    x[0] = max(float(x_start), 0.0)
+    for i in range(n_pts - 1):
+        d2 = 2.0 * dlam[i]
+        a = np.concatenate([A_int[i], [d2]])
+        c = np.concatenate([C_int[i] - B_int[i] * x[i], [hi[i + 1] - x[i]]])
+        pos, neg = a > 1e-14, a < -1e-14
+        u_hi = float(np.min(c[pos] / a[pos])) if np.any(pos) else u_lim
+        u_lo = float(np.max(c[neg] / a[neg])) if np.any(neg) else -u_lim
+        u_lo = max(u_lo, -x[i] / d2)
+        u_i = max(min(u_hi, u_lim), u_lo)
+        x[i + 1] = min(max(x[i] + d2 * u_i, 0.0), hi[i + 1])
+    x[-1] = 0.0
+    return x
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(3, 60), st.integers(1, 6), st.integers(0, 2 ** 32 - 1),
+       st.sampled_from(['joints', 'cartesian', 'entered']))
+def test_time_optimal_progress_is_the_vertex_enumeration(n_pts, n, seed, case):
+    # Against every vertex of every interval's linear programme: the same progress.
+    rng = np.random.default_rng(seed)
+    grid = np.concatenate([[0.0], np.sort(rng.uniform(0.0, 1.0, n_pts - 2)), [1.0]])
+    grid = np.unique(np.round(grid, 4))
+    still = rng.uniform(size=n) < 0.2                  # joints that do not move
+    dq = np.where(still, 0.0, rng.normal(size=(grid.size, n)) * rng.uniform(0.2, 5.0, n))
+    ddq = np.where(still, 0.0, rng.normal(size=(grid.size, n)) * 10.0)
+    v_max, a_max = rng.uniform(0.5, 3.0, n), rng.uniform(1.0, 10.0, n)
+    kwargs = {}
+    if case != 'joints':
+        kwargs = {'rate_max': rng.uniform(0.5, 5.0), 'accel_max': rng.uniform(0.5, 20.0)}
+    if case == 'entered':
+        kwargs['x_start'] = rng.uniform(0.0, 4.0)
+    x = time_optimal_progress(grid, dq, ddq, v_max, a_max, **kwargs)
+    ref = _reference_progress(grid, dq, ddq, v_max, a_max, **kwargs)
+    np.testing.assert_allclose(x, ref, rtol=1e-9, atol=1e-12)
+    # Within every limit at both ends of every interval (u constant per interval); a path
+    # entered faster than it allows brakes as hard as it must in its first interval.
+    first = 1 if case == 'entered' else 0
+    u = np.diff(x) / (2.0 * np.diff(grid))
+    for end in (0, 1):
+        xs = x[first + end:x.size - 1 + end]
+        k = slice(first + end, grid.size - 1 + end)
+        assert np.all(np.abs(dq[k] * u[first:, None] + ddq[k] * xs[:, None])
+                      <= a_max * (1.0 + 1e-9) + 1e-9)
+    assert np.all(np.abs(dq[1:]) * np.sqrt(x[1:])[:, None] <= v_max * (1.0 + 1e-9))
+    if 'accel_max' in kwargs:
+        assert np.all(np.abs(u[first:]) <= kwargs['accel_max'] * (1.0 + 1e-9))
+        assert np.all(np.sqrt(x[1:]) <= kwargs['rate_max'] * (1.0 + 1e-9))
+
+
 def test_optimal_retiming_is_faster_and_within_limits(robot):
     q0 = robot.home
     start = robot.fk(q0)

@@ -525,6 +525,63 @@ def _raise_tracking_failure(ct, robot, tracker, t, P, R, q_prev, sv, dp, dr):
 
 
 _BIG = 1e12
+#: A constraint row ``|a u + b x| <= c`` with ``|a|`` below this bounds ``x`` alone.
+_ALPHA_EPS = 1e-14
+
+
+def _controllable(d2, xv, alpha, beta, c, active):
+    """Backward pass of :func:`time_optimal_progress`: the largest controllable ``x_i``.
+
+    Interval ``i`` (``x_{i+1} = x_i + d2_i u_i``) admits ``(u, x)`` with
+    ``L_k(x) <= u <= U_j(x)`` for every row (``U_j = (c_j - beta_j x) / alpha_j``,
+    ``L_k = -(c_k + beta_k x) / alpha_k``), ``0 <= x <= xv_i``, ``x + d2 u >= 0`` and
+    ``x + d2 u <= hi_{i+1}``. ``hi_i`` is the largest such ``x``: a two-variable linear
+    programme. Its feasible ``x`` are those where every upper bound is above every lower
+    bound; each difference ``U_j - L_k`` is linear in ``x`` and not negative at ``x = 0``
+    (``c >= 0``; ``u = x = 0`` is always feasible), so it holds up to its root when it
+    falls, and ``hi_i`` is the smallest of those roots and the bounds on ``x``. Only the
+    bounds paired with ``x + d2 u <= hi_{i+1}`` depend on the interval after; the others
+    are worked out for all intervals at once.
+
+    :param d2: ``(N - 1,)`` ``2 dlambda``.
+    :param xv: ``(N,)`` the velocity bounds on ``x``.
+    :param alpha: ``(N - 1, m)`` ``|a|`` of every row.
+    :param beta: ``(N - 1, m)`` ``sign(a) b``.
+    :param c: ``(N - 1, m)`` the rows' bounds (>= 0).
+    :param active: ``(N - 1, m)`` ``alpha > _ALPHA_EPS`` (the rows bounding ``u``).
+    :returns: ``(N,)`` ``hi`` (0 at the last point).
+    """
+    n_pts = xv.size
+    # Rows first (m, N - 1): numpy is several times faster on long inner loops.
+    alpha, beta, c, active = alpha.T, beta.T, c.T, active.T
+    safe = np.where(active, alpha, 1.0)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        # Rows without u: |b| x <= c.
+        cap = c / np.where(active, 0.0, np.abs(beta))
+        x_fix = np.minimum(xv[:-1], np.min(cap, axis=0, where=~active, initial=np.inf))
+        uc = np.where(active, c / safe, np.inf)
+        us = np.where(active, beta / safe, 0.0)
+        # U_j - L_k = (uc_j + uc_k) - x (us_j - us_k) >= 0 up to x = 1 / r with
+        # r = (us_j - us_k) / (uc_j + uc_k) where positive (uc_j + uc_k > 0; inf for a
+        # row without u: r = 0). Also U_j against x + d2 u >= 0 (L = -x / d2):
+        # uc_j - x (us_j - 1 / d2).
+        r = np.max((us[:, None, :] - us[None, :, :]) / (uc[:, None, :] + uc[None, :, :]),
+                   axis=(0, 1))
+        r = np.maximum(r, np.max((us - 1.0 / d2) / uc, axis=0))
+        x_fix = np.minimum(x_fix, np.where(r > 0.0, 1.0 / r, np.inf))
+        # x + d2 u <= h against L_k: x <= (h + d2 uc_k) / (1 - d2 us_k) where that falls.
+        den = 1.0 - d2 * us
+        num = d2 * uc
+        use = active & (den > 0.0)
+    num = np.where(use, num, np.inf).T
+    den = np.where(use, den, 1.0).T
+    hi = [0.0] * n_pts
+    h = 0.0
+    for i, x_i, num_i, den_i in zip(range(n_pts - 2, -1, -1), x_fix[::-1].tolist(),
+                                    num[::-1].tolist(), den[::-1].tolist()):
+        h = max(min(x_i, min([(h + nk) / dk for nk, dk in zip(num_i, den_i)])), 0.0)
+        hi[i] = h
+    return np.array(hi)
 
 
 def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
@@ -536,8 +593,8 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     ``|dq_j| sqrt(x) <= v_max_j``, ``|dq_j u + ddq_j x| <= a_max_j``, ``sqrt(x) <= rate_max``,
     ``|u| <= accel_max`` at both ends of every interval (TOPP-RA's interpolation scheme).
     A backward pass computes the largest controllable ``x_i`` (a two-variable linear
-    programme per interval, solved exactly by its vertices), a forward pass takes the
-    largest admissible ``u_i`` from rest to rest.
+    programme per interval, solved exactly: :func:`_controllable`), a forward pass takes
+    the largest admissible ``u_i`` from rest to rest.
 
     :param grid: ``(N,)`` increasing progress values from 0 to 1.
     :param dq: ``(N, n)`` ``dq / dlambda``.
@@ -562,46 +619,42 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     xv = np.min(np.where(moving, np.minimum(ratio, math.sqrt(_BIG)) ** 2, _BIG), axis=1)
     xv = np.minimum(xv, min(rate_max, math.sqrt(_BIG)) ** 2)
     u_lim = min(accel_max, _BIG)
+    # Every constraint is |a u + b x| <= c, at both ends of every interval (TOPP-RA's
+    # interpolation scheme: at (u_i, x_i) and at (u_i, x_i + 2 dlambda u_i)): columns
+    # 0..n of interval i are its start (the joints, then |u| <= u_lim), n+1.. its end.
+    d2_all = 2.0 * dlam
     ones = np.ones((n_pts, 1))
-    A = np.hstack([dq, -dq, ones, -ones])
-    B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
-    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
-                   u_lim * ones, u_lim * ones])
-    # Interpolation scheme (as TOPP-RA's default): the constraints of interval i hold at
-    # both of its ends, at (u_i, x_i) and at (u_i, x_i + 2 dlambda u_i).
-    d2_all = 2.0 * dlam[:, None]
-    A_int = np.hstack([A[:-1], A[1:] + d2_all * B[1:]])
-    B_int = np.hstack([B[:-1], B[1:]])
-    C_int = np.hstack([C[:-1], C[1:]])
-    m = A_int.shape[1] + 4
-    iu, ju = np.triu_indices(m, 1)
-    hi = np.zeros(n_pts)
-    for i in range(n_pts - 2, -1, -1):
-        d2 = 2.0 * dlam[i]
-        a = np.concatenate([A_int[i], [0.0, 0.0, d2, -d2]])
-        b = np.concatenate([B_int[i], [1.0, -1.0, 1.0, -1.0]])
-        c = np.concatenate([C_int[i], [xv[i], 0.0, hi[i + 1], 0.0]])
-        det = a[iu] * b[ju] - a[ju] * b[iu]
-        ok = np.abs(det) > 1e-14
-        det = np.where(ok, det, 1.0)
-        u = (c[iu] * b[ju] - c[ju] * b[iu]) / det
-        x = (a[iu] * c[ju] - a[ju] * c[iu]) / det
-        slack = c[:, None] + 1e-9 * (1.0 + np.abs(c[:, None])) \
-            - (a[:, None] * u[None, :] + b[:, None] * x[None, :])
-        feasible = ok & np.all(slack >= 0.0, axis=0)
-        hi[i] = max(float(np.max(x[feasible])), 0.0) if np.any(feasible) else 0.0
+    A = np.hstack([dq, ones])
+    B = np.hstack([ddq, 0.0 * ones])
+    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), u_lim * ones])
+    a = np.hstack([A[:-1], A[1:] + d2_all[:, None] * B[1:]])
+    b = np.hstack([B[:-1], B[1:]])
+    c = np.hstack([C[:-1], C[1:]])
+    # Written as bounds on u: u <= (c - beta x) / alpha and u >= -(c + beta x) / alpha
+    # (alpha = |a|, beta = sign(a) b); a row with alpha ~ 0 bounds x alone (x <= c / |b|).
+    alpha = np.abs(a)
+    beta = np.where(a < 0.0, -b, b)
+    active = alpha > _ALPHA_EPS
+    hi = _controllable(d2_all, xv, alpha, beta, c, active)
     x = np.zeros(n_pts)
     x[0] = max(float(x_start), 0.0)
+    # Forward pass: the largest u_i the constraints of interval i and x_{i+1} <= hi[i+1]
+    # admit (in plain floats: a handful of values per interval).
+    # (Rows without u: c = inf, b = 0, a = 1 bound nothing.)
+    c_l = np.where(active, c, np.inf).tolist()
+    b_l = np.where(active, beta, 0.0).tolist()
+    a_l = np.where(active, alpha, 1.0).tolist()
+    hi_l, d2_l = hi.tolist(), d2_all.tolist()
+    xi = float(x[0])
+    out = [xi]
     for i in range(n_pts - 1):
-        d2 = 2.0 * dlam[i]
-        a = np.concatenate([A_int[i], [d2]])
-        c = np.concatenate([C_int[i] - B_int[i] * x[i], [hi[i + 1] - x[i]]])
-        pos, neg = a > 1e-14, a < -1e-14
-        u_hi = float(np.min(c[pos] / a[pos])) if np.any(pos) else u_lim
-        u_lo = float(np.max(c[neg] / a[neg])) if np.any(neg) else -u_lim
-        u_lo = max(u_lo, -x[i] / d2)
-        u_i = max(min(u_hi, u_lim), u_lo)
-        x[i + 1] = min(max(x[i] + d2 * u_i, 0.0), hi[i + 1])
+        d2, rows = d2_l[i], tuple(zip(c_l[i], b_l[i], a_l[i]))
+        u_hi = min(min([(ci - bi * xi) / ai for ci, bi, ai in rows]),
+                   (hi_l[i + 1] - xi) / d2, u_lim)
+        u_lo = max(max([-((ci + bi * xi) / ai) for ci, bi, ai in rows]), -xi / d2)
+        xi = min(max(xi + d2 * max(u_hi, u_lo), 0.0), hi_l[i + 1])
+        out.append(xi)
+    x = np.array(out)
     x[-1] = 0.0
     if n_pts > 2 and np.any(np.sqrt(x[:-1]) + np.sqrt(x[1:]) <= 0.0):
         raise InfeasibleTimingError('time-optimal re-timing found no motion along the path '
