@@ -394,9 +394,13 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     for all samples when ``threshold`` is ``None``. Otherwise only where the lower bound
     ``b = 1 / |J^-1|_F <= sigma_min`` (``|J^-1|_2 <= |J^-1|_F``) is below ``threshold``; the
     other samples get that bound, so every comparison ``SV < x`` with ``x <= threshold``
-    gives the exact answer. With ``exact_minimum`` also where ``b <= sqrt(n) min(b)``:
-    ``sigma_min <= sqrt(n) b`` (``|J^-1|_F <= sqrt(n) |J^-1|_2``), so the sample with the
-    smallest singular value is among them and ``SV.min()`` is exact.
+    gives the exact answer.
+
+    With ``exact_minimum`` the bound is the tighter ``b = |M^2|_F^(-1/4)`` with
+    ``M = J^-T J^-1`` (its eigenvalues are ``1 / sigma_i^2``, so ``|M^2|_F^2`` sums
+    ``sigma_i^-8``: within ``n^(1/8)`` of ``sigma_min``, about 1.001-1.06 on a UR5 path);
+    the sample with the smallest ``b`` is solved exactly, giving ``s``, then every sample
+    with ``b < s`` (any other has ``sigma_min >= b >= s``), so ``SV.min()`` is exact.
 
     :param J: ``(N, n, n)`` Jacobians.
     :param J_inv: ``(N, n, n)`` their inverses.
@@ -405,19 +409,31 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     :returns: ``(N,)``.
     """
     if threshold is None:
-        exact = slice(None)
         SV = np.empty(J.shape[0])
-    else:
-        with np.errstate(divide='ignore', invalid='ignore'):
+        _exact_singular_values(J, slice(None), SV)
+        return SV
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        if exact_minimum and J.shape[0]:
+            M = np.swapaxes(J_inv, 1, 2) @ J_inv
+            M = M @ M
+            SV = np.einsum('nij,nij->n', M, M) ** -0.125
+        else:
             SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
-        if exact_minimum and SV.size:
-            threshold = max(threshold, math.sqrt(J.shape[-1]) * SV.min() * (1.0 + 1e-9))
-        exact = np.flatnonzero(~(SV >= threshold))
-        if exact.size == 0:
-            return SV
-    Je = J[exact]
-    SV[exact] = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(Je, 1, 2) @ Je)[:, 0], 0.0))
+    exact = np.flatnonzero(~(SV >= threshold))
+    if exact_minimum and SV.size:
+        exact = np.union1d(exact, [int(np.argmin(SV))])
+        _exact_singular_values(J, exact, SV)
+        more = np.flatnonzero(~(SV >= SV[exact].min() * (1.0 + 1e-9)))
+        exact = np.setdiff1d(more, exact, assume_unique=True)
+    if exact.size:
+        _exact_singular_values(J, exact, SV)
     return SV
+
+
+def _exact_singular_values(J, rows, SV):
+    """``SV[rows]``: the smallest singular values of ``J[rows]`` (from ``J^T J``)."""
+    Je = J[rows]
+    SV[rows] = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(Je, 1, 2) @ Je)[:, 0], 0.0))
 
 
 def _wrap_angle(x):
@@ -803,10 +819,14 @@ def _optimal(ct, tracker, q0, samples, v_max, a_max):
 
     The geometric path is the one of :meth:`CartesianTrajectory.geometry_state`
     (translation and rotation proportional); its joint derivatives come from the IK on a
-    grid of one point per sample (100 to 500).
+    grid of one point per sample (100 to 500). That pass only shapes the timing (the
+    re-timed trajectory is solved and checked in full afterwards), so the closed form
+    treats it as a discarded pass: no Pinocchio re-verification, exact singular values
+    only near a singularity; its limit, continuity and singularity checks still run.
     """
     grid = np.linspace(0.0, 1.0, int(min(max(samples, 100), 500)) + 1)
-    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True)
+    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True,
+                           accept=lambda QD, QDD: False)
     rate_max, accel_max = ct.progress_limits()
     x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
     return ct.with_timing(TabulatedTiming(grid, x))
