@@ -259,6 +259,24 @@ def test_time_scaled_and_retimed():
         ct.time_scaled(0.0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.floats(1.0, 8.0), st.sampled_from(['trapezoid', 'sine']))
+def test_time_scaled_copy_is_at_rest_at_its_end(factor, profile):
+    # duration * factor / factor may round below the profile's own end: the last sample
+    # (t = duration, as the joint path samples it) must still be the goal at rest.
+    for ct in (plan_lin(A, B, LIMITS, profile=profile),
+               plan_lin(A, B, LIMITS, profile=profile).retimed(0.7, 0.3)):
+        slow = ct.time_scaled(factor)
+        P, R, v, w, a, alpha = slow.sample_state(np.array([slow.duration, 2 * slow.duration]))
+        for x in (v, w, a, alpha):
+            assert np.all(x == 0.0)
+        np.testing.assert_allclose(P[0], B.translation, atol=1e-12)
+        np.testing.assert_allclose(R[0], B.rotation, atol=1e-12)
+        # Just before the end it still moves (decelerating).
+        a_before = slow.sample_state(np.array([slow.duration * (1.0 - 1e-9)]))[4]
+        assert np.linalg.norm(a_before) > 0.0
+
+
 def test_bad_inputs():
     with pytest.raises(InvalidInputError, match='pinocchio.SE3'):
         plan_lin(np.eye(4), B, LIMITS)

@@ -255,7 +255,13 @@ class _Timed:
 
     def sample(self, t):
         k = self.factor
-        s, v, a = self.profile.sample(np.asarray(t, dtype=float) / k)
+        t = np.asarray(t, dtype=float)
+        tau = t / k
+        if k != 1.0:
+            # At and after the end the motion is at rest, as the profile is at its own end:
+            # (duration k) / k may round to just below the profile's duration.
+            tau = np.where(t >= self.duration, np.maximum(tau, self.profile.duration), tau)
+        s, v, a = self.profile.sample(tau)
         return np.atleast_1d(s), np.atleast_1d(v) / k, np.atleast_1d(a) / (k * k)
 
 

@@ -293,17 +293,22 @@ def _acos_parts(base, value, radius):
     return np.broadcast_to(base, c.shape), np.arccos(c)
 
 
-def _turn(w, c, angle, x):
-    """Rotate ``x`` by ``angle`` about the unit axis ``w`` through point ``c``.
+def _rodrigues(K, K2, c, sin, cm, x):
+    """Rotate ``x`` about the unit axis ``w`` (``K = [w]x``, ``K2 = K K``) through ``c``.
 
-    ``c`` None: ``x`` is a vector. Broadcasts over ``angle`` (``(...)``) and ``x``
-    (``(..., 3)``).
+    ``Rot(w, angle) x = x + sin K x + (1 - cos) K^2 x`` with the angle's ``sin`` and
+    ``cm = 1 - cos`` given (any shape, broadcast against ``x``'s leading shape); ``c`` None:
+    ``x`` is a vector. A constant ``x`` (``(3,)``) costs two outer products, a stack of
+    them two matrix products of its ``(M, 3)`` rows.
     """
     if c is not None:
         x = x - c
-    angle = np.asarray(angle)[..., None]
-    cos = np.cos(angle)
-    y = x * cos + _cross_last(w, x) * np.sin(angle) + w * ((x @ w)[..., None] * (1.0 - cos))
+    sin, cm = sin[..., None], cm[..., None]
+    if x.ndim == 1:
+        y = x + sin * (K @ x) + cm * (K2 @ x)
+    else:
+        rows = x.reshape(-1, 3)
+        y = x + sin * (rows @ K.T).reshape(x.shape) + cm * (rows @ K2.T).reshape(x.shape)
     return y + c if c is not None else y
 
 
@@ -453,20 +458,15 @@ class AnalyticIK:
 
     # ---------------------------------------------------------------- kinematics
 
-    def _rotations(self, i, angle):
-        """Rotations about axis ``i`` by ``angle`` (any shape) -> ``(..., 3, 3)``."""
-        angle = np.asarray(angle, dtype=float)
-        s = np.sin(angle)[..., None, None]
-        c = np.cos(angle)[..., None, None]
-        return _EYE3 + s * self._K[i] + (1.0 - c) * self._K2[i]
-
-    def _motion(self, i, angle):
-        """Rigid motion about joint axis ``i``: ``(R, t)`` with ``x -> R x + t``."""
-        R = self._rotations(i, angle)
-        return R, self.points[i] - R @ self.points[i]
-
     def chain(self, Q):
         """Tip pose and the current joint axes for configurations ``Q``.
+
+        The rotations are accumulated as ``R_<i+1 = R_<i + sin q_i R_<i K_i +
+        (1 - cos q_i) R_<i K_i^2`` (Rodrigues, ``K_i = [w_i]x``) and the translations as
+        ``t_<i+1 = c_i' - R_<i+1 c_i`` (``c_i' = R_<i c_i + t_<i``: the point of axis ``i``
+        now); every product is one matrix product of the ``(3 N, 3)`` stacked rows with a
+        constant ``3 x 3`` or a vector (numpy's small-matrix stacks are several times
+        slower).
 
         :param Q: ``(..., 6)`` configurations.
         :returns: ``(p (..., 3), R (..., 3, 3), axes (..., 6, 3), points (..., 6, 3))``,
@@ -474,18 +474,28 @@ class AnalyticIK:
         """
         Q = np.asarray(Q, dtype=float)
         shape = Q.shape[:-1]
-        R = np.broadcast_to(_EYE3, shape + (3, 3))
-        t = np.zeros(shape + (3,))
-        axes = np.empty(shape + (6, 3))
-        points = np.empty(shape + (6, 3))
-        for i in range(6):
-            axes[..., i, :] = R @ self.axes[i]
-            points[..., i, :] = np.einsum('...ij,j->...i', R, self.points[i]) + t
-            Ri, ti = self._motion(i, Q[..., i])
-            t = np.einsum('...ij,...j->...i', R, ti) + t
-            R = R @ Ri
+        Qf = Q.reshape(-1, 6)
+        N = Qf.shape[0]
+        S, Cm = np.sin(Qf), 1.0 - np.cos(Qf)
+        K, K2, w, c = self._K, self._K2, self.axes, self.points
+        axes = np.empty((N, 6, 3))
+        points = np.empty((N, 6, 3))
+        axes[:, 0] = w[0]
+        points[:, 0] = c[0]
+        R = _EYE3.ravel() + S[:, :1] * K[0].ravel() + Cm[:, :1] * K2[0].ravel()   # (N, 9)
+        t = c[0] - (R.reshape(N * 3, 3) @ c[0]).reshape(N, 3)
+        for i in range(1, 6):
+            Rf = R.reshape(N * 3, 3)
+            axes[:, i] = (Rf @ w[i]).reshape(N, 3)
+            points[:, i] = (Rf @ c[i]).reshape(N, 3) + t
+            R = R + S[:, i:i + 1] * (Rf @ K[i]).reshape(N, 9) \
+                + Cm[:, i:i + 1] * (Rf @ K2[i]).reshape(N, 9)
+            t = points[:, i] - (R.reshape(N * 3, 3) @ c[i]).reshape(N, 3)
         RM, pM = self.home_pose
-        return (np.einsum('...ij,j->...i', R, pM) + t, R @ RM, axes, points)
+        Rf = R.reshape(N * 3, 3)
+        p = (Rf @ pM).reshape(N, 3) + t
+        return (p.reshape(shape + (3,)), (Rf @ RM).reshape(shape + (3, 3)),
+                axes.reshape(shape + (6, 3)), points.reshape(shape + (6, 3)))
 
     def fk(self, Q):
         """Tip poses of configurations ``Q`` (``(..., 6)``): ``(p (..., 3), R (..., 3, 3))``.
@@ -585,7 +595,8 @@ class AnalyticIK:
         w2 = w[1]
         lead = (N,) + (1,) * np.ndim(s1)
         # 1. crossing point of axes 5 and 6.
-        p5 = R @ self._c56_tip + P
+        Rf = R.reshape(-1, 3)             # stacked rows: one matrix-vector product each
+        p5 = (Rf @ self._c56_tip).reshape(N, 3) + P
         x = p5 - c[0]
         # 2. q1: n(q1) . x = d4 with n(q1) = Rot(w1, q1) w2.
         ux = x @ w[0]
@@ -596,9 +607,11 @@ class AnalyticIK:
         base1, half1 = base1.reshape(lead), half1.reshape(lead)
         q1 = base1 + s1 * half1
         q1_alt = base1 - s1 * half1
-        n = _turn(w[0], None, q1, w2)
+        K, K2 = self._K, self._K2
+        sin1, cm1 = np.sin(q1), 1.0 - np.cos(q1)
+        n = _rodrigues(K[0], K2[0], None, sin1, cm1, w2)
         # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
-        z = (R @ self._w6_tip).reshape(lead + (3,))
+        z = (Rf @ self._w6_tip).reshape(lead + (3,))
         base5, half5 = _acos_parts(math.atan2(self._b5, self._a5), _dot(n, z) - self._k5,
                                    math.hypot(self._a5, self._b5))
         q5 = base5 + s5 * half5
@@ -606,8 +619,9 @@ class AnalyticIK:
         # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
         RM, pM = self.home_pose
         Rl = R.reshape(lead + (3, 3))
-        v = np.einsum('ij,...kj,...k->...i', RM, Rl, n)
-        m = _turn(w[4], None, -q5, w2)
+        v = np.einsum('...kj,...k->...j', Rl, n) @ RM.T
+        sin5, cm5 = -np.sin(q5), 1.0 - np.cos(q5)        # of -q5
+        m = _rodrigues(K[4], K2[4], None, sin5, cm5, w2)
         v, m = np.broadcast_arrays(v, m)
         w6 = w[5]
         vp = v - (v @ w6)[..., None] * w6
@@ -617,14 +631,18 @@ class AnalyticIK:
         hint = np.asarray(q6_singular, dtype=float).reshape((-1,) + (1,) * np.ndim(s1))
         q6 = np.where(singular, np.broadcast_to(hint, q6.shape), q6)
         # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4, applied to e1 and to c4 only.
-        g = _turn(w[5], None, -q6, _turn(w[4], None, -q5, self._e1))
-        p4 = _turn(w[5], c[5], -q6, _turn(w[4], c[4], -q5, c[3]))
-        RT = (R @ RM.T).reshape(lead + (3, 3))
-        tT = (P - (R @ RM.T) @ pM).reshape(lead + (3,))
+        sin6, cm6 = -np.sin(q6), 1.0 - np.cos(q6)        # of -q6
+        g = _rodrigues(K[5], K2[5], None, sin6, cm6,
+                       _rodrigues(K[4], K2[4], None, sin5, cm5, self._e1))
+        p4 = _rodrigues(K[5], K2[5], c[5], sin6, cm6,
+                        _rodrigues(K[4], K2[4], c[4], sin5, cm5, c[3]))
+        RT = (Rf @ RM.T).reshape(N, 3, 3)
+        tT = (P - (RT.reshape(-1, 3) @ pM).reshape(N, 3)).reshape(lead + (3,))
+        RT = RT.reshape(lead + (3, 3))
         g = np.einsum('...ij,...j->...i', RT, g)
         p4 = np.einsum('...ij,...j->...i', RT, p4) + tT
-        g = _turn(w[0], None, -q1, g)
-        p4 = _turn(w[0], c[0], -q1, p4)
+        g = _rodrigues(K[0], K2[0], None, -sin1, cm1, g)
+        p4 = _rodrigues(K[0], K2[0], c[0], -sin1, cm1, p4)
         q234 = np.arctan2(g @ self._e2, g @ self._e1)
         D = self._plane(p4)
         base3, half3 = _acos_parts(-self._phi23, _dot(D, D) - self._n2 ** 2 - self._n3 ** 2,
