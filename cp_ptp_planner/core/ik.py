@@ -181,6 +181,11 @@ def _pose_errors(dM):
     return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
 
 
+def _cross3(a0, a1, a2, b0, b1, b2):
+    """The cross product ``a x b`` of vectors given by their coordinates (arrays)."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 def _cross_last(a, b):
     """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
@@ -529,26 +534,40 @@ class AnalyticIK:
     def jacobian_rate_times(p, axes, points, qd):
         """``Jdot qd``: the velocity-product part of the tip's (classical) acceleration.
 
+        Worked out per coordinate on ``(6, M)`` arrays (joints first, samples along the
+        rows: numpy's inner loops then run over the samples, not over 3 coordinates).
+
         :param p: ``(..., 3)`` tip positions (from :meth:`chain`).
         :param axes: ``(..., 6, 3)`` current joint axes.
         :param points: ``(..., 6, 3)`` points on them.
         :param qd: ``(..., 6)`` joint velocities.
         :returns: ``(..., 6)`` ``[dJ/dt qd]``, linear then angular.
         """
-        wq = axes * qd[..., None]                     # w_i qd_i
-        omega = np.cumsum(wq, axis=-2) - wq            # angular velocity of link i-1
+        shape = np.shape(qd)[:-1]
+        M = int(np.prod(shape, dtype=int))
+        a0, a1, a2 = np.ascontiguousarray(np.reshape(axes, (M, 6, 3)).transpose(2, 1, 0))
+        c0, c1, c2 = np.ascontiguousarray(np.reshape(points, (M, 6, 3)).transpose(2, 1, 0))
+        p0, p1, p2 = np.reshape(p, (M, 3)).T
+        qd = np.ascontiguousarray(np.reshape(qd, (M, 6)).T)
+        w0, w1, w2 = a0 * qd, a1 * qd, a2 * qd                  # w_i qd_i
+        # Angular velocity of link i-1 (and of the whole chain: the last cumulative sum).
+        cw0, cw1, cw2 = np.cumsum(w0, axis=0), np.cumsum(w1, axis=0), np.cumsum(w2, axis=0)
+        o0, o1, o2 = cw0 - w0, cw1 - w1, cw2 - w2
         # Velocity of the tip and of the points on the axes (moving with link i-1):
         # sum_j<i w_j qd_j x (c_i - c_j) = omega_i x c_i - sum_j<i (w_j qd_j x c_j).
-        moment = _cross_last(wq, points)
-        before = np.cumsum(moment, axis=-2) - moment
-        c_dot = _cross_last(omega, points) - before
-        p_dot = _cross_last(np.sum(wq, axis=-2), p) - np.sum(moment, axis=-2)
-        w_dot = _cross_last(omega, axes)
-        lin = _cross_last(w_dot, p[..., None, :] - points) \
-            + _cross_last(axes, p_dot[..., None, :] - c_dot)
-        lin = np.sum(lin * qd[..., None], axis=-2)
-        ang = np.sum(w_dot * qd[..., None], axis=-2)
-        return np.concatenate((lin, ang), axis=-1)
+        m0, m1, m2 = _cross3(w0, w1, w2, c0, c1, c2)
+        cm0, cm1, cm2 = np.cumsum(m0, axis=0), np.cumsum(m1, axis=0), np.cumsum(m2, axis=0)
+        x0, x1, x2 = _cross3(o0, o1, o2, c0, c1, c2)
+        cd0, cd1, cd2 = x0 - (cm0 - m0), x1 - (cm1 - m1), x2 - (cm2 - m2)
+        pd0, pd1, pd2 = _cross3(cw0[-1], cw1[-1], cw2[-1], p0, p1, p2)
+        pd0, pd1, pd2 = pd0 - cm0[-1], pd1 - cm1[-1], pd2 - cm2[-1]
+        d0, d1, d2 = _cross3(o0, o1, o2, a0, a1, a2)             # w_dot_i
+        y0, y1, y2 = _cross3(d0, d1, d2, p0 - c0, p1 - c1, p2 - c2)
+        z0, z1, z2 = _cross3(a0, a1, a2, pd0 - cd0, pd1 - cd1, pd2 - cd2)
+        out = np.empty((6, M))
+        for k, part in enumerate((y0 + z0, y1 + z1, y2 + z2, d0, d1, d2)):
+            out[k] = (part * qd).sum(axis=0)
+        return out.T.reshape(shape + (6,))
 
     # ---------------------------------------------------------------- inverse
 
