@@ -668,7 +668,9 @@ def test_a_lin_path_queued_behind_a_lin_blends_at_its_first_junction(program, pl
     assert cont.info['blend_radii'] == '0.05, 0.05, 0.05' and cont.reason == ''
     spliced = check_multi(planner, traj, program.tail, program.tau_splice, cont, items,
                           plan2, RADIUS)
-    goal4 = moved(items[-1].target, (0.0, 0.0, 0.1))
+    # 0.12 m: half of it is more than RADIUS (at 0.1 m the radius would be exactly half
+    # the path, and the last bit of the IK start's FK decided whether it is reduced).
+    goal4 = moved(items[-1].target, (0.0, 0.0, 0.12))
     item4 = SequenceItem('lin', goal4)
     plan4 = planner.plan_lin(cont.plan.goal, goal4)
     entry = advance.sphere_entry(planner, spliced, cont.tail, RADIUS)

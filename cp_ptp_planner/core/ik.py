@@ -182,7 +182,7 @@ def _pose_errors(dM):
 
 
 def _cross3(a0, a1, a2, b0, b1, b2):
-    """The cross product ``a x b`` of vectors given by their coordinates (arrays)."""
+    """Return the cross product ``a x b`` of vectors given by their coordinates (arrays)."""
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 

@@ -158,7 +158,8 @@ class _Tracker:
         self.bRo = self.bMo.rotation.copy()
         # Closed-form IK of all samples at once where the arm has the UR shape.
         self.analytic = robot.analytic_ik if ik_options.analytic else None
-        #: ``(Q, positions, rotations)``: Pinocchio FK of the last closed-form pass.
+        #: ``(Q, positions, rotations, position errors, orientation errors)``: Pinocchio
+        #: FK of the last closed-form pass and its deviations from the poses solved for.
         self.last_fk = None
         #: ``(trajectory, times, P, R)``: the poses the last pass solved for.
         self.last_poses = None
@@ -368,7 +369,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', R, rotations)), axis=1)
     if e_p.max() > p_tol or e_r.max() > r_tol:
         return None
-    tracker.last_fk = (Q, positions, rotations)
+    tracker.last_fk = (Q, positions, rotations, e_p, e_r)
     _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV)
     return Q, QD, QDD, SV
 
@@ -793,18 +794,19 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
             mode = 'uniform'
             used = 'uniform' if used in ('none', 'uniform') else used.split('+')[0] + '+uniform'
             current = current.time_scaled(needed * (1.0 + 1e-3))
-    if tracker.last_fk is not None and tracker.last_fk[0] is Q:
-        positions, rotations = tracker.last_fk[1:]
-    else:
-        positions, rotations = robot.fk_batch(Q)
     last = tracker.last_poses
-    if last is not None and last[0] is current and last[1] is times:
-        P_ideal, R_ideal = last[2], last[3]
+    same_poses = last is not None and last[0] is current and last[1] is times
+    fk = tracker.last_fk if tracker.last_fk is not None and tracker.last_fk[0] is Q else None
+    if fk is not None and same_poses:
+        # The closed form's verification measured these samples against these poses.
+        e_p, e_r = fk[3:]
     else:
-        P_ideal, R_ideal = current.sample_arrays(times)
-    dev_p = float(np.linalg.norm(positions - P_ideal, axis=1).max())
-    dev_r = float(np.linalg.norm(
-        batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1).max())
+        positions, rotations = fk[1:3] if fk is not None else robot.fk_batch(Q)
+        P_ideal, R_ideal = last[2:] if same_poses else current.sample_arrays(times)
+        e_p = np.linalg.norm(positions - P_ideal, axis=1)
+        e_r = np.linalg.norm(
+            batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1)
+    dev_p, dev_r = float(e_p.max()), float(e_r.max())
     slowdown = current.duration / base_duration if base_duration > 0 else 1.0
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
                            slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
