@@ -582,9 +582,10 @@ def _controllable(d2, xv, alpha, beta, c, active):
         # r = (us_j - us_k) / (uc_j + uc_k) where positive (uc_j + uc_k > 0; inf for a
         # row without u: r = 0). Also U_j against x + d2 u >= 0 (L = -x / d2):
         # uc_j - x (us_j - 1 / d2).
-        r = np.max((us[:, None, :] - us[None, :, :]) / (uc[:, None, :] + uc[None, :, :]),
-                   axis=(0, 1))
-        r = np.maximum(r, np.max((us - 1.0 / d2) / uc, axis=0))
+        # (fmax ignores the 0 / 0 of two rows with c = 0 and the same slope: no bound.)
+        r = np.fmax.reduce((us[:, None, :] - us[None, :, :])
+                           / (uc[:, None, :] + uc[None, :, :]), axis=(0, 1))
+        r = np.fmax(r, np.fmax.reduce((us - 1.0 / d2) / uc, axis=0))
         x_fix = np.minimum(x_fix, np.where(r > 0.0, 1.0 / r, np.inf))
         # x + d2 u <= h against L_k: x <= (h + d2 uc_k) / (1 - d2 us_k) where that falls.
         den = 1.0 - d2 * us
