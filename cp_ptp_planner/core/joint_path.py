@@ -62,7 +62,8 @@ from cp_ptp_planner.core.cartesian import TabulatedTiming
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
-from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
+from cp_ptp_planner.core.ik import (_POLISH_TOL, batched_log3, IKOptions,
+                                    nearest_turns)
 from cp_ptp_planner.core.trajectory import ENFORCE_RTOL, SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
@@ -314,7 +315,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
         first, b = tracker.start_branch[1:]
     else:
         start = ik._one.branches(P[0].tolist(), R[0].tolist(), float(q0[5]))   # (8, 6)
-        start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
+        start, dp, dr = _polished_start(robot, ik, start, P[0], R[0])
         first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
         inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
         usable = inside & (dp <= p_tol) & (dr <= r_tol)
@@ -372,6 +373,30 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     tracker.last_fk = (Q, positions, rotations, e_p, e_r)
     _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV)
     return Q, QD, QDD, SV
+
+
+def _polished_start(robot, ik, start, P, R):
+    """The eight closed-form branches of the first sample, polished; their pose errors.
+
+    Pinocchio's forward kinematics of the (at most eight) branches first: when every one
+    is already within the polish tolerance, the polish would take no step (it costs more
+    than the FK for so few poses, numpy's per-call overhead); otherwise
+    :meth:`~cp_ptp_planner.core.ik.AnalyticIK.polish` as always.
+
+    :returns: ``(branches (8, 6), position errors (8,), orientation errors (8,))``; NaN
+        for a branch the pose does not have.
+    """
+    start = np.asarray(start, dtype=float)
+    have = np.flatnonzero(np.all(np.isfinite(start), axis=1))
+    dp = np.full(start.shape[0], np.nan)
+    dr = np.full(start.shape[0], np.nan)
+    if have.size:
+        positions, rotations = robot.fk_batch(start[have])
+        dp[have] = np.linalg.norm(positions - P, axis=1)
+        dr[have] = np.linalg.norm(batched_log3(np.einsum('ji,njk->nik', R, rotations)), axis=1)
+        if dp[have].max() > _POLISH_TOL or dr[have].max() > _POLISH_TOL:
+            start, _, dp, dr, _ = ik.polish(start, P, R)
+    return start, dp, dr
 
 
 def _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV):
