@@ -376,7 +376,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
 
 
 def _polished_start(robot, ik, start, P, R):
-    """The eight closed-form branches of the first sample, polished; their pose errors.
+    """Polish the eight closed-form branches of the first sample; return their pose errors.
 
     Pinocchio's forward kinematics of the (at most eight) branches first: when every one
     is already within the polish tolerance, the polish would take no step (it costs more
