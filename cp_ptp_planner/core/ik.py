@@ -203,6 +203,11 @@ def _pose_errors(dM):
     return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
 
 
+def _cross3(a0, a1, a2, b0, b1, b2):
+    """Return the cross product ``a x b`` of vectors given by their coordinates (arrays)."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 def _cross_last(a, b):
     """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
@@ -321,17 +326,22 @@ def _acos_parts(base, value, radius):
     return np.broadcast_to(base, c.shape), np.arccos(c)
 
 
-def _turn(w, c, angle, x):
-    """Rotate ``x`` by ``angle`` about the unit axis ``w`` through point ``c``.
+def _rodrigues(K, K2, c, sin, cm, x):
+    """Rotate ``x`` about the unit axis ``w`` (``K = [w]x``, ``K2 = K K``) through ``c``.
 
-    ``c`` None: ``x`` is a vector. Broadcasts over ``angle`` (``(...)``) and ``x``
-    (``(..., 3)``).
+    ``Rot(w, angle) x = x + sin K x + (1 - cos) K^2 x`` with the angle's ``sin`` and
+    ``cm = 1 - cos`` given (any shape, broadcast against ``x``'s leading shape); ``c`` None:
+    ``x`` is a vector. A constant ``x`` (``(3,)``) costs two outer products, a stack of
+    them two matrix products of its ``(M, 3)`` rows.
     """
     if c is not None:
         x = x - c
-    angle = np.asarray(angle)[..., None]
-    cos = np.cos(angle)
-    y = x * cos + _cross_last(w, x) * np.sin(angle) + w * ((x @ w)[..., None] * (1.0 - cos))
+    sin, cm = sin[..., None], cm[..., None]
+    if x.ndim == 1:
+        y = x + sin * (K @ x) + cm * (K2 @ x)
+    else:
+        rows = x.reshape(-1, 3)
+        y = x + sin * (rows @ K.T).reshape(x.shape) + cm * (rows @ K2.T).reshape(x.shape)
     return y + c if c is not None else y
 
 
@@ -481,20 +491,15 @@ class AnalyticIK:
 
     # ---------------------------------------------------------------- kinematics
 
-    def _rotations(self, i, angle):
-        """Rotations about axis ``i`` by ``angle`` (any shape) -> ``(..., 3, 3)``."""
-        angle = np.asarray(angle, dtype=float)
-        s = np.sin(angle)[..., None, None]
-        c = np.cos(angle)[..., None, None]
-        return _EYE3 + s * self._K[i] + (1.0 - c) * self._K2[i]
-
-    def _motion(self, i, angle):
-        """Rigid motion about joint axis ``i``: ``(R, t)`` with ``x -> R x + t``."""
-        R = self._rotations(i, angle)
-        return R, self.points[i] - R @ self.points[i]
-
     def chain(self, Q):
         """Tip pose and the current joint axes for configurations ``Q``.
+
+        The rotations are accumulated as ``R_<i+1 = R_<i + sin q_i R_<i K_i +
+        (1 - cos q_i) R_<i K_i^2`` (Rodrigues, ``K_i = [w_i]x``) and the translations as
+        ``t_<i+1 = c_i' - R_<i+1 c_i`` (``c_i' = R_<i c_i + t_<i``: the point of axis ``i``
+        now); every product is one matrix product of the ``(3 N, 3)`` stacked rows with a
+        constant ``3 x 3`` or a vector (numpy's small-matrix stacks are several times
+        slower).
 
         :param Q: ``(..., 6)`` configurations.
         :returns: ``(p (..., 3), R (..., 3, 3), axes (..., 6, 3), points (..., 6, 3))``,
@@ -502,18 +507,28 @@ class AnalyticIK:
         """
         Q = np.asarray(Q, dtype=float)
         shape = Q.shape[:-1]
-        R = np.broadcast_to(_EYE3, shape + (3, 3))
-        t = np.zeros(shape + (3,))
-        axes = np.empty(shape + (6, 3))
-        points = np.empty(shape + (6, 3))
-        for i in range(6):
-            axes[..., i, :] = R @ self.axes[i]
-            points[..., i, :] = np.einsum('...ij,j->...i', R, self.points[i]) + t
-            Ri, ti = self._motion(i, Q[..., i])
-            t = np.einsum('...ij,...j->...i', R, ti) + t
-            R = R @ Ri
+        Qf = Q.reshape(-1, 6)
+        N = Qf.shape[0]
+        S, Cm = np.sin(Qf), 1.0 - np.cos(Qf)
+        K, K2, w, c = self._K, self._K2, self.axes, self.points
+        axes = np.empty((N, 6, 3))
+        points = np.empty((N, 6, 3))
+        axes[:, 0] = w[0]
+        points[:, 0] = c[0]
+        R = _EYE3.ravel() + S[:, :1] * K[0].ravel() + Cm[:, :1] * K2[0].ravel()   # (N, 9)
+        t = c[0] - (R.reshape(N * 3, 3) @ c[0]).reshape(N, 3)
+        for i in range(1, 6):
+            Rf = R.reshape(N * 3, 3)
+            axes[:, i] = (Rf @ w[i]).reshape(N, 3)
+            points[:, i] = (Rf @ c[i]).reshape(N, 3) + t
+            R = R + S[:, i:i + 1] * (Rf @ K[i]).reshape(N, 9) \
+                + Cm[:, i:i + 1] * (Rf @ K2[i]).reshape(N, 9)
+            t = points[:, i] - (R.reshape(N * 3, 3) @ c[i]).reshape(N, 3)
         RM, pM = self.home_pose
-        return (np.einsum('...ij,j->...i', R, pM) + t, R @ RM, axes, points)
+        Rf = R.reshape(N * 3, 3)
+        p = (Rf @ pM).reshape(N, 3) + t
+        return (p.reshape(shape + (3,)), (Rf @ RM).reshape(shape + (3, 3)),
+                axes.reshape(shape + (6, 3)), points.reshape(shape + (6, 3)))
 
     def fk(self, Q):
         """Tip poses of configurations ``Q`` (``(..., 6)``): ``(p (..., 3), R (..., 3, 3))``.
@@ -547,26 +562,40 @@ class AnalyticIK:
     def jacobian_rate_times(p, axes, points, qd):
         """``Jdot qd``: the velocity-product part of the tip's (classical) acceleration.
 
+        Worked out per coordinate on ``(6, M)`` arrays (joints first, samples along the
+        rows: numpy's inner loops then run over the samples, not over 3 coordinates).
+
         :param p: ``(..., 3)`` tip positions (from :meth:`chain`).
         :param axes: ``(..., 6, 3)`` current joint axes.
         :param points: ``(..., 6, 3)`` points on them.
         :param qd: ``(..., 6)`` joint velocities.
         :returns: ``(..., 6)`` ``[dJ/dt qd]``, linear then angular.
         """
-        wq = axes * qd[..., None]                     # w_i qd_i
-        omega = np.cumsum(wq, axis=-2) - wq            # angular velocity of link i-1
+        shape = np.shape(qd)[:-1]
+        M = int(np.prod(shape, dtype=int))
+        a0, a1, a2 = np.ascontiguousarray(np.reshape(axes, (M, 6, 3)).transpose(2, 1, 0))
+        c0, c1, c2 = np.ascontiguousarray(np.reshape(points, (M, 6, 3)).transpose(2, 1, 0))
+        p0, p1, p2 = np.reshape(p, (M, 3)).T
+        qd = np.ascontiguousarray(np.reshape(qd, (M, 6)).T)
+        w0, w1, w2 = a0 * qd, a1 * qd, a2 * qd                  # w_i qd_i
+        # Angular velocity of link i-1 (and of the whole chain: the last cumulative sum).
+        cw0, cw1, cw2 = np.cumsum(w0, axis=0), np.cumsum(w1, axis=0), np.cumsum(w2, axis=0)
+        o0, o1, o2 = cw0 - w0, cw1 - w1, cw2 - w2
         # Velocity of the tip and of the points on the axes (moving with link i-1):
         # sum_j<i w_j qd_j x (c_i - c_j) = omega_i x c_i - sum_j<i (w_j qd_j x c_j).
-        moment = _cross_last(wq, points)
-        before = np.cumsum(moment, axis=-2) - moment
-        c_dot = _cross_last(omega, points) - before
-        p_dot = _cross_last(np.sum(wq, axis=-2), p) - np.sum(moment, axis=-2)
-        w_dot = _cross_last(omega, axes)
-        lin = _cross_last(w_dot, p[..., None, :] - points) \
-            + _cross_last(axes, p_dot[..., None, :] - c_dot)
-        lin = np.sum(lin * qd[..., None], axis=-2)
-        ang = np.sum(w_dot * qd[..., None], axis=-2)
-        return np.concatenate((lin, ang), axis=-1)
+        m0, m1, m2 = _cross3(w0, w1, w2, c0, c1, c2)
+        cm0, cm1, cm2 = np.cumsum(m0, axis=0), np.cumsum(m1, axis=0), np.cumsum(m2, axis=0)
+        x0, x1, x2 = _cross3(o0, o1, o2, c0, c1, c2)
+        cd0, cd1, cd2 = x0 - (cm0 - m0), x1 - (cm1 - m1), x2 - (cm2 - m2)
+        pd0, pd1, pd2 = _cross3(cw0[-1], cw1[-1], cw2[-1], p0, p1, p2)
+        pd0, pd1, pd2 = pd0 - cm0[-1], pd1 - cm1[-1], pd2 - cm2[-1]
+        d0, d1, d2 = _cross3(o0, o1, o2, a0, a1, a2)             # w_dot_i
+        y0, y1, y2 = _cross3(d0, d1, d2, p0 - c0, p1 - c1, p2 - c2)
+        z0, z1, z2 = _cross3(a0, a1, a2, pd0 - cd0, pd1 - cd1, pd2 - cd2)
+        out = np.empty((6, M))
+        for k, part in enumerate((y0 + z0, y1 + z1, y2 + z2, d0, d1, d2)):
+            out[k] = (part * qd).sum(axis=0)
+        return out.T.reshape(shape + (6,))
 
     # ---------------------------------------------------------------- inverse
 
@@ -613,7 +642,8 @@ class AnalyticIK:
         w2 = w[1]
         lead = (N,) + (1,) * np.ndim(s1)
         # 1. crossing point of axes 5 and 6.
-        p5 = R @ self._c56_tip + P
+        Rf = R.reshape(-1, 3)             # stacked rows: one matrix-vector product each
+        p5 = (Rf @ self._c56_tip).reshape(N, 3) + P
         x = p5 - c[0]
         # 2. q1: n(q1) . x = d4 with n(q1) = Rot(w1, q1) w2.
         ux = x @ w[0]
@@ -624,9 +654,11 @@ class AnalyticIK:
         base1, half1 = base1.reshape(lead), half1.reshape(lead)
         q1 = base1 + s1 * half1
         q1_alt = base1 - s1 * half1
-        n = _turn(w[0], None, q1, w2)
+        K, K2 = self._K, self._K2
+        sin1, cm1 = np.sin(q1), 1.0 - np.cos(q1)
+        n = _rodrigues(K[0], K2[0], None, sin1, cm1, w2)
         # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
-        z = (R @ self._w6_tip).reshape(lead + (3,))
+        z = (Rf @ self._w6_tip).reshape(lead + (3,))
         base5, half5 = _acos_parts(math.atan2(self._b5, self._a5), _dot(n, z) - self._k5,
                                    math.hypot(self._a5, self._b5))
         q5 = base5 + s5 * half5
@@ -634,8 +666,9 @@ class AnalyticIK:
         # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
         RM, pM = self.home_pose
         Rl = R.reshape(lead + (3, 3))
-        v = np.einsum('ij,...kj,...k->...i', RM, Rl, n)
-        m = _turn(w[4], None, -q5, w2)
+        v = np.einsum('...kj,...k->...j', Rl, n) @ RM.T
+        sin5, cm5 = -np.sin(q5), 1.0 - np.cos(q5)        # of -q5
+        m = _rodrigues(K[4], K2[4], None, sin5, cm5, w2)
         v, m = np.broadcast_arrays(v, m)
         w6 = w[5]
         vp = v - (v @ w6)[..., None] * w6
@@ -645,14 +678,18 @@ class AnalyticIK:
         hint = np.asarray(q6_singular, dtype=float).reshape((-1,) + (1,) * np.ndim(s1))
         q6 = np.where(singular, np.broadcast_to(hint, q6.shape), q6)
         # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4, applied to e1 and to c4 only.
-        g = _turn(w[5], None, -q6, _turn(w[4], None, -q5, self._e1))
-        p4 = _turn(w[5], c[5], -q6, _turn(w[4], c[4], -q5, c[3]))
-        RT = (R @ RM.T).reshape(lead + (3, 3))
-        tT = (P - (R @ RM.T) @ pM).reshape(lead + (3,))
+        sin6, cm6 = -np.sin(q6), 1.0 - np.cos(q6)        # of -q6
+        g = _rodrigues(K[5], K2[5], None, sin6, cm6,
+                       _rodrigues(K[4], K2[4], None, sin5, cm5, self._e1))
+        p4 = _rodrigues(K[5], K2[5], c[5], sin6, cm6,
+                        _rodrigues(K[4], K2[4], c[4], sin5, cm5, c[3]))
+        RT = (Rf @ RM.T).reshape(N, 3, 3)
+        tT = (P - (RT.reshape(-1, 3) @ pM).reshape(N, 3)).reshape(lead + (3,))
+        RT = RT.reshape(lead + (3, 3))
         g = np.einsum('...ij,...j->...i', RT, g)
         p4 = np.einsum('...ij,...j->...i', RT, p4) + tT
-        g = _turn(w[0], None, -q1, g)
-        p4 = _turn(w[0], c[0], -q1, p4)
+        g = _rodrigues(K[0], K2[0], None, -sin1, cm1, g)
+        p4 = _rodrigues(K[0], K2[0], c[0], -sin1, cm1, p4)
         q234 = np.arctan2(g @ self._e2, g @ self._e1)
         D = self._plane(p4)
         base3, half3 = _acos_parts(-self._phi23, _dot(D, D) - self._n2 ** 2 - self._n3 ** 2,

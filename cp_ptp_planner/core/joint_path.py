@@ -62,7 +62,8 @@ from cp_ptp_planner.core.cartesian import TabulatedTiming
 from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
-from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
+from cp_ptp_planner.core.ik import (_POLISH_TOL, batched_log3, IKOptions,
+                                    nearest_turns)
 from cp_ptp_planner.core.trajectory import ENFORCE_RTOL, SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
@@ -158,7 +159,8 @@ class _Tracker:
         self.bRo = self.bMo.rotation.copy()
         # Closed-form IK of all samples at once where the arm has the UR shape.
         self.analytic = robot.analytic_ik if ik_options.analytic else None
-        #: ``(Q, positions, rotations)``: Pinocchio FK of the last closed-form pass.
+        #: ``(Q, positions, rotations, position errors, orientation errors)``: Pinocchio
+        #: FK of the last closed-form pass and its deviations from the poses solved for.
         self.last_fk = None
         #: ``(trajectory, times, P, R)``: the poses the last pass solved for.
         self.last_poses = None
@@ -313,7 +315,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
         first, b = tracker.start_branch[1:]
     else:
         start = ik._one.branches(P[0].tolist(), R[0].tolist(), float(q0[5]))   # (8, 6)
-        start, _, dp, dr, _ = ik.polish(start, P[0], R[0])
+        start, dp, dr = _polished_start(robot, ik, start, P[0], R[0])
         first = nearest_turns(start, q0, robot.lower, robot.upper, robot._revolute)
         inside = np.all((first >= robot.lower) & (first <= robot.upper), axis=1)
         usable = inside & (dp <= p_tol) & (dr <= r_tol)
@@ -368,9 +370,33 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', R, rotations)), axis=1)
     if e_p.max() > p_tol or e_r.max() > r_tol:
         return None
-    tracker.last_fk = (Q, positions, rotations)
+    tracker.last_fk = (Q, positions, rotations, e_p, e_r)
     _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV)
     return Q, QD, QDD, SV
+
+
+def _polished_start(robot, ik, start, P, R):
+    """Polish the eight closed-form branches of the first sample; return their pose errors.
+
+    Pinocchio's forward kinematics of the (at most eight) branches first: when every one
+    is already within the polish tolerance, the polish would take no step (it costs more
+    than the FK for so few poses, numpy's per-call overhead); otherwise
+    :meth:`~cp_ptp_planner.core.ik.AnalyticIK.polish` as always.
+
+    :returns: ``(branches (8, 6), position errors (8,), orientation errors (8,))``; NaN
+        for a branch the pose does not have.
+    """
+    start = np.asarray(start, dtype=float)
+    have = np.flatnonzero(np.all(np.isfinite(start), axis=1))
+    dp = np.full(start.shape[0], np.nan)
+    dr = np.full(start.shape[0], np.nan)
+    if have.size:
+        positions, rotations = robot.fk_batch(start[have])
+        dp[have] = np.linalg.norm(positions - P, axis=1)
+        dr[have] = np.linalg.norm(batched_log3(np.einsum('ji,njk->nik', R, rotations)), axis=1)
+        if dp[have].max() > _POLISH_TOL or dr[have].max() > _POLISH_TOL:
+            start, _, dp, dr, _ = ik.polish(start, P, R)
+    return start, dp, dr
 
 
 def _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV):
@@ -394,9 +420,13 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     for all samples when ``threshold`` is ``None``. Otherwise only where the lower bound
     ``b = 1 / |J^-1|_F <= sigma_min`` (``|J^-1|_2 <= |J^-1|_F``) is below ``threshold``; the
     other samples get that bound, so every comparison ``SV < x`` with ``x <= threshold``
-    gives the exact answer. With ``exact_minimum`` also where ``b <= sqrt(n) min(b)``:
-    ``sigma_min <= sqrt(n) b`` (``|J^-1|_F <= sqrt(n) |J^-1|_2``), so the sample with the
-    smallest singular value is among them and ``SV.min()`` is exact.
+    gives the exact answer.
+
+    With ``exact_minimum`` the bound is the tighter ``b = |M^2|_F^(-1/4)`` with
+    ``M = J^-T J^-1`` (its eigenvalues are ``1 / sigma_i^2``, so ``|M^2|_F^2`` sums
+    ``sigma_i^-8``: within ``n^(1/8)`` of ``sigma_min``, about 1.001-1.06 on a UR5 path);
+    the sample with the smallest ``b`` is solved exactly, giving ``s``, then every sample
+    with ``b < s`` (any other has ``sigma_min >= b >= s``), so ``SV.min()`` is exact.
 
     :param J: ``(N, n, n)`` Jacobians.
     :param J_inv: ``(N, n, n)`` their inverses.
@@ -405,19 +435,31 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     :returns: ``(N,)``.
     """
     if threshold is None:
-        exact = slice(None)
         SV = np.empty(J.shape[0])
-    else:
-        with np.errstate(divide='ignore', invalid='ignore'):
+        _exact_singular_values(J, slice(None), SV)
+        return SV
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        if exact_minimum and J.shape[0]:
+            M = np.swapaxes(J_inv, 1, 2) @ J_inv
+            M = M @ M
+            SV = np.einsum('nij,nij->n', M, M) ** -0.125
+        else:
             SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
-        if exact_minimum and SV.size:
-            threshold = max(threshold, math.sqrt(J.shape[-1]) * SV.min() * (1.0 + 1e-9))
-        exact = np.flatnonzero(~(SV >= threshold))
-        if exact.size == 0:
-            return SV
-    Je = J[exact]
-    SV[exact] = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(Je, 1, 2) @ Je)[:, 0], 0.0))
+    exact = np.flatnonzero(~(SV >= threshold))
+    if exact_minimum and SV.size:
+        exact = np.union1d(exact, [int(np.argmin(SV))])
+        _exact_singular_values(J, exact, SV)
+        more = np.flatnonzero(~(SV >= SV[exact].min() * (1.0 + 1e-9)))
+        exact = np.setdiff1d(more, exact, assume_unique=True)
+    if exact.size:
+        _exact_singular_values(J, exact, SV)
     return SV
+
+
+def _exact_singular_values(J, rows, SV):
+    """``SV[rows]``: the smallest singular values of ``J[rows]`` (from ``J^T J``)."""
+    Je = J[rows]
+    SV[rows] = np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(Je, 1, 2) @ Je)[:, 0], 0.0))
 
 
 def _wrap_angle(x):
@@ -525,6 +567,64 @@ def _raise_tracking_failure(ct, robot, tracker, t, P, R, q_prev, sv, dp, dr):
 
 
 _BIG = 1e12
+#: A constraint row ``|a u + b x| <= c`` with ``|a|`` below this bounds ``x`` alone.
+_ALPHA_EPS = 1e-14
+
+
+def _controllable(d2, xv, alpha, beta, c, active):
+    """Backward pass of :func:`time_optimal_progress`: the largest controllable ``x_i``.
+
+    Interval ``i`` (``x_{i+1} = x_i + d2_i u_i``) admits ``(u, x)`` with
+    ``L_k(x) <= u <= U_j(x)`` for every row (``U_j = (c_j - beta_j x) / alpha_j``,
+    ``L_k = -(c_k + beta_k x) / alpha_k``), ``0 <= x <= xv_i``, ``x + d2 u >= 0`` and
+    ``x + d2 u <= hi_{i+1}``. ``hi_i`` is the largest such ``x``: a two-variable linear
+    programme. Its feasible ``x`` are those where every upper bound is above every lower
+    bound; each difference ``U_j - L_k`` is linear in ``x`` and not negative at ``x = 0``
+    (``c >= 0``; ``u = x = 0`` is always feasible), so it holds up to its root when it
+    falls, and ``hi_i`` is the smallest of those roots and the bounds on ``x``. Only the
+    bounds paired with ``x + d2 u <= hi_{i+1}`` depend on the interval after; the others
+    are worked out for all intervals at once.
+
+    :param d2: ``(N - 1,)`` ``2 dlambda``.
+    :param xv: ``(N,)`` the velocity bounds on ``x``.
+    :param alpha: ``(N - 1, m)`` ``|a|`` of every row.
+    :param beta: ``(N - 1, m)`` ``sign(a) b``.
+    :param c: ``(N - 1, m)`` the rows' bounds (>= 0).
+    :param active: ``(N - 1, m)`` ``alpha > _ALPHA_EPS`` (the rows bounding ``u``).
+    :returns: ``(N,)`` ``hi`` (0 at the last point).
+    """
+    n_pts = xv.size
+    # Rows first (m, N - 1): numpy is several times faster on long inner loops.
+    alpha, beta, c, active = alpha.T, beta.T, c.T, active.T
+    safe = np.where(active, alpha, 1.0)
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        # Rows without u: |b| x <= c.
+        cap = c / np.where(active, 0.0, np.abs(beta))
+        x_fix = np.minimum(xv[:-1], np.min(cap, axis=0, where=~active, initial=np.inf))
+        uc = np.where(active, c / safe, np.inf)
+        us = np.where(active, beta / safe, 0.0)
+        # U_j - L_k = (uc_j + uc_k) - x (us_j - us_k) >= 0 up to x = 1 / r with
+        # r = (us_j - us_k) / (uc_j + uc_k) where positive (uc_j + uc_k > 0; inf for a
+        # row without u: r = 0). Also U_j against x + d2 u >= 0 (L = -x / d2):
+        # uc_j - x (us_j - 1 / d2).
+        # (fmax ignores the 0 / 0 of two rows with c = 0 and the same slope: no bound.)
+        r = np.fmax.reduce((us[:, None, :] - us[None, :, :])
+                           / (uc[:, None, :] + uc[None, :, :]), axis=(0, 1))
+        r = np.fmax(r, np.fmax.reduce((us - 1.0 / d2) / uc, axis=0))
+        x_fix = np.minimum(x_fix, np.where(r > 0.0, 1.0 / r, np.inf))
+        # x + d2 u <= h against L_k: x <= (h + d2 uc_k) / (1 - d2 us_k) where that falls.
+        den = 1.0 - d2 * us
+        num = d2 * uc
+        use = active & (den > 0.0)
+    num = np.where(use, num, np.inf).T
+    den = np.where(use, den, 1.0).T
+    hi = [0.0] * n_pts
+    h = 0.0
+    for i, x_i, num_i, den_i in zip(range(n_pts - 2, -1, -1), x_fix[::-1].tolist(),
+                                    num[::-1].tolist(), den[::-1].tolist()):
+        h = max(min(x_i, min([(h + nk) / dk for nk, dk in zip(num_i, den_i)])), 0.0)
+        hi[i] = h
+    return np.array(hi)
 
 
 def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
@@ -536,8 +636,8 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     ``|dq_j| sqrt(x) <= v_max_j``, ``|dq_j u + ddq_j x| <= a_max_j``, ``sqrt(x) <= rate_max``,
     ``|u| <= accel_max`` at both ends of every interval (TOPP-RA's interpolation scheme).
     A backward pass computes the largest controllable ``x_i`` (a two-variable linear
-    programme per interval, solved exactly by its vertices), a forward pass takes the
-    largest admissible ``u_i`` from rest to rest.
+    programme per interval, solved exactly: :func:`_controllable`), a forward pass takes
+    the largest admissible ``u_i`` from rest to rest.
 
     :param grid: ``(N,)`` increasing progress values from 0 to 1.
     :param dq: ``(N, n)`` ``dq / dlambda``.
@@ -562,46 +662,42 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     xv = np.min(np.where(moving, np.minimum(ratio, math.sqrt(_BIG)) ** 2, _BIG), axis=1)
     xv = np.minimum(xv, min(rate_max, math.sqrt(_BIG)) ** 2)
     u_lim = min(accel_max, _BIG)
+    # Every constraint is |a u + b x| <= c, at both ends of every interval (TOPP-RA's
+    # interpolation scheme: at (u_i, x_i) and at (u_i, x_i + 2 dlambda u_i)): columns
+    # 0..n of interval i are its start (the joints, then |u| <= u_lim), n+1.. its end.
+    d2_all = 2.0 * dlam
     ones = np.ones((n_pts, 1))
-    A = np.hstack([dq, -dq, ones, -ones])
-    B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
-    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
-                   u_lim * ones, u_lim * ones])
-    # Interpolation scheme (as TOPP-RA's default): the constraints of interval i hold at
-    # both of its ends, at (u_i, x_i) and at (u_i, x_i + 2 dlambda u_i).
-    d2_all = 2.0 * dlam[:, None]
-    A_int = np.hstack([A[:-1], A[1:] + d2_all * B[1:]])
-    B_int = np.hstack([B[:-1], B[1:]])
-    C_int = np.hstack([C[:-1], C[1:]])
-    m = A_int.shape[1] + 4
-    iu, ju = np.triu_indices(m, 1)
-    hi = np.zeros(n_pts)
-    for i in range(n_pts - 2, -1, -1):
-        d2 = 2.0 * dlam[i]
-        a = np.concatenate([A_int[i], [0.0, 0.0, d2, -d2]])
-        b = np.concatenate([B_int[i], [1.0, -1.0, 1.0, -1.0]])
-        c = np.concatenate([C_int[i], [xv[i], 0.0, hi[i + 1], 0.0]])
-        det = a[iu] * b[ju] - a[ju] * b[iu]
-        ok = np.abs(det) > 1e-14
-        det = np.where(ok, det, 1.0)
-        u = (c[iu] * b[ju] - c[ju] * b[iu]) / det
-        x = (a[iu] * c[ju] - a[ju] * c[iu]) / det
-        slack = c[:, None] + 1e-9 * (1.0 + np.abs(c[:, None])) \
-            - (a[:, None] * u[None, :] + b[:, None] * x[None, :])
-        feasible = ok & np.all(slack >= 0.0, axis=0)
-        hi[i] = max(float(np.max(x[feasible])), 0.0) if np.any(feasible) else 0.0
+    A = np.hstack([dq, ones])
+    B = np.hstack([ddq, 0.0 * ones])
+    C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), u_lim * ones])
+    a = np.hstack([A[:-1], A[1:] + d2_all[:, None] * B[1:]])
+    b = np.hstack([B[:-1], B[1:]])
+    c = np.hstack([C[:-1], C[1:]])
+    # Written as bounds on u: u <= (c - beta x) / alpha and u >= -(c + beta x) / alpha
+    # (alpha = |a|, beta = sign(a) b); a row with alpha ~ 0 bounds x alone (x <= c / |b|).
+    alpha = np.abs(a)
+    beta = np.where(a < 0.0, -b, b)
+    active = alpha > _ALPHA_EPS
+    hi = _controllable(d2_all, xv, alpha, beta, c, active)
     x = np.zeros(n_pts)
     x[0] = max(float(x_start), 0.0)
+    # Forward pass: the largest u_i the constraints of interval i and x_{i+1} <= hi[i+1]
+    # admit (in plain floats: a handful of values per interval).
+    # (Rows without u: c = inf, b = 0, a = 1 bound nothing.)
+    c_l = np.where(active, c, np.inf).tolist()
+    b_l = np.where(active, beta, 0.0).tolist()
+    a_l = np.where(active, alpha, 1.0).tolist()
+    hi_l, d2_l = hi.tolist(), d2_all.tolist()
+    xi = float(x[0])
+    out = [xi]
     for i in range(n_pts - 1):
-        d2 = 2.0 * dlam[i]
-        a = np.concatenate([A_int[i], [d2]])
-        c = np.concatenate([C_int[i] - B_int[i] * x[i], [hi[i + 1] - x[i]]])
-        pos, neg = a > 1e-14, a < -1e-14
-        u_hi = float(np.min(c[pos] / a[pos])) if np.any(pos) else u_lim
-        u_lo = float(np.max(c[neg] / a[neg])) if np.any(neg) else -u_lim
-        u_lo = max(u_lo, -x[i] / d2)
-        u_i = max(min(u_hi, u_lim), u_lo)
-        x[i + 1] = min(max(x[i] + d2 * u_i, 0.0), hi[i + 1])
+        d2, rows = d2_l[i], tuple(zip(c_l[i], b_l[i], a_l[i]))
+        u_hi = min(min([(ci - bi * xi) / ai for ci, bi, ai in rows]),
+                   (hi_l[i + 1] - xi) / d2, u_lim)
+        u_lo = max(max([-((ci + bi * xi) / ai) for ci, bi, ai in rows]), -xi / d2)
+        xi = min(max(xi + d2 * max(u_hi, u_lo), 0.0), hi_l[i + 1])
+        out.append(xi)
+    x = np.array(out)
     x[-1] = 0.0
     if n_pts > 2 and np.any(np.sqrt(x[:-1]) + np.sqrt(x[1:]) <= 0.0):
         raise InfeasibleTimingError('time-optimal re-timing found no motion along the path '
@@ -724,18 +820,19 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
             mode = 'uniform'
             used = 'uniform' if used in ('none', 'uniform') else used.split('+')[0] + '+uniform'
             current = current.time_scaled(needed * (1.0 + 1e-3))
-    if tracker.last_fk is not None and tracker.last_fk[0] is Q:
-        positions, rotations = tracker.last_fk[1:]
-    else:
-        positions, rotations = robot.fk_batch(Q)
     last = tracker.last_poses
-    if last is not None and last[0] is current and last[1] is times:
-        P_ideal, R_ideal = last[2], last[3]
+    same_poses = last is not None and last[0] is current and last[1] is times
+    fk = tracker.last_fk if tracker.last_fk is not None and tracker.last_fk[0] is Q else None
+    if fk is not None and same_poses:
+        # The closed form's verification measured these samples against these poses.
+        e_p, e_r = fk[3:]
     else:
-        P_ideal, R_ideal = current.sample_arrays(times)
-    dev_p = float(np.linalg.norm(positions - P_ideal, axis=1).max())
-    dev_r = float(np.linalg.norm(
-        batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1).max())
+        positions, rotations = fk[1:3] if fk is not None else robot.fk_batch(Q)
+        P_ideal, R_ideal = last[2:] if same_poses else current.sample_arrays(times)
+        e_p = np.linalg.norm(positions - P_ideal, axis=1)
+        e_r = np.linalg.norm(
+            batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1)
+    dev_p, dev_r = float(e_p.max()), float(e_r.max())
     slowdown = current.duration / base_duration if base_duration > 0 else 1.0
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
                            slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
@@ -750,10 +847,14 @@ def _optimal(ct, tracker, q0, samples, v_max, a_max):
 
     The geometric path is the one of :meth:`CartesianTrajectory.geometry_state`
     (translation and rotation proportional); its joint derivatives come from the IK on a
-    grid of one point per sample (100 to 500).
+    grid of one point per sample (100 to 500). That pass only shapes the timing (the
+    re-timed trajectory is solved and checked in full afterwards), so the closed form
+    treats it as a discarded pass: no Pinocchio re-verification, exact singular values
+    only near a singularity; its limit, continuity and singularity checks still run.
     """
     grid = np.linspace(0.0, 1.0, int(min(max(samples, 100), 500)) + 1)
-    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True)
+    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True,
+                           accept=lambda QD, QDD: False)
     rate_max, accel_max = ct.progress_limits()
     x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
     return ct.with_timing(TabulatedTiming(grid, x))
