@@ -643,3 +643,121 @@ def test_rotation_below_the_ik_tolerance_follows_the_setting(planner, ur5):
     assert rot.accel_time >= 1.0 / 250 * (1 - 1e-9)
     with_settings(planner, **{'ik.orientation_tolerance': 1e-5})
     assert planner.plan_lin(q0, goal).info['rotation_angle'] == 0.0
+
+
+# ----------------------------------------------------------------- IK below the stream rate
+
+def test_ik_stride_puts_a_knot_on_every_mth_sample():
+    from cp_ptp_planner.core.planner import IK_RATE, ik_stride
+    assert IK_RATE == 250
+    assert [ik_stride(r) for r in (1, 250, 400, 499, 500, 750, 999, 1000)] == \
+        [1, 1, 1, 1, 2, 3, 3, 4]
+
+
+def _lin_goal(robot, offset=(0.0, 0.1, 0.0)):
+    tcp = robot.fk(robot.home)
+    return pin.SE3(tcp.rotation, tcp.translation + np.asarray(offset))
+
+
+@pytest.mark.parametrize('rate', [500, 1000])
+@pytest.mark.parametrize('kind', ['lin', 'circ'])
+def test_fast_stream_solves_ik_at_the_knots_and_checks_every_sample(ur5, rate, kind):
+    """IK at rate / m, quintic between: every streamed sample on the path within 1e-6."""
+    from cp_ptp_planner.core.planner import InterpolatedJointPath
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': rate}))
+    if kind == 'lin':
+        plan = planner.plan_lin(ur5.home, _lin_goal(ur5, (0.05, 0.1, -0.05)))
+    else:
+        tcp = ur5.fk(ur5.home).translation
+        plan = planner.plan_circ(ur5.home, tcp + [0.05, 0.05, 0.0],
+                                 _lin_goal(ur5, (0.1, 0.0, 0.0)))
+    jt = plan.trajectory
+    assert isinstance(jt, InterpolatedJointPath)
+    assert jt.stride == rate // 250 and plan.info['ik_rate'] == pytest.approx(250.0)
+    assert jt.times.size < plan.times.size / (jt.stride - 0.5)
+    assert_sampled_at_rate(plan, rate)
+    assert_within_limits(plan, ur5)
+    # Independently of the planner: Pinocchio's FK of every sample against the path.
+    P, R = ur5.fk_batch(plan.positions)
+    Pc, Rc = jt.cartesian.sample_arrays(plan.times)
+    assert np.linalg.norm(P - Pc, axis=1).max() <= 1e-6
+    angles = [np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(Rc, R)]
+    assert max(angles) <= 1e-6
+    np.testing.assert_allclose(plan.tcp_positions, P, atol=1e-9)
+    # The knots are the IK solutions (every m-th sample) with their exact rates ...
+    np.testing.assert_allclose(plan.positions[::jt.stride][:jt.times.size - 1],
+                               jt.positions[:-1], atol=1e-12)
+    # ... and every sample is near what IK at every sample gives (the joint-space
+    # difference lies mostly along the direction where the TCP hardly moves; the
+    # accelerations differ where the Cartesian profile's acceleration jumps: the
+    # interpolant is smooth there, and within the limits, as checked above).
+    full = Planner(ur5, planner.settings)
+    import cp_ptp_planner.core.planner as planner_module
+    try:
+        planner_module.IK_RATE = 10_000
+        exact = full.plan_lin(ur5.home, _lin_goal(ur5, (0.05, 0.1, -0.05))) if kind == 'lin' \
+            else full.plan_circ(ur5.home, ur5.fk(ur5.home).translation + [0.05, 0.05, 0.0],
+                                _lin_goal(ur5, (0.1, 0.0, 0.0)))
+    finally:
+        planner_module.IK_RATE = 250
+    assert exact.info['ik_rate'] == rate and exact.times.size == plan.times.size
+    np.testing.assert_allclose(plan.positions, exact.positions, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(plan.velocities, exact.velocities, rtol=0, atol=2e-3)
+    # The executor's setpoints (one time at a time) are the checked samples.
+    for k in range(0, plan.times.size, 7):
+        q, qd, qdd = jt.sample(float(plan.times[k]))
+        np.testing.assert_allclose(q, plan.positions[k], atol=1e-12)
+        np.testing.assert_allclose(qd, plan.velocities[k], atol=1e-9)
+
+
+def test_knots_too_far_apart_fall_back_to_ik_at_every_sample(ur5, monkeypatch):
+    """When the interpolant leaves the path by more than the tolerance, nothing of it is used."""
+    import cp_ptp_planner.core.planner as planner_module
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': 1000}))
+    monkeypatch.setattr(planner_module, 'IK_RATE', 5)     # knots 0.2 s apart
+    goal = _lin_goal(ur5, (0.05, 0.1, -0.05))
+    calls = []
+    original = planner_module.to_joint_trajectory
+
+    def spy(ct, robot, seed_q, rate, **kwargs):
+        calls.append(rate)
+        return original(ct, robot, seed_q, rate, **kwargs)
+    monkeypatch.setattr(planner_module, 'to_joint_trajectory', spy)
+    plan = planner.plan_lin(ur5.home, goal)
+    assert calls == [5.0, 1000]            # the knots' pass, then IK at every sample
+    jt = plan.trajectory
+    assert type(jt).__name__ == 'JointPathResult' and plan.info['ik_rate'] == 1000
+    np.testing.assert_array_equal(jt.times, plan.times)
+    P = ur5.fk_batch(plan.positions)[0]
+    assert np.linalg.norm(P - jt.cartesian.sample_arrays(plan.times)[0], axis=1).max() <= 1e-6
+
+
+def test_an_interpolant_beyond_a_joint_limit_falls_back(ur5, monkeypatch):
+    """A sample between the knots above a velocity limit: IK at every sample instead."""
+    import cp_ptp_planner.core.planner as planner_module
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': 1000}))
+    goal = _lin_goal(ur5, (0.05, 0.1, -0.05))
+    reference = planner.plan_lin(ur5.home, goal)
+    assert reference.info['ik_rate'] == 250
+    # Limit one joint's speed a hair above its peak at the knots: the interpolant exceeds
+    # it between two knots (where the Cartesian profile stops accelerating).
+    knots = reference.trajectory
+    j = int(np.argmax(np.abs(knots.velocities).max(axis=0) / ur5.max_velocity))
+    between = np.abs(reference.velocities[:, j]).max()
+    at_knots = np.abs(knots.velocities[:, j]).max()
+    assert between > at_knots * (1 + 1e-6)
+    seen = []
+    original = planner_module.Planner._interpolate
+
+    def spy(self, jt, stride, s):
+        out = original(self, jt, stride, s)
+        seen.append(out is not None)
+        return out
+    monkeypatch.setattr(planner_module.Planner, '_interpolate', spy)
+    limits = ur5.max_velocity.copy()
+    limits[j] = at_knots * (1 + 1e-9)
+    monkeypatch.setattr(ur5, 'max_velocity', limits)
+    plan = planner.plan_lin(ur5.home, goal)
+    assert seen == [False] and plan.info['ik_rate'] == 1000
+    assert np.abs(plan.velocities[:, j]).max() <= limits[j] * (1 + 1e-6)
+    assert_within_limits(plan, ur5)

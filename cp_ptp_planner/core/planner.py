@@ -19,7 +19,7 @@ motion of zero length gives a valid plan of duration 0.
 Joint vectors are in the order of ``robot.joint_names``.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import logging
 import math
 import threading
@@ -34,12 +34,15 @@ from cp_ptp_planner.core.collision import find_objects_file, load_obstacles, Obs
 from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
     PlanningError, UnreachableError)
-from cp_ptp_planner.core.joint_path import to_joint_trajectory
+from cp_ptp_planner.core.ik import batched_log3
+from cp_ptp_planner.core.joint_path import JointPathResult, to_joint_trajectory
 from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
 from cp_ptp_planner.core.settings import PlannerSettings
-from cp_ptp_planner.core.trajectory import CHECK_RTOL, sample_times, SampledJointTrajectory
+from cp_ptp_planner.core.trajectory import (CHECK_RTOL, ENFORCE_RTOL, quintic_init,
+                                            quintic_sample, sample_times,
+                                            SampledJointTrajectory)
 
 #: Absolute slack of the position-limit check, rad.
 POSITION_TOL = 1e-9
@@ -55,6 +58,11 @@ END_VELOCITY_TOL = 1e-6
 SAME_Q_TOL = 1e-12
 
 MOTION_TYPES = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline', 'sequence')
+#: Largest rate (Hz) at which the IK of a CP motion is solved when the sampling rate is
+#: at least twice this: the IK runs at ``sampling_rate / m`` (``m = sampling_rate // IK_RATE``,
+#: every ``m``-th sample a knot) and the samples between are quintic Hermite in joint space,
+#: each verified like an IK solution (see :meth:`Planner.plan_lin`).
+IK_RATE = 250
 
 _log = logging.getLogger(__name__)
 
@@ -154,6 +162,46 @@ def _still(q):
     q = np.asarray(q, dtype=float)
     z = np.zeros((1, q.size))
     return SampledJointTrajectory(np.zeros(1), q[None, :].copy(), z, z.copy())
+
+
+def ik_stride(sampling_rate):
+    """Return the samples per IK knot of a CP motion at ``sampling_rate`` (1: IK everywhere).
+
+    :param sampling_rate: Hz.
+    :returns: ``max(1, sampling_rate // IK_RATE)``.
+    """
+    return max(1, int(sampling_rate // IK_RATE))
+
+
+@dataclass(frozen=True)
+class InterpolatedJointPath(JointPathResult):
+    """A CP motion whose IK was solved at knots, quintic Hermite in joint space between.
+
+    The fields of :class:`~cp_ptp_planner.core.joint_path.JointPathResult` describe the
+    knots (``times``, ``positions``, ... every ``stride``-th sample of the stream);
+    :meth:`sample` interpolates them with
+    :func:`~cp_ptp_planner.core.trajectory.sample_quintic` (exact ``q``, ``qd``, ``qdd`` of
+    the IK at the knots, consistent derivatives between). The planner verified every
+    sample at the sampling rate: TCP within the IK tolerances of the path, every limit.
+
+    :ivar ik_rate: the rate of the knots, Hz.
+    :ivar stride: stream samples per knot interval.
+    """
+
+    ik_rate: float = 0.0
+    stride: int = 1
+
+    def __post_init__(self):
+        """Check the arrays; compute the coefficients of every interval once."""
+        super().__post_init__()
+        quintic_init(self)
+
+    def sample(self, t):
+        """Interpolate at ``t`` (float or ``(N,)`` array), clamped to ``[0, duration]``.
+
+        :returns: ``(q, qd, qdd)``.
+        """
+        return quintic_sample(self, t)
 
 
 @dataclass(frozen=True)
@@ -644,17 +692,75 @@ class Planner:
         _check_duration(kind, float(ct.duration),
                         'the path is too long for the cartesian speed limits; split it or '
                         'raise cartesian.max_velocity')
+        stride = ik_stride(s.sampling_rate)
+        verified = None
         with self._lock:
-            jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
-                                     ik_options=ik_options(s), retiming=s.cartesian.retiming)
+            if stride > 1:
+                jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate / stride,
+                                         ik_options=ik_options(s),
+                                         retiming=s.cartesian.retiming)
+                verified = self._interpolate(jt, stride, s)
+            if verified is None:
+                # IK at every sample: the rate is at most twice IK_RATE, or the interpolant
+                # left the path or a limit somewhere (then this is the plan, as before).
+                jt = to_joint_trajectory(ct, self.robot, q0, s.sampling_rate,
+                                         ik_options=ik_options(s),
+                                         retiming=s.cartesian.retiming)
+            else:
+                jt = verified[0]
+        info['ik_rate'] = float(jt.ik_rate if verified is not None else s.sampling_rate)
         slowdown = float(getattr(jt, 'slowdown_factor', 1.0))
         info['retiming'] = str(getattr(jt, 'retiming', 'none'))
         deviation = getattr(jt, 'max_path_deviation', None)
         if deviation is not None:
             info['max_path_deviation'] = float(deviation)
         plan = self._finish(kind, jt, ct.waypoints, ct.circle_center, slowdown, info, started,
-                            s, goal=None, cartesian=getattr(jt, 'cartesian', ct))
+                            s, goal=None, cartesian=getattr(jt, 'cartesian', ct),
+                            verified=None if verified is None else verified[1])
         return plan
+
+    def _interpolate(self, jt, stride, s):
+        """Interpolate IK knots to the sampling rate and verify every sample (lock held).
+
+        :param jt: the :class:`JointPathResult` of the IK at ``sampling_rate / stride``.
+        :returns: ``(InterpolatedJointPath, (times, q, qd, qdd, P, R, state))`` with the
+            samples at the sampling rate, their TCP poses and the Cartesian state there; or
+            ``None`` when a sample leaves the path by more than the IK tolerances or
+            exceeds a joint limit (the caller then solves the IK at every sample).
+        """
+        robot = self.robot
+        path = InterpolatedJointPath(**{f.name: getattr(jt, f.name) for f in fields(jt)},
+                                     ik_rate=s.sampling_rate / stride, stride=stride)
+        times = sample_times(path.duration, s.sampling_rate)
+        q, qd, qdd = path.sample(times)
+        # The same bounds the IK pass enforced at its samples, now at every sample.
+        span = robot.upper - robot.lower
+        bound = 1.0 + ENFORCE_RTOL
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+                and np.all(q >= robot.lower - ENFORCE_RTOL * span)
+                and np.all(q <= robot.upper + ENFORCE_RTOL * span)
+                and np.all(np.abs(qd) <= robot.max_velocity * bound)
+                and np.all(np.abs(qdd) <= robot.max_acceleration * bound)):
+            return None
+        P, R = self._fk(q)
+        state = jt.cartesian.sample_state(times)
+        e_p = np.linalg.norm(P - state[0], axis=1)
+        e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', state[1], R)), axis=1)
+        if e_p.max() > s.ik.position_tolerance or e_r.max() > s.ik.orientation_tolerance:
+            return None
+        return path, (times, q, qd, qdd, P, R, state)
+
+    def _fk(self, Q):
+        """TCP poses ``(P (N, 3), R (N, 3, 3))`` of ``Q`` (lock held).
+
+        All at once with the closed-form solver's product of exponentials where the robot
+        has one (checked against Pinocchio's forward kinematics when it was loaded),
+        otherwise Pinocchio configuration by configuration.
+        """
+        analytic = self.robot.analytic_ik
+        if analytic is not None and Q.shape[0] > 0:
+            return analytic.fk(Q)
+        return self.robot.fk_batch(Q)
 
     def _ik(self, pose, seed, what):
         with self._lock:
@@ -726,13 +832,24 @@ class Planner:
         return out
 
     def _finish(self, kind, trajectory, waypoints, center, slowdown, info, started, s, *,
-                goal, cartesian=None):
+                goal, cartesian=None, verified=None):
+        """Sample ``trajectory`` at the rate, check every sample and build the :class:`Plan`.
+
+        ``verified``: ``(times, q, qd, qdd, P, R, state)`` of :meth:`_interpolate`, the
+        samples (``trajectory.sample(times)``) with their TCP poses and the Cartesian state,
+        computed already; they are checked here like any others.
+        """
         rate = s.sampling_rate
         _check_duration(kind, float(trajectory.duration),
                         'split it into shorter motions or raise the speed limits')
-        times = sample_times(float(trajectory.duration), rate)
-        q, qd, qdd = trajectory.sample(times)
-        q, qd, qdd = (np.array(a, dtype=float).reshape(times.size, -1) for a in (q, qd, qdd))
+        state = None
+        if verified is not None:
+            times, q, qd, qdd, P, R, state = verified
+        else:
+            times = sample_times(float(trajectory.duration), rate)
+            q, qd, qdd = trajectory.sample(times)
+            q, qd, qdd = (np.array(a, dtype=float).reshape(times.size, -1)
+                          for a in (q, qd, qdd))
         if goal is not None and np.max(np.abs(q[-1] - goal)) > 1e-9:
             raise PlanningError(f'{kind}: the last sample misses the goal by '
                                 f'{np.max(np.abs(q[-1] - goal)):.3g} rad (internal error)')
@@ -742,8 +859,9 @@ class Planner:
                                 f'{np.max(np.abs(qd[-1])):.3g} rad/s; internal error)')
         info = dict(info)
         self._check_collisions(kind, trajectory, times, q, qd, s, info)
-        with self._lock:
-            P, R = self.robot.fk_batch(q)
+        if verified is None:
+            with self._lock:
+                P, R = self._fk(q)
         if cartesian is not None:
             if cartesian.duration > 0 and not math.isclose(
                     float(cartesian.duration), float(trajectory.duration), rel_tol=1e-6,
@@ -751,7 +869,8 @@ class Planner:
                 # The joint trajectory was re-timed: compare against a uniform time scaling.
                 cartesian = cartesian.time_scaled(float(trajectory.duration)
                                                   / float(cartesian.duration))
-            info['peak_tcp_acceleration'] = self._check_on_path(kind, cartesian, times, P, R)
+            info['peak_tcp_acceleration'] = self._check_on_path(kind, cartesian, times, P, R,
+                                                                state)
         vfrac = float(np.max(np.abs(qd) / self.robot.max_velocity))
         afrac = float(np.max(np.abs(qdd) / self.robot.max_acceleration))
         info.update({'motion_type': kind, 'duration': float(trajectory.duration),
@@ -797,13 +916,14 @@ class Planner:
                     f't = {times[k]:.4g} s and {times[k + 1]:.4g} s, more than its velocity '
                     f'limit allows in that time (nothing was executed)')
 
-    def _check_on_path(self, kind, cartesian, times, P, R):
+    def _check_on_path(self, kind, cartesian, times, P, R, state=None):
         """FK of the joint samples must lie on the planned TCP path (IK solved everywhere).
 
+        :param state: ``cartesian.sample_state(times)`` when computed already.
         :returns: the largest TCP acceleration along the path (m/s^2, tangential and
             centripetal together).
         """
-        Pc, Rc, _, _, a, _ = cartesian.sample_state(times)
+        Pc, Rc, _, _, a, _ = cartesian.sample_state(times) if state is None else state
         dp = np.linalg.norm(P - Pc, axis=1)
         k = int(np.argmax(dp))
         if dp[k] > PATH_TOLERANCE:

@@ -120,3 +120,113 @@ def sample_times(duration, rate):
     else:
         times[-1] = duration
     return times
+
+
+def quintic_coefficients(times, positions, velocities, accelerations):
+    """Per knot interval, the quintic Hermite polynomial in ``u = (t - t_k) / h``.
+
+    On ``[t_k, t_k+1]`` (``h = t_k+1 - t_k``) the polynomial of degree five that takes the
+    knots' ``q``, ``qd`` and ``qdd`` at both ends. With ``d = q_k+1 - q_k``, ``v = h qd``
+    and ``a = h^2 qdd`` at either end: ``c0 = q_k``, ``c1 = v_k``, ``c2 = a_k / 2``,
+    ``c3 = 10 d - 6 v_k - 4 v_k+1 - (3 a_k - a_k+1) / 2``,
+    ``c4 = -15 d + 8 v_k + 7 v_k+1 + (3 a_k - 2 a_k+1) / 2``,
+    ``c5 = 6 d - 3 (v_k + v_k+1) + (a_k+1 - a_k) / 2``.
+
+    :param times: ``(N,)`` strictly increasing knot times, ``N >= 2``.
+    :param positions: ``(N, n)``.
+    :param velocities: ``(N, n)``.
+    :param accelerations: ``(N, n)``.
+    :returns: ``(N - 1, 6, n)``: ``q(u) = sum_i c_i u^i`` per interval.
+    """
+    h = np.diff(times)[:, None]
+    d = positions[1:] - positions[:-1]
+    v0, v1 = velocities[:-1] * h, velocities[1:] * h
+    a0, a1 = accelerations[:-1] * (h * h), accelerations[1:] * (h * h)
+    return np.stack((positions[:-1], v0, 0.5 * a0,
+                     10.0 * d - 6.0 * v0 - 4.0 * v1 - 0.5 * (3.0 * a0 - a1),
+                     -15.0 * d + 8.0 * v0 + 7.0 * v1 + 0.5 * (3.0 * a0 - 2.0 * a1),
+                     6.0 * d - 3.0 * (v0 + v1) + 0.5 * (a1 - a0)), axis=1)
+
+
+def sample_quintic(times, coefficients, t):
+    """Evaluate :func:`quintic_coefficients` at ``t``: positions and their exact derivatives.
+
+    Position, velocity and acceleration are those of one polynomial per interval, so they
+    are consistent everywhere and continuous across knots (where they equal the knots').
+
+    :param times: ``(N,)`` knot times.
+    :param coefficients: ``(N - 1, 6, n)`` from :func:`quintic_coefficients`.
+    :param t: a float or ``(M,)`` times, clamped to ``[times[0], times[-1]]``.
+    :returns: ``(q, qd, qdd)``: ``(n,)`` each for a float ``t``, else ``(M, n)``.
+    """
+    if np.ndim(t) == 0:
+        # One setpoint (the stream's tick): plain floats and three small dot products.
+        tt = min(max(float(t), float(times[0])), float(times[-1]))
+        k = min(max(int(np.searchsorted(times, tt, side='right')) - 1, 0), times.size - 2)
+        h = float(times[k + 1] - times[k])
+        u = (tt - float(times[k])) / h
+        u2 = u * u
+        u3 = u2 * u
+        c = coefficients[k]
+        q = np.array((1.0, u, u2, u3, u3 * u, u3 * u2)) @ c
+        qd = np.array((0.0, 1.0, 2.0 * u, 3.0 * u2, 4.0 * u3, 5.0 * u3 * u)) @ c / h
+        qdd = np.array((0.0, 0.0, 2.0, 6.0 * u, 12.0 * u2, 20.0 * u3)) @ c / (h * h)
+        return q, qd, qdd
+    tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), times[0], times[-1])
+    k = np.clip(np.searchsorted(times, tt, side='right') - 1, 0, times.size - 2)
+    h = (times[k + 1] - times[k])[:, None]
+    u = (tt - times[k])[:, None] / h
+    c = coefficients[k]                                   # (M, 6, n)
+    q = c[:, 5]
+    qd = 5.0 * c[:, 5]
+    qdd = 20.0 * c[:, 5]
+    for i in (4, 3, 2):                                   # Horner
+        q = q * u + c[:, i]
+        qd = qd * u + i * c[:, i]
+        qdd = qdd * u + (i * (i - 1)) * c[:, i]
+    q = (q * u + c[:, 1]) * u + c[:, 0]
+    qd = qd * u + c[:, 1]
+    return q, qd / h, qdd / (h * h)
+
+
+@dataclass(frozen=True)
+class QuinticJointTrajectory(SampledJointTrajectory):
+    """Knots with ``q``, ``qd``, ``qdd``, quintic Hermite between them.
+
+    Unlike :class:`SampledJointTrajectory` (cubic positions, linear accelerations: exact at
+    the knots only), :meth:`sample` gives position, velocity and acceleration of one
+    polynomial per interval (:func:`quintic_coefficients`), so sampling between the knots
+    (a stream faster than the knots) gives consistent setpoints.
+    """
+
+    def __post_init__(self):
+        """Check the arrays; compute the coefficients of every interval once."""
+        super().__post_init__()
+        quintic_init(self)
+
+    def sample(self, t):
+        """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
+
+        :returns: ``(q, qd, qdd)``.
+        """
+        return quintic_sample(self, t)
+
+
+def quintic_init(trajectory):
+    """Store the interval coefficients on a frozen knot trajectory (``_quintic``)."""
+    times = trajectory.times
+    coef = None if times.size < 2 else quintic_coefficients(
+        times, trajectory.positions, trajectory.velocities, trajectory.accelerations)
+    object.__setattr__(trajectory, '_quintic', coef)
+
+
+def quintic_sample(trajectory, t):
+    """``sample(t)`` of a knot trajectory set up by :func:`quintic_init`."""
+    times = trajectory.times
+    if times.size < 2:
+        n = 1 if np.ndim(t) == 0 else np.size(t)
+        out = tuple(np.repeat(a[:1], n, axis=0) for a in (
+            trajectory.positions, trajectory.velocities, trajectory.accelerations))
+        return tuple(a[0] for a in out) if np.ndim(t) == 0 else out
+    return sample_quintic(times, trajectory._quintic, np.asarray(t, dtype=float) + times[0]
+                          if np.ndim(t) else float(t) + float(times[0]))
