@@ -395,3 +395,91 @@ def test_collision_settings_validate_like_the_other_parameters():
         with pytest.raises(InvalidInputError, match=words):
             s.with_changes({name: value})
     assert s.to_flat()['collision.enabled'] is True
+
+
+# ----------------------------------------------------------------- distance certificates
+
+def _random_motion(ur5, rng, rate):
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': rate,
+                                                           'collision.enabled': False}))
+    goal = np.clip(ur5.home + rng.uniform(-1.5, 1.5, 6), ur5.lower, ur5.upper)
+    return planner.plan_ptp_joints(ur5.home, [goal])
+
+
+@hsettings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31), rate=st.sampled_from([20, 250]))
+def test_no_pair_comes_closer_than_its_approach_bound(ur5, seed, rate):
+    """The bound a certificate relies on, against the exact distances along a motion."""
+    rng = np.random.default_rng(seed)
+    plan = _random_motion(ur5, rng, rate)
+    tcp = ur5.fk(ur5.home).translation
+    scene = CollisionScene(ur5, [Obstacle('ball', 'sphere', [0.05],
+                                          at(tcp + rng.uniform(-0.4, 0.4, 3)))], 0.0)
+    bounds = np.cumsum(scene.approach_bounds(plan.times, plan.velocities,
+                                             ur5.max_acceleration), axis=0)
+    assert bounds.shape == (plan.times.size - 1, len(scene.geometry_model.collisionPairs))
+    # Between the samples too: 4 configurations per interval from the trajectory itself.
+    fine = np.linspace(0.0, plan.duration, 4 * plan.times.size)
+    k = np.clip(np.searchsorted(plan.times, fine, side='right') - 1, 0, plan.times.size - 2)
+    d0 = scene.pair_distances(plan.positions[0])
+    for t, kk in zip(fine, k):
+        d = scene.pair_distances(plan.sample(t)[0])
+        # Shrunk by no more than the bound up to the end of the interval holding t.
+        assert np.all(d0 - d <= bounds[kk] + 1e-9)
+
+
+def test_joints_that_move_both_shapes_do_not_count(ur5):
+    """Forearm against the tool flange: the shoulder and the elbow move both rigidly."""
+    scene = CollisionScene(ur5, [], 0.0)
+    names = [scene.names_of(k) for k in range(len(scene.geometry_model.collisionPairs))]
+    pair = names.index(('forearm_link', 'ee_link'))
+    levers = scene._pair_levers[pair]
+    assert np.all(levers[:3] == 0.0) and np.all(levers[3:] > 0.0)
+    base = names.index(('base_link', 'ee_link'))     # the base moves with no joint
+    assert np.all(scene._pair_levers[base] > 0.0)
+    # A shoulder and elbow motion leaves that pair's distance as it was.
+    q = np.array(ur5.home, dtype=float)
+    d = scene.pair_distances(q)[pair]
+    moved = scene.pair_distances(q + [0.7, -0.4, 0.5, 0, 0, 0])
+    assert moved[pair] == pytest.approx(d, abs=1e-9)
+    assert moved[base] != pytest.approx(scene.pair_distances(q)[base], abs=1e-3)
+
+
+def test_certificates_cover_a_free_motion_with_a_few_distances(ur5):
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': 1000}))
+    tcp = ur5.fk(ur5.home)
+    plan = planner.plan_lin(ur5.home, shifted(tcp, [0.0, 0.1, 0.0]))
+    assert plan.info['collision_checks'] < plan.times.size / 20
+
+
+@hsettings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31), rate=st.sampled_from([50, 250, 1000]))
+def test_accepted_plans_are_free_at_and_between_every_sample(ur5, seed, rate):
+    """With certificates as without: every sample and 5 points between each pair are free."""
+    rng = np.random.default_rng(seed)
+    tcp = ur5.fk(ur5.home).translation
+    obstacles = [Obstacle(f'o{i}', 'sphere', [rng.uniform(0.03, 0.12)],
+                          at(tcp + rng.uniform(-0.45, 0.45, 3))) for i in range(3)]
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': rate,
+                                                           'collision.padding': 0.0}))
+    planner.set_obstacles(obstacles)
+    goal_q = np.clip(ur5.home + rng.uniform(-1.2, 1.2, 6), ur5.lower, ur5.upper)
+    try:
+        plan = planner.plan_ptp_joints(ur5.home, [goal_q])
+    except CollisionError as err:
+        assert err.pair in planner.collisions(err.q) or planner.distance(err.q) <= 1e-9
+        # The contact it names is the first one: the motion before it is free (a start
+        # in contact is reported at t = 0).
+        scene = CollisionScene(ur5, obstacles, 0.0)
+        if err.time == 0.0:
+            assert scene.in_collision(ur5.home)
+            return
+        unchecked = Planner(ur5, planner.settings.with_changes({'collision.enabled': False}))
+        motion = unchecked.plan_ptp_joints(ur5.home, [goal_q])
+        for q in motion.sample(np.linspace(0.0, err.time, 50, endpoint=False))[0]:
+            assert not scene.in_collision(q)
+        return
+    scene = CollisionScene(ur5, obstacles, 0.0)
+    times = np.linspace(0.0, plan.duration, 6 * plan.times.size)
+    for q in plan.sample(np.concatenate([plan.times, times]))[0]:
+        assert not scene.in_collision(q)

@@ -17,7 +17,10 @@ configuration to the next. The bound for that uses the joint speeds and the link
 a point of link ``i`` at most ``r_ji`` away from the axis of joint ``j`` moves at most
 ``sum_j r_ji * |dq_j|`` when the joints move by ``dq``; between two samples ``dt`` apart
 each joint moves at most ``dt * (max(|qd_k|, |qd_k+1|) + a_max * dt / 2)`` (its velocity
-cannot leave the two sample velocities by more than the acceleration limit allows).
+cannot leave the two sample velocities by more than the acceleration limit allows). Far from
+contact, distance certificates replace most of those checks: the exact distance of every
+pair at one sample, against how much the joint motion after it can shrink each pair's
+distance, proves a whole stretch of the motion free (:meth:`CollisionScene.check_motion`).
 
 Links fixed to the world (the base) are not checked against obstacles: no motion changes
 whether they touch (the table the arm stands on touches its base plate).
@@ -47,6 +50,15 @@ SHAPES = {'box': ('x', 'y', 'z'), 'sphere': ('radius',), 'cylinder': ('radius', 
 DEFAULT_MAX_STEP = 0.005
 #: After a contact, how many configurations on the deepest overlap is looked for.
 _DEPTH_SCAN = 400
+#: A distance certificate keeps this much (m) of every pair's distance in reserve (far above
+#: the tolerance of coal's GJK distances).
+CERTIFICATE_RESERVE = 1e-4
+#: Samples after a certificate that covered fewer than :data:`_SHORT_CERTIFICATE` samples
+#: are checked one by one (near contact, distances would be computed for little gain).
+_PLAIN_RUN = 16
+_SHORT_CERTIFICATE = 4
+#: A certificate looks at most this many samples ahead (then a new one starts there).
+_CERTIFICATE_WINDOW = 256
 
 
 def _identity():
@@ -400,6 +412,7 @@ class CollisionScene:
         self._broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
             self.model, geom, self.geometry_data)
         self._levers = self._lever_arms()
+        self._pair_levers = self._relative_levers()
 
     # ----------------------------------------------------------------- set-up
 
@@ -425,6 +438,27 @@ class CollisionScene:
                 reach += float(np.linalg.norm(model.jointPlacements[j].translation))
                 j = model.parents[j]
         return levers
+
+    def _relative_levers(self):
+        """Per checked pair, the lever arms of the joints that move one of its two shapes.
+
+        A joint that moves both shapes of a pair (a common ancestor) moves them rigidly
+        together: it never changes their distance. The distance of a pair ``(a, b)`` can
+        therefore shrink by at most ``sum_j r_ja |dq_j|`` over the joints moving ``a`` but
+        not ``b`` plus ``sum_j r_jb |dq_j|`` over those moving ``b`` but not ``a`` (an
+        obstacle moves with no joint).
+
+        :returns: ``(pairs, n_joints)``, m.
+        """
+        levers = self._levers
+        n_geoms = levers.shape[1]
+        rows = []
+        for pair in self.geometry_model.collisionPairs:
+            la = levers[:, pair.first]
+            lb = levers[:, pair.second] if pair.second < n_geoms else np.zeros_like(la)
+            ma, mb = la > 0.0, lb > 0.0
+            rows.append(np.where(ma & ~mb, la, 0.0) + np.where(mb & ~ma, lb, 0.0))
+        return np.array(rows).reshape(-1, levers.shape[0])
 
     def names_of(self, pair_index):
         """``(name_a, name_b)`` of a collision pair: link names, then obstacle names."""
@@ -525,8 +559,44 @@ class CollisionScene:
             extra.append(times[k] + dt[k] * np.arange(1, m) / m)
         return np.concatenate(extra) if extra else np.zeros(0)
 
+    def pair_distances(self, q):
+        """Distance of every checked pair at ``q``, m (padding included; negative: overlap).
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``(pairs,)`` in the order of the geometry model's collision pairs.
+        """
+        pin.computeDistances(self.model, self.data, self.geometry_model, self.geometry_data,
+                             np.asarray(q, dtype=float))
+        return np.array([r.min_distance for r in self.geometry_data.distanceResults])
+
+    def approach_bounds(self, times, qd, max_acceleration):
+        """How much each checked pair's distance can shrink between consecutive samples.
+
+        Joint ``j`` moves at most ``dt * (max(|qd_k|, |qd_k+1|) + a_max dt / 2)`` between
+        two samples (the bound of :meth:`check_times`); a pair's distance shrinks by at
+        most the lever arms of the joints that move one of its shapes but not the other
+        times those amounts (:meth:`_relative_levers`).
+
+        :returns: ``(N - 1, pairs)``, m.
+        """
+        dt = np.diff(times)
+        speed = np.maximum(np.abs(qd[:-1]), np.abs(qd[1:])) + \
+            np.asarray(max_acceleration) * dt[:, None] / 2.0
+        return (speed * dt[:, None]) @ self._pair_levers.T
+
     def check_motion(self, kind, trajectory, times, q, qd, max_acceleration, max_step):
         """Check a planned motion at every sample and between them; raise on a contact.
+
+        Where the robot is far from contact, a distance certificate covers many samples at
+        once: at a sample ``i`` the distance ``d_p`` of every checked pair ``p`` is
+        computed; while the bounds of :meth:`approach_bounds` summed from ``i`` to a later
+        sample stay below ``d_p`` (minus :data:`CERTIFICATE_RESERVE`) for every pair, no
+        pair can have come into contact at any configuration of the motion in between,
+        samples and everything between them.
+        The next certificate starts at the last sample covered. Where a certificate covers
+        fewer than a few samples (near contact), the samples are checked one by one with
+        the extra configurations of :meth:`check_times`, as without certificates; a
+        contact is always found and reported by that check.
 
         :param kind: motion type for the message (``'lin'``, ``'ptp'``, ...).
         :param trajectory: the joint trajectory (``sample(t)``), for the extra times.
@@ -535,9 +605,40 @@ class CollisionScene:
         :param qd: ``(N, n)`` velocities at ``times``.
         :param max_acceleration: ``(n,)`` joint acceleration limits (for the bound).
         :param max_step: m, > 0.
-        :returns: the number of configurations checked.
+        :returns: the number of configurations checked (distances and contact checks).
         :raises CollisionError: the first contact in time, with the pair, the time and the
             penetration.
+        """
+        n = times.size
+        if n < 2 or self._pair_levers.shape[0] == 0:
+            return self._check_samples(kind, trajectory, times, q, qd, max_acceleration,
+                                       max_step)
+        cum = np.concatenate((np.zeros((1, self._pair_levers.shape[0])),
+                              np.cumsum(self.approach_bounds(times, qd, max_acceleration),
+                                        axis=0)))
+        checked, i = 0, 0
+        while i < n - 1:
+            d = self.pair_distances(q[i]) - CERTIFICATE_RESERVE
+            checked += 1
+            covered = 0
+            if d.min() > 0.0:
+                end = min(n, i + 1 + _CERTIFICATE_WINDOW)
+                inside = np.all(cum[i + 1:end] - cum[i] < d, axis=1)
+                covered = int(np.argmin(inside)) if not inside.all() else inside.size
+            i += covered
+            if covered < _SHORT_CERTIFICATE and i < n - 1:
+                j = min(i + _PLAIN_RUN, n - 1)
+                checked += self._check_samples(kind, trajectory, times[i:j + 1],
+                                               q[i:j + 1], qd[i:j + 1], max_acceleration,
+                                               max_step)
+                i = j
+        return checked
+
+    def _check_samples(self, kind, trajectory, times, q, qd, max_acceleration, max_step):
+        """Check each sample and the extra configurations between them (no certificate).
+
+        :returns: the number of configurations checked.
+        :raises CollisionError: at the first contact.
         """
         extra = self.check_times(times, q, qd, max_acceleration, max_step)
         if extra.size:
