@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cp_ptp_planner.core.trajectory import (quintic_coefficients, QuinticJointTrajectory,
-                                            sample_quintic)
+                                            sample_quintic, SampledJointTrajectory)
 
 
 def _polynomial(coefficients, t):
@@ -93,3 +93,31 @@ def test_a_single_knot_is_a_standstill():
     np.testing.assert_array_equal(q, np.ones((2, 2)))
     assert not qd.any() and not qdd.any()
     assert trajectory.sample(0.3)[0].tolist() == [1.0, 1.0]
+
+
+def test_the_end_is_the_last_knot_exactly():
+    """A motion rests where it ends: the last knot, not a sum of rounded coefficients."""
+    rng = np.random.default_rng(5)
+    times = np.array([0.0, 0.004, 0.008, 0.0105])
+    trajectory = QuinticJointTrajectory(times, rng.normal(size=(4, 6)),
+                                        rng.normal(size=(4, 6)), rng.normal(size=(4, 6)))
+    for got in (trajectory.sample(0.0105), trajectory.sample(7.0),
+                [a[-1] for a in trajectory.sample(np.array([0.001, 0.0105]))]):
+        for a, knot in zip(got, (trajectory.positions, trajectory.velocities,
+                                 trajectory.accelerations)):
+            np.testing.assert_array_equal(a, knot[-1])
+
+
+@hsettings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31))
+def test_the_cubic_knot_trajectory_gives_one_setpoint_as_it_gives_an_array(seed):
+    """The scalar path of ``SampledJointTrajectory.sample`` (the tick) is the same formula."""
+    rng = np.random.default_rng(seed)
+    times = np.concatenate([[0.0], np.cumsum(rng.uniform(0.001, 0.01, 30))])
+    trajectory = SampledJointTrajectory(times, *(rng.normal(size=(31, 6)) for _ in range(3)))
+    for t in np.concatenate([rng.uniform(-0.05, times[-1] + 0.05, 40), times]):
+        for a, b in zip(trajectory.sample(float(t)), trajectory.sample(np.array([t]))):
+            assert a.shape == (6,)
+            np.testing.assert_allclose(a, b[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(trajectory.sample(float(times[-1]))[0],
+                                  trajectory.positions[-1])

@@ -78,6 +78,8 @@ class SampledJointTrajectory:
         :returns: ``(q, qd, qdd)``.
         """
         scalar = np.ndim(t) == 0
+        if scalar and self.times.size > 1:
+            return self._sample_one(float(t))
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)) + self.times[0],
                      self.times[0], self.times[-1])
         if self.times.size == 1:
@@ -102,6 +104,24 @@ class SampledJointTrajectory:
             qdd = a0 + (a1 - a0) * u
         if scalar:
             return q[0], qd[0], qdd[0]
+        return q, qd, qdd
+
+    def _sample_one(self, t):
+        """:meth:`sample` at one time (the stream's tick): the same formulas on floats."""
+        times = self.times
+        tt = min(max(t + float(times[0]), float(times[0])), float(times[-1]))
+        k = min(max(int(np.searchsorted(times, tt, side='right')) - 1, 0), times.size - 2)
+        t0 = float(times[k])
+        h = float(times[k + 1]) - t0
+        u = (tt - t0) / h
+        u2, u3 = u * u, u * u * u
+        P = self.positions[k:k + 2]
+        M = self.velocities[k:k + 2] * h
+        q = (np.array((2 * u3 - 3 * u2 + 1, -2 * u3 + 3 * u2)) @ P
+             + np.array((u3 - 2 * u2 + u, u3 - u2)) @ M)
+        qd = (np.array((6 * u2 - 6 * u, -6 * u2 + 6 * u)) @ P
+              + np.array((3 * u2 - 4 * u + 1, 3 * u2 - 2 * u)) @ M) / h
+        qdd = np.array((1.0 - u, u)) @ self.accelerations[k:k + 2]
         return q, qd, qdd
 
 
@@ -165,9 +185,9 @@ def sample_quintic(times, coefficients, t):
         k = min(max(int(np.searchsorted(times, tt, side='right')) - 1, 0), times.size - 2)
         h = float(times[k + 1] - times[k])
         u = (tt - float(times[k])) / h
+        c = coefficients[k]
         u2 = u * u
         u3 = u2 * u
-        c = coefficients[k]
         q = np.array((1.0, u, u2, u3, u3 * u, u3 * u2)) @ c
         qd = np.array((0.0, 1.0, 2.0 * u, 3.0 * u2, 4.0 * u3, 5.0 * u3 * u)) @ c / h
         qdd = np.array((0.0, 0.0, 2.0, 6.0 * u, 12.0 * u2, 20.0 * u3)) @ c / (h * h)
@@ -228,5 +248,15 @@ def quintic_sample(trajectory, t):
         out = tuple(np.repeat(a[:1], n, axis=0) for a in (
             trajectory.positions, trajectory.velocities, trajectory.accelerations))
         return tuple(a[0] for a in out) if np.ndim(t) == 0 else out
-    return sample_quintic(times, trajectory._quintic, np.asarray(t, dtype=float) + times[0]
-                          if np.ndim(t) else float(t) + float(times[0]))
+    knots = (trajectory.positions, trajectory.velocities, trajectory.accelerations)
+    if np.ndim(t) == 0:
+        if float(t) >= float(times[-1] - times[0]):
+            return tuple(a[-1].copy() for a in knots)    # the end knot exactly: the rest
+        return sample_quintic(times, trajectory._quintic, float(t) + float(times[0]))
+    tt = np.asarray(t, dtype=float) + times[0]
+    out = sample_quintic(times, trajectory._quintic, tt)
+    end = np.atleast_1d(tt) >= times[-1]
+    if end.any():
+        for a, knot in zip(out, knots):
+            a[end] = knot[-1]
+    return out

@@ -508,7 +508,8 @@ class TrajectoryServer(Node):
             for key in ('duration', 'slowdown_factor', 'peak_velocity_fraction',
                         'peak_acceleration_fraction', 'path_length', 'rotation_angle',
                         'max_path_deviation', 'profile', 'sync', 'orientation', 'kind',
-                        'points', 'retiming', 'peak_tcp_acceleration', 'planning_time',
+                        'points', 'retiming', 'ik_rate', 'peak_tcp_acceleration',
+                        'planning_time',
                         'collision_check', 'collision_checks', 'blend_radii', 'blend_reasons',
                         'blend_timing'):
                 if key in plan.info:
