@@ -12,6 +12,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
+import pinocchio as pin
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -471,3 +472,29 @@ def test_a_stop_while_the_producer_lags_never_hands_it_a_later_state():
         assert moving and all(k == k_out for k, k_out in moving), \
             [(k, k_out) for k, k_out in moving if k != k_out]
         rig.wait_for(lambda: server.is_idle, 10.0)
+
+
+@pytest.mark.timeout(90)
+def test_a_lin_at_1_khz_streams_interpolated_setpoints_on_its_line():
+    """IK at 250 Hz, quintic between: every setpoint on the wire within 1e-6 m of the line."""
+    with process_rig({'sampling_rate': 1000}) as rig:
+        q0 = rig.q()
+        start = rig.tcp(q0)
+        goal = pin.SE3(start.rotation, start.translation + [0.05, 0.1, -0.05])
+        rig.setpoints.clear()
+        result = rig.lin(goal)
+        values = values_of(result)
+        assert result.level == DiagnosticStatus.OK, result.message
+        assert float(values['ik_rate']) == 250.0
+        end = rig.wait_event(values['request_id'], 'finished')
+        q_goal = np.array([float(x) for x in end['position'].strip('[]').split(',')])
+        rig.wait_at(q_goal)
+        assert rig.tcp(q_goal).isApprox(goal, 1e-6)
+        check_stream(rig, q_goal)
+        q = np.array([m.points[0].positions for m in rig.setpoints.messages])
+        P, R = rig.robot.fk_batch(q)
+        a, b = start.translation, goal.translation
+        u = np.clip((P - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        assert np.linalg.norm(P - (a + u[:, None] * (b - a)), axis=1).max() <= 1e-6
+        assert max(np.linalg.norm(pin.log3(start.rotation.T @ r)) for r in R) <= 1e-6
+        assert np.linalg.norm(P[-1] - b) <= 1e-6
