@@ -684,6 +684,9 @@ def test_fast_stream_solves_ik_at_the_knots_and_checks_every_sample(ur5, rate, k
     angles = [np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(Rc, R)]
     assert max(angles) <= 1e-6
     np.testing.assert_allclose(plan.tcp_positions, P, atol=1e-9)
+    deviation = np.linalg.norm(P - Pc, axis=1).max()
+    assert plan.info['max_path_deviation'] == pytest.approx(deviation, rel=1e-3, abs=1e-12)
+    assert jt.max_path_deviation == plan.info['max_path_deviation']
     # The knots are the IK solutions (every m-th sample) with their exact rates ...
     np.testing.assert_allclose(plan.positions[::jt.stride][:jt.times.size - 1],
                                jt.positions[:-1], atol=1e-12)

@@ -19,7 +19,7 @@ motion of zero length gives a valid plan of duration 0.
 Joint vectors are in the order of ``robot.joint_names``.
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import logging
 import math
 import threading
@@ -748,6 +748,10 @@ class Planner:
         e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', state[1], R)), axis=1)
         if e_p.max() > s.ik.position_tolerance or e_r.max() > s.ik.orientation_tolerance:
             return None
+        # The deviations reported are those of every sample, not only of the knots.
+        path = replace(path, max_path_deviation=max(jt.max_path_deviation, float(e_p.max())),
+                       max_orientation_deviation=max(jt.max_orientation_deviation,
+                                                     float(e_r.max())))
         return path, (times, q, qd, qdd, P, R, state)
 
     def _fk(self, Q):
