@@ -1,6 +1,7 @@
 """Setpoint stream: period jitter, missed periods and request latency of trajectory_server.
 
-Usage: ``python bench/stream.py [--quick] [--rates 250 500 1000] [--motions N]``.
+Usage: ``python bench/stream.py [--quick] [--rates 250 500 1000] [--motions N]
+[--stream-priority P]``.
 
 Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate processes
 (``.venv/bin/trajectory_server``, ``.venv/bin/arm_sim``; DDS on loopback, a ROS domain and
@@ -29,12 +30,25 @@ hide the stream's own behaviour.
 
 Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
-jitter that rclpy and DDS alone give on this machine. And the machine's floor, no ROS at
-all: a Python loop sleeping to each grid time, and (when a C compiler is found)
-``bench/wakeup_floor.c``, the same loop in C with ``clock_nanosleep`` at ``SCHED_FIFO``
-priority; their jitter is that of consecutive wake-ups, their missed periods the grid
-times slept through. Timings are noisy on a shared 2-core machine; read the server rows
-against the peer and floor rows of the same rate.
+jitter that rclpy and DDS alone give on this machine; once at normal scheduling and once
+with the scheduling the server's streaming process runs with (``SCHED_FIFO`` at
+``--stream-priority``, its DDS threads one below, as the streaming process does), so that
+the server rows compare with a peer given the same priority. The server rows name the
+scheduling their streaming process had (read from ``/proc`` while it ran). And the
+machine's floor, no ROS at all: a Python loop sleeping to each grid time, and (when a C
+compiler is found) ``bench/wakeup_floor.c``, the same loop in C with ``clock_nanosleep``
+at ``SCHED_FIFO`` priority; their jitter is that of consecutive wake-ups, their missed
+periods the grid times slept through.
+
+The server's own part: the streaming process records when it published each setpoint
+(``CP_PTP_STREAM_TRACE``, see ``PublishTrace`` in ``ros/stream_process.py``); the row
+"streaming process, publish()" is the jitter of those times (consecutive grid points
+only: a gap between motions is no period) and the grid points it did not publish between
+them. Against the rows above it tells the stream's timing from the delivery's (the DDS
+transport and the receiving process, at normal priority, on the same loaded cores).
+
+Timings are noisy on a shared 2-core machine; read the server rows against the peer and
+floor rows of the same rate.
 """
 
 import argparse
@@ -222,7 +236,41 @@ def run_c_floor(rate, seconds):
     return _wakeup_stats([int(line) * 1e-9 for line in out.stdout.split()], rate)
 
 
-def run_server(rate, motions, ns):
+def _scheduling(pid):
+    """Say a process's scheduling in words: ``'SCHED_FIFO 50'`` or ``'normal'``."""
+    try:
+        policy = os.sched_getscheduler(pid)
+        priority = os.sched_getparam(pid).sched_priority
+    except OSError:
+        return 'unknown'
+    return f'SCHED_FIFO {priority}' if policy == os.SCHED_FIFO else 'normal'
+
+
+def _stream_scheduling(server_pid):
+    """Say the scheduling of the server's streaming process (its child) in words."""
+    children = _children(server_pid)
+    return _scheduling(children[0]) if children else 'no streaming process'
+
+
+def _trace_stats(path, rate):
+    """Publish-time stats of a streaming process's trace (``None`` if it wrote none)."""
+    try:
+        rows = np.load(path)
+    except OSError:
+        return None
+    if len(rows) < 2:
+        return None
+    period_ns = int(round(1e9 / rate))
+    steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
+    # Gaps of more than a few periods lie between motions (the stream slept).
+    inside = steps <= 4
+    consecutive = steps == 1
+    jitter = np.abs(np.diff(rows[:, 2])[consecutive] - period_ns) * 1e-9
+    return {'jitter': jitter, 'missed': int(np.sum(steps[inside] - 1)),
+            'periods': int(np.sum(steps[inside])), 'latency': float('nan')}
+
+
+def run_server(rate, motions, ns, priority=None):
     """Start both nodes at ``rate``; run the PTP and LIN requests; return their stats."""
     robot = RobotModel.load(ROBOT)
     names = list(robot.joint_names)
@@ -231,12 +279,15 @@ def run_server(rate, motions, ns):
     tcp = robot.fk(home)
     shifted = pin.SE3(tcp.rotation, tcp.translation + np.array([0.0, 0.1, 0.0]))
     env = dict(os.environ)
+    trace_dir = tempfile.TemporaryDirectory()
+    env['CP_PTP_STREAM_TRACE'] = os.path.join(trace_dir.name, 'trace')
     ros_ns = ['--ros-args', '-r', f'__ns:={ns}']
     arm = subprocess.Popen(_executable('arm_sim') + ros_ns + ['-p', f'robot:={ROBOT}'],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     server = subprocess.Popen(
-        _executable('trajectory_server') + ros_ns + ['-p', f'robot:={ROBOT}',
-                                                     '-p', f'sampling_rate:={rate}'],
+        _executable('trajectory_server') + ros_ns + [
+            '-p', f'robot:={ROBOT}', '-p', f'sampling_rate:={rate}']
+        + ([] if priority is None else ['-p', f'stream_priority:={priority}']),
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -258,6 +309,7 @@ def run_server(rate, motions, ns):
                     'rejected':
                 break
             time.sleep(0.5)
+        results['scheduling'] = _stream_scheduling(server.pid)   # up before the first motion
         plan = [('ptp', away), ('ptp', home)] * ((motions + 1) // 2)
         plan = plan[:motions] + [('ptp', home)] * (motions % 2)
         plan += [('lin', shifted), ('lin', tcp)] * ((motions + 1) // 2)
@@ -302,6 +354,9 @@ def run_server(rate, motions, ns):
         context.try_shutdown()
         _stop_process(server)
         _stop_process(arm)
+        traces = [os.path.join(trace_dir.name, f) for f in os.listdir(trace_dir.name)]
+        results['trace'] = _trace_stats(traces[0], rate) if traces else None
+        trace_dir.cleanup()
     return results, rejected
 
 
@@ -331,11 +386,14 @@ def _cpu_share(pid, seconds):
     return (_cpu_seconds(pid) - start) / (time.monotonic() - t0)
 
 
-def run_baseline(rate, seconds, ns):
-    """Receive a bare rclpy timer stream (another process) at ``rate`` for ``seconds``."""
+def run_baseline(rate, seconds, ns, priority=0):
+    """Receive a bare rclpy timer stream (another process) at ``rate`` for ``seconds``.
+
+    ``priority``: the publisher's SCHED_FIFO priority (0: normal scheduling).
+    """
     env = dict(os.environ)
     pub = subprocess.Popen([sys.executable, __file__, '--baseline', str(rate), str(seconds),
-                            ns], env=env, stdout=subprocess.DEVNULL,
+                            ns, str(priority)], env=env, stdout=subprocess.DEVNULL,
                            stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -362,9 +420,17 @@ def run_baseline(rate, seconds, ns):
     return stats
 
 
-def baseline_publisher(rate, seconds, ns):
-    """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer)."""
+def baseline_publisher(rate, seconds, ns, priority=0):
+    """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer).
+
+    With ``priority``, scheduled like the server's streaming process: its DDS threads
+    (created by ``rclpy.init``, inheriting the policy) at SCHED_FIFO ``priority - 1``, the
+    spinning thread at ``priority``.
+    """
+    from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, set_realtime
+    set_realtime(max(priority - 1, 1) if priority else 0)
     rclpy.init(args=[])
+    _prepare_thread(priority)
     node = Node('stream_baseline')
     pub = node.create_publisher(JointTrajectory, f'{ns}/joint_trajectory', 50)
     names = [f'j{i}' for i in range(6)]
@@ -412,11 +478,15 @@ def main(argv=None):
     parser.add_argument('--motions', type=int, default=4, help='requests per motion type')
     parser.add_argument('--repeats', type=int, default=3,
                         help='runs per rate; the table shows the least loaded one')
-    parser.add_argument('--baseline', nargs=3, metavar=('RATE', 'SECONDS', 'NS'),
+    parser.add_argument('--stream-priority', type=int, default=50,
+                        help="the server's stream_priority (0: normal scheduling), also the "
+                        'SCHED_FIFO priority of the second peer row')
+    parser.add_argument('--baseline', nargs=4, metavar=('RATE', 'SECONDS', 'NS', 'PRIORITY'),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.baseline:
-        baseline_publisher(float(args.baseline[0]), float(args.baseline[1]), args.baseline[2])
+        baseline_publisher(float(args.baseline[0]), float(args.baseline[1]), args.baseline[2],
+                           int(args.baseline[3]))
         return 0
     motions = 2 if args.quick else args.motions
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
@@ -433,23 +503,30 @@ def main(argv=None):
         for repeat in range(args.repeats):
             load = os.getloadavg()[0]
             ns = f'/stream_bench_{os.getpid()}_{rate}_{repeat}'
-            results, rejected = run_server(rate, motions, ns)
+            results, rejected = run_server(rate, motions, ns, args.stream_priority)
             for kind, message in rejected:
                 print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
                 status = 1
             seconds = 3.0 if args.quick else 6.0
             baseline = run_baseline(rate, seconds, ns + '_baseline')
+            baseline_rt = run_baseline(rate, seconds, ns + '_baseline_rt',
+                                       args.stream_priority) if args.stream_priority else None
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
             label = f'{rate} Hz ({load:.2f})'
-            rows = ((f'{label} | server PTP', results['ptp']),
-                    (f'{label} | server LIN', results['lin']),
-                    (f'{label} | server PTP while a LIN is planned', results['busy']),
-                    (f'{label} | rclpy timer (peer)', [baseline] if baseline else []),
+            sched = f' [{results.get("scheduling", "unknown")}]'
+            rows = ((f'{label} | server PTP{sched}', results['ptp']),
+                    (f'{label} | server LIN{sched}', results['lin']),
+                    (f'{label} | server PTP while a LIN is planned{sched}', results['busy']),
+                    (f'{label} | streaming process, publish(), all motions{sched}',
+                     [results['trace']] if results.get('trace') else []),
+                    (f'{label} | rclpy timer (peer) [normal]', [baseline] if baseline else []),
+                    (f'{label} | rclpy timer (peer) [SCHED_FIFO {args.stream_priority}]',
+                     [baseline_rt] if baseline_rt else None),
                     (f'{label} | Python sleep loop, no ROS (floor)', [python_floor]),
                     (f'{label} | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
                      [c_floor] if c_floor else []))
-            rows = [_row(name, stats) for name, stats in rows]
+            rows = [_row(name, stats) for name, stats in rows if stats is not None]
             print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats}:\n' + '\n'.join(rows),
                   flush=True)
             runs.append((load, rows, results['idle_cpu']))

@@ -337,6 +337,72 @@ def _process_state(pid):
     return fields['State'].strip()[0], int(fields['PPid'])
 
 
+def _thread_scheduling(pid):
+    """``{thread name: (policy, priority)}`` of a process's threads (the last one per name)."""
+    out = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{tid}/comm', encoding='ascii') as stream:
+            name = stream.read().strip()
+        out.setdefault(name, set()).add((os.sched_getscheduler(int(tid)),
+                                         os.sched_getparam(int(tid)).sched_priority))
+    return out
+
+
+def _may_use_fifo():
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize('priority', [0, 40])
+def test_the_streaming_process_runs_at_stream_priority_and_says_so(priority):
+    if priority and not _may_use_fifo():
+        pytest.skip('this machine refuses SCHED_FIFO to the tests (no CAP_SYS_NICE)')
+    with running_nodes(arm=False, parameters={'stream_priority': priority,
+                                              'sampling_rate': 500}) as graph:
+        line = graph.server.wait_for_line('ready:', timeout=60)
+        pid = int(line.split('streaming process ', 1)[1].split()[0])
+        threads = _thread_scheduling(pid)
+        if priority:
+            assert f'streaming process {pid} (SCHED_FIFO {priority})' in line, line
+            assert f'its producer thread (SCHED_FIFO {priority})' in line, line
+            # The loop at the priority, the DDS threads (inheriting) one below it.
+            assert (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority) == \
+                (os.SCHED_FIFO, priority)
+            dds = {v for name, values in threads.items() if name.startswith('dds.')
+                   for v in values}
+            assert dds == {(os.SCHED_FIFO, priority - 1)}, threads
+        else:
+            assert f'streaming process {pid} (normal scheduling)' in line, line
+            assert 'its producer thread (normal scheduling)' in line, line
+            assert all(v[0] == os.SCHED_OTHER for values in threads.values()
+                       for v in values), threads
+        assert 'SCHED_FIFO refused' not in graph.server.output
+
+
+@pytest.mark.timeout(60)
+def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch, capfd):
+    # A machine without CAP_SYS_NICE: every SCHED_FIFO request of this process fails.
+    def refuse(tid, policy, param):
+        raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    with RosHarness() as ros:
+        server = ros.make_node(TrajectoryServer, 'trajectory_server',
+                               {'stream_process': False, 'stream_priority': 45})
+        assert not server._stream.realtime
+        err = capfd.readouterr().err
+    warns = [line for line in err.splitlines() if 'SCHED_FIFO refused' in line]
+    assert len(warns) == 1, err
+    assert 'stream_priority 45: SCHED_FIFO refused (Operation not permitted)' in warns[0]
+    assert 'ulimit -r' in warns[0] and 'set stream_priority 0' in warns[0]
+    assert 'streaming from a thread (normal scheduling)' in err, err
+
+
 @pytest.mark.timeout(90)
 def test_the_streaming_process_dies_with_the_server():
     with running_nodes(arm=False) as graph:

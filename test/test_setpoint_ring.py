@@ -43,7 +43,7 @@ def _consumer(ring, clock, grid):
 
 
 def test_ring_size_counts_control_words_and_slots():
-    assert ring_bytes(6, 10) == 8 * (9 + 10 * (4 + 18))
+    assert ring_bytes(6, 10) == 8 * (10 + 10 * (4 + 18))
     ring = SetpointRing(bytearray(ring_bytes(6, 10)), 6, 10, init=True)
     assert ring.values.shape == (10, 3, 6) and ring.ints.shape == (10, 4)
     assert ring.produced is None and ring.handled is None
@@ -311,3 +311,106 @@ def test_housekeeping_polls_the_match_and_collects_in_the_slack_and_all_when_idl
     finally:
         gc.unfreeze()
         gc.enable()
+
+
+def test_the_ring_carries_the_consumers_scheduling_and_the_server_puts_it_in_words():
+    import errno
+    from cp_ptp_planner.ros.stream_process import StreamProcess
+    process = StreamProcess(SetpointGrid(0, PERIOD), ['a', 'b', 'c'], '/joint_trajectory', 10,
+                            'x_setpoints', priority=50)
+    assert process.scheduling == 'normal scheduling' and process.scheduling_refusal() is None
+    process.ring = _ring()
+    assert process.ring.scheduling == 0 and process.scheduling == 'normal scheduling'
+    process.ring.scheduling = 50
+    assert process.scheduling == 'SCHED_FIFO 50' and process.scheduling_refusal() is None
+    process.ring.scheduling = -errno.EPERM
+    assert process.scheduling == 'normal scheduling'
+    line = process.scheduling_refusal()
+    assert line.startswith('stream_priority 50: SCHED_FIFO refused (Operation not permitted)')
+    assert 'ulimit -r' in line and 'at least 50' in line and 'stream_priority 0' in line
+
+
+def test_set_realtime_asks_only_for_a_priority_and_returns_the_refusal(monkeypatch):
+    import os
+    from cp_ptp_planner.ros import setpoint_stream
+    calls = []
+
+    def refuse(tid, policy, param):
+        calls.append((tid, policy, param.sched_priority))
+        raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    assert setpoint_stream.set_realtime(0) is None and calls == []
+    error = setpoint_stream.set_realtime(49, 1234)
+    assert isinstance(error, PermissionError) and calls == [(1234, os.SCHED_FIFO, 49)]
+    assert setpoint_stream.realtime_refusal(49, error).startswith(
+        'stream_priority 49: SCHED_FIFO refused (Operation not permitted); the setpoint '
+        'stream runs at normal priority')
+    monkeypatch.setattr(os, 'sched_setscheduler', lambda *a: None)
+    assert setpoint_stream.set_realtime(49) is None
+
+
+@pytest.mark.parametrize('granted', [True, False])
+def test_the_stream_thread_tells_whether_it_got_its_priority(monkeypatch, granted):
+    import os
+    from cp_ptp_planner.ros.setpoint_stream import StreamThread
+    asked = []
+
+    def scheduler(tid, policy, param):
+        asked.append(param.sched_priority)
+        if not granted:
+            raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr(os, 'sched_setscheduler', scheduler)
+    thread = StreamThread(SetpointGrid(0, PERIOD), lambda k: None, priority=33).start()
+    try:
+        assert asked == [33]
+        assert thread.realtime is granted
+        assert (thread.realtime_error is None) is granted
+    finally:
+        thread.stop()
+    unasked = StreamThread(SetpointGrid(0, PERIOD), lambda k: None, priority=0).start()
+    try:
+        assert asked == [33] and not unasked.realtime and unasked.realtime_error is None
+    finally:
+        unasked.stop()
+
+
+def test_the_publish_trace_keeps_its_rows_without_growing_and_saves_them(
+        tmp_path, monkeypatch):
+    import os
+    from cp_ptp_planner.ros.stream_process import PublishTrace, TRACE_ENV
+    trace = PublishTrace(str(tmp_path / 't.npy'), rows=3)
+    rows = trace.rows
+    for k in range(5):
+        trace.record(10 * k, 10 * k + 1, 10 * k + 2)
+    assert trace.rows is rows and trace.count == 3
+    trace.save()
+    np.testing.assert_array_equal(np.load(tmp_path / 't.npy'),
+                                  [[0, 1, 2], [10, 11, 12], [20, 21, 22]])
+    monkeypatch.delenv(TRACE_ENV, raising=False)
+    assert PublishTrace.from_environment() is None
+    monkeypatch.setenv(TRACE_ENV, str(tmp_path / 'run'))
+    assert PublishTrace.from_environment().path == str(tmp_path / f'run_{os.getpid()}.npy')
+
+
+def test_sleep_until_wakes_at_the_deadline_never_before_and_stops_when_interrupted():
+    from cp_ptp_planner.ros.setpoint_stream import sleep_until
+    clock = FakeClock(1_000)
+    short = []
+
+    def early_sleep(seconds):       # every sleep ends a third early (a signal)
+        short.append(seconds)
+        clock.ns += max(int(seconds * 1e9 * 2 / 3), 1)
+    assert sleep_until(10_000, clock, early_sleep)
+    assert clock.ns >= 10_000 and len(short) > 1 and short[0] == pytest.approx(9e-6)
+    clock.ns = 0
+    assert sleep_until(5_000, clock, clock.sleep, max_sleep_ns=2_000) and clock.ns == 5_000
+    calls = []
+
+    def stop_after_two():
+        calls.append(clock.ns)
+        return len(calls) > 2
+    clock.ns = 0
+    assert not sleep_until(10_000, clock, clock.sleep, interrupted=stop_after_two,
+                           max_sleep_ns=3_000)
+    assert calls == [0, 3_000, 6_000] and clock.ns == 6_000
+    assert sleep_until(0, clock, clock.sleep) and clock.ns == 6_000     # past: no sleep

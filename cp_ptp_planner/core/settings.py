@@ -200,6 +200,13 @@ PARAMETERS = (
           'hold, replace and speed_override reach the stream this long plus up to a period '
           'after they are handled',
           live=False, minimum=0.0, maximum=0.1, open_minimum=True, unit='s'),
+    _spec('stream_priority', 'integer', 50,
+          'SCHED_FIFO priority of the setpoint stream (the streaming process and the '
+          "thread that produces its setpoints; the process's DDS threads one below), as "
+          "ros2_control's controller_manager asks for; 0: normal scheduling. Without the "
+          'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
+          'priority and one WARN says so',
+          live=False, minimum=0, maximum=99),
     _spec('ptp.profile', 'string', 'trapezoid',
           'PTP velocity profile: trapezoid, sine (sine-squared acceleration) or jerk '
           '(jerk-limited double-S under joint_limits.max_jerk)', live=True,
@@ -403,7 +410,7 @@ class CollisionSettings:
 _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineSettings,
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
-        'sampling_rate', 'stream_process', 'stream_horizon',
+        'sampling_rate', 'stream_process', 'stream_horizon', 'stream_priority',
         'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
@@ -465,6 +472,7 @@ class PlannerSettings(_FlatSettings):
     sampling_rate: int = SPECS['sampling_rate'].default
     stream_process: bool = SPECS['stream_process'].default
     stream_horizon: float = SPECS['stream_horizon'].default
+    stream_priority: int = SPECS['stream_priority'].default
     ptp: PtpSettings = field(default_factory=PtpSettings)
     joint_max_acceleration: tuple = ()
     joint_max_jerk: tuple = ()

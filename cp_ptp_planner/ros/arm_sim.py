@@ -200,8 +200,9 @@ class ArmSim(Node):
             self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
         else:
             # The system clock: a thread sleeping to absolute deadlines costs a fraction
-            # of an rclpy timer's executor wake-ups.
-            self.timer = ThreadTimer(1.0 / self.publish_rate, self._on_timer, self.context,
+            # of an rclpy timer's executor wake-ups. It holds state_lock for each step.
+            self.timer = ThreadTimer(1.0 / self.publish_rate, self._publication_step,
+                                     self.context, lock=self.state_lock,
                                      logger=self.get_logger(),
                                      name=f'{self.get_name()}_joint_states')
         self.get_logger().info(
@@ -442,8 +443,13 @@ class ArmSim(Node):
         response.message = f'fault cleared: {cleared}'
         return response
 
-    @_locked
     def _on_timer(self):
+        """One publication step with ``state_lock`` held (the rclpy timer, tests)."""
+        with self.state_lock:
+            self._publication_step()
+
+    def _publication_step(self):
+        """Advance the arm to now and publish ``joint_states`` (``state_lock`` held)."""
         stamp = self.get_clock().now()
         now = stamp.nanoseconds * 1e-9
         # Integer nanoseconds: float seconds since the epoch only resolve ~0.2 us.

@@ -16,6 +16,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
 
 from cp_ptp_planner.core.errors import PlanningError
+from cp_ptp_planner.ros.setpoint_stream import sleep_until
 
 
 def run_node(node_class, name, args=None, executor_factory=None):
@@ -182,7 +183,10 @@ class ThreadTimer:
 
     rclpy's Python executor wakes, rebuilds its wait set and dispatches for every timer
     tick: at 250 Hz that is most of an idle node's CPU time. This thread sleeps on
-    ``time.monotonic`` to the next multiple of the period after its start (a late tick
+    ``time.monotonic`` (with the setpoint stream's deadline loop,
+    :func:`~cp_ptp_planner.ros.setpoint_stream.sleep_until`; a :meth:`reset`,
+    :meth:`cancel` or :meth:`destroy` cuts the sleep short) to the next multiple of the
+    period after its start (a late tick
     does not shift the later ones; ticks slept through are skipped, like an rclpy timer's)
     and calls ``callback()`` with ``lock`` held, so the node's other callbacks, which take
     the same lock, never run halfway through a tick.
@@ -214,10 +218,11 @@ class ThreadTimer:
         self._context = context
         self._lock = lock
         self._logger = logger
-        self._state = threading.Lock()     # guards the three fields below
+        self._state = threading.Lock()     # guards the four fields below
         self._reset_at = None               # monotonic ns of the last reset() not yet seen
         self._canceled = False
         self._stopped = False
+        self._changed = False               # a reset / cancel / destroy the loop has not seen
         self._resumed = threading.Event()   # set by reset() and destroy(): a cancel's end
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
@@ -227,12 +232,14 @@ class ThreadTimer:
         with self._state:
             self._reset_at = time.monotonic_ns()
             self._canceled = False
+            self._changed = True
             self._resumed.set()
 
     def cancel(self):
         """Stop calling ``callback`` until :meth:`reset`."""
         with self._state:
             self._canceled = True
+            self._changed = True
             self._resumed.clear()
 
     def is_canceled(self):
@@ -243,6 +250,7 @@ class ThreadTimer:
         """End the thread and join it (a call in progress finishes first)."""
         with self._state:
             self._stopped = True
+            self._changed = True
             self._resumed.set()
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=timeout)
@@ -252,15 +260,20 @@ class ThreadTimer:
         return self._thread.is_alive()
 
     def _run(self):
-        # A plain sleep (cheaper per wake-up than a condition variable with a timeout), at
-        # most MAX_SLEEP at a time so that destroy() and a reset() to a shorter period are
-        # seen soon; a reset() counts from the moment it was called.
+        # The stream's deadline loop (setpoint_stream.sleep_until): plain sleeps (cheaper
+        # per wake-up than a condition variable with a timeout), at most MAX_SLEEP at a
+        # time, cut short by a reset(), cancel() or destroy(); a reset() counts from the
+        # moment it was called.
         clock = time.monotonic_ns
         due = clock() + self.timer_period_ns
+
+        def changed():
+            return self._changed
         while True:
             with self._state:
                 if self._stopped:
                     return
+                self._changed = False
                 period = self.timer_period_ns
                 if self._reset_at is not None:
                     due, self._reset_at = self._reset_at + period, None
@@ -268,11 +281,10 @@ class ThreadTimer:
             if canceled:
                 self._resumed.wait()
                 continue
-            now = clock()
-            if now < due:
-                time.sleep(min(due - now, self.MAX_SLEEP_NS) * 1e-9)
+            if not sleep_until(due, clock, interrupted=changed,
+                               max_sleep_ns=self.MAX_SLEEP_NS):
                 continue
-            due = next_deadline(due, now, period)
+            due = next_deadline(due, clock(), period)
             if not self._call():
                 return
 

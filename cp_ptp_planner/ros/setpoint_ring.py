@@ -15,20 +15,23 @@ so it never uses a torn slot (a seqlock with one writer).
 The control words: the newest grid index produced, the newest handled by the consumer
 (published or counted as missed), whether the stream is awake, a consumer-ready flag, the
 counts of published and missed setpoints, the subscriptions matched by the consumer's
-publisher and when that number last changed, and until when the consumer keeps its grid
-although nothing is produced (warm: a request is being planned).
+publisher and when that number last changed, until when the consumer keeps its grid
+although nothing is produced (warm: a request is being planned), and the scheduling the
+consumer got (its SCHED_FIFO priority, 0, or the error number of a refusal).
 """
 
 import time
 
 import numpy as np
 
+from cp_ptp_planner.ros.setpoint_stream import sleep_until
+
 #: Consumer verdicts of a slot.
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
 (_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED,
- _MATCHED_NS, _WARM_NS) = range(9)
-_CONTROL_WORDS = 9
+ _MATCHED_NS, _WARM_NS, _SCHEDULING) = range(10)
+_CONTROL_WORDS = 10
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
 _INT_WORDS = 4
@@ -162,6 +165,15 @@ class SetpointRing:
         self.control[_MATCHED] = value
 
     @property
+    def scheduling(self):
+        """The consumer's scheduling: its SCHED_FIFO priority, 0 (normal), ``-errno`` (refused)."""
+        return int(self.control[_SCHEDULING])
+
+    @scheduling.setter
+    def scheduling(self, value):
+        self.control[_SCHEDULING] = int(value)
+
+    @property
     def matched_since_ns(self):
         """``time.monotonic_ns()`` (one clock for every process) of the last match change."""
         return int(self.control[_MATCHED_NS])
@@ -241,11 +253,7 @@ class SlotConsumer:
         if self._next is None:
             self._next = grid.next_index(self._clock_ns())
         k = self._next
-        while True:
-            remaining = grid.stamp_ns(k) - self._clock_ns()
-            if remaining <= 0:
-                break
-            self._sleep(remaining * 1e-9)
+        sleep_until(grid.stamp_ns(k), self._clock_ns, self._sleep)
         due = max(k, grid.due_index(self._clock_ns()))
         for late in range(k, due):
             if self.ring.read(late) is not None:

@@ -115,6 +115,35 @@ class MissedPeriods:
         return self._per_request.pop(request_id, 0)
 
 
+def sleep_until(deadline_ns, clock_ns=time.time_ns, sleep=time.sleep, interrupted=None,
+                max_sleep_ns=None):
+    """Sleep to an absolute deadline of ``clock_ns``: the one deadline loop of the package.
+
+    The stream thread, the streaming process's loop and ``node_main.ThreadTimer`` sleep
+    with it. A sleep that ends early (a signal, a coarse timer) sleeps again for what is
+    left, so the caller wakes at the deadline or after it, never before; how late is the
+    caller's to handle (the grid point due, a tick skipped).
+
+    :param deadline_ns: the deadline, ns of ``clock_ns``.
+    :param clock_ns: the clock, ns.
+    :param sleep: ``sleep(seconds)``.
+    :param interrupted: ``None``, or a callable checked before each sleep: ``True`` ends
+        the wait early.
+    :param max_sleep_ns: the longest single sleep (how soon ``interrupted`` is seen),
+        ``None``: as long as the deadline is away.
+    :returns: ``True`` at the deadline, ``False`` when interrupted.
+    """
+    while True:
+        if interrupted is not None and interrupted():
+            return False
+        remaining = deadline_ns - clock_ns()
+        if remaining <= 0:
+            return True
+        if max_sleep_ns is not None and remaining > max_sleep_ns:
+            remaining = max_sleep_ns
+        sleep(remaining * 1e-9)
+
+
 def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN, periods=START_PERIODS):
     """How far ahead of the node clock (ns) a motion from rest starts (streaming process).
 
@@ -144,23 +173,47 @@ def within_limits(q, qd, qdd, lower, upper, max_velocity):
                 and np.all(np.abs(qd) <= max_velocity * (1 + 1e-6)))
 
 
-def _prepare_thread(priority):
-    """Timer slack of 1 ns and (if allowed) SCHED_FIFO for the calling thread.
+def realtime_refusal(priority, error):
+    """One line for a person at a terminal: SCHED_FIFO ``priority`` was refused with ``error``.
 
-    :returns: ``True`` when the real-time priority was granted.
+    :param priority: the priority asked for (``stream_priority``).
+    :param error: the ``OSError`` (or its text).
+    """
+    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    return (f'stream_priority {priority}: SCHED_FIFO refused ({reason}); the setpoint stream '
+            "runs at normal priority and its timing follows the machine's load. Grant the "
+            f'right (CAP_SYS_NICE, or an rtprio limit of at least {priority}: ulimit -r, '
+            '/etc/security/limits.conf) or set stream_priority 0 to skip the attempt')
+
+
+def set_realtime(priority, thread_id=0):
+    """Ask for ``SCHED_FIFO`` at ``priority`` for one thread (0: the calling one).
+
+    :returns: ``None`` when granted (or ``priority`` is 0: nothing asked), else the
+        ``OSError`` of the refusal.
+    """
+    if not priority:
+        return None
+    if not hasattr(os, 'sched_setscheduler'):
+        return OSError(0, 'this platform has no sched_setscheduler')
+    try:
+        os.sched_setscheduler(thread_id, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except OSError as err:
+        return err
+    return None
+
+
+def _prepare_thread(priority):
+    """Timer slack of 1 ns and (if allowed) SCHED_FIFO ``priority`` for the calling thread.
+
+    :returns: ``None`` when the priority was granted or none asked (0), else the
+        ``OSError`` of the refusal.
     """
     try:
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
     except (OSError, AttributeError):
         pass
-    if not priority or not hasattr(os, 'sched_setscheduler'):
-        return False
-    try:
-        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
-                              os.sched_param(priority))
-    except (OSError, PermissionError, AttributeError):
-        return False
-    return True
+    return set_realtime(priority, threading.get_native_id())
 
 
 class StreamThread:
@@ -175,7 +228,7 @@ class StreamThread:
     :param clock_ns: the node clock, ns (default: the system clock, as rclpy's ROS time).
     :param name: the thread's name.
     :param on_error: called (inside ``except``) when ``step`` raised; the stream goes on.
-    :param priority: SCHED_FIFO priority to ask for (0: none).
+    :param priority: SCHED_FIFO priority to ask for (0: none; ``stream_priority``).
     :param catch_up_ns: 0: a wake-up later than 3/4 period goes on with the grid point due;
         otherwise grid points are stepped late, one after the other, and only those more
         than this late are skipped (a producer ahead of a streaming process).
@@ -192,8 +245,10 @@ class StreamThread:
         self._awake = threading.Event()
         self._stopping = threading.Event()
         self._last_k = None
-        #: ``True`` once the thread runs with a real-time priority.
+        #: ``True`` once the thread runs with the real-time priority asked for.
         self.realtime = False
+        #: The ``OSError`` when the priority was refused, else ``None``.
+        self.realtime_error = None
         self._started = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
@@ -227,15 +282,9 @@ class StreamThread:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
-    def _sleep_until(self, deadline_ns):
-        while not self._stopping.is_set():
-            remaining = deadline_ns - self._clock_ns()
-            if remaining <= 0:
-                return
-            time.sleep(remaining * 1e-9)
-
     def _run(self):
-        self.realtime = _prepare_thread(self._priority)
+        self.realtime_error = _prepare_thread(self._priority)
+        self.realtime = bool(self._priority) and self.realtime_error is None
         self._started.set()
         grid = self.grid
         running = False
@@ -253,8 +302,8 @@ class StreamThread:
                 if self._last_k is not None:
                     k = max(k, self._last_k + 1)
                 running = True
-            self._sleep_until(grid.stamp_ns(k))
-            if self._stopping.is_set():
+            if not sleep_until(grid.stamp_ns(k), self._clock_ns,
+                               interrupted=self._stopping.is_set) or self._stopping.is_set():
                 return
             if self._catch_up_ns:
                 # Later than the catch-up: go on with the first grid point not yet too late.

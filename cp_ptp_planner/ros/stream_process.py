@@ -7,8 +7,10 @@ horizon (``stream_horizon``) ahead of its deadline into a
 context, one node (``<server>_setpoints``) and the ``joint_trajectory`` publisher (the
 topic name comes resolved from the server, so its remaps and namespace apply; the domain
 comes from the environment). It sleeps to the absolute deadline of each grid point with a
-1 ns timer slack and, where allowed, SCHED_FIFO, and publishes the slot of that grid point
-with its grid stamp: no planning, and no GIL shared with the server. While nothing moves it
+1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority`` (its DDS threads one
+below, so that a thread holding a lock the publisher needs is not preempted by the
+machine's other work), and publishes the slot of that grid point with its grid stamp: no
+planning, and no GIL shared with the server. While nothing moves it
 blocks on a pipe and costs nothing; it dies with the server (``PR_SET_PDEATHSIG``, and the
 pipe's end of file).
 
@@ -27,8 +29,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
-from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, SetpointGrid, STREAM_PRIORITY
+from cp_ptp_planner.ros.setpoint_stream import (
+    _prepare_thread, realtime_refusal, set_realtime, SetpointGrid, STREAM_PRIORITY)
 
 #: ``prctl`` option: signal to this process when its parent dies.
 _PR_SET_PDEATHSIG = 1
@@ -40,6 +45,10 @@ WARM_TIME = 0.5
 MATCH_POLL = 0.005
 #: ... and collects the young generations of Python's garbage this often (s).
 COLLECT_PERIOD = 0.5
+#: Environment variable: path prefix of a :class:`PublishTrace` (diagnosis; unset: none).
+TRACE_ENV = 'CP_PTP_STREAM_TRACE'
+#: Setpoints a trace holds (200 s at 1 kHz).
+TRACE_ROWS = 200_000
 
 
 class StreamProcessError(RuntimeError):
@@ -57,15 +66,18 @@ class StreamProcess:
     :param namespace: its namespace.
     :param slots: slots of the ring (more than the horizon in periods).
     :param ready_timeout: how long (s) :meth:`start` waits for the publisher.
+    :param priority: SCHED_FIFO priority of the process (``stream_priority``; 0: normal
+        scheduling); its DDS threads get one below.
     """
 
     def __init__(self, grid, joint_names, topic, depth, node_name, namespace='/',
-                 slots=4096, ready_timeout=20.0):
+                 slots=4096, ready_timeout=20.0, priority=STREAM_PRIORITY):
         self.grid = grid
         self._config = {'joint_names': list(joint_names), 'topic': topic, 'depth': int(depth),
                         'node_name': node_name, 'namespace': namespace or '/',
                         't0_ns': grid.t0_ns, 'period_ns': grid.period_ns,
-                        'slots': int(slots), 'parent': os.getpid()}
+                        'slots': int(slots), 'parent': os.getpid(),
+                        'priority': int(priority)}
         self._ready_timeout = ready_timeout
         self.ring = None
         self.process = None
@@ -112,6 +124,20 @@ class StreamProcess:
         return self
 
     @property
+    def scheduling(self):
+        """What the process got, in words: ``'SCHED_FIFO 50'`` or ``'normal scheduling'``."""
+        value = self.ring.scheduling if self.ring is not None else 0
+        return f'SCHED_FIFO {value}' if value > 0 else 'normal scheduling'
+
+    def scheduling_refusal(self):
+        """Return the line to log when the priority asked for was refused, else ``None``."""
+        value = self.ring.scheduling if self.ring is not None else 0
+        if value >= 0:
+            return None
+        return realtime_refusal(self._config['priority'],
+                                OSError(-value, os.strerror(-value)))
+
+    @property
     def pid(self):
         """Process id of the streaming process, or ``None``."""
         return self.process.pid if self.process is not None else None
@@ -136,10 +162,12 @@ class StreamProcess:
         self._poke()
 
     def _poke(self):
+        if self._wake_fd is None:
+            return      # stopped: the pipe is closed
         try:
             os.write(self._wake_fd, b'w')
-        except (BlockingIOError, BrokenPipeError, OSError, TypeError):
-            pass    # a byte is pending already, or the process is gone
+        except OSError:
+            pass    # a byte is pending already (BlockingIOError), or the process is gone
 
     def sleep(self):
         """Tell the process that nothing more is produced (after the last slot)."""
@@ -237,6 +265,12 @@ def main(argv=None):
     size = ring_bytes(len(names), config['slots'])
     ring = SetpointRing(mmap.mmap(config['ring_fd'], size), len(names), config['slots'])
     grid = SetpointGrid(config['t0_ns'], config['period_ns'])
+    priority = config.get('priority', STREAM_PRIORITY)
+    # Threads inherit the policy of the thread that creates them: at one below the loop's
+    # priority before rclpy.init, the DDS threads (receive, events, shared-memory watchdog)
+    # are not preempted by the machine's other processes while they hold a lock that
+    # publish() waits for. A refusal is reported below, for the loop's own priority.
+    set_realtime(max(priority - 1, 1) if priority else 0)
     context = rclpy.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(config['node_name'], namespace=config['namespace'],
@@ -252,16 +286,22 @@ def main(argv=None):
     def refresh_matched():
         ring.matched = publisher.get_subscription_count()
 
+    trace = PublishTrace.from_environment()
+
     def publish(k, q, qd, qdd):
+        t_in = time.time_ns()
         point.positions, point.velocities, point.accelerations = (
             q.tolist(), qd.tolist(), qdd.tolist())
         ns = grid.stamp_ns(k)
         stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         publisher.publish(msg)
+        if trace is not None:
+            trace.record(ns, t_in, time.time_ns())
 
     housekeeping = Housekeeping(grid.period, refresh_matched)
     refresh_matched()
-    _prepare_thread(STREAM_PRIORITY)
+    refused = _prepare_thread(priority)
+    ring.scheduling = -(refused.errno or 1) if refused is not None else priority
 
     def idle_wait():
         housekeeping.idle()
@@ -274,10 +314,49 @@ def main(argv=None):
     try:
         consumer.run(stopping=lambda: os.getppid() != parent)
     finally:
+        if trace is not None:
+            trace.save()
         gc.enable()
         context.try_shutdown()
         node.destroy_node()
     return 0
+
+
+class PublishTrace:
+    """Diagnosis: when the streaming process published each setpoint (``bench/stream.py``).
+
+    Set :data:`TRACE_ENV` to a path prefix and the process records, per published setpoint,
+    its grid stamp, the time its publishing began (after the wake-up and the slot read) and
+    the time ``publish()`` returned (node clock, ns), into rows allocated at start (nothing
+    is allocated per setpoint; recording stops when they are full), and writes them to
+    ``<prefix>_<pid>.npy`` (an ``(N, 3)`` int64 array) when it ends. It separates the
+    process's own timing from the delivery to a subscriber.
+
+    :param path: the file to write.
+    :param rows: how many setpoints it can hold.
+    """
+
+    def __init__(self, path, rows=TRACE_ROWS):
+        self.path = path
+        self.rows = np.zeros((int(rows), 3), dtype=np.int64)
+        self.count = 0
+
+    @classmethod
+    def from_environment(cls):
+        """Make a trace when :data:`TRACE_ENV` is set; ``None`` otherwise."""
+        prefix = os.environ.get(TRACE_ENV)
+        return cls(f'{prefix}_{os.getpid()}.npy') if prefix else None
+
+    def record(self, stamp_ns, begin_ns, end_ns):
+        """One published setpoint."""
+        if self.count < len(self.rows):
+            row = self.rows[self.count]
+            row[0], row[1], row[2] = stamp_ns, begin_ns, end_ns
+            self.count += 1
+
+    def save(self):
+        """Write the rows recorded."""
+        np.save(self.path, self.rows[:self.count])
 
 
 class Housekeeping:

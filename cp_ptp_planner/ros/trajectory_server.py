@@ -74,7 +74,7 @@ from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, SetpointGrid, start_lead_ns, StreamThread, within_limits)
+    MissedPeriods, realtime_refusal, SetpointGrid, start_lead_ns, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -281,7 +281,8 @@ class TrajectoryServer(Node):
                 self.grid, self._stream_step,
                 clock_ns=lambda: self.get_clock().now().nanoseconds + self._lead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
-                catch_up_ns=max(self._lead_ns - self.period_ns, 0)).start()
+                catch_up_ns=max(self._lead_ns - self.period_ns, 0),
+                priority=settings.stream_priority).start()
             self._stream_thread = SpinThread(self._stream_executor, self.context,
                                              name=f'{self.get_name()}_stream',
                                              on_error=self._stream_callback_raised).start()
@@ -289,10 +290,11 @@ class TrajectoryServer(Node):
                 f'ready: {self.robot.name} ({len(self.joint_names)} joints '
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
                 f'{self.robot.tip_frame}, {settings.sampling_rate} Hz'
-                + ('' if self._stream.realtime else ' (no real-time priority)')
                 + (f', streaming process {self.stream_process.pid} '
-                   f'{self._lead_ns * 1e-6:g} ms ahead' if self.stream_process is not None
-                   else ', streaming from a thread')
+                   f'({self.stream_process.scheduling}) {self._lead_ns * 1e-6:g} ms ahead, '
+                   f'its producer thread ({self._stream_scheduling()})'
+                   if self.stream_process is not None
+                   else f', streaming from a thread ({self._stream_scheduling()})')
                 + f', on_new_request {settings.on_new_request}, '
                 + ('waiting for joint_states' if self._executor is None
                    else 'starting at home_position'))
@@ -1103,6 +1105,20 @@ class TrajectoryServer(Node):
         self.get_logger().error(f'publishing a status failed:\n{text}',
                                 throttle_duration_sec=1.0)
 
+    def _stream_scheduling(self):
+        """Say the stream thread's scheduling in words; WARN once when a priority was refused.
+
+        One WARN for the streaming process's refusal or the thread's (the same cause).
+        """
+        stream, process = self._stream, self.stream_process
+        refused = process.scheduling_refusal() if process is not None else None
+        if refused is None and stream.realtime_error is not None:
+            refused = realtime_refusal(self.settings.stream_priority, stream.realtime_error)
+        if refused is not None:
+            self.get_logger().warning(refused)
+        return (f'SCHED_FIFO {self.settings.stream_priority}' if stream.realtime
+                else 'normal scheduling')
+
     def _stop_threads(self):
         """End the stream, the status queue, the stream node's spin thread and process."""
         for thread in (self._stream, self._status_queue, self._stream_thread,
@@ -1126,7 +1142,7 @@ class TrajectoryServer(Node):
         process = StreamProcess(
             self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
             self._setpoint_depth, f'{self.get_name()}_setpoints', self.get_namespace(),
-            slots=max(256, 8 * lead_periods))
+            slots=max(256, 8 * lead_periods), priority=settings.stream_priority)
         try:
             process.start()
         except StreamProcessError as err:
