@@ -32,7 +32,7 @@ Peer, in the same run: a bare rclpy timer in its own process publishing a one-po
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
 jitter that rclpy and DDS alone give on this machine; once at normal scheduling and once
 with the scheduling the server's streaming process runs with (``SCHED_FIFO`` at
-``--stream-priority``, its DDS threads one below, as the streaming process does), so that
+``--stream-priority`` for its spinning thread, as the streaming process's loop), so that
 the server rows compare with a peer given the same priority. The server rows name the
 scheduling their streaming process had (read from ``/proc`` while it ran). And the
 machine's floor, no ROS at all: a Python loop sleeping to each grid time, and (when a C
@@ -423,12 +423,11 @@ def run_baseline(rate, seconds, ns, priority=0):
 def baseline_publisher(rate, seconds, ns, priority=0):
     """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer).
 
-    With ``priority``, scheduled like the server's streaming process: its DDS threads
-    (created by ``rclpy.init``, inheriting the policy) at SCHED_FIFO ``priority - 1``, the
-    spinning thread at ``priority``.
+    With ``priority``, scheduled like the server's streaming process: the spinning thread
+    at SCHED_FIFO ``priority`` (set after ``rclpy.init``, so the DDS threads stay at normal
+    scheduling, as the streaming process's do).
     """
-    from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, set_realtime
-    set_realtime(max(priority - 1, 1) if priority else 0)
+    from cp_ptp_planner.ros.setpoint_stream import _prepare_thread
     rclpy.init(args=[])
     _prepare_thread(priority)
     node = Node('stream_baseline')

@@ -370,12 +370,12 @@ def test_the_streaming_process_runs_at_stream_priority_and_says_so(priority):
         if priority:
             assert f'streaming process {pid} (SCHED_FIFO {priority})' in line, line
             assert f'its producer thread (SCHED_FIFO {priority})' in line, line
-            # The loop at the priority, the DDS threads (inheriting) one below it.
+            # The loop at the priority; the DDS threads, created before, at normal scheduling.
             assert (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority) == \
                 (os.SCHED_FIFO, priority)
             dds = {v for name, values in threads.items() if name.startswith('dds.')
                    for v in values}
-            assert dds == {(os.SCHED_FIFO, priority - 1)}, threads
+            assert dds == {(os.SCHED_OTHER, 0)}, threads
         else:
             assert f'streaming process {pid} (normal scheduling)' in line, line
             assert 'its producer thread (normal scheduling)' in line, line

@@ -202,8 +202,8 @@ PARAMETERS = (
           live=False, minimum=0.0, maximum=0.1, open_minimum=True, unit='s'),
     _spec('stream_priority', 'integer', 50,
           'SCHED_FIFO priority of the setpoint stream (the streaming process and the '
-          "thread that produces its setpoints; the process's DDS threads one below), as "
-          "ros2_control's controller_manager asks for; 0: normal scheduling. Without the "
+          "thread that produces its setpoints), as ros2_control's controller_manager asks "
+          'for; 0: normal scheduling. Without the '
           'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
           'priority and one WARN says so',
           live=False, minimum=0, maximum=99),

@@ -7,12 +7,10 @@ horizon (``stream_horizon``) ahead of its deadline into a
 context, one node (``<server>_setpoints``) and the ``joint_trajectory`` publisher (the
 topic name comes resolved from the server, so its remaps and namespace apply; the domain
 comes from the environment). It sleeps to the absolute deadline of each grid point with a
-1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority`` (its DDS threads one
-below, so that a thread holding a lock the publisher needs is not preempted by the
-machine's other work), and publishes the slot of that grid point with its grid stamp: no
-planning, and no GIL shared with the server. While nothing moves it
-blocks on a pipe and costs nothing; it dies with the server (``PR_SET_PDEATHSIG``, and the
-pipe's end of file).
+1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority``, and publishes the
+slot of that grid point with its grid stamp: no planning, and no GIL shared with the
+server. While nothing moves it blocks on a pipe and costs nothing; it dies with the server
+(``PR_SET_PDEATHSIG``, and the pipe's end of file).
 
 :class:`StreamProcess` is the server's handle; :func:`main` is the process
 (``python -m cp_ptp_planner.ros.stream_process``).
@@ -33,7 +31,7 @@ import numpy as np
 
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
 from cp_ptp_planner.ros.setpoint_stream import (
-    _prepare_thread, realtime_refusal, set_realtime, SetpointGrid, STREAM_PRIORITY)
+    _prepare_thread, realtime_refusal, SetpointGrid, STREAM_PRIORITY)
 
 #: ``prctl`` option: signal to this process when its parent dies.
 _PR_SET_PDEATHSIG = 1
@@ -67,7 +65,7 @@ class StreamProcess:
     :param slots: slots of the ring (more than the horizon in periods).
     :param ready_timeout: how long (s) :meth:`start` waits for the publisher.
     :param priority: SCHED_FIFO priority of the process (``stream_priority``; 0: normal
-        scheduling); its DDS threads get one below.
+        scheduling).
     """
 
     def __init__(self, grid, joint_names, topic, depth, node_name, namespace='/',
@@ -266,11 +264,6 @@ def main(argv=None):
     ring = SetpointRing(mmap.mmap(config['ring_fd'], size), len(names), config['slots'])
     grid = SetpointGrid(config['t0_ns'], config['period_ns'])
     priority = config.get('priority', STREAM_PRIORITY)
-    # Threads inherit the policy of the thread that creates them: at one below the loop's
-    # priority before rclpy.init, the DDS threads (receive, events, shared-memory watchdog)
-    # are not preempted by the machine's other processes while they hold a lock that
-    # publish() waits for. A refusal is reported below, for the loop's own priority.
-    set_realtime(max(priority - 1, 1) if priority else 0)
     context = rclpy.Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(config['node_name'], namespace=config['namespace'],
