@@ -66,6 +66,11 @@ pytestmark = [pytest.mark.ros]
 #: Examples of the CI run (part of ``make test``), and the size of its huge messages.
 CI_EXAMPLES = 3000
 CI_HUGE = (1000, 3000)
+#: How long the harness waits for the spinning node (a job run, joint_states published), s.
+#: Generous: after the thousands of direct examples before it the topic test runs 6x slower
+#: than alone (39 s against 6.4 s, cause not found), and CI's two loaded cores stretched a
+#: wait past 30 s; a node that hangs still fails, at the test's timeout.
+NODE_WAIT = 90.0
 #: Size of the huge messages of the long run (and of the topic cases).
 FUZZ_HUGE = (1000, 5000)
 #: Examples of the ``make fuzz`` run.
@@ -1007,7 +1012,7 @@ class Arm:
             finally:
                 done.set()
 
-    def in_node(self, fn, timeout=30.0):
+    def in_node(self, fn, timeout=NODE_WAIT):
         """Run ``fn()`` in the node's callback group; its result."""
         done, result = threading.Event(), []
         with self._lock:
@@ -1137,8 +1142,8 @@ class Fuzzer:
                 self.arm.node._on_timer()
             return
         start = self.states.count
-        assert self.arm.ros.wait_for(lambda: self.states.count >= start + count, 30.0), \
-            'joint_states stopped'
+        arrived = self.arm.ros.wait_for(lambda: self.states.count >= start + count, NODE_WAIT)
+        assert arrived, 'joint_states stopped'
 
     def _in(self, fn):
         return fn() if self.topic is None else self.arm.in_node(fn)
@@ -1294,7 +1299,7 @@ class Fuzzer:
                         np.array(m.position)) for m in self.states.since(first)]
                 return [g for g in got if g[0] >= t1]
 
-            self.arm.ros.wait_for(lambda: len(stamped_after()) >= 5, 30.0)
+            self.arm.ros.wait_for(lambda: len(stamped_after()) >= 5, NODE_WAIT)
             samples = stamped_after()
             assert samples, (label, 'no joint_states after the message')
         for t, width, q in samples:

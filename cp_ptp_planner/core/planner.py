@@ -40,9 +40,8 @@ from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
 from cp_ptp_planner.core.settings import PlannerSettings
-from cp_ptp_planner.core.trajectory import (CHECK_RTOL, ENFORCE_RTOL, quintic_init,
-                                            quintic_sample, sample_times,
-                                            SampledJointTrajectory)
+from cp_ptp_planner.core.trajectory import (CHECK_RTOL, ENFORCE_RTOL, QuinticSampling,
+                                            sample_times, SampledJointTrajectory)
 
 #: Absolute slack of the position-limit check, rad.
 POSITION_TOL = 1e-9
@@ -174,13 +173,13 @@ def ik_stride(sampling_rate):
 
 
 @dataclass(frozen=True)
-class InterpolatedJointPath(JointPathResult):
+class InterpolatedJointPath(QuinticSampling, JointPathResult):
     """A CP motion whose IK was solved at knots, quintic Hermite in joint space between.
 
     The fields of :class:`~cp_ptp_planner.core.joint_path.JointPathResult` describe the
     knots (``times``, ``positions``, ... every ``stride``-th sample of the stream);
-    :meth:`sample` interpolates them with
-    :func:`~cp_ptp_planner.core.trajectory.sample_quintic` (exact ``q``, ``qd``, ``qdd`` of
+    :meth:`sample` interpolates them
+    (:class:`~cp_ptp_planner.core.trajectory.QuinticSampling`: exact ``q``, ``qd``, ``qdd`` of
     the IK at the knots, consistent derivatives between). The planner verified every
     sample at the sampling rate: TCP within the IK tolerances of the path, every limit.
 
@@ -190,18 +189,6 @@ class InterpolatedJointPath(JointPathResult):
 
     ik_rate: float = 0.0
     stride: int = 1
-
-    def __post_init__(self):
-        """Check the arrays; compute the coefficients of every interval once."""
-        super().__post_init__()
-        quintic_init(self)
-
-    def sample(self, t):
-        """Interpolate at ``t`` (float or ``(N,)`` array), clamped to ``[0, duration]``.
-
-        :returns: ``(q, qd, qdd)``.
-        """
-        return quintic_sample(self, t)
 
 
 @dataclass(frozen=True)

@@ -209,54 +209,55 @@ def sample_quintic(times, coefficients, t):
     return q, qd / h, qdd / (h * h)
 
 
-@dataclass(frozen=True)
-class QuinticJointTrajectory(SampledJointTrajectory):
-    """Knots with ``q``, ``qd``, ``qdd``, quintic Hermite between them.
+class QuinticSampling:
+    """Quintic Hermite between the knots of a frozen knot trajectory (a mixin).
 
-    Unlike :class:`SampledJointTrajectory` (cubic positions, linear accelerations: exact at
-    the knots only), :meth:`sample` gives position, velocity and acceleration of one
-    polynomial per interval (:func:`quintic_coefficients`), so sampling between the knots
-    (a stream faster than the knots) gives consistent setpoints.
+    For a frozen dataclass with ``times``, ``positions``, ``velocities`` and
+    ``accelerations`` (knots of ``q``, ``qd``, ``qdd``): the coefficients of every interval
+    (:func:`quintic_coefficients`) are computed once after the fields are checked, and
+    :meth:`sample` evaluates them (:func:`sample_quintic`), relative to the first knot and
+    clamped to the knot range; at and after the last knot it returns that knot exactly.
     """
 
     def __post_init__(self):
-        """Check the arrays; compute the coefficients of every interval once."""
+        """Check the arrays (the dataclass's own check); compute the coefficients once."""
         super().__post_init__()
-        quintic_init(self)
+        times = self.times
+        coef = None if times.size < 2 else quintic_coefficients(
+            times, self.positions, self.velocities, self.accelerations)
+        object.__setattr__(self, '_quintic', coef)
 
     def sample(self, t):
         """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
 
         :returns: ``(q, qd, qdd)``.
         """
-        return quintic_sample(self, t)
+        times = self.times
+        if times.size < 2:
+            n = 1 if np.ndim(t) == 0 else np.size(t)
+            out = tuple(np.repeat(a[:1], n, axis=0) for a in (
+                self.positions, self.velocities, self.accelerations))
+            return tuple(a[0] for a in out) if np.ndim(t) == 0 else out
+        knots = (self.positions, self.velocities, self.accelerations)
+        if np.ndim(t) == 0:
+            if float(t) >= float(times[-1] - times[0]):
+                return tuple(a[-1].copy() for a in knots)    # the end knot exactly: the rest
+            return sample_quintic(times, self._quintic, float(t) + float(times[0]))
+        tt = np.asarray(t, dtype=float) + times[0]
+        out = sample_quintic(times, self._quintic, tt)
+        end = np.atleast_1d(tt) >= times[-1]
+        if end.any():
+            for a, knot in zip(out, knots):
+                a[end] = knot[-1]
+        return out
 
 
-def quintic_init(trajectory):
-    """Store the interval coefficients on a frozen knot trajectory (``_quintic``)."""
-    times = trajectory.times
-    coef = None if times.size < 2 else quintic_coefficients(
-        times, trajectory.positions, trajectory.velocities, trajectory.accelerations)
-    object.__setattr__(trajectory, '_quintic', coef)
+@dataclass(frozen=True)
+class QuinticJointTrajectory(QuinticSampling, SampledJointTrajectory):
+    """Knots with ``q``, ``qd``, ``qdd``, quintic Hermite between them.
 
-
-def quintic_sample(trajectory, t):
-    """``sample(t)`` of a knot trajectory set up by :func:`quintic_init`."""
-    times = trajectory.times
-    if times.size < 2:
-        n = 1 if np.ndim(t) == 0 else np.size(t)
-        out = tuple(np.repeat(a[:1], n, axis=0) for a in (
-            trajectory.positions, trajectory.velocities, trajectory.accelerations))
-        return tuple(a[0] for a in out) if np.ndim(t) == 0 else out
-    knots = (trajectory.positions, trajectory.velocities, trajectory.accelerations)
-    if np.ndim(t) == 0:
-        if float(t) >= float(times[-1] - times[0]):
-            return tuple(a[-1].copy() for a in knots)    # the end knot exactly: the rest
-        return sample_quintic(times, trajectory._quintic, float(t) + float(times[0]))
-    tt = np.asarray(t, dtype=float) + times[0]
-    out = sample_quintic(times, trajectory._quintic, tt)
-    end = np.atleast_1d(tt) >= times[-1]
-    if end.any():
-        for a, knot in zip(out, knots):
-            a[end] = knot[-1]
-    return out
+    Unlike :class:`SampledJointTrajectory` (cubic positions, linear accelerations: exact at
+    the knots only), :meth:`sample` gives position, velocity and acceleration of one
+    polynomial per interval (:class:`QuinticSampling`), so sampling between the knots
+    (a stream faster than the knots) gives consistent setpoints.
+    """
