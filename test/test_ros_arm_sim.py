@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.timer import Timer
 from ros_helpers import RosHarness
 from sensor_msgs.msg import JointState
@@ -430,3 +431,97 @@ def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
             checked += 1
     assert checked >= 10      # (how many depends on the load: the timer may run late)
     assert not faults, faults
+
+
+class _Recorder:
+    """Stands in for the ``joint_states`` publisher: keeps the CDR bytes of what it gets."""
+
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, msg):
+        self.sent.append(msg if isinstance(msg, bytes) else serialize_message(msg))
+
+
+class _SteppedClock:
+    """A node clock whose ``handle.get_now().nanoseconds`` is set by the test."""
+
+    def __init__(self, ns):
+        self.nanoseconds = ns
+        self.handle = self
+
+    def get_now(self):
+        return self
+
+
+def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypatch):
+    # At rest the step sends the message serialised at the start of the rest with the stamp
+    # written into its bytes. The same steps (same clock, same commands) with the full step
+    # every time must give byte for byte the same messages: through rest, a new setpoint, a
+    # lag (still only once the arm sits at its command), given velocities, a trajectory.
+    node = ros.make_node(ArmSim, 'still_arm', {'publish_rate': 250.0},
+                         namespace=f'/arm_test_{next(_COUNTER)}')
+    node.timer.cancel()
+    home = np.asarray(ur5.home)
+    t0 = 1_798_000_000 * 10**9 + 123_456_789
+
+    def run():
+        clock, recorder = _SteppedClock(t0), _Recorder()
+        with node.state_lock:
+            monkeypatch.setattr(node, 'get_clock', lambda: clock)
+            monkeypatch.setattr(node, 'joint_state_pub', recorder)
+            node.position, node.velocity = home.copy(), np.zeros(6)
+            node._command, node._command_velocity = home.copy(), None
+            node._trajectory = node._last_setpoint = node._t_state = None
+            node.tracking_time_constant = 0.0
+            rests = []
+            for k in range(160):
+                # 4 ms steps with jitter (a dt that changes), one a whole period late
+                clock.nanoseconds = t0 + k * 4_000_000 + (k * 7919 % 500_000) \
+                    + (4_000_000 if k >= 80 else 0)
+                t = clock.nanoseconds * 1e-9
+                if k == 10:
+                    node._accept_setpoint(home + 0.001, None, t)
+                elif k == 25:
+                    # a lag an ulp short of its command: stuck there (a third of an ulp
+                    # a step rounds away) until the late step's larger dt takes it onto
+                    # the command (0.55 ulp)
+                    node.tracking_time_constant = 0.01
+                    node._command = home + 0.001
+                    node.position = np.nextafter(node._command, -np.inf)
+                elif k == 90:
+                    node.tracking_time_constant = 0.0
+                    node._accept_setpoint(home + 0.002, np.full(6, 0.01), t)
+                elif k == 100:
+                    node.tracking_time_constant = 0.02     # only the time constant
+                elif k == 105:
+                    node.tracking_time_constant = 0.0
+                elif k == 110:
+                    node._command_velocity = np.full(6, 0.02)   # only the velocity
+                elif k == 115:
+                    node._accept_trajectory(np.array([home + 0.002, home + 0.003]), None,
+                                            np.array([0.0, 0.05]), t)
+                node._publication_step()
+                rests.append(node._at_rest is not None)
+            return recorder.sent, rests
+
+    fast, rests = run()
+    with monkeypatch.context() as patch:
+        patch.setattr(ArmSim, '_publish_at_rest', lambda self, stamp_ns: False)
+        full, _ = run()
+    assert len(fast) == len(full) == 160
+    for k, (a, b) in enumerate(zip(fast, full)):
+        assert a == b, (k, deserialize_message(a, JointState), deserialize_message(b, JointState))
+    # The fast path did run: at rest from the first step, after a setpoint, at the command
+    # with given velocities (also with a lag), after the trajectory's end; never while the
+    # lag converges (or sticks an ulp away), the trajectory runs or right after a change.
+    assert all(rests[:10]) and all(rests[12:25]) and not any(rests[25:80])
+    assert all(rests[82:90])
+    assert all(rests[92:100]) and not rests[100] and all(rests[101:105])
+    assert not rests[105] and all(rests[106:110]) and not rests[110] and all(rests[111:115])
+    assert not any(rests[115:125]) and all(rests[130:])
+    last = deserialize_message(fast[-1], JointState)
+    assert last.header.stamp.sec == (t0 + 159 * 4_000_000 + 159 * 7919 % 500_000
+                                     + 4_000_000) // 10**9
+    np.testing.assert_array_equal(last.position, home + 0.003)
+    assert list(last.name) == list(ur5.joint_names)

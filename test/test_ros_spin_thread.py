@@ -1,4 +1,4 @@
-"""node_main.SpinThread / settle_executor: stopping waits for a running callback."""
+"""node_main.SpinThread / settle_executor / ThreadTimer / SubscriptionPoller."""
 
 import os
 import threading
@@ -10,9 +10,10 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Int32
 
 from cp_ptp_planner.ros.node_main import (handed_out_callbacks, next_deadline, SpinThread,
-                                          ThreadTimer)
+                                          SubscriptionPoller, ThreadTimer)
 
 pytestmark = [pytest.mark.ros]
 
@@ -215,3 +216,76 @@ def test_thread_timer_refuses_a_period_that_is_not_positive(context):
     for period in (0.0, -1.0, float('nan')):
         with pytest.raises(ValueError, match='period must be > 0'):
             ThreadTimer(period, lambda: None, context)
+
+
+def test_subscription_poller_takes_the_queue_in_batches_or_each_message(context):
+    # No executor spins the node: messages wait in the subscription's queue. Polling takes
+    # all that are queued, in order, at each wake-up; "immediate" wakes for each message;
+    # a raising on_ready is handed to on_error and the polling goes on; stop() ends it.
+    node = Node('poller_probe', context=context, start_parameter_services=False)
+    pub = node.create_publisher(Int32, 'poller_topic', 50)
+    sub = node.create_subscription(Int32, 'poller_topic', lambda msg: None, 50)
+    batches, errors, lock = [], [], threading.Lock()
+    mode = {'immediate': False, 'raise': False}
+
+    def on_ready():
+        taken = poller.take_all()
+        with lock:
+            if taken:
+                batches.append([m.data for m in taken])
+        if mode['raise']:
+            mode['raise'] = False
+            raise RuntimeError('on_ready exploded')
+
+    poller = SubscriptionPoller(sub, context, on_ready, 2.0,
+                                immediate=lambda: mode['immediate'],
+                                on_error=lambda: errors.append(True))
+
+    def received():
+        with lock:
+            return [v for batch in batches for v in batch]
+    try:
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        # Not started yet: ten messages wait in the queue, the first take gets them all.
+        for i in range(10):
+            pub.publish(Int32(data=i))
+        time.sleep(1.0)     # (delivered to the queue; reliable, depth 50: none is lost)
+        poller.start()
+        assert _wait_until(lambda: len(received()) == 10)
+        assert batches[0] == list(range(10))
+        mode['raise'] = True
+        mode['immediate'] = True
+        assert _wait_until(lambda: errors)
+        assert poller.is_alive()
+        # Five messages 0.3 s apart, well inside the 2 s period: taken one by one as they
+        # arrive (polling would have taken them in one or two batches).
+        before = len(batches)
+        for i in range(10, 15):
+            pub.publish(Int32(data=i))
+            time.sleep(0.3)
+        assert _wait_until(lambda: len(received()) == 15)
+        assert received() == list(range(15))
+        assert len(batches) - before >= 3, batches
+    finally:
+        poller.stop(timeout=5.0)
+        assert not poller.is_alive()
+        node.destroy_node()
+
+
+def test_subscription_poller_refuses_a_period_that_is_not_positive(context):
+    node = Node('poller_probe_2', context=context, start_parameter_services=False)
+    sub = node.create_subscription(Int32, 'poller_topic', lambda msg: None, 10)
+    with pytest.raises(ValueError, match='period must be > 0 s'):
+        SubscriptionPoller(sub, context, lambda: None, 0.0)
+    node.destroy_node()
+
+
+def _wait_until(predicate, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return bool(predicate())

@@ -44,12 +44,14 @@ given velocities are checked too. The tolerance is ``velocity_tolerance`` (relat
 
 import functools
 import math
+import struct
 import sys
 import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -192,6 +194,7 @@ class ArmSim(Node):
         self.joint_state_pub = self.create_publisher(JointState, 'joint_states', 10)
         self._joint_state = conversions.positions_to_joint_state(
             self.joint_names, 0.0, self.position, self.velocity)
+        self._at_rest = None                    # see _publish_at_rest
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
         self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 100)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -450,12 +453,16 @@ class ArmSim(Node):
 
     def _publication_step(self):
         """Advance the arm to now and publish ``joint_states`` (``state_lock`` held)."""
-        stamp = self.get_clock().now()
-        now = stamp.nanoseconds * 1e-9
+        # The node clock's time in ns (what get_clock().now().nanoseconds gives, sim time
+        # included, without building a Time).
+        stamp_ns = self.get_clock().handle.get_now().nanoseconds
+        if self._publish_at_rest(stamp_ns):
+            return
+        now = stamp_ns * 1e-9
         # Integer nanoseconds: float seconds since the epoch only resolve ~0.2 us.
         dt = 1.0 / self.publish_rate if self._t_state is None else \
-            max(stamp.nanoseconds - self._t_state, 0) * 1e-9
-        self._t_state = stamp.nanoseconds
+            max(stamp_ns - self._t_state, 0) * 1e-9
+        self._t_state = stamp_ns
         if self._trajectory is not None:
             start, trajectory = self._trajectory
             q, qd = trajectory.sample(now - start)
@@ -463,7 +470,7 @@ class ArmSim(Node):
             self._last_setpoint = (q.copy(), now)
             if now - start >= trajectory.duration:
                 self._trajectory = None
-        previous = self.position
+        previous, previous_velocity = self.position, self.velocity
         tc = self.tracking_time_constant
         if tc <= 0.0:
             self.position = self._command.copy()
@@ -478,11 +485,48 @@ class ArmSim(Node):
         # One message, refilled: publish() serialises it, so later changes do not reach
         # a message already sent (a new JointState per tick costs half the tick).
         msg = self._joint_state
-        sec, nanosec = divmod(stamp.nanoseconds, 1_000_000_000)
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.position = self.position.tolist()
         msg.velocity = self.velocity.tolist()
+        self._at_rest = None
+        if self._trajectory is None and np.array_equal(self.position, previous) \
+                and np.array_equal(self.velocity, previous_velocity) \
+                and (tc <= 0.0 or np.array_equal(self.position, self._command)):
+            # Two steps alike that no dt changes: at rest until the state is replaced.
+            data = serialize_message(msg)
+            if data[:2] == b'\x00\x01':      # little-endian CDR: the stamp at bytes 4-11
+                self._at_rest = ((self._command, self._command_velocity, self.position,
+                                  self.velocity, tc), bytearray(data))
+                self.joint_state_pub.publish(data)
+                return
         self.joint_state_pub.publish(msg)
+
+    def _publish_at_rest(self, stamp_ns):
+        """Publish the message of a still arm with ``stamp_ns``; ``False`` when not at rest.
+
+        At rest (no trajectory, the last two steps gave the same positions and velocities,
+        and with a tracking lag the arm at its command, so the step's ``dt`` changes
+        nothing) a step would refill the message with the same values: then the message
+        serialised at the start of the rest is sent again with the stamp written into its
+        bytes (a few microseconds instead of the whole step). Any new command, trajectory,
+        state or ``tracking_time_constant`` (each assigns a new object or value, compared
+        by identity) ends the rest.
+        """
+        rest = self._at_rest
+        if rest is None or self._trajectory is not None:
+            return False
+        key, data = rest
+        if not (key[0] is self._command and key[1] is self._command_velocity
+                and key[2] is self.position and key[3] is self.velocity
+                and key[4] == self.tracking_time_constant):
+            self._at_rest = None
+            return False
+        self._t_state = stamp_ns
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        struct.pack_into('<iI', data, 4, sec, nanosec)
+        self.joint_state_pub.publish(bytes(data))
+        return True
 
     def destroy_node(self):
         """Stop the publication thread (if any), then destroy the node."""

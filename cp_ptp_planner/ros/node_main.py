@@ -14,6 +14,8 @@ import traceback
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.ros.setpoint_stream import sleep_until
@@ -305,3 +307,115 @@ class ThreadTimer:
                 self._logger.error(f'timer callback failed:\n{traceback.format_exc()}',
                                    throttle_duration_sec=1.0)
         return True
+
+
+class SubscriptionPoller:
+    """Wake a thread to take the messages of a subscription that no executor spins.
+
+    An executor wakes the interpreter for every message: for ``joint_states`` at 250 Hz
+    that is most of an idle node's CPU time, though the node needs them only now and then.
+    Here the subscription's node is in no executor; the messages wait in its queue (its
+    QoS depth) until :meth:`take_all` takes them, and a thread calls ``on_ready()`` (which
+    is expected to call :meth:`take_all`):
+
+    - every ``period`` seconds, while ``immediate()`` is false;
+    - as soon as a message is there (an rclpy wait set on the subscription, at most
+      ``period`` at a time), while ``immediate()`` is true: one wake-up per message, as
+      with an executor, for whoever needs each message without delay.
+
+    ``immediate`` is asked once per wake-up, so a change is seen within ``period``.
+    :meth:`take_all` may also be called from other threads (e.g. right before the newest
+    message is needed); the caller serialises the calls if the order matters to it.
+
+    An exception from ``on_ready`` after the context has shut down or while stopping ends
+    the thread quietly; before, it is handed to ``on_error`` (called inside ``except``) and
+    the polling goes on, or, without ``on_error``, ends the thread.
+
+    :param subscription: an ``rclpy`` subscription whose node no executor spins.
+    :param context: the rclpy context of the node (its ``ok()`` ends the thread).
+    :param on_ready: called without arguments at each wake-up.
+    :param period: seconds between wake-ups (and the longest wait for a message), > 0.
+    :param immediate: ``None`` (never), or a callable without arguments.
+    :param name: the thread's name.
+    :param on_error: ``None``, or a callable without arguments for an ``on_ready`` that raised.
+    """
+
+    def __init__(self, subscription, context, on_ready, period, immediate=None,
+                 name='poll', on_error=None):
+        if not period > 0.0:
+            raise ValueError(f'SubscriptionPoller: the period must be > 0 s, got {period!r}')
+        self.subscription = subscription
+        self.period = float(period)
+        self._context = context
+        self._on_ready = on_ready
+        self._immediate = immediate
+        self._on_error = on_error
+        self._stopping = threading.Event()
+        # Wakes the wait set on stop(); the wait set is made once and refilled per wait.
+        self._guard = GuardCondition(None, None, context=context)
+        self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start the thread; returns ``self``."""
+        self._thread.start()
+        return self
+
+    def take_all(self):
+        """Take every message queued now, oldest first, without waiting.
+
+        :returns: a list of messages (empty when none is queued).
+        """
+        sub = self.subscription
+        out = []
+        with sub.handle:
+            take = sub.handle.take_message
+            while True:
+                taken = take(sub.msg_type, sub.raw)
+                if taken is None:
+                    return out
+                out.append(taken[0])
+
+    def _wait_for_message(self):
+        wait_set = self._wait_set
+        with self.subscription.handle, self._guard.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(self.subscription.handle)
+            wait_set.add_guard_condition(self._guard.handle)
+            wait_set.wait(int(self.period * 1e9))
+
+    def _run(self):
+        period = self.period
+        while self._context.ok() and not self._stopping.is_set():
+            try:
+                if self._immediate is not None and self._immediate():
+                    self._wait_for_message()
+                else:
+                    self._stopping.wait(period)     # cut short by stop()
+                if self._stopping.is_set():
+                    return
+                self._on_ready()
+            except Exception:  # noqa: B902  handed on, or re-raised unless stopping
+                if self._stopping.is_set() or not self._context.ok():
+                    return
+                if self._on_error is None:
+                    raise
+                self._on_error()
+
+    def is_alive(self):
+        """Tell whether the thread still runs."""
+        return self._thread.is_alive()
+
+    def stop(self, timeout=5.0):
+        """End the thread and join it (an ``on_ready`` in progress finishes first)."""
+        self._stopping.set()
+        try:
+            self._guard.trigger()
+        except Exception:  # noqa: B902  the context is gone: nothing waits on it
+            pass
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout)
+        try:
+            self._guard.destroy()
+        except Exception:  # noqa: B902  destroyed with its context already
+            pass

@@ -16,9 +16,14 @@ Threads and timing:
   while nothing moves and is woken by a request. The statuses of its events are published
   by a status thread (:mod:`cp_ptp_planner.ros.status_report`), never from the stream.
 - ``joint_states`` arrive on a small node of its own, ``<name>_stream`` (same namespace, no
-  parameters), spun by rclpy's C++ ``EventsExecutor`` in a thread of its own, which also owns
-  the ``joint_trajectory`` publisher; both names are resolved by the main node (its remaps
-  apply). The main node's executor never wakes for ``joint_states``.
+  parameters), which also owns the ``joint_trajectory`` publisher; both names are resolved
+  by the main node (its remaps apply). No executor spins it: the messages wait in the
+  subscription's queue (:data:`JOINT_STATES_DEPTH`) and are taken in batches
+  (:class:`~cp_ptp_planner.ros.node_main.SubscriptionPoller`) every
+  :data:`JOINT_STATES_POLL_PERIOD` and right before a request reads the start state (and
+  in ``~/stop`` and ``~/hold``), each one in turn, so the interpreter wakes 25 times a second
+  instead of once per message. With a ``~/tcp_pose`` subscriber the thread waits for each
+  message instead and publishes its pose at once.
 - Requests (topics and the planning services) are planned in another callback group, with
   no lock held, so planning never blocks the stream (spin with a
   ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
@@ -70,7 +75,7 @@ from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
-from cp_ptp_planner.ros.node_main import events_executor, run_node, SpinThread
+from cp_ptp_planner.ros.node_main import run_node, SubscriptionPoller
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
@@ -93,6 +98,12 @@ START_POSITION_TOLERANCE = 1e-3
 START_ORIENTATION_TOLERANCE = 1e-2
 #: Replace: attempts with a growing planning margin before giving up.
 REPLACE_ATTEMPTS = 4
+#: Seconds between two takes of the queued ``joint_states`` while nobody subscribes to
+#: ``~/tcp_pose`` (a request takes the newest ones itself before it reads the start state).
+JOINT_STATES_POLL_PERIOD = 0.04
+#: Depth of the ``joint_states`` subscription's queue: at least two poll periods of
+#: messages at 250 Hz, so a late poll loses none of them.
+JOINT_STATES_DEPTH = 25
 #: Set to ``1`` in the environment: stream from a thread of the server whatever
 #: ``stream_process`` says (tests of the fallback, diagnosis).
 STREAM_THREAD_ENV = 'CP_PTP_PLANNER_STREAM_THREAD'
@@ -234,8 +245,11 @@ class TrajectoryServer(Node):
                                                   self._status, self.markers_pub, plan_group)
         if not self.planner.prepare_collisions():
             self.get_logger().warning(self.planner.collision_note)
-        self._stream_node.create_subscription(JointState, 'joint_states',
-                                              self._on_joint_states, 10)
+        # Spun by no executor: SubscriptionPoller takes its messages (the callback is
+        # what one message does, for whoever hands one over directly).
+        self._joint_state_sub = self._stream_node.create_subscription(
+            JointState, 'joint_states', self._on_joint_states, JOINT_STATES_DEPTH)
+        self._tcp_backlog = []      # (stamp, q) taken under the lock, for ~/tcp_pose
         self.create_subscription(
             Float64, '~/speed_override',
             self._safe(self._on_speed_override, 'speed_override',
@@ -260,8 +274,6 @@ class TrajectoryServer(Node):
         if settings.initial_state == 'home':
             self._executor = self._new_executor(self.planner.home())
         self._stream_on = False
-        self._stream_executor = events_executor(self.context)
-        self._stream_executor.add_node(self._stream_node)
         self._status_queue = self._stream = self._stream_thread = None
         #: The streaming process (``None``: the stream thread publishes itself).
         self.stream_process = None
@@ -283,9 +295,11 @@ class TrajectoryServer(Node):
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=max(self._lead_ns - self.period_ns, 0),
                 priority=settings.stream_priority).start()
-            self._stream_thread = SpinThread(self._stream_executor, self.context,
-                                             name=f'{self.get_name()}_stream',
-                                             on_error=self._stream_callback_raised).start()
+            self._stream_thread = SubscriptionPoller(
+                self._joint_state_sub, self.context, self._poll_joint_states,
+                JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
+                name=f'{self.get_name()}_joint_states',
+                on_error=self._stream_callback_raised).start()
             self.get_logger().info(
                 f'ready: {self.robot.name} ({len(self.joint_names)} joints '
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -432,30 +446,75 @@ class TrajectoryServer(Node):
             self._stream.wake()
 
     def _on_joint_states(self, msg):
-        # 250 times a second while idle: the column order is reused (JointStateReader) and
-        # the still test runs on six floats, not numpy calls (the same comparison).
+        """Take one ``joint_states`` message (the subscription's callback).
+
+        No executor spins the stream node; :meth:`_poll_joint_states` takes the queued
+        messages in batches. This is the same for one message handed over directly.
+        """
+        with self._lock:
+            q = self._joint_state_update(msg, self._now())
+        if q is not None and self._tcp_pose_wanted():
+            self._publish_tcp_pose(msg.header.stamp, q)
+
+    def _poll_joint_states(self):
+        """Take the queued ``joint_states`` and publish their ``~/tcp_pose`` (poll thread)."""
+        with self._lock:
+            self._take_joint_states()
+            backlog, self._tcp_backlog = self._tcp_backlog, []
+        for stamp, q in backlog:
+            self._publish_tcp_pose(stamp, q)
+
+    def _take_joint_states(self):
+        """Take every queued ``joint_states`` message, oldest first (call with the lock held).
+
+        They count as received now (the still test compares consecutive messages, so none
+        is skipped). With a ``~/tcp_pose`` subscriber their positions wait in the backlog
+        the poll thread publishes, outside the lock.
+        """
+        messages = self._stream_thread.take_all() if self._stream_thread is not None else ()
+        if not messages:
+            return
+        now = self._now()
+        wanted = self._tcp_pose_wanted()
+        for msg in messages:
+            q = self._joint_state_update(msg, now)
+            if q is not None and wanted:
+                self._tcp_backlog.append((msg.header.stamp, q))
+
+    def _joint_state_update(self, msg, now):
+        """Record one ``joint_states`` message received at ``now`` (lock held).
+
+        The column order is reused (JointStateReader) and the still test runs on six
+        floats, not numpy calls (the same comparison).
+
+        :returns: its positions in :attr:`joint_names` order, or ``None`` (ignored: WARN).
+        """
         try:
             q = self._joint_state_reader.positions(msg)
         except PlanningError as err:
             self.get_logger().warning(f'ignoring joint_states: {err}',
                                       throttle_duration_sec=5.0)
-            return
-        with self._lock:
-            now = self._now()
-            previous = self._joint_state
-            if previous is None or max(abs(a - b) for a, b in zip(
-                    q.tolist(), previous.tolist())) > RESYNC_STILL_TOLERANCE:
-                self._joint_state_moved_time = now
-            self._joint_state = q
-            self._joint_state_time = now
-            if self._executor is None:
-                self._executor = self._new_executor(np.clip(q, self.robot.lower,
-                                                            self.robot.upper))
-                self.get_logger().info('first joint_states received: ready for requests')
-        if self.tcp_pose_pub.get_subscription_count() == 0:
-            return      # forward kinematics for nobody: spare the GIL for the stream
+            return None
+        previous = self._joint_state
+        if previous is None or max(abs(a - b) for a, b in zip(
+                q.tolist(), previous.tolist())) > RESYNC_STILL_TOLERANCE:
+            self._joint_state_moved_time = now
+        self._joint_state = q
+        self._joint_state_time = now
+        if self._executor is None:
+            self._executor = self._new_executor(np.clip(q, self.robot.lower,
+                                                        self.robot.upper))
+            self.get_logger().info('first joint_states received: ready for requests')
+        return q
+
+    def _tcp_pose_wanted(self):
+        """Tell whether anybody subscribes to ``~/tcp_pose``."""
+        return self.tcp_pose_pub.get_subscription_count() > 0
+
+    def _publish_tcp_pose(self, stamp, q):
+        """Publish the TCP pose at ``q`` on ``~/tcp_pose``, stamped ``stamp`` (no lock)."""
         pose = self._fk_robot.fk(q)
-        out = PoseStamped(header=Header(stamp=msg.header.stamp, frame_id=self.base_frame),
+        out = PoseStamped(header=Header(stamp=stamp, frame_id=self.base_frame),
                           pose=conversions.se3_to_pose(pose))
         self.tcp_pose_pub.publish(out)
 
@@ -464,6 +523,7 @@ class TrajectoryServer(Node):
 
         :raises _Rejected: no state yet.
         """
+        self._take_joint_states()
         ex = self._executor
         if ex is None:
             raise _Rejected('no joint_states received yet on '
@@ -938,6 +998,7 @@ class TrajectoryServer(Node):
 
     def _srv_stop(self, request, response):
         with self._lock:
+            self._take_joint_states()
             ex = self._executor
             if ex is None:
                 response.success = False
@@ -966,6 +1027,7 @@ class TrajectoryServer(Node):
 
     def _srv_hold(self, request, response):
         with self._lock:
+            self._take_joint_states()
             ex = self._executor
             if ex is None:
                 response.success = False
@@ -1093,9 +1155,10 @@ class TrajectoryServer(Node):
     # ----------------------------------------------------------------- stream
 
     def _stream_callback_raised(self):
-        """Log a ``joint_states`` callback that raised; the stream goes on."""
-        self.get_logger().error('stream node: a callback raised (the stream goes on):\n'
-                                + traceback.format_exc(), throttle_duration_sec=1.0)
+        """Log a ``joint_states`` take (or its ``~/tcp_pose``) that raised; all goes on."""
+        self.get_logger().error('joint_states: taking the messages or publishing ~/tcp_pose '
+                                'raised (the stream goes on):\n' + traceback.format_exc(),
+                                throttle_duration_sec=1.0)
 
     def _stream_step_raised(self):
         """Log a stream step that raised; nothing was published for it, the stream goes on."""
@@ -1121,7 +1184,7 @@ class TrajectoryServer(Node):
                 else 'normal scheduling')
 
     def _stop_threads(self):
-        """End the stream, the status queue, the stream node's spin thread and process."""
+        """End the stream, the status queue, the ``joint_states`` thread and the process."""
         for thread in (self._stream, self._status_queue, self._stream_thread,
                        self.stream_process):
             if thread is not None:
