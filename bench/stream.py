@@ -20,8 +20,9 @@ subscription, the stamp is read from the CDR bytes):
   planning (IK at every sample for LIN);
 - busy: a long PTP streams while a LIN is requested (queued behind it, so planned while the
   PTP's setpoints go out): the PTP's jitter and missed periods while the server plans;
-- idle CPU: CPU time of each node's process over a few seconds while nothing moves and
-  ``arm_sim`` publishes ``joint_states`` at 250 Hz, as a share of one core.
+- idle CPU: CPU time of each node's process (the server with its streaming process) over
+  the same 10 s while nothing moves and ``arm_sim`` publishes ``joint_states`` at 250 Hz, as
+  a share of one core.
 
 Each rate runs ``--repeats`` times (default 3), the server and every peer and floor row in
 each repeat; the table shows the repeat with the lowest load average (``os.getloadavg``, 1
@@ -85,6 +86,8 @@ from cp_ptp_planner.ros import conversions  # noqa: E402
 
 BIN = pathlib.Path(sys.executable).parent
 ROBOT = 'ur5'
+#: Seconds over which the idle CPU of each node is measured (both at once).
+IDLE_SECONDS = 10.0
 
 
 def _executable(name):
@@ -345,8 +348,9 @@ def run_server(rate, motions, ns, priority=None):
             _request(probe, 'ptp', home, names)
             time.sleep(0.2)
         time.sleep(1.0)
-        results['idle_cpu'] = {'trajectory_server': _cpu_share(server.pid, 5.0),
-                               'arm_sim': _cpu_share(arm.pid, 5.0)}
+        # Both over the same 10 s (the goal's measure).
+        server_share, arm_share = _cpu_shares([server.pid, arm.pid], IDLE_SECONDS)
+        results['idle_cpu'] = {'trajectory_server': server_share, 'arm_sim': arm_share}
     finally:
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
@@ -379,11 +383,15 @@ def _cpu_seconds(pid):
     return total / os.sysconf('SC_CLK_TCK')
 
 
-def _cpu_share(pid, seconds):
-    """Share of one core a process (with its children) used over the next ``seconds``."""
-    start, t0 = _cpu_seconds(pid), time.monotonic()
+def _cpu_shares(pids, seconds):
+    """Shares of one core the processes (each with its children) used over the next ``seconds``.
+
+    :returns: a list, in the order of ``pids``.
+    """
+    start, t0 = [_cpu_seconds(pid) for pid in pids], time.monotonic()
     time.sleep(seconds)
-    return (_cpu_seconds(pid) - start) / (time.monotonic() - t0)
+    elapsed = time.monotonic() - t0
+    return [(_cpu_seconds(pid) - s) / elapsed for pid, s in zip(pids, start)]
 
 
 def run_baseline(rate, seconds, ns, priority=0):

@@ -36,6 +36,7 @@ from collections import Counter
 import dataclasses
 from dataclasses import dataclass, field
 import functools
+import gc
 import math
 import os
 import random
@@ -67,9 +68,12 @@ pytestmark = [pytest.mark.ros]
 CI_EXAMPLES = 3000
 CI_HUGE = (1000, 3000)
 #: How long the harness waits for the spinning node (a job run, joint_states published), s.
-#: Generous: after the thousands of direct examples before it the topic test runs 6x slower
-#: than alone (39 s against 6.4 s, cause not found), and CI's two loaded cores stretched a
-#: wait past 30 s; a node that hangs still fails, at the test's timeout.
+#: Generous: CI's two loaded cores stretched a wait past 30 s after the direct examples; a
+#: node that hangs still fails, at the test's timeout. (On a shared two-core machine at
+#: load 4-7 the topic test took 4.6-12 s after the direct examples and 6.7-7.2 s alone,
+#: its cases 76-101 ms at the median either way; the direct examples' garbage, collected
+#: in one full collection of up to 670 ms during the topic test, is now collected when the
+#: ``direct`` fixture ends.)
 NODE_WAIT = 90.0
 #: Size of the huge messages of the long run (and of the topic cases).
 FUZZ_HUGE = (1000, 5000)
@@ -1373,6 +1377,12 @@ def direct(arm):
     yield arm
     arm.in_node(arm.reset)
     arm.pause(False)
+    # Thousands of examples leave their statuses and cyclic garbage (Hypothesis' data,
+    # huge messages): dropped and collected now, not in a full collection of several
+    # hundred ms in the middle of the next test's waits for the spinning node.
+    del arm.status[:]
+    arm.last = None
+    gc.collect()
 
 
 def fuzz(arm, examples, capsys, title, huge):
