@@ -8,6 +8,7 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -282,6 +283,104 @@ def test_trajectory_to_msg_round_trips_through_waypoints():
     assert list(bare.points[0].velocities) == [] and bare.header.stamp.sec == 0
     with pytest.raises(InvalidInputError, match='3 position rows for 2 times'):
         cv.trajectory_to_msg(NAMES, times[:2], q)
+
+
+def _reference_trajectory(names, times, q, qd, qdd, stamp, frame_id):
+    """``trajectory_to_msg`` as it was written first: one point message at a time."""
+    points = [JointTrajectoryPoint(
+        positions=q[k].tolist(), velocities=[] if qd is None else qd[k].tolist(),
+        accelerations=[] if qdd is None else qdd[k].tolist(),
+        time_from_start=cv.seconds_to_duration(times[k])) for k in range(len(times))]
+    return JointTrajectory(header=Header(stamp=cv.seconds_to_time(stamp), frame_id=frame_id),
+                           joint_names=list(names), points=points)
+
+
+_NAME = st.text(st.characters(codec='utf-8', exclude_characters='\x00'), max_size=9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 30), st.integers(1, 7), st.integers(0, 3), _NAME,
+       st.lists(_NAME, min_size=7, max_size=7), st.floats(0.0, 1e6), st.integers(0, 2**31))
+def test_trajectory_to_msg_and_its_cdr_are_the_point_by_point_message(
+        n_points, n_joints, filled, frame_id, names, stamp, seed):
+    # Alignment in CDR depends on the lengths of the strings before the points and on the
+    # joint count: random names, frame ids and shapes; times on and next to whole seconds.
+    rng = np.random.default_rng(seed)
+    times = np.sort(rng.choice([rng.uniform(0.0, 5.0), 1.0 - 1e-10, 2.0, 0.9999999995],
+                               n_points))
+    q = rng.normal(size=(n_points, n_joints)) * 10.0 ** rng.integers(-5, 5)
+    qd = q * 0.5 if filled & 1 else None
+    qdd = -q if filled & 2 else None
+    names = names[:n_joints]
+    expected = _reference_trajectory(names, times, q, qd, qdd, stamp, frame_id)
+    assert cv.trajectory_to_msg(names, times, q, qd, qdd, stamp=stamp,
+                                frame_id=frame_id) == expected
+    raw = cv.trajectory_to_cdr(names, times, q, qd, qdd, stamp=stamp, frame_id=frame_id)
+    assert deserialize_message(raw, JointTrajectory) == expected
+
+
+def test_the_cdr_forms_refuse_what_the_messages_refuse():
+    with pytest.raises(InvalidInputError, match='3 position rows for 2 times'):
+        cv.trajectory_to_cdr(NAMES, [0.0, 0.1], np.zeros((3, 3)))
+    with pytest.raises(InvalidInputError, match='duration must be finite'):
+        cv.trajectory_to_cdr(NAMES, [0.0, float('nan')], np.zeros((2, 3)))
+    with pytest.raises(InvalidInputError, match='does not fit into int32 seconds'):
+        cv.trajectory_to_msg(NAMES, [0.0, 3e9], np.zeros((2, 3)))
+    with pytest.raises(InvalidInputError, match='1 rotations for 2 positions'):
+        cv.path_to_cdr(np.zeros((2, 3)), np.zeros((1, 4)) + 1.0, 'base')
+    with pytest.raises(InvalidInputError, match='time stamp cannot be negative'):
+        cv.path_to_cdr(np.zeros((1, 3)), np.eye(3)[None], 'base', stamps=[-1.0])
+
+
+def _turns():
+    """Rotations of every branch of the quaternion construction: positive trace, and each
+    diagonal element the largest (half turns about x, y, z and near them)."""
+    rotations = [pin.SE3.Random().rotation for _ in range(200)]
+    for axis in np.eye(3):
+        for angle in (np.pi, np.pi - 1e-9, 2.5, -2.9):
+            for tilt in (np.zeros(3), np.array([0.01, -0.02, 0.03])):
+                rotations.append(pin.exp3(angle * axis + tilt))
+    return np.stack(rotations + [np.eye(3)])
+
+
+def test_rotations_to_quaternions_match_pinocchio_and_rotation_to_quaternion():
+    rotations = _turns()
+    quats = cv.rotations_to_quaternions(rotations)
+    for r, q in zip(rotations, quats):
+        one = cv.rotation_to_quaternion(r)
+        np.testing.assert_allclose(q, [one.x, one.y, one.z, one.w], rtol=0, atol=4e-16)
+        assert q[3] >= 0.0
+        back = pin.Quaternion(q[3], q[0], q[1], q[2]).toRotationMatrix()
+        np.testing.assert_allclose(back, r, atol=1e-14)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 25), _NAME, st.booleans(), st.booleans(), st.integers(0, 2**31))
+def test_poses_to_path_and_its_cdr_are_the_pose_by_pose_message(
+        n_poses, frame_id, stamped, matrices, seed):
+    rng = np.random.default_rng(seed)
+    rotations = _turns()[rng.integers(0, 220, n_poses)]
+    positions = rng.normal(size=(n_poses, 3))
+    stamps = np.sort(rng.uniform(0.0, 3.0, n_poses)) if stamped else None
+    quats = cv.rotations_to_quaternions(rotations) * rng.uniform(0.5, 2.0, (n_poses, 1))
+    given_rotations = rotations if matrices else quats
+    path = cv.poses_to_path(positions, given_rotations, frame_id, stamps=stamps)
+    assert path.header.frame_id == frame_id and len(path.poses) == n_poses
+    first = cv.seconds_to_time(stamps[0]) if stamped and n_poses else Time()
+    assert path.header.stamp == first
+    for k, pose in enumerate(path.poses):
+        assert pose.header.frame_id == frame_id
+        assert pose.header.stamp == (cv.seconds_to_time(stamps[k]) if stamped else Time())
+        p, o = pose.pose.position, pose.pose.orientation
+        assert [p.x, p.y, p.z] == positions[k].tolist()
+        if matrices:
+            one = cv.rotation_to_quaternion(rotations[k])
+            expected = [one.x, one.y, one.z, one.w]
+        else:
+            expected = (quats[k] / np.linalg.norm(quats[k])).tolist()
+        np.testing.assert_allclose([o.x, o.y, o.z, o.w], expected, rtol=0, atol=4e-16)
+    raw = cv.path_to_cdr(positions, given_rotations, frame_id, stamps=stamps)
+    assert deserialize_message(raw, Path) == path
 
 
 def test_positions_to_joint_state():

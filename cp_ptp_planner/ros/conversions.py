@@ -11,6 +11,7 @@ None of these functions needs ``rclpy.init()``.
 
 from collections import Counter
 import math
+import struct
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -448,6 +449,34 @@ def setpoint_to_msg(joint_names, stamp, q, qd, qdd, frame_id=''):
                            points=[_point(q, qd, qdd, 0.0)])
 
 
+def _durations(times, what='duration'):
+    """``(sec, nanosec)`` int64 arrays of float seconds, exactly as :func:`_split_seconds`."""
+    times = np.asarray(times, dtype=float)
+    if not np.all(np.isfinite(times)):
+        raise InvalidInputError(f'{what} must be finite, got {times[~np.isfinite(times)][0]}')
+    sec = np.floor(times)
+    nanosec = np.rint((times - sec) * 1e9).astype(np.int64)
+    sec = sec.astype(np.int64)
+    carry = nanosec >= 1_000_000_000
+    sec[carry] += 1
+    nanosec[carry] -= 1_000_000_000
+    if times.size and not (sec.min() >= -2**31 and sec.max() < 2**31):
+        raise InvalidInputError(f'{what} of {times[np.argmax(np.abs(times))]} s does not fit '
+                                'into int32 seconds')
+    return sec, nanosec
+
+
+def _trajectory_arrays(times, positions, velocities, accelerations):
+    times = np.asarray(times, dtype=float).reshape(-1)
+    positions = np.atleast_2d(np.asarray(positions, dtype=float))
+    if positions.shape[0] != times.size:
+        raise InvalidInputError(f'{positions.shape[0]} position rows for {times.size} times')
+    rows = [positions]
+    for values in (velocities, accelerations):
+        rows.append(None if values is None else np.atleast_2d(np.asarray(values, dtype=float)))
+    return times, rows
+
+
 def trajectory_to_msg(joint_names, times, positions, velocities=None, accelerations=None,
                       stamp=None, frame_id=''):
     """Build a multi-point ``JointTrajectory`` (e.g. ``~/planned_trajectory``).
@@ -461,18 +490,146 @@ def trajectory_to_msg(joint_names, times, positions, velocities=None, accelerati
     :param frame_id: header frame.
     :returns: ``trajectory_msgs.msg.JointTrajectory``.
     """
-    times = np.asarray(times, dtype=float)
-    positions = np.atleast_2d(np.asarray(positions, dtype=float))
-    velocities = None if velocities is None else np.atleast_2d(velocities)
-    accelerations = None if accelerations is None else np.atleast_2d(accelerations)
-    if positions.shape[0] != times.size:
-        raise InvalidInputError(f'{positions.shape[0]} position rows for {times.size} times')
-    points = [_point(positions[k],
-                     None if velocities is None else velocities[k],
-                     None if accelerations is None else accelerations[k],
-                     times[k]) for k in range(times.size)]
+    times, (positions, velocities, accelerations) = _trajectory_arrays(
+        times, positions, velocities, accelerations)
+    sec, nanosec = _durations(times)
+    columns = [a.tolist() if a is not None else None
+               for a in (positions, velocities, accelerations)]
+    points = []
+    for k, (s, ns) in enumerate(zip(sec.tolist(), nanosec.tolist())):
+        point = JointTrajectoryPoint()
+        point.positions = columns[0][k]
+        if columns[1] is not None:
+            point.velocities = columns[1][k]
+        if columns[2] is not None:
+            point.accelerations = columns[2][k]
+        duration = point.time_from_start
+        duration.sec, duration.nanosec = s, ns
+        points.append(point)
     return JointTrajectory(header=Header(stamp=_as_time(stamp), frame_id=frame_id),
                            joint_names=list(joint_names), points=points)
+
+
+def trajectory_to_cdr(joint_names, times, positions, velocities=None, accelerations=None,
+                      stamp=None, frame_id=''):
+    """Serialize what :func:`trajectory_to_msg` builds (same arguments), with numpy.
+
+    ``Publisher.publish`` takes these bytes as they are (rclpy's raw publishing): a plan of
+    1,300 points at 1 kHz costs well under a millisecond instead of the tens of
+    milliseconds of building the message objects and converting them in ``publish()``.
+    ``rclpy.serialization.deserialize_message`` gives the message of
+    :func:`trajectory_to_msg` back, field for field.
+
+    :returns: ``bytes``: CDR, little endian, with its encapsulation header.
+    """
+    times, arrays = _trajectory_arrays(times, positions, velocities, accelerations)
+    sec, nanosec = _durations(times)
+    head = _CdrWriter()
+    head.time(_as_time(stamp))
+    head.string(frame_id)
+    head.u32(len(joint_names))
+    for name in joint_names:
+        head.string(name)
+    head.u32(times.size)
+    fields = [('f8seq', a.shape[1] if a is not None else 0, a) for a in arrays]
+    fields += [('f8seq', 0, None), ('time', 2, np.stack([sec, nanosec], axis=1))]
+    return _cdr_records(head, times.size, fields)
+
+
+class _CdrWriter:
+    """Classic CDR (little endian) of the fields before a run of records: header, names."""
+
+    def __init__(self):
+        self.parts = [b'\x00\x01\x00\x00']     # encapsulation: CDR, little endian
+        self.offset = 0                         # alignment counts from after it
+
+    def _align(self, size):
+        pad = -self.offset % size
+        if pad:
+            self.parts.append(bytes(pad))
+            self.offset += pad
+
+    def u32(self, value):
+        self._align(4)
+        self.parts.append(struct.pack('<I', value))
+        self.offset += 4
+
+    def time(self, stamp):
+        self._align(4)
+        self.parts.append(struct.pack('<iI', stamp.sec, stamp.nanosec))
+        self.offset += 8
+
+    def string(self, text):
+        data = text.encode() + b'\x00'
+        self.u32(len(data))
+        self.parts.append(data)
+        self.offset += len(data)
+
+
+def _record_layout(start, fields):
+    """Offsets (relative to ``start``) and size of one record of ``fields`` at ``start``."""
+    offset, offsets = start, []
+    for kind, n, _ in fields:
+        if kind == 'f8seq':
+            offset += -offset % 4
+            count_at = offset
+            offset += 4
+            if n:
+                offset += -offset % 8
+            offsets.append((count_at, offset))
+            offset += 8 * n
+        elif kind == 'time':          # int32 sec, uint32 nanosec
+            offset += -offset % 4
+            offsets.append((offset, offset))
+            offset += 8
+        elif kind == 'string':        # the same string in every record
+            offset += -offset % 4
+            offsets.append((offset, offset + 4))
+            offset += 4 + len(n)
+        else:                         # 'f8': n doubles
+            offset += -offset % 8
+            offsets.append((offset, offset))
+            offset += 8 * n
+    return [(a - start, b - start) for a, b in offsets], offset - start
+
+
+def _fill_records(block, layout, fields, rows):
+    """Write the rows ``rows`` of every field into ``block`` (records x bytes)."""
+    for (count_at, at), (kind, n, values) in zip(layout, fields):
+        if kind == 'f8seq':
+            block[:, count_at:count_at + 4] = np.frombuffer(struct.pack('<I', n), np.uint8)
+            if n:
+                block[:, at:at + 8 * n] = np.ascontiguousarray(
+                    values[rows], dtype='<f8').view(np.uint8).reshape(-1, 8 * n)
+        elif kind == 'time':
+            pair = np.empty((len(values[rows]), 2), dtype='<i4')
+            pair[:, 0] = values[rows, 0]
+            pair.view('<u4')[:, 1] = values[rows, 1]
+            block[:, at:at + 8] = pair.view(np.uint8).reshape(-1, 8)
+        elif kind == 'string':
+            block[:, count_at:at] = np.frombuffer(struct.pack('<I', len(n)), np.uint8)
+            block[:, at:at + len(n)] = np.frombuffer(n, np.uint8)
+        else:
+            block[:, at:at + 8 * n] = np.ascontiguousarray(
+                values[rows], dtype='<f8').view(np.uint8).reshape(-1, 8 * n)
+
+
+def _cdr_records(head, count, fields):
+    """``head``'s bytes, then ``count`` records of ``fields`` (each row of its values)."""
+    start = head.offset
+    first, size0 = _record_layout(start, fields)
+    second, size1 = _record_layout(start + size0, fields)
+    third, size2 = _record_layout(start + size0 + size1, fields)
+    # From the second record on the alignment repeats (each record ends where it began,
+    # modulo 8), so they share one layout and are written as the columns of one block.
+    assert (second, size1) == (third, size2), 'CDR records without a fixed stride'
+    body = np.zeros(size0 + size1 * max(count - 1, 0) if count else 0, dtype=np.uint8)
+    if count:
+        _fill_records(body[:size0].reshape(1, size0), first, fields, slice(0, 1))
+    if count > 1:
+        _fill_records(body[size0:].reshape(count - 1, size1), second, fields,
+                      slice(1, count))
+    return b''.join(head.parts) + body.tobytes()
 
 
 def positions_to_joint_state(joint_names, stamp, positions, velocities=None, efforts=None):
@@ -496,6 +653,73 @@ def positions_to_joint_state(joint_names, stamp, positions, velocities=None, eff
 
 # ---------------------------------------------------------------------------- paths, RViz
 
+def rotations_to_quaternions(rotations):
+    """Convert ``(N, 3, 3)`` rotations to unit quaternions ``(N, 4)`` ``(x, y, z, w)``, ``w >= 0``.
+
+    Vectorised: the same construction as Eigen's (and so ``pinocchio.Quaternion``'s), from
+    the trace when it is positive, else from the largest diagonal element.
+    """
+    m = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
+    quat = np.empty((m.shape[0], 4))
+    trace = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    pos = trace > 0.0
+    if np.any(pos):
+        mp = m[pos]
+        t = np.sqrt(trace[pos] + 1.0)
+        h = 0.5 / t
+        quat[pos] = np.stack([(mp[:, 2, 1] - mp[:, 1, 2]) * h, (mp[:, 0, 2] - mp[:, 2, 0]) * h,
+                              (mp[:, 1, 0] - mp[:, 0, 1]) * h, 0.5 * t], axis=1)
+    rest = np.nonzero(~pos)[0]
+    if rest.size:
+        d = m[rest][:, [0, 1, 2], [0, 1, 2]]
+        i = np.where(d[:, 1] > d[:, 0], 1, 0)
+        i = np.where(d[:, 2] > d[np.arange(rest.size), i], 2, i)
+        j, n = (i + 1) % 3, (i + 2) % 3
+        r, mr = np.arange(rest.size), m[rest]
+        t = np.sqrt(mr[r, i, i] - mr[r, j, j] - mr[r, n, n] + 1.0)
+        h = 0.5 / t
+        q = np.empty((rest.size, 4))
+        q[r, i] = 0.5 * t
+        q[:, 3] = (mr[r, n, j] - mr[r, j, n]) * h
+        q[r, j] = (mr[r, j, i] + mr[r, i, j]) * h
+        q[r, n] = (mr[r, n, i] + mr[r, i, n]) * h
+        quat[rest] = q
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return np.where(quat[:, 3:4] < 0.0, -quat, quat)
+
+
+def _path_arrays(positions, rotations, stamps):
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=float)
+    if rotations.shape[0] != positions.shape[0]:
+        raise InvalidInputError(f'{rotations.shape[0]} rotations for {positions.shape[0]} '
+                                'positions')
+    if rotations.shape[1:] == (3, 3):
+        quats = rotations_to_quaternions(rotations)
+    else:
+        quats = rotations.reshape(-1, 4) / np.linalg.norm(rotations.reshape(-1, 4), axis=1,
+                                                          keepdims=True)
+    if stamps is None:
+        sec = nanosec = np.zeros(positions.shape[0], dtype=np.int64)
+        first = Time()
+    else:
+        stamps = list(stamps)
+        if stamps and not isinstance(stamps[0], (int, float, np.number)):
+            stamps = [_as_time(stamp) for stamp in stamps]
+            sec = np.array([s.sec for s in stamps], dtype=np.int64)
+            nanosec = np.array([s.nanosec for s in stamps], dtype=np.int64)
+        else:
+            seconds = np.asarray(stamps, dtype=float)
+            if np.any(seconds < 0.0):
+                raise InvalidInputError('a time stamp cannot be negative, got '
+                                        f'{seconds[seconds < 0.0][0]} s')
+            sec, nanosec = _durations(seconds, 'time stamp')
+        if len(sec) != positions.shape[0]:
+            raise InvalidInputError(f'{len(sec)} stamps for {positions.shape[0]} poses')
+        first = Time(sec=int(sec[0]), nanosec=int(nanosec[0])) if len(sec) else Time()
+    return positions, quats, sec, nanosec, first
+
+
 def poses_to_path(positions, rotations, frame_id, stamps=None):
     """Build a ``nav_msgs/Path`` from sampled TCP poses.
 
@@ -506,28 +730,37 @@ def poses_to_path(positions, rotations, frame_id, stamps=None):
     :param stamps: ``(N,)`` seconds (or ``Time`` messages), or ``None`` (zero stamps).
     :returns: ``nav_msgs.msg.Path``.
     """
-    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
-    rotations = np.asarray(rotations, dtype=float)
-    if rotations.shape[0] != positions.shape[0]:
-        raise InvalidInputError(f'{rotations.shape[0]} rotations for {positions.shape[0]} '
-                                'positions')
-    path = Path(header=Header(frame_id=frame_id))
-    if stamps is not None:
-        stamps = list(stamps)
-        if stamps:
-            path.header.stamp = _as_time(stamps[0])
-    for k in range(positions.shape[0]):
-        if rotations.shape[1:] == (3, 3):
-            orientation = rotation_to_quaternion(rotations[k])
-        else:
-            x, y, z, w = rotations[k] / np.linalg.norm(rotations[k])
-            orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
-        px, py, pz = (float(v) for v in positions[k])
-        pose = Pose(position=Point(x=px, y=py, z=pz), orientation=orientation)
-        header = Header(frame_id=frame_id,
-                        stamp=_as_time(stamps[k]) if stamps is not None else Time())
-        path.poses.append(PoseStamped(header=header, pose=pose))
+    positions, quats, sec, nanosec, first = _path_arrays(positions, rotations, stamps)
+    path = Path(header=Header(frame_id=frame_id, stamp=first))
+    poses = path.poses
+    for p, q, s, ns in zip(positions.tolist(), quats.tolist(), sec.tolist(), nanosec.tolist()):
+        pose = PoseStamped()
+        header = pose.header
+        header.frame_id = frame_id
+        header.stamp.sec, header.stamp.nanosec = s, ns
+        point, orientation = pose.pose.position, pose.pose.orientation
+        point.x, point.y, point.z = p
+        orientation.x, orientation.y, orientation.z, orientation.w = q
+        poses.append(pose)
     return path
+
+
+def path_to_cdr(positions, rotations, frame_id, stamps=None):
+    """Serialize what :func:`poses_to_path` builds (same arguments), with numpy.
+
+    For ``Publisher.publish`` (raw): see :func:`trajectory_to_cdr`.
+
+    :returns: ``bytes``: CDR, little endian, with its encapsulation header.
+    """
+    positions, quats, sec, nanosec, first = _path_arrays(positions, rotations, stamps)
+    head = _CdrWriter()
+    head.time(first)
+    head.string(frame_id)
+    head.u32(positions.shape[0])
+    frame = frame_id.encode() + b'\x00'
+    fields = [('time', 2, np.stack([sec, nanosec], axis=1)), ('string', frame, None),
+              ('f8', 7, np.concatenate([positions, quats], axis=1))]
+    return _cdr_records(head, positions.shape[0], fields)
 
 
 def _points(array):

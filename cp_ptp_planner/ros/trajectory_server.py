@@ -283,6 +283,7 @@ class TrajectoryServer(Node):
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=max(self._lead_ns - self.period_ns, 0),
                 priority=settings.stream_priority).start()
+            self._warn_realtime_refused()
             self._stream_thread = SpinThread(self._stream_executor, self.context,
                                              name=f'{self.get_name()}_stream',
                                              on_error=self._stream_callback_raised).start()
@@ -838,10 +839,23 @@ class TrajectoryServer(Node):
                         'raise replace_margin')
 
     def _publish_plan(self, plan):
-        self.planned_trajectory_pub.publish(conversions.trajectory_to_msg(
+        """Publish the accepted plan: ``~/planned_trajectory``, ``~/planned_path``, markers.
+
+        Right after the hand-over, while the motion's first setpoints go out, so it must
+        cost little: the two latched (transient local) topics get their CDR built with numpy
+        and published raw (:func:`conversions.trajectory_to_cdr`, ``path_to_cdr``: well
+        under a millisecond at 1 kHz instead of tens of milliseconds of message objects and
+        their conversion); they are published whether or not anybody listens, as a late
+        subscriber gets the last plan. ``~/markers`` is volatile: built only for a
+        subscriber.
+        """
+        self.planned_trajectory_pub.publish(conversions.trajectory_to_cdr(
             self.joint_names, plan.times, plan.positions, plan.velocities,
             plan.accelerations))
-        self.planned_path_pub.publish(self._path_msg(plan))
+        self.planned_path_pub.publish(conversions.path_to_cdr(
+            plan.tcp_positions, plan.tcp_rotations, self.base_frame, stamps=plan.times))
+        if self.markers_pub.get_subscription_count() == 0:
+            return
         markers = conversions.path_markers(
             plan.tcp_positions, plan.waypoints, plan.circle_center, frame_id=self.base_frame)
         markers.markers += self.collision_objects.markers()   # DELETEALL cleared them
@@ -1107,18 +1121,23 @@ class TrajectoryServer(Node):
                                 throttle_duration_sec=1.0)
 
     def _stream_scheduling(self):
-        """Say the stream thread's scheduling in words; WARN once when a priority was refused.
+        """Say the stream thread's scheduling in words (the ready line)."""
+        return (f'SCHED_FIFO {self.settings.stream_priority}' if self._stream.realtime
+                else 'normal scheduling')
 
-        One WARN for the streaming process's refusal or the thread's (the same cause).
+    def _warn_realtime_refused(self):
+        """One WARN when the stream's priority was refused (after the stream is up).
+
+        The streaming process's refusal or the stream thread's: the same cause, one line.
         """
-        stream, process = self._stream, self.stream_process
+        process = self.stream_process
         refused = process.scheduling_refusal() if process is not None else None
-        if refused is None and stream.realtime_error is not None:
-            refused = realtime_refusal(self.settings.stream_priority, stream.realtime_error)
+        if refused is None and self._stream.realtime_error is not None:
+            refused = realtime_refusal(self.settings.stream_priority,
+                                       self._stream.realtime_error)
         if refused is not None:
             self.get_logger().warning(refused)
-        return (f'SCHED_FIFO {self.settings.stream_priority}' if stream.realtime
-                else 'normal scheduling')
+        return refused
 
     def _stop_threads(self):
         """End the stream, the status queue, the stream node's spin thread and process."""
