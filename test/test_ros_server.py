@@ -116,6 +116,38 @@ def test_ptp_with_arrival_times_and_planned_topics(clean):
     rig.wait_at(goal)
 
 
+def test_a_late_subscriber_gets_the_last_plan_on_the_latched_topics(clean):
+    # Published raw (numpy-built CDR) whether or not anybody listens: a subscriber that
+    # joins after the motion still gets the whole plan from the transient local history.
+    rig = clean
+    goal = rig.q() + [-0.15, 0.1, 0.0, 0.2, 0.0, 0.1]
+    v = values_of(rig.ptp(goal, times=[1.25]))
+    rig.wait_event(v['request_id'], 'finished')
+    rig.wait_at(goal)
+    planned = rig.record(JointTrajectory, f'{NS}/planned_trajectory', qos=LATCHED)
+    path = rig.record(Path, f'{NS}/planned_path', qos=LATCHED)
+    traj = planned.wait_for_message(lambda m: True, 10.0)
+    assert traj is not None and list(traj.joint_names) == rig.names
+    t = np.array([conversions.duration_to_seconds(p.time_from_start) for p in traj.points])
+    assert t[0] == 0.0 and t[-1] == pytest.approx(1.25, abs=1e-6)
+    np.testing.assert_allclose(np.diff(t)[:-1], rig.period, atol=1e-9)
+    np.testing.assert_allclose(traj.points[-1].positions, goal, atol=1e-12)
+    assert list(traj.points[-1].velocities) == [0.0] * len(goal)
+    assert all(len(p.accelerations) == len(goal) and not p.effort for p in traj.points)
+    p = path.wait_for_message(lambda m: True, 10.0)
+    assert p is not None and len(p.poses) == len(traj.points)
+    assert p.header.frame_id == rig.robot.base_frame
+    stamps = [conversions.time_to_seconds(pose.header.stamp) for pose in p.poses]
+    np.testing.assert_allclose(stamps, t, atol=1e-9)
+    for k in (0, len(t) // 2, len(t) - 1):
+        tcp = rig.tcp(np.array(traj.points[k].positions))
+        position, orientation = p.poses[k].pose.position, p.poses[k].pose.orientation
+        np.testing.assert_allclose([position.x, position.y, position.z], tcp.translation,
+                                   atol=1e-9)
+        quat = pin.Quaternion(orientation.w, orientation.x, orientation.y, orientation.z)
+        np.testing.assert_allclose(quat.toRotationMatrix(), tcp.rotation, atol=1e-9)
+
+
 def test_too_early_arrival_time_is_rejected_with_the_minimum(clean):
     rig = clean
     q0 = rig.q()
