@@ -396,6 +396,8 @@ def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch,
         server = ros.make_node(TrajectoryServer, 'trajectory_server',
                                {'stream_process': False, 'stream_priority': 45})
         assert not server._stream.realtime
+        # Wording the scheduling (the ready line's text) logs nothing more.
+        assert server._stream_scheduling() == 'normal scheduling'
         err = capfd.readouterr().err
     warns = [line for line in err.splitlines() if 'SCHED_FIFO refused' in line]
     assert len(warns) == 1, err
