@@ -172,13 +172,18 @@ def test_time_optimal_progress_is_the_trapezoid_on_a_straight_joint_path():
 
 
 def _reference_progress(grid, dq, ddq, v_max, a_max, rate_max=np.inf, accel_max=np.inf,
-                        x_start=0.0):
+                        x_start=0.0, dq_end=None, ddq_end=None):
     """Reachability analysis by vertex enumeration: every interval's linear programme
-    solved by intersecting each pair of its constraint lines (the planner's former code)."""
+    solved by intersecting each pair of its constraint lines (the planner's former code).
+
+    ``dq_end``, ``ddq_end``: the derivatives an interval's end constraints use (default
+    ``dq``, ``ddq``)."""
     big = 1e12
+    dq_end = dq if dq_end is None else dq_end
+    ddq_end = ddq if ddq_end is None else ddq_end
     n_pts, n = dq.shape
     dlam = np.diff(grid)
-    absdq = np.abs(dq)
+    absdq = np.maximum(np.abs(dq), np.abs(dq_end))
     moving = absdq > 1e-12
     ratio = v_max / np.where(moving, absdq, 1.0)
     xv = np.min(np.where(moving, np.minimum(ratio, np.sqrt(big)) ** 2, big), axis=1)
@@ -187,11 +192,13 @@ def _reference_progress(grid, dq, ddq, v_max, a_max, rate_max=np.inf, accel_max=
     ones = np.ones((n_pts, 1))
     A = np.hstack([dq, -dq, ones, -ones])
     B = np.hstack([ddq, -ddq, 0.0 * ones, 0.0 * ones])
+    A_e = np.hstack([dq_end, -dq_end, ones, -ones])
+    B_e = np.hstack([ddq_end, -ddq_end, 0.0 * ones, 0.0 * ones])
     C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), np.broadcast_to(a_max, (n_pts, n)),
                    u_lim * ones, u_lim * ones])
     d2_all = 2.0 * dlam[:, None]
-    A_int = np.hstack([A[:-1], A[1:] + d2_all * B[1:]])
-    B_int = np.hstack([B[:-1], B[1:]])
+    A_int = np.hstack([A[:-1], A_e[1:] + d2_all * B_e[1:]])
+    B_int = np.hstack([B[:-1], B_e[1:]])
     C_int = np.hstack([C[:-1], C[1:]])
     m = A_int.shape[1] + 4
     iu, ju = np.triu_indices(m, 1)
@@ -259,6 +266,65 @@ def test_time_optimal_progress_is_the_vertex_enumeration(n_pts, n, seed, case):
     if 'accel_max' in kwargs:
         assert np.all(np.abs(u[first:]) <= kwargs['accel_max'] * (1.0 + 1e-9))
         assert np.all(np.sqrt(x[1:]) <= kwargs['rate_max'] * (1.0 + 1e-9))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(3, 40), st.integers(1, 6), st.integers(0, 2 ** 32 - 1))
+def test_time_optimal_progress_with_one_sided_derivatives(n_pts, n, seed):
+    # Derivatives that jump at grid points (a spline's knots): every interval's end
+    # constraints use the values from its own side, the vertex enumeration agrees.
+    rng = np.random.default_rng(seed)
+    grid = np.concatenate([[0.0], np.sort(rng.uniform(0.0, 1.0, n_pts - 2)), [1.0]])
+    grid = np.unique(np.round(grid, 4))
+    dq = rng.normal(size=(grid.size, n)) * rng.uniform(0.2, 5.0, n)
+    ddq = rng.normal(size=(grid.size, n)) * 10.0
+    jump = rng.uniform(size=grid.size) < 0.5               # points where they jump
+    dq_end = np.where(jump[:, None], dq + rng.normal(size=dq.shape), dq)
+    ddq_end = np.where(jump[:, None], ddq + 20.0 * rng.normal(size=ddq.shape), ddq)
+    v_max, a_max = rng.uniform(0.5, 3.0, n), rng.uniform(1.0, 10.0, n)
+    x = time_optimal_progress(grid, dq, ddq, v_max, a_max, dq_end=dq_end, ddq_end=ddq_end)
+    ref = _reference_progress(grid, dq, ddq, v_max, a_max, dq_end=dq_end, ddq_end=ddq_end)
+    np.testing.assert_allclose(x, ref, rtol=1e-9, atol=1e-12)
+    u = np.diff(x) / (2.0 * np.diff(grid))
+    tol = a_max * (1.0 + 1e-9) + 1e-9
+    assert np.all(np.abs(dq[:-1] * u[:, None] + ddq[:-1] * x[:-1, None]) <= tol)
+    assert np.all(np.abs(dq_end[1:] * u[:, None] + ddq_end[1:] * x[1:, None]) <= tol)
+    for d in (dq, dq_end):
+        assert np.all(np.abs(d) * np.sqrt(x)[:, None] <= v_max * (1.0 + 1e-9))
+    # Without them, the same grid is another (here: a different) programme.
+    if np.any(jump[1:-1]):
+        plain = time_optimal_progress(grid, dq, ddq, v_max, a_max)
+        np.testing.assert_allclose(plain, _reference_progress(grid, dq, ddq, v_max, a_max),
+                                   rtol=1e-9, atol=1e-12)
+    with pytest.raises(InvalidInputError):
+        time_optimal_progress(grid, dq, ddq, v_max, a_max, dq_end=dq_end[1:])
+
+
+def test_optimal_retiming_puts_the_spline_knots_into_its_grid(robot):
+    # A Hermite spline's curvature jumps at its knots, and so do the joint accelerations:
+    # the time-optimal progress must see both sides, or the re-timed motion overshoots
+    # the acceleration limit there and the final uniform scaling slows all of it.
+    start = robot.fk(robot.home)
+    points = [start, _moved(start, (0.05, 0.1, 0.05), (0.2, 0.0, 0.0)),
+              _moved(start, (-0.05, 0.2, 0.0), (0.2, 0.2, 0.0)),
+              _moved(start, (-0.1, 0.1, -0.1))]
+    fast = CartesianLimits(2.0, 20.0, 6.0, 60.0)
+    ct = plan_spline(points, fast, kind='hermite')
+    tracker = jp._Tracker(robot, jp.MIN_SINGULAR_VALUE, jp.IKOptions())
+    samples = jp._sample_times(ct.duration, RATE).size
+    timed = jp._optimal(ct, tracker, robot.home, samples, robot.max_velocity,
+                        robot.max_acceleration)
+    grid = timed.timing.grid
+    knots = ct.path.knots[1:-1] / ct.path.length
+    assert knots.size == 2 and np.all(np.isin(knots, grid))
+    times = jp._sample_times(timed.duration, RATE)
+    _, _, QDD, _ = jp._track(timed, jp._Tracker(robot, jp.MIN_SINGULAR_VALUE, jp.IKOptions()),
+                             times, robot.home)
+    # Between grid points a little excess remains (the final scaling removes it).
+    assert np.abs(QDD / robot.max_acceleration).max() < 1.01
+    optimal = to_joint_trajectory(ct, robot, robot.home, RATE, retiming='optimal')
+    _check_limits(optimal, robot)
+    assert optimal.duration <= timed.duration * 1.006
 
 
 def test_optimal_retiming_is_faster_and_within_limits(robot):

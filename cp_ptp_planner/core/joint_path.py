@@ -84,6 +84,10 @@ _RETIME_ROUNDS = 8
 #: ``min_singular_value`` is reported as caused by the singularity.
 _NEAR_SINGULAR = 20.0
 _UNIFORM_ROUNDS = 6
+#: ``retiming='optimal'``: a path knot nearer than this (in progress ``lambda``) to a grid
+#: point replaces it; the derivatives before a knot are taken this far before it.
+_KNOT_GAP = 1e-6
+_KNOT_SIDE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -628,7 +632,7 @@ def _controllable(d2, xv, alpha, beta, c, active):
 
 
 def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
-                          accel_max=math.inf, x_start=0.0):
+                          accel_max=math.inf, x_start=0.0, dq_end=None, ddq_end=None):
     """Time-optimal ``x = lambda_dot^2`` on a grid: reachability analysis (TOPP-RA).
 
     The joint path ``q(lambda)`` is given by its derivatives at the grid points. With
@@ -649,14 +653,24 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     :param x_start: ``x`` at the first grid point (a path entered in motion; 0: from rest).
         The forward pass starts there; when it lies above what the constraints allow, the
         first interval brakes down to the largest controllable value.
+    :param dq_end: ``(N, n)`` ``dq / dlambda`` as the interval before each grid point sees
+        it (row ``i``: the limit from the left at ``grid[i]``; row 0 unused), where the
+        path's derivatives jump (a spline's knots); ``None``: ``dq``.
+    :param ddq_end: the same for ``d2q / dlambda2`` (``None``: ``ddq``). The end
+        constraints of an interval use these, its start constraints ``dq``, ``ddq``.
     :returns: ``(N,)`` array ``x`` (``x_start`` first, 0 last).
     :raises InfeasibleTimingError: when no parametrisation exists (numerically).
     """
     dq = np.asarray(dq, dtype=float)
     ddq = np.asarray(ddq, dtype=float)
+    dq_end = dq if dq_end is None else np.asarray(dq_end, dtype=float)
+    ddq_end = ddq if ddq_end is None else np.asarray(ddq_end, dtype=float)
+    if dq_end.shape != dq.shape or ddq_end.shape != ddq.shape:
+        raise InvalidInputError(f'dq_end and ddq_end must have the shape {dq.shape} of dq, '
+                                f'got {dq_end.shape} and {ddq_end.shape}')
     n_pts, n = dq.shape
     dlam = np.diff(grid)
-    absdq = np.abs(dq)
+    absdq = np.maximum(np.abs(dq), np.abs(dq_end))
     moving = absdq > 1e-12
     ratio = v_max / np.where(moving, absdq, 1.0)
     xv = np.min(np.where(moving, np.minimum(ratio, math.sqrt(_BIG)) ** 2, _BIG), axis=1)
@@ -669,9 +683,11 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     ones = np.ones((n_pts, 1))
     A = np.hstack([dq, ones])
     B = np.hstack([ddq, 0.0 * ones])
+    A_end = np.hstack([dq_end, ones])
+    B_end = np.hstack([ddq_end, 0.0 * ones])
     C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), u_lim * ones])
-    a = np.hstack([A[:-1], A[1:] + d2_all[:, None] * B[1:]])
-    b = np.hstack([B[:-1], B[1:]])
+    a = np.hstack([A[:-1], A_end[1:] + d2_all[:, None] * B_end[1:]])
+    b = np.hstack([B[:-1], B_end[1:]])
     c = np.hstack([C[:-1], C[1:]])
     # Written as bounds on u: u <= (c - beta x) / alpha and u >= -(c + beta x) / alpha
     # (alpha = |a|, beta = sign(a) b); a row with alpha ~ 0 bounds x alone (x <= c / |b|).
@@ -853,10 +869,27 @@ def _optimal(ct, tracker, q0, samples, v_max, a_max):
     only near a singularity; its limit, continuity and singularity checks still run.
     """
     grid = np.linspace(0.0, 1.0, int(min(max(samples, 100), 500)) + 1)
-    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True,
+    # The path's inner knots (a spline's segment ends, where its curvature and so the
+    # joint accelerations jump) become grid points, each also evaluated just before it:
+    # the interval ending there is constrained with its own side's derivatives.
+    L = ct.path.length
+    knots = np.asarray(ct.path.knots, dtype=float)[1:-1] / L if L > 0.0 else np.zeros(0)
+    knots = knots[(knots > _KNOT_GAP) & (knots < 1.0 - _KNOT_GAP)]
+    if knots.size:
+        near = np.abs(grid[:, None] - knots[None, :]).min(axis=1) < _KNOT_GAP
+        grid = np.union1d(grid[~near], knots)
+    left = np.searchsorted(grid, knots)                  # indices of the knots in grid
+    lam = np.insert(grid, left, knots - _KNOT_SIDE)      # each knot preceded by knot-
+    Q, dQ, ddQ, _ = _track(ct, tracker, lam, q0, geometric=True,
                            accept=lambda QD, QDD: False)
+    at = left + np.arange(knots.size)                    # the knot- rows of lam
+    keep = np.ones(lam.size, dtype=bool)
+    keep[at] = False
+    dQ_end, ddQ_end = dQ[keep].copy(), ddQ[keep].copy()
+    dQ_end[left], ddQ_end[left] = dQ[at], ddQ[at]
     rate_max, accel_max = ct.progress_limits()
-    x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
+    x = time_optimal_progress(grid, dQ[keep], ddQ[keep], v_max, a_max, rate_max, accel_max,
+                              dq_end=dQ_end, ddq_end=ddQ_end)
     return ct.with_timing(TabulatedTiming(grid, x))
 
 
