@@ -154,6 +154,22 @@ def test_tabulated_timing_constant_acceleration():
         TabulatedTiming(grid, np.zeros_like(grid))
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 32 - 1), st.floats(0.0, 3.1), st.floats(0.0, 1e-3))
+def test_rotation_angles_are_the_norms_of_log3(seed, big, small):
+    # The verification's orientation error: the angle of A^T B, against Pinocchio.
+    from cp_ptp_planner.core.ik import rotation_angles
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(6, 3))
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    A = np.array([pin.exp3(rng.normal(size=3)) for _ in range(6)])
+    turns = np.array([big, small, 0.0, np.pi - 1e-3, 1e-12, 2.0])[:, None] * axes
+    B = np.array([a @ pin.exp3(t) for a, t in zip(A, turns)])
+    expected = [np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(A, B)]
+    np.testing.assert_allclose(rotation_angles(A, B), expected, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(rotation_angles(B, A), expected, rtol=1e-9, atol=1e-15)
+
+
 def test_time_optimal_progress_is_the_trapezoid_on_a_straight_joint_path():
     grid = np.linspace(0.0, 1.0, 801)
     D = np.array([2.0, -1.0])                 # q(lambda) = lambda * D

@@ -368,6 +368,29 @@ def batched_log3(R):
     return s * factor[..., None]
 
 
+def rotation_angles(A, B):
+    """Rotation angles of ``A^T B`` for stacks of rotation matrices (the norms of
+    :func:`batched_log3` of ``A^T B``, without forming the products).
+
+    ``trace(A^T B)`` is the sum of the elementwise products, and the skew part of
+    ``A^T B`` is sums of products of columns; all on ``(9, N)`` rows (numpy's inner loops
+    over the samples, not over 3x3 matrices).
+
+    :param A: ``(N, 3, 3)`` rotations (e.g. the targets).
+    :param B: ``(N, 3, 3)`` rotations (e.g. the forward kinematics).
+    :returns: ``(N,)`` angles in ``[0, pi]``, rad.
+    """
+    n = A.shape[0]
+    a = np.ascontiguousarray(np.reshape(A, (n, 9)).T)
+    b = np.ascontiguousarray(np.reshape(B, (n, 9)).T)
+    trace = np.einsum('kn,kn->n', a, b)
+    # (A^T B)_ij = sum_k A_ki B_kj; row k of a matrix is entries 3k .. 3k + 2.
+    x = a[2] * b[1] + a[5] * b[4] + a[8] * b[7] - (a[1] * b[2] + a[4] * b[5] + a[7] * b[8])
+    y = a[0] * b[2] + a[3] * b[5] + a[6] * b[8] - (a[2] * b[0] + a[5] * b[3] + a[8] * b[6])
+    z = a[1] * b[0] + a[4] * b[3] + a[7] * b[6] - (a[0] * b[1] + a[3] * b[4] + a[6] * b[7])
+    return np.arctan2(0.5 * np.sqrt(x * x + y * y + z * z), 0.5 * (trace - 1.0))
+
+
 class AnalyticIK:
     """Closed-form IK of a six-joint arm of the UR shape, vectorised over poses.
 
@@ -730,12 +753,20 @@ class AnalyticIK:
                 chain = self.chain(Q)
             p, Rc, axes, points = chain
             ep = P - p
-            er = batched_log3(R @ np.swapaxes(Rc, -1, -2))
             dp = np.sqrt(_dot(ep, ep))
-            dr = np.sqrt(_dot(er, er))
+            er = None
+            if np.shape(R) == Rc.shape:
+                # The angles alone first: the error vectors only when a step is taken.
+                dr = rotation_angles(Rc.reshape(-1, 3, 3), R.reshape(-1, 3, 3)).reshape(
+                    dp.shape)
+            else:
+                er = batched_log3(R @ np.swapaxes(Rc, -1, -2))
+                dr = np.sqrt(_dot(er, er))
             todo = (dp > _POLISH_TOL) | (dr > _POLISH_TOL)
             if taken == steps or not np.any(todo):
                 break
+            if er is None:
+                er = batched_log3(R @ np.swapaxes(Rc, -1, -2))
             J = self.jacobian_from_chain(p, axes, points)
             e = np.concatenate((ep, er), axis=-1)
             finite = np.isfinite(dp)

@@ -63,7 +63,7 @@ from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
 from cp_ptp_planner.core.ik import (_POLISH_TOL, batched_log3, IKOptions,
-                                    nearest_turns)
+                                    nearest_turns, rotation_angles)
 from cp_ptp_planner.core.trajectory import ENFORCE_RTOL, SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
@@ -371,7 +371,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     # Independent verification with Pinocchio's forward kinematics (kept for reuse).
     positions, rotations = robot.fk_batch(Q)
     e_p = np.linalg.norm(positions - P, axis=1)
-    e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', R, rotations)), axis=1)
+    e_r = rotation_angles(R, rotations)
     if e_p.max() > p_tol or e_r.max() > r_tol:
         return None
     tracker.last_fk = (Q, positions, rotations, e_p, e_r)
@@ -846,8 +846,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         positions, rotations = fk[1:3] if fk is not None else robot.fk_batch(Q)
         P_ideal, R_ideal = last[2:] if same_poses else current.sample_arrays(times)
         e_p = np.linalg.norm(positions - P_ideal, axis=1)
-        e_r = np.linalg.norm(
-            batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1)
+        e_r = rotation_angles(R_ideal, rotations)
     dev_p, dev_r = float(e_p.max()), float(e_r.max())
     slowdown = current.duration / base_duration if base_duration > 0 else 1.0
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,

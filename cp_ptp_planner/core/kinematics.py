@@ -525,14 +525,18 @@ class RobotModel:
                 f'got shape {Q.shape}')
         if not np.all(np.isfinite(Q)):
             raise InvalidInputError('Q contains NaN or Inf')
-        positions = np.empty((len(Q), 3))
-        rotations = np.empty((len(Q), 3, 3))
         model, data, fid = self.model, self.data, self._tip_id
-        for k, q in enumerate(Q):
-            pin.forwardKinematics(model, data, q)
-            oMf = pin.updateFramePlacement(model, data, fid)
-            positions[k] = oMf.translation
-            rotations[k] = oMf.rotation
+        fk, place = pin.forwardKinematics, pin.updateFramePlacement
+        # One 4x4 array per configuration (``homogeneous``: a copy) and one stack: half
+        # the conversions of copying the translation and the rotation apart.
+        poses = []
+        keep = poses.append
+        for q in Q:
+            fk(model, data, q)
+            keep(place(model, data, fid).homogeneous)
+        H = np.array(poses) if poses else np.zeros((0, 4, 4))
+        positions = np.ascontiguousarray(H[:, :3, 3])
+        rotations = np.ascontiguousarray(H[:, :3, :3])
         if not self._base_is_world:
             R, p = self._bMo.rotation, self._bMo.translation
             positions = positions @ R.T + p

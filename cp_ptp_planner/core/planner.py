@@ -34,7 +34,7 @@ from cp_ptp_planner.core.collision import find_objects_file, load_obstacles, Obs
 from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
     PlanningError, UnreachableError)
-from cp_ptp_planner.core.ik import batched_log3
+from cp_ptp_planner.core.ik import rotation_angles
 from cp_ptp_planner.core.joint_path import JointPathResult, to_joint_trajectory
 from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
@@ -732,7 +732,7 @@ class Planner:
         P, R = self._fk(q)
         state = jt.cartesian.sample_state(times)
         e_p = np.linalg.norm(P - state[0], axis=1)
-        e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', state[1], R)), axis=1)
+        e_r = rotation_angles(state[1], R)
         if e_p.max() > s.ik.position_tolerance or e_r.max() > s.ik.orientation_tolerance:
             return None
         # The deviations reported are those of every sample, not only of the knots.
