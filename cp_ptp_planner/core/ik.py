@@ -369,9 +369,9 @@ def batched_log3(R):
 
 
 def rotation_angles(A, B):
-    """Rotation angles of ``A^T B`` for stacks of rotation matrices (the norms of
-    :func:`batched_log3` of ``A^T B``, without forming the products).
+    """Rotation angles of ``A^T B`` for stacks of rotation matrices.
 
+    The norms of :func:`batched_log3` of ``A^T B``, without forming the products:
     ``trace(A^T B)`` is the sum of the elementwise products, and the skew part of
     ``A^T B`` is sums of products of columns; all on ``(9, N)`` rows (numpy's inner loops
     over the samples, not over 3x3 matrices).
