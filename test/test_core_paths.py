@@ -360,3 +360,42 @@ def test_end_positions_are_the_path_ends_and_shared():
     assert spline.end_positions()[0] is start
     with pytest.raises(ValueError):
         start[0] = 1.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 6), st.integers(2, 70), st.integers(0, 2 ** 32 - 1))
+def test_row_searchsorted_is_numpys_searchsorted_row_by_row(rows, width, seed):
+    from cp_ptp_planner.core.paths import _row_searchsorted
+    rng = np.random.default_rng(seed)
+    table = np.cumsum(rng.uniform(0.0, 1.0, (rows, width)), axis=1)
+    table[:, 0] = 0.0
+    seg = rng.integers(0, rows, 300)
+    values = rng.uniform(-0.5, table[seg, -1] + 0.5)
+    # Exactly on entries too (searchsorted 'right': the entry itself).
+    values[:50] = table[seg[:50], rng.integers(0, width, 50)]
+    expected = [np.searchsorted(table[k], v, side='right') - 1 for k, v in zip(seg, values)]
+    np.testing.assert_array_equal(_row_searchsorted(table, seg, values), expected)
+
+
+@pytest.mark.parametrize('bench', [False, True])
+@pytest.mark.parametrize('kind', [HermiteSplinePath, BezierSplinePath])
+def test_parameter_at_meets_its_tolerance_in_few_newton_steps(kind, bench):
+    # The cubic Hermite start of the arc-length inversion: the round trip meets the
+    # 1e-14 L tolerance; on the spline of bench/cartesian.py after one Newton step (two
+    # arc-length evaluations, where a linear start needs three), on the more curved
+    # slide example after two.
+    points = np.array([[0.0, 0.0, 0.0], [0.05, 0.1, 0.05], [-0.05, 0.2, 0.0],
+                       [-0.1, 0.1, -0.1]]) if bench else SLIDE_POINTS
+    spline = kind(points)
+    calls = []
+    original = spline._arc_within
+
+    def counted(*args):
+        calls.append(1)
+        return original(*args)
+    spline._arc_within = counted
+    s = np.linspace(0.0, spline.length, 3001)
+    seg, u = spline.parameter_at(s)
+    assert len(calls) == (2 if bench else 3)
+    back = spline.knots[seg] + original(seg, u)
+    assert np.abs(back - s).max() <= 1e-14 * spline.length

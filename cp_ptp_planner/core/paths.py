@@ -34,7 +34,7 @@ COINCIDENT_TOLERANCE = 1e-9
 COLLINEAR_TOLERANCE = 1e-7
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
-_SUBINTERVALS = 32
+_SUBINTERVALS = 64
 _NEWTON_ITERATIONS = 8
 
 
@@ -282,6 +282,9 @@ class _CubicSplinePath(Path):
         self.knots = np.concatenate([[0.0], np.cumsum(self.segment_lengths)])
         self.length = float(self.knots[-1])
         self._speed_sq = _speed_squared_coefficients(self._coeffs)       # (K, 5)
+        # |p'| at the table's edges: the slopes du/ds = 1 / |p'| of parameter_at's start.
+        self._speed_table = np.sqrt(np.maximum(
+            _quartic(self._speed_sq, np.broadcast_to(edges, (k_count, edges.size))), 0.0))
 
     def _poly(self, seg, u, order):
         c = self._coeffs[seg]                                            # (N, 4, 3)
@@ -320,8 +323,11 @@ class _CubicSplinePath(Path):
     def parameter_at(self, s):
         """Segment index and segment parameter ``u`` of arc lengths ``s``.
 
-        Lookup-table bracket, then Newton on ``S_k(u) - s`` with ``dS/du = |p'(u)|``,
-        each step clipped into the bracket (bisection when it would leave it).
+        Lookup-table bracket, a start from the cubic Hermite interpolant of ``u(s)`` on it
+        (the table's arc lengths and the slopes ``du/ds = 1 / |p'|`` at its ends: one
+        Newton step less than a linear start), then Newton on ``S_k(u) - s`` with
+        ``dS/du = |p'(u)|``, each step clipped into the bracket (bisection when it would
+        leave it), until ``|S_k(u) - s| <= 1e-14`` times the path length.
 
         :param s: ``(N,)`` arc lengths, metres.
         :returns: ``(seg (N,) int, u (N,))``.
@@ -330,14 +336,24 @@ class _CubicSplinePath(Path):
         k_count = self._coeffs.shape[0]
         seg = np.clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
         local = np.clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
-        rows = self._s_table[seg]
-        j = np.clip(_row_searchsorted(rows, local), 0, _SUBINTERVALS - 1)
-        lo = self._u_table[j].copy()
-        hi = self._u_table[j + 1].copy()
-        s_lo = rows[np.arange(s.size), j]
-        s_hi = rows[np.arange(s.size), j + 1]
+        j = np.clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
+        lo = self._u_table[j]
+        hi = self._u_table[j + 1]
+        s_lo = self._s_table[seg, j]
+        s_hi = self._s_table[seg, j + 1]
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
-        u = lo + (hi - lo) * np.clip((local - s_lo) / span, 0.0, 1.0)
+        t = np.clip((local - s_lo) / span, 0.0, 1.0)
+        # Normalised slopes dU/dt (U, t: u and s scaled to [0, 1] on the bracket); a
+        # bracket with a zero speed at an end keeps the linear start.
+        width = hi - lo
+        v_lo = self._speed_table[seg, j] * width
+        v_hi = self._speed_table[seg, j + 1] * width
+        fine = (v_lo > 0.0) & (v_hi > 0.0) & (s_hi > s_lo)
+        m0 = np.where(fine, span / np.where(fine, v_lo, 1.0), 1.0)
+        m1 = np.where(fine, span / np.where(fine, v_hi, 1.0), 1.0)
+        t2 = t * t
+        shape = (t2 * (3.0 - 2.0 * t) + m0 * (t2 * t - 2.0 * t2 + t) + m1 * (t2 * t - t2))
+        u = lo + width * np.clip(shape, 0.0, 1.0)
         tol = 1e-14 * max(self.length, 1e-300)
         e = self._speed_sq[seg]
         for _ in range(_NEWTON_ITERATIONS):
@@ -392,9 +408,25 @@ def _quartic(e, x):
     return y * x + e[:, 0, None]
 
 
-def _row_searchsorted(rows, values):
-    """``searchsorted(rows[i], values[i], 'right') - 1`` for every row, vectorised."""
-    return np.sum(rows <= values[:, None], axis=1) - 1
+def _row_searchsorted(table, seg, values):
+    """``searchsorted(table[seg[i]], values[i], 'right') - 1`` for every ``i``, vectorised.
+
+    One binary search of each value in its own row: along each row, a power-of-two
+    step halves per round (``log2`` of the row length rounds on ``(N,)`` arrays).
+    """
+    width = table.shape[1]
+    flat = table.ravel()
+    base = seg * width
+    idx = np.zeros(values.shape, dtype=np.intp)      # table[seg, idx] <= value or idx = 0
+    step = 1 << (width - 1).bit_length()
+    while step:
+        probe = idx + step
+        ok = probe < width
+        ok[ok] = flat[base[ok] + probe[ok]] <= values[ok]
+        idx = np.where(ok, probe, idx)
+        step >>= 1
+    # idx: the last entry <= value (entry 0 is 0 <= value), so searchsorted - 1.
+    return np.where(table[seg, 0] <= values, idx, -1)
 
 
 def _check_distinct(points, what):
