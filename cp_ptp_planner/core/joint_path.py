@@ -44,12 +44,14 @@ CartesianTrajectory` at the rate and solves the inverse kinematics of every samp
   ``max * (1 + 1e-9)`` for position, velocity and acceleration.
 - ``retiming='optimal'``: time-optimal path parametrisation of our own
   (:func:`time_optimal_progress`, the reachability analysis of TOPP-RA on a grid of up to
-  500 points, joint velocity and acceleration limits plus the Cartesian ones) along the
-  geometric path with translation and rotation advancing proportionally; the planned
-  trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
+  500 points plus the path's inner knots, joint velocity and acceleration limits plus the
+  Cartesian ones; at a knot, where a spline's curvature and so the joint accelerations
+  jump, the interval before it is constrained with the derivatives from its own side)
+  along the geometric path with translation and rotation advancing proportionally; the
+  planned trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
   re-sampled, IK solved and verified like the others, with a final uniform scaling for
-  the discretisation (a few per cent at most). ``bench/cartesian.py`` compares all with
-  TOPP-RA itself.
+  the discretisation (under one per cent on the benchmark motions).
+  ``bench/cartesian.py`` compares all with TOPP-RA itself.
 """
 
 from dataclasses import dataclass, field

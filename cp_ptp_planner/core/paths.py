@@ -14,10 +14,11 @@ offers its first and second derivatives with respect to ``s``, vectorised over `
   doc/errata.md, "Bernstein basis" and "Supporting points of Bezier splines").
 
 Splines are polynomials in a segment parameter ``u`` in ``[0, 1]`` per segment; their
-arc length is computed by Gauss-Legendre quadrature (8 nodes on each of 32 sub-intervals
+arc length is computed by Gauss-Legendre quadrature (8 nodes on each of 64 sub-intervals
 per segment) and inverted by a safeguarded Newton iteration (bisection bracket from the
-lookup table), so ``s`` is metres along the curve.  The arc length and its inverse are
-accurate to about 1e-10 of the segment length (see ``test/test_core_paths.py``).
+lookup table, started from its cubic Hermite interpolant), so ``s`` is metres along the
+curve.  The arc length and its inverse are accurate to about 1e-10 of the segment length
+(see ``test/test_core_paths.py``).
 """
 
 from math import comb
