@@ -565,3 +565,39 @@ def test_discarded_retiming_passes_give_the_same_result_as_full_ones(robot, monk
         assert np.array_equal(getattr(light, name), getattr(full, name))
     assert light.min_singular_value == full.min_singular_value
     _check_limits(light, robot)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), log_threshold=st.floats(-4.0, 0.0))
+def test_first_singular_sample_matches_the_exact_singular_values(seed, log_threshold):
+    """The batched check finds the first Jacobian below the threshold, exactly as an SVD."""
+    rng = np.random.default_rng(seed)
+    N = 40
+    U = np.linalg.qr(rng.normal(size=(N, 6, 6)))[0]
+    V = np.linalg.qr(rng.normal(size=(N, 6, 6)))[0]
+    S = np.sort(10.0 ** rng.uniform(-5.0, 0.5, size=(N, 6)), axis=1)[:, ::-1]
+    J = U @ (S[:, :, None] * V)
+    exact = np.linalg.svd(J, compute_uv=False)[:, -1]
+    threshold = 10.0 ** log_threshold
+    below = np.flatnonzero(exact < threshold)
+    found = jp.first_singular_sample(J, threshold)
+    if below.size == 0:
+        assert found is None
+    else:
+        assert found is not None and found[0] == below[0]
+        assert found[1] == pytest.approx(exact[below[0]], rel=1e-9, abs=1e-13 / exact[below[0]])
+    # A threshold a hair above one sample's exact value catches that one (no slack; the
+    # hair: the rounding of sigma_min from the eigenvalues of J^T J, ~eps |J|^2 / sigma).
+    k = int(rng.integers(N))
+    hair = 1e-9 * exact[k] + 1e-13 / exact[k]
+    caught = jp.first_singular_sample(J[k:k + 1], exact[k] + hair)
+    assert caught is not None and caught[0] == 0
+    assert jp.first_singular_sample(J[k:k + 1], exact[k] - hair) is None
+
+
+def test_first_singular_sample_counts_an_exactly_singular_jacobian():
+    J = np.repeat(np.eye(6)[None], 3, axis=0)
+    J[1, 5] = 0.0
+    assert jp.first_singular_sample(J, 1e-3) == (1, 0.0)
+    assert jp.first_singular_sample(J[:0], 1e-3) is None
+    assert jp.first_singular_sample(J[[0, 2]], 1e-3) is None

@@ -7,7 +7,7 @@ import pytest
 
 from cp_ptp_planner.core.errors import (
     DegenerateGeometryError, InfeasibleTimingError, InvalidInputError, JointLimitError,
-    PlanningError, UnreachableError)
+    PlanningError, SingularityError, UnreachableError)
 from cp_ptp_planner.core.kinematics import IKOptions
 from cp_ptp_planner.core.planner import (
     cartesian_limits, ik_options, load_robot, MAX_DURATION, Planner, sample_times)
@@ -764,3 +764,61 @@ def test_an_interpolant_beyond_a_joint_limit_falls_back(ur5, monkeypatch):
     assert seen == [False] and plan.info['ik_rate'] == 1000
     assert np.abs(plan.velocities[:, j]).max() <= limits[j] * (1 + 1e-6)
     assert_within_limits(plan, ur5)
+
+
+def _smallest_sv(robot, Q):
+    return np.linalg.svd(np.array([robot.jacobian(q) for q in Q]), compute_uv=False)[:, -1]
+
+
+def test_a_singular_value_dip_between_knots_is_not_streamed(ur5, monkeypatch):
+    """The singularity threshold holds at every streamed sample, not only at the knots.
+
+    This LIN (a wrist rotation) has its smallest Jacobian singular value at a sample
+    between two knots; with the threshold between that value and the knots' smallest, the
+    knots pass but that sample does not: no interpolated plan, and the IK at every sample
+    reports the singularity (as it does at 250 Hz and below).
+    """
+    import cp_ptp_planner.core.planner as planner_module
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': 1000}))
+    tcp = ur5.fk(ur5.home)
+    goal = pin.SE3(tcp.rotation @ pin.exp3(np.array([-0.7, 0.226, 0.564])),
+                   tcp.translation + [-0.138, 0.009, -0.012])
+    reference = planner.plan_lin(ur5.home, goal)
+    knots = reference.trajectory
+    assert reference.info['ik_rate'] == 250
+    sv, at_knots = _smallest_sv(ur5, reference.positions), _smallest_sv(ur5, knots.positions)
+    k = int(np.argmin(sv))
+    assert k % knots.stride != 0 and sv[k] < at_knots.min() - 1e-9
+    threshold = 0.5 * (sv[k] + at_knots.min())
+    calls = []
+    original = planner_module.to_joint_trajectory
+
+    def strict(ct, robot, seed_q, rate, **kwargs):
+        calls.append(rate)
+        return original(ct, robot, seed_q, rate, min_singular_value=threshold, **kwargs)
+    monkeypatch.setattr(planner_module, 'to_joint_trajectory', strict)
+    with pytest.raises(SingularityError) as err:
+        planner.plan_lin(ur5.home, goal)
+    assert calls == [250.0, 1000]       # the knots passed; the full-rate pass reported it
+    message = str(err.value)
+    assert f't={reference.times[k]:.3f} s' in message and 'singular value' in message
+    assert 'move the path away' in message
+
+
+def test_a_singularity_threshold_below_every_sample_keeps_the_interpolated_plan(
+        ur5, monkeypatch):
+    """Just below the smallest value of all samples: the same interpolated plan."""
+    import functools
+    import cp_ptp_planner.core.planner as planner_module
+    planner = Planner(ur5, PlannerSettings().with_changes({'sampling_rate': 1000}))
+    tcp = ur5.fk(ur5.home)
+    goal = pin.SE3(tcp.rotation @ pin.exp3(np.array([-0.7, 0.226, 0.564])),
+                   tcp.translation + [-0.138, 0.009, -0.012])
+    reference = planner.plan_lin(ur5.home, goal)
+    threshold = _smallest_sv(ur5, reference.positions).min() * (1 - 1e-6)
+    monkeypatch.setattr(planner_module, 'to_joint_trajectory',
+                        functools.partial(planner_module.to_joint_trajectory,
+                                          min_singular_value=threshold))
+    plan = planner.plan_lin(ur5.home, goal)
+    assert plan.info['ik_rate'] == 250 and plan.trajectory.singularity_threshold == threshold
+    np.testing.assert_array_equal(plan.positions, reference.positions)

@@ -106,6 +106,8 @@ class JointPathResult(SampledJointTrajectory):
         path, m.
     :ivar max_orientation_deviation: the same for the orientation, rad.
     :ivar min_singular_value: smallest Jacobian singular value over the samples.
+    :ivar singularity_threshold: the ``min_singular_value`` the samples were checked
+        against (a planner that interpolates between them checks its samples against it).
     :ivar velocity_ratio: largest ``|qd| / max_velocity`` over samples and joints (<= 1).
     :ivar acceleration_ratio: largest ``|qdd| / max_acceleration`` (<= 1).
     :ivar rounds: IK passes over the whole path (1 when no re-timing was needed).
@@ -119,6 +121,7 @@ class JointPathResult(SampledJointTrajectory):
     max_path_deviation: float = 0.0
     max_orientation_deviation: float = 0.0
     min_singular_value: float = math.inf
+    singularity_threshold: float = MIN_SINGULAR_VALUE
     velocity_ratio: float = 0.0
     acceleration_ratio: float = 0.0
     rounds: int = 1
@@ -460,6 +463,33 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     if exact.size:
         _exact_singular_values(J, exact, SV)
     return SV
+
+
+def first_singular_sample(J, min_sv):
+    """Index of the first Jacobian whose smallest singular value is below ``min_sv``.
+
+    Batched and cheap: the lower bound ``1 / |J^-1|_F`` settles every Jacobian it puts at
+    or above ``min_sv``; the others get the exact value (:func:`_smallest_singular_values`).
+    An exactly singular Jacobian (no inverse) counts as below.
+
+    :param J: ``(N, n, n)`` square Jacobians.
+    :param min_sv: the threshold.
+    :returns: ``(index, smallest singular value there)``, or ``None`` when none is below.
+    """
+    if J.shape[0] == 0:
+        return None
+    try:
+        J_inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        J_inv = None
+    if J_inv is None or not np.all(np.isfinite(J_inv)):
+        SV = _smallest_singular_values(J, None)
+    else:
+        SV = _smallest_singular_values(J, J_inv, min_sv)
+    bad = np.flatnonzero(~(SV >= min_sv))
+    if not bad.size:
+        return None
+    return int(bad[0]), float(SV[bad[0]])
 
 
 def _exact_singular_values(J, rows, SV):
@@ -854,7 +884,8 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
                            slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
                            max_path_deviation=dev_p, max_orientation_deviation=dev_r,
-                           min_singular_value=float(SV.min()), velocity_ratio=rv,
+                           min_singular_value=float(SV.min()),
+                           singularity_threshold=tracker.min_sv, velocity_ratio=rv,
                            acceleration_ratio=ra, rounds=rounds, retiming=used,
                            joint_names=list(robot.joint_names))
 

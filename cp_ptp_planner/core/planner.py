@@ -35,7 +35,8 @@ from cp_ptp_planner.core.errors import (
     InfeasibleTimingError, InvalidInputError, JointLimitError,
     PlanningError, UnreachableError)
 from cp_ptp_planner.core.ik import rotation_angles
-from cp_ptp_planner.core.joint_path import JointPathResult, to_joint_trajectory
+from cp_ptp_planner.core.joint_path import (first_singular_sample, JointPathResult,
+                                            to_joint_trajectory)
 from cp_ptp_planner.core.kinematics import IKOptions, RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp, PTPSequence
 from cp_ptp_planner.core.sequence import plan_sequence as _plan_sequence
@@ -181,7 +182,8 @@ class InterpolatedJointPath(QuinticSampling, JointPathResult):
     :meth:`sample` interpolates them
     (:class:`~cp_ptp_planner.core.trajectory.QuinticSampling`: exact ``q``, ``qd``, ``qdd`` of
     the IK at the knots, consistent derivatives between). The planner verified every
-    sample at the sampling rate: TCP within the IK tolerances of the path, every limit.
+    sample at the sampling rate: TCP within the IK tolerances of the path, every limit,
+    the Jacobian's smallest singular value at or above the knots' ``singularity_threshold``.
 
     :ivar ik_rate: the rate of the knots, Hz.
     :ivar stride: stream samples per knot interval.
@@ -712,8 +714,9 @@ class Planner:
         :param jt: the :class:`JointPathResult` of the IK at ``sampling_rate / stride``.
         :returns: ``(InterpolatedJointPath, (times, q, qd, qdd, P, R, state))`` with the
             samples at the sampling rate, their TCP poses and the Cartesian state there; or
-            ``None`` when a sample leaves the path by more than the IK tolerances or
-            exceeds a joint limit (the caller then solves the IK at every sample).
+            ``None`` when a sample leaves the path by more than the IK tolerances,
+            exceeds a joint limit or has a Jacobian nearer singular than the knots'
+            ``singularity_threshold`` (the caller then solves the IK at every sample).
         """
         robot = self.robot
         path = InterpolatedJointPath(**{f.name: getattr(jt, f.name) for f in fields(jt)},
@@ -729,11 +732,37 @@ class Planner:
                 and np.all(np.abs(qd) <= robot.max_velocity * bound)
                 and np.all(np.abs(qdd) <= robot.max_acceleration * bound)):
             return None
-        P, R = self._fk(q)
+        analytic = robot.analytic_ik
+        chain = analytic.chain(q) if analytic is not None else None
+        P, R = chain[:2] if chain is not None else self._fk(q)
         state = jt.cartesian.sample_state(times)
         e_p = np.linalg.norm(P - state[0], axis=1)
         e_r = rotation_angles(state[1], R)
         if e_p.max() > s.ik.position_tolerance or e_r.max() > s.ik.orientation_tolerance:
+            return None
+        # The singularity check the IK pass ran at the knots, now at the samples between
+        # them: a motion whose Jacobian dips below the threshold there takes the IK at
+        # every sample, which reports it (as it always did at this rate).
+        between = np.flatnonzero(np.arange(times.size) % stride != 0)
+        between = between[between < times.size - 1]
+        if chain is not None:
+            p, _, axes, points = chain
+            J = analytic.jacobian_from_chain(p[between], axes[between], points[between])
+        else:
+            J = np.array([robot.jacobian(q[k]) for k in between]).reshape(
+                between.size, 6, robot.n_joints)
+        dip = None
+        if between.size and J.shape[1] == J.shape[2]:
+            dip = first_singular_sample(J, jt.singularity_threshold)
+        elif between.size:      # not six joints: exact values (as the Newton tracking's)
+            sv = np.linalg.svd(J, compute_uv=False)[:, -1]
+            low = np.flatnonzero(~(sv >= jt.singularity_threshold))
+            dip = (int(low[0]), float(sv[low[0]])) if low.size else None
+        if dip is not None:
+            k = int(between[dip[0]])
+            _log.debug('the interpolated sample at t=%.4f s has a smallest Jacobian singular '
+                       'value of %.3g (< %.3g) between two knots; solving the IK at every '
+                       'sample', times[k], dip[1], jt.singularity_threshold)
             return None
         # The deviations reported are those of every sample, not only of the knots.
         path = replace(path, max_path_deviation=max(jt.max_path_deviation, float(e_p.max())),
