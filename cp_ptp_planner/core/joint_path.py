@@ -44,12 +44,14 @@ CartesianTrajectory` at the rate and solves the inverse kinematics of every samp
   ``max * (1 + 1e-9)`` for position, velocity and acceleration.
 - ``retiming='optimal'``: time-optimal path parametrisation of our own
   (:func:`time_optimal_progress`, the reachability analysis of TOPP-RA on a grid of up to
-  500 points, joint velocity and acceleration limits plus the Cartesian ones) along the
-  geometric path with translation and rotation advancing proportionally; the planned
-  trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
+  500 points plus the path's inner knots, joint velocity and acceleration limits plus the
+  Cartesian ones; at a knot, where a spline's curvature and so the joint accelerations
+  jump, the interval before it is constrained with the derivatives from its own side)
+  along the geometric path with translation and rotation advancing proportionally; the
+  planned trapezoid or sine shape is replaced by the optimal (bang-bang) progress, then
   re-sampled, IK solved and verified like the others, with a final uniform scaling for
-  the discretisation (a few per cent at most). ``bench/cartesian.py`` compares all with
-  TOPP-RA itself.
+  the discretisation (under one per cent on the benchmark motions).
+  ``bench/cartesian.py`` compares all with TOPP-RA itself.
 """
 
 from dataclasses import dataclass, field
@@ -63,7 +65,7 @@ from cp_ptp_planner.core.errors import (BranchFlipError, InfeasibleTimingError,
                                         InvalidInputError, JointLimitError,
                                         SingularityError, UnreachableError)
 from cp_ptp_planner.core.ik import (_POLISH_TOL, batched_log3, IKOptions,
-                                    nearest_turns)
+                                    nearest_turns, rotation_angles)
 from cp_ptp_planner.core.trajectory import ENFORCE_RTOL, SampledJointTrajectory
 
 #: Accepted values of ``to_joint_trajectory(..., retiming=...)``.
@@ -84,6 +86,10 @@ _RETIME_ROUNDS = 8
 #: ``min_singular_value`` is reported as caused by the singularity.
 _NEAR_SINGULAR = 20.0
 _UNIFORM_ROUNDS = 6
+#: ``retiming='optimal'``: a path knot nearer than this (in progress ``lambda``) to a grid
+#: point replaces it; the derivatives before a knot are taken this far before it.
+_KNOT_GAP = 1e-6
+_KNOT_SIDE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,8 @@ class JointPathResult(SampledJointTrajectory):
         path, m.
     :ivar max_orientation_deviation: the same for the orientation, rad.
     :ivar min_singular_value: smallest Jacobian singular value over the samples.
+    :ivar singularity_threshold: the ``min_singular_value`` the samples were checked
+        against (a planner that interpolates between them checks its samples against it).
     :ivar velocity_ratio: largest ``|qd| / max_velocity`` over samples and joints (<= 1).
     :ivar acceleration_ratio: largest ``|qdd| / max_acceleration`` (<= 1).
     :ivar rounds: IK passes over the whole path (1 when no re-timing was needed).
@@ -113,6 +121,7 @@ class JointPathResult(SampledJointTrajectory):
     max_path_deviation: float = 0.0
     max_orientation_deviation: float = 0.0
     min_singular_value: float = math.inf
+    singularity_threshold: float = MIN_SINGULAR_VALUE
     velocity_ratio: float = 0.0
     acceleration_ratio: float = 0.0
     rounds: int = 1
@@ -367,7 +376,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     # Independent verification with Pinocchio's forward kinematics (kept for reuse).
     positions, rotations = robot.fk_batch(Q)
     e_p = np.linalg.norm(positions - P, axis=1)
-    e_r = np.linalg.norm(batched_log3(np.einsum('nji,njk->nik', R, rotations)), axis=1)
+    e_r = rotation_angles(R, rotations)
     if e_p.max() > p_tol or e_r.max() > r_tol:
         return None
     tracker.last_fk = (Q, positions, rotations, e_p, e_r)
@@ -454,6 +463,33 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     if exact.size:
         _exact_singular_values(J, exact, SV)
     return SV
+
+
+def first_singular_sample(J, min_sv):
+    """Index of the first Jacobian whose smallest singular value is below ``min_sv``.
+
+    Batched and cheap: the lower bound ``1 / |J^-1|_F`` settles every Jacobian it puts at
+    or above ``min_sv``; the others get the exact value (:func:`_smallest_singular_values`).
+    An exactly singular Jacobian (no inverse) counts as below.
+
+    :param J: ``(N, n, n)`` square Jacobians.
+    :param min_sv: the threshold.
+    :returns: ``(index, smallest singular value there)``, or ``None`` when none is below.
+    """
+    if J.shape[0] == 0:
+        return None
+    try:
+        J_inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        J_inv = None
+    if J_inv is None or not np.all(np.isfinite(J_inv)):
+        SV = _smallest_singular_values(J, None)
+    else:
+        SV = _smallest_singular_values(J, J_inv, min_sv)
+    bad = np.flatnonzero(~(SV >= min_sv))
+    if not bad.size:
+        return None
+    return int(bad[0]), float(SV[bad[0]])
 
 
 def _exact_singular_values(J, rows, SV):
@@ -628,7 +664,7 @@ def _controllable(d2, xv, alpha, beta, c, active):
 
 
 def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
-                          accel_max=math.inf, x_start=0.0):
+                          accel_max=math.inf, x_start=0.0, dq_end=None, ddq_end=None):
     """Time-optimal ``x = lambda_dot^2`` on a grid: reachability analysis (TOPP-RA).
 
     The joint path ``q(lambda)`` is given by its derivatives at the grid points. With
@@ -649,14 +685,24 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     :param x_start: ``x`` at the first grid point (a path entered in motion; 0: from rest).
         The forward pass starts there; when it lies above what the constraints allow, the
         first interval brakes down to the largest controllable value.
+    :param dq_end: ``(N, n)`` ``dq / dlambda`` as the interval before each grid point sees
+        it (row ``i``: the limit from the left at ``grid[i]``; row 0 unused), where the
+        path's derivatives jump (a spline's knots); ``None``: ``dq``.
+    :param ddq_end: the same for ``d2q / dlambda2`` (``None``: ``ddq``). The end
+        constraints of an interval use these, its start constraints ``dq``, ``ddq``.
     :returns: ``(N,)`` array ``x`` (``x_start`` first, 0 last).
     :raises InfeasibleTimingError: when no parametrisation exists (numerically).
     """
     dq = np.asarray(dq, dtype=float)
     ddq = np.asarray(ddq, dtype=float)
+    dq_end = dq if dq_end is None else np.asarray(dq_end, dtype=float)
+    ddq_end = ddq if ddq_end is None else np.asarray(ddq_end, dtype=float)
+    if dq_end.shape != dq.shape or ddq_end.shape != ddq.shape:
+        raise InvalidInputError(f'dq_end and ddq_end must have the shape {dq.shape} of dq, '
+                                f'got {dq_end.shape} and {ddq_end.shape}')
     n_pts, n = dq.shape
     dlam = np.diff(grid)
-    absdq = np.abs(dq)
+    absdq = np.maximum(np.abs(dq), np.abs(dq_end))
     moving = absdq > 1e-12
     ratio = v_max / np.where(moving, absdq, 1.0)
     xv = np.min(np.where(moving, np.minimum(ratio, math.sqrt(_BIG)) ** 2, _BIG), axis=1)
@@ -669,9 +715,11 @@ def time_optimal_progress(grid, dq, ddq, v_max, a_max, rate_max=math.inf,
     ones = np.ones((n_pts, 1))
     A = np.hstack([dq, ones])
     B = np.hstack([ddq, 0.0 * ones])
+    A_end = np.hstack([dq_end, ones])
+    B_end = np.hstack([ddq_end, 0.0 * ones])
     C = np.hstack([np.broadcast_to(a_max, (n_pts, n)), u_lim * ones])
-    a = np.hstack([A[:-1], A[1:] + d2_all[:, None] * B[1:]])
-    b = np.hstack([B[:-1], B[1:]])
+    a = np.hstack([A[:-1], A_end[1:] + d2_all[:, None] * B_end[1:]])
+    b = np.hstack([B[:-1], B_end[1:]])
     c = np.hstack([C[:-1], C[1:]])
     # Written as bounds on u: u <= (c - beta x) / alpha and u >= -(c + beta x) / alpha
     # (alpha = |a|, beta = sign(a) b); a row with alpha ~ 0 bounds x alone (x <= c / |b|).
@@ -830,14 +878,14 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
         positions, rotations = fk[1:3] if fk is not None else robot.fk_batch(Q)
         P_ideal, R_ideal = last[2:] if same_poses else current.sample_arrays(times)
         e_p = np.linalg.norm(positions - P_ideal, axis=1)
-        e_r = np.linalg.norm(
-            batched_log3(np.einsum('nji,njk->nik', R_ideal, rotations)), axis=1)
+        e_r = rotation_angles(R_ideal, rotations)
     dev_p, dev_r = float(e_p.max()), float(e_r.max())
     slowdown = current.duration / base_duration if base_duration > 0 else 1.0
     return JointPathResult(times=times, positions=Q, velocities=QD, accelerations=QDD,
                            slowdown_factor=float(max(slowdown, 1.0)), cartesian=current,
                            max_path_deviation=dev_p, max_orientation_deviation=dev_r,
-                           min_singular_value=float(SV.min()), velocity_ratio=rv,
+                           min_singular_value=float(SV.min()),
+                           singularity_threshold=tracker.min_sv, velocity_ratio=rv,
                            acceleration_ratio=ra, rounds=rounds, retiming=used,
                            joint_names=list(robot.joint_names))
 
@@ -853,10 +901,27 @@ def _optimal(ct, tracker, q0, samples, v_max, a_max):
     only near a singularity; its limit, continuity and singularity checks still run.
     """
     grid = np.linspace(0.0, 1.0, int(min(max(samples, 100), 500)) + 1)
-    Q, dQ, ddQ, _ = _track(ct, tracker, grid, q0, geometric=True,
+    # The path's inner knots (a spline's segment ends, where its curvature and so the
+    # joint accelerations jump) become grid points, each also evaluated just before it:
+    # the interval ending there is constrained with its own side's derivatives.
+    L = ct.path.length
+    knots = np.asarray(ct.path.knots, dtype=float)[1:-1] / L if L > 0.0 else np.zeros(0)
+    knots = knots[(knots > _KNOT_GAP) & (knots < 1.0 - _KNOT_GAP)]
+    if knots.size:
+        near = np.abs(grid[:, None] - knots[None, :]).min(axis=1) < _KNOT_GAP
+        grid = np.union1d(grid[~near], knots)
+    left = np.searchsorted(grid, knots)                  # indices of the knots in grid
+    lam = np.insert(grid, left, knots - _KNOT_SIDE)      # each knot preceded by knot-
+    Q, dQ, ddQ, _ = _track(ct, tracker, lam, q0, geometric=True,
                            accept=lambda QD, QDD: False)
+    at = left + np.arange(knots.size)                    # the knot- rows of lam
+    keep = np.ones(lam.size, dtype=bool)
+    keep[at] = False
+    dQ_end, ddQ_end = dQ[keep].copy(), ddQ[keep].copy()
+    dQ_end[left], ddQ_end[left] = dQ[at], ddQ[at]
     rate_max, accel_max = ct.progress_limits()
-    x = time_optimal_progress(grid, dQ, ddQ, v_max, a_max, rate_max, accel_max)
+    x = time_optimal_progress(grid, dQ[keep], ddQ[keep], v_max, a_max, rate_max, accel_max,
+                              dq_end=dQ_end, ddq_end=ddQ_end)
     return ct.with_timing(TabulatedTiming(grid, x))
 
 
