@@ -391,24 +391,27 @@ class Profile:
 
 
 def time_optimal_timing(k, distance, max_velocity, max_acceleration, max_deceleration):
-    """Velocity and phase durations of the time-optimal profile (works on numpy arrays).
+    """Velocity and phase durations of one axis's time-optimal profile (plain floats).
+
+    Multi-axis planners call it once per axis: for the few axes of a robot, Python float
+    arithmetic is several times faster than numpy calls on arrays that short, and it rounds
+    exactly as numpy's element-wise operations do.
 
     :param k: shape factor (see :func:`shape_factor`).
-    :param distance: distance magnitude(s) >= 0.
-    :returns: ``(v, t_a, t_d, t_e)``.
+    :param distance: distance magnitude >= 0 (a float).
+    :returns: ``(v, t_a, t_d, t_e)`` as floats.
     """
     c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
-    v = np.minimum(max_velocity, np.sqrt(distance / c))
-    safe_v = np.where(v > 0.0, v, 1.0)
+    v = min(max_velocity, math.sqrt(distance / c))
     t_a = k * v / max_acceleration
     t_d = k * v / max_deceleration
-    t_e = np.where(v > 0.0, distance / safe_v + 0.5 * (t_a + t_d), 0.0)
+    t_e = distance / v + 0.5 * (t_a + t_d) if v > 0.0 else 0.0
     return v, t_a, t_d, t_e
 
 
 def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
                      max_deceleration):
-    """Velocity and phases of the profile stretched to ``duration`` (numpy arrays too).
+    """Velocity and phases of one axis's profile stretched to ``duration`` (plain floats).
 
     The caller guarantees ``duration`` >= the time-optimal duration (up to rounding).
     Keeps the ramps at full acceleration and lowers the cruise velocity: the smaller root
@@ -418,17 +421,18 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
     :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
     """
     c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
-    disc = np.maximum(duration * duration - 4.0 * c * distance, 0.0)
-    denom = duration + np.sqrt(disc)
-    v = np.where(distance > 0.0, 2.0 * distance / np.where(denom > 0.0, denom, 1.0), 0.0)
-    v = np.minimum(v, max_velocity)
+    disc = max(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + math.sqrt(disc)
+    v = 2.0 * distance / (denom if denom > 0.0 else 1.0) if distance > 0.0 else 0.0
+    v = min(v, max_velocity)
     t_a = k * v / max_acceleration
     t_d = k * v / max_deceleration
-    # Rounding: keep t_a + t_d <= duration (the unused branch may divide by ~0).
+    # Rounding: keep t_a + t_d <= duration.
     total = t_a + t_d
-    with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
-        scale = np.where(total > duration, duration / total, 1.0)
-    return v, t_a * scale, t_d * scale
+    if total > duration:
+        scale = duration / total
+        return v, t_a * scale, t_d * scale
+    return v, t_a, t_d
 
 
 def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
@@ -508,9 +512,12 @@ def check_min_ramp_time(value):
                            ' (e.g. the sampling period, or 0 for no minimum)')
 
 
-def _decel_start(t_a, t_d, t_e):
-    # t_v = t_e - t_d, kept in [t_a, t_e] against rounding, and one ulp earlier when the
-    # rounding of a long t_e would shorten the ramp below t_d (raising its deceleration).
+def decel_start(t_a, t_d, t_e):
+    """Deceleration start ``t_v = t_e - t_d`` of one axis (floats), safe against rounding.
+
+    Kept in ``[t_a, t_e]``, and one ulp earlier when the rounding of a long ``t_e`` would
+    shorten the ramp below ``t_d`` (raising its deceleration).
+    """
     t_v = min(max(t_e - t_d, t_a), t_e)
     if t_e - t_v < t_d and t_v > t_a:
         t_v = max(math.nextafter(t_v, -math.inf), t_a)
@@ -563,11 +570,11 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         'max_deceleration', max_deceleration)
     dist = float(planned_distance(dist))
     mag = abs(dist)
-    v, t_a, t_d, t_opt = (float(x) for x in time_optimal_timing(k, mag, v_max, a_max, d_max))
+    v, t_a, t_d, t_opt = time_optimal_timing(k, mag, v_max, a_max, d_max)
     limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,
               'minimum_duration': t_opt}
     if duration is None:
-        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
+        return Profile(kind, dist, t_a, decel_start(t_a, t_d, t_opt), t_opt, **limits)
     T = checked_duration(duration, t_opt, f'a {kind} profile over {dist:g}',
                          f'max_velocity {v_max:g}, max_acceleration {a_max:g}, '
                          f'max_deceleration {d_max:g}')
@@ -575,8 +582,9 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         return Profile(kind, dist, 0.0, T, T, **limits)
     T = max(T, t_opt)
     if T == t_opt:
-        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
-    timing = (min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau) if tau > 0.0 else
-              stretched_timing(k, mag, T, v_max, a_max, d_max))
-    v, t_a, t_d = (float(x) for x in timing)
-    return Profile(kind, dist, t_a, _decel_start(t_a, t_d, T), T, **limits)
+        return Profile(kind, dist, t_a, decel_start(t_a, t_d, t_opt), t_opt, **limits)
+    if tau > 0.0:
+        v, t_a, t_d = (float(x) for x in min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau))
+    else:
+        v, t_a, t_d = stretched_timing(k, mag, T, v_max, a_max, d_max)
+    return Profile(kind, dist, t_a, decel_start(t_a, t_d, T), T, **limits)

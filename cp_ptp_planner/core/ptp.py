@@ -42,9 +42,10 @@ import numpy as np
 from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, min_ramp_timing,
-                                          planned_distance, Profile, sample_arrays,
-                                          sample_sorted, shape_factor, stretched_timing,
+from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, decel_start,
+                                          MIN_DISTANCE, min_ramp_timing, planned_distance,
+                                          Profile, sample_arrays, sample_sorted,
+                                          shape_factor, stretched_timing,
                                           time_optimal_timing)
 
 _DURATION_RTOL = 1e-9
@@ -107,7 +108,7 @@ def _per_axis(name, value, n, joint_names, allow_none=False):
     elif arr.shape != (n,):
         raise InvalidInputError(f'{name} has {arr.size} values but there are {n} joints '
                                 f'(give one per joint or a single number)')
-    if arr.size and math.isfinite(arr.dot(arr)) and arr.min() > 0.0:   # the usual case
+    if arr.size and math.isfinite(arr.dot(arr)) and min(arr.tolist()) > 0.0:  # usual case
         return arr
     for i in np.flatnonzero(~(np.isfinite(arr) & (arr > 0.0))):
         raise InvalidInputError(f'{name} of {axis_label(i, joint_names)} is {arr[i]}; it '
@@ -123,6 +124,11 @@ def _scaling(name, value):
     if not (0.0 < value <= 1.0):
         raise InvalidInputError(f'{name} is {value}; it must be in (0, 1]')
     return value
+
+
+def _scaled(limits, scaling):
+    """``limits * scaling`` (a new array; the limits themselves when the scaling is 1)."""
+    return limits if scaling == 1.0 else limits * scaling
 
 
 def _time(name, value):
@@ -240,7 +246,95 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
     return t_a, t_v, t_e, t_min
 
 
-class PTPTrajectory:
+class AxesTrajectory:
+    """What every multi-axis PTP trajectory shares: one 1-D profile per axis.
+
+    The trapezoid and sine-squared :class:`PTPTrajectory` and the double-S
+    :class:`~cp_ptp_planner.core.ptp_jerk.JerkPTPTrajectory` are built on it. It holds the
+    common attributes and the sampling; a subclass supplies the profile formulas:
+
+    - ``_closed_form(t, with_jerk)``: every phase's formula at ``(N, 1)`` times, the
+      positions relative to the start (any order of times, one float);
+    - ``_sorted(t, with_jerk)``: the fast path on sorted times, each sample evaluated with
+      its phase's formula only;
+    - ``_progress(t, with_jerk)``: in ``'full'`` synchronisation, the shared progress
+      ``lambda(t)`` from 0 to 1 as ``(N, 1)`` arrays: every axis is
+      ``start + lambda(t) (goal - start)``, so sorted samples evaluate the profile once
+      for all axes;
+    - ``_make_profiles()``: the per-axis 1-D profile objects.
+    """
+
+    def _init_axes(self, start, goal, kind, sync, phase_times, max_velocity,
+                   max_acceleration, max_deceleration, joint_names, minimum_duration):
+        self.start = start
+        self.goal = goal
+        self.profile = kind
+        self.sync = sync
+        self.joint_names = joint_names
+        self.max_velocity = max_velocity
+        self.max_acceleration = max_acceleration
+        self.max_deceleration = max_deceleration
+        self.phase_times = phase_times
+        self.distance = goal - start
+        self.duration = max(phase_times[:, 2].tolist(), default=0.0)
+        self.minimum_duration = (self.duration if minimum_duration is None
+                                 else float(minimum_duration))
+        self._profiles = None
+
+    @property
+    def n_joints(self):
+        """Number of axes."""
+        return self.start.size
+
+    @property
+    def profiles(self):
+        """Per-axis 1-D profile objects (built lazily)."""
+        if self._profiles is None:
+            self._profiles = self._make_profiles()
+        return self._profiles
+
+    def _sample(self, t, with_jerk):
+        scalar = np.ndim(t) == 0
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
+            if self.sync is SyncMode.FULL:
+                return self._line(tt, with_jerk)
+            return self._sorted(tt, with_jerk)
+        tt = tt.reshape(-1, 1)
+        out = self._closed_form(tt, with_jerk)
+        q = np.where(tt >= self.phase_times[:, 2], self.goal, self.start + out[0])
+        out = (q,) + tuple(out[1:])
+        if scalar:
+            return tuple(x[0] for x in out)
+        return out
+
+    def _line(self, t, with_jerk):
+        """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
+        dist = planned_distance(self.distance)
+        out = []
+        for x in self._progress(t, with_jerk):     # (N, 1) times (n,), straight into y
+            y = np.empty((t.size, dist.size))
+            np.multiply(x, dist, out=y)
+            out.append(y)
+        out[0] += self.start
+        # The goal exactly, not start + 1 * s.
+        out[0][np.searchsorted(t, self.phase_times[0, 2]):] = self.goal
+        return tuple(out)
+
+    def sample(self, t):
+        """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
+
+        :param t: a float, or an ``(N,)`` array of seconds from the start.
+        :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
+        """
+        return self._sample(t, False)
+
+    def __repr__(self):
+        return (f'{type(self).__name__}({self.profile!r}, {self.sync.value!r}, '
+                f'n_joints={self.n_joints}, duration={self.duration:.6g})')
+
+
+class PTPTrajectory(AxesTrajectory):
     """A planned multi-axis PTP motion; follows the joint-trajectory protocol.
 
     Attributes: ``start``, ``goal`` (``(n,)``), ``joint_names`` (list or ``None``),
@@ -254,78 +348,47 @@ class PTPTrajectory:
 
     def __init__(self, start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
                  max_deceleration, joint_names=None, minimum_duration=None):
-        self.start = start
-        self.goal = goal
-        self.profile = kind
-        self.sync = sync
-        self.joint_names = joint_names
-        self.max_velocity = max_velocity
-        self.max_acceleration = max_acceleration
-        self.max_deceleration = max_deceleration
-        self.phase_times = phase_times
-        self.distance = goal - start
-        t_a, t_v, t_e = phase_times.T
-        self.duration = float(np.max(t_e)) if t_e.size else 0.0
-        self.minimum_duration = (self.duration if minimum_duration is None
-                                 else float(minimum_duration))
-        k = shape_factor(kind)
-        mag = np.abs(planned_distance(self.distance))
-        t_d = t_e - t_v
+        self._init_axes(start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
+                        max_deceleration, joint_names, minimum_duration)
+        self._k = k = shape_factor(kind)
         # (A subnormal distance, or one so small that its ramps underflow to 0 s, counts as
-        # standing still.)
-        moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
-        if moving.all():                # every axis moves: no guards needed
-            vel = mag / (t_e - 0.5 * (t_a + t_d))
-            self.peak_acceleration = k * vel / t_a
-            self.peak_deceleration = k * vel / t_d
-        else:
-            eff = np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0)
-            vel = np.where(moving, mag / eff, 0.0)
-            self.peak_acceleration = np.where(moving, k * vel / np.where(moving, t_a, 1.0),
-                                              0.0)
-            self.peak_deceleration = np.where(moving, k * vel / np.where(moving, t_d, 1.0),
-                                              0.0)
-        self.peak_velocity = vel
-        sgn = np.sign(self.distance)
-        self._signed = (sgn * vel, sgn * self.peak_acceleration, sgn * self.peak_deceleration)
-        self._profiles = None
+        # standing still.) Per axis in plain floats, as in plan_ptp.
+        peaks = [_peaks(k, s, *pt)
+                 for s, pt in zip(_magnitudes(self.distance), phase_times.tolist())]
+        peaks = np.array(peaks).reshape(-1, 3).T
+        self.peak_velocity, self.peak_acceleration, self.peak_deceleration = peaks
+        self._signed = tuple(np.sign(self.distance) * peaks)
 
-    @property
-    def n_joints(self):
-        """Number of axes."""
-        return self.start.size
+    def _make_profiles(self):
+        return [Profile(self.profile, d, *pt) for d, pt in zip(self.distance, self.phase_times)]
 
-    @property
-    def profiles(self):
-        """Per-axis :class:`~cp_ptp_planner.core.profiles.Profile` objects (built lazily)."""
-        if self._profiles is None:
-            self._profiles = [Profile(self.profile, d, *pt)
-                              for d, pt in zip(self.distance, self.phase_times)]
-        return self._profiles
-
-    def sample(self, t):
-        """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
-
-        :param t: a float, or an ``(N,)`` array of seconds from the start.
-        :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
-        """
-        scalar = np.ndim(t) == 0
+    def _closed_form(self, t, with_jerk):
         t_a, t_v, t_e = self.phase_times.T
-        vel, acc, dec = self._signed
-        tt = np.asarray(t, dtype=float).reshape(-1)
-        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
-            return sample_sorted(self.profile, tt, self.start, self.distance, t_a, t_v, t_e,
-                                 vel, acc, dec, end=self.goal)
-        tt = tt.reshape(-1, 1)
-        s, v, a = sample_arrays(self.profile, tt, self.distance, t_a, t_v, t_e, vel, acc, dec)
-        q = np.where(tt >= t_e, self.goal, self.start + s)
-        if scalar:
-            return q[0], v[0], a[0]
-        return q, v, a
+        return sample_arrays(self.profile, t, self.distance, t_a, t_v, t_e, *self._signed)
 
-    def __repr__(self):
-        return (f'PTPTrajectory({self.profile!r}, {self.sync.value!r}, '
-                f'n_joints={self.n_joints}, duration={self.duration:.6g})')
+    def _sorted(self, t, with_jerk):
+        t_a, t_v, t_e = self.phase_times.T
+        return sample_sorted(self.profile, t, self.start, self.distance, t_a, t_v, t_e,
+                             *self._signed, end=self.goal)
+
+    def _progress(self, t, with_jerk):
+        t_a, t_v, t_e = self.phase_times[0].tolist()
+        peaks = _peaks(self._k, 1.0, t_a, t_v, t_e)
+        return sample_sorted(self.profile, t, np.zeros(1), np.ones(1), [t_a], [t_v], [t_e],
+                             *([x] for x in peaks))
+
+
+def _peaks(k, distance, t_a, t_v, t_e):
+    """``(v, a, d)`` magnitudes of one axis's profile from its phase times (floats).
+
+    ``v = s / (t_e - (t_a + t_d) / 2)``, ``a = k v / t_a``, ``d = k v / t_d``; zeros for an
+    axis that stands still (no distance, or ramps that underflowed to 0 s).
+    """
+    t_d = t_e - t_v
+    if distance > 0.0 and t_a > 0.0 and t_d > 0.0:
+        vel = distance / (t_e - 0.5 * (t_a + t_d))
+        return vel, k * vel / t_a, k * vel / t_d
+    return 0.0, 0.0, 0.0
 
 
 def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', sync='async',
@@ -381,10 +444,10 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     goal = _positions('goal', goal, n, names)
     vs = _scaling('velocity_scaling', velocity_scaling)
     acs = _scaling('acceleration_scaling', acceleration_scaling)
-    vm = _per_axis('max_velocity', max_velocity, n, names) * vs
-    am = _per_axis('max_acceleration', max_acceleration, n, names) * acs
+    vm = _scaled(_per_axis('max_velocity', max_velocity, n, names), vs)
+    am = _scaled(_per_axis('max_acceleration', max_acceleration, n, names), acs)
     dm = _per_axis('max_deceleration', max_deceleration, n, names, allow_none=True)
-    dm = am if dm is None else dm * acs
+    dm = am if dm is None else _scaled(dm, acs)
     T = _time('duration', duration)
     T_min = _time('min_duration', min_duration)
     tau = check_min_ramp_time(min_ramp_time)
@@ -398,9 +461,8 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
                               lambda t_opt, culprit: _target(T, T_min, t_opt, culprit, names),
                               names, _per_axis)
 
-    dist = planned_distance(goal - start)
-    mag = np.abs(dist)
     if mode is SyncMode.FULL:
+        dist = planned_distance(goal - start)
         t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
         target = _target(T, T_min, t_opt, lambda: _full_culprit(dist, vm, am, dm, k), names)
         if target is not None and target > t_e:
@@ -409,39 +471,50 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         phases = np.tile([t_a, t_v, t_e], (n, 1))
         return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
 
-    v, t_a, t_d, t_e = time_optimal_timing(k, mag, vm, am, dm)
-    t_opt = float(np.max(t_e))
-    lead = int(np.argmax(t_e))
-    target = _target(T, T_min, t_opt, lambda: (lead, float(mag[lead])), names)
+    # Per axis in plain floats: for a robot's few axes much faster than numpy calls.
+    mag = _magnitudes(goal - start)
+    limits = list(zip(vm.tolist(), am.tolist(), dm.tolist()))
+    optimal = [time_optimal_timing(k, s, *lim) for s, lim in zip(mag, limits)]
+    t_e = [x[3] for x in optimal]
+    t_opt = max(t_e)
+    lead = t_e.index(t_opt)
+    target = _target(T, T_min, t_opt, lambda: (lead, mag[lead]), names)
     if mode is SyncMode.SYNC:
-        goal_t = np.full(n, t_opt if target is None else max(target, t_opt))
+        goal_t = [t_opt if target is None else max(target, t_opt)] * n
     elif T is not None:
-        goal_t = np.full(n, target)
+        goal_t = [target] * n
     elif T_min is not None:
-        goal_t = np.maximum(t_e, T_min)
+        goal_t = [max(x, T_min) for x in t_e]
     else:
         goal_t = t_e
-    stretch = goal_t > t_e
-    if np.any(stretch):
-        _, ts_a, ts_d = (min_ramp_timing(k, mag, goal_t, vm, am, dm, tau) if tau > 0.0 else
-                         stretched_timing(k, mag, goal_t, vm, am, dm))
-        t_a = np.where(stretch, ts_a, t_a)
-        t_d = np.where(stretch, ts_d, t_d)
-        t_e = np.where(stretch, goal_t, t_e)
-    t_v = np.minimum(np.maximum(t_e - t_d, t_a), t_e)
-    # One ulp earlier where the rounding of t_e - t_d shortened the deceleration ramp.
-    t_v = np.where((t_e - t_v < t_d) & (t_v > t_a),
-                   np.maximum(np.nextafter(t_v, -np.inf), t_a), t_v)
-    phases = np.column_stack([t_a, t_v, t_e])
+    stretch = [i for i in range(n) if goal_t[i] > t_e[i]]
+    ramps = [(x[1], x[2]) for x in optimal]
+    if stretch and tau > 0.0:
+        idx = np.array(stretch)
+        _, ts_a, ts_d = min_ramp_timing(k, np.array(mag)[idx], np.array(goal_t)[idx],
+                                        vm[idx], am[idx], dm[idx], tau)
+        for i, x, y in zip(stretch, ts_a.tolist(), ts_d.tolist()):
+            ramps[i] = (x, y)
+    else:
+        for i in stretch:
+            ramps[i] = stretched_timing(k, mag[i], goal_t[i], *limits[i])[1:]
+    phases = np.array([(t_a, decel_start(t_a, t_d, t_end), t_end)
+                       for (t_a, t_d), t_end in zip(ramps, goal_t)]).reshape(n, 3)
     return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
+
+
+def _magnitudes(distance):
+    """``|distance|`` per axis as a list of floats, subnormals as 0 (``planned_distance``)."""
+    return [x if x >= MIN_DISTANCE else 0.0 for x in np.abs(distance).tolist()]
 
 
 def _full_culprit(dist, vm, am, dm, k):
     """Index and distance of the axis whose own motion is the slowest."""
-    mag = np.abs(dist)
-    _, _, _, t_e = time_optimal_timing(k, mag, vm, am, dm)
-    i = int(np.argmax(t_e))
-    return i, float(mag[i])
+    mag = _magnitudes(dist)
+    t_e = [time_optimal_timing(k, s, v, a, d)[3]
+           for s, v, a, d in zip(mag, vm.tolist(), am.tolist(), dm.tolist())]
+    i = t_e.index(max(t_e))
+    return i, mag[i]
 
 
 def _target(T, T_min, t_opt, culprit, names):

@@ -28,12 +28,10 @@ from cp_ptp_planner.core.double_s import (double_s_pieces, JERK_PROFILE, JerkPro
                                           time_optimal_timing)
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.profiles import planned_distance
-
-# From this many sorted samples on, sample() takes the per-piece fast path.
-_SORTED_MIN = 16
+from cp_ptp_planner.core.ptp import AxesTrajectory, SyncMode
 
 
-class JerkPTPTrajectory:
+class JerkPTPTrajectory(AxesTrajectory):
     """A planned multi-axis PTP motion on double-S profiles; the joint-trajectory protocol.
 
     Attributes as :class:`cp_ptp_planner.core.ptp.PTPTrajectory` (``start``, ``goal``,
@@ -47,23 +45,12 @@ class JerkPTPTrajectory:
     def __init__(self, start, goal, sync, jerk_times, phase_times, jerk, max_velocity,
                  max_acceleration, max_jerk, joint_names=None, minimum_duration=None,
                  progress_jerk=None):
-        self.start = start
-        self.goal = goal
-        self.profile = JERK_PROFILE
-        self.sync = sync
-        self.joint_names = joint_names
-        self.max_velocity = max_velocity
-        self.max_acceleration = max_acceleration
-        self.max_deceleration = max_acceleration
+        self._init_axes(start, goal, JERK_PROFILE, sync, phase_times, max_velocity,
+                        max_acceleration, max_acceleration, joint_names, minimum_duration)
         self.max_jerk = max_jerk
-        self.distance = goal - start
         self._dist = planned_distance(self.distance)
         self.jerk_times = jerk_times
-        self.phase_times = phase_times
-        t_a, _, t_e = phase_times.T
-        self.duration = float(np.max(t_e)) if t_e.size else 0.0
-        self.minimum_duration = (self.duration if minimum_duration is None
-                                 else float(minimum_duration))
+        t_a = phase_times[:, 0]
         moving = (self._dist != 0.0) & (t_a > 0.0)
         self.peak_jerk = np.where(moving, jerk, 0.0)
         self.peak_acceleration = self.peak_jerk * jerk_times
@@ -71,71 +58,35 @@ class JerkPTPTrajectory:
         self.peak_velocity = self.peak_acceleration * (t_a - jerk_times)
         self._signed_jerk = np.sign(self._dist) * self.peak_jerk
         # Fully synchronous: every axis is start + lambda(t) (goal - start), so one profile
-        # lambda from 0 to 1 (jerk progress_jerk) is sampled for all of them.
-        self._progress_jerk = progress_jerk
-        self._profiles = None
+        # lambda from 0 to 1 (jerk progress_jerk, 0 when no axis moves) serves all of them.
+        self._progress_jerk = 0.0 if progress_jerk is None else float(progress_jerk)
         self._pieces = None       # per-piece coefficients, built by the first sorted sample
 
-    @property
-    def n_joints(self):
-        """Number of axes."""
-        return self.start.size
-
-    @property
-    def profiles(self):
-        """Per-axis :class:`~cp_ptp_planner.core.double_s.JerkProfile` objects (lazily)."""
-        if self._profiles is None:
-            self._profiles = [
-                JerkProfile(d, t_j, pt[0], pt[2], j, max_velocity=vm, max_acceleration=am,
+    def _make_profiles(self):
+        return [JerkProfile(d, t_j, pt[0], pt[2], j, max_velocity=vm, max_acceleration=am,
                             max_jerk=jm)
                 for d, t_j, pt, j, vm, am, jm in zip(
                     self._dist, self.jerk_times, self.phase_times, self.peak_jerk,
                     self.max_velocity, self.max_acceleration, self.max_jerk)]
-        return self._profiles
 
-    def _sample(self, t, derivatives):
-        scalar = np.ndim(t) == 0
+    def _closed_form(self, t, with_jerk):
         t_a, _, t_e = self.phase_times.T
-        tt = np.asarray(t, dtype=float).reshape(-1)
-        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
-            if self._progress_jerk is not None:
-                return self._sample_line(tt, derivatives == 4)
-            if self._pieces is None:
-                self._pieces = double_s_pieces(self.start, self._dist, self._signed_jerk,
-                                               self.jerk_times, t_a, t_e, end=self.goal)
-            return sample_pieces(self._pieces, tt, with_jerk=derivatives == 4)
-        tt = tt.reshape(-1, 1)
-        out = sample_double_s(tt, self._dist, self._signed_jerk, self.jerk_times, t_a, t_e,
-                              derivatives)
-        q = np.where(tt >= t_e, self.goal, self.start + out[0])
-        out = (q,) + tuple(out[1:])
-        if scalar:
-            return tuple(x[0] for x in out)
-        return out
+        return sample_double_s(t, self._dist, self._signed_jerk, self.jerk_times, t_a, t_e,
+                               4 if with_jerk else 3)
 
-    def _sample_line(self, t, with_jerk):
-        """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
-        t_a, _, t_e = self.phase_times[0]
+    def _sorted(self, t, with_jerk):
         if self._pieces is None:
+            t_a, _, t_e = self.phase_times.T
+            self._pieces = double_s_pieces(self.start, self._dist, self._signed_jerk,
+                                           self.jerk_times, t_a, t_e, end=self.goal)
+        return sample_pieces(self._pieces, t, with_jerk=with_jerk)
+
+    def _progress(self, t, with_jerk):
+        if self._pieces is None:
+            t_a, _, t_e = self.phase_times[0]
             self._pieces = double_s_pieces(0.0, 1.0, self._progress_jerk, self.jerk_times[0],
                                            t_a, t_e)
-        lam = sample_pieces(self._pieces, t, with_jerk=with_jerk)
-        out = []
-        for x in lam:                    # (N, 1) times (n,), straight into the result
-            y = np.empty((t.size, self._dist.size))
-            np.multiply(x, self._dist, out=y)
-            out.append(y)
-        out[0] += self.start
-        out[0][np.searchsorted(t, t_e):] = self.goal    # the goal exactly, not start + 1 * s
-        return tuple(out)
-
-    def sample(self, t):
-        """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
-
-        :param t: a float, or an ``(N,)`` array of seconds from the start.
-        :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
-        """
-        return self._sample(t, 3)
+        return sample_pieces(self._pieces, t, with_jerk=with_jerk)
 
     def sample_jerk(self, t):
         """Like :meth:`sample`, plus the joint jerks (piecewise constant).
@@ -143,11 +94,7 @@ class JerkPTPTrajectory:
         :param t: a float, or an ``(N,)`` array of seconds from the start.
         :returns: ``(q, qd, qdd, qddd)``.
         """
-        return self._sample(t, 4)
-
-    def __repr__(self):
-        return (f'JerkPTPTrajectory({self.sync.value!r}, n_joints={self.n_joints}, '
-                f'duration={self.duration:.6g})')
+        return self._sample(t, True)
 
 
 def full_sync_jerk_limits(distances, max_velocity, max_acceleration, max_jerk):
@@ -186,7 +133,6 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
     :raises InvalidInputError: no or a bad ``max_jerk``; a deceleration limit unlike the
         acceleration limit.
     """
-    from cp_ptp_planner.core.ptp import SyncMode
     n = start.size
     if max_jerk is None:
         raise InvalidInputError("profile 'jerk' needs max_jerk (a number or one per joint, "
