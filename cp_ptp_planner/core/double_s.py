@@ -299,14 +299,13 @@ def sample_pieces(pieces, t, with_jerk=False):
     counts = np.diff(bounds, axis=1)
     q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
     jk = np.empty((n, N)) if with_jerk else None
-    repeat = np.repeat
     for i in range(n):
         c = counts[i]
         qi, vi, ai = q[i], v[i], a[i]
-        u = repeat(t0[i], c)
+        u = t0[i].repeat(c)     # (the method: np.repeat adds a Python wrapper per call)
         np.subtract(t, u, out=u)
-        j = repeat(j0[i], c)
-        tmp = repeat(a0[i], c)
+        j = j0[i].repeat(c)
+        tmp = a0[i].repeat(c)
         np.multiply(j, u, out=ai)
         ai += tmp
         np.multiply(j, 0.5, out=vi)
@@ -318,11 +317,11 @@ def sample_pieces(pieces, t, with_jerk=False):
         tmp *= 0.5
         qi += tmp
         qi *= u
-        tmp = repeat(v0[i], c)
+        tmp = v0[i].repeat(c)
         vi += tmp
         qi += tmp
         qi *= u
-        qi += repeat(s0[i], c)
+        qi += s0[i].repeat(c)
         if with_jerk:
             jk[i] = j
     out = (q.T, v.T, a.T)

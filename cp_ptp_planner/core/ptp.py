@@ -311,15 +311,13 @@ class AxesTrajectory:
     def _line(self, t, with_jerk):
         """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
         dist = planned_distance(self.distance)
-        out = []
-        for x in self._progress(t, with_jerk):     # (N, 1) times (n,), straight into y
-            y = np.empty((t.size, dist.size))
-            np.multiply(x, dist, out=y)
-            out.append(y)
-        out[0] += self.start
+        # Axis-major (n, N) products: numpy's inner loops then run over the samples.
+        out = [np.multiply.outer(dist, x[:, 0]) for x in self._progress(t, with_jerk)]
+        q = out[0]
+        q += self.start[:, None]
         # The goal exactly, not start + 1 * s.
-        out[0][np.searchsorted(t, self.phase_times[0, 2]):] = self.goal
-        return tuple(out)
+        q[:, np.searchsorted(t, self.phase_times[0, 2]):] = self.goal[:, None]
+        return tuple(x.T for x in out)
 
     def sample(self, t):
         """Joint positions, velocities and accelerations at ``t``, clamped to the motion.

@@ -139,7 +139,7 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
                                 'rad/s^3); e.g. the max_jerk of the robot in '
                                 'config/robots.yaml')
     jm = per_axis('max_jerk', max_jerk, n, names) * acceleration_scaling
-    if not np.array_equal(dm, am):
+    if dm is not am and not np.array_equal(dm, am):
         raise InvalidInputError("profile 'jerk' is symmetric: max_deceleration must equal "
                                 'max_acceleration (or be left out)')
     dist = planned_distance(goal - start)
