@@ -564,3 +564,73 @@ def test_full_sync_short_ramp_with_its_own_deceleration_limit_is_the_1d_rule():
     np.testing.assert_allclose(traj.phase_times[0], [p.accel_time, p.decel_start, 2.5],
                                rtol=1e-9)
     np.testing.assert_allclose(traj.peak_deceleration, [0.5, 0.25], rtol=1e-9)
+
+
+# ------------------------------------------------------- per-axis planning in plain floats
+
+
+def _array_phase_times(k, mag, goal_t, vm, am, dm):
+    """The profile formulas of doc/profiles.md on numpy arrays, all axes at once.
+
+    ``plan_ptp`` evaluates them per axis in Python floats; IEEE arithmetic rounds both the
+    same, so the phase times and peaks must be equal bit for bit.
+    """
+    c = 0.5 * k * (1.0 / am + 1.0 / dm)
+    v = np.minimum(vm, np.sqrt(mag / c))
+    t_a, t_d = k * v / am, k * v / dm
+    t_e = np.where(v > 0.0, mag / np.where(v > 0.0, v, 1.0) + 0.5 * (t_a + t_d), 0.0)
+    goal_t = np.maximum(goal_t, 0.0) if goal_t is not None else t_e
+    stretch = goal_t > t_e
+    disc = np.maximum(goal_t * goal_t - 4.0 * c * mag, 0.0)
+    denom = goal_t + np.sqrt(disc)
+    vs = np.minimum(np.where(mag > 0.0, 2.0 * mag / np.where(denom > 0.0, denom, 1.0), 0.0),
+                    vm)
+    sa, sd = k * vs / am, k * vs / dm
+    total = sa + sd
+    scale = np.where(total > goal_t, goal_t / np.where(total > 0.0, total, 1.0), 1.0)
+    t_a = np.where(stretch, sa * scale, t_a)
+    t_d = np.where(stretch, sd * scale, t_d)
+    t_e = np.where(stretch, goal_t, t_e)
+    t_v = np.minimum(np.maximum(t_e - t_d, t_a), t_e)
+    t_v = np.where((t_e - t_v < t_d) & (t_v > t_a),
+                   np.maximum(np.nextafter(t_v, -np.inf), t_a), t_v)
+    return np.column_stack([t_a, t_v, t_e])
+
+
+@pytest.mark.parametrize('sync', ['async', 'sync'])
+@settings(max_examples=60, deadline=None)
+@given(move=_moves(), kind=st.sampled_from(KINDS), extra=st.one_of(
+    st.none(), st.tuples(st.sampled_from(['duration', 'min_duration']), st.floats(1.0, 4.0))))
+def test_float_planning_equals_the_array_formulas(sync, move, kind, extra):
+    start, goal, vm, am, dm, vs, acs = move
+    kw = {'velocity_scaling': vs, 'acceleration_scaling': acs, 'max_deceleration': dm}
+    traj = plan_ptp(start, goal, vm, am, kind, sync, **kw)
+    if extra is not None:
+        traj = plan_ptp(start, goal, vm, am, kind, sync,
+                        **{extra[0]: traj.duration * extra[1] + 0.01}, **kw)
+    k = 1.0 if kind == 'trapezoid' else 2.0
+    d = np.array(goal, dtype=float) - np.array(start, dtype=float)
+    mag = np.where(np.abs(d) < MIN_DISTANCE, 0.0, np.abs(d))
+    v_l = np.array(vm) * vs
+    a_l = np.array(am) * acs
+    d_l = a_l if dm is None else np.array(dm) * acs
+    opt = _array_phase_times(k, mag, None, v_l, a_l, d_l)[:, 2]
+    t_opt = opt.max()
+    if extra is None:
+        goal_t = np.full(mag.size, t_opt) if sync == 'sync' else None
+    else:
+        T = t_opt * extra[1] + 0.01       # longer than t_opt: stretches the other axes
+        goal_t = (np.full(mag.size, T) if extra[0] == 'duration' or sync == 'sync'
+                  else np.maximum(opt, T))
+    ref = _array_phase_times(k, mag, goal_t, v_l, a_l, d_l)
+    assert np.array_equal(traj.phase_times, ref)
+    assert traj.minimum_duration == t_opt
+    t_a, t_v, t_e = ref.T
+    t_d = t_e - t_v
+    moving = (mag > 0.0) & (t_a > 0.0) & (t_d > 0.0)
+    vel = np.where(moving, mag / np.where(moving, t_e - 0.5 * (t_a + t_d), 1.0), 0.0)
+    assert np.array_equal(traj.peak_velocity, vel)
+    assert np.array_equal(traj.peak_acceleration,
+                          np.where(moving, k * vel / np.where(moving, t_a, 1.0), 0.0))
+    assert np.array_equal(traj.peak_deceleration,
+                          np.where(moving, k * vel / np.where(moving, t_d, 1.0), 0.0))

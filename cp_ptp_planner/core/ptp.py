@@ -220,14 +220,15 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
         ``t_v = t_e = duration`` (or 0) and ``t_e_min = 0``.
     """
     k = shape_factor(kind)
-    mag = np.abs(planned_distance(distances))
-    if not np.any(mag > 0.0):
+    mag = _magnitudes(distances)
+    if not any(mag):
         t = 0.0 if duration is None else float(duration)
         return 0.0, t, t, 0.0
     dec = max_acceleration if max_deceleration is None else max_deceleration
-    t_vel = float(np.max(mag / max_velocity))
-    p_a = k * float(np.max(mag / max_acceleration))
-    p_d = k * float(np.max(mag / dec))
+    # Per axis in plain floats (a robot has few axes).
+    t_vel = max(map(float.__truediv__, mag, _floats(max_velocity, len(mag))))
+    p_a = k * max(map(float.__truediv__, mag, _floats(max_acceleration, len(mag))))
+    p_d = k * max(map(float.__truediv__, mag, _floats(dec, len(mag))))
     q = 0.5 * (p_a + p_d)
     d_eff = max(t_vel, math.sqrt(q))
     t_min = d_eff + q / d_eff
@@ -460,7 +461,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
                               names, _per_axis)
 
     if mode is SyncMode.FULL:
-        dist = planned_distance(goal - start)
+        dist = goal - start
         t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
         target = _target(T, T_min, t_opt, lambda: _full_culprit(dist, vm, am, dm, k), names)
         if target is not None and target > t_e:
@@ -499,6 +500,11 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     phases = np.array([(t_a, decel_start(t_a, t_d, t_end), t_end)
                        for (t_a, t_d), t_end in zip(ramps, goal_t)]).reshape(n, 3)
     return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
+
+
+def _floats(values, n):
+    """A number or ``(n,)`` values as a list of ``n`` Python floats."""
+    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).tolist()
 
 
 def _magnitudes(distance):
