@@ -503,7 +503,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
 
 
 def _floats(values, n):
-    """A number or ``(n,)`` values as a list of ``n`` Python floats."""
+    """Return a number or ``(n,)`` values as a list of ``n`` Python floats."""
     return np.broadcast_to(np.asarray(values, dtype=float), (n,)).tolist()
 
 
