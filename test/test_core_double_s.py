@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from cp_ptp_planner.core.double_s import (JerkProfile, make_jerk_profile, stretched_velocity,
-                                          time_optimal_timing)
+from cp_ptp_planner.core.double_s import (JerkProfile, make_jerk_profile, stretched_axis,
+                                          stretched_timing, stretched_velocity,
+                                          time_optimal_axis, time_optimal_timing)
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
 from cp_ptp_planner.core.profiles import make_profile, MIN_DISTANCE
 
@@ -323,3 +324,17 @@ def test_time_optimal_timing_vectorised():
     np.testing.assert_allclose(t_e[1:], [jerk(1, 1, 1, 1).duration, jerk(10, 2, 3, 10).duration,
                                          jerk(900, 2000, 18000, 190000).duration], rtol=1e-15)
     np.testing.assert_allclose(t_e, 2 * t_a + t_v, rtol=1e-15)
+
+
+@settings(max_examples=200, deadline=None)
+@given(h=st.one_of(st.just(0.0), st.floats(1e-9, 30.0)), v=st.floats(0.05, 20.0),
+       a=st.floats(0.05, 50.0), j=st.floats(0.5, 5000.0), stretch=st.floats(1.0, 20.0))
+def test_one_axis_float_timing_equals_the_vectorised_one(h, v, a, j, stretch):
+    # The PTP planner's per-axis float functions round exactly as the numpy ones.
+    ref = [float(x) for x in time_optimal_timing(h, v, a, j)]
+    assert list(time_optimal_axis(h, v, a, j)) == ref
+    T = ref[4] * stretch + 1e-3
+    ref2 = [float(x) for x in stretched_timing(h, T, v, a, j, ref[0])]
+    assert list(stretched_axis(h, T, v, a, j, ref[0])) == ref2
+    assert list(stretched_axis(h, T, v, a, j, ref[0])) == [
+        float(x) for x in stretched_timing(h, T, v, a, j)]

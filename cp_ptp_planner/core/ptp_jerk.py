@@ -24,11 +24,11 @@ acceleration limit is refused.
 import numpy as np
 
 from cp_ptp_planner.core.double_s import (double_s_pieces, JERK_PROFILE, JerkProfile,
-                                          sample_double_s, sample_pieces, stretched_timing,
-                                          time_optimal_timing)
+                                          sample_double_s, sample_pieces, stretched_axis,
+                                          time_optimal_axis)
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.profiles import planned_distance
-from cp_ptp_planner.core.ptp import AxesTrajectory, SyncMode
+from cp_ptp_planner.core.ptp import _magnitudes, AxesTrajectory, SyncMode
 
 
 class JerkPTPTrajectory(AxesTrajectory):
@@ -142,49 +142,53 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
     if dm is not am and not np.array_equal(dm, am):
         raise InvalidInputError("profile 'jerk' is symmetric: max_deceleration must equal "
                                 'max_acceleration (or be left out)')
-    dist = planned_distance(goal - start)
-    mag = np.abs(dist)
+    dist = goal - start
+    mag = _magnitudes(dist)
+    limits = list(zip(vm.tolist(), am.tolist(), jm.tolist()))
     if mode is SyncMode.FULL:
         lim = full_sync_jerk_limits(dist, vm, am, jm)
         if lim is None:
             t_j = t_a = t_opt = 0.0
             lam_jerk = 0.0
         else:
-            _, t_j, t_a, _, t_opt = (float(x) for x in time_optimal_timing(1.0, *lim))
+            v_lam, t_j, t_a, _, t_opt = time_optimal_axis(1.0, *lim)
             lam_jerk = lim[2]
 
         def culprit():
-            t_each = time_optimal_timing(mag, vm, am, jm)[4]
-            i = int(np.argmax(t_each))
-            return i, float(mag[i])
+            t_each = [time_optimal_axis(s, *x)[4] for s, x in zip(mag, limits)]
+            i = t_each.index(max(t_each))
+            return i, mag[i]
 
         target = target_of(t_opt, culprit)
         t_e = t_opt
         if target is not None and target > t_opt:
             t_e = target
             if lim is not None:
-                _, t_j, t_a, _ = (float(x) for x in stretched_timing(1.0, target, *lim))
+                _, t_j, t_a, _ = stretched_axis(1.0, target, *lim, v_lam)
         t_j_all = np.full(n, t_j)
         phases = np.tile([t_a, t_e - t_a, t_e], (n, 1))
-        return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, mag * lam_jerk, vm, am,
-                                 jm, names, t_opt, lam_jerk if lim is not None else None)
+        return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, np.array(mag) * lam_jerk,
+                                 vm, am, jm, names, t_opt, lam_jerk if lim is not None else None)
 
-    v_opt, t_j, t_a, _, t_e = time_optimal_timing(mag, vm, am, jm)
-    t_opt = float(np.max(t_e))
-    lead = int(np.argmax(t_e))
-    target = target_of(t_opt, lambda: (lead, float(mag[lead])))
+    # Per axis in plain floats: for a robot's few axes much faster than numpy calls.
+    optimal = [time_optimal_axis(s, *x) for s, x in zip(mag, limits)]
+    t_e = [x[4] for x in optimal]
+    t_opt = max(t_e)
+    lead = t_e.index(t_opt)
+    target = target_of(t_opt, lambda: (lead, mag[lead]))
     if mode is SyncMode.SYNC:
-        goal_t = np.full(n, t_opt if target is None else max(target, t_opt))
+        goal_t = [t_opt if target is None else max(target, t_opt)] * n
     elif target is not None:
-        goal_t = np.maximum(t_e, target)
+        goal_t = [max(x, target) for x in t_e]
     else:
         goal_t = t_e
-    stretch = goal_t > t_e
-    if np.any(stretch):
-        _, ts_j, ts_a, _ = stretched_timing(mag, np.where(stretch, goal_t, 1.0), vm, am, jm,
-                                            v_opt)
-        t_j = np.where(stretch, ts_j, t_j)
-        t_a = np.where(stretch, ts_a, t_a)
-        t_e = np.where(stretch, goal_t, t_e)
-    phases = np.column_stack([t_a, t_e - t_a, t_e])
-    return JerkPTPTrajectory(start, goal, mode, t_j, phases, jm, vm, am, jm, names, t_opt)
+    rows = []
+    for s, x, opt, t_end in zip(mag, limits, optimal, goal_t):
+        if t_end > opt[4]:
+            _, t_j, t_a, _ = stretched_axis(s, t_end, *x, opt[0])
+            rows.append((t_j, t_a, t_end - t_a, t_end))
+        else:
+            rows.append((opt[1], opt[2], opt[4] - opt[2], opt[4]))
+    rows = np.array(rows).reshape(n, 4)
+    return JerkPTPTrajectory(start, goal, mode, rows[:, 0].copy(), rows[:, 1:].copy(), jm, vm,
+                             am, jm, names, t_opt)
