@@ -1,6 +1,7 @@
 """PTP against Ruckig: durations and plan + 1 kHz sampling time on the same random moves.
 
-Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J] [--profiles P ...]``.
+Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J] [--profiles P ...]
+[--split]``.
 
 Ruckig (PyPI ``ruckig``) is run with a very high jerk limit (default 1e6, ``--jerk inf`` for
 its acceleration-limited mode), so its profiles are effectively trapezoids; its
@@ -17,6 +18,9 @@ limits (5..200 rad/s^3, drawn from their own seeded generator, so the moves of t
 stay the same): both are time-optimal, so ``async`` and ``sync`` must match within 1e-6
 relative, and ``full`` must match Ruckig's Phase synchronisation wherever that is a straight
 line (checked, exit code 1 otherwise).
+
+``--split`` times only ours, planning (``plan_ptp``) and the 1 kHz ``sample`` apart, per
+profile and sync mode: where our time goes.
 """
 
 import argparse
@@ -108,6 +112,42 @@ def timed_pair(moves, profile, sync, jerk, rounds, jerks=None):
     return o_dur, r_dur, float(np.sum(o_best)), float(np.sum(r_best))
 
 
+def split_times(moves, profile, sync, rounds, jerks=None):
+    """Ours only: planning and the 1 kHz sampling timed apart, per move best of ``rounds``.
+
+    :returns: ``(plan seconds, sample seconds)``, the means over the moves.
+    """
+    start, goal, vmax, amax = moves
+    n = len(start)
+    plan_best, sample_best = np.full(n, math.inf), np.full(n, math.inf)
+    clock = time.perf_counter
+    extra = {}
+    for _ in range(rounds):
+        for i in range(n):
+            if jerks is not None:
+                extra = {'max_jerk': jerks[i]}
+            t0 = clock()
+            ours = plan_ptp(start[i], goal[i], vmax[i], amax[i], profile, sync, **extra)
+            t1 = clock()
+            ours.sample(np.arange(0.0, ours.duration, 1.0 / RATE))
+            t2 = clock()
+            plan_best[i] = min(plan_best[i], t1 - t0)
+            sample_best[i] = min(sample_best[i], t2 - t1)
+    return float(np.mean(plan_best)), float(np.mean(sample_best))
+
+
+def print_split(moves, profiles, rounds, jerks):
+    """Print where our time goes: planning against sampling, per profile and sync mode."""
+    print('| profile | sync | plan us/move | sample us/move | plan share |')
+    print('|---|---|---|---|---|')
+    for profile in profiles:
+        for sync in ('async', 'sync', 'full'):
+            p, s = split_times(moves, profile, sync, rounds,
+                               jerks if profile == 'jerk' else None)
+            print(f'| {profile} | {sync} | {p * 1e6:.1f} | {s * 1e6:.1f} | '
+                  f'{p / (p + s):.0%} |')
+
+
 def ruckig_straight(moves, jerk, samples=11, tol=1e-6, jerks=None):
     """Which moves Ruckig's Phase synchronisation makes a straight line in joint space.
 
@@ -152,9 +192,16 @@ def main(argv=None):
                         help='Ruckig jerk limit (rad/s^3), very high: effectively a trapezoid')
     parser.add_argument('--profiles', nargs='+', default=['trapezoid', 'sine', 'jerk'],
                         choices=['trapezoid', 'sine', 'jerk'], help='rows to run')
+    parser.add_argument('--split', action='store_true',
+                        help='only ours: planning and sampling timed apart (no Ruckig)')
     args = parser.parse_args(argv)
     n = args.moves or (100 if args.quick else 1000)
     moves = random_moves(n, args.seed)
+    if args.split:
+        print(f'{n} seeded random {N_AXES}-axis moves (seed {args.seed}); load average '
+              f'{os.getloadavg()[0]:.2f}; per move best of {args.rounds}')
+        print_split(moves, args.profiles, args.rounds, random_jerks(n, args.seed))
+        return 0
     print(f'{n} seeded random {N_AXES}-axis moves (seed {args.seed}), per-axis limits; '
           f'sampling at {RATE:g} Hz; Ruckig {ruckig_version()} with jerk limit {args.jerk:g}; '
           f'per move best of {args.rounds} back-to-back runs')
