@@ -8,7 +8,8 @@ import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
 from cp_ptp_planner.core.profiles import (checked_seconds, make_profile, MIN_DISTANCE, Profile,
-                                          shape_factor)
+                                          shape_factor, stretched_axis, stretched_timing,
+                                          time_optimal_axis, time_optimal_timing)
 
 RTOL = 1e-9
 
@@ -492,3 +493,17 @@ def test_checked_seconds_rejects_with_one_message(value, match):
 def test_checked_seconds_returns_float():
     assert checked_seconds('0.25', 'limit') == 0.25
     assert checked_seconds(0, 'limit') == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(kind=st.sampled_from(['trapezoid', 'sine']),
+       s=st.one_of(st.just(0.0), st.floats(1e-9, 30.0)), v=st.floats(0.05, 20.0),
+       a=st.floats(0.05, 50.0), d=st.floats(0.05, 50.0), stretch=st.floats(1.0, 20.0))
+def test_one_axis_float_timing_equals_the_vectorised_one(kind, s, v, a, d, stretch):
+    # plan_ptp's per-axis float functions round exactly as the numpy ones.
+    k = shape_factor(kind)
+    ref = [float(x) for x in time_optimal_timing(k, s, v, a, d)]
+    assert list(time_optimal_axis(k, s, v, a, d)) == ref
+    T = ref[3] * stretch + 1e-3
+    assert list(stretched_axis(k, s, T, v, a, d)) == [
+        float(x) for x in stretched_timing(k, s, T, v, a, d)]

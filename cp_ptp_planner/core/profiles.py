@@ -391,11 +391,52 @@ class Profile:
 
 
 def time_optimal_timing(k, distance, max_velocity, max_acceleration, max_deceleration):
-    """Velocity and phase durations of one axis's time-optimal profile (plain floats).
+    """Velocity and phase durations of the time-optimal profile (works on numpy arrays).
 
-    Multi-axis planners call it once per axis: for the few axes of a robot, Python float
-    arithmetic is several times faster than numpy calls on arrays that short, and it rounds
-    exactly as numpy's element-wise operations do.
+    :param k: shape factor (see :func:`shape_factor`).
+    :param distance: distance magnitude(s) >= 0.
+    :returns: ``(v, t_a, t_d, t_e)``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    v = np.minimum(max_velocity, np.sqrt(distance / c))
+    safe_v = np.where(v > 0.0, v, 1.0)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    t_e = np.where(v > 0.0, distance / safe_v + 0.5 * (t_a + t_d), 0.0)
+    return v, t_a, t_d, t_e
+
+
+def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
+                     max_deceleration):
+    """Velocity and phases of the profile stretched to ``duration`` (numpy arrays too).
+
+    The caller guarantees ``duration`` >= the time-optimal duration (up to rounding).
+    Keeps the ramps at full acceleration and lowers the cruise velocity: the smaller root
+    of ``c v^2 - T v + s = 0`` (the discriminant is clamped at 0, so the root is
+    real at the time-optimal duration itself).
+
+    :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    disc = np.maximum(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + np.sqrt(disc)
+    v = np.where(distance > 0.0, 2.0 * distance / np.where(denom > 0.0, denom, 1.0), 0.0)
+    v = np.minimum(v, max_velocity)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    # Rounding: keep t_a + t_d <= duration (the unused branch may divide by ~0).
+    total = t_a + t_d
+    with np.errstate(over='ignore', divide='ignore', invalid='ignore'):
+        scale = np.where(total > duration, duration / total, 1.0)
+    return v, t_a * scale, t_d * scale
+
+
+def time_optimal_axis(k, distance, max_velocity, max_acceleration, max_deceleration):
+    """:func:`time_optimal_timing` of one axis in plain floats (multi-axis planners).
+
+    The same operations in the same order as the vectorised function, so the same results
+    bit for bit; for the few axes of a robot several times faster than numpy calls on
+    arrays that short.
 
     :param k: shape factor (see :func:`shape_factor`).
     :param distance: distance magnitude >= 0 (a float).
@@ -409,14 +450,10 @@ def time_optimal_timing(k, distance, max_velocity, max_acceleration, max_deceler
     return v, t_a, t_d, t_e
 
 
-def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
-                     max_deceleration):
-    """Velocity and phases of one axis's profile stretched to ``duration`` (plain floats).
+def stretched_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration):
+    """:func:`stretched_timing` of one axis in plain floats (multi-axis planners).
 
-    The caller guarantees ``duration`` >= the time-optimal duration (up to rounding).
-    Keeps the ramps at full acceleration and lowers the cruise velocity: the smaller root
-    of ``c v^2 - T v + s = 0`` (the discriminant is clamped at 0, so the root is
-    real at the time-optimal duration itself).
+    The same operations in the same order as the vectorised function.
 
     :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
     """
@@ -570,7 +607,7 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         'max_deceleration', max_deceleration)
     dist = float(planned_distance(dist))
     mag = abs(dist)
-    v, t_a, t_d, t_opt = time_optimal_timing(k, mag, v_max, a_max, d_max)
+    v, t_a, t_d, t_opt = time_optimal_axis(k, mag, v_max, a_max, d_max)
     limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,
               'minimum_duration': t_opt}
     if duration is None:
@@ -586,5 +623,5 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     if tau > 0.0:
         v, t_a, t_d = (float(x) for x in min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau))
     else:
-        v, t_a, t_d = stretched_timing(k, mag, T, v_max, a_max, d_max)
+        v, t_a, t_d = stretched_axis(k, mag, T, v_max, a_max, d_max)
     return Profile(kind, dist, t_a, decel_start(t_a, t_d, T), T, **limits)

@@ -45,8 +45,7 @@ from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError
 from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, decel_start,
                                           MIN_DISTANCE, min_ramp_timing, planned_distance,
                                           Profile, sample_arrays, sample_sorted,
-                                          shape_factor, stretched_timing,
-                                          time_optimal_timing)
+                                          shape_factor, stretched_axis, time_optimal_axis)
 
 _DURATION_RTOL = 1e-9
 # From this many sorted samples on, sample() takes the per-phase fast path.
@@ -473,7 +472,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
     # Per axis in plain floats: for a robot's few axes much faster than numpy calls.
     mag = _magnitudes(goal - start)
     limits = list(zip(vm.tolist(), am.tolist(), dm.tolist()))
-    optimal = [time_optimal_timing(k, s, *lim) for s, lim in zip(mag, limits)]
+    optimal = [time_optimal_axis(k, s, *lim) for s, lim in zip(mag, limits)]
     t_e = [x[3] for x in optimal]
     t_opt = max(t_e)
     lead = t_e.index(t_opt)
@@ -496,7 +495,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
             ramps[i] = (x, y)
     else:
         for i in stretch:
-            ramps[i] = stretched_timing(k, mag[i], goal_t[i], *limits[i])[1:]
+            ramps[i] = stretched_axis(k, mag[i], goal_t[i], *limits[i])[1:]
     phases = np.array([(t_a, decel_start(t_a, t_d, t_end), t_end)
                        for (t_a, t_d), t_end in zip(ramps, goal_t)]).reshape(n, 3)
     return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
@@ -515,7 +514,7 @@ def _magnitudes(distance):
 def _full_culprit(dist, vm, am, dm, k):
     """Index and distance of the axis whose own motion is the slowest."""
     mag = _magnitudes(dist)
-    t_e = [time_optimal_timing(k, s, v, a, d)[3]
+    t_e = [time_optimal_axis(k, s, v, a, d)[3]
            for s, v, a, d in zip(mag, vm.tolist(), am.tolist(), dm.tolist())]
     i = t_e.index(max(t_e))
     return i, mag[i]
