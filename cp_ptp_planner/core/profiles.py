@@ -431,6 +431,47 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
     return v, t_a * scale, t_d * scale
 
 
+def time_optimal_axis(k, distance, max_velocity, max_acceleration, max_deceleration):
+    """:func:`time_optimal_timing` of one axis in plain floats (multi-axis planners).
+
+    The same operations in the same order as the vectorised function, so the same results
+    bit for bit; for the few axes of a robot several times faster than numpy calls on
+    arrays that short.
+
+    :param k: shape factor (see :func:`shape_factor`).
+    :param distance: distance magnitude >= 0 (a float).
+    :returns: ``(v, t_a, t_d, t_e)`` as floats.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    v = min(max_velocity, math.sqrt(distance / c))
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    t_e = distance / v + 0.5 * (t_a + t_d) if v > 0.0 else 0.0
+    return v, t_a, t_d, t_e
+
+
+def stretched_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration):
+    """:func:`stretched_timing` of one axis in plain floats (multi-axis planners).
+
+    The same operations in the same order as the vectorised function.
+
+    :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    disc = max(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + math.sqrt(disc)
+    v = 2.0 * distance / (denom if denom > 0.0 else 1.0) if distance > 0.0 else 0.0
+    v = min(v, max_velocity)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    # Rounding: keep t_a + t_d <= duration.
+    total = t_a + t_d
+    if total > duration:
+        scale = duration / total
+        return v, t_a * scale, t_d * scale
+    return v, t_a, t_d
+
+
 def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
                     max_deceleration, min_ramp_time):
     """Stretched timing whose ramps last at least ``min_ramp_time`` (numpy arrays too).
@@ -508,9 +549,12 @@ def check_min_ramp_time(value):
                            ' (e.g. the sampling period, or 0 for no minimum)')
 
 
-def _decel_start(t_a, t_d, t_e):
-    # t_v = t_e - t_d, kept in [t_a, t_e] against rounding, and one ulp earlier when the
-    # rounding of a long t_e would shorten the ramp below t_d (raising its deceleration).
+def decel_start(t_a, t_d, t_e):
+    """Deceleration start ``t_v = t_e - t_d`` of one axis (floats), safe against rounding.
+
+    Kept in ``[t_a, t_e]``, and one ulp earlier when the rounding of a long ``t_e`` would
+    shorten the ramp below ``t_d`` (raising its deceleration).
+    """
     t_v = min(max(t_e - t_d, t_a), t_e)
     if t_e - t_v < t_d and t_v > t_a:
         t_v = max(math.nextafter(t_v, -math.inf), t_a)
@@ -563,11 +607,11 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         'max_deceleration', max_deceleration)
     dist = float(planned_distance(dist))
     mag = abs(dist)
-    v, t_a, t_d, t_opt = (float(x) for x in time_optimal_timing(k, mag, v_max, a_max, d_max))
+    v, t_a, t_d, t_opt = time_optimal_axis(k, mag, v_max, a_max, d_max)
     limits = {'max_velocity': v_max, 'max_acceleration': a_max, 'max_deceleration': d_max,
               'minimum_duration': t_opt}
     if duration is None:
-        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
+        return Profile(kind, dist, t_a, decel_start(t_a, t_d, t_opt), t_opt, **limits)
     T = checked_duration(duration, t_opt, f'a {kind} profile over {dist:g}',
                          f'max_velocity {v_max:g}, max_acceleration {a_max:g}, '
                          f'max_deceleration {d_max:g}')
@@ -575,8 +619,9 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
         return Profile(kind, dist, 0.0, T, T, **limits)
     T = max(T, t_opt)
     if T == t_opt:
-        return Profile(kind, dist, t_a, _decel_start(t_a, t_d, t_opt), t_opt, **limits)
-    timing = (min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau) if tau > 0.0 else
-              stretched_timing(k, mag, T, v_max, a_max, d_max))
-    v, t_a, t_d = (float(x) for x in timing)
-    return Profile(kind, dist, t_a, _decel_start(t_a, t_d, T), T, **limits)
+        return Profile(kind, dist, t_a, decel_start(t_a, t_d, t_opt), t_opt, **limits)
+    if tau > 0.0:
+        v, t_a, t_d = (float(x) for x in min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau))
+    else:
+        v, t_a, t_d = stretched_axis(k, mag, T, v_max, a_max, d_max)
+    return Profile(kind, dist, t_a, decel_start(t_a, t_d, T), T, **limits)
