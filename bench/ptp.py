@@ -1,7 +1,7 @@
 """PTP against Ruckig: durations and plan + 1 kHz sampling time on the same random moves.
 
 Usage: ``python bench/ptp.py [--quick] [--moves N] [--seed S] [--jerk J] [--profiles P ...]
-[--split]``.
+[--split] [--tick]``.
 
 Ruckig (PyPI ``ruckig``) is run with a very high jerk limit (default 1e6, ``--jerk inf`` for
 its acceleration-limited mode), so its profiles are effectively trapezoids; its
@@ -21,6 +21,12 @@ line (checked, exit code 1 otherwise).
 
 ``--split`` times only ours, planning (``plan_ptp``) and the 1 kHz ``sample`` apart, per
 profile and sync mode: where our time goes.
+
+``--tick`` times only ours, one sample at a time as a stream's producer takes it (one float
+per 1 kHz tick): ``PTPSequence.sample(t)`` of three-point sequences (two segments) over all
+their tick times, against the same times as one-element arrays (the array machinery the
+float used to go through), per profile and sync mode; the two paths' values are compared
+(equal to 1e-12, exit code 1 otherwise).
 """
 
 import argparse
@@ -35,7 +41,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-from cp_ptp_planner.core.ptp import plan_ptp  # noqa: E402
+from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence  # noqa: E402
 
 RATE = 1000.0
 N_AXES = 6
@@ -180,6 +186,59 @@ def ruckig_straight(moves, jerk, samples=11, tol=1e-6, jerks=None):
     return out
 
 
+def tick_times(moves, profile, sync, rounds, jerks=None):
+    """Ours only: one float sample per 1 kHz tick of three-point sequences.
+
+    Sequence ``i`` runs through the start and goal of moves ``i`` and ``i + 1``; every tick
+    time is sampled as a float and as a one-element array, alternating per round.
+
+    :returns: ``(float seconds per call, array seconds per call, largest difference)``.
+    """
+    start, goal, vmax, amax = moves
+    clock = time.perf_counter
+    best_f, best_a, calls, worst = math.inf, math.inf, 0, 0.0
+    seqs = []
+    for i in range(len(start) - 1):
+        extra = {} if jerks is None else {'max_jerk': jerks[i]}
+        seq = plan_ptp_sequence([start[i], goal[i], start[i + 1]], vmax[i], amax[i], profile,
+                                sync, **extra)
+        seqs.append((seq, np.arange(0.0, seq.duration, 1.0 / RATE).tolist()))
+    for _ in range(rounds):
+        t_f = t_a = 0.0
+        calls = 0
+        for seq, ticks in seqs:
+            sample = seq.sample
+            t0 = clock()
+            for t in ticks:
+                sample(t)
+            t1 = clock()
+            for t in ticks:
+                sample(np.array([t]))
+            t_f, t_a = t_f + t1 - t0, t_a + clock() - t1
+            calls += len(ticks)
+        best_f, best_a = min(best_f, t_f), min(best_a, t_a)
+    for seq, ticks in seqs:
+        for t in ticks[::37]:
+            for x, y in zip(seq.sample(t), seq.sample(np.array([t]))):
+                worst = max(worst, float(np.max(np.abs(x - y[0]))))
+    return best_f / calls, best_a / calls, worst
+
+
+def print_tick(moves, profiles, rounds, jerks):
+    """Print the per-call time of one float sample against one-element arrays."""
+    print('| profile | sync | float us/call | 1-element array us/call | ratio | max diff |')
+    print('|---|---|---|---|---|---|')
+    ok = True
+    for profile in profiles:
+        for sync in ('async', 'sync', 'full'):
+            f, a, worst = tick_times(moves, profile, sync, rounds,
+                                     jerks if profile == 'jerk' else None)
+            ok &= worst <= 1e-12
+            print(f'| {profile} | {sync} | {f * 1e6:.1f} | {a * 1e6:.1f} | {f / a:.3f}x | '
+                  f'{worst:.1e} |')
+    return ok
+
+
 def main(argv=None):
     """Run the benchmark, print the table; return 1 if a time-optimality check fails."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -194,6 +253,9 @@ def main(argv=None):
                         choices=['trapezoid', 'sine', 'jerk'], help='rows to run')
     parser.add_argument('--split', action='store_true',
                         help='only ours: planning and sampling timed apart (no Ruckig)')
+    parser.add_argument('--tick', action='store_true',
+                        help='only ours: one float sample per 1 kHz tick against 1-element '
+                             'arrays (no Ruckig)')
     args = parser.parse_args(argv)
     n = args.moves or (100 if args.quick else 1000)
     moves = random_moves(n, args.seed)
@@ -202,6 +264,14 @@ def main(argv=None):
               f'{os.getloadavg()[0]:.2f}; per move best of {args.rounds}')
         print_split(moves, args.profiles, args.rounds, random_jerks(n, args.seed))
         return 0
+    if args.tick:
+        n = args.moves or (20 if args.quick else 100)
+        moves = random_moves(n, args.seed)
+        print(f'{n - 1} three-point sequences of seeded random {N_AXES}-axis moves (seed '
+              f'{args.seed}); load average {os.getloadavg()[0]:.2f}; best of {args.rounds} '
+              f'rounds')
+        return 0 if print_tick(moves, args.profiles, args.rounds,
+                               random_jerks(n, args.seed)) else 1
     print(f'{n} seeded random {N_AXES}-axis moves (seed {args.seed}), per-axis limits; '
           f'sampling at {RATE:g} Hz; Ruckig {ruckig_version()} with jerk limit {args.jerk:g}; '
           f'per move best of {args.rounds} back-to-back runs')

@@ -282,6 +282,52 @@ def sample_double_s(t, distance, jerk, jerk_time, accel_time, duration, derivati
     return s, v, a, jk
 
 
+def sample_double_s_axis(t, distance, jerk, jerk_time, accel_time, duration,
+                         with_jerk=False):
+    """One axis at one time in plain floats: :func:`sample_double_s` for a scalar ``t``.
+
+    The same formulas in the same order of operations, and the same clamping, but only
+    ``t``'s segment is evaluated and no numpy call is made (a stream's producer samples one
+    time per tick); the values equal :func:`sample_double_s`'s bit for bit.
+
+    :param t: time in seconds (float); the other parameters as in :func:`sample_double_s`
+        (floats).
+    :param with_jerk: also return the jerk.
+    :returns: ``(s, v, a)``, or ``(s, v, a, jerk)`` with ``with_jerk``, as floats.
+    """
+    h, J, t_j, t_a, t_e = distance, jerk, jerk_time, accel_time, duration
+    if t < 0.0 or t >= t_e:
+        s = 0.0 if t < 0.0 else h + 0.0
+        return (s, 0.0, 0.0, 0.0) if with_jerk else (s, 0.0, 0.0)
+    A = J * t_j
+    V = A * (t_a - t_j)
+    tc = min(max(t, 0.0), t_e)     # (as the array path; NaN stays NaN)
+    back = t_e - tc
+    late = back < tc
+    tau = back if late else tc      # time from the nearer end, in [0, t_e / 2]
+    u = t_a - tau                   # time left in the ramp (< 0 in the cruise)
+    if tau < t_j:
+        tau2 = tau * tau
+        s, v, a = J * tau2 * tau / 6.0, 0.5 * J * tau2, J * tau
+    elif u <= t_j and u > 0.0:
+        u2 = u * u
+        s, v, a = V * (0.5 * t_a - u) + J * u2 * u / 6.0, V - 0.5 * J * u2, J * u
+    elif u <= 0.0:
+        s, v, a = V * (tau - 0.5 * t_a), V, 0.0
+    else:
+        s = A * ((3.0 * tau - 3.0 * t_j) * tau + t_j * t_j) / 6.0
+        v, a = A * (tau - 0.5 * t_j), A
+    if late:
+        s, a = h - s, -a
+    if not with_jerk:
+        return s, v, a
+    # The jerk, right-continuous: +J, 0, -J up to the cruise, -J, 0, +J down from it.
+    d = t_e - t_a
+    jk = (J if tc < t_j else 0.0 if tc < t_a - t_j else -J if tc < t_a else 0.0 if tc < d
+          else -J if tc < d + t_j else 0.0 if tc < t_e - t_j else J)
+    return s, v, a, jk
+
+
 def double_s_pieces(offset, distance, jerk, jerk_time, accel_time, duration, end=None):
     """Per-piece cubic coefficients of many double-S axes, for :func:`sample_pieces`.
 

@@ -183,6 +183,49 @@ def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity
     return s, v, a
 
 
+def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, deceleration):
+    """One axis at one time in plain floats: :func:`sample_arrays` for a scalar ``t``.
+
+    The same formulas, in the same order of operations, and the same clamping (at rest at
+    0 before 0 and at ``distance`` from ``t_e`` on), but only the formula of ``t``'s phase
+    is evaluated, with :mod:`math` instead of numpy: a stream's producer samples one time
+    per tick, where numpy's per-call overhead would dominate. The values equal those of
+    :func:`sample_arrays` bit for bit wherever ``math.cos``/``math.sin`` equal numpy's.
+
+    :param sine: ``True`` for the sine-squared profile, ``False`` for the trapezoid.
+    :param t: time in seconds (float).
+    :param distance: signed distance; ``velocity``, ``acceleration``, ``deceleration`` the
+        signed peaks; ``t_a``, ``t_v``, ``t_e`` the phase times (floats).
+    :returns: ``(s, v, a)`` as floats.
+    """
+    if t < 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= t_e:
+        return distance + 0.0, 0.0, 0.0
+    tc = min(max(t, 0.0), t_e)     # (as the array path; NaN stays NaN)
+    if tc < t_a:
+        if sine:
+            r1 = t_a / (2.0 * math.pi)
+            x1 = tc * (2.0 * math.pi) / t_a
+            c1 = math.cos(x1)
+            return (acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1),
+                    acceleration * (0.5 * tc - 0.5 * math.sin(x1) * r1),
+                    acceleration * (0.5 - 0.5 * c1))
+        return 0.5 * acceleration * tc * tc, acceleration * tc, acceleration + 0.0 * tc
+    if tc > t_v:
+        u = t_e - tc
+        if sine:
+            t_d = t_e - t_v
+            r2 = t_d / (2.0 * math.pi)
+            x2 = (u if u < t_d else 0.0) * (2.0 * math.pi) / (t_d if t_d > 0.0 else 1.0)
+            c2 = math.cos(x2)
+            return (distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2),
+                    deceleration * (0.5 * u - 0.5 * math.sin(x2) * r2),
+                    -deceleration * (0.5 - 0.5 * c2))
+        return distance - 0.5 * deceleration * u * u, deceleration * u, -deceleration + 0.0 * u
+    return velocity * (tc - 0.5 * t_a), velocity + 0.0 * tc, 0.0
+
+
 def _sine_ramp_into(tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key):
     """Write one sine ramp: ``q = q_base + sign s_r``, ``v = v_r``, ``a = sign a_r`` at tau.
 

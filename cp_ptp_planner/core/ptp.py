@@ -34,6 +34,7 @@ in ``full``). A subnormal distance (below 2.2e-308) is planned as zero: the axis
 move, and reads its goal from its ``t_e`` on at the latest (``t_e = 0`` when asynchronous).
 """
 
+from bisect import bisect_right
 from enum import Enum
 import math
 
@@ -44,7 +45,7 @@ from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError
                                         JointLimitError)
 from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, decel_start,
                                           MIN_DISTANCE, min_ramp_timing, planned_distance,
-                                          Profile, sample_arrays, sample_sorted,
+                                          Profile, sample_arrays, sample_axis, sample_sorted,
                                           shape_factor, stretched_axis, time_optimal_axis)
 
 _DURATION_RTOL = 1e-9
@@ -261,7 +262,11 @@ class AxesTrajectory:
       ``lambda(t)`` from 0 to 1 as ``(N, 1)`` arrays: every axis is
       ``start + lambda(t) (goal - start)``, so sorted samples evaluate the profile once
       for all axes;
-    - ``_make_profiles()``: the per-axis 1-D profile objects.
+    - ``_make_profiles()``: the per-axis 1-D profile objects;
+    - ``_axis_rows()`` and ``_axes_at(t, rows, with_jerk)``: the scalar path, for one float
+      ``t`` (a stream's producer samples one time per tick): the per-axis parameters as
+      tuples of floats (built once), and every axis's values at ``t`` in plain floats, the
+      closed form's formulas without numpy calls.
     """
 
     def _init_axes(self, start, goal, kind, sync, phase_times, max_velocity,
@@ -280,6 +285,7 @@ class AxesTrajectory:
         self.minimum_duration = (self.duration if minimum_duration is None
                                  else float(minimum_duration))
         self._profiles = None
+        self._rows = None         # per-axis floats of the scalar path, built on first use
 
     @property
     def n_joints(self):
@@ -294,6 +300,8 @@ class AxesTrajectory:
         return self._profiles
 
     def _sample(self, t, with_jerk):
+        if isinstance(t, (float, int)):      # (numpy's float64 is a float)
+            return self._at(float(t), with_jerk)
         scalar = np.ndim(t) == 0
         tt = np.asarray(t, dtype=float).reshape(-1)
         if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
@@ -307,6 +315,24 @@ class AxesTrajectory:
         if scalar:
             return tuple(x[0] for x in out)
         return out
+
+    def _at(self, t, with_jerk):
+        """One float ``t``: the closed form per axis in plain floats, clamped the same way.
+
+        Equal to the array path's values (bit for bit wherever ``math``'s trigonometric
+        functions equal numpy's); only the three (four with the jerk) result arrays are
+        numpy objects.
+        """
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = (list(zip(self.start.tolist(), self.goal.tolist(),
+                                          self.phase_times[:, 2].tolist())),
+                                 self._axis_rows())
+        ends, params = rows
+        values = self._axes_at(t, params, with_jerk)
+        # From its t_e on an axis reads its goal exactly, not start + distance.
+        q = [q1 if t >= t_e else q0 + x[0] for (q0, q1, t_e), x in zip(ends, values)]
+        return (np.array(q),) + tuple(np.array(x) for x in list(zip(*values))[1:])
 
     def _line(self, t, with_jerk):
         """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
@@ -356,6 +382,15 @@ class PTPTrajectory(AxesTrajectory):
         peaks = np.array(peaks).reshape(-1, 3).T
         self.peak_velocity, self.peak_acceleration, self.peak_deceleration = peaks
         self._signed = tuple(np.sign(self.distance) * peaks)
+
+    def _axis_rows(self):
+        t_a, t_v, t_e = self.phase_times.T.tolist()
+        return list(zip(self.distance.tolist(), t_a, t_v, t_e,
+                        *(x.tolist() for x in self._signed)))
+
+    def _axes_at(self, t, rows, with_jerk):
+        sine = self._k == 2.0
+        return [sample_axis(sine, t, *row) for row in rows]
 
     def _make_profiles(self):
         return [Profile(self.profile, d, *pt) for d, pt in zip(self.distance, self.phase_times)]
@@ -555,6 +590,7 @@ class PTPSequence:
         self.segment_start_times = np.concatenate([[0.0], np.cumsum(durations)[:-1]]) \
             if segments else np.zeros(0)
         self.duration = float(np.sum(durations)) if segments else 0.0
+        self._starts = self.segment_start_times.tolist()    # for bisect (scalar path)
 
     @property
     def start(self):
@@ -576,6 +612,12 @@ class PTPSequence:
 
         :returns: ``(q, qd, qdd)``: ``(n,)`` arrays for a float ``t``, ``(N, n)`` otherwise.
         """
+        if self.segments and isinstance(t, (float, int)):
+            # One time (a stream's tick): its segment by bisection, then the segment's
+            # scalar path; the same segment and local time as the array path's.
+            t = float(t)
+            j = min(max(bisect_right(self._starts, t) - 1, 0), len(self.segments) - 1)
+            return self.segments[j].sample(t - self._starts[j])
         scalar = np.ndim(t) == 0
         tt = np.asarray(t, dtype=float).reshape(-1)
         n = self.n_joints

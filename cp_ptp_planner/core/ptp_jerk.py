@@ -24,7 +24,8 @@ acceleration limit is refused.
 import numpy as np
 
 from cp_ptp_planner.core.double_s import (double_s_pieces, JERK_PROFILE, JerkProfile,
-                                          sample_double_s, sample_pieces, stretched_axis,
+                                          sample_double_s, sample_double_s_axis,
+                                          sample_pieces, stretched_axis,
                                           time_optimal_axis)
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.profiles import planned_distance
@@ -68,6 +69,14 @@ class JerkPTPTrajectory(AxesTrajectory):
                 for d, t_j, pt, j, vm, am, jm in zip(
                     self._dist, self.jerk_times, self.phase_times, self.peak_jerk,
                     self.max_velocity, self.max_acceleration, self.max_jerk)]
+
+    def _axis_rows(self):
+        t_a, _, t_e = self.phase_times.T.tolist()
+        return list(zip(self._dist.tolist(), self._signed_jerk.tolist(),
+                        self.jerk_times.tolist(), t_a, t_e))
+
+    def _axes_at(self, t, rows, with_jerk):
+        return [sample_double_s_axis(t, *row, with_jerk) for row in rows]
 
     def _closed_form(self, t, with_jerk):
         t_a, _, t_e = self.phase_times.T
