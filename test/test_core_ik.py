@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cp_ptp_planner.core import ik as ik_module
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin
 from cp_ptp_planner.core.errors import InvalidInputError, SingularityError
 from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
@@ -230,6 +231,56 @@ def test_ik_wrap_choice_stays_inside_narrowed_limits():
     assert res.solver == 'analytic' and model.within_limits(res.q)
     assert np.linalg.norm(res.q - seed) <= np.linalg.norm(q - seed) + 1e-9
     assert max(res.position_error, res.orientation_error) <= TOL
+
+
+@pytest.mark.parametrize('name,kwargs', [('ur5', {}), ('ur5', {'base_frame': 'base'}),
+                                         ('panda', {})])
+def test_tip_errors_are_the_distance_and_angle_of_log6(name, kwargs):
+    # The float errors of the closed-form verification are the tip's distance and
+    # rotation angle from the target, as Pinocchio's log6 of bMdes^-1 bMtip gives them,
+    # from 1e-9 to 3 rad and m (also when the base frame is not the world frame).
+    model = robot(name, **kwargs)
+    assert model._base_is_world == (not kwargs)
+    rng = np.random.default_rng(21)
+    for q, scale in zip(random_q(model, 300, 22), np.geomspace(1e-9, 3.0, 300)):
+        twist = rng.normal(size=6)
+        twist[:3] *= scale / np.linalg.norm(twist[:3])
+        twist[3:] *= scale / np.linalg.norm(twist[3:])
+        target = model.fk(q) * pin.exp6(pin.Motion(twist))
+        _, oMdes, rows, position = ik_module._parse_target(model, target)
+        e_p, e_r = ik_module._tip_errors(
+            model, q, ik_module._world_target(model, oMdes, rows, position))
+        dM = target.actInv(model.fk(q))
+        assert e_p == pytest.approx(np.linalg.norm(dM.translation), rel=1e-9, abs=1e-15)
+        assert e_r == pytest.approx(np.linalg.norm(pin.log3(dM.rotation)), rel=1e-9,
+                                    abs=1e-14)
+
+
+def test_verification_applies_each_tolerance_to_its_error():
+    # Joint 1 turned by 1e-5 rad moves the tip by ~1e-5 m (r > 0.1 m) and turns it by
+    # 1e-5 rad; the last joint (its axis through the tip) turns it only.
+    model = robot('ur5')
+    q = random_q(model, 1, 23)[0]
+    target = model.fk(q)
+    world = (target.rotation.tolist(), target.translation.tolist())
+    base_q = q.copy()
+
+    def verified(dq, **tolerances):
+        return ik_module._verified(model, base_q + dq, world, IKOptions(**tolerances), 0)
+
+    turn1, turn6 = np.eye(6)[0] * 1e-5, np.eye(6)[5] * 1e-5
+    assert verified(turn1, position_tolerance=1e-6, orientation_tolerance=1.0) is None
+    assert verified(turn1, position_tolerance=1.0, orientation_tolerance=1e-6) is None
+    res = verified(turn1, position_tolerance=1e-3, orientation_tolerance=1e-3)
+    assert res.success and res.solver == 'analytic' and 1e-6 < res.position_error < 1e-3
+    assert res.orientation_error == pytest.approx(1e-5, rel=1e-6)
+    dM = target.actInv(model.fk(base_q + turn1))
+    assert res.residual == pytest.approx(np.linalg.norm(pin.log6(dM).vector), rel=1e-9)
+    assert verified(turn6, position_tolerance=1e-9, orientation_tolerance=1e-6) is None
+    res = verified(turn6, position_tolerance=1e-9, orientation_tolerance=2e-5)
+    assert res.position_error < 1e-9
+    assert res.orientation_error == pytest.approx(1e-5, rel=1e-6)
+    assert verified(np.zeros(6)).orientation_error < 1e-12
 
 
 def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):

@@ -1047,33 +1047,67 @@ class _OnePose:
         if shoulder is None:
             return None
         gap = self._gap
-        s1, s5, s3 = seed[0], seed[4], self.s3 * seed[2]
+        pi = math.pi
+        t0, t1, t2, t3, t4, t5 = seed
+        s1, s5, s3 = t0, t4, self.s3 * t2
         b1, h1 = shoulder
-        q1s = _nearer_first(b1 + h1, b1 - h1, s1)
-        # Greedy: each joint's branch nearest the seed. Its wrist and arm are kept for
-        # the search below, which starts from its distance.
+        # Greedy: each joint's branch nearest the seed (inline: one pose, every call
+        # counts). Its wrist and arm are kept for the search below, which starts from its
+        # distance.
+        qa, qb = b1 + h1, b1 - h1
+        ga, gb = abs((qa - s1 + pi) % TWO_PI - pi), abs((qb - s1 + pi) % TWO_PI - pi)
+        q1s = (qa, qb) if ga <= gb else (qb, qa)
         best, best_d = None, math.inf
         wrist0 = self._wrist(R, q1s[0])
         arm0 = q5s0 = None
         if wrist0 is not None:
             n, b5, h5 = wrist0
-            q5s0 = _nearer_first(b5 + h5, b5 - h5, s5)
-            arm0 = self._arm(P, R, q1s[0], n, q5s0[0], seed[5])
+            qa, qb = b5 + h5, b5 - h5
+            g5a, g5b = abs((qa - s5 + pi) % TWO_PI - pi), abs((qb - s5 + pi) % TWO_PI - pi)
+            q5s0 = (qa, qb) if g5a <= g5b else (qb, qa)
+            q1, q5 = q1s[0], q5s0[0]
+            arm0 = self._arm(P, R, q1, n, q5, t5)
             if arm0 is not None:
-                th3s = _nearer_first(arm0[3] + arm0[4], arm0[3] - arm0[4], s3)
-                first = self._placed(self._finish(q1s[0], q5s0[0], arm0, th3s[0]), seed,
-                                     lower, upper)
-                if first is not None:
-                    best = first
-                    a0, a1, a2, a3, a4, a5 = first
-                    t0, t1, t2, t3, t4, t5 = seed
-                    best_d = ((a0 - t0) ** 2 + (a1 - t1) ** 2 + (a2 - t2) ** 2
-                              + (a3 - t3) ** 2 + (a4 - t4) ** 2 + (a5 - t5) ** 2)
+                q6, q234, (D0, D1), b3, h3 = arm0
+                qa, qb = b3 + h3, b3 - h3
+                g3a, g3b = abs((qa - s3 + pi) % TWO_PI - pi), abs((qb - s3 + pi) % TWO_PI - pi)
+                th3 = qa if g3a <= g3b else qb
+                # _finish, inline.
+                l20, l21 = self.l2
+                l30, l31 = self.l3
+                c3, si3 = math.cos(th3), math.sin(th3)
+                u0 = l20 + c3 * l30 - si3 * l31
+                u1 = l21 + si3 * l30 + c3 * l31
+                q2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
+                q3 = self.s3 * th3
+                q4 = self.s4 * (q234 - q2 - th3)
+                # Each joint at its copy nearest the seed inside the limits (inline when
+                # it is itself that copy).
+                l0, l1, l2, l3, l4, l5 = lower
+                u0, u1, u2, u3, u4, u5 = upper
+                if not (-pi < t0 - q1 < pi and l0 <= q1 <= u0):
+                    q1 = _place1(q1, t0, l0, u0)
+                if not (-pi < t1 - q2 < pi and l1 <= q2 <= u1):
+                    q2 = _place1(q2, t1, l1, u1)
+                if not (-pi < t2 - q3 < pi and l2 <= q3 <= u2):
+                    q3 = _place1(q3, t2, l2, u2)
+                if not (-pi < t3 - q4 < pi and l3 <= q4 <= u3):
+                    q4 = _place1(q4, t3, l3, u3)
+                if not (-pi < t4 - q5 < pi and l4 <= q5 <= u4):
+                    q5 = _place1(q5, t4, l4, u4)
+                if not (-pi < t5 - q6 < pi and l5 <= q6 <= u5):
+                    q6 = _place1(q6, t5, l5, u5)
+                if (q1 is not None and q2 is not None and q3 is not None and q4 is not None
+                        and q5 is not None and q6 is not None):
+                    best = [q1, q2, q3, q4, q5, q6]
+                    best_d = ((q1 - t0) ** 2 + (q2 - t1) ** 2 + (q3 - t2) ** 2
+                              + (q4 - t3) ** 2 + (q5 - t4) ** 2 + (q6 - t5) ** 2)
                     # Every other branch differs in q1, q5 or the elbow angle: at least
                     # the smallest of those gaps away.
-                    if (best_d <= gap(q1s[1], s1) ** 2 and best_d <= gap(q5s0[1], s5) ** 2
-                            and best_d <= gap(th3s[1], s3) ** 2):
-                        return first
+                    # the smallest of those gaps away (the farther choice's gap each).
+                    if (best_d <= max(ga, gb) ** 2 and best_d <= max(g5a, g5b) ** 2
+                            and best_d <= max(g3a, g3b) ** 2):
+                        return best
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
         for i1, q1 in enumerate(q1s):
@@ -1818,22 +1852,63 @@ class NumericIK:
 # ------------------------------------------------------------------ entry point
 
 _DEFAULT_IK = IKOptions()
+_DEFAULT_ONCE = IKOptions(max_restarts=0)      # the seven-joint second opinion
 
 
-def _verified(robot, q, oMdes, opts, steps):
-    """Return an :class:`IKResult` when Pinocchio's FK of ``q`` meets ``oMdes``, else None."""
+def _tip_errors(robot, q, target):
+    """Position (m) and orientation (rad) error of Pinocchio's FK of ``q`` from a target.
+
+    ``target``: ``(rows, position)``, the target's rotation (3x3 nested lists) and
+    position (3 floats) in the model's world frame. The same FK call chain as
+    :meth:`RobotModel.fk`, and the quantities of ``log6(oMdes^-1 oMtip)`` without its call
+    overhead: the position error is the distance of the tip from the target position (the
+    norm of ``log6``'s translation before its ``V^-1`` factor, which a rotation does not
+    change), the orientation error the rotation angle ``theta = 2 asin(|R_tip -
+    R_des|_F / sqrt(8))`` (``|R_1 - R_2|_F^2 = 8 sin^2(theta / 2)`` for rotations; exact
+    to rounding at small angles, where the trace formula keeps half the digits).
+    """
     numeric = robot._numeric_ik
     pin.forwardKinematics(numeric.model, numeric.data, q)
-    dM = oMdes.actInv(pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id))
-    x, y, z = dM.translation.tolist()
-    e = pin.log6(dM).vector.tolist()   # its angular part is log3 of the rotation error
-    e_p = math.sqrt(x * x + y * y + z * z)
-    r2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
-    e_r = math.sqrt(r2)
+    (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), _ = pin.updateFramePlacement(
+        numeric.model, numeric.data, numeric.tip_id).homogeneous.tolist()
+    (d0, d1, d2), (e0, e1, e2), (f0, f1, f2) = target[0]
+    px, py, pz = target[1]
+    x -= px
+    y -= py
+    z -= pz
+    a0 -= d0
+    a1 -= d1
+    a2 -= d2
+    b0 -= e0
+    b1 -= e1
+    b2 -= e2
+    c0 -= f0
+    c1 -= f1
+    c2 -= f2
+    h2 = (a0 * a0 + a1 * a1 + a2 * a2 + b0 * b0 + b1 * b1 + b2 * b2 + c0 * c0 + c1 * c1
+          + c2 * c2) * 0.125               # sin^2(theta / 2)
+    return (math.sqrt(x * x + y * y + z * z),
+            2.0 * math.asin(math.sqrt(h2)) if h2 < 1.0 else math.pi)
+
+
+def _verified(robot, q, target, opts, steps):
+    """Return an :class:`IKResult` when Pinocchio's FK of ``q`` meets the target, else None.
+
+    ``target`` as for :func:`_tip_errors`. ``residual`` is ``sqrt(e_p^2 + e_r^2)``: the
+    norm of ``log6`` to a relative ``theta^2 / 12`` (1e-13 within the default tolerances).
+    """
+    e_p, e_r = _tip_errors(robot, q, target)
     if e_p <= opts.position_tolerance and e_r <= opts.orientation_tolerance:
-        residual = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + r2)
-        return IKResult._fast(True, q, steps, residual, 'converged', e_p, e_r, 0, 'analytic')
+        return IKResult._fast(True, q, steps, math.sqrt(e_p * e_p + e_r * e_r), 'converged',
+                              e_p, e_r, 0, 'analytic')
     return None
+
+
+def _world_target(robot, oMdes, rows, position):
+    """``(rows, position)`` of the target in the model's world frame, as lists."""
+    if robot._base_is_world and rows is not None:
+        return rows, position
+    return oMdes.rotation.tolist(), oMdes.translation.tolist()
 
 
 def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None):
@@ -1846,8 +1921,9 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
     # Plain floats first (one pose: far less overhead), the arrays when that fails.
     q = solver._one.nearest(position, rows, seed.tolist(), robot.lower.tolist(),
                             robot.upper.tolist())
+    target = _world_target(robot, oMdes, rows, position)
     if q is not None:
-        res = _verified(robot, np.array(q), oMdes, opts, 0)
+        res = _verified(robot, np.array(q), target, opts, 0)
         if res is not None:
             return res
     R, P = bMdes.rotation, bMdes.translation
@@ -1861,7 +1937,7 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
     d = np.where(ok, np.sum((Q - seed) ** 2, axis=1), np.inf)
     for b in np.argsort(d)[:int(np.count_nonzero(ok))]:
         # Independent check with Pinocchio's forward kinematics.
-        res = _verified(robot, Q[b].copy(), oMdes, opts, int(steps))
+        res = _verified(robot, Q[b].copy(), target, opts, int(steps))
         if res is not None:
             return res
     return None
@@ -1879,18 +1955,19 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     """
     seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
     res = None
+    target = _world_target(robot, oMdes, rows, position)
     # The seed's q7 first (no generator for the common case), then the others.
     q7 = min(max(seed_list[6], lower[6]), upper[6])
     q = solver.nearest(position, rows, seed_list, lower, upper, q7)
     if q is not None:
-        res = _verified(robot, np.array(q), oMdes, opts, 0)
+        res = _verified(robot, np.array(q), target, opts, 0)
     if res is None:
         candidates = solver.q7_candidates(seed_list[6], lower[6], upper[6])
         next(candidates)                                  # the seed's, done above
         for q7 in candidates:
             q = solver.nearest(position, rows, seed_list, lower, upper, q7)
             if q is not None:
-                res = _verified(robot, np.array(q), oMdes, opts, 0)
+                res = _verified(robot, np.array(q), target, opts, 0)
                 if res is not None:
                     break
         if res is None:
@@ -1899,10 +1976,11 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     s0, s1, s2, s3, s4, s5, s6 = seed_list
     if max(abs(a0 - s0), abs(a1 - s1), abs(a2 - s2), abs(a3 - s3), abs(a4 - s4),
            abs(a5 - s5), abs(a6 - s6)) > _NEAR_JOINT:
-        numeric = robot._numeric_ik
-        dp, dr = numeric.errors(oMdes, np.minimum(np.maximum(seed, robot.lower), robot.upper))
+        dp, dr = _tip_errors(robot, np.minimum(np.maximum(seed, robot.lower), robot.upper),
+                             target)
         if dp + dr < _NEAR_POSE:
-            alt = numeric.solve(oMdes, seed, replace(opts, max_restarts=0))
+            once = _DEFAULT_ONCE if opts is _DEFAULT_IK else replace(opts, max_restarts=0)
+            alt = robot._numeric_ik.solve(oMdes, seed, once)
             gap = res.q - seed
             if alt.success and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
                 return alt
