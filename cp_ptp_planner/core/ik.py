@@ -2010,8 +2010,9 @@ def solve_ik(robot, pose, seed, options=None):
         if res is not None:
             return res
     if robot._reach_origin is not None:
-        offset = oMdes.translation - robot._reach_origin
-        distance = math.sqrt(offset.dot(offset))
+        x, y, z = oMdes.translation.tolist() if not robot._base_is_world else position
+        o0, o1, o2 = robot._reach_origin.tolist()
+        distance = math.sqrt((x - o0) ** 2 + (y - o1) ** 2 + (z - o2) ** 2)
         if distance > robot._reach * (1.0 + 1e-9) + opts.position_tolerance:
             q0 = np.clip(seed, robot.lower, robot.upper)
             dp, dr = robot._numeric_ik.errors(oMdes, q0)
