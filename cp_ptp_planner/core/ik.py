@@ -762,7 +762,7 @@ class _OnePose:
         self.c56, self.w6t = f[:3], f[3:]
         w, c = ik.axes.tolist(), ik.points.tolist()
         self.w1, self.w2, self.w5, self.w6 = w[0], w[1], w[4], w[5]
-        self.c1, self.c2 = c[0], c[1]
+        self.c1 = c[0]
         k = ik._w1_dot_w2
         self.k12 = k
         self.w1xw2 = ik._w1_cross_w2.tolist()
@@ -777,7 +777,6 @@ class _OnePose:
         self.k25w5 = [k25 * v for v in self.w5]
         RM, pM = ik.home_pose
         self.RM = RM.tolist()
-        self.e1, self.e2 = ik._e1.tolist(), ik._e2.tolist()
         self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
         self.n2n3sq = ik._n2 ** 2 + ik._n3 ** 2
         self.inv2n2n3 = 1.0 / (2.0 * ik._n2 * ik._n3)
@@ -797,6 +796,13 @@ class _OnePose:
         self.F = [(RM.T @ v).tolist() for v in (E0, E1, E2)]
         self.B = [(RM.T @ v).tolist() for v in (c[4] - c[5] + A0, A1, A2)]
         self.H = (RM.T @ (c[5] - pM)).tolist()
+        # The end of _arm projects Rot(w1, -q1) (R x + P - c1) + c1 - c2 on e1 and e2; that
+        # is (R^T e') . x + e' . (P - c1) + e . (c1 - c2) with e' = Rot(w1, q1) e = e0 +
+        # cos q1 e1 + sin q1 e2 (its parts along w1, normal to it, and w1 x e).
+        w1 = ik.axes[0]
+        self.E = [[(w1 * (w1 @ e)).tolist(), (e - w1 * (w1 @ e)).tolist(),
+                   np.cross(w1, e).tolist()] for e in (ik._e1, ik._e2)]
+        self.k12c = [float(e @ (c[0] - c[1])) for e in (ik._e1, ik._e2)]
 
     @staticmethod
     def _turn(w, c, q, x, point):
@@ -932,34 +938,24 @@ class _OnePose:
         p0 += H0
         p1 += H1
         p2 += H2
-        # Into the base frame (R, then + P, minus c1 for the turn about axis 1).
+        # Projected on e1, e2 turned by +q1 about axis 1, through R^T (see __init__).
+        co, si = math.cos(q1), math.sin(q1)
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = self.E[0]
+        e10, e11, e12 = x0 + co * y0 + si * z0, x1 + co * y1 + si * z1, x2 + co * y2 + si * z2
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = self.E[1]
+        e20, e21, e22 = x0 + co * y0 + si * z0, x1 + co * y1 + si * z1, x2 + co * y2 + si * z2
+        a0 = r00 * e10 + r10 * e11 + r20 * e12
+        a1 = r01 * e10 + r11 * e11 + r21 * e12
+        a2 = r02 * e10 + r12 * e11 + r22 * e12
+        b0 = r00 * e20 + r10 * e21 + r20 * e22
+        b1 = r01 * e20 + r11 * e21 + r21 * e22
+        b2 = r02 * e20 + r12 * e21 + r22 * e22
+        q234 = math.atan2(b0 * g0 + b1 * g1 + b2 * g2, a0 * g0 + a1 * g1 + a2 * g2)
         o0, o1, o2 = self.c1
-        g0, g1, g2 = (r00 * g0 + r01 * g1 + r02 * g2, r10 * g0 + r11 * g1 + r12 * g2,
-                      r20 * g0 + r21 * g1 + r22 * g2)
-        p0, p1, p2 = (r00 * p0 + r01 * p1 + r02 * p2 + P[0] - o0,
-                      r10 * p0 + r11 * p1 + r12 * p2 + P[1] - o1,
-                      r20 * p0 + r21 * p1 + r22 * p2 + P[2] - o2)
-        # Turned by -q1 about axis 1 (through c1).
-        a0, a1, a2 = self.w1
-        co, si = math.cos(q1), -math.sin(q1)
-        ec = 1.0 - co
-        dg = (a0 * g0 + a1 * g1 + a2 * g2) * ec
-        dp = (a0 * p0 + a1 * p1 + a2 * p2) * ec
-        g0, g1, g2 = (g0 * co + (a1 * g2 - a2 * g1) * si + a0 * dg,
-                      g1 * co + (a2 * g0 - a0 * g2) * si + a1 * dg,
-                      g2 * co + (a0 * g1 - a1 * g0) * si + a2 * dg)
-        p0, p1, p2 = (p0 * co + (a1 * p2 - a2 * p1) * si + a0 * dp + o0,
-                      p1 * co + (a2 * p0 - a0 * p2) * si + a1 * dp + o1,
-                      p2 * co + (a0 * p1 - a1 * p0) * si + a2 * dp + o2)
-        e10, e11, e12 = self.e1
-        e20, e21, e22 = self.e2
-        q234 = math.atan2(e20 * g0 + e21 * g1 + e22 * g2, e10 * g0 + e11 * g1 + e12 * g2)
-        o0, o1, o2 = self.c2
-        p0 -= o0
-        p1 -= o1
-        p2 -= o2
-        D0 = e10 * p0 + e11 * p1 + e12 * p2
-        D1 = e20 * p0 + e21 * p1 + e22 * p2
+        o0, o1, o2 = P[0] - o0, P[1] - o1, P[2] - o2
+        k1, k2 = self.k12c
+        D0 = a0 * p0 + a1 * p1 + a2 * p2 + e10 * o0 + e11 * o1 + e12 * o2 + k1
+        D1 = b0 * p0 + b1 * p1 + b2 * p2 + e20 * o0 + e21 * o1 + e22 * o2 + k2
         cos = (D0 * D0 + D1 * D1 - self.n2n3sq) * self.inv2n2n3
         if cos > 1.0:
             if cos > 1.0 + 1e-9:
