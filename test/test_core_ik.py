@@ -607,6 +607,51 @@ def test_panda_ik_is_closed_form_verified_and_nearest(warm):
         assert stepped > 0                        # from home q7 often has to move
 
 
+def test_panda_ik_without_a_branch_at_the_seed_q7_takes_a_near_numeric_answer_first(
+        monkeypatch):
+    # Warm seeds whose q7 has no branch inside the limits: the numeric attempt from the
+    # seed answers, without stepping q7, when it is nearer than Q7_STEP (every answer at
+    # a stepped q7 is at least that far); the answer is the nearer of the attempt and the
+    # first verified stepped branch, as when both are computed.
+    model = RobotModel.load('panda')
+    ik = model.spherical_shoulder_ik
+    lower, upper = model.lower.tolist(), model.upper.tolist()
+    stepped = []
+    candidates = ik.q7_candidates
+    monkeypatch.setattr(ik, 'q7_candidates', lambda *a: stepped.append(1) or candidates(*a))
+    cases = shortcut = 0
+    for generator in (30, 31, 32, 33):
+        rng = np.random.default_rng(generator)
+        Q = random_q(model, 200, int(rng.integers(1000)))
+        S = np.clip(Q + rng.uniform(-0.01, 0.01, Q.shape), model.lower, model.upper)
+        for q, seed in zip(Q, S):
+            target = model.fk(q)
+            P, R = target.translation.tolist(), target.rotation.tolist()
+            if ik.nearest(P, R, seed.tolist(), lower, upper, seed[6]) is not None:
+                continue
+            cases += 1
+            del stepped[:]
+            res = model.ik(target, seed)
+            assert res.success and model.within_limits(res.q)
+            attempt = model.ik(target, seed, IKOptions(analytic=False, max_restarts=0))
+            held = None
+            for q7 in list(candidates(seed[6], model.lower[6], model.upper[6]))[1:]:
+                held = ik.nearest(P, R, seed.tolist(), lower, upper, q7)
+                if held is not None:
+                    break
+            d_attempt = np.linalg.norm(attempt.q - seed) if attempt.success else np.inf
+            d_held = np.linalg.norm(np.array(held) - seed) if held is not None else np.inf
+            assert d_held >= ik.Q7_STEP
+            if d_attempt < ik.Q7_STEP:
+                shortcut += 1
+                assert not stepped and res.solver == 'numeric'
+                np.testing.assert_array_equal(res.q, attempt.q)
+            else:
+                assert stepped
+            assert np.linalg.norm(res.q - seed) <= min(d_attempt, d_held) + 1e-9
+    assert cases >= 4 and shortcut >= 2, (cases, shortcut)
+
+
 def test_q7_candidates_step_away_from_the_seed_inside_the_limits():
     ik = robot('panda').spherical_shoulder_ik
     got = list(ik.q7_candidates(0.1, -1.0, 1.0))

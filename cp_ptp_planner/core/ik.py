@@ -1939,6 +1939,20 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
     return None
 
 
+def _seed_attempt(robot, oMdes, seed, opts, target):
+    """Return the numeric solver's attempt from ``seed`` (no restarts) if it succeeds.
+
+    Only tried when the seed's own pose is within ``_NEAR_POSE`` (m + rad) of the target.
+    """
+    dp, dr = _tip_errors(robot, np.minimum(np.maximum(seed, robot.lower), robot.upper),
+                         target)
+    if dp + dr >= _NEAR_POSE:
+        return None
+    once = _DEFAULT_ONCE if opts is _DEFAULT_IK else replace(opts, max_restarts=0)
+    alt = robot._numeric_ik.solve(oMdes, seed, once)
+    return alt if alt.success else None
+
+
 def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     """Return the verified closed-form solution of a seven-joint arm, or None.
 
@@ -1947,7 +1961,10 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     more than ``_NEAR_JOINT`` from a seed whose own pose is within ``_NEAR_POSE`` of the
     target is compared with the numeric solver's attempt from the seed, and the nearer
     one is returned: holding the last joint moves the others far near a singularity or a
-    limit, where the numeric solver moves the last joint a little instead.
+    limit, where the numeric solver moves the last joint a little instead. When nothing
+    at the seed's angle verifies, that attempt comes first: every answer at another
+    angle is at least ``Q7_STEP`` from the seed (in the last joint alone), so an attempt
+    nearer than that is the answer and no other angle is tried.
     """
     seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
     res = None
@@ -1957,7 +1974,13 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     q = solver.nearest(position, rows, seed_list, lower, upper, q7)
     if q is not None:
         res = _verified(robot, np.array(q), target, opts, 0)
+    tried = False
     if res is None:
+        alt, tried = _seed_attempt(robot, oMdes, seed, opts, target), True
+        if alt is not None:
+            gap = alt.q - seed
+            if gap.dot(gap) < solver.Q7_STEP ** 2:
+                return alt
         candidates = solver.q7_candidates(seed_list[6], lower[6], upper[6])
         next(candidates)                                  # the seed's, done above
         for q7 in candidates:
@@ -1972,14 +1995,11 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     s0, s1, s2, s3, s4, s5, s6 = seed_list
     if max(abs(a0 - s0), abs(a1 - s1), abs(a2 - s2), abs(a3 - s3), abs(a4 - s4),
            abs(a5 - s5), abs(a6 - s6)) > _NEAR_JOINT:
-        dp, dr = _tip_errors(robot, np.minimum(np.maximum(seed, robot.lower), robot.upper),
-                             target)
-        if dp + dr < _NEAR_POSE:
-            once = _DEFAULT_ONCE if opts is _DEFAULT_IK else replace(opts, max_restarts=0)
-            alt = robot._numeric_ik.solve(oMdes, seed, once)
-            gap = res.q - seed
-            if alt.success and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
-                return alt
+        if not tried:
+            alt = _seed_attempt(robot, oMdes, seed, opts, target)
+        gap = res.q - seed
+        if alt is not None and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
+            return alt
     return res
 
 
