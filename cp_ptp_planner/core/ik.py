@@ -156,7 +156,9 @@ class IKResult:
     :ivar q: the solution (on failure: the best configuration found), ``(n,)``.
     :ivar iterations: iterations used over all attempts (for a closed-form answer: the
         Newton polish steps, 0 to 3).
-    :ivar residual: norm of the remaining SE(3) error ``log6`` at ``q``.
+    :ivar residual: norm of the remaining SE(3) error ``log6`` at ``q`` (of a closed-form
+        answer ``sqrt(position_error^2 + orientation_error^2)``, the same to a relative
+        ``orientation_error^2 / 12``).
     :ivar reason: ``'converged'`` or, on failure, why, in words.
     :ivar position_error: distance of the tip from the target position (m).
     :ivar orientation_error: rotation angle between tip and target orientation (rad).
