@@ -256,6 +256,25 @@ def test_tip_errors_are_the_distance_and_angle_of_log6(name, kwargs):
                                     abs=1e-14)
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.floats(0.0, math.pi), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+       st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3))
+def test_tip_errors_over_every_rotation_angle_property(angle, axis, offset):
+    # The angle from 0 to pi (where sin(theta / 2) reaches 1), the offset any direction.
+    model = robot('ur5')
+    w = np.array(axis)
+    if np.linalg.norm(w) < 1e-3:
+        w = np.array([0.0, 0.0, 1.0])
+    w /= np.linalg.norm(w)
+    q = model.home + 0.3
+    tip = model.fk(q)
+    target = pin.SE3(tip.rotation @ pin.exp3(angle * w), tip.translation + np.array(offset))
+    e_p, e_r = ik_module._tip_errors(model, q, (target.rotation.tolist(),
+                                                target.translation.tolist()))
+    assert e_p == pytest.approx(np.linalg.norm(offset), rel=1e-12, abs=1e-15)
+    assert e_r == pytest.approx(angle, rel=1e-9, abs=1e-7 if angle > 3.1 else 1e-14)
+
+
 def test_verification_applies_each_tolerance_to_its_error():
     # Joint 1 turned by 1e-5 rad moves the tip by ~1e-5 m (r > 0.1 m) and turns it by
     # 1e-5 rad; the last joint (its axis through the tip) turns it only.
