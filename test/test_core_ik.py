@@ -176,6 +176,25 @@ def test_ik_is_closed_form_verified_and_inside_the_limits(name):
         assert np.linalg.norm(res.q - model.home) <= np.linalg.norm(true - model.home) + 1e-9
 
 
+def test_ik_closed_form_is_verified_in_a_base_frame_other_than_the_world():
+    # The check compares Pinocchio's tip with the target in the model's world frame: the
+    # target given in a rotated base frame is moved there first (else every closed-form
+    # answer would fail the check and the numeric solver answer).
+    model = robot('ur5', base_frame='base')
+    assert not model._base_is_world
+    rng = np.random.default_rng(24)
+    for q in random_q(model, 100, 25):
+        target = model.fk(q)
+        for seed in (model.home, np.clip(q + rng.uniform(-0.01, 0.01, 6), model.lower,
+                                         model.upper)):
+            res = model.ik(target, seed)
+            assert res.success and res.solver == 'analytic'
+            pose = model.fk(res.q)
+            assert np.linalg.norm(pose.translation - target.translation) <= TOL
+            assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+            assert max(res.position_error, res.orientation_error) <= TOL
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
        st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6))
