@@ -1,5 +1,7 @@
 """The planning facade: every motion type planned, checked and reported; bad input refused."""
 
+from dataclasses import replace
+
 from hypothesis import given, settings as hsettings, strategies as st
 import numpy as np
 import pinocchio as pin
@@ -764,3 +766,65 @@ def test_an_interpolant_beyond_a_joint_limit_falls_back(ur5, monkeypatch):
     assert seen == [False] and plan.info['ik_rate'] == 1000
     assert np.abs(plan.velocities[:, j]).max() <= limits[j] * (1 + 1e-6)
     assert_within_limits(plan, ur5)
+
+
+def _lin_at_250(planner):
+    planner = with_settings(planner, sampling_rate=250.0)
+    q0 = np.asarray(planner.robot.home, dtype=float)
+    start = planner.robot.fk(q0)
+    goal = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.1, 0.0]))
+    return planner, q0, planner.plan_lin(q0, goal)
+
+
+def test_cp_check_reuses_the_ik_pass_fk_of_the_same_samples(planner):
+    planner, q0, plan = _lin_at_250(planner)
+    jt = plan.trajectory
+    cartesian, times, Q, P, R, state = jt.sample_poses
+    assert cartesian is jt.cartesian
+    np.testing.assert_array_equal(times, plan.times)
+    np.testing.assert_array_equal(Q, plan.positions)
+    # The plan's TCP poses are Pinocchio's FK of its samples (the IK pass's verification).
+    P_ref, R_ref = planner.robot.fk_batch(plan.positions)
+    np.testing.assert_allclose(plan.tcp_positions, P_ref, atol=1e-12)
+    np.testing.assert_allclose(plan.tcp_rotations, R_ref, atol=1e-12)
+    assert plan.tcp_positions is P
+    for ours, ref in zip(state, cartesian.sample_state(times)):
+        np.testing.assert_array_equal(ours, ref)
+    assert plan.info['peak_tcp_acceleration'] == pytest.approx(
+        float(np.max(np.linalg.norm(state[4], axis=1))), rel=1e-12)
+
+
+def _finish(planner, jt):
+    return planner._finish('lin', jt, np.zeros((2, 3)), None, 1.0, {}, 0.0, planner.settings,
+                           goal=None, cartesian=jt.cartesian)
+
+
+def test_cp_check_runs_on_the_reused_poses(planner):
+    # A TCP off the path in the reused FK is reported: the check uses them, it is not skipped.
+    planner, q0, plan = _lin_at_250(planner)
+    jt = plan.trajectory
+    cartesian, times, Q, P, R, state = jt.sample_poses
+    off = P.copy()
+    off[40] += np.array([0.0, 0.0, 2e-3])
+    with pytest.raises(UnreachableError, match='leaves the planned path by 2 mm'):
+        _finish(planner, replace(jt, sample_poses=(cartesian, times, Q, off, R, state)))
+    # Poses of other samples (other times, other positions, another Cartesian trajectory)
+    # are not taken: the FK is computed again and the plan is right.
+    for kept in ((cartesian, times + 1e-3, Q, off, R, state),
+                 (cartesian.time_scaled(1.0), times, Q, off, R, state)):
+        again = _finish(planner, replace(jt, sample_poses=kept))
+        np.testing.assert_allclose(again.tcp_positions, P, atol=1e-12)
+    moved = replace(jt, positions=jt.positions + 1e-12,
+                    sample_poses=(cartesian, times, Q, off, R, state))
+    np.testing.assert_allclose(_finish(planner, moved).tcp_positions, P, atol=1e-9)
+
+
+def test_cp_check_without_closed_form_computes_the_fk():
+    # Newton tracking (the Panda) keeps no poses: the planner's check computes the FK.
+    settings = PlannerSettings().with_changes({'robot': 'panda', 'sampling_rate': 250.0})
+    panda = Planner(load_robot(settings), settings)
+    assert panda.robot.analytic_ik is None
+    planner, q0, plan = _lin_at_250(panda)
+    assert plan.trajectory.sample_poses is None
+    np.testing.assert_allclose(plan.tcp_positions, planner.robot.fk_batch(plan.positions)[0],
+                               atol=1e-12)

@@ -106,6 +106,11 @@ class JointPathResult(SampledJointTrajectory):
     :ivar retiming: what the slow-down used: ``'none'``, ``'limits'``, ``'uniform'``,
         ``'optimal'``, or ``'limits+uniform'`` / ``'optimal+uniform'`` with a final uniform
         scaling.
+    :ivar sample_poses: ``(cartesian, times, Q, tcp_positions, tcp_rotations, state)`` when
+        the closed form's verification measured the samples: Pinocchio's FK of ``Q`` (the
+        ``positions`` it solved) and ``cartesian.sample_state(times)`` (``P, R, v, w, a,
+        alpha``), so the planner's check of the same samples needs neither again; ``None``
+        otherwise (Newton tracking).
     """
 
     slowdown_factor: float = 1.0
@@ -118,6 +123,7 @@ class JointPathResult(SampledJointTrajectory):
     rounds: int = 1
     retiming: str = 'none'
     joint_names: list = field(default_factory=list)
+    sample_poses: object = field(default=None, compare=False, repr=False)
 
 
 def _sample_times(duration, rate):
@@ -164,6 +170,8 @@ class _Tracker:
         self.last_fk = None
         #: ``(trajectory, times, P, R)``: the poses the last pass solved for.
         self.last_poses = None
+        #: ``(v, w, a, alpha)`` of the last pass in time (``None`` after a geometric one).
+        self.last_rates = None
         #: ``(key, start configuration, branch)``: the closed form's choice at the first
         #: sample of the last pass (re-timing rounds start at the same pose and seed).
         self.start_branch = None
@@ -250,6 +258,7 @@ def _track(ct, tracker, times, q0, geometric=False, accept=None):
     accel = np.hstack([a, alpha])
     tracker.last_fk = None
     tracker.last_poses = (ct, times, P, R)
+    tracker.last_rates = None if geometric else (v, w, a, alpha)
     if tracker.analytic is not None:
         closed = _track_closed_form(tracker, times, q0, P, R, twist, accel, accept)
         if closed is not None:
@@ -823,9 +832,12 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
     last = tracker.last_poses
     same_poses = last is not None and last[0] is current and last[1] is times
     fk = tracker.last_fk if tracker.last_fk is not None and tracker.last_fk[0] is Q else None
+    sample_poses = None
     if fk is not None and same_poses:
         # The closed form's verification measured these samples against these poses.
         e_p, e_r = fk[3:]
+        if tracker.last_rates is not None:
+            sample_poses = (current, times) + fk[:3] + (tuple(last[2:]) + tracker.last_rates,)
     else:
         positions, rotations = fk[1:3] if fk is not None else robot.fk_batch(Q)
         P_ideal, R_ideal = last[2:] if same_poses else current.sample_arrays(times)
@@ -839,7 +851,7 @@ def to_joint_trajectory(ct, robot, seed_q, rate, *, ik_options=None, max_slowdow
                            max_path_deviation=dev_p, max_orientation_deviation=dev_r,
                            min_singular_value=float(SV.min()), velocity_ratio=rv,
                            acceleration_ratio=ra, rounds=rounds, retiming=used,
-                           joint_names=list(robot.joint_names))
+                           joint_names=list(robot.joint_names), sample_poses=sample_poses)
 
 
 def _optimal(ct, tracker, q0, samples, v_max, a_max):

@@ -851,8 +851,12 @@ class Planner:
         info = dict(info)
         self._check_collisions(kind, trajectory, times, q, qd, s, info)
         if verified is None:
-            with self._lock:
-                P, R = self._fk(q)
+            measured = _measured_samples(trajectory, times, q, cartesian)
+            if measured is None:
+                with self._lock:
+                    P, R = self._fk(q)
+            else:
+                P, R, state = measured
         if cartesian is not None:
             if cartesian.duration > 0 and not math.isclose(
                     float(cartesian.duration), float(trajectory.duration), rel_tol=1e-6,
@@ -930,6 +934,29 @@ class Planner:
                 f'{kind}: the TCP orientation leaves the planned one by {angle[k]:.3g} rad at '
                 f't = {times[k]:.4g} s (inverse kinematics did not follow the path there)')
         return float(np.max(np.linalg.norm(a, axis=1))) if times.size else 0.0
+
+
+def _measured_samples(trajectory, times, q, cartesian):
+    """TCP poses and Cartesian state the IK pass computed for exactly these samples.
+
+    The closed form's verification took Pinocchio's FK of every sample it kept and the
+    path's state at their times (``JointPathResult.sample_poses``); when ``q`` is the
+    configurations it measured (bit for bit, at the same times) and ``cartesian`` the
+    trajectory they were solved on, not to be time-scaled, its FK and state are those of
+    ``q``: the checks of :meth:`Planner._finish` run on them instead of computing them
+    again.
+
+    :returns: ``(P, R, state)`` or ``None`` (compute them).
+    """
+    kept = getattr(trajectory, 'sample_poses', None)
+    if kept is None or cartesian is None or kept[0] is not cartesian:
+        return None
+    if not math.isclose(float(cartesian.duration), float(trajectory.duration), rel_tol=1e-6,
+                        abs_tol=1e-9):
+        return None
+    if not (np.array_equal(kept[1], times) and np.array_equal(kept[2], q)):
+        return None
+    return kept[3], kept[4], kept[5]
 
 
 def _first_violation(kind, what, times, values, low, high, names, unit, error, nominal):
