@@ -320,6 +320,18 @@ def test_fk_batch_matches_fk():
         robot('ur5').fk_batch(np.zeros((3, 5)))
 
 
+def test_fk_batch_shapes_and_fresh_arrays():
+    model = robot('ur5')
+    positions, rotations = model.fk_batch(np.zeros((0, 6)))
+    assert positions.shape == (0, 3) and rotations.shape == (0, 3, 3)
+    Q = random_configurations(model, 4, 7)
+    p1, r1 = model.fk_batch(Q)
+    assert p1.shape == (4, 3) and r1.shape == (4, 3, 3)
+    model.fk_batch(Q[::-1])          # a second call must not overwrite the first result
+    np.testing.assert_array_equal(p1[0], model.fk(Q[0]).translation)
+    np.testing.assert_array_equal(r1[3], model.fk(Q[3]).rotation)
+
+
 def test_fk_returns_a_copy():
     model = robot('ur5')
     a = model.fk(model.home)

@@ -525,16 +525,14 @@ class RobotModel:
                 f'got shape {Q.shape}')
         if not np.all(np.isfinite(Q)):
             raise InvalidInputError('Q contains NaN or Inf')
-        # One homogeneous matrix per configuration (a single conversion to numpy instead
-        # of one for the translation and one for the rotation), stacked once.
+        positions = np.empty((len(Q), 3))
+        rotations = np.empty((len(Q), 3, 3))
         model, data, fid = self.model, self.data, self._tip_id
-        forward, frame = pin.forwardKinematics, pin.updateFramePlacement
-        poses = []
-        for q in Q:
-            forward(model, data, q)
-            poses.append(frame(model, data, fid).homogeneous)
-        H = np.array(poses).reshape(len(Q), 4, 4)
-        positions, rotations = H[:, :3, 3], H[:, :3, :3]
+        for k, q in enumerate(Q):
+            pin.forwardKinematics(model, data, q)
+            oMf = pin.updateFramePlacement(model, data, fid)
+            positions[k] = oMf.translation
+            rotations[k] = oMf.rotation
         if not self._base_is_world:
             R, p = self._bMo.rotation, self._bMo.translation
             positions = positions @ R.T + p
