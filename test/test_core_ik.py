@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cp_ptp_planner.core import ik as ik_module
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_circ, plan_lin
 from cp_ptp_planner.core.errors import InvalidInputError, SingularityError
 from cp_ptp_planner.core.ik import batched_log3, IKOptions, nearest_turns
@@ -175,6 +176,25 @@ def test_ik_is_closed_form_verified_and_inside_the_limits(name):
         assert np.linalg.norm(res.q - model.home) <= np.linalg.norm(true - model.home) + 1e-9
 
 
+def test_ik_closed_form_is_verified_in_a_base_frame_other_than_the_world():
+    # The check compares Pinocchio's tip with the target in the model's world frame: the
+    # target given in a rotated base frame is moved there first (else every closed-form
+    # answer would fail the check and the numeric solver answer).
+    model = robot('ur5', base_frame='base')
+    assert not model._base_is_world
+    rng = np.random.default_rng(24)
+    for q in random_q(model, 100, 25):
+        target = model.fk(q)
+        for seed in (model.home, np.clip(q + rng.uniform(-0.01, 0.01, 6), model.lower,
+                                         model.upper)):
+            res = model.ik(target, seed)
+            assert res.success and res.solver == 'analytic'
+            pose = model.fk(res.q)
+            assert np.linalg.norm(pose.translation - target.translation) <= TOL
+            assert np.linalg.norm(pin.log3(target.rotation.T @ pose.rotation)) <= TOL
+            assert max(res.position_error, res.orientation_error) <= TOL
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
        st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6))
@@ -230,6 +250,75 @@ def test_ik_wrap_choice_stays_inside_narrowed_limits():
     assert res.solver == 'analytic' and model.within_limits(res.q)
     assert np.linalg.norm(res.q - seed) <= np.linalg.norm(q - seed) + 1e-9
     assert max(res.position_error, res.orientation_error) <= TOL
+
+
+@pytest.mark.parametrize('name,kwargs', [('ur5', {}), ('ur5', {'base_frame': 'base'}),
+                                         ('panda', {})])
+def test_tip_errors_are_the_distance_and_angle_of_log6(name, kwargs):
+    # The float errors of the closed-form verification are the tip's distance and
+    # rotation angle from the target, as Pinocchio's log6 of bMdes^-1 bMtip gives them,
+    # from 1e-9 to 3 rad and m (also when the base frame is not the world frame).
+    model = robot(name, **kwargs)
+    assert model._base_is_world == (not kwargs)
+    rng = np.random.default_rng(21)
+    for q, scale in zip(random_q(model, 300, 22), np.geomspace(1e-9, 3.0, 300)):
+        twist = rng.normal(size=6)
+        twist[:3] *= scale / np.linalg.norm(twist[:3])
+        twist[3:] *= scale / np.linalg.norm(twist[3:])
+        target = model.fk(q) * pin.exp6(pin.Motion(twist))
+        _, oMdes, rows, position = ik_module._parse_target(model, target)
+        e_p, e_r = ik_module._tip_errors(
+            model, q, ik_module._world_target(model, oMdes, rows, position))
+        dM = target.actInv(model.fk(q))
+        assert e_p == pytest.approx(np.linalg.norm(dM.translation), rel=1e-9, abs=1e-15)
+        assert e_r == pytest.approx(np.linalg.norm(pin.log3(dM.rotation)), rel=1e-9,
+                                    abs=1e-14)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(0.0, math.pi), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+       st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3))
+def test_tip_errors_over_every_rotation_angle_property(angle, axis, offset):
+    # The angle from 0 to pi (where sin(theta / 2) reaches 1), the offset any direction.
+    model = robot('ur5')
+    w = np.array(axis)
+    if np.linalg.norm(w) < 1e-3:
+        w = np.array([0.0, 0.0, 1.0])
+    w /= np.linalg.norm(w)
+    q = model.home + 0.3
+    tip = model.fk(q)
+    target = pin.SE3(tip.rotation @ pin.exp3(angle * w), tip.translation + np.array(offset))
+    e_p, e_r = ik_module._tip_errors(model, q, (target.rotation.tolist(),
+                                                target.translation.tolist()))
+    assert e_p == pytest.approx(np.linalg.norm(offset), rel=1e-12, abs=1e-15)
+    assert e_r == pytest.approx(angle, rel=1e-9, abs=1e-7 if angle > 3.1 else 1e-14)
+
+
+def test_verification_applies_each_tolerance_to_its_error():
+    # Joint 1 turned by 1e-5 rad moves the tip by ~1e-5 m (r > 0.1 m) and turns it by
+    # 1e-5 rad; the last joint (its axis through the tip) turns it only.
+    model = robot('ur5')
+    q = random_q(model, 1, 23)[0]
+    target = model.fk(q)
+    world = (target.rotation.tolist(), target.translation.tolist())
+    base_q = q.copy()
+
+    def verified(dq, **tolerances):
+        return ik_module._verified(model, base_q + dq, world, IKOptions(**tolerances), 0)
+
+    turn1, turn6 = np.eye(6)[0] * 1e-5, np.eye(6)[5] * 1e-5
+    assert verified(turn1, position_tolerance=1e-6, orientation_tolerance=1.0) is None
+    assert verified(turn1, position_tolerance=1.0, orientation_tolerance=1e-6) is None
+    res = verified(turn1, position_tolerance=1e-3, orientation_tolerance=1e-3)
+    assert res.success and res.solver == 'analytic' and 1e-6 < res.position_error < 1e-3
+    assert res.orientation_error == pytest.approx(1e-5, rel=1e-6)
+    dM = target.actInv(model.fk(base_q + turn1))
+    assert res.residual == pytest.approx(np.linalg.norm(pin.log6(dM).vector), rel=1e-9)
+    assert verified(turn6, position_tolerance=1e-9, orientation_tolerance=1e-6) is None
+    res = verified(turn6, position_tolerance=1e-9, orientation_tolerance=2e-5)
+    assert res.position_error < 1e-9
+    assert res.orientation_error == pytest.approx(1e-5, rel=1e-6)
+    assert verified(np.zeros(6)).orientation_error < 1e-12
 
 
 def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
@@ -554,6 +643,51 @@ def test_panda_ik_is_closed_form_verified_and_nearest(warm):
     assert analytic > 250
     if not warm:
         assert stepped > 0                        # from home q7 often has to move
+
+
+def test_panda_ik_without_a_branch_at_the_seed_q7_takes_a_near_numeric_answer_first(
+        monkeypatch):
+    # Warm seeds whose q7 has no branch inside the limits: the numeric attempt from the
+    # seed answers, without stepping q7, when it is nearer than Q7_STEP (every answer at
+    # a stepped q7 is at least that far); the answer is the nearer of the attempt and the
+    # first verified stepped branch, as when both are computed.
+    model = RobotModel.load('panda')
+    ik = model.spherical_shoulder_ik
+    lower, upper = model.lower.tolist(), model.upper.tolist()
+    stepped = []
+    candidates = ik.q7_candidates
+    monkeypatch.setattr(ik, 'q7_candidates', lambda *a: stepped.append(1) or candidates(*a))
+    cases = shortcut = 0
+    for generator in (30, 31, 32, 33):
+        rng = np.random.default_rng(generator)
+        Q = random_q(model, 200, int(rng.integers(1000)))
+        S = np.clip(Q + rng.uniform(-0.01, 0.01, Q.shape), model.lower, model.upper)
+        for q, seed in zip(Q, S):
+            target = model.fk(q)
+            P, R = target.translation.tolist(), target.rotation.tolist()
+            if ik.nearest(P, R, seed.tolist(), lower, upper, seed[6]) is not None:
+                continue
+            cases += 1
+            del stepped[:]
+            res = model.ik(target, seed)
+            assert res.success and model.within_limits(res.q)
+            attempt = model.ik(target, seed, IKOptions(analytic=False, max_restarts=0))
+            held = None
+            for q7 in list(candidates(seed[6], model.lower[6], model.upper[6]))[1:]:
+                held = ik.nearest(P, R, seed.tolist(), lower, upper, q7)
+                if held is not None:
+                    break
+            d_attempt = np.linalg.norm(attempt.q - seed) if attempt.success else np.inf
+            d_held = np.linalg.norm(np.array(held) - seed) if held is not None else np.inf
+            assert d_held >= ik.Q7_STEP
+            if d_attempt < ik.Q7_STEP:
+                shortcut += 1
+                assert not stepped and res.solver == 'numeric'
+                np.testing.assert_array_equal(res.q, attempt.q)
+            else:
+                assert stepped
+            assert np.linalg.norm(res.q - seed) <= min(d_attempt, d_held) + 1e-9
+    assert cases >= 4 and shortcut >= 2, (cases, shortcut)
 
 
 def test_q7_candidates_step_away_from_the_seed_inside_the_limits():
