@@ -335,6 +335,23 @@ def test_spline_property_passes_points_continuously(points, kind, tau):
     assert spline.length >= np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() - 1e-9
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(_coord, _coord, _coord), min_size=2, max_size=6),
+       st.sampled_from(['hermite', 'bezier']), st.floats(0.5, 2.0))
+def test_spline_is_exactly_at_its_points_at_the_knots(points, kind, tau):
+    # Not to a tolerance: a CP motion through these points ends exactly at its goal.
+    pts = np.array(points)
+    if np.min(np.linalg.norm(np.diff(pts, axis=0), axis=1)) < 1e-2:
+        return
+    try:
+        spline = (HermiteSplinePath(pts) if kind == 'hermite'
+                  else BezierSplinePath(pts, tau=tau))
+    except DegenerateGeometryError:
+        return
+    np.testing.assert_array_equal(spline.positions(spline.knots), pts)
+    np.testing.assert_array_equal(spline.positions(spline.length), pts[-1])
+
+
 @pytest.mark.parametrize('make', [lambda: HermiteSplinePath(SLIDE_POINTS),
                                   lambda: BezierSplinePath(SLIDE_POINTS, tau=1.3)])
 def test_arc_within_matches_the_speed_integrated_from_the_derivative_vectors(make):

@@ -300,7 +300,13 @@ class _CubicSplinePath(Path):
         return np.linalg.norm(self._poly(seg, u, 1), axis=1)
 
     def _point(self, seg, u):
-        return self._poly(seg, u, 0)
+        # The power basis sums c0 + c1 + c2 + c3 at u = 1, a rounding away from the
+        # segment's end point; the curve passes through its points exactly instead.
+        p = self._poly(seg, u, 0)
+        end = u >= 1.0
+        if end.any():
+            p[end] = self.waypoints[seg[end] + 1]
+        return p
 
     def _arc_within(self, seg, u, e=None):
         """Arc length from the start of segment ``seg`` to parameter ``u``.
@@ -368,7 +374,9 @@ class _CubicSplinePath(Path):
             new = u - step
             bad = (new < lo) | (new > hi)
             u = np.where(bad, 0.5 * (lo + hi), new)
-        return seg, u
+        # The path's end is u = 1 of its last segment (no Newton rounding there), so the
+        # curve ends exactly at its last point (the others are at u = 0 of theirs).
+        return seg, np.where(s >= self.length, 1.0, u)
 
     def derivatives(self, s):
         """See :meth:`Path.derivatives`: ``dp/ds = p'/|p'|``, ``d2p/ds2 = p''_perp/|p'|^2``."""

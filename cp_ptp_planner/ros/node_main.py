@@ -7,13 +7,12 @@ exception was never retrieved". :func:`settle_executor` ends an executor in the 
 order; :class:`SpinThread` and :func:`run_node` use it.
 """
 
-import os
 import threading
 import time
 import traceback
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, ShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, ShutdownException
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
@@ -78,27 +77,6 @@ def handed_out_callbacks(executor):
     :returns: a list of futures (``done()`` tells whether the callback has returned).
     """
     return list(getattr(executor, '_futures', ()))
-
-
-def events_executor(context=None):
-    """Make a single-threaded executor with little Python work per callback.
-
-    rclpy's C++ ``EventsExecutor`` (``rclpy.experimental``) where this rclpy has it: per
-    message or timer tick it costs a fraction of the Python ``SingleThreadedExecutor``'s
-    wait-set rebuild, which in the trajectory server is time the setpoint stream would wait
-    for the GIL. Set ``CP_PTP_PYTHON_EXECUTOR=1`` to get the Python one.
-
-    :param context: the rclpy context (``None``: the default one).
-    :returns: the executor.
-    """
-    if not os.environ.get('CP_PTP_PYTHON_EXECUTOR'):
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            pass
-        else:
-            return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
 
 
 def settle_executor(executor, timeout=5.0):
