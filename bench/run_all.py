@@ -12,7 +12,8 @@ import subprocess
 import sys
 
 HERE = pathlib.Path(__file__).resolve().parent
-ORDER = ('ik.py', 'ptp.py', 'cartesian.py', 'collision.py', 'override.py', 'stream.py')
+ORDER = ('ik.py', 'ptp.py', 'cartesian.py', 'lin_planning.py', 'collision.py', 'override.py',
+         'stream.py')
 
 
 def main(argv=None):
