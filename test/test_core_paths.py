@@ -327,29 +327,13 @@ def test_spline_property_passes_points_continuously(points, kind, tau):
     except DegenerateGeometryError as err:     # back-and-forth points: a cusp
         assert 'zero' in str(err) or 'cusp' in str(err)
         return
-    np.testing.assert_allclose(spline.positions(spline.knots), pts, atol=1e-8)
-    np.testing.assert_allclose(spline.positions(0.0), pts[0], atol=1e-12)
-    np.testing.assert_allclose(spline.positions(spline.length), pts[-1], atol=1e-12)
+    # Exactly, not to a tolerance: a CP motion through these points ends at its goal.
+    np.testing.assert_array_equal(spline.positions(spline.knots), pts)
+    np.testing.assert_array_equal(spline.positions(0.0), pts[0])
+    np.testing.assert_array_equal(spline.positions(spline.length), pts[-1])
     if pts.shape[0] > 2:
         assert _tangent_jumps(spline)[:, 0].max() < 1e-9
     assert spline.length >= np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() - 1e-9
-
-
-@settings(max_examples=25, deadline=None)
-@given(st.lists(st.tuples(_coord, _coord, _coord), min_size=2, max_size=6),
-       st.sampled_from(['hermite', 'bezier']), st.floats(0.5, 2.0))
-def test_spline_is_exactly_at_its_points_at_the_knots(points, kind, tau):
-    # Not to a tolerance: a CP motion through these points ends exactly at its goal.
-    pts = np.array(points)
-    if np.min(np.linalg.norm(np.diff(pts, axis=0), axis=1)) < 1e-2:
-        return
-    try:
-        spline = (HermiteSplinePath(pts) if kind == 'hermite'
-                  else BezierSplinePath(pts, tau=tau))
-    except DegenerateGeometryError:
-        return
-    np.testing.assert_array_equal(spline.positions(spline.knots), pts)
-    np.testing.assert_array_equal(spline.positions(spline.length), pts[-1])
 
 
 @pytest.mark.parametrize('make', [lambda: HermiteSplinePath(SLIDE_POINTS),

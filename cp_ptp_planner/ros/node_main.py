@@ -94,7 +94,53 @@ def settle_executor(executor, timeout=5.0):
     executor.shutdown(timeout_sec=timeout)
 
 
-class SpinThread:
+class _GuardedLoop:
+    """A daemon thread repeating :meth:`_step` until ``stop`` or the context's shutdown.
+
+    An exception escaping a step ends the thread (:meth:`is_alive` tells), or, with
+    ``on_error``, is handed to it (called inside ``except``) and the loop goes on. While
+    stopping or after the context has shut down it ends the thread quietly (entities may be
+    destroyed under a step then), as does rclpy's shutdown exception.
+    """
+
+    def __init__(self, context, name, on_error):
+        self._context = context
+        self._on_error = on_error
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start the thread; returns ``self``."""
+        self._thread.start()
+        return self
+
+    def _step(self):
+        raise NotImplementedError
+
+    def _run(self):
+        while self._context.ok() and not self._stopping.is_set():
+            try:
+                self._step()
+            except (ShutdownException, ExternalShutdownException, KeyboardInterrupt):
+                return
+            except Exception:  # noqa: B902  handed on, or re-raised unless stopping
+                if self._stopping.is_set() or not self._context.ok():
+                    return
+                if self._on_error is None:
+                    raise
+                self._on_error()
+
+    def is_alive(self):
+        """Tell whether the thread still runs."""
+        return self._thread.is_alive()
+
+    def _join(self, timeout):
+        self._stopping.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout)
+
+
+class SpinThread(_GuardedLoop):
     """Spin an executor in a daemon thread until :meth:`stop`.
 
     An exception escaping a callback ends the thread (:meth:`is_alive` tells), or, with
@@ -110,38 +156,14 @@ class SpinThread:
 
     def __init__(self, executor, context, name='spin', on_error=None):
         self.executor = executor
-        self._context = context
-        self._on_error = on_error
-        self._stopping = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        super().__init__(context, name, on_error)
 
-    def start(self):
-        """Start spinning; returns ``self``."""
-        self._thread.start()
-        return self
-
-    def _run(self):
-        while self._context.ok() and not self._stopping.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except (ShutdownException, ExternalShutdownException, KeyboardInterrupt):
-                return
-            except Exception:  # noqa: B902  handed on, or re-raised unless stopping
-                if self._stopping.is_set() or not self._context.ok():
-                    return
-                if self._on_error is None:
-                    raise
-                self._on_error()
-
-    def is_alive(self):
-        """Tell whether the thread still spins."""
-        return self._thread.is_alive()
+    def _step(self):
+        self.executor.spin_once(timeout_sec=0.1)
 
     def stop(self, timeout=5.0):
         """End the spin loop, join the thread, then :func:`settle_executor`."""
-        self._stopping.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=timeout)
+        self._join(timeout)
         settle_executor(self.executor, timeout)
 
 
@@ -287,7 +309,7 @@ class ThreadTimer:
         return True
 
 
-class SubscriptionPoller:
+class SubscriptionPoller(_GuardedLoop):
     """Wake a thread to take the messages of a subscription that no executor spins.
 
     An executor wakes the interpreter for every message: for ``joint_states`` at 250 Hz
@@ -324,20 +346,12 @@ class SubscriptionPoller:
             raise ValueError(f'SubscriptionPoller: the period must be > 0 s, got {period!r}')
         self.subscription = subscription
         self.period = float(period)
-        self._context = context
         self._on_ready = on_ready
         self._immediate = immediate
-        self._on_error = on_error
-        self._stopping = threading.Event()
         # Wakes the wait set on stop(); the wait set is made once and refilled per wait.
         self._guard = GuardCondition(None, None, context=context)
         self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-
-    def start(self):
-        """Start the thread; returns ``self``."""
-        self._thread.start()
-        return self
+        super().__init__(context, name, on_error)
 
     def take_all(self):
         """Take every message queued now, oldest first, without waiting.
@@ -362,27 +376,13 @@ class SubscriptionPoller:
             wait_set.add_guard_condition(self._guard.handle)
             wait_set.wait(int(self.period * 1e9))
 
-    def _run(self):
-        period = self.period
-        while self._context.ok() and not self._stopping.is_set():
-            try:
-                if self._immediate is not None and self._immediate():
-                    self._wait_for_message()
-                else:
-                    self._stopping.wait(period)     # cut short by stop()
-                if self._stopping.is_set():
-                    return
-                self._on_ready()
-            except Exception:  # noqa: B902  handed on, or re-raised unless stopping
-                if self._stopping.is_set() or not self._context.ok():
-                    return
-                if self._on_error is None:
-                    raise
-                self._on_error()
-
-    def is_alive(self):
-        """Tell whether the thread still runs."""
-        return self._thread.is_alive()
+    def _step(self):
+        if self._immediate is not None and self._immediate():
+            self._wait_for_message()
+        else:
+            self._stopping.wait(self.period)     # cut short by stop()
+        if not self._stopping.is_set():
+            self._on_ready()
 
     def stop(self, timeout=5.0):
         """End the thread and join it (an ``on_ready`` in progress finishes first)."""
@@ -391,8 +391,7 @@ class SubscriptionPoller:
             self._guard.trigger()
         except Exception:  # noqa: B902  the context is gone: nothing waits on it
             pass
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=timeout)
+        self._join(timeout)
         try:
             self._guard.destroy()
         except Exception:  # noqa: B902  destroyed with its context already
