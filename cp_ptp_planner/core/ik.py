@@ -1021,15 +1021,12 @@ class _OnePose:
         return best
 
     def _placed(self, q, seed, lower, upper):
+        """Each joint of ``q`` at its copy nearest the seed inside the limits (or None)."""
         out = []
         for a, s, lo, hi in zip(q, seed, lower, upper):
-            d = s - a
-            # The copy nearest s: a itself when within half a turn (no round() call).
-            y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
-            if not lo <= y <= hi:       # the nearest copy is outside: the next one in
-                y = self._near(a, s, lo, hi)
-                if y is None:
-                    return None
+            y = _place1(a, s, lo, hi)
+            if y is None:
+                return None
             out.append(y)
         return out
 
@@ -1683,6 +1680,7 @@ class SphericalShoulderIK:
 def _place1(a, s, lo, hi):
     """Copy of angle ``a`` nearest ``s`` inside ``[lo, hi]`` (whole turns), or None."""
     d = s - a
+    # The copy nearest s: a itself when within half a turn (no round() call).
     y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
     if lo <= y <= hi:
         return y
