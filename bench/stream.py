@@ -71,6 +71,8 @@ import pinocchio as pin
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from trajectory_msgs.msg import JointTrajectory
@@ -109,7 +111,14 @@ def _stop_process(proc, timeout=15.0):
 
 
 class Probe(Node):
-    """Records the setpoint stream and the server's status; publishes requests."""
+    """Records the setpoint stream and the server's status; publishes requests.
+
+    The setpoints are taken by a thread of their own from a node no executor spins (an
+    rclpy wait set on the one raw subscription, every queued message taken at each
+    wake-up): an executor's wake-up per setpoint would load the two cores with the
+    recorder's own Python work, which delays every other process's DDS threads, and the
+    stream it measures. What counts is the middleware's receive time either way.
+    """
 
     def __init__(self, ns, context):
         super().__init__('stream_bench', context=context, use_global_arguments=False,
@@ -117,13 +126,45 @@ class Probe(Node):
         self.lock = threading.Lock()
         self.setpoints = []     # (receive monotonic s, DDS receive time s, stamp ns)
         self.status = []        # (receive monotonic s, DiagnosticStatus)
-        self.create_subscription(JointTrajectory, f'{ns}/joint_trajectory', self._on_sp, 1000,
-                                 raw=True)
+        self._sp_node = Node('stream_bench_setpoints', context=context,
+                             use_global_arguments=False, start_parameter_services=False,
+                             enable_rosout=False)
+        self._sp_sub = self._sp_node.create_subscription(
+            JointTrajectory, f'{ns}/joint_trajectory', lambda *_: None, 1000, raw=True)
+        self._context = context
+        self._stop = threading.Event()
+        self._guard = GuardCondition(None, None, context=context)
+        self._recorder = threading.Thread(target=self._record, name='recorder', daemon=True)
+        self._recorder.start()
         self.create_subscription(DiagnosticStatus, f'{ns}/trajectory_server/status',
                                  self._on_status, 100)
         self.ptp_pub = self.create_publisher(JointTrajectory, f'{ns}/trajectory_server/ptp',
                                              10)
         self.lin_pub = self.create_publisher(PoseStamped, f'{ns}/trajectory_server/lin', 10)
+
+    def _record(self):
+        sub, guard = self._sp_sub, self._guard
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
+        while not self._stop.is_set() and self._context.ok():
+            with sub.handle, guard.handle:
+                wait_set.clear_entities()
+                wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(guard.handle)
+                wait_set.wait(100_000_000)
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self._on_sp(*taken)
+
+    def destroy_node(self):
+        """Stop the recorder thread, then destroy both nodes."""
+        self._stop.set()
+        self._guard.trigger()
+        self._recorder.join(timeout=5.0)
+        self._guard.destroy()
+        self._sp_node.destroy_node()
+        return super().destroy_node()
 
     def _on_sp(self, raw, info):
         now = time.monotonic()

@@ -1,11 +1,12 @@
 """The shared-memory setpoint ring and the streaming process's loop, without ROS."""
 
+from hypothesis import given, strategies as st
 import numpy as np
 import pytest
 
 from cp_ptp_planner.ros.setpoint_ring import (
     MISSED, PENDING, PUBLISHED, ring_bytes, SetpointRing, SlotConsumer)
-from cp_ptp_planner.ros.setpoint_stream import SetpointGrid, start_lead_ns
+from cp_ptp_planner.ros.setpoint_stream import producer_timing, SetpointGrid, start_lead_ns
 
 N = 3
 PERIOD = 1_000_000
@@ -414,3 +415,27 @@ def test_sleep_until_wakes_at_the_deadline_never_before_and_stops_when_interrupt
                            max_sleep_ns=3_000)
     assert calls == [0, 3_000, 6_000] and clock.ns == 6_000
     assert sleep_until(0, clock, clock.sleep) and clock.ns == 6_000     # past: no sleep
+
+
+@given(st.integers(1, 40), st.sampled_from([250_000, 1_000_000, 2_000_000, 4_000_000,
+                                            3_333_333]))
+def test_the_producer_wakes_half_a_period_after_the_streaming_process(lead_periods, period):
+    lead = lead_periods * period
+    ahead, catch_up = producer_timing(lead, period)
+    t0 = 123_456_789
+    grid = SetpointGrid(t0, period)
+    k = 1000
+    # It steps grid point k when the clock plus `ahead` reaches it.
+    wake = grid.stamp_ns(k) - ahead
+    if lead_periods >= 2:
+        assert (wake - t0) % period == period // 2      # between the process's wake-ups
+        assert grid.stamp_ns(k) - wake >= period + period // 2
+    else:
+        assert ahead == lead and (wake - t0) % period == 0
+    # After a late wake-up it goes on with the first grid point due in a period or later
+    # (what the server's _produce_before leaves it): the same threshold with or without
+    # the offset.
+    for now in (wake, wake + 7 * period + 1, wake + 3 * period // 2):
+        if catch_up:
+            assert grid.next_index(now + ahead - catch_up) == grid.next_index(now + period)
+    assert catch_up == (lead - period - period // 2 if lead_periods >= 2 else 0)

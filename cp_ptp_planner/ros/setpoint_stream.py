@@ -161,6 +161,33 @@ def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN, periods=START_PERIODS
     return min(int(lead_ns), max(int(round(margin * 1e9)), int(periods) * int(period_ns)))
 
 
+def producer_timing(lead_ns, period_ns):
+    """When the producer thread steps a grid point: ``(ahead_ns, catch_up_ns)``.
+
+    The producer sleeps until the node clock plus ``ahead_ns`` reaches a grid point, then
+    steps it (:class:`StreamThread`'s ``clock_ns`` and ``catch_up_ns``). It runs one horizon
+    (``lead_ns``, whole periods) ahead of the streaming process, which sleeps to the grid
+    points themselves, but half a period later in its period: woken at the same instants,
+    the two threads, both at real-time priority, would take both cores of a small machine
+    at every grid time and the subscribers' receive threads would wait for one of them
+    (measured at 1 kHz on two cores: the median delivery of a setpoint 0.10-0.13 ms, with
+    the offset 0.03-0.04 ms). So ``ahead_ns`` is the horizon less half a period, and a grid point
+    is still written at least 1.5 periods before its deadline. With a horizon of one period
+    there is no room for the offset: ``ahead_ns`` is the horizon.
+
+    ``catch_up_ns``: after a late wake-up the producer skips the grid points due within one
+    period of the node clock (what :meth:`TrajectoryServer._produce_before` leaves it) and
+    steps the others late, one after the other; 0 (no catching up) when the horizon is a
+    single period.
+
+    :param lead_ns: the horizon, ns (whole periods; 0 without a streaming process).
+    :param period_ns: the sampling period, ns.
+    """
+    lead_ns, period_ns = int(lead_ns), int(period_ns)
+    ahead_ns = lead_ns - period_ns // 2 if lead_ns >= 2 * period_ns else lead_ns
+    return ahead_ns, max(ahead_ns - period_ns, 0)
+
+
 def within_limits(q, qd, qdd, lower, upper, max_velocity):
     """Tell whether a setpoint may be published: finite, inside the position limits.
 

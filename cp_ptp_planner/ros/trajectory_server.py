@@ -79,7 +79,8 @@ from cp_ptp_planner.ros.node_main import run_node, SubscriptionPoller
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, realtime_refusal, SetpointGrid, start_lead_ns, StreamThread, within_limits)
+    MissedPeriods, producer_timing, realtime_refusal, SetpointGrid, start_lead_ns,
+    StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -289,12 +290,13 @@ class TrajectoryServer(Node):
             self._start_stream_process(settings)
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
                                              on_error=self._status_failed)
+            # The producer: a horizon ahead, half a period after the streaming process.
+            ahead_ns, catch_up_ns = producer_timing(self._lead_ns, self.period_ns)
             self._stream = StreamThread(
                 self.grid, self._stream_step,
-                clock_ns=lambda: self.get_clock().now().nanoseconds + self._lead_ns,
+                clock_ns=lambda: self.get_clock().now().nanoseconds + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
-                catch_up_ns=max(self._lead_ns - self.period_ns, 0),
-                priority=settings.stream_priority).start()
+                catch_up_ns=catch_up_ns, priority=settings.stream_priority).start()
             self._warn_realtime_refused()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
