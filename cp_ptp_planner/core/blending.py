@@ -599,6 +599,10 @@ class BlendedTrajectory:
     def sample(self, t):
         """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
         scalar = np.ndim(t) == 0
+        if scalar:
+            one = self._known_one(float(t))
+            if one is not None:
+                return one
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         k = np.clip(np.searchsorted(self.times, tt), 0, self.times.size - 1)
         k = np.where((k > 0) & (np.abs(self.times[k - 1] - tt) < np.abs(self.times[k] - tt)),
@@ -618,6 +622,25 @@ class BlendedTrajectory:
         if scalar:
             return q[0], qd[0], qdd[0]
         return q, qd, qdd
+
+    def _known_one(self, t):
+        """:meth:`sample` at one time that is a checked sample's (a stream's tick), or ``None``.
+
+        The nearest sample and the same tolerance as for an array; a time between the
+        samples (``None``) goes through the array path (inverse kinematics at that time).
+        """
+        times = self.times
+        tt = min(max(t, 0.0), self.duration)
+        k = min(int(np.searchsorted(times, tt)), times.size - 1)
+        if k > 0 and abs(float(times[k - 1]) - tt) < abs(float(times[k]) - tt):
+            k -= 1
+        if not abs(float(times[k]) - tt) <= 1e-9 * max(self.duration, 1.0):
+            return None
+        if tt >= self.duration:
+            zeros = np.zeros(self.positions.shape[1])
+            return self.positions[k].copy(), zeros, zeros.copy()
+        return self.positions[k].copy(), self.velocities[k].copy(), \
+            self.accelerations[k].copy()
 
 
 def _check_positions(robot, Q, what):

@@ -18,6 +18,7 @@ The steps:
 4. The runs and the single motions are joined in time into one checked plan.
 """
 
+import bisect
 import dataclasses
 import math
 import time
@@ -387,6 +388,7 @@ class ChainedTrajectory:
         durations = np.array([float(p.duration) for p in self.parts])
         self.offsets = np.concatenate([[0.0], np.cumsum(durations)])
         self.duration = float(self.offsets[-1])
+        self._offsets = self.offsets.tolist()
         # The times the parts are given at (500 Hz for a part that has none), so that a
         # check of the whole samples each part where it is cheapest.
         times = []
@@ -400,14 +402,26 @@ class ChainedTrajectory:
 
     def sample(self, t):
         """``(q, qd, qdd)`` at ``t`` (float or ``(N,)``), clamped to ``[0, duration]``."""
-        scalar = np.ndim(t) == 0
+        if np.ndim(t) == 0:
+            return self._sample_one(float(t))
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
         k = np.clip(np.searchsorted(self.offsets, tt, side='right') - 1, 0,
                     len(self.parts) - 1)
-        out = sample_parts(tt, k, self.parts, self.offsets)
-        if scalar:
-            return out[0][0], out[1][0], out[2][0]
-        return out
+        return sample_parts(tt, k, self.parts, self.offsets)
+
+    def _sample_one(self, t):
+        """:meth:`sample` at one time (a stream's tick): the part's own one-time sample.
+
+        The part and its local time are found as for an array (the last part starting at
+        or before ``t``); the part is then asked for the float, not for an array of one
+        (its own fast path, if it has one: the array machinery cost ten times the sample).
+        """
+        offsets = self._offsets
+        tt = min(max(t, 0.0), self.duration)
+        i = min(max(bisect.bisect_right(offsets, tt) - 1, 0), len(self.parts) - 1)
+        q, qd, qdd = self.parts[i].sample(tt - offsets[i])
+        return (np.array(q, dtype=float), np.array(qd, dtype=float),
+                np.array(qdd, dtype=float))
 
 
 def sample_parts(tt, which, parts, offsets):
