@@ -181,11 +181,13 @@ class IKResult:
               orientation_error, restarts, solver):
         # The frozen dataclass's __init__ sets each field through object.__setattr__
         # (about 1.5 us of a 20 us solve); this fills the same fields, all of them.
+        # (A dict display: keyword arguments would build one dict more.)
         result = object.__new__(cls)
-        result.__dict__.update(
-            success=success, q=q, iterations=iterations, residual=residual, reason=reason,
-            position_error=position_error, orientation_error=orientation_error,
-            restarts=restarts, solver=solver)
+        result.__dict__.update({
+            'success': success, 'q': q, 'iterations': iterations, 'residual': residual,
+            'reason': reason, 'position_error': position_error,
+            'orientation_error': orientation_error, 'restarts': restarts,
+            'solver': solver})
         return result
 
 
@@ -222,6 +224,7 @@ def _cross_last(a, b):
 
 
 _EYE3 = np.eye(3)
+_FLOAT64 = np.dtype(np.float64)
 
 
 def parse_target(robot, pose):
@@ -236,10 +239,16 @@ def parse_target(robot, pose):
 
 
 def _parse_target(robot, pose):
-    """:func:`parse_target`, plus the base-frame rotation and position as lists."""
+    """:func:`parse_target`, plus the base-frame rotation and position as sequences.
+
+    The rotation's rows and the position are floats in tuples or lists (what is cheaper to
+    get for the input): 3x3 nested and 3.
+    """
     if isinstance(pose, pin.SE3):
         target = pose
-        R, p = pose.rotation, pose.translation
+        # One matrix from Pinocchio (its rotation and translation would be two).
+        (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), _ = pose.homogeneous.tolist()
+        rows, position = ((a0, a1, a2), (b0, b1, b2), (c0, c1, c2)), (x, y, z)
     else:
         arr = np.asarray(pose, dtype=float)
         if arr.shape != (4, 4):
@@ -247,11 +256,11 @@ def _parse_target(robot, pose):
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
         R, p = arr[:3, :3], arr[:3, 3]
         target = None
+        rows, position = R.tolist(), p.tolist()
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
+        x, y, z = position
     # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
     # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
-    rows, position = R.tolist(), p.tolist()
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
-    x, y, z = position
     g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
     g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
     g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
@@ -1938,15 +1947,17 @@ def _world_target(robot, oMdes, rows, position):
     return oMdes.rotation.tolist(), oMdes.translation.tolist()
 
 
-def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None):
+def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None,
+                     seed_list=None):
     """Return the verified closed-form solution nearest ``seed``, or ``None``.
 
-    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known.
+    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known;
+    ``seed_list``: ``seed.tolist()``, when known.
     """
     if rows is None:
         rows, position = bMdes.rotation.tolist(), bMdes.translation.tolist()
     # Plain floats first (one pose: far less overhead), the arrays when that fails.
-    q = solver._one.nearest(position, rows, seed.tolist(), robot.lower.tolist(),
+    q = solver._one.nearest(position, rows, seed_list or seed.tolist(), robot.lower.tolist(),
                             robot.upper.tolist())
     target = _world_target(robot, oMdes, rows, position)
     if q is not None:
@@ -1984,7 +1995,7 @@ def _seed_attempt(robot, oMdes, seed, opts, target):
     return alt if alt.success else None
 
 
-def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
+def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position, seed_list=None):
     """Return the verified closed-form solution of a seven-joint arm, or None.
 
     The last joint is held at the seed's angle (clamped into its limits); when no branch
@@ -1997,7 +2008,8 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     angle is at least ``Q7_STEP`` from the seed (in the last joint alone), so an attempt
     nearer than that is the answer and no other angle is tried.
     """
-    seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
+    seed_list = seed_list or seed.tolist()
+    lower, upper = robot.lower.tolist(), robot.upper.tolist()
     res = None
     target = _world_target(robot, oMdes, rows, position)
     # The seed's q7 first (no generator for the common case), then the others.
@@ -2047,13 +2059,22 @@ def solve_ik(robot, pose, seed, options=None):
     opts = options if options is not None else _DEFAULT_IK
     if not isinstance(opts, IKOptions):
         raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
-    seed = robot._as_q(seed, 'seed')
+    # The seed as floats; a float64 array of the right length is checked on them (one
+    # sum: finite means every value is; anything else gets RobotModel's exact check).
+    if (type(seed) is np.ndarray and seed.dtype is _FLOAT64
+            and seed.shape == robot._q_shape):
+        seed_list = seed.tolist()
+        if not math.isfinite(sum(seed_list)):
+            seed = robot._as_q(seed, 'seed')
+    else:
+        seed = robot._as_q(seed, 'seed')
+        seed_list = seed.tolist()
     bMdes, oMdes, rows, position = _parse_target(robot, pose)
     # A verified closed-form answer proves the pose reachable (within the position
     # tolerance, which the reach test allows for): it goes first, the reach test after.
     if opts.analytic and robot.analytic_ik is not None:
         res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts, rows,
-                               position)
+                               position, seed_list)
         if res is not None:
             return res
     if robot._reach_origin is not None:
@@ -2071,7 +2092,7 @@ def solve_ik(robot, pose, seed, options=None):
     # After the reach test: an unreachable pose would try every q7 value first.
     if opts.analytic and robot.spherical_shoulder_ik is not None:
         res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
-                               position)
+                               position, seed_list)
         if res is not None:
             return res
     return robot._numeric_ik.solve(oMdes, seed, opts)

@@ -262,6 +262,7 @@ class RobotModel:
             raise RobotModelError(
                 f'reduced model joints {self.joint_names} differ from planned {planned}')
         self.n_joints = model.nq
+        self._q_shape = (self.n_joints,)       # a seed's shape (core.ik checks it)
         self.tip_frame = tip_frame
         self.base_frame = base_frame
         self._tip_id = _find_frame(model, tip_frame, 'tip')
