@@ -747,3 +747,92 @@ def test_panda_pose_out_of_reach_is_reported_without_the_closed_form():
     res = model.ik(pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5])), model.home)
     assert not res.success and res.solver == 'numeric'
     assert 'out of reach' in res.reason
+
+
+# ---------------------------------------------------------------- one-pose input checks
+
+@pytest.mark.parametrize('name', ['ur5', 'panda'])
+def test_ik_seed_checked_on_floats_like_the_array_check(name):
+    # The float64 seed is checked on its floats (one sum); what fails there, or any other
+    # seed, gets RobotModel's exact check: the same errors and answers either way.
+    model = robot(name)
+    n = model.n_joints
+    q = random_q(model, 1, 31)[0]
+    target = model.fk(q)
+    seed = np.clip(q + 0.005, model.lower, model.upper)
+    ref = model.ik(target, seed)
+    assert ref.success and ref.solver == 'analytic'
+    for other in (seed.tolist(), seed.astype(np.float32).astype(float),
+                  seed.astype('>f8'), np.array(seed, order='F'), seed[None][0]):
+        res = model.ik(target, other)
+        np.testing.assert_array_equal(res.q, model.ik(target, np.asarray(other, float)).q)
+    np.testing.assert_array_equal(model.ik(target, seed.astype('>f8')).q, ref.q)
+    for k in range(n):
+        for bad in (math.nan, math.inf, -math.inf):
+            s = seed.copy()
+            s[k] = bad
+            with pytest.raises(InvalidInputError, match='seed is not finite for joint'):
+                model.ik(target, s)
+            with pytest.raises(InvalidInputError, match='seed is not finite for joint'):
+                model.ik(target, s.tolist())
+    # Finite values whose sum overflows are accepted (the exact check decides).
+    huge = np.full(n, 1e308)
+    assert not math.isfinite(sum(huge.tolist()))
+    with np.errstate(over='ignore'):
+        res = model.ik(target, huge)
+    assert np.all(np.isfinite(res.q))
+    for shape in ((n - 1,), (n + 1,), (1, n), (n, 1)):
+        with pytest.raises(InvalidInputError, match=f'seed must have {n} values'):
+            model.ik(target, np.zeros(shape))
+
+
+@pytest.mark.parametrize('kwargs', [{}, {'base_frame': 'base'}])
+def test_parse_target_of_an_se3_and_of_its_matrix_agree(kwargs):
+    # The SE3's rotation and position are read from its homogeneous matrix: the same
+    # floats as from the 4x4 input; both checks (NaN, not a rotation) still apply.
+    model = robot('ur5', **kwargs)
+    for q in random_q(model, 20, 32):
+        pose = model.fk(q)
+        a = ik_module._parse_target(model, pose)
+        b = ik_module._parse_target(model, pose.homogeneous)
+        assert [list(r) for r in a[2]] == [list(r) for r in b[2]] == pose.rotation.tolist()
+        assert list(a[3]) == list(b[3]) == pose.translation.tolist()
+        assert a[0] is pose and np.array_equal(a[1].homogeneous, b[1].homogeneous)
+    for bad_value in (math.nan, math.inf):
+        R = np.eye(3)
+        R[1, 2] = bad_value
+        with pytest.raises(InvalidInputError, match='NaN or Inf'):
+            ik_module._parse_target(model, pin.SE3(R, np.zeros(3)))
+        with pytest.raises(InvalidInputError, match='NaN or Inf'):
+            ik_module._parse_target(model, pin.SE3(np.eye(3), np.array([0.0, bad_value,
+                                                                        0.0])))
+    with pytest.raises(InvalidInputError, match='not a rotation'):
+        ik_module._parse_target(model, pin.SE3(np.diag([1.0, 1.0, -1.0]), np.zeros(3)))
+    with pytest.raises(InvalidInputError, match='not a rotation'):
+        ik_module._parse_target(model, pin.SE3(np.diag([1.0, 1.0 + 1e-5, 1.0]),
+                                               np.zeros(3)))
+
+
+def _place_reference(a, s, lo, hi):
+    """The copy of ``a`` nearest ``s``; if outside ``[lo, hi]``, the nearest inside of it
+    and its neighbours a turn away (None when none is)."""
+    x = a + 2 * math.pi * round((s - a) / (2 * math.pi))
+    inside = [y for y in (x, x - 2 * math.pi, x + 2 * math.pi) if lo <= y <= hi]
+    return min(inside, key=lambda y: abs(y - s)) if inside else None
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(-30.0, 30.0), st.floats(-30.0, 30.0), st.floats(-7.0, 7.0),
+       st.sampled_from([0.0, 0.5, math.pi, 2 * math.pi, 4 * math.pi, 6.0]))
+def test_place1_is_the_nearest_copy_inside_the_limits_property(a, s, lo, width):
+    hi = lo + width
+    expected = _place_reference(a, s, lo, hi)
+    got = ik_module._place1(a, s, lo, hi)
+    if expected is None:
+        assert got is None
+    else:
+        assert got is not None and lo <= got <= hi
+        assert got == pytest.approx(expected, abs=1e-12)
+        # A whole number of turns from a.
+        turns = (got - a) / (2 * math.pi)
+        assert abs(turns - round(turns)) < 1e-9

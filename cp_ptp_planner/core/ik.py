@@ -1135,13 +1135,15 @@ class _OnePose:
                 if (q1 is not None and q2 is not None and q3 is not None and q4 is not None
                         and q5 is not None and q6 is not None):
                     best = [q1, q2, q3, q4, q5, q6]
-                    best_d = ((q1 - t0) ** 2 + (q2 - t1) ** 2 + (q3 - t2) ** 2
-                              + (q4 - t3) ** 2 + (q5 - t4) ** 2 + (q6 - t5) ** 2)
+                    d0, d1, d2 = q1 - t0, q2 - t1, q3 - t2
+                    d3, d4, d5 = q4 - t3, q5 - t4, q6 - t5
+                    best_d = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5
                     # Every other branch differs in q1, q5 or the elbow angle: at least
-                    # the smallest of those gaps away.
                     # the smallest of those gaps away (the farther choice's gap each).
-                    if (best_d <= max(ga, gb) ** 2 and best_d <= max(g5a, g5b) ** 2
-                            and best_d <= max(g3a, g3b) ** 2):
+                    g1 = ga if ga > gb else gb
+                    g5 = g5a if g5a > g5b else g5b
+                    g3 = g3a if g3a > g3b else g3b
+                    if best_d <= g1 * g1 and best_d <= g5 * g5 and best_d <= g3 * g3:
                         return best
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
@@ -1693,7 +1695,10 @@ def _place1(a, s, lo, hi):
     y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
     if lo <= y <= hi:
         return y
-    return _OnePose._near(a, s, lo, hi)     # the nearest copy is outside: the next one in
+    # The nearest copy is outside: the one a turn back in, if it is inside (what
+    # _OnePose._near finds among y and y -+ 2 pi: y + 2 pi only can be when y < lo).
+    y = y - TWO_PI if y > hi else y + TWO_PI
+    return y if lo <= y <= hi else None
 
 
 # ------------------------------------------------------------------ numeric
