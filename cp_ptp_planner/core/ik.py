@@ -1533,21 +1533,37 @@ class SphericalShoulderIK:
         c4, s4 = math.cos(q4), -math.sin(q4)
         c5, s5 = math.cos(q5), -math.sin(q5)
         c6, s6 = math.cos(q6), -math.sin(q6)
+        # The two vectors turned about axis 4, then 5, then 6: _rotate inline (the same
+        # expressions; one pose, every call counts).
+        (p0, p1, p2), (n0, n1, n2) = w[4], w[5]
+        e5, e6 = 1.0 - c5, 1.0 - c6
         (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[0]
-        va = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
-                     a2 + c4 * b2 + s4 * d2)
-        va = _rotate(w[5], c6, s6, *va)
+        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
+        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
+        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
+                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
+                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
+        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
+        va0, va1, va2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
+                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
+                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
         (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[1]
-        vb = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
-                     a2 + c4 * b2 + s4 * d2)
-        vb = _rotate(w[5], c6, s6, *vb)
+        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
+        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
+        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
+                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
+                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
+        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
+        vb0, vb1, vb2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
+                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
+                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
         (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
-        v = (a00 * va[0] + a01 * va[1] + a02 * va[2],
-             a10 * va[0] + a11 * va[1] + a12 * va[2],
-             a20 * va[0] + a21 * va[1] + a22 * va[2])
-        f0 = a00 * vb[0] + a01 * vb[1] + a02 * vb[2]
-        f1 = a10 * vb[0] + a11 * vb[1] + a12 * vb[2]
-        f2 = a20 * vb[0] + a21 * vb[1] + a22 * vb[2]
+        v = (a00 * va0 + a01 * va1 + a02 * va2,
+             a10 * va0 + a11 * va1 + a12 * va2,
+             a20 * va0 + a21 * va1 + a22 * va2)
+        f0 = a00 * vb0 + a01 * vb1 + a02 * vb2
+        f1 = a10 * vb0 + a11 * vb1 + a12 * vb2
+        f2 = a20 * vb0 + a21 * vb1 + a22 * vb2
         shoulders = self.shoulder_axes.solve(w3, v, hint[0], hint[1])
         if shoulders is None:
             return None
