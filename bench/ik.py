@@ -18,16 +18,22 @@ rows ``ours numeric`` time the numeric solver on the same poses
 (``IKOptions(analytic=False)``), the only one for the other arms.
 
 Usage: ``python bench/ik.py [--quick] [--poses N] [--robots ur5,panda] [--seed S]
-[--repeat R]``. Each pose is solved R times (default 3) by each solver and the fastest
-time is kept, which filters out time lost to other processes on a shared machine.
+[--repeat R] [--steps]``. Each pose is solved R times (default 3) by each solver and the
+fastest time is kept, which filters out time lost to other processes on a shared machine.
 Exit status 1 when our verified success rate is below 99.5 % on any robot.
+
+``--steps`` prints, instead, where a warm closed-form solve's time goes: each step of
+``RobotModel.ik`` run on its own (the seed check, the pose check, the closed form's
+nearest branch, the answer's array, Pinocchio's FK and the errors of the verification,
+the result), the whole solve and ``ik_LM``'s whole warm solve, in microseconds (each
+pose's fastest of R, then the mean over the poses).
 """
 
 import argparse
 import os
 import sys
 import tempfile
-from time import perf_counter, thread_time
+from time import perf_counter, perf_counter_ns, thread_time
 import warnings
 import xml.etree.ElementTree as ET
 
@@ -169,6 +175,76 @@ def run(robot_name, poses, seed, directory, repeat=1):
     return rows, float(np.mean(cold['ours'].verified)), float(np.mean(warm['ours'].verified))
 
 
+def _fastest_ns(call, repeat):
+    best = None
+    for _ in range(repeat):
+        t0 = perf_counter_ns()
+        call()
+        dt = perf_counter_ns() - t0
+        best = dt if best is None or dt < best else best
+    return best
+
+
+def step_times(robot_name, poses, seed, directory, repeat):
+    """Rows of the warm solve's steps (microseconds) for one robot."""
+    from cp_ptp_planner.core import ik as ik_module
+    model = RobotModel.load(robot_name)
+    ets = _rtb_chain(model, directory)
+    rng = np.random.default_rng(seed)
+    Q = model.lower + rng.random((poses, model.n_joints)) * (model.upper - model.lower)
+    numeric = model._numeric_ik
+    lower, upper = model.lower.tolist(), model.upper.tolist()
+    if model.analytic_ik is not None:
+        one = model.analytic_ik._one
+
+        def nearest(position, rows, seed_list):
+            return one.nearest(position, rows, seed_list, lower, upper)
+    elif model.spherical_shoulder_ik is not None:
+        shoulder = model.spherical_shoulder_ik
+
+        def nearest(position, rows, seed_list):
+            q7 = min(max(seed_list[6], lower[6]), upper[6])
+            return shoulder.nearest(position, rows, seed_list, lower, upper, q7)
+    else:
+        return [f'{robot_name}: no closed form, no steps to show']
+    names = ('seed check (ik._seed_floats)', 'pose check (ik._parse_target)',
+             'limits as lists', 'closed form: nearest branch', 'np.array of the answer',
+             'verification: Pinocchio FK', 'verification: errors (ik._tip_errors, all)',
+             'result (IKResult._fast)', 'whole RobotModel.ik', 'rtb ik_LM, whole')
+    times = {name: [] for name in names}
+    for q_true in Q:
+        target = model.fk(q_true)
+        seed_q = np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints), model.lower,
+                         model.upper)
+        _, oMdes, rows, position = ik_module._parse_target(model, target)
+        seed_list = seed_q.tolist()
+        q = nearest(position, rows, seed_list)
+        if q is None:
+            continue                      # the held last joint has no branch: not timed
+        q_arr = np.array(q)
+        world = ik_module._world_target(model, oMdes, rows, position)
+        calls = (lambda: ik_module._seed_floats(model, seed_q),
+                 lambda: ik_module._parse_target(model, target),
+                 lambda: (model.lower.tolist(), model.upper.tolist()),
+                 lambda: nearest(position, rows, seed_list),
+                 lambda: np.array(q),
+                 lambda: pin.forwardKinematics(numeric.model, numeric.data, q_arr),
+                 lambda: ik_module._tip_errors(model, q_arr, world),
+                 lambda: ik_module.IKResult._fast(True, q_arr, 0, 0.0, 'converged', 0.0,
+                                                  0.0, 0, 'analytic'),
+                 lambda: model.ik(target, seed_q),
+                 (lambda: ets.ik_LM(target.homogeneous, q0=seed_q, tol=1e-13))
+                 if ets is not None else None)
+        for name, call in zip(names, calls):
+            if call is not None:
+                times[name].append(_fastest_ns(call, repeat))
+    rows_out = []
+    for name in names:
+        if times[name]:
+            rows_out.append(f'{robot_name:6s} {name:45s} {np.mean(times[name]) / 1e3:8.2f}')
+    return rows_out
+
+
 def main(argv=None):
     """Run the benchmark and print the table; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -179,11 +255,22 @@ def main(argv=None):
     parser.add_argument('--repeat', type=int, default=3,
                         help='solve each pose this many times, keep the fastest (filters '
                              'out time lost to other processes); success from the first')
+    parser.add_argument('--steps', action='store_true',
+                        help='time the steps of a warm closed-form solve instead')
     args = parser.parse_args(argv)
     poses = args.poses or (100 if args.quick else 1000)
     status = 0
     print('load average (1, 5, 15 min) at the start: '
           + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
+    if args.steps:
+        print(f'Steps of a warm closed-form solve (seed within 0.01 rad), {poses} poses, '
+              f'us per call (each pose the fastest of {max(5, args.repeat)}, then the '
+              'mean); the steps run on their own, so their sum is not the whole')
+        with tempfile.TemporaryDirectory() as directory:
+            for name in [n.strip() for n in args.robots.split(',') if n.strip()]:
+                for row in step_times(name, poses, args.seed, directory, max(5, args.repeat)):
+                    print(row, flush=True)
+        return 0
     print(f'IK of {poses} seeded random reachable poses per robot; verified = inside the '
           f'limits and within {TOLERANCE:g} m / {TOLERANCE:g} rad; mean/p99 ms = wall '
           f'clock per solve (fastest of {max(1, args.repeat)}), cpu ms = CPU time of the '

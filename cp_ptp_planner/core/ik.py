@@ -2067,6 +2067,23 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position, seed_list
     return res
 
 
+def _seed_floats(robot, seed):
+    """Check a seed; return it as an array and as a list of floats.
+
+    A float64 array of the right length is checked on its floats (one sum: finite means
+    every value is); anything else, and a sum that is not finite, gets
+    :meth:`RobotModel._as_q`'s exact check and its messages.
+
+    :raises InvalidInputError: wrong length, NaN or Inf.
+    """
+    if type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape:
+        seed_list = seed.tolist()
+        if math.isfinite(sum(seed_list)):
+            return seed, seed_list
+    seed = robot._as_q(seed, 'seed')
+    return seed, seed.tolist()
+
+
 def solve_ik(robot, pose, seed, options=None):
     """Solve for a configuration that puts the tip at ``pose`` (see :meth:`RobotModel.ik`).
 
@@ -2080,16 +2097,7 @@ def solve_ik(robot, pose, seed, options=None):
     opts = options if options is not None else _DEFAULT_IK
     if not isinstance(opts, IKOptions):
         raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
-    # The seed as floats; a float64 array of the right length is checked on them (one
-    # sum: finite means every value is; anything else gets RobotModel's exact check).
-    if (type(seed) is np.ndarray and seed.dtype is _FLOAT64
-            and seed.shape == robot._q_shape):
-        seed_list = seed.tolist()
-        if not math.isfinite(sum(seed_list)):
-            seed = robot._as_q(seed, 'seed')
-    else:
-        seed = robot._as_q(seed, 'seed')
-        seed_list = seed.tolist()
+    seed, seed_list = _seed_floats(robot, seed)
     bMdes, oMdes, rows, position = _parse_target(robot, pose)
     # A verified closed-form answer proves the pose reachable (within the position
     # tolerance, which the reach test allows for): it goes first, the reach test after.
