@@ -836,3 +836,7 @@ def test_place1_is_the_nearest_copy_inside_the_limits_property(a, s, lo, width):
         # A whole number of turns from a.
         turns = (got - a) / (2 * math.pi)
         assert abs(turns - round(turns)) < 1e-9
+    # The UR greedy branch's inline form: the nearest copy, then _turn_in when outside.
+    y = a + 2 * math.pi * round((s - a) / (2 * math.pi)) if not -math.pi < s - a < math.pi else a
+    inline = y if lo <= y <= hi else ik_module._turn_in(y, lo, hi)
+    assert inline == got

@@ -1116,22 +1116,41 @@ class _OnePose:
                 q2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
                 q3 = self.s3 * th3
                 q4 = self.s4 * (q234 - q2 - th3)
-                # Each joint at its copy nearest the seed inside the limits (inline when
-                # it is itself that copy).
+                # Each joint at its copy nearest the seed inside the limits: _place1
+                # inline (a seed beyond +-pi puts that copy a turn from the raw angle,
+                # often on arms with +-2 pi limits), _turn_in when it is outside.
                 l0, l1, l2, l3, l4, l5 = lower
                 u0, u1, u2, u3, u4, u5 = upper
-                if not (-pi < t0 - q1 < pi and l0 <= q1 <= u0):
-                    q1 = _place1(q1, t0, l0, u0)
-                if not (-pi < t1 - q2 < pi and l1 <= q2 <= u1):
-                    q2 = _place1(q2, t1, l1, u1)
-                if not (-pi < t2 - q3 < pi and l2 <= q3 <= u2):
-                    q3 = _place1(q3, t2, l2, u2)
-                if not (-pi < t3 - q4 < pi and l3 <= q4 <= u3):
-                    q4 = _place1(q4, t3, l3, u3)
-                if not (-pi < t4 - q5 < pi and l4 <= q5 <= u4):
-                    q5 = _place1(q5, t4, l4, u4)
-                if not (-pi < t5 - q6 < pi and l5 <= q6 <= u5):
-                    q6 = _place1(q6, t5, l5, u5)
+                d = t0 - q1
+                if not -pi < d < pi:
+                    q1 += TWO_PI * round(d / TWO_PI)
+                if not l0 <= q1 <= u0:
+                    q1 = _turn_in(q1, l0, u0)
+                d = t1 - q2
+                if not -pi < d < pi:
+                    q2 += TWO_PI * round(d / TWO_PI)
+                if not l1 <= q2 <= u1:
+                    q2 = _turn_in(q2, l1, u1)
+                d = t2 - q3
+                if not -pi < d < pi:
+                    q3 += TWO_PI * round(d / TWO_PI)
+                if not l2 <= q3 <= u2:
+                    q3 = _turn_in(q3, l2, u2)
+                d = t3 - q4
+                if not -pi < d < pi:
+                    q4 += TWO_PI * round(d / TWO_PI)
+                if not l3 <= q4 <= u3:
+                    q4 = _turn_in(q4, l3, u3)
+                d = t4 - q5
+                if not -pi < d < pi:
+                    q5 += TWO_PI * round(d / TWO_PI)
+                if not l4 <= q5 <= u4:
+                    q5 = _turn_in(q5, l4, u4)
+                d = t5 - q6
+                if not -pi < d < pi:
+                    q6 += TWO_PI * round(d / TWO_PI)
+                if not l5 <= q6 <= u5:
+                    q6 = _turn_in(q6, l5, u5)
                 if (q1 is not None and q2 is not None and q3 is not None and q4 is not None
                         and q5 is not None and q6 is not None):
                     best = [q1, q2, q3, q4, q5, q6]
@@ -1711,8 +1730,16 @@ def _place1(a, s, lo, hi):
     y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
     if lo <= y <= hi:
         return y
-    # The nearest copy is outside: the one a turn back in, if it is inside (what
-    # _OnePose._near finds among y and y -+ 2 pi: y + 2 pi only can be when y < lo).
+    y = y - TWO_PI if y > hi else y + TWO_PI      # _turn_in, inline
+    return y if lo <= y <= hi else None
+
+
+def _turn_in(y, lo, hi):
+    """The copy a turn back in from ``y`` (outside ``[lo, hi]``) if it is inside, or None.
+
+    For ``y`` the copy of an angle nearest a seed: what :meth:`_OnePose._near` finds among
+    ``y`` and ``y -+ 2 pi`` (``y + 2 pi`` can only be inside when ``y < lo``).
+    """
     y = y - TWO_PI if y > hi else y + TWO_PI
     return y if lo <= y <= hi else None
 
