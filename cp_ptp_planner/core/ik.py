@@ -1735,7 +1735,7 @@ def _place1(a, s, lo, hi):
 
 
 def _turn_in(y, lo, hi):
-    """The copy a turn back in from ``y`` (outside ``[lo, hi]``) if it is inside, or None.
+    """Return the copy a turn back in from ``y`` (outside ``[lo, hi]``), or None if outside.
 
     For ``y`` the copy of an angle nearest a seed: what :meth:`_OnePose._near` finds among
     ``y`` and ``y -+ 2 pi`` (``y + 2 pi`` can only be inside when ``y < lo``).
