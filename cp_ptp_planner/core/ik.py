@@ -181,11 +181,13 @@ class IKResult:
               orientation_error, restarts, solver):
         # The frozen dataclass's __init__ sets each field through object.__setattr__
         # (about 1.5 us of a 20 us solve); this fills the same fields, all of them.
+        # (A dict display: keyword arguments would build one dict more.)
         result = object.__new__(cls)
-        result.__dict__.update(
-            success=success, q=q, iterations=iterations, residual=residual, reason=reason,
-            position_error=position_error, orientation_error=orientation_error,
-            restarts=restarts, solver=solver)
+        result.__dict__.update({
+            'success': success, 'q': q, 'iterations': iterations, 'residual': residual,
+            'reason': reason, 'position_error': position_error,
+            'orientation_error': orientation_error, 'restarts': restarts,
+            'solver': solver})
         return result
 
 
@@ -222,6 +224,7 @@ def _cross_last(a, b):
 
 
 _EYE3 = np.eye(3)
+_FLOAT64 = np.dtype(np.float64)
 
 
 def parse_target(robot, pose):
@@ -236,10 +239,16 @@ def parse_target(robot, pose):
 
 
 def _parse_target(robot, pose):
-    """:func:`parse_target`, plus the base-frame rotation and position as lists."""
+    """:func:`parse_target`, plus the base-frame rotation and position as sequences.
+
+    The rotation's rows and the position are floats in tuples or lists (what is cheaper to
+    get for the input): 3x3 nested and 3.
+    """
     if isinstance(pose, pin.SE3):
         target = pose
-        R, p = pose.rotation, pose.translation
+        # One matrix from Pinocchio (its rotation and translation would be two).
+        (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), _ = pose.homogeneous.tolist()
+        rows, position = ((a0, a1, a2), (b0, b1, b2), (c0, c1, c2)), (x, y, z)
     else:
         arr = np.asarray(pose, dtype=float)
         if arr.shape != (4, 4):
@@ -247,11 +256,11 @@ def _parse_target(robot, pose):
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
         R, p = arr[:3, :3], arr[:3, 3]
         target = None
+        rows, position = R.tolist(), p.tolist()
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
+        x, y, z = position
     # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
     # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
-    rows, position = R.tolist(), p.tolist()
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
-    x, y, z = position
     g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
     g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
     g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
@@ -1107,32 +1116,53 @@ class _OnePose:
                 q2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
                 q3 = self.s3 * th3
                 q4 = self.s4 * (q234 - q2 - th3)
-                # Each joint at its copy nearest the seed inside the limits (inline when
-                # it is itself that copy).
+                # Each joint at its copy nearest the seed inside the limits: _place1
+                # inline (a seed beyond +-pi puts that copy a turn from the raw angle,
+                # often on arms with +-2 pi limits), _turn_in when it is outside.
                 l0, l1, l2, l3, l4, l5 = lower
                 u0, u1, u2, u3, u4, u5 = upper
-                if not (-pi < t0 - q1 < pi and l0 <= q1 <= u0):
-                    q1 = _place1(q1, t0, l0, u0)
-                if not (-pi < t1 - q2 < pi and l1 <= q2 <= u1):
-                    q2 = _place1(q2, t1, l1, u1)
-                if not (-pi < t2 - q3 < pi and l2 <= q3 <= u2):
-                    q3 = _place1(q3, t2, l2, u2)
-                if not (-pi < t3 - q4 < pi and l3 <= q4 <= u3):
-                    q4 = _place1(q4, t3, l3, u3)
-                if not (-pi < t4 - q5 < pi and l4 <= q5 <= u4):
-                    q5 = _place1(q5, t4, l4, u4)
-                if not (-pi < t5 - q6 < pi and l5 <= q6 <= u5):
-                    q6 = _place1(q6, t5, l5, u5)
+                d = t0 - q1
+                if not -pi < d < pi:
+                    q1 += TWO_PI * round(d / TWO_PI)
+                if not l0 <= q1 <= u0:
+                    q1 = _turn_in(q1, l0, u0)
+                d = t1 - q2
+                if not -pi < d < pi:
+                    q2 += TWO_PI * round(d / TWO_PI)
+                if not l1 <= q2 <= u1:
+                    q2 = _turn_in(q2, l1, u1)
+                d = t2 - q3
+                if not -pi < d < pi:
+                    q3 += TWO_PI * round(d / TWO_PI)
+                if not l2 <= q3 <= u2:
+                    q3 = _turn_in(q3, l2, u2)
+                d = t3 - q4
+                if not -pi < d < pi:
+                    q4 += TWO_PI * round(d / TWO_PI)
+                if not l3 <= q4 <= u3:
+                    q4 = _turn_in(q4, l3, u3)
+                d = t4 - q5
+                if not -pi < d < pi:
+                    q5 += TWO_PI * round(d / TWO_PI)
+                if not l4 <= q5 <= u4:
+                    q5 = _turn_in(q5, l4, u4)
+                d = t5 - q6
+                if not -pi < d < pi:
+                    q6 += TWO_PI * round(d / TWO_PI)
+                if not l5 <= q6 <= u5:
+                    q6 = _turn_in(q6, l5, u5)
                 if (q1 is not None and q2 is not None and q3 is not None and q4 is not None
                         and q5 is not None and q6 is not None):
                     best = [q1, q2, q3, q4, q5, q6]
-                    best_d = ((q1 - t0) ** 2 + (q2 - t1) ** 2 + (q3 - t2) ** 2
-                              + (q4 - t3) ** 2 + (q5 - t4) ** 2 + (q6 - t5) ** 2)
+                    d0, d1, d2 = q1 - t0, q2 - t1, q3 - t2
+                    d3, d4, d5 = q4 - t3, q5 - t4, q6 - t5
+                    best_d = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5
                     # Every other branch differs in q1, q5 or the elbow angle: at least
-                    # the smallest of those gaps away.
                     # the smallest of those gaps away (the farther choice's gap each).
-                    if (best_d <= max(ga, gb) ** 2 and best_d <= max(g5a, g5b) ** 2
-                            and best_d <= max(g3a, g3b) ** 2):
+                    g1 = ga if ga > gb else gb
+                    g5 = g5a if g5a > g5b else g5b
+                    g3 = g3a if g3a > g3b else g3b
+                    if best_d <= g1 * g1 and best_d <= g5 * g5 and best_d <= g3 * g3:
                         return best
         # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
         # known so far (each at its nearest copy: a lower bound) are already farther.
@@ -1522,21 +1552,37 @@ class SphericalShoulderIK:
         c4, s4 = math.cos(q4), -math.sin(q4)
         c5, s5 = math.cos(q5), -math.sin(q5)
         c6, s6 = math.cos(q6), -math.sin(q6)
+        # The two vectors turned about axis 4, then 5, then 6: _rotate inline (the same
+        # expressions; one pose, every call counts).
+        (p0, p1, p2), (n0, n1, n2) = w[4], w[5]
+        e5, e6 = 1.0 - c5, 1.0 - c6
         (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[0]
-        va = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
-                     a2 + c4 * b2 + s4 * d2)
-        va = _rotate(w[5], c6, s6, *va)
+        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
+        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
+        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
+                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
+                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
+        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
+        va0, va1, va2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
+                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
+                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
         (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[1]
-        vb = _rotate(w[4], c5, s5, a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1,
-                     a2 + c4 * b2 + s4 * d2)
-        vb = _rotate(w[5], c6, s6, *vb)
+        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
+        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
+        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
+                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
+                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
+        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
+        vb0, vb1, vb2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
+                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
+                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
         (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
-        v = (a00 * va[0] + a01 * va[1] + a02 * va[2],
-             a10 * va[0] + a11 * va[1] + a12 * va[2],
-             a20 * va[0] + a21 * va[1] + a22 * va[2])
-        f0 = a00 * vb[0] + a01 * vb[1] + a02 * vb[2]
-        f1 = a10 * vb[0] + a11 * vb[1] + a12 * vb[2]
-        f2 = a20 * vb[0] + a21 * vb[1] + a22 * vb[2]
+        v = (a00 * va0 + a01 * va1 + a02 * va2,
+             a10 * va0 + a11 * va1 + a12 * va2,
+             a20 * va0 + a21 * va1 + a22 * va2)
+        f0 = a00 * vb0 + a01 * vb1 + a02 * vb2
+        f1 = a10 * vb0 + a11 * vb1 + a12 * vb2
+        f2 = a20 * vb0 + a21 * vb1 + a22 * vb2
         shoulders = self.shoulder_axes.solve(w3, v, hint[0], hint[1])
         if shoulders is None:
             return None
@@ -1684,7 +1730,18 @@ def _place1(a, s, lo, hi):
     y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
     if lo <= y <= hi:
         return y
-    return _OnePose._near(a, s, lo, hi)     # the nearest copy is outside: the next one in
+    y = y - TWO_PI if y > hi else y + TWO_PI      # _turn_in, inline
+    return y if lo <= y <= hi else None
+
+
+def _turn_in(y, lo, hi):
+    """Return the copy a turn back in from ``y`` (outside ``[lo, hi]``), or None if outside.
+
+    For ``y`` the copy of an angle nearest a seed: what :meth:`_OnePose._near` finds among
+    ``y`` and ``y -+ 2 pi`` (``y + 2 pi`` can only be inside when ``y < lo``).
+    """
+    y = y - TWO_PI if y > hi else y + TWO_PI
+    return y if lo <= y <= hi else None
 
 
 # ------------------------------------------------------------------ numeric
@@ -1938,15 +1995,17 @@ def _world_target(robot, oMdes, rows, position):
     return oMdes.rotation.tolist(), oMdes.translation.tolist()
 
 
-def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None):
+def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None,
+                     seed_list=None):
     """Return the verified closed-form solution nearest ``seed``, or ``None``.
 
-    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known.
+    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known;
+    ``seed_list``: ``seed.tolist()``, when known.
     """
     if rows is None:
         rows, position = bMdes.rotation.tolist(), bMdes.translation.tolist()
     # Plain floats first (one pose: far less overhead), the arrays when that fails.
-    q = solver._one.nearest(position, rows, seed.tolist(), robot.lower.tolist(),
+    q = solver._one.nearest(position, rows, seed_list or seed.tolist(), robot.lower.tolist(),
                             robot.upper.tolist())
     target = _world_target(robot, oMdes, rows, position)
     if q is not None:
@@ -1984,7 +2043,7 @@ def _seed_attempt(robot, oMdes, seed, opts, target):
     return alt if alt.success else None
 
 
-def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
+def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position, seed_list=None):
     """Return the verified closed-form solution of a seven-joint arm, or None.
 
     The last joint is held at the seed's angle (clamped into its limits); when no branch
@@ -1997,7 +2056,8 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     angle is at least ``Q7_STEP`` from the seed (in the last joint alone), so an attempt
     nearer than that is the answer and no other angle is tried.
     """
-    seed_list, lower, upper = seed.tolist(), robot.lower.tolist(), robot.upper.tolist()
+    seed_list = seed_list or seed.tolist()
+    lower, upper = robot.lower.tolist(), robot.upper.tolist()
     res = None
     target = _world_target(robot, oMdes, rows, position)
     # The seed's q7 first (no generator for the common case), then the others.
@@ -2034,6 +2094,23 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position):
     return res
 
 
+def _seed_floats(robot, seed):
+    """Check a seed; return it as an array and as a list of floats.
+
+    A float64 array of the right length is checked on its floats (one sum: finite means
+    every value is); anything else, and a sum that is not finite, gets
+    :meth:`RobotModel._as_q`'s exact check and its messages.
+
+    :raises InvalidInputError: wrong length, NaN or Inf.
+    """
+    if type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape:
+        seed_list = seed.tolist()
+        if math.isfinite(sum(seed_list)):
+            return seed, seed_list
+    seed = robot._as_q(seed, 'seed')
+    return seed, seed.tolist()
+
+
 def solve_ik(robot, pose, seed, options=None):
     """Solve for a configuration that puts the tip at ``pose`` (see :meth:`RobotModel.ik`).
 
@@ -2047,13 +2124,13 @@ def solve_ik(robot, pose, seed, options=None):
     opts = options if options is not None else _DEFAULT_IK
     if not isinstance(opts, IKOptions):
         raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
-    seed = robot._as_q(seed, 'seed')
+    seed, seed_list = _seed_floats(robot, seed)
     bMdes, oMdes, rows, position = _parse_target(robot, pose)
     # A verified closed-form answer proves the pose reachable (within the position
     # tolerance, which the reach test allows for): it goes first, the reach test after.
     if opts.analytic and robot.analytic_ik is not None:
         res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts, rows,
-                               position)
+                               position, seed_list)
         if res is not None:
             return res
     if robot._reach_origin is not None:
@@ -2071,7 +2148,7 @@ def solve_ik(robot, pose, seed, options=None):
     # After the reach test: an unreachable pose would try every q7 value first.
     if opts.analytic and robot.spherical_shoulder_ik is not None:
         res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
-                               position)
+                               position, seed_list)
         if res is not None:
             return res
     return robot._numeric_ik.solve(oMdes, seed, opts)
