@@ -378,6 +378,24 @@ def test_row_searchsorted_is_numpys_searchsorted_row_by_row(rows, width, seed):
     np.testing.assert_array_equal(_row_searchsorted(table, seg, values), expected)
 
 
+@pytest.mark.parametrize('rows', [1, 3, 16, 17, 40])
+def test_row_searchsorted_row_loop_and_binary_search_agree_with_numpy(rows):
+    # Up to _ROW_LOOP_MAX rows the search runs row by row, above it as one binary search of
+    # all values: both must be numpy's searchsorted of each value's own row (NaN: -1).
+    from cp_ptp_planner.core import paths
+    assert paths._ROW_LOOP_MAX == 16
+    rng = np.random.default_rng(rows)
+    table = np.cumsum(rng.uniform(0.0, 1.0, (rows, 65)), axis=1)
+    table[:, 0] = 0.0
+    seg = rng.integers(0, rows, 500)
+    values = rng.uniform(-0.5, table[seg, -1] + 0.5)
+    values[:60] = table[seg[:60], rng.integers(0, 65, 60)]
+    values[60] = np.nan
+    expected = [np.searchsorted(table[k], v, side='right') - 1 for k, v in zip(seg, values)]
+    expected[60] = -1
+    np.testing.assert_array_equal(paths._row_searchsorted(table, seg, values), expected)
+
+
 @pytest.mark.parametrize('bench', [False, True])
 @pytest.mark.parametrize('kind', [HermiteSplinePath, BezierSplinePath])
 def test_parameter_at_meets_its_tolerance_in_few_newton_steps(kind, bench):

@@ -570,9 +570,17 @@ class AnalyticIK:
 
         :returns: ``(..., 6, 6)``: rows 0-2 linear velocity of the tip, 3-5 angular.
         """
-        lin = _cross_last(axes, p[..., None, :] - points)
-        return np.concatenate((np.swapaxes(lin, -1, -2), np.swapaxes(axes, -1, -2)),
-                              axis=-2)
+        d = p[..., None, :] - points
+        a0, a1, a2 = axes[..., 0], axes[..., 1], axes[..., 2]
+        d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
+        # Written in place (the cross product's rows are the Jacobian's rows): no
+        # (..., 6, 3) cross-product array transposed and concatenated.
+        J = np.empty(np.shape(axes)[:-2] + (6, 6))
+        np.subtract(a1 * d2, a2 * d1, out=J[..., 0, :])
+        np.subtract(a2 * d0, a0 * d2, out=J[..., 1, :])
+        np.subtract(a0 * d1, a1 * d0, out=J[..., 2, :])
+        J[..., 3:, :] = np.swapaxes(axes, -1, -2)
+        return J
 
     def jacobian(self, Q):
         """Tip Jacobians (``LOCAL_WORLD_ALIGNED``, base axes) of ``Q`` (``(..., 6)``).

@@ -354,7 +354,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
         pred = np.vstack((Q[:1], 2.0 * Q[1:-1] - Q[:-2])) if Q.shape[0] > 2 else Q[:1]
         ours = np.sum((Q[1:] - pred) ** 2, axis=1)
         bound = np.abs(_wrap_angle(alt[1:] - pred[:, [0, 4, 2]]))
-        bound = np.nan_to_num(bound, nan=np.inf).min(axis=1) ** 2
+        bound = np.fmin.reduce(bound, axis=1) ** 2     # NaN (no other branch): not unsure
         unsure = np.flatnonzero(bound < ours)
         if unsure.size:
             C = ik.solve(P[unsure + 1], R[unsure + 1], q0[5])

@@ -37,6 +37,8 @@ COLLINEAR_TOLERANCE = 1e-7
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _SUBINTERVALS = 64
 _NEWTON_ITERATIONS = 8
+# Up to this many segments, _row_searchsorted searches row by row (numpy's searchsorted).
+_ROW_LOOP_MAX = 16
 
 
 def _as_points(points, name, minimum):
@@ -287,8 +289,9 @@ class _CubicSplinePath(Path):
         self._speed_table = np.sqrt(np.maximum(
             _quartic(self._speed_sq, np.broadcast_to(edges, (k_count, edges.size))), 0.0))
 
-    def _poly(self, seg, u, order):
-        c = self._coeffs[seg]                                            # (N, 4, 3)
+    def _poly(self, seg, u, order, c=None):
+        if c is None:
+            c = self._coeffs[seg]                                        # (N, 4, 3)
         u = u[:, None]
         if order == 0:
             return c[:, 0] + u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
@@ -299,10 +302,11 @@ class _CubicSplinePath(Path):
     def _speed(self, seg, u):
         return np.linalg.norm(self._poly(seg, u, 1), axis=1)
 
-    def _point(self, seg, u):
+    def _point(self, seg, u, c=None):
         # The power basis sums c0 + c1 + c2 + c3 at u = 1, a rounding away from the
         # segment's end point; the curve passes through its points exactly instead.
-        p = self._poly(seg, u, 0)
+        # ``c``: ``self._coeffs[seg]`` when gathered already.
+        p = self._poly(seg, u, 0, c)
         end = u >= 1.0
         if end.any():
             p[end] = self.waypoints[seg[end] + 1]
@@ -381,9 +385,10 @@ class _CubicSplinePath(Path):
     def derivatives(self, s):
         """See :meth:`Path.derivatives`: ``dp/ds = p'/|p'|``, ``d2p/ds2 = p''_perp/|p'|^2``."""
         seg, u = self.parameter_at(s)
-        p = self._point(seg, u)
-        d1u = self._poly(seg, u, 1)
-        d2u = self._poly(seg, u, 2)
+        c = self._coeffs[seg]                       # gathered once for all three orders
+        p = self._point(seg, u, c)
+        d1u = self._poly(seg, u, 1, c)
+        d2u = self._poly(seg, u, 2, c)
         speed = np.linalg.norm(d1u, axis=1)[:, None]
         tangent = d1u / speed
         normal_part = d2u - np.sum(d2u * tangent, axis=1)[:, None] * tangent
@@ -420,9 +425,24 @@ def _quartic(e, x):
 def _row_searchsorted(table, seg, values):
     """``searchsorted(table[seg[i]], values[i], 'right') - 1`` for every ``i``, vectorised.
 
-    One binary search of each value in its own row: along each row, a power-of-two
-    step halves per round (``log2`` of the row length rounds on ``(N,)`` arrays).
+    Up to ``_ROW_LOOP_MAX`` rows (a spline of a few segments): numpy's ``searchsorted``
+    of each row's values (one call per row). More rows: one binary search of each value
+    in its own row, a power-of-two step halving per round (``log2`` of the row length
+    rounds on ``(N,)`` arrays). The same indices either way.
     """
+    rows = table.shape[0]
+    if rows <= _ROW_LOOP_MAX:
+        # Few rows (a spline of a few segments): numpy's searchsorted on each row holding
+        # values, ``rows`` calls instead of ``log2(width)`` rounds of fancy indexing.
+        if rows == 1:
+            idx = np.searchsorted(table[0], values, side='right') - 1
+            return np.where(table[0, 0] <= values, idx, -1)
+        idx = np.empty(values.shape, dtype=np.intp)
+        for k in range(rows):
+            mask = seg == k
+            if mask.any():
+                idx[mask] = np.searchsorted(table[k], values[mask], side='right') - 1
+        return np.where(table[seg, 0] <= values, idx, -1)     # NaN: -1, as below
     width = table.shape[1]
     flat = table.ravel()
     base = seg * width
@@ -591,7 +611,7 @@ class BezierSplinePath(_CubicSplinePath):
         self._setup_arc_length()
         HermiteSplinePath._check_regular(self)
 
-    def _point(self, seg, u):
+    def _point(self, seg, u, c=None):
         ctrl = self.control_points[seg]                                  # (N, 4, 3)
         basis = np.stack([bernstein(i, 3, u) for i in range(4)], axis=1)  # (N, 4)
         return np.einsum('ni,nid->nd', basis, ctrl)
