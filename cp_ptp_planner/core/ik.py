@@ -324,8 +324,11 @@ def _acos_parts(base, value, radius):
     """Return ``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
     with np.errstate(invalid='ignore', divide='ignore'):
         c = value / radius
-    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.clip(c, -1.0, 1.0), np.nan)
-    return np.broadcast_to(base, c.shape), np.arccos(c)
+    # np.minimum / np.maximum: np.clip's values without its Python-level wrapper.
+    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.minimum(np.maximum(c, -1.0), 1.0), np.nan)
+    if np.shape(base) != c.shape:
+        base = np.broadcast_to(base, c.shape)
+    return base, np.arccos(c)
 
 
 def _rodrigues(K, K2, c, sin, cm, x):

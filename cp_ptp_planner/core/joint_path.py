@@ -463,12 +463,16 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
             SV = np.einsum('nij,nij->n', M, M) ** -0.125
         else:
             SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
-    exact = np.flatnonzero(~(SV >= threshold))
+    near = ~(SV >= threshold)
     if exact_minimum and SV.size:
-        exact = np.union1d(exact, [int(np.argmin(SV))])
-        _exact_singular_values(J, exact, SV)
-        more = np.flatnonzero(~(SV >= SV[exact].min() * (1.0 + 1e-9)))
-        exact = np.setdiff1d(more, exact, assume_unique=True)
+        # Boolean masks instead of index set operations (union1d, setdiff1d sort): the
+        # same sorted sample indices.
+        near[int(np.argmin(SV))] = True
+        done = np.flatnonzero(near)
+        _exact_singular_values(J, done, SV)
+        near = ~(SV >= SV[done].min() * (1.0 + 1e-9))
+        near[done] = False
+    exact = np.flatnonzero(near)
     if exact.size:
         _exact_singular_values(J, exact, SV)
     return SV
