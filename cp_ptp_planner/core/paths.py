@@ -106,7 +106,7 @@ class Path:
     knots = np.zeros(0)
 
     def _clip(self, s):
-        return np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
+        return _clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
 
     def positions(self, s):
         """Positions at arc lengths ``s`` (clamped to ``[0, length]``).
@@ -149,10 +149,10 @@ class Path:
         knots = self.knots
         if knots.size < 2 or self.length <= 0.0:
             return np.zeros(s.size, dtype=int), np.zeros(s.size)
-        k = np.clip(np.searchsorted(knots, s, side='right') - 1, 0, knots.size - 2)
+        k = _clip(np.searchsorted(knots, s, side='right') - 1, 0, knots.size - 2)
         span = knots[k + 1] - knots[k]
         frac = np.where(span > 0.0, (s - knots[k]) / np.where(span > 0.0, span, 1.0), 1.0)
-        return k, np.clip(frac, 0.0, 1.0)
+        return k, _clip(frac, 0.0, 1.0)
 
 
 class LinePath(Path):
@@ -323,7 +323,7 @@ class _CubicSplinePath(Path):
         """
         if e is None:
             e = self._speed_sq[seg]
-        j = np.clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
+        j = _clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
         u0 = self._u_table[j]
         half = 0.5 * (u - u0)
         nodes = (u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :]  # (N, 8)
@@ -345,15 +345,15 @@ class _CubicSplinePath(Path):
         """
         s = self._clip(s)
         k_count = self._coeffs.shape[0]
-        seg = np.clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
-        local = np.clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
-        j = np.clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
+        seg = _clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
+        local = _clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
+        j = _clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
         lo = self._u_table[j]
         hi = self._u_table[j + 1]
         s_lo = self._s_table[seg, j]
         s_hi = self._s_table[seg, j + 1]
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
-        t = np.clip((local - s_lo) / span, 0.0, 1.0)
+        t = _clip((local - s_lo) / span, 0.0, 1.0)
         # Normalised slopes dU/dt (U, t: u and s scaled to [0, 1] on the bracket); a
         # bracket with a zero speed at an end keeps the linear start.
         width = hi - lo
@@ -364,7 +364,7 @@ class _CubicSplinePath(Path):
         m1 = np.where(fine, span / np.where(fine, v_hi, 1.0), 1.0)
         t2 = t * t
         shape = (t2 * (3.0 - 2.0 * t) + m0 * (t2 * t - 2.0 * t2 + t) + m1 * (t2 * t - t2))
-        u = lo + width * np.clip(shape, 0.0, 1.0)
+        u = lo + width * _clip(shape, 0.0, 1.0)
         tol = 1e-14 * max(self.length, 1e-300)
         e = self._speed_sq[seg]
         for _ in range(_NEWTON_ITERATIONS):
@@ -456,6 +456,11 @@ def _row_searchsorted(table, seg, values):
         step >>= 1
     # idx: the last entry <= value (entry 0 is 0 <= value), so searchsorted - 1.
     return np.where(table[seg, 0] <= values, idx, -1)
+
+
+def _clip(x, low, high):
+    """``np.clip(x, low, high)``'s values (NaN stays NaN) without its Python-level wrapper."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def _check_distinct(points, what):
