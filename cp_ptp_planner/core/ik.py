@@ -333,8 +333,11 @@ def _acos_parts(base, value, radius):
     """Return ``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
     with np.errstate(invalid='ignore', divide='ignore'):
         c = value / radius
-    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.clip(c, -1.0, 1.0), np.nan)
-    return np.broadcast_to(base, c.shape), np.arccos(c)
+    # np.minimum / np.maximum: np.clip's values without its Python-level wrapper.
+    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.minimum(np.maximum(c, -1.0), 1.0), np.nan)
+    if np.shape(base) != c.shape:
+        base = np.broadcast_to(base, c.shape)
+    return base, np.arccos(c)
 
 
 def _rodrigues(K, K2, c, sin, cm, x):
@@ -579,9 +582,17 @@ class AnalyticIK:
 
         :returns: ``(..., 6, 6)``: rows 0-2 linear velocity of the tip, 3-5 angular.
         """
-        lin = _cross_last(axes, p[..., None, :] - points)
-        return np.concatenate((np.swapaxes(lin, -1, -2), np.swapaxes(axes, -1, -2)),
-                              axis=-2)
+        d = p[..., None, :] - points
+        a0, a1, a2 = axes[..., 0], axes[..., 1], axes[..., 2]
+        d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
+        # Written in place (the cross product's rows are the Jacobian's rows): no
+        # (..., 6, 3) cross-product array transposed and concatenated.
+        J = np.empty(np.shape(axes)[:-2] + (6, 6))
+        np.subtract(a1 * d2, a2 * d1, out=J[..., 0, :])
+        np.subtract(a2 * d0, a0 * d2, out=J[..., 1, :])
+        np.subtract(a0 * d1, a1 * d0, out=J[..., 2, :])
+        J[..., 3:, :] = np.swapaxes(axes, -1, -2)
+        return J
 
     def jacobian(self, Q):
         """Tip Jacobians (``LOCAL_WORLD_ALIGNED``, base axes) of ``Q`` (``(..., 6)``).

@@ -354,7 +354,7 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
         pred = np.vstack((Q[:1], 2.0 * Q[1:-1] - Q[:-2])) if Q.shape[0] > 2 else Q[:1]
         ours = np.sum((Q[1:] - pred) ** 2, axis=1)
         bound = np.abs(_wrap_angle(alt[1:] - pred[:, [0, 4, 2]]))
-        bound = np.nan_to_num(bound, nan=np.inf).min(axis=1) ** 2
+        bound = np.fmin.reduce(bound, axis=1) ** 2     # NaN (no other branch): not unsure
         unsure = np.flatnonzero(bound < ours)
         if unsure.size:
             C = ik.solve(P[unsure + 1], R[unsure + 1], q0[5])
@@ -463,12 +463,16 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
             SV = np.einsum('nij,nij->n', M, M) ** -0.125
         else:
             SV = 1.0 / np.sqrt(np.einsum('nij,nij->n', J_inv, J_inv))
-    exact = np.flatnonzero(~(SV >= threshold))
+    near = ~(SV >= threshold)
     if exact_minimum and SV.size:
-        exact = np.union1d(exact, [int(np.argmin(SV))])
-        _exact_singular_values(J, exact, SV)
-        more = np.flatnonzero(~(SV >= SV[exact].min() * (1.0 + 1e-9)))
-        exact = np.setdiff1d(more, exact, assume_unique=True)
+        # Boolean masks instead of index set operations (union1d, setdiff1d sort): the
+        # same sorted sample indices.
+        near[int(np.argmin(SV))] = True
+        done = np.flatnonzero(near)
+        _exact_singular_values(J, done, SV)
+        near = ~(SV >= SV[done].min() * (1.0 + 1e-9))
+        near[done] = False
+    exact = np.flatnonzero(near)
     if exact.size:
         _exact_singular_values(J, exact, SV)
     return SV

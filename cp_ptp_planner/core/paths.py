@@ -37,6 +37,8 @@ COLLINEAR_TOLERANCE = 1e-7
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _SUBINTERVALS = 64
 _NEWTON_ITERATIONS = 8
+# Up to this many segments, _row_searchsorted searches row by row (numpy's searchsorted).
+_ROW_LOOP_MAX = 16
 
 
 def _as_points(points, name, minimum):
@@ -104,7 +106,7 @@ class Path:
     knots = np.zeros(0)
 
     def _clip(self, s):
-        return np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
+        return _clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
 
     def positions(self, s):
         """Positions at arc lengths ``s`` (clamped to ``[0, length]``).
@@ -147,10 +149,10 @@ class Path:
         knots = self.knots
         if knots.size < 2 or self.length <= 0.0:
             return np.zeros(s.size, dtype=int), np.zeros(s.size)
-        k = np.clip(np.searchsorted(knots, s, side='right') - 1, 0, knots.size - 2)
+        k = _clip(np.searchsorted(knots, s, side='right') - 1, 0, knots.size - 2)
         span = knots[k + 1] - knots[k]
         frac = np.where(span > 0.0, (s - knots[k]) / np.where(span > 0.0, span, 1.0), 1.0)
-        return k, np.clip(frac, 0.0, 1.0)
+        return k, _clip(frac, 0.0, 1.0)
 
 
 class LinePath(Path):
@@ -287,8 +289,9 @@ class _CubicSplinePath(Path):
         self._speed_table = np.sqrt(np.maximum(
             _quartic(self._speed_sq, np.broadcast_to(edges, (k_count, edges.size))), 0.0))
 
-    def _poly(self, seg, u, order):
-        c = self._coeffs[seg]                                            # (N, 4, 3)
+    def _poly(self, seg, u, order, c=None):
+        if c is None:
+            c = self._coeffs[seg]                                        # (N, 4, 3)
         u = u[:, None]
         if order == 0:
             return c[:, 0] + u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
@@ -299,10 +302,11 @@ class _CubicSplinePath(Path):
     def _speed(self, seg, u):
         return np.linalg.norm(self._poly(seg, u, 1), axis=1)
 
-    def _point(self, seg, u):
+    def _point(self, seg, u, c=None):
         # The power basis sums c0 + c1 + c2 + c3 at u = 1, a rounding away from the
         # segment's end point; the curve passes through its points exactly instead.
-        p = self._poly(seg, u, 0)
+        # ``c``: ``self._coeffs[seg]`` when gathered already.
+        p = self._poly(seg, u, 0, c)
         end = u >= 1.0
         if end.any():
             p[end] = self.waypoints[seg[end] + 1]
@@ -319,7 +323,7 @@ class _CubicSplinePath(Path):
         """
         if e is None:
             e = self._speed_sq[seg]
-        j = np.clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
+        j = _clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
         u0 = self._u_table[j]
         half = 0.5 * (u - u0)
         nodes = (u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :]  # (N, 8)
@@ -341,15 +345,15 @@ class _CubicSplinePath(Path):
         """
         s = self._clip(s)
         k_count = self._coeffs.shape[0]
-        seg = np.clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
-        local = np.clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
-        j = np.clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
+        seg = _clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
+        local = _clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
+        j = _clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
         lo = self._u_table[j]
         hi = self._u_table[j + 1]
         s_lo = self._s_table[seg, j]
         s_hi = self._s_table[seg, j + 1]
         span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
-        t = np.clip((local - s_lo) / span, 0.0, 1.0)
+        t = _clip((local - s_lo) / span, 0.0, 1.0)
         # Normalised slopes dU/dt (U, t: u and s scaled to [0, 1] on the bracket); a
         # bracket with a zero speed at an end keeps the linear start.
         width = hi - lo
@@ -360,7 +364,7 @@ class _CubicSplinePath(Path):
         m1 = np.where(fine, span / np.where(fine, v_hi, 1.0), 1.0)
         t2 = t * t
         shape = (t2 * (3.0 - 2.0 * t) + m0 * (t2 * t - 2.0 * t2 + t) + m1 * (t2 * t - t2))
-        u = lo + width * np.clip(shape, 0.0, 1.0)
+        u = lo + width * _clip(shape, 0.0, 1.0)
         tol = 1e-14 * max(self.length, 1e-300)
         e = self._speed_sq[seg]
         for _ in range(_NEWTON_ITERATIONS):
@@ -381,9 +385,10 @@ class _CubicSplinePath(Path):
     def derivatives(self, s):
         """See :meth:`Path.derivatives`: ``dp/ds = p'/|p'|``, ``d2p/ds2 = p''_perp/|p'|^2``."""
         seg, u = self.parameter_at(s)
-        p = self._point(seg, u)
-        d1u = self._poly(seg, u, 1)
-        d2u = self._poly(seg, u, 2)
+        c = self._coeffs[seg]                       # gathered once for all three orders
+        p = self._point(seg, u, c)
+        d1u = self._poly(seg, u, 1, c)
+        d2u = self._poly(seg, u, 2, c)
         speed = np.linalg.norm(d1u, axis=1)[:, None]
         tangent = d1u / speed
         normal_part = d2u - np.sum(d2u * tangent, axis=1)[:, None] * tangent
@@ -420,9 +425,24 @@ def _quartic(e, x):
 def _row_searchsorted(table, seg, values):
     """``searchsorted(table[seg[i]], values[i], 'right') - 1`` for every ``i``, vectorised.
 
-    One binary search of each value in its own row: along each row, a power-of-two
-    step halves per round (``log2`` of the row length rounds on ``(N,)`` arrays).
+    Up to ``_ROW_LOOP_MAX`` rows (a spline of a few segments): numpy's ``searchsorted``
+    of each row's values (one call per row). More rows: one binary search of each value
+    in its own row, a power-of-two step halving per round (``log2`` of the row length
+    rounds on ``(N,)`` arrays). The same indices either way.
     """
+    rows = table.shape[0]
+    if rows <= _ROW_LOOP_MAX:
+        # Few rows (a spline of a few segments): numpy's searchsorted on each row holding
+        # values, ``rows`` calls instead of ``log2(width)`` rounds of fancy indexing.
+        if rows == 1:
+            idx = np.searchsorted(table[0], values, side='right') - 1
+            return np.where(table[0, 0] <= values, idx, -1)
+        idx = np.empty(values.shape, dtype=np.intp)
+        for k in range(rows):
+            mask = seg == k
+            if mask.any():
+                idx[mask] = np.searchsorted(table[k], values[mask], side='right') - 1
+        return np.where(table[seg, 0] <= values, idx, -1)     # NaN: -1, as below
     width = table.shape[1]
     flat = table.ravel()
     base = seg * width
@@ -436,6 +456,11 @@ def _row_searchsorted(table, seg, values):
         step >>= 1
     # idx: the last entry <= value (entry 0 is 0 <= value), so searchsorted - 1.
     return np.where(table[seg, 0] <= values, idx, -1)
+
+
+def _clip(x, low, high):
+    """``np.clip(x, low, high)``'s values (NaN stays NaN) without its Python-level wrapper."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def _check_distinct(points, what):
@@ -591,7 +616,7 @@ class BezierSplinePath(_CubicSplinePath):
         self._setup_arc_length()
         HermiteSplinePath._check_regular(self)
 
-    def _point(self, seg, u):
+    def _point(self, seg, u, c=None):
         ctrl = self.control_points[seg]                                  # (N, 4, 3)
         basis = np.stack([bernstein(i, 3, u) for i in range(4)], axis=1)  # (N, 4)
         return np.einsum('ni,nid->nd', basis, ctrl)
