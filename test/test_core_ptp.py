@@ -634,3 +634,55 @@ def test_float_planning_equals_the_array_formulas(sync, move, kind, extra):
                           np.where(moving, k * vel / np.where(moving, t_a, 1.0), 0.0))
     assert np.array_equal(traj.peak_deceleration,
                           np.where(moving, k * vel / np.where(moving, t_d, 1.0), 0.0))
+
+
+def _switch_times(traj):
+    """Every axis's phase boundaries (and, for the double-S, its jerk switches)."""
+    t_a, t_v, t_e = traj.phase_times.T
+    times = [t_a, t_v, t_e]
+    if traj.profile == 'jerk':
+        t_j = traj.jerk_times
+        times += [t_j, t_a - t_j, t_v + t_j, t_e - t_j]
+    return np.concatenate(times)
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=30, deadline=None)
+@given(move=_moves(), kind=st.sampled_from(KINDS + ['jerk']), seed=st.integers(0, 2 ** 16),
+       jerk=st.floats(5.0, 500.0), stretch=st.one_of(st.none(), st.floats(1.0, 3.0)))
+def test_sampling_paths_agree_at_and_beside_every_switch(sync, move, kind, seed, jerk, stretch):
+    # The sorted fast path (a 1 kHz grid, as a stream samples it, plus every phase boundary
+    # and the floats on either side of it), the general closed form (the same times
+    # shuffled) and the one-float path must give the same values: a sample that lands in
+    # the wrong phase, or a phase formula that drifts from the closed form, shows at a
+    # switch first.
+    start, goal, vm, am, dm, vs, acs = move
+    kw = {'velocity_scaling': vs, 'acceleration_scaling': acs}
+    if kind == 'jerk':
+        kw['max_jerk'] = jerk
+    else:
+        kw['max_deceleration'] = dm
+    traj = plan_ptp(start, goal, vm, am, kind, sync, **kw)
+    if stretch is not None:
+        traj = plan_ptp(start, goal, vm, am, kind, sync,
+                        duration=max(traj.duration, 1e-3) * stretch, **kw)
+    sw = _switch_times(traj)
+    beside = np.concatenate([sw, np.nextafter(sw, -np.inf), np.nextafter(sw, np.inf)])
+    t = np.sort(np.concatenate([np.arange(-0.01, traj.duration + 0.01, 1e-3), beside,
+                                [0.0, traj.duration]]))
+    perm = np.random.default_rng(seed).permutation(t.size)
+    fast = traj.sample(t)
+    slow = traj.sample(t[perm])
+    scale = 1.0 + float(np.max(np.abs(np.concatenate([start, goal]))))
+    limits = (scale, 1.0 + max(vm), 1.0 + max(am + ([] if dm is None else dm)))
+    # The double-S's cubics in u = t - t_k round like the duration squared.
+    grow = (1.0 + traj.duration) ** 2 if kind == 'jerk' else 1.0
+    for f, g, lim in zip(fast, slow, limits):
+        assert f.shape == (t.size, len(start))
+        np.testing.assert_allclose(f[perm], g, rtol=0, atol=1e-12 * lim * grow)
+    for k in range(0, beside.size, max(1, beside.size // 24)):
+        x = float(beside[k])
+        one = traj.sample(x)
+        ref = traj.sample(np.full(16, x))    # 16 equal times: the sorted path at x
+        for f, g, lim in zip(one, ref, limits):
+            np.testing.assert_allclose(f, g[0], rtol=0, atol=1e-12 * lim * grow)
