@@ -501,7 +501,7 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
         if target is not None and target > t_e:
             t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm, duration=target,
                                                      min_ramp_time=tau)
-        phases = np.tile([t_a, t_v, t_e], (n, 1))
+        phases = np.array([[t_a, t_v, t_e]] * n)     # (np.tile costs several us)
         return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
 
     # Per axis in plain floats: for a robot's few axes much faster than numpy calls.

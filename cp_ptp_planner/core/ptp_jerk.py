@@ -109,17 +109,20 @@ class JerkPTPTrajectory(AxesTrajectory):
 def full_sync_jerk_limits(distances, max_velocity, max_acceleration, max_jerk):
     """Limits of the shared progress ``lambda`` of a straight line (``None`` if none moves).
 
+    Per axis in plain floats (a robot's few axes; the same divisions and minima as on
+    arrays, so the same values bit for bit), subnormal distances counting as still.
+
     :param distances: ``(n,)`` signed distances.
     :returns: ``(v, a, j)`` of ``lambda``: the smallest of ``limit_i / |s_i|`` over the
         moving axes.
     """
-    mag = np.abs(planned_distance(distances))
-    moving = mag > 0.0
-    if not np.any(moving):
+    mag = _magnitudes(distances)
+    moving = [i for i, m in enumerate(mag) if m > 0.0]
+    if not moving:
         return None
-    m = mag[moving]
-    return (float(np.min(max_velocity[moving] / m)), float(np.min(max_acceleration[moving] / m)),
-            float(np.min(max_jerk[moving] / m)))
+    return tuple(min(lim[i] / mag[i] for i in moving)
+                 for lim in (np.asarray(x, dtype=float).reshape(-1).tolist()
+                             for x in (max_velocity, max_acceleration, max_jerk)))
 
 
 def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling, target_of,
@@ -175,7 +178,7 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
             if lim is not None:
                 _, t_j, t_a, _ = stretched_axis(1.0, target, *lim, v_lam)
         t_j_all = np.full(n, t_j)
-        phases = np.tile([t_a, t_e - t_a, t_e], (n, 1))
+        phases = np.array([[t_a, t_e - t_a, t_e]] * n)
         return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, np.array(mag) * lam_jerk,
                                  vm, am, jm, names, t_opt, lam_jerk if lim is not None else None)
 
