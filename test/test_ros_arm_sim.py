@@ -525,3 +525,214 @@ def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypa
                                      + 4_000_000) // 10**9
     np.testing.assert_array_equal(last.position, home + 0.003)
     assert list(last.name) == list(ur5.joint_names)
+
+
+# ---------------------------------------------------------------------------- intake
+
+class _Intake:
+    """An in-process arm_sim with its publication step stopped and a setpoint publisher.
+
+    Without ``use_sim_time`` the ``joint_trajectory`` messages wait in the queue of the
+    node's intake node until a publication step takes them: the test runs the steps
+    (``step()``), so it knows which messages one step took. ``taken`` lists
+    ``(step, received seconds, data)`` of every message handed to ``_take_trajectory``.
+    """
+
+    def __init__(self, ros, params=None):
+        self.ros = ros
+        self.ns = f'/arm_test_{next(_COUNTER)}'
+        self.node = ros.make_node(ArmSim, 'arm_sim', params or {}, namespace=self.ns)
+        self.node.timer.cancel()
+        assert self.node.intake_node is not None
+        self.names = list(self.node.joint_names)
+        self.status = ros.record(DiagnosticStatus, f'{self.ns}/arm_sim/status')
+        depth = self.node.trajectory_sub.qos_profile.depth
+        self.pub = ros.publisher(JointTrajectory, f'{self.ns}/joint_trajectory', depth)
+        # a second subscriber on the topic tells when the messages have arrived
+        self.echo = ros.record(JointTrajectory, f'{self.ns}/joint_trajectory', depth)
+        assert ros.wait_for_subscribers(self.pub, count=2, timeout=10.0)
+        self.steps = 0
+        self.taken = []
+        original = self.node._take_trajectory
+
+        def take(data, received):
+            self.taken.append((self.steps, received, data))
+            original(data, received)
+        self.node._take_trajectory = take
+
+    def publish(self, messages):
+        """Publish ``messages`` and wait until the echo has them all."""
+        count = len(self.echo)
+        for msg in messages:
+            self.pub.publish(msg)
+        assert self.echo.wait_for_count(count + len(messages), timeout=20.0)
+
+    def step(self):
+        """Run one publication step (with the node's lock, as its thread does)."""
+        self.steps += 1
+        self.node._on_timer()
+
+    def setpoint(self, q, stamp):
+        msg = JointTrajectory(joint_names=self.names)
+        msg.header.stamp = conversions.seconds_to_time(stamp)
+        msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in q]))
+        return msg
+
+
+def test_intake_depth_holds_a_second_at_the_highest_stream_rate():
+    from cp_ptp_planner.ros.arm_sim import INTAKE_MAX_RATE, intake_depth
+    from cp_ptp_planner.core.settings import SPECS
+    assert INTAKE_MAX_RATE == SPECS['sampling_rate'].maximum
+    assert intake_depth(250) == 1000 and intake_depth(10000) == 1000
+    assert intake_depth(1) == 2000 and intake_depth(2) == 1000 and intake_depth(1.5) == 1334
+
+
+@pytest.mark.timeout(90)
+def test_a_step_takes_the_queued_messages_in_order(ros, ur5):
+    # Setpoints 1 ms apart, as a 1 kHz stream sends them, named in another order than the
+    # node's (the full reading) and in the node's (read from the bytes): one step takes all
+    # of them, oldest first, and the arm ends at the last.
+    intake = _Intake(ros, {'publish_rate': 250})
+    node, home = intake.node, np.asarray(ur5.home)
+    t0 = intake.node._now()
+    order = [2, 0, 1, 5, 4, 3]
+    messages, targets = [], []
+    for k in range(1, 9):
+        q = home + 1e-4 * k * np.arange(1, 7)
+        msg = intake.setpoint(q, t0 + 1e-3 * k)
+        if k % 2:
+            msg.joint_names = [intake.names[i] for i in order]
+            msg.points[0].positions = [float(q[i]) for i in order]
+        messages.append(msg)
+        targets.append(q)
+    intake.publish(messages)
+    intake.step()
+    assert [s for s, _, _ in intake.taken] == [1] * 8
+    got = [deserialize_message(d, JointTrajectory).header.stamp for _, _, d in intake.taken]
+    assert [conversions.time_to_seconds(s) for s in got] == \
+        [conversions.time_to_seconds(m.header.stamp) for m in messages]
+    assert np.array_equal(node.position, targets[-1]) and node.fault is None
+    ref_q, ref_stamp = node._last_setpoint
+    assert np.array_equal(ref_q, targets[-1])
+    assert ref_stamp == conversions.time_to_seconds(messages[-1].header.stamp)
+    assert len(intake.status) == 0
+    # the DDS reception times, in order, between publishing and the step
+    received = [r for _, r, _ in intake.taken]
+    assert received == sorted(received) and t0 - 1.0 < received[0] <= node._now()
+    intake.step()
+    assert len(intake.taken) == 8            # nothing more was queued
+
+
+@pytest.mark.timeout(90)
+def test_one_point_setpoints_are_read_from_their_bytes(ros, ur5):
+    # The stream's setpoints (the node's joint order, one point, time_from_start 0) skip
+    # the deserialization; other forms and non-finite values are read in full, with the
+    # same outcome as a message handed to the callback.
+    intake = _Intake(ros, {'publish_rate': 250})
+    node, home = intake.node, np.asarray(ur5.home)
+    reader = node._setpoint_reader
+    read = []
+    original = reader.read
+
+    def spy(data):
+        read.append(original(data))
+        return read[-1]
+    reader.read = spy
+    t0 = node._now()
+    fast = intake.setpoint(home + 0.001, t0 + 0.001)
+    fast.points[0].velocities = [0.1] * 6
+    nan = intake.setpoint(home + 0.002, t0 + 0.002)
+    nan.points[0].positions[3] = math.nan
+    intake.publish([fast, nan])
+    intake.step()
+    assert read[0] is not None and read[1] is not None     # both of the fast form
+    assert np.array_equal(node._command, home + 0.001)
+    np.testing.assert_array_equal(node._command_velocity, np.full(6, 0.1))
+    assert node.ignored_messages == 1
+    assert intake.status.wait_for_count(1, 10.0)
+    assert 'wrist_1_joint' in intake.status.last.message and 'non-finite' in \
+        intake.status.last.message
+    slow = intake.setpoint(home + 0.002, t0 + 0.003)
+    slow.joint_names = slow.joint_names[::-1]
+    slow.points[0].positions = (home + 0.002)[::-1].tolist()
+    intake.publish([slow])
+    intake.step()
+    assert read[2] is None and np.array_equal(node._command, home + 0.002)
+
+
+@pytest.mark.timeout(90)
+def test_a_trajectory_starts_at_its_reception_not_at_the_step(ros, ur5):
+    # A zero-stamped trajectory starts when it was received (DDS reception time), not
+    # when the publication step takes it later: the step samples it that far in.
+    intake = _Intake(ros, {'publish_rate': 250})
+    node, home = intake.node, np.asarray(ur5.home)
+    goal = home.copy()
+    goal[0] += 0.4
+    msg = JointTrajectory(joint_names=intake.names)
+    msg.points.append(JointTrajectoryPoint(positions=goal.tolist(),
+                                           time_from_start=Duration(sec=2)))
+    t_pub = node._now()
+    intake.publish([msg])
+    t_arrived = node._now()
+    late = t_arrived + 0.3
+    assert ros.wait_for(lambda: node._now() > late, 10.0)   # the step comes late
+    intake.step()
+    (_, received, _), = intake.taken
+    assert t_pub <= received <= t_arrived
+    start, trajectory = node._trajectory
+    assert start == received
+    # the command the step gave: the trajectory sampled at the step's time since reception
+    stamp = conversions.time_to_seconds(node._joint_state.header.stamp)
+    expected, _ = trajectory.sample(stamp - received)
+    np.testing.assert_allclose(node._command, expected, rtol=0.0, atol=1e-6)
+    # linear at 0.2 rad/s, more than 0.3 s in (from the step's time it would be at home)
+    assert node._command[0] - home[0] > 0.2 * 0.3
+
+
+@pytest.mark.timeout(90)
+def test_a_fault_from_the_second_of_two_messages_in_one_step(ros, ur5):
+    # The first setpoint is accepted, the second is beyond a limit: the fault holds the
+    # position the arm had; a third message of the same step is ignored (in fault).
+    intake = _Intake(ros, {'publish_rate': 250})
+    node, home = intake.node, np.asarray(ur5.home)
+    t0 = node._now()
+    ok, bad, after = home.copy(), home.copy(), home.copy()
+    ok[1] += 0.001
+    bad[2] = ur5.upper[2] + 0.001
+    after[1] += 0.002
+    intake.publish([intake.setpoint(q, t0 + 0.001 * (k + 1))
+                    for k, q in enumerate((ok, bad, after))])
+    intake.step()
+    assert [s for s, _, _ in intake.taken] == [1, 1, 1]
+    assert node.fault is not None and 'elbow_joint' in node.fault
+    assert 'upper position limit' in node.fault
+    assert node.ignored_messages == 1
+    np.testing.assert_array_equal(node.position, home)      # held where it was
+    np.testing.assert_array_equal(node._command, home)
+    assert intake.status.wait_for_count(1, 10.0)
+    assert intake.status.last.level == DiagnosticStatus.ERROR
+    assert conversions.status_values(intake.status.last)['joint'] == 'elbow_joint'
+
+
+@pytest.mark.timeout(120)
+def test_no_message_lost_from_a_second_of_a_1khz_stream(ros, ur5):
+    # A second of setpoints at 1 kHz published in a burst while no step runs: the default
+    # depth (250 Hz) keeps them all, and one step takes every one, in order.
+    intake = _Intake(ros)
+    node, home = intake.node, np.asarray(ur5.home)
+    assert node.publish_rate == 250 and intake.node.trajectory_sub.qos_profile.depth == 1000
+    t0 = node._now()
+    ramp = 1e-4 * np.arange(1, 1001)       # 0.1 rad/s on joint 0
+    messages = []
+    for k, r in enumerate(ramp):
+        q = home.copy()
+        q[0] += r
+        messages.append(intake.setpoint(q, t0 + 1e-3 * (k + 1)))
+    intake.publish(messages)
+    intake.step()
+    assert len(intake.taken) == 1000 and {s for s, _, _ in intake.taken} == {1}
+    stamps = [deserialize_message(d, JointTrajectory).header.stamp for _, _, d in intake.taken]
+    assert [s.sec * 10**9 + s.nanosec for s in stamps] == \
+        [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in messages]
+    assert node.fault is None and len(intake.status) == 0
+    assert node.position[0] == home[0] + ramp[-1]

@@ -966,24 +966,25 @@ class Arm:
         self.node.status_pub = _Spy()
         self.delivered = 0
         self.escaped = []
-        sub = next(s for s in self.node.subscriptions
-                   if s.topic_name.endswith('/joint_trajectory'))
-        original = sub.callback
+        # The publication step takes each queued message and hands it to _take_trajectory
+        # (the subscription is on the node's intake node, which no executor spins).
+        assert self.node.intake_node is not None
+        original = self.node._take_trajectory
 
-        def counted(msg):
-            # the state right before and after the callback, and when it ran: with the
-            # node's lock held throughout, so no publication step runs in between
+        def counted(data, received):
+            # the state right before and after the message is handled, and when that
+            # ended: with the node's lock held throughout (the publication step's)
             with self.node.state_lock:
-                before, t0 = self.snapshot(), self.now()
+                before = self.snapshot()
                 try:
-                    original(msg)
-                except Exception:  # noqa: B902  recorded, then re-raised to the executor
+                    original(data, received)
+                except Exception:  # noqa: B902  recorded, then re-raised to the step
                     self.escaped.append(traceback.format_exc())
                     raise
                 finally:
-                    self.last = (before, self.snapshot(), (t0, self.now()))
+                    self.last = (before, self.snapshot(), self.now())
                     self.delivered += 1
-        sub.callback = counted
+        self.node._take_trajectory = counted
         self.last = None
         # Pausing the publication step: a no-op callback and a period of an hour. The
         # same for the node's thread timer and for an rclpy timer (use_sim_time), where
@@ -1119,7 +1120,11 @@ class Fuzzer:
     # -------------------------------------------------------------- delivery
 
     def _deliver(self, msg, label):
-        """Deliver ``msg``; ``(snapshot before, snapshot after, (t0, t1) of the callback)``."""
+        """Deliver ``msg``; ``(snapshot before, snapshot after, (t0, t1))``.
+
+        ``(t0, t1)``: around the call of ``_on_trajectory``, or through the topic from
+        publishing to the end of the handling in the publication step.
+        """
         arm = self.arm
         if self.topic is None:
             before, t0 = arm.snapshot(), arm.now()
@@ -1131,13 +1136,16 @@ class Fuzzer:
                                      + traceback.format_exc())
             return before, arm.snapshot(), (t0, arm.now())
         count = arm.delivered
+        t0 = arm.now()
         self.topic.publish(msg)
         got = arm.ros.wait_for(lambda: arm.delivered > count or arm.escaped, 60.0)
         if arm.escaped:
             self.crashes += 1
         assert not arm.escaped, f'{label}: exception escaped:\n{arm.escaped[0]}'
         assert got, f'{label}: the message never reached the node'
-        return arm.last
+        # received (the time a zero stamp stands for) between publishing and handling
+        before, after, t1 = arm.last
+        return before, after, (t0, t1)
 
     def _ticks(self, count=3):
         """Run the publication step: called directly, or wait for the spinning timer."""

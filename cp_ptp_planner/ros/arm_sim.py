@@ -51,7 +51,7 @@ import threading
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -71,6 +71,26 @@ VELOCITY_ABS_TOLERANCE = 1e-6
 POSITION_TOLERANCE = 1e-9
 #: Longest ``time_from_start`` of a trajectory point, seconds (the planner's longest plan).
 MAX_TIME_FROM_START = MAX_DURATION
+#: Highest ``joint_trajectory`` rate the queue is sized for, Hz (the server's highest
+#: ``sampling_rate``).
+INTAKE_MAX_RATE = 1000
+#: Least time the queue of ``joint_trajectory`` holds at :data:`INTAKE_MAX_RATE`, s: the
+#: longest pause of the publication step (a loaded machine) that loses no message.
+INTAKE_QUEUE_TIME = 1.0
+
+
+def intake_depth(publish_rate):
+    """Depth of the ``joint_trajectory`` queue for a publication step at ``publish_rate``.
+
+    The publication step takes the queued messages: the queue holds every message that
+    arrives at :data:`INTAKE_MAX_RATE` in :data:`INTAKE_QUEUE_TIME`, or in two periods
+    of the step when that is longer, so a step that is late by up to that loses none
+    (1000 messages at the default 250 Hz).
+
+    :param publish_rate: Hz, > 0.
+    :returns: the depth, an integer.
+    """
+    return int(math.ceil(INTAKE_MAX_RATE * max(INTAKE_QUEUE_TIME, 2.0 / publish_rate)))
 
 
 def _locked(method):
@@ -151,6 +171,8 @@ class ArmSim(Node):
         self.lower = np.asarray(self.robot.lower, dtype=float)
         self.upper = np.asarray(self.robot.upper, dtype=float)
         self.max_velocity = np.asarray(self.robot.max_velocity, dtype=float)
+        self._lower_limit = self.lower - POSITION_TOLERANCE    # what the guard compares to
+        self._upper_limit = self.upper + POSITION_TOLERANCE
         n = len(self.joint_names)
         initial = np.asarray(settings.initial_positions or self.robot.home, dtype=float)
         if initial.shape != (n,):
@@ -196,12 +218,30 @@ class ArmSim(Node):
             self.joint_names, 0.0, self.position, self.velocity)
         self._at_rest = None                    # see _publish_at_rest
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
-        self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_trajectory, 100)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self._setpoint_reader = conversions.SetpointCdrReader(self.joint_names)
+        #: The node of ``joint_trajectory`` (``<name>_intake``) that no executor spins, or
+        #: ``None`` (``use_sim_time``: the subscription is this node's).
+        self.intake_node = None
+        depth = intake_depth(self.publish_rate)
         if self.get_parameter('use_sim_time').value:
-            # ROS time may stand still or jump: an rclpy timer on the node's clock.
+            # ROS time may stand still or jump: an rclpy timer on the node's clock, and
+            # the messages in callbacks of the node's executor.
+            self.trajectory_sub = self.create_subscription(
+                JointTrajectory, 'joint_trajectory', self._on_trajectory, depth)
             self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
         else:
+            # The messages wait in the queue of a subscription no executor spins and the
+            # publication step takes them (no wake-up per message); the name resolved
+            # here, so the node's remaps apply.
+            self.intake_node = Node(
+                f'{self.get_name()}_intake', namespace=self.get_namespace(),
+                context=self.context, use_global_arguments=False,
+                start_parameter_services=False, enable_rosout=False,
+                cli_args=['--ros-args', '-r', 'joint_trajectory:='
+                          f'{self.resolve_topic_name("joint_trajectory")}'])
+            self.trajectory_sub = self.intake_node.create_subscription(
+                JointTrajectory, 'joint_trajectory', self._on_trajectory, depth, raw=True)
             # The system clock: a thread sleeping to absolute deadlines costs a fraction
             # of an rclpy timer's executor wake-ups. It holds state_lock for each step.
             self.timer = ThreadTimer(1.0 / self.publish_rate, self._publication_step,
@@ -239,9 +279,12 @@ class ArmSim(Node):
             self.get_logger().info(message)
 
     def _check_positions(self, positions, what):
+        if np.ndim(positions) == 1 and not (
+                (positions < self._lower_limit) | (positions > self._upper_limit)).any():
+            return      # a setpoint inside the limits (the same comparisons as below)
         for k, q in enumerate(np.atleast_2d(positions)):
-            for bound, name, bad in ((self.lower, 'lower', q < self.lower - POSITION_TOLERANCE),
-                                     (self.upper, 'upper', q > self.upper + POSITION_TOLERANCE)):
+            for bound, name, bad in ((self.lower, 'lower', q < self._lower_limit),
+                                     (self.upper, 'upper', q > self._upper_limit)):
                 if bad.any():
                     i = int(np.flatnonzero(bad)[0])
                     where = what if np.ndim(positions) == 1 else f'{what} point {k}'
@@ -320,7 +363,55 @@ class ArmSim(Node):
 
     @_locked
     def _on_trajectory(self, msg):
-        now = self._now()
+        """Handle one ``joint_trajectory`` message received now (callback, hand-over).
+
+        :param msg: a ``JointTrajectory``, or its serialized bytes.
+        """
+        if isinstance(msg, bytes):
+            self._take_trajectory(msg, self._now())
+        else:
+            self._handle_trajectory(msg, self._now())
+
+    def _take_queued(self):
+        """Handle every queued ``joint_trajectory`` message, oldest first (lock held).
+
+        Each counts as received at its DDS reception time (the system clock, as the node
+        clock without ``use_sim_time``), or now when the middleware gives none.
+        """
+        sub = self.trajectory_sub
+        with sub.handle:
+            take = sub.handle.take_message
+            while True:
+                taken = take(sub.msg_type, True)
+                if taken is None:
+                    return
+                data, info = taken
+                received = info.get('received_timestamp', 0)
+                self._take_trajectory(data, received * 1e-9 if received > 0 else self._now())
+
+    def _take_trajectory(self, data, received):
+        """Handle one serialized ``joint_trajectory`` message received at ``received`` (s).
+
+        A one-point setpoint naming the joints in the node's order is read from its bytes
+        (:class:`~cp_ptp_planner.ros.conversions.SetpointCdrReader`) and goes to the
+        setpoint's checks directly; anything else (or non-finite values, for the WARN
+        that names them) is deserialized and handled in full, the same way.
+        """
+        setpoint = None if self.fault is not None else self._setpoint_reader.read(data)
+        if setpoint is None:
+            self._handle_trajectory(deserialize_message(data, JointTrajectory), received)
+            return
+        stamp, q, qd = setpoint
+        if not (np.isfinite(q).all() and (qd is None or np.isfinite(qd).all())):
+            self._handle_trajectory(deserialize_message(data, JointTrajectory), received)
+            return
+        try:
+            self._accept_setpoint(q, qd, stamp if stamp > 0.0 else received)
+        except _Fault as fault:
+            self._enter_fault(fault)
+
+    def _handle_trajectory(self, msg, now):
+        """Handle one ``JointTrajectory`` received at ``now`` (s; lock held)."""
         if self.fault is not None:
             self.ignored_messages += 1
             self.get_logger().warning(f'in fault, ignoring joint_trajectory: {self.fault}',
@@ -452,7 +543,12 @@ class ArmSim(Node):
             self._publication_step()
 
     def _publication_step(self):
-        """Advance the arm to now and publish ``joint_states`` (``state_lock`` held)."""
+        """Take the queued messages, advance the arm to now, publish ``joint_states``.
+
+        Call with ``state_lock`` held.
+        """
+        if self.intake_node is not None:
+            self._take_queued()
         # The node clock's time in ns (what get_clock().now().nanoseconds gives, sim time
         # included, without building a Time).
         stamp_ns = self.get_clock().handle.get_now().nanoseconds
@@ -529,9 +625,12 @@ class ArmSim(Node):
         return True
 
     def destroy_node(self):
-        """Stop the publication thread (if any), then destroy the node."""
+        """Stop the publication thread (if any), destroy the intake node, then the node."""
         if isinstance(self.timer, ThreadTimer):
             self.timer.destroy()
+        if self.intake_node is not None:
+            with self.state_lock:
+                self.intake_node.destroy_node()
         return super().destroy_node()
 
 

@@ -566,6 +566,96 @@ class _CdrWriter:
         self.offset += len(data)
 
 
+class SetpointCdrReader:
+    """Read a one-point setpoint straight from the CDR bytes of a ``JointTrajectory``.
+
+    A setpoint stream (the server's ``joint_trajectory``) names the same joints in the same
+    order in every message: the bytes of that ``joint_names`` sequence are compared as one
+    block, and the positions (and velocities) are read as float64 arrays from the bytes,
+    so no message object is built and nothing is done per element in Python. Anything else
+    (other names or order, several points, a ``time_from_start`` other than zero, counts
+    that differ from the joint count, big-endian or truncated data) gives ``None``: the
+    caller deserializes the message and handles it in full. The values are not checked
+    here (NaN / Inf, limits): the caller does that.
+
+    :param joint_names: the joints, in the order the arrays are returned.
+    """
+
+    def __init__(self, joint_names):
+        self.joint_names = list(joint_names)
+        self._n = len(self.joint_names)
+        # The sequence from a 4-aligned offset (its bytes are the same wherever it starts)
+        # and a mask of the bytes that count: the padding before each name's length is
+        # no part of the value (writers leave whatever was in their buffer there).
+        parts, mask, size = [struct.pack('<I', self._n)], [b'\xff' * 4], 4
+        for name in self.joint_names:
+            encoded = name.encode() + b'\x00'
+            pad = -size % 4
+            parts += [bytes(pad), struct.pack('<I', len(encoded)), encoded]
+            mask += [bytes(pad), b'\xff' * (4 + len(encoded))]
+            size += pad + 4 + len(encoded)
+        data = b''.join(parts)
+        self._names_size = len(data)
+        self._names_mask = int.from_bytes(b''.join(mask), 'little')
+        self._names = int.from_bytes(data, 'little')
+
+    def read(self, data):
+        """Return ``(stamp seconds, q (n,), qd (n,) or None)``, or ``None``.
+
+        :param data: the serialized message (with its encapsulation header), as a raw
+            subscription takes it.
+        :returns: the stamp as :func:`time_to_seconds` gives it and read-only arrays in
+            :attr:`joint_names` order; ``None`` when the message is not a one-point
+            setpoint with these names in this order (read it in full then).
+        """
+        try:
+            return self._read(data)
+        except (struct.error, ValueError):
+            return None
+
+    def _read(self, data):
+        if data[:2] != b'\x00\x01':          # not CDR little endian
+            return None
+        n = self._n
+        sec, nanosec, frame_len = struct.unpack_from('<iII', data, 4)
+        # offsets p are into data; CDR aligns relative to the end of the 4-byte header
+        p = 16 + frame_len
+        p += -p % 4
+        size = self._names_size
+        if int.from_bytes(data[p:p + size], 'little') & self._names_mask != self._names:
+            return None
+        p += size
+        p += -p % 4
+        points, count = struct.unpack_from('<II', data, p)
+        if points != 1 or count != n:
+            return None
+        p += 8
+        p += -(p - 4) % 8
+        q = np.frombuffer(data, '<f8', n, p)
+        p += 8 * n
+        p += -p % 4
+        count, = struct.unpack_from('<I', data, p)
+        p += 4
+        qd = None
+        if count == n:
+            p += -(p - 4) % 8
+            qd = np.frombuffer(data, '<f8', n, p)
+            p += 8 * n
+        elif count != 0:
+            return None
+        for _ in range(2):                     # accelerations, effort: not read
+            p += -p % 4
+            count, = struct.unpack_from('<I', data, p)
+            p += 4
+            if count:
+                p += -(p - 4) % 8 + 8 * count
+        p += -p % 4
+        t_sec, t_nanosec = struct.unpack_from('<iI', data, p)
+        if t_sec or t_nanosec or p + 8 > len(data):
+            return None
+        return sec + nanosec * 1e-9, q, qd
+
+
 def _record_layout(start, fields):
     """Offsets (relative to ``start``) and size of one record of ``fields`` at ``start``."""
     offset, offsets = start, []
