@@ -5,8 +5,8 @@ Interface (all names relative, so namespaces and remapping work):
 - sub ``joint_trajectory`` (trajectory_msgs/JointTrajectory, ``joint_names`` in any order,
   every joint of the arm named once):
 
-  - one point with ``time_from_start`` 0: a **setpoint**, followed at once (the setpoint
-    stream of ``trajectory_server``);
+  - one point with ``time_from_start`` 0: a **setpoint**, followed from the next
+    publication step (the setpoint stream of ``trajectory_server``);
   - otherwise a **trajectory**, interpolated over ``time_from_start`` from its
     ``header.stamp`` (zero or in the past: from now) the way ros2_control's
     joint_trajectory_controller does: cubic Hermite when every point has velocities, else
@@ -22,6 +22,13 @@ Interface (all names relative, so namespaces and remapping work):
   (:class:`~cp_ptp_planner.ros.node_main.ThreadTimer`; with ``use_sim_time``, an rclpy
   timer on the node's ROS clock). Every callback and the publication step hold
   ``state_lock``;
+- the ``joint_trajectory`` subscription (without ``use_sim_time``) is on a second node,
+  ``<name>_intake``, that no executor spins: the messages wait in its queue
+  (:func:`intake_depth`) and each publication step first takes them all, oldest first,
+  and handles each as its callback would, a message counting as received at its DDS
+  reception time (so a setpoint is applied at the next step, and a trajectory starts at
+  its reception however late it is taken); with ``use_sim_time`` it is the node's own
+  and its executor calls :meth:`ArmSim._on_trajectory` per message;
 - pub ``~/status`` (diagnostic_msgs/DiagnosticStatus): ERROR on a fault (which joint,
   value, limit), OK on a reset, WARN for a malformed message (ignored, no fault);
 - srv ``~/reset`` (std_srvs/Trigger): clear a fault.
@@ -173,6 +180,7 @@ class ArmSim(Node):
         self.max_velocity = np.asarray(self.robot.max_velocity, dtype=float)
         self._lower_limit = self.lower - POSITION_TOLERANCE    # what the guard compares to
         self._upper_limit = self.upper + POSITION_TOLERANCE
+        self._velocity_limit = (None, None)     # (velocity_tolerance, the limit it gives)
         n = len(self.joint_names)
         initial = np.asarray(settings.initial_positions or self.robot.home, dtype=float)
         if initial.shape != (n,):
@@ -228,7 +236,7 @@ class ArmSim(Node):
             # ROS time may stand still or jump: an rclpy timer on the node's clock, and
             # the messages in callbacks of the node's executor.
             self.trajectory_sub = self.create_subscription(
-                JointTrajectory, 'joint_trajectory', self._on_trajectory, depth)
+                JointTrajectory, 'joint_trajectory', self._on_trajectory, depth, raw=True)
             self.timer = self.create_timer(1.0 / self.publish_rate, self._on_timer)
         else:
             # The messages wait in the queue of a subscription no executor spins and the
@@ -297,6 +305,8 @@ class ArmSim(Node):
     def _check_self_collision(self, positions, what):
         if self._collision_scene is None:
             return
+        if np.ndim(positions) == 1 and not self._collision_scene.in_collision(positions):
+            return      # a setpoint clear of itself (the same test as below)
         for k, q in enumerate(np.atleast_2d(positions)):
             if self._collision_scene.in_collision(q):
                 pairs = self._collision_scene.collisions(q)
@@ -307,8 +317,11 @@ class ArmSim(Node):
                     {'pair': f'{a}, {b}', 'violation': 'self-collision'})
 
     def _check_velocity(self, velocity, what, dt=None):
-        limit = self.max_velocity * (1.0 + self.velocity_tolerance) + VELOCITY_ABS_TOLERANCE
-        bad = np.abs(velocity) > limit
+        tolerance = self.velocity_tolerance
+        if self._velocity_limit[0] != tolerance:     # computed once per tolerance
+            self._velocity_limit = (tolerance, self.max_velocity * (1.0 + tolerance)
+                                    + VELOCITY_ABS_TOLERANCE)
+        bad = np.abs(velocity) > self._velocity_limit[1]
         if bad.any():
             i = int(np.argmax(np.abs(velocity) / self.max_velocity))
             over = f' over {dt:.6g} s' if dt is not None else ''
@@ -364,6 +377,9 @@ class ArmSim(Node):
     @_locked
     def _on_trajectory(self, msg):
         """Handle one ``joint_trajectory`` message received now (callback, hand-over).
+
+        The subscription's callback with ``use_sim_time`` (serialized messages, read like
+        the queued ones by :meth:`_take_trajectory`).
 
         :param msg: a ``JointTrajectory``, or its serialized bytes.
         """
