@@ -18,6 +18,7 @@ import time
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -736,3 +737,58 @@ def test_no_message_lost_from_a_second_of_a_1khz_stream(ros, ur5):
         [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in messages]
     assert node.fault is None and len(intake.status) == 0
     assert node.position[0] == home[0] + ramp[-1]
+
+
+_NAMES = ['shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint',
+          'wrist_2_joint', 'wrist_3_joint']
+_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=80, deadline=None)
+@given(frame=st.text(max_size=7), sec=st.integers(-2**31, 2**31 - 1),
+       nanosec=st.integers(0, 999_999_999), q=st.lists(_FLOATS, min_size=6, max_size=6),
+       qd=st.none() | st.lists(_FLOATS, min_size=6, max_size=6),
+       extra=st.tuples(st.integers(0, 7), st.integers(0, 7)),
+       change=st.sampled_from([None, 'order', 'name', 'points', 'count', 'velocities',
+                               'time', 'nanosec', 'truncate']))
+def test_the_setpoint_reader_reads_exactly_the_fast_form(frame, sec, nanosec, q, qd, extra,
+                                                         change):
+    # The stream's form (these names in this order, one point, time_from_start 0, n
+    # positions, none or n velocities; any accelerations / effort and frame) is read from
+    # the bytes, values as deserialisation gives them (NaN included: the caller checks);
+    # every other message gives None (then it is deserialised and handled in full).
+    reader = conversions.SetpointCdrReader(_NAMES)
+    msg = JointTrajectory(joint_names=list(_NAMES))
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame, sec, nanosec
+    point = JointTrajectoryPoint(positions=q, velocities=qd or [],
+                                 accelerations=[0.5] * extra[0], effort=[0.25] * extra[1])
+    msg.points.append(point)
+    if change == 'order':
+        msg.joint_names = _NAMES[1:] + _NAMES[:1]
+    elif change == 'name':
+        msg.joint_names[3] = 'wrist_1_joinT'
+    elif change == 'points':
+        msg.points.append(point)
+    elif change == 'count':
+        point.positions = q[:5]
+    elif change == 'velocities':
+        point.velocities = [0.0] * (7 if qd else 5)
+    elif change == 'time':
+        point.time_from_start = Duration(sec=1)
+    elif change == 'nanosec':
+        point.time_from_start = Duration(nanosec=1)
+    data = serialize_message(msg)
+    if change == 'truncate':
+        data = data[:190]     # inside the positions (the message ends past 230 bytes)
+    got = reader.read(data)
+    if change is not None:
+        assert got is None
+        return
+    back = deserialize_message(data, JointTrajectory)
+    stamp, positions, velocities = got
+    assert stamp == conversions.time_to_seconds(back.header.stamp)
+    np.testing.assert_array_equal(positions, np.asarray(back.points[0].positions))
+    if qd is None:
+        assert velocities is None
+    else:
+        np.testing.assert_array_equal(velocities, np.asarray(back.points[0].velocities))
