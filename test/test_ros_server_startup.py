@@ -24,7 +24,7 @@ from trajectory_msgs.msg import JointTrajectory
 import yaml
 
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+from cp_ptp_planner.ros.trajectory_server import START_ATTEMPTS, TrajectoryServer
 from cp_ptp_planner.testing import running_nodes
 
 pytestmark = [pytest.mark.ros]
@@ -539,6 +539,78 @@ def test_a_stop_while_the_producer_lags_never_hands_it_a_later_state():
         moving = [(k, k_out) for k, k_out in produced[first + 1:] if k_out is not None]
         assert moving and all(k == k_out for k, k_out in moving), \
             [(k, k_out) for k, k_out in moving if k != k_out]
+        rig.wait_for(lambda: server.is_idle, 10.0)
+
+
+def _sleep_until_node_ns(server, ns):
+    while server.get_clock().now().nanoseconds < ns:
+        time.sleep(0.0002)
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize('preempted', ['before_the_attempt', 'before_the_write',
+                                       'after_the_write'])
+def test_a_start_from_rest_preempted_before_its_first_slot_starts_later(preempted):
+    # Streaming process, a PTP from rest: the server thread is held up within the first
+    # attempt, after the start was chosen. Before the attempt's produce, or before the first
+    # slot's write, until the streaming process passed that slot: the attempt is undone and
+    # the motion starts later. After the write, to within the process's read: the process
+    # publishes the slot and the start stands. Either way the first setpoint received is
+    # the motion's first (the start pose at the started stamp) and no grid point is lost.
+    with inprocess_rig({'stream_process': True, 'sampling_rate': 250}) as rig:
+        server = rig.server
+        assert server.stream_process is not None
+        period_ns = server.period_ns
+        grid = server.grid
+        attempts, stood = [], []
+        first_slot_in_time = server._first_slot_in_time
+        produce = server._produce
+
+        def attempt(ex, snapshot, t_start):
+            attempts.append(grid.index_of(t_start))
+            if preempted == 'before_the_attempt' and len(attempts) == 1:
+                _sleep_until_node_ns(server, grid.stamp_ns(attempts[0]) + period_ns // 2)
+            stood.append(first_slot_in_time(ex, snapshot, t_start))
+            return stood[-1]
+
+        def held_up(k):
+            late = len(attempts) == 1 and k == attempts[0]
+            if late and preempted == 'before_the_write':
+                ring = server.stream_process.ring
+                while ring.handled is None or ring.handled < k:
+                    time.sleep(0.0002)      # until the process passed the slot
+            out = produce(k)
+            if late and preempted == 'after_the_write':
+                _sleep_until_node_ns(server, grid.read_from_ns(k) + period_ns // 8)
+            return out
+        server._first_slot_in_time = attempt
+        server._produce = held_up
+        q0 = rig.q()
+        goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+        rig.setpoints.clear()
+        result = rig.ptp(goal)
+        assert result.level == DiagnosticStatus.OK, result.message
+        rid = values_of(result)['request_id']
+        started = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
+        finished = rig.wait_event(rid, 'finished')
+        rig.wait_at(goal)
+        check_stream(rig, goal)
+        # More attempts fail when a submit outlasts the lead (a loaded machine); after
+        # START_ATTEMPTS the motion starts one horizon ahead.
+        assert all(b > a for a, b in zip(attempts, attempts[1:]))
+        assert stood[:-1] == [False] * (len(stood) - 1) and len(stood) <= START_ATTEMPTS
+        if stood[-1]:
+            assert started == grid.stamp_ns(attempts[-1])
+        else:
+            assert len(stood) == START_ATTEMPTS and started > grid.stamp_ns(attempts[-1])
+        if preempted != 'after_the_write':
+            assert not stood[0]
+        stamps = np.array([stamp_ns(m) for m in rig.setpoints.messages], dtype=np.int64)
+        assert stamps[0] == started, (stamps[0] - started) / period_ns
+        np.testing.assert_allclose(rig.setpoints.messages[0].points[0].positions, q0,
+                                   atol=1e-12)
+        grid_points = (stamps[-1] - started) // period_ns + 1
+        assert len(stamps) + int(finished['missed_periods']) == grid_points
         rig.wait_for(lambda: server.is_idle, 10.0)
 
 

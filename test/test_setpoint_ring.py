@@ -251,13 +251,13 @@ def test_the_matched_count_remembers_when_it_last_changed(monkeypatch):
 
 
 @pytest.mark.parametrize('lead_ms, period_us, expected_us', [
-    (20, 1000, 5000),       # 1 kHz: the 5 ms margin (more than two periods)
-    (20, 2000, 5000),       # 500 Hz: still the margin
-    (20, 4000, 8000),       # 250 Hz: two periods are longer than the margin
-    (4, 1000, 4000),        # a horizon shorter than the margin: never beyond the horizon
-    (10, 8000, 10000),      # 125 Hz: two periods, capped by the horizon
+    (20, 1000, 2000),       # 1 kHz: the 2 ms margin (more than one period)
+    (20, 2000, 2000),       # 500 Hz: margin and period agree
+    (20, 4000, 4000),       # 250 Hz: one period is longer than the margin
+    (1, 500, 1000),         # a horizon shorter than the margin: never beyond the horizon
+    (10, 16000, 10000),     # 62.5 Hz: one period, capped by the horizon
 ])
-def test_a_motion_from_rest_starts_a_margin_and_two_periods_ahead_within_the_horizon(
+def test_a_motion_from_rest_starts_a_margin_and_a_period_ahead_within_the_horizon(
         lead_ms, period_us, expected_us):
     assert start_lead_ns(lead_ms * 1_000_000, period_us * 1000) == expected_us * 1000
 
@@ -265,6 +265,29 @@ def test_a_motion_from_rest_starts_a_margin_and_two_periods_ahead_within_the_hor
 def test_the_start_lead_takes_its_margin_and_periods():
     assert start_lead_ns(50_000_000, 1_000_000, margin=0.012, periods=3) == 12_000_000
     assert start_lead_ns(50_000_000, 1_000_000, margin=0.001, periods=3) == 3_000_000
+
+
+@pytest.mark.parametrize('period_ns', [1_000_000, 4_000_000, 3_333_333])
+def test_a_consumer_reads_no_slot_before_its_read_from_time(period_ns):
+    # The consumer handles the grid point due at its wake-up: slot k is read from a quarter
+    # period before its deadline on, never earlier.
+    grid = SetpointGrid(123_456, period_ns)
+    k = 40
+    read_from = grid.read_from_ns(k)
+    assert read_from == grid.stamp_ns(k) - period_ns // 4
+    assert grid.due_index(read_from) == k and grid.due_index(read_from - 1) == k - 1
+
+
+def test_a_withdrawn_slot_is_absent_and_its_verdict_not_read():
+    ring = _ring()
+    ring.write(7, np.zeros(3), np.zeros(3), np.zeros(3), 2)
+    ring.mark(7, MISSED)
+    assert ring.verdict(7) == (MISSED, 2)
+    ring.withdraw(7)
+    assert ring.read(7) is None and ring.verdict(7) is None
+    ring.write(8, np.ones(3), np.zeros(3), np.zeros(3), 1)
+    ring.withdraw(8 + ring.slots)       # the same slot, another grid point: left alone
+    assert ring.read(8) is not None
 
 
 def test_a_warm_consumer_steps_its_grid_until_the_warm_time_passes():

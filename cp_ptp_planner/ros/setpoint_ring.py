@@ -96,6 +96,17 @@ class SetpointRing:
         handled = self.control[_HANDLED]
         return bool(handled == NONE or handled < k or row[_VERDICT] != PENDING)
 
+    def withdraw(self, k):
+        """Make slot ``k`` absent again (a start undone after the consumer passed it).
+
+        Its verdict is no longer read (:meth:`verdict` returns ``None``): a slot the
+        consumer saw as absent or marked missed for a start that did not happen is not
+        counted against the request that starts later instead.
+        """
+        row = self.ints[k % self.slots]
+        if row[_SEQ] == k:
+            row[_SEQ] = WRITING
+
     def verdict(self, k):
         """Return ``(verdict, request code)`` of grid point ``k`` (``None``: not in the ring)."""
         row = self.ints[k % self.slots]

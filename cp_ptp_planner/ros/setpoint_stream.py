@@ -31,8 +31,8 @@ STREAM_PRIORITY = 50
 LATE_FRACTION = 0.75
 #: Streaming process: a motion from rest starts at least this long (s) after the node clock,
 #: and at least :data:`START_PERIODS` periods (see :func:`start_lead_ns`).
-START_MARGIN = 0.005
-START_PERIODS = 2
+START_MARGIN = 0.002
+START_PERIODS = 1
 
 
 class SetpointGrid:
@@ -72,6 +72,15 @@ class SetpointGrid:
     def next_index(self, now_ns):
         """Return the first grid point at or after the node-clock time ``now_ns``."""
         return -((self.t0_ns - now_ns) // self.period_ns)
+
+    def read_from_ns(self, k):
+        """Return the earliest node-clock time (ns) a consumer on this grid reads slot ``k``.
+
+        A wake-up for ``k - 1`` up to 3/4 period late handles the grid point then due,
+        ``k``, from a quarter period before its deadline on (:meth:`due_index`); a slot
+        complete before this time is seen by the consumer.
+        """
+        return self.stamp_ns(k) - int((1.0 - LATE_FRACTION) * self.period_ns)
 
     def due_index(self, now_ns):
         """Return the grid point whose wake-up is due at ``now_ns`` (up to 3/4 period late)."""
@@ -114,6 +123,15 @@ class MissedPeriods:
         """Return the periods request ``request_id`` missed (forgotten afterwards)."""
         return self._per_request.pop(request_id, 0)
 
+    def snapshot(self):
+        """Return the counts and the streak, for :meth:`restore` (an attempt undone)."""
+        return self.total, self._streak, dict(self._per_request)
+
+    def restore(self, snapshot):
+        """Return to the state of a :meth:`snapshot`."""
+        self.total, self._streak, per_request = snapshot
+        self._per_request = dict(per_request)
+
 
 def sleep_until(deadline_ns, clock_ns=time.time_ns, sleep=time.sleep, interrupted=None,
                 max_sleep_ns=None):
@@ -149,9 +167,12 @@ def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN, periods=START_PERIODS
 
     The producer runs ``lead_ns`` (the horizon) ahead of the node clock; a motion handed over
     at rest need not wait for it: it starts at the first grid time at least ``margin``
-    seconds and ``periods`` periods after the node clock (time for the producer to write its
-    first slot and the process to wake up), never later than the horizon, while the
-    producer fills the slots behind it.
+    seconds and ``periods`` periods after the node clock, never later than the horizon,
+    while the producer fills the slots behind it. The lead covers the hand-over after it is
+    chosen (the executor's submit, the motion's first slot written into the ring); the
+    server checks that the first slot was complete before the streaming process could read
+    it and otherwise starts the motion later (``TrajectoryServer._submit``), so a short
+    lead costs a retry on a loaded machine, never a lost setpoint.
 
     :param lead_ns: the horizon, ns (whole periods).
     :param period_ns: the sampling period, ns.

@@ -49,6 +49,7 @@ Threads and timing:
 import os
 import sys
 import threading
+import time
 import traceback
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -77,7 +78,7 @@ from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
 from cp_ptp_planner.ros.node_main import run_node, SubscriptionPoller
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
-from cp_ptp_planner.ros.setpoint_ring import MISSED
+from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
     MissedPeriods, realtime_refusal, SetpointGrid, start_lead_ns, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
@@ -121,8 +122,13 @@ MATCH_TIMEOUT = 6.0
 #: new subscriber at the earliest: the subscriber's side of the match comes later.
 MATCH_SETTLE = 0.2
 #: A motion from rest is submitted this many times at most for a start a few periods away
-#: (each time the submit took too long), then one horizon ahead.
+#: (each time its first slot was not in the ring before the streaming process could read
+#: it), then one horizon ahead.
 START_ATTEMPTS = 3
+#: A motion from rest whose first slot was written too close to the streaming process's
+#: read waits at most this long (s) past that slot's deadline for the process to handle
+#: it (published: the start stands; not published: it starts later).
+FIRST_SLOT_WAIT = 0.02
 #: Advance run: the splice point lies at least this long (s) ahead of the stream, or
 #: twice the planning time expected for the blend when that is longer: the last blend's
 #: planning time per second of the motion it re-planned (the rest of the running motion
@@ -692,9 +698,10 @@ class TrajectoryServer(Node):
                 ex = self._executor
                 self._submit(ex, motion, busy)
                 if not busy:
-                    # The horizon's slots now, not when the stream thread gets the lock
-                    # and the GIL: the first ones are due a few periods from now. The
-                    # thread is woken after them (it would only take the GIL meanwhile).
+                    # The horizon's slots now (the first one is in the ring already), not
+                    # when the stream thread gets the lock and the GIL: the next ones are
+                    # due a period from now. The thread is woken after them (it would only
+                    # take the GIL meanwhile).
                     self._produce_before(self._grid_after(self._now()), force=True)
                 self._wake_stream()
                 extra = {'blend_radius_start': 0.0, 'blend_radius_end': 0.0}
@@ -712,29 +719,102 @@ class TrajectoryServer(Node):
         """Hand ``motion`` to the executor (lock held); returns its start time.
 
         From rest with a streaming process it starts :func:`start_lead_ns` after the node
-        clock; when the submit itself took so long that less than a period is left before
-        that start (a thread preempted on a loaded machine), the executor goes back to its
-        state before and the motion is submitted at a later start: its first setpoints are
+        clock, and its first setpoint is written into the ring within the attempt
+        (:meth:`_first_slot_in_time`). When that slot was not complete before the
+        streaming process could read it (a thread preempted between the choice of the
+        start and the write, on a loaded machine) and the process did not publish it, the
+        attempt is undone (the executor's state before, the slot withdrawn, nothing
+        reported) and the motion is submitted at a later start: its first setpoints are
         never lost (the arm, at rest, would see a jump to a point inside the motion). After
         :data:`START_ATTEMPTS` tries it starts one horizon ahead, as while moving.
         """
         from_rest = not busy
         starts = ex.is_idle and not ex.is_held
-        for _ in range(START_ATTEMPTS if from_rest and self.stream_process is not None else 1):
+        exact = from_rest and self.stream_process is not None
+        for _ in range(START_ATTEMPTS if exact else 1):
             t_start = self._request_time(from_rest=from_rest)
             snapshot = ex.snapshot()
-            ex.submit(motion, t_start)
-            left_ns = self._t0_ns + round(t_start * 1e9) - self.get_clock().now().nanoseconds
-            if left_ns >= self.period_ns or self.stream_process is None or busy:
+            self._submit_at(ex, motion, t_start, starts)
+            if not exact or self._first_slot_in_time(ex, snapshot, t_start):
                 break
-            ex.restore(snapshot)
         else:
             t_start = self._request_time()
-            ex.submit(motion, t_start)
+            self._submit_at(ex, motion, t_start, starts)
+        return t_start
+
+    def _submit_at(self, ex, motion, t_start, starts):
+        """Submit ``motion`` at ``t_start``; a motion that starts expects its first setpoint."""
+        ex.submit(motion, t_start)
         if starts:
             # The first setpoint is due at t_start: a late first tick counts as missed.
             self._missed.expect(self.grid.index_of(t_start))
-        return t_start
+
+    def _stream_marks(self):
+        """Return the stream bookkeeping that producing a grid point changes (lock held)."""
+        return (self._last_k, self._last_tick_t, self._last_published_k,
+                self._last_setpoint_time, self.last_setpoint_stamp_ns,
+                self.published_setpoints, self._collected_k, self._missed.snapshot())
+
+    def _restore_stream_marks(self, marks):
+        """Return to the bookkeeping of :meth:`_stream_marks` (an attempt undone)."""
+        (self._last_k, self._last_tick_t, self._last_published_k, self._last_setpoint_time,
+         self.last_setpoint_stamp_ns, self.published_setpoints, self._collected_k,
+         missed) = marks
+        self._missed.restore(missed)
+
+    def _first_slot_in_time(self, ex, snapshot, t_start):
+        """Produce up to a motion's first grid point; tell whether the start stands (lock held).
+
+        ``ex`` holds the motion submitted at ``t_start`` (from rest, streaming process);
+        ``snapshot`` is its state before. The motion's first grid point, ``k0``, is produced
+        now, unless its deadline passed already. The start stands when slot ``k0`` was
+        complete before the earliest time the streaming process reads it
+        (:meth:`SetpointGrid.read_from_ns`), checked on the clock after the write, or when
+        nothing was to be written (held); when it was not, the process decides: once it handled
+        ``k0`` (at most :data:`FIRST_SLOT_WAIT` past its deadline), the start stands if it
+        published the slot. Otherwise the slot is withdrawn, the executor and the stream's
+        bookkeeping go back to their state before and the events of the attempt are
+        dropped: ``False``, the caller submits again at a later start.
+        """
+        grid = self.grid
+        k0 = grid.index_of(t_start)
+        marks = self._stream_marks()
+        # The grid points before k0 were produced before the submit (_request_time), if the
+        # stream ran; at rest they are the rest state, nothing to write.
+        in_time = grid.next_index(self.get_clock().now().nanoseconds) <= k0
+        if in_time:
+            publish, _, events, pending_done = self._produce(k0)
+            if publish is None or self._first_slot_seen(k0):
+                self._after_produce(events, pending_done)
+                return True
+        ex.restore(snapshot)
+        self._restore_stream_marks(marks)
+        if in_time:
+            self.stream_process.ring.withdraw(k0)
+            self._last_k = k0       # the process passed it: never produced again
+        return False
+
+    def _first_slot_seen(self, k0):
+        """Tell whether the streaming process publishes slot ``k0``, just written (lock held).
+
+        Sure when the clock after the write is before the process's earliest read of it;
+        otherwise wait until the process handled ``k0`` and read its verdict. A process
+        that does not handle it within :data:`FIRST_SLOT_WAIT` past its deadline (stalled)
+        publishes it or counts it missed when it comes to it, as any slot: the start stands.
+        """
+        grid = self.grid
+        if self.get_clock().now().nanoseconds < grid.read_from_ns(k0):
+            return True
+        process = self.stream_process
+        process.warm(WARM_TIME)     # stepping its grid (not waiting on its pipe)
+        ring = process.ring
+        give_up_ns = grid.stamp_ns(k0) + int(FIRST_SLOT_WAIT * 1e9)
+        while ring.handled is None or ring.handled < k0:
+            if self.get_clock().now().nanoseconds > give_up_ns or not process.is_alive():
+                return True
+            time.sleep(grid.period * 0.1)
+        verdict = ring.verdict(k0)
+        return verdict is not None and verdict[0] == PUBLISHED
 
     def _running_tail(self, items, plan, start, rid):
         """Return what an advance run needs of a request (its last item), or ``None``."""
