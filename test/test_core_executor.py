@@ -197,6 +197,43 @@ def test_a_snapshot_keeps_the_queue_and_the_hold():
     assert ex.queue_length == 1 and ex.is_held and ex.current_request_id == 'a'
 
 
+def test_a_motion_checked_first_is_not_checked_again_by_its_submit(monkeypatch):
+    ex = _executor(np.zeros(6))
+    a = Motion(plan_ptp(np.zeros(6), np.full(6, 0.3), VMAX, AMAX), 'a')
+    samples = []
+    real = ex._samples
+    monkeypatch.setattr(ex, '_samples', lambda motion: samples.append(motion) or real(motion))
+    ex.check(a)
+    snapshot = ex.snapshot()
+    ex.submit(a, 0.0)
+    assert samples == [a]               # the submit took the check that passed
+    ex.restore(snapshot)
+    ex.submit(a, 0.004)                 # an attempt undone and made again: still checked
+    assert samples == [a]
+    ex.tick(0.004)
+    ex.tick(10.0)
+    b = Motion(plan_ptp(np.full(6, 0.3), np.zeros(6), VMAX, AMAX), 'b')
+    ex.submit(b, 10.0)                  # another motion: checked
+    assert samples == [a, b]
+    ex.tick(20.0)
+    a_again = Motion(a.trajectory, 'a2')
+    ex.check(a_again)                   # another Motion object
+    assert samples == [a, b, a_again]
+
+
+def test_check_refuses_what_submit_refuses_and_remembers_no_failure():
+    names = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+    ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=UPPER, joint_names=names)
+    far = Motion(plan_ptp(np.zeros(6), np.array([0, 0, 0, 0, 7.0, 0]), VMAX, AMAX), 'far')
+    for call in (ex.check, lambda m: ex.submit(m, 0.0), ex.check):
+        with pytest.raises(JointLimitError, match=r'j5 would reach 7 rad'):
+            call(far)
+    away = Motion(plan_ptp(np.full(6, 0.1), np.zeros(6), VMAX, AMAX), 'away')
+    with pytest.raises(InvalidInputError, match='starts 0.1 rad away from where'):
+        ex.check(away)
+    assert ex.is_idle and ex.queue_length == 0
+
+
 def test_submit_rejects_motions_beyond_the_limits():
     names = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
     ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=UPPER, joint_names=names)

@@ -708,6 +708,7 @@ class MotionExecutor:
             raise InvalidInputError(f'warp_step is {warp_step}; it must be positive')
         self._check_positions(self.initial_q[None, :], np.zeros(1), 'initial position')
         self._q = self.initial_q.copy()     # where the arm rests when idle
+        self._checked = None                # (motion, start) of the last check passed
         self._time = -math.inf              # latest time the state was advanced to
         self._play = None
         self._queue = deque()
@@ -800,6 +801,10 @@ class MotionExecutor:
                     f'{name} limit {bound[i]:.6g} rad (from t={times[k]:.4g} s on)')
 
     def _check_motion(self, motion, start_q):
+        start_q = np.asarray(start_q, dtype=float)
+        checked = self._checked
+        if checked is not None and checked[0] is motion and np.array_equal(checked[1], start_q):
+            return      # passed already, the same motion from the same position
         duration = motion.duration
         if not math.isfinite(duration) or duration < 0.0:
             raise InvalidInputError(f'motion {motion.request_id!r} has duration {duration}; '
@@ -824,6 +829,7 @@ class MotionExecutor:
                 f'motion {motion.request_id!r} does not start at rest: {self._names[i]} '
                 f'moves at {qd0[i]:.3g} rad/s there')
         self._check_end(motion, qd)
+        self._checked = (motion, start_q.copy())
 
     def _samples(self, motion):
         duration = motion.duration
@@ -1039,6 +1045,18 @@ class MotionExecutor:
         if play.mode == 'warp' and play.after == 'end':
             return self._clip(play.motion.trajectory.sample(float(play.warp.tau[-1]))[0])
         return self._clip(play.motion.goal)
+
+    def check(self, motion):
+        """Check ``motion`` as :meth:`submit` would now, from :meth:`planned_end`.
+
+        A later :meth:`submit` (or :meth:`replace`) of the same motion object from the same
+        position does not repeat the check: a caller that chooses the start time at the
+        last moment (a motion from rest, its first setpoint a few ms away) checks first.
+
+        :raises InvalidInputError: as :meth:`submit`.
+        :raises JointLimitError: as :meth:`submit`.
+        """
+        self._check_motion(motion, self.planned_end())
 
     def submit(self, motion, t_now):
         """Queue a motion; it starts at ``t_now`` when idle, else after the queue.

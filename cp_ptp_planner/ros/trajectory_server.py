@@ -718,8 +718,10 @@ class TrajectoryServer(Node):
     def _submit(self, ex, motion, busy):
         """Hand ``motion`` to the executor (lock held); returns its start time.
 
-        From rest with a streaming process it starts :func:`start_lead_ns` after the node
-        clock, and its first setpoint is written into the ring within the attempt
+        From rest with a streaming process the executor checks the motion first
+        (:meth:`MotionExecutor.check`: the submit then does not repeat it), then it starts
+        :func:`start_lead_ns` after the node clock, and its first setpoint is written
+        into the ring within the attempt
         (:meth:`_first_slot_in_time`). When that slot was not complete before the
         streaming process could read it (a thread preempted between the choice of the
         start and the write, on a loaded machine) and the process did not publish it, the
@@ -731,6 +733,8 @@ class TrajectoryServer(Node):
         from_rest = not busy
         starts = ex.is_idle and not ex.is_held
         exact = from_rest and self.stream_process is not None
+        if exact:
+            ex.check(motion)    # the executor's re-check before the start is chosen
         for _ in range(START_ATTEMPTS if exact else 1):
             t_start = self._request_time(from_rest=from_rest)
             snapshot = ex.snapshot()
