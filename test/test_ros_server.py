@@ -146,9 +146,9 @@ def test_a_late_subscriber_gets_the_last_plan_on_the_latched_topics(clean):
                                    atol=1e-9)
         quat = pin.Quaternion(orientation.w, orientation.x, orientation.y, orientation.z)
         np.testing.assert_allclose(quat.toRotationMatrix(), tcp.rotation, atol=1e-9)
-    # The rig's node is shared by the module: later tests do not deserialize every plan.
-    for recorder in (planned, path):
-        rig.node.destroy_subscription(recorder.subscription)
+    # The two recorders stay: the rig's node is spun by the client's executor thread, and
+    # destroying a subscription from this thread while that executor waits on it can end
+    # the thread (every later service call of the module then timed out).
 
 
 def test_too_early_arrival_time_is_rejected_with_the_minimum(clean):

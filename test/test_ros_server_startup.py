@@ -446,16 +446,7 @@ def test_a_motion_sent_right_after_start_up_loses_no_setpoint(stream_process):
     # stamp reaches the recorder or is counted in missed_periods: none is lost to a
     # publisher that had not matched the recorder yet.
     with process_rig({'sampling_rate': 1000, 'stream_process': stream_process}) as rig:
-        q0 = rig.q()
-        goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
-        result = rig.ptp(goal)
-        assert result.level == DiagnosticStatus.OK, result.message
-        rid = values_of(result)['request_id']
-        first = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
-        finished = rig.wait_event(rid, 'finished')
-        rig.wait_at(goal)
-        check_stream(rig, goal)
-        stamps = np.array([stamp_ns(m) for m in rig.setpoints.messages], dtype=np.int64)
+        _, first, finished, stamps = _small_ptp(rig)
         assert stamps[0] >= first and np.all((stamps - first) % rig.period_ns == 0)
         # The goal comes with the first grid point at or after the end (later if late).
         assert stamps[-1] >= _stamp_ns(finished['stamp'])
@@ -470,6 +461,25 @@ def _stamp_ns(text):
     """Nanoseconds of a status ``stamp`` value."""
     sec, nanosec = conversions.stamp_from_text(text)
     return sec * 1_000_000_000 + nanosec
+
+
+def _small_ptp(rig):
+    """Move the arm by a small PTP and check its stream (``check_stream``).
+
+    :returns: ``(start configuration, start stamp ns, values of the finished event,
+        stamps of the setpoints received, ns)``.
+    """
+    q0 = rig.q()
+    goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
+    result = rig.ptp(goal)
+    assert result.level == DiagnosticStatus.OK, result.message
+    rid = values_of(result)['request_id']
+    started = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
+    finished = rig.wait_event(rid, 'finished')
+    rig.wait_at(goal)
+    check_stream(rig, goal)
+    return q0, started, finished, np.array([stamp_ns(m) for m in rig.setpoints.messages],
+                                           dtype=np.int64)
 
 
 @pytest.mark.timeout(120)
@@ -585,16 +595,8 @@ def test_a_start_from_rest_preempted_before_its_first_slot_starts_later(preempte
             return out
         server._first_slot_in_time = attempt
         server._produce = held_up
-        q0 = rig.q()
-        goal = q0 + [0.1, 0.0, -0.1, 0.0, 0.0, 0.1]
         rig.setpoints.clear()
-        result = rig.ptp(goal)
-        assert result.level == DiagnosticStatus.OK, result.message
-        rid = values_of(result)['request_id']
-        started = _stamp_ns(rig.wait_event(rid, 'started')['stamp'])
-        finished = rig.wait_event(rid, 'finished')
-        rig.wait_at(goal)
-        check_stream(rig, goal)
+        q0, started, finished, stamps = _small_ptp(rig)
         # More attempts fail when a submit outlasts the lead (a loaded machine); after
         # START_ATTEMPTS the motion starts one horizon ahead.
         assert all(b > a for a, b in zip(attempts, attempts[1:]))
@@ -605,7 +607,6 @@ def test_a_start_from_rest_preempted_before_its_first_slot_starts_later(preempte
             assert len(stood) == START_ATTEMPTS and started > grid.stamp_ns(attempts[-1])
         if preempted != 'after_the_write':
             assert not stood[0]
-        stamps = np.array([stamp_ns(m) for m in rig.setpoints.messages], dtype=np.int64)
         assert stamps[0] == started, (stamps[0] - started) / period_ns
         np.testing.assert_allclose(rig.setpoints.messages[0].points[0].positions, q0,
                                    atol=1e-12)
