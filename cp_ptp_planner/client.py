@@ -28,6 +28,7 @@ import random
 import re
 import threading
 import time
+import traceback
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -293,7 +294,11 @@ class MotionClient:
                                           self._on_joint_states, 10)
             self._executor = SingleThreadedExecutor(context=self.context)
             self._executor.add_node(self.node)
-            self._spin = SpinThread(self._executor, self.context, name='motion-client').start()
+            # An error in a callback, or an entity destroyed from another thread while the
+            # executor waits on it, is logged and spinning goes on: without the thread no
+            # response or status would arrive and every later call would time out.
+            self._spin = SpinThread(self._executor, self.context, name='motion-client',
+                                    on_error=self._spin_failed).start()
             self._wait_for(lambda: self.node.count_publishers(f'{self.server_name}/status') > 0,
                            timeout, f'{self.server_name} (no node publishes '
                            f'{self.server_name}/status); is trajectory_server running in '
@@ -310,6 +315,12 @@ class MotionClient:
     def __exit__(self, *exc):
         self.close()
         return False
+
+    def _spin_failed(self):
+        """Log what ended a spin of the client's executor (inside ``except``); it goes on."""
+        self.node.get_logger().error(
+            'motion client: a callback or wait of its executor raised; it goes on spinning\n'
+            + traceback.format_exc())
 
     def close(self):
         """Stop spinning, destroy the node and shut the client's context down."""

@@ -587,3 +587,24 @@ def test_hold_and_stop_report_when_idle(clean):
     assert rig.call(SetBool, 'hold', SetBool.Request(data=False)).success
     rig.wait_event(rid, 'finished')
     rig.wait_at(goal)
+
+
+def test_the_client_keeps_spinning_after_a_callback_raised(clean):
+    # The rig's node is the client's: an exception in one of its callbacks is logged and
+    # its executor thread goes on, so responses and statuses still arrive afterwards.
+    rig = clean
+    calls = []
+
+    def raising(msg):
+        calls.append(msg)
+        raise RuntimeError('a callback that fails (on purpose)')
+    topic = f'{NS}/client_spin_probe'
+    # Both stay to the module's end (destroyed here they would race the executor's wait).
+    rig.node.create_subscription(JointTrajectory, topic, raising, 10)
+    pub = rig.node.create_publisher(JointTrajectory, topic, 10)
+    for _ in range(3):
+        pub.publish(JointTrajectory())
+    assert rig.wait_for(lambda: len(calls) >= 3, 10.0)
+    assert rig.client._spin.is_alive()
+    response = rig.call(Trigger, 'stop', Trigger.Request(), timeout=10.0)
+    assert response.success and response.message == 'not moving'
