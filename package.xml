@@ -24,6 +24,7 @@
   <depend>rcl_interfaces</depend>
   <depend>python3-numpy</depend>
   <depend>python3-yaml</depend>
+  <depend>python3-numba</depend>
   <depend>pinocchio</depend>
   <depend>example-robot-data</depend>
   <exec_depend>python3-matplotlib</exec_depend>
