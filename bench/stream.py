@@ -34,7 +34,11 @@ Peer, in the same run: a bare rclpy timer in its own process publishing a one-po
 jitter that rclpy and DDS alone give on this machine; once at normal scheduling and once
 with the scheduling the server's streaming process runs with (``SCHED_FIFO`` at
 ``--stream-priority`` for its spinning thread, as the streaming process's loop), so that
-the server rows compare with a peer given the same priority. The server rows name the
+the server rows compare with a peer given the same priority. These two have one reader
+(the recorder); the server's stream always has two (``arm_sim`` and the recorder), so a
+third peer row runs the SCHED_FIFO timer with an ``arm_sim`` process subscribed as well
+(it follows the peer's setpoints, the robot's home configuration): the floor of a stream
+with two readers. The server rows name the
 scheduling their streaming process had (read from ``/proc`` while it ran). And the
 machine's floor, no ROS at all: a Python loop sleeping to each grid time, and (when a C
 compiler is found) ``bench/wakeup_floor.c``, the same loop in C with ``clock_nanosleep``
@@ -290,6 +294,11 @@ def _scheduling(pid):
     return f'SCHED_FIFO {priority}' if policy == os.SCHED_FIFO else 'normal'
 
 
+def _priority_words(priority):
+    """Say a ``--stream-priority`` in words: ``'SCHED_FIFO 50'`` or ``'normal'``."""
+    return f'SCHED_FIFO {priority}' if priority else 'normal'
+
+
 def _stream_scheduling(server_pid):
     """Say the scheduling of the server's streaming process (its child) in words."""
     children = _children(server_pid)
@@ -435,15 +444,24 @@ def _cpu_shares(pids, seconds):
     return [(_cpu_seconds(pid) - s) / elapsed for pid, s in zip(pids, start)]
 
 
-def run_baseline(rate, seconds, ns, priority=0):
+def run_baseline(rate, seconds, ns, priority=0, arm_sim=False):
     """Receive a bare rclpy timer stream (another process) at ``rate`` for ``seconds``.
 
-    ``priority``: the publisher's SCHED_FIFO priority (0: normal scheduling).
+    ``priority``: the publisher's SCHED_FIFO priority (0: normal scheduling). ``arm_sim``:
+    an ``arm_sim`` process in ``ns`` is the stream's second reader, as it is of the
+    server's stream (the publisher sends the robot's joint names and home configuration,
+    which ``arm_sim`` follows), and the publisher starts when both readers are matched.
     """
     env = dict(os.environ)
+    arm = None
+    if arm_sim:
+        arm = subprocess.Popen(
+            _executable('arm_sim') + ['--ros-args', '-r', f'__ns:={ns}', '-p',
+                                      f'robot:={ROBOT}'],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     pub = subprocess.Popen([sys.executable, __file__, '--baseline', str(rate), str(seconds),
-                            ns, str(priority)], env=env, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.STDOUT)
+                            ns, str(priority), 'arm_sim' if arm_sim else 'alone'], env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     probe = Probe(ns, context)
@@ -466,25 +484,32 @@ def run_baseline(rate, seconds, ns, priority=0):
         probe.destroy_node()
         context.try_shutdown()
         _stop_process(pub)
+        if arm is not None:
+            _stop_process(arm)
     return stats
 
 
-def baseline_publisher(rate, seconds, ns, priority=0):
+def baseline_publisher(rate, seconds, ns, priority=0, arm_sim=False):
     """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer).
 
     With ``priority``, scheduled like the server's streaming process: the spinning thread
     at SCHED_FIFO ``priority`` (set after ``rclpy.init``, so the DDS threads stay at normal
-    scheduling, as the streaming process's do).
+    scheduling, as the streaming process's do). With ``arm_sim``, the setpoints are the
+    robot's home configuration with its joint names (``arm_sim`` follows them) and
+    publishing starts when two subscriptions (the recorder and ``arm_sim``) are matched.
     """
     from cp_ptp_planner.ros.setpoint_stream import _prepare_thread
     rclpy.init(args=[])
     _prepare_thread(priority)
     node = Node('stream_baseline')
     pub = node.create_publisher(JointTrajectory, f'{ns}/joint_trajectory', 50)
-    names = [f'j{i}' for i in range(6)]
+    if arm_sim:
+        robot = RobotModel.load(ROBOT)
+        names, q = list(robot.joint_names), np.asarray(robot.home, dtype=float)
+    else:
+        names, q = [f'j{i}' for i in range(6)], np.zeros(6)
     period_ns = int(round(1e9 / rate))
     t0 = node.get_clock().now().nanoseconds
-    q = np.zeros(6)
     count = [0]
 
     def tick():
@@ -494,9 +519,10 @@ def baseline_publisher(rate, seconds, ns, priority=0):
             names, conversions.seconds_to_time((t0 + k * period_ns) * 1e-9), q, q, q))
         count[0] += 1
     node.create_timer(1.0 / rate, tick)
-    # Wait for the subscriber, then publish for `seconds`.
+    # Wait for the subscribers, then publish for `seconds`.
+    readers = 2 if arm_sim else 1
     deadline = time.monotonic() + 30.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    while pub.get_subscription_count() < readers and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -529,12 +555,13 @@ def main(argv=None):
     parser.add_argument('--stream-priority', type=int, default=50,
                         help="the server's stream_priority (0: normal scheduling), also the "
                         'SCHED_FIFO priority of the second peer row')
-    parser.add_argument('--baseline', nargs=4, metavar=('RATE', 'SECONDS', 'NS', 'PRIORITY'),
+    parser.add_argument('--baseline', nargs=5,
+                        metavar=('RATE', 'SECONDS', 'NS', 'PRIORITY', 'READERS'),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.baseline:
         baseline_publisher(float(args.baseline[0]), float(args.baseline[1]), args.baseline[2],
-                           int(args.baseline[3]))
+                           int(args.baseline[3]), args.baseline[4] == 'arm_sim')
         return 0
     motions = 2 if args.quick else args.motions
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
@@ -559,6 +586,10 @@ def main(argv=None):
             baseline = run_baseline(rate, seconds, ns + '_baseline')
             baseline_rt = run_baseline(rate, seconds, ns + '_baseline_rt',
                                        args.stream_priority) if args.stream_priority else None
+            # The server's stream has two readers (arm_sim and the recorder): the same peer
+            # with arm_sim subscribed is the floor of that.
+            baseline_arm = run_baseline(rate, seconds, ns + '_baseline_arm',
+                                        args.stream_priority, arm_sim=True)
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
             label = f'{rate} Hz ({load:.2f})'
@@ -571,6 +602,9 @@ def main(argv=None):
                     (f'{label} | rclpy timer (peer) [normal]', [baseline] if baseline else []),
                     (f'{label} | rclpy timer (peer) [SCHED_FIFO {args.stream_priority}]',
                      [baseline_rt] if baseline_rt else None),
+                    (f'{label} | rclpy timer (peer) + arm_sim as 2nd reader '
+                     f'[{_priority_words(args.stream_priority)}]',
+                     [baseline_arm] if baseline_arm else []),
                     (f'{label} | Python sleep loop, no ROS (floor)', [python_floor]),
                     (f'{label} | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
                      [c_floor] if c_floor else []))
