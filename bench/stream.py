@@ -50,7 +50,10 @@ The server's own part: the streaming process records when it published each setp
 "streaming process, publish()" is the jitter of those times (consecutive grid points
 only: a gap between motions is no period) and the grid points it did not publish between
 them. Against the rows above it tells the stream's timing from the delivery's (the DDS
-transport and the receiving process, at normal priority, on the same loaded cores).
+transport and the receiving process, at normal priority, on the same loaded cores). The
+row "delivery to the recorder" is that delivery itself: per setpoint, the recorder's DDS
+receive time minus the return of its ``publish()`` (matched by stamp; its columns are
+those of the jitter), and the published setpoints the recorder never got.
 
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.
@@ -305,13 +308,17 @@ def _stream_scheduling(server_pid):
     return _scheduling(children[0]) if children else 'no streaming process'
 
 
-def _trace_stats(path, rate):
-    """Publish-time stats of a streaming process's trace (``None`` if it wrote none)."""
+def _load_trace(path):
+    """The rows of a streaming process's trace (stamp, begin, end, ns), or ``None``."""
     try:
-        rows = np.load(path)
+        return np.load(path)
     except OSError:
         return None
-    if len(rows) < 2:
+
+
+def _trace_stats(rows, rate):
+    """Publish-time stats of a streaming process's trace (``None`` if it wrote none)."""
+    if rows is None or len(rows) < 2:
         return None
     period_ns = int(round(1e9 / rate))
     steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
@@ -321,6 +328,28 @@ def _trace_stats(path, rate):
     jitter = np.abs(np.diff(rows[:, 2])[consecutive] - period_ns) * 1e-9
     return {'jitter': jitter, 'missed': int(np.sum(steps[inside] - 1)),
             'periods': int(np.sum(steps[inside])), 'latency': float('nan')}
+
+
+def _delivery_stats(rows, setpoints):
+    """Delivery of the traced setpoints to the recorder (``None`` without a trace).
+
+    Per setpoint published (a trace row), the recorder's DDS receive time minus the return
+    of ``publish()``, both on the system clock, matched by stamp; in the row's "jitter"
+    columns. Its "missed / periods" are the published setpoints the recorder did not get,
+    of those published while it recorded.
+
+    :param rows: the trace rows (stamp, begin, end; ns).
+    :param setpoints: the recorder's ``(monotonic s, DDS receive s, stamp ns)`` tuples.
+    """
+    if rows is None or len(rows) == 0 or not setpoints:
+        return None
+    received = {stamp: dds for _, dds, stamp in setpoints}
+    first, last = min(received), max(received)
+    inside = rows[(rows[:, 0] >= first) & (rows[:, 0] <= last)]
+    delays = [received[int(stamp)] - end * 1e-9 for stamp, _, end in inside
+              if int(stamp) in received]
+    return {'jitter': np.asarray(delays), 'missed': int(len(inside) - len(delays)),
+            'periods': int(len(inside)), 'latency': float('nan')}
 
 
 def run_server(rate, motions, ns, priority=None):
@@ -409,7 +438,10 @@ def run_server(rate, motions, ns, priority=None):
         _stop_process(server)
         _stop_process(arm)
         traces = [os.path.join(trace_dir.name, f) for f in os.listdir(trace_dir.name)]
-        results['trace'] = _trace_stats(traces[0], rate) if traces else None
+        rows = _load_trace(traces[0]) if traces else None
+        results['trace'] = _trace_stats(rows, rate)
+        with probe.lock:
+            results['delivery'] = _delivery_stats(rows, list(probe.setpoints))
         trace_dir.cleanup()
     return results, rejected
 
@@ -599,6 +631,9 @@ def main(argv=None):
                     (f'{label} | server PTP while a LIN is planned{sched}', results['busy']),
                     (f'{label} | streaming process, publish(), all motions{sched}',
                      [results['trace']] if results.get('trace') else []),
+                    (f'{label} | delivery to the recorder (DDS receive - publish() return; '
+                     'missed: lost / published), all motions',
+                     [results['delivery']] if results.get('delivery') else []),
                     (f'{label} | rclpy timer (peer) [normal]', [baseline] if baseline else []),
                     (f'{label} | rclpy timer (peer) [SCHED_FIFO {args.stream_priority}]',
                      [baseline_rt] if baseline_rt else None),
