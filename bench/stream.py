@@ -309,7 +309,7 @@ def _stream_scheduling(server_pid):
 
 
 def _load_trace(path):
-    """The rows of a streaming process's trace (stamp, begin, end, ns), or ``None``."""
+    """Load the rows of a streaming process's trace (stamp, begin, end; ns), or ``None``."""
     try:
         return np.load(path)
     except OSError:
