@@ -23,10 +23,11 @@ fastest time is kept, which filters out time lost to other processes on a shared
 Exit status 1 when our verified success rate is below 99.5 % on any robot.
 
 ``--steps`` prints, instead, where a warm closed-form solve's time goes: each step of
-``RobotModel.ik`` run on its own (the seed check, the pose check, the closed form's
-nearest branch, the answer's array, Pinocchio's FK and the errors of the verification,
-the result), the whole solve and ``ik_LM``'s whole warm solve, in microseconds (each
-pose's fastest of R, then the mean over the poses).
+``RobotModel.ik`` run on its own (the seed's type check, the pose's matrix, the compiled
+closed-form kernel with the input checks and the nearest branch, the answer's array,
+Pinocchio's FK and the errors of the verification, the result), the whole solve and
+``ik_LM``'s whole warm solve, in microseconds (each pose's fastest of R, then the mean
+over the poses).
 """
 
 import argparse
@@ -188,27 +189,33 @@ def _fastest_ns(call, repeat):
 def step_times(robot_name, poses, seed, directory, repeat):
     """Rows of the warm solve's steps (microseconds) for one robot."""
     from cp_ptp_planner.core import ik as ik_module
+    from cp_ptp_planner.core import ik_kernels
     model = RobotModel.load(robot_name)
     ets = _rtb_chain(model, directory)
     rng = np.random.default_rng(seed)
     Q = model.lower + rng.random((poses, model.n_joints)) * (model.upper - model.lower)
     numeric = model._numeric_ik
-    lower, upper = model.lower.tolist(), model.upper.tolist()
+    lower, upper = model.lower, model.upper
     if model.analytic_ik is not None:
-        one = model.analytic_ik._one
+        geometry = model.analytic_ik._one.geometry
 
-        def nearest(position, rows, seed_list):
-            return one.nearest(position, rows, seed_list, lower, upper)
+        def nearest(H, seed_q):
+            out = np.empty(6)
+            found = ik_kernels.ur_nearest(H, seed_q, lower, upper, geometry, out)
+            return out if found == ik_kernels.FOUND else None
     elif model.spherical_shoulder_ik is not None:
         shoulder = model.spherical_shoulder_ik
 
-        def nearest(position, rows, seed_list):
-            q7 = min(max(seed_list[6], lower[6]), upper[6])
-            return shoulder.nearest(position, rows, seed_list, lower, upper, q7)
+        def nearest(H, seed_q):
+            out = np.empty(8)
+            found = ik_kernels.panda_nearest(H, seed_q, lower, upper, shoulder.geometry,
+                                             seed_q[6], shoulder.Q7_STEP, shoulder.Q7_TRIES,
+                                             0, 1, out)
+            return out[:7] if found == 0 else None
     else:
         return [f'{robot_name}: no closed form, no steps to show']
-    names = ('seed check (ik._seed_floats)', 'pose check (ik._parse_target)',
-             'limits as lists', 'closed form: nearest branch', 'np.array of the answer',
+    names = ('seed check (ik._seed_array)', 'pose matrix (ik._pose_matrix)',
+             'closed form kernel (checks, nearest branch)', 'answer array (np.empty)',
              'verification: Pinocchio FK', 'verification: errors (ik._tip_errors, all)',
              'result (IKResult._fast)', 'whole RobotModel.ik', 'rtb ik_LM, whole')
     times = {name: [] for name in names}
@@ -216,21 +223,17 @@ def step_times(robot_name, poses, seed, directory, repeat):
         target = model.fk(q_true)
         seed_q = np.clip(q_true + rng.uniform(-0.01, 0.01, model.n_joints), model.lower,
                          model.upper)
-        _, oMdes, rows, position = ik_module._parse_target(model, target)
-        seed_list = seed_q.tolist()
-        q = nearest(position, rows, seed_list)
+        H = ik_module._pose_matrix(target)
+        q = nearest(H, seed_q)
         if q is None:
             continue                      # the held last joint has no branch: not timed
-        q_arr = np.array(q)
-        world = ik_module._world_target(model, oMdes, rows, position)
-        calls = (lambda: ik_module._seed_floats(model, seed_q),
-                 lambda: ik_module._parse_target(model, target),
-                 lambda: (model.lower.tolist(), model.upper.tolist()),
-                 lambda: nearest(position, rows, seed_list),
-                 lambda: np.array(q),
-                 lambda: pin.forwardKinematics(numeric.model, numeric.data, q_arr),
-                 lambda: ik_module._tip_errors(model, q_arr, world),
-                 lambda: ik_module.IKResult._fast(True, q_arr, 0, 0.0, 'converged', 0.0,
+        calls = (lambda: ik_module._seed_array(model, seed_q),
+                 lambda: ik_module._pose_matrix(target),
+                 lambda: nearest(H, seed_q),
+                 lambda: np.empty(model.n_joints),
+                 lambda: pin.forwardKinematics(numeric.model, numeric.data, q),
+                 lambda: ik_module._tip_errors(model, q, H),
+                 lambda: ik_module.IKResult._fast(True, q, 0, 0.0, 'converged', 0.0,
                                                   0.0, 0, 'analytic'),
                  lambda: model.ik(target, seed_q),
                  (lambda: ets.ik_LM(target.homogeneous, q0=seed_q, tol=1e-13))

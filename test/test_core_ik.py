@@ -266,9 +266,8 @@ def test_tip_errors_are_the_distance_and_angle_of_log6(name, kwargs):
         twist[:3] *= scale / np.linalg.norm(twist[:3])
         twist[3:] *= scale / np.linalg.norm(twist[3:])
         target = model.fk(q) * pin.exp6(pin.Motion(twist))
-        _, oMdes, rows, position = ik_module._parse_target(model, target)
-        e_p, e_r = ik_module._tip_errors(
-            model, q, ik_module._world_target(model, oMdes, rows, position))
+        _, _, H = ik_module._parse_target(model, target)
+        e_p, e_r = ik_module._tip_errors(model, q, H)
         dM = target.actInv(model.fk(q))
         assert e_p == pytest.approx(np.linalg.norm(dM.translation), rel=1e-9, abs=1e-15)
         assert e_r == pytest.approx(np.linalg.norm(pin.log3(dM.rotation)), rel=1e-9,
@@ -288,8 +287,7 @@ def test_tip_errors_over_every_rotation_angle_property(angle, axis, offset):
     q = model.home + 0.3
     tip = model.fk(q)
     target = pin.SE3(tip.rotation @ pin.exp3(angle * w), tip.translation + np.array(offset))
-    e_p, e_r = ik_module._tip_errors(model, q, (target.rotation.tolist(),
-                                                target.translation.tolist()))
+    e_p, e_r = ik_module._tip_errors(model, q, target.homogeneous)
     assert e_p == pytest.approx(np.linalg.norm(offset), rel=1e-12, abs=1e-15)
     assert e_r == pytest.approx(angle, rel=1e-9, abs=1e-7 if angle > 3.1 else 1e-14)
 
@@ -300,7 +298,7 @@ def test_verification_applies_each_tolerance_to_its_error():
     model = robot('ur5')
     q = random_q(model, 1, 23)[0]
     target = model.fk(q)
-    world = (target.rotation.tolist(), target.translation.tolist())
+    world = target.homogeneous
     base_q = q.copy()
 
     def verified(dq, **tolerances):
@@ -327,9 +325,14 @@ def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
     good = model.ik(target, model.home)
     assert good.solver == 'analytic'
     # A closed form that is off by 1e-3 rad in every joint fails the FK check (both the
-    # one-pose evaluation and the arrays).
-    monkeypatch.setattr(model.analytic_ik._one, 'nearest',
-                        lambda P, R, seed, lower, upper: list(good.q + 1e-3))
+    # compiled one-pose kernel and the arrays).
+    calls = []
+
+    def off(H, seed, lower, upper, geometry, out):
+        calls.append(1)
+        out[:] = good.q + 1e-3
+        return ik_module.ik_kernels.FOUND
+    monkeypatch.setattr(ik_module.ik_kernels, 'ur_nearest', off)
     solve = model.analytic_ik.solve
     monkeypatch.setattr(model.analytic_ik, 'solve', lambda P, R, q6=0.0: solve(P, R, q6) + 1e-3)
     monkeypatch.setattr(model.analytic_ik, 'polish',
@@ -337,6 +340,7 @@ def test_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
                             Q, 0, np.full(Q.shape[:-1], 1e-3), np.full(Q.shape[:-1], 1e-3),
                             None))
     res = model.ik(target, model.home)
+    assert calls == [1]
     assert res.success and res.solver == 'numeric'
     pose = model.fk(res.q)
     assert np.linalg.norm(pose.translation - target.translation) <= TOL
@@ -656,7 +660,13 @@ def test_panda_ik_without_a_branch_at_the_seed_q7_takes_a_near_numeric_answer_fi
     lower, upper = model.lower.tolist(), model.upper.tolist()
     stepped = []
     candidates = ik.q7_candidates
-    monkeypatch.setattr(ik, 'q7_candidates', lambda *a: stepped.append(1) or candidates(*a))
+    kernel = ik_module.ik_kernels.panda_nearest
+
+    def recording(H, seed, lower, upper, geometry, q7, step, tries, start, stop, out):
+        if start > 0:
+            stepped.append(start)     # a q7 other than the seed's is tried
+        return kernel(H, seed, lower, upper, geometry, q7, step, tries, start, stop, out)
+    monkeypatch.setattr(ik_module.ik_kernels, 'panda_nearest', recording)
     cases = shortcut = 0
     for generator in (30, 31, 32, 33):
         rng = np.random.default_rng(generator)
@@ -711,10 +721,23 @@ def test_panda_ik_falls_back_to_numeric_when_verification_fails(monkeypatch):
     target = model.fk(random_q(model, 1, 8)[0])
     good = model.ik(target, model.home)
     assert good.solver == 'analytic'
-    ik = model.spherical_shoulder_ik
-    monkeypatch.setattr(ik, 'nearest', lambda P, R, seed, lower, upper, q7: list(
-        np.clip(good.q + 1e-3, model.lower, model.upper)))
+    tried = []
+
+    def off(H, seed, lower, upper, geometry, q7, step, tries, start, stop, out):
+        # Every q7 value has a branch, 1e-3 rad off in every joint.
+        count = ik_module.ik_kernels.panda_q7_values(q7, lower[6], upper[6], step,
+                                                     np.empty(tries))
+        if start >= min(stop, count):
+            return ik_module.ik_kernels.NONE
+        tried.append(start)
+        out[:7] = np.clip(good.q + 1e-3, model.lower, model.upper)
+        out[7] = 0.0
+        return start
+    monkeypatch.setattr(ik_module.ik_kernels, 'panda_nearest', off)
     res = model.ik(target, model.home)
+    values = model.spherical_shoulder_ik.q7_candidates(model.home[6], model.lower[6],
+                                                       model.upper[6])
+    assert tried == list(range(len(values))) and len(values) > 10
     assert res.success and res.solver == 'numeric'
     pose = model.fk(res.q)
     assert np.linalg.norm(pose.translation - target.translation) <= TOL
@@ -795,9 +818,12 @@ def test_parse_target_of_an_se3_and_of_its_matrix_agree(kwargs):
         pose = model.fk(q)
         a = ik_module._parse_target(model, pose)
         b = ik_module._parse_target(model, pose.homogeneous)
-        assert [list(r) for r in a[2]] == [list(r) for r in b[2]] == pose.rotation.tolist()
-        assert list(a[3]) == list(b[3]) == pose.translation.tolist()
+        assert a[2].tolist() == b[2].tolist() == pose.homogeneous.tolist()
+        assert a[2].flags.c_contiguous and b[2].flags.c_contiguous
         assert a[0] is pose and np.array_equal(a[1].homogeneous, b[1].homogeneous)
+        # A matrix in Fortran order (or a view) gives the same floats.
+        c = ik_module._parse_target(model, np.asfortranarray(pose.homogeneous))
+        assert c[2].tolist() == a[2].tolist()
     for bad_value in (math.nan, math.inf):
         R = np.eye(3)
         R[1, 2] = bad_value
@@ -827,16 +853,14 @@ def _place_reference(a, s, lo, hi):
 def test_place1_is_the_nearest_copy_inside_the_limits_property(a, s, lo, width):
     hi = lo + width
     expected = _place_reference(a, s, lo, hi)
-    got = ik_module._place1(a, s, lo, hi)
+    got = ik_module.ik_kernels.place1(a, s, lo, hi)
     if expected is None:
-        assert got is None
+        assert math.isnan(got)
     else:
-        assert got is not None and lo <= got <= hi
+        assert lo <= got <= hi
         assert got == pytest.approx(expected, abs=1e-12)
-        # A whole number of turns from a.
+        # A whole number of turns from a; a itself when that is the nearest copy.
         turns = (got - a) / (2 * math.pi)
         assert abs(turns - round(turns)) < 1e-9
-    # The UR greedy branch's inline form: the nearest copy, then _turn_in when outside.
-    y = a + 2 * math.pi * round((s - a) / (2 * math.pi)) if not -math.pi < s - a < math.pi else a
-    inline = y if lo <= y <= hi else ik_module._turn_in(y, lo, hi)
-    assert inline == got
+        if -math.pi < s - a < math.pi and lo <= a <= hi:
+            assert got == a

@@ -44,6 +44,7 @@ try:  # LAPACK's Cholesky solve: ~5x less call overhead than numpy.linalg.solve 
 except ImportError:  # pragma: no cover - scipy is optional
     _dposv = None
 
+from cp_ptp_planner.core import ik_kernels
 from cp_ptp_planner.core.errors import InvalidInputError
 
 __all__ = ['AnalyticIK', 'IKOptions', 'IKResult', 'NumericIK', 'solve_ik',
@@ -239,48 +240,57 @@ def parse_target(robot, pose):
 
 
 def _parse_target(robot, pose):
-    """:func:`parse_target`, plus the base-frame rotation and position as sequences.
+    """:func:`parse_target`, plus the target's 4x4 matrix (base frame, float64, C order)."""
+    H = _pose_matrix(pose)
+    status = ik_kernels.pose_status(H)
+    if status != ik_kernels.FOUND:
+        _raise_bad_input(robot, pose, None, status)
+    return _targets(robot, pose, H) + (H,)
 
-    The rotation's rows and the position are floats in tuples or lists (what is cheaper to
-    get for the input): 3x3 nested and 3.
+
+def _pose_matrix(pose):
+    """Return the 4x4 matrix of a target (``SE3`` or 4x4), float64, C order, unchecked.
+
+    :raises InvalidInputError: neither an ``SE3`` nor 4x4.
     """
     if isinstance(pose, pin.SE3):
-        target = pose
-        # One matrix from Pinocchio (its rotation and translation would be two).
-        (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), _ = pose.homogeneous.tolist()
-        rows, position = ((a0, a1, a2), (b0, b1, b2), (c0, c1, c2)), (x, y, z)
+        H = pose.homogeneous               # a new array
     else:
-        arr = np.asarray(pose, dtype=float)
-        if arr.shape != (4, 4):
+        H = np.asarray(pose, dtype=float)
+        if H.shape != (4, 4):
             raise InvalidInputError(
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
-        R, p = arr[:3, :3], arr[:3, 3]
-        target = None
-        rows, position = R.tolist(), p.tolist()
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
-        x, y, z = position
-    # In plain floats (a 3x3 in numpy costs more in call overhead than in arithmetic):
-    # the squared norm of R^T R - I, the determinant's sign; NaN/Inf fail both.
-    g00 = a0 * a0 + b0 * b0 + c0 * c0 - 1.0
-    g11 = a1 * a1 + b1 * b1 + c1 * c1 - 1.0
-    g22 = a2 * a2 + b2 * b2 + c2 * c2 - 1.0
-    g01 = a0 * a1 + b0 * b1 + c0 * c1
-    g02 = a0 * a2 + b0 * b2 + c0 * c2
-    g12 = a1 * a2 + b1 * b2 + c1 * c2
-    d2 = g00 * g00 + g11 * g11 + g22 * g22 + 2.0 * (g01 * g01 + g02 * g02 + g12 * g12)
-    if not math.isfinite(x * x + y * y + z * z) or not math.isfinite(d2):
+    if not H.flags.c_contiguous:
+        H = np.ascontiguousarray(H)
+    return H
+
+
+def _targets(robot, pose, H):
+    """Return ``(bMdes, oMdes)`` of a checked target, base and model world frame.
+
+    ``bMdes`` is the ``SE3`` given, or one made of ``H``.
+    """
+    target = pose if isinstance(pose, pin.SE3) else pin.SE3(H[:3, :3].copy(), H[:3, 3].copy())
+    if robot._base_is_world:
+        return target, target
+    return target, robot._oMb * target
+
+
+def _raise_bad_input(robot, pose, seed, status):
+    """Raise the :class:`InvalidInputError` of a kernel's input status code.
+
+    ``SEED_NOT_FINITE`` gets :meth:`RobotModel._as_q`'s message (it names the joints).
+    """
+    if status == ik_kernels.SEED_NOT_FINITE:
+        robot._as_q(seed, 'seed')
+        raise InvalidInputError(f'seed is not finite: {seed}')   # _as_q raised already
+    if status == ik_kernels.POSE_NOT_FINITE:
         raise InvalidInputError(f'pose contains NaN or Inf: {pose}')
-    det = (a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0)
-           + a2 * (b0 * c1 - b1 * c0))
-    if d2 > 1e-12 or det < 0.0:
+    if status == ik_kernels.POSE_NOT_ROTATION:
         raise InvalidInputError(
             'pose rotation is not a rotation matrix (not orthonormal with det +1); '
             'normalise the quaternion or re-orthonormalise the matrix')
-    if target is None:
-        target = pin.SE3(R.copy(), p.copy())
-    if robot._base_is_world:
-        return target, target, rows, position
-    return target, robot._oMb * target, rows, position
+    raise AssertionError(f'unknown IK input status {status}')
 
 
 def nearest_turns(q, seed, lower, upper, revolute):
@@ -802,418 +812,116 @@ class AnalyticIK:
 
 
 class _OnePose:
-    """The closed form of :class:`AnalyticIK` for one pose, in plain Python floats.
+    """The closed form of :class:`AnalyticIK` for one pose, compiled.
 
-    Numpy's per-call overhead dominates for a single pose; this evaluates the same
-    equations branch by branch and only the branches needed: the one whose joints are
-    each nearest the seed first, then the others only when one of them could be nearer
-    (a lower bound on their distance is below the first's).
+    Numpy's per-call overhead dominates for a single pose, and so does the interpreter's
+    per-operation cost in plain Python floats: the equations of one pose run in the
+    compiled kernels of :mod:`cp_ptp_planner.core.ik_kernels` (``ur_nearest``,
+    ``ur_branches``), on the constants of the arm packed here into one float array
+    (:attr:`geometry`). The kernels evaluate :meth:`AnalyticIK._solve_signs`'s
+    equations branch by branch (the tests compare both on thousands of poses).
     """
 
     def __init__(self, ik):
-        f = [float(v) for v in np.concatenate([ik._c56_tip, ik._w6_tip])]
-        self.c56, self.w6t = f[:3], f[3:]
-        w, c = ik.axes.tolist(), ik.points.tolist()
-        self.w1, self.w2, self.w5, self.w6 = w[0], w[1], w[4], w[5]
-        self.c1 = c[0]
+        w, c = ik.axes, ik.points
+        w1, w2, w5, w6 = w[0], w[1], w[4], w[5]
         k = ik._w1_dot_w2
-        self.k12 = k
-        self.w1xw2 = ik._w1_cross_w2.tolist()
-        self.n0p = [self.w2[i] - k * self.w1[i] for i in range(3)]
-        self.kw1 = [k * self.w1[i] for i in range(3)]
-        self.d4 = ik._d4
-        self.phi5 = math.atan2(ik._b5, ik._a5)
-        self.r5 = math.hypot(ik._a5, ik._b5)
-        self.k5 = ik._k5
-        k25 = float(ik.axes[4] @ ik.axes[1])
-        self.w5xw2 = np.cross(ik.axes[4], ik.axes[1]).tolist()
-        self.k25w5 = [k25 * v for v in self.w5]
         RM, pM = ik.home_pose
-        self.RM = RM.tolist()
-        self.n2, self.n3, self.phi23 = ik._n2, ik._n3, ik._phi23
-        self.n2n3sq = ik._n2 ** 2 + ik._n3 ** 2
-        self.inv2n2n3 = 1.0 / (2.0 * ik._n2 * ik._n3)
-        self.l2, self.l3 = ik._l2.tolist(), ik._l3.tolist()
-        self.s3, self.s4 = float(ik._signs[2]), float(ik._signs[3])
         # Step 5 folded: Rot(w5, -q5) x = x0 + cos q5 x1 - sin q5 x2 for the constant
         # e1 and c4 - c5, and M^-1 Rot(w6, -q6) y = Rot(RM^T w6, -q6) RM^T y: the vector
         # and point in tip coordinates before the q6 turn are F0 + c5 F1 - s5 F2 and
         # B0 + c5 B1 - s5 B2, the point then offset by H.
-        w5, c = ik.axes[4], ik.points
 
         def parts(x):
             x0 = w5 * (w5 @ x)
             return x0, x - x0, np.cross(w5, x)
         E0, E1, E2 = parts(ik._e1)
         A0, A1, A2 = parts(c[3] - c[4])
-        self.F = [(RM.T @ v).tolist() for v in (E0, E1, E2)]
-        self.B = [(RM.T @ v).tolist() for v in (c[4] - c[5] + A0, A1, A2)]
-        self.H = (RM.T @ (c[5] - pM)).tolist()
-        # The end of _arm projects Rot(w1, -q1) (R x + P - c1) + c1 - c2 on e1 and e2; that
-        # is (R^T e') . x + e' . (P - c1) + e . (c1 - c2) with e' = Rot(w1, q1) e = e0 +
-        # cos q1 e1 + sin q1 e2 (its parts along w1, normal to it, and w1 x e).
-        w1 = ik.axes[0]
-        self.E = [[(w1 * (w1 @ e)).tolist(), (e - w1 * (w1 @ e)).tolist(),
-                   np.cross(w1, e).tolist()] for e in (ik._e1, ik._e2)]
-        self.k12c = [float(e @ (c[0] - c[1])) for e in (ik._e1, ik._e2)]
-
-    @staticmethod
-    def _turn(w, c, q, x, point):
-        """Rotate ``x`` by ``q`` about the axis (``w`` through ``c``; vector if not point)."""
-        if point:
-            x = (x[0] - c[0], x[1] - c[1], x[2] - c[2])
-        co, si = math.cos(q), math.sin(q)
-        d = (w[0] * x[0] + w[1] * x[1] + w[2] * x[2]) * (1.0 - co)
-        y = (x[0] * co + (w[1] * x[2] - w[2] * x[1]) * si + w[0] * d,
-             x[1] * co + (w[2] * x[0] - w[0] * x[2]) * si + w[1] * d,
-             x[2] * co + (w[0] * x[1] - w[1] * x[0]) * si + w[2] * d)
-        if point:
-            return (y[0] + c[0], y[1] + c[1], y[2] + c[2])
-        return y
-
-    # The hot functions below unpack every vector into local floats: one pose at a time,
-    # a Python list comprehension or an indexed ``R[i][j]`` costs more than the
-    # arithmetic. The equations are those of AnalyticIK._solve_signs (the tests compare
-    # both on thousands of poses).
-
-    def _shoulder(self, P, R):
-        """``(atan2 base, acos half-angle)`` of q1, or None when unreachable."""
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
-        c0, c1, c2 = self.c56
-        o0, o1, o2 = self.c1
-        x0 = r00 * c0 + r01 * c1 + r02 * c2 + P[0] - o0
-        x1 = r10 * c0 + r11 * c1 + r12 * c2 + P[1] - o1
-        x2 = r20 * c0 + r21 * c1 + r22 * c2 + P[2] - o2
-        a0, a1, a2 = self.w1
-        b0, b1, b2 = self.w2
-        k0, k1, k2 = self.w1xw2
-        k = self.k12
-        ux = a0 * x0 + a1 * x1 + a2 * x2
-        A = b0 * x0 + b1 * x1 + b2 * x2 - k * ux
-        B = k0 * x0 + k1 * x1 + k2 * x2
-        r = math.hypot(A, B)
-        if r == 0.0:
-            return None
-        cos = (self.d4 - k * ux) / r
-        if cos > 1.0:
-            if cos > 1.0 + 1e-9:
-                return None
-            cos = 1.0
-        elif cos < -1.0:
-            if cos < -1.0 - 1e-9:
-                return None
-            cos = -1.0
-        return math.atan2(B, A), math.acos(cos)
-
-    def _wrist(self, R, q1):
-        """``(n, base, half)`` of q5 for shoulder angle ``q1``, or None."""
-        co, si = math.cos(q1), math.sin(q1)
-        p0, p1, p2 = self.n0p
-        k0, k1, k2 = self.w1xw2
-        w0, w1, w2 = self.kw1
-        n0 = co * p0 + si * k0 + w0
-        n1 = co * p1 + si * k1 + w1
-        n2 = co * p2 + si * k2 + w2
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
-        t0, t1, t2 = self.w6t
-        cos = (n0 * (r00 * t0 + r01 * t1 + r02 * t2) + n1 * (r10 * t0 + r11 * t1 + r12 * t2)
-               + n2 * (r20 * t0 + r21 * t1 + r22 * t2) - self.k5) / self.r5
-        if cos > 1.0:
-            if cos > 1.0 + 1e-9:
-                return None
-            cos = 1.0
-        elif cos < -1.0:
-            if cos < -1.0 - 1e-9:
-                return None
-            cos = -1.0
-        return (n0, n1, n2), self.phi5, math.acos(cos)
-
-    def _arm(self, P, R, q1, n, q5, q6_hint, s6=0.0, budget=math.inf):
-        """``(q6, q234, D, elbow base, elbow half)`` for ``q1, q5``, or None.
-
-        None too when ``q6`` is at least ``sqrt(budget)`` from ``s6`` (modulo whole turns):
-        the search below skips such a branch before its elbow is computed.
-        """
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
-        n0, n1, n2 = n
-        # v = RM R^T n, m = Rot(w5, -q5) w2.
-        t0 = r00 * n0 + r10 * n1 + r20 * n2
-        t1 = r01 * n0 + r11 * n1 + r21 * n2
-        t2 = r02 * n0 + r12 * n1 + r22 * n2
-        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self.RM
-        v0 = m00 * t0 + m01 * t1 + m02 * t2
-        v1 = m10 * t0 + m11 * t1 + m12 * t2
-        v2 = m20 * t0 + m21 * t1 + m22 * t2
-        c5, s5 = math.cos(q5), math.sin(q5)
-        e5 = 1.0 - c5
-        b0, b1, b2 = self.w2
-        x0, x1, x2 = self.w5xw2
-        k0, k1, k2 = self.k25w5
-        u0 = c5 * b0 - s5 * x0 + e5 * k0
-        u1 = c5 * b1 - s5 * x1 + e5 * k1
-        u2 = c5 * b2 - s5 * x2 + e5 * k2
-        a0, a1, a2 = self.w6
-        vw = v0 * a0 + v1 * a1 + v2 * a2
-        mw = u0 * a0 + u1 * a1 + u2 * a2
-        vv = v0 * v0 + v1 * v1 + v2 * v2 - vw * vw
-        mm = u0 * u0 + u1 * u1 + u2 * u2 - mw * mw
-        if vv * mm < 1e-24 or vv < 0.0:    # sqrt(vv mm) < 1e-12 (vv, mm >= 0 but rounding)
-            q6 = q6_hint
-        else:
-            q6 = math.atan2((v1 * u2 - v2 * u1) * a0 + (v2 * u0 - v0 * u2) * a1
-                            + (v0 * u1 - v1 * u0) * a2,
-                            v0 * u0 + v1 * u1 + v2 * u2 - vw * mw)
-        if budget < math.inf and ((q6 - s6 + math.pi) % TWO_PI - math.pi) ** 2 >= budget:
-            return None
-        # G x = T1^-1 T M^-1 T6^-1 T5^-1 x for the vector e1 and the point c4: in tip
-        # coordinates before the q6 turn F0 + c5 F1 - s5 F2 and B0 + c5 B1 - s5 B2.
-        (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = self.F
-        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = self.B
-        g0 = f00 + c5 * f10 - s5 * f20
-        g1 = f01 + c5 * f11 - s5 * f21
-        g2 = f02 + c5 * f12 - s5 * f22
-        p0 = h00 + c5 * h10 - s5 * h20
-        p1 = h01 + c5 * h11 - s5 * h21
-        p2 = h02 + c5 * h12 - s5 * h22
-        # Both turned by -q6 about w6 (tip coordinates).
-        w0, w1, w2 = self.w6t
-        co, si = math.cos(q6), -math.sin(q6)
-        ec = 1.0 - co
-        dg = (w0 * g0 + w1 * g1 + w2 * g2) * ec
-        dp = (w0 * p0 + w1 * p1 + w2 * p2) * ec
-        g0, g1, g2 = (g0 * co + (w1 * g2 - w2 * g1) * si + w0 * dg,
-                      g1 * co + (w2 * g0 - w0 * g2) * si + w1 * dg,
-                      g2 * co + (w0 * g1 - w1 * g0) * si + w2 * dg)
-        p0, p1, p2 = (p0 * co + (w1 * p2 - w2 * p1) * si + w0 * dp,
-                      p1 * co + (w2 * p0 - w0 * p2) * si + w1 * dp,
-                      p2 * co + (w0 * p1 - w1 * p0) * si + w2 * dp)
-        H0, H1, H2 = self.H
-        p0 += H0
-        p1 += H1
-        p2 += H2
-        # Projected on e1, e2 turned by +q1 about axis 1, through R^T (see __init__).
-        co, si = math.cos(q1), math.sin(q1)
-        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = self.E[0]
-        e10, e11, e12 = x0 + co * y0 + si * z0, x1 + co * y1 + si * z1, x2 + co * y2 + si * z2
-        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = self.E[1]
-        e20, e21, e22 = x0 + co * y0 + si * z0, x1 + co * y1 + si * z1, x2 + co * y2 + si * z2
-        a0 = r00 * e10 + r10 * e11 + r20 * e12
-        a1 = r01 * e10 + r11 * e11 + r21 * e12
-        a2 = r02 * e10 + r12 * e11 + r22 * e12
-        b0 = r00 * e20 + r10 * e21 + r20 * e22
-        b1 = r01 * e20 + r11 * e21 + r21 * e22
-        b2 = r02 * e20 + r12 * e21 + r22 * e22
-        q234 = math.atan2(b0 * g0 + b1 * g1 + b2 * g2, a0 * g0 + a1 * g1 + a2 * g2)
-        o0, o1, o2 = self.c1
-        o0, o1, o2 = P[0] - o0, P[1] - o1, P[2] - o2
-        k1, k2 = self.k12c
-        D0 = a0 * p0 + a1 * p1 + a2 * p2 + e10 * o0 + e11 * o1 + e12 * o2 + k1
-        D1 = b0 * p0 + b1 * p1 + b2 * p2 + e20 * o0 + e21 * o1 + e22 * o2 + k2
-        cos = (D0 * D0 + D1 * D1 - self.n2n3sq) * self.inv2n2n3
-        if cos > 1.0:
-            if cos > 1.0 + 1e-9:
-                return None
-            cos = 1.0
-        elif cos < -1.0:
-            if cos < -1.0 - 1e-9:
-                return None
-            cos = -1.0
-        return q6, q234, (D0, D1), -self.phi23, math.acos(cos)
-
-    def _finish(self, q1, q5, arm, th3):
-        q6, q234, (D0, D1), _, _ = arm
-        l20, l21 = self.l2
-        l30, l31 = self.l3
-        c3, s3 = math.cos(th3), math.sin(th3)
-        u0 = l20 + c3 * l30 - s3 * l31
-        u1 = l21 + s3 * l30 + c3 * l31
-        th2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
-        return [q1, th2, self.s3 * th3, self.s4 * (q234 - th2 - th3), q5, q6]
-
-    @staticmethod
-    def _near(angle, s, lo, hi):
-        """Copy of ``angle`` nearest ``s`` inside ``[lo, hi]``, or None."""
-        x = angle + TWO_PI * round((s - angle) / TWO_PI)
-        best = None
-        for y in (x, x - TWO_PI, x + TWO_PI):
-            if lo <= y <= hi and (best is None or abs(y - s) < abs(best - s)):
-                best = y
-        return best
-
-    def _placed(self, q, seed, lower, upper):
-        """Each joint of ``q`` at its copy nearest the seed inside the limits (or None)."""
-        out = []
-        for a, s, lo, hi in zip(q, seed, lower, upper):
-            y = _place1(a, s, lo, hi)
-            if y is None:
-                return None
-            out.append(y)
-        return out
-
-    @staticmethod
-    def _gap(a, s):
-        return abs((a - s + math.pi) % TWO_PI - math.pi)
+        F = [RM.T @ v for v in (E0, E1, E2)]
+        B = [RM.T @ v for v in (c[4] - c[5] + A0, A1, A2)]
+        # The end of the arm's equations projects Rot(w1, -q1) (R x + P - c1) + c1 - c2 on
+        # e1 and e2; that is (R^T e') . x + e' . (P - c1) + e . (c1 - c2) with e' =
+        # Rot(w1, q1) e = e0 + cos q1 e1 + sin q1 e2 (its parts along w1, normal to it,
+        # and w1 x e).
+        E = [[w1 * (w1 @ e), e - w1 * (w1 @ e), np.cross(w1, e)] for e in (ik._e1, ik._e2)]
+        k25 = float(w5 @ w2)
+        fields = [
+            (ik_kernels.UR_C56, ik._c56_tip), (ik_kernels.UR_W6T, ik._w6_tip),
+            (ik_kernels.UR_W1, w1), (ik_kernels.UR_W2, w2), (ik_kernels.UR_W6, w6),
+            (ik_kernels.UR_C1, c[0]), (ik_kernels.UR_K12, [k]),
+            (ik_kernels.UR_W1XW2, ik._w1_cross_w2), (ik_kernels.UR_N0P, w2 - k * w1),
+            (ik_kernels.UR_KW1, k * w1), (ik_kernels.UR_D4, [ik._d4]),
+            (ik_kernels.UR_PHI5, [math.atan2(ik._b5, ik._a5)]),
+            (ik_kernels.UR_R5, [math.hypot(ik._a5, ik._b5)]), (ik_kernels.UR_K5, [ik._k5]),
+            (ik_kernels.UR_W5XW2, np.cross(w5, w2)), (ik_kernels.UR_K25W5, k25 * w5),
+            (ik_kernels.UR_RM, RM.ravel()),
+            (ik_kernels.UR_N2N3SQ, [ik._n2 ** 2 + ik._n3 ** 2]),
+            (ik_kernels.UR_INV2N2N3, [1.0 / (2.0 * ik._n2 * ik._n3)]),
+            (ik_kernels.UR_L2, ik._l2), (ik_kernels.UR_L3, ik._l3),
+            (ik_kernels.UR_S3, [ik._signs[2]]), (ik_kernels.UR_S4, [ik._signs[3]]),
+            (ik_kernels.UR_F, np.concatenate(F)), (ik_kernels.UR_B, np.concatenate(B)),
+            (ik_kernels.UR_H, RM.T @ (c[5] - pM)), (ik_kernels.UR_E1, np.concatenate(E[0])),
+            (ik_kernels.UR_E2, np.concatenate(E[1])),
+            (ik_kernels.UR_K12C, [float(e @ (c[0] - c[1])) for e in (ik._e1, ik._e2)]),
+            (ik_kernels.UR_PHI23, [ik._phi23])]
+        #: The constants of the kernels, ``(UR_GEOMETRY_SIZE,)`` (offsets in ik_kernels).
+        self.geometry = _pack(fields, ik_kernels.UR_GEOMETRY_SIZE)
 
     def branches(self, P, R, q6_hint):
         """All eight branches, unwrapped, in :meth:`AnalyticIK.solve`'s order (NaN: none).
 
         :param P: position, 3 floats (base frame).
-        :param R: rotation, 3x3 nested lists.
+        :param R: rotation, 3x3 (nested sequences or an array).
         :param q6_hint: ``q6`` at the wrist singularity.
         :returns: ``(8, 6)`` array.
         """
-        out = np.full((8, 6), np.nan)
-        shoulder = self._shoulder(P, R)
-        if shoulder is None:
-            return out
-        b1, h1 = shoulder
-        for i1, q1 in enumerate((b1 + h1, b1 - h1)):
-            wrist = self._wrist(R, q1)
-            if wrist is None:
-                continue
-            n, b5, h5 = wrist
-            for i5, q5 in enumerate((b5 + h5, b5 - h5)):
-                arm = self._arm(P, R, q1, n, q5, q6_hint)
-                if arm is None:
-                    continue
-                for i3, th3 in enumerate((arm[3] + arm[4], arm[3] - arm[4])):
-                    out[4 * i1 + 2 * i5 + i3] = self._finish(q1, q5, arm, th3)
+        out = np.empty((8, 6))
+        ik_kernels.ur_branches(_matrix(P, R), float(q6_hint), self.geometry, out)
         return out
 
     def nearest(self, P, R, seed, lower, upper):
-        """Branch nearest ``seed`` inside the limits, as a list, or None (see class).
+        """Branch nearest ``seed`` inside the limits, as a list, or None.
+
+        Each joint at its copy nearest the seed inside its limits, the nearest branch
+        (sum of squared joint differences) of all; :func:`ik_kernels.ur_nearest`.
 
         :param P: position, 3 floats (base frame).
-        :param R: rotation, 3x3 nested lists.
+        :param R: rotation, 3x3.
         :param seed: 6 floats.
         :param lower: 6 floats.
         :param upper: 6 floats.
         """
-        shoulder = self._shoulder(P, R)
-        if shoulder is None:
-            return None
-        gap = self._gap
-        pi = math.pi
-        t0, t1, t2, t3, t4, t5 = seed
-        s1, s5, s3 = t0, t4, self.s3 * t2
-        b1, h1 = shoulder
-        # Greedy: each joint's branch nearest the seed (inline: one pose, every call
-        # counts). Its wrist and arm are kept for the search below, which starts from its
-        # distance.
-        qa, qb = b1 + h1, b1 - h1
-        ga, gb = abs((qa - s1 + pi) % TWO_PI - pi), abs((qb - s1 + pi) % TWO_PI - pi)
-        q1s = (qa, qb) if ga <= gb else (qb, qa)
-        best, best_d = None, math.inf
-        wrist0 = self._wrist(R, q1s[0])
-        arm0 = q5s0 = None
-        if wrist0 is not None:
-            n, b5, h5 = wrist0
-            qa, qb = b5 + h5, b5 - h5
-            g5a, g5b = abs((qa - s5 + pi) % TWO_PI - pi), abs((qb - s5 + pi) % TWO_PI - pi)
-            q5s0 = (qa, qb) if g5a <= g5b else (qb, qa)
-            q1, q5 = q1s[0], q5s0[0]
-            arm0 = self._arm(P, R, q1, n, q5, t5)
-            if arm0 is not None:
-                q6, q234, (D0, D1), b3, h3 = arm0
-                qa, qb = b3 + h3, b3 - h3
-                g3a, g3b = abs((qa - s3 + pi) % TWO_PI - pi), abs((qb - s3 + pi) % TWO_PI - pi)
-                th3 = qa if g3a <= g3b else qb
-                # _finish, inline.
-                l20, l21 = self.l2
-                l30, l31 = self.l3
-                c3, si3 = math.cos(th3), math.sin(th3)
-                u0 = l20 + c3 * l30 - si3 * l31
-                u1 = l21 + si3 * l30 + c3 * l31
-                q2 = math.atan2(u0 * D1 - u1 * D0, u0 * D0 + u1 * D1)
-                q3 = self.s3 * th3
-                q4 = self.s4 * (q234 - q2 - th3)
-                # Each joint at its copy nearest the seed inside the limits: _place1
-                # inline (a seed beyond +-pi puts that copy a turn from the raw angle,
-                # often on arms with +-2 pi limits), _turn_in when it is outside.
-                l0, l1, l2, l3, l4, l5 = lower
-                u0, u1, u2, u3, u4, u5 = upper
-                d = t0 - q1
-                if not -pi < d < pi:
-                    q1 += TWO_PI * round(d / TWO_PI)
-                if not l0 <= q1 <= u0:
-                    q1 = _turn_in(q1, l0, u0)
-                d = t1 - q2
-                if not -pi < d < pi:
-                    q2 += TWO_PI * round(d / TWO_PI)
-                if not l1 <= q2 <= u1:
-                    q2 = _turn_in(q2, l1, u1)
-                d = t2 - q3
-                if not -pi < d < pi:
-                    q3 += TWO_PI * round(d / TWO_PI)
-                if not l2 <= q3 <= u2:
-                    q3 = _turn_in(q3, l2, u2)
-                d = t3 - q4
-                if not -pi < d < pi:
-                    q4 += TWO_PI * round(d / TWO_PI)
-                if not l3 <= q4 <= u3:
-                    q4 = _turn_in(q4, l3, u3)
-                d = t4 - q5
-                if not -pi < d < pi:
-                    q5 += TWO_PI * round(d / TWO_PI)
-                if not l4 <= q5 <= u4:
-                    q5 = _turn_in(q5, l4, u4)
-                d = t5 - q6
-                if not -pi < d < pi:
-                    q6 += TWO_PI * round(d / TWO_PI)
-                if not l5 <= q6 <= u5:
-                    q6 = _turn_in(q6, l5, u5)
-                if (q1 is not None and q2 is not None and q3 is not None and q4 is not None
-                        and q5 is not None and q6 is not None):
-                    best = [q1, q2, q3, q4, q5, q6]
-                    d0, d1, d2 = q1 - t0, q2 - t1, q3 - t2
-                    d3, d4, d5 = q4 - t3, q5 - t4, q6 - t5
-                    best_d = d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4 + d5 * d5
-                    # Every other branch differs in q1, q5 or the elbow angle: at least
-                    # the smallest of those gaps away (the farther choice's gap each).
-                    g1 = ga if ga > gb else gb
-                    g5 = g5a if g5a > g5b else g5b
-                    g3 = g3a if g3a > g3b else g3b
-                    if best_d <= g1 * g1 and best_d <= g5 * g5 and best_d <= g3 * g3:
-                        return best
-        # Otherwise every branch, nearest wins; a branch is skipped as soon as the joints
-        # known so far (each at its nearest copy: a lower bound) are already farther.
-        for i1, q1 in enumerate(q1s):
-            d1 = gap(q1, s1) ** 2
-            if d1 >= best_d:
-                continue
-            wrist = wrist0 if i1 == 0 else self._wrist(R, q1)
-            if wrist is None:
-                continue
-            n, b5, h5 = wrist
-            q5s = q5s0 if i1 == 0 else _nearer_first(b5 + h5, b5 - h5, s5)
-            for i5, q5 in enumerate(q5s):
-                d5 = d1 + gap(q5, s5) ** 2
-                if d5 >= best_d:
-                    continue
-                arm = (arm0 if i1 == 0 and i5 == 0 else
-                       self._arm(P, R, q1, n, q5, seed[5], seed[5], best_d - d5))
-                if arm is None:
-                    continue
-                d6 = d5 + gap(arm[0], seed[5]) ** 2
-                for th3 in (arm[3] + arm[4], arm[3] - arm[4]):
-                    raw = self._finish(q1, q5, arm, th3)
-                    if (d6 + gap(raw[1], seed[1]) ** 2 + gap(raw[2], seed[2]) ** 2
-                            + gap(raw[3], seed[3]) ** 2) >= best_d:
-                        continue
-                    q = self._placed(raw, seed, lower, upper)
-                    if q is None:
-                        continue
-                    d = sum((a - b) ** 2 for a, b in zip(q, seed))
-                    if d < best_d:
-                        best, best_d = q, d
-        return best
+        out = np.empty(6)
+        status = ik_kernels.ur_nearest(_matrix(P, R), _floats(seed), _floats(lower),
+                                       _floats(upper), self.geometry, out)
+        return out.tolist() if status == ik_kernels.FOUND else None
 
 
-def _nearer_first(a, b, s):
-    """Order ``a, b`` with the angle nearer ``s`` (modulo whole turns) first."""
-    if abs((a - s + math.pi) % TWO_PI - math.pi) <= abs((b - s + math.pi) % TWO_PI - math.pi):
-        return a, b
-    return b, a
+def _pack(fields, size):
+    """One float array of ``size`` from ``(offset, values)`` pairs that tile it exactly."""
+    out = np.full(size, np.nan)
+    for offset, values in fields:
+        values = np.asarray(values, dtype=float).ravel()
+        if not np.all(np.isnan(out[offset:offset + values.size])) or \
+                offset + values.size > size:
+            raise AssertionError(f'geometry field at {offset} overlaps another')
+        out[offset:offset + values.size] = values
+    if np.any(np.isnan(out)):
+        raise AssertionError(f'geometry entries {np.flatnonzero(np.isnan(out))} unset')
+    return out
+
+
+def _matrix(P, R):
+    """Return the 4x4 homogeneous matrix of a position and a rotation (C order)."""
+    H = np.eye(4)
+    H[:3, :3] = R
+    H[:3, 3] = P
+    return H
+
+
+def _floats(values):
+    """``values`` as a C-contiguous float64 array (the kernels' argument type)."""
+    return np.ascontiguousarray(values, dtype=float)
 
 
 def _closest_point(c_a, w_a, c_b, w_b):
@@ -1275,93 +983,17 @@ def _poe_fk(axes, points, RM, pM, Q):
     return np.einsum('nij,j->ni', R, pM) + t, R @ RM
 
 
-def _rotate(w, co, si, x0, x1, x2):
-    """Rodrigues: ``x`` turned about the unit ``w`` by the angle of ``(cos, sin)``."""
-    a0, a1, a2 = w
-    d = (a0 * x0 + a1 * x1 + a2 * x2) * (1.0 - co)
-    return (x0 * co + (a1 * x2 - a2 * x1) * si + a0 * d,
-            x1 * co + (a2 * x0 - a0 * x2) * si + a1 * d,
-            x2 * co + (a0 * x1 - a1 * x0) * si + a2 * d)
+def _two_axes_constants(wa, wb):
+    """Constants of Paden-Kahan subproblem 2 on the unit axes ``wa``, ``wb`` (12 floats).
 
-
-def _angle(w, a0, a1, a2, b0, b1, b2, hint):
-    """Angle turning ``a`` into ``b`` about the unit ``w`` (Paden-Kahan subproblem 1).
-
-    ``hint`` where it is undefined (``a`` or ``b`` along ``w``).
+    ``wa, wb, k = wa . wb, 1 / (1 - k^2), wa x wb, 1 / |wa x wb|^2``: what
+    ``ik_kernels._two_axes`` reads.
     """
-    w0, w1, w2 = w
-    wa = w0 * a0 + w1 * a1 + w2 * a2
-    wb = w0 * b0 + w1 * b1 + w2 * b2
-    aa = a0 * a0 + a1 * a1 + a2 * a2 - wa * wa
-    bb = b0 * b0 + b1 * b1 + b2 * b2 - wb * wb
-    if aa * bb < 1e-24 or aa < 0.0:
-        return hint
-    return math.atan2(w0 * (a1 * b2 - a2 * b1) + w1 * (a2 * b0 - a0 * b2)
-                      + w2 * (a0 * b1 - a1 * b0),
-                      a0 * b0 + a1 * b1 + a2 * b2 - wa * wb)
-
-
-class _TwoAxes:
-    """Paden-Kahan subproblem 2: ``Rot(wa, ta) Rot(wb, tb) x = y``, axes through one point.
-
-    The intermediate vector ``z = Rot(wb, tb) x = Rot(wa, -ta) y`` keeps ``x``'s component
-    along ``wb`` and ``y``'s along ``wa``: ``z = alpha wa + beta wb +- gamma (wa x wb)``.
-    """
-
-    def __init__(self, wa, wb):
-        wa, wb = np.asarray(wa, dtype=float), np.asarray(wb, dtype=float)
-        k = float(wa @ wb)
-        self.wa, self.wb, self.k = wa.tolist(), wb.tolist(), k
-        self.inv = 1.0 / (1.0 - k * k)
-        cross = np.cross(wa, wb)
-        self.cross = cross.tolist()
-        self.inv_cc = 1.0 / float(cross @ cross)
-
-    def solve(self, x, y, hint_a, hint_b):
-        """``((ta, tb), (ta, tb))`` (``+gamma`` first), or None when there is none."""
-        x0, x1, x2 = x
-        y0, y1, y2 = y
-        a0, a1, a2 = self.wa
-        b0, b1, b2 = self.wb
-        k = self.k
-        ya = y0 * a0 + y1 * a1 + y2 * a2
-        xb = x0 * b0 + x1 * b1 + x2 * b2
-        alpha = (ya - k * xb) * self.inv
-        beta = (xb - k * ya) * self.inv
-        g2 = (x0 * x0 + x1 * x1 + x2 * x2 - alpha * alpha - beta * beta
-              - 2.0 * alpha * beta * k) * self.inv_cc
-        if g2 < 0.0:
-            # |x| = |y| by construction: a tiny negative value is rounding (or a
-            # singular pose where both solutions meet).
-            if g2 < -1e-9 * (x0 * x0 + x1 * x1 + x2 * x2 + 1e-300):
-                return None
-            g2 = 0.0
-        gamma = math.sqrt(g2)
-        c0, c1, c2 = self.cross
-        m0 = alpha * a0 + beta * b0
-        m1 = alpha * a1 + beta * b1
-        m2 = alpha * a2 + beta * b2
-        # Subproblem 1 twice, inline: z . wb = x . wb and z . wa = y . wa, |z| = |x|, so
-        # tb = atan2(wb . (x X z), x . z - xb^2), ta = atan2(wa . (z X y), z . y - ya^2)
-        # with the triple products as z . (wb X x) and z . (y X wa).
-        xx = x0 * x0 + x1 * x1 + x2 * x2
-        nx = xx - xb * xb                   # |x| and |z| normal to wb, squared
-        nz = xx - ya * ya                   # |z| normal to wa
-        ny = y0 * y0 + y1 * y1 + y2 * y2 - ya * ya
-        free_b = nx * nx < 1e-24 or nx < 0.0
-        free_a = nz * ny < 1e-24 or nz < 0.0
-        p0, p1, p2 = b1 * x2 - b2 * x1, b2 * x0 - b0 * x2, b0 * x1 - b1 * x0
-        r0, r1, r2 = y1 * a2 - y2 * a1, y2 * a0 - y0 * a2, y0 * a1 - y1 * a0
-        xb2, ya2 = xb * xb, ya * ya
-        out = []
-        for g in (gamma, -gamma):
-            z0, z1, z2 = m0 + g * c0, m1 + g * c1, m2 + g * c2
-            tb = hint_b if free_b else math.atan2(z0 * p0 + z1 * p1 + z2 * p2,
-                                                  x0 * z0 + x1 * z1 + x2 * z2 - xb2)
-            ta = hint_a if free_a else math.atan2(z0 * r0 + z1 * r1 + z2 * r2,
-                                                  z0 * y0 + z1 * y1 + z2 * y2 - ya2)
-            out.append((ta, tb))
-        return out
+    wa, wb = np.asarray(wa, dtype=float), np.asarray(wb, dtype=float)
+    k = float(wa @ wb)
+    cross = np.cross(wa, wb)
+    return np.concatenate((wa, wb, [k, 1.0 / (1.0 - k * k)], cross,
+                           [1.0 / float(cross @ cross)]))
 
 
 class SphericalShoulderIK:
@@ -1383,11 +1015,14 @@ class SphericalShoulderIK:
        solutions), then ``q3`` about ``w3`` (subproblem 1).
 
     Up to eight branches for each ``q7``. The geometry is read from the loaded model; the
-    solver's forward kinematics is compared with Pinocchio's when it is built.
+    solver's forward kinematics is compared with Pinocchio's when it is built. The
+    equations of one pose run compiled (:mod:`cp_ptp_planner.core.ik_kernels`:
+    ``panda_nearest``, ``panda_branches``) on the constants packed in :attr:`geometry`.
 
     :ivar axes: ``(7, 3)`` unit joint axes at ``q = 0``, base frame.
     :ivar points: ``(7, 3)`` a point on each axis, base frame, m.
     :ivar home_pose: ``(R (3, 3), p (3,))`` of the tip at ``q = 0``.
+    :ivar geometry: the kernels' constants, ``(PANDA_GEOMETRY_SIZE,)``.
     """
 
     BRANCHES = 8
@@ -1408,40 +1043,37 @@ class SphericalShoulderIK:
         s = _closest_point(c[0], w[0], c[1], w[1])
         t = _closest_point(c[4], w[4], c[5], w[5])
         self.shoulder, self.wrist = s, t
-        self.w = [wi.tolist() for wi in w]
-        self.c4 = c[3].tolist()
-        self.s, self.t = s.tolist(), t.tolist()
         # Step 0: T M^-1 exp(-[S7] q7) x = R (K x + h) + p with K = RM^T Rot(w7, -q7)
         # = A - sin q7 B + (1 - cos q7) C and h = RM^T (c7 - pM) - K c7.
         K7 = _skew(w[6])
-        self.A = RM.T.tolist()
-        self.B = (RM.T @ K7).tolist()
-        self.C = (RM.T @ K7 @ K7).tolist()
-        self.h = (RM.T @ (c[6] - pM)).tolist()
-        self.c7 = c[6].tolist()
         # Step 1: |Rot(w4, q4) u' - v'|^2 + (w4 . (u - v))^2 = d^2 with u = t - c4,
         # v = s - c4 and ' their parts normal to w4; q4 = theta0 -+ acos(...).
         w4 = w[3]
         u, v = t - c[3], s - c[3]
         up, vp = u - w4 * (w4 @ u), v - w4 * (w4 @ v)
-        self.du2 = float((w4 @ (u - v)) ** 2)
-        self.uv2 = float(up @ up + vp @ vp)
-        self.inv_2uv = 1.0 / (2.0 * math.sqrt(float(up @ up) * float(vp @ vp)))
-        self.theta0 = _angle(w4.tolist(), *up.tolist(), *vp.tolist(), 0.0)
-        self.c4t = (c[3] - t).tolist()
-        self.wrist_axes = _TwoAxes(w[4], w[5])
-        self.shoulder_axes = _TwoAxes(w[0], w[1])
+        theta0 = ik_kernels.angle(*w4.tolist(), *up.tolist(), *vp.tolist(), 0.0)
         # A unit vector normal to w3 (its image gives q3).
         e = np.cross(w[2], w[1])
         e = e / np.linalg.norm(e)
-        self.e3 = e.tolist()
 
         # Turns about axis 4 of the constant vectors w3, e3 and s - c4:
         # Rot(w4, a) x = x0 + cos a x1 + sin a x2 (x0 along w4, x1 the rest, x2 = w4 X x).
         def parts(x):
             x0 = w4 * (w4 @ x)
-            return tuple(x0.tolist()), tuple((x - x0).tolist()), tuple(np.cross(w4, x).tolist())
-        self.turn4 = [parts(v) for v in (w[2], e, s - c[3])]
+            return np.concatenate((x0, x - x0, np.cross(w4, x)))
+        K = ik_kernels
+        self.geometry = _pack([
+            (K.PA_W0, w[0]), (K.PA_W1, w[1]), (K.PA_W2, w[2]), (K.PA_W4, w[4]),
+            (K.PA_W5, w[5]), (K.PA_S, s), (K.PA_T, t), (K.PA_A, RM.T),
+            (K.PA_B, RM.T @ K7), (K.PA_C, RM.T @ K7 @ K7), (K.PA_H, RM.T @ (c[6] - pM)),
+            (K.PA_C7, c[6]), (K.PA_DU2, [float((w4 @ (u - v)) ** 2)]),
+            (K.PA_UV2, [float(up @ up + vp @ vp)]),
+            (K.PA_INV2UV, [1.0 / (2.0 * math.sqrt(float(up @ up) * float(vp @ vp)))]),
+            (K.PA_THETA0, [theta0]), (K.PA_C4T, c[3] - t),
+            (K.PA_WRIST, _two_axes_constants(w[4], w[5])),
+            (K.PA_SHOULDER, _two_axes_constants(w[0], w[1])), (K.PA_E3, e),
+            (K.PA_TURN_W3, parts(w[2])), (K.PA_TURN_E3, parts(e)),
+            (K.PA_TURN_S, parts(s - c[3]))], K.PANDA_GEOMETRY_SIZE)
 
     @classmethod
     def for_robot(cls, robot):
@@ -1488,129 +1120,11 @@ class SphericalShoulderIK:
 
     # ---------------------------------------------------------------- inverse
 
-    def _frame(self, P, R, q7):
-        """``G = T M^-1 exp(-[S7] q7)`` as ``(RG rows, gG)``: ``G x = RG x + gG``."""
-        co, si = math.cos(q7), math.sin(q7)
-        e = 1.0 - co
-        (A00, A01, A02), (A10, A11, A12), (A20, A21, A22) = self.A
-        (B00, B01, B02), (B10, B11, B12), (B20, B21, B22) = self.B
-        (C00, C01, C02), (C10, C11, C12), (C20, C21, C22) = self.C
-        k00, k01, k02 = (A00 - si * B00 + e * C00, A01 - si * B01 + e * C01,
-                         A02 - si * B02 + e * C02)
-        k10, k11, k12 = (A10 - si * B10 + e * C10, A11 - si * B11 + e * C11,
-                         A12 - si * B12 + e * C12)
-        k20, k21, k22 = (A20 - si * B20 + e * C20, A21 - si * B21 + e * C21,
-                         A22 - si * B22 + e * C22)
-        c0, c1, c2 = self.c7
-        h0, h1, h2 = self.h
-        h0 -= k00 * c0 + k01 * c1 + k02 * c2
-        h1 -= k10 * c0 + k11 * c1 + k12 * c2
-        h2 -= k20 * c0 + k21 * c1 + k22 * c2
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
-        G = ((r00 * k00 + r01 * k10 + r02 * k20, r00 * k01 + r01 * k11 + r02 * k21,
-              r00 * k02 + r01 * k12 + r02 * k22),
-             (r10 * k00 + r11 * k10 + r12 * k20, r10 * k01 + r11 * k11 + r12 * k21,
-              r10 * k02 + r11 * k12 + r12 * k22),
-             (r20 * k00 + r21 * k10 + r22 * k20, r20 * k01 + r21 * k11 + r22 * k21,
-              r20 * k02 + r21 * k12 + r22 * k22))
-        return G, (r00 * h0 + r01 * h1 + r02 * h2 + P[0], r10 * h0 + r11 * h1 + r12 * h2 + P[1],
-                   r20 * h0 + r21 * h1 + r22 * h2 + P[2])
-
-    def _elbow(self, P, R, q7):
-        """``(G, gG, G^-1 s - t, (q4, q4'))`` for the last joint at ``q7``, or None."""
-        G, gG = self._frame(P, R, q7)
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
-        t0, t1, t2 = self.t
-        s0, s1, s2 = self.s
-        g0, g1, g2 = gG
-        # 1. q4 from the distance of the wrist point from the shoulder.
-        x0 = a00 * t0 + a01 * t1 + a02 * t2 + g0 - s0
-        x1 = a10 * t0 + a11 * t1 + a12 * t2 + g1 - s1
-        x2 = a20 * t0 + a21 * t1 + a22 * t2 + g2 - s2
-        cos = (self.uv2 - (x0 * x0 + x1 * x1 + x2 * x2 - self.du2)) * self.inv_2uv
-        if cos > 1.0:
-            if cos > 1.0 + 1e-9:
-                return None
-            cos = 1.0
-        elif cos < -1.0:
-            if cos < -1.0 - 1e-9:
-                return None
-            cos = -1.0
-        half = math.acos(cos)
-        # G^-1 s - t: the shoulder point in the wrist's view, relative to t.
-        d0, d1, d2 = s0 - g0, s1 - g1, s2 - g2
-        x = (a00 * d0 + a10 * d1 + a20 * d2 - t0, a01 * d0 + a11 * d1 + a21 * d2 - t1,
-             a02 * d0 + a12 * d1 + a22 * d2 - t2)
-        return G, x, (self.theta0 - half, self.theta0 + half)
-
-    def _wrists(self, x, q4, hint5, hint6):
-        """2. ``q5, q6``: Rot5 Rot6 (G^-1 s - t) = exp(-[S4] q4) s - t; two or None."""
-        c4, s4 = math.cos(q4), -math.sin(q4)
-        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[2]
-        ct0, ct1, ct2 = self.c4t
-        y = (a0 + c4 * b0 + s4 * d0 + ct0, a1 + c4 * b1 + s4 * d1 + ct1,
-             a2 + c4 * b2 + s4 * d2 + ct2)
-        return self.wrist_axes.solve(x, y, hint5, hint6)
-
-    def _shoulders(self, G, q4, q5, q6, hint):
-        """Step 3: ``(((q1, q2), (q1, q2)), f)`` or None.
-
-        The shoulder's rotation of ``w3`` gives ``q1, q2``; its image ``f`` of ``e3``
-        gives ``q3`` (:meth:`_q3`).
-        """
-        w = self.w
-        w3 = w[2]
-        c4, s4 = math.cos(q4), -math.sin(q4)
-        c5, s5 = math.cos(q5), -math.sin(q5)
-        c6, s6 = math.cos(q6), -math.sin(q6)
-        # The two vectors turned about axis 4, then 5, then 6: _rotate inline (the same
-        # expressions; one pose, every call counts).
-        (p0, p1, p2), (n0, n1, n2) = w[4], w[5]
-        e5, e6 = 1.0 - c5, 1.0 - c6
-        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[0]
-        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
-        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
-        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
-                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
-                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
-        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
-        va0, va1, va2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
-                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
-                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
-        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.turn4[1]
-        x0, x1, x2 = a0 + c4 * b0 + s4 * d0, a1 + c4 * b1 + s4 * d1, a2 + c4 * b2 + s4 * d2
-        d = (p0 * x0 + p1 * x1 + p2 * x2) * e5
-        x0, x1, x2 = (x0 * c5 + (p1 * x2 - p2 * x1) * s5 + p0 * d,
-                      x1 * c5 + (p2 * x0 - p0 * x2) * s5 + p1 * d,
-                      x2 * c5 + (p0 * x1 - p1 * x0) * s5 + p2 * d)
-        d = (n0 * x0 + n1 * x1 + n2 * x2) * e6
-        vb0, vb1, vb2 = (x0 * c6 + (n1 * x2 - n2 * x1) * s6 + n0 * d,
-                         x1 * c6 + (n2 * x0 - n0 * x2) * s6 + n1 * d,
-                         x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = G
-        v = (a00 * va0 + a01 * va1 + a02 * va2,
-             a10 * va0 + a11 * va1 + a12 * va2,
-             a20 * va0 + a21 * va1 + a22 * va2)
-        f0 = a00 * vb0 + a01 * vb1 + a02 * vb2
-        f1 = a10 * vb0 + a11 * vb1 + a12 * vb2
-        f2 = a20 * vb0 + a21 * vb1 + a22 * vb2
-        shoulders = self.shoulder_axes.solve(w3, v, hint[0], hint[1])
-        if shoulders is None:
-            return None
-        return shoulders, (f0, f1, f2)
-
-    def _q3(self, f, q1, q2, hint3):
-        """``q3``: ``Rot3 e3 = Rot2(-q2) Rot1(-q1) f``."""
-        w = self.w
-        b = _rotate(w[0], math.cos(q1), -math.sin(q1), *f)
-        b = _rotate(w[1], math.cos(q2), -math.sin(q2), *b)
-        return _angle(w[2], *self.e3, *b, hint3)
-
     def branches(self, P, R, q7, hint=None):
         """Every branch of the pose ``(P, R)`` with the last joint at ``q7``.
 
         :param P: position, 3 floats (base frame).
-        :param R: rotation, 3x3 nested lists.
+        :param R: rotation, 3x3.
         :param q7: the last joint's angle.
         :param hint: 7 floats: the angle of a joint that the pose leaves undefined (a
             singular configuration) is taken from here; default zeros.
@@ -1618,22 +1132,11 @@ class SphericalShoulderIK:
             (``q4``), bit 1 the wrist (``q5, q6``), bit 0 the shoulder (``q1, q2``), bit
             set: the second solution.
         """
-        hint = hint or (0.0,) * 7
-        out = []
-        elbow = self._elbow(P, R, q7)
-        if elbow is None:
-            return out
-        G, x, q4s = elbow
-        for i4, q4 in enumerate(q4s):
-            wrists = self._wrists(x, q4, hint[4], hint[5])
-            for i56, (q5, q6) in enumerate(wrists or ()):
-                shoulders = self._shoulders(G, q4, q5, q6, hint)
-                if shoulders is None:
-                    continue
-                for i12, (q1, q2) in enumerate(shoulders[0]):
-                    q3 = self._q3(shoulders[1], q1, q2, hint[2])
-                    out.append((4 * i4 + 2 * i56 + i12, [q1, q2, q3, q4, q5, q6, q7]))
-        return out
+        hint = _floats(hint if hint is not None else np.zeros(7))
+        out, index = np.empty((8, 7)), np.empty(8, dtype=np.int64)
+        count = ik_kernels.panda_branches(_matrix(P, R), self.geometry, float(q7), hint, out,
+                                          index)
+        return [(int(b), q) for b, q in zip(index[:count].tolist(), out[:count].tolist())]
 
     def nearest(self, P, R, seed, lower, upper, q7):
         """Branch with the last joint at ``q7`` nearest ``seed`` inside the limits, or None.
@@ -1642,10 +1145,10 @@ class SphericalShoulderIK:
         shoulder), nearer solutions first: each joint is placed at its copy nearest the
         seed inside its limits as soon as it is known, and a subtree is skipped when a
         joint has no copy inside its limits or the joints placed so far are already
-        farther from the seed than the best branch found.
+        farther from the seed than the best branch found (``ik_kernels.panda_nearest``).
 
         :param P: position, 3 floats (base frame).
-        :param R: rotation, 3x3 nested lists.
+        :param R: rotation, 3x3.
         :param seed: 7 floats.
         :param lower: 7 floats.
         :param upper: 7 floats.
@@ -1653,106 +1156,22 @@ class SphericalShoulderIK:
         :returns: 7 floats (each joint moved by whole turns to its copy nearest the seed
             inside the limits), or None.
         """
-        elbow = self._elbow(P, R, q7)
-        if elbow is None:
-            return None
-        G, x, q4s = elbow
-        t0, t1, t2, t3, t4, t5, _ = seed
-        l0, l1, l2, l3, l4, l5, _ = lower
-        u0, u1, u2, u3, u4, u5, _ = upper
-        pi = math.pi
-        best, best_d = None, math.inf
-        # Each angle placed inline when it is itself the copy (no call), else _place1.
-        elbows = []
-        for q4 in q4s:
-            if not (-pi < t3 - q4 < pi and l3 <= q4 <= u3):
-                q4 = _place1(q4, t3, l3, u3)
-            if q4 is not None:
-                elbows.append(((q4 - t3) ** 2, q4))
-        if len(elbows) == 2 and elbows[1][0] < elbows[0][0]:
-            elbows.reverse()
-        for d4, q4 in elbows:
-            if d4 >= best_d:
-                break
-            wrists = self._wrists(x, q4, t4, t5)
-            if wrists is None:
-                continue
-            found = []
-            for q5, q6 in wrists:
-                if not (-pi < t4 - q5 < pi and l4 <= q5 <= u4):
-                    q5 = _place1(q5, t4, l4, u4)
-                if not (-pi < t5 - q6 < pi and l5 <= q6 <= u5):
-                    q6 = _place1(q6, t5, l5, u5)
-                if q5 is not None and q6 is not None:
-                    found.append((d4 + (q5 - t4) ** 2 + (q6 - t5) ** 2, q5, q6))
-            if len(found) == 2 and found[1][0] < found[0][0]:
-                found.reverse()
-            for d6, q5, q6 in found:
-                if d6 >= best_d:
-                    break
-                shoulders = self._shoulders(G, q4, q5, q6, seed)
-                if shoulders is None:
-                    continue
-                pairs, f = shoulders
-                found12 = []
-                for q1, q2 in pairs:
-                    if not (-pi < t0 - q1 < pi and l0 <= q1 <= u0):
-                        q1 = _place1(q1, t0, l0, u0)
-                    if not (-pi < t1 - q2 < pi and l1 <= q2 <= u1):
-                        q2 = _place1(q2, t1, l1, u1)
-                    if q1 is not None and q2 is not None:
-                        found12.append((d6 + (q1 - t0) ** 2 + (q2 - t1) ** 2, q1, q2))
-                if len(found12) == 2 and found12[1][0] < found12[0][0]:
-                    found12.reverse()
-                for d2, q1, q2 in found12:
-                    if d2 >= best_d:
-                        break
-                    q3 = self._q3(f, q1, q2, t2)
-                    if not (-pi < t2 - q3 < pi and l2 <= q3 <= u2):
-                        q3 = _place1(q3, t2, l2, u2)
-                        if q3 is None:
-                            continue
-                    d = d2 + (q3 - t2) ** 2
-                    if d < best_d:
-                        best, best_d = [q1, q2, q3, q4, q5, q6, q7], d
-        return best
+        out = np.empty(8)
+        found = ik_kernels.panda_nearest(_matrix(P, R), _floats(seed), _floats(lower),
+                                         _floats(upper), self.geometry, float(q7),
+                                         self.Q7_STEP, 1, 0, 1, out)
+        return out[:7].tolist() if found == 0 else None
 
     def q7_candidates(self, seed7, lower7, upper7):
-        """Yield the values of the last joint to try.
+        """Return the values of the last joint to try, in order (a list).
 
         The seed's (clamped into the limits) first, then ``Q7_STEP`` apart alternating up
         and down, inside the limits, at most ``Q7_TRIES``.
         """
-        q7 = min(max(seed7, lower7), upper7)
-        yield q7
-        tried, k, step = 1, 1, self.Q7_STEP
-        while tried < self.Q7_TRIES and (q7 + k * step <= upper7 or q7 - k * step >= lower7):
-            for x in (q7 + k * step, q7 - k * step):
-                if lower7 <= x <= upper7 and tried < self.Q7_TRIES:
-                    tried += 1
-                    yield x
-            k += 1
-
-
-def _place1(a, s, lo, hi):
-    """Copy of angle ``a`` nearest ``s`` inside ``[lo, hi]`` (whole turns), or None."""
-    d = s - a
-    # The copy nearest s: a itself when within half a turn (no round() call).
-    y = a if -math.pi < d < math.pi else a + TWO_PI * round(d / TWO_PI)
-    if lo <= y <= hi:
-        return y
-    y = y - TWO_PI if y > hi else y + TWO_PI      # _turn_in, inline
-    return y if lo <= y <= hi else None
-
-
-def _turn_in(y, lo, hi):
-    """Return the copy a turn back in from ``y`` (outside ``[lo, hi]``), or None if outside.
-
-    For ``y`` the copy of an angle nearest a seed: what :meth:`_OnePose._near` finds among
-    ``y`` and ``y -+ 2 pi`` (``y + 2 pi`` can only be inside when ``y < lo``).
-    """
-    y = y - TWO_PI if y > hi else y + TWO_PI
-    return y if lo <= y <= hi else None
+        out = np.empty(self.Q7_TRIES)
+        count = ik_kernels.panda_q7_values(float(seed7), float(lower7), float(upper7),
+                                           float(self.Q7_STEP), out)
+        return out[:count].tolist()
 
 
 # ------------------------------------------------------------------ numeric
@@ -1953,37 +1372,18 @@ _DEFAULT_ONCE = IKOptions(max_restarts=0)      # the seven-joint second opinion
 def _tip_errors(robot, q, target):
     """Position (m) and orientation (rad) error of Pinocchio's FK of ``q`` from a target.
 
-    ``target``: ``(rows, position)``, the target's rotation (3x3 nested lists) and
-    position (3 floats) in the model's world frame. The same FK call chain as
-    :meth:`RobotModel.fk`, and the quantities of ``log6(oMdes^-1 oMtip)`` without its call
-    overhead: the position error is the distance of the tip from the target position (the
-    norm of ``log6``'s translation before its ``V^-1`` factor, which a rotation does not
-    change), the orientation error the rotation angle ``theta = 2 asin(|R_tip -
-    R_des|_F / sqrt(8))`` (``|R_1 - R_2|_F^2 = 8 sin^2(theta / 2)`` for rotations; exact
-    to rounding at small angles, where the trace formula keeps half the digits).
+    ``target``: the target's 4x4 matrix in the base frame (float64, C order). The same FK
+    call chain as :meth:`RobotModel.fk`; the errors are those of ``log6(oMdes^-1
+    oMtip)`` without its call overhead (:func:`ik_kernels.pose_errors`): the position
+    error is the distance of the tip from the target position (the norm of ``log6``'s
+    translation before its ``V^-1`` factor, which a rotation does not change), the
+    orientation error the rotation angle from ``|R_tip - R_des|_F`` (exact to rounding
+    at small angles, where the trace formula keeps half the digits).
     """
     numeric = robot._numeric_ik
     pin.forwardKinematics(numeric.model, numeric.data, q)
-    (a0, a1, a2, x), (b0, b1, b2, y), (c0, c1, c2, z), _ = pin.updateFramePlacement(
-        numeric.model, numeric.data, numeric.tip_id).homogeneous.tolist()
-    (d0, d1, d2), (e0, e1, e2), (f0, f1, f2) = target[0]
-    px, py, pz = target[1]
-    x -= px
-    y -= py
-    z -= pz
-    a0 -= d0
-    a1 -= d1
-    a2 -= d2
-    b0 -= e0
-    b1 -= e1
-    b2 -= e2
-    c0 -= f0
-    c1 -= f1
-    c2 -= f2
-    h2 = (a0 * a0 + a1 * a1 + a2 * a2 + b0 * b0 + b1 * b1 + b2 * b2 + c0 * c0 + c1 * c1
-          + c2 * c2) * 0.125               # sin^2(theta / 2)
-    return (math.sqrt(x * x + y * y + z * z),
-            2.0 * math.asin(math.sqrt(h2)) if h2 < 1.0 else math.pi)
+    tip = pin.updateFramePlacement(numeric.model, numeric.data, numeric.tip_id).homogeneous
+    return ik_kernels.pose_errors(tip, target, robot._oMb_matrix)
 
 
 def _verified(robot, q, target, opts, steps):
@@ -1999,30 +1399,12 @@ def _verified(robot, q, target, opts, steps):
     return None
 
 
-def _world_target(robot, oMdes, rows, position):
-    """``(rows, position)`` of the target in the model's world frame, as lists."""
-    if robot._base_is_world and rows is not None:
-        return rows, position
-    return oMdes.rotation.tolist(), oMdes.translation.tolist()
+def _analytic_arrays(robot, solver, bMdes, H, seed, opts):
+    """Return the verified solution nearest ``seed`` of the polished array branches, or None.
 
-
-def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, position=None,
-                     seed_list=None):
-    """Return the verified closed-form solution nearest ``seed``, or ``None``.
-
-    ``rows``, ``position``: ``bMdes``'s rotation and translation as lists, when known;
-    ``seed_list``: ``seed.tolist()``, when known.
+    The second try of the UR closed form, when the compiled one-pose answer is missing or
+    fails the check: every branch from :meth:`AnalyticIK.solve`, Newton-polished.
     """
-    if rows is None:
-        rows, position = bMdes.rotation.tolist(), bMdes.translation.tolist()
-    # Plain floats first (one pose: far less overhead), the arrays when that fails.
-    q = solver._one.nearest(position, rows, seed_list or seed.tolist(), robot.lower.tolist(),
-                            robot.upper.tolist())
-    target = _world_target(robot, oMdes, rows, position)
-    if q is not None:
-        res = _verified(robot, np.array(q), target, opts, 0)
-        if res is not None:
-            return res
     R, P = bMdes.rotation, bMdes.translation
     Q = solver.solve(P[None], R[None], seed[5])[0]                 # (8, 6)
     Q, steps, dp, dr, _ = solver.polish(Q, P, R)
@@ -2034,19 +1416,18 @@ def _analytic_answer(robot, solver, bMdes, oMdes, seed, opts, rows=None, positio
     d = np.where(ok, np.sum((Q - seed) ** 2, axis=1), np.inf)
     for b in np.argsort(d)[:int(np.count_nonzero(ok))]:
         # Independent check with Pinocchio's forward kinematics.
-        res = _verified(robot, Q[b].copy(), target, opts, int(steps))
+        res = _verified(robot, Q[b].copy(), H, opts, int(steps))
         if res is not None:
             return res
     return None
 
 
-def _seed_attempt(robot, oMdes, seed, opts, target):
+def _seed_attempt(robot, oMdes, seed, opts, H):
     """Return the numeric solver's attempt from ``seed`` (no restarts) if it succeeds.
 
     Only tried when the seed's own pose is within ``_NEAR_POSE`` (m + rad) of the target.
     """
-    dp, dr = _tip_errors(robot, np.minimum(np.maximum(seed, robot.lower), robot.upper),
-                         target)
+    dp, dr = _tip_errors(robot, np.minimum(np.maximum(seed, robot.lower), robot.upper), H)
     if dp + dr >= _NEAR_POSE:
         return None
     once = _DEFAULT_ONCE if opts is _DEFAULT_IK else replace(opts, max_restarts=0)
@@ -2054,8 +1435,57 @@ def _seed_attempt(robot, oMdes, seed, opts, target):
     return alt if alt.success else None
 
 
-def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position, seed_list=None):
-    """Return the verified closed-form solution of a seven-joint arm, or None.
+def _out_of_reach(robot, oMdes, seed, opts):
+    """Return the failed :class:`IKResult` of a target beyond the reach bound, or None."""
+    if robot._reach_origin is None:
+        return None
+    x, y, z = oMdes.translation.tolist()
+    o0, o1, o2 = robot._reach_origin.tolist()
+    distance = math.sqrt((x - o0) ** 2 + (y - o1) ** 2 + (z - o2) ** 2)
+    if distance <= robot._reach * (1.0 + 1e-9) + opts.position_tolerance:
+        return None
+    q0 = np.clip(seed, robot.lower, robot.upper)
+    dp, dr = robot._numeric_ik.errors(oMdes, q0)
+    return IKResult(
+        False, q0, 0, math.inf,
+        f'pose out of reach: the target is {distance:.4f} m from the first '
+        f'joint, the arm reaches at most {robot._reach:.4f} m', dp, dr, 0)
+
+
+def _numeric_answer(robot, oMdes, seed, opts):
+    """Run the reach test, then the numeric solver."""
+    far = _out_of_reach(robot, oMdes, seed, opts)
+    if far is not None:
+        return far
+    return robot._numeric_ik.solve(oMdes, seed, opts)
+
+
+def _ur_answer(robot, solver, pose, H, seed, opts):
+    """Solve on an arm of the UR shape: the compiled closed form first.
+
+    Its answer (the branch nearest the seed inside the limits) is verified with
+    Pinocchio's FK; when there is none or it fails, the polished array branches; when
+    none of those verifies, the numeric solver (after the reach test: a verified
+    closed-form answer proves the pose reachable, so the test only runs when none is).
+    """
+    q = np.empty(6)
+    status = ik_kernels.ur_nearest(H, seed, robot.lower, robot.upper, solver._one.geometry,
+                                   q)
+    if status == ik_kernels.FOUND:
+        res = _verified(robot, q, H, opts, 0)
+        if res is not None:
+            return res
+    elif status != ik_kernels.NONE:
+        _raise_bad_input(robot, pose, seed, status)
+    bMdes, oMdes = _targets(robot, pose, H)
+    res = _analytic_arrays(robot, solver, bMdes, H, seed, opts)
+    if res is not None:
+        return res
+    return _numeric_answer(robot, oMdes, seed, opts)
+
+
+def _shoulder_answer(robot, solver, pose, H, seed, opts):
+    """Solve on a seven-joint arm of the Panda's shape: the compiled closed form first.
 
     The last joint is held at the seed's angle (clamped into its limits); when no branch
     there is inside the limits (or verified), at angles stepping away from it. An answer
@@ -2065,61 +1495,67 @@ def _shoulder_answer(robot, solver, oMdes, seed, opts, rows, position, seed_list
     limit, where the numeric solver moves the last joint a little instead. When nothing
     at the seed's angle verifies, that attempt comes first: every answer at another
     angle is at least ``Q7_STEP`` from the seed (in the last joint alone), so an attempt
-    nearer than that is the answer and no other angle is tried.
+    nearer than that is the answer and no other angle is tried. The reach test runs
+    before the stepping (an unreachable pose would try every angle); when no closed-form
+    answer verifies, the numeric solver answers.
     """
-    seed_list = seed_list or seed.tolist()
-    lower, upper = robot.lower.tolist(), robot.upper.tolist()
+    lower, upper = robot.lower, robot.upper
+    step, tries, geometry = solver.Q7_STEP, solver.Q7_TRIES, solver.geometry
+    out = np.empty(8)             # the branch and its largest joint difference from the seed
+    found = ik_kernels.panda_nearest(H, seed, lower, upper, geometry, seed[6], step, tries,
+                                     0, 1, out)
     res = None
-    target = _world_target(robot, oMdes, rows, position)
-    # The seed's q7 first (no generator for the common case), then the others.
-    q7 = min(max(seed_list[6], lower[6]), upper[6])
-    q = solver.nearest(position, rows, seed_list, lower, upper, q7)
-    if q is not None:
-        res = _verified(robot, np.array(q), target, opts, 0)
-    tried = False
+    if found == 0:
+        res = _verified(robot, out[:7], H, opts, 0)
+        if res is not None and out[7] <= _NEAR_JOINT:
+            return res
+    elif found != ik_kernels.NONE:
+        _raise_bad_input(robot, pose, seed, found)
+    bMdes, oMdes = _targets(robot, pose, H)
+    alt = None
     if res is None:
-        alt, tried = _seed_attempt(robot, oMdes, seed, opts, target), True
+        far = _out_of_reach(robot, oMdes, seed, opts)
+        if far is not None:
+            return far
+        alt = _seed_attempt(robot, oMdes, seed, opts, H)
         if alt is not None:
             gap = alt.q - seed
-            if gap.dot(gap) < solver.Q7_STEP ** 2:
+            if gap.dot(gap) < step ** 2:
                 return alt
-        candidates = solver.q7_candidates(seed_list[6], lower[6], upper[6])
-        next(candidates)                                  # the seed's, done above
-        for q7 in candidates:
-            q = solver.nearest(position, rows, seed_list, lower, upper, q7)
-            if q is not None:
-                res = _verified(robot, np.array(q), target, opts, 0)
-                if res is not None:
-                    break
+        start = 1
+        while res is None:
+            out = np.empty(8)
+            found = ik_kernels.panda_nearest(H, seed, lower, upper, geometry, seed[6], step,
+                                             tries, start, tries, out)
+            if found < 0:
+                break
+            res = _verified(robot, out[:7], H, opts, 0)
+            start = found + 1
         if res is None:
-            return None
-    a0, a1, a2, a3, a4, a5, a6 = q
-    s0, s1, s2, s3, s4, s5, s6 = seed_list
-    if max(abs(a0 - s0), abs(a1 - s1), abs(a2 - s2), abs(a3 - s3), abs(a4 - s4),
-           abs(a5 - s5), abs(a6 - s6)) > _NEAR_JOINT:
-        if not tried:
-            alt = _seed_attempt(robot, oMdes, seed, opts, target)
-        gap = res.q - seed
-        if alt is not None and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
-            return alt
+            return robot._numeric_ik.solve(oMdes, seed, opts)
+        if out[7] <= _NEAR_JOINT:
+            return res
+    else:
+        alt = _seed_attempt(robot, oMdes, seed, opts, H)
+    gap = res.q - seed
+    if alt is not None and np.sum((alt.q - seed) ** 2) < gap.dot(gap):
+        return alt
     return res
 
 
-def _seed_floats(robot, seed):
-    """Check a seed; return it as an array and as a list of floats.
+def _seed_array(robot, seed):
+    """Return the seed as a C-contiguous float64 array of the robot's length.
 
-    A float64 array of the right length is checked on its floats (one sum: finite means
-    every value is); anything else, and a sum that is not finite, gets
-    :meth:`RobotModel._as_q`'s exact check and its messages.
+    Such an array is passed on as it is (the kernels check that its values are finite:
+    :func:`ik_kernels.input_status`); anything else gets :meth:`RobotModel._as_q`'s exact
+    check and its messages.
 
     :raises InvalidInputError: wrong length, NaN or Inf.
     """
-    if type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape:
-        seed_list = seed.tolist()
-        if math.isfinite(sum(seed_list)):
-            return seed, seed_list
-    seed = robot._as_q(seed, 'seed')
-    return seed, seed.tolist()
+    if (type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape
+            and seed.flags.c_contiguous):
+        return seed
+    return np.ascontiguousarray(robot._as_q(seed, 'seed'))
 
 
 def solve_ik(robot, pose, seed, options=None):
@@ -2135,31 +1571,14 @@ def solve_ik(robot, pose, seed, options=None):
     opts = options if options is not None else _DEFAULT_IK
     if not isinstance(opts, IKOptions):
         raise InvalidInputError(f'options must be an IKOptions, got {opts!r}')
-    seed, seed_list = _seed_floats(robot, seed)
-    bMdes, oMdes, rows, position = _parse_target(robot, pose)
-    # A verified closed-form answer proves the pose reachable (within the position
-    # tolerance, which the reach test allows for): it goes first, the reach test after.
-    if opts.analytic and robot.analytic_ik is not None:
-        res = _analytic_answer(robot, robot.analytic_ik, bMdes, oMdes, seed, opts, rows,
-                               position, seed_list)
-        if res is not None:
-            return res
-    if robot._reach_origin is not None:
-        x, y, z = oMdes.translation.tolist() if not robot._base_is_world else position
-        o0, o1, o2 = robot._reach_origin.tolist()
-        distance = math.sqrt((x - o0) ** 2 + (y - o1) ** 2 + (z - o2) ** 2)
-        if distance > robot._reach * (1.0 + 1e-9) + opts.position_tolerance:
-            q0 = np.clip(seed, robot.lower, robot.upper)
-            dp, dr = robot._numeric_ik.errors(oMdes, q0)
-            return IKResult(
-                False, q0, 0, math.inf,
-                f'pose out of reach: the target is {distance:.4f} m from the first '
-                f'joint, the arm reaches at most {robot._reach:.4f} m',
-                dp, dr, 0)
-    # After the reach test: an unreachable pose would try every q7 value first.
-    if opts.analytic and robot.spherical_shoulder_ik is not None:
-        res = _shoulder_answer(robot, robot.spherical_shoulder_ik, oMdes, seed, opts, rows,
-                               position, seed_list)
-        if res is not None:
-            return res
-    return robot._numeric_ik.solve(oMdes, seed, opts)
+    seed = _seed_array(robot, seed)
+    H = _pose_matrix(pose)
+    if opts.analytic:
+        if robot.analytic_ik is not None:
+            return _ur_answer(robot, robot.analytic_ik, pose, H, seed, opts)
+        if robot.spherical_shoulder_ik is not None:
+            return _shoulder_answer(robot, robot.spherical_shoulder_ik, pose, H, seed, opts)
+    status = ik_kernels.input_status(H, seed)
+    if status != ik_kernels.FOUND:
+        _raise_bad_input(robot, pose, seed, status)
+    return _numeric_answer(robot, _targets(robot, pose, H)[1], seed, opts)

@@ -304,6 +304,10 @@ class RobotModel:
         self._oMb = pin.SE3(data.oMf[self._base_id])
         self._bMo = self._oMb.inverse()
         self._base_is_world = self._oMb.isIdentity(1e-12)
+        # The base placement as the IK verification's kernel takes it (exactly the
+        # identity when the base is the world frame: the target is then used as given).
+        self._oMb_matrix = (np.eye(4) if self._base_is_world
+                            else np.ascontiguousarray(self._oMb.homogeneous))
         self._bRo = self._bMo.rotation.copy()
         # Reach bound for a fast 'out of reach' answer (revolute chains only): distance
         # from the first joint's origin to the tip is at most the sum of the link offsets.
