@@ -1,6 +1,7 @@
 """Tests of core.ik: the closed-form UR solver against Pinocchio and the numeric solver."""
 
 import math
+import pathlib
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -864,3 +865,181 @@ def test_place1_is_the_nearest_copy_inside_the_limits_property(a, s, lo, width):
         assert abs(turns - round(turns)) < 1e-9
         if -math.pi < s - a < math.pi and lo <= a <= hi:
             assert got == a
+
+
+# ------------------------------------------------------------------ compiled kernels
+
+REFERENCE = pathlib.Path(__file__).with_name('data') / 'ik_one_pose_reference.npz'
+
+
+@pytest.mark.parametrize('name', ['ur5', 'panda'])
+def test_compiled_closed_forms_give_the_answers_of_the_python_ones(name):
+    # The reference holds RobotModel.ik's answers of the plain-float Python closed forms
+    # (test/data/make_ik_one_pose_reference.py) from home, warm and random seeds: the
+    # kernels give the same solver's answer, the same configuration (to the last bit with
+    # this math library; 1e-12 rad allows for another), never a farther one.
+    data = np.load(REFERENCE)
+    model = robot(name)
+    H, S = data[f'{name}_poses'], data[f'{name}_seeds']
+    Q, analytic = data[f'{name}_q'], data[f'{name}_analytic']
+    assert H.shape[0] == 400 and S.shape[1] == 3
+    assert analytic.mean() > 0.8
+    for k in range(H.shape[0]):
+        for j in range(3):
+            res = model.ik(H[k], S[k, j])
+            assert res.success and (res.solver == 'analytic') == analytic[k, j]
+            np.testing.assert_allclose(res.q, Q[k, j], rtol=0, atol=1e-12)
+            assert (np.linalg.norm(res.q - S[k, j])
+                    <= np.linalg.norm(Q[k, j] - S[k, j]) + 1e-12)
+
+
+def test_kernels_were_compiled_at_import_and_only_for_their_signature():
+    # Each kernel has its one signature compiled (at import, or loaded from the cache);
+    # solving on every kind of arm, with every kind of input, compiles nothing more.
+    kernels = [getattr(ik_module.ik_kernels, n) for n in ik_module.ik_kernels.__all__
+               if hasattr(getattr(ik_module.ik_kernels, n), 'overloads')]
+    assert len(kernels) >= 10
+    before = {k.__name__: len(k.overloads) for k in kernels}
+    assert set(before.values()) == {1}
+    for name in ('ur5', 'panda', 'xarm7'):
+        model = robot(name)
+        q = random_q(model, 1, 40)[0]
+        for pose in (model.fk(q), model.fk(q).homogeneous.tolist(),
+                     np.asfortranarray(model.fk(q).homogeneous)):
+            for seed in (model.home, model.home.tolist(), model.home[::-1][::-1]):
+                assert model.ik(pose, seed).success
+    assert {k.__name__: len(k.overloads) for k in kernels} == before
+
+
+@pytest.mark.parametrize('name', ['ur5', 'panda', 'xarm7', 'z1'])
+def test_bad_targets_and_seeds_are_refused_with_the_reason_on_every_solver(name):
+    # The closed-form kernels check the target and the seed themselves (status codes);
+    # the messages are those of the Python checks, on every kind of arm and with the
+    # closed form switched off.
+    model = robot(name)
+    target = model.fk(random_q(model, 1, 41)[0])
+    n = model.n_joints
+    for opts in (None, IKOptions(analytic=False)):
+        assert model.ik(target, model.home, opts).success
+        bad = model.home.copy()
+        bad[n - 1] = math.nan
+        last = model.joint_names[-1]
+        with pytest.raises(InvalidInputError,
+                           match=rf"seed is not finite for joint\(s\) \['{last}'\]"):
+            model.ik(target, bad, opts)
+        H = target.homogeneous
+        for i, j in ((0, 3), (2, 1)):
+            H2 = H.copy()
+            H2[i, j] = math.inf
+            with pytest.raises(InvalidInputError, match='pose contains NaN or Inf'):
+                model.ik(H2, model.home, opts)
+        mirrored = H.copy()
+        mirrored[:3, 2] *= -1.0
+        with pytest.raises(InvalidInputError, match='not a rotation matrix'):
+            model.ik(mirrored, model.home, opts)
+        sheared = H.copy()
+        sheared[0, 1] += 1e-5
+        with pytest.raises(InvalidInputError, match='normalise the quaternion'):
+            model.ik(sheared, model.home, opts)
+        with pytest.raises(InvalidInputError, match='4x4 homogeneous matrix'):
+            model.ik(H[:3], model.home, opts)
+        with pytest.raises(InvalidInputError, match=f'seed must have {n} values'):
+            model.ik(target, model.home[:-1], opts)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, math.pi), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+       st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+       st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3), st.floats(0.0, 3.0))
+def test_pose_errors_kernel_with_a_base_frame_property(angle, axis, offset, base_axis,
+                                                       base_angle):
+    # The errors of W D from T: Pinocchio's distance and log3 angle of (W D)^-1 T, for any
+    # base placement W (rotation and offset) and any error angle up to pi.
+    def unit(v):
+        v = np.array(v)
+        return v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-3 else np.array([0.0, 0, 1])
+    W = pin.SE3(pin.exp3(base_angle * unit(base_axis)), np.array(offset) * 0.3)
+    D = pin.SE3(pin.exp3(np.array([0.3, -0.2, 0.5])), np.array([0.4, -0.1, 0.2]))
+    T = W * D * pin.SE3(pin.exp3(angle * unit(axis)), np.array(offset))
+    e_p, e_r = ik_module.ik_kernels.pose_errors(T.homogeneous, D.homogeneous, W.homogeneous)
+    dM = (W * D).actInv(T)
+    assert e_p == pytest.approx(np.linalg.norm(dM.translation), rel=1e-12, abs=1e-14)
+    assert e_r == pytest.approx(angle, rel=1e-9, abs=1e-7 if angle > 3.1 else 1e-12)
+
+
+def test_q7_values_are_the_stepping_sequence_of_a_reference():
+    # A reference written out: the clamped value, then step apart alternating up and
+    # down inside the limits, at most the output's length.
+    def reference(q7, lo, hi, step, tries):
+        q7 = min(max(q7, lo), hi)
+        out, k = [q7], 1
+        while len(out) < tries and (q7 + k * step <= hi or q7 - k * step >= lo):
+            for x in (q7 + k * step, q7 - k * step):
+                if lo <= x <= hi and len(out) < tries:
+                    out.append(x)
+            k += 1
+        return out
+    rng = np.random.default_rng(42)
+    for _ in range(500):
+        lo = rng.uniform(-4, 0)
+        hi = lo + rng.uniform(0, 6)
+        q7, step, tries = rng.uniform(-5, 5), rng.uniform(0.05, 1.0), int(rng.integers(0, 30))
+        out = np.full(tries, np.nan)
+        count = ik_module.ik_kernels.panda_q7_values(q7, lo, hi, step, out)
+        assert out[:count].tolist() == reference(q7, lo, hi, step, tries)[:count]
+        assert count == len(reference(q7, lo, hi, step, tries)) if tries else count == 0
+
+
+def _dls_reference(Jlog, Jframe, err, q, lower, upper, lam, max_step2):
+    """The numeric solver's step as numpy computed it before the kernel."""
+    J = Jlog @ Jframe
+    A = J @ J.T + lam * np.eye(6)
+    dq = J.T @ np.linalg.solve(A, err)
+    n2 = dq @ dq
+    if n2 > max_step2:
+        dq = dq * math.sqrt(max_step2 / n2)
+    q_new = q - dq
+    return J, q_new, np.minimum(np.maximum(q_new, lower), upper)
+
+
+@pytest.mark.parametrize('n', [6, 7])
+def test_dls_step_kernel_is_the_damped_least_squares_step(n):
+    rng = np.random.default_rng(50 + n)
+    kinds = {'free': 0, 'clamped': 0, 'scaled': 0, 'pivoted': 0}
+    for trial in range(400):
+        Jlog = np.eye(6) + 0.1 * rng.normal(size=(6, 6))
+        Jframe = rng.normal(size=(6, n))
+        err = rng.normal(size=6) * 10.0 ** rng.uniform(-8, 0)
+        q = rng.uniform(-1, 1, n)
+        lower, upper = q - rng.uniform(0.0, 2.0, n), q + rng.uniform(0.0, 2.0, n)
+        lam = 10.0 ** rng.uniform(-10, 0)
+        if trial % 10 == 0:
+            # Not positive definite (a negative damping no caller uses): the Gaussian
+            # elimination fallback gives the same solution.
+            # Between the two smallest eigenvalues of J J^T: A is indefinite.
+            ev = np.linalg.eigvalsh((Jlog @ Jframe) @ (Jlog @ Jframe).T)
+            lam = -0.5 * (ev[0] + ev[1])
+            kinds['pivoted'] += 1
+        max_step2 = rng.choice([1.0, 1e-4])
+        J, q_new, clamped = np.empty((6, n)), np.empty(n), np.empty(n)
+        g2 = ik_module.ik_kernels.dls_step(Jlog, Jframe, err, q, lower, upper, lam,
+                                           max_step2, J, q_new, clamped)
+        J_ref, q_ref, c_ref = _dls_reference(Jlog, Jframe, err, q, lower, upper, lam,
+                                             max_step2)
+        np.testing.assert_allclose(J, J_ref, rtol=1e-12, atol=1e-14)
+        scale = max(1.0, np.abs(q_ref - q).max())
+        np.testing.assert_allclose(q_new, q_ref, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(clamped, c_ref, rtol=0, atol=1e-9 * scale)
+        assert g2 == pytest.approx(np.sum((clamped - q_new) ** 2), rel=1e-12, abs=1e-300)
+        assert np.all(clamped >= lower) and np.all(clamped <= upper)
+        kinds['clamped' if g2 > 0 else 'free'] += 1
+        # A step scaled down to the largest norm.
+        kinds['scaled'] += bool(abs(np.linalg.norm(q_ref - q) - math.sqrt(max_step2))
+                                < 1e-9 * math.sqrt(max_step2))
+    assert min(kinds.values()) > 5, kinds
+    # A singular system (no damping, a zero row): no step.
+    Jframe = rng.normal(size=(6, n))
+    Jframe[2] = 0.0
+    out = np.empty((6, n)), np.empty(n), np.empty(n)
+    assert math.isnan(ik_module.ik_kernels.dls_step(np.eye(6), Jframe, np.ones(6), np.zeros(n),
+                                                    -np.ones(n), np.ones(n), 0.0, 1.0, *out))

@@ -1252,8 +1252,7 @@ class NumericIK:
             pin.computeJointJacobians, pin.updateFramePlacement, pin.getFrameJacobian)
         local, held_step = pin.LOCAL, self._held_step
         lower, upper = self.robot.lower, self.robot.upper
-        minimum, maximum, solve = np.minimum, np.maximum, _spd_solve
-        A, diagonal = self._A, self._diagonal
+        step, empty = ik_kernels.dls_step, np.empty
         jacobians(model, data, q)
         dM = actInv(placement(model, data, fid))
         err = log6(dM).vector
@@ -1261,22 +1260,19 @@ class NumericIK:
         best_q, best_e2, best_dM = q, e2, dM
         it = 0
         slow = 0
+        n = q.shape[0]
         while it < budget and e2 > tol2:
             it += 1
-            J = Jlog6(dM).dot(frame_jacobian(model, data, fid, local))
-            # Damped least squares on the 6x6 system (J J^T + lambda I) x = e.
+            # Damped least squares on the 6x6 system (J J^T + lambda I) x = e, the step
+            # and the limits in one compiled call (ik_kernels.dls_step).
             lam = lam_min + k_err * e2
-            J.dot(J.T, out=A)
-            diagonal += lam
-            dq = J.T.dot(solve(A, err))
-            n2 = dq.dot(dq)
-            if n2 > max_step2:
-                dq *= math.sqrt(max_step2 / n2)
-            q_new = q - dq
-            clamped = minimum(maximum(q_new, lower), upper)
-            gap = clamped - q_new
-            if gap.dot(gap) != 0.0:
-                q_new = held_step(J, err, q, lam, max_step2, clamped, gap)
+            J, q_new, clamped = empty((6, n)), empty(n), empty(n)
+            g2 = step(Jlog6(dM), frame_jacobian(model, data, fid, local), err, q, lower,
+                      upper, lam, max_step2, J, q_new, clamped)
+            if g2 != 0.0:
+                if not g2 > 0.0:
+                    break                   # a singular system: no step (NaN)
+                q_new = held_step(J, err, q, lam, max_step2, clamped, clamped - q_new)
             jacobians(model, data, q_new)
             dM = actInv(placement(model, data, fid))
             err = log6(dM).vector

@@ -748,3 +748,105 @@ def panda_nearest(H, seed, lower, upper, g, q7, step, tries, start, stop, out):
             out[7] = far
             return i
     return NONE
+
+
+# ------------------------------------------------------------------ numeric solver
+
+@kernel('float64(float64[:, ::1], float64[:, ::1], float64[::1], float64[::1], float64[::1], '
+        'float64[::1], float64, float64, float64[:, ::1], float64[::1], float64[::1])')
+def dls_step(Jlog, Jframe, err, q, lower, upper, lam, max_step2, J, q_new, clamped):
+    """One damped least-squares step of the numeric solver, the joint limits applied.
+
+    ``J = Jlog Jframe`` (into ``J``, 6 x n), ``dq = J^T (J J^T + lam I)^-1 err`` (the
+    6x6 system by Cholesky; Gaussian elimination with partial pivoting if rounding makes a
+    pivot non-positive), scaled down to the norm ``sqrt(max_step2)`` when longer;
+    ``q_new = q - dq`` and ``clamped`` it clamped into ``[lower, upper]``.
+
+    :returns: ``|clamped - q_new|^2`` (0.0: no joint crossed a limit); NaN when the
+        system is singular (no step).
+    """
+    n = q.shape[0]
+    for i in range(6):
+        for j in range(n):
+            s = 0.0
+            for k in range(6):
+                s += Jlog[i, k] * Jframe[k, j]
+            J[i, j] = s
+    A = np.empty((6, 6))
+    for i in range(6):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(n):
+                s += J[i, k] * J[j, k]
+            A[i, j] = s
+            A[j, i] = s
+        A[i, i] += lam
+    x = np.empty(6)
+    L = np.zeros((6, 6))
+    spd = True
+    for i in range(6):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    spd = False
+                    break
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+        if not spd:
+            break
+    if spd:
+        for i in range(6):                     # L y = err
+            s = err[i]
+            for k in range(i):
+                s -= L[i, k] * x[k]
+            x[i] = s / L[i, i]
+        for i in range(5, -1, -1):             # L^T x = y
+            s = x[i]
+            for k in range(i + 1, 6):
+                s -= L[k, i] * x[k]
+            x[i] = s / L[i, i]
+    else:
+        M = A.copy()
+        b = err.copy()
+        for c in range(6):
+            p = c
+            for r in range(c + 1, 6):
+                if abs(M[r, c]) > abs(M[p, c]):
+                    p = r
+            if M[p, c] == 0.0:
+                return NAN
+            if p != c:
+                for k in range(6):
+                    M[c, k], M[p, k] = M[p, k], M[c, k]
+                b[c], b[p] = b[p], b[c]
+            for r in range(c + 1, 6):
+                f = M[r, c] / M[c, c]
+                for k in range(c, 6):
+                    M[r, k] -= f * M[c, k]
+                b[r] -= f * b[c]
+        for i in range(5, -1, -1):
+            s = b[i]
+            for k in range(i + 1, 6):
+                s -= M[i, k] * x[k]
+            x[i] = s / M[i, i]
+    n2 = 0.0
+    dq = np.empty(n)
+    for j in range(n):
+        s = 0.0
+        for i in range(6):
+            s += J[i, j] * x[i]
+        dq[j] = s
+        n2 += s * s
+    scale = math.sqrt(max_step2 / n2) if n2 > max_step2 else 1.0
+    g2 = 0.0
+    for j in range(n):
+        v = q[j] - dq[j] * scale
+        q_new[j] = v
+        c = min(max(v, lower[j]), upper[j])
+        clamped[j] = c
+        g2 += (c - v) * (c - v)
+    return g2
