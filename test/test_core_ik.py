@@ -895,12 +895,15 @@ def test_compiled_closed_forms_give_the_answers_of_the_python_ones(name):
 
 def test_kernels_were_compiled_at_import_and_only_for_their_signature():
     # Each kernel has its one signature compiled (at import, or loaded from the cache);
-    # solving on every kind of arm, with every kind of input, compiles nothing more.
-    kernels = [getattr(ik_module.ik_kernels, n) for n in ik_module.ik_kernels.__all__
-               if hasattr(getattr(ik_module.ik_kernels, n), 'overloads')]
-    assert len(kernels) >= 10
+    # solving on every kind of arm, with every kind of input, compiles nothing more (nor
+    # any helper: those are compiled with the kernels that call them, at import).
+    module = ik_module.ik_kernels
+    kernels = [getattr(module, n) for n in dir(module)
+               if hasattr(getattr(module, n), 'overloads')]
+    public = {n for n in module.__all__ if hasattr(getattr(module, n), 'overloads')}
+    assert len(public) >= 10 and len(kernels) > len(public)
     before = {k.__name__: len(k.overloads) for k in kernels}
-    assert set(before.values()) == {1}
+    assert {before[n] for n in public} == {1}
     for name in ('ur5', 'panda', 'xarm7'):
         model = robot(name)
         q = random_q(model, 1, 40)[0]

@@ -19,10 +19,16 @@ raises the person-readable error.
 The arithmetic is that of the Python it replaces, operation for operation (IEEE, no
 ``fastmath``): the answers are the same to the last bit or two of the math library's
 functions.
+
+Only the functions named in ``__all__`` are kernels of their own (a signature, compiled
+at import, a cache entry); the steps they share (``_helper``) are compiled into them.
+Loading a kernel from the cache costs tens of milliseconds at every import, so the
+helpers having entries of their own would about double this module's import time.
 """
 
 import math
 
+import numba
 import numpy as np
 
 from cp_ptp_planner.core.compiled import kernel
@@ -57,6 +63,17 @@ PA_S, PA_T, PA_A, PA_B, PA_C, PA_H, PA_C7 = 15, 18, 21, 30, 39, 48, 51
 PA_DU2, PA_UV2, PA_INV2UV, PA_THETA0, PA_C4T = 54, 55, 56, 57, 58
 PA_WRIST, PA_SHOULDER, PA_E3, PA_TURN_W3, PA_TURN_E3, PA_TURN_S = 61, 73, 85, 88, 97, 106
 PANDA_GEOMETRY_SIZE = 115
+
+
+def _helper(function):
+    """Mark a helper of the kernels, compiled with the first kernel that calls it.
+
+    The kernels that call it are compiled at import (or loaded from the cache with the
+    helper's code linked in), so it has no cache entry of its own to load at every import
+    (each costs about as much as a small kernel's compilation would save); it is never
+    called from Python.
+    """
+    return numba.njit(nogil=True)(function)
 
 
 # ------------------------------------------------------------------ shared
@@ -107,7 +124,7 @@ def place1(a, s, lo, hi):
     return y if lo <= y <= hi else NAN
 
 
-@kernel('float64(float64)')
+@_helper
 def _acos_clamped(c):
     """``acos(c)``, ``c`` within 1e-9 beyond ``[-1, 1]`` clamped; NaN when farther."""
     if c > 1.0:
@@ -121,7 +138,7 @@ def _acos_clamped(c):
     return math.acos(c)
 
 
-@kernel('float64(float64, float64)')
+@_helper
 def _gap(a, s):
     """Distance of angle ``a`` from ``s`` modulo whole turns."""
     return abs((a - s + PI) % TWO_PI - PI)
@@ -153,7 +170,7 @@ def pose_errors(T, D, W):
 
 # ------------------------------------------------------------------ UR shape
 
-@kernel('UniTuple(float64, 2)(float64[:, ::1], float64[::1])')
+@_helper
 def _ur_shoulder(H, g):
     """``(atan2 base, acos half-angle)`` of q1; the half-angle NaN when unreachable."""
     x0 = (H[0, 0] * g[UR_C56] + H[0, 1] * g[UR_C56 + 1] + H[0, 2] * g[UR_C56 + 2]
@@ -172,7 +189,7 @@ def _ur_shoulder(H, g):
     return math.atan2(B, A), _acos_clamped((g[UR_D4] - k * ux) / r)
 
 
-@kernel('UniTuple(float64, 4)(float64[:, ::1], float64[::1], float64)')
+@_helper
 def _ur_wrist(H, g, q1):
     """``(n0, n1, n2, half)`` of q5 for shoulder angle ``q1`` (base: ``g[UR_PHI5]``)."""
     co, si = math.cos(q1), math.sin(q1)
@@ -186,8 +203,7 @@ def _ur_wrist(H, g, q1):
     return n0, n1, n2, _acos_clamped(c)
 
 
-@kernel('UniTuple(float64, 5)(float64[:, ::1], float64[::1], float64, float64, float64, '
-        'float64, float64, float64)')
+@_helper
 def _ur_arm(H, g, q1, n0, n1, n2, q5, q6_hint):
     """``(q6, q234, D0, D1, elbow half)`` for ``q1, q5``; the half NaN when none.
 
@@ -267,7 +283,7 @@ def _ur_arm(H, g, q1, n0, n1, n2, q5, q6_hint):
     return q6, q234, D0, D1, _acos_clamped(c)
 
 
-@kernel('UniTuple(float64, 3)(float64[::1], float64, float64, float64, float64)')
+@_helper
 def _ur_finish(g, q234, D0, D1, th3):
     """``(q2, q3, q4)`` of the elbow angle ``th3``."""
     l20, l21 = g[UR_L2], g[UR_L2 + 1]
@@ -395,8 +411,7 @@ def angle(w0, w1, w2, a0, a1, a2, b0, b1, b2, hint):
                       a0 * b0 + a1 * b1 + a2 * b2 - wa * wb)
 
 
-@kernel('UniTuple(float64, 5)(float64[::1], int64, float64, float64, float64, float64, '
-        'float64, float64, float64, float64)')
+@_helper
 def _two_axes(g, o, x0, x1, x2, y0, y1, y2, hint_a, hint_b):
     """Paden-Kahan subproblem 2: ``Rot(wa, ta) Rot(wb, tb) x = y``, axes through one point.
 
@@ -453,7 +468,7 @@ def _two_axes(g, o, x0, x1, x2, y0, y1, y2, hint_a, hint_b):
     return ta, tb, ta2, tb2, 1.0
 
 
-@kernel('void(float64[:, ::1], float64[::1], float64, float64[::1])')
+@_helper
 def _panda_elbow(H, g, q7, e):
     """Fill ``e`` (14): ``G`` (9, rows), ``G^-1 s - t`` (3), ``q4``, ``q4'`` (NaN: none).
 
@@ -510,7 +525,7 @@ def _panda_elbow(H, g, q7, e):
     e[13] = g[PA_THETA0] + half
 
 
-@kernel('UniTuple(float64, 5)(float64[::1], float64[::1], float64, float64, float64)')
+@_helper
 def _panda_wrists(g, e, q4, hint5, hint6):
     """``q5, q6``: Rot5 Rot6 (G^-1 s - t) = exp(-[S4] q4) s - t; as :func:`_two_axes`."""
     c4, s4 = math.cos(q4), -math.sin(q4)
@@ -521,8 +536,7 @@ def _panda_wrists(g, e, q4, hint5, hint6):
     return _two_axes(g, PA_WRIST, e[9], e[10], e[11], y0, y1, y2, hint5, hint6)
 
 
-@kernel('UniTuple(float64, 3)(float64[::1], int64, float64, float64, float64, float64, '
-        'float64, float64)')
+@_helper
 def _panda_turn456(g, o, c4, s4, c5, s5, c6, s6):
     """Turn the constant vector at ``g[o:o + 9]`` about axes 4, 5 and 6.
 
@@ -544,8 +558,7 @@ def _panda_turn456(g, o, c4, s4, c5, s5, c6, s6):
             x2 * c6 + (n0 * x1 - n1 * x0) * s6 + n2 * d)
 
 
-@kernel('void(float64[::1], float64[::1], float64, float64, float64, float64, float64, '
-        'float64[::1])')
+@_helper
 def _panda_shoulders(g, e, q4, q5, q6, hint1, hint2, s):
     """Step 3 into ``s`` (8): ``(q1, q2, q1', q2', ok, f)``.
 
@@ -567,7 +580,7 @@ def _panda_shoulders(g, e, q4, q5, q6, hint1, hint2, s):
                                              g[PA_W2 + 2], v0, v1, v2, hint1, hint2)
 
 
-@kernel('float64(float64[::1], float64[::1], float64, float64, float64)')
+@_helper
 def _panda_q3(g, s, q1, q2, hint3):
     """``q3``: ``Rot3 e3 = Rot2(-q2) Rot1(-q1) f`` (``f`` at ``s[5:8]``)."""
     co, si = math.cos(q1), -math.sin(q1)
@@ -649,8 +662,7 @@ def panda_branches(H, g, q7, hint, out, index):
     return count
 
 
-@kernel('float64(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1], '
-        'float64, float64[::1])')
+@_helper
 def _panda_nearest_at(H, seed, lower, upper, g, q7, out):
     """Find the branch at ``q7`` nearest ``seed`` inside the limits, into ``out``.
 
