@@ -907,10 +907,16 @@ def test_kernels_were_compiled_at_import_and_only_for_their_signature():
     for name in ('ur5', 'panda', 'xarm7'):
         model = robot(name)
         q = random_q(model, 1, 40)[0]
+        frozen_pose, frozen_seed = model.fk(q).homogeneous, model.home.copy()
+        frozen_pose.setflags(write=False)
+        frozen_seed.setflags(write=False)
+        expected = model.ik(model.fk(q), model.home).q
         for pose in (model.fk(q), model.fk(q).homogeneous.tolist(),
-                     np.asfortranarray(model.fk(q).homogeneous)):
-            for seed in (model.home, model.home.tolist(), model.home[::-1][::-1]):
-                assert model.ik(pose, seed).success
+                     np.asfortranarray(model.fk(q).homogeneous), frozen_pose):
+            for seed in (model.home, model.home.tolist(), np.repeat(model.home, 2)[::2],
+                         frozen_seed):
+                np.testing.assert_array_equal(model.ik(pose, seed).q, expected)
+        assert not frozen_seed.flags.writeable and not frozen_pose.flags.writeable
     assert {k.__name__: len(k.overloads) for k in kernels} == before
 
 

@@ -251,6 +251,8 @@ def _parse_target(robot, pose):
 def _pose_matrix(pose):
     """Return the 4x4 matrix of a target (``SE3`` or 4x4), float64, C order, unchecked.
 
+    A read-only or non-contiguous matrix is copied (the kernels take writeable C arrays).
+
     :raises InvalidInputError: neither an ``SE3`` nor 4x4.
     """
     if isinstance(pose, pin.SE3):
@@ -260,8 +262,9 @@ def _pose_matrix(pose):
         if H.shape != (4, 4):
             raise InvalidInputError(
                 f'pose must be a pinocchio.SE3 or a 4x4 homogeneous matrix, got {pose!r}')
-    if not H.flags.c_contiguous:
-        H = np.ascontiguousarray(H)
+    flags = H.flags
+    if not (flags.c_contiguous and flags.writeable):    # the kernels' argument type
+        H = np.array(H, order='C')
     return H
 
 
@@ -920,8 +923,8 @@ def _matrix(P, R):
 
 
 def _floats(values):
-    """``values`` as a C-contiguous float64 array (the kernels' argument type)."""
-    return np.ascontiguousarray(values, dtype=float)
+    """``values`` as a new C-contiguous, writeable float64 array (the kernels' type)."""
+    return np.array(values, dtype=float, order='C')
 
 
 def _closest_point(c_a, w_a, c_b, w_b):
@@ -1542,16 +1545,17 @@ def _shoulder_answer(robot, solver, pose, H, seed, opts):
 def _seed_array(robot, seed):
     """Return the seed as a C-contiguous float64 array of the robot's length.
 
-    Such an array is passed on as it is (the kernels check that its values are finite:
-    :func:`ik_kernels.input_status`); anything else gets :meth:`RobotModel._as_q`'s exact
-    check and its messages.
+    Such an array (writeable) is passed on as it is (the kernels check that its values are
+    finite: :func:`ik_kernels.input_status`); anything else gets :meth:`RobotModel._as_q`'s
+    exact check and its messages, and is copied.
 
     :raises InvalidInputError: wrong length, NaN or Inf.
     """
-    if (type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape
-            and seed.flags.c_contiguous):
-        return seed
-    return np.ascontiguousarray(robot._as_q(seed, 'seed'))
+    if type(seed) is np.ndarray and seed.dtype is _FLOAT64 and seed.shape == robot._q_shape:
+        flags = seed.flags
+        if flags.c_contiguous and flags.writeable:
+            return seed
+    return np.array(robot._as_q(seed, 'seed'), order='C')
 
 
 def solve_ik(robot, pose, seed, options=None):
