@@ -31,6 +31,10 @@ of the solution must be within the position and orientation tolerances of the ta
 passes, the numeric solver answers instead. Revolute joints whose range spans more than
 one turn get the solution's copy nearest the seed that is inside the limits (no 2*pi
 flips).
+
+The one-pose closed forms (with the checks of the target and the seed), the
+verification's errors and the numeric solver's step run as compiled kernels
+(:mod:`cp_ptp_planner.core.ik_kernels`); the arrays of many poses stay numpy.
 """
 
 from dataclasses import dataclass, replace
