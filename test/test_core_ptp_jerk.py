@@ -2,6 +2,7 @@
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
+from ptp_reference import reference_sample
 import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
@@ -242,9 +243,9 @@ def test_stretched_axis_that_hardly_moves_carries_no_step_in_the_setpoints(jerk)
 @given(data=st.data(), n=_axes, sync=st.sampled_from(['async', 'sync', 'full']),
        stretch=st.one_of(st.none(), st.floats(1.0, 5.0)))
 def test_sorted_fast_path_equals_the_closed_form(data, n, sync, stretch):
-    # The per-piece cubics (double_s_pieces / sample_pieces, cached on the trajectory)
-    # against the segment-by-segment closed form of sample_double_s, at random sorted times
-    # that include every switch time, before the start and after the end.
+    # The time-vector kernel (its per-axis table cached on the trajectory) against the
+    # one-time kernel, at random sorted times that include every switch time, before the
+    # start and after the end; and both against the numpy closed form they replaced.
     start, goal, vmax, amax, jmax = _draw_move(data, n)
     traj = plan_ptp(start, goal, vmax, amax, 'jerk', sync, max_jerk=jmax)
     if stretch is not None:
@@ -261,17 +262,21 @@ def test_sorted_fast_path_equals_the_closed_form(data, n, sync, stretch):
         for x, y in zip(fast, again):
             assert np.array_equal(x, y)
     slow = np.array([np.concatenate(traj.sample_jerk(float(x))) for x in t])
+    ref = reference_sample(traj, t, with_jerk=True)
     scale = 1.0 + np.max(np.abs(np.concatenate([start, goal])))
     for k, (x, limits) in enumerate(zip(fast, (None, vmax, amax, jmax))):
         y = slow[:, k * n:(k + 1) * n]
         # Rounding of u = t - t_k times the jerk grows with the duration.
         tol = (1e-12 * (scale if limits is None else 1.0 + np.max(limits))
                * (1.0 + traj.duration) ** 2)
+        z = ref[k]
         if k == 3:                         # the jerk: equal away from the switch times
             away = np.min(np.abs(t[:, None] - switches[None, :]), axis=1) > 1e-9
             assert np.array_equal(x[away], y[away])
+            assert np.array_equal(x[away], z[away])
         else:
             assert np.max(np.abs(x - y)) <= tol
+            assert np.max(np.abs(x - z)) <= tol
 
 
 @settings(max_examples=200, deadline=None)

@@ -1,12 +1,17 @@
-"""The scalar sampling path of PTP trajectories (one float time) equals the array path."""
+"""The scalar sampling path of PTP trajectories (one float time) equals the array path.
+
+The one-axis functions are compared with the numpy closed forms they replaced
+(``ptp_reference``, the code from before the compiled kernels).
+"""
 
 from hypothesis import example, given, settings, strategies as st
 import numpy as np
+from ptp_reference import sample_arrays, sample_double_s
 import pytest
 
 from cp_ptp_planner.core import ptp as ptp_module, ptp_jerk
-from cp_ptp_planner.core.double_s import sample_double_s, sample_double_s_axis
-from cp_ptp_planner.core.profiles import MIN_DISTANCE, sample_arrays, sample_axis
+from cp_ptp_planner.core.double_s import sample_double_s_axis
+from cp_ptp_planner.core.profiles import MIN_DISTANCE, sample_axis
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
 
 PROFILES = ['trapezoid', 'sine', 'jerk']
@@ -116,7 +121,7 @@ def test_scalar_path_is_clamped_to_the_exact_ends(profile):
 
 
 def test_scalar_path_makes_no_array_call(monkeypatch):
-    # A float goes through the plain-float formulas: the array closed forms are not called.
+    # A float goes through the one-time kernels: the time-vector kernels are not called.
     trajs = [plan_ptp([0.0, 1.0], [1.0, -1.0], 1.0, 2.0, p, s,
                       **({'max_jerk': 10.0} if p == 'jerk' else {}))
              for p in PROFILES for s in SYNCS]
@@ -124,16 +129,17 @@ def test_scalar_path_makes_no_array_call(monkeypatch):
 
     def boom(*args, **kwargs):
         raise AssertionError('array path used for a float time')
-    monkeypatch.setattr(ptp_module, 'sample_arrays', boom)
-    monkeypatch.setattr(ptp_jerk, 'sample_double_s', boom)
+    monkeypatch.setattr(ptp_module, 'sample_axes', boom)
+    monkeypatch.setattr(ptp_jerk, 'sample_double_s_axes', boom)
     monkeypatch.setattr(ptp_module.np, 'searchsorted', boom)
     for traj in trajs:
         for t in (0.3, np.float64(0.3), 1):
             q, qd, qdd = traj.sample(t)
             assert q.shape == qd.shape == qdd.shape == (2,)
     assert seq.sample(1.7)[0].shape == (1,)
-    with pytest.raises(AssertionError, match='array path'):
-        trajs[0].sample(np.array([0.3]))
+    for traj in (trajs[0], trajs[-1]):
+        with pytest.raises(AssertionError, match='array path'):
+            traj.sample(np.array([0.3]))
 
 
 def test_scalar_results_are_fresh_arrays():

@@ -41,14 +41,14 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.profile_kernels import (double_s_table, sample_double_s_axes,
+                                                 sample_double_s_axis as double_s_axis)
 from cp_ptp_planner.core.profiles import check_positive, checked_duration, planned_distance
 
 #: The name of this profile in ``make_profile`` and ``plan_ptp``.
 JERK_PROFILE = 'jerk'
 
 _SQRT3 = math.sqrt(3.0)
-#: Jerk sign of the seven segments of a positive double-S.
-_PIECE_JERK_SIGN = np.array([1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0])
 
 
 def ramp_times(velocity, max_acceleration, max_jerk):
@@ -225,231 +225,24 @@ def stretched_axis(distance, duration, max_velocity, max_acceleration, max_jerk,
     return v, min(t_j, 0.5 * t_a_cap), t_a_cap, max(T - 2.0 * t_a_cap, 0.0)
 
 
-def sample_double_s(t, distance, jerk, jerk_time, accel_time, duration, derivatives=3):
-    """Evaluate double-S profiles given by their phase times, broadcasting ``t``.
-
-    Multi-axis trajectories call it with ``t`` of shape ``(N, 1)`` and per-axis parameter
-    arrays of shape ``(n,)``. ``distance`` and ``jerk`` are signed (the sign of the motion);
-    the peak acceleration is ``jerk * jerk_time`` and the cruise velocity
-    ``jerk * jerk_time * (accel_time - jerk_time)``. The deceleration phase is the
-    acceleration phase mirrored about ``duration / 2``: ``s(t) = h - s(t_e - t)``, so the end
-    is exactly ``distance``.
-
-    :param t: times in seconds.
-    :param derivatives: 3 for ``(s, v, a)``, 4 for ``(s, v, a, jerk)``.
-    :returns: the arrays of the broadcast shape; at rest (0 or ``distance``, no velocity,
-        acceleration or jerk) before 0 and from ``duration`` on.
-    """
-    t = np.asarray(t, dtype=float)
-    h = np.asarray(distance, dtype=float)
-    J = np.asarray(jerk, dtype=float)
-    t_j = np.asarray(jerk_time, dtype=float)
-    t_a = np.asarray(accel_time, dtype=float)
-    t_e = np.asarray(duration, dtype=float)
-    A = J * t_j
-    V = A * (t_a - t_j)
-    tc = np.minimum(np.maximum(t, 0.0), t_e)
-    back = t_e - tc
-    late = back < tc
-    tau = np.where(late, back, tc)          # time from the nearer end, in [0, t_e / 2]
-    u = t_a - tau                           # time left in the ramp (< 0 in the cruise)
-    seg1 = tau < t_j
-    seg3 = (u <= t_j) & (u > 0.0)
-    cruise = u <= 0.0
-    tau2 = tau * tau
-    u2 = u * u
-    s = np.where(seg1, J * tau2 * tau / 6.0,
-                 np.where(seg3, V * (0.5 * t_a - u) + J * u2 * u / 6.0,
-                          np.where(cruise, V * (tau - 0.5 * t_a),
-                                   A * ((3.0 * tau - 3.0 * t_j) * tau + t_j * t_j) / 6.0)))
-    v = np.where(seg1, 0.5 * J * tau2,
-                 np.where(seg3, V - 0.5 * J * u2,
-                          np.where(cruise, V, A * (tau - 0.5 * t_j))))
-    a = np.where(seg1, J * tau, np.where(seg3, J * u, np.where(cruise, 0.0, A)))
-    s = np.where(late, h - s, s)
-    a = np.where(late, -a, a)
-    rest = (t < 0.0) | (t >= t_e)
-    s = np.where(t >= t_e, h + 0.0 * s, np.where(t < 0.0, 0.0, s))
-    v = np.where(rest, 0.0, v)
-    a = np.where(rest, 0.0, a)
-    if derivatives == 3:
-        return s, v, a
-    # The jerk, right-continuous: +J, 0, -J up to the cruise, -J, 0, +J down from it.
-    d = t_e - t_a
-    jk = np.where(tc < t_j, J, np.where(tc < t_a - t_j, 0.0, np.where(tc < t_a, -J, np.where(
-        tc < d, 0.0, np.where(tc < d + t_j, -J, np.where(tc < t_e - t_j, 0.0, J))))))
-    jk = np.where(rest, 0.0, jk)
-    return s, v, a, jk
-
-
 def sample_double_s_axis(t, distance, jerk, jerk_time, accel_time, duration,
                          with_jerk=False):
-    """One axis at one time in plain floats: :func:`sample_double_s` for a scalar ``t``.
+    """One double-S axis at one time, clamped: the compiled one-axis formula.
 
-    The same formulas in the same order of operations, and the same clamping, but only
-    ``t``'s segment is evaluated and no numpy call is made (a stream's producer samples one
-    time per tick); the values equal :func:`sample_double_s`'s bit for bit.
+    :func:`cp_ptp_planner.core.profile_kernels.sample_double_s_axis`, which the
+    multi-axis kernels evaluate for every axis and time (the same values).
 
-    :param t: time in seconds (float); the other parameters as in :func:`sample_double_s`
-        (floats).
+    :param t: time in seconds (float).
+    :param distance: signed distance; ``jerk`` signed; ``jerk_time`` ``t_j``,
+        ``accel_time`` ``t_a``, ``duration`` ``t_e`` (peak acceleration ``jerk * t_j``,
+        cruise velocity ``jerk * t_j * (t_a - t_j)``).
     :param with_jerk: also return the jerk.
-    :returns: ``(s, v, a)``, or ``(s, v, a, jerk)`` with ``with_jerk``, as floats.
+    :returns: ``(s, v, a)``, or ``(s, v, a, jerk)`` with ``with_jerk``, as floats; at rest
+        (0 or ``distance``, no velocity, acceleration or jerk) before 0 and from
+        ``duration`` on.
     """
-    h, J, t_j, t_a, t_e = distance, jerk, jerk_time, accel_time, duration
-    if t < 0.0 or t >= t_e:
-        s = 0.0 if t < 0.0 else h + 0.0
-        return (s, 0.0, 0.0, 0.0) if with_jerk else (s, 0.0, 0.0)
-    A = J * t_j
-    V = A * (t_a - t_j)
-    tc = min(max(t, 0.0), t_e)     # (as the array path; NaN stays NaN)
-    back = t_e - tc
-    late = back < tc
-    tau = back if late else tc      # time from the nearer end, in [0, t_e / 2]
-    u = t_a - tau                   # time left in the ramp (< 0 in the cruise)
-    if tau < t_j:
-        tau2 = tau * tau
-        s, v, a = J * tau2 * tau / 6.0, 0.5 * J * tau2, J * tau
-    elif u <= t_j and u > 0.0:
-        u2 = u * u
-        s, v, a = V * (0.5 * t_a - u) + J * u2 * u / 6.0, V - 0.5 * J * u2, J * u
-    elif u <= 0.0:
-        s, v, a = V * (tau - 0.5 * t_a), V, 0.0
-    else:
-        s = A * ((3.0 * tau - 3.0 * t_j) * tau + t_j * t_j) / 6.0
-        v, a = A * (tau - 0.5 * t_j), A
-    if late:
-        s, a = h - s, -a
-    if not with_jerk:
-        return s, v, a
-    # The jerk, right-continuous: +J, 0, -J up to the cruise, -J, 0, +J down from it.
-    d = t_e - t_a
-    jk = (J if tc < t_j else 0.0 if tc < t_a - t_j else -J if tc < t_a else 0.0 if tc < d
-          else -J if tc < d + t_j else 0.0 if tc < t_e - t_j else J)
-    return s, v, a, jk
-
-
-def double_s_pieces(offset, distance, jerk, jerk_time, accel_time, duration, end=None):
-    """Per-piece cubic coefficients of many double-S axes, for :func:`sample_pieces`.
-
-    Each axis has nine pieces (rest, the seven segments, rest); on piece ``k`` the motion is
-    the cubic ``s_k + v_k u + a_k u^2 / 2 + j_k u^3 / 6`` in the time ``u = t - t_k`` since
-    the piece's start. The start states are closed forms (with ``A = J t_j`` and
-    ``V = A (t_a - t_j)``): ``(J t_j^3 / 6, A t_j / 2, A)`` after the first jerk segment,
-    ``(A (3 tau^2 - 3 t_j tau + t_j^2) / 6, A (tau - t_j / 2), A)`` at ``tau = t_a - t_j``,
-    ``(V t_a / 2, V, 0)`` at ``t_a``, and the deceleration phase mirrored, ``s -> h - s``
-    and ``a -> -a`` (so the end is exactly ``h``). Computed once per trajectory (a
-    trajectory caches it).
-
-    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
-    :param distance: ``(n,)`` signed distances; ``jerk`` ``(n,)`` signed; the phase times
-        ``(n,)``.
-    :param end: ``(n,)`` positions from ``duration`` on (default ``offset + distance``).
-    :returns: ``(starts, table)``: ``starts`` ``(n, 8)`` the non-decreasing switch times
-        (the starts of pieces 1 to 8), ``table`` ``(5, n, 9)`` the rows ``t_k``, ``s_k``,
-        ``v_k``, ``a_k``, ``j_k`` of axis ``i``'s piece ``k``.
-    """
-    offset = np.asarray(offset, dtype=float).reshape(-1)
-    h = np.asarray(distance, dtype=float).reshape(-1)
-    J = np.asarray(jerk, dtype=float).reshape(-1)
-    t_j = np.asarray(jerk_time, dtype=float).reshape(-1)
-    t_a = np.asarray(accel_time, dtype=float).reshape(-1)
-    t_e = np.asarray(duration, dtype=float).reshape(-1)
-    n = h.size
-    end = offset + h if end is None else np.asarray(end, dtype=float).reshape(-1)
-    d = t_e - t_a
-    table = np.zeros((5, n, 9))
-    starts = np.stack([np.zeros(n), t_j, t_a - t_j, t_a, d, d + t_j, t_e - t_j, t_e], axis=1)
-    np.maximum.accumulate(starts, axis=1, out=starts)     # rounding cannot reorder them
-    A = J * t_j
-    V = A * (t_a - t_j)
-    tau = t_a - t_j
-    s1 = A * t_j * t_j / 6.0
-    s2 = A * ((3.0 * tau - 3.0 * t_j) * tau + t_j * t_j) / 6.0
-    s3 = 0.5 * V * t_a
-    v1 = 0.5 * A * t_j
-    v2 = A * (tau - 0.5 * t_j)
-    table[0, :, 1:8] = starts[:, :7]
-    ts, tv, ta = table[1], table[2], table[3]
-    ts[:, 0] = ts[:, 1] = offset
-    ts[:, 2], ts[:, 3], ts[:, 4] = s1, s2, s3
-    ts[:, 5], ts[:, 6], ts[:, 7] = h - s3, h - s2, h - s1
-    ts[:, 2:8] += offset[:, None]
-    ts[:, 8] = end
-    tv[:, 2], tv[:, 3], tv[:, 4], tv[:, 5], tv[:, 6], tv[:, 7] = v1, v2, V, V, v2, v1
-    ta[:, 2], ta[:, 3], ta[:, 6], ta[:, 7] = A, A, -A, -A
-    table[4, :, 1:8] = J[:, None] * _PIECE_JERK_SIGN
-    return starts, table
-
-
-def sample_pieces(pieces, t, with_jerk=False):
-    """Evaluate :func:`double_s_pieces` on one sorted time vector.
-
-    ``searchsorted`` gives the samples of every piece; per axis, ``np.repeat`` spreads the
-    pieces' coefficients over their samples and the cubic is evaluated on all of the axis's
-    samples at once by Horner's rule (a fixed number of numpy calls per axis, on arrays
-    small enough to stay in the cache).
-
-    :param pieces: ``(starts, table)`` from :func:`double_s_pieces`.
-    :param t: ``(N,)`` non-decreasing times.
-    :param with_jerk: also return the jerk.
-    :returns: ``(q, v, a)`` (and ``j``), each ``(N, n)``.
-    """
-    starts, table = pieces
-    t = np.asarray(t, dtype=float)
-    n, N = starts.shape[0], t.size
-    t0, s0, v0, a0, j0 = table
-    bounds = np.empty((n, 10), dtype=np.intp)
-    bounds[:, 0], bounds[:, 9] = 0, N
-    bounds[:, 1:9] = np.searchsorted(t, starts.ravel()).reshape(n, 8)
-    counts = np.diff(bounds, axis=1)
-    q, v, a = np.empty((n, N)), np.empty((n, N)), np.empty((n, N))
-    jk = np.empty((n, N)) if with_jerk else None
-    for i in range(n):
-        c = counts[i]
-        qi, vi, ai = q[i], v[i], a[i]
-        u = t0[i].repeat(c)     # (the method: np.repeat adds a Python wrapper per call)
-        np.subtract(t, u, out=u)
-        j = j0[i].repeat(c)
-        tmp = a0[i].repeat(c)
-        np.multiply(j, u, out=ai)
-        ai += tmp
-        np.multiply(j, 0.5, out=vi)
-        vi *= u
-        vi += tmp
-        vi *= u
-        np.multiply(j, 1.0 / 6.0, out=qi)
-        qi *= u
-        tmp *= 0.5
-        qi += tmp
-        qi *= u
-        tmp = v0[i].repeat(c)
-        vi += tmp
-        qi += tmp
-        qi *= u
-        qi += s0[i].repeat(c)
-        if with_jerk:
-            jk[i] = j
-    out = (q.T, v.T, a.T)
-    return out + (jk.T,) if with_jerk else out
-
-
-def sample_sorted_double_s(t, offset, distance, jerk, jerk_time, accel_time, duration,
-                           end=None, with_jerk=False):
-    """Fast path of :func:`sample_double_s` for many axes on one sorted time vector.
-
-    :func:`double_s_pieces` then :func:`sample_pieces` (cache the pieces to sample one
-    trajectory more than once).
-
-    :param t: ``(N,)`` non-decreasing times.
-    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
-    :param distance: ``(n,)`` signed distances; ``jerk`` ``(n,)`` signed; the phase times
-        ``(n,)``.
-    :param end: ``(n,)`` positions from ``duration`` on (default ``offset + distance``).
-    :param with_jerk: also return the jerk.
-    :returns: ``(q, v, a)`` (and ``j``), each ``(N, n)``.
-    """
-    return sample_pieces(double_s_pieces(offset, distance, jerk, jerk_time, accel_time,
-                                         duration, end), t, with_jerk)
+    out = double_s_axis(float(t), distance, jerk, jerk_time, accel_time, duration)
+    return out if with_jerk else out[:3]
 
 
 class JerkProfile:
@@ -498,11 +291,19 @@ class JerkProfile:
         return self.decel_start - self.accel_time
 
     def _sample(self, t, derivatives):
-        out = sample_double_s(t, self.distance, self.direction * self.peak_jerk,
-                              self.jerk_time, self.accel_time, self.duration, derivatives)
-        if np.ndim(t) == 0:
-            return tuple(float(x) for x in out)
-        return out
+        jerk = self.direction * self.peak_jerk
+        if isinstance(t, (float, int)):
+            out = double_s_axis(float(t), self.distance, jerk, self.jerk_time,
+                                self.accel_time, self.duration)
+            return out[:derivatives]
+        tt = np.asarray(t, dtype=float)
+        rows = double_s_table(0.0, self.distance, self.distance, jerk, self.jerk_time,
+                              self.accel_time, self.duration)
+        out = np.empty((derivatives, tt.size, 1))
+        sample_double_s_axes(False, np.ascontiguousarray(tt.reshape(-1)), rows, rows[0], out)
+        if tt.ndim == 0:
+            return tuple(float(x) for x in out[:, 0, 0])
+        return tuple(x.reshape(tt.shape) for x in out)
 
     def sample(self, t):
         """Position, velocity and acceleration at ``t`` (float or array), clamped.

@@ -41,6 +41,7 @@ import sys
 import numpy as np
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
+from cp_ptp_planner.core.profile_kernels import axis_table, sample_axes, sample_axis
 
 PROFILE_KINDS = ('trapezoid', 'sine')
 
@@ -123,213 +124,6 @@ def check_positive(name, value):
     if not math.isfinite(value) or value <= 0.0:
         raise InvalidInputError(f'{name} is {value}; it must be positive and finite')
     return value
-
-
-def sample_arrays(kind, t, distance, accel_time, decel_start, duration, velocity,
-                  acceleration, deceleration):
-    """Evaluate profiles given by their parameters, broadcasting ``t`` against them.
-
-    The low-level closed form behind :meth:`Profile.sample`; multi-axis trajectories call it
-    once with ``t`` of shape ``(N, 1)`` and per-axis parameter arrays of shape ``(n,)``.
-    ``distance``, ``velocity``, ``acceleration`` and ``deceleration`` are signed (all with
-    the sign of the motion); the times are non-negative with
-    ``accel_time <= decel_start <= duration``.
-
-    :param kind: ``'trapezoid'`` or ``'sine'``.
-    :param t: times in seconds (array).
-    :returns: ``(s, v, a)`` arrays of the broadcast shape.
-    """
-    sine = shape_factor(kind) == 2.0
-    t = np.asarray(t, dtype=float)
-    t_a = np.asarray(accel_time, dtype=float)
-    t_v = np.asarray(decel_start, dtype=float)
-    t_e = np.asarray(duration, dtype=float)
-    t_d = t_e - t_v
-    tc = np.minimum(np.maximum(t, 0.0), t_e)
-    u = t_e - tc
-    if sine:
-        # r = t_a / (2 pi) = 1 / omega, written so that tiny ramps cannot overflow.
-        r1 = t_a / (2.0 * math.pi)
-        r2 = t_d / (2.0 * math.pi)
-        # Only the samples inside a ramp use its phase angle; the others get 0, so a
-        # subnormal ramp time cannot overflow (and 0 * inf cannot make NaN).
-        x1 = np.where(tc < t_a, tc, 0.0) * (2.0 * math.pi) / np.where(t_a > 0.0, t_a, 1.0)
-        x2 = np.where(u < t_d, u, 0.0) * (2.0 * math.pi) / np.where(t_d > 0.0, t_d, 1.0)
-        c1, c2 = np.cos(x1), np.cos(x2)
-        s1 = acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1)
-        v1 = acceleration * (0.5 * tc - 0.5 * np.sin(x1) * r1)
-        a1 = acceleration * (0.5 - 0.5 * c1)
-        s3 = distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2)
-        v3 = deceleration * (0.5 * u - 0.5 * np.sin(x2) * r2)
-        a3 = -deceleration * (0.5 - 0.5 * c2)
-    else:
-        s1 = 0.5 * acceleration * tc * tc
-        v1 = acceleration * tc
-        a1 = acceleration + 0.0 * tc
-        s3 = distance - 0.5 * deceleration * u * u
-        v3 = deceleration * u
-        a3 = -deceleration + 0.0 * u
-    s2 = velocity * (tc - 0.5 * t_a)
-    in1 = tc < t_a
-    in3 = tc > t_v
-    s = np.where(in1, s1, np.where(in3, s3, s2))
-    v = np.where(in1, v1, np.where(in3, v3, velocity + 0.0 * tc))
-    a = np.where(in1, a1, np.where(in3, a3, 0.0))
-    rest = (t < 0.0) | (t >= t_e)
-    if np.any(rest):
-        s = np.where(t >= t_e, distance + 0.0 * s, np.where(t < 0.0, 0.0, s))
-        v = np.where(rest, 0.0, v)
-        a = np.where(rest, 0.0, a)
-    return s, v, a
-
-
-def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, deceleration):
-    """One axis at one time in plain floats: :func:`sample_arrays` for a scalar ``t``.
-
-    The same formulas, in the same order of operations, and the same clamping (at rest at
-    0 before 0 and at ``distance`` from ``t_e`` on), but only the formula of ``t``'s phase
-    is evaluated, with :mod:`math` instead of numpy: a stream's producer samples one time
-    per tick, where numpy's per-call overhead would dominate. The values equal those of
-    :func:`sample_arrays` bit for bit wherever ``math.cos``/``math.sin`` equal numpy's.
-
-    :param sine: ``True`` for the sine-squared profile, ``False`` for the trapezoid.
-    :param t: time in seconds (float).
-    :param distance: signed distance; ``velocity``, ``acceleration``, ``deceleration`` the
-        signed peaks; ``t_a``, ``t_v``, ``t_e`` the phase times (floats).
-    :returns: ``(s, v, a)`` as floats.
-    """
-    if t < 0.0:
-        return 0.0, 0.0, 0.0
-    if t >= t_e:
-        return distance + 0.0, 0.0, 0.0
-    tc = min(max(t, 0.0), t_e)     # (as the array path; NaN stays NaN)
-    if tc < t_a:
-        if sine:
-            r1 = t_a / (2.0 * math.pi)
-            x1 = tc * (2.0 * math.pi) / t_a
-            c1 = math.cos(x1)
-            return (acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1),
-                    acceleration * (0.5 * tc - 0.5 * math.sin(x1) * r1),
-                    acceleration * (0.5 - 0.5 * c1))
-        return 0.5 * acceleration * tc * tc, acceleration * tc, acceleration + 0.0 * tc
-    if tc > t_v:
-        u = t_e - tc
-        if sine:
-            t_d = t_e - t_v
-            r2 = t_d / (2.0 * math.pi)
-            x2 = (u if u < t_d else 0.0) * (2.0 * math.pi) / (t_d if t_d > 0.0 else 1.0)
-            c2 = math.cos(x2)
-            return (distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2),
-                    deceleration * (0.5 * u - 0.5 * math.sin(x2) * r2),
-                    -deceleration * (0.5 - 0.5 * c2))
-        return distance - 0.5 * deceleration * u * u, deceleration * u, -deceleration + 0.0 * u
-    return velocity * (tc - 0.5 * t_a), velocity + 0.0 * tc, 0.0
-
-
-def _sine_ramp_into(tau, q_out, v_out, a_out, q_base, sign, acc, t_r, trig, key):
-    """Write one sine ramp: ``q = q_base + sign s_r``, ``v = v_r``, ``a = sign a_r`` at tau.
-
-    ``s_r``, ``v_r``, ``a_r`` are the acceleration-phase formulas with peak ``acc`` and ramp
-    time ``t_r``; the deceleration phase is the same ramp in ``tau = t_e - t`` with
-    ``sign = -1``. In-place numpy operations keep it to a few passes over the slice.
-    """
-    if key not in trig:
-        # (tau 2 pi) / t_r, not tau (2 pi / t_r): a subnormal ramp time must not
-        # overflow to inf (0 * inf is NaN); tau < t_r keeps x below 2 pi.
-        x = (tau * (2.0 * math.pi)) / t_r
-        trig[key] = (np.cos(x), np.sin(x))
-    c, sn = trig[key]
-    r = t_r / (2.0 * math.pi)
-    cm1 = c - 1.0  # exactly 0 at tau = 0, so q starts exactly at q_base
-    cm1 *= sign * 0.5 * acc * r * r
-    np.multiply(tau, tau, out=q_out)
-    q_out *= sign * 0.25 * acc
-    q_out += cm1
-    q_out += q_base
-    np.multiply(tau, 0.5 * acc, out=v_out)
-    v_out -= sn * (0.5 * acc * r)
-    np.multiply(c, -sign * 0.5 * acc, out=a_out)
-    a_out += sign * 0.5 * acc
-
-
-def sample_sorted(kind, t, offset, distance, accel_time, decel_start, duration, velocity,
-                  acceleration, deceleration, end=None):
-    """Fast path of :func:`sample_arrays` for many axes on one sorted time vector.
-
-    Same values as ``offset + sample_arrays(kind, t[:, None], ...)``, but each sample is
-    evaluated only with the formula of its phase (found per axis with ``searchsorted``), so
-    the work is a few operations per value instead of all three phases.
-
-    :param kind: ``'trapezoid'`` or ``'sine'``.
-    :param t: ``(N,)`` non-decreasing times.
-    :param offset: ``(n,)`` positions at ``s = 0`` (the start).
-    :param distance: ``(n,)`` signed distances; ``velocity``, ``acceleration``,
-        ``deceleration`` ``(n,)`` signed peaks; the phase times ``(n,)``.
-    :param end: ``(n,)`` positions returned from ``duration`` on (default
-        ``offset + distance``; pass the goal to make the end exact).
-    :returns: ``(q, v, a)``, each ``(N, n)``.
-    """
-    sine = shape_factor(kind) == 2.0
-    t = np.asarray(t, dtype=float)
-    n = len(distance)
-    N = t.size
-    end = offset + distance if end is None else end
-    q = np.empty((n, N))
-    v = np.zeros((n, N))    # zero at rest (before the start, after the end)
-    a = np.zeros((n, N))    # and in the cruise phase
-    left = np.searchsorted(t, np.concatenate([[0.0], accel_time, duration])).tolist()
-    right = np.searchsorted(t, decel_start, side='right').tolist()
-    # Per-axis values as Python floats, converted once.
-    offs, dists, tas, tvs, tes, vels, accs, decs, ends = (
-        np.asarray(x, dtype=float).reshape(n).tolist()
-        for x in (offset, distance, accel_time, decel_start, duration, velocity,
-                  acceleration, deceleration, end))
-    i0 = left[0]
-    t2 = None if sine else t * t    # the acceleration ramp's tau^2, shared by the axes
-    multiply = np.multiply
-    trig = {}  # ramp key -> (cos x, sin x): axes sharing a ramp (full sync) share it
-    for i in range(n):
-        i1, i3 = left[1 + i], left[1 + n + i]
-        i2 = min(right[i], i3)
-        qi, vi, ai = q[i], v[i], a[i]
-        q0, t_a, t_v, t_e = offs[i], tas[i], tvs[i], tes[i]
-        if i0:
-            qi[:i0] = q0
-        if i1 > i0:
-            acc = accs[i]
-            if sine:
-                _sine_ramp_into(t[i0:i1], qi[i0:i1], vi[i0:i1], ai[i0:i1], q0, 1.0, acc,
-                                t_a, trig, (i0, i1, t_a))
-            else:
-                # q = q0 + acc t^2 / 2, v = acc t, a = acc.
-                qs = qi[i0:i1]
-                multiply(t2[i0:i1], 0.5 * acc, out=qs)
-                qs += q0
-                multiply(t[i0:i1], acc, out=vi[i0:i1])
-                ai[i0:i1] = acc
-        if i2 > i1:
-            vel = vels[i]
-            qs = qi[i1:i2]
-            multiply(t[i1:i2], vel, out=qs)
-            qs += q0 - 0.5 * vel * t_a
-            vi[i1:i2] = vel
-        if i3 > i2:
-            u = t_e - t[i2:i3]
-            dec, q_end = decs[i], q0 + dists[i]
-            if sine:
-                _sine_ramp_into(u, qi[i2:i3], vi[i2:i3], ai[i2:i3], q_end, -1.0, dec,
-                                t_e - t_v, trig, (i2, i3, t_e, t_v))
-            else:
-                # u = t_e - t: q = q_end - dec u^2 / 2, v = dec u, a = -dec.
-                vs, qs = vi[i2:i3], qi[i2:i3]
-                multiply(u, dec, out=vs)
-                multiply(u, vs, out=qs)
-                qs *= -0.5
-                qs += q_end
-                ai[i2:i3] = -dec
-        if i3 < N:
-            qi[i3:] = ends[i]
-    return q.T, v.T, a.T
 
 
 class Profile:
@@ -420,12 +214,20 @@ class Profile:
         :returns: ``(s, v, a)``: floats for a float ``t``, arrays of ``t``'s shape otherwise.
         """
         sgn = self.direction
-        s, v, a = sample_arrays(self.kind, t, self.distance, self.accel_time,
-                                self.decel_start, self.duration, sgn * self.peak_velocity,
-                                sgn * self.peak_acceleration, sgn * self.peak_deceleration)
-        if np.ndim(t) == 0:
-            return float(s), float(v), float(a)
-        return s, v, a
+        if isinstance(t, (float, int)):
+            return sample_axis(self.kind == 'sine', float(t), self.distance, self.accel_time,
+                               self.decel_start, self.duration, sgn * self.peak_velocity,
+                               sgn * self.peak_acceleration, sgn * self.peak_deceleration)
+        tt = np.asarray(t, dtype=float)
+        rows = axis_table(0.0, self.distance, self.distance, self.accel_time,
+                          self.decel_start, self.duration, sgn * self.peak_velocity,
+                          sgn * self.peak_acceleration, sgn * self.peak_deceleration)
+        out = np.empty((3, tt.size, 1))
+        sample_axes(self.kind == 'sine', False, np.ascontiguousarray(tt.reshape(-1)), rows,
+                    rows[0], out)
+        if tt.ndim == 0:
+            return tuple(float(x) for x in out[:, 0, 0])
+        return tuple(x.reshape(tt.shape) for x in out)
 
     def __repr__(self):
         return (f'Profile({self.kind!r}, distance={self.distance:g}, t_a={self.accel_time:g},'

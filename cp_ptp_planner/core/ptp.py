@@ -43,14 +43,15 @@ import numpy as np
 from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
+from cp_ptp_planner.core.profile_kernels import axis_table, sample_axes, sample_axes_at
 from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, decel_start,
                                           MIN_DISTANCE, min_ramp_timing, planned_distance,
-                                          Profile, sample_arrays, sample_axis, sample_sorted,
-                                          shape_factor, stretched_axis, time_optimal_axis)
+                                          Profile, shape_factor, stretched_axis,
+                                          time_optimal_axis)
 
 _DURATION_RTOL = 1e-9
-# From this many sorted samples on, sample() takes the per-phase fast path.
-_SORTED_MIN = 16
+# The kernels' progress row where there is no shared progress (not fully synchronous).
+_NO_PROGRESS = np.zeros(9)
 
 
 class SyncMode(str, Enum):
@@ -252,21 +253,19 @@ class AxesTrajectory:
 
     The trapezoid and sine-squared :class:`PTPTrajectory` and the double-S
     :class:`~cp_ptp_planner.core.ptp_jerk.JerkPTPTrajectory` are built on it. It holds the
-    common attributes and the sampling; a subclass supplies the profile formulas:
+    common attributes and the sampling. Sampling is compiled
+    (:mod:`cp_ptp_planner.core.profile_kernels`): one kernel call evaluates every axis at
+    one float time (a stream's tick) or over a whole time vector (sorted or not), each
+    sample with the formula of its phase, from a per-axis table built once per
+    trajectory. In ``'full'`` synchronisation every axis is ``start + lambda(t) (goal -
+    start)``, and the shared progress ``lambda`` is evaluated once per time for all axes.
+    A subclass supplies:
 
-    - ``_closed_form(t, with_jerk)``: every phase's formula at ``(N, 1)`` times, the
-      positions relative to the start (any order of times, one float);
-    - ``_sorted(t, with_jerk)``: the fast path on sorted times, each sample evaluated with
-      its phase's formula only;
-    - ``_progress(t, with_jerk)``: in ``'full'`` synchronisation, the shared progress
-      ``lambda(t)`` from 0 to 1 as ``(N, 1)`` arrays: every axis is
-      ``start + lambda(t) (goal - start)``, so sorted samples evaluate the profile once
-      for all axes;
-    - ``_make_profiles()``: the per-axis 1-D profile objects;
-    - ``_axis_rows()`` and ``_axes_at(t, rows, with_jerk)``: the scalar path, for one float
-      ``t`` (a stream's producer samples one time per tick): the per-axis parameters as
-      tuples of floats (built once), and every axis's values at ``t`` in plain floats, the
-      closed form's formulas without numpy calls.
+    - ``_make_tables()``: ``(rows, progress)``, the kernels' per-axis table and the
+      progress row (used in ``'full'`` synchronisation);
+    - ``_at(t, rows, progress, out)`` and ``_grid(t, rows, progress, out)``: the profile's
+      one-time and time-vector kernels, filling ``out`` ``(3 or 4, N, n)``;
+    - ``_make_profiles()``: the per-axis 1-D profile objects.
     """
 
     def _init_axes(self, start, goal, kind, sync, phase_times, max_velocity,
@@ -285,7 +284,7 @@ class AxesTrajectory:
         self.minimum_duration = (self.duration if minimum_duration is None
                                  else float(minimum_duration))
         self._profiles = None
-        self._rows = None         # per-axis floats of the scalar path, built on first use
+        self._tables = None       # the kernels' per-axis table, built on first use
 
     @property
     def n_joints(self):
@@ -300,50 +299,20 @@ class AxesTrajectory:
         return self._profiles
 
     def _sample(self, t, with_jerk):
+        tables = self._tables
+        if tables is None:
+            tables = self._tables = self._make_tables()
+        rows, progress = tables
         if isinstance(t, (float, int)):      # (numpy's float64 is a float)
-            return self._at(float(t), with_jerk)
+            # One time (a stream's tick): one kernel call, no other numpy work.
+            out = np.empty((4 if with_jerk else 3, rows.shape[0]))
+            self._at(float(t), rows, progress, out)
+            return tuple(out)
         scalar = np.ndim(t) == 0
-        tt = np.asarray(t, dtype=float).reshape(-1)
-        if tt.size >= _SORTED_MIN and np.all(tt[1:] >= tt[:-1]):
-            if self.sync is SyncMode.FULL:
-                return self._line(tt, with_jerk)
-            return self._sorted(tt, with_jerk)
-        tt = tt.reshape(-1, 1)
-        out = self._closed_form(tt, with_jerk)
-        q = np.where(tt >= self.phase_times[:, 2], self.goal, self.start + out[0])
-        out = (q,) + tuple(out[1:])
-        if scalar:
-            return tuple(x[0] for x in out)
-        return out
-
-    def _at(self, t, with_jerk):
-        """One float ``t``: the closed form per axis in plain floats, clamped the same way.
-
-        Equal to the array path's values (bit for bit wherever ``math``'s trigonometric
-        functions equal numpy's); only the three (four with the jerk) result arrays are
-        numpy objects.
-        """
-        rows = self._rows
-        if rows is None:
-            rows = self._rows = (list(zip(self.start.tolist(), self.goal.tolist(),
-                                          self.phase_times[:, 2].tolist())),
-                                 self._axis_rows())
-        ends, params = rows
-        values = self._axes_at(t, params, with_jerk)
-        # From its t_e on an axis reads its goal exactly, not start + distance.
-        q = [q1 if t >= t_e else q0 + x[0] for (q0, q1, t_e), x in zip(ends, values)]
-        return (np.array(q),) + tuple(np.array(x) for x in list(zip(*values))[1:])
-
-    def _line(self, t, with_jerk):
-        """Sorted samples of a fully synchronous motion: ``q = start + lambda(t) s``."""
-        dist = planned_distance(self.distance)
-        # Axis-major (n, N) products: numpy's inner loops then run over the samples.
-        out = [np.multiply.outer(dist, x[:, 0]) for x in self._progress(t, with_jerk)]
-        q = out[0]
-        q += self.start[:, None]
-        # The goal exactly, not start + 1 * s.
-        q[:, np.searchsorted(t, self.phase_times[0, 2]):] = self.goal[:, None]
-        return tuple(x.T for x in out)
+        tt = np.ascontiguousarray(t, dtype=float).reshape(-1)
+        out = np.empty((4 if with_jerk else 3, tt.size, rows.shape[0]))
+        self._grid(tt, rows, progress, out)
+        return tuple(out[:, 0]) if scalar else tuple(out)
 
     def sample(self, t):
         """Joint positions, velocities and accelerations at ``t``, clamped to the motion.
@@ -383,32 +352,24 @@ class PTPTrajectory(AxesTrajectory):
         self.peak_velocity, self.peak_acceleration, self.peak_deceleration = peaks
         self._signed = tuple(np.sign(self.distance) * peaks)
 
-    def _axis_rows(self):
-        t_a, t_v, t_e = self.phase_times.T.tolist()
-        return list(zip(self.distance.tolist(), t_a, t_v, t_e,
-                        *(x.tolist() for x in self._signed)))
+    def _make_tables(self):
+        t_a, t_v, t_e = self.phase_times.T
+        rows = axis_table(self.start, self.goal, planned_distance(self.distance), t_a, t_v,
+                          t_e, *self._signed)
+        if self.sync is not SyncMode.FULL:
+            return rows, _NO_PROGRESS
+        t_a, t_v, t_e = self.phase_times[0].tolist()
+        peaks = _peaks(self._k, 1.0, t_a, t_v, t_e)
+        return rows, axis_table(0.0, 1.0, 1.0, t_a, t_v, t_e, *peaks)[0]
 
-    def _axes_at(self, t, rows, with_jerk):
-        sine = self._k == 2.0
-        return [sample_axis(sine, t, *row) for row in rows]
+    def _at(self, t, rows, progress, out):
+        sample_axes_at(self._k == 2.0, self.sync is SyncMode.FULL, t, rows, progress, out)
+
+    def _grid(self, t, rows, progress, out):
+        sample_axes(self._k == 2.0, self.sync is SyncMode.FULL, t, rows, progress, out)
 
     def _make_profiles(self):
         return [Profile(self.profile, d, *pt) for d, pt in zip(self.distance, self.phase_times)]
-
-    def _closed_form(self, t, with_jerk):
-        t_a, t_v, t_e = self.phase_times.T
-        return sample_arrays(self.profile, t, self.distance, t_a, t_v, t_e, *self._signed)
-
-    def _sorted(self, t, with_jerk):
-        t_a, t_v, t_e = self.phase_times.T
-        return sample_sorted(self.profile, t, self.start, self.distance, t_a, t_v, t_e,
-                             *self._signed, end=self.goal)
-
-    def _progress(self, t, with_jerk):
-        t_a, t_v, t_e = self.phase_times[0].tolist()
-        peaks = _peaks(self._k, 1.0, t_a, t_v, t_e)
-        return sample_sorted(self.profile, t, np.zeros(1), np.ones(1), [t_a], [t_v], [t_e],
-                             *([x] for x in peaks))
 
 
 def _peaks(k, distance, t_a, t_v, t_e):

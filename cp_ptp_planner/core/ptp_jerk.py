@@ -23,13 +23,16 @@ acceleration limit is refused.
 
 import numpy as np
 
-from cp_ptp_planner.core.double_s import (double_s_pieces, JERK_PROFILE, JerkProfile,
-                                          sample_double_s, sample_double_s_axis,
-                                          sample_pieces, stretched_axis,
+from cp_ptp_planner.core.double_s import (JERK_PROFILE, JerkProfile, stretched_axis,
                                           time_optimal_axis)
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.profile_kernels import (double_s_table, sample_double_s_axes,
+                                                 sample_double_s_axes_at)
 from cp_ptp_planner.core.profiles import planned_distance
 from cp_ptp_planner.core.ptp import _magnitudes, AxesTrajectory, SyncMode
+
+# The kernels' progress row where there is no shared progress (not fully synchronous).
+_NO_PROGRESS = np.zeros(7)
 
 
 class JerkPTPTrajectory(AxesTrajectory):
@@ -61,7 +64,6 @@ class JerkPTPTrajectory(AxesTrajectory):
         # Fully synchronous: every axis is start + lambda(t) (goal - start), so one profile
         # lambda from 0 to 1 (jerk progress_jerk, 0 when no axis moves) serves all of them.
         self._progress_jerk = 0.0 if progress_jerk is None else float(progress_jerk)
-        self._pieces = None       # per-piece coefficients, built by the first sorted sample
 
     def _make_profiles(self):
         return [JerkProfile(d, t_j, pt[0], pt[2], j, max_velocity=vm, max_acceleration=am,
@@ -70,32 +72,21 @@ class JerkPTPTrajectory(AxesTrajectory):
                     self._dist, self.jerk_times, self.phase_times, self.peak_jerk,
                     self.max_velocity, self.max_acceleration, self.max_jerk)]
 
-    def _axis_rows(self):
-        t_a, _, t_e = self.phase_times.T.tolist()
-        return list(zip(self._dist.tolist(), self._signed_jerk.tolist(),
-                        self.jerk_times.tolist(), t_a, t_e))
-
-    def _axes_at(self, t, rows, with_jerk):
-        return [sample_double_s_axis(t, *row, with_jerk) for row in rows]
-
-    def _closed_form(self, t, with_jerk):
+    def _make_tables(self):
         t_a, _, t_e = self.phase_times.T
-        return sample_double_s(t, self._dist, self._signed_jerk, self.jerk_times, t_a, t_e,
-                               4 if with_jerk else 3)
+        rows = double_s_table(self.start, self.goal, self._dist, self._signed_jerk,
+                              self.jerk_times, t_a, t_e)
+        if self.sync is not SyncMode.FULL:
+            return rows, _NO_PROGRESS
+        t_a, _, t_e = self.phase_times[0].tolist()
+        return rows, double_s_table(0.0, 1.0, 1.0, self._progress_jerk,
+                                    float(self.jerk_times[0]), t_a, t_e)[0]
 
-    def _sorted(self, t, with_jerk):
-        if self._pieces is None:
-            t_a, _, t_e = self.phase_times.T
-            self._pieces = double_s_pieces(self.start, self._dist, self._signed_jerk,
-                                           self.jerk_times, t_a, t_e, end=self.goal)
-        return sample_pieces(self._pieces, t, with_jerk=with_jerk)
+    def _at(self, t, rows, progress, out):
+        sample_double_s_axes_at(self.sync is SyncMode.FULL, t, rows, progress, out)
 
-    def _progress(self, t, with_jerk):
-        if self._pieces is None:
-            t_a, _, t_e = self.phase_times[0]
-            self._pieces = double_s_pieces(0.0, 1.0, self._progress_jerk, self.jerk_times[0],
-                                           t_a, t_e)
-        return sample_pieces(self._pieces, t, with_jerk=with_jerk)
+    def _grid(self, t, rows, progress, out):
+        sample_double_s_axes(self.sync is SyncMode.FULL, t, rows, progress, out)
 
     def sample_jerk(self, t):
         """Like :meth:`sample`, plus the joint jerks (piecewise constant).
