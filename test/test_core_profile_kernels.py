@@ -57,9 +57,10 @@ def test_kernels_equal_the_numpy_closed_form_at_every_boundary(sync, motion, ext
                                        t_e - t_j, t_e])
             away = np.min(np.abs(t[:, None] - switches[None, :]), axis=1) > 1e-9
             np.testing.assert_array_equal(got[3][away], want[3][away])
-        # The ends exactly: the start at 0, every axis's goal from its own t_e on.
+        # The ends exactly: the start at 0 (an axis with t_e = 0 is at its goal), every
+        # axis's goal from its own t_e on.
         q0 = seg.sample(0.0)[0]
-        assert np.array_equal(q0, seg.start)
+        assert np.array_equal(q0, np.where(seg.phase_times[:, 2] > 0.0, seg.start, seg.goal))
         late = t[:, None] >= seg.phase_times[:, 2]
         q = seg.sample(t)[0]
         assert np.array_equal(q[late], np.broadcast_to(seg.goal, q.shape)[late])
