@@ -32,7 +32,8 @@ Peak values (``peak_velocity``, ``peak_acceleration``, ``peak_deceleration``) ar
 (>= 0); ``direction`` is the sign of ``distance`` and ``sample`` returns signed values.
 Sampling is clamped: before 0 the axis rests at 0, from ``t_e`` on it rests at ``distance``
 (velocity and acceleration 0 there; inside, accelerations are right-continuous, so a
-trapezoid has ``a(0) = +a_max``).
+trapezoid has ``a(0) = +a_max``). The sampling formulas are compiled kernels
+(:mod:`cp_ptp_planner.core.profile_kernels`; :func:`sample_axis` is the one-axis kernel).
 """
 
 import math
