@@ -20,7 +20,7 @@ from cp_ptp_planner.core.double_s import make_jerk_profile
 from cp_ptp_planner.core.profiles import make_profile, sample_axis
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
 
-KERNELS = ['sin_cos', 'sample_axis', 'sample_double_s_axis', 'sample_axes', 'sample_axes_at',
+KERNELS = ['sample_axis', 'sample_double_s_axis', 'sample_axes', 'sample_axes_at',
            'sample_double_s_axes', 'sample_double_s_axes_at']
 
 
@@ -75,8 +75,8 @@ def test_kernels_equal_the_numpy_closed_form_at_every_boundary(sync, motion, ext
        ts=st.lists(st.floats(-1.0, 7.0), min_size=1, max_size=20))
 def test_one_axis_kernel_equals_the_python_float_function(sine, dist, ta, tv, td, peaks, ts):
     # The compiled one-axis formula against the pure-Python one it replaced: the same
-    # operations in the same order, so the same floats for the trapezoid; the sine's
-    # sin_cos is within 1 ulp of the C library's sin and cos that Python used.
+    # operations in the same order and the same C library's sin and cos, so the same
+    # floats for the trapezoid; the sine to 1e-12.
     t_a, t_v = ta, ta + tv
     t_e = t_v + td
     sgn = np.sign(dist)
@@ -156,28 +156,3 @@ def test_kernels_are_compiled_once_at_import_and_release_the_gil():
         k = getattr(profile_kernels, name)
         assert len(k.signatures) == 1, name
         assert k.targetoptions['nogil'] is True
-
-
-def test_sin_cos_is_within_one_ulp_of_the_c_library():
-    # Every angle a ramp can ask for (0 <= x <= 2 pi and a little beyond), the quadrant
-    # boundaries and the floats beside them, tiny and subnormal angles.
-    rng = np.random.default_rng(11)
-    x = [0.0, 5e-324, 1e-300, 1e-8, 1e-5, np.nextafter(1e-5, 0.0)]
-    for k in range(1, 6):
-        b = k * math.pi / 2
-        x += [np.nextafter(b, 0.0), b, np.nextafter(b, 9.0), b + 1e-7, b - 1e-12]
-    x += rng.uniform(0.0, 2.0 * math.pi, 20000).tolist()
-    x += np.linspace(0.0, 2.0 * math.pi * (1 + 1e-9), 4001).tolist()
-    equal = 0
-    for v in x:
-        s, c = profile_kernels.sin_cos(v)
-        want_s, want_c = math.sin(v), math.cos(v)
-        assert abs(s - want_s) <= math.ulp(want_s), v
-        assert abs(c - want_c) <= math.ulp(want_c), v
-        equal += s == want_s and c == want_c
-    assert equal >= 0.9 * len(x)
-    # Mistyped quadrant signs or coefficients would be far off: spot values.
-    assert profile_kernels.sin_cos(0.0) == (0.0, 1.0)
-    np.testing.assert_allclose(profile_kernels.sin_cos(math.pi), (0.0, -1.0), atol=1e-15)
-    np.testing.assert_allclose(profile_kernels.sin_cos(4.0), (math.sin(4.0), math.cos(4.0)),
-                               rtol=0, atol=2e-16)

@@ -42,64 +42,6 @@ DOUBLE_S_COLUMNS = 7
 _TWO_PI = 2.0 * math.pi
 
 
-# fdlibm's (Sun's freely distributable libm) pi / 2 in 33-bit pieces for the range
-# reduction, and the coefficients of its sine and cosine kernels on [-pi / 4, pi / 4].
-_PIO2_1 = 1.57079632673412561417e+00
-_PIO2_1T = 6.07710050650619224932e-11
-_PIO2_2 = 6.07710050630396597660e-11
-_PIO2_2T = 2.02226624879595063154e-21
-_INV_PIO2 = 6.36619772367581382433e-01
-_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, \
-    -1.98412698298579493134e-04
-_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, \
-    1.58969099521155010221e-10
-_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, \
-    2.48015872894767294178e-05
-_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, \
-    -1.13596475577881948265e-11
-
-
-@kernel('UniTuple(float64, 2)(float64)', inline='always')
-def sin_cos(x):
-    """``(sin x, cos x)`` of a ramp's phase angle ``0 <= x < 8`` (compiled).
-
-    fdlibm's method: ``x = n pi / 2 + y`` with ``pi / 2`` in two 33-bit pieces (a third
-    piece where ``y`` is tiny, near a multiple of ``pi / 2``), ``y`` kept as a head and a
-    tail, and fdlibm's polynomial kernels for ``sin y`` and ``cos y`` on
-    ``[-pi / 4, pi / 4]``; the quadrant ``n mod 4`` picks the signs. Within 1 ulp of the
-    C library's ``sin`` and ``cos`` (equal to them on about 97 % of angles), and both
-    from one reduction at about half the cost of the two library calls.
-    """
-    n = int(x * _INV_PIO2 + 0.5)
-    fn = float(n)
-    r = x - fn * _PIO2_1        # exact for these small n
-    w = fn * _PIO2_1T
-    y = r - w
-    if abs(y) < 1e-5:           # cancellation near a multiple of pi / 2: one more piece
-        t = r
-        w = fn * _PIO2_2
-        r = t - w
-        w = fn * _PIO2_2T - ((t - r) - w)
-        y = r - w
-    y_lo = (r - y) - w
-    z = y * y
-    v = z * y
-    poly = _S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))
-    sn = y - ((z * (0.5 * y_lo - v * poly) - y_lo) - v * _S1)
-    poly = z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
-    hz = 0.5 * z
-    ww = 1.0 - hz
-    cs = ww + (((1.0 - ww) - hz) + (z * poly - y * y_lo))
-    quadrant = n & 3
-    if quadrant == 0:
-        return sn, cs
-    if quadrant == 1:
-        return cs, -sn
-    if quadrant == 2:
-        return -sn, -cs
-    return -cs, sn
-
-
 @kernel('UniTuple(float64, 3)(boolean, float64, float64, float64, float64, float64, '
         'float64, float64, float64)', inline='always')
 def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, deceleration):
@@ -123,7 +65,7 @@ def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, decele
             # subnormal ramp time must not overflow.
             r1 = t_a / _TWO_PI
             x1 = tc * _TWO_PI / t_a
-            s1, c1 = sin_cos(x1)
+            s1, c1 = math.sin(x1), math.cos(x1)
             return (acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1),
                     acceleration * (0.5 * tc - 0.5 * s1 * r1),
                     acceleration * (0.5 - 0.5 * c1))
@@ -134,7 +76,7 @@ def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, decele
             t_d = t_e - t_v
             r2 = t_d / _TWO_PI
             x2 = (u if u < t_d else 0.0) * _TWO_PI / (t_d if t_d > 0.0 else 1.0)
-            s2, c2 = sin_cos(x2)
+            s2, c2 = math.sin(x2), math.cos(x2)
             return (distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2),
                     deceleration * (0.5 * u - 0.5 * s2 * r2),
                     -deceleration * (0.5 - 0.5 * c2))
