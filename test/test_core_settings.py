@@ -141,6 +141,28 @@ def test_jerk_parameters():
         PlannerSettings(joint_max_jerk=(1.0,) * 4).check_against_model(NAMES, LOWER, UPPER)
 
 
+@pytest.mark.parametrize('stream, request_, expected', [
+    (50, 10, 10),       # the defaults: below the stream
+    (50, 49, 49),
+    (50, 50, 49),       # never at the stream's priority: capped one below it
+    (20, 98, 19),
+    (1, 10, 0),         # nothing below the stream's lowest real-time priority
+    (0, 10, 0),         # the stream at normal scheduling: the requests too
+    (50, 0, 0),         # asked for normal scheduling
+])
+def test_request_priority_stays_below_the_stream(stream, request_, expected):
+    s = PlannerSettings(stream_priority=stream, request_priority=request_)
+    assert s.request_scheduling_priority == expected
+    assert PlannerSettings().request_priority == 10
+
+
+def test_request_priority_range_is_refused_with_the_reason():
+    for value in (-1, 99):
+        with pytest.raises(InvalidInputError, match='request_priority'):
+            PlannerSettings().with_changes({'request_priority': value})
+    assert 'request_priority' not in LIVE_PARAMETERS
+
+
 def test_with_changes_returns_a_new_object_and_keeps_the_old():
     s = PlannerSettings()
     t = s.with_changes({'ptp.velocity_scaling': 0.25})

@@ -1,15 +1,23 @@
-"""trajectory_server tests that need the node object: a broken planner, a raising callback.
+"""trajectory_server tests that need the node object: a broken planner, a raising callback,
+the thread that plans the request topics.
 
 Both nodes run in this process (:func:`rig.inprocess_rig`) so that a test can monkeypatch
 the server; everything else is tested with the nodes in their own processes
 (``test_ros_server.py``).
 """
 
+import os
+import threading
+
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
+import numpy as np
+import pinocchio as pin
 import pytest
 from rig import check_stream, inprocess_rig, NS, values_of
+
+from cp_ptp_planner.ros.setpoint_stream import set_realtime
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
@@ -64,3 +72,66 @@ def test_a_raising_joint_states_callback_does_not_stop_the_stream(clean, monkeyp
     rig.wait_at(q0 + 0.1)
     check_stream(rig, q0 + 0.1)
     assert rig.server._stream_thread.is_alive()
+
+
+def _fifo_allowed(priority):
+    """Tell whether this process may give a thread SCHED_FIFO ``priority`` (a throwaway one)."""
+    out = []
+    thread = threading.Thread(target=lambda: out.append(
+        set_realtime(priority, threading.get_native_id()) is None))
+    thread.start()
+    thread.join()
+    return out[0]
+
+
+def test_topic_requests_are_planned_by_the_request_thread_one_at_a_time_with_services(
+        clean, monkeypatch):
+    # A ~/lin is taken and planned by the server's request thread (no executor round
+    # trip), at request_priority where the process may; a ~/move_lin called while it plans
+    # (the executor's thread) begins planning only after the topic request's planning ended.
+    rig = clean
+    server = rig.server
+    q0 = rig.q()
+    tcp = rig.tcp(q0)
+    first = pin.SE3(tcp.rotation, tcp.translation + np.array([0.0, 0.05, 0.0]))
+    original = server.planner.plan_lin
+    calls, planning, release = [], threading.Event(), threading.Event()
+
+    def recording(q, goal, **kwargs):
+        calls.append(('begin', threading.current_thread().name, os.sched_getscheduler(0),
+                      os.sched_getparam(0).sched_priority))
+        if len(calls) == 1:
+            planning.set()
+            assert release.wait(20.0)
+        try:
+            return original(q, goal, **kwargs)
+        finally:
+            calls.append(('end', threading.current_thread().name))
+    monkeypatch.setattr(server.planner, 'plan_lin', recording)
+    rig.pub(PoseStamped, 'lin').publish(rig.pose_msg(first))
+    assert planning.wait(20.0)
+    answer = []
+    caller = threading.Thread(target=lambda: answer.append(rig.call(
+        GetPlan, 'move_lin', GetPlan.Request(goal=rig.pose_msg(tcp)))))
+    caller.start()
+    try:
+        # The service is dispatched by the executor meanwhile, and waits for the lock.
+        assert not rig.wait_for(lambda: len(calls) > 1, 1.0), calls
+    finally:
+        release.set()
+        caller.join(40.0)
+    assert answer and len(answer[0].plan.poses) > 0
+    requests = f'{server.get_name()}_requests'
+    assert [c[:2] for c in calls] == [('begin', requests), ('end', requests),
+                                      ('begin', calls[2][1]), ('end', calls[2][1])]
+    assert calls[2][1] != requests
+    priority = server.settings.request_scheduling_priority
+    assert priority == 10
+    if _fifo_allowed(priority):
+        assert calls[0][2:] == (os.SCHED_FIFO, priority)
+    else:
+        assert calls[0][2] == os.SCHED_OTHER
+    assert calls[2][2] == os.SCHED_OTHER        # the executor's threads are not raised
+    monkeypatch.undo()
+    assert rig.wait_idle()
+    rig.wait_at(q0)

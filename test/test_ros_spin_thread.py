@@ -1,4 +1,4 @@
-"""node_main.SpinThread / settle_executor / ThreadTimer / SubscriptionPoller."""
+"""node_main: SpinThread, settle_executor, ThreadTimer, SubscriptionPoller and -Dispatcher."""
 
 import os
 import threading
@@ -13,7 +13,8 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int32
 
 from cp_ptp_planner.ros.node_main import (handed_out_callbacks, next_deadline, SpinThread,
-                                          SubscriptionPoller, ThreadTimer)
+                                          SubscriptionDispatcher, SubscriptionPoller,
+                                          ThreadTimer)
 
 pytestmark = [pytest.mark.ros]
 
@@ -279,6 +280,68 @@ def test_subscription_poller_refuses_a_period_that_is_not_positive(context):
     sub = node.create_subscription(Int32, 'poller_topic', lambda msg: None, 10)
     with pytest.raises(ValueError, match='period must be > 0 s'):
         SubscriptionPoller(sub, context, lambda: None, 0.0)
+    node.destroy_node()
+
+
+def test_subscription_dispatcher_runs_each_message_in_its_thread_one_at_a_time(context):
+    # No executor spins the node: the dispatcher's thread takes every message of both
+    # subscriptions (queued before it started, and arriving later), in order per topic,
+    # and calls its callback itself, with the lock held, never two at once; a raising
+    # callback goes to on_error and the others still run; stop() ends the thread.
+    node = Node('dispatcher_probe', context=context, start_parameter_services=False)
+    pubs = [node.create_publisher(Int32, f'dispatch_{name}', 50) for name in 'ab']
+    subs = [node.create_subscription(Int32, f'dispatch_{name}', lambda msg: None, 50)
+            for name in 'ab']
+    lock = threading.Lock()
+    seen, errors, threads, inside = {'a': [], 'b': []}, [], set(), []
+
+    def callback(name):
+        def take(msg):
+            assert not lock.acquire(blocking=False)    # held by the dispatcher
+            inside.append(1)
+            threads.add(threading.current_thread().name)
+            seen[name].append(msg.data)
+            if len(inside) > 1:
+                errors.append('two callbacks at once')
+            time.sleep(0.002)
+            inside.pop()
+            if msg.data == 3:
+                raise RuntimeError('callback exploded')
+        return take
+
+    dispatcher = SubscriptionDispatcher(
+        [(subs[0], callback('a')), (subs[1], callback('b'))], context, lock=lock,
+        name='dispatch_probe', on_error=lambda: errors.append('raised'))
+    try:
+        assert _wait_until(lambda: all(p.get_subscription_count() for p in pubs))
+        for i in range(5):
+            pubs[0].publish(Int32(data=i))
+        time.sleep(1.0)     # queued (reliable, depth 50) before the thread starts
+        assert seen == {'a': [], 'b': []}
+        dispatcher.start()
+        assert not dispatcher.realtime and dispatcher.realtime_error is None  # priority 0
+        for i in range(5, 10):
+            pubs[0].publish(Int32(data=i))
+            pubs[1].publish(Int32(data=100 + i))
+        assert _wait_until(lambda: len(seen['a']) == 10 and len(seen['b']) == 5)
+        assert seen['a'] == list(range(10))
+        assert seen['b'] == [100 + i for i in range(5, 10)]
+        assert errors == ['raised']     # message 3 raised; everything after it still ran
+        assert threads == {'dispatch_probe'}
+        assert dispatcher.dispatched == 15 and dispatcher.is_alive()
+    finally:
+        dispatcher.stop(timeout=5.0)
+        assert not dispatcher.is_alive()
+        node.destroy_node()
+
+
+def test_subscription_dispatcher_refuses_a_bad_timeout_or_no_subscription(context):
+    node = Node('dispatcher_probe_2', context=context, start_parameter_services=False)
+    sub = node.create_subscription(Int32, 'dispatch_c', lambda msg: None, 10)
+    with pytest.raises(ValueError, match='timeout must be > 0 s'):
+        SubscriptionDispatcher([(sub, print)], context, timeout=0.0)
+    with pytest.raises(ValueError, match='no subscription'):
+        SubscriptionDispatcher([], context)
     node.destroy_node()
 
 

@@ -207,6 +207,14 @@ PARAMETERS = (
           'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
           'priority and one WARN says so',
           live=False, minimum=0, maximum=99),
+    _spec('request_priority', 'integer', 10,
+          'SCHED_FIFO priority of the thread that plans the request topics (~/ptp, '
+          "~/ptp_pose, ~/lin, ~/circ, ~/spline, ~/lin_path), so the machine's other work "
+          "does not stretch a request's planning; 0: normal scheduling. Capped at "
+          'stream_priority - 1 (the stream always preempts it; normal scheduling when '
+          'stream_priority is 0). Without the right it plans at normal priority and one WARN '
+          'says so',
+          live=False, minimum=0, maximum=98),
     _spec('ptp.profile', 'string', 'trapezoid',
           'PTP velocity profile: trapezoid, sine (sine-squared acceleration) or jerk '
           '(jerk-limited double-S under joint_limits.max_jerk)', live=True,
@@ -411,7 +419,7 @@ _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineS
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
         'sampling_rate', 'stream_process', 'stream_horizon', 'stream_priority',
-        'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
+        'request_priority', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
 
@@ -473,6 +481,7 @@ class PlannerSettings(_FlatSettings):
     stream_process: bool = SPECS['stream_process'].default
     stream_horizon: float = SPECS['stream_horizon'].default
     stream_priority: int = SPECS['stream_priority'].default
+    request_priority: int = SPECS['request_priority'].default
     ptp: PtpSettings = field(default_factory=PtpSettings)
     joint_max_acceleration: tuple = ()
     joint_max_jerk: tuple = ()
@@ -504,6 +513,17 @@ class PlannerSettings(_FlatSettings):
                     raise InvalidInputError(
                         f'parameter {name} has {len(values)} values but joint_names names '
                         f'{len(self.joint_names)} joints; give one value per joint')
+
+    @property
+    def request_scheduling_priority(self):
+        """SCHED_FIFO priority of the request thread: ``request_priority`` below the stream's.
+
+        ``min(request_priority, stream_priority - 1)``, 0 (normal scheduling) when either is
+        0: planning never preempts the setpoint stream.
+        """
+        if not self.stream_priority:
+            return 0
+        return max(0, min(self.request_priority, self.stream_priority - 1))
 
     @property
     def sampling_period(self):

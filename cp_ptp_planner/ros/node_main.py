@@ -7,6 +7,7 @@ exception was never retrieved". :func:`settle_executor` ends an executor in the 
 order; :class:`SpinThread` and :func:`run_node` use it.
 """
 
+import contextlib
 import threading
 import time
 import traceback
@@ -17,7 +18,7 @@ from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from cp_ptp_planner.core.errors import PlanningError
-from cp_ptp_planner.ros.setpoint_stream import sleep_until
+from cp_ptp_planner.ros.setpoint_stream import set_realtime, sleep_until
 
 
 def run_node(node_class, name, args=None, executor_factory=None):
@@ -386,6 +387,117 @@ class SubscriptionPoller(_GuardedLoop):
 
     def stop(self, timeout=5.0):
         """End the thread and join it (an ``on_ready`` in progress finishes first)."""
+        self._stopping.set()
+        try:
+            self._guard.trigger()
+        except Exception:  # noqa: B902  the context is gone: nothing waits on it
+            pass
+        self._join(timeout)
+        try:
+            self._guard.destroy()
+        except Exception:  # noqa: B902  destroyed with its context already
+            pass
+
+
+class SubscriptionDispatcher(_GuardedLoop):
+    """Run the callbacks of subscriptions that no executor spins, in a thread of their own.
+
+    rclpy's ``MultiThreadedExecutor`` hands each message through its wait set, a task and
+    its thread pool: 2-4 ms from the middleware to the callback on a loaded 2-core machine,
+    for a request whose whole budget is 15 ms. Here one thread waits on an rclpy wait set
+    of the subscriptions (and a guard condition for :meth:`stop`) and, at each wake-up,
+    takes their queued messages one at a time, round robin over the subscriptions in the
+    order given, and calls each message's callback itself with ``lock`` held: the
+    callbacks run one after the other, never two at once, in the order of arrival per
+    subscription.
+
+    The subscriptions must belong to a node that no executor spins (an executor would take
+    their messages too). An exception from a callback after the context has shut down or
+    while stopping ends the thread quietly; before, it is handed to ``on_error`` (called
+    inside ``except``) and the dispatching goes on, or, without ``on_error``, ends the
+    thread.
+
+    :param entries: ``(subscription, callback)`` pairs; ``callback(msg)``.
+    :param context: the rclpy context of their node (its ``ok()`` ends the thread).
+    :param lock: held during each callback (``None``: none).
+    :param name: the thread's name.
+    :param on_error: ``None``, or a callable without arguments for a callback that raised.
+    :param timeout: longest single wait (s), > 0: how soon the context's shutdown is seen.
+    :param priority: SCHED_FIFO priority the thread asks for before it dispatches
+        anything (0: normal scheduling); :attr:`realtime` and :attr:`realtime_error` tell
+        the outcome once :meth:`start` has returned.
+    """
+
+    def __init__(self, entries, context, lock=None, name='dispatch', on_error=None,
+                 timeout=0.1, priority=0):
+        if not timeout > 0.0:
+            raise ValueError(f'SubscriptionDispatcher: the timeout must be > 0 s, got '
+                             f'{timeout!r}')
+        self._entries = [(sub, callback) for sub, callback in entries]
+        if not self._entries:
+            raise ValueError('SubscriptionDispatcher: no subscription to dispatch')
+        self._lock = lock
+        self._timeout_ns = int(timeout * 1e9)
+        self._guard = GuardCondition(None, None, context=context)
+        self._wait_set = _rclpy.WaitSet(len(self._entries), 1, 0, 0, 0, 0, context.handle)
+        self.dispatched = 0     #: messages handed to their callbacks so far
+        #: The SCHED_FIFO priority asked for (0: none).
+        self.priority = int(priority)
+        #: ``True`` once the thread runs at the SCHED_FIFO priority asked for.
+        self.realtime = False
+        #: The ``OSError`` when that priority was refused, else ``None``.
+        self.realtime_error = None
+        self._prepared = threading.Event()
+        super().__init__(context, name, on_error)
+
+    def start(self):
+        """Start the thread, wait until it has its scheduling; returns ``self``."""
+        super().start()
+        self._prepared.wait(5.0)
+        return self
+
+    def _run(self):
+        self.realtime_error = set_realtime(self.priority, threading.get_native_id())
+        self.realtime = bool(self.priority) and self.realtime_error is None
+        self._prepared.set()
+        super()._run()
+
+    def _take(self, sub):
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if taken is None else taken[0]
+
+    def _step(self):
+        wait_set = self._wait_set
+        with contextlib.ExitStack() as handles:
+            for sub, _ in self._entries:
+                handles.enter_context(sub.handle)
+            handles.enter_context(self._guard.handle)
+            wait_set.clear_entities()
+            for sub, _ in self._entries:
+                wait_set.add_subscription(sub.handle)
+            wait_set.add_guard_condition(self._guard.handle)
+            wait_set.wait(self._timeout_ns)
+        # Round robin until every queue is empty (a message that arrives meanwhile is
+        # taken too), one callback at a time.
+        while not self._stopping.is_set():
+            taken_any = False
+            for sub, callback in self._entries:
+                msg = self._take(sub)
+                if msg is None:
+                    continue
+                taken_any = True
+                self.dispatched += 1
+                if self._lock is None:
+                    callback(msg)
+                else:
+                    with self._lock:
+                        callback(msg)
+            if not taken_any:
+                return
+
+    def stop(self, timeout=5.0):
+        """End the thread and join it (a callback in progress finishes first)."""
         self._stopping.set()
         try:
             self._guard.trigger()

@@ -234,6 +234,19 @@ def realtime_refusal(priority, error):
             '/etc/security/limits.conf) or set stream_priority 0 to skip the attempt')
 
 
+def request_priority_refusal(priority, error):
+    """One line for a person at a terminal: the request thread's SCHED_FIFO was refused.
+
+    :param priority: the priority asked for (``request_priority``, below the stream's).
+    :param error: the ``OSError`` (or its text).
+    """
+    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    return (f'request_priority {priority}: SCHED_FIFO refused ({reason}); requests are '
+            "planned at normal priority and their latency follows the machine's load. Grant "
+            f'the right (CAP_SYS_NICE, or an rtprio limit of at least {priority}: ulimit -r) '
+            'or set request_priority 0 to skip the attempt')
+
+
 def set_realtime(priority, thread_id=0):
     """Ask for ``SCHED_FIFO`` at ``priority`` for one thread (0: the calling one).
 

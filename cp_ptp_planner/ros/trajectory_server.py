@@ -76,12 +76,13 @@ from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
-from cp_ptp_planner.ros.node_main import run_node, SubscriptionPoller
+from cp_ptp_planner.ros.node_main import (run_node, SubscriptionDispatcher,
+                                          SubscriptionPoller)
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, producer_timing, realtime_refusal, SetpointGrid, start_lead_ns,
-    StreamThread, within_limits)
+    MissedPeriods, producer_timing, realtime_refusal, request_priority_refusal, SetpointGrid,
+    start_lead_ns, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -238,6 +239,15 @@ class TrajectoryServer(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 100)
         self.tcp_pose_pub = self.create_publisher(PoseStamped, '~/tcp_pose', 10)
 
+        # The request topics: on a node of their own that no executor spins, dispatched by
+        # a thread of their own (SubscriptionDispatcher), one request at a time with the
+        # planning services (the planning lock). Their names are resolved by this node.
+        self._plan_lock = threading.Lock()
+        self._request_node = Node(
+            f'{self.get_name()}_requests', namespace=self.get_namespace(),
+            context=self.context, use_global_arguments=False,
+            start_parameter_services=False, enable_rosout=False)
+        self._request_subs = []
         for msg_type, topic, callback, kind in (
                 (JointTrajectory, '~/ptp', self._on_ptp, 'ptp'),
                 (PoseStamped, '~/ptp_pose', self._on_ptp_pose, 'ptp_pose'),
@@ -245,9 +255,11 @@ class TrajectoryServer(Node):
                 (PoseArray, '~/circ', self._on_circ, 'circ'),
                 (Path, '~/spline', self._on_spline, 'spline'),
                 (Path, '~/lin_path', self._on_lin_path, 'lin_path')):
-            self.create_subscription(
-                msg_type, topic, self._safe(callback, kind, self.resolve_topic_name(topic)),
-                REQUEST_QUEUE_DEPTH, callback_group=plan_group)
+            name = self.resolve_topic_name(topic)
+            guarded = self._safe(callback, kind, name)
+            sub = self._request_node.create_subscription(
+                msg_type, name, guarded, REQUEST_QUEUE_DEPTH)
+            self._request_subs.append((sub, guarded))
         self.collision_objects = CollisionObjects(self, self.planner, self.base_frame,
                                                   self._status, self.markers_pub, plan_group)
         if not self.planner.prepare_collisions():
@@ -269,9 +281,10 @@ class TrajectoryServer(Node):
                 (GetPlan, '~/move_lin', self._srv_move_lin, 'lin', plan_group),
                 (GetPlan, '~/move_ptp_pose', self._srv_move_ptp_pose, 'ptp_pose', plan_group),
                 (Trigger, '~/go_home', self._srv_go_home, 'home', plan_group)):
-            self.create_service(
-                srv_type, name, self._safe(callback, kind, self.resolve_service_name(name)),
-                callback_group=group)
+            guarded = self._safe(callback, kind, self.resolve_service_name(name))
+            if group is plan_group:
+                guarded = self._one_request_at_a_time(guarded)
+            self.create_service(srv_type, name, guarded, callback_group=group)
 
         # The grid of setpoint times: t0 + k * period of the node clock. The stream thread
         # runs only while something moves and sleeps to each grid point's deadline.
@@ -282,6 +295,7 @@ class TrajectoryServer(Node):
             self._executor = self._new_executor(self.planner.home())
         self._stream_on = False
         self._status_queue = self._stream = self._stream_thread = None
+        self._request_thread = None
         #: The streaming process (``None``: the stream thread publishes itself).
         self.stream_process = None
         self._lead_ns = 0
@@ -309,6 +323,13 @@ class TrajectoryServer(Node):
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
                 name=f'{self.get_name()}_joint_states',
                 on_error=self._stream_callback_raised).start()
+            self._request_thread = SubscriptionDispatcher(
+                self._request_subs, self.context, lock=self._plan_lock,
+                name=f'{self.get_name()}_requests', on_error=self._dispatch_raised,
+                priority=settings.request_scheduling_priority).start()
+            if self._request_thread.realtime_error is not None:
+                self.get_logger().warning(request_priority_refusal(
+                    settings.request_scheduling_priority, self._request_thread.realtime_error))
             self.get_logger().info(
                 f'ready: {self.robot.name} ({len(self.joint_names)} joints '
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -318,6 +339,7 @@ class TrajectoryServer(Node):
                    f'its producer thread ({self._stream_scheduling()})'
                    if self.stream_process is not None
                    else f', streaming from a thread ({self._stream_scheduling()})')
+                + f', requests planned at {self._request_scheduling()}'
                 + f', on_new_request {settings.on_new_request}, '
                 + ('waiting for joint_states' if self._executor is None
                    else 'starting at home_position'))
@@ -1031,6 +1053,19 @@ class TrajectoryServer(Node):
                 return None
         return guarded
 
+    def _one_request_at_a_time(self, callback):
+        """Wrap a planning service: it runs with the planning lock, as a topic request does.
+
+        The request topics are dispatched by a thread of their own
+        (:class:`~cp_ptp_planner.ros.node_main.SubscriptionDispatcher`), the planning
+        services by the executor: the lock keeps them one at a time, in the order they take
+        it, as one mutually exclusive callback group did.
+        """
+        def serialized(*args):
+            with self._plan_lock:
+                return callback(*args)
+        return serialized
+
     def _on_ptp(self, msg):
         source = self.resolve_topic_name('~/ptp')
         stamp = _request_stamp(msg)
@@ -1260,6 +1295,11 @@ class TrajectoryServer(Node):
                                 'raised (the stream goes on):\n' + traceback.format_exc(),
                                 throttle_duration_sec=1.0)
 
+    def _dispatch_raised(self):
+        """Log a request topic's take that raised (the request is lost, the node goes on)."""
+        self.get_logger().error('taking a request message raised (the requests go on):\n'
+                                + traceback.format_exc(), throttle_duration_sec=1.0)
+
     def _stream_step_raised(self):
         """Log a stream step that raised; nothing was published for it, the stream goes on."""
         self.get_logger().error('setpoint stream error (no setpoint published):\n'
@@ -1272,6 +1312,12 @@ class TrajectoryServer(Node):
     def _stream_scheduling(self):
         """Say the stream thread's scheduling in words (the ready line)."""
         return (f'SCHED_FIFO {self.settings.stream_priority}' if self._stream.realtime
+                else 'normal scheduling')
+
+    def _request_scheduling(self):
+        """Say the request thread's scheduling in words (the ready line)."""
+        thread = self._request_thread
+        return (f'SCHED_FIFO {thread.priority}' if thread.realtime
                 else 'normal scheduling')
 
     def _warn_realtime_refused(self):
@@ -1289,9 +1335,9 @@ class TrajectoryServer(Node):
         return refused
 
     def _stop_threads(self):
-        """End the stream, the status queue, the ``joint_states`` thread and the process."""
-        for thread in (self._stream, self._status_queue, self._stream_thread,
-                       self.stream_process):
+        """End the threads (requests, stream, status, ``joint_states``) and the process."""
+        for thread in (self._request_thread, self._stream, self._status_queue,
+                       self._stream_thread, self.stream_process):
             if thread is not None:
                 thread.stop(timeout=5.0)
 
@@ -1419,6 +1465,7 @@ class TrajectoryServer(Node):
     def destroy_node(self):
         """Stop the stream and its threads, destroy the stream node, then this node."""
         self._stop_threads()
+        self._request_node.destroy_node()
         self._stream_node.destroy_node()
         return super().destroy_node()
 
