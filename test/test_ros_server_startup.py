@@ -404,6 +404,39 @@ def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch,
     assert 'stream_priority 45: SCHED_FIFO refused (Operation not permitted)' in warns[0]
     assert 'ulimit -r' in warns[0] and 'set stream_priority 0' in warns[0]
     assert 'streaming from a thread (normal scheduling)' in err, err
+    # The request thread was refused for the same cause: said in the same line.
+    assert 'requests are planned at normal priority too (request_priority 10)' in warns[0]
+    assert 'requests planned at normal scheduling' in err, err
+
+
+@pytest.mark.timeout(60)
+def test_a_refused_request_priority_alone_is_one_warn(monkeypatch, capfd):
+    # The stream's SCHED_FIFO granted (or refused by the machine itself), the request
+    # thread's refused: one WARN that names request_priority, capped below the stream's.
+    asked, real = [], os.sched_setscheduler
+
+    def refuse_requests(tid, policy, param):
+        asked.append(param.sched_priority)
+        if param.sched_priority == 29:
+            raise PermissionError(1, 'Operation not permitted')
+        return real(tid, policy, param)
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse_requests)
+    monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    with RosHarness() as ros:
+        server = ros.make_node(TrajectoryServer, 'trajectory_server',
+                               {'stream_process': False, 'stream_priority': 30,
+                                'request_priority': 40})
+        stream_ok = server._stream.realtime
+        err = capfd.readouterr().err
+    assert 29 in asked and 40 not in asked      # capped below the stream's priority
+    warns = [line for line in err.splitlines() if 'SCHED_FIFO refused' in line]
+    assert len(warns) == 1, err
+    if stream_ok:
+        assert 'request_priority 29: SCHED_FIFO refused (Operation not permitted)' in warns[0]
+        assert 'ulimit -r' in warns[0] and 'set request_priority 0' in warns[0]
+    else:
+        assert 'requests are planned at normal priority too (request_priority 29)' in warns[0]
+    assert 'requests planned at normal scheduling' in err, err
 
 
 @pytest.mark.timeout(90)

@@ -252,20 +252,27 @@ def test_the_matched_count_remembers_when_it_last_changed(monkeypatch):
 
 
 @pytest.mark.parametrize('lead_ms, period_us, expected_us', [
-    (20, 1000, 2000),       # 1 kHz: the 2 ms margin (more than one period)
-    (20, 2000, 2000),       # 500 Hz: margin and period agree
-    (20, 4000, 4000),       # 250 Hz: one period is longer than the margin
+    (20, 1000, 2000),       # 1 kHz: the 1.75 ms margin and a quarter period
+    (20, 2000, 2250),       # 500 Hz
+    (20, 4000, 2750),       # 250 Hz: less than one period
     (1, 500, 1000),         # a horizon shorter than the margin: never beyond the horizon
-    (10, 16000, 10000),     # 62.5 Hz: one period, capped by the horizon
+    (10, 16000, 5750),      # 62.5 Hz
+    (4, 16000, 4000),       # capped by the horizon
 ])
-def test_a_motion_from_rest_starts_a_margin_and_a_period_ahead_within_the_horizon(
+def test_a_motion_from_rest_starts_a_margin_before_its_earliest_read_within_the_horizon(
         lead_ms, period_us, expected_us):
-    assert start_lead_ns(lead_ms * 1_000_000, period_us * 1000) == expected_us * 1000
+    lead = start_lead_ns(lead_ms * 1_000_000, period_us * 1000)
+    assert lead == expected_us * 1000
+    # The margin is what is left from the choice to the streaming process's earliest read.
+    grid = SetpointGrid(0, period_us * 1000)
+    if lead < lead_ms * 1_000_000:
+        assert grid.read_from_ns(1) - (grid.stamp_ns(1) - lead) == 1_750_000
 
 
-def test_the_start_lead_takes_its_margin_and_periods():
-    assert start_lead_ns(50_000_000, 1_000_000, margin=0.012, periods=3) == 12_000_000
-    assert start_lead_ns(50_000_000, 1_000_000, margin=0.001, periods=3) == 3_000_000
+def test_the_start_lead_takes_its_margin():
+    assert start_lead_ns(50_000_000, 1_000_000, margin=0.012) == 12_250_000
+    assert start_lead_ns(50_000_000, 4_000_000, margin=0.001) == 2_000_000
+    assert start_lead_ns(50_000_000, 4_000_000, margin=0.0) == 1_000_000
 
 
 @pytest.mark.parametrize('period_ns', [1_000_000, 4_000_000, 3_333_333])

@@ -29,10 +29,10 @@ _PR_SET_TIMERSLACK = 29
 STREAM_PRIORITY = 50
 #: A wake-up later than this fraction of a period goes on with the grid point then due.
 LATE_FRACTION = 0.75
-#: Streaming process: a motion from rest starts at least this long (s) after the node clock,
-#: and at least :data:`START_PERIODS` periods (see :func:`start_lead_ns`).
-START_MARGIN = 0.002
-START_PERIODS = 1
+#: Streaming process: a motion from rest starts at the first grid point that the streaming
+#: process reads (:meth:`SetpointGrid.read_from_ns`) at least this long (s) after the node
+#: clock: the time the hand-over has to write its first slot (see :func:`start_lead_ns`).
+START_MARGIN = 0.00175
 
 
 class SetpointGrid:
@@ -162,24 +162,28 @@ def sleep_until(deadline_ns, clock_ns=time.time_ns, sleep=time.sleep, interrupte
         sleep(remaining * 1e-9)
 
 
-def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN, periods=START_PERIODS):
+def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN):
     """How far ahead of the node clock (ns) a motion from rest starts (streaming process).
 
     The producer runs ``lead_ns`` (the horizon) ahead of the node clock; a motion handed over
-    at rest need not wait for it: it starts at the first grid time at least ``margin``
-    seconds and ``periods`` periods after the node clock, never later than the horizon,
-    while the producer fills the slots behind it. The lead covers the hand-over after it is
-    chosen (the executor's submit, the motion's first slot written into the ring); the
+    at rest need not wait for it: it starts at the first grid time whose slot the streaming
+    process reads at the earliest ``margin`` seconds after the node clock (a process's
+    wake-up for the grid point before, late by 3/4 period, reads it a quarter period before
+    its deadline: :meth:`SetpointGrid.read_from_ns`), never later than the horizon, while
+    the producer fills the slots behind it. The margin covers the hand-over after the start
+    is chosen (the executor's submit, the motion's first slot written into the ring); the
     server checks that the first slot was complete before the streaming process could read
     it and otherwise starts the motion later (``TrajectoryServer._submit``), so a short
     lead costs a retry on a loaded machine, never a lost setpoint.
 
     :param lead_ns: the horizon, ns (whole periods).
     :param period_ns: the sampling period, ns.
-    :param margin: the least lead in seconds.
-    :param periods: the least lead in periods.
+    :param margin: the least time (s) between the choice of the start and the process's
+        earliest read of its slot.
+    :returns: ``min(lead_ns, margin + period_ns / 4)``, ns.
     """
-    return min(int(lead_ns), max(int(round(margin * 1e9)), int(periods) * int(period_ns)))
+    early_ns = int((1.0 - LATE_FRACTION) * int(period_ns))
+    return min(int(lead_ns), int(round(margin * 1e9)) + early_ns)
 
 
 def producer_timing(lead_ns, period_ns):

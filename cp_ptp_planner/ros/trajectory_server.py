@@ -24,10 +24,18 @@ Threads and timing:
   in ``~/stop`` and ``~/hold``), each one in turn, so the interpreter wakes 25 times a second
   instead of once per message. With a ``~/tcp_pose`` subscriber the thread waits for each
   message instead and publishes its pose at once.
-- Requests (topics and the planning services) are planned in another callback group, with
-  no lock held, so planning never blocks the stream (spin with a
-  ``MultiThreadedExecutor``, as :func:`main` does). The executor is guarded by one lock,
-  held only to read the start state and to hand a checked plan over.
+- The request topics (``~/ptp``, ``~/ptp_pose``, ``~/lin``, ``~/circ``, ``~/spline``,
+  ``~/lin_path``) live on a small node of their own, ``<name>_requests`` (names resolved by
+  the main node), that no executor spins: a thread of its own
+  (:class:`~cp_ptp_planner.ros.node_main.SubscriptionDispatcher`) waits on them and plans
+  each request itself, without the executor's round trip (2-4 ms under load), at
+  ``SCHED_FIFO`` ``request_priority`` (below the stream's) where the process may, so the
+  machine's other work does not stretch its planning. The planning services (``~/plan_lin``,
+  ``~/move_lin``, ``~/move_ptp_pose``, ``~/go_home``) run in the main node's executor (spin
+  it with a ``MultiThreadedExecutor``, as :func:`main` does); one planning lock keeps
+  topic requests and these services one at a time. Planning holds no lock of the
+  executor, so it never blocks the stream. The executor is guarded by one lock, held only
+  to read the start state and to hand a checked plan over.
 - ``on_new_request``: ``queue`` plans from ``executor.planned_end()``; ``replace`` plans
   from ``executor.preview_stop(t_begin)`` with ``t_begin = now + replace_margin`` and the
   stream timer applies ``executor.replace`` at ``t_begin`` (when planning took longer than
@@ -317,7 +325,6 @@ class TrajectoryServer(Node):
                 clock_ns=lambda: self.get_clock().now().nanoseconds + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=catch_up_ns, priority=settings.stream_priority).start()
-            self._warn_realtime_refused()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
@@ -327,9 +334,7 @@ class TrajectoryServer(Node):
                 self._request_subs, self.context, lock=self._plan_lock,
                 name=f'{self.get_name()}_requests', on_error=self._dispatch_raised,
                 priority=settings.request_scheduling_priority).start()
-            if self._request_thread.realtime_error is not None:
-                self.get_logger().warning(request_priority_refusal(
-                    settings.request_scheduling_priority, self._request_thread.realtime_error))
+            self._warn_realtime_refused()
             self.get_logger().info(
                 f'ready: {self.robot.name} ({len(self.joint_names)} joints '
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -1321,15 +1326,24 @@ class TrajectoryServer(Node):
                 else 'normal scheduling')
 
     def _warn_realtime_refused(self):
-        """One WARN when the stream's priority was refused (after the stream is up).
+        """One WARN when a real-time priority was refused (after the threads are up).
 
-        The streaming process's refusal or the stream thread's: the same cause, one line.
+        The streaming process's refusal, the stream thread's or the request thread's
+        (``request_priority``): the same cause, one line.
         """
         process = self.stream_process
         refused = process.scheduling_refusal() if process is not None else None
         if refused is None and self._stream.realtime_error is not None:
             refused = realtime_refusal(self.settings.stream_priority,
                                        self._stream.realtime_error)
+        requests = self._request_thread
+        if requests is not None and requests.realtime_error is not None:
+            if refused is None:
+                refused = request_priority_refusal(requests.priority,
+                                                   requests.realtime_error)
+            else:
+                refused += (f'; requests are planned at normal priority too '
+                            f'(request_priority {requests.priority})')
         if refused is not None:
             self.get_logger().warning(refused)
         return refused
