@@ -609,7 +609,7 @@ class Rig(InProcessRig):
                        self.robot.fk(q))
 
     def deliver(self, case_kind, msg):
-        """Hand a message to the callback the executor would call for it.
+        """Hand a message to the callback the server's threads would call for it.
 
         The callbacks are taken from the server's own subscriptions and services (with
         whatever wrapping the node registered), so this is what a subscriber or a service
@@ -619,7 +619,8 @@ class Rig(InProcessRig):
         """
         if self._callbacks is None:
             s = self.server
-            subs = list(s.subscriptions) + list(s.stream_node.subscriptions)
+            subs = (list(s.subscriptions) + list(s.stream_node.subscriptions)
+                    + list(s.request_node.subscriptions))
             self._callbacks = {sub.topic_name: sub.callback for sub in subs}
             self._callbacks.update({srv.service_name: srv.callback for srv in s.services})
         name = 'joint_states' if case_kind == 'joint_states' else f'{NS}/{case_kind}'

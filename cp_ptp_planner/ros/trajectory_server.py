@@ -371,6 +371,11 @@ class TrajectoryServer(Node):
         return self._stream_node
 
     @property
+    def request_node(self):
+        """The node of the request topics, taken by the request thread (no executor)."""
+        return self._request_node
+
+    @property
     def lock(self):
         """The lock that guards the executor."""
         return self._lock
