@@ -44,6 +44,7 @@ try:  # LAPACK's Cholesky solve: ~5x less call overhead than numpy.linalg.solve 
 except ImportError:  # pragma: no cover - scipy is optional
     _dposv = None
 
+from cp_ptp_planner.core import path_kernels
 from cp_ptp_planner.core.errors import InvalidInputError
 
 __all__ = ['AnalyticIK', 'IKOptions', 'IKResult', 'NumericIK', 'solve_ik',
@@ -207,22 +208,6 @@ def _pose_errors(dM):
     return math.sqrt(t.dot(t)), math.sqrt(w.dot(w))
 
 
-def _cross3(a0, a1, a2, b0, b1, b2):
-    """Return the cross product ``a x b`` of vectors given by their coordinates (arrays)."""
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
-def _cross_last(a, b):
-    """``np.cross(a, b)`` over the last axis (broadcast), without its per-call overhead."""
-    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
-    return out
-
-
 _EYE3 = np.eye(3)
 _FLOAT64 = np.dtype(np.float64)
 
@@ -312,51 +297,25 @@ def _skew(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-def _unit_cross(a, b):
-    """Cross products of ``(..., 3)`` arrays."""
-    return _cross_last(a, b)
-
-
 def _dot(a, b):
     return np.einsum('...i,...i->...', a, b)
 
 
-def _angle_about(axis, a, b):
-    """Signed angle turning ``a`` into ``b`` about the unit ``axis`` (``(..., 3)``)."""
-    return np.arctan2(_dot(_cross_last(a, b), axis), _dot(a, b) - _dot(a, axis) * _dot(b, axis))
+#: Row ``b``: the ``+-acos`` signs of branch ``b`` (bit 2 shoulder, bit 1 wrist, bit 0 elbow).
+_BRANCH_SIGNS = np.array([[1.0 - 2.0 * ((b >> bit) & 1) for bit in (2, 1, 0)]
+                          for b in range(8)])
 
 
-_SIGNS = np.array([1.0, -1.0])
+def _rows(x, rows, width):
+    """``x`` as a writable C-contiguous float ``(rows, width)`` array for a kernel.
 
-
-def _acos_parts(base, value, radius):
-    """Return ``(base, acos(value / radius))``; the second NaN where ``|value| > radius``."""
-    with np.errstate(invalid='ignore', divide='ignore'):
-        c = value / radius
-    # np.minimum / np.maximum: np.clip's values without its Python-level wrapper.
-    c = np.where(np.abs(c) <= 1.0 + 1e-9, np.minimum(np.maximum(c, -1.0), 1.0), np.nan)
-    if np.shape(base) != c.shape:
-        base = np.broadcast_to(base, c.shape)
-    return base, np.arccos(c)
-
-
-def _rodrigues(K, K2, c, sin, cm, x):
-    """Rotate ``x`` about the unit axis ``w`` (``K = [w]x``, ``K2 = K K``) through ``c``.
-
-    ``Rot(w, angle) x = x + sin K x + (1 - cos) K^2 x`` with the angle's ``sin`` and
-    ``cm = 1 - cos`` given (any shape, broadcast against ``x``'s leading shape); ``c`` None:
-    ``x`` is a vector. A constant ``x`` (``(3,)``) costs two outer products, a stack of
-    them two matrix products of its ``(M, 3)`` rows.
+    A view when it already is one; a copy otherwise (also of a read-only array: the
+    kernels' signatures take writable arrays).
     """
-    if c is not None:
-        x = x - c
-    sin, cm = sin[..., None], cm[..., None]
-    if x.ndim == 1:
-        y = x + sin * (K @ x) + cm * (K2 @ x)
-    else:
-        rows = x.reshape(-1, 3)
-        y = x + sin * (rows @ K.T).reshape(x.shape) + cm * (rows @ K2.T).reshape(x.shape)
-    return y + c if c is not None else y
+    x = np.reshape(np.asarray(x, dtype=float), (rows, width))
+    if x.flags.c_contiguous and x.flags.writeable:
+        return x
+    return np.array(x, order='C')
 
 
 def _wrap(angle):
@@ -434,8 +393,8 @@ class AnalyticIK:
 
     def __init__(self, axes, points, home_rotation, home_translation):
         # Use AnalyticIK.for_robot; this takes the product-of-exponentials geometry.
-        self.axes = np.array(axes, dtype=float)
-        self.points = np.array(points, dtype=float)
+        self.axes = np.array(axes, dtype=float, order='C')
+        self.points = np.array(points, dtype=float, order='C')
         self.home_pose = (np.array(home_rotation, dtype=float),
                           np.array(home_translation, dtype=float))
         w, c = self.axes, self.points
@@ -467,6 +426,21 @@ class AnalyticIK:
         self._l2, self._l3 = l2, l3
         self._n2, self._n3 = float(np.hypot(*l2)), float(np.hypot(*l3))
         self._phi23 = float(math.atan2(l2[0] * l3[1] - l2[1] * l3[0], l2 @ l3))
+        # The same geometry as the compiled kernels take it (path_kernels.CONSTS).
+        self._home12 = np.concatenate((RM.ravel(), pM))
+        consts = np.empty(path_kernels.CONSTS_SIZE)
+        for name, value in (('c56_tip', self._c56_tip), ('w6_tip', self._w6_tip),
+                            ('e1', self._e1), ('e2', self._e2), ('l2', l2), ('l3', l3),
+                            ('w1_cross_w2', self._w1_cross_w2), ('d4', self._d4),
+                            ('w1_dot_w2', self._w1_dot_w2), ('a5', self._a5),
+                            ('b5', self._b5), ('k5', self._k5), ('n2', self._n2),
+                            ('n3', self._n3), ('phi23', self._phi23),
+                            ('sign3', self._signs[2]), ('sign4', self._signs[3])):
+            start, size = path_kernels.CONSTS[name]
+            consts[start:start + size] = value
+        self._consts = consts
+        self._K = np.ascontiguousarray(self._K)
+        self._K2 = np.ascontiguousarray(self._K2)
         self._one = _OnePose(self)
 
     def _plane(self, x):
@@ -534,9 +508,8 @@ class AnalyticIK:
         The rotations are accumulated as ``R_<i+1 = R_<i + sin q_i R_<i K_i +
         (1 - cos q_i) R_<i K_i^2`` (Rodrigues, ``K_i = [w_i]x``) and the translations as
         ``t_<i+1 = c_i' - R_<i+1 c_i`` (``c_i' = R_<i c_i + t_<i``: the point of axis ``i``
-        now); every product is one matrix product of the ``(3 N, 3)`` stacked rows with a
-        constant ``3 x 3`` or a vector (numpy's small-matrix stacks are several times
-        slower).
+        now), for all configurations in one compiled loop
+        (:func:`~cp_ptp_planner.core.path_kernels.poe_chain`).
 
         :param Q: ``(..., 6)`` configurations.
         :returns: ``(p (..., 3), R (..., 3, 3), axes (..., 6, 3), points (..., 6, 3))``,
@@ -544,27 +517,15 @@ class AnalyticIK:
         """
         Q = np.asarray(Q, dtype=float)
         shape = Q.shape[:-1]
-        Qf = Q.reshape(-1, 6)
+        Qf = np.ascontiguousarray(Q.reshape(-1, 6))
         N = Qf.shape[0]
-        S, Cm = np.sin(Qf), 1.0 - np.cos(Qf)
-        K, K2, w, c = self._K, self._K2, self.axes, self.points
-        axes = np.empty((N, 6, 3))
-        points = np.empty((N, 6, 3))
-        axes[:, 0] = w[0]
-        points[:, 0] = c[0]
-        R = _EYE3.ravel() + S[:, :1] * K[0].ravel() + Cm[:, :1] * K2[0].ravel()   # (N, 9)
-        t = c[0] - (R.reshape(N * 3, 3) @ c[0]).reshape(N, 3)
-        for i in range(1, 6):
-            Rf = R.reshape(N * 3, 3)
-            axes[:, i] = (Rf @ w[i]).reshape(N, 3)
-            points[:, i] = (Rf @ c[i]).reshape(N, 3) + t
-            R = R + S[:, i:i + 1] * (Rf @ K[i]).reshape(N, 9) \
-                + Cm[:, i:i + 1] * (Rf @ K2[i]).reshape(N, 9)
-            t = points[:, i] - (R.reshape(N * 3, 3) @ c[i]).reshape(N, 3)
-        RM, pM = self.home_pose
-        Rf = R.reshape(N * 3, 3)
-        p = (Rf @ pM).reshape(N, 3) + t
-        return (p.reshape(shape + (3,)), (Rf @ RM).reshape(shape + (3, 3)),
+        p = np.empty((N, 3))
+        R = np.empty((N, 9))
+        axes = np.empty((N, 18))
+        points = np.empty((N, 18))
+        path_kernels.poe_chain(Qf, self.axes, self.points, self._K, self._K2, self._home12,
+                               p, R, axes, points)
+        return (p.reshape(shape + (3,)), R.reshape(shape + (3, 3)),
                 axes.reshape(shape + (6, 3)), points.reshape(shape + (6, 3)))
 
     def fk(self, Q):
@@ -580,19 +541,16 @@ class AnalyticIK:
     def jacobian_from_chain(p, axes, points):
         """``LOCAL_WORLD_ALIGNED`` Jacobians (base axes) from :meth:`chain`'s output.
 
+        Compiled (:func:`~cp_ptp_planner.core.path_kernels.jacobians`): column ``i`` is
+        ``[w_i x (p - c_i); w_i]``.
+
         :returns: ``(..., 6, 6)``: rows 0-2 linear velocity of the tip, 3-5 angular.
         """
-        d = p[..., None, :] - points
-        a0, a1, a2 = axes[..., 0], axes[..., 1], axes[..., 2]
-        d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
-        # Written in place (the cross product's rows are the Jacobian's rows): no
-        # (..., 6, 3) cross-product array transposed and concatenated.
-        J = np.empty(np.shape(axes)[:-2] + (6, 6))
-        np.subtract(a1 * d2, a2 * d1, out=J[..., 0, :])
-        np.subtract(a2 * d0, a0 * d2, out=J[..., 1, :])
-        np.subtract(a0 * d1, a1 * d0, out=J[..., 2, :])
-        J[..., 3:, :] = np.swapaxes(axes, -1, -2)
-        return J
+        shape = np.shape(axes)[:-2]
+        M = int(np.prod(shape, dtype=int))
+        J = np.empty((M, 36))
+        path_kernels.jacobians(_rows(p, M, 3), _rows(axes, M, 18), _rows(points, M, 18), J)
+        return J.reshape(shape + (6, 6))
 
     def jacobian(self, Q):
         """Tip Jacobians (``LOCAL_WORLD_ALIGNED``, base axes) of ``Q`` (``(..., 6)``).
@@ -607,8 +565,10 @@ class AnalyticIK:
     def jacobian_rate_times(p, axes, points, qd):
         """``Jdot qd``: the velocity-product part of the tip's (classical) acceleration.
 
-        Worked out per coordinate on ``(6, M)`` arrays (joints first, samples along the
-        rows: numpy's inner loops then run over the samples, not over 3 coordinates).
+        Compiled (:func:`~cp_ptp_planner.core.path_kernels.jacobian_rate_times`): per
+        joint ``i``, with ``omega_<i`` the angular velocity of link ``i - 1``, ``w_dot_i =
+        omega_<i x w_i`` and ``Jdot_i = [w_dot_i x (p - c_i) + w_i x (p_dot - c_dot_i);
+        w_dot_i]`` (``c_dot_i`` the velocity of the axis point moving with link ``i - 1``).
 
         :param p: ``(..., 3)`` tip positions (from :meth:`chain`).
         :param axes: ``(..., 6, 3)`` current joint axes.
@@ -618,29 +578,37 @@ class AnalyticIK:
         """
         shape = np.shape(qd)[:-1]
         M = int(np.prod(shape, dtype=int))
-        a0, a1, a2 = np.ascontiguousarray(np.reshape(axes, (M, 6, 3)).transpose(2, 1, 0))
-        c0, c1, c2 = np.ascontiguousarray(np.reshape(points, (M, 6, 3)).transpose(2, 1, 0))
-        p0, p1, p2 = np.reshape(p, (M, 3)).T
-        qd = np.ascontiguousarray(np.reshape(qd, (M, 6)).T)
-        w0, w1, w2 = a0 * qd, a1 * qd, a2 * qd                  # w_i qd_i
-        # Angular velocity of link i-1 (and of the whole chain: the last cumulative sum).
-        cw0, cw1, cw2 = np.cumsum(w0, axis=0), np.cumsum(w1, axis=0), np.cumsum(w2, axis=0)
-        o0, o1, o2 = cw0 - w0, cw1 - w1, cw2 - w2
-        # Velocity of the tip and of the points on the axes (moving with link i-1):
-        # sum_j<i w_j qd_j x (c_i - c_j) = omega_i x c_i - sum_j<i (w_j qd_j x c_j).
-        m0, m1, m2 = _cross3(w0, w1, w2, c0, c1, c2)
-        cm0, cm1, cm2 = np.cumsum(m0, axis=0), np.cumsum(m1, axis=0), np.cumsum(m2, axis=0)
-        x0, x1, x2 = _cross3(o0, o1, o2, c0, c1, c2)
-        cd0, cd1, cd2 = x0 - (cm0 - m0), x1 - (cm1 - m1), x2 - (cm2 - m2)
-        pd0, pd1, pd2 = _cross3(cw0[-1], cw1[-1], cw2[-1], p0, p1, p2)
-        pd0, pd1, pd2 = pd0 - cm0[-1], pd1 - cm1[-1], pd2 - cm2[-1]
-        d0, d1, d2 = _cross3(o0, o1, o2, a0, a1, a2)             # w_dot_i
-        y0, y1, y2 = _cross3(d0, d1, d2, p0 - c0, p1 - c1, p2 - c2)
-        z0, z1, z2 = _cross3(a0, a1, a2, pd0 - cd0, pd1 - cd1, pd2 - cd2)
-        out = np.empty((6, M))
-        for k, part in enumerate((y0 + z0, y1 + z1, y2 + z2, d0, d1, d2)):
-            out[k] = (part * qd).sum(axis=0)
-        return out.T.reshape(shape + (6,))
+        out = np.empty((M, 6))
+        path_kernels.jacobian_rate_times(_rows(p, M, 3), _rows(axes, M, 18),
+                                         _rows(points, M, 18), _rows(qd, M, 6), out)
+        return out.reshape(shape + (6,))
+
+    def path_rates(self, p, axes, points, twist, accel):
+        """Jacobians, inverses, exact rates and singular-value bounds of a path's samples.
+
+        One compiled loop (:func:`~cp_ptp_planner.core.path_kernels.path_rates`):
+        ``qd = J^-1 [v; w]``, ``qdd = J^-1 ([a; alpha] - Jdot qd)``.
+
+        :param p: ``(N, 3)``, ``axes``, ``points`` ``(N, 6, 3)``: :meth:`chain`'s output.
+        :param twist: ``(N, 6)`` tip velocity ``[v; w]``, base frame.
+        :param accel: ``(N, 6)`` tip acceleration ``[a; alpha]``.
+        :returns: ``(J (N, 6, 6), J_inv (N, 6, 6), qd (N, 6), qdd (N, 6), bounds (N, 2))``
+            with ``bounds[:, 0] = 1 / |J^-1|_F`` and ``bounds[:, 1] = |M^2|_F^(-1/4)``
+            (``M = J^-T J^-1``), lower bounds of the smallest singular value; ``None``
+            when a Jacobian is exactly singular (no inverse).
+        """
+        N = np.shape(p)[0]
+        J = np.empty((N, 36))
+        J_inv = np.empty((N, 36))
+        QD = np.empty((N, 6))
+        QDD = np.empty((N, 6))
+        bounds = np.empty((N, 2))
+        status = path_kernels.path_rates(_rows(p, N, 3), _rows(axes, N, 18),
+                                         _rows(points, N, 18), _rows(twist, N, 6),
+                                         _rows(accel, N, 6), J, J_inv, QD, QDD, bounds)
+        if status >= 0:
+            return None
+        return J.reshape(N, 6, 6), J_inv.reshape(N, 6, 6), QD, QDD, bounds
 
     # ---------------------------------------------------------------- inverse
 
@@ -656,10 +624,8 @@ class AnalyticIK:
             (bit set: the ``-acos`` solution).
         """
         P = np.asarray(P, dtype=float).reshape(-1, 3)
-        Q, _ = self._solve_signs(P, np.asarray(R, dtype=float).reshape(-1, 3, 3),
-                                 _SIGNS[:, None, None], _SIGNS[None, :, None],
-                                 _SIGNS[None, None, :], q6_singular)
-        return Q.reshape(P.shape[0], 8, 6)
+        Q, _ = self._solve_signs(P, R, _BRANCH_SIGNS, q6_singular)
+        return Q
 
     def solve_branch(self, P, R, branch, q6_singular=0.0):
         """One branch of the poses ``(P, R)`` and the other branches' first differences.
@@ -674,90 +640,26 @@ class AnalyticIK:
             pose lacks it) and the alternative ``q1``, ``q5``, ``q3`` (NaN: none).
         """
         P = np.asarray(P, dtype=float).reshape(-1, 3)
-        signs = [1.0 - 2.0 * ((branch >> bit) & 1) for bit in (2, 1, 0)]
-        Q, alt = self._solve_signs(P, np.asarray(R, dtype=float).reshape(-1, 3, 3),
-                                   np.array(signs[0]), np.array(signs[1]),
-                                   np.array(signs[2]), q6_singular)
-        return Q, alt
+        Q, alt = self._solve_signs(P, R, _BRANCH_SIGNS[branch:branch + 1], q6_singular)
+        return Q[:, 0], alt[:, 0]
 
-    def _solve_signs(self, P, R, s1, s5, s3, q6_singular):
-        """Solve with the given ``+-acos`` choices (arrays broadcast to a branch shape)."""
+    def _solve_signs(self, P, R, signs, q6_singular):
+        """Solve the branches ``signs`` (``(B, 3)``: +-1 for the shoulder, wrist, elbow).
+
+        One compiled loop over poses and branches
+        (:func:`~cp_ptp_planner.core.path_kernels.ur_branches`).
+
+        :returns: ``(Q (N, B, 6), alternatives (N, B, 3))``.
+        """
         N = P.shape[0]
-        w, c = self.axes, self.points
-        w2 = w[1]
-        lead = (N,) + (1,) * np.ndim(s1)
-        # 1. crossing point of axes 5 and 6.
-        Rf = R.reshape(-1, 3)             # stacked rows: one matrix-vector product each
-        p5 = (Rf @ self._c56_tip).reshape(N, 3) + P
-        x = p5 - c[0]
-        # 2. q1: n(q1) . x = d4 with n(q1) = Rot(w1, q1) w2.
-        ux = x @ w[0]
-        A = x @ w2 - self._w1_dot_w2 * ux
-        B = x @ self._w1_cross_w2
-        base1, half1 = _acos_parts(np.arctan2(B, A), self._d4 - self._w1_dot_w2 * ux,
-                                   np.hypot(A, B))
-        base1, half1 = base1.reshape(lead), half1.reshape(lead)
-        q1 = base1 + s1 * half1
-        q1_alt = base1 - s1 * half1
-        K, K2 = self._K, self._K2
-        sin1, cm1 = np.sin(q1), 1.0 - np.cos(q1)
-        n = _rodrigues(K[0], K2[0], None, sin1, cm1, w2)
-        # 3. q5: n . z = a5 cos q5 + b5 sin q5 + k5, z the target's axis 6.
-        z = (Rf @ self._w6_tip).reshape(lead + (3,))
-        base5, half5 = _acos_parts(math.atan2(self._b5, self._a5), _dot(n, z) - self._k5,
-                                   math.hypot(self._a5, self._b5))
-        q5 = base5 + s5 * half5
-        q5_alt = base5 - s5 * half5
-        # 4. q6: Rot(w6, q6) v = m, v = RM R^T n, m = Rot(w5, -q5) w2.
-        RM, pM = self.home_pose
-        Rl = R.reshape(lead + (3, 3))
-        v = np.einsum('...kj,...k->...j', Rl, n) @ RM.T
-        sin5, cm5 = -np.sin(q5), 1.0 - np.cos(q5)        # of -q5
-        m = _rodrigues(K[4], K2[4], None, sin5, cm5, w2)
-        v, m = np.broadcast_arrays(v, m)
-        w6 = w[5]
-        vp = v - (v @ w6)[..., None] * w6
-        mp = m - (m @ w6)[..., None] * w6
-        q6 = _angle_about(w6, v, m)
-        singular = np.sqrt(_dot(vp, vp) * _dot(mp, mp)) < 1e-12
-        hint = np.asarray(q6_singular, dtype=float).reshape((-1,) + (1,) * np.ndim(s1))
-        q6 = np.where(singular, np.broadcast_to(hint, q6.shape), q6)
-        # 5. G = T1^-1 T M^-1 T6^-1 T5^-1 = T2 T3 T4, applied to e1 and to c4 only.
-        sin6, cm6 = -np.sin(q6), 1.0 - np.cos(q6)        # of -q6
-        g = _rodrigues(K[5], K2[5], None, sin6, cm6,
-                       _rodrigues(K[4], K2[4], None, sin5, cm5, self._e1))
-        p4 = _rodrigues(K[5], K2[5], c[5], sin6, cm6,
-                        _rodrigues(K[4], K2[4], c[4], sin5, cm5, c[3]))
-        RT = (Rf @ RM.T).reshape(N, 3, 3)
-        tT = (P - (RT.reshape(-1, 3) @ pM).reshape(N, 3)).reshape(lead + (3,))
-        RT = RT.reshape(lead + (3, 3))
-        g = np.einsum('...ij,...j->...i', RT, g)
-        p4 = np.einsum('...ij,...j->...i', RT, p4) + tT
-        g = _rodrigues(K[0], K2[0], None, -sin1, cm1, g)
-        p4 = _rodrigues(K[0], K2[0], c[0], -sin1, cm1, p4)
-        q234 = np.arctan2(g @ self._e2, g @ self._e1)
-        D = self._plane(p4)
-        base3, half3 = _acos_parts(-self._phi23, _dot(D, D) - self._n2 ** 2 - self._n3 ** 2,
-                                   2.0 * self._n2 * self._n3)
-        th3 = base3 + s3 * half3
-        th3_alt = base3 - s3 * half3
-        l3 = self._l3
-        cos3, sin3 = np.cos(th3), np.sin(th3)
-        u0 = self._l2[0] + cos3 * l3[0] - sin3 * l3[1]
-        u1 = self._l2[1] + sin3 * l3[0] + cos3 * l3[1]
-        th2 = np.arctan2(u0 * D[..., 1] - u1 * D[..., 0], u0 * D[..., 0] + u1 * D[..., 1])
-        th4 = q234 - th2 - th3
-        shape = np.broadcast_shapes(q1.shape, q5.shape, th3.shape)
-        out = np.empty(shape + (6,))
-        out[..., 0] = q1
-        out[..., 1] = th2
-        out[..., 2] = self._signs[2] * th3
-        out[..., 3] = self._signs[3] * th4
-        out[..., 4] = q5
-        out[..., 5] = q6
-        alt = np.stack(np.broadcast_arrays(q1_alt, q5_alt, self._signs[2] * th3_alt),
-                       axis=-1)
-        return _wrap(out), _wrap(alt)
+        hint = _rows(np.broadcast_to(np.asarray(q6_singular, dtype=float), (N,)), N, 1)[:, 0]
+        B = signs.shape[0]
+        out = np.empty((N, B, 6))
+        alt = np.empty((N, B, 3))
+        path_kernels.ur_branches(_rows(P, N, 3), _rows(R, N, 9), signs, hint, self.axes,
+                                 self.points, self._K, self._K2, self._home12, self._consts,
+                                 out, alt)
+        return out, alt
 
     def polish(self, Q, P, R, steps=_POLISH_STEPS, chain=None):
         """Newton steps on ``Q`` (``(..., 6)``) towards the poses ``(P, R)`` (broadcast).

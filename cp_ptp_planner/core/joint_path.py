@@ -365,18 +365,17 @@ def _track_closed_form(tracker, times, q0, P, R, twist, accel, accept=None):
     Q, _, dp, dr, (p, _, axes, points) = ik.polish(Q, P, R)
     if dp.max() > p_tol or dr.max() > r_tol:
         return None
-    J = ik.jacobian_from_chain(p, axes, points)
-    try:
-        J_inv = np.linalg.inv(J)
-    except np.linalg.LinAlgError:       # exactly singular: the Newton tracking reports it
+    # Jacobians, inverses, qd = J^-1 [v; w], qdd = J^-1 ([a; alpha] - Jdot qd) and the
+    # singular-value bounds of every sample: one compiled loop.
+    rates = ik.path_rates(p, axes, points, twist, accel)
+    if rates is None:                   # exactly singular: the Newton tracking reports it
         return None
-    QD = np.einsum('nij,nj->ni', J_inv, twist)
-    QDD = np.einsum('nij,nj->ni', J_inv, accel - ik.jacobian_rate_times(p, axes, points, QD))
+    J, J_inv, QD, QDD, bounds = rates
     kept = accept is None or accept(QD, QDD)
     # Smallest singular values, exact near a singularity (what the checks and the
     # slow-down diagnosis compare); a kept pass also gets the exact minimum (reported).
     SV = _smallest_singular_values(J, J_inv, max(_NEAR_SINGULAR * tracker.min_sv, 1e-12),
-                                   exact_minimum=kept)
+                                   exact_minimum=kept, bounds=bounds)
     if not np.all(SV > 1e-12):
         return None
     if not kept:
@@ -431,7 +430,7 @@ def _singularity_and_sample_checks(robot, tracker, Q, QD, times, P, SV):
     _sample_checks(robot, Q, QD, times, P)
 
 
-def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
+def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False, bounds=None):
     """Smallest singular value of every square Jacobian in ``J``.
 
     Exact (eigenvalues of ``J^T J``: half the time of an SVD, exact to ~1e-12 absolute)
@@ -450,6 +449,8 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
     :param J_inv: ``(N, n, n)`` their inverses.
     :param threshold: see above, or ``None``.
     :param exact_minimum: see above.
+    :param bounds: ``(N, 2)``: both bounds when already known (``1 / |J^-1|_F``, then
+        ``|M^2|_F^(-1/4)``, :meth:`~cp_ptp_planner.core.ik.AnalyticIK.path_rates`).
     :returns: ``(N,)``.
     """
     if threshold is None:
@@ -457,7 +458,10 @@ def _smallest_singular_values(J, J_inv, threshold=None, exact_minimum=False):
         _exact_singular_values(J, slice(None), SV)
         return SV
     with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-        if exact_minimum and J.shape[0]:
+        if bounds is not None:
+            SV = bounds[:, 1] if exact_minimum else bounds[:, 0]
+            SV = SV.copy()
+        elif exact_minimum and J.shape[0]:
             M = np.swapaxes(J_inv, 1, 2) @ J_inv
             M = M @ M
             SV = np.einsum('nij,nij->n', M, M) ** -0.125
