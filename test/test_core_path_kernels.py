@@ -165,18 +165,19 @@ def test_the_pass_gives_up_on_a_singular_jacobian(robot, monkeypatch):
 def test_invert_matches_numpy_and_detects_zero_pivots():
     rng = np.random.default_rng(11)
     out = np.empty(36)
+    work = np.empty(path_kernels.INVERT_WORK)
     for _ in range(50):
         A = rng.normal(size=(6, 6))
-        assert path_kernels._invert(A.ravel().copy(), out)
+        assert path_kernels._invert(A.ravel().copy(), out, work)
         np.testing.assert_allclose(out.reshape(6, 6), np.linalg.inv(A), rtol=1e-9, atol=1e-10)
     A = rng.normal(size=(6, 6))
     A[:, 4] = 0.0
-    assert not path_kernels._invert(A.ravel().copy(), out)
+    assert not path_kernels._invert(A.ravel().copy(), out, work)
     # Equal rows leave an exactly zero pivot only when the arithmetic cancels exactly:
     # rows of small integers do.
     A = np.round(A * 4.0)
     A[5] = A[2]
-    assert not path_kernels._invert(A.ravel().copy(), out)
+    assert not path_kernels._invert(A.ravel().copy(), out, work)
 
 
 def test_jacobian_rate_matches_a_finite_difference(robot):

@@ -92,12 +92,11 @@ def _turn(K, K2, i, x, sin, cm, out):
         'float64, float64, float64[::1])')
 def _turn_about(K, K2, i, points, x, sin, cm, out):
     """Rodrigues about axis ``i`` through ``points[i]``: ``c + Rot (x - c)``."""
-    d = np.empty(3)
+    d0, d1, d2 = x[0] - points[i, 0], x[1] - points[i, 1], x[2] - points[i, 2]
     for r in range(3):
-        d[r] = x[r] - points[i, r]
-    _turn(K, K2, i, d, sin, cm, out)
-    for r in range(3):
-        out[r] += points[i, r]
+        kx = K[i, r, 0] * d0 + K[i, r, 1] * d1 + K[i, r, 2] * d2
+        k2x = K2[i, r, 0] * d0 + K2[i, r, 1] * d1 + K2[i, r, 2] * d2
+        out[r] = (x[r] - points[i, r] + sin * kx + cm * k2x) + points[i, r]
 
 
 @kernel('void(float64[:, ::1], float64[:, ::1], float64[:, ::1], float64[::1], '
@@ -315,44 +314,51 @@ def jacobians(p, ax, pt, J):
         _jacobian_one(p[k], ax[k], pt[k], J[k])
 
 
-@kernel('void(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])')
-def _rate_one(p, ax, pt, qd, out):
-    """``out`` (6,): ``Jdot qd`` of one chain (the formulas of :func:`jacobian_rate_times`)."""
-    o = np.zeros(3)         # angular velocity of link i-1
-    cm = np.zeros(3)        # sum_j<i (w_j qd_j x c_j)
-    for r in range(6):
-        out[r] = 0.0
-    wq = np.empty((6, 3))
-    cd = np.empty((6, 3))
-    om = np.empty((6, 3))
+#: Scratch floats :func:`_rate_one` needs.
+RATE_WORK = 36
+
+
+@kernel('void(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], '
+        'float64[::1])')
+def _rate_one(p, ax, pt, qd, out, work):
+    """``out`` (6,): ``Jdot qd`` of one chain (the formulas of :func:`jacobian_rate_times`).
+
+    ``work``: at least :data:`RATE_WORK` scratch floats.
+    """
+    o0 = o1 = o2 = 0.0      # angular velocity of link i-1
+    m0 = m1 = m2 = 0.0      # sum_j<i (w_j qd_j x c_j)
     for i in range(6):
         a0, a1, a2 = ax[3 * i], ax[3 * i + 1], ax[3 * i + 2]
         c0, c1, c2 = pt[3 * i], pt[3 * i + 1], pt[3 * i + 2]
         w0, w1, w2 = a0 * qd[i], a1 * qd[i], a2 * qd[i]
-        wq[i, 0], wq[i, 1], wq[i, 2] = w0, w1, w2
-        om[i, 0], om[i, 1], om[i, 2] = o[0], o[1], o[2]
-        # Velocity of the point on axis i (moving with link i-1): o x c_i - sum_j<i m_j.
-        cd[i, 0] = (o[1] * c2 - o[2] * c1) - cm[0]
-        cd[i, 1] = (o[2] * c0 - o[0] * c2) - cm[1]
-        cd[i, 2] = (o[0] * c1 - o[1] * c0) - cm[2]
-        cm[0] += w1 * c2 - w2 * c1
-        cm[1] += w2 * c0 - w0 * c2
-        cm[2] += w0 * c1 - w1 * c0
-        o[0] += w0
-        o[1] += w1
-        o[2] += w2
+        # omega_<i, and the velocity of the point on axis i (moving with link i-1):
+        # omega_<i x c_i - sum_j<i m_j.
+        work[6 * i], work[6 * i + 1], work[6 * i + 2] = o0, o1, o2
+        work[6 * i + 3] = (o1 * c2 - o2 * c1) - m0
+        work[6 * i + 4] = (o2 * c0 - o0 * c2) - m1
+        work[6 * i + 5] = (o0 * c1 - o1 * c0) - m2
+        m0 += w1 * c2 - w2 * c1
+        m1 += w2 * c0 - w0 * c2
+        m2 += w0 * c1 - w1 * c0
+        o0 += w0
+        o1 += w1
+        o2 += w2
     # The tip's velocity: omega x p - sum_j m_j.
-    pd0 = (o[1] * p[2] - o[2] * p[1]) - cm[0]
-    pd1 = (o[2] * p[0] - o[0] * p[2]) - cm[1]
-    pd2 = (o[0] * p[1] - o[1] * p[0]) - cm[2]
+    pd0 = (o1 * p[2] - o2 * p[1]) - m0
+    pd1 = (o2 * p[0] - o0 * p[2]) - m1
+    pd2 = (o0 * p[1] - o1 * p[0]) - m2
+    for r in range(6):
+        out[r] = 0.0
     for i in range(6):
         a0, a1, a2 = ax[3 * i], ax[3 * i + 1], ax[3 * i + 2]
         e0, e1, e2 = p[0] - pt[3 * i], p[1] - pt[3 * i + 1], p[2] - pt[3 * i + 2]
-        o0, o1, o2 = om[i, 0], om[i, 1], om[i, 2]
-        d0 = o1 * a2 - o2 * a1          # w_dot_i = omega_<i x w_i
-        d1 = o2 * a0 - o0 * a2
-        d2 = o0 * a1 - o1 * a0
-        f0, f1, f2 = pd0 - cd[i, 0], pd1 - cd[i, 1], pd2 - cd[i, 2]
+        b0, b1, b2 = work[6 * i], work[6 * i + 1], work[6 * i + 2]
+        d0 = b1 * a2 - b2 * a1          # w_dot_i = omega_<i x w_i
+        d1 = b2 * a0 - b0 * a2
+        d2 = b0 * a1 - b1 * a0
+        f0 = pd0 - work[6 * i + 3]
+        f1 = pd1 - work[6 * i + 4]
+        f2 = pd2 - work[6 * i + 5]
         y0, y1, y2 = d1 * e2 - d2 * e1, d2 * e0 - d0 * e2, d0 * e1 - d1 * e0
         z0, z1, z2 = a1 * f2 - a2 * f1, a2 * f0 - a0 * f2, a0 * f1 - a1 * f0
         q = qd[i]
@@ -376,53 +382,52 @@ def jacobian_rate_times(p, ax, pt, qd, out):
     :param qd: ``(N, 6)`` joint velocities.
     :param out: ``(N, 6)`` filled with ``Jdot qd``, linear then angular.
     """
+    work = np.empty(RATE_WORK)
     for k in range(p.shape[0]):
-        _rate_one(p[k], ax[k], pt[k], qd[k], out[k])
+        _rate_one(p[k], ax[k], pt[k], qd[k], out[k], work)
 
 
-@kernel('boolean(float64[::1], float64[::1])', error_model='numpy')
-def _invert(J, out):
-    """``out`` = ``J^-1`` (6 x 6 row-major) by LU with partial pivoting; False: singular.
+#: Scratch floats :func:`_invert` needs (the 6 x 12 augmented matrix).
+INVERT_WORK = 72
 
-    Singular means an exactly zero pivot, as LAPACK's ``getrf`` (``numpy.linalg.inv``
-    raises there).
+
+@kernel('boolean(float64[::1], float64[::1], float64[::1])', error_model='numpy')
+def _invert(J, out, work):
+    """``out`` = ``J^-1`` (6 x 6 row-major) by Gauss-Jordan elimination with partial pivoting.
+
+    :param work: at least :data:`INVERT_WORK` scratch floats.
+    :returns: False when a pivot is exactly zero (singular: ``numpy.linalg.inv`` raises
+        there), True otherwise.
     """
-    A = J.copy()
-    perm = np.arange(6)
+    for i in range(6):
+        for col in range(6):
+            work[12 * i + col] = J[6 * i + col]
+            work[12 * i + 6 + col] = 1.0 if col == i else 0.0
     for j in range(6):
         piv = j
-        big = abs(A[6 * j + j])
+        big = abs(work[12 * j + j])
         for i in range(j + 1, 6):
-            if abs(A[6 * i + j]) > big:
-                big = abs(A[6 * i + j])
+            if abs(work[12 * i + j]) > big:
+                big = abs(work[12 * i + j])
                 piv = i
-        if big == 0.0:
+        if not big > 0.0:
             return False
         if piv != j:
-            for col in range(6):
-                A[6 * j + col], A[6 * piv + col] = A[6 * piv + col], A[6 * j + col]
-            perm[j], perm[piv] = perm[piv], perm[j]
-        inv_p = 1.0 / A[6 * j + j]
-        for i in range(j + 1, 6):
-            f = A[6 * i + j] * inv_p
-            A[6 * i + j] = f
-            for col in range(j + 1, 6):
-                A[6 * i + col] -= f * A[6 * j + col]
-    # Column e of the inverse: L U x = P e_e.
-    y = np.empty(6)
-    for e in range(6):
+            for col in range(12):
+                work[12 * j + col], work[12 * piv + col] = work[12 * piv + col], work[12 * j + col]
+        inv_p = 1.0 / work[12 * j + j]
+        for col in range(12):
+            work[12 * j + col] *= inv_p
         for i in range(6):
-            s = 1.0 if perm[i] == e else 0.0
-            for col in range(i):
-                s -= A[6 * i + col] * y[col]
-            y[i] = s
-        for i in range(5, -1, -1):
-            s = y[i]
-            for col in range(i + 1, 6):
-                s -= A[6 * i + col] * y[col]
-            y[i] = s / A[6 * i + i]
-        for i in range(6):
-            out[6 * i + e] = y[i]
+            if i == j:
+                continue
+            f = work[12 * i + j]
+            if f != 0.0:
+                for col in range(12):
+                    work[12 * i + col] -= f * work[12 * j + col]
+    for i in range(6):
+        for col in range(6):
+            out[6 * i + col] = work[12 * i + 6 + col]
     return True
 
 
@@ -451,17 +456,18 @@ def path_rates(p, ax, pt, twist, accel, J, J_inv, QD, QDD, bounds):
     rate = np.empty(6)
     rhs = np.empty(6)
     M = np.empty(36)
+    work = np.empty(max(RATE_WORK, INVERT_WORK))
     for k in range(p.shape[0]):
         Jk, Ik = J[k], J_inv[k]
         _jacobian_one(p[k], ax[k], pt[k], Jk)
-        if not _invert(Jk, Ik):
+        if not _invert(Jk, Ik, work):
             return k
         for i in range(6):
             s = 0.0
             for j in range(6):
                 s += Ik[6 * i + j] * twist[k, j]
             QD[k, i] = s
-        _rate_one(p[k], ax[k], pt[k], QD[k], rate)
+        _rate_one(p[k], ax[k], pt[k], QD[k], rate, work)
         for j in range(6):
             rhs[j] = accel[k, j] - rate[j]
         for i in range(6):
@@ -473,18 +479,20 @@ def path_rates(p, ax, pt, twist, accel, J, J_inv, QD, QDD, bounds):
         for e in range(36):
             f += Ik[e] * Ik[e]
         bounds[k, 0] = 1.0 / math.sqrt(f)
+        # M = J^-T J^-1 and M^2 are symmetric: the upper triangles, off-diagonal twice.
         for i in range(6):
-            for j in range(6):
+            for j in range(i, 6):
                 s = 0.0
                 for r in range(6):
                     s += Ik[6 * r + i] * Ik[6 * r + j]
                 M[6 * i + j] = s
+                M[6 * j + i] = s
         f = 0.0
         for i in range(6):
-            for j in range(6):
+            for j in range(i, 6):
                 s = 0.0
                 for r in range(6):
                     s += M[6 * i + r] * M[6 * r + j]
-                f += s * s
+                f += s * s if i == j else 2.0 * s * s
         bounds[k, 1] = f ** -0.125
     return -1
