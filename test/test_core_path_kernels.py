@@ -1,4 +1,4 @@
-"""The compiled kernels of a CP plan's IK pass (``core/path_kernels.py``).
+"""The compiled kernels of a CP plan: spline sampling and the IK pass (``core/path_kernels.py``).
 
 Three kinds of checks: the trajectories are those of the numpy code the kernels replaced
 (a golden file written by ``test/data/make_path_kernels_golden.py`` from that code), each
@@ -206,7 +206,8 @@ def test_chain_matches_pinocchio(robot):
 
 def test_kernels_are_compiled_at_import_and_release_the_gil():
     for name in ('ur_branches', 'poe_chain', 'jacobians', 'jacobian_rate_times',
-                 'path_rates'):
+                 'path_rates', 'spline_parameters', 'spline_derivatives', 'arc_lengths',
+                 'row_searchsorted'):
         fn = getattr(path_kernels, name)
         assert len(fn.signatures) == 1, name
         assert fn.targetoptions['nogil'] is True, name
@@ -231,3 +232,46 @@ def test_plans_in_threads_give_the_same_trajectory(robot):
 def test_wrap_is_numpys_remainder():
     for a in np.linspace(-10.0, 10.0, 81).tolist() + [math.pi, -math.pi, 3 * math.pi]:
         assert path_kernels._wrap(a) == (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _splines():
+    from cp_ptp_planner.core.paths import BezierSplinePath, HermiteSplinePath
+    points = np.array([[0.0, 0.0, 0.0], [0.05, 0.1, 0.05], [-0.05, 0.2, 0.0],
+                       [-0.1, 0.1, -0.1]])
+    return HermiteSplinePath(points), BezierSplinePath(points, tau=1.2)
+
+
+@pytest.mark.parametrize('which', [0, 1])
+def test_spline_points_are_the_polynomials_at_the_inverted_parameters(which):
+    from cp_ptp_planner.core.paths import bezier_point
+    spline = _splines()[which]
+    s = np.linspace(0.0, spline.length, 301)
+    seg, u = spline.parameter_at(s)
+    p, tangent, curvature = spline.derivatives(s)
+    if spline.kind == 'bezier':
+        expected = np.array([bezier_point(spline.control_points[k], x) for k, x in zip(seg, u)])
+    else:
+        c = spline._coeffs[seg]
+        x = u[:, None]
+        expected = c[:, 0] + x * (c[:, 1] + x * (c[:, 2] + x * c[:, 3]))
+    np.testing.assert_allclose(p, expected, rtol=0, atol=1e-15)
+    # The ends are the spline's first and last points exactly.
+    np.testing.assert_array_equal(p[0], spline.waypoints[0])
+    if spline.kind == 'hermite':
+        np.testing.assert_array_equal(p[-1], spline.waypoints[-1])
+    # Tangent and curvature from the power basis: p'/|p'| and p''_perp / |p'|^2.
+    d1 = np.stack([spline.parameter_derivative(k, x, 1)[0] for k, x in zip(seg, u)])
+    d2 = np.stack([spline.parameter_derivative(k, x, 2)[0] for k, x in zip(seg, u)])
+    speed = np.linalg.norm(d1, axis=1)[:, None]
+    np.testing.assert_allclose(tangent, d1 / speed, rtol=0, atol=1e-15)
+    perp = d2 - np.sum(d2 * tangent, axis=1)[:, None] * tangent
+    np.testing.assert_allclose(curvature, perp / speed ** 2, rtol=1e-12, atol=1e-12)
+
+
+def test_spline_inversion_of_nan_and_out_of_range_lengths():
+    spline = _splines()[0]
+    seg, u = spline.parameter_at(np.array([np.nan, -1.0, 0.0, spline.length, 9.0]))
+    assert seg[0] == spline.knots.size - 2 and math.isnan(u[0])
+    np.testing.assert_array_equal(seg[1:], [0, 0, spline.knots.size - 2,
+                                            spline.knots.size - 2])
+    np.testing.assert_array_equal(u[1:], [0.0, 0.0, 1.0, 1.0])

@@ -379,11 +379,10 @@ def test_row_searchsorted_is_numpys_searchsorted_row_by_row(rows, width, seed):
 
 
 @pytest.mark.parametrize('rows', [1, 3, 16, 17, 40])
-def test_row_searchsorted_row_loop_and_binary_search_agree_with_numpy(rows):
-    # Up to _ROW_LOOP_MAX rows the search runs row by row, above it as one binary search of
-    # all values: both must be numpy's searchsorted of each value's own row (NaN: -1).
+def test_row_searchsorted_agrees_with_numpy(rows):
+    # The compiled binary search of each value in its own row must be numpy's
+    # searchsorted of that row, for few and many rows (NaN: -1).
     from cp_ptp_planner.core import paths
-    assert paths._ROW_LOOP_MAX == 16
     rng = np.random.default_rng(rows)
     table = np.cumsum(rng.uniform(0.0, 1.0, (rows, 65)), axis=1)
     table[:, 0] = 0.0
@@ -406,15 +405,9 @@ def test_parameter_at_meets_its_tolerance_in_few_newton_steps(kind, bench):
     points = np.array([[0.0, 0.0, 0.0], [0.05, 0.1, 0.05], [-0.05, 0.2, 0.0],
                        [-0.1, 0.1, -0.1]]) if bench else SLIDE_POINTS
     spline = kind(points)
-    calls = []
-    original = spline._arc_within
-
-    def counted(*args):
-        calls.append(1)
-        return original(*args)
-    spline._arc_within = counted
     s = np.linspace(0.0, spline.length, 3001)
-    seg, u = spline.parameter_at(s)
-    assert len(calls) == (2 if bench else 3)
-    back = spline.knots[seg] + original(seg, u)
+    seg, u, evaluations = spline._parameter_at(s)
+    assert evaluations == (2 if bench else 3)
+    np.testing.assert_array_equal(spline.parameter_at(s)[1], u)
+    back = spline.knots[seg] + spline._arc_within(seg, u)
     assert np.abs(back - s).max() <= 1e-14 * spline.length

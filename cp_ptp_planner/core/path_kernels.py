@@ -496,3 +496,199 @@ def path_rates(p, ax, pt, twist, accel, J, J_inv, QD, QDD, bounds):
                 f += s * s if i == j else 2.0 * s * s
         bounds[k, 1] = f ** -0.125
     return -1
+
+
+# ------------------------------------------------------------------ spline arc length
+
+@kernel('float64(float64, float64, float64)')
+def _clip(x, low, high):
+    """``np.minimum(np.maximum(x, low), high)`` (NaN stays NaN)."""
+    if x != x:
+        return x
+    return low if x < low else (high if x > high else x)
+
+
+@kernel('int64(float64[:, ::1], int64, float64)')
+def _row_search(table, row, value):
+    """``searchsorted(table[row], value, 'right') - 1``; -1 below the row's start or NaN."""
+    if not table[row, 0] <= value:
+        return -1
+    lo, hi = 0, table.shape[1]      # table[row, lo] <= value; hi: first entry known above
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if table[row, mid] <= value:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@kernel('void(float64[:, ::1], int64[::1], float64[::1], int64[::1])')
+def row_searchsorted(table, rows, values, out):
+    """``out[i] = searchsorted(table[rows[i]], values[i], 'right') - 1`` (-1: below or NaN)."""
+    for i in range(values.size):
+        out[i] = _row_search(table, rows[i], values[i])
+
+
+@kernel('float64(float64[:, ::1], int64, float64)')
+def _quartic(e, k, x):
+    """``sum_i e[k, i] x^i`` (Horner)."""
+    y = e[k, 4] * x + e[k, 3]
+    y = y * x + e[k, 2]
+    y = y * x + e[k, 1]
+    return y * x + e[k, 0]
+
+
+@kernel('float64(float64)')
+def _root_of_positive(y):
+    """``sqrt(max(y, 0))`` (NaN stays NaN)."""
+    return math.sqrt(y) if not y < 0.0 else 0.0
+
+
+@kernel('float64(int64, float64, float64[:, ::1], float64[::1], float64[:, ::1], '
+        'float64[::1], float64[::1])', error_model='numpy')
+def _arc_one(k, u, speed_sq, u_table, s_table, nodes, weights):
+    """Arc length from the start of segment ``k`` to ``u``: the table, then Gauss-Legendre.
+
+    The table's entry at the sub-interval holding ``u``, plus the quadrature of ``|p'|``
+    (from the quartic ``|p'|^2``) from the sub-interval's start to ``u``.
+    """
+    last = u_table.size - 2
+    j = 0 if u != u else min(max(int(u * (last + 1)), 0), last)
+    u0 = u_table[j]
+    half = 0.5 * (u - u0)
+    mid = u0 + half
+    acc = 0.0
+    for i in range(nodes.size):
+        acc += _root_of_positive(_quartic(speed_sq, k, mid + half * nodes[i])) * weights[i]
+    return s_table[k, j] + acc * half
+
+
+@kernel('void(int64[::1], float64[::1], float64[:, ::1], float64[::1], float64[:, ::1], '
+        'float64[::1], float64[::1], float64[::1])')
+def arc_lengths(seg, u, speed_sq, u_table, s_table, nodes, weights, out):
+    """``out[i]``: arc length from the start of segment ``seg[i]`` to ``u[i]``."""
+    for i in range(u.size):
+        out[i] = _arc_one(seg[i], u[i], speed_sq, u_table, s_table, nodes, weights)
+
+
+@kernel('int64(float64[::1], float64[::1], float64[::1], float64[:, ::1], float64[::1], '
+        'float64[:, ::1], float64[:, ::1], float64[::1], float64[::1], float64, int64, '
+        'int64[::1], float64[::1])', error_model='numpy')
+def spline_parameters(s, knots, seg_lengths, s_table, u_table, speed_table, speed_sq, nodes,
+                      weights, length, iterations, seg, u):
+    """Segment and parameter ``u`` of the arc lengths ``s`` (already clamped to the path).
+
+    The segment by the knots, the bracket in the segment's arc-length table, a start from
+    the cubic Hermite interpolant of ``u(s)`` on the bracket (the table's arc lengths and
+    the slopes ``du/ds = 1 / |p'|`` at its ends), then up to ``iterations`` safeguarded
+    Newton steps on ``S_k(u) - s`` (``dS/du = |p'(u)|``, a step leaving the bracket
+    replaced by bisection), all samples together until every one is within ``1e-14``
+    times the path length (the iteration of the numpy code this replaced).
+
+    :param seg: ``(N,)`` filled with the segment indices.
+    :param u: ``(N,)`` filled with the parameters.
+    :returns: the number of arc-length evaluations of every sample (Newton rounds).
+    """
+    N = s.size
+    K = seg_lengths.size
+    S = u_table.size - 1
+    local = np.empty(N)
+    lo = np.empty(N)
+    hi = np.empty(N)
+    f = np.empty(N)
+    for n in range(N):
+        x = s[n]
+        if x != x:
+            k = K - 1               # numpy's searchsorted puts NaN after everything
+        else:
+            k = min(max(_row_search(knots.reshape(1, knots.size), 0, x), 0), K - 1)
+        seg[n] = k
+        loc = _clip(x - knots[k], 0.0, seg_lengths[k])
+        local[n] = loc
+        j = min(max(_row_search(s_table, k, loc), 0), S - 1)
+        a, b = u_table[j], u_table[j + 1]
+        s_lo, s_hi = s_table[k, j], s_table[k, j + 1]
+        span = s_hi - s_lo if s_hi > s_lo else 1.0
+        t = _clip((loc - s_lo) / span, 0.0, 1.0)
+        # Normalised slopes dU/dt; a bracket with a zero speed at an end: linear start.
+        width = b - a
+        v_lo = speed_table[k, j] * width
+        v_hi = speed_table[k, j + 1] * width
+        fine = v_lo > 0.0 and v_hi > 0.0 and s_hi > s_lo
+        m0 = span / v_lo if fine else 1.0
+        m1 = span / v_hi if fine else 1.0
+        t2 = t * t
+        shape = (t2 * (3.0 - 2.0 * t) + m0 * (t2 * t - 2.0 * t2 + t) + m1 * (t2 * t - t2))
+        u[n] = a + width * _clip(shape, 0.0, 1.0)
+        lo[n], hi[n] = a, b
+    tol = 1e-14 * max(length, 1e-300)
+    evaluations = 0
+    for _ in range(iterations):
+        evaluations += 1
+        done = True
+        for n in range(N):
+            f[n] = _arc_one(seg[n], u[n], speed_sq, u_table, s_table, nodes, weights) - local[n]
+            if not abs(f[n]) <= tol:
+                done = False
+        if done:
+            break
+        for n in range(N):
+            fn, un = f[n], u[n]
+            if fn < 0.0:
+                lo[n] = un
+            if fn > 0.0:
+                hi[n] = un
+            speed = _root_of_positive(_quartic(speed_sq, seg[n], un))
+            step = fn / speed if speed > 0.0 else 0.0
+            new = un - step
+            u[n] = 0.5 * (lo[n] + hi[n]) if (new < lo[n] or new > hi[n]) else new
+    # The path's end is u = 1 of its last segment (no Newton rounding there).
+    for n in range(N):
+        if s[n] >= length:
+            u[n] = 1.0
+    return evaluations
+
+
+@kernel('void(int64[::1], float64[::1], float64[:, :, ::1], float64[:, ::1], '
+        'float64[:, :, ::1], boolean, float64[:, ::1], float64[:, ::1], float64[:, ::1])')
+def spline_derivatives(seg, u, coeffs, waypoints, control, bezier, p, tangent, curvature):
+    """Point, unit tangent ``dp/ds = p'/|p'|`` and ``d2p/ds2 = p''_perp / |p'|^2`` per sample.
+
+    The point from the power basis ``c0 + c1 u + c2 u^2 + c3 u^3`` (at ``u >= 1`` the
+    segment's end point exactly) or, with ``bezier``, from the Bernstein basis of the
+    ``control`` points; the derivatives from the power basis.
+
+    :param coeffs: ``(K, 4, 3)`` power-basis coefficients of the segments.
+    :param waypoints: ``(K + 1, 3)`` the points the segments join.
+    :param control: ``(K, 4, 3)`` Bezier control points (read only with ``bezier``).
+    """
+    d1 = np.empty(3)
+    d2 = np.empty(3)
+    for n in range(u.size):
+        k, x = seg[n], u[n]
+        c = coeffs[k]
+        if bezier:
+            y = 1.0 - x
+            b0, b1, b2, b3 = y ** 3, 3.0 * x * y * y, 3.0 * x * x * y, x ** 3
+            for r in range(3):
+                p[n, r] = (b0 * control[k, 0, r] + b1 * control[k, 1, r]
+                           + b2 * control[k, 2, r] + b3 * control[k, 3, r])
+        elif x >= 1.0:
+            for r in range(3):
+                p[n, r] = waypoints[k + 1, r]
+        else:
+            for r in range(3):
+                p[n, r] = c[0, r] + x * (c[1, r] + x * (c[2, r] + x * c[3, r]))
+        speed2 = 0.0
+        for r in range(3):
+            d1[r] = c[1, r] + x * (2.0 * c[2, r] + 3.0 * x * c[3, r])
+            d2[r] = 2.0 * c[2, r] + 6.0 * x * c[3, r]
+            speed2 += d1[r] * d1[r]
+        speed = math.sqrt(speed2)
+        proj = 0.0
+        for r in range(3):
+            tangent[n, r] = d1[r] / speed
+            proj += d2[r] * tangent[n, r]
+        for r in range(3):
+            curvature[n, r] = (d2[r] - proj * tangent[n, r]) / speed ** 2

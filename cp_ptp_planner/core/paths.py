@@ -25,6 +25,7 @@ from math import comb
 
 import numpy as np
 
+from cp_ptp_planner.core import path_kernels
 from cp_ptp_planner.core.errors import DegenerateGeometryError, InvalidInputError
 
 #: A line shorter than this (rounding noise) has length 0, metres.
@@ -37,8 +38,6 @@ COLLINEAR_TOLERANCE = 1e-7
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 _SUBINTERVALS = 64
 _NEWTON_ITERATIONS = 8
-# Up to this many segments, _row_searchsorted searches row by row (numpy's searchsorted).
-_ROW_LOOP_MAX = 16
 
 
 def _as_points(points, name, minimum):
@@ -286,8 +285,13 @@ class _CubicSplinePath(Path):
         self.length = float(self.knots[-1])
         self._speed_sq = _speed_squared_coefficients(self._coeffs)       # (K, 5)
         # |p'| at the table's edges: the slopes du/ds = 1 / |p'| of parameter_at's start.
-        self._speed_table = np.sqrt(np.maximum(
-            _quartic(self._speed_sq, np.broadcast_to(edges, (k_count, edges.size))), 0.0))
+        self._speed_table = np.ascontiguousarray(np.sqrt(np.maximum(
+            _quartic(self._speed_sq, np.broadcast_to(edges, (k_count, edges.size))), 0.0)))
+        # The arrays the compiled arc-length inversion takes (C-contiguous).
+        self._s_table = np.ascontiguousarray(table)
+        self._speed_sq = np.ascontiguousarray(self._speed_sq)
+        self._coeffs = np.ascontiguousarray(self._coeffs, dtype=float)
+        self.waypoints = np.ascontiguousarray(self.waypoints, dtype=float)
 
     def _poly(self, seg, u, order, c=None):
         if c is None:
@@ -302,34 +306,21 @@ class _CubicSplinePath(Path):
     def _speed(self, seg, u):
         return np.linalg.norm(self._poly(seg, u, 1), axis=1)
 
-    def _point(self, seg, u, c=None):
-        # The power basis sums c0 + c1 + c2 + c3 at u = 1, a rounding away from the
-        # segment's end point; the curve passes through its points exactly instead.
-        # ``c``: ``self._coeffs[seg]`` when gathered already.
-        p = self._poly(seg, u, 0, c)
-        end = u >= 1.0
-        if end.any():
-            p[end] = self.waypoints[seg[end] + 1]
-        return p
+    def _arc_within(self, seg, u):
+        """Arc length from the start of segment ``seg`` to parameter ``u`` (``(N,)`` each).
 
-    def _arc_within(self, seg, u, e=None):
-        """Arc length from the start of segment ``seg`` to parameter ``u``.
-
-        Gauss-Legendre (8 nodes) from the table's sub-interval start to ``u``, the speed
-        ``|p'|`` from the quartic ``|p'(u)|^2`` of each segment (no ``(N, 8, 3)`` vectors).
-
-        ``e``: the samples' quartic coefficients ``self._speed_sq[seg]`` when already
-        gathered.
+        The table's entry at the sub-interval holding ``u``, plus Gauss-Legendre (8 nodes)
+        from that sub-interval's start to ``u``, the speed ``|p'|`` from the quartic
+        ``|p'(u)|^2`` of each segment; compiled
+        (:func:`~cp_ptp_planner.core.path_kernels.arc_lengths`, the function the inversion
+        uses).
         """
-        if e is None:
-            e = self._speed_sq[seg]
-        j = _clip((u * _SUBINTERVALS).astype(int), 0, _SUBINTERVALS - 1)
-        u0 = self._u_table[j]
-        half = 0.5 * (u - u0)
-        nodes = (u0 + half)[:, None] + half[:, None] * _GL_NODES[None, :]  # (N, 8)
-        speed = np.sqrt(np.maximum(_quartic(e, nodes), 0.0))
-        part = (speed @ _GL_WEIGHTS) * half
-        return self._s_table[seg, j] + part
+        seg = np.ascontiguousarray(seg, dtype=np.int64)
+        u = np.ascontiguousarray(u, dtype=float)
+        out = np.empty(u.size)
+        path_kernels.arc_lengths(seg, u, self._speed_sq, self._u_table, self._s_table,
+                                 _GL_NODES, _GL_WEIGHTS, out)
+        return out
 
     def parameter_at(self, s):
         """Segment index and segment parameter ``u`` of arc lengths ``s``.
@@ -338,61 +329,41 @@ class _CubicSplinePath(Path):
         (the table's arc lengths and the slopes ``du/ds = 1 / |p'|`` at its ends: one
         Newton step less than a linear start), then Newton on ``S_k(u) - s`` with
         ``dS/du = |p'(u)|``, each step clipped into the bracket (bisection when it would
-        leave it), until ``|S_k(u) - s| <= 1e-14`` times the path length.
+        leave it), until ``|S_k(u) - s| <= 1e-14`` times the path length. One compiled
+        loop over the samples
+        (:func:`~cp_ptp_planner.core.path_kernels.spline_parameters`).
 
         :param s: ``(N,)`` arc lengths, metres.
         :returns: ``(seg (N,) int, u (N,))``.
         """
-        s = self._clip(s)
-        k_count = self._coeffs.shape[0]
-        seg = _clip(np.searchsorted(self.knots, s, side='right') - 1, 0, k_count - 1)
-        local = _clip(s - self.knots[seg], 0.0, self.segment_lengths[seg])
-        j = _clip(_row_searchsorted(self._s_table, seg, local), 0, _SUBINTERVALS - 1)
-        lo = self._u_table[j]
-        hi = self._u_table[j + 1]
-        s_lo = self._s_table[seg, j]
-        s_hi = self._s_table[seg, j + 1]
-        span = np.where(s_hi > s_lo, s_hi - s_lo, 1.0)
-        t = _clip((local - s_lo) / span, 0.0, 1.0)
-        # Normalised slopes dU/dt (U, t: u and s scaled to [0, 1] on the bracket); a
-        # bracket with a zero speed at an end keeps the linear start.
-        width = hi - lo
-        v_lo = self._speed_table[seg, j] * width
-        v_hi = self._speed_table[seg, j + 1] * width
-        fine = (v_lo > 0.0) & (v_hi > 0.0) & (s_hi > s_lo)
-        m0 = np.where(fine, span / np.where(fine, v_lo, 1.0), 1.0)
-        m1 = np.where(fine, span / np.where(fine, v_hi, 1.0), 1.0)
-        t2 = t * t
-        shape = (t2 * (3.0 - 2.0 * t) + m0 * (t2 * t - 2.0 * t2 + t) + m1 * (t2 * t - t2))
-        u = lo + width * _clip(shape, 0.0, 1.0)
-        tol = 1e-14 * max(self.length, 1e-300)
-        e = self._speed_sq[seg]
-        for _ in range(_NEWTON_ITERATIONS):
-            f = self._arc_within(seg, u, e) - local
-            if np.abs(f).max() <= tol:
-                break
-            lo = np.where(f < 0.0, u, lo)
-            hi = np.where(f > 0.0, u, hi)
-            speed = np.sqrt(np.maximum(_quartic(e, u[:, None])[:, 0], 0.0))
-            step = np.where(speed > 0.0, f / np.where(speed > 0.0, speed, 1.0), 0.0)
-            new = u - step
-            bad = (new < lo) | (new > hi)
-            u = np.where(bad, 0.5 * (lo + hi), new)
-        # The path's end is u = 1 of its last segment (no Newton rounding there), so the
-        # curve ends exactly at its last point (the others are at u = 0 of theirs).
-        return seg, np.where(s >= self.length, 1.0, u)
+        seg, u, _ = self._parameter_at(s)
+        return seg, u
+
+    def _parameter_at(self, s):
+        """:meth:`parameter_at`, and the number of arc-length evaluations it took."""
+        s = np.ascontiguousarray(self._clip(s))
+        seg = np.empty(s.size, dtype=np.int64)
+        u = np.empty(s.size)
+        evaluations = path_kernels.spline_parameters(
+            s, self.knots, self.segment_lengths, self._s_table, self._u_table,
+            self._speed_table, self._speed_sq, _GL_NODES, _GL_WEIGHTS, self.length,
+            _NEWTON_ITERATIONS, seg, u)
+        return seg, u, evaluations
 
     def derivatives(self, s):
-        """See :meth:`Path.derivatives`: ``dp/ds = p'/|p'|``, ``d2p/ds2 = p''_perp/|p'|^2``."""
+        """See :meth:`Path.derivatives`: ``dp/ds = p'/|p'|``, ``d2p/ds2 = p''_perp/|p'|^2``.
+
+        Compiled (:func:`~cp_ptp_planner.core.path_kernels.spline_derivatives`); the
+        points of a Bezier spline from the Bernstein basis of its control points.
+        """
         seg, u = self.parameter_at(s)
-        c = self._coeffs[seg]                       # gathered once for all three orders
-        p = self._point(seg, u, c)
-        d1u = self._poly(seg, u, 1, c)
-        d2u = self._poly(seg, u, 2, c)
-        speed = np.linalg.norm(d1u, axis=1)[:, None]
-        tangent = d1u / speed
-        normal_part = d2u - np.sum(d2u * tangent, axis=1)[:, None] * tangent
-        return p, tangent, normal_part / speed ** 2
+        n = u.size
+        p, tangent, curvature = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        bezier = self.kind == 'bezier'
+        control = self.control_points if bezier else self._coeffs
+        path_kernels.spline_derivatives(seg, u, self._coeffs, self.waypoints, control, bezier,
+                                        p, tangent, curvature)
+        return p, tangent, curvature
 
     def parameter_derivative(self, seg, u, order=1):
         """Return ``d^order p / du^order`` of segment ``seg`` at ``u`` (order 0..2)."""
@@ -423,39 +394,17 @@ def _quartic(e, x):
 
 
 def _row_searchsorted(table, seg, values):
-    """``searchsorted(table[seg[i]], values[i], 'right') - 1`` for every ``i``, vectorised.
+    """``searchsorted(table[seg[i]], values[i], 'right') - 1`` for every ``i`` (NaN: -1).
 
-    Up to ``_ROW_LOOP_MAX`` rows (a spline of a few segments): numpy's ``searchsorted``
-    of each row's values (one call per row). More rows: one binary search of each value
-    in its own row, a power-of-two step halving per round (``log2`` of the row length
-    rounds on ``(N,)`` arrays). The same indices either way.
+    A binary search of each value in its own row, compiled
+    (:func:`~cp_ptp_planner.core.path_kernels.row_searchsorted`: the search the arc-length
+    inversion uses).
     """
-    rows = table.shape[0]
-    if rows <= _ROW_LOOP_MAX:
-        # Few rows (a spline of a few segments): numpy's searchsorted on each row holding
-        # values, ``rows`` calls instead of ``log2(width)`` rounds of fancy indexing.
-        if rows == 1:
-            idx = np.searchsorted(table[0], values, side='right') - 1
-            return np.where(table[0, 0] <= values, idx, -1)
-        idx = np.empty(values.shape, dtype=np.intp)
-        for k in range(rows):
-            mask = seg == k
-            if mask.any():
-                idx[mask] = np.searchsorted(table[k], values[mask], side='right') - 1
-        return np.where(table[seg, 0] <= values, idx, -1)     # NaN: -1, as below
-    width = table.shape[1]
-    flat = table.ravel()
-    base = seg * width
-    idx = np.zeros(values.shape, dtype=np.intp)      # table[seg, idx] <= value or idx = 0
-    step = 1 << (width - 1).bit_length()
-    while step:
-        probe = idx + step
-        ok = probe < width
-        ok[ok] = flat[base[ok] + probe[ok]] <= values[ok]
-        idx = np.where(ok, probe, idx)
-        step >>= 1
-    # idx: the last entry <= value (entry 0 is 0 <= value), so searchsorted - 1.
-    return np.where(table[seg, 0] <= values, idx, -1)
+    values = np.ascontiguousarray(values, dtype=float)
+    out = np.empty(values.size, dtype=np.int64)
+    path_kernels.row_searchsorted(np.ascontiguousarray(table, dtype=float),
+                                  np.ascontiguousarray(seg, dtype=np.int64), values, out)
+    return out
 
 
 def _clip(x, low, high):
@@ -605,7 +554,7 @@ class BezierSplinePath(_CubicSplinePath):
             raise InvalidInputError(f'spline tau must be a finite number > 0, got {tau}')
         self.waypoints = pts
         self.tau = float(tau)
-        self.control_points = bezier_control_points(pts, tau)
+        self.control_points = np.ascontiguousarray(bezier_control_points(pts, tau))
         b = self.control_points
         # Power basis of P0 (1-u)^3 + 3 P1 (1-u)^2 u + 3 P2 (1-u) u^2 + P3 u^3.
         c0 = b[:, 0]
@@ -615,8 +564,3 @@ class BezierSplinePath(_CubicSplinePath):
         self._coeffs = np.stack([c0, c1, c2, c3], axis=1)
         self._setup_arc_length()
         HermiteSplinePath._check_regular(self)
-
-    def _point(self, seg, u, c=None):
-        ctrl = self.control_points[seg]                                  # (N, 4, 3)
-        basis = np.stack([bernstein(i, 3, u) for i in range(4)], axis=1)  # (N, 4)
-        return np.einsum('ni,nid->nd', basis, ctrl)
