@@ -148,7 +148,7 @@ def test_path_rates_report_an_exactly_singular_jacobian(robot):
 
 
 def test_the_pass_gives_up_on_a_singular_jacobian(robot, monkeypatch):
-    ct = golden_cases.bench.motions(robot, golden_cases.bench.MODERATE)['LIN']
+    ct = golden_cases.motions(robot, golden_cases.MODERATE)['LIN']
     expected = to_joint_trajectory(ct, robot, robot.home, 250.0)
     calls = []
 
@@ -214,7 +214,7 @@ def test_kernels_are_compiled_at_import_and_release_the_gil():
 
 
 def test_plans_in_threads_give_the_same_trajectory(robot):
-    ct = golden_cases.bench.motions(robot, golden_cases.bench.MODERATE)['spline-hermite']
+    ct = golden_cases.motions(robot, golden_cases.MODERATE)['spline-hermite']
     expected = to_joint_trajectory(ct, robot, robot.home, 250.0).positions
     results = [None] * 3
 

@@ -40,6 +40,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from cp_ptp_planner.core import path_kernels
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.paths import (BezierSplinePath, CirclePath, HermiteSplinePath,
                                        LinePath, ZERO_LENGTH)
@@ -158,57 +159,35 @@ def rotation_vector(R):
 def _exp3_batch(omega):
     """Rodrigues' formula for ``(N, 3)`` rotation vectors, returns ``(N, 3, 3)``.
 
-    ``R = I + s K + c K^2`` with ``K^2 = k k^T - I`` for the unit axis ``k``: nine
-    entries from vectors, no batched matrix product.
+    ``R = I + s K + c K^2`` with ``K^2 = k k^T - I`` for the unit axis ``k`` (the identity
+    below 1e-12 rad): nine entries from the vector, compiled
+    (:func:`~cp_ptp_planner.core.path_kernels.exp3_rows`).
     """
-    theta = np.linalg.norm(omega, axis=1)
-    small = theta < 1e-12
-    safe = np.where(small, 1.0, theta)
-    k = omega / safe[:, None]
-    s = np.where(small, 0.0, np.sin(theta))
-    c = np.where(small, 0.0, 1.0 - np.cos(theta))
-    return _identity_skew_outer(1.0 - c, -s, c, k)
-
-
-def _identity_skew_outer(a, b, c, v):
-    """Return ``a I - b [v]_x + c v v^T`` for ``(N,)`` factors and ``(N, 3)`` vectors."""
-    x, y, z = v[:, 0], v[:, 1], v[:, 2]
-    cx, cy, cz = c * x, c * y, c * z
-    bx, by, bz = b * x, b * y, b * z
-    out = np.empty((v.shape[0], 3, 3))
-    out[:, 0, 0] = a + cx * x
-    out[:, 1, 1] = a + cy * y
-    out[:, 2, 2] = a + cz * z
-    out[:, 0, 1] = cx * y + bz
-    out[:, 1, 0] = cx * y - bz
-    out[:, 0, 2] = cx * z - by
-    out[:, 2, 0] = cx * z + by
-    out[:, 1, 2] = cy * z + bx
-    out[:, 2, 1] = cy * z - bx
-    return out
-
-
-def _skew_batch(v):
-    K = np.zeros((v.shape[0], 3, 3))
-    K[:, 0, 1], K[:, 0, 2] = -v[:, 2], v[:, 1]
-    K[:, 1, 0], K[:, 1, 2] = v[:, 2], -v[:, 0]
-    K[:, 2, 0], K[:, 2, 1] = -v[:, 1], v[:, 0]
-    return K
+    omega = _kernel_rows(omega)
+    out = np.empty((omega.shape[0], 9))
+    path_kernels.exp3_rows(omega, out)
+    return out.reshape(-1, 3, 3)
 
 
 def _right_jacobian_batch(r):
     """Right Jacobian of SO(3): ``d exp(r) = exp(r) [Jr(r) dr]_x``, for ``(N, 3)`` rows.
 
-    ``Jr = I - c1 K + c2 K^2`` with ``K = [r]_x`` and ``K^2 = r r^T - |r|^2 I``: nine
-    entries from vectors, no batched matrix product.
+    ``Jr = I - c1 K + c2 K^2`` with ``K = [r]_x`` and ``K^2 = r r^T - |r|^2 I`` (``c1``,
+    ``c2`` from their series below 1e-6 rad), compiled
+    (:func:`~cp_ptp_planner.core.path_kernels.right_jacobian_rows`).
     """
-    theta2 = np.einsum('ni,ni->n', r, r)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-6
-    th = np.where(small, 1.0, theta)
-    c1 = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(th)) / th ** 2)
-    c2 = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (th - np.sin(th)) / th ** 3)
-    return _identity_skew_outer(1.0 - c2 * theta2, c1, c2, r)
+    r = _kernel_rows(r)
+    out = np.empty((r.shape[0], 9))
+    path_kernels.right_jacobian_rows(r, out)
+    return out.reshape(-1, 3, 3)
+
+
+def _kernel_rows(x):
+    """``x`` as a writable C-contiguous ``(N, 3)`` float array (a copy only when needed)."""
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    if x.flags.c_contiguous and x.flags.writeable:
+        return x
+    return np.array(x, order='C')
 
 
 def _right_jacobian_inverse(r):
@@ -345,7 +324,8 @@ class CartesianTrajectory:
         self.orientation = orientation
         self.time_scale = float(time_scale)
         self._rotations = [np.array(R) for R in rotations]
-        self._keys = np.array(self._rotations)
+        self._keys = np.array(self._rotations, dtype=float, order='C')
+        self._segment_lengths = np.ascontiguousarray(np.diff(path.knots), dtype=float)
         self.waypoints = np.array(path.waypoints)
         self.circle_center = (np.array(path.center) if isinstance(path, CirclePath)
                               else None)
@@ -429,7 +409,7 @@ class CartesianTrajectory:
             m1 = lengths[k] * (_right_jacobian_inverse(chords[k]) @ tangents[k + 1])
             coeffs.append(np.stack([np.zeros(3), m0, 3.0 * chords[k] - 2.0 * m0 - m1,
                                     -2.0 * chords[k] + m0 + m1]))
-        self._rot_coeffs = np.array(coeffs)                           # (K, 4, 3)
+        self._rot_coeffs = np.array(coeffs, order='C')                # (K, 4, 3)
         # Path limits so that the angular velocity and acceleration stay within the
         # angular limits: omega = w_s s_dot, alpha = w_s' s_dot^2 + w_s s_ddot, with the
         # peaks of |w_s| and |w_s'| taken over a dense grid (65 per segment); half of the
@@ -477,23 +457,13 @@ class CartesianTrajectory:
         (the term ``R [b]_x b`` of the rotating frame is zero); ``dJr[r']``, the directional
         derivative of the right Jacobian, by a central difference (error ~1e-10).
         """
-        c = self._rot_coeffs[k]
-        u = sigma[:, None]
-        r = u * (c[:, 1] + u * (c[:, 2] + u * c[:, 3]))
-        dr = c[:, 1] + u * (2.0 * c[:, 2] + 3.0 * u * c[:, 3])
-        ddr = 2.0 * c[:, 2] + 6.0 * u * c[:, 3]
-        R = self._keys[k] @ _exp3_batch(r)
-        lengths = np.diff(self.path.knots)[k][:, None]
-        h = 1e-5
-        n = r.shape[0]
-        Jr_all = _right_jacobian_batch(np.concatenate((r, r + h * dr, r - h * dr)))
-        Jr = Jr_all[:n]
-        dJr = (Jr_all[n:2 * n] - Jr_all[2 * n:]) / (2.0 * h)
-        body = np.einsum('nij,nj->ni', Jr, dr)
-        dbody = np.einsum('nij,nj->ni', dJr, dr) + np.einsum('nij,nj->ni', Jr, ddr)
-        w_s = np.einsum('nij,nj->ni', R, body) / lengths
-        dw_s = np.einsum('nij,nj->ni', R, dbody) / (lengths * lengths)
-        return R, w_s, dw_s
+        seg = np.ascontiguousarray(k, dtype=np.int64)
+        sigma = np.ascontiguousarray(sigma, dtype=float)
+        n = sigma.size
+        R, w_s, dw_s = np.empty((n, 9)), np.empty((n, 3)), np.empty((n, 3))
+        path_kernels.spline_rotations(seg, sigma, self._rot_coeffs, self._keys,
+                                      self._segment_lengths, 1e-5, R, w_s, dw_s)
+        return R.reshape(n, 3, 3), w_s, dw_s
 
     # ----------------------------------------------------------------- timing
 

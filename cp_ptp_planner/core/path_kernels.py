@@ -692,3 +692,118 @@ def spline_derivatives(seg, u, coeffs, waypoints, control, bezier, p, tangent, c
             proj += d2[r] * tangent[n, r]
         for r in range(3):
             curvature[n, r] = (d2[r] - proj * tangent[n, r]) / speed ** 2
+
+
+# ------------------------------------------------------------------ orientation along a spline
+
+@kernel('void(float64, float64, float64, float64, float64, float64, float64[::1])')
+def _identity_skew_outer(a, b, c, x, y, z, out):
+    """``out`` (9, row-major) ``= a I - b [v]_x + c v v^T`` for ``v = (x, y, z)``."""
+    cx, cy, cz = c * x, c * y, c * z
+    bx, by, bz = b * x, b * y, b * z
+    out[0] = a + cx * x
+    out[4] = a + cy * y
+    out[8] = a + cz * z
+    out[1] = cx * y + bz
+    out[3] = cx * y - bz
+    out[2] = cx * z - by
+    out[6] = cx * z + by
+    out[5] = cy * z + bx
+    out[7] = cy * z - bx
+
+
+@kernel('void(float64, float64, float64, float64[::1])')
+def _exp3_one(x, y, z, out):
+    """``out`` (9): Rodrigues' ``exp([w]_x)`` of ``w = (x, y, z)`` (identity below 1e-12)."""
+    theta = math.sqrt(x * x + y * y + z * z)
+    if theta < 1e-12:
+        _identity_skew_outer(1.0, -0.0, 0.0, x, y, z, out)
+        return
+    s, c = math.sin(theta), 1.0 - math.cos(theta)
+    _identity_skew_outer(1.0 - c, -s, c, x / theta, y / theta, z / theta, out)
+
+
+@kernel('void(float64, float64, float64, float64[::1])')
+def _right_jacobian_one(x, y, z, out):
+    """``out`` (9): the right Jacobian of SO(3), ``I - c1 [r]_x + c2 [r]_x^2``, at ``r``.
+
+    ``c1 = (1 - cos t) / t^2``, ``c2 = (t - sin t) / t^3`` (their series below 1e-6) and
+    ``[r]_x^2 = r r^T - t^2 I``.
+    """
+    theta2 = x * x + y * y + z * z
+    theta = math.sqrt(theta2)
+    if theta < 1e-6:
+        c1 = 0.5 - theta2 / 24.0
+        c2 = 1.0 / 6.0 - theta2 / 120.0
+    else:
+        c1 = (1.0 - math.cos(theta)) / (theta * theta)
+        c2 = (theta - math.sin(theta)) / theta ** 3
+    _identity_skew_outer(1.0 - c2 * theta2, c1, c2, x, y, z, out)
+
+
+@kernel('void(float64[:, ::1], float64[:, ::1])')
+def exp3_rows(omega, out):
+    """``out[i]`` (9, row-major): ``exp([omega_i]_x)`` of every row of ``omega`` (N, 3)."""
+    for i in range(omega.shape[0]):
+        _exp3_one(omega[i, 0], omega[i, 1], omega[i, 2], out[i])
+
+
+@kernel('void(float64[:, ::1], float64[:, ::1])')
+def right_jacobian_rows(r, out):
+    """``out[i]`` (9, row-major): the right Jacobian of SO(3) at every row of ``r`` (N, 3)."""
+    for i in range(r.shape[0]):
+        _right_jacobian_one(r[i, 0], r[i, 1], r[i, 2], out[i])
+
+
+@kernel('void(int64[::1], float64[::1], float64[:, :, ::1], float64[:, :, ::1], float64[::1], '
+        'float64, float64[:, ::1], float64[:, ::1], float64[:, ::1])')
+def spline_rotations(seg, sigma, coeffs, keys, lengths, h, R, w_s, dw_s):
+    """Rotation, angular velocity per metre and its derivative along a spline's segments.
+
+    On segment ``k`` (key rotation ``K_k``, length ``L_k``) ``R = K_k exp(r(sigma))`` with
+    the cubic ``r(sigma) = c1 sigma + c2 sigma^2 + c3 sigma^3``; ``w_s = R Jr(r) r' / L_k``
+    and ``dw_s/ds = R (dJr[r'] r' + Jr(r) r'') / L_k^2``, the directional derivative
+    ``dJr[r']`` by a central difference of step ``h``.
+
+    :param seg: ``(N,)`` segment of each sample; ``sigma`` ``(N,)`` its fraction.
+    :param coeffs: ``(K, 4, 3)`` the cubics' coefficients (``c0`` unused).
+    :param keys: ``(K + 1, 3, 3)`` key rotations.
+    :param lengths: ``(K,)`` segment lengths.
+    :param R: ``(N, 9)`` filled with the rotations (row-major); ``w_s``, ``dw_s`` ``(N, 3)``.
+    """
+    E = np.empty(9)
+    J = np.empty(9)
+    Jp = np.empty(9)
+    Jm = np.empty(9)
+    r = np.empty(3)
+    dr = np.empty(3)
+    ddr = np.empty(3)
+    body = np.empty(3)
+    dbody = np.empty(3)
+    for n in range(sigma.size):
+        k, u = seg[n], sigma[n]
+        for i in range(3):
+            c1, c2, c3 = coeffs[k, 1, i], coeffs[k, 2, i], coeffs[k, 3, i]
+            r[i] = u * (c1 + u * (c2 + u * c3))
+            dr[i] = c1 + u * (2.0 * c2 + 3.0 * u * c3)
+            ddr[i] = 2.0 * c2 + 6.0 * u * c3
+        _exp3_one(r[0], r[1], r[2], E)
+        for i in range(3):
+            for j in range(3):
+                R[n, 3 * i + j] = (keys[k, i, 0] * E[j] + keys[k, i, 1] * E[3 + j]
+                                   + keys[k, i, 2] * E[6 + j])
+        _right_jacobian_one(r[0], r[1], r[2], J)
+        _right_jacobian_one(r[0] + h * dr[0], r[1] + h * dr[1], r[2] + h * dr[2], Jp)
+        _right_jacobian_one(r[0] - h * dr[0], r[1] - h * dr[1], r[2] - h * dr[2], Jm)
+        for i in range(3):
+            body[i] = J[3 * i] * dr[0] + J[3 * i + 1] * dr[1] + J[3 * i + 2] * dr[2]
+            d = 0.0
+            for j in range(3):
+                d += (Jp[3 * i + j] - Jm[3 * i + j]) / (2.0 * h) * dr[j]
+            dbody[i] = d + (J[3 * i] * ddr[0] + J[3 * i + 1] * ddr[1] + J[3 * i + 2] * ddr[2])
+        L = lengths[k]
+        for i in range(3):
+            w_s[n, i] = (R[n, 3 * i] * body[0] + R[n, 3 * i + 1] * body[1]
+                         + R[n, 3 * i + 2] * body[2]) / L
+            dw_s[n, i] = (R[n, 3 * i] * dbody[0] + R[n, 3 * i + 1] * dbody[1]
+                          + R[n, 3 * i + 2] * dbody[2]) / (L * L)

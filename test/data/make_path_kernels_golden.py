@@ -12,32 +12,58 @@ slow-down factor, and every fifth sample's positions, velocities and acceleratio
 every branch of ``AnalyticIK.solve`` on 200 random UR5 poses.
 """
 
-import importlib
 import pathlib
 import sys
 
 import numpy as np
+import pinocchio as pin
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / 'bench'))
+if __name__ == '__main__':      # run as a script from a source checkout
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
 
+from cp_ptp_planner.core.cartesian import (CartesianLimits, plan_circ,  # noqa: E402
+                                           plan_lin, plan_spline)
 from cp_ptp_planner.core.joint_path import to_joint_trajectory  # noqa: E402
 from cp_ptp_planner.core.kinematics import RobotModel  # noqa: E402
 
-bench = importlib.import_module('cartesian')     # bench/cartesian.py: the motions
 EVERY = 5
+# The settings and motions of bench/cartesian.py (copied: the tests import this file).
+RATE = 250.0
+DURATION = 2.0
+MODERATE = CartesianLimits(0.5, 2.0, 1.0, 4.0)
+FAST = CartesianLimits(2.0, 20.0, 6.0, 60.0)
+
+
+def _moved(pose, dp, rotvec=(0.0, 0.0, 0.0)):
+    return pin.SE3(pin.exp3(np.array(rotvec, dtype=float)) @ pose.rotation,
+                   pose.translation + np.array(dp, dtype=float))
+
+
+def motions(robot, limits):
+    """The four motions of ``bench/cartesian.py`` from the home pose."""
+    start = robot.fk(robot.home)
+    goal = _moved(start, (-0.15, 0.25, -0.1), (0.3, 0.2, 0.1))
+    via = start.translation + np.array([-0.02, 0.15, 0.05])
+    points = [start, _moved(start, (0.05, 0.1, 0.05), (0.2, 0.0, 0.0)),
+              _moved(start, (-0.05, 0.2, 0.0), (0.2, 0.2, 0.0)),
+              _moved(start, (-0.1, 0.1, -0.1))]
+    return {
+        'LIN': plan_lin(start, goal, limits),
+        'CIRC': plan_circ(start, via, goal, limits),
+        'spline-hermite': plan_spline(points, limits, kind='hermite'),
+        'spline-bezier': plan_spline(points, limits, kind='bezier', tau=1.2),
+    }
 
 
 def cases(robot):
     """``{name: trajectory}`` of every case, with the current code."""
     out = {}
-    for kind, ct in bench.motions(robot, bench.MODERATE).items():
-        scaled = ct.time_scaled(bench.DURATION / ct.duration)
-        out[f'moderate-{kind}'] = to_joint_trajectory(scaled, robot, robot.home, bench.RATE)
-    for kind, ct in bench.motions(robot, bench.FAST).items():
+    for kind, ct in motions(robot, MODERATE).items():
+        scaled = ct.time_scaled(DURATION / ct.duration)
+        out[f'moderate-{kind}'] = to_joint_trajectory(scaled, robot, robot.home, RATE)
+    for kind, ct in motions(robot, FAST).items():
         for mode in ('limits', 'optimal'):
-            out[f'{mode}-{kind}'] = to_joint_trajectory(ct, robot, robot.home, bench.RATE,
+            out[f'{mode}-{kind}'] = to_joint_trajectory(ct, robot, robot.home, RATE,
                                                         retiming=mode)
     return out
 
