@@ -1,4 +1,4 @@
-"""Compiled kernels of a Cartesian path's IK pass on a UR-shaped arm (all samples at once).
+"""Compiled kernels of a Cartesian plan: spline sampling and the IK pass of a UR-shaped arm.
 
 Every function here loops over the samples of a path in machine code (numba, see
 :mod:`cp_ptp_planner.core.compiled`: compiled at import, cached on disk, the GIL released).
@@ -19,6 +19,18 @@ Python, and the kernels report failures as values (NaN, a status), never by rais
   ``qdd = J^-1 ([a; alpha] - Jdot qd)``, with the inverses (LU with partial pivoting, as
   LAPACK's ``getrf``/``getri`` that ``numpy.linalg.inv`` calls) and two lower bounds of
   the smallest singular value per sample.
+- :func:`spline_parameters`, :func:`arc_lengths`, :func:`row_searchsorted`,
+  :func:`spline_derivatives`: a cubic spline's arc-length inversion (table bracket,
+  Hermite start, safeguarded Newton), its points, unit tangents and curvature vectors
+  (:class:`~cp_ptp_planner.core.paths.HermiteSplinePath`,
+  :class:`~cp_ptp_planner.core.paths.BezierSplinePath`).
+- :func:`spline_rotations`, :func:`exp3_rows`, :func:`right_jacobian_rows`: the
+  orientation along a spline (rotation, angular velocity per metre and its derivative)
+  and the batched SO(3) exponential and right Jacobian
+  (:mod:`cp_ptp_planner.core.cartesian`).
+
+Where each one is used and what was measured: ``doc/planning_speed.md``, "Compiled
+kernels".
 
 The geometry arrays come from :class:`~cp_ptp_planner.core.ik.AnalyticIK`: ``axes``,
 ``points`` ``(6, 3)``, ``K``, ``K2`` ``(6, 3, 3)`` (``[w_i]x`` and its square), ``home``

@@ -40,7 +40,7 @@ def _moved(pose, dp, rotvec=(0.0, 0.0, 0.0)):
 
 
 def motions(robot, limits):
-    """The four motions of ``bench/cartesian.py`` from the home pose."""
+    """Plan the four motions of ``bench/cartesian.py`` from the home pose."""
     start = robot.fk(robot.home)
     goal = _moved(start, (-0.15, 0.25, -0.1), (0.3, 0.2, 0.1))
     via = start.translation + np.array([-0.02, 0.15, 0.05])
