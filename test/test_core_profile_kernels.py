@@ -6,7 +6,6 @@ phase boundary, either side of it, inside every phase and outside the motion, fo
 Hypothesis-drawn motions of every profile and sync mode.
 """
 
-import math
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
