@@ -432,6 +432,68 @@ def test_random_chains_on_the_panda_blend_within_every_limit(panda, data):
     _random_chain_case(planner_for(panda), data)
 
 
+# ----------------------------------------------------------------- found by Hypothesis
+# Chains the random-chain tests above found, as plain tests with their items.
+
+
+def _dense_within_limits(robot, plan, window):
+    """The exact motion at 0.1 ms steps in ``window`` stays within the joint limits."""
+    t = np.arange(window[0], window[1], 1e-4)
+    q, qd, qdd = plan.sample(t)
+    assert np.all(np.abs(qd) <= robot.max_velocity * RTOL)
+    assert np.all(np.abs(qdd) <= robot.max_acceleration * RTOL)
+    assert np.all(np.abs(np.diff(q, axis=0)) <= robot.max_velocity * 1e-4 * RTOL + 1e-12)
+
+
+def test_a_sharp_ptp_to_lin_transition_stays_within_the_acceleration_limit(ur5):
+    # PTP, PTP (r 0.01), LIN: the elbow's acceleration along the short joint-space
+    # transition peaked between the timing's grid points (and between the 1 kHz knots) at
+    # 1.008 times its limit.
+    planner = planner_for(ur5)
+    q0 = start_of(ur5)
+    home = planner.tcp_pose(q0)
+
+    def goal(offset, turn):
+        return moved(home, offset, pin.utils.rpyToMatrix(0.0, 0.0, turn))
+
+    items = [SequenceItem('ptp', goal([0.1199, -0.1070, 0.0], 0.0), 0.0),
+             SequenceItem('ptp', goal([0.0664, -0.1110, -0.09375], 0.0664), 0.01),
+             SequenceItem('lin', goal([0.00195, 0.0, -0.0977], 0.375), 0.0)]
+    items = _resolve_ptp(planner, q0, items)
+    plan = plan_and_check(planner, q0, items)
+    b = plan.info['blends'][1]
+    assert b['radius'] == pytest.approx(0.01)
+    _dense_within_limits(ur5, plan, b['window'])
+
+
+def test_a_circ_to_ptp_transition_of_a_redundant_arm_starts_where_the_circ_ends(panda):
+    # LIN, LIN (r 0.082), CIRC (r 0.083), PTP: the joint-space transition into the PTP was
+    # built from an inverse kinematics of the CIRC seeded at the start of the blended run;
+    # the Panda's null space put it elsewhere: panda_joint1 jumped by 0.0145 rad.
+    planner = planner_for(panda)
+    q0 = start_of(panda)
+    home = planner.tcp_pose(q0)
+
+    def goal(offset, turn):
+        return moved(home, offset, pin.utils.rpyToMatrix(0.0, 0.0, turn))
+
+    g2 = goal([-0.06291682556132555, 0.0, 0.0], 0.0)
+    g3 = goal([0.0569334292093035, 0.0, 0.0], -0.5999999999999999)
+    chord = g3.translation - g2.translation
+    side = np.cross(chord, [0.0, 0.0, 1.0])
+    via = (0.5 * (g2.translation + g3.translation)
+           + 0.3 * np.linalg.norm(chord) * side / np.linalg.norm(side))
+    items = [SequenceItem('lin', goal([0.0, 0.0, 0.11261375291869158], 0.0), 0.0),
+             SequenceItem('lin', g2, 0.08222299138271154),
+             SequenceItem('circ', (via, g3), 0.08250189947812829),
+             SequenceItem('ptp', goal([-0.09542052807805552, 0.0, 0.0], 0.0), 0.0)]
+    items = _resolve_ptp(planner, q0, items)
+    plan = plan_and_check(planner, q0, items)
+    b = plan.info['blends'][2]
+    assert b['radius'] > 0.0
+    _dense_within_limits(panda, plan, [b['window'][0] - 0.05, b['window'][1]])
+
+
 # ----------------------------------------------------------------- known failures of others
 # Three cases that made MoveIt's Pilz sequence planner fail (translated into the arms'
 # workspaces): each is blended within the limits or falls back with a reason.

@@ -28,8 +28,10 @@ acceleration limits and the angular speed and acceleration limits. The result is
 exactly at any time (:class:`BlendedTrajectory`): on the Cartesian pieces every sample is an
 exact inverse kinematics solution of the path pose (Newton from the prediction of the
 nearest grid point), on the joint-space pieces the path is analytic. It is checked at
-1 kHz (or the sampling rate, when higher) against every limit; a discretisation excess is
-removed by a uniform time scaling of the whole group (exact: velocities ``/ k``,
+1 kHz (or the sampling rate, when higher) against every limit, and on the joint-space
+pieces also at :data:`INTERVAL_CHECK_POINTS` points inside every interval of the timing's
+grid (a short transition's acceleration may peak between the knots); a discretisation
+excess is removed by a uniform time scaling of the whole group (exact: velocities ``/ k``,
 accelerations ``/ k^2``). The timing plans for :data:`TIMING_MARGIN` of the limits, so that
 one pass normally suffices.
 """
@@ -66,6 +68,9 @@ MAX_PIECE_POINTS = 400
 MAX_GROUP_POINTS = 4000
 _LIMIT_BOUND = 1.0 + 1e-9
 _SCALE_ROUNDS = 8
+#: Points inside each grid interval of a joint-space piece where the limits are checked too
+#: (between the knots the exact motion of a sharply curved transition may exceed them).
+INTERVAL_CHECK_POINTS = 8
 #: Limit of a constraint column that does not constrain (velocity-only or acceleration-only).
 _UNLIMITED = 1e9
 
@@ -547,16 +552,19 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options, start_speed=0.0
         times = sample_times(timing.duration, knot_rate)
         lam, lamd, lamdd = timing.sample(times)
         q, qd, qdd, owner, tang, ang = path.sample(lam, lamd, lamdd)
-        vr, ar = path.limit_rows(owner)
-        ratios = np.hstack([np.abs(qd), tang[:, :1], ang[:, :1]]) / vr[:, :n + 2]
-        aratios = np.hstack([np.abs(qdd) / ar[:, :n], np.abs(tang[:, 1:]) / ar[:, n:n + 1],
-                             ang[:, 1:] / limits['alpha_cart']])
-        row_need = np.maximum(ratios.max(axis=1), np.sqrt(aratios.max(axis=1)))
+        row_need = _row_need(path, owner, qd, qdd, tang, ang, limits, n)
         worst = int(np.argmax(row_need))
         need = float(row_need[worst])
+        # The knots can miss a peak between them: on the joint-space pieces (analytic, no
+        # inverse kinematics) the exact motion is checked inside every grid interval too.
+        lam_in, need_in = _interval_need(path, timing, limits, n)
+        if need_in > need:
+            worst_lam, need = lam_in, need_in
+        else:
+            worst_lam = lam[worst]
         if need <= _LIMIT_BOUND:
             break
-        if x_start > 0.0 and lam[worst] <= lam_grid[1]:
+        if x_start > 0.0 and worst_lam <= lam_grid[1]:
             # The excess lies where the start speed is kept: planning for smaller
             # fractions of the limits would only brake harder there.
             raise InfeasibleTimingError(
@@ -573,6 +581,52 @@ def time_group(pieces, robot, q_start, limits, rate, ik_options, start_speed=0.0
     starts = np.interp(path.offsets / L, lam, times)
     starts[0], starts[-1] = 0.0, times[-1]
     return TimedGroup(traj, starts, scale, owner)
+
+
+def _row_need(path, owner, qd, qdd, tang, ang, limits, n):
+    """Return per sample the factor it needs on its limits (velocity, sqrt of acceleration)."""
+    vr, ar = path.limit_rows(owner)
+    ratios = np.hstack([np.abs(qd), tang[:, :1], ang[:, :1]]) / vr[:, :n + 2]
+    aratios = np.hstack([np.abs(qdd) / ar[:, :n], np.abs(tang[:, 1:]) / ar[:, n:n + 1],
+                         ang[:, 1:] / limits['alpha_cart']])
+    return np.maximum(ratios.max(axis=1), np.sqrt(aratios.max(axis=1)))
+
+
+def _interval_need(path, timing, limits, n):
+    """Return the largest excess of the exact motion inside the grid intervals of joint pieces.
+
+    Between two grid points the progress acceleration is constant and ``x = lambda_dot^2``
+    linear in ``lambda``, while the path's derivatives vary (on a short, sharply curved
+    transition by much of the limit within one interval): the constraints the timing
+    imposes at both ends of an interval do not bound its inside, and neither do the knots,
+    which may fall either side of a peak. Joint-space pieces are evaluated exactly at
+    :data:`INTERVAL_CHECK_POINTS` points inside each of their intervals (Cartesian pieces
+    would need the inverse kinematics at each: they are checked at the knots).
+
+    :returns: ``(lambda, need)`` of the worst point (``(0, 0)`` without joint pieces).
+    """
+    grid, owner = timing.grid, path.owner
+    joint = ~np.array([p.cartesian for p in path.pieces])[owner[:-1]]
+    rows = np.flatnonzero(joint)
+    if not rows.size:
+        return 0.0, 0.0
+    frac = np.arange(1, INTERVAL_CHECK_POINTS + 1) / (INTERVAL_CHECK_POINTS + 1)
+    g0 = grid[rows][:, None]
+    lam = (g0 + frac[None, :] * np.diff(grid)[rows][:, None]).ravel()
+    u = np.repeat(timing.accel[rows], frac.size)
+    x0 = np.repeat(timing.rate[rows] ** 2, frac.size)
+    lamd = np.sqrt(np.maximum(x0 + 2.0 * u * (lam - np.repeat(grid[rows], frac.size)), 0.0))
+    sig = lam * path.total
+    own = np.clip(np.searchsorted(path.offsets, sig, side='right') - 1, 0,
+                  len(path.pieces) - 1)
+    keep = ~np.array([p.cartesian for p in path.pieces])[own]
+    if not np.any(keep):
+        return 0.0, 0.0
+    lam, lamd, u = lam[keep], lamd[keep], u[keep]
+    q, qd, qdd, own, tang, ang = path.sample(lam, lamd, u)
+    need = _row_need(path, own, qd, qdd, tang, ang, limits, n)
+    k = int(np.argmax(need))
+    return float(lam[k]), float(need[k])
 
 
 class BlendedTrajectory:

@@ -305,6 +305,9 @@ def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0, h
     pieces, transitions, own = [], [], []
     q_here = np.asarray(q_start, dtype=float)   # configuration where the last piece ends
     dq_here = None
+    # The configuration at the end of pieces[:n_known] (where a run of Cartesian pieces
+    # starts, tracked through when a joint-space transition follows it).
+    q_known, n_known = q_here, 0
     for k, m in enumerate(group):
         if k == 0 and head is not None:
             motion = head
@@ -354,19 +357,34 @@ def _build_pieces(planner, group, radii, first, q_start, tracker, s_first=0.0, h
                                                   'the sphere')
             transitions.append(len(pieces))
             pieces.append(trans)
+            if not trans.cartesian:
+                q_known, n_known = start_q[0] if motion.cartesian else None, len(pieces)
         own.append(len(pieces) if motion.span > 1e-9 else None)
         if motion.span > 1e-9:
             pieces.append(motion)
         if motion.cartesian:
             # Where this piece ends (needed by a following joint-space transition).
             if k < len(group) - 1 and group[k + 1].joint:
-                sig = np.linspace(0.0, motion.span, max(int(motion.span / 0.002), 20) + 1)
-                seed = q_here if k == 0 or not group[k - 1].joint else start_q[0]
-                Q, dQ = track_cartesian(tracker, motion, sig, seed)[:2]
-                q_here, dq_here = Q[-1], dQ[-1]
+                # Tracked on from the last known configuration through every Cartesian
+                # piece since (as the timing's path is): seeded anywhere else, the IK of
+                # a redundant arm may land elsewhere in its null space (a jump in q).
+                chain = pieces[n_known:] if n_known < len(pieces) else [motion]
+                q_here, dq_here = _track_through(tracker, chain, q_known)
+                q_known, n_known = q_here, len(pieces)
         else:
             q_here = motion.joint(np.array([motion.span]))[0][0]
+            q_known, n_known = q_here, len(pieces)
     return pieces, (transitions, own)
+
+
+def _track_through(tracker, chain, q):
+    """Track Cartesian pieces one after the other from ``q``; the end ``(q, dq/dsigma)``."""
+    dq = None
+    for p in chain:
+        sig = np.linspace(0.0, p.span, max(int(p.span / 0.002), 20) + 1)
+        Q, dQ = track_cartesian(tracker, p, sig, q)[:2]
+        q, dq = Q[-1], dQ[-1]
+    return q, dq
 
 
 def _limits(planner, s):
