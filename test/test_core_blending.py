@@ -494,6 +494,23 @@ def test_a_circ_to_ptp_transition_of_a_redundant_arm_starts_where_the_circ_ends(
     _dense_within_limits(panda, plan, [b['window'][0] - 0.05, b['window'][1]])
 
 
+def test_a_lin_lin_ptp_corner_of_a_redundant_arm_has_no_jump(panda):
+    # The same defect in a plain program: LIN, PTP, LIN, LIN, PTP (r 0.03 each); the
+    # transition into the last PTP started 0.068 rad off in panda_joint1.
+    planner = planner_for(panda, blend_radius=0.03)
+    q0 = start_of(panda)
+    p0 = planner.tcp_pose(q0)
+    items = [SequenceItem('lin', moved(p0, [0.15, 0.0, 0.0])),
+             SequenceItem('ptp_pose', moved(p0, [0.15, 0.15, 0.05])),
+             SequenceItem('lin', moved(p0, [0.0, 0.15, 0.05])),
+             SequenceItem('lin', moved(p0, [0.0, 0.0, 0.05])),
+             SequenceItem('ptp_pose', p0)]
+    plan = plan_and_check(planner, q0, items)
+    b = plan.info['blends'][3]
+    assert b['radius'] > 0.0
+    _dense_within_limits(panda, plan, [b['window'][0] - 0.05, b['window'][1]])
+
+
 # ----------------------------------------------------------------- known failures of others
 # Three cases that made MoveIt's Pilz sequence planner fail (translated into the arms'
 # workspaces): each is blended within the limits or falls back with a reason.
