@@ -142,7 +142,7 @@ def test_jerk_parameters():
 
 
 @pytest.mark.parametrize('stream, request_, expected', [
-    (50, 10, 10),       # the defaults: below the stream
+    (50, 10, 10),       # below the stream
     (50, 49, 49),
     (50, 50, 49),       # never at the stream's priority: capped one below it
     (20, 98, 19),
@@ -153,7 +153,7 @@ def test_jerk_parameters():
 def test_request_priority_stays_below_the_stream(stream, request_, expected):
     s = PlannerSettings(stream_priority=stream, request_priority=request_)
     assert s.request_scheduling_priority == expected
-    assert PlannerSettings().request_priority == 10
+    assert PlannerSettings().request_priority == 0      # normal scheduling by default
 
 
 def test_request_priority_range_is_refused_with_the_reason():

@@ -24,7 +24,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 @pytest.fixture(scope='module')
 def rig():
-    with inprocess_rig({'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5}) as rig:
+    # request_priority 10: the request thread's real-time path (normal scheduling is the
+    # default, tested with every other rig).
+    with inprocess_rig({'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5,
+                        'request_priority': 10}) as rig:
         yield rig
 
 

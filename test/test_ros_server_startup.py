@@ -394,7 +394,8 @@ def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch,
     monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
     with RosHarness() as ros:
         server = ros.make_node(TrajectoryServer, 'trajectory_server',
-                               {'stream_process': False, 'stream_priority': 45})
+                               {'stream_process': False, 'stream_priority': 45,
+                                'request_priority': 10})
         assert not server._stream.realtime
         # Wording the scheduling (the ready line's text) logs nothing more.
         assert server._stream_scheduling() == 'normal scheduling'

@@ -207,10 +207,12 @@ PARAMETERS = (
           'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
           'priority and one WARN says so',
           live=False, minimum=0, maximum=99),
-    _spec('request_priority', 'integer', 10,
+    _spec('request_priority', 'integer', 0,
           'SCHED_FIFO priority of the thread that plans the request topics (~/ptp, '
           "~/ptp_pose, ~/lin, ~/circ, ~/spline, ~/lin_path), so the machine's other work "
-          "does not stretch a request's planning; 0: normal scheduling. Capped at "
+          "does not stretch a request's planning; 0 (the default): normal scheduling, since a "
+          'planning burst at a real-time priority holds a core off every other process '
+          "(other nodes' DDS threads included). Capped at "
           'stream_priority - 1 (the stream always preempts it; normal scheduling when '
           'stream_priority is 0). Without the right it plans at normal priority and one WARN '
           'says so',
