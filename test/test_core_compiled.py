@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from cp_ptp_planner.core.compiled import kernel
+from cp_ptp_planner.core.compiled import helper, kernel
 
 
 @kernel('float64(float64[:], float64)')
@@ -15,6 +15,26 @@ def _weighted_sum(values, weight):
     for v in values:
         total += weight * math.sin(v)
     return total
+
+
+@helper
+def _squared_sine(v):
+    return math.sin(v) * math.sin(v)
+
+
+@kernel('float64(float64[:])')
+def _mean_squared_sine(values):
+    total = 0.0
+    for v in values:
+        total += _squared_sine(v)
+    return total / len(values)
+
+
+def test_a_helper_is_compiled_into_the_kernel_that_calls_it():
+    values = np.linspace(-2.0, 2.0, 41)
+    expected = sum(math.sin(v) ** 2 for v in values) / len(values)
+    assert _mean_squared_sine(values) == pytest.approx(expected, rel=1e-14)
+    assert _squared_sine.targetoptions['nogil'] is True
 
 
 def test_a_kernel_is_compiled_when_defined():

@@ -13,13 +13,18 @@ by numba. Three settings hold for all of them:
 - **the GIL released** (``nogil=True``): a kernel planning a motion does not hold the
   interpreter lock, so the server's stream and executor threads run while it computes.
 
+A step several kernels share can be a :func:`helper`: compiled into each kernel that calls
+it (when that kernel compiles at import, or loads from the cache with the helper's code in
+it), with no signature and no cache entry of its own, since loading each entry costs tens of
+milliseconds at every import. A helper is never called from Python.
+
 Floating-point semantics stay IEEE (no ``fastmath``): a kernel gives the values the same
 operations give in Python, up to the last bit of the math library's functions.
 """
 
 import numba
 
-__all__ = ['kernel']
+__all__ = ['helper', 'kernel']
 
 
 def kernel(signature, **options):
@@ -38,3 +43,13 @@ def kernel(signature, **options):
     settings = {'cache': True, 'nogil': True}
     settings.update(options)
     return numba.njit(signature, **settings)
+
+
+def helper(function):
+    """Decorate a function as a helper of kernels: compiled into the kernels that call it.
+
+    :param function: the Python function (floats and numpy arrays, as a kernel's body).
+    :returns: its numba dispatcher, GIL released like the kernels; call it only from
+        kernels (from Python it would compile at the first call).
+    """
+    return numba.njit(nogil=True)(function)

@@ -21,17 +21,17 @@ The arithmetic is that of the Python it replaces, operation for operation (IEEE,
 functions.
 
 Only the functions named in ``__all__`` are kernels of their own (a signature, compiled
-at import, a cache entry); the steps they share (``_helper``) are compiled into them.
+at import, a cache entry); the steps they share (``_helper``:
+:func:`cp_ptp_planner.core.compiled.helper`) are compiled into them.
 Loading a kernel from the cache costs tens of milliseconds at every import, so the
 helpers having entries of their own would about double this module's import time.
 """
 
 import math
 
-import numba
 import numpy as np
 
-from cp_ptp_planner.core.compiled import kernel
+from cp_ptp_planner.core.compiled import helper as _helper, kernel
 
 __all__ = ['FOUND', 'NONE', 'POSE_NOT_FINITE', 'POSE_NOT_ROTATION', 'SEED_NOT_FINITE',
            'UR_GEOMETRY_SIZE', 'PANDA_GEOMETRY_SIZE', 'angle', 'input_status',
@@ -63,17 +63,6 @@ PA_S, PA_T, PA_A, PA_B, PA_C, PA_H, PA_C7 = 15, 18, 21, 30, 39, 48, 51
 PA_DU2, PA_UV2, PA_INV2UV, PA_THETA0, PA_C4T = 54, 55, 56, 57, 58
 PA_WRIST, PA_SHOULDER, PA_E3, PA_TURN_W3, PA_TURN_E3, PA_TURN_S = 61, 73, 85, 88, 97, 106
 PANDA_GEOMETRY_SIZE = 115
-
-
-def _helper(function):
-    """Mark a helper of the kernels, compiled with the first kernel that calls it.
-
-    The kernels that call it are compiled at import (or loaded from the cache with the
-    helper's code linked in), so it has no cache entry of its own to load at every import
-    (each costs about as much as a small kernel's compilation would save); it is never
-    called from Python.
-    """
-    return numba.njit(nogil=True)(function)
 
 
 # ------------------------------------------------------------------ shared

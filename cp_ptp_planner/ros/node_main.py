@@ -140,6 +140,19 @@ class _GuardedLoop:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=timeout)
 
+    def _stop_guarded(self, timeout):
+        """Stop a loop that waits on ``self._guard``: wake the wait, join, destroy the guard."""
+        self._stopping.set()
+        try:
+            self._guard.trigger()
+        except Exception:  # noqa: B902  the context is gone: nothing waits on it
+            pass
+        self._join(timeout)
+        try:
+            self._guard.destroy()
+        except Exception:  # noqa: B902  destroyed with its context already
+            pass
+
 
 class SpinThread(_GuardedLoop):
     """Spin an executor in a daemon thread until :meth:`stop`.
@@ -387,16 +400,7 @@ class SubscriptionPoller(_GuardedLoop):
 
     def stop(self, timeout=5.0):
         """End the thread and join it (an ``on_ready`` in progress finishes first)."""
-        self._stopping.set()
-        try:
-            self._guard.trigger()
-        except Exception:  # noqa: B902  the context is gone: nothing waits on it
-            pass
-        self._join(timeout)
-        try:
-            self._guard.destroy()
-        except Exception:  # noqa: B902  destroyed with its context already
-            pass
+        self._stop_guarded(timeout)
 
 
 class SubscriptionDispatcher(_GuardedLoop):
@@ -498,13 +502,4 @@ class SubscriptionDispatcher(_GuardedLoop):
 
     def stop(self, timeout=5.0):
         """End the thread and join it (a callback in progress finishes first)."""
-        self._stopping.set()
-        try:
-            self._guard.trigger()
-        except Exception:  # noqa: B902  the context is gone: nothing waits on it
-            pass
-        self._join(timeout)
-        try:
-            self._guard.destroy()
-        except Exception:  # noqa: B902  destroyed with its context already
-            pass
+        self._stop_guarded(timeout)
