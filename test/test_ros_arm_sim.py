@@ -458,8 +458,9 @@ class _SteppedClock:
 def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypatch):
     # At rest the step sends the message serialised at the start of the rest with the stamp
     # written into its bytes. The same steps (same clock, same commands) with the full step
-    # every time must give byte for byte the same messages: through rest, a new setpoint, a
-    # lag (still only once the arm sits at its command), given velocities, a trajectory.
+    # every time must give the same messages, every float bit for bit: through rest, a new
+    # setpoint, a lag (still only once the arm sits at its command), given velocities, a
+    # trajectory.
     node = ros.make_node(ArmSim, 'still_arm', {'publish_rate': 250.0},
                          namespace=f'/arm_test_{next(_COUNTER)}')
     node.timer.cancel()
@@ -511,8 +512,15 @@ def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypa
         patch.setattr(ArmSim, '_publish_at_rest', lambda self, stamp_ns: False)
         full, _ = run()
     assert len(fast) == len(full) == 160
+    # Field for field (stamp, names, every float bit for bit): CDR's alignment padding is
+    # not part of a message and the middleware leaves it as it finds the buffer.
     for k, (a, b) in enumerate(zip(fast, full)):
-        assert a == b, (k, deserialize_message(a, JointState), deserialize_message(b, JointState))
+        ma, mb = deserialize_message(a, JointState), deserialize_message(b, JointState)
+        assert ma == mb, (k, ma, mb)
+        for field in ('position', 'velocity', 'effort'):
+            assert np.asarray(getattr(ma, field)).tobytes() == \
+                np.asarray(getattr(mb, field)).tobytes(), (k, field)
+        assert len(a) == len(b), k
     # The fast path did run: at rest from the first step, after a setpoint, at the command
     # with given velocities (also with a lag), after the trajectory's end; never while the
     # lag converges (or sticks an ulp away), the trajectory runs or right after a change.

@@ -60,7 +60,13 @@ def run_node(node_class, name, args=None, executor_factory=None):
             settle_executor(executor)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except _rclpy.RCLError:
+            # rclpy's signal handler shut the context down between try_shutdown's check
+            # and its call (a Ctrl-C or SIGTERM during the exit): shut down all the same.
+            if rclpy.ok():
+                raise
     return 0
 
 
