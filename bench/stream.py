@@ -1,7 +1,7 @@
 """Setpoint stream: period jitter, missed periods and request latency of trajectory_server.
 
 Usage: ``python bench/stream.py [--quick] [--rates 250 500 1000] [--motions N]
-[--stream-priority P]``.
+[--repeats R] [--stream-priority P] [--save DIR]``.
 
 Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate processes
 (``.venv/bin/trajectory_server``, ``.venv/bin/arm_sim``; DDS on loopback, a ROS domain and
@@ -38,7 +38,16 @@ the server rows compare with a peer given the same priority. These two have one 
 (the recorder); the server's stream always has two (``arm_sim`` and the recorder), so a
 third peer row runs the SCHED_FIFO timer with an ``arm_sim`` process subscribed as well
 (it follows the peer's setpoints, the robot's home configuration): the floor of a stream
-with two readers. The server rows name the
+with two readers. For the like-for-like comparison with the one-reader peers, the server
+runs a second time per repeat with the recorder as the stream's only reader: ``arm_sim``
+runs and publishes ``joint_states`` at 250 Hz as before, but its ``joint_trajectory`` is
+remapped to a topic nobody publishes, so the arm stays at home and the server, idle, starts
+each motion from ``joint_states`` (it resyncs once they have been still for
+``RESYNC_SETTLE_TIME`` after its last setpoint; the benchmark waits for that). Each of
+those motions goes from home to the same target (PTP 0.5 rad away, LIN 0.1 m), must end
+``finished`` and must begin with a setpoint at the arm's state (1e-6 rad), else it counts as
+a request that did not finish. Rows "server PTP / LIN, recorder the only reader", with their
+own publish() and delivery rows. The server rows name the
 scheduling their streaming process had (read from ``/proc`` while it ran). And the
 machine's floor, no ROS at all: a Python loop sleeping to each grid time, and (when a C
 compiler is found) ``bench/wakeup_floor.c``, the same loop in C with ``clock_nanosleep``
@@ -54,6 +63,12 @@ transport and the receiving process, at normal priority, on the same loaded core
 row "delivery to the recorder" is that delivery itself: per setpoint, the recorder's DDS
 receive time minus the return of its ``publish()`` (matched by stamp; its columns are
 those of the jitter), and the published setpoints the recorder never got.
+
+``--save DIR`` keeps, per server run, the streaming process's trace, the recorder's
+setpoints (monotonic and DDS receive times, stamps) and the motions' windows in
+``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods apart afterwards
+(wake-up, ``publish()`` or delivery). Each repeat's header line says how long its parts
+took.
 
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.
@@ -81,6 +96,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from trajectory_msgs.msg import JointTrajectory
 
@@ -92,11 +108,14 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))   # not the 
 
 from cp_ptp_planner.core.kinematics import RobotModel  # noqa: E402
 from cp_ptp_planner.ros import conversions  # noqa: E402
+from cp_ptp_planner.ros.trajectory_server import RESYNC_SETTLE_TIME  # noqa: E402
 
 BIN = pathlib.Path(sys.executable).parent
 ROBOT = 'ur5'
 #: Seconds over which the idle CPU of each node is measured (both at once).
 IDLE_SECONDS = 10.0
+#: Where ``arm_sim``'s ``joint_trajectory`` goes in the one-reader rows (nobody publishes).
+UNUSED_TOPIC = 'joint_trajectory_not_followed'
 
 
 def _executable(name):
@@ -132,6 +151,7 @@ class Probe(Node):
                          start_parameter_services=False)
         self.lock = threading.Lock()
         self.setpoints = []     # (receive monotonic s, DDS receive time s, stamp ns)
+        self.messages = {}      # stamp ns -> the serialized setpoint (read after the run)
         self.status = []        # (receive monotonic s, DiagnosticStatus)
         self._sp_node = Node('stream_bench_setpoints', context=context,
                              use_global_arguments=False, start_parameter_services=False,
@@ -177,9 +197,10 @@ class Probe(Node):
         now = time.monotonic()
         # CDR: 4 bytes of encapsulation header, then header.stamp (int32 sec, uint32 nanosec).
         sec, nanosec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
+        stamp = sec * 1_000_000_000 + nanosec
         with self.lock:
-            self.setpoints.append((now, info['received_timestamp'] * 1e-9,
-                                   sec * 1_000_000_000 + nanosec))
+            self.setpoints.append((now, info['received_timestamp'] * 1e-9, stamp))
+            self.messages[stamp] = raw
 
     def _on_status(self, msg):
         with self.lock:
@@ -352,8 +373,34 @@ def _delivery_stats(rows, setpoints):
             'periods': int(len(inside)), 'latency': float('nan')}
 
 
-def run_server(rate, motions, ns, priority=None):
-    """Start both nodes at ``rate``; run the PTP and LIN requests; return their stats."""
+def _first_setpoint(probe, t_req, t_end, names):
+    """Positions (in ``names`` order) of the first setpoint received for a motion, or ``None``."""
+    sps = probe.setpoints_between(t_req, t_end + 0.5)
+    if not sps:
+        return None
+    with probe.lock:
+        raw = probe.messages[sps[0][2]]
+    msg = deserialize_message(raw, JointTrajectory)
+    by_name = dict(zip(msg.joint_names, msg.points[0].positions))
+    return np.array([by_name[name] for name in names])
+
+
+def run_server(rate, motions, ns, priority=None, readers=2, save=None):
+    """Start both nodes at ``rate``; run the PTP and LIN requests; return their stats.
+
+    ``readers``: 2, ``arm_sim`` follows the stream and the recorder reads it too (every
+    motion starts where the last one ended: PTP home and away in turn, LIN there and
+    back, then the busy rows and the idle CPU); 1, the recorder is the stream's only
+    reader: ``arm_sim`` runs and publishes ``joint_states`` as before but its
+    ``joint_trajectory`` is remapped to a topic nobody publishes, so it stays at home and
+    the server resyncs to it while idle. Each motion then waits for that resync
+    (``RESYNC_SETTLE_TIME`` after the last one ended) and goes from home to the same
+    target; its first setpoint received must be the arm's state, else it counts as not
+    finished. No busy rows, no idle CPU.
+
+    ``save``: a path prefix; the trace, the recorder's setpoints and the motions' windows
+    go to ``<save>.npz`` (for a look at single periods after the run).
+    """
     robot = RobotModel.load(ROBOT)
     names = list(robot.joint_names)
     home = np.asarray(robot.home, dtype=float)
@@ -364,7 +411,10 @@ def run_server(rate, motions, ns, priority=None):
     trace_dir = tempfile.TemporaryDirectory()
     env['CP_PTP_STREAM_TRACE'] = os.path.join(trace_dir.name, 'trace')
     ros_ns = ['--ros-args', '-r', f'__ns:={ns}']
-    arm = subprocess.Popen(_executable('arm_sim') + ros_ns + ['-p', f'robot:={ROBOT}'],
+    # One reader: arm_sim's intake on a topic of its own (it publishes joint_states still).
+    unsubscribed = [] if readers == 2 else ['-r', f'joint_trajectory:={UNUSED_TOPIC}']
+    arm = subprocess.Popen(_executable('arm_sim') + ros_ns + unsubscribed
+                           + ['-p', f'robot:={ROBOT}'],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     server = subprocess.Popen(
         _executable('trajectory_server') + ros_ns + [
@@ -378,8 +428,9 @@ def run_server(rate, motions, ns, priority=None):
     executor.add_node(probe)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    results = {'ptp': [], 'lin': []}
+    results = {'ptp': [], 'lin': [], 'busy': [], 'idle_cpu': None}
     rejected = []
+    windows = []    # (kind code, t_request, t_end) of each motion measured
     try:
         if not _wait(lambda: probe.ptp_pub.get_subscription_count() > 0
                      and probe.lin_pub.get_subscription_count() > 0, 60.0):
@@ -392,22 +443,35 @@ def run_server(rate, motions, ns, priority=None):
                 break
             time.sleep(0.5)
         results['scheduling'] = _stream_scheduling(server.pid)   # up before the first motion
-        plan = [('ptp', away), ('ptp', home)] * ((motions + 1) // 2)
-        plan = plan[:motions] + [('ptp', home)] * (motions % 2)
-        plan += [('lin', shifted), ('lin', tcp)] * ((motions + 1) // 2)
+        if readers == 2:
+            plan = [('ptp', away), ('ptp', home)] * ((motions + 1) // 2)
+            plan = plan[:motions] + [('ptp', home)] * (motions % 2)
+            plan += [('lin', shifted), ('lin', tcp)] * ((motions + 1) // 2)
+        else:
+            plan = [('ptp', away)] * motions + [('lin', shifted)] * motions
         for kind, target in plan:
+            if readers == 1:
+                # The server starts from joint_states (home) once they have been still for
+                # RESYNC_SETTLE_TIME after its last setpoint (polled every 40 ms).
+                time.sleep(RESYNC_SETTLE_TIME + 0.15)
             t_req, t_end, status = _request(probe, kind, target, names)
             values = conversions.status_values(status) if status is not None else {}
             if values.get('event') != 'finished':
                 rejected.append((kind, status.message if status is not None else 'timeout'))
                 continue
+            if readers == 1:
+                first = _first_setpoint(probe, t_req, t_end, names)
+                if first is None or np.max(np.abs(first - home)) > 1e-6:
+                    rejected.append((kind, 'did not start from the arm at home: first '
+                                     f'setpoint {first} (no resync to joint_states?)'))
+                    continue
             stats = _motion_stats(probe, t_req, t_end, rate)
             if stats is not None:
                 results[kind].append(stats)
+                windows.append((0 if kind == 'ptp' else 1, t_req, t_end))
             time.sleep(0.2)
-        results['busy'] = []
         far = home + np.array([1.0, -0.5, 0.5, 0.8, 0.6, 1.0])
-        for _ in range(motions):
+        for _ in range(motions if readers == 2 else 0):
             # A 2-3 s PTP; 0.3 s into it a LIN request, planned while the PTP streams.
             t_req = time.monotonic()
             probe.ptp_pub.publish(conversions.trajectory_to_msg(names, [0.0], [far]))
@@ -424,12 +488,14 @@ def run_server(rate, motions, ns, priority=None):
             if stats is not None:
                 stats['latency'] = float('nan')
                 results['busy'].append(stats)
+                windows.append((2, t_req, t_ptp_end - 0.5))
             _request(probe, 'ptp', home, names)
             time.sleep(0.2)
-        time.sleep(1.0)
-        # Both over the same 10 s (the goal's measure).
-        server_share, arm_share = _cpu_shares([server.pid, arm.pid], IDLE_SECONDS)
-        results['idle_cpu'] = {'trajectory_server': server_share, 'arm_sim': arm_share}
+        if readers == 2:
+            time.sleep(1.0)
+            # Both over the same 10 s (the goal's measure).
+            server_share, arm_share = _cpu_shares([server.pid, arm.pid], IDLE_SECONDS)
+            results['idle_cpu'] = {'trajectory_server': server_share, 'arm_sim': arm_share}
     finally:
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
@@ -441,7 +507,13 @@ def run_server(rate, motions, ns, priority=None):
         rows = _load_trace(traces[0]) if traces else None
         results['trace'] = _trace_stats(rows, rate)
         with probe.lock:
-            results['delivery'] = _delivery_stats(rows, list(probe.setpoints))
+            setpoints = list(probe.setpoints)
+        results['delivery'] = _delivery_stats(rows, setpoints)
+        if save is not None:
+            np.savez(save, trace=rows if rows is not None else np.zeros((0, 3), np.int64),
+                     setpoints=np.array(setpoints, dtype=float).reshape(-1, 3),
+                     stamps=np.array([s[2] for s in setpoints], dtype=np.int64),
+                     windows=np.array(windows, dtype=float).reshape(-1, 3), rate=rate)
         trace_dir.cleanup()
     return results, rejected
 
@@ -587,6 +659,10 @@ def main(argv=None):
     parser.add_argument('--stream-priority', type=int, default=50,
                         help="the server's stream_priority (0: normal scheduling), also the "
                         'SCHED_FIFO priority of the second peer row')
+    parser.add_argument('--save', metavar='DIR',
+                        help="keep each server run's publish() trace, the recorder's "
+                        'setpoints and the motion windows in DIR/<rate>hz_<repeat>_<readers>'
+                        '.npz (diagnosis of single periods)')
     parser.add_argument('--baseline', nargs=5,
                         metavar=('RATE', 'SECONDS', 'NS', 'PRIORITY', 'READERS'),
                         help=argparse.SUPPRESS)
@@ -610,8 +686,21 @@ def main(argv=None):
         for repeat in range(args.repeats):
             load = os.getloadavg()[0]
             ns = f'/stream_bench_{os.getpid()}_{rate}_{repeat}'
-            results, rejected = run_server(rate, motions, ns, args.stream_priority)
-            for kind, message in rejected:
+            save = None
+            if args.save:
+                os.makedirs(args.save, exist_ok=True)
+                save = os.path.join(args.save, f'{rate}hz_{repeat + 1}_')
+            took = [time.monotonic()]
+            results, rejected = run_server(rate, motions, ns, args.stream_priority,
+                                           save=save and save + '2readers')
+            took.append(time.monotonic())
+            # Like for like with the one-reader peers: the recorder the stream's only reader.
+            alone, rejected_alone = run_server(rate, motions, ns + '_alone',
+                                               args.stream_priority, readers=1,
+                                               save=save and save + '1reader')
+            took.append(time.monotonic())
+            for kind, message in rejected + [(f'{kind} (one reader)', message)
+                                             for kind, message in rejected_alone]:
                 print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
                 status = 1
             seconds = 3.0 if args.quick else 6.0
@@ -622,10 +711,13 @@ def main(argv=None):
             # with arm_sim subscribed is the floor of that.
             baseline_arm = run_baseline(rate, seconds, ns + '_baseline_arm',
                                         args.stream_priority, arm_sim=True)
+            took.append(time.monotonic())
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
+            took.append(time.monotonic())
             label = f'{rate} Hz ({load:.2f})'
             sched = f' [{results.get("scheduling", "unknown")}]'
+            alone_sched = f' [{alone.get("scheduling", "unknown")}]'
             rows = ((f'{label} | server PTP{sched}', results['ptp']),
                     (f'{label} | server LIN{sched}', results['lin']),
                     (f'{label} | server PTP while a LIN is planned{sched}', results['busy']),
@@ -634,6 +726,14 @@ def main(argv=None):
                     (f'{label} | delivery to the recorder (DDS receive - publish() return; '
                      'missed: lost / published), all motions',
                      [results['delivery']] if results.get('delivery') else []),
+                    (f'{label} | server PTP, recorder the only reader{alone_sched}',
+                     alone['ptp']),
+                    (f'{label} | server LIN, recorder the only reader{alone_sched}',
+                     alone['lin']),
+                    (f'{label} | streaming process, publish(), recorder the only reader'
+                     f'{alone_sched}', [alone['trace']] if alone.get('trace') else []),
+                    (f'{label} | delivery to the recorder, the only reader',
+                     [alone['delivery']] if alone.get('delivery') else []),
                     (f'{label} | rclpy timer (peer) [normal]', [baseline] if baseline else []),
                     (f'{label} | rclpy timer (peer) [SCHED_FIFO {args.stream_priority}]',
                      [baseline_rt] if baseline_rt else None),
@@ -644,7 +744,10 @@ def main(argv=None):
                     (f'{label} | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
                      [c_floor] if c_floor else []))
             rows = [_row(name, stats) for name, stats in rows if stats is not None]
-            print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats}:\n' + '\n'.join(rows),
+            seconds_taken = ', '.join(f'{what} {b - a:.0f} s' for what, a, b in zip(
+                ('server', 'server with one reader', 'peers', 'floors'), took, took[1:]))
+            print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats} ({seconds_taken}):\n'
+                  + '\n'.join(rows),
                   flush=True)
             runs.append((load, rows, results['idle_cpu']))
         load, rows, cpu = min(runs, key=lambda run: run[0])
