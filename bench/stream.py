@@ -33,7 +33,8 @@ Peer, in the same run: a bare rclpy timer in its own process publishing a one-po
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
 jitter that rclpy and DDS alone give on this machine; once at normal scheduling and once
 with the scheduling the server's streaming process runs with (``SCHED_FIFO`` at
-``--stream-priority`` for its spinning thread, as the streaming process's loop), so that
+``--stream-priority`` for its spinning thread, as the streaming process's loop, and one
+below for the DDS threads that take the publisher's lock), so that
 the server rows compare with a peer given the same priority. These two have one reader
 (the recorder); the server's stream always has two (``arm_sim`` and the recorder), so a
 third peer row runs the SCHED_FIFO timer with an ``arm_sim`` process subscribed as well
@@ -597,16 +598,22 @@ def baseline_publisher(rate, seconds, ns, priority=0, arm_sim=False):
     """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer).
 
     With ``priority``, scheduled like the server's streaming process: the spinning thread
-    at SCHED_FIFO ``priority`` (set after ``rclpy.init``, so the DDS threads stay at normal
-    scheduling, as the streaming process's do). With ``arm_sim``, the setpoints are the
+    at SCHED_FIFO ``priority`` (set after ``rclpy.init``), the DDS threads that take the
+    publisher's lock (``writer_lock_threads``) at ``priority - 1``, the other DDS threads
+    at normal scheduling, as the streaming process's. With ``arm_sim``, the setpoints are the
     robot's home configuration with its joint names (``arm_sim`` follows them) and
     publishing starts when two subscriptions (the recorder and ``arm_sim``) are matched.
     """
-    from cp_ptp_planner.ros.setpoint_stream import _prepare_thread
+    from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, set_realtime
+    from cp_ptp_planner.ros.stream_process import writer_lock_threads
     rclpy.init(args=[])
-    _prepare_thread(priority)
+    refused = _prepare_thread(priority)
     node = Node('stream_baseline')
     pub = node.create_publisher(JointTrajectory, f'{ns}/joint_trajectory', 50)
+    if refused is None and priority > 1:
+        # As the streaming process: the threads that take the publisher's lock below it.
+        for tid, _ in writer_lock_threads():
+            set_realtime(priority - 1, tid)
     if arm_sim:
         robot = RobotModel.load(ROBOT)
         names, q = list(robot.joint_names), np.asarray(robot.home, dtype=float)

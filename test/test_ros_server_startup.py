@@ -24,6 +24,7 @@ from trajectory_msgs.msg import JointTrajectory
 import yaml
 
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.stream_process import writer_lock_threads
 from cp_ptp_planner.ros.trajectory_server import START_ATTEMPTS, TrajectoryServer
 from cp_ptp_planner.testing import running_nodes
 
@@ -371,12 +372,19 @@ def test_the_streaming_process_runs_at_stream_priority_and_says_so(priority):
         if priority:
             assert f'streaming process {pid} (SCHED_FIFO {priority})' in line, line
             assert f'its producer thread (SCHED_FIFO {priority})' in line, line
-            # The loop at the priority; the DDS threads, created before, at normal scheduling.
+            # The loop at the priority; the DDS threads that take the publisher's lock (the
+            # event thread, the shared-memory receive threads) one below it, the other DDS
+            # threads at normal scheduling.
             assert (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority) == \
                 (os.SCHED_FIFO, priority)
-            dds = {v for name, values in threads.items() if name.startswith('dds.')
-                   for v in values}
-            assert dds == {(os.SCHED_OTHER, 0)}, threads
+            lock_takers = {name for _, name in writer_lock_threads(pid)}
+            assert any(name.startswith('dds.ev.') for name in lock_takers), threads
+            assert any(name.startswith('dds.shm.') for name in lock_takers), threads
+            for name in lock_takers:
+                assert set(threads[name]) == {(os.SCHED_FIFO, priority - 1)}, threads
+            others = {v for name, values in threads.items()
+                      if name.startswith('dds.') and name not in lock_takers for v in values}
+            assert others == {(os.SCHED_OTHER, 0)}, threads
         else:
             assert f'streaming process {pid} (normal scheduling)' in line, line
             assert 'its producer thread (normal scheduling)' in line, line

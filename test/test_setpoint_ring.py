@@ -423,6 +423,37 @@ def test_the_publish_trace_keeps_its_rows_without_growing_and_saves_them(
     assert PublishTrace.from_environment().path == str(tmp_path / f'run_{os.getpid()}.npy')
 
 
+def test_the_threads_raised_below_the_loop_are_the_publishers_lock_takers_by_name():
+    # Threads named as Fast DDS names its own (prctl PR_SET_NAME, 15 bytes at most).
+    import ctypes
+    import os
+    import threading
+    from cp_ptp_planner.ros.stream_process import writer_lock_threads
+    libc = ctypes.CDLL('libc.so.6', use_errno=True)
+    names = ['dds.ev.0', 'dds.shm.7003', 'dds.shm.13667', 'dds.shm.wdog', 'dds.udp.7003',
+             'dds.asyn.0.0', 'dds.evil', 'recorder']
+    tids, ready, done = {}, threading.Barrier(len(names) + 1), threading.Event()
+
+    def named(name):
+        libc.prctl(15, name.encode())
+        tids[name] = threading.get_native_id()
+        ready.wait()
+        done.wait()
+    threads = [threading.Thread(target=named, args=(name,), daemon=True) for name in names]
+    for thread in threads:
+        thread.start()
+    ready.wait()
+    try:
+        found = sorted(writer_lock_threads())
+        by_pid = sorted(writer_lock_threads(os.getpid()))
+    finally:
+        done.set()
+        for thread in threads:
+            thread.join()
+    assert found == by_pid == sorted((tids[name], name) for name in
+                                     ('dds.ev.0', 'dds.shm.7003', 'dds.shm.13667'))
+
+
 def test_sleep_until_wakes_at_the_deadline_never_before_and_stops_when_interrupted():
     from cp_ptp_planner.ros.setpoint_stream import sleep_until
     clock = FakeClock(1_000)

@@ -203,7 +203,8 @@ PARAMETERS = (
     _spec('stream_priority', 'integer', 50,
           'SCHED_FIFO priority of the setpoint stream (the streaming process and the '
           "thread that produces its setpoints), as ros2_control's controller_manager asks "
-          'for; 0: normal scheduling. Without the '
+          "for; the streaming process's DDS threads that take its publisher's lock run one "
+          'below it; 0: normal scheduling. Without the '
           'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
           'priority and one WARN says so',
           live=False, minimum=0, maximum=99),

@@ -31,7 +31,7 @@ import numpy as np
 
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
 from cp_ptp_planner.ros.setpoint_stream import (
-    _prepare_thread, realtime_refusal, SetpointGrid, STREAM_PRIORITY)
+    _prepare_thread, realtime_refusal, set_realtime, SetpointGrid, STREAM_PRIORITY)
 
 #: ``prctl`` option: signal to this process when its parent dies.
 _PR_SET_PDEATHSIG = 1
@@ -229,6 +229,34 @@ class StreamProcess:
             self._memfd = None
 
 
+def writer_lock_threads(pid='self'):
+    """``(thread id, name)`` of the middleware threads that take the publisher's own lock.
+
+    Fast DDS (``rmw_fastrtps_cpp``) serialises a ``publish()`` with the writer's mutex, and
+    so do its event thread (``dds.ev.<n>``: heartbeats, the suppression of NACKs after each
+    sample, once per reader) and its shared-memory receive threads (``dds.shm.<port>``: the
+    readers' ACKNACKs), which run at normal scheduling. On a loaded machine such a thread,
+    preempted while it holds the mutex, kept the SCHED_FIFO loop waiting in ``publish()``
+    for milliseconds (a priority inversion; ``perf`` traces at 1 kHz: 0.3-6 ms, a few times
+    a second). The streaming process runs these threads at SCHED_FIFO one below its loop.
+    The UDP receive threads (discovery), the shared-memory watchdog and any other thread
+    stay at normal scheduling. Matched by name: a middleware whose threads are named
+    otherwise gets nothing changed.
+
+    :param pid: the process (``'self'``: this one).
+    """
+    out = []
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/comm') as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        if name.startswith('dds.ev.') or (name.startswith('dds.shm.') and name != 'dds.shm.wdog'):
+            out.append((int(tid), name))
+    return out
+
+
 def _die_with_parent(parent):
     """SIGKILL when the server dies; ``False`` when it is gone already."""
     try:
@@ -294,6 +322,10 @@ def main(argv=None):
     housekeeping = Housekeeping(grid.period, refresh_matched)
     refresh_matched()
     refused = _prepare_thread(priority)
+    if refused is None and priority > 1:
+        # Below the loop, above everything at normal scheduling: see writer_lock_threads.
+        for tid, _ in writer_lock_threads():
+            set_realtime(priority - 1, tid)
     ring.scheduling = -(refused.errno or 1) if refused is not None else priority
 
     def idle_wait():
