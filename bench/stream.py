@@ -68,8 +68,8 @@ those of the jitter), and the published setpoints the recorder never got.
 ``--save DIR`` keeps, per server run, the streaming process's trace, the recorder's
 setpoints (monotonic and DDS receive times, stamps) and the motions' windows in
 ``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods apart afterwards
-(wake-up, ``publish()`` or delivery). Each repeat's header line says how long its parts
-took.
+(wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Each repeat's header
+line says how long its parts took.
 
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.

@@ -7,9 +7,10 @@ horizon (``stream_horizon``) ahead of its deadline into a
 context, one node (``<server>_setpoints``) and the ``joint_trajectory`` publisher (the
 topic name comes resolved from the server, so its remaps and namespace apply; the domain
 comes from the environment). It sleeps to the absolute deadline of each grid point with a
-1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority``, and publishes the
-slot of that grid point with its grid stamp: no planning, and no GIL shared with the
-server. While nothing moves it blocks on a pipe and costs nothing; it dies with the server
+1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority`` (the middleware
+threads that take its publisher's lock one below: :func:`writer_lock_threads`), and
+publishes the slot of that grid point with its grid stamp: no planning, and no GIL shared
+with the server. While nothing moves it blocks on a pipe and costs nothing; it dies with the server
 (``PR_SET_PDEATHSIG``, and the pipe's end of file).
 
 :class:`StreamProcess` is the server's handle; :func:`main` is the process

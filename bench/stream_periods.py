@@ -1,0 +1,110 @@
+"""Take the longest periods of a ``bench/stream.py --save`` run apart: publish() or delivery.
+
+Usage: ``python bench/stream_periods.py DIR/1000hz_1_2readers.npz [...] [--top N]``.
+
+For each saved server run (the streaming process's trace: grid stamp, begin and end of
+each ``publish()``; the recorder's setpoints with their DDS receive times; the motions'
+windows), this prints:
+
+- the streaming process's own side: how late it began publishing after each grid time
+  (wake-up and slot read) and how long ``publish()`` took (p50, p99, p99.9, max, and the
+  calls over 0.5 and 1 ms), and the grid points it skipped inside a motion with where they
+  were (grid points since the motion's first setpoint) and what was before them: a
+  ``publish()`` longer than 3/4 period, a late wake-up, or neither (the slot was not
+  written when the process read it);
+- the recorder's side, per kind of motion (PTP, LIN, PTP while a LIN is planned): the
+  ``top`` longest period errors, each split into the change of the ``publish()`` return
+  times (the process's part) and the change of the delivery time (DDS receive minus the
+  return of ``publish()``), which add up to the period's deviation (a grid point the process
+  skipped shows as a whole period in the ``publish()`` part).
+"""
+
+import argparse
+import sys
+
+import numpy as np
+
+#: Motion kinds in the saved windows.
+KINDS = {0: 'PTP', 1: 'LIN', 2: 'PTP while a LIN is planned'}
+
+
+def publish_side(rows, period_ns):
+    """Lines about the streaming process's trace ``rows`` (stamp, begin, end; ns)."""
+    stamps, begin, end = rows[:, 0], rows[:, 1], rows[:, 2]
+    late = (begin - stamps) * 1e-6
+    took = (end - begin) * 1e-6
+    lines = [f'  publish() began after its grid time [ms]: p50 {np.median(late):.3f}, p99 '
+             f'{np.percentile(late, 99):.3f}, max {late.max():.3f}',
+             f'  publish() took [ms]: p50 {np.median(took):.3f}, p99 '
+             f'{np.percentile(took, 99):.3f}, p99.9 {np.percentile(took, 99.9):.3f}, max '
+             f'{took.max():.3f}; over 0.5 ms {int(np.sum(took > 0.5))}, over 1 ms '
+             f'{int(np.sum(took > 1.0))} of {len(rows)}']
+    steps = np.round(np.diff(stamps) / period_ns).astype(int)
+    position = np.zeros(len(rows), dtype=int)
+    for i in range(1, len(rows)):
+        position[i] = 0 if steps[i - 1] > 4 else position[i - 1] + steps[i - 1]
+    for i in np.where((steps > 1) & (steps <= 4))[0]:
+        if took[i] * 1e6 > 0.75 * period_ns:
+            before = f'a publish() of {took[i]:.3f} ms'
+        elif late[i + 1] * 1e6 > 0.25 * period_ns:
+            before = f'a wake-up {late[i + 1]:.3f} ms late'
+        else:
+            before = 'neither a long publish() nor a late wake-up: the slot was not written'
+        lines.append(f'  skipped {steps[i] - 1} grid point(s) after grid point {position[i]} '
+                     f'of a motion: {before}')
+    return lines
+
+
+def recorder_side(data, period_ns, top):
+    """Lines about the recorder's longest period errors, split into publish and delivery."""
+    rows = data['trace']
+    end_of = dict(zip(rows[:, 0].tolist(), rows[:, 2].tolist()))
+    setpoints, stamps = data['setpoints'], data['stamps']
+    lines = []
+    for code, name in KINDS.items():
+        items = []
+        for kind, t0, t1 in data['windows']:
+            if int(kind) != code:
+                continue
+            inside = (setpoints[:, 0] >= t0) & (setpoints[:, 0] <= t1)
+            received, stamp = setpoints[inside, 1], stamps[inside]
+            for j in range(len(received) - 1):
+                error = (received[j + 1] - received[j]) * 1e9 - period_ns
+                a, b = end_of.get(int(stamp[j])), end_of.get(int(stamp[j + 1]))
+                if a is None or b is None:
+                    continue
+                publish = (b - a) - period_ns
+                items.append((abs(error) * 1e-6, publish * 1e-6, (error - publish) * 1e-6))
+        if not items:
+            continue
+        errors = np.array([item[0] for item in items])
+        lines.append(f'  received, {name}: {len(items)} periods, error p99 '
+                     f'{np.percentile(errors, 99):.3f} ms, max {errors.max():.3f} ms')
+        for error, publish, delivery in sorted(items, reverse=True)[:top]:
+            # Rounded first: a part of -0.0004 ms is +0.000, not -0.000.
+            publish, delivery = round(publish, 3) + 0.0, round(delivery, 3) + 0.0
+            lines.append(f'    {error:.3f} ms: publish() {publish:+.3f}, delivery '
+                         f'{delivery:+.3f}')
+    return lines
+
+
+def main(argv=None):
+    """Print the breakdown of each file; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('files', nargs='+', help='.npz files of bench/stream.py --save')
+    parser.add_argument('--top', type=int, default=5, help='longest periods per motion kind')
+    args = parser.parse_args(argv)
+    for path in args.files:
+        data = np.load(path)
+        period_ns = int(round(1e9 / float(data['rate'])))
+        print(f'{path}: {float(data["rate"]):g} Hz')
+        if len(data['trace']) < 2:
+            print('  no trace')
+            continue
+        print('\n'.join(publish_side(data['trace'], period_ns)
+                        + recorder_side(data, period_ns, args.top)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
