@@ -5,7 +5,9 @@ array closed forms ``sample_arrays`` and ``sample_double_s``, the one-float func
 ``sample_axis`` and ``sample_double_s_axis``), so the tests compare the kernels with an
 independent implementation and not with themselves. ``reference_sample`` is the general
 (any order of times) path a multi-axis PTP trajectory took: every axis's closed form at
-``(N, 1)`` times, the goal exactly from the axis's ``t_e`` on.
+``(N, 1)`` times, the goal exactly from the axis's ``t_e`` on. ``reference_plan`` is the
+trapezoid / sine planning of ``plan_ptp`` in plain Python floats, before it became one
+kernel call.
 """
 
 import math
@@ -239,3 +241,193 @@ def reference_sample(traj, t, with_jerk=False):
                             sgn * traj.peak_deceleration)
     q = np.where(tt >= t_e, traj.goal, traj.start + out[0])
     return (q,) + tuple(out[1:])
+
+
+# ------------------------------------------------------------------ planning (before kernels)
+# The per-axis planning of trapezoid and sine-squared motions in plain Python floats, as
+# ``plan_ptp`` and ``PTPTrajectory`` did it before the planning became one kernel call
+# (``profile_kernels.plan_axes`` and ``axis_rows``); copied from that code.
+
+_RTOL = 1e-9
+_MIN_DISTANCE = 2.2250738585072014e-308
+
+
+def time_optimal_axis(k, distance, max_velocity, max_acceleration, max_deceleration):
+    """One axis's time-optimal ``(v, t_a, t_d, t_e)`` in plain floats."""
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    v = min(max_velocity, math.sqrt(distance / c))
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    t_e = distance / v + 0.5 * (t_a + t_d) if v > 0.0 else 0.0
+    return v, t_a, t_d, t_e
+
+
+def stretched_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration):
+    """One axis stretched to ``duration``, full ramp accelerations: ``(v, t_a, t_d)``."""
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    disc = max(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + math.sqrt(disc)
+    v = 2.0 * distance / (denom if denom > 0.0 else 1.0) if distance > 0.0 else 0.0
+    v = min(v, max_velocity)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    total = t_a + t_d
+    if total > duration:
+        scale = duration / total
+        return v, t_a * scale, t_d * scale
+    return v, t_a, t_d
+
+
+def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
+                    max_deceleration, min_ramp_time):
+    """Stretched timing with ramps of at least ``min_ramp_time`` (numpy arrays)."""
+    s = np.asarray(distance, dtype=float)
+    T = np.asarray(duration, dtype=float)
+    a = np.asarray(max_acceleration, dtype=float)
+    d = np.asarray(max_deceleration, dtype=float)
+    v_max = np.asarray(max_velocity, dtype=float)
+    W = np.maximum(np.minimum(T, 2.0 * (T - s / v_max)), 0.0)
+    floor_a = np.minimum(min_ramp_time, W * d / (a + d))
+    floor_d = np.minimum(min_ramp_time, W * a / (a + d))
+    brk_a, brk_d = a * floor_a / k, d * floor_d / k
+    low, high = np.minimum(brk_a, brk_d), np.maximum(brk_a, brk_d)
+
+    def smaller_root(quad, lin, real=False):
+        disc = lin * lin - 4.0 * quad * s
+        denom = lin + np.sqrt(np.maximum(disc, 0.0))
+        root = 2.0 * s / np.where(denom > 0.0, denom, 1.0)
+        return np.where(((disc >= 0.0) | real) & (lin > 0.0), root, np.inf)
+
+    v1 = smaller_root(0.0, T - 0.5 * (floor_a + floor_d))
+    a_first = brk_a <= brk_d
+    v2 = smaller_root(0.5 * k / np.where(a_first, a, d),
+                      T - 0.5 * np.where(a_first, floor_d, floor_a))
+    v3 = smaller_root(0.5 * k * (1.0 / a + 1.0 / d), T, real=True)
+    v = np.where(v1 <= low, v1, np.where(v2 <= high, v2, v3))
+    v = np.where(s > 0.0, np.minimum(v, v_max), 0.0)
+    t_a = np.where(s > 0.0, np.maximum(k * v / a, floor_a), 0.0)
+    t_d = np.where(s > 0.0, np.maximum(k * v / d, floor_d), 0.0)
+    total = t_a + t_d
+    scale = np.where(total > T, T / np.where(total > 0.0, total, 1.0), 1.0)
+    return v, t_a * scale, t_d * scale
+
+
+def decel_start(t_a, t_d, t_e):
+    """``t_v = t_e - t_d`` in ``[t_a, t_e]``, one ulp earlier against rounding."""
+    t_v = min(max(t_e - t_d, t_a), t_e)
+    if t_e - t_v < t_d and t_v > t_a:
+        t_v = max(math.nextafter(t_v, -math.inf), t_a)
+    return t_v
+
+
+def _magnitudes(distance):
+    return [x if x >= _MIN_DISTANCE else 0.0 for x in np.abs(distance).tolist()]
+
+
+def full_sync_phase_times(k, distances, max_velocity, max_acceleration, max_deceleration,
+                          duration=None, min_ramp_time=0.0):
+    """Shared ``(t_a, t_v, t_e, t_e_min)`` of a fully synchronous motion."""
+    mag = _magnitudes(distances)
+    if not any(mag):
+        t = 0.0 if duration is None else float(duration)
+        return 0.0, t, t, 0.0
+    n = len(mag)
+    vm, am, dm = (np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
+                  for x in (max_velocity, max_acceleration, max_deceleration))
+    t_vel = max(map(float.__truediv__, mag, vm))
+    p_a = k * max(map(float.__truediv__, mag, am))
+    p_d = k * max(map(float.__truediv__, mag, dm))
+    q = 0.5 * (p_a + p_d)
+    d_eff = max(t_vel, math.sqrt(q))
+    t_min = d_eff + q / d_eff
+    t_e = t_min
+    if duration is not None and duration > t_min and min_ramp_time > 0.0:
+        t_e = float(duration)
+        _, t_a, t_d = (float(x) for x in min_ramp_timing(k, 1.0, t_e, 1.0 / t_vel, k / p_a,
+                                                         k / p_d, min_ramp_time))
+        t_v = min(max(t_e - t_d, t_a), t_e)
+        return t_a, t_v, t_e, t_min
+    if duration is not None and duration > t_min:
+        t_e = float(duration)
+        d_eff = max(0.5 * (t_e + math.sqrt(max(t_e * t_e - 4.0 * q, 0.0))), t_vel)
+    t_a, t_d = p_a / d_eff, p_d / d_eff
+    t_v = min(max(t_e - t_d, t_a), t_e)
+    return t_a, t_v, t_e, t_min
+
+
+def _peaks(k, distance, t_a, t_v, t_e):
+    t_d = t_e - t_v
+    if distance > 0.0 and t_a > 0.0 and t_d > 0.0:
+        vel = distance / (t_e - 0.5 * (t_a + t_d))
+        return vel, k * vel / t_a, k * vel / t_d
+    return 0.0, 0.0, 0.0
+
+
+def reference_plan(start, goal, vm, am, dm, k, sync, T=None, T_min=None, tau=0.0):
+    """The phase times of a checked request, as ``plan_ptp`` planned them before.
+
+    :param vm: ``(n,)`` scaled limits (also ``am``, ``dm``); ``sync`` a string.
+    :returns: ``(phases (n, 3), t_opt, peaks (3, n), signed peaks (3, n), progress row
+        (9,))``, or ``('too short', t_opt, lead)`` when ``T`` is below the minimum.
+    """
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    vm, am, dm = (np.asarray(x, dtype=float) for x in (vm, am, dm))
+    n = start.size
+    mag = _magnitudes(goal - start)
+    limits = list(zip(vm.tolist(), am.tolist(), dm.tolist()))
+    optimal = [time_optimal_axis(k, s, *lim) for s, lim in zip(mag, limits)]
+    t_each = [x[3] for x in optimal]
+    lead = t_each.index(max(t_each))
+
+    def target_of(t_opt):
+        if T is not None:
+            if T < t_opt * (1.0 - _RTOL):
+                return 'too short'
+            return max(T, t_opt)
+        if T_min is not None and T_min > t_opt:
+            return T_min
+        return None
+
+    if sync == 'full':
+        t_a, t_v, t_e, t_opt = full_sync_phase_times(k, goal - start, vm, am, dm)
+        target = target_of(t_opt)
+        if target == 'too short':
+            return target, t_opt, lead
+        if target is not None and target > t_e:
+            t_a, t_v, t_e, _ = full_sync_phase_times(k, goal - start, vm, am, dm,
+                                                     duration=target, min_ramp_time=tau)
+        phases = np.array([[t_a, t_v, t_e]] * n)
+    else:
+        t_opt = max(t_each)
+        target = target_of(t_opt)
+        if target == 'too short':
+            return target, t_opt, lead
+        if sync == 'sync':
+            goal_t = [t_opt if target is None else max(target, t_opt)] * n
+        elif T is not None:
+            goal_t = [target] * n
+        elif T_min is not None:
+            goal_t = [max(x, T_min) for x in t_each]
+        else:
+            goal_t = t_each
+        stretch = [i for i in range(n) if goal_t[i] > t_each[i]]
+        ramps = [(x[1], x[2]) for x in optimal]
+        if stretch and tau > 0.0:
+            idx = np.array(stretch)
+            _, ts_a, ts_d = min_ramp_timing(k, np.array(mag)[idx], np.array(goal_t)[idx],
+                                            vm[idx], am[idx], dm[idx], tau)
+            for i, x, y in zip(stretch, ts_a.tolist(), ts_d.tolist()):
+                ramps[i] = (x, y)
+        else:
+            for i in stretch:
+                ramps[i] = stretched_axis(k, mag[i], goal_t[i], *limits[i])[1:]
+        phases = np.array([(t_a, decel_start(t_a, t_d, t_end), t_end)
+                           for (t_a, t_d), t_end in zip(ramps, goal_t)]).reshape(n, 3)
+    peaks = np.array([_peaks(k, s, *pt) for s, pt in zip(mag, phases.tolist())]
+                     ).reshape(-1, 3).T
+    signed = np.sign(goal - start) * peaks
+    progress = np.zeros(9)
+    if sync == 'full':
+        t_a, t_v, t_e = phases[0].tolist()
+        progress = np.array([0.0, 1.0, 1.0, t_a, t_v, t_e, *_peaks(k, 1.0, t_a, t_v, t_e)])
+    return phases, t_opt, peaks, signed, progress

@@ -7,6 +7,8 @@ Hypothesis-drawn motions of every profile and sync mode.
 """
 
 
+import math
+
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import ptp_reference
@@ -16,11 +18,14 @@ from test_core_ptp_scalar import _motions, _times, PROFILES, SYNCS
 
 from cp_ptp_planner.core import profile_kernels
 from cp_ptp_planner.core.double_s import make_jerk_profile
-from cp_ptp_planner.core.profiles import make_profile, sample_axis
-from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
+from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
+from cp_ptp_planner.core.profiles import make_profile, planned_distance, sample_axis
+from cp_ptp_planner.core.ptp import full_sync_phase_times, plan_ptp, plan_ptp_sequence
 
 KERNELS = ['sample_axis', 'sample_double_s_axis', 'sample_axes', 'sample_axes_at',
-           'sample_double_s_axes', 'sample_double_s_axes_at']
+           'sample_double_s_axes', 'sample_double_s_axes_at', 'cos_sin', 'time_optimal_axis',
+           'stretched_axis', 'min_ramp_axis', 'decel_start', 'full_sync_times', 'plan_axes',
+           'axis_rows']
 
 
 def _close(got, want, atol=1e-12):
@@ -155,3 +160,131 @@ def test_kernels_are_compiled_once_at_import_and_release_the_gil():
         k = getattr(profile_kernels, name)
         assert len(k.signatures) == 1, name
         assert k.targetoptions['nogil'] is True
+
+
+# ------------------------------------------------------------------------------ planning
+
+
+def _scaled_limits(vm, am, kw):
+    vs, acs = kw['velocity_scaling'], kw['acceleration_scaling']
+    v = np.array(vm, dtype=float)
+    a = np.array(am, dtype=float)
+    v, a = (v if vs == 1.0 else v * vs), (a if acs == 1.0 else a * acs)
+    d = kw.get('max_deceleration')
+    d = a if d is None else (np.array(d, dtype=float) if acs == 1.0
+                             else np.array(d, dtype=float) * acs)
+    return v, a, d
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=80, deadline=None)
+@given(motion=_motions(), factor=st.one_of(st.none(), st.floats(0.5, 3.0)))
+def test_planning_kernel_equals_the_python_planner_bit_for_bit(sync, motion, factor):
+    # plan_ptp's one kernel call (plan_axes, axis_rows) against the plain-Python planner it
+    # replaced (ptp_reference.reference_plan): the same phase times, minimum duration,
+    # peaks, signed table and progress row, float for float, for still, tiny and subnormal
+    # axes, scalings, deceleration limits, min_ramp_time, min_duration and durations (too
+    # short ones raise with the reference's minimum and slowest axis).
+    points, vm, am, profile, kw = motion
+    if profile == 'jerk':
+        profile = 'sine'
+        kw = {**{x: kw[x] for x in ('velocity_scaling', 'acceleration_scaling',
+                                    'min_duration')}, 'min_ramp_time': 0.001}
+        kw['max_deceleration'] = None
+    k = 1.0 if profile == 'trapezoid' else 2.0
+    v, a, d = _scaled_limits(vm, am, kw)
+    tau = kw.get('min_ramp_time', 0.0)
+    for start, goal in zip(points[:-1], points[1:]):
+        T = None
+        if factor is not None:
+            opt = ptp_reference.reference_plan(start, goal, v, a, d, k, sync)[1]
+            T = opt * factor
+        ref = ptp_reference.reference_plan(start, goal, v, a, d, k, sync, T,
+                                           kw['min_duration'], tau)
+        if T is not None and kw['min_duration'] is not None and T < kw['min_duration']:
+            with pytest.raises(InvalidInputError, match='shorter than min_duration'):
+                plan_ptp(start, goal, vm, am, profile, sync, duration=T, **kw)
+            continue
+        if isinstance(ref[0], str):
+            with pytest.raises(InfeasibleTimingError, match=f'axis {ref[2]} moves') as err:
+                plan_ptp(start, goal, vm, am, profile, sync, duration=T, **kw)
+            assert err.value.minimum_duration == ref[1]
+            continue
+        traj = plan_ptp(start, goal, vm, am, profile, sync, duration=T, **kw)
+        phases, t_opt, peaks, signed, progress = ref
+        assert np.array_equal(traj.phase_times, phases)
+        assert traj.minimum_duration == t_opt
+        assert traj.duration == max(phases[:, 2].tolist())
+        assert np.array_equal(np.array([traj.peak_velocity, traj.peak_acceleration,
+                                        traj.peak_deceleration]), peaks)
+        rows, prog = traj._make_tables()
+        dist = np.array(goal) - np.array(start)
+        want = profile_kernels.axis_table(start, goal, planned_distance(dist), *phases.T,
+                                          *signed)
+        assert np.array_equal(rows, want)
+        assert np.array_equal(np.signbit(rows), np.signbit(want))
+        assert np.array_equal(prog, progress)
+
+
+@settings(max_examples=40, deadline=None)
+@given(dist=st.lists(st.one_of(st.floats(-3.0, 3.0), st.just(0.0), st.just(5e-324)),
+                     min_size=1, max_size=7),
+       vm=st.floats(0.1, 5.0), am=st.floats(0.1, 10.0), dm=st.floats(0.1, 10.0),
+       kind=st.sampled_from(['trapezoid', 'sine']), stretch=st.floats(1.0, 4.0),
+       tau=st.sampled_from([0.0, 0.001, 0.05]))
+def test_full_sync_phase_times_equal_the_python_formulas(dist, vm, am, dm, kind, stretch,
+                                                         tau):
+    k = 1.0 if kind == 'trapezoid' else 2.0
+    want = ptp_reference.full_sync_phase_times(k, dist, vm, am, dm)
+    assert full_sync_phase_times(kind, dist, vm, am, dm) == want
+    T = want[2] * stretch + 0.01
+    assert full_sync_phase_times(kind, dist, vm, am, dm, duration=T, min_ramp_time=tau) == \
+        ptp_reference.full_sync_phase_times(k, dist, vm, am, dm, duration=T,
+                                            min_ramp_time=tau)
+
+
+@settings(max_examples=80, deadline=None)
+@given(k=st.sampled_from([1.0, 2.0]), s=st.one_of(st.floats(0.0, 10.0), st.just(0.0)),
+       v=st.floats(0.05, 5.0), a=st.floats(0.05, 10.0), d=st.floats(0.05, 10.0),
+       stretch=st.floats(1.0, 50.0), tau=st.floats(1e-4, 0.1))
+def test_one_axis_timing_kernels_equal_the_python_functions(k, s, v, a, d, stretch, tau):
+    ref = ptp_reference.time_optimal_axis(k, s, v, a, d)
+    assert profile_kernels.time_optimal_axis(k, s, v, a, d) == ref
+    T = ref[3] * stretch + 1e-3
+    assert profile_kernels.stretched_axis(k, s, T, v, a, d) == \
+        ptp_reference.stretched_axis(k, s, T, v, a, d)
+    want = tuple(float(x) for x in ptp_reference.min_ramp_timing(k, s, T, v, a, d, tau))
+    assert profile_kernels.min_ramp_axis(k, s, T, v, a, d, tau) == want
+    _, t_a, t_d = want
+    for t_e in (T, T * (1.0 + 2e-16), 1e6 + T):
+        assert profile_kernels.decel_start(t_a, t_d, t_e) == \
+            ptp_reference.decel_start(t_a, t_d, t_e)
+
+
+# ----------------------------------------------------------------- the sine ramps' trig
+
+
+def test_cos_sin_equals_the_c_library_within_a_few_ulps():
+    # The anchored angle addition against math.cos / math.sin: every anchor, the midpoints
+    # between anchors (the largest offsets) and the floats either side of them, a dense
+    # grid over [0, 2 pi] and a little past either end (rounded ramp angles).
+    step = 2.0 * np.pi / 256
+    anchors = np.arange(257) * step
+    x = np.concatenate([anchors, anchors[:-1] + 0.5 * step, np.linspace(0.0, 2 * np.pi, 20001),
+                        np.linspace(-1e-3, 0.0, 11), np.linspace(2 * np.pi, 2 * np.pi + 1e-3, 11),
+                        np.random.default_rng(5).uniform(0.0, 2 * np.pi, 20000)])
+    x = np.concatenate([x, np.nextafter(x, -np.inf), np.nextafter(x, np.inf)])
+    worst = 0.0
+    for xi in x.tolist():
+        c, s = profile_kernels.cos_sin(xi)
+        worst = max(worst, abs(c - math.cos(xi)), abs(s - math.sin(xi)))
+    assert worst <= 1e-15
+    assert profile_kernels.cos_sin(0.0) == (1.0, 0.0)
+    assert all(math.isnan(y) for y in profile_kernels.cos_sin(math.nan))
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.floats(0.0, 2.0 * math.pi))
+def test_cos_sin_property(x):
+    c, s = profile_kernels.cos_sin(x)
+    assert abs(c - math.cos(x)) <= 1e-15 and abs(s - math.sin(x)) <= 1e-15

@@ -25,10 +25,11 @@ Python's :mod:`math` uses).
 """
 
 import math
+import sys
 
 import numpy as np
 
-from cp_ptp_planner.core.compiled import kernel
+from cp_ptp_planner.core.compiled import helper, kernel
 
 __all__ = ['axis_table', 'double_s_table', 'sample_axes', 'sample_axes_at', 'sample_axis',
            'sample_double_s_axes', 'sample_double_s_axes_at', 'sample_double_s_axis']
@@ -40,6 +41,46 @@ AXIS_COLUMNS = 9
 DOUBLE_S_COLUMNS = 7
 
 _TWO_PI = 2.0 * math.pi
+
+#: The sine ramps' cosine and sine: from the nearest of ``_ANCHORS`` evenly spaced angles
+#: in ``[0, 2 pi]`` (their cosines and sines from the C library, once at import) and short
+#: Taylor series of the offset (at most ``pi / _ANCHORS``), by the angle-addition formulas.
+_ANCHORS = 256
+_ANCHOR_STEP = _TWO_PI / _ANCHORS
+_ANCHOR_ANGLES = np.array([m * _ANCHOR_STEP for m in range(_ANCHORS + 1)])
+_ANCHOR_COS = np.array([math.cos(x) for x in _ANCHOR_ANGLES])
+_ANCHOR_SIN = np.array([math.sin(x) for x in _ANCHOR_ANGLES])
+_ANCHOR_SCALE = _ANCHORS / _TWO_PI
+
+
+@kernel('UniTuple(float64, 2)(float64)', inline='always')
+def cos_sin(x):
+    """``(cos(x), sin(x))`` of a ramp angle ``x`` in ``[0, 2 pi]`` (compiled).
+
+    One table read and two short polynomials instead of two C library calls (together
+    about 15 ns; this about 5.5 ns): with ``a`` the nearest of the 257 anchor angles
+    ``m 2 pi / 256`` and ``d = x - a`` (``|d| <= pi / 256``; exact, as ``x`` and ``a`` are
+    close), ``cos(x) = cos(a) cos(d) - sin(a) sin(d)`` and ``sin(x) = sin(a) cos(d) +
+    cos(a) sin(d)``, with the Taylor series of ``cos(d)`` to ``d^8`` and ``sin(d)`` to
+    ``d^7`` (truncation below 1e-20 for ``|d| <= pi / 128``). The anchors' values are the C
+    library's, so the result is within a few ulps (absolute) of ``math.cos(x)`` and
+    ``math.sin(x)`` (the tests: 1e-15; measured 2.2e-16). Outside ``[0, 2 pi]`` the nearest
+    end's anchor is used, so the series stays that accurate to ``pi / 128`` past either
+    end; a NaN gives NaNs.
+    """
+    y = x * _ANCHOR_SCALE + 0.5
+    if not y > 0.0:                 # (a NaN too: d is then NaN)
+        y = 0.0
+    elif y > _ANCHORS:
+        y = float(_ANCHORS)
+    m = int(y)
+    d = x - _ANCHOR_ANGLES[m]
+    d2 = d * d
+    cd = 1.0 + d2 * (-1.0 / 2.0 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (
+        1.0 / 40320.0))))
+    sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0))))
+    ca, sa = _ANCHOR_COS[m], _ANCHOR_SIN[m]
+    return ca * cd - sa * sd, sa * cd + ca * sd
 
 
 @kernel('UniTuple(float64, 3)(boolean, float64, float64, float64, float64, float64, '
@@ -65,7 +106,7 @@ def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, decele
             # subnormal ramp time must not overflow.
             r1 = t_a / _TWO_PI
             x1 = tc * _TWO_PI / t_a
-            s1, c1 = math.sin(x1), math.cos(x1)
+            c1, s1 = cos_sin(x1)
             return (acceleration * (0.25 * tc * tc + 0.5 * (c1 - 1.0) * r1 * r1),
                     acceleration * (0.5 * tc - 0.5 * s1 * r1),
                     acceleration * (0.5 - 0.5 * c1))
@@ -76,7 +117,7 @@ def sample_axis(sine, t, distance, t_a, t_v, t_e, velocity, acceleration, decele
             t_d = t_e - t_v
             r2 = t_d / _TWO_PI
             x2 = (u if u < t_d else 0.0) * _TWO_PI / (t_d if t_d > 0.0 else 1.0)
-            s2, c2 = math.sin(x2), math.cos(x2)
+            c2, s2 = cos_sin(x2)
             return (distance - deceleration * (0.25 * u * u + 0.5 * (c2 - 1.0) * r2 * r2),
                     deceleration * (0.5 * u - 0.5 * s2 * r2),
                     -deceleration * (0.5 - 0.5 * c2))
@@ -307,3 +348,273 @@ def double_s_table(start, goal, distance, jerk, jerk_time, accel_time, duration)
     cols = (start, goal, distance, jerk, jerk_time, accel_time, duration)
     return np.ascontiguousarray(np.column_stack(np.broadcast_arrays(
         *(np.asarray(x, dtype=float).reshape(-1) for x in cols))))
+
+
+# --------------------------------------------------------------------------- planning
+# The per-axis timing of trapezoid and sine-squared motions (the formulas of
+# :mod:`cp_ptp_planner.core.profiles` and :mod:`cp_ptp_planner.core.ptp`), compiled: the
+# same operations in the same order as the vectorised numpy functions there, IEEE
+# arithmetic (``sqrt``, ``min``, ``max`` and ``nextafter`` round as numpy's do), so the
+# same floats bit for bit. ``error_model='numpy'``: a division by zero gives inf (as numpy)
+# instead of raising (every such division here is guarded as in the numpy code anyway).
+
+#: Distances below the smallest normal float (2.2e-308) are planned as no motion: their
+#: ramp times and accelerations would be computed from subnormals with no digits left.
+MIN_DISTANCE = sys.float_info.min
+#: Synchronisation modes of :func:`plan_axes` (``SyncMode`` in ``ptp``).
+MODE_ASYNC, MODE_SYNC, MODE_FULL = 0, 1, 2
+#: :func:`plan_axes` status: planned; the requested duration is shorter than the minimum.
+PLANNED, TOO_SHORT = 0, 1
+_DURATION_RTOL = 1e-9
+
+
+@kernel('UniTuple(float64, 4)(float64, float64, float64, float64, float64)',
+        inline='always', error_model='numpy')
+def time_optimal_axis(k, distance, max_velocity, max_acceleration, max_deceleration):
+    """Time-optimal ``(v, t_a, t_d, t_e)`` of one trapezoid / sine axis (compiled).
+
+    :func:`cp_ptp_planner.core.profiles.time_optimal_timing` for one axis, the same
+    operations in the same order (so the same floats).
+
+    :param k: shape factor (1 trapezoid, 2 sine); ``distance`` the magnitude >= 0.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    v = min(max_velocity, math.sqrt(distance / c))
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    t_e = distance / v + 0.5 * (t_a + t_d) if v > 0.0 else 0.0
+    return v, t_a, t_d, t_e
+
+
+@kernel('UniTuple(float64, 3)(float64, float64, float64, float64, float64, float64)',
+        inline='always', error_model='numpy')
+def stretched_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration):
+    """``(v, t_a, t_d)`` of one axis stretched to ``duration`` (compiled).
+
+    :func:`cp_ptp_planner.core.profiles.stretched_timing` for one axis (the same floats):
+    full ramp accelerations, the smaller root of ``c v^2 - T v + s = 0``.
+    """
+    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
+    disc = max(duration * duration - 4.0 * c * distance, 0.0)
+    denom = duration + math.sqrt(disc)
+    v = 2.0 * distance / (denom if denom > 0.0 else 1.0) if distance > 0.0 else 0.0
+    v = min(v, max_velocity)
+    t_a = k * v / max_acceleration
+    t_d = k * v / max_deceleration
+    # Rounding: keep t_a + t_d <= duration.
+    total = t_a + t_d
+    if total > duration:
+        scale = duration / total
+        return v, t_a * scale, t_d * scale
+    return v, t_a, t_d
+
+
+@helper
+def _smaller_root(s, quad, lin, real):
+    """Smaller root of ``quad v^2 - lin v + s = 0`` (``min_ramp_timing``'s, one value)."""
+    disc = lin * lin - 4.0 * quad * s
+    denom = lin + math.sqrt(max(disc, 0.0))
+    root = 2.0 * s / (denom if denom > 0.0 else 1.0)
+    return root if (disc >= 0.0 or real) and lin > 0.0 else math.inf
+
+
+@kernel('UniTuple(float64, 3)(float64, float64, float64, float64, float64, float64, '
+        'float64)', inline='always', error_model='numpy')
+def min_ramp_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration,
+                  min_ramp_time):
+    """``(v, t_a, t_d)`` of one axis stretched with ramps of at least ``min_ramp_time``.
+
+    :func:`cp_ptp_planner.core.profiles.min_ramp_timing` for one axis (compiled; the same
+    operations in the same order, so the same floats).
+    """
+    s, T, a, d, v_max = distance, duration, max_acceleration, max_deceleration, max_velocity
+    W = max(min(T, 2.0 * (T - s / v_max)), 0.0)
+    floor_a = min(min_ramp_time, W * d / (a + d))
+    floor_d = min(min_ramp_time, W * a / (a + d))
+    brk_a, brk_d = a * floor_a / k, d * floor_d / k
+    low, high = min(brk_a, brk_d), max(brk_a, brk_d)
+    v1 = _smaller_root(s, 0.0, T - 0.5 * (floor_a + floor_d), False)
+    a_first = brk_a <= brk_d
+    v2 = _smaller_root(s, 0.5 * k / (a if a_first else d),
+                       T - 0.5 * (floor_d if a_first else floor_a), False)
+    v3 = _smaller_root(s, 0.5 * k * (1.0 / a + 1.0 / d), T, True)
+    v = v1 if v1 <= low else (v2 if v2 <= high else v3)
+    if not s > 0.0:
+        return 0.0, 0.0, 0.0
+    v = min(v, v_max)
+    t_a = max(k * v / a, floor_a)
+    t_d = max(k * v / d, floor_d)
+    total = t_a + t_d
+    scale = T / (total if total > 0.0 else 1.0) if total > T else 1.0
+    return v, t_a * scale, t_d * scale
+
+
+@kernel('float64(float64, float64, float64)', inline='always')
+def decel_start(t_a, t_d, t_e):
+    """Deceleration start ``t_v = t_e - t_d`` of one axis, safe against rounding (compiled).
+
+    Kept in ``[t_a, t_e]``, and one ulp earlier when the rounding of a long ``t_e`` would
+    shorten the ramp below ``t_d`` (raising its deceleration).
+    """
+    t_v = min(max(t_e - t_d, t_a), t_e)
+    if t_e - t_v < t_d and t_v > t_a:
+        t_v = max(np.nextafter(t_v, -np.inf), t_a)
+    return t_v
+
+
+@kernel('UniTuple(float64, 4)(float64, float64[::1], float64[::1], float64[::1], '
+        'float64[::1], float64, float64)', error_model='numpy')
+def full_sync_times(k, magnitudes, max_velocity, max_acceleration, max_deceleration,
+                    duration, min_ramp_time):
+    """Shared ``(t_a, t_v, t_e, t_e_min)`` of a fully synchronous motion (compiled).
+
+    The formulas of :func:`cp_ptp_planner.core.ptp.full_sync_phase_times` (which calls
+    this); ``magnitudes`` ``|s_i|`` (subnormals as 0), ``duration`` NaN for none.
+    """
+    n = magnitudes.size
+    has_duration = duration == duration
+    moving = False
+    for i in range(n):
+        moving = moving or magnitudes[i] != 0.0
+    if not moving:
+        t = duration if has_duration else 0.0
+        return 0.0, t, t, 0.0
+    t_vel = magnitudes[0] / max_velocity[0]
+    p_a = magnitudes[0] / max_acceleration[0]
+    p_d = magnitudes[0] / max_deceleration[0]
+    for i in range(1, n):
+        t_vel = max(t_vel, magnitudes[i] / max_velocity[i])
+        p_a = max(p_a, magnitudes[i] / max_acceleration[i])
+        p_d = max(p_d, magnitudes[i] / max_deceleration[i])
+    p_a, p_d = k * p_a, k * p_d
+    q = 0.5 * (p_a + p_d)
+    d_eff = max(t_vel, math.sqrt(q))
+    t_min = d_eff + q / d_eff
+    t_e = t_min
+    if has_duration and duration > t_min and min_ramp_time > 0.0:
+        t_e = duration
+        _, t_a, t_d = min_ramp_axis(k, 1.0, t_e, 1.0 / t_vel, k / p_a, k / p_d, min_ramp_time)
+        return t_a, min(max(t_e - t_d, t_a), t_e), t_e, t_min
+    if has_duration and duration > t_min:
+        t_e = duration
+        d_eff = max(0.5 * (t_e + math.sqrt(max(t_e * t_e - 4.0 * q, 0.0))), t_vel)
+    t_a, t_d = p_a / d_eff, p_d / d_eff
+    return t_a, min(max(t_e - t_d, t_a), t_e), t_e, t_min
+
+
+@kernel('Tuple((int64, float64, int64))(float64, int64, float64[::1], float64[::1], '
+        'float64[::1], float64[::1], float64[::1], float64, float64, float64, '
+        'float64[:, ::1])', error_model='numpy')
+def plan_axes(k, mode, start, goal, max_velocity, max_acceleration, max_deceleration,
+              duration, min_duration, min_ramp_time, phases):
+    """Phase times of every trapezoid / sine axis of a checked PTP request (compiled).
+
+    ``plan_ptp``'s planning after its checks, in one call: the per-axis time-optimal
+    profiles, the synchronisation, the requested ``duration`` (exact) or ``min_duration``
+    (NaN: none) and the stretch (ramps of at least ``min_ramp_time`` when > 0).
+
+    :param k: shape factor; ``mode`` one of ``MODE_ASYNC``, ``MODE_SYNC``, ``MODE_FULL``.
+    :param phases: ``(n, 3)`` output: ``t_a``, ``t_v``, ``t_e`` per axis.
+    :returns: ``(status, t_opt, lead)``: ``PLANNED`` or ``TOO_SHORT`` (``duration`` below
+        the minimum ``t_opt``; ``phases`` not filled), the time-optimal duration of the
+        mode, and the axis whose own time-optimal motion is the slowest (first of equals).
+    """
+    n = start.size
+    mag = np.empty(n)
+    t_each = np.empty(n)
+    lead = 0
+    for i in range(n):
+        m = abs(goal[i] - start[i])
+        mag[i] = m if m >= MIN_DISTANCE else 0.0
+        t_each[i] = time_optimal_axis(k, mag[i], max_velocity[i], max_acceleration[i],
+                                      max_deceleration[i])[3]
+        if t_each[i] > t_each[lead]:
+            lead = i
+    if mode == MODE_FULL:
+        t_a, t_v, t_e, t_opt = full_sync_times(k, mag, max_velocity, max_acceleration,
+                                               max_deceleration, math.nan, 0.0)
+    else:
+        t_opt = t_each[lead]
+    target = math.nan
+    if duration == duration:
+        if duration < t_opt * (1.0 - _DURATION_RTOL):
+            return TOO_SHORT, t_opt, lead
+        target = max(duration, t_opt)
+    elif min_duration == min_duration and min_duration > t_opt:
+        target = min_duration
+    if mode == MODE_FULL:
+        if target > t_e:
+            t_a, t_v, t_e, _ = full_sync_times(k, mag, max_velocity, max_acceleration,
+                                               max_deceleration, target, min_ramp_time)
+        for i in range(n):
+            phases[i, 0], phases[i, 1], phases[i, 2] = t_a, t_v, t_e
+        return PLANNED, t_opt, lead
+    for i in range(n):
+        s, vm, am, dm = mag[i], max_velocity[i], max_acceleration[i], max_deceleration[i]
+        if mode == MODE_SYNC:
+            goal_t = t_opt if target != target else max(target, t_opt)
+        elif duration == duration:
+            goal_t = target
+        elif min_duration == min_duration:
+            goal_t = max(t_each[i], min_duration)
+        else:
+            goal_t = t_each[i]
+        if goal_t > t_each[i]:
+            if min_ramp_time > 0.0:
+                _, t_a, t_d = min_ramp_axis(k, s, goal_t, vm, am, dm, min_ramp_time)
+            else:
+                _, t_a, t_d = stretched_axis(k, s, goal_t, vm, am, dm)
+        else:
+            _, t_a, t_d, _ = time_optimal_axis(k, s, vm, am, dm)
+        phases[i, 0] = t_a
+        phases[i, 1] = decel_start(t_a, t_d, goal_t)
+        phases[i, 2] = goal_t
+    return PLANNED, t_opt, lead
+
+
+@helper
+def _peaks(k, distance, t_a, t_v, t_e):
+    """``(v, a, d)`` magnitudes of one axis from its phase times (0 when it stands still)."""
+    t_d = t_e - t_v
+    if distance > 0.0 and t_a > 0.0 and t_d > 0.0:
+        vel = distance / (t_e - 0.5 * (t_a + t_d))
+        return vel, k * vel / t_a, k * vel / t_d
+    return 0.0, 0.0, 0.0
+
+
+@kernel('float64(boolean, float64, float64[::1], float64[::1], float64[:, ::1], '
+        'float64[:, ::1], float64[:, ::1], float64[::1])', error_model='numpy')
+def axis_rows(full, k, start, goal, phases, rows, peaks, progress):
+    """The sampling table of a planned trapezoid / sine motion, from its phase times.
+
+    :param full: fully synchronous: ``progress`` gets the shared progress row (distance
+        1, the phase times of axis 0), else zeros.
+    :param phases: ``(n, 3)`` ``t_a``, ``t_v``, ``t_e`` per axis.
+    :param rows: ``(n, 9)`` output, the table of :func:`axis_table` (the distance with
+        subnormals as signed zeros, the signed peaks).
+    :param peaks: ``(3, n)`` output: peak velocity, acceleration, deceleration magnitudes
+        (0 for an axis that stands still: no or a subnormal distance, ramps of 0 s).
+    :param progress: ``(9,)`` output.
+    :returns: the duration, the largest ``t_e`` (0 without axes).
+    """
+    duration = 0.0
+    for i in range(start.size):
+        d = goal[i] - start[i]
+        m = abs(d)
+        t_a, t_v, t_e = phases[i, 0], phases[i, 1], phases[i, 2]
+        v, a, dc = _peaks(k, m if m >= MIN_DISTANCE else 0.0, t_a, t_v, t_e)
+        sgn = 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
+        rows[i, 0], rows[i, 1] = start[i], goal[i]
+        rows[i, 2] = d if m >= MIN_DISTANCE else math.copysign(0.0, d)
+        rows[i, 3], rows[i, 4], rows[i, 5] = t_a, t_v, t_e
+        rows[i, 6], rows[i, 7], rows[i, 8] = sgn * v, sgn * a, sgn * dc
+        peaks[0, i], peaks[1, i], peaks[2, i] = v, a, dc
+        duration = max(duration, t_e)
+    progress[:] = 0.0
+    if full and start.size:
+        t_a, t_v, t_e = phases[0, 0], phases[0, 1], phases[0, 2]
+        v, a, dc = _peaks(k, 1.0, t_a, t_v, t_e)
+        progress[1], progress[2] = 1.0, 1.0
+        progress[3], progress[4], progress[5] = t_a, t_v, t_e
+        progress[6], progress[7], progress[8] = v, a, dc
+    return duration

@@ -37,12 +37,16 @@ trapezoid has ``a(0) = +a_max``). The sampling formulas are compiled kernels
 """
 
 import math
-import sys
 
 import numpy as np
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
-from cp_ptp_planner.core.profile_kernels import axis_table, sample_axes, sample_axis
+# The one-axis timing is compiled (the multi-axis planner's kernel inlines it); these names
+# are its public API here.
+from cp_ptp_planner.core.profile_kernels import (axis_table, decel_start,  # noqa: F401
+                                                 MIN_DISTANCE, min_ramp_axis, sample_axes,
+                                                 sample_axis, stretched_axis,
+                                                 time_optimal_axis)
 
 PROFILE_KINDS = ('trapezoid', 'sine')
 
@@ -86,11 +90,6 @@ def checked_duration(duration, t_opt, what, limits):
             f'{what} cannot take only {T:g} s with {limits}: it needs at least {t_opt:.6g} s; '
             f'ask for a duration >= {t_opt:.6g} s', minimum_duration=t_opt)
     return T
-
-
-# Distances below the smallest normal float (2.2e-308) are planned as no motion: their ramp
-# times and accelerations would be computed from subnormals with no significant digits left.
-MIN_DISTANCE = sys.float_info.min
 
 
 def planned_distance(distance):
@@ -277,47 +276,6 @@ def stretched_timing(k, distance, duration, max_velocity, max_acceleration,
     return v, t_a * scale, t_d * scale
 
 
-def time_optimal_axis(k, distance, max_velocity, max_acceleration, max_deceleration):
-    """:func:`time_optimal_timing` of one axis in plain floats (multi-axis planners).
-
-    The same operations in the same order as the vectorised function, so the same results
-    bit for bit; for the few axes of a robot several times faster than numpy calls on
-    arrays that short.
-
-    :param k: shape factor (see :func:`shape_factor`).
-    :param distance: distance magnitude >= 0 (a float).
-    :returns: ``(v, t_a, t_d, t_e)`` as floats.
-    """
-    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
-    v = min(max_velocity, math.sqrt(distance / c))
-    t_a = k * v / max_acceleration
-    t_d = k * v / max_deceleration
-    t_e = distance / v + 0.5 * (t_a + t_d) if v > 0.0 else 0.0
-    return v, t_a, t_d, t_e
-
-
-def stretched_axis(k, distance, duration, max_velocity, max_acceleration, max_deceleration):
-    """:func:`stretched_timing` of one axis in plain floats (multi-axis planners).
-
-    The same operations in the same order as the vectorised function.
-
-    :returns: ``(v, t_a, t_d)``; the cruise phase is ``duration - t_a - t_d``.
-    """
-    c = 0.5 * k * (1.0 / max_acceleration + 1.0 / max_deceleration)
-    disc = max(duration * duration - 4.0 * c * distance, 0.0)
-    denom = duration + math.sqrt(disc)
-    v = 2.0 * distance / (denom if denom > 0.0 else 1.0) if distance > 0.0 else 0.0
-    v = min(v, max_velocity)
-    t_a = k * v / max_acceleration
-    t_d = k * v / max_deceleration
-    # Rounding: keep t_a + t_d <= duration.
-    total = t_a + t_d
-    if total > duration:
-        scale = duration / total
-        return v, t_a * scale, t_d * scale
-    return v, t_a, t_d
-
-
 def min_ramp_timing(k, distance, duration, max_velocity, max_acceleration,
                     max_deceleration, min_ramp_time):
     """Stretched timing whose ramps last at least ``min_ramp_time`` (numpy arrays too).
@@ -395,18 +353,6 @@ def check_min_ramp_time(value):
                            ' (e.g. the sampling period, or 0 for no minimum)')
 
 
-def decel_start(t_a, t_d, t_e):
-    """Deceleration start ``t_v = t_e - t_d`` of one axis (floats), safe against rounding.
-
-    Kept in ``[t_a, t_e]``, and one ulp earlier when the rounding of a long ``t_e`` would
-    shorten the ramp below ``t_d`` (raising its deceleration).
-    """
-    t_v = min(max(t_e - t_d, t_a), t_e)
-    if t_e - t_v < t_d and t_v > t_a:
-        t_v = max(math.nextafter(t_v, -math.inf), t_a)
-    return t_v
-
-
 def make_profile(kind, distance, max_velocity, max_acceleration, *, max_deceleration=None,
                  duration=None, min_ramp_time=0.0, max_jerk=None):
     """Plan a 1-D profile over ``distance`` within the limits.
@@ -467,7 +413,7 @@ def make_profile(kind, distance, max_velocity, max_acceleration, *, max_decelera
     if T == t_opt:
         return Profile(kind, dist, t_a, decel_start(t_a, t_d, t_opt), t_opt, **limits)
     if tau > 0.0:
-        v, t_a, t_d = (float(x) for x in min_ramp_timing(k, mag, T, v_max, a_max, d_max, tau))
+        v, t_a, t_d = min_ramp_axis(k, mag, T, v_max, a_max, d_max, tau)
     else:
         v, t_a, t_d = stretched_axis(k, mag, T, v_max, a_max, d_max)
     return Profile(kind, dist, t_a, decel_start(t_a, t_d, T), T, **limits)

@@ -43,15 +43,13 @@ import numpy as np
 from cp_ptp_planner.core.double_s import JERK_PROFILE
 from cp_ptp_planner.core.errors import (InfeasibleTimingError, InvalidInputError,
                                         JointLimitError)
-from cp_ptp_planner.core.profile_kernels import axis_table, sample_axes, sample_axes_at
-from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, decel_start,
-                                          MIN_DISTANCE, min_ramp_timing, planned_distance,
-                                          Profile, shape_factor, stretched_axis,
-                                          time_optimal_axis)
+from cp_ptp_planner.core.profile_kernels import (axis_rows, full_sync_times, MODE_ASYNC,
+                                                 MODE_FULL, MODE_SYNC, plan_axes,
+                                                 sample_axes, sample_axes_at, TOO_SHORT)
+from cp_ptp_planner.core.profiles import (check_min_ramp_time, checked_seconds, MIN_DISTANCE,
+                                          Profile, shape_factor)
 
 _DURATION_RTOL = 1e-9
-# The kernels' progress row where there is no shared progress (not fully synchronous).
-_NO_PROGRESS = np.zeros(9)
 
 
 class SyncMode(str, Enum):
@@ -60,6 +58,10 @@ class SyncMode(str, Enum):
     ASYNC = 'async'
     SYNC = 'sync'
     FULL = 'full'
+
+
+# The planning kernel's code of each mode.
+_MODE_CODE = {SyncMode.ASYNC: MODE_ASYNC, SyncMode.SYNC: MODE_SYNC, SyncMode.FULL: MODE_FULL}
 
 
 def _sync_mode(sync):
@@ -221,31 +223,13 @@ def full_sync_phase_times(kind, distances, max_velocity, max_acceleration,
         ``t_v = t_e = duration`` (or 0) and ``t_e_min = 0``.
     """
     k = shape_factor(kind)
-    mag = _magnitudes(distances)
-    if not any(mag):
-        t = 0.0 if duration is None else float(duration)
-        return 0.0, t, t, 0.0
+    mag = np.array(_magnitudes(distances))
+    n = mag.size
     dec = max_acceleration if max_deceleration is None else max_deceleration
-    # Per axis in plain floats (a robot has few axes).
-    t_vel = max(map(float.__truediv__, mag, _floats(max_velocity, len(mag))))
-    p_a = k * max(map(float.__truediv__, mag, _floats(max_acceleration, len(mag))))
-    p_d = k * max(map(float.__truediv__, mag, _floats(dec, len(mag))))
-    q = 0.5 * (p_a + p_d)
-    d_eff = max(t_vel, math.sqrt(q))
-    t_min = d_eff + q / d_eff
-    t_e = t_min
-    if duration is not None and duration > t_min and min_ramp_time > 0.0:
-        t_e = float(duration)
-        _, t_a, t_d = (float(x) for x in min_ramp_timing(k, 1.0, t_e, 1.0 / t_vel, k / p_a,
-                                                         k / p_d, min_ramp_time))
-        t_v = min(max(t_e - t_d, t_a), t_e)
-        return t_a, t_v, t_e, t_min
-    if duration is not None and duration > t_min:
-        t_e = float(duration)
-        d_eff = max(0.5 * (t_e + math.sqrt(max(t_e * t_e - 4.0 * q, 0.0))), t_vel)
-    t_a, t_d = p_a / d_eff, p_d / d_eff
-    t_v = min(max(t_e - t_d, t_a), t_e)
-    return t_a, t_v, t_e, t_min
+    return full_sync_times(k, mag, *(np.array(_floats(x, n)) for x in
+                                     (max_velocity, max_acceleration, dec)),
+                           math.nan if duration is None else float(duration),
+                           float(min_ramp_time))
 
 
 class AxesTrajectory:
@@ -341,26 +325,22 @@ class PTPTrajectory(AxesTrajectory):
 
     def __init__(self, start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
                  max_deceleration, joint_names=None, minimum_duration=None):
+        start, goal, phase_times = (np.ascontiguousarray(x, dtype=float)
+                                    for x in (start, goal, phase_times))
         self._init_axes(start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
                         max_deceleration, joint_names, minimum_duration)
         self._k = k = shape_factor(kind)
-        # (A subnormal distance, or one so small that its ramps underflow to 0 s, counts as
-        # standing still.) Per axis in plain floats, as in plan_ptp.
-        peaks = [_peaks(k, s, *pt)
-                 for s, pt in zip(_magnitudes(self.distance), phase_times.tolist())]
-        peaks = np.array(peaks).reshape(-1, 3).T
+        # The peaks and the kernels' table in one compiled call (a subnormal distance, or
+        # one so small that its ramps underflow to 0 s, counts as standing still).
+        n = self.start.size
+        rows, peaks, progress = np.empty((n, 9)), np.empty((3, n)), np.empty(9)
+        axis_rows(sync is SyncMode.FULL, k, self.start, self.goal, self.phase_times, rows,
+                  peaks, progress)
         self.peak_velocity, self.peak_acceleration, self.peak_deceleration = peaks
-        self._signed = tuple(np.sign(self.distance) * peaks)
+        self._tables = rows, progress
 
     def _make_tables(self):
-        t_a, t_v, t_e = self.phase_times.T
-        rows = axis_table(self.start, self.goal, planned_distance(self.distance), t_a, t_v,
-                          t_e, *self._signed)
-        if self.sync is not SyncMode.FULL:
-            return rows, _NO_PROGRESS
-        t_a, t_v, t_e = self.phase_times[0].tolist()
-        peaks = _peaks(self._k, 1.0, t_a, t_v, t_e)
-        return rows, axis_table(0.0, 1.0, 1.0, t_a, t_v, t_e, *peaks)[0]
+        return self._tables
 
     def _at(self, t, rows, progress, out):
         sample_axes_at(self._k == 2.0, self.sync is SyncMode.FULL, t, rows, progress, out)
@@ -370,19 +350,6 @@ class PTPTrajectory(AxesTrajectory):
 
     def _make_profiles(self):
         return [Profile(self.profile, d, *pt) for d, pt in zip(self.distance, self.phase_times)]
-
-
-def _peaks(k, distance, t_a, t_v, t_e):
-    """``(v, a, d)`` magnitudes of one axis's profile from its phase times (floats).
-
-    ``v = s / (t_e - (t_a + t_d) / 2)``, ``a = k v / t_a``, ``d = k v / t_d``; zeros for an
-    axis that stands still (no distance, or ramps that underflowed to 0 s).
-    """
-    t_d = t_e - t_v
-    if distance > 0.0 and t_a > 0.0 and t_d > 0.0:
-        vel = distance / (t_e - 0.5 * (t_a + t_d))
-        return vel, k * vel / t_a, k * vel / t_d
-    return 0.0, 0.0, 0.0
 
 
 def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', sync='async',
@@ -455,45 +422,16 @@ def plan_ptp(start, goal, max_velocity, max_acceleration, profile='trapezoid', s
                               lambda t_opt, culprit: _target(T, T_min, t_opt, culprit, names),
                               names, _per_axis)
 
-    if mode is SyncMode.FULL:
-        dist = goal - start
-        t_a, t_v, t_e, t_opt = full_sync_phase_times(kind, dist, vm, am, dm)
-        target = _target(T, T_min, t_opt, lambda: _full_culprit(dist, vm, am, dm, k), names)
-        if target is not None and target > t_e:
-            t_a, t_v, t_e, _ = full_sync_phase_times(kind, dist, vm, am, dm, duration=target,
-                                                     min_ramp_time=tau)
-        phases = np.array([[t_a, t_v, t_e]] * n)     # (np.tile costs several us)
-        return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
-
-    # Per axis in plain floats: for a robot's few axes much faster than numpy calls.
-    mag = _magnitudes(goal - start)
-    limits = list(zip(vm.tolist(), am.tolist(), dm.tolist()))
-    optimal = [time_optimal_axis(k, s, *lim) for s, lim in zip(mag, limits)]
-    t_e = [x[3] for x in optimal]
-    t_opt = max(t_e)
-    lead = t_e.index(t_opt)
-    target = _target(T, T_min, t_opt, lambda: (lead, mag[lead]), names)
-    if mode is SyncMode.SYNC:
-        goal_t = [t_opt if target is None else max(target, t_opt)] * n
-    elif T is not None:
-        goal_t = [target] * n
-    elif T_min is not None:
-        goal_t = [max(x, T_min) for x in t_e]
-    else:
-        goal_t = t_e
-    stretch = [i for i in range(n) if goal_t[i] > t_e[i]]
-    ramps = [(x[1], x[2]) for x in optimal]
-    if stretch and tau > 0.0:
-        idx = np.array(stretch)
-        _, ts_a, ts_d = min_ramp_timing(k, np.array(mag)[idx], np.array(goal_t)[idx],
-                                        vm[idx], am[idx], dm[idx], tau)
-        for i, x, y in zip(stretch, ts_a.tolist(), ts_d.tolist()):
-            ramps[i] = (x, y)
-    else:
-        for i in stretch:
-            ramps[i] = stretched_axis(k, mag[i], goal_t[i], *limits[i])[1:]
-    phases = np.array([(t_a, decel_start(t_a, t_d, t_end), t_end)
-                       for (t_a, t_d), t_end in zip(ramps, goal_t)]).reshape(n, 3)
+    if T is not None and T_min is not None and T < T_min:
+        raise InvalidInputError(f'duration {T:.6g} s is shorter than min_duration '
+                                f'{T_min:.6g} s; give one of them or make them agree')
+    # Every axis's timing, the synchronisation and the stretch in one compiled call.
+    phases = np.empty((n, 3))
+    status, t_opt, lead = plan_axes(k, _MODE_CODE[mode], start, goal, vm, am, dm,
+                                    math.nan if T is None else T,
+                                    math.nan if T_min is None else T_min, tau, phases)
+    if status == TOO_SHORT:
+        _target(T, T_min, t_opt, lambda: (lead, _magnitudes(goal - start)[lead]), names)
     return PTPTrajectory(start, goal, kind, mode, phases, vm, am, dm, names, t_opt)
 
 
@@ -505,15 +443,6 @@ def _floats(values, n):
 def _magnitudes(distance):
     """``|distance|`` per axis as a list of floats, subnormals as 0 (``planned_distance``)."""
     return [x if x >= MIN_DISTANCE else 0.0 for x in np.abs(distance).tolist()]
-
-
-def _full_culprit(dist, vm, am, dm, k):
-    """Index and distance of the axis whose own motion is the slowest."""
-    mag = _magnitudes(dist)
-    t_e = [time_optimal_axis(k, s, v, a, d)[3]
-           for s, v, a, d in zip(mag, vm.tolist(), am.tolist(), dm.tolist())]
-    i = t_e.index(max(t_e))
-    return i, mag[i]
 
 
 def _target(T, T_min, t_opt, culprit, names):
