@@ -364,7 +364,7 @@ def _peaks(k, distance, t_a, t_v, t_e):
 
 
 def reference_plan(start, goal, vm, am, dm, k, sync, T=None, T_min=None, tau=0.0):
-    """The phase times of a checked request, as ``plan_ptp`` planned them before.
+    """Plan a checked request as ``plan_ptp`` did before its kernel: the phase times.
 
     :param vm: ``(n,)`` scaled limits (also ``am``, ``dm``); ``sync`` a string.
     :returns: ``(phases (n, 3), t_opt, peaks (3, n), signed peaks (3, n), progress row

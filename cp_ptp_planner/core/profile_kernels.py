@@ -585,7 +585,7 @@ def _peaks(k, distance, t_a, t_v, t_e):
 @kernel('float64(boolean, float64, float64[::1], float64[::1], float64[:, ::1], '
         'float64[:, ::1], float64[:, ::1], float64[::1])', error_model='numpy')
 def axis_rows(full, k, start, goal, phases, rows, peaks, progress):
-    """The sampling table of a planned trapezoid / sine motion, from its phase times.
+    """Fill the sampling table of a planned trapezoid / sine motion from its phase times.
 
     :param full: fully synchronous: ``progress`` gets the shared progress row (distance
         1, the phase times of axis 0), else zeros.
