@@ -431,3 +431,131 @@ def reference_plan(start, goal, vm, am, dm, k, sync, T=None, T_min=None, tau=0.0
         t_a, t_v, t_e = phases[0].tolist()
         progress = np.array([0.0, 1.0, 1.0, t_a, t_v, t_e, *_peaks(k, 1.0, t_a, t_v, t_e)])
     return phases, t_opt, peaks, signed, progress
+
+
+# The double-S planning in plain Python floats (``double_s.time_optimal_axis``,
+# ``stretched_axis`` and ``ptp_jerk.plan_jerk_axes`` before their kernels).
+
+_SQRT3 = math.sqrt(3.0)
+
+
+def _ramp_times_axis(v, a, j):
+    t_j = min(math.sqrt(v / j), a / j)
+    if t_j * t_j * j >= v:
+        return t_j, 2.0 * t_j
+    return t_j, t_j + v / (j * (t_j if t_j > 0.0 else 1.0))
+
+
+def double_s_time_optimal_axis(distance, max_velocity, max_acceleration, max_jerk):
+    """One double-S axis's time-optimal ``(v, t_j, t_a, t_v, t_e)``."""
+    h, a, j = distance, max_acceleration, max_jerk
+    r = a / j
+    if h >= 2.0 * a * r * r:
+        v = 2.0 * h / (r + math.sqrt(r * r + 4.0 * h / a))
+    else:
+        c = math.cbrt(0.5 * h)
+        v = c * c * math.cbrt(j)
+    v = min(max_velocity, v)
+    t_j, t_a = _ramp_times_axis(v, a, j)
+    t_v = max(h / v - t_a, 0.0) if v > 0.0 and v >= max_velocity else 0.0
+    return v, t_j, t_a, t_v, 2.0 * t_a + t_v
+
+
+def double_s_stretched_axis(distance, duration, max_velocity, max_acceleration, max_jerk,
+                            optimal_velocity):
+    """One double-S axis stretched to ``duration``: ``(v, t_j, t_a, t_v)``."""
+    h, T, a, j = distance, duration, max_acceleration, max_jerk
+    v = 0.0
+    if h > 0.0:
+        r = a / j
+        v_c = a * r
+        if optimal_velocity > v_c and T <= h / v_c + 2.0 * r:
+            b = T - r
+            v = 2.0 * h / (b + math.sqrt(max(b * b - 4.0 * h / a, 0.0)))
+        else:
+            eps = 54.0 * h / (j * T * T * T)
+            phi = 2.0 * math.asin(math.sqrt(min(0.5 * eps, 1.0))) / 3.0
+            half = math.sin(0.5 * phi)
+            w = (T * math.sqrt(j) / 6.0) * (2.0 * half * half + _SQRT3 * math.sin(phi))
+            v = w * w
+        v = min(v, optimal_velocity)
+        if not math.isfinite(v):
+            v = 0.0
+    t_j, t_a = _ramp_times_axis(v, a, j)
+    t_a_cap = min(t_a, 0.5 * T)
+    return v, min(t_j, 0.5 * t_a_cap), t_a_cap, max(T - 2.0 * t_a_cap, 0.0)
+
+
+def reference_jerk_plan(start, goal, vm, am, jm, sync, T=None, T_min=None):
+    """Plan a checked double-S request as ``plan_jerk_axes`` did before its kernel.
+
+    :returns: ``(jerk_times (n,), phases (n, 3), t_opt, peaks (3, n): jerk, acceleration,
+        velocity, signed jerk (n,), progress jerk)`` or ``('too short', t_opt, lead)``.
+    """
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    n = start.size
+    mag = _magnitudes(goal - start)
+    limits = list(zip(*(np.asarray(x, dtype=float).tolist() for x in (vm, am, jm))))
+    optimal = [double_s_time_optimal_axis(s, *x) for s, x in zip(mag, limits)]
+    t_each = [x[4] for x in optimal]
+    lead = t_each.index(max(t_each))
+
+    def target_of(t_opt):
+        if T is not None:
+            if T < t_opt * (1.0 - _RTOL):
+                return 'too short'
+            return max(T, t_opt)
+        if T_min is not None and T_min > t_opt:
+            return T_min
+        return None
+
+    lam_jerk = 0.0
+    if sync == 'full':
+        moving = [i for i, m in enumerate(mag) if m > 0.0]
+        lim = None if not moving else tuple(
+            min(x[i] / mag[i] for i in moving)
+            for x in (np.asarray(y, dtype=float).tolist() for y in (vm, am, jm)))
+        if lim is None:
+            t_j = t_a = t_opt = 0.0
+        else:
+            v_lam, t_j, t_a, _, t_opt = double_s_time_optimal_axis(1.0, *lim)
+            lam_jerk = lim[2]
+        target = target_of(t_opt)
+        if target == 'too short':
+            return target, t_opt, lead
+        t_e = t_opt
+        if target is not None and target > t_opt:
+            t_e = target
+            if lim is not None:
+                _, t_j, t_a, _ = double_s_stretched_axis(1.0, target, *lim, v_lam)
+        t_js = np.full(n, t_j)
+        phases = np.array([[t_a, t_e - t_a, t_e]] * n)
+        jerk = np.array(mag) * lam_jerk
+    else:
+        t_opt = max(t_each)
+        target = target_of(t_opt)
+        if target == 'too short':
+            return target, t_opt, lead
+        if sync == 'sync':
+            goal_t = [t_opt if target is None else max(target, t_opt)] * n
+        elif target is not None:
+            goal_t = [max(x, target) for x in t_each]
+        else:
+            goal_t = t_each
+        rows = []
+        for s, x, opt, t_end in zip(mag, limits, optimal, goal_t):
+            if t_end > opt[4]:
+                _, t_j, t_a, _ = double_s_stretched_axis(s, t_end, *x, opt[0])
+                rows.append((t_j, t_a, t_end - t_a, t_end))
+            else:
+                rows.append((opt[1], opt[2], opt[4] - opt[2], opt[4]))
+        rows = np.array(rows).reshape(n, 4)
+        t_js, phases = rows[:, 0].copy(), rows[:, 1:].copy()
+        jerk = np.asarray(jm, dtype=float)
+    d = goal - start
+    dist = np.where(np.abs(d) < _MIN_DISTANCE, np.copysign(0.0, d), d)
+    t_a = phases[:, 0]
+    peak_jerk = np.where((dist != 0.0) & (t_a > 0.0), jerk, 0.0)
+    peak_acc = peak_jerk * t_js
+    peaks = np.array([peak_jerk, peak_acc, peak_acc * (t_a - t_js)])
+    return t_js, phases, t_opt, peaks, np.sign(dist) * peak_jerk, lam_jerk

@@ -25,7 +25,8 @@ from cp_ptp_planner.core.ptp import full_sync_phase_times, plan_ptp, plan_ptp_se
 KERNELS = ['sample_axis', 'sample_double_s_axis', 'sample_axes', 'sample_axes_at',
            'sample_double_s_axes', 'sample_double_s_axes_at', 'cos_sin', 'time_optimal_axis',
            'stretched_axis', 'min_ramp_axis', 'decel_start', 'full_sync_times', 'plan_axes',
-           'axis_rows']
+           'axis_rows', 'double_s_time_optimal_axis', 'double_s_stretched_axis',
+           'plan_double_s_axes', 'double_s_rows']
 
 
 def _close(got, want, atol=1e-12):
@@ -217,7 +218,7 @@ def test_planning_kernel_equals_the_python_planner_bit_for_bit(sync, motion, fac
         assert traj.duration == max(phases[:, 2].tolist())
         assert np.array_equal(np.array([traj.peak_velocity, traj.peak_acceleration,
                                         traj.peak_deceleration]), peaks)
-        rows, prog = traj._make_tables()
+        rows, prog = traj._tables
         dist = np.array(goal) - np.array(start)
         want = profile_kernels.axis_table(start, goal, planned_distance(dist), *phases.T,
                                           *signed)
@@ -288,3 +289,54 @@ def test_cos_sin_equals_the_c_library_within_a_few_ulps():
 def test_cos_sin_property(x):
     c, s = profile_kernels.cos_sin(x)
     assert abs(c - math.cos(x)) <= 1e-15 and abs(s - math.sin(x)) <= 1e-15
+
+
+@pytest.mark.parametrize('sync', SYNCS)
+@settings(max_examples=80, deadline=None)
+@given(motion=_motions(), factor=st.one_of(st.none(), st.floats(0.5, 3.0)),
+       jerk=st.lists(st.floats(1.0, 300.0), min_size=7, max_size=7))
+def test_double_s_planning_kernel_equals_the_python_planner_bit_for_bit(sync, motion, factor,
+                                                                        jerk):
+    # plan_ptp(profile='jerk')'s kernel calls (plan_double_s_axes, double_s_rows) against
+    # the plain-Python planner they replaced (ptp_reference.reference_jerk_plan).
+    points, vm, am, _, kw = motion
+    kw = {x: kw[x] for x in ('velocity_scaling', 'acceleration_scaling', 'min_duration')}
+    n = len(vm)
+    kw['max_jerk'] = jerk[:n]
+    v, a, _ = _scaled_limits(vm, am, kw)
+    acs = kw['acceleration_scaling']
+    j = np.array(jerk[:n]) * acs
+    for start, goal in zip(points[:-1], points[1:]):
+        T = None
+        if factor is not None:
+            T = ptp_reference.reference_jerk_plan(start, goal, v, a, j, sync)[2] * factor
+        ref = ptp_reference.reference_jerk_plan(start, goal, v, a, j, sync, T,
+                                                kw['min_duration'])
+        if T is not None and kw['min_duration'] is not None and T < kw['min_duration']:
+            with pytest.raises(InvalidInputError, match='shorter than min_duration'):
+                plan_ptp(start, goal, vm, am, 'jerk', sync, duration=T, **kw)
+            continue
+        if isinstance(ref[0], str):
+            with pytest.raises(InfeasibleTimingError, match=f'axis {ref[2]} moves') as err:
+                plan_ptp(start, goal, vm, am, 'jerk', sync, duration=T, **kw)
+            assert err.value.minimum_duration == ref[1]
+            continue
+        traj = plan_ptp(start, goal, vm, am, 'jerk', sync, duration=T, **kw)
+        t_js, phases, t_opt, peaks, signed, lam_jerk = ref
+        assert np.array_equal(traj.jerk_times, t_js)
+        assert np.array_equal(traj.phase_times, phases)
+        assert traj.minimum_duration == t_opt
+        assert np.array_equal(np.array([traj.peak_jerk, traj.peak_acceleration,
+                                        traj.peak_velocity]), peaks)
+        assert np.array_equal(traj.peak_deceleration, peaks[1])
+        rows, prog = traj._tables
+        dist = np.array(goal) - np.array(start)
+        want = profile_kernels.double_s_table(start, goal, planned_distance(dist), signed,
+                                              t_js, phases[:, 0], phases[:, 2])
+        assert np.array_equal(rows, want)
+        if sync == 'full':
+            want_p = profile_kernels.double_s_table(0.0, 1.0, 1.0, lam_jerk, t_js[0],
+                                                    phases[0, 0], phases[0, 2])[0]
+        else:
+            want_p = np.zeros(7)
+        assert np.array_equal(prog, want_p)

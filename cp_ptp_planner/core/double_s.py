@@ -41,8 +41,12 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
-from cp_ptp_planner.core.profile_kernels import (double_s_table, sample_double_s_axes,
-                                                 sample_double_s_axis as double_s_axis)
+# The one-axis timing is compiled (the multi-axis planner's kernel inlines it): these names
+# are its public API here, the vectorised functions' one-axis forms (the same floats).
+from cp_ptp_planner.core.profile_kernels import (  # noqa: F401
+    double_s_stretched_axis as stretched_axis, double_s_table,
+    double_s_time_optimal_axis as time_optimal_axis, sample_double_s_axes,
+    sample_double_s_axis as double_s_axis)
 from cp_ptp_planner.core.profiles import check_positive, checked_duration, planned_distance
 
 #: The name of this profile in ``make_profile`` and ``plan_ptp``.
@@ -164,65 +168,6 @@ def stretched_timing(distance, duration, max_velocity, max_acceleration, max_jer
     t_j = np.minimum(t_j, 0.5 * t_a_cap)
     t_v = np.maximum(T - 2.0 * t_a_cap, 0.0)
     return v, t_j, t_a_cap, t_v
-
-
-def _ramp_times_axis(v, a, j):
-    """:func:`ramp_times` of one axis in plain floats."""
-    t_j = min(math.sqrt(v / j), a / j)
-    if t_j * t_j * j >= v:
-        return t_j, 2.0 * t_j
-    return t_j, t_j + v / (j * (t_j if t_j > 0.0 else 1.0))
-
-
-def time_optimal_axis(distance, max_velocity, max_acceleration, max_jerk):
-    """:func:`time_optimal_timing` of one axis in plain floats (multi-axis planners).
-
-    The same operations in the same order as the vectorised functions, so the same
-    results; for a robot's few axes several times faster than numpy calls on short
-    arrays.
-
-    :returns: ``(v, t_j, t_a, t_v, t_e)`` as floats.
-    """
-    h, a, j = distance, max_acceleration, max_jerk
-    r = a / j
-    if h >= 2.0 * a * r * r:
-        v = 2.0 * h / (r + math.sqrt(r * r + 4.0 * h / a))
-    else:
-        c = math.cbrt(0.5 * h)
-        v = c * c * math.cbrt(j)
-    v = min(max_velocity, v)
-    t_j, t_a = _ramp_times_axis(v, a, j)
-    t_v = max(h / v - t_a, 0.0) if v > 0.0 and v >= max_velocity else 0.0
-    return v, t_j, t_a, t_v, 2.0 * t_a + t_v
-
-
-def stretched_axis(distance, duration, max_velocity, max_acceleration, max_jerk,
-                   optimal_velocity):
-    """:func:`stretched_timing` of one axis in plain floats (multi-axis planners).
-
-    :param optimal_velocity: the axis's time-optimal cruise velocity.
-    :returns: ``(v, t_j, t_a, t_v)`` as floats.
-    """
-    h, T, a, j = distance, duration, max_acceleration, max_jerk
-    v = 0.0
-    if h > 0.0:
-        r = a / j
-        v_c = a * r
-        if optimal_velocity > v_c and T <= h / v_c + 2.0 * r:
-            b = T - r
-            v = 2.0 * h / (b + math.sqrt(max(b * b - 4.0 * h / a, 0.0)))
-        else:
-            eps = 54.0 * h / (j * T * T * T)
-            phi = 2.0 * math.asin(math.sqrt(min(0.5 * eps, 1.0))) / 3.0
-            half = math.sin(0.5 * phi)
-            w = (T * math.sqrt(j) / 6.0) * (2.0 * half * half + _SQRT3 * math.sin(phi))
-            v = w * w
-        v = min(v, optimal_velocity)
-        if not math.isfinite(v):
-            v = 0.0
-    t_j, t_a = _ramp_times_axis(v, a, j)
-    t_a_cap = min(t_a, 0.5 * T)
-    return v, min(t_j, 0.5 * t_a_cap), t_a_cap, max(T - 2.0 * t_a_cap, 0.0)
 
 
 def sample_double_s_axis(t, distance, jerk, jerk_time, accel_time, duration,

@@ -20,8 +20,19 @@ synchronous motion (``line``) every axis is ``start + lambda(t) s`` and the shar
 progress ``lambda`` (a row of the same layout from 0 to 1) is evaluated once per time.
 An axis reads its goal exactly from its own ``t_e`` on. All kernels are compiled at
 import (explicit signatures) and release the GIL; IEEE semantics, so the values are those
-of the same operations in Python (the sine's ``cos``/``sin`` are the C library's, as
-Python's :mod:`math` uses).
+of the same operations in Python. The sine ramps' cosine and sine are :func:`cos_sin`
+(a table of the C library's values at 257 anchor angles and short Taylor series of the
+offset: within 2.2e-16 of ``math.cos``/``math.sin``, a third of their time).
+
+The planning is compiled too: :func:`plan_axes` (trapezoid, sine) and
+:func:`plan_double_s_axes` (double-S) time every axis of a checked request, synchronise
+and stretch them in one call, :func:`axis_rows` and :func:`double_s_rows` fill the
+sampling table and the peaks; the one-axis timing kernels (:func:`time_optimal_axis`,
+:func:`stretched_axis`, :func:`min_ramp_axis`, :func:`decel_start`,
+:func:`double_s_time_optimal_axis`, :func:`double_s_stretched_axis`) are the public
+one-axis functions of :mod:`~cp_ptp_planner.core.profiles` and
+:mod:`~cp_ptp_planner.core.double_s`. They never raise: a too short duration is a status,
+and ``plan_ptp`` raises its message.
 """
 
 import math
@@ -31,8 +42,12 @@ import numpy as np
 
 from cp_ptp_planner.core.compiled import helper, kernel
 
-__all__ = ['axis_table', 'double_s_table', 'sample_axes', 'sample_axes_at', 'sample_axis',
-           'sample_double_s_axes', 'sample_double_s_axes_at', 'sample_double_s_axis']
+__all__ = ['axis_rows', 'axis_table', 'cos_sin', 'decel_start', 'double_s_rows',
+           'double_s_stretched_axis', 'double_s_table', 'double_s_time_optimal_axis',
+           'full_sync_times', 'min_ramp_axis', 'plan_axes', 'plan_double_s_axes',
+           'sample_axes', 'sample_axes_at', 'sample_axis', 'sample_double_s_axes',
+           'sample_double_s_axes_at', 'sample_double_s_axis', 'stretched_axis',
+           'time_optimal_axis']
 
 #: Columns of a trapezoid / sine axis row: start, goal, signed distance, t_a, t_v, t_e,
 #: signed peak velocity, acceleration and deceleration.
@@ -196,17 +211,14 @@ def _line_into(sine, t, k, rows, p, out):
         out[2, k, i] = dist * lam_a
 
 
-@kernel('void(boolean, float64[::1], int64, float64[:, ::1], float64[:, :, ::1])',
+@kernel('void(boolean, float64, int64, float64[:, ::1], float64[:, :, ::1])',
         inline='always')
-def _axis_into(sine, t, i, rows, out):
-    """Axis ``i`` of ``rows`` at every time of ``t`` into ``out[:, :, i]``."""
-    # The row in locals: the loop's stores into out cannot then force it to be re-read.
-    q0, q1, dist, t_a, t_v = rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3], rows[i, 4]
-    t_e, vel, acc, dec = rows[i, 5], rows[i, 6], rows[i, 7], rows[i, 8]
-    for k in range(t.size):
-        tk = t[k]
-        s, v, a = sample_axis(sine, tk, dist, t_a, t_v, t_e, vel, acc, dec)
-        out[0, k, i] = q1 if tk >= t_e else q0 + s
+def _axes_into(sine, t, k, rows, out):
+    """Every axis of ``rows`` (each on its own profile) at ``t`` into ``out[:, k]``."""
+    for i in range(rows.shape[0]):
+        s, v, a = sample_axis(sine, t, rows[i, 2], rows[i, 3], rows[i, 4], rows[i, 5],
+                              rows[i, 6], rows[i, 7], rows[i, 8])
+        out[0, k, i] = rows[i, 1] if t >= rows[i, 5] else rows[i, 0] + s
         out[1, k, i] = v
         out[2, k, i] = a
 
@@ -224,12 +236,15 @@ def sample_axes(sine, line, t, rows, progress, out):
     :param progress: ``(9,)`` progress row (distance 1), used when ``line``.
     :param out: ``(3, N, n)``: positions, velocities, accelerations.
     """
+    # Time-major (every axis at one time, then the next time): each output row is written
+    # once, in order; axis-major passes over the whole block once per axis (1.1-1.6x
+    # slower on the bench's 4 s motions).
     if line:
         for k in range(t.size):
             _line_into(sine, t[k], k, rows, progress, out)
     else:
-        for i in range(rows.shape[0]):
-            _axis_into(sine, t, i, rows, out)
+        for k in range(t.size):
+            _axes_into(sine, t[k], k, rows, out)
 
 
 @kernel('void(boolean, boolean, float64, float64[:, ::1], float64[::1], float64[:, ::1])')
@@ -267,16 +282,14 @@ def _double_s_line_into(jerk, t, k, rows, p, out):
             out[3, k, i] = dist * lam_j
 
 
-@kernel('void(boolean, float64[::1], int64, float64[:, ::1], float64[:, :, ::1])',
+@kernel('void(boolean, float64, int64, float64[:, ::1], float64[:, :, ::1])',
         inline='always')
-def _double_s_axis_into(jerk, t, i, rows, out):
-    """Double-S axis ``i`` of ``rows`` at every time of ``t`` into ``out[:, :, i]``."""
-    q0, q1, dist, J = rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3]
-    t_j, t_a, t_e = rows[i, 4], rows[i, 5], rows[i, 6]
-    for k in range(t.size):
-        tk = t[k]
-        s, v, a, j = sample_double_s_axis(tk, dist, J, t_j, t_a, t_e)
-        out[0, k, i] = q1 if tk >= t_e else q0 + s
+def _double_s_axes_into(jerk, t, k, rows, out):
+    """Every double-S axis of ``rows`` (each on its own profile) at ``t`` into ``out[:, k]``."""
+    for i in range(rows.shape[0]):
+        s, v, a, j = sample_double_s_axis(t, rows[i, 2], rows[i, 3], rows[i, 4], rows[i, 5],
+                                          rows[i, 6])
+        out[0, k, i] = rows[i, 1] if t >= rows[i, 6] else rows[i, 0] + s
         out[1, k, i] = v
         out[2, k, i] = a
         if jerk:
@@ -296,12 +309,12 @@ def sample_double_s_axes(line, t, rows, progress, out):
         the jerks.
     """
     jerk = out.shape[0] > 3
-    if line:
+    if line:        # (time-major, as sample_axes)
         for k in range(t.size):
             _double_s_line_into(jerk, t[k], k, rows, progress, out)
     else:
-        for i in range(rows.shape[0]):
-            _double_s_axis_into(jerk, t, i, rows, out)
+        for k in range(t.size):
+            _double_s_axes_into(jerk, t[k], k, rows, out)
 
 
 @kernel('void(boolean, float64, float64[:, ::1], float64[::1], float64[:, ::1])')
@@ -617,4 +630,193 @@ def axis_rows(full, k, start, goal, phases, rows, peaks, progress):
         progress[1], progress[2] = 1.0, 1.0
         progress[3], progress[4], progress[5] = t_a, t_v, t_e
         progress[6], progress[7], progress[8] = v, a, dc
+    return duration
+
+
+# ---------------------------------------------------------------- double-S planning
+# The per-axis timing of :mod:`cp_ptp_planner.core.double_s` and ``ptp_jerk``'s planner,
+# compiled the same way (the same operations in the same order; ``np.cbrt``, ``sqrt``,
+# ``asin`` and ``sin`` are the C library's, as Python's :mod:`math` uses).
+
+_SQRT3 = math.sqrt(3.0)
+
+
+@helper
+def _ramp_times(v, a, j):
+    """``(t_j, t_a)`` of the fastest ramp from rest to ``v`` (``double_s.ramp_times``)."""
+    t_j = min(math.sqrt(v / j), a / j)
+    if t_j * t_j * j >= v:
+        return t_j, 2.0 * t_j
+    return t_j, t_j + v / (j * (t_j if t_j > 0.0 else 1.0))
+
+
+@kernel('UniTuple(float64, 5)(float64, float64, float64, float64)', inline='always',
+        error_model='numpy')
+def double_s_time_optimal_axis(distance, max_velocity, max_acceleration, max_jerk):
+    """Time-optimal ``(v, t_j, t_a, t_v, t_e)`` of one double-S axis (compiled).
+
+    :func:`cp_ptp_planner.core.double_s.time_optimal_timing` for one axis (the same
+    floats); ``distance`` the magnitude >= 0.
+    """
+    h, a, j = distance, max_acceleration, max_jerk
+    r = a / j
+    if h >= 2.0 * a * r * r:
+        v = 2.0 * h / (r + math.sqrt(r * r + 4.0 * h / a))
+    else:
+        c = np.cbrt(0.5 * h)
+        v = c * c * np.cbrt(j)
+    v = min(max_velocity, v)
+    t_j, t_a = _ramp_times(v, a, j)
+    t_v = max(h / v - t_a, 0.0) if v > 0.0 and v >= max_velocity else 0.0
+    return v, t_j, t_a, t_v, 2.0 * t_a + t_v
+
+
+@kernel('UniTuple(float64, 4)(float64, float64, float64, float64, float64, float64)',
+        inline='always', error_model='numpy')
+def double_s_stretched_axis(distance, duration, max_velocity, max_acceleration, max_jerk,
+                            optimal_velocity):
+    """``(v, t_j, t_a, t_v)`` of one double-S axis stretched to ``duration`` (compiled).
+
+    :func:`cp_ptp_planner.core.double_s.stretched_timing` for one axis (the same floats);
+    ``optimal_velocity`` the axis's time-optimal cruise velocity.
+    """
+    h, T, a, j = distance, duration, max_acceleration, max_jerk
+    v = 0.0
+    if h > 0.0:
+        r = a / j
+        v_c = a * r
+        if optimal_velocity > v_c and T <= h / v_c + 2.0 * r:
+            b = T - r
+            v = 2.0 * h / (b + math.sqrt(max(b * b - 4.0 * h / a, 0.0)))
+        else:
+            eps = 54.0 * h / (j * T * T * T)
+            phi = 2.0 * math.asin(math.sqrt(min(0.5 * eps, 1.0))) / 3.0
+            half = math.sin(0.5 * phi)
+            w = (T * math.sqrt(j) / 6.0) * (2.0 * half * half + _SQRT3 * math.sin(phi))
+            v = w * w
+        v = min(v, optimal_velocity)
+        if not math.isfinite(v):
+            v = 0.0
+    t_j, t_a = _ramp_times(v, a, j)
+    t_a_cap = min(t_a, 0.5 * T)
+    return v, min(t_j, 0.5 * t_a_cap), t_a_cap, max(T - 2.0 * t_a_cap, 0.0)
+
+
+@kernel('Tuple((int64, float64, int64, float64, boolean))(int64, float64[::1], float64[::1], '
+        'float64[::1], float64[::1], float64[::1], float64, float64, float64[:, ::1], '
+        'float64[::1])', error_model='numpy')
+def plan_double_s_axes(mode, start, goal, max_velocity, max_acceleration, max_jerk,
+                       duration, min_duration, phases, jerk):
+    """Timing of every double-S axis of a checked PTP request (compiled; ``ptp_jerk``).
+
+    :param mode: ``MODE_ASYNC``, ``MODE_SYNC`` or ``MODE_FULL``; ``duration`` and
+        ``min_duration`` NaN for none.
+    :param phases: ``(n, 4)`` output: ``t_j``, ``t_a``, ``t_v``, ``t_e`` per axis.
+    :param jerk: ``(n,)`` output: each axis's jerk magnitude before the still axes are
+        zeroed (``max_jerk`` unless fully synchronous: ``|s_i|`` times the progress jerk).
+    :returns: ``(status, t_opt, lead, progress jerk, any axis moves)`` (``TOO_SHORT``:
+        ``duration`` below ``t_opt``, the outputs not filled; ``lead`` the axis whose own
+        time-optimal motion is the slowest).
+    """
+    n = start.size
+    mag = np.empty(n)
+    t_each = np.empty(n)
+    v_opt = np.empty(n)
+    lead = 0
+    for i in range(n):
+        m = abs(goal[i] - start[i])
+        mag[i] = m if m >= MIN_DISTANCE else 0.0
+        opt = double_s_time_optimal_axis(mag[i], max_velocity[i], max_acceleration[i],
+                                         max_jerk[i])
+        v_opt[i], t_each[i] = opt[0], opt[4]
+        if t_each[i] > t_each[lead]:
+            lead = i
+    if mode == MODE_FULL:
+        # The progress lambda's limits: the smallest limit_i / |s_i| over the moving axes.
+        moving = False
+        lv = la = lj = 0.0
+        for i in range(n):
+            if mag[i] > 0.0:
+                x, y, z = (max_velocity[i] / mag[i], max_acceleration[i] / mag[i],
+                           max_jerk[i] / mag[i])
+                if moving:
+                    lv, la, lj = min(lv, x), min(la, y), min(lj, z)
+                else:
+                    lv, la, lj, moving = x, y, z, True
+        t_j = t_a = t_opt = lam_jerk = v_lam = 0.0
+        if moving:
+            v_lam, t_j, t_a, _, t_opt = double_s_time_optimal_axis(1.0, lv, la, lj)
+            lam_jerk = lj
+    else:
+        t_opt = t_each[lead]
+    target = math.nan
+    if duration == duration:
+        if duration < t_opt * (1.0 - _DURATION_RTOL):
+            return TOO_SHORT, t_opt, lead, 0.0, False
+        target = max(duration, t_opt)
+    elif min_duration == min_duration and min_duration > t_opt:
+        target = min_duration
+    if mode == MODE_FULL:
+        t_e = t_opt
+        if target > t_opt:
+            t_e = target
+            if moving:
+                _, t_j, t_a, _ = double_s_stretched_axis(1.0, target, lv, la, lj, v_lam)
+        for i in range(n):
+            phases[i, 0], phases[i, 1], phases[i, 2], phases[i, 3] = t_j, t_a, t_e - t_a, t_e
+            jerk[i] = mag[i] * lam_jerk
+        return PLANNED, t_opt, lead, lam_jerk, moving
+    for i in range(n):
+        if mode == MODE_SYNC:
+            goal_t = t_opt if target != target else max(target, t_opt)
+        elif target == target:
+            goal_t = max(t_each[i], target)
+        else:
+            goal_t = t_each[i]
+        if goal_t > t_each[i]:
+            _, t_j, t_a, _ = double_s_stretched_axis(mag[i], goal_t, max_velocity[i],
+                                                     max_acceleration[i], max_jerk[i],
+                                                     v_opt[i])
+            t_e = goal_t
+        else:
+            _, t_j, t_a, _, t_e = double_s_time_optimal_axis(
+                mag[i], max_velocity[i], max_acceleration[i], max_jerk[i])
+        phases[i, 0], phases[i, 1], phases[i, 2], phases[i, 3] = t_j, t_a, t_e - t_a, t_e
+        jerk[i] = max_jerk[i]
+    return PLANNED, t_opt, lead, 0.0, True
+
+
+@kernel('float64(boolean, float64[::1], float64[::1], float64[::1], float64[:, ::1], '
+        'float64[::1], float64, float64[:, ::1], float64[:, ::1], float64[::1])',
+        error_model='numpy')
+def double_s_rows(full, start, goal, jerk_times, phases, jerk, progress_jerk, rows, peaks,
+                  progress):
+    """Fill the sampling table of a planned double-S motion from its times (compiled).
+
+    :param jerk_times: ``(n,)`` ``t_j``; ``phases`` ``(n, 3)`` ``t_a``, ``t_v``, ``t_e``;
+        ``jerk`` ``(n,)`` jerk magnitudes; ``progress_jerk`` the progress's (``full``).
+    :param rows: ``(n, 7)`` output, the table of :func:`double_s_table` (the distance with
+        subnormals as signed zeros, the signed jerk).
+    :param peaks: ``(3, n)`` output: peak jerk (0 for a still axis), acceleration
+        ``J t_j`` and velocity ``J t_j (t_a - t_j)`` magnitudes.
+    :param progress: ``(7,)`` output: the progress row when ``full`` (distance 1, the times
+        of axis 0), else zeros.
+    :returns: the duration, the largest ``t_e`` (0 without axes).
+    """
+    duration = 0.0
+    for i in range(start.size):
+        d = goal[i] - start[i]
+        dist = d if abs(d) >= MIN_DISTANCE else math.copysign(0.0, d)
+        t_a, t_e, t_j = phases[i, 0], phases[i, 2], jerk_times[i]
+        pj = jerk[i] if dist != 0.0 and t_a > 0.0 else 0.0
+        pa = pj * t_j
+        peaks[0, i], peaks[1, i], peaks[2, i] = pj, pa, pa * (t_a - t_j)
+        sgn = 1.0 if dist > 0.0 else (-1.0 if dist < 0.0 else 0.0)
+        rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3] = start[i], goal[i], dist, sgn * pj
+        rows[i, 4], rows[i, 5], rows[i, 6] = t_j, t_a, t_e
+        duration = max(duration, t_e)
+    progress[:] = 0.0
+    if full and start.size:
+        progress[1], progress[2], progress[3] = 1.0, 1.0, progress_jerk
+        progress[4], progress[5], progress[6] = jerk_times[0], phases[0, 0], phases[0, 2]
     return duration

@@ -240,20 +240,23 @@ class AxesTrajectory:
     common attributes and the sampling. Sampling is compiled
     (:mod:`cp_ptp_planner.core.profile_kernels`): one kernel call evaluates every axis at
     one float time (a stream's tick) or over a whole time vector (sorted or not), each
-    sample with the formula of its phase, from a per-axis table built once per
-    trajectory. In ``'full'`` synchronisation every axis is ``start + lambda(t) (goal -
-    start)``, and the shared progress ``lambda`` is evaluated once per time for all axes.
+    sample with the formula of its phase, from a per-axis table built with the
+    trajectory (by a kernel, with the peaks). In ``'full'`` synchronisation every axis is
+    ``start + lambda(t) (goal - start)``, and the shared progress ``lambda`` is evaluated
+    once per time for all axes.
     A subclass supplies:
 
-    - ``_make_tables()``: ``(rows, progress)``, the kernels' per-axis table and the
-      progress row (used in ``'full'`` synchronisation);
+    - ``_tables``: ``(rows, progress)``, the kernels' per-axis table and the progress row
+      (used in ``'full'`` synchronisation), set in its constructor with the duration
+      passed to ``_init_axes``;
     - ``_at(t, rows, progress, out)`` and ``_grid(t, rows, progress, out)``: the profile's
       one-time and time-vector kernels, filling ``out`` ``(3 or 4, N, n)``;
     - ``_make_profiles()``: the per-axis 1-D profile objects.
     """
 
     def _init_axes(self, start, goal, kind, sync, phase_times, max_velocity,
-                   max_acceleration, max_deceleration, joint_names, minimum_duration):
+                   max_acceleration, max_deceleration, joint_names, minimum_duration,
+                   duration):
         self.start = start
         self.goal = goal
         self.profile = kind
@@ -264,11 +267,10 @@ class AxesTrajectory:
         self.max_deceleration = max_deceleration
         self.phase_times = phase_times
         self.distance = goal - start
-        self.duration = max(phase_times[:, 2].tolist(), default=0.0)
+        self.duration = duration          # the largest t_e (0 without axes)
         self.minimum_duration = (self.duration if minimum_duration is None
                                  else float(minimum_duration))
         self._profiles = None
-        self._tables = None       # the kernels' per-axis table, built on first use
 
     @property
     def n_joints(self):
@@ -283,10 +285,7 @@ class AxesTrajectory:
         return self._profiles
 
     def _sample(self, t, with_jerk):
-        tables = self._tables
-        if tables is None:
-            tables = self._tables = self._make_tables()
-        rows, progress = tables
+        rows, progress = self._tables
         if isinstance(t, (float, int)):      # (numpy's float64 is a float)
             # One time (a stream's tick): one kernel call, no other numpy work.
             out = np.empty((4 if with_jerk else 3, rows.shape[0]))
@@ -327,20 +326,17 @@ class PTPTrajectory(AxesTrajectory):
                  max_deceleration, joint_names=None, minimum_duration=None):
         start, goal, phase_times = (np.ascontiguousarray(x, dtype=float)
                                     for x in (start, goal, phase_times))
-        self._init_axes(start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
-                        max_deceleration, joint_names, minimum_duration)
         self._k = k = shape_factor(kind)
         # The peaks and the kernels' table in one compiled call (a subnormal distance, or
         # one so small that its ramps underflow to 0 s, counts as standing still).
-        n = self.start.size
+        n = start.size
         rows, peaks, progress = np.empty((n, 9)), np.empty((3, n)), np.empty(9)
-        axis_rows(sync is SyncMode.FULL, k, self.start, self.goal, self.phase_times, rows,
-                  peaks, progress)
+        duration = axis_rows(sync is SyncMode.FULL, k, start, goal, phase_times, rows, peaks,
+                             progress)
+        self._init_axes(start, goal, kind, sync, phase_times, max_velocity, max_acceleration,
+                        max_deceleration, joint_names, minimum_duration, duration)
         self.peak_velocity, self.peak_acceleration, self.peak_deceleration = peaks
         self._tables = rows, progress
-
-    def _make_tables(self):
-        return self._tables
 
     def _at(self, t, rows, progress, out):
         sample_axes_at(self._k == 2.0, self.sync is SyncMode.FULL, t, rows, progress, out)

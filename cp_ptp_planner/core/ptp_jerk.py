@@ -21,18 +21,17 @@ profiles; the jerk profile is symmetric, so a ``max_deceleration`` different fro
 acceleration limit is refused.
 """
 
+import math
+
 import numpy as np
 
-from cp_ptp_planner.core.double_s import (JERK_PROFILE, JerkProfile, stretched_axis,
-                                          time_optimal_axis)
+from cp_ptp_planner.core.double_s import JERK_PROFILE, JerkProfile
 from cp_ptp_planner.core.errors import InvalidInputError
-from cp_ptp_planner.core.profile_kernels import (double_s_table, sample_double_s_axes,
-                                                 sample_double_s_axes_at)
+from cp_ptp_planner.core.profile_kernels import (double_s_rows, plan_double_s_axes,
+                                                 sample_double_s_axes,
+                                                 sample_double_s_axes_at, TOO_SHORT)
 from cp_ptp_planner.core.profiles import planned_distance
-from cp_ptp_planner.core.ptp import _magnitudes, AxesTrajectory, SyncMode
-
-# The kernels' progress row where there is no shared progress (not fully synchronous).
-_NO_PROGRESS = np.zeros(7)
+from cp_ptp_planner.core.ptp import _magnitudes, _MODE_CODE, AxesTrajectory, SyncMode
 
 
 class JerkPTPTrajectory(AxesTrajectory):
@@ -49,38 +48,34 @@ class JerkPTPTrajectory(AxesTrajectory):
     def __init__(self, start, goal, sync, jerk_times, phase_times, jerk, max_velocity,
                  max_acceleration, max_jerk, joint_names=None, minimum_duration=None,
                  progress_jerk=None):
-        self._init_axes(start, goal, JERK_PROFILE, sync, phase_times, max_velocity,
-                        max_acceleration, max_acceleration, joint_names, minimum_duration)
-        self.max_jerk = max_jerk
-        self._dist = planned_distance(self.distance)
-        self.jerk_times = jerk_times
-        t_a = phase_times[:, 0]
-        moving = (self._dist != 0.0) & (t_a > 0.0)
-        self.peak_jerk = np.where(moving, jerk, 0.0)
-        self.peak_acceleration = self.peak_jerk * jerk_times
-        self.peak_deceleration = self.peak_acceleration
-        self.peak_velocity = self.peak_acceleration * (t_a - jerk_times)
-        self._signed_jerk = np.sign(self._dist) * self.peak_jerk
+        start, goal, jerk_times, phase_times = (np.ascontiguousarray(x, dtype=float) for x
+                                                in (start, goal, jerk_times, phase_times))
+        n = start.size
         # Fully synchronous: every axis is start + lambda(t) (goal - start), so one profile
         # lambda from 0 to 1 (jerk progress_jerk, 0 when no axis moves) serves all of them.
         self._progress_jerk = 0.0 if progress_jerk is None else float(progress_jerk)
+        # The peaks and the kernels' table in one compiled call (a subnormal distance counts
+        # as standing still, as does an axis whose ramps are 0 s).
+        rows, peaks, progress = np.empty((n, 7)), np.empty((3, n)), np.empty(7)
+        duration = double_s_rows(
+            sync is SyncMode.FULL, start, goal, jerk_times, phase_times,
+            np.array(np.broadcast_to(np.asarray(jerk, dtype=float), (n,))),
+            self._progress_jerk, rows, peaks, progress)
+        self._init_axes(start, goal, JERK_PROFILE, sync, phase_times, max_velocity,
+                        max_acceleration, max_acceleration, joint_names, minimum_duration,
+                        duration)
+        self.max_jerk = max_jerk
+        self.jerk_times = jerk_times
+        self.peak_jerk, self.peak_acceleration, self.peak_velocity = peaks
+        self.peak_deceleration = self.peak_acceleration
+        self._tables = rows, progress
 
     def _make_profiles(self):
         return [JerkProfile(d, t_j, pt[0], pt[2], j, max_velocity=vm, max_acceleration=am,
                             max_jerk=jm)
                 for d, t_j, pt, j, vm, am, jm in zip(
-                    self._dist, self.jerk_times, self.phase_times, self.peak_jerk,
-                    self.max_velocity, self.max_acceleration, self.max_jerk)]
-
-    def _make_tables(self):
-        t_a, _, t_e = self.phase_times.T
-        rows = double_s_table(self.start, self.goal, self._dist, self._signed_jerk,
-                              self.jerk_times, t_a, t_e)
-        if self.sync is not SyncMode.FULL:
-            return rows, _NO_PROGRESS
-        t_a, _, t_e = self.phase_times[0].tolist()
-        return rows, double_s_table(0.0, 1.0, 1.0, self._progress_jerk,
-                                    float(self.jerk_times[0]), t_a, t_e)[0]
+                    planned_distance(self.distance), self.jerk_times, self.phase_times,
+                    self.peak_jerk, self.max_velocity, self.max_acceleration, self.max_jerk)]
 
     def _at(self, t, rows, progress, out):
         sample_double_s_axes_at(self.sync is SyncMode.FULL, t, rows, progress, out)
@@ -145,53 +140,16 @@ def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling
     if dm is not am and not np.array_equal(dm, am):
         raise InvalidInputError("profile 'jerk' is symmetric: max_deceleration must equal "
                                 'max_acceleration (or be left out)')
-    dist = goal - start
-    mag = _magnitudes(dist)
-    limits = list(zip(vm.tolist(), am.tolist(), jm.tolist()))
-    if mode is SyncMode.FULL:
-        lim = full_sync_jerk_limits(dist, vm, am, jm)
-        if lim is None:
-            t_j = t_a = t_opt = 0.0
-            lam_jerk = 0.0
-        else:
-            v_lam, t_j, t_a, _, t_opt = time_optimal_axis(1.0, *lim)
-            lam_jerk = lim[2]
-
-        def culprit():
-            t_each = [time_optimal_axis(s, *x)[4] for s, x in zip(mag, limits)]
-            i = t_each.index(max(t_each))
-            return i, mag[i]
-
-        target = target_of(t_opt, culprit)
-        t_e = t_opt
-        if target is not None and target > t_opt:
-            t_e = target
-            if lim is not None:
-                _, t_j, t_a, _ = stretched_axis(1.0, target, *lim, v_lam)
-        t_j_all = np.full(n, t_j)
-        phases = np.array([[t_a, t_e - t_a, t_e]] * n)
-        return JerkPTPTrajectory(start, goal, mode, t_j_all, phases, np.array(mag) * lam_jerk,
-                                 vm, am, jm, names, t_opt, lam_jerk if lim is not None else None)
-
-    # Per axis in plain floats: for a robot's few axes much faster than numpy calls.
-    optimal = [time_optimal_axis(s, *x) for s, x in zip(mag, limits)]
-    t_e = [x[4] for x in optimal]
-    t_opt = max(t_e)
-    lead = t_e.index(t_opt)
-    target = target_of(t_opt, lambda: (lead, mag[lead]))
-    if mode is SyncMode.SYNC:
-        goal_t = [t_opt if target is None else max(target, t_opt)] * n
-    elif target is not None:
-        goal_t = [max(x, target) for x in t_e]
-    else:
-        goal_t = t_e
-    rows = []
-    for s, x, opt, t_end in zip(mag, limits, optimal, goal_t):
-        if t_end > opt[4]:
-            _, t_j, t_a, _ = stretched_axis(s, t_end, *x, opt[0])
-            rows.append((t_j, t_a, t_end - t_a, t_end))
-        else:
-            rows.append((opt[1], opt[2], opt[4] - opt[2], opt[4]))
-    rows = np.array(rows).reshape(n, 4)
-    return JerkPTPTrajectory(start, goal, mode, rows[:, 0].copy(), rows[:, 1:].copy(), jm, vm,
-                             am, jm, names, t_opt)
+    # Every axis's timing, the synchronisation and the stretch in one compiled call.
+    phases = np.empty((n, 4))
+    jerk = np.empty(n)
+    status, t_opt, lead, lam_jerk, moving = plan_double_s_axes(
+        _MODE_CODE[mode], start, goal, vm, am, jm, math.nan, math.nan, phases, jerk)
+    target = target_of(t_opt, lambda: (lead, _magnitudes(goal - start)[lead]))
+    if target is not None:
+        status, t_opt, lead, lam_jerk, moving = plan_double_s_axes(
+            _MODE_CODE[mode], start, goal, vm, am, jm, target, math.nan, phases, jerk)
+        assert status != TOO_SHORT, 'target_of returns a duration >= the minimum'
+    return JerkPTPTrajectory(start, goal, mode, phases[:, 0].copy(), phases[:, 1:].copy(),
+                             jerk, vm, am, jm, names, t_opt,
+                             lam_jerk if mode is SyncMode.FULL and moving else None)
