@@ -57,10 +57,11 @@ class JerkPTPTrajectory(AxesTrajectory):
         # The peaks and the kernels' table in one compiled call (a subnormal distance counts
         # as standing still, as does an axis whose ramps are 0 s).
         rows, peaks, progress = np.empty((n, 7)), np.empty((3, n)), np.empty(7)
-        duration = double_s_rows(
-            sync is SyncMode.FULL, start, goal, jerk_times, phase_times,
-            np.array(np.broadcast_to(np.asarray(jerk, dtype=float), (n,))),
-            self._progress_jerk, rows, peaks, progress)
+        jerk = np.asarray(jerk, dtype=float)
+        if jerk.shape != (n,) or not (jerk.flags.c_contiguous and jerk.flags.writeable):
+            jerk = np.array(np.broadcast_to(jerk, (n,)))     # (the kernel's argument type)
+        duration = double_s_rows(sync is SyncMode.FULL, start, goal, jerk_times, phase_times,
+                                 jerk, self._progress_jerk, rows, peaks, progress)
         self._init_axes(start, goal, JERK_PROFILE, sync, phase_times, max_velocity,
                         max_acceleration, max_acceleration, joint_names, minimum_duration,
                         duration)
