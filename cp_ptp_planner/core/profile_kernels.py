@@ -707,7 +707,7 @@ def double_s_stretched_axis(distance, duration, max_velocity, max_acceleration, 
         'float64[::1])', error_model='numpy')
 def plan_double_s_axes(mode, start, goal, max_velocity, max_acceleration, max_jerk,
                        duration, min_duration, phases, jerk):
-    """Timing of every double-S axis of a checked PTP request (compiled; ``ptp_jerk``).
+    """Time every double-S axis of a checked PTP request (compiled; ``ptp_jerk``).
 
     :param mode: ``MODE_ASYNC``, ``MODE_SYNC`` or ``MODE_FULL``; ``duration`` and
         ``min_duration`` NaN for none.
