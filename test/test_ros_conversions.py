@@ -8,7 +8,7 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -236,7 +236,6 @@ def test_joint_state_reader_reuses_the_order_and_checks_every_message():
     huge = JointState(name=['b', 'a', 'c'], position=[1e308, 1e308, 1e308])
     assert _expect_same(reader, huge).tolist() == [1e308] * 3
     # the values of a message that went through the middleware (array('d') positions)
-    from rclpy.serialization import deserialize_message, serialize_message
     sent = deserialize_message(serialize_message(JointState(
         name=['b', 'a', 'c'], position=[0.25, -0.5, 4.0])), JointState)
     assert _expect_same(reader, sent).tolist() == [-0.5, 0.25, 4.0]
@@ -254,6 +253,102 @@ def test_joint_state_reader_matches_joint_state_to_positions(names, values, repe
     for _ in range(repeats):
         _expect_same(reader, JointState(name=names, position=values))
         _expect_same(reader, good)
+
+
+def _cdr_expect_same(reader, data):
+    """``positions_cdr`` of ``data`` against ``joint_state_to_positions`` of its message."""
+    msg = deserialize_message(data, JointState)
+    try:
+        expected = cv.joint_state_to_positions(msg, NAMES)
+    except InvalidInputError as err:
+        with pytest.raises(InvalidInputError) as got:
+            reader.positions_cdr(data)
+        assert str(got.value) == str(err)
+        return None, None
+    q, repeated = reader.positions_cdr(data)
+    assert q.tolist() == expected.tolist()
+    return q, repeated
+
+
+def _stamped(msg, sec, nanosec):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    return serialize_message(msg)
+
+
+def test_joint_state_reader_cdr_repeats_only_the_same_message_but_for_its_stamp():
+    reader = cv.JointStateReader(NAMES)
+    still = JointState(name=['c', 'a', 'b'], position=[3.0, 1.0, 2.0], velocity=[0.0] * 3)
+    q, repeated = _cdr_expect_same(reader, _stamped(still, 5, 10))
+    assert q.tolist() == [1.0, 2.0, 3.0] and not repeated
+    # a new stamp only: the same array again, nothing deserialized
+    for sec, nanosec in ((5, 4_000_010), (6, 0), (-1, 999_999_999)):
+        again, repeated = reader.positions_cdr(_stamped(still, sec, nanosec))
+        assert repeated and again is q
+    # any other content is read in full: a position, a velocity, the frame, an effort
+    for change in (lambda m: setattr(m, 'position', [3.0, 1.0, 2.5]),
+                   lambda m: setattr(m, 'velocity', [0.0, 1e-300, 0.0]),
+                   lambda m: setattr(m.header, 'frame_id', 'x'),
+                   lambda m: setattr(m, 'effort', [1.0, 2.0, 3.0])):
+        other = JointState(name=list(still.name), position=list(still.position),
+                           velocity=list(still.velocity))
+        change(other)
+        got, repeated = _cdr_expect_same(reader, _stamped(other, 5, 10))
+        assert not repeated and got is not q
+        # the one before is the reference: the still message differs from it again
+        got, repeated = _cdr_expect_same(reader, _stamped(still, 5, 10))
+        assert not repeated
+        q = got
+    # the same content with other CDR padding bytes is read in full (and equal)
+    data = bytearray(_stamped(still, 7, 0))
+    frame_end = 4 + 8 + 4 + 1          # header, stamp, frame_id length, '\0'
+    data[frame_end:frame_end + 3] = b'\xaa\xbb\xcc'    # the padding before the names
+    got, repeated = reader.positions_cdr(bytes(data))
+    assert not repeated and got.tolist() == [1.0, 2.0, 3.0]
+    # a message read with positions() in between ends the repeat
+    reader.positions(still)
+    assert not reader.positions_cdr(_stamped(still, 8, 0))[1]
+    assert reader.positions_cdr(_stamped(still, 9, 0))[1]
+
+
+def test_joint_state_reader_cdr_checks_a_repeat_of_a_rejected_message():
+    reader = cv.JointStateReader(NAMES)
+    bad = JointState(name=['a', 'b', 'c'], position=[1.0, float('nan'), 3.0])
+    for sec in (1, 2, 3):      # rejected every time, with the same reason
+        assert _cdr_expect_same(reader, _stamped(bad, sec, 0)) == (None, None)
+    with pytest.raises(InvalidInputError, match='cannot deserialize'):
+        reader.positions_cdr(b'\x00\x01\x00\x00\x01')
+    good = JointState(name=['a', 'b', 'c'], position=[1.0, 2.0, 3.0])
+    assert _cdr_expect_same(reader, _stamped(good, 1, 0))[1] is False
+    assert reader.positions_cdr(_stamped(good, 2, 0))[1] is True
+
+
+@settings(max_examples=60)
+@given(st.lists(st.tuples(st.sampled_from([(['a', 'b', 'c'], [1.0, 2.0, 3.0]),
+                                           (['c', 'b', 'a'], [1.0, 2.0, 3.0]),
+                                           (['a', 'b', 'c'], [1.0, 2.0, float('nan')]),
+                                           (['a', 'b'], [1.0, 2.0]),
+                                           (['a', 'b', 'c'], [1.0, 2.0, 3.5])]),
+                          st.integers(0, 2 ** 31 - 1), st.integers(0, 999_999_999)),
+                min_size=1, max_size=12))
+def test_joint_state_reader_cdr_matches_joint_state_to_positions(sequence):
+    reader = cv.JointStateReader(NAMES)
+    previous = None
+    for (names, values), sec, nanosec in sequence:
+        msg = JointState(name=list(names), position=list(values))
+        q, repeated = _cdr_expect_same(reader, _stamped(msg, sec, nanosec))
+        # a repeat is exactly the same content as the message before, accepted
+        assert bool(repeated) == (q is not None and previous == (names, values))
+        previous = (names, values) if q is not None else None
+
+
+@settings(max_examples=40)
+@given(st.integers(-2 ** 31, 2 ** 31 - 1), st.integers(0, 2 ** 32 - 1), st.text(max_size=9))
+def test_cdr_stamp_reads_the_header_stamp(sec, nanosec, frame):
+    for msg in (JointState(), JointTrajectory()):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.header.frame_id = frame
+        stamp = cv.cdr_stamp(serialize_message(msg))
+        assert isinstance(stamp, Time) and (stamp.sec, stamp.nanosec) == (sec, nanosec)
 
 
 def test_setpoint_to_msg():

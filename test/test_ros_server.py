@@ -16,6 +16,8 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rig import at_rest, check_stream, LATCHED, NS, process_rig, values_of, wait_still
+from ros_helpers import stamp_ns
+from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
@@ -218,6 +220,31 @@ def test_tcp_pose_follows_joint_states(clean):
     assert msg is not None and msg.header.frame_id == rig.robot.base_frame
     pose = conversions.pose_to_se3(tcp.last.pose)
     assert pose.isApprox(rig.tcp(rig.q()), 1e-6)
+
+
+def test_tcp_pose_of_each_joint_states_message_with_its_stamp(clean):
+    """One ``~/tcp_pose`` per ``joint_states`` message, stamped like it, its FK.
+
+    A still arm repeats its message with a new stamp only; the server reads such a repeat
+    from its bytes without deserializing it, and each still gets its own pose.
+    """
+    rig = clean
+    states = rig.record(JointState, 'joint_states')
+    tcp = rig.record(PoseStamped, f'{NS}/tcp_pose')
+    assert tcp.wait_for_count(300, 30.0)
+    poses = tcp.messages[50:]       # once the server waits on each message
+    stamps = [stamp_ns(m) for m in poses]
+    assert all(b > a for a, b in zip(stamps, stamps[1:])), 'tcp_pose stamps not increasing'
+    assert states.wait_for_stamp(stamps[-1], 10.0)
+    by_stamp = {stamp_ns(m): m for m in states.messages}
+    window = [t for t in by_stamp if stamps[0] <= t <= stamps[-1]]
+    assert set(stamps) <= set(window), 'a tcp_pose stamp that no joint_states message had'
+    # every message of the window got its pose (a loaded server may drop a few: its queue)
+    assert len(stamps) >= 0.9 * len(window), (len(stamps), len(window))
+    for pose in poses[::25]:
+        q = conversions.joint_state_to_positions(by_stamp[stamp_ns(pose)], rig.names)
+        assert pose.header.frame_id == rig.robot.base_frame
+        assert conversions.pose_to_se3(pose.pose).isApprox(rig.tcp(q), 1e-9)
 
 
 def test_zero_length_motion_finishes_at_once(clean):

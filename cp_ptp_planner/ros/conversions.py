@@ -19,6 +19,7 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -403,12 +404,15 @@ class JointStateReader:
         self.joint_names = list(joint_names)
         self._names = None
         self._order = None
+        self._last_cdr = None       # bytes of the last message read by positions_cdr
+        self._last_q = None         # ... and its positions
 
     def positions(self, msg):
         """Return the planned joints' positions of ``msg``, ``(n,)``, in planner order.
 
         :raises InvalidInputError: as :func:`joint_state_to_positions`.
         """
+        self._last_cdr = None
         names, position = msg.name, msg.position
         if self._order is not None and len(position) == len(names) and names == self._names:
             q = np.asarray(position, dtype=float)[self._order]
@@ -419,6 +423,49 @@ class JointStateReader:
         self._names = list(names)
         self._order = _name_order(self._names, self.joint_names, 'joint state')
         return q
+
+    def positions_cdr(self, data):
+        """:meth:`positions` of a serialized ``JointState``; ``(q, repeated)``.
+
+        A still arm (``arm_sim`` at rest) sends the same message again and again with only
+        its stamp new. When ``data`` equals the bytes of the message this reader read just
+        before, but for the stamp (bytes 4-11, right after the 4-byte CDR header), it is the
+        same content: the positions of that message are returned as they are (the same
+        array, not to be changed) with ``repeated`` ``True``, and nothing is deserialized.
+        Any other message (a byte of its content differs, or only its CDR padding, which
+        writers need not clear; a message read with :meth:`positions` in between; the one
+        before was rejected) is deserialized and read in full, ``repeated`` ``False``.
+
+        :param data: the serialized message (with its encapsulation header), as a raw
+            subscription takes it.
+        :returns: ``(q (n,), repeated)``.
+        :raises InvalidInputError: as :meth:`positions` (bytes that are no ``JointState``
+            too).
+        """
+        last = self._last_cdr
+        if last is not None and len(data) == len(last) and data[12:] == last[12:] \
+                and data[:4] == last[:4]:
+            return self._last_q, True
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception as err:  # noqa: B902  rclpy raises a plain exception for bad bytes
+            self._last_cdr = None
+            raise InvalidInputError(f'joint state: cannot deserialize the message ({err})') \
+                from err
+        q = self.positions(msg)
+        self._last_cdr, self._last_q = bytes(data), q
+        return q, False
+
+
+def cdr_stamp(data):
+    """Return the ``header.stamp`` of a serialized message that begins with a ``Header``.
+
+    :param data: the CDR bytes (with the 4-byte encapsulation header), e.g. of a
+        ``JointState`` or a ``JointTrajectory``.
+    :returns: ``builtin_interfaces/Time``.
+    """
+    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def _point(positions, velocities, accelerations, seconds):

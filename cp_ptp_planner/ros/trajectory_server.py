@@ -158,6 +158,11 @@ class _PendingReplace:
         self.tail = None     # advance.RunningTail of the replacement (PTP, LIN and CIRC)
 
 
+def _joint_state_stamp(msg):
+    """``header.stamp`` of a ``joint_states`` message: serialized bytes or a ``JointState``."""
+    return conversions.cdr_stamp(msg) if isinstance(msg, bytes) else msg.header.stamp
+
+
 def _request_stamp(msg):
     """``request_stamp`` of a request: its ``header.stamp`` (a GetPlan's goal's), as text."""
     header = getattr(msg, 'header', None)
@@ -273,9 +278,10 @@ class TrajectoryServer(Node):
         if not self.planner.prepare_collisions():
             self.get_logger().warning(self.planner.collision_note)
         # Spun by no executor: SubscriptionPoller takes its messages (the callback is
-        # what one message does, for whoever hands one over directly).
+        # what one message does, for whoever hands one over directly). Serialized: a
+        # message that repeats the one before but for its stamp is not deserialized.
         self._joint_state_sub = self._stream_node.create_subscription(
-            JointState, 'joint_states', self._on_joint_states, JOINT_STATES_DEPTH)
+            JointState, 'joint_states', self._on_joint_states, JOINT_STATES_DEPTH, raw=True)
         self._tcp_backlog = []      # (stamp, q) taken under the lock, for ~/tcp_pose
         self.create_subscription(
             Float64, '~/speed_override',
@@ -491,11 +497,13 @@ class TrajectoryServer(Node):
 
         No executor spins the stream node; :meth:`_poll_joint_states` takes the queued
         messages in batches. This is the same for one message handed over directly.
+
+        :param msg: its serialized bytes (the raw subscription), or a ``JointState``.
         """
         with self._lock:
             q = self._joint_state_update(msg, self._now())
         if q is not None and self._tcp_pose_wanted():
-            self._publish_tcp_pose(msg.header.stamp, q)
+            self._publish_tcp_pose(_joint_state_stamp(msg), q)
 
     def _poll_joint_states(self):
         """Take the queued ``joint_states`` and publish their ``~/tcp_pose`` (poll thread)."""
@@ -520,22 +528,32 @@ class TrajectoryServer(Node):
         for msg in messages:
             q = self._joint_state_update(msg, now)
             if q is not None and wanted:
-                self._tcp_backlog.append((msg.header.stamp, q))
+                self._tcp_backlog.append((_joint_state_stamp(msg), q))
 
     def _joint_state_update(self, msg, now):
         """Record one ``joint_states`` message received at ``now`` (lock held).
 
         The column order is reused (JointStateReader) and the still test runs on six
-        floats, not numpy calls (the same comparison).
+        floats, not numpy calls (the same comparison). Serialized bytes that repeat the
+        message before but for its stamp (a still arm) are that message again: still, and
+        nothing is deserialized (``JointStateReader.positions_cdr``).
 
+        :param msg: serialized bytes, or a ``JointState``.
         :returns: its positions in :attr:`joint_names` order, or ``None`` (ignored: WARN).
         """
         try:
-            q = self._joint_state_reader.positions(msg)
+            if isinstance(msg, bytes):
+                q, repeated = self._joint_state_reader.positions_cdr(msg)
+            else:
+                q, repeated = self._joint_state_reader.positions(msg), False
         except PlanningError as err:
             self.get_logger().warning(f'ignoring joint_states: {err}',
                                       throttle_duration_sec=5.0)
             return None
+        if repeated and q is self._joint_state:
+            # The message before again (accepted, so the executor exists): not moved.
+            self._joint_state_time = now
+            return q
         previous = self._joint_state
         if previous is None or max(abs(a - b) for a, b in zip(
                 q.tolist(), previous.tolist())) > RESYNC_STILL_TOLERANCE:
