@@ -218,7 +218,8 @@ class ThreadTimer:
 
     An exception from ``callback`` after the context has shut down ends the thread
     quietly; before, it is logged (ERROR, with the traceback, at most once a second) and
-    the ticks go on.
+    the ticks go on. The context is asked at most every :attr:`MAX_SLEEP_NS` (and after
+    each exception), so the thread ends within that of the context's shutdown.
 
     :param period: seconds, > 0.
     :param callback: called without arguments every period.
@@ -285,35 +286,45 @@ class ThreadTimer:
         # The stream's deadline loop (setpoint_stream.sleep_until): plain sleeps (cheaper
         # per wake-up than a condition variable with a timeout), at most MAX_SLEEP at a
         # time, cut short by a reset(), cancel() or destroy(); a reset() counts from the
-        # moment it was called.
+        # moment it was called. The state lock is taken only after such a change (a flag
+        # read under the GIL), and the context asked at most every MAX_SLEEP: at 250 Hz
+        # the two were a third of a tick's own time.
         clock = time.monotonic_ns
         due = clock() + self.timer_period_ns
+        checked = due - self.MAX_SLEEP_NS       # monotonic ns of the last context check
+        canceled = False
+        changed_once = True
 
         def changed():
             return self._changed
         while True:
-            with self._state:
-                if self._stopped:
-                    return
-                self._changed = False
-                period = self.timer_period_ns
-                if self._reset_at is not None:
-                    due, self._reset_at = self._reset_at + period, None
-                canceled = self._canceled
+            if self._changed or changed_once:
+                changed_once = False
+                with self._state:
+                    if self._stopped:
+                        return
+                    self._changed = False
+                    if self._reset_at is not None:
+                        due, self._reset_at = self._reset_at + self.timer_period_ns, None
+                    canceled = self._canceled
             if canceled:
                 self._resumed.wait()
+                changed_once = True
                 continue
             if not sleep_until(due, clock, interrupted=changed,
                                max_sleep_ns=self.MAX_SLEEP_NS):
                 continue
-            due = next_deadline(due, clock(), period)
+            now = clock()
+            due = next_deadline(due, now, self.timer_period_ns)
+            if now - checked >= self.MAX_SLEEP_NS:
+                if not self._context.ok():
+                    return
+                checked = now
             if not self._call():
                 return
 
     def _call(self):
         """Run the callback once; ``False`` when the thread must end."""
-        if not self._context.ok():
-            return False
         try:
             if self._lock is None:
                 self.callback()
