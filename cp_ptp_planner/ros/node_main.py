@@ -287,8 +287,8 @@ class ThreadTimer:
         # per wake-up than a condition variable with a timeout), at most MAX_SLEEP at a
         # time, cut short by a reset(), cancel() or destroy(); a reset() counts from the
         # moment it was called. The state lock is taken only after such a change (a flag
-        # read under the GIL), and the context asked at most every MAX_SLEEP: at 250 Hz
-        # the two were a third of a tick's own time.
+        # read under the GIL), and the context asked at most every MAX_SLEEP: a bare
+        # 250 Hz timer used about a fifth less CPU so (doc/planning_speed.md#idle-cpu).
         clock = time.monotonic_ns
         due = clock() + self.timer_period_ns
         checked = due - self.MAX_SLEEP_NS       # monotonic ns of the last context check
