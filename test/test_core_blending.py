@@ -19,6 +19,16 @@ from cp_ptp_planner.core.settings import PlannerSettings
 RTOL = 1.0 + 1e-9
 #: Largest distance of the TCP from the original path outside the spheres, m.
 PATH_TOL = 1e-6
+#: Largest step of ``qd`` over a time step ``dt`` between the samples of an exact-stop LIN
+#: or CIRC, in units of ``max_acceleration * dt``. Its samples (at the sampling rate) are
+#: within the limits; between them the trajectory is the cubic Hermite of positions and
+#: velocities, whose second derivative is linear in each interval. At the start of an
+#: interval of length ``h`` it is ``6 (q1 - q0) / h^2 - (4 v0 + 2 v1) / h``; for a motion
+#: with ``|qdd| <= a`` that is at most ``5/3 a``, reached when the acceleration reverses at
+#: 2/3 of the interval (``a`` before, ``-a`` after), and likewise at the end. A 1 kHz
+#: resampling of a 250 Hz CIRC whose elbow starts braking near its limit steps ``qd`` by
+#: 1.098 times ``a dt`` (``test_an_exact_stop_circ_keeps_the_limits_at_its_samples``).
+CUBIC_STEP = 5.0 / 3.0
 
 UR5_HOME = np.array([0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0])
 
@@ -91,6 +101,31 @@ def reference_geometry(planner, q0, items):
     return out
 
 
+def exact_stop_cp_parts(items, plan):
+    """The LIN and CIRC items that stop at both ends: ``(their own trajectory, window)``.
+
+    Such an item is the plan of that motion on its own (its samples at the sampling rate),
+    one part of the sequence's :class:`ChainedTrajectory`, starting at its window.
+    """
+    blends = plan.info['blends']
+    radii = [0.0] + [b['radius'] for b in blends] + [0.0]
+    chain = plan.trajectory
+    parts = list(zip(chain.parts, chain.offsets)) if isinstance(chain, ChainedTrajectory) \
+        else [(chain, 0.0)]
+    out = []
+    for k, it in enumerate(items):
+        if it.kind not in ('lin', 'circ') or radii[k] > 0.0 or radii[k + 1] > 0.0:
+            continue
+        t0, t1 = plan.info['item_windows'][k]
+        if t1 <= t0:
+            continue
+        part = [p for p, offset in parts if abs(offset - t0) <= 1e-9
+                and abs(p.duration - (t1 - t0)) <= 1e-9]
+        assert len(part) == 1, (k, t0, t1)
+        out.append((part[0], (t0, t1)))
+    return out
+
+
 def check_sequence(planner, q0, items, plan):
     """Every property of a blended sequence; returns the exact-stop duration."""
     robot = planner.robot
@@ -107,9 +142,17 @@ def check_sequence(planner, q0, items, plan):
     q, qd, qdd = plan.sample(t)
     dt = np.diff(t)[:, None]
     assert np.all(np.abs(np.diff(q, axis=0)) <= vmax * dt * RTOL + 1e-12)
-    # qd continuous: no step beyond what the acceleration limit explains (1 % for the
-    # cubic interpolation between the knots of the exact-stop CP motions).
-    assert np.all(np.abs(np.diff(qd, axis=0)) <= 1.01 * amax * dt + 1e-9)
+    # qd continuous: no step beyond what the acceleration limit allows. Blended runs and
+    # PTPs are exact at any time; an exact-stop LIN or CIRC is its own plan, within the
+    # limits at its samples and cubic between them (see CUBIC_STEP).
+    step = np.abs(np.diff(qd, axis=0))
+    cubic = np.zeros(t.size - 1, dtype=bool)
+    for knots, (t0, t1) in exact_stop_cp_parts(items, plan):
+        assert np.all(np.abs(np.diff(knots.velocities, axis=0))
+                      <= amax * np.diff(knots.times)[:, None] * RTOL + 1e-12)
+        cubic |= (t[:-1] < t1) & (t[1:] > t0)
+    assert np.all(step[~cubic] <= amax * dt[~cubic] * RTOL + 1e-12)
+    assert np.all(step[cubic] <= CUBIC_STEP * amax * dt[cubic] * RTOL + 1e-12)
     # Rest at both ends, the exact goal.
     np.testing.assert_allclose(plan.positions[0], q0, atol=1e-9)
     assert np.max(np.abs(plan.velocities[[0, -1]])) <= 1e-9
@@ -509,6 +552,36 @@ def test_a_lin_lin_ptp_corner_of_a_redundant_arm_has_no_jump(panda):
     b = plan.info['blends'][3]
     assert b['radius'] > 0.0
     _dense_within_limits(panda, plan, [b['window'][0] - 0.05, b['window'][1]])
+
+
+def test_an_exact_stop_circ_keeps_the_limits_at_its_samples(ur5):
+    # CIRC (exact stop), LIN back: at 0.648-0.652 s the CIRC starts braking and the
+    # elbow's acceleration jumps from 1.07 to 4.98 rad/s^2 (limit 5) between two samples.
+    # The cubic between those 250 Hz samples steps qd by 1.098 times what the limit allows
+    # over 1 ms (the 1 % the chain checks allowed once failed here); at its samples the
+    # motion is within the limit, as promised.
+    planner = planner_for(ur5)
+    q0 = start_of(ur5)
+    home = planner.tcp_pose(q0)
+    goal = moved(home, [0.09932104024155908, -0.005724702727499267, 0.08730869786330037],
+                 pin.utils.rpyToMatrix(0.0, 0.0, 0.24188227927424732))
+    chord = goal.translation - home.translation
+    side = np.cross(chord, [0.0, 0.0, 1.0])
+    via = (0.5 * (home.translation + goal.translation)
+           + 0.3 * np.linalg.norm(chord) * side / np.linalg.norm(side))
+    items = [SequenceItem('circ', (via, goal), 0.0), SequenceItem('lin', home, 0.0)]
+    plan = plan_and_check(planner, q0, items)
+    (circ, window), (lin, _) = exact_stop_cp_parts(items, plan)
+    assert window[0] == 0.0 and circ.times[1] == pytest.approx(1.0 / 250.0)
+    amax = ur5.max_acceleration
+    at_samples = np.abs(np.diff(circ.velocities, axis=0)) / (amax * np.diff(circ.times)[:, None])
+    assert 0.99 < at_samples.max() <= RTOL
+    t = np.arange(0.0, window[1], 1e-3)
+    qd = plan.sample(t)[1]
+    between = np.abs(np.diff(qd, axis=0)) / (amax * 1e-3)
+    assert 1.09 < between.max() < CUBIC_STEP
+    i, j = np.unravel_index(np.argmax(between), between.shape)
+    assert ur5.joint_names[j] == 'elbow_joint' and 0.648 <= t[i] < 0.652
 
 
 # ----------------------------------------------------------------- known failures of others
