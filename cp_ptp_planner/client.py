@@ -52,7 +52,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.ros import conversions
-from cp_ptp_planner.ros.node_main import SpinThread
+from cp_ptp_planner.ros.node_main import shutdown_context, SpinThread
 
 #: Events after which a request is answered (planned and accepted, or refused).
 ANSWER_EVENTS = ('accepted', 'rejected', 'planned')
@@ -332,7 +332,9 @@ class MotionClient:
         if node is not None:
             node.destroy_node()
             self.node = None
-        self.context.try_shutdown()
+        # A Ctrl-C in a script that also called rclpy.init() shuts this context down from
+        # rclpy's signal thread, maybe while this does the same (see shutdown_context).
+        shutdown_context(self.context)
 
     # ------------------------------------------------------------------ callbacks
 

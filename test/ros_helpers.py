@@ -161,6 +161,33 @@ class Recorder:
         return wait_for(find, timeout)
 
 
+class RacedContext:
+    """A context that rclpy's signal thread shuts down inside ``try_shutdown``.
+
+    Once ``rclpy.init()`` has installed rclpy's signal handlers in a process, a SIGINT or
+    SIGTERM shuts every context of the process down from rclpy's own thread; when that
+    happens between ``try_shutdown``'s check (``ok()``) and its call, the call raises
+    ``RCLError: rcl_shutdown already called``. This wrapper makes that interleaving happen
+    every time: its ``try_shutdown`` shuts the wrapped context's handle down (the signal
+    thread) and then calls the handle's shutdown again (``try_shutdown``'s own call).
+
+    :param context: an initialised ``rclpy.context.Context``.
+    """
+
+    def __init__(self, context):
+        self.context = context
+
+    def ok(self):
+        """Whether the wrapped context still runs."""
+        return self.context.ok()
+
+    def try_shutdown(self):
+        """Check, lose the race to the signal thread, call: raises ``RCLError``."""
+        assert self.context.ok()
+        self.context.handle.shutdown()      # rclpy's signal thread
+        self.context.handle.shutdown()      # try_shutdown's call after its check
+
+
 class RosHarness:
     """A fresh rclpy Context with a background executor and test helpers.
 

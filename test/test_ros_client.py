@@ -1,16 +1,34 @@
 """MotionClient and running_nodes: scripts drive the nodes as processes, as users do."""
 
+import os
 import time
 
 import numpy as np
 import pinocchio as pin
 import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.signals import SignalHandlerOptions
+from ros_helpers import RacedContext
 
 from cp_ptp_planner.client import MotionClient, MotionRejected, ParameterRefused
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.testing import NodeFailed, running_nodes
 
 pytestmark = [pytest.mark.ros]
+
+
+def test_close_takes_a_shutdown_by_rclpys_signal_thread_as_done():
+    # In a script that called rclpy.init() too, a Ctrl-C makes rclpy's signal thread shut
+    # the client's own context down, maybe inside close()'s try_shutdown (RacedContext
+    # makes that certain): close() ends without an error, the context down.
+    context = Context()
+    rclpy.init(args=[], context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    client = MotionClient.__new__(MotionClient)     # close() alone: no server needed
+    client.context = RacedContext(context)
+    client.close()
+    assert not context.ok()
 
 
 @pytest.mark.timeout(120)

@@ -8,13 +8,18 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from ros_helpers import RacedContext
 from std_msgs.msg import Int32
 
-from cp_ptp_planner.ros.node_main import (handed_out_callbacks, next_deadline, SpinThread,
+from cp_ptp_planner.ros.node_main import (handed_out_callbacks, next_deadline,
+                                          shutdown_context, SpinThread,
                                           SubscriptionDispatcher, SubscriptionPoller,
                                           ThreadTimer)
+
+RCLError = _rclpy.RCLError
 
 pytestmark = [pytest.mark.ros]
 
@@ -117,6 +122,34 @@ def test_a_ctrl_c_while_a_node_starts_exits_cleanly():
                           timeout=60, env=dict(os.environ))
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'Traceback' not in done.stderr, done.stderr
+
+
+def test_shutdown_context_takes_a_shutdown_by_the_signal_thread_as_done(context):
+    # rclpy's signal thread shuts the context down between try_shutdown's check and its
+    # call (RacedContext makes that interleaving certain): plain try_shutdown raises,
+    # shutdown_context leaves the context down without an error.
+    other = Context()
+    rclpy.init(args=[], context=other, domain_id=int(os.environ['ROS_DOMAIN_ID']),
+               signal_handler_options=SignalHandlerOptions.NO)
+    with pytest.raises(RCLError, match='rcl_shutdown already called'):
+        rclpy.try_shutdown(context=RacedContext(other))
+    assert not other.ok()
+    shutdown_context(RacedContext(context))
+    assert not context.ok()
+    shutdown_context(context)       # already down: nothing to do
+
+
+def test_shutdown_context_raises_a_failure_that_leaves_the_context_running(context):
+    class Failing:
+        def ok(self):
+            return context.ok()
+
+        def try_shutdown(self):
+            raise RCLError('failed to shutdown: something else went wrong')
+
+    with pytest.raises(RCLError, match='something else'):
+        shutdown_context(Failing())
+    assert context.ok()
 
 
 # ----------------------------------------------------------------------------- ThreadTimer

@@ -60,14 +60,30 @@ def run_node(node_class, name, args=None, executor_factory=None):
             settle_executor(executor)
         if node is not None:
             node.destroy_node()
-        try:
-            rclpy.try_shutdown()
-        except _rclpy.RCLError:
-            # rclpy's signal handler shut the context down between try_shutdown's check
-            # and its call (a Ctrl-C or SIGTERM during the exit): shut down all the same.
-            if rclpy.ok():
-                raise
+        shutdown_context()
     return 0
+
+
+def shutdown_context(context=None):
+    """``rclpy.try_shutdown`` of ``context``, also when a signal shuts it down meanwhile.
+
+    Once ``rclpy.init()`` has installed rclpy's signal handlers in a process (the default
+    context's), a SIGINT or SIGTERM makes rclpy shut down *every* context of that process
+    (contexts initialised without signal handlers included) from a thread of its own. A
+    Ctrl-C at the end of a program raises ``KeyboardInterrupt``, whose clean-up shuts the
+    context down while that thread does the same: between ``try_shutdown``'s check and its
+    call the thread can come first, and the call then raises ``RCLError: rcl_shutdown
+    already called``. The context is shut down all the same, which is what was asked: that
+    error is swallowed; any other (or one that leaves the context running) is raised.
+
+    :param context: an initialised ``rclpy.context.Context``; ``None``: the default one.
+    :raises RCLError: the shutdown failed and the context is still running.
+    """
+    try:
+        rclpy.try_shutdown(context=context)
+    except _rclpy.RCLError:
+        if rclpy.ok(context=context):
+            raise
 
 
 def handed_out_callbacks(executor):
