@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from rig import process_rig, stream_violations, wait_quiet
+from ros_helpers import stamp_ns
 
 pytestmark = [pytest.mark.ros]
 
@@ -43,7 +44,11 @@ def go_home(rig):
         v = rig.ptp(home)
         assert v['event'] == 'accepted', v
         assert rig.wait_event(v['request_id'], 'finished') is not None
-        assert rig.wait_for(lambda: np.max(np.abs(rig.q() - home)) <= 1e-9, 10.0)
+        assert rig.wait_for(lambda: np.max(np.abs(rig.q() - home)) <= 1e-9, 10.0), (
+            f'not at home 10 s after request {v["request_id"]} finished: q - home '
+            f'{rig.q() - home}, joint_states {rig.states.count} (last stamped '
+            f'{(time.time_ns() - stamp_ns(rig.states.last)) * 1e-9:.3f} s ago); statuses: '
+            + '; '.join(m.message for m in rig.status.messages[-8:]))
     assert wait_quiet(rig)
     rig.setpoints.clear()
     rig.arm_status.clear()
