@@ -48,7 +48,8 @@ def go_home(rig):
             f'not at home 10 s after request {v["request_id"]} finished: q - home '
             f'{rig.q() - home}, joint_states {rig.states.count} (last stamped '
             f'{(time.time_ns() - stamp_ns(rig.states.last)) * 1e-9:.3f} s ago); statuses: '
-            + '; '.join(m.message for m in rig.status.messages[-8:]))
+            + '; '.join(m.message for m in rig.status.messages[-8:])
+            + f'; arm_sim faults: {rig.arm_faults()}')
     assert wait_quiet(rig)
     rig.setpoints.clear()
     rig.arm_status.clear()
