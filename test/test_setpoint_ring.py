@@ -126,13 +126,14 @@ def test_three_quarters_of_a_period_late_is_still_published():
     clock = FakeClock(10 * PERIOD + 1)
     ring.write(11, _q(11), _q(11), _q(11), 0)
     ring.write(12, _q(12), _q(12), _q(12), 0)
+    ring.write(13, _q(13), _q(13), _q(13), 0)     # the stream goes on after 12
     consumer, published = _consumer(ring, clock, grid)
     clock.overshoot = 3 * PERIOD // 4 - 1000
     assert consumer.step() == 11
     clock.ns = 11 * PERIOD + 1
     clock.overshoot = 3 * PERIOD // 4 + 1000
     assert consumer.step() == 13 and ring.verdict(12) == (MISSED, 0)
-    assert [p[0] for p in published] == [11]
+    assert [p[0] for p in published] == [11, 13]
 
 
 def test_a_slot_overwritten_before_its_deadline_is_published_as_overwritten():
@@ -500,3 +501,40 @@ def test_the_producer_wakes_half_a_period_after_the_streaming_process(lead_perio
         if catch_up:
             assert grid.next_index(now + ahead - catch_up) == grid.next_index(now + period)
     assert catch_up == (lead - period - period // 2 if lead_periods >= 2 else 0)
+
+
+@pytest.mark.parametrize('late_periods', [1, 2, 5])
+def test_a_late_wake_up_past_the_last_setpoint_still_publishes_it(late_periods):
+    # A motion's last setpoint (11..14, the goal at 14) and the consumer oversleeping
+    # past it: 14 is published late with its own index, the ones before it are missed.
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    for k in range(11, 15):
+        ring.write(k, _q(k), _q(k), _q(k), 1)
+    consumer, published = _consumer(ring, clock, grid)
+    assert consumer.step() == 11 and consumer.step() == 12
+    clock.ns = (14 + late_periods) * PERIOD + PERIOD // 2
+    assert consumer.step() == 14 + late_periods
+    assert [p[0] for p in published] == [11, 12, 14]
+    np.testing.assert_array_equal(published[-1][1], _q(14))
+    assert ring.verdict(13) == (MISSED, 1) and ring.verdict(14) == (PUBLISHED, 1)
+    assert ring.missed_count == 1 and ring.published_count == 3
+    assert ring.handled == 14 + late_periods
+    consumer.step()                     # nothing more: the goal is published once
+    assert len(published) == 3 and ring.missed_count == 1
+
+
+def test_a_late_wake_up_inside_a_stream_publishes_what_is_due_not_older_slots():
+    # The producer is ahead (15 exists): a late wake-up for 12 publishes 14, the slot due,
+    # and never 12 or 13 late, although 15 is the newest.
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    for k in range(11, 16):
+        ring.write(k, _q(k), _q(k), _q(k), 1)
+    consumer, published = _consumer(ring, clock, grid)
+    consumer.step()
+    clock.ns = 14 * PERIOD + PERIOD // 2
+    consumer.step()
+    assert [p[0] for p in published] == [11, 14]

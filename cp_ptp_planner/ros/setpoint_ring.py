@@ -221,7 +221,10 @@ class SlotConsumer:
     """The streaming process's loop: publish slot ``k`` at the deadline of grid point ``k``.
 
     A wake-up later than 3/4 of a period goes on with the grid point then due; the produced
-    slots in between are marked :data:`MISSED` (never published late). While the producer
+    slots in between are marked :data:`MISSED` (never published late), but for the newest
+    slot produced when nothing is produced for the grid point due: that is the stream's
+    last setpoint (a motion's end at rest, the goal), published late with its own stamp
+    rather than lost, so the arm is not left on the setpoint before it. While the producer
     sleeps, the ring is not warm (:attr:`SetpointRing.warm_until_ns` passed) and every
     produced slot is handled, :meth:`run` waits in ``idle_wait``; woken, it goes on after
     the last grid point handled, so slots produced before a late wake-up are marked missed
@@ -266,13 +269,21 @@ class SlotConsumer:
         k = self._next
         sleep_until(grid.stamp_ns(k), self._clock_ns, self._sleep)
         due = max(k, grid.due_index(self._clock_ns()))
+        ring = self.ring
+        slot, index = ring.read(due), due
+        if slot is None and due > k:
+            # Nothing is due and the newest setpoint produced is among the grid points slept
+            # through: the end of the stream (a motion's last setpoint, where the arm comes
+            # to rest), published late rather than lost with the goal in it.
+            newest = ring.produced
+            if newest is not None and k <= newest < due:
+                slot, index = ring.read(newest), newest
         for late in range(k, due):
-            if self.ring.read(late) is not None:
-                self.ring.mark(late, MISSED)
-        slot = self.ring.read(due)
+            if late != index and ring.read(late) is not None:
+                ring.mark(late, MISSED)
         if slot is not None:
-            self._publish(due, *slot[:3])
-            self.ring.mark(due, PUBLISHED)
+            self._publish(index, *slot[:3])
+            ring.mark(index, PUBLISHED)
         self.ring.set_handled(due)
         self._next = due + 1
         if self._after_step is not None:
