@@ -70,7 +70,7 @@ class Request:
         advance.running_tail(self.planner, [SequenceItem('lin', goal)], plan, q0,
                              request_id='1')
         t2 = time.perf_counter()
-        motion = Motion(plan.trajectory, '1', 'lin', {**plan.info, 'request_stamp': ''})
+        motion = Motion.from_plan(plan, '1', 'lin', {**plan.info, 'request_stamp': ''})
         executor = MotionExecutor(q0.copy(), robot.max_velocity, robot.max_acceleration,
                                   lower=robot.lower, upper=robot.upper,
                                   joint_names=list(robot.joint_names),

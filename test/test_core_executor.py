@@ -221,6 +221,92 @@ def test_a_motion_checked_first_is_not_checked_again_by_its_submit(monkeypatch):
     assert samples == [a, b, a_again]
 
 
+def _knot_motion(q0, goal, rid, samples=True):
+    """A PTP resampled at 250 Hz knots, with (or without) its samples given."""
+    ptp = plan_ptp(q0, goal, VMAX, AMAX)
+    times = np.linspace(0.0, ptp.duration, int(ptp.duration * 250) + 2)
+    q, qd, qdd = ptp.sample(times)
+    traj = SampledJointTrajectory(times, q, qd, qdd)
+    return Motion(traj, rid, samples=(times, q, qd, qdd) if samples else None)
+
+
+def test_a_motion_with_its_samples_is_checked_on_them_without_sampling_it_again(monkeypatch):
+    ex = _executor(np.zeros(6))
+    motion = _knot_motion(np.zeros(6), np.full(6, 0.3), 'a')
+    calls = []
+    real = motion.trajectory.sample
+    monkeypatch.setattr(type(motion.trajectory), 'sample',
+                        lambda self, t: calls.append(np.ndim(t)) or real(t))
+    ex.check(motion)
+    assert calls and all(n == 0 for n in calls)     # the two ends, one time each
+    # The same check: a sample beyond a limit in the given arrays is refused.
+    times, q, qd, qdd = motion.samples
+    fast = qd.copy()
+    fast[len(times) // 2, 2] = VMAX[2] * 1.01
+    bad = Motion(motion.trajectory, 'bad', samples=(times, q, fast, qdd))
+    with pytest.raises(JointLimitError, match='bad.*velocity reaches 3.18'):
+        ex.check(bad)
+    far = q.copy()
+    far[len(times) // 2, 4] = 7.0
+    with pytest.raises(JointLimitError, match='would reach 7 rad'):
+        ex.check(Motion(motion.trajectory, 'far', samples=(times, far, qd, qdd)))
+    nan = qdd.copy()
+    nan[3, 0] = np.nan
+    with pytest.raises(InvalidInputError, match='non-finite acceleration'):
+        ex.check(Motion(motion.trajectory, 'nan', samples=(times, q, qd, nan)))
+
+
+@pytest.mark.parametrize('which', ['other_times', 'first_differs', 'last_differs',
+                                   'wrong_shape'])
+def test_samples_that_are_not_the_trajectorys_own_are_not_used(which):
+    ex = _executor(np.zeros(6))
+    motion = _knot_motion(np.zeros(6), np.full(6, 0.3), 'a')
+    times, q, qd, qdd = (np.array(a) for a in motion.samples)
+    if which == 'other_times':
+        times = times * 0.5
+    elif which == 'first_differs':
+        q[0, 1] += 1e-8
+    elif which == 'last_differs':
+        qd[-1, 3] += 1e-8
+    else:
+        q = q[:, :5]
+    # Harmless values where the trajectory is fine: the check must sample the trajectory.
+    given = Motion(motion.trajectory, 'a', samples=(times, q, qd, qdd))
+    own = ex._samples(Motion(motion.trajectory, 'a'))
+    used = ex._samples(given)
+    assert all(np.array_equal(a, b) for a, b in zip(used, own))
+    # A trajectory beyond a limit is refused although its samples (of other times) are not.
+    fast = plan_ptp(np.zeros(6), np.array([5.0, 0, 0, 0, 0, 0]), VMAX * 2, AMAX)
+    t_f = np.linspace(0.0, fast.duration, int(fast.duration * 250) + 2)
+    q_f, qd_f, qdd_f = fast.sample(t_f)
+    fast = SampledJointTrajectory(t_f, q_f, qd_f, qdd_f)
+    calm = (t_f * 0.999, q_f, qd_f * 0.4, qdd_f * 0.4)
+    with pytest.raises(JointLimitError, match='velocity reaches 6.3'):
+        ex.check(Motion(fast, 'fast', samples=calm))
+
+
+def test_a_plans_motion_carries_its_samples():
+    robot = RobotModel.load('ur5')
+    from cp_ptp_planner.core.planner import Planner
+    from cp_ptp_planner.core.settings import PlannerSettings
+    planner = Planner(robot, PlannerSettings().with_changes({'robot': 'ur5',
+                                                             'sampling_rate': 250}))
+    q0 = np.asarray(robot.home, dtype=float)
+    start = robot.fk(q0)
+    plan = planner.plan_lin(q0, pin.SE3(start.rotation, start.translation + [0, 0.1, 0]))
+    motion = Motion.from_plan(plan, '7')
+    assert motion.request_id == '7' and motion.kind == 'lin' and motion.info == plan.info
+    assert motion.samples[0] is plan.times and motion.samples[1] is plan.positions
+    ex = MotionExecutor(q0, robot.max_velocity, robot.max_acceleration, lower=robot.lower,
+                        upper=robot.upper)
+    used = ex._samples(motion)
+    assert used[1] is plan.positions        # taken, not sampled again
+    again = ex._samples(Motion(plan.trajectory, '7'))
+    assert all(np.array_equal(a, b) for a, b in zip(used, again))
+    ex.submit(motion, 0.0)
+    assert ex.current_request_id == '7'
+
+
 def test_check_refuses_what_submit_refuses_and_remembers_no_failure():
     names = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
     ex = MotionExecutor(np.zeros(6), VMAX, AMAX, lower=LOWER, upper=UPPER, joint_names=names)

@@ -138,3 +138,53 @@ def test_topic_requests_are_planned_by_the_request_thread_one_at_a_time_with_ser
     monkeypatch.undo()
     assert rig.wait_idle()
     rig.wait_at(q0)
+
+
+def test_the_queued_joint_states_are_taken_at_the_hand_over_and_a_resync_plans_again(
+        clean, monkeypatch):
+    # A LIN from rest plans from the executor's rest position and takes the queued
+    # joint_states once, at the hand-over. When they show the arm moved elsewhere (still
+    # there for longer than the settle time, beyond the resync tolerance), the executor
+    # restarts from them and the request is planned again from there.
+    rig = clean
+    server = rig.server
+    q0 = rig.q()
+    moved = q0.copy()
+    moved[5] += 0.004                       # > RESYNC_TOLERANCE, a small step for arm_sim
+    takes, plans = [], []
+    take = server._take_joint_states
+    request_thread = f'{server.get_name()}_requests'
+
+    def recording_take():
+        take()
+        if threading.current_thread().name != request_thread:
+            return                          # the poller's takes
+        takes.append(len(plans))
+        if len(plans) == 1:                 # as if the arm had been still at `moved`
+            now = server._now()
+            server._joint_state = moved.copy()
+            server._joint_state_time = now
+            server._joint_state_moved_time = now - 1.0
+            server._last_setpoint_time = min(server._last_setpoint_time, now - 1.0)
+    plan_lin = server.planner.plan_lin
+
+    def recording_plan(q, goal, *args, **kwargs):
+        plans.append(np.array(q, dtype=float))
+        return plan_lin(q, goal, *args, **kwargs)
+    monkeypatch.setattr(server, '_take_joint_states', recording_take)
+    monkeypatch.setattr(server.planner, 'plan_lin', recording_plan)
+    start = rig.tcp(q0)
+    result = rig.lin(pin.SE3(start.rotation, start.translation + [0.0, 0.03, 0.0]))
+    assert result.level == DiagnosticStatus.OK, result.message
+    monkeypatch.undo()
+    assert takes == [1, 2]                  # none before the first plan, one per hand-over
+    assert len(plans) == 2
+    np.testing.assert_array_equal(plans[0], q0)
+    np.testing.assert_allclose(plans[1], moved, atol=1e-12)
+    rid = values_of(result)['request_id']
+    started = rig.wait_event(rid, 'started')
+    assert started is not None
+    rig.wait_event(rid, 'finished')
+    # Streamed from there: the first setpoints are near `moved`, not near q0 (0.004 rad).
+    first = np.array(rig.setpoints.messages[0].points[0].positions)
+    assert np.max(np.abs(first - moved)) < 1e-3, first - moved

@@ -6,7 +6,8 @@ import pytest
 
 from cp_ptp_planner.ros.setpoint_ring import (
     MISSED, PENDING, PUBLISHED, ring_bytes, SetpointRing, SlotConsumer)
-from cp_ptp_planner.ros.setpoint_stream import producer_timing, SetpointGrid, start_lead_ns
+from cp_ptp_planner.ros.setpoint_stream import (
+    producer_timing, read_after, SetpointGrid, start_lead_ns)
 
 N = 3
 PERIOD = 1_000_000
@@ -252,27 +253,77 @@ def test_the_matched_count_remembers_when_it_last_changed(monkeypatch):
 
 
 @pytest.mark.parametrize('lead_ms, period_us, expected_us', [
-    (20, 1000, 2000),       # 1 kHz: the 1.75 ms margin and a quarter period
-    (20, 2000, 2250),       # 500 Hz
-    (20, 4000, 2750),       # 250 Hz: less than one period
+    (20, 1000, 1750),       # 1 kHz: the 1.75 ms margin to the first grid time's deadline
+    (20, 2000, 1750),       # 500 Hz
+    (20, 4000, 1750),       # 250 Hz: less than half a period (was 2.75 ms, to the read)
     (1, 500, 1000),         # a horizon shorter than the margin: never beyond the horizon
-    (10, 16000, 5750),      # 62.5 Hz
-    (4, 16000, 4000),       # capped by the horizon
+    (10, 16000, 1750),      # 62.5 Hz
+    (1, 16000, 1000),       # capped by the horizon
 ])
-def test_a_motion_from_rest_starts_a_margin_before_its_earliest_read_within_the_horizon(
+def test_a_motion_from_rest_starts_a_margin_before_its_deadline_within_the_horizon(
         lead_ms, period_us, expected_us):
-    lead = start_lead_ns(lead_ms * 1_000_000, period_us * 1000)
+    lead = start_lead_ns(lead_ms * 1_000_000)
     assert lead == expected_us * 1000
-    # The margin is what is left from the choice to the streaming process's earliest read.
+    # The first grid time at least the lead after the choice: its deadline is the margin
+    # or more after it, at most a period more.
     grid = SetpointGrid(0, period_us * 1000)
-    if lead < lead_ms * 1_000_000:
-        assert grid.read_from_ns(1) - (grid.stamp_ns(1) - lead) == 1_750_000
+    now = 123_456_789
+    k = grid.next_index(now + lead)
+    assert 0 <= grid.stamp_ns(k) - (now + lead) < period_us * 1000
 
 
 def test_the_start_lead_takes_its_margin():
-    assert start_lead_ns(50_000_000, 1_000_000, margin=0.012) == 12_250_000
-    assert start_lead_ns(50_000_000, 4_000_000, margin=0.001) == 2_000_000
-    assert start_lead_ns(50_000_000, 4_000_000, margin=0.0) == 1_000_000
+    assert start_lead_ns(50_000_000, margin=0.012) == 12_000_000
+    assert start_lead_ns(50_000_000, margin=0.001) == 1_000_000
+    assert start_lead_ns(5_000_000, margin=0.012) == 5_000_000
+    assert start_lead_ns(50_000_000, margin=0.0) == 0
+
+
+@pytest.mark.parametrize('period_ns', [1_000_000, 4_000_000, 3_333_333])
+def test_a_slot_is_read_after_now_before_its_earliest_read_or_with_the_point_before_handled(
+        period_ns):
+    grid = SetpointGrid(987_654, period_ns)
+    k = 50
+    read_from, deadline = grid.read_from_ns(k), grid.stamp_ns(k)
+    # Before the earliest read (a late wake-up for k - 1 reads it from there): whatever
+    # the process handled.
+    for handled in (None, k - 5, k - 2, k - 1):
+        assert read_after(grid, k, handled, read_from - 1)
+    # From there to the deadline only with k - 1 handled: the next read is the wake-up for
+    # k, at its deadline.
+    for now in (read_from, deadline - 1):
+        assert read_after(grid, k, k - 1, now)
+        for handled in (None, k - 2, k):
+            assert not read_after(grid, k, handled, now)
+    # At the deadline or later the process may be reading it: never sure.
+    for now in (deadline, deadline + period_ns):
+        for handled in (None, k - 2, k - 1, k):
+            assert not read_after(grid, k, handled, now)
+
+
+def test_a_consumer_that_handled_the_point_before_reads_a_slot_at_its_deadline():
+    # What read_after relies on: after handling k - 1 the consumer sleeps to the deadline of
+    # k before it reads slot k, so a slot written until just before it is published.
+    grid = SetpointGrid(0, 4_000_000)
+    ring = _ring()
+    clock = FakeClock(grid.read_from_ns(9))
+    reads = []
+    read = ring.read
+
+    def recording_read(k):
+        reads.append((k, clock.ns))
+        return read(k)
+    ring.read = recording_read
+    published = []
+    consumer = SlotConsumer(ring, grid, lambda k, *slot: published.append(k),
+                            clock_ns=clock, sleep=clock.sleep)
+    assert consumer.step() == 9 and ring.handled == 9 and not published
+    clock.ns = grid.stamp_ns(10) - 1
+    ring.write(10, _q(10), _q(10), _q(10), 1)
+    assert read_after(grid, 10, ring.handled, clock.ns)
+    assert consumer.step() == 10
+    assert reads[-1] == (10, grid.stamp_ns(10))
+    assert published == [10] and ring.verdict(10) == (PUBLISHED, 1)
 
 
 @pytest.mark.parametrize('period_ns', [1_000_000, 4_000_000, 3_333_333])

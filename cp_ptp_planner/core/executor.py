@@ -77,6 +77,9 @@ _D_CAP = 1e6   # 1/s^2: "infinite" |r'| when no joint moves along the path
 #: Largest velocity difference at a splice, relative to the largest joint speed there
 #: (at least 1 rad/s).
 SPLICE_VELOCITY_TOLERANCE = 1e-4
+#: ``Motion.samples`` are used by the check only when their first and last positions
+#: (rad) and velocities (rad/s) agree with the trajectory's own samples within this.
+SAMPLES_TOLERANCE = 1e-9
 
 
 def check_override(value, current=None):
@@ -112,6 +115,14 @@ class Motion:
     :param kind: motion type for reports (``'ptp'``, ``'lin'``, ``'circ'``, ...).
     :param info: free key/values copied into this motion's events.
     :param handovers: see :meth:`MotionExecutor.splice` (empty for a motion of its own).
+    :param begins_at: see :meth:`MotionExecutor.splice` (0 for a motion of its own).
+    :param samples: ``None``, or ``(times, q, qd, qdd)``: the trajectory sampled at its
+        own knot times (``trajectory.times``), e.g. the arrays of the planner's
+        :class:`~cp_ptp_planner.core.planner.Plan` (:meth:`from_plan`). The executor's
+        check of the motion then checks these arrays instead of sampling the trajectory
+        again at the same times (the same numbers), after it compared the first and the
+        last of them with the trajectory's own samples there; given for other times, or
+        not matching, they are not used (the trajectory is sampled as without them).
     """
 
     trajectory: object
@@ -123,6 +134,27 @@ class Motion:
     handovers: tuple = ()
     #: The trajectory's own time where this request's part begins (after a handover).
     begins_at: float = 0.0
+    #: ``(times, q, qd, qdd)`` of the trajectory at its knot times, or ``None``.
+    samples: tuple = None
+
+    @classmethod
+    def from_plan(cls, plan, request_id='', kind='', info=None):
+        """Return the motion of a planner's :class:`~cp_ptp_planner.core.planner.Plan`.
+
+        Its samples (``plan.times``, ``positions``, ``velocities``, ``accelerations``:
+        the trajectory sampled at the sampling rate, checked by the planner) go with it,
+        so the executor's check does not sample the trajectory again where they are its
+        own knot times.
+
+        :param plan: the plan.
+        :param request_id: the request's id.
+        :param kind: motion type (default ``plan.kind``).
+        :param info: key/values of the motion's events (default ``plan.info``).
+        """
+        return cls(plan.trajectory, request_id, kind or plan.kind,
+                   dict(plan.info if info is None else info),
+                   samples=(plan.times, plan.positions, plan.velocities,
+                            plan.accelerations))
 
     @property
     def duration(self):
@@ -832,14 +864,45 @@ class MotionExecutor:
         self._checked = (motion, start_q.copy())
 
     def _samples(self, motion):
+        """Return the samples the check looks at: the trajectory at its knot times.
+
+        ``motion.samples`` when they are the trajectory at exactly those times (compared
+        with its own samples at the first and the last), instead of sampling it again.
+        """
         duration = motion.duration
-        times = getattr(motion.trajectory, 'times', None)
+        trajectory = motion.trajectory
+        times = getattr(trajectory, 'times', None)
         if times is not None and np.size(times) >= 1:
             times = np.asarray(times, dtype=float) - float(np.asarray(times)[0])
         else:
             times = np.linspace(0.0, duration, max(int(duration / 2e-3), 1) + 1)
+        given = self._given_samples(motion, times)
+        if given is not None:
+            return given
         q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=float))
-                      for a in motion.trajectory.sample(times))
+                      for a in trajectory.sample(times))
+        return times, q, qd, qdd
+
+    def _given_samples(self, motion, times):
+        """``motion.samples`` as ``(times, q, qd, qdd)`` if they sample it at ``times``."""
+        samples = motion.samples
+        if samples is None or len(samples) != 4:
+            return None
+        given_times = np.asarray(samples[0], dtype=float)
+        if given_times.shape != times.shape or not np.array_equal(given_times, times):
+            return None
+        q, qd, qdd = (np.asarray(a, dtype=float) for a in samples[1:])
+        shape = (times.size, self.n_joints)
+        if q.shape != shape or qd.shape != shape or qdd.shape != shape:
+            return None
+        # The arrays must be the trajectory's: its own samples at both ends agree with them.
+        trajectory = motion.trajectory
+        for row in (0, -1):
+            q_t, qd_t, _ = trajectory.sample(float(times[row]))
+            if not (np.max(np.abs(np.asarray(q_t, dtype=float) - q[row])) <= SAMPLES_TOLERANCE
+                    and np.max(np.abs(np.asarray(qd_t, dtype=float) - qd[row]))
+                    <= SAMPLES_TOLERANCE):
+                return None
         return times, q, qd, qdd
 
     def _check_samples(self, motion, times, q, qd, qdd):

@@ -29,9 +29,9 @@ _PR_SET_TIMERSLACK = 29
 STREAM_PRIORITY = 50
 #: A wake-up later than this fraction of a period goes on with the grid point then due.
 LATE_FRACTION = 0.75
-#: Streaming process: a motion from rest starts at the first grid point that the streaming
-#: process reads (:meth:`SetpointGrid.read_from_ns`) at least this long (s) after the node
-#: clock: the time the hand-over has to write its first slot (see :func:`start_lead_ns`).
+#: Streaming process: a motion from rest starts at the first grid point at least this long
+#: (s) after the node clock: the time the hand-over has to write its first slot before the
+#: streaming process's wake-up for it (see :func:`start_lead_ns`, :func:`read_after`).
 START_MARGIN = 0.00175
 
 
@@ -162,28 +162,51 @@ def sleep_until(deadline_ns, clock_ns=time.time_ns, sleep=time.sleep, interrupte
         sleep(remaining * 1e-9)
 
 
-def start_lead_ns(lead_ns, period_ns, margin=START_MARGIN):
+def start_lead_ns(lead_ns, margin=START_MARGIN):
     """How far ahead of the node clock (ns) a motion from rest starts (streaming process).
 
     The producer runs ``lead_ns`` (the horizon) ahead of the node clock; a motion handed over
-    at rest need not wait for it: it starts at the first grid time whose slot the streaming
-    process reads at the earliest ``margin`` seconds after the node clock (a process's
-    wake-up for the grid point before, late by 3/4 period, reads it a quarter period before
-    its deadline: :meth:`SetpointGrid.read_from_ns`), never later than the horizon, while
-    the producer fills the slots behind it. The margin covers the hand-over after the start
-    is chosen (the executor's submit, the motion's first slot written into the ring); the
-    server checks that the first slot was complete before the streaming process could read
-    it and otherwise starts the motion later (``TrajectoryServer._submit``), so a short
-    lead costs a retry on a loaded machine, never a lost setpoint.
+    at rest need not wait for it: it starts at the first grid time ``margin`` seconds or more
+    after the node clock, never later than the horizon, while the producer fills the slots
+    behind it. The margin covers the hand-over after the start is chosen (the executor's
+    submit, the motion's first slot written into the ring) up to the streaming process's
+    wake-up at that grid time's deadline. The server checks after the write that the process
+    reads the slot only after it was complete (:func:`read_after`: its wake-up for the
+    grid point before is done and the deadline is ahead, or no wake-up can read the slot
+    yet) and otherwise asks the process for its verdict and, when the slot was not
+    published, starts the motion later (``TrajectoryServer._submit``), so a short lead
+    costs a retry on a loaded machine, never a lost setpoint.
+
+    Before, the lead ended at the slot's earliest read (a quarter period before the
+    deadline, :meth:`SetpointGrid.read_from_ns`): a quarter period longer, 1 ms at 250 Hz.
 
     :param lead_ns: the horizon, ns (whole periods).
-    :param period_ns: the sampling period, ns.
-    :param margin: the least time (s) between the choice of the start and the process's
-        earliest read of its slot.
-    :returns: ``min(lead_ns, margin + period_ns / 4)``, ns.
+    :param margin: the least time (s) between the choice of the start and its deadline.
+    :returns: ``min(lead_ns, margin)``, ns.
     """
-    early_ns = int((1.0 - LATE_FRACTION) * int(period_ns))
-    return min(int(lead_ns), int(round(margin * 1e9)) + early_ns)
+    return min(int(lead_ns), int(round(margin * 1e9)))
+
+
+def read_after(grid, k, handled, now_ns):
+    """Tell whether the streaming process reads slot ``k`` only after ``now_ns``.
+
+    A slot complete at ``now_ns`` (node clock, read after the write) is then seen by the
+    process. Either no wake-up can read it yet (``now_ns`` before
+    :meth:`SetpointGrid.read_from_ns`: a wake-up for ``k - 1`` late by 3/4 period reads it a
+    quarter period before its deadline), or the process has handled ``k - 1`` already
+    (``handled``, read before ``now_ns``) and the deadline of ``k`` is ahead: its next read
+    is its wake-up for ``k``, which sleeps to that deadline (a process stepping its grid,
+    as it is while a request is handed over: ``StreamProcess.warm``).
+
+    :param grid: the :class:`SetpointGrid`.
+    :param k: the grid point.
+    :param handled: the newest grid point the process handled (``SetpointRing.handled``,
+        read before ``now_ns``), or ``None``.
+    :param now_ns: node-clock time, ns.
+    """
+    if now_ns < grid.read_from_ns(k):
+        return True
+    return handled is not None and handled == k - 1 and now_ns < grid.stamp_ns(k)
 
 
 def producer_timing(lead_ns, period_ns):

@@ -89,8 +89,8 @@ from cp_ptp_planner.ros.node_main import (run_node, SubscriptionDispatcher,
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, producer_timing, realtime_refusal, request_priority_refusal, SetpointGrid,
-    start_lead_ns, StreamThread, within_limits)
+    MissedPeriods, producer_timing, read_after, realtime_refusal, request_priority_refusal,
+    SetpointGrid, start_lead_ns, StreamThread, within_limits)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -559,12 +559,15 @@ class TrajectoryServer(Node):
                           pose=conversions.se3_to_pose(pose))
         self.tcp_pose_pub.publish(out)
 
-    def _start_state(self):
+    def _start_state(self, take=True):
         """Where the next request starts, under the lock; ``(q, busy)``.
 
+        :param take: take the queued ``joint_states`` first (else those the poller took,
+            at most :data:`JOINT_STATES_POLL_PERIOD` old, decide a resync).
         :raises _Rejected: no state yet.
         """
-        self._take_joint_states()
+        if take or self._executor is None:
+            self._take_joint_states()
         ex = self._executor
         if ex is None:
             raise _Rejected('no joint_states received yet on '
@@ -695,7 +698,9 @@ class TrajectoryServer(Node):
     def _plan_and_submit(self, kind, source, rid, plan_fn, start_check, stamp='', items=None):
         mode = self.settings.on_new_request
         with self._lock:
-            start, busy = self._start_state()
+            # The queued joint_states are taken once, at the hand-over below: a resync they
+            # bring (rare) plans again from there; this start is the executor's own.
+            start, busy = self._start_state(take=False)
             current = self._executor.current_request_id
         if busy and mode == 'reject':
             raise _Rejected(f'the robot is busy with request {current} and on_new_request '
@@ -721,9 +726,8 @@ class TrajectoryServer(Node):
                                                              plan, stamp, start)
                     if blended:
                         return blended
-            motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
+            motion = Motion.from_plan(plan, rid, kind, {**plan.info, 'request_stamp': stamp})
             self._await_stream_subscribers()
-            tail = self._running_tail(now_items, plan, start, rid)
             with self._lock:
                 now_start, busy = self._start_state()
                 if np.max(np.abs(now_start - start)) > 1e-9:
@@ -742,9 +746,14 @@ class TrajectoryServer(Node):
                 if busy and not_blended:
                     extra['not_blended'] = not_blended
                     self._why_not_blended(not_blended)
-                self._tail = tail
+                self._tail = None       # this request's, below
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp,
                                **extra)
+            # What an advance run of the next request needs (its planning waits for this
+            # one): after the hand-over, not between the plan and the first setpoint.
+            tail = self._running_tail(now_items, plan, start, rid, handed_over=True)
+            with self._lock:
+                self._tail = tail
             return plan
         raise _Rejected('the start state kept changing while planning (stop or replace '
                         'in progress); send the request again')
@@ -835,17 +844,20 @@ class TrajectoryServer(Node):
     def _first_slot_seen(self, k0):
         """Tell whether the streaming process publishes slot ``k0``, just written (lock held).
 
-        Sure when the clock after the write is before the process's earliest read of it;
-        otherwise wait until the process handled ``k0`` and read its verdict. A process
-        that does not handle it within :data:`FIRST_SLOT_WAIT` past its deadline (stalled)
-        publishes it or counts it missed when it comes to it, as any slot: the start stands.
+        Sure when, on the clock after the write, the process reads it only later
+        (:func:`read_after`: before its earliest read, or with ``k0 - 1`` handled before
+        ``k0``'s deadline); otherwise wait until the process handled ``k0`` and read its
+        verdict. A process that does not handle it within :data:`FIRST_SLOT_WAIT` past its
+        deadline (stalled) publishes it or counts it missed when it comes to it, as any
+        slot: the start stands.
         """
         grid = self.grid
-        if self.get_clock().now().nanoseconds < grid.read_from_ns(k0):
-            return True
         process = self.stream_process
-        process.warm(WARM_TIME)     # stepping its grid (not waiting on its pipe)
         ring = process.ring
+        handled = ring.handled      # before the clock: see read_after
+        if read_after(grid, k0, handled, self.get_clock().now().nanoseconds):
+            return True
+        process.warm(WARM_TIME)     # stepping its grid (not waiting on its pipe)
         give_up_ns = grid.stamp_ns(k0) + int(FIRST_SLOT_WAIT * 1e9)
         while ring.handled is None or ring.handled < k0:
             if self.get_clock().now().nanoseconds > give_up_ns or not process.is_alive():
@@ -854,8 +866,12 @@ class TrajectoryServer(Node):
         verdict = ring.verdict(k0)
         return verdict is not None and verdict[0] == PUBLISHED
 
-    def _running_tail(self, items, plan, start, rid):
-        """Return what an advance run needs of a request (its last item), or ``None``."""
+    def _running_tail(self, items, plan, start, rid, handed_over=False):
+        """Return what an advance run needs of a request (its last item), or ``None``.
+
+        ``handed_over``: the motion runs already; an unexpected error is logged (the next
+        request is then not blended into it) instead of rejecting the request.
+        """
         if items is None:
             return None
         try:
@@ -864,6 +880,13 @@ class TrajectoryServer(Node):
             # A degenerate path, or several points planned with exact stops (blend_radius
             # was 0): not continued, still executed.
             self.get_logger().info(f'request {rid} cannot be continued by a blend: {err}')
+            return None
+        except Exception:  # noqa: B902  the motion was accepted: it runs, not blended into
+            if not handed_over:
+                raise
+            self.get_logger().error(f'request {rid}: preparing the blend of a later request '
+                                    'into it failed (it runs; a later request starts after '
+                                    'an exact stop):\n' + traceback.format_exc())
             return None
 
     def _why_not_blended(self, reason):
@@ -936,7 +959,7 @@ class TrajectoryServer(Node):
             info = {**cont.plan.info, 'request_stamp': stamp,
                     'blend_radius_start': cont.radius, 'blend_radius_end': 0.0,
                     'blended_from': tail.request_id}
-            motion = Motion(cont.plan.trajectory, rid, kind, info)
+            motion = Motion.from_plan(cont.plan, rid, kind, info)
             with self._lock:
                 if ex is not self._executor or ex.current_motion is None \
                         or ex.current_motion.trajectory is not traj:
@@ -982,7 +1005,7 @@ class TrajectoryServer(Node):
             if start_check is not None:
                 start_check(start)
             plan = plan_fn(start)
-            motion = Motion(plan.trajectory, rid, kind, {**plan.info, 'request_stamp': stamp})
+            motion = Motion.from_plan(plan, rid, kind, {**plan.info, 'request_stamp': stamp})
             t_done = self._now()
             with self._lock:
                 late = (t_done + self.period >= t_begin or self._last_tick_t >= t_begin
@@ -1385,7 +1408,7 @@ class TrajectoryServer(Node):
             return
         self.stream_process = process
         self._lead_ns = lead_periods * self.period_ns
-        self._start_lead_ns = start_lead_ns(self._lead_ns, self.period_ns)
+        self._start_lead_ns = start_lead_ns(self._lead_ns)
         # The process publishes; the stream node keeps only joint_states. setpoint_pub
         # stands for the process's publisher (get_subscription_count).
         self._stream_node.destroy_publisher(self.setpoint_pub)
