@@ -650,6 +650,33 @@ def test_a_start_from_rest_preempted_before_its_first_slot_starts_later(preempte
 
 
 @pytest.mark.timeout(90)
+def test_after_a_hand_over_at_rest_the_request_thread_waits_for_the_first_setpoint():
+    # The advance run's tail and the plan's topics come after the streaming process handled
+    # the motion's first grid point, not in the milliseconds before it publishes it.
+    with inprocess_rig({'stream_process': True, 'sampling_rate': 250}) as rig:
+        server = rig.server
+        ring = server.stream_process.ring
+        # A start 15 ms ahead (within the 20 ms horizon), so that what follows the hand-over
+        # would come well before the first setpoint.
+        server._start_lead_ns = 15_000_000
+        seen = []
+        for name in ('_running_tail', '_publish_plan'):
+            real = getattr(server, name)
+
+            def recording(*args, real=real, name=name, **kwargs):
+                seen.append((name, ring.handled))
+                return real(*args, **kwargs)
+            setattr(server, name, recording)
+        rig.setpoints.clear()
+        _, started, _, stamps = _small_ptp(rig)
+        k0 = server.grid.index_of(server.grid.seconds(started))
+        assert stamps[0] == started
+        assert [name for name, _ in seen] == ['_running_tail', '_publish_plan']
+        assert all(handled is not None and handled >= k0 for _, handled in seen), (seen, k0)
+        rig.wait_for(lambda: server.is_idle, 10.0)
+
+
+@pytest.mark.timeout(90)
 def test_a_lin_at_1_khz_streams_interpolated_setpoints_on_its_line():
     """IK at 250 Hz, quintic between: every setpoint on the wire within 1e-6 m of the line."""
     with process_rig({'sampling_rate': 1000}) as rig:

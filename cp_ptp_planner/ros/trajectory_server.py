@@ -734,7 +734,8 @@ class TrajectoryServer(Node):
                     start = now_start    # stopped or resynced meanwhile: plan again
                     continue
                 ex = self._executor
-                self._submit(ex, motion, busy)
+                first_out = not busy and not ex.is_held
+                t_start = self._submit(ex, motion, busy)
                 if not busy:
                     # The horizon's slots now (the first one is in the ring already), not
                     # when the stream thread gets the lock and the GIL: the next ones are
@@ -749,6 +750,8 @@ class TrajectoryServer(Node):
                 self._tail = None       # this request's, below
                 self._accepted(plan, rid, kind, source, 'queue' if busy else 'start', stamp,
                                **extra)
+            if first_out:
+                self._await_first_setpoint(t_start)
             # What an advance run of the next request needs (its planning waits for this
             # one): after the hand-over, not between the plan and the first setpoint.
             tail = self._running_tail(now_items, plan, start, rid, handed_over=True)
@@ -865,6 +868,29 @@ class TrajectoryServer(Node):
             time.sleep(grid.period * 0.1)
         verdict = ring.verdict(k0)
         return verdict is not None and verdict[0] == PUBLISHED
+
+    def _await_first_setpoint(self, t_start):
+        """Wait, without the lock, until the streaming process handled a motion's first point.
+
+        A motion from rest, handed over for ``t_start``: what the request thread does next
+        (the advance run's tail, the plan's topics: about a millisecond of CPU) then does
+        not compete with the first setpoint's publishing and delivery for a core. At most
+        :data:`FIRST_SLOT_WAIT` past that grid point's deadline; at once without a
+        streaming process.
+        """
+        process = self.stream_process
+        if process is None:
+            return
+        grid = self.grid
+        k0 = grid.index_of(t_start)
+        deadline_ns = grid.stamp_ns(k0)
+        give_up_ns = deadline_ns + int(FIRST_SLOT_WAIT * 1e9)
+        ring = process.ring
+        while ring.handled is None or ring.handled < k0:
+            now_ns = self.get_clock().now().nanoseconds
+            if now_ns > give_up_ns or not process.is_alive():
+                return
+            time.sleep(max(deadline_ns - now_ns, 0) * 1e-9 + 2e-4)
 
     def _running_tail(self, items, plan, start, rid, handed_over=False):
         """Return what an advance run needs of a request (its last item), or ``None``.
