@@ -27,6 +27,12 @@ from cp_ptp_planner.ros import conversions
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 
+def stamp_ns_of(text):
+    """A status's ``stamp`` value in integer nanoseconds."""
+    sec, nanosec = conversions.stamp_from_text(text)
+    return sec * 1_000_000_000 + nanosec
+
+
 @pytest.fixture(scope='module')
 def rig():
     with process_rig({'ptp.velocity_scaling': 0.5, 'ptp.acceleration_scaling': 0.5}) as rig:
@@ -185,14 +191,21 @@ def test_ptp_pose_lin_circ_spline_end_to_end(clean):
     goal = pin.SE3(start.rotation, p0 + [0.1, 0.0, 0.0])
     msg = PoseArray(poses=[Pose(position=conversions.se3_to_pose(pin.SE3(np.eye(3), via))
                                 .position), conversions.se3_to_pose(goal)])
+    rig.wait_delivered()            # a loaded recorder may still be taking the LIN's
+    rig.setpoints.clear()
     result = rig.send(PoseArray, 'circ', msg)
     assert result.level == DiagnosticStatus.OK, result.message
-    rig.setpoints.clear()
-    rig.wait_event(values_of(result)['request_id'], 'finished')
+    rid = values_of(result)['request_id']
+    rig.wait_event(rid, 'finished')
     assert rig.wait_for(lambda: rig.tcp(rig.q()).isApprox(goal, 1e-5), 10.0)
+    rig.wait_delivered()
+    # The CIRC's own setpoints: its grid times from its start to its end (statuses' stamps).
+    first, last = (stamp_ns_of(rig.wait_event(rid, event)['stamp'])
+                   for event in ('started', 'finished'))
+    circ = [m for m in rig.setpoints.messages if first <= stamp_ns(m) <= last + 1000]
+    assert len(circ) > 10
     center = p0 + [0.05, 0.0, 0.0]
-    tcp = rig.robot.fk_batch(np.array([m.points[0].positions
-                                       for m in rig.setpoints.messages]))[0]
+    tcp = rig.robot.fk_batch(np.array([m.points[0].positions for m in circ]))[0]
     assert np.max(np.abs(np.linalg.norm(tcp - center, axis=1) - 0.05)) < 2e-4
     # Spline through three points.
     p1 = rig.tcp(rig.q()).translation
