@@ -7,7 +7,7 @@ import pytest
 
 from cp_ptp_planner.core.cartesian import CartesianLimits, plan_lin
 from cp_ptp_planner.core.errors import InvalidInputError, JointLimitError
-from cp_ptp_planner.core.executor import compute_warp, Motion, MotionExecutor
+from cp_ptp_planner.core.executor import compute_warp, Motion, MotionExecutor, within_limits
 from cp_ptp_planner.core.joint_path import to_joint_trajectory
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.ptp import plan_ptp
@@ -736,3 +736,46 @@ def test_random_request_sequences_keep_every_invariant(ops, sync):
     started = [e.request_id for e in events if e.kind == 'started']
     ended = [e.request_id for e in events if e.kind in ('finished', 'stopped')]
     assert started == ended                 # every started motion ended, in order
+
+
+_SPECIAL = st.sampled_from([0.0, -0.0, 1e-300, -1e-300, 1e308, -1e308, float('nan'),
+                            float('inf'), -float('inf')])
+_VALUE = st.one_of(st.floats(-4.0, 4.0), _SPECIAL)
+
+
+@settings(max_examples=300)
+@given(st.lists(st.tuples(_VALUE, _VALUE, _VALUE), min_size=1, max_size=7),
+       st.sampled_from([0.0, 1e-9, 2e-9, 1e-6]))
+def test_within_limits_is_the_guard_written_as_numpy(values, edge):
+    # The publish guard against the same tests written out with numpy, with values drawn
+    # onto and just past the bounds (positions within 1e-9 rad, velocities within 1e-6).
+    n = len(values)
+    lower, upper = -np.linspace(1.0, 3.0, n), np.linspace(1.5, 2.5, n)
+    vmax = np.linspace(0.5, 3.0, n)
+    q, qd, qdd = (np.array(column, dtype=float) for column in zip(*values))
+    q[::2] = np.where(np.isfinite(q[::2]) & (q[::2] > 0.0), upper[::2] + edge, q[::2])
+    qd[1::2] = np.where(np.isfinite(qd[1::2]), vmax[1::2] * (1 + edge), qd[1::2])
+    with np.errstate(invalid='ignore'):
+        expected = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+                        and np.all(np.isfinite(qdd)) and np.all(q >= lower - 1e-9)
+                        and np.all(q <= upper + 1e-9)
+                        and np.all(np.abs(qd) <= vmax * (1 + 1e-6)))
+    assert within_limits(q, qd, qdd, lower, upper, vmax) is expected
+
+
+def test_within_limits_refuses_each_kind_of_bad_setpoint():
+    lower, upper, vmax = np.full(3, -1.0), np.full(3, 1.0), np.full(3, 2.0)
+    good = (np.array([0.5, -1.0 - 0.5e-9, 1.0]), np.array([2.0 * (1 + 0.9e-6), -1.0, 0.0]),
+            np.zeros(3))
+    assert within_limits(*good, lower, upper, vmax)
+    for which, index, value in ((0, 1, -1.0 - 2e-9), (0, 2, 1.0 + 2e-9), (0, 0, np.nan),
+                                (1, 0, 2.0 * (1 + 2e-6)), (1, 1, -2.0 * (1 + 2e-6)),
+                                (1, 2, np.nan), (2, 0, np.inf), (2, 1, np.nan)):
+        bad = [a.copy() for a in good]
+        bad[which][index] = value
+        assert not within_limits(*bad, lower, upper, vmax), (which, index, value)
+    # a row of another view (every other element): the same answer
+    wide = np.zeros((3, 2))
+    wide[:, 0] = good[0]
+    assert within_limits(wide[:, 0], good[1], good[2], lower, upper, vmax)
+    assert not within_limits(good[0][:2], good[1], good[2], lower, upper, vmax)

@@ -527,3 +527,62 @@ def test_status_msg():
     assert cv.status_msg('ok', 'n', 'm').level == DiagnosticStatus.OK
     with pytest.raises(InvalidInputError, match="unknown diagnostic level 'FATAL'"):
         cv.status_msg('FATAL', 'n', 'm')
+
+
+def _counting_deserializer(monkeypatch):
+    calls = []
+    real = cv.deserialize_message
+
+    def counted(data, msg_type):
+        calls.append(msg_type)
+        return real(data, msg_type)
+    monkeypatch.setattr(cv, 'deserialize_message', counted)
+    return calls
+
+
+def test_joint_state_reader_cdr_reads_a_moving_arm_without_deserializing(monkeypatch):
+    reader = cv.JointStateReader(NAMES)
+    calls = _counting_deserializer(monkeypatch)
+    moving = JointState(name=['c', 'a', 'b', 'finger'], position=[3.0, 1.0, 2.0, 0.0],
+                        velocity=[0.1] * 4)
+    moving.header.frame_id = 'base'
+    q, repeated = _cdr_expect_same(reader, _stamped(moving, 1, 0))
+    assert q.tolist() == [1.0, 2.0, 3.0] and not repeated
+    seen = len(calls)
+    for k in range(1, 6):       # new positions, velocities and stamps: read in place
+        moving.position = [3.0 + k, 1.0 - k, 2.0 * k, float('nan')]
+        moving.velocity = [0.1 * k] * 4
+        got, repeated = reader.positions_cdr(_stamped(moving, 1, k))
+        assert got.tolist() == [1.0 - k, 2.0 * k, 3.0 + k] and not repeated
+    assert len(calls) == seen         # nothing deserialized by the reader
+    # a non-finite planned position, a new frame or new names: deserialized, as before
+    for change, error in ((lambda m: setattr(m, 'position', [float('inf'), 1.0, 2.0, 0.0]),
+                           'must be finite'),
+                          (lambda m: setattr(m.header, 'frame_id', 'world'), None),
+                          (lambda m: setattr(m, 'name', ['a', 'c', 'b', 'finger']), None)):
+        change(moving)
+        before = len(calls)
+        got, _ = _cdr_expect_same(reader, _stamped(moving, 2, 0))
+        assert len(calls) == before + 1       # the reader deserialized it
+        assert (got is None) == (error is not None)
+        moving.position = [3.0, 1.0, 2.0, 0.0]
+        _cdr_expect_same(reader, _stamped(moving, 3, 0))
+
+
+@settings(max_examples=80)
+@given(st.text(max_size=9), st.permutations(['a', 'b', 'c', 'wrist_extra_joint']),
+       st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=4,
+                max_size=4), st.lists(st.floats(allow_nan=False, allow_infinity=False),
+                                      min_size=4, max_size=4),
+       st.sampled_from([0, 4]))
+def test_joint_state_reader_cdr_finds_the_positions_of_any_frame_and_names(
+        frame, names, first, second, efforts):
+    # Frame and name lengths move the positions' offset and its alignment padding.
+    reader = cv.JointStateReader(NAMES)
+    msg = JointState(name=list(names), position=list(first), effort=[0.5] * efforts)
+    msg.header.frame_id = frame
+    _cdr_expect_same(reader, _stamped(msg, 1, 0))
+    msg.position = list(second)
+    q, repeated = _cdr_expect_same(reader, _stamped(msg, 1, 1))
+    assert not repeated or list(second) == list(first)
+    assert reader._layout is not None

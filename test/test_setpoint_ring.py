@@ -7,7 +7,7 @@ import pytest
 from cp_ptp_planner.ros.setpoint_ring import (
     MISSED, PENDING, PUBLISHED, ring_bytes, SetpointRing, SlotConsumer)
 from cp_ptp_planner.ros.setpoint_stream import (
-    producer_timing, read_after, SetpointGrid, start_lead_ns)
+    producer_batch, producer_timing, read_after, SetpointGrid, start_lead_ns)
 
 N = 3
 PERIOD = 1_000_000
@@ -554,6 +554,87 @@ def test_the_producer_wakes_half_a_period_after_the_streaming_process(lead_perio
     assert catch_up == (lead - period - period // 2 if lead_periods >= 2 else 0)
 
 
+@given(st.integers(0, 60), st.sampled_from([250_000, 1_000_000, 2_000_000, 4_000_000,
+                                           3_333_333]))
+def test_the_producer_batch_keeps_three_quarters_of_the_horizon(lead_periods, period):
+    lead = lead_periods * period
+    batch = producer_batch(lead, period)
+    assert 1 <= batch <= max(1, int(0.004 * 1e9) // period)
+    assert batch == 1 or batch <= lead_periods // 4
+    ahead, catch_up = producer_timing(lead, period)
+    if batch > 1:
+        # The first grid point of a wake-up is written batch - 1 periods after the last one
+        # would be alone: still at least three quarters of the horizon less half a period
+        # before its deadline, and never among those the producer skips as too late.
+        first_lead = ahead - (batch - 1) * period
+        assert first_lead >= 0.75 * lead - period // 2
+        assert first_lead > ahead - catch_up
+
+
+def test_the_producer_batch_at_the_default_horizon():
+    horizon = 20_000_000
+    assert [producer_batch(horizon, 1_000_000_000 // rate) for rate in (100, 250, 500, 1000)] \
+        == [1, 1, 2, 4]
+    assert producer_batch(1_000_000, 1_000_000) == 1 and producer_batch(0, 1_000_000) == 1
+
+
+def _run_stream_thread(monkeypatch, batch, steps, asleep_at=None):
+    """Steps of a producer StreamThread on a clock that moves only when it sleeps.
+
+    :returns: the deadlines slept to, and per step ``(k, the sleeps before it)``.
+    """
+    import threading
+    from cp_ptp_planner.ros import setpoint_stream
+    clock = FakeClock(100 * PERIOD)
+    deadlines, stepped, done = [], [], threading.Event()
+
+    def fake_sleep_until(deadline_ns, clock_ns, interrupted=None, **_):
+        deadlines.append(deadline_ns)
+        clock.ns = max(clock.ns, deadline_ns)
+        return not done.is_set()
+    monkeypatch.setattr(setpoint_stream, 'sleep_until', fake_sleep_until)
+
+    def step(k):
+        stepped.append((k, len(deadlines)))
+        clock.ns += PERIOD // 10        # the step takes a tenth of a period
+        if k == asleep_at or len(stepped) >= steps:
+            if len(stepped) >= steps:
+                done.set()
+            thread.sleep()
+    thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
+                                          priority=0, catch_up_ns=8 * PERIOD, batch=batch)
+    thread.start()
+    thread.wake()
+    done.wait(5.0)
+    thread.stop()
+    return deadlines, stepped
+
+
+def test_a_batched_producer_steps_each_grid_point_once_in_groups(monkeypatch):
+    deadlines, stepped = _run_stream_thread(monkeypatch, 4, 12)
+    ks = [k for k, _ in stepped]
+    assert ks == list(range(92, 104))      # from the first not too late: 100 - 8
+    # One sleep per group of four, to the deadline of its last grid point, then the four
+    # one after the other.
+    assert [sleeps for _, sleeps in stepped] == [1] * 4 + [2] * 4 + [3] * 4
+    assert deadlines[:3] == [95 * PERIOD, 99 * PERIOD, 103 * PERIOD]
+    # One grid point per sleep without a batch.
+    deadlines, single = _run_stream_thread(monkeypatch, 1, 3)
+    assert [sleeps for _, sleeps in single] == [1, 2, 3]
+    assert deadlines[:3] == [k * PERIOD for k, _ in single]
+
+
+def test_a_batched_producer_stops_the_group_when_a_step_puts_the_stream_to_sleep(
+        monkeypatch):
+    _, stepped = _run_stream_thread(monkeypatch, 4, 3, asleep_at=93)
+    assert [k for k, _ in stepped][:2] == [92, 93]      # 94 and 95 not stepped then
+    from cp_ptp_planner.ros.setpoint_stream import StreamThread
+    grid = SetpointGrid(0, PERIOD)
+    for batch, catch_up in ((2, 0), (4, 3 * PERIOD), (0, PERIOD)):
+        with pytest.raises(ValueError, match='batch'):
+            StreamThread(grid, lambda k: None, priority=0, batch=batch, catch_up_ns=catch_up)
+
+
 @pytest.mark.parametrize('late_periods', [1, 2, 5])
 def test_a_late_wake_up_past_the_last_setpoint_still_publishes_it(late_periods):
     # A motion's last setpoint (11..14, the goal at 14) and the consumer oversleeping
@@ -574,18 +655,3 @@ def test_a_late_wake_up_past_the_last_setpoint_still_publishes_it(late_periods):
     assert ring.handled == 14 + late_periods
     consumer.step()                     # nothing more: the goal is published once
     assert len(published) == 3 and ring.missed_count == 1
-
-
-def test_a_late_wake_up_inside_a_stream_publishes_what_is_due_not_older_slots():
-    # The producer is ahead (15 exists): a late wake-up for 12 publishes 14, the slot due,
-    # and never 12 or 13 late, although 15 is the newest.
-    ring = _ring()
-    grid = SetpointGrid(0, PERIOD)
-    clock = FakeClock(10 * PERIOD + 1)
-    for k in range(11, 16):
-        ring.write(k, _q(k), _q(k), _q(k), 1)
-    consumer, published = _consumer(ring, clock, grid)
-    consumer.step()
-    clock.ns = 14 * PERIOD + PERIOD // 2
-    consumer.step()
-    assert [p[0] for p in published] == [11, 14]

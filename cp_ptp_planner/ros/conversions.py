@@ -406,6 +406,9 @@ class JointStateReader:
         self._order = None
         self._last_cdr = None       # bytes of the last message read by positions_cdr
         self._last_q = None         # ... and its positions
+        # (offset of its positions, its bytes from the stamp's end to there, their count): a
+        # message with the same bytes up to its positions names the same joints
+        self._layout = None
 
     def positions(self, msg):
         """Return the planned joints' positions of ``msg``, ``(n,)``, in planner order.
@@ -432,9 +435,14 @@ class JointStateReader:
         before, but for the stamp (bytes 4-11, right after the 4-byte CDR header), it is the
         same content: the positions of that message are returned as they are (the same
         array, not to be changed) with ``repeated`` ``True``, and nothing is deserialized.
-        Any other message (a byte of its content differs, or only its CDR padding, which
-        writers need not clear; a message read with :meth:`positions` in between; the one
-        before was rejected) is deserialized and read in full, ``repeated`` ``False``.
+        A moving arm's message has the bytes of the one before up to its positions (the
+        same frame and joint names): its positions are read from their place in the bytes
+        (:func:`_joint_state_layout`, worked out and checked on the last message
+        deserialized), ``repeated`` ``False``: about 5 us instead of 0.1-0.2 ms for
+        ``deserialize_message`` at 250 Hz while the arm moves. Any other message (another
+        length, frame or names; a message read with :meth:`positions` in between; the one
+        before was rejected; a planned position not finite, for its error) is deserialized
+        and read in full, ``repeated`` ``False``.
 
         :param data: the serialized message (with its encapsulation header), as a raw
             subscription takes it.
@@ -443,18 +451,73 @@ class JointStateReader:
             too).
         """
         last = self._last_cdr
-        if last is not None and len(data) == len(last) and data[12:] == last[12:] \
-                and data[:4] == last[:4]:
-            return self._last_q, True
+        if last is not None and len(data) == len(last) and data[:4] == last[:4]:
+            if data[12:] == last[12:]:
+                return self._last_q, True
+            layout = self._layout
+            if layout is not None and data[12:layout[0]] == layout[1]:
+                # A moving arm: the same header, frame and names, new positions. They are
+                # read where the message before had them; a non-finite one goes the long
+                # way, for its error.
+                q = np.frombuffer(data, '<f8', layout[2], layout[0])[self._order]
+                if math.isfinite(sum(q.tolist())):
+                    self._last_cdr, self._last_q = bytes(data), q
+                    return q, False
         try:
             msg = deserialize_message(data, JointState)
         except Exception as err:  # noqa: B902  rclpy raises a plain exception for bad bytes
-            self._last_cdr = None
+            self._last_cdr = self._layout = None
             raise InvalidInputError(f'joint state: cannot deserialize the message ({err})') \
                 from err
-        q = self.positions(msg)
+        try:
+            q = self.positions(msg)
+        except InvalidInputError:
+            self._layout = None
+            raise
         self._last_cdr, self._last_q = bytes(data), q
+        self._layout = _joint_state_layout(data, msg)
         return q, False
+
+
+def _joint_state_layout(data, msg):
+    """Where the positions of a serialized ``JointState`` are, or ``None``.
+
+    ``(offset, prefix, count)``: the offset of its first position in ``data``, the bytes
+    from the end of the stamp to there (frame, names, the positions' count) and that
+    count. Another message of the same publisher
+    with those bytes alike names the same joints in the same order, and has its positions
+    at the same offset (CDR aligns each field by its offset from the encapsulation header
+    on). Little-endian CDR only (what the wheels write); the offset is checked against the
+    deserialized ``msg`` (its positions read there must be the message's, bit for bit), so
+    a layout this does not understand gives ``None`` and every message is deserialized.
+    """
+    if len(data) < 12 or data[:2] != b'\x00\x01':
+        return None
+
+    def aligned(offset, size):      # offsets count from byte 4, after the header
+        return 4 + -(-(offset - 4) // size) * size
+    try:
+        offset = 12                                     # header.stamp: 8 bytes
+        length, = struct.unpack_from('<I', data, offset)        # frame_id
+        offset += 4 + length
+        offset = aligned(offset, 4)
+        count, = struct.unpack_from('<I', data, offset)         # name
+        offset += 4
+        for _ in range(count):
+            offset = aligned(offset, 4)
+            length, = struct.unpack_from('<I', data, offset)
+            offset += 4 + length
+        offset = aligned(offset, 4)
+        n, = struct.unpack_from('<I', data, offset)             # position
+        offset = aligned(offset + 4, 8)
+        if n != len(msg.position) or n != count or offset + 8 * n > len(data):
+            return None
+        read = np.frombuffer(data, '<f8', n, offset)
+    except struct.error:
+        return None
+    if read.tobytes() != np.asarray(msg.position, dtype='<f8').tobytes():
+        return None
+    return offset, bytes(data[12:offset]), n
 
 
 def cdr_stamp(data):

@@ -21,8 +21,6 @@ import os
 import threading
 import time
 
-import numpy as np
-
 #: ``prctl`` option: timer slack of the calling thread, in ns.
 _PR_SET_TIMERSLACK = 29
 #: Real-time priority of the stream thread (SCHED_FIFO) where the process may set it.
@@ -33,6 +31,9 @@ LATE_FRACTION = 0.75
 #: (s) after the node clock: the time the hand-over has to write its first slot before the
 #: streaming process's wake-up for it (see :func:`start_lead_ns`, :func:`read_after`).
 START_MARGIN = 0.00175
+#: Streaming process: the producer thread steps the grid points of about this long (s)
+#: per wake-up (see :func:`producer_batch`).
+PRODUCER_BATCH_SPAN = 0.004
 
 
 class SetpointGrid:
@@ -236,16 +237,28 @@ def producer_timing(lead_ns, period_ns):
     return ahead_ns, max(ahead_ns - period_ns, 0)
 
 
-def within_limits(q, qd, qdd, lower, upper, max_velocity):
-    """Tell whether a setpoint may be published: finite, inside the position limits.
+def producer_batch(lead_ns, period_ns, span=PRODUCER_BATCH_SPAN):
+    """How many grid points the producer thread steps per wake-up.
 
-    The publish guard of the stream (the planner checked every sample already; this is the
-    last line of defence): no NaN or Inf, positions inside ``[lower, upper]`` (1e-9 rad
-    slack), velocities within ``max_velocity`` (relative 1e-6).
+    Every wake-up of a thread costs more than the step itself: after sleeping, its code and
+    data are out of the caches (measured in the server at 1 kHz on a 2-core machine: about
+    0.2 ms of CPU for the first grid point of a wake-up, 0.03-0.06 ms for each one right
+    after it), and it takes a core from the subscribers' receive threads each time. So the
+    producer wakes once per ``span`` of grid points and steps them one after the other; it
+    sleeps until the last of them is one horizon (less half a period) ahead, so the first
+    one is written ``batch - 1`` periods later than with one grid point per wake-up, still
+    well before its deadline: at most a quarter of the horizon is given up. What a command
+    changes is unaffected: stop, hold, override and replace act from the first grid point
+    not produced yet and produce the ones before it first (``_produce_before``).
+
+    :param lead_ns: the horizon, ns (whole periods).
+    :param period_ns: the sampling period, ns.
+    :param span: s, the time the grid points of one wake-up span.
+    :returns: ``max(1, min(span // period, horizon periods // 4))``: 4 at 1 kHz with the
+        default 20 ms horizon, 2 at 500 Hz, 1 at 250 Hz.
     """
-    return bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
-                and np.all(q >= lower - 1e-9) and np.all(q <= upper + 1e-9)
-                and np.all(np.abs(qd) <= max_velocity * (1 + 1e-6)))
+    by_span = int(round(span * 1e9)) // int(period_ns)
+    return max(1, min(by_span, int(lead_ns) // int(period_ns) // 4))
 
 
 def realtime_refusal(priority, error):
@@ -320,12 +333,25 @@ class StreamThread:
     :param catch_up_ns: 0: a wake-up later than 3/4 period goes on with the grid point due;
         otherwise grid points are stepped late, one after the other, and only those more
         than this late are skipped (a producer ahead of a streaming process).
+    :param batch: grid points stepped per wake-up (a producer with ``catch_up_ns``: see
+        :func:`producer_batch`): the thread sleeps until the last of them is due and steps
+        them one after the other, until ``step`` puts the stream to sleep.
+    :raises ValueError: ``batch`` below 1, or above 1 without a ``catch_up_ns`` longer than
+        ``batch - 1`` periods (a thread that publishes itself steps each grid point at its
+        own deadline).
     """
 
     def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
-                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0):
+                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1):
         self.grid = grid
         self._catch_up_ns = int(catch_up_ns)
+        self._batch = int(batch)
+        if self._batch < 1 or (self._batch > 1 and (self._batch - 1) * grid.period_ns
+                               >= self._catch_up_ns):
+            raise ValueError(
+                f'batch {batch}: must be 1, or more with a catch_up_ns above batch - 1 '
+                f'periods ({(self._batch - 1) * grid.period_ns} ns; got catch_up_ns '
+                f'{catch_up_ns}), so the first grid point of a wake-up is never skipped')
         self._step = step
         self._clock_ns = clock_ns
         self._on_error = on_error
@@ -390,19 +416,24 @@ class StreamThread:
                 if self._last_k is not None:
                     k = max(k, self._last_k + 1)
                 running = True
-            if not sleep_until(grid.stamp_ns(k), self._clock_ns,
+            last = k + self._batch - 1
+            if not sleep_until(grid.stamp_ns(last), self._clock_ns,
                                interrupted=self._stopping.is_set) or self._stopping.is_set():
                 return
             if self._catch_up_ns:
                 # Later than the catch-up: go on with the first grid point not yet too late.
                 k = max(k, grid.next_index(self._clock_ns() - self._catch_up_ns))
+                last = max(last, k)
             else:
                 # Late by more than 3/4 period: go on with the grid point due now.
-                k = max(k, grid.due_index(self._clock_ns()))
-            self._last_k = k
-            try:
-                self._step(k)
-            except Exception:  # noqa: B902  the stream must survive; reported by on_error
-                if self._on_error is None:
-                    raise
-                self._on_error()
+                k = last = max(k, grid.due_index(self._clock_ns()))
+            for j in range(k, last + 1):
+                if j > k and (not self._awake.is_set() or self._stopping.is_set()):
+                    break       # the step put the stream to sleep: nothing moves
+                self._last_k = j
+                try:
+                    self._step(j)
+                except Exception:  # noqa: B902  the stream must survive; reported by on_error
+                    if self._on_error is None:
+                        raise
+                    self._on_error()

@@ -79,7 +79,7 @@ from visualization_msgs.msg import MarkerArray
 from cp_ptp_planner.core import advance
 from cp_ptp_planner.core.blending import SequenceItem
 from cp_ptp_planner.core.errors import CollisionError, PlanningError
-from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor
+from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor, within_limits
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
@@ -89,8 +89,8 @@ from cp_ptp_planner.ros.node_main import (run_node, SubscriptionDispatcher,
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, producer_timing, read_after, realtime_refusal, request_priority_refusal,
-    SetpointGrid, start_lead_ns, StreamThread, within_limits)
+    MissedPeriods, producer_batch, producer_timing, read_after, realtime_refusal,
+    request_priority_refusal, SetpointGrid, start_lead_ns, StreamThread)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -302,7 +302,8 @@ class TrajectoryServer(Node):
 
         # The grid of setpoint times: t0 + k * period of the node clock. The stream thread
         # runs only while something moves and sleeps to each grid point's deadline.
-        now_ns = self.get_clock().now().nanoseconds
+        self._clock_handle = self.get_clock().handle
+        now_ns = self._clock_ns()
         self._t0_ns = now_ns - self.period_ns // 2
         self.grid = SetpointGrid(self._t0_ns, self.period_ns)
         if settings.initial_state == 'home':
@@ -327,10 +328,10 @@ class TrajectoryServer(Node):
             # The producer: a horizon ahead, half a period after the streaming process.
             ahead_ns, catch_up_ns = producer_timing(self._lead_ns, self.period_ns)
             self._stream = StreamThread(
-                self.grid, self._stream_step,
-                clock_ns=lambda: self.get_clock().now().nanoseconds + ahead_ns,
+                self.grid, self._stream_step, clock_ns=lambda: self._clock_ns() + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
-                catch_up_ns=catch_up_ns, priority=settings.stream_priority).start()
+                catch_up_ns=catch_up_ns, priority=settings.stream_priority,
+                batch=producer_batch(self._lead_ns, self.period_ns)).start()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
@@ -414,12 +415,18 @@ class TrajectoryServer(Node):
 
     # ----------------------------------------------------------------- time
 
+    def _clock_ns(self):
+        """Return the node clock in ns (``get_clock().now().nanoseconds``, no Time built)."""
+        handle = self._clock_handle
+        with handle:
+            return handle.get_now().nanoseconds
+
     def _now(self):
         """Executor seconds (since the grid anchor) of the setpoint being produced now.
 
         The node clock, plus the horizon when a streaming process publishes the setpoints.
         """
-        return (self.get_clock().now().nanoseconds + self._lead_ns - self._t0_ns) * 1e-9
+        return (self._clock_ns() + self._lead_ns - self._t0_ns) * 1e-9
 
     def _grid_after(self, t):
         """First grid time at or after executor time ``t`` (setpoints live on the grid)."""
@@ -438,7 +445,7 @@ class TrajectoryServer(Node):
         """
         ex = self._executor
         if from_rest and self.stream_process is not None:
-            now_ns = self.get_clock().now().nanoseconds + self._start_lead_ns
+            now_ns = self._clock_ns() + self._start_lead_ns
             t = (now_ns - self._t0_ns) * 1e-9
             k = int(np.ceil(max(t, ex.time) / self.period - 1e-9))
             if self._last_k is not None:
@@ -461,7 +468,7 @@ class TrajectoryServer(Node):
         """
         if self.stream_process is None or not (self._stream_on or force):
             return
-        first = self.grid.next_index(self.get_clock().now().nanoseconds + self.period_ns)
+        first = self.grid.next_index(self._clock_ns() + self.period_ns)
         if self._last_k is not None:
             first = max(first, self._last_k + 1)
         for k in range(first, self.grid.index_of(t)):
@@ -849,7 +856,7 @@ class TrajectoryServer(Node):
         marks = self._stream_marks()
         # The grid points before k0 were produced before the submit (_request_time), if the
         # stream ran; at rest they are the rest state, nothing to write.
-        in_time = grid.next_index(self.get_clock().now().nanoseconds) <= k0
+        in_time = grid.next_index(self._clock_ns()) <= k0
         if in_time:
             publish, _, events, pending_done = self._produce(k0)
             if publish is None or self._first_slot_seen(k0):
@@ -876,12 +883,12 @@ class TrajectoryServer(Node):
         process = self.stream_process
         ring = process.ring
         handled = ring.handled      # before the clock: see read_after
-        if read_after(grid, k0, handled, self.get_clock().now().nanoseconds):
+        if read_after(grid, k0, handled, self._clock_ns()):
             return True
         process.warm(WARM_TIME)     # stepping its grid (not waiting on its pipe)
         give_up_ns = grid.stamp_ns(k0) + int(FIRST_SLOT_WAIT * 1e9)
         while ring.handled is None or ring.handled < k0:
-            if self.get_clock().now().nanoseconds > give_up_ns or not process.is_alive():
+            if self._clock_ns() > give_up_ns or not process.is_alive():
                 return True
             time.sleep(grid.period * 0.1)
         verdict = ring.verdict(k0)
@@ -905,7 +912,7 @@ class TrajectoryServer(Node):
         give_up_ns = deadline_ns + int(FIRST_SLOT_WAIT * 1e9)
         ring = process.ring
         while ring.handled is None or ring.handled < k0:
-            now_ns = self.get_clock().now().nanoseconds
+            now_ns = self._clock_ns()
             if now_ns > give_up_ns or not process.is_alive():
                 return
             time.sleep(max(deadline_ns - now_ns, 0) * 1e-9 + 2e-4)
