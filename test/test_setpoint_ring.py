@@ -655,3 +655,67 @@ def test_a_late_wake_up_past_the_last_setpoint_still_publishes_it(late_periods):
     assert ring.handled == 14 + late_periods
     consumer.step()                     # nothing more: the goal is published once
     assert len(published) == 3 and ring.missed_count == 1
+
+
+def _kernel_at_least(major, minor):
+    import os
+    import re
+    found = re.match(r'(\d+)\.(\d+)', os.uname().release)
+    return found is not None and (int(found[1]), int(found[2])) >= (major, minor)
+
+
+def test_the_fair_slice_is_asked_for_threads_at_normal_scheduling_only():
+    import ctypes
+    import os
+    import threading
+    from cp_ptp_planner.ros import setpoint_stream
+    if setpoint_stream._SCHED_ATTR_CALLS.get(os.uname().machine) is None:
+        pytest.skip('no sched_setattr number for this machine')
+    libc = ctypes.CDLL(None, use_errno=True)
+    get_call = setpoint_stream._SCHED_ATTR_CALLS[os.uname().machine][1]
+
+    def attributes(tid):
+        buffer = ctypes.create_string_buffer(setpoint_stream._SCHED_ATTR.size)
+        assert libc.syscall(get_call, tid, buffer, len(buffer), 0) == 0
+        return setpoint_stream._SCHED_ATTR.unpack(buffer.raw)
+    tids, ready, done = {}, threading.Barrier(4), threading.Event()
+
+    def waiting(name, nice):
+        tids[name] = threading.get_native_id()
+        if nice:
+            os.setpriority(os.PRIO_PROCESS, tids[name], nice)
+        ready.wait()
+        done.wait()
+    threads = [threading.Thread(target=waiting, args=(name, nice), daemon=True)
+               for name, nice in (('plain', 0), ('nice', 5), ('fifo', 0))]
+    for thread in threads:
+        thread.start()
+    ready.wait()
+    try:
+        realtime = setpoint_stream.set_realtime(20, tids['fifo']) is None
+        before = {name: attributes(tid) for name, tid in tids.items()}
+        count, error = setpoint_stream.set_fair_slice(250_000, list(tids.values()))
+        after = {name: attributes(tid) for name, tid in tids.items()}
+    finally:
+        done.set()
+        for thread in threads:
+            thread.join()
+    assert error is None and count == (2 if realtime else 3)
+    policy, nice, runtime = 1, 3, 5
+    if realtime:        # a SCHED_FIFO thread keeps its attributes
+        assert after['fifo'] == before['fifo'] and after['fifo'][policy] == os.SCHED_FIFO
+    for name, niceness in (('plain', 0), ('nice', 5)):
+        assert after[name][policy] == os.SCHED_OTHER and after[name][nice] == niceness
+        if _kernel_at_least(6, 12):     # the slice of the fair scheduler (EEVDF), as asked
+            assert after[name][runtime] == 250_000
+    assert setpoint_stream.set_fair_slice(0) == (0, None)
+
+
+def test_the_fair_slice_comes_from_the_environment_in_microseconds():
+    from cp_ptp_planner.ros.setpoint_stream import fair_slice_from_environment, FAIR_SLICE
+    assert fair_slice_from_environment({}) == round(FAIR_SLICE * 1e9) == 100_000
+    assert fair_slice_from_environment({'CP_PTP_CPU_SLICE_US': '250'}) == 250_000
+    assert fair_slice_from_environment({'CP_PTP_CPU_SLICE_US': '0'}) == 0
+    for bad in ('-1', 'fast', 'nan', 'inf'):
+        with pytest.raises(ValueError, match='give the slice in microseconds, e.g. 100'):
+            fair_slice_from_environment({'CP_PTP_CPU_SLICE_US': bad})
