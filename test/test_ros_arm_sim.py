@@ -544,7 +544,7 @@ class _Intake:
     Without ``use_sim_time`` the ``joint_trajectory`` messages wait in the queue of the
     node's intake node until a publication step takes them: the test runs the steps
     (``step()``), so it knows which messages one step took. ``taken`` lists
-    ``(step, received seconds, data)`` of every message handed to ``_take_trajectory``.
+    ``(step, received seconds, data)`` of every message handed to ``_take_messages``.
     """
 
     def __init__(self, ros, params=None):
@@ -562,12 +562,12 @@ class _Intake:
         assert ros.wait_for_subscribers(self.pub, count=2, timeout=10.0)
         self.steps = 0
         self.taken = []
-        original = self.node._take_trajectory
+        original = self.node._take_messages
 
-        def take(data, received):
-            self.taken.append((self.steps, received, data))
-            original(data, received)
-        self.node._take_trajectory = take
+        def take(messages):
+            self.taken.extend((self.steps, received, data) for data, received in messages)
+            original(messages)
+        self.node._take_messages = take
 
     def publish(self, messages):
         """Publish ``messages`` and wait until the echo has them all."""

@@ -966,25 +966,26 @@ class Arm:
         self.node.status_pub = _Spy()
         self.delivered = 0
         self.escaped = []
-        # The publication step takes each queued message and hands it to _take_trajectory
-        # (the subscription is on the node's intake node, which no executor spins).
+        # The publication step takes the queued messages and hands them to _take_messages
+        # (the subscription is on the node's intake node, which no executor spins); the
+        # test publishes one message at a time, so each call handles one.
         assert self.node.intake_node is not None
-        original = self.node._take_trajectory
+        original = self.node._take_messages
 
-        def counted(data, received):
-            # the state right before and after the message is handled, and when that
+        def counted(messages):
+            # the state right before and after the messages are handled, and when that
             # ended: with the node's lock held throughout (the publication step's)
             with self.node.state_lock:
                 before = self.snapshot()
                 try:
-                    original(data, received)
+                    original(messages)
                 except Exception:  # noqa: B902  recorded, then re-raised to the step
                     self.escaped.append(traceback.format_exc())
                     raise
                 finally:
                     self.last = (before, self.snapshot(), self.now())
-                    self.delivered += 1
-        self.node._take_trajectory = counted
+                    self.delivered += len(messages)
+        self.node._take_messages = counted
         self.last = None
         # Pausing the publication step: a no-op callback and a period of an hour. The
         # same for the node's thread timer and for an rclpy timer (use_sim_time), where

@@ -691,3 +691,26 @@ class CollisionScene:
         else:
             message = f'{kind}: at t = {t:.3g} s {what}; {hint}'
         raise CollisionError(message, pair=(a, b), time=t, penetration=depth, q=q.copy())
+
+    # ----------------------------------------------------------------- certificates
+
+    def certificate(self, q):
+        """A distance certificate at ``q``: every pair's distance less the reserve.
+
+        While ``levers @ |q' - q| < margins`` for every checked pair, no pair can touch at
+        ``q'`` nor anywhere on the straight joint-space segment from ``q`` to ``q'``: along
+        it joint ``j`` moves by ``|q'_j - q_j|`` once, and a pair's distance shrinks by at
+        most its lever arms times those amounts (:meth:`_relative_levers`). The
+        :data:`CERTIFICATE_RESERVE` kept back is far above the tolerance of coal's
+        distances.
+
+        :param q: ``(n,)`` configuration.
+        :returns: ``(q copy, margins (pairs,), levers (pairs, n))``, contiguous float
+            arrays; or ``None`` when some pair is within the reserve (or overlapping) at
+            ``q``: then nothing is proven, not even ``q`` free.
+        """
+        q = np.array(q, dtype=float)
+        margins = self.pair_distances(q) - CERTIFICATE_RESERVE
+        if margins.size and not margins.min() > 0.0:
+            return None
+        return q, margins, np.ascontiguousarray(self._pair_levers, dtype=float)

@@ -63,6 +63,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from cp_ptp_planner.core.compiled import kernel
 from cp_ptp_planner.core.errors import InvalidInputError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import MAX_DURATION
@@ -84,6 +85,10 @@ INTAKE_MAX_RATE = 1000
 #: Least time the queue of ``joint_trajectory`` holds at :data:`INTAKE_MAX_RATE`, s: the
 #: longest pause of the publication step (a loaded machine) that loses no message.
 INTAKE_QUEUE_TIME = 1.0
+#: A self-collision certificate that covered fewer setpoints than this is near contact:
+#: the next :data:`_PLAIN_CHECKS` setpoints get the plain collision check instead.
+_SHORT_CERTIFICATE = 4
+_PLAIN_CHECKS = 16
 
 
 def intake_depth(publish_rate):
@@ -107,6 +112,68 @@ def _locked(method):
         with self.state_lock:
             return method(self, *args, **kwargs)
     return run
+
+
+#: No self-collision certificate (levers, configuration, margins) for setpoint_checks.
+_NO_CERTIFICATE = (np.zeros((0, 0)), np.zeros(0), np.zeros(0))
+
+
+@kernel('UniTuple(int64, 2)(float64[:, ::1], float64[:, ::1], boolean[::1], float64[::1], '
+        'float64[::1], float64, float64, float64[::1], float64[::1], float64[::1], '
+        'float64[:, ::1], float64[::1], float64[::1])', error_model='numpy')
+def setpoint_checks(qs, qds, given, stamps, previous_q, previous_stamp, period, lower, upper,
+                    velocity_limit, levers, q_ref, margins):
+    """Check setpoints in order: how many pass the guards, how many a certificate covers.
+
+    The guards of one setpoint ``k``, with the comparisons of ``ArmSim._accept_setpoint``:
+    every position finite and inside ``[lower, upper]`` (the limits with their
+    tolerance), every given velocity finite and ``|qd| <= velocity_limit``, and the step
+    ``|q_k - q_k-1| / dt <= velocity_limit`` with ``dt`` the stamp difference when the
+    stamps increase, else ``period`` (``q_-1``, ``stamp_-1``: ``previous_q``,
+    ``previous_stamp``).
+
+    The certificate (``levers`` ``(pairs, n)``, its configuration ``q_ref`` and ``margins``
+    ``(pairs,)``; an empty ``q_ref`` for none) covers a setpoint when
+    ``sum_j levers[p, j] |q_j - q_ref_j| < margins[p]`` for every pair ``p``: then it is
+    free of self-collision.
+
+    :param qs: ``(m, n)`` positions.
+    :param qds: ``(m, n)`` velocities where ``given`` (anything of ``(m, *)`` otherwise).
+    :param given: ``(m,)``, the setpoints that give velocities.
+    :param stamps: ``(m,)`` seconds.
+    :returns: ``(passed, covered)``: the index of the first setpoint that fails a guard
+        (``m`` when none does), and how many of the setpoints before it, from the first
+        on, the certificate covers without a gap.
+    """
+    m, n = qs.shape
+    passed = m
+    for k in range(m):
+        before = previous_q if k == 0 else qs[k - 1]
+        t_before = previous_stamp if k == 0 else stamps[k - 1]
+        dt = stamps[k] - t_before if stamps[k] > t_before else period
+        bad = False
+        for j in range(n):
+            q = qs[k, j]
+            if not np.isfinite(q) or q < lower[j] or q > upper[j] or \
+                    abs((q - before[j]) / dt) > velocity_limit[j]:
+                bad = True
+            elif given[k] and not (np.isfinite(qds[k, j])
+                                   and abs(qds[k, j]) <= velocity_limit[j]):
+                bad = True
+        if bad:
+            passed = k
+            break
+    covered = 0
+    if q_ref.size == n:
+        for k in range(passed):
+            for p in range(levers.shape[0]):
+                shrink = 0.0
+                for j in range(n):
+                    shrink += levers[p, j] * abs(qs[k, j] - q_ref[j])
+                if not shrink < margins[p]:
+                    return passed, covered
+            covered += 1
+    return passed, covered
 
 
 class InterpolatedTrajectory:
@@ -202,6 +269,9 @@ class ArmSim(Node):
                                          specs=ARM_SIM_SPECS)
         self.check_collisions = bool(settings.check_collisions)
         self._collision_scene = None
+        self._certificate = None                # see _first_self_collision
+        self._certified = 0
+        self._plain_checks = 0
         if self.check_collisions:
             if self.robot.has_collision_geometry:
                 self._collision_scene = self.robot.collision_scene()
@@ -316,12 +386,16 @@ class ArmSim(Node):
                     f"{where}: links '{a}' and '{b}' would collide (self-collision)",
                     {'pair': f'{a}, {b}', 'violation': 'self-collision'})
 
-    def _check_velocity(self, velocity, what, dt=None):
+    def _velocity_limits(self):
+        """The velocity guard's limits, rad/s, for the current ``velocity_tolerance``."""
         tolerance = self.velocity_tolerance
         if self._velocity_limit[0] != tolerance:     # computed once per tolerance
             self._velocity_limit = (tolerance, self.max_velocity * (1.0 + tolerance)
                                     + VELOCITY_ABS_TOLERANCE)
-        bad = np.abs(velocity) > self._velocity_limit[1]
+        return self._velocity_limit[1]
+
+    def _check_velocity(self, velocity, what, dt=None):
+        bad = np.abs(velocity) > self._velocity_limits()
         if bad.any():
             i = int(np.argmax(np.abs(velocity) / self.max_velocity))
             over = f' over {dt:.6g} s' if dt is not None else ''
@@ -395,15 +469,48 @@ class ArmSim(Node):
         clock without ``use_sim_time``), or now when the middleware gives none.
         """
         sub = self.trajectory_sub
+        messages = []
         with sub.handle:
             take = sub.handle.take_message
             while True:
                 taken = take(sub.msg_type, True)
                 if taken is None:
-                    return
+                    break
                 data, info = taken
                 received = info.get('received_timestamp', 0)
-                self._take_trajectory(data, received * 1e-9 if received > 0 else self._now())
+                messages.append((data, received * 1e-9 if received > 0 else self._now()))
+        if messages:
+            self._take_messages(messages)
+
+    def _take_messages(self, messages):
+        """Handle serialized ``joint_trajectory`` messages, oldest first (lock held).
+
+        Each run of consecutive setpoints of the stream's form is checked together
+        (:meth:`_accept_setpoints`); the first of a run that any check flags, and every
+        other message, is handled alone as :meth:`_take_trajectory` handles it (each
+        message read once), so a fault names the same setpoint with the same message, the
+        setpoints before it are accepted and those after it ignored (counted).
+
+        :param messages: list of ``(data, received seconds)``.
+        """
+        read = self._setpoint_reader.read
+        k, count = 0, len(messages)
+        setpoints = []          # read from messages[k:], each once; None: not a setpoint
+        while k < count:
+            if self.fault is not None:
+                for data, received in messages[k:]:
+                    self._take_trajectory(data, received)       # ignored, counted
+                return
+            while k + len(setpoints) < count and (not setpoints or setpoints[-1] is not None):
+                setpoints.append(read(messages[k + len(setpoints)][0]))
+            run = setpoints if setpoints[-1] is not None else setpoints[:-1]
+            accepted = self._accept_setpoints(
+                run, [received for _, received in messages[k:k + len(run)]]) if run else 0
+            k += accepted
+            del setpoints[:accepted]
+            if k < count:
+                self._take_read(*messages[k], setpoints.pop(0))
+                k += 1
 
     def _take_trajectory(self, data, received):
         """Handle one serialized ``joint_trajectory`` message received at ``received`` (s).
@@ -413,7 +520,15 @@ class ArmSim(Node):
         setpoint's checks directly; anything else (or non-finite values, for the WARN
         that names them) is deserialized and handled in full, the same way.
         """
-        setpoint = None if self.fault is not None else self._setpoint_reader.read(data)
+        self._take_read(data, received,
+                        None if self.fault is not None else self._setpoint_reader.read(data))
+
+    def _take_read(self, data, received, setpoint):
+        """Handle one ``joint_trajectory`` message with what its reading gave (see above).
+
+        :param setpoint: what the setpoint reader read from ``data``, or ``None`` (not a
+            setpoint, or in fault): deserialized and handled in full.
+        """
         if setpoint is None:
             self._handle_trajectory(deserialize_message(data, JointTrajectory), received)
             return
@@ -455,6 +570,109 @@ class ArmSim(Node):
                                         stamp if stamp > now else now)
         except _Fault as fault:
             self._enter_fault(fault)
+
+    def _accept_setpoints(self, setpoints, received):
+        """Check and accept the longest leading run of ``setpoints`` that passes every guard.
+
+        The checks of :meth:`_accept_setpoint` (finite values, position limits, given
+        velocities, the step against the previous setpoint, self-collision) with the same
+        comparisons, all the setpoints in one call of :func:`setpoint_checks`, so a
+        setpoint accepted here is one :meth:`_accept_setpoint` accepts. The state becomes
+        that of the last one accepted. The first flagged setpoint is left to the caller
+        (one by one: the fault, or the WARN of a non-finite value).
+
+        :param setpoints: ``(stamp seconds, q (n,), qd (n,) or None)`` as
+            :class:`~cp_ptp_planner.ros.conversions.SetpointCdrReader` reads them.
+        :param received: the reception time of each, seconds (for a zero stamp).
+        :returns: how many were accepted (a leading count).
+        """
+        qs = np.array([q for _, q, _ in setpoints], dtype=float)
+        given = np.array([qd is not None for _, _, qd in setpoints])
+        # (the positions stand in for velocities not given: never compared)
+        qds = np.array([q if qd is None else qd for _, q, qd in setpoints],
+                       dtype=float) if given.any() else qs
+        stamps = np.array([stamp if stamp > 0.0 else r
+                           for (stamp, _, _), r in zip(setpoints, received)])
+        # The step of the first against the last accepted setpoint (the command when there
+        # is none: an infinite stamp, so the step must fit into one period).
+        reference = self._last_setpoint
+        previous_q, previous_stamp = (reference if reference is not None
+                                      else (self._command, math.inf))
+        limits = (1.0 / self.publish_rate, self._lower_limit, self._upper_limit,
+                  self._velocity_limits())
+
+        def checks(i, certificate):
+            # rows from i on, the one before (or the reference) as their previous
+            q_before, t_before = (previous_q, previous_stamp) if i == 0 else \
+                (qs[i - 1], stamps[i - 1])
+            return setpoint_checks(qs[i:], qds[i:], given[i:], stamps[i:], q_before,
+                                   float(t_before), *limits, *certificate)
+
+        scene = self._collision_scene
+        accepted, covered = checks(0, self._certificate_arrays())
+        if scene is not None and covered < accepted:
+            accepted = self._first_self_collision(qs, covered, accepted, checks)
+        if accepted:
+            _, _, qd = setpoints[accepted - 1]
+            self._trajectory = None
+            self._command = qs[accepted - 1].copy()
+            self._command_velocity = None if qd is None else np.array(qd, dtype=float)
+            self._last_setpoint = (self._command.copy(), float(stamps[accepted - 1]))
+        return accepted
+
+    def _certificate_arrays(self):
+        """The self-collision certificate as :func:`setpoint_checks` takes it."""
+        if self._collision_scene is None or self._certificate is None:
+            return _NO_CERTIFICATE
+        q_ref, margins, levers = self._certificate
+        return levers, q_ref, margins
+
+    def _first_self_collision(self, qs, i, count, checks):
+        """Index of the first of ``qs[i:count]`` in self-collision, or ``count``.
+
+        A distance certificate (:meth:`CollisionScene.certificate
+        <cp_ptp_planner.core.collision.CollisionScene.certificate>`), kept from step to
+        step, proves the setpoints near the configuration where it was computed free
+        (:func:`setpoint_checks` counts them); a setpoint it does not cover gets a new one
+        (its distances also prove it free), or, within the certificate's reserve of
+        contact, the collision check of :meth:`_check_self_collision`, which decides.
+        Where certificates cover fewer than :data:`_SHORT_CERTIFICATE` setpoints (near
+        contact, distances cost more than the checks they save), the next
+        :data:`_PLAIN_CHECKS` setpoints get the plain check.
+
+        :param qs: ``(m, n)`` setpoints; those before ``i`` are covered.
+        :param i: the first not covered by the current certificate.
+        :param count: how many passed the other checks.
+        :param checks: ``checks(i, certificate arrays)`` of :meth:`_accept_setpoints`.
+        """
+        scene = self._collision_scene
+        self._certified += i
+        while i < count:
+            if self._plain_checks > 0:
+                if scene.in_collision(qs[i]):
+                    return i
+                self._plain_checks -= 1
+                i += 1
+                continue
+            if self._certificate is not None and self._certified < _SHORT_CERTIFICATE:
+                self._certificate = None
+                self._plain_checks = _PLAIN_CHECKS
+                continue
+            self._certificate = scene.certificate(qs[i])
+            self._certified = 1
+            if self._certificate is None:
+                if scene.in_collision(qs[i]):
+                    return i
+                self._plain_checks = _PLAIN_CHECKS
+                i += 1
+                continue
+            i += 1
+            if i < count:
+                _, covered = checks(i, self._certificate_arrays())
+                covered = min(covered, count - i)
+                self._certified += covered
+                i += covered
+        return count
 
     def _accept_setpoint(self, q, qd, stamp):
         self._check_positions(q, 'setpoint')
