@@ -695,7 +695,7 @@ class CollisionScene:
     # ----------------------------------------------------------------- certificates
 
     def certificate(self, q):
-        """A distance certificate at ``q``: every pair's distance less the reserve.
+        """Compute a distance certificate at ``q``: every pair's distance less the reserve.
 
         While ``levers @ |q' - q| < margins`` for every checked pair, no pair can touch at
         ``q'`` nor anywhere on the straight joint-space segment from ``q`` to ``q'``: along

@@ -47,6 +47,12 @@ setpoint, or the stamps do not increase, the step must fit into one publication 
 ``1 / publish_rate``); a trajectory's is ``|q_k+1 - q_k| / (t_k+1 - t_k)`` per segment, and
 given velocities are checked too. The tolerance is ``velocity_tolerance`` (relative, default
 2 %, for stamp rounding and timer jitter) plus 1e-6 rad/s.
+
+The setpoints a publication step takes are checked together (:func:`setpoint_checks`, one
+compiled kernel for the run), with a self-collision distance certificate kept from step to
+step instead of a collision check per setpoint; the first flagged setpoint goes through the
+one-by-one path, so faults, their messages and what is accepted or ignored are as if each
+message were handled alone (``doc/collisions.md``).
 """
 
 import functools
@@ -387,7 +393,7 @@ class ArmSim(Node):
                     {'pair': f'{a}, {b}', 'violation': 'self-collision'})
 
     def _velocity_limits(self):
-        """The velocity guard's limits, rad/s, for the current ``velocity_tolerance``."""
+        """Return the velocity guard's limits, rad/s, for the current ``velocity_tolerance``."""
         tolerance = self.velocity_tolerance
         if self._velocity_limit[0] != tolerance:     # computed once per tolerance
             self._velocity_limit = (tolerance, self.max_velocity * (1.0 + tolerance)
@@ -621,7 +627,7 @@ class ArmSim(Node):
         return accepted
 
     def _certificate_arrays(self):
-        """The self-collision certificate as :func:`setpoint_checks` takes it."""
+        """Return the self-collision certificate as :func:`setpoint_checks` takes it."""
         if self._collision_scene is None or self._certificate is None:
             return _NO_CERTIFICATE
         q_ref, margins, levers = self._certificate
