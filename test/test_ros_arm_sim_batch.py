@@ -352,3 +352,80 @@ def test_a_setpoint_in_self_collision_faults_with_today_s_message(ros):
     np.testing.assert_array_equal(node._last_setpoint[0], ok)
     levels = [level for level, _ in node.status_pub.sent]
     assert levels == [DiagnosticStatus.ERROR]
+
+
+# ------------------------------------------------------------------ joint_states bytes
+
+
+class _Recorder:
+    """Stands in for the ``joint_states`` publisher: keeps the CDR bytes of what it gets."""
+
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, msg):
+        self.sent.append(msg if isinstance(msg, bytes) else serialize_message(msg))
+
+
+class _SteppedClock:
+    """A node clock whose ``handle.get_now().nanoseconds`` is set by the test."""
+
+    def __init__(self, ns):
+        self.nanoseconds = ns
+        self.handle = self
+
+    def get_now(self):
+        return self
+
+
+@pytest.mark.parametrize('robot', ['ur5', 'panda'])
+def test_joint_states_written_into_bytes_equal_the_filled_message(ros, robot, monkeypatch):
+    # The moving step writes the stamp, positions and velocities into the serialized
+    # template; the same steps with the template switched off fill and publish the
+    # message. Every message the same, field for field and bit for bit (NaN-free random
+    # values, negative zero, a lag, given velocities, rest).
+    from sensor_msgs.msg import JointState
+    from rclpy.serialization import deserialize_message
+    node = _arm(ros, robot, check_collisions=False)
+    assert node._state_bytes is not None
+    n = len(node.joint_names)
+    home = np.asarray(node.robot.home, dtype=float)
+    t0 = 1_798_000_000 * 10**9 + 987_654_321
+    template = node._state_bytes
+
+    def run(state_bytes):
+        clock, recorder = _SteppedClock(t0), _Recorder()
+        rng = np.random.default_rng(3)
+        with node.state_lock:
+            monkeypatch.setattr(node, 'get_clock', lambda: clock)
+            monkeypatch.setattr(node, 'joint_state_pub', recorder)
+            node._state_bytes = state_bytes
+            _reset(node)
+            node._t_state, node._at_rest = None, None
+            node.velocity = np.zeros(n)
+            node.tracking_time_constant = 0.0
+            for k in range(60):
+                clock.nanoseconds = t0 + k * 4_000_000 + (k * 7919 % 300_000)
+                if k < 20 or 40 <= k < 50:
+                    q = node._command + rng.uniform(-1e-3, 1e-3, n)
+                    if k == 5:
+                        q[0] = -0.0
+                    node._command = np.clip(q, node.lower, node.upper)
+                    node._command_velocity = rng.normal(size=n) if k % 3 == 0 else None
+                if k == 30:
+                    node.tracking_time_constant = 0.02
+                    node._command = home + 0.01
+                node._publication_step()
+        node._state_bytes = template
+        return recorder.sent
+
+    fast, full = run(template), run(None)
+    assert len(fast) == len(full) == 60
+    for k, (a, b) in enumerate(zip(fast, full)):
+        ma, mb = deserialize_message(a, JointState), deserialize_message(b, JointState)
+        assert ma == mb, (k, ma, mb)
+        for field in ('position', 'velocity', 'effort'):
+            assert np.asarray(getattr(ma, field)).tobytes() == \
+                np.asarray(getattr(mb, field)).tobytes(), (k, field)
+        assert len(a) == len(b), k
+    assert len({bytes(a) for a in fast}) == 60      # every step its own stamp

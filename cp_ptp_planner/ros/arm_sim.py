@@ -301,6 +301,7 @@ class ArmSim(Node):
         self._joint_state = conversions.positions_to_joint_state(
             self.joint_names, 0.0, self.position, self.velocity)
         self._at_rest = None                    # see _publish_at_rest
+        self._state_bytes = self._joint_state_template()
         self.status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._setpoint_reader = conversions.SetpointCdrReader(self.joint_names)
@@ -819,24 +820,75 @@ class ArmSim(Node):
             self.position = previous + (self._command - previous) * alpha
             self.velocity = (self._command - self.position) / tc
         # One message, refilled: publish() serialises it, so later changes do not reach
-        # a message already sent (a new JointState per tick costs half the tick).
+        # a message already sent (a new JointState per tick costs half the tick). With
+        # the serialized template (see _joint_state_template) the values are written
+        # into its bytes instead and the bytes are sent (no message conversion).
         msg = self._joint_state
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.position = self.position.tolist()
-        msg.velocity = self.velocity.tolist()
+        if self._state_bytes is not None:
+            template, position, velocity = self._state_bytes
+            struct.pack_into('<iI', template, 4, sec, nanosec)
+            position[:] = self.position
+            velocity[:] = self.velocity
+            data = bytes(template)
+        else:
+            msg.position = self.position.tolist()
+            msg.velocity = self.velocity.tolist()
+            data = None
         self._at_rest = None
         if self._trajectory is None and np.array_equal(self.position, previous) \
                 and np.array_equal(self.velocity, previous_velocity) \
                 and (tc <= 0.0 or np.array_equal(self.position, self._command)):
             # Two steps alike that no dt changes: at rest until the state is replaced.
-            data = serialize_message(msg)
+            data = serialize_message(msg) if data is None else data
             if data[:2] == b'\x00\x01':      # little-endian CDR: the stamp at bytes 4-11
                 self._at_rest = ((self._command, self._command_velocity, self.position,
                                   self.velocity, tc), bytearray(data))
                 self.joint_state_pub.publish(data)
                 return
-        self.joint_state_pub.publish(msg)
+        self.joint_state_pub.publish(msg if data is None else data)
+
+    def _joint_state_template(self):
+        """Serialize the ``joint_states`` message once, for values written into its bytes.
+
+        The names never change, so the message's layout is fixed: the positions and the
+        velocities are ``n`` little-endian doubles each at fixed offsets (found from
+        distinct probe values) and the stamp at bytes 4-11. The template is verified once:
+        values and a stamp written into it must deserialize to the message with those
+        values, field for field and bit for bit, and serialize to the same length.
+
+        :returns: ``(bytearray, positions view, velocities view)`` (float64 views into the
+            bytes), or ``None`` when the bytes are not little-endian CDR or the check
+            fails (then each step fills the message and publishes it).
+        """
+        n = len(self.joint_names)
+        msg = conversions.positions_to_joint_state(self.joint_names, 0.0, np.zeros(n),
+                                                   np.zeros(n))
+        probe = 1.0 + np.arange(n) / 7.0 + 1.0 / 3.0        # no two alike, no zero
+        msg.position, msg.velocity = probe.tolist(), (-probe).tolist()
+        data = serialize_message(msg)
+        offsets = [data.find(values.astype('<f8').tobytes()) for values in (probe, -probe)]
+        if data[:2] != b'\x00\x01' or min(offsets) < 0 or any(
+                data.find(values.astype('<f8').tobytes(), k + 1) >= 0
+                for values, k in zip((probe, -probe), offsets)):
+            return None
+        template = bytearray(data)
+        position = np.frombuffer(template, '<f8', n, offsets[0])
+        velocity = np.frombuffer(template, '<f8', n, offsets[1])
+        q = np.linspace(-3.0, 3.0, n) + 0.1
+        qd = np.linspace(0.5, -0.5, n) - 0.01
+        struct.pack_into('<iI', template, 4, 1_798_000_000, 123_456_789)
+        position[:], velocity[:] = q, qd
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1_798_000_000, 123_456_789
+        msg.position, msg.velocity = q.tolist(), qd.tolist()
+        expected = serialize_message(msg)
+        back = deserialize_message(bytes(template), JointState)
+        if not (back == msg and len(expected) == len(template)
+                and np.asarray(back.position).tobytes() == q.tobytes()
+                and np.asarray(back.velocity).tobytes() == qd.tobytes()):
+            return None
+        return template, position, velocity
 
     def _publish_at_rest(self, stamp_ns):
         """Publish the message of a still arm with ``stamp_ns``; ``False`` when not at rest.
