@@ -13,8 +13,9 @@ rate's grid, the way the server's stream sends them) and reads each thread's CPU
 long at rest before. The busiest thread during the motion is the publication step's
 (it takes the queued setpoints, checks them and publishes ``joint_states`` at 250 Hz);
 the table gives its CPU per step and per setpoint, and the whole process's, at rest and
-moving. Repeats alternate nothing by themselves: to compare two versions, run this
-script for each in turn, several times, and give the load average it prints.
+moving (at rest the busiest thread may be another: the step then costs a few us). To
+compare two versions, run this script for each in turn, several times, and give the load
+average it prints.
 DDS on loopback, the ROS domain of the environment (``ROS_DOMAIN_ID``), a namespace of
 this run.
 """
@@ -142,8 +143,8 @@ def main():
     print(f'arm_sim from {args.source}, {args.robot}, {args.rate:g} Hz setpoints, '
           f'{args.seconds:g} s at rest then moving')
     print('| load (1 min) | setpoints | step thread per step, moving [us] | per setpoint '
-          '[us] | its share of a core | process moving / at rest [% core] | step thread '
-          'per step at rest [us] |')
+          '[us] | its share of a core | process moving / at rest [% core] | busiest thread '
+          'at rest, per step [us] |')
     print('|---|---|---|---|---|---|---|')
     for repeat in range(args.repeats):
         load = os.getloadavg()[0]
