@@ -218,31 +218,42 @@ def arm(request, ros):
     return _arm(ros, request.param)
 
 
-def _walk(node, rng, steps):
-    """A straight joint-space walk from a free start to a random goal, ``steps`` long."""
+def _walk(node, rng, steps, into):
+    """A straight joint-space walk from a free start, ``steps`` long.
+
+    To a goal in self-collision when ``into`` (drawn until one is: a random configuration
+    of the UR5 is in collision about one time in six, of the Panda one in 26), else to a
+    random goal.
+    """
     scene = node._collision_scene
     lower, upper = node.lower, node.upper
     while True:
         start = rng.uniform(lower, upper)
         if not scene.in_collision(start):
             break
-    goal = rng.uniform(lower, upper)
+    for _ in range(5000):
+        goal = rng.uniform(lower, upper)
+        if not into or scene.in_collision(goal):
+            break
+    else:
+        raise AssertionError('no configuration in self-collision found in 5000 draws')
     u = np.linspace(0.0, 1.0, steps)[:, None]
     return start, start + (goal - start) * u
 
 
-@settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), steps=st.integers(20, 400),
-       chunk=st.integers(1, 8))
-def test_the_certificate_never_passes_a_configuration_in_collision(arm, seed, steps, chunk):
-    # Walks of setpoints (slow enough for the velocity guard: stamps 1 s apart), many into
-    # self-collision, taken `chunk` a step: the batch accepts exactly the setpoints before
-    # the first one in_collision finds in contact, and certificates did the work far from
-    # contact (fewer collision checks than setpoints).
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), steps=st.integers(20, 3000),
+       chunk=st.integers(1, 8), into=st.booleans())
+def test_the_certificate_never_passes_a_configuration_in_collision(arm, seed, steps, chunk,
+                                                                   into):
+    # Walks of setpoints (slow enough for the velocity guard: stamps 1 s apart), into
+    # self-collision or to a random goal, taken `chunk` a step: the batch accepts exactly
+    # the setpoints before the first one in_collision finds in contact.
     rng = np.random.default_rng(seed)
-    start, walk = _walk(arm, rng, steps)
+    start, walk = _walk(arm, rng, steps, into)
     scene = arm._collision_scene
     expected = next((k for k, q in enumerate(walk) if scene.in_collision(q)), steps)
+    assert expected < steps or not into
     _reset(arm, start)
     accepted = 0
     with arm.state_lock:
