@@ -35,6 +35,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 STEP_RATE = 250.0
 
 
+def thread_name(pid, tid):
+    """Return a thread's kernel name (``comm``: DDS names its threads, Python's are ``python``)."""
+    try:
+        return pathlib.Path(f'/proc/{pid}/task/{tid}/comm').read_text().strip()
+    except OSError:
+        return '?'
+
+
 def thread_times(pid):
     """CPU time of each thread of ``pid`` so far, ``{tid: ns}`` (schedstat's run time)."""
     out = {}
@@ -109,6 +117,7 @@ def run(args, namespace):
 
         rest = cpu_over(arm.pid, args.seconds, time.sleep)
         moving = cpu_over(arm.pid, args.seconds, move)
+        names = {tid: thread_name(arm.pid, tid) for tid, _ in rest[:3] + moving[:3]}
         if arm.poll() is not None:
             raise RuntimeError(f'arm_sim exited with {arm.returncode} during the run')
     finally:
@@ -127,7 +136,11 @@ def run(args, namespace):
             'rest_step_us': rest[0][1] / steps / 1e3,
             'process_share': sum(ns for _, ns in moving) / (args.seconds * 1e9),
             'rest_share': sum(ns for _, ns in rest) / (args.seconds * 1e9),
-            'thread_share': step_ns / (args.seconds * 1e9)}
+            'thread_share': step_ns / (args.seconds * 1e9),
+            'top': '; '.join(
+                f'{label} ' + ', '.join(f'{names[tid]}:{tid} {ns / steps / 1e3:.0f}'
+                                        for tid, ns in threads[:3])
+                for label, threads in (('moving', moving), ('rest', rest)))}
 
 
 def main():
@@ -144,14 +157,14 @@ def main():
           f'{args.seconds:g} s at rest then moving')
     print('| load (1 min) | setpoints | step thread per step, moving [us] | per setpoint '
           '[us] | its share of a core | process moving / at rest [% core] | busiest thread '
-          'at rest, per step [us] |')
-    print('|---|---|---|---|---|---|---|')
+          'at rest, per step [us] | busiest threads, us a step |')
+    print('|---|---|---|---|---|---|---|---|')
     for repeat in range(args.repeats):
         load = os.getloadavg()[0]
         r = run(args, f'/arm_sim_cost_{os.getpid()}_{repeat}')
         print(f'| {load:.2f} | {r["sent"]} | {r["step_us"]:.0f} | {r["setpoint_us"]:.0f} | '
               f'{100 * r["thread_share"]:.1f} % | {100 * r["process_share"]:.1f} / '
-              f'{100 * r["rest_share"]:.1f} | {r["rest_step_us"]:.0f} |', flush=True)
+              f'{100 * r["rest_share"]:.1f} | {r["rest_step_us"]:.0f} | {r["top"]} |', flush=True)
 
 
 if __name__ == '__main__':
