@@ -88,6 +88,54 @@ def test_overwritten_while_copying_is_rejected(monkeypatch):
     assert ring.read(2) is None
 
 
+def test_a_slot_read_into_a_strided_array_fills_it_and_returns_its_rows():
+    # The streaming process reads into the arrays inside a message's bytes: rows 8 bytes
+    # apart more than the joints take (a count word and padding between them).
+    ring = _ring()
+    ring.write(5, _q(5), 2 * _q(5), 3 * _q(5), code=7)
+    buffer = bytearray(8 * (3 * N + 3) + 4)
+    out = np.ndarray((3, N), '<f8', buffer, 4, (8 * N + 8, 8))
+    gaps = [np.frombuffer(buffer, '<f8', 1, 4 + 8 * N + (8 * N + 8) * i) for i in range(2)]
+    for gap in gaps:
+        gap[0] = -123.0
+    q, qd, qdd, code = ring.read(5, out)
+    assert code == 7 and all(np.shares_memory(a, out) for a in (q, qd, qdd))
+    np.testing.assert_array_equal(out, [_q(5), 2 * _q(5), 3 * _q(5)])
+    np.testing.assert_array_equal(qdd, 3 * _q(5))
+    assert [gap[0] for gap in gaps] == [-123.0, -123.0]     # only the rows are written
+    before = out.copy()
+    assert ring.read(4, out) is None and ring.read(21, out) is None
+    np.testing.assert_array_equal(out, before)               # absent: nothing copied
+
+    class Racing(np.ndarray):
+        def __setitem__(self, key, value):
+            np.ndarray.__setitem__(self, key, value)
+            ring.ints[5, 3] = 21    # the producer completed grid point 21 meanwhile
+    assert ring.read(5, out.view(Racing)) is None
+
+
+def test_a_consumer_with_an_out_array_publishes_its_rows_filled_with_each_slot():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    out = np.zeros((3, N))
+    published = []
+
+    def publish(k, q, qd, qdd):
+        assert all(np.shares_memory(a, out) for a in (q, qd, qdd))
+        published.append((k, out.copy()))
+    consumer = SlotConsumer(ring, grid, publish, clock_ns=clock, sleep=clock.sleep, out=out)
+    for k in (11, 12, 14):
+        ring.write(k, _q(k), 2 * _q(k), -_q(k), 1)
+    consumer.step()
+    consumer.step()
+    clock.overshoot = 2 * PERIOD    # 15 due, 14 slept through: the stream's last one, late
+    assert consumer.step() == 15
+    assert [k for k, _ in published] == [11, 12, 14]
+    for k, values in published:
+        np.testing.assert_array_equal(values, [_q(k), 2 * _q(k), -_q(k)])
+
+
 def test_consumer_publishes_each_slot_at_its_deadline_with_its_index():
     ring = _ring()
     grid = SetpointGrid(0, PERIOD)
@@ -311,9 +359,9 @@ def test_a_consumer_that_handled_the_point_before_reads_a_slot_at_its_deadline()
     reads = []
     read = ring.read
 
-    def recording_read(k):
+    def recording_read(k, out=None):
         reads.append((k, clock.ns))
-        return read(k)
+        return read(k, out)
     ring.read = recording_read
     published = []
     consumer = SlotConsumer(ring, grid, lambda k, *slot: published.append(k),

@@ -191,12 +191,22 @@ class SetpointRing:
 
     # ------------------------------------------------------------------ consumer side
 
-    def read(self, k):
-        """Copy of slot ``k``: ``(q, qd, qdd, code)``, or ``None`` (not produced, or torn)."""
+    def read(self, k, out=None):
+        """Copy of slot ``k``: ``(q, qd, qdd, code)``, or ``None`` (not produced, or torn).
+
+        :param out: ``None`` (the arrays are new), or a writable ``(3, n_joints)`` float64
+            array (a strided view will do) that the slot is copied into; the arrays
+            returned are then its rows. Its contents are undefined when ``None`` is
+            returned (the slot was overwritten while it was copied).
+        """
         row = self.ints[k % self.slots]
         if row[_SEQ] != k:
             return None
-        values = self.values[k % self.slots].copy()
+        if out is None:
+            values = self.values[k % self.slots].copy()
+        else:
+            values = out
+            values[...] = self.values[k % self.slots]
         code = int(row[_CODE])
         if row[_SEQ] != k or row[_K] != k:
             return None     # overwritten while copying
@@ -241,11 +251,15 @@ class SlotConsumer:
         :meth:`run` (the parent is gone).
     :param after_step: ``after_step(k)``, called when grid point ``k`` is handled (the
         slack of the period: housekeeping).
+    :param out: ``None``, or the ``(3, n)`` array every slot published is read into
+        (:meth:`SetpointRing.read`): ``publish`` then gets its rows, e.g. the arrays of a
+        :class:`~cp_ptp_planner.ros.conversions.SetpointCdrWriter`'s bytes, filled in place.
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
-                 idle_wait=None, after_step=None):
+                 idle_wait=None, after_step=None, out=None):
         self.ring = ring
+        self._out = out
         self.grid = grid
         self._publish = publish
         self._clock_ns = clock_ns
@@ -270,14 +284,14 @@ class SlotConsumer:
         sleep_until(grid.stamp_ns(k), self._clock_ns, self._sleep)
         due = max(k, grid.due_index(self._clock_ns()))
         ring = self.ring
-        slot, index = ring.read(due), due
+        slot, index = ring.read(due, self._out), due
         if slot is None and due > k:
             # Nothing is due and the newest setpoint produced is among the grid points slept
             # through: the end of the stream (a motion's last setpoint, where the arm comes
             # to rest), published late rather than lost with the goal in it.
             newest = ring.produced
             if newest is not None and k <= newest < due:
-                slot, index = ring.read(newest), newest
+                slot, index = ring.read(newest, self._out), newest
         for late in range(k, due):
             if late != index and ring.read(late) is not None:
                 ring.mark(late, MISSED)

@@ -24,6 +24,7 @@ import mmap
 import os
 import select
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -286,7 +287,7 @@ def main(argv=None):
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from trajectory_msgs.msg import JointTrajectory
 
     names = config['joint_names']
     size = ring_bytes(len(names), config['slots'])
@@ -301,25 +302,12 @@ def main(argv=None):
     # Never spun: the matched count is polled (refresh_matched), so no executor thread
     # takes the GIL from the loop.
     publisher = node.create_publisher(JointTrajectory, config['topic'], config['depth'])
-    # One message, refilled per setpoint: rclpy converts it to C inside publish().
-    msg = JointTrajectory(joint_names=names, points=[JointTrajectoryPoint()])
-    point, stamp = msg.points[0], msg.header.stamp
 
     def refresh_matched():
         ring.matched = publisher.get_subscription_count()
 
     trace = PublishTrace.from_environment()
-
-    def publish(k, q, qd, qdd):
-        t_in = time.time_ns()
-        point.positions, point.velocities, point.accelerations = (
-            q.tolist(), qd.tolist(), qdd.tolist())
-        ns = grid.stamp_ns(k)
-        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        publisher.publish(msg)
-        if trace is not None:
-            trace.record(ns, t_in, time.time_ns())
-
+    publish, out = setpoint_publisher(publisher, names, grid, trace, node.get_logger().warning)
     housekeeping = Housekeeping(grid.period, refresh_matched)
     refresh_matched()
     refused = _prepare_thread(priority)
@@ -334,7 +322,7 @@ def main(argv=None):
         return _idle_wait(config['wake_fd'], parent)
 
     consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait,
-                            after_step=housekeeping.step)
+                            after_step=housekeeping.step, out=out)
     housekeeping.start()
     ring.ready = True
     try:
@@ -346,6 +334,57 @@ def main(argv=None):
         context.try_shutdown()
         node.destroy_node()
     return 0
+
+
+def setpoint_publisher(publisher, joint_names, grid, trace=None, warn=print):
+    """Return ``(publish, out)`` for the :class:`SlotConsumer` of the streaming process.
+
+    The setpoints go out as CDR bytes written in place (:class:`SetpointCdrWriter`): the
+    consumer reads each slot into ``out`` (the writer's arrays inside the bytes) and
+    ``publish(k, q, qd, qdd)`` writes the stamp of grid point ``k`` and hands the bytes to
+    ``publisher.publish``, so rclpy neither converts a message to C nor serializes it at
+    each setpoint. When the writer refuses this middleware's layout, ``warn`` gets one
+    line and ``publish`` refills one ``JointTrajectory`` instead (``out`` ``None``). The
+    subscribers get the same messages either way.
+
+    :param publisher: the ``joint_trajectory`` publisher.
+    :param joint_names: the joints of the setpoints.
+    :param grid: the :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid` of the stamps.
+    :param trace: a :class:`PublishTrace` or ``None``.
+    :param warn: ``warn(line)``.
+    """
+    try:
+        writer = SetpointCdrWriter(joint_names)
+    except ValueError as err:
+        warn(f'{err}: the setpoints are published as messages (slower: each one is converted '
+             'and serialized at its deadline)')
+        writer = None
+    if writer is not None:
+        data = writer.data
+
+        def publish(k, q, qd, qdd):
+            # q, qd, qdd are the rows of out = writer.values: the slot is in the bytes
+            t_in = time.time_ns()
+            ns = grid.stamp_ns(k)
+            publisher.publish(data(ns))
+            if trace is not None:
+                trace.record(ns, t_in, time.time_ns())
+        return publish, writer.values
+
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint()])
+    point, stamp = msg.points[0], msg.header.stamp
+
+    def publish_message(k, q, qd, qdd):
+        t_in = time.time_ns()
+        point.positions, point.velocities, point.accelerations = (
+            q.tolist(), qd.tolist(), qdd.tolist())
+        ns = grid.stamp_ns(k)
+        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        publisher.publish(msg)
+        if trace is not None:
+            trace.record(ns, t_in, time.time_ns())
+    return publish_message, None
 
 
 class PublishTrace:
@@ -427,6 +466,94 @@ class Housekeeping:
         """Before the process blocks on its pipe."""
         self._refresh()
         self._collect(2)
+
+
+class SetpointCdrWriter:
+    """Write one-point setpoints straight into the CDR bytes of a ``JointTrajectory``.
+
+    A setpoint stream's messages differ only in their stamp and their three arrays: the
+    bytes of the one-point message for these joints (as
+    :func:`~cp_ptp_planner.ros.conversions.setpoint_to_msg` builds it: ``time_from_start``
+    zero, no efforts) are serialized once (the template),
+    and per setpoint the stamp and the arrays are written into a copy of them in place, so
+    that no message is built, converted to C and serialized at each setpoint
+    (``Publisher.publish`` takes the bytes as they are). The offsets follow from the CDR
+    rules (little endian, each primitive aligned to its size counted from the end of the
+    4-byte encapsulation header) and are verified at construction: a message written with
+    other values must serialize to exactly the bytes written, else :class:`ValueError`
+    says why and the caller builds messages instead.
+
+    :attr:`values` is the writable ``(3, n)`` view of the positions, velocities and
+    accelerations inside the bytes.
+
+    :param joint_names: the joint names, in the order of the arrays.
+    :param frame_id: the header's frame.
+    :raises ValueError: the serialization is not laid out as this writer expects (another
+        encoding, or a middleware that pads otherwise); the reason in words.
+    """
+
+    def __init__(self, joint_names, frame_id=''):
+        from rclpy.serialization import serialize_message
+        self.joint_names = list(joint_names)
+        n = len(self.joint_names)
+        if n == 0:
+            raise ValueError('a setpoint without joints has no arrays to write')
+        self._buffer = bytearray(serialize_message(self._message(0, np.zeros((3, n)), frame_id)))
+        if self._buffer[:2] != b'\x00\x01':
+            raise ValueError('the serialized message is not little-endian CDR (encapsulation '
+                             f'{bytes(self._buffer[:2]).hex()}, expected 0001)')
+        p = 16 + len(frame_id.encode()) + 1      # stamp, the frame's length, its bytes, NUL
+        p += -p % 4
+        p += 4                                   # the joint count
+        for name in self.joint_names:
+            p += -p % 4
+            p += 4 + len(name.encode()) + 1
+        p += -p % 4
+        p += 8                                   # the point count, the positions' count
+        p += -(p - 4) % 8
+        # The positions; after them (8-aligned) the velocities' count and 4 bytes of
+        # padding, the velocities, and the accelerations likewise: one stride for the rows.
+        self.values = np.ndarray((3, n), '<f8', self._buffer, p, (8 * n + 8, 8))
+        self._stamp = struct.Struct('<iI')
+        check = np.arange(3 * n, dtype=float).reshape(3, n) * 0.25 - 1.5
+        ns = 1_234_567_890_123_456_789
+        expected = serialize_message(self._message(ns, check, frame_id))
+        got = self.write(ns, check[0], check[1], check[2])
+        self.values[:] = 0.0
+        if got != expected:
+            first = next((i for i, (a, b) in enumerate(zip(got, expected)) if a != b),
+                         min(len(got), len(expected)))
+            raise ValueError(
+                f'the serialized setpoint is not laid out as expected ({len(expected)} bytes, '
+                f'{len(got)} written, the first difference at byte {first})')
+
+    def _message(self, stamp_ns, values, frame_id):
+        from builtin_interfaces.msg import Duration, Time
+        from std_msgs.msg import Header
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        point = JointTrajectoryPoint(positions=values[0].tolist(), velocities=values[1].tolist(),
+                                     accelerations=values[2].tolist(), time_from_start=Duration())
+        return JointTrajectory(header=Header(stamp=Time(sec=sec, nanosec=nanosec),
+                                             frame_id=frame_id),
+                               joint_names=self.joint_names, points=[point])
+
+    def data(self, stamp_ns):
+        """Return the message's bytes with :attr:`values` as they are and this stamp.
+
+        :param stamp_ns: ``header.stamp`` in ns (as ``SetpointGrid.stamp_ns`` gives it).
+        """
+        self._stamp.pack_into(self._buffer, 4, *divmod(stamp_ns, 1_000_000_000))
+        return bytes(self._buffer)
+
+    def write(self, stamp_ns, q, qd, qdd):
+        """Return the bytes of the setpoint ``q``, ``qd``, ``qdd`` stamped ``stamp_ns``.
+
+        The same bytes as ``serialize_message(setpoint_to_msg(...))`` of that setpoint.
+        """
+        values = self.values
+        values[0], values[1], values[2] = q, qd, qdd
+        return self.data(stamp_ns)
 
 
 if __name__ == '__main__':
