@@ -60,6 +60,9 @@ class SetpointRing:
         self.slots = int(slots)
         ints = np.ndarray((_CONTROL_WORDS + self.slots * _INT_WORDS,), np.int64, buffer)
         self.control = ints[:_CONTROL_WORDS]
+        # The same integer words as Python ints: the consumer's reads and marks index
+        # them at every setpoint, without making a numpy view and scalar for each word.
+        self._words = memoryview(buffer)[:ints.nbytes].cast('B').cast('q')
         self.ints = ints[_CONTROL_WORDS:].reshape(self.slots, _INT_WORDS)
         offset = ints.nbytes
         self.values = np.ndarray((self.slots, 3, self.n_joints), np.float64, buffer, offset)
@@ -199,32 +202,33 @@ class SetpointRing:
             returned are then its rows. Its contents are undefined when ``None`` is
             returned (the slot was overwritten while it was copied).
         """
-        row = self.ints[k % self.slots]
-        if row[_SEQ] != k:
+        slot = k % self.slots
+        words, at = self._words, _CONTROL_WORDS + slot * _INT_WORDS
+        if words[at + _SEQ] != k:
             return None
         if out is None:
-            values = self.values[k % self.slots].copy()
+            values = self.values[slot].copy()
         else:
             values = out
-            values[...] = self.values[k % self.slots]
-        code = int(row[_CODE])
-        if row[_SEQ] != k or row[_K] != k:
+            values[...] = self.values[slot]
+        code = words[at + _CODE]
+        if words[at + _SEQ] != k or words[at + _K] != k:
             return None     # overwritten while copying
         return values[0], values[1], values[2], code
 
     def mark(self, k, verdict):
         """Record the consumer's verdict on grid point ``k`` (if the slot still holds it)."""
-        row = self.ints[k % self.slots]
-        if row[_SEQ] == k:
-            row[_VERDICT] = verdict
+        words, at = self._words, _CONTROL_WORDS + (k % self.slots) * _INT_WORDS
+        if words[at + _SEQ] == k:
+            words[at + _VERDICT] = verdict
         if verdict == PUBLISHED:
-            self.control[_PUBLISHED_COUNT] += 1
+            words[_PUBLISHED_COUNT] += 1
         elif verdict == MISSED:
-            self.control[_MISSED_COUNT] += 1
+            words[_MISSED_COUNT] += 1
 
     def set_handled(self, k):
         """Record that the consumer is done with every grid point up to ``k``."""
-        self.control[_HANDLED] = k
+        self._words[_HANDLED] = k
 
 
 class SlotConsumer:
