@@ -257,7 +257,7 @@ class SlotConsumer:
         slack of the period: housekeeping).
     :param out: ``None``, or the ``(3, n)`` array every slot published is read into
         (:meth:`SetpointRing.read`): ``publish`` then gets its rows, e.g. the arrays of a
-        :class:`~cp_ptp_planner.ros.conversions.SetpointCdrWriter`'s bytes, filled in place.
+        :class:`~cp_ptp_planner.ros.stream_process.SetpointCdrWriter`'s bytes, filled in place.
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,

@@ -472,12 +472,11 @@ class SetpointCdrWriter:
     """Write one-point setpoints straight into the CDR bytes of a ``JointTrajectory``.
 
     A setpoint stream's messages differ only in their stamp and their three arrays: the
-    bytes of the one-point message for these joints (as
+    one-point message for these joints (as
     :func:`~cp_ptp_planner.ros.conversions.setpoint_to_msg` builds it: ``time_from_start``
-    zero, no efforts) are serialized once (the template),
-    and per setpoint the stamp and the arrays are written into a copy of them in place, so
-    that no message is built, converted to C and serialized at each setpoint
-    (``Publisher.publish`` takes the bytes as they are). The offsets follow from the CDR
+    zero, no efforts) is serialized once, and per setpoint the stamp and the arrays are
+    written into those bytes in place, so that no message is built, converted to C and
+    serialized at each setpoint (``Publisher.publish`` takes the bytes as they are). The offsets follow from the CDR
     rules (little endian, each primitive aligned to its size counted from the end of the
     4-byte encapsulation header) and are verified at construction: a message written with
     other values must serialize to exactly the bytes written, else :class:`ValueError`
