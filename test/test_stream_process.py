@@ -45,6 +45,50 @@ def _streams(draw):
     return names, frame_id, draw(st.lists(_setpoints(n), min_size=1, max_size=3))
 
 
+def _padding(names, frame_id, size):
+    """Which bytes of a one-point setpoint's CDR are alignment padding (a reference).
+
+    Walked field by field as the CDR rules lay them out; the bytes after the last field
+    (the serializer leaves a few) count as padding too.
+    """
+    mask = np.zeros(size, dtype=bool)
+    p = 4
+
+    def field(nbytes, alignment):
+        nonlocal p
+        start = p + -(p - 4) % alignment
+        mask[p:start] = True
+        p = start + nbytes
+    field(4, 4)                                 # stamp.sec
+    field(4, 4)                                 # stamp.nanosec
+    field(4, 4)                                 # the frame's length
+    field(len(frame_id.encode()) + 1, 1)        # its bytes and NUL
+    field(4, 4)                                 # the joint count
+    for name in names:
+        field(4, 4)
+        field(len(name.encode()) + 1, 1)
+    field(4, 4)                                 # the point count
+    for _ in range(3):
+        field(4, 4)                             # the array's count
+        for _ in names:
+            field(8, 8)
+    field(4, 4)                                 # the effort count (no effort)
+    field(4, 4)                                 # time_from_start.sec
+    field(4, 4)                                 # time_from_start.nanosec
+    assert 0 <= size - p < 8
+    mask[p:] = True
+    return mask
+
+
+def _assert_same_bytes_but_padding(data, expected, names, frame_id):
+    """Byte for byte equal but for the padding, which the writer leaves zero."""
+    assert len(data) == len(expected)
+    mask = _padding(names, frame_id, len(data))
+    got, want = np.frombuffer(data, np.uint8), np.frombuffer(expected, np.uint8)
+    np.testing.assert_array_equal(got[~mask], want[~mask])
+    assert not got[mask].any()
+
+
 def _bits(values):
     """The float64 bit patterns (NaN and -0.0 compared exactly)."""
     return np.asarray(values, dtype='<f8').view('<i8')
@@ -64,16 +108,17 @@ def _assert_same_setpoint(msg, names, frame_id, values, sec, nanosec):
 @settings(max_examples=150, deadline=None)
 @given(_streams())
 def test_the_bytes_written_are_those_of_the_setpoint_message(stream):
-    # One writer, several setpoints in turn (the bytes are reused): each is byte for byte
-    # what serialize_message makes of the message the stream used to build, and reads
-    # back as that message.
+    # One writer, several setpoints in turn (the bytes are reused): each is, but for the
+    # padding (zero), what serialize_message makes of the message the stream used to
+    # build, and reads back as that message.
     names, frame_id, setpoints = stream
     writer = SetpointCdrWriter(names, frame_id)
     for values, sec, nanosec in setpoints:
         data = writer.write(sec * 1_000_000_000 + nanosec, *values)
         expected = serialize_message(setpoint_to_msg(
             names, Time(sec=sec, nanosec=nanosec), *values, frame_id=frame_id))
-        assert isinstance(data, bytes) and data == expected
+        assert isinstance(data, bytes)
+        _assert_same_bytes_but_padding(data, expected, names, frame_id)
         _assert_same_setpoint(deserialize_message(data, JointTrajectory), names, frame_id,
                               values, sec, nanosec)
 
@@ -86,6 +131,8 @@ def test_the_arrays_in_place_are_the_fields_of_the_message(stream):
     names, frame_id, setpoints = stream
     writer = SetpointCdrWriter(names, frame_id)
     assert writer.values.shape == (3, len(names))
+    np.testing.assert_array_equal(writer.padding,
+                                  _padding(names, frame_id, len(writer.padding)))
     for values, sec, nanosec in setpoints:
         writer.values[...] = values
         data = writer.data(sec * 1_000_000_000 + nanosec)
@@ -118,6 +165,23 @@ def test_a_layout_other_than_the_writers_is_refused_in_words(monkeypatch):
         return data[:-20] + bytes(8) + data[-20:]
     monkeypatch.setattr(rclpy.serialization, 'serialize_message', padded_otherwise)
     with pytest.raises(ValueError, match='not laid out as expected'):
+        SetpointCdrWriter(['a', 'b'])
+
+    def longer(msg):
+        return real(msg) + bytes(8)     # a template with more than the fields and a tail
+    monkeypatch.setattr(rclpy.serialization, 'serialize_message', longer)
+    with pytest.raises(ValueError, match='has 140 bytes; its CDR layout accounts for 128'):
+        SetpointCdrWriter(['a', 'b'])
+
+    def names_moved(msg):
+        # The template as the wheels make it, a check message whose names' bytes differ
+        # (outside any padding) from what the writer wrote: refused by the byte comparison.
+        data = bytearray(real(msg))
+        if msg.header.stamp.sec:
+            data[28] ^= 0xff
+        return bytes(data)
+    monkeypatch.setattr(rclpy.serialization, 'serialize_message', names_moved)
+    with pytest.raises(ValueError, match='the first difference at byte 28'):
         SetpointCdrWriter(['a', 'b'])
 
 
@@ -168,8 +232,11 @@ def test_the_consumer_publishes_the_ring_as_bytes_or_after_a_refusal_as_messages
     assert publisher.kinds == [JointTrajectory if refused else bytes] * 3
     for data, k in zip(publisher.sent, (3, 4, 6)):
         sec, nanosec = divmod(grid.stamp_ns(k), 1_000_000_000)
-        assert data == serialize_message(setpoint_to_msg(names, Time(sec=sec, nanosec=nanosec),
-                                                         *values[k]))
+        _assert_same_setpoint(deserialize_message(data, JointTrajectory), names, '',
+                              values[k], sec, nanosec)
+        if not refused:
+            _assert_same_bytes_but_padding(data, serialize_message(setpoint_to_msg(
+                names, Time(sec=sec, nanosec=nanosec), *values[k])), names, '')
     assert ring.published_count == 3 and ring.missed_count == 0
     np.testing.assert_array_equal(trace.rows[:3, 0], [grid.stamp_ns(k) for k in (3, 4, 6)])
     assert np.all(trace.rows[:3, 2] >= trace.rows[:3, 1])
@@ -215,8 +282,7 @@ def test_the_streaming_process_publishes_each_slot_as_its_message(ros):
         assert set(received) <= set(expected)
         for ns, msg in received.items():
             sec, nanosec = divmod(ns, 1_000_000_000)
-            assert serialize_message(msg) == serialize_message(setpoint_to_msg(
-                names, Time(sec=sec, nanosec=nanosec), *expected[ns]))
+            _assert_same_setpoint(msg, names, '', expected[ns], sec, nanosec)
     finally:
         process.stop()
     assert not process.is_alive()

@@ -476,14 +476,19 @@ class SetpointCdrWriter:
     :func:`~cp_ptp_planner.ros.conversions.setpoint_to_msg` builds it: ``time_from_start``
     zero, no efforts) is serialized once, and per setpoint the stamp and the arrays are
     written into those bytes in place, so that no message is built, converted to C and
-    serialized at each setpoint (``Publisher.publish`` takes the bytes as they are). The offsets follow from the CDR
-    rules (little endian, each primitive aligned to its size counted from the end of the
-    4-byte encapsulation header) and are verified at construction: a message written with
-    other values must serialize to exactly the bytes written, else :class:`ValueError`
-    says why and the caller builds messages instead.
+    serialized at each setpoint (``Publisher.publish`` takes the bytes as they are).
+
+    The layout follows from the CDR rules (little endian, each primitive aligned to its
+    size counted from the end of the 4-byte encapsulation header) and must account for
+    every byte of the serialized template. The alignment padding, and the few bytes the
+    serializer leaves after the last field, are no part of any value (the serializer leaves
+    whatever was in its buffer there, so two serializations of one message may differ in
+    them): here they are zero. At construction a setpoint written in place must
+    deserialize to its message and equal ``serialize_message`` of it in every byte but
+    the padding, else :class:`ValueError` says why and the caller builds messages instead.
 
     :attr:`values` is the writable ``(3, n)`` view of the positions, velocities and
-    accelerations inside the bytes.
+    accelerations inside the bytes; :attr:`padding` marks the padding bytes.
 
     :param joint_names: the joint names, in the order of the arrays.
     :param frame_id: the header's frame.
@@ -492,7 +497,8 @@ class SetpointCdrWriter:
     """
 
     def __init__(self, joint_names, frame_id=''):
-        from rclpy.serialization import serialize_message
+        from rclpy.serialization import deserialize_message, serialize_message
+        from trajectory_msgs.msg import JointTrajectory
         self.joint_names = list(joint_names)
         n = len(self.joint_names)
         if n == 0:
@@ -501,30 +507,56 @@ class SetpointCdrWriter:
         if self._buffer[:2] != b'\x00\x01':
             raise ValueError('the serialized message is not little-endian CDR (encapsulation '
                              f'{bytes(self._buffer[:2]).hex()}, expected 0001)')
-        p = 16 + len(frame_id.encode()) + 1      # stamp, the frame's length, its bytes, NUL
-        p += -p % 4
-        p += 4                                   # the joint count
+        size = len(self._buffer)
+        padding = np.zeros(size, dtype=bool)
+
+        def align(p, to):
+            q = p + -(p - 4) % to
+            padding[p:q] = True
+            return q
+        p = align(16 + len(frame_id.encode()) + 1, 4)   # stamp, frame length, bytes, NUL
+        p += 4                                          # the joint count
         for name in self.joint_names:
-            p += -p % 4
-            p += 4 + len(name.encode()) + 1
-        p += -p % 4
-        p += 8                                   # the point count, the positions' count
-        p += -(p - 4) % 8
-        # The positions; after them (8-aligned) the velocities' count and 4 bytes of
-        # padding, the velocities, and the accelerations likewise: one stride for the rows.
-        self.values = np.ndarray((3, n), '<f8', self._buffer, p, (8 * n + 8, 8))
+            p = align(p, 4) + 4 + len(name.encode()) + 1
+        p = align(p, 4) + 8                             # the point count, the positions'
+        rows = []
+        for row in range(3):                            # positions, velocities, accelerations
+            if row:
+                p += 4                                  # the array's count
+            p = align(p, 8)
+            rows.append(p)
+            p += 8 * n
+        p += 4 + 8                                      # the effort count (0), time_from_start
+        if not 0 <= size - p < 8:
+            raise ValueError(f'the serialized setpoint has {size} bytes; its CDR layout '
+                             f'accounts for {p}')
+        padding[p:] = True                              # what the serializer leaves after
+        # The rows one stride apart (the count and 4 bytes of padding between them).
+        if rows[1] - rows[0] != rows[2] - rows[1]:
+            raise ValueError('the arrays of the serialized setpoint are not evenly spaced')
+        self.values = np.ndarray((3, n), '<f8', self._buffer, rows[0], (rows[1] - rows[0], 8))
+        self.padding = padding
+        self._buffer[:] = np.where(padding, 0, np.frombuffer(self._buffer, np.uint8)).tobytes()
         self._stamp = struct.Struct('<iI')
         check = np.arange(3 * n, dtype=float).reshape(3, n) * 0.25 - 1.5
         ns = 1_234_567_890_123_456_789
-        expected = serialize_message(self._message(ns, check, frame_id))
+        msg = self._message(ns, check, frame_id)
         got = self.write(ns, check[0], check[1], check[2])
         self.values[:] = 0.0
-        if got != expected:
-            first = next((i for i, (a, b) in enumerate(zip(got, expected)) if a != b),
-                         min(len(got), len(expected)))
+        self._stamp.pack_into(self._buffer, 4, 0, 0)
+        read = deserialize_message(got, JointTrajectory)
+        point = read.points[0] if len(read.points) == 1 else None
+        if (read.header != msg.header or list(read.joint_names) != self.joint_names
+                or point is None or point != msg.points[0]):
+            raise ValueError('a setpoint written in place does not read back as its message '
+                             '(the serialized layout is not the one expected)')
+        expected = np.frombuffer(serialize_message(msg), np.uint8)
+        differ = np.flatnonzero((np.frombuffer(got, np.uint8) != expected) & ~padding) \
+            if len(expected) == size else [min(size, len(expected))]
+        if len(differ):
             raise ValueError(
                 f'the serialized setpoint is not laid out as expected ({len(expected)} bytes, '
-                f'{len(got)} written, the first difference at byte {first})')
+                f'{size} written, the first difference at byte {differ[0]})')
 
     def _message(self, stamp_ns, values, frame_id):
         from builtin_interfaces.msg import Duration, Time
@@ -548,7 +580,8 @@ class SetpointCdrWriter:
     def write(self, stamp_ns, q, qd, qdd):
         """Return the bytes of the setpoint ``q``, ``qd``, ``qdd`` stamped ``stamp_ns``.
 
-        The same bytes as ``serialize_message(setpoint_to_msg(...))`` of that setpoint.
+        The bytes of ``serialize_message(setpoint_to_msg(...))`` of that setpoint, but for
+        the padding (zero here).
         """
         values = self.values
         values[0], values[1], values[2] = q, qd, qdd
