@@ -60,6 +60,9 @@ class SetpointRing:
         self.slots = int(slots)
         ints = np.ndarray((_CONTROL_WORDS + self.slots * _INT_WORDS,), np.int64, buffer)
         self.control = ints[:_CONTROL_WORDS]
+        # The same integer words as Python ints: the consumer's reads and marks index
+        # them at every setpoint, without making a numpy view and scalar for each word.
+        self._words = memoryview(buffer)[:ints.nbytes].cast('B').cast('q')
         self.ints = ints[_CONTROL_WORDS:].reshape(self.slots, _INT_WORDS)
         offset = ints.nbytes
         self.values = np.ndarray((self.slots, 3, self.n_joints), np.float64, buffer, offset)
@@ -191,30 +194,41 @@ class SetpointRing:
 
     # ------------------------------------------------------------------ consumer side
 
-    def read(self, k):
-        """Copy of slot ``k``: ``(q, qd, qdd, code)``, or ``None`` (not produced, or torn)."""
-        row = self.ints[k % self.slots]
-        if row[_SEQ] != k:
+    def read(self, k, out=None):
+        """Copy of slot ``k``: ``(q, qd, qdd, code)``, or ``None`` (not produced, or torn).
+
+        :param out: ``None`` (the arrays are new), or a writable ``(3, n_joints)`` float64
+            array (a strided view will do) that the slot is copied into; the arrays
+            returned are then its rows. Its contents are undefined when ``None`` is
+            returned (the slot was overwritten while it was copied).
+        """
+        slot = k % self.slots
+        words, at = self._words, _CONTROL_WORDS + slot * _INT_WORDS
+        if words[at + _SEQ] != k:
             return None
-        values = self.values[k % self.slots].copy()
-        code = int(row[_CODE])
-        if row[_SEQ] != k or row[_K] != k:
+        if out is None:
+            values = self.values[slot].copy()
+        else:
+            values = out
+            values[...] = self.values[slot]
+        code = words[at + _CODE]
+        if words[at + _SEQ] != k or words[at + _K] != k:
             return None     # overwritten while copying
         return values[0], values[1], values[2], code
 
     def mark(self, k, verdict):
         """Record the consumer's verdict on grid point ``k`` (if the slot still holds it)."""
-        row = self.ints[k % self.slots]
-        if row[_SEQ] == k:
-            row[_VERDICT] = verdict
+        words, at = self._words, _CONTROL_WORDS + (k % self.slots) * _INT_WORDS
+        if words[at + _SEQ] == k:
+            words[at + _VERDICT] = verdict
         if verdict == PUBLISHED:
-            self.control[_PUBLISHED_COUNT] += 1
+            words[_PUBLISHED_COUNT] += 1
         elif verdict == MISSED:
-            self.control[_MISSED_COUNT] += 1
+            words[_MISSED_COUNT] += 1
 
     def set_handled(self, k):
         """Record that the consumer is done with every grid point up to ``k``."""
-        self.control[_HANDLED] = k
+        self._words[_HANDLED] = k
 
 
 class SlotConsumer:
@@ -241,11 +255,15 @@ class SlotConsumer:
         :meth:`run` (the parent is gone).
     :param after_step: ``after_step(k)``, called when grid point ``k`` is handled (the
         slack of the period: housekeeping).
+    :param out: ``None``, or the ``(3, n)`` array every slot published is read into
+        (:meth:`SetpointRing.read`): ``publish`` then gets its rows, e.g. the arrays of a
+        :class:`~cp_ptp_planner.ros.stream_process.SetpointCdrWriter`'s bytes, filled in place.
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
-                 idle_wait=None, after_step=None):
+                 idle_wait=None, after_step=None, out=None):
         self.ring = ring
+        self._out = out
         self.grid = grid
         self._publish = publish
         self._clock_ns = clock_ns
@@ -270,14 +288,14 @@ class SlotConsumer:
         sleep_until(grid.stamp_ns(k), self._clock_ns, self._sleep)
         due = max(k, grid.due_index(self._clock_ns()))
         ring = self.ring
-        slot, index = ring.read(due), due
+        slot, index = ring.read(due, self._out), due
         if slot is None and due > k:
             # Nothing is due and the newest setpoint produced is among the grid points slept
             # through: the end of the stream (a motion's last setpoint, where the arm comes
             # to rest), published late rather than lost with the goal in it.
             newest = ring.produced
             if newest is not None and k <= newest < due:
-                slot, index = ring.read(newest), newest
+                slot, index = ring.read(newest, self._out), newest
         for late in range(k, due):
             if late != index and ring.read(late) is not None:
                 ring.mark(late, MISSED)
