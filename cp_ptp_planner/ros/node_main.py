@@ -18,8 +18,7 @@ from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from cp_ptp_planner.core.errors import PlanningError
-from cp_ptp_planner.ros.setpoint_stream import (
-    fair_slice_from_environment, set_fair_slice, set_realtime, sleep_until)
+from cp_ptp_planner.ros.setpoint_stream import set_realtime, sleep_until
 
 
 def run_node(node_class, name, args=None, executor_factory=None):
@@ -37,16 +36,7 @@ def run_node(node_class, name, args=None, executor_factory=None):
     :returns: 0 after a clean shutdown (a Ctrl-C while the node starts included), 1 when
         the node could not start.
     """
-    # Before rclpy.init: the middleware's threads and the node's inherit the slice.
-    try:
-        slice_error = set_fair_slice(fair_slice_from_environment())[1]
-    except ValueError as err:
-        slice_error = err
     rclpy.init(args=args)
-    if slice_error is not None:
-        rclpy.logging.get_logger(name).warning(
-            f"the CPU time slice of the threads stays the kernel's ({slice_error}); "
-            'subscribers may wait longer for a CPU. CP_PTP_CPU_SLICE_US=0 skips the attempt')
     node = executor = None
     try:
         node = node_class()

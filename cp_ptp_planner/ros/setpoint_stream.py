@@ -18,8 +18,6 @@ it when a motion is submitted.
 import ctypes
 import math
 import os
-import platform
-import struct
 import threading
 import time
 
@@ -287,82 +285,6 @@ def request_priority_refusal(priority, error):
             "planned at normal priority and their latency follows the machine's load. Grant "
             f'the right (CAP_SYS_NICE, or an rtprio limit of at least {priority}: ulimit -r) '
             'or set request_priority 0 to skip the attempt')
-
-
-#: The fair scheduler's time slice (s) the nodes ask for their threads at normal
-#: scheduling (:func:`set_fair_slice`); ``CP_PTP_CPU_SLICE_US`` in the environment sets
-#: another (in microseconds; 0 keeps the kernel's).
-FAIR_SLICE = 0.0001
-#: ``sched_setattr`` / ``sched_getattr`` system call numbers per machine.
-_SCHED_ATTR_CALLS = {'x86_64': (314, 315), 'aarch64': (274, 275)}
-#: ``struct sched_attr`` (the 56 bytes of its first version): size, policy, flags, nice,
-#: priority, runtime, deadline, period, util_min, util_max.
-_SCHED_ATTR = struct.Struct('<IIQiIQQQII')
-
-
-def fair_slice_from_environment(environ=os.environ):
-    """Return the slice (ns) for :func:`set_fair_slice`: ``FAIR_SLICE`` or the environment's.
-
-    :raises ValueError: ``CP_PTP_CPU_SLICE_US`` is no number >= 0 (what is wrong, what
-        would work).
-    """
-    text = environ.get('CP_PTP_CPU_SLICE_US')
-    if text is None:
-        return int(round(FAIR_SLICE * 1e9))
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f'CP_PTP_CPU_SLICE_US={text!r}: give the slice in microseconds, '
-                         "e.g. 100, or 0 for the kernel's default")
-    return int(round(value * 1000))
-
-
-def set_fair_slice(slice_ns, thread_ids=None):
-    """Ask for a time slice of ``slice_ns`` for threads at normal scheduling.
-
-    Linux's fair scheduler (EEVDF, 6.6 on) lets a thread that began its slice run it out
-    before a thread that wakes gets its CPU: 1.4 ms by default on a 2-core machine. A
-    subscriber's receive thread woken by a setpoint then waits behind whatever normal
-    thread of the nodes is running (``arm_sim``'s publication step, the server's poll and
-    request threads, Python work of a few hundred microseconds): that wait was most of the
-    stream's tail at 1 kHz. With a slice of 0.1 ms such a thread gives the CPU up after at
-    most that long to a thread that has waited. The CPU share of every thread stays the
-    same; only the turns are shorter. Since 6.12 the slice is ``sched_runtime`` of
-    ``sched_setattr`` for ``SCHED_OTHER``; older kernels take the call and ignore it.
-    Threads and processes created later inherit it. Real-time threads are left as they
-    are.
-
-    :param slice_ns: ns, > 0 (the kernel clamps it to 0.1-100 ms); 0: nothing asked.
-    :param thread_ids: the threads (``None``: every thread of this process).
-    :returns: ``(threads set, None)``, or ``(threads set, OSError)`` of the first refusal
-        (an unsupported machine or kernel: ``ENOSYS``).
-    """
-    if not slice_ns:
-        return 0, None
-    calls = _SCHED_ATTR_CALLS.get(platform.machine())
-    if calls is None or platform.system() != 'Linux':
-        return 0, OSError(38, f'no sched_setattr on {platform.system()} {platform.machine()}')
-    set_call, get_call = calls
-    libc = ctypes.CDLL(None, use_errno=True)
-    if thread_ids is None:
-        thread_ids = [int(t) for t in os.listdir('/proc/self/task')]
-    done, error = 0, None
-    buffer = ctypes.create_string_buffer(_SCHED_ATTR.size)
-    for tid in thread_ids:
-        if libc.syscall(get_call, int(tid), buffer, _SCHED_ATTR.size, 0) != 0:
-            continue            # the thread ended meanwhile
-        attr = list(_SCHED_ATTR.unpack(buffer.raw))
-        if attr[1] not in (os.SCHED_OTHER, os.SCHED_BATCH):
-            continue            # real-time or idle: not the fair scheduler's slice
-        attr[0], attr[2], attr[5], attr[6], attr[7] = _SCHED_ATTR.size, 0, int(slice_ns), 0, 0
-        if libc.syscall(set_call, int(tid), _SCHED_ATTR.pack(*attr), 0) == 0:
-            done += 1
-        elif error is None:
-            err = ctypes.get_errno()
-            error = OSError(err, os.strerror(err))
-    return done, error
 
 
 def set_realtime(priority, thread_id=0):
