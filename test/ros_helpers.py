@@ -39,7 +39,9 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 
 from cp_ptp_planner.ros.node_main import SpinThread
 
@@ -330,3 +332,39 @@ class RosHarness:
         self._clients.clear()
         self._probe = None
         self.context.try_shutdown()
+
+
+class BytesRecorder:
+    """Stands in for a publisher: keeps the CDR bytes of what it gets."""
+
+    def __init__(self):
+        self.sent = []
+
+    def publish(self, msg):
+        self.sent.append(msg if isinstance(msg, bytes) else serialize_message(msg))
+
+
+class SteppedClock:
+    """A node clock whose ``handle.get_now().nanoseconds`` is set by the test."""
+
+    def __init__(self, ns):
+        self.nanoseconds = ns
+        self.handle = self
+
+    def get_now(self):
+        return self
+
+
+def assert_same_joint_states(fast, full):
+    """Assert two lists of serialized ``JointState`` are the same messages, step by step.
+
+    Field for field, every float bit for bit, and of the same length (CDR's alignment
+    padding is no part of a message: the middleware leaves it as it finds the buffer).
+    """
+    for k, (a, b) in enumerate(zip(fast, full)):
+        ma, mb = deserialize_message(a, JointState), deserialize_message(b, JointState)
+        assert ma == mb, (k, ma, mb)
+        for field in ('position', 'velocity', 'effort'):
+            assert np.asarray(getattr(ma, field)).tobytes() == \
+                np.asarray(getattr(mb, field)).tobytes(), (k, field)
+        assert len(a) == len(b), k

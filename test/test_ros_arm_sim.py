@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.timer import Timer
-from ros_helpers import RosHarness
+from ros_helpers import assert_same_joint_states, BytesRecorder, RosHarness, SteppedClock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -434,27 +434,6 @@ def test_follows_a_planned_trajectory_message_with_velocities(ros, ur5):
     assert not faults, faults
 
 
-class _Recorder:
-    """Stands in for the ``joint_states`` publisher: keeps the CDR bytes of what it gets."""
-
-    def __init__(self):
-        self.sent = []
-
-    def publish(self, msg):
-        self.sent.append(msg if isinstance(msg, bytes) else serialize_message(msg))
-
-
-class _SteppedClock:
-    """A node clock whose ``handle.get_now().nanoseconds`` is set by the test."""
-
-    def __init__(self, ns):
-        self.nanoseconds = ns
-        self.handle = self
-
-    def get_now(self):
-        return self
-
-
 def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypatch):
     # At rest the step sends the message serialised at the start of the rest with the stamp
     # written into its bytes. The same steps (same clock, same commands) with the full step
@@ -468,7 +447,7 @@ def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypa
     t0 = 1_798_000_000 * 10**9 + 123_456_789
 
     def run():
-        clock, recorder = _SteppedClock(t0), _Recorder()
+        clock, recorder = SteppedClock(t0), BytesRecorder()
         with node.state_lock:
             monkeypatch.setattr(node, 'get_clock', lambda: clock)
             monkeypatch.setattr(node, 'joint_state_pub', recorder)
@@ -514,13 +493,7 @@ def test_a_still_arm_sends_the_same_messages_as_the_full_step(ros, ur5, monkeypa
     assert len(fast) == len(full) == 160
     # Field for field (stamp, names, every float bit for bit): CDR's alignment padding is
     # not part of a message and the middleware leaves it as it finds the buffer.
-    for k, (a, b) in enumerate(zip(fast, full)):
-        ma, mb = deserialize_message(a, JointState), deserialize_message(b, JointState)
-        assert ma == mb, (k, ma, mb)
-        for field in ('position', 'velocity', 'effort'):
-            assert np.asarray(getattr(ma, field)).tobytes() == \
-                np.asarray(getattr(mb, field)).tobytes(), (k, field)
-        assert len(a) == len(b), k
+    assert_same_joint_states(fast, full)
     # The fast path did run: at rest from the first step, after a setpoint, at the command
     # with given velocities (also with a lag), after the trajectory's end; never while the
     # lag converges (or sticks an ulp away), the trajectory runs or right after a change.

@@ -15,7 +15,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
-from ros_helpers import RosHarness
+from ros_helpers import assert_same_joint_states, BytesRecorder, RosHarness, SteppedClock
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from cp_ptp_planner.core.collision import CERTIFICATE_RESERVE
@@ -368,35 +368,12 @@ def test_a_setpoint_in_self_collision_faults_with_today_s_message(ros):
 # ------------------------------------------------------------------ joint_states bytes
 
 
-class _Recorder:
-    """Stands in for the ``joint_states`` publisher: keeps the CDR bytes of what it gets."""
-
-    def __init__(self):
-        self.sent = []
-
-    def publish(self, msg):
-        self.sent.append(msg if isinstance(msg, bytes) else serialize_message(msg))
-
-
-class _SteppedClock:
-    """A node clock whose ``handle.get_now().nanoseconds`` is set by the test."""
-
-    def __init__(self, ns):
-        self.nanoseconds = ns
-        self.handle = self
-
-    def get_now(self):
-        return self
-
-
 @pytest.mark.parametrize('robot', ['ur5', 'panda'])
 def test_joint_states_written_into_bytes_equal_the_filled_message(ros, robot, monkeypatch):
     # The moving step writes the stamp, positions and velocities into the serialized
     # template; the same steps with the template switched off fill and publish the
     # message. Every message the same, field for field and bit for bit (NaN-free random
     # values, negative zero, a lag, given velocities, rest).
-    from sensor_msgs.msg import JointState
-    from rclpy.serialization import deserialize_message
     node = _arm(ros, robot, check_collisions=False)
     assert node._state_bytes is not None
     n = len(node.joint_names)
@@ -405,7 +382,7 @@ def test_joint_states_written_into_bytes_equal_the_filled_message(ros, robot, mo
     template = node._state_bytes
 
     def run(state_bytes):
-        clock, recorder = _SteppedClock(t0), _Recorder()
+        clock, recorder = SteppedClock(t0), BytesRecorder()
         rng = np.random.default_rng(3)
         with node.state_lock:
             monkeypatch.setattr(node, 'get_clock', lambda: clock)
@@ -432,11 +409,5 @@ def test_joint_states_written_into_bytes_equal_the_filled_message(ros, robot, mo
 
     fast, full = run(template), run(None)
     assert len(fast) == len(full) == 60
-    for k, (a, b) in enumerate(zip(fast, full)):
-        ma, mb = deserialize_message(a, JointState), deserialize_message(b, JointState)
-        assert ma == mb, (k, ma, mb)
-        for field in ('position', 'velocity', 'effort'):
-            assert np.asarray(getattr(ma, field)).tobytes() == \
-                np.asarray(getattr(mb, field)).tobytes(), (k, field)
-        assert len(a) == len(b), k
+    assert_same_joint_states(fast, full)
     assert len({bytes(a) for a in fast}) == 60      # every step its own stamp
