@@ -7,9 +7,8 @@ import pytest
 
 from cp_ptp_planner.core.errors import InfeasibleTimingError, InvalidInputError
 from cp_ptp_planner.core.planner import sample_times
-from cp_ptp_planner.core.profiles import make_profile, MIN_DISTANCE, planned_distance
+from cp_ptp_planner.core.profiles import make_profile, planned_distance
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
-from cp_ptp_planner.core.ptp_jerk import full_sync_jerk_limits
 
 RTOL = 1e-9
 START = np.array([0.0, 0.5, -1.0, 2.0, 0.0, 1.0])
@@ -277,24 +276,3 @@ def test_sorted_fast_path_equals_the_closed_form(data, n, sync, stretch):
         else:
             assert np.max(np.abs(x - y)) <= tol
             assert np.max(np.abs(x - z)) <= tol
-
-
-@settings(max_examples=200, deadline=None)
-@given(data=st.data(), n=_axes)
-def test_full_sync_limits_are_the_smallest_ratio_over_the_moving_axes(data, n):
-    # The plain-float limits of the shared progress equal the array formula bit for bit:
-    # min over the moving axes of limit_i / |s_i|, subnormal distances counting as still.
-    dist = st.one_of(st.floats(-3.0, 3.0),
-                     st.sampled_from([0.0, -0.0, 1e-310, -5e-324, 2.3e-308, -3e-300]))
-    d = np.array(data.draw(st.lists(dist, min_size=n, max_size=n)))
-    lims = [np.array(data.draw(st.lists(st.floats(0.1, 100.0), min_size=n, max_size=n)))
-            for _ in range(3)]
-    got = full_sync_jerk_limits(d, *lims)
-    moving = np.abs(d) >= MIN_DISTANCE
-    if not moving.any():
-        assert got is None
-        return
-    with np.errstate(over='ignore'):
-        want = tuple(float(np.min(x[moving] / np.abs(d[moving]))) for x in lims)
-    assert got == want
-    assert all(type(x) is float for x in got)

@@ -93,25 +93,6 @@ class JerkPTPTrajectory(AxesTrajectory):
         return self._sample(t, True)
 
 
-def full_sync_jerk_limits(distances, max_velocity, max_acceleration, max_jerk):
-    """Limits of the shared progress ``lambda`` of a straight line (``None`` if none moves).
-
-    Per axis in plain floats (a robot's few axes; the same divisions and minima as on
-    arrays, so the same values bit for bit), subnormal distances counting as still.
-
-    :param distances: ``(n,)`` signed distances.
-    :returns: ``(v, a, j)`` of ``lambda``: the smallest of ``limit_i / |s_i|`` over the
-        moving axes.
-    """
-    mag = _magnitudes(distances)
-    moving = [i for i, m in enumerate(mag) if m > 0.0]
-    if not moving:
-        return None
-    return tuple(min(lim[i] / mag[i] for i in moving)
-                 for lim in (np.asarray(x, dtype=float).reshape(-1).tolist()
-                             for x in (max_velocity, max_acceleration, max_jerk)))
-
-
 def plan_jerk_axes(start, goal, mode, vm, am, dm, max_jerk, acceleration_scaling, target_of,
                    names, per_axis):
     """Plan the axes of a checked PTP request on double-S profiles (``plan_ptp`` calls it).
