@@ -124,6 +124,41 @@ def test_a_ctrl_c_while_a_node_starts_exits_cleanly():
     assert 'Traceback' not in done.stderr, done.stderr
 
 
+_INTERRUPTED_LATE = '''
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from cp_ptp_planner.ros.node_main import run_node
+
+class Interrupted(Node):
+    def __init__(self):
+        super().__init__('interrupted')
+        rclpy.shutdown()    # rclpy's SIGINT handler
+        real_ok = rclpy.ok
+
+        def ok(**kwargs):   # ... and Python's KeyboardInterrupt, landing in the handling
+            rclpy.ok = real_ok
+            raise KeyboardInterrupt
+        rclpy.ok = ok
+        self.create_timer(0.1, lambda: None)    # fails: the context is down
+
+raise SystemExit(run_node(Interrupted, 'interrupted', args=[],
+                          executor_factory=lambda: MultiThreadedExecutor(num_threads=2)))
+'''
+
+
+def test_a_ctrl_c_that_lands_while_its_shutdown_is_handled_exits_cleanly():
+    # The KeyboardInterrupt of a Ctrl-C arrives after rclpy's handler shut the context
+    # down, while run_node handles the error that caused (seen in a CI run, then while the
+    # executor was made after the node's ready line): status 0, no traceback.
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', _INTERRUPTED_LATE], capture_output=True,
+                          text=True, timeout=60, env=dict(os.environ))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'Traceback' not in done.stderr, done.stderr
+
+
 def test_shutdown_context_takes_a_shutdown_by_the_signal_thread_as_done(context):
     # rclpy's signal thread shuts the context down between try_shutdown's check and its
     # call (RacedContext makes that interleaving certain): plain try_shutdown raises,

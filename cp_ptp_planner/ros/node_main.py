@@ -36,11 +36,25 @@ def run_node(node_class, name, args=None, executor_factory=None):
     :returns: 0 after a clean shutdown (a Ctrl-C while the node starts included), 1 when
         the node could not start.
     """
+    try:
+        return _run_node(node_class, name, args, executor_factory)
+    except KeyboardInterrupt:
+        # rclpy's handler shuts the context down as the Ctrl-C arrives; Python raises the
+        # KeyboardInterrupt a moment later, wherever the main thread then is: also while
+        # it handles the failure that shutdown caused, or while it cleans up. A clean
+        # exit all the same.
+        shutdown_context()
+        return 0
+
+
+def _run_node(node_class, name, args, executor_factory):
     rclpy.init(args=args)
     node = executor = None
     try:
-        node = node_class()
+        # The executor first: a node logs that it is ready at the end of its constructor,
+        # and a Ctrl-C right after that line then reaches a spinning executor.
         executor = executor_factory() if executor_factory else None
+        node = node_class()
         rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
