@@ -107,6 +107,30 @@ def within_limits(q, qd, qdd, lower, upper, max_velocity):
     return True
 
 
+@kernel('int64(float64[:, :, ::1], float64[:], float64[:], float64[:])')
+def first_outside_limits(setpoints, lower, upper, max_velocity):
+    """Return the first of a batch of setpoints that :func:`within_limits` refuses.
+
+    The same tests as :func:`within_limits`, one setpoint after the other, in one call for
+    the producer's batch of grid points.
+
+    :param setpoints: ``(N, 3, n)``: ``q``, ``qd``, ``qdd`` of each setpoint.
+    :returns: the index of the first setpoint that may not be published, ``-1`` when every
+        one may; ``0`` when the arrays do not fit together (as :func:`within_limits`).
+    """
+    rows, three, n = setpoints.shape
+    if three != 3 or lower.size != n or upper.size != n or max_velocity.size != n:
+        return 0
+    for j in range(rows):
+        for i in range(n):
+            q = setpoints[j, 0, i]
+            if not (q >= lower[i] - 1e-9 and q <= upper[i] + 1e-9
+                    and abs(setpoints[j, 1, i]) <= max_velocity[i] * (1 + 1e-6)
+                    and math.isfinite(setpoints[j, 2, i])):
+                return j
+    return -1
+
+
 def check_override(value, current=None):
     """Check a speed override: a number from 0 to 1, the fraction of the planned speed.
 
@@ -1395,6 +1419,52 @@ class MotionExecutor:
                             play.motion.request_id)
         return Setpoint(t, q, qd * r, qdd * (r * r) + qd * rdot, True,
                         play.motion.request_id)
+
+    def tick_run(self, times):
+        """Tick at each of ``times`` if all of them fall inside the current motion's run.
+
+        The batch of a producer: when the current motion plays at a constant rate (the
+        ``'run'`` of a motion that no stop, hold or override ramp changes) from before the
+        first time to after the last, with no request handed over up to the last time and no
+        event waiting for :meth:`pop_events`, nothing happens at these times but the
+        motion's progress. The setpoints are then those of :meth:`tick` at each time, in
+        turn, bit for bit (each sampled by the trajectory's own one-time ``sample``; the
+        clamp and the scaling by the rate done once for all of them), and the executor's
+        time is the last one, as after those ticks. Otherwise nothing changes and ``None``
+        is returned: the caller ticks one time after the other.
+
+        :param times: a list of increasing times, seconds, none before the last tick.
+        :returns: ``None``, or ``(setpoints, request_id)``: ``setpoints`` ``(N, 3, n)``,
+            ``q``, ``qd`` and ``qdd`` of the ``N`` setpoints (every one active), and their
+            request's id.
+        """
+        play = self._play
+        if play is None or play.mode != 'run' or self._events or self._final is not None \
+                or not times or times[0] < self._time:
+            return None
+        t_last = times[-1]
+        if not play.end_time() > t_last:
+            return None
+        motion = play.motion
+        if motion.handovers and max(play.time_at(motion.handovers[0][0]), play.t0) <= t_last:
+            return None
+        out = np.empty((len(times), 3, self.n_joints))
+        sample = motion.trajectory.sample
+        state = play.state
+        for j, t in enumerate(times):
+            out[j] = sample(state(t)[0])      # the tau of tick() at t
+        self._time = t_last
+        q, qd, qdd = out[:, 0], out[:, 1], out[:, 2]
+        if self.lower is not None:
+            np.maximum(q, self.lower, out=q)
+        if self.upper is not None:
+            np.minimum(q, self.upper, out=q)
+        r = play.rate
+        # tick(): qd r and qdd r^2 + qd r' (r' = 0), from the trajectory's qd.
+        qdd *= r * r
+        qdd += qd * 0.0
+        qd *= r
+        return out, motion.request_id
 
     def pop_events(self):
         """Return the events since the last call (oldest first) and forget them.

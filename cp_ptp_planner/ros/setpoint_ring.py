@@ -99,6 +99,44 @@ class SetpointRing:
         handled = self.control[_HANDLED]
         return bool(handled == NONE or handled < k or row[_VERDICT] != PENDING)
 
+    def write_rows(self, first, setpoints, code):
+        """Write the setpoints of the grid points from ``first`` on, one request's, in order.
+
+        The same slots as :meth:`write` of each in turn; when the slots do not wrap around
+        the ring they are written together: every sequence word marked first, the values,
+        the sequence words last.
+
+        :param first: the grid index of the first setpoint.
+        :param setpoints: ``(N, 3, n)``: ``q``, ``qd``, ``qdd`` of each.
+        :param code: the request code of all of them.
+        :returns: how many the consumer had passed already without seeing them (too late:
+            never published), as :meth:`write` returning ``False``.
+        """
+        count = len(setpoints)
+        slot = first % self.slots
+        if slot + count > self.slots:
+            return sum(not self.write(first + i, *setpoints[i], code) for i in range(count))
+        words = self._words
+        at = [_CONTROL_WORDS + (slot + i) * _INT_WORDS for i in range(count)]
+        for a in at:
+            words[a + _SEQ] = WRITING
+        self.values[slot:slot + count] = setpoints
+        for i, a in enumerate(at):
+            words[a + _K] = first + i
+            words[a + _CODE] = code
+            words[a + _VERDICT] = PENDING
+        for i, a in enumerate(at):
+            words[a + _SEQ] = first + i
+        newest = first + count - 1
+        produced = words[_PRODUCED]
+        if produced == NONE or newest > produced:
+            words[_PRODUCED] = newest
+        # As write(): a slot still pending behind the handled mark was read as absent.
+        handled = words[_HANDLED]
+        if handled == NONE or handled < first:
+            return 0
+        return sum(words[a + _VERDICT] == PENDING for a in at[:handled - first + 1])
+
     def withdraw(self, k):
         """Make slot ``k`` absent again (a start undone after the consumer passed it).
 
@@ -112,10 +150,10 @@ class SetpointRing:
 
     def verdict(self, k):
         """Return ``(verdict, request code)`` of grid point ``k`` (``None``: not in the ring)."""
-        row = self.ints[k % self.slots]
-        if row[_SEQ] != k:
+        words, at = self._words, _CONTROL_WORDS + (k % self.slots) * _INT_WORDS
+        if words[at + _SEQ] != k:
             return None
-        return int(row[_VERDICT]), int(row[_CODE])
+        return words[at + _VERDICT], words[at + _CODE]
 
     @property
     def produced(self):

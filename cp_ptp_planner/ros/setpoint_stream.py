@@ -336,14 +336,19 @@ class StreamThread:
     :param batch: grid points stepped per wake-up (a producer with ``catch_up_ns``: see
         :func:`producer_batch`): the thread sleeps until the last of them is due and steps
         them one after the other, until ``step`` puts the stream to sleep.
+    :param ranged: ``step`` is called as ``step(k, last)``, with the last grid point of the
+        wake-up, and may step several at once: it returns the newest grid point it stepped
+        (from ``k`` to ``last``); the thread goes on after it.
     :raises ValueError: ``batch`` below 1, or above 1 without a ``catch_up_ns`` longer than
         ``batch - 1`` periods (a thread that publishes itself steps each grid point at its
         own deadline).
     """
 
     def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
-                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1):
+                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1,
+                 ranged=False):
         self.grid = grid
+        self._ranged = bool(ranged)
         self._catch_up_ns = int(catch_up_ns)
         self._batch = int(batch)
         if self._batch < 1 or (self._batch > 1 and (self._batch - 1) * grid.period_ns
@@ -427,13 +432,19 @@ class StreamThread:
             else:
                 # Late by more than 3/4 period: go on with the grid point due now.
                 k = last = max(k, grid.due_index(self._clock_ns()))
-            for j in range(k, last + 1):
+            j = k
+            while j <= last:
                 if j > k and (not self._awake.is_set() or self._stopping.is_set()):
                     break       # the step put the stream to sleep: nothing moves
                 self._last_k = j
                 try:
-                    self._step(j)
+                    if self._ranged:
+                        j = min(max(self._step(j, last), j), last)
+                        self._last_k = j
+                    else:
+                        self._step(j)
                 except Exception:  # noqa: B902  the stream must survive; reported by on_error
                     if self._on_error is None:
                         raise
                     self._on_error()
+                j += 1

@@ -79,7 +79,8 @@ from visualization_msgs.msg import MarkerArray
 from cp_ptp_planner.core import advance
 from cp_ptp_planner.core.blending import SequenceItem
 from cp_ptp_planner.core.errors import CollisionError, PlanningError
-from cp_ptp_planner.core.executor import check_override, Motion, MotionExecutor, within_limits
+from cp_ptp_planner.core.executor import (check_override, first_outside_limits, Motion,
+                                          MotionExecutor, within_limits)
 from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
@@ -331,7 +332,7 @@ class TrajectoryServer(Node):
                 self.grid, self._stream_step, clock_ns=lambda: self._clock_ns() + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=catch_up_ns, priority=settings.stream_priority,
-                batch=producer_batch(self._lead_ns, self.period_ns)).start()
+                batch=producer_batch(self._lead_ns, self.period_ns), ranged=True).start()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
@@ -1566,22 +1567,93 @@ class TrajectoryServer(Node):
         with self._lock:
             pending.on_accept()
 
-    def _stream_step(self, k):
+    def _stream_step(self, k, last):
         """Tick the executor at grid point ``k`` and publish its setpoint (stream thread).
 
-        The statuses of the events go to the status queue: publishing and logging them
-        never delays a setpoint.
+        With a streaming process, the grid points ``k`` to ``last`` of the wake-up are
+        produced at once when nothing but the motion's progress happens at them
+        (:meth:`_produce_run`); otherwise grid point ``k`` alone. The statuses of the
+        events go to the status queue: publishing and logging them never delays a setpoint.
+
+        :returns: the newest grid point produced.
         """
         with self._lock:
             if self.stream_process is not None and self._last_k is not None \
                     and k <= self._last_k:
-                return      # produced already, under the lock of a request
+                return k    # produced already, under the lock of a request
+            if k < last and self._produce_run(k, last):
+                return last
             publish, sp, events, pending_done = self._produce(k)
         if publish is not None and self.stream_process is None:
             self.setpoint_pub.publish(conversions.setpoint_to_msg(
                 self.joint_names, self._stamp_ns(self.grid.stamp_ns(publish)),
                 sp.q, sp.qd, sp.qdd))
         self._after_produce(events, pending_done)
+        return k
+
+    def _produce_run(self, k, last):
+        """Produce grid points ``k`` to ``last`` at once, if only the motion progresses there.
+
+        Lock held, streaming process only. The batch of the producer's wake-up: the
+        executor's :meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run` samples
+        them when the current motion runs undisturbed through all of them (no event, no
+        end, no hand-over, no stop, hold or override ramp), no replacement begins before
+        the last and none of them was published before. The bookkeeping of
+        :meth:`_produce` and :meth:`_setpoint_to_publish` is then done once for the batch
+        (one limits check of every setpoint, one collection of the process's verdicts,
+        the slots written in a row), with the same outcome as producing the grid points one
+        after the other: the same slots, counts, marks and executor state.
+
+        :returns: ``True`` when produced, ``False`` when nothing changed (produce them one
+            by one).
+        """
+        ex = self._executor
+        process = self.stream_process
+        if ex is None or process is None:
+            return False
+        grid = self.grid
+        pending = self._pending
+        times = [grid.time(j) for j in range(k, last + 1)]
+        if pending is not None and pending.t_begin <= times[-1]:
+            return False
+        if self._last_published_k is not None and grid.index_of(times[0]) \
+                <= self._last_published_k:
+            return False
+        run = ex.tick_run(times)
+        if run is None:
+            return False
+        setpoints, rid = run
+        self._last_k = last
+        self._last_tick_t = times[-1]
+        robot = self.robot
+        missed = self._missed
+        if first_outside_limits(setpoints, robot.lower, robot.upper, robot.max_velocity) < 0:
+            for j in range(k, last + 1):
+                missed.published(j, rid)
+            published = [(k, setpoints)]
+        else:
+            # One or more refused: each setpoint checked on its own, as by _produce.
+            published = []
+            for j, t, (q, qd, qdd) in zip(range(k, last + 1), times, setpoints):
+                if within_limits(q, qd, qdd, robot.lower, robot.upper, robot.max_velocity):
+                    missed.published(j, rid)
+                    published.append((j, setpoints[j - k:j - k + 1]))
+                else:
+                    self._refuse(t, q, qd)
+        self._collect_missed(last)
+        if published:
+            newest = published[-1][0] + len(published[-1][1]) - 1
+            self._last_published_k = newest
+            self._last_setpoint_time = self._now()
+            self.last_setpoint_stamp_ns = grid.stamp_ns(newest)
+            code = self._request_code(rid)
+            for first, rows in published:
+                late = process.ring.write_rows(first, rows, code)
+                if late:
+                    # Written after the process passed their deadlines (a stall here).
+                    missed.add(rid, late)
+                self.published_setpoints += len(rows)
+        return True
 
     def _after_produce(self, events, pending_done):
         if pending_done is not None:
@@ -1657,15 +1729,19 @@ class TrajectoryServer(Node):
         robot = self.robot
         if not within_limits(sp.q, sp.qd, sp.qdd, robot.lower, robot.upper,
                              robot.max_velocity):
-            self.get_logger().error(
-                f'refusing to publish a setpoint outside the limits or with NaN at '
-                f't = {sp.time:.4f} s: q={sp.q}, qd={sp.qd}', throttle_duration_sec=1.0)
+            self._refuse(sp.time, sp.q, sp.qd)
             return None
         self._missed.published(k, sp.request_id)
         self._last_published_k = k
         self._last_setpoint_time = self._now()
         self.last_setpoint_stamp_ns = self.grid.stamp_ns(k)
         return k
+
+    def _refuse(self, t, q, qd):
+        """Log a setpoint the stream does not publish (outside the limits, NaN)."""
+        self.get_logger().error(
+            f'refusing to publish a setpoint outside the limits or with NaN at '
+            f't = {t:.4f} s: q={q}, qd={qd}', throttle_duration_sec=1.0)
 
     def _report(self, event):
         """Publish the status of one executor event (status queue thread)."""
