@@ -703,3 +703,80 @@ def test_a_late_wake_up_past_the_last_setpoint_still_publishes_it(late_periods):
     assert ring.handled == 14 + late_periods
     consumer.step()                     # nothing more: the goal is published once
     assert len(published) == 3 and ring.missed_count == 1
+
+
+def _block(first, count):
+    return np.stack([np.stack([_q(k), 2.0 * _q(k), -_q(k)]) for k in
+                     range(first, first + count)])
+
+
+@given(st.integers(0, 40), st.integers(1, 6), st.one_of(st.none(), st.integers(-2, 50)),
+       st.lists(st.integers(0, 5), max_size=3))
+def test_rows_written_at_once_leave_the_ring_as_written_one_by_one(first, count, handled,
+                                                                   seen):
+    # The slots of one batch, written together (or one by one where they wrap around the
+    # ring), with the consumer's handled mark and verdicts of slots it passed already.
+    block = _block(first, count)
+    rings = []
+    for together in (True, False):
+        ring = _ring(slots=8)
+        for k in range(first - 8, first):       # what the slots held before
+            ring.write(k, _q(k), _q(k), _q(k), 7)
+        if handled is not None:
+            ring.set_handled(handled)
+        for i in seen:
+            if i < count and handled is not None and first + i <= handled:
+                ring.mark(first + i - 8, PUBLISHED)      # an older grid point's verdict
+        if together:
+            late = ring.write_rows(first, block, 3)
+        else:
+            late = sum(not ring.write(first + i, *block[i], 3) for i in range(count))
+        rings.append((late, ring.ints.copy(), ring.values.copy(), ring.produced))
+    (late, ints, values, produced), (late_one, ints_one, values_one, produced_one) = rings
+    assert late == late_one
+    assert late == (0 if handled is None else min(max(handled - first + 1, 0), count))
+    np.testing.assert_array_equal(ints, ints_one)
+    np.testing.assert_array_equal(values, values_one)
+    assert produced == produced_one == first + count - 1
+    ring = _ring(slots=8)
+    ring.write_rows(first, block, 3)
+    for i in range(max(count - 8, 0), count):
+        q, qd, qdd, code = ring.read(first + i)
+        assert code == 3 and ring.verdict(first + i) == (PENDING, 3)
+        np.testing.assert_array_equal(np.stack([q, qd, qdd]), block[i])
+
+
+def test_a_ranged_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
+    # step(k, last) stepping the whole group at once: one call per wake-up; stepping
+    # one grid point (or raising), the thread calls it again for the next.
+    import threading
+    from cp_ptp_planner.ros import setpoint_stream
+    clock = FakeClock(100 * PERIOD)
+    done = threading.Event()
+    monkeypatch.setattr(setpoint_stream, 'sleep_until',
+                        lambda deadline_ns, clock_ns, interrupted=None: (
+                            setattr(clock, 'ns', max(clock.ns, deadline_ns)) or not
+                            done.is_set()))
+    calls = []
+
+    def step(k, last):
+        calls.append((k, last))
+        if len(calls) >= 7:
+            done.set()
+            thread.sleep()
+        if k == 93:
+            raise RuntimeError('a step that raised')
+        return k if k < 96 else last    # the first group one by one, then at once
+
+    errors = []
+    thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
+                                          priority=0, catch_up_ns=8 * PERIOD, batch=4,
+                                          on_error=lambda: errors.append(1), ranged=True)
+    thread.start()
+    thread.wake()
+    done.wait(5.0)
+    thread.stop()
+    assert calls[:7] == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (100, 103),
+                         (104, 107)]
+    assert thread.last_index == 107
+    assert errors == [1]
