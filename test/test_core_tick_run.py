@@ -10,11 +10,12 @@ from cp_ptp_planner.core.executor import first_outside_limits, Motion, MotionExe
     within_limits
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import Planner
-from cp_ptp_planner.core.ptp import plan_ptp
+from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
 
 PERIOD = 1e-3
 VMAX = np.array([1.0, 1.5, 2.0])
 AMAX = np.array([3.0, 4.0, 5.0])
+JMAX = np.array([30.0, 40.0, 50.0])
 LOWER = np.full(3, -4.0)
 UPPER = np.full(3, 4.0)
 
@@ -61,9 +62,15 @@ def _compare(ex, k, count):
     return True
 
 
-def _ptp(start, goal, profile, sync, vscale=1.0):
+def _ptp(start, goal, profile, sync, vscale=1.0, via=False):
+    jerk = JMAX if profile == 'jerk' else None
+    if via:
+        # A PTP sequence through the middle (the planner's kind of PTP trajectory).
+        return plan_ptp_sequence([start, 0.5 * (start + goal) + 0.2, goal], VMAX, AMAX,
+                                 profile=profile, sync=sync, velocity_scaling=vscale,
+                                 max_jerk=jerk)
     return plan_ptp(start, goal, VMAX, AMAX, profile=profile, sync=sync,
-                    velocity_scaling=vscale)
+                    velocity_scaling=vscale, max_jerk=jerk)
 
 
 def _play(ex, ops, k_end):
@@ -91,19 +98,19 @@ ops = st.lists(st.tuples(st.floats(0.0, 1.0),
                          st.sampled_from([0.0, 0.3, 0.7, 1.0])), max_size=3)
 
 
-@settings(max_examples=60, deadline=None)
-@given(goals, goals, st.sampled_from(['trapezoid', 'sine']),
-       st.sampled_from(['async', 'sync', 'full']), st.booleans(), ops,
+@settings(max_examples=100, deadline=None)
+@given(goals, goals, st.sampled_from(['trapezoid', 'sine', 'jerk']),
+       st.sampled_from(['async', 'sync', 'full']), st.booleans(), st.booleans(), ops,
        st.one_of(st.just(1.0), st.floats(0.0, 1.2)), st.integers(-4, 2), st.integers(1, 6),
        st.booleans())
-def test_a_batch_of_ptp_ticks_equals_the_ticks_one_by_one(g1, g2, profile, sync, queued,
-                                                          changes, where, near, count,
-                                                          pending):
+def test_a_batch_of_ptp_ticks_equals_the_ticks_one_by_one(g1, g2, profile, sync, via,
+                                                          queued, changes, where, near,
+                                                          count, pending):
     # ``where``: the batch's place in the motions (1: the first one's end), ``near``
     # grid points from there.
     start = np.zeros(3)
     ex = MotionExecutor(start, VMAX, AMAX, lower=LOWER, upper=UPPER)
-    first = _ptp(start, g1, profile, sync)
+    first = _ptp(start, g1, profile, sync, via=via)
     ex.submit(Motion(first, '1', 'ptp'), 0.0)
     if queued:
         ex.submit(Motion(_ptp(g1, g2, profile, sync, 0.5), '2', 'ptp'), 0.0)
@@ -198,3 +205,22 @@ def test_first_outside_limits_finds_the_first_setpoint_within_limits_refuses(
     assert [within_limits(*row, -ones, ones, ones) for row in setpoints] == \
         [j != expected for j in range(rows)]
     assert first_outside_limits(setpoints, -ones[:2], ones[:2], ones[:2]) == 0
+
+
+@given(st.booleans(), st.sampled_from(['trapezoid', 'sine', 'jerk']),
+       st.sampled_from(['async', 'sync', 'full']),
+       st.lists(st.floats(-0.5, 3.5), min_size=1, max_size=6))
+def test_a_ptp_samples_each_time_at_once_as_one_by_one(via, profile, sync, times):
+    trajectory = _ptp(np.zeros(3), np.array([1.0, -0.7, 0.4]), profile, sync, via=via)
+    times = sorted(times)
+    block = trajectory.sample_each(times)
+    if block is None:
+        # A sequence asked across its segments: sampled one by one by the executor.
+        starts = trajectory.segment_start_times
+        assert np.searchsorted(starts, times[0], 'right') != \
+            np.searchsorted(starts, times[-1], 'right')
+        return
+    assert block.shape == (3, len(times), 3)
+    for j, t in enumerate(times):
+        for a, b in zip(trajectory.sample(float(t)), block[:, j]):
+            assert np.asarray(a).tobytes() == b.tobytes()

@@ -1428,8 +1428,10 @@ class MotionExecutor:
         first time to after the last, with no request handed over up to the last time and no
         event waiting for :meth:`pop_events`, nothing happens at these times but the
         motion's progress. The setpoints are then those of :meth:`tick` at each time, in
-        turn, bit for bit (each sampled by the trajectory's own one-time ``sample``; the
-        clamp and the scaling by the rate done once for all of them), and the executor's
+        turn, bit for bit (sampled by the trajectory's ``sample_each(taus)`` where it has
+        one: ``(3, N, n)`` equal to its one-time ``sample`` at each, or ``None``; else by
+        the one-time ``sample`` at each; the clamp to the limits and the scaling by the
+        rate done once for all of them), and the executor's
         time is the last one, as after those ticks. Otherwise nothing changes and ``None``
         is returned: the caller ticks one time after the other.
 
@@ -1448,11 +1450,18 @@ class MotionExecutor:
         motion = play.motion
         if motion.handovers and max(play.time_at(motion.handovers[0][0]), play.t0) <= t_last:
             return None
-        out = np.empty((len(times), 3, self.n_joints))
-        sample = motion.trajectory.sample
         state = play.state
-        for j, t in enumerate(times):
-            out[j] = sample(state(t)[0])      # the tau of tick() at t
+        taus = [state(t)[0] for t in times]     # the tau of tick() at each time
+        trajectory = motion.trajectory
+        each = getattr(trajectory, 'sample_each', None)
+        block = each(taus) if each is not None else None
+        if block is not None:
+            out = np.ascontiguousarray(block.transpose(1, 0, 2))
+        else:
+            out = np.empty((len(times), 3, self.n_joints))
+            sample = trajectory.sample
+            for j, tau in enumerate(taus):
+                out[j] = sample(tau)
         self._time = t_last
         q, qd, qdd = out[:, 0], out[:, 1], out[:, 2]
         if self.lower is not None:

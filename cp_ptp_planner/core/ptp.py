@@ -305,6 +305,21 @@ class AxesTrajectory:
         """
         return self._sample(t, False)
 
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        One kernel call over all of them (the time-vector kernel evaluates the formulas of
+        the one-time kernel); the producer's batch of grid points
+        (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
+
+        :param times: a list of seconds from the start.
+        :returns: ``(3, N, n)``: positions, velocities, accelerations.
+        """
+        rows, progress = self._tables
+        out = np.empty((3, len(times), rows.shape[0]))
+        self._grid(np.array(times, dtype=float), rows, progress, out)
+        return out
+
     def __repr__(self):
         return (f'{type(self).__name__}({self.profile!r}, {self.sync.value!r}, '
                 f'n_joints={self.n_joints}, duration={self.duration:.6g})')
@@ -492,6 +507,24 @@ class PTPSequence:
     def n_joints(self):
         """Number of axes."""
         return self.points.shape[1]
+
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        When they all fall in one segment: that segment's :meth:`AxesTrajectory.sample_each`
+        at the same local times as the one-time path's.
+
+        :param times: an increasing list of seconds from the start.
+        :returns: ``(3, N, n)``, or ``None`` when they span segments (sample each then).
+        """
+        if not self.segments:
+            return None
+        starts, last = self._starts, len(self.segments) - 1
+        j = min(max(bisect_right(starts, times[0]) - 1, 0), last)
+        if min(max(bisect_right(starts, times[-1]) - 1, 0), last) != j:
+            return None
+        t0 = starts[j]
+        return self.segments[j].sample_each([t - t0 for t in times])
 
     def sample(self, t):
         """Positions, velocities, accelerations at ``t`` (float or ``(N,)``), clamped.
