@@ -81,10 +81,10 @@ def test_a_batch_of_grid_points_writes_the_slots_and_counts_of_one_by_one(
     # ``check``: the publish guard's velocity limit, a fraction of the executor's (some
     # setpoints refused); ``stalls``: the process's handled mark and a missed verdict now
     # and then, the same for both.
-    vmax = np.array([1.0, 1.5, 2.0])
+    vmax, amax = np.array([1.0, 1.5, 2.0]), np.array([3.0, 4.0, 5.0])
     start = np.zeros(3)
-    plan = plan_ptp(start, np.array(goal) * (-1.0 if back else 1.0), vmax, np.array([3.0, 4.0, 5.0]), sync='sync')
-    ex = MotionExecutor(start, vmax, np.array([3.0, 4.0, 5.0]))
+    plan = plan_ptp(start, np.array(goal) * (-1.0 if back else 1.0), vmax, amax, sync='sync')
+    ex = MotionExecutor(start, vmax, amax)
     ex.submit(Motion(plan, '1', 'ptp'), 0.0)
     both = [Producer(ex.snapshot(), vmax * check), Producer(ex.snapshot(), vmax * check)]
     batched, single = both
