@@ -1,5 +1,7 @@
 """Message conversions on hand-built messages, without ``rclpy.init()``."""
 
+import struct
+
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
@@ -586,3 +588,84 @@ def test_joint_state_reader_cdr_finds_the_positions_of_any_frame_and_names(
     q, repeated = _cdr_expect_same(reader, _stamped(msg, 1, 1))
     assert not repeated or list(second) == list(first)
     assert reader._layout is not None
+
+
+_NAME = st.text(st.characters(blacklist_characters='\x00'), max_size=12)
+
+
+@settings(max_examples=80)
+@given(st.lists(_NAME, unique=True, max_size=8), _NAME,
+       st.integers(-2**31, 2**31 - 1), st.integers(0, 999_999_999), st.data())
+def test_joint_state_layout_places_the_stamp_positions_and_velocities(
+        names, frame, sec, nanosec, data):
+    # Frame and name lengths (in UTF-8 bytes) move every later offset and its padding.
+    layout = cv.joint_state_layout(names, frame)
+    assert layout is not None
+    n = len(names)
+    assert layout.count == n
+    values = st.lists(st.floats(width=64, allow_nan=False), min_size=n, max_size=n)
+    q, qd = np.array(data.draw(values)), np.array(data.draw(values))
+    written = bytearray(layout.template)
+    struct.pack_into('<iI', written, 4, sec, nanosec)
+    written[layout.position:layout.position + 8 * n] = q.astype('<f8').tobytes()
+    written[layout.velocity:layout.velocity + 8 * n] = qd.astype('<f8').tobytes()
+    back = deserialize_message(bytes(written), JointState)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (sec, nanosec)
+    assert back.header.frame_id == frame and list(back.name) == names
+    assert np.asarray(back.position).tobytes() == q.tobytes()
+    assert np.asarray(back.velocity).tobytes() == qd.tobytes() and len(back.effort) == 0
+    # the other way: serialize_message puts the values where the layout says
+    msg = JointState(name=names, position=q.tolist(), velocity=qd.tolist())
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    data_out = serialize_message(msg)
+    assert len(data_out) == len(written) and layout.names_match(data_out)
+    assert np.frombuffer(data_out, '<f8', n, layout.position).tobytes() == q.tobytes()
+    assert np.frombuffer(data_out, '<f8', n, layout.velocity).tobytes() == qd.tobytes()
+    # another frame or other names of the same length do not match
+    for other_names, other_frame in ((names, frame + 'x'), (names[:-1] + ['\x01'], frame)):
+        if n and other_names != names or other_frame != frame:
+            other = JointState(name=other_names, position=q.tolist(), velocity=qd.tolist())
+            other.header.frame_id = other_frame
+            assert not layout.names_match(serialize_message(other))
+
+
+def test_joint_state_layout_padding_is_no_part_of_the_match():
+    # Writers may leave anything in the alignment padding: a match all the same.
+    layout = cv.joint_state_layout(['ab', 'c'], 'f')
+    msg = JointState(name=['ab', 'c'], position=[1.0, 2.0])
+    msg.header.frame_id = 'f'
+    data = bytearray(serialize_message(msg))
+    assert layout.names_match(bytes(data))
+    mask = np.frombuffer(layout._mask.to_bytes(layout.position - 12, 'little'), np.uint8)
+    pads = 12 + np.flatnonzero(mask == 0)
+    assert pads.size     # 'f\0' (2 bytes) then the names' count: 2 bytes of padding
+    for k in pads:
+        data[k] = 0xA5
+    assert layout.names_match(bytes(data))
+    data[pads[0] - 1] ^= 1      # a byte of the frame's value
+    assert not layout.names_match(bytes(data))
+
+
+@pytest.mark.parametrize('change', ['big endian', 'a value elsewhere', 'longer'])
+def test_joint_state_layout_is_none_when_the_serializer_writes_otherwise(monkeypatch, change):
+    # The rules are checked against serialize_message: any other bytes give no layout
+    # (the callers then build or deserialize the messages).
+    real = cv.serialize_message
+
+    def other(msg):
+        data = real(msg)
+        if change == 'big endian':
+            return b'\x00\x00' + data[2:]
+        if change == 'a value elsewhere':     # a bit of the last velocity
+            return data[:-5] + bytes([data[-5] ^ 1]) + data[-4:]
+        return data + bytes(4)
+    cv._cached_layout.cache_clear()
+    monkeypatch.setattr(cv, 'serialize_message', other)
+    try:
+        assert cv.joint_state_layout(['j1', 'j2', 'j3']) is None
+        monkeypatch.setattr(cv, 'serialize_message', real)
+        assert cv.joint_state_layout(['j1', 'j2', 'j3']) is None     # cached per names
+        assert cv.joint_state_layout(['j1', 'j2']) is not None
+    finally:
+        cv._cached_layout.cache_clear()

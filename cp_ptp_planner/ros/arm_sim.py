@@ -850,45 +850,23 @@ class ArmSim(Node):
         self.joint_state_pub.publish(msg if data is None else data)
 
     def _joint_state_template(self):
-        """Serialize the ``joint_states`` message once, for values written into its bytes.
+        """Return the serialized ``joint_states`` message, for values written into its bytes.
 
-        The names never change, so the message's layout is fixed: the positions and the
-        velocities are ``n`` little-endian doubles each at fixed offsets (found from
-        distinct probe values) and the stamp at bytes 4-11. The template is verified once:
-        values and a stamp written into it must deserialize to the message with those
-        values, field for field and bit for bit, and serialize to the same length.
+        The names never change, so the message's layout is fixed
+        (:func:`~cp_ptp_planner.ros.conversions.joint_state_layout`): the stamp at bytes
+        4-11, the positions and the velocities ``n`` little-endian doubles each at fixed
+        offsets.
 
         :returns: ``(bytearray, positions view, velocities view)`` (float64 views into the
-            bytes), or ``None`` when the bytes are not little-endian CDR or the check
-            fails (then each step fills the message and publishes it).
+            bytes), or ``None`` when the layout is not known (then each step fills the
+            message and publishes it).
         """
-        n = len(self.joint_names)
-        msg = conversions.positions_to_joint_state(self.joint_names, 0.0, np.zeros(n),
-                                                   np.zeros(n))
-        probe = 1.0 + np.arange(n) / 7.0 + 1.0 / 3.0        # no two alike, no zero
-        msg.position, msg.velocity = probe.tolist(), (-probe).tolist()
-        data = serialize_message(msg)
-        offsets = [data.find(values.astype('<f8').tobytes()) for values in (probe, -probe)]
-        if data[:2] != b'\x00\x01' or min(offsets) < 0 or any(
-                data.find(values.astype('<f8').tobytes(), k + 1) >= 0
-                for values, k in zip((probe, -probe), offsets)):
+        layout = conversions.joint_state_layout(self.joint_names)
+        if layout is None:
             return None
-        template = bytearray(data)
-        position = np.frombuffer(template, '<f8', n, offsets[0])
-        velocity = np.frombuffer(template, '<f8', n, offsets[1])
-        q = np.linspace(-3.0, 3.0, n) + 0.1
-        qd = np.linspace(0.5, -0.5, n) - 0.01
-        struct.pack_into('<iI', template, 4, 1_798_000_000, 123_456_789)
-        position[:], velocity[:] = q, qd
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 1_798_000_000, 123_456_789
-        msg.position, msg.velocity = q.tolist(), qd.tolist()
-        expected = serialize_message(msg)
-        back = deserialize_message(bytes(template), JointState)
-        if not (back == msg and len(expected) == len(template)
-                and np.asarray(back.position).tobytes() == q.tobytes()
-                and np.asarray(back.velocity).tobytes() == qd.tobytes()):
-            return None
-        return template, position, velocity
+        template = bytearray(layout.template)
+        return (template, np.frombuffer(template, '<f8', layout.count, layout.position),
+                np.frombuffer(template, '<f8', layout.count, layout.velocity))
 
     def _publish_at_rest(self, stamp_ns):
         """Publish the message of a still arm with ``stamp_ns``; ``False`` when not at rest.

@@ -10,6 +10,7 @@ None of these functions needs ``rclpy.init()``.
 """
 
 from collections import Counter
+import functools
 import math
 import struct
 
@@ -19,7 +20,7 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -406,8 +407,8 @@ class JointStateReader:
         self._order = None
         self._last_cdr = None       # bytes of the last message read by positions_cdr
         self._last_q = None         # ... and its positions
-        # (offset of its positions, its bytes from the stamp's end to there, their count): a
-        # message with the same bytes up to its positions names the same joints
+        # joint_state_layout of the last message deserialized (checked on its bytes): a
+        # message that matches it names the same joints and has its positions there
         self._layout = None
 
     def positions(self, msg):
@@ -437,7 +438,7 @@ class JointStateReader:
         array, not to be changed) with ``repeated`` ``True``, and nothing is deserialized.
         A moving arm's message has the bytes of the one before up to its positions (the
         same frame and joint names): its positions are read from their place in the bytes
-        (:func:`_joint_state_layout`, worked out and checked on the last message
+        (:func:`joint_state_layout` of the names and frame of the last message
         deserialized), ``repeated`` ``False``: about 5 us instead of 0.1-0.2 ms for
         ``deserialize_message`` at 250 Hz while the arm moves. Any other message (another
         length, frame or names; a message read with :meth:`positions` in between; the one
@@ -455,11 +456,11 @@ class JointStateReader:
             if data[12:] == last[12:]:
                 return self._last_q, True
             layout = self._layout
-            if layout is not None and data[12:layout[0]] == layout[1]:
+            if layout is not None and layout.names_match(data):
                 # A moving arm: the same header, frame and names, new positions. They are
-                # read where the message before had them; a non-finite one goes the long
-                # way, for its error.
-                q = np.frombuffer(data, '<f8', layout[2], layout[0])[self._order]
+                # read where the layout has them; a non-finite one goes the long way, for
+                # its error.
+                q = np.frombuffer(data, '<f8', layout.count, layout.position)[self._order]
                 if math.isfinite(sum(q.tolist())):
                     self._last_cdr, self._last_q = bytes(data), q
                     return q, False
@@ -475,49 +476,124 @@ class JointStateReader:
             self._layout = None
             raise
         self._last_cdr, self._last_q = bytes(data), q
-        self._layout = _joint_state_layout(data, msg)
+        layout = joint_state_layout(msg.name, msg.header.frame_id)
+        # (used once the bytes read match it and have the message's positions where it
+        # says; the velocities and efforts after them may be of any count)
+        self._layout = layout if layout is not None and layout.names_match(data) and \
+            data[layout.position:layout.position + 8 * layout.count] == \
+            np.asarray(msg.position, dtype='<f8').tobytes() else None
         return q, False
 
 
-def _joint_state_layout(data, msg):
-    """Where the positions of a serialized ``JointState`` are, or ``None``.
+class JointStateLayout:
+    """Where the fields of a serialized ``sensor_msgs/JointState`` are, for given names.
 
-    ``(offset, prefix, count)``: the offset of its first position in ``data``, the bytes
-    from the end of the stamp to there (frame, names, the positions' count) and that
-    count. Another message of the same publisher
-    with those bytes alike names the same joints in the same order, and has its positions
-    at the same offset (CDR aligns each field by its offset from the encapsulation header
-    on). Little-endian CDR only (what the wheels write); the offset is checked against the
-    deserialized ``msg`` (its positions read there must be the message's, bit for bit), so
-    a layout this does not understand gives ``None`` and every message is deserialized.
+    Made by :func:`joint_state_layout`. Classic CDR, little endian (what the rmw of the
+    wheels writes): after the 4-byte encapsulation header the stamp (bytes 4-11), the
+    frame, the names, then ``n`` positions and ``n`` velocities as float64 at fixed offsets
+    (aligned to 8 from the end of the header), and an empty effort.
+
+    :ivar template: the message's bytes with a zero stamp, zero positions and velocities.
+    :ivar position: offset of the first position in the bytes.
+    :ivar velocity: offset of the first velocity.
+    :ivar count: ``n``, the number of names (positions, velocities).
     """
-    if len(data) < 12 or data[:2] != b'\x00\x01':
-        return None
 
-    def aligned(offset, size):      # offsets count from byte 4, after the header
-        return 4 + -(-(offset - 4) // size) * size
-    try:
-        offset = 12                                     # header.stamp: 8 bytes
-        length, = struct.unpack_from('<I', data, offset)        # frame_id
-        offset += 4 + length
-        offset = aligned(offset, 4)
-        count, = struct.unpack_from('<I', data, offset)         # name
-        offset += 4
-        for _ in range(count):
-            offset = aligned(offset, 4)
-            length, = struct.unpack_from('<I', data, offset)
-            offset += 4 + length
-        offset = aligned(offset, 4)
-        n, = struct.unpack_from('<I', data, offset)             # position
-        offset = aligned(offset + 4, 8)
-        if n != len(msg.position) or n != count or offset + 8 * n > len(data):
-            return None
-        read = np.frombuffer(data, '<f8', n, offset)
-    except struct.error:
+    __slots__ = ('template', 'position', 'velocity', 'count', '_prefix', '_mask')
+
+    def __init__(self, template, position, velocity, count, mask):
+        self.template = template
+        self.position = position
+        self.velocity = velocity
+        self.count = count
+        # bytes 12 to the positions (frame, names, the positions' count) that count: the
+        # alignment padding is no part of the value (writers may leave anything there)
+        self._mask = int.from_bytes(mask[12:position], 'little')
+        self._prefix = int.from_bytes(template[12:position], 'little') & self._mask
+
+    def names_match(self, data):
+        """Tell whether serialized ``data`` has this frame, these names and ``n`` positions.
+
+        Then its positions are ``n`` float64 at :attr:`position` (CDR places each field by
+        its offset from the encapsulation header): any little-endian ``JointState`` with
+        the same bytes from the end of the stamp to its positions, padding aside.
+        """
+        return (len(data) >= self.position + 8 * self.count and data[:2] == b'\x00\x01'
+                and int.from_bytes(data[12:self.position], 'little') & self._mask
+                == self._prefix)
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_layout(joint_names, frame_id):
+    n = len(joint_names)
+    parts, mask, size = [], [], 0       # size: offset from the end of the header
+
+    def put(data, aligned=1):
+        nonlocal size
+        pad = -size % aligned
+        parts.extend((bytes(pad), data))
+        mask.extend((bytes(pad), b'\xff' * len(data)))
+        size += pad + len(data)
+        return 4 + size - len(data)
+
+    def string(text):
+        encoded = text.encode() + b'\x00'
+        put(struct.pack('<I', len(encoded)), 4)
+        put(encoded)
+
+    put(bytes(8), 4)                                    # header.stamp
+    string(frame_id)
+    put(struct.pack('<I', n), 4)
+    for name in joint_names:
+        string(name)
+    # a sequence of doubles: its count, then the values aligned to 8 (also when empty)
+    put(struct.pack('<I', n), 4)
+    position = put(bytes(8 * n), 8)
+    put(struct.pack('<I', n), 4)
+    velocity = put(bytes(8 * n), 8)
+    put(struct.pack('<I', 0), 4)                        # effort
+    put(b'', 8)
+    template = bytearray(b'\x00\x01\x00\x00' + b''.join(parts))
+    full_mask = b'\xff' * 4 + b''.join(mask)
+    # The check: the rules above give serialize_message's bytes (padding aside) for
+    # distinct values, with every value where the offsets say.
+    probe = 1.0 + np.arange(n) / 7.0 + 1.0 / 3.0
+    msg = JointState(name=list(joint_names), position=probe.tolist(),
+                     velocity=(-probe).tolist())
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_798_000_000, 123_456_789
+    expected = serialize_message(msg)
+    struct.pack_into('<iI', template, 4, 1_798_000_000, 123_456_789)
+    template[position:position + 8 * n] = probe.astype('<f8').tobytes()
+    template[velocity:velocity + 8 * n] = (-probe).astype('<f8').tobytes()
+    bits = int.from_bytes(full_mask, 'little')
+    if len(expected) != len(template) or \
+            int.from_bytes(expected, 'little') & bits != int.from_bytes(template, 'little'):
         return None
-    if read.tobytes() != np.asarray(msg.position, dtype='<f8').tobytes():
-        return None
-    return offset, bytes(data[12:offset]), n
+    template[4:12] = bytes(8)
+    template[position:position + 8 * n] = bytes(8 * n)
+    template[velocity:velocity + 8 * n] = bytes(8 * n)
+    return JointStateLayout(bytes(template), position, velocity, n, full_mask)
+
+
+def joint_state_layout(joint_names, frame_id=''):
+    """Return the layout of a serialized ``JointState`` naming ``joint_names``, or ``None``.
+
+    The one place that knows where a ``JointState``'s values are in its bytes: the
+    ``joint_states`` writer of ``arm_sim`` fills :attr:`JointStateLayout.template` (stamp,
+    positions, velocities written in place) and :class:`JointStateReader` reads a moving
+    arm's positions there. The offsets follow from the CDR rules (every field aligned to
+    its size, counted from the end of the 4-byte encapsulation header); they are checked
+    once per names and frame against ``serialize_message`` of a message with distinct
+    values (the same bytes, alignment padding aside, every value where the offsets say).
+    ``None`` when that check fails (a serializer that writes otherwise, e.g. big endian):
+    then the caller builds or deserializes messages instead.
+
+    :param joint_names: the names, in the message's order.
+    :param frame_id: ``header.frame_id``.
+    :returns: a :class:`JointStateLayout` (shared, not to be changed), or ``None``.
+    """
+    return _cached_layout(tuple(str(name) for name in joint_names), str(frame_id))
 
 
 def cdr_stamp(data):
