@@ -500,23 +500,24 @@ class ArmSim(Node):
 
         :param messages: list of ``(data, received seconds)``.
         """
-        read = self._setpoint_reader.read
         k, count = 0, len(messages)
-        setpoints = []          # read from messages[k:], each once; None: not a setpoint
+        # each read once, up front (reading changes nothing); None: not a setpoint
+        read = self._setpoint_reader.read
+        setpoints = [read(data) for data, _ in messages] if self.fault is None else None
         while k < count:
             if self.fault is not None:
                 for data, received in messages[k:]:
                     self._take_trajectory(data, received)       # ignored, counted
                 return
-            while k + len(setpoints) < count and (not setpoints or setpoints[-1] is not None):
-                setpoints.append(read(messages[k + len(setpoints)][0]))
-            run = setpoints if setpoints[-1] is not None else setpoints[:-1]
+            end = k
+            while end < count and setpoints[end] is not None:
+                end += 1
             accepted = self._accept_setpoints(
-                run, [received for _, received in messages[k:k + len(run)]]) if run else 0
+                setpoints[k:end], [received for _, received in messages[k:end]]) \
+                if end > k else 0
             k += accepted
-            del setpoints[:accepted]
             if k < count:
-                self._take_read(*messages[k], setpoints.pop(0))
+                self._take_read(*messages[k], setpoints[k])
                 k += 1
 
     def _take_trajectory(self, data, received):
@@ -837,9 +838,10 @@ class ArmSim(Node):
             msg.velocity = self.velocity.tolist()
             data = None
         self._at_rest = None
-        if self._trajectory is None and np.array_equal(self.position, previous) \
-                and np.array_equal(self.velocity, previous_velocity) \
-                and (tc <= 0.0 or np.array_equal(self.position, self._command)):
+        # (== and all: np.array_equal of these same-shape arrays, at half its cost)
+        if self._trajectory is None and (self.position == previous).all() \
+                and (self.velocity == previous_velocity).all() \
+                and (tc <= 0.0 or (self.position == self._command).all()):
             # Two steps alike that no dt changes: at rest until the state is replaced.
             data = serialize_message(msg) if data is None else data
             if data[:2] == b'\x00\x01':      # little-endian CDR: the stamp at bytes 4-11
