@@ -18,7 +18,7 @@ from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from cp_ptp_planner.core.errors import PlanningError
-from cp_ptp_planner.ros.setpoint_stream import set_realtime
+from cp_ptp_planner.ros.setpoint_stream import set_realtime, sleep_until
 
 
 def run_node(node_class, name, args=None, executor_factory=None):
@@ -235,10 +235,10 @@ class ThreadTimer:
 
     rclpy's Python executor wakes, rebuilds its wait set and dispatches for every timer
     tick: at 250 Hz that is most of an idle node's CPU time. This thread sleeps on
-    ``time.monotonic`` (one ``time.sleep`` per tick, an absolute ``clock_nanosleep``
-    that never wakes early, at most :attr:`MAX_SLEEP_NS` at a time; a :meth:`reset`,
-    :meth:`cancel` or :meth:`destroy` is seen at the next wake-up) to the next multiple of
-    the period after its start (a late tick
+    ``time.monotonic`` (with the setpoint stream's deadline loop,
+    :func:`~cp_ptp_planner.ros.setpoint_stream.sleep_until`; a :meth:`reset`,
+    :meth:`cancel` or :meth:`destroy` cuts the sleep short) to the next multiple of the
+    period after its start (a late tick
     does not shift the later ones; ticks slept through are skipped, like an rclpy timer's)
     and calls ``callback()`` with ``lock`` held, so the node's other callbacks, which take
     the same lock, never run halfway through a tick.
@@ -313,20 +313,20 @@ class ThreadTimer:
         return self._thread.is_alive()
 
     def _run(self):
-        # One plain sleep to the deadline per tick (time.sleep is an absolute
-        # clock_nanosleep on CLOCK_MONOTONIC: it does not wake early), at most MAX_SLEEP
-        # at a time, so a reset(), cancel() or destroy() is seen within that; a reset()
-        # counts from the moment it was called. The state lock is taken only after such a
-        # change (a flag read under the GIL), the context asked at most every MAX_SLEEP,
-        # and the loop calls nothing it need not: the wake-up runs on cold caches, where
-        # each Python call costs microseconds (doc/planning_speed.md#idle-cpu).
-        clock, sleep = time.monotonic_ns, time.sleep
-        period, max_sleep = self.timer_period_ns, self.MAX_SLEEP_NS
-        due = clock() + period
-        checked = due - max_sleep       # monotonic ns of the last context check
+        # The stream's deadline loop (setpoint_stream.sleep_until): plain sleeps (cheaper
+        # per wake-up than a condition variable with a timeout), at most MAX_SLEEP at a
+        # time, cut short by a reset(), cancel() or destroy(); a reset() counts from the
+        # moment it was called. The state lock is taken only after such a change (a flag
+        # read under the GIL), and the context asked at most every MAX_SLEEP: a bare
+        # 250 Hz timer used about a fifth less CPU so (doc/planning_speed.md#idle-cpu).
+        clock = time.monotonic_ns
+        due = clock() + self.timer_period_ns
+        checked = due - self.MAX_SLEEP_NS       # monotonic ns of the last context check
         canceled = False
         changed_once = True
-        lock = self._lock if self._lock is not None else contextlib.nullcontext()
+
+        def changed():
+            return self._changed
         while True:
             if self._changed or changed_once:
                 changed_once = False
@@ -334,38 +334,40 @@ class ThreadTimer:
                     if self._stopped:
                         return
                     self._changed = False
-                    period = self.timer_period_ns       # a reset may come with a new one
                     if self._reset_at is not None:
-                        due, self._reset_at = self._reset_at + period, None
+                        due, self._reset_at = self._reset_at + self.timer_period_ns, None
                     canceled = self._canceled
             if canceled:
                 self._resumed.wait()
                 changed_once = True
                 continue
-            remaining = due - clock()
-            if remaining > 0:
-                sleep((remaining if remaining < max_sleep else max_sleep) * 1e-9)
-                if self._changed:
-                    continue
-                now = clock()
-                if now < due:           # a MAX_SLEEP part of a longer wait
-                    continue
-            else:
-                now = clock()
-            due = next_deadline(due, now, period)      # ticks slept through: skipped
-            if now - checked >= max_sleep:
+            if not sleep_until(due, clock, interrupted=changed,
+                               max_sleep_ns=self.MAX_SLEEP_NS):
+                continue
+            now = clock()
+            due = next_deadline(due, now, self.timer_period_ns)
+            if now - checked >= self.MAX_SLEEP_NS:
                 if not self._context.ok():
                     return
                 checked = now
-            try:
-                with lock:
-                    self.callback()     # read at each tick: it may be swapped
-            except Exception:  # noqa: B902  logged; the node keeps running
-                if not self._context.ok() or self._stopped:
-                    return
-                if self._logger is not None:
-                    self._logger.error(f'timer callback failed:\n{traceback.format_exc()}',
-                                       throttle_duration_sec=1.0)
+            if not self._call():
+                return
+
+    def _call(self):
+        """Run the callback once; ``False`` when the thread must end."""
+        try:
+            if self._lock is None:
+                self.callback()
+            else:
+                with self._lock:
+                    self.callback()
+        except Exception:  # noqa: B902  logged; the node keeps running
+            if not self._context.ok() or self._stopped:
+                return False
+            if self._logger is not None:
+                self._logger.error(f'timer callback failed:\n{traceback.format_exc()}',
+                                   throttle_duration_sec=1.0)
+        return True
 
 
 class SubscriptionPoller(_GuardedLoop):
