@@ -669,3 +669,21 @@ def test_joint_state_layout_is_none_when_the_serializer_writes_otherwise(monkeyp
         assert cv.joint_state_layout(['j1', 'j2']) is not None
     finally:
         cv._cached_layout.cache_clear()
+
+
+def test_joint_state_reader_cdr_reads_in_place_whatever_the_padding(monkeypatch):
+    # The rmw leaves whatever was in its buffer in the alignment padding: a moving arm's
+    # next message with other padding bytes is still read in place, not deserialized.
+    reader = cv.JointStateReader(NAMES)
+    msg = JointState(name=['c', 'a', 'b'], position=[3.0, 1.0, 2.0], velocity=[0.0] * 3)
+    msg.header.frame_id = 'f'
+    _cdr_expect_same(reader, _stamped(msg, 1, 0))
+    calls = _counting_deserializer(monkeypatch)
+    layout = cv.joint_state_layout(msg.name, 'f')
+    mask = np.frombuffer(layout._mask.to_bytes(layout.position - 12, 'little'), np.uint8)
+    msg.position = [6.0, 4.0, 5.0]
+    data = bytearray(_stamped(msg, 1, 4_000_000))
+    for k in 12 + np.flatnonzero(mask == 0):
+        data[k] ^= 0x5A
+    q, repeated = reader.positions_cdr(bytes(data))
+    assert q.tolist() == [4.0, 5.0, 6.0] and not repeated and calls == []

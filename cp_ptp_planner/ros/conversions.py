@@ -491,7 +491,8 @@ class JointStateLayout:
     Made by :func:`joint_state_layout`. Classic CDR, little endian (what the rmw of the
     wheels writes): after the 4-byte encapsulation header the stamp (bytes 4-11), the
     frame, the names, then ``n`` positions and ``n`` velocities as float64 at fixed offsets
-    (aligned to 8 from the end of the header), and an empty effort.
+    (aligned to 8 from the end of the header), an empty effort, and padding to the size
+    the rmw gives the buffer.
 
     :ivar template: the message's bytes with a zero stamp, zero positions and velocities.
     :ivar position: offset of the first position in the bytes.
@@ -526,15 +527,28 @@ class JointStateLayout:
 @functools.lru_cache(maxsize=32)
 def _cached_layout(joint_names, frame_id):
     n = len(joint_names)
-    parts, mask, size = [], [], 0       # size: offset from the end of the header
+    parts, mask = [], []
+    # offsets from the end of the header: of the data, and of the buffer's bound (the
+    # rmw sizes the buffer as if every sequence of doubles were aligned to 8, also an
+    # empty one, which the data is not; what is past the data is padding)
+    size = bound = 0
 
     def put(data, aligned=1):
-        nonlocal size
+        nonlocal size, bound
         pad = -size % aligned
         parts.extend((bytes(pad), data))
         mask.extend((bytes(pad), b'\xff' * len(data)))
         size += pad + len(data)
+        bound += -bound % aligned + len(data)
         return 4 + size - len(data)
+
+    def doubles(count):         # a sequence of float64: its count, the values aligned to 8
+        nonlocal bound
+        put(struct.pack('<I', count), 4)
+        if count:
+            return put(bytes(8 * count), 8)
+        bound += -bound % 8
+        return 4 + size
 
     def string(text):
         encoded = text.encode() + b'\x00'
@@ -546,13 +560,11 @@ def _cached_layout(joint_names, frame_id):
     put(struct.pack('<I', n), 4)
     for name in joint_names:
         string(name)
-    # a sequence of doubles: its count, then the values aligned to 8 (also when empty)
-    put(struct.pack('<I', n), 4)
-    position = put(bytes(8 * n), 8)
-    put(struct.pack('<I', n), 4)
-    velocity = put(bytes(8 * n), 8)
-    put(struct.pack('<I', 0), 4)                        # effort
-    put(b'', 8)
+    position = doubles(n)
+    velocity = doubles(n)
+    doubles(0)                                          # effort
+    parts.append(bytes(bound - size))
+    mask.append(bytes(bound - size))
     template = bytearray(b'\x00\x01\x00\x00' + b''.join(parts))
     full_mask = b'\xff' * 4 + b''.join(mask)
     # The check: the rules above give serialize_message's bytes (padding aside) for
