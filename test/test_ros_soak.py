@@ -6,14 +6,20 @@ server plans from the same configuration, so it must accept them). The next requ
 published while the current motion runs (one queued ahead), so the motions run back to
 back. Checked: arm_sim never faults, every goal is reached within 1e-6 rad (the setpoint
 at rest between two motions, and the arm at the end), the stream never leaves the limits,
-memory growth of the server is bounded (its RSS from ``/proc/<pid>/status``), and the
-request->accepted time does not grow (median of the last quartile against the first, a
-generous ratio).
+and memory growth of the server is bounded (its RSS from ``/proc/<pid>/status``). The
+request->accepted and planning times of the first and last quartile are printed with the
+figures, never asserted (wall-clock time on a shared machine).
+
+A slow-down over a long run comes from state that grows with the number of requests: the
+server's per-request bookkeeping is checked directly instead, with the server in this
+process (:func:`retained_state`): after a second round of requests (queued, stopped,
+dropped, replaced) it keeps no more than after the first.
 
 CI runs :data:`CI_MOTIONS`; ``make soak`` (``CP_PTP_SOAK_MOTIONS=500``, ``-m slow``, ``-s``)
 the long version, which prints its figures.
 """
 
+import collections
 import os
 import time
 
@@ -22,7 +28,7 @@ from nav_msgs.msg import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from rig import LATCHED, NS, process_rig, StreamChecker
+from rig import inprocess_rig, LATCHED, NS, process_rig, StreamChecker, wait_still
 from strategies import skip_unless_selected
 from trajectory_msgs.msg import JointTrajectory
 
@@ -35,8 +41,6 @@ pytestmark = [pytest.mark.ros]
 CI_MOTIONS = 24
 SOAK_MOTIONS = int(os.environ.get('CP_PTP_SOAK_MOTIONS', '100'))
 KINDS = ('ptp', 'ptp_pose', 'home', 'lin', 'circ', 'spline')
-#: Generous bound on (last quartile median latency) / (first quartile median latency).
-LATENCY_RATIO = 3.0
 
 
 class Soak:
@@ -260,15 +264,15 @@ def soak(rig, motions, seed, capsys=None, title='soak'):
     assert not faults, faults
     assert not dropped, dropped
     rig.check_alone()
-    assert ratio < LATENCY_RATIO, figures
-    assert planning_ratio < LATENCY_RATIO, figures
     # memory: bounded, far below what keeping every setpoint would take
     assert growth_mib < 20.0 + 0.2 * len(run.sent), figures
     return figures
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture
 def rig():
+    # Per test: the nodes are gone before the test with the server in this process, which
+    # shares their ROS domain.
     with process_rig(record_stream=False) as r:
         yield r
 
@@ -288,3 +292,95 @@ def test_soak_long(request, rig, capsys):
                    capsys=capsys, title=f'soak ({SOAK_MOTIONS} motions)')
     assert figures['motions'] == SOAK_MOTIONS
     assert len(figures['by type']) == len(KINDS)
+
+
+#: Motions of the random part of each round of :func:`test_the_server_keeps_nothing_per_request`.
+ROUND_MOTIONS = 8
+
+
+def retained_state(server):
+    """Sizes of the containers the server, its executor and its missed-period count hold.
+
+    Keyed ``'<owner>.<attribute>'``: every dict, list, set or deque among their attributes
+    (the per-request bookkeeping among them: the request codes of the ring and their ids,
+    the reasons of stops, the missed periods per request, the executor's queue, events and
+    caches). Nothing public says what the server retains, so this reads the attributes; it
+    waits for the statuses queued so far (a request is forgotten when its end is reported)
+    and reads under the server's lock.
+    """
+    assert server._status_queue.flush(10.0)
+    sized = (dict, list, set, collections.deque)
+    with server._lock:
+        owners = {'server': server, 'executor': server.motion_executor,
+                  'missed': server._missed}
+        return {f'{owner}.{name}': len(value) for owner, obj in owners.items()
+                for name, value in vars(obj).items() if isinstance(value, sized)}
+
+
+def _stop_and_replace(rig):
+    """A motion stopped with one queued behind it (dropped), then one replaced by another.
+
+    :returns: how many requests were sent (4).
+    """
+    robot = rig.robot
+    q0 = rig.fresh_q()
+
+    def away(offset):
+        return np.clip(q0 + offset, robot.lower + 0.01, robot.upper - 0.01)
+    far = np.array([1.2, -0.8, 1.0, 0.9, -1.1, 1.3])
+    first = rig.ptp(away(far))['request_id']
+    queued = rig.ptp(away(-far))['request_id']
+    rig.wait_event(first, 'started')
+    assert rig.stop().success
+    assert 'by ~/stop' in rig.wait_event(first, 'stopped', 60.0).message
+    rig.wait_event(queued, 'dropped', 60.0)
+    assert rig.wait_idle(60.0)
+    wait_still(rig)
+    rig.set_mode('replace')
+    try:
+        q0 = rig.fresh_q()
+        replaced = rig.ptp(away(-far))['request_id']
+        rig.wait_event(replaced, 'started')
+        replacing = rig.ptp(away(0.5 * far))
+        assert replacing['event'] == 'accepted', replacing
+        assert f'replaced by request {replacing["request_id"]}' in \
+            rig.wait_event(replaced, 'stopped', 60.0).message
+        rig.wait_event(replacing['request_id'], 'finished', 60.0)
+    finally:
+        rig.set_mode('queue')
+    assert rig.wait_idle(60.0)
+    wait_still(rig)
+    return 4
+
+
+@pytest.mark.timeout(600)
+def test_the_server_keeps_nothing_per_request():
+    # The streaming process on (the request codes of its ring are per request). Two rounds
+    # of the same mix: random motions queued back to back, a stop with a queued request
+    # dropped, a replacement. Whatever grows with the requests keeps growing in the second
+    # round; the per-request bookkeeping must be empty at rest.
+    per_request = ('server._request_codes', 'server._request_ids', 'server._why',
+                   'missed._per_request', 'executor._queue', 'executor._events')
+    with inprocess_rig({'stream_process': True}, record_stream=True) as rig:
+        soak = Soak(rig, seed=20261224)
+        sizes = []
+        for _ in range(2):
+            before = len(soak.sent)
+            soak.run(ROUND_MOTIONS)
+            assert rig.wait_idle(60.0)
+            wait_still(rig)
+            assert len(soak.sent) - before >= ROUND_MOTIONS // 2, soak.rejected_valid
+            requests = len(soak.sent) - before + _stop_and_replace(rig)
+            sizes.append(retained_state(rig.server))
+            rig.setpoints.clear()   # the test's own recorder is no part of the server
+        assert not soak.rejected_valid, soak.rejected_valid
+        assert not rig.arm_faults(), rig.arm_faults()
+    first, second = sizes
+    assert set(per_request) <= set(second), sorted(second)
+    kept = {name: (first[name], second[name]) for name in per_request}
+    assert all(pair == (0, 0) for pair in kept.values()), kept
+    # Anything else holding one entry per request (or more) would have grown by about as
+    # many as the round sent.
+    grown = {name: (first.get(name, 0), size) for name, size in second.items()
+             if size >= first.get(name, 0) + requests // 2}
+    assert not grown, (grown, requests)

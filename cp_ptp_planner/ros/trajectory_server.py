@@ -319,8 +319,9 @@ class TrajectoryServer(Node):
         self._match_known = None     # ((seen, matched), expected, given up) of the last wait
         self._unmatchable_named = None
         self._collected_k = None
-        self._request_codes = {}
+        self._request_codes = {}     # of the requests not yet reported ended
         self._request_ids = {}
+        self._next_code = 0
         try:
             self._start_stream_process(settings)
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
@@ -1531,7 +1532,8 @@ class TrajectoryServer(Node):
         """Integer code of a request id in the ring (lock held)."""
         code = self._request_codes.get(rid)
         if code is None:
-            code = len(self._request_codes)
+            code = self._next_code
+            self._next_code += 1
             self._request_codes[rid] = code
             self._request_ids[code] = rid
         return code
@@ -1679,10 +1681,14 @@ class TrajectoryServer(Node):
         with self._lock:
             if process is not None:
                 self._collect_missed(k_event)
-            missed = self._missed.pop(rid) if event.kind in (
-                'finished', 'stopped', 'dropped') else None
-            if event.kind == 'stopped':
-                why = self._why.pop(rid, '')
+            missed = None
+            if event.kind in ('finished', 'stopped', 'dropped'):
+                # The request's last setpoint is collected: nothing of it is kept.
+                missed = self._missed.pop(rid)
+                why = self._why.pop(rid, '')    # (a stop can come too late: finished)
+                code = self._request_codes.pop(rid, None)
+                if code is not None:
+                    del self._request_ids[code]
         level, message, values = event_status(
             event, self._t0_ns + round(event.time * 1e9), why,
             conversions.exact_vector_text)
