@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_helpers import RosHarness
+from ros_helpers import RosHarness, wait_for
 from trajectory_msgs.msg import JointTrajectory
 
 from cp_ptp_planner.ros.conversions import setpoint_to_msg
@@ -296,3 +296,213 @@ def test_the_stamp_goes_where_cdr_stamp_reads_it():
     assert struct.unpack_from('<iI', data, 4) == (2**31 - 1, 999_999_999)
     with pytest.raises(struct.error):
         writer.data(2**31 * 1_000_000_000)      # past int32 seconds: refused, as a message is
+
+
+def test_housekeeping_keeps_the_lock_takers_priority_when_readers_change_and_at_a_low_rate():
+    from cp_ptp_planner.ros.stream_process import Housekeeping, THREAD_POLL
+    calls, matched = [], [0]
+
+    def refresh_matched():
+        calls.append('match')
+        return matched[0]
+    work = Housekeeping(0.001, refresh_matched, collect=calls.append,
+                        refresh_threads=lambda: calls.append('threads'))
+    every = int(round(THREAD_POLL / 0.001))
+
+    def threads_at(steps):
+        """The steps after which the threads were looked at."""
+        out = []
+        for _ in range(steps):
+            before = calls.count('threads')
+            work.step(0)
+            if calls.count('threads') > before:
+                out.append(work._steps)
+        return out
+    # The first poll of the match (step 5) counts as a change; then every THREAD_POLL,
+    # between two collections of the young generations (every 500 steps).
+    assert threads_at(3 * every) == [5, 750, 1750, 2750] and every == 1000
+    assert calls.count('match') == 3 * every // 5 and calls.count(1) == 3 * every // 500
+    # A reader comes: at the next poll of the match; it goes: again.
+    matched[0] = 1
+    assert threads_at(5) == [3 * every + 5]
+    assert threads_at(every // 2 - 10) == []
+    matched[0] = 0
+    # ... a change seen at a step that collects (3.5 s: the young generations) is looked
+    # at the step after.
+    assert threads_at(5) == [] and work._steps == 3 * every + every // 2
+    assert threads_at(1) == [3 * every + every // 2 + 1]
+    assert calls[-3:] == ['match', 1, 'threads']
+    calls.clear()
+    work.idle()
+    assert calls == ['match', 'threads', 2]
+    calls.clear()
+    Housekeeping(0.001, refresh_matched, collect=calls.append).idle()
+    assert calls == ['match', 2]     # no priorities to keep (normal scheduling)
+
+
+def _named_thread(name, rename=None):
+    """A thread of this process named ``name`` (then ``rename``) until its event is set."""
+    import ctypes
+    import threading
+    libc = ctypes.CDLL('libc.so.6', use_errno=True)
+    named, stop, renamed = threading.Event(), threading.Event(), threading.Event()
+    box = {}
+
+    def run():
+        box['tid'] = threading.get_native_id()
+        libc.prctl(15, name.encode(), 0, 0, 0)      # PR_SET_NAME
+        named.set()
+        if rename is not None:
+            renamed.wait(10.0)
+            libc.prctl(15, rename.encode(), 0, 0, 0)
+            named.set()
+        stop.wait(30.0)
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    assert named.wait(10.0)
+    named.clear()
+    return box['tid'], thread, stop, (renamed, named)
+
+
+def test_the_lock_takers_that_start_later_are_set_once_each():
+    # This process's threads, a few of them named as the middleware names the threads that
+    # take the publisher's lock; a recording stand-in for sched_setscheduler.
+    from cp_ptp_planner.ros.stream_process import WriterLockPriority, writer_lock_threads
+    asked = []
+
+    def set_priority(priority, tid):
+        asked.append((priority, tid))
+        return None if tid != refused_tid else PermissionError(1, 'Operation not permitted')
+    refused_tid = None
+    present = {tid for tid, _ in writer_lock_threads()}    # DDS threads of this process
+    keeper = WriterLockPriority(29, set_priority=set_priority)
+    assert keeper.refresh() == len(present)
+    assert sorted(asked) == sorted((29, tid) for tid in present)
+    asked.clear()
+    assert keeper.refresh() == 0 and asked == []      # nothing new: nothing asked again
+    shm, shm_thread, shm_stop, _ = _named_thread('dds.shm.64000')
+    ev, ev_thread, ev_stop, _ = _named_thread('dds.ev.7')
+    others = [_named_thread(name) for name in ('dds.shm.wdog', 'dds.udp.64001', 'worker')]
+    late, late_thread, late_stop, (renamed, named) = _named_thread('python3', 'dds.shm.64002')
+    try:
+        assert keeper.refresh() == 2 and sorted(asked) == sorted([(29, shm), (29, ev)])
+        assert keeper.threads[shm] == 'dds.shm.64000' and keeper.threads[ev] == 'dds.ev.7'
+        asked.clear()
+        # A thread names itself after it starts: seen first under the process's name.
+        renamed.set()
+        assert named.wait(10.0)
+        refused_tid = late
+        assert keeper.refresh() == 0 and asked == [(29, late)]
+        assert str(keeper.refused[late]) == '[Errno 1] Operation not permitted'
+        asked.clear()
+        assert keeper.refresh() == 0 and asked == []      # refused once: not asked again
+        # A thread that ended is forgotten (the kernel may give its id to a new one).
+        shm_stop.set()
+        shm_thread.join(10.0)
+        # (join returns a little before the kernel's thread is gone)
+        assert wait_for(lambda: str(shm) not in os.listdir('/proc/self/task'), 10.0)
+        keeper.refresh()
+        assert shm not in keeper.threads and ev in keeper.threads and asked == []
+    finally:
+        for _, thread, stop, _ in [(shm, shm_thread, shm_stop, None),
+                                   (ev, ev_thread, ev_stop, None),
+                                   (late, late_thread, late_stop, None)] + others:
+            stop.set()
+            thread.join(10.0)
+
+
+_SUBSCRIBER = '''
+import sys, time, rclpy
+from trajectory_msgs.msg import JointTrajectory
+rclpy.init()
+node = rclpy.create_node('late_reader')
+node.create_subscription(JointTrajectory, sys.argv[1], lambda msg: None, 10)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.1)
+'''
+
+
+def _scheduling(tid):
+    """``(policy, priority)`` of a thread, ``None`` when it is gone."""
+    try:
+        return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+    except OSError:
+        return None
+
+
+#: Started in the streaming process through ``sitecustomize``: a thread that names itself
+#: as a shared-memory receive thread of Fast DDS once the file in its argument exists.
+_LATE_THREAD = '''
+import ctypes, os, threading, time
+
+
+def _late(path):
+    while not os.path.exists(path):
+        time.sleep(0.02)
+    ctypes.CDLL('libc.so.6').prctl(15, b'dds.shm.64123', 0, 0, 0)     # PR_SET_NAME
+    threading.Event().wait()
+
+
+threading.Thread(target=_late, args=(%r,), daemon=True).start()
+'''
+
+
+@pytest.mark.timeout(120)
+def test_middleware_threads_that_start_after_a_late_reader_get_the_lock_priority(
+        monkeypatch, tmp_path):
+    # The streaming process at SCHED_FIFO 30: the threads that take its publisher's lock
+    # at 29, those there at its start and those that start later, when a reader joins.
+    import subprocess
+    import sys
+    from cp_ptp_planner.ros.stream_process import writer_lock_threads
+    period = 4_000_000
+    grid = SetpointGrid(time.time_ns() // period * period, period)
+    topic = f'/stream_late_{os.getpid()}/joint_trajectory'
+    # Fast DDS of these wheels starts no receive thread for a late reader (one per port it
+    # listens on, opened with the participant); another version or transport setup may.
+    # A thread started in the process at its start stands in for one: it names itself
+    # so when told (a thread names itself after it started).
+    trigger = tmp_path / 'name_it'
+    site = tmp_path / 'site'
+    site.mkdir()
+    (site / 'sitecustomize.py').write_text(_LATE_THREAD % str(trigger))
+    with monkeypatch.context() as env:
+        env.setenv('PYTHONPATH', os.pathsep.join(
+            [str(site)] + [p for p in [os.environ.get('PYTHONPATH')] if p]))
+        process = StreamProcess(grid, ['a', 'b'], topic, 100, 'late_setpoints', slots=64,
+                                priority=30).start()
+    reader = None
+    try:
+        refusal = process.scheduling_refusal()
+        if refusal is not None:
+            pytest.skip(f'this process may not use SCHED_FIFO: {refusal}')
+        pid = process.pid
+        at_start = dict(writer_lock_threads(pid))
+        assert at_start and all(_scheduling(tid) == (os.SCHED_FIFO, 29)
+                                for tid in at_start), at_start
+        assert 'dds.shm.64123' not in at_start.values()
+        reader = subprocess.Popen([sys.executable, '-c', _SUBSCRIBER, topic],
+                                  stdin=subprocess.DEVNULL, env=os.environ)
+        assert process.wait_matched(1, 30.0)
+        trigger.touch()
+
+        def all_set():
+            lock_takers = dict(writer_lock_threads(pid))
+            return 'dds.shm.64123' in lock_takers.values() and all(
+                _scheduling(tid) in ((os.SCHED_FIFO, 29), None) for tid in lock_takers)
+        assert wait_for(all_set, 10.0), {
+            name: _scheduling(tid) for tid, name in writer_lock_threads(pid)}
+        assert set(at_start) <= set(dict(writer_lock_threads(pid)))
+        # The other middleware threads (discovery, the watchdog) stay at normal scheduling.
+        lock_takers = dict(writer_lock_threads(pid))
+        for tid in os.listdir(f'/proc/{pid}/task'):
+            with open(f'/proc/{pid}/task/{tid}/comm') as f:
+                name = f.read().strip()
+            if name.startswith('dds.') and int(tid) not in lock_takers:
+                assert _scheduling(int(tid)) in ((os.SCHED_OTHER, 0), None), name
+    finally:
+        if reader is not None:
+            reader.kill()
+            reader.wait(10.0)
+        process.stop()
+    assert not process.is_alive()

@@ -45,6 +45,9 @@ WARM_TIME = 0.5
 MATCH_POLL = 0.005
 #: ... and collects the young generations of Python's garbage this often (s).
 COLLECT_PERIOD = 0.5
+#: ... and looks for middleware threads not yet at their priority this often (s), and when
+#: its matched count changed (:class:`WriterLockPriority`).
+THREAD_POLL = 1.0
 #: Environment variable: path prefix of a :class:`PublishTrace` (diagnosis; unset: none).
 TRACE_ENV = 'CP_PTP_STREAM_TRACE'
 #: Setpoints a trace holds (200 s at 1 kHz).
@@ -243,20 +246,89 @@ def writer_lock_threads(pid='self'):
     a second). The streaming process runs these threads at SCHED_FIFO one below its loop.
     The UDP receive threads (discovery), the shared-memory watchdog and any other thread
     stay at normal scheduling. Matched by name: a middleware whose threads are named
-    otherwise gets nothing changed.
+    otherwise gets nothing changed. Threads the middleware starts later are set as they
+    appear (:class:`WriterLockPriority`).
 
     :param pid: the process (``'self'``: this one).
     """
     out = []
     for tid in os.listdir(f'/proc/{pid}/task'):
-        try:
-            with open(f'/proc/{pid}/task/{tid}/comm') as f:
-                name = f.read().strip()
-        except OSError:
-            continue
-        if name.startswith('dds.ev.') or (name.startswith('dds.shm.') and name != 'dds.shm.wdog'):
+        name = _thread_name(pid, tid)
+        if name is not None and _takes_writer_lock(name):
             out.append((int(tid), name))
     return out
+
+
+def _thread_name(pid, tid):
+    """Return the ``comm`` of thread ``tid`` of process ``pid``; ``None`` when it is gone."""
+    try:
+        with open(f'/proc/{pid}/task/{tid}/comm') as f:
+            return f.read().strip()
+    except OSError:
+        return None
+
+
+def _takes_writer_lock(name):
+    """Tell whether a thread of this name takes the publisher's lock (writer_lock_threads)."""
+    return name.startswith('dds.ev.') or (name.startswith('dds.shm.')
+                                          and name != 'dds.shm.wdog')
+
+
+class WriterLockPriority:
+    """Keep every thread of :func:`writer_lock_threads` at SCHED_FIFO ``priority``.
+
+    The middleware may start such threads after the publisher is up (Fast DDS opens a
+    shared-memory receive thread per port it listens on), and a thread left at normal
+    scheduling brings the priority inversion back. :meth:`refresh` lists the process's
+    threads (one directory read) and sets those of the lock takers it has not set yet;
+    it reads the name only of threads it has not seen named ``dds.*`` (a thread names
+    itself after it starts, so a new one may still carry the process's name), and never
+    touches a thread twice. The streaming process calls it at start and from
+    :class:`Housekeeping`, off the publishing deadline.
+
+    :param priority: the SCHED_FIFO priority (the streaming loop's, minus one).
+    :param pid: the process (``'self'``: this one).
+    :param set_priority: ``set_priority(priority, tid)``: ``None`` when granted, else the
+        ``OSError`` (default :func:`~cp_ptp_planner.ros.setpoint_stream.set_realtime`).
+    """
+
+    def __init__(self, priority, pid='self', set_priority=set_realtime):
+        self.priority = int(priority)
+        self._pid = pid
+        self._set_priority = set_priority
+        self._names = {}
+        #: ``{thread id: name}`` of the lock takers set to :attr:`priority`.
+        self.threads = {}
+        #: ``{thread id: OSError}`` of the lock takers whose priority was refused.
+        self.refused = {}
+
+    def refresh(self):
+        """Set the lock takers not set yet; return how many were set now."""
+        try:
+            tids = [int(tid) for tid in os.listdir(f'/proc/{self._pid}/task')]
+        except OSError:
+            return 0
+        count = 0
+        for tid in tids:
+            name = self._names.get(tid)
+            if name is not None and name.startswith('dds.'):
+                continue        # named by the middleware for good: looked at already
+            name = _thread_name(self._pid, tid)
+            if name is None:
+                continue        # ended meanwhile
+            self._names[tid] = name
+            if _takes_writer_lock(name):
+                error = self._set_priority(self.priority, tid)
+                if error is None:
+                    self.threads[tid] = name
+                    count += 1
+                else:
+                    self.refused[tid] = error
+        for tid in set(self._names).difference(tids):    # ended: its id may come again
+            del self._names[tid]
+            self.threads.pop(tid, None)
+            self.refused.pop(tid, None)
+        return count
 
 
 def _die_with_parent(parent):
@@ -304,18 +376,21 @@ def main(argv=None):
     publisher = node.create_publisher(JointTrajectory, config['topic'], config['depth'])
 
     def refresh_matched():
-        ring.matched = publisher.get_subscription_count()
+        ring.matched = count = publisher.get_subscription_count()
+        return count
 
     trace = PublishTrace.from_environment()
     publish, out = setpoint_publisher(publisher, names, grid, trace, node.get_logger().warning)
-    housekeeping = Housekeeping(grid.period, refresh_matched)
     refresh_matched()
     refused = _prepare_thread(priority)
+    lock_takers = None
     if refused is None and priority > 1:
         # Below the loop, above everything at normal scheduling: see writer_lock_threads.
-        for tid, _ in writer_lock_threads():
-            set_realtime(priority - 1, tid)
+        lock_takers = WriterLockPriority(priority - 1)
+        lock_takers.refresh()
     ring.scheduling = -(refused.errno or 1) if refused is not None else priority
+    housekeeping = Housekeeping(grid.period, refresh_matched,
+                                refresh_threads=lock_takers.refresh if lock_takers else None)
 
     def idle_wait():
         housekeeping.idle()
@@ -434,19 +509,29 @@ class Housekeeping:
     :data:`COLLECT_PERIOD` right after a setpoint went out, everything while idle. The
     publisher's matched count is polled every :data:`MATCH_POLL` (the server reads it
     from the ring before a motion starts; a warm process polls it while a request is
-    planned), and at every idle wake-up.
+    planned), and at every idle wake-up. The middleware threads that take the publisher's
+    lock and started since are set to their priority (``refresh_threads``, a
+    :meth:`WriterLockPriority.refresh`) when the matched count changed (a reader came or
+    went), every :data:`THREAD_POLL` (between two collections) and at every idle wake-up;
+    a step that collects leaves it to the next one.
 
     :param period: the sampling period, s.
-    :param refresh_matched: ``refresh_matched()``: write the matched count into the ring.
+    :param refresh_matched: ``refresh_matched()``: write the matched count into the ring
+        and return it.
     :param collect: ``collect(generation)`` (default :func:`gc.collect`).
+    :param refresh_threads: ``refresh_threads()``, or ``None`` (no priorities to keep).
     """
 
-    def __init__(self, period, refresh_matched, collect=gc.collect):
+    def __init__(self, period, refresh_matched, collect=gc.collect, refresh_threads=None):
         self._refresh = refresh_matched
         self._collect = collect
+        self._threads = refresh_threads
         self._poll_every = max(1, int(round(MATCH_POLL / period)))
         self._collect_every = max(1, int(round(COLLECT_PERIOD / period)))
+        self._threads_every = max(2, int(round(THREAD_POLL / period)))
         self._steps = 0
+        self._matched = None
+        self._threads_due = False
 
     def start(self):
         """Collect once, freeze what start-up made and switch the automatic collector off."""
@@ -458,13 +543,24 @@ class Housekeeping:
         """After grid point ``k`` was handled."""
         self._steps += 1
         if self._steps % self._poll_every == 0:
-            self._refresh()
+            matched = self._refresh()
+            if matched != self._matched:
+                self._threads_due = True
+            self._matched = matched
+        if (self._steps + self._collect_every // 2) % self._threads_every == 0:
+            self._threads_due = True
         if self._steps % self._collect_every == 0:
             self._collect(1)
+        elif self._threads_due and self._threads is not None:
+            self._threads_due = False
+            self._threads()
 
     def idle(self):
         """Before the process blocks on its pipe."""
-        self._refresh()
+        self._matched = self._refresh()
+        if self._threads is not None:
+            self._threads_due = False
+            self._threads()
         self._collect(2)
 
 
