@@ -203,7 +203,7 @@ def test_the_consumer_publishes_the_ring_as_bytes_or_after_a_refusal_as_messages
     from cp_ptp_planner.ros import stream_process
     names, period = ['j1', 'joint_two', 'ü3'], 1_000_000
     if refused:
-        def refuse(*args):
+        def refuse(*args, **kwargs):
             raise ValueError('the serialized message is not little-endian CDR')
         monkeypatch.setattr(stream_process, 'SetpointCdrWriter', refuse)
     grid = SetpointGrid(1_700_000_000_999_000_000, period)
@@ -506,3 +506,69 @@ def test_middleware_threads_that_start_after_a_late_reader_get_the_lock_priority
             reader.wait(10.0)
         process.stop()
     assert not process.is_alive()
+
+
+@pytest.mark.timeout(60)
+def test_a_refused_layout_is_one_warning_and_a_real_subscriber_gets_the_same_messages(
+        ros, monkeypatch, capfd):
+    # A real publisher (a node of its own, as the streaming process has) and a real
+    # subscriber: the writer checks its bytes against a serializer that pads the arrays'
+    # counts otherwise (the template as the wheels make it, every later message 8 bytes
+    # longer), refuses, and the setpoints go out as messages, converted and serialized by
+    # rclpy: received field for field, and byte for byte what serialize_message makes of
+    # the message the stream would build.
+    from rclpy.node import Node
+    monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    names = ['shoulder_pan_joint', 'ellbogen_ü', 'j3']
+    period = 2_000_000
+    grid = SetpointGrid(1_700_000_000_001_000_000, period)
+    topic = f'/stream_fallback_{os.getpid()}/joint_trajectory'
+    recorder = ros.record(JointTrajectory, topic)
+    node = ros.add_node(Node('fallback_setpoints', context=ros.context,
+                             use_global_arguments=False, start_parameter_services=False))
+    publisher = node.create_publisher(JointTrajectory, topic, 100)
+    assert ros.wait_for_subscribers(publisher, 1, 30.0)
+    calls = []
+
+    def padded_otherwise(msg):
+        calls.append(msg)
+        data = serialize_message(msg)
+        return data if len(calls) == 1 else data[:-20] + bytes(8) + data[-20:]
+    capfd.readouterr()
+    publish, out = setpoint_publisher(publisher, names, grid, warn=node.get_logger().warning,
+                                      serialize=padded_otherwise)
+    assert out is None and len(calls) == 2      # the template and the check, then refused
+    k0, count = 5, 20
+    sent = {}
+    for k in range(k0, k0 + count):
+        i = k - k0
+        values = np.array([[0.1 * i, -0.0, 1e300], [5e-324, -i, 0.5], [2.0 * i, np.inf, -1.0]])
+        publish(k, *values)
+        sent[grid.stamp_ns(k)] = values
+    assert recorder.wait_for_count(count, 30.0)
+    assert len(calls) == 2      # the messages were not serialized in Python
+    received = {msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec: msg
+                for msg in recorder.messages}
+    assert sorted(received) == sorted(sent) and len(recorder.messages) == count
+    for ns, msg in received.items():
+        sec, nanosec = divmod(ns, 1_000_000_000)
+        _assert_same_setpoint(msg, names, '', sent[ns], sec, nanosec)
+        got = np.frombuffer(serialize_message(msg), np.uint8)
+        want = np.frombuffer(serialize_message(setpoint_to_msg(
+            names, Time(sec=sec, nanosec=nanosec), *sent[ns])), np.uint8)
+        assert len(got) == len(want)
+        fields = ~_padding(names, '', len(got))     # (the serializer leaves the padding)
+        np.testing.assert_array_equal(got[fields], want[fields])
+    err = []
+
+    def logged():
+        err.append(capfd.readouterr().err)
+        return 'published as messages' in ''.join(err)
+    assert wait_for(logged, 10.0), err
+    lines = [line for line in ''.join(err).splitlines() if 'published as messages' in line]
+    assert len(lines) == 1, lines
+    assert '[WARN]' in lines[0] and '[fallback_setpoints]' in lines[0], lines[0]
+    assert ('the serialized setpoint is not laid out as expected (196 bytes, 188 written, '
+            'the first difference at byte 188): the setpoints are published as messages') \
+        in lines[0], lines[0]
+    assert 'slower: each one is converted and serialized at its deadline' in lines[0]

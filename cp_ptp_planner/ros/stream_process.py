@@ -411,7 +411,7 @@ def main(argv=None):
     return 0
 
 
-def setpoint_publisher(publisher, joint_names, grid, trace=None, warn=print):
+def setpoint_publisher(publisher, joint_names, grid, trace=None, warn=print, serialize=None):
     """Return ``(publish, out)`` for the :class:`SlotConsumer` of the streaming process.
 
     The setpoints go out as CDR bytes written in place (:class:`SetpointCdrWriter`): the
@@ -427,9 +427,11 @@ def setpoint_publisher(publisher, joint_names, grid, trace=None, warn=print):
     :param grid: the :class:`~cp_ptp_planner.ros.setpoint_stream.SetpointGrid` of the stamps.
     :param trace: a :class:`PublishTrace` or ``None``.
     :param warn: ``warn(line)``.
+    :param serialize: the serializer whose bytes the writer must reproduce (``None``:
+        ``rclpy.serialization.serialize_message``, what the publisher's middleware makes).
     """
     try:
-        writer = SetpointCdrWriter(joint_names)
+        writer = SetpointCdrWriter(joint_names, serialize=serialize)
     except ValueError as err:
         warn(f'{err}: the setpoints are published as messages (slower: each one is converted '
              'and serialized at its deadline)')
@@ -588,13 +590,18 @@ class SetpointCdrWriter:
 
     :param joint_names: the joint names, in the order of the arrays.
     :param frame_id: the header's frame.
+    :param serialize: ``serialize(message) -> bytes``, the serialization to reproduce and
+        check against (``None``: ``rclpy.serialization.serialize_message``, that of the
+        middleware in use).
     :raises ValueError: the serialization is not laid out as this writer expects (another
         encoding, or a middleware that pads otherwise); the reason in words.
     """
 
-    def __init__(self, joint_names, frame_id=''):
+    def __init__(self, joint_names, frame_id='', serialize=None):
         from rclpy.serialization import deserialize_message, serialize_message
         from trajectory_msgs.msg import JointTrajectory
+        if serialize is not None:
+            serialize_message = serialize
         self.joint_names = list(joint_names)
         n = len(self.joint_names)
         if n == 0:
