@@ -598,10 +598,11 @@ class SetpointCdrWriter:
     """
 
     def __init__(self, joint_names, frame_id='', serialize=None):
-        from rclpy.serialization import deserialize_message, serialize_message
+        from rclpy.serialization import deserialize_message
         from trajectory_msgs.msg import JointTrajectory
-        if serialize is not None:
-            serialize_message = serialize
+        if serialize is None:
+            from rclpy.serialization import serialize_message as serialize
+        serialize_message = serialize
         self.joint_names = list(joint_names)
         n = len(self.joint_names)
         if n == 0:
