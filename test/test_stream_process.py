@@ -430,20 +430,25 @@ def _scheduling(tid):
         return None
 
 
-#: Started in the streaming process through ``sitecustomize``: a thread that names itself
-#: as a shared-memory receive thread of Fast DDS once the file in its argument exists.
+#: Run in the streaming process through ``sitecustomize``: once the file in its argument
+#: exists, a new thread starts and names itself as a shared-memory receive thread of Fast
+#: DDS does.
 _LATE_THREAD = '''
 import ctypes, os, threading, time
 
 
-def _late(path):
-    while not os.path.exists(path):
-        time.sleep(0.02)
+def _receive():
     ctypes.CDLL('libc.so.6').prctl(15, b'dds.shm.64123', 0, 0, 0)     # PR_SET_NAME
     threading.Event().wait()
 
 
-threading.Thread(target=_late, args=(%r,), daemon=True).start()
+def _start_when(path):
+    while not os.path.exists(path):
+        time.sleep(0.02)
+    threading.Thread(target=_receive, daemon=True).start()
+
+
+threading.Thread(target=_start_when, args=(%r,), daemon=True).start()
 '''
 
 
@@ -460,8 +465,7 @@ def test_middleware_threads_that_start_after_a_late_reader_get_the_lock_priority
     topic = f'/stream_late_{os.getpid()}/joint_trajectory'
     # Fast DDS of these wheels starts no receive thread for a late reader (one per port it
     # listens on, opened with the participant); another version or transport setup may.
-    # A thread started in the process at its start stands in for one: it names itself
-    # so when told (a thread names itself after it started).
+    # A thread that the process starts when told stands in for one.
     trigger = tmp_path / 'name_it'
     site = tmp_path / 'site'
     site.mkdir()

@@ -277,13 +277,16 @@ def _takes_writer_lock(name):
 class WriterLockPriority:
     """Keep every thread of :func:`writer_lock_threads` at SCHED_FIFO ``priority``.
 
-    The middleware may start such threads after the publisher is up (Fast DDS opens a
-    shared-memory receive thread per port it listens on), and a thread left at normal
-    scheduling brings the priority inversion back. :meth:`refresh` lists the process's
-    threads (one directory read) and sets those of the lock takers it has not set yet;
-    it reads the name only of threads it has not seen named ``dds.*`` (a thread names
-    itself after it starts, so a new one may still carry the process's name), and never
-    touches a thread twice. The streaming process calls it at start and from
+    The middleware may start such threads after the publisher is up (Fast DDS runs a
+    shared-memory receive thread per port it listens on; the version of the Jazzy wheels
+    opens them with the participant, even for readers that join later, but another
+    version or transport setup may open more), and a thread left at normal scheduling
+    brings the priority inversion back. :meth:`refresh` lists the process's
+    threads (one directory read) and sets those of the lock takers it has not set yet. It
+    reads a thread's name at the first two refreshes that see it, unless the first gives
+    ``dds.*`` (a thread names itself right after it starts, so a new one may still carry
+    the process's name at first), and never touches a thread twice: with no new thread a
+    refresh is the directory read. The streaming process calls it at start and from
     :class:`Housekeeping`, off the publishing deadline.
 
     :param priority: the SCHED_FIFO priority (the streaming loop's, minus one).
@@ -310,13 +313,13 @@ class WriterLockPriority:
             return 0
         count = 0
         for tid in tids:
-            name = self._names.get(tid)
-            if name is not None and name.startswith('dds.'):
-                continue        # named by the middleware for good: looked at already
+            seen = self._names.get(tid)
+            if seen is not None and (seen[0].startswith('dds.') or seen[1] >= 2):
+                continue        # its name for good: looked at already
             name = _thread_name(self._pid, tid)
             if name is None:
                 continue        # ended meanwhile
-            self._names[tid] = name
+            self._names[tid] = (name, 1 if seen is None else seen[1] + 1)
             if _takes_writer_lock(name):
                 error = self._set_priority(self.priority, tid)
                 if error is None:
