@@ -55,6 +55,7 @@ class Producer:
         self.last_setpoint_stamp_ns = None
         self.published_setpoints = 0
         self._request_codes, self._request_ids = {}, {}
+        self._next_code = 0
         self._stream_on = False
         self._why, self._tail = {}, None
         self.logger = Logger()

@@ -579,9 +579,9 @@ def test_a_stop_while_the_producer_lags_never_hands_it_a_later_state():
         gate = threading.Event()
         step = server._stream._step
 
-        def stalled(k):
+        def stalled(k, last):
             gate.wait(10.0)
-            step(k)
+            return step(k, last)
         server._stream._step = stalled
         time.sleep(0.2)                     # the producer falls behind the node clock
         assert rig.stop().success
