@@ -159,6 +159,45 @@ def test_a_ctrl_c_that_lands_while_its_shutdown_is_handled_exits_cleanly():
     assert 'Traceback' not in done.stderr, done.stderr
 
 
+_FROZEN = '''
+import gc
+import rclpy
+from rclpy.node import Node
+from cp_ptp_planner.ros.node_main import run_node
+
+class Reporting(Node):
+    def __init__(self):
+        super().__init__('reporting')
+        self.kept = [[i] for i in range(20000)]     # start-up state, as long-lived as the node
+        self.create_timer(0.05, self.report)
+
+    def report(self):
+        kept = {id(x) for x in self.kept}
+        walked = sum(id(x) in kept for x in gc.get_objects())
+        print('frozen', gc.get_freeze_count(), 'walked', len(gc.get_objects()), walked,
+              flush=True)
+        rclpy.shutdown()
+
+raise SystemExit(run_node(Reporting, 'reporting', args=[]))
+'''
+
+
+def test_run_node_leaves_what_start_up_made_out_of_later_garbage_collections():
+    # A full collection walks every tracked object with the GIL held (85-97 ms for the
+    # server's start-up heap): once the node is constructed, its start-up objects are
+    # frozen, so the collections while it runs walk none of them.
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', _FROZEN], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ))
+    assert done.returncode == 0, done.stdout + done.stderr
+    line = next(line for line in done.stdout.splitlines() if line.startswith('frozen'))
+    _, frozen, _, walked, walked_kept = line.split()
+    assert int(frozen) > 20000, line
+    assert int(walked_kept) == 0, line       # none of the node's own start-up objects
+    assert int(walked) < int(frozen) // 10, line
+
+
 def test_shutdown_context_takes_a_shutdown_by_the_signal_thread_as_done(context):
     # rclpy's signal thread shuts the context down between try_shutdown's check and its
     # call (RacedContext makes that interleaving certain): plain try_shutdown raises,

@@ -8,6 +8,7 @@ order; :class:`SpinThread` and :func:`run_node` use it.
 """
 
 import contextlib
+import gc
 import threading
 import time
 import traceback
@@ -33,6 +34,9 @@ def run_node(node_class, name, args=None, executor_factory=None):
     :param args: command-line arguments for ``rclpy.init`` (``None``: ``sys.argv``).
     :param executor_factory: makes the executor to spin with, after ``rclpy.init``
         (``None``: rclpy's default executor).
+    Once the node is constructed, what start-up made is left out of later garbage
+    collections (:func:`freeze_start_up_heap`).
+
     :returns: 0 after a clean shutdown (a Ctrl-C while the node starts included), 1 when
         the node could not start.
     """
@@ -55,6 +59,7 @@ def _run_node(node_class, name, args, executor_factory):
         # and a Ctrl-C right after that line then reaches a spinning executor.
         executor = executor_factory() if executor_factory else None
         node = node_class()
+        freeze_start_up_heap()
         rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -76,6 +81,25 @@ def _run_node(node_class, name, args, executor_factory):
             node.destroy_node()
         shutdown_context()
     return 0
+
+
+def freeze_start_up_heap():
+    """Leave the objects made so far out of every later garbage collection (``gc.freeze``).
+
+    A full collection of Python's cyclic garbage collector walks every tracked object with
+    the GIL held, and a node's start-up leaves well over 100,000 of them (rclpy, the
+    message types, numpy, numba, pinocchio, the robot and its planner): a full collection
+    took 85-97 ms in ``trajectory_server`` on the 2-core machine, a few times a minute
+    while it streamed. No thread of the process runs meanwhile: the server's producer
+    thread then fills no slot of the setpoint ring, and once its horizon (20 ms) is used
+    up the streaming process has nothing to publish (a run of missing setpoints; one gap
+    of 226 ms was seen at 500 Hz). What start-up made lives as long as the node, so it is
+    moved to the collector's permanent generation once the node is constructed (the move
+    itself costs nothing); later collections walk only what was made since (a full one
+    on the frozen start-up heap: a few microseconds). Start-up's own garbage, if any, is
+    kept (a collection first would stall the node right after its ready line).
+    """
+    gc.freeze()
 
 
 def shutdown_context(context=None):
