@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 
+from arm_sim_cost import cpu_over   # the per-thread CPU of a process, from /proc
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -43,26 +44,6 @@ try:
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 '''
-
-
-def thread_times(pid):
-    """CPU time of each thread of ``pid`` so far, ``{tid: ns}`` (schedstat's run time)."""
-    out = {}
-    for task in pathlib.Path(f'/proc/{pid}/task').iterdir():
-        try:
-            out[int(task.name)] = int((task / 'schedstat').read_text().split()[0])
-        except (OSError, ValueError, IndexError):
-            continue
-    return out
-
-
-def cpu_over(pid, action):
-    """Run ``action()``; per-thread CPU ns it took in ``pid``, busiest first."""
-    before = thread_times(pid)
-    action()
-    after = thread_times(pid)
-    return sorted(((tid, ns - before.get(tid, 0)) for tid, ns in after.items()),
-                  key=lambda item: -item[1])
 
 
 def run(args, topic):
@@ -88,7 +69,7 @@ def run(args, topic):
         if not process.wait_matched(1, 60.0, settle=0.5):
             raise RuntimeError('the reader did not match the streaming process in 60 s')
         time.sleep(2.0)
-        rest = cpu_over(process.pid, lambda: time.sleep(args.seconds))
+        rest = cpu_over(process.pid, args.seconds, time.sleep)
         ring = process.ring
         published, missed = ring.published_count, ring.missed_count
         zeros = np.zeros(6)
@@ -108,7 +89,7 @@ def run(args, topic):
                     time.sleep(delay)
             process.wait_handled(end - 1, 10.0)
             process.sleep()
-        moving = cpu_over(process.pid, stream)
+        moving = cpu_over(process.pid, args.seconds, lambda _: stream())
         published = ring.published_count - published
         missed = ring.missed_count - missed
         if not process.is_alive():
