@@ -98,6 +98,14 @@ def test_a_running_callback_of_a_multithreaded_executor_is_seen(context):
     assert all(f.done() for f in handed_out_callbacks(executor))
 
 
+def _run_script(source):
+    """Run a node script in a Python process of its own; its ``CompletedProcess``."""
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, '-c', source], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ))
+
+
 _STARTING = '''
 import rclpy
 from rclpy.node import Node
@@ -116,10 +124,7 @@ raise SystemExit(run_node(Starting, 'starting', args=[]))
 def test_a_ctrl_c_while_a_node_starts_exits_cleanly():
     # A Ctrl-C between a node's first log line and the end of its constructor shuts the
     # context down under it (its next rclpy call raises): status 0, no traceback.
-    import subprocess
-    import sys
-    done = subprocess.run([sys.executable, '-c', _STARTING], capture_output=True, text=True,
-                          timeout=60, env=dict(os.environ))
+    done = _run_script(_STARTING)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'Traceback' not in done.stderr, done.stderr
 
@@ -151,10 +156,7 @@ def test_a_ctrl_c_that_lands_while_its_shutdown_is_handled_exits_cleanly():
     # The KeyboardInterrupt of a Ctrl-C arrives after rclpy's handler shut the context
     # down, while run_node handles the error that caused (seen in a CI run, then while the
     # executor was made after the node's ready line): status 0, no traceback.
-    import subprocess
-    import sys
-    done = subprocess.run([sys.executable, '-c', _INTERRUPTED_LATE], capture_output=True,
-                          text=True, timeout=60, env=dict(os.environ))
+    done = _run_script(_INTERRUPTED_LATE)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'Traceback' not in done.stderr, done.stderr
 
@@ -186,10 +188,7 @@ def test_run_node_leaves_what_start_up_made_out_of_later_garbage_collections():
     # A full collection walks every tracked object with the GIL held (85-97 ms for the
     # server's start-up heap): once the node is constructed, its start-up objects are
     # frozen, so the collections while it runs walk none of them.
-    import subprocess
-    import sys
-    done = subprocess.run([sys.executable, '-c', _FROZEN], capture_output=True, text=True,
-                          timeout=60, env=dict(os.environ))
+    done = _run_script(_FROZEN)
     assert done.returncode == 0, done.stdout + done.stderr
     line = next(line for line in done.stdout.splitlines() if line.startswith('frozen'))
     _, frozen, _, walked, walked_kept = line.split()
