@@ -19,7 +19,8 @@ subscription, the stamp is read from the CDR bytes):
 - latency: request published -> first setpoint received (median, max), in ms; it includes
   planning (IK at every sample for LIN);
 - busy: a long PTP streams while a LIN is requested (queued behind it, so planned while the
-  PTP's setpoints go out): the PTP's jitter and missed periods while the server plans;
+  PTP's setpoints go out; 0.1 m from where the PTP ends): the PTP's jitter and missed
+  periods while the server plans, with both readers and with the recorder the only one;
 - idle CPU: CPU time of each node's process (the server with its streaming process) over
   the same 10 s while nothing moves and ``arm_sim`` publishes ``joint_states`` at 250 Hz, as
   a share of one core.
@@ -397,7 +398,7 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
     the server resyncs to it while idle. Each motion then waits for that resync
     (``RESYNC_SETTLE_TIME`` after the last one ended) and goes from home to the same
     target; its first setpoint received must be the arm's state, else it counts as not
-    finished. No busy rows, no idle CPU.
+    finished. Then the busy rows, each from home after a resync; no idle CPU.
 
     ``save``: a path prefix; the trace, the recorder's setpoints and the motions' windows
     go to ``<save>.npz`` (for a look at single periods after the run).
@@ -472,12 +473,17 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
                 windows.append((0 if kind == 'ptp' else 1, t_req, t_end))
             time.sleep(0.2)
         far = home + np.array([1.0, -0.5, 0.5, 0.8, 0.6, 1.0])
-        for _ in range(motions if readers == 2 else 0):
+        far_tcp = robot.fk(far)
+        # A 0.1 m LIN from where the PTP ends (a queued request plans from there).
+        beyond = pin.SE3(far_tcp.rotation, far_tcp.translation + np.array([0.0, 0.0, 0.1]))
+        for _ in range(motions):
+            if readers == 1:
+                time.sleep(RESYNC_SETTLE_TIME + 0.15)    # from home again (resync)
             # A 2-3 s PTP; 0.3 s into it a LIN request, planned while the PTP streams.
             t_req = time.monotonic()
             probe.ptp_pub.publish(conversions.trajectory_to_msg(names, [0.0], [far]))
             time.sleep(0.3)
-            probe.lin_pub.publish(PoseStamped(pose=conversions.se3_to_pose(robot.fk(far))))
+            probe.lin_pub.publish(PoseStamped(pose=conversions.se3_to_pose(beyond)))
             ends = _wait(lambda: _ends(probe, t_req, 2), 60.0)
             if not ends or any(conversions.status_values(m).get('event') != 'finished'
                                for m in ends):
@@ -490,7 +496,8 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
                 stats['latency'] = float('nan')
                 results['busy'].append(stats)
                 windows.append((2, t_req, t_ptp_end - 0.5))
-            _request(probe, 'ptp', home, names)
+            if readers == 2:
+                _request(probe, 'ptp', home, names)
             time.sleep(0.2)
         if readers == 2:
             time.sleep(1.0)
@@ -737,6 +744,8 @@ def main(argv=None):
                      alone['ptp']),
                     (f'{label} | server LIN, recorder the only reader{alone_sched}',
                      alone['lin']),
+                    (f'{label} | server PTP while a LIN is planned, recorder the only '
+                     f'reader{alone_sched}', alone['busy']),
                     (f'{label} | streaming process, publish(), recorder the only reader'
                      f'{alone_sched}', [alone['trace']] if alone.get('trace') else []),
                     (f'{label} | delivery to the recorder, the only reader',
