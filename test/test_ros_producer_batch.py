@@ -95,7 +95,7 @@ def test_a_batch_of_grid_points_writes_the_slots_and_counts_of_one_by_one(
         last = k + batch - 1
         events = [[], []]
         j = k
-        while j <= last:         # StreamThread(ranged=True) with _stream_step's choice
+        while j <= last:         # StreamThread.step(k, last) with _stream_step's choice
             if j < last and batched._produce_run(j, last):
                 taken += 1
                 j = last + 1

@@ -491,14 +491,14 @@ def test_the_stream_thread_tells_whether_it_got_its_priority(monkeypatch, grante
         if not granted:
             raise PermissionError(1, 'Operation not permitted')
     monkeypatch.setattr(os, 'sched_setscheduler', scheduler)
-    thread = StreamThread(SetpointGrid(0, PERIOD), lambda k: None, priority=33).start()
+    thread = StreamThread(SetpointGrid(0, PERIOD), lambda k, last: k, priority=33).start()
     try:
         assert asked == [33]
         assert thread.realtime is granted
         assert (thread.realtime_error is None) is granted
     finally:
         thread.stop()
-    unasked = StreamThread(SetpointGrid(0, PERIOD), lambda k: None, priority=0).start()
+    unasked = StreamThread(SetpointGrid(0, PERIOD), lambda k, last: k, priority=0).start()
     try:
         assert asked == [33] and not unasked.realtime and unasked.realtime_error is None
     finally:
@@ -629,12 +629,13 @@ def test_the_producer_batch_at_the_default_horizon():
 def _run_stream_thread(monkeypatch, batch, steps, asleep_at=None):
     """Steps of a producer StreamThread on a clock that moves only when it sleeps.
 
-    :returns: the deadlines slept to, and per step ``(k, the sleeps before it)``.
+    :returns: the deadlines slept to, and per step ``(k, the sleeps before it)``; the
+        ``last`` each step was called with is checked against the group of ``k``.
     """
     import threading
     from cp_ptp_planner.ros import setpoint_stream
     clock = FakeClock(100 * PERIOD)
-    deadlines, stepped, done = [], [], threading.Event()
+    deadlines, stepped, lasts, done = [], [], [], threading.Event()
 
     def fake_sleep_until(deadline_ns, clock_ns, interrupted=None, **_):
         deadlines.append(deadline_ns)
@@ -642,19 +643,23 @@ def _run_stream_thread(monkeypatch, batch, steps, asleep_at=None):
         return not done.is_set()
     monkeypatch.setattr(setpoint_stream, 'sleep_until', fake_sleep_until)
 
-    def step(k):
+    def step(k, last):
+        lasts.append(last)
         stepped.append((k, len(deadlines)))
         clock.ns += PERIOD // 10        # the step takes a tenth of a period
         if k == asleep_at or len(stepped) >= steps:
             if len(stepped) >= steps:
                 done.set()
             thread.sleep()
+        return k                        # one grid point at a time
     thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
                                           priority=0, catch_up_ns=8 * PERIOD, batch=batch)
     thread.start()
     thread.wake()
     done.wait(5.0)
     thread.stop()
+    # Each step is told the last grid point of its group (k itself without a batch).
+    assert lasts == [92 + ((k - 92) // batch + 1) * batch - 1 for k, _ in stepped]
     return deadlines, stepped
 
 
@@ -680,7 +685,7 @@ def test_a_batched_producer_stops_the_group_when_a_step_puts_the_stream_to_sleep
     grid = SetpointGrid(0, PERIOD)
     for batch, catch_up in ((2, 0), (4, 3 * PERIOD), (0, PERIOD)):
         with pytest.raises(ValueError, match='batch'):
-            StreamThread(grid, lambda k: None, priority=0, batch=batch, catch_up_ns=catch_up)
+            StreamThread(grid, lambda k, last: k, priority=0, batch=batch, catch_up_ns=catch_up)
 
 
 @pytest.mark.parametrize('late_periods', [1, 2, 5])
@@ -746,7 +751,7 @@ def test_rows_written_at_once_leave_the_ring_as_written_one_by_one(first, count,
         np.testing.assert_array_equal(np.stack([q, qd, qdd]), block[i])
 
 
-def test_a_ranged_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
+def test_a_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
     # step(k, last) stepping the whole group at once: one call per wake-up; stepping
     # one grid point (or raising), the thread calls it again for the next.
     import threading
@@ -771,7 +776,7 @@ def test_a_ranged_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
     errors = []
     thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
                                           priority=0, catch_up_ns=8 * PERIOD, batch=4,
-                                          on_error=lambda: errors.append(1), ranged=True)
+                                          on_error=lambda: errors.append(1))
     thread.start()
     thread.wake()
     done.wait(5.0)

@@ -1,18 +1,18 @@
 """The setpoint stream's clock: a fixed grid of setpoint times and a thread that keeps it.
 
-No rclpy here: the trajectory server hands :class:`StreamThread` a ``step(k)`` callable
-(which ticks the motion executor at grid time ``k`` and publishes the setpoint) and wakes
-it when a motion is submitted.
+No rclpy here: the trajectory server hands :class:`StreamThread` a ``step(k, last)``
+callable (which ticks the motion executor at grid time ``k``, or at ``k`` to ``last`` at
+once, and publishes the setpoints) and wakes it when a motion is submitted.
 
 - :class:`SetpointGrid`: setpoint times ``t0 + k * period`` of the node clock. Consecutive
   stamps are exactly one period apart, whatever the thread's wake-up jitter.
 - :class:`MissedPeriods`: grid points a moving stream skipped (a late wake-up), per request.
 - :class:`StreamThread`: a plain thread that sleeps to the absolute deadline of each grid
-  point and calls ``step(k)``. A wake-up later than 3/4 of a period goes on with the grid
-  point that is due (the ones in between are missed, never published late); while nothing
-  moves it waits on an event and costs nothing. It asks for a 1 ns timer slack (the kernel's
-  default of 50 us is a twentieth of a 1 kHz period) and, where the process may, a real-time
-  scheduling priority, like ros2_control's control loop.
+  point and calls ``step(k, last)``. A wake-up later than 3/4 of a period goes on with the
+  grid point that is due (the ones in between are missed, never published late); while
+  nothing moves it waits on an event and costs nothing. It asks for a 1 ns timer slack
+  (the kernel's default of 50 us is a twentieth of a 1 kHz period) and, where the process
+  may, a real-time scheduling priority, like ros2_control's control loop.
 """
 
 import ctypes
@@ -318,37 +318,39 @@ def _prepare_thread(priority):
 
 
 class StreamThread:
-    """Call ``step(k)`` at the deadline of each grid point while the stream is awake.
+    """Call ``step(k, last)`` at the deadline of each grid point while the stream is awake.
 
-    ``step`` runs in this thread; it returns nothing and puts the stream to sleep itself
-    (:meth:`sleep`, under the caller's lock) when nothing moves any more. :meth:`wake`
-    (under the same lock) starts it again at the next grid point.
+    ``step`` runs in this thread and puts the stream to sleep itself (:meth:`sleep`, under
+    the caller's lock) when nothing moves any more. :meth:`wake` (under the same lock)
+    starts it again at the next grid point.
+
+    ``last`` is the last grid point of the wake-up (``k`` itself without a ``batch``).
+    ``step`` may step several grid points at once, from ``k`` up to ``last``, and returns
+    the newest one it stepped: ``k`` when it handled ``k`` alone. The thread goes on with
+    the grid point after it (a value outside ``k`` to ``last`` is clamped into it).
 
     :param grid: the :class:`SetpointGrid`.
-    :param step: ``step(k)``: tick and publish grid point ``k``.
+    :param step: ``step(k, last)``: tick and publish grid point ``k`` (and, if it can, the
+        ones after it up to ``last``); returns the newest grid point stepped.
     :param clock_ns: the node clock, ns (default: the system clock, as rclpy's ROS time).
     :param name: the thread's name.
-    :param on_error: called (inside ``except``) when ``step`` raised; the stream goes on.
+    :param on_error: called (inside ``except``) when ``step`` raised; the stream goes on
+        with the next grid point.
     :param priority: SCHED_FIFO priority to ask for (0: none; ``stream_priority``).
     :param catch_up_ns: 0: a wake-up later than 3/4 period goes on with the grid point due;
         otherwise grid points are stepped late, one after the other, and only those more
         than this late are skipped (a producer ahead of a streaming process).
-    :param batch: grid points stepped per wake-up (a producer with ``catch_up_ns``: see
+    :param batch: grid points per wake-up (a producer with ``catch_up_ns``: see
         :func:`producer_batch`): the thread sleeps until the last of them is due and steps
-        them one after the other, until ``step`` puts the stream to sleep.
-    :param ranged: ``step`` is called as ``step(k, last)``, with the last grid point of the
-        wake-up, and may step several at once: it returns the newest grid point it stepped
-        (from ``k`` to ``last``); the thread goes on after it.
+        them, until ``step`` puts the stream to sleep.
     :raises ValueError: ``batch`` below 1, or above 1 without a ``catch_up_ns`` longer than
         ``batch - 1`` periods (a thread that publishes itself steps each grid point at its
         own deadline).
     """
 
     def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
-                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1,
-                 ranged=False):
+                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1):
         self.grid = grid
-        self._ranged = bool(ranged)
         self._catch_up_ns = int(catch_up_ns)
         self._batch = int(batch)
         if self._batch < 1 or (self._batch > 1 and (self._batch - 1) * grid.period_ns
@@ -438,11 +440,8 @@ class StreamThread:
                     break       # the step put the stream to sleep: nothing moves
                 self._last_k = j
                 try:
-                    if self._ranged:
-                        j = min(max(self._step(j, last), j), last)
-                        self._last_k = j
-                    else:
-                        self._step(j)
+                    j = min(max(self._step(j, last), j), last)
+                    self._last_k = j
                 except Exception:  # noqa: B902  the stream must survive; reported by on_error
                     if self._on_error is None:
                         raise

@@ -333,7 +333,7 @@ class TrajectoryServer(Node):
                 self.grid, self._stream_step, clock_ns=lambda: self._clock_ns() + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=catch_up_ns, priority=settings.stream_priority,
-                batch=producer_batch(self._lead_ns, self.period_ns), ranged=True).start()
+                batch=producer_batch(self._lead_ns, self.period_ns)).start()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
