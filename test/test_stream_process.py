@@ -388,7 +388,10 @@ def test_the_lock_takers_that_start_later_are_set_once_each():
         assert keeper.refresh() == 2 and sorted(asked) == sorted([(29, shm), (29, ev)])
         assert keeper.threads[shm] == 'dds.shm.64000' and keeper.threads[ev] == 'dds.ev.7'
         asked.clear()
-        # A thread names itself after it starts: seen first under the process's name.
+        # A thread names itself after it starts: seen first under the process's name, at
+        # as many refreshes as it takes, and set at the first one after it named itself.
+        for _ in range(3):
+            assert keeper.refresh() == 0 and asked == []
         renamed.set()
         assert named.wait(10.0)
         refused_tid = late
@@ -403,6 +406,11 @@ def test_the_lock_takers_that_start_later_are_set_once_each():
         assert wait_for(lambda: str(shm) not in os.listdir('/proc/self/task'), 10.0)
         keeper.refresh()
         assert shm not in keeper.threads and ev in keeper.threads and asked == []
+        # ... and so is one whose priority was refused.
+        late_stop.set()
+        late_thread.join(10.0)
+        assert wait_for(lambda: str(late) not in os.listdir('/proc/self/task'), 10.0)
+        assert keeper.refresh() == 0 and late not in keeper.refused and asked == []
     finally:
         for _, thread, stop, _ in [(shm, shm_thread, shm_stop, None),
                                    (ev, ev_thread, ev_stop, None),

@@ -246,8 +246,9 @@ def writer_lock_threads(pid='self'):
     a second). The streaming process runs these threads at SCHED_FIFO one below its loop.
     The UDP receive threads (discovery), the shared-memory watchdog and any other thread
     stay at normal scheduling. Matched by name: a middleware whose threads are named
-    otherwise gets nothing changed. Threads the middleware starts later are set as they
-    appear (:class:`WriterLockPriority`).
+    otherwise gets nothing changed. Each call lists the threads and reads every name again,
+    so a thread that named itself since the last call is found; :class:`WriterLockPriority`
+    calls it again and again to set the threads the middleware starts later.
 
     :param pid: the process (``'self'``: this one).
     """
@@ -281,13 +282,14 @@ class WriterLockPriority:
     shared-memory receive thread per port it listens on; the version of the Jazzy wheels
     opens them with the participant, even for readers that join later, but another
     version or transport setup may open more), and a thread left at normal scheduling
-    brings the priority inversion back. :meth:`refresh` lists the process's
-    threads (one directory read) and sets those of the lock takers it has not set yet. It
-    reads a thread's name at the first two refreshes that see it, unless the first gives
-    ``dds.*`` (a thread names itself right after it starts, so a new one may still carry
-    the process's name at first), and never touches a thread twice: with no new thread a
-    refresh is the directory read. The streaming process calls it at start and from
-    :class:`Housekeeping`, off the publishing deadline.
+    brings the priority inversion back. :meth:`refresh` runs :func:`writer_lock_threads`
+    again (the process's threads and their names) and sets those lock takers it has not
+    set yet. A new thread names itself right after it starts, so it may still carry the
+    process's name at one refresh: it is found at a later one. A thread whose priority
+    was refused is not asked again (the process's limits that refused it stay the same);
+    the ids of threads that ended are forgotten, since the kernel may give one to a new
+    thread. The streaming process calls it at start and from :class:`Housekeeping`, off
+    the publishing deadline.
 
     :param priority: the SCHED_FIFO priority (the streaming loop's, minus one).
     :param pid: the process (``'self'``: this one).
@@ -299,38 +301,30 @@ class WriterLockPriority:
         self.priority = int(priority)
         self._pid = pid
         self._set_priority = set_priority
-        self._names = {}
         #: ``{thread id: name}`` of the lock takers set to :attr:`priority`.
         self.threads = {}
         #: ``{thread id: OSError}`` of the lock takers whose priority was refused.
         self.refused = {}
 
     def refresh(self):
-        """Set the lock takers not set yet; return how many were set now."""
+        """Set the lock takers found that were neither set nor refused; return how many."""
         try:
-            tids = [int(tid) for tid in os.listdir(f'/proc/{self._pid}/task')]
+            found = dict(writer_lock_threads(self._pid))
         except OSError:
-            return 0
+            return 0        # the process is gone
+        for known in (self.threads, self.refused):
+            for tid in set(known).difference(found):    # ended: its id may come again
+                del known[tid]
         count = 0
-        for tid in tids:
-            seen = self._names.get(tid)
-            if seen is not None and (seen[0].startswith('dds.') or seen[1] >= 2):
-                continue        # its name for good: looked at already
-            name = _thread_name(self._pid, tid)
-            if name is None:
-                continue        # ended meanwhile
-            self._names[tid] = (name, 1 if seen is None else seen[1] + 1)
-            if _takes_writer_lock(name):
-                error = self._set_priority(self.priority, tid)
-                if error is None:
-                    self.threads[tid] = name
-                    count += 1
-                else:
-                    self.refused[tid] = error
-        for tid in set(self._names).difference(tids):    # ended: its id may come again
-            del self._names[tid]
-            self.threads.pop(tid, None)
-            self.refused.pop(tid, None)
+        for tid, name in found.items():
+            if tid in self.threads or tid in self.refused:
+                continue
+            error = self._set_priority(self.priority, tid)
+            if error is None:
+                self.threads[tid] = name
+                count += 1
+            else:
+                self.refused[tid] = error
         return count
 
 
@@ -515,10 +509,11 @@ class Housekeeping:
     publisher's matched count is polled every :data:`MATCH_POLL` (the server reads it
     from the ring before a motion starts; a warm process polls it while a request is
     planned), and at every idle wake-up. The middleware threads that take the publisher's
-    lock and started since are set to their priority (``refresh_threads``, a
-    :meth:`WriterLockPriority.refresh`) when the matched count changed (a reader came or
-    went), every :data:`THREAD_POLL` (between two collections) and at every idle wake-up;
-    a step that collects leaves it to the next one.
+    lock are looked up again and those not set yet are set to their priority
+    (``refresh_threads``, a :meth:`WriterLockPriority.refresh`) when the matched count
+    changed (a reader came or went), every :data:`THREAD_POLL` (between two collections)
+    and at every idle wake-up: a thread that started since, or was not named yet at the
+    last look, is set then. A step that collects leaves it to the next one.
 
     :param period: the sampling period, s.
     :param refresh_matched: ``refresh_matched()``: write the matched count into the ring
