@@ -50,7 +50,7 @@ from cp_ptp_planner.core.errors import PlanningError
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.paths import BezierSplinePath, CirclePath, HermiteSplinePath
 from cp_ptp_planner.ros.conversions import joint_state_to_positions, status_values
-from cp_ptp_planner.ros.node_main import SpinThread
+from cp_ptp_planner.ros.node_main import freeze_start_up_heap, SpinThread
 
 #: Seconds to wait for a request to be accepted and for interfaces to appear.
 ACCEPT_TIMEOUT = 30.0
@@ -853,6 +853,10 @@ def _start_nodes(context, robot_name, tracking_time_constant):
 def run(args, out=sys.stdout):
     """Run the demo.
 
+    Once both nodes are built, what start-up made is left out of later garbage collections
+    (:func:`~cp_ptp_planner.ros.node_main.freeze_start_up_heap`, as ``run_node`` does for a
+    node of its own), so that a full collection does not stall the stream mid-motion.
+
     :param args: parsed arguments.
     :param out: stream for the progress lines and the table.
     :returns: exit status (0: every motion finished within the limits).
@@ -870,6 +874,8 @@ def run(args, out=sys.stdout):
     started = time.monotonic()
     try:
         nodes.extend(_start_nodes(context, args.robot, args.tracking_time_constant))
+        # As run_node does: later garbage collections leave what start-up made alone.
+        freeze_start_up_heap()
         if not args.verbose:
             for node in nodes:
                 node.get_logger().set_level(LoggingSeverity.ERROR)

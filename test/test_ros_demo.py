@@ -1,5 +1,6 @@
 """The ``make demo`` showcase: its program is feasible, its short run passes through ROS."""
 
+import io
 import json
 import os
 import subprocess
@@ -153,6 +154,36 @@ def test_short_demo_runs_every_motion_through_ros(tmp_path):
         image = matplotlib.image.imread(path)
         assert image.shape[0] >= 400 and image.shape[1] >= 700
         assert np.any(image[..., :3] < 0.9, axis=2).mean() > 0.01
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(180)
+def test_the_demo_freezes_the_start_up_heap_once_both_nodes_exist_before_spinning(
+        monkeypatch):
+    # The demo builds its nodes itself, not through run_node: it must freeze the heap
+    # itself. An empty program: the nodes start, spin, publish, and the demo ends.
+    events = []
+    start_nodes = demo._start_nodes
+
+    def recording_start_nodes(*args):
+        nodes = start_nodes(*args)
+        events.append(('nodes', sorted(node.get_name() for node in nodes)))
+        return nodes
+
+    class RecordingSpinThread(demo.SpinThread):
+        def start(self):
+            events.append('spin')
+            return super().start()
+    monkeypatch.setattr(demo, 'build_program', lambda robot, short=False: [])
+    monkeypatch.setattr(demo, '_start_nodes', recording_start_nodes)
+    monkeypatch.setattr(demo, 'SpinThread', RecordingSpinThread)
+    # The recorder stands in for gc.freeze: the test session's heap stays as it was.
+    monkeypatch.setattr(demo, 'freeze_start_up_heap', lambda: events.append('freeze'))
+    args = demo.build_parser().parse_args(['--short', '--no-plots', '--robot', 'ur5'])
+    out = io.StringIO()
+    assert demo.run(args, out=out) == 1, out.getvalue()   # no motion ran
+    assert events == [('nodes', ['arm_sim', demo.SERVER]), 'freeze', 'spin']
+    assert '0/0 motions finished' in out.getvalue()
 
 
 def test_unknown_robot_exits_1_with_a_message():
