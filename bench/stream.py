@@ -59,18 +59,20 @@ periods the grid times slept through.
 The server's own part: the streaming process records when it published each setpoint
 (``CP_PTP_STREAM_TRACE``, see ``PublishTrace`` in ``ros/stream_process.py``); the row
 "streaming process, publish()" is the jitter of those times (consecutive grid points
-only: a gap between motions is no period) and the grid points it did not publish between
-them. Against the rows above it tells the stream's timing from the delivery's (the DDS
+only: a gap between motions is no period) and the grid points it did not publish inside
+the motions (from each one's ``started`` to its ``finished`` status stamp; a motion sent
+when the one before ended starts a few grid points later, which is no missed period).
+Against the rows above it tells the stream's timing from the delivery's (the DDS
 transport and the receiving process, at normal priority, on the same loaded cores). The
 row "delivery to the recorder" is that delivery itself: per setpoint, the recorder's DDS
 receive time minus the return of its ``publish()`` (matched by stamp; its columns are
 those of the jitter), and the published setpoints the recorder never got.
 
 ``--save DIR`` keeps, per server run, the streaming process's trace, the recorder's
-setpoints (monotonic and DDS receive times, stamps) and the motions' windows in
-``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods apart afterwards
-(wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Each repeat's header
-line says how long its parts took.
+setpoints (monotonic and DDS receive times, stamps), the motions' windows and their
+node-clock spans in ``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods
+apart afterwards (wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Each
+repeat's header line says how long its parts took.
 
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.
@@ -100,6 +102,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from stream_periods import inside_motions  # bench/, this script's folder
 from trajectory_msgs.msg import JointTrajectory
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -339,14 +342,46 @@ def _load_trace(path):
         return None
 
 
-def _trace_stats(rows, rate):
-    """Publish-time stats of a streaming process's trace (``None`` if it wrote none)."""
+def _motion_spans(statuses, period_ns):
+    """Return the node-clock spans of the streamed motions, ns: ``(M, 2)`` ``(first, last)``.
+
+    From the server's status messages: a request's ``started`` stamp to its ``finished``
+    or ``stopped`` stamp, which is the motion's end time itself, between two grid points;
+    the setpoint at rest there is the next grid point, so a span reaches to just under a
+    period after it. Spans that meet (a queued motion starts where its predecessor ended)
+    are merged, since the stream goes on through the hand-over.
+    """
+    started, spans = {}, []
+    for msg in statuses:
+        values = conversions.status_values(msg)
+        event, rid, stamp = values.get('event'), values.get('request_id'), values.get('stamp')
+        if stamp is None or rid is None:
+            continue
+        sec, nanosec = conversions.stamp_from_text(stamp)
+        ns = sec * 1_000_000_000 + nanosec
+        if event == 'started':
+            started[rid] = ns
+        elif event in ('finished', 'stopped') and rid in started:
+            spans.append((started.pop(rid), ns + period_ns - 1))
+    merged = []
+    for first, last in sorted(spans):
+        if merged and first <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], last)
+        else:
+            merged.append([first, last])
+    return np.array(merged, dtype=np.int64).reshape(-1, 2)
+
+
+def _trace_stats(rows, rate, spans):
+    """Publish-time stats of a streaming process's trace (``None`` if it wrote none).
+
+    ``spans``: the motions (:func:`_motion_spans`); only the grid points inside them count.
+    """
     if rows is None or len(rows) < 2:
         return None
     period_ns = int(round(1e9 / rate))
     steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
-    # Gaps of more than a few periods lie between motions (the stream slept).
-    inside = steps <= 4
+    inside = inside_motions(rows[:, 0], spans)
     consecutive = steps == 1
     jitter = np.abs(np.diff(rows[:, 2])[consecutive] - period_ns) * 1e-9
     return {'jitter': jitter, 'missed': int(np.sum(steps[inside] - 1)),
@@ -513,7 +548,9 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
         _stop_process(arm)
         traces = [os.path.join(trace_dir.name, f) for f in os.listdir(trace_dir.name)]
         rows = _load_trace(traces[0]) if traces else None
-        results['trace'] = _trace_stats(rows, rate)
+        with probe.lock:
+            spans = _motion_spans([m for _, m in probe.status], int(round(1e9 / rate)))
+        results['trace'] = _trace_stats(rows, rate, spans)
         with probe.lock:
             setpoints = list(probe.setpoints)
         results['delivery'] = _delivery_stats(rows, setpoints)
@@ -521,7 +558,8 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
             np.savez(save, trace=rows if rows is not None else np.zeros((0, 3), np.int64),
                      setpoints=np.array(setpoints, dtype=float).reshape(-1, 3),
                      stamps=np.array([s[2] for s in setpoints], dtype=np.int64),
-                     windows=np.array(windows, dtype=float).reshape(-1, 3), rate=rate)
+                     windows=np.array(windows, dtype=float).reshape(-1, 3), motions=spans,
+                     rate=rate)
         trace_dir.cleanup()
     return results, rejected
 

@@ -28,8 +28,30 @@ import numpy as np
 KINDS = {0: 'PTP', 1: 'LIN', 2: 'PTP while a LIN is planned'}
 
 
-def publish_side(rows, period_ns):
-    """Lines about the streaming process's trace ``rows`` (stamp, begin, end; ns)."""
+def inside_motions(stamps, spans):
+    """Which steps between consecutive ``stamps`` lie inside one motion of ``spans``.
+
+    :param stamps: ``(N,)`` setpoint stamps, ns, ascending.
+    :param spans: ``(M, 2)`` saved with the run (``motions``: each motion's first and last
+        stamp, from the server's status messages).
+    :returns: ``(N - 1,)`` bool: both ends of the step in the same span. Two motions one
+        after the other (the next request sent when the last one ended) leave a gap of a
+        few grid points that is no missed period.
+    """
+    stamps = np.asarray(stamps, dtype=np.int64)
+    if len(spans) == 0:
+        return np.zeros(max(len(stamps) - 1, 0), dtype=bool)
+    span = np.searchsorted(spans[:, 0], stamps, side='right') - 1
+    within = (span >= 0) & (stamps <= spans[np.maximum(span, 0), 1])
+    return within[:-1] & within[1:] & (span[:-1] == span[1:])
+
+
+def publish_side(rows, period_ns, spans=None):
+    """Lines about the streaming process's trace ``rows`` (stamp, begin, end; ns).
+
+    ``spans``: the motions (see :func:`inside_motions`); without them (a file saved before
+    they were), a gap of up to 4 grid points counts as inside a motion.
+    """
     stamps, begin, end = rows[:, 0], rows[:, 1], rows[:, 2]
     late = (begin - stamps) * 1e-6
     took = (end - begin) * 1e-6
@@ -40,10 +62,11 @@ def publish_side(rows, period_ns):
              f'{took.max():.3f}; over 0.5 ms {int(np.sum(took > 0.5))}, over 1 ms '
              f'{int(np.sum(took > 1.0))} of {len(rows)}']
     steps = np.round(np.diff(stamps) / period_ns).astype(int)
+    inside = steps <= 4 if spans is None else inside_motions(stamps, spans)
     position = np.zeros(len(rows), dtype=int)
     for i in range(1, len(rows)):
-        position[i] = 0 if steps[i - 1] > 4 else position[i - 1] + steps[i - 1]
-    for i in np.where((steps > 1) & (steps <= 4))[0]:
+        position[i] = position[i - 1] + steps[i - 1] if inside[i - 1] else 0
+    for i in np.where(inside & (steps > 1))[0]:
         if took[i] * 1e6 > 0.75 * period_ns:
             before = f'a publish() of {took[i]:.3f} ms'
         elif late[i + 1] * 1e6 > 0.25 * period_ns:
@@ -101,7 +124,8 @@ def main(argv=None):
         if len(data['trace']) < 2:
             print('  no trace')
             continue
-        print('\n'.join(publish_side(data['trace'], period_ns)
+        spans = data['motions'] if 'motions' in data else None
+        print('\n'.join(publish_side(data['trace'], period_ns, spans)
                         + recorder_side(data, period_ns, args.top)))
     return 0
 

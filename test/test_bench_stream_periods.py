@@ -53,3 +53,57 @@ def test_the_process_side_counts_long_calls_and_names_a_skip_without_either():
     data = _run(late_publish_at=39, missing=40)
     lines = stream_periods.publish_side(data['trace'], PERIOD)
     assert lines[2].endswith('of a motion: a publish() of 3.080 ms'), lines
+
+
+def test_a_motion_sent_when_the_last_one_ended_is_no_skip_inside_a_motion():
+    # Two motions, the second sent when the first ended: its first setpoint two grid
+    # points after the first's last. By their spans (started .. finished, up to the grid
+    # point after the end) the gap lies between motions; a grid point missing inside the
+    # second one is still a skip.
+    data = _run(missing=20, n=40)
+    stamps = data['trace'][:, 0]
+    first_end = T0 + 19 * PERIOD - PERIOD // 3          # ends between grid points 18 and 19
+    spans = np.array([[T0, first_end + PERIOD - 1], [T0 + 21 * PERIOD, T0 + 39 * PERIOD]])
+    inside = stream_periods.inside_motions(stamps, spans)
+    assert not inside[19] and inside[:19].all() and inside[20:].all()
+    assert not any('skipped' in line
+                   for line in stream_periods.publish_side(data['trace'], PERIOD, spans))
+    without_spans = stream_periods.publish_side(data['trace'], PERIOD)
+    assert sum('skipped' in line for line in without_spans) == 1
+    data = _run(missing=30, n=40)
+    lines = stream_periods.publish_side(data['trace'], PERIOD, spans)
+    assert [line for line in lines if 'skipped' in line] == [
+        '  skipped 1 grid point(s) after grid point 8 of a motion: neither a long publish() '
+        'nor a late wake-up: the slot was not written'], lines
+
+
+def test_a_step_is_inside_a_motion_only_within_one_span():
+    stamps = np.array([T0 + k * PERIOD for k in range(6)])
+    met = np.array([[T0, T0 + 2 * PERIOD + PERIOD // 2], [T0 + 3 * PERIOD, T0 + 5 * PERIOD]])
+    assert stream_periods.inside_motions(stamps, met).tolist() == \
+        [True, True, False, True, True]
+    assert stream_periods.inside_motions(stamps, np.zeros((0, 2), np.int64)).tolist() == \
+        [False] * 5
+
+
+def _status(event, rid, stamp_ns):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    stamp = f'{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}'
+    return DiagnosticStatus(values=[KeyValue(key='event', value=event),
+                                    KeyValue(key='request_id', value=rid),
+                                    KeyValue(key='stamp', value=stamp)])
+
+
+def test_the_benchmark_takes_the_motions_spans_from_the_status_stamps():
+    import stream
+    end = T0 + 10 * PERIOD + 123_456              # a motion's end lies between grid points
+    statuses = [_status('started', '1', T0), _status('finished', '1', end),
+                # queued behind it: starts where it ended, one motion for the stream
+                _status('started', '2', end), _status('finished', '2', T0 + 20 * PERIOD),
+                _status('started', '3', T0 + 22 * PERIOD),
+                _status('stopped', '3', T0 + 30 * PERIOD),
+                _status('started', '4', T0 + 40 * PERIOD)]         # still moving: no span
+    spans = stream._motion_spans(statuses, PERIOD)
+    # Each end reaches to just under a period after it: the setpoint at rest is the next
+    # grid point.
+    assert spans.tolist() == [[T0, T0 + 21 * PERIOD - 1], [T0 + 22 * PERIOD, T0 + 31 * PERIOD - 1]]
