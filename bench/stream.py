@@ -514,7 +514,7 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
         for _ in range(motions):
             if readers == 1:
                 time.sleep(RESYNC_SETTLE_TIME + 0.15)    # from home again (resync)
-            # A 2-3 s PTP; 0.3 s into it a LIN request, planned while the PTP streams.
+            # A 0.9 s PTP on the UR5; 0.3 s into it a LIN request, planned while the PTP streams.
             t_req = time.monotonic()
             probe.ptp_pub.publish(conversions.trajectory_to_msg(names, [0.0], [far]))
             time.sleep(0.3)
