@@ -14,6 +14,8 @@ import math
 import numpy as np
 
 from cp_ptp_planner.core.errors import InvalidInputError
+from cp_ptp_planner.core.knot_kernels import hermite_at, hermite_each, quintic_at, \
+    quintic_each
 
 #: Relative slack with which planning enforces the joint limits (re-timing, position
 #: limits as a share of the joint's range): floating point of the profile formulas.
@@ -44,8 +46,10 @@ class SampledJointTrajectory:
     accelerations: np.ndarray
 
     def __post_init__(self):
+        # C-contiguous float arrays: what the kernels of knot_kernels take, made once here
+        # rather than at every sample.
         times = np.asarray(self.times, dtype=float)
-        arrays = [np.atleast_2d(np.asarray(a, dtype=float))
+        arrays = [np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=float)))
                   for a in (self.positions, self.velocities, self.accelerations)]
         if times.ndim != 1 or times.size < 1:
             raise InvalidInputError('times must be a non-empty 1-D array')
@@ -57,7 +61,8 @@ class SampledJointTrajectory:
                 raise InvalidInputError(f'{name} contains NaN or Inf')
         if times.size > 1 and np.any(np.diff(times) <= 0.0):
             raise InvalidInputError('times must be strictly increasing')
-        object.__setattr__(self, 'times', times)
+        object.__setattr__(self, 'times', np.ascontiguousarray(times))
+        object.__setattr__(self, '_t0', float(times[0]))
         object.__setattr__(self, 'positions', arrays[0])
         object.__setattr__(self, 'velocities', arrays[1])
         object.__setattr__(self, 'accelerations', arrays[2])
@@ -75,54 +80,37 @@ class SampledJointTrajectory:
     def sample(self, t):
         """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
 
+        One compiled kernel per call
+        (:func:`~cp_ptp_planner.core.knot_kernels.hermite_at` for a float, the stream's
+        tick; :func:`~cp_ptp_planner.core.knot_kernels.hermite_each` for an array), both
+        the same operations, so a time gives the same bits either way.
+
         :returns: ``(q, qd, qdd)``.
         """
-        scalar = np.ndim(t) == 0
-        if scalar and self.times.size > 1:
-            return self._sample_one(float(t))
-        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)) + self.times[0],
-                     self.times[0], self.times[-1])
-        if self.times.size == 1:
-            n = tt.size
-            q = np.repeat(self.positions, n, axis=0)
-            qd = np.repeat(self.velocities, n, axis=0)
-            qdd = np.repeat(self.accelerations, n, axis=0)
-        else:
-            k = np.clip(np.searchsorted(self.times, tt, side='right') - 1,
-                        0, self.times.size - 2)
-            t0 = self.times[k]
-            h = (self.times[k + 1] - t0)[:, None]
-            u = ((tt - t0)[:, None]) / h
-            p0, p1 = self.positions[k], self.positions[k + 1]
-            m0, m1 = self.velocities[k] * h, self.velocities[k + 1] * h
-            u2, u3 = u * u, u * u * u
-            q = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0
-                 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1)
-            qd = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0
-                  + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / h
-            a0, a1 = self.accelerations[k], self.accelerations[k + 1]
-            qdd = a0 + (a1 - a0) * u
-        if scalar:
-            return q[0], qd[0], qdd[0]
-        return q, qd, qdd
+        if np.ndim(t) == 0:
+            out = np.empty((3, 1, self.positions.shape[1]))
+            hermite_at(self.times, self.positions, self.velocities, self.accelerations,
+                       float(t) + self._t0, out)
+            return out[0, 0], out[1, 0], out[2, 0]
+        return tuple(self._sample_each(np.asarray(t, dtype=float).reshape(-1)))
 
-    def _sample_one(self, t):
-        """:meth:`sample` at one time (the stream's tick): the same formulas on floats."""
-        times = self.times
-        tt = min(max(t + float(times[0]), float(times[0])), float(times[-1]))
-        k = min(max(int(np.searchsorted(times, tt, side='right')) - 1, 0), times.size - 2)
-        t0 = float(times[k])
-        h = float(times[k + 1]) - t0
-        u = (tt - t0) / h
-        u2, u3 = u * u, u * u * u
-        P = self.positions[k:k + 2]
-        M = self.velocities[k:k + 2] * h
-        q = (np.array((2 * u3 - 3 * u2 + 1, -2 * u3 + 3 * u2)) @ P
-             + np.array((u3 - 2 * u2 + u, u3 - u2)) @ M)
-        qd = (np.array((6 * u2 - 6 * u, -6 * u2 + 6 * u)) @ P
-              + np.array((3 * u2 - 4 * u + 1, 3 * u2 - 2 * u)) @ M) / h
-        qdd = np.array((1.0 - u, u)) @ self.accelerations[k:k + 2]
-        return q, qd, qdd
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        One kernel call over all of them: the producer's batch of grid points
+        (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
+
+        :param times: a list (or 1-D array) of seconds from the start.
+        :returns: ``(3, N, n)``: positions, velocities, accelerations.
+        """
+        return self._sample_each(np.asarray(times, dtype=float).reshape(-1))
+
+    def _sample_each(self, t):
+        """``(3, N, n)`` at the ``(N,)`` times ``t`` from the start (one kernel call)."""
+        out = np.empty((3, t.size, self.positions.shape[1]))
+        hermite_each(self.times, self.positions, self.velocities, self.accelerations,
+                     t + self._t0, out)
+        return out
 
 
 def sample_times(duration, rate):
@@ -173,40 +161,32 @@ def sample_quintic(times, coefficients, t):
 
     Position, velocity and acceleration are those of one polynomial per interval, so they
     are consistent everywhere and continuous across knots (where they equal the knots').
+    Horner's rule in a compiled kernel (:func:`~cp_ptp_planner.core.knot_kernels.quintic_at`
+    for a float, :func:`~cp_ptp_planner.core.knot_kernels.quintic_each` for an array: the
+    same operations, the same bits), no exact-end rule (:class:`QuinticSampling` has one).
 
     :param times: ``(N,)`` knot times.
     :param coefficients: ``(N - 1, 6, n)`` from :func:`quintic_coefficients`.
     :param t: a float or ``(M,)`` times, clamped to ``[times[0], times[-1]]``.
     :returns: ``(q, qd, qdd)``: ``(n,)`` each for a float ``t``, else ``(M, n)``.
     """
+    coefficients = np.ascontiguousarray(coefficients, dtype=float)
+    times = np.ascontiguousarray(times, dtype=float)
+    # The kernel reads the arrays unchecked: a wrong shape is an error here, not garbage.
+    if times.ndim != 1 or times.size < 2 or coefficients.ndim != 3 \
+            or coefficients.shape[:2] != (times.size - 1, 6):
+        raise InvalidInputError(
+            f'sample_quintic needs N >= 2 knot times and (N - 1, 6, n) coefficients; got '
+            f'{times.shape} times and {coefficients.shape} coefficients')
+    ends = np.zeros((3, coefficients.shape[2]))
     if np.ndim(t) == 0:
-        # One setpoint (the stream's tick): plain floats and three small dot products.
-        tt = min(max(float(t), float(times[0])), float(times[-1]))
-        k = min(max(int(np.searchsorted(times, tt, side='right')) - 1, 0), times.size - 2)
-        h = float(times[k + 1] - times[k])
-        u = (tt - float(times[k])) / h
-        c = coefficients[k]
-        u2 = u * u
-        u3 = u2 * u
-        q = np.array((1.0, u, u2, u3, u3 * u, u3 * u2)) @ c
-        qd = np.array((0.0, 1.0, 2.0 * u, 3.0 * u2, 4.0 * u3, 5.0 * u3 * u)) @ c / h
-        qdd = np.array((0.0, 0.0, 2.0, 6.0 * u, 12.0 * u2, 20.0 * u3)) @ c / (h * h)
-        return q, qd, qdd
-    tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), times[0], times[-1])
-    k = np.clip(np.searchsorted(times, tt, side='right') - 1, 0, times.size - 2)
-    h = (times[k + 1] - times[k])[:, None]
-    u = (tt - times[k])[:, None] / h
-    c = coefficients[k]                                   # (M, 6, n)
-    q = c[:, 5]
-    qd = 5.0 * c[:, 5]
-    qdd = 20.0 * c[:, 5]
-    for i in (4, 3, 2):                                   # Horner
-        q = q * u + c[:, i]
-        qd = qd * u + i * c[:, i]
-        qdd = qdd * u + (i * (i - 1)) * c[:, i]
-    q = (q * u + c[:, 1]) * u + c[:, 0]
-    qd = qd * u + c[:, 1]
-    return q, qd / h, qdd / (h * h)
+        out = np.empty((3, 1, coefficients.shape[2]))
+        quintic_at(times, coefficients, ends, math.inf, float(t), out)
+        return out[0, 0], out[1, 0], out[2, 0]
+    tt = np.ascontiguousarray(t, dtype=float).reshape(-1)
+    out = np.empty((3, tt.size, coefficients.shape[2]))
+    quintic_each(times, coefficients, ends, math.inf, tt, out)
+    return out[0], out[1], out[2]
 
 
 class QuinticSampling:
@@ -215,40 +195,56 @@ class QuinticSampling:
     For a frozen dataclass with ``times``, ``positions``, ``velocities`` and
     ``accelerations`` (knots of ``q``, ``qd``, ``qdd``): the coefficients of every interval
     (:func:`quintic_coefficients`) are computed once after the fields are checked, and
-    :meth:`sample` evaluates them (:func:`sample_quintic`), relative to the first knot and
-    clamped to the knot range; at and after the last knot it returns that knot exactly.
+    :meth:`sample` and :meth:`sample_each` evaluate them with the compiled kernels of
+    :mod:`~cp_ptp_planner.core.knot_kernels` (one helper for a float and for many times,
+    so the bits agree), relative to the first knot and clamped to the knot range; at and
+    after the last knot they return that knot exactly.
     """
 
     def __post_init__(self):
         """Check the arrays (the dataclass's own check); compute the coefficients once."""
         super().__post_init__()
         times = self.times
-        coef = None if times.size < 2 else quintic_coefficients(
-            times, self.positions, self.velocities, self.accelerations)
+        n = self.positions.shape[1]
+        coef = np.zeros((0, 6, n)) if times.size < 2 else np.ascontiguousarray(
+            quintic_coefficients(times, self.positions, self.velocities, self.accelerations))
         object.__setattr__(self, '_quintic', coef)
+        object.__setattr__(self, '_ends', np.stack(
+            (self.positions[-1], self.velocities[-1], self.accelerations[-1])))
+        object.__setattr__(self, '_end', float(times[-1]))
 
     def sample(self, t):
         """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
 
+        At and after the last knot: the last knot exactly. One compiled kernel per call
+        (:func:`~cp_ptp_planner.core.knot_kernels.quintic_at` for a float, the stream's
+        tick; :func:`~cp_ptp_planner.core.knot_kernels.quintic_each` for an array), both
+        the same operations, so a time gives the same bits either way.
+
         :returns: ``(q, qd, qdd)``.
         """
-        times = self.times
-        if times.size < 2:
-            n = 1 if np.ndim(t) == 0 else np.size(t)
-            out = tuple(np.repeat(a[:1], n, axis=0) for a in (
-                self.positions, self.velocities, self.accelerations))
-            return tuple(a[0] for a in out) if np.ndim(t) == 0 else out
-        knots = (self.positions, self.velocities, self.accelerations)
         if np.ndim(t) == 0:
-            if float(t) >= float(times[-1] - times[0]):
-                return tuple(a[-1].copy() for a in knots)    # the end knot exactly: the rest
-            return sample_quintic(times, self._quintic, float(t) + float(times[0]))
-        tt = np.asarray(t, dtype=float) + times[0]
-        out = sample_quintic(times, self._quintic, tt)
-        end = np.atleast_1d(tt) >= times[-1]
-        if end.any():
-            for a, knot in zip(out, knots):
-                a[end] = knot[-1]
+            out = np.empty((3, 1, self._ends.shape[1]))
+            quintic_at(self.times, self._quintic, self._ends, self._end,
+                       float(t) + self._t0, out)
+            return out[0, 0], out[1, 0], out[2, 0]
+        return tuple(self._sample_each(np.asarray(t, dtype=float).reshape(-1)))
+
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        One kernel call over all of them: the producer's batch of grid points
+        (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
+
+        :param times: a list (or 1-D array) of seconds from the start.
+        :returns: ``(3, N, n)``: positions, velocities, accelerations.
+        """
+        return self._sample_each(np.asarray(times, dtype=float).reshape(-1))
+
+    def _sample_each(self, t):
+        """``(3, N, n)`` at the ``(N,)`` times ``t`` from the start (one kernel call)."""
+        out = np.empty((3, t.size, self._ends.shape[1]))
+        quintic_each(self.times, self._quintic, self._ends, self._end, t + self._t0, out)
         return out
 
 
