@@ -121,3 +121,64 @@ def test_the_cubic_knot_trajectory_gives_one_setpoint_as_it_gives_an_array(seed)
             np.testing.assert_allclose(a, b[0], rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(trajectory.sample(float(times[-1]))[0],
                                   trajectory.positions[-1])
+
+
+@hsettings(max_examples=200, deadline=None)
+@given(data=st.data(), quintic=st.booleans(), knots=st.integers(1, 8),
+       joints=st.integers(1, 7), start=st.sampled_from([0.0, 0.37]))
+def test_sample_each_is_the_one_time_sample_at_each_time_bit_for_bit(data, quintic, knots,
+                                                                     joints, start):
+    """The producer's batch (``sample_each``) and the stream's tick (``sample(t)``) agree.
+
+    Random knots (one knot: a standstill), times before the start, after the end, on the
+    knots and between them, in any order; the table may start at another time than 0.
+    """
+    seed = data.draw(st.integers(0, 2**31), label='seed')
+    rng = np.random.default_rng(seed)
+    times = start + np.concatenate([[0.0], np.cumsum(rng.uniform(0.001, 0.3, knots - 1))])
+    kind = QuinticJointTrajectory if quintic else SampledJointTrajectory
+    trajectory = kind(times, *(rng.normal(size=(knots, joints)) * s for s in (1.0, 5.0, 50.0)))
+    duration = trajectory.duration
+    on_knots = (times - times[0]).tolist()
+    at = data.draw(st.lists(st.one_of(st.floats(-0.5, duration + 0.5),
+                                      st.sampled_from(on_knots + [duration, -0.0])),
+                            min_size=1, max_size=12), label='times')
+    block = trajectory.sample_each(at)
+    assert block.shape == (3, len(at), joints)
+    for j, t in enumerate(at):
+        for a, b in zip(trajectory.sample(float(t)), block[:, j]):
+            np.testing.assert_array_equal(a, b)
+            assert np.asarray(a).tobytes() == b.tobytes()      # -0.0 included
+    # The array sample is the same kernel: the same rows.
+    for a, b in zip(trajectory.sample(np.array(at)), block):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_sample_each_keeps_each_class_s_end():
+    """Quintic: the last knot exactly at and after the end; cubic: the last polynomial's end.
+
+    The cubic Hermite basis is exactly (0, 0, 1, 0) at the end of its interval, so the
+    position is the knot's; its velocity is ``(qd h) / h``, as it always was.
+    """
+    rng = np.random.default_rng(8)
+    times = np.array([0.0, 0.004, 0.008, 0.0105])
+    arrays = [rng.normal(size=(4, 6)) for _ in range(3)]
+    quintic = QuinticJointTrajectory(times, *arrays)
+    for row in np.moveaxis(quintic.sample_each([0.0105, 3.0]), 1, 0):
+        for a, knot in zip(row, arrays):
+            np.testing.assert_array_equal(a, knot[-1])
+    cubic = SampledJointTrajectory(times, *arrays)
+    h = times[-1] - times[-2]
+    q, qd, qdd = cubic.sample_each([0.0105, 3.0])
+    np.testing.assert_array_equal(q, arrays[0][[-1, -1]])
+    np.testing.assert_array_equal(qd, (arrays[1][[-1, -1]] * h) / h)
+    a0, a1 = arrays[2][-2], arrays[2][-1]
+    np.testing.assert_array_equal(qdd, [a0 + (a1 - a0) * 1.0] * 2)
+
+
+def test_sample_quintic_refuses_a_table_it_cannot_read():
+    c = np.zeros((1, 6, 2))
+    with pytest.raises(ValueError, match='N >= 2 knot times'):
+        sample_quintic(np.zeros(1), c[:0], 0.0)
+    with pytest.raises(ValueError, match='coefficients'):
+        sample_quintic(np.array([0.0, 1.0, 2.0]), c, 0.5)

@@ -32,7 +32,7 @@ __all__ = ['hermite_at', 'hermite_each', 'quintic_at', 'quintic_each']
 
 @helper
 def _interval(times, tt):
-    """The knot interval of ``tt``: the last knot at or before it, at most the last but one.
+    """Return the knot interval of ``tt``: the last knot at or before it, at most the last but one.
 
     The index ``numpy.searchsorted(times, tt, side='right') - 1`` clamped to
     ``[0, N - 2]``, found by bisection.
@@ -49,7 +49,7 @@ def _interval(times, tt):
 
 @helper
 def _quintic_into(times, coef, ends, end_from, t, k, out):
-    """The quintic interpolation at ``t`` into ``out[:, k]`` (see :func:`quintic_each`)."""
+    """Write the quintic interpolation at ``t`` into ``out[:, k]`` (see :func:`quintic_each`)."""
     tt = min(max(t, times[0]), times[-1])
     n = out.shape[2]
     if tt >= end_from or times.size < 2:
@@ -81,7 +81,7 @@ _QUINTIC_ARGS = 'float64[::1], float64[:, :, ::1], float64[:, ::1], float64'
 
 @kernel(f'void({_QUINTIC_ARGS}, float64, float64[:, :, ::1])', error_model='numpy')
 def quintic_at(times, coef, ends, end_from, t, out):
-    """The quintic interpolation at one time ``t`` into ``out`` ``(3, 1, n)``.
+    """Write the quintic interpolation at one time ``t`` into ``out`` ``(3, 1, n)``.
 
     The arguments as for :func:`quintic_each`, with a float ``t``.
     """
@@ -90,7 +90,7 @@ def quintic_at(times, coef, ends, end_from, t, out):
 
 @kernel(f'void({_QUINTIC_ARGS}, float64[::1], float64[:, :, ::1])', error_model='numpy')
 def quintic_each(times, coef, ends, end_from, t, out):
-    """The quintic interpolation at every time of ``t`` into ``out`` ``(3, M, n)``.
+    """Write the quintic interpolation at every time of ``t`` into ``out`` ``(3, M, n)``.
 
     :param times: ``(N,)`` strictly increasing knot times.
     :param coef: ``(N - 1, 6, n)`` coefficients in ``u = (t - t_k) / h`` per interval
@@ -108,7 +108,7 @@ def quintic_each(times, coef, ends, end_from, t, out):
 
 @helper
 def _hermite_into(times, positions, velocities, accelerations, t, k, out):
-    """The cubic Hermite interpolation at ``t`` into ``out[:, k]`` (see :func:`hermite_each`)."""
+    """Write the cubic Hermite interpolation at ``t`` into ``out[:, k]`` (:func:`hermite_each`)."""
     n = out.shape[2]
     if times.size == 1:
         for i in range(n):
@@ -147,7 +147,7 @@ _HERMITE_ARGS = 'float64[::1], float64[:, ::1], float64[:, ::1], float64[:, ::1]
 
 @kernel(f'void({_HERMITE_ARGS}, float64, float64[:, :, ::1])', error_model='numpy')
 def hermite_at(times, positions, velocities, accelerations, t, out):
-    """The cubic Hermite interpolation at one time ``t`` into ``out`` ``(3, 1, n)``.
+    """Write the cubic Hermite interpolation at one time ``t`` into ``out`` ``(3, 1, n)``.
 
     The arguments as for :func:`hermite_each`, with a float ``t``.
     """
@@ -156,7 +156,7 @@ def hermite_at(times, positions, velocities, accelerations, t, out):
 
 @kernel(f'void({_HERMITE_ARGS}, float64[::1], float64[:, :, ::1])', error_model='numpy')
 def hermite_each(times, positions, velocities, accelerations, t, out):
-    """The cubic Hermite interpolation at every time of ``t`` into ``out`` ``(3, M, n)``.
+    """Write the cubic Hermite interpolation at every time of ``t`` into ``out`` ``(3, M, n)``.
 
     :param times: ``(N,)`` strictly increasing knot times (one knot: a standstill).
     :param positions: ``(N, n)``.
