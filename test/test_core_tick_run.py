@@ -1,5 +1,9 @@
 """The producer's batch (``MotionExecutor.tick_run``) equals tick after tick, bit for bit."""
 
+import contextlib
+import dataclasses
+from unittest import mock
+
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pinocchio as pin
@@ -11,6 +15,9 @@ from cp_ptp_planner.core.executor import first_outside_limits, Motion, MotionExe
 from cp_ptp_planner.core.kinematics import RobotModel
 from cp_ptp_planner.core.planner import Planner
 from cp_ptp_planner.core.ptp import plan_ptp, plan_ptp_sequence
+from cp_ptp_planner.core.sequence import ChainedTrajectory
+from cp_ptp_planner.core.settings import PlannerSettings
+from cp_ptp_planner.core.trajectory import QuinticSampling, SampledJointTrajectory
 
 PERIOD = 1e-3
 VMAX = np.array([1.0, 1.5, 2.0])
@@ -36,9 +43,9 @@ def _same_state(a, b):
     assert sa[5:] == sb[5:]
 
 
-def _compare(ex, k, count):
+def _compare(ex, k, count, period=PERIOD):
     """Tick ``count`` grid points from ``k`` both ways; return whether the batch was taken."""
-    times = [j * PERIOD for j in range(k, k + count)]
+    times = [j * period for j in range(k, k + count)]
     one = ex.snapshot()
     ticks, events = [], []
     for t in times:
@@ -73,13 +80,13 @@ def _ptp(start, goal, profile, sync, vscale=1.0, via=False):
                     velocity_scaling=vscale, max_jerk=jerk)
 
 
-def _play(ex, ops, k_end):
+def _play(ex, ops, k_end, period=PERIOD):
     """Tick ``ex`` on the grid up to ``k_end``, doing ``ops`` ((k, what, value)) on the way."""
     ops = sorted(ops)
     for k in range(k_end):
         while ops and ops[0][0] <= k:
             _, what, value = ops.pop(0)
-            t = k * PERIOD
+            t = k * period
             if what == 'override':
                 ex.set_override(value, t)
             elif what == 'hold':
@@ -88,7 +95,7 @@ def _play(ex, ops, k_end):
                 ex.resume(t)
             elif what == 'stop':
                 ex.stop(t)
-        ex.tick(k * PERIOD)
+        ex.tick(k * period)
         ex.pop_events()
 
 
@@ -168,25 +175,94 @@ def test_a_batch_stops_before_a_request_blended_into_the_motion():
     assert ex.current_request_id == '2'
 
 
-@pytest.fixture(scope='module')
-def ur5_lin():
+@pytest.fixture(scope='module', params=[250, 1000])
+def ur5_lin(request):
+    """A UR5 LIN planned at 250 Hz or 1 kHz, and the rate.
+
+    At 250 Hz the IK is solved at every sample (cubic Hermite between them); at 1 kHz at
+    250 Hz, quintic between (an InterpolatedJointPath).
+    """
     robot = RobotModel.load('ur5')
-    planner = Planner(robot)
+    planner = Planner(robot, dataclasses.replace(PlannerSettings(),
+                                                 sampling_rate=request.param))
     q0 = np.asarray(robot.home, dtype=float)
     tcp = robot.fk(q0)
     goal = pin.SE3(tcp.rotation, tcp.translation + np.array([0.0, 0.1, 0.1]))
-    return robot, planner.plan_lin(q0, goal)
+    plan = planner.plan_lin(q0, goal)
+    quintic = isinstance(plan.trajectory, QuinticSampling)
+    assert quintic == (request.param == 1000)
+    assert isinstance(plan.trajectory, SampledJointTrajectory)
+    return robot, plan, request.param
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.integers(0, 1200), st.integers(2, 6), st.sampled_from([1.0, 0.6]))
-def test_a_batch_of_lin_ticks_equals_the_ticks_one_by_one(ur5_lin, k, count, override):
-    robot, plan = ur5_lin
+@contextlib.contextmanager
+def _count_sample_each(trajectory):
+    """Count the calls of the trajectory's ``sample_each`` (a list of batch sizes)."""
+    calls = []
+    own = type(trajectory).sample_each
+
+    def spy(self, times):
+        calls.append(len(times))
+        return own(self, times)
+
+    with mock.patch.object(type(trajectory), 'sample_each', spy):
+        yield calls
+
+
+def _lin_executor(robot, plan, override):
     ex = MotionExecutor(plan.positions[0], robot.max_velocity, robot.max_acceleration,
                         lower=robot.lower, upper=robot.upper, override=override)
     ex.submit(Motion.from_plan(plan, '1', 'lin'), 0.0)
-    _play(ex, [], k)
-    _compare(ex, k, count)
+    return ex
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.0, 1.1), st.integers(2, 6), st.sampled_from([1.0, 0.6]))
+def test_a_batch_of_lin_ticks_equals_the_ticks_one_by_one(ur5_lin, where, count, override):
+    # ``where``: the batch's place in the motion (1: its end), on the plan's own grid.
+    robot, plan, rate = ur5_lin
+    period = 1.0 / rate
+    ex = _lin_executor(robot, plan, override)
+    k = int(where * plan.duration / override / period)
+    _play(ex, [], k, period)
+    with _count_sample_each(plan.trajectory) as calls:
+        taken = _compare(ex, k, count, period)
+    assert calls == ([count] if taken else [])
+
+
+@pytest.mark.parametrize('override', [1.0, 0.6])
+def test_a_lin_batch_while_cruising_is_one_sample_each_call(ur5_lin, override):
+    robot, plan, rate = ur5_lin
+    period = 1.0 / rate
+    ex = _lin_executor(robot, plan, override)
+    k = int(0.4 * plan.duration / override / period)
+    _play(ex, [], k, period)
+    with _count_sample_each(plan.trajectory) as calls:
+        assert _compare(ex, k, 5, period)
+        assert _compare(ex, k + 5, 1, period)
+    assert calls == [5, 1]
+
+
+def test_the_wrappers_sample_each_time_at_once_as_one_by_one(ur5_lin):
+    """A LIN shifted in time (an advance's rest) and chained with a PTP (a sequence)."""
+    robot, plan, rate = ur5_lin
+    lin = plan.trajectory
+    ptp = plan_ptp(plan.goal, plan.positions[0], robot.max_velocity,
+                   robot.max_acceleration)
+    shifted = TimeShifted(lin, 0.3 * lin.duration)
+    chain = ChainedTrajectory([lin, ptp])
+    grid = [0.2 * lin.duration + j / rate for j in range(6)]
+    cases = [(shifted, grid), (shifted, [shifted.duration - 2e-3, shifted.duration, 1e3]),
+             (chain, grid), (chain, [lin.duration + 0.1 + j / rate for j in range(4)]),
+             (chain, [-1.0, 0.0, 1 / rate])]
+    for trajectory, times in cases:
+        block = trajectory.sample_each(times)
+        assert block.shape == (3, len(times), robot.n_joints)
+        for j, t in enumerate(times):
+            for a, b in zip(trajectory.sample(float(t)), block[:, j]):
+                assert np.asarray(a).tobytes() == b.tobytes()
+    across = [lin.duration - 1 / rate, lin.duration + 1 / rate]
+    assert chain.sample_each(across) is None, 'a batch across two parts: one by one'
 
 
 @given(st.integers(1, 5), st.integers(-1, 4), st.integers(0, 2),

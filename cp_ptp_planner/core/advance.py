@@ -126,6 +126,25 @@ class TimeShifted:
                       self.t0 + tt)
         return self.trajectory.sample(float(tt) if np.ndim(t) == 0 else tt)
 
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        The trajectory's own ``sample_each`` at the times :meth:`sample` would ask it for
+        (the same clamp and shift, element by element), for the producer's batch
+        (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
+
+        :param times: an increasing list of seconds from this part's start.
+        :returns: ``(3, N, n)``, or ``None`` when the trajectory has no ``sample_each`` or
+            its own returns ``None`` (sample each time then).
+        """
+        each = getattr(self.trajectory, 'sample_each', None)
+        if each is None:
+            return None
+        tt = np.clip(np.asarray(times, dtype=float), 0.0, self.duration)
+        tt = np.where(tt >= self.duration - 1e-12, float(self.trajectory.duration),
+                      self.t0 + tt)
+        return each(tt.tolist())
+
 
 class SplicedTrajectory:
     """A trajectory followed up to ``tau_splice``, then another one (the re-planned rest).

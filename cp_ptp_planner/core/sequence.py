@@ -441,6 +441,27 @@ class ChainedTrajectory:
         return (np.array(q, dtype=float), np.array(qd, dtype=float),
                 np.array(qdd, dtype=float))
 
+    def sample_each(self, times):
+        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+
+        When they all fall in one part: that part's own ``sample_each`` at the local times
+        of the one-time path (the producer's batch,
+        :meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
+
+        :param times: an increasing list of seconds from the start.
+        :returns: ``(3, N, n)``, or ``None`` when they span parts or the part has no
+            ``sample_each`` (sample each time then).
+        """
+        offsets, last = self._offsets, len(self.parts) - 1
+        tt = [min(max(float(t), 0.0), self.duration) for t in times]
+        i = min(max(bisect.bisect_right(offsets, tt[0]) - 1, 0), last)
+        if min(max(bisect.bisect_right(offsets, tt[-1]) - 1, 0), last) != i:
+            return None
+        each = getattr(self.parts[i], 'sample_each', None)
+        if each is None:
+            return None
+        return each([t - offsets[i] for t in tt])
+
 
 def sample_parts(tt, which, parts, offsets):
     """Sample a trajectory made of parts: row ``j`` from ``parts[which[j]]``.
