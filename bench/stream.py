@@ -28,7 +28,11 @@ subscription, the stamp is read from the CDR bytes):
 Each rate runs ``--repeats`` times (default 3), the server and every peer and floor row in
 each repeat; the table shows the repeat with the lowest load average (``os.getloadavg``, 1
 minute, taken when it started), with that load, since timings taken on a loaded machine
-hide the stream's own behaviour.
+hide the stream's own behaviour. Each repeat's header line also gives the share of the CPU
+time the hypervisor stole from this virtual machine while the repeat ran (``steal`` in
+``/proc/stat``): time no process here could run, which the load average does not show
+(one evening's repeats at load 0.35-0.80 had 3-13 % steal, and the C floor loop missed up
+to 30 of 779 periods at 250 Hz).
 
 Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
@@ -583,6 +587,25 @@ def _cpu_seconds(pid):
     return total / os.sysconf('SC_CLK_TCK')
 
 
+def _cpu_jiffies():
+    """Return ``(steal, total)``: the machine's CPU time so far in clock ticks (``/proc/stat``).
+
+    ``steal`` is the time the hypervisor ran something else while this virtual machine had
+    work (0 on bare metal or where the kernel does not count it).
+    """
+    with open('/proc/stat') as f:
+        fields = [int(v) for v in f.readline().split()[1:]]
+    # user nice system idle iowait irq softirq steal guest guest_nice: the guest times are
+    # already in user and nice.
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def _steal_share(start):
+    """Share of the CPU time stolen since ``start`` (a :func:`_cpu_jiffies` reading)."""
+    steal, total = _cpu_jiffies()
+    return (steal - start[0]) / max(total - start[1], 1)
+
+
 def _cpu_shares(pids, seconds):
     """Shares of one core the processes (each with its children) used over the next ``seconds``.
 
@@ -737,6 +760,7 @@ def main(argv=None):
         runs = []
         for repeat in range(args.repeats):
             load = os.getloadavg()[0]
+            jiffies = _cpu_jiffies()
             ns = f'/stream_bench_{os.getpid()}_{rate}_{repeat}'
             save = None
             if args.save:
@@ -800,13 +824,16 @@ def main(argv=None):
             rows = [_row(name, stats) for name, stats in rows if stats is not None]
             seconds_taken = ', '.join(f'{what} {b - a:.0f} s' for what, a, b in zip(
                 ('server', 'server with one reader', 'peers', 'floors'), took, took[1:]))
-            print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats} ({seconds_taken}):\n'
+            steal = _steal_share(jiffies)
+            print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats} ({seconds_taken}; '
+                  f'{100 * steal:.1f} % of the CPU time stolen by the '
+                  'hypervisor):\n'
                   + '\n'.join(rows),
                   flush=True)
-            runs.append((load, rows, results['idle_cpu']))
-        load, rows, cpu = min(runs, key=lambda run: run[0])
+            runs.append((load, rows, results['idle_cpu'], steal))
+        load, rows, cpu, steal = min(runs, key=lambda run: run[0])
         lines += rows
-        idle.append(f'{rate} Hz ({load:.2f}): trajectory_server '
+        idle.append(f'{rate} Hz ({load:.2f}, {100 * steal:.1f} % stolen): trajectory_server '
                     f'{100 * cpu["trajectory_server"]:.1f} %, arm_sim '
                     f'{100 * cpu["arm_sim"]:.1f} % of a core')
     print()
