@@ -785,3 +785,33 @@ def test_a_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
                          (104, 107)]
     assert thread.last_index == 107
     assert errors == [1]
+
+
+def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
+    # A step written for one grid point (no return value) is stepped at each one of the
+    # group and raises nothing: no on_error at every grid point.
+    import threading
+    from cp_ptp_planner.ros import setpoint_stream
+    clock = FakeClock(100 * PERIOD)
+    done = threading.Event()
+    monkeypatch.setattr(setpoint_stream, 'sleep_until',
+                        lambda deadline_ns, clock_ns, interrupted=None: (
+                            setattr(clock, 'ns', max(clock.ns, deadline_ns)) or not
+                            done.is_set()))
+    calls, errors = [], []
+
+    def step(k, last):
+        calls.append((k, last))
+        if len(calls) >= 6:
+            done.set()
+            thread.sleep()
+    thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
+                                          priority=0, catch_up_ns=8 * PERIOD, batch=4,
+                                          on_error=lambda: errors.append(1))
+    thread.start()
+    thread.wake()
+    done.wait(5.0)
+    thread.stop()
+    assert calls[:6] == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (97, 99)]
+    assert thread.last_index == 97
+    assert errors == []

@@ -326,8 +326,9 @@ class StreamThread:
 
     ``last`` is the last grid point of the wake-up (``k`` itself without a ``batch``).
     ``step`` may step several grid points at once, from ``k`` up to ``last``, and returns
-    the newest one it stepped: ``k`` when it handled ``k`` alone. The thread goes on with
-    the grid point after it (a value outside ``k`` to ``last`` is clamped into it).
+    the newest one it stepped: ``k`` when it handled ``k`` alone (``None``, a step written
+    for one grid point that returns nothing, counts as ``k``). The thread goes on with the
+    grid point after it (a value outside ``k`` to ``last`` is clamped into it).
 
     :param grid: the :class:`SetpointGrid`.
     :param step: ``step(k, last)``: tick and publish grid point ``k`` (and, if it can, the
@@ -440,8 +441,10 @@ class StreamThread:
                     break       # the step put the stream to sleep: nothing moves
                 self._last_k = j
                 try:
-                    j = min(max(self._step(j, last), j), last)
-                    self._last_k = j
+                    stepped = self._step(j, last)
+                    if stepped is not None:
+                        j = min(max(stepped, j), last)
+                        self._last_k = j
                 except Exception:  # noqa: B902  the stream must survive; reported by on_error
                     if self._on_error is None:
                         raise
