@@ -73,6 +73,22 @@ def ramp_times(velocity, max_acceleration, max_jerk):
     return t_j, t_a
 
 
+def _libm(function, x):
+    """Apply ``function`` of :mod:`math` to ``x`` (float or array) element by element.
+
+    For ``math.cbrt``, ``math.asin`` and ``math.sin``: the C library's, as the compiled
+    per-axis kernels of :mod:`~cp_ptp_planner.core.profile_kernels` call them, so these
+    array functions give the same floats as those. numpy's own ``cbrt`` and ``arcsin``
+    (numpy 2.4.6 here) differ from them in the last bit for some arguments: ``cbrt(2.0)``
+    1.2599210498948732 against 1.2599210498948734, ``arcsin`` at about 8 % of the values
+    in [0, 1] of an array (not of a single float).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 0:
+        return function(float(x))
+    return np.fromiter(map(function, x.ravel()), float, x.size).reshape(x.shape)
+
+
 def peak_velocity(distance, max_velocity, max_acceleration, max_jerk):
     """Cruise velocity of the time-optimal profile, ``min(v_max, v_h)`` (arrays too).
 
@@ -85,8 +101,8 @@ def peak_velocity(distance, max_velocity, max_acceleration, max_jerk):
     # Acceleration limit reached: v^2 / a + (a / j) v - h = 0, the positive root (stable).
     v_acc = 2.0 * h / (r + np.sqrt(r * r + 4.0 * h / a))
     # Not reached: 2 v^(3/2) / sqrt(j) = h, i.e. v = (h / 2)^(2/3) j^(1/3).
-    c = np.cbrt(0.5 * h)
-    v_tri = c * c * np.cbrt(j)
+    c = _libm(math.cbrt, 0.5 * h)
+    v_tri = c * c * _libm(math.cbrt, j)
     v_h = np.where(h >= 2.0 * a * r * r, v_acc, v_tri)
     return np.minimum(max_velocity, v_h)
 
@@ -141,10 +157,10 @@ def stretched_velocity(distance, duration, max_velocity, max_acceleration, max_j
         # = p / 3 (2 sin^2(phi / 2) + sqrt(3) sin(phi)), phi = theta / 3, which keeps its
         # relative precision when the motion is stretched far (phi -> 0).
         eps = 54.0 * h / (j * T * T * T)
-        theta = 2.0 * np.arcsin(np.sqrt(np.minimum(0.5 * eps, 1.0)))
+        theta = 2.0 * _libm(math.asin, np.sqrt(np.minimum(0.5 * eps, 1.0)))
         phi = theta / 3.0
-        half = np.sin(0.5 * phi)
-        w = (T * np.sqrt(j) / 6.0) * (2.0 * half * half + _SQRT3 * np.sin(phi))
+        half = _libm(math.sin, 0.5 * phi)
+        w = (T * np.sqrt(j) / 6.0) * (2.0 * half * half + _SQRT3 * _libm(math.sin, phi))
         v_tri = w * w
     v = np.where((v_opt > v_c) & (T <= t_c), v_acc, v_tri)
     v = np.where(h > 0.0, np.minimum(v, v_opt), 0.0)
