@@ -80,19 +80,17 @@ class SampledJointTrajectory:
     def sample(self, t):
         """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
 
-        One compiled kernel per call
-        (:func:`~cp_ptp_planner.core.knot_kernels.hermite_at` for a float, the stream's
-        tick; :func:`~cp_ptp_planner.core.knot_kernels.hermite_each` for an array), both
-        the same operations, so a time gives the same bits either way.
+        One compiled kernel per call (:meth:`_kernel_at` for a float, the stream's tick;
+        :meth:`_kernel_each` for an array), both the same operations, so a time gives the
+        same bits either way.
 
         :returns: ``(q, qd, qdd)``.
         """
         if np.ndim(t) == 0:
             out = np.empty((3, 1, self.positions.shape[1]))
-            hermite_at(self.times, self.positions, self.velocities, self.accelerations,
-                       float(t) + self._t0, out)
+            self._kernel_at(float(t) + self._t0, out)
             return out[0, 0], out[1, 0], out[2, 0]
-        return tuple(self._sample_each(np.asarray(t, dtype=float).reshape(-1)))
+        return tuple(self.sample_each(t))
 
     def sample_each(self, times):
         """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
@@ -103,14 +101,24 @@ class SampledJointTrajectory:
         :param times: a list (or 1-D array) of seconds from the start.
         :returns: ``(3, N, n)``: positions, velocities, accelerations.
         """
-        return self._sample_each(np.asarray(times, dtype=float).reshape(-1))
-
-    def _sample_each(self, t):
-        """``(3, N, n)`` at the ``(N,)`` times ``t`` from the start (one kernel call)."""
+        t = np.asarray(times, dtype=float).reshape(-1)
         out = np.empty((3, t.size, self.positions.shape[1]))
-        hermite_each(self.times, self.positions, self.velocities, self.accelerations,
-                     t + self._t0, out)
+        self._kernel_each(t + self._t0, out)
         return out
+
+    def _kernel_at(self, t, out):
+        """Write the cubic Hermite interpolation at the absolute time ``t`` into ``out``.
+
+        :func:`~cp_ptp_planner.core.knot_kernels.hermite_at`; ``out`` is ``(3, 1, n)``.
+        """
+        hermite_at(self.times, self.positions, self.velocities, self.accelerations, t, out)
+
+    def _kernel_each(self, t, out):
+        """Write it at each absolute time of ``t`` into ``out`` ``(3, N, n)`` (one call).
+
+        :func:`~cp_ptp_planner.core.knot_kernels.hermite_each`.
+        """
+        hermite_each(self.times, self.positions, self.velocities, self.accelerations, t, out)
 
 
 def sample_times(duration, rate):
@@ -195,10 +203,12 @@ class QuinticSampling:
     For a frozen dataclass with ``times``, ``positions``, ``velocities`` and
     ``accelerations`` (knots of ``q``, ``qd``, ``qdd``): the coefficients of every interval
     (:func:`quintic_coefficients`) are computed once after the fields are checked, and
-    :meth:`sample` and :meth:`sample_each` evaluate them with the compiled kernels of
-    :mod:`~cp_ptp_planner.core.knot_kernels` (one helper for a float and for many times,
-    so the bits agree), relative to the first knot and clamped to the knot range; at and
-    after the last knot they return that knot exactly.
+    :class:`SampledJointTrajectory`'s :meth:`~SampledJointTrajectory.sample` and
+    :meth:`~SampledJointTrajectory.sample_each` evaluate them through this mixin's kernels
+    (the quintic ones of :mod:`~cp_ptp_planner.core.knot_kernels` in place of the cubic
+    ones: one helper for a float and for many times, so the bits agree), relative to the
+    first knot and clamped to the knot range; at and after the last knot they return that
+    knot exactly.
     """
 
     def __post_init__(self):
@@ -213,39 +223,20 @@ class QuinticSampling:
             (self.positions[-1], self.velocities[-1], self.accelerations[-1])))
         object.__setattr__(self, '_end', float(times[-1]))
 
-    def sample(self, t):
-        """Interpolate at ``t`` (float or ``(N,)`` array), clamped to the knot range.
+    def _kernel_at(self, t, out):
+        """Write the quintic interpolation at the absolute time ``t`` into ``out``.
 
-        At and after the last knot: the last knot exactly. One compiled kernel per call
-        (:func:`~cp_ptp_planner.core.knot_kernels.quintic_at` for a float, the stream's
-        tick; :func:`~cp_ptp_planner.core.knot_kernels.quintic_each` for an array), both
-        the same operations, so a time gives the same bits either way.
-
-        :returns: ``(q, qd, qdd)``.
+        :func:`~cp_ptp_planner.core.knot_kernels.quintic_at`, the last knot exactly at and
+        after it; ``out`` is ``(3, 1, n)``.
         """
-        if np.ndim(t) == 0:
-            out = np.empty((3, 1, self._ends.shape[1]))
-            quintic_at(self.times, self._quintic, self._ends, self._end,
-                       float(t) + self._t0, out)
-            return out[0, 0], out[1, 0], out[2, 0]
-        return tuple(self._sample_each(np.asarray(t, dtype=float).reshape(-1)))
+        quintic_at(self.times, self._quintic, self._ends, self._end, t, out)
 
-    def sample_each(self, times):
-        """Sample at each of ``times``, bit for bit as :meth:`sample` at each float does.
+    def _kernel_each(self, t, out):
+        """Write it at each absolute time of ``t`` into ``out`` ``(3, N, n)`` (one call).
 
-        One kernel call over all of them: the producer's batch of grid points
-        (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
-
-        :param times: a list (or 1-D array) of seconds from the start.
-        :returns: ``(3, N, n)``: positions, velocities, accelerations.
+        :func:`~cp_ptp_planner.core.knot_kernels.quintic_each`.
         """
-        return self._sample_each(np.asarray(times, dtype=float).reshape(-1))
-
-    def _sample_each(self, t):
-        """``(3, N, n)`` at the ``(N,)`` times ``t`` from the start (one kernel call)."""
-        out = np.empty((3, t.size, self._ends.shape[1]))
-        quintic_each(self.times, self._quintic, self._ends, self._end, t + self._t0, out)
-        return out
+        quintic_each(self.times, self._quintic, self._ends, self._end, t, out)
 
 
 @dataclass(frozen=True)
