@@ -393,21 +393,66 @@ def test_the_streaming_process_runs_at_stream_priority_and_says_so(priority):
         assert 'SCHED_FIFO refused' not in graph.server.output
 
 
-@pytest.mark.timeout(60)
-def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch, capfd):
-    # A machine without CAP_SYS_NICE: every SCHED_FIFO request of this process fails.
-    def refuse(tid, policy, param):
+# A server whose SCHED_FIFO requests are refused (os.sched_setscheduler replaced: a machine
+# without CAP_SYS_NICE), in a Python process of its own: what it logs is that process's
+# stderr, whatever rclpy's logging in the test process went through before.
+_REFUSED_SERVER = '''
+import json
+import os
+import sys
+
+import rclpy
+from rclpy.parameter import Parameter
+
+from cp_ptp_planner.ros.trajectory_server import TrajectoryServer
+
+refused = json.loads(sys.argv[1])       # the priorities refused; null: every one
+params = json.loads(sys.argv[2])
+asked, real = [], os.sched_setscheduler
+
+
+def refusing(tid, policy, param):
+    asked.append(param.sched_priority)
+    if refused is None or param.sched_priority in refused:
         raise PermissionError(1, 'Operation not permitted')
-    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
-    monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
-    with RosHarness() as ros:
-        server = ros.make_node(TrajectoryServer, 'trajectory_server',
-                               {'stream_process': False, 'stream_priority': 45,
-                                'request_priority': 10})
-        assert not server._stream.realtime
-        # Wording the scheduling (the ready line's text) logs nothing more.
-        assert server._stream_scheduling() == 'normal scheduling'
-        err = capfd.readouterr().err
+    return real(tid, policy, param)
+
+
+os.sched_setscheduler = refusing
+rclpy.init(args=[])
+server = TrajectoryServer(node_name='trajectory_server', use_global_arguments=False,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+result = {'realtime': server._stream.realtime, 'scheduling': server._stream_scheduling(),
+          'asked': asked}
+server.destroy_node()
+rclpy.shutdown()
+print(json.dumps(result), flush=True)
+'''
+
+
+def _refused_server(refused, params):
+    """Start and stop a server in its own process with ``refused`` priorities refused.
+
+    :returns: ``(result, stderr)``: the server's stream flags and the priorities asked
+        for (``realtime``, ``scheduling``, ``asked``), and what it logged.
+    """
+    import json
+    env = dict(os.environ, RCUTILS_LOGGING_BUFFERED_STREAM='0')
+    done = subprocess.run([sys.executable, '-c', _REFUSED_SERVER, json.dumps(refused),
+                           json.dumps(params)], capture_output=True, text=True, timeout=90,
+                          env=env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr
+
+
+@pytest.mark.timeout(120)
+def test_a_refused_stream_priority_is_one_warn_with_what_would_work():
+    # A machine without CAP_SYS_NICE: every SCHED_FIFO request of the process fails.
+    result, err = _refused_server(None, {'stream_process': False, 'stream_priority': 45,
+                                         'request_priority': 10})
+    assert not result['realtime']
+    # Wording the scheduling (the ready line's text) logs nothing more.
+    assert result['scheduling'] == 'normal scheduling'
     warns = [line for line in err.splitlines() if 'SCHED_FIFO refused' in line]
     assert len(warns) == 1, err
     assert 'stream_priority 45: SCHED_FIFO refused (Operation not permitted)' in warns[0]
@@ -418,29 +463,17 @@ def test_a_refused_stream_priority_is_one_warn_with_what_would_work(monkeypatch,
     assert 'requests planned at normal scheduling' in err, err
 
 
-@pytest.mark.timeout(60)
-def test_a_refused_request_priority_alone_is_one_warn(monkeypatch, capfd):
+@pytest.mark.timeout(120)
+def test_a_refused_request_priority_alone_is_one_warn():
     # The stream's SCHED_FIFO granted (or refused by the machine itself), the request
     # thread's refused: one WARN that names request_priority, capped below the stream's.
-    asked, real = [], os.sched_setscheduler
-
-    def refuse_requests(tid, policy, param):
-        asked.append(param.sched_priority)
-        if param.sched_priority == 29:
-            raise PermissionError(1, 'Operation not permitted')
-        return real(tid, policy, param)
-    monkeypatch.setattr(os, 'sched_setscheduler', refuse_requests)
-    monkeypatch.setenv('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
-    with RosHarness() as ros:
-        server = ros.make_node(TrajectoryServer, 'trajectory_server',
-                               {'stream_process': False, 'stream_priority': 30,
-                                'request_priority': 40})
-        stream_ok = server._stream.realtime
-        err = capfd.readouterr().err
+    result, err = _refused_server([29], {'stream_process': False, 'stream_priority': 30,
+                                         'request_priority': 40})
+    asked = result['asked']
     assert 29 in asked and 40 not in asked      # capped below the stream's priority
     warns = [line for line in err.splitlines() if 'SCHED_FIFO refused' in line]
     assert len(warns) == 1, err
-    if stream_ok:
+    if result['realtime']:
         assert 'request_priority 29: SCHED_FIFO refused (Operation not permitted)' in warns[0]
         assert 'ulimit -r' in warns[0] and 'set request_priority 0' in warns[0]
     else:
