@@ -751,45 +751,14 @@ def test_rows_written_at_once_leave_the_ring_as_written_one_by_one(first, count,
         np.testing.assert_array_equal(np.stack([q, qd, qdd]), block[i])
 
 
-def test_a_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
-    # step(k, last) stepping the whole group at once: one call per wake-up; stepping
-    # one grid point (or raising), the thread calls it again for the next.
-    import threading
-    from cp_ptp_planner.ros import setpoint_stream
-    clock = FakeClock(100 * PERIOD)
-    done = threading.Event()
-    monkeypatch.setattr(setpoint_stream, 'sleep_until',
-                        lambda deadline_ns, clock_ns, interrupted=None: (
-                            setattr(clock, 'ns', max(clock.ns, deadline_ns)) or not
-                            done.is_set()))
-    calls = []
+def _batched_steps(monkeypatch, returns, count, raise_at=None):
+    """Run a producer StreamThread (batches of 4) for ``count`` steps on a fake clock.
 
-    def step(k, last):
-        calls.append((k, last))
-        if len(calls) >= 7:
-            done.set()
-            thread.sleep()
-        if k == 93:
-            raise RuntimeError('a step that raised')
-        return k if k < 96 else last    # the first group one by one, then at once
-
-    errors = []
-    thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
-                                          priority=0, catch_up_ns=8 * PERIOD, batch=4,
-                                          on_error=lambda: errors.append(1))
-    thread.start()
-    thread.wake()
-    done.wait(5.0)
-    thread.stop()
-    assert calls[:7] == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (100, 103),
-                         (104, 107)]
-    assert thread.last_index == 107
-    assert errors == [1]
-
-
-def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
-    # A step written for one grid point (no return value) is stepped at each one of the
-    # group and raises nothing: no on_error at every grid point.
+    :param returns: ``returns(k, last)``, what each step returns.
+    :param raise_at: a grid point whose step raises.
+    :returns: ``(calls, last_index, errors)``: each step's ``(k, last)``, the thread's
+        newest grid point, and how often ``on_error`` was called.
+    """
     import threading
     from cp_ptp_planner.ros import setpoint_stream
     clock = FakeClock(100 * PERIOD)
@@ -802,9 +771,12 @@ def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
 
     def step(k, last):
         calls.append((k, last))
-        if len(calls) >= 6:
+        if len(calls) >= count:
             done.set()
             thread.sleep()
+        if k == raise_at:
+            raise RuntimeError('a step that raised')
+        return returns(k, last)
     thread = setpoint_stream.StreamThread(SetpointGrid(0, PERIOD), step, clock_ns=clock,
                                           priority=0, catch_up_ns=8 * PERIOD, batch=4,
                                           on_error=lambda: errors.append(1))
@@ -812,6 +784,22 @@ def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
     thread.wake()
     done.wait(5.0)
     thread.stop()
-    assert calls[:6] == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (97, 99)]
-    assert thread.last_index == 97
-    assert errors == []
+    return calls[:count], thread.last_index, len(errors)
+
+
+def test_a_step_goes_on_after_the_grid_points_it_stepped(monkeypatch):
+    # step(k, last) stepping the whole group at once: one call per wake-up; stepping
+    # one grid point (or raising), the thread calls it again for the next.
+    calls, last_index, errors = _batched_steps(
+        monkeypatch, lambda k, last: k if k < 96 else last, 7, raise_at=93)
+    assert calls == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (100, 103),
+                     (104, 107)]
+    assert last_index == 107 and errors == 1
+
+
+def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
+    # A step written for one grid point (no return value) is stepped at each one of the
+    # group and raises nothing: no on_error at every grid point.
+    calls, last_index, errors = _batched_steps(monkeypatch, lambda k, last: None, 6)
+    assert calls == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (97, 99)]
+    assert last_index == 97 and errors == 0
