@@ -458,3 +458,32 @@ def _wait_until(predicate, timeout=20.0):
             return True
         time.sleep(0.005)
     return bool(predicate())
+
+
+def test_a_repeated_error_is_logged_and_formatted_once_an_interval(monkeypatch):
+    # An exception raised at every call: the first is logged with its traceback, the rest
+    # within the interval are neither logged nor formatted; another key is its own.
+    from cp_ptp_planner.ros import node_main
+    now, formatted, logged = [100.0], [], []
+    monkeypatch.setattr(node_main.time, 'monotonic', lambda: now[0])
+    real_format = node_main.traceback.format_exc
+    monkeypatch.setattr(node_main.traceback, 'format_exc',
+                        lambda: formatted.append(1) or real_format())
+
+    class _Logger:
+        def error(self, message, **kwargs):
+            logged.append(message)
+    log = node_main.RaisedLog(_Logger(), interval=1.0)
+
+    def fail(key, at):
+        now[0] = at
+        try:
+            raise RuntimeError(f'broken {key}')
+        except RuntimeError:
+            return log.error(key, f'{key} failed:\n')
+    assert [fail('a', t) for t in (100.0, 100.2, 100.9)] == [True, False, False]
+    assert fail('b', 100.9)
+    assert fail('a', 101.0)         # one interval after the first line
+    assert len(formatted) == len(logged) == 3
+    assert logged[0].startswith('a failed:\n') and 'RuntimeError: broken a' in logged[0]
+    assert 'RuntimeError: broken b' in logged[1]

@@ -155,6 +155,41 @@ def settle_executor(executor, timeout=5.0):
     executor.shutdown(timeout_sec=timeout)
 
 
+class RaisedLog:
+    """ERROR lines for an exception that may repeat at every call: one per key and interval.
+
+    The traceback is formatted only for a line that is logged. A callback that raises at
+    each of its calls (a ``joint_states`` take at every message) would otherwise pay for
+    ``traceback.format_exc`` every time, only for rclpy's ``throttle_duration_sec`` to drop
+    the line, and in Python 3.11 that formatting parses the failing line with ``ast`` (the
+    ``^^^`` markers), which is not safe while another thread parses too ("SystemError: AST
+    constructor recursion depth mismatch", seen in a test run).
+
+    :param logger: an rclpy logger.
+    :param interval: s, the shortest time between two lines of one key.
+    """
+
+    def __init__(self, logger, interval=1.0):
+        self._logger = logger
+        self._interval = float(interval)
+        self._last = {}
+
+    def error(self, key, text):
+        """Log ``text`` and the current exception's traceback, unless ``key`` was logged lately.
+
+        Call it inside ``except``.
+
+        :returns: ``True`` when the line was logged.
+        """
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self._interval:
+            return False
+        self._last[key] = now
+        self._logger.error(text + traceback.format_exc())
+        return True
+
+
 class _GuardedLoop:
     """A daemon thread repeating :meth:`_step` until ``stop`` or the context's shutdown.
 
@@ -295,6 +330,7 @@ class ThreadTimer:
         self._context = context
         self._lock = lock
         self._logger = logger
+        self._raised = None if logger is None else RaisedLog(logger)
         self._state = threading.Lock()     # guards the four fields below
         self._reset_at = None               # monotonic ns of the last reset() not yet seen
         self._canceled = False
@@ -388,9 +424,8 @@ class ThreadTimer:
         except Exception:  # noqa: B902  logged; the node keeps running
             if not self._context.ok() or self._stopped:
                 return False
-            if self._logger is not None:
-                self._logger.error(f'timer callback failed:\n{traceback.format_exc()}',
-                                   throttle_duration_sec=1.0)
+            if self._raised is not None:
+                self._raised.error('callback', 'timer callback failed:\n')
         return True
 
 

@@ -85,7 +85,7 @@ from cp_ptp_planner.core.planner import load_robot, Planner
 from cp_ptp_planner.core.sequence import lin_path_items, plan_lin_path, plan_ptp_points
 from cp_ptp_planner.ros import conversions
 from cp_ptp_planner.ros.collision_objects import CollisionObjects
-from cp_ptp_planner.ros.node_main import (run_node, SubscriptionDispatcher,
+from cp_ptp_planner.ros.node_main import (RaisedLog, run_node, SubscriptionDispatcher,
                                           SubscriptionPoller)
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
@@ -323,6 +323,7 @@ class TrajectoryServer(Node):
         self._request_codes = {}     # of the requests not yet reported ended
         self._request_ids = {}
         self._next_code = 0
+        self._raised = RaisedLog(self.get_logger())     # the threads' errors, 1 s apart
         try:
             self._start_stream_process(settings)
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
@@ -1377,19 +1378,17 @@ class TrajectoryServer(Node):
 
     def _stream_callback_raised(self):
         """Log a ``joint_states`` take (or its ``~/tcp_pose``) that raised; all goes on."""
-        self.get_logger().error('joint_states: taking the messages or publishing ~/tcp_pose '
-                                'raised (the stream goes on):\n' + traceback.format_exc(),
-                                throttle_duration_sec=1.0)
+        self._raised.error('joint_states', 'joint_states: taking the messages or publishing '
+                           '~/tcp_pose raised (the stream goes on):\n')
 
     def _dispatch_raised(self):
         """Log a request topic's take that raised (the request is lost, the node goes on)."""
-        self.get_logger().error('taking a request message raised (the requests go on):\n'
-                                + traceback.format_exc(), throttle_duration_sec=1.0)
+        self._raised.error('requests', 'taking a request message raised (the requests go '
+                           'on):\n')
 
     def _stream_step_raised(self):
         """Log a stream step that raised; nothing was published for it, the stream goes on."""
-        self.get_logger().error('setpoint stream error (no setpoint published):\n'
-                                + traceback.format_exc(), throttle_duration_sec=1.0)
+        self._raised.error('stream', 'setpoint stream error (no setpoint published):\n')
 
     def _status_failed(self, text):
         self.get_logger().error(f'publishing a status failed:\n{text}',
