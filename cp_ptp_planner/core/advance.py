@@ -133,7 +133,7 @@ class TimeShifted:
         (the same clamp and shift, element by element), for the producer's batch
         (:meth:`~cp_ptp_planner.core.executor.MotionExecutor.tick_run`).
 
-        :param times: an increasing list of seconds from this part's start.
+        :param times: an increasing list (or 1-D array) of seconds from this part's start.
         :returns: ``(3, N, n)``, or ``None`` when the trajectory has no ``sample_each`` or
             its own returns ``None`` (sample each time then).
         """
@@ -143,7 +143,7 @@ class TimeShifted:
         tt = np.clip(np.asarray(times, dtype=float), 0.0, self.duration)
         tt = np.where(tt >= self.duration - 1e-12, float(self.trajectory.duration),
                       self.t0 + tt)
-        return each(tt.tolist())
+        return each(tt)
 
 
 class SplicedTrajectory:
