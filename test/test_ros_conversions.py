@@ -272,9 +272,25 @@ def _cdr_expect_same(reader, data):
     return q, repeated
 
 
+_SERIALIZED = {}      # content of a JointState (its stamp aside) -> its bytes
+
+
 def _stamped(msg, sec, nanosec):
+    """``serialize_message`` of ``msg`` with this stamp; the same bytes for the same content.
+
+    rclpy's serializer leaves the CDR alignment padding as it finds it in memory, so two
+    serializations of one message may differ there. A publisher that sends the same
+    message again with a new stamp only (as ``arm_sim`` at rest does) changes bytes 4-11:
+    so the content is serialized once and the stamp written into those bytes.
+    """
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-    return serialize_message(msg)
+    key = repr((list(msg.name), list(msg.position), list(msg.velocity), list(msg.effort),
+                msg.header.frame_id))
+    data = _SERIALIZED.get(key)
+    if data is None:
+        data = _SERIALIZED[key] = bytearray(serialize_message(msg))
+    struct.pack_into('<iI', data, 4, sec, nanosec)
+    return bytes(data)
 
 
 def test_joint_state_reader_cdr_repeats_only_the_same_message_but_for_its_stamp():

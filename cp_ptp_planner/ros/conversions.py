@@ -443,7 +443,11 @@ class JointStateReader:
         ``deserialize_message`` at 250 Hz while the arm moves. Any other message (another
         length, frame or names; a message read with :meth:`positions` in between; the one
         before was rejected; a planned position not finite, for its error) is deserialized
-        and read in full, ``repeated`` ``False``.
+        and read in full, ``repeated`` ``False``. The repeat is of the bytes, padding too:
+        ``arm_sim`` writes its messages from a template, but rclpy's ``serialize_message``
+        leaves the alignment padding as it finds it in memory, so the same message
+        serialized twice may differ there; it then takes the moving arm's way (the same
+        positions, ``repeated`` ``False``).
 
         :param data: the serialized message (with its encapsulation header), as a raw
             subscription takes it.
