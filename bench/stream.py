@@ -26,13 +26,15 @@ subscription, the stamp is read from the CDR bytes):
   a share of one core.
 
 Each rate runs ``--repeats`` times (default 3), the server and every peer and floor row in
-each repeat; the table shows the repeat with the lowest load average (``os.getloadavg``, 1
-minute, taken when it started), with that load, since timings taken on a loaded machine
-hide the stream's own behaviour. Each repeat's header line also gives the share of the CPU
-time the hypervisor stole from this virtual machine while the repeat ran (``steal`` in
-``/proc/stat``): time no process here could run, which the load average does not show
-(one evening's repeats at load 0.35-0.80 had 3-13 % steal, and the C floor loop missed up
-to 30 of 779 periods at 250 Hz).
+each repeat; the table shows the quietest repeat, since timings taken on a loaded machine
+hide the stream's own behaviour: the one with the smallest share of the CPU time the
+hypervisor stole from this virtual machine while it ran (``steal`` in ``/proc/stat``: time
+no process here could run), the lower load average (``os.getloadavg``, 1 minute, taken
+when it started) between equal shares. Its label gives both. The load average alone does
+not show the steal: one evening's repeats at load 0.35-0.80 had 3-13 % steal and the C
+floor loop missed up to 30 of 779 periods at 250 Hz; the repeat at load 0.31 of another
+had 14 % steal and the worst rows of its rate. Each repeat's header line gives its share
+too.
 
 Peer, in the same run: a bare rclpy timer in its own process publishing a one-point
 6-joint ``JointTrajectory`` at the same rate (``--baseline`` mode of this script): the
@@ -414,6 +416,12 @@ def _delivery_stats(rows, setpoints):
             'periods': int(len(inside)), 'latency': float('nan')}
 
 
+#: How far from home (rad, any joint) the first setpoint received for a motion from home
+#: may be in the one-reader rows: up to 4 skipped periods at 250 Hz take the PTP (5 rad/s^2)
+#: 0.5 * 5 * 0.016^2 = 6.4e-4 rad from home and the LIN less; one skipped period, 4e-5 rad.
+START_TOLERANCE = 1e-3
+
+
 def _first_setpoint(probe, t_req, t_end, names):
     """Positions (in ``names`` order) of the first setpoint received for a motion, or ``None``."""
     sps = probe.setpoints_between(t_req, t_end + 0.5)
@@ -436,8 +444,9 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
     ``joint_trajectory`` is remapped to a topic nobody publishes, so it stays at home and
     the server resyncs to it while idle. Each motion then waits for that resync
     (``RESYNC_SETTLE_TIME`` after the last one ended) and goes from home to the same
-    target; its first setpoint received must be the arm's state, else it counts as not
-    finished. Then the busy rows, each from home after a resync; no idle CPU.
+    target; its first setpoint received must be the arm's state (or, when the first
+    period was skipped, a setpoint within ``START_TOLERANCE`` of it), else it counts as
+    not finished. Then the busy rows, each from home after a resync; no idle CPU.
 
     ``save``: a path prefix; the trace, the recorder's setpoints and the motions' windows
     go to ``<save>.npz`` (for a look at single periods after the run).
@@ -501,8 +510,12 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
                 rejected.append((kind, status.message if status is not None else 'timeout'))
                 continue
             if readers == 1:
+                # The motion's first setpoint is the arm's state; when its period came too
+                # late it is skipped (not sent late) and the first one received is a few
+                # periods into the motion: within START_TOLERANCE of home, where a motion
+                # from the last target (no resync) starts 0.5 rad or 0.1 m away.
                 first = _first_setpoint(probe, t_req, t_end, names)
-                if first is None or np.max(np.abs(first - home)) > 1e-6:
+                if first is None or np.max(np.abs(first - home)) > START_TOLERANCE:
                     rejected.append((kind, 'did not start from the arm at home: first '
                                      f'setpoint {first} (no resync to joint_states?)'))
                     continue
@@ -730,7 +743,8 @@ def main(argv=None):
     parser.add_argument('--rates', type=int, nargs='+', default=[250, 500, 1000])
     parser.add_argument('--motions', type=int, default=4, help='requests per motion type')
     parser.add_argument('--repeats', type=int, default=3,
-                        help='runs per rate; the table shows the least loaded one')
+                        help='runs per rate; the table shows the quietest one (least CPU time '
+                        'stolen by the hypervisor)')
     parser.add_argument('--stream-priority', type=int, default=50,
                         help="the server's stream_priority (0: normal scheduling), also the "
                         'SCHED_FIFO priority of the second peer row')
@@ -751,8 +765,8 @@ def main(argv=None):
           f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
           f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs',
           flush=True)
-    lines = ['| rate (load) | stream | jitter p50 [ms] | p99 [ms] | max [ms] | missed / periods '
-             '| request -> first setpoint, median / max [ms] |',
+    lines = ['| rate (load, stolen) | stream | jitter p50 [ms] | p99 [ms] | max [ms] '
+             '| missed / periods | request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
     idle = []
     status = 0
@@ -791,7 +805,8 @@ def main(argv=None):
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
             took.append(time.monotonic())
-            label = f'{rate} Hz ({load:.2f})'
+            steal = _steal_share(jiffies)
+            label = f'{rate} Hz ({load:.2f}, {100 * steal:.1f} %)'
             sched = f' [{results.get("scheduling", "unknown")}]'
             alone_sched = f' [{alone.get("scheduling", "unknown")}]'
             rows = ((f'{label} | server PTP{sched}', results['ptp']),
@@ -824,21 +839,20 @@ def main(argv=None):
             rows = [_row(name, stats) for name, stats in rows if stats is not None]
             seconds_taken = ', '.join(f'{what} {b - a:.0f} s' for what, a, b in zip(
                 ('server', 'server with one reader', 'peers', 'floors'), took, took[1:]))
-            steal = _steal_share(jiffies)
             print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats} ({seconds_taken}; '
                   f'{100 * steal:.1f} % of the CPU time stolen by the '
                   'hypervisor):\n'
                   + '\n'.join(rows),
                   flush=True)
             runs.append((load, rows, results['idle_cpu'], steal))
-        load, rows, cpu, steal = min(runs, key=lambda run: run[0])
+        load, rows, cpu, steal = min(runs, key=lambda run: (run[3], run[0]))
         lines += rows
         idle.append(f'{rate} Hz ({load:.2f}, {100 * steal:.1f} % stolen): trajectory_server '
                     f'{100 * cpu["trajectory_server"]:.1f} %, arm_sim '
                     f'{100 * cpu["arm_sim"]:.1f} % of a core')
     print()
     print('\n'.join(lines))
-    print('\nidle CPU, nothing moving, joint_states at 250 Hz (least loaded repeat):')
+    print('\nidle CPU, nothing moving, joint_states at 250 Hz (quietest repeat):')
     print('\n'.join(idle))
     print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
     return status
