@@ -78,7 +78,9 @@ those of the jitter), and the published setpoints the recorder never got.
 setpoints (monotonic and DDS receive times, stamps), the motions' windows and their
 node-clock spans in ``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods
 apart afterwards (wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Each
-repeat's header line says how long its parts took.
+repeat's header line says how long its parts took and the share of CPU time stolen in
+each (``/proc/stat`` counts it in 10 ms ticks: one tick is 0.1 % of a 5 s part on two
+CPUs).
 
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.
@@ -613,10 +615,14 @@ def _cpu_jiffies():
     return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
 
 
+def _steal_between(start, end):
+    """Share of the CPU time stolen by the hypervisor between two :func:`_cpu_jiffies`."""
+    return (end[0] - start[0]) / max(end[1] - start[1], 1)
+
+
 def _steal_share(start):
     """Share of the CPU time stolen since ``start`` (a :func:`_cpu_jiffies` reading)."""
-    steal, total = _cpu_jiffies()
-    return (steal - start[0]) / max(total - start[1], 1)
+    return _steal_between(start, _cpu_jiffies())
 
 
 def _cpu_shares(pids, seconds):
@@ -780,15 +786,15 @@ def main(argv=None):
             if args.save:
                 os.makedirs(args.save, exist_ok=True)
                 save = os.path.join(args.save, f'{rate}hz_{repeat + 1}_')
-            took = [time.monotonic()]
+            took = [(time.monotonic(), _cpu_jiffies())]
             results, rejected = run_server(rate, motions, ns, args.stream_priority,
                                            save=save and save + '2readers')
-            took.append(time.monotonic())
+            took.append((time.monotonic(), _cpu_jiffies()))
             # Like for like with the one-reader peers: the recorder the stream's only reader.
             alone, rejected_alone = run_server(rate, motions, ns + '_alone',
                                                args.stream_priority, readers=1,
                                                save=save and save + '1reader')
-            took.append(time.monotonic())
+            took.append((time.monotonic(), _cpu_jiffies()))
             for kind, message in rejected + [(f'{kind} (one reader)', message)
                                              for kind, message in rejected_alone]:
                 print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
@@ -801,10 +807,10 @@ def main(argv=None):
             # with arm_sim subscribed is the floor of that.
             baseline_arm = run_baseline(rate, seconds, ns + '_baseline_arm',
                                         args.stream_priority, arm_sim=True)
-            took.append(time.monotonic())
+            took.append((time.monotonic(), _cpu_jiffies()))
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
-            took.append(time.monotonic())
+            took.append((time.monotonic(), _cpu_jiffies()))
             steal = _steal_share(jiffies)
             label = f'{rate} Hz ({load:.2f}, {100 * steal:.1f} %)'
             sched = f' [{results.get("scheduling", "unknown")}]'
@@ -837,8 +843,12 @@ def main(argv=None):
                     (f'{label} | C clock_nanosleep SCHED_FIFO, no ROS (floor)',
                      [c_floor] if c_floor else []))
             rows = [_row(name, stats) for name, stats in rows if stats is not None]
-            seconds_taken = ', '.join(f'{what} {b - a:.0f} s' for what, a, b in zip(
-                ('server', 'server with one reader', 'peers', 'floors'), took, took[1:]))
+            # each part's time and share of stolen CPU time: a burst of steal in one part
+            # (the server's, a peer's) shows here, not in the repeat's share
+            seconds_taken = ', '.join(
+                f'{what} {b[0] - a[0]:.0f} s ({100 * _steal_between(a[1], b[1]):.1f} %)'
+                for what, a, b in zip(('server', 'server with one reader', 'peers',
+                                       'floors'), took, took[1:]))
             print(f'{rate} Hz, repeat {repeat + 1}/{args.repeats} ({seconds_taken}; '
                   f'{100 * steal:.1f} % of the CPU time stolen by the '
                   'hypervisor):\n'
