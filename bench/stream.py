@@ -615,6 +615,32 @@ def _cpu_jiffies():
     return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
 
 
+#: How long :func:`host_steal_under_load` keeps every CPU busy (s).
+HOST_PROBE_SECONDS = 4.0  # /proc/stat ticks are 10 ms: one is 0.125 % of 4 s on 2 CPUs
+#: Stolen share under load up to which the host counts as quiet. A rule of thumb from this
+#: machine's runs: repeats with under 1 % stolen had the C floor loop's p99 at 0.06-0.14 ms
+#: at 250 Hz, repeats with 3-40 % stolen 0.2-4.7 ms.
+QUIET_STEAL = 0.005
+
+
+def host_steal_under_load(seconds=HOST_PROBE_SECONDS):
+    """Return the share of CPU time the hypervisor steals while every CPU here is busy.
+
+    An idle virtual machine has nothing to be stolen from, so the share at rest says
+    nothing about the host: here one busy-looping process per CPU runs for ``seconds``
+    and the share is taken over them (``/proc/stat``). A benchmark taken while it is well
+    above :data:`QUIET_STEAL` shows the host's other guests more than the stream.
+    """
+    spin = ('import time\nend = time.monotonic() + float(__import__("sys").argv[1])\n'
+            'while time.monotonic() < end:\n    pass\n')
+    start = _cpu_jiffies()
+    spinners = [subprocess.Popen([sys.executable, '-c', spin, str(seconds)])
+                for _ in range(os.cpu_count() or 1)]
+    for spinner in spinners:
+        spinner.wait()
+    return _steal_between(start, _cpu_jiffies())
+
+
 def _steal_between(start, end):
     """Share of the CPU time stolen by the hypervisor between two :func:`_cpu_jiffies`."""
     return (end[0] - start[0]) / max(end[1] - start[1], 1)
@@ -758,6 +784,10 @@ def main(argv=None):
                         help="keep each server run's publish() trace, the recorder's "
                         'setpoints and the motion windows in DIR/<rate>hz_<repeat>_<readers>'
                         '.npz (diagnosis of single periods)')
+    parser.add_argument('--check-host', action='store_true',
+                        help='only measure the share of CPU time the hypervisor steals while '
+                        f'every CPU is busy ({HOST_PROBE_SECONDS:g} s), and exit: 1 when it '
+                        f'is over {100 * QUIET_STEAL:g} % (not quiet)')
     parser.add_argument('--baseline', nargs=5,
                         metavar=('RATE', 'SECONDS', 'NS', 'PRIORITY', 'READERS'),
                         help=argparse.SUPPRESS)
@@ -766,11 +796,20 @@ def main(argv=None):
         baseline_publisher(float(args.baseline[0]), float(args.baseline[1]), args.baseline[2],
                            int(args.baseline[3]), args.baseline[4] == 'arm_sim')
         return 0
+    stolen = host_steal_under_load()
+    host = (f'{100 * stolen:.1f} % of the CPU time stolen by the hypervisor while every CPU '
+            f'was busy for {HOST_PROBE_SECONDS:g} s ('
+            + ('quiet' if stolen <= QUIET_STEAL else
+               f'not quiet: over {100 * QUIET_STEAL:g} %, the rows will show the '
+               "host's other guests") + ')')
+    if args.check_host:
+        print(host)
+        return 0 if stolen <= QUIET_STEAL else 1
     motions = 2 if args.quick else args.motions
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
           f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
-          f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs',
-          flush=True)
+          f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; '
+          + host, flush=True)
     lines = ['| rate (load, stolen) | stream | jitter p50 [ms] | p99 [ms] | max [ms] '
              '| missed / periods | request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
