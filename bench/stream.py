@@ -707,6 +707,10 @@ def run_baseline(rate, seconds, ns, priority=0, arm_sim=False):
     return stats
 
 
+#: How long the peer waits after its readers are matched before its timer starts (s).
+BASELINE_SETTLE = 1.0
+
+
 def baseline_publisher(rate, seconds, ns, priority=0, arm_sim=False):
     """Publish one-point setpoints on a stamp grid from a bare rclpy timer (the peer).
 
@@ -714,8 +718,9 @@ def baseline_publisher(rate, seconds, ns, priority=0, arm_sim=False):
     at SCHED_FIFO ``priority`` (set after ``rclpy.init``), the DDS threads that take the
     publisher's lock (``writer_lock_threads``) at ``priority - 1``, the other DDS threads
     at normal scheduling, as the streaming process's. With ``arm_sim``, the setpoints are the
-    robot's home configuration with its joint names (``arm_sim`` follows them) and
-    publishing starts when two subscriptions (the recorder and ``arm_sim``) are matched.
+    robot's home configuration with its joint names (``arm_sim`` follows them). The timer
+    starts :data:`BASELINE_SETTLE` after the readers (the recorder, and ``arm_sim``) are
+    matched.
     """
     from cp_ptp_planner.ros.setpoint_stream import _prepare_thread, set_realtime
     from cp_ptp_planner.ros.stream_process import writer_lock_threads
@@ -733,21 +738,25 @@ def baseline_publisher(rate, seconds, ns, priority=0, arm_sim=False):
     else:
         names, q = [f'j{i}' for i in range(6)], np.zeros(6)
     period_ns = int(round(1e9 / rate))
+    # Wait for the subscribers and let the discovery settle, then start the timer and
+    # publish for `seconds`: like the server's stream, whose readers have long been matched
+    # when its motions start (before, the timer ticked while arm_sim was still being
+    # matched, and what the recorder got meanwhile counted).
+    readers = 2 if arm_sim else 1
+    deadline = time.monotonic() + 30.0
+    while pub.get_subscription_count() < readers and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    settled = time.monotonic() + BASELINE_SETTLE
+    while time.monotonic() < settled:
+        rclpy.spin_once(node, timeout_sec=0.05)
     t0 = node.get_clock().now().nanoseconds
-    count = [0]
 
     def tick():
         now = node.get_clock().now().nanoseconds
         k = (now - t0) // period_ns
         pub.publish(conversions.setpoint_to_msg(
             names, conversions.seconds_to_time((t0 + k * period_ns) * 1e-9), q, q, q))
-        count[0] += 1
     node.create_timer(1.0 / rate, tick)
-    # Wait for the subscribers, then publish for `seconds`.
-    readers = 2 if arm_sim else 1
-    deadline = time.monotonic() + 30.0
-    while pub.get_subscription_count() < readers and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
