@@ -668,7 +668,7 @@ def run_baseline(rate, seconds, ns, priority=0, arm_sim=False):
     ``priority``: the publisher's SCHED_FIFO priority (0: normal scheduling). ``arm_sim``:
     an ``arm_sim`` process in ``ns`` is the stream's second reader, as it is of the
     server's stream (the publisher sends the robot's joint names and home configuration,
-    which ``arm_sim`` follows), and the publisher starts when both readers are matched.
+    which ``arm_sim`` follows), and the publisher starts 1 s after both readers are matched.
     """
     env = dict(os.environ)
     arm = None
