@@ -631,7 +631,7 @@ def host_steal_under_load(seconds=HOST_PROBE_SECONDS):
     and the share is taken over them (``/proc/stat``). A benchmark taken while it is well
     above :data:`QUIET_STEAL` shows the host's other guests more than the stream.
     """
-    spin = ('import time\nend = time.monotonic() + float(__import__("sys").argv[1])\n'
+    spin = ('import sys, time\nend = time.monotonic() + float(sys.argv[1])\n'
             'while time.monotonic() < end:\n    pass\n')
     start = _cpu_jiffies()
     spinners = [subprocess.Popen([sys.executable, '-c', spin, str(seconds)])
