@@ -646,11 +646,6 @@ def _steal_between(start, end):
     return (end[0] - start[0]) / max(end[1] - start[1], 1)
 
 
-def _steal_share(start):
-    """Share of the CPU time stolen since ``start`` (a :func:`_cpu_jiffies` reading)."""
-    return _steal_between(start, _cpu_jiffies())
-
-
 def _cpu_shares(pids, seconds):
     """Shares of one core the processes (each with its children) used over the next ``seconds``.
 
@@ -828,7 +823,6 @@ def main(argv=None):
         runs = []
         for repeat in range(args.repeats):
             load = os.getloadavg()[0]
-            jiffies = _cpu_jiffies()
             ns = f'/stream_bench_{os.getpid()}_{rate}_{repeat}'
             save = None
             if args.save:
@@ -859,7 +853,7 @@ def main(argv=None):
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
             took.append((time.monotonic(), _cpu_jiffies()))
-            steal = _steal_share(jiffies)
+            steal = _steal_between(took[0][1], took[-1][1])
             label = f'{rate} Hz ({load:.2f}, {100 * steal:.1f} %)'
             sched = f' [{results.get("scheduling", "unknown")}]'
             alone_sched = f' [{alone.get("scheduling", "unknown")}]'

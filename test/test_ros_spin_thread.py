@@ -487,3 +487,22 @@ def test_a_repeated_error_is_logged_and_formatted_once_an_interval(monkeypatch):
     assert len(formatted) == len(logged) == 3
     assert logged[0].startswith('a failed:\n') and 'RuntimeError: broken a' in logged[0]
     assert 'RuntimeError: broken b' in logged[1]
+
+
+def test_a_raising_status_job_calls_on_error_inside_except_and_the_queue_goes_on():
+    # The caller formats (and throttles) the traceback: on_error sees the exception as
+    # the current one, and the jobs after it still run in order.
+    import sys
+    from cp_ptp_planner.ros.status_report import StatusQueue
+    seen, done = [], threading.Event()
+    status = StatusQueue(on_error=lambda: seen.append(sys.exc_info()[1]))
+
+    def broken():
+        raise RuntimeError('publish failed')
+    ran = []
+    status.put(broken)
+    status.put(lambda: ran.append(1))
+    status.put(done.set)
+    assert done.wait(10.0)
+    status.stop()
+    assert [str(e) for e in seen] == ['publish failed'] and ran == [1]

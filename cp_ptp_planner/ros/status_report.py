@@ -8,7 +8,6 @@ line. No rclpy here.
 
 import queue
 import threading
-import traceback
 
 #: Executor event details copied into the status values as they are.
 EVENT_VALUES = ('duration', 'slowdown_factor', 'progress', 'reason', 'blended',
@@ -76,7 +75,8 @@ class StatusQueue:
     """Run status publications in order, in a thread of their own.
 
     :param name: the thread's name.
-    :param on_error: called (inside ``except``, with the traceback text) when a job raised.
+    :param on_error: called without arguments inside ``except`` when a job raised (the
+        caller formats the traceback, if it logs one).
     """
 
     def __init__(self, name='status', on_error=None):
@@ -110,4 +110,4 @@ class StatusQueue:
                 job()
             except Exception:  # noqa: B902  a failed publication must not end the queue
                 if self._on_error is not None:
-                    self._on_error(traceback.format_exc())
+                    self._on_error()

@@ -1390,9 +1390,9 @@ class TrajectoryServer(Node):
         """Log a stream step that raised; nothing was published for it, the stream goes on."""
         self._raised.error('stream', 'setpoint stream error (no setpoint published):\n')
 
-    def _status_failed(self, text):
-        self.get_logger().error(f'publishing a status failed:\n{text}',
-                                throttle_duration_sec=1.0)
+    def _status_failed(self):
+        """Log a status publication that raised (that status is lost, the others go on)."""
+        self._raised.error('status', 'publishing a status failed:\n')
 
     def _stream_scheduling(self):
         """Say the stream thread's scheduling in words (the ready line)."""
