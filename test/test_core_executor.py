@@ -1,6 +1,8 @@
 """The pure motion executor: queue, stop / hold / resume along the path, setpoints."""
 
-from hypothesis import given, settings, strategies as st
+import functools
+
+from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -521,6 +523,63 @@ def test_hold_then_resume_reaches_the_goal_on_the_path(when, pause, early):
     if t_hold < traj.duration:
         assert kinds[-1] == 'finished'      # a hold before the end delays the finish
     assert not ex.is_held and ex.is_idle
+
+
+@functools.lru_cache(maxsize=1)
+def _ur5_spline():
+    """The UR5 spline of the ROS hold tests, planned at 250 Hz: ``(robot, trajectory)``."""
+    from cp_ptp_planner.core.planner import Planner
+    from cp_ptp_planner.core.settings import PlannerSettings
+    robot = RobotModel.load('ur5')
+    planner = Planner(robot, PlannerSettings().with_changes({'robot': 'ur5',
+                                                             'sampling_rate': 250}))
+    q0 = np.asarray(robot.home, dtype=float)
+    start = robot.fk(q0)
+    poses = [pin.SE3(start.rotation, start.translation + np.array(d))
+             for d in ([0.05, 0.04, 0.0], [0.1, 0.0, 0.04], [0.13, 0.06, 0.06])]
+    return robot, planner.plan_spline(q0, poses).trajectory
+
+
+@settings(max_examples=20, deadline=None)
+@given(fraction=st.floats(0.05, 0.9), wait=st.floats(0.0, 0.3),
+       late=st.lists(st.floats(0.0, 0.004), min_size=4, max_size=4))
+# Found by a random search: the elbow reached 1.0295 times its limit at 0.75 of the motion
+# (a finite difference of qd over one period), when the ramps bounded q'' x + qd r' with
+# the accelerations the spline interpolates between its samples, not with the slope of
+# the velocities it gives there. The ROS hold test failed once on such a case.
+@example(fraction=0.7512330388728657, wait=0.06884139886720511,
+         late=[0.0012910700373172373, 0.0020529285310290006, 0.00325946036505009,
+               0.0030617630673123656])
+def test_two_holds_on_a_ur5_spline_keep_the_setpoints_within_the_limits(fraction, wait, late):
+    # Hold and resume twice at times off the tick grid, as a user's requests arrive.
+    robot, traj = _ur5_spline()
+    q0 = traj.sample(0.0)[0]
+    ex = MotionExecutor(q0, robot.max_velocity, robot.max_acceleration, lower=robot.lower,
+                        upper=robot.upper)
+    ex.submit(Motion(traj, 'spline', 'spline'), 0.0)
+    actions, t = [], 0.0
+    for k in range(2):
+        t += fraction * traj.duration / 2 + late[2 * k]
+        actions.append((t, 'hold'))
+        t += wait + late[2 * k + 1]
+        actions.append((t, 'resume'))
+    rate, ticks = 250.0, []
+    t_end = t + traj.duration + 1.0
+    for k in range(int(t_end * rate) + 1):
+        t = k / rate
+        while actions and actions[0][0] <= t:
+            when, what = actions.pop(0)
+            getattr(ex, what)(when)
+        ticks.append(ex.tick(t))
+    _, q, qd, qdd = _stack(ticks)
+    assert np.all(np.abs(qd) <= robot.max_velocity * (1 + 1e-9))
+    assert np.all(np.abs(qdd) <= robot.max_acceleration * (1 + 1e-9))
+    # What a controller differentiating the setpoints sees (the ROS test's check).
+    implied = np.abs(np.diff(qd, axis=0)) * rate / robot.max_acceleration
+    assert implied.max() <= 1.0, np.unravel_index(implied.argmax(), implied.shape)
+    np.testing.assert_allclose(q[-1], traj.sample(traj.duration)[0], atol=1e-12)
+    assert _kinds(ex.pop_events()) == ['started', 'held', 'resumed', 'held', 'resumed',
+                                       'finished']
 
 
 def test_hold_stands_still_inactive_and_queued_motions_wait():
