@@ -461,7 +461,7 @@ def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margi
         # The acceleration q'' x + qd r' at both ends of the step, with the trajectory's
         # q'' there and with the slope of its qd over the step. The slope is what the
         # velocities it gives differentiate to: between the knots of a sampled trajectory
-        # that is not the accelerations it interpolates (see hermite_curvature).
+        # that is not the accelerations it interpolates (see SampledJointTrajectory).
         chord = [(v - u) / h for u, v in zip(qd_a, qd_b)]
         e_b = [sigma * v for v in qd_b]
         constraints = [([a * x for a in qdd_a], e_a),
