@@ -287,14 +287,20 @@ def test_samples_that_are_not_the_trajectorys_own_are_not_used(which):
         ex.check(Motion(fast, 'fast', samples=calm))
 
 
-def test_a_plans_motion_carries_its_samples():
-    robot = RobotModel.load('ur5')
+@functools.lru_cache(maxsize=1)
+def _ur5_planner():
+    """A UR5 planner at 250 Hz: ``(robot, planner, home, TCP pose at home)``."""
     from cp_ptp_planner.core.planner import Planner
     from cp_ptp_planner.core.settings import PlannerSettings
+    robot = RobotModel.load('ur5')
     planner = Planner(robot, PlannerSettings().with_changes({'robot': 'ur5',
                                                              'sampling_rate': 250}))
     q0 = np.asarray(robot.home, dtype=float)
-    start = robot.fk(q0)
+    return robot, planner, q0, robot.fk(q0)
+
+
+def test_a_plans_motion_carries_its_samples():
+    robot, planner, q0, start = _ur5_planner()
     plan = planner.plan_lin(q0, pin.SE3(start.rotation, start.translation + [0, 0.1, 0]))
     motion = Motion.from_plan(plan, '7')
     assert motion.request_id == '7' and motion.kind == 'lin' and motion.info == plan.info
@@ -528,13 +534,7 @@ def test_hold_then_resume_reaches_the_goal_on_the_path(when, pause, early):
 @functools.lru_cache(maxsize=1)
 def _ur5_spline():
     """The UR5 spline of the ROS hold tests, planned at 250 Hz: ``(robot, trajectory)``."""
-    from cp_ptp_planner.core.planner import Planner
-    from cp_ptp_planner.core.settings import PlannerSettings
-    robot = RobotModel.load('ur5')
-    planner = Planner(robot, PlannerSettings().with_changes({'robot': 'ur5',
-                                                             'sampling_rate': 250}))
-    q0 = np.asarray(robot.home, dtype=float)
-    start = robot.fk(q0)
+    robot, planner, q0, start = _ur5_planner()
     poses = [pin.SE3(start.rotation, start.translation + np.array(d))
              for d in ([0.05, 0.04, 0.0], [0.1, 0.0, 0.04], [0.13, 0.06, 0.06])]
     return robot, planner.plan_spline(q0, poses).trajectory
