@@ -558,20 +558,14 @@ def test_two_holds_on_a_ur5_spline_keep_the_setpoints_within_the_limits(fraction
                         upper=robot.upper)
     ex.submit(Motion(traj, 'spline', 'spline'), 0.0)
     actions, t = [], 0.0
-    for k in range(2):
+    for k in range(2):      # each call at its own time, before the tick that follows it
         t += fraction * traj.duration / 2 + late[2 * k]
-        actions.append((t, 'hold'))
+        actions.append((t, lambda _, when=t: ex.hold(when)))
         t += wait + late[2 * k + 1]
-        actions.append((t, 'resume'))
-    rate, ticks = 250.0, []
-    t_end = t + traj.duration + 1.0
-    for k in range(int(t_end * rate) + 1):
-        t = k / rate
-        while actions and actions[0][0] <= t:
-            when, what = actions.pop(0)
-            getattr(ex, what)(when)
-        ticks.append(ex.tick(t))
-    _, q, qd, qdd = _stack(ticks)
+        actions.append((t, lambda _, when=t: ex.resume(when)))
+    rate = 250.0
+    _, q, qd, qdd = _stack(_run(ex, 0.0, t + traj.duration + 1.0, rate=rate,
+                                actions=actions))
     assert np.all(np.abs(qd) <= robot.max_velocity * (1 + 1e-9))
     assert np.all(np.abs(qdd) <= robot.max_acceleration * (1 + 1e-9))
     # What a controller differentiating the setpoints sees (the ROS test's check).

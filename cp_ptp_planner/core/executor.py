@@ -458,25 +458,24 @@ def compute_warp(trajectory, tau_begin, r_begin, target, max_acceleration, margi
             reached_end = True
             break
         e_a = [sigma * v for v in qd_a]
-        # The acceleration q'' x + qd r' at both ends of the step, with the trajectory's
-        # q'' there and with the slope of its qd over the step. The slope is what the
-        # velocities it gives differentiate to: between the knots of a sampled trajectory
-        # that is not the accelerations it interpolates (see SampledJointTrajectory).
+        # The acceleration q'' x + qd r' at both ends of the step, with two values of q'':
+        # the trajectory's own at each end, and the slope of its qd over the step. The
+        # slope is what the velocities it gives differentiate to; between the knots of a
+        # sampled trajectory that is not the accelerations it interpolates (see
+        # SampledJointTrajectory).
         chord = [(v - u) / h for u, v in zip(qd_a, qd_b)]
-        e_b = [sigma * v for v in qd_b]
-        constraints = [([a * x for a in qdd_a], e_a),
-                       ([a * x for a in qdd_b],
-                        [sigma * (2.0 * a * h + v) for a, v in zip(qdd_b, qd_b)]),
-                       ([a * x for a in chord], e_a),
-                       ([a * x for a in chord],
-                        [sigma * (2.0 * a * h + v) for a, v in zip(chord, qd_b)])]
+        curvatures = ((qdd_a, qdd_b), (chord, chord))
+        starts = [([a * x for a in at_a], e_a) for at_a, _ in curvatures]
+        constraints = starts + [
+            ([a * x for a in at_b], [sigma * (2.0 * a * h + v) for a, v in zip(at_b, qd_b)])
+            for _, at_b in curvatures]
         d = _largest_rate(constraints, limits)
         x_next = x + 2.0 * sigma * d * h
         if crossed(x_next):
             # r reaches its target inside this step: check the end of the ramp (x = target).
-            end = [constraints[0], constraints[2],
-                   ([a * x_target for a in qdd_b], e_b), ([a * x_target for a in qdd_a], e_a),
-                   ([a * x_target for a in chord], e_b), ([a * x_target for a in chord], e_a)]
+            e_b = [sigma * v for v in qd_b]
+            end = starts + [([a * x_target for a in at], e) for pair in curvatures
+                            for at, e in zip(pair, (e_a, e_b))]
             d = min(d, _largest_rate(end, limits))
             x_next = x + 2.0 * sigma * d * h
         if d > 0.0 and crossed(x_next):
