@@ -317,6 +317,9 @@ def retained_state(server):
                 for name, value in vars(obj).items() if isinstance(value, sized)}
 
 
+SLOW = 4.0   # s: arrival time of the motions _stop_and_replace interrupts
+
+
 def _stop_and_replace(rig):
     """A motion stopped with one queued behind it (dropped), then one replaced by another.
 
@@ -328,7 +331,10 @@ def _stop_and_replace(rig):
     def away(offset):
         return np.clip(q0 + offset, robot.lower + 0.01, robot.upper - 0.01)
     far = np.array([1.2, -0.8, 1.0, 0.9, -1.1, 1.3])
-    first = rig.ptp(away(far))['request_id']
+    # The stopped and the replaced motion arrive in 4 s (stretched, with a cruise): a stop
+    # in the last braking phase of a PTP would finish at its goal, so the stop or the
+    # replacing request must land well before that whatever the machine's latency.
+    first = rig.ptp(away(far), times=[SLOW])['request_id']
     queued = rig.ptp(away(-far))['request_id']
     rig.wait_event(first, 'started')
     assert rig.stop().success
@@ -339,7 +345,7 @@ def _stop_and_replace(rig):
     rig.set_mode('replace')
     try:
         q0 = rig.fresh_q()
-        replaced = rig.ptp(away(-far))['request_id']
+        replaced = rig.ptp(away(-far), times=[SLOW])['request_id']
         rig.wait_event(replaced, 'started')
         replacing = rig.ptp(away(0.5 * far))
         assert replacing['event'] == 'accepted', replacing
