@@ -343,7 +343,11 @@ def _stream_scheduling(server_pid):
 
 
 def _load_trace(path):
-    """Load the rows of a streaming process's trace (stamp, begin, end; ns), or ``None``."""
+    """Load the rows of a streaming process's trace, or ``None``.
+
+    Per published setpoint: stamp, begin and end of its ``publish()``, its step's wake-up
+    and the stamp that step slept to (ns; ``PublishTrace``).
+    """
     try:
         return np.load(path)
     except OSError:
@@ -404,7 +408,7 @@ def _delivery_stats(rows, setpoints):
     columns. Its "missed / periods" are the published setpoints the recorder did not get,
     of those published while it recorded.
 
-    :param rows: the trace rows (stamp, begin, end; ns).
+    :param rows: the trace rows (stamp, begin, end of ``publish()``, ...; ns).
     :param setpoints: the recorder's ``(monotonic s, DDS receive s, stamp ns)`` tuples.
     """
     if rows is None or len(rows) == 0 or not setpoints:

@@ -9,9 +9,12 @@ windows), this prints:
 - the streaming process's own side: how late it began publishing after each grid time
   (wake-up and slot read) and how long ``publish()`` took (p50, p99, p99.9, max, and the
   calls over 0.5 and 1 ms), and the grid points it skipped inside a motion with where they
-  were (grid points since the motion's first setpoint) and what was before them: a
-  ``publish()`` longer than 3/4 period, a late wake-up, or neither (the slot was not
-  written when the process read it);
+  were (grid points since the motion's first setpoint) and why: slept through, after a
+  ``publish()`` that returned more than 3/4 period after the first of them or a wake-up
+  that late, or read before its slot was written. The trace's wake-up times tell which
+  (``PublishTrace``); a trace saved without them (3 columns) is judged by the publish
+  times alone, where a wake-up 0.75-1.25 periods late looks like an unwritten slot (the
+  process publishes the next grid point on time or early);
 - the recorder's side, per kind of motion (PTP, LIN, PTP while a LIN is planned): the
   ``top`` longest period errors, each split into the change of the ``publish()`` return
   times (the process's part) and the change of the delivery time (DDS receive minus the
@@ -47,7 +50,10 @@ def inside_motions(stamps, spans):
 
 
 def publish_side(rows, period_ns, spans=None):
-    """Lines about the streaming process's trace ``rows`` (stamp, begin, end; ns).
+    """Lines about the streaming process's trace ``rows``.
+
+    Per published setpoint (ns): stamp, begin and end of ``publish()``; in a trace with 5
+    columns also the wake-up of the step that published it and the stamp it slept to.
 
     ``spans``: the motions (see :func:`inside_motions`); without them (a file saved before
     they were), a gap of up to 4 grid points counts as inside a motion.
@@ -67,15 +73,41 @@ def publish_side(rows, period_ns, spans=None):
     for i in range(1, len(rows)):
         position[i] = position[i - 1] + steps[i - 1] if inside[i - 1] else 0
     for i in np.where(inside & (steps > 1))[0]:
-        if took[i] * 1e6 > 0.75 * period_ns:
+        if rows.shape[1] >= 5:
+            before = _skip_cause(rows, i, period_ns)
+        elif took[i] * 1e6 > 0.75 * period_ns:
             before = f'a publish() of {took[i]:.3f} ms'
         elif late[i + 1] * 1e6 > 0.25 * period_ns:
             before = f'a wake-up {late[i + 1]:.3f} ms late'
         else:
-            before = 'neither a long publish() nor a late wake-up: the slot was not written'
+            before = ('neither a long publish() nor a wake-up over 1.25 periods late: the slot '
+                      'was not written, or the wake-up was 0.75-1.25 periods late (a trace '
+                      'without wake-up times)')
         lines.append(f'  skipped {steps[i] - 1} grid point(s) after grid point {position[i]} '
                      f'of a motion: {before}')
     return lines
+
+
+def _skip_cause(rows, i, period_ns):
+    """Why the grid points between trace rows ``i`` and ``i + 1`` were skipped (5 columns).
+
+    The step that published row ``i + 1`` slept to the stamp in its last column and woke at
+    the time in its fourth. When it slept to the first grid point skipped, it woke too late
+    for it (more than 3/4 period: the process then goes on with the grid point due) and
+    slept through them: after a step that ended that late (row ``i``'s ``publish()``
+    returned then) or a late wake-up. When it slept to a later grid point, a step before it
+    read a skipped grid point and published nothing: that slot was not written yet.
+    """
+    first_skipped = rows[i, 0] + period_ns
+    slept_to, woke = rows[i + 1, 4], rows[i + 1, 3]
+    if slept_to > first_skipped:
+        return 'the slot was not written when the process read it'
+    late = (woke - slept_to) * 1e-6
+    ended = rows[i, 2] - slept_to
+    if ended > 0.75 * period_ns:
+        return (f'the step before ended {ended * 1e-6:.3f} ms after the first of them (its '
+                f'publish() took {(rows[i, 2] - rows[i, 1]) * 1e-6:.3f} ms)')
+    return f'a wake-up {late:.3f} ms late'
 
 
 def recorder_side(data, period_ns, top):

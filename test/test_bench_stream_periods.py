@@ -49,10 +49,44 @@ def test_the_process_side_counts_long_calls_and_names_a_skip_without_either():
     lines = stream_periods.publish_side(data['trace'], PERIOD)
     assert 'over 0.5 ms 1, over 1 ms 1 of 49' in lines[1], lines
     assert lines[2] == ('  skipped 1 grid point(s) after grid point 39 of a motion: neither '
-                        'a long publish() nor a late wake-up: the slot was not written'), lines
+                        'a long publish() nor a wake-up over 1.25 periods late: the slot was '
+                        'not written, or the wake-up was 0.75-1.25 periods late (a trace '
+                        'without wake-up times)'), lines
     data = _run(late_publish_at=39, missing=40)
     lines = stream_periods.publish_side(data['trace'], PERIOD)
     assert lines[2].endswith('of a motion: a publish() of 3.080 ms'), lines
+
+
+def _traced(steps):
+    """5-column trace rows of grid points 0..: ``steps`` ``{k: (slept to, woke, took)}``.
+
+    A step not given slept to its own grid point, woke 20 us after it and published in
+    80 us; a grid point without a row is skipped.
+    """
+    rows = []
+    for k in range(50):
+        if k in steps and steps[k] is None:
+            continue
+        slept_to, woke, took = steps.get(k, (k, k + 0.02, 0.08))
+        begin = T0 + int(round((woke + 0.01) * PERIOD))
+        rows.append((T0 + k * PERIOD, begin, begin + int(round(took * PERIOD)),
+                     T0 + int(round(woke * PERIOD)), T0 + slept_to * PERIOD))
+    return np.array(rows, dtype=np.int64)
+
+
+def test_wake_up_times_tell_a_slept_through_grid_point_from_an_unwritten_slot():
+    def skip_line(steps):
+        lines = stream_periods.publish_side(_traced(steps), PERIOD)
+        [line] = [line for line in lines if 'skipped' in line]
+        return line.split('of a motion: ')[1]
+    # The step for 40 woke 0.8 period late and went on with 41, published 0.2 period
+    # early: publish times alone would make that an unwritten slot.
+    assert skip_line({40: None, 41: (40, 40.8, 0.08)}) == 'a wake-up 0.800 ms late'
+    # 40 had a step of its own, on time, which found nothing to publish.
+    assert skip_line({40: None}) == 'the slot was not written when the process read it'
+    # 39's publish() took 3 ms: the step after it began at once, slept through 40 and 41.
+    assert skip_line({39: (39, 39.02, 3.0), 40: None, 41: None, 42: (40, 42.04, 0.08)}) == \
+        'the step before ended 2.030 ms after the first of them (its publish() took 3.000 ms)'
 
 
 def test_a_motion_sent_when_the_last_one_ended_is_no_skip_inside_a_motion():
@@ -74,7 +108,8 @@ def test_a_motion_sent_when_the_last_one_ended_is_no_skip_inside_a_motion():
     lines = stream_periods.publish_side(data['trace'], PERIOD, spans)
     assert [line for line in lines if 'skipped' in line] == [
         '  skipped 1 grid point(s) after grid point 8 of a motion: neither a long publish() '
-        'nor a late wake-up: the slot was not written'], lines
+        'nor a wake-up over 1.25 periods late: the slot was not written, or the wake-up was '
+        '0.75-1.25 periods late (a trace without wake-up times)'], lines
 
 
 def test_a_step_is_inside_a_motion_only_within_one_span():

@@ -512,11 +512,12 @@ def test_the_publish_trace_keeps_its_rows_without_growing_and_saves_them(
     trace = PublishTrace(str(tmp_path / 't.npy'), rows=3)
     rows = trace.rows
     for k in range(5):
+        trace.wake(10 * k - 5, 10 * k)
         trace.record(10 * k, 10 * k + 1, 10 * k + 2)
     assert trace.rows is rows and trace.count == 3
     trace.save()
     np.testing.assert_array_equal(np.load(tmp_path / 't.npy'),
-                                  [[0, 1, 2], [10, 11, 12], [20, 21, 22]])
+                                  [[0, 1, 2, 0, -5], [10, 11, 12, 10, 5], [20, 21, 22, 20, 15]])
     monkeypatch.delenv(TRACE_ENV, raising=False)
     assert PublishTrace.from_environment() is None
     monkeypatch.setenv(TRACE_ENV, str(tmp_path / 'run'))

@@ -220,7 +220,7 @@ def test_the_consumer_publishes_the_ring_as_bytes_or_after_a_refusal_as_messages
     def sleep(seconds):
         clock[0] += int(round(seconds * 1e9))
     consumer = SlotConsumer(ring, grid, publish, clock_ns=lambda: clock[0], sleep=sleep,
-                            out=out)
+                            out=out, on_wake=trace.wake)
     values = {k: np.array([[k, -0.0, 1e300], [5e-324, -k, 0.5], [2.0 * k, np.inf, -1.0]])
               for k in (3, 4, 6)}
     for k, v in values.items():
@@ -240,6 +240,12 @@ def test_the_consumer_publishes_the_ring_as_bytes_or_after_a_refusal_as_messages
     assert ring.published_count == 3 and ring.missed_count == 0
     np.testing.assert_array_equal(trace.rows[:3, 0], [grid.stamp_ns(k) for k in (3, 4, 6)])
     assert np.all(trace.rows[:3, 2] >= trace.rows[:3, 1])
+    # Each row has its step's wake-up and the grid point it slept to: 6 was published by
+    # the step that slept to 6 (5 had a step of its own, which published nothing), and
+    # that step woke half a period late (the clock moved 1.5 periods from 5's deadline).
+    np.testing.assert_array_equal(trace.rows[:3, 4], [grid.stamp_ns(k) for k in (3, 4, 6)])
+    np.testing.assert_array_equal(trace.rows[:3, 3] - trace.rows[:3, 4],
+                                  [0, 0, period // 2])
 
 
 @pytest.fixture

@@ -296,11 +296,15 @@ class SlotConsumer:
     :param out: ``None``, or the ``(3, n)`` array every slot published is read into
         (:meth:`SetpointRing.read`): ``publish`` then gets its rows, e.g. the arrays of a
         :class:`~cp_ptp_planner.ros.stream_process.SetpointCdrWriter`'s bytes, filled in place.
+    :param on_wake: ``None``, or ``on_wake(slept_to_ns, woke_ns)``, called at each step when
+        it woke, before it publishes: the stamp of the grid point it slept to and the clock
+        then (a :meth:`~cp_ptp_planner.ros.stream_process.PublishTrace.wake`).
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
-                 idle_wait=None, after_step=None, out=None):
+                 idle_wait=None, after_step=None, out=None, on_wake=None):
         self.ring = ring
+        self._on_wake = on_wake
         self._out = out
         self.grid = grid
         self._publish = publish
@@ -324,7 +328,10 @@ class SlotConsumer:
             self._next = grid.next_index(self._clock_ns())
         k = self._next
         sleep_until(grid.stamp_ns(k), self._clock_ns, self._sleep)
-        due = max(k, grid.due_index(self._clock_ns()))
+        woke = self._clock_ns()
+        due = max(k, grid.due_index(woke))
+        if self._on_wake is not None:
+            self._on_wake(grid.stamp_ns(k), woke)
         ring = self.ring
         slot, index = ring.read(due, self._out), due
         if slot is None and due > k:

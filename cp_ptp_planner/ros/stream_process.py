@@ -394,7 +394,8 @@ def main(argv=None):
         return _idle_wait(config['wake_fd'], parent)
 
     consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait,
-                            after_step=housekeeping.step, out=out)
+                            after_step=housekeeping.step, out=out,
+                            on_wake=trace.wake if trace is not None else None)
     housekeeping.start()
     ring.ready = True
     try:
@@ -465,11 +466,15 @@ class PublishTrace:
     """Diagnosis: when the streaming process published each setpoint (``bench/stream.py``).
 
     Set :data:`TRACE_ENV` to a path prefix and the process records, per published setpoint,
-    its grid stamp, the time its publishing began (after the wake-up and the slot read) and
-    the time ``publish()`` returned (node clock, ns), into rows allocated at start (nothing
-    is allocated per setpoint; recording stops when they are full), and writes them to
-    ``<prefix>_<pid>.npy`` (an ``(N, 3)`` int64 array) when it ends. It separates the
-    process's own timing from the delivery to a subscriber.
+    its grid stamp, the time its publishing began (after the wake-up and the slot read), the
+    time ``publish()`` returned, the time the step that published it woke up and the stamp
+    of the grid point that step slept to (node clock, ns; :meth:`wake`, from
+    :class:`~cp_ptp_planner.ros.setpoint_ring.SlotConsumer`), into rows allocated at start
+    (nothing is allocated per setpoint; recording stops when they are full), and writes
+    them to ``<prefix>_<pid>.npy`` (an ``(N, 5)`` int64 array) when it ends. It separates
+    the process's own timing from the delivery to a subscriber, and tells a grid point
+    slept through (the step that published the next one slept to it and woke too late)
+    from one whose slot was not written when a step read it (a step that published nothing).
 
     :param path: the file to write.
     :param rows: how many setpoints it can hold.
@@ -477,8 +482,9 @@ class PublishTrace:
 
     def __init__(self, path, rows=TRACE_ROWS):
         self.path = path
-        self.rows = np.zeros((int(rows), 3), dtype=np.int64)
+        self.rows = np.zeros((int(rows), 5), dtype=np.int64)
         self.count = 0
+        self._woke_ns = self._slept_to_ns = 0
 
     @classmethod
     def from_environment(cls):
@@ -486,11 +492,16 @@ class PublishTrace:
         prefix = os.environ.get(TRACE_ENV)
         return cls(f'{prefix}_{os.getpid()}.npy') if prefix else None
 
+    def wake(self, slept_to_ns, woke_ns):
+        """Note a step's wake-up: the stamp it slept to and when it woke, ns."""
+        self._slept_to_ns, self._woke_ns = slept_to_ns, woke_ns
+
     def record(self, stamp_ns, begin_ns, end_ns):
-        """One published setpoint."""
+        """One published setpoint (of the step :meth:`wake` told of last)."""
         if self.count < len(self.rows):
             row = self.rows[self.count]
             row[0], row[1], row[2] = stamp_ns, begin_ns, end_ns
+            row[3], row[4] = self._woke_ns, self._slept_to_ns
             self.count += 1
 
     def save(self):
