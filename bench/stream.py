@@ -416,7 +416,7 @@ def _delivery_stats(rows, setpoints):
     received = {stamp: dds for _, dds, stamp in setpoints}
     first, last = min(received), max(received)
     inside = rows[(rows[:, 0] >= first) & (rows[:, 0] <= last)]
-    delays = [received[int(stamp)] - end * 1e-9 for stamp, _, end in inside
+    delays = [received[int(stamp)] - end * 1e-9 for stamp, end in inside[:, [0, 2]]
               if int(stamp) in received]
     return {'jitter': np.asarray(delays), 'missed': int(len(inside) - len(delays)),
             'periods': int(len(inside)), 'latency': float('nan')}

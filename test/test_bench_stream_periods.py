@@ -142,3 +142,17 @@ def test_the_benchmark_takes_the_motions_spans_from_the_status_stamps():
     # Each end reaches to just under a period after it: the setpoint at rest is the next
     # grid point.
     assert spans.tolist() == [[T0, T0 + 21 * PERIOD - 1], [T0 + 22 * PERIOD, T0 + 31 * PERIOD - 1]]
+
+
+def test_bench_stream_reads_traces_of_five_columns():
+    # bench/stream.py's own stats of a saved trace: per setpoint the delivery (DDS receive
+    # minus the return of publish()), and the process's skips inside the motion.
+    import stream
+    rows = _traced({40: None})
+    setpoints = [(0.0, (int(end) + 200_000) * 1e-9, int(stamp)) for stamp, _, end, _, _ in rows]
+    delivery = stream._delivery_stats(rows, setpoints)
+    assert delivery['missed'] == 0 and delivery['periods'] == 49
+    np.testing.assert_allclose(delivery['jitter'], 200e-6, atol=1e-6)   # s near 1.7e9
+    spans = np.array([[T0, T0 + 49 * PERIOD]])
+    stats = stream._trace_stats(rows, 1000.0, spans)
+    assert stats['missed'] == 1 and stats['periods'] == 49
