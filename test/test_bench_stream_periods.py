@@ -58,7 +58,7 @@ def test_the_process_side_counts_long_calls_and_names_a_skip_without_either():
 
 
 def _traced(steps):
-    """5-column trace rows of grid points 0..: ``steps`` ``{k: (slept to, woke, took)}``.
+    """5-column trace rows of grid points 0 to 49; ``steps``: ``{k: (slept to, woke, took)}``.
 
     A step not given slept to its own grid point, woke 20 us after it and published in
     80 us; a grid point without a row is skipped.
