@@ -77,7 +77,10 @@ those of the jitter), and the published setpoints the recorder never got.
 ``--save DIR`` keeps, per server run, the streaming process's trace, the recorder's
 setpoints (monotonic and DDS receive times, stamps), the motions' windows and their
 node-clock spans in ``DIR/<rate>hz_<repeat>_<readers>.npz``, to take single long periods
-apart afterwards (wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Each
+apart afterwards (wake-up, ``publish()`` or delivery: ``bench/stream_periods.py``). Under
+the table, the grid points the streaming process skipped inside motions in each rate's
+quietest repeat, per cause (a late wake-up, a step that ended late, a slot not written
+when read; ``stream_periods.skip_counts``). Each
 repeat's header line says how long its parts took and the share of CPU time stolen in
 each (``/proc/stat`` counts it in 10 ms ticks: one tick is 0.1 % of a 5 s part on two
 CPUs).
@@ -110,7 +113,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from stream_periods import inside_motions  # bench/, this script's folder
+from stream_periods import inside_motions, skip_counts  # bench/, this script's folder
 from trajectory_msgs.msg import JointTrajectory
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -397,7 +400,8 @@ def _trace_stats(rows, rate, spans):
     consecutive = steps == 1
     jitter = np.abs(np.diff(rows[:, 2])[consecutive] - period_ns) * 1e-9
     return {'jitter': jitter, 'missed': int(np.sum(steps[inside] - 1)),
-            'periods': int(np.sum(steps[inside])), 'latency': float('nan')}
+            'periods': int(np.sum(steps[inside])), 'latency': float('nan'),
+            'causes': skip_counts(rows, period_ns, spans)}
 
 
 def _delivery_stats(rows, setpoints):
@@ -585,6 +589,15 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
                      rate=rate)
         trace_dir.cleanup()
     return results, rejected
+
+
+def _skip_words(readers, counts):
+    """One line's part: the streaming process's skipped grid points of a run, by cause."""
+    if counts is None:
+        return f'{readers}: no wake-up times in the trace'
+    return (f'{readers} {sum(counts.values())} ({counts["late wake-up"]} slept through after '
+            f'a late wake-up, {counts["late step"]} after a step that ended late, '
+            f'{counts["not written"]} not written when read)')
 
 
 def _children(pid):
@@ -821,7 +834,7 @@ def main(argv=None):
     lines = ['| rate (load, stolen) | stream | jitter p50 [ms] | p99 [ms] | max [ms] '
              '| missed / periods | request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
-    idle = []
+    idle, skips = [], []
     status = 0
     for rate in args.rates:
         runs = []
@@ -900,16 +913,24 @@ def main(argv=None):
                   'hypervisor):\n'
                   + '\n'.join(rows),
                   flush=True)
-            runs.append((load, rows, results['idle_cpu'], steal))
-        load, rows, cpu, steal = min(runs, key=lambda run: (run[3], run[0]))
+            causes = [(readers, run['trace'].get('causes')) for readers, run in
+                      (('two readers', results), ('the recorder alone', alone))
+                      if run.get('trace')]
+            runs.append((load, rows, results['idle_cpu'], steal, causes))
+        load, rows, cpu, steal, causes = min(runs, key=lambda run: (run[3], run[0]))
         lines += rows
         idle.append(f'{rate} Hz ({load:.2f}, {100 * steal:.1f} % stolen): trajectory_server '
                     f'{100 * cpu["trajectory_server"]:.1f} %, arm_sim '
                     f'{100 * cpu["arm_sim"]:.1f} % of a core')
+        skips.append(f'{rate} Hz ({load:.2f}, {100 * steal:.1f} % stolen): ' + '; '.join(
+            _skip_words(readers, counts) for readers, counts in causes))
     print()
     print('\n'.join(lines))
     print('\nidle CPU, nothing moving, joint_states at 250 Hz (quietest repeat):')
     print('\n'.join(idle))
+    print('\ngrid points the streaming process skipped inside motions, by cause (quietest '
+          'repeat; bench/stream_periods.py):')
+    print('\n'.join(skips))
     print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
     return status
 

@@ -74,7 +74,7 @@ def publish_side(rows, period_ns, spans=None):
         position[i] = position[i - 1] + steps[i - 1] if inside[i - 1] else 0
     for i in np.where(inside & (steps > 1))[0]:
         if rows.shape[1] >= 5:
-            before = _skip_cause(rows, i, period_ns)
+            before = skip_cause(rows, i, period_ns)[1]
         elif took[i] * 1e6 > 0.75 * period_ns:
             before = f'a publish() of {took[i]:.3f} ms'
         elif late[i + 1] * 1e6 > 0.25 * period_ns:
@@ -88,8 +88,28 @@ def publish_side(rows, period_ns, spans=None):
     return lines
 
 
-def _skip_cause(rows, i, period_ns):
+#: The kinds of :func:`skip_cause`, in the order :func:`skip_counts` reports them.
+SKIP_KINDS = ('late wake-up', 'late step', 'not written')
+
+
+def skip_counts(rows, period_ns, spans):
+    """Grid points the process skipped inside ``spans``, per kind, ``{kind: count}``.
+
+    By :func:`skip_cause`; ``None`` for a trace without wake-up times (3 columns).
+    """
+    if rows.shape[1] < 5 or len(rows) < 2:
+        return None
+    steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
+    counts = dict.fromkeys(SKIP_KINDS, 0)
+    for i in np.where(inside_motions(rows[:, 0], spans) & (steps > 1))[0]:
+        counts[skip_cause(rows, i, period_ns)[0]] += int(steps[i] - 1)
+    return counts
+
+
+def skip_cause(rows, i, period_ns):
     """Why the grid points between trace rows ``i`` and ``i + 1`` were skipped (5 columns).
+
+    :returns: ``(kind, words)``, the kind one of :data:`SKIP_KINDS`.
 
     The step that published row ``i + 1`` slept to the stamp in its last column and woke at
     the time in its fourth. When it slept to the first grid point skipped, it woke too late
@@ -101,13 +121,14 @@ def _skip_cause(rows, i, period_ns):
     first_skipped = rows[i, 0] + period_ns
     slept_to, woke = rows[i + 1, 4], rows[i + 1, 3]
     if slept_to > first_skipped:
-        return 'the slot was not written when the process read it'
+        return 'not written', 'the slot was not written when the process read it'
     late = (woke - slept_to) * 1e-6
     ended = rows[i, 2] - slept_to
     if ended > 0.75 * period_ns:
-        return (f'the step before ended {ended * 1e-6:.3f} ms after the first of them (its '
-                f'publish() took {(rows[i, 2] - rows[i, 1]) * 1e-6:.3f} ms)')
-    return f'a wake-up {late:.3f} ms late'
+        return 'late step', (f'the step before ended {ended * 1e-6:.3f} ms after the first '
+                             f'of them (its publish() took '
+                             f'{(rows[i, 2] - rows[i, 1]) * 1e-6:.3f} ms)')
+    return 'late wake-up', f'a wake-up {late:.3f} ms late'
 
 
 def recorder_side(data, period_ns, top):
