@@ -113,7 +113,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from stream_periods import inside_motions, skip_counts  # bench/, this script's folder
+from stream_periods import skip_counts, trace_steps  # bench/, this script's folder
 from trajectory_msgs.msg import JointTrajectory
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -395,13 +395,12 @@ def _trace_stats(rows, rate, spans):
     if rows is None or len(rows) < 2:
         return None
     period_ns = int(round(1e9 / rate))
-    steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
-    inside = inside_motions(rows[:, 0], spans)
+    steps, inside = trace_steps(rows, period_ns, spans)
     consecutive = steps == 1
     jitter = np.abs(np.diff(rows[:, 2])[consecutive] - period_ns) * 1e-9
     return {'jitter': jitter, 'missed': int(np.sum(steps[inside] - 1)),
             'periods': int(np.sum(steps[inside])), 'latency': float('nan'),
-            'causes': skip_counts(rows, period_ns, spans)}
+            'causes': skip_counts(rows, period_ns, steps, inside)}
 
 
 def _delivery_stats(rows, setpoints):

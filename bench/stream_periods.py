@@ -49,14 +49,26 @@ def inside_motions(stamps, spans):
     return within[:-1] & within[1:] & (span[:-1] == span[1:])
 
 
+def trace_steps(rows, period_ns, spans=None):
+    """Grid steps between consecutive trace rows and which lie inside a motion.
+
+    :param rows: the trace rows (the stamp in the first column).
+    :param spans: the motions (see :func:`inside_motions`); ``None`` (a file saved before
+        they were): a gap of up to 4 grid points counts as inside a motion.
+    :returns: ``(steps, inside)``, both ``(N - 1,)``: periods from each row to the next (1
+        when nothing was skipped), and the mask.
+    """
+    steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
+    return steps, (steps <= 4 if spans is None else inside_motions(rows[:, 0], spans))
+
+
 def publish_side(rows, period_ns, spans=None):
     """Lines about the streaming process's trace ``rows``.
 
     Per published setpoint (ns): stamp, begin and end of ``publish()``; in a trace with 5
     columns also the wake-up of the step that published it and the stamp it slept to.
 
-    ``spans``: the motions (see :func:`inside_motions`); without them (a file saved before
-    they were), a gap of up to 4 grid points counts as inside a motion.
+    ``spans``: the motions, as :func:`trace_steps` takes them.
     """
     stamps, begin, end = rows[:, 0], rows[:, 1], rows[:, 2]
     late = (begin - stamps) * 1e-6
@@ -67,8 +79,7 @@ def publish_side(rows, period_ns, spans=None):
              f'{np.percentile(took, 99):.3f}, p99.9 {np.percentile(took, 99.9):.3f}, max '
              f'{took.max():.3f}; over 0.5 ms {int(np.sum(took > 0.5))}, over 1 ms '
              f'{int(np.sum(took > 1.0))} of {len(rows)}']
-    steps = np.round(np.diff(stamps) / period_ns).astype(int)
-    inside = steps <= 4 if spans is None else inside_motions(stamps, spans)
+    steps, inside = trace_steps(rows, period_ns, spans)
     position = np.zeros(len(rows), dtype=int)
     for i in range(1, len(rows)):
         position[i] = position[i - 1] + steps[i - 1] if inside[i - 1] else 0
@@ -92,16 +103,16 @@ def publish_side(rows, period_ns, spans=None):
 SKIP_KINDS = ('late wake-up', 'late step', 'not written')
 
 
-def skip_counts(rows, period_ns, spans):
-    """Grid points the process skipped inside ``spans``, per kind, ``{kind: count}``.
+def skip_counts(rows, period_ns, steps, inside):
+    """Grid points the process skipped inside motions, per kind, ``{kind: count}``.
 
-    By :func:`skip_cause`; ``None`` for a trace without wake-up times (3 columns).
+    By :func:`skip_cause`, for the ``steps`` and ``inside`` of :func:`trace_steps`;
+    ``None`` for a trace without wake-up times (3 columns).
     """
     if rows.shape[1] < 5 or len(rows) < 2:
         return None
-    steps = np.round(np.diff(rows[:, 0]) / period_ns).astype(int)
     counts = dict.fromkeys(SKIP_KINDS, 0)
-    for i in np.where(inside_motions(rows[:, 0], spans) & (steps > 1))[0]:
+    for i in np.where(inside & (steps > 1))[0]:
         counts[skip_cause(rows, i, period_ns)[0]] += int(steps[i] - 1)
     return counts
 

@@ -163,11 +163,14 @@ def test_the_skips_are_counted_per_cause_in_grid_points():
     rows = _traced({10: None, 11: (10, 10.9, 0.08),                    # late wake-up: 1
                     20: None, 21: None,                                # not written: 2
                     29: (29, 29.02, 2.5), 30: None, 31: None, 32: (30, 32.0, 0.08)})
-    counts = stream_periods.skip_counts(rows, PERIOD, np.array([[T0, T0 + 49 * PERIOD]]))
+    spans = np.array([[T0, T0 + 49 * PERIOD]])
+    counts = stream_periods.skip_counts(rows, PERIOD,
+                                        *stream_periods.trace_steps(rows, PERIOD, spans))
     assert counts == {'late wake-up': 1, 'late step': 2, 'not written': 2}
     assert stream._trace_stats(rows, 1000.0, np.array([[T0, T0 + 49 * PERIOD]]))['causes'] \
         == counts
     assert stream._skip_words('two readers', counts) == (
         'two readers 5 (1 slept through after a late wake-up, 2 after a step that ended '
         'late, 2 not written when read)')
-    assert stream_periods.skip_counts(rows[:, :3], PERIOD, np.zeros((0, 2))) is None
+    assert stream_periods.skip_counts(
+        rows[:, :3], PERIOD, *stream_periods.trace_steps(rows, PERIOD)) is None
