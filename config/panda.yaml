@@ -20,6 +20,7 @@ trajectory_server:
     stream_process: true        # false: stream from a thread of the server
     stream_horizon: 0.02        # s, (0, 0.1]; setpoints produced this far ahead
     stream_priority: 50         # SCHED_FIFO priority of the stream, 0..99; 0: normal
+    stream_cpu_latency: -1      # PM QoS CPU latency (us) held while streaming; -1: none
     request_priority: 0         # SCHED_FIFO priority of request planning, 0..98; < stream
     ptp:
       profile: trapezoid        # trapezoid | sine | jerk (joint_limits.max_jerk)

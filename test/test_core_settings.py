@@ -163,6 +163,19 @@ def test_request_priority_range_is_refused_with_the_reason():
     assert 'request_priority' not in LIVE_PARAMETERS
 
 
+def test_the_cpu_latency_request_is_off_by_default_and_its_range_refused_in_full_numbers():
+    assert PlannerSettings().stream_cpu_latency == -1         # opt-in: no request
+    for value in (-1, 0, 1_000_000):
+        assert PlannerSettings().with_changes(
+            {'stream_cpu_latency': value}).stream_cpu_latency == value
+    for value in (-2, 1_000_001):
+        with pytest.raises(InvalidInputError) as err:
+            PlannerSettings().with_changes({'stream_cpu_latency': value})
+        assert str(err.value) == (f'parameter stream_cpu_latency = {value} is out of range; '
+                                  'allowed: [-1, 1000000] us')
+    assert 'stream_cpu_latency' not in LIVE_PARAMETERS
+
+
 def test_with_changes_returns_a_new_object_and_keeps_the_old():
     s = PlannerSettings()
     t = s.with_changes({'ptp.velocity_scaling': 0.25})

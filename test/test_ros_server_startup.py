@@ -5,6 +5,7 @@ import os
 import pathlib
 import shlex
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -24,6 +25,7 @@ from trajectory_msgs.msg import JointTrajectory
 import yaml
 
 from cp_ptp_planner.ros import conversions
+from cp_ptp_planner.ros.setpoint_stream import CPU_LATENCY_DEVICE_ENV
 from cp_ptp_planner.ros.stream_process import writer_lock_threads
 from cp_ptp_planner.ros.trajectory_server import START_ATTEMPTS, TrajectoryServer
 from cp_ptp_planner.testing import running_nodes
@@ -391,6 +393,74 @@ def test_the_streaming_process_runs_at_stream_priority_and_says_so(priority):
             assert all(v[0] == os.SCHED_OTHER for values in threads.values()
                        for v in values), threads
         assert 'SCHED_FIFO refused' not in graph.server.output
+
+
+def _open_on(pid, path):
+    """How many file descriptors of process ``pid`` are open on ``path``."""
+    count = 0
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            count += os.readlink(f'/proc/{pid}/fd/{fd}') == path
+        except OSError:
+            pass        # closed meanwhile
+    return count
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('stream_process', [True, False])
+def test_the_cpu_latency_request_is_held_only_while_the_stream_moves(tmp_path, monkeypatch,
+                                                                      stream_process):
+    # A regular file stands in for /dev/cpu_dma_latency: who holds it open, and what was
+    # written, are what the kernel would act on.
+    device = tmp_path / 'cpu_dma_latency'
+    device.write_bytes(b'')
+    path = str(device)
+    monkeypatch.setenv(CPU_LATENCY_DEVICE_ENV, path)
+    with process_rig({'stream_cpu_latency': 0, 'sampling_rate': 500,
+                      'stream_process': stream_process}) as rig:
+        line = rig.graph.server.wait_for_line('ready:', timeout=60)
+        assert ', CPU latency request 0 us while streaming' in line, line
+        if stream_process:
+            holder = int(line.split('streaming process ', 1)[1].split()[0])
+        else:
+            assert 'streaming from a thread' in line, line
+            holder = rig.graph.server.process.pid
+        assert _open_on(holder, path) == 0          # nothing moves: no request
+        goal = rig.q() + [0.3, 0.0, -0.2, 0.0, 0.0, 0.3]
+        result = rig.ptp(goal, times=[2.0])
+        rid = values_of(result)['request_id']
+        rig.wait_event(rid, 'started')
+        assert rig.wait_for(lambda: _open_on(holder, path) == 1, 5.0)
+        assert device.read_bytes() == struct.pack('=i', 0)
+        if stream_process:                          # the streaming process's, not the server's
+            assert _open_on(rig.graph.server.process.pid, path) == 0
+        rig.wait_event(rid, 'finished')
+        # Idle again (after the last setpoint and the warm time): released.
+        assert rig.wait_for(lambda: _open_on(holder, path) == 0, 5.0)
+        rig.wait_at(goal)
+        assert 'stream_cpu_latency' not in rig.graph.server.output    # no WARN
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('stream_process', [True, False])
+def test_a_refused_cpu_latency_request_is_one_warn_with_what_would_work(tmp_path, monkeypatch,
+                                                                       stream_process):
+    missing = str(tmp_path / 'no' / 'cpu_dma_latency')
+    monkeypatch.setenv(CPU_LATENCY_DEVICE_ENV, missing)
+    with process_rig({'stream_cpu_latency': 20, 'stream_process': stream_process}) as rig:
+        line = rig.graph.server.wait_for_line('ready:', timeout=60)
+        assert 'CPU latency request' not in line, line
+        goal = rig.q() + [0.1, 0.0, 0.0, 0.0, 0.0, 0.1]
+        result = rig.ptp(goal)
+        rig.wait_event(values_of(result)['request_id'], 'finished')
+        rig.wait_at(goal)       # the stream runs without the request
+        warns = [text for text in rig.graph.server.output.splitlines()
+                 if 'stream_cpu_latency' in text]
+    assert len(warns) == 1, warns
+    assert (f'stream_cpu_latency 20: cannot open {missing} (No such file or directory); '
+            'the stream runs without a CPU latency request') in warns[0]
+    assert 'set stream_cpu_latency -1 to skip the attempt' in warns[0]
+    assert '[WARN]' in warns[0]
 
 
 # A server whose SCHED_FIFO requests are refused (os.sched_setscheduler replaced: a machine

@@ -45,7 +45,7 @@ def _consumer(ring, clock, grid):
 
 
 def test_ring_size_counts_control_words_and_slots():
-    assert ring_bytes(6, 10) == 8 * (10 + 10 * (4 + 18))
+    assert ring_bytes(6, 10) == 8 * (11 + 10 * (4 + 18))
     ring = SetpointRing(bytearray(ring_bytes(6, 10)), 6, 10, init=True)
     assert ring.values.shape == (10, 3, 6) and ring.ints.shape == (10, 4)
     assert ring.produced is None and ring.handled is None
@@ -804,3 +804,177 @@ def test_a_step_that_returns_nothing_counts_as_its_own_grid_point(monkeypatch):
     calls, last_index, errors = _batched_steps(monkeypatch, lambda k, last: None, 6)
     assert calls == [(92, 95), (93, 95), (94, 95), (95, 95), (96, 99), (97, 99)]
     assert last_index == 97 and errors == 0
+
+
+def test_the_consumer_says_when_it_becomes_active_once_per_wake_up():
+    # on_active before the first step after each idle wait (the streaming process holds
+    # its CPU latency request from there), idle_wait while nothing moves (it releases it).
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    events = []
+
+    def idle_wait():
+        events.append('idle')
+        clock.ns += PERIOD // 2             # time passes while it waits
+        if events.count('idle') <= 2:       # woken twice, each time for two setpoints
+            first = grid.next_index(clock.ns) + 1
+            ring.awake = True
+            for k in (first, first + 1):
+                ring.write(k, _q(k), _q(k), _q(k), 0)
+            ring.awake = False
+            return True
+        return False
+
+    consumer = SlotConsumer(ring, grid, lambda k, *a: events.append(k), clock_ns=clock,
+                            sleep=clock.sleep, idle_wait=idle_wait,
+                            on_active=lambda: events.append('active'))
+    consumer.run()
+    assert events == ['idle', 'active', 12, 13, 'idle', 'active', 15, 16, 'idle']
+
+
+def test_a_consumer_that_starts_warm_is_active_before_its_first_step():
+    ring = _ring()
+    grid = SetpointGrid(0, PERIOD)
+    clock = FakeClock(10 * PERIOD + 1)
+    ring.warm_until_ns = 13 * PERIOD
+    events = []
+    consumer = SlotConsumer(ring, grid, lambda k, *a: None, clock_ns=clock, sleep=clock.sleep,
+                            idle_wait=lambda: events.append('idle') and False,
+                            on_active=lambda: events.append('active'),
+                            after_step=events.append)
+    consumer.run()
+    assert events == ['active', 11, 12, 13, 'idle']
+
+
+class _Device:
+    """A stand-in for /dev/cpu_dma_latency: a regular file, and who has it open."""
+
+    def __init__(self, path):
+        import os
+        self.path = str(path)
+        open(self.path, 'wb').close()
+        self._os = os
+
+    def holders(self):
+        """File descriptors of this process open on the file."""
+        os = self._os
+        out = []
+        for fd in os.listdir('/proc/self/fd'):
+            try:
+                if os.readlink(f'/proc/self/fd/{fd}') == self.path:
+                    out.append(int(fd))
+            except OSError:
+                pass
+        return out
+
+    def value(self):
+        import struct
+        with open(self.path, 'rb') as f:
+            data = f.read()
+        return struct.unpack('=i', data)[0] if len(data) == 4 else data
+
+
+@pytest.mark.parametrize('microseconds', [0, 20, 1_000_000])
+def test_a_cpu_latency_request_writes_its_value_while_held_and_closes_on_release(
+        tmp_path, microseconds):
+    from cp_ptp_planner.ros.setpoint_stream import CpuLatencyRequest
+    device = _Device(tmp_path / 'cpu_dma_latency')
+    request = CpuLatencyRequest(microseconds, device.path)
+    assert request.wanted and request.probe() is None and device.holders() == []
+    assert device.value() == b''            # the probe opened and closed, wrote nothing
+    assert request.hold() is None and request.held and len(device.holders()) == 1
+    assert device.value() == microseconds   # a 32-bit number of microseconds
+    assert request.hold() is None and len(device.holders()) == 1    # held once
+    request.release()
+    assert not request.held and device.holders() == []
+    request.release()                       # idempotent
+    assert request.hold() is None and len(device.holders()) == 1    # again at a wake-up
+    request.release()
+
+
+def test_no_cpu_latency_request_touches_nothing(tmp_path):
+    from cp_ptp_planner.ros.setpoint_stream import CpuLatencyRequest, NO_CPU_LATENCY
+    missing = str(tmp_path / 'no' / 'device')
+    request = CpuLatencyRequest(NO_CPU_LATENCY, missing)
+    assert not request.wanted
+    assert request.probe() is None and request.hold() is None and not request.held
+    request.release()
+
+
+def test_a_refused_cpu_latency_request_is_not_tried_again_and_says_what_would_work(
+        tmp_path, monkeypatch):
+    import errno
+    import os
+    from cp_ptp_planner.ros import setpoint_stream
+    missing = str(tmp_path / 'no' / 'device')
+    request = setpoint_stream.CpuLatencyRequest(0, missing)
+    error = request.probe()
+    assert isinstance(error, FileNotFoundError) and request.error is error
+    opened = []
+    monkeypatch.setattr(os, 'open', lambda *a: opened.append(a))
+    assert request.hold() is error and not request.held and opened == []
+    line = setpoint_stream.cpu_latency_refusal(0, OSError(errno.EACCES, 'Permission denied'))
+    assert line.startswith('stream_cpu_latency 0: cannot open /dev/cpu_dma_latency '
+                           '(Permission denied); the stream runs without a CPU latency '
+                           'request')
+    assert 'run it as root' in line and 'MODE="0660"' in line
+    assert line.endswith('or set stream_cpu_latency -1 to skip the attempt')
+
+
+def test_the_device_path_comes_from_the_environment_for_tests(monkeypatch):
+    from cp_ptp_planner.ros import setpoint_stream
+    monkeypatch.delenv(setpoint_stream.CPU_LATENCY_DEVICE_ENV, raising=False)
+    assert setpoint_stream.cpu_latency_device() == '/dev/cpu_dma_latency'
+    monkeypatch.setenv(setpoint_stream.CPU_LATENCY_DEVICE_ENV, '/tmp/x')
+    assert setpoint_stream.cpu_latency_device() == '/tmp/x'
+    assert setpoint_stream.CpuLatencyRequest(0).path == '/tmp/x'
+
+
+def test_the_ring_carries_the_cpu_latency_request_and_the_server_puts_it_in_words():
+    import errno
+    from cp_ptp_planner.ros.stream_process import StreamProcess
+    process = StreamProcess(SetpointGrid(0, PERIOD), ['a', 'b', 'c'], '/joint_trajectory', 10,
+                            'x_setpoints', cpu_latency=0)
+    assert not process.cpu_latency_held and process.cpu_latency_refusal() is None
+    process.ring = _ring()
+    assert process.ring.cpu_latency == 0 and not process.cpu_latency_held
+    process.ring.cpu_latency = 1
+    assert process.cpu_latency_held and process.cpu_latency_refusal() is None
+    process.ring.cpu_latency = -errno.EACCES
+    assert not process.cpu_latency_held
+    assert process.cpu_latency_refusal().startswith(
+        'stream_cpu_latency 0: cannot open /dev/cpu_dma_latency (Permission denied)')
+
+
+def test_the_stream_thread_holds_the_cpu_latency_request_while_it_moves(tmp_path):
+    import threading
+    import time
+    from cp_ptp_planner.ros.setpoint_stream import CpuLatencyRequest, StreamThread
+    device = _Device(tmp_path / 'cpu_dma_latency')
+    request = CpuLatencyRequest(0, device.path)
+    seen, moving = [], threading.Event()
+
+    def step(k, last):
+        seen.append(request.held)
+        if len(seen) >= 5:
+            thread.sleep()
+            moving.set()
+        return k
+    thread = StreamThread(SetpointGrid(0, PERIOD), step, priority=0, cpu_latency=request)
+    thread.start()
+    try:
+        assert not request.held             # asleep: no request
+        thread.wake()
+        assert moving.wait(5.0)
+        deadline = time.monotonic() + 5.0
+        while request.held and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert seen == [True] * 5 and not request.held and device.holders() == []
+        seen.clear()
+        moving.clear()
+        thread.wake()                       # the next motion holds it again
+        assert moving.wait(5.0) and seen[0]
+    finally:
+        thread.stop()
+    assert not request.held and device.holders() == []

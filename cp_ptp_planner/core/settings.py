@@ -86,8 +86,9 @@ class ParameterSpec:
         if self.minimum is None and self.maximum is None:
             return 'any'
         low = '(' if self.open_minimum else '['
-        high = '' if self.maximum is None else f'{self.maximum:g}'
-        text = f'{low}{self.minimum:g}, {high}]' if high else f'{low}{self.minimum:g}, inf)'
+        high = '' if self.maximum is None else _number(self.maximum)
+        text = (f'{low}{_number(self.minimum)}, {high}]' if high
+                else f'{low}{_number(self.minimum)}, inf)')
         return text + (f' {self.unit}' if self.unit else '')
 
     def check(self, value):
@@ -157,7 +158,13 @@ class ParameterSpec:
         too_high = self.maximum is not None and value > self.maximum
         if too_low or too_high:
             raise InvalidInputError(
-                f'parameter {label} = {value:g} is out of range; allowed: {self.allowed()}')
+                f'parameter {label} = {_number(value)} is out of range; allowed: '
+                f'{self.allowed()}')
+
+
+def _number(value):
+    """Write a bound or a value: an integer in full (1000000), a double as ``:g`` (0.02)."""
+    return str(value) if isinstance(value, int) else f'{value:g}'
 
 
 def _spec(*args, **kwargs):
@@ -208,6 +215,16 @@ PARAMETERS = (
           'right (CAP_SYS_NICE or an rtprio limit, ulimit -r) the stream runs at normal '
           'priority and one WARN says so',
           live=False, minimum=0, maximum=99),
+    _spec('stream_cpu_latency', 'integer', -1,
+          'PM QoS CPU latency request held while the setpoint stream moves (written to '
+          '/dev/cpu_dma_latency, as cyclictest does): idle CPUs stay out of idle states '
+          'slower to wake than this; 0: they poll and never halt (measured on a virtual '
+          'machine, whose halted CPUs wake the stream late: doc/benchmarks.md). '
+          'Costs power while motions run (idle CPUs spin; on a virtual machine the host '
+          "runs them); released while nothing moves. Needs write access to the device "
+          '(root, or a udev rule for the group); refused, the stream runs without and one '
+          'WARN says so. -1 (the default): no request',
+          live=False, minimum=-1, maximum=1_000_000, unit='us'),
     _spec('request_priority', 'integer', 0,
           'SCHED_FIFO priority of the thread that plans the request topics (~/ptp, '
           "~/ptp_pose, ~/lin, ~/circ, ~/spline, ~/lin_path), so the machine's other work "
@@ -422,7 +439,7 @@ _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineS
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
         'sampling_rate', 'stream_process', 'stream_horizon', 'stream_priority',
-        'request_priority', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
+        'stream_cpu_latency', 'request_priority', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
 
@@ -484,6 +501,7 @@ class PlannerSettings(_FlatSettings):
     stream_process: bool = SPECS['stream_process'].default
     stream_horizon: float = SPECS['stream_horizon'].default
     stream_priority: int = SPECS['stream_priority'].default
+    stream_cpu_latency: int = SPECS['stream_cpu_latency'].default
     request_priority: int = SPECS['request_priority'].default
     ptp: PtpSettings = field(default_factory=PtpSettings)
     joint_max_acceleration: tuple = ()

@@ -16,8 +16,9 @@ The control words: the newest grid index produced, the newest handled by the con
 (published or counted as missed), whether the stream is awake, a consumer-ready flag, the
 counts of published and missed setpoints, the subscriptions matched by the consumer's
 publisher and when that number last changed, until when the consumer keeps its grid
-although nothing is produced (warm: a request is being planned), and the scheduling the
-consumer got (its SCHED_FIFO priority, 0, or the error number of a refusal).
+although nothing is produced (warm: a request is being planned), the scheduling the
+consumer got (its SCHED_FIFO priority, 0, or the error number of a refusal) and whether it
+may hold its CPU latency request (1, 0 when none is asked, or the error number).
 """
 
 import time
@@ -30,8 +31,8 @@ from cp_ptp_planner.ros.setpoint_stream import sleep_until
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
 (_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED,
- _MATCHED_NS, _WARM_NS, _SCHEDULING) = range(10)
-_CONTROL_WORDS = 10
+ _MATCHED_NS, _WARM_NS, _SCHEDULING, _CPU_LATENCY) = range(11)
+_CONTROL_WORDS = 11
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
 _INT_WORDS = 4
@@ -226,6 +227,15 @@ class SetpointRing:
         self.control[_SCHEDULING] = int(value)
 
     @property
+    def cpu_latency(self):
+        """The consumer's CPU latency request: 1 (may hold it), 0 (none asked), ``-errno``."""
+        return int(self.control[_CPU_LATENCY])
+
+    @cpu_latency.setter
+    def cpu_latency(self, value):
+        self.control[_CPU_LATENCY] = int(value)
+
+    @property
     def matched_since_ns(self):
         """``time.monotonic_ns()`` (one clock for every process) of the last match change."""
         return int(self.control[_MATCHED_NS])
@@ -299,12 +309,17 @@ class SlotConsumer:
     :param on_wake: ``None``, or ``on_wake(slept_to_ns, woke_ns)``, called at each step when
         it woke, before it publishes: the stamp of the grid point it slept to and the clock
         then (a :meth:`~cp_ptp_planner.ros.stream_process.PublishTrace.wake`).
+    :param on_active: ``None``, or ``on_active()``, called by :meth:`run` before the first
+        step after it was idle (or at its start): the stream is about to step its grid
+        (the streaming process then holds its CPU latency request, and releases it in
+        ``idle_wait``).
     """
 
     def __init__(self, ring, grid, publish, clock_ns=time.time_ns, sleep=time.sleep,
-                 idle_wait=None, after_step=None, out=None, on_wake=None):
+                 idle_wait=None, after_step=None, out=None, on_wake=None, on_active=None):
         self.ring = ring
         self._on_wake = on_wake
+        self._on_active = on_active
         self._out = out
         self.grid = grid
         self._publish = publish
@@ -355,8 +370,10 @@ class SlotConsumer:
 
     def run(self, stopping=lambda: False):
         """Handle grid points while awake, wait while idle, until ``stopping()``."""
+        active = False
         while not stopping():
             if self._idle():
+                active = False
                 if self._idle_wait is not None and not self._idle_wait():
                     return
                 if self._idle():
@@ -370,4 +387,8 @@ class SlotConsumer:
                     oldest = now_k - self.ring.slots + 1
                     self._next = min(now_k, max(oldest, handled + 1 if handled is not None
                                                 else oldest))
+            if not active:
+                active = True
+                if self._on_active is not None:
+                    self._on_active()
             self.step()

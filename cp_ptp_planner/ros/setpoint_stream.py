@@ -13,11 +13,16 @@ once, and publishes the setpoints) and wakes it when a motion is submitted.
   nothing moves it waits on an event and costs nothing. It asks for a 1 ns timer slack
   (the kernel's default of 50 us is a twentieth of a 1 kHz period) and, where the process
   may, a real-time scheduling priority, like ros2_control's control loop.
+- :class:`CpuLatencyRequest`: a PM QoS CPU latency request (``/dev/cpu_dma_latency``) the
+  stream holds while it moves (``stream_cpu_latency``), so idle CPUs do not halt and wake
+  its loop late.
 """
 
 import ctypes
+import errno
 import math
 import os
+import struct
 import threading
 import time
 
@@ -31,6 +36,12 @@ LATE_FRACTION = 0.75
 #: (s) after the node clock: the time the hand-over has to write its first slot before the
 #: streaming process's wake-up for it (see :func:`start_lead_ns`, :func:`read_after`).
 START_MARGIN = 0.00175
+#: The kernel's PM QoS CPU latency device (a request lives while the file is open).
+CPU_LATENCY_DEVICE = '/dev/cpu_dma_latency'
+#: Environment variable: another path for :data:`CPU_LATENCY_DEVICE` (tests; unset: it).
+CPU_LATENCY_DEVICE_ENV = 'CP_PTP_CPU_LATENCY_DEVICE'
+#: ``stream_cpu_latency`` value for "no request".
+NO_CPU_LATENCY = -1
 #: Streaming process: the producer thread steps the grid points of about this long (s)
 #: per wake-up (see :func:`producer_batch`).
 PRODUCER_BATCH_SPAN = 0.004
@@ -287,6 +298,105 @@ def request_priority_refusal(priority, error):
             'or set request_priority 0 to skip the attempt')
 
 
+def cpu_latency_device():
+    """Return the PM QoS device path: :data:`CPU_LATENCY_DEVICE_ENV`, else the kernel's."""
+    return os.environ.get(CPU_LATENCY_DEVICE_ENV) or CPU_LATENCY_DEVICE
+
+
+def cpu_latency_refusal(microseconds, error, path=CPU_LATENCY_DEVICE):
+    """One line for a person at a terminal: the CPU latency request was refused.
+
+    :param microseconds: the value asked for (``stream_cpu_latency``).
+    :param error: the ``OSError`` (or its text).
+    :param path: the device that was opened.
+    """
+    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    return (f'stream_cpu_latency {microseconds}: cannot open {path} ({reason}); the stream '
+            'runs without a CPU latency request, so idle CPUs may sleep deeply during '
+            'motions and wake its loop late (on a virtual machine by a millisecond or more). '
+            f'Give the server write access to {path} (run it as root, or a udev rule such '
+            'as KERNEL=="cpu_dma_latency", GROUP="realtime", MODE="0660" for its group) '
+            f'or set stream_cpu_latency {NO_CPU_LATENCY} to skip the attempt')
+
+
+class CpuLatencyRequest:
+    """A PM QoS CPU latency request, held while the setpoint stream moves.
+
+    The kernel keeps idle CPUs out of idle states whose wake-up takes longer than the
+    smallest latency requested through ``/dev/cpu_dma_latency`` by a process that holds the
+    file open (a 32-bit number of microseconds written to it); 0 keeps them polling. A
+    CPU in a deep idle state, or a virtual CPU the hypervisor descheduled when it halted,
+    wakes a timer late: on the virtual machine of the benchmarks by 0.75-4.6 ms, the late
+    wake-ups behind most skipped grid points at 1 kHz. The request is what ``cyclictest``
+    holds while it measures. It costs power (and, on a virtual machine, the host's CPU
+    time), so the stream holds it only while it moves: :meth:`hold` when it starts stepping,
+    :meth:`release` when it idles.
+
+    :param microseconds: the latency to request; :data:`NO_CPU_LATENCY`: none (every
+        method does nothing).
+    :param path: the device (default :func:`cpu_latency_device`).
+    """
+
+    def __init__(self, microseconds, path=None):
+        self.microseconds = int(microseconds)
+        self.path = cpu_latency_device() if path is None else path
+        self._fd = None
+        #: The ``OSError`` of the last refusal (:meth:`probe` or :meth:`hold`), else ``None``.
+        self.error = None
+
+    @property
+    def wanted(self):
+        """Tell whether a request is asked for at all."""
+        return self.microseconds >= 0
+
+    @property
+    def held(self):
+        """Tell whether the request is in force (the device is open)."""
+        return self._fd is not None
+
+    def probe(self):
+        """Open the device and close it again: ``None`` when that may be done, else the error.
+
+        Opening adds a request of the default value (no constraint) until the file is
+        closed, so a probe changes nothing. A refusal is kept in :attr:`error`, and
+        :meth:`hold` then does not try again (the process's rights stay the same).
+        """
+        if not self.wanted:
+            return None
+        try:
+            os.close(os.open(self.path, os.O_WRONLY))
+        except OSError as err:
+            self.error = err
+        return self.error
+
+    def hold(self):
+        """Put the request in force (idempotent); ``None`` when it is, else the error."""
+        if not self.wanted or self._fd is not None:
+            return None
+        if self.error is not None:
+            return self.error
+        try:
+            fd = os.open(self.path, os.O_WRONLY)
+        except OSError as err:
+            self.error = err
+            return err
+        try:
+            if os.write(fd, struct.pack('=i', self.microseconds)) != 4:
+                raise OSError(errno.EIO, 'the device took less than the 4 bytes written')
+        except OSError as err:
+            os.close(fd)
+            self.error = err
+            return err
+        self._fd = fd
+        return None
+
+    def release(self):
+        """End the request (idempotent): the device is closed."""
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)
+
+
 def set_realtime(priority, thread_id=0):
     """Ask for ``SCHED_FIFO`` at ``priority`` for one thread (0: the calling one).
 
@@ -344,14 +454,19 @@ class StreamThread:
     :param batch: grid points per wake-up (a producer with ``catch_up_ns``: see
         :func:`producer_batch`): the thread sleeps until the last of them is due and steps
         them, until ``step`` puts the stream to sleep.
+    :param cpu_latency: ``None``, or a :class:`CpuLatencyRequest` held from the first grid
+        point of each wake-up until the stream sleeps again (the thread that publishes
+        itself; a streaming process holds its own).
     :raises ValueError: ``batch`` below 1, or above 1 without a ``catch_up_ns`` longer than
         ``batch - 1`` periods (a thread that publishes itself steps each grid point at its
         own deadline).
     """
 
     def __init__(self, grid, step, clock_ns=time.time_ns, name='setpoint-stream',
-                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1):
+                 on_error=None, priority=STREAM_PRIORITY, catch_up_ns=0, batch=1,
+                 cpu_latency=None):
         self.grid = grid
+        self._cpu_latency = cpu_latency
         self._catch_up_ns = int(catch_up_ns)
         self._batch = int(batch)
         if self._batch < 1 or (self._batch > 1 and (self._batch - 1) * grid.period_ns
@@ -408,11 +523,21 @@ class StreamThread:
         self.realtime_error = _prepare_thread(self._priority)
         self.realtime = bool(self._priority) and self.realtime_error is None
         self._started.set()
+        try:
+            self._loop()
+        finally:
+            if self._cpu_latency is not None:
+                self._cpu_latency.release()
+
+    def _loop(self):
         grid = self.grid
+        latency = self._cpu_latency
         running = False
         while not self._stopping.is_set():
             if not self._awake.is_set():
                 running = False
+                if latency is not None:
+                    latency.release()
                 self._awake.wait(0.5)
                 continue
             if running:
@@ -424,6 +549,8 @@ class StreamThread:
                 if self._last_k is not None:
                     k = max(k, self._last_k + 1)
                 running = True
+                if latency is not None:
+                    latency.hold()
             last = k + self._batch - 1
             if not sleep_until(grid.stamp_ns(last), self._clock_ns,
                                interrupted=self._stopping.is_set) or self._stopping.is_set():

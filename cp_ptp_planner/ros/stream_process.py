@@ -10,7 +10,9 @@ comes from the environment). It sleeps to the absolute deadline of each grid poi
 1 ns timer slack and, where allowed, SCHED_FIFO at ``stream_priority`` (the middleware
 threads that take its publisher's lock one below: :func:`writer_lock_threads`), and
 publishes the slot of that grid point with its grid stamp: no planning, and no GIL shared
-with the server. While nothing moves it blocks on a pipe and costs nothing; it dies with the server
+with the server. With ``stream_cpu_latency`` it holds a PM QoS CPU latency request while
+it steps its grid (:class:`~cp_ptp_planner.ros.setpoint_stream.CpuLatencyRequest`). While
+nothing moves it blocks on a pipe and costs nothing; it dies with the server
 (``PR_SET_PDEATHSIG``, and the pipe's end of file).
 
 :class:`StreamProcess` is the server's handle; :func:`main` is the process
@@ -33,7 +35,8 @@ import numpy as np
 
 from cp_ptp_planner.ros.setpoint_ring import ring_bytes, SetpointRing, SlotConsumer
 from cp_ptp_planner.ros.setpoint_stream import (
-    _prepare_thread, realtime_refusal, set_realtime, SetpointGrid, STREAM_PRIORITY)
+    _prepare_thread, cpu_latency_device, cpu_latency_refusal, CpuLatencyRequest,
+    NO_CPU_LATENCY, realtime_refusal, set_realtime, SetpointGrid, STREAM_PRIORITY)
 
 #: ``prctl`` option: signal to this process when its parent dies.
 _PR_SET_PDEATHSIG = 1
@@ -71,16 +74,21 @@ class StreamProcess:
     :param ready_timeout: how long (s) :meth:`start` waits for the publisher.
     :param priority: SCHED_FIFO priority of the process (``stream_priority``; 0: normal
         scheduling).
+    :param cpu_latency: the CPU latency request (microseconds) the process holds while it
+        steps its grid (``stream_cpu_latency``;
+        :data:`~cp_ptp_planner.ros.setpoint_stream.NO_CPU_LATENCY`: none).
     """
 
     def __init__(self, grid, joint_names, topic, depth, node_name, namespace='/',
-                 slots=4096, ready_timeout=20.0, priority=STREAM_PRIORITY):
+                 slots=4096, ready_timeout=20.0, priority=STREAM_PRIORITY,
+                 cpu_latency=NO_CPU_LATENCY):
         self.grid = grid
         self._config = {'joint_names': list(joint_names), 'topic': topic, 'depth': int(depth),
                         'node_name': node_name, 'namespace': namespace or '/',
                         't0_ns': grid.t0_ns, 'period_ns': grid.period_ns,
                         'slots': int(slots), 'parent': os.getpid(),
-                        'priority': int(priority)}
+                        'priority': int(priority), 'cpu_latency': int(cpu_latency),
+                        'cpu_latency_device': cpu_latency_device()}
         self._ready_timeout = ready_timeout
         self.ring = None
         self.process = None
@@ -139,6 +147,20 @@ class StreamProcess:
             return None
         return realtime_refusal(self._config['priority'],
                                 OSError(-value, os.strerror(-value)))
+
+    @property
+    def cpu_latency_held(self):
+        """Tell whether the process holds its CPU latency request while it streams."""
+        return self.ring is not None and self.ring.cpu_latency > 0
+
+    def cpu_latency_refusal(self):
+        """Return the line to log when the CPU latency request was refused, else ``None``."""
+        value = self.ring.cpu_latency if self.ring is not None else 0
+        if value >= 0:
+            return None
+        return cpu_latency_refusal(self._config['cpu_latency'],
+                                   OSError(-value, os.strerror(-value)),
+                                   self._config['cpu_latency_device'])
 
     @property
     def pid(self):
@@ -386,21 +408,37 @@ def main(argv=None):
         lock_takers = WriterLockPriority(priority - 1)
         lock_takers.refresh()
     ring.scheduling = -(refused.errno or 1) if refused is not None else priority
+    latency = CpuLatencyRequest(config.get('cpu_latency', NO_CPU_LATENCY),
+                                config.get('cpu_latency_device') or None)
+    denied = latency.probe()
+    ring.cpu_latency = (-(denied.errno or 1) if denied is not None
+                        else 1 if latency.wanted else 0)
     housekeeping = Housekeeping(grid.period, refresh_matched,
                                 refresh_threads=lock_takers.refresh if lock_takers else None)
+    hold_failed = []
+
+    def hold_latency():
+        error = latency.hold()
+        if error is not None and denied is None and not hold_failed:
+            hold_failed.append(error)     # granted at start, refused now: said once
+            node.get_logger().warning(cpu_latency_refusal(latency.microseconds, error,
+                                                          latency.path))
 
     def idle_wait():
+        latency.release()
         housekeeping.idle()
         return _idle_wait(config['wake_fd'], parent)
 
     consumer = SlotConsumer(ring, grid, publish, idle_wait=idle_wait,
                             after_step=housekeeping.step, out=out,
-                            on_wake=trace.wake if trace is not None else None)
+                            on_wake=trace.wake if trace is not None else None,
+                            on_active=hold_latency if latency.wanted else None)
     housekeeping.start()
     ring.ready = True
     try:
         consumer.run(stopping=lambda: os.getppid() != parent)
     finally:
+        latency.release()
         if trace is not None:
             trace.save()
         gc.enable()

@@ -90,7 +90,7 @@ from cp_ptp_planner.ros.node_main import (RaisedLog, run_node, SubscriptionDispa
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    MissedPeriods, producer_batch, producer_timing, read_after, realtime_refusal,
+    cpu_latency_refusal, CpuLatencyRequest, MissedPeriods, producer_batch, producer_timing, read_after, realtime_refusal,
     request_priority_refusal, SetpointGrid, start_lead_ns, StreamThread)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
@@ -311,6 +311,7 @@ class TrajectoryServer(Node):
             self._executor = self._new_executor(self.planner.home())
         self._stream_on = False
         self._status_queue = self._stream = self._stream_thread = None
+        self._cpu_latency = None
         self._request_thread = None
         #: The streaming process (``None``: the stream thread publishes itself).
         self.stream_process = None
@@ -326,6 +327,11 @@ class TrajectoryServer(Node):
         self._raised = RaisedLog(self.get_logger())     # the threads' errors, 1 s apart
         try:
             self._start_stream_process(settings)
+            # Streaming from a thread: it holds the CPU latency request (the streaming
+            # process holds its own).
+            if self.stream_process is None and settings.stream_cpu_latency >= 0:
+                self._cpu_latency = CpuLatencyRequest(settings.stream_cpu_latency)
+                self._cpu_latency.probe()
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
                                              on_error=self._status_failed)
             # The producer: a horizon ahead, half a period after the streaming process.
@@ -334,7 +340,8 @@ class TrajectoryServer(Node):
                 self.grid, self._stream_step, clock_ns=lambda: self._clock_ns() + ahead_ns,
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=catch_up_ns, priority=settings.stream_priority,
-                batch=producer_batch(self._lead_ns, self.period_ns)).start()
+                batch=producer_batch(self._lead_ns, self.period_ns),
+                cpu_latency=self._cpu_latency).start()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
@@ -345,6 +352,7 @@ class TrajectoryServer(Node):
                 name=f'{self.get_name()}_requests', on_error=self._dispatch_raised,
                 priority=settings.request_scheduling_priority).start()
             self._warn_realtime_refused()
+            self._warn_cpu_latency_refused()
             self.get_logger().info(
                 f'ready: {self.robot.name} ({len(self.joint_names)} joints '
                 f'{", ".join(self.joint_names)}), base {self.base_frame}, tip '
@@ -354,6 +362,7 @@ class TrajectoryServer(Node):
                    f'its producer thread ({self._stream_scheduling()})'
                    if self.stream_process is not None
                    else f', streaming from a thread ({self._stream_scheduling()})')
+                + self._cpu_latency_words()
                 + f', requests planned at {self._request_scheduling()}'
                 + f', on_new_request {settings.on_new_request}, '
                 + ('waiting for joint_states' if self._executor is None
@@ -1428,6 +1437,28 @@ class TrajectoryServer(Node):
             self.get_logger().warning(refused)
         return refused
 
+    def _cpu_latency_words(self):
+        """The ready line's words on the CPU latency request ('' when none is held)."""
+        process = self.stream_process
+        held = (process.cpu_latency_held if process is not None
+                else self._cpu_latency is not None and self._cpu_latency.error is None)
+        return (f', CPU latency request {self.settings.stream_cpu_latency} us while streaming'
+                if held else '')
+
+    def _warn_cpu_latency_refused(self):
+        """One WARN when the CPU latency request (``stream_cpu_latency``) was refused."""
+        process = self.stream_process
+        if process is not None:
+            refused = process.cpu_latency_refusal()
+        elif self._cpu_latency is not None and self._cpu_latency.error is not None:
+            refused = cpu_latency_refusal(self.settings.stream_cpu_latency,
+                                          self._cpu_latency.error, self._cpu_latency.path)
+        else:
+            refused = None
+        if refused is not None:
+            self.get_logger().warning(refused)
+        return refused
+
     def _stop_threads(self):
         """End the threads (requests, stream, status, ``joint_states``) and the process."""
         for thread in (self._request_thread, self._stream, self._status_queue,
@@ -1451,7 +1482,8 @@ class TrajectoryServer(Node):
         process = StreamProcess(
             self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
             self._setpoint_depth, f'{self.get_name()}_setpoints', self.get_namespace(),
-            slots=max(256, 8 * lead_periods), priority=settings.stream_priority)
+            slots=max(256, 8 * lead_periods), priority=settings.stream_priority,
+            cpu_latency=settings.stream_cpu_latency)
         try:
             process.start()
         except StreamProcessError as err:
