@@ -1,7 +1,7 @@
 """Setpoint stream: period jitter, missed periods and request latency of trajectory_server.
 
 Usage: ``python bench/stream.py [--quick] [--rates 250 500 1000] [--motions N]
-[--repeats R] [--stream-priority P] [--save DIR]``.
+[--repeats R] [--stream-priority P] [--cpu-latency US] [--save DIR]``.
 
 Per sampling rate, ``trajectory_server`` and ``arm_sim`` run as two separate processes
 (``.venv/bin/trajectory_server``, ``.venv/bin/arm_sim``; DDS on loopback, a ROS domain and
@@ -85,6 +85,12 @@ repeat's header line says how long its parts took and the share of CPU time stol
 each (``/proc/stat`` counts it in 10 ms ticks: one tick is 0.1 % of a 5 s part on two
 CPUs).
 
+``--cpu-latency US`` runs the server with ``stream_cpu_latency`` US (a PM QoS CPU latency
+request its streaming process holds while it moves) and holds the same request itself
+while the peers and floors run, so every row of a repeat sees idle CPUs kept out of the
+same idle states; without it (-1, the default) nothing is requested. It needs write access
+to ``/dev/cpu_dma_latency``: refused, the run ends before it starts, with the reason.
+
 Timings are noisy on a shared 2-core machine; read the server rows against the peer and
 floor rows of the same rate.
 """
@@ -124,6 +130,8 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))   # not the 
 
 from cp_ptp_planner.core.kinematics import RobotModel  # noqa: E402
 from cp_ptp_planner.ros import conversions  # noqa: E402
+from cp_ptp_planner.ros.setpoint_stream import (  # noqa: E402
+    cpu_latency_refusal, CpuLatencyRequest, NO_CPU_LATENCY)
 from cp_ptp_planner.ros.trajectory_server import RESYNC_SETTLE_TIME  # noqa: E402
 
 BIN = pathlib.Path(sys.executable).parent
@@ -443,7 +451,8 @@ def _first_setpoint(probe, t_req, t_end, names):
     return np.array([by_name[name] for name in names])
 
 
-def run_server(rate, motions, ns, priority=None, readers=2, save=None):
+def run_server(rate, motions, ns, priority=None, readers=2, save=None,
+               cpu_latency=NO_CPU_LATENCY):
     """Start both nodes at ``rate``; run the PTP and LIN requests; return their stats.
 
     ``readers``: 2, ``arm_sim`` follows the stream and the recorder reads it too (every
@@ -458,7 +467,8 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
     not finished. Then the busy rows, each from home after a resync; no idle CPU.
 
     ``save``: a path prefix; the trace, the recorder's setpoints and the motions' windows
-    go to ``<save>.npz`` (for a look at single periods after the run).
+    go to ``<save>.npz`` (for a look at single periods after the run). ``cpu_latency``: the
+    server's ``stream_cpu_latency`` (``NO_CPU_LATENCY``: its default, none).
     """
     robot = RobotModel.load(ROBOT)
     names = list(robot.joint_names)
@@ -478,7 +488,8 @@ def run_server(rate, motions, ns, priority=None, readers=2, save=None):
     server = subprocess.Popen(
         _executable('trajectory_server') + ros_ns + [
             '-p', f'robot:={ROBOT}', '-p', f'sampling_rate:={rate}']
-        + ([] if priority is None else ['-p', f'stream_priority:={priority}']),
+        + ([] if priority is None else ['-p', f'stream_priority:={priority}'])
+        + ([] if cpu_latency < 0 else ['-p', f'stream_cpu_latency:={cpu_latency}']),
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -800,6 +811,10 @@ def main(argv=None):
     parser.add_argument('--stream-priority', type=int, default=50,
                         help="the server's stream_priority (0: normal scheduling), also the "
                         'SCHED_FIFO priority of the second peer row')
+    parser.add_argument('--cpu-latency', type=int, default=NO_CPU_LATENCY, metavar='US',
+                        help="the server's stream_cpu_latency (a PM QoS CPU latency request, "
+                        'us, held while it streams), also held by this script while the '
+                        'peers and floors run; -1 (default): none')
     parser.add_argument('--save', metavar='DIR',
                         help="keep each server run's publish() trace, the recorder's "
                         'setpoints and the motion windows in DIR/<rate>hz_<repeat>_<readers>'
@@ -825,11 +840,18 @@ def main(argv=None):
     if args.check_host:
         print(host)
         return 0 if stolen <= QUIET_STEAL else 1
+    latency = CpuLatencyRequest(args.cpu_latency)
+    if latency.probe() is not None:
+        print(cpu_latency_refusal(args.cpu_latency, latency.error, latency.path))
+        return 1
     motions = 2 if args.quick else args.motions
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {ROBOT}, {motions} PTP + '
           f'{motions} LIN requests per rate; jitter = |period - 1/rate| of received '
           f'setpoints; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; '
-          + host, flush=True)
+          + host + ('' if not latency.wanted else
+                    f'; a CPU latency request of {args.cpu_latency} us held by the server '
+                    'while it streams and by this script while the peers and floors run'),
+          flush=True)
     lines = ['| rate (load, stolen) | stream | jitter p50 [ms] | p99 [ms] | max [ms] '
              '| missed / periods | request -> first setpoint, median / max [ms] |',
              '|---|---|---|---|---|---|---|']
@@ -846,18 +868,21 @@ def main(argv=None):
                 save = os.path.join(args.save, f'{rate}hz_{repeat + 1}_')
             took = [(time.monotonic(), _cpu_jiffies())]
             results, rejected = run_server(rate, motions, ns, args.stream_priority,
-                                           save=save and save + '2readers')
+                                           save=save and save + '2readers',
+                                           cpu_latency=args.cpu_latency)
             took.append((time.monotonic(), _cpu_jiffies()))
             # Like for like with the one-reader peers: the recorder the stream's only reader.
             alone, rejected_alone = run_server(rate, motions, ns + '_alone',
                                                args.stream_priority, readers=1,
-                                               save=save and save + '1reader')
+                                               save=save and save + '1reader',
+                                               cpu_latency=args.cpu_latency)
             took.append((time.monotonic(), _cpu_jiffies()))
             for kind, message in rejected + [(f'{kind} (one reader)', message)
                                              for kind, message in rejected_alone]:
                 print(f'  {rate} Hz: a {kind} request did not finish: {message}', flush=True)
                 status = 1
             seconds = 3.0 if args.quick else 6.0
+            latency.hold()      # the peers and floors with the server's request (if any)
             baseline = run_baseline(rate, seconds, ns + '_baseline')
             baseline_rt = run_baseline(rate, seconds, ns + '_baseline_rt',
                                        args.stream_priority) if args.stream_priority else None
@@ -868,6 +893,7 @@ def main(argv=None):
             took.append((time.monotonic(), _cpu_jiffies()))
             python_floor = run_python_floor(rate, seconds)
             c_floor = run_c_floor(rate, seconds)
+            latency.release()
             took.append((time.monotonic(), _cpu_jiffies()))
             steal = _steal_between(took[0][1], took[-1][1])
             label = f'{rate} Hz ({load:.2f}, {100 * steal:.1f} %)'

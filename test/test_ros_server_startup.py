@@ -408,8 +408,8 @@ def _open_on(pid, path):
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('stream_process', [True, False])
-def test_the_cpu_latency_request_is_held_only_while_the_stream_moves(tmp_path, monkeypatch,
-                                                                      stream_process):
+def test_the_cpu_latency_request_is_held_only_while_the_stream_moves(
+        tmp_path, monkeypatch, stream_process):
     # A regular file stands in for /dev/cpu_dma_latency: who holds it open, and what was
     # written, are what the kernel would act on.
     device = tmp_path / 'cpu_dma_latency'
@@ -443,8 +443,8 @@ def test_the_cpu_latency_request_is_held_only_while_the_stream_moves(tmp_path, m
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('stream_process', [True, False])
-def test_a_refused_cpu_latency_request_is_one_warn_with_what_would_work(tmp_path, monkeypatch,
-                                                                       stream_process):
+def test_a_refused_cpu_latency_request_is_one_warn_with_what_would_work(
+        tmp_path, monkeypatch, stream_process):
     missing = str(tmp_path / 'no' / 'cpu_dma_latency')
     monkeypatch.setenv(CPU_LATENCY_DEVICE_ENV, missing)
     with process_rig({'stream_cpu_latency': 20, 'stream_process': stream_process}) as rig:

@@ -221,7 +221,7 @@ PARAMETERS = (
           'slower to wake than this; 0: they poll and never halt (measured on a virtual '
           'machine, whose halted CPUs wake the stream late: doc/benchmarks.md). '
           'Costs power while motions run (idle CPUs spin; on a virtual machine the host '
-          "runs them); released while nothing moves. Needs write access to the device "
+          'runs them); released while nothing moves. Needs write access to the device '
           '(root, or a udev rule for the group); refused, the stream runs without and one '
           'WARN says so. -1 (the default): no request',
           live=False, minimum=-1, maximum=1_000_000, unit='us'),
@@ -439,7 +439,8 @@ _GROUPS = {'ptp': PtpSettings, 'cartesian': CartesianSettings, 'spline': SplineS
            'ik': IkSettings, 'collision': CollisionSettings}
 _TOP = {'robot', 'urdf_path', 'base_frame', 'tip_frame', 'joint_names', 'home_position',
         'sampling_rate', 'stream_process', 'stream_horizon', 'stream_priority',
-        'stream_cpu_latency', 'request_priority', 'on_new_request', 'initial_state', 'replace_margin', 'blend_radius'}
+        'stream_cpu_latency', 'request_priority', 'on_new_request', 'initial_state',
+        'replace_margin', 'blend_radius'}
 _RENAMED = {'joint_limits.max_acceleration': 'joint_max_acceleration',
             'joint_limits.max_jerk': 'joint_max_jerk'}
 

@@ -90,8 +90,9 @@ from cp_ptp_planner.ros.node_main import (RaisedLog, run_node, SubscriptionDispa
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    cpu_latency_refusal, CpuLatencyRequest, MissedPeriods, producer_batch, producer_timing, read_after, realtime_refusal,
-    request_priority_refusal, SetpointGrid, start_lead_ns, StreamThread)
+    cpu_latency_refusal, CpuLatencyRequest, MissedPeriods, producer_batch, producer_timing,
+    read_after, realtime_refusal, request_priority_refusal, SetpointGrid, start_lead_ns,
+    StreamThread)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -1438,7 +1439,7 @@ class TrajectoryServer(Node):
         return refused
 
     def _cpu_latency_words(self):
-        """The ready line's words on the CPU latency request ('' when none is held)."""
+        """Say the CPU latency request in the ready line's words ('' when none is held)."""
         process = self.stream_process
         held = (process.cpu_latency_held if process is not None
                 else self._cpu_latency is not None and self._cpu_latency.error is None)
