@@ -218,8 +218,9 @@ PARAMETERS = (
     _spec('stream_cpu_latency', 'integer', -1,
           'PM QoS CPU latency request held while the setpoint stream moves (written to '
           '/dev/cpu_dma_latency, as cyclictest does): idle CPUs stay out of idle states '
-          'slower to wake than this; 0: they poll and never halt (measured on a virtual '
-          'machine, whose halted CPUs wake the stream late: doc/benchmarks.md). '
+          'slower to wake than this; 0: they poll and never halt. A trade-off to measure '
+          "(bench/stream.py --cpu-latency): on the benchmarks' virtual machine 0 lowered the "
+          "stream's p99 at 1 kHz but brought more 5-10 ms stalls (doc/benchmarks.md). "
           'Costs power while motions run (idle CPUs spin; on a virtual machine the host '
           'runs them); released while nothing moves. Needs write access to the device '
           '(root, or a udev rule for the group); refused, the stream runs without and one '
