@@ -45,7 +45,7 @@ def _consumer(ring, clock, grid):
 
 
 def test_ring_size_counts_control_words_and_slots():
-    assert ring_bytes(6, 10) == 8 * (11 + 10 * (4 + 18))
+    assert ring_bytes(6, 10) == 8 * (10 + 10 * (4 + 18))
     ring = SetpointRing(bytearray(ring_bytes(6, 10)), 6, 10, init=True)
     assert ring.values.shape == (10, 3, 6) and ring.ints.shape == (10, 4)
     assert ring.produced is None and ring.handled is None
@@ -882,6 +882,7 @@ def test_a_cpu_latency_request_writes_its_value_while_held_and_closes_on_release
     device = _Device(tmp_path / 'cpu_dma_latency')
     request = CpuLatencyRequest(microseconds, device.path)
     assert request.wanted and request.probe() is None and device.holders() == []
+    assert request.granted
     assert device.value() == b''            # the probe opened and closed, wrote nothing
     assert request.hold() is None and request.held and len(device.holders()) == 1
     assert device.value() == microseconds   # a 32-bit number of microseconds
@@ -897,7 +898,7 @@ def test_no_cpu_latency_request_touches_nothing(tmp_path):
     from cp_ptp_planner.ros.setpoint_stream import CpuLatencyRequest, NO_CPU_LATENCY
     missing = str(tmp_path / 'no' / 'device')
     request = CpuLatencyRequest(NO_CPU_LATENCY, missing)
-    assert not request.wanted
+    assert not request.wanted and not request.granted
     assert request.probe() is None and request.hold() is None and not request.held
     request.release()
 
@@ -911,6 +912,7 @@ def test_a_refused_cpu_latency_request_is_not_tried_again_and_says_what_would_wo
     request = setpoint_stream.CpuLatencyRequest(0, missing)
     error = request.probe()
     assert isinstance(error, FileNotFoundError) and request.error is error
+    assert not request.granted
     opened = []
     monkeypatch.setattr(os, 'open', lambda *a: opened.append(a))
     assert request.hold() is error and not request.held and opened == []
@@ -929,22 +931,6 @@ def test_the_device_path_comes_from_the_environment_for_tests(monkeypatch):
     monkeypatch.setenv(setpoint_stream.CPU_LATENCY_DEVICE_ENV, '/tmp/x')
     assert setpoint_stream.cpu_latency_device() == '/tmp/x'
     assert setpoint_stream.CpuLatencyRequest(0).path == '/tmp/x'
-
-
-def test_the_ring_carries_the_cpu_latency_request_and_the_server_puts_it_in_words():
-    import errno
-    from cp_ptp_planner.ros.stream_process import StreamProcess
-    process = StreamProcess(SetpointGrid(0, PERIOD), ['a', 'b', 'c'], '/joint_trajectory', 10,
-                            'x_setpoints', cpu_latency=0)
-    assert not process.cpu_latency_held and process.cpu_latency_refusal() is None
-    process.ring = _ring()
-    assert process.ring.cpu_latency == 0 and not process.cpu_latency_held
-    process.ring.cpu_latency = 1
-    assert process.cpu_latency_held and process.cpu_latency_refusal() is None
-    process.ring.cpu_latency = -errno.EACCES
-    assert not process.cpu_latency_held
-    assert process.cpu_latency_refusal().startswith(
-        'stream_cpu_latency 0: cannot open /dev/cpu_dma_latency (Permission denied)')
 
 
 def test_the_stream_thread_holds_the_cpu_latency_request_while_it_moves(tmp_path):

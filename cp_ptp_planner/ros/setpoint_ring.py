@@ -16,9 +16,8 @@ The control words: the newest grid index produced, the newest handled by the con
 (published or counted as missed), whether the stream is awake, a consumer-ready flag, the
 counts of published and missed setpoints, the subscriptions matched by the consumer's
 publisher and when that number last changed, until when the consumer keeps its grid
-although nothing is produced (warm: a request is being planned), the scheduling the
-consumer got (its SCHED_FIFO priority, 0, or the error number of a refusal) and whether it
-may hold its CPU latency request (1, 0 when none is asked, or the error number).
+although nothing is produced (warm: a request is being planned), and the scheduling the
+consumer got (its SCHED_FIFO priority, 0, or the error number of a refusal).
 """
 
 import time
@@ -31,8 +30,8 @@ from cp_ptp_planner.ros.setpoint_stream import sleep_until
 PENDING, PUBLISHED, MISSED = 0, 1, 2
 #: Control words.
 (_PRODUCED, _HANDLED, _AWAKE, _READY, _PUBLISHED_COUNT, _MISSED_COUNT, _MATCHED,
- _MATCHED_NS, _WARM_NS, _SCHEDULING, _CPU_LATENCY) = range(11)
-_CONTROL_WORDS = 11
+ _MATCHED_NS, _WARM_NS, _SCHEDULING) = range(10)
+_CONTROL_WORDS = 10
 #: Integer words per slot: k, request code, verdict, sequence.
 _K, _CODE, _VERDICT, _SEQ = range(4)
 _INT_WORDS = 4
@@ -225,15 +224,6 @@ class SetpointRing:
     @scheduling.setter
     def scheduling(self, value):
         self.control[_SCHEDULING] = int(value)
-
-    @property
-    def cpu_latency(self):
-        """The consumer's CPU latency request: 1 (may hold it), 0 (none asked), ``-errno``."""
-        return int(self.control[_CPU_LATENCY])
-
-    @cpu_latency.setter
-    def cpu_latency(self, value):
-        self.control[_CPU_LATENCY] = int(value)
 
     @property
     def matched_since_ns(self):

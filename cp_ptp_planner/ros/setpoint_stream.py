@@ -272,13 +272,18 @@ def producer_batch(lead_ns, period_ns, span=PRODUCER_BATCH_SPAN):
     return max(1, min(by_span, int(lead_ns) // int(period_ns) // 4))
 
 
+def _reason(error):
+    """Return the words of an ``OSError`` (its ``strerror``), or the text of anything else."""
+    return error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+
+
 def realtime_refusal(priority, error):
     """One line for a person at a terminal: SCHED_FIFO ``priority`` was refused with ``error``.
 
     :param priority: the priority asked for (``stream_priority``).
     :param error: the ``OSError`` (or its text).
     """
-    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    reason = _reason(error)
     return (f'stream_priority {priority}: SCHED_FIFO refused ({reason}); the setpoint stream '
             "runs at normal priority and its timing follows the machine's load. Grant the "
             f'right (CAP_SYS_NICE, or an rtprio limit of at least {priority}: ulimit -r, '
@@ -291,7 +296,7 @@ def request_priority_refusal(priority, error):
     :param priority: the priority asked for (``request_priority``, below the stream's).
     :param error: the ``OSError`` (or its text).
     """
-    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    reason = _reason(error)
     return (f'request_priority {priority}: SCHED_FIFO refused ({reason}); requests are '
             "planned at normal priority and their latency follows the machine's load. Grant "
             f'the right (CAP_SYS_NICE, or an rtprio limit of at least {priority}: ulimit -r) '
@@ -310,7 +315,7 @@ def cpu_latency_refusal(microseconds, error, path=CPU_LATENCY_DEVICE):
     :param error: the ``OSError`` (or its text).
     :param path: the device that was opened.
     """
-    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    reason = _reason(error)
     return (f'stream_cpu_latency {microseconds}: cannot open {path} ({reason}); the stream '
             'runs without a CPU latency request, so idle CPUs may sleep deeply during '
             'motions and wake its loop late (on a virtual machine by a millisecond or more). '
@@ -348,6 +353,11 @@ class CpuLatencyRequest:
     def wanted(self):
         """Tell whether a request is asked for at all."""
         return self.microseconds >= 0
+
+    @property
+    def granted(self):
+        """Tell whether a request is asked for and was not refused (:meth:`probe`)."""
+        return self.wanted and self.error is None
 
     @property
     def held(self):
@@ -391,10 +401,12 @@ class CpuLatencyRequest:
         return None
 
     def release(self):
-        """End the request (idempotent): the device is closed."""
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            os.close(fd)
+        """End the request (idempotent): the device is closed, then :attr:`held` is false."""
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            finally:
+                self._fd = None
 
 
 def set_realtime(priority, thread_id=0):

@@ -75,7 +75,7 @@ class StreamProcess:
     :param priority: SCHED_FIFO priority of the process (``stream_priority``; 0: normal
         scheduling).
     :param cpu_latency: the CPU latency request (microseconds) the process holds while it
-        steps its grid (``stream_cpu_latency``;
+        steps its grid (``stream_cpu_latency``, once the server found it may be made;
         :data:`~cp_ptp_planner.ros.setpoint_stream.NO_CPU_LATENCY`: none).
     """
 
@@ -147,20 +147,6 @@ class StreamProcess:
             return None
         return realtime_refusal(self._config['priority'],
                                 OSError(-value, os.strerror(-value)))
-
-    @property
-    def cpu_latency_held(self):
-        """Tell whether the process holds its CPU latency request while it streams."""
-        return self.ring is not None and self.ring.cpu_latency > 0
-
-    def cpu_latency_refusal(self):
-        """Return the line to log when the CPU latency request was refused, else ``None``."""
-        value = self.ring.cpu_latency if self.ring is not None else 0
-        if value >= 0:
-            return None
-        return cpu_latency_refusal(self._config['cpu_latency'],
-                                   OSError(-value, os.strerror(-value)),
-                                   self._config['cpu_latency_device'])
 
     @property
     def pid(self):
@@ -410,17 +396,15 @@ def main(argv=None):
     ring.scheduling = -(refused.errno or 1) if refused is not None else priority
     latency = CpuLatencyRequest(config.get('cpu_latency', NO_CPU_LATENCY),
                                 config.get('cpu_latency_device') or None)
-    denied = latency.probe()
-    ring.cpu_latency = (-(denied.errno or 1) if denied is not None
-                        else 1 if latency.wanted else 0)
     housekeeping = Housekeeping(grid.period, refresh_matched,
                                 refresh_threads=lock_takers.refresh if lock_takers else None)
-    hold_failed = []
 
     def hold_latency():
+        # The server found the request may be made; refused now (the device's rights
+        # changed since), it is said once and not tried again.
+        first = latency.error is None
         error = latency.hold()
-        if error is not None and denied is None and not hold_failed:
-            hold_failed.append(error)     # granted at start, refused now: said once
+        if error is not None and first:
             node.get_logger().warning(cpu_latency_refusal(latency.microseconds, error,
                                                           latency.path))
 

@@ -90,9 +90,9 @@ from cp_ptp_planner.ros.node_main import (RaisedLog, run_node, SubscriptionDispa
 from cp_ptp_planner.ros.parameters import declare_parameters, LiveParameters
 from cp_ptp_planner.ros.setpoint_ring import MISSED, PUBLISHED
 from cp_ptp_planner.ros.setpoint_stream import (
-    cpu_latency_refusal, CpuLatencyRequest, MissedPeriods, producer_batch, producer_timing,
-    read_after, realtime_refusal, request_priority_refusal, SetpointGrid, start_lead_ns,
-    StreamThread)
+    cpu_latency_refusal, CpuLatencyRequest, MissedPeriods, NO_CPU_LATENCY, producer_batch,
+    producer_timing, read_after, realtime_refusal, request_priority_refusal, SetpointGrid,
+    start_lead_ns, StreamThread)
 from cp_ptp_planner.ros.status_report import event_status, stamp_text_ns, StatusQueue
 from cp_ptp_planner.ros.stream_process import StreamProcess, StreamProcessError, WARM_TIME
 
@@ -312,7 +312,10 @@ class TrajectoryServer(Node):
             self._executor = self._new_executor(self.planner.home())
         self._stream_on = False
         self._status_queue = self._stream = self._stream_thread = None
-        self._cpu_latency = None
+        # Whether the CPU latency request may be made, asked once here (the streaming
+        # process runs as this user, with the same rights); whatever streams holds it.
+        self._cpu_latency = CpuLatencyRequest(settings.stream_cpu_latency)
+        self._cpu_latency.probe()
         self._request_thread = None
         #: The streaming process (``None``: the stream thread publishes itself).
         self.stream_process = None
@@ -328,11 +331,6 @@ class TrajectoryServer(Node):
         self._raised = RaisedLog(self.get_logger())     # the threads' errors, 1 s apart
         try:
             self._start_stream_process(settings)
-            # Streaming from a thread: it holds the CPU latency request (the streaming
-            # process holds its own).
-            if self.stream_process is None and settings.stream_cpu_latency >= 0:
-                self._cpu_latency = CpuLatencyRequest(settings.stream_cpu_latency)
-                self._cpu_latency.probe()
             self._status_queue = StatusQueue(name=f'{self.get_name()}_status',
                                              on_error=self._status_failed)
             # The producer: a horizon ahead, half a period after the streaming process.
@@ -342,7 +340,8 @@ class TrajectoryServer(Node):
                 name=f'{self.get_name()}_setpoints', on_error=self._stream_step_raised,
                 catch_up_ns=catch_up_ns, priority=settings.stream_priority,
                 batch=producer_batch(self._lead_ns, self.period_ns),
-                cpu_latency=self._cpu_latency).start()
+                cpu_latency=self._cpu_latency if self.stream_process is None else None
+            ).start()
             self._stream_thread = SubscriptionPoller(
                 self._joint_state_sub, self.context, self._poll_joint_states,
                 JOINT_STATES_POLL_PERIOD, immediate=self._tcp_pose_wanted,
@@ -1440,24 +1439,17 @@ class TrajectoryServer(Node):
 
     def _cpu_latency_words(self):
         """Say the CPU latency request in the ready line's words ('' when none is held)."""
-        process = self.stream_process
-        held = (process.cpu_latency_held if process is not None
-                else self._cpu_latency is not None and self._cpu_latency.error is None)
-        return (f', CPU latency request {self.settings.stream_cpu_latency} us while streaming'
-                if held else '')
+        request = self._cpu_latency
+        return (f', CPU latency request {request.microseconds} us while streaming'
+                if request.granted else '')
 
     def _warn_cpu_latency_refused(self):
         """One WARN when the CPU latency request (``stream_cpu_latency``) was refused."""
-        process = self.stream_process
-        if process is not None:
-            refused = process.cpu_latency_refusal()
-        elif self._cpu_latency is not None and self._cpu_latency.error is not None:
-            refused = cpu_latency_refusal(self.settings.stream_cpu_latency,
-                                          self._cpu_latency.error, self._cpu_latency.path)
-        else:
-            refused = None
-        if refused is not None:
-            self.get_logger().warning(refused)
+        request = self._cpu_latency
+        if request.error is None:
+            return None
+        refused = cpu_latency_refusal(request.microseconds, request.error, request.path)
+        self.get_logger().warning(refused)
         return refused
 
     def _stop_threads(self):
@@ -1484,7 +1476,8 @@ class TrajectoryServer(Node):
             self.grid, self.joint_names, self.resolve_topic_name('joint_trajectory'),
             self._setpoint_depth, f'{self.get_name()}_setpoints', self.get_namespace(),
             slots=max(256, 8 * lead_periods), priority=settings.stream_priority,
-            cpu_latency=settings.stream_cpu_latency)
+            cpu_latency=(self._cpu_latency.microseconds if self._cpu_latency.granted
+                         else NO_CPU_LATENCY))
         try:
             process.start()
         except StreamProcessError as err:
